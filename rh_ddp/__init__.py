@@ -1,0 +1,24 @@
+"""rh-ddp: Robust Hybrid DDP (RH-DDP) for legged robots through uncertain impacts.
+
+The public API is what this module re-exports; everything else is internal.
+"""
+
+from .costs import QuadraticRunningCost, QuadraticTerminalCost
+from .double_integrator import double_integrator_problem
+from .errors import (DisturbanceSetError, ModelLoadError, OptionError, ProblemDefinitionError, RhDdpError,
+                     ShapeError)
+from .lse import log_sum_exp, softmax, worst_case_value
+from .problem import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, ResetEvent,
+                      ResetModel)
+from .rollout import Evaluation, Policy, evaluate, simulate, trajectory_costs
+from .solver import IterationInfo, SolveResult, SolverOptions, SolverStatus, VerboseLog, solve
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AffineReset", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
+    "IterationInfo", "LinearDynamics", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
+    "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "RhDdpError", "ShapeError",
+    "SolveResult", "SolverOptions", "SolverStatus", "VerboseLog", "double_integrator_problem", "evaluate",
+    "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "worst_case_value",
+]

@@ -1,0 +1,138 @@
+"""The ``rh-ddp`` command.
+
+``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--max-iter N] [--out DIR]
+[--json] [--verbose]``
+
+With ``--json`` exactly one JSON object goes to stdout (DESIGN.md's contract); the iteration log and notes go to
+stderr. A user error (bad arguments, bad input) prints one line on stderr and exits with status 2, without a
+traceback and without writing anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from .errors import RhDdpError
+
+EXIT_USAGE = 2
+
+
+class UsageError(RhDdpError):
+    """A command-line argument is malformed."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr and exit status 2 (argparse prints the usage too)."""
+
+    def error(self, message):  # noqa: D401 - argparse's hook
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _output_dir(text: str) -> Path:
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a directory")
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rh-ddp", description="Robust Hybrid DDP: robust motions through uncertain impacts.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    demo = sub.add_parser("demo", help="reproduce the paper's examples (HS-DDP against RH-DDP)")
+    demos = demo.add_subparsers(dest="demo", required=True, parser_class=_Parser)
+
+    di = demos.add_parser("double-integrator", help="the paper's linear example (section 5.1)")
+    di.add_argument("--x0", nargs=2, type=_finite_float, metavar=("PX", "VX"), default=None,
+                    help="initial position and velocity (default -0.4162 -1.2591)")
+    di.add_argument("--beta", choices=("tight", "paper"), default="tight",
+                    help="beta rule at the reset: the exact condition (tight, default) or eq. (24) (paper)")
+    di.add_argument("--alpha0", type=_positive_float, default=1.0, help="initial LSE tightness alpha (default 1)")
+    di.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
+    _common_output_args(di, "rh-ddp-output/double-integrator")
+    return parser
+
+
+def _common_output_args(p: argparse.ArgumentParser, default_out: str) -> None:
+    p.add_argument("--out", type=_output_dir, default=Path(default_out),
+                   help=f"folder for the figures (default ./{default_out})")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
+    p.add_argument("--verbose", action="store_true", help="iteration log on stderr")
+
+
+def _run_double_integrator(args) -> tuple[dict, str]:
+    from .demos import double_integrator as demo
+    from .double_integrator import DEFAULT_X0
+
+    report = demo.run(x0=tuple(args.x0) if args.x0 else DEFAULT_X0, beta_rule=args.beta, alpha0=args.alpha0,
+                      max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose)
+    return report, demo.format_report(report)
+
+
+DEMOS = {"double-integrator": _run_double_integrator}
+
+
+def _json_safe(obj):
+    """NaN and Inf are not JSON: a failed solve's infinite cost is reported as null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        report, text = DEMOS[args.demo](args)
+    except UsageError as exc:
+        print(f"{exc}", file=sys.stderr)  # already "rh-ddp <command>: <what is wrong>"
+        return EXIT_USAGE
+    except RhDdpError as exc:
+        print(f"rh-ddp: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("rh-ddp: interrupted", file=sys.stderr)
+        return 130
+    if args.json:
+        json.dump(_json_safe(report), sys.stdout, allow_nan=False)
+        sys.stdout.write("\n")
+    else:
+        print(text)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

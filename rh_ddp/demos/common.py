@@ -1,0 +1,58 @@
+"""What every demo reports: one JSON-ready record per method (DESIGN.md's contract) and a text table."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..rollout import Evaluation
+from ..solver import SolveResult
+
+
+def method_record(result: SolveResult, grid: Evaluation, nominal_cost: float) -> dict:
+    """The per-method record R of the JSON contract: worst case over the grid, nominal, vertices, solver data."""
+    return {
+        "worst_cost": grid.worst_cost,
+        "worst_d": grid.worst_d.tolist(),
+        "nominal_cost": float(nominal_cost),
+        "vertex_costs": result.vertex_costs.tolist(),
+        "vertices": result.vertices.tolist(),
+        "iterations": int(result.iterations),
+        "solve_time_s": float(result.solve_time_s),
+        "status": result.status.value,
+        "message": result.message,
+        "final_alpha": float(result.alpha),
+    }
+
+
+def relative_change(new: float, old: float) -> float:
+    return float((new - old) / abs(old)) if old != 0 else float("nan")
+
+
+def format_table(results: dict[str, dict], extra_columns: dict[str, dict[str, str]] | None = None) -> str:
+    """A plain table: method, worst cost and where, nominal cost, change against HS-DDP, iterations, status."""
+    base = results.get("hs-ddp")
+    head = f"{'method':<8} {'worst cost':>11} {'at d':>18} {'nominal':>10} {'worst vs HS':>12} {'nominal vs HS':>14} " \
+           f"{'iters':>5} {'time [s]':>8}  status"
+    extra_columns = extra_columns or {}
+    extra_names = sorted({k for cols in extra_columns.values() for k in cols})
+    head += "".join(f" {name:>10}" for name in extra_names)
+    lines = [head, "-" * len(head)]
+    for method, r in results.items():
+        d = "(" + ", ".join(f"{x:+.3f}" for x in r["worst_d"]) + ")"
+        if base is not None and method != "hs-ddp":
+            dw = f"{100 * relative_change(r['worst_cost'], base['worst_cost']):+.1f}%"
+            dn = f"{100 * relative_change(r['nominal_cost'], base['nominal_cost']):+.1f}%"
+        else:
+            dw = dn = "—"
+        line = (f"{method:<8} {r['worst_cost']:>11.3f} {d:>18} {r['nominal_cost']:>10.3f} {dw:>12} {dn:>14} "
+                f"{r['iterations']:>5d} {r['solve_time_s']:>8.2f}  {r['status']}")
+        line += "".join(f" {extra_columns.get(method, {}).get(name, ''):>10}" for name in extra_names)
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def grid_record(ds: np.ndarray, evaluations: dict[str, Evaluation]) -> dict:
+    out = {"d": np.asarray(ds).tolist()}
+    for method, ev in evaluations.items():
+        out[method] = ev.costs.tolist()
+    return out

@@ -1,0 +1,71 @@
+"""``rh-ddp demo double-integrator``: the paper's §5.1, HS-DDP against RH-DDP, with Figures 1 and 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..double_integrator import DEFAULT_X0, double_integrator_problem
+from ..rollout import evaluate
+from ..solver import SolverOptions, VerboseLog, solve
+from ..viz.plots import plot_cost_over_disturbance_1d, plot_phase_1d
+from .common import format_table, grid_record, method_record
+
+GRID_POINTS = 101  # over D = [-0.5, 0.5], step 0.01, both vertices and 0 included
+
+
+def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, max_iter: int = 200,
+        out_dir: str | Path = "rh-ddp-output/double-integrator", verbose: bool = False) -> dict:
+    """Solve both methods, evaluate them over a grid on D, write the figures; return the JSON report."""
+    robust_problem = double_integrator_problem(x0)
+    nominal_problem = robust_problem.with_disturbances(type(robust_problem.events[0].disturbances).nominal(1))
+    rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, max_iter=max_iter)
+    hs_opts = SolverOptions(max_iter=max_iter)
+    hs = solve(nominal_problem, options=hs_opts, callback=VerboseLog(label="HS-DDP") if verbose else None)
+    rh = solve(robust_problem, options=rh_opts, callback=VerboseLog(label="RH-DDP") if verbose else None)
+
+    ds = robust_problem.events[0].disturbances.grid(GRID_POINTS)
+    evals = {"hs-ddp": evaluate(robust_problem, hs.policy, ds), "rh-ddp": evaluate(robust_problem, rh.policy, ds)}
+    i0 = int(np.argmin(np.abs(ds[:, 0])))
+    results = {name: method_record(res, evals[name], evals[name].costs[i0])
+               for name, res in (("hs-ddp", hs), ("rh-ddp", rh))}
+
+    out = Path(out_dir)
+    d_hs = evals["hs-ddp"].worst_d
+    i_hs = evals["hs-ddp"].worst_index
+    figures = {
+        "cost_over_d": str(plot_cost_over_disturbance_1d(
+            ds[:, 0], {k: e.costs for k, e in evals.items()}, out / "fig1_cost_over_d.png",
+            title="Double integrator: cost over the disturbance set (cf. paper Fig. 1)")),
+        "phase": str(plot_phase_1d(
+            {f"d = {d_hs[0]:+.2f} (HS-DDP's worst case)": {k: e.xs[i_hs] for k, e in evals.items()},
+             "d = 0 (nominal)": {k: e.xs[i0] for k, e in evals.items()}},
+            robust_problem.events[0].step, out / "fig2_phase.png",
+            title="Double integrator: phase plots (cf. paper Fig. 2)")),
+    }
+    return {
+        "problem": {
+            "name": "double-integrator",
+            "x0": robust_problem.x0.tolist(),
+            "horizon": robust_problem.horizon,
+            "reset_step": robust_problem.events[0].step,
+            "dt": 0.01,
+            "disturbance_vertices": robust_problem.events[0].disturbances.vertices.tolist(),
+            "beta_rule": beta_rule,
+            "alpha0": alpha0,
+        },
+        "results": results,
+        "grid": grid_record(ds, evals),
+        "figures": figures,
+    }
+
+
+def format_report(report: dict) -> str:
+    p = report["problem"]
+    lines = [f"Double integrator (paper §5.1): x0 = ({p['x0'][0]:+.4f}, {p['x0'][1]:+.4f}), n = {p['horizon']}, "
+             f"m = {p['reset_step']}, D = [-0.5, 0.5], beta rule '{p['beta_rule']}', alpha0 = {p['alpha0']:g}",
+             f"closed-loop costs over a {len(report['grid']['d'])}-point grid on D:", "",
+             format_table(report["results"]), ""]
+    lines += [f"figure: {path}" for path in report["figures"].values()]
+    return "\n".join(lines)

@@ -1,0 +1,126 @@
+r"""Closed-loop rollouts of a DDP policy through the full nonlinear reset, and their cost, eq. (2).
+
+A solved policy is the reference trajectory and its gains, :math:`u_k = \bar u_k + K_k (x_k - \bar x_k)`
+(eq. 9b with the feed-forward step already folded into :math:`\bar u`). The solver's forward pass uses the same
+rollout with a step :math:`\epsilon\kappa_k` added. Rollouts are batched over disturbances: many values of d
+(the vertices in the line search, or a grid over D in evaluation) are simulated in one sweep over time, so a
+model with a vectorised ``step_batch`` (a linear system) costs one matrix product per step for all of them.
+
+The only disturbance is the one at the (single) reset event; before it every rollout is the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ShapeError
+from .problem import HybridProblem, as_finite_array
+
+
+@dataclass
+class Policy:
+    """u_k = us[k] + Ks[k] (x_k - xs[k]): a reference trajectory xs (n+1, nx), us (n, nu), gains Ks (n, nu, nx)."""
+
+    xs: np.ndarray
+    us: np.ndarray
+    Ks: np.ndarray
+
+    def __post_init__(self):
+        self.xs = np.asarray(self.xs, dtype=float)
+        self.us = np.asarray(self.us, dtype=float)
+        self.Ks = np.asarray(self.Ks, dtype=float)
+        n = self.us.shape[0]
+        if self.xs.shape[0] != n + 1 or self.Ks.shape != (n, self.us.shape[1], self.xs.shape[1]):
+            raise ShapeError(
+                f"a policy needs xs (n+1, nx), us (n, nu), Ks (n, nu, nx); got {self.xs.shape}, {self.us.shape}, "
+                f"{self.Ks.shape}.")
+
+    @classmethod
+    def open_loop(cls, problem: HybridProblem, us) -> "Policy":
+        """The open-loop policy of a control sequence (zero gains); xs is the nominal (d = 0) rollout."""
+        us = as_finite_array(us, (problem.horizon, problem.nu), "the control sequence us")
+        Ks = np.zeros((problem.horizon, problem.nu, problem.nx))
+        xs = np.zeros((problem.horizon + 1, problem.nx))
+        X, _ = simulate(problem, cls(xs, us, Ks), np.zeros((1, _nd(problem))))
+        return cls(X[0], us, Ks)
+
+
+def _nd(problem: HybridProblem) -> int:
+    return problem.events[0].disturbances.nd if problem.events else 1
+
+
+def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None,
+             step: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Roll the policy out from x0 under each disturbance row of ``ds`` (b, nd).
+
+    Returns X (b, n+1, nx) and the applied controls U (b, n, nu); U[:, m] is zero (a reset takes no input). With
+    ``kappas`` and ``step`` = ε, the controls are those of the forward pass, eq. (9b). Non-finite states are
+    propagated, not raised: the caller decides (the line search rejects such a step).
+    """
+    n, nx, nu = problem.horizon, problem.nx, problem.nu
+    ds = np.atleast_2d(np.asarray(ds, dtype=float))
+    b = ds.shape[0]
+    resets = {ev.step: ev for ev in problem.events}
+    X = np.empty((b, n + 1, nx))
+    U = np.zeros((b, n, nu))
+    X[:, 0] = problem.x0
+    x = X[:, 0]
+    mode_index = 0
+    with np.errstate(all="ignore"):
+        for k in range(n):
+            if k in resets:
+                x = resets[k].reset.apply_batch(x, ds)
+                mode_index += 1
+            else:
+                u = policy.us[k] + (x - policy.xs[k]) @ policy.Ks[k].T
+                if kappas is not None and step != 0.0:
+                    u = u + step * kappas[k]
+                U[:, k] = u
+                x = problem.modes[mode_index].step_batch(x, u)
+            X[:, k + 1] = x
+    return X, U
+
+
+def trajectory_costs(problem: HybridProblem, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """Eq. (2) for each of the b trajectories X (b, n+1, nx), U (b, n, nu): stage costs except at resets."""
+    n = problem.horizon
+    with np.errstate(all="ignore"):
+        stage = problem.running_cost.value(X[:, :n], U)  # (b, n)
+        keep = np.ones(n, dtype=bool)
+        keep[[ev.step for ev in problem.events]] = False
+        total = stage[:, keep].sum(axis=1) + problem.terminal_cost.value(X[:, n])
+    return np.asarray(total, dtype=float)
+
+
+@dataclass
+class Evaluation:
+    """Closed-loop rollouts of one policy under disturbances ``ds`` (g, nd): costs (g,), and trajectories."""
+
+    ds: np.ndarray
+    costs: np.ndarray
+    xs: np.ndarray
+    us: np.ndarray
+
+    @property
+    def worst_index(self) -> int:
+        return int(np.argmax(self.costs))
+
+    @property
+    def worst_cost(self) -> float:
+        return float(self.costs[self.worst_index])
+
+    @property
+    def worst_d(self) -> np.ndarray:
+        return self.ds[self.worst_index]
+
+
+def evaluate(problem: HybridProblem, policy: Policy, ds) -> Evaluation:
+    """Roll ``policy`` out in closed loop through the full reset under every d in ``ds`` (g, nd) and cost it."""
+    nd = _nd(problem)
+    ds = np.atleast_2d(as_finite_array(ds, None, "disturbances"))
+    if ds.shape[1] != nd:
+        raise ShapeError(f"disturbances must have shape (g, {nd}), got {ds.shape}.")
+    X, U = simulate(problem, policy, ds)
+    return Evaluation(ds, trajectory_costs(problem, X, U), X, U)

@@ -1,0 +1,370 @@
+r"""Robust Hybrid DDP, Algorithms 1–3 of the paper; HS-DDP is the same solver with D = {0}.
+
+One iteration:
+
+1. **Backward pass** (Algorithm 1) along the trajectory of the worst vertex w of the last forward pass:
+   :func:`rh_ddp.riccati.riccati_step` at every continuous step, :func:`rh_ddp.riccati.reset_step` at the reset
+   (eq. 11 when D = {0}, eqs. 17–24 otherwise). If some Q_uu + μI is not positive definite, μ is raised and the
+   pass restarts (Levenberg–Marquardt).
+2. **Forward pass** (Algorithm 2): for ε = 1, ½, ¼, ... roll the policy ū + εκ + K(x − x̄) out under every vertex
+   d_i through the full reset and accept the first ε satisfying the Armijo condition on the worst-case cost,
+
+   .. math::  \max_i J(x_0, \bar u; d_i) \le J_{\max}^{\text{prev}} - b\,\Delta V(\epsilon), \qquad
+              \Delta V(\epsilon) = -(\epsilon \textstyle\sum\kappa^\top Q_u + \epsilon^2 \sum \tfrac12 \kappa^\top Q_{uu}\kappa)
+
+   with the paper's b = 0.5 and backtracking factor c = 0.5 (eq. 25; we scale the expected reduction with ε, the
+   usual Armijo form, so short steps can be accepted). The worst vertex's trajectory goes to the next backward pass.
+3. **α annealing** (§4.3): Theorem 1 only bounds an iteration's increase of the worst case by log(v)/α, so when an
+   accepted reduction falls below log(v)/α — or no step is accepted — the surrogate at this α has nothing more to
+   give, and α is multiplied by ``alpha_growth`` (up to ``alpha_max``).
+
+Stopping: *converged* when, at α = α_max (always, for D = {0}), the expected reduction or the accepted one is
+below ``tol``·(1 + |J|); *max-iterations* at the cap; *failed* (with a reason) when the regularisation exceeds its
+maximum or the model returns NaN/Inf where no smaller step avoids it. In every case the result holds the last
+iterate that was accepted, never a NaN.
+
+The initial trajectory is the rollout of the warm start U_WS under every vertex (Algorithm 3, line 3, rolled out
+under all vertices rather than d_nom alone, so that J_max^prev is the true worst case from the first iteration).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field, fields
+from enum import Enum
+from typing import Callable
+
+import numpy as np
+
+from .errors import OptionError, ProblemDefinitionError
+from .lse import BETA_RULES
+from .problem import HybridProblem, as_finite_array
+from .riccati import reset_step, riccati_step
+from .rollout import Policy, simulate, trajectory_costs
+
+
+class SolverStatus(str, Enum):
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max-iterations"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Every knob of the solver, with the paper's constants as defaults where it gives them."""
+
+    beta_rule: str = "tight"        # "tight" (exact over-approximation condition) or "paper" (eq. 24)
+    alpha0: float = 1.0             # initial LSE tightness α
+    alpha_growth: float = 10.0      # annealing factor (§4.3)
+    alpha_max: float = 1e4          # last α; log(v)/α_max is the surrogate's remaining gap
+    max_iter: int = 200
+    tol: float = 1e-9               # relative tolerance on expected and accepted reductions
+    armijo_b: float = 0.5           # b of eq. (10)/(25)
+    backtrack_c: float = 0.5        # c: ε <- c ε
+    min_step: float = 2.0 ** -12    # smallest ε tried
+    reg_init: float = 1e-9          # μ, Levenberg–Marquardt on Q_uu
+    reg_min: float = 1e-9
+    reg_max: float = 1e9
+    reg_factor: float = 10.0
+
+    def __post_init__(self):
+        if self.beta_rule not in BETA_RULES:
+            raise OptionError(f"beta_rule must be one of {', '.join(BETA_RULES)}, got {self.beta_rule!r}.")
+        positive = ("alpha0", "alpha_max", "tol", "min_step", "reg_max", "reg_factor")
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise OptionError(f"solver option {name} must be a positive finite number, got {v!r}.")
+        if self.alpha_growth <= 1.0:
+            raise OptionError(f"alpha_growth must be > 1, got {self.alpha_growth!r}.")
+        if self.alpha0 > self.alpha_max:
+            raise OptionError(f"alpha0 ({self.alpha0}) must not exceed alpha_max ({self.alpha_max}).")
+        if not (0.0 < self.armijo_b < 1.0 and 0.0 < self.backtrack_c < 1.0):
+            raise OptionError("armijo_b and backtrack_c must lie in (0, 1).")
+        if int(self.max_iter) != self.max_iter or self.max_iter < 0:
+            raise OptionError(f"max_iter must be a non-negative integer, got {self.max_iter!r}.")
+        if not (0.0 <= self.reg_min <= self.reg_init <= self.reg_max):
+            raise OptionError("regularisation must satisfy 0 <= reg_min <= reg_init <= reg_max.")
+
+    @classmethod
+    def from_mapping(cls, values: dict) -> "SolverOptions":
+        """Options from a dict (a config file), rejecting unknown names."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise OptionError(f"unknown solver option(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}.")
+        return cls(**values)
+
+
+@dataclass
+class IterationInfo:
+    """What one iteration did; the solver hands it to callbacks and keeps it in the history."""
+
+    iteration: int
+    worst_cost: float          # J_max after the iteration
+    worst_vertex: int
+    alpha: float               # α used in this iteration's backward pass
+    beta: float                # β at the reset (0 for D = {0})
+    expected_reduction: float  # ΔV(1)
+    reduction: float           # accepted J_max^prev − J_max (0 if no step was accepted)
+    step: float                # accepted ε (0 if none)
+    regularization: float
+    accepted: bool
+
+
+@dataclass
+class SolveResult:
+    """The solution: the worst-case trajectory and its policy, every vertex's cost, the history and a status."""
+
+    xs: np.ndarray             # (n+1, nx) trajectory of the worst vertex
+    us: np.ndarray             # (n, nu)   its controls (us[m] = 0)
+    Ks: np.ndarray             # (n, nu, nx) gains the accepted iterate was rolled out with
+    kappas: np.ndarray         # (n, nu)  feed-forward steps of the last backward pass (≈ 0 at convergence)
+    worst_cost: float
+    worst_vertex: int
+    vertices: np.ndarray       # (v, nd)
+    vertex_costs: np.ndarray   # (v,)
+    vertex_xs: np.ndarray      # (v, n+1, nx)
+    status: SolverStatus
+    message: str
+    iterations: int
+    history: list[IterationInfo] = field(default_factory=list)
+    solve_time_s: float = 0.0
+    alpha: float = 1.0
+
+    @property
+    def policy(self) -> Policy:
+        return Policy(self.xs, self.us, self.Ks)
+
+    @property
+    def worst_d(self) -> np.ndarray:
+        return self.vertices[self.worst_vertex]
+
+    @property
+    def converged(self) -> bool:
+        return self.status is SolverStatus.CONVERGED
+
+
+class VerboseLog:
+    """One line an iteration on a stream (stderr by default), in the manner of Crocoddyl's verbose callback."""
+
+    header = (" iter   worst cost     vertex   alpha      beta       expected     reduction    step     reg")
+
+    def __init__(self, stream=None, label: str = ""):
+        self.stream = stream if stream is not None else sys.stderr
+        self.label = label
+
+    def __call__(self, info: IterationInfo) -> None:
+        if info.iteration % 20 == 0:
+            print((self.label + "\n" if self.label and info.iteration == 0 else "") + self.header, file=self.stream)
+        print(f"{info.iteration:5d}  {info.worst_cost:13.6e}  {info.worst_vertex:5d}  {info.alpha:8.2e}  "
+              f"{info.beta:9.3e}  {info.expected_reduction:11.4e}  {info.reduction:11.4e}  {info.step:7.4f}  "
+              f"{info.regularization:7.1e}", file=self.stream)
+
+
+@dataclass
+class _Iterate:
+    """The accepted iterate: rollouts under every vertex, and which one is worst."""
+
+    X: np.ndarray    # (v, n+1, nx)
+    U: np.ndarray    # (v, n, nu)
+    costs: np.ndarray
+
+    @property
+    def w(self) -> int:
+        return int(np.argmax(self.costs))
+
+    @property
+    def J(self) -> float:
+        return float(self.costs[self.w])
+
+
+class _BackwardPass:
+    """Algorithm 1 along one trajectory; the scratch space (stacked gains) lives here, not in the problem."""
+
+    def __init__(self, problem: HybridProblem):
+        self.problem = problem
+        n, nx, nu = problem.horizon, problem.nx, problem.nu
+        self.Ks = np.zeros((n, nu, nx))
+        self.kappas = np.zeros((n, nu))
+        self.beta = 0.0
+
+    def run(self, xs, us, d_w, dd, alpha, beta_rule, mu):
+        """Fill Ks, kappas; return (dV1, dV2), or None if Q_uu + μI failed to be positive definite."""
+        p = self.problem
+        n = p.horizon
+        resets = {ev.step: ev for ev in p.events}
+        l_x, l_u, l_xx, l_uu, l_ux = p.running_cost.derivatives(xs[:n], us)
+        V_x, V_xx = p.terminal_cost.derivatives(xs[n])
+        # Dynamics Jacobians of every continuous step in one call per mode.
+        f_x = np.zeros((n, p.nx, p.nx))
+        f_u = np.zeros((n, p.nx, p.nu))
+        bounds = [0] + [ev.step for ev in p.events] + [n]
+        for j, mode in enumerate(p.modes):
+            lo = bounds[j] + (1 if j > 0 else 0)
+            hi = bounds[j + 1]
+            if hi > lo:
+                f_x[lo:hi], f_u[lo:hi] = mode.jacobians_along(xs[lo:hi], us[lo:hi])
+        if not (np.all(np.isfinite(f_x)) and np.all(np.isfinite(f_u)) and np.all(np.isfinite(l_x))
+                and np.all(np.isfinite(V_x))):
+            raise _NonFinite("the dynamics or cost derivatives returned NaN or Inf")
+        dV1 = dV2 = 0.0
+        self.beta = 0.0
+        for k in range(n - 1, -1, -1):
+            if k in resets:
+                P_x, P_d = resets[k].reset.jacobians(xs[k], d_w)
+                rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule)
+                V_x, V_xx = rs.V_x, rs.V_xx
+                if rs.worst_case is not None:
+                    self.beta = rs.worst_case.beta
+                self.Ks[k] = 0.0
+                self.kappas[k] = 0.0
+                continue
+            st = riccati_step(l_x[k], l_u[k], l_xx[k], l_uu[k], l_ux[k], f_x[k], f_u[k], V_x, V_xx, mu)
+            if st is None:
+                return None
+            self.kappas[k], self.Ks[k] = st.kappa, st.K
+            V_x, V_xx = st.V_x, st.V_xx
+            dV1 += st.dV1
+            dV2 += st.dV2
+        if not (math.isfinite(dV1) and math.isfinite(dV2)):
+            raise _NonFinite("the backward pass produced NaN or Inf")
+        return dV1, dV2
+
+
+class _NonFinite(Exception):
+    pass
+
+
+def _rollout_all(problem, policy, vertices, kappas=None, step=0.0) -> _Iterate:
+    X, U = simulate(problem, policy, vertices, kappas, step)
+    return _Iterate(X, U, trajectory_costs(problem, X, U))
+
+
+def _vertices(problem: HybridProblem) -> np.ndarray:
+    if not problem.events:
+        return np.zeros((1, 1))
+    return problem.events[0].disturbances.vertices
+
+
+def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = None,
+          callback: Callable[[IterationInfo], None] | list | None = None, verbose: bool = False) -> SolveResult:
+    """Solve problem (3) by RH-DDP (HS-DDP if the disturbance set is {0}; classical DDP with no reset).
+
+    ``us_init`` (n, nu) is the warm start U_WS (zeros by default). ``callback`` is called with an
+    :class:`IterationInfo` after every iteration (a list of callables is accepted); ``verbose`` adds
+    :class:`VerboseLog` on stderr.
+    """
+    opts = options or SolverOptions()
+    if len(problem.events) > 1:
+        raise ProblemDefinitionError(
+            f"this solver handles at most one reset event, the problem has {len(problem.events)}.")
+    n, nx, nu = problem.horizon, problem.nx, problem.nu
+    us0 = np.zeros((n, nu)) if us_init is None else as_finite_array(us_init, (n, nu), "the initial controls us_init")
+    us0 = us0.copy()
+    for ev in problem.events:
+        us0[ev.step] = 0.0
+    callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
+    if verbose:
+        callbacks.append(VerboseLog())
+
+    t_start = time.perf_counter()
+    D = _vertices(problem)
+    v = D.shape[0]
+    robust = v > 1
+    log_v = math.log(v)
+    alpha = float(opts.alpha0) if robust else float(opts.alpha_max)
+    mu = opts.reg_init
+    history: list[IterationInfo] = []
+    bp = _BackwardPass(problem)
+
+    cur = _rollout_all(problem, Policy(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, nx))), D)
+    if not np.all(np.isfinite(cur.costs)) or not np.all(np.isfinite(cur.X)):
+        return SolveResult(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, nx)), np.zeros((n, nu)), math.inf, 0, D,
+                           np.full(v, math.inf), np.zeros((v, n + 1, nx)), SolverStatus.FAILED,
+                           "the rollout of the initial controls gives NaN or Inf", 0, history,
+                           time.perf_counter() - t_start, alpha)
+    # The gains with which the accepted iterate was rolled out: returned with it, so that the result's policy
+    # reproduces its vertex costs exactly.
+    cur_Ks = np.zeros((n, nu, nx))
+
+    status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
+    it = 0
+    while it < opts.max_iter:
+        w = cur.w
+        xs, us = cur.X[w], cur.U[w]
+        dd = D - D[w]
+        # Backward pass, raising μ until every Q_uu + μI is positive definite.
+        try:
+            while True:
+                dV = bp.run(xs, us, D[w], dd, alpha, opts.beta_rule, mu)
+                if dV is not None:
+                    break
+                mu = max(mu * opts.reg_factor, opts.reg_min if opts.reg_min > 0 else 1e-12)
+                if mu > opts.reg_max:
+                    break
+        except _NonFinite as exc:
+            status, message = SolverStatus.FAILED, str(exc)
+            break
+        if dV is None:
+            status, message = SolverStatus.FAILED, f"Q_uu stayed indefinite up to regularisation {opts.reg_max:g}"
+            break
+        dV1, dV2 = dV
+        expected = -(dV1 + dV2)
+        scale = 1.0 + abs(cur.J)
+        if expected <= opts.tol * scale:
+            if robust and alpha < opts.alpha_max:
+                alpha = min(alpha * opts.alpha_growth, opts.alpha_max)
+                continue  # nothing to gain at this α: anneal and redo the backward pass (not an iteration)
+            status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
+            break
+
+        # Forward pass with backtracking, eq. (25).
+        policy = Policy(xs, us, bp.Ks)
+        eps, accepted, new = 1.0, False, None
+        while eps >= opts.min_step:
+            trial = _rollout_all(problem, policy, D, bp.kappas, eps)
+            if np.all(np.isfinite(trial.costs)) and np.all(np.isfinite(trial.X)):
+                if trial.J <= cur.J - opts.armijo_b * (-(eps * dV1 + eps * eps * dV2)):
+                    accepted, new = True, trial
+                    break
+            eps *= opts.backtrack_c
+        alpha_used = alpha
+        if accepted:
+            reduction = cur.J - new.J
+            cur = new
+            cur_Ks = bp.Ks.copy()
+            mu = max(mu / opts.reg_factor, opts.reg_min)
+        else:
+            reduction, eps = 0.0, 0.0
+        info = IterationInfo(it, cur.J, cur.w, alpha_used, bp.beta, expected, reduction, eps, mu, accepted)
+        history.append(info)
+        for cb in callbacks:
+            cb(info)
+        it += 1
+        if accepted:
+            if robust and alpha < opts.alpha_max and reduction < log_v / alpha:
+                alpha = min(alpha * opts.alpha_growth, opts.alpha_max)
+            elif (not robust or alpha >= opts.alpha_max) and reduction <= opts.tol * scale:
+                status, message = SolverStatus.CONVERGED, "accepted reduction below tolerance"
+                break
+        else:
+            if robust and alpha < opts.alpha_max:
+                alpha = min(alpha * opts.alpha_growth, opts.alpha_max)
+            else:
+                mu = max(mu * opts.reg_factor, 1e-12)
+                if mu > opts.reg_max:
+                    if expected <= 1e-6 * scale:
+                        status, message = SolverStatus.CONVERGED, (
+                            "no step decreases the worst case and the expected reduction is negligible")
+                    else:
+                        status, message = SolverStatus.FAILED, (
+                            f"the line search found no decrease (expected {expected:.3g}) up to regularisation "
+                            f"{opts.reg_max:g}")
+                    break
+
+    w = cur.w
+    return SolveResult(cur.X[w].copy(), cur.U[w].copy(), cur_Ks, bp.kappas.copy(), cur.J, w, D, cur.costs.copy(),
+                       cur.X.copy(), status, message, it, history, time.perf_counter() - t_start, alpha)

@@ -1,0 +1,105 @@
+"""Paper-style figures, written as PNG with matplotlib's non-interactive Agg backend (no display needed).
+
+Figure 1 (cost over the disturbance set for each method) and Figure 2 (phase plots with the reset drawn as a
+straight jump) of the paper, plus the 2-D cost maps a two-dimensional disturbance needs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+METHOD_STYLE = {"hs-ddp": dict(color="tab:blue", label="HS-DDP"), "rh-ddp": dict(color="tab:red", label="RH-DDP")}
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_cost_over_disturbance_1d(d: np.ndarray, costs: dict[str, np.ndarray], path, title: str = "") -> Path:
+    """Cost J(d) of each method's closed-loop rollout over a 1-D disturbance grid (the paper's Figure 1)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    d = np.asarray(d).ravel()
+    for method, c in costs.items():
+        style = METHOD_STYLE.get(method, dict(label=method))
+        ax.plot(d, c, lw=2, **style)
+        i = int(np.argmax(c))
+        ax.plot(d[i], c[i], "o", color=style.get("color"), ms=6)
+        ax.annotate(f"max {c[i]:.2f}\nat d = {d[i]:+.2f}", (d[i], c[i]), textcoords="offset points",
+                    xytext=(-70 if d[i] > d.mean() else 10, -30), fontsize=8, color=style.get("color"))
+    ax.set_xlabel("disturbance d at the reset")
+    ax.set_ylabel("cost J (eq. 2)")
+    ax.set_title(title or "Cost of each policy over the disturbance set")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step: int, path, labels=("position", "velocity"),
+                  title: str = "") -> Path:
+    """Phase plots (state 0 against state 1), one panel per disturbance case, the reset drawn as a straight jump.
+
+    ``trajectories[case][method]`` is an (n+1, nx) array; a case is e.g. "d = 0.5 (HS-DDP's worst)".
+    """
+    cases = list(trajectories)
+    fig, axes = plt.subplots(len(cases), 1, figsize=(6, 3.6 * len(cases)), squeeze=False)
+    for ax, case in zip(axes[:, 0], cases):
+        for method, xs in trajectories[case].items():
+            style = METHOD_STYLE.get(method, dict(label=method))
+            m = reset_step
+            ax.plot(xs[: m + 1, 0], xs[: m + 1, 1], lw=1.8, color=style.get("color"), label=style["label"])
+            ax.plot(xs[m + 1:, 0], xs[m + 1:, 1], lw=1.8, color=style.get("color"))
+            ax.plot(xs[m:m + 2, 0], xs[m:m + 2, 1], "--", lw=1.2, color=style.get("color"))  # the reset jump
+            ax.plot(xs[0, 0], xs[0, 1], "ko", ms=4)
+            ax.plot(xs[-1, 0], xs[-1, 1], "s", color=style.get("color"), ms=5)
+        ax.set_title(case, fontsize=10)
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], path, labels=("d1", "d2"),
+                                  title: str = "") -> Path:
+    """Cost maps over a 2-D tensor grid for each method, and the difference RH − HS (the paper's Figure 4)."""
+    d = np.asarray(d)
+    xs_, ys_ = np.unique(d[:, 0]), np.unique(d[:, 1])
+    shape = (len(xs_), len(ys_))
+    methods = list(costs)
+    panels = methods + (["difference"] if len(methods) == 2 else [])
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4), squeeze=False)
+    vmin = min(np.min(c) for c in costs.values())
+    vmax = max(np.max(c) for c in costs.values())
+    for ax, name in zip(axes[0], panels):
+        if name == "difference":
+            z = (np.asarray(costs[methods[1]]) - np.asarray(costs[methods[0]])).reshape(shape)
+            lim = np.abs(z).max() or 1.0
+            im = ax.pcolormesh(xs_, ys_, z.T, cmap="RdBu_r", vmin=-lim, vmax=lim, shading="auto")
+            ax.set_title(f"{METHOD_STYLE.get(methods[1], {}).get('label', methods[1])} − "
+                         f"{METHOD_STYLE.get(methods[0], {}).get('label', methods[0])}")
+        else:
+            z = np.asarray(costs[name]).reshape(shape)
+            im = ax.pcolormesh(xs_, ys_, z.T, cmap="viridis", vmin=vmin, vmax=vmax, shading="auto")
+            i = int(np.argmax(z))
+            ax.plot(d[i, 0], d[i, 1], "r*", ms=12)
+            ax.set_title(f"{METHOD_STYLE.get(name, {}).get('label', name)}: max {z.max():.2f}")
+        fig.colorbar(im, ax=ax)
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
