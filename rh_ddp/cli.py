@@ -78,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     di.add_argument("--beta", choices=("tight", "paper"), default="tight",
                     help="beta rule at the reset: the exact condition (tight, default) or eq. (24) (paper)")
     di.add_argument("--alpha0", type=_positive_float, default=1.0, help="initial LSE tightness alpha (default 1)")
+    di.add_argument("--alpha-growth", type=_positive_float, default=10.0,
+                    help="alpha annealing factor, > 1 (default 10)")
     di.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     _common_output_args(di, "rh-ddp-output/double-integrator")
     return parser
@@ -95,7 +97,7 @@ def _run_double_integrator(args) -> tuple[dict, str]:
     from .double_integrator import DEFAULT_X0
 
     report = demo.run(x0=tuple(args.x0) if args.x0 else DEFAULT_X0, beta_rule=args.beta, alpha0=args.alpha0,
-                      max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose)
+                      alpha_growth=args.alpha_growth, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose)
     return report, demo.format_report(report)
 
 

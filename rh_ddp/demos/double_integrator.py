@@ -15,12 +15,12 @@ from .common import format_table, grid_record, method_record
 GRID_POINTS = 101  # over D = [-0.5, 0.5], step 0.01, both vertices and 0 included
 
 
-def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, max_iter: int = 200,
+def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_growth: float = 10.0, max_iter: int = 200,
         out_dir: str | Path = "rh-ddp-output/double-integrator", verbose: bool = False) -> dict:
     """Solve both methods, evaluate them over a grid on D, write the figures; return the JSON report."""
     robust_problem = double_integrator_problem(x0)
     nominal_problem = robust_problem.with_disturbances(type(robust_problem.events[0].disturbances).nominal(1))
-    rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, max_iter=max_iter)
+    rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, alpha_growth=alpha_growth, max_iter=max_iter)
     hs_opts = SolverOptions(max_iter=max_iter)
     hs = solve(nominal_problem, options=hs_opts, callback=VerboseLog(label="HS-DDP") if verbose else None)
     rh = solve(robust_problem, options=rh_opts, callback=VerboseLog(label="RH-DDP") if verbose else None)
@@ -54,6 +54,7 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, max_iter: 
             "disturbance_vertices": robust_problem.events[0].disturbances.vertices.tolist(),
             "beta_rule": beta_rule,
             "alpha0": alpha0,
+            "alpha_growth": alpha_growth,
         },
         "results": results,
         "grid": grid_record(ds, evals),
@@ -64,7 +65,8 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, max_iter: 
 def format_report(report: dict) -> str:
     p = report["problem"]
     lines = [f"Double integrator (paper §5.1): x0 = ({p['x0'][0]:+.4f}, {p['x0'][1]:+.4f}), n = {p['horizon']}, "
-             f"m = {p['reset_step']}, D = [-0.5, 0.5], beta rule '{p['beta_rule']}', alpha0 = {p['alpha0']:g}",
+             f"m = {p['reset_step']}, D = [-0.5, 0.5], beta rule '{p['beta_rule']}', alpha0 = {p['alpha0']:g}, "
+             f"alpha growth {p['alpha_growth']:g}",
              f"closed-loop costs over a {len(report['grid']['d'])}-point grid on D:", "",
              format_table(report["results"]), ""]
     lines += [f"figure: {path}" for path in report["figures"].values()]
