@@ -107,6 +107,16 @@ zero velocity minus ``pin.computeGeneralizedGravityDerivatives`` gives ∂(M w)/
 above; ``pin.getFrameVelocityDerivatives`` (LOCAL, rotated) gives ∂(J_sw w)/∂q), then the chain rule through R and the
 disturbance map (whose re-solve differentiates J_st(q⁺) v⁺ = 0, again by ``pin.getFrameVelocityDerivatives``).
 
+The paper task (:func:`make_walker_problem`)
+-------------------------------------------
+x0 is one time step before heel strike (m = 1), from a simulated forward step (:func:`natural_step_x0`: previous
+heel strike at θ1 = 0.2 rad, θ̇1 = 1.0 rad/s; passive stance leg, PD-driven swing leg; 236 steps, 0.71 s):
+x0 ≈ [0.5795, 0.9833, 0.1832, 0.3687, 0.8365, −0.1556, 0.8508, 0.7784], swing foot 0.5 mm above the ground and
+descending at 0.17 m/s, the hip moving forwards at 0.84 m/s. Horizon n = 300 (0.9 s). Costs, no factor ½:
+l = 1e-3 |u|², l_f = 100 (2θ1 − θ2)² + 100 v_x² + 100 (p_z − 1)² + 10 (v_z² + θ̇1² + θ̇2²): both feet down and
+stopped as in the paper, plus an upright hip (without it, lying flat also puts both feet down with v_x = 0) and
+the remaining velocities. A rollout falls when the hip goes below 0.7 m.
+
 The models keep a Pinocchio ``Data`` as scratch space, so their outputs depend only on their inputs, but one
 instance must not be shared between threads.
 """
@@ -120,8 +130,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from rh_ddp.costs import QuadraticRunningCost, QuadraticTerminalCost
 from rh_ddp.errors import ModelLoadError, ShapeError
-from rh_ddp.problem import DynamicsModel, ResetModel, as_finite_array
+from rh_ddp.problem import DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, as_finite_array
 
 # Paper section 5.2.
 DT = 0.003
@@ -545,3 +556,149 @@ def angular_momentum_about(x, point_xz) -> float:
     com = kin.data.com[0]
     lever = com - np.array([point_xz[0], 0.0, point_xz[1]])
     return float((h_com.angular + np.cross(lever, h_com.linear))[1])
+
+
+# -- the paper's task: come to a stop after an uncertain heel strike (section 5.2) ---------------------------
+#: A closed-loop rollout counts as a fall when the hip drops below this height (m) at any time.
+FALL_HIP_HEIGHT = 0.7
+#: The paper's disturbance box D = [-0.2, 0.2]².
+PAPER_D_BOUND = 0.2
+
+#: The step the walker is in when the problem starts (see :func:`natural_step_x0`): the previous heel strike
+#: happened at half step angle PREVIOUS_STEP_ANGLE (rad) with stance-leg rate PREVIOUS_STEP_RATE (rad/s).
+PREVIOUS_STEP_ANGLE = 0.2
+PREVIOUS_STEP_RATE = 1.0
+#: Swing-leg PD used to take that step: it drives the swing leg's absolute angle θ1 − θ2 to −(angle + lead).
+SWING_KP, SWING_KD, SWING_LEAD = 200.0, 30.0, 0.02
+
+#: Horizon and weights of the paper scenario (l = running, l_f = terminal; no factor 1/2, as in the paper).
+PAPER_HORIZON = 300                 # 0.9 s at Δt = 0.003 s, the reset at m = 1
+PAPER_WEIGHTS = {
+    "torque": 1e-3,                 # l = r |u|²
+    "double_support": 100.0,        # (2θ1 − θ2)²: both feet on the ground (the paper's term)
+    "forward_velocity": 100.0,      # v_x² (the paper's term)
+    "hip_height": 100.0,            # (p_z − l)²: upright, so lying flat is not a stop (not in the paper)
+    "other_velocities": 10.0,       # v_z², θ̇1², θ̇2²: come to rest (not in the paper)
+}
+
+
+def _touchdown_correction(x, kin: _WalkerKinematics, dt: float) -> np.ndarray:
+    """x with θ2 adjusted (Newton, a few 1e-4 rad) so that the swing foot is exactly on the ground (z = 0) at
+    q + Δt v, the configuration of the next explicit-Euler step: the impact at m = 1 is then exactly at touchdown.
+    Only θ2 moves, so the stance foot and every velocity are untouched."""
+    x = x.copy()
+    for _ in range(20):
+        q_next = x[:NQ] + dt * x[NQ:]
+        height = kin.point_position(q_next, kin.walker.swing_foot_id)[1]
+        if abs(height) < 1e-13:
+            break
+        slope = kin.point_jacobian(q_next, kin.walker.swing_foot_id)[1, 3]
+        x[3] -= height / slope
+    return x
+
+
+@dataclass
+class NaturalStep:
+    """How x0 was obtained: the simulated step (xs, us) and the state one step before touchdown."""
+
+    x0: np.ndarray
+    xs: np.ndarray
+    us: np.ndarray
+    start: np.ndarray   # just after the previous heel strike
+    theta2_correction: float
+
+
+def natural_step_x0(angle: float = PREVIOUS_STEP_ANGLE, rate: float = PREVIOUS_STEP_RATE, dt: float = DT,
+                    max_time: float = 2.0) -> NaturalStep:
+    """A state one time step before heel strike, taken from a simulated forward step.
+
+    1. A previous heel strike of a symmetric step: stance foot at the origin, θ1 = angle, θ2 = 2·angle (both feet
+       down), hip vaulting forwards at θ̇1 = rate over the still stance foot, swing leg at rest relative to it.
+       The rigid impact (eq. (35), no disturbance, no 0.8 factor: this is the physical impact) and the
+       relabelling give the start of the next step: the new stance foot ahead, the hip moving forwards.
+    2. That step is simulated with the stance dynamics: the stance leg passive (τ1 = 0), the swing leg driven by a
+       PD on its absolute angle θ1 − θ2 towards −(angle + SWING_LEAD), slightly ahead so that the foot clears the
+       ground at the end of the step. (As in every compass-gait model with equal legs, the swing foot passes
+       below the ground around mid-stance; that scuffing is ignored.)
+    3. The step ends when the swing foot, ahead of the hip and above the ground, would go below it at the next
+       step; that state, with θ2 corrected so the next configuration touches exactly (:func:`_touchdown_correction`),
+       is x0. Its swing foot is just above the ground and descending, the hip moving forwards.
+    """
+    kin = _helper_kinematics()
+    q = np.array([np.sin(angle), np.cos(angle), angle, 2.0 * angle])
+    v = np.array([np.cos(angle) * rate, -np.sin(angle) * rate, rate, 0.0])
+    impact = WalkerImpactReset()
+    v_hat, _ = impact.impact_velocity(q, v)
+    start = relabel_state(np.concatenate([q, v_hat]))
+    dynamics = stance_mode_for(start, dt=dt)
+    x, xs, us = start, [start], []
+    for _ in range(int(round(max_time / dt))):
+        swing_angle, swing_rate = x[2] - x[3], x[6] - x[7]
+        # τ2 is the generalised force on θ2, and ∂(θ1 − θ2)/∂θ2 = −1
+        tau2 = -(SWING_KP * (-(angle + SWING_LEAD) - swing_angle) - SWING_KD * swing_rate)
+        u = np.array([0.0, tau2])
+        x_next = dynamics.step(x, u)
+        stance_foot, swing_foot = foot_positions(x)
+        if x[2] > 0.0 and swing_foot[0] > x[0] and swing_foot[1] > 0.0 and swing_foot_height(x_next) <= 0.0:
+            x0 = _touchdown_correction(x, kin, dt)
+            return NaturalStep(x0, np.array(xs), np.array(us), start, float(x0[3] - x[3]))
+        x = x_next
+        xs.append(x)
+        us.append(u)
+    raise RuntimeError(f"the simulated step did not reach touchdown within {max_time} s (angle {angle}, rate {rate}).")
+
+
+def terminal_weight_matrix(weights: dict) -> np.ndarray:
+    """Q_f with l_f = w_ds (2θ1 − θ2)² + w_vx v_x² + w_h (p_z − l)² + w_v (v_z² + θ̇1² + θ̇2²) (x_ref carries l)."""
+    double_support = np.zeros(NX)
+    double_support[2], double_support[3] = 2.0, -1.0
+    Qf = weights["double_support"] * np.outer(double_support, double_support)
+    Qf[4, 4] += weights["forward_velocity"]
+    Qf[1, 1] += weights["hip_height"]
+    for i in (5, 6, 7):
+        Qf[i, i] += weights["other_velocities"]
+    return Qf
+
+
+def make_walker_problem(scenario: str = "paper", *, robust: bool = True, horizon: int = PAPER_HORIZON,
+                        weights: dict | None = None, d_bound: float = PAPER_D_BOUND, x0=None):
+    """The paper's walker task (section 5.2) as a HybridProblem: from one step before heel strike (m = 1), come
+    to rest standing upright with both feet down, under the disturbed impact.
+
+    - x0: :func:`natural_step_x0` (or the given one, which must be one Euler step before touchdown).
+    - modes: stance dynamics with the stance foot anchored where it stands in x0 (k = 0), then, after the
+      reset at m = 1, anchored where the swing foot touches down, at q0 + Δt v0 (k >= 2).
+    - reset: :class:`WalkerImpactReset`, D = [−d_bound, d_bound]² (``robust=False``: D = {0}, HS-DDP's problem).
+    - costs: l = r |u|², l_f of :func:`terminal_weight_matrix` about x_ref = (·, l, 0, 0, 0, 0, 0, 0) with the
+      weights of ``PAPER_WEIGHTS`` (overridable), horizon ``PAPER_HORIZON`` steps (0.9 s).
+    """
+    if scenario != "paper":
+        raise ValueError(f"unknown walker scenario {scenario!r}; known: 'paper'.")
+    w = dict(PAPER_WEIGHTS)
+    if weights:
+        unknown = sorted(set(weights) - set(w))
+        if unknown:
+            raise ValueError(f"unknown walker weight(s) {unknown}; known: {sorted(w)}.")
+        w.update(weights)
+    x0 = natural_step_x0().x0 if x0 is None else as_finite_array(x0, (NX,), "x0")
+    kin = _helper_kinematics()
+    q0, v0 = x0[:NQ], x0[NQ:]
+    before = WalkerStanceDynamics(anchor=kin.point_position(q0, kin.walker.stance_foot_id))
+    touchdown = kin.point_position(q0 + DT * v0, kin.walker.swing_foot_id)
+    after = WalkerStanceDynamics(anchor=touchdown)
+    D = DisturbanceSet.box([-d_bound] * 2, [d_bound] * 2) if robust else DisturbanceSet.nominal(ND)
+    x_ref = np.zeros(NX)
+    x_ref[1] = LEG_LENGTH
+    return HybridProblem(
+        x0=x0,
+        dynamics=[before, after],
+        running_cost=QuadraticRunningCost(np.zeros((NX, NX)), w["torque"] * np.eye(NU)),
+        terminal_cost=QuadraticTerminalCost(terminal_weight_matrix(w), x_ref),
+        horizon=horizon,
+        events=[ResetEvent(1, WalkerImpactReset(), D)],
+    )
+
+
+def falls(xs, threshold: float = FALL_HIP_HEIGHT) -> np.ndarray:
+    """Whether each trajectory (..., n+1, nx) has the hip below ``threshold`` at any time."""
+    return np.asarray(hip_height(xs) < threshold).any(axis=-1)
