@@ -82,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="alpha annealing factor, > 1 (default 10)")
     di.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     _common_output_args(di, "rh-ddp-output/double-integrator")
+
+    wk = demos.add_parser("walker", help="the paper's two-link walker through an uncertain impact (section 5.2)")
+    wk.add_argument("--scenario", choices=("paper",), default="paper",
+                    help="paper: from one step before the impact (m = 1), as in the paper")
+    wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
+    _common_output_args(wk, "rh-ddp-output/walker")
     return parser
 
 
@@ -101,7 +107,14 @@ def _run_double_integrator(args) -> tuple[dict, str]:
     return report, demo.format_report(report)
 
 
-DEMOS = {"double-integrator": _run_double_integrator}
+def _run_walker(args) -> tuple[dict, str]:
+    from .demos import walker as demo
+
+    report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose)
+    return report, demo.format_report(report)
+
+
+DEMOS = {"double-integrator": _run_double_integrator, "walker": _run_walker}
 
 
 def _json_safe(obj):

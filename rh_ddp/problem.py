@@ -137,6 +137,28 @@ class AffineReset(ResetModel):
         return self.P, self.E
 
 
+class ShiftedReset(ResetModel):
+    """``P(x; offset + d)``: a reset whose disturbance is fixed at ``offset`` (with D = {0} around it).
+
+    This is how a plan made *knowing* d is computed (HS-DDP on the shifted problem), since a disturbance set must
+    contain 0.
+    """
+
+    def __init__(self, reset: ResetModel, offset):
+        self.reset = reset
+        self.nx, self.nd = reset.nx, reset.nd
+        self.offset = as_finite_array(offset, (reset.nd,), "the fixed disturbance")
+
+    def apply(self, x, d):
+        return self.reset.apply(x, self.offset + d)
+
+    def apply_batch(self, X, Dd):
+        return self.reset.apply_batch(X, self.offset + Dd)
+
+    def jacobians(self, x, d):
+        return self.reset.jacobians(x, self.offset + d)
+
+
 class DisturbanceSet:
     """The polytope D = conv{d_1, ..., d_v}, given by its vertices (v, nd); 0 must lie in D."""
 
@@ -302,6 +324,13 @@ class HybridProblem:
         events = list(self.events)
         ev = events[event]
         events[event] = ResetEvent(ev.step, ev.reset, disturbances)
+        return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events)
+
+    def with_fixed_disturbance(self, d, event: int = 0) -> "HybridProblem":
+        """The problem in which the disturbance at one event is known to be ``d``: its reset shifted by d, D = {0}."""
+        events = list(self.events)
+        ev = events[event]
+        events[event] = ResetEvent(ev.step, ShiftedReset(ev.reset, d), DisturbanceSet.nominal(ev.disturbances.nd))
         return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events)
 
     def with_x0(self, x0) -> "HybridProblem":

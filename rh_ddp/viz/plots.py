@@ -103,3 +103,41 @@ def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], p
         fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_walker_trajectories(trajectories: dict[str, np.ndarray], dt: float, reset_step: int, path,
+                             title: str = "") -> Path:
+    """θ1–θ2 portrait (top) and hip forward velocity v_x over time (bottom) per method (the paper's Figure 5).
+
+    ``trajectories[method]`` is (n+1, 8) with x = [p_x, p_z, θ1, θ2, v_x, v_z, θ̇1, θ̇2]; the relabelling at the
+    impact shows as a straight jump, as in the paper.
+    """
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.4, 7.2))
+    m = reset_step
+    for method, xs in trajectories.items():
+        style = METHOD_STYLE.get(method, dict(label=method))
+        c = style.get("color")
+        ax1.plot(xs[m + 1:, 2], xs[m + 1:, 3], lw=1.8, color=c, label=style["label"])
+        ax1.plot(xs[: m + 1, 2], xs[: m + 1, 3], lw=1.8, color=c)
+        ax1.plot(xs[m:m + 2, 2], xs[m:m + 2, 3], "--", lw=1.0, color=c)
+        ax1.plot(xs[-1, 2], xs[-1, 3], "s", color=c, ms=5)
+        t = dt * np.arange(len(xs))
+        ax2.plot(t, xs[:, 4], lw=1.8, color=c, label=style["label"])
+    ax1.plot([], [], "k--", lw=1.0, label="impact + relabelling")
+    ax1.set_xlabel("θ1 (stance leg) [rad]")
+    ax1.set_ylabel("θ2 (between the legs) [rad]")
+    lim = ax1.get_xlim()
+    xx = np.linspace(*lim, 2)
+    ax1.plot(xx, 2 * xx, ":", color="gray", lw=1, label="2θ1 − θ2 = 0 (both feet down)")
+    ax1.set_xlim(lim)
+    ax1.grid(alpha=0.3)
+    ax1.legend(fontsize=8)
+    ax2.axhline(0.0, color="gray", lw=0.8)
+    ax2.set_xlabel("time [s]")
+    ax2.set_ylabel("hip forward velocity v_x [m/s]")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,124 @@
+"""``rh-ddp demo walker``: the paper's §5.2 two-link walker, HS-DDP against RH-DDP, through the full impact.
+
+1. HS-DDP (D = {0}) from zero torques; RH-DDP on D = [−0.2, 0.2]² warm-started from HS-DDP's controls
+   (Algorithm 3's U_WS).
+2. Both policies rolled out in closed loop through the nonlinear impact on a 21 × 21 grid over D (the four
+   vertices included); a rollout *falls* when the hip drops below 0.7 m at any time.
+3. The per-vertex optimum: HS-DDP with the disturbance known in advance and fixed at d_i, warm-started from the
+   nominal solution. With m = 1 a single control acts before the impact, so no policy can beat the plan that
+   knows d: the maximum over the vertices is a lower bound on any policy's worst case (a local one: DDP finds
+   local optima of the walker's nonconvex problem).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..problem import DisturbanceSet
+from ..rollout import evaluate
+from ..solver import SolverOptions, VerboseLog, solve
+from ..viz.plots import plot_cost_over_disturbance_2d, plot_walker_trajectories
+from .common import format_table, grid_record, method_record
+
+GRID_POINTS = 21
+SCENARIOS = ("paper",)
+
+
+def _walker():
+    from ..robots import two_link_walker  # Pinocchio is imported only when a walker demo runs
+
+    return two_link_walker
+
+
+def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = False):
+    """Build the walker problem and solve it with HS-DDP then RH-DDP; returns (problem, {method: result})."""
+    walker = _walker()
+    problem = walker.make_walker_problem(scenario)
+    nominal = problem.with_disturbances(DisturbanceSet.nominal(problem.events[0].disturbances.nd))
+    opts = SolverOptions(max_iter=max_iter)
+    hs = solve(nominal, options=opts, callback=VerboseLog(label="HS-DDP") if verbose else None)
+    rh = solve(problem, us_init=hs.us, options=opts, callback=VerboseLog(label="RH-DDP") if verbose else None)
+    return problem, {"hs-ddp": hs, "rh-ddp": rh}
+
+
+def vertex_optimal_costs(problem, warm_start: np.ndarray, max_iter: int = 200) -> np.ndarray:
+    """For each vertex d_i, the optimal cost of the plan made knowing d = d_i (HS-DDP on the shifted reset)."""
+    costs = []
+    for d in problem.events[0].disturbances.vertices:
+        res = solve(problem.with_fixed_disturbance(d), us_init=warm_start, options=SolverOptions(max_iter=max_iter))
+        costs.append(res.worst_cost)
+    return np.array(costs)
+
+
+def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker",
+        verbose: bool = False, keep_results: bool = False) -> dict:
+    """The whole demo; returns the JSON report (with ``_problem`` and ``_results`` if ``keep_results``)."""
+    walker = _walker()
+    problem, results = solve_walker(scenario, max_iter, verbose)
+    D = problem.events[0].disturbances
+    ds = D.grid(GRID_POINTS)
+    evals = {name: evaluate(problem, res.policy, ds) for name, res in results.items()}
+    i0 = int(np.argmin(np.linalg.norm(ds, axis=1)))
+    report_results = {}
+    for name, res in results.items():
+        record = method_record(res, evals[name], evals[name].costs[i0])
+        record["falls"] = int(np.count_nonzero(walker.falls(evals[name].xs)))
+        record["min_hip_height"] = float(walker.hip_height(evals[name].xs).min())
+        report_results[name] = record
+    bound_costs = vertex_optimal_costs(problem, results["hs-ddp"].us, max_iter)
+    out = Path(out_dir)
+    i_hs = evals["hs-ddp"].worst_index
+    figures = {
+        "cost_over_d": str(plot_cost_over_disturbance_2d(
+            ds, {k: e.costs for k, e in evals.items()}, out / "fig4_cost_over_d.png",
+            labels=("d1 (scales v_x)", "d2 (scales θ̇2)"),
+            title="Two-link walker: closed-loop cost over D (cf. paper Fig. 4)")),
+        "worst_case_trajectories": str(plot_walker_trajectories(
+            {k: e.xs[i_hs] for k, e in evals.items()}, walker.DT, problem.events[0].step,
+            out / "fig5_worst_case.png",
+            title=f"Under HS-DDP's worst case d = ({ds[i_hs][0]:+.2f}, {ds[i_hs][1]:+.2f}) (cf. paper Fig. 5)")),
+    }
+    report = {
+        "problem": {
+            "name": "two-link-walker",
+            "scenario": scenario,
+            "x0": problem.x0.tolist(),
+            "horizon": problem.horizon,
+            "reset_step": problem.events[0].step,
+            "dt": walker.DT,
+            "disturbance_vertices": D.vertices.tolist(),
+            "grid_points": len(ds),
+            "fall_hip_height": walker.FALL_HIP_HEIGHT,
+        },
+        "results": report_results,
+        "bound": {
+            "vertex_optimal_costs": bound_costs.tolist(),
+            "worst_case_lower_bound": float(bound_costs.max()),
+        },
+        "grid": grid_record(ds, evals),
+        "figures": figures,
+    }
+    if keep_results:
+        report["_problem"], report["_results"] = problem, results
+    return report
+
+
+def format_report(report: dict) -> str:
+    p, b = report["problem"], report["bound"]
+    extra = {m: {"falls": str(r["falls"])} for m, r in report["results"].items()}
+    lb = b["worst_case_lower_bound"]
+    lines = [f"Two-link walker (paper §5.2, scenario '{p['scenario']}'): n = {p['horizon']} steps of "
+             f"{p['dt']} s, impact at m = {p['reset_step']}, D = [-0.2, 0.2]^2",
+             f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D "
+             f"(a fall: hip below {p['fall_hip_height']} m):", "",
+             format_table(report["results"], extra), "",
+             "per-vertex optimum (plan knowing d): " + ", ".join(
+                 f"d = ({v[0]:+.1f}, {v[1]:+.1f}): {c:.3f}" for v, c in zip(p["disturbance_vertices"],
+                                                                         b["vertex_optimal_costs"])),
+             f"lower bound on any policy's worst case: {lb:.3f}; "
+             + "; ".join(f"{m} is {100 * (r['worst_cost'] - lb) / lb:+.2f}% above it"
+                         for m, r in report["results"].items()), ""]
+    lines += [f"figure: {path}" for path in report["figures"].values()]
+    return "\n".join(lines)

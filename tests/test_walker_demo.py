@@ -1,0 +1,46 @@
+"""`rh-ddp demo walker`: the paper's §5.2 targets, through the command line's JSON contract."""
+
+import json
+import subprocess
+import sys
+import tempfile
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def walker_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("walker")
+    proc = subprocess.run([sys.executable, "-P", "-m", "rh_ddp.cli", "demo", "walker", "--json", "--out", str(out)],
+                          capture_output=True, text=True, cwd=tempfile.gettempdir(), timeout=1200)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout), out
+
+
+def test_walker_json_contract(walker_report):
+    report, out = walker_report
+    assert set(report) >= {"problem", "results", "grid", "bound"}
+    for r in report["results"].values():
+        for key in ("worst_cost", "worst_d", "nominal_cost", "vertex_costs", "iterations", "solve_time_s", "status",
+                    "falls"):
+            assert key in r
+        assert r["status"] == "converged"
+    assert len(report["grid"]["d"]) >= 441
+    assert set(report["bound"]) >= {"vertex_optimal_costs", "worst_case_lower_bound"}
+    assert len(report["bound"]["vertex_optimal_costs"]) == 4
+    for corner in ([-0.2, -0.2], [-0.2, 0.2], [0.2, -0.2], [0.2, 0.2]):
+        assert any(all(abs(a - b) < 1e-12 for a, b in zip(d, corner)) for d in report["grid"]["d"])
+    for name in ("fig4_cost_over_d.png", "fig5_worst_case.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_walker_targets(walker_report):
+    report, _ = walker_report
+    hs, rh = report["results"]["hs-ddp"], report["results"]["rh-ddp"]
+    bound = report["bound"]["worst_case_lower_bound"]
+    assert hs["falls"] == 0 and rh["falls"] == 0
+    assert rh["worst_cost"] <= hs["worst_cost"]
+    assert rh["worst_cost"] <= 1.02 * bound
+    # the bound is a lower bound: no policy's worst case on the grid (which contains the vertices) is below it,
+    # up to the solver tolerance of the per-vertex plans
+    assert rh["worst_cost"] >= bound * (1 - 1e-4) and hs["worst_cost"] >= bound * (1 - 1e-4)
