@@ -9,7 +9,7 @@ from .errors import (DisturbanceSetError, ModelLoadError, OptionError, ProblemDe
                      ShapeError)
 from .lse import log_sum_exp, softmax, worst_case_value
 from .problem import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, ResetEvent,
-                      ResetModel, ShiftedReset)
+                      LinearStateConstraint, ResetModel, ShiftedReset, StateConstraint, StepConstraint)
 from .rollout import Evaluation, Policy, evaluate, simulate, trajectory_costs
 from .solver import IterationInfo, SolveResult, SolverOptions, SolverStatus, VerboseLog, solve
 
@@ -17,8 +17,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AffineReset", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
-    "IterationInfo", "LinearDynamics", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
+    "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
     "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "RhDdpError", "ShapeError", "ShiftedReset",
-    "SolveResult", "SolverOptions", "SolverStatus", "VerboseLog", "double_integrator_problem", "evaluate",
+    "SolveResult", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "VerboseLog", "double_integrator_problem", "evaluate",
     "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "worst_case_value",
 ]

@@ -246,6 +246,42 @@ class DisturbanceSet:
         return pts
 
 
+class StateConstraint:
+    """An equality g(x) = 0 on one state, with its Jacobian g_x (ng, nx); e.g. the swing foot's height at touchdown."""
+
+    ng: int
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class LinearStateConstraint(StateConstraint):
+    """g(x) = G x − h."""
+
+    def __init__(self, G, h=None):
+        self.G = as_finite_array(G, (None, None), "constraint matrix G")
+        self.ng = self.G.shape[0]
+        self.h = np.zeros(self.ng) if h is None else as_finite_array(h, (self.ng,), "constraint offset h")
+
+    def value(self, x):
+        return self.G @ x - self.h
+
+    def jacobian(self, x):
+        return self.G
+
+
+@dataclass
+class StepConstraint:
+    """g(x_step) = 0: at a reset step m it is a switching-surface condition on the pre-reset state x_m; at step n,
+    a terminal equality. Handled by an augmented Lagrangian (see :mod:`rh_ddp.constraints`)."""
+
+    step: int
+    constraint: StateConstraint
+
+
 @dataclass
 class ResetEvent:
     """A time-triggered reset at step ``step`` (the paper's m): x_{m+1} = reset.apply(x_m, d), d in ``disturbances``."""
@@ -269,6 +305,7 @@ class HybridProblem:
     terminal_cost: object
     horizon: int
     events: list[ResetEvent] = field(default_factory=list)
+    constraints: list[StepConstraint] = field(default_factory=list)
 
     def __post_init__(self):
         if isinstance(self.dynamics, DynamicsModel):
@@ -302,6 +339,10 @@ class HybridProblem:
                 raise DisturbanceSetError(
                     f"the reset at step {ev.step} takes a disturbance of dimension {ev.reset.nd}, "
                     f"its disturbance set has dimension {ev.disturbances.nd}.")
+        for c in self.constraints:
+            if not (0 <= c.step <= self.horizon):
+                raise ProblemDefinitionError(
+                    f"a constraint's step {c.step} must satisfy 0 <= step <= n = {self.horizon}.")
         for name in ("running_cost", "terminal_cost"):
             check = getattr(getattr(self, name), "check_dimensions", None)
             if check is not None:
@@ -324,14 +365,17 @@ class HybridProblem:
         events = list(self.events)
         ev = events[event]
         events[event] = ResetEvent(ev.step, ev.reset, disturbances)
-        return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events)
+        return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events,
+                             list(self.constraints))
 
     def with_fixed_disturbance(self, d, event: int = 0) -> "HybridProblem":
         """The problem in which the disturbance at one event is known to be ``d``: its reset shifted by d, D = {0}."""
         events = list(self.events)
         ev = events[event]
         events[event] = ResetEvent(ev.step, ShiftedReset(ev.reset, d), DisturbanceSet.nominal(ev.disturbances.nd))
-        return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events)
+        return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events,
+                             list(self.constraints))
 
     def with_x0(self, x0) -> "HybridProblem":
-        return HybridProblem(x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, list(self.events))
+        return HybridProblem(x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, list(self.events),
+                             list(self.constraints))
