@@ -25,7 +25,7 @@ from .solver import IterationInfo, SolveResult, SolverStatus
 
 FORMAT_VERSION = 1
 _ARRAYS = ("xs", "us", "Ks", "kappas", "vertices", "vertex_costs", "vertex_xs")
-_SCALARS = ("worst_cost", "worst_vertex", "iterations", "solve_time_s", "alpha")
+_SCALARS = ("worst_cost", "worst_vertex", "iterations", "solve_time_s", "alpha", "constraint_violation")
 
 
 class ResultFileError(RhDdpError):
@@ -89,5 +89,5 @@ def load_result(path) -> tuple[SolveResult, dict]:
         worst_cost=float(content["worst_cost"]), worst_vertex=int(content["worst_vertex"]),
         status=SolverStatus(str(content["status"])), message=str(content["message"]),
         iterations=int(content["iterations"]), history=history, solve_time_s=float(content["solve_time_s"]),
-        alpha=float(content["alpha"]))
+        alpha=float(content["alpha"]), constraint_violation=float(content["constraint_violation"]))
     return result, json.loads(str(content["metadata_json"]))

@@ -19,6 +19,10 @@ The expected change of cost for a step ε is ε·Σ κ'Q_u + ε²·Σ ½κ'Q_uu 
 Reset step (superscript + = just after, − = just before; expansion about the worst vertex w, δd_i = d_i − d_w):
 eq. (11) for a single disturbance, V_x⁻ = P_xᵀV_x⁺, V_xx⁻ = P_xᵀV_xx⁺P_x; otherwise eq. (18) builds
 A, B_i, C_i and :func:`rh_ddp.lse.worst_case_value` returns eqs. (22)–(24).
+
+These functions are the reference. The solver's default fast path runs the same recursion compiled, a whole
+segment of continuous steps per call (:func:`rh_ddp.kernels.riccati_sweep`), and calls :func:`reset_step` at the
+reset with :func:`rh_ddp.kernels.worst_case_value`.
 """
 
 from __future__ import annotations
@@ -70,10 +74,13 @@ class ResetStep(NamedTuple):
     worst_case: WorstCaseQuadratic | None  # None for a single disturbance (eq. 11)
 
 
-def reset_step(P_x, P_d, V_x, V_xx, dd: np.ndarray, alpha: float, beta_rule: str) -> ResetStep:
+def reset_step(P_x, P_d, V_x, V_xx, dd: np.ndarray, alpha: float, beta_rule: str,
+               worst_case=worst_case_value) -> ResetStep:
     """The value expansion just before a reset from the one just after it.
 
     ``dd`` (v, nd) are the vertex offsets δd_i = d_i − d_w about the linearisation vertex w (one row is 0).
+    ``worst_case`` computes eqs. (22)–(24) from (A, B, C, α, rule): :func:`rh_ddp.lse.worst_case_value`, or the
+    solver's fast path's :func:`rh_ddp.kernels.worst_case_value` (the same steps, its β search compiled).
     """
     if dd.shape[0] == 1:
         return ResetStep(P_x.T @ V_x, P_x.T @ V_xx @ P_x, None)           # (11c), (11b)
@@ -81,5 +88,5 @@ def reset_step(P_x, P_d, V_x, V_xx, dd: np.ndarray, alpha: float, beta_rule: str
     Pd_dd = dd @ P_d.T                                                    # rows: P_d δd_i
     B = Pd_dd @ V_xx @ P_x + (P_x.T @ V_x)[None, :]                       # (18b), rows B_i
     C = 0.5 * np.einsum("ij,jk,ik->i", Pd_dd, V_xx, Pd_dd) + Pd_dd @ V_x  # (18c) with V_x⁺ (the paper's V⁺ typo)
-    wc = worst_case_value(A, B, C, alpha, beta_rule)                      # (22)–(24)
+    wc = worst_case(A, B, C, alpha, beta_rule)                            # (22)–(24)
     return ResetStep(wc.V_x, wc.V_xx, wc)

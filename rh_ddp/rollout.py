@@ -7,6 +7,10 @@ rollout with a step :math:`\epsilon\kappa_k` added. Rollouts are batched over di
 model with a vectorised ``step_batch`` (a linear system) costs one matrix product per step for all of them.
 
 The only disturbance is the one at the (single) reset event; before it every rollout is the same.
+
+:func:`simulate` and :func:`trajectory_costs` are the reference, for any model. :class:`LinearQuadraticRollout`
+is the solver's compiled fast path (:func:`rh_ddp.kernels.rollout_linear_quadratic`) for the problems it
+applies to: linear dynamics, an affine reset and the quadratic costs of :mod:`rh_ddp.costs`.
 """
 
 from __future__ import annotations
@@ -92,6 +96,71 @@ def trajectory_costs(problem: HybridProblem, X: np.ndarray, U: np.ndarray) -> np
         keep[[ev.step for ev in problem.events]] = False
         total = stage[:, keep].sum(axis=1) + problem.terminal_cost.value(X[:, n])
     return np.asarray(total, dtype=float)
+
+
+class LinearQuadraticRollout:
+    """Rollouts and their costs, eq. (2), in one compiled sweep, for linear-quadratic hybrid problems.
+
+    :meth:`for_problem` returns None unless every mode is a :class:`~rh_ddp.problem.LinearDynamics`, the (at most
+    one) reset an :class:`~rh_ddp.problem.AffineReset`, and the costs exactly the quadratic costs of
+    :mod:`rh_ddp.costs` (subclasses may override ``value``, so they take the generic path). Calling it gives the
+    same X, U and costs as :func:`simulate` followed by :func:`trajectory_costs`, up to rounding.
+    """
+
+    def __init__(self, problem: HybridProblem):
+        f64 = lambda a: np.ascontiguousarray(a, dtype=float)
+        modes = problem.modes
+        if problem.events:
+            ev = problem.events[0]
+            self.m = int(ev.step)
+            self.P, self.E, self.c_reset = f64(ev.reset.P), f64(ev.reset.E), f64(ev.reset.c)
+        else:
+            self.m = -1
+            self.P, self.E, self.c_reset = np.zeros((problem.nx, problem.nx)), np.zeros((problem.nx, 1)), \
+                np.zeros(problem.nx)
+        self.F = f64(np.stack([mode.F for mode in modes]))
+        self.G = f64(np.stack([mode.G for mode in modes]))
+        self.c = f64(np.stack([mode.c for mode in modes]))
+        rc, tc = problem.running_cost, problem.terminal_cost
+        self.Q, self.R, self.x_ref, self.u_ref = f64(rc.Q), f64(rc.R), f64(rc.x_ref), f64(rc.u_ref)
+        self.Qf, self.xf_ref = f64(tc.Qf), f64(tc.x_ref)
+        self.x0 = f64(problem.x0)
+        self.n, self.nx, self.nu = problem.horizon, problem.nx, problem.nu
+
+    @classmethod
+    def for_problem(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":
+        from .costs import QuadraticRunningCost, QuadraticTerminalCost
+        from .problem import AffineReset, LinearDynamics
+
+        if len(problem.events) > 1:
+            return None
+        if not all(type(mode) is LinearDynamics for mode in problem.modes):
+            return None
+        if problem.events and type(problem.events[0].reset) is not AffineReset:
+            return None
+        if type(problem.running_cost) is not QuadraticRunningCost or \
+                type(problem.terminal_cost) is not QuadraticTerminalCost:
+            return None
+        return cls(problem)
+
+    def __call__(self, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None, step: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """X (b, n+1, nx), U (b, n, nu) and costs (b,) of the policy (with step ε·κ) under each row of ds."""
+        from .kernels import dims, rollout_linear_quadratic
+
+        f64 = lambda a: np.ascontiguousarray(a, dtype=float)
+        ds = f64(np.atleast_2d(ds))
+        b = ds.shape[0]
+        X = np.empty((b, self.n + 1, self.nx))
+        U = np.empty((b, self.n, self.nu))
+        costs = np.empty(b)
+        if kappas is None or step == 0.0:
+            kappas, step = np.zeros((self.n, self.nu)), 0.0
+        rollout_linear_quadratic(self.x0, self.F, self.G, self.c, self.m, self.P, self.E, self.c_reset, ds,
+                                 f64(policy.xs), f64(policy.us), f64(policy.Ks), f64(kappas), float(step),
+                                 self.Q, self.R, self.x_ref, self.u_ref, self.Qf, self.xf_ref, X, U, costs,
+                                 dims(self.nx), dims(self.nu))
+        return X, U, costs
 
 
 @dataclass

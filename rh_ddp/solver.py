@@ -25,6 +25,15 @@ iterate that was accepted, never a NaN.
 
 The initial trajectory is the rollout of the warm start U_WS under every vertex (Algorithm 3, line 3, rolled out
 under all vertices rather than d_nom alone, so that J_max^prev is the true worst case from the first iteration).
+
+Backends (``SolverOptions.backend``): ``"numba"`` (the default) runs the backward pass as one compiled sweep on
+each side of the reset (:func:`rh_ddp.kernels.riccati_sweep`, for any model: it takes the stacked derivatives)
+with the reset's worst-case update in numpy between them, and, for linear dynamics with an affine reset and the
+quadratic costs of :mod:`rh_ddp.costs`, rolls out and costs all vertices in one compiled call
+(:class:`rh_ddp.rollout.LinearQuadraticRollout`); other models use the generic rollout. ``"numpy"`` is the plain
+reference (:func:`rh_ddp.riccati.riccati_step` step by step, :func:`rh_ddp.rollout.simulate`). Both give the same
+iterates up to rounding (tests/test_fast_path.py: 1e-10). Without numba installed, ``"numba"`` falls back to
+``"numpy"`` with a warning.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Callable
@@ -39,10 +49,13 @@ from typing import Callable
 import numpy as np
 
 from .errors import OptionError, ProblemDefinitionError
+from .constraints import AugmentedLagrangian, ConstraintOptions
 from .lse import BETA_RULES
 from .problem import HybridProblem, as_finite_array
 from .riccati import reset_step, riccati_step
-from .rollout import Policy, simulate, trajectory_costs
+from .rollout import LinearQuadraticRollout, Policy, simulate, trajectory_costs
+
+BACKENDS = ("numba", "numpy")
 
 
 class SolverStatus(str, Enum):
@@ -68,8 +81,11 @@ class SolverOptions:
     reg_min: float = 1e-9
     reg_max: float = 1e9
     reg_factor: float = 10.0
+    backend: str = "numba"          # "numba" (compiled fast path) or "numpy" (the plain reference)
 
     def __post_init__(self):
+        if self.backend not in BACKENDS:
+            raise OptionError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}.")
         if self.beta_rule not in BETA_RULES:
             raise OptionError(f"beta_rule must be one of {', '.join(BETA_RULES)}, got {self.beta_rule!r}.")
         positive = ("alpha0", "alpha_max", "tol", "min_step", "reg_max", "reg_factor")
@@ -112,6 +128,7 @@ class IterationInfo:
     step: float                # accepted ε (0 if none)
     regularization: float
     accepted: bool
+    constraint_violation: float = 0.0  # max |g| of the step constraints on the accepted iterate (0 without any)
 
 
 @dataclass
@@ -133,6 +150,7 @@ class SolveResult:
     history: list[IterationInfo] = field(default_factory=list)
     solve_time_s: float = 0.0
     alpha: float = 1.0
+    constraint_violation: float = 0.0  # max |g| over the step constraints and vertices (0 without constraints)
 
     @property
     def policy(self) -> Policy:
@@ -150,7 +168,8 @@ class SolveResult:
 class VerboseLog:
     """One line an iteration on a stream (stderr by default), in the manner of Crocoddyl's verbose callback."""
 
-    header = (" iter   worst cost     vertex   alpha      beta       expected     reduction    step     reg")
+    header = (" iter   worst cost     vertex   alpha      beta       expected     reduction    step     reg"
+              "      |g|")
 
     def __init__(self, stream=None, label: str = ""):
         self.stream = stream if stream is not None else sys.stderr
@@ -161,7 +180,7 @@ class VerboseLog:
             print((self.label + "\n" if self.label and info.iteration == 0 else "") + self.header, file=self.stream)
         print(f"{info.iteration:5d}  {info.worst_cost:13.6e}  {info.worst_vertex:5d}  {info.alpha:8.2e}  "
               f"{info.beta:9.3e}  {info.expected_reduction:11.4e}  {info.reduction:11.4e}  {info.step:7.4f}  "
-              f"{info.regularization:7.1e}", file=self.stream)
+              f"{info.regularization:7.1e}  {info.constraint_violation:8.2e}", file=self.stream)
 
 
 @dataclass
@@ -181,11 +200,32 @@ class _Iterate:
         return float(self.costs[self.w])
 
 
+_numba_available: bool | None = None
+
+
+def _resolve_backend(backend: str) -> str:
+    """The backend that will run: "numba" falls back to "numpy" (with one warning) where numba cannot be imported."""
+    global _numba_available
+    if backend != "numba":
+        return backend
+    if _numba_available is None:
+        try:
+            from . import kernels  # noqa: F401  (imports numba; compiled code loads from the on-disk cache)
+            _numba_available = True
+        except ImportError as exc:
+            warnings.warn(f"numba is not available ({exc}); rh_ddp's solver uses its numpy backend.",
+                          RuntimeWarning, stacklevel=3)
+            _numba_available = False
+    return "numba" if _numba_available else "numpy"
+
+
 class _BackwardPass:
     """Algorithm 1 along one trajectory; the scratch space (stacked gains) lives here, not in the problem."""
 
-    def __init__(self, problem: HybridProblem):
+    def __init__(self, problem: HybridProblem, backend: str = "numba", al: AugmentedLagrangian | None = None):
         self.problem = problem
+        self.al = al
+        self.backend = _resolve_backend(backend)
         n, nx, nu = problem.horizon, problem.nx, problem.nu
         self.Ks = np.zeros((n, nu, nx))
         self.kappas = np.zeros((n, nu))
@@ -198,6 +238,8 @@ class _BackwardPass:
         resets = {ev.step: ev for ev in p.events}
         l_x, l_u, l_xx, l_uu, l_ux = p.running_cost.derivatives(xs[:n], us)
         V_x, V_xx = p.terminal_cost.derivatives(xs[n])
+        if self.al:
+            V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
         # Dynamics Jacobians of every continuous step in one call per mode.
         f_x = np.zeros((n, p.nx, p.nx))
         f_u = np.zeros((n, p.nx, p.nu))
@@ -210,13 +252,18 @@ class _BackwardPass:
         if not (np.all(np.isfinite(f_x)) and np.all(np.isfinite(f_u)) and np.all(np.isfinite(l_x))
                 and np.all(np.isfinite(V_x))):
             raise _NonFinite("the dynamics or cost derivatives returned NaN or Inf")
-        dV1 = dV2 = 0.0
         self.beta = 0.0
+        if self.backend == "numba":
+            return self._sweep_compiled(xs, d_w, dd, alpha, beta_rule, mu, l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u,
+                                        V_x, V_xx)
+        dV1 = dV2 = 0.0
         for k in range(n - 1, -1, -1):
             if k in resets:
                 P_x, P_d = resets[k].reset.jacobians(xs[k], d_w)
                 rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule)
                 V_x, V_xx = rs.V_x, rs.V_xx
+                if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
+                    V_x, V_xx = self.al.add_to_value(k, xs[k], V_x, V_xx)
                 if rs.worst_case is not None:
                     self.beta = rs.worst_case.beta
                 self.Ks[k] = 0.0
@@ -233,14 +280,60 @@ class _BackwardPass:
             raise _NonFinite("the backward pass produced NaN or Inf")
         return dV1, dV2
 
+    def _sweep_compiled(self, xs, d_w, dd, alpha, beta_rule, mu, l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx):
+        """The same recursion as the loop in :meth:`run`: one compiled sweep (eqs. 6–8) per continuous segment,
+        the reset update (eq. 11 or 17–24) in numpy between them."""
+        from .kernels import dims, riccati_sweep, worst_case_value
+
+        p = self.problem
+        c = np.ascontiguousarray
+        l_x, l_u, l_xx, l_uu, l_ux = (c(a, dtype=float) for a in (l_x, l_u, l_xx, l_uu, l_ux))
+        V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)  # updated in place by the sweep
+        dV = np.zeros(2)
+        nx_t, nu_t = dims(p.nx), dims(p.nu)
+        hi = p.horizon
+        for ev in reversed(p.events):
+            k = ev.step
+            if riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, k + 1, hi, mu, self.Ks, self.kappas,
+                             dV, nx_t, nu_t) >= 0:
+                return None
+            P_x, P_d = ev.reset.jacobians(xs[k], d_w)
+            rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, worst_case_value)
+            V_x, V_xx = rs.V_x, rs.V_xx
+            if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
+                V_x, V_xx = self.al.add_to_value(k, xs[k], V_x, V_xx)
+            V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
+            if rs.worst_case is not None:
+                self.beta = rs.worst_case.beta
+            self.Ks[k] = 0.0
+            self.kappas[k] = 0.0
+            hi = k
+        if riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, 0, hi, mu, self.Ks, self.kappas, dV, nx_t,
+                         nu_t) >= 0:
+            return None
+        dV1, dV2 = float(dV[0]), float(dV[1])
+        if not (math.isfinite(dV1) and math.isfinite(dV2)):
+            raise _NonFinite("the backward pass produced NaN or Inf")
+        return dV1, dV2
+
 
 class _NonFinite(Exception):
     pass
 
 
-def _rollout_all(problem, policy, vertices, kappas=None, step=0.0) -> _Iterate:
-    X, U = simulate(problem, policy, vertices, kappas, step)
-    return _Iterate(X, U, trajectory_costs(problem, X, U))
+def _rollout_all(problem, policy, vertices, kappas=None, step=0.0, fast: LinearQuadraticRollout | None = None,
+                 al: AugmentedLagrangian | None = None) -> _Iterate:
+    """Roll out under every vertex and cost; ``fast`` (the compiled linear-quadratic rollout) when it applies.
+
+    With constraints, the costs include the augmented-Lagrangian terms (the merit the line search compares)."""
+    if fast is not None:
+        it = _Iterate(*fast(policy, vertices, kappas, step))
+    else:
+        X, U = simulate(problem, policy, vertices, kappas, step)
+        it = _Iterate(X, U, trajectory_costs(problem, X, U))
+    if al:
+        it.costs = it.costs + al.values(it.X)
+    return it
 
 
 def _vertices(problem: HybridProblem) -> np.ndarray:
@@ -250,18 +343,20 @@ def _vertices(problem: HybridProblem) -> np.ndarray:
 
 
 def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = None,
-          callback: Callable[[IterationInfo], None] | list | None = None, verbose: bool = False) -> SolveResult:
+          callback: Callable[[IterationInfo], None] | list | None = None, verbose: bool = False,
+          constraint_options: ConstraintOptions | None = None) -> SolveResult:
     """Solve problem (3) by RH-DDP (HS-DDP if the disturbance set is {0}; classical DDP with no reset).
 
     ``us_init`` (n, nu) is the warm start U_WS (zeros by default). ``callback`` is called with an
     :class:`IterationInfo` after every iteration (a list of callables is accepted); ``verbose`` adds
-    :class:`VerboseLog` on stderr.
+    :class:`VerboseLog` on stderr. A problem with step constraints is solved by an augmented-Lagrangian outer
+    loop (:mod:`rh_ddp.constraints`) around the DDP; the iteration cap counts DDP iterations over all of it.
     """
     opts = options or SolverOptions()
     if len(problem.events) > 1:
         raise ProblemDefinitionError(
             f"this solver handles at most one reset event, the problem has {len(problem.events)}.")
-    n, nx, nu = problem.horizon, problem.nx, problem.nu
+    n, nu = problem.horizon, problem.nu
     us0 = np.zeros((n, nu)) if us_init is None else as_finite_array(us_init, (n, nu), "the initial controls us_init")
     us0 = us0.copy()
     for ev in problem.events:
@@ -269,18 +364,54 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
+    if not problem.constraints:
+        return _solve_ddp(problem, us0, opts, callbacks, None, opts.alpha0, 0)
 
+    # Augmented-Lagrangian outer loop: DDP with λ, ρ fixed, then the multiplier and penalty update.
+    t_start = time.perf_counter()
+    al = AugmentedLagrangian(problem, constraint_options)
+    history: list[IterationInfo] = []
+    alpha, us, violation = opts.alpha0, us0, math.inf
+    for outer in range(al.options.max_outer):
+        res = _solve_ddp(problem, us, opts, callbacks, al, alpha, len(history))
+        history += res.history
+        violation_before, violation = violation, al.violation(res.vertex_xs)
+        if res.status is SolverStatus.FAILED or violation <= al.options.tol or len(history) >= opts.max_iter:
+            break
+        al.update(res.vertex_xs, violation_before)
+        us, alpha = res.us, res.alpha
+    # Report eq. (2) itself, without the augmented-Lagrangian terms, for the returned policy.
+    X, U = simulate(problem, res.policy, res.vertices)
+    costs = trajectory_costs(problem, X, U)
+    w = int(np.argmax(costs))
+    status, message = res.status, res.message
+    if res.status is not SolverStatus.FAILED and violation > al.options.tol:
+        status, message = SolverStatus.MAX_ITERATIONS, (
+            f"constraint violation {violation:.3g} above tolerance {al.options.tol:g} after {outer + 1} outer "
+            f"iteration(s)")
+    elif res.status is not SolverStatus.FAILED:
+        message += f"; constraints held to {violation:.2e} after {outer + 1} outer iteration(s)"
+    return SolveResult(X[w].copy(), U[w].copy(), res.Ks, res.kappas, float(costs[w]), w, res.vertices, costs, X,
+                       status, message, len(history), history, time.perf_counter() - t_start, res.alpha,
+                       violation)
+
+
+def _solve_ddp(problem: HybridProblem, us0: np.ndarray, opts: SolverOptions, callbacks: list,
+               al: AugmentedLagrangian | None, alpha0: float, it0: int) -> SolveResult:
+    """The DDP iterations (Algorithm 3) at fixed multipliers; iterations are numbered from ``it0``."""
+    n, nx, nu = problem.horizon, problem.nx, problem.nu
     t_start = time.perf_counter()
     D = _vertices(problem)
     v = D.shape[0]
     robust = v > 1
     log_v = math.log(v)
-    alpha = float(opts.alpha0) if robust else float(opts.alpha_max)
+    alpha = float(alpha0) if robust else float(opts.alpha_max)
     mu = opts.reg_init
     history: list[IterationInfo] = []
-    bp = _BackwardPass(problem)
+    bp = _BackwardPass(problem, opts.backend, al)
+    fast = LinearQuadraticRollout.for_problem(problem) if bp.backend == "numba" else None
 
-    cur = _rollout_all(problem, Policy(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, nx))), D)
+    cur = _rollout_all(problem, Policy(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, nx))), D, fast=fast, al=al)
     if not np.all(np.isfinite(cur.costs)) or not np.all(np.isfinite(cur.X)):
         return SolveResult(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, nx)), np.zeros((n, nu)), math.inf, 0, D,
                            np.full(v, math.inf), np.zeros((v, n + 1, nx)), SolverStatus.FAILED,
@@ -291,7 +422,7 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
     cur_Ks = np.zeros((n, nu, nx))
 
     status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
-    it = 0
+    it = it0
     while it < opts.max_iter:
         w = cur.w
         xs, us = cur.X[w], cur.U[w]
@@ -325,7 +456,7 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
         policy = Policy(xs, us, bp.Ks)
         eps, accepted, new = 1.0, False, None
         while eps >= opts.min_step:
-            trial = _rollout_all(problem, policy, D, bp.kappas, eps)
+            trial = _rollout_all(problem, policy, D, bp.kappas, eps, fast, al)
             if np.all(np.isfinite(trial.costs)) and np.all(np.isfinite(trial.X)):
                 if trial.J <= cur.J - opts.armijo_b * (-(eps * dV1 + eps * eps * dV2)):
                     accepted, new = True, trial
@@ -339,7 +470,8 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
             mu = max(mu / opts.reg_factor, opts.reg_min)
         else:
             reduction, eps = 0.0, 0.0
-        info = IterationInfo(it, cur.J, cur.w, alpha_used, bp.beta, expected, reduction, eps, mu, accepted)
+        info = IterationInfo(it, cur.J, cur.w, alpha_used, bp.beta, expected, reduction, eps, mu, accepted,
+                             al.violation(cur.X) if al else 0.0)
         history.append(info)
         for cb in callbacks:
             cb(info)
@@ -367,4 +499,4 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
 
     w = cur.w
     return SolveResult(cur.X[w].copy(), cur.U[w].copy(), cur_Ks, bp.kappas.copy(), cur.J, w, D, cur.costs.copy(),
-                       cur.X.copy(), status, message, it, history, time.perf_counter() - t_start, alpha)
+                       cur.X.copy(), status, message, it - it0, history, time.perf_counter() - t_start, alpha)

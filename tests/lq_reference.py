@@ -15,10 +15,13 @@ import scipy.sparse.linalg as spla
 from scipy.optimize import minimize_scalar
 
 
-def branch_lq(F, G, Q, R, Qf, x0, n, m=None, P=None, offsets=(None,), weights=(1.0,)):
+def branch_lq(F, G, Q, R, Qf, x0, n, m=None, P=None, offsets=(None,), weights=(1.0,), at_reset=None,
+              at_end=None):
     """min over controls of Σ_{k<m} l + Σ_i w_i (Σ_{m<k<n} l + l_f) with x^i_{m+1} = P x_m + offsets[i].
 
-    Without a reset (m None) it is the plain LQR over n steps. Returns (value, u_pre (m or n, nu)).
+    Without a reset (m None) it is the plain LQR over n steps. ``at_reset`` = (C, h) adds the equality
+    C x_m = h on the pre-reset state, ``at_end`` = (C, h) adds C x_n = h on every branch's final state.
+    Returns (value, u_pre (m or n, nu)).
     """
     F, G, Q, R, Qf = (np.atleast_2d(np.asarray(a, float)) for a in (F, G, Q, R, Qf))
     nx, nu = G.shape
@@ -78,6 +81,23 @@ def branch_lq(F, G, Q, R, Qf, x0, n, m=None, P=None, offsets=(None,), weights=(1
             b.append(np.zeros(nx))
             r += nx
         H[xs_idx(bb, nb_states - 1), xs_idx(bb, nb_states - 1)] = 2 * w * Qf
+    if at_reset is not None or at_end is not None:
+        extra = []
+        if at_reset is not None:
+            extra.append((xs_idx(base, T0 - 1), at_reset))
+        if at_end is not None:
+            if m is None:
+                extra.append((xs_idx(base, T0 - 1), at_end))
+            for i in range(len(branches)):
+                bb = base_b + i * (nx * nb_states + nu * nb_controls)
+                extra.append((xs_idx(bb, nb_states - 1), at_end))
+        A = sp.vstack([sp.csr_matrix(A)[:r], sp.lil_matrix((sum(np.atleast_2d(c).shape[0] for _, (c, _) in extra),
+                                                              size))]).tolil()
+        for idx, (Cm, h) in extra:
+            Cm = np.atleast_2d(np.asarray(Cm, float))
+            A[r:r + Cm.shape[0], idx] = Cm
+            b.append(np.atleast_1d(np.asarray(h, float)))
+            r += Cm.shape[0]
     A = sp.csr_matrix(A)[:r]
     bvec = np.concatenate(b)
     K = sp.bmat([[sp.csr_matrix(H), A.T], [A, None]], format="csc")

@@ -1,0 +1,376 @@
+r"""Compiled kernels of the solver's fast path (numba): the Riccati sweep and linear-quadratic rollouts.
+
+The plain numpy code stays the reference: :func:`rh_ddp.riccati.riccati_step` (one step of eqs. 6–8) and
+:func:`rh_ddp.rollout.simulate` / :func:`rh_ddp.rollout.trajectory_costs`. These kernels compute the same
+quantities in the same order, without a Python call or an allocation per step; ``tests/test_fast_path.py``
+checks that both paths agree to 1e-10.
+
+* :func:`riccati_sweep` runs eqs. (6)–(8) for k = hi−1, …, lo on stacked arrays (``l_x`` (n, nx), ``f_x``
+  (n, nx, nx), …), so it serves any model, linear or not. The solver calls it once on each side of the reset
+  and does the reset's worst-case update (eqs. 17–24, :func:`rh_ddp.lse.worst_case_value`) in numpy between
+  the two calls: that runs once per pass.
+* :func:`rollout_linear_quadratic` rolls a policy out under a batch of disturbances through an affine reset for
+  linear dynamics ``x' = F x + G u + c`` and returns the costs of eq. (2) for quadratic costs. The steps before the
+  reset are the same for every disturbance, so they are simulated once and copied. The solver uses it only when
+  the problem's models are :class:`~rh_ddp.problem.LinearDynamics`, :class:`~rh_ddp.problem.AffineReset` and the
+  quadratic costs of :mod:`rh_ddp.costs`; any other model goes through the generic Python rollout.
+
+Compilation is cached on disk (``cache=True``): next to this file in ``__pycache__`` when that directory is
+writable, otherwise numba's user-wide cache directory, or ``NUMBA_CACHE_DIR`` when set. Where no location is
+writable the kernels are compiled in memory on every new process (slower first call, same results).
+All arrays passed in must be C-contiguous float64 (the callers ensure it). The state and control dimensions
+also come in as tuples of those lengths (``dims(nx)``, ``dims(nu)``): a tuple's length is part of its type, so
+each (nx, nu) gets its own compiled (and cached) version in which the tiny inner loops have constant trip counts
+and unroll. With run-time sizes the same loops run 2.5–10 times slower for nx = 2, nu = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numba
+
+
+def _jit(fn=None, **options):
+    """``numba.njit`` with the on-disk cache, or without it where no cache directory is writable."""
+    if fn is None:
+        return lambda f: _jit(f, **options)
+    try:
+        return numba.njit(cache=True, nogil=True, error_model="numpy", **options)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available for file ..."
+        return numba.njit(nogil=True, error_model="numpy", **options)(fn)
+
+
+def dims(size: int) -> tuple:
+    """A tuple of length ``size``: how a dimension is passed to the kernels as a compile-time constant."""
+    return (0,) * int(size)
+
+
+@_jit
+def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, nx_t, nu_t):
+    """Eqs. (6)–(8) at k = hi−1, …, lo, as :func:`rh_ddp.riccati.riccati_step` at each step.
+
+    ``V_x`` (nx,), ``V_xx`` (nx, nx) enter as the value expansion at step hi and leave as the one at lo (updated
+    in place); ``Ks[k]``, ``kappas[k]`` are written; ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. Returns the
+    step at which Q_uu + μI is not positive definite (Cholesky fails), or −1 when the sweep completes.
+    ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
+    """
+    nx = len(nx_t)
+    nu = len(nu_t)
+    Vxx_fx = np.empty((nx, nx))
+    Vxx_fu = np.empty((nx, nu))
+    Q_x = np.empty(nx)
+    Q_u = np.empty(nu)
+    Q_xx = np.empty((nx, nx))
+    Q_uu = np.empty((nu, nu))
+    Q_ux = np.empty((nu, nx))
+    L = np.zeros((nu, nu))
+    sol = np.empty((nu, nx + 1))
+    KT_Quu = np.empty((nx, nu))
+    V_x_new = np.empty(nx)
+    V_xx_new = np.empty((nx, nx))
+    for k in range(hi - 1, lo - 1, -1):
+        fx = f_x[k]
+        fu = f_u[k]
+        for i in range(nx):
+            for j in range(nx):
+                s = 0.0
+                for a in range(nx):
+                    s += V_xx[i, a] * fx[a, j]
+                Vxx_fx[i, j] = s
+            for j in range(nu):
+                s = 0.0
+                for a in range(nx):
+                    s += V_xx[i, a] * fu[a, j]
+                Vxx_fu[i, j] = s
+        for i in range(nx):
+            s = 0.0
+            for a in range(nx):
+                s += fx[a, i] * V_x[a]
+            Q_x[i] = l_x[k, i] + s                              # (6a)
+            for j in range(nx):
+                s = 0.0
+                for a in range(nx):
+                    s += fx[a, i] * Vxx_fx[a, j]
+                Q_xx[i, j] = l_xx[k, i, j] + s                  # (6c), Gauss–Newton: no tensor term
+        for i in range(nu):
+            s = 0.0
+            for a in range(nx):
+                s += fu[a, i] * V_x[a]
+            Q_u[i] = l_u[k, i] + s                              # (6b)
+            for j in range(nu):
+                s = 0.0
+                for a in range(nx):
+                    s += fu[a, i] * Vxx_fu[a, j]
+                Q_uu[i, j] = l_uu[k, i, j] + s                  # (6d)
+            for j in range(nx):
+                s = 0.0
+                for a in range(nx):
+                    s += fu[a, i] * Vxx_fx[a, j]
+                Q_ux[i, j] = l_ux[k, i, j] + s                  # (6e)
+        # Cholesky factor L L' = Q_uu + μI of the lower triangle (as LAPACK's potrf); fail on a pivot <= 0 or NaN.
+        for j in range(nu):
+            s = Q_uu[j, j] + mu
+            for a in range(j):
+                s -= L[j, a] * L[j, a]
+            if not (s > 0.0):
+                return k
+            L[j, j] = np.sqrt(s)
+            for i in range(j + 1, nu):
+                t = Q_uu[i, j]
+                for a in range(j):
+                    t -= L[i, a] * L[j, a]
+                L[i, j] = t / L[j, j]
+        # (7): [κ K] = −(Q_uu + μI)⁻¹ [Q_u Q_ux], by forward then back substitution.
+        for c in range(nx + 1):
+            for i in range(nu):
+                t = Q_u[i] if c == 0 else Q_ux[i, c - 1]
+                for a in range(i):
+                    t -= L[i, a] * sol[a, c]
+                sol[i, c] = t / L[i, i]
+            for i in range(nu - 1, -1, -1):
+                t = sol[i, c]
+                for a in range(i + 1, nu):
+                    t -= L[a, i] * sol[a, c]
+                sol[i, c] = t / L[i, i]
+        for i in range(nu):
+            kappas[k, i] = -sol[i, 0]
+            for j in range(nx):
+                Ks[k, i, j] = -sol[i, j + 1]
+        kap = kappas[k]
+        K = Ks[k]
+        for i in range(nx):
+            for j in range(nu):
+                s = 0.0
+                for a in range(nu):
+                    s += K[a, i] * Q_uu[a, j]
+                KT_Quu[i, j] = s
+        # (8b): V_x = Q_x + K'Q_uu κ + K'Q_u + Q_ux'κ
+        for i in range(nx):
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            for a in range(nu):
+                s1 += KT_Quu[i, a] * kap[a]
+                s2 += K[a, i] * Q_u[a]
+                s3 += Q_ux[a, i] * kap[a]
+            V_x_new[i] = Q_x[i] + s1 + s2 + s3
+        # (8c): V_xx = Q_xx + K'Q_uu K + K'Q_ux + Q_ux'K, then symmetrised
+        for i in range(nx):
+            for j in range(nx):
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                for a in range(nu):
+                    s1 += KT_Quu[i, a] * K[a, j]
+                    s2 += K[a, i] * Q_ux[a, j]
+                    s3 += Q_ux[a, i] * K[a, j]
+                V_xx_new[i, j] = Q_xx[i, j] + s1 + s2 + s3
+        for i in range(nx):
+            V_x[i] = V_x_new[i]
+            for j in range(nx):
+                V_xx[i, j] = 0.5 * (V_xx_new[i, j] + V_xx_new[j, i])
+        # the two parts of the expected change, κ'Q_u and ½κ'Q_uu κ (eq. 8a)
+        d1 = 0.0
+        d2 = 0.0
+        for i in range(nu):
+            d1 += kap[i] * Q_u[i]
+            s = 0.0
+            for a in range(nu):
+                s += Q_uu[i, a] * kap[a]
+            d2 += kap[i] * s
+        dV[0] += d1
+        dV[1] += 0.5 * d2
+    return -1
+
+
+@_jit
+def rollout_linear_quadratic(x0, F, G, c, m, P, E, c_reset, ds, xs, us, Ks, kappas, eps,
+                             Q, R, x_ref, u_ref, Qf, xf_ref, X, U, costs, nx_t, nu_t):
+    """Closed-loop rollouts u_k = us_k + ε κ_k + K_k (x_k − xs_k) under every disturbance row of ``ds`` (b, nd).
+
+    Dynamics of mode j (j = 0 before the reset, 1 after): x' = F[j] x + G[j] u + c[j]; at step ``m`` (−1: no
+    reset) x_{m+1} = P x_m + E d + c_reset and u_m = 0. Fills X (b, n+1, nx), U (b, n, nu) and the costs of eq. (2),
+    ``costs`` (b,): Σ_{k≠m} (x_k−x_ref)'Q(x_k−x_ref) + (u_k−u_ref)'R(u_k−u_ref) + (x_n−xf_ref)'Qf(x_n−xf_ref).
+    Non-finite values propagate (the line search rejects them). ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
+    """
+    b = ds.shape[0]
+    n = us.shape[0]
+    nx = len(nx_t)
+    nu = len(nu_t)
+    nd = ds.shape[1]
+    dx = np.empty(nx)
+    du = np.empty(nu)
+    # Before the reset every rollout is the same: simulate row 0 up to x_m (x_n without a reset) and copy it.
+    pre = m if m >= 0 else n
+    for i in range(nx):
+        X[0, 0, i] = x0[i]
+    total = 0.0
+    for k in range(pre):
+        total += _stage(X, U, 0, k, xs, us, Ks, kappas, eps, F[0], G[0], c[0], Q, R, x_ref, u_ref, dx, du, nx_t,
+                        nu_t)
+    for r in range(b):
+        costs[r] = total
+        if r > 0:
+            for k in range(pre + 1):
+                for i in range(nx):
+                    X[r, k, i] = X[0, k, i]
+            for k in range(pre):
+                for i in range(nu):
+                    U[r, k, i] = U[0, k, i]
+    if m >= 0:
+        mode = F.shape[0] - 1
+        for r in range(b):
+            for i in range(nu):
+                U[r, m, i] = 0.0
+            for i in range(nx):
+                s = c_reset[i]
+                for a in range(nx):
+                    s += P[i, a] * X[r, m, a]
+                for a in range(nd):
+                    s += E[i, a] * ds[r, a]
+                X[r, m + 1, i] = s
+            total = costs[r]
+            for k in range(m + 1, n):
+                total += _stage(X, U, r, k, xs, us, Ks, kappas, eps, F[mode], G[mode], c[mode], Q, R, x_ref,
+                                u_ref, dx, du, nx_t, nu_t)
+            costs[r] = total
+    for r in range(b):
+        t = 0.0
+        for i in range(nx):
+            dx[i] = X[r, n, i] - xf_ref[i]
+        for i in range(nx):
+            s = 0.0
+            for j in range(nx):
+                s += Qf[i, j] * dx[j]
+            t += dx[i] * s
+        costs[r] += t
+    return costs
+
+
+@_jit(inline="always")
+def _stage(X, U, r, k, xs, us, Ks, kappas, eps, F, G, c, Q, R, x_ref, u_ref, dx, du, nx_t, nu_t):
+    """One continuous step of row r: the control (9b), x_{k+1} (9c), and the stage cost l(x_k, u_k)."""
+    nx = len(nx_t)
+    nu = len(nu_t)
+    for i in range(nx):
+        dx[i] = X[r, k, i] - xs[k, i]
+    for j in range(nu):
+        s = 0.0
+        for i in range(nx):
+            s += Ks[k, j, i] * dx[i]
+        u = us[k, j] + s + eps * kappas[k, j]
+        U[r, k, j] = u
+    for i in range(nx):
+        s = c[i]
+        for a in range(nx):
+            s += F[i, a] * X[r, k, a]
+        for a in range(nu):
+            s += G[i, a] * U[r, k, a]
+        X[r, k + 1, i] = s
+    t = 0.0
+    for i in range(nx):
+        dx[i] = X[r, k, i] - x_ref[i]
+    for i in range(nx):
+        s = 0.0
+        for j in range(nx):
+            s += Q[i, j] * dx[j]
+        t += dx[i] * s
+    for i in range(nu):
+        du[i] = U[r, k, i] - u_ref[i]
+    for i in range(nu):
+        s = 0.0
+        for j in range(nu):
+            s += R[i, j] * du[j]
+        t += du[i] * s
+    return t
+
+
+# -- the reset's worst-case update (eqs. 22–24) with the tight β's root search compiled ------------------------
+
+def worst_case_value(A, B, C, alpha: float, beta_rule: str = "tight"):
+    """:func:`rh_ddp.lse.worst_case_value` (eqs. 22–24) with the tight rule's bisection compiled.
+
+    The same steps as the reference, which stays the definition (tests/test_fast_path.py compares the two): the
+    softmax, LSE, gradient (23a), the PSD term M of (14b), gaps and eq. (24)'s β in numpy; only the search for the
+    smallest feasible β — some 30–100 evaluations of the condition r_i'(M + βI)⁺r_i ≤ 2 g_i, each a handful of
+    numpy calls in the reference — runs in :func:`_beta_tight_search`.
+    """
+    from .lse import BETA_RULES, WorstCaseQuadratic, beta_paper, log_sum_exp, lse_gaps, softmax
+
+    if beta_rule not in BETA_RULES:
+        raise ValueError(f"beta_rule must be one of {BETA_RULES}, got {beta_rule!r}.")
+    A, B, C = (np.asarray(a, dtype=float) for a in (A, B, C))
+    s = softmax(C, alpha)
+    lse0 = log_sum_exp(C, alpha)
+    V_x = B.T @ s                                    # eq. (23a) with (14a)
+    r = np.einsum("j,ijk->ik", s, B[None, :, :] - B[:, None, :])   # r_i = Σ_j s_j (B_j − B_i)
+    M = alpha * (r.T * s) @ r                        # α B'(diag s − s s')B = α Σ_j s_j r_j r_j'
+    M = 0.5 * (M + M.T)
+    gaps = lse_gaps(C, alpha)
+    beta_upper = beta_paper(r, gaps)
+    if beta_rule == "paper":
+        beta = beta_upper
+    else:
+        lam, U = np.linalg.eigh(0.5 * (M + M.T))
+        lam = np.clip(lam, 0.0, None)
+        w2 = (r @ U) ** 2
+        r_norm2 = w2.sum(axis=1)
+        null = lam <= 1e-12 * max(lam.max(initial=0.0), 1e-300)
+        beta = float(_beta_tight_search(np.ascontiguousarray(lam), np.ascontiguousarray(w2), r_norm2, null,
+                                        2.0 * gaps, float(beta_upper), 1e-10))
+    V_xx = A + M + beta * np.eye(len(V_x))           # eq. (23b)
+    return WorstCaseQuadratic(lse0, V_x, 0.5 * (V_xx + V_xx.T), s, beta, gaps)
+
+
+@_jit
+def _beta_feasible(beta, lam, w2, r_norm2, null, need):
+    """r_i'(M + βI)⁺ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i, in M's eigenbasis (as lse.beta_tight)."""
+    v, nx = w2.shape
+    for i in range(v):
+        if r_norm2[i] == 0.0:
+            continue  # where r_i vanishes the condition holds whatever g_i
+        phi = 0.0
+        if beta == 0.0:
+            off = 0.0
+            for j in range(nx):
+                if null[j]:
+                    off += w2[i, j]
+            if off > 1e-20 * r_norm2[i]:
+                return False
+            for j in range(nx):
+                if not null[j]:
+                    phi += w2[i, j] / lam[j]
+        else:
+            for j in range(nx):
+                phi += w2[i, j] / (lam[j] + beta)
+        if not (phi <= need[i]):
+            return False
+    return True
+
+
+@_jit
+def _beta_tight_search(lam, w2, r_norm2, null, need, beta_upper, rtol):
+    """The bisection of :func:`rh_ddp.lse.beta_tight`, step for step: log scale first, then linear."""
+    if _beta_feasible(0.0, lam, w2, r_norm2, null, need):
+        return 0.0
+    hi = beta_upper
+    while not (hi > 0.0 and _beta_feasible(hi, lam, w2, r_norm2, null, need)):
+        hi = max(2.0 * hi, 1e-300)
+    lo = hi * 1e-16
+    if _beta_feasible(lo, lam, w2, r_norm2, null, need):
+        return lo
+    for _ in range(60):
+        mid = np.sqrt(lo * hi)
+        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
+            hi = mid
+        else:
+            lo = mid
+        if hi <= 4.0 * lo:
+            break
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
+            hi = mid
+        else:
+            lo = mid
+    return hi
