@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from .errors import DisturbanceSetError, ProblemDefinitionError, ShapeError
+from .state import EuclideanState
 
 
 def as_finite_array(value, shape: tuple[int, ...] | None, name: str) -> np.ndarray:
@@ -49,10 +50,15 @@ class DynamicsModel:
 
     Subclasses implement :meth:`step` and :meth:`jacobians`; the ``*_batch`` and ``*_along`` methods loop by
     default and exist so that models with structure (linear systems) can evaluate many points at once.
+
+    A model whose state is not Euclidean (a floating base) sets ``state`` to a state space with ``integrate`` and
+    ``difference`` (:mod:`rh_ddp.state`); its Jacobians are then taken in tangent coordinates, (ndx, ndx) and
+    (ndx, nu). ``state = None`` means R^nx.
     """
 
     nx: int
     nu: int
+    state = None
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -317,6 +323,7 @@ class HybridProblem:
                     f"{len(self.events)} reset event(s) need {len(self.events) + 1} dynamics models, "
                     f"got {len(self.modes)}.")
         nx, nu = self.modes[0].nx, self.modes[0].nu
+        self.state = self.modes[0].state if self.modes[0].state is not None else EuclideanState(nx)
         for j, mode in enumerate(self.modes):
             if (mode.nx, mode.nu) != (nx, nu):
                 raise ProblemDefinitionError(
@@ -355,6 +362,11 @@ class HybridProblem:
     @property
     def nu(self) -> int:
         return self.modes[0].nu
+
+    @property
+    def ndx(self) -> int:
+        """Dimension of the tangent space, in which gains, Jacobians and value derivatives live."""
+        return self.state.ndx
 
     def mode_at(self, k: int) -> DynamicsModel:
         """The dynamics model that takes x_k to x_{k+1} (k not a reset step)."""
