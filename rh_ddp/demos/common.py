@@ -8,9 +8,10 @@ from ..rollout import Evaluation
 from ..solver import SolveResult
 
 
-def method_record(result: SolveResult, grid: Evaluation, nominal_cost: float) -> dict:
-    """The per-method record R of the JSON contract: worst case over the grid, nominal, vertices, solver data."""
-    return {
+def method_record(result: SolveResult, grid: Evaluation, nominal_cost: float, constrained: bool = False) -> dict:
+    """The per-method record R of the JSON contract: worst case over the grid, nominal, vertices, solver data
+    (and the constraint violation where the problem has switching-surface or terminal constraints)."""
+    record = {
         "worst_cost": grid.worst_cost,
         "worst_d": grid.worst_d.tolist(),
         "nominal_cost": float(nominal_cost),
@@ -22,6 +23,9 @@ def method_record(result: SolveResult, grid: Evaluation, nominal_cost: float) ->
         "message": result.message,
         "final_alpha": float(result.alpha),
     }
+    if constrained:
+        record["constraint_violation"] = float(result.constraint_violation)
+    return record
 
 
 def relative_change(new: float, old: float) -> float:

@@ -63,7 +63,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     i0 = int(np.argmin(np.linalg.norm(ds, axis=1)))
     report_results = {}
     for name, res in results.items():
-        record = method_record(res, evals[name], evals[name].costs[i0])
+        record = method_record(res, evals[name], evals[name].costs[i0], constrained=bool(problem.constraints))
         record["falls"] = int(np.count_nonzero(walker.falls(evals[name].xs)))
         record["min_hip_height"] = float(walker.hip_height(evals[name].xs).min())
         report_results[name] = record
