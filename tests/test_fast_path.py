@@ -1,0 +1,281 @@
+"""The compiled fast path (SolverOptions(backend="numba"), rh_ddp.kernels) against the plain numpy reference.
+
+Both backends must give the same iterates to 1e-10: on the double integrator (HS-DDP and RH-DDP), on random
+linear hybrid problems (which take the compiled rollout), and on a nonlinear user model (which takes the generic
+rollout with the compiled Riccati sweep). No test here times anything; speed lives in benchmarks/.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rh_ddp import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, OptionError,
+                    QuadraticRunningCost, QuadraticTerminalCost, ResetEvent, ResetModel, SolverOptions,
+                    double_integrator_problem, lse, solve, trajectory_costs)
+from rh_ddp import kernels
+from rh_ddp.rollout import LinearQuadraticRollout, Policy, simulate
+from rh_ddp.solver import _BackwardPass, _rollout_all
+
+TOL = 1e-10
+NUMPY = SolverOptions(backend="numpy")
+NUMBA = SolverOptions(backend="numba")
+
+
+def close(a, b, tol=TOL):
+    """Equal to tol relative to the larger magnitude (and absolutely near 0)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(b), initial=0.0)))
+    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= tol * scale))
+
+
+def assert_same_result(r_np, r_nb, tol=TOL):
+    assert r_np.status == r_nb.status, (r_np.message, r_nb.message)
+    assert r_np.iterations == r_nb.iterations
+    assert r_np.worst_vertex == r_nb.worst_vertex
+    assert math.isclose(r_np.worst_cost, r_nb.worst_cost, rel_tol=tol, abs_tol=tol)
+    for name in ("xs", "us", "Ks", "kappas", "vertex_costs", "vertex_xs"):
+        assert close(getattr(r_nb, name), getattr(r_np, name), tol), name
+    assert len(r_np.history) == len(r_nb.history)
+    for a, b in zip(r_np.history, r_nb.history):
+        assert (a.accepted, a.step, a.alpha, a.worst_vertex) == (b.accepted, b.step, b.alpha, b.worst_vertex)
+        assert math.isclose(a.worst_cost, b.worst_cost, rel_tol=tol, abs_tol=tol)
+        assert math.isclose(a.expected_reduction, b.expected_reduction, rel_tol=1e-8, abs_tol=tol)
+        assert math.isclose(a.beta, b.beta, rel_tol=1e-8, abs_tol=tol)
+
+
+# -- the double integrator (paper §5.1) -------------------------------------------------------------------
+
+@pytest.mark.parametrize("robust", [False, True])
+def test_double_integrator_both_backends_agree(robust):
+    problem = double_integrator_problem(robust=robust)
+    r_np, r_nb = solve(problem, options=NUMPY), solve(problem, options=NUMBA)
+    assert r_nb.converged
+    assert_same_result(r_np, r_nb)
+    # and the figures the README quotes
+    assert math.isclose(r_nb.worst_cost, 321.02 if robust else 229.04, abs_tol=0.01)
+
+
+def test_default_backend_is_numba_and_options_are_checked():
+    assert SolverOptions().backend == "numba"
+    assert SolverOptions.from_mapping({"backend": "numpy"}).backend == "numpy"
+    with pytest.raises(OptionError, match="backend"):
+        SolverOptions(backend="fortran")
+
+
+def test_compiled_rollout_applies_only_to_linear_quadratic_models():
+    problem = double_integrator_problem()
+    assert LinearQuadraticRollout.for_problem(problem) is not None
+
+    class MyLinear(LinearDynamics):  # a subclass may override step: take the generic path
+        pass
+
+    class MyCost(QuadraticRunningCost):
+        pass
+
+    dyn = problem.modes[0]
+    sub = HybridProblem(problem.x0, MyLinear(dyn.F, dyn.G), problem.running_cost, problem.terminal_cost,
+                        problem.horizon, problem.events)
+    assert LinearQuadraticRollout.for_problem(sub) is None
+    cost = MyCost(problem.running_cost.Q, problem.running_cost.R)
+    sub = HybridProblem(problem.x0, dyn, cost, problem.terminal_cost, problem.horizon, problem.events)
+    assert LinearQuadraticRollout.for_problem(sub) is None
+    assert LinearQuadraticRollout.for_problem(NonlinearPendulumProblem.make()) is None
+
+
+# -- random linear hybrid problems ------------------------------------------------------------------------
+
+@st.composite
+def linear_hybrid_problems(draw):
+    """Random LQ hybrid problems with everything the compiled rollout handles: two modes with drifts, affine
+    reset, references in the costs, one to 16 vertices, or no reset at all."""
+    seed = draw(st.integers(0, 2**31 - 1))
+    nx = draw(st.integers(1, 4))
+    nu = draw(st.integers(1, 3))
+    nd = draw(st.integers(1, 3))
+    v = draw(st.integers(1, 16))
+    n = draw(st.integers(3, 30))
+    with_reset = draw(st.booleans()) or v > 1
+    m = draw(st.integers(0, n - 1))
+    two_modes = with_reset and draw(st.booleans())
+    alpha = draw(st.sampled_from([0.01, 1.0, 100.0]))
+    rule = draw(st.sampled_from(["tight", "paper"]))
+    rng = np.random.default_rng(seed)
+
+    def dynamics():
+        return LinearDynamics(np.eye(nx) + 0.3 * rng.normal(size=(nx, nx)), rng.normal(size=(nx, nu)),
+                              0.1 * rng.normal(size=nx))
+
+    modes = [dynamics(), dynamics()] if two_modes else dynamics()
+    L = rng.normal(size=(nx, nx))
+    running = QuadraticRunningCost(0.1 * L @ L.T, np.eye(nu) * rng.uniform(0.1, 2.0), rng.normal(size=nx),
+                                   rng.normal(size=nu))
+    terminal = QuadraticTerminalCost(np.eye(nx) * rng.uniform(1.0, 10.0), rng.normal(size=nx))
+    events = []
+    if with_reset:
+        V = rng.normal(size=(v, nd))
+        V = V - V.mean(axis=0) if v > 1 else np.zeros((1, nd))
+        reset = AffineReset(np.eye(nx) + 0.3 * rng.normal(size=(nx, nx)), rng.normal(size=(nx, nd)),
+                            0.1 * rng.normal(size=nx))
+        events = [ResetEvent(m, reset, DisturbanceSet(V))]
+    problem = HybridProblem(rng.normal(size=nx), modes, running, terminal, n, events)
+    us = rng.normal(size=(n, nu))
+    for ev in events:
+        us[ev.step] = 0.0
+    return problem, us, alpha, rule
+
+
+def _vertices(problem):
+    return problem.events[0].disturbances.vertices if problem.events else np.zeros((1, 1))
+
+
+@given(linear_hybrid_problems(), st.sampled_from([0.0, 1.0, 0.25]))
+def test_property_compiled_rollout_equals_reference(case, eps):
+    problem, us, _, _ = case
+    rng = np.random.default_rng(1)
+    n, nx, nu = problem.horizon, problem.nx, problem.nu
+    policy = Policy(rng.normal(size=(n + 1, nx)), us, 0.3 * rng.normal(size=(n, nu, nx)))
+    kappas = rng.normal(size=(n, nu))
+    D = _vertices(problem)
+    X, U = simulate(problem, policy, D, kappas, eps)
+    costs = trajectory_costs(problem, X, U)
+    fast = LinearQuadraticRollout.for_problem(problem)
+    assert fast is not None
+    X2, U2, costs2 = fast(policy, D, kappas, eps)
+    assert close(X2, X) and close(U2, U) and close(costs2, costs)
+
+
+@given(linear_hybrid_problems())
+def test_property_compiled_backward_pass_equals_reference(case):
+    problem, us, alpha, rule = case
+    D = _vertices(problem)
+    cur = _rollout_all(problem, Policy(np.zeros((problem.horizon + 1, problem.nx)), us,
+                                       np.zeros((problem.horizon, problem.nu, problem.nx))), D)
+    w = cur.w
+    out = []
+    for backend in ("numpy", "numba"):
+        bp = _BackwardPass(problem, backend)
+        dV = bp.run(cur.X[w], cur.U[w], D[w], D - D[w], alpha, rule, 1e-9)
+        out.append((bp, dV))
+    (bp_np, dV_np), (bp_nb, dV_nb) = out
+    assert dV_np is not None and dV_nb is not None
+    assert close(dV_nb, dV_np)
+    assert close(bp_nb.Ks, bp_np.Ks) and close(bp_nb.kappas, bp_np.kappas)
+    assert math.isclose(bp_nb.beta, bp_np.beta, rel_tol=1e-8, abs_tol=TOL)
+
+
+@given(linear_hybrid_problems())
+def test_property_solves_agree(case):
+    problem, us, alpha, rule = case
+    opts = dict(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3), max_iter=30)
+    r_np = solve(problem, us_init=us, options=SolverOptions(backend="numpy", **opts))
+    r_nb = solve(problem, us_init=us, options=SolverOptions(backend="numba", **opts))
+    assert_same_result(r_np, r_nb, tol=1e-9)
+
+
+def test_indefinite_q_uu_fails_in_both_backends_at_the_same_regularisation():
+    """A user cost with a concave control term: Q_uu + μI is indefinite for small μ in both sweeps."""
+
+    class ConcaveControlCost(QuadraticRunningCost):
+        def derivatives(self, xs, us):
+            l_x, l_u, l_xx, l_uu, l_ux = super().derivatives(xs, us)
+            return l_x, l_u, l_xx, l_uu - 3.0 * np.eye(len(self.R)), l_ux
+
+    problem = double_integrator_problem(horizon=50, reset_step=30)
+    problem = HybridProblem(problem.x0, problem.modes, ConcaveControlCost(problem.running_cost.Q, [[1.0]]),
+                            problem.terminal_cost, 50, problem.events)
+    D = _vertices(problem)
+    xs, us = np.zeros((51, 2)), np.zeros((50, 1))
+    for mu in (1e-9, 1.0, 2.9, 3.5, 10.0):
+        got = [_BackwardPass(problem, b).run(xs, us, D[0], D - D[0], 1.0, "tight", mu) for b in ("numpy", "numba")]
+        assert (got[0] is None) == (got[1] is None)
+        if got[0] is not None:
+            assert close(got[1], got[0])
+
+
+# -- the reset's worst-case update -------------------------------------------------------------------------
+
+@given(st.integers(0, 2**31 - 1), st.integers(1, 6), st.integers(2, 32),
+       st.sampled_from([0.01, 1.0, 100.0, 1e4]), st.sampled_from(["tight", "paper"]))
+def test_property_worst_case_value_matches_lse_reference(seed, nx, v, alpha, rule):
+    rng = np.random.default_rng(seed)
+    L = rng.normal(size=(nx, nx))
+    A = L @ L.T + 0.1 * np.eye(nx)
+    B = rng.normal(size=(v, nx)) * rng.uniform(0.01, 10.0)
+    C = rng.normal(size=v) * rng.uniform(0.01, 10.0)
+    ref = lse.worst_case_value(A, B, C, alpha, rule)
+    got = kernels.worst_case_value(A, B, C, alpha, rule)
+    assert math.isclose(got.beta, ref.beta, rel_tol=1e-8, abs_tol=1e-300)
+    assert math.isclose(got.lse0, ref.lse0, rel_tol=1e-14)
+    assert close(got.V_x, ref.V_x) and close(got.V_xx, ref.V_xx, 1e-9) and close(got.s, ref.s)
+
+
+# -- a nonlinear user model: generic rollout, compiled Riccati sweep --------------------------------------
+
+class PendulumDynamics(DynamicsModel):
+    """A torque-driven pendulum, explicit Euler: θ' = θ + Δt ω, ω' = ω + Δt (−sin θ − 0.1 ω + u)."""
+
+    nx, nu = 2, 1
+
+    def __init__(self, dt=0.05):
+        self.dt = dt
+
+    def step(self, x, u):
+        return np.array([x[0] + self.dt * x[1], x[1] + self.dt * (-np.sin(x[0]) - 0.1 * x[1] + u[0])])
+
+    def jacobians(self, x, u):
+        dt = self.dt
+        return (np.array([[1.0, dt], [-dt * np.cos(x[0]), 1.0 - 0.1 * dt]]), np.array([[0.0], [dt]]))
+
+
+class KickReset(ResetModel):
+    """An impact that scales the rate nonlinearly and kicks it by d: ω⁺ = ω − 0.2 sin(ω) + d."""
+
+    nx, nd = 2, 1
+
+    def apply(self, x, d):
+        return np.array([x[0], x[1] - 0.2 * np.sin(x[1]) + d[0]])
+
+    def jacobians(self, x, d):
+        return np.array([[1.0, 0.0], [0.0, 1.0 - 0.2 * np.cos(x[1])]]), np.array([[0.0], [1.0]])
+
+
+class NonlinearPendulumProblem:
+    @staticmethod
+    def make(robust=True, n=80, m=50):
+        D = DisturbanceSet.box([-0.3], [0.3]) if robust else DisturbanceSet.nominal(1)
+        return HybridProblem(np.array([1.0, 0.0]), PendulumDynamics(), QuadraticRunningCost(np.diag([1.0, 0.1]),
+                             [[0.05]]), QuadraticTerminalCost(np.diag([50.0, 10.0])), n,
+                             [ResetEvent(m, KickReset(), D)])
+
+
+@pytest.mark.parametrize("robust", [False, True])
+def test_nonlinear_user_model_both_backends_agree(robust):
+    problem = NonlinearPendulumProblem.make(robust)
+    opts = dict(max_iter=60)
+    r_np = solve(problem, options=SolverOptions(backend="numpy", **opts))
+    r_nb = solve(problem, options=SolverOptions(backend="numba", **opts))
+    assert r_nb.iterations > 1
+    assert_same_result(r_np, r_nb, tol=1e-9)
+
+
+# -- compilation -------------------------------------------------------------------------------------------
+
+def test_kernels_compile_without_a_cache_location():
+    """Where numba finds no writable cache directory (here: a function without a source file), the decorator
+    falls back to in-memory compilation instead of raising."""
+    namespace = {}
+    exec(compile("def twice(a):\n    return 2.0 * a\n", "<generated>", "exec"), namespace)
+    twice = kernels._jit(namespace["twice"])
+    assert twice(np.ones(3)).tolist() == [2.0, 2.0, 2.0]
+
+
+def test_each_problem_size_gets_its_own_compiled_kernel():
+    assert kernels.dims(3) == (0, 0, 0)
+    for nx, nu in ((1, 1), (3, 2)):
+        rng = np.random.default_rng(nx)
+        problem = HybridProblem(rng.normal(size=nx), LinearDynamics(np.eye(nx), rng.normal(size=(nx, nu))),
+                                QuadraticRunningCost(np.eye(nx), np.eye(nu)), QuadraticTerminalCost(np.eye(nx)), 5)
+        assert_same_result(solve(problem, options=NUMPY), solve(problem, options=NUMBA))
