@@ -98,11 +98,20 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
             "worst_case_lower_bound": float(bound_costs.max()),
         },
         "grid": grid_record(ds, evals),
+        "comparison": _relative_change_over_grid(ds, evals["hs-ddp"].costs, evals["rh-ddp"].costs),
         "figures": figures,
     }
     if keep_results:
         report["_problem"], report["_results"] = problem, results
     return report
+
+
+def _relative_change_over_grid(ds, hs_costs, rh_costs) -> dict:
+    """RH-DDP's cost relative to HS-DDP's at every grid point: its range and where the extremes are."""
+    rel = (rh_costs - hs_costs) / np.abs(hs_costs)
+    lo, hi = int(np.argmin(rel)), int(np.argmax(rel))
+    return {"min_relative_change": float(rel[lo]), "min_at_d": ds[lo].tolist(),
+            "max_relative_change": float(rel[hi]), "max_at_d": ds[hi].tolist()}
 
 
 def format_report(report: dict) -> str:
@@ -119,6 +128,11 @@ def format_report(report: dict) -> str:
                                                                          b["vertex_optimal_costs"])),
              f"lower bound on any policy's worst case: {lb:.3f}; "
              + "; ".join(f"{m} is {100 * (r['worst_cost'] - lb) / lb:+.2f}% above it"
-                         for m, r in report["results"].items()), ""]
+                         for m, r in report["results"].items()),
+             "RH-DDP against HS-DDP over the grid: from {:+.2f}% at d = ({:+.2f}, {:+.2f}) to {:+.2f}% at "
+             "d = ({:+.2f}, {:+.2f})".format(100 * report["comparison"]["min_relative_change"],
+                                            *report["comparison"]["min_at_d"],
+                                            100 * report["comparison"]["max_relative_change"],
+                                            *report["comparison"]["max_at_d"]), ""]
     lines += [f"figure: {path}" for path in report["figures"].values()]
     return "\n".join(lines)
