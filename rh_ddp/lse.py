@@ -89,8 +89,8 @@ def beta_paper(r: np.ndarray, gaps: np.ndarray) -> float:
     num = np.einsum("ij,ij->i", r, r)
     terms = np.zeros(len(gaps))
     live = num > 0.0
-    # Where g_i underflowed to 0, r_i = Σ_j s_j (B_j - B_i) is smaller still (O(s) against O(s)/α ... the ratio is
-    # O(α s) -> 0), so the term's limit is 0.
+    # Where g_i underflowed to 0 the softmax is saturated on vertex i: then |r_i|² = O(s²) while g_i = O(s/α) for
+    # the tiny weights s of the other vertices, so the term, O(α s), tends to 0.
     live &= gaps > 0.0
     terms[live] = num[live] / (2.0 * gaps[live])
     return float(terms.max(initial=0.0))
