@@ -1,0 +1,803 @@
+"""Meshcat animations of solved legged problems: closed-loop gaits under every disturbance vertex, side by side.
+
+What it draws: for each method (e.g. HS-DDP and RH-DDP) a lane on its own ground tile, labelled with the method's
+name; in each lane one robot per case (every disturbance vertex and the nominal d = 0), overlaid, each case in its
+own colour; below the lanes a colour legend saying which case is which colour. Playback is at real time (keyframe
+k at time k·Δt), loops, and holds the final pose for a moment before each repeat. The camera looks at the scene
+from the side (−y, slightly above), far enough to frame every robot over the whole motion.
+
+Entry points:
+
+- :func:`animate_cases` draws generic trajectories ``{method: {case label: xs (T, nx)}}`` of any robot that
+  Pinocchio can load (the configuration is the first nq entries of each state; a floating-base robot from
+  example-robot-data works the same way through :class:`RobotVisual`). It returns a ``meshcat.Visualizer``.
+- :func:`animate_results` rolls solved policies out with :func:`rh_ddp.evaluate` under the vertices of a
+  problem's disturbance set and d = 0, undoes the legs' relabelling at the reset for display, and calls
+  :func:`animate_cases`.
+- :func:`write_html` writes one self-contained HTML file (Meshcat's viewer script inlined, the scene as embedded
+  commands, a Content-Security-Policy that forbids every network request) that plays offline in any browser.
+  ``file.html#t=0.4`` opens it paused at t = 0.4 s.
+- :func:`start_live_viewer` / :func:`serve` run a live Meshcat server bound to 127.0.0.1 only.
+
+Why the scene is first recorded offline: a ``meshcat.Visualizer`` normally needs a running server, and
+``Visualizer.static_html`` asks that server for the page. Here the visualizer returned by :func:`animate_cases` is
+backed by :class:`SceneRecorder`, which keeps the commands in memory, so an HTML export needs no server, no port
+and no subprocess; the live viewer replays the same commands into a server.
+
+Why the live server is started here and not by ``meshcat.Visualizer()``: meshcat 0.3.2's server binds its ZeroMQ
+socket to 127.0.0.1 but calls tornado's ``listen(port)`` with no address, which listens on every interface
+(0.0.0.0 and ::), exposing the viewer to the network. :func:`start_live_viewer` runs the same server class with
+its HTTP listener forced onto 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import functools
+import html
+import io
+import math
+import os
+import re
+import selectors
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+import meshcat
+import meshcat.animation
+import meshcat.geometry as mg
+import meshcat.transformations as mtf
+import numpy as np
+import pinocchio as pin
+import umsgpack
+from meshcat.path import Path as MeshcatPath
+from pinocchio.visualize import MeshcatVisualizer
+
+from ..errors import ModelLoadError, ShapeError
+
+#: The only address the live viewer listens on.
+LOOPBACK = "127.0.0.1"
+
+#: The nominal case's colour (dark grey) and the colours of the other cases, in order (matplotlib's tab10 without
+#: its grey, which would be confused with the nominal one).
+NOMINAL_COLOR = (0.25, 0.25, 0.25)
+CASE_COLORS = ((0.122, 0.467, 0.706), (1.000, 0.498, 0.055), (0.173, 0.627, 0.173), (0.839, 0.153, 0.157),
+               (0.580, 0.404, 0.741), (0.549, 0.337, 0.294), (0.890, 0.467, 0.761), (0.737, 0.741, 0.133),
+               (0.090, 0.745, 0.812))
+NOMINAL_LABEL = "d = 0 (nominal)"
+
+#: Names shown for the method keys the demos use; any other key is shown as it is.
+METHOD_DISPLAY_NAMES = {"hs-ddp": "HS-DDP", "rh-ddp": "RH-DDP"}
+
+_ROOT = "rh_ddp"                 # every node this module draws lives under /meshcat/rh_ddp
+_GROUND_COLOR = (0.80, 0.80, 0.78)
+_GROUND_THICKNESS = 0.03
+_TEXT_PIXELS = 72                # font size of the text textures: large, so labels stay sharp when zoomed
+
+
+@dataclass
+class RobotVisual:
+    """What is needed to draw a robot: its Pinocchio model and visual geometry.
+
+    ``relabel`` maps a configuration q after a reset to the configuration of the same physical robot in the
+    labelling before it (for the walker, the reset swaps the legs' roles, and R is its own inverse). Only
+    :func:`animate_results` uses it, to keep the drawn legs continuous through the impact.
+    """
+
+    model: pin.Model
+    visual_model: pin.GeometryModel
+    relabel: Callable[[np.ndarray], np.ndarray] | None = None
+
+    @classmethod
+    def from_urdf(cls, urdf_path: str | os.PathLike, package_dirs: Sequence[str] | None = None,
+                  root_joint: pin.JointModel | None = None,
+                  relabel: Callable[[np.ndarray], np.ndarray] | None = None) -> "RobotVisual":
+        """Load the model and its visual geometry from a URDF (meshes resolved through ``package_dirs``)."""
+        path = os.fspath(urdf_path)
+        if not os.path.isfile(path):
+            raise ModelLoadError(f"the URDF {path!r} does not exist.")
+        try:
+            model = (pin.buildModelFromUrdf(path) if root_joint is None
+                     else pin.buildModelFromUrdf(path, root_joint))
+            dirs = list(package_dirs) if package_dirs is not None else [os.path.dirname(path)]
+            visual_model = pin.buildGeomFromUrdf(model, path, pin.GeometryType.VISUAL, package_dirs=dirs)
+        except (RuntimeError, ValueError) as exc:
+            first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ModelLoadError(f"the URDF {path!r} could not be loaded ({first_line}).") from None
+        return cls(model, visual_model, relabel)
+
+
+def walker_visual() -> RobotVisual:
+    """The two-link walker (``rh_ddp.robots.two_link_walker``) with its leg relabelling q+ = R q-."""
+    from ..robots import two_link_walker as walker
+
+    relabel_matrix = walker.RELABEL.copy()
+    return RobotVisual.from_urdf(walker.default_urdf_path(), relabel=lambda q: relabel_matrix @ q)
+
+
+def _as_robot(robot) -> RobotVisual:
+    if isinstance(robot, RobotVisual):
+        return robot
+    if isinstance(robot, (str, os.PathLike)):
+        return RobotVisual.from_urdf(robot)
+    # example-robot-data's RobotWrapper, or anything else holding a model and a visual model
+    model, visual_model = getattr(robot, "model", None), getattr(robot, "visual_model", None)
+    if isinstance(model, pin.Model) and isinstance(visual_model, pin.GeometryModel):
+        return RobotVisual(model, visual_model)
+    raise ModelLoadError(
+        f"cannot draw a robot from a {type(robot).__name__}: give a URDF path, a RobotVisual, or an object with "
+        "Pinocchio `model` and `visual_model` attributes (e.g. example_robot_data.load(...)).")
+
+
+# -- an in-memory stand-in for meshcat's server connection -----------------------------------------------------
+class SceneRecorder:
+    """Takes the place of ``meshcat.visualizer.ViewerWindow``: keeps every command, packed as the server would
+    receive it, in order. :func:`write_html` embeds them; :func:`start_live_viewer` sends them to a server."""
+
+    web_url = None
+
+    def __init__(self):
+        self.commands: list[tuple[str, str, bytes]] = []   # (type, path, msgpack of the lowered command)
+
+    def send(self, command) -> None:
+        data = command.lower()
+        self.commands.append((data["type"], data["path"], umsgpack.packb(data)))
+
+    def get_scene(self) -> str:
+        return scene_html(self)
+
+    def close(self) -> None:
+        pass
+
+
+def offline_visualizer() -> meshcat.Visualizer:
+    """A ``meshcat.Visualizer`` that records into memory (a :class:`SceneRecorder`) instead of a server."""
+    return meshcat.Visualizer(window=SceneRecorder())
+
+
+def _recorder_of(vis: meshcat.Visualizer) -> SceneRecorder:
+    if not isinstance(vis.window, SceneRecorder):
+        raise TypeError("this visualizer sends to a live server; only one made by animate_cases() or "
+                        "offline_visualizer() holds a recorded scene.")
+    return vis.window
+
+
+# -- geometry helpers -------------------------------------------------------------------------------------------
+class _PlaneGeometry(mg.Geometry):
+    """three.js PlaneGeometry (meshcat 0.3.2 has no plane): a width × height rectangle in its local x–y plane."""
+
+    def __init__(self, width: float, height: float):
+        super().__init__()
+        self.width, self.height = float(width), float(height)
+
+    def lower(self, object_data):
+        return {"uuid": self.uuid, "type": "PlaneGeometry", "width": self.width, "height": self.height}
+
+
+def _hex(rgb) -> int:
+    r, g, b = (int(round(255 * float(c))) for c in rgb[:3])
+    return (r << 16) + (g << 8) + b
+
+
+def _font(size: int, bold: bool = False):
+    """DejaVu Sans (shipped with matplotlib, so no system font is needed) at ``size`` pixels."""
+    from matplotlib import font_manager
+    from PIL import ImageFont
+
+    props = font_manager.FontProperties(family="DejaVu Sans", weight="bold" if bold else "normal")
+    return ImageFont.truetype(font_manager.findfont(props), size)
+
+
+def _png(image) -> bytes:
+    buffer = io.BytesIO()
+    image.save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _text_image(text: str, bold: bool = True):
+    """A tight, transparent PNG of one line of dark text."""
+    from PIL import Image, ImageDraw
+
+    font = _font(_TEXT_PIXELS, bold)
+    left, top, right, bottom = font.getbbox(text)
+    pad = _TEXT_PIXELS // 8
+    image = Image.new("RGBA", (right - left + 2 * pad, bottom - top + 2 * pad), (255, 255, 255, 0))
+    ImageDraw.Draw(image).text((pad - left, pad - top), text, font=font, fill=(20, 20, 20, 255))
+    return image
+
+
+def _swatch_label_image(label: str, rgb):
+    """A case's header: a colour swatch (the colour of its robots) and its label, on a light panel."""
+    from PIL import Image, ImageDraw
+
+    font = _font(_TEXT_PIXELS)
+    swatch, gap = _TEXT_PIXELS, _TEXT_PIXELS // 3
+    left, top, right, bottom = font.getbbox(label)
+    width = gap + swatch + gap + (right - left) + gap
+    height = int(1.15 * _TEXT_PIXELS)
+    image = Image.new("RGBA", (width, height), (255, 255, 255, 0))
+    draw = ImageDraw.Draw(image)
+    y = (height - swatch) // 2
+    draw.rectangle([gap, y, gap + swatch, y + swatch], fill=tuple(int(round(255 * c)) for c in rgb[:3]) + (255,))
+    draw.text((2 * gap + swatch - left, height // 2), label, font=font, fill=(20, 20, 20, 255), anchor="lm")
+    return image
+
+
+def _billboard(vis: meshcat.Visualizer, image, height: float, centre) -> float:
+    """Draw ``image`` on a plane ``height`` m tall centred at ``centre``, facing −y (the camera); returns its width.
+
+    The material is unlit (MeshBasicMaterial), so the text keeps its colours whatever the lights.
+    """
+    width = height * image.size[0] / image.size[1]
+    texture = mg.ImageTexture(image=mg.PngImage(_png(image)))
+    material = mg.MeshBasicMaterial(map=texture, transparent=True, side=2)
+    vis.set_object(_PlaneGeometry(width, height), material)
+    # The plane's normal is its local +z; rotating +90° about x turns it to −y and its local y (text up) to +z.
+    vis.set_transform(mtf.translation_matrix(centre) @ mtf.rotation_matrix(math.pi / 2, [1, 0, 0]))
+    return width
+
+
+# -- keyframes --------------------------------------------------------------------------------------------------
+class _KeyframeWriter(meshcat.animation.AnimationFrameVisualizer):
+    """Stands in for the visualizer while Pinocchio places the geometry, so that its ``set_transform`` calls
+    become keyframes. Unlike meshcat's version it separates a mesh's scale from its rotation (meshcat takes the
+    quaternion of the scaled matrix, which is wrong for scaled meshes)."""
+
+    __slots__ = ()
+
+    def __getitem__(self, path):
+        return _KeyframeWriter(self.animation, self.path.append(path), self.current_frame)
+
+    def set_transform(self, matrix):
+        matrix = np.asarray(matrix, dtype=float)
+        scale = np.linalg.norm(matrix[:3, :3], axis=0)
+        rotation = np.eye(4)
+        rotation[:3, :3] = matrix[:3, :3] / scale
+        w, x, y, z = mtf.quaternion_from_matrix(rotation)
+        clip = self.get_clip()
+        clip.set_property(self.current_frame, "position", "vector3", [float(c) for c in matrix[:3, 3]])
+        clip.set_property(self.current_frame, "quaternion", "quaternion", [float(x), float(y), float(z), float(w)])
+        if not np.allclose(scale, 1.0):
+            clip.set_property(self.current_frame, "scale", "vector3", [float(c) for c in scale])
+
+
+def _finite_prefix(xs: np.ndarray) -> np.ndarray:
+    """The rows before the first non-finite one: a diverged rollout is shown up to where it is still defined."""
+    bad = ~np.all(np.isfinite(xs), axis=1)
+    return xs[: int(np.argmax(bad))] if bad.any() else xs
+
+
+def _geometry_bounds(robot: RobotVisual, configurations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World bounding box (lo, hi) of the visual geometry over the configurations (geometry centres padded by
+    each object's size: exact for spheres, an upper bound for cylinders and boxes)."""
+    data = robot.model.createData()
+    geom_data = pin.GeometryData(robot.visual_model)
+    radius = np.array([_geometry_radius(g) for g in robot.visual_model.geometryObjects])
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for q in configurations:
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateGeometryPlacements(robot.model, data, robot.visual_model, geom_data)
+        centres = np.array([m.translation for m in geom_data.oMg])
+        lo = np.minimum(lo, (centres - radius[:, None]).min(axis=0))
+        hi = np.maximum(hi, (centres + radius[:, None]).max(axis=0))
+    return lo, hi
+
+
+def _geometry_radius(geometry_object: pin.GeometryObject) -> float:
+    """Half the largest extent of a geometry object (a bounding-sphere radius), 0.1 m if it is unknown."""
+    geometry = geometry_object.geometry
+    scale = float(np.max(geometry_object.meshScale))
+    for attr in ("radius",):
+        if hasattr(geometry, attr) and hasattr(geometry, "halfLength"):
+            return scale * math.hypot(geometry.radius, geometry.halfLength)
+    if hasattr(geometry, "radius"):
+        return scale * float(geometry.radius)
+    if hasattr(geometry, "halfSide"):
+        return scale * float(np.linalg.norm(geometry.halfSide))
+    try:
+        geometry.computeLocalAABB()
+        box = geometry.aabb_local
+        return scale * 0.5 * float(np.linalg.norm(np.asarray(box.max_) - np.asarray(box.min_)))
+    except (AttributeError, RuntimeError):
+        return 0.1
+
+
+def _slug(text: str) -> str:
+    """A Meshcat path segment for a label (paths split on '/', and the GUI shows the names)."""
+    return re.sub(r"[^A-Za-z0-9_.=+-]+", "_", text).strip("_") or "case"
+
+
+# -- the animation -------------------------------------------------------------------------------------------------
+def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], dt: float, *,
+                  case_colors: Mapping[str, tuple] | None = None, fps: float = 60.0, hold: float = 0.8,
+                  column_gap: float = 0.5, row_gap: float = 0.45, ground_height: float | None = 0.0,
+                  title: str | None = "Closed loop under each impact disturbance d",
+                  aspect: float = 16 / 9, field_of_view: float = 30.0, elevation: float = 6.0,
+                  vis: meshcat.Visualizer | None = None) -> meshcat.Visualizer:
+    """Animate ``trajectories[method][case] = xs`` (T, nx) of ``robot``, one robot per (method, case).
+
+    The robots stand in a grid seen from the side: one row per method (top to bottom in the order given), on its
+    own ground strip, with the method's name at its left; one column per case, headed by the case's label and
+    the colour its robots are drawn in. Columns are as wide as the robots' motion needs, so no robot hides another.
+
+    Parameters:
+        robot: a URDF path, a :class:`RobotVisual`, or an object with Pinocchio ``model`` and ``visual_model``
+            (example-robot-data's robots). The configuration drawn at step k is ``xs[k, :model.nq]``.
+        trajectories: method name -> case label -> states. A trajectory is drawn up to its first non-finite row.
+        dt: time between rows of xs (s). Keyframes are taken every ``round(1 / (fps dt))`` rows at their true
+            times, so playback is at real time.
+        case_colors: case label -> RGB in [0, 1]; by default the label :data:`NOMINAL_LABEL` is dark grey and
+            the others take :data:`CASE_COLORS` in order of first appearance.
+        hold: seconds the final pose is held before the animation repeats.
+        column_gap, row_gap: free space between columns and between rows (m).
+        ground_height: z of the ground strips' top face, or None for no ground.
+        title: a line of text above the grid, or None.
+        aspect, field_of_view, elevation: the window aspect ratio the camera distance is computed for, the
+            vertical field of view and the camera's elevation above the horizontal (degrees).
+        vis: draw into this visualizer (e.g. one connected to your own server); by default a new
+            :func:`offline_visualizer`, ready for :func:`write_html` and :func:`start_live_viewer`.
+
+    Returns the visualizer, with the animation set to play on load and loop.
+    """
+    robot = _as_robot(robot)
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ShapeError(f"the time step dt must be a positive number of seconds, got {dt!r}.")
+    if not trajectories or not any(trajectories.values()):
+        raise ShapeError("there is nothing to animate: trajectories must map at least one method to at least "
+                         "one case.")
+    nq = robot.model.nq
+    configurations: dict[str, dict[str, np.ndarray]] = {}
+    for method, cases in trajectories.items():
+        configurations[method] = {}
+        for label, xs in cases.items():
+            xs = np.asarray(xs, dtype=float)
+            if xs.ndim != 2 or xs.shape[1] < nq:
+                raise ShapeError(f"the trajectory of {method!r}, case {label!r} must have shape (T, nx) with "
+                                 f"nx >= nq = {nq}, got {xs.shape}.")
+            xs = _finite_prefix(xs)
+            if len(xs) == 0:
+                raise ShapeError(f"the trajectory of {method!r}, case {label!r} has no finite state to draw.")
+            configurations[method][label] = xs[:, :nq]
+
+    methods = list(configurations)
+    labels = list(dict.fromkeys(label for cases in configurations.values() for label in cases))
+    colors = _case_colors(labels, case_colors)
+    vis = offline_visualizer() if vis is None else vis
+    root = vis[_ROOT]
+
+    # Keyframe rows: every `stride`-th, and always the last, at time k dt.
+    stride = max(1, int(round(1.0 / (fps * dt))))
+    n_rows = max(len(q) for cases in configurations.values() for q in cases.values())
+    rows = sorted(set(range(0, n_rows, stride)) | {n_rows - 1})
+    end_frame = (n_rows - 1) + hold / dt  # every clip lasts as long, so they loop together
+
+    # Bounding boxes of each robot's geometry over its motion, then the grid: column c spans the x-range of
+    # its case in every method, row r the z-range of its method in every case (and its ground).
+    bounds = {(method, label): _geometry_bounds(robot, q[_rows_within(rows, len(q))])
+              for method, cases in configurations.items() for label, q in cases.items()}
+    column_shift, column_span, left = {}, {}, 0.0
+    for label in labels:
+        lo = min(b[0][0] for (m, c), b in bounds.items() if c == label)
+        hi = max(b[1][0] for (m, c), b in bounds.items() if c == label)
+        column_shift[label] = left - lo
+        column_span[label] = (left, left + hi - lo)
+        left += hi - lo + column_gap
+    row_shift, row_span, top = {}, {}, 0.0
+    for method in methods:
+        lo = min(b[0][2] for (m, c), b in bounds.items() if m == method)
+        hi = max(b[1][2] for (m, c), b in bounds.items() if m == method)
+        if ground_height is not None:
+            lo = min(lo, ground_height - _GROUND_THICKNESS)
+        row_shift[method] = top - hi
+        row_span[method] = (top - (hi - lo), top)
+        top -= hi - lo + row_gap
+    depth_lo = min(b[0][1] for b in bounds.values())
+    depth_hi = max(b[1][1] for b in bounds.values())
+    grid_left, grid_right = column_span[labels[0]][0], column_span[labels[-1]][1]
+    grid_bottom, grid_top = row_span[methods[-1]][0], row_span[methods[0]][1]
+    # Text sizes follow the size of one robot, so labels read the same for a small or a large robot.
+    text_height = 0.16 * max(row_span[m][1] - row_span[m][0] for m in methods)
+
+    animation = meshcat.animation.Animation(default_framerate=1.0 / dt)
+    scene_left = grid_left
+    for row_index, method in enumerate(methods):
+        row_node = f"{_ROOT}/rows/{row_index}_{_slug(method)}"
+        for column_index, label in enumerate(labels):
+            if label not in configurations[method]:
+                continue
+            q = configurations[method][label]
+            node_name = f"{row_node}/{column_index}_{_slug(label)}"
+            viz = MeshcatVisualizer(robot.model, None, robot.visual_model)
+            viz.initViewer(viewer=vis)
+            viz.loadViewerModel(rootNodeName=node_name, visual_color=list(colors[label]) + [1.0])
+            vis[node_name].set_transform(mtf.translation_matrix([column_shift[label], 0.0, row_shift[method]]))
+            # Pinocchio places the geometry; the writer turns its set_transform calls into keyframes.
+            for row in rows:
+                viz.viewer = _KeyframeWriter(animation, vis.path, row)
+                viz.display(q[min(row, len(q) - 1)])
+            viz.viewer = _KeyframeWriter(animation, vis.path, end_frame)
+            viz.display(q[-1])
+            viz.viewer = vis
+        if ground_height is not None:
+            margin = np.array([0.5 * column_gap, 0.1])
+            size = [grid_right - grid_left + 2 * margin[0], depth_hi - depth_lo + 2 * margin[1], _GROUND_THICKNESS]
+            centre = [(grid_left + grid_right) / 2, (depth_lo + depth_hi) / 2,
+                      ground_height + row_shift[method] - _GROUND_THICKNESS / 2]
+            vis[row_node]["ground"].set_object(mg.Box(size), mg.MeshPhongMaterial(color=_hex(_GROUND_COLOR)))
+            vis[row_node]["ground"].set_transform(mtf.translation_matrix(centre))
+        # The method's name left of its row, vertically centred on it, in front of everything.
+        image = _text_image(_display_name(method))
+        width = text_height * image.size[0] / image.size[1]
+        centre = [grid_left - column_gap - width / 2, depth_lo - 0.05, sum(row_span[method]) / 2]
+        _billboard(vis[row_node]["label"], image, text_height, centre)
+        scene_left = min(scene_left, centre[0] - width / 2)
+
+    # Each column's header: its colour and its case label, above the top row, no wider than the column.
+    header_z = grid_top + 0.5 * text_height
+    header_top = header_z
+    scene_right = grid_right
+    for column_index, label in enumerate(labels):
+        image = _swatch_label_image(label, colors[label])
+        span = column_span[label]
+        pitch = span[1] - span[0] + column_gap
+        height = min(0.8 * text_height, 0.95 * pitch * image.size[1] / image.size[0])
+        width = _billboard(root["headers"][f"{column_index}_{_slug(label)}"], image, height,
+                           [(span[0] + span[1]) / 2, depth_lo - 0.05, header_z + height / 2])
+        scene_right = max(scene_right, (span[0] + span[1]) / 2 + width / 2)
+        scene_left = min(scene_left, (span[0] + span[1]) / 2 - width / 2)
+        header_top = max(header_top, header_z + height)
+    if title:
+        image = _text_image(title, bold=False)
+        height = min(0.8 * text_height, (scene_right - scene_left) * image.size[1] / image.size[0])
+        _billboard(root["title"], image, height, [(scene_left + scene_right) / 2, depth_lo - 0.05,
+                                                  header_top + 0.4 * height + height / 2])
+        header_top += 1.4 * height
+
+    scene_lo = np.array([scene_left, depth_lo, grid_bottom])
+    scene_hi = np.array([scene_right, depth_hi, header_top])
+    # Centre the scene on the origin: the orbit controls turn about (and the camera looks at) the origin.
+    root.set_transform(mtf.translation_matrix(-(scene_lo + scene_hi) / 2))
+    _frame_camera(vis, scene_hi - scene_lo, aspect, field_of_view, elevation)
+    _light_background(vis)
+    vis.set_animation(animation, play=True, repetitions=float("inf"))
+    return vis
+
+
+def _rows_within(rows: list[int], length: int) -> list[int]:
+    return [r for r in rows if r < length] or [length - 1]
+
+
+def _case_colors(labels: Sequence[str], given: Mapping[str, tuple] | None) -> dict[str, tuple]:
+    colors, palette = {}, iter(CASE_COLORS * (1 + len(labels) // len(CASE_COLORS)))
+    for label in labels:
+        if given is not None and label in given:
+            colors[label] = tuple(float(c) for c in given[label][:3])
+        elif label == NOMINAL_LABEL:
+            colors[label] = NOMINAL_COLOR
+        else:
+            colors[label] = next(palette)
+    return colors
+
+
+def _display_name(method: str) -> str:
+    return METHOD_DISPLAY_NAMES.get(method, method)
+
+
+def _frame_camera(vis: meshcat.Visualizer, extent: np.ndarray, aspect: float, field_of_view: float,
+                  elevation: float) -> None:
+    """Put the default camera on the −y side, ``elevation`` degrees up, far enough to see the whole box.
+
+    Meshcat's camera sits in /Cameras/default/rotated, a frame turned +90° about x (three.js is y-up), so a world
+    offset (0, −c, s) is written there as (0, s, c).
+    """
+    half_height = math.tan(math.radians(field_of_view) / 2)
+    width, depth, height = (float(e) for e in extent)
+    distance = 1.1 * max(height / 2 / half_height, width / 2 / (half_height * aspect)) + depth / 2
+    up = math.radians(elevation)
+    camera = vis["/Cameras/default/rotated/<object>"]
+    camera.set_property("fov", float(field_of_view))
+    camera.set_property("far", float(10 * distance + 100))
+    camera.set_property("position", [0.0, distance * math.sin(up), distance * math.cos(up)])
+
+
+def _light_background(vis: meshcat.Visualizer) -> None:
+    """A light background and no default grid or axes (each lane has its own ground tile)."""
+    vis["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
+    vis["/Background"].set_property("bottom_color", [0.86, 0.88, 0.91])
+    vis["/Grid"].set_property("visible", False)
+    vis["/Axes"].set_property("visible", False)
+
+
+# -- from solver results -----------------------------------------------------------------------------------------
+def case_label(d) -> str:
+    """'d = 0 (nominal)' for the zero disturbance, else 'd = (+0.20, -0.20)'."""
+    d = np.atleast_1d(np.asarray(d, dtype=float))
+    if np.all(d == 0):
+        return NOMINAL_LABEL
+    return "d = (" + ", ".join(f"{c:+.2f}" for c in d) + ")"
+
+
+def display_trajectories(problem, results: Mapping[str, object], robot: RobotVisual,
+                         ds=None) -> dict[str, dict[str, np.ndarray]]:
+    """Closed-loop rollouts of each result's policy under ``ds`` (default: d = 0 then the vertices of the
+    problem's disturbance set), with the configuration after each reset mapped back through
+    ``robot.relabel`` so that each drawn link stays the same physical link. Returns {method: {label: xs}}."""
+    from ..rollout import evaluate
+
+    if not problem.events:
+        raise ShapeError("the problem has no reset event: there are no disturbance vertices to animate.")
+    if ds is None:
+        vertices = problem.events[0].disturbances.vertices
+        zero = np.zeros((1, vertices.shape[1]))
+        ds = np.vstack([zero, vertices[~np.all(vertices == 0, axis=1)]])
+    ds = np.atleast_2d(np.asarray(ds, dtype=float))
+    reset_steps = [event.step for event in problem.events]
+    nq = robot.model.nq
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for method, result in results.items():
+        policy = getattr(result, "policy", result)  # a SolveResult or a Policy
+        evaluation = evaluate(problem, policy, ds)
+        out[method] = {}
+        for d, xs in zip(evaluation.ds, evaluation.xs):
+            xs = xs.copy()
+            if robot.relabel is not None:
+                # x_{m+1} = P(x_m; d) is the first state in the new labelling; after j resets, undo j relabellings.
+                for step in reset_steps:
+                    for k in range(step + 1, len(xs)):
+                        if np.all(np.isfinite(xs[k, :nq])):
+                            xs[k, :nq] = robot.relabel(xs[k, :nq])
+            out[method][case_label(d)] = xs
+    return out
+
+
+def animate_results(problem, results: Mapping[str, object], robot=None, *, ds=None, dt: float | None = None,
+                    **options) -> meshcat.Visualizer:
+    """Animate solved policies, e.g. ``{"hs-ddp": result_hs, "rh-ddp": result_rh}``, in closed loop under d = 0
+    and every vertex of ``problem``'s disturbance set (or the rows of ``ds``), one lane per method.
+
+    ``robot`` defaults to :func:`walker_visual`; ``dt`` to the first mode's ``dt`` attribute. Other keyword
+    options go to :func:`animate_cases`.
+    """
+    robot = walker_visual() if robot is None else _as_robot(robot)
+    if dt is None:
+        dt = getattr(problem.modes[0], "dt", None)
+        if dt is None:
+            raise ShapeError("the problem's dynamics have no `dt` attribute: pass dt (seconds per step).")
+    return animate_cases(robot, display_trajectories(problem, results, robot, ds), float(dt), **options)
+
+
+# -- the self-contained HTML file -----------------------------------------------------------------------------------
+#: Everything the page needs is inline; the policy makes the browser refuse any other request.
+_CONTENT_SECURITY_POLICY = ("default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval'; "
+                            "style-src 'unsafe-inline'; img-src data: blob:; connect-src data: blob:")
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta http-equiv="Content-Security-Policy" content="{csp}">
+<title>{title}</title>
+<style>
+  body {{ margin: 0; background: #ffffff; }}
+  #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<script>
+{viewer_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+(function () {{
+  // The recorded scene, one msgpack command each, applied in order (synchronously, so the animation is set
+  // after the objects it moves exist).
+  var commands = [
+{commands}
+  ];
+  for (var i = 0; i < commands.length; i++) {{
+    var text = atob(commands[i]);
+    var bytes = new Uint8Array(text.length);
+    for (var j = 0; j < text.length; j++) bytes[j] = text.charCodeAt(j);
+    viewer.handle_command_bytearray(bytes);
+  }}
+  // file.html#t=0.4 shows the animation paused at t = 0.4 s; otherwise it plays (set_animation autoplays).
+  var match = /(?:^#|&)t=([0-9]*\\.?[0-9]+)/.exec(window.location.hash);
+  if (match) {{
+    viewer.animator.pause();
+    viewer.animator.seek(parseFloat(match[1]));
+  }}
+}})();
+</script>
+</body>
+</html>
+"""
+
+
+def _viewer_js() -> str:
+    path = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
+    # A literal "</script" inside the inlined script would end it early.
+    return re.sub(r"</(script)", r"<\\/\1", path.read_text(encoding="utf-8"), flags=re.IGNORECASE)
+
+
+def scene_html(recorder: SceneRecorder, title: str = "rh-ddp animation") -> str:
+    """The self-contained page of a recorded scene (what :func:`write_html` writes)."""
+    commands = ",\n".join(f'    "{base64.b64encode(data).decode("ascii")}"' for _, _, data in recorder.commands)
+    return _PAGE.format(csp=_CONTENT_SECURITY_POLICY, title=html.escape(title), viewer_js=_viewer_js(),
+                        commands=commands)
+
+
+def write_html(path: str | os.PathLike, vis: meshcat.Visualizer, *, title: str = "rh-ddp animation") -> Path:
+    """Write the scene of ``vis`` (from :func:`animate_cases` / :func:`animate_results`) as one HTML file that plays
+    offline in any browser. The file appears complete or not at all (written to a temporary file in the same
+    directory, then renamed). Returns the path."""
+    page = scene_html(_recorder_of(vis), title)
+    target = Path(path)
+    directory = target.parent if str(target.parent) else Path(".")
+    if not directory.is_dir():
+        raise FileNotFoundError(f"the directory {str(directory)!r} of the HTML file does not exist.")
+    fd, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(page)
+            handle.flush()
+            os.fsync(handle.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes it 0600; give it a normal file's mode
+        os.replace(temporary, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+    return target
+
+
+# -- the live viewer ------------------------------------------------------------------------------------------------
+class LiveViewer:
+    """A running Meshcat server on 127.0.0.1 (a subprocess) and a visualizer connected to it.
+
+    ``url`` is the page to open; ``visualizer`` sends further commands to it. :meth:`close` (or leaving a ``with``
+    block) stops the server. The server also exits by itself if this process dies.
+    """
+
+    def __init__(self, process: subprocess.Popen, zmq_url: str, url: str, visualizer: meshcat.Visualizer):
+        self.process, self.zmq_url, self.url, self.visualizer = process, zmq_url, url, visualizer
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
+
+    def close(self, timeout: float = 5.0) -> None:
+        socket = getattr(self.visualizer.window, "zmq_socket", None)
+        if socket is not None and not socket.closed:
+            socket.close(linger=0)
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+
+    def __enter__(self) -> "LiveViewer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def start_live_viewer(vis: meshcat.Visualizer | None = None, *, port: int | None = None,
+                      startup_timeout: float = 30.0) -> LiveViewer:
+    """Start a Meshcat server bound to 127.0.0.1 only and send it the recorded scene of ``vis`` (if given).
+
+    ``port`` is the HTTP port (by default the first free one from 7000, as meshcat does); the ZeroMQ port is the
+    first free one from 6000, also on 127.0.0.1. Returns a :class:`LiveViewer`; close it when done.
+    """
+    code = f"from rh_ddp.viz.meshcat import _run_local_server; _run_local_server({port!r}, {os.getpid()})"
+    process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                               stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        zmq_url, web_url = _read_server_urls(process, startup_timeout)
+        import zmq
+        from meshcat.visualizer import ViewerWindow
+
+        with contextlib.redirect_stdout(io.StringIO()):  # ViewerWindow prints the URL; the caller decides
+            window = ViewerWindow(zmq_url=zmq_url, start_server=False, server_args=[])
+        window.zmq_socket.setsockopt(zmq.RCVTIMEO, int(1000 * startup_timeout))
+        viewer = LiveViewer(process, zmq_url, web_url, meshcat.Visualizer(window=window))
+    except BaseException:
+        process.kill()
+        process.wait()
+        raise
+    if vis is not None:
+        try:
+            for kind, path, data in _recorder_of(vis).commands:
+                window.zmq_socket.send_multipart([kind.encode("utf-8"), path.encode("utf-8"), data])
+                window.zmq_socket.recv()
+        except BaseException:
+            viewer.close()
+            raise
+    return viewer
+
+
+def _read_server_urls(process: subprocess.Popen, timeout: float) -> tuple[str, str]:
+    """The 'zmq_url=' and 'web_url=' lines the server prints once it listens.
+
+    Read from the raw descriptor: a buffered readline could swallow both lines while select() waits for more.
+    """
+    urls: dict[str, str] = {}
+    pending = b""
+    fd = process.stdout.fileno()
+    deadline = time.monotonic() + timeout
+    with selectors.DefaultSelector() as selector:
+        selector.register(fd, selectors.EVENT_READ)
+        while len(urls) < 2:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not selector.select(remaining):
+                raise RuntimeError(f"the Meshcat server did not start within {timeout:g} s.")
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                process.wait()
+                raise RuntimeError(f"the Meshcat server exited with status {process.returncode} before it "
+                                   "listened (is the port in use?).")
+            pending += chunk
+            *lines, pending = pending.split(b"\n")
+            for line in lines:
+                key, _, value = line.decode("utf-8", "replace").strip().partition("=")
+                if key in ("zmq_url", "web_url"):
+                    urls[key] = value
+    return urls["zmq_url"], urls["web_url"]
+
+
+def _run_local_server(port: int | None, parent_pid: int) -> None:
+    """The server subprocess: meshcat's ZMQ–WebSocket bridge with every socket on 127.0.0.1."""
+    import tornado.ioloop
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    class LoopbackBridge(ZMQWebSocketBridge):
+        def make_app(self):
+            app = super().make_app()
+            # meshcat calls app.listen(port) with no address, i.e. every interface; pin it to loopback.
+            app.listen = functools.partial(app.listen, address=LOOPBACK)
+            return app
+
+    bridge = LoopbackBridge(host=LOOPBACK, port=port)
+    print(f"zmq_url={bridge.zmq_url}")
+    print(f"web_url={bridge.web_url}", flush=True)
+    # Nobody reads our output any more; a full pipe must not block the server.
+    sys.stdout = sys.stderr = open(os.devnull, "w")
+
+    def exit_if_orphaned():
+        if os.getppid() != parent_pid:
+            tornado.ioloop.IOLoop.current().stop()
+
+    tornado.ioloop.PeriodicCallback(exit_if_orphaned, 1000).start()
+    with contextlib.suppress(KeyboardInterrupt):
+        bridge.run()
+
+
+def serve(vis: meshcat.Visualizer, *, port: int | None = None, stream=None) -> None:
+    """Serve ``vis`` live on 127.0.0.1 until Ctrl-C (KeyboardInterrupt), then stop the server.
+
+    Prints the URL to ``stream`` (stderr by default, so that stdout stays free for machine-readable output).
+    From another machine, tunnel the port over SSH (``ssh -L 7000:127.0.0.1:7000 host``); never expose it.
+    """
+    stream = sys.stderr if stream is None else stream
+    with start_live_viewer(vis, port=port) as viewer:
+        print(f"Meshcat viewer at {viewer.url}  (Ctrl-C to stop)", file=stream, flush=True)
+        try:
+            while viewer.process.poll() is None:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            print("stopping the Meshcat viewer", file=stream, flush=True)
+            return
+    raise RuntimeError(f"the Meshcat server stopped unexpectedly (status {viewer.process.returncode}).")
