@@ -66,6 +66,15 @@ def _output_dir(text: str) -> Path:
     return path
 
 
+def _html_file(text: str) -> Path:
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a directory, not a file name")
+    if not path.parent.is_dir() and str(path.parent) not in ("", "."):
+        raise argparse.ArgumentTypeError(f"the folder {path.parent} does not exist")
+    return path
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rh-ddp", description="Robust Hybrid DDP: robust motions through uncertain impacts.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -87,6 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
     wk.add_argument("--scenario", choices=("paper",), default="paper",
                     help="paper: from one step before the impact (m = 1), as in the paper")
     wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
+    wk.add_argument("--meshcat", action="store_true",
+                    help="animate both gaits under every vertex in a live Meshcat viewer on 127.0.0.1 (Ctrl-C stops)")
+    wk.add_argument("--html", type=_html_file, metavar="FILE",
+                    help="write the animation as one self-contained HTML file that plays offline")
     _common_output_args(wk, "rh-ddp-output/walker")
     return parser
 
@@ -110,8 +123,19 @@ def _run_double_integrator(args) -> tuple[dict, str]:
 def _run_walker(args) -> tuple[dict, str]:
     from .demos import walker as demo
 
-    report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose)
-    return report, demo.format_report(report)
+    animate = args.meshcat or args.html is not None
+    report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
+                      keep_results=animate)
+    if animate:
+        from .viz import meshcat as viz
+
+        problem, results = report.pop("_problem"), report.pop("_results")
+        vis = viz.animate_results(problem, results)
+        if args.html is not None:
+            report["html"] = str(viz.write_html(args.html, vis, title="rh-ddp: two-link walker, HS-DDP and RH-DDP"))
+        if args.meshcat:
+            report["_serve"] = vis  # served after the report is printed, until Ctrl-C
+    return report, demo.format_report(report) + (f"\nanimation: {report['html']}" if "html" in report else "")
 
 
 DEMOS = {"double-integrator": _run_double_integrator, "walker": _run_walker}
@@ -141,11 +165,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rh-ddp: interrupted", file=sys.stderr)
         return 130
+    live = report.pop("_serve", None)
     if args.json:
         json.dump(_json_safe(report), sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
     else:
         print(text)
+    if live is not None:
+        from .viz import meshcat as viz
+
+        sys.stdout.flush()
+        viz.serve(live)  # prints its 127.0.0.1 URL on stderr; returns on Ctrl-C
     return 0
 
 

@@ -11,7 +11,8 @@ import pytest
 @pytest.fixture(scope="module")
 def walker_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("walker")
-    proc = subprocess.run([sys.executable, "-P", "-m", "rh_ddp.cli", "demo", "walker", "--json", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-P", "-m", "rh_ddp.cli", "demo", "walker", "--json", "--out", str(out),
+                           "--html", str(out / "walker.html")],
                           capture_output=True, text=True, cwd=tempfile.gettempdir(), timeout=1200)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout), out
@@ -32,6 +33,9 @@ def test_walker_json_contract(walker_report):
         assert any(all(abs(a - b) < 1e-12 for a, b in zip(d, corner)) for d in report["grid"]["d"])
     for name in ("fig4_cost_over_d.png", "fig5_worst_case.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    html = (out / "walker.html").read_text()
+    assert report["html"] == str(out / "walker.html")
+    assert html.lstrip().lower().startswith("<!doctype html") and "http://" not in html.split("<script")[0]
 
 
 def test_walker_targets(walker_report):
