@@ -1,0 +1,843 @@
+r"""Legged robots from any URDF: contact dynamics, rigid impacts and manifold costs on Pinocchio.
+
+A user's robot is a Pinocchio model (a URDF, or a robot name from example-robot-data), a set of contact frames
+per mode, the impacting frame(s), and a disturbance on the post-impact velocity. This module turns them into the
+models of :mod:`rh_ddp.problem` with analytic derivatives; :func:`legged_problem` assembles a
+:class:`~rh_ddp.problem.HybridProblem`. The core never imports this module (it needs only ``problem.state``).
+
+State space (:class:`MultibodyState`)
+-------------------------------------
+x = [q; v], nx = nq + nv, with q on the configuration manifold (a free-flyer's quaternion) and v in its tangent
+space; tangent coordinates δx = [δq; δv], ndx = 2 nv:
+
+.. math:: x \oplus δx = [\,\mathrm{integrate}(q, δq);\ v + δv\,], \qquad
+          x_1 \ominus x_0 = [\,\mathrm{difference}(q_0, q_1);\ v_1 - v_0\,]
+
+(``pin.integrate`` / ``pin.difference``; nothing ever adds to a quaternion). Every Jacobian below is in these
+coordinates, :math:`f_x = \partial (f(x \oplus δ) \ominus f(x)) / \partial δ |_{δ=0}`.
+
+Contact dynamics (:class:`ContactDynamics`, eq. (1a))
+-----------------------------------------------------
+With contact Jacobian J(q) (3 rows per point foot, 6 per flat contact, stacked), actuation matrix B (floating
+base: the first 6 velocity coordinates unactuated) and nonlinear effects h(q, v):
+
+.. math:: M \dot v - J^\top λ = B u - h, \qquad J \dot v + \dot J v = -K_d\, J v - K_p\, e(q)
+
+the contact acceleration is asked to follow a Baumgarte law, critically damped, K_p = ω_b², K_d = 2 ω_b, with
+e(q) = (contact point) − (its anchor on the ground). This is ``pin.constraintDynamics`` with one
+``pin.RigidConstraintModel`` per contact (joint2 = the universe at the anchor placement); its derivatives
+∂v̇/∂(q, v, τ) come from ``pin.computeConstraintDynamicsDerivatives`` (q-derivatives in the tangent space), which
+includes the Baumgarte terms. Why a position term: explicit Euler makes a planted foot drift by
+½ Δt² vᵀ(∂²p/∂q²)v per step even when J v = 0 (see ``robots/two_link_walker.py``); K_p pulls it back to the anchor.
+The anchors are a parameter of the mode (:meth:`ContactDynamics.anchored_at` plants them where the contact
+frames are in a given state). ``anchors=None`` gives the velocity-level mode (K_p = 0): contacts stay wherever
+they are, which is what a mode after a control-dependent touchdown needs. No contact frames: free flight.
+
+Explicit Euler on the manifold (q_{k+1} does not depend on u_k, so a time-triggered impact at m = 1 happens at a
+configuration fixed by x0):
+
+.. math:: q^+ = \mathrm{integrate}(q, Δt\, v), \qquad v^+ = v + Δt\, \dot v(q, v, u)
+
+.. math:: f_x = \begin{bmatrix} D_0 & Δt\, D_1 \\ Δt\, \dot v_q & I + Δt\, \dot v_v \end{bmatrix}, \qquad
+          f_u = \begin{bmatrix} 0 \\ Δt\, \dot v_τ B \end{bmatrix}
+
+with D_0, D_1 = ``pin.dIntegrate(q, Δt v)`` with respect to its first and second arguments.
+
+Impact reset (:class:`ImpactReset`, eqs. (1b), (35))
+---------------------------------------------------
+A rigid, plastic impact: q is unchanged and, with J the contact Jacobian of every frame in contact *after* the
+impact (the impacting frames and those already down),
+
+.. math:: \begin{bmatrix} M & -J^\top \\ J & 0 \end{bmatrix}
+          \begin{bmatrix} \hat v \\ Λ \end{bmatrix} = \begin{bmatrix} M v^- \\ 0 \end{bmatrix},
+          \qquad \hat v = Π(q)\, v^-, \quad Π = I - M^{-1} J^\top (J M^{-1} J^\top)^{-1} J
+
+``pin.impulseDynamics`` (restitution 0) and ``pin.computeImpulseDynamicsDerivatives``. (Pinocchio 4.1 leaves
+∂v̂/∂q in ``data.ddq_dq`` and ∂(v̂ − v⁻)/∂v⁻ = Π − I in ``data.ddq_dv``: the velocity *jump*'s derivative; and
+its impulse derivatives are only right after ``pin.initConstraintDynamics``, so that is called before each impact.) Π is
+the projection onto null(J) that is orthogonal in the kinetic-energy metric M, so ½ v̂ᵀMv̂ ≤ ½ v⁻ᵀMv⁻.
+
+Then an optional relabelling (a user map x ↦ R(x) with its tangent Jacobian, for symmetric robots whose "stance"
+leg changes name), then the disturbance w = S(x, d) on the velocity (:class:`VelocityDisturbance`: selected
+coordinates scaled by (nominal + d_j) and/or offset by d_j; or :class:`DisturbanceFunction`, a user map with its
+Jacobians), then a projection back onto the active contact constraints J⁺ w = 0 so the planted feet do not move:
+
+- ``projection="keep"`` (default): the velocity closest to w in the kinetic-energy metric among those with
+  J⁺ v = 0 *and the disturbed coordinates unchanged* (K = their selection matrix):
+
+  .. math:: v^+ = \arg\min_v \tfrac12 (v - w)^\top M (v - w) \ \text{s.t.}\ J^+ v = 0,\ K v = K w
+
+  This is what the two-link walker's "re-solve v_z and θ̇1 from J_st v⁺ = 0 with (v_x, θ̇2) fixed" generalises
+  to: there [J⁺; K] is square and the minimiser is that re-solve, whatever the metric. A disturbance of the
+  base's velocity thus stays what it says (the legs adjust), instead of being mostly undone by a re-impact.
+- ``projection="energy"``: the plain M-metric projection v⁺ = Π⁺ w, i.e. a second rigid impact.
+
+The "keep" solution is computed with the impulse projection only: v⁺ = Π⁺(w + M⁻¹Kᵀμ), with μ from the small
+system G μ = K (I − Π⁺) w, G = K Π⁺ M⁻¹ Kᵀ (the KKT conditions of the minimisation). Its derivatives, with
+E = ∂Π⁺y/∂q|_{y = w + M⁻¹Kᵀμ} + Π⁺ ∂(M⁻¹Kᵀμ)/∂q|_μ and T = Π⁺M⁻¹KᵀG⁻¹K:
+
+.. math:: \partial v^+/\partial q = (I - T) E, \qquad \partial v^+/\partial w = Π^+ + T (I - Π^+)
+
+(K ∂v⁺/∂w = K and K ∂v⁺/∂q = 0, as the constraint K v⁺ = K w demands), where
+∂(M⁻¹f)/∂q = −M⁻¹ ∂(M a)/∂q|_{a = M⁻¹f} and ∂(M a)/∂q is RNEA(q, 0, a)'s q-derivative minus the gravity's.
+The chain through impact, relabelling, disturbance and projection gives P_x (ndx, ndx) and P_d (ndx, nd).
+
+Costs (no factor ½, as in the paper)
+------------------------------------
+:class:`ManifoldRunningCost`: :math:`l = (x \ominus x_r)^\top Q (x \ominus x_r) + (u - u_r)^\top R (u - u_r)
++ \sum_f (p_f(q) - p_f^*)^\top W_f (p_f(q) - p_f^*)`, with the tangent gradient l_x = 2 J_dᵀ Q (x ⊖ x_r) + ...,
+J_d = ∂(x ⊖ x_r)/∂x (``pin.dDifference``), and the Gauss–Newton Hessian l_xx = 2 J_dᵀ Q J_d + 2 J_pᵀ W J_p
+(J_p the frame's world-aligned translation Jacobian). :class:`ManifoldTerminalCost` likewise.
+
+Models keep Pinocchio ``Data`` as scratch space: their outputs depend only on their inputs, but one instance
+must not be shared between threads.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .costs import _symmetric_psd
+from .errors import DisturbanceSetError, ModelLoadError, ProblemDefinitionError, ShapeError
+from .problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, StateConstraint,
+                      StepConstraint, as_finite_array)
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+LOCAL = pin.ReferenceFrame.LOCAL
+_CONTACT_TYPES = {"3d": (pin.ContactType.CONTACT_3D, 3), "6d": (pin.ContactType.CONTACT_6D, 6)}
+#: Default Baumgarte natural frequency ω_b (rad/s); with Δt = 0.01 the contact-error step 1 − ω_b Δt stays > 0.
+BAUMGARTE_OMEGA = 20.0
+
+
+# -- state space -----------------------------------------------------------------------------------------------
+class MultibodyState:
+    """x = [q; v] of a Pinocchio model: nx = nq + nv, ndx = 2 nv; ⊕/⊖ by ``pin.integrate``/``pin.difference``."""
+
+    def __init__(self, model: pin.Model):
+        self.model = model
+        self.nq, self.nv = model.nq, model.nv
+        self.nx, self.ndx = self.nq + self.nv, 2 * self.nv
+
+    def _rows(self, a: np.ndarray, b: np.ndarray, wa: int, wb: int):
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+        A = np.broadcast_to(a, lead + (wa,)).reshape(-1, wa)
+        B = np.broadcast_to(b, lead + (wb,)).reshape(-1, wb)
+        return lead, A, B
+
+    def integrate(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """x ⊕ dx, broadcasting over leading dimensions: x (..., nx), dx (..., ndx) -> (..., nx)."""
+        lead, X, DX = self._rows(x, dx, self.nx, self.ndx)
+        nq, nv = self.nq, self.nv
+        out = np.empty((len(X), self.nx))
+        for i in range(len(X)):
+            out[i, :nq] = pin.integrate(self.model, X[i, :nq], DX[i, :nv])
+        out[:, nq:] = X[:, nq:] + DX[:, nv:]
+        return out.reshape(lead + (self.nx,))
+
+    def difference(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+        """x1 ⊖ x0 (the tangent vector taking x0 to x1), broadcasting: (..., nx), (..., nx) -> (..., ndx)."""
+        lead, X0, X1 = self._rows(x0, x1, self.nx, self.nx)
+        nq, nv = self.nq, self.nv
+        out = np.empty((len(X0), self.ndx))
+        for i in range(len(X0)):
+            out[i, :nv] = pin.difference(self.model, X0[i, :nq], X1[i, :nq])
+        out[:, nv:] = X1[:, nq:] - X0[:, nq:]
+        return out.reshape(lead + (self.ndx,))
+
+    def zero(self) -> np.ndarray:
+        """The neutral configuration with zero velocity."""
+        return np.concatenate([pin.neutral(self.model), np.zeros(self.nv)])
+
+    def Jintegrate(self, x: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(∂(x ⊕ dx)/∂x, ∂(x ⊕ dx)/∂dx) in tangent coordinates, each (ndx, ndx)."""
+        q, dq = np.asarray(x, dtype=float)[:self.nq], np.asarray(dx, dtype=float)[:self.nv]
+        D0, D1 = pin.dIntegrate(self.model, q, dq)
+        I, Z = np.eye(self.nv), np.zeros((self.nv, self.nv))
+        return np.block([[D0, Z], [Z, I]]), np.block([[D1, Z], [Z, I]])
+
+    def Jdifference(self, x0: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(∂(x1 ⊖ x0)/∂x0, ∂(x1 ⊖ x0)/∂x1) in tangent coordinates, each (ndx, ndx)."""
+        q0, q1 = np.asarray(x0, dtype=float)[:self.nq], np.asarray(x1, dtype=float)[:self.nq]
+        D0, D1 = pin.dDifference(self.model, q0, q1)
+        I, Z = np.eye(self.nv), np.zeros((self.nv, self.nv))
+        return np.block([[D0, Z], [Z, -I]]), np.block([[D1, Z], [Z, I]])
+
+    def split(self, x, name: str = "x") -> tuple[np.ndarray, np.ndarray]:
+        x = as_finite_array(x, (self.nx,), name)
+        return x[:self.nq].copy(), x[self.nq:].copy()
+
+
+# -- model loading and small helpers ---------------------------------------------------------------------------
+@dataclass
+class RobotModel:
+    """A loaded robot: the Pinocchio model, its reference configurations (name -> q) and where it came from."""
+
+    model: pin.Model
+    references: dict
+    source: str
+
+    def reference(self, name: str = "standing") -> np.ndarray:
+        """A named reference configuration (SRDF), else the first one, else the neutral configuration."""
+        if name in self.references:
+            return self.references[name].copy()
+        if self.references:
+            return next(iter(self.references.values())).copy()
+        return pin.neutral(self.model)
+
+
+_ERD_CACHE: dict = {}
+
+
+def load_robot(urdf_or_name, floating_base: bool = True) -> RobotModel:
+    """A Pinocchio model from a URDF path (``floating_base``: add a free-flyer root joint) or from an
+    example-robot-data robot name (as that package builds it); ModelLoadError with one sentence otherwise."""
+    if isinstance(urdf_or_name, pin.Model):
+        return RobotModel(urdf_or_name, {}, "pinocchio model")
+    if isinstance(urdf_or_name, RobotModel):
+        return urdf_or_name
+    spec = os.fspath(urdf_or_name)
+    looks_like_path = spec.lower().endswith(".urdf") or os.sep in spec or os.path.exists(spec)
+    if looks_like_path:
+        if not os.path.isfile(spec):
+            raise ModelLoadError(f"the URDF {spec!r} does not exist.")
+        try:
+            if floating_base:
+                model = pin.buildModelFromUrdf(spec, pin.JointModelFreeFlyer())
+            else:
+                model = pin.buildModelFromUrdf(spec)
+        except (RuntimeError, ValueError, IndexError) as exc:
+            text = str(exc).strip()
+            detail = text.splitlines()[0] if text else type(exc).__name__
+            raise ModelLoadError(f"the URDF {spec!r} could not be parsed ({detail}).") from None
+        return RobotModel(model, {}, spec)
+    if spec not in _ERD_CACHE:
+        try:
+            import example_robot_data as erd
+        except ImportError:
+            raise ModelLoadError(
+                f"{spec!r} is not a URDF file and example-robot-data is not installed to look it up.") from None
+        if spec not in erd.ROBOTS:
+            raise ModelLoadError(
+                f"unknown robot {spec!r}: neither a URDF file nor an example-robot-data robot "
+                f"(known: {', '.join(sorted(erd.ROBOTS))}).")
+        robot = erd.load(spec)
+        refs = {e.key(): np.array(e.data(), dtype=float) for e in robot.model.referenceConfigurations}
+        _ERD_CACHE[spec] = RobotModel(robot.model, refs, f"example-robot-data:{spec}")
+    return _ERD_CACHE[spec]
+
+
+def frame_id(model: pin.Model, name: str) -> int:
+    """The id of frame ``name``; ModelLoadError if the model has no such frame."""
+    if not isinstance(name, str) or not model.existFrame(name):
+        raise ModelLoadError(f"the robot model has no frame named {name!r}.")
+    return model.getFrameId(name)
+
+
+def has_free_flyer(model: pin.Model) -> bool:
+    return model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer"
+
+
+def actuation_matrix(model: pin.Model, actuation=None) -> np.ndarray:
+    """B (nv, nu): ``None`` actuates every joint but a free-flyer root; a sequence of joint names actuates those
+    joints' velocity coordinates; an array is taken as B."""
+    nv = model.nv
+    if actuation is None:
+        first = 6 if has_free_flyer(model) else 0
+        return np.eye(nv)[:, first:]
+    if len(actuation) and all(isinstance(a, str) for a in actuation):
+        cols = []
+        for name in actuation:
+            if not model.existJointName(name):
+                raise ModelLoadError(f"the robot model has no joint named {name!r}.")
+            joint = model.joints[model.getJointId(name)]
+            cols.extend(range(joint.idx_v, joint.idx_v + joint.nv))
+        return np.eye(nv)[:, cols]
+    return as_finite_array(actuation, (nv, None), "the actuation matrix B")
+
+
+def _mass_matrix(model, data, q) -> np.ndarray:
+    M = pin.crba(model, data, q)
+    return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+
+
+def frame_positions(model: pin.Model, q: np.ndarray, frames: Sequence[str], data=None) -> np.ndarray:
+    """World positions (len(frames), 3) of the frames at configuration q."""
+    data = model.createData() if data is None else data
+    pin.framesForwardKinematics(model, data, q)
+    return np.array([data.oMf[frame_id(model, f)].translation for f in frames]).reshape(len(frames), 3)
+
+
+def _constraint_set(model, frames, contact_type, reference_frame, anchors, kp, kd):
+    """Pinocchio rigid constraint models (and datas) for contacts at ``frames`` anchored at ``anchors`` (world SE3
+    placements; identity where K_p = 0 makes them irrelevant)."""
+    ctype, _ = _CONTACT_TYPES[contact_type]
+    models = pin.StdVec_RigidConstraintModel()
+    for j, name in enumerate(frames):
+        frame = model.frames[frame_id(model, name)]
+        anchor = pin.SE3.Identity() if anchors is None else anchors[j]
+        cm = pin.RigidConstraintModel(ctype, model, frame.parentJoint, frame.placement, 0, anchor, reference_frame)
+        cm.setBaumgarteCorrectorParameters(pin.BaumgarteCorrectorParameters(float(kp), float(kd)))
+        cm.name = name
+        models.append(cm)
+    datas = pin.StdVec_RigidConstraintData()
+    for cm in models:
+        datas.append(cm.createData())
+    return models, datas
+
+
+def _as_anchor(value, contact_type: str, name: str) -> pin.SE3:
+    if isinstance(value, pin.SE3):
+        return value.copy()
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (3,) and contact_type == "3d":
+        return pin.SE3(np.eye(3), as_finite_array(arr, (3,), name))
+    if arr.shape == (4, 4):
+        return pin.SE3(as_finite_array(arr, (4, 4), name))
+    want = "a 3-vector or a pin.SE3" if contact_type == "3d" else "a pin.SE3 or a 4x4 homogeneous matrix"
+    raise ShapeError(f"{name} must be {want}, got shape {arr.shape}.")
+
+
+# -- contact dynamics ------------------------------------------------------------------------------------------
+class ContactDynamics(DynamicsModel):
+    """Constrained rigid-body dynamics with the given contacts (none: free flight), Baumgarte-stabilised,
+    explicit Euler on the manifold (module docstring). Jacobians in tangent coordinates.
+
+    ``anchors``: one per contact (3-vector world point for "3d", SE3 placement for "6d"), or ``None`` for the
+    velocity-level mode (K_p = 0). ``actuation``: see :func:`actuation_matrix`.
+    """
+
+    def __init__(self, model: pin.Model, contact_frames: Sequence[str] = (), *, anchors=None, dt: float = 0.01,
+                 actuation=None, baumgarte_omega: float = BAUMGARTE_OMEGA, contact_type: str = "3d",
+                 reference_frame=LWA):
+        if contact_type not in _CONTACT_TYPES:
+            raise ProblemDefinitionError(f"contact_type must be '3d' or '6d', got {contact_type!r}.")
+        if not dt > 0:
+            raise ShapeError(f"the time step dt must be positive, got {dt}.")
+        if not baumgarte_omega >= 0:
+            raise ShapeError(f"the Baumgarte frequency must be >= 0, got {baumgarte_omega}.")
+        self.model, self.data = model, model.createData()
+        self.state = MultibodyState(model)
+        self.contact_frames = list(contact_frames)
+        if len(set(self.contact_frames)) != len(self.contact_frames):
+            raise ProblemDefinitionError(f"contact frames are repeated: {self.contact_frames}.")
+        for f in self.contact_frames:
+            frame_id(model, f)
+        self.contact_type, self.reference_frame = contact_type, reference_frame
+        if anchors is None:
+            self.anchors = None
+        else:
+            if len(anchors) != len(self.contact_frames):
+                raise ShapeError(f"{len(self.contact_frames)} contact frame(s) need as many anchors, got {len(anchors)}.")
+            self.anchors = [_as_anchor(a, contact_type, f"the anchor of {f!r}")
+                            for a, f in zip(anchors, self.contact_frames)]
+        self.B = actuation_matrix(model, actuation)
+        self.nx, self.nu = self.state.nx, self.B.shape[1]
+        self.dt = float(dt)
+        self.Kp = 0.0 if self.anchors is None else float(baumgarte_omega) ** 2
+        self.Kd = 2.0 * float(baumgarte_omega)
+        self._cms, self._cds = _constraint_set(model, self.contact_frames, contact_type, reference_frame,
+                                               self.anchors, self.Kp, self.Kd)
+        pin.initConstraintDynamics(model, self.data, self._cms, self._cds)
+
+    @classmethod
+    def anchored_at(cls, model: pin.Model, contact_frames: Sequence[str], x, **kwargs) -> "ContactDynamics":
+        """The mode whose anchors are where the contact frames are in state x (x's q part)."""
+        state = MultibodyState(model)
+        q, _ = state.split(x)
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, q)
+        anchors = [data.oMf[frame_id(model, f)].copy() for f in contact_frames]
+        if kwargs.get("contact_type", "3d") == "3d":
+            anchors = [a.translation.copy() for a in anchors]
+        return cls(model, contact_frames, anchors=anchors, **kwargs)
+
+    def acceleration(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(v̇, λ): accelerations and the stacked contact forces (in ``reference_frame`` axes)."""
+        a = pin.constraintDynamics(self.model, self.data, q, v, self.B @ u, self._cms, self._cds)
+        return a.copy(), self.data.lambda_c.copy()
+
+    def contact_forces(self, x, u) -> np.ndarray:
+        """Contact forces (n_contacts, 3 or 6) at (x, u); for "3d" in LOCAL_WORLD_ALIGNED axes z is the normal."""
+        q, v = self.state.split(x)
+        _, lam = self.acceleration(q, v, as_finite_array(u, (self.nu,), "u"))
+        return lam.reshape(len(self.contact_frames), _CONTACT_TYPES[self.contact_type][1])
+
+    def step(self, x, u):
+        q, v = self.state.split(x)
+        u = as_finite_array(u, (self.nu,), "u")
+        a, _ = self.acceleration(q, v, u)
+        return np.concatenate([pin.integrate(self.model, q, self.dt * v), v + self.dt * a])
+
+    def acceleration_derivatives(self, q, v, u):
+        """(v̇, ∂v̇/∂q (tangent), ∂v̇/∂v, ∂v̇/∂u)."""
+        a, _ = self.acceleration(q, v, u)
+        a_q, a_v, a_tau = (m.copy() for m in pin.computeConstraintDynamicsDerivatives(
+            self.model, self.data, self._cms, self._cds)[:3])
+        return a, a_q, a_v, a_tau @ self.B
+
+    def jacobians(self, x, u):
+        q, v = self.state.split(x)
+        u = as_finite_array(u, (self.nu,), "u")
+        _, a_q, a_v, a_u = self.acceleration_derivatives(q, v, u)
+        dt, nv = self.dt, self.state.nv
+        D0, D1 = pin.dIntegrate(self.model, q, dt * v)
+        f_x = np.block([[D0, dt * D1], [dt * a_q, np.eye(nv) + dt * a_v]])
+        f_u = np.vstack([np.zeros((nv, self.nu)), dt * a_u])
+        return f_x, f_u
+
+
+# -- the impact reset ------------------------------------------------------------------------------------------
+@dataclass
+class Relabelling:
+    """x ↦ apply(x) after the impact (e.g. swap the legs' roles), with ``jacobian(x)`` (ndx, ndx) in tangent
+    coordinates."""
+
+    apply: Callable[[np.ndarray], np.ndarray]
+    jacobian: Callable[[np.ndarray], np.ndarray]
+
+
+class VelocityDisturbance:
+    """w = S(x, d): component d_j acts on the velocity coordinate(s) ``coordinates[j]``, each either scaled,
+    w_i = (nominal_j + d_j) v_i, or offset, w_i = v_i + nominal_j + d_j (``kinds[j]``: "scale" or "offset").
+
+    ``nominal`` defaults to 1 for a scale and 0 for an offset. The disturbed coordinates are kept by the
+    "keep" projection of :class:`ImpactReset`.
+    """
+
+    def __init__(self, coordinates: Sequence, kinds="scale", nominal=None):
+        self.coordinates = [[int(c)] if np.isscalar(c) else [int(i) for i in c] for c in coordinates]
+        self.nd = len(self.coordinates)
+        if self.nd == 0 or any(len(c) == 0 for c in self.coordinates):
+            raise ProblemDefinitionError("a velocity disturbance needs at least one coordinate per component.")
+        flat = [i for c in self.coordinates for i in c]
+        if len(set(flat)) != len(flat):
+            raise ProblemDefinitionError(f"a velocity coordinate is disturbed by two components: {self.coordinates}.")
+        self.kinds = [kinds] * self.nd if isinstance(kinds, str) else list(kinds)
+        if len(self.kinds) != self.nd or any(k not in ("scale", "offset") for k in self.kinds):
+            raise ProblemDefinitionError(f"kinds must be 'scale' or 'offset', one per component, got {kinds!r}.")
+        if nominal is None:
+            nominal = [1.0 if k == "scale" else 0.0 for k in self.kinds]
+        self.nominal = np.broadcast_to(np.asarray(nominal, dtype=float), (self.nd,)).copy()
+        self.kept_coordinates = sorted(flat)
+
+    def check(self, nv: int) -> None:
+        bad = [i for c in self.coordinates for i in c if not 0 <= i < nv]
+        if bad:
+            raise ProblemDefinitionError(f"disturbed velocity coordinate(s) {bad} out of range for nv = {nv}.")
+
+    def apply(self, x, d, nq: int) -> np.ndarray:
+        w = np.array(x[nq:], dtype=float)
+        for j, (coords, kind) in enumerate(zip(self.coordinates, self.kinds)):
+            if kind == "scale":
+                w[coords] *= self.nominal[j] + d[j]
+            else:
+                w[coords] += self.nominal[j] + d[j]
+        return w
+
+    def jacobians(self, x, d, nq: int) -> tuple[np.ndarray, np.ndarray]:
+        """(∂w/∂x (nv, ndx), ∂w/∂d (nv, nd)); w depends on v only."""
+        v = np.asarray(x[nq:], dtype=float)
+        nv = len(v)
+        diag = np.ones(nv)
+        w_d = np.zeros((nv, self.nd))
+        for j, (coords, kind) in enumerate(zip(self.coordinates, self.kinds)):
+            if kind == "scale":
+                diag[coords] = self.nominal[j] + d[j]
+                w_d[coords, j] = v[coords]
+            else:
+                w_d[coords, j] = 1.0
+        return np.hstack([np.zeros((nv, nv)), np.diag(diag)]), w_d
+
+
+@dataclass
+class DisturbanceFunction:
+    """A user disturbance: w = fun(x, d) (nv,), ``jacobians(x, d)`` -> (∂w/∂x (nv, ndx) tangent, ∂w/∂d (nv, nd)).
+    ``kept_coordinates``: velocity coordinates the "keep" projection holds at their value in w."""
+
+    fun: Callable
+    jacobians_fun: Callable
+    nd: int
+    kept_coordinates: Sequence[int] = ()
+
+    def check(self, nv: int) -> None:
+        if any(not 0 <= int(i) < nv for i in self.kept_coordinates):
+            raise ProblemDefinitionError(f"kept coordinates {list(self.kept_coordinates)} out of range for nv = {nv}.")
+
+    def apply(self, x, d, nq: int) -> np.ndarray:
+        return as_finite_array(self.fun(x, d), (len(x) - nq,), "the disturbance function's velocity")
+
+    def jacobians(self, x, d, nq: int):
+        nv = len(x) - nq
+        w_x, w_d = self.jacobians_fun(x, d)
+        return (as_finite_array(w_x, (nv, 2 * nv), "the disturbance function's x-Jacobian"),
+                as_finite_array(w_d, (nv, self.nd), "the disturbance function's d-Jacobian"))
+
+
+class _ImpulseProjector:
+    """v ↦ Π(q) v (rigid impact onto the given contacts) and the "keep" variant, with derivatives."""
+
+    def __init__(self, model, frames, contact_type, reference_frame, kept=()):
+        self.model, self.data = model, model.createData()
+        self.aux = model.createData()
+        self.frames = list(frames)
+        self.kept = list(kept)
+        self._cms, self._cds = _constraint_set(model, self.frames, contact_type, reference_frame, None, 0.0, 0.0)
+        if self.frames:
+            pin.initConstraintDynamics(model, self.data, self._cms, self._cds)
+
+    def impulse(self, q, v):
+        """(Π v, ∂(Π v)/∂q at fixed v, Π)."""
+        nv = self.model.nv
+        if not self.frames:
+            return v.copy(), np.zeros((nv, nv)), np.eye(nv)
+        # Pinocchio 4.1: computeImpulseDynamicsDerivatives reads state that a previous impulse call leaves in
+        # data (a second call at the same (q, v) gives a different, wrong ∂v̂/∂q); re-initialising the constraint
+        # workspace first (about 1 µs) makes every call match finite differences.
+        pin.initConstraintDynamics(self.model, self.data, self._cms, self._cds)
+        out = pin.impulseDynamics(self.model, self.data, q, v, self._cms, self._cds, 0.0).copy()
+        pin.computeImpulseDynamicsDerivatives(self.model, self.data, self._cms, self._cds, 0.0)
+        return out, self.data.ddq_dq.copy(), np.eye(nv) + self.data.ddq_dv
+
+    def project(self, q, w, derivatives: bool = True):
+        """(v⁺, ∂v⁺/∂q, ∂v⁺/∂w) of the projection (module docstring); plain Π if nothing is kept."""
+        if not self.kept or not self.frames:
+            return self.impulse(q, w)
+        nv = self.model.nv
+        K = np.eye(nv)[self.kept]
+        M = _mass_matrix(self.model, self.aux, q)
+        Minv_Kt = np.linalg.solve(M, K.T)
+        Pw, _, Pi = self.impulse(q, w)
+        G = K @ Pi @ Minv_Kt
+        mu = np.linalg.solve(G, K @ (w - Pw))
+        shift = Minv_Kt @ mu
+        v_plus, Pi_q_y, _ = self.impulse(q, w + shift)
+        if not derivatives:
+            return v_plus, None, None
+        # ∂(M⁻¹ f)/∂q at f = Kᵀμ fixed: −M⁻¹ ∂(M a)/∂q, a = M⁻¹Kᵀμ; ∂(M a)/∂q = ∂RNEA(q, 0, a)/∂q − ∂g/∂q.
+        dMa = pin.computeRNEADerivatives(self.model, self.aux, q, np.zeros(nv), shift)[0].copy()
+        dMa -= pin.computeGeneralizedGravityDerivatives(self.model, self.aux, q)
+        shift_q = -np.linalg.solve(M, dMa)
+        E = Pi_q_y + Pi @ shift_q
+        T = Pi @ Minv_Kt @ np.linalg.solve(G, K)
+        I = np.eye(nv)
+        return v_plus, (I - T) @ E, Pi + T @ (I - Pi)
+
+
+class ImpactReset(ResetModel):
+    """Rigid impact (eq. (35)) onto ``contact_frames`` (every frame in contact just after the impact), an optional
+    relabelling, the velocity disturbance and its projection onto the post-reset contacts (module docstring).
+
+    ``projection_frames``: the contacts v⁺ must satisfy, in the labelling after the relabelling (default
+    ``contact_frames``; with a relabelling give them). ``projection``: "keep" or "energy".
+    """
+
+    def __init__(self, model: pin.Model, contact_frames: Sequence[str], disturbance, *,
+                 relabel: Relabelling | None = None, projection_frames: Sequence[str] | None = None,
+                 projection: str = "keep", contact_type: str = "3d", reference_frame=LWA):
+        if contact_type not in _CONTACT_TYPES:
+            raise ProblemDefinitionError(f"contact_type must be '3d' or '6d', got {contact_type!r}.")
+        if projection not in ("keep", "energy"):
+            raise ProblemDefinitionError(f"projection must be 'keep' or 'energy', got {projection!r}.")
+        self.model = model
+        self.state = MultibodyState(model)
+        self.nx = self.state.nx
+        self.contact_frames = list(contact_frames)
+        for f in self.contact_frames:
+            frame_id(model, f)
+        if not self.contact_frames:
+            raise ProblemDefinitionError("an impact needs at least one frame in contact after it.")
+        if relabel is not None and projection_frames is None:
+            raise ProblemDefinitionError("with a relabelling, give projection_frames (the contacts after it).")
+        self.projection_frames = list(self.contact_frames if projection_frames is None else projection_frames)
+        for f in self.projection_frames:
+            frame_id(model, f)
+        self.relabel = relabel
+        self.disturbance = disturbance
+        disturbance.check(model.nv)
+        self.nd = int(disturbance.nd)
+        kept = list(disturbance.kept_coordinates) if projection == "keep" else []
+        self.projection = projection
+        self._impact = _ImpulseProjector(model, self.contact_frames, contact_type, reference_frame)
+        self._project = _ImpulseProjector(model, self.projection_frames, contact_type, reference_frame, kept)
+
+    def impact_velocity(self, q, v_minus) -> np.ndarray:
+        """v̂ = Π(q) v⁻, the post-impact velocity before relabelling and disturbance."""
+        return self._impact.impulse(q, v_minus)[0]
+
+    def apply(self, x, d):
+        q, v = self.state.split(x)
+        d = as_finite_array(d, (self.nd,), "d")
+        x_hat = np.concatenate([q, self.impact_velocity(q, v)])
+        x_r = x_hat if self.relabel is None else as_finite_array(self.relabel.apply(x_hat), (self.nx,),
+                                                                   "the relabelled state")
+        nq = self.state.nq
+        w = self.disturbance.apply(x_r, d, nq)
+        v_plus = self._project.project(x_r[:nq], w, derivatives=False)[0]
+        return np.concatenate([x_r[:nq], v_plus])
+
+    def jacobians(self, x, d):
+        q, v = self.state.split(x)
+        d = as_finite_array(d, (self.nd,), "d")
+        nq, nv = self.state.nq, self.state.nv
+        v_hat, vhat_q, vhat_v = self._impact.impulse(q, v)
+        x_hat = np.concatenate([q, v_hat])
+        Xhat_x = np.block([[np.eye(nv), np.zeros((nv, nv))], [vhat_q, vhat_v]])
+        if self.relabel is None:
+            x_r, R = x_hat, np.eye(2 * nv)
+        else:
+            x_r = as_finite_array(self.relabel.apply(x_hat), (self.nx,), "the relabelled state")
+            R = as_finite_array(self.relabel.jacobian(x_hat), (2 * nv, 2 * nv), "the relabelling Jacobian")
+        w = self.disturbance.apply(x_r, d, nq)
+        w_x, w_d = self.disturbance.jacobians(x_r, d, nq)
+        _, vp_q, vp_w = self._project.project(x_r[:nq], w)
+        Xr_x = R @ Xhat_x
+        P_x = np.vstack([Xr_x[:nv], vp_q @ Xr_x[:nv] + vp_w @ w_x @ Xr_x])
+        P_d = np.vstack([np.zeros((nv, self.nd)), vp_w @ w_d])
+        return P_x, P_d
+
+
+# -- costs -----------------------------------------------------------------------------------------------------
+class FrameTranslationTerm:
+    """(p_f(q) − target)' W (p_f(q) − target) for a frame's world position; W a scalar or (3, 3)."""
+
+    def __init__(self, model: pin.Model, frame: str, target, weight=1.0):
+        self.model, self.data = model, model.createData()
+        self.frame, self.fid = frame, frame_id(model, frame)
+        self.target = as_finite_array(target, (3,), f"the target of frame {frame!r}")
+        W = np.asarray(weight, dtype=float)
+        self.W = _symmetric_psd(W * np.eye(3) if W.ndim == 0 else W, f"the weight of frame {frame!r}", strict=False)
+
+    def residual(self, q):
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.fid].translation - self.target
+
+    def value(self, q) -> float:
+        r = self.residual(q)
+        return float(r @ self.W @ r)
+
+    def derivatives(self, q):
+        """(gradient (nv,), Gauss–Newton Hessian (nv, nv)) in tangent coordinates."""
+        r = self.residual(q)
+        pin.computeJointJacobians(self.model, self.data, q)
+        J = pin.getFrameJacobian(self.model, self.data, self.fid, LWA)[:3]
+        return 2.0 * J.T @ self.W @ r, 2.0 * J.T @ self.W @ J
+
+
+class _ManifoldStateTerm:
+    def __init__(self, state: MultibodyState, Q, x_ref, frame_terms, name):
+        self.state = state
+        self.Q = _symmetric_psd(Q, name, strict=False)
+        if self.Q.shape != (state.ndx, state.ndx):
+            raise ShapeError(f"{name} must be (ndx, ndx) = ({state.ndx}, {state.ndx}) (tangent space), "
+                             f"got {self.Q.shape}.")
+        self.x_ref = state.zero() if x_ref is None else as_finite_array(x_ref, (state.nx,), "x_ref")
+        self.frame_terms = list(frame_terms)
+
+    def state_value(self, x):
+        x = np.asarray(x, dtype=float)
+        dx = self.state.difference(self.x_ref, x)
+        val = np.einsum("...i,ij,...j->...", dx, self.Q, dx)
+        if self.frame_terms:
+            flat = x.reshape(-1, self.state.nx)
+            extra = np.array([sum(t.value(row[:self.state.nq]) for t in self.frame_terms) for row in flat])
+            val = val + extra.reshape(x.shape[:-1])
+        return val
+
+    def state_derivatives(self, x):
+        dx = self.state.difference(self.x_ref, x)
+        Jd = self.state.Jdifference(self.x_ref, x)[1]
+        QJ = self.Q @ Jd
+        l_x, l_xx = 2.0 * QJ.T @ dx, 2.0 * Jd.T @ QJ
+        nv = self.state.nv
+        for t in self.frame_terms:
+            g, H = t.derivatives(np.asarray(x)[:self.state.nq])
+            l_x[:nv] += g
+            l_xx[:nv, :nv] += H
+        return l_x, l_xx
+
+
+class ManifoldRunningCost(_ManifoldStateTerm):
+    """l(x, u) = (x ⊖ x_ref)' Q (x ⊖ x_ref) + (u − u_ref)' R (u − u_ref) + frame terms; Q (ndx, ndx) ≥ 0, R > 0."""
+
+    def __init__(self, state: MultibodyState, Q, R, x_ref=None, u_ref=None, frame_terms=()):
+        super().__init__(state, Q, x_ref, frame_terms, "the state weight Q")
+        self.R = _symmetric_psd(R, "the control weight R", strict=True)
+        self.u_ref = np.zeros(self.R.shape[0]) if u_ref is None else as_finite_array(u_ref, (self.R.shape[0],), "u_ref")
+
+    def check_dimensions(self, nx: int, nu: int) -> None:
+        if self.state.nx != nx or self.R.shape[0] != nu:
+            raise ProblemDefinitionError(
+                f"running cost is for (nx, nu) = ({self.state.nx}, {self.R.shape[0]}), the dynamics have ({nx}, {nu}).")
+
+    def value(self, x, u):
+        du = np.asarray(u, dtype=float) - self.u_ref
+        return self.state_value(x) + np.einsum("...i,ij,...j->...", du, self.R, du)
+
+    def derivatives(self, xs, us):
+        """(l_x, l_u, l_xx, l_uu, l_ux) stacked over the T rows: (T, ndx), (T, nu), (T, ndx, ndx), ..."""
+        xs, us = np.asarray(xs, dtype=float), np.asarray(us, dtype=float)
+        T, nu, ndx = len(xs), self.R.shape[0], self.state.ndx
+        l_x, l_xx = np.empty((T, ndx)), np.empty((T, ndx, ndx))
+        for k in range(T):
+            l_x[k], l_xx[k] = self.state_derivatives(xs[k])
+        l_u = 2.0 * (us - self.u_ref) @ self.R
+        return l_x, l_u, l_xx, np.broadcast_to(2.0 * self.R, (T, nu, nu)), np.zeros((T, nu, ndx))
+
+
+class ManifoldTerminalCost(_ManifoldStateTerm):
+    """l_f(x) = (x ⊖ x_ref)' Q_f (x ⊖ x_ref) + frame terms; Q_f (ndx, ndx) ≥ 0."""
+
+    def __init__(self, state: MultibodyState, Qf, x_ref=None, frame_terms=()):
+        super().__init__(state, Qf, x_ref, frame_terms, "the terminal weight Q_f")
+
+    def check_dimensions(self, nx: int, nu: int) -> None:
+        if self.state.nx != nx:
+            raise ProblemDefinitionError(f"terminal cost is for nx = {self.state.nx}, the dynamics have nx = {nx}.")
+
+    def value(self, x):
+        return self.state_value(x)
+
+    def derivatives(self, x):
+        """(l_x (ndx,), l_xx (ndx, ndx)) at x (nx,)."""
+        return self.state_derivatives(np.asarray(x, dtype=float))
+
+
+# -- switching-surface condition -------------------------------------------------------------------------------
+class ContactHeightConstraint(StateConstraint):
+    """g(x) = z of each frame − ground height (ng = number of frames): the touchdown condition at x_m.
+    Its Jacobian is in tangent coordinates, (ng, ndx): [rows z of the frames' world-aligned Jacobians, 0]."""
+
+    def __init__(self, model: pin.Model, frames: Sequence[str], ground_height: float = 0.0):
+        self.model, self.data = model, model.createData()
+        self.state = MultibodyState(model)
+        self.frames = list(frames)
+        self.fids = [frame_id(model, f) for f in self.frames]
+        self.ground_height = float(ground_height)
+        self.ng = len(self.fids)
+
+    def value(self, x):
+        q, _ = self.state.split(x)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.array([self.data.oMf[f].translation[2] for f in self.fids]) - self.ground_height
+
+    def jacobian(self, x):
+        q, _ = self.state.split(x)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        G = np.zeros((self.ng, self.state.ndx))
+        for i, f in enumerate(self.fids):
+            G[i, :self.state.nv] = pin.getFrameJacobian(self.model, self.data, f, LWA)[2]
+        return G
+
+
+# -- the builder -----------------------------------------------------------------------------------------------
+def static_torques(model: pin.Model, q, contact_frames: Sequence[str], actuation=None) -> np.ndarray:
+    """u (nu,) holding configuration q at rest with the contacts: the least-norm (u, λ) of B u + Jᵀλ = g(q)
+    (the contact forces in world axes for 3-D contacts)."""
+    data = model.createData()
+    B = actuation_matrix(model, actuation)
+    g = pin.computeGeneralizedGravity(model, data, q)
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    Js = [pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[:3] for f in contact_frames]
+    A = np.hstack([B] + [J.T for J in Js])
+    sol = np.linalg.lstsq(A, g, rcond=None)[0]
+    return sol[:B.shape[1]]
+
+
+def _weight(value, size: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return float(arr) * np.eye(size)
+    if arr.ndim == 1:
+        return np.diag(as_finite_array(arr, (size,), name))
+    return as_finite_array(arr, (size, size), name)
+
+
+def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequence[str],
+                   impact_frames: Sequence[str], *, disturbance, d_lower, d_upper, x0, horizon: int, dt: float,
+                   reset_step: int, robust: bool = True, relabel: Relabelling | None = None,
+                   contacts_after_relabel: Sequence[str] | None = None, projection: str = "keep",
+                   Q=0.0, R=1e-3, Qf=1.0, x_ref=None, u_ref=None, frame_targets=(), terminal_frame_targets=(),
+                   running_cost=None, terminal_cost=None, anchors_before="x0", anchors_after=None,
+                   touchdown_constraint: bool | None = None, ground_height: float = 0.0,
+                   baumgarte_omega: float = BAUMGARTE_OMEGA, actuation=None, floating_base: bool = True,
+                   contact_type: str = "3d") -> HybridProblem:
+    """A hybrid problem for a legged robot with one uncertain impact at step ``reset_step`` (m).
+
+    - ``robot``: a URDF path, an example-robot-data name, or a :class:`RobotModel`/``pin.Model``.
+    - modes: :class:`ContactDynamics` with ``contacts_before`` (k < m; anchored where those frames are in x0,
+      or ``anchors_before`` given / ``None`` for the velocity-level mode) and ``contacts_after`` (k > m). After the
+      impact the anchors are, by default, where the contacts are at q_1 = integrate(q0, Δt v0) when m = 1 (the
+      touchdown is then fixed by x0), else velocity-level (K_p = 0, the contacts stay where they touched down).
+    - reset: :class:`ImpactReset` onto ``contacts_after`` (in the labelling before the relabelling when one is
+      given, with ``contacts_after_relabel`` the labels after it), with ``disturbance``
+      (:class:`VelocityDisturbance` or :class:`DisturbanceFunction`) and D = box [d_lower, d_upper]
+      (``robust=False``: D = {0}, HS-DDP's problem).
+    - ``impact_frames`` (⊆ the contacts after the impact, before relabelling): with ``touchdown_constraint``
+      (default: when m ≥ 2) their height at x_m must equal ``ground_height`` (a StepConstraint).
+    - costs: ``running_cost``/``terminal_cost`` objects, or :class:`ManifoldRunningCost`/:class:`ManifoldTerminalCost`
+      from Q, R, Qf (scalars, diagonals or matrices; Q and Qf in the tangent space, ndx), x_ref (default: the
+      robot's "standing" reference at rest), u_ref, and ``frame_targets``/``terminal_frame_targets``: sequences of
+      (frame, target xyz, weight).
+    """
+    rm = load_robot(robot, floating_base=floating_base)
+    model = rm.model
+    state = MultibodyState(model)
+    for group in (contacts_before, contacts_after, impact_frames, contacts_after_relabel or ()):
+        for f in group:
+            frame_id(model, f)
+    x0 = as_finite_array(x0, (state.nx,), f"x0 (nq + nv = {model.nq} + {model.nv})")
+    if has_free_flyer(model):
+        quat = x0[3:7]
+        if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
+            raise ShapeError(f"x0's base quaternion (x0[3:7]) must have unit norm, got norm {np.linalg.norm(quat):.6g}.")
+    after_labels = list(contacts_after if contacts_after_relabel is None else contacts_after_relabel)
+    missing = [f for f in impact_frames if f not in contacts_after]
+    if missing:
+        raise ProblemDefinitionError(f"impact frame(s) {missing} must be among the contacts after the impact.")
+    m = int(reset_step)
+    if m != reset_step or not 1 <= m < int(horizon):
+        raise ProblemDefinitionError(f"the reset step m must be an integer with 1 <= m < n = {horizon}, got {reset_step}.")
+    D = DisturbanceSet.box(d_lower, d_upper)
+    if D.nd != disturbance.nd:
+        raise DisturbanceSetError(
+            f"the disturbance box has dimension {D.nd}, the disturbance map takes {disturbance.nd}.")
+    if not robust:
+        D = DisturbanceSet.nominal(D.nd)
+
+    common = dict(dt=dt, actuation=actuation, baumgarte_omega=baumgarte_omega, contact_type=contact_type)
+    if isinstance(anchors_before, str) and anchors_before == "x0":
+        before = ContactDynamics.anchored_at(model, contacts_before, x0, **common)
+    else:
+        before = ContactDynamics(model, contacts_before, anchors=anchors_before, **common)
+    if anchors_after is None and m == 1:
+        x1 = np.concatenate([pin.integrate(model, x0[:model.nq], dt * x0[model.nq:]), x0[model.nq:]])
+        x1 = x1 if relabel is None else relabel.apply(x1)
+        after = ContactDynamics.anchored_at(model, after_labels, x1, **common)
+    else:
+        after = ContactDynamics(model, after_labels, anchors=anchors_after, **common)
+    reset = ImpactReset(model, contacts_after, disturbance, relabel=relabel, projection_frames=after_labels,
+                        projection=projection, contact_type=contact_type)
+
+    nu = before.nu
+    if x_ref is None:
+        x_ref = np.concatenate([rm.reference("standing"), np.zeros(model.nv)])
+    if running_cost is None:
+        terms = [FrameTranslationTerm(model, f, t, w) for f, t, w in frame_targets]
+        running_cost = ManifoldRunningCost(state, _weight(Q, state.ndx, "Q"), _weight(R, nu, "R"), x_ref, u_ref, terms)
+    if terminal_cost is None:
+        terms = [FrameTranslationTerm(model, f, t, w) for f, t, w in terminal_frame_targets]
+        terminal_cost = ManifoldTerminalCost(state, _weight(Qf, state.ndx, "Qf"), x_ref, terms)
+    if touchdown_constraint is None:
+        touchdown_constraint = m >= 2
+    constraints = [StepConstraint(m, ContactHeightConstraint(model, impact_frames, ground_height))] \
+        if touchdown_constraint and impact_frames else []
+    return HybridProblem(x0=x0, dynamics=[before, after], running_cost=running_cost, terminal_cost=terminal_cost,
+                         horizon=horizon, events=[ResetEvent(m, reset, D)], constraints=constraints)
