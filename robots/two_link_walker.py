@@ -117,6 +117,33 @@ l = 1e-3 |u|², l_f = 100 (2θ1 − θ2)² + 100 v_x² + 100 (p_z − 1)² + 10 
 stopped as in the paper, plus an upright hip (without it, lying flat also puts both feet down with v_x = 0) and
 the remaining velocities. A rollout falls when the hip goes below 0.7 m.
 
+The swing scenario (``make_walker_problem("swing")``, beyond the paper)
+----------------------------------------------------------------------
+With m = 1 no control acts before the impact, so a robust plan cannot shape the pre-impact state (as the paper's
+double integrator slows down before its jump). The swing scenario starts in mid-swing, m = ``SWING_RESET_STEP``
+steps (Δt each) before a time-triggered impact at step m:
+
+- x0 (:func:`swing_x0`): the state m steps before touchdown on the same simulated forward step as the paper's x0
+  (:func:`natural_step_x0`, reused), x0 = s_{N+1−m}; the natural step's controls from there
+  (:func:`swing_warm_start`) bring the swing foot to within 0.5 mm of the ground at x_m.
+- touchdown: ``StepConstraint(m, SwingFootHeight())``, g(x_m) = z of the swing foot at the pre-impact state,
+  held by the solver's augmented Lagrangian to ``SWING_TOUCHDOWN_TOL`` = 1 mm or better. With explicit Euler,
+  q_m = q_{m−1} + Δt v_{m−1} depends on the controls up to u_{m−2}. Only the height at step m is constrained: as in
+  the classical compass-gait model (equal legs, no knees), the swing foot passes below the ground around
+  mid-stance (the natural step's does, by up to 7 mm, before x0 for m <= 150) and may do so before x_m; that
+  scuffing is ignored.
+- modes: before the impact, the anchored stance mode (anchor: the stance foot in x0). After it, the new stance
+  foot is where the swing foot touched down, which now depends on the controls (by centimetres along x as the
+  plan changes its step). An anchor fixed at the nominal touchdown point would make the Baumgarte position term
+  pull the foot across the ground to it, a force no ground exerts; so after the impact the mode is
+  velocity-level only (``WalkerStanceDynamics(anchor=None)``: K_p = 0, J q̈ = −J̇ v − K_d J v): the dynamics do
+  not depend on where the foot stands, and the foot stays where it touched down up to the explicit-Euler drift
+  (½ Δt² ∂²p[v, v] per step, which no position term now pulls back): 0.09 mm over the paper's 0.9 s post-impact
+  horizon along its HS-DDP solution, tested below 1 mm along solved swing trajectories.
+- reset, D = [−0.2, 0.2]², costs and fall rule: as in the paper scenario; the running cost l = r |u|² now also
+  prices the m pre-impact controls. Horizon n = m + ``SWING_POST_IMPACT_STEPS`` (the paper's 299 post-impact
+  steps, 0.9 s).
+
 The models keep a Pinocchio ``Data`` as scratch space, so their outputs depend only on their inputs, but one
 instance must not be shared between threads.
 """
@@ -132,7 +159,8 @@ import pinocchio as pin
 
 from rh_ddp.costs import QuadraticRunningCost, QuadraticTerminalCost
 from rh_ddp.errors import ModelLoadError, ShapeError
-from rh_ddp.problem import DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, as_finite_array
+from rh_ddp.problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, StateConstraint,
+                            StepConstraint, as_finite_array)
 
 # Paper section 5.2.
 DT = 0.003
@@ -302,6 +330,10 @@ class WalkerStanceDynamics(DynamicsModel):
 
     ``anchor`` is the (x, z) ground point of the planted stance foot; the Baumgarte position term pulls the foot
     to it. ``baumgarte_omega`` = ω_b (rad/s) sets K_p = ω_b², K_d = 2 ω_b.
+
+    ``anchor=None`` gives the *velocity-level* mode (K_p = 0, no anchor): J q̈ = −J̇ v − K_d J v holds the foot
+    still wherever it is, so the dynamics do not depend on where the foot was planted. The swing scenario uses it
+    after the impact, whose touchdown point depends on the controls (module docstring, "The swing scenario").
     """
 
     nx, nu = NX, NU
@@ -309,13 +341,13 @@ class WalkerStanceDynamics(DynamicsModel):
     def __init__(self, anchor=(0.0, 0.0), dt: float = DT, baumgarte_omega: float = BAUMGARTE_OMEGA,
                  urdf_path=None):
         self.kin = _WalkerKinematics(urdf_path)
-        self.anchor = as_finite_array(anchor, (2,), "the stance-foot anchor")
+        self.anchor = None if anchor is None else as_finite_array(anchor, (2,), "the stance-foot anchor")
         if not dt > 0:
             raise ShapeError(f"the time step dt must be positive, got {dt}.")
         if not baumgarte_omega >= 0:
             raise ShapeError(f"the Baumgarte frequency must be >= 0, got {baumgarte_omega}.")
         self.dt = float(dt)
-        self.Kp = float(baumgarte_omega) ** 2
+        self.Kp = 0.0 if self.anchor is None else float(baumgarte_omega) ** 2
         self.Kd = 2.0 * float(baumgarte_omega)
 
     # -- continuous dynamics ------------------------------------------------------------------------------
@@ -328,8 +360,9 @@ class WalkerStanceDynamics(DynamicsModel):
         J = pin.getFrameJacobian(model, data, fid, LWA)[_XZ].copy()
         # Classical acceleration of the foot at q̈ = 0 is J̇ v.
         Jdot_v = pin.getFrameClassicalAcceleration(model, data, fid, LWA).linear[_XZ].copy()
-        position_error = data.oMf[fid].translation[_XZ] - self.anchor
-        gamma = Jdot_v + self.Kd * (J @ v) + self.Kp * position_error
+        gamma = Jdot_v + self.Kd * (J @ v)
+        if self.anchor is not None:
+            gamma = gamma + self.Kp * (data.oMf[fid].translation[_XZ] - self.anchor)
         return J, gamma
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -496,6 +529,29 @@ def stance_mode_for(x, **kwargs) -> WalkerStanceDynamics:
     return WalkerStanceDynamics(anchor=kin.point_position(q, kin.walker.stance_foot_id), **kwargs)
 
 
+class SwingFootHeight(StateConstraint):
+    """g(x) = z of the ``swing_foot`` frame in world (m), ng = 1: the touchdown (switching-surface) condition.
+
+    g_x = [J_z(q), 0] (1, nx), J_z the z row of the frame's LOCAL_WORLD_ALIGNED Jacobian (the height depends on q
+    only). Keeps its own Pinocchio Data, like the models.
+    """
+
+    ng = 1
+
+    def __init__(self, urdf_path=None):
+        self.kin = _WalkerKinematics(urdf_path)
+
+    def value(self, x):
+        q, _ = _split_state(x)
+        return self.kin.point_position(q, self.kin.walker.swing_foot_id)[1:]
+
+    def jacobian(self, x):
+        q, _ = _split_state(x)
+        g_x = np.zeros((1, NX))
+        g_x[0, :NQ] = self.kin.point_jacobian(q, self.kin.walker.swing_foot_id)[1]
+        return g_x
+
+
 # -- helpers for demos and evaluation -----------------------------------------------------------------------
 _HELPER_KINEMATICS: _WalkerKinematics | None = None
 
@@ -633,10 +689,7 @@ def natural_step_x0(angle: float = PREVIOUS_STEP_ANGLE, rate: float = PREVIOUS_S
     dynamics = stance_mode_for(start, dt=dt)
     x, xs, us = start, [start], []
     for _ in range(int(round(max_time / dt))):
-        swing_angle, swing_rate = x[2] - x[3], x[6] - x[7]
-        # τ2 is the generalised force on θ2, and ∂(θ1 − θ2)/∂θ2 = −1
-        tau2 = -(SWING_KP * (-(angle + SWING_LEAD) - swing_angle) - SWING_KD * swing_rate)
-        u = np.array([0.0, tau2])
+        u = _natural_swing_control(x, angle)
         x_next = dynamics.step(x, u)
         stance_foot, swing_foot = foot_positions(x)
         if x[2] > 0.0 and swing_foot[0] > x[0] and swing_foot[1] > 0.0 and swing_foot_height(x_next) <= 0.0:
@@ -660,42 +713,129 @@ def terminal_weight_matrix(weights: dict) -> np.ndarray:
     return Qf
 
 
-def make_walker_problem(scenario: str = "paper", *, robust: bool = True, horizon: int = PAPER_HORIZON,
-                        weights: dict | None = None, d_bound: float = PAPER_D_BOUND, x0=None):
-    """The paper's walker task (section 5.2) as a HybridProblem: from one step before heel strike (m = 1), come
-    to rest standing upright with both feet down, under the disturbed impact.
+#: The walker scenarios :func:`make_walker_problem` accepts (the CLI's ``--scenario`` choices).
+WALKER_SCENARIOS = ("paper", "swing")
+
+#: Swing scenario: default impact step m (steps of Δt from x0 to the pre-impact state x_m), the number of steps
+#: after the impact (the paper's: its n = 300 with m = 1 leaves 299, k = m+1..n), so n = m + SWING_POST_IMPACT_STEPS,
+#: and the touchdown tolerance |g(x_m)| the constraint is to be held to (m).
+SWING_RESET_STEP = 40
+SWING_POST_IMPACT_STEPS = PAPER_HORIZON - 1
+SWING_TOUCHDOWN_TOL = 1e-3
+
+
+@dataclass
+class SwingStart:
+    """How the swing scenario's x0 was obtained: the natural step's state m steps before its touchdown."""
+
+    x0: np.ndarray
+    reset_step: int
+    us: np.ndarray          # (m, nu): the natural step's controls from x0 (the PD swing, τ1 = 0)
+    step: NaturalStep
+
+
+def swing_x0(reset_step: int = SWING_RESET_STEP) -> SwingStart:
+    """x0 for the swing scenario: the state ``reset_step`` (m) steps before touchdown on the simulated forward step
+    of :func:`natural_step_x0` (the same simulation, reused), and the m controls that step applied from there.
+
+    With the natural step's states s_0..s_N (s_N the last with the swing foot above the ground; the paper's x0 is
+    s_N with θ2 corrected), x0 = s_{N+1-m}: under the natural controls, x_m = s_{N+1}, the first state with the
+    swing foot at or just below the ground (uncorrected, within a fraction of a millimetre). The last control,
+    from s_N, was not recorded by the simulation and is recomputed from the same PD law.
+    """
+    step = natural_step_x0()
+    N = len(step.xs) - 1
+    m = int(reset_step)
+    if m != reset_step or not 2 <= m <= N:
+        raise ValueError(f"the swing scenario's impact step m must be an integer in [2, {N}], got {reset_step}.")
+    x0 = step.xs[N + 1 - m].copy()
+    us = np.vstack([step.us[N + 1 - m:], _natural_swing_control(step.xs[N])[None]])
+    return SwingStart(x0, m, us, step)
+
+
+def _natural_swing_control(x, angle: float = PREVIOUS_STEP_ANGLE) -> np.ndarray:
+    """The natural step's control: τ1 = 0, τ2 a PD on the swing leg's absolute angle (see natural_step_x0)."""
+    swing_angle, swing_rate = x[2] - x[3], x[6] - x[7]
+    # τ2 is the generalised force on θ2, and ∂(θ1 − θ2)/∂θ2 = −1
+    return np.array([0.0, -(SWING_KP * (-(angle + SWING_LEAD) - swing_angle) - SWING_KD * swing_rate)])
+
+
+def swing_warm_start(problem: HybridProblem, start: SwingStart | None = None) -> np.ndarray:
+    """(n, nu) warm start for the swing scenario: the natural step's controls up to the impact, zeros after."""
+    m = problem.events[0].step
+    start = swing_x0(m) if start is None else start
+    us = np.zeros((problem.horizon, NU))
+    us[:m] = start.us
+    us[m] = 0.0
+    return us
+
+
+def make_walker_problem(scenario: str = "paper", *, robust: bool = True, horizon: int | None = None,
+                        weights: dict | None = None, d_bound: float = PAPER_D_BOUND, x0=None,
+                        reset_step: int | None = None):
+    """The walker task as a HybridProblem: come to rest standing upright with both feet down, under the disturbed
+    impact. ``scenario`` is one of ``WALKER_SCENARIOS``.
+
+    ``"paper"`` (section 5.2): from one step before heel strike (m = 1).
 
     - x0: :func:`natural_step_x0` (or the given one, which must be one Euler step before touchdown).
     - modes: stance dynamics with the stance foot anchored where it stands in x0 (k = 0), then, after the
       reset at m = 1, anchored where the swing foot touches down, at q0 + Δt v0 (k >= 2).
-    - reset: :class:`WalkerImpactReset`, D = [−d_bound, d_bound]² (``robust=False``: D = {0}, HS-DDP's problem).
-    - costs: l = r |u|², l_f of :func:`terminal_weight_matrix` about x_ref = (·, l, 0, 0, 0, 0, 0, 0) with the
-      weights of ``PAPER_WEIGHTS`` (overridable), horizon ``PAPER_HORIZON`` steps (0.9 s).
+    - horizon ``PAPER_HORIZON`` steps (0.9 s) by default.
+
+    ``"swing"`` (beyond the paper): from mid-swing, m = ``reset_step`` (default ``SWING_RESET_STEP``) steps before
+    a time-triggered impact at step m, with the touchdown condition as a constraint (module docstring).
+
+    - x0: :func:`swing_x0` (or the given one).
+    - constraints: ``StepConstraint(m, SwingFootHeight())``, swing-foot height 0 at the pre-impact state x_m.
+    - modes: stance anchored where the stance foot stands in x0 (k < m), then the velocity-level stance mode
+      (``WalkerStanceDynamics(anchor=None)``): the new stance foot stays where it touched down, wherever that is.
+    - horizon m + ``SWING_POST_IMPACT_STEPS`` by default (the paper's 0.9 s after the impact).
+
+    Both: reset :class:`WalkerImpactReset`, D = [−d_bound, d_bound]² (``robust=False``: D = {0}, HS-DDP's
+    problem); l = r |u|², l_f of :func:`terminal_weight_matrix` about x_ref = (·, l, 0, 0, 0, 0, 0, 0) with the
+    weights of ``PAPER_WEIGHTS`` (overridable).
     """
-    if scenario != "paper":
-        raise ValueError(f"unknown walker scenario {scenario!r}; known: 'paper'.")
+    if scenario not in WALKER_SCENARIOS:
+        raise ValueError(f"unknown walker scenario {scenario!r}; known: {', '.join(map(repr, WALKER_SCENARIOS))}.")
+    if scenario == "paper" and reset_step not in (None, 1):
+        raise ValueError(f"the paper scenario has its impact at m = 1, got reset_step = {reset_step}.")
     w = dict(PAPER_WEIGHTS)
     if weights:
         unknown = sorted(set(weights) - set(w))
         if unknown:
             raise ValueError(f"unknown walker weight(s) {unknown}; known: {sorted(w)}.")
         w.update(weights)
-    x0 = natural_step_x0().x0 if x0 is None else as_finite_array(x0, (NX,), "x0")
     kin = _helper_kinematics()
-    q0, v0 = x0[:NQ], x0[NQ:]
-    before = WalkerStanceDynamics(anchor=kin.point_position(q0, kin.walker.stance_foot_id))
-    touchdown = kin.point_position(q0 + DT * v0, kin.walker.swing_foot_id)
-    after = WalkerStanceDynamics(anchor=touchdown)
     D = DisturbanceSet.box([-d_bound] * 2, [d_bound] * 2) if robust else DisturbanceSet.nominal(ND)
     x_ref = np.zeros(NX)
     x_ref[1] = LEG_LENGTH
+    if scenario == "paper":
+        m = 1
+        x0 = natural_step_x0().x0 if x0 is None else as_finite_array(x0, (NX,), "x0")
+        q0, v0 = x0[:NQ], x0[NQ:]
+        touchdown = kin.point_position(q0 + DT * v0, kin.walker.swing_foot_id)
+        after = WalkerStanceDynamics(anchor=touchdown)
+        constraints = []
+        horizon = PAPER_HORIZON if horizon is None else horizon
+    else:
+        m = SWING_RESET_STEP if reset_step is None else reset_step
+        if int(m) != m or m < 2:
+            raise ValueError(f"the swing scenario's impact step m must be an integer >= 2, got {m}.")
+        m = int(m)
+        x0 = swing_x0(m).x0 if x0 is None else as_finite_array(x0, (NX,), "x0")
+        after = WalkerStanceDynamics(anchor=None)
+        constraints = [StepConstraint(m, SwingFootHeight())]
+        horizon = m + SWING_POST_IMPACT_STEPS if horizon is None else horizon
+    before = WalkerStanceDynamics(anchor=kin.point_position(x0[:NQ], kin.walker.stance_foot_id))
     return HybridProblem(
         x0=x0,
         dynamics=[before, after],
         running_cost=QuadraticRunningCost(np.zeros((NX, NX)), w["torque"] * np.eye(NU)),
         terminal_cost=QuadraticTerminalCost(terminal_weight_matrix(w), x_ref),
         horizon=horizon,
-        events=[ResetEvent(1, WalkerImpactReset(), D)],
+        events=[ResetEvent(m, WalkerImpactReset(), D)],
+        constraints=constraints,
     )
 
 
