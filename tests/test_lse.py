@@ -77,9 +77,14 @@ def quadratic_families(draw):
 
 
 def _min_gap(wc, A, B, C):
-    """min over dx and i of q(dx) - h_i(dx): q - h_i = g_i + r_i'dx + ½dx'(V_xx - A)dx, minimised in closed form."""
+    """min over dx and i of q(dx) - h_i(dx), and the size of the values compared there.
+
+    q - h_i = g_i + r_i'dx + ½dx'(V_xx - A)dx is minimised in closed form. The minimiser can lie far out (at
+    |dx| ~ |r|/β), where q and h_i are huge; a difference below the rounding of those values is no violation,
+    so the second output, max(|q|, |h_i|) at the minimiser, sets the tolerance.
+    """
     H = wc.V_xx - A
-    worst = math.inf
+    worst, size = math.inf, 0.0
     for i in range(len(C)):
         gap0 = wc.lse0 - C[i]
         r = wc.V_x - B[i]
@@ -87,11 +92,16 @@ def _min_gap(wc, A, B, C):
             # on a singular H the minimum is -inf unless r lies in its range
             sol, *_ = np.linalg.lstsq(H, r, rcond=None)
             if np.linalg.norm(H @ sol - r) > 1e-8 * (1 + np.linalg.norm(r)):
-                return -math.inf
+                return -math.inf, 0.0
         else:
             sol = np.linalg.solve(H, r)
-        worst = min(worst, gap0 - 0.5 * r @ sol)
-    return worst
+        gap = gap0 - 0.5 * r @ sol
+        if gap < worst:
+            dx = -sol
+            q = wc.lse0 + wc.V_x @ dx + 0.5 * dx @ wc.V_xx @ dx
+            h = 0.5 * dx @ A @ dx + B[i] @ dx + C[i]
+            worst, size = gap, max(abs(q), abs(h), 0.5 * abs(dx) @ np.abs(A) @ abs(dx))
+    return worst, size
 
 
 @given(quadratic_families())
@@ -102,7 +112,8 @@ def test_property_both_beta_rules_over_approximate_every_h_i(family):
         # Relative to the size of the numbers involved: V_xx - A loses digits when A dwarfs the LSE curvature.
         scale = 1.0 + np.abs(C).max() + np.abs(B).max() ** 2 + wc.gaps.max() * 100
         assert np.isfinite(wc.beta) and wc.beta >= 0
-        assert _min_gap(wc, A, B, C) >= -1e-7 * scale, rule
+        gap, size = _min_gap(wc, A, B, C)
+        assert gap >= -1e-7 * scale - 1e-13 * size, rule
         # and on random points, directly
         rng = np.random.default_rng(0)
         for dx in rng.normal(size=(20, A.shape[0])) * rng.choice([1e-3, 1.0, 1e3], size=(20, 1)):
@@ -128,8 +139,8 @@ def test_tight_beta_is_the_smallest():
     wc = worst_case_value(A, B, C, 5.0, "tight")
     assert wc.beta > 0
     shrunk = type(wc)(wc.lse0, wc.V_x, wc.V_xx - 0.01 * wc.beta * np.eye(3), wc.s, 0.99 * wc.beta, wc.gaps)
-    assert _min_gap(shrunk, A, B, C) < 0
-    assert _min_gap(wc, A, B, C) >= -1e-9
+    assert _min_gap(shrunk, A, B, C)[0] < 0
+    assert _min_gap(wc, A, B, C)[0] >= -1e-9
 
 
 def test_paper_beta_formula_eq24():
