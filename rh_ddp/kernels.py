@@ -7,8 +7,8 @@ checks that both paths agree to 1e-10.
 
 * :func:`riccati_sweep` runs eqs. (6)–(8) for k = hi−1, …, lo on stacked arrays (``l_x`` (n, nx), ``f_x``
   (n, nx, nx), …), so it serves any model, linear or not. The solver calls it once on each side of the reset
-  and does the reset's worst-case update (eqs. 17–24, :func:`rh_ddp.lse.worst_case_value`) in numpy between
-  the two calls: that runs once per pass.
+  and does the reset's update (eqs. 17–24, :func:`rh_ddp.riccati.reset_step`) between the two calls, with
+  :func:`worst_case_value`, a compiled twin of :func:`rh_ddp.lse.worst_case_value`.
 * :func:`rollout_linear_quadratic` rolls a policy out under a batch of disturbances through an affine reset for
   linear dynamics ``x' = F x + G u + c`` and returns the costs of eq. (2) for quadratic costs. The steps before the
   reset are the same for every disturbance, so they are simulated once and copied. The solver uses it only when
@@ -285,41 +285,115 @@ def _stage(X, U, r, k, xs, us, Ks, kappas, eps, F, G, c, Q, R, x_ref, u_ref, dx,
     return t
 
 
-# -- the reset's worst-case update (eqs. 22–24) with the tight β's root search compiled ------------------------
+# -- the reset's worst-case update (eqs. 22–24), compiled -----------------------------------------------------
 
 def worst_case_value(A, B, C, alpha: float, beta_rule: str = "tight"):
-    """:func:`rh_ddp.lse.worst_case_value` (eqs. 22–24) with the tight rule's bisection compiled.
+    """:func:`rh_ddp.lse.worst_case_value` (eqs. 22–24) in one compiled call, :func:`_worst_case_kernel`.
 
-    The same steps as the reference, which stays the definition (tests/test_fast_path.py compares the two): the
-    softmax, LSE, gradient (23a), the PSD term M of (14b), gaps and eq. (24)'s β in numpy; only the search for the
-    smallest feasible β — some 30–100 evaluations of the condition r_i'(M + βI)⁺r_i ≤ 2 g_i, each a handful of
-    numpy calls in the reference — runs in :func:`_beta_tight_search`.
+    The reference stays the definition; this follows it step by step (same formulas, same order, the same
+    bisection for the tight β), and tests/test_fast_path.py checks the two agree on random instances. Compiled
+    because the reference's ~60 small numpy calls (and the tight β's 30–100 evaluations of its condition) cost
+    more than the whole Riccati sweep of a 1000-step double integrator.
     """
-    from .lse import BETA_RULES, WorstCaseQuadratic, beta_paper, log_sum_exp, lse_gaps, softmax
+    from .lse import BETA_RULES, WorstCaseQuadratic
 
     if beta_rule not in BETA_RULES:
         raise ValueError(f"beta_rule must be one of {BETA_RULES}, got {beta_rule!r}.")
-    A, B, C = (np.asarray(a, dtype=float) for a in (A, B, C))
-    s = softmax(C, alpha)
-    lse0 = log_sum_exp(C, alpha)
-    V_x = B.T @ s                                    # eq. (23a) with (14a)
-    r = np.einsum("j,ijk->ik", s, B[None, :, :] - B[:, None, :])   # r_i = Σ_j s_j (B_j − B_i)
-    M = alpha * (r.T * s) @ r                        # α B'(diag s − s s')B = α Σ_j s_j r_j r_j'
+    A, B, C = (np.ascontiguousarray(a, dtype=float) for a in (A, B, C))
+    lse0, V_x, V_xx, s, beta, gaps = _worst_case_kernel(A, B, C, float(alpha), beta_rule == "paper")
+    return WorstCaseQuadratic(float(lse0), V_x, V_xx, s, float(beta), gaps)
+
+
+@_jit
+def _worst_case_kernel(A, B, C, alpha, paper_rule):
+    """(LSE_α(C), V_x⁻, V_xx⁻, s, β, gaps) as lse.worst_case_value computes them."""
+    v, nx = B.shape
+    # softmax and LSE, shifted by max C (eqs. 12, 14)
+    c_max = C[0]
+    for i in range(1, v):
+        c_max = max(c_max, C[i])
+    e = np.empty(v)
+    total = 0.0
+    for i in range(v):
+        e[i] = np.exp(alpha * (C[i] - c_max))
+        total += e[i]
+    s = e / total
+    lse0 = c_max + np.log(total) / alpha
+    V_x = np.zeros(nx)                                   # eq. (23a) with (14a): B's
+    for k in range(nx):
+        t = 0.0
+        for j in range(v):
+            t += B[j, k] * s[j]
+        V_x[k] = t
+    # r_i = Σ_j s_j (B_j − B_i): exact for a saturated softmax (no cancellation between V_x and B_i)
+    r = np.empty((v, nx))
+    for i in range(v):
+        for k in range(nx):
+            t = 0.0
+            for j in range(v):
+                t += s[j] * (B[j, k] - B[i, k])
+            r[i, k] = t
+    # M = α B'(diag s − s s')B = α Σ_j s_j r_j r_j', symmetrised
+    M = np.empty((nx, nx))
+    for a in range(nx):
+        for b in range(nx):
+            t = 0.0
+            for j in range(v):
+                t += r[j, a] * s[j] * r[j, b]
+            M[a, b] = alpha * t
     M = 0.5 * (M + M.T)
-    gaps = lse_gaps(C, alpha)
-    beta_upper = beta_paper(r, gaps)
-    if beta_rule == "paper":
+    # gaps g_i = LSE_α(C) − C_i in the log domain (lse.lse_gaps)
+    gaps = np.zeros(v)
+    for i in range(v):
+        big = -np.inf
+        for j in range(v):
+            if j != i:
+                big = max(big, alpha * (C[j] - C[i]))
+        if not np.isfinite(big):
+            gaps[i] = 0.0
+        elif big > 0.0:
+            t = np.exp(-big)
+            for j in range(v):
+                if j != i:
+                    t += np.exp(alpha * (C[j] - C[i]) - big)
+            gaps[i] = (big + np.log(t)) / alpha
+        else:
+            t = 0.0
+            for j in range(v):
+                if j != i:
+                    t += np.exp(alpha * (C[j] - C[i]))
+            gaps[i] = np.log1p(t) / alpha
+    # eq. (24): max_i |r_i|² / (2 g_i), a term's limit 0 where both underflow (lse.beta_paper)
+    beta_upper = 0.0
+    for i in range(v):
+        num = 0.0
+        for k in range(nx):
+            num += r[i, k] * r[i, k]
+        if num > 0.0 and gaps[i] > 0.0:
+            beta_upper = max(beta_upper, num / (2.0 * gaps[i]))
+    if paper_rule:
         beta = beta_upper
     else:
         lam, U = np.linalg.eigh(0.5 * (M + M.T))
-        lam = np.clip(lam, 0.0, None)
-        w2 = (r @ U) ** 2
-        r_norm2 = w2.sum(axis=1)
-        null = lam <= 1e-12 * max(lam.max(initial=0.0), 1e-300)
-        beta = float(_beta_tight_search(np.ascontiguousarray(lam), np.ascontiguousarray(w2), r_norm2, null,
-                                        2.0 * gaps, float(beta_upper), 1e-10))
-    V_xx = A + M + beta * np.eye(len(V_x))           # eq. (23b)
-    return WorstCaseQuadratic(lse0, V_x, 0.5 * (V_xx + V_xx.T), s, beta, gaps)
+        lam_max = 0.0
+        for k in range(nx):
+            lam[k] = max(lam[k], 0.0)
+            lam_max = max(lam_max, lam[k])
+        w2 = np.empty((v, nx))
+        r_norm2 = np.zeros(v)
+        for i in range(v):
+            for k in range(nx):
+                t = 0.0
+                for a in range(nx):
+                    t += r[i, a] * U[a, k]
+                w2[i, k] = t * t
+                r_norm2[i] += t * t
+        null = lam <= 1e-12 * max(lam_max, 1e-300)
+        beta = _beta_tight_search(lam, w2, r_norm2, null, 2.0 * gaps, beta_upper, 1e-10)
+    V_xx = A + M                                          # eq. (23b)
+    for k in range(nx):
+        V_xx[k, k] += beta
+    return lse0, V_x, 0.5 * (V_xx + V_xx.T), s, beta, gaps
 
 
 @_jit

@@ -183,21 +183,31 @@ class VerboseLog:
               f"{info.regularization:7.1e}  {info.constraint_violation:8.2e}", file=self.stream)
 
 
-@dataclass
 class _Iterate:
-    """The accepted iterate: rollouts under every vertex, and which one is worst."""
+    """The accepted iterate: rollouts under every vertex, and which one is worst (computed once per costs)."""
 
-    X: np.ndarray    # (v, n+1, nx)
-    U: np.ndarray    # (v, n, nu)
-    costs: np.ndarray
+    def __init__(self, X: np.ndarray, U: np.ndarray, costs: np.ndarray):
+        self.X = X        # (v, n+1, nx)
+        self.U = U        # (v, n, nu)
+        self.costs = costs
+
+    @property
+    def costs(self) -> np.ndarray:
+        return self._costs
+
+    @costs.setter
+    def costs(self, value: np.ndarray) -> None:
+        self._costs = value
+        self._w = int(np.argmax(value))
+        self._J = float(value[self._w])
 
     @property
     def w(self) -> int:
-        return int(np.argmax(self.costs))
+        return self._w
 
     @property
     def J(self) -> float:
-        return float(self.costs[self.w])
+        return self._J
 
 
 _numba_available: bool | None = None
@@ -230,9 +240,44 @@ class _BackwardPass:
         self.Ks = np.zeros((n, nu, nx))
         self.kappas = np.zeros((n, nu))
         self.beta = 0.0
+        self._constants = None  # the compiled path's trajectory-independent derivatives, built on first use
+
+    def _constant_derivatives(self):
+        """For the compiled path: (f_x, f_u) of every step when every mode is exactly a LinearDynamics, and
+        (l_xx, l_uu, l_ux) when the running cost is exactly a QuadraticRunningCost, as C-contiguous stacks built
+        once (they do not depend on the trajectory); None where they do."""
+        from .costs import QuadraticRunningCost
+        from .problem import LinearDynamics
+
+        p = self.problem
+        n = p.horizon
+        f = None
+        if all(type(mode) is LinearDynamics for mode in p.modes):
+            f = self._stack_jacobians(np.zeros((n + 1, p.nx)), np.zeros((n, p.nu)))
+        hess = None
+        if type(p.running_cost) is QuadraticRunningCost:
+            _, _, l_xx, l_uu, l_ux = p.running_cost.derivatives(np.zeros((n, p.nx)), np.zeros((n, p.nu)))
+            hess = tuple(np.ascontiguousarray(a, dtype=float) for a in (l_xx, l_uu, l_ux))
+        return f, hess
+
+    def _stack_jacobians(self, xs, us):
+        """Dynamics Jacobians of every continuous step in one call per mode (zero at reset steps)."""
+        p = self.problem
+        n = p.horizon
+        f_x = np.zeros((n, p.nx, p.nx))
+        f_u = np.zeros((n, p.nx, p.nu))
+        bounds = [0] + [ev.step for ev in p.events] + [n]
+        for j, mode in enumerate(p.modes):
+            lo = bounds[j] + (1 if j > 0 else 0)
+            hi = bounds[j + 1]
+            if hi > lo:
+                f_x[lo:hi], f_u[lo:hi] = mode.jacobians_along(xs[lo:hi], us[lo:hi])
+        return f_x, f_u
 
     def run(self, xs, us, d_w, dd, alpha, beta_rule, mu):
         """Fill Ks, kappas; return (dV1, dV2), or None if Q_uu + μI failed to be positive definite."""
+        if self.backend == "numba":
+            return self._run_compiled(xs, us, d_w, dd, alpha, beta_rule, mu)
         p = self.problem
         n = p.horizon
         resets = {ev.step: ev for ev in p.events}
@@ -253,9 +298,6 @@ class _BackwardPass:
                 and np.all(np.isfinite(V_x))):
             raise _NonFinite("the dynamics or cost derivatives returned NaN or Inf")
         self.beta = 0.0
-        if self.backend == "numba":
-            return self._sweep_compiled(xs, d_w, dd, alpha, beta_rule, mu, l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u,
-                                        V_x, V_xx)
         dV1 = dV2 = 0.0
         for k in range(n - 1, -1, -1):
             if k in resets:
@@ -280,14 +322,34 @@ class _BackwardPass:
             raise _NonFinite("the backward pass produced NaN or Inf")
         return dV1, dV2
 
-    def _sweep_compiled(self, xs, d_w, dd, alpha, beta_rule, mu, l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx):
-        """The same recursion as the loop in :meth:`run`: one compiled sweep (eqs. 6–8) per continuous segment,
-        the reset update (eq. 11 or 17–24) in numpy between them."""
+    def _run_compiled(self, xs, us, d_w, dd, alpha, beta_rule, mu):
+        """The same recursion as :meth:`run`'s loop: one compiled sweep (eqs. 6–8) per continuous segment, the reset
+        update (eq. 11 or 17–24, its worst case compiled too) between them. Derivatives that do not depend on
+        the trajectory (linear dynamics, quadratic-cost Hessians) are built once per solve."""
         from .kernels import dims, riccati_sweep, worst_case_value
 
         p = self.problem
+        n = p.horizon
+        if self._constants is None:
+            self._constants = self._constant_derivatives()
+        f_const, hess_const = self._constants
         c = np.ascontiguousarray
-        l_x, l_u, l_xx, l_uu, l_ux = (c(a, dtype=float) for a in (l_x, l_u, l_xx, l_uu, l_ux))
+        if hess_const is not None:
+            rc = p.running_cost  # QuadraticRunningCost.derivatives' gradients, without rebuilding the Hessians
+            l_x, l_u = 2.0 * (xs[:n] - rc.x_ref) @ rc.Q, 2.0 * (us - rc.u_ref) @ rc.R
+            l_xx, l_uu, l_ux = hess_const
+        else:
+            l_x, l_u, l_xx, l_uu, l_ux = p.running_cost.derivatives(xs[:n], us)
+            l_xx, l_uu, l_ux = (c(a, dtype=float) for a in (l_xx, l_uu, l_ux))
+        l_x, l_u = c(l_x, dtype=float), c(l_u, dtype=float)
+        f_x, f_u = f_const if f_const is not None else self._stack_jacobians(xs, us)
+        V_x, V_xx = p.terminal_cost.derivatives(xs[n])
+        if self.al:
+            V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
+        if not (np.isfinite(l_x).all() and np.isfinite(V_x).all()
+                and (f_const is not None or (np.isfinite(f_x).all() and np.isfinite(f_u).all()))):
+            raise _NonFinite("the dynamics or cost derivatives returned NaN or Inf")
+        self.beta = 0.0
         V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)  # updated in place by the sweep
         dV = np.zeros(2)
         nx_t, nu_t = dims(p.nx), dims(p.nu)
