@@ -223,9 +223,12 @@ def load_robot(urdf_or_name, floating_base: bool = True) -> RobotModel:
             raise ModelLoadError(
                 f"{spec!r} is not a URDF file and example-robot-data is not installed to look it up.") from None
         if spec not in erd.ROBOTS:
+            import difflib
+
+            close = difflib.get_close_matches(spec, list(erd.ROBOTS), n=3)
+            hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
             raise ModelLoadError(
-                f"unknown robot {spec!r}: neither a URDF file nor an example-robot-data robot "
-                f"(known: {', '.join(sorted(erd.ROBOTS))}).")
+                f"unknown robot {spec!r}: neither a URDF file nor an example-robot-data robot{hint}.")
         robot = erd.load(spec)
         refs = {e.key(): np.array(e.data(), dtype=float) for e in robot.model.referenceConfigurations}
         _ERD_CACHE[spec] = RobotModel(robot.model, refs, f"example-robot-data:{spec}")

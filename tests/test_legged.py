@@ -1,0 +1,397 @@
+"""rh_ddp.legged on Solo12 (example-robot-data): manifold state, analytic Jacobians against central finite
+differences taken ON THE MANIFOLD (perturb with integrate(x, h e_j), compare outputs with difference), the rigid
+impact's physics, the costs' derivatives, the builder's errors, and the landing scenario."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rh_ddp.errors import DisturbanceSetError, ModelLoadError, ProblemDefinitionError, ShapeError
+from rh_ddp.legged import (LWA, ContactDynamics, ContactHeightConstraint, DisturbanceFunction,
+                           FrameTranslationTerm, ImpactReset, ManifoldRunningCost, ManifoldTerminalCost,
+                           MultibodyState, Relabelling, VelocityDisturbance, frame_positions, legged_problem,
+                           load_robot, static_torques)
+
+FEET = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+H = 1e-6
+TOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def solo():
+    return load_robot("solo12")
+
+
+@pytest.fixture(scope="module")
+def state(solo):
+    return MultibodyState(solo.model)
+
+
+@pytest.fixture(scope="module")
+def point(solo):
+    """A generic state: tilted, twisted base (the quaternion far from identity), random joints and velocities."""
+    rng = np.random.default_rng(1)
+    q = pin.integrate(solo.model, solo.reference("standing"), 0.3 * rng.standard_normal(solo.model.nv))
+    v = rng.standard_normal(solo.model.nv)
+    return np.concatenate([q, v]), rng.standard_normal(12)
+
+
+def manifold_jacobian(fun, x, state: MultibodyState):
+    """∂(fun(x ⊕ δ) ⊖ fun(x))/∂δ by central differences on the manifold."""
+    y0 = fun(x)
+    cols = []
+    for j in range(state.ndx):
+        e = np.zeros(state.ndx)
+        e[j] = H
+        cols.append((state.difference(y0, fun(state.integrate(x, e)))
+                     - state.difference(y0, fun(state.integrate(x, -e)))) / (2 * H))
+    return np.stack(cols, axis=1)
+
+
+def euclidean_jacobian(fun, z, state: MultibodyState):
+    """∂(fun(z + δ) ⊖ fun(z))/∂δ for a Euclidean argument z (controls, disturbances)."""
+    y0 = fun(z)
+    cols = []
+    for j in range(len(z)):
+        e = np.zeros(len(z))
+        e[j] = H
+        cols.append((state.difference(y0, fun(z + e)) - state.difference(y0, fun(z - e))) / (2 * H))
+    return np.stack(cols, axis=1)
+
+
+def rel_err(A, B):
+    return np.abs(A - B).max() / max(1.0, np.abs(B).max())
+
+
+# -- state space -------------------------------------------------------------------------------------------
+def test_state_dimensions_and_roundtrip(state, point):
+    x, _ = point
+    assert (state.nx, state.ndx) == (37, 36)
+    rng = np.random.default_rng(2)
+    dx = 0.5 * rng.standard_normal(36)  # a rotation of less than π, so difference recovers it
+    y = state.integrate(x, dx)
+    assert abs(np.linalg.norm(y[3:7]) - 1.0) < 1e-12  # the quaternion stays unit
+    np.testing.assert_allclose(state.difference(x, y), dx, atol=1e-10)
+    assert np.allclose(state.difference(state.zero(), state.zero()), 0.0)
+
+
+def test_state_broadcasts_over_leading_dimensions(state, point):
+    x, _ = point
+    rng = np.random.default_rng(3)
+    dX = 0.1 * rng.standard_normal((2, 3, 36))
+    Y = state.integrate(x, dX)
+    assert Y.shape == (2, 3, 37)
+    np.testing.assert_allclose(Y[1, 2], state.integrate(x, dX[1, 2]))
+    D = state.difference(x, Y)
+    assert D.shape == (2, 3, 36)
+    np.testing.assert_allclose(D, dX, atol=1e-10)
+
+
+def test_state_jacobians_match_manifold_differences(state, point):
+    x, _ = point
+    rng = np.random.default_rng(4)
+    dx = 0.2 * rng.standard_normal(36)
+    x1 = state.integrate(x, rng.standard_normal(36))
+    J0, J1 = state.Jintegrate(x, dx)
+    assert rel_err(J0, manifold_jacobian(lambda z: state.integrate(z, dx), x, state)) < TOL
+    assert rel_err(J1, euclidean_jacobian(lambda z: state.integrate(x, z), dx, state)) < TOL
+    D0, D1 = state.Jdifference(x, x1)
+    # difference's output lives in R^ndx, so its Jacobians are plain central differences of it
+    for J, fun, at in ((D0, lambda z: state.difference(z, x1), x), (D1, lambda z: state.difference(x, z), x1)):
+        cols = [(fun(state.integrate(at, H * e)) - fun(state.integrate(at, -H * e))) / (2 * H) for e in np.eye(36)]
+        assert rel_err(J, np.stack(cols, 1)) < TOL
+
+
+# -- contact dynamics --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("contacts,anchored", [((), False), (FEET, True), (FEET[:2], False)])
+def test_contact_dynamics_jacobians_match_manifold_fd(solo, state, point, contacts, anchored):
+    x, u = point
+    anchors = None
+    if anchored:  # anchors a few mm off the feet, so the Baumgarte position term acts
+        anchors = list(frame_positions(solo.model, x[:19], contacts) + 0.005 * np.arange(12).reshape(4, 3) / 12)
+    dyn = ContactDynamics(solo.model, contacts, anchors=anchors, dt=0.01)
+    assert dyn.state.ndx == 36 and dyn.nu == 12
+    f_x, f_u = dyn.jacobians(x, u)
+    assert f_x.shape == (36, 36) and f_u.shape == (36, 12)
+    assert rel_err(f_x, manifold_jacobian(lambda z: dyn.step(z, u), x, state)) < TOL
+    assert rel_err(f_u, euclidean_jacobian(lambda w: dyn.step(x, w), u, state)) < TOL
+
+
+def test_contact_dynamics_holds_contacts_with_baumgarte(solo, point):
+    x, u = point
+    q, v = x[:19], x[19:]
+    anchors = frame_positions(solo.model, q, FEET) + 0.01
+    dyn = ContactDynamics(solo.model, FEET, anchors=list(anchors), baumgarte_omega=20.0)
+    a, _ = dyn.acceleration(q, v, u)
+    data = solo.model.createData()
+    pin.forwardKinematics(solo.model, data, q, v, a)
+    pin.updateFramePlacements(solo.model, data)
+    for f, anchor in zip(FEET, anchors):
+        fid = solo.model.getFrameId(f)
+        acc = pin.getFrameClassicalAcceleration(solo.model, data, fid, LWA).linear
+        vel = pin.getFrameVelocity(solo.model, data, fid, LWA).linear
+        np.testing.assert_allclose(acc, -400.0 * (data.oMf[fid].translation - anchor) - 40.0 * vel, atol=1e-8)
+
+
+def test_free_flight_is_ballistic(solo):
+    """No contacts, zero torque, joints at rest: the whole robot falls with g (explicit Euler on the manifold)."""
+    dyn = ContactDynamics(solo.model, (), dt=0.01)
+    x = np.concatenate([solo.reference("standing"), np.zeros(18)])
+    x[19] = 0.3
+    y = dyn.step(x, np.zeros(12))
+    assert np.isclose(y[0], 0.003) and np.isclose(y[2], x[2]) and np.isclose(y[21], -0.0981)
+    np.testing.assert_allclose(y[7:19], x[7:19])
+
+
+def test_standing_torques_hold_the_posture(solo):
+    q = solo.reference("standing")
+    u = static_torques(solo.model, q, FEET)
+    dyn = ContactDynamics.anchored_at(solo.model, FEET, np.concatenate([q, np.zeros(18)]))
+    a, lam = dyn.acceleration(q, np.zeros(18), u)
+    assert np.abs(a).max() < 1e-8
+    assert np.all(lam.reshape(4, 3)[:, 2] > 0) and np.isclose(lam[2::3].sum(), 9.81 * pin.computeTotalMass(solo.model), rtol=1e-9)
+
+
+# -- impact reset ------------------------------------------------------------------------------------------
+def _impacts(model):
+    user = DisturbanceFunction(
+        fun=lambda x, d: x[19:] * (1.0 + d[0] * np.sin(x[7])),
+        jacobians_fun=lambda x, d: (np.hstack([_dfun_dq(x, d), (1 + d[0] * np.sin(x[7])) * np.eye(18)]),
+                                    (x[19:] * np.sin(x[7]))[:, None]),
+        nd=1)
+    return {
+        "keep": ImpactReset(model, FEET, VelocityDisturbance([2, 0], "scale", [1.0, 0.9])),
+        "energy": ImpactReset(model, FEET, VelocityDisturbance([[2], [0, 1]], ["scale", "offset"]), projection="energy"),
+        "two-feet-keep": ImpactReset(model, FEET[:2], VelocityDisturbance([2, 5], ["offset", "scale"])),
+        "user": ImpactReset(model, FEET, user),
+    }
+
+
+def _dfun_dq(x, d):
+    """∂/∂δq of v (1 + d sin q_7): only the joint coordinate FL_HAA (q[7], tangent index 6) enters."""
+    out = np.zeros((18, 18))
+    out[:, 6] = x[19:] * d[0] * np.cos(x[7])
+    return out
+
+
+@pytest.mark.parametrize("name", ["keep", "energy", "two-feet-keep", "user"])
+def test_impact_jacobians_match_manifold_fd(solo, state, point, name):
+    x, _ = point
+    reset = _impacts(solo.model)[name]
+    d = np.array([0.12, -0.2])[:reset.nd]
+    P_x, P_d = reset.jacobians(x, d)
+    assert P_x.shape == (36, 36) and P_d.shape == (36, reset.nd)
+    assert rel_err(P_x, manifold_jacobian(lambda z: reset.apply(z, d), x, state)) < TOL
+    assert rel_err(P_d, euclidean_jacobian(lambda w: reset.apply(x, w), d, state)) < TOL
+
+
+def test_relabelling_hook_chains_into_the_jacobians(solo, state, point):
+    """A relabelling that mirrors the robot left/right (y → −y, roll and yaw flipped; left legs ↔ right legs with
+    HAA sign flipped): the post-reset contacts are the mirrored feet."""
+    model = solo.model
+    nq, nv = 19, 18
+    Rv = np.zeros((nv, nv))
+    Rv[:6, :6] = np.diag([1, -1, 1, -1, 1, -1])
+    legs = {0: 3, 3: 0, 6: 9, 9: 6}  # FL<->FR, HL<->HR (joint blocks of 3)
+    for a, b in legs.items():
+        Rv[6 + a:9 + a, 6 + b:9 + b] = np.diag([-1, 1, 1])
+
+    def mirror(x):
+        q, v = x[:nq], x[nq:]
+        qm = np.empty(nq)
+        qm[:3] = q[:3] * [1, -1, 1]
+        qm[3:7] = q[3:7] * [-1, 1, -1, 1]  # quaternion (x, y, z, w) of the mirrored rotation
+        qm[7:] = Rv[6:, 6:] @ q[7:]
+        return np.concatenate([qm, Rv @ v])
+
+    jac = np.block([[Rv, np.zeros((nv, nv))], [np.zeros((nv, nv)), Rv]])
+    reset = ImpactReset(model, FEET[:3], VelocityDisturbance([2]), relabel=Relabelling(mirror, lambda x: jac),
+                        projection_frames=["FR_FOOT", "FL_FOOT", "HR_FOOT"])
+    x, _ = point
+    d = np.array([0.1])
+    x_plus = reset.apply(x, d)
+    # the relabelling's Jacobian is right (checked on the manifold), so the chain is tested end to end
+    assert rel_err(jac, manifold_jacobian(mirror, x, state)) < TOL
+    P_x, P_d = reset.jacobians(x, d)
+    assert rel_err(P_x, manifold_jacobian(lambda z: reset.apply(z, d), x, state)) < TOL
+    assert rel_err(P_d, euclidean_jacobian(lambda w: reset.apply(x, w), d, state)) < TOL
+    assert _contact_speed(model, x_plus, ["FR_FOOT", "FL_FOOT", "HR_FOOT"]) < 1e-8
+
+
+def _contact_speed(model, x, frames):
+    data = model.createData()
+    pin.computeJointJacobians(model, data, x[:19])
+    pin.updateFramePlacements(model, data)
+    return max(np.abs(pin.getFrameJacobian(model, data, model.getFrameId(f), LWA)[:3] @ x[19:]).max()
+               for f in frames)
+
+
+def _kinetic_energy(model, x):
+    return float(pin.computeKineticEnergy(model, model.createData(), x[:19], x[19:]))
+
+
+def test_impact_stops_the_feet_at_every_vertex_and_loses_energy(solo, point):
+    from rh_ddp.problem import DisturbanceSet
+
+    x, _ = point
+    model = solo.model
+    for name, reset in _impacts(model).items():
+        frames = reset.projection_frames
+        D = DisturbanceSet.box([-0.3] * reset.nd, [0.3] * reset.nd)
+        for d in D.vertices:
+            assert _contact_speed(model, reset.apply(x, d), frames) < 1e-8, (name, d)
+        # the rigid impact itself (eq. 35) never adds kinetic energy, and here removes some
+        v_hat = reset.impact_velocity(x[:19], x[19:])
+        x_hat = np.concatenate([x[:19], v_hat])
+        assert _kinetic_energy(model, x_hat) < _kinetic_energy(model, x)
+        assert _contact_speed(model, x_hat, reset.contact_frames) < 1e-8
+
+
+def test_keep_projection_keeps_the_disturbed_coordinates(solo, point):
+    x, _ = point
+    reset = _impacts(solo.model)["keep"]
+    d = np.array([0.2, -0.1])
+    v_hat = reset.impact_velocity(x[:19], x[19:])
+    v_plus = reset.apply(x, d)[19:]
+    assert np.isclose(v_plus[2], 1.2 * v_hat[2]) and np.isclose(v_plus[0], 0.8 * v_hat[0])
+    np.testing.assert_allclose(reset.apply(x, d)[:19], x[:19])  # q unchanged
+
+
+# -- costs -------------------------------------------------------------------------------------------------
+def test_costs_derivatives_match_fd(solo, state, point):
+    x, u = point
+    rng = np.random.default_rng(5)
+    A = rng.standard_normal((36, 36))
+    Q = A @ A.T / 36
+    x_ref = state.integrate(x, 0.4 * rng.standard_normal(36))
+    terms = [FrameTranslationTerm(solo.model, "FL_FOOT", [0.2, 0.1, 0.0], 3.0)]
+    run = ManifoldRunningCost(state, Q, 0.5 * np.eye(12), x_ref, np.ones(12), terms)
+    term = ManifoldTerminalCost(state, Q, x_ref, terms)
+    xs = np.stack([x, state.integrate(x, 0.1 * rng.standard_normal(36))])
+    us = np.stack([u, -u])
+    l_x, l_u, l_xx, l_uu, l_ux = run.derivatives(xs, us)
+    for k in range(2):
+        gx = np.array([(run.value(state.integrate(xs[k], H * e), us[k]) - run.value(state.integrate(xs[k], -H * e), us[k]))
+                       / (2 * H) for e in np.eye(36)])
+        gu = np.array([(run.value(xs[k], us[k] + H * e) - run.value(xs[k], us[k] - H * e)) / (2 * H) for e in np.eye(12)])
+        assert rel_err(l_x[k], gx) < TOL and rel_err(l_u[k], gu) < TOL
+    np.testing.assert_allclose(l_uu[0], np.eye(12))
+    assert np.all(l_ux == 0.0)
+    assert l_xx.shape == (2, 36, 36)
+    # value broadcasting: (2, 3, nx) in, (2, 3) out, equal to the row-wise values
+    X = state.integrate(x, 0.1 * rng.standard_normal((2, 3, 36)))
+    U = rng.standard_normal((2, 3, 12))
+    V = run.value(X, U)
+    assert V.shape == (2, 3) and np.isclose(V[1, 2], run.value(X[1, 2], U[1, 2]))
+    assert term.value(X).shape == (2, 3)
+    fx, fxx = term.derivatives(x)
+    g = np.array([(term.value(state.integrate(x, H * e)) - term.value(state.integrate(x, -H * e))) / (2 * H)
+                  for e in np.eye(36)])
+    assert rel_err(fx, g) < TOL and fxx.shape == (36, 36)
+
+
+def test_gauss_newton_hessian_at_the_reference(state, point):
+    """At x = x_ref, (x ⊖ x_ref) has Jacobian I and vanishes, so l_xx = 2 J_dᵀ Q J_d = 2Q is the exact Hessian."""
+    x, _ = point
+    rng = np.random.default_rng(6)
+    Q = np.diag(rng.uniform(0.1, 2.0, 36))
+    term = ManifoldTerminalCost(state, Q, x)
+    _, Hxx = term.derivatives(x)
+    np.testing.assert_allclose(Hxx, 2 * Q, atol=1e-10)
+    fd = np.array([[(term.value(state.integrate(x, H * (ei + ej))) - term.value(state.integrate(x, H * (ei - ej)))
+                     - term.value(state.integrate(x, H * (ej - ei))) + term.value(state.integrate(x, -H * (ei + ej))))
+                    / (4 * H * H) for ej in np.eye(36)[:4]] for ei in np.eye(36)[:4]])
+    np.testing.assert_allclose(Hxx[:4, :4], fd, rtol=1e-3, atol=1e-3)
+
+
+def test_touchdown_constraint_jacobian(solo, state, point):
+    x, _ = point
+    g = ContactHeightConstraint(solo.model, FEET, ground_height=0.02)
+    G = g.jacobian(x)
+    assert G.shape == (4, 36)
+    assert rel_err(G, np.stack([(g.value(state.integrate(x, H * e)) - g.value(state.integrate(x, -H * e))) / (2 * H)
+                                for e in np.eye(36)], 1)) < TOL
+
+
+# -- builder errors ----------------------------------------------------------------------------------------
+def _build(**over):
+    from rh_ddp.robots import solo12_landing as s
+
+    kw = dict(robot="solo12", contacts_before=(), contacts_after=FEET, impact_frames=FEET,
+              disturbance=VelocityDisturbance([2, 0]), d_lower=[-0.3, -0.3], d_upper=[0.3, 0.3],
+              x0=s.landing_x0(), horizon=30, dt=0.01, reset_step=12)
+    kw.update(over)
+    return legged_problem(kw.pop("robot"), kw.pop("contacts_before"), kw.pop("contacts_after"),
+                          kw.pop("impact_frames"), **kw)
+
+
+def _one_sentence(exc):
+    text = str(exc.value)
+    assert "\n" not in text and text.endswith(".") and len(text) < 400, text
+
+
+def test_bad_inputs_raise_clear_errors(tmp_path):
+    with pytest.raises(ModelLoadError, match="does not exist") as e:
+        _build(robot=str(tmp_path / "missing.urdf"))
+    _one_sentence(e)
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot")
+    with pytest.raises(ModelLoadError, match="could not be parsed") as e:
+        _build(robot=str(bad))
+    _one_sentence(e)
+    with pytest.raises(ModelLoadError, match="unknown robot 'solo13'") as e:
+        _build(robot="solo13")
+    _one_sentence(e)
+    with pytest.raises(ModelLoadError, match="no frame named 'FL_TOE'") as e:
+        _build(impact_frames=["FL_TOE"])
+    _one_sentence(e)
+    with pytest.raises(DisturbanceSetError, match="does not contain 0") as e:
+        _build(d_lower=[0.1, -0.3])
+    _one_sentence(e)
+    with pytest.raises(ShapeError, match="x0") as e:
+        _build(x0=np.zeros(36))
+    _one_sentence(e)
+    with pytest.raises(ProblemDefinitionError) as e:
+        _build(impact_frames=["FL_FOOT"], contacts_after=["FR_FOOT"])
+    _one_sentence(e)
+
+
+def test_packaged_walker_urdf_loads_as_fixed_base():
+    import importlib.resources
+
+    path = str(importlib.resources.files("rh_ddp.urdf") / "two_link_walker.urdf")
+    assert os.path.isfile(path)
+    rm = load_robot(path, floating_base=False)
+    assert (rm.model.nq, rm.model.nv) == (4, 4)
+    assert load_robot(path).model.nv == 10  # with a free-flyer root
+
+
+# -- the landing scenario ----------------------------------------------------------------------------------
+def test_landing_scenario_shape_touchdown_and_warm_start():
+    from rh_ddp.robots import solo12_landing as s
+
+    assert np.isclose(s.ground_height(), s.GROUND_HEIGHT, atol=1e-9)
+    p = s.make_problem()
+    m = p.events[0].step
+    assert (p.nx, p.ndx, p.nu, p.horizon, m) == (37, 36, 12, s.HORIZON, s.RESET_STEP)
+    assert p.events[0].disturbances.num_vertices == 4
+    assert s.make_problem(robust=False).events[0].disturbances.is_nominal
+    us = s.warm_start(p)
+    x, xs = p.x0, [p.x0]
+    for k in range(p.horizon):
+        if k == m:
+            # zero-torque flight: all four feet reach the ground exactly at the reset step
+            assert np.abs(p.constraints[0].constraint.value(x)).max() < 1e-8
+            x = p.events[0].reset.apply(x, np.zeros(2))
+        else:
+            x = p.mode_at(k).step(x, us[k])
+        xs.append(x)
+    xs = np.array(xs)
+    assert not s.falls(xs) and xs[:, 2].min() > 0.2 and abs(xs[-1, 2] - 0.235) < 0.01
+    # m = 1: no switching constraint, the after-impact contacts anchored at the touchdown points
+    p1 = s.make_problem(reset_step=1)
+    assert p1.constraints == [] and p1.modes[1].anchors is not None and p1.horizon == s.HORIZON - s.RESET_STEP + 1
