@@ -1,0 +1,41 @@
+"""Wall-clock timing by medians of repeated runs, peers interleaved so that a busy machine slows both alike."""
+
+from __future__ import annotations
+
+import gc
+import statistics
+import time
+from typing import Callable
+
+
+def time_once(fn: Callable[[], object]) -> tuple[float, object]:
+    t = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t, out
+
+
+def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1
+                        ) -> tuple[dict[str, dict], dict[str, object]]:
+    """Run every function ``repeats`` times, round-robin, after ``warmup`` untimed rounds.
+
+    Returns ({name: {"median_s", "min_s", "max_s", "repeats"}}, {name: last output}).
+    """
+    outs = {}
+    for _ in range(warmup):
+        for name, fn in fns.items():
+            outs[name] = fn()
+    samples = {name: [] for name in fns}
+    gc_was_enabled = gc.isenabled()
+    gc.disable()  # no collector pauses inside a sample (both peers allocate little)
+    try:
+        for _ in range(repeats):
+            for name, fn in fns.items():
+                dt, outs[name] = time_once(fn)
+                samples[name].append(dt)
+            gc.collect()
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    stats = {name: {"median_s": statistics.median(s), "min_s": min(s), "max_s": max(s), "repeats": len(s)}
+             for name, s in samples.items()}
+    return stats, outs
