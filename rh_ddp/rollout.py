@@ -25,7 +25,10 @@ from .problem import HybridProblem, as_finite_array
 
 @dataclass
 class Policy:
-    """u_k = us[k] + Ks[k] (x_k - xs[k]): a reference trajectory xs (n+1, nx), us (n, nu), gains Ks (n, nu, nx)."""
+    """u_k = us[k] + Ks[k] (x_k ⊖ xs[k]): a reference trajectory xs (n+1, nx), us (n, nu), gains Ks (n, nu, ndx).
+
+    ⊖ is the state space's difference (plain subtraction for a Euclidean state, ``pin.difference`` for a floating
+    base), so the gains act on tangent vectors."""
 
     xs: np.ndarray
     us: np.ndarray
@@ -36,17 +39,17 @@ class Policy:
         self.us = np.asarray(self.us, dtype=float)
         self.Ks = np.asarray(self.Ks, dtype=float)
         n = self.us.shape[0]
-        if self.xs.shape[0] != n + 1 or self.Ks.shape != (n, self.us.shape[1], self.xs.shape[1]):
+        if self.xs.shape[0] != n + 1 or self.Ks.ndim != 3 or self.Ks.shape[:2] != (n, self.us.shape[1]):
             raise ShapeError(
-                f"a policy needs xs (n+1, nx), us (n, nu), Ks (n, nu, nx); got {self.xs.shape}, {self.us.shape}, "
+                f"a policy needs xs (n+1, nx), us (n, nu), Ks (n, nu, ndx); got {self.xs.shape}, {self.us.shape}, "
                 f"{self.Ks.shape}.")
 
     @classmethod
     def open_loop(cls, problem: HybridProblem, us) -> "Policy":
         """The open-loop policy of a control sequence (zero gains); xs is the nominal (d = 0) rollout."""
         us = as_finite_array(us, (problem.horizon, problem.nu), "the control sequence us")
-        Ks = np.zeros((problem.horizon, problem.nu, problem.nx))
-        xs = np.zeros((problem.horizon + 1, problem.nx))
+        Ks = np.zeros((problem.horizon, problem.nu, problem.ndx))
+        xs = np.tile(problem.x0, (problem.horizon + 1, 1))  # any valid states: the gains are zero
         X, _ = simulate(problem, cls(xs, us, Ks), np.zeros((1, _nd(problem))))
         return cls(X[0], us, Ks)
 
@@ -67,6 +70,7 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
     ds = np.atleast_2d(np.asarray(ds, dtype=float))
     b = ds.shape[0]
     resets = {ev.step: ev for ev in problem.events}
+    state = problem.state
     X = np.empty((b, n + 1, nx))
     U = np.zeros((b, n, nu))
     X[:, 0] = problem.x0
@@ -78,7 +82,7 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
                 x = resets[k].reset.apply_batch(x, ds)
                 mode_index += 1
             else:
-                u = policy.us[k] + (x - policy.xs[k]) @ policy.Ks[k].T
+                u = policy.us[k] + state.difference(policy.xs[k], x) @ policy.Ks[k].T
                 if kappas is not None and step != 0.0:
                     u = u + step * kappas[k]
                 U[:, k] = u

@@ -236,8 +236,8 @@ class _BackwardPass:
         self.problem = problem
         self.al = al
         self.backend = _resolve_backend(backend)
-        n, nx, nu = problem.horizon, problem.nx, problem.nu
-        self.Ks = np.zeros((n, nu, nx))
+        n, ndx, nu = problem.horizon, problem.ndx, problem.nu
+        self.Ks = np.zeros((n, nu, ndx))  # gains act on tangent vectors x ⊖ x̄ (ndx = nx for a Euclidean state)
         self.kappas = np.zeros((n, nu))
         self.beta = 0.0
         self._constants = None  # the compiled path's trajectory-independent derivatives, built on first use
@@ -264,8 +264,8 @@ class _BackwardPass:
         """Dynamics Jacobians of every continuous step in one call per mode (zero at reset steps)."""
         p = self.problem
         n = p.horizon
-        f_x = np.zeros((n, p.nx, p.nx))
-        f_u = np.zeros((n, p.nx, p.nu))
+        f_x = np.zeros((n, p.ndx, p.ndx))
+        f_u = np.zeros((n, p.ndx, p.nu))
         bounds = [0] + [ev.step for ev in p.events] + [n]
         for j, mode in enumerate(p.modes):
             lo = bounds[j] + (1 if j > 0 else 0)
@@ -286,8 +286,8 @@ class _BackwardPass:
         if self.al:
             V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
         # Dynamics Jacobians of every continuous step in one call per mode.
-        f_x = np.zeros((n, p.nx, p.nx))
-        f_u = np.zeros((n, p.nx, p.nu))
+        f_x = np.zeros((n, p.ndx, p.ndx))
+        f_u = np.zeros((n, p.ndx, p.nu))
         bounds = [0] + [ev.step for ev in p.events] + [n]
         for j, mode in enumerate(p.modes):
             lo = bounds[j] + (1 if j > 0 else 0)
@@ -352,7 +352,7 @@ class _BackwardPass:
         self.beta = 0.0
         V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)  # updated in place by the sweep
         dV = np.zeros(2)
-        nx_t, nu_t = dims(p.nx), dims(p.nu)
+        nx_t, nu_t = dims(p.ndx), dims(p.nu)
         hi = p.horizon
         for ev in reversed(p.events):
             k = ev.step
@@ -473,15 +473,18 @@ def _solve_ddp(problem: HybridProblem, us0: np.ndarray, opts: SolverOptions, cal
     bp = _BackwardPass(problem, opts.backend, al)
     fast = LinearQuadraticRollout.for_problem(problem) if bp.backend == "numba" else None
 
-    cur = _rollout_all(problem, Policy(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, nx))), D, fast=fast, al=al)
+    ndx = problem.ndx
+    # The warm start open loop: zero gains, and any valid reference states (x0; zeros are no quaternion).
+    cur = _rollout_all(problem, Policy(np.tile(problem.x0, (n + 1, 1)), us0, np.zeros((n, nu, ndx))), D, fast=fast,
+                       al=al)
     if not np.all(np.isfinite(cur.costs)) or not np.all(np.isfinite(cur.X)):
-        return SolveResult(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, nx)), np.zeros((n, nu)), math.inf, 0, D,
+        return SolveResult(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, ndx)), np.zeros((n, nu)), math.inf, 0, D,
                            np.full(v, math.inf), np.zeros((v, n + 1, nx)), SolverStatus.FAILED,
                            "the rollout of the initial controls gives NaN or Inf", 0, history,
                            time.perf_counter() - t_start, alpha)
     # The gains with which the accepted iterate was rolled out: returned with it, so that the result's policy
     # reproduces its vertex costs exactly.
-    cur_Ks = np.zeros((n, nu, nx))
+    cur_Ks = np.zeros((n, nu, ndx))
 
     status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
     it = it0
