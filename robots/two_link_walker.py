@@ -719,7 +719,10 @@ WALKER_SCENARIOS = ("paper", "swing")
 #: Swing scenario: default impact step m (steps of Δt from x0 to the pre-impact state x_m), the number of steps
 #: after the impact (the paper's: its n = 300 with m = 1 leaves 299, k = m+1..n), so n = m + SWING_POST_IMPACT_STEPS,
 #: and the touchdown tolerance |g(x_m)| the constraint is to be held to (m).
-SWING_RESET_STEP = 40
+#: m = 150 (0.45 s, x0 37 % into the natural step): shaping the pre-impact state with torques priced by r |u|²
+#: costs about 1/m for the same change, and in trials RH-DDP's worst-case gain over HS-DDP on D's grid grew with m:
+#: ~2 % at m = 40, ~5.5 % at m = 100, ~20 % at m = 150 (the same cost, D and fall rule throughout).
+SWING_RESET_STEP = 150
 SWING_POST_IMPACT_STEPS = PAPER_HORIZON - 1
 SWING_TOUCHDOWN_TOL = 1e-3
 

@@ -120,3 +120,36 @@ def test_new_stance_foot_starts_where_the_swing_foot_touched_down(problem, start
     for xs in X:
         assert walker.foot_positions(xs[m + 1])[0] == pytest.approx(walker.foot_positions(xs[m])[1], abs=1e-12)
         assert stance_foot_drift(xs[:m + 101], m) < 1e-3
+
+
+# -- solves (the augmented Lagrangian in rh_ddp.constraints) -----------------------------------------------
+
+@pytest.fixture(scope="module")
+def hs_solution(problem, start):
+    nominal = problem.with_disturbances(DisturbanceSet.nominal(2))
+    return solve(nominal, us_init=walker.swing_warm_start(problem, start), options=SolverOptions(max_iter=100))
+
+
+def check_solution(problem, result):
+    m = problem.events[0].step
+    assert result.constraint_violation <= walker.SWING_TOUCHDOWN_TOL
+    closed_loop = evaluate(problem, result.policy, problem.events[0].disturbances.vertices)
+    assert not walker.falls(closed_loop.xs).any()
+    for xs in closed_loop.xs:
+        assert abs(walker.swing_foot_height(xs[m])) <= walker.SWING_TOUCHDOWN_TOL
+        assert stance_foot_drift(xs, m) < 1e-3
+
+
+def test_hs_ddp_holds_the_touchdown_and_stops_without_falling(problem, hs_solution):
+    assert hs_solution.converged, hs_solution.message
+    check_solution(problem, hs_solution)
+    final = hs_solution.xs[-1]
+    assert abs(2 * final[2] - final[3]) < 0.1 and abs(final[4]) < 0.05 and final[1] > 0.99
+
+
+@pytest.mark.xfail(reason="core: the AL outer loop stops on the inner DDP's marginal line-search 'failed' status, "
+                          "and RH-DDP's inner loop at high ρ exhausts the iteration cap before λ is updated "
+                          "(reported to the lead)", strict=False)
+def test_rh_ddp_holds_the_touchdown_without_falling(problem, hs_solution):
+    result = solve(problem, us_init=hs_solution.us, options=SolverOptions(max_iter=60))
+    check_solution(problem, result)
