@@ -80,7 +80,7 @@ def reset_step(P_x, P_d, V_x, V_xx, dd: np.ndarray, alpha: float, beta_rule: str
 
     ``dd`` (v, nd) are the vertex offsets δd_i = d_i − d_w about the linearisation vertex w (one row is 0).
     ``worst_case`` computes eqs. (22)–(24) from (A, B, C, α, rule): :func:`rh_ddp.lse.worst_case_value`, or the
-    solver's fast path's :func:`rh_ddp.kernels.worst_case_value` (the same steps, its β search compiled).
+    solver's fast path's :func:`rh_ddp.kernels.worst_case_value` (the same steps, compiled).
     """
     if dd.shape[0] == 1:
         return ResetStep(P_x.T @ V_x, P_x.T @ V_xx @ P_x, None)           # (11c), (11b)

@@ -28,8 +28,9 @@ under all vertices rather than d_nom alone, so that J_max^prev is the true worst
 
 Backends (``SolverOptions.backend``): ``"numba"`` (the default) runs the backward pass as one compiled sweep on
 each side of the reset (:func:`rh_ddp.kernels.riccati_sweep`, for any model: it takes the stacked derivatives)
-with the reset's worst-case update in numpy between them, and, for linear dynamics with an affine reset and the
-quadratic costs of :mod:`rh_ddp.costs`, rolls out and costs all vertices in one compiled call
+with the reset's update between them (its worst case, eqs. 22–24, compiled too:
+:func:`rh_ddp.kernels.worst_case_value`), and, for linear dynamics with an affine reset and the quadratic costs of
+:mod:`rh_ddp.costs`, rolls out and costs all vertices in one compiled call
 (:class:`rh_ddp.rollout.LinearQuadraticRollout`); other models use the generic rollout. ``"numpy"`` is the plain
 reference (:func:`rh_ddp.riccati.riccati_step` step by step, :func:`rh_ddp.rollout.simulate`). Both give the same
 iterates up to rounding (tests/test_fast_path.py: 1e-10). Without numba installed, ``"numba"`` falls back to
@@ -38,6 +39,7 @@ iterates up to rounding (tests/test_fast_path.py: 1e-10). Without numba installe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -48,7 +50,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import OptionError, ProblemDefinitionError
+from .errors import OptionError, ProblemDefinitionError, ShapeError
 from .constraints import AugmentedLagrangian, ConstraintOptions
 from .lse import BETA_RULES
 from .problem import HybridProblem, as_finite_array
@@ -409,7 +411,9 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
           constraint_options: ConstraintOptions | None = None) -> SolveResult:
     """Solve problem (3) by RH-DDP (HS-DDP if the disturbance set is {0}; classical DDP with no reset).
 
-    ``us_init`` (n, nu) is the warm start U_WS (zeros by default). ``callback`` is called with an
+    ``us_init`` is the warm start: controls (n, nu), Algorithm 3's U_WS, rolled out open loop (zeros by default);
+    or a :class:`Policy` (or a :class:`SolveResult`), rolled out with its gains — what an unstable robot needs,
+    since a plan replayed open loop under another disturbance falls. ``callback`` is called with an
     :class:`IterationInfo` after every iteration (a list of callables is accepted); ``verbose`` adds
     :class:`VerboseLog` on stderr. A problem with step constraints is solved by an augmented-Lagrangian outer
     loop (:mod:`rh_ddp.constraints`) around the DDP; the iteration cap counts DDP iterations over all of it.
@@ -419,29 +423,42 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
         raise ProblemDefinitionError(
             f"this solver handles at most one reset event, the problem has {len(problem.events)}.")
     n, nu = problem.horizon, problem.nu
-    us0 = np.zeros((n, nu)) if us_init is None else as_finite_array(us_init, (n, nu), "the initial controls us_init")
-    us0 = us0.copy()
+    if isinstance(us_init, SolveResult):
+        us_init = us_init.policy
+    if isinstance(us_init, Policy):
+        if us_init.us.shape != (n, nu) or us_init.xs.shape != (n + 1, problem.nx) or \
+                us_init.Ks.shape != (n, nu, problem.ndx):
+            raise ShapeError(
+                f"the warm-start policy has xs {us_init.xs.shape}, us {us_init.us.shape}, Ks {us_init.Ks.shape}; "
+                f"this problem needs ({n + 1}, {problem.nx}), ({n}, {nu}), ({n}, {nu}, {problem.ndx}).")
+        warm = Policy(us_init.xs.copy(), us_init.us.copy(), us_init.Ks.copy())
+    else:
+        us0 = np.zeros((n, nu)) if us_init is None else as_finite_array(us_init, (n, nu), "the initial controls us_init")
+        # open loop: zero gains, and any valid reference states (x0; zeros are no quaternion)
+        warm = Policy(np.tile(problem.x0, (n + 1, 1)), us0.copy(), np.zeros((n, nu, problem.ndx)))
     for ev in problem.events:
-        us0[ev.step] = 0.0
+        warm.us[ev.step] = 0.0
+        warm.Ks[ev.step] = 0.0
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
     if not problem.constraints:
-        return _solve_ddp(problem, us0, opts, callbacks, None, opts.alpha0, 0)
+        return _solve_ddp(problem, warm, opts, callbacks, None, opts.alpha0, 0)
 
     # Augmented-Lagrangian outer loop: DDP with λ, ρ fixed, then the multiplier and penalty update.
     t_start = time.perf_counter()
     al = AugmentedLagrangian(problem, constraint_options)
+    inner = dataclasses.replace(opts, tol=max(opts.tol, al.options.inner_tol))
     history: list[IterationInfo] = []
-    alpha, us, violation = opts.alpha0, us0, math.inf
+    alpha, violation = opts.alpha0, math.inf
     for outer in range(al.options.max_outer):
-        res = _solve_ddp(problem, us, opts, callbacks, al, alpha, len(history))
+        res = _solve_ddp(problem, warm, inner, callbacks, al, alpha, len(history))
         history += res.history
         violation_before, violation = violation, al.violation(res.vertex_xs)
         if res.status is SolverStatus.FAILED or violation <= al.options.tol or len(history) >= opts.max_iter:
             break
         al.update(res.vertex_xs, violation_before)
-        us, alpha = res.us, res.alpha
+        warm, alpha = res.policy, res.alpha
     # Report eq. (2) itself, without the augmented-Lagrangian terms, for the returned policy.
     X, U = simulate(problem, res.policy, res.vertices)
     costs = trajectory_costs(problem, X, U)
@@ -458,7 +475,7 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
                        violation)
 
 
-def _solve_ddp(problem: HybridProblem, us0: np.ndarray, opts: SolverOptions, callbacks: list,
+def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callbacks: list,
                al: AugmentedLagrangian | None, alpha0: float, it0: int) -> SolveResult:
     """The DDP iterations (Algorithm 3) at fixed multipliers; iterations are numbered from ``it0``."""
     n, nx, nu = problem.horizon, problem.nx, problem.nu
@@ -474,17 +491,15 @@ def _solve_ddp(problem: HybridProblem, us0: np.ndarray, opts: SolverOptions, cal
     fast = LinearQuadraticRollout.for_problem(problem) if bp.backend == "numba" else None
 
     ndx = problem.ndx
-    # The warm start open loop: zero gains, and any valid reference states (x0; zeros are no quaternion).
-    cur = _rollout_all(problem, Policy(np.tile(problem.x0, (n + 1, 1)), us0, np.zeros((n, nu, ndx))), D, fast=fast,
-                       al=al)
+    cur = _rollout_all(problem, warm, D, fast=fast, al=al)
     if not np.all(np.isfinite(cur.costs)) or not np.all(np.isfinite(cur.X)):
-        return SolveResult(np.zeros((n + 1, nx)), us0, np.zeros((n, nu, ndx)), np.zeros((n, nu)), math.inf, 0, D,
+        return SolveResult(np.zeros((n + 1, nx)), warm.us, np.zeros((n, nu, ndx)), np.zeros((n, nu)), math.inf, 0, D,
                            np.full(v, math.inf), np.zeros((v, n + 1, nx)), SolverStatus.FAILED,
                            "the rollout of the initial controls gives NaN or Inf", 0, history,
                            time.perf_counter() - t_start, alpha)
     # The gains with which the accepted iterate was rolled out: returned with it, so that the result's policy
     # reproduces its vertex costs exactly.
-    cur_Ks = np.zeros((n, nu, ndx))
+    cur_Ks = warm.Ks.copy()
 
     status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
     it = it0
