@@ -30,7 +30,7 @@ from rh_ddp.rollout import LinearQuadraticRollout
 from rh_ddp.solver import _BackwardPass
 
 from . import problems
-from .timing import interleaved_medians
+from .timing import interleaved_medians, paired_ratio_median
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COST_RTOL = 1e-8
@@ -86,6 +86,7 @@ def double_integrator(repeats: int) -> dict:
     }, repeats)
     r_hs, r_rh = outs["hs"], outs["rh"]
     best, t_c = _best_croc(stats, crocs)
+    paired = {k: paired_ratio_median(stats, k, best) for k in ("hs", "rh")}
     croc = crocs[best]
     croc_cost = croc.cost + cost_offset(hs)
     rel = _check_costs(r_hs.worst_cost, croc_cost, "double integrator HS-DDP")
@@ -93,9 +94,11 @@ def double_integrator(repeats: int) -> dict:
         "crocoddyl": {**stats[best], "cost": croc_cost, "iterations": croc.iterations, "config": best,
                       "all": {name: stats[name] for name in crocs}},
         "hs": {**stats["hs"], "cost": r_hs.worst_cost, "iterations": r_hs.iterations, "status": r_hs.status.value,
-               "cost_rel_diff_vs_crocoddyl": rel, "ratio": stats["hs"]["median_s"] / t_c},
+               "cost_rel_diff_vs_crocoddyl": rel, "ratio": stats["hs"]["median_s"] / t_c,
+               "paired_ratio_median": paired["hs"]},
         "rh": {**stats["rh"], "worst_cost": r_rh.worst_cost, "iterations": r_rh.iterations,
-               "status": r_rh.status.value, "ratio": stats["rh"]["median_s"] / t_c},
+               "status": r_rh.status.value, "ratio": stats["rh"]["median_s"] / t_c,
+               "paired_ratio_median": paired["rh"]},
     }
 
 
@@ -206,24 +209,28 @@ def _ms(s: float) -> str:
 
 def table(results: dict) -> str:
     di = results["double_integrator"]
-    lines = ["| benchmark | rh-ddp (ms) | Crocoddyl (ms) | ratio | target | met |", "|---|---:|---:|---:|---:|:-:|"]
+    lines = ["| benchmark | rh-ddp (ms) | Crocoddyl (ms) | ratio | paired ratio | target | met |",
+             "|---|---:|---:|---:|---:|---:|:-:|"]
     c = di["crocoddyl"]["median_s"]
     lines.append(f"| double integrator HS-DDP (n = 1000, {di['hs']['iterations']} it.; Crocoddyl "
                  f"{di['crocoddyl']['iterations']} it., {di['crocoddyl']['config'].split('_')[1]}) | {_ms(di['hs']['median_s'])} | {_ms(c)} | "
-                 f"{di['hs']['ratio']:.2f} | ≤ 1.0 | {'yes' if di['hs']['ratio'] <= 1.0 else 'no'} |")
+                 f"{di['hs']['ratio']:.2f} | {di['hs']['paired_ratio_median']:.2f} | ≤ 1.0 | "
+                 f"{'yes' if di['hs']['ratio'] <= 1.0 else 'no'} |")
     lines.append(f"| double integrator RH-DDP, complete solve ({di['rh']['iterations']} it.) vs Crocoddyl nominal "
-                 f"| {_ms(di['rh']['median_s'])} | {_ms(c)} | {di['rh']['ratio']:.2f} | ≤ 5.0 | "
-                 f"{'yes' if di['rh']['ratio'] <= 5.0 else 'no'} |")
+                 f"| {_ms(di['rh']['median_s'])} | {_ms(c)} | {di['rh']['ratio']:.2f} | "
+                 f"{di['rh']['paired_ratio_median']:.2f} | ≤ 5.0 | {'yes' if di['rh']['ratio'] <= 5.0 else 'no'} |")
     wk = results.get("walker", {})
     if wk.get("status") == "ok":
         lines.append(f"| walker HS-DDP, per iteration (n = {wk['n']}, {wk['rh_ddp']['iterations']} it.; Crocoddyl on "
                      f"rh-ddp's walker models, {wk['crocoddyl_same_models']['iterations']} it.) | "
                      f"{_ms(wk['rh_ddp_per_iteration_s'])} | "
-                     f"{_ms(wk['crocoddyl_per_iteration_s'])} | {wk['ratio']:.2f} | ≤ 2.0 | "
+                     f"{_ms(wk['crocoddyl_per_iteration_s'])} | {wk['ratio']:.2f} | – | ≤ 2.0 | "
                      f"{'yes' if wk['ratio'] <= 2.0 else 'no'} |")
     else:
-        lines.append(f"| walker HS-DDP, per iteration | – | – | – | ≤ 2.0 | skipped: {wk.get('reason', 'not run')} |")
-    out = ["\n".join(lines), ""]
+        lines.append(f"| walker HS-DDP, per iteration | – | – | – | – | ≤ 2.0 | skipped: {wk.get('reason', 'not run')} |")
+    out = [f"load average (1, 5, 15 min) before / after: {results['load_average_before']} / "
+           f"{results.get('load_average_after')}; {results['versions']['cpu_count']} CPUs", "", "\n".join(lines),
+           "ratio: of the medians; paired ratio: median over rounds of the two runs timed back to back", ""]
     rows = results.get("scaling_horizon")
     if rows:
         out.append("| n | rh-ddp HS (ms) | rh-ddp RH (ms) | RH iterations | RH per iteration (ms) | Crocoddyl (ms) "
@@ -278,7 +285,8 @@ def main(argv=None) -> int:
     results = {"versions": _versions(), "repeats": repeats, "backend": SolverOptions().backend}
     # Warm up (compile or load every kernel this run uses) before any timing.
     solve(problems.double_integrator(robust=True))
-    results["double_integrator"] = double_integrator(repeats)
+    results["load_average_before"] = os.getloadavg()
+    results["double_integrator"] = double_integrator(repeats if args.quick else max(repeats, 101))
     print("double integrator done", file=sys.stderr)
 
     if args.skip_walker:
@@ -309,6 +317,7 @@ def main(argv=None) -> int:
         from .compile_time import measure
         results["compile_time"] = measure(REPO, warm_runs=1 if args.quick else 3)
     results["wall_time_s"] = time.perf_counter() - t0
+    results["load_average_after"] = os.getloadavg()
 
     plot(results, args.plot)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)

@@ -36,6 +36,13 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warm
     finally:
         if gc_was_enabled:
             gc.enable()
-    stats = {name: {"median_s": statistics.median(s), "min_s": min(s), "max_s": max(s), "repeats": len(s)}
+    stats = {name: {"median_s": statistics.median(s), "min_s": min(s), "max_s": max(s), "repeats": len(s),
+                    "samples_s": s}
              for name, s in samples.items()}
     return stats, outs
+
+
+def paired_ratio_median(stats: dict, num: str, den: str) -> float:
+    """Median over rounds of num/den timed in the same round (less sensitive to a busy machine than the ratio of
+    medians: both members of a pair see the same load)."""
+    return statistics.median(a / b for a, b in zip(stats[num]["samples_s"], stats[den]["samples_s"]))

@@ -64,6 +64,7 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     Q_uu = np.empty((nu, nu))
     Q_ux = np.empty((nu, nx))
     L = np.zeros((nu, nu))
+    L_inv = np.empty(nu)
     sol = np.empty((nu, nx + 1))
     KT_Quu = np.empty((nx, nu))
     V_x_new = np.empty(nx)
@@ -115,23 +116,28 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
             if not (s > 0.0):
                 return k
             L[j, j] = np.sqrt(s)
+            L_inv[j] = 1.0 / L[j, j]   # one division per pivot; the substitutions multiply
             for i in range(j + 1, nu):
                 t = Q_uu[i, j]
                 for a in range(j):
                     t -= L[i, a] * L[j, a]
-                L[i, j] = t / L[j, j]
+                L[i, j] = t * L_inv[j]
         # (7): [κ K] = −(Q_uu + μI)⁻¹ [Q_u Q_ux], by forward then back substitution.
+        for i in range(nu):
+            sol[i, 0] = Q_u[i]
+            for c in range(nx):
+                sol[i, c + 1] = Q_ux[i, c]
         for c in range(nx + 1):
             for i in range(nu):
-                t = Q_u[i] if c == 0 else Q_ux[i, c - 1]
+                t = sol[i, c]
                 for a in range(i):
                     t -= L[i, a] * sol[a, c]
-                sol[i, c] = t / L[i, i]
+                sol[i, c] = t * L_inv[i]
             for i in range(nu - 1, -1, -1):
                 t = sol[i, c]
                 for a in range(i + 1, nu):
                     t -= L[a, i] * sol[a, c]
-                sol[i, c] = t / L[i, i]
+                sol[i, c] = t * L_inv[i]
         for i in range(nu):
             kappas[k, i] = -sol[i, 0]
             for j in range(nx):
