@@ -285,7 +285,7 @@ def main(argv=None) -> int:
     results = {"versions": _versions(), "repeats": repeats, "backend": SolverOptions().backend}
     # Warm up (compile or load every kernel this run uses) before any timing.
     solve(problems.double_integrator(robust=True))
-    results["load_average_before"] = os.getloadavg()
+    results["load_average_before"] = [round(x, 2) for x in os.getloadavg()]
     results["double_integrator"] = double_integrator(repeats if args.quick else max(repeats, 101))
     print("double integrator done", file=sys.stderr)
 
@@ -317,7 +317,7 @@ def main(argv=None) -> int:
         from .compile_time import measure
         results["compile_time"] = measure(REPO, warm_runs=1 if args.quick else 3)
     results["wall_time_s"] = time.perf_counter() - t0
-    results["load_average_after"] = os.getloadavg()
+    results["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
 
     plot(results, args.plot)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
