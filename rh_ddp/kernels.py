@@ -2,8 +2,9 @@ r"""Compiled kernels of the solver's fast path (numba): the Riccati sweep and li
 
 The plain numpy code stays the reference: :func:`rh_ddp.riccati.riccati_step` (one step of eqs. 6–8) and
 :func:`rh_ddp.rollout.simulate` / :func:`rh_ddp.rollout.trajectory_costs`. These kernels compute the same
-quantities in the same order, without a Python call or an allocation per step; ``tests/test_fast_path.py``
-checks that both paths agree to 1e-10.
+formulas step for step, without a Python call or an allocation per step; they differ from the reference only by
+rounding (summation order, one reciprocal per Cholesky pivot), and ``tests/test_fast_path.py`` checks that both
+paths agree to 1e-10.
 
 * :func:`riccati_sweep` runs eqs. (6)–(8) for k = hi−1, …, lo on stacked arrays (``l_x`` (n, nx), ``f_x``
   (n, nx, nx), …), so it serves any model, linear or not. The solver calls it once on each side of the reset
@@ -21,7 +22,9 @@ writable the kernels are compiled in memory on every new process (slower first c
 All arrays passed in must be C-contiguous float64 (the callers ensure it). The state and control dimensions
 also come in as tuples of those lengths (``dims(nx)``, ``dims(nu)``): a tuple's length is part of its type, so
 each (nx, nu) gets its own compiled (and cached) version in which the tiny inner loops have constant trip counts
-and unroll. With run-time sizes the same loops run 2.5–10 times slower for nx = 2, nu = 1.
+and unroll. With run-time sizes the same loops run 2.5–10 times slower for nx = 2, nu = 1. The price is a
+compilation per new (nx, nu), about 3 s (plus 2.5 s for the worst-case update) on a 2-core machine, paid once per
+cache location; a warm cache costs about 0.4 s in a fresh process (numba's start-up), see benchmarks/.
 """
 
 from __future__ import annotations
