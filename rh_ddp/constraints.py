@@ -30,6 +30,9 @@ class ConstraintOptions:
     rho_max: float = 1e10
     violation_decrease: float = 0.25
     max_outer: int = 20
+    # The DDP at fixed multipliers need not converge tightly: its solution only sets the next multipliers, and a
+    # robust solve can creep along a flat valley for hundreds of iterations at 1e-9. Relative, like SolverOptions.tol.
+    inner_tol: float = 1e-6
 
 
 class AugmentedLagrangian:

@@ -79,16 +79,28 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
     with np.errstate(all="ignore"):
         for k in range(n):
             if k in resets:
-                x = resets[k].reset.apply_batch(x, ds)
+                x = _step_finite_rows(resets[k].reset.apply_batch, x, ds)
                 mode_index += 1
             else:
                 u = policy.us[k] + state.difference(policy.xs[k], x) @ policy.Ks[k].T
                 if kappas is not None and step != 0.0:
                     u = u + step * kappas[k]
                 U[:, k] = u
-                x = problem.modes[mode_index].step_batch(x, u)
+                x = _step_finite_rows(problem.modes[mode_index].step_batch, x, u)
             X[:, k + 1] = x
     return X, U
+
+
+def _step_finite_rows(fun, x, arg):
+    """``fun(x, arg)`` on the rows whose state and input are finite; a diverged row stays NaN, so a model that
+    validates its input (and would raise on NaN) never sees one, and the caller rejects that rollout."""
+    ok = np.isfinite(x).all(axis=1) & np.isfinite(arg).all(axis=1)
+    if ok.all():
+        return fun(x, arg)
+    out = np.full_like(x, np.nan)
+    if ok.any():
+        out[ok] = fun(x[ok], arg[ok])
+    return out
 
 
 def trajectory_costs(problem: HybridProblem, X: np.ndarray, U: np.ndarray) -> np.ndarray:

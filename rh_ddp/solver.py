@@ -60,6 +60,9 @@ from .rollout import LinearQuadraticRollout, Policy, simulate, trajectory_costs
 BACKENDS = ("numba", "numpy")
 
 
+_LINE_SEARCH_FAILED = "the line search found no decrease"
+
+
 class SolverStatus(str, Enum):
     CONVERGED = "converged"
     MAX_ITERATIONS = "max-iterations"
@@ -153,6 +156,8 @@ class SolveResult:
     solve_time_s: float = 0.0
     alpha: float = 1.0
     constraint_violation: float = 0.0  # max |g| over the step constraints and vertices (0 without constraints)
+    multipliers: list | None = None    # the augmented Lagrangian's λ (one array a constraint) and penalty ρ at the
+    penalty: float = 0.0               # end: passing this result as a warm start resumes from them
 
     @property
     def policy(self) -> Policy:
@@ -423,7 +428,10 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
         raise ProblemDefinitionError(
             f"this solver handles at most one reset event, the problem has {len(problem.events)}.")
     n, nu = problem.horizon, problem.nu
+    warm_multipliers = None
     if isinstance(us_init, SolveResult):
+        if us_init.multipliers is not None:
+            warm_multipliers = (us_init.multipliers, us_init.penalty)
         us_init = us_init.policy
     if isinstance(us_init, Policy):
         if us_init.us.shape != (n, nu) or us_init.xs.shape != (n + 1, problem.nx) or \
@@ -448,16 +456,29 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
     # Augmented-Lagrangian outer loop: DDP with λ, ρ fixed, then the multiplier and penalty update.
     t_start = time.perf_counter()
     al = AugmentedLagrangian(problem, constraint_options)
-    inner = dataclasses.replace(opts, tol=max(opts.tol, al.options.inner_tol))
+    if warm_multipliers is not None and [lam.shape for lam in warm_multipliers[0]] == [lam.shape for lam in al.lams]:
+        al.lams = [np.array(lam, dtype=float) for lam in warm_multipliers[0]]
+        al.rho = max(al.rho, float(warm_multipliers[1]))
+    # Each DDP at fixed multipliers gets a loose tolerance and a share of the iteration budget, so that the
+    # multipliers are updated before a flat valley eats the whole budget.
+    inner_tol = max(opts.tol, al.options.inner_tol)
+    share = max(10, opts.max_iter // 4)
     history: list[IterationInfo] = []
     alpha, violation = opts.alpha0, math.inf
     for outer in range(al.options.max_outer):
+        inner = dataclasses.replace(opts, tol=inner_tol, max_iter=min(opts.max_iter, len(history) + share))
         res = _solve_ddp(problem, warm, inner, callbacks, al, alpha, len(history))
         history += res.history
         violation_before, violation = violation, al.violation(res.vertex_xs)
-        if res.status is SolverStatus.FAILED or violation <= al.options.tol or len(history) >= opts.max_iter:
+        stalled = res.status is SolverStatus.FAILED and res.message.startswith(_LINE_SEARCH_FAILED)
+        if res.status is SolverStatus.FAILED and not stalled:
+            break  # NaN or an indefinite Q_uu: nothing an outer iteration can mend
+        if violation <= al.options.tol and res.status is not SolverStatus.MAX_ITERATIONS:
             break
-        al.update(res.vertex_xs, violation_before)
+        if len(history) >= opts.max_iter:
+            break
+        if violation > al.options.tol:
+            al.update(res.vertex_xs, violation_before)
         warm, alpha = res.policy, res.alpha
     # Report eq. (2) itself, without the augmented-Lagrangian terms, for the returned policy.
     X, U = simulate(problem, res.policy, res.vertices)
@@ -472,7 +493,7 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
         message += f"; constraints held to {violation:.2e} after {outer + 1} outer iteration(s)"
     return SolveResult(X[w].copy(), U[w].copy(), res.Ks, res.kappas, float(costs[w]), w, res.vertices, costs, X,
                        status, message, len(history), history, time.perf_counter() - t_start, res.alpha,
-                       violation)
+                       violation, [lam.copy() for lam in al.lams], al.rho)
 
 
 def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callbacks: list,
@@ -573,7 +594,7 @@ def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callba
                             "no step decreases the worst case and the expected reduction is negligible")
                     else:
                         status, message = SolverStatus.FAILED, (
-                            f"the line search found no decrease (expected {expected:.3g}) up to regularisation "
+                            f"{_LINE_SEARCH_FAILED} (expected {expected:.3g}) up to regularisation "
                             f"{opts.reg_max:g}")
                     break
 
