@@ -93,8 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common_output_args(di, "rh-ddp-output/double-integrator")
 
     wk = demos.add_parser("walker", help="the paper's two-link walker through an uncertain impact (section 5.2)")
-    wk.add_argument("--scenario", choices=("paper",), default="paper",
-                    help="paper: from one step before the impact (m = 1), as in the paper")
+    wk.add_argument("--scenario", choices=("paper", "swing"), default="paper",
+                    help="paper: from one step before the impact (m = 1), as in the paper; swing: from mid-swing, "
+                         "0.45 s before a touchdown held by a switching-surface constraint")
     wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     wk.add_argument("--meshcat", action="store_true",
                     help="animate both gaits under every vertex in a live Meshcat viewer on 127.0.0.1 (Ctrl-C stops)")

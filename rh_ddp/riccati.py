@@ -75,12 +75,14 @@ class ResetStep(NamedTuple):
 
 
 def reset_step(P_x, P_d, V_x, V_xx, dd: np.ndarray, alpha: float, beta_rule: str,
-               worst_case=worst_case_value) -> ResetStep:
+               worst_case=worst_case_value, beta_scale: float = 1.0) -> ResetStep:
     """The value expansion just before a reset from the one just after it.
 
     ``dd`` (v, nd) are the vertex offsets δd_i = d_i − d_w about the linearisation vertex w (one row is 0).
     ``worst_case`` computes eqs. (22)–(24) from (A, B, C, α, rule): :func:`rh_ddp.lse.worst_case_value`, or the
-    solver's fast path's :func:`rh_ddp.kernels.worst_case_value` (the same steps, compiled).
+    solver's fast path's :func:`rh_ddp.kernels.worst_case_value` (the same steps, compiled). ``beta_scale`` η ∈ [0, 1]
+    uses ηβ in eq. (23b) instead of β: η = 1 is the over-approximation of Theorem 1, η < 1 a less conservative
+    model that the line search then has to vindicate (see ``SolverOptions.adaptive_beta``).
     """
     if dd.shape[0] == 1:
         return ResetStep(P_x.T @ V_x, P_x.T @ V_xx @ P_x, None)           # (11c), (11b)
@@ -89,4 +91,6 @@ def reset_step(P_x, P_d, V_x, V_xx, dd: np.ndarray, alpha: float, beta_rule: str
     B = Pd_dd @ V_xx @ P_x + (P_x.T @ V_x)[None, :]                       # (18b), rows B_i
     C = 0.5 * np.einsum("ij,jk,ik->i", Pd_dd, V_xx, Pd_dd) + Pd_dd @ V_x  # (18c) with V_x⁺ (the paper's V⁺ typo)
     wc = worst_case(A, B, C, alpha, beta_rule)                            # (22)–(24)
+    if beta_scale != 1.0:
+        return ResetStep(wc.V_x, wc.V_xx - (1.0 - beta_scale) * wc.beta * np.eye(len(wc.V_x)), wc)
     return ResetStep(wc.V_x, wc.V_xx, wc)

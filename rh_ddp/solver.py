@@ -87,6 +87,12 @@ class SolverOptions:
     reg_max: float = 1e9
     reg_factor: float = 10.0
     backend: str = "numba"          # "numba" (compiled fast path) or "numpy" (the plain reference)
+    # Scale β by η ∈ (0, 1], adapted like a trust region: η shrinks tenfold after a full step that did better than
+    # the model predicted (the over-approximation was needlessly conservative) and grows back tenfold after a
+    # shortened or rejected step. η = 1 always (False) is the paper's Theorem-1-safe model, which can crawl when the
+    # softmax saturates far from the balance of the vertices (β ~ |ΔB|²/gap); the line search on the true worst case
+    # keeps every accepted iterate a decrease either way.
+    adaptive_beta: bool = False
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
@@ -281,10 +287,10 @@ class _BackwardPass:
                 f_x[lo:hi], f_u[lo:hi] = mode.jacobians_along(xs[lo:hi], us[lo:hi])
         return f_x, f_u
 
-    def run(self, xs, us, d_w, dd, alpha, beta_rule, mu):
+    def run(self, xs, us, d_w, dd, alpha, beta_rule, mu, beta_scale=1.0):
         """Fill Ks, kappas; return (dV1, dV2), or None if Q_uu + μI failed to be positive definite."""
         if self.backend == "numba":
-            return self._run_compiled(xs, us, d_w, dd, alpha, beta_rule, mu)
+            return self._run_compiled(xs, us, d_w, dd, alpha, beta_rule, mu, beta_scale)
         p = self.problem
         n = p.horizon
         resets = {ev.step: ev for ev in p.events}
@@ -309,7 +315,7 @@ class _BackwardPass:
         for k in range(n - 1, -1, -1):
             if k in resets:
                 P_x, P_d = resets[k].reset.jacobians(xs[k], d_w)
-                rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule)
+                rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, beta_scale=beta_scale)
                 V_x, V_xx = rs.V_x, rs.V_xx
                 if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
                     V_x, V_xx = self.al.add_to_value(k, xs[k], V_x, V_xx)
@@ -329,7 +335,7 @@ class _BackwardPass:
             raise _NonFinite("the backward pass produced NaN or Inf")
         return dV1, dV2
 
-    def _run_compiled(self, xs, us, d_w, dd, alpha, beta_rule, mu):
+    def _run_compiled(self, xs, us, d_w, dd, alpha, beta_rule, mu, beta_scale=1.0):
         """The same recursion as :meth:`run`'s loop: one compiled sweep (eqs. 6–8) per continuous segment, the reset
         update (eq. 11 or 17–24, its worst case compiled too) between them. Derivatives that do not depend on
         the trajectory (linear dynamics, quadratic-cost Hessians) are built once per solve."""
@@ -367,7 +373,7 @@ class _BackwardPass:
                              dV, nx_t, nu_t) >= 0:
                 return None
             P_x, P_d = ev.reset.jacobians(xs[k], d_w)
-            rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, worst_case_value)
+            rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, worst_case_value, beta_scale)
             V_x, V_xx = rs.V_x, rs.V_xx
             if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
                 V_x, V_xx = self.al.add_to_value(k, xs[k], V_x, V_xx)
@@ -521,6 +527,7 @@ def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callba
     # The gains with which the accepted iterate was rolled out: returned with it, so that the result's policy
     # reproduces its vertex costs exactly.
     cur_Ks = warm.Ks.copy()
+    eta = 1.0  # the β scale of adaptive_beta
 
     status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
     it = it0
@@ -531,7 +538,7 @@ def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callba
         # Backward pass, raising μ until every Q_uu + μI is positive definite.
         try:
             while True:
-                dV = bp.run(xs, us, D[w], dd, alpha, opts.beta_rule, mu)
+                dV = bp.run(xs, us, D[w], dd, alpha, opts.beta_rule, mu, eta)
                 if dV is not None:
                     break
                 mu = max(mu * opts.reg_factor, opts.reg_min if opts.reg_min > 0 else 1e-12)
@@ -571,12 +578,19 @@ def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callba
             mu = max(mu / opts.reg_factor, opts.reg_min)
         else:
             reduction, eps = 0.0, 0.0
-        info = IterationInfo(it, cur.J, cur.w, alpha_used, bp.beta, expected, reduction, eps, mu, accepted,
+        info = IterationInfo(it, cur.J, cur.w, alpha_used, eta * bp.beta, expected, reduction, eps, mu, accepted,
                              al.violation(cur.X) if al else 0.0)
         history.append(info)
         for cb in callbacks:
             cb(info)
         it += 1
+        if robust and opts.adaptive_beta:
+            if accepted and eps == 1.0 and reduction >= expected:
+                eta = max(0.1 * eta, 1e-8)
+            elif eta < 1.0 and (not accepted or eps < 1.0):
+                eta = min(1.0, 10.0 * eta)
+                if not accepted:
+                    continue  # retry with a more conservative model before annealing α or regularising
         if accepted:
             if robust and alpha < opts.alpha_max and reduction < log_v / alpha:
                 alpha = min(alpha * opts.alpha_growth, opts.alpha_max)

@@ -147,9 +147,11 @@ def test_hs_ddp_holds_the_touchdown_and_stops_without_falling(problem, hs_soluti
     assert abs(2 * final[2] - final[3]) < 0.1 and abs(final[4]) < 0.05 and final[1] > 0.99
 
 
-@pytest.mark.xfail(reason="core: the AL outer loop stops on the inner DDP's marginal line-search 'failed' status, "
-                          "and RH-DDP's inner loop at high ρ exhausts the iteration cap before λ is updated "
-                          "(reported to the lead)", strict=False)
 def test_rh_ddp_holds_the_touchdown_without_falling(problem, hs_solution):
-    result = solve(problem, us_init=hs_solution.us, options=SolverOptions(max_iter=60))
+    """RH-DDP warm-started from HS-DDP's result (policy and multipliers), with the adaptive β scale: it holds the
+    touchdown, nothing falls, and its worst case over the vertices is at least 5 % below HS-DDP's."""
+    result = solve(problem, us_init=hs_solution, options=SolverOptions(max_iter=120, adaptive_beta=True))
+    assert result.converged, result.message
     check_solution(problem, result)
+    hs_vertices = evaluate(problem, hs_solution.policy, problem.events[0].disturbances.vertices).costs
+    assert result.worst_cost <= 0.95 * hs_vertices.max()

@@ -1,7 +1,13 @@
 """``rh-ddp demo walker``: the paper's §5.2 two-link walker, HS-DDP against RH-DDP, through the full impact.
 
-1. HS-DDP (D = {0}) from zero torques; RH-DDP on D = [−0.2, 0.2]² warm-started from HS-DDP's controls
-   (Algorithm 3's U_WS).
+Scenarios: ``paper`` starts one step before the impact (m = 1), as the paper does; ``swing`` starts in mid-swing
+(m = 150 steps, 0.45 s, before touchdown), with the touchdown held by a switching-surface constraint, so that the
+robust plan has time to shape the state it meets the impact with.
+
+1. HS-DDP (D = {0}) from zero torques (``paper``) or the simulated step's torques (``swing``); RH-DDP on
+   D = [−0.2, 0.2]² warm-started from HS-DDP: from its controls (Algorithm 3's U_WS) in ``paper``, from its whole
+   result (policy and constraint multipliers) in ``swing``, where RH-DDP also uses the adaptive β scale
+   (``SolverOptions.adaptive_beta``) without which it crawls (see the README).
 2. Both policies rolled out in closed loop through the nonlinear impact on a 21 × 21 grid over D (the four
    vertices included); a rollout *falls* when the hip drops below 0.7 m at any time.
 3. The per-vertex optimum: HS-DDP with the disturbance known in advance and fixed at d_i, warm-started from the
@@ -23,7 +29,7 @@ from ..viz.plots import plot_cost_over_disturbance_2d, plot_walker_trajectories
 from .common import format_table, grid_record, method_record
 
 GRID_POINTS = 21
-SCENARIOS = ("paper",)
+SCENARIOS = ("paper", "swing")  # = two_link_walker.WALKER_SCENARIOS, kept here so the CLI needs no Pinocchio
 
 
 def _walker():
@@ -38,13 +44,18 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     problem = walker.make_walker_problem(scenario)
     nominal = problem.with_disturbances(DisturbanceSet.nominal(problem.events[0].disturbances.nd))
     opts = SolverOptions(max_iter=max_iter)
-    hs = solve(nominal, options=opts, callback=VerboseLog(label="HS-DDP") if verbose else None)
-    rh = solve(problem, us_init=hs.us, options=opts, callback=VerboseLog(label="RH-DDP") if verbose else None)
+    swing = scenario == "swing"
+    hs = solve(nominal, us_init=walker.swing_warm_start(problem) if swing else None, options=opts,
+               callback=VerboseLog(label="HS-DDP") if verbose else None)
+    rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=True) if swing else opts
+    rh = solve(problem, us_init=hs if swing else hs.us, options=rh_opts,
+               callback=VerboseLog(label="RH-DDP") if verbose else None)
     return problem, {"hs-ddp": hs, "rh-ddp": rh}
 
 
-def vertex_optimal_costs(problem, warm_start: np.ndarray, max_iter: int = 200) -> np.ndarray:
-    """For each vertex d_i, the optimal cost of the plan made knowing d = d_i (HS-DDP on the shifted reset)."""
+def vertex_optimal_costs(problem, warm_start, max_iter: int = 200) -> np.ndarray:
+    """For each vertex d_i, the optimal cost of the plan made knowing d = d_i (HS-DDP on the shifted reset),
+    warm-started from ``warm_start`` (the nominal solution's controls, or its whole result)."""
     costs = []
     for d in problem.events[0].disturbances.vertices:
         res = solve(problem.with_fixed_disturbance(d), us_init=warm_start, options=SolverOptions(max_iter=max_iter))
@@ -67,7 +78,8 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
         record["falls"] = int(np.count_nonzero(walker.falls(evals[name].xs)))
         record["min_hip_height"] = float(walker.hip_height(evals[name].xs).min())
         report_results[name] = record
-    bound_costs = vertex_optimal_costs(problem, results["hs-ddp"].us, max_iter)
+    hs = results["hs-ddp"]
+    bound_costs = vertex_optimal_costs(problem, hs if problem.constraints else hs.us, max_iter)
     out = Path(out_dir)
     i_hs = evals["hs-ddp"].worst_index
     figures = {
@@ -80,6 +92,12 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
             out / "fig5_worst_case.png",
             title=f"Under HS-DDP's worst case d = ({ds[i_hs][0]:+.2f}, {ds[i_hs][1]:+.2f}) (cf. paper Fig. 5)")),
     }
+    if problem.constraints:
+        from ..viz.walker_plots import plot_pre_impact_states
+
+        figures["pre_impact"] = str(plot_pre_impact_states(
+            {k: r.xs for k, r in results.items()}, problem.events[0].step, out / "fig_pre_impact.png",
+            title="How each plan meets the impact"))
     report = {
         "problem": {
             "name": "two-link-walker",
