@@ -134,7 +134,9 @@ def _relative_change_over_grid(ds, hs_costs, rh_costs) -> dict:
 
 def format_report(report: dict) -> str:
     p, b = report["problem"], report["bound"]
-    extra = {m: {"falls": str(r["falls"])} for m, r in report["results"].items()}
+    extra = {m: {"falls": str(r["falls"])} | ({"|g| [m]": f"{r['constraint_violation']:.1e}"}
+                                              if "constraint_violation" in r else {})
+             for m, r in report["results"].items()}
     lb = b["worst_case_lower_bound"]
     lines = [f"Two-link walker (paper §5.2, scenario '{p['scenario']}'): n = {p['horizon']} steps of "
              f"{p['dt']} s, impact at m = {p['reset_step']}, D = [-0.2, 0.2]^2",
