@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="paper: from one step before the impact (m = 1), as in the paper; swing: from mid-swing, "
                          "0.45 s before a touchdown held by a switching-surface constraint")
     wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
+    wk.add_argument("--beta-scale", choices=("fixed", "adaptive"), default=None,
+                    help="RH-DDP's beta: fixed (the paper's over-approximation) or adaptive (SolverOptions.adaptive_beta); "
+                         "default: fixed for paper, adaptive for swing")
     wk.add_argument("--meshcat", action="store_true",
                     help="animate both gaits under every vertex in a live Meshcat viewer on 127.0.0.1 (Ctrl-C stops)")
     wk.add_argument("--html", type=_html_file, metavar="FILE",
@@ -125,8 +128,9 @@ def _run_walker(args) -> tuple[dict, str]:
     from .demos import walker as demo
 
     animate = args.meshcat or args.html is not None
+    adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
-                      keep_results=animate)
+                      keep_results=animate, adaptive_beta=adaptive)
     if animate:
         from .viz import meshcat as viz
 

@@ -132,3 +132,18 @@ def test_property_solver_never_returns_nan_and_accepted_steps_respect_theorem1(c
     # the reported vertex costs are those of the returned policy in closed loop
     ev = evaluate(problem, result.policy, result.vertices)
     assert np.allclose(ev.costs, result.vertex_costs, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("rule", ["tight", "paper"])
+def test_adaptive_beta_reaches_the_minimax_with_either_rule(rule):
+    """The adaptive β scale only changes the model of the step; the worst case it reaches is still the minimax."""
+    x0 = (-0.4162, -1.2591)
+    exact, _ = exact_minimax(F_DI, G_DI, Q_DI, R_DI, QF_DI, x0, 1000, 800, np.eye(2),
+                             offsets=([0.0, 0.0], [0.0, 1.0]))
+    problem = double_integrator_problem(x0)
+    result = solve(problem, options=SolverOptions(beta_rule=rule, adaptive_beta=True))
+    assert np.all(np.isfinite(result.us)) and np.isfinite(result.worst_cost)
+    assert exact * (1 - 1e-9) <= result.worst_cost <= exact * 1.002
+    # every accepted iterate lowered the true worst case
+    costs = [h.worst_cost for h in result.history if h.accepted]
+    assert all(b <= a for a, b in zip(costs, costs[1:]))

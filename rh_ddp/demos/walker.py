@@ -38,8 +38,11 @@ def _walker():
     return two_link_walker
 
 
-def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = False):
-    """Build the walker problem and solve it with HS-DDP then RH-DDP; returns (problem, {method: result})."""
+def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = False,
+                 adaptive_beta: bool | None = None):
+    """Build the walker problem and solve it with HS-DDP then RH-DDP; returns (problem, {method: result}).
+
+    ``adaptive_beta`` None: the scenario's choice (off for ``paper``, on for ``swing``)."""
     walker = _walker()
     problem = walker.make_walker_problem(scenario)
     nominal = problem.with_disturbances(DisturbanceSet.nominal(problem.events[0].disturbances.nd))
@@ -47,7 +50,7 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     swing = scenario == "swing"
     hs = solve(nominal, us_init=walker.swing_warm_start(problem) if swing else None, options=opts,
                callback=VerboseLog(label="HS-DDP") if verbose else None)
-    rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=True) if swing else opts
+    rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta))
     rh = solve(problem, us_init=hs if swing else hs.us, options=rh_opts,
                callback=VerboseLog(label="RH-DDP") if verbose else None)
     return problem, {"hs-ddp": hs, "rh-ddp": rh}
@@ -64,10 +67,10 @@ def vertex_optimal_costs(problem, warm_start, max_iter: int = 200) -> np.ndarray
 
 
 def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker",
-        verbose: bool = False, keep_results: bool = False) -> dict:
+        verbose: bool = False, keep_results: bool = False, adaptive_beta: bool | None = None) -> dict:
     """The whole demo; returns the JSON report (with ``_problem`` and ``_results`` if ``keep_results``)."""
     walker = _walker()
-    problem, results = solve_walker(scenario, max_iter, verbose)
+    problem, results = solve_walker(scenario, max_iter, verbose, adaptive_beta)
     D = problem.events[0].disturbances
     ds = D.grid(GRID_POINTS)
     evals = {name: evaluate(problem, res.policy, ds) for name, res in results.items()}
@@ -109,6 +112,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
             "disturbance_vertices": D.vertices.tolist(),
             "grid_points": len(ds),
             "fall_hip_height": walker.FALL_HIP_HEIGHT,
+            "rh_adaptive_beta": _adaptive(scenario, adaptive_beta),
         },
         "results": report_results,
         "bound": {
@@ -122,6 +126,10 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     if keep_results:
         report["_problem"], report["_results"] = problem, results
     return report
+
+
+def _adaptive(scenario: str, adaptive_beta: bool | None) -> bool:
+    return scenario == "swing" if adaptive_beta is None else bool(adaptive_beta)
 
 
 def _relative_change_over_grid(ds, hs_costs, rh_costs) -> dict:
@@ -139,7 +147,8 @@ def format_report(report: dict) -> str:
              for m, r in report["results"].items()}
     lb = b["worst_case_lower_bound"]
     lines = [f"Two-link walker (paper §5.2, scenario '{p['scenario']}'): n = {p['horizon']} steps of "
-             f"{p['dt']} s, impact at m = {p['reset_step']}, D = [-0.2, 0.2]^2",
+             f"{p['dt']} s, impact at m = {p['reset_step']}, D = [-0.2, 0.2]^2, RH-DDP's beta "
+             + ("adaptive" if p.get("rh_adaptive_beta") else "fixed"),
              f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D "
              f"(a fall: hip below {p['fall_hip_height']} m):", "",
              format_table(report["results"], extra), "",
