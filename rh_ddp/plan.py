@@ -1,0 +1,250 @@
+"""``rh-ddp plan`` and ``rh-ddp show``: a TOML config in, a robust plan out (a result file), and its animation.
+
+:func:`plan` reads and validates a config (:mod:`rh_ddp.config`), checks the output paths, and only then solves:
+
+1. HS-DDP on D = {0} from the config's warm start;
+2. RH-DDP on the box D, warm-started from HS-DDP (its whole result, or its controls: ``[solver] rh_warm_start``);
+3. both policies rolled out in closed loop through the full nonlinear impact on a grid over D (every vertex of the
+   box is on the grid), costed by eq. (2), and counted as falls by the config's fall rule;
+4. one ``.npz`` result file (written atomically, no pickles): the RH-DDP result under the names
+   :func:`rh_ddp.io.save_result` uses, so :func:`rh_ddp.io.load_result` reads it directly, the HS-DDP result
+   under the same names prefixed ``hs_ddp.`` (read it with :func:`load_plan_results`), and metadata holding the
+   config's text, its folder (relative URDF paths) and the report, so the file reproduces the run.
+
+:func:`show` rebuilds the problem from the stored config, rolls both stored policies out under d = 0 and the
+vertices, and animates them with :mod:`rh_ddp.viz.meshcat` (a self-contained HTML file and/or the live viewer).
+
+Bad input — a config that is missing, does not parse or has an unknown key or a wrong value, a URDF that is
+missing or does not parse, an unknown robot or frame, a box without 0, an x0 of the wrong length, an output that
+exists without ``force`` or whose folder is missing — raises an :class:`~rh_ddp.errors.RhDdpError` with one
+sentence before anything is solved or written.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import PlanConfig, load_config, parse_config
+from .demos.common import format_table, grid_record, method_record
+from .io import ResultFileError, load_result, save_result, write_atomically
+from .rollout import evaluate
+from .solver import SolveResult, VerboseLog, solve
+
+#: ``metadata["kind"]`` of the files :func:`plan` writes.
+RESULT_KIND = "rh-ddp plan"
+#: Prefix of the HS-DDP result's arrays in a plan result file.
+HS_PREFIX = "hs_ddp."
+METHODS = ("hs-ddp", "rh-ddp")
+
+
+# -- paths ---------------------------------------------------------------------------------------------------------
+def _check_output(path, force: bool, what: str = "result file") -> Path:
+    """The output path, if it can be written: not a folder, its folder exists, and it is new unless ``force``."""
+    path = Path(path)
+    if path.is_dir():
+        raise ResultFileError(f"the {what} {path} is a folder; give a file name.")
+    if not (path.parent if str(path.parent) else Path(".")).is_dir():
+        raise ResultFileError(f"the folder {path.parent} of the {what} {path} does not exist.")
+    if path.exists() and not force:
+        raise ResultFileError(f"the {what} {path} already exists; pass --force (force=True) to overwrite it.")
+    return path
+
+
+def _check_html(html, other: Path | None = None, force: bool = True) -> Path | None:
+    if html is None:
+        return None
+    html = _check_output(html, force=force, what="HTML file")
+    if other is not None and html.resolve() == other.resolve():
+        raise ResultFileError(f"the HTML file and the result file are both {html}; give two different names.")
+    return html
+
+
+# -- the result file -----------------------------------------------------------------------------------------------
+def _result_arrays(result: SolveResult, metadata: dict | None = None) -> dict[str, np.ndarray]:
+    """The arrays :func:`rh_ddp.io.save_result` writes for ``result``, by its own code (through a scratch file, so
+    the layout stays io's)."""
+    with tempfile.TemporaryDirectory(prefix="rh-ddp-") as scratch:
+        path = save_result(Path(scratch) / "result.npz", result, metadata)
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+
+
+def save_plan_results(path, results: dict[str, SolveResult], metadata: dict, force: bool = False) -> Path:
+    """One .npz holding RH-DDP's result as :func:`rh_ddp.io.save_result` lays it out (with ``metadata``) and
+    HS-DDP's under the prefix ``hs_ddp.``; atomic, and an existing file is kept unless ``force``."""
+    arrays = _result_arrays(results["rh-ddp"], metadata)
+    arrays.update({HS_PREFIX + k: v for k, v in _result_arrays(results["hs-ddp"]).items()})
+    return write_atomically(Path(path), lambda f: np.savez(f, **arrays), force=force)
+
+
+def load_plan_results(path) -> tuple[dict[str, SolveResult], dict]:
+    """({"hs-ddp": result, "rh-ddp": result}, metadata) from a file written by :func:`plan`; ResultFileError if it
+    is missing, unreadable or not a plan result."""
+    rh, metadata = load_result(path)
+    if metadata.get("kind") != RESULT_KIND:
+        raise ResultFileError(f"{path} is an rh-ddp result file but not one written by rh-ddp plan.")
+    with np.load(path, allow_pickle=False) as data:
+        hs_arrays = {k[len(HS_PREFIX):]: data[k] for k in data.files if k.startswith(HS_PREFIX)}
+    if not hs_arrays:
+        raise ResultFileError(f"{path} holds no HS-DDP result (no {HS_PREFIX}* arrays).")
+    with tempfile.TemporaryDirectory(prefix="rh-ddp-") as scratch:
+        scratch_file = Path(scratch) / "hs.npz"
+        np.savez(scratch_file, **hs_arrays)
+        try:
+            hs, _ = load_result(scratch_file)
+        except ResultFileError as exc:
+            raise ResultFileError(f"{path}: its HS-DDP part is damaged ({exc}).") from None
+    return {"hs-ddp": hs, "rh-ddp": rh}, metadata
+
+
+# -- plan ----------------------------------------------------------------------------------------------------------
+def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveResult]:
+    """HS-DDP on D = {0}, then RH-DDP on D warm-started from it: {"hs-ddp": result, "rh-ddp": result}."""
+    hs = solve(config.nominal_problem, us_init=config.warm_start(config.problem), options=config.hs_options,
+               callback=VerboseLog(label="HS-DDP") if verbose else None)
+    rh = solve(config.problem, us_init=hs if config.rh_warm_start == "result" else hs.us,
+               options=config.rh_options, callback=VerboseLog(label="RH-DDP") if verbose else None)
+    return {"hs-ddp": hs, "rh-ddp": rh}
+
+
+def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tuple[np.ndarray, dict, dict]:
+    """(grid ds, {method: Evaluation}, {method: JSON record}): closed-loop rollouts on the config's grid over D."""
+    problem = config.problem
+    ds = problem.events[0].disturbances.grid(config.grid_points)
+    i0 = int(np.argmin(np.linalg.norm(ds, axis=1)))
+    zero_on_grid = not np.any(ds[i0])  # d = 0 is a grid point when every axis has an odd number of points
+    evals, records = {}, {}
+    for method, result in results.items():
+        ev = evaluate(problem, result.policy, ds)
+        nominal_cost = ev.costs[i0] if zero_on_grid else \
+            evaluate(problem, result.policy, np.zeros((1, ds.shape[1]))).costs[0]
+        record = method_record(result, ev, nominal_cost, constrained=bool(problem.constraints))
+        if config.falls is not None:
+            record["falls"] = int(np.count_nonzero(config.falls(ev.xs)))
+        evals[method], records[method] = ev, record
+    return ds, evals, records
+
+
+def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False) -> dict:
+    """Solve the config at ``config_path`` with HS-DDP and RH-DDP, evaluate both over D, write the result file
+    ``out_path`` (and the animation ``html`` if given) and return the JSON-ready report.
+
+    Everything is validated before solving (the config, the robot, the output paths); a bad input raises an
+    :class:`~rh_ddp.errors.RhDdpError` with one sentence and writes nothing.
+    """
+    config = load_config(config_path)
+    out = _check_output(out_path, force)
+    html_path = _check_html(html, out, force)
+    t0 = time.perf_counter()
+    results = solve_config(config, verbose)
+    ds, evals, records = evaluate_results(config, results)
+    problem = config.problem
+    D = problem.events[0].disturbances
+    report = {
+        "problem": {
+            "config": str(config_path),
+            "robot": config.robot_label,
+            "nx": problem.nx, "ndx": problem.ndx, "nu": problem.nu,
+            "horizon": problem.horizon,
+            "reset_step": problem.events[0].step,
+            "dt": config.dt,
+            "x0": problem.x0.tolist(),
+            "disturbance_lower": D.vertices.min(axis=0).tolist(),
+            "disturbance_upper": D.vertices.max(axis=0).tolist(),
+            "disturbance_vertices": D.vertices.tolist(),
+            "grid_points": len(ds),
+            "fall_rule": dict(config.fall_rule),
+            "constraints": len(problem.constraints),
+        },
+        "results": records,
+        "grid": grid_record(ds, evals),
+        "total_time_s": time.perf_counter() - t0,
+        "out": str(out),
+    }
+    metadata = {
+        "kind": RESULT_KIND,
+        "rh_ddp_version": __version__,
+        "methods": {"rh-ddp": "", "hs-ddp": HS_PREFIX},  # method -> prefix of its arrays in the file
+        "config": {"text": config.text, "path": str(Path(config_path).resolve()), "dir": str(config.base_dir)},
+        "report": report,
+    }
+    save_plan_results(out, results, metadata, force=force)
+    if html_path is not None:
+        from .viz import meshcat as viz
+
+        vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
+                                  title=f"{config.robot_label}: closed loop under each impact disturbance d")
+        report["html"] = str(viz.write_html(html_path, vis, title=f"rh-ddp plan: {config.robot_label}"))
+    return report
+
+
+# -- show ----------------------------------------------------------------------------------------------------------
+def show(result_path, html=None, live: bool = False) -> dict:
+    """Animate a result written by :func:`plan`: rebuild the problem from the stored config, roll both stored
+    policies out in closed loop under d = 0 and every vertex of D, and draw them with :mod:`rh_ddp.viz.meshcat`.
+
+    ``html``: write the self-contained animation there. ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks;
+    prints the URL on stderr). Returns a JSON-ready report (with ``"html"`` when written).
+    """
+    result_path = Path(result_path)
+    html_path = _check_html(html, result_path)  # show overwrites a view it made
+    results, metadata = load_plan_results(result_path)
+    stored = metadata.get("config", {})
+    if not isinstance(stored, dict) or "text" not in stored:
+        raise ResultFileError(f"{result_path} does not hold the config it was planned from.")
+    config = parse_config(stored["text"], base_dir=stored.get("dir", "."),
+                          source=f"the config stored in {result_path}")
+    problem = config.problem
+    for method, result in results.items():
+        if result.xs.shape != (problem.horizon + 1, problem.nx) or result.Ks.shape[-1] != problem.ndx:
+            raise ResultFileError(
+                f"{result_path}: the {method} policy (xs {result.xs.shape}) does not fit the problem its stored "
+                f"config builds now (n = {problem.horizon}, nx = {problem.nx}).")
+    from .viz import meshcat as viz
+
+    vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
+                              title=f"{config.robot_label}: closed loop under each impact disturbance d")
+    D = problem.events[0].disturbances
+    report = {
+        "result": str(result_path),
+        "robot": config.robot_label,
+        "config": stored.get("path"),
+        "cases": [viz.case_label(np.zeros(D.nd))] + [viz.case_label(d) for d in D.vertices if np.any(d)],
+        "vertex_costs": {m: r.vertex_costs.tolist() for m, r in results.items()},
+    }
+    if html_path is not None:
+        report["html"] = str(viz.write_html(html_path, vis, title=f"rh-ddp show: {config.robot_label}"))
+    if live:
+        viz.serve(vis)
+    return report
+
+
+# -- the text report -----------------------------------------------------------------------------------------------
+def format_plan_report(report: dict) -> str:
+    """The plan report as the text ``rh-ddp plan`` prints: the problem, a table per method, the files written."""
+    p = report["problem"]
+    box = " x ".join(f"[{lo:+g}, {hi:+g}]" for lo, hi in zip(p["disturbance_lower"], p["disturbance_upper"]))
+    rule = p.get("fall_rule") or {}
+    rule_text = ", ".join(f"{k.replace('_', ' ')} {v:g}" for k, v in rule.items())
+    extra = {}
+    for method, r in report["results"].items():
+        cols = {}
+        if "falls" in r:
+            cols["falls"] = f"{r['falls']}/{p['grid_points']}"
+        if "constraint_violation" in r:
+            cols["|g(x_m)|"] = f"{r['constraint_violation']:.1e}"
+        extra[method] = cols
+    lines = [f"rh-ddp plan {p['config']}: {p['robot']}, n = {p['horizon']} steps of {p['dt']:g} s, impact at "
+             f"m = {p['reset_step']}, D = {box} ({len(p['disturbance_vertices'])} vertices)",
+             f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D"
+             + (f" (a fall: {rule_text})" if rule_text else "") + ":", "",
+             format_table(report["results"], extra), ""]
+    lines.append(f"result: {report['out']}")
+    if "html" in report:
+        lines.append(f"animation: {report['html']}")
+    return "\n".join(lines)
