@@ -1,7 +1,14 @@
 """The ``rh-ddp`` command.
 
-``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--max-iter N] [--out DIR]
-[--json] [--verbose]``
+``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N]
+[--out DIR] [--json] [--verbose]``
+
+``rh-ddp demo walker [--scenario paper|swing] [--beta-scale fixed|adaptive] [--max-iter N] [--meshcat]
+[--html FILE] [--out DIR] [--json] [--verbose]``
+
+``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE] [--verbose] [--force]``
+
+``rh-ddp show RESULT.npz [--html FILE]``
 
 With ``--json`` exactly one JSON object goes to stdout (DESIGN.md's contract); the iteration log and notes go to
 stderr. A user error (bad arguments, bad input) prints one line on stderr and exits with status 2, without a
@@ -105,6 +112,19 @@ def build_parser() -> argparse.ArgumentParser:
     wk.add_argument("--html", type=_html_file, metavar="FILE",
                     help="write the animation as one self-contained HTML file that plays offline")
     _common_output_args(wk, "rh-ddp-output/walker")
+
+    pl = sub.add_parser("plan", help="plan a robust motion for the task a TOML config describes")
+    pl.add_argument("config", type=Path, metavar="CONFIG.toml", help="the task (see the README for every key)")
+    pl.add_argument("--out", type=Path, required=True, metavar="RESULT.npz", help="where to write the result file")
+    pl.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
+    pl.add_argument("--html", type=_html_file, metavar="FILE", help="also write the animation as one HTML file")
+    pl.add_argument("--verbose", action="store_true", help="iteration log on stderr")
+    pl.add_argument("--force", action="store_true", help="overwrite an existing result or HTML file")
+
+    sh = sub.add_parser("show", help="animate a saved result (live viewer on 127.0.0.1, or --html FILE)")
+    sh.add_argument("result", type=Path, metavar="RESULT.npz")
+    sh.add_argument("--html", type=_html_file, metavar="FILE",
+                    help="write one self-contained HTML file instead of serving live")
     return parser
 
 
@@ -146,6 +166,27 @@ def _run_walker(args) -> tuple[dict, str]:
 DEMOS = {"double-integrator": _run_double_integrator, "walker": _run_walker}
 
 
+def _run_plan(args) -> tuple[dict, str]:
+    from . import plan
+
+    report = plan.plan(args.config, args.out, force=args.force, html=args.html, verbose=args.verbose)
+    return report, plan.format_plan_report(report)
+
+
+def _run_show(args) -> tuple[dict, str]:
+    from . import plan
+
+    report = plan.show(args.result, html=args.html, live=args.html is None)
+    text = f"animation: {report['html']}" if report.get("html") else "viewer stopped"
+    return {"html": report.get("html")}, text
+
+
+def _dispatch(args) -> tuple[dict, str]:
+    if args.command == "demo":
+        return DEMOS[args.demo](args)
+    return {"plan": _run_plan, "show": _run_show}[args.command](args)
+
+
 def _json_safe(obj):
     """NaN and Inf are not JSON: a failed solve's infinite cost is reported as null."""
     if isinstance(obj, float):
@@ -160,7 +201,7 @@ def _json_safe(obj):
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        report, text = DEMOS[args.demo](args)
+        report, text = _dispatch(args)
     except UsageError as exc:
         print(f"{exc}", file=sys.stderr)  # already "rh-ddp <command>: <what is wrong>"
         return EXIT_USAGE
@@ -171,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         print("rh-ddp: interrupted", file=sys.stderr)
         return 130
     live = report.pop("_serve", None)
-    if args.json:
+    if getattr(args, "json", False):
         json.dump(_json_safe(report), sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
     else:

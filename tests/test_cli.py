@@ -76,3 +76,41 @@ def test_out_that_is_a_file_is_rejected(tmp_path):
     f.write_text("x")
     proc = run_cli("demo", "double-integrator", "--out", str(f))
     assert proc.returncode == 2 and "not a directory" in proc.stderr
+
+
+EXAMPLES = __import__("pathlib").Path(__file__).resolve().parent.parent / "examples"
+
+
+def test_plan_and_show_from_the_command_line(tmp_path):
+    out, html = tmp_path / "solo.npz", tmp_path / "show.html"
+    proc = run_cli("plan", str(EXAMPLES / "solo12_landing.toml"), "--out", str(out), "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert set(report["results"]) == {"hs-ddp", "rh-ddp"}
+    for r in report["results"].values():
+        assert r["status"] == "converged" and r["falls"] == 0 and r["constraint_violation"] <= 1e-4
+    assert report["results"]["rh-ddp"]["worst_cost"] < report["results"]["hs-ddp"]["worst_cost"]
+    assert out.is_file()
+    before = out.read_bytes()
+    again = run_cli("plan", str(EXAMPLES / "solo12_landing.toml"), "--out", str(out))
+    assert again.returncode == 2 and "already exists" in again.stderr and len(again.stderr.strip().splitlines()) == 1
+    assert out.read_bytes() == before
+    shown = run_cli("show", str(out), "--html", str(html))
+    assert shown.returncode == 0, shown.stderr
+    assert html.read_text().lstrip().lower().startswith("<!doctype html")
+
+
+@pytest.mark.parametrize("content, words", [
+    (None, "does not exist"),
+    ("[robot\nname = ", "TOML"),
+    ('[robot]\nname = "no_such_robot"\n', "robot"),
+])
+def test_plan_bad_config_exit_2_nothing_written(tmp_path, content, words):
+    cfg = tmp_path / "task.toml"
+    if content is not None:
+        cfg.write_text(content)
+    proc = run_cli("plan", str(cfg), "--out", str(tmp_path / "r.npz"))
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert words.lower() in proc.stderr.lower()
+    assert not (tmp_path / "r.npz").exists()
