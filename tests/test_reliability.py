@@ -102,6 +102,9 @@ def test_result_file_round_trips_bit_for_bit(tmp_path):
     assert meta == {"problem": "double-integrator", "x0": [1.0, 2.0]}
     with np.load(path, allow_pickle=False) as data:  # readable without pickles
         assert "xs" in data.files
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
 
 
 def test_existing_file_is_not_overwritten_without_force(tmp_path):
