@@ -298,15 +298,7 @@ class _BackwardPass:
         V_x, V_xx = p.terminal_cost.derivatives(xs[n])
         if self.al:
             V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
-        # Dynamics Jacobians of every continuous step in one call per mode.
-        f_x = np.zeros((n, p.ndx, p.ndx))
-        f_u = np.zeros((n, p.ndx, p.nu))
-        bounds = [0] + [ev.step for ev in p.events] + [n]
-        for j, mode in enumerate(p.modes):
-            lo = bounds[j] + (1 if j > 0 else 0)
-            hi = bounds[j + 1]
-            if hi > lo:
-                f_x[lo:hi], f_u[lo:hi] = mode.jacobians_along(xs[lo:hi], us[lo:hi])
+        f_x, f_u = self._stack_jacobians(xs, us)
         if not (np.all(np.isfinite(f_x)) and np.all(np.isfinite(f_u)) and np.all(np.isfinite(l_x))
                 and np.all(np.isfinite(V_x))):
             raise _NonFinite("the dynamics or cost derivatives returned NaN or Inf")
