@@ -137,3 +137,18 @@ def test_loading_garbage_is_a_clear_error(tmp_path):
         load_result(bad)
     with pytest.raises(ResultFileError, match="does not exist"):
         load_result(tmp_path / "missing.npz")
+
+
+def test_nonlinear_floating_base_solve_is_bit_identical_run_after_run():
+    from rh_ddp.robots import solo12_landing as solo
+
+    results = []
+    for _ in range(2):
+        problem = solo.make_problem(robust=True)
+        hs = solve(problem.with_disturbances(type(problem.events[0].disturbances).nominal(2)),
+                   us_init=solo.warm_start(problem), options=SolverOptions(max_iter=20))
+        results.append(solve(problem, us_init=hs, options=SolverOptions(max_iter=10, adaptive_beta=True)))
+    a, b = results
+    for name in ("xs", "us", "Ks", "vertex_costs", "vertex_xs"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    assert a.history == b.history
