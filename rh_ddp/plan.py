@@ -22,7 +22,6 @@ sentence before anything is solved or written.
 
 from __future__ import annotations
 
-import tempfile
 import time
 from pathlib import Path
 
@@ -31,7 +30,7 @@ import numpy as np
 from . import __version__
 from .config import PlanConfig, load_config, parse_config
 from .demos.common import format_table, grid_record, method_record
-from .io import ResultFileError, load_result, save_result, write_atomically
+from .io import ResultFileError, load_results, save_results
 from .rollout import evaluate
 from .solver import SolveResult, VerboseLog, solve
 
@@ -65,41 +64,21 @@ def _check_html(html, other: Path | None = None, force: bool = True) -> Path | N
 
 
 # -- the result file -----------------------------------------------------------------------------------------------
-def _result_arrays(result: SolveResult, metadata: dict | None = None) -> dict[str, np.ndarray]:
-    """The arrays :func:`rh_ddp.io.save_result` writes for ``result``, by its own code (through a scratch file, so
-    the layout stays io's)."""
-    with tempfile.TemporaryDirectory(prefix="rh-ddp-") as scratch:
-        path = save_result(Path(scratch) / "result.npz", result, metadata)
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-
-
 def save_plan_results(path, results: dict[str, SolveResult], metadata: dict, force: bool = False) -> Path:
-    """One .npz holding RH-DDP's result as :func:`rh_ddp.io.save_result` lays it out (with ``metadata``) and
+    """One .npz holding RH-DDP's result under the names :func:`rh_ddp.io.load_result` reads (with ``metadata``) and
     HS-DDP's under the prefix ``hs_ddp.``; atomic, and an existing file is kept unless ``force``."""
-    arrays = _result_arrays(results["rh-ddp"], metadata)
-    arrays.update({HS_PREFIX + k: v for k, v in _result_arrays(results["hs-ddp"]).items()})
-    return write_atomically(Path(path), lambda f: np.savez(f, **arrays), force=force)
+    return save_results(path, results, metadata, force=force, primary="rh-ddp")
 
 
 def load_plan_results(path) -> tuple[dict[str, SolveResult], dict]:
     """({"hs-ddp": result, "rh-ddp": result}, metadata) from a file written by :func:`plan`; ResultFileError if it
     is missing, unreadable or not a plan result."""
-    rh, metadata = load_result(path)
+    results, metadata = load_results(path)
     if metadata.get("kind") != RESULT_KIND:
         raise ResultFileError(f"{path} is an rh-ddp result file but not one written by rh-ddp plan.")
-    with np.load(path, allow_pickle=False) as data:
-        hs_arrays = {k[len(HS_PREFIX):]: data[k] for k in data.files if k.startswith(HS_PREFIX)}
-    if not hs_arrays:
-        raise ResultFileError(f"{path} holds no HS-DDP result (no {HS_PREFIX}* arrays).")
-    with tempfile.TemporaryDirectory(prefix="rh-ddp-") as scratch:
-        scratch_file = Path(scratch) / "hs.npz"
-        np.savez(scratch_file, **hs_arrays)
-        try:
-            hs, _ = load_result(scratch_file)
-        except ResultFileError as exc:
-            raise ResultFileError(f"{path}: its HS-DDP part is damaged ({exc}).") from None
-    return {"hs-ddp": hs, "rh-ddp": rh}, metadata
+    if set(results) != {"hs-ddp", "rh-ddp"}:
+        raise ResultFileError(f"{path} does not hold both an HS-DDP and an RH-DDP result.")
+    return results, metadata
 
 
 # -- plan ----------------------------------------------------------------------------------------------------------

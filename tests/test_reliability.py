@@ -152,3 +152,22 @@ def test_nonlinear_floating_base_solve_is_bit_identical_run_after_run():
     for name in ("xs", "us", "Ks", "vertex_costs", "vertex_xs"):
         assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
     assert a.history == b.history
+
+
+def test_several_results_in_one_file_round_trip_with_their_multipliers(tmp_path):
+    from rh_ddp import LinearStateConstraint, StepConstraint
+    from rh_ddp.io import load_results, save_results
+
+    base = double_integrator_problem()
+    problem = type(base)(base.x0, base.modes, base.running_cost, base.terminal_cost, base.horizon, base.events,
+                         [StepConstraint(800, LinearStateConstraint([[1.0, 0.0]], [-0.9]))])
+    rh = solve(problem)
+    hs = solve(problem.with_disturbances(type(problem.events[0].disturbances).nominal(1)))
+    path = save_results(tmp_path / "both.npz", {"hs-ddp": hs, "rh-ddp": rh}, {"k": 1}, primary="rh-ddp")
+    back, meta = load_results(path)
+    assert meta == {"k": 1} and set(back) == {"hs-ddp", "rh-ddp"}
+    for name, original in (("hs-ddp", hs), ("rh-ddp", rh)):
+        assert back[name].us.tobytes() == original.us.tobytes()
+        assert [m.tobytes() for m in back[name].multipliers] == [m.tobytes() for m in original.multipliers]
+        assert back[name].penalty == original.penalty
+    assert load_result(path)[0].us.tobytes() == rh.us.tobytes()  # the primary under the plain names
