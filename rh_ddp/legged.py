@@ -33,6 +33,15 @@ The anchors are a parameter of the mode (:meth:`ContactDynamics.anchored_at` pla
 frames are in a given state). ``anchors=None`` gives the velocity-level mode (K_p = 0): contacts stay wherever
 they are, which is what a mode after a control-dependent touchdown needs. No contact frames: free flight.
 
+Planar contacts (``contact_type="planar_xz"``): for a robot moving in the world x–z plane (the two-link walker)
+the y row of a 3-D point contact is zero and Pinocchio's 3-D contact systems are singular; Pinocchio has no 2-D
+contact model. A planar contact keeps rows x and z of the point's LOCAL_WORLD_ALIGNED Jacobian, the anchor is a
+world (x, z) point, λ the world (x, z) force. The KKT system is then solved from Pinocchio quantities
+(``pin.forwardDynamics`` with the stacked rows, ``pin.crba``) and differentiated analytically by the
+implicit-function theorem on its residuals (RNEA derivatives with λ as external forces, LOCAL frame velocity and
+acceleration derivatives rotated to world axes; :class:`_PlanarContacts`), for any fixed- or floating-base model
+and any frames; the impact and the "keep"/"energy" projections below likewise.
+
 Explicit Euler on the manifold (q_{k+1} does not depend on u_k, so a time-triggered impact at m = 1 happens at a
 configuration fixed by x0):
 
@@ -110,6 +119,11 @@ from .problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 LOCAL = pin.ReferenceFrame.LOCAL
 _CONTACT_TYPES = {"3d": (pin.ContactType.CONTACT_3D, 3), "6d": (pin.ContactType.CONTACT_6D, 6)}
+#: A planar robot's point contact: rows x and z of the 3-D point contact, world axes (see "Planar contacts").
+PLANAR_XZ = "planar_xz"
+#: Every contact type the models accept, with the number of constraint rows per contact.
+CONTACT_ROWS = {"3d": 3, "6d": 6, PLANAR_XZ: 2}
+_XZ = [0, 2]
 #: Default Baumgarte natural frequency ω_b (rad/s); with Δt = 0.01 the contact-error step 1 − ω_b Δt stays > 0.
 BAUMGARTE_OMEGA = 20.0
 
@@ -295,6 +309,8 @@ def _constraint_set(model, frames, contact_type, reference_frame, anchors, kp, k
 
 
 def _as_anchor(value, contact_type: str, name: str) -> pin.SE3:
+    if contact_type == PLANAR_XZ:
+        return _as_planar_anchor(value, name)
     if isinstance(value, pin.SE3):
         return value.copy()
     arr = np.asarray(value, dtype=float)
@@ -306,20 +322,211 @@ def _as_anchor(value, contact_type: str, name: str) -> pin.SE3:
     raise ShapeError(f"{name} must be {want}, got shape {arr.shape}.")
 
 
+# -- planar contacts -------------------------------------------------------------------------------------------
+def _as_planar_anchor(value, name: str) -> np.ndarray:
+    """The world (x, z) ground point of a planar contact from (x, z), a world point (x, y, z) or a placement."""
+    if isinstance(value, pin.SE3):
+        return value.translation[_XZ].copy()
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (2,):
+        return as_finite_array(arr, (2,), name)
+    if arr.shape == (3,):
+        return as_finite_array(arr, (3,), name)[_XZ].copy()
+    if arr.shape == (4, 4):
+        return as_finite_array(arr, (4, 4), name)[:3, 3][_XZ].copy()
+    raise ShapeError(f"{name} must be an (x, z) point, a world point (x, y, z) or a pin.SE3, got shape {arr.shape}.")
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+class _PlanarContacts:
+    r"""Planar point contacts (``contact_type="planar_xz"``): for each contact frame, rows x and z of its world
+    position p(q), i.e. of the LOCAL_WORLD_ALIGNED point Jacobian; a robot moving in the world x–z plane (the y row
+    of a 3-D contact is zero there and makes Pinocchio's 3-D contact systems singular). Any Pinocchio model,
+    fixed or floating base, any frames; q-derivatives in tangent coordinates.
+
+    The KKT systems are assembled from Pinocchio quantities (``crba``, ``nonLinearEffects``, frame Jacobians and
+    classical accelerations) and solved densely; their derivatives follow by the implicit-function theorem on the
+    residuals (as ``robots/two_link_walker.py`` does for the walker's two feet), with
+
+    - ∂(RNEA − Jᵀλ): ``pin.computeRNEADerivatives`` with each λ_i as an external force on its frame's parent joint
+      in that joint's frame (Pinocchio holds it constant there), plus the term that keeps λ_i fixed in world axes
+      while the joint rotates, J_jointᵀ [[F]× J_ω; [r]×[F]× J_ω] for F = Rᵀλ_i and r the point in the joint frame;
+    - ∂ of the point's world velocity and classical acceleration: ``pin.getFrameVelocityDerivatives`` and
+      ``pin.getFrameAccelerationDerivatives`` in the LOCAL frame, c = a + ω × ν, rotated to world axes
+      (∂(R y)/∂q = R (∂y/∂q − [y]× J_ω)). Pinocchio 4.1's LOCAL_WORLD_ALIGNED variants are not the plain partials
+      of the world-aligned point velocity, hence the LOCAL route.
+    """
+
+    def __init__(self, model: pin.Model, frames: Sequence[str]):
+        self.model, self.data = model, model.createData()
+        self.gravity_data = model.createData()
+        self.frames = list(frames)
+        self.fids = [frame_id(model, f) for f in self.frames]
+        self.nc = 2 * len(self.fids)
+
+    # kinematics
+    def jacobian(self, q) -> np.ndarray:
+        """(2 n_c, nv): the stacked world (x, z) point Jacobians; leaves q's kinematics in data."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        if not self.fids:
+            return np.zeros((0, model.nv))
+        return np.vstack([pin.getFrameJacobian(model, data, f, LWA)[_XZ] for f in self.fids])
+
+    def positions(self, q) -> np.ndarray:
+        """(2 n_c,): the stacked world (x, z) positions of the contact points."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.concatenate([self.data.oMf[f].translation[_XZ] for f in self.fids]) if self.fids else np.zeros(0)
+
+    def drift(self, q, v):
+        """(J, J̇ v, p): the Jacobian, the points' classical accelerations at v̇ = 0, their positions."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        if not self.fids:
+            return np.zeros((0, model.nv)), np.zeros(0), np.zeros(0)
+        J = np.vstack([pin.getFrameJacobian(model, data, f, LWA)[_XZ] for f in self.fids])
+        Jdot_v = np.concatenate([pin.getFrameClassicalAcceleration(model, data, f, LWA).linear[_XZ]
+                                 for f in self.fids])
+        p = np.concatenate([data.oMf[f].translation[_XZ] for f in self.fids])
+        return J, Jdot_v, p
+
+    def motion_derivatives(self, q, v, a):
+        """∂ of the stacked world (x, z) point velocities J v and classical accelerations J a + J̇ v:
+        (vel_dq, vel_dv, acc_dq, acc_dv), each (2 n_c, nv)."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, v, a)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pin.computeForwardKinematicsDerivatives(model, data, q, v, a)
+        out = [[], [], [], []]
+        for f in self.fids:
+            rotation = data.oMf[f].rotation.copy()
+            J_angular = pin.getFrameJacobian(model, data, f, LOCAL)[3:].copy()
+            twist = pin.getFrameVelocity(model, data, f, LOCAL)
+            lin_vel, ang_vel = twist.linear.copy(), twist.angular.copy()
+            lin_acc = pin.getFrameAcceleration(model, data, f, LOCAL).linear.copy()
+            classical = lin_acc + np.cross(ang_vel, lin_vel)
+            v_dq, v_dv = (m.copy() for m in pin.getFrameVelocityDerivatives(model, data, f, LOCAL))
+            _, a_dq, a_dv, _ = (m.copy() for m in pin.getFrameAccelerationDerivatives(model, data, f, LOCAL))
+            c_dq = a_dq[:3] + _skew(ang_vel) @ v_dq[:3] - _skew(lin_vel) @ v_dq[3:]
+            c_dv = a_dv[:3] + _skew(ang_vel) @ v_dv[:3] - _skew(lin_vel) @ v_dv[3:]
+            out[0].append((rotation @ (v_dq[:3] - _skew(lin_vel) @ J_angular))[_XZ])
+            out[1].append((rotation @ v_dv[:3])[_XZ])
+            out[2].append((rotation @ (c_dq - _skew(classical) @ J_angular))[_XZ])
+            out[3].append((rotation @ c_dv)[_XZ])
+        nv = model.nv
+        return tuple(np.vstack(o) if o else np.zeros((0, nv)) for o in out)
+
+    def velocity_dq(self, q, w) -> np.ndarray:
+        """∂(J(q) w)/∂q (2 n_c, nv) at fixed w."""
+        return self.motion_derivatives(q, w, np.zeros(self.model.nv))[0]
+
+    def world_forces(self, q, lam):
+        """(fext, rotation term): the stacked world (x, z) forces λ as Pinocchio external forces (joint frames) and
+        the extra −∂(Jᵀλ)/∂q that Pinocchio's derivatives miss, Σ_i J_jointᵀ ∂f_i,local/∂q (nv, nv)."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        forces = [pin.Force.Zero() for _ in range(model.njoints)]
+        term = np.zeros((model.nv, model.nv))
+        for i, f in enumerate(self.fids):
+            frame = model.frames[f]
+            joint = frame.parentJoint
+            rotation = data.oMi[joint].rotation
+            r = frame.placement.translation
+            F = rotation.T @ np.array([lam[2 * i], 0.0, lam[2 * i + 1]])
+            forces[joint] = forces[joint] + pin.Force(F, np.cross(r, F))
+            J_local = pin.getJointJacobian(model, data, joint, LOCAL)
+            dF = _skew(F) @ J_local[3:]  # ∂(Rᵀλ)/∂q_k = −ω_k × F = [F]× ω_k
+            term += J_local.T @ np.vstack([dF, _skew(r) @ dF])
+        fext = pin.StdVec_Force()
+        for force in forces:
+            fext.append(force)
+        return fext, term
+
+    def mass_times_dq(self, q, a) -> np.ndarray:
+        """∂(M(q) a)/∂q at fixed a: RNEA(q, 0, a)'s q-derivative minus the gravity's."""
+        nv = self.model.nv
+        dMa = pin.computeRNEADerivatives(self.model, self.data, q, np.zeros(nv), a)[0].copy()
+        return dMa - pin.computeGeneralizedGravityDerivatives(self.model, self.gravity_data, q)
+
+    def _kkt(self, M, J) -> np.ndarray:
+        nv, nc = self.model.nv, self.nc
+        kkt = np.zeros((nv + nc, nv + nc))
+        kkt[:nv, :nv], kkt[:nv, nv:], kkt[nv:, :nv] = M, -J.T, J
+        return kkt
+
+    # dynamics: M v̇ − Jᵀλ = τ − h, J v̇ = −γ
+    def forward(self, q, v, tau, Kp: float, Kd: float, anchors):
+        """(v̇, λ, J) with γ = J̇ v + K_d J v + K_p (p − anchors) (no position term when anchors is None);
+        ``pin.forwardDynamics`` on the stacked (x, z) rows (``pin.aba`` without contacts)."""
+        model, data = self.model, self.data
+        if not self.fids:
+            return pin.aba(model, data, q, v, tau).copy(), np.zeros(0), np.zeros((0, model.nv))
+        J, Jdot_v, p = self.drift(q, v)
+        gamma = Jdot_v + Kd * (J @ v)
+        if anchors is not None:
+            gamma = gamma + Kp * (p - anchors)
+        a = pin.forwardDynamics(model, data, q, v, tau, J, gamma).copy()
+        return a, data.lambda_c.copy(), J
+
+    def forward_derivatives(self, q, v, tau, Kp: float, Kd: float, anchors):
+        """(v̇, λ, ∂v̇/∂q, ∂v̇/∂v, ∂v̇/∂τ) by the implicit-function theorem on the KKT residuals
+        R1 = RNEA(q, v, v̇) − Jᵀλ − τ and R2 = a_c(q, v, v̇) + K_d J v + K_p (p − a)."""
+        nv = self.model.nv
+        a, lam, J = self.forward(q, v, tau, Kp, Kd, anchors)
+        kkt = self._kkt(_mass_matrix(self.model, self.data, q), J)
+        fext, rotation_term = self.world_forces(q, lam)
+        dtau_dq, dtau_dv, _ = (m.copy() for m in pin.computeRNEADerivatives(self.model, self.data, q, v, a, fext))
+        vel_dq, _, acc_dq, acc_dv = self.motion_derivatives(q, v, a)
+        R2_q = acc_dq + Kd * vel_dq + (Kp * J if anchors is not None else 0.0)
+        R2_v = acc_dv + Kd * J
+        rhs = -np.block([[dtau_dq - rotation_term, dtau_dv, -np.eye(nv)],
+                         [R2_q, R2_v, np.zeros((self.nc, nv))]])
+        sol = np.linalg.solve(kkt, rhs)[:nv]
+        return a, lam, sol[:, :nv], sol[:, nv:2 * nv], sol[:, 2 * nv:]
+
+    # rigid impact: M (v̂ − v⁻) − JᵀΛ = 0, J v̂ = 0
+    def impulse(self, q, v, derivatives: bool = True):
+        """(v̂, ∂v̂/∂q at fixed v⁻ (None without ``derivatives``), Π = ∂v̂/∂v⁻, Λ)."""
+        model, nv = self.model, self.model.nv
+        J = self.jacobian(q)
+        M = _mass_matrix(model, self.data, q)
+        kkt = self._kkt(M, J)
+        rhs = np.zeros((nv + self.nc, nv + 1))
+        rhs[:nv, 0], rhs[:nv, 1:] = M @ v, M
+        sol = np.linalg.solve(kkt, rhs)
+        v_hat, impulse, Pi = sol[:nv, 0], sol[nv:, 0], sol[:nv, 1:]
+        if not derivatives:
+            return v_hat, None, Pi, impulse
+        fext, rotation_term = self.world_forces(q, impulse)
+        dtau_dq = pin.computeRNEADerivatives(model, self.data, q, np.zeros(nv), v_hat - v, fext)[0].copy()
+        dgravity_dq = pin.computeGeneralizedGravityDerivatives(model, self.gravity_data, q)
+        S1_q = dtau_dq - dgravity_dq - rotation_term
+        S2_q = self.velocity_dq(q, v_hat)
+        v_hat_q = np.linalg.solve(kkt, -np.vstack([S1_q, S2_q]))[:nv]
+        return v_hat, v_hat_q, Pi, impulse
+
+
 # -- contact dynamics ------------------------------------------------------------------------------------------
 class ContactDynamics(DynamicsModel):
     """Constrained rigid-body dynamics with the given contacts (none: free flight), Baumgarte-stabilised,
     explicit Euler on the manifold (module docstring). Jacobians in tangent coordinates.
 
-    ``anchors``: one per contact (3-vector world point for "3d", SE3 placement for "6d"), or ``None`` for the
-    velocity-level mode (K_p = 0). ``actuation``: see :func:`actuation_matrix`.
+    ``anchors``: one per contact (3-vector world point for "3d", SE3 placement for "6d", world (x, z) point, or a
+    3-vector/SE3 whose x and z are taken, for "planar_xz"), or ``None`` for the velocity-level mode (K_p = 0). ``actuation``: see :func:`actuation_matrix`.
     """
 
     def __init__(self, model: pin.Model, contact_frames: Sequence[str] = (), *, anchors=None, dt: float = 0.01,
                  actuation=None, baumgarte_omega: float = BAUMGARTE_OMEGA, contact_type: str = "3d",
                  reference_frame=LWA):
-        if contact_type not in _CONTACT_TYPES:
-            raise ProblemDefinitionError(f"contact_type must be '3d' or '6d', got {contact_type!r}.")
+        if contact_type not in CONTACT_ROWS:
+            raise ProblemDefinitionError(f"contact_type must be '3d', '6d' or 'planar_xz', got {contact_type!r}.")
         if not dt > 0:
             raise ShapeError(f"the time step dt must be positive, got {dt}.")
         if not baumgarte_omega >= 0:
@@ -344,6 +551,11 @@ class ContactDynamics(DynamicsModel):
         self.dt = float(dt)
         self.Kp = 0.0 if self.anchors is None else float(baumgarte_omega) ** 2
         self.Kd = 2.0 * float(baumgarte_omega)
+        if contact_type == PLANAR_XZ:
+            self._planar = _PlanarContacts(model, self.contact_frames)
+            self._anchor_vector = None if self.anchors is None else np.concatenate(self.anchors)
+            return
+        self._planar = None
         self._cms, self._cds = _constraint_set(model, self.contact_frames, contact_type, reference_frame,
                                                self.anchors, self.Kp, self.Kd)
         pin.initConstraintDynamics(model, self.data, self._cms, self._cds)
@@ -358,10 +570,16 @@ class ContactDynamics(DynamicsModel):
         anchors = [data.oMf[frame_id(model, f)].copy() for f in contact_frames]
         if kwargs.get("contact_type", "3d") == "3d":
             anchors = [a.translation.copy() for a in anchors]
+        elif kwargs.get("contact_type") == PLANAR_XZ:
+            anchors = [a.translation[_XZ].copy() for a in anchors]
         return cls(model, contact_frames, anchors=anchors, **kwargs)
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(v̇, λ): accelerations and the stacked contact forces (in ``reference_frame`` axes)."""
+        """(v̇, λ): accelerations and the stacked contact forces (in ``reference_frame`` axes; for "planar_xz"
+        the world (x, z) force on each contact point)."""
+        if self._planar is not None:
+            a, lam = self._planar.forward(q, v, self.B @ u, self.Kp, self.Kd, self._anchor_vector)[:2]
+            return a, lam
         a = pin.constraintDynamics(self.model, self.data, q, v, self.B @ u, self._cms, self._cds)
         return a.copy(), self.data.lambda_c.copy()
 
@@ -369,7 +587,7 @@ class ContactDynamics(DynamicsModel):
         """Contact forces (n_contacts, 3 or 6) at (x, u); for "3d" in LOCAL_WORLD_ALIGNED axes z is the normal."""
         q, v = self.state.split(x)
         _, lam = self.acceleration(q, v, as_finite_array(u, (self.nu,), "u"))
-        return lam.reshape(len(self.contact_frames), _CONTACT_TYPES[self.contact_type][1])
+        return lam.reshape(len(self.contact_frames), CONTACT_ROWS[self.contact_type])
 
     def step(self, x, u):
         q, v = self.state.split(x)
@@ -379,6 +597,10 @@ class ContactDynamics(DynamicsModel):
 
     def acceleration_derivatives(self, q, v, u):
         """(v̇, ∂v̇/∂q (tangent), ∂v̇/∂v, ∂v̇/∂u)."""
+        if self._planar is not None:
+            a, _, a_q, a_v, a_tau = self._planar.forward_derivatives(q, v, self.B @ u, self.Kp, self.Kd,
+                                                                     self._anchor_vector)
+            return a, a_q, a_v, a_tau @ self.B
         a, _ = self.acceleration(q, v, u)
         a_q, a_v, a_tau = (m.copy() for m in pin.computeConstraintDynamicsDerivatives(
             self.model, self.data, self._cms, self._cds)[:3])
@@ -490,15 +712,20 @@ class _ImpulseProjector:
         self.aux = model.createData()
         self.frames = list(frames)
         self.kept = list(kept)
+        self._planar = _PlanarContacts(model, self.frames) if contact_type == PLANAR_XZ else None
+        if self._planar is not None:
+            return
         self._cms, self._cds = _constraint_set(model, self.frames, contact_type, reference_frame, None, 0.0, 0.0)
         if self.frames:
             pin.initConstraintDynamics(model, self.data, self._cms, self._cds)
 
-    def impulse(self, q, v):
-        """(Π v, ∂(Π v)/∂q at fixed v, Π)."""
+    def impulse(self, q, v, derivatives: bool = True):
+        """(Π v, ∂(Π v)/∂q at fixed v, Π); ``derivatives=False`` may skip ∂(Π v)/∂q (planar contacts do)."""
         nv = self.model.nv
         if not self.frames:
             return v.copy(), np.zeros((nv, nv)), np.eye(nv)
+        if self._planar is not None:
+            return self._planar.impulse(q, v, derivatives)[:3]
         # Pinocchio 4.1: computeImpulseDynamicsDerivatives reads state that a previous impulse call leaves in
         # data (a second call at the same (q, v) gives a different, wrong ∂v̂/∂q); re-initialising the constraint
         # workspace first (about 1 µs) makes every call match finite differences.
@@ -510,16 +737,16 @@ class _ImpulseProjector:
     def project(self, q, w, derivatives: bool = True):
         """(v⁺, ∂v⁺/∂q, ∂v⁺/∂w) of the projection (module docstring); plain Π if nothing is kept."""
         if not self.kept or not self.frames:
-            return self.impulse(q, w)
+            return self.impulse(q, w, derivatives=derivatives)
         nv = self.model.nv
         K = np.eye(nv)[self.kept]
         M = _mass_matrix(self.model, self.aux, q)
         Minv_Kt = np.linalg.solve(M, K.T)
-        Pw, _, Pi = self.impulse(q, w)
+        Pw, _, Pi = self.impulse(q, w, derivatives=False)
         G = K @ Pi @ Minv_Kt
         mu = np.linalg.solve(G, K @ (w - Pw))
         shift = Minv_Kt @ mu
-        v_plus, Pi_q_y, _ = self.impulse(q, w + shift)
+        v_plus, Pi_q_y, _ = self.impulse(q, w + shift, derivatives=derivatives)
         if not derivatives:
             return v_plus, None, None
         # ∂(M⁻¹ f)/∂q at f = Kᵀμ fixed: −M⁻¹ ∂(M a)/∂q, a = M⁻¹Kᵀμ; ∂(M a)/∂q = ∂RNEA(q, 0, a)/∂q − ∂g/∂q.
@@ -543,8 +770,8 @@ class ImpactReset(ResetModel):
     def __init__(self, model: pin.Model, contact_frames: Sequence[str], disturbance, *,
                  relabel: Relabelling | None = None, projection_frames: Sequence[str] | None = None,
                  projection: str = "keep", contact_type: str = "3d", reference_frame=LWA):
-        if contact_type not in _CONTACT_TYPES:
-            raise ProblemDefinitionError(f"contact_type must be '3d' or '6d', got {contact_type!r}.")
+        if contact_type not in CONTACT_ROWS:
+            raise ProblemDefinitionError(f"contact_type must be '3d', '6d' or 'planar_xz', got {contact_type!r}.")
         if projection not in ("keep", "energy"):
             raise ProblemDefinitionError(f"projection must be 'keep' or 'energy', got {projection!r}.")
         self.model = model
@@ -571,7 +798,7 @@ class ImpactReset(ResetModel):
 
     def impact_velocity(self, q, v_minus) -> np.ndarray:
         """v̂ = Π(q) v⁻, the post-impact velocity before relabelling and disturbance."""
-        return self._impact.impulse(q, v_minus)[0]
+        return self._impact.impulse(q, v_minus, derivatives=False)[0]
 
     def apply(self, x, d):
         q, v = self.state.split(x)
@@ -789,6 +1016,8 @@ def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequen
       from Q, R, Qf (scalars, diagonals or matrices; Q and Qf in the tangent space, ndx), x_ref (default: the
       robot's "standing" reference at rest), u_ref, and ``frame_targets``/``terminal_frame_targets``: sequences of
       (frame, target xyz, weight).
+    - ``contact_type``: "3d", "6d" or "planar_xz" (rows x and z of point contacts, world axes, for planar robots;
+      ``robots/two_link_walker_legged.py`` builds the two-link walker this way).
     """
     rm = load_robot(robot, floating_base=floating_base)
     model = rm.model

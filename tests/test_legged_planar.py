@@ -1,0 +1,230 @@
+"""Planar contacts in the general legged API (``contact_type="planar_xz"``), and the two-link walker rebuilt on it
+(rh_ddp.robots.two_link_walker_legged) against the hand-written walker module.
+
+Derivatives are compared with central differences on the manifold (h = 1e-6) by the norm-wise relative error
+‖A − A_fd‖ / max(‖A_fd‖, 1), on the fixed-base walker and on the same URDF with a free-flyer root (a quaternion
+far from identity), with one and two planar contacts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rh_ddp import DisturbanceSet, SolverOptions, evaluate, solve
+from rh_ddp.errors import ProblemDefinitionError
+from rh_ddp.legged import (PLANAR_XZ, ContactDynamics, ImpactReset, MultibodyState, VelocityDisturbance,
+                           load_robot)
+from rh_ddp.robots import two_link_walker as walker
+from rh_ddp.robots.two_link_walker_legged import (STATE_RELABEL, make_walker_problem_via_legged,
+                                                  walker_disturbance, walker_relabelling)
+
+H = 1e-6
+DERIVATIVE_TOL = 1e-5
+MATCH_TOL = 1e-9
+
+
+def rel_err(A, A_fd) -> float:
+    return float(np.linalg.norm(A - A_fd) / max(np.linalg.norm(A_fd), 1.0))
+
+
+def manifold_jacobian(fun, x, state: MultibodyState):
+    """∂(fun(x ⊕ δ) ⊖ fun(x))/∂δ by central differences on the manifold."""
+    y0 = fun(x)
+    cols = []
+    for j in range(state.ndx):
+        e = np.zeros(state.ndx)
+        e[j] = H
+        cols.append((state.difference(y0, fun(state.integrate(x, e)))
+                     - state.difference(y0, fun(state.integrate(x, -e)))) / (2 * H))
+    return np.stack(cols, axis=1)
+
+
+def euclidean_jacobian(fun, z, state: MultibodyState):
+    y0 = fun(z)
+    cols = []
+    for j in range(len(z)):
+        e = np.zeros(len(z))
+        e[j] = H
+        cols.append((state.difference(y0, fun(z + e)) - state.difference(y0, fun(z - e))) / (2 * H))
+    return np.stack(cols, axis=1)
+
+
+def random_walker_state(rng) -> np.ndarray:
+    q = np.array([rng.uniform(-1.0, 1.0), rng.uniform(0.7, 1.1), rng.uniform(-0.6, 0.6), rng.uniform(-1.2, 1.2)])
+    return np.concatenate([q, rng.normal(size=4)])
+
+
+@pytest.fixture(scope="module")
+def fixed():
+    return load_robot(walker.default_urdf_path(), floating_base=False).model
+
+
+@pytest.fixture(scope="module")
+def floating():
+    """The walker's legs on a free-flyer hip (the URDF with a free-flyer root, its hip sliders locked: with them
+    the free-flyer's x and z would duplicate them and M would be singular); nq = 9, nv = 8."""
+    model = load_robot(walker.default_urdf_path(), floating_base=True).model
+    sliders = [model.getJointId(name) for name in ("hip_x", "hip_z")]
+    return pin.buildReducedModel(model, sliders, pin.neutral(model))
+
+
+def floating_state(model, rng) -> np.ndarray:
+    """A generic free-flyer walker state: the base tilted and twisted, random joints and velocities."""
+    q = pin.integrate(model, pin.neutral(model), 0.4 * rng.standard_normal(model.nv))
+    return np.concatenate([q, rng.standard_normal(model.nv)])
+
+
+# -- (a) derivatives against central differences ----------------------------------------------------------
+CASES = [("fixed", ["stance_foot"]), ("floating", ["stance_foot"]), ("floating", ["stance_foot", "swing_foot"])]
+
+
+@pytest.mark.parametrize("which,frames", CASES)
+@pytest.mark.parametrize("anchored", [True, False])
+def test_planar_contact_dynamics_jacobians_match_fd(fixed, floating, which, frames, anchored):
+    model = fixed if which == "fixed" else floating
+    rng = np.random.default_rng(3)
+    state = MultibodyState(model)
+    for _ in range(3):
+        x = random_walker_state(rng) if which == "fixed" else floating_state(model, rng)
+        anchors = [rng.normal(size=2) for _ in frames] if anchored else None
+        dyn = ContactDynamics(model, frames, anchors=anchors, dt=0.003, contact_type=PLANAR_XZ,
+                              actuation=walker.B_INPUT if which == "fixed" else None)
+        u = rng.normal(scale=5.0, size=dyn.nu)
+        f_x, f_u = dyn.jacobians(x, u)
+        assert rel_err(f_x, manifold_jacobian(lambda y: dyn.step(y, u), x, state)) < DERIVATIVE_TOL
+        assert rel_err(f_u, euclidean_jacobian(lambda w: dyn.step(x, w), u, state)) < DERIVATIVE_TOL
+        # the KKT holds: the contacts' (x, z) accelerations follow the Baumgarte law
+        q, v = state.split(x)
+        a, lam = dyn.acceleration(q, v, u)
+        J, Jdot_v, p = dyn._planar.drift(q, v)
+        target = -dyn.Kd * (J @ v) - (dyn.Kp * (p - np.concatenate(anchors)) if anchored else 0.0)
+        assert J @ a + Jdot_v == pytest.approx(target, abs=1e-9)
+        assert dyn.contact_forces(x, u).shape == (len(frames), 2)
+
+
+@pytest.mark.parametrize("which", ["fixed", "floating"])
+@pytest.mark.parametrize("projection", ["keep", "energy"])
+def test_planar_impact_jacobians_match_fd(fixed, floating, which, projection):
+    model = fixed if which == "fixed" else floating
+    rng = np.random.default_rng(5)
+    state = MultibodyState(model)
+    if which == "fixed":
+        reset = ImpactReset(model, ["swing_foot"], walker_disturbance(), relabel=walker_relabelling(),
+                            projection_frames=["stance_foot"], projection=projection, contact_type=PLANAR_XZ)
+    else:
+        dist = VelocityDisturbance(coordinates=[0, [6, 7]], kinds=["scale", "offset"], nominal=[0.9, 0.0])
+        reset = ImpactReset(model, ["swing_foot", "stance_foot"], dist, projection_frames=["swing_foot"],
+                            projection=projection, contact_type=PLANAR_XZ)
+    for _ in range(3):
+        x = random_walker_state(rng) if which == "fixed" else floating_state(model, rng)
+        d = rng.uniform(-0.2, 0.2, size=reset.nd)
+        P_x, P_d = reset.jacobians(x, d)
+        assert rel_err(P_x, manifold_jacobian(lambda y: reset.apply(y, d), x, state)) < DERIVATIVE_TOL
+        assert rel_err(P_d, euclidean_jacobian(lambda e: reset.apply(x, e), d, state)) < DERIVATIVE_TOL
+        # the post-reset contacts are still, and "keep" keeps the disturbed coordinates of w
+        x_plus = reset.apply(x, d)
+        J = reset._project._planar.jacobian(x_plus[:model.nq])
+        assert np.abs(J @ x_plus[model.nq:]).max() < 1e-10
+
+
+def test_planar_contact_type_is_checked(fixed):
+    with pytest.raises(ProblemDefinitionError, match="planar_xz"):
+        ContactDynamics(fixed, ["stance_foot"], contact_type="planar")
+    with pytest.raises(ProblemDefinitionError, match="planar_xz"):
+        ImpactReset(fixed, ["swing_foot"], walker_disturbance(), contact_type="2d")
+
+
+# -- (b) the rebuilt walker equals the hand-written one ---------------------------------------------------
+@pytest.fixture(scope="module")
+def paper_pair():
+    return walker.make_walker_problem("paper"), make_walker_problem_via_legged("paper")
+
+
+@pytest.fixture(scope="module")
+def swing_pair():
+    return walker.make_walker_problem("swing"), make_walker_problem_via_legged("swing")
+
+
+def _assert_same_models(hand, legged, rng):
+    assert np.array_equal(hand.x0, legged.x0)
+    assert (hand.horizon, hand.nx, hand.nu) == (legged.horizon, legged.nx, legged.nu)
+    assert [e.step for e in hand.events] == [e.step for e in legged.events]
+    D_hand, D_legged = hand.events[0].disturbances, legged.events[0].disturbances
+    assert np.array_equal(np.sort(D_hand.vertices, axis=0), np.sort(D_legged.vertices, axis=0))
+    for mode_hand, mode_legged in zip(hand.modes, legged.modes):
+        if mode_hand.anchor is None:
+            assert mode_legged.anchors is None
+        else:
+            assert np.concatenate(mode_legged.anchors) == pytest.approx(mode_hand.anchor, abs=1e-15)
+        for _ in range(5):
+            x, u = random_walker_state(rng), rng.normal(scale=5.0, size=2)
+            assert np.abs(mode_hand.step(x, u) - mode_legged.step(x, u)).max() < MATCH_TOL
+            for A, B in zip(mode_hand.jacobians(x, u), mode_legged.jacobians(x, u)):
+                assert np.abs(A - B).max() < MATCH_TOL
+    r_hand, r_legged = hand.events[0].reset, legged.events[0].reset
+    for d in D_hand.vertices:
+        for _ in range(3):
+            x = random_walker_state(rng)
+            assert np.abs(r_hand.apply(x, d) - r_legged.apply(x, d)).max() < MATCH_TOL
+            for A, B in zip(r_hand.jacobians(x, d), r_legged.jacobians(x, d)):
+                assert np.abs(A - B).max() < MATCH_TOL
+    # costs
+    xs = np.array([random_walker_state(rng) for _ in range(4)])
+    us = rng.normal(size=(4, 2))
+    assert legged.running_cost.value(xs, us) == pytest.approx(hand.running_cost.value(xs, us), rel=1e-12)
+    for A, B in zip(hand.running_cost.derivatives(xs, us), legged.running_cost.derivatives(xs, us)):
+        assert np.abs(np.asarray(A) - np.asarray(B)).max() < MATCH_TOL
+    for x in xs:
+        assert legged.terminal_cost.value(x) == pytest.approx(hand.terminal_cost.value(x), rel=1e-12)
+        for A, B in zip(hand.terminal_cost.derivatives(x), legged.terminal_cost.derivatives(x)):
+            assert np.abs(A - B).max() < MATCH_TOL
+
+
+def test_rebuilt_paper_walker_matches_the_hand_written_one(paper_pair):
+    hand, legged = paper_pair
+    assert not hand.constraints and not legged.constraints
+    _assert_same_models(hand, legged, np.random.default_rng(11))
+    assert np.allclose(STATE_RELABEL @ STATE_RELABEL, np.eye(8))
+
+
+def test_rebuilt_swing_walker_matches_the_hand_written_one(swing_pair):
+    hand, legged = swing_pair
+    _assert_same_models(hand, legged, np.random.default_rng(12))
+    (c_hand,), (c_legged,) = hand.constraints, legged.constraints
+    assert c_hand.step == c_legged.step == walker.SWING_RESET_STEP
+    rng = np.random.default_rng(13)
+    for _ in range(5):
+        x = random_walker_state(rng)
+        assert np.abs(c_hand.constraint.value(x) - c_legged.constraint.value(x)).max() < MATCH_TOL
+        assert np.abs(c_hand.constraint.jacobian(x) - c_legged.constraint.jacobian(x)).max() < MATCH_TOL
+
+
+def test_nominal_rebuild_has_the_nominal_disturbance_set():
+    assert make_walker_problem_via_legged("paper", robust=False).events[0].disturbances.is_nominal
+    with pytest.raises(ValueError, match="scenario"):
+        make_walker_problem_via_legged("sideways")
+
+
+# -- (c) HS-DDP and RH-DDP give the same numbers -----------------------------------------------------------
+def _solve_and_grid(problem):
+    nominal = problem.with_disturbances(DisturbanceSet.nominal(problem.events[0].disturbances.nd))
+    opts = SolverOptions(max_iter=200)
+    hs = solve(nominal, options=opts)
+    rh = solve(problem, us_init=hs.us, options=opts)
+    ds = problem.events[0].disturbances.grid(21)
+    return hs, rh, evaluate(problem, hs.policy, ds).costs, evaluate(problem, rh.policy, ds).costs
+
+
+def test_rebuilt_paper_walker_gives_the_same_hs_and_rh_ddp_results(paper_pair):
+    hand, legged = paper_pair
+    hs_h, rh_h, grid_hs_h, grid_rh_h = _solve_and_grid(hand)
+    hs_l, rh_l, grid_hs_l, grid_rh_l = _solve_and_grid(legged)
+    assert grid_hs_l.max() == pytest.approx(grid_hs_h.max(), rel=1e-6)
+    assert grid_rh_l.max() == pytest.approx(grid_rh_h.max(), rel=1e-6)
+    assert np.allclose(grid_hs_l, grid_hs_h, rtol=1e-6, atol=0) and np.allclose(grid_rh_l, grid_rh_h, rtol=1e-6, atol=0)
+    assert rh_l.worst_cost == pytest.approx(rh_h.worst_cost, rel=1e-6)
+    assert np.allclose(rh_l.us, rh_h.us, rtol=1e-6, atol=1e-9)
+    # the published numbers (README / demo): worst case over the 21 x 21 grid
+    assert round(float(grid_hs_l.max()), 3) == 28.122 and round(float(grid_rh_l.max()), 3) == 28.085
