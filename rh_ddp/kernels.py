@@ -32,6 +32,8 @@ from __future__ import annotations
 import numpy as np
 import numba
 
+from .lse import BETA_RTOL
+
 
 def _jit(fn=None, **options):
     """``numba.njit`` with the on-disk cache, or without it where no cache directory is writable."""
@@ -398,7 +400,7 @@ def _worst_case_kernel(A, B, C, alpha, paper_rule):
                 w2[i, k] = t * t
                 r_norm2[i] += t * t
         null = lam <= 1e-12 * max(lam_max, 1e-300)
-        beta = _beta_tight_search(lam, w2, r_norm2, null, 2.0 * gaps, beta_upper, 1e-10)
+        beta = _beta_tight_search(lam, w2, r_norm2, null, 2.0 * gaps, beta_upper, BETA_RTOL)
     V_xx = A + M                                          # eq. (23b)
     for k in range(nx):
         V_xx[k, k] += beta

@@ -96,7 +96,12 @@ def beta_paper(r: np.ndarray, gaps: np.ndarray) -> float:
     return float(terms.max(initial=0.0))
 
 
-def beta_tight(M: np.ndarray, r: np.ndarray, gaps: np.ndarray, beta_upper: float, rtol: float = 1e-10) -> float:
+# The bisection's relative tolerance on β. Tight enough that the compiled twin (rh_ddp.kernels), which bisects in
+# the same way but rounds differently, lands on the same β to well below the 1e-10 the backends must agree to.
+BETA_RTOL = 1e-13
+
+
+def beta_tight(M: np.ndarray, r: np.ndarray, gaps: np.ndarray, beta_upper: float, rtol: float = BETA_RTOL) -> float:
     """Smallest β ≥ 0 with r_i'(M + βI)^+ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i (DESIGN.md).
 
     One eigendecomposition of M turns each condition into a decreasing scalar function of β; bisection on
