@@ -290,9 +290,15 @@ def test_serve_stops_cleanly_on_ctrl_c():
     process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                text=True)
     try:
-        line = process.stderr.readline()
-        match = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
-        assert match, line
+        # the URL line, after whatever warnings the imports print first
+        seen = []
+        for _ in range(50):
+            line = process.stderr.readline()
+            seen.append(line)
+            match = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+            if match or not line:
+                break
+        assert match, "".join(seen)
         port = int(match.group(1))
         assert port_is_listening(port)
         process.send_signal(signal.SIGINT)
