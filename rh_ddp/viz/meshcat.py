@@ -792,12 +792,14 @@ def serve(vis: meshcat.Visualizer, *, port: int | None = None, stream=None) -> N
     From another machine, tunnel the port over SSH (``ssh -L 7000:127.0.0.1:7000 host``); never expose it.
     """
     stream = sys.stderr if stream is None else stream
-    with start_live_viewer(vis, port=port) as viewer:
-        print(f"Meshcat viewer at {viewer.url}  (Ctrl-C to stop)", file=stream, flush=True)
-        try:
+    # Ctrl-C may come at any moment, even while the URL is being printed: the whole session is inside the try, and
+    # the context manager stops the server on the way out.
+    try:
+        with start_live_viewer(vis, port=port) as viewer:
+            print(f"Meshcat viewer at {viewer.url}  (Ctrl-C to stop)", file=stream, flush=True)
             while viewer.process.poll() is None:
                 time.sleep(0.2)
-        except KeyboardInterrupt:
-            print("stopping the Meshcat viewer", file=stream, flush=True)
-            return
+    except KeyboardInterrupt:
+        print("stopping the Meshcat viewer", file=stream, flush=True)
+        return
     raise RuntimeError(f"the Meshcat server stopped unexpectedly (status {viewer.process.returncode}).")
