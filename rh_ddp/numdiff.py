@@ -23,6 +23,21 @@ def central_difference(fun, z: np.ndarray, h: float = 1e-6) -> np.ndarray:
     return np.stack(cols, axis=-1)
 
 
+def tangent_central_difference(fun, z, codomain, domain=None, h: float = 1e-6) -> np.ndarray:
+    """Jacobian of ``fun`` at z in tangent coordinates, ∂(fun(z ⊕ δ) ⊖ fun(z))/∂δ, by central differences taken
+    on the manifold: ⊖ is ``codomain.difference``, ⊕ is ``domain.integrate`` (plain + when ``domain`` is None)."""
+    z = np.asarray(z, dtype=float)
+    y0 = fun(z)
+    step = (lambda e: z + e) if domain is None else (lambda e: domain.integrate(z, e))
+    n = z.size if domain is None else domain.ndx
+    cols = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = h
+        cols.append((codomain.difference(y0, fun(step(e))) - codomain.difference(y0, fun(step(-e)))) / (2.0 * h))
+    return np.stack(cols, axis=-1)
+
+
 class NumDiffDynamics(DynamicsModel):
     """``model`` with f_x, f_u by central differences."""
 

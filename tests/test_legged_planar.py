@@ -12,6 +12,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from rh_ddp.numdiff import tangent_central_difference
 from rh_ddp import DisturbanceSet, SolverOptions, evaluate, solve
 from rh_ddp.errors import ProblemDefinitionError
 from rh_ddp.legged import (PLANAR_XZ, ContactDynamics, ImpactReset, MultibodyState, VelocityDisturbance,
@@ -31,24 +32,12 @@ def rel_err(A, A_fd) -> float:
 
 def manifold_jacobian(fun, x, state: MultibodyState):
     """∂(fun(x ⊕ δ) ⊖ fun(x))/∂δ by central differences on the manifold."""
-    y0 = fun(x)
-    cols = []
-    for j in range(state.ndx):
-        e = np.zeros(state.ndx)
-        e[j] = H
-        cols.append((state.difference(y0, fun(state.integrate(x, e)))
-                     - state.difference(y0, fun(state.integrate(x, -e)))) / (2 * H))
-    return np.stack(cols, axis=1)
+    return tangent_central_difference(fun, x, state, state, H)
 
 
 def euclidean_jacobian(fun, z, state: MultibodyState):
-    y0 = fun(z)
-    cols = []
-    for j in range(len(z)):
-        e = np.zeros(len(z))
-        e[j] = H
-        cols.append((state.difference(y0, fun(z + e)) - state.difference(y0, fun(z - e))) / (2 * H))
-    return np.stack(cols, axis=1)
+    """∂(fun(z + δ) ⊖ fun(z))/∂δ for a Euclidean argument z (controls, disturbances)."""
+    return tangent_central_difference(fun, z, state, None, H)
 
 
 def random_walker_state(rng) -> np.ndarray:
