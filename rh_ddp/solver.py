@@ -6,7 +6,7 @@ One iteration:
    :func:`rh_ddp.riccati.riccati_step` at every continuous step, :func:`rh_ddp.riccati.reset_step` at the reset
    (eq. 11 when D = {0}, eqs. 17–24 otherwise). If some Q_uu + μI is not positive definite, μ is raised and the
    pass restarts (Levenberg–Marquardt).
-2. **Forward pass** (Algorithm 2): for ε = 1, ½, ¼, ... roll the policy ū + εκ + K(x − x̄) out under every vertex
+2. **Forward pass** (Algorithm 2): for ε = 1, ½, ¼, ... roll the policy ū + εκ + K(x ⊖ x̄) out under every vertex
    d_i through the full reset and accept the first ε satisfying the Armijo condition on the worst-case cost,
 
    .. math::  \max_i J(x_0, \bar u; d_i) \le J_{\max}^{\text{prev}} - b\,\Delta V(\epsilon), \qquad
@@ -23,8 +23,15 @@ below ``tol``·(1 + |J|); *max-iterations* at the cap; *failed* (with a reason) 
 maximum or the model returns NaN/Inf where no smaller step avoids it. In every case the result holds the last
 iterate that was accepted, never a NaN.
 
-The initial trajectory is the rollout of the warm start U_WS under every vertex (Algorithm 3, line 3, rolled out
+The initial trajectory is the rollout of the warm start under every vertex (Algorithm 3, line 3, rolled out
 under all vertices rather than d_nom alone, so that J_max^prev is the true worst case from the first iteration).
+The warm start is U_WS (controls, open loop) or a policy / result (with its gains and constraint multipliers).
+
+Beyond the paper: step constraints (a switching surface at the reset, terminal equalities) by an augmented-
+Lagrangian outer loop (:mod:`rh_ddp.constraints`), and ``SolverOptions.adaptive_beta``, a trust-region-like scale
+η on β (off by default; with it, an accepted step is still a decrease of the true worst case, but one taken with
+η < 1 is not covered by Theorem 1). Gains, Jacobians and value derivatives live in the tangent space of the
+problem's state (:mod:`rh_ddp.state`), so floating bases work on their manifold.
 
 Backends (``SolverOptions.backend``): ``"numba"`` (the default) runs the backward pass as one compiled sweep on
 each side of the reset (:func:`rh_ddp.kernels.riccati_sweep`, for any model: it takes the stacked derivatives)
