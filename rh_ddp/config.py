@@ -37,7 +37,8 @@ Schema (every key; "required" keys have no default)
   (``[]``: free flight).
 - ``after`` (list, required): contacts after the impact.
 - ``impact`` (list, required, a subset of ``after``): the frames that touch down at the reset.
-- ``type`` (``"3d"`` point contacts or ``"6d"`` flat ones, default ``"3d"``).
+- ``type`` (``"3d"`` point contacts, ``"6d"`` flat ones, or ``"planar_xz"`` point contacts of a robot moving in
+  the x–z plane, default ``"3d"``).
 - ``projection`` (``"keep"`` or ``"energy"``, default ``"keep"``): how the disturbed velocity is projected back onto
   the contacts (see :mod:`rh_ddp.legged`).
 - ``ground_height`` (number, default 0): the ground's z (m), where the touchdown constraint puts the impact frames.
@@ -576,7 +577,7 @@ def _model_config(doc, robot: _Section, text, base_dir: Path, source: str) -> Pl
         contacts.fail(f"[contacts] impact frame {missing[0]!r} must also be in [contacts] after")
     if not impact:
         contacts.fail("[contacts] impact must name at least one frame")
-    contact_type = contacts.string("type", "3d", choices=("3d", "6d"))
+    contact_type = contacts.string("type", "3d", choices=("3d", "6d", legged.PLANAR_XZ))
     projection = contacts.string("projection", "keep", choices=("keep", "energy"))
     ground = contacts.number("ground_height", 0.0)
     touchdown = contacts.boolean("touchdown_constraint", None)
