@@ -738,9 +738,9 @@ def _model_config(doc, robot: _Section, text, base_dir: Path, source: str) -> Pl
         if robot.has("urdf"):
             return viz.RobotVisual.from_urdf(urdf_path, package_dirs=package_dirs,
                                              root_joint=pin.JointModelFreeFlyer() if floating_base else None)
-        import example_robot_data
+        from .legged import load_example_robot
 
-        return example_robot_data.load(robot.data["name"])
+        return load_example_robot(robot.data["name"])
 
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=label, problem=problem,

@@ -231,22 +231,55 @@ def load_robot(urdf_or_name, floating_base: bool = True) -> RobotModel:
             raise ModelLoadError(f"the URDF {spec!r} could not be parsed ({detail}).") from None
         return RobotModel(model, {}, spec)
     if spec not in _ERD_CACHE:
-        try:
-            import example_robot_data as erd
-        except ImportError:
-            raise ModelLoadError(
-                f"{spec!r} is not a URDF file and example-robot-data is not installed to look it up.") from None
-        if spec not in erd.ROBOTS:
-            import difflib
-
-            close = difflib.get_close_matches(spec, list(erd.ROBOTS), n=3)
-            hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
-            raise ModelLoadError(
-                f"unknown robot {spec!r}: neither a URDF file nor an example-robot-data robot{hint}.")
-        robot = erd.load(spec)
+        robot = load_example_robot(spec)
         refs = {e.key(): np.array(e.data(), dtype=float) for e in robot.model.referenceConfigurations}
         _ERD_CACHE[spec] = RobotModel(robot.model, refs, f"example-robot-data:{spec}")
     return _ERD_CACHE[spec]
+
+
+def _example_robot_data():
+    """The ``example_robot_data`` module; ModelLoadError saying which distribution is missing if it is not there.
+
+    Since 4.4 the robot files (distribution ``example-robot-data``) and the Python loaders (distribution
+    ``example-robot-data-loaders``, module ``example_robot_data``) are two packages, so "installed" can mean
+    either: name the one that is really missing."""
+    try:
+        import example_robot_data
+    except ImportError:
+        from importlib import metadata
+
+        def version(dist):
+            try:
+                return metadata.version(dist)
+            except metadata.PackageNotFoundError:
+                return None
+
+        data, loaders = version("example-robot-data"), version("example-robot-data-loaders")
+        if data is not None and loaders is None:
+            what = (f"example-robot-data {data} is installed but has only the robot files: its Python module "
+                    f"example_robot_data comes with example-robot-data-loaders, which is not installed "
+                    f"(reinstall rh-ddp, or pip install example-robot-data-loaders)")
+        else:
+            what = "the Python module example_robot_data (package example-robot-data-loaders) is not installed"
+        raise ModelLoadError(f"robots by name need {what}.") from None
+    return example_robot_data
+
+
+def load_example_robot(name: str):
+    """example-robot-data's ``RobotWrapper`` for ``name`` (model, visual model, URDF path); ModelLoadError with
+    close matches for an unknown name, or naming the missing package."""
+    erd = _example_robot_data()
+    if name not in erd.ROBOTS:
+        import difflib
+
+        close = difflib.get_close_matches(name, list(erd.ROBOTS), n=3)
+        hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+        raise ModelLoadError(f"unknown robot {name!r}: neither a URDF file nor an example-robot-data robot{hint}.")
+    try:
+        return erd.load(name)
+    except (OSError, ValueError, RuntimeError) as exc:  # files missing from the data package, or unparsable
+        raise ModelLoadError(f"example-robot-data could not load {name!r} ({str(exc).strip() or type(exc).__name__}"
+                             f"): its robot files may not match the loaders' version.") from None
 
 
 def frame_id(model: pin.Model, name: str) -> int:
