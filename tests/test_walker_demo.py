@@ -48,3 +48,20 @@ def test_walker_targets(walker_report):
     # the bound is a lower bound: no policy's worst case on the grid (which contains the vertices) is below it,
     # up to the solver tolerance of the per-vertex plans
     assert rh["worst_cost"] >= bound * (1 - 1e-4) and hs["worst_cost"] >= bound * (1 - 1e-4)
+
+
+def test_walker_json_fields_are_read_at_the_right_grid_points(walker_report):
+    """nominal_cost is the grid's d = (0, 0) point, worst_cost/worst_d its maximum, the bound the largest per-vertex
+    optimum, and the solver's vertex costs are the closed-loop costs at the grid's corners (issue 19)."""
+    report, _ = walker_report
+    ds = [tuple(d) for d in report["grid"]["d"]]
+    i0 = ds.index((0.0, 0.0))
+    for method, r in report["results"].items():
+        costs = report["grid"][method]
+        assert r["nominal_cost"] == costs[i0]
+        i_worst = max(range(len(costs)), key=costs.__getitem__)
+        assert r["worst_cost"] == costs[i_worst] and tuple(r["worst_d"]) == ds[i_worst]
+        for vertex, cost in zip(r["vertices"], r["vertex_costs"]):
+            assert cost == pytest.approx(costs[ds.index(tuple(vertex))], rel=1e-9)
+    bound = report["bound"]
+    assert bound["worst_case_lower_bound"] == max(bound["vertex_optimal_costs"])
