@@ -4,28 +4,45 @@
 [--out DIR] [--json] [--verbose]``
 
 ``rh-ddp demo walker [--scenario paper|swing] [--beta-scale fixed|adaptive] [--max-iter N] [--meshcat]
-[--html FILE] [--out DIR] [--json] [--verbose]``
+[--html FILE] [--force] [--out DIR] [--json] [--verbose]``
 
 ``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE] [--verbose] [--force]``
 
-``rh-ddp show RESULT.npz [--html FILE]``
+``rh-ddp show RESULT.npz [--html FILE] [--force]``
 
 With ``--json`` exactly one JSON object goes to stdout (DESIGN.md's contract); the iteration log and notes go to
 stderr. A user error (bad arguments, bad input) prints one line on stderr and exits with status 2, without a
 traceback and without writing anything.
+
+Files (:mod:`rh_ddp.outputs`, one rule for all): every output path is checked before any work; every file is
+written to a temporary file and the files of a run are published together at the end, or none of them. A result
+or HTML file that exists (even as a symbolic link) is kept unless ``--force``, which replaces it (a link itself,
+never its target); the figures in a demo's ``--out`` folder are the demo's own and replaced on every run. A full
+disk or an unwritable folder is one line, exit status 2, nothing left behind.
+
+A failed solve still reports: the statuses are printed, and a figure that cannot be drawn is skipped with a note
+(``figures_skipped`` in the JSON). SIGINT, SIGTERM, SIGHUP and SIGQUIT remove the temporary files and exit with
+128 + the signal's number after one line ("rh-ddp: interrupted (SIGTERM)"). A closed stdout pipe (``| head``)
+ends quietly with status 141, like Unix tools killed by SIGPIPE; stdout that cannot be written (``> /dev/full``)
+is one line and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
+import signal
 import sys
 from pathlib import Path
 
 from .errors import RhDdpError
+from .outputs import TERMINATION_SIGNALS
 
 EXIT_USAGE = 2
+EXIT_BROKEN_PIPE = 128 + getattr(signal, "SIGPIPE", 13)  # what a shell reports for a tool killed by SIGPIPE
 
 
 class UsageError(RhDdpError):
@@ -66,22 +83,6 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def _output_dir(text: str) -> Path:
-    path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} exists and is not a directory")
-    return path
-
-
-def _html_file(text: str) -> Path:
-    path = Path(text)
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a directory, not a file name")
-    if not path.parent.is_dir() and str(path.parent) not in ("", "."):
-        raise argparse.ArgumentTypeError(f"the folder {path.parent} does not exist")
-    return path
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rh-ddp", description="Robust Hybrid DDP: robust motions through uncertain impacts.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -109,28 +110,31 @@ def build_parser() -> argparse.ArgumentParser:
                          "default: fixed for paper, adaptive for swing")
     wk.add_argument("--meshcat", action="store_true",
                     help="animate both gaits under every vertex in a live Meshcat viewer on 127.0.0.1 (Ctrl-C stops)")
-    wk.add_argument("--html", type=_html_file, metavar="FILE",
+    wk.add_argument("--html", type=Path, metavar="FILE",
                     help="write the animation as one self-contained HTML file that plays offline")
+    wk.add_argument("--force", action="store_true", help="overwrite an existing HTML file")
     _common_output_args(wk, "rh-ddp-output/walker")
 
     pl = sub.add_parser("plan", help="plan a robust motion for the task a TOML config describes")
     pl.add_argument("config", type=Path, metavar="CONFIG.toml", help="the task (see the README for every key)")
     pl.add_argument("--out", type=Path, required=True, metavar="RESULT.npz", help="where to write the result file")
     pl.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
-    pl.add_argument("--html", type=_html_file, metavar="FILE", help="also write the animation as one HTML file")
+    pl.add_argument("--html", type=Path, metavar="FILE", help="also write the animation as one HTML file")
     pl.add_argument("--verbose", action="store_true", help="iteration log on stderr")
     pl.add_argument("--force", action="store_true", help="overwrite an existing result or HTML file")
 
     sh = sub.add_parser("show", help="animate a saved result (live viewer on 127.0.0.1, or --html FILE)")
     sh.add_argument("result", type=Path, metavar="RESULT.npz")
-    sh.add_argument("--html", type=_html_file, metavar="FILE",
+    sh.add_argument("--html", type=Path, metavar="FILE",
                     help="write one self-contained HTML file instead of serving live")
+    sh.add_argument("--force", action="store_true", help="overwrite an existing HTML file")
     return parser
 
 
 def _common_output_args(p: argparse.ArgumentParser, default_out: str) -> None:
-    p.add_argument("--out", type=_output_dir, default=Path(default_out),
-                   help=f"folder for the figures (default ./{default_out})")
+    p.add_argument("--out", type=Path, default=Path(default_out),
+                   help=f"folder for the figures, created if missing; its figures are replaced on every run "
+                        f"(default ./{default_out})")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     p.add_argument("--verbose", action="store_true", help="iteration log on stderr")
 
@@ -147,20 +151,13 @@ def _run_double_integrator(args) -> tuple[dict, str]:
 def _run_walker(args) -> tuple[dict, str]:
     from .demos import walker as demo
 
-    animate = args.meshcat or args.html is not None
     adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
-                      keep_results=animate, adaptive_beta=adaptive)
-    if animate:
-        from .viz import meshcat as viz
-
-        problem, results = report.pop("_problem"), report.pop("_results")
-        vis = viz.animate_results(problem, results)
-        if args.html is not None:
-            report["html"] = str(viz.write_html(args.html, vis, title="rh-ddp: two-link walker, HS-DDP and RH-DDP"))
-        if args.meshcat:
-            report["_serve"] = vis  # served after the report is printed, until Ctrl-C
-    return report, demo.format_report(report) + (f"\nanimation: {report['html']}" if "html" in report else "")
+                      adaptive_beta=adaptive, html=args.html, force=args.force, keep_animation=args.meshcat)
+    vis = report.pop("_animation", None)
+    if vis is not None:
+        report["_serve"] = vis  # served after the report is printed, until Ctrl-C
+    return report, demo.format_report(report)
 
 
 DEMOS = {"double-integrator": _run_double_integrator, "walker": _run_walker}
@@ -176,7 +173,7 @@ def _run_plan(args) -> tuple[dict, str]:
 def _run_show(args) -> tuple[dict, str]:
     from . import plan
 
-    report = plan.show(args.result, html=args.html, live=args.html is None)
+    report = plan.show(args.result, html=args.html, live=args.html is None, force=args.force)
     text = f"animation: {report['html']}" if report.get("html") else "viewer stopped"
     return {"html": report.get("html")}, text
 
@@ -198,7 +195,73 @@ def _json_safe(obj):
     return obj
 
 
-def main(argv: list[str] | None = None) -> int:
+class Terminated(BaseException):
+    """A termination signal (SIGTERM, SIGHUP, SIGQUIT) arrived: raised like KeyboardInterrupt for SIGINT, so that
+    every ``finally`` and cleanup on the way out runs (the temporary files of :mod:`rh_ddp.outputs`)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_raise():
+    """Turn the termination signals into exceptions for the duration of a command: SIGINT into KeyboardInterrupt,
+    the others into :class:`Terminated`. Signals a parent chose to ignore (``nohup`` and SIGHUP) stay ignored, and
+    the previous handlers come back afterwards."""
+    import threading
+
+    previous = {}
+
+    def on_signal(signum, frame):
+        for caught in previous:  # the first signal interrupts the run; a repeated one must not cut its cleanup
+            signal.signal(caught, signal.SIG_IGN)
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated(signum)
+
+    if threading.current_thread() is threading.main_thread():  # (only the main thread may set handlers)
+        for signum in TERMINATION_SIGNALS:
+            if signal.getsignal(signum) in (signal.SIG_DFL, signal.default_int_handler):
+                previous[signum] = signal.signal(signum, on_signal)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush of what could not be written does not
+    fail again with a traceback (the Python documentation's recipe for SIGPIPE)."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
+def _print_report(report: dict, text: str, as_json: bool) -> int:
+    """Write the report to stdout and flush it here, where a closed pipe or a full device is handled."""
+    if as_json:  # (the text report lists them itself)
+        for name, reason in report.get("figures_skipped", {}).items():
+            print(f"rh-ddp: note: {name} not drawn: {reason}", file=sys.stderr)
+    try:
+        if sys.stdout is None:
+            raise OSError("standard output is closed")
+        sys.stdout.write(json.dumps(_json_safe(report), allow_nan=False) + "\n" if as_json else text + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:  # the reader left (| head): stop quietly, as Unix tools do
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    except OSError as exc:
+        _silence_stdout()
+        print(f"rh-ddp: error: could not write the report to standard output: {exc.strerror or exc}.",
+              file=sys.stderr)
+        return EXIT_USAGE
+    return 0
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         report, text = _dispatch(args)
@@ -208,21 +271,26 @@ def main(argv: list[str] | None = None) -> int:
     except RhDdpError as exc:
         print(f"rh-ddp: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("rh-ddp: interrupted", file=sys.stderr)
-        return 130
     live = report.pop("_serve", None)
-    if getattr(args, "json", False):
-        json.dump(_json_safe(report), sys.stdout, allow_nan=False)
-        sys.stdout.write("\n")
-    else:
-        print(text)
-    if live is not None:
+    status = _print_report(report, text, getattr(args, "json", False))
+    if live is not None and status == 0:
         from .viz import meshcat as viz
 
-        sys.stdout.flush()
         viz.serve(live)  # prints its 127.0.0.1 URL on stderr; returns on Ctrl-C
-    return 0
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    with _signals_raise():
+        try:
+            return _run(argv)
+        except KeyboardInterrupt:
+            name, status = "SIGINT", 128 + signal.SIGINT
+        except Terminated as exc:
+            name, status = signal.Signals(exc.signum).name, 128 + exc.signum
+        with contextlib.suppress(OSError, ValueError):
+            print(f"rh-ddp: interrupted ({name})", file=sys.stderr)
+        return status
 
 
 if __name__ == "__main__":  # pragma: no cover

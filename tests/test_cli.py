@@ -1,11 +1,21 @@
-"""The rh-ddp command: the JSON contract of DESIGN.md and exit status 2 on bad input, through a real subprocess."""
+"""The rh-ddp command: the JSON contract of DESIGN.md and exit status 2 on bad input, through a real subprocess; and
+every file it writes (rh_ddp.outputs): checked before the solve, published whole or not at all, one overwrite rule,
+termination signals, closed pipes and full devices."""
 
+import errno
+import importlib.resources
 import json
+import os
+import signal
 import subprocess
 import sys
 import tempfile
+import time
+from pathlib import Path
 
 import pytest
+
+from rh_ddp import cli
 
 
 def run_cli(*args, cwd=None):
@@ -78,7 +88,7 @@ def test_out_that_is_a_file_is_rejected(tmp_path):
     assert proc.returncode == 2 and "not a directory" in proc.stderr
 
 
-EXAMPLES = __import__("pathlib").Path(__file__).resolve().parent.parent / "examples"
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 def test_plan_and_show_from_the_command_line(tmp_path):
@@ -114,3 +124,254 @@ def test_plan_bad_config_exit_2_nothing_written(tmp_path, content, words):
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
     assert words.lower() in proc.stderr.lower()
     assert not (tmp_path / "r.npz").exists()
+
+
+# -- every file the tool writes (rh_ddp.outputs): checked first, published whole, one overwrite rule ----------------
+WALKER_URDF = importlib.resources.files("rh_ddp.urdf") / "two_link_walker.urdf"
+TINY_PLAN = f"""
+[robot]
+urdf = "{WALKER_URDF}"
+floating_base = false
+[contacts]
+before = ["stance_foot"]
+after = ["swing_foot"]
+impact = ["swing_foot"]
+type = "planar_xz"
+[disturbance]
+coordinates = [[0], [3]]
+kinds = "scale"
+nominal = 0.8
+lower = [-0.2, -0.2]
+upper = [0.2, 0.2]
+[timing]
+dt = 0.003
+horizon = 10
+reset_step = 1
+[initial_state]
+x0 = [0.5795, 0.9833, 0.1832, 0.3687, 0.8365, -0.1556, 0.8508, 0.7784]
+[costs]
+control_weights = 1e-3
+terminal_weights = [0.0, 100.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0]
+reference_configuration = [0.6, 1.0, 0.0, 0.0]
+[evaluation]
+grid = 2
+[solver]
+max_iter = 3
+"""
+
+
+@pytest.fixture
+def tiny_plan(tmp_path):
+    """A planar config that plans in about a second (n = 10, a 2 x 2 grid, 3 iterations)."""
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY_PLAN)
+    return cfg
+
+
+def _no_solve(*args, **kwargs):
+    raise AssertionError("the solver ran although an output cannot be written")
+
+
+def _one_error_line(capsys, *words):
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rh-ddp: error: ") and "Traceback" not in err, err
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+def _leftovers(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.rglob("*") if p.name.endswith(".tmp"))
+
+
+def test_plan_checks_out_and_html_before_solving(tmp_path, tiny_plan, monkeypatch, capsys):
+    monkeypatch.setattr("rh_ddp.plan.solve_config", _no_solve)
+    (tmp_path / "plain").write_text("x")
+    (tmp_path / "taken.html").write_text("keep me")
+    cases = [
+        (["--out", str(tmp_path / "plain" / "r.npz")], "plain is not a directory"),
+        (["--out", "/proc/r.npz"], "not writable"),
+        (["--out", str(tmp_path / "r.npz"), "--html", str(tmp_path / "plain" / "v.html")], "HTML file"),
+        (["--out", str(tmp_path / "r.npz"), "--html", "/proc/v.html"], "not writable"),
+        (["--out", str(tmp_path / "r.npz"), "--html", str(tmp_path / "taken.html")], "already exists"),
+    ]
+    before = sorted(os.listdir(tmp_path))
+    for args, words in cases:
+        assert cli.main(["plan", str(tiny_plan), *args]) == 2
+        _one_error_line(capsys, words)
+    assert sorted(os.listdir(tmp_path)) == before and (tmp_path / "taken.html").read_text() == "keep me"
+
+
+def test_demo_outputs_are_checked_before_solving(tmp_path, monkeypatch, capsys):
+    from rh_ddp.demos import walker
+
+    monkeypatch.setattr(walker, "solve_walker", _no_solve)
+    monkeypatch.setattr("rh_ddp.demos.double_integrator.solve", _no_solve)
+    (tmp_path / "plain").write_text("x")
+    (tmp_path / "taken.html").write_text("keep me")
+    cases = [
+        (["demo", "walker", "--out", str(tmp_path / "figs"), "--html", str(tmp_path / "taken.html")], "already exists"),
+        (["demo", "walker", "--out", str(tmp_path / "figs"), "--html", "/proc/w.html"], "not writable"),
+        (["demo", "walker", "--out", str(tmp_path / "plain" / "figs")], "plain is not a directory"),
+        (["demo", "double-integrator", "--out", "/proc/figs"], "not writable"),
+        (["demo", "double-integrator", "--out", str(tmp_path / "plain")], "not a directory"),
+    ]
+    for args, words in cases:
+        assert cli.main(args) == 2
+        _one_error_line(capsys, words)
+    assert sorted(os.listdir(tmp_path)) == ["plain", "taken.html"]
+
+
+def test_when_the_html_cannot_be_written_the_result_file_is_not_left(tmp_path, tiny_plan, monkeypatch, capsys):
+    from rh_ddp.outputs import StagedOutputs
+
+    add = StagedOutputs.add
+
+    def html_on_a_full_disk(self, path, write, **kwargs):
+        if kwargs.get("what") == "HTML file":
+            def write(handle):
+                handle.write(b"<!DOCTYPE html> half a page")
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return add(self, path, write, **kwargs)
+
+    monkeypatch.setattr(StagedOutputs, "add", html_on_a_full_disk)
+    out, html = tmp_path / "r.npz", tmp_path / "v.html"
+    assert cli.main(["plan", str(tiny_plan), "--out", str(out), "--html", str(html)]) == 2
+    _one_error_line(capsys, "could not write the HTML file", "No space left on device")
+    assert sorted(os.listdir(tmp_path)) == ["tiny.toml"]  # neither file, no temporary file
+
+
+def test_a_full_disk_while_drawing_a_figure_leaves_no_partial_png(tmp_path, monkeypatch, capsys):
+    import matplotlib.figure
+
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    (figs / "fig1_cost_over_d.png").write_bytes(b"last run's figure")
+    save = matplotlib.figure.Figure.savefig
+    calls = []
+
+    def second_figure_on_a_full_disk(self, handle, **kwargs):
+        calls.append(handle)
+        if len(calls) == 2:  # fig1 is staged; the disk fills up while fig2 is written
+            handle.write(b"\x89PNG half")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return save(self, handle, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", second_figure_on_a_full_disk)
+    assert cli.main(["demo", "double-integrator", "--max-iter", "3", "--out", str(figs)]) == 2
+    _one_error_line(capsys, "fig2_phase.png", "No space left on device")
+    assert sorted(os.listdir(figs)) == ["fig1_cost_over_d.png"]  # no partial PNG, no temporary file ...
+    assert (figs / "fig1_cost_over_d.png").read_bytes() == b"last run's figure"  # ... and nothing half-updated
+
+
+def test_show_keeps_an_existing_html_and_link_without_force(tmp_path, capsys):
+    html = tmp_path / "view.html"
+    html.write_text("keep me")
+    assert cli.main(["show", str(tmp_path / "missing.npz"), "--html", str(html)]) == 2
+    _one_error_line(capsys, "view.html already exists; pass --force")
+    assert html.read_text() == "keep me"
+    # with --force the HTML file is acceptable, and the next problem (the missing result) is reported
+    assert cli.main(["show", str(tmp_path / "missing.npz"), "--html", str(html), "--force"]) == 2
+    assert "missing.npz" in _one_error_line(capsys) and html.read_text() == "keep me"
+    link = tmp_path / "link.html"
+    link.symlink_to(tmp_path / "nowhere.html")
+    assert cli.main(["show", str(tmp_path / "missing.npz"), "--html", str(link)]) == 2
+    _one_error_line(capsys, "already exists")
+    assert link.is_symlink() and not (tmp_path / "nowhere.html").exists()
+
+
+def test_plan_refuses_a_dangling_symlink_and_replaces_the_link_with_force(tmp_path, tiny_plan, capsys):
+    out = tmp_path / "r.npz"
+    out.symlink_to(tmp_path / "elsewhere.npz")
+    assert cli.main(["plan", str(tiny_plan), "--out", str(out)]) == 2
+    _one_error_line(capsys, "already exists")
+    assert cli.main(["plan", str(tiny_plan), "--out", str(out), "--force", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["out"] == str(out)
+    assert out.is_file() and not out.is_symlink() and not (tmp_path / "elsewhere.npz").exists()
+
+
+def test_a_failed_solve_still_prints_its_json_and_skips_the_figures(tmp_path):
+    figs = tmp_path / "figs"
+    proc = run_cli("demo", "double-integrator", "--json", "--x0", "1e308", "0", "--out", str(figs))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)  # valid JSON: no NaN, no Infinity
+    assert {r["status"] for r in report["results"].values()} == {"failed"}
+    assert all(r["message"] for r in report["results"].values())
+    assert set(report["figures"]) | set(report["figures_skipped"]) == {"cost_over_d", "phase"}
+    assert report["figures_skipped"] and "Traceback" not in proc.stderr
+    for name in report["figures_skipped"]:
+        assert f"{name} not drawn" in proc.stderr
+    assert not figs.exists() or all(p.read_bytes()[:4] == b"\x89PNG" for p in figs.iterdir())
+
+
+def test_a_closed_stdout_pipe_ends_quietly(tmp_path):
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before anything is written: every write gets EPIPE
+    try:
+        proc = subprocess.run([sys.executable, "-P", "-m", "rh_ddp.cli", "demo", "double-integrator", "--json",
+                               "--max-iter", "3", "--out", str(tmp_path / "figs")], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, cwd=tempfile.gettempdir(), timeout=600)
+    finally:
+        os.close(write_end)
+    assert proc.returncode == cli.EXIT_BROKEN_PIPE and proc.stderr == ""
+
+
+def test_stdout_on_a_full_device_is_one_line_and_exit_2(tmp_path):
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full here")
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-P", "-m", "rh_ddp.cli", "demo", "double-integrator", "--json",
+                               "--max-iter", "3", "--out", str(tmp_path / "figs")], stdout=full,
+                              stderr=subprocess.PIPE, text=True, cwd=tempfile.gettempdir(), timeout=600)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0] and "Traceback" not in proc.stderr
+
+
+SLOW_WRITER = """
+import signal, sys, time
+from pathlib import Path
+import matplotlib.figure
+
+for s in (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):  # whatever the test runner ignores
+    signal.signal(s, signal.SIG_DFL)
+signal.signal(signal.SIGINT, signal.default_int_handler)
+marker = Path(sys.argv[1])
+
+def slow_savefig(self, handle, **kwargs):  # half a PNG in the temporary file, then wait for the signal
+    handle.write(b"\\x89PNG half")
+    handle.flush()
+    marker.write_text("writing")
+    while True:
+        time.sleep(0.01)
+
+matplotlib.figure.Figure.savefig = slow_savefig
+from rh_ddp.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT],
+                         ids=lambda s: signal.Signals(s).name)
+def test_a_termination_signal_while_writing_removes_the_temporary_files(tmp_path, signum):
+    driver, marker, figs = tmp_path / "driver.py", tmp_path / "writing", tmp_path / "figs"
+    driver.write_text(SLOW_WRITER)
+    proc = subprocess.Popen([sys.executable, "-P", str(driver), str(marker), "demo", "double-integrator",
+                             "--max-iter", "3", "--out", str(figs)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tempfile.gettempdir())
+    try:
+        for _ in range(6000):  # synchronised on the marker the writer leaves, not on a guessed delay
+            if marker.exists() or proc.poll() is not None:
+                break
+            time.sleep(0.01)
+        assert marker.exists(), proc.communicate()[1]
+        assert _leftovers(figs)  # the temporary PNG is there now ...
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    name = signal.Signals(signum).name
+    assert proc.returncode == 128 + signum, err
+    assert err.strip().splitlines() == [f"rh-ddp: interrupted ({name})"] and out == ""
+    assert not figs.exists()  # ... and gone, with the folder the run created

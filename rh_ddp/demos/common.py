@@ -1,8 +1,13 @@
-"""What every demo reports: one JSON-ready record per method (DESIGN.md's contract) and a text table."""
+"""What every demo reports: one JSON-ready record per method (DESIGN.md's contract), a text table, and the
+figures drawn (or, with the reason, the ones that could not be drawn)."""
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
+
+from ..outputs import OutputError
 
 from ..rollout import Evaluation
 from ..solver import SolveResult
@@ -60,3 +65,32 @@ def grid_record(ds: np.ndarray, evaluations: dict[str, Evaluation]) -> dict:
     for method, ev in evaluations.items():
         out[method] = ev.costs.tolist()
     return out
+
+
+def draw_each(drawers: dict[str, Callable[[], object]]) -> tuple[dict[str, object], dict[str, str]]:
+    """Call every drawer (a figure or an animation, staged by the caller): ({name: what it returned},
+    {name: why it could not be drawn}).
+
+    A figure that cannot be drawn — its data holds NaN or Inf after a failed solve, or matplotlib or Meshcat
+    raises — is skipped with its reason, so that the report of a failed solve is still printed; a file that
+    cannot be written (:class:`rh_ddp.outputs.OutputError`: a full disk, say) still stops the run."""
+    drawn, skipped = {}, {}
+    for name, draw in drawers.items():
+        try:
+            drawn[name] = draw()
+        except OutputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any drawing failure: skip the figure, keep the report
+            skipped[name] = _why_not_drawn(exc)
+    return drawn, skipped
+
+
+def _why_not_drawn(exc: Exception) -> str:
+    from ..viz.plots import FigureNotDrawn  # (matplotlib is loaded by then if a figure was being drawn)
+
+    return str(exc) if isinstance(exc, FigureNotDrawn) else f"it could not be drawn ({type(exc).__name__}: {exc})"
+
+
+def format_skipped(skipped: dict[str, str]) -> list[str]:
+    """The text report's lines for the figures that were not drawn."""
+    return [f"not drawn: {name}: {reason}" for name, reason in skipped.items()]

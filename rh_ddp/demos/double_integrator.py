@@ -1,4 +1,9 @@
-"""``rh-ddp demo double-integrator``: the paper's §5.1, HS-DDP against RH-DDP, with Figures 1 and 2."""
+"""``rh-ddp demo double-integrator``: the paper's §5.1, HS-DDP against RH-DDP, with Figures 1 and 2.
+
+The figure folder is the demo's own: it is checked before solving (created when the figures are written) and its
+figures are replaced on every run; a figure that cannot be drawn (a failed solve's NaN or Inf) is skipped and the
+report says why (``figures_skipped``).
+"""
 
 from __future__ import annotations
 
@@ -7,17 +12,22 @@ from pathlib import Path
 import numpy as np
 
 from ..double_integrator import DEFAULT_X0, double_integrator_problem
+from ..outputs import StagedOutputs, check_folder, check_output
 from ..rollout import evaluate
 from ..solver import SolverOptions, VerboseLog, solve
 from ..viz.plots import plot_cost_over_disturbance_1d, plot_phase_1d
-from .common import format_table, grid_record, method_record
+from .common import draw_each, format_skipped, format_table, grid_record, method_record
 
 GRID_POINTS = 101  # over D = [-0.5, 0.5], step 0.01, both vertices and 0 included
+FIGURE_FILES = {"cost_over_d": "fig1_cost_over_d.png", "phase": "fig2_phase.png"}
 
 
 def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_growth: float = 10.0, max_iter: int = 200,
         out_dir: str | Path = "rh-ddp-output/double-integrator", verbose: bool = False) -> dict:
     """Solve both methods, evaluate them over a grid on D, write the figures; return the JSON report."""
+    out = check_folder(out_dir)
+    paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
+             for name, file in FIGURE_FILES.items()}
     robust_problem = double_integrator_problem(x0)
     nominal_problem = robust_problem.with_disturbances(type(robust_problem.events[0].disturbances).nominal(1))
     rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, alpha_growth=alpha_growth, max_iter=max_iter)
@@ -31,19 +41,19 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
     results = {name: method_record(res, evals[name], evals[name].costs[i0])
                for name, res in (("hs-ddp", hs), ("rh-ddp", rh))}
 
-    out = Path(out_dir)
     d_hs = evals["hs-ddp"].worst_d
     i_hs = evals["hs-ddp"].worst_index
-    figures = {
-        "cost_over_d": str(plot_cost_over_disturbance_1d(
-            ds[:, 0], {k: e.costs for k, e in evals.items()}, out / "fig1_cost_over_d.png",
-            title="Double integrator: cost over the disturbance set (cf. paper Fig. 1)")),
-        "phase": str(plot_phase_1d(
-            {f"d = {d_hs[0]:+.2f} (HS-DDP's worst case)": {k: e.xs[i_hs] for k, e in evals.items()},
-             "d = 0 (nominal)": {k: e.xs[i0] for k, e in evals.items()}},
-            robust_problem.events[0].step, out / "fig2_phase.png",
-            title="Double integrator: phase plots (cf. paper Fig. 2)")),
-    }
+    with StagedOutputs() as outputs:
+        figures, skipped = draw_each({
+            "cost_over_d": lambda: plot_cost_over_disturbance_1d(
+                ds[:, 0], {k: e.costs for k, e in evals.items()}, paths["cost_over_d"],
+                title="Double integrator: cost over the disturbance set (cf. paper Fig. 1)", outputs=outputs),
+            "phase": lambda: plot_phase_1d(
+                {f"d = {d_hs[0]:+.2f} (HS-DDP's worst case)": {k: e.xs[i_hs] for k, e in evals.items()},
+                 "d = 0 (nominal)": {k: e.xs[i0] for k, e in evals.items()}},
+                robust_problem.events[0].step, paths["phase"],
+                title="Double integrator: phase plots (cf. paper Fig. 2)", outputs=outputs),
+        })
     return {
         "problem": {
             "name": "double-integrator",
@@ -58,7 +68,8 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
         },
         "results": results,
         "grid": grid_record(ds, evals),
-        "figures": figures,
+        "figures": {name: str(path) for name, path in figures.items()},
+        "figures_skipped": skipped,
     }
 
 
@@ -70,4 +81,5 @@ def format_report(report: dict) -> str:
              f"closed-loop costs over a {len(report['grid']['d'])}-point grid on D:", "",
              format_table(report["results"]), ""]
     lines += [f"figure: {path}" for path in report["figures"].values()]
+    lines += format_skipped(report.get("figures_skipped", {}))
     return "\n".join(lines)

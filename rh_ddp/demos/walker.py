@@ -14,21 +14,30 @@ robust plan has time to shape the state it meets the impact with.
    nominal solution. With m = 1 a single control acts before the impact, so no policy can beat the plan that
    knows d: the maximum over the vertices is a lower bound on any policy's worst case (a local one: DDP finds
    local optima of the walker's nonconvex problem).
+4. The figures (into the demo's own folder, replaced on every run) and, with ``html``, the animation (kept if it
+   exists, unless ``force``: the one overwrite rule of :mod:`rh_ddp.outputs`), all checked before solving and
+   published together at the end, so a failure leaves none of them; a figure that cannot be drawn (a failed
+   solve's NaN or Inf) is skipped and the report says why (``figures_skipped``).
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
+from ..outputs import StagedOutputs, check_distinct, check_folder, check_output
 from ..problem import DisturbanceSet
 from ..rollout import evaluate
 from ..solver import SolverOptions, VerboseLog, solve
 from ..viz.plots import plot_cost_over_disturbance_2d, plot_walker_trajectories
-from .common import format_table, grid_record, method_record
+from .common import draw_each, format_skipped, format_table, grid_record, method_record
 
 GRID_POINTS = 21
+FIGURE_FILES = {"cost_over_d": "fig4_cost_over_d.png", "worst_case_trajectories": "fig5_worst_case.png",
+                "pre_impact": "fig_pre_impact.png"}  # (pre_impact: scenarios with a switching constraint)
+HTML_TITLE = "rh-ddp: two-link walker, HS-DDP and RH-DDP"
 SCENARIOS = ("paper", "swing")  # = two_link_walker.WALKER_SCENARIOS, kept here so the CLI needs no Pinocchio
 
 
@@ -67,8 +76,19 @@ def vertex_optimal_costs(problem, warm_start, max_iter: int = 200) -> np.ndarray
 
 
 def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker",
-        verbose: bool = False, keep_results: bool = False, adaptive_beta: bool | None = None) -> dict:
-    """The whole demo; returns the JSON report (with ``_problem`` and ``_results`` if ``keep_results``)."""
+        verbose: bool = False, keep_results: bool = False, adaptive_beta: bool | None = None, html=None,
+        force: bool = False, keep_animation: bool = False) -> dict:
+    """The whole demo; returns the JSON report (with ``_problem`` and ``_results`` if ``keep_results``).
+
+    ``html``: also write the Meshcat animation there (an existing file only with ``force``). ``keep_animation``:
+    return the animation's visualizer as ``_animation`` (for a live viewer)."""
+    out = check_folder(out_dir)
+    paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
+             for name, file in FIGURE_FILES.items()}
+    if html is not None:  # (in the figure folder, it may be created with it)
+        html_in_out = os.path.abspath(Path(html).parent) == os.path.abspath(out)
+        html = check_output(html, force=force, what="HTML file", create_folder=html_in_out)
+    check_distinct({"the HTML file": html, **{f"the figure {name}": path for name, path in paths.items()}})
     walker = _walker()
     problem, results = solve_walker(scenario, max_iter, verbose, adaptive_beta)
     D = problem.events[0].disturbances
@@ -83,24 +103,38 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
         report_results[name] = record
     hs = results["hs-ddp"]
     bound_costs = vertex_optimal_costs(problem, hs if problem.constraints else hs.us, max_iter)
-    out = Path(out_dir)
+    comparison = _relative_change_over_grid(ds, evals["hs-ddp"].costs, evals["rh-ddp"].costs)
     i_hs = evals["hs-ddp"].worst_index
-    figures = {
-        "cost_over_d": str(plot_cost_over_disturbance_2d(
-            ds, {k: e.costs for k, e in evals.items()}, out / "fig4_cost_over_d.png",
-            labels=("d1 (scales v_x)", "d2 (scales θ̇2)"),
-            title="Two-link walker: closed-loop cost over D (cf. paper Fig. 4)")),
-        "worst_case_trajectories": str(plot_walker_trajectories(
-            {k: e.xs[i_hs] for k, e in evals.items()}, walker.DT, problem.events[0].step,
-            out / "fig5_worst_case.png",
-            title=f"Under HS-DDP's worst case d = ({ds[i_hs][0]:+.2f}, {ds[i_hs][1]:+.2f}) (cf. paper Fig. 5)")),
-    }
-    if problem.constraints:
-        from ..viz.walker_plots import plot_pre_impact_states
+    with StagedOutputs() as outputs:  # every figure and the animation are published together, or none
+        drawers = {
+            "cost_over_d": lambda: plot_cost_over_disturbance_2d(
+                ds, {k: e.costs for k, e in evals.items()}, paths["cost_over_d"],
+                labels=("d1 (scales v_x)", "d2 (scales θ̇2)"),
+                title="Two-link walker: closed-loop cost over D (cf. paper Fig. 4)", outputs=outputs),
+            "worst_case_trajectories": lambda: plot_walker_trajectories(
+                {k: e.xs[i_hs] for k, e in evals.items()}, walker.DT, problem.events[0].step,
+                paths["worst_case_trajectories"],
+                title=f"Under HS-DDP's worst case d = ({ds[i_hs][0]:+.2f}, {ds[i_hs][1]:+.2f}) (cf. paper Fig. 5)",
+                outputs=outputs),
+        }
+        if problem.constraints:
+            from ..viz.walker_plots import plot_pre_impact_states
 
-        figures["pre_impact"] = str(plot_pre_impact_states(
-            {k: r.xs for k, r in results.items()}, problem.events[0].step, out / "fig_pre_impact.png",
-            title="How each plan meets the impact"))
+            drawers["pre_impact"] = lambda: plot_pre_impact_states(
+                {k: r.xs for k, r in results.items()}, problem.events[0].step, paths["pre_impact"],
+                title="How each plan meets the impact", outputs=outputs)
+        figures, skipped = draw_each(drawers)
+        animation = {}
+        if html is not None or keep_animation:
+            from ..viz import meshcat as viz
+
+            animation, not_animated = draw_each({"animation": lambda: viz.animate_results(problem, results)})
+            skipped.update(not_animated)
+            if animation and html is not None:
+                _, not_written = draw_each({"html": lambda: viz.write_html(
+                    html, animation["animation"], title=HTML_TITLE, force=force, outputs=outputs,
+                    create_folder=html_in_out)})
+                skipped.update(not_written)
     report = {
         "problem": {
             "name": "two-link-walker",
@@ -120,11 +154,16 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
             "worst_case_lower_bound": float(bound_costs.max()),
         },
         "grid": grid_record(ds, evals),
-        "comparison": _relative_change_over_grid(ds, evals["hs-ddp"].costs, evals["rh-ddp"].costs),
-        "figures": figures,
+        "comparison": comparison,
+        "figures": {name: str(path) for name, path in figures.items()},
+        "figures_skipped": skipped,
     }
+    if html is not None and animation and "html" not in skipped:
+        report["html"] = str(html)
     if keep_results:
         report["_problem"], report["_results"] = problem, results
+    if keep_animation and animation:
+        report["_animation"] = animation["animation"]
     return report
 
 
@@ -164,4 +203,7 @@ def format_report(report: dict) -> str:
                                             100 * report["comparison"]["max_relative_change"],
                                             *report["comparison"]["max_at_d"]), ""]
     lines += [f"figure: {path}" for path in report["figures"].values()]
+    if "html" in report:
+        lines.append(f"animation: {report['html']}")
+    lines += format_skipped(report.get("figures_skipped", {}))
     return "\n".join(lines)

@@ -43,7 +43,6 @@ import re
 import selectors
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -633,30 +632,19 @@ def scene_html(recorder: SceneRecorder, title: str = "rh-ddp animation") -> str:
                         commands=commands)
 
 
-def write_html(path: str | os.PathLike, vis: meshcat.Visualizer, *, title: str = "rh-ddp animation") -> Path:
+def write_html(path: str | os.PathLike, vis: meshcat.Visualizer, *, title: str = "rh-ddp animation",
+               force: bool = True, outputs=None, create_folder: bool = False) -> Path:
     """Write the scene of ``vis`` (from :func:`animate_cases` / :func:`animate_results`) as one HTML file that plays
-    offline in any browser. The file appears complete or not at all (written to a temporary file in the same
-    directory, then renamed). Returns the path."""
-    page = scene_html(_recorder_of(vis), title)
-    target = Path(path)
-    directory = target.parent if str(target.parent) else Path(".")
-    if not directory.is_dir():
-        raise FileNotFoundError(f"the directory {str(directory)!r} of the HTML file does not exist.")
-    fd, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(page)
-            handle.flush()
-            os.fsync(handle.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes it 0600; give it a normal file's mode
-        os.replace(temporary, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
-    return target
+    offline in any browser. The file appears complete or not at all (:mod:`rh_ddp.outputs`: a temporary file in
+    the same directory, then published). An existing file is replaced unless ``force`` is False (the command line
+    passes its ``--force``); ``outputs``: a :class:`rh_ddp.outputs.StagedOutputs` to stage the file in, published
+    with the run's other files. A missing directory raises :class:`rh_ddp.outputs.OutputFolderMissing` (a
+    FileNotFoundError) unless ``create_folder``. Returns the path."""
+    from ..outputs import write_atomically
+
+    page = scene_html(_recorder_of(vis), title).encode("utf-8")
+    publish = write_atomically if outputs is None else outputs.add
+    return publish(path, lambda handle: handle.write(page), force=force, what="HTML file", create_folder=create_folder)
 
 
 # -- the live viewer ------------------------------------------------------------------------------------------------

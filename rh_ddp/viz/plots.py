@@ -2,10 +2,19 @@
 
 Figure 1 (cost over the disturbance set for each method) and Figure 2 (phase plots with the reset drawn as a
 straight jump) of the paper, plus the 2-D cost maps a two-dimensional disturbance needs.
+
+Every figure is written through :mod:`rh_ddp.outputs` (rendered into a temporary file in the destination folder,
+then published; the folder is created if missing; an existing figure of that name is replaced): a failure leaves
+no partial PNG. ``outputs=`` stages the file in a run's :class:`rh_ddp.outputs.StagedOutputs` instead, published
+with the run's other files. Data holding NaN or Inf (a diverged solve or rollout) is not drawn:
+:class:`FigureNotDrawn` says which argument.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
+from collections.abc import Mapping
 from pathlib import Path
 
 import matplotlib
@@ -14,18 +23,65 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..outputs import write_atomically  # noqa: E402
+
 METHOD_STYLE = {"hs-ddp": dict(color="tab:blue", label="HS-DDP"), "rh-ddp": dict(color="tab:red", label="RH-DDP")}
+_NOT_DATA = ("path", "outputs", "title", "labels")  # the arguments of a plot function that are not its data
 
 
-def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return path
+class FigureNotDrawn(ValueError):
+    """A figure's data cannot be drawn (it holds NaN or Inf)."""
 
 
-def plot_cost_over_disturbance_1d(d: np.ndarray, costs: dict[str, np.ndarray], path, title: str = "") -> Path:
+def _require_finite(name: str, value) -> None:
+    if isinstance(value, Mapping):
+        for key, item in value.items():
+            _require_finite(f"{name}[{key!r}]", item)
+        return
+    try:
+        numbers = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return  # not numbers: not data this check is about
+    if not np.all(np.isfinite(numbers)):
+        raise FigureNotDrawn(f"{name} holds NaN or Inf (a solve or a rollout diverged)")
+
+
+def figure(draw):
+    """Decorate a plot function: refuse non-finite data before drawing, and close every figure it opened even if
+    drawing or writing fails (pyplot keeps open figures alive)."""
+    signature = inspect.signature(draw)
+
+    @functools.wraps(draw)
+    def checked(*args, **kwargs):
+        for name, value in signature.bind(*args, **kwargs).arguments.items():
+            if name not in _NOT_DATA:
+                _require_finite(name, value)
+        open_before = set(plt.get_fignums())
+        try:
+            return draw(*args, **kwargs)
+        finally:
+            for number in set(plt.get_fignums()) - open_before:
+                plt.close(number)
+
+    return checked
+
+
+def _save(fig, path, outputs=None) -> Path:
+    """Render ``fig`` as PNG into a staged temporary file and publish it as ``path`` (replacing an older figure)."""
+    def render(handle):
+        fig.savefig(handle, format="png", dpi=120, bbox_inches="tight")
+
+    try:
+        if outputs is not None:
+            return outputs.add(path, render, force=True, what="figure", create_folder=True)
+        return write_atomically(path, render, force=True, what="figure", create_folder=True)
+    finally:
+        plt.close(fig)
+
+
+@figure
+def plot_cost_over_disturbance_1d(d: np.ndarray, costs: dict[str, np.ndarray], path, title: str = "",
+                                  outputs=None) -> Path:
     """Cost J(d) of each method's closed-loop rollout over a 1-D disturbance grid (the paper's Figure 1)."""
     fig, ax = plt.subplots(figsize=(6, 4))
     d = np.asarray(d).ravel()
@@ -41,11 +97,12 @@ def plot_cost_over_disturbance_1d(d: np.ndarray, costs: dict[str, np.ndarray], p
     ax.set_title(title or "Cost of each policy over the disturbance set")
     ax.grid(alpha=0.3)
     ax.legend()
-    return _save(fig, path)
+    return _save(fig, path, outputs)
 
 
+@figure
 def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step: int, path, labels=("position", "velocity"),
-                  title: str = "") -> Path:
+                  title: str = "", outputs=None) -> Path:
     """Phase plots (state 0 against state 1), one panel per disturbance case, the reset drawn as a straight jump.
 
     ``trajectories[case][method]`` is an (n+1, nx) array; a case is e.g. "d = 0.5 (HS-DDP's worst)".
@@ -69,11 +126,12 @@ def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step: in
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, outputs)
 
 
+@figure
 def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], path, labels=("d1", "d2"),
-                                  title: str = "") -> Path:
+                                  title: str = "", outputs=None) -> Path:
     """Cost maps over a 2-D tensor grid for each method, and the difference RH − HS (the paper's Figure 4)."""
     d = np.asarray(d)
     xs_, ys_ = np.unique(d[:, 0]), np.unique(d[:, 1])
@@ -102,11 +160,12 @@ def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], p
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, outputs)
 
 
+@figure
 def plot_walker_trajectories(trajectories: dict[str, np.ndarray], dt: float, reset_step: int, path,
-                             title: str = "") -> Path:
+                             title: str = "", outputs=None) -> Path:
     """θ1–θ2 portrait (top) and hip forward velocity v_x over time (bottom) per method (the paper's Figure 5).
 
     ``trajectories[method]`` is (n+1, 8) with x = [p_x, p_z, θ1, θ2, v_x, v_z, θ̇1, θ̇2]; the relabelling at the
@@ -140,4 +199,4 @@ def plot_walker_trajectories(trajectories: dict[str, np.ndarray], dt: float, res
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, outputs)

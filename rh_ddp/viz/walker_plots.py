@@ -9,13 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import METHOD_STYLE, _save, plt
+from .plots import METHOD_STYLE, _save, figure, plt
 
 #: The pre-impact quantities compared as bars: (label, index into x).
 PRE_IMPACT_STATE = (("θ1 (rad)", 2), ("θ2 (rad)", 3), ("θ̇1 (rad/s)", 6), ("θ̇2 (rad/s)", 7), ("v_x (m/s)", 4))
 
 
-def plot_pre_impact_states(trajectories: dict[str, np.ndarray], reset_step: int, path, title: str = "") -> Path:
+@figure
+def plot_pre_impact_states(trajectories: dict[str, np.ndarray], reset_step: int, path, title: str = "",
+                           outputs=None) -> Path:
     """How each plan arrives at the impact: one (n+1, nx) trajectory per method (any disturbance: they are the
     same up to x_m), the impact at ``reset_step`` = m.
 
@@ -91,4 +93,4 @@ def plot_pre_impact_states(trajectories: dict[str, np.ndarray], reset_step: int,
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, outputs)
