@@ -7,16 +7,34 @@ arrays, so :func:`load_result` reads with ``allow_pickle=False``. :func:`save_re
 several results in one file (``rh-ddp plan`` stores HS-DDP's beside RH-DDP's), each under its own name prefix, and
 a result's augmented-Lagrangian multipliers travel with it.
 
-Writes go to a temporary file in the destination folder, which is flushed, synced and then renamed over the
-destination (``os.replace`` is atomic on POSIX): an interrupted run never leaves half a file. An existing file is
-not overwritten unless ``force=True``.
+Reading trusts nothing in the file. The loaders open the zip archive themselves, check ``format_version`` (this
+rh-ddp reads version 1), and read only the members they need, each checked from its ``.npy`` header before
+anything is allocated: present, of the expected dtype (float64 numbers, integers, booleans or unicode strings;
+never objects, so never pickles), of the expected rank, declaring exactly the bytes the member holds, and no larger
+than the machine's memory. Then each array's shape is checked against the others (``xs`` (n+1, nx), ``us`` (n, nu),
+``Ks`` (n, nu, ndx), ``kappas`` (n, nu), ``vertices`` (v, nd), ``vertex_costs`` (v,), ``vertex_xs``
+(v, n+1, nx), one (iterations,) column a history field, one vector a multiplier), the JSON members are parsed and
+type-checked, and the values are checked: no stored number is NaN; the trajectories, controls, gains, vertices,
+multipliers, step size α, penalty and solve time are finite; only a *failed* solve's ``worst_cost``,
+``vertex_costs`` and ``constraint_violation`` may be +Inf (the solver reports a rollout that diverged that way,
+beside a finite trajectory); the iteration history, which is only reported, may hold ±Inf. Any failure raises
+:class:`ResultFileError` with one sentence naming the file and the member.
+
+Writes go through :mod:`rh_ddp.outputs`: a temporary file in the destination folder, flushed and synced, then
+published in one atomic step (a hard link that fails if the name exists, or ``os.replace`` with ``force=True``):
+an interrupted or failed write never leaves half a file, and an existing file (or symbolic link) is not
+overwritten unless ``force=True``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
-import tempfile
+import struct
+import zipfile
+import zlib
 from dataclasses import fields
 from pathlib import Path
 
@@ -28,35 +46,22 @@ from .solver import IterationInfo, SolveResult, SolverStatus
 FORMAT_VERSION = 1
 _ARRAYS = ("xs", "us", "Ks", "kappas", "vertices", "vertex_costs", "vertex_xs")
 _SCALARS = ("worst_cost", "worst_vertex", "iterations", "solve_time_s", "alpha", "constraint_violation")
+# each history column is stored with the type IterationInfo declares for it, and read back as that type
+_HISTORY_DTYPES = {f.name: {"bool": bool, "int": int, "float": float}[getattr(f.type, "__name__", f.type)]
+                   for f in fields(IterationInfo)}
 
 
 class ResultFileError(RhDdpError):
-    """A result file cannot be written (it exists, the folder is missing) or read (missing, not a result file)."""
+    """A result file cannot be written (it exists, the folder is missing) or read (missing, not a result file, a member
+    damaged: the message names it)."""
 
 
 def write_atomically(path: Path, write, force: bool = False, suffix: str = "") -> Path:
-    """Call ``write(file_object)`` on a temporary file beside ``path``, then rename it over ``path``."""
-    path = Path(path)
-    if path.exists() and not force:
-        raise ResultFileError(f"{path} already exists; pass --force (force=True) to overwrite it.")
-    if not path.parent.is_dir():
-        raise ResultFileError(f"the folder {path.parent} does not exist.")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix + ".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        # mkstemp creates the file 0600; give it the mode a plain open() would (0666 less the umask)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Call ``write(file_object)`` on a temporary file beside ``path``, then publish it as ``path`` under the one
+    overwrite rule of :mod:`rh_ddp.outputs` (``suffix`` is accepted for compatibility and unused)."""
+    from .outputs import write_atomically as write_output  # (rh_ddp.outputs imports this module)
+
+    return write_output(path, write, force=force, what="result file")
 
 
 def result_arrays(result: SolveResult, prefix: str = "") -> dict[str, np.ndarray]:
@@ -67,8 +72,7 @@ def result_arrays(result: SolveResult, prefix: str = "") -> dict[str, np.ndarray
     arrays["message"] = np.asarray(result.message)
     for f in fields(IterationInfo):
         arrays["history_" + f.name] = np.asarray([getattr(h, f.name) for h in result.history],
-                                                 dtype=bool if f.name == "accepted" else
-                                                 int if f.name in ("iteration", "worst_vertex") else float)
+                                                 dtype=_HISTORY_DTYPES[f.name])
     if result.multipliers is not None:  # the augmented Lagrangian's state, so a loaded result warm-starts fully
         arrays["penalty"] = np.asarray(result.penalty)
         arrays["multiplier_count"] = np.asarray(len(result.multipliers))
@@ -78,9 +82,12 @@ def result_arrays(result: SolveResult, prefix: str = "") -> dict[str, np.ndarray
 
 
 def save_results(path, results: dict[str, SolveResult], metadata: dict | None = None, force: bool = False,
-                 primary: str | None = None) -> Path:
+                 primary: str | None = None, outputs=None) -> Path:
     """Write several results to one .npz, atomically: ``primary``'s (default: the last) under the plain names that
-    :func:`load_result` reads, every other one under the prefix ``"<name>."`` (dashes as underscores)."""
+    :func:`load_result` reads, every other one under the prefix ``"<name>."`` (dashes as underscores).
+
+    ``outputs``: a :class:`rh_ddp.outputs.StagedOutputs` to stage the file in, published with the run's other
+    files; without it the file is published at once."""
     names = list(results)
     primary = names[-1] if primary is None else primary
     arrays = {}
@@ -89,6 +96,8 @@ def save_results(path, results: dict[str, SolveResult], metadata: dict | None = 
     arrays["metadata_json"] = np.asarray(json.dumps(metadata or {}, sort_keys=True))
     arrays["format_version"] = np.asarray(FORMAT_VERSION)
     arrays["result_names_json"] = np.asarray(json.dumps({"primary": primary, "names": names}))
+    if outputs is not None:
+        return outputs.add(path, lambda f: np.savez(f, **arrays), force=force, what="result file")
     return write_atomically(Path(path), lambda f: np.savez(f, **arrays), force=force)
 
 
@@ -101,54 +110,302 @@ def _prefix(name: str) -> str:
     return name.replace("-", "_") + "."
 
 
-def _read(path: Path) -> dict[str, np.ndarray]:
-    if not path.is_file():
-        raise ResultFileError(f"result file {path} does not exist.")
+# -- reading: nothing in the file is trusted ------------------------------------------------------------------------
+# What each stored member holds: its dtype (by kind) and rank, the layout result_arrays writes.
+_FLOAT, _INT, _BOOL, _STR = "float64", "integer", "boolean", "unicode string"
+_LAYOUT = {
+    "xs": (_FLOAT, 2), "us": (_FLOAT, 2), "Ks": (_FLOAT, 3), "kappas": (_FLOAT, 2), "vertices": (_FLOAT, 2),
+    "vertex_costs": (_FLOAT, 1), "vertex_xs": (_FLOAT, 3), "worst_cost": (_FLOAT, 0), "worst_vertex": (_INT, 0),
+    "iterations": (_INT, 0), "solve_time_s": (_FLOAT, 0), "alpha": (_FLOAT, 0), "constraint_violation": (_FLOAT, 0),
+    "status": (_STR, 0), "message": (_STR, 0), "penalty": (_FLOAT, 0), "multiplier_count": (_INT, 0),
+    "multiplier_": (_FLOAT, 1),  # multiplier_0, multiplier_1, ...: one λ vector a constraint
+    **{"history_" + name: ({float: _FLOAT, int: _INT, bool: _BOOL}[dtype], 1)
+       for name, dtype in _HISTORY_DTYPES.items()},
+    "format_version": (_INT, 0), "metadata_json": (_STR, 0), "result_names_json": (_STR, 0),
+}
+# Costs a failed solve may hold as +Inf (its rollout diverged); every other stored number is finite, and no stored
+# number is NaN. The history is only reported, never computed with: it may hold ±Inf but not NaN.
+_INFINITE_IF_FAILED = ("worst_cost", "vertex_costs", "constraint_violation")
+# Deflate expands at most about 1032:1, so a deflated member claiming more than that is lying about its size.
+_DEFLATE_MAX_RATIO = 1032
+# What a damaged archive or member makes zipfile and zlib raise (a bad CRC, a short read, a broken directory), and
+# what a damaged .npy header makes numpy.lib.format raise while it is parsed.
+_ZIP_DAMAGE = (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, RuntimeError, NotImplementedError,
+               struct.error, zlib.error)
+_NPY_DAMAGE = (ValueError, TypeError, SyntaxError, RecursionError, OverflowError)
+_NPY_HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+
+
+def _short(exc: BaseException) -> str:
+    """An exception's text on one short line (numpy quotes whole headers in its messages)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def _bytes(n: int) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n} bytes" if unit == "bytes" else f"{n:.1f} {unit}"
+        n /= 1024
+
+
+def _memory_bytes() -> int | None:
+    """This machine's physical memory, the bound on any one member (None where the OS does not say)."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise ResultFileError(f"{path} is not a readable .npz result file ({exc}).") from None
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _dtype_is(dtype: np.dtype, kind: str) -> bool:
+    if dtype.names is not None or dtype.subdtype is not None:
+        return False
+    if kind == _FLOAT:
+        return dtype.kind == "f" and dtype.itemsize == 8
+    if kind == _INT:
+        return dtype.kind in "iu" and dtype.itemsize <= 8
+    return dtype.kind == {_BOOL: "b", _STR: "U"}[kind]
+
+
+class _Members:
+    """The arrays of one result, each checked (presence, dtype, rank) as it is taken; here already in memory."""
+
+    def __init__(self, path, arrays):
+        self.path, self.arrays = path, arrays
+
+    def error(self, name: str, text: str) -> ResultFileError:
+        return ResultFileError(f"{self.path}: member {name} {text}")
+
+    def missing(self, name: str) -> ResultFileError:
+        return ResultFileError(f"{self.path} is not a complete rh-ddp result file: member {name} is missing.")
+
+    def has(self, name: str) -> bool:
+        return name in self.arrays
+
+    def get(self, name: str, kind: str, ndim: int) -> np.ndarray:
+        if name not in self.arrays:
+            raise self.missing(name)
+        array = np.asarray(self.arrays[name])
+        self.check_header(name, array.dtype, array.shape, kind, ndim)
+        return array
+
+    def check_header(self, name: str, dtype: np.dtype, shape: tuple, kind: str, ndim: int) -> None:
+        if not _dtype_is(dtype, kind):
+            raise self.error(name, f"has dtype {dtype}; a result file stores it as {kind}s.")
+        if len(shape) != ndim:
+            raise self.error(name, f"is a {len(shape)}-d array of shape {tuple(shape)}; a result file stores it as a "
+                                   f"{ndim}-d array{' (a scalar)' if ndim == 0 else ''}.")
+
+
+class _ArchiveMembers(_Members):
+    """The members of an open ``.npz`` archive, each checked from its ``.npy`` header before it is allocated: the
+    declared dtype and rank, and a declared size equal to what the member holds and within memory."""
+
+    def __init__(self, path: Path, archive: zipfile.ZipFile, file_size: int):
+        super().__init__(path, None)
+        self.archive, self.file_size = archive, file_size
+        self.infos = {info.filename: info for info in archive.infolist()}  # np.savez names a member "<name>.npy"
+
+    def has(self, name: str) -> bool:
+        return name + ".npy" in self.infos
+
+    def get(self, name: str, kind: str, ndim: int) -> np.ndarray:
+        if not self.has(name):
+            raise self.missing(name)
+        info = self.infos[name + ".npy"]
+        self._check_sizes(name, info)
+        try:
+            with self.archive.open(info) as fp:
+                version = np.lib.format.read_magic(fp)
+                if version not in _NPY_HEADER_READERS:
+                    raise self.error(name, f"is in .npy format version {version[0]}.{version[1]}; result files use "
+                                           f"1.0 or 2.0.")
+                shape, _, dtype = _NPY_HEADER_READERS[version](fp)
+                header_size = fp.tell()
+        except ResultFileError:
+            raise
+        except _ZIP_DAMAGE as exc:
+            raise self.error(name, f"is damaged ({_short(exc)}).") from None
+        except _NPY_DAMAGE as exc:
+            raise self.error(name, f"has no valid .npy header ({_short(exc)}).") from None
+        if any(dim < 0 for dim in shape):
+            raise self.error(name, f"has no valid .npy header (the shape {shape} has a negative dimension).")
+        self.check_header(name, dtype, shape, kind, ndim)
+        declared, held = math.prod(shape) * dtype.itemsize, info.file_size - header_size
+        if declared != held:
+            raise self.error(name, f"declares shape {shape} of {dtype} ({_bytes(declared)}) but holds "
+                                   f"{_bytes(max(held, 0))} of data.")
+        try:
+            with self.archive.open(info) as fp:
+                array = np.lib.format.read_array(fp, allow_pickle=False)
+        except _ZIP_DAMAGE + _NPY_DAMAGE as exc:
+            raise self.error(name, f"is damaged ({_short(exc)}).") from None
+        return array.astype(array.dtype.newbyteorder("="), copy=False)  # native byte order (numba, bit-exact)
+
+    def _check_sizes(self, name: str, info: zipfile.ZipInfo) -> None:
+        """The sizes the zip directory claims, before reading: a stored member holds what it claims in the file, a
+        deflated one expands at most as deflate can, and none is larger than this machine's memory."""
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            raise self.error(name, f"is compressed with zip method {info.compress_type}; result files are stored "
+                                   f"or deflated (numpy.savez, numpy.savez_compressed).")
+        if info.compress_size > self.file_size or (
+                info.file_size != info.compress_size if info.compress_type == zipfile.ZIP_STORED
+                else info.file_size > _DEFLATE_MAX_RATIO * max(info.compress_size, 1)):
+            raise self.error(name, f"claims {_bytes(info.file_size)} from {_bytes(info.compress_size)} of the "
+                                   f"file's {_bytes(self.file_size)}, more than the file can hold (damaged).")
+        memory = _memory_bytes()
+        if memory is not None and info.file_size > memory:
+            raise self.error(name, f"claims {_bytes(info.file_size)}, more than this machine's memory "
+                                   f"({_bytes(memory)}).")
+
+
+@contextlib.contextmanager
+def _result_file(path: Path):
+    """The checked members of the result file ``path``, once it is known to be an archive of a format version this
+    rh-ddp reads."""
+    if not path.exists():
+        raise ResultFileError(f"result file {path} does not exist.")
+    if not path.is_file():
+        raise ResultFileError(f"result file {path} is not a file.")
+    try:
+        fp = open(path, "rb")
+    except OSError as exc:
+        raise ResultFileError(f"result file {path} cannot be read ({exc.strerror or _short(exc)}).") from None
+    with fp:
+        try:
+            archive = zipfile.ZipFile(fp)
+        except _ZIP_DAMAGE + _NPY_DAMAGE:
+            raise ResultFileError(f"{path} is not an rh-ddp result file (not a zip archive / truncated).") from None
+        with archive:
+            members = _ArchiveMembers(path, archive, os.fstat(fp.fileno()).st_size)
+            if not members.has("format_version"):
+                raise ResultFileError(f"{path} is not an rh-ddp result file (it has no member format_version; this "
+                                      f"rh-ddp reads format version {FORMAT_VERSION}).")
+            version = int(members.get("format_version", *_LAYOUT["format_version"]))
+            if version != FORMAT_VERSION:
+                raise ResultFileError(
+                    f"{path}: member format_version is {version}, but this rh-ddp reads result files of format "
+                    f"version {FORMAT_VERSION}" + (" (the file was written by a newer rh-ddp: upgrade rh-ddp to read "
+                                                   "it)." if version > FORMAT_VERSION else "."))
+            yield members
+
+
+def _json_object(members: _Members, name: str) -> dict:
+    text = str(members.get(name, *_LAYOUT[name]))
+    try:
+        value = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise members.error(name, f"is not valid JSON ({_short(exc)}).") from None
+    if not isinstance(value, dict):
+        raise members.error(name, f"holds a JSON {type(value).__name__} where a JSON object is expected.")
+    return value
+
+
+def _result_names(members: _Members) -> tuple[str, list[str]]:
+    """(primary, names) from result_names_json: names a non-empty list of distinct strings, primary one of them."""
+    value = _json_object(members, "result_names_json")
+    primary, names = value.get("primary"), value.get("names")
+    if not (isinstance(names, list) and names and all(isinstance(name, str) for name in names)):
+        raise members.error("result_names_json", "has no \"names\" holding a non-empty list of strings.")
+    if len({_prefix(name) for name in names}) != len(names):
+        raise members.error("result_names_json", f"names results whose members would share names: {names}.")
+    if primary not in names:
+        raise members.error("result_names_json", f"has a \"primary\" ({primary!r}) that is not one of its names.")
+    return primary, names
+
+
+def _read_result(members: _Members, prefix: str) -> SolveResult:
+    """The result stored under ``prefix``: every member checked, then its shape against the others and its
+    values against the rules above."""
+    def get(key: str, layout: str = "") -> np.ndarray:
+        array = members.get(prefix + key, *_LAYOUT[layout or key])
+        if array.dtype.kind == "f":
+            if key in _INFINITE_IF_FAILED and status is SolverStatus.FAILED:
+                bad, what, rule = (np.isnan(array) | np.isneginf(array), "NaN or -Inf",
+                                   "numbers or +Inf (a failed solve)")
+            elif key.startswith("history_"):
+                bad, what, rule = np.isnan(array), "NaN", "numbers (±Inf at most)"
+            else:
+                bad, what, rule = ~np.isfinite(array), "NaN or Inf", "finite numbers"
+            if bad.any():
+                raise members.error(prefix + key, f"holds {what} ({np.count_nonzero(bad)} of {array.size} numbers), "
+                                                  f"where a result file stores {rule}.")
+        return array
+
+    def expect(key: str, array: np.ndarray, shape: tuple, layout: str, known: str) -> None:
+        if len(array.shape) != len(shape) or any(s is not None and a != s for a, s in zip(array.shape, shape)):
+            raise members.error(prefix + key, f"has shape {array.shape}, not {layout} with {known}.")
+
+    status = None  # read first: it decides whether costs may be infinite
+    status_text = str(get("status"))
+    try:
+        status = SolverStatus(status_text)
+    except ValueError:
+        raise members.error(prefix + "status", f"is {status_text[:40]!r}, not one of "
+                                               f"{', '.join(s.value for s in SolverStatus)}.") from None
+    us = get("us")
+    n, nu = us.shape
+    from_us = f"n = {n}, nu = {nu} (from {prefix}us)"
+    xs = get("xs")
+    expect("xs", xs, (n + 1, None), "(n+1, nx)", from_us)
+    nx = xs.shape[1]
+    Ks = get("Ks")
+    expect("Ks", Ks, (n, nu, None), "(n, nu, ndx)", from_us)
+    kappas = get("kappas")
+    expect("kappas", kappas, (n, nu), "(n, nu)", from_us)
+    vertices = get("vertices")
+    v = vertices.shape[0]
+    if v == 0:
+        raise members.error(prefix + "vertices", f"has shape {vertices.shape}: a result has at least one vertex.")
+    vertex_costs = get("vertex_costs")
+    expect("vertex_costs", vertex_costs, (v,), "(v,)", f"v = {v} (from {prefix}vertices)")
+    vertex_xs = get("vertex_xs")
+    expect("vertex_xs", vertex_xs, (v, n + 1, nx), "(v, n+1, nx)",
+           f"v = {v}, n = {n}, nx = {nx} (from {prefix}vertices, {prefix}us and {prefix}xs)")
+    worst_vertex = get("worst_vertex").item()
+    if not 0 <= worst_vertex < v:
+        raise members.error(prefix + "worst_vertex", f"is {worst_vertex}, not the index of one of the {v} vertices.")
+    iterations = get("iterations").item()
+    if iterations < 0:
+        raise members.error(prefix + "iterations", f"is {iterations}; a count of iterations is not negative.")
+    history_columns = {f.name: get("history_" + f.name) for f in fields(IterationInfo)}
+    n_hist = len(history_columns["iteration"])
+    for name, column in history_columns.items():
+        expect("history_" + name, column, (n_hist,), "(iterations,)",
+               f"{n_hist} iterations (from {prefix}history_iteration)")
+    history = [IterationInfo(**{name: column[i].item() for name, column in history_columns.items()})
+               for i in range(n_hist)]
+    result = SolveResult(
+        xs, us, Ks, kappas, worst_cost=float(get("worst_cost")), worst_vertex=int(worst_vertex), vertices=vertices,
+        vertex_costs=vertex_costs, vertex_xs=vertex_xs, status=status, message=str(get("message")),
+        iterations=int(iterations), history=history, solve_time_s=float(get("solve_time_s")),
+        alpha=float(get("alpha")), constraint_violation=float(get("constraint_violation")))
+    if members.has(prefix + "multiplier_count"):
+        count = get("multiplier_count").item()
+        if count < 0:
+            raise members.error(prefix + "multiplier_count", f"is {count}; a count of multipliers is not negative.")
+        result.multipliers = [get(f"multiplier_{i}", "multiplier_") for i in range(count)]
+        result.penalty = float(get("penalty"))
+    return result
 
 
 def load_result(path) -> tuple[SolveResult, dict]:
     """Read a file written by :func:`save_result` (or the primary result of :func:`save_results`): the result, and
-    its metadata dict."""
-    path = Path(path)
-    content = _read(path)
-    if "metadata_json" not in content:
-        raise ResultFileError(f"{path} is not an rh-ddp result file (missing metadata_json).")
-    return result_from_arrays(content, path), json.loads(str(content["metadata_json"]))
+    its metadata dict. A damaged file raises :class:`ResultFileError` naming the member."""
+    with _result_file(Path(path)) as members:
+        return _read_result(members, ""), _json_object(members, "metadata_json")
 
 
 def load_results(path) -> tuple[dict[str, SolveResult], dict]:
-    """Read every result of a file written by :func:`save_results`: ({name: result}, metadata)."""
-    path = Path(path)
-    content = _read(path)
-    if "result_names_json" not in content or "metadata_json" not in content:
-        raise ResultFileError(f"{path} is not an rh-ddp result file holding several results (no result_names_json).")
-    names = json.loads(str(content["result_names_json"]))
-    results = {name: result_from_arrays(content, path, "" if name == names["primary"] else _prefix(name))
-               for name in names["names"]}
-    return results, json.loads(str(content["metadata_json"]))
+    """Read every result of a file written by :func:`save_results`: ({name: result}, metadata). A damaged file
+    raises :class:`ResultFileError` naming the member."""
+    with _result_file(Path(path)) as members:
+        primary, names = _result_names(members)
+        results = {name: _read_result(members, "" if name == primary else _prefix(name)) for name in names}
+        return results, _json_object(members, "metadata_json")
 
 
 def result_from_arrays(content: dict[str, np.ndarray], path="<arrays>", prefix: str = "") -> SolveResult:
-    """The :class:`SolveResult` stored under ``prefix`` in ``content`` (the arrays of :func:`result_arrays`)."""
-    missing = [k for k in _ARRAYS + _SCALARS + ("status",) if prefix + k not in content]
-    if missing:
-        raise ResultFileError(f"{path} is not an rh-ddp result file (missing {', '.join(prefix + k for k in missing)}).")
-    content = {k[len(prefix):]: v for k, v in content.items() if k.startswith(prefix)}
-    n_hist = len(content.get("history_iteration", []))
-    history = [IterationInfo(**{f.name: content["history_" + f.name][i].item() for f in fields(IterationInfo)})
-               for i in range(n_hist)]
-    result = SolveResult(
-        **{name: content[name] for name in _ARRAYS},
-        worst_cost=float(content["worst_cost"]), worst_vertex=int(content["worst_vertex"]),
-        status=SolverStatus(str(content["status"])), message=str(content["message"]),
-        iterations=int(content["iterations"]), history=history, solve_time_s=float(content["solve_time_s"]),
-        alpha=float(content["alpha"]), constraint_violation=float(content["constraint_violation"]))
-    if "multiplier_count" in content:
-        result.multipliers = [content[f"multiplier_{i}"] for i in range(int(content["multiplier_count"]))]
-        result.penalty = float(content["penalty"])
-    return result
+    """The :class:`SolveResult` stored under ``prefix`` in ``content`` (the arrays of :func:`result_arrays`),
+    checked as a file's members are (dtype, shape, values); ResultFileError naming the member if one is wrong."""
+    return _read_result(_Members(path, content), prefix)

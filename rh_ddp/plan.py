@@ -29,8 +29,9 @@ import numpy as np
 
 from . import __version__
 from .config import PlanConfig, load_config, parse_config
-from .demos.common import format_table, grid_record, method_record
+from .demos.common import draw_each, format_skipped, format_table, grid_record, method_record
 from .io import ResultFileError, load_results, save_results
+from .outputs import StagedOutputs, check_distinct, check_output
 from .rollout import evaluate
 from .solver import SolveResult, VerboseLog, solve
 
@@ -43,36 +44,31 @@ METHODS = ("hs-ddp", "rh-ddp")
 
 # -- paths ---------------------------------------------------------------------------------------------------------
 def _check_output(path, force: bool, what: str = "result file") -> Path:
-    """The output path, if it can be written: not a folder, its folder exists, and it is new unless ``force``."""
-    path = Path(path)
-    if path.is_dir():
-        raise ResultFileError(f"the {what} {path} is a folder; give a file name.")
-    if not (path.parent if str(path.parent) else Path(".")).is_dir():
-        raise ResultFileError(f"the folder {path.parent} of the {what} {path} does not exist.")
-    if path.exists() and not force:
-        raise ResultFileError(f"the {what} {path} already exists; pass --force (force=True) to overwrite it.")
-    return path
+    """The output path, if it can be written (:func:`rh_ddp.outputs.check_output`: the one rule for every file)."""
+    return check_output(path, force=force, what=what)
 
 
-def _check_html(html, other: Path | None = None, force: bool = True) -> Path | None:
+def _check_html(html, other: Path | None = None, force: bool = False) -> Path | None:
     if html is None:
         return None
     html = _check_output(html, force=force, what="HTML file")
-    if other is not None and html.resolve() == other.resolve():
-        raise ResultFileError(f"the HTML file and the result file are both {html}; give two different names.")
+    check_distinct({"the result file": other, "the HTML file": html})
     return html
 
 
 # -- the result file -----------------------------------------------------------------------------------------------
-def save_plan_results(path, results: dict[str, SolveResult], metadata: dict, force: bool = False) -> Path:
+def save_plan_results(path, results: dict[str, SolveResult], metadata: dict, force: bool = False,
+                      outputs: StagedOutputs | None = None) -> Path:
     """One .npz holding RH-DDP's result under the names :func:`rh_ddp.io.load_result` reads (with ``metadata``) and
-    HS-DDP's under the prefix ``hs_ddp.``; atomic, and an existing file is kept unless ``force``."""
-    return save_results(path, results, metadata, force=force, primary="rh-ddp")
+    HS-DDP's under the prefix ``hs_ddp.``; atomic, and an existing file is kept unless ``force`` (staged in
+    ``outputs`` if given, to be published with the run's other files)."""
+    return save_results(path, results, metadata, force=force, primary="rh-ddp", outputs=outputs)
 
 
 def load_plan_results(path) -> tuple[dict[str, SolveResult], dict]:
     """({"hs-ddp": result, "rh-ddp": result}, metadata) from a file written by :func:`plan`; ResultFileError if it
-    is missing, unreadable or not a plan result."""
+    is missing, damaged (one sentence naming the member: :mod:`rh_ddp.io` checks every member it reads) or not a plan
+    result."""
     results, metadata = load_results(path)
     if metadata.get("kind") != RESULT_KIND:
         raise ResultFileError(f"{path} is an rh-ddp result file but not one written by rh-ddp plan.")
@@ -116,9 +112,10 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     Everything is validated before solving (the config, the robot, the output paths); a bad input raises an
     :class:`~rh_ddp.errors.RhDdpError` with one sentence and writes nothing.
     """
-    config = load_config(config_path)
-    out = _check_output(out_path, force)
+    out = _check_output(out_path, force)  # the outputs first: they are cheap to check, the robot is not
     html_path = _check_html(html, out, force)
+    check_distinct({"the config": Path(config_path), "the result file": out, "the HTML file": html_path})
+    config = load_config(config_path)
     t0 = time.perf_counter()
     results = solve_config(config, verbose)
     ds, evals, records = evaluate_results(config, results)
@@ -152,38 +149,60 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
         "config": {"text": config.text, "path": str(Path(config_path).resolve()), "dir": str(config.base_dir)},
         "report": report,
     }
-    save_plan_results(out, results, metadata, force=force)
-    if html_path is not None:
-        from .viz import meshcat as viz
+    report["figures_skipped"] = {}
+    with StagedOutputs() as outputs:  # the result file and the animation are published together, or neither
+        save_plan_results(out, results, metadata, force=force, outputs=outputs)
+        if html_path is not None:
+            from .viz import meshcat as viz
 
-        vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
-                                  title=f"{config.robot_label}: closed loop under each impact disturbance d")
-        report["html"] = str(viz.write_html(html_path, vis, title=f"rh-ddp plan: {config.robot_label}"))
+            def animation():
+                vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
+                                          title=f"{config.robot_label}: closed loop under each impact disturbance d")
+                return viz.write_html(html_path, vis, title=f"rh-ddp plan: {config.robot_label}", force=force,
+                                      outputs=outputs)
+
+            drawn, report["figures_skipped"] = draw_each({"animation": animation})
+            if drawn:
+                report["html"] = str(drawn["animation"])
     return report
 
 
 # -- show ----------------------------------------------------------------------------------------------------------
-def show(result_path, html=None, live: bool = False) -> dict:
+def show(result_path, html=None, live: bool = False, force: bool = False) -> dict:
     """Animate a result written by :func:`plan`: rebuild the problem from the stored config, roll both stored
     policies out in closed loop under d = 0 and every vertex of D, and draw them with :mod:`rh_ddp.viz.meshcat`.
 
-    ``html``: write the self-contained animation there. ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks;
-    prints the URL on stderr). Returns a JSON-ready report (with ``"html"`` when written).
+    ``html``: write the self-contained animation there (an existing file is kept unless ``force``, as for every
+    file rh-ddp writes). ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks; prints the URL on stderr). Returns a
+    JSON-ready report (with ``"html"`` when written).
     """
     result_path = Path(result_path)
-    html_path = _check_html(html, result_path)  # show overwrites a view it made
+    html_path = _check_html(html, result_path, force)
     results, metadata = load_plan_results(result_path)
     stored = metadata.get("config", {})
-    if not isinstance(stored, dict) or "text" not in stored:
-        raise ResultFileError(f"{result_path} does not hold the config it was planned from.")
+    if not (isinstance(stored, dict) and isinstance(stored.get("text"), str)
+            and isinstance(stored.get("dir", "."), str)):
+        raise ResultFileError(f"{result_path} does not hold the config it was planned from (member metadata_json has "
+                              f"no config text and folder).")
     config = parse_config(stored["text"], base_dir=stored.get("dir", "."),
                           source=f"the config stored in {result_path}")
     problem = config.problem
+    # the file's arrays are consistent with each other (rh_ddp.io checked); here: with the problem built now
+    n, nd = problem.horizon, problem.events[0].disturbances.nd if problem.events else 0
+    needs = {"xs": ((n + 1, problem.nx), "(n+1, nx)"), "us": ((n, problem.nu), "(n, nu)"),
+             "Ks": ((n, problem.nu, problem.ndx), "(n, nu, ndx)")}
     for method, result in results.items():
-        if result.xs.shape != (problem.horizon + 1, problem.nx) or result.Ks.shape[-1] != problem.ndx:
+        prefix = HS_PREFIX if method == "hs-ddp" else ""
+        for name, (shape, layout) in needs.items():
+            if getattr(result, name).shape != shape:
+                raise ResultFileError(
+                    f"{result_path}: member {prefix}{name} of the {method} policy has shape "
+                    f"{getattr(result, name).shape}, but the problem its stored config builds now needs {layout} = "
+                    f"{shape}.")
+        if result.vertices.shape[1] != nd:
             raise ResultFileError(
-                f"{result_path}: the {method} policy (xs {result.xs.shape}) does not fit the problem its stored "
-                f"config builds now (n = {problem.horizon}, nx = {problem.nx}).")
+                f"{result_path}: member {prefix}vertices of the {method} result has disturbances of dimension "
+                f"{result.vertices.shape[1]}, but the problem its stored config builds now has nd = {nd}.")
     from .viz import meshcat as viz
 
     vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
@@ -197,7 +216,7 @@ def show(result_path, html=None, live: bool = False) -> dict:
         "vertex_costs": {m: r.vertex_costs.tolist() for m, r in results.items()},
     }
     if html_path is not None:
-        report["html"] = str(viz.write_html(html_path, vis, title=f"rh-ddp show: {config.robot_label}"))
+        report["html"] = str(viz.write_html(html_path, vis, title=f"rh-ddp show: {config.robot_label}", force=force))
     if live:
         viz.serve(vis)
     return report
@@ -226,4 +245,5 @@ def format_plan_report(report: dict) -> str:
     lines.append(f"result: {report['out']}")
     if "html" in report:
         lines.append(f"animation: {report['html']}")
+    lines += format_skipped(report.get("figures_skipped", {}))
     return "\n".join(lines)

@@ -133,7 +133,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
 def test_loading_garbage_is_a_clear_error(tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_text("not a zip")
-    with pytest.raises(ResultFileError, match="not a readable"):
+    with pytest.raises(ResultFileError, match="not an rh-ddp result file"):
         load_result(bad)
     with pytest.raises(ResultFileError, match="does not exist"):
         load_result(tmp_path / "missing.npz")
