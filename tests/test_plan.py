@@ -11,7 +11,7 @@ import pytest
 
 from rh_ddp import Policy, RhDdpError, evaluate
 from rh_ddp.config import ConfigError, load_config, parse_config
-from rh_ddp.errors import DisturbanceSetError, ModelLoadError, ShapeError
+from rh_ddp.errors import DisturbanceSetError, ModelLoadError
 from rh_ddp.io import ResultFileError, load_result
 from rh_ddp.plan import format_plan_report, load_plan_results, plan, show
 
@@ -181,7 +181,7 @@ BAD_CONFIGS = [
      r"x0 must have 37 numbers \(nq \+ nv = 19 \+ 18\), got 3"),
     ("x0 with others", lambda t: _with_x0(t, [0.0] * 37).replace("[initial_state]", "[initial_state]\nvelocity = []"),
      ConfigError, r"x0 gives the whole state; drop velocity"),
-    ("unit quaternion", lambda t: _with_x0(t, [0.0] * 37), ShapeError, "unit norm"),
+    ("unit quaternion", lambda t: _with_x0(t, [0.0] * 37), ConfigError, r"\[initial_state\] x0\[3:7\].*unit norm"),
     ("unknown solver option", lambda t: t.replace("max_iter = 100", "max_iters = 100"), ConfigError,
      r"unknown solver option\(s\): max_iters; known: adaptive_beta"),
     ("bad solver value", lambda t: t.replace("adaptive_beta = true", "alpha_growth = 0.5"), ConfigError,
