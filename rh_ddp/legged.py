@@ -4,6 +4,9 @@ A user's robot is a Pinocchio model (a URDF, or a robot name from example-robot-
 per mode, the impacting frame(s), and a disturbance on the post-impact velocity. This module turns them into the
 models of :mod:`rh_ddp.problem` with analytic derivatives; :func:`legged_problem` assembles a
 :class:`~rh_ddp.problem.HybridProblem`. The core never imports this module (it needs only ``problem.state``).
+Loading a robot checks its inertias (:func:`check_inertias`: finite, non-negative masses and positive
+semi-definite inertias, named by link, and a positive definite joint-space mass matrix, else the joints that carry
+no inertia are named); a misspelt frame or joint gets its close matches.
 
 State space (:class:`MultibodyState`)
 -------------------------------------
@@ -27,7 +30,9 @@ the contact acceleration is asked to follow a Baumgarte law, critically damped, 
 e(q) = (contact point) − (its anchor on the ground). This is ``pin.constraintDynamics`` with one
 ``pin.RigidConstraintModel`` per contact (joint2 = the universe at the anchor placement); its derivatives
 ∂v̇/∂(q, v, τ) come from ``pin.computeConstraintDynamicsDerivatives`` (q-derivatives in the tangent space), which
-includes the Baumgarte terms. Why a position term: explicit Euler makes a planted foot drift by
+includes the Baumgarte terms. 6-D contacts are expressed in the LOCAL frame (their anchor an SE3 placement, the
+Baumgarte terms on its log): in LOCAL_WORLD_ALIGNED Pinocchio 4.1's derivatives are wrong as soon as the foot is off
+its anchor. Why a position term: explicit Euler makes a planted foot drift by
 ½ Δt² vᵀ(∂²p/∂q²)v per step even when J v = 0 (see ``robots/two_link_walker.py``); K_p pulls it back to the anchor.
 The anchors are a parameter of the mode (:meth:`ContactDynamics.anchored_at` plants them where the contact
 frames are in a given state). ``anchors=None`` gives the velocity-level mode (K_p = 0): contacts stay wherever
@@ -39,8 +44,18 @@ contact model. A planar contact keeps rows x and z of the point's LOCAL_WORLD_AL
 world (x, z) point, λ the world (x, z) force. The KKT system is then solved from Pinocchio quantities
 (``pin.forwardDynamics`` with the stacked rows, ``pin.crba``) and differentiated analytically by the
 implicit-function theorem on its residuals (RNEA derivatives with λ as external forces, LOCAL frame velocity and
-acceleration derivatives rotated to world axes; :class:`_PlanarContacts`), for any fixed- or floating-base model
+acceleration derivatives rotated to world axes; :class:`_PointContactRows`), for any fixed- or floating-base model
 and any frames; the impact and the "keep"/"energy" projections below likewise.
+
+Redundant point contacts: where the stacked 3-D contact Jacobian is rank-deficient, Pinocchio's contact dynamics
+and impulse (undamped) return NaN. Solo8's legs cannot move sideways, so its four feet's sideways velocities
+depend on three base coordinates (rank 11 of 12), and on two when the feet are coplanar under a level base, which
+is every flat-ground touchdown (rank 10: the base's roll is free to first order). Such sets are solved the planar
+way on an independent subset of their world rows with the same null space, chosen at each configuration
+(:class:`_PointContactRows`): the impact stops the feet in every direction and loses energy, the dynamics hold
+them, and the Jacobians are exact wherever the rank does not change. Redundant 6-D contacts are refused with the
+rank. An independent set at a singular posture (a leg stretched straight) is not treated: a rollout that returns
+NaN there is reported with the contacts named (``explain_non_finite``).
 
 Explicit Euler on the manifold (q_{k+1} does not depend on u_k, so a time-triggered impact at m = 1 happens at a
 configuration fixed by x0):
@@ -104,6 +119,7 @@ must not be shared between threads.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -212,14 +228,18 @@ def load_robot(urdf_or_name, floating_base: bool = True) -> RobotModel:
     """A Pinocchio model from a URDF path (``floating_base``: add a free-flyer root joint) or from an
     example-robot-data robot name (as that package builds it); ModelLoadError with one sentence otherwise."""
     if isinstance(urdf_or_name, pin.Model):
+        check_inertias(urdf_or_name, "the Pinocchio model")
         return RobotModel(urdf_or_name, {}, "pinocchio model")
     if isinstance(urdf_or_name, RobotModel):
+        check_inertias(urdf_or_name.model, f"the robot model ({urdf_or_name.source})",
+                       urdf_or_name.reference("standing") if urdf_or_name.references else None)
         return urdf_or_name
     spec = os.fspath(urdf_or_name)
     looks_like_path = spec.lower().endswith(".urdf") or os.sep in spec or os.path.exists(spec)
     if looks_like_path:
         if not os.path.isfile(spec):
             raise ModelLoadError(f"the URDF {spec!r} does not exist.")
+        _check_urdf_inertials(spec)
         try:
             if floating_base:
                 model = pin.buildModelFromUrdf(spec, pin.JointModelFreeFlyer())
@@ -229,10 +249,12 @@ def load_robot(urdf_or_name, floating_base: bool = True) -> RobotModel:
             text = str(exc).strip()
             detail = text.splitlines()[0] if text else type(exc).__name__
             raise ModelLoadError(f"the URDF {spec!r} could not be parsed ({detail}).") from None
+        check_inertias(model, f"the URDF {spec!r}")
         return RobotModel(model, {}, spec)
     if spec not in _ERD_CACHE:
         robot = load_example_robot(spec)
         refs = {e.key(): np.array(e.data(), dtype=float) for e in robot.model.referenceConfigurations}
+        check_inertias(robot.model, f"the example-robot-data robot {spec!r}", refs.get("standing"))
         _ERD_CACHE[spec] = RobotModel(robot.model, refs, f"example-robot-data:{spec}")
     return _ERD_CACHE[spec]
 
@@ -282,11 +304,134 @@ def load_example_robot(name: str):
                              f"): its robot files may not match the loaders' version.") from None
 
 
+def _did_you_mean(name, candidates) -> str:
+    """The hint " (did you mean 'a', 'b'?)" for the close matches of ``name`` among ``candidates``, or an empty
+    string."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), list(dict.fromkeys(candidates)), n=3) if isinstance(name, str) else []
+    return f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+
+
 def frame_id(model: pin.Model, name: str) -> int:
-    """The id of frame ``name``; ModelLoadError if the model has no such frame."""
+    """The id of frame ``name``; ModelLoadError (with the close matches) if the model has no such frame."""
     if not isinstance(name, str) or not model.existFrame(name):
-        raise ModelLoadError(f"the robot model has no frame named {name!r}.")
+        hint = _did_you_mean(name, [f.name for f in model.frames])
+        raise ModelLoadError(f"the robot model has no frame named {name!r}{hint}.")
     return model.getFrameId(name)
+
+
+# -- inertia checks --------------------------------------------------------------------------------------------
+def _check_urdf_inertials(path: str) -> None:
+    """Every ``<link><inertial>`` of the URDF file: a finite, non-negative mass, a finite centre of mass and a
+    finite, symmetric positive semi-definite inertia matrix; ModelLoadError naming the link otherwise.
+
+    Read from the file itself because Pinocchio merges links fixed to one another into one body (so its model
+    no longer knows which link was wrong) and urdfdom drops an inertial it cannot parse (a mass of "nan") with a
+    message on stderr, leaving a massless link. A file that is not well-formed XML is left to the URDF parser."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError, ValueError):
+        return
+    where = f"the URDF {path!r}"
+
+    def number(element, attribute, what, link):
+        text = element.get(attribute)
+        if text is None:
+            return 0.0
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise ModelLoadError(f"{where}: link {link!r} has {what} {text!r}, which is not a finite number.")
+        return value
+
+    for link in root.iter("link"):
+        name = link.get("name", "?")
+        for inertial in link.findall("inertial"):
+            mass_el = inertial.find("mass")
+            if mass_el is not None:
+                mass = number(mass_el, "value", "the mass", name)
+                if mass < 0:
+                    raise ModelLoadError(f"{where}: link {name!r} has a negative mass ({mass:g} kg).")
+            origin = inertial.find("origin")
+            if origin is not None:
+                for attribute in ("xyz", "rpy"):
+                    for text in (origin.get(attribute) or "").split():
+                        try:
+                            ok = math.isfinite(float(text))
+                        except ValueError:
+                            ok = False
+                        if not ok:
+                            raise ModelLoadError(f"{where}: link {name!r} has an inertial origin {attribute} "
+                                                 f"{origin.get(attribute)!r} that is not three finite numbers.")
+            inertia_el = inertial.find("inertia")
+            if inertia_el is not None:
+                c = {k: number(inertia_el, k, f"inertia {k}", name)
+                     for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+                _check_rotational_inertia(
+                    np.array([[c["ixx"], c["ixy"], c["ixz"]], [c["ixy"], c["iyy"], c["iyz"]],
+                              [c["ixz"], c["iyz"], c["izz"]]]), f"{where}: link {name!r}")
+
+
+def _check_rotational_inertia(inertia: np.ndarray, where: str) -> None:
+    eig = np.linalg.eigvalsh(inertia)
+    if eig[0] < -(1e-9 * float(np.abs(eig).max()) + 1e-15):  # rounding in a zero inertia is not an error
+        raise ModelLoadError(f"{where} has an inertia matrix that is not positive semi-definite (eigenvalues "
+                             f"{', '.join(f'{e:.3g}' for e in eig)}).")
+
+
+def _body_links(model: pin.Model, joint: int) -> str:
+    """The links (BODY frames) that make up the body moved by ``joint``, for messages."""
+    links = [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == joint]
+    return f"joint {model.names[joint]!r}" + (f" (link{'s' if len(links) > 1 else ''} "
+                                              f"{', '.join(map(repr, links))})" if links else "")
+
+
+#: M's smallest eigenvalue relative to its largest below which the mass matrix counts as singular (legitimate
+#: robots in example-robot-data go down to ~2e-7; the singular ones sit at 1e-16 and below).
+_SINGULAR_MASS_RATIO = 1e-12
+
+
+def check_inertias(model: pin.Model, where: str, q=None) -> None:
+    """The model's inertias can make dynamics: every body's mass, centre of mass and rotational inertia finite,
+    the mass non-negative, the rotational inertia positive semi-definite, and the joint-space mass matrix M(q)
+    positive definite at ``q`` (default: the neutral configuration). ModelLoadError with one sentence naming
+    the body (its joint and the links Pinocchio merged into it) or the joints that carry no inertia otherwise.
+
+    A massless link is legitimate when what it carries has mass; what forward dynamics needs is M > 0, so that is
+    what is checked, and the joints whose coordinates span M's null space are named (a joint moving only massless
+    links, or a free-flyer root added above prismatic joints that already translate the robot)."""
+    for j in range(1, model.njoints):
+        inertia = model.inertias[j]
+        values = np.concatenate([[inertia.mass], inertia.lever, inertia.inertia.ravel()])
+        if not np.all(np.isfinite(values)):
+            raise ModelLoadError(f"{where}: the body of {_body_links(model, j)} has a non-finite mass, centre of "
+                                 f"mass or inertia.")
+        if inertia.mass < 0:
+            raise ModelLoadError(f"{where}: the body of {_body_links(model, j)} has a negative mass "
+                                 f"({inertia.mass:g} kg).")
+        _check_rotational_inertia(inertia.inertia, f"{where}: the body of {_body_links(model, j)}")
+    if model.nv == 0:
+        return
+    at = "its neutral configuration" if q is None else "its reference configuration"
+    q = pin.neutral(model) if q is None else np.asarray(q, dtype=float)
+    eig, vec = np.linalg.eigh(_mass_matrix(model, model.createData(), q))
+    if np.all(np.isfinite(eig)) and eig[0] > _SINGULAR_MASS_RATIO * max(eig[-1], 0.0):
+        return
+    null = vec[:, eig <= _SINGULAR_MASS_RATIO * max(eig[-1], 0.0)]
+    weight = np.abs(null).max(axis=1) if null.size else np.ones(model.nv)
+    joints = [model.names[j] for j in range(1, model.njoints)
+              if model.joints[j].nv and weight[model.joints[j].idx_v:model.joints[j].idx_v + model.joints[j].nv].max()
+              > 0.1 * weight.max()]
+    listed = ", ".join(map(repr, joints[:6])) + (f" and {len(joints) - 6} more" if len(joints) > 6 else "")
+    raise ModelLoadError(
+        f"{where} has a singular joint-space mass matrix (at {at}): the motion of joint{'s' if len(joints) > 1 else ''}"
+        f" {listed} carries no inertia or repeats another joint's (give the links they move a mass and inertia, or "
+        f"fix or remove the redundant joints).")
 
 
 def has_free_flyer(model: pin.Model) -> bool:
@@ -304,7 +449,8 @@ def actuation_matrix(model: pin.Model, actuation=None) -> np.ndarray:
         cols = []
         for name in actuation:
             if not model.existJointName(name):
-                raise ModelLoadError(f"the robot model has no joint named {name!r}.")
+                hint = _did_you_mean(name, list(model.names)[1:])
+                raise ModelLoadError(f"the robot model has no joint named {name!r}{hint}.")
             joint = model.joints[model.getJointId(name)]
             cols.extend(range(joint.idx_v, joint.idx_v + joint.nv))
         return np.eye(nv)[:, cols]
@@ -355,7 +501,7 @@ def _as_anchor(value, contact_type: str, name: str) -> pin.SE3:
     raise ShapeError(f"{name} must be {want}, got shape {arr.shape}.")
 
 
-# -- planar contacts -------------------------------------------------------------------------------------------
+# -- point contacts by rows (planar, redundant) ----------------------------------------------------------------
 def _as_planar_anchor(value, name: str) -> np.ndarray:
     """The world (x, z) ground point of a planar contact from (x, z), a world point (x, y, z) or a placement."""
     if isinstance(value, pin.SE3):
@@ -374,11 +520,93 @@ def _skew(w: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
-class _PlanarContacts:
-    r"""Planar point contacts (``contact_type="planar_xz"``): for each contact frame, rows x and z of its world
-    position p(q), i.e. of the LOCAL_WORLD_ALIGNED point Jacobian; a robot moving in the world x–z plane (the y row
-    of a 3-D contact is zero there and makes Pinocchio's 3-D contact systems singular). Any Pinocchio model,
-    fixed or floating base, any frames; q-derivatives in tangent coordinates.
+def _solve_or_nan(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A⁻¹B, or NaN where A is exactly singular (a KKT system at a kinematic singularity): the rollout then reports
+    the node, as it does for any non-finite model output."""
+    try:
+        return np.linalg.solve(A, B)
+    except np.linalg.LinAlgError:
+        return np.full(np.broadcast_shapes(B.shape), np.nan)
+
+
+#: A contact row whose component independent of the rows already kept is smaller than this (relative to the largest
+#: Jacobian entry) is dropped as redundant. Near a configuration where a set of contacts loses rank (Solo8's feet
+#: coplanar under a level base) the rigid-contact model is ill-conditioned whatever is done: this threshold trades a
+#: violation of ~1e-7 |v| of the dropped row against KKT systems conditioned like 1/threshold².
+_RANK_TOL = 1e-7
+
+
+def _greedy_independent_rows(jacobians: Sequence[np.ndarray], axes: Sequence[int]) -> list[list[int]]:
+    """Rows (per frame, among world ``axes``) of the (3, nv) point Jacobians to keep: independent, spanning the same
+    row space. Taken greedily, z (the normal) of every frame first, then x, then y, so that what is dropped is a
+    redundant tangential row where there is one."""
+    nv = jacobians[0].shape[1] if len(jacobians) else 0
+    scale = max([1.0] + [float(np.abs(J).max()) for J in jacobians])
+    kept, basis = [[] for _ in jacobians], np.zeros((0, nv))
+    for axis in sorted(axes, key=[2, 0, 1].index):
+        for i, J in enumerate(jacobians):
+            residual = J[axis] - basis.T @ (basis @ J[axis])
+            norm = np.linalg.norm(residual)
+            if norm > _RANK_TOL * scale:
+                basis = np.vstack([basis, residual / norm])
+                kept[i].append(axis)
+    return [sorted(r) for r in kept]
+
+
+def _generic_configuration(model: pin.Model) -> np.ndarray:
+    """A fixed pseudo-random configuration, away from the special postures (straight legs, zero angles, a level
+    base) at which a set of contacts can lose rank by accident: ranks taken there are the robot's structural ones."""
+    rng = np.random.default_rng(20240611)
+    return pin.integrate(model, pin.neutral(model), 0.5 * rng.standard_normal(model.nv))
+
+
+def _point_contacts_redundant(model: pin.Model, frames: Sequence[str], axes: Sequence[int]) -> bool:
+    """Whether point contacts at ``frames`` (constraining world ``axes``) have a rank-deficient stacked Jacobian at
+    a generic configuration (structurally: legs that cannot move sideways, contacts on the same body...)."""
+    data = model.createData()
+    pin.computeJointJacobians(model, data, _generic_configuration(model))
+    pin.updateFramePlacements(model, data)
+    jacobians = [pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[:3] for f in frames]
+    return any(len(r) < len(axes) for r in _greedy_independent_rows(jacobians, axes))
+
+
+def _check_flat_contact_rank(model: pin.Model, frames: Sequence[str]) -> None:
+    """6-D contacts must be independent: ProblemDefinitionError naming the rank otherwise (a redundant set of flat
+    contacts, e.g. a quadruped on four flat feet, 24 rows for nv = 18, makes Pinocchio's 6-D contact systems
+    singular)."""
+    if not frames:
+        return
+    data = model.createData()
+    pin.computeJointJacobians(model, data, _generic_configuration(model))
+    pin.updateFramePlacements(model, data)
+    J = np.vstack([pin.getFrameJacobian(model, data, frame_id(model, f), LOCAL) for f in frames])
+    s = np.linalg.svd(J, compute_uv=False)
+    rank = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
+    if rank < J.shape[0]:
+        raise ProblemDefinitionError(
+            f"the 6-D contacts {list(frames)} are redundant for this robot (their {J.shape[0]} constraint rows have "
+            f"rank {rank}: its joints cannot move the frames' six coordinates independently); use contact type "
+            f"'3d' (point contacts, whose redundant rows are dropped) or fewer flat contacts.")
+
+
+class _PointContactRows:
+    r"""Point contacts that constrain some world axes of each contact point, with their redundant rows dropped:
+    ``axes`` ⊆ (0, 1, 2) = (x, y, z) are the candidate rows of each frame's world position p(q), i.e. of its
+    LOCAL_WORLD_ALIGNED point Jacobian, and at every configuration the rows kept (``rows``, per frame) are an
+    independent subset spanning the same row space (:func:`_greedy_independent_rows`): the same null space, so the
+    same constrained motion, with nonsingular KKT systems. Two uses:
+
+    - planar contacts (``contact_type="planar_xz"``, axes x and z): a robot moving in the world x–z plane (the y
+      row of a 3-D contact is zero there and makes Pinocchio's 3-D contact systems singular);
+    - 3-D point contacts whose stacked Jacobian is rank-deficient, where Pinocchio's contact dynamics and impulse
+      (no damping) return NaN. Solo8: legs that cannot move sideways leave the four feet's sideways velocities
+      three base coordinates (rank 11 of 12), and with the feet coplanar under a level base, at every flat-ground
+      touchdown, two (rank 10): there the base's roll is free to first order.
+
+    The kept rows are chosen afresh at each configuration, so where the rank changes (Solo8's level posture) the
+    models are not differentiable; their Jacobians are then those of the rows kept there (exact on either side).
+
+    Any Pinocchio model, fixed or floating base, any frames; q-derivatives in tangent coordinates.
 
     The KKT systems are assembled from Pinocchio quantities (``crba``, ``nonLinearEffects``, frame Jacobians and
     classical accelerations) and solved densely; their derivatives follow by the implicit-function theorem on the
@@ -393,52 +621,76 @@ class _PlanarContacts:
       of the world-aligned point velocity, hence the LOCAL route.
     """
 
-    def __init__(self, model: pin.Model, frames: Sequence[str]):
+    def __init__(self, model: pin.Model, frames: Sequence[str], axes: Sequence[int] = tuple(_XZ),
+                 adaptive: bool = True):
         self.model, self.data = model, model.createData()
         self.gravity_data = model.createData()
         self.frames = list(frames)
         self.fids = [frame_id(model, f) for f in self.frames]
-        self.nc = 2 * len(self.fids)
+        self.axes = list(axes)
+        self.adaptive = adaptive  # choose the rows at each configuration (else keep every candidate row)
+        self._set_rows([list(self.axes) for _ in self.fids])
+
+    def _set_rows(self, rows) -> None:
+        self.rows = rows
+        self.nc = sum(len(r) for r in rows)
+        self.offsets = np.cumsum([0] + [len(r) for r in rows])
+        self._flat = np.array([3 * i + a for i, r in enumerate(rows) for a in r], dtype=int)
+
+    def select(self, points) -> np.ndarray:
+        """The kept rows of world points (n_frames, 3), stacked: (n_c,)."""
+        return np.asarray(points, dtype=float).reshape(-1)[self._flat]
+
+    def full_forces(self, lam) -> np.ndarray:
+        """(n_frames, 3): the stacked forces λ (n_c,) as world force vectors, zero along the dropped rows."""
+        out = np.zeros((len(self.fids), 3))
+        for i, r in enumerate(self.rows):
+            out[i, r] = lam[self.offsets[i]:self.offsets[i + 1]]
+        return out
 
     # kinematics
+    def _kept_jacobian(self) -> np.ndarray:
+        """Choose the rows kept at the configuration in data (after computeJointJacobians and the frame placements)
+        and return their stacked world Jacobian (n_c, nv)."""
+        model, data = self.model, self.data
+        full = [pin.getFrameJacobian(model, data, f, LWA)[:3] for f in self.fids]
+        if self.adaptive:
+            self._set_rows(_greedy_independent_rows(full, self.axes))
+        if not self.nc:
+            return np.zeros((0, model.nv))
+        return np.vstack([J[r] for J, r in zip(full, self.rows)])
+
     def jacobian(self, q) -> np.ndarray:
-        """(2 n_c, nv): the stacked world (x, z) point Jacobians; leaves q's kinematics in data."""
+        """(n_c, nv): the kept rows of the stacked world point Jacobians (chosen at q); leaves q's kinematics in data."""
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        if not self.fids:
-            return np.zeros((0, model.nv))
-        return np.vstack([pin.getFrameJacobian(model, data, f, LWA)[_XZ] for f in self.fids])
-
-    def positions(self, q) -> np.ndarray:
-        """(2 n_c,): the stacked world (x, z) positions of the contact points."""
-        pin.framesForwardKinematics(self.model, self.data, q)
-        return np.concatenate([self.data.oMf[f].translation[_XZ] for f in self.fids]) if self.fids else np.zeros(0)
+        return self._kept_jacobian()
 
     def drift(self, q, v):
-        """(J, J̇ v, p): the Jacobian, the points' classical accelerations at v̇ = 0, their positions."""
+        """(J, J̇ v, p): the Jacobian (rows chosen at q), the points' classical accelerations at v̇ = 0, their
+        positions."""
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        if not self.fids:
-            return np.zeros((0, model.nv)), np.zeros(0), np.zeros(0)
-        J = np.vstack([pin.getFrameJacobian(model, data, f, LWA)[_XZ] for f in self.fids])
-        Jdot_v = np.concatenate([pin.getFrameClassicalAcceleration(model, data, f, LWA).linear[_XZ]
-                                 for f in self.fids])
-        p = np.concatenate([data.oMf[f].translation[_XZ] for f in self.fids])
+        J = self._kept_jacobian()
+        if not self.nc:
+            return J, np.zeros(0), np.zeros(0)
+        Jdot_v = self.select([pin.getFrameClassicalAcceleration(model, data, f, LWA).linear for f in self.fids])
+        p = self.select([data.oMf[f].translation for f in self.fids])
         return J, Jdot_v, p
 
     def motion_derivatives(self, q, v, a):
-        """∂ of the stacked world (x, z) point velocities J v and classical accelerations J a + J̇ v:
-        (vel_dq, vel_dv, acc_dq, acc_dv), each (2 n_c, nv)."""
+        """∂ of the kept rows of the world point velocities J v and classical accelerations J a + J̇ v:
+        (vel_dq, vel_dv, acc_dq, acc_dv), each (n_c, nv)."""
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q, v, a)
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         pin.computeForwardKinematicsDerivatives(model, data, q, v, a)
         out = [[], [], [], []]
-        for f in self.fids:
+        for f, r in zip(self.fids, self.rows):
             rotation = data.oMf[f].rotation.copy()
             J_angular = pin.getFrameJacobian(model, data, f, LOCAL)[3:].copy()
             twist = pin.getFrameVelocity(model, data, f, LOCAL)
@@ -449,30 +701,30 @@ class _PlanarContacts:
             _, a_dq, a_dv, _ = (m.copy() for m in pin.getFrameAccelerationDerivatives(model, data, f, LOCAL))
             c_dq = a_dq[:3] + _skew(ang_vel) @ v_dq[:3] - _skew(lin_vel) @ v_dq[3:]
             c_dv = a_dv[:3] + _skew(ang_vel) @ v_dv[:3] - _skew(lin_vel) @ v_dv[3:]
-            out[0].append((rotation @ (v_dq[:3] - _skew(lin_vel) @ J_angular))[_XZ])
-            out[1].append((rotation @ v_dv[:3])[_XZ])
-            out[2].append((rotation @ (c_dq - _skew(classical) @ J_angular))[_XZ])
-            out[3].append((rotation @ c_dv)[_XZ])
+            out[0].append((rotation @ (v_dq[:3] - _skew(lin_vel) @ J_angular))[r])
+            out[1].append((rotation @ v_dv[:3])[r])
+            out[2].append((rotation @ (c_dq - _skew(classical) @ J_angular))[r])
+            out[3].append((rotation @ c_dv)[r])
         nv = model.nv
         return tuple(np.vstack(o) if o else np.zeros((0, nv)) for o in out)
 
     def velocity_dq(self, q, w) -> np.ndarray:
-        """∂(J(q) w)/∂q (2 n_c, nv) at fixed w."""
+        """∂(J(q) w)/∂q (n_c, nv) at fixed w."""
         return self.motion_derivatives(q, w, np.zeros(self.model.nv))[0]
 
     def world_forces(self, q, lam):
-        """(fext, rotation term): the stacked world (x, z) forces λ as Pinocchio external forces (joint frames) and
+        """(fext, rotation term): the stacked world forces λ (kept rows) as Pinocchio external forces (joint frames) and
         the extra −∂(Jᵀλ)/∂q that Pinocchio's derivatives miss, Σ_i J_jointᵀ ∂f_i,local/∂q (nv, nv)."""
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         forces = [pin.Force.Zero() for _ in range(model.njoints)]
         term = np.zeros((model.nv, model.nv))
-        for i, f in enumerate(self.fids):
+        for f, world_force in zip(self.fids, self.full_forces(lam)):
             frame = model.frames[f]
             joint = frame.parentJoint
             rotation = data.oMi[joint].rotation
             r = frame.placement.translation
-            F = rotation.T @ np.array([lam[2 * i], 0.0, lam[2 * i + 1]])
+            F = rotation.T @ world_force
             forces[joint] = forces[joint] + pin.Force(F, np.cross(r, F))
             J_local = pin.getJointJacobian(model, data, joint, LOCAL)
             dF = _skew(F) @ J_local[3:]  # ∂(Rᵀλ)/∂q_k = −ω_k × F = [F]× ω_k
@@ -482,12 +734,6 @@ class _PlanarContacts:
             fext.append(force)
         return fext, term
 
-    def mass_times_dq(self, q, a) -> np.ndarray:
-        """∂(M(q) a)/∂q at fixed a: RNEA(q, 0, a)'s q-derivative minus the gravity's."""
-        nv = self.model.nv
-        dMa = pin.computeRNEADerivatives(self.model, self.data, q, np.zeros(nv), a)[0].copy()
-        return dMa - pin.computeGeneralizedGravityDerivatives(self.model, self.gravity_data, q)
-
     def _kkt(self, M, J) -> np.ndarray:
         nv, nc = self.model.nv, self.nc
         kkt = np.zeros((nv + nc, nv + nc))
@@ -496,15 +742,15 @@ class _PlanarContacts:
 
     # dynamics: M v̇ − Jᵀλ = τ − h, J v̇ = −γ
     def forward(self, q, v, tau, Kp: float, Kd: float, anchors):
-        """(v̇, λ, J) with γ = J̇ v + K_d J v + K_p (p − anchors) (no position term when anchors is None);
-        ``pin.forwardDynamics`` on the stacked (x, z) rows (``pin.aba`` without contacts)."""
+        """(v̇, λ, J) with γ = J̇ v + K_d J v + K_p (p − anchors) on the kept rows (``anchors``: world points
+        (n_frames, 3); no position term when None); ``pin.forwardDynamics`` on them (``pin.aba`` without any)."""
         model, data = self.model, self.data
-        if not self.fids:
-            return pin.aba(model, data, q, v, tau).copy(), np.zeros(0), np.zeros((0, model.nv))
         J, Jdot_v, p = self.drift(q, v)
+        if not self.nc:
+            return pin.aba(model, data, q, v, tau).copy(), np.zeros(0), J
         gamma = Jdot_v + Kd * (J @ v)
         if anchors is not None:
-            gamma = gamma + Kp * (p - anchors)
+            gamma = gamma + Kp * (p - self.select(anchors))
         a = pin.forwardDynamics(model, data, q, v, tau, J, gamma).copy()
         return a, data.lambda_c.copy(), J
 
@@ -521,7 +767,7 @@ class _PlanarContacts:
         R2_v = acc_dv + Kd * J
         rhs = -np.block([[dtau_dq - rotation_term, dtau_dv, -np.eye(nv)],
                          [R2_q, R2_v, np.zeros((self.nc, nv))]])
-        sol = np.linalg.solve(kkt, rhs)[:nv]
+        sol = _solve_or_nan(kkt, rhs)[:nv]
         return a, lam, sol[:, :nv], sol[:, nv:2 * nv], sol[:, 2 * nv:]
 
     # rigid impact: M (v̂ − v⁻) − JᵀΛ = 0, J v̂ = 0
@@ -533,7 +779,7 @@ class _PlanarContacts:
         kkt = self._kkt(M, J)
         rhs = np.zeros((nv + self.nc, nv + 1))
         rhs[:nv, 0], rhs[:nv, 1:] = M @ v, M
-        sol = np.linalg.solve(kkt, rhs)
+        sol = _solve_or_nan(kkt, rhs)
         v_hat, impulse, Pi = sol[:nv, 0], sol[nv:, 0], sol[:nv, 1:]
         if not derivatives:
             return v_hat, None, Pi, impulse
@@ -542,8 +788,63 @@ class _PlanarContacts:
         dgravity_dq = pin.computeGeneralizedGravityDerivatives(model, self.gravity_data, q)
         S1_q = dtau_dq - dgravity_dq - rotation_term
         S2_q = self.velocity_dq(q, v_hat)
-        v_hat_q = np.linalg.solve(kkt, -np.vstack([S1_q, S2_q]))[:nv]
+        v_hat_q = _solve_or_nan(kkt, -np.vstack([S1_q, S2_q]))[:nv]
         return v_hat, v_hat_q, Pi, impulse
+
+
+def _singular_contacts_clause(model: pin.Model, frames: Sequence[str], contact_type: str, q) -> str | None:
+    """For a report of a model that returned NaN at configuration q: a clause naming the contacts if their stacked
+    Jacobian is rank-deficient there (planar and point contacts count their independent world rows, which is what
+    their models solve with), else None."""
+    if not frames:
+        return None
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    if contact_type == "6d":
+        J = np.vstack([pin.getFrameJacobian(model, data, frame_id(model, f), LOCAL) for f in frames])
+        s = np.linalg.svd(J, compute_uv=False)
+        rank, rows = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0])))), J.shape[0]
+    else:
+        axes = list(_XZ) if contact_type == PLANAR_XZ else [0, 1, 2]
+        full = [pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[:3] for f in frames]
+        rank, rows = sum(len(r) for r in _greedy_independent_rows(full, axes)), len(axes) * len(frames)
+    if rank == rows:
+        return None
+    return (f"the contacts {list(frames)} are singular there (their {rows} constraint rows have rank {rank}): check "
+            f"the contact frames, or a leg stretched straight at x")
+
+
+def _reference_frame(contact_type: str, given):
+    """The axes of Pinocchio's contact models: ``given``, else LOCAL for 6-D contacts (whose derivatives Pinocchio
+    4.1 gets right only there, see :class:`ContactDynamics`) and LOCAL_WORLD_ALIGNED for point contacts."""
+    if given is not None:
+        if given not in (LOCAL, LWA):
+            raise ProblemDefinitionError(f"reference_frame must be pin.ReferenceFrame.LOCAL or LOCAL_WORLD_ALIGNED, "
+                                         f"got {given!r}.")
+        return given
+    return LOCAL if contact_type == "6d" else LWA
+
+
+def _contact_rows(model: pin.Model, frames: Sequence[str], contact_type: str) -> "_PointContactRows | None":
+    """The row-selected contact models for planar contacts and for point contacts whose stacked Jacobian is
+    rank-deficient (their independent rows); None where Pinocchio's own contact models apply (independent 3-D
+    point contacts, 6-D contacts, which must be independent)."""
+    if contact_type == "6d":
+        _check_flat_contact_rank(model, frames)
+        return None
+    axes = list(_XZ) if contact_type == PLANAR_XZ else [0, 1, 2]
+    redundant = _point_contacts_redundant(model, frames, axes)
+    if contact_type == PLANAR_XZ:  # independent planar contacts keep both rows (and skip choosing them)
+        return _PointContactRows(model, frames, axes, adaptive=redundant)
+    return _PointContactRows(model, frames, axes) if redundant else None
+
+
+def _anchor_point(anchor, contact_type: str) -> np.ndarray:
+    """A point contact's anchor (a placement, or a planar (x, z) point) as a world point (planar: at y = 0)."""
+    if contact_type == PLANAR_XZ:
+        return np.array([anchor[0], 0.0, anchor[1]])
+    return anchor.translation.copy()
 
 
 # -- contact dynamics ------------------------------------------------------------------------------------------
@@ -552,12 +853,21 @@ class ContactDynamics(DynamicsModel):
     explicit Euler on the manifold (module docstring). Jacobians in tangent coordinates.
 
     ``anchors``: one per contact (3-vector world point for "3d", SE3 placement for "6d", world (x, z) point, or a
-    3-vector/SE3 whose x and z are taken, for "planar_xz"), or ``None`` for the velocity-level mode (K_p = 0). ``actuation``: see :func:`actuation_matrix`.
+    3-vector/SE3 whose x and z are taken, for "planar_xz"), or ``None`` for the velocity-level mode (K_p = 0).
+    ``actuation``: see :func:`actuation_matrix`.
+
+    ``reference_frame``: the axes of Pinocchio's contact models, by default LOCAL_WORLD_ALIGNED for point
+    contacts and LOCAL for 6-D ones. A 6-D contact is refused in LOCAL_WORLD_ALIGNED with anchors: there Pinocchio
+    4.1's ``computeConstraintDynamicsDerivatives`` gets ∂v̇/∂q wrong as soon as the foot is off its anchor
+    (talos_legs' soles 1.5 cm and 0.04 rad off: 5.3e-2 norm-wise relative error, 1.6e-1 at 4.5 cm and 0.11 rad;
+    LOCAL: 3e-10; tests/test_model_failures.py). Point contacts
+    whose stacked Jacobian is rank-deficient (Solo8) and planar ones are solved by :class:`_PointContactRows`
+    in world axes.
     """
 
     def __init__(self, model: pin.Model, contact_frames: Sequence[str] = (), *, anchors=None, dt: float = 0.01,
                  actuation=None, baumgarte_omega: float = BAUMGARTE_OMEGA, contact_type: str = "3d",
-                 reference_frame=LWA):
+                 reference_frame=None):
         if contact_type not in CONTACT_ROWS:
             raise ProblemDefinitionError(f"contact_type must be '3d', '6d' or 'planar_xz', got {contact_type!r}.")
         if not dt > 0:
@@ -571,7 +881,7 @@ class ContactDynamics(DynamicsModel):
             raise ProblemDefinitionError(f"contact frames are repeated: {self.contact_frames}.")
         for f in self.contact_frames:
             frame_id(model, f)
-        self.contact_type, self.reference_frame = contact_type, reference_frame
+        self.contact_type, self.reference_frame = contact_type, _reference_frame(contact_type, reference_frame)
         if anchors is None:
             self.anchors = None
         else:
@@ -584,12 +894,16 @@ class ContactDynamics(DynamicsModel):
         self.dt = float(dt)
         self.Kp = 0.0 if self.anchors is None else float(baumgarte_omega) ** 2
         self.Kd = 2.0 * float(baumgarte_omega)
-        if contact_type == PLANAR_XZ:
-            self._planar = _PlanarContacts(model, self.contact_frames)
-            self._anchor_vector = None if self.anchors is None else np.concatenate(self.anchors)
+        if contact_type == "6d" and self.reference_frame == LWA and self.Kp > 0:
+            raise ProblemDefinitionError(
+                "anchored 6-D contacts need reference_frame LOCAL (the default): in LOCAL_WORLD_ALIGNED Pinocchio "
+                "4.1's constraint-dynamics derivatives are wrong when a foot is off its anchor.")
+        self._rows = _contact_rows(model, self.contact_frames, contact_type)
+        if self._rows is not None:  # planar or redundant point contacts: our KKT on the kept rows
+            self._anchor_points = None if self.anchors is None else np.array(
+                [_anchor_point(a, contact_type) for a in self.anchors]).reshape(-1, 3)
             return
-        self._planar = None
-        self._cms, self._cds = _constraint_set(model, self.contact_frames, contact_type, reference_frame,
+        self._cms, self._cds = _constraint_set(model, self.contact_frames, contact_type, self.reference_frame,
                                                self.anchors, self.Kp, self.Kd)
         pin.initConstraintDynamics(model, self.data, self._cms, self._cds)
 
@@ -608,19 +922,33 @@ class ContactDynamics(DynamicsModel):
         return cls(model, contact_frames, anchors=anchors, **kwargs)
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(v̇, λ): accelerations and the stacked contact forces (in ``reference_frame`` axes; for "planar_xz"
-        the world (x, z) force on each contact point)."""
-        if self._planar is not None:
-            a, lam = self._planar.forward(q, v, self.B @ u, self.Kp, self.Kd, self._anchor_vector)[:2]
+        """(v̇, λ): accelerations and the stacked contact forces as the contact models hold them (Pinocchio's in
+        ``reference_frame`` axes; planar and redundant point contacts: the kept world rows). :meth:`contact_forces`
+        gives them per contact in world axes."""
+        if self._rows is not None:
+            a, lam = self._rows.forward(q, v, self.B @ u, self.Kp, self.Kd, self._anchor_points)[:2]
             return a, lam
         a = pin.constraintDynamics(self.model, self.data, q, v, self.B @ u, self._cms, self._cds)
         return a.copy(), self.data.lambda_c.copy()
 
     def contact_forces(self, x, u) -> np.ndarray:
-        """Contact forces (n_contacts, 3 or 6) at (x, u); for "3d" in LOCAL_WORLD_ALIGNED axes z is the normal."""
+        """Contact forces at (x, u) in world axes (z the normal of a level ground), one row per contact: (n, 3)
+        forces for "3d" (zero along a dropped redundant row: the forces of a redundant set are not unique, this is
+        one distribution of them), (n, 6) force and torque about the contact point for "6d", (n, 2) the (x, z)
+        force for "planar_xz"."""
         q, v = self.state.split(x)
         _, lam = self.acceleration(q, v, as_finite_array(u, (self.nu,), "u"))
-        return lam.reshape(len(self.contact_frames), CONTACT_ROWS[self.contact_type])
+        n = len(self.contact_frames)
+        if self._rows is not None:
+            full = self._rows.full_forces(lam)
+            return full[:, _XZ] if self.contact_type == PLANAR_XZ else full
+        lam = lam.reshape(n, CONTACT_ROWS[self.contact_type]).copy()
+        if self.reference_frame == LOCAL:  # rotate each contact's force (and torque) from its frame to world axes
+            pin.framesForwardKinematics(self.model, self.data, q)
+            for i, f in enumerate(self.contact_frames):
+                rotation = self.data.oMf[frame_id(self.model, f)].rotation
+                lam[i] = (lam[i].reshape(-1, 3) @ rotation.T).ravel()
+        return lam
 
     def step(self, x, u):
         q, v = self.state.split(x)
@@ -630,14 +958,22 @@ class ContactDynamics(DynamicsModel):
 
     def acceleration_derivatives(self, q, v, u):
         """(v̇, ∂v̇/∂q (tangent), ∂v̇/∂v, ∂v̇/∂u)."""
-        if self._planar is not None:
-            a, _, a_q, a_v, a_tau = self._planar.forward_derivatives(q, v, self.B @ u, self.Kp, self.Kd,
-                                                                     self._anchor_vector)
+        if self._rows is not None:
+            a, _, a_q, a_v, a_tau = self._rows.forward_derivatives(q, v, self.B @ u, self.Kp, self.Kd,
+                                                                   self._anchor_points)
             return a, a_q, a_v, a_tau @ self.B
         a, _ = self.acceleration(q, v, u)
         a_q, a_v, a_tau = (m.copy() for m in pin.computeConstraintDynamicsDerivatives(
             self.model, self.data, self._cms, self._cds)[:3])
         return a, a_q, a_v, a_tau @ self.B
+
+    def explain_non_finite(self, x, u) -> str | None:
+        """Why step(x, u) may have returned NaN (for :func:`rh_ddp.rollout.first_non_finite`): singular contacts at
+        x (a redundant set is handled; a singular posture of an independent one is not), else None."""
+        if self._rows is not None:
+            return None
+        return _singular_contacts_clause(self.model, self.contact_frames, self.contact_type,
+                                         np.asarray(x, dtype=float)[:self.state.nq])
 
     def jacobians(self, x, u):
         q, v = self.state.split(x)
@@ -745,20 +1081,21 @@ class _ImpulseProjector:
         self.aux = model.createData()
         self.frames = list(frames)
         self.kept = list(kept)
-        self._planar = _PlanarContacts(model, self.frames) if contact_type == PLANAR_XZ else None
-        if self._planar is not None:
+        self._rows = _contact_rows(model, self.frames, contact_type)
+        if self._rows is not None:
             return
-        self._cms, self._cds = _constraint_set(model, self.frames, contact_type, reference_frame, None, 0.0, 0.0)
+        self._cms, self._cds = _constraint_set(model, self.frames, contact_type,
+                                               _reference_frame(contact_type, reference_frame), None, 0.0, 0.0)
         if self.frames:
             pin.initConstraintDynamics(model, self.data, self._cms, self._cds)
 
     def impulse(self, q, v, derivatives: bool = True):
-        """(Π v, ∂(Π v)/∂q at fixed v, Π); ``derivatives=False`` may skip ∂(Π v)/∂q (planar contacts do)."""
+        """(Π v, ∂(Π v)/∂q at fixed v, Π); ``derivatives=False`` may skip ∂(Π v)/∂q (row-selected contacts do)."""
         nv = self.model.nv
         if not self.frames:
             return v.copy(), np.zeros((nv, nv)), np.eye(nv)
-        if self._planar is not None:
-            return self._planar.impulse(q, v, derivatives)[:3]
+        if self._rows is not None:
+            return self._rows.impulse(q, v, derivatives)[:3]
         # Pinocchio 4.1: computeImpulseDynamicsDerivatives reads state that a previous impulse call leaves in
         # data (a second call at the same (q, v) gives a different, wrong ∂v̂/∂q); re-initialising the constraint
         # workspace first (about 1 µs) makes every call match finite differences.
@@ -797,12 +1134,13 @@ class ImpactReset(ResetModel):
     relabelling, the velocity disturbance and its projection onto the post-reset contacts (module docstring).
 
     ``projection_frames``: the contacts v⁺ must satisfy, in the labelling after the relabelling (default
-    ``contact_frames``; with a relabelling give them). ``projection``: "keep" or "energy".
+    ``contact_frames``; with a relabelling give them). ``projection``: "keep" or "energy". ``contact_type`` and
+    ``reference_frame`` as for :class:`ContactDynamics` (redundant point contacts are handled the same way).
     """
 
     def __init__(self, model: pin.Model, contact_frames: Sequence[str], disturbance, *,
                  relabel: Relabelling | None = None, projection_frames: Sequence[str] | None = None,
-                 projection: str = "keep", contact_type: str = "3d", reference_frame=LWA):
+                 projection: str = "keep", contact_type: str = "3d", reference_frame=None):
         if contact_type not in CONTACT_ROWS:
             raise ProblemDefinitionError(f"contact_type must be '3d', '6d' or 'planar_xz', got {contact_type!r}.")
         if projection not in ("keep", "energy"):
@@ -825,9 +1163,20 @@ class ImpactReset(ResetModel):
         disturbance.check(model.nv)
         self.nd = int(disturbance.nd)
         kept = list(disturbance.kept_coordinates) if projection == "keep" else []
-        self.projection = projection
+        self.projection, self.contact_type = projection, contact_type
         self._impact = _ImpulseProjector(model, self.contact_frames, contact_type, reference_frame)
         self._project = _ImpulseProjector(model, self.projection_frames, contact_type, reference_frame, kept)
+
+    def explain_non_finite(self, x, d) -> str | None:
+        """Why apply(x, d) may have returned NaN (for :func:`rh_ddp.rollout.first_non_finite`): the impact's or the
+        projection's contacts singular at x, else None."""
+        q = np.asarray(x, dtype=float)[:self.state.nq]
+        for projector in (self._impact, self._project):
+            if projector._rows is None:
+                clause = _singular_contacts_clause(self.model, projector.frames, self.contact_type, q)
+                if clause:
+                    return clause
+        return None
 
     def impact_velocity(self, q, v_minus) -> np.ndarray:
         """v̂ = Π(q) v⁻, the post-impact velocity before relabelling and disturbance."""
@@ -1000,15 +1349,18 @@ class ContactHeightConstraint(StateConstraint):
 
 
 # -- the builder -----------------------------------------------------------------------------------------------
-def static_torques(model: pin.Model, q, contact_frames: Sequence[str], actuation=None) -> np.ndarray:
-    """u (nu,) holding configuration q at rest with the contacts: the least-norm (u, λ) of B u + Jᵀλ = g(q)
-    (the contact forces in world axes for 3-D contacts)."""
+def static_torques(model: pin.Model, q, contact_frames: Sequence[str], actuation=None,
+                   contact_type: str = "3d") -> np.ndarray:
+    """u (nu,) holding configuration q at rest with the contacts: the least-norm (u, λ) of B u + Jᵀλ = g(q), λ the
+    contact forces in world axes (and, for "6d" contacts, the torques about the contact points: a biped standing on
+    flat feet needs them, two point forces cannot hold its roll)."""
     data = model.createData()
     B = actuation_matrix(model, actuation)
     g = pin.computeGeneralizedGravity(model, data, q)
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
-    Js = [pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[:3] for f in contact_frames]
+    rows = 6 if contact_type == "6d" else 3
+    Js = [pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[:rows] for f in contact_frames]
     A = np.hstack([B] + [J.T for J in Js])
     sol = np.linalg.lstsq(A, g, rcond=None)[0]
     return sol[:B.shape[1]]

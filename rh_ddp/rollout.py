@@ -11,6 +11,11 @@ The only disturbance is the one at the (single) reset event; before it every rol
 :func:`simulate` and :func:`trajectory_costs` are the reference, for any model. :class:`LinearQuadraticRollout`
 is the solver's compiled fast path (:func:`rh_ddp.kernels.rollout_linear_quadratic`) for the problems it
 applies to: linear dynamics, an affine reset and the quadratic costs of :mod:`rh_ddp.costs`.
+
+A rollout that diverges is not an error here: a row whose state turns NaN or Inf stays NaN to the end and costs
++inf. :func:`first_non_finite` then says where it happened (which step, which model: the stage dynamics of a mode,
+the reset, the policy's control, or a cost), and :func:`hold_finite` turns such rollouts into finite arrays of the
+same shapes (the states up to the last finite one, that one held after it) for results that must never hold NaN.
 """
 
 from __future__ import annotations
@@ -110,8 +115,97 @@ def trajectory_costs(problem: HybridProblem, X: np.ndarray, U: np.ndarray) -> np
         stage = problem.running_cost.value(X[:, :n], U)  # (b, n)
         keep = np.ones(n, dtype=bool)
         keep[[ev.step for ev in problem.events]] = False
-        total = stage[:, keep].sum(axis=1) + problem.terminal_cost.value(X[:, n])
-    return np.asarray(total, dtype=float)
+        total = np.asarray(stage[:, keep].sum(axis=1) + problem.terminal_cost.value(X[:, n]), dtype=float)
+    return np.where(np.isnan(total), np.inf, total)  # a diverged rollout costs +inf, never NaN
+
+
+@dataclass
+class NonFiniteNode:
+    """Where a rollout first became non-finite: step k, the vertex (row) it happened under, and what produced it."""
+
+    step: int
+    row: int
+    what: str  # one clause, e.g. "the reset (ImpactReset) at step 12 returned NaN or Inf from a finite state"
+
+
+def first_non_finite(problem: HybridProblem, X: np.ndarray, U: np.ndarray, ds: np.ndarray | None = None
+                     ) -> NonFiniteNode | None:
+    """The earliest node at which the rollouts X (b, n+1, nx), U (b, n, nu) (of :func:`simulate`, under the
+    disturbance rows ``ds``) or their stage costs turned NaN or Inf from finite inputs, or None if all are finite.
+
+    At step k, in the order things are computed: the policy's control u_k (from a finite x_k), the running cost
+    l(x_k, u_k), then x_{k+1} from the reset (k = m) or the mode's stage dynamics; after step n - 1, the terminal
+    cost. A model may explain itself with an optional ``explain_non_finite(x, arg)`` method returning a clause (for
+    instance the contact models name contacts that are singular at x); the clause is appended."""
+    n = problem.horizon
+    resets = {ev.step: ev for ev in problem.events}
+    X, U = np.asarray(X, dtype=float), np.asarray(U, dtype=float)
+    bad_x = ~np.isfinite(X).all(axis=-1)
+    bad_u = ~np.isfinite(U).all(axis=-1)
+    with np.errstate(all="ignore"):
+        bad_l = ~np.isfinite(np.asarray(problem.running_cost.value(X[:, :n], U), dtype=float))
+        bad_f = ~np.isfinite(np.asarray(problem.terminal_cost.value(X[:, n]), dtype=float))
+    bad_u[:, list(resets)] = False  # a reset takes no control and has no stage cost
+    bad_l[:, list(resets)] = False
+    best = None  # (step, order within the step, row)
+    for b in range(X.shape[0]):
+        hits = [(k, 0) for k in np.flatnonzero(bad_u[b] & ~bad_x[b, :n])[:1]]
+        hits += [(k, 1) for k in np.flatnonzero(bad_l[b] & ~bad_x[b, :n] & ~bad_u[b])[:1]]
+        hits += [(k - 1, 2) for k in np.flatnonzero(bad_x[b])[:1]]
+        if bad_f[b] and not bad_x[b, n]:
+            hits.append((n, 3))
+        if hits:
+            k, order = min(hits)
+            if best is None or (k, order) < best[:2]:
+                best = (k, order, b)
+    if best is None:
+        return None
+    k, order, b = best
+    after_reset = bool(resets) and k >= min(resets)  # before the reset every rollout is the same
+    under = f" under the disturbance d = {np.array2string(np.asarray(ds)[b], precision=4)}" \
+        if ds is not None and len(ds) > 1 and after_reset else ""
+    if order == 3:
+        return NonFiniteNode(n, b, f"the terminal cost is NaN or Inf at the final state{under}")
+    x = X[b, k]
+    size = f"largest |entry| {np.abs(x).max():.3g}"
+    if order == 0:
+        return NonFiniteNode(k, b, f"the policy's control at step {k} is NaN or Inf (state x_{k}: {size}){under}")
+    if order == 1:
+        return NonFiniteNode(k, b, f"the running cost at step {k} is NaN or Inf (state x_{k}: {size}){under}")
+    if k in resets:
+        model, arg, kind = resets[k].reset, (np.asarray(ds)[b] if ds is not None else None), "reset"
+    else:
+        j = sum(1 for ev in problem.events if ev.step < k)
+        model, arg, kind = problem.modes[j], U[b, k], f"stage dynamics of mode {j}"
+    what = f"the {kind} ({type(model).__name__}) at step {k} returned NaN or Inf from a finite state x_{k} ({size})"
+    magnitude = np.abs(X[b, :k + 1]).max(axis=-1)
+    scale = max(1.0, float(magnitude[0]))
+    if magnitude[-1] > 1e6 * scale:  # an unstable rollout overflowed; say where it left the initial state's scale
+        start = int(np.argmax(magnitude > 10.0 * scale))
+        what += f", after growing without bound from step {start} (an unstable rollout: stiff feedback or a large dt?)"
+    explain = getattr(model, "explain_non_finite", None)
+    clause = None
+    if explain is not None and arg is not None:
+        try:
+            clause = explain(x, arg)
+        except Exception:  # noqa: BLE001 - an explanation must never hide the report itself
+            clause = None
+    return NonFiniteNode(k, b, what + under + (f": {clause}" if clause else ""))
+
+
+def hold_finite(X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Finite copies of rollouts X (b, n+1, nx), U (b, n, nu): in each row, the states after the last finite one
+    repeat it, the controls after the one applied at it (and any non-finite control) are zero. x0 is finite, so
+    every row keeps at least x0; a finite row is unchanged. A held state is a valid state (a unit quaternion), so
+    the arrays can seed a policy."""
+    X, U = np.array(X, dtype=float), np.array(U, dtype=float)
+    bad_x = ~np.isfinite(X).all(axis=-1)
+    for b in np.flatnonzero(bad_x.any(axis=1)):
+        s = int(np.argmax(bad_x[b]))  # first non-finite state (s >= 1)
+        X[b, s:] = X[b, s - 1]
+        U[b, s:] = 0.0
+    U[~np.isfinite(U)] = 0.0
+    return X, U
 
 
 class LinearQuadraticRollout:
@@ -202,7 +296,9 @@ class Evaluation:
 
 
 def evaluate(problem: HybridProblem, policy: Policy, ds) -> Evaluation:
-    """Roll ``policy`` out in closed loop through the full reset under every d in ``ds`` (g, nd) and cost it."""
+    """Roll ``policy`` out in closed loop through the full reset under every d in ``ds`` (g, nd) and cost it.
+
+    A rollout that diverges keeps its NaN states in ``xs`` (fall rules count it as a fall) and costs +inf."""
     nd = _nd(problem)
     ds = np.atleast_2d(as_finite_array(ds, None, "disturbances"))
     if ds.shape[1] != nd:

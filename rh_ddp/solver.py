@@ -21,7 +21,9 @@ One iteration:
 Stopping: *converged* when, at α = α_max (always, for D = {0}), the expected reduction or the accepted one is
 below ``tol``·(1 + |J|); *max-iterations* at the cap; *failed* (with a reason) when the regularisation exceeds its
 maximum or the model returns NaN/Inf where no smaller step avoids it. In every case the result holds the last
-iterate that was accepted, never a NaN.
+iterate that was accepted, never a NaN; when the model returns NaN or Inf the message names the step and the model
+(:func:`rh_ddp.rollout.first_non_finite`: "the reset (ImpactReset) at step 12 returned NaN or Inf from a finite
+state x_12 ..."), for rollouts and for Jacobians alike.
 
 The initial trajectory is the rollout of the warm start under every vertex (Algorithm 3, line 3, rolled out
 under all vertices rather than d_nom alone, so that J_max^prev is the true worst case from the first iteration).
@@ -62,7 +64,7 @@ from .constraints import AugmentedLagrangian, ConstraintOptions
 from .lse import BETA_RULES
 from .problem import HybridProblem, as_finite_array
 from .riccati import reset_step, riccati_step
-from .rollout import LinearQuadraticRollout, Policy, simulate, trajectory_costs
+from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 
 BACKENDS = ("numba", "numpy")
 
@@ -151,7 +153,16 @@ class IterationInfo:
 
 @dataclass
 class SolveResult:
-    """The solution: the worst-case trajectory and its policy, every vertex's cost, the history and a status."""
+    """The solution: the worst-case trajectory and its policy, every vertex's cost, the history and a status.
+
+    Never NaN. A solve that fails keeps its last accepted iterate. One that fails before it has any (the rollout of
+    the warm start diverges: the message says at which step and in which model) holds that rollout made finite
+    with the shapes of a real result (:func:`rh_ddp.rollout.hold_finite`): ``xs`` (and each ``vertex_xs`` row)
+    starts at x0 and follows the rollout up to its last finite state, which is then repeated to step n; ``us`` are
+    the controls applied up to that state, zero after; ``Ks`` the warm start's gains. ``vertex_costs`` is +inf for
+    every vertex whose rollout diverged, and so is ``worst_cost`` (JSON writes it as null). Such a result is a
+    valid warm start: it reproduces the same divergence, and a solve from it fails with the same message.
+    """
 
     xs: np.ndarray             # (n+1, nx) trajectory of the worst vertex
     us: np.ndarray             # (n, nu)   its controls (us[m] = 0)
@@ -204,7 +215,8 @@ class VerboseLog:
 
 
 class _Iterate:
-    """The accepted iterate: rollouts under every vertex, and which one is worst (computed once per costs)."""
+    """The accepted iterate: rollouts under every vertex, and which one is worst (computed once per costs; a NaN
+    cost, a diverged rollout, counts as +inf)."""
 
     def __init__(self, X: np.ndarray, U: np.ndarray, costs: np.ndarray):
         self.X = X        # (v, n+1, nx)
@@ -217,9 +229,14 @@ class _Iterate:
 
     @costs.setter
     def costs(self, value: np.ndarray) -> None:
-        self._costs = value
-        self._w = int(np.argmax(value))
-        self._J = float(value[self._w])
+        value = np.asarray(value, dtype=float)
+        self._costs = np.where(np.isnan(value), np.inf, value)
+        self._w = int(np.argmax(self._costs))
+        self._J = float(self._costs[self._w])
+
+    @property
+    def finite(self) -> bool:
+        return bool(np.all(np.isfinite(self._costs)) and np.all(np.isfinite(self.X)))
 
     @property
     def w(self) -> int:
@@ -306,14 +323,13 @@ class _BackwardPass:
         if self.al:
             V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
         f_x, f_u = self._stack_jacobians(xs, us)
-        if not (np.all(np.isfinite(f_x)) and np.all(np.isfinite(f_u)) and np.all(np.isfinite(l_x))
-                and np.all(np.isfinite(V_x))):
-            raise _NonFinite("the dynamics or cost derivatives returned NaN or Inf")
+        _check_derivatives(p, (l_x, l_u, l_xx, l_uu, l_ux), (f_x, f_u), V_x, V_xx)
         self.beta = 0.0
         dV1 = dV2 = 0.0
         for k in range(n - 1, -1, -1):
             if k in resets:
                 P_x, P_d = resets[k].reset.jacobians(xs[k], d_w)
+                _check_reset_jacobians(resets[k].reset, k, P_x, P_d)
                 rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, beta_scale=beta_scale)
                 V_x, V_xx = rs.V_x, rs.V_xx
                 if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
@@ -358,9 +374,7 @@ class _BackwardPass:
         V_x, V_xx = p.terminal_cost.derivatives(xs[n])
         if self.al:
             V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
-        if not (np.isfinite(l_x).all() and np.isfinite(V_x).all()
-                and (f_const is not None or (np.isfinite(f_x).all() and np.isfinite(f_u).all()))):
-            raise _NonFinite("the dynamics or cost derivatives returned NaN or Inf")
+        _check_derivatives(p, (l_x, l_u, l_xx, l_uu, l_ux), None if f_const is not None else (f_x, f_u), V_x, V_xx)
         self.beta = 0.0
         V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)  # updated in place by the sweep
         dV = np.zeros(2)
@@ -372,6 +386,7 @@ class _BackwardPass:
                              dV, nx_t, nu_t) >= 0:
                 return None
             P_x, P_d = ev.reset.jacobians(xs[k], d_w)
+            _check_reset_jacobians(ev.reset, k, P_x, P_d)
             rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, worst_case_value, beta_scale)
             V_x, V_xx = rs.V_x, rs.V_xx
             if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
@@ -395,6 +410,38 @@ class _NonFinite(Exception):
     pass
 
 
+def _first_bad_step(*stacks) -> int | None:
+    """The first k at which any of the stacks (each (T, ...)) holds NaN or Inf, or None."""
+    bad = None
+    for a in stacks:
+        a = np.asarray(a, dtype=float)
+        rows = np.flatnonzero(~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)) if a.ndim and a.shape[0] else []
+        if len(rows) and (bad is None or rows[0] < bad):
+            bad = int(rows[0])
+    return bad
+
+
+def _check_derivatives(problem: HybridProblem, cost_derivatives, jacobians, V_x, V_xx) -> None:
+    """_NonFinite naming the first node whose derivatives are NaN or Inf: the stage dynamics' Jacobians (f_x, f_u)
+    or the running cost's derivatives at a step, or the terminal cost's."""
+    if jacobians is not None:
+        k = _first_bad_step(*jacobians)
+        if k is not None:
+            j = sum(1 for ev in problem.events if ev.step < k)
+            raise _NonFinite(f"the Jacobians of the stage dynamics of mode {j} ({type(problem.modes[j]).__name__}) "
+                             f"at step {k} are NaN or Inf")
+    k = _first_bad_step(*cost_derivatives)
+    if k is not None:
+        raise _NonFinite(f"the running cost's derivatives at step {k} are NaN or Inf")
+    if not (np.all(np.isfinite(V_x)) and np.all(np.isfinite(V_xx))):
+        raise _NonFinite("the terminal cost's derivatives are NaN or Inf")
+
+
+def _check_reset_jacobians(reset, k: int, P_x, P_d) -> None:
+    if not (np.all(np.isfinite(P_x)) and np.all(np.isfinite(P_d))):
+        raise _NonFinite(f"the Jacobians of the reset ({type(reset).__name__}) at step {k} are NaN or Inf")
+
+
 def _rollout_all(problem, policy, vertices, kappas=None, step=0.0, fast: LinearQuadraticRollout | None = None,
                  al: AugmentedLagrangian | None = None) -> _Iterate:
     """Roll out under every vertex and cost; ``fast`` (the compiled linear-quadratic rollout) when it applies.
@@ -405,9 +452,23 @@ def _rollout_all(problem, policy, vertices, kappas=None, step=0.0, fast: LinearQ
     else:
         X, U = simulate(problem, policy, vertices, kappas, step)
         it = _Iterate(X, U, trajectory_costs(problem, X, U))
-    if al:
-        it.costs = it.costs + al.values(it.X)
+    if al:  # the constraint terms of the rollouts that stayed finite (a user's g may refuse NaN states)
+        ok = np.all(np.isfinite(it.X), axis=(1, 2))
+        extra = np.full(len(ok), np.inf)
+        if ok.any():
+            extra[ok] = al.values(it.X[ok])
+        it.costs = it.costs + extra
     return it
+
+
+def _divergence_note(problem: HybridProblem, D: np.ndarray, diverged) -> str:
+    """The clause the line search's failure message gets when a trial step diverged ('; the step 0.25 gave NaN or
+    Inf (<where>)'), or an empty string."""
+    if diverged is None:
+        return ""
+    eps, trial = diverged
+    node = first_non_finite(problem, trial.X, trial.U, D)
+    return f"; the step {eps:g} gave NaN or Inf" + (f" ({node.what})" if node is not None else "")
 
 
 def _vertices(problem: HybridProblem) -> np.ndarray:
@@ -444,6 +505,10 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
             raise ShapeError(
                 f"the warm-start policy has xs {us_init.xs.shape}, us {us_init.us.shape}, Ks {us_init.Ks.shape}; "
                 f"this problem needs ({n + 1}, {problem.nx}), ({n}, {nu}), ({n}, {nu}, {problem.ndx}).")
+        for name in ("xs", "us", "Ks"):
+            if not np.all(np.isfinite(getattr(us_init, name))):
+                raise ShapeError(f"the warm-start policy's {name} holds NaN or Inf; give a finite policy, a result of "
+                                 f"this version's solve (never NaN) or controls.")
         warm = Policy(us_init.xs.copy(), us_init.us.copy(), us_init.Ks.copy())
     else:
         us0 = np.zeros((n, nu)) if us_init is None else as_finite_array(us_init, (n, nu), "the initial controls us_init")
@@ -485,9 +550,11 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
         if violation > al.options.tol:
             al.update(res.vertex_xs, violation_before)
         warm, alpha = res.policy, res.alpha
-    # Report eq. (2) itself, without the augmented-Lagrangian terms, for the returned policy.
+    # Report eq. (2) itself, without the augmented-Lagrangian terms, for the returned policy (a policy that never
+    # had a finite rollout reproduces its divergence: kept finite as _solve_ddp keeps it).
     X, U = simulate(problem, res.policy, res.vertices)
     costs = trajectory_costs(problem, X, U)
+    X, U = hold_finite(X, U)
     w = int(np.argmax(costs))
     status, message = res.status, res.message
     if res.status is not SolverStatus.FAILED and violation > al.options.tol:
@@ -504,7 +571,7 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
 def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callbacks: list,
                al: AugmentedLagrangian | None, alpha0: float, it0: int) -> SolveResult:
     """The DDP iterations (Algorithm 3) at fixed multipliers; iterations are numbered from ``it0``."""
-    n, nx, nu = problem.horizon, problem.nx, problem.nu
+    n, nu = problem.horizon, problem.nu
     t_start = time.perf_counter()
     D = _vertices(problem)
     v = D.shape[0]
@@ -516,12 +583,15 @@ def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callba
     bp = _BackwardPass(problem, opts.backend, al)
     fast = LinearQuadraticRollout.for_problem(problem) if bp.backend == "numba" else None
 
-    ndx = problem.ndx
     cur = _rollout_all(problem, warm, D, fast=fast, al=al)
-    if not np.all(np.isfinite(cur.costs)) or not np.all(np.isfinite(cur.X)):
-        return SolveResult(np.zeros((n + 1, nx)), warm.us, np.zeros((n, nu, ndx)), np.zeros((n, nu)), math.inf, 0, D,
-                           np.full(v, math.inf), np.zeros((v, n + 1, nx)), SolverStatus.FAILED,
-                           "the rollout of the initial controls gives NaN or Inf", 0, history,
+    if not cur.finite:  # no iterate to keep: the diverged rollout made finite (SolveResult's docstring)
+        node = first_non_finite(problem, cur.X, cur.U, D)
+        X, U = hold_finite(cur.X, cur.U)
+        w = node.row if node is not None else cur.w
+        why = f": {node.what}" if node is not None else ""
+        return SolveResult(X[w].copy(), U[w].copy(), warm.Ks.copy(), np.zeros((n, nu)), math.inf, w, D,
+                           cur.costs.copy(), X, SolverStatus.FAILED,
+                           f"the rollout of the initial controls gives NaN or Inf{why}", 0, history,
                            time.perf_counter() - t_start, alpha)
     # The gains with which the accepted iterate was rolled out: returned with it, so that the result's policy
     # reproduces its vertex costs exactly.
@@ -561,13 +631,15 @@ def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callba
 
         # Forward pass with backtracking, eq. (25).
         policy = Policy(xs, us, bp.Ks)
-        eps, accepted, new = 1.0, False, None
+        eps, accepted, new, diverged = 1.0, False, None, None
         while eps >= opts.min_step:
             trial = _rollout_all(problem, policy, D, bp.kappas, eps, fast, al)
-            if np.all(np.isfinite(trial.costs)) and np.all(np.isfinite(trial.X)):
+            if trial.finite:
                 if trial.J <= cur.J - opts.armijo_b * (-(eps * dV1 + eps * eps * dV2)):
                     accepted, new = True, trial
                     break
+            else:
+                diverged = (eps, trial)  # the shortest step that diverged so far, for the failure message
             eps *= opts.backtrack_c
         alpha_used = alpha
         if accepted:
@@ -608,7 +680,7 @@ def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callba
                     else:
                         status, message = SolverStatus.FAILED, (
                             f"{_LINE_SEARCH_FAILED} (expected {expected:.3g}) up to regularisation "
-                            f"{opts.reg_max:g}")
+                            f"{opts.reg_max:g}" + _divergence_note(problem, D, diverged))
                     break
 
     w = cur.w

@@ -355,7 +355,10 @@ def test_packaged_walker_urdf_loads_as_fixed_base():
     assert os.path.isfile(path)
     rm = load_robot(path, floating_base=False)
     assert (rm.model.nq, rm.model.nv) == (4, 4)
-    assert load_robot(path).model.nv == 10  # with a free-flyer root
+    # a free-flyer root above its hip sliders translates the robot twice: M is singular, and loading says so
+    with pytest.raises(ModelLoadError, match="singular joint-space mass matrix.*'hip_x', 'hip_z'") as e:
+        load_robot(path)
+    _one_sentence(e)
 
 
 # -- the landing scenario ----------------------------------------------------------------------------------

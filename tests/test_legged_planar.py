@@ -54,7 +54,7 @@ def fixed():
 def floating():
     """The walker's legs on a free-flyer hip (the URDF with a free-flyer root, its hip sliders locked: with them
     the free-flyer's x and z would duplicate them and M would be singular); nq = 9, nv = 8."""
-    model = load_robot(walker.default_urdf_path(), floating_base=True).model
+    model = pin.buildModelFromUrdf(walker.default_urdf_path(), pin.JointModelFreeFlyer())  # singular until reduced
     sliders = [model.getJointId(name) for name in ("hip_x", "hip_z")]
     return pin.buildReducedModel(model, sliders, pin.neutral(model))
 
@@ -87,7 +87,7 @@ def test_planar_contact_dynamics_jacobians_match_fd(fixed, floating, which, fram
         # the KKT holds: the contacts' (x, z) accelerations follow the Baumgarte law
         q, v = state.split(x)
         a, lam = dyn.acceleration(q, v, u)
-        J, Jdot_v, p = dyn._planar.drift(q, v)
+        J, Jdot_v, p = dyn._rows.drift(q, v)
         target = -dyn.Kd * (J @ v) - (dyn.Kp * (p - np.concatenate(anchors)) if anchored else 0.0)
         assert J @ a + Jdot_v == pytest.approx(target, abs=1e-9)
         assert dyn.contact_forces(x, u).shape == (len(frames), 2)
@@ -114,7 +114,7 @@ def test_planar_impact_jacobians_match_fd(fixed, floating, which, projection):
         assert rel_err(P_d, euclidean_jacobian(lambda e: reset.apply(x, e), d, state)) < DERIVATIVE_TOL
         # the post-reset contacts are still, and "keep" keeps the disturbed coordinates of w
         x_plus = reset.apply(x, d)
-        J = reset._project._planar.jacobian(x_plus[:model.nq])
+        J = reset._project._rows.jacobian(x_plus[:model.nq])
         assert np.abs(J @ x_plus[model.nq:]).max() < 1e-10
 
 
