@@ -29,19 +29,18 @@ def lq_shooting_problem(problem):
     import crocoddyl
 
     nx, nu, n = problem.nx, problem.nu, problem.horizon
-    rc, tc = problem.running_cost, problem.terminal_cost
+    rc, tc = problem.nodes[0].cost, problem.terminal_cost
     Q2, R2 = 2.0 * rc.Q, 2.0 * rc.R
     q, r = -Q2 @ rc.x_ref, -R2 @ rc.u_ref
-    resets = {ev.step: ev for ev in problem.events}
     cache = {}
     models = []
-    for k in range(n):
-        if k in resets:
-            ev = resets[k]
+    for k, node in enumerate(problem.nodes):
+        if not node.has_control:
+            ev = node
             models.append(_lqr(crocoddyl, ev.reset.P, np.zeros((nx, nu)), np.zeros((nx, nx)), np.zeros((nu, nu)),
                                ev.reset.c + ev.reset.E @ np.zeros(ev.reset.nd), np.zeros(nx), np.zeros(nu)))
             continue
-        mode = problem.mode_at(k)
+        mode = problem.nodes[k].dynamics
         if id(mode) not in cache:  # one action model per mode, shared by its nodes (as Crocoddyl users do)
             cache[id(mode)] = _lqr(crocoddyl, mode.F, mode.G, Q2, R2, mode.c, q, r)
         models.append(cache[id(mode)])
@@ -53,8 +52,8 @@ def lq_shooting_problem(problem):
 
 def cost_offset(problem) -> float:
     """rh-ddp's eq. (2) minus Crocoddyl's cost of the same trajectory: the constants Crocoddyl's LQR omits."""
-    rc, tc = problem.running_cost, problem.terminal_cost
-    stages = problem.horizon - len(problem.events)
+    rc, tc = problem.nodes[0].cost, problem.terminal_cost
+    stages = problem.horizon - len(problem.reset_steps)
     return float(stages * (rc.x_ref @ rc.Q @ rc.x_ref + rc.u_ref @ rc.R @ rc.u_ref) + tc.x_ref @ tc.Qf @ tc.x_ref)
 
 

@@ -30,10 +30,10 @@ def box_problem(nd: int, horizon: int = 1000, dt: float = 0.01) -> HybridProblem
         E[2 * j + 1, j] = 1.0
     c_reset = np.kron(np.ones(a), np.array([0.0, 0.5]))
     x0 = np.concatenate([[-0.4162 + 0.1 * j, -1.2591 + 0.2 * j] for j in range(a)])
-    return HybridProblem(
+    return HybridProblem.from_schedule(
         x0=x0, dynamics=LinearDynamics(F, G),
         running_cost=QuadraticRunningCost(0.01 * np.eye(2 * a), 2.5 * np.eye(a)),
         terminal_cost=QuadraticTerminalCost(np.kron(np.eye(a), np.diag([500.0, 1000.0]))),
         horizon=horizon,
-        events=[ResetEvent(int(round(0.8 * horizon)), AffineReset(np.eye(2 * a), E, c_reset),
+        resets=[ResetEvent(int(round(0.8 * horizon)), AffineReset(np.eye(2 * a), E, c_reset),
                            DisturbanceSet.box([-0.5] * nd, [0.5] * nd))])

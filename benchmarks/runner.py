@@ -27,7 +27,7 @@ import numpy as np
 
 from rh_ddp import SolverOptions, solve
 from rh_ddp.rollout import LinearQuadraticRollout
-from rh_ddp.solver import _BackwardPass
+from rh_ddp.solver import DDPSolver
 
 from . import problems
 from .timing import interleaved_medians, paired_ratio_median
@@ -120,7 +120,7 @@ def scaling_horizon(horizons, repeats: int) -> list[dict]:
         best, t_c = _best_croc(stats, crocs)
         croc = crocs[best]
         _check_costs(outs["hs"].worst_cost, croc.cost + cost_offset(hs), f"double integrator n = {n}")
-        rows.append({"n": n, "m": hs.events[0].step, "crocoddyl_config": best,
+        rows.append({"n": n, "m": hs.reset_steps[0], "crocoddyl_config": best,
                      "crocoddyl_s": t_c, "hs_s": stats["hs"]["median_s"],
                      "rh_s": stats["rh"]["median_s"], "rh_iterations": outs["rh"].iterations,
                      "rh_per_iteration_s": stats["rh"]["median_s"] / max(outs["rh"].iterations, 1),
@@ -133,17 +133,18 @@ def scaling_vertices(nds, repeats: int, horizon: int = 1000) -> list[dict]:
     rows = []
     for nd in nds:
         problem = problems.box_problem(nd, horizon)
-        D = problem.events[0].disturbances.vertices
+        D = problem.disturbance_set.vertices
         result = solve(problem)
         fast = LinearQuadraticRollout.for_problem(problem)
         policy = result.policy
         w = result.worst_vertex
-        bp = _BackwardPass(problem)
+        bp = DDPSolver(problem)
+        bp.alpha, bp.mu = 1e4, 1e-9
         xs, us = result.xs, result.us
         stats, _ = interleaved_medians({
             "solve": lambda: solve(problem),
             "forward": lambda: fast(policy, D, result.kappas, 0.5),
-            "backward": lambda: bp.run(xs, us, D[w], D - D[w], 1e4, "tight", 1e-9),
+            "backward": lambda: bp.backward_pass(xs, us, w),
         }, repeats)
         rows.append({"nd": nd, "v": len(D), "n": horizon, "nx": problem.nx, "nu": problem.nu,
                      "solve_s": stats["solve"]["median_s"], "iterations": result.iterations,

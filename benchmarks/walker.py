@@ -28,9 +28,8 @@ def _wrapped_models(problem):
     import crocoddyl
 
     nx, nu, n = problem.nx, problem.nu, problem.horizon
-    rc, tc = problem.running_cost, problem.terminal_cost
+    rc, tc = problem.nodes[0].cost, problem.terminal_cost
     state = crocoddyl.StateVector(nx)
-    resets = {ev.step: ev for ev in problem.events}
 
     class Stage(crocoddyl.ActionModelAbstract):
         def __init__(self, dynamics):
@@ -74,11 +73,11 @@ def _wrapped_models(problem):
 
     stages = {}
     models = []
-    for k in range(n):
-        if k in resets:
-            models.append(Reset(resets[k].reset, resets[k].reset.nd))
+    for k, node in enumerate(problem.nodes):
+        if not node.has_control:
+            models.append(Reset(node.reset, node.reset.nd))
         else:
-            mode = problem.mode_at(k)
+            mode = problem.nodes[k].dynamics
             stages.setdefault(id(mode), Stage(mode))
             models.append(stages[id(mode)])
     return models, Terminal()
@@ -126,17 +125,18 @@ def walker_benchmark(repeats: int = 5) -> dict:
         "same": stats["crocoddyl_same_models"]["median_s"] / max(it_same, 1),
     }
     # rh-ddp's own split: the time in the walker model's Python/Pinocchio calls against the solver proper.
-    from rh_ddp.solver import _BackwardPass
+    from rh_ddp.solver import DDPSolver
     import time
     xs, us = ours.xs, ours.us
-    bp = _BackwardPass(problem, SolverOptions().backend)
-    D = problem.events[0].disturbances.vertices
+    bp = DDPSolver(problem, SolverOptions())
+    bp.alpha, bp.mu = 1e4, 1e-9
+    D = bp.vertices
     t = time.perf_counter()
-    f_x, f_u = bp._stack_jacobians(xs, us)
+    derivatives = bp.compute_derivatives(xs, us, D[0])
     t_jac = time.perf_counter() - t
     t = time.perf_counter()
-    bp.run(xs, us, D[0], D - D[0], 1e4, "tight", 1e-9)
-    t_bp = time.perf_counter() - t
+    bp.backward_pass(xs, us, 0, derivatives)
+    t_bp = time.perf_counter() - t + t_jac
     return {
         "status": "ok", "n": problem.horizon, "nx": problem.nx, "nu": nu,
         "rh_ddp": {**stats["rh_ddp"], "iterations": it_ours, "cost": ours.worst_cost},

@@ -9,16 +9,17 @@ from .errors import (DisturbanceSetError, ModelLoadError, OptionError, ProblemDe
                      ShapeError)
 from .lse import log_sum_exp, softmax, worst_case_value
 from .problem import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, ResetEvent,
-                      LinearStateConstraint, ResetModel, ShiftedReset, StateConstraint, StepConstraint)
+                      LinearStateConstraint, ResetModel, ResetNode, ShiftedReset, StageNode, StateConstraint,
+                      StepConstraint)
 from .rollout import Evaluation, Policy, evaluate, simulate, trajectory_costs
-from .solver import IterationInfo, SolveResult, SolverOptions, SolverStatus, VerboseLog, solve
+from .solver import DDPSolver, IterationInfo, SolveResult, SolverOptions, SolverStatus, VerboseLog, solve
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "AffineReset", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
+    "AffineReset", "DDPSolver", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
     "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
-    "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "RhDdpError", "ShapeError", "ShiftedReset",
-    "SolveResult", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "VerboseLog", "double_integrator_problem", "evaluate",
+    "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "ShapeError", "ShiftedReset",
+    "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "VerboseLog", "double_integrator_problem", "evaluate",
     "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "worst_case_value",
 ]

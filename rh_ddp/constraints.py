@@ -40,14 +40,14 @@ class AugmentedLagrangian:
 
     def __init__(self, problem: HybridProblem, options: ConstraintOptions | None = None):
         self.options = options or ConstraintOptions()
-        allowed = {ev.step for ev in problem.events} | {problem.horizon}
+        allowed = set(problem.reset_steps) | {problem.horizon}
         for c in problem.constraints:
             if c.step not in allowed:
                 raise ProblemDefinitionError(
                     f"a state constraint at step {c.step} is neither at a reset step "
                     f"({sorted(allowed - {problem.horizon})}) nor at the final step n = {problem.horizon}.")
         self.terms = [(c.step, c.constraint) for c in problem.constraints]
-        self.last_reset_step = max((ev.step for ev in problem.events), default=-1)
+        self.last_reset_step = max(problem.reset_steps, default=-1)
         self.lams = [np.zeros(c.ng) for _, c in self.terms]
         self.rho = self.options.rho0
 

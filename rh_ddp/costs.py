@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ProblemDefinitionError
-from .problem import as_finite_array
+from .problem import as_finite_array, keeps_methods
 
 
 def _symmetric_psd(W, name: str, strict: bool) -> np.ndarray:
@@ -59,6 +59,13 @@ class QuadraticRunningCost:
         dx, du = x - self.x_ref, u - self.u_ref
         return np.einsum("...i,ij,...j->...", dx, self.Q, dx) + np.einsum("...i,ij,...j->...", du, self.R, du)
 
+    def quadratic(self):
+        """(Q, R, x_ref, u_ref): the cost declares that it is this quadratic (constant Hessians, compiled
+        rollouts); a subclass that overrides ``value`` or ``derivatives`` declares nothing (None)."""
+        if keeps_methods(self, QuadraticRunningCost, "value", "derivatives"):
+            return self.Q, self.R, self.x_ref, self.u_ref
+        return None
+
     def derivatives(self, xs, us):
         """(l_x, l_u, l_xx, l_uu, l_ux) stacked over the T rows of xs (T, nx) and us (T, nu)."""
         T = len(xs)
@@ -87,6 +94,12 @@ class QuadraticTerminalCost:
     def value(self, x):
         dx = x - self.x_ref
         return np.einsum("...i,ij,...j->...", dx, self.Qf, dx)
+
+    def quadratic(self):
+        """(Q_f, x_ref) if the cost is this quadratic (a subclass overriding ``value`` declares nothing: None)."""
+        if keeps_methods(self, QuadraticTerminalCost, "value", "derivatives"):
+            return self.Qf, self.x_ref
+        return None
 
     def derivatives(self, x):
         """(l_x, l_xx) at x (nx,)."""

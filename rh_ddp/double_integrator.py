@@ -29,11 +29,11 @@ def double_integrator_problem(x0=DEFAULT_X0, *, robust: bool = True, dt: float =
     dynamics = LinearDynamics([[1.0, dt], [0.0, 1.0]], [[0.0], [dt]])
     reset = AffineReset(np.eye(2), [[0.0], [1.0]], c=[0.0, 0.5])
     D = DisturbanceSet.box([d_bounds[0]], [d_bounds[1]]) if robust else DisturbanceSet.nominal(1)
-    return HybridProblem(
+    return HybridProblem.from_schedule(
         x0=np.asarray(x0, dtype=float),
         dynamics=dynamics,
         running_cost=QuadraticRunningCost(np.diag([0.01, 0.01]), [[2.5]]),
         terminal_cost=QuadraticTerminalCost(np.diag([500.0, 1000.0])),
         horizon=horizon,
-        events=[ResetEvent(reset_step, reset, D)],
+        resets=[ResetEvent(reset_step, reset, D)],
     )

@@ -10,11 +10,11 @@ paths agree to 1e-10.
   (n, nx, nx), …), so it serves any model, linear or not. The solver calls it once on each side of the reset
   and does the reset's update (eqs. 17–24, :func:`rh_ddp.riccati.reset_step`) between the two calls, with
   :func:`worst_case_value`, a compiled twin of :func:`rh_ddp.lse.worst_case_value`.
-* :func:`rollout_linear_quadratic` rolls a policy out under a batch of disturbances through an affine reset for
-  linear dynamics ``x' = F x + G u + c`` and returns the costs of eq. (2) for quadratic costs. The steps before the
-  reset are the same for every disturbance, so they are simulated once and copied. The solver uses it only when
-  the problem's models are :class:`~rh_ddp.problem.LinearDynamics`, :class:`~rh_ddp.problem.AffineReset` and the
-  quadratic costs of :mod:`rh_ddp.costs`; any other model goes through the generic Python rollout.
+* :func:`rollout_linear_quadratic` rolls a policy out under a batch of disturbance scenarios through any number of
+  affine reset nodes for affine dynamics ``x' = F x + G u + c`` and returns the costs of eq. (2) for quadratic
+  costs. The nodes before the first reset are the same for every scenario, so they are simulated once and copied.
+  The solver uses it only when every model declares that structure (``affine()``, ``quadratic()``, see
+  :class:`rh_ddp.rollout.LinearQuadraticRollout`); any other model goes through the generic Python rollout.
 
 Compilation is cached on disk (``cache=True``): next to this file in ``__pycache__`` when that directory is
 writable, otherwise numba's user-wide cache directory, or ``NUMBA_CACHE_DIR`` when set. Where no location is
@@ -195,30 +195,36 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
 
 
 @_jit
-def rollout_linear_quadratic(x0, F, G, c, m, P, E, c_reset, ds, xs, us, Ks, kappas, eps,
-                             Q, R, x_ref, u_ref, Qf, xf_ref, X, U, costs, nx_t, nu_t):
-    """Closed-loop rollouts u_k = us_k + ε κ_k + K_k (x_k − xs_k) under every disturbance row of ``ds`` (b, nd).
+def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E, c_reset, d_lo, d_hi, ds,
+                             xs, us, Ks, kappas, eps, Qf, xf_ref, X, U, costs, nx_t, nu_t):
+    """Closed-loop rollouts u_k = us_k + ε κ_k + K_k (x_k − xs_k) under every disturbance scenario row of ``ds``.
 
-    Dynamics of mode j (j = 0 before the reset, 1 after): x' = F[j] x + G[j] u + c[j]; at step ``m`` (−1: no
-    reset) x_{m+1} = P x_m + E d + c_reset and u_m = 0. Fills X (b, n+1, nx), U (b, n, nu) and the costs of eq. (2),
-    ``costs`` (b,): Σ_{k≠m} (x_k−x_ref)'Q(x_k−x_ref) + (u_k−u_ref)'R(u_k−u_ref) + (x_n−xf_ref)'Qf(x_n−xf_ref).
-    Non-finite values propagate (the line search rejects them). ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
+    Node k is a stage (``kind[k]`` 0) with the affine dynamics and quadratic cost of stage model j = ``model[k]``,
+    x' = F[j] x + G[j] u + c[j], l = (x−x_ref[j])'Q[j](x−x_ref[j]) + (u−u_ref[j])'R[j](u−u_ref[j]); or a reset
+    (``kind[k]`` 1) with the affine map of reset model j, x_{k+1} = P[j] x_k + E[j] d + c_reset[j], d the columns
+    d_lo[j]..d_hi[j] of the scenario, u_k = 0 and no stage cost. Fills X (b, n+1, nx), U (b, n, nu) and the costs
+    of eq. (2), ``costs`` (b,), with the terminal (x_n−xf_ref)'Qf(x_n−xf_ref). Non-finite values propagate (the line
+    search rejects them). ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
     """
     b = ds.shape[0]
     n = us.shape[0]
     nx = len(nx_t)
     nu = len(nu_t)
-    nd = ds.shape[1]
     dx = np.empty(nx)
     du = np.empty(nu)
-    # Before the reset every rollout is the same: simulate row 0 up to x_m (x_n without a reset) and copy it.
-    pre = m if m >= 0 else n
+    # Before the first reset every rollout is the same: simulate row 0 up to it (to x_n without one) and copy it.
+    pre = n
+    for k in range(n):
+        if kind[k] == 1:
+            pre = k
+            break
     for i in range(nx):
         X[0, 0, i] = x0[i]
     total = 0.0
     for k in range(pre):
-        total += _stage(X, U, 0, k, xs, us, Ks, kappas, eps, F[0], G[0], c[0], Q, R, x_ref, u_ref, dx, du, nx_t,
-                        nu_t)
+        j = model[k]
+        total += _stage(X, U, 0, k, xs, us, Ks, kappas, eps, F[j], G[j], c[j], Q[j], R[j], x_ref[j], u_ref[j], dx,
+                        du, nx_t, nu_t)
     for r in range(b):
         costs[r] = total
         if r > 0:
@@ -228,23 +234,24 @@ def rollout_linear_quadratic(x0, F, G, c, m, P, E, c_reset, ds, xs, us, Ks, kapp
             for k in range(pre):
                 for i in range(nu):
                     U[r, k, i] = U[0, k, i]
-    if m >= 0:
-        mode = F.shape[0] - 1
-        for r in range(b):
-            for i in range(nu):
-                U[r, m, i] = 0.0
-            for i in range(nx):
-                s = c_reset[i]
-                for a in range(nx):
-                    s += P[i, a] * X[r, m, a]
-                for a in range(nd):
-                    s += E[i, a] * ds[r, a]
-                X[r, m + 1, i] = s
-            total = costs[r]
-            for k in range(m + 1, n):
-                total += _stage(X, U, r, k, xs, us, Ks, kappas, eps, F[mode], G[mode], c[mode], Q, R, x_ref,
-                                u_ref, dx, du, nx_t, nu_t)
-            costs[r] = total
+    for r in range(b):
+        total = costs[r]
+        for k in range(pre, n):
+            j = model[k]
+            if kind[k] == 1:
+                for i in range(nu):
+                    U[r, k, i] = 0.0
+                for i in range(nx):
+                    s = c_reset[j, i]
+                    for a in range(nx):
+                        s += P[j, i, a] * X[r, k, a]
+                    for a in range(d_hi[j] - d_lo[j]):
+                        s += E[j, i, a] * ds[r, d_lo[j] + a]
+                    X[r, k + 1, i] = s
+            else:
+                total += _stage(X, U, r, k, xs, us, Ks, kappas, eps, F[j], G[j], c[j], Q[j], R[j], x_ref[j],
+                                u_ref[j], dx, du, nx_t, nu_t)
+        costs[r] = total
     for r in range(b):
         t = 0.0
         for i in range(nx):

@@ -8,14 +8,16 @@ r"""The hybrid optimal-control problem of the paper, eqs. (1)–(3).
 
 and the solver seeks :math:`\min_{u_{0:m}} \max_{d \in \mathcal D} \min_{u_{m+1:n-1}} J` (3).
 
-What a problem *is* lives here (models), in the Crocoddyl manner: a :class:`DynamicsModel` for each continuous
-mode, a :class:`ResetModel` for each time-triggered reset, costs in :mod:`rh_ddp.costs`, and the
-:class:`DisturbanceSet`. Scratch space and iteration state belong to the solver. Models are stateless: the
-same input gives the same output, which keeps solves reproducible.
+What a problem *is* lives here, in the Crocoddyl manner: the models (a :class:`DynamicsModel` for each
+continuous mode, a :class:`ResetModel` for each impact, costs in :mod:`rh_ddp.costs`, the :class:`DisturbanceSet`)
+and the horizon as a sequence of nodes, a :class:`StageNode` (dynamics and stage cost, with a control) or a
+:class:`ResetNode` (a reset map and its disturbance set, without a control), plus the terminal cost. Scratch space
+and iteration state belong to the solver. Models are stateless: the same input gives the same output, which
+keeps solves reproducible.
 
-Conventions: trajectories are stacked over time, ``xs`` (n+1, nx), ``us`` (n, nu). The control at a reset step
-``us[m]`` has no effect (the reset takes no input, and eq. (2) drops the stage cost at k = m); solvers keep
-it at zero.
+Conventions: trajectories are stacked over nodes, ``xs`` (n+1, nx), ``us`` (n, nu). The control stored at a reset
+node has no effect (a reset takes no input, and eq. (2) drops the stage cost at k = m); solvers keep it at zero.
+A disturbance scenario is one d per reset node, concatenated in node order.
 """
 
 from __future__ import annotations
@@ -76,6 +78,18 @@ class DynamicsModel:
         pairs = [self.jacobians(x, u) for x, u in zip(xs, us)]
         return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
 
+    def affine(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(F, G, c) if the model is x' = F x + G u + c (constant Jacobians, compiled rollouts), else None.
+
+        This is how a model declares its structure to the solver; the default declares none."""
+        return None
+
+
+def keeps_methods(obj, cls, *names: str) -> bool:
+    """Whether ``obj`` uses ``cls``'s own ``names`` (a subclass that overrides one of them changes the map, so
+    it does not inherit the structure ``cls`` declares)."""
+    return all(getattr(type(obj), name) is getattr(cls, name) for name in names)
+
 
 class ResetModel:
     """A reset map ``x_plus = P(x_minus; d)`` with Jacobians ``P_x`` and ``P_d``."""
@@ -93,6 +107,10 @@ class ResetModel:
     def apply_batch(self, X: np.ndarray, Dd: np.ndarray) -> np.ndarray:
         """``P`` applied row by row: X (b, nx), Dd (b, nd) -> (b, nx)."""
         return np.stack([self.apply(x, d) for x, d in zip(X, Dd)])
+
+    def affine(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(P, E, c) if the reset is x⁺ = P x + E d + c, else None (the default)."""
+        return None
 
 
 class LinearDynamics(DynamicsModel):
@@ -115,6 +133,11 @@ class LinearDynamics(DynamicsModel):
 
     def jacobians(self, x, u):
         return self.F, self.G
+
+    def affine(self):
+        if keeps_methods(self, LinearDynamics, "step", "step_batch", "jacobians", "jacobians_along"):
+            return self.F, self.G, self.c
+        return None
 
     def jacobians_along(self, xs, us):
         T = len(xs)
@@ -141,6 +164,11 @@ class AffineReset(ResetModel):
 
     def jacobians(self, x, d):
         return self.P, self.E
+
+    def affine(self):
+        if keeps_methods(self, AffineReset, "apply", "apply_batch", "jacobians"):
+            return self.P, self.E, self.c
+        return None
 
 
 class ShiftedReset(ResetModel):
@@ -199,6 +227,21 @@ class DisturbanceSet:
         return cls(corners, box=(lo, hi))
 
     @classmethod
+    def product(cls, sets: Sequence["DisturbanceSet"]) -> "DisturbanceSet":
+        """D_1 × D_2 × ...: a scenario holds one d from each set (independent disturbances at successive resets).
+        Its vertices are every combination of the parts' vertices (the first set's slowest)."""
+        sets = list(sets)
+        grids = np.meshgrid(*[np.arange(S.num_vertices) for S in sets], indexing="ij")
+        index = [g.ravel() for g in grids]
+        vertices = np.hstack([S.vertices[i] for S, i in zip(sets, index)])
+        if all(S._box is not None for S in sets):
+            box = (np.concatenate([S._box[0] for S in sets]), np.concatenate([S._box[1] for S in sets]))
+            return cls(vertices, box=box)
+        out = cls.__new__(cls)
+        out.vertices, out._box, out._parts = vertices, None, sets
+        return out
+
+    @classmethod
     def nominal(cls, nd: int) -> "DisturbanceSet":
         """D = {0}: with it the solver is HS-DDP."""
         return cls(np.zeros((1, nd)))
@@ -219,6 +262,10 @@ class DisturbanceSet:
         """Whether d lies in conv(vertices), by a feasibility LP on the barycentric weights."""
         d = np.asarray(d, dtype=float)
         V = self.vertices
+        parts = getattr(self, "_parts", None)
+        if parts is not None:  # a product: each part contains its slice
+            cuts = np.cumsum([0] + [S.nd for S in parts])
+            return all(S.contains(d[a:b], tol) for S, a, b in zip(parts, cuts[:-1], cuts[1:]))
         if self._box is not None:
             lo, hi = self._box
             return bool(np.all(d >= lo - tol) and np.all(d <= hi + tol))
@@ -290,104 +337,259 @@ class StepConstraint:
 
 @dataclass
 class ResetEvent:
-    """A time-triggered reset at step ``step`` (the paper's m): x_{m+1} = reset.apply(x_m, d), d in ``disturbances``."""
+    """A time-triggered reset in a schedule (the paper's m): x_{m+1} = reset.apply(x_m, d), d in ``disturbances``.
+
+    Only :meth:`HybridProblem.from_schedule` reads it; the problem itself is a sequence of nodes."""
 
     step: int
     reset: ResetModel
     disturbances: DisturbanceSet
 
 
-@dataclass
-class HybridProblem:
-    """x0, the continuous modes, the resets (a list of events; the solver handles one), and the costs.
+# -- nodes -----------------------------------------------------------------------------------------------------------
+class StageNode:
+    """Node k of the horizon with a control: x_{k+1} = dynamics.step(x_k, u_k), stage cost l(x_k, u_k).
 
-    ``dynamics`` is a single model used in every mode, or one model per mode (len(events) + 1), mode j running
-    between event j-1 and event j.
+    Consecutive stage nodes that share one node object form a *segment*, on which derivatives, costs and the
+    Riccati recursion are evaluated stacked over time (one call, not one per step)."""
+
+    has_control = True
+
+    def __init__(self, dynamics: DynamicsModel, cost):
+        self.dynamics = dynamics
+        self.cost = cost
+
+    def propagate(self, X: np.ndarray, U: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """x_{k+1} for the rows of X (b, nx) under the controls U (b, nu); D (this node takes none) is ignored."""
+        return self.dynamics.step_batch(X, U)
+
+    def __repr__(self) -> str:
+        return f"StageNode({type(self.dynamics).__name__}, {type(self.cost).__name__})"
+
+
+class ResetNode:
+    """Node k of the horizon without a control: the impact x_{k+1} = reset.apply(x_k; d), d in ``disturbances``.
+
+    Its stage cost is zero (eq. 2 drops k = m) and the control stored at k is zero by convention (stacked
+    trajectories keep a row for every node). A disturbance scenario holds one d for each reset node."""
+
+    has_control = False
+
+    def __init__(self, reset: ResetModel, disturbances: DisturbanceSet):
+        self.reset = reset
+        self.disturbances = disturbances
+
+    def propagate(self, X: np.ndarray, U: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """x_{k+1} for the rows of X (b, nx) under this reset's disturbances D (b, nd); U is ignored."""
+        return self.reset.apply_batch(X, D)
+
+    def __repr__(self) -> str:
+        return f"ResetNode({type(self.reset).__name__}, {self.disturbances.num_vertices} vertices)"
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Nodes lo..hi-1 of a problem, all the same node object (one reset node is a segment of length 1);
+    ``columns`` is the slice of a disturbance scenario this segment reads (empty for stage nodes)."""
+
+    lo: int
+    hi: int
+    node: StageNode | ResetNode
+    columns: slice = field(default_factory=lambda: slice(0, 0))
+
+
+def _as_node_list(nodes) -> list:
+    nodes = list(nodes)
+    for k, node in enumerate(nodes):
+        if not isinstance(node, (StageNode, ResetNode)):
+            raise ProblemDefinitionError(f"node {k} must be a StageNode or a ResetNode, got {type(node).__name__}.")
+    return nodes
+
+
+class HybridProblem:
+    r"""x0, a horizon of nodes (each a :class:`StageNode` or a :class:`ResetNode`), the terminal cost and the step
+    constraints: Crocoddyl's shooting problem, in which an impact is just a node without a control.
+
+    ``nodes[k]`` takes x_k to x_{k+1}, so the horizon n is ``len(nodes)``; trajectories are stacked over nodes,
+    xs (n+1, nx), us (n, nu) (zero at reset nodes). A *disturbance scenario* is one d for each reset node,
+    concatenated in node order into a vector of length ``nd``; :attr:`disturbance_set` is the set of scenarios
+    (the product of the reset nodes' sets). :meth:`from_schedule` builds the node list from the paper's way of
+    writing a problem: modes, a running cost and reset steps.
     """
 
-    x0: np.ndarray
-    dynamics: DynamicsModel | Sequence[DynamicsModel]
-    running_cost: object
-    terminal_cost: object
-    horizon: int
-    events: list[ResetEvent] = field(default_factory=list)
-    constraints: list[StepConstraint] = field(default_factory=list)
-
-    def __post_init__(self):
-        if isinstance(self.dynamics, DynamicsModel):
-            self.modes = [self.dynamics] * (len(self.events) + 1)
-        else:
-            self.modes = list(self.dynamics)
-            if len(self.modes) != len(self.events) + 1:
-                raise ProblemDefinitionError(
-                    f"{len(self.events)} reset event(s) need {len(self.events) + 1} dynamics models, "
-                    f"got {len(self.modes)}.")
-        nx, nu = self.modes[0].nx, self.modes[0].nu
-        self.state = self.modes[0].state if self.modes[0].state is not None else EuclideanState(nx)
-        for j, mode in enumerate(self.modes):
-            if (mode.nx, mode.nu) != (nx, nu):
-                raise ProblemDefinitionError(
-                    f"dynamics of mode {j} has (nx, nu) = ({mode.nx}, {mode.nu}), mode 0 has ({nx}, {nu}).")
-        self.x0 = as_finite_array(self.x0, (nx,), "x0")
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ProblemDefinitionError(f"the horizon n must be a positive integer, got {self.horizon}.")
-        self.horizon = int(self.horizon)
-        last = -1
-        for ev in self.events:
-            if not (0 <= ev.step < self.horizon):
-                raise ProblemDefinitionError(
-                    f"the reset step m = {ev.step} must satisfy 0 <= m < n = {self.horizon}.")
-            if ev.step <= last:
-                raise ProblemDefinitionError("reset events must be in increasing order of step, one per step.")
-            last = ev.step
-            if ev.reset.nx != nx:
-                raise ProblemDefinitionError(f"the reset at step {ev.step} maps nx = {ev.reset.nx}, dynamics have {nx}.")
-            if ev.reset.nd != ev.disturbances.nd:
-                raise DisturbanceSetError(
-                    f"the reset at step {ev.step} takes a disturbance of dimension {ev.reset.nd}, "
-                    f"its disturbance set has dimension {ev.disturbances.nd}.")
+    def __init__(self, x0, nodes, terminal_cost, constraints=()):
+        self.nodes = _as_node_list(nodes)
+        if not self.nodes:
+            raise ProblemDefinitionError("the horizon n must be a positive integer, got 0 nodes.")
+        self.terminal_cost = terminal_cost
+        self.constraints = list(constraints)
+        stages = [node for node in self.nodes if node.has_control]
+        if not stages:
+            raise ProblemDefinitionError("a problem needs at least one node with a control (a StageNode).")
+        first = stages[0].dynamics
+        nx, nu = first.nx, first.nu
+        self.state = first.state if first.state is not None else EuclideanState(nx)
+        self._nx, self._nu = nx, nu
+        self.segments: list[Segment] = []
+        col = 0
+        for k, node in enumerate(self.nodes):
+            if node.has_control:
+                if (node.dynamics.nx, node.dynamics.nu) != (nx, nu):
+                    raise ProblemDefinitionError(
+                        f"the dynamics at step {k} have (nx, nu) = ({node.dynamics.nx}, {node.dynamics.nu}), "
+                        f"those at step 0 have ({nx}, {nu}).")
+                check = getattr(node.cost, "check_dimensions", None)
+                if check is not None and (not self.segments or self.segments[-1].node is not node):
+                    check(nx, nu)
+                if self.segments and self.segments[-1].node is node:
+                    last = self.segments[-1]
+                    self.segments[-1] = Segment(last.lo, k + 1, node)
+                else:
+                    self.segments.append(Segment(k, k + 1, node))
+            else:
+                if node.reset.nx != nx:
+                    raise ProblemDefinitionError(f"the reset at step {k} maps nx = {node.reset.nx}, dynamics have {nx}.")
+                if node.reset.nd != node.disturbances.nd:
+                    raise DisturbanceSetError(
+                        f"the reset at step {k} takes a disturbance of dimension {node.reset.nd}, "
+                        f"its disturbance set has dimension {node.disturbances.nd}.")
+                self.segments.append(Segment(k, k + 1, node, slice(col, col + node.disturbances.nd)))
+                col += node.disturbances.nd
+        self.nd = col
+        self.reset_steps = [k for k, node in enumerate(self.nodes) if not node.has_control]
+        self.x0 = as_finite_array(x0, (nx,), "x0")
         for c in self.constraints:
             if not (0 <= c.step <= self.horizon):
                 raise ProblemDefinitionError(
                     f"a constraint's step {c.step} must satisfy 0 <= step <= n = {self.horizon}.")
-        for name in ("running_cost", "terminal_cost"):
-            check = getattr(getattr(self, name), "check_dimensions", None)
-            if check is not None:
-                check(nx, nu)
+        check = getattr(terminal_cost, "check_dimensions", None)
+        if check is not None:
+            check(nx, nu)
+
+    @classmethod
+    def from_schedule(cls, x0, dynamics, running_cost, terminal_cost, horizon: int, resets=(), constraints=()
+                      ) -> "HybridProblem":
+        """The problem of eqs. (1)–(3) as the paper writes it: ``horizon`` steps, a reset at each
+        ``ResetEvent.step`` (increasing), ``dynamics`` one model for every mode or one per mode (len(resets) + 1,
+        mode j running between reset j-1 and reset j), one running cost at every step that has a control."""
+        resets = list(resets)
+        if isinstance(dynamics, DynamicsModel):
+            modes = [dynamics] * (len(resets) + 1)
+        else:
+            modes = list(dynamics)
+            if len(modes) != len(resets) + 1:
+                raise ProblemDefinitionError(
+                    f"{len(resets)} reset(s) need {len(resets) + 1} dynamics models, got {len(modes)}.")
+        if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
+            raise ProblemDefinitionError(f"the horizon n must be a positive integer, got {horizon}.")
+        horizon = int(horizon)
+        last = -1
+        for ev in resets:
+            if not (0 <= ev.step < horizon):
+                raise ProblemDefinitionError(f"the reset step m = {ev.step} must satisfy 0 <= m < n = {horizon}.")
+            if ev.step <= last:
+                raise ProblemDefinitionError("resets must be in increasing order of step, one per step.")
+            last = ev.step
+        stage_nodes = {}  # one node object per mode, so that a mode's steps form one segment
+        nodes, j = [], 0
+        at = {ev.step: ev for ev in resets}
+        for k in range(horizon):
+            if k in at:
+                nodes.append(ResetNode(at[k].reset, at[k].disturbances))
+                j += 1
+            else:
+                node = stage_nodes.get(j)
+                if node is None:
+                    node = stage_nodes[j] = StageNode(modes[j], running_cost)
+                nodes.append(node)
+        return cls(x0, nodes, terminal_cost, constraints)
+
+    # -- sizes -------------------------------------------------------------------------------------------------
+    @property
+    def horizon(self) -> int:
+        return len(self.nodes)
 
     @property
     def nx(self) -> int:
-        return self.modes[0].nx
+        return self._nx
 
     @property
     def nu(self) -> int:
-        return self.modes[0].nu
+        return self._nu
 
     @property
     def ndx(self) -> int:
         """Dimension of the tangent space, in which gains, Jacobians and value derivatives live."""
         return self.state.ndx
 
-    def mode_at(self, k: int) -> DynamicsModel:
-        """The dynamics model that takes x_k to x_{k+1} (k not a reset step)."""
-        return self.modes[sum(1 for ev in self.events if ev.step < k)]
+    @property
+    def modes(self) -> list[DynamicsModel]:
+        """The continuous modes: the dynamics of each run of stage nodes, in time order (mode j runs between the
+        j-th and the (j+1)-th reset node)."""
+        return [seg.node.dynamics for seg in self.segments if seg.node.has_control]
 
-    def with_disturbances(self, disturbances: DisturbanceSet, event: int = 0) -> "HybridProblem":
-        """The same problem with another disturbance set at one event (``DisturbanceSet.nominal`` gives HS-DDP's)."""
-        events = list(self.events)
-        ev = events[event]
-        events[event] = ResetEvent(ev.step, ev.reset, disturbances)
-        return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events,
-                             list(self.constraints))
+    # -- resets and disturbances -------------------------------------------------------------------------------
+    @property
+    def reset_segments(self) -> list[Segment]:
+        return [seg for seg in self.segments if not seg.node.has_control]
 
-    def with_fixed_disturbance(self, d, event: int = 0) -> "HybridProblem":
-        """The problem in which the disturbance at one event is known to be ``d``: its reset shifted by d, D = {0}."""
-        events = list(self.events)
-        ev = events[event]
-        events[event] = ResetEvent(ev.step, ShiftedReset(ev.reset, d), DisturbanceSet.nominal(ev.disturbances.nd))
-        return HybridProblem(self.x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, events,
-                             list(self.constraints))
+    def reset_schedule(self) -> list[ResetEvent]:
+        """The reset nodes as :meth:`from_schedule` takes them: ResetEvent(step, reset, disturbances), in time order."""
+        return [ResetEvent(seg.lo, seg.node.reset, seg.node.disturbances) for seg in self.reset_segments]
+
+    def reset_node(self, index: int = 0) -> ResetNode:
+        """The ``index``-th reset node in time (ProblemDefinitionError if the problem has fewer)."""
+        resets = self.reset_segments
+        if not -len(resets) <= index < len(resets):
+            raise ProblemDefinitionError(f"the problem has {len(resets)} reset node(s), no reset number {index}.")
+        return resets[index].node
+
+    @property
+    def uncertain_resets(self) -> list[Segment]:
+        """The reset segments whose disturbance set has more than one vertex."""
+        return [seg for seg in self.reset_segments if seg.node.disturbances.num_vertices > 1]
+
+    @property
+    def disturbance_set(self) -> "DisturbanceSet | None":
+        """The set of disturbance scenarios: the product of the reset nodes' sets (None without a reset node)."""
+        sets = [seg.node.disturbances for seg in self.reset_segments]
+        if not sets:
+            return None
+        if len(sets) == 1:
+            return sets[0]
+        return DisturbanceSet.product(sets)
+
+    def scenario_vertices(self) -> np.ndarray:
+        """The vertices of :attr:`disturbance_set` (v, nd), or one empty scenario (1, 0) without a reset node."""
+        D = self.disturbance_set
+        return np.zeros((1, 0)) if D is None else D.vertices
+
+    # -- derived problems --------------------------------------------------------------------------------------
+    def _replace_reset(self, index: int, make) -> "HybridProblem":
+        seg = self.reset_segments[index] if self.reset_segments else None
+        if seg is None:
+            raise ProblemDefinitionError("the problem has no reset node.")
+        self.reset_node(index)  # range check
+        nodes = list(self.nodes)
+        nodes[seg.lo] = make(seg.node)
+        return HybridProblem(self.x0, nodes, self.terminal_cost, self.constraints)
+
+    def with_disturbances(self, disturbances: DisturbanceSet, reset: int = 0) -> "HybridProblem":
+        """The same problem with another disturbance set at one reset node (``DisturbanceSet.nominal`` gives
+        HS-DDP's problem)."""
+        return self._replace_reset(reset, lambda node: ResetNode(node.reset, disturbances))
+
+    def nominal(self) -> "HybridProblem":
+        """The same problem with D = {0} at every reset node: HS-DDP's problem."""
+        nodes = [node if node.has_control else ResetNode(node.reset, DisturbanceSet.nominal(node.disturbances.nd))
+                 for node in self.nodes]
+        return HybridProblem(self.x0, nodes, self.terminal_cost, self.constraints)
+
+    def with_fixed_disturbance(self, d, reset: int = 0) -> "HybridProblem":
+        """The problem in which the disturbance at one reset node is known to be ``d``: its reset shifted by d,
+        D = {0}."""
+        return self._replace_reset(reset, lambda node: ResetNode(ShiftedReset(node.reset, d),
+                                                                 DisturbanceSet.nominal(node.disturbances.nd)))
 
     def with_x0(self, x0) -> "HybridProblem":
-        return HybridProblem(x0, self.modes, self.running_cost, self.terminal_cost, self.horizon, list(self.events),
-                             list(self.constraints))
+        return HybridProblem(x0, self.nodes, self.terminal_cost, self.constraints)

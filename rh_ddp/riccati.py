@@ -74,20 +74,20 @@ class ResetStep(NamedTuple):
     worst_case: WorstCaseQuadratic | None  # None for a single disturbance (eq. 11)
 
 
-def reset_step(P_x, P_d, V_x, V_xx, dd: np.ndarray, alpha: float, beta_rule: str,
+def reset_step(P_x, P_d, V_x, V_xx, vertex_offsets: np.ndarray, alpha: float, beta_rule: str,
                worst_case=worst_case_value, beta_scale: float = 1.0) -> ResetStep:
     """The value expansion just before a reset from the one just after it.
 
-    ``dd`` (v, nd) are the vertex offsets δd_i = d_i − d_w about the linearisation vertex w (one row is 0).
+    ``vertex_offsets`` (v, nd) are δd_i = d_i − d_w about the linearisation vertex w (one row is 0).
     ``worst_case`` computes eqs. (22)–(24) from (A, B, C, α, rule): :func:`rh_ddp.lse.worst_case_value`, or the
     solver's fast path's :func:`rh_ddp.kernels.worst_case_value` (the same steps, compiled). ``beta_scale`` η ∈ [0, 1]
     uses ηβ in eq. (23b) instead of β: η = 1 is the over-approximation of Theorem 1, η < 1 a less conservative
     model that the line search then has to vindicate (see ``SolverOptions.adaptive_beta``).
     """
-    if dd.shape[0] == 1:
+    if vertex_offsets.shape[0] == 1:
         return ResetStep(P_x.T @ V_x, P_x.T @ V_xx @ P_x, None)           # (11c), (11b)
     A = P_x.T @ V_xx @ P_x                                                # (18a)
-    Pd_dd = dd @ P_d.T                                                    # rows: P_d δd_i
+    Pd_dd = vertex_offsets @ P_d.T                                        # rows: P_d δd_i
     B = Pd_dd @ V_xx @ P_x + (P_x.T @ V_x)[None, :]                       # (18b), rows B_i
     C = 0.5 * np.einsum("ij,jk,ik->i", Pd_dd, V_xx, Pd_dd) + Pd_dd @ V_x  # (18c) with V_x⁺ (the paper's V⁺ typo)
     wc = worst_case(A, B, C, alpha, beta_rule)                            # (22)–(24)

@@ -6,7 +6,8 @@ rollout with a step :math:`\epsilon\kappa_k` added. Rollouts are batched over di
 (the vertices in the line search, or a grid over D in evaluation) are simulated in one sweep over time, so a
 model with a vectorised ``step_batch`` (a linear system) costs one matrix product per step for all of them.
 
-The only disturbance is the one at the (single) reset event; before it every rollout is the same.
+A disturbance scenario holds one d for each reset node (rows of ``ds``, the reset nodes' columns in node order);
+before the first reset node every rollout is the same.
 
 :func:`simulate` and :func:`trajectory_costs` are the reference, for any model. :class:`LinearQuadraticRollout`
 is the solver's compiled fast path (:func:`rh_ddp.kernels.rollout_linear_quadratic`) for the problems it
@@ -55,68 +56,79 @@ class Policy:
         us = as_finite_array(us, (problem.horizon, problem.nu), "the control sequence us")
         Ks = np.zeros((problem.horizon, problem.nu, problem.ndx))
         xs = np.tile(problem.x0, (problem.horizon + 1, 1))  # any valid states: the gains are zero
-        X, _ = simulate(problem, cls(xs, us, Ks), np.zeros((1, _nd(problem))))
+        X, _ = simulate(problem, cls(xs, us, Ks), np.zeros((1, problem.nd)))
         return cls(X[0], us, Ks)
 
 
-def _nd(problem: HybridProblem) -> int:
-    return problem.events[0].disturbances.nd if problem.events else 1
+def scenario_rows(ds, nd: int) -> np.ndarray:
+    """Disturbance scenarios as rows (b, nd); without a reset node (nd = 0) each row is the empty scenario."""
+    ds = np.atleast_2d(np.asarray(ds, dtype=float))
+    return np.zeros((ds.shape[0], 0)) if nd == 0 else ds
 
 
 def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None,
              step: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Roll the policy out from x0 under each disturbance row of ``ds`` (b, nd).
+    """Roll the policy out from x0 under each disturbance scenario, the rows of ``ds`` (b, nd).
 
-    Returns X (b, n+1, nx) and the applied controls U (b, n, nu); U[:, m] is zero (a reset takes no input). With
-    ``kappas`` and ``step`` = ε, the controls are those of the forward pass, eq. (9b). Non-finite states are
-    propagated, not raised: the caller decides (the line search rejects such a step).
+    Returns X (b, n+1, nx) and the applied controls U (b, n, nu); U is zero at reset nodes (a reset takes no
+    input). With ``kappas`` and ``step`` = ε, the controls are those of the forward pass, eq. (9b). Non-finite
+    states are propagated, not raised: the caller decides (the line search rejects such a step).
     """
     n, nx, nu = problem.horizon, problem.nx, problem.nu
-    ds = np.atleast_2d(np.asarray(ds, dtype=float))
+    ds = scenario_rows(ds, problem.nd)
     b = ds.shape[0]
-    resets = {ev.step: ev for ev in problem.events}
     state = problem.state
     X = np.empty((b, n + 1, nx))
     U = np.zeros((b, n, nu))
     X[:, 0] = problem.x0
     x = X[:, 0]
-    mode_index = 0
     with np.errstate(all="ignore"):
-        for k in range(n):
-            if k in resets:
-                x = _step_finite_rows(resets[k].reset.apply_batch, x, ds)
-                mode_index += 1
-            else:
+        for seg in problem.segments:
+            node = seg.node
+            if not node.has_control:
+                x = _step_finite_rows(node.propagate, x, None, ds[:, seg.columns])
+                X[:, seg.lo + 1] = x
+                continue
+            for k in range(seg.lo, seg.hi):
                 u = policy.us[k] + state.difference(policy.xs[k], x) @ policy.Ks[k].T
                 if kappas is not None and step != 0.0:
                     u = u + step * kappas[k]
                 U[:, k] = u
-                x = _step_finite_rows(problem.modes[mode_index].step_batch, x, u)
-            X[:, k + 1] = x
+                x = _step_finite_rows(node.propagate, x, u, None)
+                X[:, k + 1] = x
     return X, U
 
 
-def _step_finite_rows(fun, x, arg):
-    """``fun(x, arg)`` on the rows whose state and input are finite; a diverged row stays NaN, so a model that
-    validates its input (and would raise on NaN) never sees one, and the caller rejects that rollout."""
+def _step_finite_rows(propagate, x, u, d):
+    """``propagate(x, u, d)`` on the rows whose state and input are finite; a diverged row stays NaN, so a model
+    that validates its input (and would raise on NaN) never sees one, and the caller rejects that rollout."""
+    arg = u if u is not None else d
     ok = np.isfinite(x).all(axis=1) & np.isfinite(arg).all(axis=1)
     if ok.all():
-        return fun(x, arg)
+        return propagate(x, u, d)
     out = np.full_like(x, np.nan)
     if ok.any():
-        out[ok] = fun(x[ok], arg[ok])
+        out[ok] = propagate(x[ok], None if u is None else u[ok], None if d is None else d[ok])
+    return out
+
+
+def stage_costs(problem: HybridProblem, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """l(x_k, u_k) at every node of each trajectory, (b, n): zero at reset nodes (eq. 2 drops them)."""
+    out = np.zeros(X.shape[:1] + (problem.horizon,))
+    for seg in problem.segments:
+        if seg.node.has_control:
+            out[:, seg.lo:seg.hi] = seg.node.cost.value(X[:, seg.lo:seg.hi], U[:, seg.lo:seg.hi])
     return out
 
 
 def trajectory_costs(problem: HybridProblem, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """Eq. (2) for each of the b trajectories X (b, n+1, nx), U (b, n, nu): stage costs except at resets."""
+    """Eq. (2) for each of the b trajectories X (b, n+1, nx), U (b, n, nu): the stage costs of the stage nodes
+    and the terminal cost; a diverged rollout costs +inf, never NaN."""
     n = problem.horizon
     with np.errstate(all="ignore"):
-        stage = problem.running_cost.value(X[:, :n], U)  # (b, n)
-        keep = np.ones(n, dtype=bool)
-        keep[[ev.step for ev in problem.events]] = False
-        total = np.asarray(stage[:, keep].sum(axis=1) + problem.terminal_cost.value(X[:, n]), dtype=float)
-    return np.where(np.isnan(total), np.inf, total)  # a diverged rollout costs +inf, never NaN
+        total = np.asarray(stage_costs(problem, X, U).sum(axis=1) + problem.terminal_cost.value(X[:, n]),
+                           dtype=float)
+    return np.where(np.isnan(total), np.inf, total)
 
 
 @dataclass
@@ -138,12 +150,12 @@ def first_non_finite(problem: HybridProblem, X: np.ndarray, U: np.ndarray, ds: n
     cost. A model may explain itself with an optional ``explain_non_finite(x, arg)`` method returning a clause (for
     instance the contact models name contacts that are singular at x); the clause is appended."""
     n = problem.horizon
-    resets = {ev.step: ev for ev in problem.events}
+    resets = set(problem.reset_steps)
     X, U = np.asarray(X, dtype=float), np.asarray(U, dtype=float)
     bad_x = ~np.isfinite(X).all(axis=-1)
     bad_u = ~np.isfinite(U).all(axis=-1)
     with np.errstate(all="ignore"):
-        bad_l = ~np.isfinite(np.asarray(problem.running_cost.value(X[:, :n], U), dtype=float))
+        bad_l = ~np.isfinite(stage_costs(problem, X, U))
         bad_f = ~np.isfinite(np.asarray(problem.terminal_cost.value(X[:, n]), dtype=float))
     bad_u[:, list(resets)] = False  # a reset takes no control and has no stage cost
     bad_l[:, list(resets)] = False
@@ -172,11 +184,13 @@ def first_non_finite(problem: HybridProblem, X: np.ndarray, U: np.ndarray, ds: n
         return NonFiniteNode(k, b, f"the policy's control at step {k} is NaN or Inf (state x_{k}: {size}){under}")
     if order == 1:
         return NonFiniteNode(k, b, f"the running cost at step {k} is NaN or Inf (state x_{k}: {size}){under}")
-    if k in resets:
-        model, arg, kind = resets[k].reset, (np.asarray(ds)[b] if ds is not None else None), "reset"
+    node = problem.nodes[k]
+    if not node.has_control:
+        seg = next(seg for seg in problem.segments if seg.lo == k)
+        model, arg, kind = node.reset, (np.asarray(ds)[b, seg.columns] if ds is not None else None), "reset"
     else:
-        j = sum(1 for ev in problem.events if ev.step < k)
-        model, arg, kind = problem.modes[j], U[b, k], f"stage dynamics of mode {j}"
+        j = sum(1 for r in problem.reset_steps if r < k)
+        model, arg, kind = node.dynamics, U[b, k], f"stage dynamics of mode {j}"
     what = f"the {kind} ({type(model).__name__}) at step {k} returned NaN or Inf from a finite state x_{k} ({size})"
     magnitude = np.abs(X[b, :k + 1]).max(axis=-1)
     scale = max(1.0, float(magnitude[0]))
@@ -211,65 +225,88 @@ def hold_finite(X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class LinearQuadraticRollout:
     """Rollouts and their costs, eq. (2), in one compiled sweep, for linear-quadratic hybrid problems.
 
-    :meth:`for_problem` returns None unless every mode is a :class:`~rh_ddp.problem.LinearDynamics`, the (at most
-    one) reset an :class:`~rh_ddp.problem.AffineReset`, and the costs exactly the quadratic costs of
-    :mod:`rh_ddp.costs` (subclasses may override ``value``, so they take the generic path). Calling it gives the
-    same X, U and costs as :func:`simulate` followed by :func:`trajectory_costs`, up to rounding.
+    :meth:`for_problem` returns None unless every model declares the structure the kernel needs: each stage node's
+    dynamics an affine map (``DynamicsModel.affine()`` returns (F, G, c)) and its cost a quadratic
+    (``cost.quadratic()`` returns (Q, R, x_ref, u_ref)), each reset node's map affine (``ResetModel.affine()``
+    returns (P, E, c)), and the terminal cost a quadratic (``quadratic()`` returns (Q_f, x_ref)). The library's
+    linear models and quadratic costs declare it; a subclass that overrides their maps does not inherit the
+    declaration. Calling it gives the same X, U and costs as :func:`simulate` followed by
+    :func:`trajectory_costs`, up to rounding.
     """
 
-    def __init__(self, problem: HybridProblem):
+    def __init__(self, problem: HybridProblem, stage_models: list, reset_models: list):
         f64 = lambda a: np.ascontiguousarray(a, dtype=float)
-        modes = problem.modes
-        if problem.events:
-            ev = problem.events[0]
-            self.m = int(ev.step)
-            self.P, self.E, self.c_reset = f64(ev.reset.P), f64(ev.reset.E), f64(ev.reset.c)
-        else:
-            self.m = -1
-            self.P, self.E, self.c_reset = np.zeros((problem.nx, problem.nx)), np.zeros((problem.nx, 1)), \
-                np.zeros(problem.nx)
-        self.F = f64(np.stack([mode.F for mode in modes]))
-        self.G = f64(np.stack([mode.G for mode in modes]))
-        self.c = f64(np.stack([mode.c for mode in modes]))
-        rc, tc = problem.running_cost, problem.terminal_cost
-        self.Q, self.R, self.x_ref, self.u_ref = f64(rc.Q), f64(rc.R), f64(rc.x_ref), f64(rc.u_ref)
-        self.Qf, self.xf_ref = f64(tc.Qf), f64(tc.x_ref)
+        n, nx, nu = problem.horizon, problem.nx, problem.nu
+        # Node k is a stage (kind 0, model index into the stacked stage arrays) or a reset (kind 1, index into the
+        # stacked reset arrays, its disturbance columns d_lo..d_hi of a scenario).
+        self.kind = np.zeros(n, dtype=np.int64)
+        self.model = np.zeros(n, dtype=np.int64)
+        stage_index, reset_cols = {}, []
+        for seg in problem.segments:
+            if seg.node.has_control:
+                self.model[seg.lo:seg.hi] = stage_index.setdefault(id(seg.node), len(stage_index))
+            else:
+                self.kind[seg.lo] = 1
+                self.model[seg.lo] = len(reset_cols)
+                reset_cols.append((seg.columns.start, seg.columns.stop))
+        F, G, c = zip(*[dyn for dyn, _ in stage_models])
+        Q, R, x_ref, u_ref = zip(*[cost for _, cost in stage_models])
+        self.F, self.G, self.c = f64(np.stack(F)), f64(np.stack(G)), f64(np.stack(c))
+        self.Q, self.R, self.x_ref, self.u_ref = f64(np.stack(Q)), f64(np.stack(R)), f64(np.stack(x_ref)), \
+            f64(np.stack(u_ref))
+        nd_max = max([hi - lo for lo, hi in reset_cols], default=0)
+        r = max(1, len(reset_models))
+        self.P, self.E, self.c_reset = np.zeros((r, nx, nx)), np.zeros((r, nx, max(1, nd_max))), np.zeros((r, nx))
+        for j, (P, E, c_reset) in enumerate(reset_models):
+            self.P[j], self.E[j, :, :E.shape[1]], self.c_reset[j] = P, E, c_reset
+        self.d_lo = np.array([lo for lo, _ in reset_cols] or [0], dtype=np.int64)
+        self.d_hi = np.array([hi for _, hi in reset_cols] or [0], dtype=np.int64)
+        Qf, xf_ref = problem.terminal_cost.quadratic()
+        self.Qf, self.xf_ref = f64(Qf), f64(xf_ref)
         self.x0 = f64(problem.x0)
-        self.n, self.nx, self.nu = problem.horizon, problem.nx, problem.nu
+        self.n, self.nx, self.nu, self.nd = n, nx, nu, problem.nd
 
     @classmethod
     def for_problem(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":
-        from .costs import QuadraticRunningCost, QuadraticTerminalCost
-        from .problem import AffineReset, LinearDynamics
-
-        if len(problem.events) > 1:
+        terminal = getattr(problem.terminal_cost, "quadratic", None)
+        if terminal is None or terminal() is None:
             return None
-        if not all(type(mode) is LinearDynamics for mode in problem.modes):
-            return None
-        if problem.events and type(problem.events[0].reset) is not AffineReset:
-            return None
-        if type(problem.running_cost) is not QuadraticRunningCost or \
-                type(problem.terminal_cost) is not QuadraticTerminalCost:
-            return None
-        return cls(problem)
+        stage_models, reset_models, seen = [], [], set()
+        for seg in problem.segments:
+            node = seg.node
+            if node.has_control:
+                if id(node) in seen:
+                    continue
+                seen.add(id(node))
+                dyn = node.dynamics.affine()
+                cost = getattr(node.cost, "quadratic", lambda: None)()
+                if dyn is None or cost is None:
+                    return None
+                stage_models.append((dyn, cost))
+            else:
+                reset = node.reset.affine()
+                if reset is None:
+                    return None
+                reset_models.append(reset)
+        return cls(problem, stage_models, reset_models)
 
     def __call__(self, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None, step: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """X (b, n+1, nx), U (b, n, nu) and costs (b,) of the policy (with step ε·κ) under each row of ds."""
+        """X (b, n+1, nx), U (b, n, nu) and costs (b,) of the policy (with step ε·κ) under each scenario row of ds."""
         from .kernels import dims, rollout_linear_quadratic
 
         f64 = lambda a: np.ascontiguousarray(a, dtype=float)
-        ds = f64(np.atleast_2d(ds))
+        ds = f64(scenario_rows(ds, self.nd))
         b = ds.shape[0]
         X = np.empty((b, self.n + 1, self.nx))
         U = np.empty((b, self.n, self.nu))
         costs = np.empty(b)
         if kappas is None or step == 0.0:
             kappas, step = np.zeros((self.n, self.nu)), 0.0
-        rollout_linear_quadratic(self.x0, self.F, self.G, self.c, self.m, self.P, self.E, self.c_reset, ds,
+        rollout_linear_quadratic(self.x0, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref,
+                                 self.u_ref, self.P, self.E, self.c_reset, self.d_lo, self.d_hi, ds,
                                  f64(policy.xs), f64(policy.us), f64(policy.Ks), f64(kappas), float(step),
-                                 self.Q, self.R, self.x_ref, self.u_ref, self.Qf, self.xf_ref, X, U, costs,
-                                 dims(self.nx), dims(self.nu))
+                                 self.Qf, self.xf_ref, X, U, costs, dims(self.nx), dims(self.nu))
         return X, U, costs
 
 
@@ -299,8 +336,8 @@ def evaluate(problem: HybridProblem, policy: Policy, ds) -> Evaluation:
     """Roll ``policy`` out in closed loop through the full reset under every d in ``ds`` (g, nd) and cost it.
 
     A rollout that diverges keeps its NaN states in ``xs`` (fall rules count it as a fall) and costs +inf."""
-    nd = _nd(problem)
-    ds = np.atleast_2d(as_finite_array(ds, None, "disturbances"))
+    nd = problem.nd
+    ds = scenario_rows(as_finite_array(ds, None, "disturbances"), nd)
     if ds.shape[1] != nd:
         raise ShapeError(f"disturbances must have shape (g, {nd}), got {ds.shape}.")
     X, U = simulate(problem, policy, ds)

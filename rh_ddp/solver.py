@@ -35,15 +35,19 @@ Lagrangian outer loop (:mod:`rh_ddp.constraints`), and ``SolverOptions.adaptive_
 η < 1 is not covered by Theorem 1). Gains, Jacobians and value derivatives live in the tangent space of the
 problem's state (:mod:`rh_ddp.state`), so floating bases work on their manifold.
 
-Backends (``SolverOptions.backend``): ``"numba"`` (the default) runs the backward pass as one compiled sweep on
-each side of the reset (:func:`rh_ddp.kernels.riccati_sweep`, for any model: it takes the stacked derivatives)
-with the reset's update between them (its worst case, eqs. 22–24, compiled too:
-:func:`rh_ddp.kernels.worst_case_value`), and, for linear dynamics with an affine reset and the quadratic costs of
-:mod:`rh_ddp.costs`, rolls out and costs all vertices in one compiled call
-(:class:`rh_ddp.rollout.LinearQuadraticRollout`); other models use the generic rollout. ``"numpy"`` is the plain
-reference (:func:`rh_ddp.riccati.riccati_step` step by step, :func:`rh_ddp.rollout.simulate`). Both give the same
+Backends (``SolverOptions.backend``): ``"numba"`` (the default) runs the Riccati recursion of each stage segment as
+one compiled sweep (:func:`rh_ddp.kernels.riccati_sweep`, for any model: it takes the stacked derivatives) and
+each reset node's worst case (eqs. 22–24) compiled too (:func:`rh_ddp.kernels.worst_case_value`); when every
+model declares affine dynamics and quadratic costs it rolls out and costs all vertices in one compiled call
+(:class:`rh_ddp.rollout.LinearQuadraticRollout`), other models use the generic rollout. ``"numpy"`` is the plain
+reference (:func:`rh_ddp.riccati.riccati_step` node by node, :func:`rh_ddp.rollout.simulate`). Both give the same
 iterates up to rounding (tests/test_fast_path.py: 1e-10). Without numba installed, ``"numba"`` falls back to
 ``"numpy"`` with a warning.
+
+The horizon is a sequence of nodes (:mod:`rh_ddp.problem`): the backward pass is one loop over the problem's
+segments in reverse, the forward pass one loop over them forward, and a reset node has no control (its gains and
+feed-forward are zero). Any number of reset nodes may have D = {0}; the robust update handles one reset node whose
+D has several vertices (several uncertain impacts are refused in one sentence).
 """
 
 from __future__ import annotations
@@ -115,6 +119,8 @@ class SolverOptions:
                 raise OptionError(f"solver option {name} must be a positive finite number, got {v!r}.")
         if self.alpha_growth <= 1.0:
             raise OptionError(f"alpha_growth must be > 1, got {self.alpha_growth!r}.")
+        if self.reg_factor <= 1.0:  # μ must grow past reg_max, or an indefinite Q_uu would loop for ever
+            raise OptionError(f"reg_factor must be > 1, got {self.reg_factor!r}.")
         if self.alpha0 > self.alpha_max:
             raise OptionError(f"alpha0 ({self.alpha0}) must not exceed alpha_max ({self.alpha_max}).")
         if not (0.0 < self.armijo_b < 1.0 and 0.0 < self.backtrack_c < 1.0):
@@ -266,152 +272,12 @@ def _resolve_backend(backend: str) -> str:
     return "numba" if _numba_available else "numpy"
 
 
-class _BackwardPass:
-    """Algorithm 1 along one trajectory; the scratch space (stacked gains) lives here, not in the problem."""
-
-    def __init__(self, problem: HybridProblem, backend: str = "numba", al: AugmentedLagrangian | None = None):
-        self.problem = problem
-        self.al = al
-        self.backend = _resolve_backend(backend)
-        n, ndx, nu = problem.horizon, problem.ndx, problem.nu
-        self.Ks = np.zeros((n, nu, ndx))  # gains act on tangent vectors x ⊖ x̄ (ndx = nx for a Euclidean state)
-        self.kappas = np.zeros((n, nu))
-        self.beta = 0.0
-        self._constants = None  # the compiled path's trajectory-independent derivatives, built on first use
-
-    def _constant_derivatives(self):
-        """For the compiled path: (f_x, f_u) of every step when every mode is exactly a LinearDynamics, and
-        (l_xx, l_uu, l_ux) when the running cost is exactly a QuadraticRunningCost, as C-contiguous stacks built
-        once (they do not depend on the trajectory); None where they do."""
-        from .costs import QuadraticRunningCost
-        from .problem import LinearDynamics
-
-        p = self.problem
-        n = p.horizon
-        f = None
-        if all(type(mode) is LinearDynamics for mode in p.modes):
-            f = self._stack_jacobians(np.zeros((n + 1, p.nx)), np.zeros((n, p.nu)))
-        hess = None
-        if type(p.running_cost) is QuadraticRunningCost:
-            _, _, l_xx, l_uu, l_ux = p.running_cost.derivatives(np.zeros((n, p.nx)), np.zeros((n, p.nu)))
-            hess = tuple(np.ascontiguousarray(a, dtype=float) for a in (l_xx, l_uu, l_ux))
-        return f, hess
-
-    def _stack_jacobians(self, xs, us):
-        """Dynamics Jacobians of every continuous step in one call per mode (zero at reset steps)."""
-        p = self.problem
-        n = p.horizon
-        f_x = np.zeros((n, p.ndx, p.ndx))
-        f_u = np.zeros((n, p.ndx, p.nu))
-        bounds = [0] + [ev.step for ev in p.events] + [n]
-        for j, mode in enumerate(p.modes):
-            lo = bounds[j] + (1 if j > 0 else 0)
-            hi = bounds[j + 1]
-            if hi > lo:
-                f_x[lo:hi], f_u[lo:hi] = mode.jacobians_along(xs[lo:hi], us[lo:hi])
-        return f_x, f_u
-
-    def run(self, xs, us, d_w, dd, alpha, beta_rule, mu, beta_scale=1.0):
-        """Fill Ks, kappas; return (dV1, dV2), or None if Q_uu + μI failed to be positive definite."""
-        if self.backend == "numba":
-            return self._run_compiled(xs, us, d_w, dd, alpha, beta_rule, mu, beta_scale)
-        p = self.problem
-        n = p.horizon
-        resets = {ev.step: ev for ev in p.events}
-        l_x, l_u, l_xx, l_uu, l_ux = p.running_cost.derivatives(xs[:n], us)
-        V_x, V_xx = p.terminal_cost.derivatives(xs[n])
-        if self.al:
-            V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
-        f_x, f_u = self._stack_jacobians(xs, us)
-        _check_derivatives(p, (l_x, l_u, l_xx, l_uu, l_ux), (f_x, f_u), V_x, V_xx)
-        self.beta = 0.0
-        dV1 = dV2 = 0.0
-        for k in range(n - 1, -1, -1):
-            if k in resets:
-                P_x, P_d = resets[k].reset.jacobians(xs[k], d_w)
-                _check_reset_jacobians(resets[k].reset, k, P_x, P_d)
-                rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, beta_scale=beta_scale)
-                V_x, V_xx = rs.V_x, rs.V_xx
-                if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
-                    V_x, V_xx = self.al.add_to_value(k, xs[k], V_x, V_xx)
-                if rs.worst_case is not None:
-                    self.beta = rs.worst_case.beta
-                self.Ks[k] = 0.0
-                self.kappas[k] = 0.0
-                continue
-            st = riccati_step(l_x[k], l_u[k], l_xx[k], l_uu[k], l_ux[k], f_x[k], f_u[k], V_x, V_xx, mu)
-            if st is None:
-                return None
-            self.kappas[k], self.Ks[k] = st.kappa, st.K
-            V_x, V_xx = st.V_x, st.V_xx
-            dV1 += st.dV1
-            dV2 += st.dV2
-        if not (math.isfinite(dV1) and math.isfinite(dV2)):
-            raise _NonFinite("the backward pass produced NaN or Inf")
-        return dV1, dV2
-
-    def _run_compiled(self, xs, us, d_w, dd, alpha, beta_rule, mu, beta_scale=1.0):
-        """The same recursion as :meth:`run`'s loop: one compiled sweep (eqs. 6–8) per continuous segment, the reset
-        update (eq. 11 or 17–24, its worst case compiled too) between them. Derivatives that do not depend on
-        the trajectory (linear dynamics, quadratic-cost Hessians) are built once per solve."""
-        from .kernels import dims, riccati_sweep, worst_case_value
-
-        p = self.problem
-        n = p.horizon
-        if self._constants is None:
-            self._constants = self._constant_derivatives()
-        f_const, hess_const = self._constants
-        c = np.ascontiguousarray
-        if hess_const is not None:
-            rc = p.running_cost  # QuadraticRunningCost.derivatives' gradients, without rebuilding the Hessians
-            l_x, l_u = 2.0 * (xs[:n] - rc.x_ref) @ rc.Q, 2.0 * (us - rc.u_ref) @ rc.R
-            l_xx, l_uu, l_ux = hess_const
-        else:
-            l_x, l_u, l_xx, l_uu, l_ux = p.running_cost.derivatives(xs[:n], us)
-            l_xx, l_uu, l_ux = (c(a, dtype=float) for a in (l_xx, l_uu, l_ux))
-        l_x, l_u = c(l_x, dtype=float), c(l_u, dtype=float)
-        f_x, f_u = f_const if f_const is not None else self._stack_jacobians(xs, us)
-        V_x, V_xx = p.terminal_cost.derivatives(xs[n])
-        if self.al:
-            V_x, V_xx = self.al.add_to_value(n, xs[n], V_x, V_xx)  # terminal equality constraints
-        _check_derivatives(p, (l_x, l_u, l_xx, l_uu, l_ux), None if f_const is not None else (f_x, f_u), V_x, V_xx)
-        self.beta = 0.0
-        V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)  # updated in place by the sweep
-        dV = np.zeros(2)
-        nx_t, nu_t = dims(p.ndx), dims(p.nu)
-        hi = p.horizon
-        for ev in reversed(p.events):
-            k = ev.step
-            if riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, k + 1, hi, mu, self.Ks, self.kappas,
-                             dV, nx_t, nu_t) >= 0:
-                return None
-            P_x, P_d = ev.reset.jacobians(xs[k], d_w)
-            _check_reset_jacobians(ev.reset, k, P_x, P_d)
-            rs = reset_step(P_x, P_d, V_x, V_xx, dd, alpha, beta_rule, worst_case_value, beta_scale)
-            V_x, V_xx = rs.V_x, rs.V_xx
-            if self.al:  # the switching surface g(x_m) = 0 acts on the pre-reset state
-                V_x, V_xx = self.al.add_to_value(k, xs[k], V_x, V_xx)
-            V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
-            if rs.worst_case is not None:
-                self.beta = rs.worst_case.beta
-            self.Ks[k] = 0.0
-            self.kappas[k] = 0.0
-            hi = k
-        if riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, 0, hi, mu, self.Ks, self.kappas, dV, nx_t,
-                         nu_t) >= 0:
-            return None
-        dV1, dV2 = float(dV[0]), float(dV[1])
-        if not (math.isfinite(dV1) and math.isfinite(dV2)):
-            raise _NonFinite("the backward pass produced NaN or Inf")
-        return dV1, dV2
-
-
 class _NonFinite(Exception):
     pass
 
 
 def _first_bad_step(*stacks) -> int | None:
-    """The first k at which any of the stacks (each (T, ...)) holds NaN or Inf, or None."""
+    """The first row at which any of the stacks (each (T, ...)) holds NaN or Inf, or None."""
     bad = None
     for a in stacks:
         a = np.asarray(a, dtype=float)
@@ -421,109 +287,444 @@ def _first_bad_step(*stacks) -> int | None:
     return bad
 
 
-def _check_derivatives(problem: HybridProblem, cost_derivatives, jacobians, V_x, V_xx) -> None:
-    """_NonFinite naming the first node whose derivatives are NaN or Inf: the stage dynamics' Jacobians (f_x, f_u)
-    or the running cost's derivatives at a step, or the terminal cost's."""
-    if jacobians is not None:
-        k = _first_bad_step(*jacobians)
+@dataclass
+class Derivatives:
+    """The derivatives of every node along one trajectory, stacked over nodes (rows of reset nodes are zero):
+    f_x (n, ndx, ndx), f_u (n, ndx, nu), l_x (n, ndx), l_u (n, nu), l_xx, l_uu, l_ux; the terminal V_x, V_xx; and
+    each reset node's (P_x, P_d) by step."""
+
+    f_x: np.ndarray
+    f_u: np.ndarray
+    l_x: np.ndarray
+    l_u: np.ndarray
+    l_xx: np.ndarray
+    l_uu: np.ndarray
+    l_ux: np.ndarray
+    V_x: np.ndarray
+    V_xx: np.ndarray
+    resets: dict
+
+
+class DDPSolver:
+    """RH-DDP (Algorithms 1–3) at fixed constraint multipliers, in the shape of Crocoddyl's ``SolverDDP``.
+
+    :meth:`solve` only calls the named steps: :meth:`compute_derivatives`, :meth:`backward_pass` (raising the
+    regularisation with :meth:`increase_regularization` until every Q_uu + μI is positive definite),
+    :meth:`forward_pass` (:meth:`try_step` for ε = 1, c, c², ...), :meth:`anneal` (α), :meth:`decrease_regularization`
+    and :meth:`stopping_test`. The backward pass is one loop over the problem's segments in reverse, in which a
+    stage segment runs the Riccati recursion (:func:`rh_ddp.riccati.riccati_step`, compiled as
+    :func:`rh_ddp.kernels.riccati_sweep`) and a reset node the worst-case update (:func:`rh_ddp.riccati.reset_step`).
+
+    ``terms`` is the one extension point for what the cost does not hold (the augmented Lagrangian of step
+    constraints, :class:`rh_ddp.constraints.AugmentedLagrangian`): ``terms.add_to_value(step, x, V_x, V_xx)`` at
+    the end and before each reset node in the backward pass, and ``terms.values(X)`` added to the rollouts' costs
+    (the merit the line search compares). Scratch space and the iterate live here, not in the problem.
+    """
+
+    def __init__(self, problem: HybridProblem, options: SolverOptions | None = None, callbacks=(), terms=None):
+        self.problem = problem
+        self.options = opts = options or SolverOptions()
+        self.callbacks = list(callbacks)
+        self.terms = terms if terms else None
+        self.backend = _resolve_backend(opts.backend)
+        uncertain = problem.uncertain_resets
+        if len(uncertain) > 1:
+            raise ProblemDefinitionError(
+                f"RH-DDP handles one reset node with an uncertain disturbance (more than one vertex); this problem "
+                f"has {len(uncertain)} (at steps {', '.join(str(seg.lo) for seg in uncertain)}): give the others "
+                f"D = {{0}} (DisturbanceSet.nominal).")
+        self.vertices = problem.scenario_vertices()          # (v, nd): the scenarios every rollout runs
+        self.robust = self.vertices.shape[0] > 1
+        n, ndx, nu = problem.horizon, problem.ndx, problem.nu
+        self.Ks = np.zeros((n, nu, ndx))  # gains act on tangent vectors x ⊖ x̄ (ndx = nx for a Euclidean state)
+        self.kappas = np.zeros((n, nu))
+        self.beta = 0.0                   # β of the last reset update (0 for D = {0})
+        self.alpha = float(opts.alpha0) if self.robust else float(opts.alpha_max)
+        self.mu = opts.reg_init
+        self.eta = 1.0                    # the β scale of adaptive_beta
+        self.fast_rollout = LinearQuadraticRollout.for_problem(problem) if self.backend == "numba" else None
+        self._constants = None            # trajectory-independent derivatives, built on first use
+        self.iterate: _Iterate | None = None
+        self.iterate_Ks = self.Ks.copy()  # the gains the accepted iterate was rolled out with
+        self.history: list[IterationInfo] = []
+
+    # -- rollouts ----------------------------------------------------------------------------------------------
+    def rollout(self, policy: Policy, kappas=None, step: float = 0.0) -> _Iterate:
+        """The policy (with step ε·κ) rolled out under every vertex and costed (plus the extra terms' merit)."""
+        problem = self.problem
+        if self.fast_rollout is not None:
+            it = _Iterate(*self.fast_rollout(policy, self.vertices, kappas, step))
+        else:
+            X, U = simulate(problem, policy, self.vertices, kappas, step)
+            it = _Iterate(X, U, trajectory_costs(problem, X, U))
+        if self.terms:  # the constraint terms of the rollouts that stayed finite (a user's g may refuse NaN states)
+            ok = np.all(np.isfinite(it.X), axis=(1, 2))
+            extra = np.full(len(ok), np.inf)
+            if ok.any():
+                extra[ok] = self.terms.values(it.X[ok])
+            it.costs = it.costs + extra
+        return it
+
+    def set_candidate(self, policy: Policy) -> _Iterate:
+        """Roll the warm start out under every vertex and make it the current iterate (Algorithm 3, line 3)."""
+        self.iterate = self.rollout(policy)
+        self.iterate_Ks = policy.Ks.copy()
+        return self.iterate
+
+    # -- derivatives -------------------------------------------------------------------------------------------
+    def _constant_derivatives(self):
+        """(f_x, f_u) stacked over nodes when every stage node's dynamics declare constant Jacobians (affine), and
+        (l_xx, l_uu, l_ux) when every stage cost declares constant Hessians (quadratic): built once, C-contiguous;
+        None where they depend on the trajectory."""
+        p = self.problem
+        n = p.horizon
+        stages = [seg for seg in p.segments if seg.node.has_control]
+        f = None
+        if all(seg.node.dynamics.affine() is not None for seg in stages):
+            f = self._stack_jacobians(np.zeros((n + 1, p.nx)), np.zeros((n, p.nu)))
+        hess = None
+        if all(getattr(seg.node.cost, "quadratic", lambda: None)() is not None for seg in stages):
+            hess = [np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.nu, p.nu)), np.zeros((n, p.nu, p.ndx))]
+            for seg in stages:
+                T = seg.hi - seg.lo
+                _, _, l_xx, l_uu, l_ux = seg.node.cost.derivatives(np.zeros((T, p.nx)), np.zeros((T, p.nu)))
+                for out, part in zip(hess, (l_xx, l_uu, l_ux)):
+                    out[seg.lo:seg.hi] = part
+            hess = tuple(hess)
+        return f, hess
+
+    def _stack_jacobians(self, xs, us):
+        """Dynamics Jacobians of every stage node, one call per segment (zero at reset nodes)."""
+        p = self.problem
+        n = p.horizon
+        f_x = np.zeros((n, p.ndx, p.ndx))
+        f_u = np.zeros((n, p.ndx, p.nu))
+        for seg in p.segments:
+            if seg.node.has_control:
+                f_x[seg.lo:seg.hi], f_u[seg.lo:seg.hi] = seg.node.dynamics.jacobians_along(
+                    xs[seg.lo:seg.hi], us[seg.lo:seg.hi])
+        return f_x, f_u
+
+    def compute_derivatives(self, xs, us, d) -> Derivatives:
+        """Every node's derivatives along (xs, us) under the scenario d (the reset Jacobians at its columns);
+        _NonFinite naming the first node whose derivatives are NaN or Inf."""
+        p = self.problem
+        n = p.horizon
+        if self._constants is None:
+            self._constants = self._constant_derivatives()
+        f_const, hess_const = self._constants
+        c = np.ascontiguousarray
+        l_x, l_u = np.zeros((n, p.ndx)), np.zeros((n, p.nu))
+        if hess_const is None:
+            l_xx, l_uu, l_ux = np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.nu, p.nu)), np.zeros((n, p.nu, p.ndx))
+        else:
+            l_xx, l_uu, l_ux = hess_const
+        for seg in p.segments:
+            if seg.node.has_control:
+                parts = seg.node.cost.derivatives(xs[seg.lo:seg.hi], us[seg.lo:seg.hi])
+                l_x[seg.lo:seg.hi], l_u[seg.lo:seg.hi] = parts[0], parts[1]
+                if hess_const is None:
+                    l_xx[seg.lo:seg.hi], l_uu[seg.lo:seg.hi], l_ux[seg.lo:seg.hi] = parts[2:]
+        f_x, f_u = f_const if f_const is not None else self._stack_jacobians(xs, us)
+        V_x, V_xx = p.terminal_cost.derivatives(xs[n])
+        V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
+        if f_const is None:
+            k = _first_bad_step(f_x, f_u)
+            if k is not None:
+                node = p.nodes[k]
+                j = sum(1 for r in p.reset_steps if r < k)
+                raise _NonFinite(f"the Jacobians of the stage dynamics of mode {j} ({type(node.dynamics).__name__}) "
+                                 f"at step {k} are NaN or Inf")
+        k = _first_bad_step(l_x, l_u, l_xx, l_uu, l_ux)
         if k is not None:
-            j = sum(1 for ev in problem.events if ev.step < k)
-            raise _NonFinite(f"the Jacobians of the stage dynamics of mode {j} ({type(problem.modes[j]).__name__}) "
-                             f"at step {k} are NaN or Inf")
-    k = _first_bad_step(*cost_derivatives)
-    if k is not None:
-        raise _NonFinite(f"the running cost's derivatives at step {k} are NaN or Inf")
-    if not (np.all(np.isfinite(V_x)) and np.all(np.isfinite(V_xx))):
-        raise _NonFinite("the terminal cost's derivatives are NaN or Inf")
+            raise _NonFinite(f"the running cost's derivatives at step {k} are NaN or Inf")
+        if not (np.all(np.isfinite(V_x)) and np.all(np.isfinite(V_xx))):
+            raise _NonFinite("the terminal cost's derivatives are NaN or Inf")
+        resets = {}
+        for seg in p.reset_segments:
+            P_x, P_d = seg.node.reset.jacobians(xs[seg.lo], d[seg.columns])
+            if not (np.all(np.isfinite(P_x)) and np.all(np.isfinite(P_d))):
+                raise _NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
+                                 f"are NaN or Inf")
+            resets[seg.lo] = (P_x, P_d)
+        return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets)
+
+    # -- backward pass -----------------------------------------------------------------------------------------
+    def _vertex_offsets(self, seg, d_w) -> np.ndarray:
+        """δd_i = d_i − d_w over this reset node's own vertices (one zero row for D = {0}: eq. 11)."""
+        V = seg.node.disturbances.vertices
+        return V - d_w[seg.columns] if V.shape[0] > 1 else np.zeros((1, V.shape[1]))
+
+    def backward_pass(self, xs=None, us=None, w: int | None = None, derivatives: Derivatives | None = None):
+        """Algorithm 1 along (xs, us) of vertex w (default: the current iterate's worst vertex): fills Ks, kappas
+        and β; returns (Σκ'Q_u, Σ½κ'Q_uuκ), or None if some Q_uu + μI is not positive definite."""
+        if xs is None:
+            w = self.iterate.w
+            xs, us = self.iterate.X[w], self.iterate.U[w]
+        w = 0 if w is None else w
+        d_w = self.vertices[w]
+        der = derivatives if derivatives is not None else self.compute_derivatives(xs, us, d_w)
+        p, opts = self.problem, self.options
+        V_x, V_xx = der.V_x, der.V_xx
+        if self.terms:
+            V_x, V_xx = self.terms.add_to_value(p.horizon, xs[p.horizon], V_x, V_xx)  # terminal constraints
+        self.beta = 0.0
+        dV = np.zeros(2)
+        for seg in reversed(p.segments):
+            if seg.node.has_control:
+                V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
+                if not self._riccati(seg, der, V_x, V_xx, dV):
+                    return None
+                continue
+            k = seg.lo
+            P_x, P_d = der.resets[k]
+            rs = reset_step(P_x, P_d, V_x, V_xx, self._vertex_offsets(seg, d_w), self.alpha, opts.beta_rule,
+                            self._worst_case, self.eta)
+            V_x, V_xx = rs.V_x, rs.V_xx
+            if self.terms:  # the switching surface g(x_m) = 0 acts on the pre-reset state
+                V_x, V_xx = self.terms.add_to_value(k, xs[k], V_x, V_xx)
+            if rs.worst_case is not None:
+                self.beta = rs.worst_case.beta
+            self.Ks[k] = 0.0
+            self.kappas[k] = 0.0
+        dV1, dV2 = float(dV[0]), float(dV[1])
+        if not (math.isfinite(dV1) and math.isfinite(dV2)):
+            raise _NonFinite("the backward pass produced NaN or Inf")
+        return dV1, dV2
+
+    @property
+    def _worst_case(self):
+        if self.backend == "numba":
+            from .kernels import worst_case_value
+            return worst_case_value
+        from .lse import worst_case_value
+        return worst_case_value
+
+    def _riccati(self, seg, der: Derivatives, V_x, V_xx, dV) -> bool:
+        """Eqs. (6)–(8) over a stage segment, from its end to its start; V_x, V_xx updated in place."""
+        if self.backend == "numba":
+            from .kernels import dims, riccati_sweep
+
+            return riccati_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx,
+                                 seg.lo, seg.hi, self.mu, self.Ks, self.kappas, dV, dims(self.problem.ndx),
+                                 dims(self.problem.nu)) < 0
+        for k in range(seg.hi - 1, seg.lo - 1, -1):
+            st = riccati_step(der.l_x[k], der.l_u[k], der.l_xx[k], der.l_uu[k], der.l_ux[k], der.f_x[k], der.f_u[k],
+                              V_x, V_xx, self.mu)
+            if st is None:
+                return False
+            self.kappas[k], self.Ks[k] = st.kappa, st.K
+            V_x[...], V_xx[...] = st.V_x, st.V_xx
+            dV[0] += st.dV1
+            dV[1] += st.dV2
+        return True
+
+    # -- regularisation and annealing --------------------------------------------------------------------------
+    def increase_regularization(self) -> bool:
+        """μ ← μ·factor (from at least 1e-12); False once it exceeds reg_max."""
+        self.mu = max(self.mu * self.options.reg_factor, self.options.reg_min if self.options.reg_min > 0 else 1e-12)
+        return self.mu <= self.options.reg_max
+
+    def decrease_regularization(self) -> None:
+        self.mu = max(self.mu / self.options.reg_factor, self.options.reg_min)
+
+    def anneal(self) -> bool:
+        """α ← α·growth up to α_max (§4.3); False if α is already there (or D = {0})."""
+        if self.robust and self.alpha < self.options.alpha_max:
+            self.alpha = min(self.alpha * self.options.alpha_growth, self.options.alpha_max)
+            return True
+        return False
+
+    # -- forward pass ------------------------------------------------------------------------------------------
+    def try_step(self, eps: float) -> _Iterate:
+        """The rollout of ū + εκ + K(x ⊖ x̄) about the current iterate's worst vertex."""
+        w = self.iterate.w
+        return self.rollout(Policy(self.iterate.X[w], self.iterate.U[w], self.Ks), self.kappas, eps)
+
+    def forward_pass(self, dV1: float, dV2: float):
+        """Eq. (25): the first ε = 1, c, c², ... whose worst case satisfies the Armijo condition
+        J ≤ J_prev − b ΔV(ε); returns (trial or None, ε, the shortest diverged (ε, trial) or None)."""
+        opts = self.options
+        eps, diverged = 1.0, None
+        while eps >= opts.min_step:
+            trial = self.try_step(eps)
+            if trial.finite:
+                if trial.J <= self.iterate.J - opts.armijo_b * (-(eps * dV1 + eps * eps * dV2)):
+                    return trial, eps, diverged
+            else:
+                diverged = (eps, trial)  # the shortest step that diverged so far, for the failure message
+            eps *= opts.backtrack_c
+        return None, 0.0, diverged
+
+    def _divergence_note(self, diverged) -> str:
+        """'; the step 0.25 gave NaN or Inf (<where>)' for a line search whose trials diverged, or ''."""
+        if diverged is None:
+            return ""
+        eps, trial = diverged
+        node = first_non_finite(self.problem, trial.X, trial.U, self.vertices)
+        return f"; the step {eps:g} gave NaN or Inf" + (f" ({node.what})" if node is not None else "")
+
+    # -- stopping tests ----------------------------------------------------------------------------------------
+    def stopping_test(self, reduction: float, scale: float) -> bool:
+        """Converged: at α = α_max (always, for D = {0}), a reduction (the expected one of a backward pass, or the
+        accepted one of a step) below tol·scale, scale = 1 + |J| of the iterate the iteration started from."""
+        if self.robust and self.alpha < self.options.alpha_max:
+            return False
+        return reduction <= self.options.tol * scale
+
+    # -- the loop ----------------------------------------------------------------------------------------------
+    def _backward_regularized(self):
+        """The backward pass, raising μ until every Q_uu + μI is positive definite; None past reg_max."""
+        while True:
+            dV = self.backward_pass()
+            if dV is not None or not self.increase_regularization():
+                return dV
+
+    def solve(self, warm: Policy, it0: int = 0, alpha0: float | None = None) -> SolveResult:
+        """The DDP iterations (Algorithm 3) from the warm-start policy; iterations are numbered from ``it0``."""
+        p, opts = self.problem, self.options
+        n, nu = p.horizon, p.nu
+        t_start = time.perf_counter()
+        if alpha0 is not None and self.robust:
+            self.alpha = float(alpha0)
+        log_v = math.log(self.vertices.shape[0])
+        D = self.vertices
+        cur = self.set_candidate(warm)
+        if not cur.finite:  # no iterate to keep: the diverged rollout made finite (SolveResult's docstring)
+            node = first_non_finite(p, cur.X, cur.U, D)
+            X, U = hold_finite(cur.X, cur.U)
+            w = node.row if node is not None else cur.w
+            why = f": {node.what}" if node is not None else ""
+            return SolveResult(X[w].copy(), U[w].copy(), warm.Ks.copy(), np.zeros((n, nu)), math.inf, w, D,
+                               cur.costs.copy(), X, SolverStatus.FAILED,
+                               f"the rollout of the initial controls gives NaN or Inf{why}", 0, self.history,
+                               time.perf_counter() - t_start, self.alpha)
+        status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
+        it = it0
+        while it < opts.max_iter:
+            try:
+                dV = self._backward_regularized()
+            except _NonFinite as exc:
+                status, message = SolverStatus.FAILED, str(exc)
+                break
+            if dV is None:
+                status, message = SolverStatus.FAILED, f"Q_uu stayed indefinite up to regularisation {opts.reg_max:g}"
+                break
+            dV1, dV2 = dV
+            expected = -(dV1 + dV2)
+            scale = 1.0 + abs(self.iterate.J)
+            if expected <= opts.tol * scale:
+                if self.anneal():
+                    continue  # nothing to gain at this α: anneal and redo the backward pass (not an iteration)
+                status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
+                break
+            trial, eps, diverged = self.forward_pass(dV1, dV2)
+            accepted = trial is not None
+            alpha_used = self.alpha
+            if accepted:
+                reduction = self.iterate.J - trial.J
+                self.iterate, self.iterate_Ks = trial, self.Ks.copy()
+                self.decrease_regularization()
+            else:
+                reduction = 0.0
+            info = IterationInfo(it, self.iterate.J, self.iterate.w, alpha_used, self.eta * self.beta, expected,
+                                 reduction, eps, self.mu, accepted,
+                                 self.terms.violation(self.iterate.X) if self.terms else 0.0)
+            self.history.append(info)
+            for cb in self.callbacks:
+                cb(info)
+            it += 1
+            if self.robust and opts.adaptive_beta:
+                if accepted and eps == 1.0 and reduction >= expected:
+                    self.eta = max(0.1 * self.eta, 1e-8)
+                elif self.eta < 1.0 and (not accepted or eps < 1.0):
+                    self.eta = min(1.0, 10.0 * self.eta)
+                    if not accepted:
+                        continue  # retry with a more conservative model before annealing α or regularising
+            if accepted:
+                if self.robust and self.alpha < opts.alpha_max and reduction < log_v / self.alpha:
+                    self.anneal()
+                elif self.stopping_test(reduction, scale):
+                    status, message = SolverStatus.CONVERGED, "accepted reduction below tolerance"
+                    break
+            elif not self.anneal():
+                if not self.increase_regularization():
+                    if expected <= 1e-6 * scale:
+                        status, message = SolverStatus.CONVERGED, (
+                            "no step decreases the worst case and the expected reduction is negligible")
+                    else:
+                        status, message = SolverStatus.FAILED, (
+                            f"{_LINE_SEARCH_FAILED} (expected {expected:.3g}) up to regularisation "
+                            f"{opts.reg_max:g}" + self._divergence_note(diverged))
+                    break
+        cur = self.iterate
+        w = cur.w
+        return SolveResult(cur.X[w].copy(), cur.U[w].copy(), self.iterate_Ks, self.kappas.copy(), cur.J, w, D,
+                           cur.costs.copy(), cur.X.copy(), status, message, it - it0, self.history,
+                           time.perf_counter() - t_start, self.alpha)
 
 
-def _check_reset_jacobians(reset, k: int, P_x, P_d) -> None:
-    if not (np.all(np.isfinite(P_x)) and np.all(np.isfinite(P_d))):
-        raise _NonFinite(f"the Jacobians of the reset ({type(reset).__name__}) at step {k} are NaN or Inf")
-
-
-def _rollout_all(problem, policy, vertices, kappas=None, step=0.0, fast: LinearQuadraticRollout | None = None,
-                 al: AugmentedLagrangian | None = None) -> _Iterate:
-    """Roll out under every vertex and cost; ``fast`` (the compiled linear-quadratic rollout) when it applies.
-
-    With constraints, the costs include the augmented-Lagrangian terms (the merit the line search compares)."""
-    if fast is not None:
-        it = _Iterate(*fast(policy, vertices, kappas, step))
+def _warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | None]:
+    """The warm start as a policy (controls are rolled out open loop) and the multipliers it carries."""
+    n, nu = problem.horizon, problem.nu
+    multipliers = None
+    if isinstance(warm_start, SolveResult):
+        if warm_start.multipliers is not None:
+            multipliers = (warm_start.multipliers, warm_start.penalty)
+        warm_start = warm_start.policy
+    if isinstance(warm_start, Policy):
+        if warm_start.us.shape != (n, nu) or warm_start.xs.shape != (n + 1, problem.nx) or \
+                warm_start.Ks.shape != (n, nu, problem.ndx):
+            raise ShapeError(
+                f"the warm-start policy has xs {warm_start.xs.shape}, us {warm_start.us.shape}, Ks "
+                f"{warm_start.Ks.shape}; this problem needs ({n + 1}, {problem.nx}), ({n}, {nu}), "
+                f"({n}, {nu}, {problem.ndx}).")
+        for name in ("xs", "us", "Ks"):
+            if not np.all(np.isfinite(getattr(warm_start, name))):
+                raise ShapeError(f"the warm-start policy's {name} holds NaN or Inf; give a finite policy, a result of "
+                                 f"this version's solve (never NaN) or controls.")
+        warm = Policy(warm_start.xs.copy(), warm_start.us.copy(), warm_start.Ks.copy())
     else:
-        X, U = simulate(problem, policy, vertices, kappas, step)
-        it = _Iterate(X, U, trajectory_costs(problem, X, U))
-    if al:  # the constraint terms of the rollouts that stayed finite (a user's g may refuse NaN states)
-        ok = np.all(np.isfinite(it.X), axis=(1, 2))
-        extra = np.full(len(ok), np.inf)
-        if ok.any():
-            extra[ok] = al.values(it.X[ok])
-        it.costs = it.costs + extra
-    return it
+        us0 = np.zeros((n, nu)) if warm_start is None else as_finite_array(warm_start, (n, nu),
+                                                                           "the warm-start controls")
+        # open loop: zero gains, and any valid reference states (x0; zeros are no quaternion)
+        warm = Policy(np.tile(problem.x0, (n + 1, 1)), us0.copy(), np.zeros((n, nu, problem.ndx)))
+    for k in problem.reset_steps:  # a reset node has no control
+        warm.us[k] = 0.0
+        warm.Ks[k] = 0.0
+    return warm, multipliers
 
 
-def _divergence_note(problem: HybridProblem, D: np.ndarray, diverged) -> str:
-    """The clause the line search's failure message gets when a trial step diverged ('; the step 0.25 gave NaN or
-    Inf (<where>)'), or an empty string."""
-    if diverged is None:
-        return ""
-    eps, trial = diverged
-    node = first_non_finite(problem, trial.X, trial.U, D)
-    return f"; the step {eps:g} gave NaN or Inf" + (f" ({node.what})" if node is not None else "")
-
-
-def _vertices(problem: HybridProblem) -> np.ndarray:
-    if not problem.events:
-        return np.zeros((1, 1))
-    return problem.events[0].disturbances.vertices
-
-
-def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = None,
+def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None = None,
           callback: Callable[[IterationInfo], None] | list | None = None, verbose: bool = False,
-          constraint_options: ConstraintOptions | None = None) -> SolveResult:
+          constraint_options: ConstraintOptions | None = None, *, us_init=None) -> SolveResult:
     """Solve problem (3) by RH-DDP (HS-DDP if the disturbance set is {0}; classical DDP with no reset).
 
-    ``us_init`` is the warm start: controls (n, nu), Algorithm 3's U_WS, rolled out open loop (zeros by default);
-    or a :class:`Policy` (or a :class:`SolveResult`), rolled out with its gains — what an unstable robot needs,
+    ``warm_start``: controls (n, nu), Algorithm 3's U_WS, rolled out open loop (zeros by default); or a
+    :class:`Policy` (or a :class:`SolveResult`), rolled out with its gains — what an unstable robot needs,
     since a plan replayed open loop under another disturbance falls. ``callback`` is called with an
     :class:`IterationInfo` after every iteration (a list of callables is accepted); ``verbose`` adds
     :class:`VerboseLog` on stderr. A problem with step constraints is solved by an augmented-Lagrangian outer
     loop (:mod:`rh_ddp.constraints`) around the DDP; the iteration cap counts DDP iterations over all of it.
+    ``us_init`` is the earlier name of ``warm_start``, still accepted.
     """
     opts = options or SolverOptions()
-    if len(problem.events) > 1:
-        raise ProblemDefinitionError(
-            f"this solver handles at most one reset event, the problem has {len(problem.events)}.")
-    n, nu = problem.horizon, problem.nu
-    warm_multipliers = None
-    if isinstance(us_init, SolveResult):
-        if us_init.multipliers is not None:
-            warm_multipliers = (us_init.multipliers, us_init.penalty)
-        us_init = us_init.policy
-    if isinstance(us_init, Policy):
-        if us_init.us.shape != (n, nu) or us_init.xs.shape != (n + 1, problem.nx) or \
-                us_init.Ks.shape != (n, nu, problem.ndx):
-            raise ShapeError(
-                f"the warm-start policy has xs {us_init.xs.shape}, us {us_init.us.shape}, Ks {us_init.Ks.shape}; "
-                f"this problem needs ({n + 1}, {problem.nx}), ({n}, {nu}), ({n}, {nu}, {problem.ndx}).")
-        for name in ("xs", "us", "Ks"):
-            if not np.all(np.isfinite(getattr(us_init, name))):
-                raise ShapeError(f"the warm-start policy's {name} holds NaN or Inf; give a finite policy, a result of "
-                                 f"this version's solve (never NaN) or controls.")
-        warm = Policy(us_init.xs.copy(), us_init.us.copy(), us_init.Ks.copy())
-    else:
-        us0 = np.zeros((n, nu)) if us_init is None else as_finite_array(us_init, (n, nu), "the initial controls us_init")
-        # open loop: zero gains, and any valid reference states (x0; zeros are no quaternion)
-        warm = Policy(np.tile(problem.x0, (n + 1, 1)), us0.copy(), np.zeros((n, nu, problem.ndx)))
-    for ev in problem.events:
-        warm.us[ev.step] = 0.0
-        warm.Ks[ev.step] = 0.0
+    if us_init is not None:
+        if warm_start is not None:
+            raise OptionError("give the warm start once: warm_start (or its earlier name us_init), not both.")
+        warm_start = us_init
+    warm, warm_multipliers = _warm_policy(problem, warm_start)
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
     if not problem.constraints:
-        return _solve_ddp(problem, warm, opts, callbacks, None, opts.alpha0, 0)
+        return DDPSolver(problem, opts, callbacks).solve(warm)
+    return _solve_constrained(problem, warm, warm_multipliers, opts, callbacks, constraint_options)
 
-    # Augmented-Lagrangian outer loop: DDP with λ, ρ fixed, then the multiplier and penalty update.
+
+def _solve_constrained(problem, warm, warm_multipliers, opts, callbacks, constraint_options) -> SolveResult:
+    """The augmented-Lagrangian outer loop: DDP with λ, ρ fixed (the multipliers enter the DDP as its ``terms``),
+    then the multiplier and penalty update."""
     t_start = time.perf_counter()
     al = AugmentedLagrangian(problem, constraint_options)
     if warm_multipliers is not None and [lam.shape for lam in warm_multipliers[0]] == [lam.shape for lam in al.lams]:
@@ -537,7 +738,7 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
     alpha, violation = opts.alpha0, math.inf
     for outer in range(al.options.max_outer):
         inner = dataclasses.replace(opts, tol=inner_tol, max_iter=min(opts.max_iter, len(history) + share))
-        res = _solve_ddp(problem, warm, inner, callbacks, al, alpha, len(history))
+        res = DDPSolver(problem, inner, callbacks, al).solve(warm, len(history), alpha)
         history += res.history
         violation_before, violation = violation, al.violation(res.vertex_xs)
         stalled = res.status is SolverStatus.FAILED and res.message.startswith(_LINE_SEARCH_FAILED)
@@ -551,7 +752,7 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
             al.update(res.vertex_xs, violation_before)
         warm, alpha = res.policy, res.alpha
     # Report eq. (2) itself, without the augmented-Lagrangian terms, for the returned policy (a policy that never
-    # had a finite rollout reproduces its divergence: kept finite as _solve_ddp keeps it).
+    # had a finite rollout reproduces its divergence: kept finite as DDPSolver.solve keeps it).
     X, U = simulate(problem, res.policy, res.vertices)
     costs = trajectory_costs(problem, X, U)
     X, U = hold_finite(X, U)
@@ -566,123 +767,3 @@ def solve(problem: HybridProblem, us_init=None, options: SolverOptions | None = 
     return SolveResult(X[w].copy(), U[w].copy(), res.Ks, res.kappas, float(costs[w]), w, res.vertices, costs, X,
                        status, message, len(history), history, time.perf_counter() - t_start, res.alpha,
                        violation, [lam.copy() for lam in al.lams], al.rho)
-
-
-def _solve_ddp(problem: HybridProblem, warm: Policy, opts: SolverOptions, callbacks: list,
-               al: AugmentedLagrangian | None, alpha0: float, it0: int) -> SolveResult:
-    """The DDP iterations (Algorithm 3) at fixed multipliers; iterations are numbered from ``it0``."""
-    n, nu = problem.horizon, problem.nu
-    t_start = time.perf_counter()
-    D = _vertices(problem)
-    v = D.shape[0]
-    robust = v > 1
-    log_v = math.log(v)
-    alpha = float(alpha0) if robust else float(opts.alpha_max)
-    mu = opts.reg_init
-    history: list[IterationInfo] = []
-    bp = _BackwardPass(problem, opts.backend, al)
-    fast = LinearQuadraticRollout.for_problem(problem) if bp.backend == "numba" else None
-
-    cur = _rollout_all(problem, warm, D, fast=fast, al=al)
-    if not cur.finite:  # no iterate to keep: the diverged rollout made finite (SolveResult's docstring)
-        node = first_non_finite(problem, cur.X, cur.U, D)
-        X, U = hold_finite(cur.X, cur.U)
-        w = node.row if node is not None else cur.w
-        why = f": {node.what}" if node is not None else ""
-        return SolveResult(X[w].copy(), U[w].copy(), warm.Ks.copy(), np.zeros((n, nu)), math.inf, w, D,
-                           cur.costs.copy(), X, SolverStatus.FAILED,
-                           f"the rollout of the initial controls gives NaN or Inf{why}", 0, history,
-                           time.perf_counter() - t_start, alpha)
-    # The gains with which the accepted iterate was rolled out: returned with it, so that the result's policy
-    # reproduces its vertex costs exactly.
-    cur_Ks = warm.Ks.copy()
-    eta = 1.0  # the β scale of adaptive_beta
-
-    status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
-    it = it0
-    while it < opts.max_iter:
-        w = cur.w
-        xs, us = cur.X[w], cur.U[w]
-        dd = D - D[w]
-        # Backward pass, raising μ until every Q_uu + μI is positive definite.
-        try:
-            while True:
-                dV = bp.run(xs, us, D[w], dd, alpha, opts.beta_rule, mu, eta)
-                if dV is not None:
-                    break
-                mu = max(mu * opts.reg_factor, opts.reg_min if opts.reg_min > 0 else 1e-12)
-                if mu > opts.reg_max:
-                    break
-        except _NonFinite as exc:
-            status, message = SolverStatus.FAILED, str(exc)
-            break
-        if dV is None:
-            status, message = SolverStatus.FAILED, f"Q_uu stayed indefinite up to regularisation {opts.reg_max:g}"
-            break
-        dV1, dV2 = dV
-        expected = -(dV1 + dV2)
-        scale = 1.0 + abs(cur.J)
-        if expected <= opts.tol * scale:
-            if robust and alpha < opts.alpha_max:
-                alpha = min(alpha * opts.alpha_growth, opts.alpha_max)
-                continue  # nothing to gain at this α: anneal and redo the backward pass (not an iteration)
-            status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
-            break
-
-        # Forward pass with backtracking, eq. (25).
-        policy = Policy(xs, us, bp.Ks)
-        eps, accepted, new, diverged = 1.0, False, None, None
-        while eps >= opts.min_step:
-            trial = _rollout_all(problem, policy, D, bp.kappas, eps, fast, al)
-            if trial.finite:
-                if trial.J <= cur.J - opts.armijo_b * (-(eps * dV1 + eps * eps * dV2)):
-                    accepted, new = True, trial
-                    break
-            else:
-                diverged = (eps, trial)  # the shortest step that diverged so far, for the failure message
-            eps *= opts.backtrack_c
-        alpha_used = alpha
-        if accepted:
-            reduction = cur.J - new.J
-            cur = new
-            cur_Ks = bp.Ks.copy()
-            mu = max(mu / opts.reg_factor, opts.reg_min)
-        else:
-            reduction, eps = 0.0, 0.0
-        info = IterationInfo(it, cur.J, cur.w, alpha_used, eta * bp.beta, expected, reduction, eps, mu, accepted,
-                             al.violation(cur.X) if al else 0.0)
-        history.append(info)
-        for cb in callbacks:
-            cb(info)
-        it += 1
-        if robust and opts.adaptive_beta:
-            if accepted and eps == 1.0 and reduction >= expected:
-                eta = max(0.1 * eta, 1e-8)
-            elif eta < 1.0 and (not accepted or eps < 1.0):
-                eta = min(1.0, 10.0 * eta)
-                if not accepted:
-                    continue  # retry with a more conservative model before annealing α or regularising
-        if accepted:
-            if robust and alpha < opts.alpha_max and reduction < log_v / alpha:
-                alpha = min(alpha * opts.alpha_growth, opts.alpha_max)
-            elif (not robust or alpha >= opts.alpha_max) and reduction <= opts.tol * scale:
-                status, message = SolverStatus.CONVERGED, "accepted reduction below tolerance"
-                break
-        else:
-            if robust and alpha < opts.alpha_max:
-                alpha = min(alpha * opts.alpha_growth, opts.alpha_max)
-            else:
-                mu = max(mu * opts.reg_factor, 1e-12)
-                if mu > opts.reg_max:
-                    if expected <= 1e-6 * scale:
-                        status, message = SolverStatus.CONVERGED, (
-                            "no step decreases the worst case and the expected reduction is negligible")
-                    else:
-                        status, message = SolverStatus.FAILED, (
-                            f"{_LINE_SEARCH_FAILED} (expected {expected:.3g}) up to regularisation "
-                            f"{opts.reg_max:g}" + _divergence_note(problem, D, diverged))
-                    break
-
-    w = cur.w
-    return SolveResult(cur.X[w].copy(), cur.U[w].copy(), cur_Ks, bp.kappas.copy(), cur.J, w, D, cur.costs.copy(),
-                       cur.X.copy(), status, message, it - it0, history, time.perf_counter() - t_start, alpha)

@@ -48,12 +48,12 @@ def test_problem_fields_echo_the_flags(case):
     assert p["x0"] == list(expect["x0"])
     assert p["beta_rule"] == expect["beta_rule"]
     assert p["alpha0"] == expect["alpha0"] and p["alpha_growth"] == expect["alpha_growth"]
-    assert p["horizon"] == robust.horizon and p["reset_step"] == robust.events[0].step
+    assert p["horizon"] == robust.horizon and p["reset_step"] == robust.reset_steps[0]
 
 
 def test_result_fields_are_the_solvers_numbers(case):
     report, _, robust, results = case
-    ds = robust.events[0].disturbances.grid(101)
+    ds = robust.disturbance_set.grid(101)
     assert np.array_equal(np.array(report["grid"]["d"]), ds)
     i0 = int(np.flatnonzero(ds[:, 0] == 0.0)[0])
     for method, result in results.items():

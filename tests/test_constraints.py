@@ -18,8 +18,7 @@ X0 = (-0.4162, -1.2591)
 
 
 def with_constraints(problem, constraints):
-    return type(problem)(problem.x0, problem.modes, problem.running_cost, problem.terminal_cost, problem.horizon,
-                         problem.events, constraints)
+    return type(problem)(problem.x0, problem.nodes, problem.terminal_cost, constraints)
 
 
 def test_hs_ddp_with_switching_surface_equals_kkt():
@@ -44,7 +43,7 @@ def test_rh_ddp_with_switching_surface_and_terminal_constraint():
     result = solve(problem)
     assert result.converged, result.message
     assert result.constraint_violation <= 1e-4
-    ev = evaluate(problem, result.policy, problem.events[0].disturbances.vertices)
+    ev = evaluate(problem, result.policy, problem.disturbance_set.vertices)
     assert np.all(np.abs(ev.xs[:, 800, 0] + 0.9) <= 1e-4)
     assert np.all(np.abs(ev.xs[:, 1000, 0]) <= 1e-4)
     # the reported cost is eq. (2), without the augmented-Lagrangian terms

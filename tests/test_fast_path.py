@@ -17,7 +17,7 @@ from rh_ddp import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, L
                     double_integrator_problem, lse, solve, trajectory_costs)
 from rh_ddp import kernels
 from rh_ddp.rollout import LinearQuadraticRollout, Policy, simulate
-from rh_ddp.solver import _BackwardPass, _rollout_all
+from rh_ddp.solver import DDPSolver
 
 TOL = 1e-10
 NUMPY = SolverOptions(backend="numpy")
@@ -69,20 +69,28 @@ def test_compiled_rollout_applies_only_to_linear_quadratic_models():
     problem = double_integrator_problem()
     assert LinearQuadraticRollout.for_problem(problem) is not None
 
-    class MyLinear(LinearDynamics):  # a subclass may override step: take the generic path
-        pass
+    class MyLinear(LinearDynamics):  # a subclass that overrides the map: it no longer declares affine structure
+        def step(self, x, u):
+            return super().step(x, u)
 
-    class MyCost(QuadraticRunningCost):
+    class MyCost(QuadraticRunningCost):  # likewise for a cost that overrides its value
+        def value(self, x, u):
+            return super().value(x, u)
+
+    class SameLinear(LinearDynamics):  # a subclass that changes nothing keeps the declaration
         pass
 
     dyn = problem.modes[0]
-    sub = HybridProblem(problem.x0, MyLinear(dyn.F, dyn.G), problem.running_cost, problem.terminal_cost,
-                        problem.horizon, problem.events)
+    sub = HybridProblem.from_schedule(problem.x0, MyLinear(dyn.F, dyn.G), problem.nodes[0].cost, problem.terminal_cost,
+                        problem.horizon, problem.reset_schedule())
     assert LinearQuadraticRollout.for_problem(sub) is None
-    cost = MyCost(problem.running_cost.Q, problem.running_cost.R)
-    sub = HybridProblem(problem.x0, dyn, cost, problem.terminal_cost, problem.horizon, problem.events)
+    cost = MyCost(problem.nodes[0].cost.Q, problem.nodes[0].cost.R)
+    sub = HybridProblem.from_schedule(problem.x0, dyn, cost, problem.terminal_cost, problem.horizon, problem.reset_schedule())
     assert LinearQuadraticRollout.for_problem(sub) is None
     assert LinearQuadraticRollout.for_problem(NonlinearPendulumProblem.make()) is None
+    same = HybridProblem.from_schedule(problem.x0, SameLinear(dyn.F, dyn.G), problem.nodes[0].cost,
+                                       problem.terminal_cost, problem.horizon, problem.reset_schedule())
+    assert LinearQuadraticRollout.for_problem(same) is not None
 
 
 # -- random linear hybrid problems ------------------------------------------------------------------------
@@ -120,7 +128,7 @@ def linear_hybrid_problems(draw):
         reset = AffineReset(np.eye(nx) + 0.3 * rng.normal(size=(nx, nx)), rng.normal(size=(nx, nd)),
                             0.1 * rng.normal(size=nx))
         events = [ResetEvent(m, reset, DisturbanceSet(V))]
-    problem = HybridProblem(rng.normal(size=nx), modes, running, terminal, n, events)
+    problem = HybridProblem.from_schedule(rng.normal(size=nx), modes, running, terminal, n, events)
     us = rng.normal(size=(n, nu))
     for ev in events:
         us[ev.step] = 0.0
@@ -128,7 +136,14 @@ def linear_hybrid_problems(draw):
 
 
 def _vertices(problem):
-    return problem.events[0].disturbances.vertices if problem.events else np.zeros((1, 1))
+    return problem.scenario_vertices()
+
+
+def _solver(problem, backend="numba", alpha=1.0, rule="tight", mu=1e-9):
+    """A DDPSolver whose named steps a test calls one by one, at a given α, β rule and μ."""
+    solver = DDPSolver(problem, SolverOptions(backend=backend, beta_rule=rule))
+    solver.alpha, solver.mu = alpha, mu
+    return solver
 
 
 @given(linear_hybrid_problems(), st.sampled_from([0.0, 1.0, 0.25]))
@@ -151,13 +166,12 @@ def test_property_compiled_rollout_equals_reference(case, eps):
 def test_property_compiled_backward_pass_equals_reference(case):
     problem, us, alpha, rule = case
     D = _vertices(problem)
-    cur = _rollout_all(problem, Policy(np.zeros((problem.horizon + 1, problem.nx)), us,
-                                       np.zeros((problem.horizon, problem.nu, problem.nx))), D)
-    w = cur.w
     out = []
     for backend in ("numpy", "numba"):
-        bp = _BackwardPass(problem, backend)
-        dV = bp.run(cur.X[w], cur.U[w], D[w], D - D[w], alpha, rule, 1e-9)
+        bp = _solver(problem, backend, alpha, rule)
+        bp.set_candidate(Policy(np.zeros((problem.horizon + 1, problem.nx)), us,
+                                np.zeros((problem.horizon, problem.nu, problem.nx))))
+        dV = bp.backward_pass()
         out.append((bp, dV))
     (bp_np, dV_np), (bp_nb, dV_nb) = out
     assert dV_np is not None and dV_nb is not None
@@ -170,8 +184,8 @@ def test_property_compiled_backward_pass_equals_reference(case):
 def test_property_solves_agree(case):
     problem, us, alpha, rule = case
     opts = dict(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3), max_iter=30)
-    r_np = solve(problem, us_init=us, options=SolverOptions(backend="numpy", **opts))
-    r_nb = solve(problem, us_init=us, options=SolverOptions(backend="numba", **opts))
+    r_np = solve(problem, warm_start=us, options=SolverOptions(backend="numpy", **opts))
+    r_nb = solve(problem, warm_start=us, options=SolverOptions(backend="numba", **opts))
     assert_same_result(r_np, r_nb, tol=1e-9)
 
 
@@ -184,12 +198,12 @@ def test_indefinite_q_uu_fails_in_both_backends_at_the_same_regularisation():
             return l_x, l_u, l_xx, l_uu - 3.0 * np.eye(len(self.R)), l_ux
 
     problem = double_integrator_problem(horizon=50, reset_step=30)
-    problem = HybridProblem(problem.x0, problem.modes, ConcaveControlCost(problem.running_cost.Q, [[1.0]]),
-                            problem.terminal_cost, 50, problem.events)
+    problem = HybridProblem.from_schedule(problem.x0, problem.modes, ConcaveControlCost(problem.nodes[0].cost.Q, [[1.0]]),
+                            problem.terminal_cost, 50, problem.reset_schedule())
     D = _vertices(problem)
     xs, us = np.zeros((51, 2)), np.zeros((50, 1))
     for mu in (1e-9, 1.0, 2.9, 3.5, 10.0):
-        got = [_BackwardPass(problem, b).run(xs, us, D[0], D - D[0], 1.0, "tight", mu) for b in ("numpy", "numba")]
+        got = [_solver(problem, b, 1.0, "tight", mu).backward_pass(xs, us, 0) for b in ("numpy", "numba")]
         assert (got[0] is None) == (got[1] is None)
         if got[0] is not None:
             assert close(got[1], got[0])
@@ -246,7 +260,7 @@ class NonlinearPendulumProblem:
     @staticmethod
     def make(robust=True, n=80, m=50):
         D = DisturbanceSet.box([-0.3], [0.3]) if robust else DisturbanceSet.nominal(1)
-        return HybridProblem(np.array([1.0, 0.0]), PendulumDynamics(), QuadraticRunningCost(np.diag([1.0, 0.1]),
+        return HybridProblem.from_schedule(np.array([1.0, 0.0]), PendulumDynamics(), QuadraticRunningCost(np.diag([1.0, 0.1]),
                              [[0.05]]), QuadraticTerminalCost(np.diag([50.0, 10.0])), n,
                              [ResetEvent(m, KickReset(), D)])
 
@@ -276,6 +290,6 @@ def test_each_problem_size_gets_its_own_compiled_kernel():
     assert kernels.dims(3) == (0, 0, 0)
     for nx, nu in ((1, 1), (3, 2)):
         rng = np.random.default_rng(nx)
-        problem = HybridProblem(rng.normal(size=nx), LinearDynamics(np.eye(nx), rng.normal(size=(nx, nu))),
+        problem = HybridProblem.from_schedule(rng.normal(size=nx), LinearDynamics(np.eye(nx), rng.normal(size=(nx, nu))),
                                 QuadraticRunningCost(np.eye(nx), np.eye(nu)), QuadraticTerminalCost(np.eye(nx)), 5)
         assert_same_result(solve(problem, options=NUMPY), solve(problem, options=NUMBA))

@@ -18,7 +18,7 @@ X0 = (-0.4162, -1.2591)
 @pytest.mark.parametrize("d", [-0.5, -0.2, 0.0, 0.3, 0.5])
 def test_fixed_disturbance_problem_is_the_lq_problem_with_that_offset(d):
     problem = double_integrator_problem(X0).with_fixed_disturbance(np.array([d]))
-    assert problem.events[0].disturbances.vertices.shape == (1, 1)  # D = {0}: one branch, HS-DDP's problem
+    assert problem.disturbance_set.vertices.shape == (1, 1)  # D = {0}: one branch, HS-DDP's problem
     result = solve(problem)
     exact, u_pre = branch_lq(F_DI, G_DI, Q_DI, R_DI, QF_DI, X0, 1000, 800, np.eye(2), offsets=([0.0, 0.5 + d],))
     assert result.converged
@@ -28,7 +28,7 @@ def test_fixed_disturbance_problem_is_the_lq_problem_with_that_offset(d):
 
 def test_largest_vertex_optimum_bounds_the_minimax_from_below():
     robust = double_integrator_problem(X0)
-    optima = [solve(robust.with_fixed_disturbance(d)).worst_cost for d in robust.events[0].disturbances.vertices]
+    optima = [solve(robust.with_fixed_disturbance(d)).worst_cost for d in robust.disturbance_set.vertices]
     exact_vertices = [branch_lq(F_DI, G_DI, Q_DI, R_DI, QF_DI, X0, 1000, 800, np.eye(2),
                                 offsets=([0.0, 0.5 + d],))[0] for d in (-0.5, 0.5)]
     assert np.allclose(optima, exact_vertices, rtol=1e-9)

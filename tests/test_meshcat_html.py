@@ -68,7 +68,7 @@ def exported(solved, tmp_path_factory):
     """The animation, the same scene with every robot hidden, and an empty scene, each as an HTML file."""
     problem, results = solved
     directory = tmp_path_factory.mktemp("html")
-    vis = mc.animate_results(problem, results)
+    vis = mc.animate_results(problem, results, walker.visual())
     animation = mc.write_html(directory / "animation.html", vis)
     for kind, path, _ in list(vis.window.commands):
         if kind == "set_object" and "/visuals/" in path:
@@ -82,7 +82,7 @@ def screenshot(chromium: str, html: Path, fragment: str = "", budget_ms: int = 5
     """Render ``html`` headless and return the picture as an (h, w, 3) int array."""
     from PIL import Image
 
-    with tempfile.TemporaryDirectory() as profile:
+    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:  # Chromium's helpers may outlive it
         png = Path(profile) / "shot.png"
         subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}/user",
                         f"--window-size={WINDOW[0]},{WINDOW[1]}", f"--screenshot={png}",
@@ -121,7 +121,7 @@ def test_write_html_replaces_atomically_and_rejects_a_missing_directory(tmp_path
 
 
 def test_animate_cases_rejects_bad_input():
-    robot = mc.walker_visual()
+    robot = walker.visual()
     with pytest.raises(ShapeError):
         mc.animate_cases(robot, {"m": {"c": np.zeros((10, 3))}}, 0.003)  # nx < nq = 4
     with pytest.raises(ShapeError):
@@ -133,10 +133,10 @@ def test_animate_cases_rejects_bad_input():
 def test_display_undoes_the_relabelling_after_the_impact(solved):
     """Each drawn leg is one physical leg: no jump of the leg angles at the reset, as there is in the raw state."""
     problem, results = solved
-    robot = mc.walker_visual()
+    robot = walker.visual()
     shown = mc.display_trajectories(problem, {"rh-ddp": results["rh-ddp"]}, robot)["rh-ddp"]
     assert list(shown)[0] == mc.NOMINAL_LABEL and len(shown) == 5
-    m = problem.events[0].step
+    m = problem.reset_steps[0]
     for xs in shown.values():
         raw = walker.RELABEL @ xs[m + 1, :4]  # what the solver's state says after the reset
         assert np.abs(raw[2:] - xs[m, 2:4]).max() > 0.1  # relabelled: the leg angles jump
@@ -169,7 +169,7 @@ async def _devtools_samples(chromium: str, url: str, samples: int, interval: flo
     protocol (tornado, a meshcat dependency, is the WebSocket client)."""
     import tornado.websocket
 
-    with tempfile.TemporaryDirectory() as profile:
+    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:  # Chromium's helpers may outlive it
         process = subprocess.Popen([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                                     f"--window-size={WINDOW[0]},{WINDOW[1]}", "--remote-debugging-address=127.0.0.1",
                                     "--remote-debugging-port=0", "about:blank"],

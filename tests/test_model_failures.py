@@ -200,7 +200,7 @@ class NaNReset(AffineReset):
 def _problem(dynamics, reset=None, constraint=False, n=20, m=8, x0=(-2.0, 1.0)):
     events = [] if reset is None else [ResetEvent(m, reset, DisturbanceSet.box([-0.2], [0.2]))]
     constraints = [StepConstraint(m, LinearStateConstraint([[0.0, 1.0]], [1.0]))] if constraint else []
-    return HybridProblem(np.array(x0), dynamics, QuadraticRunningCost(np.eye(2) * 0.1, [[0.01]]),
+    return HybridProblem.from_schedule(np.array(x0), dynamics, QuadraticRunningCost(np.eye(2) * 0.1, [[0.01]]),
                          QuadraticTerminalCost(np.eye(2) * 100.0), n, events, constraints)
 
 
@@ -238,13 +238,13 @@ def test_nan_from_the_reset_names_it_and_a_warm_start_from_the_failure_works(con
     hs = solve(nominal)
     _assert_finite_failure(hs, p.x0)
     assert "the reset (NaNReset) at step 8 returned NaN or Inf from a finite state x_8" in hs.message
-    rh = solve(p, us_init=hs)
+    rh = solve(p, warm_start=hs)
     _assert_finite_failure(rh, p.x0)
     assert "the reset (NaNReset) at step 8 returned NaN" in rh.message and "under the disturbance d = " in rh.message
     assert np.all(rh.vertex_costs == math.inf)
     # a hand-made policy holding NaN is refused in one sentence
     with pytest.raises(ShapeError, match="warm-start policy's xs holds NaN or Inf") as e:
-        solve(p, us_init=Policy(np.full_like(hs.xs, np.nan), hs.us, hs.Ks))
+        solve(p, warm_start=Policy(np.full_like(hs.xs, np.nan), hs.us, hs.Ks))
     one_sentence(e)
 
 
@@ -278,11 +278,11 @@ def test_knee_contacts_config_fails_naming_the_step_and_warm_starts():
     knees = '"FL_KFE", "FR_KFE", "HL_KFE", "HR_KFE"'
     text = SOLO_TOML.replace('"FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"', knees)
     config = parse_config(_edit(text, "max_iter = 100", "max_iter = 5"), source="knees.toml")
-    hs = solve(config.nominal_problem, us_init=config.warm_start(config.problem), options=config.hs_options)
+    hs = solve(config.nominal_problem, warm_start=config.warm_start(config.problem), options=config.hs_options)
     _assert_finite_failure(hs, config.problem.x0)
     assert "the stage dynamics of mode 1 (ContactDynamics) at step" in hs.message
     assert "after growing without bound from step" in hs.message
-    rh = solve(config.problem, us_init=hs, options=config.rh_options)
+    rh = solve(config.problem, warm_start=hs, options=config.rh_options)
     _assert_finite_failure(rh, config.problem.x0)
     assert "the stage dynamics of mode 1 (ContactDynamics) at step" in rh.message
 
@@ -374,16 +374,16 @@ def test_solo8_impact_at_touchdown_is_physical(solo8):
     rigid impact stops every foot in every direction, loses energy, and keeps the disturbed base velocity."""
     config = parse_config(_solo8_toml(), source="solo8.toml")
     p = config.problem
-    m, reset = p.events[0].step, p.events[0].reset
+    m, reset = p.reset_steps[0], p.reset_node().reset
     x = p.x0
     for k in range(m):
-        x = p.mode_at(k).step(x, np.zeros(p.nu))
+        x = p.nodes[k].dynamics.step(x, np.zeros(p.nu))
     model = solo8.model
     x_hat = np.concatenate([x[:15], reset.impact_velocity(x[:15], x[15:])])
     assert np.all(np.isfinite(x_hat))
     assert _contact_velocity(model, x_hat, FEET) < 1e-9
     assert _kinetic_energy(model, x_hat) < _kinetic_energy(model, x)
-    for d in p.events[0].disturbances.vertices:
+    for d in p.disturbance_set.vertices:
         x_plus = reset.apply(x, d)
         assert np.all(np.isfinite(x_plus)) and _contact_velocity(model, x_plus, FEET) < 1e-9
         assert x_plus[15 + 2] == pytest.approx((1 + d[0]) * x_hat[15 + 2], rel=1e-9)  # "keep": v_z scaled by 1 + d_z
@@ -419,9 +419,9 @@ def test_solo8_reset_and_contact_jacobians_match_manifold_fd(solo8, projection):
 
 def test_solo8_landing_solves():
     config = parse_config(_solo8_toml(), source="solo8.toml")
-    hs = solve(config.nominal_problem, us_init=config.warm_start(config.problem), options=config.hs_options)
+    hs = solve(config.nominal_problem, warm_start=config.warm_start(config.problem), options=config.hs_options)
     assert hs.status is SolverStatus.CONVERGED, hs.message
-    rh = solve(config.problem, us_init=hs, options=config.rh_options)
+    rh = solve(config.problem, warm_start=hs, options=config.rh_options)
     assert rh.status in (SolverStatus.CONVERGED, SolverStatus.MAX_ITERATIONS), rh.message
     assert np.all(np.isfinite(rh.vertex_xs)) and math.isfinite(rh.worst_cost)
     assert not np.any(config.falls(rh.vertex_xs))

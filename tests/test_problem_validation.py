@@ -9,14 +9,14 @@ from rh_ddp import (AffineReset, DisturbanceSet, DisturbanceSetError, HybridProb
 
 
 def make(x0=(0.0, 0.0), m=5, n=10, vertices=((-1.0,), (1.0,)), R=((1.0,),), reset=None):
-    return HybridProblem(np.array(x0), LinearDynamics(np.eye(2), [[0.0], [1.0]]),
+    return HybridProblem.from_schedule(np.array(x0), LinearDynamics(np.eye(2), [[0.0], [1.0]]),
                          QuadraticRunningCost(np.eye(2), R), QuadraticTerminalCost(np.eye(2)), n,
                          [ResetEvent(m, reset or AffineReset(np.eye(2), [[0.0], [1.0]]), DisturbanceSet(vertices))])
 
 
 def test_valid_problem_builds():
     p = make()
-    assert p.nx == 2 and p.nu == 1 and p.events[0].disturbances.num_vertices == 2
+    assert p.nx == 2 and p.nu == 1 and p.disturbance_set.num_vertices == 2
 
 
 @pytest.mark.parametrize("kwargs, error, words", [
@@ -61,8 +61,8 @@ def test_options_are_validated():
 
 
 def test_warm_start_shape_is_checked():
-    with pytest.raises(ShapeError, match="us_init"):
-        solve(double_integrator_problem(), us_init=np.zeros((10, 1)))
+    with pytest.raises(ShapeError, match="warm-start controls"):
+        solve(double_integrator_problem(), warm_start=np.zeros((10, 1)))
 
 
 def test_same_input_same_output_bit_for_bit():

@@ -53,7 +53,7 @@ def _finite(result):
 
 
 def _lq(dynamics, cost=None, n=40):
-    return HybridProblem(np.array([-2.0, 0.0]), dynamics, cost or QuadraticRunningCost(np.eye(2) * 0.1, [[0.01]]),
+    return HybridProblem.from_schedule(np.array([-2.0, 0.0]), dynamics, cost or QuadraticRunningCost(np.eye(2) * 0.1, [[0.01]]),
                          QuadraticTerminalCost(np.eye(2) * 100.0), n)
 
 
@@ -82,7 +82,7 @@ def test_q_uu_that_stays_indefinite():
 
 
 def test_line_search_that_never_succeeds_keeps_the_last_good_iterate():
-    problem = HybridProblem(np.array([-2.0, 0.0]), LinearDynamics([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]]),
+    problem = HybridProblem.from_schedule(np.array([-2.0, 0.0]), LinearDynamics([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]]),
                             WrongGradientCost(np.eye(2) * 0.1, [[0.01]]), WrongGradientTerminal(np.eye(2) * 100.0), 40)
     result = solve(problem, options=SolverOptions(reg_max=1e3))
     assert result.status is SolverStatus.FAILED and "line search" in result.message
@@ -145,9 +145,9 @@ def test_nonlinear_floating_base_solve_is_bit_identical_run_after_run():
     results = []
     for _ in range(2):
         problem = solo.make_problem(robust=True)
-        hs = solve(problem.with_disturbances(type(problem.events[0].disturbances).nominal(2)),
-                   us_init=solo.warm_start(problem), options=SolverOptions(max_iter=20))
-        results.append(solve(problem, us_init=hs, options=SolverOptions(max_iter=10, adaptive_beta=True)))
+        hs = solve(problem.nominal(),
+                   warm_start=solo.warm_start(problem), options=SolverOptions(max_iter=20))
+        results.append(solve(problem, warm_start=hs, options=SolverOptions(max_iter=10, adaptive_beta=True)))
     a, b = results
     for name in ("xs", "us", "Ks", "vertex_costs", "vertex_xs"):
         assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
@@ -159,10 +159,10 @@ def test_several_results_in_one_file_round_trip_with_their_multipliers(tmp_path)
     from rh_ddp.io import load_results, save_results
 
     base = double_integrator_problem()
-    problem = type(base)(base.x0, base.modes, base.running_cost, base.terminal_cost, base.horizon, base.events,
+    problem = type(base)(base.x0, base.nodes, base.terminal_cost,
                          [StepConstraint(800, LinearStateConstraint([[1.0, 0.0]], [-0.9]))])
     rh = solve(problem)
-    hs = solve(problem.with_disturbances(type(problem.events[0].disturbances).nominal(1)))
+    hs = solve(problem.nominal())
     path = save_results(tmp_path / "both.npz", {"hs-ddp": hs, "rh-ddp": rh}, {"k": 1}, primary="rh-ddp")
     back, meta = load_results(path)
     assert meta == {"k": 1} and set(back) == {"hs-ddp", "rh-ddp"}

@@ -32,10 +32,10 @@ HS = "hs_ddp."  # the secondary result's member prefix in these files
 def solved():
     """HS-DDP and RH-DDP on a 30-step double integrator with a step constraint (so both carry multipliers)."""
     base = double_integrator_problem(horizon=30, reset_step=20)
-    problem = type(base)(base.x0, base.modes, base.running_cost, base.terminal_cost, base.horizon, base.events,
+    problem = type(base)(base.x0, base.nodes, base.terminal_cost,
                          [StepConstraint(20, LinearStateConstraint([[1.0, 0.0]], [-0.3]))])
     rh = solve(problem, options=SolverOptions(max_iter=30))
-    hs = solve(problem.with_disturbances(type(problem.events[0].disturbances).nominal(1)),
+    hs = solve(problem.nominal(),
                options=SolverOptions(max_iter=30))
     assert rh.multipliers and hs.multipliers and rh.history and hs.history
     return {"hs-ddp": hs, "rh-ddp": rh}

@@ -40,7 +40,7 @@ def test_rh_ddp_reaches_the_exact_minimax_to_1e6(tight_solve):
     assert result.converged, result.message
     assert abs(result.worst_cost - exact) <= 1e-6 * exact
     # the closed-loop worst case of the returned policy is the same number (the vertices are D's worst points)
-    grid = evaluate(problem, result.policy, problem.events[0].disturbances.grid(11))
+    grid = evaluate(problem, result.policy, problem.disturbance_set.grid(11))
     assert abs(grid.worst_cost - exact) <= 1e-6 * exact
 
 

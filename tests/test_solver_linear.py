@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 import rh_ddp
 from rh_ddp import (AffineReset, DisturbanceSet, HybridProblem, LinearDynamics, QuadraticRunningCost,
                     QuadraticTerminalCost, ResetEvent, SolverOptions, double_integrator_problem, evaluate, solve)
-from rh_ddp.solver import _BackwardPass, _rollout_all
+from rh_ddp.solver import DDPSolver
 from rh_ddp.rollout import Policy
 
 from lq_reference import branch_lq, exact_minimax
@@ -28,7 +28,7 @@ def test_classical_ddp_is_exact_lqr_in_one_iteration():
     G = 0.1 * rng.normal(size=(nx, nu))
     Q, R, Qf = np.diag([1.0, 0.5, 0.2]), np.diag([0.3, 0.7]), 10 * np.eye(nx)
     x0 = rng.normal(size=nx)
-    problem = HybridProblem(x0, LinearDynamics(F, G), QuadraticRunningCost(Q, R), QuadraticTerminalCost(Qf), n)
+    problem = HybridProblem.from_schedule(x0, LinearDynamics(F, G), QuadraticRunningCost(Q, R), QuadraticTerminalCost(Qf), n)
     result = solve(problem)
     exact, u_exact = branch_lq(F, G, Q, R, Qf, x0, n)
     first = result.history[0]
@@ -61,7 +61,7 @@ def test_rh_ddp_reaches_exact_minimax(x0):
     result = solve(problem)
     assert result.converged
     # closed loop through the reset on a grid over D: the worst case is within 0.2 % of the minimax ...
-    grid = evaluate(problem, result.policy, problem.events[0].disturbances.grid(101))
+    grid = evaluate(problem, result.policy, problem.disturbance_set.grid(101))
     assert grid.worst_cost <= exact * 1.002
     # ... and, being the cost of an actual policy, not below it
     assert grid.worst_cost >= exact * (1 - 1e-9)
@@ -97,7 +97,7 @@ def linear_hybrid_problems(draw):
     Q = L @ L.T * 0.1
     R = np.eye(nu) * rng.uniform(0.1, 2.0)
     Qf = np.eye(nx) * rng.uniform(1.0, 10.0)
-    problem = HybridProblem(rng.normal(size=nx), LinearDynamics(F, G), QuadraticRunningCost(Q, R),
+    problem = HybridProblem.from_schedule(rng.normal(size=nx), LinearDynamics(F, G), QuadraticRunningCost(Q, R),
                             QuadraticTerminalCost(Qf), n, [ResetEvent(m, AffineReset(P, E), DisturbanceSet(V))])
     us = rng.normal(size=(n, nu))
     return problem, us, alpha, rule
@@ -107,13 +107,13 @@ def linear_hybrid_problems(draw):
 def test_property_theorem1_one_full_step_raises_worst_case_by_at_most_log_v_over_alpha(case):
     """Theorem 1: backward pass + the full LQR step (ε = 1, no line search) from any feasible iterate."""
     problem, us, alpha, rule = case
-    D = problem.events[0].disturbances.vertices
-    cur = _rollout_all(problem, Policy(np.zeros((problem.horizon + 1, problem.nx)), us,
-                                       np.zeros((problem.horizon, problem.nu, problem.nx))), D)
-    w = cur.w
-    bp = _BackwardPass(problem)
-    assert bp.run(cur.X[w], cur.U[w], D[w], D - D[w], alpha, rule, 0.0) is not None
-    new = _rollout_all(problem, Policy(cur.X[w], cur.U[w], bp.Ks), D, bp.kappas, 1.0)
+    D = problem.disturbance_set.vertices
+    solver = DDPSolver(problem, SolverOptions(beta_rule=rule))
+    solver.alpha, solver.mu = alpha, 0.0
+    cur = solver.set_candidate(Policy(np.zeros((problem.horizon + 1, problem.nx)), us,
+                                      np.zeros((problem.horizon, problem.nu, problem.nx))))
+    assert solver.backward_pass() is not None
+    new = solver.try_step(1.0)
     assert np.all(np.isfinite(new.costs))
     bound = cur.J + math.log(len(D)) / alpha
     assert new.J <= bound + 1e-7 * (1 + abs(cur.J))
@@ -122,7 +122,7 @@ def test_property_theorem1_one_full_step_raises_worst_case_by_at_most_log_v_over
 @given(linear_hybrid_problems())
 def test_property_solver_never_returns_nan_and_accepted_steps_respect_theorem1(case):
     problem, us, alpha, rule = case
-    result = solve(problem, us_init=us, options=SolverOptions(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3),
+    result = solve(problem, warm_start=us, options=SolverOptions(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3),
                                                              max_iter=30))
     assert np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us)) and np.all(np.isfinite(result.Ks))
     assert np.isfinite(result.worst_cost)
