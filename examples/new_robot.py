@@ -20,7 +20,8 @@ import numpy as np
 import pinocchio as pin
 
 from rh_ddp import SolverOptions, evaluate, solve
-from rh_ddp.legged import VelocityDisturbance, frame_positions, legged_problem, load_robot, static_torques
+from rh_ddp.legged import (VelocityDisturbance, frame_positions, legged_problem, load_robot, pd_warm_start,
+                           static_torques)
 
 # -- your robot ----------------------------------------------------------------------------------------------------
 URDF = example_robot_data.load("solo12").urdf          # the path of your URDF
@@ -53,20 +54,13 @@ def main(html=None):
 
     # A warm start matters on a nonlinear robot: zero torque in flight, then a joint PD about the standing
     # torques (an open-loop replay of the standing torques alone buckles the legs).
-    us0, x = np.zeros((problem.horizon, problem.nu)), problem.x0
-    for k in range(problem.horizon):
-        if k == m:
-            x = problem.events[0].reset.apply(x, np.zeros(1))
-            continue
-        if k > m:
-            us0[k] = problem.running_cost.u_ref + 10.0 * (q_stand[7:] - x[7:19]) - 0.3 * x[19 + 6:]
-        x = problem.mode_at(k).step(x, us0[k])
+    us0 = pd_warm_start(model, None, q_stand, static_torques(model, q_stand, FEET), gains=(10.0, 0.3))(problem)
 
-    nominal = problem.with_disturbances(problem.events[0].disturbances.nominal(1))
-    hs = solve(nominal, us_init=us0, options=SolverOptions(max_iter=50))                    # HS-DDP, D = {0}
-    rh = solve(problem, us_init=hs, options=SolverOptions(max_iter=50, adaptive_beta=True))  # RH-DDP, from HS
+    nominal = problem.nominal()
+    hs = solve(nominal, warm_start=us0, options=SolverOptions(max_iter=50))                    # HS-DDP, D = {0}
+    rh = solve(problem, warm_start=hs, options=SolverOptions(max_iter=50, adaptive_beta=True))  # RH-DDP, from HS
 
-    ds = problem.events[0].disturbances.grid(11)       # closed loop over D, the vertices included
+    ds = problem.disturbance_set.grid(11)       # closed loop over D, the vertices included
     for name, result in (("HS-DDP", hs), ("RH-DDP", rh)):
         ev = evaluate(problem, result.policy, ds)
         print(f"{name}: {result.status.value} in {result.iterations} iterations ({result.solve_time_s:.1f} s), "

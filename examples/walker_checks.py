@@ -2,9 +2,10 @@
 
     python examples/walker_checks.py
 
-The same quantities are asserted, with thresholds, by tests/test_walker_model.py; this script prints their values:
-analytic Jacobians against central differences, stance-foot drift with and without Baumgarte stabilisation, and
-what the rigid impact does to energy, angular momentum and the new stance foot at the task's x0.
+The same quantities are asserted, with thresholds, by tests/test_walker_model.py; this script prints their values for
+the walker's models (rh_ddp.legged's planar contacts): analytic Jacobians against central differences, stance-foot
+drift with and without Baumgarte stabilisation, and what the rigid impact does to energy, angular momentum and the
+new stance foot at the task's x0.
 """
 
 import numpy as np
@@ -29,13 +30,13 @@ def stance_drift(dynamics, x, steps, rng):
     for k in range(steps):
         u = np.array([-300.0 * (x[2] - 0.1) - 60.0 * x[6], -100.0 * (x[3] + 0.3) - 20.0 * x[7]]) + noise[k]
         x = dynamics.step(x, u)
-        worst = max(worst, float(np.linalg.norm(walker.foot_positions(x)[0] - dynamics.anchor)))
+        worst = max(worst, float(np.linalg.norm(walker.foot_positions(x)[0] - dynamics.anchors[0])))
     return worst
 
 
 def main():
     rng = np.random.default_rng(0)
-    stance, impact = walker.WalkerStanceDynamics(anchor=(0.03, -0.01)), walker.WalkerImpactReset()
+    stance, impact = walker.stance_mode(anchor=(0.03, -0.01)), walker.impact_reset()
     errors = {"f_x": 0.0, "f_u": 0.0, "P_x": 0.0, "P_d": 0.0}
     for _ in range(10):
         x, u, d = random_state(rng), rng.normal(scale=5.0, size=2), rng.uniform(-0.2, 0.2, size=2)
@@ -58,7 +59,7 @@ def main():
     x0 = walker.natural_step_x0().x0
     x1 = walker.make_walker_problem().modes[0].step(x0, np.zeros(2))  # the pre-impact state x_m at m = 1
     q, v = x1[:4], x1[4:]
-    v_hat, _ = impact.impact_velocity(q, v)
+    v_hat = impact.impact_velocity(q, v)
     x_hat = np.concatenate([q, v_hat])
     print(f"x0 = {np.array2string(x0, precision=4)}")
     print(f"kinetic energy through the impact at the task's x_m: {walker.kinetic_energy(x1):.3f} J -> "

@@ -33,7 +33,7 @@ e(q) = (contact point) − (its anchor on the ground). This is ``pin.constraintD
 includes the Baumgarte terms. 6-D contacts are expressed in the LOCAL frame (their anchor an SE3 placement, the
 Baumgarte terms on its log): in LOCAL_WORLD_ALIGNED Pinocchio 4.1's derivatives are wrong as soon as the foot is off
 its anchor. Why a position term: explicit Euler makes a planted foot drift by
-½ Δt² vᵀ(∂²p/∂q²)v per step even when J v = 0 (see ``robots/two_link_walker.py``); K_p pulls it back to the anchor.
+½ Δt² vᵀ(∂²p/∂q²)v per step even when J v = 0 (see ``tests/reference_walker.py``); K_p pulls it back to the anchor.
 The anchors are a parameter of the mode (:meth:`ContactDynamics.anchored_at` plants them where the contact
 frames are in a given state). ``anchors=None`` gives the velocity-level mode (K_p = 0): contacts stay wherever
 they are, which is what a mode after a control-dependent touchdown needs. No contact frames: free flight.
@@ -112,6 +112,11 @@ Costs (no factor ½, as in the paper)
 + \sum_f (p_f(q) - p_f^*)^\top W_f (p_f(q) - p_f^*)`, with the tangent gradient l_x = 2 J_dᵀ Q (x ⊖ x_r) + ...,
 J_d = ∂(x ⊖ x_r)/∂x (``pin.dDifference``), and the Gauss–Newton Hessian l_xx = 2 J_dᵀ Q J_d + 2 J_pᵀ W J_p
 (J_p the frame's world-aligned translation Jacobian). :class:`ManifoldTerminalCost` likewise.
+
+What the robot modules (``robots/``) and the configs (:mod:`rh_ddp.config`) share lives here once: a linear
+relabelling from a matrix (:func:`linear_relabelling`), the joint-PD warm start (:func:`pd_warm_start`), the fall
+rules (:func:`fall_rule`: base height, base tilt, frame heights), zero-torque motions (:func:`zero_torque_motion`,
+:func:`lift_to_touchdown`) and the unit-norm check of a configuration's joints (:func:`unnormalised_joint`).
 
 Models keep Pinocchio ``Data`` as scratch space: their outputs depend only on their inputs, but one instance
 must not be shared between threads.
@@ -610,7 +615,7 @@ class _PointContactRows:
 
     The KKT systems are assembled from Pinocchio quantities (``crba``, ``nonLinearEffects``, frame Jacobians and
     classical accelerations) and solved densely; their derivatives follow by the implicit-function theorem on the
-    residuals (as ``robots/two_link_walker.py`` does for the walker's two feet), with
+    residuals (as ``tests/reference_walker.py`` does for the walker's two feet), with
 
     - ∂(RNEA − Jᵀλ): ``pin.computeRNEADerivatives`` with each λ_i as an external force on its frame's parent joint
       in that joint's frame (Pinocchio holds it constant there), plus the term that keeps λ_i fixed in world axes
@@ -994,6 +999,29 @@ class Relabelling:
 
     apply: Callable[[np.ndarray], np.ndarray]
     jacobian: Callable[[np.ndarray], np.ndarray]
+
+
+def linear_relabelling(model: pin.Model, matrix) -> Relabelling:
+    """x = [q; v] ↦ [R q; R v] for an invertible (nv, nv) matrix R, e.g. a permutation with signs: row i says which
+    combination of the coordinates before the relabelling is coordinate i after it (the two-link walker's
+    θ1⁺ = θ1 − θ2, θ2⁺ = −θ2). Only for a configuration space that is a vector space (nq = nv: no free-flyer, no
+    continuous or spherical joint), where q and v transform alike and the tangent Jacobian is blkdiag(R, R).
+    ProblemDefinitionError otherwise, or for a matrix of the wrong shape or a singular one."""
+    R = np.asarray(matrix, dtype=float)
+    if model.nq != model.nv:
+        raise ProblemDefinitionError(
+            f"a linear relabelling needs a configuration space that is a vector space (nq = nv), this model has "
+            f"nq = {model.nq}, nv = {model.nv} (a free-flyer base or continuous joints).")
+    if R.shape != (model.nv, model.nv) or not np.all(np.isfinite(R)):
+        raise ShapeError(f"the relabelling matrix must be ({model.nv}, {model.nv}) finite numbers, got shape "
+                         f"{R.shape}.")
+    singular = np.linalg.svd(R, compute_uv=False)
+    if not singular[-1] > 1e-12 * singular[0]:
+        raise ProblemDefinitionError("the relabelling matrix is singular: a relabelling renames coordinates, it "
+                                     "must be invertible.")
+    state_matrix = np.kron(np.eye(2), R)
+    return Relabelling(apply=lambda x: state_matrix @ np.asarray(x, dtype=float),
+                       jacobian=lambda x: state_matrix.copy())
 
 
 class VelocityDisturbance:
@@ -1402,7 +1430,7 @@ def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequen
       robot's "standing" reference at rest), u_ref, and ``frame_targets``/``terminal_frame_targets``: sequences of
       (frame, target xyz, weight).
     - ``contact_type``: "3d", "6d" or "planar_xz" (rows x and z of point contacts, world axes, for planar robots;
-      ``robots/two_link_walker_legged.py`` builds the two-link walker this way).
+      ``robots/two_link_walker.py`` builds the two-link walker this way).
     """
     rm = load_robot(robot, floating_base=floating_base)
     model = rm.model
@@ -1456,5 +1484,127 @@ def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequen
         touchdown_constraint = m >= 2
     constraints = [StepConstraint(m, ContactHeightConstraint(model, impact_frames, ground_height))] \
         if touchdown_constraint and impact_frames else []
-    return HybridProblem(x0=x0, dynamics=[before, after], running_cost=running_cost, terminal_cost=terminal_cost,
-                         horizon=horizon, events=[ResetEvent(m, reset, D)], constraints=constraints)
+    return HybridProblem.from_schedule(x0=x0, dynamics=[before, after], running_cost=running_cost,
+                                       terminal_cost=terminal_cost, horizon=horizon, resets=[ResetEvent(m, reset, D)],
+                                       constraints=constraints)
+
+
+# -- warm starts, fall rules and zero-torque motions (the robot modules' and the configs' one copy) --------------
+def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[[HybridProblem], np.ndarray]:
+    """warm_start(problem) -> controls (n, nu) of a nominal (d = 0) rollout: zero before the impact, then u_ref plus
+    a PD on the actuated coordinates towards q_ref, u = u_ref + k_p Bᵀ(q_ref ⊖ q) − k_d Bᵀv (the joint error taken
+    on the manifold and projected on the actuated coordinates by Bᵀ). ``gains`` = (k_p, k_d). A rollout that goes
+    non-finite keeps the controls so far (the solver's rollout then reports where)."""
+    B = actuation_matrix(model, actuation)
+    q_ref, u_ref = np.asarray(q_ref, dtype=float), np.asarray(u_ref, dtype=float)
+    kp, kd = float(gains[0]), float(gains[1])
+
+    def warm_start(problem: HybridProblem) -> np.ndarray:
+        nq = model.nq
+        us = np.zeros((problem.horizon, problem.nu))
+        x, after_impact = problem.x0, False
+        for k, node in enumerate(problem.nodes):
+            if not np.all(np.isfinite(x)):
+                break
+            if not node.has_control:
+                x = node.reset.apply(x, np.zeros(node.reset.nd))
+                after_impact = True
+                continue
+            if after_impact:
+                q, v = x[:nq], x[nq:]
+                us[k] = u_ref + kp * B.T @ pin.difference(model, q, q_ref) - kd * B.T @ v
+            x = node.dynamics.step(x, us[k])
+        return us
+
+    return warm_start
+
+
+def base_tilt(xs) -> np.ndarray:
+    """The angle (rad) between a free-flyer base's z axis and the world's, for states (..., nx) (NaN stays NaN)."""
+    quat = np.asarray(xs, dtype=float)[..., 3:7]  # (x, y, z, w)
+    cos_tilt = 1.0 - 2.0 * (quat[..., 0] ** 2 + quat[..., 1] ** 2)  # the rotation's (2, 2) entry
+    return np.arccos(np.clip(cos_tilt, -1.0, 1.0))
+
+
+def frame_heights(model: pin.Model, frame: str, xs) -> np.ndarray:
+    """z of a frame for states (..., nx) (NaN where a state is not finite)."""
+    xs = np.asarray(xs, dtype=float)
+    flat = xs.reshape(-1, xs.shape[-1])
+    fid, data = frame_id(model, frame), model.createData()
+    out = np.full(len(flat), np.nan)
+    for i, x in enumerate(flat):
+        if np.all(np.isfinite(x)):
+            pin.framesForwardKinematics(model, data, x[:model.nq])
+            out[i] = data.oMf[fid].translation[2]
+    return out.reshape(xs.shape[:-1])
+
+
+def fall_rule(model: pin.Model | None = None, *, min_base_height: float | None = None,
+              max_tilt: float | None = None, min_frame_heights: dict | None = None) -> Callable:
+    """falls(xs (..., T, nx)) -> bool (...): at some time a free-flyer base below ``min_base_height`` or tilted
+    beyond ``max_tilt``, or a frame of ``min_frame_heights`` ({frame: height}, ``model`` needed) below its
+    height. A non-finite state (a diverged rollout) counts as a fall."""
+    frames = dict(min_frame_heights or {})
+    if frames and model is None:
+        raise ProblemDefinitionError("a fall rule on frame heights needs the robot model.")
+
+    def falls(xs) -> np.ndarray:
+        xs = np.asarray(xs, dtype=float)
+        bad = ~np.all(np.isfinite(xs), axis=-1)
+        if min_base_height is not None:
+            bad |= np.nan_to_num(xs[..., 2], nan=-np.inf) < min_base_height
+        if max_tilt is not None:
+            bad |= np.nan_to_num(base_tilt(xs), nan=np.inf) > max_tilt
+        for frame, height in frames.items():
+            bad |= np.nan_to_num(frame_heights(model, frame, xs), nan=-np.inf) < height
+        return bad.any(axis=-1)
+
+    return falls
+
+
+def zero_torque_motion(mode: DynamicsModel, x0, steps: int) -> tuple[np.ndarray, int | None]:
+    """(x_steps, None), the zero-torque motion from x0 in ``mode``; or (the last state, k) if the state goes
+    non-finite at step k (1-based), where the motion stops."""
+    x, u = np.asarray(x0, dtype=float), np.zeros(mode.nu)
+    with np.errstate(all="ignore"):
+        for k in range(steps):
+            x = mode.step(x, u)
+            if not np.all(np.isfinite(x)):
+                return x, k + 1
+    return x, None
+
+
+def lift_to_touchdown(model: pin.Model, x0, frames: Sequence[str], steps: int, ground_height: float = 0.0,
+                      **mode_options) -> tuple[np.ndarray, int | None]:
+    """(x0 with its free-flyer base raised so that the zero-torque flight from it brings the mean height of
+    ``frames`` to ``ground_height`` exactly at step ``steps``, None); the flight is invariant to a vertical
+    translation, so one flight gives the lift. (x0, k) if the flight goes non-finite at step k. ``mode_options``:
+    those of :class:`ContactDynamics` (dt, actuation, baumgarte_omega, contact_type)."""
+    flight = ContactDynamics(model, (), anchors=None, **mode_options)
+    x, failed = zero_torque_motion(flight, x0, steps)
+    lifted = np.array(x0, dtype=float)
+    if failed is None:
+        lifted[2] += ground_height - frame_positions(model, x[:model.nq], frames)[:, 2].mean()
+    return lifted, failed
+
+
+def unnormalised_joint(model: pin.Model, q, tol: float = 1e-6) -> tuple[str, int, int, str] | None:
+    """The first joint whose normalised coordinates in q (a free-flyer's or spherical joint's quaternion, an
+    unbounded revolute or planar joint's (cos θ, sin θ)) do not have unit norm, joint by joint with Pinocchio's
+    ``isNormalized`` at tolerance ``tol``: (joint name, start, stop of those coordinates in q, "quaternion (x, y, z,
+    w)" or "(cos θ, sin θ)"); None if every joint's are."""
+    q = np.asarray(q, dtype=float)
+    neutral = pin.neutral(model)
+    for jid in range(1, model.njoints):
+        joint = model.joints[jid]
+        if joint.nq == joint.nv:
+            continue  # no normalised coordinates (revolute with limits, prismatic, ...)
+        lo, hi = joint.idx_q, joint.idx_q + joint.nq
+        probe = neutral.copy()
+        probe[lo:hi] = q[lo:hi]
+        if pin.isNormalized(model, probe, tol):
+            continue
+        quaternion = "FreeFlyer" in joint.shortname() or "Spherical" in joint.shortname()
+        start = hi - (4 if quaternion else 2)
+        return model.names[jid], start, hi, "quaternion (x, y, z, w)" if quaternion else "(cos θ, sin θ)"
+    return None

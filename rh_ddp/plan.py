@@ -80,9 +80,9 @@ def load_plan_results(path) -> tuple[dict[str, SolveResult], dict]:
 # -- plan ----------------------------------------------------------------------------------------------------------
 def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveResult]:
     """HS-DDP on D = {0}, then RH-DDP on D warm-started from it: {"hs-ddp": result, "rh-ddp": result}."""
-    hs = solve(config.nominal_problem, us_init=config.warm_start(config.problem), options=config.hs_options,
+    hs = solve(config.nominal_problem, warm_start=config.warm_start(config.problem), options=config.hs_options,
                callback=VerboseLog(label="HS-DDP") if verbose else None)
-    rh = solve(config.problem, us_init=hs if config.rh_warm_start == "result" else hs.us,
+    rh = solve(config.problem, warm_start=hs if config.rh_warm_start == "result" else hs.us,
                options=config.rh_options, callback=VerboseLog(label="RH-DDP") if verbose else None)
     return {"hs-ddp": hs, "rh-ddp": rh}
 
@@ -90,7 +90,7 @@ def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveRe
 def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tuple[np.ndarray, dict, dict]:
     """(grid ds, {method: Evaluation}, {method: JSON record}): closed-loop rollouts on the config's grid over D."""
     problem = config.problem
-    ds = problem.events[0].disturbances.grid(config.grid_points)
+    ds = problem.disturbance_set.grid(config.grid_points)
     i0 = int(np.argmin(np.linalg.norm(ds, axis=1)))
     zero_on_grid = not np.any(ds[i0])  # d = 0 is a grid point when every axis has an odd number of points
     evals, records = {}, {}
@@ -120,14 +120,14 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     results = solve_config(config, verbose)
     ds, evals, records = evaluate_results(config, results)
     problem = config.problem
-    D = problem.events[0].disturbances
+    D = problem.disturbance_set
     report = {
         "problem": {
             "config": str(config_path),
             "robot": config.robot_label,
             "nx": problem.nx, "ndx": problem.ndx, "nu": problem.nu,
             "horizon": problem.horizon,
-            "reset_step": problem.events[0].step,
+            "reset_step": problem.reset_steps[0],
             "dt": config.dt,
             "x0": problem.x0.tolist(),
             "disturbance_lower": D.vertices.min(axis=0).tolist(),
@@ -188,7 +188,7 @@ def show(result_path, html=None, live: bool = False, force: bool = False) -> dic
                           source=f"the config stored in {result_path}")
     problem = config.problem
     # the file's arrays are consistent with each other (rh_ddp.io checked); here: with the problem built now
-    n, nd = problem.horizon, problem.events[0].disturbances.nd if problem.events else 0
+    n, nd = problem.horizon, problem.nd
     needs = {"xs": ((n + 1, problem.nx), "(n+1, nx)"), "us": ((n, problem.nu), "(n, nu)"),
              "Ks": ((n, problem.nu, problem.ndx), "(n, nu, ndx)")}
     for method, result in results.items():
@@ -207,7 +207,7 @@ def show(result_path, html=None, live: bool = False, force: bool = False) -> dic
 
     vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
                               title=f"{config.robot_label}: closed loop under each impact disturbance d")
-    D = problem.events[0].disturbances
+    D = problem.disturbance_set
     report = {
         "result": str(result_path),
         "robot": config.robot_label,

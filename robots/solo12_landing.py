@@ -37,7 +37,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from rh_ddp.legged import (VelocityDisturbance, frame_positions, legged_problem, load_robot, static_torques)
+from rh_ddp.legged import (VelocityDisturbance, fall_rule, frame_positions, legged_problem, load_robot,
+                           pd_warm_start, static_torques)
 
 ROBOT = "solo12"
 FEET = ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")
@@ -154,40 +155,20 @@ WARM_START_GAINS = (10.0, 0.3)
 
 def warm_start(problem, gains=WARM_START_GAINS) -> np.ndarray:
     """(n, nu): the torques of a nominal (d = 0) rollout with zero torque in flight and, after the impact, the
-    standing torques plus a joint PD towards the standing posture. An open-loop zero-feedback replay of standing
-    torques alone collapses (the legs buckle under the 1.2 m/s touchdown); this one lands (min base height
-    0.215 m), so it gives the solver's first forward pass a sane trajectory."""
+    standing torques plus a joint PD towards the standing posture (:func:`rh_ddp.legged.pd_warm_start`). An
+    open-loop zero-feedback replay of standing torques alone collapses (the legs buckle under the 1.2 m/s
+    touchdown); this one lands (min base height 0.215 m), so it gives the solver's first forward pass a sane
+    trajectory."""
     rm = robot()
-    model = rm.model
-    nq = model.nq
-    m = problem.events[0].step
     q_stand = rm.reference("standing")
-    u_stand = static_torques(model, q_stand, FEET)
-    kp, kd = gains
-    us = np.zeros((problem.horizon, problem.nu))
-    x = problem.x0
-    for k in range(problem.horizon):
-        if k == m:
-            x = problem.events[0].reset.apply(x, np.zeros(problem.events[0].reset.nd))
-            continue
-        if k > m:
-            us[k] = u_stand + kp * (q_stand[7:] - x[7:nq]) - kd * x[nq + 6:]
-        x = problem.mode_at(k).step(x, us[k])
-    return us
+    return pd_warm_start(rm.model, None, q_stand, static_torques(rm.model, q_stand, FEET), gains)(problem)
 
 
 def base_height(xs) -> np.ndarray:
     return np.asarray(xs, dtype=float)[..., 2]
 
 
-def base_tilt(xs) -> np.ndarray:
-    """Angle (rad) between the base's z axis and the world's, for states (..., nx)."""
-    quat = np.asarray(xs, dtype=float)[..., 3:7]  # (x, y, z, w)
-    x, y = quat[..., 0], quat[..., 1]
-    cos_tilt = 1.0 - 2.0 * (x ** 2 + y ** 2)  # the (2, 2) entry of the rotation matrix
-    return np.arccos(np.clip(cos_tilt, -1.0, 1.0))
-
-
 def falls(xs) -> np.ndarray:
-    """Whether each trajectory (..., n+1, nx) has the base too low or too tilted at any time."""
-    return np.asarray((base_height(xs) < FALL_BASE_HEIGHT) | (base_tilt(xs) > FALL_TILT)).any(axis=-1)
+    """Whether each trajectory (..., n+1, nx) has the base too low or too tilted at any time (or a non-finite
+    state)."""
+    return fall_rule(min_base_height=FALL_BASE_HEIGHT, max_tilt=FALL_TILT)(xs)

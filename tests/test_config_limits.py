@@ -21,7 +21,7 @@ from rh_ddp.problem import DisturbanceSet
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SOLO_TOML = (EXAMPLES / "solo12_landing.toml").read_text()
-WALKER_TOML = (EXAMPLES / "two_link_walker.toml").read_text()
+WALKER_TOML = (Path(__file__).parent / "two_link_walker_builtin.toml").read_text()  # the form of earlier versions
 SOURCE = "solo.toml"
 GiB = 2 ** 30
 STANDING = [0.0, 0.0, 0.235, 0.0, 0.0, 0.0, 1.0, 0.1, 0.8, -1.6, -0.1, 0.8, -1.6, 0.1, -0.8, 1.6, -0.1, -0.8, 1.6]

@@ -367,19 +367,19 @@ def test_landing_scenario_shape_touchdown_and_warm_start():
 
     assert np.isclose(s.ground_height(), s.GROUND_HEIGHT, atol=1e-9)
     p = s.make_problem()
-    m = p.events[0].step
+    m = p.reset_steps[0]
     assert (p.nx, p.ndx, p.nu, p.horizon, m) == (37, 36, 12, s.HORIZON, s.RESET_STEP)
-    assert p.events[0].disturbances.num_vertices == 4
-    assert s.make_problem(robust=False).events[0].disturbances.is_nominal
+    assert p.disturbance_set.num_vertices == 4
+    assert s.make_problem(robust=False).disturbance_set.is_nominal
     us = s.warm_start(p)
     x, xs = p.x0, [p.x0]
     for k in range(p.horizon):
         if k == m:
             # zero-torque flight: all four feet reach the ground exactly at the reset step
             assert np.abs(p.constraints[0].constraint.value(x)).max() < 1e-8
-            x = p.events[0].reset.apply(x, np.zeros(2))
+            x = p.reset_node().reset.apply(x, np.zeros(2))
         else:
-            x = p.mode_at(k).step(x, us[k])
+            x = p.nodes[k].dynamics.step(x, us[k])
         xs.append(x)
     xs = np.array(xs)
     assert not s.falls(xs) and xs[:, 2].min() > 0.2 and abs(xs[-1, 2] - 0.235) < 0.01

@@ -1,5 +1,5 @@
-"""Planar contacts in the general legged API (``contact_type="planar_xz"``), and the two-link walker rebuilt on it
-(rh_ddp.robots.two_link_walker_legged) against the hand-written walker module.
+"""Planar contacts in the general legged API (``contact_type="planar_xz"``), and the two-link walker built on it
+(rh_ddp.robots.two_link_walker) against the hand-written reference (tests/reference_walker.py).
 
 Derivatives are compared with central differences on the manifold (h = 1e-6) by the norm-wise relative error
 ‖A − A_fd‖ / max(‖A_fd‖, 1), on the fixed-base walker and on the same URDF with a free-flyer root (a quaternion
@@ -13,13 +13,16 @@ import pinocchio as pin
 import pytest
 
 from rh_ddp.numdiff import tangent_central_difference
-from rh_ddp import DisturbanceSet, SolverOptions, evaluate, solve
+from rh_ddp import SolverOptions, evaluate, solve
 from rh_ddp.errors import ProblemDefinitionError
 from rh_ddp.legged import (PLANAR_XZ, ContactDynamics, ImpactReset, MultibodyState, VelocityDisturbance,
                            load_robot)
 from rh_ddp.robots import two_link_walker as walker
-from rh_ddp.robots.two_link_walker_legged import (STATE_RELABEL, make_walker_problem_via_legged,
-                                                  walker_disturbance, walker_relabelling)
+
+import reference_walker as reference
+
+#: The walker's relabelling on the whole state [q; v].
+STATE_RELABEL = np.kron(np.eye(2), walker.RELABEL)
 
 H = 1e-6
 DERIVATIVE_TOL = 1e-5
@@ -79,7 +82,7 @@ def test_planar_contact_dynamics_jacobians_match_fd(fixed, floating, which, fram
         x = random_walker_state(rng) if which == "fixed" else floating_state(model, rng)
         anchors = [rng.normal(size=2) for _ in frames] if anchored else None
         dyn = ContactDynamics(model, frames, anchors=anchors, dt=0.003, contact_type=PLANAR_XZ,
-                              actuation=walker.B_INPUT if which == "fixed" else None)
+                              actuation=reference.B_INPUT if which == "fixed" else None)
         u = rng.normal(scale=5.0, size=dyn.nu)
         f_x, f_u = dyn.jacobians(x, u)
         assert rel_err(f_x, manifold_jacobian(lambda y: dyn.step(y, u), x, state)) < DERIVATIVE_TOL
@@ -100,7 +103,7 @@ def test_planar_impact_jacobians_match_fd(fixed, floating, which, projection):
     rng = np.random.default_rng(5)
     state = MultibodyState(model)
     if which == "fixed":
-        reset = ImpactReset(model, ["swing_foot"], walker_disturbance(), relabel=walker_relabelling(),
+        reset = ImpactReset(model, ["swing_foot"], walker.disturbance(), relabel=walker.relabelling(),
                             projection_frames=["stance_foot"], projection=projection, contact_type=PLANAR_XZ)
     else:
         dist = VelocityDisturbance(coordinates=[0, [6, 7]], kinds=["scale", "offset"], nominal=[0.9, 0.0])
@@ -122,25 +125,25 @@ def test_planar_contact_type_is_checked(fixed):
     with pytest.raises(ProblemDefinitionError, match="planar_xz"):
         ContactDynamics(fixed, ["stance_foot"], contact_type="planar")
     with pytest.raises(ProblemDefinitionError, match="planar_xz"):
-        ImpactReset(fixed, ["swing_foot"], walker_disturbance(), contact_type="2d")
+        ImpactReset(fixed, ["swing_foot"], walker.disturbance(), contact_type="2d")
 
 
 # -- (b) the rebuilt walker equals the hand-written one ---------------------------------------------------
 @pytest.fixture(scope="module")
 def paper_pair():
-    return walker.make_walker_problem("paper"), make_walker_problem_via_legged("paper")
+    return reference.make_walker_problem("paper"), walker.make_walker_problem("paper")
 
 
 @pytest.fixture(scope="module")
 def swing_pair():
-    return walker.make_walker_problem("swing"), make_walker_problem_via_legged("swing")
+    return reference.make_walker_problem("swing"), walker.make_walker_problem("swing")
 
 
 def _assert_same_models(hand, legged, rng):
     assert np.array_equal(hand.x0, legged.x0)
     assert (hand.horizon, hand.nx, hand.nu) == (legged.horizon, legged.nx, legged.nu)
-    assert [e.step for e in hand.events] == [e.step for e in legged.events]
-    D_hand, D_legged = hand.events[0].disturbances, legged.events[0].disturbances
+    assert hand.reset_steps == legged.reset_steps
+    D_hand, D_legged = hand.disturbance_set, legged.disturbance_set
     assert np.array_equal(np.sort(D_hand.vertices, axis=0), np.sort(D_legged.vertices, axis=0))
     for mode_hand, mode_legged in zip(hand.modes, legged.modes):
         if mode_hand.anchor is None:
@@ -152,7 +155,7 @@ def _assert_same_models(hand, legged, rng):
             assert np.abs(mode_hand.step(x, u) - mode_legged.step(x, u)).max() < MATCH_TOL
             for A, B in zip(mode_hand.jacobians(x, u), mode_legged.jacobians(x, u)):
                 assert np.abs(A - B).max() < MATCH_TOL
-    r_hand, r_legged = hand.events[0].reset, legged.events[0].reset
+    r_hand, r_legged = hand.reset_node().reset, legged.reset_node().reset
     for d in D_hand.vertices:
         for _ in range(3):
             x = random_walker_state(rng)
@@ -162,8 +165,8 @@ def _assert_same_models(hand, legged, rng):
     # costs
     xs = np.array([random_walker_state(rng) for _ in range(4)])
     us = rng.normal(size=(4, 2))
-    assert legged.running_cost.value(xs, us) == pytest.approx(hand.running_cost.value(xs, us), rel=1e-12)
-    for A, B in zip(hand.running_cost.derivatives(xs, us), legged.running_cost.derivatives(xs, us)):
+    assert legged.nodes[0].cost.value(xs, us) == pytest.approx(hand.nodes[0].cost.value(xs, us), rel=1e-12)
+    for A, B in zip(hand.nodes[0].cost.derivatives(xs, us), legged.nodes[0].cost.derivatives(xs, us)):
         assert np.abs(np.asarray(A) - np.asarray(B)).max() < MATCH_TOL
     for x in xs:
         assert legged.terminal_cost.value(x) == pytest.approx(hand.terminal_cost.value(x), rel=1e-12)
@@ -191,18 +194,18 @@ def test_rebuilt_swing_walker_matches_the_hand_written_one(swing_pair):
 
 
 def test_nominal_rebuild_has_the_nominal_disturbance_set():
-    assert make_walker_problem_via_legged("paper", robust=False).events[0].disturbances.is_nominal
+    assert walker.make_walker_problem("paper", robust=False).disturbance_set.is_nominal
     with pytest.raises(ValueError, match="scenario"):
-        make_walker_problem_via_legged("sideways")
+        walker.make_walker_problem("sideways")
 
 
 # -- (c) HS-DDP and RH-DDP give the same numbers -----------------------------------------------------------
 def _solve_and_grid(problem):
-    nominal = problem.with_disturbances(DisturbanceSet.nominal(problem.events[0].disturbances.nd))
+    nominal = problem.nominal()
     opts = SolverOptions(max_iter=200)
     hs = solve(nominal, options=opts)
-    rh = solve(problem, us_init=hs.us, options=opts)
-    ds = problem.events[0].disturbances.grid(21)
+    rh = solve(problem, warm_start=hs.us, options=opts)
+    ds = problem.disturbance_set.grid(21)
     return hs, rh, evaluate(problem, hs.policy, ds).costs, evaluate(problem, rh.policy, ds).costs
 
 

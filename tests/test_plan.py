@@ -17,7 +17,7 @@ from rh_ddp.plan import format_plan_report, load_plan_results, plan, show
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SOLO_TOML = (EXAMPLES / "solo12_landing.toml").read_text()
-WALKER_TOML = (EXAMPLES / "two_link_walker.toml").read_text()
+WALKER_TOML = (Path(__file__).parent / "two_link_walker_builtin.toml").read_text()  # the form of earlier versions
 
 
 def _edit(text: str, old: str, new: str) -> str:
@@ -49,22 +49,22 @@ def test_solo12_config_reproduces_make_problem():
 
     config = load_config(EXAMPLES / "solo12_landing.toml")
     p, ref = config.problem, s.make_problem()
-    assert (p.nx, p.nu, p.horizon, p.events[0].step) == (ref.nx, ref.nu, ref.horizon, ref.events[0].step)
+    assert (p.nx, p.nu, p.horizon, p.reset_steps[0]) == (ref.nx, ref.nu, ref.horizon, ref.reset_steps[0])
     # x0 differs only by the rounding of GROUND_HEIGHT (0.019102752, 9 digits) the scenario lifts to
     np.testing.assert_allclose(p.x0, ref.x0, rtol=0, atol=1e-8)
     for attr in ("Q", "R", "x_ref", "u_ref"):
-        np.testing.assert_allclose(getattr(p.running_cost, attr), getattr(ref.running_cost, attr), atol=1e-12)
+        np.testing.assert_allclose(getattr(p.nodes[0].cost, attr), getattr(ref.nodes[0].cost, attr), atol=1e-12)
     np.testing.assert_allclose(p.terminal_cost.Q, ref.terminal_cost.Q, atol=0)
     np.testing.assert_allclose(p.terminal_cost.x_ref, ref.terminal_cost.x_ref, atol=1e-12)
-    np.testing.assert_array_equal(p.events[0].disturbances.vertices, ref.events[0].disturbances.vertices)
+    np.testing.assert_array_equal(p.disturbance_set.vertices, ref.disturbance_set.vertices)
     assert len(p.constraints) == len(ref.constraints) == 1
-    assert config.nominal_problem.events[0].disturbances.is_nominal
+    assert config.nominal_problem.disturbance_set.is_nominal
     # the same warm start, and the same costs of its rollouts under d = 0 and small disturbances (open loop, the
     # vertices make it diverge): dynamics, impact, disturbance map and costs agree
     us = s.warm_start(ref)
     np.testing.assert_allclose(config.warm_start(p), us, atol=1e-9)
     policy = Policy.open_loop(ref, us)
-    ds = np.vstack([np.zeros(2), 0.02 * ref.events[0].disturbances.vertices])
+    ds = np.vstack([np.zeros(2), 0.02 * ref.disturbance_set.vertices])
     costs = evaluate(ref, policy, ds).costs
     assert np.all(np.isfinite(costs)) and np.ptp(costs) > 1e-3  # the disturbance matters
     np.testing.assert_allclose(evaluate(p, policy, ds).costs, costs, rtol=1e-7)
@@ -81,17 +81,17 @@ def test_walker_config_matches_make_walker_problem():
     ref = w.make_walker_problem("paper")
     p = config.problem
     np.testing.assert_array_equal(p.x0, ref.x0)
-    assert p.horizon == ref.horizon and p.events[0].step == 1
-    np.testing.assert_array_equal(p.events[0].disturbances.vertices, ref.events[0].disturbances.vertices)
-    np.testing.assert_array_equal(p.terminal_cost.Qf, ref.terminal_cost.Qf)
+    assert p.horizon == ref.horizon and p.reset_steps[0] == 1
+    np.testing.assert_array_equal(p.disturbance_set.vertices, ref.disturbance_set.vertices)
+    np.testing.assert_array_equal(p.terminal_cost.Q, ref.terminal_cost.Q)
     assert config.rh_warm_start == "controls" and config.grid_points == 21
     # overrides reach the walker's builder
     swing = parse_config(WALKER_TOML.replace('scenario = "paper"', 'scenario = "swing"')
                          .replace("horizon = 300", "horizon = 200\nreset_step = 60")
                          .replace("torque = 1e-3", "torque = 2e-3")
                          .replace('warm_start = "zeros"', "# default warm start"), source="swing.toml")
-    assert swing.problem.events[0].step == 60 and swing.problem.horizon == 200
-    assert swing.problem.running_cost.R[0, 0] == pytest.approx(2e-3) and len(swing.problem.constraints) == 1
+    assert swing.problem.reset_steps[0] == 60 and swing.problem.horizon == 200
+    assert swing.problem.nodes[0].cost.R[0, 0] == pytest.approx(2e-3) and len(swing.problem.constraints) == 1
     assert swing.warm_start(swing.problem)[:60].any()  # the natural step's controls by default
 
 
@@ -123,7 +123,7 @@ def test_plan_solo12_end_to_end_result_file_and_show(tmp_path):
     assert len(results["hs-ddp"].history) == hs["iterations"]
     rebuilt = parse_config(metadata["config"]["text"], base_dir=metadata["config"]["dir"]).problem
     np.testing.assert_array_equal(rebuilt.x0, stored_rh.xs[0])
-    vertices = rebuilt.events[0].disturbances.vertices
+    vertices = rebuilt.disturbance_set.vertices
     np.testing.assert_allclose(evaluate(rebuilt, stored_rh.policy, vertices).costs, rh["vertex_costs"], rtol=1e-9)
 
     assert html.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")

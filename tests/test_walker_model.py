@@ -1,10 +1,13 @@
-"""Physics and derivative tests of the two-link walker model (rh_ddp.robots.two_link_walker).
+"""Physics and derivative tests of the two-link walker's models: the product's (rh_ddp.robots.two_link_walker, on
+rh_ddp.legged's planar contacts) and the hand-written reference (tests/reference_walker.py), each checked on its
+own; tests/test_legged_planar.py checks that the two agree.
 
 Derivatives are compared with central differences (rh_ddp.numdiff, h = 1e-6) by the norm-wise relative error
 ‖A − A_fd‖ / max(‖A_fd‖, 1). The stance dynamics are compared with an independent Pinocchio computation
 (``pin.constraintDynamics`` and ``pin.computeConstraintDynamicsDerivatives`` on a 3-D anchor constraint with the
 same Baumgarte gains, solved by Pinocchio's proximal algorithm), and the impact with ``pin.impulseDynamics`` and
-``pin.computeImpulseDynamicsDerivatives`` on a 3-D point contact.
+``pin.computeImpulseDynamicsDerivatives`` on a 3-D point contact. The contact force and impulse derivatives, which
+only the hand-written KKT solution exposes, are the reference's.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ import pytest
 from rh_ddp.errors import ModelLoadError
 from rh_ddp.numdiff import NumDiffDynamics, NumDiffReset
 from rh_ddp.robots import two_link_walker as walker
+
+import reference_walker as reference
 
 FD_STEP = 1e-6
 DERIVATIVE_TOL = 1e-5
@@ -45,21 +50,50 @@ def heel_strike_state(rng) -> np.ndarray:
     return np.concatenate([q, v])
 
 
-@pytest.fixture(scope="module")
-def stance():
-    return walker.WalkerStanceDynamics(anchor=(0.03, -0.01))
+IMPLEMENTATIONS = ["product", "reference"]
 
 
-@pytest.fixture(scope="module")
-def impact():
-    return walker.WalkerImpactReset()
+@pytest.fixture(scope="module", params=IMPLEMENTATIONS)
+def stance(request):
+    if request.param == "product":
+        return walker.stance_mode(anchor=(0.03, -0.01))
+    return reference.WalkerStanceDynamics(anchor=(0.03, -0.01))
+
+
+@pytest.fixture(scope="module", params=IMPLEMENTATIONS)
+def impact(request):
+    return walker.impact_reset() if request.param == "product" else reference.WalkerImpactReset()
+
+
+def anchor_of(mode):
+    """The (x, z) anchor of a stance mode of either implementation (None: velocity-level)."""
+    if hasattr(mode, "anchors"):
+        return None if mode.anchors is None else mode.anchors[0]
+    return mode.anchor
+
+
+def model_of(model_holder):
+    """The Pinocchio model of a mode or reset of either implementation."""
+    return model_holder.model if hasattr(model_holder, "model") else model_holder.kin.model
+
+
+def impact_velocity(impact, q, v_minus):
+    """v̂⁺, the rigid impact's velocity before the relabelling."""
+    out = impact.impact_velocity(q, v_minus)
+    return out[0] if isinstance(out, tuple) else out
+
+
+def impact_derivatives(impact, q, v_minus):
+    """(v̂⁺, ∂v̂⁺/∂q, ∂v̂⁺/∂v⁻) of the rigid impact alone."""
+    if isinstance(impact, reference.WalkerImpactReset):
+        return impact.impact_derivatives(q, v_minus)
+    return impact._impact.impulse(q, v_minus)  # rh_ddp.legged's impulse projector: (Π v, ∂(Π v)/∂q, Π)
 
 
 # -- model and conventions ---------------------------------------------------------------------------------
 
 def test_urdf_has_the_documented_parameters():
-    wm = walker.load_walker_model()
-    model = wm.model
+    model = walker.robot().model
     assert (model.nq, model.nv) == (4, 4)
     masses = {model.names[j]: model.inertias[j].mass for j in range(1, model.njoints)}
     assert masses == pytest.approx({"hip_x": 0.0, "hip_z": walker.HIP_MASS,
@@ -85,21 +119,21 @@ def test_angle_conventions_and_double_support_combination():
     assert walker.swing_foot_height(x_open) > walker.foot_positions(x_open)[0][1]
 
 
-def test_loader_reports_missing_unparsable_and_incomplete_urdf(tmp_path):
+def test_reference_loader_reports_missing_unparsable_and_incomplete_urdf(tmp_path):
     with pytest.raises(ModelLoadError, match="does not exist"):
-        walker.load_walker_model(tmp_path / "nope.urdf")
+        reference.load_walker_model(tmp_path / "nope.urdf")
     garbage = tmp_path / "garbage.urdf"
     garbage.write_text("<robot name='x'><link name='a'></robot")
     with pytest.raises(ModelLoadError, match="could not be parsed"):
-        walker.load_walker_model(garbage)
+        reference.load_walker_model(garbage)
     text = open(walker.default_urdf_path()).read()
     no_swing_foot = text.replace('name="swing_foot"', 'name="toe"')
     path = tmp_path / "no_swing_foot.urdf"
     path.write_text(no_swing_foot)
     with pytest.raises(ModelLoadError, match="swing_foot"):
-        walker.load_walker_model(path)
+        reference.load_walker_model(path)
     with pytest.raises(ModelLoadError):
-        walker.WalkerStanceDynamics(urdf_path=tmp_path / "nope.urdf")
+        reference.WalkerStanceDynamics(urdf_path=tmp_path / "nope.urdf")
 
 
 # -- derivatives against finite differences -----------------------------------------------------------------
@@ -130,10 +164,12 @@ def test_reset_jacobians_match_central_differences(impact):
         assert relative_error(P_d, P_d_fd) <= DERIVATIVE_TOL
 
 
-def test_contact_force_and_impulse_derivatives_match_central_differences(stance, impact):
-    """∂λ and ∂Λ: the only outputs that see the term keeping the force fixed in world axes."""
+def test_contact_force_and_impulse_derivatives_match_central_differences():
+    """∂λ and ∂Λ (the reference's KKT solutions): the only outputs that see the term keeping the force fixed in
+    world axes."""
     from rh_ddp.numdiff import central_difference
 
+    stance, impact = reference.WalkerStanceDynamics(anchor=(0.03, -0.01)), reference.WalkerImpactReset()
     rng = np.random.default_rng(19)
     for _ in range(3):
         x = random_state(rng)
@@ -158,9 +194,9 @@ def test_contact_force_and_impulse_derivatives_match_central_differences(stance,
 def _pinocchio_anchor_constraint(dynamics):
     """Pinocchio's own constraint dynamics for the same stance contact: a 3-D anchor constraint between the
     stance foot and its ground point, LOCAL_WORLD_ALIGNED, with the same Baumgarte gains."""
-    model = dynamics.kin.model
-    foot = model.frames[dynamics.kin.walker.stance_foot_id]
-    anchor = pin.SE3(np.eye(3), np.array([dynamics.anchor[0], 0.0, dynamics.anchor[1]]))
+    model = model_of(dynamics)
+    foot = model.frames[model.getFrameId(walker.STANCE_FOOT)]
+    anchor = pin.SE3(np.eye(3), np.array([anchor_of(dynamics)[0], 0.0, anchor_of(dynamics)[1]]))
     constraint = pin.RigidConstraintModel(pin.ContactType.CONTACT_3D, model, foot.parentJoint, foot.placement,
                                           0, anchor, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     constraint.setBaumgarteCorrectorParameters(pin.BaumgarteCorrectorParameters(dynamics.Kp, dynamics.Kd))
@@ -182,7 +218,7 @@ def test_stance_dynamics_agree_with_pinocchio_constraint_dynamics(stance):
         q, v = x[:4], x[4:]
         u = rng.normal(scale=5.0, size=2)
         qdd, lam = stance.acceleration(q, v, u)
-        qdd_ref = pin.constraintDynamics(model, data, q, v, walker.B_INPUT @ u, models, datas, prox)
+        qdd_ref = pin.constraintDynamics(model, data, q, v, reference.B_INPUT @ u, models, datas, prox)
         assert np.allclose(qdd, qdd_ref, atol=1e-9 * max(1.0, np.abs(qdd_ref).max()))
         assert np.allclose(lam, data.lambda_c[[0, 2]], atol=1e-8 * max(1.0, np.abs(lam).max()))
         assert abs(data.lambda_c[1]) < 1e-9
@@ -191,17 +227,18 @@ def test_stance_dynamics_agree_with_pinocchio_constraint_dynamics(stance):
             a.copy() for a in pin.computeConstraintDynamicsDerivatives(model, data, models, datas, prox))
         assert relative_error(qdd_q, ddq_dq) < 1e-9
         assert relative_error(qdd_v, ddq_dv) < 1e-9
-        assert relative_error(qdd_u, ddq_dtau @ walker.B_INPUT) < 1e-9
-        _, _, kkt_sol = stance.kkt_derivatives(q, v, u)
-        assert relative_error(kkt_sol[4:, :4], dlam_dq[[0, 2]]) < 1e-9
-        assert relative_error(kkt_sol[4:, 4:8], dlam_dv[[0, 2]]) < 1e-9
+        assert relative_error(qdd_u, ddq_dtau @ reference.B_INPUT) < 1e-9
+        if isinstance(stance, reference.WalkerStanceDynamics):  # the force's derivatives: the reference's KKT
+            _, _, kkt_sol = stance.kkt_derivatives(q, v, u)
+            assert relative_error(kkt_sol[4:, :4], dlam_dq[[0, 2]]) < 1e-9
+            assert relative_error(kkt_sol[4:, 4:8], dlam_dv[[0, 2]]) < 1e-9
 
 
 def test_stance_kkt_by_hand_from_mass_matrix_and_jacobian(stance):
     """The paper's KKT solved by numpy from crba, nonLinearEffects, the frame Jacobian and J̇ v."""
-    model = stance.kin.model
+    model = model_of(stance)
     data = model.createData()
-    fid = stance.kin.walker.stance_foot_id
+    fid = model.getFrameId(walker.STANCE_FOOT)
     x = np.array([0.1, 0.93, 0.2, 0.5, 0.7, -0.1, 0.8, -1.1])
     q, v, u = x[:4], x[4:], np.array([2.0, -1.5])
     M = pin.crba(model, data, q)
@@ -211,9 +248,9 @@ def test_stance_kkt_by_hand_from_mass_matrix_and_jacobian(stance):
     pin.updateFramePlacements(model, data)
     J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[[0, 2]]
     Jdot_v = pin.getFrameClassicalAcceleration(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear[[0, 2]]
-    error = data.oMf[fid].translation[[0, 2]] - stance.anchor
+    error = data.oMf[fid].translation[[0, 2]] - anchor_of(stance)
     kkt = np.block([[M, -J.T], [J, np.zeros((2, 2))]])
-    rhs = np.concatenate([walker.B_INPUT @ u - h, -Jdot_v - stance.Kd * J @ v - stance.Kp * error])
+    rhs = np.concatenate([reference.B_INPUT @ u - h, -Jdot_v - stance.Kd * J @ v - stance.Kp * error])
     solution = np.linalg.solve(kkt, rhs)
     x_next = stance.step(x, u)
     assert x_next[:4] == pytest.approx(q + walker.DT * v, abs=1e-14)
@@ -230,7 +267,7 @@ def _stance_rollout(dynamics, x, steps, rng):
         u = np.array([-300.0 * (x[2] - 0.1) - 60.0 * x[6], -100.0 * (x[3] + 0.3) - 20.0 * x[7]]) + noise[k]
         x = dynamics.step(x, u)
         xs.append(x)
-        worst = max(worst, float(np.linalg.norm(walker.foot_positions(x)[0] - dynamics.anchor)))
+        worst = max(worst, float(np.linalg.norm(walker.foot_positions(x)[0] - anchor_of(dynamics))))
     return worst, np.array(xs)
 
 
@@ -238,11 +275,12 @@ def test_stance_foot_drift_below_one_millimetre_over_1_5_s(impact):
     x_minus = np.array([np.sin(0.25), np.cos(0.25), 0.25, 0.5, 1.2 * np.cos(0.25), -1.2 * np.sin(0.25), 1.2, 0.3])
     x_plus = impact.apply(x_minus, np.zeros(2))
     steps = int(round(1.5 / walker.DT))
-    drift, xs = _stance_rollout(walker.stance_mode_for(x_plus), x_plus, steps, np.random.default_rng(14))
+    module = reference if isinstance(impact, reference.WalkerImpactReset) else walker
+    drift, xs = _stance_rollout(module.stance_mode_for(x_plus), x_plus, steps, np.random.default_rng(14))
     assert drift <= 1e-3
     assert np.abs(xs[:, 6]).max() > 0.5  # the motion is not trivial: the stance leg swings at > 0.5 rad/s
     assert walker.hip_height(xs).min() > 0.9
-    drift_unstabilised, _ = _stance_rollout(walker.stance_mode_for(x_plus, baumgarte_omega=0.0), x_plus, steps,
+    drift_unstabilised, _ = _stance_rollout(module.stance_mode_for(x_plus, baumgarte_omega=0.0), x_plus, steps,
                                             np.random.default_rng(14))
     assert drift < 0.5 * drift_unstabilised  # the Baumgarte position term is what keeps the foot put
 
@@ -254,7 +292,7 @@ def test_rigid_impact_loses_energy_stops_the_swing_foot_and_keeps_angular_moment
     for _ in range(10):
         x = heel_strike_state(rng)
         q, v_minus = x[:4], x[4:]
-        v_hat, impulse = impact.impact_velocity(q, v_minus)
+        v_hat = impact_velocity(impact, q, v_minus)
         x_hat = np.concatenate([q, v_hat])
         assert walker.kinetic_energy(x_hat) <= walker.kinetic_energy(x) + 1e-12
         assert np.abs(walker.foot_velocities(x_hat)[1]).max() <= 1e-10
@@ -285,7 +323,7 @@ def test_disturbance_scales_energy_and_the_named_velocities(impact):
     rng = np.random.default_rng(17)
     x = heel_strike_state(rng)
     q, v_minus = x[:4], x[4:]
-    v_hat, _ = impact.impact_velocity(q, v_minus)
+    v_hat = impact_velocity(impact, q, v_minus)
     ke_impact = walker.kinetic_energy(np.concatenate([q, v_hat]))
     v_relabelled = walker.RELABEL @ v_hat
     for delta in (-0.2, 0.0, 0.13, 0.2):
@@ -310,8 +348,8 @@ def test_relabelling_twice_is_the_identity_and_keeps_the_physical_state():
 
 
 def test_impact_agrees_with_pinocchio_impulse_dynamics(impact):
-    model = impact.kin.model
-    foot = model.frames[impact.kin.walker.swing_foot_id]
+    model = model_of(impact)
+    foot = model.frames[model.getFrameId(walker.SWING_FOOT)]
     contact = pin.RigidConstraintModel(pin.ContactType.CONTACT_3D, model, foot.parentJoint, foot.placement,
                                        pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     models = pin.StdVec_RigidConstraintModel()
@@ -325,7 +363,7 @@ def test_impact_agrees_with_pinocchio_impulse_dynamics(impact):
     for _ in range(4):
         x = random_state(rng)
         q, v_minus = x[:4], x[4:]
-        v_hat, vhat_q, vhat_v = impact.impact_derivatives(q, v_minus)
+        v_hat, vhat_q, vhat_v = impact_derivatives(impact, q, v_minus)
         v_ref = pin.impulseDynamics(model, data, q, v_minus, models, datas, 0.0, prox).copy()
         pin.computeImpulseDynamicsDerivatives(model, data, models, datas, 0.0, prox)
         assert v_hat == pytest.approx(v_ref, abs=1e-9)

@@ -43,17 +43,17 @@ def test_touchdown_at_m_1_whatever_the_first_control(problem):
 
 def test_problem_structure(problem):
     assert problem.horizon == walker.PAPER_HORIZON and problem.nx == 8 and problem.nu == 2
-    (event,) = problem.events
+    (event,) = problem.reset_schedule()
     assert event.step == 1
     assert np.array_equal(np.sort(event.disturbances.vertices, axis=0),
                           np.sort(np.array([[-0.2, -0.2], [-0.2, 0.2], [0.2, -0.2], [0.2, 0.2]]), axis=0))
     x1 = problem.modes[0].step(problem.x0, np.zeros(2))
-    assert problem.modes[0].anchor == pytest.approx(walker.foot_positions(problem.x0)[0])
+    assert problem.modes[0].anchors[0] == pytest.approx(walker.foot_positions(problem.x0)[0])
     x2 = event.reset.apply(x1, np.array([0.2, -0.1]))
     # after the reset the new stance foot stands exactly at the anchor of the second mode
-    assert walker.foot_positions(x2)[0] == pytest.approx(problem.modes[1].anchor, abs=1e-12)
+    assert walker.foot_positions(x2)[0] == pytest.approx(problem.modes[1].anchors[0], abs=1e-12)
     nominal = walker.make_walker_problem(x0=problem.x0, robust=False)
-    assert nominal.events[0].disturbances.is_nominal
+    assert nominal.disturbance_set.is_nominal
     with pytest.raises(ValueError, match="scenario"):
         walker.make_walker_problem("sideways", x0=problem.x0)
     with pytest.raises(ValueError, match="weight"):
@@ -78,7 +78,7 @@ def test_hs_ddp_stops_the_walker_without_falling(problem):
     nominal = problem.with_disturbances(DisturbanceSet.nominal(2))
     result = solve(nominal, options=SolverOptions(max_iter=50))
     assert result.converged
-    vertices = problem.events[0].disturbances.vertices
+    vertices = problem.disturbance_set.vertices
     closed_loop = evaluate(problem, result.policy, vertices)
     open_loop = evaluate(problem, Policy.open_loop(problem, np.zeros((problem.horizon, 2))), vertices)
     assert not walker.falls(closed_loop.xs).any()

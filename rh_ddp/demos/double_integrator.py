@@ -29,13 +29,13 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in FIGURE_FILES.items()}
     robust_problem = double_integrator_problem(x0)
-    nominal_problem = robust_problem.with_disturbances(type(robust_problem.events[0].disturbances).nominal(1))
+    nominal_problem = robust_problem.nominal()
     rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, alpha_growth=alpha_growth, max_iter=max_iter)
     hs_opts = SolverOptions(max_iter=max_iter)
     hs = solve(nominal_problem, options=hs_opts, callback=VerboseLog(label="HS-DDP") if verbose else None)
     rh = solve(robust_problem, options=rh_opts, callback=VerboseLog(label="RH-DDP") if verbose else None)
 
-    ds = robust_problem.events[0].disturbances.grid(GRID_POINTS)
+    ds = robust_problem.disturbance_set.grid(GRID_POINTS)
     evals = {"hs-ddp": evaluate(robust_problem, hs.policy, ds), "rh-ddp": evaluate(robust_problem, rh.policy, ds)}
     i0 = int(np.argmin(np.abs(ds[:, 0])))
     results = {name: method_record(res, evals[name], evals[name].costs[i0])
@@ -51,7 +51,7 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
             "phase": lambda: plot_phase_1d(
                 {f"d = {d_hs[0]:+.2f} (HS-DDP's worst case)": {k: e.xs[i_hs] for k, e in evals.items()},
                  "d = 0 (nominal)": {k: e.xs[i0] for k, e in evals.items()}},
-                robust_problem.events[0].step, paths["phase"],
+                robust_problem.reset_steps[0], paths["phase"],
                 title="Double integrator: phase plots (cf. paper Fig. 2)", outputs=outputs),
         })
     return {
@@ -59,9 +59,9 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
             "name": "double-integrator",
             "x0": robust_problem.x0.tolist(),
             "horizon": robust_problem.horizon,
-            "reset_step": robust_problem.events[0].step,
+            "reset_step": robust_problem.reset_steps[0],
             "dt": 0.01,
-            "disturbance_vertices": robust_problem.events[0].disturbances.vertices.tolist(),
+            "disturbance_vertices": robust_problem.disturbance_set.vertices.tolist(),
             "beta_rule": beta_rule,
             "alpha0": alpha0,
             "alpha_growth": alpha_growth,

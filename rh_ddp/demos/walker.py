@@ -54,13 +54,13 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     ``adaptive_beta`` None: the scenario's choice (off for ``paper``, on for ``swing``)."""
     walker = _walker()
     problem = walker.make_walker_problem(scenario)
-    nominal = problem.with_disturbances(DisturbanceSet.nominal(problem.events[0].disturbances.nd))
+    nominal = problem.nominal()
     opts = SolverOptions(max_iter=max_iter)
     swing = scenario == "swing"
-    hs = solve(nominal, us_init=walker.swing_warm_start(problem) if swing else None, options=opts,
+    hs = solve(nominal, warm_start=walker.swing_warm_start(problem) if swing else None, options=opts,
                callback=VerboseLog(label="HS-DDP") if verbose else None)
     rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta))
-    rh = solve(problem, us_init=hs if swing else hs.us, options=rh_opts,
+    rh = solve(problem, warm_start=hs if swing else hs.us, options=rh_opts,
                callback=VerboseLog(label="RH-DDP") if verbose else None)
     return problem, {"hs-ddp": hs, "rh-ddp": rh}
 
@@ -69,8 +69,8 @@ def vertex_optimal_costs(problem, warm_start, max_iter: int = 200) -> np.ndarray
     """For each vertex d_i, the optimal cost of the plan made knowing d = d_i (HS-DDP on the shifted reset),
     warm-started from ``warm_start`` (the nominal solution's controls, or its whole result)."""
     costs = []
-    for d in problem.events[0].disturbances.vertices:
-        res = solve(problem.with_fixed_disturbance(d), us_init=warm_start, options=SolverOptions(max_iter=max_iter))
+    for d in problem.disturbance_set.vertices:
+        res = solve(problem.with_fixed_disturbance(d), warm_start=warm_start, options=SolverOptions(max_iter=max_iter))
         costs.append(res.worst_cost)
     return np.array(costs)
 
@@ -91,7 +91,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     check_distinct({"the HTML file": html, **{f"the figure {name}": path for name, path in paths.items()}})
     walker = _walker()
     problem, results = solve_walker(scenario, max_iter, verbose, adaptive_beta)
-    D = problem.events[0].disturbances
+    D = problem.disturbance_set
     ds = D.grid(GRID_POINTS)
     evals = {name: evaluate(problem, res.policy, ds) for name, res in results.items()}
     i0 = int(np.argmin(np.linalg.norm(ds, axis=1)))
@@ -112,7 +112,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
                 labels=("d1 (scales v_x)", "d2 (scales θ̇2)"),
                 title="Two-link walker: closed-loop cost over D (cf. paper Fig. 4)", outputs=outputs),
             "worst_case_trajectories": lambda: plot_walker_trajectories(
-                {k: e.xs[i_hs] for k, e in evals.items()}, walker.DT, problem.events[0].step,
+                {k: e.xs[i_hs] for k, e in evals.items()}, walker.DT, problem.reset_steps[0],
                 paths["worst_case_trajectories"],
                 title=f"Under HS-DDP's worst case d = ({ds[i_hs][0]:+.2f}, {ds[i_hs][1]:+.2f}) (cf. paper Fig. 5)",
                 outputs=outputs),
@@ -121,14 +121,14 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
             from ..viz.walker_plots import plot_pre_impact_states
 
             drawers["pre_impact"] = lambda: plot_pre_impact_states(
-                {k: r.xs for k, r in results.items()}, problem.events[0].step, paths["pre_impact"],
+                {k: r.xs for k, r in results.items()}, problem.reset_steps[0], paths["pre_impact"],
                 title="How each plan meets the impact", outputs=outputs)
         figures, skipped = draw_each(drawers)
         animation = {}
         if html is not None or keep_animation:
             from ..viz import meshcat as viz
 
-            animation, not_animated = draw_each({"animation": lambda: viz.animate_results(problem, results)})
+            animation, not_animated = draw_each({"animation": lambda: viz.animate_results(problem, results, walker.visual())})
             skipped.update(not_animated)
             if animation and html is not None:
                 _, not_written = draw_each({"html": lambda: viz.write_html(
@@ -141,7 +141,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
             "scenario": scenario,
             "x0": problem.x0.tolist(),
             "horizon": problem.horizon,
-            "reset_step": problem.events[0].step,
+            "reset_step": problem.reset_steps[0],
             "dt": walker.DT,
             "disturbance_vertices": D.vertices.tolist(),
             "grid_points": len(ds),

@@ -112,14 +112,6 @@ class RobotVisual:
         return cls(model, visual_model, relabel)
 
 
-def walker_visual() -> RobotVisual:
-    """The two-link walker (``rh_ddp.robots.two_link_walker``) with its leg relabelling q+ = R q-."""
-    from ..robots import two_link_walker as walker
-
-    relabel_matrix = walker.RELABEL.copy()
-    return RobotVisual.from_urdf(walker.default_urdf_path(), relabel=lambda q: relabel_matrix @ q)
-
-
 def _as_robot(robot) -> RobotVisual:
     if isinstance(robot, RobotVisual):
         return robot
@@ -529,14 +521,14 @@ def display_trajectories(problem, results: Mapping[str, object], robot: RobotVis
     ``robot.relabel`` so that each drawn link stays the same physical link. Returns {method: {label: xs}}."""
     from ..rollout import evaluate
 
-    if not problem.events:
-        raise ShapeError("the problem has no reset event: there are no disturbance vertices to animate.")
+    if not problem.reset_steps:
+        raise ShapeError("the problem has no reset node: there are no disturbance vertices to animate.")
     if ds is None:
-        vertices = problem.events[0].disturbances.vertices
+        vertices = problem.disturbance_set.vertices
         zero = np.zeros((1, vertices.shape[1]))
         ds = np.vstack([zero, vertices[~np.all(vertices == 0, axis=1)]])
     ds = np.atleast_2d(np.asarray(ds, dtype=float))
-    reset_steps = [event.step for event in problem.events]
+    reset_steps = list(problem.reset_steps)
     nq = robot.model.nq
     out: dict[str, dict[str, np.ndarray]] = {}
     for method, result in results.items():
@@ -555,17 +547,18 @@ def display_trajectories(problem, results: Mapping[str, object], robot: RobotVis
     return out
 
 
-def animate_results(problem, results: Mapping[str, object], robot=None, *, ds=None, dt: float | None = None,
+def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, dt: float | None = None,
                     **options) -> meshcat.Visualizer:
     """Animate solved policies, e.g. ``{"hs-ddp": result_hs, "rh-ddp": result_rh}``, in closed loop under d = 0
     and every vertex of ``problem``'s disturbance set (or the rows of ``ds``), one lane per method.
 
-    ``robot`` defaults to :func:`walker_visual`; ``dt`` to the first mode's ``dt`` attribute. Other keyword
+    ``robot``: what :func:`animate_cases` draws (a :class:`RobotVisual`, e.g. a robot module's ``visual()``, a URDF
+    path or an example-robot-data robot); ``dt`` defaults to the first mode's ``dt`` attribute. Other keyword
     options go to :func:`animate_cases`.
     """
-    robot = walker_visual() if robot is None else _as_robot(robot)
+    robot = _as_robot(robot)
     if dt is None:
-        dt = getattr(problem.modes[0], "dt", None)
+        dt = getattr(next(node for node in problem.nodes if node.has_control).dynamics, "dt", None)
         if dt is None:
             raise ShapeError("the problem's dynamics have no `dt` attribute: pass dt (seconds per step).")
     return animate_cases(robot, display_trajectories(problem, results, robot, ds), float(dt), **options)

@@ -29,7 +29,7 @@ def plot_pre_impact_states(trajectories: dict[str, np.ndarray], reset_step: int,
     from ..robots import two_link_walker as walker
 
     m = int(reset_step)
-    impact = walker.WalkerImpactReset()
+    impact = walker.impact_reset()
     methods = list(trajectories)
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8), gridspec_kw=dict(width_ratios=[1.2, 1.0, 0.8]))
     ax_path, ax_bar, ax_diff = axes

@@ -1,0 +1,538 @@
+"""A config's sections, read (:mod:`rh_ddp.config.sections`), checked against the robot model and built by
+:func:`rh_ddp.legged.legged_problem` into the robust and the nominal problem, the solver options, the warm start
+and the fall rule.
+
+Order: the sections are read (types and ranges), the robot is loaded, every name and length that depends on it is
+checked, then the memory the solves and the grid evaluation need (:mod:`rh_ddp.resources`), and only then is
+anything built or rolled out (the lift, the touchdown reference, the problem); what those computations give must
+be finite, or the refusal names the keys it came from.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import importlib.resources
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import resources
+from ..errors import ModelLoadError
+from ..problem import DisturbanceSet, HybridProblem
+from ..solver import SolverOptions
+from .sections import (ContactsSection, CostsSection, DisturbanceSection, EvaluationSection, FallSection,
+                       InitialStateSection, RobotSection, SolverSection, TimingSection)
+from .values import (MAX_DISTANCE, MAX_SPEED, UNIT_NORM_TOL, WHY_DISTANCE, WHY_SPEED, ConfigError, Table, int_text,
+                     keys_text, weight_diagonal, weight_matrix)
+
+_FLOATING_BLOCKS = ("base_position", "base_orientation", "joints", "base_linear_velocity", "base_angular_velocity",
+                    "joint_velocities")
+_FIXED_BLOCKS = ("joints", "joint_velocities")
+
+
+@dataclass
+class PlanConfig:
+    """A validated config, built: what :func:`rh_ddp.plan.plan` solves and :func:`rh_ddp.plan.show` animates."""
+
+    source: str                     # the config file (as given), for messages
+    text: str                       # the TOML text, stored in result files so that they reproduce the run
+    base_dir: Path                  # relative paths in the config are relative to this folder
+    robot_label: str                # e.g. "example-robot-data:solo12", "two_link_walker (paper)"
+    problem: HybridProblem          # the robust problem, D = the box
+    nominal_problem: HybridProblem  # HS-DDP's, D = {0}
+    dt: float
+    hs_options: SolverOptions
+    rh_options: SolverOptions
+    rh_warm_start: str              # "result" or "controls"
+    grid_points: int
+    warm_start: Callable[[HybridProblem], np.ndarray | None]
+    visual: Callable[[], object]    # the robot to draw (rh_ddp.viz.meshcat accepts it)
+    falls: Callable[[np.ndarray], np.ndarray] | None = None
+    fall_rule: dict = field(default_factory=dict)
+
+
+def shipped_urdf(name: str) -> Path | None:
+    """The URDF of a robot shipped with rh-ddp (``rh_ddp/urdf/<name>.urdf``), or None."""
+    path = Path(str(importlib.resources.files("rh_ddp.urdf") / f"{name}.urdf"))
+    return path if path.is_file() else None
+
+
+@contextlib.contextmanager
+def _quiet_native_stderr():
+    """Silence what native code (urdfdom) writes to file descriptor 2 meanwhile: a bad URDF must give one line."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as devnull:
+            os.dup2(devnull.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None = None,
+          implied: frozenset = frozenset(), fixed: frozenset = frozenset()) -> PlanConfig:
+    """Read the sections of ``doc``, check them against the robot and build the plan. ``label``: the robot's name
+    in reports (default: from [robot]); ``implied``: (section, key) pairs that were not in the file but filled in
+    for it (a builtin's defaults: their messages say so); ``fixed``: (section, key) pairs the file may not change
+    (a refusal does not suggest them). The sections are read in the order their checks need: the robot first."""
+    from .. import legged
+
+    robot = _robot(doc, source, base_dir, label, legged)
+    contacts = _contacts(doc, source, robot, legged)
+    timing, timing_t = TimingSection.read(doc, source)
+    _check_stabilisation(contacts, timing)
+    disturbance = _disturbance(doc, source, robot, contacts, legged)
+    evaluation, _ = EvaluationSection.read(doc, source)
+    nq, nv, nu = robot.model.nq, robot.model.nv, robot.nu
+    _check_fits(source, resources.PlanSize(timing.horizon, nq + nv, 2 * nv, nu, disturbance.nd, 2 ** disturbance.nd,
+                                           evaluation.grid), timing_t, doc, implied,
+                dt_adjustable=("timing", "dt") not in fixed)
+    DisturbanceSet.box(disturbance.lower, disturbance.upper)  # DisturbanceSetError without 0, before anything is built
+
+    modes = dict(dt=timing.dt, actuation=robot.actuated, baumgarte_omega=contacts.omega, contact_type=contacts.type)
+    x0, x0_keys = _initial_state(doc, source, robot, contacts, timing, timing_t, modes, legged)
+    costs = _costs(doc, source, robot, contacts, timing, timing_t, x0, x0_keys, modes, legged)
+    fall, falls = _fall(doc, source, robot, legged)
+    solver, warm_start = _solver(doc, source, robot, timing, costs, legged)
+    problem = legged.legged_problem(
+        robot.rm, contacts.section.before, contacts.section.after, contacts.section.impact,
+        disturbance=legged.VelocityDisturbance([list(c) for c in disturbance.coordinates], disturbance.kind_list(),
+                                               disturbance.nominal),
+        d_lower=disturbance.lower, d_upper=disturbance.upper, x0=x0, horizon=timing.horizon, dt=timing.dt,
+        reset_step=timing.reset_step, robust=True, relabel=contacts.relabel,
+        contacts_after_relabel=contacts.after_labels if contacts.relabel is not None else None,
+        projection=contacts.section.projection, touchdown_constraint=contacts.section.touchdown_constraint,
+        ground_height=contacts.section.ground_height, baumgarte_omega=contacts.omega, actuation=robot.actuated,
+        contact_type=contacts.type, **costs.problem_terms)
+    _check_costs_at_x0(problem, source, x0_keys, costs.table)
+    return PlanConfig(
+        source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
+        nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
+        rh_warm_start=solver.rh_warm_start, grid_points=evaluation.grid, warm_start=warm_start,
+        visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule())
+
+
+# -- the steps -----------------------------------------------------------------------------------------------------
+@dataclass
+class _Robot:
+    """[robot], loaded: the model and where it came from (for the animation), its actuation and label."""
+
+    section: RobotSection
+    table: Table
+    rm: object                      # rh_ddp.legged.RobotModel
+    urdf_path: Path | None          # None: an example-robot-data robot
+    package_dirs: list | None
+    floating_base: bool
+    label: str
+    actuated: list | None
+    nu: int
+
+    @property
+    def model(self):
+        return self.rm.model
+
+
+def _robot(doc: dict, source: str, base_dir: Path, label: str | None, legged) -> _Robot:
+    robot, table = RobotSection.read(doc, source)
+    urdf_path, package_dirs, floating_base = None, None, True
+    if robot.urdf is not None:
+        urdf_path = Path(robot.urdf) if Path(robot.urdf).is_absolute() else base_dir / robot.urdf
+        package_dirs = [str(Path(p) if Path(p).is_absolute() else base_dir / p) for p in robot.package_dirs] or None
+        floating_base = robot.floating_base
+        label = label or str(robot.urdf)
+    elif shipped_urdf(robot.name) is not None:  # a robot shipped with rh-ddp comes as its URDF is: no free-flyer
+        urdf_path, floating_base = shipped_urdf(robot.name), False
+        label = label or robot.name
+    else:
+        label = label or f"example-robot-data:{robot.name}"
+    if urdf_path is not None:
+        # a path with no separator and no .urdf suffix would be taken for a robot name: keep it a path
+        with _quiet_native_stderr():  # urdfdom prints its parse errors itself; ours is the one-line message
+            rm = legged.load_robot(str(urdf_path.resolve()) if urdf_path.exists() else str(urdf_path),
+                                   floating_base=floating_base)
+    else:
+        rm = legged.load_robot(robot.name)
+    actuated = _actuated_joints(robot, table, rm.model, legged)
+    nu = legged.actuation_matrix(rm.model, actuated).shape[1]
+    if nu == 0:
+        table.fail("the robot has no actuated joint")
+    return _Robot(robot, table, rm, urdf_path, package_dirs, floating_base, label, actuated, nu)
+
+
+@dataclass
+class _Contacts:
+    """[contacts], checked against the model: its type, the relabelling and the contacts' names after it."""
+
+    section: ContactsSection
+    table: Table
+    type: str
+    relabel: object                 # rh_ddp.legged.Relabelling or None
+    after_labels: list
+    omega: float
+
+
+def _contacts(doc: dict, source: str, robot: _Robot, legged) -> _Contacts:
+    contacts, table = ContactsSection.read(doc, source)
+    model = robot.model
+    for key in ("before", "after", "impact"):
+        for frame in getattr(contacts, key):
+            _frame_of(table, key, frame, model, legged)
+    missing = [f for f in contacts.impact if f not in contacts.after]
+    if missing:
+        table.fail(f"[contacts] impact frame {missing[0]!r} must also be in [contacts] after")
+    if not contacts.impact:
+        table.fail("[contacts] impact must name at least one frame")
+    contact_type = table.string("type", "3d", choices=tuple(legged.CONTACT_ROWS))
+    relabel, after_labels = _relabelling(contacts, table, model, legged)
+    omega = legged.BAUMGARTE_OMEGA if contacts.baumgarte_omega is None else contacts.baumgarte_omega
+    return _Contacts(contacts, table, contact_type, relabel, after_labels, omega)
+
+
+def _check_stabilisation(contacts: _Contacts, timing: TimingSection) -> None:
+    """baumgarte_omega·dt below 1: the explicit Euler step multiplies a contact's velocity error by 1 − 2 ω_b Δt."""
+    omega, dt = contacts.omega, timing.dt
+    if omega * dt >= 1.0:
+        contacts.table.fail(f"[contacts] baumgarte_omega = {omega:g} rad/s with [timing] dt = {dt:g} s gives "
+                            f"baumgarte_omega·dt = {omega * dt:.3g}, but the explicit Euler step of the contacts' "
+                            f"stabilisation needs it below 1 (it multiplies a contact's velocity error by "
+                            f"1 − 2·ω_b·dt = {1 - 2 * omega * dt:.3g}); use dt below {1 / omega:.3g} s or "
+                            f"baumgarte_omega below {1 / dt:.3g} rad/s")
+
+
+def _disturbance(doc: dict, source: str, robot: _Robot, contacts: _Contacts, legged) -> DisturbanceSection:
+    """[disturbance], its velocity indices checked against nv and, with the "keep" projection, against the rows the
+    contacts after the impact hold."""
+    dist, table = DisturbanceSection.read(doc, source)
+    nv = robot.model.nv
+    for j, entry in enumerate(dist.coordinates):
+        bad = [i for i in entry if not 0 <= i < nv]
+        if bad:
+            table.fail(f"[disturbance] coordinates[{j}] has index {int_text(bad[0])} outside the velocity's "
+                       f"0..{nv - 1}")
+    kept = sum(len(entry) for entry in dist.coordinates)
+    after = contacts.section.after
+    contact_rows = legged.CONTACT_ROWS[contacts.type] * len(after)
+    if contacts.section.projection == "keep" and contact_rows <= nv < contact_rows + kept:
+        table.fail(f"[disturbance] coordinates keeps {kept} velocity coordinates through the impact and the "
+                   f"{len(after)} contacts of [contacts] after hold {contact_rows} velocity rows: together more than "
+                   f"nv = {nv}, so [contacts] projection = 'keep' has no solution; disturb fewer coordinates or use "
+                   f"projection = 'energy'")
+    return dist
+
+
+def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: TimingSection,
+                   timing_t: Table, modes: dict, legged) -> tuple[np.ndarray, list]:
+    """(x0, the keys it is built from, for messages): [initial_state] x0, or its parts (and the lift)."""
+    init, table = InitialStateSection.read(doc, source)
+    model, nq, nv = robot.model, robot.model.nq, robot.model.nv
+    x0_keys = [(table, "x0"), (table, "configuration"), (table, "velocity"), (table, "base_offset")]
+    if init.x0 is not None:
+        _check_length(table, "x0", init.x0, nq + nv, f" (nq + nv = {nq} + {nv})")
+        x0 = np.array(init.x0)
+        _checked_configuration(x0[:nq], "[initial_state] x0", table, model, legged)
+        fast = np.flatnonzero(np.abs(x0[nq:]) > MAX_SPEED)
+        if fast.size:
+            table.fail(f"[initial_state] x0[{nq + fast[0]}] (velocity coordinate {fast[0]}) must be within "
+                       f"±{MAX_SPEED:g} {WHY_SPEED}, got {x0[nq + fast[0]]:g}")
+        return x0, x0_keys
+    if init.velocity is not None:
+        _check_length(table, "velocity", init.velocity, nv, f" (nv = {nv})")
+    q0 = _configuration(table, "configuration", robot.rm, legged).copy()
+    v0 = np.zeros(nv) if init.velocity is None else init.velocity
+    floating = legged.has_free_flyer(model)
+    if (init.base_offset is not None or init.lift_to_touchdown) and not floating:
+        table.fail("[initial_state] base_offset and lift_to_touchdown need a floating base")
+    if init.base_offset is not None:
+        q0[:3] += init.base_offset
+        _checked_configuration(q0, "[initial_state] configuration + base_offset", table, model, legged)
+    x0 = np.concatenate([q0, v0])
+    if not init.lift_to_touchdown:
+        return x0, x0_keys
+    if contacts.section.before:
+        table.fail("[initial_state] lift_to_touchdown needs a free flight before the impact ([contacts] before = [])")
+    m, ground = timing.reset_step, contacts.section.ground_height
+    x0, failed = legged.lift_to_touchdown(model, x0, contacts.section.impact, m, ground, **modes)
+    if failed is not None:
+        keys = keys_text([(timing_t, "dt"), (timing_t, "reset_step")] + x0_keys) or "the model"
+        table.fail(f"the zero-torque flight of [initial_state] lift_to_touchdown becomes non-finite at step {failed} "
+                   f"of {m}: check {keys}")
+    _checked_configuration(x0[:nq], f"the configuration [initial_state] lift_to_touchdown lifts to (a free flight of "
+                                    f"[timing] reset_step = {m} steps of dt = {timing.dt:g} s down to [contacts] "
+                                    f"ground_height = {ground:g})", table, model, legged)
+    return x0, x0_keys
+
+
+@dataclass
+class _Costs:
+    """[costs], built: legged_problem's cost arguments and the references the warm start pulls towards."""
+
+    table: Table
+    problem_terms: dict             # Q, R, Qf, x_ref, u_ref, frame_targets, terminal_frame_targets
+    q_ref: np.ndarray
+    u_ref: np.ndarray
+
+
+def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: TimingSection, timing_t: Table,
+           x0: np.ndarray, x0_keys: list, modes: dict, legged) -> _Costs:
+    costs, table = CostsSection.read(doc, source)
+    model, nv, nu = robot.model, robot.model.nv, robot.nu
+    floating = legged.has_free_flyer(model)
+    blocks = (dict(zip(_FLOATING_BLOCKS, (3, 3, nv - 6, 3, 3, nv - 6))) if floating
+              else dict(zip(_FIXED_BLOCKS, (nv, nv))))
+    Q = weight_matrix(costs.state_weights, 2 * nv, "[costs] state_weights", table, blocks)
+    Qf = weight_matrix(costs.terminal_weights, 2 * nv, "[costs] terminal_weights", table, blocks)
+    r = weight_diagonal(costs.control_weights, nu, "[costs] control_weights", table)
+    if np.any(r <= 0):
+        table.fail("[costs] control_weights must be positive (the control weight R must be definite)")
+    for targets in (costs.frame_targets, costs.terminal_frame_targets):
+        for target in targets:
+            _frame_of(target.table, "frame", target.frame, model, legged)
+    q_ref = _configuration(table, "reference_configuration", robot.rm, legged).copy()
+    if costs.reference_velocity is not None:
+        _check_length(table, "reference_velocity", costs.reference_velocity, nv, f" (nv = {nv})")
+    v_ref = np.zeros(nv) if costs.reference_velocity is None else costs.reference_velocity
+    if costs.reference_base_xy is not None:
+        if not floating:
+            table.fail("[costs] reference_base_xy needs a floating base")
+        if isinstance(costs.reference_base_xy, str):  # "touchdown": above where the zero-torque motion is at x_m
+            before, m = contacts.section.before, timing.reset_step
+            mode = (legged.ContactDynamics.anchored_at(model, before, x0, **modes) if before
+                    else legged.ContactDynamics(model, (), anchors=None, **modes))
+            x, failed = legged.zero_torque_motion(mode, x0, m)
+            if failed is not None:
+                keys = [(timing_t, "dt"), (timing_t, "reset_step"), (contacts.table, "before"),
+                        (contacts.table, "baumgarte_omega")] + x0_keys
+                table.fail(f"the zero-torque motion from x0 that [costs] reference_base_xy = 'touchdown' follows "
+                           f"becomes non-finite at step {failed} of {m}: check {keys_text(keys) or 'the model'}")
+            q_ref[:2] = x[:2]
+            _checked_configuration(q_ref, "[costs] reference_configuration with reference_base_xy = 'touchdown'",
+                                   table, model, legged)
+        else:
+            q_ref[:2] = costs.reference_base_xy
+    if costs.control_reference is None:
+        u_ref = np.zeros(nu)
+    elif isinstance(costs.control_reference, str):  # "static"
+        with np.errstate(all="ignore"):
+            try:
+                u_ref = np.asarray(legged.static_torques(model, q_ref, contacts.after_labels, robot.actuated,
+                                                         contact_type=contacts.type), dtype=float)
+            except np.linalg.LinAlgError:  # the least-squares SVD did not converge: non-finite input
+                u_ref = np.full(nu, np.nan)
+        if not np.all(np.isfinite(u_ref)):
+            named = keys_text([(table, "reference_configuration")]) or "the reference configuration"
+            table.fail(f"[costs] control_reference = 'static' gives non-finite torques: the least-norm torques "
+                       f"holding {named} at rest on the frames of [contacts] after are not finite")
+    else:
+        _check_length(table, "control_reference", costs.control_reference, nu, f" (nu = {nu})")
+        u_ref = costs.control_reference
+    terms = dict(Q=Q, R=np.diag(r), Qf=Qf, x_ref=np.concatenate([q_ref, v_ref]), u_ref=u_ref,
+                 frame_targets=[(t.frame, t.target, t.weight) for t in costs.frame_targets],
+                 terminal_frame_targets=[(t.frame, t.target, t.weight) for t in costs.terminal_frame_targets])
+    return _Costs(table, terms, q_ref, u_ref)
+
+
+def _fall(doc: dict, source: str, robot: _Robot, legged):
+    """([fall], its rule falls(xs) or None)."""
+    fall, table = FallSection.read(doc, source)
+    if (fall.min_base_height is not None or fall.max_tilt is not None) and not legged.has_free_flyer(robot.model):
+        table.fail("[fall] rules are about the floating base; this robot has none")
+    for frame in fall.min_frame_height:
+        _frame_of(table, "min_frame_height", frame, robot.model, legged)
+    if not fall.rule():
+        return fall, None
+    return fall, legged.fall_rule(robot.model, min_base_height=fall.min_base_height, max_tilt=fall.max_tilt,
+                                  min_frame_heights=fall.min_frame_height)
+
+
+def _solver(doc: dict, source: str, robot: _Robot, timing: TimingSection, costs: _Costs, legged):
+    """([solver], HS-DDP's warm start: problem -> controls (n, nu), or None for zeros)."""
+    solver, table = SolverSection.read(doc, source)
+    if isinstance(solver.warm_start, str):
+        if solver.warm_start == "pd":
+            return solver, legged.pd_warm_start(robot.model, robot.actuated, costs.q_ref, costs.u_ref,
+                                                solver.warm_start_gains)
+        return solver, lambda problem: None  # zeros, the solver's default
+    controls = solver.warm_start
+    if controls.shape[1] != robot.nu or len(controls) > timing.horizon:
+        table.fail(f"[solver] warm_start must be at most n = {int_text(timing.horizon)} lists of nu = {robot.nu} "
+                   f"numbers, got {len(controls)} lists of {controls.shape[1]}")
+
+    def given_controls(problem: HybridProblem) -> np.ndarray:
+        us = np.zeros((problem.horizon, problem.nu))
+        us[:len(controls)] = controls
+        return us
+
+    return solver, given_controls
+
+
+def _visual(robot: _Robot, relabel, legged) -> Callable[[], object]:
+    """visual() -> the robot to draw, undoing the relabelling (R⁻¹ on q) after each reset."""
+    undo_matrix = None if relabel is None else np.linalg.inv(np.asarray(relabel, dtype=float))
+
+    def visual():
+        import pinocchio as pin
+
+        from ..viz import meshcat as viz
+
+        undo = None if undo_matrix is None else (lambda q: undo_matrix @ q)
+        if robot.urdf_path is not None:
+            return viz.RobotVisual.from_urdf(robot.urdf_path, package_dirs=robot.package_dirs, relabel=undo,
+                                             root_joint=pin.JointModelFreeFlyer() if robot.floating_base else None)
+        loaded = legged.load_example_robot(robot.section.name)
+        return loaded if undo is None else viz.RobotVisual(loaded.model, loaded.visual_model, undo)
+
+    return visual
+
+
+# -- checks against the model --------------------------------------------------------------------------------------
+def _actuated_joints(robot: RobotSection, table: Table, model, legged) -> list | None:
+    """``[robot] actuated_joints``: None (every joint but a free-flyer root) or the model's own joints; an unknown
+    name gets its close matches."""
+    if robot.actuated_joints is None:
+        return None
+    joints = list(model.names)[1:]  # names[0] is the universe
+    root = joints[0] if legged.has_free_flyer(model) else None
+    for name in robot.actuated_joints:
+        if name == root:
+            table.fail(f"[robot] actuated_joints names the free-flyer root joint {name!r}, which no motor drives")
+        if name not in joints:
+            hint = legged._did_you_mean(name, [j for j in joints if j != root])
+            table.fail(f"[robot] actuated_joints names {name!r}, which is not a joint of the model{hint}")
+    return list(robot.actuated_joints)
+
+
+def _frame_of(table: Table, key: str, frame: str, model, legged) -> None:
+    """A frame name of ``table``'s ``key`` must be in the model: the model's error (with its close matches),
+    naming the key."""
+    try:
+        legged.frame_id(model, frame)
+    except ModelLoadError as exc:
+        raise ModelLoadError(f"{table.where(key)}: {exc}") from None  # parse_config prefixes the file
+
+
+def _relabelling(contacts: ContactsSection, table: Table, model, legged):
+    """(the Relabelling of ``[contacts] relabel`` or None, the frames of ``after`` under their names after it)."""
+    if contacts.relabel is None:
+        return None, list(contacts.after)
+    R = np.asarray(contacts.relabel, dtype=float)
+    if model.nq != model.nv:
+        table.fail(f"[contacts] relabel needs a robot whose configuration is a vector space (nq = nv, the same matrix "
+                   f"acting on q and v); this one has nq = {model.nq}, nv = {model.nv} (a free-flyer base or "
+                   f"continuous joints)")
+    if R.shape != (model.nv, model.nv):
+        table.fail(f"[contacts] relabel must be nv = {model.nv} lists of {model.nv} numbers, got {len(R)} lists")
+    singular = np.linalg.svd(R, compute_uv=False)
+    if not singular[-1] > 1e-12 * singular[0]:
+        table.fail("[contacts] relabel must be invertible (a relabelling renames the coordinates)")
+    for old, new in contacts.relabel_frames.items():
+        _frame_of(table, "relabel_frames", old, model, legged)
+    return legged.linear_relabelling(model, R), [contacts.relabel_frames.get(f, f) for f in contacts.after]
+
+
+def _check_length(table: Table, key: str, values, length: int, what: str) -> None:
+    if len(values) != length:
+        table.fail(f"{table.where(key)} must have {length} numbers{what}, got {len(values)}")
+
+
+def _configuration(table: Table, key: str, rm, legged) -> np.ndarray:
+    """A configuration key: absent (the "standing" reference, else the neutral configuration), a reference name of
+    the model's SRDF, or nq numbers; checked by :func:`_checked_configuration`."""
+    value = table.raw(key, None)
+    nq = rm.model.nq
+    where = table.where(key) if table.has(key) else f"{table.where(key)} (its default)"
+    if value is None:
+        q = rm.reference("standing")
+    elif isinstance(value, str):
+        if value not in rm.references:
+            known = ", ".join(map(repr, rm.references)) or "none"
+            table.fail(f"{table.where(key)} {value!r} is not a reference configuration of the model (known: {known}); "
+                       f"give a name or a list of nq = {nq} numbers")
+        q = rm.references[value].copy()
+    else:
+        q = table.numbers(key, nq, what=f" (nq = {nq})")
+    return _checked_configuration(q, where, table, rm.model, legged)
+
+
+def _checked_configuration(q, where: str, table: Table, model, legged) -> np.ndarray:
+    """The one check of every configuration a config reads (x0's q, ``configuration``, ``reference_configuration``,
+    what a lift or a touchdown reference makes of them): nq finite numbers, a free-flyer base within
+    :data:`MAX_DISTANCE` of the origin, and the normalised coordinates of every joint that has them of unit norm
+    (:func:`rh_ddp.legged.unnormalised_joint`)."""
+    q = np.asarray(q, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(q))
+    if bad.size:
+        table.fail(f"{where}[{bad[0]}] must be finite, got {q[bad[0]]}")
+    if legged.has_free_flyer(model):
+        far = np.flatnonzero(np.abs(q[:3]) > MAX_DISTANCE)
+        if far.size:
+            table.fail(f"{where}[{far[0]}] (the base position) must be within ±{MAX_DISTANCE:g} {WHY_DISTANCE}, "
+                       f"got {q[far[0]]:g}")
+    joint = legged.unnormalised_joint(model, q, UNIT_NORM_TOL)
+    if joint is not None:
+        name, start, stop, what = joint
+        table.fail(f"{where}[{start}:{stop}], the {what} of joint {name!r}, must have unit norm, got norm "
+                   f"{np.linalg.norm(q[start:stop]):.6g}")
+    return q
+
+
+def _check_fits(source: str, size: resources.PlanSize, timing: Table, doc: dict, implied: frozenset,
+                dt_adjustable: bool) -> None:
+    """Refuse, naming the key, a config whose solves or grid evaluation need more memory than the machine has
+    available (:mod:`rh_ddp.resources`); called before the problem is built or anything rolled out."""
+    available = resources.available_bytes()
+    if available is None:
+        return
+    have = f"more than the {resources.format_bytes(available)} this machine has available"
+    need = resources.plan_bytes(size)
+    if need > available:
+        if size.vertices > 1 and resources.plan_bytes(dataclasses.replace(size, vertices=1)) <= available:
+            raise ConfigError(
+                f"{source}: [disturbance] has nd = {size.nd} components, so D has 2^{size.nd} = "
+                f"{resources.format_count(size.vertices)} vertices, each rolled out at every line-search trial, and "
+                f"the RH-DDP solve needs about {resources.format_bytes(need)}, {have}; disturb fewer velocity "
+                f"coordinates.")
+        default = " (the default)" if ("timing", "horizon") in implied or not timing.has("horizon") else ""
+        raise ConfigError(
+            f"{source}: [timing] horizon = {int_text(size.horizon)}{default} needs about "
+            f"{resources.format_bytes(need)} for the solves, {have}; use a shorter horizon"
+            f"{' or a larger dt' if dt_adjustable else ''}.")
+    need = resources.evaluation_bytes(size)
+    if need > available:
+        given = isinstance(doc.get("evaluation"), dict) and "grid" in doc["evaluation"]
+        raise ConfigError(
+            f"{source}: [evaluation] grid = {int_text(size.grid)}{'' if given else ' (the default)'} means "
+            f"{int_text(size.grid)}^{size.nd} = {resources.format_count(size.grid_rollouts)} closed-loop rollouts "
+            f"of n = {int_text(size.horizon)} steps, which need about {resources.format_bytes(need)}, {have}; use a "
+            f"smaller grid or a shorter horizon.")
+
+
+def _check_costs_at_x0(problem: HybridProblem, source: str, x0_keys: list, costs: Table) -> None:
+    """The costs the first rollout starts with must be finite: the running cost's state terms at x0 (with u = u_ref),
+    the running cost at x0 with zero controls (the warm starts' first control), the terminal cost at x0; a
+    non-finite one is refused naming the keys it is computed from."""
+    references = [(costs, k) for k in ("reference_configuration", "reference_velocity", "reference_base_xy")]
+    state = [(costs, "state_weights"), (costs, "frame_targets")] + references
+    control = [(costs, "control_weights"), (costs, "control_reference")]
+    terminal = [(costs, "terminal_weights"), (costs, "terminal_frame_targets")] + references
+    rc = next(node for node in problem.nodes if node.has_control).cost
+    tc, x0 = problem.terminal_cost, problem.x0
+    u_ref = getattr(rc, "u_ref", np.zeros(problem.nu))
+    with np.errstate(all="ignore"):
+        values = (("the running cost at x0 and u = u_ref", float(rc.value(x0, u_ref)), state),
+                  ("the running cost at x0 and u = 0", float(rc.value(x0, np.zeros(problem.nu))), control),
+                  ("the terminal cost at x0", float(tc.value(x0)), terminal))
+    for what, value, keys in values:
+        if not math.isfinite(value):
+            named = keys_text(keys + x0_keys)
+            raise ConfigError(f"{source}: {what} is {value}, not a finite number: check "
+                              f"{named or 'the weights and x0'}.")

@@ -1,0 +1,469 @@
+"""The sections of a config, one frozen dataclass each: its keys (the fields), their types, ranges and defaults.
+
+``Section.read(doc, source)`` takes one section of the parsed TOML document in the manner of
+:meth:`rh_ddp.solver.SolverOptions.from_mapping`: a key that is not a field is refused with the known ones, each
+value is read by its field's reader (a type, a range, a length where it does not depend on the robot) and
+:meth:`Section.check` relates the keys of the section. What depends on the robot model (frame and joint names,
+lengths nq, nv, nu, the weights' blocks) is checked when the config is built (:mod:`rh_ddp.config.build`). The
+README's key tables are tested against these classes (``tests/test_config_schema.py``): every field is a row of
+its section's table and every row a field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Callable, ClassVar
+
+import numpy as np
+
+from ..errors import RhDdpError
+from ..solver import SolverOptions
+from .values import (DEFAULT_GRID, DEFAULT_PD_GAINS, MAX_DISTANCE, MAX_DT, MAX_SCALE, MAX_SPEED, WHY_DISTANCE,
+                     WHY_DT, WHY_SPEED, ConfigError, Table, as_number, as_numbers, check_psd, check_weight_size,
+                     describe, int_text)
+
+def key(read: Callable[[Table, str], Any] | None, default: Any = None, required: bool = False,
+        factory: Callable[[], Any] | None = None):
+    """A section's key: ``read(table, name)`` returns its value (refusing a wrong one); ``default`` (or
+    ``factory()``) when the file does not give it; ``required``: the file must."""
+    metadata = {"read": read, "required": required}
+    if factory is not None:
+        return field(default_factory=factory, metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+class Section:
+    """A TOML section as a frozen dataclass; subclasses set ``TITLE`` (the section's name) and their keys."""
+
+    TITLE: ClassVar[str]
+
+    @classmethod
+    def keys(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def read(cls, doc: dict, source: str):
+        """(the section, its Table): the values of ``doc[TITLE]`` (an empty table if absent), each checked."""
+        table = Table(doc.get(cls.TITLE, {}), cls.TITLE, source, cls.keys())
+        values = {}
+        for f in fields(cls):
+            if table.has(f.name):
+                values[f.name] = f.metadata["read"](table, f.name)
+            elif f.metadata["required"]:
+                table.fail(f"{table.where(f.name)} is required")
+        section = cls(**values)
+        section.check(table)
+        return section, table
+
+    def check(self, table: Table) -> None:
+        """Checks between the section's keys (none by default)."""
+
+
+# -- readers -------------------------------------------------------------------------------------------------------
+def _string(choices=None):
+    return lambda t, k: t.string(k, choices=choices)
+
+
+def _boolean(t: Table, k: str):
+    return t.boolean(k)
+
+
+def _strings(t: Table, k: str):
+    return tuple(t.strings(k))
+
+
+def _integer(minimum):
+    return lambda t, k: t.integer(k, minimum=minimum)
+
+
+def _number(**limits):
+    return lambda t, k: t.number(k, **limits)
+
+
+def _numbers(length=None, **limits):
+    return lambda t, k: t.numbers(k, length, **limits)
+
+
+def _raw(t: Table, k: str):
+    return t.raw(k)
+
+
+# -- [robot] -------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RobotSection(Section):
+    """``[robot]``: exactly one of ``name``, ``urdf`` (a model robot) or ``builtin`` (the form of earlier
+    versions, read by the robot module it names)."""
+
+    TITLE: ClassVar[str] = "robot"
+    name: str | None = key(_string())
+    urdf: str | None = key(_string())
+    floating_base: bool = key(_boolean, True)
+    package_dirs: tuple[str, ...] = key(_strings, ())
+    actuated_joints: tuple[str, ...] | None = key(_strings)
+    builtin: str | None = key(_string())
+    scenario: str | None = key(_string())
+
+    def check(self, table: Table) -> None:
+        given = [k for k in ("name", "urdf", "builtin") if table.has(k)]
+        if len(given) != 1:
+            table.fail("[robot] needs exactly one of name (an example-robot-data robot), urdf (a file) or builtin"
+                       + (f", got {' and '.join(given)}" if given else ""))
+        if self.builtin is not None:
+            return  # the builtin's own keys are its module's to check
+        if table.has("scenario"):
+            table.fail("[robot] scenario applies only to a builtin robot")
+        if self.name is not None:
+            for k in ("floating_base", "package_dirs"):
+                if table.has(k):
+                    table.fail(f"[robot] {k} applies only to a urdf (a robot by name comes as it is)")
+            if "/" in self.name or "\\" in self.name or self.name.lower().endswith(".urdf"):
+                table.fail(f"[robot] name must be a robot name, got the path {self.name!r}; give a file as urdf = ...")
+        if self.actuated_joints is not None and not self.actuated_joints:
+            table.fail("[robot] actuated_joints is empty: name the joints the motors drive, or leave the key out to "
+                       "actuate every joint but a free-flyer root")
+
+
+# -- [contacts] ----------------------------------------------------------------------------------------------------
+def _relabel(t: Table, k: str):
+    value = t.raw(k)
+    if not isinstance(value, list) or not value or not all(isinstance(row, list) for row in value):
+        t.fail(f"{t.where(k)} must be a square list of lists of numbers (row i: coordinate i after the relabelling "
+               f"as a combination of those before), got {describe(value)}")
+    return tuple(tuple(as_numbers(row, f"{t.where(k)}[{i}]", t)) for i, row in enumerate(value))
+
+
+def _frame_map(t: Table, k: str):
+    value = t.table(k)
+    for old, new in value.items():
+        if not isinstance(new, str):
+            t.fail(f"{t.where(k)}.{old} must be a frame name, got {describe(new)}")
+    return dict(value)
+
+
+@dataclass(frozen=True)
+class ContactsSection(Section):
+    """``[contacts]``: the contact frames before and after the impact, their type, the projection and the
+    relabelling (frame names are checked against the model when the config is built)."""
+
+    TITLE: ClassVar[str] = "contacts"
+    before: tuple[str, ...] = key(_strings, ())
+    after: tuple[str, ...] = key(_strings, required=True)
+    impact: tuple[str, ...] = key(_strings, required=True)
+    type: str = key(_string(), "3d")             # one of rh_ddp.legged.CONTACT_ROWS, checked when built
+    projection: str = key(_string(("keep", "energy")), "keep")
+    ground_height: float = key(_number(bound=MAX_DISTANCE, why=WHY_DISTANCE), 0.0)
+    touchdown_constraint: bool | None = key(_boolean)
+    baumgarte_omega: float | None = key(_number(minimum=0.0))  # None: rh_ddp.legged.BAUMGARTE_OMEGA
+    relabel: tuple[tuple[float, ...], ...] | None = key(_relabel)
+    relabel_frames: dict = key(_frame_map, factory=dict)
+
+    def check(self, table: Table) -> None:
+        if self.relabel is not None and any(len(row) != len(self.relabel) for row in self.relabel):
+            table.fail(f"[contacts] relabel must be square (nv lists of nv numbers), got {len(self.relabel)} rows of "
+                       f"{', '.join(sorted({str(len(r)) for r in self.relabel}))} numbers")
+        if self.relabel_frames and self.relabel is None:
+            table.fail("[contacts] relabel_frames renames frames at a relabelling: it needs [contacts] relabel")
+        names = list(self.relabel_frames.values())
+        if len(set(names)) != len(names) or set(names) != set(self.relabel_frames):
+            table.fail(f"[contacts] relabel_frames must be a permutation of the frames it names (each renamed frame "
+                       f"takes the name of another one it renames), got {self.relabel_frames}")
+
+
+
+# -- [disturbance] -------------------------------------------------------------------------------------------------
+def _coordinates(t: Table, k: str):
+    value = t.raw(k)
+    if not isinstance(value, list) or not value:
+        t.fail(f"{t.where(k)} must be a non-empty list (one entry per component of d)")
+    out, component_of = [], {}
+    for j, entry in enumerate(value):
+        entry = entry if isinstance(entry, list) else [entry]
+        if not entry or any(isinstance(i, bool) or not isinstance(i, int) for i in entry):
+            t.fail(f"{t.where(k)}[{j}] must be a velocity index or a non-empty list of them, got {describe(value[j])}")
+        for i in entry:
+            if i in component_of:
+                t.fail(f"{t.where(k)}[{j}] repeats velocity index {i} of coordinates[{component_of[i]}]: each velocity "
+                       f"coordinate takes one component of d")
+            component_of[i] = j
+        out.append(tuple(entry))
+    return tuple(out)
+
+
+def _nominal(t: Table, k: str):
+    value = t.raw(k)
+    return tuple(as_numbers(value, t.where(k), t)) if isinstance(value, list) else as_number(value, t.where(k), t)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
+class DisturbanceSection(Section):
+    """``[disturbance]``: D = the box [lower, upper] (it must contain 0, checked when it is built), nd = its length;
+    component j of d scales or offsets the post-impact velocity coordinates ``coordinates[j]``."""
+
+    TITLE: ClassVar[str] = "disturbance"
+    coordinates: tuple[tuple[int, ...], ...] = key(_coordinates, required=True)
+    kinds: Any = key(_raw, "scale")
+    nominal: Any = key(_nominal)
+    lower: np.ndarray = key(_numbers(), required=True)
+    upper: np.ndarray = key(_numbers(), required=True)
+
+    @property
+    def nd(self) -> int:
+        return len(self.coordinates)
+
+    def kind_list(self) -> list[str]:
+        return [self.kinds] * self.nd if isinstance(self.kinds, str) else list(self.kinds)
+
+    def check(self, table: Table) -> None:
+        nd = self.nd
+        kinds = self.kind_list() if isinstance(self.kinds, (str, list)) else []
+        if len(kinds) != nd or any(kd not in ("scale", "offset") for kd in kinds):
+            table.fail(f"[disturbance] kinds must be 'scale' or 'offset', or a list of {nd} of them, got "
+                       f"{describe(self.kinds)}")
+        what = f" (one per entry of coordinates, nd = {nd})"
+        if isinstance(self.nominal, tuple) and len(self.nominal) != nd:
+            table.fail(f"[disturbance] nominal must have {nd} numbers, got {len(self.nominal)}")
+        for name in ("lower", "upper"):
+            if len(getattr(self, name)) != nd:
+                table.fail(f"[disturbance] {name} must have {nd} numbers{what}, got {len(getattr(self, name))}")
+        nominal = np.broadcast_to(np.asarray([1.0 if kd == "scale" else 0.0 for kd in kinds] if self.nominal is None
+                                             else self.nominal, dtype=float), (nd,))
+        for j, kind in enumerate(kinds):  # nominal + d on every side of the box
+            limit, why = ((MAX_SCALE, "(a larger factor on a post-impact velocity is no uncertainty of an impact)")
+                          if kind == "scale" else (MAX_SPEED, WHY_SPEED))
+            for name in ("lower", "upper"):
+                d = getattr(self, name)[j]
+                with np.errstate(over="ignore"):
+                    value = nominal[j] + d
+                if not abs(value) <= limit:
+                    table.fail(f"[disturbance] {name}[{j}] = {d:g} makes the {kind} nominal + d = {value:g} on the "
+                               f"post-impact velocity; it must be within ±{limit:g} {why}")
+
+
+# -- [timing] ------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TimingSection(Section):
+    """``[timing]``: the time step, the horizon n and the reset step m (the impact is x_{m+1} = P(x_m; d))."""
+
+    TITLE: ClassVar[str] = "timing"
+    dt: float = key(_number(positive=True, maximum=MAX_DT, why=WHY_DT), required=True)
+    horizon: int = key(_integer(2), required=True)
+    reset_step: int = key(_integer(1), required=True)
+
+    def check(self, table: Table) -> None:
+        if self.reset_step >= self.horizon:
+            table.fail(f"[timing] reset_step must be smaller than horizon = {int_text(self.horizon)}, got "
+                       f"{int_text(self.reset_step)}")
+
+
+# -- [initial_state] -----------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
+class InitialStateSection(Section):
+    """``[initial_state]``: either ``x0`` alone, or the parts it is built from."""
+
+    TITLE: ClassVar[str] = "initial_state"
+    x0: np.ndarray | None = key(_numbers())
+    configuration: Any = key(_raw)
+    velocity: np.ndarray | None = key(_numbers(bound=MAX_SPEED, why=WHY_SPEED))
+    base_offset: np.ndarray | None = key(_numbers(3, bound=MAX_DISTANCE, why=WHY_DISTANCE))
+    lift_to_touchdown: bool = key(_boolean, False)
+
+    def check(self, table: Table) -> None:
+        if table.has("x0"):
+            others = [k for k in table.data if k != "x0"]
+            if others:
+                table.fail(f"[initial_state] x0 gives the whole state; drop {others[0]}")
+
+
+# -- [costs] -------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
+class FrameTarget:
+    """One ``{frame, target, weight}`` entry of ``frame_targets``: (p_f(q) − target)ᵀW(p_f(q) − target)."""
+
+    frame: str
+    target: np.ndarray
+    weight: Any          # a non-negative number or a symmetric PSD 3x3 matrix
+    table: Table         # for messages naming the entry
+
+
+def _frame_targets(t: Table, k: str):
+    entries = t.raw(k)
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        t.fail(f"[costs] {k} must be an array of tables {{frame = ..., target = [x, y, z], weight = ...}}")
+    out = []
+    for i, entry in enumerate(entries):
+        sub = Table(entry, f"costs.{k}[{i}]", t.source, ("frame", "target", "weight"))
+        frame = sub.string("frame")
+        target = sub.numbers("target", 3, bound=MAX_DISTANCE, why=WHY_DISTANCE)
+        weight = sub.raw("weight", 1.0)
+        where = f"[{sub.name}] weight"
+        if isinstance(weight, list):
+            if len(weight) != 3 or not all(isinstance(row, list) for row in weight):
+                sub.fail(f"{where} must be a number or a 3x3 list of lists")
+            weight = np.array([as_numbers(row, where, sub, 3) for row in weight])
+            check_psd(weight, where, sub)
+        else:
+            weight = as_number(weight, where, sub)
+            if weight < 0:
+                sub.fail(f"{where} must be non-negative, got {weight:g}")
+            check_weight_size(weight, where, sub)
+        out.append(FrameTarget(frame, target, weight, sub))
+    return tuple(out)
+
+
+def _base_xy(t: Table, k: str):
+    value = t.raw(k)
+    if value == "touchdown":
+        return value
+    if isinstance(value, list):
+        return as_numbers(value, t.where(k), t, 2, bound=MAX_DISTANCE, why=WHY_DISTANCE)
+    t.fail(f"[costs] reference_base_xy must be 'touchdown' or [x, y], got {describe(value)}")
+
+
+def _control_reference(t: Table, k: str):
+    value = t.raw(k)
+    if value == "static":
+        return value
+    if isinstance(value, list):
+        return as_numbers(value, t.where(k), t)
+    t.fail(f"[costs] control_reference must be 'static' or a list of nu numbers, got {describe(value)}")
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
+class CostsSection(Section):
+    """``[costs]``: l = (x ⊖ x_ref)ᵀQ(x ⊖ x_ref) + (u − u_ref)ᵀR(u − u_ref) + frame terms, l_f likewise with Q_f
+    (no factor ½; Q and Q_f on the tangent space). The weights' sizes and blocks depend on the model: they are
+    read when the config is built."""
+
+    TITLE: ClassVar[str] = "costs"
+    state_weights: Any = key(_raw, 0.0)
+    control_weights: Any = key(_raw, 1e-3)
+    terminal_weights: Any = key(_raw, 1.0)
+    reference_configuration: Any = key(_raw)
+    reference_velocity: np.ndarray | None = key(_numbers(bound=MAX_SPEED, why=WHY_SPEED))
+    reference_base_xy: Any = key(_base_xy)
+    control_reference: Any = key(_control_reference)
+    frame_targets: tuple[FrameTarget, ...] = key(_frame_targets, ())
+    terminal_frame_targets: tuple[FrameTarget, ...] = key(_frame_targets, ())
+
+
+# -- [solver] ------------------------------------------------------------------------------------------------------
+def _warm_start(t: Table, k: str):
+    value = t.raw(k)
+    if isinstance(value, str):
+        return t.string(k, choices=("zeros", "pd"))
+    if isinstance(value, list) and value and all(isinstance(row, list) for row in value):
+        rows = [as_numbers(row, f"{t.where(k)}[{i}]", t) for i, row in enumerate(value)]
+        if len({len(r) for r in rows}) != 1:
+            t.fail(f"{t.where(k)} must be lists of nu numbers each, got lists of {sorted({len(r) for r in rows})}")
+        return np.array(rows)
+    t.fail(f"{t.where(k)} must be 'zeros', 'pd' or a list of controls (lists of nu numbers, u_0 first), got "
+           f"{describe(value)}")
+
+
+def _gains(t: Table, k: str):
+    gains = t.numbers(k, 2, what=" ([kp, kd])")
+    if np.any(gains < 0):
+        t.fail(f"[solver] warm_start_gains must be non-negative (a PD that pulls towards the reference), got "
+               f"[{gains[0]:g}, {gains[1]:g}]")
+    return tuple(gains)
+
+
+#: The plan's own keys of [solver]; the others are SolverOptions fields.
+_WARM_START_KEYS = ("warm_start", "warm_start_gains", "rh_warm_start")
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
+class SolverSection(Section):
+    """``[solver]``: the warm starts, and every :class:`~rh_ddp.solver.SolverOptions` field for both solves,
+    overridden per method by ``[solver.hs]`` / ``[solver.rh]`` (held as ``hs``, ``rh``)."""
+
+    TITLE: ClassVar[str] = "solver"
+    warm_start: Any = key(_warm_start, "zeros")
+    warm_start_gains: tuple[float, float] = key(_gains, DEFAULT_PD_GAINS)
+    rh_warm_start: str = key(_string(("result", "controls")), "result")
+    hs: SolverOptions = key(None, factory=SolverOptions)
+    rh: SolverOptions = key(None, factory=SolverOptions)
+
+    @classmethod
+    def read(cls, doc: dict, source: str):
+        data = doc.get("solver", {})
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: [solver] must be a table.")
+        table = Table({k: data[k] for k in data if k in _WARM_START_KEYS}, "solver", source, _WARM_START_KEYS)
+        values = {f.name: f.metadata["read"](table, f.name) for f in fields(cls)
+                  if f.name in _WARM_START_KEYS and table.has(f.name)}
+        common = {k: v for k, v in data.items() if k not in _WARM_START_KEYS and k not in ("hs", "rh")}
+        for method in ("hs", "rh"):
+            override = data.get(method, {})
+            if not isinstance(override, dict):
+                table.fail(f"[solver.{method}] must be a table of solver options")
+            values[method] = _solver_options(method, dict(common, **override), override, table)
+        section = cls(**values)
+        section.check(table)
+        return section, table
+
+    def check(self, table: Table) -> None:
+        if table.has("warm_start_gains") and not (isinstance(self.warm_start, str) and self.warm_start == "pd"):
+            table.fail("[solver] warm_start_gains applies only to warm_start = 'pd'")
+
+
+def _solver_options(method: str, values: dict, override: dict, table: Table) -> SolverOptions:
+    """SolverOptions from the merged [solver] and [solver.hs|rh] values, each type-checked first (naming its key:
+    ``from_mapping`` names an unknown one with the known ones)."""
+    defaults = SolverOptions()
+    for name, value in values.items():
+        where = f"[solver.{method}] {name}" if name in override else f"[solver] {name}"
+        default = getattr(defaults, name, None)
+        if default is None:
+            continue  # an unknown name: from_mapping names it with the known ones
+        if isinstance(default, bool):
+            ok, what = isinstance(value, bool), "true or false"
+        elif isinstance(default, str):
+            ok, what = isinstance(value, str), "a string"
+        elif isinstance(default, int):
+            ok, what = isinstance(value, int) and not isinstance(value, bool), "an integer"
+        else:  # a float option: finite, and an integer too large for a float is refused here, not overflowed
+            values[name] = as_number(value, where, table)
+            continue
+        if not ok:
+            table.fail(f"{where} must be {what}, got {describe(value)}")
+    try:
+        return SolverOptions.from_mapping(values)
+    except RhDdpError as exc:
+        where = f"[solver.{method}]" if set(override) else "[solver]"
+        raise ConfigError(f"{table.source}: {where} {str(exc).rstrip('.')}.") from None
+
+
+# -- [evaluation] and [fall] ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EvaluationSection(Section):
+    """``[evaluation]``: the closed-loop grid over D both plans are evaluated on (the vertices included)."""
+
+    TITLE: ClassVar[str] = "evaluation"
+    grid: int = key(_integer(2), DEFAULT_GRID)
+
+
+def _frame_heights(t: Table, k: str):
+    value = t.table(k)
+    return {frame: as_number(h, f"{t.where(k)}.{frame}", t, MAX_DISTANCE, WHY_DISTANCE) for frame, h in value.items()}
+
+
+@dataclass(frozen=True)
+class FallSection(Section):
+    """``[fall]``: when a closed-loop rollout counts as a fall (at some time; a non-finite state always does)."""
+
+    TITLE: ClassVar[str] = "fall"
+    min_base_height: float | None = key(_number(bound=MAX_DISTANCE, why=WHY_DISTANCE))
+    max_tilt: float | None = key(_number(positive=True, maximum=math.pi, why="rad (π is upside down)"))
+    min_frame_height: dict = key(_frame_heights, factory=dict)
+
+    def rule(self) -> dict:
+        """The rule as the report shows it: {"min_base_height": h, "max_tilt": a, "min_<frame>_height": h}."""
+        out = {k: getattr(self, k) for k in ("min_base_height", "max_tilt") if getattr(self, k) is not None}
+        return out | {f"min_{frame}_height": h for frame, h in self.min_frame_height.items()}
+
+
+#: Every section of a model robot's config, in the order of the README.
+SECTIONS = (RobotSection, ContactsSection, DisturbanceSection, TimingSection, InitialStateSection, CostsSection,
+            SolverSection, EvaluationSection, FallSection)
