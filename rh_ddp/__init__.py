@@ -3,7 +3,7 @@
 The public API is what this module re-exports; everything else is internal.
 """
 
-from .costs import QuadraticRunningCost, QuadraticTerminalCost
+from .costs import QuadraticRunningCost, QuadraticTerminalCost, RunningCost, TerminalCost
 from .double_integrator import double_integrator_problem
 from .errors import (DisturbanceSetError, ModelLoadError, OptionError, ProblemDefinitionError, RhDdpError,
                      ShapeError)
@@ -19,7 +19,7 @@ __version__ = "0.1.0"
 __all__ = [
     "AffineReset", "DDPSolver", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
     "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
-    "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "ShapeError", "ShiftedReset",
-    "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "VerboseLog", "double_integrator_problem", "evaluate",
+    "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "RunningCost", "ShapeError", "ShiftedReset",
+    "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "TerminalCost", "VerboseLog", "double_integrator_problem", "evaluate",
     "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "worst_case_value",
 ]

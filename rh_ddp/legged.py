@@ -111,7 +111,9 @@ Costs (no factor ½, as in the paper)
 :class:`ManifoldRunningCost`: :math:`l = (x \ominus x_r)^\top Q (x \ominus x_r) + (u - u_r)^\top R (u - u_r)
 + \sum_f (p_f(q) - p_f^*)^\top W_f (p_f(q) - p_f^*)`, with the tangent gradient l_x = 2 J_dᵀ Q (x ⊖ x_r) + ...,
 J_d = ∂(x ⊖ x_r)/∂x (``pin.dDifference``), and the Gauss–Newton Hessian l_xx = 2 J_dᵀ Q J_d + 2 J_pᵀ W J_p
-(J_p the frame's world-aligned translation Jacobian). :class:`ManifoldTerminalCost` likewise.
+(J_p the frame's world-aligned translation Jacobian). :class:`ManifoldTerminalCost` likewise. The state part is
+:class:`rh_ddp.costs.QuadraticRunningCost`/:class:`~rh_ddp.costs.QuadraticTerminalCost` on the
+:class:`MultibodyState` (one implementation); these subclasses add the frame terms.
 
 What the robot modules (``robots/``) and the configs (:mod:`rh_ddp.config`) share lives here once: a linear
 relabelling from a matrix (:func:`linear_relabelling`), the joint-PD warm start (:func:`pd_warm_start`), the fall
@@ -132,7 +134,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .costs import _symmetric_psd
+from .costs import QuadraticRunningCost, QuadraticTerminalCost, _symmetric_psd
 from .errors import DisturbanceSetError, ModelLoadError, ProblemDefinitionError, ShapeError
 from .problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, StateConstraint,
                       StepConstraint, as_finite_array)
@@ -1269,83 +1271,68 @@ class FrameTranslationTerm:
         return 2.0 * J.T @ self.W @ r, 2.0 * J.T @ self.W @ J
 
 
-class _ManifoldStateTerm:
-    def __init__(self, state: MultibodyState, Q, x_ref, frame_terms, name):
-        self.state = state
-        self.Q = _symmetric_psd(Q, name, strict=False)
-        if self.Q.shape != (state.ndx, state.ndx):
-            raise ShapeError(f"{name} must be (ndx, ndx) = ({state.ndx}, {state.ndx}) (tangent space), "
-                             f"got {self.Q.shape}.")
-        self.x_ref = state.zero() if x_ref is None else as_finite_array(x_ref, (state.nx,), "x_ref")
-        self.frame_terms = list(frame_terms)
-
-    def state_value(self, x):
-        x = np.asarray(x, dtype=float)
-        dx = self.state.difference(self.x_ref, x)
-        val = np.einsum("...i,ij,...j->...", dx, self.Q, dx)
-        if self.frame_terms:
-            flat = x.reshape(-1, self.state.nx)
-            extra = np.array([sum(t.value(row[:self.state.nq]) for t in self.frame_terms) for row in flat])
-            val = val + extra.reshape(x.shape[:-1])
-        return val
-
-    def state_derivatives(self, x):
-        dx = self.state.difference(self.x_ref, x)
-        Jd = self.state.Jdifference(self.x_ref, x)[1]
-        QJ = self.Q @ Jd
-        l_x, l_xx = 2.0 * QJ.T @ dx, 2.0 * Jd.T @ QJ
-        nv = self.state.nv
-        for t in self.frame_terms:
-            g, H = t.derivatives(np.asarray(x)[:self.state.nq])
-            l_x[:nv] += g
-            l_xx[:nv, :nv] += H
-        return l_x, l_xx
+def _frame_terms_value(terms, nq: int, x) -> np.ndarray:
+    """Σ_f (p_f(q) − p_f*)' W_f (p_f(q) − p_f*) over the leading dimensions of x (..., nx)."""
+    x = np.asarray(x, dtype=float)
+    flat = x.reshape(-1, x.shape[-1])
+    return np.array([sum(t.value(row[:nq]) for t in terms) for row in flat]).reshape(x.shape[:-1])
 
 
-class ManifoldRunningCost(_ManifoldStateTerm):
-    """l(x, u) = (x ⊖ x_ref)' Q (x ⊖ x_ref) + (u − u_ref)' R (u − u_ref) + frame terms; Q (ndx, ndx) ≥ 0, R > 0."""
+def _add_frame_terms(terms, nq: int, nv: int, x, l_x, l_xx) -> None:
+    """Add the frame terms' gradients and Gauss–Newton Hessians at x (nx,) to the q-blocks of l_x, l_xx."""
+    for t in terms:
+        g, H = t.derivatives(np.asarray(x)[:nq])
+        l_x[:nv] += g
+        l_xx[:nv, :nv] += H
+
+
+class ManifoldRunningCost(QuadraticRunningCost):
+    """:class:`~rh_ddp.costs.QuadraticRunningCost` on a :class:`MultibodyState` (its x ⊖ x_ref by
+    ``pin.difference``), plus frame terms: l(x, u) = (x ⊖ x_ref)' Q (x ⊖ x_ref) + (u − u_ref)' R (u − u_ref)
+    + Σ_f (p_f(q) − p_f*)' W_f (p_f(q) − p_f*); Q (ndx, ndx) ≥ 0, R > 0."""
 
     def __init__(self, state: MultibodyState, Q, R, x_ref=None, u_ref=None, frame_terms=()):
-        super().__init__(state, Q, x_ref, frame_terms, "the state weight Q")
-        self.R = _symmetric_psd(R, "the control weight R", strict=True)
-        self.u_ref = np.zeros(self.R.shape[0]) if u_ref is None else as_finite_array(u_ref, (self.R.shape[0],), "u_ref")
-
-    def check_dimensions(self, nx: int, nu: int) -> None:
-        if self.state.nx != nx or self.R.shape[0] != nu:
-            raise ProblemDefinitionError(
-                f"running cost is for (nx, nu) = ({self.state.nx}, {self.R.shape[0]}), the dynamics have ({nx}, {nu}).")
+        super().__init__(Q, R, x_ref, u_ref, state=state)
+        self.frame_terms = list(frame_terms)
 
     def value(self, x, u):
-        du = np.asarray(u, dtype=float) - self.u_ref
-        return self.state_value(x) + np.einsum("...i,ij,...j->...", du, self.R, du)
+        val = super().value(x, u)
+        return val + _frame_terms_value(self.frame_terms, self.state.nq, x) if self.frame_terms else val
 
     def derivatives(self, xs, us):
         """(l_x, l_u, l_xx, l_uu, l_ux) stacked over the T rows: (T, ndx), (T, nu), (T, ndx, ndx), ..."""
-        xs, us = np.asarray(xs, dtype=float), np.asarray(us, dtype=float)
-        T, nu, ndx = len(xs), self.R.shape[0], self.state.ndx
-        l_x, l_xx = np.empty((T, ndx)), np.empty((T, ndx, ndx))
-        for k in range(T):
-            l_x[k], l_xx[k] = self.state_derivatives(xs[k])
-        l_u = 2.0 * (us - self.u_ref) @ self.R
-        return l_x, l_u, l_xx, np.broadcast_to(2.0 * self.R, (T, nu, nu)), np.zeros((T, nu, ndx))
+        l_x, l_u, l_xx, l_uu, l_ux = super().derivatives(xs, us)
+        if self.frame_terms:
+            l_x, l_xx = np.array(l_x), np.array(l_xx)
+            for k, x in enumerate(xs):
+                _add_frame_terms(self.frame_terms, self.state.nq, self.state.nv, x, l_x[k], l_xx[k])
+        return l_x, l_u, l_xx, l_uu, l_ux
 
 
-class ManifoldTerminalCost(_ManifoldStateTerm):
-    """l_f(x) = (x ⊖ x_ref)' Q_f (x ⊖ x_ref) + frame terms; Q_f (ndx, ndx) ≥ 0."""
+class ManifoldTerminalCost(QuadraticTerminalCost):
+    """:class:`~rh_ddp.costs.QuadraticTerminalCost` on a :class:`MultibodyState`, plus frame terms:
+    l_f(x) = (x ⊖ x_ref)' Q_f (x ⊖ x_ref) + Σ_f (p_f(q) − p_f*)' W_f (p_f(q) − p_f*); Q_f (ndx, ndx) ≥ 0."""
 
     def __init__(self, state: MultibodyState, Qf, x_ref=None, frame_terms=()):
-        super().__init__(state, Qf, x_ref, frame_terms, "the terminal weight Q_f")
+        super().__init__(Qf, x_ref, state=state)
+        self.frame_terms = list(frame_terms)
 
-    def check_dimensions(self, nx: int, nu: int) -> None:
-        if self.state.nx != nx:
-            raise ProblemDefinitionError(f"terminal cost is for nx = {self.state.nx}, the dynamics have nx = {nx}.")
+    @property
+    def Q(self) -> np.ndarray:
+        """The terminal weight Q_f under the name this class has always given it."""
+        return self.Qf
 
     def value(self, x):
-        return self.state_value(x)
+        val = super().value(x)
+        return val + _frame_terms_value(self.frame_terms, self.state.nq, x) if self.frame_terms else val
 
     def derivatives(self, x):
         """(l_x (ndx,), l_xx (ndx, ndx)) at x (nx,)."""
-        return self.state_derivatives(np.asarray(x, dtype=float))
+        l_x, l_xx = super().derivatives(x)
+        if self.frame_terms:
+            l_x, l_xx = np.array(l_x), np.array(l_xx)
+            _add_frame_terms(self.frame_terms, self.state.nq, self.state.nv, x, l_x, l_xx)
+        return l_x, l_xx
 
 
 # -- switching-surface condition -------------------------------------------------------------------------------
