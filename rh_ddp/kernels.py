@@ -1,20 +1,24 @@
-r"""Compiled kernels of the solver's fast path (numba): the Riccati sweep and linear-quadratic rollouts.
+r"""The solver's compiled kernels (numba), each the package's one implementation of its formulas.
 
-The plain numpy code stays the reference: :func:`rh_ddp.riccati.riccati_step` (one step of eqs. 6–8) and
-:func:`rh_ddp.rollout.simulate` / :func:`rh_ddp.rollout.trajectory_costs`. These kernels compute the same
-formulas step for step, without a Python call or an allocation per step; they differ from the reference only by
-rounding (summation order, one reciprocal per Cholesky pivot), and ``tests/test_fast_path.py`` checks that both
-paths agree to 1e-10.
+The maths, tagged with the paper's equations, is in the modules whose entry points call these kernels:
 
-* :func:`riccati_sweep` runs eqs. (6)–(8) for k = hi−1, …, lo on stacked arrays (``l_x`` (n, nx), ``f_x``
-  (n, nx, nx), …), so it serves any model, linear or not. The solver calls it once on each side of the reset
-  and does the reset's update (eqs. 17–24, :func:`rh_ddp.riccati.reset_step`) between the two calls, with
-  :func:`worst_case_value`, a compiled twin of :func:`rh_ddp.lse.worst_case_value`.
+* :func:`riccati_sweep` — eqs. (6)–(8), the backward recursion over a stage segment k = hi−1, …, lo, called by
+  :func:`rh_ddp.riccati.riccati_sweep` (the derivation is in :mod:`rh_ddp.riccati`). It takes stacked arrays
+  (``l_x`` (n, nx), ``f_x`` (n, nx, nx), …), so it serves any model, linear or not, without a Python call or an
+  allocation per step.
+* :func:`worst_case_kernel` with :func:`lse_gaps`, :func:`beta_paper` (eq. 24) and :func:`beta_tight` (the exact
+  over-approximation condition, by bisection) — eqs. (22)–(24), the value update at a reset with several vertices,
+  called by :func:`rh_ddp.lse.worst_case_value` (the derivation is in :mod:`rh_ddp.lse`).
 * :func:`rollout_linear_quadratic` rolls a policy out under a batch of disturbance scenarios through any number of
   affine reset nodes for affine dynamics ``x' = F x + G u + c`` and returns the costs of eq. (2) for quadratic
   costs. The nodes before the first reset are the same for every scenario, so they are simulated once and copied.
   The solver uses it only when every model declares that structure (``affine()``, ``quadratic()``, see
-  :class:`rh_ddp.rollout.LinearQuadraticRollout`); any other model goes through the generic Python rollout.
+  :class:`rh_ddp.rollout.LinearQuadraticRollout`); any other model goes through the generic rollout
+  (:func:`rh_ddp.rollout.simulate`), which ``tests/test_fast_path.py`` checks it against.
+
+``tests/reference_kernels.py`` holds plain numpy versions of the first two as test oracles; ``tests/test_fast_path.py``
+checks that the solver with either agrees to 1e-10. This module is imported on the first solve, not by
+``import rh_ddp`` (numba's import alone takes 0.2–0.3 s).
 
 Compilation is cached on disk (``cache=True``): next to this file in ``__pycache__`` when that directory is
 writable, otherwise numba's user-wide cache directory, or ``NUMBA_CACHE_DIR`` when set. Where no location is
@@ -31,8 +35,6 @@ from __future__ import annotations
 
 import numpy as np
 import numba
-
-from .lse import BETA_RTOL
 
 
 def _jit(fn=None, **options):
@@ -52,7 +54,7 @@ def dims(size: int) -> tuple:
 
 @_jit
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, nx_t, nu_t):
-    """Eqs. (6)–(8) at k = hi−1, …, lo, as :func:`rh_ddp.riccati.riccati_step` at each step.
+    """Eqs. (6)–(8) at k = hi−1, …, lo (:mod:`rh_ddp.riccati`), one step after the other.
 
     ``V_x`` (nx,), ``V_xx`` (nx, nx) enter as the value expansion at step hi and leave as the one at lo (updated
     in place); ``Ks[k]``, ``kappas[k]`` are written; ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. Returns the
@@ -303,28 +305,21 @@ def _stage(X, U, r, k, xs, us, Ks, kappas, eps, F, G, c, Q, R, x_ref, u_ref, dx,
     return t
 
 
-# -- the reset's worst-case update (eqs. 22–24), compiled -----------------------------------------------------
+# -- the reset's worst-case update (eqs. 22–24) ----------------------------------------------------------
 
-def worst_case_value(A, B, C, alpha: float, beta_rule: str = "tight"):
-    """:func:`rh_ddp.lse.worst_case_value` (eqs. 22–24) in one compiled call, :func:`_worst_case_kernel`.
-
-    The reference stays the definition; this follows it step by step (same formulas, same order, the same
-    bisection for the tight β), and tests/test_fast_path.py checks the two agree on random instances. Compiled
-    because the reference's ~60 small numpy calls (and the tight β's 30–100 evaluations of its condition) cost
-    more than the whole Riccati sweep of a 1000-step double integrator.
-    """
-    from .lse import BETA_RULES, WorstCaseQuadratic
-
-    if beta_rule not in BETA_RULES:
-        raise ValueError(f"beta_rule must be one of {BETA_RULES}, got {beta_rule!r}.")
-    A, B, C = (np.ascontiguousarray(a, dtype=float) for a in (A, B, C))
-    lse0, V_x, V_xx, s, beta, gaps = _worst_case_kernel(A, B, C, float(alpha), beta_rule == "paper")
-    return WorstCaseQuadratic(float(lse0), V_x, V_xx, s, float(beta), gaps)
+# The bisection's relative tolerance on the tight β. Far below what the solver needs, so that a reference
+# implementation that bisects in the same way but rounds differently (tests/reference_kernels.py) lands on the
+# same β to 1e-8 relative or better.
+BETA_RTOL = 1e-13
 
 
 @_jit
-def _worst_case_kernel(A, B, C, alpha, paper_rule):
-    """(LSE_α(C), V_x⁻, V_xx⁻, s, β, gaps) as lse.worst_case_value computes them."""
+def worst_case_kernel(A, B, C, alpha, paper_rule):
+    """(LSE_α(C), V_x⁻, V_xx⁻, s, β, gaps) of eqs. (22)–(24), as :func:`rh_ddp.lse.worst_case_value` returns them.
+
+    Compiled because the same steps as ~60 small numpy calls (and the tight β's 30–100 evaluations of its
+    condition) cost more than the whole Riccati sweep of a 1000-step double integrator.
+    """
     v, nx = B.shape
     # softmax and LSE, shifted by max C (eqs. 12, 14)
     c_max = C[0]
@@ -343,7 +338,8 @@ def _worst_case_kernel(A, B, C, alpha, paper_rule):
         for j in range(v):
             t += B[j, k] * s[j]
         V_x[k] = t
-    # r_i = Σ_j s_j (B_j − B_i): exact for a saturated softmax (no cancellation between V_x and B_i)
+    # r_i = V_x⁻ − B_iᵀ = Σ_j s_j (B_j − B_i): summed this way it is exact for a saturated softmax (no
+    # cancellation between V_x and B_i), so tiny r_i and tiny gaps keep their true ratio.
     r = np.empty((v, nx))
     for i in range(v):
         for k in range(nx):
@@ -351,7 +347,7 @@ def _worst_case_kernel(A, B, C, alpha, paper_rule):
             for j in range(v):
                 t += s[j] * (B[j, k] - B[i, k])
             r[i, k] = t
-    # M = α B'(diag s − s s')B = α Σ_j s_j r_j r_j', symmetrised
+    # M = α B'(diag s − s s')B = α Σ_j s_j r_j r_j' (eq. 14b minus A): a sum of PSD terms, no cancellation either
     M = np.empty((nx, nx))
     for a in range(nx):
         for b in range(nx):
@@ -360,14 +356,30 @@ def _worst_case_kernel(A, B, C, alpha, paper_rule):
                 t += r[j, a] * s[j] * r[j, b]
             M[a, b] = alpha * t
     M = 0.5 * (M + M.T)
-    # gaps g_i = LSE_α(C) − C_i in the log domain (lse.lse_gaps)
+    gaps = lse_gaps(C, alpha)
+    beta_upper = beta_paper(r, gaps)
+    beta = beta_upper if paper_rule else beta_tight(M, r, gaps, beta_upper)
+    V_xx = A + M                                          # eq. (23b)
+    for k in range(nx):
+        V_xx[k, k] += beta
+    return lse0, V_x, 0.5 * (V_xx + V_xx.T), s, beta, gaps
+
+
+@_jit
+def lse_gaps(C, alpha):
+    """g_i = LSE_α(C) − C_i = (1/α) log Σ_j exp(α (C_j − C_i)), in the log domain (≥ 0, exact near 0).
+
+    Σ_j exp(α(C_j − C_i)) = 1 + Σ_{j≠i} exp(α(C_j − C_i)); log1p keeps the gap of the dominant vertex accurate when
+    the others are exponentially small (as :func:`rh_ddp.lse.lse_gaps`).
+    """
+    v = C.shape[0]
     gaps = np.zeros(v)
     for i in range(v):
         big = -np.inf
         for j in range(v):
             if j != i:
                 big = max(big, alpha * (C[j] - C[i]))
-        if not np.isfinite(big):
+        if not np.isfinite(big):  # a single vertex
             gaps[i] = 0.0
         elif big > 0.0:
             t = np.exp(-big)
@@ -381,48 +393,88 @@ def _worst_case_kernel(A, B, C, alpha, paper_rule):
                 if j != i:
                     t += np.exp(alpha * (C[j] - C[i]))
             gaps[i] = np.log1p(t) / alpha
-    # eq. (24): max_i |r_i|² / (2 g_i), a term's limit 0 where both underflow (lse.beta_paper)
-    beta_upper = 0.0
+    return gaps
+
+
+@_jit
+def beta_paper(r, gaps):
+    """Eq. (24): max_i |r_i|² / (2 g_i), each term taken as its limit 0 where both underflow.
+
+    Where g_i underflowed to 0 the softmax is saturated on vertex i: then |r_i|² = O(s²) while g_i = O(s/α) for the
+    tiny weights s of the other vertices, so the term, O(α s), tends to 0.
+    """
+    v, nx = r.shape
+    beta = 0.0
     for i in range(v):
         num = 0.0
         for k in range(nx):
             num += r[i, k] * r[i, k]
         if num > 0.0 and gaps[i] > 0.0:
-            beta_upper = max(beta_upper, num / (2.0 * gaps[i]))
-    if paper_rule:
-        beta = beta_upper
-    else:
-        lam, U = np.linalg.eigh(0.5 * (M + M.T))
-        lam_max = 0.0
-        for k in range(nx):
-            lam[k] = max(lam[k], 0.0)
-            lam_max = max(lam_max, lam[k])
-        w2 = np.empty((v, nx))
-        r_norm2 = np.zeros(v)
-        for i in range(v):
-            for k in range(nx):
-                t = 0.0
-                for a in range(nx):
-                    t += r[i, a] * U[a, k]
-                w2[i, k] = t * t
-                r_norm2[i] += t * t
-        null = lam <= 1e-12 * max(lam_max, 1e-300)
-        beta = _beta_tight_search(lam, w2, r_norm2, null, 2.0 * gaps, beta_upper, BETA_RTOL)
-    V_xx = A + M                                          # eq. (23b)
+            beta = max(beta, num / (2.0 * gaps[i]))
+    return beta
+
+
+@_jit
+def beta_tight(M, r, gaps, beta_upper):
+    """The smallest β ≥ 0 with r_i'(M + βI)⁺ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i (rh_ddp.lse, rule
+    ``tight``), within :data:`BETA_RTOL`.
+
+    One eigendecomposition of M turns each condition into a decreasing scalar function of β; the bisection runs on
+    [0, beta_upper] (eq. (24)'s β, always feasible), on a log scale first (β may be many orders of magnitude below
+    the paper's), then linearly.
+    """
+    v, nx = r.shape
+    lam, U = np.linalg.eigh(0.5 * (M + M.T))
+    lam_max = 0.0
     for k in range(nx):
-        V_xx[k, k] += beta
-    return lse0, V_x, 0.5 * (V_xx + V_xx.T), s, beta, gaps
+        lam[k] = max(lam[k], 0.0)
+        lam_max = max(lam_max, lam[k])
+    w2 = np.empty((v, nx))      # squared coordinates of each r_i in M's eigenbasis
+    r_norm2 = np.zeros(v)
+    for i in range(v):
+        for k in range(nx):
+            t = 0.0
+            for a in range(nx):
+                t += r[i, a] * U[a, k]
+            w2[i, k] = t * t
+            r_norm2[i] += t * t
+    null = lam <= 1e-12 * max(lam_max, 1e-300)   # numerically null directions of M
+    need = 2.0 * gaps
+    if _beta_feasible(0.0, lam, w2, r_norm2, null, need):
+        return 0.0
+    hi = beta_upper
+    while not (hi > 0.0 and _beta_feasible(hi, lam, w2, r_norm2, null, need)):
+        hi = max(2.0 * hi, 1e-300)  # guards rounding at the paper bound; φ → 0 as β grows, so this ends
+    lo = hi * 1e-16
+    if _beta_feasible(lo, lam, w2, r_norm2, null, need):
+        return lo
+    for _ in range(60):
+        mid = np.sqrt(lo * hi)
+        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
+            hi = mid
+        else:
+            lo = mid
+        if hi <= 4.0 * lo:
+            break
+    while hi - lo > BETA_RTOL * hi:
+        mid = 0.5 * (lo + hi)
+        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 @_jit
 def _beta_feasible(beta, lam, w2, r_norm2, null, need):
-    """r_i'(M + βI)⁺ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i, in M's eigenbasis (as lse.beta_tight)."""
+    """φ_i(β) = r_i'(M + βI)⁺ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i, in M's eigenbasis."""
     v, nx = w2.shape
     for i in range(v):
         if r_norm2[i] == 0.0:
-            continue  # where r_i vanishes the condition holds whatever g_i
+            continue  # where r_i vanishes the condition holds whatever g_i (including g_i = 0)
         phi = 0.0
         if beta == 0.0:
+            # r_i must lie in range(M): its weight on the null directions must be negligible
             off = 0.0
             for j in range(nx):
                 if null[j]:
@@ -438,31 +490,3 @@ def _beta_feasible(beta, lam, w2, r_norm2, null, need):
         if not (phi <= need[i]):
             return False
     return True
-
-
-@_jit
-def _beta_tight_search(lam, w2, r_norm2, null, need, beta_upper, rtol):
-    """The bisection of :func:`rh_ddp.lse.beta_tight`, step for step: log scale first, then linear."""
-    if _beta_feasible(0.0, lam, w2, r_norm2, null, need):
-        return 0.0
-    hi = beta_upper
-    while not (hi > 0.0 and _beta_feasible(hi, lam, w2, r_norm2, null, need)):
-        hi = max(2.0 * hi, 1e-300)
-    lo = hi * 1e-16
-    if _beta_feasible(lo, lam, w2, r_norm2, null, need):
-        return lo
-    for _ in range(60):
-        mid = np.sqrt(lo * hi)
-        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
-            hi = mid
-        else:
-            lo = mid
-        if hi <= 4.0 * lo:
-            break
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
-            hi = mid
-        else:
-            lo = mid
-    return hi

@@ -26,6 +26,12 @@ is made an over-approximation of every h_i by β. Two rules for β:
 
 Everything is computed shifted by max C (αC can be in the thousands) and the gaps in the log domain: when the
 softmax saturates, both the numerator of eq. (24) and g_i underflow, and that term's limit is 0.
+
+:func:`worst_case_value` (and :func:`lse_gaps`) run compiled, :func:`rh_ddp.kernels.worst_case_kernel`: the
+package's one implementation of eqs. (22)–(24), the tight β's bisection included (a numpy version is kept in
+``tests/reference_kernels.py`` as the tests' oracle). :mod:`rh_ddp.kernels`, and numba with it, is imported on the
+first call, not by ``import rh_ddp``. :func:`log_sum_exp`, :func:`softmax` and :func:`lse_quadratic` are plain
+numpy.
 """
 
 from __future__ import annotations
@@ -53,21 +59,9 @@ def softmax(y: np.ndarray, alpha: float) -> np.ndarray:
 
 def lse_gaps(C: np.ndarray, alpha: float) -> np.ndarray:
     """g_i = LSE_α(C) - C_i = (1/α) log Σ_j exp(α (C_j - C_i)), in the log domain (≥ 0, exact near 0)."""
-    C = np.asarray(C, dtype=float)
-    # Σ_j exp(α(C_j - C_i)) = 1 + Σ_{j≠i} exp(α(C_j - C_i)); log1p keeps the gap of the dominant vertex accurate
-    # when the others are exponentially small.
-    diff = alpha * (C[None, :] - C[:, None])  # (i, j)
-    np.fill_diagonal(diff, -np.inf)
-    big = diff.max(axis=1)
-    gaps = np.empty(len(C))
-    for i in range(len(C)):
-        if not np.isfinite(big[i]):  # a single vertex
-            gaps[i] = 0.0
-        elif big[i] > 0.0:
-            gaps[i] = (big[i] + np.log(np.exp(-big[i]) + np.exp(diff[i] - big[i]).sum())) / alpha
-        else:
-            gaps[i] = np.log1p(np.exp(diff[i]).sum()) / alpha
-    return gaps
+    from .kernels import lse_gaps as compiled
+
+    return compiled(np.ascontiguousarray(C, dtype=float), float(alpha))
 
 
 def lse_quadratic(A, B, C, x, alpha: float):
@@ -82,73 +76,6 @@ def lse_quadratic(A, B, C, x, alpha: float):
     grad = DH.T @ s
     hess = alpha * DH.T @ (np.diag(s) - np.outer(s, s)) @ DH + A
     return log_sum_exp(H, alpha), grad, hess
-
-
-def beta_paper(r: np.ndarray, gaps: np.ndarray) -> float:
-    """Eq. (24): max_i |r_i|² / (2 g_i), each term taken as its limit 0 where both underflow."""
-    num = np.einsum("ij,ij->i", r, r)
-    terms = np.zeros(len(gaps))
-    live = num > 0.0
-    # Where g_i underflowed to 0 the softmax is saturated on vertex i: then |r_i|² = O(s²) while g_i = O(s/α) for
-    # the tiny weights s of the other vertices, so the term, O(α s), tends to 0.
-    live &= gaps > 0.0
-    terms[live] = num[live] / (2.0 * gaps[live])
-    return float(terms.max(initial=0.0))
-
-
-# The bisection's relative tolerance on β. Tight enough that the compiled twin (rh_ddp.kernels), which bisects in
-# the same way but rounds differently, lands on the same β to well below the 1e-10 the backends must agree to.
-BETA_RTOL = 1e-13
-
-
-def beta_tight(M: np.ndarray, r: np.ndarray, gaps: np.ndarray, beta_upper: float, rtol: float = BETA_RTOL) -> float:
-    """Smallest β ≥ 0 with r_i'(M + βI)^+ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i (DESIGN.md).
-
-    One eigendecomposition of M turns each condition into a decreasing scalar function of β; bisection on
-    [0, beta_upper] (beta_upper = eq. (24)'s β, always feasible) returns a feasible β within ``rtol``.
-    """
-    lam, U = np.linalg.eigh(0.5 * (M + M.T))
-    lam = np.clip(lam, 0.0, None)
-    w2 = (r @ U) ** 2  # (v, nx): squared coordinates of each r_i in M's eigenbasis
-    r_norm2 = w2.sum(axis=1)
-    null = lam <= 1e-12 * max(lam.max(initial=0.0), 1e-300)
-    need = 2.0 * gaps
-
-    def feasible(beta: float) -> bool:
-        if beta == 0.0:
-            # r_i must lie in range(M): its weight on (numerically) null directions must be negligible.
-            if np.any(w2[:, null].sum(axis=1) > 1e-20 * r_norm2):
-                return False
-            phi = (w2[:, ~null] / lam[~null]).sum(axis=1)
-        else:
-            phi = (w2 / (lam + beta)).sum(axis=1)
-        # Where r_i vanishes the condition holds whatever g_i (including g_i = 0).
-        return bool(np.all((phi <= need) | (r_norm2 == 0.0)))
-
-    if feasible(0.0):
-        return 0.0
-    hi = beta_upper
-    while not (hi > 0.0 and feasible(hi)):  # guards rounding at the paper bound; phi -> 0 so this ends
-        hi = max(2.0 * hi, 1e-300)
-    # Bisect on a log scale first (β may be many orders of magnitude below the paper's), then linearly.
-    lo = hi * 1e-16
-    if feasible(lo):
-        return float(lo)
-    for _ in range(60):
-        mid = np.sqrt(lo * hi)
-        if feasible(mid):
-            hi = mid
-        else:
-            lo = mid
-        if hi <= 4.0 * lo:
-            break
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        if feasible(mid):
-            hi = mid
-        else:
-            lo = mid
-    return float(hi)
 
 
 @dataclass
@@ -166,24 +93,15 @@ class WorstCaseQuadratic:
 
 def worst_case_value(A: np.ndarray, B: np.ndarray, C: np.ndarray, alpha: float, beta_rule: str = "tight"
                      ) -> WorstCaseQuadratic:
-    """Eqs. (22)–(24): the quadratic over-approximation of max_i h_i about δx = 0.
+    """Eqs. (22)–(24): the quadratic over-approximation of max_i h_i about δx = 0, with β by ``beta_rule``.
 
-    A (nx, nx) shared Hessian, B (v, nx) rows B_i, C (v,) constants, as in eq. (18).
+    A (nx, nx) shared Hessian, B (v, nx) rows B_i, C (v,) constants, as in eq. (18). One compiled call,
+    :func:`rh_ddp.kernels.worst_case_kernel`.
     """
     if beta_rule not in BETA_RULES:
         raise ValueError(f"beta_rule must be one of {BETA_RULES}, got {beta_rule!r}.")
-    A, B, C = (np.asarray(a, dtype=float) for a in (A, B, C))
-    s = softmax(C, alpha)
-    lse0 = log_sum_exp(C, alpha)
-    V_x = B.T @ s                                    # eq. (23a) with (14a)
-    # r_i = V_x^- - B_i' = Σ_j s_j (B_j - B_i): summed this way it is exact for a saturated softmax (no
-    # cancellation between V_x and B_i), so tiny r_i and tiny gaps keep their true ratio.
-    r = np.einsum("j,ijk->ik", s, B[None, :, :] - B[:, None, :])
-    # α B'(diag s - s s')B = α Σ_j s_j r_j r_j' (eq. 14b minus A): a sum of PSD terms, no cancellation either.
-    M = alpha * (r.T * s) @ r
-    M = 0.5 * (M + M.T)
-    gaps = lse_gaps(C, alpha)
-    beta_upper = beta_paper(r, gaps)
-    beta = beta_upper if beta_rule == "paper" else beta_tight(M, r, gaps, beta_upper)
-    V_xx = A + M + beta * np.eye(len(V_x))           # eq. (23b)
-    return WorstCaseQuadratic(lse0, V_x, 0.5 * (V_xx + V_xx.T), s, beta, gaps)
+    from .kernels import worst_case_kernel
+
+    A, B, C = (np.ascontiguousarray(a, dtype=float) for a in (A, B, C))
+    lse0, V_x, V_xx, s, beta, gaps = worst_case_kernel(A, B, C, float(alpha), beta_rule == "paper")
+    return WorstCaseQuadratic(float(lse0), V_x, V_xx, s, float(beta), gaps)

@@ -20,9 +20,11 @@ Reset step (superscript + = just after, − = just before; expansion about the w
 eq. (11) for a single disturbance, V_x⁻ = P_xᵀV_x⁺, V_xx⁻ = P_xᵀV_xx⁺P_x; otherwise eq. (18) builds
 A, B_i, C_i and :func:`rh_ddp.lse.worst_case_value` returns eqs. (22)–(24).
 
-These functions are the reference. The solver's default fast path runs the same recursion compiled, a whole
-segment of continuous steps per call (:func:`rh_ddp.kernels.riccati_sweep`), and calls :func:`reset_step` at the
-reset with :func:`rh_ddp.kernels.worst_case_value`.
+:func:`riccati_sweep` runs (6)–(8) over a whole stage segment in one compiled call
+(:func:`rh_ddp.kernels.riccati_sweep`, the package's one implementation of the step; a numpy version is kept in
+``tests/reference_kernels.py`` as the tests' oracle). :func:`reset_step` assembles eq. (18) in numpy (a few
+products a reset node) and calls the compiled worst-case update. Numba is imported on the first call, not by
+``import rh_ddp``.
 """
 
 from __future__ import annotations
@@ -34,38 +36,19 @@ import numpy as np
 from .lse import WorstCaseQuadratic, worst_case_value
 
 
-class RiccatiStep(NamedTuple):
-    kappa: np.ndarray
-    K: np.ndarray
-    V_x: np.ndarray
-    V_xx: np.ndarray
-    dV1: float  # κ'Q_u      (linear part of the expected change)
-    dV2: float  # ½κ'Q_uu κ  (quadratic part)
+def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: int, mu: float, Ks, kappas,
+                  dV) -> int | None:
+    """Eqs. (6)–(8) at k = hi−1, …, lo on derivatives stacked over nodes (``l_x`` (n, nx), ``f_x`` (n, nx, nx), …).
 
+    ``V_x``, ``V_xx`` enter as the value expansion at step hi and leave as the one at lo (updated in place);
+    ``Ks[k]``, ``kappas[k]`` are written and ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. Returns None, or the
+    step at which Q_uu + μI is not positive definite (the sweep stops there). Every array C-contiguous float64.
+    """
+    from .kernels import dims, riccati_sweep as compiled
 
-def riccati_step(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, mu: float) -> RiccatiStep | None:
-    """Eqs. (6)–(8) at one time step; None if Q_uu + μI is not positive definite."""
-    Vxx_fx = V_xx @ f_x
-    Vxx_fu = V_xx @ f_u
-    Q_x = l_x + f_x.T @ V_x                      # (6a)
-    Q_u = l_u + f_u.T @ V_x                      # (6b)
-    Q_xx = l_xx + f_x.T @ Vxx_fx                 # (6c), Gauss–Newton: no tensor term
-    Q_uu = l_uu + f_u.T @ Vxx_fu                 # (6d)
-    Q_ux = l_ux + f_u.T @ Vxx_fx                 # (6e)
-    Q_uu_reg = Q_uu + mu * np.eye(len(Q_u))
-    try:
-        L = np.linalg.cholesky(Q_uu_reg)
-    except np.linalg.LinAlgError:
-        return None
-    # Solve (L L') [κ K] = -[Q_u Q_ux] with the Cholesky factor.
-    rhs = np.column_stack([Q_u, Q_ux])
-    sol = -np.linalg.solve(L.T, np.linalg.solve(L, rhs))   # (7)
-    kappa, K = sol[:, 0], sol[:, 1:]
-    KT_Quu = K.T @ Q_uu
-    V_x_new = Q_x + KT_Quu @ kappa + K.T @ Q_u + Q_ux.T @ kappa          # (8b)
-    V_xx_new = Q_xx + KT_Quu @ K + K.T @ Q_ux + Q_ux.T @ K               # (8c)
-    V_xx_new = 0.5 * (V_xx_new + V_xx_new.T)
-    return RiccatiStep(kappa, K, V_x_new, V_xx_new, float(kappa @ Q_u), float(0.5 * kappa @ Q_uu @ kappa))
+    failed = compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV,
+                      dims(V_x.shape[0]), dims(Ks.shape[1]))
+    return None if failed < 0 else int(failed)
 
 
 class ResetStep(NamedTuple):
@@ -79,10 +62,10 @@ def reset_step(P_x, P_d, V_x, V_xx, vertex_offsets: np.ndarray, alpha: float, be
     """The value expansion just before a reset from the one just after it.
 
     ``vertex_offsets`` (v, nd) are δd_i = d_i − d_w about the linearisation vertex w (one row is 0).
-    ``worst_case`` computes eqs. (22)–(24) from (A, B, C, α, rule): :func:`rh_ddp.lse.worst_case_value`, or the
-    solver's fast path's :func:`rh_ddp.kernels.worst_case_value` (the same steps, compiled). ``beta_scale`` η ∈ [0, 1]
-    uses ηβ in eq. (23b) instead of β: η = 1 is the over-approximation of Theorem 1, η < 1 a less conservative
-    model that the line search then has to vindicate (see ``SolverOptions.adaptive_beta``).
+    ``worst_case`` computes eqs. (22)–(24) from (A, B, C, α, rule): :func:`rh_ddp.lse.worst_case_value` (the
+    tests pass their numpy oracle). ``beta_scale`` η ∈ [0, 1] uses ηβ in eq. (23b) instead of β: η = 1 is the
+    over-approximation of Theorem 1, η < 1 a less conservative model that the line search then has to vindicate
+    (see ``SolverOptions.adaptive_beta``).
     """
     if vertex_offsets.shape[0] == 1:
         return ResetStep(P_x.T @ V_x, P_x.T @ V_xx @ P_x, None)           # (11c), (11b)

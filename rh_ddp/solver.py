@@ -3,7 +3,7 @@ r"""Robust Hybrid DDP, Algorithms 1–3 of the paper; HS-DDP is the same solver 
 One iteration:
 
 1. **Backward pass** (Algorithm 1) along the trajectory of the worst vertex w of the last forward pass:
-   :func:`rh_ddp.riccati.riccati_step` at every continuous step, :func:`rh_ddp.riccati.reset_step` at the reset
+   :func:`rh_ddp.riccati.riccati_sweep` over every stage segment, :func:`rh_ddp.riccati.reset_step` at a reset
    (eq. 11 when D = {0}, eqs. 17–24 otherwise). If some Q_uu + μI is not positive definite, μ is raised and the
    pass restarts (Levenberg–Marquardt).
 2. **Forward pass** (Algorithm 2): for ε = 1, ½, ¼, ... roll the policy ū + εκ + K(x ⊖ x̄) out under every vertex
@@ -35,14 +35,13 @@ Lagrangian outer loop (:mod:`rh_ddp.constraints`), and ``SolverOptions.adaptive_
 η < 1 is not covered by Theorem 1). Gains, Jacobians and value derivatives live in the tangent space of the
 problem's state (:mod:`rh_ddp.state`), so floating bases work on their manifold.
 
-Backends (``SolverOptions.backend``): ``"numba"`` (the default) runs the Riccati recursion of each stage segment as
-one compiled sweep (:func:`rh_ddp.kernels.riccati_sweep`, for any model: it takes the stacked derivatives) and
-each reset node's worst case (eqs. 22–24) compiled too (:func:`rh_ddp.kernels.worst_case_value`); when every
-model declares affine dynamics and quadratic costs it rolls out and costs all vertices in one compiled call
-(:class:`rh_ddp.rollout.LinearQuadraticRollout`), other models use the generic rollout. ``"numpy"`` is the plain
-reference (:func:`rh_ddp.riccati.riccati_step` node by node, :func:`rh_ddp.rollout.simulate`). Both give the same
-iterates up to rounding (tests/test_fast_path.py: 1e-10). Without numba installed, ``"numba"`` falls back to
-``"numpy"`` with a warning.
+Kernels: the Riccati recursion of each stage segment is one compiled sweep (:func:`rh_ddp.riccati.riccati_sweep`,
+for any model: it takes the stacked derivatives) and each reset node's worst case (eqs. 22–24) one compiled call
+(:func:`rh_ddp.lse.worst_case_value`), both numba kernels of :mod:`rh_ddp.kernels` and the package's only
+implementations; when every model declares affine dynamics and quadratic costs the solver rolls out and costs all
+vertices in one compiled call (:class:`rh_ddp.rollout.LinearQuadraticRollout`), other models use the generic
+rollout (:func:`rh_ddp.rollout.simulate`). ``tests/reference_kernels.py`` keeps numpy versions of the two kernels
+as oracles: a solver with them gives the same iterates up to rounding (tests/test_fast_path.py: 1e-10).
 
 The horizon is a sequence of nodes (:mod:`rh_ddp.problem`): the backward pass is one loop over the problem's
 segments in reverse, the forward pass one loop over them forward, and a reset node has no control (its gains and
@@ -56,7 +55,6 @@ import dataclasses
 import math
 import sys
 import time
-import warnings
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Callable
@@ -65,12 +63,12 @@ import numpy as np
 
 from .errors import OptionError, ProblemDefinitionError, ShapeError
 from .constraints import AugmentedLagrangian, ConstraintOptions
-from .lse import BETA_RULES
+from .lse import BETA_RULES, worst_case_value
 from .problem import HybridProblem, as_finite_array
-from .riccati import reset_step, riccati_step
+from .riccati import reset_step, riccati_sweep
 from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 
-BACKENDS = ("numba", "numpy")
+BACKENDS = ("numba",)
 
 
 _LINE_SEARCH_FAILED = "the line search found no decrease"
@@ -99,7 +97,7 @@ class SolverOptions:
     reg_min: float = 1e-9
     reg_max: float = 1e9
     reg_factor: float = 10.0
-    backend: str = "numba"          # "numba" (compiled fast path) or "numpy" (the plain reference)
+    backend: str = "numba"          # the only one: the kernels are compiled (numba); kept so configs naming it work
     # Scale β by η ∈ (0, 1], adapted like a trust region: η shrinks tenfold after a full step that did better than
     # the model predicted (the over-approximation was needlessly conservative) and grows back tenfold after a
     # shortened or rejected step. η = 1 always (False) is the paper's Theorem-1-safe model, which can crawl when the
@@ -108,6 +106,10 @@ class SolverOptions:
     adaptive_beta: bool = False
 
     def __post_init__(self):
+        if self.backend == "numpy":
+            raise OptionError('backend "numpy" is no longer available: the solver has one implementation of each '
+                              'kernel, compiled with numba, and the numpy reference lives in the tests now '
+                              '(tests/reference_kernels.py); leave backend out or set it to "numba".')
         if self.backend not in BACKENDS:
             raise OptionError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}.")
         if self.beta_rule not in BETA_RULES:
@@ -253,25 +255,6 @@ class _Iterate:
         return self._J
 
 
-_numba_available: bool | None = None
-
-
-def _resolve_backend(backend: str) -> str:
-    """The backend that will run: "numba" falls back to "numpy" (with one warning) where numba cannot be imported."""
-    global _numba_available
-    if backend != "numba":
-        return backend
-    if _numba_available is None:
-        try:
-            from . import kernels  # noqa: F401  (imports numba; compiled code loads from the on-disk cache)
-            _numba_available = True
-        except ImportError as exc:
-            warnings.warn(f"numba is not available ({exc}); rh_ddp's solver uses its numpy backend.",
-                          RuntimeWarning, stacklevel=3)
-            _numba_available = False
-    return "numba" if _numba_available else "numpy"
-
-
 class _NonFinite(Exception):
     pass
 
@@ -312,8 +295,8 @@ class DDPSolver:
     regularisation with :meth:`increase_regularization` until every Q_uu + μI is positive definite),
     :meth:`forward_pass` (:meth:`try_step` for ε = 1, c, c², ...), :meth:`anneal` (α), :meth:`decrease_regularization`
     and :meth:`stopping_test`. The backward pass is one loop over the problem's segments in reverse, in which a
-    stage segment runs the Riccati recursion (:func:`rh_ddp.riccati.riccati_step`, compiled as
-    :func:`rh_ddp.kernels.riccati_sweep`) and a reset node the worst-case update (:func:`rh_ddp.riccati.reset_step`).
+    stage segment runs the Riccati recursion (:func:`rh_ddp.riccati.riccati_sweep`, compiled) and a reset node the
+    worst-case update (:func:`rh_ddp.riccati.reset_step`).
 
     ``terms`` is the one extension point for what the cost does not hold (the augmented Lagrangian of step
     constraints, :class:`rh_ddp.constraints.AugmentedLagrangian`): ``terms.add_to_value(step, x, V_x, V_xx)`` at
@@ -326,7 +309,6 @@ class DDPSolver:
         self.options = opts = options or SolverOptions()
         self.callbacks = list(callbacks)
         self.terms = terms if terms else None
-        self.backend = _resolve_backend(opts.backend)
         uncertain = problem.uncertain_resets
         if len(uncertain) > 1:
             raise ProblemDefinitionError(
@@ -342,7 +324,7 @@ class DDPSolver:
         self.alpha = float(opts.alpha0) if self.robust else float(opts.alpha_max)
         self.mu = opts.reg_init
         self.eta = 1.0                    # the β scale of adaptive_beta
-        self.fast_rollout = LinearQuadraticRollout.for_problem(problem) if self.backend == "numba" else None
+        self.fast_rollout = LinearQuadraticRollout.for_problem(problem)  # None unless every model declares it
         self._constants = None            # trajectory-independent derivatives, built on first use
         self.iterate: _Iterate | None = None
         self.iterate_Ks = self.Ks.copy()  # the gains the accepted iterate was rolled out with
@@ -494,30 +476,15 @@ class DDPSolver:
 
     @property
     def _worst_case(self):
-        if self.backend == "numba":
-            from .kernels import worst_case_value
-            return worst_case_value
-        from .lse import worst_case_value
+        """Eqs. (22)–(24) from (A, B, C, α, rule), for :func:`rh_ddp.riccati.reset_step` (a test swaps in its
+        numpy oracle)."""
         return worst_case_value
 
     def _riccati(self, seg, der: Derivatives, V_x, V_xx, dV) -> bool:
-        """Eqs. (6)–(8) over a stage segment, from its end to its start; V_x, V_xx updated in place."""
-        if self.backend == "numba":
-            from .kernels import dims, riccati_sweep
-
-            return riccati_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx,
-                                 seg.lo, seg.hi, self.mu, self.Ks, self.kappas, dV, dims(self.problem.ndx),
-                                 dims(self.problem.nu)) < 0
-        for k in range(seg.hi - 1, seg.lo - 1, -1):
-            st = riccati_step(der.l_x[k], der.l_u[k], der.l_xx[k], der.l_uu[k], der.l_ux[k], der.f_x[k], der.f_u[k],
-                              V_x, V_xx, self.mu)
-            if st is None:
-                return False
-            self.kappas[k], self.Ks[k] = st.kappa, st.K
-            V_x[...], V_xx[...] = st.V_x, st.V_xx
-            dV[0] += st.dV1
-            dV[1] += st.dV2
-        return True
+        """Eqs. (6)–(8) over a stage segment, from its end to its start; V_x, V_xx updated in place; False if some
+        Q_uu + μI is not positive definite."""
+        return riccati_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx, seg.lo,
+                             seg.hi, self.mu, self.Ks, self.kappas, dV) is None
 
     # -- regularisation and annealing --------------------------------------------------------------------------
     def increase_regularization(self) -> bool:

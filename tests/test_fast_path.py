@@ -1,8 +1,11 @@
-"""The compiled fast path (SolverOptions(backend="numba"), rh_ddp.kernels) against the plain numpy reference.
+"""The package's compiled kernels (rh_ddp.kernels) against the numpy oracles of tests/reference_kernels.py.
 
-Both backends must give the same iterates to 1e-10: on the double integrator (HS-DDP and RH-DDP), on random
-linear hybrid problems (which take the compiled rollout), and on a nonlinear user model (which takes the generic
-rollout with the compiled Riccati sweep). No test here times anything; speed lives in benchmarks/.
+The solver (compiled Riccati sweep and worst-case update, the compiled linear-quadratic rollout where the models
+declare that structure) and the reference solver (numpy Riccati step node by node, numpy worst case, the generic
+rollout) must give the same iterates to 1e-10: on the double integrator (HS-DDP and RH-DDP), on random linear
+hybrid problems, and on a nonlinear user model (which takes the generic rollout with the compiled Riccati sweep).
+The compiled rollout is checked against the generic rollout on its own. No test here times anything; speed lives
+in benchmarks/.
 """
 
 import math
@@ -12,16 +15,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+import reference_kernels as reference
 from rh_ddp import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, OptionError,
                     QuadraticRunningCost, QuadraticTerminalCost, ResetEvent, ResetModel, SolverOptions,
-                    double_integrator_problem, lse, solve, trajectory_costs)
+                    double_integrator_problem, solve, trajectory_costs, worst_case_value)
 from rh_ddp import kernels
 from rh_ddp.rollout import LinearQuadraticRollout, Policy, simulate
 from rh_ddp.solver import DDPSolver
 
 TOL = 1e-10
-NUMPY = SolverOptions(backend="numpy")
-NUMBA = SolverOptions(backend="numba")
 
 
 def close(a, b, tol=TOL):
@@ -49,18 +51,21 @@ def assert_same_result(r_np, r_nb, tol=TOL):
 # -- the double integrator (paper §5.1) -------------------------------------------------------------------
 
 @pytest.mark.parametrize("robust", [False, True])
-def test_double_integrator_both_backends_agree(robust):
+def test_double_integrator_solver_equals_the_reference(robust):
     problem = double_integrator_problem(robust=robust)
-    r_np, r_nb = solve(problem, options=NUMPY), solve(problem, options=NUMBA)
+    r_np, r_nb = reference.reference_solve(problem), solve(problem)
     assert r_nb.converged
     assert_same_result(r_np, r_nb)
     # and the figures the README quotes
     assert math.isclose(r_nb.worst_cost, 321.02 if robust else 229.04, abs_tol=0.01)
 
 
-def test_default_backend_is_numba_and_options_are_checked():
+def test_the_only_backend_is_numba_and_numpy_is_refused_in_one_sentence():
     assert SolverOptions().backend == "numba"
-    assert SolverOptions.from_mapping({"backend": "numpy"}).backend == "numpy"
+    assert SolverOptions.from_mapping({"backend": "numba"}).backend == "numba"  # configs that name it still work
+    with pytest.raises(OptionError, match=r'backend "numpy" is no longer available.*lives in the tests now') as exc:
+        SolverOptions.from_mapping({"backend": "numpy"})
+    assert str(exc.value).count(". ") == 0 and "\n" not in str(exc.value)
     with pytest.raises(OptionError, match="backend"):
         SolverOptions(backend="fortran")
 
@@ -139,9 +144,10 @@ def _vertices(problem):
     return problem.scenario_vertices()
 
 
-def _solver(problem, backend="numba", alpha=1.0, rule="tight", mu=1e-9):
-    """A DDPSolver whose named steps a test calls one by one, at a given α, β rule and μ."""
-    solver = DDPSolver(problem, SolverOptions(backend=backend, beta_rule=rule))
+def _solver(problem, oracle=False, alpha=1.0, rule="tight", mu=1e-9):
+    """A DDPSolver (the reference solver if ``oracle``) whose named steps a test calls one by one, at a given α,
+    β rule and μ."""
+    solver = (reference.ReferenceSolver if oracle else DDPSolver)(problem, SolverOptions(beta_rule=rule))
     solver.alpha, solver.mu = alpha, mu
     return solver
 
@@ -167,8 +173,8 @@ def test_property_compiled_backward_pass_equals_reference(case):
     problem, us, alpha, rule = case
     D = _vertices(problem)
     out = []
-    for backend in ("numpy", "numba"):
-        bp = _solver(problem, backend, alpha, rule)
+    for oracle in (True, False):
+        bp = _solver(problem, oracle, alpha, rule)
         bp.set_candidate(Policy(np.zeros((problem.horizon + 1, problem.nx)), us,
                                 np.zeros((problem.horizon, problem.nu, problem.nx))))
         dV = bp.backward_pass()
@@ -180,16 +186,38 @@ def test_property_compiled_backward_pass_equals_reference(case):
     assert math.isclose(bp_nb.beta, bp_np.beta, rel_tol=1e-8, abs_tol=TOL)
 
 
+def test_the_reference_solver_runs_the_numpy_oracles_and_the_solver_the_compiled_kernels(monkeypatch):
+    """Without this, the comparisons above could compare the compiled kernels with themselves."""
+    calls = {"riccati_step": 0, "worst_case_value": 0}
+    for name in calls:
+        original = getattr(reference, name)
+
+        def counted(*args, _original=original, _name=name):
+            calls[_name] += 1
+            return _original(*args)
+
+        monkeypatch.setattr(reference, name, counted)
+    problem = double_integrator_problem(horizon=20, reset_step=12)
+    xs, us = np.zeros((21, 2)), np.zeros((20, 1))
+    assert _solver(problem).backward_pass(xs, us, 0) is not None
+    assert _solver(problem).fast_rollout is not None
+    assert calls == {"riccati_step": 0, "worst_case_value": 0}
+    oracle = _solver(problem, oracle=True)
+    assert oracle.backward_pass(xs, us, 0) is not None
+    assert oracle.fast_rollout is None
+    assert calls == {"riccati_step": 19, "worst_case_value": 1}  # 19 stage nodes and the reset node
+
+
 @given(linear_hybrid_problems())
 def test_property_solves_agree(case):
     problem, us, alpha, rule = case
     opts = dict(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3), max_iter=30)
-    r_np = solve(problem, warm_start=us, options=SolverOptions(backend="numpy", **opts))
-    r_nb = solve(problem, warm_start=us, options=SolverOptions(backend="numba", **opts))
+    r_np = reference.reference_solve(problem, warm_start=us, options=SolverOptions(**opts))
+    r_nb = solve(problem, warm_start=us, options=SolverOptions(**opts))
     assert_same_result(r_np, r_nb, tol=1e-9)
 
 
-def test_indefinite_q_uu_fails_in_both_backends_at_the_same_regularisation():
+def test_indefinite_q_uu_fails_in_the_solver_and_the_reference_at_the_same_regularisation():
     """A user cost with a concave control term: Q_uu + μI is indefinite for small μ in both sweeps."""
 
     class ConcaveControlCost(QuadraticRunningCost):
@@ -203,7 +231,7 @@ def test_indefinite_q_uu_fails_in_both_backends_at_the_same_regularisation():
     D = _vertices(problem)
     xs, us = np.zeros((51, 2)), np.zeros((50, 1))
     for mu in (1e-9, 1.0, 2.9, 3.5, 10.0):
-        got = [_solver(problem, b, 1.0, "tight", mu).backward_pass(xs, us, 0) for b in ("numpy", "numba")]
+        got = [_solver(problem, oracle, 1.0, "tight", mu).backward_pass(xs, us, 0) for oracle in (True, False)]
         assert (got[0] is None) == (got[1] is None)
         if got[0] is not None:
             assert close(got[1], got[0])
@@ -213,17 +241,18 @@ def test_indefinite_q_uu_fails_in_both_backends_at_the_same_regularisation():
 
 @given(st.integers(0, 2**31 - 1), st.integers(1, 6), st.integers(2, 32),
        st.sampled_from([0.01, 1.0, 100.0, 1e4]), st.sampled_from(["tight", "paper"]))
-def test_property_worst_case_value_matches_lse_reference(seed, nx, v, alpha, rule):
+def test_property_worst_case_value_matches_the_reference(seed, nx, v, alpha, rule):
     rng = np.random.default_rng(seed)
     L = rng.normal(size=(nx, nx))
     A = L @ L.T + 0.1 * np.eye(nx)
     B = rng.normal(size=(v, nx)) * rng.uniform(0.01, 10.0)
     C = rng.normal(size=v) * rng.uniform(0.01, 10.0)
-    ref = lse.worst_case_value(A, B, C, alpha, rule)
-    got = kernels.worst_case_value(A, B, C, alpha, rule)
+    ref = reference.worst_case_value(A, B, C, alpha, rule)
+    got = worst_case_value(A, B, C, alpha, rule)  # rh_ddp's, compiled
     assert math.isclose(got.beta, ref.beta, rel_tol=1e-8, abs_tol=1e-300)
     assert math.isclose(got.lse0, ref.lse0, rel_tol=1e-14)
     assert close(got.V_x, ref.V_x) and close(got.V_xx, ref.V_xx, 1e-9) and close(got.s, ref.s)
+    assert close(got.gaps, ref.gaps, 1e-12)
 
 
 # -- a nonlinear user model: generic rollout, compiled Riccati sweep --------------------------------------
@@ -266,11 +295,11 @@ class NonlinearPendulumProblem:
 
 
 @pytest.mark.parametrize("robust", [False, True])
-def test_nonlinear_user_model_both_backends_agree(robust):
+def test_nonlinear_user_model_solver_equals_the_reference(robust):
     problem = NonlinearPendulumProblem.make(robust)
-    opts = dict(max_iter=60)
-    r_np = solve(problem, options=SolverOptions(backend="numpy", **opts))
-    r_nb = solve(problem, options=SolverOptions(backend="numba", **opts))
+    opts = SolverOptions(max_iter=60)
+    r_np = reference.reference_solve(problem, options=opts)
+    r_nb = solve(problem, options=opts)
     assert r_nb.iterations > 1
     assert_same_result(r_np, r_nb, tol=1e-9)
 
@@ -292,4 +321,4 @@ def test_each_problem_size_gets_its_own_compiled_kernel():
         rng = np.random.default_rng(nx)
         problem = HybridProblem.from_schedule(rng.normal(size=nx), LinearDynamics(np.eye(nx), rng.normal(size=(nx, nu))),
                                 QuadraticRunningCost(np.eye(nx), np.eye(nu)), QuadraticTerminalCost(np.eye(nx)), 5)
-        assert_same_result(solve(problem, options=NUMPY), solve(problem, options=NUMBA))
+        assert_same_result(reference.reference_solve(problem), solve(problem))

@@ -1,4 +1,8 @@
-"""Log-sum-exp (eqs. 12–14), and the worst-case quadratic over-approximation with both beta rules (eqs. 22–24)."""
+"""Log-sum-exp (eqs. 12–14), and the worst-case quadratic over-approximation with both beta rules (eqs. 22–24).
+
+Every property is checked on the package's implementation: ``rh_ddp.lse.worst_case_value`` runs the compiled
+kernel of rh_ddp.kernels (its numpy oracle, tests/reference_kernels.py, is compared with it in test_fast_path.py).
+"""
 
 import math
 
@@ -7,7 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rh_ddp.lse import beta_paper, lse_gaps, lse_quadratic, log_sum_exp, softmax, worst_case_value
+from rh_ddp.kernels import beta_paper
+from rh_ddp.lse import lse_gaps, lse_quadratic, log_sum_exp, softmax, worst_case_value
 from rh_ddp.numdiff import central_difference
 
 

@@ -213,11 +213,10 @@ def _assert_finite_failure(result, x0):
     assert result.status is SolverStatus.FAILED
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_nan_from_the_dynamics_names_the_step_and_is_held_finite(backend):
+def test_nan_from_the_dynamics_names_the_step_and_is_held_finite():
     # x0 = (-2, 1): the position reaches -1.5 at step 5, where the step returns NaN
     p = _problem(NaNAfter(-1.5))
-    r = solve(p, options=SolverOptions(backend=backend))
+    r = solve(p, options=SolverOptions())
     _assert_finite_failure(r, p.x0)
     assert "the stage dynamics of mode 0 (NaNAfter) at step 4 returned NaN or Inf from a finite state x_4" in r.message
     assert r.worst_cost == math.inf
