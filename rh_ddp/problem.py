@@ -363,6 +363,15 @@ class StageNode:
         """x_{k+1} for the rows of X (b, nx) under the controls U (b, nu); D (this node takes none) is ignored."""
         return self.dynamics.step_batch(X, U)
 
+    def backward_step(self, solver, seg: "Segment", derivatives, V_x, V_xx, dV, d_w):
+        """The value expansion at the segment's first node from the one after its last: the Riccati recursion,
+        eqs. (6)–(8) (``solver.riccati`` fills its gains and adds to the expected change dV); None if some
+        Q_uu + μI is not positive definite."""
+        V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)  # updated in place by the sweep
+        if not solver.riccati(seg, derivatives, V_x, V_xx, dV):
+            return None
+        return V_x, V_xx
+
     def __repr__(self) -> str:
         return f"StageNode({type(self.dynamics).__name__}, {type(self.cost).__name__})"
 
@@ -382,6 +391,27 @@ class ResetNode:
     def propagate(self, X: np.ndarray, U: np.ndarray, D: np.ndarray) -> np.ndarray:
         """x_{k+1} for the rows of X (b, nx) under this reset's disturbances D (b, nd); U is ignored."""
         return self.reset.apply_batch(X, D)
+
+    def vertex_offsets(self, d_w: np.ndarray) -> np.ndarray:
+        """δd_i = d_i − d_w over this node's vertices, d_w its part of the linearisation scenario (one zero row
+        for D = {0}: the nominal update, eq. 11)."""
+        V = self.disturbances.vertices
+        return V - d_w if V.shape[0] > 1 else np.zeros((1, V.shape[1]))
+
+    def backward_step(self, solver, seg: "Segment", derivatives, V_x, V_xx, dV, d_w):
+        """The value expansion just before the reset from the one just after it: eq. (11) for D = {0}, the robust
+        update of eqs. (17)–(24) otherwise (:func:`rh_ddp.riccati.reset_step`, at the solver's α, β rule and β
+        scale); no control, so the gains and feed-forward at this node are zero."""
+        from .riccati import reset_step
+
+        P_x, P_d = derivatives.resets[seg.lo]
+        rs = reset_step(P_x, P_d, V_x, V_xx, self.vertex_offsets(d_w[seg.columns]), solver.alpha,
+                        solver.options.beta_rule, solver.worst_case, solver.eta)
+        if rs.worst_case is not None:
+            solver.beta = rs.worst_case.beta
+        solver.Ks[seg.lo] = 0.0
+        solver.kappas[seg.lo] = 0.0
+        return rs.V_x, rs.V_xx
 
     def __repr__(self) -> str:
         return f"ResetNode({type(self.reset).__name__}, {self.disturbances.num_vertices} vertices)"

@@ -65,7 +65,7 @@ from .errors import OptionError, ProblemDefinitionError, ShapeError
 from .constraints import AugmentedLagrangian, ConstraintOptions
 from .lse import BETA_RULES, worst_case_value
 from .problem import HybridProblem, as_finite_array
-from .riccati import reset_step, riccati_sweep
+from .riccati import riccati_sweep
 from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 
 BACKENDS = ("numba",)
@@ -432,11 +432,6 @@ class DDPSolver:
         return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets)
 
     # -- backward pass -----------------------------------------------------------------------------------------
-    def _vertex_offsets(self, seg, d_w) -> np.ndarray:
-        """δd_i = d_i − d_w over this reset node's own vertices (one zero row for D = {0}: eq. 11)."""
-        V = seg.node.disturbances.vertices
-        return V - d_w[seg.columns] if V.shape[0] > 1 else np.zeros((1, V.shape[1]))
-
     def backward_pass(self, xs=None, us=None, w: int | None = None, derivatives: Derivatives | None = None):
         """Algorithm 1 along (xs, us) of vertex w (default: the current iterate's worst vertex): fills Ks, kappas
         and β; returns (Σκ'Q_u, Σ½κ'Q_uuκ), or None if some Q_uu + μI is not positive definite."""
@@ -452,35 +447,25 @@ class DDPSolver:
             V_x, V_xx = self.terms.add_to_value(p.horizon, xs[p.horizon], V_x, V_xx)  # terminal constraints
         self.beta = 0.0
         dV = np.zeros(2)
-        for seg in reversed(p.segments):
-            if seg.node.has_control:
-                V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
-                if not self._riccati(seg, der, V_x, V_xx, dV):
-                    return None
-                continue
-            k = seg.lo
-            P_x, P_d = der.resets[k]
-            rs = reset_step(P_x, P_d, V_x, V_xx, self._vertex_offsets(seg, d_w), self.alpha, opts.beta_rule,
-                            self._worst_case, self.eta)
-            V_x, V_xx = rs.V_x, rs.V_xx
-            if self.terms:  # the switching surface g(x_m) = 0 acts on the pre-reset state
-                V_x, V_xx = self.terms.add_to_value(k, xs[k], V_x, V_xx)
-            if rs.worst_case is not None:
-                self.beta = rs.worst_case.beta
-            self.Ks[k] = 0.0
-            self.kappas[k] = 0.0
+        for seg in reversed(p.segments):  # each node type chooses its step: Riccati (stage), robust update (reset)
+            value = seg.node.backward_step(self, seg, der, V_x, V_xx, dV, d_w)
+            if value is None:
+                return None
+            V_x, V_xx = value
+            if self.terms and not seg.node.has_control:  # a switching surface g(x_m) = 0 acts on x_m
+                V_x, V_xx = self.terms.add_to_value(seg.lo, xs[seg.lo], V_x, V_xx)
         dV1, dV2 = float(dV[0]), float(dV[1])
         if not (math.isfinite(dV1) and math.isfinite(dV2)):
             raise _NonFinite("the backward pass produced NaN or Inf")
         return dV1, dV2
 
     @property
-    def _worst_case(self):
+    def worst_case(self):
         """Eqs. (22)–(24) from (A, B, C, α, rule), for :func:`rh_ddp.riccati.reset_step` (a test swaps in its
         numpy oracle)."""
         return worst_case_value
 
-    def _riccati(self, seg, der: Derivatives, V_x, V_xx, dV) -> bool:
+    def riccati(self, seg, der: Derivatives, V_x, V_xx, dV) -> bool:
         """Eqs. (6)–(8) over a stage segment, from its end to its start; V_x, V_xx updated in place; False if some
         Q_uu + μI is not positive definite."""
         return riccati_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx, seg.lo,

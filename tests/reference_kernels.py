@@ -157,10 +157,10 @@ class ReferenceSolver(DDPSolver):
         self.fast_rollout = None
 
     @property
-    def _worst_case(self):
+    def worst_case(self):
         return worst_case_value
 
-    def _riccati(self, seg, der, V_x, V_xx, dV) -> bool:
+    def riccati(self, seg, der, V_x, V_xx, dV) -> bool:
         for k in range(seg.hi - 1, seg.lo - 1, -1):
             st = riccati_step(der.l_x[k], der.l_u[k], der.l_xx[k], der.l_uu[k], der.l_ux[k], der.f_x[k], der.f_u[k],
                               V_x, V_xx, self.mu)
