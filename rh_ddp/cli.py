@@ -140,7 +140,7 @@ def _common_output_args(p: argparse.ArgumentParser, default_out: str) -> None:
 
 
 def _run_double_integrator(args) -> tuple[dict, str]:
-    from .demos import double_integrator as demo
+    from .demos import double_integrator_demo as demo
     from .double_integrator import DEFAULT_X0
 
     report = demo.run(x0=tuple(args.x0) if args.x0 else DEFAULT_X0, beta_rule=args.beta, alpha0=args.alpha0,
@@ -149,7 +149,7 @@ def _run_double_integrator(args) -> tuple[dict, str]:
 
 
 def _run_walker(args) -> tuple[dict, str]:
-    from .demos import walker as demo
+    from .demos import walker_demo as demo
 
     adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,

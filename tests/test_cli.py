@@ -204,10 +204,10 @@ def test_plan_checks_out_and_html_before_solving(tmp_path, tiny_plan, monkeypatc
 
 
 def test_demo_outputs_are_checked_before_solving(tmp_path, monkeypatch, capsys):
-    from rh_ddp.demos import walker
+    from rh_ddp.demos import walker_demo as walker
 
     monkeypatch.setattr(walker, "solve_walker", _no_solve)
-    monkeypatch.setattr("rh_ddp.demos.double_integrator.solve", _no_solve)
+    monkeypatch.setattr("rh_ddp.demos.double_integrator_demo.solve", _no_solve)
     (tmp_path / "plain").write_text("x")
     (tmp_path / "taken.html").write_text("keep me")
     cases = [
