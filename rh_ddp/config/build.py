@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from .. import resources
-from ..errors import ModelLoadError
+from ..errors import DisturbanceSetError, ModelLoadError
 from ..problem import DisturbanceSet, HybridProblem
 from ..solver import SolverOptions
 from .sections import (ContactsSection, CostsSection, DisturbanceSection, EvaluationSection, FallSection,
@@ -97,7 +97,10 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
     _check_fits(source, resources.PlanSize(timing.horizon, nq + nv, 2 * nv, nu, disturbance.nd, 2 ** disturbance.nd,
                                            evaluation.grid), timing_t, doc, implied,
                 dt_adjustable=("timing", "dt") not in fixed)
-    DisturbanceSet.box(disturbance.lower, disturbance.upper)  # DisturbanceSetError without 0, before anything is built
+    try:  # DisturbanceSetError without 0, before anything is built
+        DisturbanceSet.box(disturbance.lower, disturbance.upper)
+    except DisturbanceSetError as exc:
+        raise DisturbanceSetError(f"[disturbance] lower and upper: {exc}") from None  # parse_config prefixes the file
 
     modes = dict(dt=timing.dt, actuation=robot.actuated, baumgarte_omega=contacts.omega, contact_type=contacts.type)
     x0, x0_keys = _initial_state(doc, source, robot, contacts, timing, timing_t, modes, legged)
@@ -155,13 +158,16 @@ def _robot(doc: dict, source: str, base_dir: Path, label: str | None, legged) ->
         label = label or robot.name
     else:
         label = label or f"example-robot-data:{robot.name}"
-    if urdf_path is not None:
-        # a path with no separator and no .urdf suffix would be taken for a robot name: keep it a path
-        with _quiet_native_stderr():  # urdfdom prints its parse errors itself; ours is the one-line message
-            rm = legged.load_robot(str(urdf_path.resolve()) if urdf_path.exists() else str(urdf_path),
-                                   floating_base=floating_base)
-    else:
-        rm = legged.load_robot(robot.name)
+    try:  # the model's error (a missing or unparsable URDF, an unknown robot), naming the key
+        if urdf_path is not None:
+            # a path with no separator and no .urdf suffix would be taken for a robot name: keep it a path
+            with _quiet_native_stderr():  # urdfdom prints its parse errors itself; ours is the one-line message
+                rm = legged.load_robot(str(urdf_path.resolve()) if urdf_path.exists() else str(urdf_path),
+                                       floating_base=floating_base)
+        else:
+            rm = legged.load_robot(robot.name)
+    except ModelLoadError as exc:
+        raise ModelLoadError(f"{table.where('urdf' if table.has('urdf') else 'name')}: {exc}") from None
     actuated = _actuated_joints(robot, table, rm.model, legged)
     nu = legged.actuation_matrix(rm.model, actuated).shape[1]
     if nu == 0:
@@ -344,8 +350,9 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: T
 def _fall(doc: dict, source: str, robot: _Robot, legged):
     """([fall], its rule falls(xs) or None)."""
     fall, table = FallSection.read(doc, source)
-    if (fall.min_base_height is not None or fall.max_tilt is not None) and not legged.has_free_flyer(robot.model):
-        table.fail("[fall] rules are about the floating base; this robot has none")
+    base_rules = [k for k in ("min_base_height", "max_tilt") if getattr(fall, k) is not None]
+    if base_rules and not legged.has_free_flyer(robot.model):
+        table.fail(f"{table.where(base_rules[0])} is a rule about the floating base; this robot has none")
     for frame in fall.min_frame_height:
         _frame_of(table, "min_frame_height", frame, robot.model, legged)
     if not fall.rule():
