@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, settings
 settings.register_profile(
     "rh-ddp",
     derandomize=True,
+    database=None,  # the same examples on every machine: no replay of a local example database
     max_examples=int(os.environ.get("RH_DDP_PROPERTY_EXAMPLES", "60")),
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
