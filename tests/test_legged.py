@@ -240,13 +240,39 @@ def test_impact_stops_the_feet_at_every_vertex_and_loses_energy(solo, point):
 
 
 def test_keep_projection_keeps_the_disturbed_coordinates(solo, point):
+    """v⁺ keeps the disturbed coordinates at their disturbed values w (the energy projection does not), stops the
+    feet, and is the M-closest such velocity to w: the KKT solution built here from Pinocchio's M and foot
+    Jacobians and the selection rows K of the disturbed coordinates."""
     x, _ = point
-    reset = _impacts(solo.model)["keep"]
+    model = solo.model
+    reset = _impacts(model)["keep"]
     d = np.array([0.2, -0.1])
-    v_hat = reset.impact_velocity(x[:19], x[19:])
-    v_plus = reset.apply(x, d)[19:]
-    assert np.isclose(v_plus[2], 1.2 * v_hat[2]) and np.isclose(v_plus[0], 0.8 * v_hat[0])
-    np.testing.assert_allclose(reset.apply(x, d)[:19], x[:19])  # q unchanged
+    q = x[:19]
+    v_hat = reset.impact_velocity(q, x[19:])
+    w = v_hat.copy()
+    w[2], w[0] = (1.0 + d[0]) * v_hat[2], (0.9 + d[1]) * v_hat[0]  # "scale" about the nominal [1.0, 0.9]
+    x_plus = reset.apply(x, d)
+    v_plus = x_plus[19:]
+    np.testing.assert_allclose(x_plus[:19], x[:19])  # q unchanged
+    np.testing.assert_allclose(v_plus[[2, 0]], w[[2, 0]], rtol=1e-12, atol=1e-12)  # kept: the disturbed values
+    assert _contact_speed(model, x_plus, FEET) < 1e-8
+    # the minimiser of ½(v − w)ᵀM(v − w) s.t. J v = 0, K v = K w, from its KKT system
+    data = model.createData()
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    J = np.vstack([pin.getFrameJacobian(model, data, model.getFrameId(f), LWA)[:3] for f in FEET])
+    K = np.eye(18)[[2, 0]]
+    A = np.vstack([J, K])
+    kkt = np.block([[M, A.T], [A, np.zeros((len(A), len(A)))]])
+    rhs = np.concatenate([M @ w, np.zeros(len(J)), K @ w])
+    np.testing.assert_allclose(v_plus, np.linalg.solve(kkt, rhs)[:18], rtol=0, atol=1e-9 * np.abs(w).max())
+    # the projection moved the other coordinates (w itself does not stop the feet), and the energy projection,
+    # a second rigid impact, would not have kept the disturbed ones
+    assert _contact_speed(model, np.concatenate([q, w]), FEET) > 1e-3
+    energy = ImpactReset(model, FEET, VelocityDisturbance([2, 0], "scale", [1.0, 0.9]), projection="energy")
+    assert np.abs(energy.apply(x, d)[19:][[2, 0]] - w[[2, 0]]).max() > 1e-3
 
 
 # -- costs -------------------------------------------------------------------------------------------------

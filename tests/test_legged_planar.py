@@ -27,6 +27,9 @@ STATE_RELABEL = np.kron(np.eye(2), walker.RELABEL)
 H = 1e-6
 DERIVATIVE_TOL = 1e-5
 MATCH_TOL = 1e-9
+#: The contacts' Baumgarte frequency in the KKT checks (K_p = ω², K_d = 2ω), not the default, so that a model
+#: ignoring its argument fails.
+OMEGA = 17.0
 
 
 def rel_err(A, A_fd) -> float:
@@ -81,19 +84,37 @@ def test_planar_contact_dynamics_jacobians_match_fd(fixed, floating, which, fram
     for _ in range(3):
         x = random_walker_state(rng) if which == "fixed" else floating_state(model, rng)
         anchors = [rng.normal(size=2) for _ in frames] if anchored else None
+        B = reference.B_INPUT if which == "fixed" else np.eye(model.nv)[:, 6:]  # the free-flyer is unactuated
         dyn = ContactDynamics(model, frames, anchors=anchors, dt=0.003, contact_type=PLANAR_XZ,
-                              actuation=reference.B_INPUT if which == "fixed" else None)
+                              actuation=reference.B_INPUT if which == "fixed" else None, baumgarte_omega=OMEGA)
         u = rng.normal(scale=5.0, size=dyn.nu)
         f_x, f_u = dyn.jacobians(x, u)
         assert rel_err(f_x, manifold_jacobian(lambda y: dyn.step(y, u), x, state)) < DERIVATIVE_TOL
         assert rel_err(f_u, euclidean_jacobian(lambda w: dyn.step(x, w), u, state)) < DERIVATIVE_TOL
-        # the KKT holds: the contacts' (x, z) accelerations follow the Baumgarte law
+        # the KKT holds, checked with Pinocchio's kinematics and inverse dynamics only (no gains or rows of the
+        # model): each contact's world (x, z) acceleration follows the Baumgarte law at ω = OMEGA, and
+        # M a + h = B u + Σ J_xzᵀ λ with λ the forces the model reports
         q, v = state.split(x)
         a, lam = dyn.acceleration(q, v, u)
-        J, Jdot_v, p = dyn._rows.drift(q, v)
-        target = -dyn.Kd * (J @ v) - (dyn.Kp * (p - np.concatenate(anchors)) if anchored else 0.0)
-        assert J @ a + Jdot_v == pytest.approx(target, abs=1e-9)
-        assert dyn.contact_forces(x, u).shape == (len(frames), 2)
+        data = model.createData()
+        pin.forwardKinematics(model, data, q, v, a)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        forces = dyn.contact_forces(x, u)
+        assert forces.shape == (len(frames), 2)
+        np.testing.assert_allclose(forces.ravel(), lam, rtol=0, atol=1e-9)
+        generalized = B @ u
+        for i, f in enumerate(frames):
+            fid = model.getFrameId(f)
+            acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).linear[[0, 2]]
+            vel = pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).linear[[0, 2]]
+            target = -2 * OMEGA * vel
+            if anchored:
+                target = target - OMEGA ** 2 * (data.oMf[fid].translation[[0, 2]] - anchors[i])
+            np.testing.assert_allclose(acc, target, rtol=0, atol=1e-8 * max(1.0, np.abs(target).max()))
+            J_xz = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[[0, 2]]
+            generalized = generalized + J_xz.T @ forces[i]
+        np.testing.assert_allclose(pin.rnea(model, data, q, v, a), generalized, rtol=0, atol=1e-8)
 
 
 @pytest.mark.parametrize("which", ["fixed", "floating"])

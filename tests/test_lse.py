@@ -23,6 +23,24 @@ def test_lse_bounds_eq13(y, alpha):
     # LSE - log(v)/alpha <= max y <= LSE (equality on the right only in floating point saturation)
     assert lse - math.log(len(y)) / alpha <= y.max() + 1e-9 * (1 + abs(y.max()))
     assert y.max() <= lse + 1e-12 * (1 + abs(lse))
+    # and LSE is eq. (12) itself, not merely something in the band (max y is in it): LSE - max y is
+    # log(Σ exp(α(y_i - max y)))/α, summed here exactly (math.fsum) in the stable form
+    top = float(y.max())
+    gap = math.log(math.fsum(math.exp(alpha * (yi - top)) for yi in y)) / alpha
+    assert lse - top == pytest.approx(gap, rel=1e-9, abs=1e-12 * (1 + abs(top)))
+
+
+@pytest.mark.parametrize("alpha", [0.01, 1.0, 30.0])
+def test_lse_bounds_are_reached_and_strict_eq13(alpha):
+    """The upper end of the band, max y + log(v)/α, is reached when the v values are equal; where they differ,
+    max y < LSE < max y + log(v)/α strictly (so neither max(y) nor the upper bound passes for LSE)."""
+    for v in (1, 2, 5):
+        assert log_sum_exp(np.full(v, 2.5), alpha) == pytest.approx(2.5 + math.log(v) / alpha, rel=1e-13)
+    y = np.array([1.0, 0.6, -0.3])
+    lse = log_sum_exp(y, alpha)
+    assert y.max() + 1e-9 < lse < y.max() + math.log(len(y)) / alpha - 1e-9
+    assert lse == pytest.approx(1.0 + math.log1p(math.exp(-0.4 * alpha) + math.exp(-1.3 * alpha)) / alpha,
+                                rel=1e-13)
 
 
 def test_lse_stable_for_huge_alpha_times_c():
