@@ -320,8 +320,20 @@ def _did_you_mean(name, candidates) -> str:
     return f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
 
 
+def as_pin_model(robot) -> pin.Model:
+    """The Pinocchio model of ``robot``: a ``pin.Model``, a :class:`RobotModel` (what :func:`load_robot` returns) or
+    anything holding one as ``.model`` (example-robot-data's ``RobotWrapper``); the helpers below take any of them."""
+    if isinstance(robot, pin.Model):
+        return robot
+    model = getattr(robot, "model", None)
+    if isinstance(model, pin.Model):
+        return model
+    raise ModelLoadError(f"expected a Pinocchio model, a RobotModel or a RobotWrapper, got {type(robot).__name__}.")
+
+
 def frame_id(model: pin.Model, name: str) -> int:
     """The id of frame ``name``; ModelLoadError (with the close matches) if the model has no such frame."""
+    model = as_pin_model(model)
     if not isinstance(name, str) or not model.existFrame(name):
         hint = _did_you_mean(name, [f.name for f in model.frames])
         raise ModelLoadError(f"the robot model has no frame named {name!r}{hint}.")
@@ -412,6 +424,7 @@ def check_inertias(model: pin.Model, where: str, q=None) -> None:
     A massless link is legitimate when what it carries has mass; what forward dynamics needs is M > 0, so that is
     what is checked, and the joints whose coordinates span M's null space are named (a joint moving only massless
     links, or a free-flyer root added above prismatic joints that already translate the robot)."""
+    model = as_pin_model(model)
     for j in range(1, model.njoints):
         inertia = model.inertias[j]
         values = np.concatenate([[inertia.mass], inertia.lever, inertia.inertia.ravel()])
@@ -442,12 +455,14 @@ def check_inertias(model: pin.Model, where: str, q=None) -> None:
 
 
 def has_free_flyer(model: pin.Model) -> bool:
+    model = as_pin_model(model)
     return model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer"
 
 
 def actuation_matrix(model: pin.Model, actuation=None) -> np.ndarray:
     """B (nv, nu): ``None`` actuates every joint but a free-flyer root; a sequence of joint names actuates those
     joints' velocity coordinates; an array is taken as B."""
+    model = as_pin_model(model)
     nv = model.nv
     if actuation is None:
         first = 6 if has_free_flyer(model) else 0
@@ -471,6 +486,7 @@ def _mass_matrix(model, data, q) -> np.ndarray:
 
 def frame_positions(model: pin.Model, q: np.ndarray, frames: Sequence[str], data=None) -> np.ndarray:
     """World positions (len(frames), 3) of the frames at configuration q."""
+    model = as_pin_model(model)
     data = model.createData() if data is None else data
     pin.framesForwardKinematics(model, data, q)
     return np.array([data.oMf[frame_id(model, f)].translation for f in frames]).reshape(len(frames), 3)
@@ -1009,6 +1025,7 @@ def linear_relabelling(model: pin.Model, matrix) -> Relabelling:
     θ1⁺ = θ1 − θ2, θ2⁺ = −θ2). Only for a configuration space that is a vector space (nq = nv: no free-flyer, no
     continuous or spherical joint), where q and v transform alike and the tangent Jacobian is blkdiag(R, R).
     ProblemDefinitionError otherwise, or for a matrix of the wrong shape or a singular one."""
+    model = as_pin_model(model)
     R = np.asarray(matrix, dtype=float)
     if model.nq != model.nv:
         raise ProblemDefinitionError(
@@ -1369,6 +1386,7 @@ def static_torques(model: pin.Model, q, contact_frames: Sequence[str], actuation
     """u (nu,) holding configuration q at rest with the contacts: the least-norm (u, λ) of B u + Jᵀλ = g(q), λ the
     contact forces in world axes (and, for "6d" contacts, the torques about the contact points: a biped standing on
     flat feet needs them, two point forces cannot hold its roll)."""
+    model = as_pin_model(model)
     data = model.createData()
     B = actuation_matrix(model, actuation)
     g = pin.computeGeneralizedGravity(model, data, q)
@@ -1482,6 +1500,7 @@ def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[
     a PD on the actuated coordinates towards q_ref, u = u_ref + k_p Bᵀ(q_ref ⊖ q) − k_d Bᵀv (the joint error taken
     on the manifold and projected on the actuated coordinates by Bᵀ). ``gains`` = (k_p, k_d). A rollout that goes
     non-finite keeps the controls so far (the solver's rollout then reports where)."""
+    model = as_pin_model(model)
     B = actuation_matrix(model, actuation)
     q_ref, u_ref = np.asarray(q_ref, dtype=float), np.asarray(u_ref, dtype=float)
     kp, kd = float(gains[0]), float(gains[1])
@@ -1515,6 +1534,7 @@ def base_tilt(xs) -> np.ndarray:
 
 def frame_heights(model: pin.Model, frame: str, xs) -> np.ndarray:
     """z of a frame for states (..., nx) (NaN where a state is not finite)."""
+    model = as_pin_model(model)
     xs = np.asarray(xs, dtype=float)
     flat = xs.reshape(-1, xs.shape[-1])
     fid, data = frame_id(model, frame), model.createData()
@@ -1567,6 +1587,7 @@ def lift_to_touchdown(model: pin.Model, x0, frames: Sequence[str], steps: int, g
     ``frames`` to ``ground_height`` exactly at step ``steps``, None); the flight is invariant to a vertical
     translation, so one flight gives the lift. (x0, k) if the flight goes non-finite at step k. ``mode_options``:
     those of :class:`ContactDynamics` (dt, actuation, baumgarte_omega, contact_type)."""
+    model = as_pin_model(model)
     flight = ContactDynamics(model, (), anchors=None, **mode_options)
     x, failed = zero_torque_motion(flight, x0, steps)
     lifted = np.array(x0, dtype=float)
@@ -1580,6 +1601,7 @@ def unnormalised_joint(model: pin.Model, q, tol: float = 1e-6) -> tuple[str, int
     unbounded revolute or planar joint's (cos θ, sin θ)) do not have unit norm, joint by joint with Pinocchio's
     ``isNormalized`` at tolerance ``tol``: (joint name, start, stop of those coordinates in q, "quaternion (x, y, z,
     w)" or "(cos θ, sin θ)"); None if every joint's are."""
+    model = as_pin_model(model)
     q = np.asarray(q, dtype=float)
     neutral = pin.neutral(model)
     for jid in range(1, model.njoints):
