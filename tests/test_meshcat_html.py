@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import gzip
 import json
 import os
 import re
@@ -315,3 +316,66 @@ def test_serve_stops_cleanly_on_ctrl_c():
             process.kill()
             process.wait()
         process.stderr.close()
+
+
+# -- meshes shared across the robots of the grid ---------------------------------------------------------------
+def page_commands(page: str) -> tuple[list[bytes], list[bytes]]:
+    """(payloads, commands) as the page's script rebuilds them: each command's exact bytes."""
+    def block(name):
+        return json.loads(re.search(rf"var {name} = (\[.*?\n  \]);", page, flags=re.DOTALL).group(1))
+
+    payloads = [gzip.decompress(base64.b64decode(p)) for p in block("payloads")]
+    commands = [base64.b64decode(c) if isinstance(c, str)
+                else b"".join(payloads[p] if isinstance(p, int) else base64.b64decode(p) for p in c)
+                for c in block("commands")]
+    return payloads, commands
+
+
+@pytest.fixture(scope="module")
+def solo_grid(tmp_path_factory):
+    """Solo12 (STL meshes) standing still in a grid of 1 and of 3 identical robots, written shared and whole."""
+    example_robot_data = pytest.importorskip("example_robot_data")
+    robot = example_robot_data.load("solo12")
+    q = np.asarray(robot.model.referenceConfigurations["standing"])
+    xs = np.tile(q, (5, 1))
+    directory = tmp_path_factory.mktemp("shared")
+    grids = {}
+    for count in (1, 3):
+        vis = mc.animate_cases(robot, {"m": {f"case {i}": xs for i in range(count)}}, 0.01, title=None)
+        grids[count] = {"vis": vis, "shared": mc.write_html(directory / f"shared{count}.html", vis)}
+        whole = directory / f"whole{count}.html"
+        whole.write_text(mc.scene_html(vis.window, share_payloads=False), encoding="utf-8")
+        grids[count]["whole"] = whole
+    return grids
+
+
+def test_each_mesh_is_embedded_once(solo_grid):
+    vis, page = solo_grid[3]["vis"], solo_grid[3]["shared"].read_text(encoding="utf-8")
+    payloads, commands = page_commands(page)
+    # the page hands the viewer exactly the recorded bytes, so nothing drawn can differ
+    assert commands == [data for _, _, data in vis.window.commands]
+    meshes = {}
+    for _, path, data in vis.window.commands:
+        for geometry in umsgpack.unpackb(data).get("object", {}).get("geometries", []):
+            if geometry.get("type") == "_meshfile":
+                meshes.setdefault(geometry["data"].data, []).append(path)
+    assert meshes and all(len(paths) >= 3 for paths in meshes.values())  # each mesh file: one per robot at least
+    assert set(meshes) <= set(payloads) and len(payloads) == len(set(payloads))  # stored once each
+    # and nowhere else: the whole commands and the other pieces carry no copy
+    listed = json.loads(re.search(r"var commands = (\[.*?\n  \]);", page, flags=re.DOTALL).group(1))
+    pieces = [base64.b64decode(p) for c in listed for p in ([c] if isinstance(c, str) else c) if isinstance(p, str)]
+    assert not any(mesh in piece for mesh in meshes for piece in pieces)
+    # each further robot adds only its transforms and keyframes (measured: 3 % of the meshes), where without
+    # sharing it adds a whole copy of them (in base64, 4/3 of their size)
+    mesh_bytes = sum(len(m) for m in meshes)
+    size = {(n, kind): solo_grid[n][kind].stat().st_size for n in (1, 3) for kind in ("shared", "whole")}
+    assert (size[3, "shared"] - size[1, "shared"]) / 2 < 0.1 * mesh_bytes
+    assert (size[3, "whole"] - size[1, "whole"]) / 2 > mesh_bytes
+
+
+def test_shared_meshes_look_the_same(chromium, solo_grid):
+    shared = screenshot(chromium, solo_grid[3]["shared"])
+    whole = screenshot(chromium, solo_grid[3]["whole"])
+    empty = screenshot(chromium, mc.write_html(solo_grid[3]["shared"].with_name("empty.html"), mc.offline_visualizer()))
+    assert changed_fraction(shared, empty) > 0.05  # the robots are drawn
+    assert changed_fraction(shared, whole) < 0.001

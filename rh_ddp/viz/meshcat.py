@@ -16,6 +16,7 @@ Entry points:
   :func:`animate_cases`.
 - :func:`write_html` writes one self-contained HTML file (Meshcat's viewer script inlined, the scene as embedded
   commands, a Content-Security-Policy that forbids every network request) that plays offline in any browser.
+  A mesh file that several robots of the grid use is embedded once, however many robots draw it.
   ``file.html#t=0.4`` opens it paused at t = 0.4 s.
 - :func:`start_live_viewer` / :func:`serve` run a live Meshcat server bound to 127.0.0.1 only.
 
@@ -35,6 +36,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import functools
+import gzip
 import html
 import io
 import math
@@ -590,21 +592,54 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 (function () {{
   // The recorded scene, one msgpack command each, applied in order (synchronously, so the animation is set
   // after the objects it moves exist).
+  // A command is either one base64 string, or a list of pieces whose bytes are joined: a string is base64 of
+  // its own bytes, a number n stands for payloads[n] (a mesh file that several robots embed, stored once,
+  // gzip-compressed, in base64).
+  var payloads = [
+{payloads}
+  ];
   var commands = [
 {commands}
   ];
-  for (var i = 0; i < commands.length; i++) {{
-    var text = atob(commands[i]);
-    var bytes = new Uint8Array(text.length);
-    for (var j = 0; j < text.length; j++) bytes[j] = text.charCodeAt(j);
-    viewer.handle_command_bytearray(bytes);
+  function decode(text) {{
+    var binary = atob(text);
+    var bytes = new Uint8Array(binary.length);
+    for (var j = 0; j < binary.length; j++) bytes[j] = binary.charCodeAt(j);
+    return bytes;
   }}
-  // file.html#t=0.4 shows the animation paused at t = 0.4 s; otherwise it plays (set_animation autoplays).
-  var match = /(?:^#|&)t=([0-9]*\\.?[0-9]+)/.exec(window.location.hash);
-  if (match) {{
-    viewer.animator.pause();
-    viewer.animator.seek(parseFloat(match[1]));
+  function gunzip(bytes) {{
+    var stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"));
+    return new Response(stream).arrayBuffer().then(function (buffer) {{ return new Uint8Array(buffer); }});
   }}
+  function command_bytes(command, inflated) {{
+    if (typeof command === "string") return decode(command);
+    var pieces = command.map(function (piece) {{
+      return typeof piece === "number" ? inflated[piece] : decode(piece);
+    }});
+    var length = pieces.reduce(function (total, piece) {{ return total + piece.length; }}, 0);
+    var bytes = new Uint8Array(length), offset = 0;
+    pieces.forEach(function (piece) {{ bytes.set(piece, offset); offset += piece.length; }});
+    return bytes;
+  }}
+  function run(inflated) {{
+    for (var i = 0; i < commands.length; i++) {{
+      // A mesh the viewer cannot parse (three.js throws on some Collada files) must not blank the whole scene.
+      try {{
+        viewer.handle_command_bytearray(command_bytes(commands[i], inflated));
+      }} catch (error) {{
+        console.error("rh-ddp: scene command " + i + " failed: " + error);
+      }}
+    }}
+    // file.html#t=0.4 shows the animation paused at t = 0.4 s; otherwise it plays (set_animation autoplays).
+    var match = /(?:^#|&)t=([0-9]*\\.?[0-9]+)/.exec(window.location.hash);
+    if (match) {{
+      viewer.animator.pause();
+      viewer.animator.seek(parseFloat(match[1]));
+    }}
+  }}
+  // Decompression is asynchronous: every payload is inflated first, then the commands run in order.
+  if (payloads.length === 0) run([]);
+  else Promise.all(payloads.map(function (text) {{ return gunzip(decode(text)); }})).then(run);
 }})();
 </script>
 </body>
@@ -618,11 +653,77 @@ def _viewer_js() -> str:
     return re.sub(r"</(script)", r"<\\/\1", path.read_text(encoding="utf-8"), flags=re.IGNORECASE)
 
 
-def scene_html(recorder: SceneRecorder, title: str = "rh-ddp animation") -> str:
-    """The self-contained page of a recorded scene (what :func:`write_html` writes)."""
-    commands = ",\n".join(f'    "{base64.b64encode(data).decode("ascii")}"' for _, _, data in recorder.commands)
+#: A byte string in a command at least this long that occurs in more than one command is stored once in the page.
+_SHARED_PAYLOAD_MIN_BYTES = 1024
+
+
+def _large_payloads(value) -> list[bytes]:
+    """The raw bytes of every large string, byte string or msgpack extension (meshcat's typed arrays) inside a
+    decoded command: mesh files (STL as a Uint8Array, OBJ and DAE as text), texture data URLs."""
+    if isinstance(value, dict):
+        return [p for item in value.values() for p in _large_payloads(item)]
+    if isinstance(value, (list, tuple)):
+        return [p for item in value for p in _large_payloads(item)]
+    raw = (value.data if isinstance(value, umsgpack.Ext) else value.encode("utf-8") if isinstance(value, str)
+           else value if isinstance(value, bytes) else b"")
+    return [raw] if len(raw) >= _SHARED_PAYLOAD_MIN_BYTES else []
+
+
+def shared_payload_commands(commands: Sequence[bytes]) -> tuple[list[bytes], list[list[bytes | int]]]:
+    """Split packed commands into pieces so that a payload several commands carry (each robot of the grid sends
+    the same mesh files again) is kept once: returns ``(payloads, pieces)``, where joining a command's pieces,
+    an int n standing for ``payloads[n]``, gives back its bytes exactly. A command without a repeated payload is
+    one piece.
+
+    Why at the byte level: meshcat's viewer parses every ``set_object`` on its own (three.js geometries are shared
+    by uuid only within one object's JSON), so the page rebuilds each command's exact bytes and hands them to the
+    viewer's own loader; what is drawn cannot change. A msgpack string, binary or extension value is its header
+    followed by its raw bytes, so each payload is one contiguous run of the packed command."""
+    found = [_large_payloads(umsgpack.unpackb(data)) for data in commands]
+    seen_in: dict[bytes, int] = {}
+    for payloads in found:
+        for payload in set(payloads):
+            seen_in[payload] = seen_in.get(payload, 0) + 1
+    index: dict[bytes, int] = {}
+    pieces_of: list[list[bytes | int]] = []
+    for data, payloads in zip(commands, found):
+        pieces: list[bytes | int] = []
+        start = cursor = 0  # start: the first byte not yet in a piece; cursor: the end of the last payload
+        for payload in payloads:  # in the order they are packed (msgpack keeps the dicts' order)
+            at = data.find(payload, cursor)
+            if at < 0:  # not where msgpack puts it (cannot happen for meshcat's values): keep it inline
+                continue
+            cursor = at + len(payload)
+            if seen_in[payload] > 1:
+                pieces += [data[start:at], index.setdefault(payload, len(index))]
+                start = cursor
+        pieces.append(data[start:])
+        pieces_of.append([p for p in pieces if not isinstance(p, bytes) or p] or [b""])
+    return list(index), pieces_of
+
+
+def _base64(data: bytes) -> str:
+    return base64.b64encode(data).decode("ascii")
+
+
+def scene_html(recorder: SceneRecorder, title: str = "rh-ddp animation", *, share_payloads: bool = True) -> str:
+    """The self-contained page of a recorded scene (what :func:`write_html` writes).
+
+    A mesh that several robots use is embedded once (see :func:`shared_payload_commands`), gzip-compressed (mesh
+    files are mostly text or float arrays: ANYmal's Collada meshes shrink about 3.3 times), and the page inflates
+    it with the browser's DecompressionStream; ``share_payloads=False`` embeds every command whole, as meshcat's
+    own static page does (the same picture, a larger file)."""
+    data = [data for _, _, data in recorder.commands]
+    payloads, pieces_of = shared_payload_commands(data) if share_payloads else ([], [[d] for d in data])
+    lines = []
+    for pieces in pieces_of:
+        if len(pieces) == 1 and isinstance(pieces[0], bytes):
+            lines.append(f'    "{_base64(pieces[0])}"')
+        else:
+            lines.append("    [" + ", ".join(str(p) if isinstance(p, int) else f'"{_base64(p)}"' for p in pieces) + "]")
     return _PAGE.format(csp=_CONTENT_SECURITY_POLICY, title=html.escape(title), viewer_js=_viewer_js(),
-                        commands=commands)
+                        payloads=",\n".join(f'    "{_base64(gzip.compress(p, mtime=0))}"' for p in payloads),
+                        commands=",\n".join(lines))
 
 
 def write_html(path: str | os.PathLike, vis: meshcat.Visualizer, *, title: str = "rh-ddp animation",
