@@ -93,7 +93,9 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "impact": [C(None), C("[]"), C('["FL_FOOT", 2]'), C('["FL_FOOT", "FL_FOOT"]'), C('"FL_FOOT"')],
         "type": [C('"4d"'), C("3"), C('["3d"]')],
         "projection": [C('"project"'), C("true"), C("0")],
-        "ground_height": [C('"0"'), C("nan"), C("[0.0]"), C("inf"), C("true")],
+        "ground_height": [C('"0"'), C("nan"), C("[0.0]"), C("inf"), C("true"), C('"floor"'), C('"Feet"'),
+                          C("0.5", (("initial_state", "lift_to_touchdown", None),)),  # the feet start inside it
+                          C("0.05", base=WALKER), C("-0.05", base=WALKER)],  # the stance foot off the ground
         "touchdown_constraint": [C("1"), C('"yes"'), C("[true]")],
         "baumgarte_omega": [C("inf"), C('"20"'), C("true"), C("200.0"), C("-nan")],
         "relabel": [C("1", base=WALKER), C("[]", base=WALKER), C("[1, 0, 0, 0]", base=WALKER),

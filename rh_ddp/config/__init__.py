@@ -16,7 +16,8 @@ document them (a test keeps the two equal). The modules, one concern each:
   step of a multibody model longer than that outlasts its joints' and contacts' time scales; world positions
   within :data:`MAX_DISTANCE` = 1 km of the origin; velocities and offset disturbances at most :data:`MAX_SPEED` =
   1000 m/s or rad/s; a scale nominal + d at most :data:`MAX_SCALE` = 10; weights at most :data:`MAX_WEIGHT` =
-  1e12, a weight w making an error of 1/√w cost 1);
+  1e12, a weight w making an error of 1/√w cost 1; a contact frame on the ground within :data:`GROUND_TOL` = 1 cm
+  of ``[contacts] ground_height`` at x0);
 - :mod:`~rh_ddp.config.sections`: one frozen dataclass per section, its keys' types, ranges and defaults;
 - :mod:`~rh_ddp.config.build`: what depends on the robot model (names, lengths, the weights' blocks, the
   configurations' unit quaternions), the memory the solves need (:mod:`rh_ddp.resources`, before anything is

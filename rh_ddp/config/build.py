@@ -27,7 +27,7 @@ from ..problem import DisturbanceSet, HybridProblem
 from ..solver import SolverOptions
 from .sections import (ContactsSection, CostsSection, DisturbanceSection, EvaluationSection, FallSection,
                        InitialStateSection, RobotSection, SolverSection, TimingSection)
-from .values import (MAX_DISTANCE, MAX_SPEED, UNIT_NORM_TOL, WHY_DISTANCE, WHY_SPEED, ConfigError, Table, int_text,
+from .values import (GROUND_TOL, MAX_DISTANCE, MAX_SPEED, UNIT_NORM_TOL, WHY_DISTANCE, WHY_SPEED, ConfigError, Table, int_text,
                      keys_text, weight_diagonal, weight_matrix)
 
 _FLOATING_BLOCKS = ("base_position", "base_orientation", "joints", "base_linear_velocity", "base_angular_velocity",
@@ -103,7 +103,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         raise DisturbanceSetError(f"[disturbance] lower and upper: {exc}") from None  # parse_config prefixes the file
 
     modes = dict(dt=timing.dt, actuation=robot.actuated, baumgarte_omega=contacts.omega, contact_type=contacts.type)
-    x0, x0_keys = _initial_state(doc, source, robot, contacts, timing, timing_t, modes, legged)
+    x0, x0_keys, ground = _initial_state(doc, source, robot, contacts, timing, timing_t, modes, legged)
     costs = _costs(doc, source, robot, contacts, timing, timing_t, x0, x0_keys, modes, legged)
     fall, falls = _fall(doc, source, robot, legged)
     solver, warm_start = _solver(doc, source, robot, timing, costs, legged)
@@ -115,7 +115,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         reset_step=timing.reset_step, robust=True, relabel=contacts.relabel,
         contacts_after_relabel=contacts.after_labels if contacts.relabel is not None else None,
         projection=contacts.section.projection, touchdown_constraint=contacts.section.touchdown_constraint,
-        ground_height=contacts.section.ground_height, baumgarte_omega=contacts.omega, actuation=robot.actuated,
+        ground_height=ground, baumgarte_omega=contacts.omega, actuation=robot.actuated,
         contact_type=contacts.type, **costs.problem_terms)
     _check_costs_at_x0(problem, source, x0_keys, costs.table)
     return PlanConfig(
@@ -237,8 +237,10 @@ def _disturbance(doc: dict, source: str, robot: _Robot, contacts: _Contacts, leg
 
 
 def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: TimingSection,
-                   timing_t: Table, modes: dict, legged) -> tuple[np.ndarray, list]:
-    """(x0, the keys it is built from, for messages): [initial_state] x0, or its parts (and the lift)."""
+                   timing_t: Table, modes: dict, legged) -> tuple[np.ndarray, list, float]:
+    """(x0, the keys it is built from, for messages, the ground's z): [initial_state] x0, or its parts (and the
+    lift); the ground from [contacts] ground_height ("feet": from the configuration before the lift, which needs
+    the ground), checked against the contact frames at x0 (:func:`_check_ground`)."""
     init, table = InitialStateSection.read(doc, source)
     model, nq, nv = robot.model, robot.model.nq, robot.model.nv
     x0_keys = [(table, "x0"), (table, "configuration"), (table, "velocity"), (table, "base_offset")]
@@ -250,7 +252,9 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, t
         if fast.size:
             table.fail(f"[initial_state] x0[{nq + fast[0]}] (velocity coordinate {fast[0]}) must be within "
                        f"±{MAX_SPEED:g} {WHY_SPEED}, got {x0[nq + fast[0]]:g}")
-        return x0, x0_keys
+        ground = _ground_height(contacts, x0[:nq], model, legged)
+        _check_ground(contacts, x0[:nq], ground, model, legged)
+        return x0, x0_keys, ground
     if init.velocity is not None:
         _check_length(table, "velocity", init.velocity, nv, f" (nv = {nv})")
     q0 = _configuration(table, "configuration", robot.rm, legged).copy()
@@ -262,11 +266,20 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, t
         q0[:3] += init.base_offset
         _checked_configuration(q0, "[initial_state] configuration + base_offset", table, model, legged)
     x0 = np.concatenate([q0, v0])
-    if not init.lift_to_touchdown:
-        return x0, x0_keys
+    ground = _ground_height(contacts, q0, model, legged)
+    if init.lift_to_touchdown:
+        x0 = _lifted(x0, ground, table, robot, contacts, timing, timing_t, x0_keys, modes, legged)
+    _check_ground(contacts, x0[:nq], ground, model, legged)
+    return x0, x0_keys, ground
+
+
+def _lifted(x0: np.ndarray, ground: float, table: Table, robot: _Robot, contacts: _Contacts, timing: TimingSection,
+            timing_t: Table, x0_keys: list, modes: dict, legged) -> np.ndarray:
+    """x0 raised by [initial_state] lift_to_touchdown so that the zero-torque flight lands at the ground at x_m."""
+    model, nq = robot.model, robot.model.nq
     if contacts.section.before:
         table.fail("[initial_state] lift_to_touchdown needs a free flight before the impact ([contacts] before = [])")
-    m, ground = timing.reset_step, contacts.section.ground_height
+    m = timing.reset_step
     x0, failed = legged.lift_to_touchdown(model, x0, contacts.section.impact, m, ground, **modes)
     if failed is not None:
         keys = keys_text([(timing_t, "dt"), (timing_t, "reset_step")] + x0_keys) or "the model"
@@ -275,7 +288,41 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, t
     _checked_configuration(x0[:nq], f"the configuration [initial_state] lift_to_touchdown lifts to (a free flight of "
                                     f"[timing] reset_step = {m} steps of dt = {timing.dt:g} s down to [contacts] "
                                     f"ground_height = {ground:g})", table, model, legged)
-    return x0, x0_keys
+    return x0
+
+
+def _ground_height(contacts: _Contacts, q: np.ndarray, model, legged) -> float:
+    """[contacts] ground_height's z: the number, or for "feet" the lowest contact frame (before, after, impact) at
+    the configuration q."""
+    section = contacts.section
+    if section.ground_height != "feet":
+        return section.ground_height
+    frames = list(dict.fromkeys(section.before + section.after + section.impact))
+    return float(legged.frame_positions(model, q, frames)[:, 2].min())
+
+
+def _check_ground(contacts: _Contacts, q0: np.ndarray, ground: float, model, legged) -> None:
+    """At x0's configuration q0 a frame of [contacts] before stands on the ground and no frame of [contacts] impact
+    starts inside it, within :data:`GROUND_TOL`: a ground height of the wrong robot or posture is refused here, not
+    solved as a robot anchored in the air or striking from inside the ground."""
+    section, table = contacts.section, contacts.table
+    feet = section.ground_height == "feet"
+    given = f"[contacts] ground_height = {ground:.4g} m" + (" (the lowest contact frame, 'feet')" if feet else "")
+    hint = "" if feet else ": give the ground's z, or ground_height = 'feet' to take it from the contact frames"
+
+    def heights(frames) -> str:
+        return ", ".join(f"{f!r} at z = {z:.4g} m" for f, z in frames)
+
+    before = zip(section.before, legged.frame_positions(model, q0, section.before)[:, 2]) if section.before else ()
+    off = [(f, z) for f, z in before if abs(z - ground) > GROUND_TOL]
+    if off:
+        table.fail(f"{given} is not where the frames of [contacts] before stand at x0 ({heights(off)}; they must be "
+                   f"within {GROUND_TOL:g} m of the ground){hint}")
+    impact = zip(section.impact, legged.frame_positions(model, q0, section.impact)[:, 2])
+    inside = [(f, z) for f, z in impact if z < ground - GROUND_TOL]
+    if inside:
+        table.fail(f"{given} puts frames of [contacts] impact inside the ground at x0 ({heights(inside)}, more than "
+                   f"{GROUND_TOL:g} m below it){hint}")
 
 
 @dataclass

@@ -141,10 +141,23 @@ def _frame_map(t: Table, k: str):
     return dict(value)
 
 
+def _ground_height(t: Table, k: str):
+    if t.raw(k) == "feet":
+        return "feet"
+    if isinstance(t.raw(k), str):
+        t.fail(f"{t.where(k)} must be a number (m) or 'feet' (the lowest contact frame at the initial "
+               f"configuration), got {describe(t.raw(k))}")
+    return t.number(k, bound=MAX_DISTANCE, why=WHY_DISTANCE)
+
+
 @dataclass(frozen=True)
 class ContactsSection(Section):
     """``[contacts]``: the contact frames before and after the impact, their type, the projection and the
-    relabelling (frame names are checked against the model when the config is built)."""
+    relabelling (frame names are checked against the model when the config is built). ``ground_height``: the
+    ground's z (m), or "feet": the lowest frame of ``before``, ``after`` and ``impact`` at the initial
+    configuration, before any ``[initial_state] lift_to_touchdown``. Either way, at x0 (after the lift) every frame
+    of ``before`` must be at the ground and no frame of ``impact`` below it, within
+    :data:`~rh_ddp.config.values.GROUND_TOL` (checked when the config is built)."""
 
     TITLE: ClassVar[str] = "contacts"
     before: tuple[str, ...] = key(_strings, ())
@@ -152,7 +165,7 @@ class ContactsSection(Section):
     impact: tuple[str, ...] = key(_strings, required=True)
     type: str = key(_string(), "3d")             # one of rh_ddp.legged.CONTACT_ROWS, checked when built
     projection: str = key(_string(("keep", "energy")), "keep")
-    ground_height: float = key(_number(bound=MAX_DISTANCE, why=WHY_DISTANCE), 0.0)
+    ground_height: float | str = key(_ground_height, 0.0)  # "feet": resolved when the config is built
     touchdown_constraint: bool | None = key(_boolean)
     baumgarte_omega: float | None = key(_number(minimum=0.0))  # None: rh_ddp.legged.BAUMGARTE_OMEGA
     relabel: tuple[tuple[float, ...], ...] | None = key(_relabel)

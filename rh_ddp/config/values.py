@@ -27,6 +27,10 @@ MAX_SCALE = 10.0
 #: The largest cost weight: a weight w makes an error of 1/√w cost 1, and beyond 1e12 that is a micrometre (or a
 #: microradian) weighed against everything else, more than double precision resolves next to the other terms.
 MAX_WEIGHT = 1e12
+#: How far (m) a contact frame may be from ``[contacts] ground_height`` at x0 and still count as on the ground (a
+#: frame of ``before``), or start below it (a frame of ``impact``): 1 cm, beyond a foot's rounding and far below
+#: the error of a ground height copied from the wrong robot or posture.
+GROUND_TOL = 0.01
 #: Tolerance on a unit quaternion's (or a unit complex number's) norm, as Pinocchio's ``isNormalized`` takes it.
 UNIT_NORM_TOL = 1e-6
 # the unit and the reason of a range, for its message: "must be at most 0.1 s (explicit Euler ...)"
