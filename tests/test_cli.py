@@ -128,7 +128,12 @@ def test_plan_bad_config_exit_2_nothing_written(tmp_path, content, words):
 
 # -- every file the tool writes (rh_ddp.outputs): checked first, published whole, one overwrite rule ----------------
 WALKER_URDF = importlib.resources.files("rh_ddp.urdf") / "two_link_walker.urdf"
-TINY_PLAN = f"""
+
+
+def planar_walker_config(horizon: int, extra: str = "") -> str:
+    """The paper walker's URDF as an ordinary planar config (no builtin module): ``horizon`` steps, the impact at
+    step 1, then ``extra`` TOML sections."""
+    return f"""
 [robot]
 urdf = "{WALKER_URDF}"
 floating_base = false
@@ -145,7 +150,7 @@ lower = [-0.2, -0.2]
 upper = [0.2, 0.2]
 [timing]
 dt = 0.003
-horizon = 10
+horizon = {horizon}
 reset_step = 1
 [initial_state]
 x0 = [0.5795, 0.9833, 0.1832, 0.3687, 0.8365, -0.1556, 0.8508, 0.7784]
@@ -153,11 +158,14 @@ x0 = [0.5795, 0.9833, 0.1832, 0.3687, 0.8365, -0.1556, 0.8508, 0.7784]
 control_weights = 1e-3
 terminal_weights = [0.0, 100.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0]
 reference_configuration = [0.6, 1.0, 0.0, 0.0]
-[evaluation]
+""" + extra
+
+
+TINY_PLAN = planar_walker_config(10, """[evaluation]
 grid = 2
 [solver]
 max_iter = 3
-"""
+""")
 
 
 @pytest.fixture

@@ -287,36 +287,10 @@ def test_walker_bad_keys():
 
 def test_planar_contacts_from_a_config(tmp_path):
     """A planar robot's URDF with ``type = "planar_xz"`` contacts: the walker's URDF, without its builtin module."""
-    import importlib.resources
+    from test_cli import planar_walker_config
 
-    urdf = importlib.resources.files("rh_ddp.urdf") / "two_link_walker.urdf"
     cfg = tmp_path / "planar.toml"
-    cfg.write_text(f"""
-[robot]
-urdf = "{urdf}"
-floating_base = false
-[contacts]
-before = ["stance_foot"]
-after = ["swing_foot"]
-impact = ["swing_foot"]
-type = "planar_xz"
-[disturbance]
-coordinates = [[0], [3]]
-kinds = "scale"
-nominal = 0.8
-lower = [-0.2, -0.2]
-upper = [0.2, 0.2]
-[timing]
-dt = 0.003
-horizon = 60
-reset_step = 1
-[initial_state]
-x0 = [0.5795, 0.9833, 0.1832, 0.3687, 0.8365, -0.1556, 0.8508, 0.7784]
-[costs]
-control_weights = 1e-3
-terminal_weights = [0.0, 100.0, 10.0, 10.0, 100.0, 10.0, 10.0, 10.0]
-reference_configuration = [0.6, 1.0, 0.0, 0.0]
-""")
+    cfg.write_text(planar_walker_config(60))
     report = plan(cfg, tmp_path / "planar.npz")
     for r in report["results"].values():
         assert r["status"] == "converged"

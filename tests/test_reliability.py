@@ -6,24 +6,11 @@ import os
 import numpy as np
 import pytest
 
-from rh_ddp import (DynamicsModel, HybridProblem, LinearDynamics, QuadraticRunningCost, QuadraticTerminalCost,
+from rh_ddp import (HybridProblem, LinearDynamics, QuadraticRunningCost, QuadraticTerminalCost,
                     SolverOptions, SolverStatus, double_integrator_problem, solve)
 from rh_ddp.io import ResultFileError, load_result, save_result
 
-
-class NaNBeyond(DynamicsModel):
-    """A double integrator whose user code returns NaN once the position passes a threshold."""
-
-    def __init__(self, limit):
-        self.inner = LinearDynamics([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]])
-        self.nx, self.nu, self.limit = 2, 1, limit
-
-    def step(self, x, u):
-        y = self.inner.step(x, u)
-        return np.full(2, np.nan) if y[0] > self.limit else y
-
-    def jacobians(self, x, u):
-        return self.inner.jacobians(x, u)
+from test_model_failures import NaNAfter  # the double integrator that returns NaN past a position
 
 
 class WrongGradientCost(QuadraticRunningCost):
@@ -59,7 +46,7 @@ def _lq(dynamics, cost=None, n=40):
 
 def test_nan_from_user_dynamics_is_survived():
     # the optimum drives the position to 0; NaN past -1.5 forbids most of the full Newton step
-    result = solve(_lq(NaNBeyond(-1.5)))
+    result = solve(_lq(NaNAfter(-1.5)))
     assert _finite(result) and math.isfinite(result.worst_cost)
     assert np.all(result.xs[:, 0] <= -1.5)
     assert result.status in (SolverStatus.CONVERGED, SolverStatus.FAILED)
@@ -68,7 +55,7 @@ def test_nan_from_user_dynamics_is_survived():
 
 
 def test_nan_in_the_initial_rollout_fails_with_a_status():
-    result = solve(_lq(NaNBeyond(-3.0)))
+    result = solve(_lq(NaNAfter(-3.0)))
     assert result.status is SolverStatus.FAILED and "NaN" in result.message
     assert not math.isnan(result.worst_cost)
 
