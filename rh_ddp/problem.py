@@ -596,10 +596,8 @@ class HybridProblem:
 
     # -- derived problems --------------------------------------------------------------------------------------
     def _replace_reset(self, index: int, make) -> "HybridProblem":
-        seg = self.reset_segments[index] if self.reset_segments else None
-        if seg is None:
-            raise ProblemDefinitionError("the problem has no reset node.")
-        self.reset_node(index)  # range check
+        self.reset_node(index)  # ProblemDefinitionError naming how many reset nodes there are
+        seg = self.reset_segments[index]
         nodes = list(self.nodes)
         nodes[seg.lo] = make(seg.node)
         return HybridProblem(self.x0, nodes, self.terminal_cost, self.constraints)
