@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 from ..outputs import StagedOutputs, check_distinct, check_folder, check_output
-from ..problem import DisturbanceSet
 from ..rollout import evaluate
 from ..solver import SolverOptions, VerboseLog, solve
 from ..viz.plots import plot_cost_over_disturbance_2d, plot_walker_trajectories

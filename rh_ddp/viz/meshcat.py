@@ -57,7 +57,6 @@ import meshcat.transformations as mtf
 import numpy as np
 import pinocchio as pin
 import umsgpack
-from meshcat.path import Path as MeshcatPath
 from pinocchio.visualize import MeshcatVisualizer
 
 from ..errors import ModelLoadError, ShapeError
