@@ -70,7 +70,10 @@ def test_the_builtin_walker_is_the_example_config_of_the_general_builder():
     general = load_config(EXAMPLES / "two_link_walker.toml")
     builtin = parse_config(BUILTIN_TOML, source="builtin.toml")
     p, q = general.problem, builtin.problem
-    np.testing.assert_array_equal(p.x0, q.x0)
+    # The builtin form simulates the step to its x0 (robots/two_link_walker.natural_step_x0); the example lists the
+    # 16 digits one simulation printed. The last bits of a simulation move with numpy's and Pinocchio's versions
+    # (numpy 2.4.6 + pin 4.1.0: 1.5e-15), so the two agree to rounding, not bit for bit.
+    np.testing.assert_allclose(p.x0, q.x0, rtol=0, atol=1e-12)
     assert (p.horizon, p.reset_steps) == (q.horizon, q.reset_steps)
     np.testing.assert_array_equal(p.disturbance_set.vertices, q.disturbance_set.vertices)
     np.testing.assert_array_equal(p.terminal_cost.Q, q.terminal_cost.Q)
@@ -81,8 +84,10 @@ def test_the_builtin_walker_is_the_example_config_of_the_general_builder():
     rng = np.random.default_rng(7)
     x, u, d = p.x0 + 0.01 * rng.standard_normal(8), rng.standard_normal(2), np.array([0.1, -0.15])
     for mode_p, mode_q in zip(p.modes, q.modes):
-        np.testing.assert_array_equal(mode_p.step(x, u), mode_q.step(x, u))
-    np.testing.assert_array_equal(p.reset_node().reset.apply(x, d), q.reset_node().reset.apply(x, d))
+        # the stance foot's anchor is taken from x0: the same to rounding, as x0 is
+        np.testing.assert_allclose(mode_p.step(x, u), mode_q.step(x, u), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(p.reset_node().reset.apply(x, d), q.reset_node().reset.apply(x, d), rtol=0,
+                               atol=1e-12)
     low = np.array([p.x0, p.x0])
     low[1, 1] = 0.69  # the hip below 0.7 m
     assert not general.falls(np.array([p.x0, p.x0])) and general.falls(low) and builtin.falls(low)

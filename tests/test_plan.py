@@ -80,7 +80,8 @@ def test_walker_config_matches_make_walker_problem():
     config = load_config(EXAMPLES / "two_link_walker.toml")
     ref = w.make_walker_problem("paper")
     p = config.problem
-    np.testing.assert_array_equal(p.x0, ref.x0)
+    # the example lists the digits of the simulated step's x0; the last bits move with numpy's version
+    np.testing.assert_allclose(p.x0, ref.x0, rtol=0, atol=1e-12)
     assert p.horizon == ref.horizon and p.reset_steps[0] == 1
     np.testing.assert_array_equal(p.disturbance_set.vertices, ref.disturbance_set.vertices)
     np.testing.assert_array_equal(p.terminal_cost.Q, ref.terminal_cost.Q)
