@@ -8,7 +8,7 @@ from .double_integrator import double_integrator_problem
 from .errors import (DisturbanceSetError, ModelLoadError, OptionError, ProblemDefinitionError, RhDdpError,
                      ShapeError)
 from .lse import log_sum_exp, softmax, worst_case_value
-from .problem import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, ResetEvent,
+from .problem import (AffineReset, ControlBounds, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, ResetEvent,
                       LinearStateConstraint, ResetModel, ResetNode, ShiftedReset, StageNode, StateConstraint,
                       StepConstraint)
 from .rollout import Evaluation, Policy, evaluate, simulate, trajectory_costs
@@ -17,7 +17,7 @@ from .solver import DDPSolver, IterationInfo, SolveResult, SolverOptions, Solver
 __version__ = "0.1.0"
 
 __all__ = [
-    "AffineReset", "DDPSolver", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
+    "AffineReset", "ControlBounds", "DDPSolver", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
     "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
     "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "RunningCost", "ShapeError", "ShiftedReset",
     "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "TerminalCost", "VerboseLog", "double_integrator_problem", "evaluate",

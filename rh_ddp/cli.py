@@ -1,6 +1,6 @@
 """The ``rh-ddp`` command.
 
-``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N]
+``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
 [--out DIR] [--json] [--verbose]``
 
 ``rh-ddp demo walker [--scenario paper|swing] [--beta-scale fixed|adaptive] [--max-iter N] [--meshcat]
@@ -98,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     di.add_argument("--alpha-growth", type=_positive_float, default=10.0,
                     help="alpha annealing factor, > 1 (default 10)")
     di.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
+    di.add_argument("--u-max", type=_positive_float, default=None, metavar="U",
+                    help="control limit |u_k| <= U for both methods (Box-DDP); RH-DDP then starts from HS-DDP's plan")
     _common_output_args(di, "rh-ddp-output/double-integrator")
 
     wk = demos.add_parser("walker", help="the paper's two-link walker through an uncertain impact (section 5.2)")
@@ -144,7 +146,8 @@ def _run_double_integrator(args) -> tuple[dict, str]:
     from .double_integrator import DEFAULT_X0
 
     report = demo.run(x0=tuple(args.x0) if args.x0 else DEFAULT_X0, beta_rule=args.beta, alpha0=args.alpha0,
-                      alpha_growth=args.alpha_growth, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose)
+                      alpha_growth=args.alpha_growth, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
+                      u_max=args.u_max)
     return report, demo.format_report(report)
 
 

@@ -3,7 +3,8 @@ r"""The solver's compiled kernels (numba), each the package's one implementation
 The maths, tagged with the paper's equations, is in the modules whose entry points call these kernels:
 
 * :func:`riccati_sweep` — eqs. (6)–(8), the backward recursion over a stage segment k = hi−1, …, lo, called by
-  :func:`rh_ddp.riccati.riccati_sweep` (the derivation is in :mod:`rh_ddp.riccati`). It takes stacked arrays
+  :func:`rh_ddp.riccati.riccati_sweep` (the derivation is in :mod:`rh_ddp.riccati`), with :func:`box_qp` for the
+  control step of a node whose control bounds are active. It takes stacked arrays
   (``l_x`` (n, nx), ``f_x`` (n, nx, nx), …), so it serves any model, linear or not, without a Python call or an
   allocation per step.
 * :func:`worst_case_kernel` with :func:`lse_gaps`, :func:`beta_paper` (eq. 24) and :func:`beta_tight` (the exact
@@ -53,13 +54,16 @@ def dims(size: int) -> tuple:
 
 
 @_jit
-def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, nx_t, nu_t):
+def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, us, u_lo, u_hi,
+                  bounded, nx_t, nu_t):
     """Eqs. (6)–(8) at k = hi−1, …, lo (:mod:`rh_ddp.riccati`), one step after the other.
 
     ``V_x`` (nx,), ``V_xx`` (nx, nx) enter as the value expansion at step hi and leave as the one at lo (updated
     in place); ``Ks[k]``, ``kappas[k]`` are written; ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. Returns the
     step at which Q_uu + μI is not positive definite (Cholesky fails), or −1 when the sweep completes.
-    ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
+    Where ``bounded[k]`` and the unconstrained κ leaves the box u_lo[k] − us[k] ≤ κ ≤ u_hi[k] − us[k] (``us`` the
+    reference controls), κ is the box-constrained minimiser (:func:`box_qp`); the gains stay those of (7) (see
+    :mod:`rh_ddp.riccati` for why they are not zeroed). ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
     """
     nx = len(nx_t)
     nu = len(nu_t)
@@ -76,6 +80,12 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     KT_Quu = np.empty((nx, nu))
     V_x_new = np.empty(nx)
     V_xx_new = np.empty((nx, nx))
+    box_lo = np.empty(nu)
+    box_hi = np.empty(nu)
+    box_x = np.empty(nu)
+    free = np.ones(nu, dtype=np.bool_)
+    H = np.empty((nu, nu))
+    Hf = np.zeros((nu, nu))
     for k in range(hi - 1, lo - 1, -1):
         fx = f_x[k]
         fu = f_u[k]
@@ -149,6 +159,22 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
             kappas[k, i] = -sol[i, 0]
             for j in range(nx):
                 Ks[k, i, j] = -sol[i, j + 1]
+        if bounded[k]:
+            inside = True
+            for i in range(nu):
+                box_lo[i] = u_lo[k, i] - us[k, i]
+                box_hi[i] = u_hi[k, i] - us[k, i]
+                if not (box_lo[i] <= kappas[k, i] <= box_hi[i]):
+                    inside = False
+            if not inside:
+                for i in range(nu):
+                    for j in range(nu):
+                        H[i, j] = Q_uu[i, j]
+                    H[i, i] += mu
+                    box_x[i] = min(max(kappas[k, i], box_lo[i]), box_hi[i])
+                box_qp(H, Q_u, box_lo, box_hi, box_x, free, Hf, nu_t)
+                for i in range(nu):
+                    kappas[k, i] = box_x[i]
         kap = kappas[k]
         K = Ks[k]
         for i in range(nx):
@@ -197,9 +223,136 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
 
 
 @_jit
+def _cholesky_free(H, free, Lf, nu_t):
+    """Lower Cholesky factor of H restricted to the free components, packed into the leading block of Lf;
+    returns its size, or −1 if that block is not positive definite."""
+    nu = len(nu_t)
+    idx = np.empty(nu, dtype=np.int64)
+    m = 0
+    for i in range(nu):
+        if free[i]:
+            idx[m] = i
+            m += 1
+    for j in range(m):
+        s = H[idx[j], idx[j]]
+        for a in range(j):
+            s -= Lf[j, a] * Lf[j, a]
+        if not (s > 0.0):
+            return -1
+        Lf[j, j] = np.sqrt(s)
+        for i in range(j + 1, m):
+            t = H[idx[i], idx[j]]
+            for a in range(j):
+                t -= Lf[i, a] * Lf[j, a]
+            Lf[i, j] = t / Lf[j, j]
+    return m
+
+
+@_jit
+def _solve_free(Lf, m, free, rhs, out, nu_t):
+    """out_f = −H_ff⁻¹ rhs_f on the free components (Lf from :func:`_cholesky_free`), out_c = 0 elsewhere."""
+    nu = len(nu_t)
+    y = np.empty(nu)
+    idx = np.empty(nu, dtype=np.int64)
+    j = 0
+    for i in range(nu):
+        out[i] = 0.0
+        if free[i]:
+            idx[j] = i
+            y[j] = rhs[i]
+            j += 1
+    for i in range(m):
+        t = y[i]
+        for a in range(i):
+            t -= Lf[i, a] * y[a]
+        y[i] = t / Lf[i, i]
+    for i in range(m - 1, -1, -1):
+        t = y[i]
+        for a in range(i + 1, m):
+            t -= Lf[a, i] * y[a]
+        y[i] = t / Lf[i, i]
+    for i in range(m):
+        out[idx[i]] = -y[i]
+
+
+@_jit
+def box_qp(H, g, lo, hi, x, free, Lf, nu_t):
+    """min ½x'Hx + g'x subject to lo ≤ x ≤ hi, H positive definite, by projected Newton (Bertsekas 1982, as
+    Tassa, Mansard & Todorov's Box-DDP solves its control QP): from x (inside the box) repeat: the clamped set
+    is the components at a bound whose gradient points out of the box; Newton step on the others; projected
+    backtracking (Armijo 0.1, factor 0.6). x is overwritten with the solution and ``free`` marks the components
+    not clamped there. Ends when the free gradient vanishes (relative 1e-13), no component is free, or a step
+    gains nothing; 100 iterations at most. A handful for nu ≤ 12.
+    """
+    nu = len(nu_t)
+    grad = np.empty(nu)
+    d = np.empty(nu)
+    xn = np.empty(nu)
+    value = 0.0
+    for i in range(nu):
+        t = 0.0
+        for j in range(nu):
+            t += H[i, j] * x[j]
+        value += x[i] * (0.5 * t + g[i])
+    gscale = 0.0
+    for i in range(nu):
+        gscale = max(gscale, abs(g[i]))
+    for _ in range(100):
+        nfree = 0
+        gmax = 0.0
+        for i in range(nu):
+            t = g[i]
+            for j in range(nu):
+                t += H[i, j] * x[j]
+            grad[i] = t
+            clamped = (x[i] <= lo[i] and t > 0.0) or (x[i] >= hi[i] and t < 0.0)
+            free[i] = not clamped
+            if free[i]:
+                nfree += 1
+                gmax = max(gmax, abs(t))
+        if nfree == 0 or gmax <= 1e-13 * (1.0 + gscale):
+            break
+        m = _cholesky_free(H, free, Lf, nu_t)
+        if m < 0:
+            break
+        _solve_free(Lf, m, free, grad, d, nu_t)
+        step = 1.0
+        accepted = False
+        while step > 1e-12:
+            vn = 0.0
+            slope = 0.0
+            for i in range(nu):
+                xn[i] = min(max(x[i] + step * d[i], lo[i]), hi[i])
+            for i in range(nu):
+                t = 0.0
+                for j in range(nu):
+                    t += H[i, j] * xn[j]
+                vn += xn[i] * (0.5 * t + g[i])
+                slope += grad[i] * (xn[i] - x[i])
+            if vn - value <= 0.1 * slope:
+                accepted = True
+                break
+            step *= 0.6
+        if not accepted:
+            break
+        gain = value - vn
+        for i in range(nu):
+            x[i] = xn[i]
+        value = vn
+        if gain <= 1e-15 * (1.0 + abs(value)):
+            break
+    for i in range(nu):  # the free set at the solution
+        t = g[i]
+        for j in range(nu):
+            t += H[i, j] * x[j]
+        free[i] = not ((x[i] <= lo[i] and t > 0.0) or (x[i] >= hi[i] and t < 0.0))
+
+
+@_jit
 def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E, c_reset, d_lo, d_hi, ds,
-                             xs, us, Ks, kappas, eps, Qf, xf_ref, X, U, costs, nx_t, nu_t):
-    """Closed-loop rollouts u_k = us_k + ε κ_k + K_k (x_k − xs_k) under every disturbance scenario row of ``ds``.
+                             xs, us, Ks, kappas, eps, u_lo, u_hi, Qf, xf_ref, X, U, costs, nx_t, nu_t):
+    """Closed-loop rollouts u_k = clamp(us_k + ε κ_k + K_k (x_k − xs_k), u_lo_k, u_hi_k) under every disturbance
+    scenario row of ``ds`` (the box (n, nu) is ±inf where a control is unbounded).
 
     Node k is a stage (``kind[k]`` 0) with the affine dynamics and quadratic cost of stage model j = ``model[k]``,
     x' = F[j] x + G[j] u + c[j], l = (x−x_ref[j])'Q[j](x−x_ref[j]) + (u−u_ref[j])'R[j](u−u_ref[j]); or a reset
@@ -225,8 +378,8 @@ def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E,
     total = 0.0
     for k in range(pre):
         j = model[k]
-        total += _stage(X, U, 0, k, xs, us, Ks, kappas, eps, F[j], G[j], c[j], Q[j], R[j], x_ref[j], u_ref[j], dx,
-                        du, nx_t, nu_t)
+        total += _stage(X, U, 0, k, xs, us, Ks, kappas, eps, u_lo, u_hi, F[j], G[j], c[j], Q[j], R[j], x_ref[j],
+                        u_ref[j], dx, du, nx_t, nu_t)
     for r in range(b):
         costs[r] = total
         if r > 0:
@@ -251,8 +404,8 @@ def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E,
                         s += E[j, i, a] * ds[r, d_lo[j] + a]
                     X[r, k + 1, i] = s
             else:
-                total += _stage(X, U, r, k, xs, us, Ks, kappas, eps, F[j], G[j], c[j], Q[j], R[j], x_ref[j],
-                                u_ref[j], dx, du, nx_t, nu_t)
+                total += _stage(X, U, r, k, xs, us, Ks, kappas, eps, u_lo, u_hi, F[j], G[j], c[j], Q[j], R[j],
+                                x_ref[j], u_ref[j], dx, du, nx_t, nu_t)
         costs[r] = total
     for r in range(b):
         t = 0.0
@@ -268,8 +421,8 @@ def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E,
 
 
 @_jit(inline="always")
-def _stage(X, U, r, k, xs, us, Ks, kappas, eps, F, G, c, Q, R, x_ref, u_ref, dx, du, nx_t, nu_t):
-    """One continuous step of row r: the control (9b), x_{k+1} (9c), and the stage cost l(x_k, u_k)."""
+def _stage(X, U, r, k, xs, us, Ks, kappas, eps, u_lo, u_hi, F, G, c, Q, R, x_ref, u_ref, dx, du, nx_t, nu_t):
+    """One continuous step of row r: the control (9b) clamped to its box, x_{k+1} (9c), and the stage cost."""
     nx = len(nx_t)
     nu = len(nu_t)
     for i in range(nx):
@@ -279,6 +432,10 @@ def _stage(X, U, r, k, xs, us, Ks, kappas, eps, F, G, c, Q, R, x_ref, u_ref, dx,
         for i in range(nx):
             s += Ks[k, j, i] * dx[i]
         u = us[k, j] + s + eps * kappas[k, j]
+        if u < u_lo[k, j]:  # comparisons, not min/max: a NaN control stays NaN (the line search rejects it)
+            u = u_lo[k, j]
+        elif u > u_hi[k, j]:
+            u = u_hi[k, j]
         U[r, k, j] = u
     for i in range(nx):
         s = c[i]

@@ -347,17 +347,79 @@ class ResetEvent:
 
 
 # -- nodes -----------------------------------------------------------------------------------------------------------
+class ControlBounds:
+    """Box limits on a node's control, ``lower <= u <= upper`` elementwise (an actuator's torque limits).
+
+    ``lower`` and ``upper`` are numbers or arrays of nu numbers; -inf / +inf leave a component unbounded. Both
+    solvers hold them the way Box-DDP does (:mod:`rh_ddp.riccati`): every rollout clamps its controls to the box,
+    and the control step of each backward step is the box-constrained QP."""
+
+    def __init__(self, lower, upper):
+        self.lower = _bound_array(lower, "the lower control bound")
+        self.upper = _bound_array(upper, "the upper control bound")
+
+    @classmethod
+    def symmetric(cls, limit) -> "ControlBounds":
+        """|u_i| <= limit_i (a number for every component, or one per component)."""
+        lim = _bound_array(limit, "the control limit")
+        if np.any(lim <= 0):
+            raise ProblemDefinitionError(f"a control limit must be positive, got {_show(lim)}.")
+        return cls(-lim, lim)
+
+    def for_nu(self, nu: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) as arrays of nu, checked: the sizes fit and lower <= upper."""
+        out = []
+        for name, b in (("lower", self.lower), ("upper", self.upper)):
+            if b.ndim == 0:
+                b = np.full(nu, float(b))
+            if b.shape != (nu,):
+                raise ProblemDefinitionError(f"the {name} control bound {where} has {b.size} entries; the controls "
+                                             f"have nu = {nu}.")
+            out.append(b)
+        lower, upper = out
+        if np.any(lower > upper):
+            i = int(np.flatnonzero(lower > upper)[0])
+            raise ProblemDefinitionError(f"control bound {where}: component {i} has lower {lower[i]:g} above upper "
+                                         f"{upper[i]:g}.")
+        return lower, upper
+
+    def __repr__(self) -> str:
+        return f"ControlBounds({_show(self.lower)}, {_show(self.upper)})"
+
+
+def _bound_array(value, name: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ProblemDefinitionError(f"{name} must be a number or an array of numbers, got "
+                                     f"{type(value).__name__}.") from None
+    if arr.ndim > 1:
+        raise ProblemDefinitionError(f"{name} must be a number or a 1-D array, got shape {arr.shape}.")
+    if np.any(np.isnan(arr)):
+        raise ProblemDefinitionError(f"{name} contains NaN.")
+    return arr
+
+
+def _show(a: np.ndarray) -> str:
+    return f"{float(a):g}" if a.ndim == 0 else "[" + ", ".join(f"{v:g}" for v in a) + "]"
+
+
 class StageNode:
-    """Node k of the horizon with a control: x_{k+1} = dynamics.step(x_k, u_k), stage cost l(x_k, u_k).
+    """Node k of the horizon with a control: x_{k+1} = dynamics.step(x_k, u_k), stage cost l(x_k, u_k), and
+    optionally box limits on u_k (:class:`ControlBounds`).
 
     Consecutive stage nodes that share one node object form a *segment*, on which derivatives, costs and the
     Riccati recursion are evaluated stacked over time (one call, not one per step)."""
 
     has_control = True
 
-    def __init__(self, dynamics: DynamicsModel, cost):
+    def __init__(self, dynamics: DynamicsModel, cost, control_bounds: ControlBounds | None = None):
         self.dynamics = dynamics
         self.cost = cost
+        if control_bounds is not None and not isinstance(control_bounds, ControlBounds):
+            raise ProblemDefinitionError(f"control_bounds must be a ControlBounds (or None), got "
+                                         f"{type(control_bounds).__name__}.")
+        self.control_bounds = control_bounds
 
     def propagate(self, X: np.ndarray, U: np.ndarray, D: np.ndarray) -> np.ndarray:
         """x_{k+1} for the rows of X (b, nx) under the controls U (b, nu); D (this node takes none) is ignored."""
@@ -487,6 +549,7 @@ class HybridProblem:
                 col += node.disturbances.nd
         self.nd = col
         self.reset_steps = [k for k, node in enumerate(self.nodes) if not node.has_control]
+        self.u_bounds = self._stack_control_bounds()  # (lower, upper) stacked over nodes, or None
         self.x0 = as_finite_array(x0, (nx,), "x0")
         for c in self.constraints:
             if not (0 <= c.step <= self.horizon):
@@ -497,11 +560,12 @@ class HybridProblem:
             check(nx, nu)
 
     @classmethod
-    def from_schedule(cls, x0, dynamics, running_cost, terminal_cost, horizon: int, resets=(), constraints=()
-                      ) -> "HybridProblem":
+    def from_schedule(cls, x0, dynamics, running_cost, terminal_cost, horizon: int, resets=(), constraints=(),
+                      control_bounds: ControlBounds | None = None) -> "HybridProblem":
         """The problem of eqs. (1)–(3) as the paper writes it: ``horizon`` steps, a reset at each
         ``ResetEvent.step`` (increasing), ``dynamics`` one model for every mode or one per mode (len(resets) + 1,
-        mode j running between reset j-1 and reset j), one running cost at every step that has a control."""
+        mode j running between reset j-1 and reset j), one running cost at every step that has a control, and
+        ``control_bounds`` (if given) on every control."""
         resets = list(resets)
         if isinstance(dynamics, DynamicsModel):
             modes = [dynamics] * (len(resets) + 1)
@@ -530,7 +594,7 @@ class HybridProblem:
             else:
                 node = stage_nodes.get(j)
                 if node is None:
-                    node = stage_nodes[j] = StageNode(modes[j], running_cost)
+                    node = stage_nodes[j] = StageNode(modes[j], running_cost, control_bounds)
                 nodes.append(node)
         return cls(x0, nodes, terminal_cost, constraints)
 
@@ -618,6 +682,30 @@ class HybridProblem:
         D = {0}."""
         return self._replace_reset(reset, lambda node: ResetNode(ShiftedReset(node.reset, d),
                                                                  DisturbanceSet.nominal(node.disturbances.nd)))
+
+    def _stack_control_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lower, upper), each (n, nu), of every node (±inf where a node has none, reset nodes included); None
+        when no node has bounds."""
+        if all(seg.node.control_bounds is None for seg in self.segments if seg.node.has_control):
+            return None
+        lower = np.full((self.horizon, self.nu), -np.inf)
+        upper = np.full((self.horizon, self.nu), np.inf)
+        for seg in self.segments:
+            if seg.node.has_control and seg.node.control_bounds is not None:
+                where = f"at step {seg.lo}" if seg.hi == seg.lo + 1 else f"at steps {seg.lo}..{seg.hi - 1}"
+                lower[seg.lo:seg.hi], upper[seg.lo:seg.hi] = seg.node.control_bounds.for_nu(self.nu, where)
+        return lower, upper
+
+    def with_control_bounds(self, bounds: ControlBounds | None) -> "HybridProblem":
+        """The same problem with ``bounds`` on every control (None removes them)."""
+        nodes, made = [], {}
+        for node in self.nodes:
+            if node.has_control:
+                if id(node) not in made:  # one new node per old one, so that segments stay segments
+                    made[id(node)] = StageNode(node.dynamics, node.cost, bounds)
+                node = made[id(node)]
+            nodes.append(node)
+        return HybridProblem(self.x0, nodes, self.terminal_cost, self.constraints)
 
     def with_x0(self, x0) -> "HybridProblem":
         return HybridProblem(x0, self.nodes, self.terminal_cost, self.constraints)

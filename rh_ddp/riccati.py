@@ -16,6 +16,24 @@ Continuous step (V' = value expansion at k+1; μ is the Levenberg–Marquardt re
 (8) is written in the form that stays exact for the regularised gains; with μ = 0 it equals the paper's.
 The expected change of cost for a step ε is ε·Σ κ'Q_u + ε²·Σ ½κ'Q_uu κ (eq. 8a's two parts).
 
+Control bounds (Box-DDP, Tassa, Mansard & Todorov 2014): with lower ≤ ū_k + δu ≤ upper about the reference
+control ū_k (the linearisation vertex's), the feed-forward of (7) becomes the box-constrained QP
+
+.. math::  \kappa = \arg\min_{\text{lower} - \bar u_k \le \delta u \le \text{upper} - \bar u_k}
+           \tfrac12 \delta u^\top (Q_{uu} + \mu I)\, \delta u + Q_u^\top \delta u
+
+solved by projected Newton (:func:`rh_ddp.kernels.box_qp`), and every rollout clamps its controls to the box
+(:func:`rh_ddp.rollout.simulate`); (8) holds as written (it is exact for any κ, K). Where the unconstrained κ is
+inside the box nothing changes, so an inactive bound gives the unconstrained iterates bit for bit.
+
+Unlike Box-DDP we keep the gains of (7) for the clamped components instead of zeroing them. Box-DDP zeroes them
+because, on its one trajectory, a clamped actuator cannot respond to a small state change. Here the gains also
+act on the other vertices' trajectories after the reset, which are far from the linearisation vertex and often
+not clamped where it is (on the double integrator with |u| ≤ 0.5 the exact minimax saturates the two vertices in
+opposite directions after the reset); zeroed gains leave them open loop. Measured on that problem from the
+HS-DDP plan: with zeroed gains RH-DDP found no decrease at all (worst case 430.4), with the gains kept it ends at
+331.6 against the exact minimax 327.6. HS-DDP reaches the box-constrained LQ optimum either way.
+
 Reset step (superscript + = just after, − = just before; expansion about the worst vertex w, δd_i = d_i − d_w):
 eq. (11) for a single disturbance, V_x⁻ = P_xᵀV_x⁺, V_xx⁻ = P_xᵀV_xx⁺P_x; otherwise eq. (18) builds
 A, B_i, C_i and :func:`rh_ddp.lse.worst_case_value` returns eqs. (22)–(24).
@@ -37,18 +55,48 @@ from .lse import WorstCaseQuadratic, worst_case_value
 
 
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: int, mu: float, Ks, kappas,
-                  dV) -> int | None:
+                  dV, box: "ControlBox | None" = None) -> int | None:
     """Eqs. (6)–(8) at k = hi−1, …, lo on derivatives stacked over nodes (``l_x`` (n, nx), ``f_x`` (n, nx, nx), …).
 
     ``V_x``, ``V_xx`` enter as the value expansion at step hi and leave as the one at lo (updated in place);
-    ``Ks[k]``, ``kappas[k]`` are written and ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. Returns None, or the
-    step at which Q_uu + μI is not positive definite (the sweep stops there). Every array C-contiguous float64.
+    ``Ks[k]``, ``kappas[k]`` are written and ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. ``box``: the control
+    bounds and the reference controls they are taken about (Box-DDP, above). Returns None, or the step at which
+    Q_uu + μI is not positive definite (the sweep stops there). Every array C-contiguous float64.
     """
     from .kernels import dims, riccati_sweep as compiled
 
-    failed = compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV,
-                      dims(V_x.shape[0]), dims(Ks.shape[1]))
+    if box is None:
+        box = ControlBox.unbounded(Ks.shape[0], Ks.shape[1])
+    failed = compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, box.us,
+                      box.lower, box.upper, box.bounded, dims(V_x.shape[0]), dims(Ks.shape[1]))
     return None if failed < 0 else int(failed)
+
+
+class ControlBox(NamedTuple):
+    """The box of Box-DDP for one backward pass: ``lower``, ``upper`` (n, nu) (±inf where unbounded), the
+    reference controls ``us`` (n, nu) the step is taken about, and ``bounded`` (n,): whether node k has any finite
+    bound (only those solve the box QP)."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    us: np.ndarray
+    bounded: np.ndarray
+
+    @classmethod
+    def about(cls, bounds, us: np.ndarray) -> "ControlBox":
+        """The problem's stacked bounds (``HybridProblem.u_bounds``) about the reference controls us."""
+        n, nu = us.shape
+        if bounds is None:
+            return cls.unbounded(n, nu)
+        lower, upper = bounds
+        bounded = np.ascontiguousarray(np.any(np.isfinite(lower) | np.isfinite(upper), axis=1))
+        c = np.ascontiguousarray
+        return cls(c(lower, dtype=float), c(upper, dtype=float), c(us, dtype=float), bounded)
+
+    @classmethod
+    def unbounded(cls, n: int, nu: int) -> "ControlBox":
+        inf = np.full((n, nu), np.inf)
+        return cls(-inf, inf, np.zeros((n, nu)), np.zeros(n, dtype=np.bool_))
 
 
 class ResetStep(NamedTuple):

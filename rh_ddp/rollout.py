@@ -78,6 +78,7 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
     ds = scenario_rows(ds, problem.nd)
     b = ds.shape[0]
     state = problem.state
+    bounds = problem.u_bounds
     X = np.empty((b, n + 1, nx))
     U = np.zeros((b, n, nu))
     X[:, 0] = problem.x0
@@ -93,6 +94,8 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
                 u = policy.us[k] + state.difference(policy.xs[k], x) @ policy.Ks[k].T
                 if kappas is not None and step != 0.0:
                     u = u + step * kappas[k]
+                if bounds is not None:
+                    u = np.clip(u, bounds[0][k], bounds[1][k])  # NaN stays NaN
                 U[:, k] = u
                 x = _step_finite_rows(node.propagate, x, u, None)
                 X[:, k + 1] = x
@@ -265,6 +268,9 @@ class LinearQuadraticRollout:
         self.Qf, self.xf_ref = f64(Qf), f64(xf_ref)
         self.x0 = f64(problem.x0)
         self.n, self.nx, self.nu, self.nd = n, nx, nu, problem.nd
+        bounds = problem.u_bounds
+        self.u_lo = f64(bounds[0]) if bounds is not None else np.full((n, nu), -np.inf)
+        self.u_hi = f64(bounds[1]) if bounds is not None else np.full((n, nu), np.inf)
 
     @classmethod
     def for_problem(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":
@@ -306,7 +312,7 @@ class LinearQuadraticRollout:
         rollout_linear_quadratic(self.x0, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref,
                                  self.u_ref, self.P, self.E, self.c_reset, self.d_lo, self.d_hi, ds,
                                  f64(policy.xs), f64(policy.us), f64(policy.Ks), f64(kappas), float(step),
-                                 self.Qf, self.xf_ref, X, U, costs, dims(self.nx), dims(self.nu))
+                                 self.u_lo, self.u_hi, self.Qf, self.xf_ref, X, U, costs, dims(self.nx), dims(self.nu))
         return X, U, costs
 
 

@@ -65,7 +65,7 @@ from .errors import OptionError, ProblemDefinitionError, ShapeError
 from .constraints import AugmentedLagrangian, ConstraintOptions
 from .lse import BETA_RULES, worst_case_value
 from .problem import HybridProblem, as_finite_array
-from .riccati import riccati_sweep
+from .riccati import ControlBox, riccati_sweep
 from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 
 BACKENDS = ("numba",)
@@ -274,7 +274,8 @@ def _first_bad_step(*stacks) -> int | None:
 class Derivatives:
     """The derivatives of every node along one trajectory, stacked over nodes (rows of reset nodes are zero):
     f_x (n, ndx, ndx), f_u (n, ndx, nu), l_x (n, ndx), l_u (n, nu), l_xx, l_uu, l_ux; the terminal V_x, V_xx; and
-    each reset node's (P_x, P_d) by step."""
+    each reset node's (P_x, P_d) by step; and ``box``, the control bounds about the trajectory's controls
+    (:class:`rh_ddp.riccati.ControlBox`, unbounded when the problem has none)."""
 
     f_x: np.ndarray
     f_u: np.ndarray
@@ -286,6 +287,7 @@ class Derivatives:
     V_x: np.ndarray
     V_xx: np.ndarray
     resets: dict
+    box: ControlBox | None = None
 
 
 class DDPSolver:
@@ -429,7 +431,8 @@ class DDPSolver:
                 raise _NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
                                  f"are NaN or Inf")
             resets[seg.lo] = (P_x, P_d)
-        return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets)
+        box = ControlBox.about(p.u_bounds, us) if p.u_bounds is not None else None
+        return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets, box)
 
     # -- backward pass -----------------------------------------------------------------------------------------
     def backward_pass(self, xs=None, us=None, w: int | None = None, derivatives: Derivatives | None = None):
@@ -469,7 +472,7 @@ class DDPSolver:
         """Eqs. (6)–(8) over a stage segment, from its end to its start; V_x, V_xx updated in place; False if some
         Q_uu + μI is not positive definite."""
         return riccati_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx, seg.lo,
-                             seg.hi, self.mu, self.Ks, self.kappas, dV) is None
+                             seg.hi, self.mu, self.Ks, self.kappas, dV, der.box) is None
 
     # -- regularisation and annealing --------------------------------------------------------------------------
     def increase_regularization(self) -> bool:

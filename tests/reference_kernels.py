@@ -3,7 +3,8 @@ r"""Plain numpy reference implementations of the solver's compiled kernels, the 
 The package runs each kernel once, compiled (:mod:`rh_ddp.kernels`, the maths in :mod:`rh_ddp.riccati` and
 :mod:`rh_ddp.lse`). These are the same formulas written as vectorised numpy, independently of the loops there:
 
-* :func:`riccati_step` — one backward step of eqs. (6)–(8);
+* :func:`riccati_step` — one backward step of eqs. (6)–(8), with :func:`box_qp_exact` for a control box (every
+  active set tried: exact for the small nu of the tests, and independent of the compiled projected Newton);
 * :func:`worst_case_value`, with :func:`lse_gaps`, :func:`beta_paper` (eq. 24) and :func:`beta_tight` (the exact
   condition, its bisection) — the worst-case update at a reset, eqs. (22)–(24);
 * :class:`ReferenceSolver` — :class:`rh_ddp.solver.DDPSolver` with both swapped in (``riccati_step`` node by node,
@@ -34,8 +35,33 @@ class RiccatiStep(NamedTuple):
     dV2: float  # ½κ'Q_uu κ  (quadratic part)
 
 
-def riccati_step(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, mu: float) -> RiccatiStep | None:
-    """Eqs. (6)–(8) at one time step; None if Q_uu + μI is not positive definite."""
+def box_qp_exact(H, g, lo, hi) -> np.ndarray:
+    """argmin ½x'Hx + g'x on lo ≤ x ≤ hi (H positive definite) by trying every assignment of the components to
+    lower bound, upper bound or free and keeping the feasible one with the least value: 3^nu systems, for nu ≤ 6."""
+    import itertools
+    nu = len(g)
+    assert nu <= 6, "the exact box QP enumerates 3^nu active sets"
+    best, best_val = None, np.inf
+    for pattern in itertools.product((-1, 0, 1), repeat=nu):
+        p = np.array(pattern)
+        if np.any((p == -1) & ~np.isfinite(lo)) or np.any((p == 1) & ~np.isfinite(hi)):
+            continue
+        x = np.where(p == -1, lo, np.where(p == 1, hi, 0.0))
+        f = p == 0
+        if f.any():
+            x[f] = np.linalg.solve(H[np.ix_(f, f)], -g[f] - H[np.ix_(f, ~f)] @ x[~f])
+        if np.any(x < lo - 1e-12 * (1 + np.abs(lo))) or np.any(x > hi + 1e-12 * (1 + np.abs(hi))):
+            continue
+        val = 0.5 * x @ H @ x + g @ x
+        if val < best_val:
+            best, best_val = x, val
+    return best
+
+
+def riccati_step(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, mu: float, box=None) -> RiccatiStep | None:
+    """Eqs. (6)–(8) at one time step; None if Q_uu + μI is not positive definite. ``box`` = (lo, hi): bounds on
+    κ (the control bounds minus the reference control); where the unconstrained κ leaves them, κ is the box QP's
+    solution and the gains stay those of (7) (rh_ddp.riccati, "Control bounds")."""
     Vxx_fx = V_xx @ f_x
     Vxx_fu = V_xx @ f_u
     Q_x = l_x + f_x.T @ V_x                      # (6a)
@@ -52,6 +78,8 @@ def riccati_step(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, mu: float) -> 
     rhs = np.column_stack([Q_u, Q_ux])
     sol = -np.linalg.solve(L.T, np.linalg.solve(L, rhs))   # (7)
     kappa, K = sol[:, 0], sol[:, 1:]
+    if box is not None and not np.all((box[0] <= kappa) & (kappa <= box[1])):
+        kappa = box_qp_exact(Q_uu_reg, Q_u, box[0], box[1])
     KT_Quu = K.T @ Q_uu
     V_x_new = Q_x + KT_Quu @ kappa + K.T @ Q_u + Q_ux.T @ kappa          # (8b)
     V_xx_new = Q_xx + KT_Quu @ K + K.T @ Q_ux + Q_ux.T @ K               # (8c)
@@ -161,9 +189,11 @@ class ReferenceSolver(DDPSolver):
         return worst_case_value
 
     def riccati(self, seg, der, V_x, V_xx, dV) -> bool:
+        box = der.box
         for k in range(seg.hi - 1, seg.lo - 1, -1):
+            bounds = (box.lower[k] - box.us[k], box.upper[k] - box.us[k]) if box is not None and box.bounded[k] else None
             st = riccati_step(der.l_x[k], der.l_u[k], der.l_xx[k], der.l_uu[k], der.l_ux[k], der.f_x[k], der.f_u[k],
-                              V_x, V_xx, self.mu)
+                              V_x, V_xx, self.mu, bounds)
             if st is None:
                 return False
             self.kappas[k], self.Ks[k] = st.kappa, st.K

@@ -23,23 +23,32 @@ FIGURE_FILES = {"cost_over_d": "fig1_cost_over_d.png", "phase": "fig2_phase.png"
 
 
 def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_growth: float = 10.0, max_iter: int = 200,
-        out_dir: str | Path = "rh-ddp-output/double-integrator", verbose: bool = False) -> dict:
-    """Solve both methods, evaluate them over a grid on D, write the figures; return the JSON report."""
+        out_dir: str | Path = "rh-ddp-output/double-integrator", verbose: bool = False, u_max: float | None = None
+        ) -> dict:
+    """Solve both methods, evaluate them over a grid on D, write the figures; return the JSON report.
+
+    ``u_max`` bounds |u_k| for both methods. RH-DDP then starts from HS-DDP's plan (Algorithm 3's warm start U_WS
+    as a policy): from zero controls the worst vertex saturates the limit for hundreds of steps and the first
+    iterates are far from anything the local models describe. Without a limit it starts from zero controls, as
+    the paper does."""
     out = check_folder(out_dir)
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in FIGURE_FILES.items()}
-    robust_problem = double_integrator_problem(x0)
+    robust_problem = double_integrator_problem(x0, u_max=u_max)
     nominal_problem = robust_problem.nominal()
     rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, alpha_growth=alpha_growth, max_iter=max_iter)
     hs_opts = SolverOptions(max_iter=max_iter)
     hs = solve(nominal_problem, options=hs_opts, callback=VerboseLog(label="HS-DDP") if verbose else None)
-    rh = solve(robust_problem, options=rh_opts, callback=VerboseLog(label="RH-DDP") if verbose else None)
+    rh = solve(robust_problem, warm_start=hs if u_max is not None else None, options=rh_opts,
+               callback=VerboseLog(label="RH-DDP") if verbose else None)
 
     ds = robust_problem.disturbance_set.grid(GRID_POINTS)
     evals = {"hs-ddp": evaluate(robust_problem, hs.policy, ds), "rh-ddp": evaluate(robust_problem, rh.policy, ds)}
     i0 = int(np.argmin(np.abs(ds[:, 0])))
     results = {name: method_record(res, evals[name], evals[name].costs[i0])
                for name, res in (("hs-ddp", hs), ("rh-ddp", rh))}
+    for name in results:  # over every closed-loop rollout of the grid (which holds both vertices)
+        results[name]["max_control"] = float(np.max(np.abs(evals[name].us)))
 
     d_hs = evals["hs-ddp"].worst_d
     i_hs = evals["hs-ddp"].worst_index
@@ -65,6 +74,8 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
             "beta_rule": beta_rule,
             "alpha0": alpha0,
             "alpha_growth": alpha_growth,
+            "u_max": u_max,
+            "rh_warm_start": "hs-ddp" if u_max is not None else "zeros",
         },
         "results": results,
         "grid": grid_record(ds, evals),
@@ -77,9 +88,12 @@ def format_report(report: dict) -> str:
     p = report["problem"]
     lines = [f"Double integrator (paper §5.1): x0 = ({p['x0'][0]:+.4f}, {p['x0'][1]:+.4f}), n = {p['horizon']}, "
              f"m = {p['reset_step']}, D = [-0.5, 0.5], beta rule '{p['beta_rule']}', alpha0 = {p['alpha0']:g}, "
-             f"alpha growth {p['alpha_growth']:g}",
+             f"alpha growth {p['alpha_growth']:g}"
+             + (f", |u| <= {p['u_max']:g} (RH-DDP from HS-DDP's plan)" if p.get("u_max") is not None else ""),
              f"closed-loop costs over a {len(report['grid']['d'])}-point grid on D:", "",
-             format_table(report["results"]), ""]
+             format_table(report["results"], {m: {"max |u|": f"{r['max_control']:.4f}"}
+                                              for m, r in report["results"].items()}
+                          if p.get("u_max") is not None else None), ""]
     lines += [f"figure: {path}" for path in report["figures"].values()]
     lines += format_skipped(report.get("figures_skipped", {}))
     return "\n".join(lines)
