@@ -101,8 +101,20 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
         record = method_record(result, ev, nominal_cost, constrained=bool(problem.constraints))
         if config.falls is not None:
             record["falls"] = int(np.count_nonzero(config.falls(ev.xs)))
+        if problem.u_bounds is not None:  # the largest |u_j| / limit_j over every grid rollout and step
+            record["limits"] = {"max_torque_ratio": _max_torque_ratio(ev.us, problem.u_bounds)}
         evals[method], records[method] = ev, record
     return ds, evals, records
+
+
+def _max_torque_ratio(us: np.ndarray, bounds) -> float:
+    """max |u_j| / limit_j over rollouts us (g, n, nu), for the components with a finite, symmetric-or-not limit
+    (the limit on the side the control is on)."""
+    lower, upper = bounds
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(us >= 0, us / upper[None], us / lower[None])
+    ratio = np.where(np.isfinite(ratio), ratio, 0.0)
+    return float(ratio.max()) if ratio.size else 0.0
 
 
 def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False) -> dict:
@@ -236,6 +248,8 @@ def format_plan_report(report: dict) -> str:
             cols["falls"] = f"{r['falls']}/{p['grid_points']}"
         if "constraint_violation" in r:
             cols["|g(x_m)|"] = f"{r['constraint_violation']:.1e}"
+        if "limits" in r:
+            cols["|u|/limit"] = f"{r['limits']['max_torque_ratio']:.3f}"
         extra[method] = cols
     lines = [f"rh-ddp plan {p['config']}: {p['robot']}, n = {p['horizon']} steps of {p['dt']:g} s, impact at "
              f"m = {p['reset_step']}, D = {box} ({len(p['disturbance_vertices'])} vertices)",

@@ -192,6 +192,10 @@ CASES: dict[str, dict[str, list[Case]]] = {
     "evaluation": {
         "grid": [C("1"), C("0"), C("11.0"), C('"11"'), C("true"), C("nan"), C("-11")],
     },
+    "limits": {
+        "torque": [C("0"), C("-1.0"), C("nan"), C("1e9"), C("true"), C('"urd"'), C("[2.5, 2.5]"),
+                   C("[2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 0.0]")],
+    },
     "fall": {
         "min_base_height": [C('"0.1"'), C("nan"), C("true"), C("0.1", base=WALKER)],
         "max_tilt": [C("0.0"), C("-0.1"), C("inf"), C('"0.6"'), C("0.6", base=WALKER)],

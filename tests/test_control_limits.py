@@ -220,3 +220,105 @@ def test_demo_u_max_must_be_a_positive_number(value, capsys):
     assert main(["demo", "double-integrator", "--u-max", value]) == 2
     err = capsys.readouterr().err
     assert "--u-max" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+# -- torque limits in configs -------------------------------------------------------------------------------------
+
+STANDING = """
+[robot]
+name = "solo12"
+
+[contacts]
+before = ["FL_FOOT", "FR_FOOT", "HL_FOOT"]
+after = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+impact = ["HR_FOOT"]
+ground_height = "feet"
+
+[disturbance]
+coordinates = [[2]]
+kinds = ["scale"]
+nominal = [1.0]
+lower = [-0.1]
+upper = [0.1]
+
+[timing]
+dt = 0.01
+horizon = 10
+reset_step = 3
+
+[initial_state]
+configuration = "standing"
+
+[limits]
+torque = LIMIT
+"""
+
+
+def test_the_static_torque_ratio_is_the_best_distribution_of_the_weight():
+    import example_robot_data
+    from rh_ddp import legged
+    from rh_ddp.legged import _static_system
+
+    robot = example_robot_data.load("solo12")
+    feet = ["FL_FOOT", "FR_FOOT", "HL_FOOT"]
+    limit = np.linspace(0.5, 1.5, 12)
+    ratio, u = legged.static_torque_ratio(robot.model, robot.q0, feet, limit)
+    B, JT, g = _static_system(robot.model, robot.q0, feet, None, "3d")
+    lam = np.linalg.lstsq(JT, g - B @ u, rcond=None)[0]
+    np.testing.assert_allclose(B @ u + JT @ lam, g, atol=1e-8)  # u holds the pose with some contact forces
+    assert np.max(np.abs(u) / limit) == pytest.approx(ratio, rel=1e-7)
+    least_norm = legged.static_torques(robot.model, robot.q0, feet)
+    assert ratio < np.max(np.abs(least_norm) / limit)  # better than the least-norm distribution
+    assert legged.static_torque_ratio(robot.model, robot.q0, feet, 2 * limit)[0] == pytest.approx(ratio / 2, rel=1e-7)
+
+
+def test_a_config_whose_standing_start_needs_more_torque_than_allowed_is_refused_before_solving(tmp_path, capsys):
+    from rh_ddp.cli import main
+    from rh_ddp.config import parse_config
+
+    cfg = tmp_path / "stand.toml"
+    cfg.write_text(STANDING.replace("LIMIT", "0.2"))
+    assert main(["plan", str(cfg), "--out", str(tmp_path / "r.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "[limits] torque: holding the initial stance at rest on FL_FOOT, FR_FOOT, HL_FOOT needs at least 4.55 " \
+           "times the limits" in err and "joint FR_HAA" in err
+    assert not (tmp_path / "r.npz").exists()
+    ok = parse_config(STANDING.replace("LIMIT", "2.5"), source="stand.toml")
+    for problem in (ok.problem, ok.nominal_problem):
+        assert np.all(problem.u_bounds[1][0] == 2.5) and np.all(problem.u_bounds[0][0] == -2.5)
+    urdf = parse_config(STANDING.replace("LIMIT", '"urdf"'), source="stand.toml")
+    assert np.all(urdf.problem.u_bounds[1][0] == 1000.0)  # example-robot-data's placeholder for Solo12
+
+
+def test_the_largest_torque_ratio_reads_each_side_of_the_box():
+    from rh_ddp.plan import _max_torque_ratio
+
+    lower, upper = np.array([[-1.0, -np.inf], [-2.0, -4.0]]), np.array([[2.0, np.inf], [2.0, 1.0]])
+    us = np.array([[[-0.5, 100.0], [1.0, -2.0]]])  # ratios 0.5, (unbounded), 0.5, 0.5
+    assert _max_torque_ratio(us, (lower, upper)) == 0.5
+    us[0, 1, 1] = 1.0  # 1 / upper 1
+    assert _max_torque_ratio(us, (lower, upper)) == 1.0
+
+
+def test_plan_holds_the_torque_limit_on_every_grid_rollout_and_reports_it(tmp_path, capsys):
+    from rh_ddp.cli import main
+
+    cfg = tmp_path / "stand.toml"
+    cfg.write_text(STANDING.replace("LIMIT", "0.95"))  # holding the stance alone needs 0.91 N·m at best
+    assert main(["plan", str(cfg), "--out", str(tmp_path / "r.npz"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    from rh_ddp.config import parse_config
+    from rh_ddp.plan import load_plan_results
+
+    config = parse_config(cfg.read_text(), source="stand.toml")
+    results, _ = load_plan_results(tmp_path / "r.npz")
+    grid = config.problem.disturbance_set.grid(config.grid_points)
+    for method in ("hs-ddp", "rh-ddp"):
+        us = evaluate(config.problem, results[method].policy, grid).us
+        assert report["results"][method]["limits"]["max_torque_ratio"] == pytest.approx(np.max(np.abs(us)) / 0.95)
+        assert np.max(np.abs(us)) <= 0.95
+    free = tmp_path / "free.toml"
+    free.write_text(STANDING.replace("[limits]\ntorque = LIMIT\n", ""))
+    assert main(["plan", str(free), "--out", str(tmp_path / "f.npz"), "--json"]) == 0
+    assert "limits" not in json.loads(capsys.readouterr().out)["results"]["hs-ddp"]

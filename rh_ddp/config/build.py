@@ -23,9 +23,10 @@ import numpy as np
 
 from .. import resources
 from ..errors import DisturbanceSetError, ModelLoadError
-from ..problem import DisturbanceSet, HybridProblem
+from ..problem import ControlBounds, DisturbanceSet, HybridProblem
 from ..solver import SolverOptions
 from .sections import (ContactsSection, CostsSection, DisturbanceSection, EvaluationSection, FallSection,
+                       LimitsSection,
                        InitialStateSection, RobotSection, SolverSection, TimingSection)
 from .values import (GROUND_TOL, MAX_DISTANCE, MAX_SPEED, UNIT_NORM_TOL, WHY_DISTANCE, WHY_SPEED, ConfigError, Table, int_text,
                      keys_text, weight_diagonal, weight_matrix)
@@ -118,6 +119,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         ground_height=ground, baumgarte_omega=contacts.omega, actuation=robot.actuated,
         contact_type=contacts.type, **costs.problem_terms)
     _check_costs_at_x0(problem, source, x0_keys, costs.table)
+    problem = problem.with_control_bounds(_limits(doc, source, robot, contacts, x0, legged))
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
         nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
@@ -392,6 +394,60 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: T
                  frame_targets=[(t.frame, t.target, t.weight) for t in costs.frame_targets],
                  terminal_frame_targets=[(t.frame, t.target, t.weight) for t in costs.terminal_frame_targets])
     return _Costs(table, terms, q_ref, u_ref)
+
+
+def _joint_of_velocity(model, i: int) -> str:
+    """The name of the joint that velocity coordinate i belongs to."""
+    for j in range(1, model.njoints):
+        if model.joints[j].idx_v <= i < model.joints[j].idx_v + model.joints[j].nv:
+            return model.names[j]
+    return f"velocity coordinate {i}"
+
+
+def _limits(doc: dict, source: str, robot: _Robot, contacts, x0, legged) -> ControlBounds | None:
+    """[limits], built: the torque box on every control, checked before anything is solved against what the task
+    cannot do without: holding the initial stance, when the robot starts at rest on it."""
+    limits, table = LimitsSection.read(doc, source)
+    if limits.torque is None:
+        return None
+    model, nu = robot.model, robot.nu
+    B = legged.actuation_matrix(model, robot.actuated)
+    names = []
+    for j in range(nu):  # control j drives the joint of the one velocity coordinate its column selects
+        rows = np.flatnonzero(B[:, j])
+        names.append(_joint_of_velocity(model, int(rows[0])) if len(rows) == 1 else f"control {j}")
+    if limits.torque == "urdf":
+        limit = np.empty(nu)
+        for j in range(nu):
+            rows = np.flatnonzero(B[:, j])
+            if len(rows) != 1 or B[rows[0], j] != 1.0:
+                table.fail(f"[limits] torque = 'urdf' needs each control to drive one joint; control {j} of the "
+                           f"actuation drives {len(rows)} velocity coordinates: give the limits as numbers")
+            limit[j] = model.effortLimit[rows[0]]
+            if not (np.isfinite(limit[j]) and limit[j] > 0):
+                table.fail(f"[limits] torque = 'urdf': the URDF gives joint {names[j]} no effort limit "
+                           f"({limit[j]:g}): give the limits as numbers")
+    elif isinstance(limits.torque, tuple):
+        if len(limits.torque) != nu:
+            table.fail(f"[limits] torque must have {nu} numbers (one per actuated joint: {', '.join(names)}), got "
+                       f"{len(limits.torque)}")
+        limit = np.array(limits.torque)
+    else:
+        limit = np.full(nu, limits.torque)
+    # A robot that starts at rest on its contacts must be able to hold that stance within the limits, with the
+    # weight spread over the contacts in the best way (a linear programme); otherwise no plan can meet them from
+    # x0. (A robot that starts moving may pass through a pose it could not hold: no check then.)
+    before = contacts.section.before
+    if before and not np.any(x0[model.nq:]):
+        with np.errstate(all="ignore"):
+            ratio, u = legged.static_torque_ratio(model, x0[:model.nq], before, limit, robot.actuated,
+                                                  contact_type=contacts.type)
+        if ratio > 1.0 + 1e-9:
+            j = int(np.nanargmax(np.abs(u) / limit)) if np.all(np.isfinite(u)) else 0
+            table.fail(f"[limits] torque: holding the initial stance at rest on {', '.join(before)} needs at least "
+                       f"{ratio:.3g} times the limits, whatever the weight's distribution (joint {names[j]}: "
+                       f"{abs(u[j]):.3g} N·m against {limit[j]:.3g}): no plan can meet them from x0")
+    return ControlBounds(-limit, limit)
 
 
 def _fall(doc: dict, source: str, robot: _Robot, legged):

@@ -477,6 +477,33 @@ class FallSection(Section):
         return out | {f"min_{frame}_height": h for frame, h in self.min_frame_height.items()}
 
 
+#: The largest torque limit taken from a config: far above any legged robot's joints.
+MAX_TORQUE = 1e5
+WHY_TORQUE = "N·m (far above any legged robot's joints)"
+
+
+def _torque(t: Table, k: str):
+    value = t.raw(k)
+    if value == "urdf":
+        return "urdf"
+    if isinstance(value, str):
+        t.fail(f"{t.where(k)} must be a number (N·m, every actuated joint), a list of one per actuated joint, or "
+               f"'urdf' (the URDF's effort limits), got {describe(value)}")
+    limits = np.atleast_1d(t.numbers(k, bound=MAX_TORQUE, why=WHY_TORQUE) if isinstance(value, list)
+                           else t.number(k, positive=True, bound=MAX_TORQUE, why=WHY_TORQUE))
+    if np.any(limits <= 0):
+        t.fail(f"{t.where(k)} must be positive, got {limits[np.flatnonzero(limits <= 0)[0]]:g}")
+    return float(limits[0]) if not isinstance(value, list) else tuple(float(v) for v in limits)
+
+
+@dataclass(frozen=True)
+class LimitsSection(Section):
+    """``[limits]``: what the actuators can do; both plans hold it in every rollout (Box-DDP)."""
+
+    TITLE: ClassVar[str] = "limits"
+    torque: float | tuple | str | None = key(_torque)
+
+
 #: Every section of a model robot's config, in the order of the README.
 SECTIONS = (RobotSection, ContactsSection, DisturbanceSection, TimingSection, InitialStateSection, CostsSection,
-            SolverSection, EvaluationSection, FallSection)
+            LimitsSection, SolverSection, EvaluationSection, FallSection)
