@@ -31,6 +31,7 @@ from . import __version__
 from .config import PlanConfig, load_config, parse_config
 from .demos.common import draw_each, format_skipped, format_table, grid_record, method_record
 from .io import ResultFileError, load_results, save_results
+from .lower_bound import vertex_optimal_costs
 from .outputs import StagedOutputs, check_distinct, check_output
 from .rollout import evaluate
 from .solver import SolveResult, VerboseLog, solve
@@ -107,6 +108,19 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
     return ds, evals, records
 
 
+def lower_bound(config: PlanConfig, results: dict[str, SolveResult], records: dict) -> dict | None:
+    """The per-vertex optima (:mod:`rh_ddp.lower_bound`), warm-started from each method's result, and each
+    method's worst case over the grid as a ratio to their maximum (``records[method]["bound_ratio"]``, added);
+    None when the config turns it off (``[evaluation] lower_bound = false``)."""
+    if not config.lower_bound:
+        return None
+    costs = vertex_optimal_costs(config.problem, [results["rh-ddp"], results["hs-ddp"]], config.hs_options)
+    bound = float(costs.max())
+    for record in records.values():
+        record["bound_ratio"] = float(record["worst_cost"] / bound) if bound > 0 else float("nan")
+    return {"vertex_optimal_costs": costs.tolist(), "worst_case_lower_bound": bound}
+
+
 def _max_torque_ratio(us: np.ndarray, bounds) -> float:
     """max |u_j| / limit_j over rollouts us (g, n, nu), for the components with a finite, symmetric-or-not limit
     (the limit on the side the control is on)."""
@@ -131,6 +145,7 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     t0 = time.perf_counter()
     results = solve_config(config, verbose)
     ds, evals, records = evaluate_results(config, results)
+    bound = lower_bound(config, results, records)
     problem = config.problem
     D = problem.disturbance_set
     report = {
@@ -150,6 +165,7 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
             "constraints": len(problem.constraints),
         },
         "results": records,
+        **({"bound": bound} if bound is not None else {}),
         "grid": grid_record(ds, evals),
         "total_time_s": time.perf_counter() - t0,
         "out": str(out),
@@ -250,12 +266,19 @@ def format_plan_report(report: dict) -> str:
             cols["|g(x_m)|"] = f"{r['constraint_violation']:.1e}"
         if "limits" in r:
             cols["|u|/limit"] = f"{r['limits']['max_torque_ratio']:.3f}"
+        if "bound_ratio" in r:
+            cols["vs bound"] = f"{r['bound_ratio']:.4f}"
         extra[method] = cols
     lines = [f"rh-ddp plan {p['config']}: {p['robot']}, n = {p['horizon']} steps of {p['dt']:g} s, impact at "
              f"m = {p['reset_step']}, D = {box} ({len(p['disturbance_vertices'])} vertices)",
              f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D"
              + (f" (a fall: {rule_text})" if rule_text else "") + ":", "",
              format_table(report["results"], extra), ""]
+    if "bound" in report:
+        b = report["bound"]
+        lines.append(f"lower bound on any policy's worst case (the plans that know d, per vertex): "
+                     f"{b['worst_case_lower_bound']:.3f} (" + ", ".join(f"{c:.3f}" for c in b["vertex_optimal_costs"])
+                     + ")")
     lines.append(f"result: {report['out']}")
     if "html" in report:
         lines.append(f"animation: {report['html']}")

@@ -97,6 +97,14 @@ def test_walker_config_matches_make_walker_problem():
 
 
 # -- plan and show, end to end ------------------------------------------------------------------------------------
+def test_the_lower_bound_can_be_turned_off(tmp_path):
+    cfg = tmp_path / "landing.toml"
+    cfg.write_text(_edit(_short_solo(), "grid = 3", "grid = 3\nlower_bound = false"))
+    report = plan(cfg, tmp_path / "r.npz")
+    assert "bound" not in report and all("bound_ratio" not in r for r in report["results"].values())
+    assert "lower bound" not in format_plan_report(report)
+
+
 def test_plan_solo12_end_to_end_result_file_and_show(tmp_path):
     cfg = tmp_path / "landing.toml"
     cfg.write_text(_short_solo())
@@ -126,6 +134,18 @@ def test_plan_solo12_end_to_end_result_file_and_show(tmp_path):
     np.testing.assert_array_equal(rebuilt.x0, stored_rh.xs[0])
     vertices = rebuilt.disturbance_set.vertices
     np.testing.assert_allclose(evaluate(rebuilt, stored_rh.policy, vertices).costs, rh["vertex_costs"], rtol=1e-9)
+
+    # the lower bound: the per-vertex optima from both stored results, each method's worst case as a ratio to it
+    from rh_ddp.lower_bound import vertex_optimal_costs
+
+    config = parse_config(metadata["config"]["text"], base_dir=metadata["config"]["dir"])
+    optima = vertex_optimal_costs(config.problem, [results["rh-ddp"], results["hs-ddp"]], config.hs_options)
+    bound = report["bound"]
+    assert bound["vertex_optimal_costs"] == optima.tolist() and bound["worst_case_lower_bound"] == optima.max()
+    for r in (hs, rh):
+        assert r["worst_cost"] >= bound["worst_case_lower_bound"] * (1 - 1e-9)  # a bound: no plan is below it
+        assert r["bound_ratio"] == r["worst_cost"] / bound["worst_case_lower_bound"]
+    assert metadata["report"]["bound"] == bound and "lower bound on any policy's worst case" in text
 
     assert html.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
     shown = show(out, html=tmp_path / "shown.html")

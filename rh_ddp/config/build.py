@@ -55,6 +55,7 @@ class PlanConfig:
     visual: Callable[[], object]    # the robot to draw (rh_ddp.viz.meshcat accepts it)
     falls: Callable[[np.ndarray], np.ndarray] | None = None
     fall_rule: dict = field(default_factory=dict)
+    lower_bound: bool = True        # [evaluation] lower_bound: compute the per-vertex optima (rh_ddp.lower_bound)
 
 
 def shipped_urdf(name: str) -> Path | None:
@@ -124,7 +125,8 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
         nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
         rh_warm_start=solver.rh_warm_start, grid_points=evaluation.grid, warm_start=warm_start,
-        visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule())
+        visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule(),
+        lower_bound=evaluation.lower_bound)
 
 
 # -- the steps -----------------------------------------------------------------------------------------------------

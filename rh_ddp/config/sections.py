@@ -455,6 +455,7 @@ class EvaluationSection(Section):
 
     TITLE: ClassVar[str] = "evaluation"
     grid: int = key(_integer(2), DEFAULT_GRID)
+    lower_bound: bool = key(_boolean, True)
 
 
 def _frame_heights(t: Table, k: str):

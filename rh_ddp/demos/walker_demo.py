@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..lower_bound import vertex_optimal_costs
 from ..outputs import StagedOutputs, check_distinct, check_folder, check_output
 from ..rollout import evaluate
 from ..solver import SolverOptions, VerboseLog, solve
@@ -64,16 +65,6 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     return problem, {"hs-ddp": hs, "rh-ddp": rh}
 
 
-def vertex_optimal_costs(problem, warm_start, max_iter: int = 200) -> np.ndarray:
-    """For each vertex d_i, the optimal cost of the plan made knowing d = d_i (HS-DDP on the shifted reset),
-    warm-started from ``warm_start`` (the nominal solution's controls, or its whole result)."""
-    costs = []
-    for d in problem.disturbance_set.vertices:
-        res = solve(problem.with_fixed_disturbance(d), warm_start=warm_start, options=SolverOptions(max_iter=max_iter))
-        costs.append(res.worst_cost)
-    return np.array(costs)
-
-
 def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker",
         verbose: bool = False, keep_results: bool = False, adaptive_beta: bool | None = None, html=None,
         force: bool = False, keep_animation: bool = False) -> dict:
@@ -101,7 +92,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
         record["min_hip_height"] = float(walker.hip_height(evals[name].xs).min())
         report_results[name] = record
     hs = results["hs-ddp"]
-    bound_costs = vertex_optimal_costs(problem, hs if problem.constraints else hs.us, max_iter)
+    bound_costs = vertex_optimal_costs(problem, hs if problem.constraints else hs.us, SolverOptions(max_iter=max_iter))
     comparison = _relative_change_over_grid(ds, evals["hs-ddp"].costs, evals["rh-ddp"].costs)
     i_hs = evals["hs-ddp"].worst_index
     with StagedOutputs() as outputs:  # every figure and the animation are published together, or none

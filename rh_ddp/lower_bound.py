@@ -1,0 +1,34 @@
+r"""A lower bound on any policy's worst case: the per-vertex optima.
+
+For a fixed disturbance d no policy, however it reacts to the state, can do better than the plan made knowing d in
+advance: :math:`J(\pi; d) \ge V^*(d) = \min_u J(x_0, u; d)`. Hence, for every policy π,
+
+.. math::  \max_{d \in \mathcal D} J(\pi; d) \;\ge\; \max_i V^*(d_i),
+
+and the ratio of a robust plan's worst case to :math:`\max_i V^*(d_i)` says how much any other policy class could
+still gain (1.0: nothing). :func:`vertex_optimal_costs` computes each :math:`V^*(d_i)` by HS-DDP on the problem
+whose reset is shifted by :math:`d_i` (``HybridProblem.with_fixed_disturbance``), from several warm starts, keeping
+the least cost. DDP finds local optima, so on a nonconvex robot the bound is a local one (a better optimum would
+lower it); on linear-quadratic problems it is exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .problem import HybridProblem
+from .solver import SolverOptions, solve
+
+
+def vertex_optimal_costs(problem: HybridProblem, warm_starts, options: SolverOptions | None = None) -> np.ndarray:
+    """V*(d_i) for each vertex d_i of the problem's disturbance set (one uncertain reset): HS-DDP with d known,
+    from each warm start in ``warm_starts`` (controls, policies or results: a result also brings its constraint
+    multipliers), the least cost kept. A solve that diverges (+inf) does not count unless all do."""
+    if not isinstance(warm_starts, (list, tuple)):
+        warm_starts = [warm_starts]
+    reset = next(i for i, seg in enumerate(problem.reset_segments) if seg.node.disturbances.num_vertices > 1)
+    costs = []
+    for d in problem.reset_node(reset).disturbances.vertices:
+        known = problem.with_fixed_disturbance(d, reset)
+        costs.append(min(solve(known, warm_start=w, options=options).worst_cost for w in warm_starts))
+    return np.array(costs)
