@@ -22,6 +22,7 @@ sentence before anything is solved or written.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -108,17 +109,47 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
     return ds, evals, records
 
 
+#: A plan whose worst case is within this of the lower bound is as good as any policy can be (to the bound's
+#: accuracy): "converged" whatever its line search did last.
+AT_BOUND = 0.01
+#: A plan whose worst case is more than this many times the bound is far from what a policy that knew the
+#: disturbance could do: the report says so.
+FAR_FROM_BOUND = 1.5
+
+
 def lower_bound(config: PlanConfig, results: dict[str, SolveResult], records: dict) -> dict | None:
     """The per-vertex optima (:mod:`rh_ddp.lower_bound`), warm-started from each method's result, and each
     method's worst case over the grid as a ratio to their maximum (``records[method]["bound_ratio"]``, added);
-    None when the config turns it off (``[evaluation] lower_bound = false``)."""
+    None when the config turns it off (``[evaluation] lower_bound = false``).
+
+    The ratio also decides what a status means. A solve that did not report convergence but whose worst case is
+    within :data:`AT_BOUND` of the bound is "converged" (its message says why, and ``solver_status`` keeps what the
+    solver said): no policy does better. One more than :data:`FAR_FROM_BOUND` times the bound has its message
+    say that the feedback policy cannot absorb the disturbance, and what to try."""
     if not config.lower_bound:
         return None
     costs = vertex_optimal_costs(config.problem, [results["rh-ddp"], results["hs-ddp"]], config.hs_options)
     bound = float(costs.max())
     for record in records.values():
-        record["bound_ratio"] = float(record["worst_cost"] / bound) if bound > 0 else float("nan")
+        judge_against_bound(record, bound)
     return {"vertex_optimal_costs": costs.tolist(), "worst_case_lower_bound": bound}
+
+
+def judge_against_bound(record: dict, bound: float) -> None:
+    """Add ``bound_ratio`` to a method's record and let it decide what the status means (:func:`lower_bound`)."""
+    ratio = float(record["worst_cost"] / bound) if bound > 0 else float("nan")
+    record["bound_ratio"] = ratio
+    if not math.isfinite(ratio):
+        return
+    if ratio <= 1.0 + AT_BOUND and record["status"] != "converged":
+        record["solver_status"] = record["status"]
+        record["status"] = "converged"
+        record["message"] = (f"worst case within {100 * (ratio - 1):.2f} % of the lower bound, where no policy does "
+                             f"better (the solver ended: {record['message']})")
+    elif ratio > FAR_FROM_BOUND:
+        record["message"] += (f"; worst case {ratio:.3g}x the lower bound: the feedback policy cannot absorb this "
+                              f"disturbance (try a smaller disturbance set, more time after the impact, or a lighter "
+                              f"control weight for stiffer feedback)")
 
 
 def _max_torque_ratio(us: np.ndarray, bounds) -> float:

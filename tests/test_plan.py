@@ -317,3 +317,26 @@ def test_planar_contacts_from_a_config(tmp_path):
         assert r["status"] == "converged"
     assert report["results"]["rh-ddp"]["worst_cost"] <= report["results"]["hs-ddp"]["worst_cost"]
     assert (tmp_path / "planar.npz").is_file()
+
+
+@pytest.mark.parametrize("status, ratio, want_status, says", [
+    ("failed", 1.004, "converged", "within 0.40 % of the lower bound, where no policy does better (the solver "
+                                   "ended: the line search found no decrease"),
+    ("max-iterations", 1.009, "converged", "within 0.90 % of the lower bound"),
+    ("converged", 1.0, "converged", None),
+    ("failed", 26.4, "failed", "; worst case 26.4x the lower bound: the feedback policy cannot absorb this"),
+    ("converged", 2.0, "converged", "; worst case 2x the lower bound"),
+    ("max-iterations", 1.2, "max-iterations", None),
+])
+def test_a_status_is_judged_against_the_lower_bound(status, ratio, want_status, says):
+    from rh_ddp.plan import judge_against_bound
+
+    message = "the line search found no decrease (expected 2.08) up to regularisation 1e+09"
+    record = {"worst_cost": 3.0 * ratio, "status": status, "message": message}
+    judge_against_bound(record, 3.0)
+    assert record["bound_ratio"] == pytest.approx(ratio) and record["status"] == want_status
+    if says is None:
+        assert record["message"] == message and "solver_status" not in record
+    else:
+        assert says in record["message"]
+    assert ("solver_status" in record) == (want_status != status)
