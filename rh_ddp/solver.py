@@ -29,7 +29,9 @@ The initial trajectory is the rollout of the warm start under every vertex (Algo
 under all vertices rather than d_nom alone, so that J_max^prev is the true worst case from the first iteration).
 The warm start is U_WS (controls, open loop) or a policy / result (with its gains and constraint multipliers).
 
-Beyond the paper: step constraints (a switching surface at the reset, terminal equalities) by an augmented-
+Beyond the paper: control bounds (:class:`rh_ddp.problem.ControlBounds`) the way Box-DDP holds them, the control
+step of each backward step a box-constrained QP and every rollout clamped (:mod:`rh_ddp.riccati`); step
+constraints (a switching surface at the reset, terminal equalities) by an augmented-
 Lagrangian outer loop (:mod:`rh_ddp.constraints`), and ``SolverOptions.adaptive_beta``, a trust-region-like scale
 η on β (off by default; with it, an accepted step is still a decrease of the true worst case, but one taken with
 η < 1 is not covered by Theorem 1). Gains, Jacobians and value derivatives live in the tangent space of the
