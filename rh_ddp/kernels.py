@@ -55,7 +55,7 @@ def dims(size: int) -> tuple:
 
 @_jit
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, us, u_lo, u_hi,
-                  bounded, nx_t, nu_t):
+                  bounded, fixed_gains, nx_t, nu_t):
     """Eqs. (6)–(8) at k = hi−1, …, lo (:mod:`rh_ddp.riccati`), one step after the other.
 
     ``V_x`` (nx,), ``V_xx`` (nx, nx) enter as the value expansion at step hi and leave as the one at lo (updated
@@ -63,7 +63,10 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     step at which Q_uu + μI is not positive definite (Cholesky fails), or −1 when the sweep completes.
     Where ``bounded[k]`` and the unconstrained κ leaves the box u_lo[k] − us[k] ≤ κ ≤ u_hi[k] − us[k] (``us`` the
     reference controls), κ is the box-constrained minimiser (:func:`box_qp`); the gains stay those of (7) (see
-    :mod:`rh_ddp.riccati` for why they are not zeroed). ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
+    :mod:`rh_ddp.riccati` for why they are not zeroed). With ``fixed_gains`` the sweep computes no gains: it reads
+    ``Ks[k]``, ``kappas[k]`` and applies (6) and (8), the value expansion of that given step along the trajectory
+    the derivatives were taken on (μ, the box and the Cholesky test unused). ``nx_t``, ``nu_t``: :func:`dims` of nx
+    and nu.
     """
     nx = len(nx_t)
     nu = len(nu_t)
@@ -125,56 +128,57 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
                 for a in range(nx):
                     s += fu[a, i] * Vxx_fx[a, j]
                 Q_ux[i, j] = l_ux[k, i, j] + s                  # (6e)
-        # Cholesky factor L L' = Q_uu + μI of the lower triangle (as LAPACK's potrf); fail on a pivot <= 0 or NaN.
-        for j in range(nu):
-            s = Q_uu[j, j] + mu
-            for a in range(j):
-                s -= L[j, a] * L[j, a]
-            if not (s > 0.0):
-                return k
-            L[j, j] = np.sqrt(s)
-            L_inv[j] = 1.0 / L[j, j]   # one division per pivot; the substitutions multiply
-            for i in range(j + 1, nu):
-                t = Q_uu[i, j]
+        if not fixed_gains:  # (7), or the gains given (the value of a fixed policy along a trajectory)
+            # Cholesky factor L L' = Q_uu + μI of the lower triangle (as LAPACK's potrf); fail on a pivot <= 0 or NaN.
+            for j in range(nu):
+                s = Q_uu[j, j] + mu
                 for a in range(j):
-                    t -= L[i, a] * L[j, a]
-                L[i, j] = t * L_inv[j]
-        # (7): [κ K] = −(Q_uu + μI)⁻¹ [Q_u Q_ux], by forward then back substitution.
-        for i in range(nu):
-            sol[i, 0] = Q_u[i]
-            for c in range(nx):
-                sol[i, c + 1] = Q_ux[i, c]
-        for c in range(nx + 1):
+                    s -= L[j, a] * L[j, a]
+                if not (s > 0.0):
+                    return k
+                L[j, j] = np.sqrt(s)
+                L_inv[j] = 1.0 / L[j, j]   # one division per pivot; the substitutions multiply
+                for i in range(j + 1, nu):
+                    t = Q_uu[i, j]
+                    for a in range(j):
+                        t -= L[i, a] * L[j, a]
+                    L[i, j] = t * L_inv[j]
+            # (7): [κ K] = −(Q_uu + μI)⁻¹ [Q_u Q_ux], by forward then back substitution.
             for i in range(nu):
-                t = sol[i, c]
-                for a in range(i):
-                    t -= L[i, a] * sol[a, c]
-                sol[i, c] = t * L_inv[i]
-            for i in range(nu - 1, -1, -1):
-                t = sol[i, c]
-                for a in range(i + 1, nu):
-                    t -= L[a, i] * sol[a, c]
-                sol[i, c] = t * L_inv[i]
-        for i in range(nu):
-            kappas[k, i] = -sol[i, 0]
-            for j in range(nx):
-                Ks[k, i, j] = -sol[i, j + 1]
-        if bounded[k]:
-            inside = True
+                sol[i, 0] = Q_u[i]
+                for c in range(nx):
+                    sol[i, c + 1] = Q_ux[i, c]
+            for c in range(nx + 1):
+                for i in range(nu):
+                    t = sol[i, c]
+                    for a in range(i):
+                        t -= L[i, a] * sol[a, c]
+                    sol[i, c] = t * L_inv[i]
+                for i in range(nu - 1, -1, -1):
+                    t = sol[i, c]
+                    for a in range(i + 1, nu):
+                        t -= L[a, i] * sol[a, c]
+                    sol[i, c] = t * L_inv[i]
             for i in range(nu):
-                box_lo[i] = u_lo[k, i] - us[k, i]
-                box_hi[i] = u_hi[k, i] - us[k, i]
-                if not (box_lo[i] <= kappas[k, i] <= box_hi[i]):
-                    inside = False
-            if not inside:
+                kappas[k, i] = -sol[i, 0]
+                for j in range(nx):
+                    Ks[k, i, j] = -sol[i, j + 1]
+            if bounded[k]:
+                inside = True
                 for i in range(nu):
-                    for j in range(nu):
-                        H[i, j] = Q_uu[i, j]
-                    H[i, i] += mu
-                    box_x[i] = min(max(kappas[k, i], box_lo[i]), box_hi[i])
-                box_qp(H, Q_u, box_lo, box_hi, box_x, free, Hf, nu_t)
-                for i in range(nu):
-                    kappas[k, i] = box_x[i]
+                    box_lo[i] = u_lo[k, i] - us[k, i]
+                    box_hi[i] = u_hi[k, i] - us[k, i]
+                    if not (box_lo[i] <= kappas[k, i] <= box_hi[i]):
+                        inside = False
+                if not inside:
+                    for i in range(nu):
+                        for j in range(nu):
+                            H[i, j] = Q_uu[i, j]
+                        H[i, i] += mu
+                        box_x[i] = min(max(kappas[k, i], box_lo[i]), box_hi[i])
+                    box_qp(H, Q_u, box_lo, box_hi, box_x, free, Hf, nu_t)
+                    for i in range(nu):
+                        kappas[k, i] = box_x[i]
         kap = kappas[k]
         K = Ks[k]
         for i in range(nx):

@@ -463,12 +463,22 @@ class ResetNode:
     def backward_step(self, solver, seg: "Segment", derivatives, V_x, V_xx, dV, d_w):
         """The value expansion just before the reset from the one just after it: eq. (11) for D = {0}, the robust
         update of eqs. (17)–(24) otherwise (:func:`rh_ddp.riccati.reset_step`, at the solver's α, β rule and β
-        scale); no control, so the gains and feed-forward at this node are zero."""
-        from .riccati import reset_step
+        scale); no control, so the gains and feed-forward at this node are zero. With control bounds the vertex
+        quadratics come from each vertex's own trajectory (``solver.vertex_models``), not from offsets about the
+        linearisation vertex's."""
+        from .riccati import reset_step, reset_step_from_vertex_models
 
-        P_x, P_d = derivatives.resets[seg.lo]
-        rs = reset_step(P_x, P_d, V_x, V_xx, self.vertex_offsets(d_w[seg.columns]), solver.alpha,
-                        solver.options.beta_rule, solver.worst_case, solver.eta)
+        models = None
+        if solver.problem.u_bounds is not None and self.disturbances.num_vertices > 1:
+            models = solver.vertex_models(seg)  # None where no control after the reset is clamped
+        if models is not None:
+            # clamped controls make the vertices' values piecewise: each is expanded along its own trajectory
+            rs = reset_step_from_vertex_models(*models, solver.alpha, solver.options.beta_rule, solver.worst_case,
+                                               solver.eta)
+        else:
+            P_x, P_d = derivatives.resets[seg.lo]
+            rs = reset_step(P_x, P_d, V_x, V_xx, self.vertex_offsets(d_w[seg.columns]), solver.alpha,
+                            solver.options.beta_rule, solver.worst_case, solver.eta)
         if rs.worst_case is not None:
             solver.beta = rs.worst_case.beta
         solver.Ks[seg.lo] = 0.0

@@ -30,9 +30,13 @@ Unlike Box-DDP we keep the gains of (7) for the clamped components instead of ze
 because, on its one trajectory, a clamped actuator cannot respond to a small state change. Here the gains also
 act on the other vertices' trajectories after the reset, which are far from the linearisation vertex and often
 not clamped where it is (on the double integrator with |u| ≤ 0.5 the exact minimax saturates the two vertices in
-opposite directions after the reset); zeroed gains leave them open loop. Measured on that problem from the
-HS-DDP plan: with zeroed gains RH-DDP found no decrease at all (worst case 430.4), with the gains kept it ends at
-331.6 against the exact minimax 327.6. HS-DDP reaches the box-constrained LQ optimum either way.
+opposite directions after the reset); zeroed gains leave them open loop (measured there, from the HS-DDP plan:
+RH-DDP then found no decrease at all, worst case 430.4). For the same reason the reset's vertex quadratics are not
+offsets about the linearisation vertex when a bound binds after the reset: each vertex's value is expanded along
+its own trajectory under the clamped step, its own clamped components without feedback
+(:meth:`rh_ddp.solver.DDPSolver.vertex_models`, :func:`evaluation_sweep`, :func:`reset_step_from_vertex_models`).
+With offsets RH-DDP stopped 1.2–4.6 % above the exact box-constrained minimax with the vertices unbalanced; with
+the vertices' own expansions it comes within 0.02–0.22 % (tests/test_control_limits.py).
 
 Reset step (superscript + = just after, − = just before; expansion about the worst vertex w, δd_i = d_i − d_w):
 eq. (11) for a single disturbance, V_x⁻ = P_xᵀV_x⁺, V_xx⁻ = P_xᵀV_xx⁺P_x; otherwise eq. (18) builds
@@ -68,8 +72,20 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: 
     if box is None:
         box = ControlBox.unbounded(Ks.shape[0], Ks.shape[1])
     failed = compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, box.us,
-                      box.lower, box.upper, box.bounded, dims(V_x.shape[0]), dims(Ks.shape[1]))
+                      box.lower, box.upper, box.bounded, False, dims(V_x.shape[0]), dims(Ks.shape[1]))
     return None if failed < 0 else int(failed)
+
+
+def evaluation_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: int, Ks, kappas, dV) -> None:
+    """Eqs. (6) and (8) at k = hi−1, …, lo with the step δu_k = κ_k + K_k δx_k given (``Ks``, ``kappas``): the value
+    expansion of that step along the trajectory the derivatives were taken on, V_x, V_xx updated in place, and dV
+    accumulating its predicted change Σ κ'Q_u, Σ ½κ'Q_uu κ. The same compiled sweep as :func:`riccati_sweep`,
+    with its gain computation (7) skipped."""
+    from .kernels import dims, riccati_sweep as compiled
+
+    box = ControlBox.unbounded(Ks.shape[0], Ks.shape[1])
+    compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, 0.0, Ks, kappas, dV, box.us, box.lower,
+             box.upper, box.bounded, True, dims(V_x.shape[0]), dims(Ks.shape[1]))
 
 
 class ControlBox(NamedTuple):
@@ -103,6 +119,25 @@ class ResetStep(NamedTuple):
     V_x: np.ndarray
     V_xx: np.ndarray
     worst_case: WorstCaseQuadratic | None  # None for a single disturbance (eq. 11)
+
+
+def reset_step_from_vertex_models(A: np.ndarray, B: np.ndarray, C: np.ndarray, alpha: float, beta_rule: str,
+                                  worst_case=worst_case_value, beta_scale: float = 1.0) -> ResetStep:
+    """The robust update from one quadratic per vertex, h_i(δx) = ½δx'A_iδx + B_iδx + C_i, each with its own
+    Hessian A_i (the vertices' values expanded along their own trajectories, as with control bounds).
+
+    Eqs. (22)–(24) need a shared Hessian: with Ā = Σ s_i A_i (s = softmax(αC)), h_i = ½δx'Āδx + B_iδx + C_i −
+    ½δx'(Ā − A_i)δx ≤ that quadratic + ½β_A|δx|², β_A = max_i λ_max(A_i − Ā)⁺. So the worst case of the shared-A
+    quadratics with β_A added to β over-approximates every h_i (Theorem 1's property (b)); β_A = 0 when the A_i
+    agree."""
+    C = C - C.max()
+    s = np.exp(alpha * C)
+    s = s / s.sum()
+    A_bar = np.einsum("i,ijk->jk", s, A)
+    beta_A = max(0.0, max(float(np.linalg.eigvalsh(0.5 * (Ai + Ai.T) - A_bar).max()) for Ai in A))
+    wc = worst_case(A_bar, B, C, alpha, beta_rule)
+    eye = np.eye(len(wc.V_x))
+    return ResetStep(wc.V_x, wc.V_xx - (1.0 - beta_scale) * wc.beta * eye + beta_A * eye, wc)
 
 
 def reset_step(P_x, P_d, V_x, V_xx, vertex_offsets: np.ndarray, alpha: float, beta_rule: str,

@@ -464,6 +464,64 @@ class DDPSolver:
             raise _NonFinite("the backward pass produced NaN or Inf")
         return dV1, dV2
 
+    def vertex_models(self, seg, only_if_clamped: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(A (v, ndx, ndx), B (v, ndx), C (v,)): each vertex's cost-to-go after the reset node ``seg`` under the
+        step this backward pass has computed for the nodes after it, expanded along that vertex's own trajectory,
+        as a quadratic of the state just before the reset, h_i(δx) = ½δx'A_iδx + B_iδx + C_i.
+
+        Where control bounds bind, the vertices do not share one quadratic about the linearisation vertex: a
+        control clamped on one vertex's trajectory responds on another's. So each vertex i gets its own step,
+        what the shared policy ū + κ + K(x ⊖ x̄), clamped, changes on its trajectory: κ_i,k = clamp(ū_k + κ_k +
+        K_k(x_i,k ⊖ x̄_k)) − u_i,k, with gains K_k on the components that policy leaves inside the box and 0 on
+        the clamped ones; then eqs. (6) and (8) along its trajectory (:func:`rh_ddp.riccati.evaluation_sweep`),
+        and C_i its cost-to-go plus the predicted change. On linear-quadratic problems without bounds this is
+        exactly the shared quadratic with offsets (eq. 18). None (unless ``only_if_clamped`` is False) when no
+        control after the reset is at a bound, on any vertex, now or after the step: then that shared quadratic is
+        used, as without bounds."""
+        from .riccati import evaluation_sweep
+
+        p = self.problem
+        it = self.iterate
+        X, U, w = it.X, it.U, it.w
+        n, m = p.horizon, seg.lo
+        lower, upper = p.u_bounds
+        after = [s for s in p.segments if s.lo > m]
+        steps = [(k, s) for s in after if s.node.has_control for k in range(s.lo, s.hi)]
+        u_new = np.array([[U[w, k] + self.kappas[k] + self.Ks[k] @ p.state.difference(X[w, k], X[i, k])
+                           for k, _ in steps] for i in range(X.shape[0])])       # (v, steps, nu)
+        ks = np.array([k for k, _ in steps], dtype=int)
+        lo_k, hi_k = lower[ks][None], upper[ks][None]
+        clamped = np.any(u_new <= lo_k) or np.any(u_new >= hi_k) or np.any(U[:, ks] <= lo_k) or np.any(U[:, ks] >= hi_k)
+        if only_if_clamped and not clamped:
+            return None
+        A, B, C = [], [], []
+        for i in range(X.shape[0]):
+            der = self.compute_derivatives(X[i], U[i], self.vertices[i])
+            V_x, V_xx = np.array(der.V_x), np.array(der.V_xx)
+            if self.terms:
+                V_x, V_xx = self.terms.add_to_value(n, X[i, n], V_x, V_xx)
+                V_x, V_xx = np.ascontiguousarray(V_x, dtype=float), np.ascontiguousarray(V_xx, dtype=float)
+            Ks_i, kappas_i = np.zeros_like(self.Ks), np.zeros_like(self.kappas)
+            dV = np.zeros(2)
+            togo = float(p.terminal_cost.value(X[i, n]))
+            for s in reversed(after):
+                if not s.node.has_control:
+                    P_x, _ = s.node.reset.jacobians(X[i, s.lo], self.vertices[i][s.columns])
+                    V_x, V_xx = np.ascontiguousarray(P_x.T @ V_x), np.ascontiguousarray(P_x.T @ V_xx @ P_x)
+                    continue
+                for k in range(s.lo, s.hi):
+                    u = u_new[i, np.searchsorted(ks, k)]
+                    kappas_i[k] = np.clip(u, lower[k], upper[k]) - U[i, k]
+                    Ks_i[k] = ((u > lower[k]) & (u < upper[k]))[:, None] * self.Ks[k]
+                togo += float(np.sum(s.node.cost.value(X[i, s.lo:s.hi], U[i, s.lo:s.hi])))
+                evaluation_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx, s.lo,
+                                 s.hi, Ks_i, kappas_i, dV)
+            P_x, _ = seg.node.reset.jacobians(X[w, m], self.vertices[i][seg.columns])
+            A.append(P_x.T @ V_xx @ P_x)
+            B.append(P_x.T @ V_x)
+            C.append(togo + dV[0] + dV[1])
+        return np.array(A), np.array(B), np.array(C)
+
     @property
     def worst_case(self):
         """Eqs. (22)–(24) from (A, B, C, α, rule), for :func:`rh_ddp.riccati.reset_step` (a test swaps in its

@@ -158,15 +158,15 @@ def test_hs_ddp_at_the_default_x0_and_half_a_unit_is_the_issues_number():
 
 
 # RH-DDP's policy is one trajectory with clamped linear feedback; the exact minimax lets the controls after the
-# reset differ per vertex (they saturate in opposite directions). With the paper's fixed β, RH-DDP stops
-# "converged" with the vertices unbalanced where the limit binds hard: measured 0.0-4.6 % above the exact
-# minimax (4.6 % at x0 = (0, 0), U = 0.40625). That is what these tests hold, not the issue's 1 %:
-RH_MINIMAX_GAP = 0.06
+# reset differ per vertex (they saturate in opposite directions). With the vertices' values expanded along their
+# own trajectories (DDPSolver.vertex_models) it comes within 0.02-0.22 % on the hardest cases measured; the issue
+# asks for 1 %:
+RH_MINIMAX_GAP = 0.01
 
 
 @settings(max_examples=2, deadline=None)
 @given(px=st.floats(-1.0, 1.0), vx=st.floats(-1.5, 1.5), U=st.floats(0.4, 1.0))
-def test_rh_ddp_stays_near_the_exact_box_constrained_minimax_and_beats_hs_ddp(px, vx, U):
+def test_rh_ddp_reaches_the_exact_box_constrained_minimax_within_one_percent(px, vx, U):
     x0 = (px, vx)
     p = double_integrator_problem(x0, u_max=U)
     hs = solve(p.nominal())
@@ -181,14 +181,44 @@ def test_rh_ddp_stays_near_the_exact_box_constrained_minimax_and_beats_hs_ddp(px
 
 
 @pytest.mark.parametrize("x0, U", [(DEFAULT_X0, 0.5), ((0.0, 0.0), 0.4375), ((0.0, 0.0), 0.40625)])
-def test_adaptive_beta_reaches_the_exact_minimax_within_one_percent(x0, U):
-    """With adaptive_beta the iterates keep rebalancing the vertices and come within 1 % (measured 0.12 %,
-    0.55 %, 0.36 %); today the last backward passes promise reductions no step delivers, so the status ends
-    "failed" on a good iterate (what issue 17's statuses are about)."""
+def test_where_the_limit_binds_hard_rh_ddp_balances_the_vertices_at_the_exact_minimax(x0, U):
+    """The cases where a shared quadratic about one vertex (the unbounded model) stopped 1.2-4.6 % above the
+    exact minimax with the vertices unbalanced: now within 0.3 %, the two vertex costs equal to 1e-5."""
     p = double_integrator_problem(x0, u_max=U)
-    rh = solve(p, warm_start=solve(p.nominal()), options=SolverOptions(adaptive_beta=True))
+    rh = solve(p, warm_start=solve(p.nominal()))
     minimax = exact.minimax_optimum(x0, U)
-    assert minimax * (1 - 1e-9) <= rh.worst_cost <= 1.01 * minimax
+    assert minimax * (1 - 1e-9) <= rh.worst_cost <= 1.003 * minimax
+    assert abs(rh.vertex_costs[0] - rh.vertex_costs[1]) <= 1e-5 * rh.worst_cost
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_vertex_models_where_nothing_clamps_equal_the_shared_quadratic_of_eq_18(seed):
+    """On a linear-quadratic problem each vertex's value along its own trajectory is the linearisation vertex's
+    value shifted by the offset, exactly: the robust update from vertex_models equals the one of eq. (18)."""
+    from rh_ddp.riccati import reset_step, reset_step_from_vertex_models
+    from rh_ddp.solver import DDPSolver
+
+    rng = np.random.default_rng(seed)
+    p = double_integrator_problem(tuple(rng.uniform(-1, 1, 2)), u_max=100.0)
+    solver = DDPSolver(p, SolverOptions(alpha0=float(rng.uniform(0.5, 20))))
+    solver.set_candidate(solve(p.nominal()).policy)
+    seg = p.reset_segments[0]
+    assert solver.backward_pass() is not None  # fills the gains after the reset
+    assert solver.vertex_models(seg) is None  # nothing at a bound: the solver uses eq. (18)
+    A, B, C = solver.vertex_models(seg, only_if_clamped=False)
+    w = solver.iterate.w
+    X, U = solver.iterate.X, solver.iterate.U
+    der = solver.compute_derivatives(X[w], U[w], solver.vertices[w])
+    V_x, V_xx = np.array(der.V_x), np.array(der.V_xx)  # the value just after the reset, along w
+    for s in reversed([s for s in p.segments if s.lo > seg.lo]):
+        assert solver.riccati(s, der, V_x, V_xx, np.zeros(2))
+    P_x, P_d = der.resets[seg.lo]
+    shared = reset_step(P_x, P_d, V_x, V_xx, seg.node.vertex_offsets(solver.vertices[w][seg.columns]),
+                        solver.alpha, "tight")
+    own = reset_step_from_vertex_models(A, B, C, solver.alpha, "tight")
+    np.testing.assert_allclose(own.V_x, shared.V_x, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(own.V_xx, shared.V_xx, rtol=1e-8, atol=1e-6)
+    np.testing.assert_allclose(own.worst_case.s, shared.worst_case.s, atol=1e-8)
 
 
 # -- the demo flag ------------------------------------------------------------------------------------------------
