@@ -103,8 +103,12 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
         record = method_record(result, ev, nominal_cost, constrained=bool(problem.constraints))
         if config.falls is not None:
             record["falls"] = int(np.count_nonzero(config.falls(ev.xs)))
+        limits = {}
         if problem.u_bounds is not None:  # the largest |u_j| / limit_j over every grid rollout and step
-            record["limits"] = {"max_torque_ratio": _max_torque_ratio(ev.us, problem.u_bounds)}
+            limits["max_torque_ratio"] = _max_torque_ratio(ev.us, problem.u_bounds)
+        limits |= contact_force_use(problem, ev.xs, ev.us, config.friction)
+        if limits:
+            record["limits"] = limits
         evals[method], records[method] = ev, record
     return ds, evals, records
 
@@ -150,6 +154,34 @@ def judge_against_bound(record: dict, bound: float) -> None:
         record["message"] += (f"; worst case {ratio:.3g}x the lower bound: the feedback policy cannot absorb this "
                               f"disturbance (try a smaller disturbance set, more time after the impact, or a lighter "
                               f"control weight for stiffer feedback)")
+
+
+def contact_force_use(problem, xs: np.ndarray, us: np.ndarray, friction: float) -> dict:
+    """What the rollouts ask of the ground, over every rollout (g, n+1, nx) and every node with contacts:
+    ``min_normal_force`` (N; negative: a contact pulls on the ground) and ``max_friction_ratio``, the largest
+    |f_t| / (μ f_n) over the contacts that push (above 1: the contact would slide). Contact forces from each
+    mode's constraint dynamics (``contact_forces``, world axes, z the ground normal). {} without contacts."""
+    normal, ratio = np.inf, 0.0
+    found = False
+    for seg in problem.segments:
+        mode = seg.node.dynamics if seg.node.has_control else None
+        forces_of = getattr(mode, "contact_forces", None)
+        if forces_of is None or not getattr(mode, "contact_frames", ()):
+            continue
+        planar = mode.contact_type == "planar_xz"
+        for X, U in zip(xs, us):
+            for k in range(seg.lo, seg.hi):
+                if not (np.all(np.isfinite(X[k])) and np.all(np.isfinite(U[k]))):
+                    continue
+                f = forces_of(X[k], U[k])
+                f_n = f[:, 1] if planar else f[:, 2]
+                f_t = np.abs(f[:, 0]) if planar else np.hypot(f[:, 0], f[:, 1])
+                found = True
+                normal = min(normal, float(f_n.min()))
+                push = f_n > 0
+                if push.any():
+                    ratio = max(ratio, float(np.max(f_t[push] / (friction * f_n[push]))))
+    return {"min_normal_force": normal, "max_friction_ratio": ratio} if found else {}
 
 
 def _max_torque_ratio(us: np.ndarray, bounds) -> float:
@@ -295,8 +327,11 @@ def format_plan_report(report: dict) -> str:
             cols["falls"] = f"{r['falls']}/{p['grid_points']}"
         if "constraint_violation" in r:
             cols["|g(x_m)|"] = f"{r['constraint_violation']:.1e}"
-        if "limits" in r:
+        if "max_torque_ratio" in r.get("limits", {}):
             cols["|u|/limit"] = f"{r['limits']['max_torque_ratio']:.3f}"
+        if "min_normal_force" in r.get("limits", {}):
+            cols["min f_n [N]"] = f"{r['limits']['min_normal_force']:.2f}"
+            cols["|f_t|/μf_n"] = f"{r['limits']['max_friction_ratio']:.2f}"
         if "bound_ratio" in r:
             cols["vs bound"] = f"{r['bound_ratio']:.4f}"
         extra[method] = cols

@@ -196,6 +196,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
     "limits": {
         "torque": [C("0"), C("-1.0"), C("nan"), C("1e9"), C("true"), C('"urd"'), C("[2.5, 2.5]"),
                    C("[2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 0.0]")],
+        "friction": [C("0"), C("-0.7"), C("nan"), C("11.0"), C('"0.7"')],
     },
     "fall": {
         "min_base_height": [C('"0.1"'), C("nan"), C("true"), C("0.1", base=WALKER)],

@@ -351,4 +351,29 @@ def test_plan_holds_the_torque_limit_on_every_grid_rollout_and_reports_it(tmp_pa
     free = tmp_path / "free.toml"
     free.write_text(STANDING.replace("[limits]\ntorque = LIMIT\n", ""))
     assert main(["plan", str(free), "--out", str(tmp_path / "f.npz"), "--json"]) == 0
-    assert "limits" not in json.loads(capsys.readouterr().out)["results"]["hs-ddp"]
+    assert "max_torque_ratio" not in json.loads(capsys.readouterr().out)["results"]["hs-ddp"].get("limits", {})
+
+
+def test_contact_force_use_reduces_over_rollouts_nodes_and_contacts():
+    from types import SimpleNamespace
+
+    from rh_ddp.plan import contact_force_use
+
+    forces = {0: np.array([[3.0, 4.0, 10.0], [0.0, 1.0, -2.0]]),   # |f_t| 5 on 10 N; a contact pulling with 2 N
+              1: np.array([[0.0, 0.0, 20.0], [6.0, 8.0, 25.0]])}   # |f_t| 10 on 25 N
+    mode = SimpleNamespace(contact_frames=("a", "b"), contact_type="3d",
+                           contact_forces=lambda x, u: forces[int(x[0])])
+    flight = SimpleNamespace(contact_frames=(), contact_type="3d", contact_forces=lambda x, u: 1 / 0)
+    segments = [SimpleNamespace(lo=0, hi=1, node=SimpleNamespace(has_control=True, dynamics=flight)),
+                SimpleNamespace(lo=1, hi=3, node=SimpleNamespace(has_control=True, dynamics=mode))]
+    problem = SimpleNamespace(segments=segments)
+    xs = np.array([[[9.0], [0.0], [1.0], [0.0]]])   # nodes 1 and 2 are in contact: forces 0 and 1
+    us = np.zeros((1, 3, 1))
+    use = contact_force_use(problem, xs, us, friction=0.5)
+    assert use == {"min_normal_force": -2.0, "max_friction_ratio": pytest.approx(max(5 / 5.0, 10 / 12.5))}
+    planar = SimpleNamespace(contact_frames=("foot",), contact_type="planar_xz",
+                             contact_forces=lambda x, u: np.array([[-3.0, 6.0]]))
+    problem.segments[1].node.dynamics = planar
+    assert contact_force_use(problem, xs, us, friction=1.0) == {"min_normal_force": 6.0, "max_friction_ratio": 0.5}
+    problem.segments[1].node.dynamics = flight
+    assert contact_force_use(problem, xs, us, friction=1.0) == {}

@@ -147,6 +147,15 @@ def test_plan_solo12_end_to_end_result_file_and_show(tmp_path):
         assert r["bound_ratio"] == r["worst_cost"] / bound["worst_case_lower_bound"]
     assert metadata["report"]["bound"] == bound and "lower bound on any policy's worst case" in text
 
+    # the contact forces the plans ask for, over the whole grid
+    from rh_ddp.plan import contact_force_use
+
+    grid = np.array(report["grid"]["d"])
+    for method, r in (("hs-ddp", hs), ("rh-ddp", rh)):
+        ev = evaluate(config.problem, results[method].policy, grid)
+        assert r["limits"] == contact_force_use(config.problem, ev.xs, ev.us, 0.7)
+        assert r["limits"]["min_normal_force"] > 0  # the feet push on the ground
+
     assert html.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
     shown = show(out, html=tmp_path / "shown.html")
     assert len(shown["cases"]) == 5 and shown["cases"][0] == "d = 0 (nominal)"

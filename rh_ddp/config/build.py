@@ -56,6 +56,7 @@ class PlanConfig:
     falls: Callable[[np.ndarray], np.ndarray] | None = None
     fall_rule: dict = field(default_factory=dict)
     lower_bound: bool = True        # [evaluation] lower_bound: compute the per-vertex optima (rh_ddp.lower_bound)
+    friction: float = 0.7           # [limits] friction: μ of the friction cones the report measures the plans against
 
 
 def shipped_urdf(name: str) -> Path | None:
@@ -126,7 +127,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
         rh_warm_start=solver.rh_warm_start, grid_points=evaluation.grid, warm_start=warm_start,
         visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule(),
-        lower_bound=evaluation.lower_bound)
+        lower_bound=evaluation.lower_bound, friction=LimitsSection.read(doc, source)[0].friction)
 
 
 # -- the steps -----------------------------------------------------------------------------------------------------

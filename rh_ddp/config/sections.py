@@ -503,6 +503,7 @@ class LimitsSection(Section):
 
     TITLE: ClassVar[str] = "limits"
     torque: float | tuple | str | None = key(_torque)
+    friction: float = key(_number(positive=True, maximum=10.0, why="(a friction coefficient)"), 0.7)
 
 
 #: Every section of a model robot's config, in the order of the README.
