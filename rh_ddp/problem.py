@@ -470,7 +470,7 @@ class ResetNode:
 
         models = None
         if solver.problem.u_bounds is not None and self.disturbances.num_vertices > 1:
-            models = solver.vertex_models(seg)  # None where no control after the reset is clamped
+            models = solver.vertex_models(seg, derivatives)  # None where no control after the reset is clamped
         if models is not None:
             # clamped controls make the vertices' values piecewise: each is expanded along its own trajectory
             rs = reset_step_from_vertex_models(*models, solver.alpha, solver.options.beta_rule, solver.worst_case,

@@ -55,7 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .lse import WorstCaseQuadratic, worst_case_value
+from .lse import WorstCaseQuadratic, softmax, worst_case_value
 
 
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: int, mu: float, Ks, kappas,
@@ -70,20 +70,22 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: 
     from .kernels import dims, riccati_sweep as compiled
 
     if box is None:
-        box = ControlBox.unbounded(Ks.shape[0], Ks.shape[1])
+        box = ControlBox.of(None, Ks.shape[0], Ks.shape[1])
     failed = compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, box.us,
                       box.lower, box.upper, box.bounded, False, dims(V_x.shape[0]), dims(Ks.shape[1]))
     return None if failed < 0 else int(failed)
 
 
-def evaluation_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: int, Ks, kappas, dV) -> None:
+def evaluation_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: int, Ks, kappas, dV,
+                     box: "ControlBox | None" = None) -> None:
     """Eqs. (6) and (8) at k = hi−1, …, lo with the step δu_k = κ_k + K_k δx_k given (``Ks``, ``kappas``): the value
     expansion of that step along the trajectory the derivatives were taken on, V_x, V_xx updated in place, and dV
     accumulating its predicted change Σ κ'Q_u, Σ ½κ'Q_uu κ. The same compiled sweep as :func:`riccati_sweep`,
-    with its gain computation (7) skipped."""
+    with its gain computation (7) skipped (``box``, any box of the right size, is not read)."""
     from .kernels import dims, riccati_sweep as compiled
 
-    box = ControlBox.unbounded(Ks.shape[0], Ks.shape[1])
+    if box is None:
+        box = ControlBox.of(None, Ks.shape[0], Ks.shape[1])
     compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, 0.0, Ks, kappas, dV, box.us, box.lower,
              box.upper, box.bounded, True, dims(V_x.shape[0]), dims(Ks.shape[1]))
 
@@ -99,20 +101,18 @@ class ControlBox(NamedTuple):
     bounded: np.ndarray
 
     @classmethod
-    def about(cls, bounds, us: np.ndarray) -> "ControlBox":
-        """The problem's stacked bounds (``HybridProblem.u_bounds``) about the reference controls us."""
-        n, nu = us.shape
+    def of(cls, bounds, n: int, nu: int) -> "ControlBox":
+        """The box of a problem's stacked bounds (``HybridProblem.u_bounds``, None: unbounded) about zero
+        reference controls; :meth:`about` sets the reference of each backward pass without copying the rest."""
         if bounds is None:
-            return cls.unbounded(n, nu)
-        lower, upper = bounds
-        bounded = np.ascontiguousarray(np.any(np.isfinite(lower) | np.isfinite(upper), axis=1))
-        c = np.ascontiguousarray
-        return cls(c(lower, dtype=float), c(upper, dtype=float), c(us, dtype=float), bounded)
+            inf = np.full((n, nu), np.inf)
+            return cls(-inf, inf, np.zeros((n, nu)), np.zeros(n, dtype=np.bool_))
+        lower, upper = (np.ascontiguousarray(b, dtype=float) for b in bounds)
+        return cls(lower, upper, np.zeros((n, nu)), np.any(np.isfinite(lower) | np.isfinite(upper), axis=1))
 
-    @classmethod
-    def unbounded(cls, n: int, nu: int) -> "ControlBox":
-        inf = np.full((n, nu), np.inf)
-        return cls(-inf, inf, np.zeros((n, nu)), np.zeros(n, dtype=np.bool_))
+    def about(self, us: np.ndarray) -> "ControlBox":
+        """The same box about the reference controls us."""
+        return self._replace(us=np.ascontiguousarray(us, dtype=float))
 
 
 class ResetStep(NamedTuple):
@@ -130,10 +130,7 @@ def reset_step_from_vertex_models(A: np.ndarray, B: np.ndarray, C: np.ndarray, a
     ½δx'(Ā − A_i)δx ≤ that quadratic + ½β_A|δx|², β_A = max_i λ_max(A_i − Ā)⁺. So the worst case of the shared-A
     quadratics with β_A added to β over-approximates every h_i (Theorem 1's property (b)); β_A = 0 when the A_i
     agree."""
-    C = C - C.max()
-    s = np.exp(alpha * C)
-    s = s / s.sum()
-    A_bar = np.einsum("i,ijk->jk", s, A)
+    A_bar = np.einsum("i,ijk->jk", softmax(C, alpha), A)
     beta_A = max(0.0, max(float(np.linalg.eigvalsh(0.5 * (Ai + Ai.T) - A_bar).max()) for Ai in A))
     wc = worst_case(A_bar, B, C, alpha, beta_rule)
     eye = np.eye(len(wc.V_x))

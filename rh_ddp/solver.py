@@ -330,6 +330,7 @@ class DDPSolver:
         self.eta = 1.0                    # the β scale of adaptive_beta
         self.fast_rollout = LinearQuadraticRollout.for_problem(problem)  # None unless every model declares it
         self._constants = None            # trajectory-independent derivatives, built on first use
+        self._box = ControlBox.of(problem.u_bounds, n, nu)  # the control bounds, set about each pass's controls
         self.iterate: _Iterate | None = None
         self.iterate_Ks = self.Ks.copy()  # the gains the accepted iterate was rolled out with
         self.history: list[IterationInfo] = []
@@ -433,7 +434,7 @@ class DDPSolver:
                 raise _NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
                                  f"are NaN or Inf")
             resets[seg.lo] = (P_x, P_d)
-        box = ControlBox.about(p.u_bounds, us) if p.u_bounds is not None else None
+        box = self._box.about(us) if p.u_bounds is not None else self._box
         return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets, box)
 
     # -- backward pass -----------------------------------------------------------------------------------------
@@ -464,10 +465,12 @@ class DDPSolver:
             raise _NonFinite("the backward pass produced NaN or Inf")
         return dV1, dV2
 
-    def vertex_models(self, seg, only_if_clamped: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def vertex_models(self, seg, derivatives: Derivatives, only_if_clamped: bool = True
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(A (v, ndx, ndx), B (v, ndx), C (v,)): each vertex's cost-to-go after the reset node ``seg`` under the
         step this backward pass has computed for the nodes after it, expanded along that vertex's own trajectory,
-        as a quadratic of the state just before the reset, h_i(δx) = ½δx'A_iδx + B_iδx + C_i.
+        as a quadratic of the state just before the reset, h_i(δx) = ½δx'A_iδx + B_iδx + C_i. ``derivatives``:
+        the backward pass's, along the linearisation vertex (reused for it).
 
         Where control bounds bind, the vertices do not share one quadratic about the linearisation vertex: a
         control clamped on one vertex's trajectory responds on another's. So each vertex i gets its own step,
@@ -486,22 +489,23 @@ class DDPSolver:
         n, m = p.horizon, seg.lo
         lower, upper = p.u_bounds
         after = [s for s in p.segments if s.lo > m]
-        steps = [(k, s) for s in after if s.node.has_control for k in range(s.lo, s.hi)]
+        ks = np.array([k for s in after if s.node.has_control for k in range(s.lo, s.hi)], dtype=int)
         u_new = np.array([[U[w, k] + self.kappas[k] + self.Ks[k] @ p.state.difference(X[w, k], X[i, k])
-                           for k, _ in steps] for i in range(X.shape[0])])       # (v, steps, nu)
-        ks = np.array([k for k, _ in steps], dtype=int)
-        lo_k, hi_k = lower[ks][None], upper[ks][None]
+                           for k in ks] for i in range(X.shape[0])])        # (v, steps, nu), unclamped
+        lo_k, hi_k = lower[ks], upper[ks]
         clamped = np.any(u_new <= lo_k) or np.any(u_new >= hi_k) or np.any(U[:, ks] <= lo_k) or np.any(U[:, ks] >= hi_k)
         if only_if_clamped and not clamped:
             return None
         A, B, C = [], [], []
         for i in range(X.shape[0]):
-            der = self.compute_derivatives(X[i], U[i], self.vertices[i])
+            der = derivatives if i == w else self.compute_derivatives(X[i], U[i], self.vertices[i])
             V_x, V_xx = np.array(der.V_x), np.array(der.V_xx)
             if self.terms:
                 V_x, V_xx = self.terms.add_to_value(n, X[i, n], V_x, V_xx)
                 V_x, V_xx = np.ascontiguousarray(V_x, dtype=float), np.ascontiguousarray(V_xx, dtype=float)
             Ks_i, kappas_i = np.zeros_like(self.Ks), np.zeros_like(self.kappas)
+            kappas_i[ks] = np.clip(u_new[i], lo_k, hi_k) - U[i, ks]
+            Ks_i[ks] = ((u_new[i] > lo_k) & (u_new[i] < hi_k))[:, :, None] * self.Ks[ks]
             dV = np.zeros(2)
             togo = float(p.terminal_cost.value(X[i, n]))
             for s in reversed(after):
@@ -509,13 +513,9 @@ class DDPSolver:
                     P_x, _ = s.node.reset.jacobians(X[i, s.lo], self.vertices[i][s.columns])
                     V_x, V_xx = np.ascontiguousarray(P_x.T @ V_x), np.ascontiguousarray(P_x.T @ V_xx @ P_x)
                     continue
-                for k in range(s.lo, s.hi):
-                    u = u_new[i, np.searchsorted(ks, k)]
-                    kappas_i[k] = np.clip(u, lower[k], upper[k]) - U[i, k]
-                    Ks_i[k] = ((u > lower[k]) & (u < upper[k]))[:, None] * self.Ks[k]
                 togo += float(np.sum(s.node.cost.value(X[i, s.lo:s.hi], U[i, s.lo:s.hi])))
                 evaluation_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx, s.lo,
-                                 s.hi, Ks_i, kappas_i, dV)
+                                 s.hi, Ks_i, kappas_i, dV, self._box)
             P_x, _ = seg.node.reset.jacobians(X[w, m], self.vertices[i][seg.columns])
             A.append(P_x.T @ V_xx @ P_x)
             B.append(P_x.T @ V_x)

@@ -204,11 +204,11 @@ def test_vertex_models_where_nothing_clamps_equal_the_shared_quadratic_of_eq_18(
     solver.set_candidate(solve(p.nominal()).policy)
     seg = p.reset_segments[0]
     assert solver.backward_pass() is not None  # fills the gains after the reset
-    assert solver.vertex_models(seg) is None  # nothing at a bound: the solver uses eq. (18)
-    A, B, C = solver.vertex_models(seg, only_if_clamped=False)
     w = solver.iterate.w
     X, U = solver.iterate.X, solver.iterate.U
     der = solver.compute_derivatives(X[w], U[w], solver.vertices[w])
+    assert solver.vertex_models(seg, der) is None  # nothing at a bound: the solver uses eq. (18)
+    A, B, C = solver.vertex_models(seg, der, only_if_clamped=False)
     V_x, V_xx = np.array(der.V_x), np.array(der.V_xx)  # the value just after the reset, along w
     for s in reversed([s for s in p.segments if s.lo > seg.lo]):
         assert solver.riccati(s, der, V_x, V_xx, np.zeros(2))

@@ -121,13 +121,14 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         ground_height=ground, baumgarte_omega=contacts.omega, actuation=robot.actuated,
         contact_type=contacts.type, **costs.problem_terms)
     _check_costs_at_x0(problem, source, x0_keys, costs.table)
-    problem = problem.with_control_bounds(_limits(doc, source, robot, contacts, x0, legged))
+    limits, bounds = _limits(doc, source, robot, contacts, x0, legged)
+    problem = problem.with_control_bounds(bounds)
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
         nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
         rh_warm_start=solver.rh_warm_start, grid_points=evaluation.grid, warm_start=warm_start,
         visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule(),
-        lower_bound=evaluation.lower_bound, friction=LimitsSection.read(doc, source)[0].friction)
+        lower_bound=evaluation.lower_bound, friction=limits.friction)
 
 
 # -- the steps -----------------------------------------------------------------------------------------------------
@@ -407,22 +408,22 @@ def _joint_of_velocity(model, i: int) -> str:
     return f"velocity coordinate {i}"
 
 
-def _limits(doc: dict, source: str, robot: _Robot, contacts, x0, legged) -> ControlBounds | None:
-    """[limits], built: the torque box on every control, checked before anything is solved against what the task
-    cannot do without: holding the initial stance, when the robot starts at rest on it."""
+def _limits(doc: dict, source: str, robot: _Robot, contacts, x0, legged
+            ) -> tuple[LimitsSection, ControlBounds | None]:
+    """[limits], read, and the torque box on every control it builds (None without ``torque``), checked before
+    anything is solved against what the task cannot do without: holding the initial stance, when the robot starts
+    at rest on it."""
     limits, table = LimitsSection.read(doc, source)
     if limits.torque is None:
-        return None
+        return limits, None
     model, nu = robot.model, robot.nu
     B = legged.actuation_matrix(model, robot.actuated)
-    names = []
-    for j in range(nu):  # control j drives the joint of the one velocity coordinate its column selects
-        rows = np.flatnonzero(B[:, j])
-        names.append(_joint_of_velocity(model, int(rows[0])) if len(rows) == 1 else f"control {j}")
+    rows_of = [np.flatnonzero(B[:, j]) for j in range(nu)]  # control j drives the velocity coordinates it selects
+    names = [_joint_of_velocity(model, int(rows[0])) if len(rows) == 1 else f"control {j}"
+             for j, rows in enumerate(rows_of)]
     if limits.torque == "urdf":
         limit = np.empty(nu)
-        for j in range(nu):
-            rows = np.flatnonzero(B[:, j])
+        for j, rows in enumerate(rows_of):
             if len(rows) != 1 or B[rows[0], j] != 1.0:
                 table.fail(f"[limits] torque = 'urdf' needs each control to drive one joint; control {j} of the "
                            f"actuation drives {len(rows)} velocity coordinates: give the limits as numbers")
@@ -450,7 +451,7 @@ def _limits(doc: dict, source: str, robot: _Robot, contacts, x0, legged) -> Cont
             table.fail(f"[limits] torque: holding the initial stance at rest on {', '.join(before)} needs at least "
                        f"{ratio:.3g} times the limits, whatever the weight's distribution (joint {names[j]}: "
                        f"{abs(u[j]):.3g} N·m against {limit[j]:.3g}): no plan can meet them from x0")
-    return ControlBounds(-limit, limit)
+    return limits, ControlBounds(-limit, limit)
 
 
 def _fall(doc: dict, source: str, robot: _Robot, legged):
