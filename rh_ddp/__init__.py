@@ -12,6 +12,7 @@ from .problem import (AffineReset, ControlBounds, DisturbanceSet, DynamicsModel,
                       LinearStateConstraint, ResetModel, ResetNode, ShiftedReset, StageNode, StateConstraint,
                       StepConstraint)
 from .rollout import Evaluation, Policy, evaluate, simulate, trajectory_costs
+from .scenario_tree import ScenarioTreeSolver
 from .solver import DDPSolver, IterationInfo, SolveResult, SolverOptions, SolverStatus, VerboseLog, solve
 
 __version__ = "0.1.0"
@@ -19,7 +20,7 @@ __version__ = "0.1.0"
 __all__ = [
     "AffineReset", "ControlBounds", "DDPSolver", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
     "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
-    "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "RunningCost", "ShapeError", "ShiftedReset",
+    "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "RunningCost", "ScenarioTreeSolver", "ShapeError", "ShiftedReset",
     "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "TerminalCost", "VerboseLog", "double_integrator_problem", "evaluate",
     "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "worst_case_value",
 ]

@@ -1,7 +1,7 @@
 """The ``rh-ddp`` command.
 
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
-[--out DIR] [--json] [--verbose]``
+[--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose]``
 
 ``rh-ddp demo walker [--scenario paper|swing] [--beta-scale fixed|adaptive] [--max-iter N] [--meshcat]
 [--html FILE] [--force] [--out DIR] [--json] [--verbose]``
@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     di.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     di.add_argument("--u-max", type=_positive_float, default=None, metavar="U",
                     help="control limit |u_k| <= U for both methods (Box-DDP); RH-DDP then starts from HS-DDP's plan")
+    di.add_argument("--reset-steps", nargs="+", type=_non_negative_int, default=None, metavar="M",
+                    help="the steps of the resets, increasing, each with its own d in [-0.5, 0.5] (default: one at "
+                         "800); with several, RH-DDP plans over their scenario tree")
     _common_output_args(di, "rh-ddp-output/double-integrator")
 
     wk = demos.add_parser("walker", help="the paper's two-link walker through an uncertain impact (section 5.2)")
@@ -143,11 +146,23 @@ def _common_output_args(p: argparse.ArgumentParser, default_out: str) -> None:
 
 def _run_double_integrator(args) -> tuple[dict, str]:
     from .demos import double_integrator_demo as demo
-    from .double_integrator import DEFAULT_X0
+    from .double_integrator import DEFAULT_X0, HORIZON
+
+    steps = args.reset_steps
+    if steps is not None:
+        if any(not 0 < m < HORIZON - 1 for m in steps):
+            raise UsageError(f"rh-ddp demo double-integrator: --reset-steps: each step must lie in 1..{HORIZON - 2} "
+                             f"(the horizon has {HORIZON} nodes), got {' '.join(map(str, steps))}")
+        if any(b <= a for a, b in zip(steps, steps[1:])):
+            raise UsageError(f"rh-ddp demo double-integrator: --reset-steps must be increasing, got "
+                             f"{' '.join(map(str, steps))}")
+        if args.u_max is not None and len(steps) > 1:
+            raise UsageError("rh-ddp demo double-integrator: --u-max with several --reset-steps is not supported yet "
+                             "(the scenario-tree solver has no control bounds)")
 
     report = demo.run(x0=tuple(args.x0) if args.x0 else DEFAULT_X0, beta_rule=args.beta, alpha0=args.alpha0,
                       alpha_growth=args.alpha_growth, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
-                      u_max=args.u_max)
+                      u_max=args.u_max, reset_steps=steps)
     return report, demo.format_report(report)
 
 

@@ -48,7 +48,8 @@ as oracles: a solver with them gives the same iterates up to rounding (tests/tes
 The horizon is a sequence of nodes (:mod:`rh_ddp.problem`): the backward pass is one loop over the problem's
 segments in reverse, the forward pass one loop over them forward, and a reset node has no control (its gains and
 feed-forward are zero). Any number of reset nodes may have D = {0}; the robust update handles one reset node whose
-D has several vertices (several uncertain impacts are refused in one sentence).
+D has several vertices. :func:`solve` plans through several uncertain impacts with
+:class:`rh_ddp.scenario_tree.ScenarioTreeSolver` (the worst case over the scenario tree, in epigraph form).
 """
 
 from __future__ import annotations
@@ -316,9 +317,9 @@ class DDPSolver:
         uncertain = problem.uncertain_resets
         if len(uncertain) > 1:
             raise ProblemDefinitionError(
-                f"RH-DDP handles one reset node with an uncertain disturbance (more than one vertex); this problem "
-                f"has {len(uncertain)} (at steps {', '.join(str(seg.lo) for seg in uncertain)}): give the others "
-                f"D = {{0}} (DisturbanceSet.nominal).")
+                f"DDPSolver handles one reset node with an uncertain disturbance (more than one vertex); this problem "
+                f"has {len(uncertain)} (at steps {', '.join(str(seg.lo) for seg in uncertain)}): solve it with "
+                f"rh_ddp.solve, which plans through several over their scenario tree (ScenarioTreeSolver).")
         self.vertices = problem.scenario_vertices()          # (v, nd): the scenarios every rollout runs
         self.robust = self.vertices.shape[0] > 1
         n, ndx, nu = problem.horizon, problem.ndx, problem.nu
@@ -732,6 +733,10 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
+    if len(problem.uncertain_resets) > 1:  # several uncertain impacts: the scenario tree (rh_ddp.scenario_tree)
+        from .scenario_tree import ScenarioTreeSolver
+
+        return ScenarioTreeSolver(problem, opts, callbacks).solve(warm)
     if not problem.constraints:
         return DDPSolver(problem, opts, callbacks).solve(warm)
     return _solve_constrained(problem, warm, warm_multipliers, opts, callbacks, constraint_options)

@@ -101,21 +101,25 @@ def plot_cost_over_disturbance_1d(d: np.ndarray, costs: dict[str, np.ndarray], p
 
 
 @figure
-def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step: int, path, labels=("position", "velocity"),
+def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step, path, labels=("position", "velocity"),
                   title: str = "", outputs=None) -> Path:
-    """Phase plots (state 0 against state 1), one panel per disturbance case, the reset drawn as a straight jump.
+    """Phase plots (state 0 against state 1), one panel per disturbance case, each reset (``reset_step``: a step
+    or a list of them) drawn as a straight jump.
 
     ``trajectories[case][method]`` is an (n+1, nx) array; a case is e.g. "d = 0.5 (HS-DDP's worst)".
     """
     cases = list(trajectories)
     fig, axes = plt.subplots(len(cases), 1, figsize=(6, 3.6 * len(cases)), squeeze=False)
     for ax, case in zip(axes[:, 0], cases):
+        steps = [int(reset_step)] if np.ndim(reset_step) == 0 else [int(m) for m in reset_step]
         for method, xs in trajectories[case].items():
             style = METHOD_STYLE.get(method, dict(label=method))
-            m = reset_step
-            ax.plot(xs[: m + 1, 0], xs[: m + 1, 1], lw=1.8, color=style.get("color"), label=style["label"])
-            ax.plot(xs[m + 1:, 0], xs[m + 1:, 1], lw=1.8, color=style.get("color"))
-            ax.plot(xs[m:m + 2, 0], xs[m:m + 2, 1], "--", lw=1.2, color=style.get("color"))  # the reset jump
+            bounds = [0] + [m + 1 for m in steps] + [len(xs)]
+            for j, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+                ax.plot(xs[lo:hi, 0], xs[lo:hi, 1], lw=1.8, color=style.get("color"),
+                        label=style["label"] if j == 0 else None)
+            for m in steps:
+                ax.plot(xs[m:m + 2, 0], xs[m:m + 2, 1], "--", lw=1.2, color=style.get("color"))  # a reset jump
             ax.plot(xs[0, 0], xs[0, 1], "ko", ms=4)
             ax.plot(xs[-1, 0], xs[-1, 1], "s", color=style.get("color"), ms=5)
         ax.set_title(case, fontsize=10)

@@ -1,0 +1,395 @@
+r"""Several uncertain impacts: the worst case over a scenario tree, by sequential quadratic programming in
+epigraph form, and the tree's policy written as one trajectory with feedback gains.
+
+**The problem.** Reset nodes m_1 < … < m_R carry disturbance sets D_j = conv{d_j,1 … d_j,v_j}, independent from
+one impact to the next. A scenario (leaf) ℓ = (i_1 … i_R) takes vertex i_j at reset j: L = Π v_j leaves, in the
+order of :meth:`rh_ddp.problem.DisturbanceSet.product` (the first reset slowest). A *branch* at level j is a
+prefix (i_1 … i_j): the nodes between m_j and m_{j+1} that every leaf below it shares. A convex cost's worst case
+over D_1 × … × D_R is at the leaves, so the objective is
+
+.. math::  \min_\pi \max_\ell J_\ell(\pi),
+
+the minimum over policies that may adapt to the disturbances seen so far. The solver's iterate is a *tree
+policy*: on each branch b its own reference (x̄_b, ū_b) and gains K_b, u = ū_b + K_b (x ⊖ x̄_b). The result is
+one trajectory with gains (the compression below).
+
+**Why not the log-sum-exp at each reset.** Nesting the paper's robust update (eqs. 17–24) reset by reset about
+the worst leaf stops far from the tree optimum (the double integrator with resets at 400 and 800: 353.90 against
+337.198): between the resets the branches want different feed-forwards, and the worst leaf's quadratic cannot
+say so. A tree policy with the log-sum-exp at each reset gets close (339.4) and then crawls: at the first reset
+the softmax is unbalanced (0.76 / 0.24) and its curvature term grows with α, so the step shrinks as α grows.
+The epigraph form needs no α: it is the α → ∞ limit, held exactly by a small QP over the leaves' weights.
+
+**One iteration** (the minimax SQP of Han and Polak; Gauss–Newton Hessians, as everywhere in this package):
+
+.. math::  \min_{\delta\pi,\,t}\; t + \tfrac12 \delta\pi^\top H \delta\pi \quad\text{s.t.}\quad
+           J_\ell + g_\ell^\top \delta\pi \le t \;\;\forall \ell
+           \qquad\Longleftrightarrow\qquad
+           \max_{\lambda \in \Delta_L} \lambda^\top J - \tfrac12 \lambda^\top M \lambda, \quad M = G^\top H^{-1} G.
+
+In DDP coordinates the variables are the feed-forwards κ_k of every control node of every branch, δu = κ + K δx.
+K are the Riccati gains of the tree weighted by λ_H (the last iteration's λ, uniform at the start): along branch
+b the stage Hessians are weighted by w_b = Σ_{ℓ below b} λ_H,ℓ, the terminal one of leaf ℓ by λ_H,ℓ, and at a
+reset a parent's V_xx is the sum of its children's P_xᵀ V_xx P_x, each child's reset Jacobian at its own d. With
+these gains H is block diagonal in κ, blocks Q_uu + μI. The gradient of leaf ℓ's cost, g_ℓ, is the closed-loop
+recursion of eq. (6) with V_x^(ℓ) = Q_x^(ℓ) + Kᵀ Q_u^(ℓ) along the branches on ℓ's path (zero elsewhere), so
+
+.. math::  \kappa^{(\ell)}_k = -(Q_{uu,k} + \mu I)^{-1} Q_{u,k}^{(\ell)}, \qquad
+           M_{\ell m} = \textstyle\sum_k Q_{u,k}^{(\ell)\top} (Q_{uu,k} + \mu I)^{-1} Q_{u,k}^{(m)},
+
+one backward pass with one right-hand side per leaf below each branch. The QP over the simplex is solved exactly
+(:func:`simplex_qp`, an active-set method), the step is κ = Σ_ℓ λ*_ℓ κ^(ℓ) on each branch, and the model's
+decrease of the worst case is Δ = max_ℓ J_ℓ − (λ*ᵀJ − ½ λ*ᵀMλ*) ≥ 0.
+
+**Line search**: the tree policy rolled out with ε κ under every leaf; the first ε = 1, c, c², … with
+max_ℓ J_ℓ(ε) ≤ max_ℓ J_ℓ − b ε Δ is accepted (the model's worst case is convex in ε, so its decrease at ε is at
+least εΔ). No step: μ is raised (Levenberg–Marquardt) and the backward pass redone. Converged when Δ ≤ tol·(1+|J|).
+
+**What of Theorem 1 holds.** Theorem 1 bounds how much one step can raise the true worst case under the
+log-sum-exp surrogate (log v / α). Here the line search compares the true worst case itself, so every accepted
+step lowers it, by at least b ε Δ, with no α and no β. A point where Δ = 0 is a stationary point of the minimax
+(0 is in the convex hull of the active leaves' gradients); on a convex problem (linear dynamics and resets,
+convex costs) it is the tree optimum.
+
+**Compression into one trajectory with gains.** The returned policy is the worst leaf's trajectory (x̄, ū) with
+gains K_k = K_w,k + (ΔU − K_w,k ΔX) ΔX⁺, where ΔX, ΔU stack the other branches' states x_b,k ⊖ x̄_k and controls
+u_b,k − ū_k at node k (one row a branch alive at k) and ⁺ is the pseudo-inverse: the minimum-norm change of the
+worst branch's own gains that gives every other branch its own control at its own state. When the offsets are
+linearly independent (at most ndx + 1 branches between two resets, always so for a scalar disturbance with two
+vertices) the one policy reproduces every leaf of the tree exactly, through nonlinear dynamics too; after the last
+reset of a linear-quadratic problem every leaf follows the same affine law, so any number of leaves is reproduced.
+Otherwise the gains are a least-squares fit, and the result reports the compressed policy's own worst case
+(closed loop, under every leaf), with the tree's in the message.
+
+Scope: problems without control bounds and step constraints (refused in one sentence); derivatives are taken
+along every leaf's whole path (the shared parts more than once).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from math import prod
+
+import numpy as np
+
+from .errors import ProblemDefinitionError
+from .problem import HybridProblem
+from .rollout import LinearQuadraticRollout, Policy, simulate, trajectory_costs
+
+_HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/L: a branch no leaf weighs still has a positive Q_uu
+
+
+def simplex_qp(M: np.ndarray, c: np.ndarray, tol: float = 1e-12, max_iter: int | None = None) -> np.ndarray:
+    """argmax over the simplex of c'λ − ½λ'Mλ (M symmetric positive semidefinite), by a primal active-set method
+    (Nocedal & Wright, Algorithm 16.3) from the vertex of the largest c."""
+    L = len(c)
+    M = 0.5 * (M + M.T)
+    scale = max(float(np.max(np.abs(np.diag(M)))) if L else 0.0, 1e-300)
+    M = M + 1e-13 * scale * np.eye(L)  # a ridge: M may be singular (two leaves with one gradient)
+    c = c - np.max(c)                  # a constant shift changes nothing on the simplex
+    lam = np.zeros(L)
+    i0 = int(np.argmax(c))
+    lam[i0] = 1.0
+    free = [i0]
+    for _ in range(max_iter or 50 * L + 50):
+        F = np.array(free)
+        kkt = np.zeros((len(F) + 1, len(F) + 1))
+        kkt[:-1, :-1] = M[np.ix_(F, F)]
+        kkt[:-1, -1] = 1.0
+        kkt[-1, :-1] = 1.0
+        sol = np.linalg.lstsq(kkt, np.append(c[F], 1.0), rcond=None)[0]
+        target, nu = sol[:-1], sol[-1]
+        if np.all(target >= -tol):
+            lam = np.zeros(L)
+            lam[F] = np.maximum(target, 0.0)
+            lam /= lam.sum()
+            slack = M @ lam - c + nu  # ≥ 0 at the optimum for every leaf outside F
+            out = [i for i in range(L) if i not in free]
+            if not out:
+                return lam
+            j = min(out, key=lambda i: slack[i])
+            if slack[j] >= -tol * (1.0 + abs(nu)):
+                return lam
+            free.append(j)
+            continue
+        # blocked: move towards the target until a weight reaches zero, and drop that leaf
+        cur = lam[F]
+        shrink = target < cur
+        ratios = np.where(shrink & (target < 0), cur / np.maximum(cur - target, 1e-300), np.inf)
+        t = float(np.min(ratios))
+        lam[F] = cur + t * (target - cur)
+        drop = int(F[int(np.argmin(ratios))])
+        lam[drop] = 0.0
+        lam = np.maximum(lam, 0.0)
+        lam /= lam.sum()
+        free.remove(drop)
+    return lam
+
+
+class ScenarioTree:
+    """The leaves and branches of a problem's uncertain resets: ``junctions`` (steps m_1 < … < m_R), ``sizes``
+    (v_j), and for each level j = 0 … R its node range [start, end) and ``block[j]``, the number of consecutive
+    leaves every branch at that level holds."""
+
+    def __init__(self, problem: HybridProblem):
+        uncertain = problem.uncertain_resets
+        self.junctions = [seg.lo for seg in uncertain]
+        self.sizes = [seg.node.disturbances.num_vertices for seg in uncertain]
+        self.num_leaves = prod(self.sizes)
+        R = len(uncertain)
+        self.block = [prod(self.sizes[j:]) for j in range(R + 1)]
+        starts = [0] + [m + 1 for m in self.junctions]
+        ends = self.junctions + [problem.horizon]
+        self.levels = list(zip(starts, ends))
+        self.segments = [[seg for seg in problem.segments if seg.lo >= lo and seg.hi <= hi]
+                         for lo, hi in self.levels]
+
+    def branches(self, level: int) -> list[slice]:
+        """The leaves of each branch at ``level``, as slices of consecutive leaves."""
+        s = self.block[level]
+        return [slice(b * s, (b + 1) * s) for b in range(self.num_leaves // s)]
+
+    def combine(self, level: int, per_leaf: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Σ_{r in the branch of ℓ} λ_r per_leaf[r], for every leaf ℓ, over the nodes of ``level``."""
+        lo, hi = self.levels[level]
+        s = self.block[level]
+        part = per_leaf[:, lo:hi]
+        G = self.num_leaves // s
+        weighted = (lam.reshape(G, s, *([1] * (part.ndim - 1))) * part.reshape(G, s, *part.shape[1:])).sum(axis=1)
+        return np.repeat(weighted, s, axis=0)
+
+
+class ScenarioTreeSolver:
+    """Minimax over a scenario tree (the module docstring): ``solve(warm)`` from a warm-start policy returns a
+    :class:`rh_ddp.solver.SolveResult` whose policy is one trajectory with gains and whose costs are that policy's
+    closed-loop costs under every leaf (``vertices`` are the leaves, ``vertex_costs`` their costs)."""
+
+    def __init__(self, problem: HybridProblem, options=None, callbacks=()):
+        from .solver import DDPSolver, SolverOptions
+
+        if problem.u_bounds is not None:
+            raise ProblemDefinitionError(
+                "control bounds are not yet supported with more than one uncertain reset; solve without them or "
+                "give all but one reset D = {0} (DisturbanceSet.nominal).")
+        if problem.constraints:
+            raise ProblemDefinitionError(
+                "step constraints are not yet supported with more than one uncertain reset; solve without them or "
+                "give all but one reset D = {0} (DisturbanceSet.nominal).")
+        self.problem = problem
+        self.options = options or SolverOptions()
+        self.callbacks = list(callbacks)
+        self.tree = ScenarioTree(problem)
+        self.leaves = problem.scenario_vertices()
+        self.mu = self.options.reg_init
+        L = self.tree.num_leaves
+        self.lam = np.full(L, 1.0 / L)                 # λ*, the QP's leaf weights (Hessian weights of the next pass)
+        self._models = DDPSolver(problem.nominal(), self.options)  # its derivative stacking, at any d
+        self._fast = LinearQuadraticRollout.for_problem(problem)
+        n, nu, ndx = problem.horizon, problem.nu, problem.ndx
+        self.Ks = np.zeros((L, n, nu, ndx))  # each leaf's copy of its branches' gains
+        self.kappas = np.zeros((L, n, nu))   # each leaf's copy of its branches' feed-forward step
+        self.history = []
+        self.tree_worst_cost = math.inf      # the tree policy's worst case at the end of solve (before compression)
+
+    # -- rollouts ----------------------------------------------------------------------------------------------
+    def rollout(self, refs_X, refs_U, Ks, kappas=None, eps: float = 0.0):
+        """Every leaf's rollout under its own branches' policy; (X, U, costs)."""
+        from .solver import _Iterate
+
+        p = self.problem
+        L = self.tree.num_leaves
+        X = np.empty((L, p.horizon + 1, p.nx))
+        U = np.empty((L, p.horizon, p.nu))
+        costs = np.empty(L)
+        for leaf in range(L):
+            policy = Policy(refs_X[leaf], refs_U[leaf], Ks[leaf])
+            kap = None if kappas is None else kappas[leaf]
+            ds = self.leaves[leaf:leaf + 1]
+            if self._fast is not None:
+                Xl, Ul, cl = self._fast(policy, ds, kap, eps)
+            else:
+                Xl, Ul = simulate(p, policy, ds, kap, eps)
+                cl = trajectory_costs(p, Xl, Ul)
+            X[leaf], U[leaf], costs[leaf] = Xl[0], Ul[0], cl[0]
+        return _Iterate(X, U, costs)
+
+    # -- backward pass -----------------------------------------------------------------------------------------
+    def backward_pass(self, it) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Gains K (L, n, nu, ndx, one copy a leaf), per-leaf feed-forwards κ^(ℓ) (L, n, nu) and M (L, L) at the
+        current μ; None if some Q_uu + μI is not positive definite."""
+        p, tree = self.problem, self.tree
+        L, n, nu, ndx = tree.num_leaves, p.horizon, p.nu, p.ndx
+        der = [self._models.compute_derivatives(it.X[l], it.U[l], self.leaves[l]) for l in range(L)]
+        lam = np.maximum(self.lam, _HESSIAN_WEIGHT_FLOOR / L)
+        lam = lam / lam.sum()
+        V_x = np.array([d.V_x for d in der], dtype=float)                          # (L, ndx): one gradient a leaf
+        V_xx = np.array([w * d.V_xx for w, d in zip(lam, der)], dtype=float)      # one Hessian a branch (level R)
+        Ks = np.zeros((L, n, nu, ndx))
+        kap = np.zeros((L, n, nu))
+        M = np.zeros((L, L))
+        eye = np.eye(nu)
+        for level in range(len(tree.levels) - 1, -1, -1):
+            for b, leaves in enumerate(tree.branches(level)):
+                d, w = der[leaves.start], float(lam[leaves].sum())
+                Vx, Vxx = V_x[leaves], V_xx[b]
+                for seg in reversed(tree.segments[level]):
+                    if not seg.node.has_control:  # a reset with D = {0} inside the branch: eq. (11)
+                        P_x = d.resets[seg.lo][0]
+                        Vx, Vxx = Vx @ P_x, P_x.T @ Vxx @ P_x
+                        continue
+                    for k in range(seg.hi - 1, seg.lo - 1, -1):
+                        fx, fu = d.f_x[k], d.f_u[k]
+                        Qx, Qu = d.l_x[k] + Vx @ fx, d.l_u[k] + Vx @ fu
+                        VF, VG = Vxx @ fx, Vxx @ fu
+                        Qxx = w * d.l_xx[k] + fx.T @ VF
+                        Quu = w * d.l_uu[k] + fu.T @ VG
+                        Qux = w * d.l_ux[k] + fu.T @ VF
+                        try:
+                            chol = np.linalg.cholesky(Quu + self.mu * eye)
+                        except np.linalg.LinAlgError:
+                            return None
+                        solve = lambda rhs: np.linalg.solve(chol.T, np.linalg.solve(chol, rhs))
+                        K = -solve(Qux)
+                        kr = -solve(Qu.T).T                                   # (leaves, nu): κ^(ℓ)
+                        M[leaves, leaves] -= Qu @ kr.T
+                        Ks[leaves, k], kap[leaves, k] = K, kr
+                        Vx = Qx + Qu @ K                                      # closed-loop gradients, eq. (6)
+                        Vxx = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+                        Vxx = 0.5 * (Vxx + Vxx.T)
+                V_x[leaves], V_xx[b] = Vx, Vxx
+            if level > 0:  # the uncertain reset before this level: each child through its own reset Jacobian
+                m, v = tree.junctions[level - 1], tree.sizes[level - 1]
+                s = tree.block[level]
+                P = [der[c * s].resets[m][0] for c in range(L // s)]
+                for leaf in range(L):
+                    V_x[leaf] = P[leaf // s].T @ V_x[leaf]
+                V_xx = np.array([sum(P[c].T @ V_xx[c] @ P[c] for c in range(q * v, (q + 1) * v))
+                                 for q in range(L // (s * v))])
+        return Ks, kap, M
+
+    def step_of(self, kap: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Each leaf's copy of its branches' step κ = Σ_ℓ λ_ℓ κ^(ℓ) (L, n, nu)."""
+        out = np.zeros_like(kap)
+        for level, (lo, hi) in enumerate(self.tree.levels):
+            out[:, lo:hi] = self.tree.combine(level, kap, lam)
+        return out
+
+    # -- the loop ----------------------------------------------------------------------------------------------
+    def solve(self, warm: Policy):
+        from .solver import IterationInfo, SolveResult, SolverStatus, _NonFinite
+
+        p, opts = self.problem, self.options
+        t0 = time.perf_counter()
+        L = self.tree.num_leaves
+        it = self.rollout([warm.xs] * L, [warm.us] * L, np.repeat(warm.Ks[None], L, axis=0))
+        Ks_it = np.repeat(warm.Ks[None], L, axis=0)
+        if not it.finite:
+            return self._result(it, Ks_it, SolverStatus.FAILED,
+                                "the rollout of the warm start gives NaN or Inf under some leaf", 0, t0)
+        status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
+        iteration = 0
+        while iteration < opts.max_iter:
+            try:
+                while True:
+                    out = self.backward_pass(it)
+                    if out is not None:
+                        break
+                    self.mu = max(self.mu * opts.reg_factor, opts.reg_min or 1e-12)
+                    if self.mu > opts.reg_max:
+                        break
+            except _NonFinite as exc:
+                status, message = SolverStatus.FAILED, str(exc)
+                break
+            if out is None:
+                status, message = SolverStatus.FAILED, f"Q_uu stayed indefinite up to regularisation {opts.reg_max:g}"
+                break
+            Ks, kap, M = out
+            lam = simplex_qp(M, it.costs)
+            model = float(lam @ it.costs - 0.5 * lam @ M @ lam)
+            expected = max(it.J - model, 0.0)
+            scale = 1.0 + abs(it.J)
+            if expected <= opts.tol * scale:
+                status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
+                break
+            step = self.step_of(kap, lam)
+            eps, trial = 1.0, None
+            while eps >= opts.min_step:
+                cand = self.rollout(it.X, it.U, Ks, step, eps)
+                if cand.finite and cand.J <= it.J - opts.armijo_b * eps * expected:
+                    trial = cand
+                    break
+                eps *= opts.backtrack_c
+            accepted = trial is not None
+            reduction = it.J - trial.J if accepted else 0.0
+            if accepted:
+                it, Ks_it, self.kappas = trial, Ks, step
+                self.lam = lam
+                self.mu = max(self.mu / opts.reg_factor, opts.reg_min)
+            info = IterationInfo(iteration, it.J, it.w, math.inf, 0.0, expected, reduction, eps if accepted else 0.0,
+                                 self.mu, accepted)
+            self.history.append(info)
+            for cb in self.callbacks:
+                cb(info)
+            iteration += 1
+            if accepted:
+                if reduction <= opts.tol * scale:
+                    status, message = SolverStatus.CONVERGED, "accepted reduction below tolerance"
+                    break
+            else:
+                self.mu = max(self.mu * opts.reg_factor, opts.reg_min or 1e-12)
+                if self.mu > opts.reg_max:
+                    if expected <= 1e-6 * scale:
+                        status, message = SolverStatus.CONVERGED, (
+                            "no step decreases the worst case and the expected reduction is negligible")
+                    else:
+                        status, message = SolverStatus.FAILED, (
+                            f"the line search found no decrease (expected {expected:.3g}) up to regularisation "
+                            f"{opts.reg_max:g}")
+                    break
+        return self._result(it, Ks_it, status, message, iteration, t0)
+
+    # -- one trajectory with gains -----------------------------------------------------------------------------
+    def compress(self, it, Ks: np.ndarray) -> Policy:
+        """The tree policy as one trajectory with gains (the module docstring): the worst leaf's trajectory, its
+        gains corrected by the minimum-norm change that gives every other branch its own control."""
+        p, tree = self.problem, self.tree
+        w = it.w
+        xs, us, K = it.X[w].copy(), it.U[w].copy(), Ks[w].copy()
+        for level, segs in enumerate(tree.segments):
+            s = tree.block[level]
+            others = [b * s for b in range(tree.num_leaves // s) if b != w // s]
+            if not others:
+                continue
+            for seg in segs:
+                if not seg.node.has_control:
+                    continue
+                for k in range(seg.lo, seg.hi):
+                    dX = np.array([p.state.difference(xs[k], it.X[r, k]) for r in others])   # (B-1, ndx)
+                    dU = it.U[others, k] - us[k]                                             # (B-1, nu)
+                    resid = dU - dX @ K[k].T
+                    K[k] = K[k] + resid.T @ np.linalg.pinv(dX.T, rcond=1e-12)
+        return Policy(xs, us, K)
+
+    def _result(self, it, Ks, status, message, iterations, t0):
+        from .rollout import hold_finite
+        from .solver import SolveResult
+
+        p = self.problem
+        tree_worst = self.tree_worst_cost = it.J
+        policy = self.compress(it, Ks) if it.finite else Policy(it.X[it.w], it.U[it.w], Ks[it.w])
+        fast = self._fast
+        if fast is not None:
+            X, U, costs = fast(policy, self.leaves)
+        else:
+            X, U = simulate(p, policy, self.leaves)
+            costs = trajectory_costs(p, X, U)
+        X, U = hold_finite(X, U)
+        w = int(np.argmax(costs))
+        J = float(costs[w])
+        if it.finite and J > tree_worst * (1.0 + 1e-6) + 1e-12:
+            message += (f"; one trajectory with gains has worst case {J:.6g} against the tree policy's "
+                        f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
+        kappas = self.kappas[it.w] if it.finite else np.zeros((p.horizon, p.nu))
+        return SolveResult(X[w].copy(), U[w].copy(), policy.Ks, kappas.copy(), J, w, self.leaves, costs, X,
+                           status, message, iterations, self.history, time.perf_counter() - t0, math.inf)
