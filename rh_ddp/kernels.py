@@ -7,6 +7,9 @@ The maths, tagged with the paper's equations, is in the modules whose entry poin
   control step of a node whose control bounds are active. It takes stacked arrays
   (``l_x`` (n, nx), ``f_x`` (n, nx, nx), …), so it serves any model, linear or not, without a Python call or an
   allocation per step.
+* :func:`tree_sweep` — the same recursion over one branch of a scenario tree with one right-hand side per leaf
+  below it, called by :meth:`rh_ddp.scenario_tree.ScenarioTreeSolver.backward_pass` (the maths is in
+  :mod:`rh_ddp.scenario_tree`).
 * :func:`worst_case_kernel` with :func:`lse_gaps`, :func:`beta_paper` (eq. 24) and :func:`beta_tight` (the exact
   over-approximation condition, by bisection) — eqs. (22)–(24), the value update at a reset with several vertices,
   called by :func:`rh_ddp.lse.worst_case_value` (the derivation is in :mod:`rh_ddp.lse`).
@@ -223,6 +226,143 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
             d2 += kap[i] * s
         dV[0] += d1
         dV[1] += 0.5 * d2
+    return -1
+
+
+@_jit
+def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, Ks, kappas, M, first, nx_t, nu_t):
+    """The backward sweep of one branch of a scenario tree (:mod:`rh_ddp.scenario_tree`) at k = hi−1, …, lo.
+
+    One right-hand side per leaf of the branch: ``V_x`` (s, nx) holds leaf ``first + r``'s closed-loop gradient in
+    row r, ``V_xx`` (nx, nx) the branch's weighted Hessian (both updated in place); the stage Hessians are weighted
+    by ``w``, the gradients are not. Writes the gains ``Ks[first + r, k]`` (the same for every leaf of the branch)
+    and feed-forwards ``kappas[first + r, k]`` = −(Q_uu + μI)⁻¹ Q_u^(r), and accumulates M[first + r, first + q]
+    += Q_u^(r)'(Q_uu + μI)⁻¹ Q_u^(q). V_x^(r) ← Q_x^(r) + K'Q_u^(r); V_xx as eq. (8c). Returns the step at which
+    Q_uu + μI is not positive definite, or −1."""
+    nx = len(nx_t)
+    nu = len(nu_t)
+    s_rows = V_x.shape[0]
+    Vxx_fx = np.empty((nx, nx))
+    Vxx_fu = np.empty((nx, nu))
+    Q_x = np.empty((s_rows, nx))
+    Q_u = np.empty((s_rows, nu))
+    Q_xx = np.empty((nx, nx))
+    Q_uu = np.empty((nu, nu))
+    Q_ux = np.empty((nu, nx))
+    L = np.zeros((nu, nu))
+    L_inv = np.empty(nu)
+    sol = np.empty((nu, nx + s_rows))
+    K = np.empty((nu, nx))
+    KT_Quu = np.empty((nx, nu))
+    V_xx_new = np.empty((nx, nx))
+    for k in range(hi - 1, lo - 1, -1):
+        fx = f_x[k]
+        fu = f_u[k]
+        for i in range(nx):
+            for j in range(nx):
+                t = 0.0
+                for a in range(nx):
+                    t += V_xx[i, a] * fx[a, j]
+                Vxx_fx[i, j] = t
+            for j in range(nu):
+                t = 0.0
+                for a in range(nx):
+                    t += V_xx[i, a] * fu[a, j]
+                Vxx_fu[i, j] = t
+        for r in range(s_rows):
+            for i in range(nx):
+                t = 0.0
+                for a in range(nx):
+                    t += fx[a, i] * V_x[r, a]
+                Q_x[r, i] = l_x[k, i] + t
+            for i in range(nu):
+                t = 0.0
+                for a in range(nx):
+                    t += fu[a, i] * V_x[r, a]
+                Q_u[r, i] = l_u[k, i] + t
+        for i in range(nx):
+            for j in range(nx):
+                t = 0.0
+                for a in range(nx):
+                    t += fx[a, i] * Vxx_fx[a, j]
+                Q_xx[i, j] = w * l_xx[k, i, j] + t
+        for i in range(nu):
+            for j in range(nu):
+                t = 0.0
+                for a in range(nx):
+                    t += fu[a, i] * Vxx_fu[a, j]
+                Q_uu[i, j] = w * l_uu[k, i, j] + t
+            for j in range(nx):
+                t = 0.0
+                for a in range(nx):
+                    t += fu[a, i] * Vxx_fx[a, j]
+                Q_ux[i, j] = w * l_ux[k, i, j] + t
+        for j in range(nu):  # Cholesky L L' = Q_uu + μI, as in riccati_sweep
+            t = Q_uu[j, j] + mu
+            for a in range(j):
+                t -= L[j, a] * L[j, a]
+            if not (t > 0.0):
+                return k
+            L[j, j] = np.sqrt(t)
+            L_inv[j] = 1.0 / L[j, j]
+            for i in range(j + 1, nu):
+                t = Q_uu[i, j]
+                for a in range(j):
+                    t -= L[i, a] * L[j, a]
+                L[i, j] = t * L_inv[j]
+        for i in range(nu):
+            for c in range(nx):
+                sol[i, c] = Q_ux[i, c]
+            for r in range(s_rows):
+                sol[i, nx + r] = Q_u[r, i]
+        for c in range(nx + s_rows):
+            for i in range(nu):
+                t = sol[i, c]
+                for a in range(i):
+                    t -= L[i, a] * sol[a, c]
+                sol[i, c] = t * L_inv[i]
+            for i in range(nu - 1, -1, -1):
+                t = sol[i, c]
+                for a in range(i + 1, nu):
+                    t -= L[a, i] * sol[a, c]
+                sol[i, c] = t * L_inv[i]
+        for i in range(nu):
+            for j in range(nx):
+                K[i, j] = -sol[i, j]
+        for r in range(s_rows):
+            for i in range(nu):
+                kappas[first + r, k, i] = -sol[i, nx + r]
+                for j in range(nx):
+                    Ks[first + r, k, i, j] = K[i, j]
+            for q in range(s_rows):
+                t = 0.0
+                for i in range(nu):
+                    t += Q_u[r, i] * sol[i, nx + q]
+                M[first + r, first + q] += t
+            for i in range(nx):  # closed-loop gradient V_x^(r) = Q_x^(r) + K'Q_u^(r)
+                t = 0.0
+                for a in range(nu):
+                    t += K[a, i] * Q_u[r, a]
+                V_x[r, i] = Q_x[r, i] + t
+        for i in range(nx):
+            for j in range(nu):
+                t = 0.0
+                for a in range(nu):
+                    t += K[a, i] * Q_uu[a, j]
+                KT_Quu[i, j] = t
+        for i in range(nx):
+            for j in range(nx):
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                for a in range(nu):
+                    s1 += KT_Quu[i, a] * K[a, j]
+                    s2 += K[a, i] * Q_ux[a, j]
+                    s3 += Q_ux[a, i] * K[a, j]
+                V_xx_new[i, j] = Q_xx[i, j] + s1 + s2 + s3
+        for i in range(nx):
+            for j in range(nx):
+                V_xx[i, j] = 0.5 * (V_xx_new[i, j] + V_xx_new[j, i])
     return -1
 
 

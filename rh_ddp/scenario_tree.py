@@ -218,6 +218,8 @@ class ScenarioTreeSolver:
     def backward_pass(self, it) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Gains K (L, n, nu, ndx, one copy a leaf), per-leaf feed-forwards κ^(ℓ) (L, n, nu) and M (L, L) at the
         current μ; None if some Q_uu + μI is not positive definite."""
+        from .kernels import dims, tree_sweep
+
         p, tree = self.problem, self.tree
         L, n, nu, ndx = tree.num_leaves, p.horizon, p.nu, p.ndx
         der = [self._models.compute_derivatives(it.X[l], it.U[l], self.leaves[l]) for l in range(L)]
@@ -228,35 +230,19 @@ class ScenarioTreeSolver:
         Ks = np.zeros((L, n, nu, ndx))
         kap = np.zeros((L, n, nu))
         M = np.zeros((L, L))
-        eye = np.eye(nu)
+        nx_t, nu_t = dims(ndx), dims(nu)
         for level in range(len(tree.levels) - 1, -1, -1):
             for b, leaves in enumerate(tree.branches(level)):
                 d, w = der[leaves.start], float(lam[leaves].sum())
-                Vx, Vxx = V_x[leaves], V_xx[b]
+                Vx, Vxx = np.ascontiguousarray(V_x[leaves]), np.ascontiguousarray(V_xx[b])
                 for seg in reversed(tree.segments[level]):
                     if not seg.node.has_control:  # a reset with D = {0} inside the branch: eq. (11)
                         P_x = d.resets[seg.lo][0]
-                        Vx, Vxx = Vx @ P_x, P_x.T @ Vxx @ P_x
+                        Vx, Vxx = np.ascontiguousarray(Vx @ P_x), np.ascontiguousarray(P_x.T @ Vxx @ P_x)
                         continue
-                    for k in range(seg.hi - 1, seg.lo - 1, -1):
-                        fx, fu = d.f_x[k], d.f_u[k]
-                        Qx, Qu = d.l_x[k] + Vx @ fx, d.l_u[k] + Vx @ fu
-                        VF, VG = Vxx @ fx, Vxx @ fu
-                        Qxx = w * d.l_xx[k] + fx.T @ VF
-                        Quu = w * d.l_uu[k] + fu.T @ VG
-                        Qux = w * d.l_ux[k] + fu.T @ VF
-                        try:
-                            chol = np.linalg.cholesky(Quu + self.mu * eye)
-                        except np.linalg.LinAlgError:
-                            return None
-                        solve = lambda rhs: np.linalg.solve(chol.T, np.linalg.solve(chol, rhs))
-                        K = -solve(Qux)
-                        kr = -solve(Qu.T).T                                   # (leaves, nu): κ^(ℓ)
-                        M[leaves, leaves] -= Qu @ kr.T
-                        Ks[leaves, k], kap[leaves, k] = K, kr
-                        Vx = Qx + Qu @ K                                      # closed-loop gradients, eq. (6)
-                        Vxx = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
-                        Vxx = 0.5 * (Vxx + Vxx.T)
+                    if tree_sweep(d.l_x, d.l_u, d.l_xx, d.l_uu, d.l_ux, d.f_x, d.f_u, w, Vx, Vxx, seg.lo, seg.hi,
+                                  self.mu, Ks, kap, M, leaves.start, nx_t, nu_t) >= 0:
+                        return None
                 V_x[leaves], V_xx[b] = Vx, Vxx
             if level > 0:  # the uncertain reset before this level: each child through its own reset Jacobian
                 m, v = tree.junctions[level - 1], tree.sizes[level - 1]
@@ -364,11 +350,11 @@ class ScenarioTreeSolver:
             for seg in segs:
                 if not seg.node.has_control:
                     continue
-                for k in range(seg.lo, seg.hi):
-                    dX = np.array([p.state.difference(xs[k], it.X[r, k]) for r in others])   # (B-1, ndx)
-                    dU = it.U[others, k] - us[k]                                             # (B-1, nu)
-                    resid = dU - dX @ K[k].T
-                    K[k] = K[k] + resid.T @ np.linalg.pinv(dX.T, rcond=1e-12)
+                ks = slice(seg.lo, seg.hi)
+                dX = p.state.difference(xs[None, ks], it.X[others, ks]).transpose(1, 0, 2)  # (T, B-1, ndx)
+                dU = (it.U[others, ks] - us[None, ks]).transpose(1, 0, 2)                    # (T, B-1, nu)
+                resid = dU - dX @ K[ks].transpose(0, 2, 1)
+                K[ks] = K[ks] + resid.transpose(0, 2, 1) @ np.linalg.pinv(dX.transpose(0, 2, 1), rcond=1e-12)
         return Policy(xs, us, K)
 
     def _result(self, it, Ks, status, message, iterations, t0):
