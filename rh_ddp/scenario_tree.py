@@ -75,7 +75,7 @@ import numpy as np
 
 from .errors import ProblemDefinitionError
 from .problem import HybridProblem
-from .rollout import LinearQuadraticRollout, Policy, simulate, trajectory_costs
+from .rollout import LinearQuadraticRollout, Policy, first_non_finite, simulate, trajectory_costs
 
 _HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/L: a branch no leaf weighs still has a positive Q_uu
 
@@ -271,8 +271,10 @@ class ScenarioTreeSolver:
         it = self.rollout([warm.xs] * L, [warm.us] * L, np.repeat(warm.Ks[None], L, axis=0))
         Ks_it = np.repeat(warm.Ks[None], L, axis=0)
         if not it.finite:
-            return self._result(it, Ks_it, SolverStatus.FAILED,
-                                "the rollout of the warm start gives NaN or Inf under some leaf", 0, t0)
+            node = first_non_finite(p, it.X, it.U, self.leaves)
+            why = f": {node.what}" if node is not None else ""
+            return self._result(it, Ks_it, SolverStatus.FAILED, f"the rollout of the initial controls gives NaN or "
+                                f"Inf{why}", 0, t0)
         status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
         iteration = 0
         while iteration < opts.max_iter:
@@ -299,10 +301,12 @@ class ScenarioTreeSolver:
                 status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
                 break
             step = self.step_of(kap, lam)
-            eps, trial = 1.0, None
+            eps, trial, diverged = 1.0, None, None
             while eps >= opts.min_step:
                 cand = self.rollout(it.X, it.U, Ks, step, eps)
-                if cand.finite and cand.J <= it.J - opts.armijo_b * eps * expected:
+                if not cand.finite:
+                    diverged = (eps, cand)  # the shortest step that diverged so far, for the failure message
+                elif cand.J <= it.J - opts.armijo_b * eps * expected:
                     trial = cand
                     break
                 eps *= opts.backtrack_c
@@ -329,9 +333,14 @@ class ScenarioTreeSolver:
                         status, message = SolverStatus.CONVERGED, (
                             "no step decreases the worst case and the expected reduction is negligible")
                     else:
+                        note = ""
+                        if diverged is not None:
+                            node = first_non_finite(p, diverged[1].X, diverged[1].U, self.leaves)
+                            note = f"; the step {diverged[0]:g} gave NaN or Inf" + (
+                                f" ({node.what})" if node is not None else "")
                         status, message = SolverStatus.FAILED, (
                             f"the line search found no decrease (expected {expected:.3g}) up to regularisation "
-                            f"{opts.reg_max:g}")
+                            f"{opts.reg_max:g}{note}")
                     break
         return self._result(it, Ks_it, status, message, iteration, t0)
 

@@ -245,3 +245,23 @@ def test_demo_refuses_bad_reset_steps(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+# -- failures --------------------------------------------------------------------------------------------------
+
+def test_nan_from_the_model_is_named_and_never_in_the_result():
+    from test_model_failures import NaNAfter
+
+    box = DisturbanceSet.box([-0.2], [0.2])
+    reset = AffineReset(np.eye(2), [[0.0], [1.0]])
+    problem = HybridProblem.from_schedule(np.array([-2.0, 1.0]), NaNAfter(-1.0),
+                                          QuadraticRunningCost(0.1 * np.eye(2), [[0.01]]),
+                                          QuadraticTerminalCost(10.0 * np.eye(2)), 20,
+                                          [ResetEvent(m, reset, box) for m in (6, 13)])
+    result = solve(problem)
+    assert result.status.value == "failed"
+    assert result.message.startswith("the rollout of the initial controls gives NaN or Inf: ")
+    assert "NaNAfter" in result.message and "step" in result.message
+    for array in (result.xs, result.us, result.Ks, result.vertex_xs):
+        assert np.all(np.isfinite(array))
+    assert math.isinf(result.worst_cost) and np.any(np.isinf(result.vertex_costs))
