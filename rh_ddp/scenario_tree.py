@@ -61,8 +61,14 @@ reset of a linear-quadratic problem every leaf follows the same affine law, so a
 Otherwise the gains are a least-squares fit, and the result reports the compressed policy's own worst case
 (closed loop, under every leaf), with the tree's in the message.
 
-Scope: problems without control bounds and step constraints (refused in one sentence); derivatives are taken
-along every leaf's whole path (the shared parts more than once).
+**Step constraints** (a switching surface before each touchdown, terminal equalities) enter by the augmented
+Lagrangian of :mod:`rh_ddp.constraints`, with one multiplier per constraint and per branch
+(:class:`TreeLagrangian`): a constraint at step s is a term φ_b(x_s) of every leaf below the branch b that holds
+x_s, added to those leaves' gradients and, weighted by w_b, to the branch's Hessian; an outer loop updates
+λ_b ← λ_b + ρ g(x_b) and ρ, keeping the tree iterate from one outer iteration to the next.
+
+Scope: no control bounds yet (refused in one sentence); derivatives are taken along every leaf's whole path (the
+shared parts more than once).
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ from math import prod
 
 import numpy as np
 
+from .constraints import AugmentedLagrangian, ConstraintOptions
 from .errors import ProblemDefinitionError
 from .problem import HybridProblem
 from .rollout import LinearQuadraticRollout, Policy, first_non_finite, simulate, trajectory_costs
@@ -145,6 +152,14 @@ class ScenarioTree:
         self.segments = [[seg for seg in problem.segments if seg.lo >= lo and seg.hi <= hi]
                          for lo, hi in self.levels]
 
+    def level_of_state(self, step: int) -> int:
+        """The level whose branches own state x_step: start ≤ step ≤ end (the state before an uncertain reset
+        belongs to the branch that ends there)."""
+        for level, (lo, hi) in enumerate(self.levels):
+            if lo <= step <= hi:
+                return level
+        raise ValueError(f"no level holds state {step}")
+
     def branches(self, level: int) -> list[slice]:
         """The leaves of each branch at ``level``, as slices of consecutive leaves."""
         s = self.block[level]
@@ -160,26 +175,67 @@ class ScenarioTree:
         return np.repeat(weighted, s, axis=0)
 
 
+class TreeLagrangian(AugmentedLagrangian):
+    """The augmented Lagrangian of step constraints on a scenario tree (:mod:`rh_ddp.constraints`), with one
+    multiplier per constraint *and per branch*: a constraint at step s acts on the state x_s of every branch at the
+    level that holds s, and each branch meets it at its own state (the second touchdown of a gait happens after a
+    different first impact on each branch). ``lams[i]`` is (branches, ng)."""
+
+    def __init__(self, problem: HybridProblem, tree: ScenarioTree, options=None):
+        super().__init__(problem, options)
+        self.tree = tree
+        self.levels = [tree.level_of_state(step) for step, _ in self.terms]
+        self.lams = [np.zeros((tree.num_leaves // tree.block[j], c.ng)) for j, (_, c) in zip(self.levels, self.terms)]
+
+    def values(self, X: np.ndarray) -> np.ndarray:
+        """Σ φ over the terms for each leaf's rollout X (L, n+1, nx), each with its branch's multipliers."""
+        total = np.zeros(X.shape[0])
+        for (step, c), level, lam in zip(self.terms, self.levels, self.lams):
+            branch = np.arange(X.shape[0]) // self.tree.block[level]
+            with np.errstate(all="ignore"):
+                g = np.array([c.value(x) for x in X[:, step]])
+                total += np.einsum("bi,bi->b", g, lam[branch]) + 0.5 * self.rho * np.einsum("bi,bi->b", g, g)
+        return total
+
+    def add_to_branch(self, step: int, branch: int, x, V_x_rows, V_xx, weight: float):
+        """φ at ``step`` of one branch added to each of its leaves' gradients (rows of V_x_rows) and, weighted by
+        the branch's weight, to its Hessian; new arrays."""
+        for (s, c), level, lam in zip(self.terms, self.levels, self.lams):
+            if s == step:
+                g, G = c.value(x), c.jacobian(x)
+                V_x_rows = V_x_rows + (G.T @ (lam[branch] + self.rho * g))[None, :]
+                V_xx = V_xx + weight * self.rho * G.T @ G
+        return np.ascontiguousarray(V_x_rows), np.ascontiguousarray(V_xx)
+
+    def update(self, X: np.ndarray, previous_violation: float) -> None:
+        """λ_b ← λ_b + ρ g(x_b) for every branch b (its first leaf's state), then raise ρ if the violation did not
+        fall by the factor ``violation_decrease``."""
+        for i, ((step, c), level) in enumerate(zip(self.terms, self.levels)):
+            s = self.tree.block[level]
+            for b in range(self.lams[i].shape[0]):
+                self.lams[i][b] = self.lams[i][b] + self.rho * c.value(X[b * s, step])
+        if self.violation(X) > self.options.violation_decrease * previous_violation:
+            self.rho = min(self.rho * self.options.rho_growth, self.options.rho_max)
+
+
 class ScenarioTreeSolver:
     """Minimax over a scenario tree (the module docstring): ``solve(warm)`` from a warm-start policy returns a
     :class:`rh_ddp.solver.SolveResult` whose policy is one trajectory with gains and whose costs are that policy's
     closed-loop costs under every leaf (``vertices`` are the leaves, ``vertex_costs`` their costs)."""
 
-    def __init__(self, problem: HybridProblem, options=None, callbacks=()):
+    def __init__(self, problem: HybridProblem, options=None, callbacks=(), constraint_options=None):
         from .solver import DDPSolver, SolverOptions
 
         if problem.u_bounds is not None:
             raise ProblemDefinitionError(
                 "control bounds are not yet supported with more than one uncertain reset; solve without them or "
                 "give all but one reset D = {0} (DisturbanceSet.nominal).")
-        if problem.constraints:
-            raise ProblemDefinitionError(
-                "step constraints are not yet supported with more than one uncertain reset; solve without them or "
-                "give all but one reset D = {0} (DisturbanceSet.nominal).")
         self.problem = problem
         self.options = options or SolverOptions()
         self.callbacks = list(callbacks)
         self.tree = ScenarioTree(problem)
+        # step constraints (a touchdown on every branch): the augmented Lagrangian, one multiplier per branch
+        self.terms = TreeLagrangian(problem, self.tree, constraint_options) if problem.constraints else None
         self.leaves = problem.scenario_vertices()
         self.mu = self.options.reg_init
         L = self.tree.num_leaves
@@ -212,7 +268,18 @@ class ScenarioTreeSolver:
                 Xl, Ul = simulate(p, policy, ds, kap, eps)
                 cl = trajectory_costs(p, Xl, Ul)
             X[leaf], U[leaf], costs[leaf] = Xl[0], Ul[0], cl[0]
+        if self.terms:  # the merit: eq. (2) plus the constraints' φ, on the rollouts that stayed finite
+            ok = np.all(np.isfinite(X), axis=(1, 2))
+            extra = np.full(L, np.inf)
+            if ok.any():
+                extra[ok] = self.terms.values(X[ok]) if ok.all() else self._values_of_rows(X, ok)
+            costs = costs + extra
         return _Iterate(X, U, costs)
+
+    def _values_of_rows(self, X, ok):
+        """φ of the finite rows of X only (a user's g may refuse NaN states), each with its own branch."""
+        full = np.where(ok[:, None, None], X, X[np.argmax(ok)][None])  # stand-ins keep the leaves' order
+        return self.terms.values(full)[ok]
 
     # -- backward pass -----------------------------------------------------------------------------------------
     def backward_pass(self, it) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -227,6 +294,11 @@ class ScenarioTreeSolver:
         lam = lam / lam.sum()
         V_x = np.array([d.V_x for d in der], dtype=float)                          # (L, ndx): one gradient a leaf
         V_xx = np.array([w * d.V_xx for w, d in zip(lam, der)], dtype=float)      # one Hessian a branch (level R)
+        terms = self.terms
+        if terms:  # terminal constraints, each leaf its own branch at the last level
+            for leaf in range(L):
+                V_x[leaf:leaf + 1], V_xx[leaf] = terms.add_to_branch(n, leaf, it.X[leaf, n], V_x[leaf:leaf + 1],
+                                                                     V_xx[leaf], lam[leaf])
         Ks = np.zeros((L, n, nu, ndx))
         kap = np.zeros((L, n, nu))
         M = np.zeros((L, L))
@@ -239,6 +311,8 @@ class ScenarioTreeSolver:
                     if not seg.node.has_control:  # a reset with D = {0} inside the branch: eq. (11)
                         P_x = d.resets[seg.lo][0]
                         Vx, Vxx = np.ascontiguousarray(Vx @ P_x), np.ascontiguousarray(P_x.T @ Vxx @ P_x)
+                        if terms:  # a switching surface on the state before it
+                            Vx, Vxx = terms.add_to_branch(seg.lo, b, it.X[leaves.start, seg.lo], Vx, Vxx, w)
                         continue
                     if tree_sweep(d.l_x, d.l_u, d.l_xx, d.l_uu, d.l_ux, d.f_x, d.f_u, w, Vx, Vxx, seg.lo, seg.hi,
                                   self.mu, Ks, kap, M, leaves.start, nx_t, nu_t) >= 0:
@@ -252,6 +326,10 @@ class ScenarioTreeSolver:
                     V_x[leaf] = P[leaf // s].T @ V_x[leaf]
                 V_xx = np.array([sum(P[c].T @ V_xx[c] @ P[c] for c in range(q * v, (q + 1) * v))
                                  for q in range(L // (s * v))])
+                if terms:  # a switching surface on each parent branch's state before this reset
+                    for q, leaves in enumerate(tree.branches(level - 1)):
+                        V_x[leaves], V_xx[q] = terms.add_to_branch(m, q, it.X[leaves.start, m], V_x[leaves],
+                                                                   V_xx[q], float(lam[leaves].sum()))
         return Ks, kap, M
 
     def step_of(self, kap: np.ndarray, lam: np.ndarray) -> np.ndarray:
@@ -263,21 +341,60 @@ class ScenarioTreeSolver:
 
     # -- the loop ----------------------------------------------------------------------------------------------
     def solve(self, warm: Policy):
-        from .solver import IterationInfo, SolveResult, SolverStatus, _NonFinite
+        """From the warm-start policy (every branch starts with it), the SQP iterations; with step constraints an
+        augmented-Lagrangian outer loop around them (as :func:`rh_ddp.solver.solve` runs one around DDPSolver), the
+        tree policy kept from one outer iteration to the next."""
+        from .solver import SolverStatus
 
         p, opts = self.problem, self.options
         t0 = time.perf_counter()
         L = self.tree.num_leaves
-        it = self.rollout([warm.xs] * L, [warm.us] * L, np.repeat(warm.Ks[None], L, axis=0))
         Ks_it = np.repeat(warm.Ks[None], L, axis=0)
+        it = self.rollout([warm.xs] * L, [warm.us] * L, Ks_it)
         if not it.finite:
             node = first_non_finite(p, it.X, it.U, self.leaves)
             why = f": {node.what}" if node is not None else ""
             return self._result(it, Ks_it, SolverStatus.FAILED, f"the rollout of the initial controls gives NaN or "
                                 f"Inf{why}", 0, t0)
-        status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({opts.max_iter})"
-        iteration = 0
-        while iteration < opts.max_iter:
+        if not self.terms:
+            it, Ks_it, status, message, done = self.iterate(it, Ks_it, 0, opts.max_iter, opts.tol)
+            return self._result(it, Ks_it, status, message, done, t0)
+        al = self.terms
+        inner_tol = max(opts.tol, al.options.inner_tol)
+        share = max(10, opts.max_iter // 4)
+        done, violation = 0, math.inf
+        for outer in range(al.options.max_outer):
+            it, Ks_it, status, message, n_it = self.iterate(it, Ks_it, done, min(opts.max_iter, done + share),
+                                                            inner_tol)
+            done += n_it
+            violation_before, violation = violation, al.violation(it.X)
+            stalled = status is SolverStatus.FAILED and message.startswith("the line search found no decrease")
+            if status is SolverStatus.FAILED and not stalled:
+                break
+            if violation <= al.options.tol and status is not SolverStatus.MAX_ITERATIONS:
+                break
+            if done >= opts.max_iter:
+                break
+            if violation > al.options.tol:
+                al.update(it.X, violation_before)
+                it = self.rollout(it.X, it.U, Ks_it)  # the same rollouts, costed with the new multipliers
+        if status is not SolverStatus.FAILED and violation > al.options.tol:
+            status, message = SolverStatus.MAX_ITERATIONS, (
+                f"constraint violation {violation:.3g} above tolerance {al.options.tol:g} after {outer + 1} outer "
+                f"iteration(s)")
+        elif status is not SolverStatus.FAILED:
+            message += f"; constraints held to {violation:.2e} after {outer + 1} outer iteration(s)"
+        return self._result(it, Ks_it, status, message, done, t0)
+
+    def iterate(self, it, Ks_it, it0: int, max_iter: int, tol: float):
+        """SQP iterations from the tree iterate (it, Ks_it), numbered from ``it0``, up to ``max_iter`` in all;
+        returns (it, Ks_it, status, message, iterations done)."""
+        from .solver import IterationInfo, SolverStatus, _NonFinite
+
+        p, opts = self.problem, self.options
+        status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({max_iter})"
+        iteration = it0
+        while iteration < max_iter:
             try:
                 while True:
                     out = self.backward_pass(it)
@@ -297,7 +414,7 @@ class ScenarioTreeSolver:
             model = float(lam @ it.costs - 0.5 * lam @ M @ lam)
             expected = max(it.J - model, 0.0)
             scale = 1.0 + abs(it.J)
-            if expected <= opts.tol * scale:
+            if expected <= tol * scale:
                 status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
                 break
             step = self.step_of(kap, lam)
@@ -317,13 +434,13 @@ class ScenarioTreeSolver:
                 self.lam = lam
                 self.mu = max(self.mu / opts.reg_factor, opts.reg_min)
             info = IterationInfo(iteration, it.J, it.w, math.inf, 0.0, expected, reduction, eps if accepted else 0.0,
-                                 self.mu, accepted)
+                                 self.mu, accepted, self.terms.violation(it.X) if self.terms else 0.0)
             self.history.append(info)
             for cb in self.callbacks:
                 cb(info)
             iteration += 1
             if accepted:
-                if reduction <= opts.tol * scale:
+                if reduction <= tol * scale:
                     status, message = SolverStatus.CONVERGED, "accepted reduction below tolerance"
                     break
             else:
@@ -342,7 +459,7 @@ class ScenarioTreeSolver:
                             f"the line search found no decrease (expected {expected:.3g}) up to regularisation "
                             f"{opts.reg_max:g}{note}")
                     break
-        return self._result(it, Ks_it, status, message, iteration, t0)
+        return it, Ks_it, status, message, iteration - it0
 
     # -- one trajectory with gains -----------------------------------------------------------------------------
     def compress(self, it, Ks: np.ndarray) -> Policy:
@@ -386,5 +503,8 @@ class ScenarioTreeSolver:
             message += (f"; one trajectory with gains has worst case {J:.6g} against the tree policy's "
                         f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
         kappas = self.kappas[it.w] if it.finite else np.zeros((p.horizon, p.nu))
+        terms = self.terms
         return SolveResult(X[w].copy(), U[w].copy(), policy.Ks, kappas.copy(), J, w, self.leaves, costs, X,
-                           status, message, iterations, self.history, time.perf_counter() - t0, math.inf)
+                           status, message, iterations, self.history, time.perf_counter() - t0, math.inf,
+                           terms.violation(X) if terms else 0.0,
+                           [lam.copy() for lam in terms.lams] if terms else None, terms.rho if terms else 0.0)

@@ -736,7 +736,7 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     if len(problem.uncertain_resets) > 1:  # several uncertain impacts: the scenario tree (rh_ddp.scenario_tree)
         from .scenario_tree import ScenarioTreeSolver
 
-        return ScenarioTreeSolver(problem, opts, callbacks).solve(warm)
+        return ScenarioTreeSolver(problem, opts, callbacks, constraint_options).solve(warm)
     if not problem.constraints:
         return DDPSolver(problem, opts, callbacks).solve(warm)
     return _solve_constrained(problem, warm, warm_multipliers, opts, callbacks, constraint_options)

@@ -110,10 +110,26 @@ def test_several_uncertain_resets_go_to_the_tree_and_ddp_solver_still_refuses_th
         DDPSolver(problem)
     with pytest.raises(ProblemDefinitionError, match="control bounds are not yet supported"):
         ScenarioTreeSolver(problem.with_control_bounds(ControlBounds.symmetric(1.0)))
-    constrained = HybridProblem(problem.x0, problem.nodes, problem.terminal_cost,
-                                [StepConstraint(problem.horizon, LinearStateConstraint([[1.0, 0.0]]))])
-    with pytest.raises(ProblemDefinitionError, match="step constraints are not yet supported"):
-        solve(constrained)
+
+
+@pytest.mark.parametrize("where", ["resets", "terminal"])
+def test_step_constraints_hold_on_every_branch_at_the_exact_constrained_minimax(where):
+    """A switching surface before each uncertain reset (the position at 0.2, on each branch's own state) or a
+    terminal equality on every leaf, against the dense constrained dual."""
+    problem = _walk(n=45, steps=(12, 27))
+    if where == "resets":
+        constraints = [StepConstraint(m, LinearStateConstraint([[1.0, 0.0]], [0.2])) for m in (12, 27)]
+    else:
+        constraints = [StepConstraint(45, LinearStateConstraint([[1.0, 0.0]], [0.0]))]
+    problem = HybridProblem(problem.x0, problem.nodes, problem.terminal_cost, constraints)
+    exact, _, _ = tree_minimax(problem)
+    result = solve(problem, options=SolverOptions(tol=1e-12))
+    assert result.converged, result.message
+    assert result.constraint_violation <= 1e-4 and "constraints held" in result.message
+    leaves = evaluate(problem, result.policy, problem.scenario_vertices())
+    for sc in constraints:  # every leaf, closed loop: its branch's state is on the surface
+        assert np.max(np.abs(leaves.xs[:, sc.step, 0] - sc.constraint.h[0])) <= 1e-4
+    assert result.worst_cost == pytest.approx(exact, rel=2e-4)   # the penalty's 1/ρ left on the constraint
 
 
 def test_same_input_same_output():

@@ -8,7 +8,8 @@ leaf cost. By convex duality it equals the maximum over leaf weights λ in the s
     g(λ) = min_z Σ_ℓ λ_ℓ J_ℓ(S_ℓ z),
 
 a λ-weighted least-squares problem in the stacked tree controls z, solved here densely from the models' declared
-affine maps and quadratic costs (no Riccati recursion, no code of the solver). g is concave with gradient
+affine maps and quadratic costs (no Riccati recursion, no code of the solver). Linear step constraints
+(``LinearStateConstraint``) hold on every branch's own state: one set of equality rows per branch, a KKT solve. g is concave with gradient
 J_ℓ(z*(λ)); SLSQP maximises it over the simplex.
 
 ``python tests/tree_lq_reference.py PX VX M1 M2 ...`` prints the double integrator's minimax with resets at M1, M2, …
@@ -28,7 +29,7 @@ def _root(W):
     return (V * np.sqrt(np.clip(w, 0.0, None))).T
 
 
-def leaf_quadratic(problem, d):
+def leaf_quadratic(problem, d, record=None):
     """J(u) = u'Hu + 2g'u + c of the scenario d, u the stacked controls (n·nu; those of reset nodes act on nothing).
 
     Every state is affine in u, x_k = Gx_k u + x̄_k; the state terms are stacked as rows S_k (Gx_k u + x̄_k − x_ref)
@@ -38,7 +39,10 @@ def leaf_quadratic(problem, d):
     rows, offsets = [], []
     H_u, g, c = np.zeros((n * nu, n * nu)), np.zeros(n * nu), 0.0
     col = 0
+    states = {}  # step -> (Gx, x): x_step = Gx u + x, for the steps in ``record``
     for k, node in enumerate(problem.nodes):
+        if record is not None and k in record:
+            states[k] = (Gx.copy(), x.copy())
         cols = slice(k * nu, (k + 1) * nu)
         if node.has_control:
             Q, Rw, x_ref, u_ref = node.cost.quadratic()
@@ -60,7 +64,11 @@ def leaf_quadratic(problem, d):
     S = _root(Qf)
     rows.append(S @ Gx)
     offsets.append(S @ (x - x_ref))
+    if record is not None and n in record:
+        states[n] = (Gx.copy(), x.copy())
     A, b = np.vstack(rows), np.concatenate(offsets)
+    if record is not None:
+        return H_u + A.T @ A, g + A.T @ b, c + b @ b, states
     return H_u + A.T @ A, g + A.T @ b, c + b @ b
 
 
@@ -85,17 +93,34 @@ def tree_minimax(problem):
         index.append(np.array(row))
     Z = len(nodes) * nu
     quads = []
+    steps = sorted({sc.step for sc in problem.constraints})
+    rows, rhs, seen_rows = [], [], set()
     for leaf, idx in zip(leaves, index):
-        H, g, c = leaf_quadratic(problem, leaf)
+        H, g, c, states = leaf_quadratic(problem, leaf, record=steps)
         Hz, gz = np.zeros((Z, Z)), np.zeros(Z)
         np.add.at(Hz, (idx[:, None], idx[None, :]), H)
         np.add.at(gz, idx, g)
         quads.append((Hz, gz, c))
+        for sc in problem.constraints:  # G x_s = h on this leaf's branch at s (one row set per branch)
+            branch = (sc.step, tuple(float(v) for m in uncertain if m < sc.step for v in leaf[columns[m]]))
+            if (id(sc), branch) in seen_rows:
+                continue
+            seen_rows.add((id(sc), branch))
+            Gx, x = states[sc.step]
+            Gc = sc.constraint.G
+            row = np.zeros((Gc.shape[0], Z))
+            np.add.at(row, (slice(None), idx), Gc @ Gx)
+            rows.append(row)
+            rhs.append(sc.constraint.h - Gc @ x)
+    C = np.vstack(rows) if rows else np.zeros((0, Z))
+    e = np.concatenate(rhs) if rhs else np.zeros(0)
     ridge = 1e-9 * np.eye(Z)  # the controls of reset nodes (and of a branch no leaf weighs) act on nothing
 
     def inner(lam):
         H = sum(w * q[0] for w, q in zip(lam, quads)) + ridge
-        z = -np.linalg.solve(H, sum(w * q[1] for w, q in zip(lam, quads)))
+        g = sum(w * q[1] for w, q in zip(lam, quads))
+        kkt = np.block([[H, C.T], [C, np.zeros((len(e), len(e)))]])
+        z = np.linalg.solve(kkt, np.concatenate([-g, e]))[:Z]  # min ½z'Hz + g'z (×2) subject to C z = e
         costs = np.array([z @ q[0] @ z + 2 * q[1] @ z + q[2] for q in quads])
         return float(lam @ costs), costs
 
@@ -104,7 +129,9 @@ def tree_minimax(problem):
         return -value, -costs
 
     L = len(leaves)
-    res = minimize(negative, np.full(L, 1.0 / L), jac=True, method="SLSQP", bounds=[(0.0, 1.0)] * L,
+    # λ ≥ 1e-8: a leaf of zero weight leaves its branch's controls to the ridge, and the dual's curvature there
+    # (of order 1/ridge) stalls SLSQP; the floor moves the value by at most 1e-8 times a leaf's cost gap.
+    res = minimize(negative, np.full(L, 1.0 / L), jac=True, method="SLSQP", bounds=[(1e-8, 1.0)] * L,
                    constraints=[{"type": "eq", "fun": lambda w: w.sum() - 1.0, "jac": lambda w: np.ones(L)}],
                    options={"ftol": 1e-14, "maxiter": 300})
     lam = np.clip(res.x, 0.0, None)
