@@ -62,6 +62,18 @@ def test_double_integrator_with_two_resets_reaches_the_exact_tree_minimax(x0, st
     assert np.ptp(result.vertex_costs[active]) <= 1e-6 * exact
 
 
+def test_double_integrator_at_a_random_x0_and_reset_pair():
+    rng = np.random.default_rng(20261217)  # the draw is fixed so that CI is reproducible
+    x0 = tuple(rng.uniform(-1.5, 1.5, 2))
+    m1 = int(rng.integers(300, 600))
+    m2 = int(rng.integers(m1 + 50, 950))
+    problem = double_integrator_problem(x0, reset_steps=(m1, m2))
+    exact, _, _ = tree_minimax(problem)
+    result = solve(problem)  # from zero controls, as the demo does
+    assert result.converged, result.message
+    assert result.worst_cost == pytest.approx(exact, rel=1e-8)
+
+
 def test_issue_example_numbers_and_hs_ddp_is_the_nominal_lq_policy():
     problem = double_integrator_problem(DEFAULT_X0, reset_steps=(400, 800))
     hs = solve(problem.nominal())
