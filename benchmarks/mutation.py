@@ -15,7 +15,7 @@ and checks after every mutant that the file was restored.
 numba: the kernels are compiled with ``cache=True``. A stale on-disk cache would run the unmutated kernels and
 hide every mutant of ``rh_ddp/kernels.py``, so each kernels mutant runs with ``NUMBA_CACHE_DIR`` set to a fresh
 empty directory (it recompiles, which is why those mutants are slow); the other modules' mutants share one
-cache directory, warmed by the unmutated baseline run, since their kernels are unchanged.
+cache directory, filled by the unmutated baseline runs, since their kernels are unchanged.
 
 Outputs in ``--out`` (default ``rh-ddp-output/mutation``): ``score.txt`` (the table), ``survivors.diff`` (each
 surviving mutant's operator and diff), ``results.json``, and Cosmic Ray's session databases ``<module>.sqlite``
@@ -102,7 +102,7 @@ def _run_baseline(cmd: str, cache_dir: str) -> float:
     return elapsed
 
 
-def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: Path, log) -> dict:
+def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: Path, warm: str, log) -> dict:
     from cosmic_ray.commands.init import init
     from cosmic_ray.mutating import mutate_and_test
     from cosmic_ray.work_db import WorkDB, use_db
@@ -114,12 +114,14 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
     original = module.read_text()
     cmd = test_command(tests)
     kernels = name == "kernels"
-    warm = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")
-    # The baseline twice: the first fills the warm cache, the second times a run with it (what non-kernel mutants
-    # pay); a kernels mutant recompiles, so its allowance is the cold time.
-    cold = _run_baseline(cmd, warm)
-    hot = _run_baseline(cmd, warm)
-    timeout = timeout_factor * (cold if kernels else hot) + 30.0
+    # The unmutated subset must pass. Its time sets the timeout: for the other modules on the shared cache (which
+    # this run fills with whatever kernels the subset needs first), for the kernels on an empty one, since every
+    # kernels mutant recompiles.
+    base_cache = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-") if kernels else warm
+    baseline = _run_baseline(cmd, base_cache)
+    if kernels:
+        shutil.rmtree(base_cache, ignore_errors=True)
+    timeout = timeout_factor * baseline + 30.0
     db_path = out / f"{name}.sqlite"
     if db_path.exists():
         db_path.unlink()
@@ -138,7 +140,7 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
             db.set_multiple_results(skipped, WorkResult(output="not in the sample or operator set",
                                                         worker_outcome=WorkerOutcome.SKIPPED))
         log(f"{name}: {len(items)} mutants from all operators, {len(allowed)} from the run's operators, "
-            f"{len(chosen)} tested; subset {cold:.1f} s cold, {hot:.1f} s warm; timeout {timeout:.0f} s")
+            f"{len(chosen)} tested; unmutated subset {baseline:.1f} s; timeout {timeout:.0f} s")
         for i, item in enumerate(chosen):
             cache = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-") if kernels else warm
             os.environ["NUMBA_CACHE_DIR"] = cache
@@ -166,7 +168,6 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
                                   "line": m.start_pos[0], "definition": m.definition_name, "diff": result.diff})
             log(f"  [{i + 1}/{len(chosen)}] {kind:11s} {dt:6.1f} s  {path}:{m.start_pos[0]} "
                 f"{m.operator_name.removeprefix('core/')} #{m.occurrence}")
-    shutil.rmtree(warm, ignore_errors=True)
     tested = sum(counts.values()) - counts["incompetent"]
     return {"module": name, "file": path, "all_operators": len(items), "run_operators": len(allowed),
             "mutants": len(chosen), **counts,
@@ -217,7 +218,11 @@ def main(argv=None) -> int:
 
     k = None if args.all else args.sample
     t0 = time.perf_counter()
-    rows = [run_module(name, k, args.seed, args.timeout_factor, args.out, log) for name in args.modules]
+    warm = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")  # the compiled, unmutated kernels, shared
+    try:
+        rows = [run_module(name, k, args.seed, args.timeout_factor, args.out, warm, log) for name in args.modules]
+    finally:
+        shutil.rmtree(warm, ignore_errors=True)
     text = (f"mutation testing, Cosmic Ray, {date.today().isoformat()}, seed {args.seed} "
             f"({'every mutant' if args.all else 'a sample of each module'}), {time.perf_counter() - t0:.0f} s\n"
             + table(rows))
