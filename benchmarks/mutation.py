@@ -183,15 +183,107 @@ def table(rows: list[dict]) -> str:
     for r in rows:
         lines.append(f"{r['module']:12s} {r['run_operators']:7d} {r['mutants']:7d} {r['killed']:6d} "
                      f"{r['timeout']:7d} {r['survived']:8d} {r['incompetent']:11d} {r['score']:6.1%} "
-                     f"{r['seconds']:8.0f}")
+                     + (f"{r['seconds']:8.0f}" if r["seconds"] == r["seconds"] else f"{'–':>8s}"))
     tot = {key: sum(r[key] for r in rows) for key in ("run_operators", "mutants", "killed", "timeout", "survived",
                                                        "incompetent", "seconds")}
     tested = tot["killed"] + tot["timeout"] + tot["survived"]
     score = (tot["killed"] + tot["timeout"]) / tested if tested else float("nan")
     lines.append("-" * len(head))
+    seconds = f"{tot['seconds']:8.0f}" if tot["seconds"] == tot["seconds"] else f"{'–':>8s}"
     lines.append(f"{'total':12s} {tot['run_operators']:7d} {tot['mutants']:7d} {tot['killed']:6d} {tot['timeout']:7d} "
-                 f"{tot['survived']:8d} {tot['incompetent']:11d} {score:6.1%} {tot['seconds']:8.0f}")
+                 f"{tot['survived']:8d} {tot['incompetent']:11d} {score:6.1%} {seconds}")
     return "\n".join(lines)
+
+
+def _write_survivors(out: Path, rows: list[dict]) -> None:
+    with open(out / "survivors.diff", "w") as fh:
+        for r in rows:
+            for s in r["survivors"]:
+                fh.write(f"# {s['module']}:{s['line']} in {s['definition']}: {s['operator']} #{s['occurrence']}\n"
+                         f"{s['diff']}\n\n")
+
+
+def report(out: Path, modules: list[str]) -> list[dict]:
+    """The table's rows from the session databases of a run in ``out`` (also of one stopped part-way: a module
+    whose database is missing is left out, mutants not yet tested are not counted)."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import TestOutcome, WorkerOutcome
+
+    rows = []
+    for name in modules:
+        db_path = out / f"{name}.sqlite"
+        if not db_path.exists():
+            continue
+        with use_db(str(db_path), WorkDB.Mode.open) as db:
+            all_items = db.work_items
+            done = db.completed_work_items
+        counts = {"killed": 0, "timeout": 0, "survived": 0, "incompetent": 0}
+        survivors = []
+        for item, result in sorted(done, key=lambda pair: pair[0].mutations[0].start_pos):
+            if result.worker_outcome is WorkerOutcome.SKIPPED:
+                continue
+            if result.worker_outcome is not WorkerOutcome.NORMAL:
+                counts["incompetent"] += 1
+            elif result.test_outcome is TestOutcome.SURVIVED:
+                counts["survived"] += 1
+                m = item.mutations[0]
+                survivors.append({"module": MODULES[name][0], "operator": m.operator_name, "occurrence": m.occurrence,
+                                  "line": m.start_pos[0], "definition": m.definition_name, "diff": result.diff})
+            elif result.test_outcome is TestOutcome.KILLED:
+                counts["timeout" if result.output == "timeout" else "killed"] += 1
+            else:
+                counts["incompetent"] += 1
+        tested = counts["killed"] + counts["timeout"] + counts["survived"]
+        rows.append({"module": name, "file": MODULES[name][0], "all_operators": len(all_items),
+                     "run_operators": sum(bool(OPERATORS.match(it.mutations[0].operator_name)) for it in all_items),
+                     "mutants": sum(counts.values()), **counts,
+                     "score": (counts["killed"] + counts["timeout"]) / tested if tested else float("nan"),
+                     "seconds": float("nan"), "survivors": survivors})
+    return rows
+
+
+def recheck(out: Path, modules: list[str], tests: list[str], log) -> str:
+    """Apply each surviving mutant of a finished run again (from its session database in ``out``) and run
+    ``tests`` against it: which survivors those tests kill (to check new tests, or tests outside the subset)."""
+    from cosmic_ray.mutating import mutate_and_test
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import TestOutcome, WorkerOutcome
+
+    os.chdir(REPO)
+    cmd = " ".join([sys.executable, "-P", "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
+                    *tests])
+    warm = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")
+    _run_baseline(cmd, warm)
+    lines, killed, total = [], 0, 0
+    for name in modules:
+        db_path = out / f"{name}.sqlite"
+        if not db_path.exists():
+            continue
+        with use_db(str(db_path), WorkDB.Mode.open) as db:
+            survivors = sorted((item for item, result in db.completed_work_items
+                                if result.worker_outcome is WorkerOutcome.NORMAL
+                                and result.test_outcome is TestOutcome.SURVIVED),
+                               key=lambda it: it.mutations[0].start_pos)
+        module = REPO / MODULES[name][0]
+        original = module.read_text()
+        for item in survivors:
+            cache = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-") if name == "kernels" else warm
+            os.environ["NUMBA_CACHE_DIR"] = cache
+            result = mutate_and_test(item.mutations, cmd, 600.0)
+            if cache != warm:
+                shutil.rmtree(cache, ignore_errors=True)
+            if module.read_text() != original:
+                module.write_text(original)
+                sys.exit(f"{module} was not restored after a mutant; restored it, stopping.")
+            m = item.mutations[0]
+            outcome = "killed" if result.test_outcome is TestOutcome.KILLED else "survived"
+            killed += outcome == "killed"
+            total += 1
+            lines.append(f"{outcome:9s} {MODULES[name][0]}:{m.start_pos[0]} {m.operator_name.removeprefix('core/')} "
+                         f"#{m.occurrence}")
+            log(lines[-1])
+    shutil.rmtree(warm, ignore_errors=True)
+    return "\n".join(lines + [f"{killed} of {total} survivors killed by {' '.join(tests)}"])
 
 
 def main(argv=None) -> int:
@@ -204,17 +296,30 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout-factor", type=float, default=3.0)
     ap.add_argument("--out", type=Path, default=REPO / "rh-ddp-output" / "mutation")
+    ap.add_argument("--report", action="store_true",
+                    help="instead of a run: the table of the run in --out, from its session databases")
+    ap.add_argument("--recheck", nargs="+", metavar="TEST_FILE",
+                    help="instead of a run: apply each survivor of the run in --out again and run these tests")
     args = ap.parse_args(argv)
-    dirty = subprocess.run(["git", "status", "--porcelain", "--", "rh_ddp"], cwd=REPO, capture_output=True,
-                           text=True).stdout.strip()
-    if dirty:
-        sys.exit(f"rh_ddp/ has uncommitted changes; the mutants are written into these files, so commit or stash "
-                 f"first:\n{dirty}")
     args.out = args.out.resolve()
     args.out.mkdir(parents=True, exist_ok=True)
 
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
+
+    if args.report:
+        rows = report(args.out, args.modules)
+        print(table(rows))
+        _write_survivors(args.out, rows)
+        return 0
+    dirty = subprocess.run(["git", "status", "--porcelain", "--", "rh_ddp"], cwd=REPO, capture_output=True,
+                           text=True).stdout.strip()
+    if dirty:
+        sys.exit(f"rh_ddp/ has uncommitted changes; the mutants are written into these files, so commit or stash "
+                 f"first:\n{dirty}")
+    if args.recheck:
+        print(recheck(args.out, args.modules, args.recheck, log))
+        return 0
 
     k = None if args.all else args.sample
     t0 = time.perf_counter()
@@ -228,11 +333,7 @@ def main(argv=None) -> int:
             + table(rows))
     print(text)
     (args.out / "score.txt").write_text(text + "\n")
-    with open(args.out / "survivors.diff", "w") as fh:
-        for r in rows:
-            for s in r["survivors"]:
-                fh.write(f"# {s['module']}:{s['line']} in {s['definition']}: {s['operator']} #{s['occurrence']}\n"
-                         f"{s['diff']}\n\n")
+    _write_survivors(args.out, rows)
     (args.out / "results.json").write_text(json.dumps(rows, indent=1) + "\n")
     return 0
 
