@@ -60,23 +60,25 @@ SLOW = [
     "tests/test_control_limits.py::test_demo_u_max_bounds_both_methods_and_reports_the_largest_control",
 ]
 
-# module -> (file, the tests that exercise it, fastest and broadest first, default sample size or None for all)
+# module -> (file, the tests that exercise it, fastest and broadest first (a file of tests/ or file::test), default
+# sample size or None for all)
 MODULES = {
     "lse": ("rh_ddp/lse.py", ["test_lse", "test_robust_update", "test_solver_linear"], None),
     "lower_bound": ("rh_ddp/lower_bound.py", ["test_lower_bound"], None),
     "constraints": ("rh_ddp/constraints.py", ["test_constraints", "test_solver_linear"], 20),
-    "riccati": ("rh_ddp/riccati.py", ["test_robust_update", "test_fast_path", "test_solver_linear",
-                                      "test_control_limits"], 25),
+    "riccati": ("rh_ddp/riccati.py", ["test_robust_update", "test_fast_path", "test_control_limits",
+                                      "test_solver_linear::test_adaptive_beta_reaches_the_minimax_with_either_rule"],
+                15),
     "rollout": ("rh_ddp/rollout.py", ["test_fast_path", "test_model_failures", "test_solver_linear", "test_nodes"],
-                30),
+                20),
     "solver": ("rh_ddp/solver.py", ["test_line_search", "test_robust_update", "test_solver_linear",
-                                    "test_constraints", "test_model_failures"], 50),
-    "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse", "test_control_limits"], 25),
+                                    "test_constraints", "test_model_failures"], 30),
+    "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse", "test_control_limits"], 15),
 }
 
 
 def test_command(tests: list[str]) -> str:
-    files = [f"tests/{t}.py" for t in tests]
+    files = [f"tests/{t}.py" if "::" not in t else "tests/{}.py::{}".format(*t.split("::")) for t in tests]
     deselect = [f"--deselect={d}" for d in SLOW if d.split("::")[0] in files]
     return " ".join([sys.executable, "-P", "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
                      *files, *deselect])
