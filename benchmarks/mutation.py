@@ -69,11 +69,10 @@ MODULES = {
     "riccati": ("rh_ddp/riccati.py", ["test_robust_update", "test_fast_path", "test_control_limits",
                                       "test_solver_linear::test_adaptive_beta_reaches_the_minimax_with_either_rule"],
                 15),
-    "rollout": ("rh_ddp/rollout.py", ["test_fast_path", "test_model_failures", "test_solver_linear", "test_nodes"],
-                20),
-    "solver": ("rh_ddp/solver.py", ["test_line_search", "test_robust_update", "test_solver_linear",
-                                    "test_constraints", "test_model_failures"], 30),
-    "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse", "test_control_limits"], 15),
+    "rollout": ("rh_ddp/rollout.py", ["test_fast_path", "test_nodes", "test_model_failures"], 10),
+    "solver": ("rh_ddp/solver.py", ["test_line_search", "test_robust_update", "test_constraints",
+                                    "test_model_failures"], 15),
+    "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse"], 6),
 }
 
 
@@ -194,6 +193,8 @@ def table(rows: list[dict]) -> str:
     seconds = f"{tot['seconds']:8.0f}" if tot["seconds"] == tot["seconds"] else f"{'–':>8s}"
     lines.append(f"{'total':12s} {tot['run_operators']:7d} {tot['mutants']:7d} {tot['killed']:6d} {tot['timeout']:7d} "
                  f"{tot['survived']:8d} {tot['incompetent']:11d} {score:6.1%} {seconds}")
+    lines += [f"{r['module']}: {r['pending']} sampled mutants not tested (the run was stopped)"
+              for r in rows if r.get("pending")]
     return "\n".join(lines)
 
 
@@ -221,6 +222,7 @@ def report(out: Path, modules: list[str]) -> list[dict]:
             done = db.completed_work_items
         counts = {"killed": 0, "timeout": 0, "survived": 0, "incompetent": 0}
         survivors = []
+        pending = len(all_items) - len(done)
         for item, result in sorted(done, key=lambda pair: pair[0].mutations[0].start_pos):
             if result.worker_outcome is WorkerOutcome.SKIPPED:
                 continue
@@ -240,7 +242,7 @@ def report(out: Path, modules: list[str]) -> list[dict]:
                      "run_operators": sum(bool(OPERATORS.match(it.mutations[0].operator_name)) for it in all_items),
                      "mutants": sum(counts.values()), **counts,
                      "score": (counts["killed"] + counts["timeout"]) / tested if tested else float("nan"),
-                     "seconds": float("nan"), "survivors": survivors})
+                     "seconds": float("nan"), "survivors": survivors, "pending": pending})
     return rows
 
 
@@ -298,6 +300,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout-factor", type=float, default=3.0)
     ap.add_argument("--out", type=Path, default=REPO / "rh-ddp-output" / "mutation")
+    ap.add_argument("--numba-cache", type=Path, default=None,
+                    help="the unmutated kernels' numba cache for the non-kernel modules, kept across runs "
+                         "(default: a temporary directory, compiled afresh)")
     ap.add_argument("--report", action="store_true",
                     help="instead of a run: the table of the run in --out, from its session databases")
     ap.add_argument("--recheck", nargs="+", metavar="TEST_FILE",
@@ -325,11 +330,13 @@ def main(argv=None) -> int:
 
     k = None if args.all else args.sample
     t0 = time.perf_counter()
-    warm = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")  # the compiled, unmutated kernels, shared
+    # the compiled, unmutated kernels, shared by the non-kernel modules
+    warm = str(args.numba_cache.resolve()) if args.numba_cache else tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")
     try:
         rows = [run_module(name, k, args.seed, args.timeout_factor, args.out, warm, log) for name in args.modules]
     finally:
-        shutil.rmtree(warm, ignore_errors=True)
+        if not args.numba_cache:
+            shutil.rmtree(warm, ignore_errors=True)
     text = (f"mutation testing, Cosmic Ray, {date.today().isoformat()}, seed {args.seed} "
             f"({'every mutant' if args.all else 'a sample of each module'}), {time.perf_counter() - t0:.0f} s\n"
             + table(rows))
