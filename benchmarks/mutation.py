@@ -254,8 +254,9 @@ def recheck(out: Path, modules: list[str], tests: list[str], log) -> str:
     from cosmic_ray.work_item import TestOutcome, WorkerOutcome
 
     os.chdir(REPO)
+    deselect = [f"--deselect={d}" for d in SLOW if d.split("::")[0] in tests]
     cmd = " ".join([sys.executable, "-P", "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
-                    *tests])
+                    *tests, *deselect])
     warm = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")
     _run_baseline(cmd, warm)
     lines, killed, total = [], 0, 0
