@@ -61,17 +61,21 @@ SLOW = [
 ]
 
 # module -> (file, the tests that exercise it, fastest and broadest first (a file of tests/ or file::test), default
-# sample size or None for all)
+# sample size or None for all). The tests/test_mutants_*.py files were written after the run in the README, to
+# kill its survivors; the samples and subsets are otherwise those of that run.
 MODULES = {
     "lse": ("rh_ddp/lse.py", ["test_lse", "test_robust_update", "test_solver_linear"], None),
-    "lower_bound": ("rh_ddp/lower_bound.py", ["test_lower_bound"], None),
-    "constraints": ("rh_ddp/constraints.py", ["test_constraints", "test_solver_linear"], 20),
-    "riccati": ("rh_ddp/riccati.py", ["test_robust_update", "test_fast_path", "test_control_limits",
+    "lower_bound": ("rh_ddp/lower_bound.py", ["test_mutants_lower_bound", "test_lower_bound"], None),
+    "constraints": ("rh_ddp/constraints.py", ["test_mutants_constraints", "test_constraints", "test_solver_linear"],
+                    20),
+    "riccati": ("rh_ddp/riccati.py", ["test_mutants_riccati", "test_robust_update", "test_fast_path",
+                                      "test_control_limits",
                                       "test_solver_linear::test_adaptive_beta_reaches_the_minimax_with_either_rule"],
                 15),
-    "rollout": ("rh_ddp/rollout.py", ["test_fast_path", "test_nodes", "test_model_failures"], 10),
-    "solver": ("rh_ddp/solver.py", ["test_line_search", "test_robust_update", "test_constraints",
-                                    "test_model_failures"], 15),
+    "rollout": ("rh_ddp/rollout.py", ["test_fast_path", "test_nodes", "test_model_failures", "test_mutants_solver"],
+                10),
+    "solver": ("rh_ddp/solver.py", ["test_line_search", "test_mutants_line_search", "test_mutants_solver",
+                                    "test_robust_update", "test_constraints", "test_model_failures"], 15),
     "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse"], 6),
 }
 
@@ -246,7 +250,8 @@ def report(out: Path, modules: list[str]) -> list[dict]:
     return rows
 
 
-def recheck(out: Path, modules: list[str], tests: list[str], log) -> str:
+def recheck(out: Path, modules: list[str], tests: list[str], log, only: list[str] | None = None,
+            numba_cache: Path | None = None) -> str:
     """Apply each surviving mutant of a finished run again (from its session database in ``out``) and run
     ``tests`` against it: which survivors those tests kill (to check new tests, or tests outside the subset)."""
     from cosmic_ray.mutating import mutate_and_test
@@ -257,7 +262,7 @@ def recheck(out: Path, modules: list[str], tests: list[str], log) -> str:
     deselect = [f"--deselect={d}" for d in SLOW if d.split("::")[0] in tests]
     cmd = " ".join([sys.executable, "-P", "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
                     *tests, *deselect])
-    warm = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")
+    warm = str(numba_cache.resolve()) if numba_cache else tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")
     _run_baseline(cmd, warm)
     lines, killed, total = [], 0, 0
     for name in modules:
@@ -272,6 +277,8 @@ def recheck(out: Path, modules: list[str], tests: list[str], log) -> str:
         module = REPO / MODULES[name][0]
         original = module.read_text()
         for item in survivors:
+            if only and f"{MODULES[name][0]}:{item.mutations[0].start_pos[0]}" not in only:
+                continue
             cache = tempfile.mkdtemp(prefix="rh-ddp-mut-numba-") if name == "kernels" else warm
             os.environ["NUMBA_CACHE_DIR"] = cache
             result = mutate_and_test(item.mutations, cmd, 600.0)
@@ -287,7 +294,8 @@ def recheck(out: Path, modules: list[str], tests: list[str], log) -> str:
             lines.append(f"{outcome:9s} {MODULES[name][0]}:{m.start_pos[0]} {m.operator_name.removeprefix('core/')} "
                          f"#{m.occurrence}")
             log(lines[-1])
-    shutil.rmtree(warm, ignore_errors=True)
+    if not numba_cache:
+        shutil.rmtree(warm, ignore_errors=True)
     return "\n".join(lines + [f"{killed} of {total} survivors killed by {' '.join(tests)}"])
 
 
@@ -308,6 +316,7 @@ def main(argv=None) -> int:
                     help="instead of a run: the table of the run in --out, from its session databases")
     ap.add_argument("--recheck", nargs="+", metavar="TEST_FILE",
                     help="instead of a run: apply each survivor of the run in --out again and run these tests")
+    ap.add_argument("--only", nargs="+", metavar="FILE:LINE", help="--recheck only the survivors at these lines")
     args = ap.parse_args(argv)
     args.out = args.out.resolve()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -326,7 +335,7 @@ def main(argv=None) -> int:
         sys.exit(f"rh_ddp/ has uncommitted changes; the mutants are written into these files, so commit or stash "
                  f"first:\n{dirty}")
     if args.recheck:
-        print(recheck(args.out, args.modules, args.recheck, log))
+        print(recheck(args.out, args.modules, args.recheck, log, args.only, args.numba_cache))
         return 0
 
     k = None if args.all else args.sample
