@@ -80,7 +80,7 @@ MODULES = {
 }
 
 
-def test_command(tests: list[str]) -> str:
+def pytest_command(tests: list[str]) -> str:
     files = [f"tests/{t}.py" if "::" not in t else "tests/{}.py::{}".format(*t.split("::")) for t in tests]
     deselect = [f"--deselect={d}" for d in SLOW if d.split("::")[0] in files]
     return " ".join([sys.executable, "-P", "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
@@ -117,7 +117,7 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
     k = default_k if k == -1 else k
     module = REPO / path
     original = module.read_text()
-    cmd = test_command(tests)
+    cmd = pytest_command(tests)
     kernels = name == "kernels"
     # The unmutated subset must pass. Its time sets the timeout: for the other modules on the shared cache (which
     # this run fills with whatever kernels the subset needs first), for the kernels on an empty one, since every
