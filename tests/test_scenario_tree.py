@@ -249,6 +249,7 @@ def test_demo_with_two_resets_reports_every_leaf(tmp_path, capsys):
     assert rh["worst_cost"] == pytest.approx(337.1980593508, rel=1e-9)
     assert hs["worst_cost"] == pytest.approx(398.0617316, rel=1e-8)
     assert rh["vertex_costs"] == pytest.approx([337.1980593508] * 4, rel=1e-8)
+    assert rh["final_alpha"] is None and hs["final_alpha"] == 1e4  # the tree solver has no α (JSON: null)
     grid = np.array(report["grid"]["d"])
     assert grid.shape == (441, 2)
     for leaf in problem.scenario_vertices():  # the grid holds every combination of vertices
