@@ -7,6 +7,7 @@ from .costs import QuadraticRunningCost, QuadraticTerminalCost, RunningCost, Ter
 from .double_integrator import double_integrator_problem
 from .errors import (DisturbanceSetError, ModelLoadError, OptionError, ProblemDefinitionError, RhDdpError,
                      ShapeError)
+from .lower_bound import vertex_optimal_costs
 from .lse import log_sum_exp, softmax, worst_case_value
 from .problem import (AffineReset, ControlBounds, DisturbanceSet, DynamicsModel, HybridProblem, LinearDynamics, ResetEvent,
                       LinearStateConstraint, ResetModel, ResetNode, ShiftedReset, StageNode, StateConstraint,
@@ -22,5 +23,5 @@ __all__ = [
     "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
     "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "RunningCost", "ScenarioTreeSolver", "ShapeError", "ShiftedReset",
     "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "TerminalCost", "VerboseLog", "double_integrator_problem", "evaluate",
-    "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "worst_case_value",
+    "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "vertex_optimal_costs", "worst_case_value",
 ]

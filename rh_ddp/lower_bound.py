@@ -8,7 +8,7 @@ advance: :math:`J(\pi; d) \ge V^*(d) = \min_u J(x_0, u; d)`. Hence, for every po
 and the ratio of a robust plan's worst case to :math:`\max_i V^*(d_i)` says how much any other policy class could
 still gain (1.0: nothing). :func:`vertex_optimal_costs` computes each :math:`V^*(d_i)` by HS-DDP on the problem
 whose reset is shifted by :math:`d_i` (``HybridProblem.with_fixed_disturbance``), from several warm starts, keeping
-the least cost. DDP finds local optima, so on a nonconvex robot the bound is a local one (a better optimum would
+the least cost. With several uncertain resets the vertices are the scenario tree's leaves, every reset's d known. DDP finds local optima, so on a nonconvex robot the bound is a local one (a better optimum would
 lower it); on linear-quadratic problems it is exact.
 """
 
@@ -21,14 +21,20 @@ from .solver import SolverOptions, solve
 
 
 def vertex_optimal_costs(problem: HybridProblem, warm_starts, options: SolverOptions | None = None) -> np.ndarray:
-    """V*(d_i) for each vertex d_i of the problem's disturbance set (one uncertain reset): HS-DDP with d known,
-    from each warm start in ``warm_starts`` (controls, policies or results: a result also brings its constraint
-    multipliers), the least cost kept. A solve that diverges (+inf) does not count unless all do."""
+    """V*(d) for each scenario vertex d of the problem, in the order of ``problem.scenario_vertices()``: with one
+    uncertain reset its vertices, with several every combination of theirs (the leaves of the scenario tree; the
+    plan that knows every d in advance bounds from below any policy, which learns each d only at its impact).
+    HS-DDP with d known, from each warm start in ``warm_starts`` (controls, policies or results: a result also
+    brings its constraint multipliers), the least cost kept. A solve that diverges (+inf) does not count unless all
+    do."""
     if not isinstance(warm_starts, (list, tuple)):
         warm_starts = [warm_starts]
-    reset = next(i for i, seg in enumerate(problem.reset_segments) if seg.node.disturbances.num_vertices > 1)
+    resets = problem.reset_segments
+    uncertain = [i for i, seg in enumerate(resets) if seg.node.disturbances.num_vertices > 1]
     costs = []
-    for d in problem.reset_node(reset).disturbances.vertices:
-        known = problem.with_fixed_disturbance(d, reset)
+    for scenario in problem.scenario_vertices():
+        known = problem
+        for i in uncertain:
+            known = known.with_fixed_disturbance(scenario[resets[i].columns], i)
         costs.append(min(solve(known, warm_start=w, options=options).worst_cost for w in warm_starts))
     return np.array(costs)

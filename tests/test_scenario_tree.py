@@ -150,6 +150,19 @@ def test_same_input_same_output():
     assert a.worst_cost == b.worst_cost and np.array_equal(a.Ks, b.Ks) and np.array_equal(a.vertex_costs, b.vertex_costs)
 
 
+def test_per_leaf_optima_are_the_exact_plans_that_know_every_d_and_bound_the_tree_minimax():
+    from rh_ddp import vertex_optimal_costs
+
+    problem = _walk()
+    optima = vertex_optimal_costs(problem, [np.zeros((problem.horizon, 1))])
+    stage = [k for k, node in enumerate(problem.nodes) if node.has_control]
+    for leaf, value in zip(problem.scenario_vertices(), optima):
+        H, g, c = leaf_quadratic(problem, leaf)
+        H, g = H[np.ix_(stage, stage)], g[stage]
+        assert value == pytest.approx(c - g @ np.linalg.solve(H, g), rel=1e-9)
+    assert len(optima) == 4 and max(optima) <= tree_minimax(problem)[0] * (1 + 1e-12)
+
+
 # -- the backward pass: gradients of every leaf against central finite differences, nonlinear model ------
 
 def test_leaf_gradients_match_central_differences_on_a_nonlinear_model():
