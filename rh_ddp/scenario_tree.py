@@ -67,8 +67,9 @@ Lagrangian of :mod:`rh_ddp.constraints`, with one multiplier per constraint and 
 x_s, added to those leaves' gradients and, weighted by w_b, to the branch's Hessian; an outer loop updates
 λ_b ← λ_b + ρ g(x_b) and ρ, keeping the tree iterate from one outer iteration to the next.
 
-Scope: no control bounds yet (refused in one sentence); derivatives are taken along every leaf's whole path (the
-shared parts more than once).
+Scope: no control bounds yet (refused in one sentence). Each leaf's derivatives are taken only where it stands for
+its branch (from the reset before the first level at which it is its branch's first leaf), so the shared parts of
+the tree are differentiated once.
 """
 
 from __future__ import annotations
@@ -247,6 +248,11 @@ class ScenarioTreeSolver:
         self.kappas = np.zeros((L, n, nu))   # each leaf's copy of its branches' feed-forward step
         self.history = []
         self.tree_worst_cost = math.inf      # the tree policy's worst case at the end of solve (before compression)
+        # the first node whose derivatives each leaf supplies: a leaf stands for its branch from the first level at
+        # which it is the branch's first leaf (from the reset node before that level), the shared part before it is
+        # another leaf's
+        first_level = [next(j for j, s in enumerate(self.tree.block) if leaf % s == 0) for leaf in range(L)]
+        self.first_node = [0 if j == 0 else self.tree.junctions[j - 1] for j in first_level]
 
     # -- rollouts ----------------------------------------------------------------------------------------------
     def rollout(self, refs_X, refs_U, Ks, kappas=None, eps: float = 0.0):
@@ -289,7 +295,8 @@ class ScenarioTreeSolver:
 
         p, tree = self.problem, self.tree
         L, n, nu, ndx = tree.num_leaves, p.horizon, p.nu, p.ndx
-        der = [self._models.compute_derivatives(it.X[l], it.U[l], self.leaves[l]) for l in range(L)]
+        der = [self._models.compute_derivatives(it.X[l], it.U[l], self.leaves[l], lo=self.first_node[l])
+               for l in range(L)]
         lam = np.maximum(self.lam, _HESSIAN_WEIGHT_FLOOR / L)
         lam = lam / lam.sum()
         V_x = np.array([d.V_x for d in der], dtype=float)                          # (L, ndx): one gradient a leaf

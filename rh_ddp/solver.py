@@ -381,21 +381,24 @@ class DDPSolver:
             hess = tuple(hess)
         return f, hess
 
-    def _stack_jacobians(self, xs, us):
-        """Dynamics Jacobians of every stage node, one call per segment (zero at reset nodes)."""
+    def _stack_jacobians(self, xs, us, lo: int = 0):
+        """Dynamics Jacobians of every stage node from ``lo`` on, one call per segment (zero at reset nodes and
+        before lo)."""
         p = self.problem
         n = p.horizon
         f_x = np.zeros((n, p.ndx, p.ndx))
         f_u = np.zeros((n, p.ndx, p.nu))
         for seg in p.segments:
-            if seg.node.has_control:
-                f_x[seg.lo:seg.hi], f_u[seg.lo:seg.hi] = seg.node.dynamics.jacobians_along(
-                    xs[seg.lo:seg.hi], us[seg.lo:seg.hi])
+            if seg.node.has_control and seg.hi > lo:
+                a = max(seg.lo, lo)
+                f_x[a:seg.hi], f_u[a:seg.hi] = seg.node.dynamics.jacobians_along(xs[a:seg.hi], us[a:seg.hi])
         return f_x, f_u
 
-    def compute_derivatives(self, xs, us, d) -> Derivatives:
+    def compute_derivatives(self, xs, us, d, lo: int = 0) -> Derivatives:
         """Every node's derivatives along (xs, us) under the scenario d (the reset Jacobians at its columns);
-        _NonFinite naming the first node whose derivatives are NaN or Inf."""
+        _NonFinite naming the first node whose derivatives are NaN or Inf. ``lo``: only the nodes from lo on (the
+        rows before it stay zero, the reset Jacobians before it are left out), for a trajectory whose beginning
+        another one's derivatives already cover (a vertex after its reset, a leaf of a scenario tree)."""
         p = self.problem
         n = p.horizon
         if self._constants is None:
@@ -408,12 +411,13 @@ class DDPSolver:
         else:
             l_xx, l_uu, l_ux = hess_const
         for seg in p.segments:
-            if seg.node.has_control:
-                parts = seg.node.cost.derivatives(xs[seg.lo:seg.hi], us[seg.lo:seg.hi])
-                l_x[seg.lo:seg.hi], l_u[seg.lo:seg.hi] = parts[0], parts[1]
+            if seg.node.has_control and seg.hi > lo:
+                a = max(seg.lo, lo)
+                parts = seg.node.cost.derivatives(xs[a:seg.hi], us[a:seg.hi])
+                l_x[a:seg.hi], l_u[a:seg.hi] = parts[0], parts[1]
                 if hess_const is None:
-                    l_xx[seg.lo:seg.hi], l_uu[seg.lo:seg.hi], l_ux[seg.lo:seg.hi] = parts[2:]
-        f_x, f_u = f_const if f_const is not None else self._stack_jacobians(xs, us)
+                    l_xx[a:seg.hi], l_uu[a:seg.hi], l_ux[a:seg.hi] = parts[2:]
+        f_x, f_u = f_const if f_const is not None else self._stack_jacobians(xs, us, lo)
         V_x, V_xx = p.terminal_cost.derivatives(xs[n])
         V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
         if f_const is None:
@@ -430,6 +434,8 @@ class DDPSolver:
             raise _NonFinite("the terminal cost's derivatives are NaN or Inf")
         resets = {}
         for seg in p.reset_segments:
+            if seg.lo < lo:
+                continue
             P_x, P_d = seg.node.reset.jacobians(xs[seg.lo], d[seg.columns])
             if not (np.all(np.isfinite(P_x)) and np.all(np.isfinite(P_d))):
                 raise _NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
@@ -499,7 +505,7 @@ class DDPSolver:
             return None
         A, B, C = [], [], []
         for i in range(X.shape[0]):
-            der = derivatives if i == w else self.compute_derivatives(X[i], U[i], self.vertices[i])
+            der = derivatives if i == w else self.compute_derivatives(X[i], U[i], self.vertices[i], lo=m)
             V_x, V_xx = np.array(der.V_x), np.array(der.V_xx)
             if self.terms:
                 V_x, V_xx = self.terms.add_to_value(n, X[i, n], V_x, V_xx)

@@ -307,3 +307,21 @@ def test_nan_from_the_model_is_named_and_never_in_the_result():
     for array in (result.xs, result.us, result.Ks, result.vertex_xs):
         assert np.all(np.isfinite(array))
     assert math.isinf(result.worst_cost) and np.any(np.isinf(result.vertex_costs))
+
+
+def test_derivatives_from_a_node_on_are_the_whole_trajectorys_there():
+    """What lets each leaf be differentiated only where it stands for its branch (and a vertex only after its
+    reset): the rows from lo on are the same numbers, the rows before it zero, the resets before it left out."""
+    problem = _pendulum()
+    solver = DDPSolver(problem.nominal())
+    rng = np.random.default_rng(5)
+    xs, us = rng.normal(size=(61, 2)), rng.normal(size=(60, 1))
+    d = np.array([0.1, -0.2])
+    whole = solver.compute_derivatives(xs, us, d)
+    part = solver.compute_derivatives(xs, us, d, lo=40)
+    for name in ("f_x", "f_u", "l_x", "l_u"):
+        assert np.array_equal(getattr(part, name)[40:], getattr(whole, name)[40:])
+        assert not np.any(getattr(part, name)[:40])
+    assert np.array_equal(part.V_x, whole.V_x) and np.array_equal(part.V_xx, whole.V_xx)
+    assert sorted(whole.resets) == [20, 40] and sorted(part.resets) == [40]
+    assert all(np.array_equal(a, b) for a, b in zip(part.resets[40], whole.resets[40]))
