@@ -21,21 +21,21 @@ import time
 import numpy as np
 
 from rh_ddp import (AffineReset, DDPSolver, DisturbanceSet, HybridProblem, LinearDynamics, QuadraticRunningCost,
-                    QuadraticTerminalCost, ResetEvent, ScenarioTreeSolver, SolverOptions, evaluate, solve)
+                    QuadraticTerminalCost, ResetEvent, ScenarioTreeSolver, SolverOptions, double_integrator_problem, evaluate,
+                    solve)
 
 X0, DT, N = (-0.4162, -1.2591), 0.01, 1000
 
 
 def problem(resets: int, vertices: int) -> HybridProblem:
     """The double integrator with ``resets`` uncertain resets of 2 or 4 vertices each."""
-    if vertices == 2:
-        reset, D = AffineReset(np.eye(2), [[0.0], [1.0]], c=[0.0, 0.5]), DisturbanceSet.box([-0.5], [0.5])
-    elif vertices == 4:
-        reset = AffineReset(np.eye(2), [[0.2, 0.0], [0.0, 1.0]], c=[0.0, 0.5])
-        D = DisturbanceSet.box([-0.5, -0.5], [0.5, 0.5])
-    else:
-        raise ValueError("vertices must be 2 or 4")
     steps = [round(N * (j + 1) / (resets + 1)) for j in range(resets)]
+    if vertices == 2:  # the paper's reset at each step
+        return double_integrator_problem(X0, reset_steps=steps)
+    if vertices != 4:
+        raise ValueError("vertices must be 2 or 4")
+    reset = AffineReset(np.eye(2), [[0.2, 0.0], [0.0, 1.0]], c=[0.0, 0.5])
+    D = DisturbanceSet.box([-0.5, -0.5], [0.5, 0.5])
     return HybridProblem.from_schedule(np.array(X0), LinearDynamics([[1.0, DT], [0.0, 1.0]], [[0.0], [DT]]),
                                        QuadraticRunningCost(np.diag([0.01, 0.01]), [[2.5]]),
                                        QuadraticTerminalCost(np.diag([500.0, 1000.0])), N,

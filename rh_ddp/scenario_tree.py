@@ -83,7 +83,9 @@ import numpy as np
 from .constraints import AugmentedLagrangian, ConstraintOptions
 from .errors import ProblemDefinitionError
 from .problem import HybridProblem
-from .rollout import LinearQuadraticRollout, Policy, first_non_finite, simulate, trajectory_costs
+from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
+from .solver import (DDPSolver, IterationInfo, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus, _Iterate,
+                     _NonFinite, armijo_line_search, constrained_outcome, line_search_stopped, outer_iterations_done)
 
 _HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/L: a branch no leaf weighs still has a positive Q_uu
 
@@ -188,11 +190,13 @@ class TreeLagrangian(AugmentedLagrangian):
         self.levels = [tree.level_of_state(step) for step, _ in self.terms]
         self.lams = [np.zeros((tree.num_leaves // tree.block[j], c.ng)) for j, (_, c) in zip(self.levels, self.terms)]
 
-    def values(self, X: np.ndarray) -> np.ndarray:
-        """Σ φ over the terms for each leaf's rollout X (L, n+1, nx), each with its branch's multipliers."""
+    def values(self, X: np.ndarray, leaves=None) -> np.ndarray:
+        """Σ φ over the terms for the rollouts X (b, n+1, nx) of the given leaves (default: every leaf, in order),
+        each with its branch's multipliers."""
         total = np.zeros(X.shape[0])
+        leaves = np.arange(X.shape[0]) if leaves is None else np.asarray(leaves)
         for (step, c), level, lam in zip(self.terms, self.levels, self.lams):
-            branch = np.arange(X.shape[0]) // self.tree.block[level]
+            branch = leaves // self.tree.block[level]
             with np.errstate(all="ignore"):
                 g = np.array([c.value(x) for x in X[:, step]])
                 total += np.einsum("bi,bi->b", g, lam[branch]) + 0.5 * self.rho * np.einsum("bi,bi->b", g, g)
@@ -219,14 +223,12 @@ class TreeLagrangian(AugmentedLagrangian):
             self.rho = min(self.rho * self.options.rho_growth, self.options.rho_max)
 
 
-class ScenarioTreeSolver:
+class ScenarioTreeSolver(LevenbergMarquardt):
     """Minimax over a scenario tree (the module docstring): ``solve(warm)`` from a warm-start policy returns a
     :class:`rh_ddp.solver.SolveResult` whose policy is one trajectory with gains and whose costs are that policy's
     closed-loop costs under every leaf (``vertices`` are the leaves, ``vertex_costs`` their costs)."""
 
     def __init__(self, problem: HybridProblem, options=None, callbacks=(), constraint_options=None):
-        from .solver import DDPSolver, SolverOptions
-
         if problem.u_bounds is not None:
             raise ProblemDefinitionError(
                 "control bounds are not yet supported with more than one uncertain reset; solve without them or "
@@ -243,9 +245,7 @@ class ScenarioTreeSolver:
         self.lam = np.full(L, 1.0 / L)                 # λ*, the QP's leaf weights (Hessian weights of the next pass)
         self._models = DDPSolver(problem.nominal(), self.options)  # its derivative stacking, at any d
         self._fast = LinearQuadraticRollout.for_problem(problem)
-        n, nu, ndx = problem.horizon, problem.nu, problem.ndx
-        self.Ks = np.zeros((L, n, nu, ndx))  # each leaf's copy of its branches' gains
-        self.kappas = np.zeros((L, n, nu))   # each leaf's copy of its branches' feed-forward step
+        self.kappas = np.zeros((L, problem.horizon, problem.nu))  # each leaf's copy of its branches' last step
         self.history = []
         self.tree_worst_cost = math.inf      # the tree policy's worst case at the end of solve (before compression)
         # the first node whose derivatives each leaf supplies: a leaf stands for its branch from the first level at
@@ -257,8 +257,6 @@ class ScenarioTreeSolver:
     # -- rollouts ----------------------------------------------------------------------------------------------
     def rollout(self, refs_X, refs_U, Ks, kappas=None, eps: float = 0.0):
         """Every leaf's rollout under its own branches' policy; (X, U, costs)."""
-        from .solver import _Iterate
-
         p = self.problem
         L = self.tree.num_leaves
         X = np.empty((L, p.horizon + 1, p.nx))
@@ -277,15 +275,10 @@ class ScenarioTreeSolver:
         if self.terms:  # the merit: eq. (2) plus the constraints' φ, on the rollouts that stayed finite
             ok = np.all(np.isfinite(X), axis=(1, 2))
             extra = np.full(L, np.inf)
-            if ok.any():
-                extra[ok] = self.terms.values(X[ok]) if ok.all() else self._values_of_rows(X, ok)
+            if ok.any():  # (a user's g may refuse NaN states)
+                extra[ok] = self.terms.values(X[ok], np.flatnonzero(ok))
             costs = costs + extra
         return _Iterate(X, U, costs)
-
-    def _values_of_rows(self, X, ok):
-        """φ of the finite rows of X only (a user's g may refuse NaN states), each with its own branch."""
-        full = np.where(ok[:, None, None], X, X[np.argmax(ok)][None])  # stand-ins keep the leaves' order
-        return self.terms.values(full)[ok]
 
     # -- backward pass -----------------------------------------------------------------------------------------
     def backward_pass(self, it) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -351,8 +344,6 @@ class ScenarioTreeSolver:
         """From the warm-start policy (every branch starts with it), the SQP iterations; with step constraints an
         augmented-Lagrangian outer loop around them (as :func:`rh_ddp.solver.solve` runs one around DDPSolver), the
         tree policy kept from one outer iteration to the next."""
-        from .solver import SolverStatus
-
         p, opts = self.problem, self.options
         t0 = time.perf_counter()
         L = self.tree.num_leaves
@@ -375,40 +366,25 @@ class ScenarioTreeSolver:
                                                             inner_tol)
             done += n_it
             violation_before, violation = violation, al.violation(it.X)
-            stalled = status is SolverStatus.FAILED and message.startswith("the line search found no decrease")
-            if status is SolverStatus.FAILED and not stalled:
-                break
-            if violation <= al.options.tol and status is not SolverStatus.MAX_ITERATIONS:
-                break
-            if done >= opts.max_iter:
+            if outer_iterations_done(status, message, violation, al, done, opts.max_iter):
                 break
             if violation > al.options.tol:
                 al.update(it.X, violation_before)
                 it = self.rollout(it.X, it.U, Ks_it)  # the same rollouts, costed with the new multipliers
-        if status is not SolverStatus.FAILED and violation > al.options.tol:
-            status, message = SolverStatus.MAX_ITERATIONS, (
-                f"constraint violation {violation:.3g} above tolerance {al.options.tol:g} after {outer + 1} outer "
-                f"iteration(s)")
-        elif status is not SolverStatus.FAILED:
-            message += f"; constraints held to {violation:.2e} after {outer + 1} outer iteration(s)"
+        status, message = constrained_outcome(status, message, violation, al, outer + 1)
         return self._result(it, Ks_it, status, message, done, t0)
 
     def iterate(self, it, Ks_it, it0: int, max_iter: int, tol: float):
         """SQP iterations from the tree iterate (it, Ks_it), numbered from ``it0``, up to ``max_iter`` in all;
         returns (it, Ks_it, status, message, iterations done)."""
-        from .solver import IterationInfo, SolverStatus, _NonFinite
-
         p, opts = self.problem, self.options
         status, message = SolverStatus.MAX_ITERATIONS, f"reached the iteration cap ({max_iter})"
         iteration = it0
         while iteration < max_iter:
             try:
-                while True:
+                while True:  # raise μ until every Q_uu + μI is positive definite
                     out = self.backward_pass(it)
-                    if out is not None:
-                        break
-                    self.mu = max(self.mu * opts.reg_factor, opts.reg_min or 1e-12)
-                    if self.mu > opts.reg_max:
+                    if out is not None or not self.increase_regularization():
                         break
             except _NonFinite as exc:
                 status, message = SolverStatus.FAILED, str(exc)
@@ -425,23 +401,16 @@ class ScenarioTreeSolver:
                 status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
                 break
             step = self.step_of(kap, lam)
-            eps, trial, diverged = 1.0, None, None
-            while eps >= opts.min_step:
-                cand = self.rollout(it.X, it.U, Ks, step, eps)
-                if not cand.finite:
-                    diverged = (eps, cand)  # the shortest step that diverged so far, for the failure message
-                elif cand.J <= it.J - opts.armijo_b * eps * expected:
-                    trial = cand
-                    break
-                eps *= opts.backtrack_c
+            trial, eps, diverged = armijo_line_search(lambda e: self.rollout(it.X, it.U, Ks, step, e), it.J,
+                                                      lambda e: e * expected, opts)
             accepted = trial is not None
             reduction = it.J - trial.J if accepted else 0.0
             if accepted:
                 it, Ks_it, self.kappas = trial, Ks, step
                 self.lam = lam
-                self.mu = max(self.mu / opts.reg_factor, opts.reg_min)
-            info = IterationInfo(iteration, it.J, it.w, math.inf, 0.0, expected, reduction, eps if accepted else 0.0,
-                                 self.mu, accepted, self.terms.violation(it.X) if self.terms else 0.0)
+                self.decrease_regularization()
+            info = IterationInfo(iteration, it.J, it.w, math.inf, 0.0, expected, reduction, eps, self.mu, accepted,
+                                 self.terms.violation(it.X) if self.terms else 0.0)
             self.history.append(info)
             for cb in self.callbacks:
                 cb(info)
@@ -450,22 +419,9 @@ class ScenarioTreeSolver:
                 if reduction <= tol * scale:
                     status, message = SolverStatus.CONVERGED, "accepted reduction below tolerance"
                     break
-            else:
-                self.mu = max(self.mu * opts.reg_factor, opts.reg_min or 1e-12)
-                if self.mu > opts.reg_max:
-                    if expected <= 1e-6 * scale:
-                        status, message = SolverStatus.CONVERGED, (
-                            "no step decreases the worst case and the expected reduction is negligible")
-                    else:
-                        note = ""
-                        if diverged is not None:
-                            node = first_non_finite(p, diverged[1].X, diverged[1].U, self.leaves)
-                            note = f"; the step {diverged[0]:g} gave NaN or Inf" + (
-                                f" ({node.what})" if node is not None else "")
-                        status, message = SolverStatus.FAILED, (
-                            f"the line search found no decrease (expected {expected:.3g}) up to regularisation "
-                            f"{opts.reg_max:g}{note}")
-                    break
+            elif not self.increase_regularization():
+                status, message = line_search_stopped(p, expected, scale, opts, diverged, self.leaves)
+                break
         return it, Ks_it, status, message, iteration - it0
 
     # -- one trajectory with gains -----------------------------------------------------------------------------
@@ -491,9 +447,6 @@ class ScenarioTreeSolver:
         return Policy(xs, us, K)
 
     def _result(self, it, Ks, status, message, iterations, t0):
-        from .rollout import hold_finite
-        from .solver import SolveResult
-
         p = self.problem
         tree_worst = self.tree_worst_cost = it.J
         policy = self.compress(it, Ks) if it.finite else Policy(it.X[it.w], it.U[it.w], Ks[it.w])

@@ -273,6 +273,76 @@ def _first_bad_step(*stacks) -> int | None:
     return bad
 
 
+def armijo_line_search(try_step, J_prev: float, model_decrease, options: "SolverOptions"):
+    """Eq. (25), the line search of both solvers: the first ε = 1, c, c², ... whose trial ``try_step(ε)`` (an
+    iterate) is finite with J ≤ J_prev − b·``model_decrease(ε)``; returns (trial or None, ε, the shortest diverged
+    (ε, trial) or None)."""
+    eps, diverged = 1.0, None
+    while eps >= options.min_step:
+        trial = try_step(eps)
+        if trial.finite:
+            if trial.J <= J_prev - options.armijo_b * model_decrease(eps):
+                return trial, eps, diverged
+        else:
+            diverged = (eps, trial)  # the shortest step that diverged so far, for the failure message
+        eps *= options.backtrack_c
+    return None, 0.0, diverged
+
+
+def line_search_stopped(problem: HybridProblem, expected: float, scale: float, options: "SolverOptions", diverged,
+                        ds) -> tuple["SolverStatus", str]:
+    """The end of a solve whose line search found no step up to the largest regularisation: converged if the
+    expected reduction is negligible, else failed, naming where the shortest diverged trial (rolled out under the
+    scenarios ``ds``) first gave NaN or Inf."""
+    if expected <= 1e-6 * scale:
+        return SolverStatus.CONVERGED, "no step decreases the worst case and the expected reduction is negligible"
+    note = ""
+    if diverged is not None:
+        eps, trial = diverged
+        node = first_non_finite(problem, trial.X, trial.U, ds)
+        note = f"; the step {eps:g} gave NaN or Inf" + (f" ({node.what})" if node is not None else "")
+    return SolverStatus.FAILED, (f"{_LINE_SEARCH_FAILED} (expected {expected:.3g}) up to regularisation "
+                                 f"{options.reg_max:g}{note}")
+
+
+def outer_iterations_done(status: "SolverStatus", message: str, violation: float, al: AugmentedLagrangian,
+                          iterations: int, max_iter: int) -> bool:
+    """Whether the augmented-Lagrangian outer loop stops after an inner solve: a failure no multiplier update can
+    mend (NaN, an indefinite Q_uu; a stalled line search may be), constraints held by a solve that did not run out
+    of iterations, or the iteration budget spent."""
+    stalled = status is SolverStatus.FAILED and message.startswith(_LINE_SEARCH_FAILED)
+    if status is SolverStatus.FAILED and not stalled:
+        return True
+    if violation <= al.options.tol and status is not SolverStatus.MAX_ITERATIONS:
+        return True
+    return iterations >= max_iter
+
+
+def constrained_outcome(status: "SolverStatus", message: str, violation: float, al: AugmentedLagrangian,
+                        outer_iterations: int) -> tuple["SolverStatus", str]:
+    """The status and message of a constrained solve: max-iterations when the constraints are not held to
+    tolerance, else the inner solve's with how well they are held."""
+    if status is not SolverStatus.FAILED and violation > al.options.tol:
+        return SolverStatus.MAX_ITERATIONS, (
+            f"constraint violation {violation:.3g} above tolerance {al.options.tol:g} after {outer_iterations} outer "
+            f"iteration(s)")
+    if status is not SolverStatus.FAILED:
+        message += f"; constraints held to {violation:.2e} after {outer_iterations} outer iteration(s)"
+    return status, message
+
+
+class LevenbergMarquardt:
+    """The regularisation μ on Q_uu of both solvers (``self.mu``, ``self.options``)."""
+
+    def increase_regularization(self) -> bool:
+        """μ ← μ·factor (from at least 1e-12); False once it exceeds reg_max."""
+        self.mu = max(self.mu * self.options.reg_factor, self.options.reg_min if self.options.reg_min > 0 else 1e-12)
+        return self.mu <= self.options.reg_max
+
+    def decrease_regularization(self) -> None:
+        self.mu = max(self.mu / self.options.reg_factor, self.options.reg_min)
+
+
 @dataclass
 class Derivatives:
     """The derivatives of every node along one trajectory, stacked over nodes (rows of reset nodes are zero):
@@ -293,7 +363,7 @@ class Derivatives:
     box: ControlBox | None = None
 
 
-class DDPSolver:
+class DDPSolver(LevenbergMarquardt):
     """RH-DDP (Algorithms 1–3) at fixed constraint multipliers, in the shape of Crocoddyl's ``SolverDDP``.
 
     :meth:`solve` only calls the named steps: :meth:`compute_derivatives`, :meth:`backward_pass` (raising the
@@ -542,14 +612,6 @@ class DDPSolver:
                              seg.hi, self.mu, self.Ks, self.kappas, dV, der.box) is None
 
     # -- regularisation and annealing --------------------------------------------------------------------------
-    def increase_regularization(self) -> bool:
-        """μ ← μ·factor (from at least 1e-12); False once it exceeds reg_max."""
-        self.mu = max(self.mu * self.options.reg_factor, self.options.reg_min if self.options.reg_min > 0 else 1e-12)
-        return self.mu <= self.options.reg_max
-
-    def decrease_regularization(self) -> None:
-        self.mu = max(self.mu / self.options.reg_factor, self.options.reg_min)
-
     def anneal(self) -> bool:
         """α ← α·growth up to α_max (§4.3); False if α is already there (or D = {0})."""
         if self.robust and self.alpha < self.options.alpha_max:
@@ -566,25 +628,8 @@ class DDPSolver:
     def forward_pass(self, dV1: float, dV2: float):
         """Eq. (25): the first ε = 1, c, c², ... whose worst case satisfies the Armijo condition
         J ≤ J_prev − b ΔV(ε); returns (trial or None, ε, the shortest diverged (ε, trial) or None)."""
-        opts = self.options
-        eps, diverged = 1.0, None
-        while eps >= opts.min_step:
-            trial = self.try_step(eps)
-            if trial.finite:
-                if trial.J <= self.iterate.J - opts.armijo_b * (-(eps * dV1 + eps * eps * dV2)):
-                    return trial, eps, diverged
-            else:
-                diverged = (eps, trial)  # the shortest step that diverged so far, for the failure message
-            eps *= opts.backtrack_c
-        return None, 0.0, diverged
-
-    def _divergence_note(self, diverged) -> str:
-        """'; the step 0.25 gave NaN or Inf (<where>)' for a line search whose trials diverged, or ''."""
-        if diverged is None:
-            return ""
-        eps, trial = diverged
-        node = first_non_finite(self.problem, trial.X, trial.U, self.vertices)
-        return f"; the step {eps:g} gave NaN or Inf" + (f" ({node.what})" if node is not None else "")
+        return armijo_line_search(self.try_step, self.iterate.J, lambda eps: -(eps * dV1 + eps * eps * dV2),
+                                  self.options)
 
     # -- stopping tests ----------------------------------------------------------------------------------------
     def stopping_test(self, reduction: float, scale: float) -> bool:
@@ -671,13 +716,7 @@ class DDPSolver:
                     break
             elif not self.anneal():
                 if not self.increase_regularization():
-                    if expected <= 1e-6 * scale:
-                        status, message = SolverStatus.CONVERGED, (
-                            "no step decreases the worst case and the expected reduction is negligible")
-                    else:
-                        status, message = SolverStatus.FAILED, (
-                            f"{_LINE_SEARCH_FAILED} (expected {expected:.3g}) up to regularisation "
-                            f"{opts.reg_max:g}" + self._divergence_note(diverged))
+                    status, message = line_search_stopped(p, expected, scale, opts, diverged, D)
                     break
         cur = self.iterate
         w = cur.w
@@ -767,12 +806,7 @@ def _solve_constrained(problem, warm, warm_multipliers, opts, callbacks, constra
         res = DDPSolver(problem, inner, callbacks, al).solve(warm, len(history), alpha)
         history += res.history
         violation_before, violation = violation, al.violation(res.vertex_xs)
-        stalled = res.status is SolverStatus.FAILED and res.message.startswith(_LINE_SEARCH_FAILED)
-        if res.status is SolverStatus.FAILED and not stalled:
-            break  # NaN or an indefinite Q_uu: nothing an outer iteration can mend
-        if violation <= al.options.tol and res.status is not SolverStatus.MAX_ITERATIONS:
-            break
-        if len(history) >= opts.max_iter:
+        if outer_iterations_done(res.status, res.message, violation, al, len(history), opts.max_iter):
             break
         if violation > al.options.tol:
             al.update(res.vertex_xs, violation_before)
@@ -783,13 +817,7 @@ def _solve_constrained(problem, warm, warm_multipliers, opts, callbacks, constra
     costs = trajectory_costs(problem, X, U)
     X, U = hold_finite(X, U)
     w = int(np.argmax(costs))
-    status, message = res.status, res.message
-    if res.status is not SolverStatus.FAILED and violation > al.options.tol:
-        status, message = SolverStatus.MAX_ITERATIONS, (
-            f"constraint violation {violation:.3g} above tolerance {al.options.tol:g} after {outer + 1} outer "
-            f"iteration(s)")
-    elif res.status is not SolverStatus.FAILED:
-        message += f"; constraints held to {violation:.2e} after {outer + 1} outer iteration(s)"
+    status, message = constrained_outcome(res.status, res.message, violation, al, outer + 1)
     return SolveResult(X[w].copy(), U[w].copy(), res.Ks, res.kappas, float(costs[w]), w, res.vertices, costs, X,
                        status, message, len(history), history, time.perf_counter() - t_start, res.alpha,
                        violation, [lam.copy() for lam in al.lams], al.rho)
