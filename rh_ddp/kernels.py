@@ -56,6 +56,44 @@ def dims(size: int) -> tuple:
     return (0,) * int(size)
 
 
+@_jit(inline="always")
+def _cholesky(H, mu, L, L_inv, nu_t) -> bool:
+    """L L' = H + μI from H's lower triangle (as LAPACK's potrf), with L_inv the pivots' inverses (one division
+    per pivot; the substitutions multiply); False on a pivot <= 0 or NaN (H + μI not positive definite)."""
+    nu = len(nu_t)
+    for j in range(nu):
+        s = H[j, j] + mu
+        for a in range(j):
+            s -= L[j, a] * L[j, a]
+        if not (s > 0.0):
+            return False
+        L[j, j] = np.sqrt(s)
+        L_inv[j] = 1.0 / L[j, j]
+        for i in range(j + 1, nu):
+            t = H[i, j]
+            for a in range(j):
+                t -= L[i, a] * L[j, a]
+            L[i, j] = t * L_inv[j]
+    return True
+
+
+@_jit(inline="always")
+def _cholesky_solve(L, L_inv, sol, nu_t) -> None:
+    """sol ← (L L')⁻¹ sol, every column, by forward then back substitution (L and L_inv from :func:`_cholesky`)."""
+    nu = len(nu_t)
+    for c in range(sol.shape[1]):
+        for i in range(nu):
+            t = sol[i, c]
+            for a in range(i):
+                t -= L[i, a] * sol[a, c]
+            sol[i, c] = t * L_inv[i]
+        for i in range(nu - 1, -1, -1):
+            t = sol[i, c]
+            for a in range(i + 1, nu):
+                t -= L[a, i] * sol[a, c]
+            sol[i, c] = t * L_inv[i]
+
+
 @_jit
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, us, u_lo, u_hi,
                   bounded, fixed_gains, nx_t, nu_t):
@@ -132,36 +170,14 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
                     s += fu[a, i] * Vxx_fx[a, j]
                 Q_ux[i, j] = l_ux[k, i, j] + s                  # (6e)
         if not fixed_gains:  # (7), or the gains given (the value of a fixed policy along a trajectory)
-            # Cholesky factor L L' = Q_uu + μI of the lower triangle (as LAPACK's potrf); fail on a pivot <= 0 or NaN.
-            for j in range(nu):
-                s = Q_uu[j, j] + mu
-                for a in range(j):
-                    s -= L[j, a] * L[j, a]
-                if not (s > 0.0):
-                    return k
-                L[j, j] = np.sqrt(s)
-                L_inv[j] = 1.0 / L[j, j]   # one division per pivot; the substitutions multiply
-                for i in range(j + 1, nu):
-                    t = Q_uu[i, j]
-                    for a in range(j):
-                        t -= L[i, a] * L[j, a]
-                    L[i, j] = t * L_inv[j]
+            if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
+                return k
             # (7): [κ K] = −(Q_uu + μI)⁻¹ [Q_u Q_ux], by forward then back substitution.
             for i in range(nu):
                 sol[i, 0] = Q_u[i]
                 for c in range(nx):
                     sol[i, c + 1] = Q_ux[i, c]
-            for c in range(nx + 1):
-                for i in range(nu):
-                    t = sol[i, c]
-                    for a in range(i):
-                        t -= L[i, a] * sol[a, c]
-                    sol[i, c] = t * L_inv[i]
-                for i in range(nu - 1, -1, -1):
-                    t = sol[i, c]
-                    for a in range(i + 1, nu):
-                        t -= L[a, i] * sol[a, c]
-                    sol[i, c] = t * L_inv[i]
+            _cholesky_solve(L, L_inv, sol, nu_t)
             for i in range(nu):
                 kappas[k, i] = -sol[i, 0]
                 for j in range(nx):
@@ -297,35 +313,14 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
                 for a in range(nx):
                     t += fu[a, i] * Vxx_fx[a, j]
                 Q_ux[i, j] = w * l_ux[k, i, j] + t
-        for j in range(nu):  # Cholesky L L' = Q_uu + μI, as in riccati_sweep
-            t = Q_uu[j, j] + mu
-            for a in range(j):
-                t -= L[j, a] * L[j, a]
-            if not (t > 0.0):
-                return k
-            L[j, j] = np.sqrt(t)
-            L_inv[j] = 1.0 / L[j, j]
-            for i in range(j + 1, nu):
-                t = Q_uu[i, j]
-                for a in range(j):
-                    t -= L[i, a] * L[j, a]
-                L[i, j] = t * L_inv[j]
-        for i in range(nu):
+        if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
+            return k
+        for i in range(nu):  # [K κ^(1) … κ^(s)] = −(Q_uu + μI)⁻¹ [Q_ux Q_u^(1) … Q_u^(s)]
             for c in range(nx):
                 sol[i, c] = Q_ux[i, c]
             for r in range(s_rows):
                 sol[i, nx + r] = Q_u[r, i]
-        for c in range(nx + s_rows):
-            for i in range(nu):
-                t = sol[i, c]
-                for a in range(i):
-                    t -= L[i, a] * sol[a, c]
-                sol[i, c] = t * L_inv[i]
-            for i in range(nu - 1, -1, -1):
-                t = sol[i, c]
-                for a in range(i + 1, nu):
-                    t -= L[a, i] * sol[a, c]
-                sol[i, c] = t * L_inv[i]
+        _cholesky_solve(L, L_inv, sol, nu_t)
         for i in range(nu):
             for j in range(nx):
                 K[i, j] = -sol[i, j]
