@@ -118,7 +118,8 @@ _LAYOUT = {
     "vertex_costs": (_FLOAT, 1), "vertex_xs": (_FLOAT, 3), "worst_cost": (_FLOAT, 0), "worst_vertex": (_INT, 0),
     "iterations": (_INT, 0), "solve_time_s": (_FLOAT, 0), "alpha": (_FLOAT, 0), "constraint_violation": (_FLOAT, 0),
     "status": (_STR, 0), "message": (_STR, 0), "penalty": (_FLOAT, 0), "multiplier_count": (_INT, 0),
-    "multiplier_": (_FLOAT, 1),  # multiplier_0, multiplier_1, ...: one λ vector a constraint
+    # multiplier_0, multiplier_1, ...: one λ vector a constraint, or one row a branch (the scenario tree's)
+    "multiplier_": (_FLOAT, (1, 2)),
     **{"history_" + name: ({float: _FLOAT, int: _INT, bool: _BOOL}[dtype], 1)
        for name, dtype in _HISTORY_DTYPES.items()},
     "format_version": (_INT, 0), "metadata_json": (_STR, 0), "result_names_json": (_STR, 0),
@@ -192,9 +193,11 @@ class _Members:
     def check_header(self, name: str, dtype: np.dtype, shape: tuple, kind: str, ndim: int) -> None:
         if not _dtype_is(dtype, kind):
             raise self.error(name, f"has dtype {dtype}; a result file stores it as {kind}s.")
-        if len(shape) != ndim:
+        ranks = ndim if isinstance(ndim, tuple) else (ndim,)
+        if len(shape) not in ranks:
+            rank = " or ".join(f"{r}-d" for r in ranks)
             raise self.error(name, f"is a {len(shape)}-d array of shape {tuple(shape)}; a result file stores it as a "
-                                   f"{ndim}-d array{' (a scalar)' if ndim == 0 else ''}.")
+                                   f"{rank} array{' (a scalar)' if ranks == (0,) else ''}.")
 
 
 class _ArchiveMembers(_Members):
@@ -323,6 +326,8 @@ def _read_result(members: _Members, prefix: str) -> SolveResult:
             if key in _INFINITE_IF_FAILED and status is SolverStatus.FAILED:
                 bad, what, rule = (np.isnan(array) | np.isneginf(array), "NaN or -Inf",
                                    "numbers or +Inf (a failed solve)")
+            elif key == "alpha":  # +Inf: the epigraph form's (scenario_tree), the α → ∞ limit, has no α
+                bad, what, rule = np.isnan(array) | np.isneginf(array), "NaN or -Inf", "numbers or +Inf (alpha)"
             elif key.startswith("history_"):
                 bad, what, rule = np.isnan(array), "NaN", "numbers (±Inf at most)"
             else:

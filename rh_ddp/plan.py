@@ -35,7 +35,7 @@ from .io import ResultFileError, load_results, save_results
 from .lower_bound import vertex_optimal_costs
 from .outputs import StagedOutputs, check_distinct, check_output
 from .rollout import evaluate
-from .solver import SolveResult, VerboseLog, solve
+from .solver import SolveResult, VerboseLog, solve, uses_epigraph
 
 #: ``metadata["kind"]`` of the files :func:`plan` writes.
 RESULT_KIND = "rh-ddp plan"
@@ -109,6 +109,9 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
         limits |= contact_force_use(problem, ev.xs, ev.us, config.friction)
         if limits:
             record["limits"] = limits
+        if result.vertices.shape[0] > 1:  # which worst-case model planned it (SolverOptions.robust_model)
+            options = config.rh_options if method == "rh-ddp" else config.hs_options
+            record["robust_model"] = "epigraph" if uses_epigraph(problem, options) else "lse"
         evals[method], records[method] = ev, record
     return ds, evals, records
 
@@ -340,6 +343,10 @@ def format_plan_report(report: dict) -> str:
              f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D"
              + (f" (a fall: {rule_text})" if rule_text else "") + ":", "",
              format_table(report["results"], extra), ""]
+    for method, r in report["results"].items():  # why each solve ended, in the solver's words
+        model = f" ({r['robust_model']} worst case)" if "robust_model" in r else ""
+        lines.append(f"{method}{model}: {r['status']}: {r['message']}")
+    lines.append("")
     if "bound" in report:
         b = report["bound"]
         lines.append(f"lower bound on any policy's worst case (the plans that know d, per vertex): "

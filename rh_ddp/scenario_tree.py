@@ -212,6 +212,18 @@ class TreeLagrangian(AugmentedLagrangian):
                 V_xx = V_xx + weight * self.rho * G.T @ G
         return np.ascontiguousarray(V_x_rows), np.ascontiguousarray(V_xx)
 
+    def resume(self, lams, rho: float) -> None:
+        """Start from a warm start's multipliers: each λ (branches, ng) as it is, or (ng,) — one multiplier for
+        every branch, a plan without the tree's — copied to each branch; ρ raised to the warm start's. Multipliers
+        of another problem's constraints (other sizes) are left out."""
+        if len(lams) != len(self.lams):
+            return
+        given = [np.asarray(lam, dtype=float) for lam in lams]
+        if any(lam.shape not in (own.shape, own.shape[1:]) for lam, own in zip(given, self.lams)):
+            return
+        self.lams = [np.broadcast_to(lam, own.shape).copy() for lam, own in zip(given, self.lams)]
+        self.rho = max(self.rho, float(rho))
+
     def update(self, X: np.ndarray, previous_violation: float) -> None:
         """λ_b ← λ_b + ρ g(x_b) for every branch b (its first leaf's state), then raise ρ if the violation did not
         fall by the factor ``violation_decrease``."""
@@ -340,11 +352,14 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         return out
 
     # -- the loop ----------------------------------------------------------------------------------------------
-    def solve(self, warm: Policy):
+    def solve(self, warm: Policy, multipliers=None):
         """From the warm-start policy (every branch starts with it), the SQP iterations; with step constraints an
         augmented-Lagrangian outer loop around them (as :func:`rh_ddp.solver.solve` runs one around DDPSolver), the
-        tree policy kept from one outer iteration to the next."""
+        tree policy kept from one outer iteration to the next. ``multipliers``: (λ list, ρ) of a warm-start result,
+        each λ one per branch or one for every branch (a nominal plan's), to resume from."""
         p, opts = self.problem, self.options
+        if self.terms and multipliers is not None:
+            self.terms.resume(*multipliers)
         t0 = time.perf_counter()
         L = self.tree.num_leaves
         Ks_it = np.repeat(warm.Ks[None], L, axis=0)

@@ -49,7 +49,11 @@ The horizon is a sequence of nodes (:mod:`rh_ddp.problem`): the backward pass is
 segments in reverse, the forward pass one loop over them forward, and a reset node has no control (its gains and
 feed-forward are zero). Any number of reset nodes may have D = {0}; the robust update handles one reset node whose
 D has several vertices. :func:`solve` plans through several uncertain impacts with
-:class:`rh_ddp.scenario_tree.ScenarioTreeSolver` (the worst case over the scenario tree, in epigraph form).
+:class:`rh_ddp.scenario_tree.ScenarioTreeSolver` (the worst case over the scenario tree, in epigraph form), and
+through one with it too when ``SolverOptions.robust_model`` asks for the epigraph: near a minimax optimum two
+vertices tie, and the log-sum-exp model of this solver, expanded about one of them, either mistakes which is worst
+(the other vertices' values are Taylor expansions at their offsets) or, with the β that keeps it an
+over-approximation, allows no step (README, "Why RH-DDP's line search stops").
 """
 
 from __future__ import annotations
@@ -72,6 +76,7 @@ from .riccati import ControlBox, riccati_sweep
 from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 
 BACKENDS = ("numba",)
+ROBUST_MODELS = ("lse", "epigraph", "auto")
 
 
 _LINE_SEARCH_FAILED = "the line search found no decrease"
@@ -107,6 +112,12 @@ class SolverOptions:
     # softmax saturates far from the balance of the vertices (β ~ |ΔB|²/gap); the line search on the true worst case
     # keeps every accepted iterate a decrease either way.
     adaptive_beta: bool = False
+    # How rh_ddp.solve takes the worst case over one uncertain reset's vertices: "lse", the paper's log-sum-exp
+    # surrogate with α annealing and β (DDPSolver); "epigraph", the minimax SQP of rh_ddp.scenario_tree, which
+    # holds the max exactly by a QP over the vertices' weights, each vertex's value expanded along its own rollout
+    # (no α, no β; no control bounds yet); "auto", the epigraph unless the problem has control bounds. Several
+    # uncertain resets always take the epigraph (the scenario tree).
+    robust_model: str = "lse"
 
     def __post_init__(self):
         if self.backend == "numpy":
@@ -115,6 +126,8 @@ class SolverOptions:
                               '(tests/reference_kernels.py); leave backend out or set it to "numba".')
         if self.backend not in BACKENDS:
             raise OptionError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}.")
+        if self.robust_model not in ROBUST_MODELS:
+            raise OptionError(f"robust_model must be one of {', '.join(ROBUST_MODELS)}, got {self.robust_model!r}.")
         if self.beta_rule not in BETA_RULES:
             raise OptionError(f"beta_rule must be one of {', '.join(BETA_RULES)}, got {self.beta_rule!r}.")
         positive = ("alpha0", "alpha_max", "tol", "min_step", "reg_max", "reg_factor")
@@ -564,7 +577,7 @@ class DDPSolver(LevenbergMarquardt):
         it = self.iterate
         X, U, w = it.X, it.U, it.w
         n, m = p.horizon, seg.lo
-        lower, upper = p.u_bounds
+        lower, upper = self._box.lower, self._box.upper  # ±inf without bounds
         after = [s for s in p.segments if s.lo > m]
         ks = np.array([k for s in after if s.node.has_control for k in range(s.lo, s.hi)], dtype=int)
         u_new = np.array([[U[w, k] + self.kappas[k] + self.Ks[k] @ p.state.difference(X[w, k], X[i, k])
@@ -756,6 +769,17 @@ def _warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | No
     return warm, multipliers
 
 
+def uses_epigraph(problem: HybridProblem, options: SolverOptions) -> bool:
+    """Whether :func:`solve` plans ``problem`` with the scenario tree's minimax SQP (several uncertain resets, or
+    one with ``robust_model`` "epigraph", or "auto" without control bounds) rather than the paper's RH-DDP."""
+    uncertain = len(problem.uncertain_resets)
+    if uncertain > 1:
+        return True
+    if uncertain == 0:
+        return False
+    return options.robust_model == "epigraph" or (options.robust_model == "auto" and problem.u_bounds is None)
+
+
 def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None = None,
           callback: Callable[[IterationInfo], None] | list | None = None, verbose: bool = False,
           constraint_options: ConstraintOptions | None = None, *, us_init=None) -> SolveResult:
@@ -767,6 +791,8 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     :class:`IterationInfo` after every iteration (a list of callables is accepted); ``verbose`` adds
     :class:`VerboseLog` on stderr. A problem with step constraints is solved by an augmented-Lagrangian outer
     loop (:mod:`rh_ddp.constraints`) around the DDP; the iteration cap counts DDP iterations over all of it.
+    Several uncertain resets, or one with ``options.robust_model`` "epigraph" (or "auto" without control bounds),
+    are planned by :class:`rh_ddp.scenario_tree.ScenarioTreeSolver` instead (:func:`uses_epigraph`).
     ``us_init`` is the earlier name of ``warm_start``, still accepted.
     """
     opts = options or SolverOptions()
@@ -778,10 +804,10 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
-    if len(problem.uncertain_resets) > 1:  # several uncertain impacts: the scenario tree (rh_ddp.scenario_tree)
+    if uses_epigraph(problem, opts):  # the minimax SQP over the scenario tree (rh_ddp.scenario_tree)
         from .scenario_tree import ScenarioTreeSolver
 
-        return ScenarioTreeSolver(problem, opts, callbacks, constraint_options).solve(warm)
+        return ScenarioTreeSolver(problem, opts, callbacks, constraint_options).solve(warm, warm_multipliers)
     if not problem.constraints:
         return DDPSolver(problem, opts, callbacks).solve(warm)
     return _solve_constrained(problem, warm, warm_multipliers, opts, callbacks, constraint_options)

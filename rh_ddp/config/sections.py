@@ -425,6 +425,8 @@ def _solver_options(method: str, values: dict, override: dict, table: Table) -> 
     """SolverOptions from the merged [solver] and [solver.hs|rh] values, each type-checked first (naming its key:
     ``from_mapping`` names an unknown one with the known ones)."""
     defaults = SolverOptions()
+    if method == "rh":  # plans take the minimax SQP where it applies (no control bounds): README, [solver]
+        values.setdefault("robust_model", "auto")
     for name, value in values.items():
         where = f"[solver.{method}] {name}" if name in override else f"[solver] {name}"
         default = getattr(defaults, name, None)

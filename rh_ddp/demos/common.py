@@ -3,6 +3,7 @@ figures drawn (or, with the reason, the ones that could not be drawn)."""
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -26,7 +27,7 @@ def method_record(result: SolveResult, grid: Evaluation, nominal_cost: float, co
         "solve_time_s": float(result.solve_time_s),
         "status": result.status.value,
         "message": result.message,
-        "final_alpha": float(result.alpha),
+        "final_alpha": float(result.alpha) if math.isfinite(result.alpha) else None,  # the epigraph has no α
     }
     if constrained:
         record["constraint_violation"] = float(result.constraint_violation)

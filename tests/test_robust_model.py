@@ -1,0 +1,115 @@
+"""``SolverOptions.robust_model``: one uncertain reset planned by the scenario tree's minimax SQP (the epigraph form)
+instead of the paper's log-sum-exp, where it applies; what plans choose by default, and what a result file keeps.
+
+The epigraph form holds the max over the vertices exactly (a QP over their weights, each vertex's value expanded
+along its own rollout), so it needs no α and no β; the log-sum-exp expands every vertex about the worst one's
+trajectory. References are independent: the exact minimax of ``lq_reference`` (convex duality, no solver code).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from rh_ddp import (ControlBounds, HybridProblem, LinearStateConstraint, SolverOptions, double_integrator_problem,
+                    evaluate, solve)
+from rh_ddp.config import ConfigError, parse_config
+from rh_ddp.errors import OptionError
+from rh_ddp.io import load_results, save_results
+from rh_ddp.problem import StepConstraint
+from rh_ddp.scenario_tree import ScenarioTree, TreeLagrangian
+from rh_ddp.solver import uses_epigraph
+
+from lq_reference import exact_minimax
+from test_solver_linear import F_DI, G_DI, Q_DI, QF_DI, R_DI
+
+EPIGRAPH = SolverOptions(robust_model="epigraph", tol=1e-12)
+
+
+@pytest.mark.parametrize("x0", [(-0.4162, -1.2591), (0.3, 0.8), (-1.0, 0.0)])
+def test_the_epigraph_reaches_the_exact_one_reset_minimax_in_few_iterations(x0):
+    exact, _ = exact_minimax(F_DI, G_DI, Q_DI, R_DI, QF_DI, x0, 1000, 800, np.eye(2), offsets=([0.0, 0.0], [0.0, 1.0]))
+    problem = double_integrator_problem(x0)
+    result = solve(problem, options=EPIGRAPH)
+    assert result.converged, result.message
+    assert result.worst_cost == pytest.approx(exact, rel=1e-8)
+    # the two vertices balanced at the minimax, and the one policy's closed loop is what the solver reports
+    assert np.ptp(result.vertex_costs) <= 1e-6 * exact
+    assert evaluate(problem, result.policy, result.vertices).worst_cost == pytest.approx(result.worst_cost, rel=1e-12)
+    # the gains follow the vertices' weights of the last QP (uniform at the start), so a few steps, not one; the
+    # paper's RH-DDP takes 14 at its default tolerance (1e-9, α up to 1e4)
+    assert result.iterations <= 8
+    assert math.isinf(result.alpha) and all(math.isinf(h.alpha) and h.beta == 0.0 for h in result.history)
+
+
+def test_the_default_stays_the_papers_rh_ddp():
+    result = solve(double_integrator_problem(), options=SolverOptions(max_iter=200))
+    assert SolverOptions().robust_model == "lse"
+    assert result.worst_cost == pytest.approx(321.0192611730248, rel=1e-12) and result.iterations == 14
+    assert math.isfinite(result.alpha)
+
+
+def test_which_problems_the_epigraph_plans():
+    free = double_integrator_problem()
+    bounded = free.with_control_bounds(ControlBounds.symmetric(0.5))
+    two = double_integrator_problem(reset_steps=(400, 800))
+    lse, epi, auto = (SolverOptions(robust_model=m) for m in ("lse", "epigraph", "auto"))
+    assert not uses_epigraph(free, lse) and uses_epigraph(free, epi) and uses_epigraph(free, auto)
+    assert not uses_epigraph(bounded, auto) and not uses_epigraph(bounded, lse)  # the tree holds no bounds yet
+    assert all(uses_epigraph(two, o) for o in (lse, epi, auto))                  # several resets: always the tree
+    assert not uses_epigraph(free.nominal(), epi)                                  # D = {0}: plain DDP
+
+
+def test_the_epigraph_with_control_bounds_is_refused_in_one_sentence():
+    bounded = double_integrator_problem().with_control_bounds(ControlBounds.symmetric(0.5))
+    with pytest.raises(Exception, match="control bounds are not yet supported"):
+        solve(bounded, options=SolverOptions(robust_model="epigraph"))
+    assert solve(bounded, options=SolverOptions(robust_model="auto", max_iter=3)).alpha < math.inf  # auto: the LSE
+
+
+def test_a_bad_robust_model_is_refused_naming_the_choices():
+    with pytest.raises(OptionError, match=r"robust_model must be one of lse, epigraph, auto, got 'max'"):
+        SolverOptions(robust_model="max")
+
+
+def _solo_config(extra: str = "") -> str:
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "examples" / "solo12_landing.toml").read_text()
+    return text.replace("[solver.rh]\n", "[solver.rh]\n" + extra)
+
+
+def test_plans_default_to_auto_and_the_config_names_a_bad_value():
+    assert parse_config(_solo_config()).rh_options.robust_model == "auto"
+    assert parse_config(_solo_config()).hs_options.robust_model == "lse"
+    assert parse_config(_solo_config('robust_model = "lse"\n')).rh_options.robust_model == "lse"
+    with pytest.raises(ConfigError, match=r"\[solver.rh\] robust_model must be one of lse, epigraph, auto"):
+        parse_config(_solo_config('robust_model = "minimax"\n'))
+
+
+def test_a_warm_start_s_multipliers_seed_every_branch():
+    p = double_integrator_problem(reset_steps=(400, 800))
+    c = LinearStateConstraint([[1.0, 0.0]], [0.0])
+    problem = HybridProblem(p.x0, p.nodes, p.terminal_cost, [StepConstraint(400, c), StepConstraint(p.horizon, c)])
+    tree = ScenarioTree(problem)
+    al = TreeLagrangian(problem, tree)
+    assert [lam.shape for lam in al.lams] == [(1, 1), (4, 1)]
+    al.resume([np.array([2.0]), np.array([3.0])], 1e4)  # a nominal plan's: one λ for every branch
+    assert al.lams[0].tolist() == [[2.0]] and al.lams[1].tolist() == [[3.0]] * 4 and al.rho == 1e4
+    al.resume([np.array([1.0])], 1.0)  # another problem's constraints: left out
+    assert al.lams[0].tolist() == [[2.0]] and al.rho == 1e4
+
+
+def test_an_epigraph_result_round_trips_through_a_result_file(tmp_path):
+    p = double_integrator_problem()
+    problem = HybridProblem(p.x0, p.nodes, p.terminal_cost, [StepConstraint(800, LinearStateConstraint([[1.0, 0.0]],
+                                                                                                   [0.0]))])
+    result = solve(problem, options=SolverOptions(robust_model="epigraph"))
+    assert result.multipliers is not None and result.multipliers[0].ndim == 2  # one row a branch
+    path = save_results(tmp_path / "r.npz", {"rh-ddp": result})
+    back = load_results(path)[0]["rh-ddp"]
+    assert math.isinf(back.alpha) and back.worst_cost == result.worst_cost
+    assert all(np.array_equal(a, b) for a, b in zip(back.multipliers, result.multipliers))
+    # and it warm-starts a solve that resumes at once
+    again = solve(problem, warm_start=back, options=SolverOptions(robust_model="epigraph"))
+    assert again.worst_cost <= result.worst_cost * (1 + 1e-9) and again.iterations <= 2
