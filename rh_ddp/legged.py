@@ -1626,6 +1626,84 @@ def lift_to_touchdown(model: pin.Model, x0, frames: Sequence[str], steps: int, g
     return lifted, failed
 
 
+def raise_frames(model: pin.Model, q, frames: Sequence[str], fixed_frames: Sequence[str], height: float,
+                 contact_type: str = "3d", iterations: int = 50, damping: float = 1e-10,
+                 tol: float = 1e-10) -> tuple[np.ndarray, str | None]:
+    """(q with each frame of ``frames`` at z = ``height`` and its x, y (and, for 6-D contacts, its orientation)
+    where they were, None): inverse kinematics by damped Gauss–Newton on the joints that move ``frames`` but move
+    no frame of ``fixed_frames`` and are not a free-flyer root, so the base and the fixed frames stay exactly
+    where they are. A leg with fewer such joints than the rows of its frame's task (Solo8's two joints against
+    x, y, z) is asked for its height alone. (q as reached, the reason in a few words) when the heights are not
+    reached to 1e-7 m, or a joint leaves its URDF limits.
+
+    Gauss–Newton: δq = −Jᵀ(J Jᵀ + λI)⁻¹ e on the selected joints' columns of the frames' Jacobians (world-aligned,
+    at the frames), stepped on the manifold by ``pin.integrate``."""
+    model = as_pin_model(model)
+    q = np.array(q, dtype=float)
+    data = model.createData()
+    if not frames:
+        return q, None
+    ids = [frame_id(model, f) for f in frames]
+    fixed_joints = set()
+    for f in fixed_frames:
+        fixed_joints |= set(model.supports[model.frames[frame_id(model, f)].parentJoint])
+    root = 1 if has_free_flyer(model) else None
+    pin.framesForwardKinematics(model, data, q)
+    targets, columns, rows = [], [], []
+    for name, fid in zip(frames, ids):
+        joints = [j for j in model.supports[model.frames[fid].parentJoint]
+                  if j != 0 and j != root and j not in fixed_joints]
+        cols = [i for j in joints for i in range(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)]
+        if not cols:
+            return q, f"no joint moves {name!r} without moving the base or a frame of the stance"
+        task = {"6d": [0, 1, 2, 3, 4, 5], "planar_xz": [0, 2]}.get(contact_type, [0, 1, 2])
+        rows.append(task if len(cols) >= len(task) else [2])
+        placement = data.oMf[fid].copy()
+        placement.translation[2] = height
+        targets.append(placement)
+        columns.extend(cols)
+    columns = sorted(set(columns))
+
+    def errors():
+        pin.framesForwardKinematics(model, data, q)
+        out = []
+        for fid, target, task in zip(ids, targets, rows):
+            now = data.oMf[fid]
+            e = np.concatenate([now.translation - target.translation,
+                                pin.log3(now.rotation @ target.rotation.T)])  # world-aligned, as the Jacobian
+            out.append(e[task])
+        return out
+
+    for _ in range(iterations):
+        e = errors()
+        if max(float(np.abs(r).max()) for r in e) < tol:
+            break
+        pin.computeJointJacobians(model, data, q)
+        J = np.vstack([pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[task][:, columns]
+                       for fid, task in zip(ids, rows)])
+        e = np.concatenate(e)
+        step = np.zeros(model.nv)
+        step[columns] = -J.T @ np.linalg.solve(J @ J.T + damping * np.eye(len(e)), e)
+        q = pin.integrate(model, q, step)
+        if not np.all(np.isfinite(q)):
+            return q, "the inverse kinematics diverged"
+    pin.framesForwardKinematics(model, data, q)
+    reached = [data.oMf[fid].translation[2] for fid in ids]
+    worst = int(np.argmax(np.abs(np.array(reached) - height)))
+    if abs(reached[worst] - height) > 1e-7:
+        return q, (f"{frames[worst]!r} gets no higher than z = {reached[worst]:.4g} m (the leg's joints cannot "
+                   f"reach z = {height:.4g} m)")
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        if joint.nq != joint.nv or joint.idx_v not in columns:
+            continue
+        lo, hi = model.lowerPositionLimit[joint.idx_q], model.upperPositionLimit[joint.idx_q]
+        value = q[joint.idx_q]
+        if (np.isfinite(lo) and value < lo - 1e-9) or (np.isfinite(hi) and value > hi + 1e-9):
+            return q, f"joint {model.names[j]!r} would leave its limits [{lo:.4g}, {hi:.4g}] (at {value:.4g})"
+    return q, None
+
+
 def unnormalised_joint(model: pin.Model, q, tol: float = 1e-6) -> tuple[str, int, int, str] | None:
     """The first joint whose normalised coordinates in q (a free-flyer's or spherical joint's quaternion, an
     unbounded revolute or planar joint's (cos θ, sin θ)) do not have unit norm, joint by joint with Pinocchio's

@@ -135,6 +135,16 @@ CASES: dict[str, dict[str, list[Case]]] = {
                         C('["0", 0, 0]')],
         "lift_to_touchdown": [C("1"), C('"true"'), C("true", (("contacts", "before", '["FL_FOOT"]'),)),
                               C("true", (("initial_state", "x0", None),), base=WALKER, names=NEEDS_FLOATING)],
+        # the Solo12 landing with its hind feet down and its front feet to be lifted (lift_to_touchdown off)
+        "swing_clearance": [C(v, (("initial_state", "lift_to_touchdown", None), ("initial_state", "velocity", None),
+                                  ("contacts", "before", '["HL_FOOT", "HR_FOOT"]'),
+                                  ("contacts", "impact", '["FL_FOOT", "FR_FOOT"]')))
+                            for v in ("-0.03", "0", "nan", '"3 cm"', "1.0", "[0.03]")]
+                           + [C("0.03"),  # with lift_to_touchdown, which lifts the whole robot instead
+                              C("0.03", (("initial_state", "lift_to_touchdown", None),
+                                         ("initial_state", "velocity", None),
+                                         ("contacts", "before", '["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]'),
+                                         ("contacts", "impact", '["FL_FOOT"]')))],  # no swing frame
     },
     "costs": {
         "state_weights": [C('"1"'), C("-1.0"), C("nan"), C("[1.0, 2.0]"), C("{ joint = 1.0 }"),

@@ -271,8 +271,10 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, t
     if init.base_offset is not None:
         q0[:3] += init.base_offset
         _checked_configuration(q0, "[initial_state] configuration + base_offset", table, model, legged)
-    x0 = np.concatenate([q0, v0])
     ground = _ground_height(contacts, q0, model, legged)
+    if init.swing_clearance is not None:
+        q0 = _swing_lifted(q0, ground, init.swing_clearance, table, robot, contacts, legged)
+    x0 = np.concatenate([q0, v0])
     if init.lift_to_touchdown:
         x0 = _lifted(x0, ground, table, robot, contacts, timing, timing_t, x0_keys, modes, legged)
     _check_ground(contacts, x0[:nq], ground, model, legged)
@@ -295,6 +297,23 @@ def _lifted(x0: np.ndarray, ground: float, table: Table, robot: _Robot, contacts
                                     f"[timing] reset_step = {m} steps of dt = {timing.dt:g} s down to [contacts] "
                                     f"ground_height = {ground:g})", table, model, legged)
     return x0
+
+
+def _swing_lifted(q0: np.ndarray, ground: float, clearance: float, table: Table, robot: _Robot,
+                  contacts: _Contacts, legged) -> np.ndarray:
+    """q0 with the swing frames (those of [contacts] impact not in before) raised to ``clearance`` above the ground
+    by [initial_state] swing_clearance: inverse kinematics on the joints that move them and not the stance
+    (:func:`rh_ddp.legged.raise_frames`), the base and the stance frames where they were."""
+    before = contacts.section.before
+    swing = [f for f in contacts.section.impact if f not in before]
+    if not swing:
+        table.fail("[initial_state] swing_clearance lifts the frames of [contacts] impact that are not in [contacts] "
+                   "before, and there are none")
+    q, why = legged.raise_frames(robot.model, q0, swing, before, ground + clearance, contact_type=contacts.type)
+    if why is not None:
+        table.fail(f"[initial_state] swing_clearance = {clearance:g} m cannot be reached from the configuration: {why}")
+    return _checked_configuration(q, "the configuration [initial_state] swing_clearance lifts the swing frames to",
+                                  table, robot.model, legged)
 
 
 def _ground_height(contacts: _Contacts, q: np.ndarray, model, legged) -> float:

@@ -155,8 +155,8 @@ class ContactsSection(Section):
     """``[contacts]``: the contact frames before and after the impact, their type, the projection and the
     relabelling (frame names are checked against the model when the config is built). ``ground_height``: the
     ground's z (m), or "feet": the lowest frame of ``before``, ``after`` and ``impact`` at the initial
-    configuration, before any ``[initial_state] lift_to_touchdown``. Either way, at x0 (after the lift) every frame
-    of ``before`` must be at the ground and no frame of ``impact`` below it, within
+    configuration, before any ``[initial_state] lift_to_touchdown`` or ``swing_clearance``. Either way, at x0
+    (after the lift) every frame of ``before`` must be at the ground and no frame of ``impact`` below it, within
     :data:`~rh_ddp.config.values.GROUND_TOL` (checked when the config is built)."""
 
     TITLE: ClassVar[str] = "contacts"
@@ -280,12 +280,18 @@ class InitialStateSection(Section):
     velocity: np.ndarray | None = key(_numbers(bound=MAX_SPEED, why=WHY_SPEED))
     base_offset: np.ndarray | None = key(_numbers(3, bound=MAX_DISTANCE, why=WHY_DISTANCE))
     lift_to_touchdown: bool = key(_boolean, False)
+    # m above the ground: the impact frames not in [contacts] before start lifted by inverse kinematics (a step's
+    # swing foot), so a stepping task needs no hand-computed configuration
+    swing_clearance: float | None = key(_number(positive=True, bound=MAX_DISTANCE, why=WHY_DISTANCE))
 
     def check(self, table: Table) -> None:
         if table.has("x0"):
             others = [k for k in table.data if k != "x0"]
             if others:
                 table.fail(f"[initial_state] x0 gives the whole state; drop {others[0]}")
+        if self.swing_clearance is not None and self.lift_to_touchdown:
+            table.fail("[initial_state] swing_clearance lifts the swing feet of a stance, lift_to_touchdown the whole "
+                       "robot in free flight: give one of them")
 
 
 # -- [costs] -------------------------------------------------------------------------------------------------------
