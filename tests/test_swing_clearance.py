@@ -1,6 +1,6 @@
 """``[initial_state] swing_clearance``: a step's swing feet start lifted by inverse kinematics, the stance and the
 base left where they are (:func:`rh_ddp.legged.raise_frames`), and a value that cannot be reached is refused in one
-sentence naming the key. The zoo's configs (``examples/zoo/``) all load. Nothing is solved."""
+sentence naming the key. Nothing is solved."""
 
 from __future__ import annotations
 
@@ -102,8 +102,3 @@ def test_a_misspelt_frame_gets_its_close_matches_naming_the_key():
     message = _refusal(set_key(FRONT, "contacts", "impact", '["FL_FOT", "FR_FOOT"]'))
     assert "[contacts] impact" in message and "did you mean 'FL_FOOT'" in message, message
 
-
-@pytest.mark.parametrize("path", sorted(ZOO.glob("*.toml")), ids=lambda p: p.stem)
-def test_every_zoo_config_loads(path):
-    config = parse_config(path.read_text(), base_dir=ZOO, source=path.name)
-    assert config.problem.horizon >= 2 and config.grid_points == 5

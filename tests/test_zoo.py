@@ -1,0 +1,62 @@
+"""The robot zoo (``examples/zoo/``, ``python -m benchmarks.zoo``): every config loads (nothing is solved), and the
+runner's table shortens the solver's messages, rewrites the grid and reports an error as a row."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from benchmarks import zoo
+from rh_ddp.config import parse_config
+
+CONFIGS = sorted(zoo.ZOO.glob("*.toml"))
+
+
+def test_the_zoo_has_six_robots_and_each_task():
+    robots = {zoo.robot_and_task(p)[0] for p in CONFIGS}
+    assert {"solo12", "anymal", "hyq", "bolt", "talos_legs"} <= robots and len(robots) >= 6
+    tasks = {zoo.robot_and_task(p) for p in CONFIGS}
+    assert all((robot, "landing") in tasks for robot in robots)
+    assert all((robot, "step") in tasks for robot in ("bolt", "talos_legs"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_every_zoo_config_loads(path):
+    config = parse_config(path.read_text(), base_dir=zoo.ZOO, source=path.name)
+    assert config.problem.horizon >= 2 and config.grid_points == zoo.DEFAULT_GRID
+    doc = tomllib.loads(path.read_text())
+    if doc["contacts"]["before"]:  # a step: some feet down, the others touching down from swing_clearance
+        assert doc["initial_state"]["swing_clearance"] > 0
+        assert not set(doc["contacts"]["impact"]) & set(doc["contacts"]["before"])
+
+
+def test_with_grid_replaces_or_adds_the_grid():
+    text = CONFIGS[0].read_text()
+    assert tomllib.loads(zoo.with_grid(text, 7))["evaluation"]["grid"] == 7
+    assert tomllib.loads(zoo.with_grid("[robot]\nname = 'solo12'\n", 3))["evaluation"]["grid"] == 3
+
+
+@pytest.mark.parametrize("status, message, short", [
+    ("converged", "expected reduction below tolerance; constraints held to 2e-05 after 5 outer iteration(s)",
+     "converged"),
+    ("failed", "the line search found no decrease (expected 17.3) up to regularisation 1e+09", "failed: no decrease"),
+    ("failed", "the line search found no decrease (expected 3.67) up to regularisation 1e+09; the step 0.0002 gave "
+               "NaN or Inf (...); worst case 26.9x the lower bound: the feedback policy cannot absorb this "
+               "disturbance (...)", "failed: NaN trial step, >1.5x bound"),
+    ("converged", "worst case within 0.43 % of the lower bound, where no policy does better (the solver ended: ...)",
+     "converged: at the bound"),
+    ("max-iterations", "constraint violation 0.0002 above tolerance 0.0001 after 5 outer iteration(s)",
+     "max-iterations: constraints not held"),
+])
+def test_short_message(status, message, short):
+    assert zoo.short_message({"status": status, "message": message}) == short
+
+
+def test_a_refused_config_is_a_row_not_a_crash(tmp_path):
+    bad = tmp_path / "solo12_bad.toml"
+    bad.write_text("[robot]\nname = 'solo13'\n")
+    row = zoo.plan_one(bad, None, tmp_path)
+    assert row["robot"] == "solo12" and row["task"] == "bad" and "solo13" in row["error"]
+    assert "error: " in zoo.format_row(row)
