@@ -7,9 +7,9 @@ The table has one row per config: the robot, the task (the file's name after the
 status with the solver's message in a few words, iterations, falls on the grid and worst and nominal costs; then
 RH-DDP's worst case and nominal cost against HS-DDP's (the trade-off), each method's worst case over the lower
 bound, and the wall time of the whole plan. A config that is refused or raises is a row with its error, and the
-run goes on. ``--grid N`` evaluates every config on an N x N grid instead of its own (the zoo's configs say 11, as the
-Solo12 example; the whole zoo takes about a minute and a half on two cores); ``--only PATTERN`` keeps the configs whose file name contains it;
-``--json FILE`` writes every report (or error) as well.
+run goes on. ``--grid N`` evaluates every config on an N x N grid instead of its own (the zoo's configs say 11,
+as the Solo12 example; the whole zoo takes about a minute and a half on two cores); ``--only PATTERN`` keeps the
+configs whose file name contains it; ``--json FILE`` writes every report (or error) as well.
 """
 
 from __future__ import annotations
