@@ -1,4 +1,4 @@
-"""``python -m benchmarks.zoo [--only PATTERN] [--json FILE] [--grid N]``: every config in ``examples/zoo/``
+"""``python -m benchmarks.zoo [--only PATTERN] [--json FILE] [--grid N] [--robust-model MODEL]``: every config in ``examples/zoo/``
 planned as ``rh-ddp plan`` plans it, in one table.
 
 Each config goes through :func:`rh_ddp.plan.plan`, the function the command line calls (HS-DDP, RH-DDP warm-started
@@ -9,7 +9,8 @@ RH-DDP's worst case and nominal cost against HS-DDP's (the trade-off), each meth
 bound, and the wall time of the whole plan. A config that is refused or raises is a row with its error, and the
 run goes on. ``--grid N`` evaluates every config on an N x N grid instead of its own (the zoo's configs say 11,
 as the Solo12 example; the whole zoo takes about a minute and a half on two cores); ``--only PATTERN`` keeps the
-configs whose file name contains it; ``--json FILE`` writes every report (or error) as well.
+configs whose file name contains it; ``--json FILE`` writes every report (or error) as well; ``--robust-model lse`` plans RH-DDP with the paper's
+log-sum-exp instead of the configs' default (README, "Why RH-DDP's line search stops").
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pathlib import Path
 
 from rh_ddp.errors import RhDdpError
 from rh_ddp.plan import plan
+from rh_ddp.solver import ROBUST_MODELS
 
 ZOO = Path(__file__).resolve().parents[1] / "examples" / "zoo"
 METHODS = (("hs-ddp", "HS"), ("rh-ddp", "RH"))
@@ -50,21 +52,26 @@ def short_message(record: dict) -> str:
     return record["status"] + (": " + ", ".join(reasons) if reasons else "")
 
 
-def with_grid(text: str, grid: int) -> str:
-    """The config's text with ``[evaluation] grid = grid`` (its line replaced, else added to the section, else the
-    section appended)."""
+def with_key(text: str, section: str, key: str, value: str) -> str:
+    """The config's text with ``[section] key = value`` (value as TOML: its line replaced, else added to the
+    section, else the section appended)."""
     lines = text.splitlines()
     try:
-        start = lines.index("[evaluation]")
+        start = lines.index(f"[{section}]")
     except ValueError:
-        return text + f"\n[evaluation]\ngrid = {grid}\n"
+        return text + f"\n[{section}]\n{key} = {value}\n"
     end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("[")), len(lines))
-    at = next((i for i in range(start + 1, end) if re.match(r"grid\s*=", lines[i])), None)
+    at = next((i for i in range(start + 1, end) if re.match(rf"{key}\s*=", lines[i])), None)
     if at is None:
-        lines.insert(start + 1, f"grid = {grid}")
+        lines.insert(start + 1, f"{key} = {value}")
     else:
-        lines[at] = f"grid = {grid}"
+        lines[at] = f"{key} = {value}"
     return "\n".join(lines) + "\n"
+
+
+def with_grid(text: str, grid: int) -> str:
+    """The config's text with ``[evaluation] grid = grid``."""
+    return with_key(text, "evaluation", "grid", str(grid))
 
 
 def robot_and_task(path: Path) -> tuple[str, str]:
@@ -74,16 +81,19 @@ def robot_and_task(path: Path) -> tuple[str, str]:
     return robot, task
 
 
-def plan_one(path: Path, grid: int | None, folder: Path) -> dict:
+def plan_one(path: Path, grid: int | None, folder: Path, robust_model: str | None = None) -> dict:
     """{"config", "robot", "task", "report" or "error", "time_s"}: one config planned through rh_ddp.plan.plan.
-    With ``grid`` the config is planned from a copy in ``folder`` with that grid (the zoo's configs name their
-    robots, so no relative path breaks)."""
+    With ``grid`` (or ``robust_model``) the config is planned from a copy in ``folder`` with that grid (or
+    ``[solver.rh] robust_model``; the zoo's configs name their robots, so no relative path breaks)."""
     robot, task = robot_and_task(path)
     row = {"config": str(path), "robot": robot, "task": task}
     source = path
-    if grid is not None:
+    if grid is not None or robust_model is not None:
+        text = path.read_text(encoding="utf-8")
+        text = text if grid is None else with_grid(text, grid)
+        text = text if robust_model is None else with_key(text, "solver.rh", "robust_model", f'"{robust_model}"')
         source = folder / path.name
-        source.write_text(with_grid(path.read_text(encoding="utf-8"), grid), encoding="utf-8")
+        source.write_text(text, encoding="utf-8")
     t0 = time.perf_counter()
     try:
         row["report"] = plan(source, folder / f"{path.stem}.npz", force=True)
@@ -139,6 +149,9 @@ def main(argv=None) -> int:
     parser.add_argument("--only", help="plan only the configs whose file name contains PATTERN")
     parser.add_argument("--json", metavar="FILE", help="write every report (or error) to FILE")
     parser.add_argument("--grid", type=int, metavar="N", help="evaluate on an N x N grid instead of each config's")
+    parser.add_argument("--robust-model", choices=ROBUST_MODELS,
+                        help="plan RH-DDP with this [solver.rh] robust_model instead of each config's (\"lse\": the "
+                             "paper's log-sum-exp)")
     args = parser.parse_args(argv)
     if args.grid is not None and args.grid < 2:
         parser.error("--grid must be at least 2 (the vertices of D)")
@@ -149,7 +162,7 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="rh-ddp-zoo.") as folder:
         for path in paths:
-            rows.append(plan_one(path, args.grid, Path(folder)))
+            rows.append(plan_one(path, args.grid, Path(folder), args.robust_model))
             print(f"{path.name}: {rows[-1]['time_s']:.1f} s" + (" (error)" if "error" in rows[-1] else ""),
                   file=sys.stderr, flush=True)
     total = time.perf_counter() - t0

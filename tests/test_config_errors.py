@@ -198,6 +198,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "reg_factor": [C("1.0"), C("0.5"), C("nan")],
         "backend": [C('"numpy"'), C('"torch"'), C("3")],
         "adaptive_beta": [C("1"), C('"true"')],
+        "robust_model": [C('"max"'), C("1"), C('["lse"]')],
     },
     "evaluation": {
         "grid": [C("1"), C("0"), C("11.0"), C('"11"'), C("true"), C("nan"), C("-11")],

@@ -8,8 +8,22 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import zoo
 from rh_ddp.config import parse_config
+
+
+def _load_zoo():
+    """benchmarks/zoo.py by its path: the tests run with -P, so the checkout (and its benchmarks/) is not on
+    sys.path."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "zoo.py"
+    spec = importlib.util.spec_from_file_location("rh_ddp_zoo_runner", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+zoo = _load_zoo()
 
 CONFIGS = sorted(zoo.ZOO.glob("*.toml"))
 
@@ -36,6 +50,14 @@ def test_with_grid_replaces_or_adds_the_grid():
     text = CONFIGS[0].read_text()
     assert tomllib.loads(zoo.with_grid(text, 7))["evaluation"]["grid"] == 7
     assert tomllib.loads(zoo.with_grid("[robot]\nname = 'solo12'\n", 3))["evaluation"]["grid"] == 3
+
+
+def test_the_robust_model_override_reaches_the_config():
+    text = CONFIGS[0].read_text()
+    for model in ("lse", "epigraph"):
+        edited = zoo.with_key(text, "solver.rh", "robust_model", f'"{model}"')
+        assert tomllib.loads(edited)["solver"]["rh"]["robust_model"] == model
+        assert parse_config(edited, base_dir=zoo.ZOO).rh_options.robust_model == model
 
 
 @pytest.mark.parametrize("status, message, short", [

@@ -350,6 +350,21 @@ def _check_ground(contacts: _Contacts, q0: np.ndarray, ground: float, model, leg
                    f"{GROUND_TOL:g} m below it){hint}")
 
 
+#: ``[costs] control_weights = "mass"`` (the default): R = this × (2.5 kg / M)² on every actuated joint, M the
+#: robot's total mass. The torques a robot needs grow with its weight, so a fixed R lets the torque term dominate a
+#: heavy robot's cost (ANYmal, HyQ) or vanish on a light one; scaled by M⁻², R·u² stays the same share of the cost,
+#: and at Solo12's 2.5 kg it is the 1e-2 its example was tuned with (README, "Choosing weights").
+MASS_SCALED_CONTROL_WEIGHT = 1e-2
+REFERENCE_MASS = 2.5  # kg, Solo12
+
+
+def control_weight_for_mass(model) -> float:
+    """The default control weight of a robot (:data:`MASS_SCALED_CONTROL_WEIGHT`)."""
+    import pinocchio as pin
+
+    return MASS_SCALED_CONTROL_WEIGHT * (REFERENCE_MASS / float(pin.computeTotalMass(model))) ** 2
+
+
 @dataclass
 class _Costs:
     """[costs], built: legged_problem's cost arguments and the references the warm start pulls towards."""
@@ -369,7 +384,13 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: T
               else dict(zip(_FIXED_BLOCKS, (nv, nv))))
     Q = weight_matrix(costs.state_weights, 2 * nv, "[costs] state_weights", table, blocks)
     Qf = weight_matrix(costs.terminal_weights, 2 * nv, "[costs] terminal_weights", table, blocks)
-    r = weight_diagonal(costs.control_weights, nu, "[costs] control_weights", table)
+    if isinstance(costs.control_weights, str):
+        if costs.control_weights != "mass":
+            table.fail(f"[costs] control_weights must be a number, nu = {nu} numbers or \"mass\", got "
+                       f"{costs.control_weights!r}")
+        r = np.full(nu, control_weight_for_mass(robot.model))
+    else:
+        r = weight_diagonal(costs.control_weights, nu, "[costs] control_weights", table)
     if np.any(r <= 0):
         table.fail("[costs] control_weights must be positive (the control weight R must be definite)")
     for targets in (costs.frame_targets, costs.terminal_frame_targets):

@@ -356,7 +356,7 @@ class CostsSection(Section):
 
     TITLE: ClassVar[str] = "costs"
     state_weights: Any = key(_raw, 0.0)
-    control_weights: Any = key(_raw, 1e-3)
+    control_weights: Any = key(_raw, "mass")  # "mass": rh_ddp.config.build.MASS_SCALED_CONTROL_WEIGHT
     terminal_weights: Any = key(_raw, 1.0)
     reference_configuration: Any = key(_raw)
     reference_velocity: np.ndarray | None = key(_numbers(bound=MAX_SPEED, why=WHY_SPEED))
