@@ -59,7 +59,9 @@ linearly independent (at most ndx + 1 branches between two resets, always so for
 vertices) the one policy reproduces every leaf of the tree exactly, through nonlinear dynamics too; after the last
 reset of a linear-quadratic problem every leaf follows the same affine law, so any number of leaves is reproduced.
 Otherwise the gains are a least-squares fit, and the result reports the compressed policy's own worst case
-(closed loop, under every leaf), with the tree's in the message.
+(closed loop, under every leaf), with the tree's in the message. The fit is truncated where the offsets are nearly
+dependent (pinv's rcond, the best of a few on the leaves and on points inside the disturbance sets): an exact fit
+through nearly dependent offsets reproduces every leaf with gains that throw a disturbance between them far off.
 
 **Step constraints** (a switching surface before each touchdown, terminal equalities) enter by the augmented
 Lagrangian of :mod:`rh_ddp.constraints`, with one multiplier per constraint and per branch
@@ -87,6 +89,9 @@ from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_fini
 from .solver import (DDPSolver, IterationInfo, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus, _Iterate,
                      _NonFinite, armijo_line_search, constrained_outcome, line_search_stopped, outer_iterations_done)
 
+#: The truncations of the compression's gain fit tried (relative singular values of the branches' offsets at a
+#: node, numpy.linalg.pinv's rcond), most exact first; ScenarioTreeSolver.compress keeps the best on its checks.
+COMPRESSION_RCONDS = (1e-12, 1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1)
 _HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/L: a branch no leaf weighs still has a positive Q_uu
 
 
@@ -442,7 +447,28 @@ class ScenarioTreeSolver(LevenbergMarquardt):
     # -- one trajectory with gains -----------------------------------------------------------------------------
     def compress(self, it, Ks: np.ndarray) -> Policy:
         """The tree policy as one trajectory with gains (the module docstring): the worst leaf's trajectory, its
-        gains corrected by the minimum-norm change that gives every other branch its own control."""
+        gains corrected by the minimum-norm change that gives every other branch its own control, each node's fit
+        truncated at the relative singular value ``rcond`` of the branches' offsets; of the truncations in
+        :data:`COMPRESSION_RCONDS`, the one whose worst case over the check scenarios (:meth:`check_scenarios`:
+        the leaves and points inside the disturbance sets) is least.
+
+        Why not always the exact fit: offsets that are nearly dependent (the four vertices of a box of two
+        disturbances move the state by P_d δd_i, affinely dependent but for the dynamics' curvature) ask for gains
+        that amplify that curvature (10⁵ on the walker, against 220 for the worst leaf's own): every leaf is
+        reproduced, but a disturbance between them is thrown far off (the walker at d = (0, −0.2): 165 against
+        28.1 at the vertices). Truncating those directions keeps the gains of the size the problem needs."""
+        checks = self.check_scenarios()
+        best = None
+        for rcond in COMPRESSION_RCONDS:
+            policy = self._compressed(it, Ks, rcond)
+            worst = float(np.max(self._closed_loop(policy, checks)[2]))
+            worst = worst if math.isfinite(worst) else math.inf  # a diverged check (NaN) counts as the worst
+            if best is None or worst < best[0] * (1.0 - 1e-9):  # ties: the more exact fit
+                best = (worst, policy)
+        return best[1]
+
+    def _compressed(self, it, Ks: np.ndarray, rcond: float) -> Policy:
+        """One compression of the tree policy, its gain fit truncated at ``rcond``."""
         p, tree = self.problem, self.tree
         w = it.w
         xs, us, K = it.X[w].copy(), it.U[w].copy(), Ks[w].copy()
@@ -458,19 +484,27 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 dX = p.state.difference(xs[None, ks], it.X[others, ks]).transpose(1, 0, 2)  # (T, B-1, ndx)
                 dU = (it.U[others, ks] - us[None, ks]).transpose(1, 0, 2)                    # (T, B-1, nu)
                 resid = dU - dX @ K[ks].transpose(0, 2, 1)
-                K[ks] = K[ks] + resid.transpose(0, 2, 1) @ np.linalg.pinv(dX.transpose(0, 2, 1), rcond=1e-12)
+                K[ks] = K[ks] + resid.transpose(0, 2, 1) @ np.linalg.pinv(dX.transpose(0, 2, 1), rcond=rcond)
         return Policy(xs, us, K)
+
+    def check_scenarios(self) -> np.ndarray:
+        """The scenarios a compressed policy is judged on: every leaf, the centre scenario (each reset's vertex
+        mean) and the midpoint of each leaf and the centre (inside every disturbance set, by convexity)."""
+        centre = self.leaves.mean(axis=0, keepdims=True)
+        return np.vstack([self.leaves, centre, 0.5 * (self.leaves + centre)])
+
+    def _closed_loop(self, policy: Policy, scenarios: np.ndarray):
+        """(X, U, costs) of one policy rolled out under each scenario (a row of d's, one part a reset)."""
+        if self._fast is not None:
+            return self._fast(policy, scenarios)
+        X, U = simulate(self.problem, policy, scenarios)
+        return X, U, trajectory_costs(self.problem, X, U)
 
     def _result(self, it, Ks, status, message, iterations, t0):
         p = self.problem
         tree_worst = self.tree_worst_cost = it.J
         policy = self.compress(it, Ks) if it.finite else Policy(it.X[it.w], it.U[it.w], Ks[it.w])
-        fast = self._fast
-        if fast is not None:
-            X, U, costs = fast(policy, self.leaves)
-        else:
-            X, U = simulate(p, policy, self.leaves)
-            costs = trajectory_costs(p, X, U)
+        X, U, costs = self._closed_loop(policy, self.leaves)
         X, U = hold_finite(X, U)
         w = int(np.argmax(costs))
         J = float(costs[w])

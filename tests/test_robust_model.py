@@ -7,6 +7,7 @@ trajectory. References are independent: the exact minimax of ``lq_reference`` (c
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -113,3 +114,21 @@ def test_an_epigraph_result_round_trips_through_a_result_file(tmp_path):
     # and it warm-starts a solve that resumes at once
     again = solve(problem, warm_start=back, options=SolverOptions(robust_model="epigraph"))
     assert again.worst_cost <= result.worst_cost * (1 + 1e-9) and again.iterations <= 2
+
+
+def test_one_trajectory_from_the_epigraph_holds_between_the_vertices_too():
+    """The paper's walker as a plan config: the four vertices' offsets after the impact are nearly affinely
+    dependent (a box of two disturbances), so the exact gain fit through them asked for gains of 2e5 and threw a
+    disturbance between the vertices far off (d = (0, -0.2): 165.5 against 28.085 at the vertices). The compression
+    keeps the truncation that does best on points inside D as well."""
+    from rh_ddp.plan import solve_config
+
+    config = parse_config((Path(__file__).parents[1] / "examples" / "two_link_walker.toml").read_text(),
+                          base_dir=Path(__file__).parents[1] / "examples")
+    assert uses_epigraph(config.problem, config.rh_options)
+    rh = solve_config(config)["rh-ddp"]
+    assert rh.converged, rh.message
+    grid = evaluate(config.problem, rh.policy, config.problem.disturbance_set.grid(5))
+    assert grid.worst_cost <= rh.worst_cost * (1 + 1e-9)  # the worst case is at a vertex, as for the LSE's policy
+    assert rh.worst_cost == pytest.approx(28.085153764882094, rel=1e-6)  # the paper RH-DDP's golden worst case
+    assert np.abs(rh.Ks).max() < 1e4
