@@ -1,4 +1,4 @@
-"""``python -m benchmarks.zoo [--only PATTERN] [--json FILE] [--grid N] [--robust-model MODEL]``: every config in ``examples/zoo/``
+"""``python -m benchmarks.zoo [--only PATTERN] [--json FILE] [--grid N] [--robust-model MODEL] [--nominal-weight W]``: every config in ``examples/zoo/``
 planned as ``rh-ddp plan`` plans it, in one table.
 
 Each config goes through :func:`rh_ddp.plan.plan`, the function the command line calls (HS-DDP, RH-DDP warm-started
@@ -34,7 +34,7 @@ METHODS = (("hs-ddp", "HS"), ("rh-ddp", "RH"))
 DEFAULT_GRID = 11
 
 #: The solver's messages, shortened to what they say (the first match wins); the full message is in the JSON.
-SHORT = (("within", "at the bound"), ("gave NaN or Inf", "NaN trial step"),
+SHORT = (("cannot follow the tree policy", "one trajectory cannot follow"), ("within", "at the bound"), ("gave NaN or Inf", "NaN trial step"),
          ("line search found no decrease", "no decrease"), ("reduction below tolerance", ""),
          ("iteration cap", "iteration cap"), ("constraint violation", "constraints not held"),
          ("stayed indefinite", "Q_uu indefinite"))
@@ -81,17 +81,19 @@ def robot_and_task(path: Path) -> tuple[str, str]:
     return robot, task
 
 
-def plan_one(path: Path, grid: int | None, folder: Path, robust_model: str | None = None) -> dict:
+def plan_one(path: Path, grid: int | None, folder: Path, robust_model: str | None = None,
+             nominal_weight: float | None = None) -> dict:
     """{"config", "robot", "task", "report" or "error", "time_s"}: one config planned through rh_ddp.plan.plan.
-    With ``grid`` (or ``robust_model``) the config is planned from a copy in ``folder`` with that grid (or
-    ``[solver.rh] robust_model``; the zoo's configs name their robots, so no relative path breaks)."""
+    With ``grid`` (``robust_model``, ``nominal_weight``) the config is planned from a copy in ``folder`` with that
+    grid (``[solver.rh]`` key; the zoo's configs name their robots, so no relative path breaks)."""
     robot, task = robot_and_task(path)
     row = {"config": str(path), "robot": robot, "task": task}
     source = path
-    if grid is not None or robust_model is not None:
+    if grid is not None or robust_model is not None or nominal_weight is not None:
         text = path.read_text(encoding="utf-8")
         text = text if grid is None else with_grid(text, grid)
         text = text if robust_model is None else with_key(text, "solver.rh", "robust_model", f'"{robust_model}"')
+        text = text if nominal_weight is None else with_key(text, "solver.rh", "nominal_weight", repr(nominal_weight))
         source = folder / path.name
         source.write_text(text, encoding="utf-8")
     t0 = time.perf_counter()
@@ -152,6 +154,9 @@ def main(argv=None) -> int:
     parser.add_argument("--robust-model", choices=ROBUST_MODELS,
                         help="plan RH-DDP with this [solver.rh] robust_model instead of each config's (\"lse\": the "
                              "paper's log-sum-exp)")
+    parser.add_argument("--nominal-weight", type=float, metavar="W",
+                        help="plan RH-DDP with [solver.rh] nominal_weight = W (in [0, 1)): (1 - W) x the worst case "
+                             "+ W x the nominal cost")
     args = parser.parse_args(argv)
     if args.grid is not None and args.grid < 2:
         parser.error("--grid must be at least 2 (the vertices of D)")
@@ -162,7 +167,7 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="rh-ddp-zoo.") as folder:
         for path in paths:
-            rows.append(plan_one(path, args.grid, Path(folder), args.robust_model))
+            rows.append(plan_one(path, args.grid, Path(folder), args.robust_model, args.nominal_weight))
             print(f"{path.name}: {rows[-1]['time_s']:.1f} s" + (" (error)" if "error" in rows[-1] else ""),
                   file=sys.stderr, flush=True)
     total = time.perf_counter() - t0

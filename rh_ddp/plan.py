@@ -112,8 +112,27 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
         if result.vertices.shape[0] > 1:  # which worst-case model planned it (SolverOptions.robust_model)
             options = config.rh_options if method == "rh-ddp" else config.hs_options
             record["robust_model"] = "epigraph" if uses_epigraph(problem, options) else "lse"
+            record["nominal_weight"] = float(options.nominal_weight)
         evals[method], records[method] = ev, record
+    note_the_trade(records)
     return ds, evals, records
+
+
+#: A robust plan whose nominal cost is more than this many times the nominal plan's says so, and how to ask for less.
+COSTLY_NOMINAL = 2.0
+
+
+def note_the_trade(records: dict) -> None:
+    """Add to RH-DDP's message when its nominal cost is more than :data:`COSTLY_NOMINAL` times HS-DDP's: a robust
+    plan may buy its worst case dearly at d = 0, and ``[solver.rh] nominal_weight`` trades some of it back."""
+    rh, hs = records.get("rh-ddp"), records.get("hs-ddp")
+    if rh is None or hs is None or not (hs["nominal_cost"] > 0 and math.isfinite(rh["nominal_cost"])):
+        return
+    ratio = rh["nominal_cost"] / hs["nominal_cost"]
+    if ratio > COSTLY_NOMINAL:
+        rh["message"] += (f"; its nominal cost is {ratio:.3g}x HS-DDP's (worst case {rh['worst_cost']:.4g} against "
+                          f"{hs['worst_cost']:.4g}): [solver.rh] nominal_weight (in [0, 1), now "
+                          f"{rh.get('nominal_weight', 0.0):g}) trades worst case for nominal cost")
 
 
 #: A plan whose worst case is within this of the lower bound is as good as any policy can be (to the bound's

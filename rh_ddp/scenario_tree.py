@@ -84,7 +84,7 @@ import numpy as np
 
 from .constraints import AugmentedLagrangian, ConstraintOptions
 from .errors import ProblemDefinitionError
-from .problem import HybridProblem
+from .problem import DisturbanceSet, HybridProblem, ResetNode
 from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 from .solver import (DDPSolver, IterationInfo, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus, _Iterate,
                      _NonFinite, armijo_line_search, constrained_outcome, line_search_stopped, outer_iterations_done)
@@ -240,6 +240,78 @@ class TreeLagrangian(AugmentedLagrangian):
             self.rho = min(self.rho * self.options.rho_growth, self.options.rho_max)
 
 
+def with_nominal_leaves(problem: HybridProblem) -> HybridProblem:
+    """The problem with d = 0 (the nominal disturbance) added as a last vertex of each uncertain reset's set, so
+    that the scenario tree has a nominal leaf (and, with several resets, leaves that mix the nominal and the
+    vertices; all of them inside D)."""
+    nodes = [ResetNode(node.reset, DisturbanceSet(np.vstack([node.disturbances.vertices,
+                                                             np.zeros((1, node.disturbances.nd))])))
+             if not node.has_control and node.disturbances.num_vertices > 1 else node for node in problem.nodes]
+    return HybridProblem(problem.x0, nodes, problem.terminal_cost, problem.constraints)
+
+
+class TreeObjective:
+    """What the tree minimises: (1 − w) max_{ℓ ∈ S} J_ℓ + w J_0, S the leaves that combine vertices of every
+    uncertain reset, 0 the nominal leaf (``nominal`` None and w = 0: the worst case alone)."""
+
+    def __init__(self, in_max: np.ndarray, nominal: int | None = None, weight: float = 0.0):
+        self.in_max = np.flatnonzero(in_max)
+        self.nominal = nominal
+        self.weight = float(weight) if nominal is not None else 0.0
+
+    @classmethod
+    def of(cls, sizes, weight: float) -> "TreeObjective":
+        """For a tree whose resets have ``sizes`` leaves each; with ``weight`` > 0 the last of each reset's is the
+        nominal d = 0 (:func:`with_nominal_leaves`), else every leaf is a vertex combination."""
+        if weight <= 0.0:
+            return cls(np.ones(prod(sizes), dtype=bool))
+        index = np.array(np.meshgrid(*[np.arange(v) for v in sizes], indexing="ij")).reshape(len(sizes), -1)
+        last = np.array(sizes)[:, None] - 1
+        return cls(np.all(index < last, axis=0), int(np.flatnonzero(np.all(index == last, axis=0))[0]), weight)
+
+    def worst(self, costs: np.ndarray) -> int:
+        return int(self.in_max[np.argmax(costs[self.in_max])])
+
+    def value(self, costs: np.ndarray) -> float:
+        worst = float(np.max(costs[self.in_max]))
+        if self.nominal is None:
+            return worst
+        return (1.0 - self.weight) * worst + self.weight * float(costs[self.nominal])
+
+    def weights(self, M: np.ndarray, costs: np.ndarray) -> np.ndarray:
+        """The QP's leaf weights μ (L,) at which the model's objective is least: μ = (1 − w)λ on S, w on the
+        nominal leaf, λ = argmax over the simplex of λ'c − ½λ'M_SSλ with c = (J_S − w M_S0)/(1 − w) (the dual of
+        min (1 − w) max_S (J + gᵀδ) + w (J_0 + g_0ᵀδ) + ½δᵀHδ, M = GᵀH⁻¹G)."""
+        S, w = self.in_max, self.weight
+        mu = np.zeros(len(costs))
+        if self.nominal is None:
+            mu[S] = simplex_qp(M[np.ix_(S, S)], costs[S])
+            return mu
+        c = (costs[S] - w * M[S, self.nominal]) / (1.0 - w)
+        mu[S] = (1.0 - w) * simplex_qp(M[np.ix_(S, S)], c)
+        mu[self.nominal] += w
+        return mu
+
+
+class _TreeIterate(_Iterate):
+    """A tree iterate whose J is the tree's objective (:class:`TreeObjective`) and w its worst leaf in S."""
+
+    def __init__(self, X, U, costs, objective: TreeObjective):
+        self.objective = objective
+        super().__init__(X, U, costs)
+
+    @property
+    def costs(self) -> np.ndarray:
+        return self._costs
+
+    @costs.setter
+    def costs(self, value) -> None:
+        value = np.asarray(value, dtype=float)
+        self._costs = np.where(np.isnan(value), np.inf, value)
+        self._w = self.objective.worst(self._costs)
+        self._J = self.objective.value(self._costs)
+
+
 class ScenarioTreeSolver(LevenbergMarquardt):
     """Minimax over a scenario tree (the module docstring): ``solve(warm)`` from a warm-start policy returns a
     :class:`rh_ddp.solver.SolveResult` whose policy is one trajectory with gains and whose costs are that policy's
@@ -250,10 +322,14 @@ class ScenarioTreeSolver(LevenbergMarquardt):
             raise ProblemDefinitionError(
                 "control bounds are not yet supported with more than one uncertain reset; solve without them or "
                 "give all but one reset D = {0} (DisturbanceSet.nominal).")
-        self.problem = problem
         self.options = options or SolverOptions()
+        self.given_problem = problem
+        if self.options.nominal_weight > 0:  # a nominal leaf beside the vertices (TreeObjective)
+            problem = with_nominal_leaves(problem)
+        self.problem = problem
         self.callbacks = list(callbacks)
         self.tree = ScenarioTree(problem)
+        self.objective = TreeObjective.of(self.tree.sizes, self.options.nominal_weight)
         # step constraints (a touchdown on every branch): the augmented Lagrangian, one multiplier per branch
         self.terms = TreeLagrangian(problem, self.tree, constraint_options) if problem.constraints else None
         self.leaves = problem.scenario_vertices()
@@ -265,6 +341,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         self.kappas = np.zeros((L, problem.horizon, problem.nu))  # each leaf's copy of its branches' last step
         self.history = []
         self.tree_worst_cost = math.inf      # the tree policy's worst case at the end of solve (before compression)
+        self._warm: Policy | None = None     # the warm start: what one trajectory with gains must do better than
         # the first node whose derivatives each leaf supplies: a leaf stands for its branch from the first level at
         # which it is the branch's first leaf (from the reset node before that level), the shared part before it is
         # another leaf's
@@ -295,7 +372,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
             if ok.any():  # (a user's g may refuse NaN states)
                 extra[ok] = self.terms.values(X[ok], np.flatnonzero(ok))
             costs = costs + extra
-        return _Iterate(X, U, costs)
+        return _TreeIterate(X, U, costs, self.objective)
 
     # -- backward pass -----------------------------------------------------------------------------------------
     def backward_pass(self, it) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -366,6 +443,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         if self.terms and multipliers is not None:
             self.terms.resume(*multipliers)
         t0 = time.perf_counter()
+        self._warm = warm
         L = self.tree.num_leaves
         Ks_it = np.repeat(warm.Ks[None], L, axis=0)
         it = self.rollout([warm.xs] * L, [warm.us] * L, Ks_it)
@@ -413,7 +491,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 status, message = SolverStatus.FAILED, f"Q_uu stayed indefinite up to regularisation {opts.reg_max:g}"
                 break
             Ks, kap, M = out
-            lam = simplex_qp(M, it.costs)
+            lam = self.objective.weights(M, it.costs)
             model = float(lam @ it.costs - 0.5 * lam @ M @ lam)
             expected = max(it.J - model, 0.0)
             scale = 1.0 + abs(it.J)
@@ -449,32 +527,57 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         """The tree policy as one trajectory with gains (the module docstring): the worst leaf's trajectory, its
         gains corrected by the minimum-norm change that gives every other branch its own control, each node's fit
         truncated at the relative singular value ``rcond`` of the branches' offsets; of the truncations in
-        :data:`COMPRESSION_RCONDS`, the one whose worst case over the check scenarios (:meth:`check_scenarios`:
-        the leaves and points inside the disturbance sets) is least.
+        :data:`COMPRESSION_RCONDS`, through every branch or only those the last QP weighs, the one whose objective
+        over the check scenarios (:meth:`check_scenarios`: the leaves and points inside the disturbance sets) is
+        least.
 
         Why not always the exact fit: offsets that are nearly dependent (the four vertices of a box of two
         disturbances move the state by P_d δd_i, affinely dependent but for the dynamics' curvature) ask for gains
         that amplify that curvature (10⁵ on the walker, against 220 for the worst leaf's own): every leaf is
         reproduced, but a disturbance between them is thrown far off (the walker at d = (0, −0.2): 165 against
-        28.1 at the vertices). Truncating those directions keeps the gains of the size the problem needs."""
-        checks = self.check_scenarios()
+        28.1 at the vertices). Truncating those directions keeps the gains of the size the problem needs. And a
+        branch whose leaves no QP weighs (below the worst case, with no nominal weight) was never optimised: its
+        controls are whatever the warm start left, and fitting them too can cost the branches that matter theirs
+        (the double integrator with a nominal weight: its nominal 33.7 against the tree's 26.4)."""
         best = None
-        for rcond in COMPRESSION_RCONDS:
-            policy = self._compressed(it, Ks, rcond)
-            worst = float(np.max(self._closed_loop(policy, checks)[2]))
-            worst = worst if math.isfinite(worst) else math.inf  # a diverged check (NaN) counts as the worst
-            if best is None or worst < best[0] * (1.0 - 1e-9):  # ties: the more exact fit
-                best = (worst, policy)
+        every = np.ones(self.tree.num_leaves, dtype=bool)
+        weighed = self.lam > 0  # the leaves the last QP weighs: the others' branches may not be worth fitting
+        for fit, rcond in [(f, r) for f in (every, weighed) for r in COMPRESSION_RCONDS]:
+            if fit is weighed and weighed.all():
+                break
+            policy = self._compressed(it, Ks, rcond, fit)
+            value = self.check_objective(policy)
+            if best is None or value < best[0] * (1.0 - 1e-9):  # ties: the more exact fit
+                best = (value, policy)
         return best[1]
 
-    def _compressed(self, it, Ks: np.ndarray, rcond: float) -> Policy:
-        """One compression of the tree policy, its gain fit truncated at ``rcond``."""
+    def _holds_as_well(self, warm: Policy, policy: Policy) -> bool:
+        """Whether the warm start holds the step constraints on every leaf as well as ``policy`` does (or to
+        tolerance): a warm start that ignores them is cheaper, not better."""
+        if not self.terms:
+            return True
+        violation = [self.terms.violation(self._closed_loop(q, self.leaves)[0]) for q in (warm, policy)]
+        return violation[0] <= max(violation[1], self.terms.options.tol)
+
+    def check_objective(self, policy: Policy) -> float:
+        """The objective (:class:`TreeObjective`) of one trajectory with gains over the check scenarios: the worst
+        case over the leaves and the points inside D of :meth:`check_scenarios`, and the nominal leaf's cost; +inf
+        if a rollout diverges."""
+        costs = self._closed_loop(policy, self.check_scenarios())[2]
+        value = float(np.max(costs))
+        if self.objective.nominal is not None:  # the checks start with the leaves
+            value = (1.0 - self.objective.weight) * value + self.objective.weight * float(costs[self.objective.nominal])
+        return value if math.isfinite(value) else math.inf
+
+    def _compressed(self, it, Ks: np.ndarray, rcond: float, fit: np.ndarray) -> Policy:
+        """One compression of the tree policy, its gain fit truncated at ``rcond``, through the branches that hold
+        a leaf of ``fit`` (L,) bool."""
         p, tree = self.problem, self.tree
         w = it.w
         xs, us, K = it.X[w].copy(), it.U[w].copy(), Ks[w].copy()
         for level, segs in enumerate(tree.segments):
             s = tree.block[level]
-            others = [b * s for b in range(tree.num_leaves // s) if b != w // s]
+            others = [b * s for b in range(tree.num_leaves // s) if b != w // s and fit[b * s:(b + 1) * s].any()]
             if not others:
                 continue
             for seg in segs:
@@ -501,10 +604,24 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         return X, U, trajectory_costs(self.problem, X, U)
 
     def _result(self, it, Ks, status, message, iterations, t0):
-        p = self.problem
-        tree_worst = self.tree_worst_cost = it.J
+        p, objective = self.problem, self.objective
+        tree_worst = self.tree_worst_cost = float(np.max(it.costs[objective.in_max]))
         policy = self.compress(it, Ks) if it.finite else Policy(it.X[it.w], it.U[it.w], Ks[it.w])
-        X, U, costs = self._closed_loop(policy, self.leaves)
+        if it.finite and self._warm is not None:  # one trajectory with gains must not be worse than it started
+            compressed, warm = self.check_objective(policy), self.check_objective(self._warm)
+            if warm < compressed and self._holds_as_well(self._warm, policy):
+                policy, status = self._warm, SolverStatus.FAILED
+                message = (f"one trajectory with gains cannot follow the tree policy here: the best does "
+                           f"{compressed:.6g} on the leaves and points inside D, the warm start {warm:.6g}, so the warm "
+                           f"start is returned (the vertices' states after the impact are too alike for one linear "
+                           f"feedback to give each its own control"
+                           + ("; a nominal_weight nearer 0 asks less of it" if objective.nominal is not None else "")
+                           + f"; the tree solve ended: {message})")
+        leaves = self.leaves[objective.in_max]  # the vertex combinations: what the worst case is over
+        X, U, costs = self._closed_loop(policy, leaves)
+        if objective.nominal is not None:
+            nominal = float(self._closed_loop(policy, self.leaves[objective.nominal:objective.nominal + 1])[2][0])
+            message += f"; nominal cost {nominal:.6g}, weighted {objective.weight:g} against the worst case"
         X, U = hold_finite(X, U)
         w = int(np.argmax(costs))
         J = float(costs[w])
@@ -513,7 +630,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                         f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
         kappas = self.kappas[it.w] if it.finite else np.zeros((p.horizon, p.nu))
         terms = self.terms
-        return SolveResult(X[w].copy(), U[w].copy(), policy.Ks, kappas.copy(), J, w, self.leaves, costs, X,
+        return SolveResult(X[w].copy(), U[w].copy(), policy.Ks, kappas.copy(), J, w, leaves, costs, X,
                            status, message, iterations, self.history, time.perf_counter() - t0, math.inf,
                            terms.violation(X) if terms else 0.0,
                            [lam.copy() for lam in terms.lams] if terms else None, terms.rho if terms else 0.0)

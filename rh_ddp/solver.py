@@ -118,6 +118,9 @@ class SolverOptions:
     # (no α, no β; no control bounds yet); "auto", the epigraph unless the problem has control bounds. Several
     # uncertain resets always take the epigraph (the scenario tree).
     robust_model: str = "lse"
+    # w in [0, 1): the epigraph minimises (1 − w)·(the worst case) + w·(the nominal cost, d = 0), so a robust plan
+    # can be asked to give up some worst case for a smaller nominal cost (0: the worst case alone, the paper's).
+    nominal_weight: float = 0.0
 
     def __post_init__(self):
         if self.backend == "numpy":
@@ -126,6 +129,9 @@ class SolverOptions:
                               '(tests/reference_kernels.py); leave backend out or set it to "numba".')
         if self.backend not in BACKENDS:
             raise OptionError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}.")
+        if not (isinstance(self.nominal_weight, (int, float)) and 0.0 <= self.nominal_weight < 1.0):
+            raise OptionError(f"nominal_weight must be a number in [0, 1) (0: the worst case alone), got "
+                              f"{self.nominal_weight!r}.")
         if self.robust_model not in ROBUST_MODELS:
             raise OptionError(f"robust_model must be one of {', '.join(ROBUST_MODELS)}, got {self.robust_model!r}.")
         if self.beta_rule not in BETA_RULES:
@@ -804,6 +810,11 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
+    if opts.nominal_weight > 0 and problem.uncertain_resets and not uses_epigraph(problem, opts):
+        raise OptionError(
+            "nominal_weight needs the epigraph form: set robust_model to \"epigraph\" (or \"auto\")"
+            + (", which does not yet hold control bounds" if problem.u_bounds is not None else "")
+            + f"; this solve uses robust_model {opts.robust_model!r}.")
     if uses_epigraph(problem, opts):  # the minimax SQP over the scenario tree (rh_ddp.scenario_tree)
         from .scenario_tree import ScenarioTreeSolver
 

@@ -96,6 +96,7 @@ def builtin_config(robot: Table, doc: dict, source: str) -> BuiltinConfig:
         if warm_name == "natural_step" and scenario != "swing":
             warm.fail("[solver] warm_start = 'natural_step' is the swing scenario's (the paper's starts at m = 1)")
         solver = dict(solver, warm_start=walker.swing_x0(m).us.tolist() if warm_name == "natural_step" else "zeros")
+        solver = {"robust_model": "lse", **solver}  # the paper's RH-DDP, as the walker demo runs it
 
     document = {
         "robot": {"name": NAME, "actuated_joints": list(walker.ACTUATED_JOINTS)},

@@ -199,6 +199,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "backend": [C('"numpy"'), C('"torch"'), C("3")],
         "adaptive_beta": [C("1"), C('"true"')],
         "robust_model": [C('"max"'), C("1"), C('["lse"]')],
+        "nominal_weight": [C("1.0"), C("-0.1"), C("nan"), C('"0.5"')],
     },
     "evaluation": {
         "grid": [C("1"), C("0"), C("11.0"), C('"11"'), C("true"), C("nan"), C("-11")],

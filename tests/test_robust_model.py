@@ -123,8 +123,11 @@ def test_one_trajectory_from_the_epigraph_holds_between_the_vertices_too():
     keeps the truncation that does best on points inside D as well."""
     from rh_ddp.plan import solve_config
 
+    import dataclasses
+
     config = parse_config((Path(__file__).parents[1] / "examples" / "two_link_walker.toml").read_text(),
                           base_dir=Path(__file__).parents[1] / "examples")
+    config = dataclasses.replace(config, rh_options=dataclasses.replace(config.rh_options, robust_model="auto"))
     assert uses_epigraph(config.problem, config.rh_options)
     rh = solve_config(config)["rh-ddp"]
     assert rh.converged, rh.message
@@ -132,3 +135,66 @@ def test_one_trajectory_from_the_epigraph_holds_between_the_vertices_too():
     assert grid.worst_cost <= rh.worst_cost * (1 + 1e-9)  # the worst case is at a vertex, as for the LSE's policy
     assert rh.worst_cost == pytest.approx(28.085153764882094, rel=1e-6)  # the paper RH-DDP's golden worst case
     assert np.abs(rh.Ks).max() < 1e4
+
+
+def _weighted_minimax(x0, w):
+    """min over policies of (1 − w) max_d J + w J(d = 0) on the double integrator, exactly: the max over λ of the
+    three-branch LQ weighted ((1 − w)λ, (1 − w)(1 − λ), w) (offsets 0.5 + d at d = −0.5, +0.5, 0)."""
+    from scipy.optimize import minimize_scalar
+
+    from lq_reference import branch_lq
+
+    offsets = ([0.0, 0.0], [0.0, 1.0], [0.0, 0.5])
+    res = minimize_scalar(lambda lam: -branch_lq(F_DI, G_DI, Q_DI, R_DI, QF_DI, x0, 1000, 800, np.eye(2), offsets,
+                                                 ((1 - w) * lam, (1 - w) * (1 - lam), w))[0],
+                          bounds=(0.0, 1.0), method="bounded", options=dict(xatol=1e-10))
+    return -float(res.fun)
+
+
+@pytest.mark.parametrize("x0, w", [((-0.4162, -1.2591), 0.9), ((0.3, 0.8), 0.5), ((-1.0, 0.0), 0.97)])
+def test_the_nominal_weight_reaches_the_exact_weighted_minimax(x0, w):
+    problem = double_integrator_problem(x0)
+    result = solve(problem, options=SolverOptions(robust_model="epigraph", nominal_weight=w, tol=1e-12))
+    assert result.converged, result.message
+    nominal = evaluate(problem, result.policy, np.zeros((1, 1))).costs[0]
+    objective = (1 - w) * result.worst_cost + w * nominal
+    assert objective == pytest.approx(_weighted_minimax(x0, w), rel=1e-7)
+    assert result.vertices.shape == (2, 1)  # the worst case is still over the vertices alone
+    assert f"nominal cost {nominal:.6g}" in result.message
+
+
+def test_the_nominal_weight_trades_worst_case_for_nominal_cost():
+    problem = double_integrator_problem()
+    plans = [solve(problem, options=SolverOptions(robust_model="epigraph", nominal_weight=w)) for w in (0.0, 0.95)]
+    nominal = [evaluate(problem, r.policy, np.zeros((1, 1))).costs[0] for r in plans]
+    assert plans[1].worst_cost > plans[0].worst_cost and nominal[1] < nominal[0]
+
+
+def test_the_nominal_weight_is_refused_where_it_cannot_act():
+    with pytest.raises(OptionError, match=r"nominal_weight must be a number in \[0, 1\)"):
+        SolverOptions(nominal_weight=1.0)
+    with pytest.raises(OptionError, match="nominal_weight needs the epigraph form"):
+        solve(double_integrator_problem(), options=SolverOptions(nominal_weight=0.5))  # robust_model "lse"
+    bounded = double_integrator_problem().with_control_bounds(ControlBounds.symmetric(0.5))
+    with pytest.raises(OptionError, match="which does not yet hold control bounds"):
+        solve(bounded, options=SolverOptions(robust_model="auto", nominal_weight=0.5))
+
+
+def test_one_trajectory_never_ends_worse_than_its_warm_start():
+    """If no compression of the tree policy does better than the warm start on the check scenarios, the warm start
+    comes back, with a failed status that says why (Bolt with nominal_weight 0.9: 36.6 against 24.9)."""
+    import dataclasses
+
+    from rh_ddp.rollout import Policy
+    from rh_ddp.scenario_tree import ScenarioTreeSolver
+    from rh_ddp.solver import _warm_policy
+
+    problem = double_integrator_problem()
+    solver = ScenarioTreeSolver(problem, SolverOptions(robust_model="epigraph"))
+    warm, _ = _warm_policy(problem, solve(problem.nominal()))
+    # a compression that throws the tree policy away: every gain and control zero
+    solver.compress = lambda it, Ks: Policy(it.X[it.w], np.zeros_like(it.U[it.w]), np.zeros_like(Ks[it.w]))
+    result = solver.solve(warm)
+    assert result.status.value == "failed" and "cannot follow the tree policy" in result.message
+    assert np.array_equal(result.us, warm.us) or result.worst_cost == pytest.approx(
+        evaluate(problem, warm, result.vertices).worst_cost, rel=1e-12)
