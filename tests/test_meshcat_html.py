@@ -17,11 +17,9 @@ import gzip
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 import urllib.request
 from pathlib import Path
@@ -30,27 +28,20 @@ import numpy as np
 import pytest
 import umsgpack
 
+from browser import chromium_or_skip, open_page, screenshot
 from rh_ddp import SolverOptions, solve
 from rh_ddp.errors import ShapeError
 from rh_ddp.robots import two_link_walker as walker
 from rh_ddp.viz import meshcat as mc
 
 WINDOW = (960, 540)
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--disable-quic", "--no-first-run"]
 #: A pixel "differs" when one channel moves by more than this (of 255): ignores antialiasing noise.
 PIXEL_THRESHOLD = 40
 
 
 @pytest.fixture(scope="module")
 def chromium() -> str:
-    path = shutil.which("chromium")
-    if path is None:
-        message = "Debian's chromium is not installed (.ci/run installs it)"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(message)
-        pytest.skip(message)
-    return path
+    return chromium_or_skip()
 
 
 @pytest.fixture(scope="module")
@@ -77,19 +68,6 @@ def exported(solved, tmp_path_factory):
     hidden = mc.write_html(directory / "robots_hidden.html", vis)
     empty = mc.write_html(directory / "empty.html", mc.offline_visualizer())
     return {"animation": animation, "hidden": hidden, "empty": empty, "directory": directory}
-
-
-def screenshot(chromium: str, html: Path, fragment: str = "", budget_ms: int = 500) -> np.ndarray:
-    """Render ``html`` headless and return the picture as an (h, w, 3) int array."""
-    from PIL import Image
-
-    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:  # Chromium's helpers may outlive it
-        png = Path(profile) / "shot.png"
-        subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}/user",
-                        f"--window-size={WINDOW[0]},{WINDOW[1]}", f"--screenshot={png}",
-                        f"--virtual-time-budget={budget_ms}", html.resolve().as_uri() + fragment],
-                       check=True, timeout=120, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        return np.asarray(Image.open(png).convert("RGB")).astype(int)
 
 
 def changed_fraction(a: np.ndarray, b: np.ndarray) -> float:
@@ -167,61 +145,17 @@ def test_animation_moves(chromium, exported):
 
 async def _devtools_samples(chromium: str, url: str, samples: int, interval: float) -> list[dict]:
     """Open ``url`` in headless Chromium and read the animator's state ``samples`` times through the DevTools
-    protocol (tornado, a meshcat dependency, is the WebSocket client)."""
-    import tornado.websocket
-
-    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:  # Chromium's helpers may outlive it
-        process = subprocess.Popen([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-                                    f"--window-size={WINDOW[0]},{WINDOW[1]}", "--remote-debugging-address=127.0.0.1",
-                                    "--remote-debugging-port=0", "about:blank"],
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            port_file = Path(profile) / "DevToolsActivePort"
-            deadline = time.monotonic() + 30
-            while not (port_file.exists() and port_file.read_text().count("\n") >= 1):
-                assert time.monotonic() < deadline, "Chromium did not open its DevTools port"
-                await asyncio.sleep(0.1)
-            port = int(port_file.read_text().splitlines()[0])
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as response:
-                page = next(t for t in json.load(response) if t["type"] == "page")
-            connection = await tornado.websocket.websocket_connect(page["webSocketDebuggerUrl"],
-                                                                   max_message_size=1 << 26)
-            next_id = 0
-
-            async def call(method, **params):
-                nonlocal next_id
-                next_id += 1
-                connection.write_message(json.dumps({"id": next_id, "method": method, "params": params}))
-                while True:
-                    message = json.loads(await connection.read_message())
-                    if message.get("id") == next_id:
-                        return message.get("result", {})
-
-            async def evaluate(expression):
-                result = await call("Runtime.evaluate", expression=expression, returnByValue=True)
-                return result.get("result", {}).get("value")
-
-            await call("Page.navigate", url=url)
-            deadline = time.monotonic() + 60
-            ready = "typeof viewer !== 'undefined' && viewer.animator.actions.length > 0"
-            while not await evaluate(ready):
-                assert time.monotonic() < deadline, "the page did not load its animation"
-                await asyncio.sleep(0.2)
-            state = ("JSON.stringify({playing: viewer.animator.playing, time: viewer.animator.time, "
-                     "duration: viewer.animator.duration, now: performance.now() / 1000})")
-            out = []
-            for _ in range(samples):
-                out.append(json.loads(await evaluate(state)))
-                await asyncio.sleep(interval)
-            connection.close()
-            return out
-        finally:
-            process.terminate()
-            try:
-                process.wait(10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+    protocol."""
+    async with open_page(chromium, url, WINDOW) as page:
+        await page.wait_for("typeof viewer !== 'undefined' && viewer.animator.actions.length > 0",
+                            what="the page did not load its animation")
+        state = ("JSON.stringify({playing: viewer.animator.playing, time: viewer.animator.time, "
+                 "duration: viewer.animator.duration, now: performance.now() / 1000})")
+        out = []
+        for _ in range(samples):
+            out.append(json.loads(await page.evaluate(state)))
+            await asyncio.sleep(interval)
+        return out
 
 
 def test_page_autoplays_at_real_time(chromium, exported):

@@ -239,7 +239,7 @@ def _billboard(vis: meshcat.Visualizer, image, height: float, centre) -> float:
 class _KeyframeWriter(meshcat.animation.AnimationFrameVisualizer):
     """Stands in for the visualizer while Pinocchio places the geometry, so that its ``set_transform`` calls
     become keyframes. Unlike meshcat's version it separates a mesh's scale from its rotation (meshcat takes the
-    quaternion of the scaled matrix, which is wrong for scaled meshes)."""
+    quaternion of the scaled matrix, which is wrong for scaled meshes), mirrored meshes included."""
 
     __slots__ = ()
 
@@ -247,16 +247,31 @@ class _KeyframeWriter(meshcat.animation.AnimationFrameVisualizer):
         return _KeyframeWriter(self.animation, self.path.append(path), self.current_frame)
 
     def set_transform(self, matrix):
-        matrix = np.asarray(matrix, dtype=float)
-        scale = np.linalg.norm(matrix[:3, :3], axis=0)
-        rotation = np.eye(4)
-        rotation[:3, :3] = matrix[:3, :3] / scale
-        w, x, y, z = mtf.quaternion_from_matrix(rotation)
+        position, quaternion, scale = decompose_transform(matrix)
         clip = self.get_clip()
-        clip.set_property(self.current_frame, "position", "vector3", [float(c) for c in matrix[:3, 3]])
-        clip.set_property(self.current_frame, "quaternion", "quaternion", [float(x), float(y), float(z), float(w)])
+        clip.set_property(self.current_frame, "position", "vector3", position)
+        clip.set_property(self.current_frame, "quaternion", "quaternion", quaternion)
         if not np.allclose(scale, 1.0):
-            clip.set_property(self.current_frame, "scale", "vector3", [float(c) for c in scale])
+            clip.set_property(self.current_frame, "scale", "vector3", scale)
+
+
+def decompose_transform(matrix) -> tuple[list[float], list[float], list[float]]:
+    """(position, quaternion [x, y, z, w], scale) of a 4x4 matrix T = [R diag(s) | p] with R a rotation, as three.js
+    composes an object's matrix from its keyframes.
+
+    Pinocchio hands over oMg times diag(meshScale), and a mirrored mesh (TALOS's right leg: meshScale [1, -1, 1])
+    makes det T < 0: dividing by the columns' positive norms then leaves a reflection, whose "quaternion" is some
+    unrelated rotation (the right hip drawn upside down above the pelvis). The sign has to go into the scale; which
+    axis carries it does not change the product R diag(s), and x is the one three.js's Matrix4.decompose picks (so
+    the animation agrees with what the viewer makes of the same matrix sent by set_transform)."""
+    matrix = np.asarray(matrix, dtype=float)
+    scale = np.linalg.norm(matrix[:3, :3], axis=0)
+    if np.linalg.det(matrix[:3, :3]) < 0:
+        scale[0] = -scale[0]
+    rotation = np.eye(4)
+    rotation[:3, :3] = matrix[:3, :3] / scale
+    w, x, y, z = mtf.quaternion_from_matrix(rotation)
+    return ([float(c) for c in matrix[:3, 3]], [float(x), float(y), float(z), float(w)], [float(c) for c in scale])
 
 
 def _finite_prefix(xs: np.ndarray) -> np.ndarray:
@@ -284,7 +299,7 @@ def _geometry_bounds(robot: RobotVisual, configurations: np.ndarray) -> tuple[np
 def _geometry_radius(geometry_object: pin.GeometryObject) -> float:
     """Half the largest extent of a geometry object (a bounding-sphere radius), 0.1 m if it is unknown."""
     geometry = geometry_object.geometry
-    scale = float(np.max(geometry_object.meshScale))
+    scale = float(np.max(np.abs(geometry_object.meshScale)))  # a mirrored mesh (scale -1) is as large
     for attr in ("radius",):
         if hasattr(geometry, attr) and hasattr(geometry, "halfLength"):
             return scale * math.hypot(geometry.radius, geometry.halfLength)
