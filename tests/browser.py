@@ -76,8 +76,8 @@ class Page:
 
 @contextlib.asynccontextmanager
 async def open_page(chromium: str, url: str, window: tuple[int, int] = (960, 540)):
-    """Open ``url`` in headless Chromium and yield a :class:`Page` (tornado, a meshcat dependency, is the
-    WebSocket client); Chromium is stopped on the way out."""
+    """Open ``url`` in headless Chromium with a ``window`` (width, height) CSS-pixel viewport and yield a
+    :class:`Page` (tornado, a meshcat dependency, is the WebSocket client); Chromium is stopped on the way out."""
     import tornado.websocket
 
     with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:  # Chromium's helpers may outlive it
@@ -97,6 +97,9 @@ async def open_page(chromium: str, url: str, window: tuple[int, int] = (960, 540
             connection = await tornado.websocket.websocket_connect(target["webSocketDebuggerUrl"],
                                                                    max_message_size=1 << 26)
             page = Page(connection)
+            # --window-size is the headless window's outer size (the page gets less): set the viewport itself.
+            await page.call("Emulation.setDeviceMetricsOverride", width=window[0], height=window[1],
+                            deviceScaleFactor=1, mobile=False)
             await page.call("Page.navigate", url=url)
             try:
                 yield page

@@ -68,6 +68,22 @@ def header_slugs(commands: list[dict]) -> list[str]:
     return [found[i] for i in sorted(found)]
 
 
+def note_slugs(commands: list[dict]) -> list[str]:
+    """The lines of text under the grid (what each component of d does), as node names, in order."""
+    found = {}
+    for c in commands:
+        match = re.match(r"/meshcat/rh_ddp/notes/(\d+)_([^/]+)$", c["path"])
+        if c["type"] == "set_object" and match:
+            found[int(match.group(1))] = match.group(2)
+    return [found[i] for i in sorted(found)]
+
+
+def page_commands(path) -> list[dict]:
+    page = path.read_text(encoding="utf-8")
+    return [umsgpack.unpackb(base64.b64decode(c))
+            for c in re.findall(r'^    "([A-Za-z0-9+/=]+)",?$', page, flags=re.MULTILINE)]
+
+
 def geometry_positions(robot: mc.RobotVisual, qs: np.ndarray, frames: np.ndarray) -> dict[str, np.ndarray]:
     """World position of every visual geometry at each keyframe (frame k shows qs[min(k, T-1)])."""
     data, geom_data = robot.model.createData(), pin.GeometryData(robot.visual_model)
@@ -136,6 +152,9 @@ def test_each_case_animates_its_own_rollout(walker_solved):
         return q
 
     check_cases(commands, problem, {k: r.policy for k, r in results.items()}, robot, physical)
+    # under the grid, what d does
+    assert note_slugs(commands) == [mc._slug("d1 scales hip_x velocity by (0.8 + d1)"),
+                                    mc._slug("d2 scales swing_hip velocity by (0.8 + d2)")]
     # the two methods' policies differ, so a lane showing the other method's policy would fail above
     ds = problem.disturbance_set.vertices
     assert np.abs(evaluate(problem, results["hs-ddp"].policy, ds).xs
@@ -152,11 +171,12 @@ def test_show_animates_the_stored_policies(tmp_path):
 
     config_path = tmp_path / "tiny.toml"
     config_path.write_text(TINY_PLAN)
-    plan(config_path, tmp_path / "plan.npz")
+    plan(config_path, tmp_path / "plan.npz", html=tmp_path / "plan.html")
     report = show(tmp_path / "plan.npz", html=tmp_path / "show.html")
-    page = (tmp_path / "show.html").read_text(encoding="utf-8")
-    commands = [umsgpack.unpackb(base64.b64decode(c))
-                for c in re.findall(r'^    "([A-Za-z0-9+/=]+)",?$', page, flags=re.MULTILINE)]
+    commands = page_commands(tmp_path / "show.html")
+    # both pages say what each component of d does (the config's [disturbance]: v_x and θ̇2 scaled by 0.8 + d)
+    explained = [mc._slug("d1 scales hip_x velocity by (0.8 + d1)"), mc._slug("d2 scales swing_hip velocity by (0.8 + d2)")]
+    assert note_slugs(commands) == note_slugs(page_commands(tmp_path / "plan.html")) == explained
     results, _ = load_plan_results(tmp_path / "plan.npz")
     config = load_config(config_path)
     robot = config.visual()

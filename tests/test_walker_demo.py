@@ -1,11 +1,14 @@
 """`rh-ddp demo walker`: the paper's §5.2 targets, through the command line's JSON contract."""
 
+import base64
 import json
+import re
 import subprocess
 import sys
 import tempfile
 
 import pytest
+import umsgpack
 
 
 @pytest.fixture(scope="module")
@@ -16,6 +19,12 @@ def walker_report(tmp_path_factory):
                           capture_output=True, text=True, cwd=tempfile.gettempdir(), timeout=1200)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout), out
+
+
+def _packed_paths(page: str) -> set[str]:
+    """The node paths of the page's embedded commands (those stored whole)."""
+    return {umsgpack.unpackb(base64.b64decode(c))["path"]
+            for c in re.findall(r'^    "([A-Za-z0-9+/=]+)",?$', page, flags=re.MULTILINE)}
 
 
 def test_walker_json_contract(walker_report):
@@ -36,6 +45,9 @@ def test_walker_json_contract(walker_report):
     html = (out / "walker.html").read_text()
     assert report["html"] == str(out / "walker.html")
     assert html.lstrip().lower().startswith("<!doctype html") and "http://" not in html.split("<script")[0]
+    # the animation says what d does, under the grid (its node names carry the lines) and a time readout
+    assert "/meshcat/rh_ddp/notes/0_d1_scales_hip_x_velocity_by_0.8_+_d1" in _packed_paths(html)
+    assert 'id="rh-ddp-time"' in html
 
 
 def test_walker_targets(walker_report):

@@ -39,6 +39,7 @@ import functools
 import gzip
 import html
 import io
+import json
 import math
 import os
 import re
@@ -136,6 +137,10 @@ class SceneRecorder:
 
     def __init__(self):
         self.commands: list[tuple[str, str, bytes]] = []   # (type, path, msgpack of the lowered command)
+        #: What the HTML page needs beyond the commands (set by animate_cases): the scene's box and camera angles,
+        #: to frame the camera for the browser window's own aspect ratio, and when the motion ends, for the time
+        #: readout. None for a scene animate_cases did not draw.
+        self.view: dict | None = None
 
     def send(self, command) -> None:
         data = command.lower()
@@ -325,6 +330,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                   case_colors: Mapping[str, tuple] | None = None, fps: float = 60.0, hold: float = 0.8,
                   column_gap: float = 0.5, row_gap: float = 0.45, ground_height: float | None = 0.0,
                   title: str | None = "Closed loop under each impact disturbance d",
+                  notes: Sequence[str] = (),
                   aspect: float = 16 / 9, field_of_view: float = 30.0, elevation: float = 6.0,
                   vis: meshcat.Visualizer | None = None) -> meshcat.Visualizer:
     """Animate ``trajectories[method][case] = xs`` (T, nx) of ``robot``, one robot per (method, case).
@@ -345,8 +351,10 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
         column_gap, row_gap: free space between columns and between rows (m).
         ground_height: z of the ground strips' top face, or None for no ground.
         title: a line of text above the grid, or None.
-        aspect, field_of_view, elevation: the window aspect ratio the camera distance is computed for, the
-            vertical field of view and the camera's elevation above the horizontal (degrees).
+        notes: lines of text below the grid (:func:`animate_results` says there what each component of d does).
+        aspect, field_of_view, elevation: the window aspect ratio the camera distance is computed for (the HTML
+            page recomputes it for the browser window's), the vertical field of view and the camera's elevation
+            above the horizontal (degrees).
         vis: draw into this visualizer (e.g. one connected to your own server); by default a new
             :func:`offline_visualizer`, ready for :func:`write_html` and :func:`start_live_viewer`.
 
@@ -466,11 +474,27 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                                                   header_top + 0.4 * height + height / 2])
         header_top += 1.4 * height
 
-    scene_lo = np.array([scene_left, depth_lo, grid_bottom])
+    scene_bottom = grid_bottom
+    if notes:
+        # One line each, centred under the grid, as tall as the headers at most and no wider than the scene.
+        images = [_text_image(line, bold=False) for line in notes]
+        height = min([0.7 * text_height] + [(scene_right - scene_left) * im.size[1] / im.size[0] for im in images])
+        for index, (line, image) in enumerate(zip(notes, images)):
+            scene_bottom -= (0.6 if index == 0 else 0.35) * height + height
+            _billboard(root["notes"][f"{index}_{_slug(line)}"], image, height,
+                       [(scene_left + scene_right) / 2, depth_lo - 0.05, scene_bottom + height / 2])
+
+    # The billboards stand 5 cm in front of the robots: the box holds them too.
+    scene_lo = np.array([scene_left, depth_lo - 0.05, scene_bottom])
     scene_hi = np.array([scene_right, depth_hi, header_top])
     # Centre the scene on the origin: the orbit controls turn about (and the camera looks at) the origin.
     root.set_transform(mtf.translation_matrix(-(scene_lo + scene_hi) / 2))
-    _frame_camera(vis, scene_hi - scene_lo, aspect, field_of_view, elevation)
+    half_extent = (scene_hi - scene_lo) / 2
+    _frame_camera(vis, half_extent, aspect, field_of_view, elevation)
+    if isinstance(vis.window, SceneRecorder):
+        vis.window.view = {"half_extent": [float(h) for h in half_extent], "field_of_view": float(field_of_view),
+                           "elevation": float(elevation), "margins": list(_FRAME_MARGINS),
+                           "motion_end": float((n_rows - 1) * dt)}
     _light_background(vis)
     vis.set_animation(animation, play=True, repetitions=float("inf"))
     return vis
@@ -496,16 +520,44 @@ def _display_name(method: str) -> str:
     return METHOD_DISPLAY_NAMES.get(method, method)
 
 
-def _frame_camera(vis: meshcat.Visualizer, extent: np.ndarray, aspect: float, field_of_view: float,
+#: Free space the camera leaves around the scene, as a fraction of the half-width and half-height of the picture:
+#: more at the top and bottom, where the page puts Meshcat's "Open Controls" bar (20 px) and the time readout.
+_FRAME_MARGINS = (0.05, 0.10)
+
+
+def camera_distance(half_extent, aspect: float, field_of_view: float, elevation: float,
+                    margins=_FRAME_MARGINS) -> float:
+    """The distance from the origin at which a camera ``elevation`` degrees up on the −y side, looking at the
+    origin, sees every corner of the box ±half_extent inside the picture's margins (the HTML page computes the same
+    in JavaScript for its window's aspect ratio).
+
+    A corner p lies at depth D − p·u (u: the unit vector to the camera) and at p·r across and p·w up in the
+    picture (r = +x, w: the picture's up); it is inside when |p·r| ≤ (1 − mx) tan(fov/2) aspect (D − p·u) and
+    |p·w| ≤ (1 − my) tan(fov/2) (D − p·u): each corner gives a lower bound on D, the nearest camera takes their
+    maximum. Unlike a frame fitted at the box's centre, it keeps the labels standing in front of the robots (nearer
+    to the camera, so larger in the picture) inside the window."""
+    t = math.tan(math.radians(field_of_view) / 2)
+    up = math.radians(elevation)
+    u = np.array([0.0, -math.cos(up), math.sin(up)])
+    w = np.array([0.0, math.sin(up), math.cos(up)])
+    mx, my = margins
+    distance = 0.0
+    for corner in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * np.asarray(half_extent):
+        depth_offset = corner @ u
+        distance = max(distance, depth_offset + abs(corner[0]) / ((1 - mx) * t * aspect),
+                       depth_offset + abs(corner @ w) / ((1 - my) * t))
+    return distance
+
+
+def _frame_camera(vis: meshcat.Visualizer, half_extent: np.ndarray, aspect: float, field_of_view: float,
                   elevation: float) -> None:
-    """Put the default camera on the −y side, ``elevation`` degrees up, far enough to see the whole box.
+    """Put the default camera on the −y side, ``elevation`` degrees up, near enough to fill the window with the
+    box ±half_extent about the origin and far enough to see all of it (:func:`camera_distance`).
 
     Meshcat's camera sits in /Cameras/default/rotated, a frame turned +90° about x (three.js is y-up), so a world
     offset (0, −c, s) is written there as (0, s, c).
     """
-    half_height = math.tan(math.radians(field_of_view) / 2)
-    width, depth, height = (float(e) for e in extent)
-    distance = 1.1 * max(height / 2 / half_height, width / 2 / (half_height * aspect)) + depth / 2
+    distance = camera_distance(half_extent, aspect, field_of_view, elevation)
     up = math.radians(elevation)
     camera = vis["/Cameras/default/rotated/<object>"]
     camera.set_property("fov", float(field_of_view))
@@ -569,14 +621,19 @@ def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, d
     and every vertex of ``problem``'s disturbance set (or the rows of ``ds``), one lane per method.
 
     ``robot``: what :func:`animate_cases` draws (a :class:`RobotVisual`, e.g. a robot module's ``visual()``, a URDF
-    path or an example-robot-data robot); ``dt`` defaults to the first mode's ``dt`` attribute. Other keyword
-    options go to :func:`animate_cases`.
+    path or an example-robot-data robot); ``dt`` defaults to the first mode's ``dt`` attribute. Below the grid,
+    one line per component of d says what it does ("d1 scales base v_z by (1 + d1)",
+    :func:`rh_ddp.viz.disturbance_text.describe_disturbances`) unless ``notes`` is given. Other keyword options go
+    to :func:`animate_cases`.
     """
+    from .disturbance_text import describe_disturbances
+
     robot = _as_robot(robot)
     if dt is None:
         dt = getattr(next(node for node in problem.nodes if node.has_control).dynamics, "dt", None)
         if dt is None:
             raise ShapeError("the problem's dynamics have no `dt` attribute: pass dt (seconds per step).")
+    options.setdefault("notes", describe_disturbances(problem))
     return animate_cases(robot, display_trajectories(problem, results, robot, ds), float(dt), **options)
 
 
@@ -594,10 +651,14 @@ _PAGE = """<!DOCTYPE html>
 <style>
   body {{ margin: 0; background: #ffffff; }}
   #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+  #rh-ddp-time {{ position: fixed; top: 8px; left: 10px; font: 15px/1.3 "DejaVu Sans", sans-serif;
+                  color: #202020; background: rgba(255, 255, 255, 0.75); padding: 2px 6px; border-radius: 3px;
+                  font-variant-numeric: tabular-nums; pointer-events: none; }}
 </style>
 </head>
 <body>
 <div id="meshcat-pane"></div>
+<div id="rh-ddp-time" hidden></div>
 <script>
 {viewer_js}
 </script>
@@ -615,6 +676,8 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
   var commands = [
 {commands}
   ];
+  // The scene's box and camera angles (see camera_distance in rh_ddp/viz/meshcat.py), or null.
+  var view = {view};
   function decode(text) {{
     var binary = atob(text);
     var bytes = new Uint8Array(binary.length);
@@ -649,7 +712,49 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
     if (match) {{
       viewer.animator.pause();
       viewer.animator.seek(parseFloat(match[1]));
+      viewer.animator.display_progress(parseFloat(match[1]));  // the controls' time field too
     }}
+    if (view) {{
+      frame_camera();
+      show_time();
+    }}
+  }}
+  // The camera distance that fits the scene's box in this window (Python framed it for an assumed 16:9 one);
+  // again on resizing, until the user moves the camera.
+  var camera_moved = false;
+  function frame_camera() {{
+    var aspect = window.innerWidth / Math.max(1, window.innerHeight);
+    var t = Math.tan(view.field_of_view * Math.PI / 360), up = view.elevation * Math.PI / 180;
+    var u = [0, -Math.cos(up), Math.sin(up)], w = [0, Math.sin(up), Math.cos(up)], h = view.half_extent;
+    var distance = 0;
+    [-1, 1].forEach(function (sx) {{ [-1, 1].forEach(function (sy) {{ [-1, 1].forEach(function (sz) {{
+      var p = [sx * h[0], sy * h[1], sz * h[2]];
+      var depth = p[1] * u[1] + p[2] * u[2];
+      distance = Math.max(distance, depth + Math.abs(p[0]) / ((1 - view.margins[0]) * t * aspect),
+                          depth + Math.abs(p[1] * w[1] + p[2] * w[2]) / ((1 - view.margins[1]) * t));
+    }}); }}); }});
+    var camera = ["Cameras", "default", "rotated", "<object>"];
+    viewer.set_property(camera, "far", 10 * distance + 100);
+    viewer.set_property(camera, "position", [0, distance * Math.sin(up), distance * Math.cos(up)]);
+    viewer.set_dirty();
+  }}
+  viewer.controls.addEventListener("start", function () {{ camera_moved = true; }});
+  window.addEventListener("resize", function () {{ if (view && !camera_moved) frame_camera(); }});
+  // The animation's time, top left; after the motion's last step the final pose is held before the loop repeats.
+  // Read from the clips themselves (all of the same length, looping together): the animator's own `time` field
+  // follows playback only, not a seek.
+  function show_time() {{
+    var readout = document.getElementById("rh-ddp-time");
+    readout.hidden = false;
+    var shown = null;
+    (function update() {{
+      var actions = viewer.animator.actions;
+      var time = actions.length > 0 ? actions[0].time : 0;
+      var text = "t = " + Math.min(time, view.motion_end).toFixed(3) + " s" +
+                 (time > view.motion_end + 1e-9 ? " (final pose held)" : "");
+      if (text !== shown) readout.textContent = shown = text;
+      requestAnimationFrame(update);
+    }})();
   }}
   // Decompression is asynchronous: every payload is inflated first, then the commands run in order.
   if (payloads.length === 0) run([]);
@@ -736,6 +841,7 @@ def scene_html(recorder: SceneRecorder, title: str = "rh-ddp animation", *, shar
         else:
             lines.append("    [" + ", ".join(str(p) if isinstance(p, int) else f'"{_base64(p)}"' for p in pieces) + "]")
     return _PAGE.format(csp=_CONTENT_SECURITY_POLICY, title=html.escape(title), viewer_js=_viewer_js(),
+                        view=json.dumps(recorder.view),
                         payloads=",\n".join(f'    "{_base64(gzip.compress(p, mtime=0))}"' for p in payloads),
                         commands=",\n".join(lines))
 
