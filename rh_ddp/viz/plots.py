@@ -24,9 +24,21 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..outputs import write_atomically  # noqa: E402
+from .coinciding import coinciding_labels  # noqa: E402
 
 METHOD_STYLE = {"hs-ddp": dict(color="tab:blue", label="HS-DDP"), "rh-ddp": dict(color="tab:red", label="RH-DDP")}
 _NOT_DATA = ("path", "outputs", "title", "labels")  # the arguments of a plot function that are not its data
+
+
+def _label(method: str) -> str:
+    return METHOD_STYLE.get(method, {}).get("label", method)
+
+
+def _styles(curves: Mapping[str, tuple]) -> dict[str, dict]:
+    """Each method's line style, its label saying when its curve lies on an earlier method's
+    (:func:`rh_ddp.viz.coinciding.coinciding_labels`)."""
+    labels = coinciding_labels(curves, {m: _label(m) for m in curves})
+    return {m: {**METHOD_STYLE.get(m, {}), "label": labels[m]} for m in curves}
 
 
 class FigureNotDrawn(ValueError):
@@ -85,13 +97,15 @@ def plot_cost_over_disturbance_1d(d: np.ndarray, costs: dict[str, np.ndarray], p
     """Cost J(d) of each method's closed-loop rollout over a 1-D disturbance grid (the paper's Figure 1)."""
     fig, ax = plt.subplots(figsize=(6, 4))
     d = np.asarray(d).ravel()
+    styles = _styles({m: (d, np.asarray(c)) for m, c in costs.items()})
     for method, c in costs.items():
-        style = METHOD_STYLE.get(method, dict(label=method))
+        style = styles[method]
         ax.plot(d, c, lw=2, **style)
         i = int(np.argmax(c))
         ax.plot(d[i], c[i], "o", color=style.get("color"), ms=6)
         ax.annotate(f"max {c[i]:.2f}\nat d = {d[i]:+.2f}", (d[i], c[i]), textcoords="offset points",
                     xytext=(-70 if d[i] > d.mean() else 10, -30), fontsize=8, color=style.get("color"))
+    ax.plot([], [], "o", color="gray", ms=6, label="worst case of each policy (max J)")
     ax.set_xlabel("disturbance d at the reset")
     ax.set_ylabel("cost J (eq. 2)")
     ax.set_title(title or "Cost of each policy over the disturbance set")
@@ -112,8 +126,9 @@ def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step, pa
     fig, axes = plt.subplots(len(cases), 1, figsize=(6, 3.6 * len(cases)), squeeze=False)
     for ax, case in zip(axes[:, 0], cases):
         steps = [int(reset_step)] if np.ndim(reset_step) == 0 else [int(m) for m in reset_step]
+        styles = _styles({m: (np.asarray(xs)[:, 0], np.asarray(xs)[:, 1]) for m, xs in trajectories[case].items()})
         for method, xs in trajectories[case].items():
-            style = METHOD_STYLE.get(method, dict(label=method))
+            style = styles[method]
             bounds = [0] + [m + 1 for m in steps] + [len(xs)]
             for j, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
                 ax.plot(xs[lo:hi, 0], xs[lo:hi, 1], lw=1.8, color=style.get("color"),
@@ -122,6 +137,10 @@ def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step, pa
                 ax.plot(xs[m:m + 2, 0], xs[m:m + 2, 1], "--", lw=1.2, color=style.get("color"))  # a reset jump
             ax.plot(xs[0, 0], xs[0, 1], "ko", ms=4)
             ax.plot(xs[-1, 0], xs[-1, 1], "s", color=style.get("color"), ms=5)
+        # what the markers and the dashes are
+        ax.plot([], [], "ko", ms=4, label="start x_0")
+        ax.plot([], [], "s", color="gray", ms=5, label="end x_N")
+        ax.plot([], [], "--", color="gray", lw=1.2, label="reset (a jump)")
         ax.set_title(case, fontsize=10)
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
@@ -150,15 +169,18 @@ def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], p
             z = (np.asarray(costs[methods[1]]) - np.asarray(costs[methods[0]])).reshape(shape)
             lim = np.abs(z).max() or 1.0
             im = ax.pcolormesh(xs_, ys_, z.T, cmap="RdBu_r", vmin=-lim, vmax=lim, shading="auto")
-            ax.set_title(f"{METHOD_STYLE.get(methods[1], {}).get('label', methods[1])} − "
-                         f"{METHOD_STYLE.get(methods[0], {}).get('label', methods[0])}")
+            difference = f"{_label(methods[1])} − {_label(methods[0])}"
+            ax.set_title(difference)
+            fig.colorbar(im, ax=ax, label=f"cost difference J({_label(methods[1])}) − J({_label(methods[0])})")
         else:
             z = np.asarray(costs[name]).reshape(shape)
             im = ax.pcolormesh(xs_, ys_, z.T, cmap="viridis", vmin=vmin, vmax=vmax, shading="auto")
             i = int(np.argmax(z))
-            ax.plot(d[i, 0], d[i, 1], "r*", ms=12)
-            ax.set_title(f"{METHOD_STYLE.get(name, {}).get('label', name)}: max {z.max():.2f}")
-        fig.colorbar(im, ax=ax)
+            ax.plot(d[i, 0], d[i, 1], "r*", ms=12, linestyle="none",
+                    label=f"worst case: J = {z.max():.2f} at d = ({d[i, 0]:+.2f}, {d[i, 1]:+.2f})")
+            ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), frameon=False)
+            ax.set_title(f"{_label(name)}: max {z.max():.2f}")
+            fig.colorbar(im, ax=ax, label="closed-loop cost J (eq. 2)")
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
     if title:
@@ -177,16 +199,19 @@ def plot_walker_trajectories(trajectories: dict[str, np.ndarray], dt: float, res
     """
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.4, 7.2))
     m = reset_step
+    portrait = _styles({k: (np.asarray(xs)[:, 2], np.asarray(xs)[:, 3]) for k, xs in trajectories.items()})
+    speed = _styles({k: (dt * np.arange(len(xs)), np.asarray(xs)[:, 4]) for k, xs in trajectories.items()})
     for method, xs in trajectories.items():
         style = METHOD_STYLE.get(method, dict(label=method))
         c = style.get("color")
-        ax1.plot(xs[m + 1:, 2], xs[m + 1:, 3], lw=1.8, color=c, label=style["label"])
+        ax1.plot(xs[m + 1:, 2], xs[m + 1:, 3], lw=1.8, color=c, label=portrait[method]["label"])
         ax1.plot(xs[: m + 1, 2], xs[: m + 1, 3], lw=1.8, color=c)
         ax1.plot(xs[m:m + 2, 2], xs[m:m + 2, 3], "--", lw=1.0, color=c)
         ax1.plot(xs[-1, 2], xs[-1, 3], "s", color=c, ms=5)
         t = dt * np.arange(len(xs))
-        ax2.plot(t, xs[:, 4], lw=1.8, color=c, label=style["label"])
+        ax2.plot(t, xs[:, 4], lw=1.8, color=c, label=speed[method]["label"])
     ax1.plot([], [], "k--", lw=1.0, label="impact + relabelling")
+    ax1.plot([], [], "s", color="gray", ms=5, label="end x_N")
     ax1.set_xlabel("θ1 (stance leg) [rad]")
     ax1.set_ylabel("θ2 (between the legs) [rad]")
     lim = ax1.get_xlim()

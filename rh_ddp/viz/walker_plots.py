@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import METHOD_STYLE, _save, figure, plt
+from .plots import METHOD_STYLE, _save, _styles, figure, plt
 
 #: The pre-impact quantities compared as bars: (label, index into x).
 PRE_IMPACT_STATE = (("θ1 (rad)", 2), ("θ2 (rad)", 3), ("θ̇1 (rad/s)", 6), ("θ̇2 (rad/s)", 7), ("v_x (m/s)", 4))
@@ -36,13 +36,16 @@ def plot_pre_impact_states(trajectories: dict[str, np.ndarray], reset_step: int,
     reference = None
     width = 0.8 / max(len(methods), 1)
     labels = [name for name, _ in PRE_IMPACT_STATE] + ["v_x⁺ (d = 0)", "θ̇2⁺ (d = 0)"]
+    swings = {method: np.array([walker.foot_positions(x)[1] for x in np.asarray(trajectories[method])[:m + 1]])
+              for method in methods}
+    path_styles = _styles({method: (swing[:, 0], 1e3 * swing[:, 1]) for method, swing in swings.items()})
     for j, method in enumerate(methods):
         xs = np.asarray(trajectories[method])[:m + 1]
         style = METHOD_STYLE.get(method, dict(label=method))
         color = style.get("color")
-        swing = np.array([walker.foot_positions(x)[1] for x in xs])
+        swing = swings[method]
         stance = walker.foot_positions(xs[0])[0]
-        ax_path.plot(swing[:, 0], 1e3 * swing[:, 1], lw=2, **style)
+        ax_path.plot(swing[:, 0], 1e3 * swing[:, 1], lw=2, **path_styles[method])
         ax_path.plot(swing[-1, 0], 1e3 * swing[-1, 1], "o", color=color, ms=7)
         ax_path.annotate(f"x_m: foot at x = {swing[-1, 0]:.4f} m, z = {1e3 * swing[-1, 1]:+.2f} mm",
                          (swing[-1, 0], 1e3 * swing[-1, 1]), textcoords="offset points", xytext=(-210, 14 + 14 * j),
