@@ -2,8 +2,9 @@
 
 In headless Chromium at 1280×800 (a laptop screen, narrower than the 16:9 the scene is framed for in Python) and at
 a square 800×800, the walker's animation is opened through the DevTools protocol; each text billboard (the rows'
-method names, the columns' headers, the title, the lines saying what d does) is projected through the page's own
-camera, and must fall inside the window and clear of the "Open Controls" bar and of the time readout. The readout
+method names, the columns' headers, the title, the lines saying what d does) and each ground strip is projected
+through the page's own camera, and must fall inside the window and clear of the "Open Controls" bar and of the time
+readout. The readout
 says the animation's time, follows ``#t=`` and moves while playing.
 """
 
@@ -48,7 +49,9 @@ _BILLBOARD_BOXES = """(function () {
   camera.updateMatrixWorld(true);
   camera.updateProjectionMatrix();
   viewer.scene.traverse(function (o) {
-    if (!o.isMesh || !(o.geometry && o.geometry.type === "PlaneGeometry")) return;
+    // the text billboards (planes) and the ground strips (the boxes of the nodes called "ground")
+    var text = o.geometry && o.geometry.type === "PlaneGeometry", ground = o.parent && o.parent.name === "ground";
+    if (!o.isMesh || !(text || ground)) return;
     var box = new THREE.Box3().setFromObject(o), lo = [Infinity, Infinity], hi = [-Infinity, -Infinity];
     [box.min.x, box.max.x].forEach(function (x) { [box.min.y, box.max.y].forEach(function (y) {
       [box.min.z, box.max.z].forEach(function (z) {
@@ -97,11 +100,27 @@ def test_every_label_is_inside_the_window(chromium, page, window):
         box = [left, top, right, bottom]
         assert found["readout"] is None or not overlaps(box, found["readout"]), (b, found["readout"])
         assert found["controls"] is not None and not overlaps(box, found["controls"]), (b, found["controls"])
-    kinds = [b["path"].split("/")[1] if b["path"].startswith("rh_ddp/") else b["path"] for b in billboards]
-    # two method names, five headers, the title, one line per component of d
-    assert sorted(kinds) == sorted(["rows"] * 2 + ["headers"] * 5 + ["title"] + ["notes"] * problem.nd), kinds
+    kinds = [b["path"].rsplit("/", 1)[1] if b["path"].startswith("rh_ddp/rows/") else b["path"].split("/")[1]
+             for b in billboards]
+    # two method names and ground strips, five headers, the title, one line per component of d
+    assert sorted(kinds) == sorted(["label"] * 2 + ["ground"] * 2 + ["headers"] * 5 + ["title"]
+                                   + ["notes"] * problem.nd), kinds
     # and the scene fills the window: the labels span most of its width (the camera is not simply far away)
     assert max(b["hi"][0] for b in billboards) - min(b["lo"][0] for b in billboards) > 0.8 * window[0]
+
+
+def test_ground_strips_are_inside_the_window_when_the_headers_are_narrow(chromium, tmp_path):
+    """With one-letter headers the ground strips, which reach half a column gap past the last robot, are the
+    scene's right edge."""
+    robot = walker.visual()
+    xs = np.tile([0.0, 1.0, 0.2, 0.4], (5, 1))
+    vis = mc.animate_cases(robot, {"m": {"a": xs, "b": xs + [0.3, 0, 0, 0]}}, 0.01, title=None)
+    html = mc.write_html(tmp_path / "narrow.html", vis)
+    found = asyncio.run(layout(chromium, html.resolve().as_uri(), (1280, 800)))
+    (ground,) = [b for b in found["billboards"] if b["path"].endswith("/ground")]
+    headers = [b for b in found["billboards"] if "/headers/" in b["path"]]
+    assert ground["hi"][0] > max(h["hi"][0] for h in headers)  # the ground is the rightmost thing drawn
+    assert 0 <= ground["lo"][0] and ground["hi"][0] <= 1280 and ground["hi"][1] <= 800, ground
 
 
 def test_labels_reach_the_edges_of_the_screenshot_but_not_past_them(chromium, page):

@@ -420,7 +420,9 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     text_height = 0.16 * max(row_span[m][1] - row_span[m][0] for m in methods)
 
     animation = meshcat.animation.Animation(default_framerate=1.0 / dt)
-    scene_left = grid_left
+    # The ground strips reach past the grid by half a column gap (and 0.1 m in depth): the scene's box holds them.
+    ground_margin = np.array([0.5 * column_gap, 0.1]) if ground_height is not None else np.zeros(2)
+    scene_left = grid_left - ground_margin[0]
     for row_index, method in enumerate(methods):
         row_node = f"{_ROOT}/rows/{row_index}_{_slug(method)}"
         for column_index, label in enumerate(labels):
@@ -440,7 +442,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             viz.display(q[-1])
             viz.viewer = vis
         if ground_height is not None:
-            margin = np.array([0.5 * column_gap, 0.1])
+            margin = ground_margin
             size = [grid_right - grid_left + 2 * margin[0], depth_hi - depth_lo + 2 * margin[1], _GROUND_THICKNESS]
             centre = [(grid_left + grid_right) / 2, (depth_lo + depth_hi) / 2,
                       ground_height + row_shift[method] - _GROUND_THICKNESS / 2]
@@ -456,7 +458,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     # Each column's header: its colour and its case label, above the top row, no wider than the column.
     header_z = grid_top + 0.5 * text_height
     header_top = header_z
-    scene_right = grid_right
+    scene_right = grid_right + ground_margin[0]
     for column_index, label in enumerate(labels):
         image = _swatch_label_image(label, colors[label])
         span = column_span[label]
@@ -478,15 +480,15 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     if notes:
         # One line each, centred under the grid, as tall as the headers at most and no wider than the scene.
         images = [_text_image(line, bold=False) for line in notes]
-        height = min([0.7 * text_height] + [(scene_right - scene_left) * im.size[1] / im.size[0] for im in images])
+        height = min([0.8 * text_height] + [(scene_right - scene_left) * im.size[1] / im.size[0] for im in images])
         for index, (line, image) in enumerate(zip(notes, images)):
             scene_bottom -= (0.6 if index == 0 else 0.35) * height + height
             _billboard(root["notes"][f"{index}_{_slug(line)}"], image, height,
                        [(scene_left + scene_right) / 2, depth_lo - 0.05, scene_bottom + height / 2])
 
     # The billboards stand 5 cm in front of the robots: the box holds them too.
-    scene_lo = np.array([scene_left, depth_lo - 0.05, scene_bottom])
-    scene_hi = np.array([scene_right, depth_hi, header_top])
+    scene_lo = np.array([scene_left, min(depth_lo - 0.05, depth_lo - ground_margin[1]), scene_bottom])
+    scene_hi = np.array([scene_right, depth_hi + ground_margin[1], header_top])
     # Centre the scene on the origin: the orbit controls turn about (and the camera looks at) the origin.
     root.set_transform(mtf.translation_matrix(-(scene_lo + scene_hi) / 2))
     half_extent = (scene_hi - scene_lo) / 2
