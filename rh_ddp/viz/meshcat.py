@@ -143,7 +143,7 @@ class SceneRecorder:
         self.view: dict | None = None
 
     def send(self, command) -> None:
-        data = command.lower()
+        data = _loadable_meshes(command.lower())
         self.commands.append((data["type"], data["path"], umsgpack.packb(data)))
 
     def get_scene(self) -> str:
@@ -151,6 +151,27 @@ class SceneRecorder:
 
     def close(self) -> None:
         pass
+
+
+def _loadable_meshes(value):
+    """The lowered command with each Collada mesh file in it made one the viewer can merge
+    (:func:`rh_ddp.viz.collada.viewer_loadable_collada`: ANYmal's base has texture coordinates in only some parts,
+    and the viewer would draw it as nothing)."""
+    if isinstance(value, dict):
+        if value.get("format") == "dae" and isinstance(value.get("data"), str):
+            return {**value, "data": _viewer_loadable_collada(value["data"])}
+        return {key: _loadable_meshes(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_loadable_meshes(item) for item in value]
+    return value
+
+
+@functools.lru_cache(maxsize=8)
+def _viewer_loadable_collada(text: str) -> str:
+    # cached: every robot of the grid sends the same files again (ANYmal's base alone is 9 MB of text)
+    from .collada import viewer_loadable_collada
+
+    return viewer_loadable_collada(text)
 
 
 def offline_visualizer() -> meshcat.Visualizer:
