@@ -69,6 +69,17 @@ Lagrangian of :mod:`rh_ddp.constraints`, with one multiplier per constraint and 
 x_s, added to those leaves' gradients and, weighted by w_b, to the branch's Hessian; an outer loop updates
 λ_b ← λ_b + ρ g(x_b) and ρ, keeping the tree iterate from one outer iteration to the next.
 
+**One uncertain reset** is a tree of one level: ``SolverOptions.robust_model = "epigraph"`` plans it here instead of
+by the paper's log-sum-exp (:mod:`rh_ddp.solver`), whose reset model expands every vertex about the worst one and
+stalls where two vertices tie. Here each vertex is expanded along its own rollout and the max is held exactly.
+
+**A nominal weight** w (``SolverOptions.nominal_weight``) makes the objective (1 − w) max_ℓ J_ℓ + w J_0: d = 0 joins
+each uncertain reset's vertices (:func:`with_nominal_leaves`), its leaf is weighed w outside the max
+(:class:`TreeObjective`), and the QP's weights become (1 − w)λ on the vertex leaves and w on the nominal one.
+
+**Never worse than the start**: if no compression does better than the warm start on the check scenarios (with
+the constraints held as well), the warm start is returned, failed, with the reason.
+
 Scope: no control bounds yet (refused in one sentence). Each leaf's derivatives are taken only where it stands for
 its branch (from the reset before the first level at which it is its branch's first leaf), so the shared parts of
 the tree are differentiated once.
