@@ -534,13 +534,13 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         return it, Ks_it, status, message, iteration - it0
 
     # -- one trajectory with gains -----------------------------------------------------------------------------
-    def compress(self, it, Ks: np.ndarray) -> Policy:
+    def compress(self, it, Ks: np.ndarray) -> tuple[float, Policy]:
         """The tree policy as one trajectory with gains (the module docstring): the worst leaf's trajectory, its
         gains corrected by the minimum-norm change that gives every other branch its own control, each node's fit
         truncated at the relative singular value ``rcond`` of the branches' offsets; of the truncations in
         :data:`COMPRESSION_RCONDS`, through every branch or only those the last QP weighs, the one whose objective
         over the check scenarios (:meth:`check_scenarios`: the leaves and points inside the disturbance sets) is
-        least.
+        least; returns (that objective, the policy).
 
         Why not always the exact fit: offsets that are nearly dependent (the four vertices of a box of two
         disturbances move the state by P_d δd_i, affinely dependent but for the dynamics' curvature) ask for gains
@@ -550,17 +550,20 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         branch whose leaves no QP weighs (below the worst case, with no nominal weight) was never optimised: its
         controls are whatever the warm start left, and fitting them too can cost the branches that matter theirs
         (the double integrator with a nominal weight: its nominal 33.7 against the tree's 26.4)."""
-        best = None
+        best, tried = None, []
         every = np.ones(self.tree.num_leaves, dtype=bool)
         weighed = self.lam > 0  # the leaves the last QP weighs: the others' branches may not be worth fitting
         for fit, rcond in [(f, r) for f in (every, weighed) for r in COMPRESSION_RCONDS]:
             if fit is weighed and weighed.all():
                 break
             policy = self._compressed(it, Ks, rcond, fit)
+            if any(np.array_equal(policy.Ks, K) for K in tried):  # no singular value between two truncations
+                continue
+            tried.append(policy.Ks)
             value = self.check_objective(policy)
             if best is None or value < best[0] * (1.0 - 1e-9):  # ties: the more exact fit
                 best = (value, policy)
-        return best[1]
+        return best
 
     def _holds_as_well(self, warm: Policy, policy: Policy) -> bool:
         """Whether the warm start holds the step constraints on every leaf as well as ``policy`` does (or to
@@ -617,9 +620,11 @@ class ScenarioTreeSolver(LevenbergMarquardt):
     def _result(self, it, Ks, status, message, iterations, t0):
         p, objective = self.problem, self.objective
         tree_worst = self.tree_worst_cost = float(np.max(it.costs[objective.in_max]))
-        policy = self.compress(it, Ks) if it.finite else Policy(it.X[it.w], it.U[it.w], Ks[it.w])
+        policy = Policy(it.X[it.w], it.U[it.w], Ks[it.w])
+        if it.finite:
+            compressed, policy = self.compress(it, Ks)
         if it.finite and self._warm is not None:  # one trajectory with gains must not be worse than it started
-            compressed, warm = self.check_objective(policy), self.check_objective(self._warm)
+            warm = self.check_objective(self._warm)
             if warm < compressed and self._holds_as_well(self._warm, policy):
                 policy, status = self._warm, SolverStatus.FAILED
                 message = (f"one trajectory with gains cannot follow the tree policy here: the best does "

@@ -193,7 +193,11 @@ def test_one_trajectory_never_ends_worse_than_its_warm_start():
     solver = ScenarioTreeSolver(problem, SolverOptions(robust_model="epigraph"))
     warm, _ = _warm_policy(problem, solve(problem.nominal()))
     # a compression that throws the tree policy away: every gain and control zero
-    solver.compress = lambda it, Ks: Policy(it.X[it.w], np.zeros_like(it.U[it.w]), np.zeros_like(Ks[it.w]))
+    def thrown_away(it, Ks):
+        policy = Policy(it.X[it.w], np.zeros_like(it.U[it.w]), np.zeros_like(Ks[it.w]))
+        return solver.check_objective(policy), policy
+
+    solver.compress = thrown_away
     result = solver.solve(warm)
     assert result.status.value == "failed" and "cannot follow the tree policy" in result.message
     assert np.array_equal(result.us, warm.us) or result.worst_cost == pytest.approx(
