@@ -353,6 +353,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         self.history = []
         self.tree_worst_cost = math.inf      # the tree policy's worst case at the end of solve (before compression)
         self._warm: Policy | None = None     # the warm start: what one trajectory with gains must do better than
+        self._derivatives_of, self._derivatives = None, None  # every leaf's derivatives along one tree iterate
         # the first node whose derivatives each leaf supplies: a leaf stands for its branch from the first level at
         # which it is the branch's first leaf (from the reset node before that level), the shared part before it is
         # another leaf's
@@ -393,8 +394,11 @@ class ScenarioTreeSolver(LevenbergMarquardt):
 
         p, tree = self.problem, self.tree
         L, n, nu, ndx = tree.num_leaves, p.horizon, p.nu, p.ndx
-        der = [self._models.compute_derivatives(it.X[l], it.U[l], self.leaves[l], lo=self.first_node[l])
-               for l in range(L)]
+        if self._derivatives_of is not it:  # once per iterate, not again at each μ or after a rejected step
+            self._derivatives = [self._models.compute_derivatives(it.X[l], it.U[l], self.leaves[l],
+                                                                  lo=self.first_node[l]) for l in range(L)]
+            self._derivatives_of = it
+        der = self._derivatives
         lam = np.maximum(self.lam, _HESSIAN_WEIGHT_FLOOR / L)
         lam = lam / lam.sum()
         V_x = np.array([d.V_x for d in der], dtype=float)                          # (L, ndx): one gradient a leaf

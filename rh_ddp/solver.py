@@ -423,6 +423,7 @@ class DDPSolver(LevenbergMarquardt):
         self._box = ControlBox.of(problem.u_bounds, n, nu)  # the control bounds, set about each pass's controls
         self.iterate: _Iterate | None = None
         self.iterate_Ks = self.Ks.copy()  # the gains the accepted iterate was rolled out with
+        self._derivatives_of, self._derivatives = None, None  # the iterate's derivatives, taken once per iterate
         self.history: list[IterationInfo] = []
 
     # -- rollouts ----------------------------------------------------------------------------------------------
@@ -537,12 +538,18 @@ class DDPSolver(LevenbergMarquardt):
     def backward_pass(self, xs=None, us=None, w: int | None = None, derivatives: Derivatives | None = None):
         """Algorithm 1 along (xs, us) of vertex w (default: the current iterate's worst vertex): fills Ks, kappas
         and β; returns (Σκ'Q_u, Σ½κ'Q_uuκ), or None if some Q_uu + μI is not positive definite."""
+        of_iterate = xs is None and derivatives is None
         if xs is None:
             w = self.iterate.w
             xs, us = self.iterate.X[w], self.iterate.U[w]
         w = 0 if w is None else w
         d_w = self.vertices[w]
-        der = derivatives if derivatives is not None else self.compute_derivatives(xs, us, d_w)
+        if of_iterate and self._derivatives_of is self.iterate:
+            der = self._derivatives  # the same iterate at a larger μ, or after a rejected step: not again
+        else:
+            der = derivatives if derivatives is not None else self.compute_derivatives(xs, us, d_w)
+            if of_iterate:
+                self._derivatives_of, self._derivatives = self.iterate, der
         p, opts = self.problem, self.options
         V_x, V_xx = der.V_x, der.V_xx
         if self.terms:
