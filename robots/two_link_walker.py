@@ -84,9 +84,9 @@ import pinocchio as pin
 
 from rh_ddp.errors import ProblemDefinitionError
 from rh_ddp.legged import (BAUMGARTE_OMEGA, PLANAR_XZ, ContactDynamics, ContactHeightConstraint, ImpactReset,
-                           RobotModel, VelocityDisturbance, fall_rule, legged_problem, linear_relabelling,
-                           load_robot)
-from rh_ddp.problem import HybridProblem, as_finite_array
+                           ManifoldRunningCost, ManifoldTerminalCost, MultibodyState, RobotModel,
+                           VelocityDisturbance, fall_rule, legged_problem, linear_relabelling, load_robot)
+from rh_ddp.problem import DisturbanceSet, HybridProblem, ResetEvent, StepConstraint, as_finite_array
 
 # Paper section 5.2.
 DT = 0.003
@@ -432,3 +432,52 @@ def visual():
 
     inverse = np.linalg.inv(RELABEL)
     return RobotVisual.from_urdf(default_urdf_path(), relabel=lambda q: inverse @ q)
+
+
+#: Steps scenario (several uncertain impacts, issue 14): the first impact at SWING_RESET_STEP as in the swing
+#: scenario, each next one a natural step later (the simulated step's length, from just after a heel strike to
+#: touchdown), and SWING_POST_IMPACT_STEPS after the last one.
+STEPS_DEFAULT = 2
+
+
+def make_walker_steps_problem(steps: int = STEPS_DEFAULT, *, robust: bool = True, d_bound: float = PAPER_D_BOUND,
+                              weights: dict | None = None) -> HybridProblem:
+    """K = ``steps`` consecutive steps from the swing scenario's x0: each swing planned with its touchdown
+    constraint (the swing foot's height zero at x_m, as in the swing scenario), each heel strike followed by the
+    paper's disturbance, d_j ∈ [−d_bound, d_bound]² independently at each impact (``robust=False``: D = {0} at
+    every one, HS-DDP's problem). The stance modes after each impact are velocity-level (the foot lands where the
+    plan puts it); l = r|u|² over every step, l_f the paper's. The scenario tree has 4^K leaves."""
+    K = int(steps)
+    if K != steps or K < 1:
+        raise ProblemDefinitionError(f"the steps scenario needs a whole number of steps >= 1, got {steps}.")
+    w = dict(PAPER_WEIGHTS, **(weights or {}))
+    start = swing_x0(SWING_RESET_STEP)
+    step_nodes = len(start.step.xs) + 1  # x_{m+1} .. the next pre-impact state: one natural step, then the reset
+    impacts = [SWING_RESET_STEP + j * step_nodes for j in range(K)]
+    horizon = impacts[-1] + SWING_POST_IMPACT_STEPS
+    model = robot().model
+    state = MultibodyState(model)
+    D = DisturbanceSet.box([-d_bound] * ND, [d_bound] * ND) if robust else DisturbanceSet.nominal(ND)
+    running = ManifoldRunningCost(state, np.zeros((NX, NX)), w["torque"] * np.eye(NU), X_REF)
+    terminal = ManifoldTerminalCost(state, terminal_weight_matrix(w), X_REF)
+    touchdowns = [StepConstraint(m, ContactHeightConstraint(model, [SWING_FOOT])) for m in impacts]
+    modes = [stance_mode_for(start.x0)] + [stance_mode(anchor=None)] * K
+    return HybridProblem.from_schedule(start.x0, modes, running, terminal, horizon,
+                                       [ResetEvent(m, impact_reset(), D) for m in impacts], constraints=touchdowns)
+
+
+def walker_steps_warm_start(problem: HybridProblem) -> np.ndarray:
+    """(n, nu) for :func:`make_walker_steps_problem`: the natural step's controls up to the first impact, the
+    natural step's swing law (τ1 = 0, a PD on the swing leg) between impacts, rolled out at d = 0, zeros after
+    the last impact."""
+    m1, last = problem.reset_steps[0], problem.reset_steps[-1]
+    start = swing_x0(m1)
+    us = np.zeros((problem.horizon, NU))
+    x = problem.x0.copy()
+    for k, node in enumerate(problem.nodes):
+        if not node.has_control:
+            x = node.reset.apply(x, np.zeros(ND))
+            continue
+        us[k] = start.us[k] if k < m1 else (_natural_swing_control(x) if k < last else 0.0)
+        x = node.dynamics.step(x, us[k])
+    return us
