@@ -94,6 +94,43 @@ def _cholesky_solve(L, L_inv, sol, nu_t) -> None:
             sol[i, c] = t * L_inv[i]
 
 
+@_jit(inline="always")
+def _q_hessians(V_xx, fx, fu, l_xx, l_uu, l_ux, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t) -> None:
+    """Eqs. (6c)–(6e) at one step, Gauss–Newton (no tensor term), the stage Hessians weighted by ``w`` (1 in the
+    Riccati sweep, the branch's weight in the tree's): Q_xx = w l_xx + f_x'V_xx f_x, Q_uu = w l_uu + f_u'V_xx f_u,
+    Q_ux = w l_ux + f_u'V_xx f_x, with V_xx f_x and V_xx f_u left in ``Vxx_fx``, ``Vxx_fu``."""
+    nx = len(nx_t)
+    nu = len(nu_t)
+    for i in range(nx):
+        for j in range(nx):
+            t = 0.0
+            for a in range(nx):
+                t += V_xx[i, a] * fx[a, j]
+            Vxx_fx[i, j] = t
+        for j in range(nu):
+            t = 0.0
+            for a in range(nx):
+                t += V_xx[i, a] * fu[a, j]
+            Vxx_fu[i, j] = t
+    for i in range(nx):
+        for j in range(nx):
+            t = 0.0
+            for a in range(nx):
+                t += fx[a, i] * Vxx_fx[a, j]
+            Q_xx[i, j] = w * l_xx[i, j] + t
+    for i in range(nu):
+        for j in range(nu):
+            t = 0.0
+            for a in range(nx):
+                t += fu[a, i] * Vxx_fu[a, j]
+            Q_uu[i, j] = w * l_uu[i, j] + t
+        for j in range(nx):
+            t = 0.0
+            for a in range(nx):
+                t += fu[a, i] * Vxx_fx[a, j]
+            Q_ux[i, j] = w * l_ux[i, j] + t
+
+
 @_jit
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, us, u_lo, u_hi,
                   bounded, fixed_gains, nx_t, nu_t):
@@ -133,42 +170,17 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     for k in range(hi - 1, lo - 1, -1):
         fx = f_x[k]
         fu = f_u[k]
-        for i in range(nx):
-            for j in range(nx):
-                s = 0.0
-                for a in range(nx):
-                    s += V_xx[i, a] * fx[a, j]
-                Vxx_fx[i, j] = s
-            for j in range(nu):
-                s = 0.0
-                for a in range(nx):
-                    s += V_xx[i, a] * fu[a, j]
-                Vxx_fu[i, j] = s
+        _q_hessians(V_xx, fx, fu, l_xx[k], l_uu[k], l_ux[k], 1.0, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
         for i in range(nx):
             s = 0.0
             for a in range(nx):
                 s += fx[a, i] * V_x[a]
             Q_x[i] = l_x[k, i] + s                              # (6a)
-            for j in range(nx):
-                s = 0.0
-                for a in range(nx):
-                    s += fx[a, i] * Vxx_fx[a, j]
-                Q_xx[i, j] = l_xx[k, i, j] + s                  # (6c), Gauss–Newton: no tensor term
         for i in range(nu):
             s = 0.0
             for a in range(nx):
                 s += fu[a, i] * V_x[a]
             Q_u[i] = l_u[k, i] + s                              # (6b)
-            for j in range(nu):
-                s = 0.0
-                for a in range(nx):
-                    s += fu[a, i] * Vxx_fu[a, j]
-                Q_uu[i, j] = l_uu[k, i, j] + s                  # (6d)
-            for j in range(nx):
-                s = 0.0
-                for a in range(nx):
-                    s += fu[a, i] * Vxx_fx[a, j]
-                Q_ux[i, j] = l_ux[k, i, j] + s                  # (6e)
         if not fixed_gains:  # (7), or the gains given (the value of a fixed policy along a trajectory)
             if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
                 return k
@@ -274,17 +286,7 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     for k in range(hi - 1, lo - 1, -1):
         fx = f_x[k]
         fu = f_u[k]
-        for i in range(nx):
-            for j in range(nx):
-                t = 0.0
-                for a in range(nx):
-                    t += V_xx[i, a] * fx[a, j]
-                Vxx_fx[i, j] = t
-            for j in range(nu):
-                t = 0.0
-                for a in range(nx):
-                    t += V_xx[i, a] * fu[a, j]
-                Vxx_fu[i, j] = t
+        _q_hessians(V_xx, fx, fu, l_xx[k], l_uu[k], l_ux[k], w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
         for r in range(s_rows):
             for i in range(nx):
                 t = 0.0
@@ -296,23 +298,6 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
                 for a in range(nx):
                     t += fu[a, i] * V_x[r, a]
                 Q_u[r, i] = l_u[k, i] + t
-        for i in range(nx):
-            for j in range(nx):
-                t = 0.0
-                for a in range(nx):
-                    t += fx[a, i] * Vxx_fx[a, j]
-                Q_xx[i, j] = w * l_xx[k, i, j] + t
-        for i in range(nu):
-            for j in range(nu):
-                t = 0.0
-                for a in range(nx):
-                    t += fu[a, i] * Vxx_fu[a, j]
-                Q_uu[i, j] = w * l_uu[k, i, j] + t
-            for j in range(nx):
-                t = 0.0
-                for a in range(nx):
-                    t += fu[a, i] * Vxx_fx[a, j]
-                Q_ux[i, j] = w * l_ux[k, i, j] + t
         if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
             return k
         for i in range(nu):  # [K κ^(1) … κ^(s)] = −(Q_uu + μI)⁻¹ [Q_ux Q_u^(1) … Q_u^(s)]
