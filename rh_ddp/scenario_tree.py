@@ -495,10 +495,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         iteration = it0
         while iteration < max_iter:
             try:
-                while True:  # raise μ until every Q_uu + μI is positive definite
-                    out = self.backward_pass(it)
-                    if out is not None or not self.increase_regularization():
-                        break
+                out = self.regularized(lambda: self.backward_pass(it))
             except _NonFinite as exc:
                 status, message = SolverStatus.FAILED, str(exc)
                 break

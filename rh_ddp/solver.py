@@ -361,6 +361,14 @@ class LevenbergMarquardt:
     def decrease_regularization(self) -> None:
         self.mu = max(self.mu / self.options.reg_factor, self.options.reg_min)
 
+    def regularized(self, backward_pass):
+        """``backward_pass()`` (None when some Q_uu + μI is not positive definite) again at a larger μ until it
+        succeeds; None past reg_max."""
+        while True:
+            out = backward_pass()
+            if out is not None or not self.increase_regularization():
+                return out
+
 
 @dataclass
 class Derivatives:
@@ -666,13 +674,6 @@ class DDPSolver(LevenbergMarquardt):
         return reduction <= self.options.tol * scale
 
     # -- the loop ----------------------------------------------------------------------------------------------
-    def _backward_regularized(self):
-        """The backward pass, raising μ until every Q_uu + μI is positive definite; None past reg_max."""
-        while True:
-            dV = self.backward_pass()
-            if dV is not None or not self.increase_regularization():
-                return dV
-
     def solve(self, warm: Policy, it0: int = 0, alpha0: float | None = None) -> SolveResult:
         """The DDP iterations (Algorithm 3) from the warm-start policy; iterations are numbered from ``it0``."""
         p, opts = self.problem, self.options
@@ -696,7 +697,7 @@ class DDPSolver(LevenbergMarquardt):
         it = it0
         while it < opts.max_iter:
             try:
-                dV = self._backward_regularized()
+                dV = self.regularized(self.backward_pass)
             except _NonFinite as exc:
                 status, message = SolverStatus.FAILED, str(exc)
                 break
