@@ -1,4 +1,5 @@
-r"""Equality constraints on the state at a reset (a switching surface) or at the end, by augmented Lagrangian.
+r"""Equality constraints on the state at a step: at a reset (a switching surface), between resets (a swing foot's
+height at mid-swing) or at the end, by augmented Lagrangian.
 
 HS-DDP's way (reference [17] of the paper): a constraint :math:`g(x_s) = 0` at step s adds to the cost the term
 
@@ -6,8 +7,10 @@ HS-DDP's way (reference [17] of the paper): a constraint :math:`g(x_s) = 0` at s
 
 so the value function at step s gains :math:`\phi_x = g_x^\top(\lambda + \rho g)` and, Gauss–Newton,
 :math:`\phi_{xx} = \rho\, g_x^\top g_x`. At a reset step m the term sits on the pre-reset state x_m, shared by
-every disturbance vertex, and is added to V just *before* the reset (after the worst-case update); at the final
-step n it is added to the terminal cost of every vertex's rollout. An outer loop solves the DDP with λ, ρ fixed,
+every disturbance vertex, and is added to V just *before* the reset (after the worst-case update); at a step s
+between resets it is added to V_s between the sweeps of the nodes after and before it (the problem's segments
+are cut at s, :class:`~rh_ddp.problem.HybridProblem`); at the final step n it is added to the terminal cost of
+every vertex's rollout. An outer loop solves the DDP with λ, ρ fixed,
 then updates λ ← λ + ρ g (the first-order multiplier update) and raises ρ when the violation did not fall by a
 factor ``violation_decrease``, until max |g| ≤ ``tol``. The reported costs (eq. 2) never include φ.
 """
@@ -40,12 +43,10 @@ class AugmentedLagrangian:
 
     def __init__(self, problem: HybridProblem, options: ConstraintOptions | None = None):
         self.options = options or ConstraintOptions()
-        allowed = set(problem.reset_steps) | {problem.horizon}
         for c in problem.constraints:
-            if c.step not in allowed:
+            if not 1 <= c.step <= problem.horizon:  # x_0 is given: a constraint on it could not be met by any control
                 raise ProblemDefinitionError(
-                    f"a state constraint at step {c.step} is neither at a reset step "
-                    f"({sorted(allowed - {problem.horizon})}) nor at the final step n = {problem.horizon}.")
+                    f"a state constraint at step {c.step} must be at a step 1..n = {problem.horizon} (x_0 is given).")
         self.terms = [(c.step, c.constraint) for c in problem.constraints]
         self.last_reset_step = max(problem.reset_steps, default=-1)
         self.lams = [np.zeros(c.ng) for _, c in self.terms]

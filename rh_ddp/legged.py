@@ -1438,28 +1438,72 @@ def _weight(value, size: int, name: str) -> np.ndarray:
     return as_finite_array(arr, (size, size), name)
 
 
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
+class Impact:
+    """One touchdown of a contact schedule (:func:`legged_gait_problem`): at step ``step`` (m) the frames
+    ``frames`` strike the ground, x_{m+1} = P(x_m; d) onto the contacts ``after`` (a frame in contact before it and
+    not in ``after`` lifts off at that instant), with d in the box [d_lower, d_upper] acting through
+    ``disturbance`` (:class:`VelocityDisturbance` or :class:`DisturbanceFunction`), independently of the other
+    impacts' d.
+
+    - ``touchdown_constraint``: the frames' height at x_m equals the ground (a StepConstraint); default: when m ≥ 2.
+    - ``swing_height``: the frames' height at mid-swing, the step halfway between their lift-off (step 0 for a frame
+      that starts off the ground) and m, equals the ground plus this; None: no such condition. Without it a foot
+      that lifted off may glide along the ground to its touchdown.
+    - ``relabel`` with ``after_relabel`` (the labels of ``after`` after it): a relabelling at the impact (the
+      walker's swap of stance and swing leg).
+    """
+
+    step: int
+    frames: tuple
+    after: tuple
+    disturbance: object
+    d_lower: object
+    d_upper: object
+    touchdown_constraint: bool | None = None
+    swing_height: float | None = None
+    relabel: Relabelling | None = None
+    after_relabel: tuple | None = None
+
+    @property
+    def after_labels(self) -> list:
+        """The contacts after the impact as the mode after it names them (after the relabelling)."""
+        return list(self.after if self.after_relabel is None else self.after_relabel)
+
+
 def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequence[str],
-                   impact_frames: Sequence[str], *, disturbance, d_lower, d_upper, x0, horizon: int, dt: float,
-                   reset_step: int, robust: bool = True, relabel: Relabelling | None = None,
-                   contacts_after_relabel: Sequence[str] | None = None, projection: str = "keep",
-                   Q=0.0, R=1e-3, Qf=1.0, x_ref=None, u_ref=None, frame_targets=(), terminal_frame_targets=(),
-                   running_cost=None, terminal_cost=None, anchors_before="x0", anchors_after=None,
-                   touchdown_constraint: bool | None = None, ground_height: float = 0.0,
-                   baumgarte_omega: float = BAUMGARTE_OMEGA, actuation=None, floating_base: bool = True,
-                   contact_type: str = "3d") -> HybridProblem:
-    """A hybrid problem for a legged robot with one uncertain impact at step ``reset_step`` (m).
+                   impact_frames: Sequence[str], *, disturbance, d_lower, d_upper, reset_step: int,
+                   relabel: Relabelling | None = None, contacts_after_relabel: Sequence[str] | None = None,
+                   touchdown_constraint: bool | None = None, **kwargs) -> HybridProblem:
+    """A hybrid problem for a legged robot with one uncertain impact at step ``reset_step`` (m): the
+    :func:`legged_gait_problem` of one :class:`Impact` (``impact_frames`` touching down onto ``contacts_after``,
+    D = box [d_lower, d_upper] through ``disturbance``; ``contacts_after_relabel``: the labels of
+    ``contacts_after`` after ``relabel``). The other keywords are :func:`legged_gait_problem`'s."""
+    impact = Impact(reset_step, tuple(impact_frames), tuple(contacts_after), disturbance, d_lower, d_upper,
+                    touchdown_constraint=touchdown_constraint, relabel=relabel,
+                    after_relabel=None if contacts_after_relabel is None else tuple(contacts_after_relabel))
+    return legged_gait_problem(robot, contacts_before, [impact], **kwargs)
+
+
+def legged_gait_problem(robot, contacts_before: Sequence[str], impacts: Sequence[Impact], *, x0, horizon: int,
+                        dt: float, robust: bool = True, projection: str = "keep",
+                        Q=0.0, R=1e-3, Qf=1.0, x_ref=None, u_ref=None, frame_targets=(), terminal_frame_targets=(),
+                        running_cost=None, terminal_cost=None, anchors_before="x0", anchors_after=None,
+                        ground_height: float = 0.0, baumgarte_omega: float = BAUMGARTE_OMEGA, actuation=None,
+                        floating_base: bool = True, contact_type: str = "3d") -> HybridProblem:
+    """A hybrid problem for a legged robot through a contact schedule: ``impacts`` (:class:`Impact`, in increasing
+    order of step), each uncertain with its own D; the scenario tree has Π 2^nd_j leaves (one per combination of
+    the boxes' corners) and :func:`rh_ddp.solver.solve` plans over it.
 
     - ``robot``: a URDF path, an example-robot-data name, or a :class:`RobotModel`/``pin.Model``.
-    - modes: :class:`ContactDynamics` with ``contacts_before`` (k < m; anchored where those frames are in x0,
-      or ``anchors_before`` given / ``None`` for the velocity-level mode) and ``contacts_after`` (k > m). After the
-      impact the anchors are, by default, where the contacts are at q_1 = integrate(q0, Δt v0) when m = 1 (the
-      touchdown is then fixed by x0), else velocity-level (K_p = 0, the contacts stay where they touched down).
-    - reset: :class:`ImpactReset` onto ``contacts_after`` (in the labelling before the relabelling when one is
-      given, with ``contacts_after_relabel`` the labels after it), with ``disturbance``
-      (:class:`VelocityDisturbance` or :class:`DisturbanceFunction`) and D = box [d_lower, d_upper]
-      (``robust=False``: D = {0}, HS-DDP's problem).
-    - ``impact_frames`` (⊆ the contacts after the impact, before relabelling): with ``touchdown_constraint``
-      (default: when m ≥ 2) their height at x_m must equal ``ground_height`` (a StepConstraint).
+    - modes: :class:`ContactDynamics`, with ``contacts_before`` before the first impact (anchored where those
+      frames are in x0, or ``anchors_before`` given / ``None`` for the velocity-level mode), then each impact's
+      ``after``. After the first impact the anchors are, by default, where the contacts are at
+      q_1 = integrate(q0, Δt v0) when m = 1 (the touchdown is then fixed by x0), else velocity-level (K_p = 0, the
+      contacts stay where they touched down); after the later impacts, velocity-level.
+    - resets: :class:`ImpactReset` onto each impact's ``after``, with its disturbance and D = box (``robust=False``:
+      D = {0} at every impact, HS-DDP's problem).
+    - each impact's touchdown and swing-height conditions (:class:`Impact`) against ``ground_height``.
     - costs: ``running_cost``/``terminal_cost`` objects, or :class:`ManifoldRunningCost`/:class:`ManifoldTerminalCost`
       from Q, R, Qf (scalars, diagonals or matrices; Q and Qf in the tangent space, ndx), x_ref (default: the
       robot's "standing" reference at rest), u_ref, and ``frame_targets``/``terminal_frame_targets``: sequences of
@@ -1470,7 +1514,10 @@ def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequen
     rm = load_robot(robot, floating_base=floating_base)
     model = rm.model
     state = MultibodyState(model)
-    for group in (contacts_before, contacts_after, impact_frames, contacts_after_relabel or ()):
+    impacts = list(impacts)
+    if not impacts:
+        raise ProblemDefinitionError("a legged problem needs at least one impact.")
+    for group in [contacts_before] + [f for imp in impacts for f in (imp.frames, imp.after, imp.after_relabel or ())]:
         for f in group:
             frame_id(model, f)
     x0 = as_finite_array(x0, (state.nx,), f"x0 (nq + nv = {model.nq} + {model.nv})")
@@ -1478,35 +1525,45 @@ def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequen
         quat = x0[3:7]
         if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
             raise ShapeError(f"x0's base quaternion (x0[3:7]) must have unit norm, got norm {np.linalg.norm(quat):.6g}.")
-    after_labels = list(contacts_after if contacts_after_relabel is None else contacts_after_relabel)
-    missing = [f for f in impact_frames if f not in contacts_after]
-    if missing:
-        raise ProblemDefinitionError(f"impact frame(s) {missing} must be among the contacts after the impact.")
-    m = int(reset_step)
-    if m != reset_step or not 1 <= m < int(horizon):
-        raise ProblemDefinitionError(f"the reset step m must be an integer with 1 <= m < n = {horizon}, got {reset_step}.")
-    D = DisturbanceSet.box(d_lower, d_upper)
-    if D.nd != disturbance.nd:
-        raise DisturbanceSetError(
-            f"the disturbance box has dimension {D.nd}, the disturbance map takes {disturbance.nd}.")
-    if not robust:
-        D = DisturbanceSet.nominal(D.nd)
+    last = 0
+    for j, imp in enumerate(impacts):
+        which = "" if len(impacts) == 1 else f" of impact {j}"
+        missing = [f for f in imp.frames if f not in imp.after]
+        if missing:
+            raise ProblemDefinitionError(f"impact frame(s) {missing}{which} must be among the contacts after the impact.")
+        m = int(imp.step)
+        if m != imp.step or not max(1, last + 1) <= m < int(horizon):
+            order = "" if j == 0 else f" after the previous impact's {last}"
+            raise ProblemDefinitionError(f"the reset step m{which} must be an integer with 1 <= m < n = {horizon}"
+                                         f"{order}, got {imp.step}.")
+        last = m
+        if imp.swing_height is not None and not imp.swing_height > 0:
+            raise ProblemDefinitionError(f"the swing height{which} must be positive, got {imp.swing_height}.")
 
     common = dict(dt=dt, actuation=actuation, baumgarte_omega=baumgarte_omega, contact_type=contact_type)
     if isinstance(anchors_before, str) and anchors_before == "x0":
-        before = ContactDynamics.anchored_at(model, contacts_before, x0, **common)
+        modes = [ContactDynamics.anchored_at(model, contacts_before, x0, **common)]
     else:
-        before = ContactDynamics(model, contacts_before, anchors=anchors_before, **common)
-    if anchors_after is None and m == 1:
-        x1 = np.concatenate([pin.integrate(model, x0[:model.nq], dt * x0[model.nq:]), x0[model.nq:]])
-        x1 = x1 if relabel is None else relabel.apply(x1)
-        after = ContactDynamics.anchored_at(model, after_labels, x1, **common)
-    else:
-        after = ContactDynamics(model, after_labels, anchors=anchors_after, **common)
-    reset = ImpactReset(model, contacts_after, disturbance, relabel=relabel, projection_frames=after_labels,
-                        projection=projection, contact_type=contact_type)
+        modes = [ContactDynamics(model, contacts_before, anchors=anchors_before, **common)]
+    resets = []
+    for j, imp in enumerate(impacts):
+        D = DisturbanceSet.box(imp.d_lower, imp.d_upper)
+        if D.nd != imp.disturbance.nd:
+            raise DisturbanceSetError(f"the disturbance box{'' if len(impacts) == 1 else f' of impact {j}'} has "
+                                      f"dimension {D.nd}, the disturbance map takes {imp.disturbance.nd}.")
+        if not robust:
+            D = DisturbanceSet.nominal(D.nd)
+        if j == 0 and anchors_after is None and imp.step == 1:
+            x1 = np.concatenate([pin.integrate(model, x0[:model.nq], dt * x0[model.nq:]), x0[model.nq:]])
+            x1 = x1 if imp.relabel is None else imp.relabel.apply(x1)
+            modes.append(ContactDynamics.anchored_at(model, imp.after_labels, x1, **common))
+        else:
+            modes.append(ContactDynamics(model, imp.after_labels, anchors=anchors_after if j == 0 else None, **common))
+        reset = ImpactReset(model, imp.after, imp.disturbance, relabel=imp.relabel, projection_frames=imp.after_labels,
+                            projection=projection, contact_type=contact_type)
+        resets.append(ResetEvent(int(imp.step), reset, D))
 
-    nu = before.nu
+    nu = modes[0].nu
     if x_ref is None:
         x_ref = np.concatenate([rm.reference("standing"), np.zeros(model.nv)])
     if running_cost is None:
@@ -1515,21 +1572,45 @@ def legged_problem(robot, contacts_before: Sequence[str], contacts_after: Sequen
     if terminal_cost is None:
         terms = [FrameTranslationTerm(model, f, t, w) for f, t, w in terminal_frame_targets]
         terminal_cost = ManifoldTerminalCost(state, _weight(Qf, state.ndx, "Qf"), x_ref, terms)
-    if touchdown_constraint is None:
-        touchdown_constraint = m >= 2
-    constraints = [StepConstraint(m, ContactHeightConstraint(model, impact_frames, ground_height))] \
-        if touchdown_constraint and impact_frames else []
-    return HybridProblem.from_schedule(x0=x0, dynamics=[before, after], running_cost=running_cost,
-                                       terminal_cost=terminal_cost, horizon=horizon, resets=[ResetEvent(m, reset, D)],
-                                       constraints=constraints)
+    return HybridProblem.from_schedule(x0=x0, dynamics=modes, running_cost=running_cost, terminal_cost=terminal_cost,
+                                       horizon=horizon, resets=resets,
+                                       constraints=_schedule_constraints(model, contacts_before, impacts,
+                                                                         ground_height))
+
+
+def _schedule_constraints(model: pin.Model, contacts_before: Sequence[str], impacts: Sequence[Impact],
+                          ground_height: float) -> list[StepConstraint]:
+    """Each impact's touchdown condition at x_m and swing-height condition at mid-swing (:class:`Impact`). A frame's
+    swing starts where it last left the contacts (the impact whose ``after`` dropped it) or at step 0."""
+    constraints, in_contact, lifted_at = [], set(contacts_before), {}
+    for imp in impacts:
+        touchdown = imp.step >= 2 if imp.touchdown_constraint is None else imp.touchdown_constraint
+        if touchdown and imp.frames:
+            constraints.append(StepConstraint(imp.step, ContactHeightConstraint(model, imp.frames, ground_height)))
+        if imp.swing_height is not None:
+            by_step = {}
+            for f in imp.frames:
+                by_step.setdefault((lifted_at.get(f, 0) + imp.step) // 2, []).append(f)
+            for k, frames in sorted(by_step.items()):
+                if 0 < k < imp.step:
+                    constraints.append(StepConstraint(k, ContactHeightConstraint(model, frames,
+                                                                                 ground_height + imp.swing_height)))
+        after = set(imp.after)
+        for f in in_contact - after:
+            lifted_at[f] = imp.step
+        in_contact = set(imp.after_labels)
+    constraints.sort(key=lambda c: c.step)
+    return constraints
 
 
 # -- warm starts, fall rules and zero-torque motions (the robot modules' and the configs' one copy) --------------
 def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[[HybridProblem], np.ndarray]:
-    """warm_start(problem) -> controls (n, nu) of a nominal (d = 0) rollout: zero before the impact, then u_ref plus
-    a PD on the actuated coordinates towards q_ref, u = u_ref + k_p Bᵀ(q_ref ⊖ q) − k_d Bᵀv (the joint error taken
-    on the manifold and projected on the actuated coordinates by Bᵀ). ``gains`` = (k_p, k_d). A rollout that goes
-    non-finite keeps the controls so far (the solver's rollout then reports where)."""
+    """warm_start(problem) -> controls (n, nu) of a nominal (d = 0) rollout: zero before the first impact, then
+    u_ref plus a PD on the actuated coordinates towards q_ref, u = u_ref + k_p Bᵀ(q_ref ⊖ q) − k_d Bᵀv (the joint
+    error taken on the manifold and projected on the actuated coordinates by Bᵀ). ``gains`` = (k_p, k_d), capped
+    per joint and mode where the explicit Euler step could not hold them (:func:`stable_pd_gains`: a foot that
+    lifts off swings a light leg, on which a stance leg's damping diverges). A rollout that goes non-finite keeps
+    the controls so far (the solver's rollout then reports where)."""
     model = as_pin_model(model)
     B = actuation_matrix(model, actuation)
     q_ref, u_ref = np.asarray(q_ref, dtype=float), np.asarray(u_ref, dtype=float)
@@ -1538,7 +1619,7 @@ def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[
     def warm_start(problem: HybridProblem) -> np.ndarray:
         nq = model.nq
         us = np.zeros((problem.horizon, problem.nu))
-        x, after_impact = problem.x0, False
+        x, after_impact, mode_gains = problem.x0, False, {}
         for k, node in enumerate(problem.nodes):
             if not np.all(np.isfinite(x)):
                 break
@@ -1548,11 +1629,56 @@ def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[
                 continue
             if after_impact:
                 q, v = x[:nq], x[nq:]
-                us[k] = u_ref + kp * B.T @ pin.difference(model, q, q_ref) - kd * B.T @ v
+                if id(node) not in mode_gains:  # each mode's gains at its first state
+                    mode_gains[id(node)] = stable_pd_gains(node.dynamics, q, B, kp, kd)
+                kp_j, kd_j = mode_gains[id(node)]
+                us[k] = u_ref + kp_j * (B.T @ pin.difference(model, q, q_ref)) - kd_j * (B.T @ v)
             x = node.dynamics.step(x, us[k])
         return us
 
     return warm_start
+
+
+def stable_pd_gains(mode: "ContactDynamics", q, B: np.ndarray, kp: float, kd: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""Per actuated joint, PD gains (k_p,j, k_d,j) that the explicit Euler step of ``mode`` holds at q.
+
+    Under the mode's contacts the joints' inverse inertia is W = Bᵀ M_c⁻¹ B (M_c⁻¹ = M⁻¹ − M⁻¹Jᵀ(JM⁻¹Jᵀ)⁺JM⁻¹: a
+    stance leg moves the body, a swing leg only itself), and the step maps the joint errors and velocities by
+    e⁺ = e + Δt v, v⁺ = v − Δt W (K_p e + K_d v). With K_p = c K_d it decouples along the eigenvectors of W K_d
+    (real, ≥ 0): for an eigenvalue μ, a = Δt μ and b = c Δt a, and z² − (2 − a) z + 1 − a + b is stable (Jury)
+    for 0 < b < a < 2 + b/2. The given gains are kept (exactly) when they are stable with a margin, a ≤ 1.9 + b/2
+    and c Δt ≤ 1/2. Otherwise each k_d,j is capped at 1/(Δt W_jj) (a light swing leg's own inertia), all are then
+    scaled so that the largest a is at most 1, and k_p,j = c k_d,j with c = min(k_p/k_d, 1/(2Δt)): then b ≤ a/2 ≤
+    1/2, stable. Without damping (k_d = 0) no stiffness is stable under explicit Euler, and the gains are
+    returned as given."""
+    nu = B.shape[1]
+    given = np.full(nu, float(kp)), np.full(nu, float(kd))
+    if not kd > 0:
+        return given
+    model = mode.model
+    data = model.createData()
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    Minv = np.linalg.inv(M)
+    if mode.contact_frames:
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        rows = {"3d": [0, 1, 2], "6d": list(range(6)), PLANAR_XZ: _XZ}[mode.contact_type]
+        J = np.vstack([pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[rows] for f in mode.contact_frames])
+        MJ = Minv @ J.T
+        Minv = Minv - MJ @ np.linalg.pinv(J @ MJ) @ MJ.T
+    W = B.T @ Minv @ B
+    W = 0.5 * (W + W.T)
+    dt, c = mode.dt, kp / kd
+    a = dt * kd * float(np.linalg.eigvalsh(W).max())
+    if c * dt <= 0.5 and a <= 1.9 + 0.5 * c * dt * a:
+        return given
+    kd_j = np.minimum(kd, 1.0 / np.maximum(dt * np.diag(W), 1e-300))
+    root = np.sqrt(kd_j)
+    a = dt * float(np.linalg.eigvalsh(root[:, None] * W * root[None]).max())
+    if a > 1.0:
+        kd_j = kd_j / a
+    return min(c, 0.5 / dt) * kd_j, kd_j
 
 
 def base_tilt(xs) -> np.ndarray:

@@ -240,6 +240,8 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
             "nx": problem.nx, "ndx": problem.ndx, "nu": problem.nu,
             "horizon": problem.horizon,
             "reset_step": problem.reset_steps[0],
+            "reset_steps": list(problem.reset_steps),
+            "leaves": int(problem.scenario_vertices().shape[0]),  # every combination of the impacts' vertices
             "dt": config.dt,
             "x0": problem.x0.tolist(),
             "disturbance_lower": D.vertices.min(axis=0).tolist(),
@@ -357,8 +359,11 @@ def format_plan_report(report: dict) -> str:
         if "bound_ratio" in r:
             cols["vs bound"] = f"{r['bound_ratio']:.4f}"
         extra[method] = cols
-    lines = [f"rh-ddp plan {p['config']}: {p['robot']}, n = {p['horizon']} steps of {p['dt']:g} s, impact at "
-             f"m = {p['reset_step']}, D = {box} ({len(p['disturbance_vertices'])} vertices)",
+    steps = p.get("reset_steps", [p["reset_step"]])
+    at = (f"impact at m = {steps[0]}, D = {box} ({len(p['disturbance_vertices'])} vertices)" if len(steps) == 1 else
+          f"impacts at m = {', '.join(map(str, steps))}, D = {box} (each impact's d in its own box, independently: "
+          f"{p['leaves']} combinations of vertices)")
+    lines = [f"rh-ddp plan {p['config']}: {p['robot']}, n = {p['horizon']} steps of {p['dt']:g} s, {at}",
              f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D"
              + (f" (a fall: {rule_text})" if rule_text else "") + ":", "",
              format_table(report["results"], extra), ""]

@@ -508,6 +508,19 @@ def _as_node_list(nodes) -> list:
     return nodes
 
 
+def _split_at(segments: list[Segment], steps: set) -> list[Segment]:
+    """The segments with each run of stage nodes cut at the given steps (a constraint's step inside a run starts a
+    segment there, so that a backward pass adds the constraint's term to V at that step, between two sweeps)."""
+    out = []
+    for seg in segments:
+        lo = seg.lo
+        for k in sorted(s for s in steps if seg.lo < s < seg.hi and seg.node.has_control):
+            out.append(Segment(lo, k, seg.node))
+            lo = k
+        out.append(Segment(lo, seg.hi, seg.node, seg.columns) if lo != seg.lo else seg)
+    return out
+
+
 class HybridProblem:
     r"""x0, a horizon of nodes (each a :class:`StageNode` or a :class:`ResetNode`), the terminal cost and the step
     constraints: Crocoddyl's shooting problem, in which an impact is just a node without a control.
@@ -558,6 +571,7 @@ class HybridProblem:
                 self.segments.append(Segment(k, k + 1, node, slice(col, col + node.disturbances.nd)))
                 col += node.disturbances.nd
         self.nd = col
+        self.segments = _split_at(self.segments, {c.step for c in self.constraints})
         self.reset_steps = [k for k, node in enumerate(self.nodes) if not node.has_control]
         self.u_bounds = self._stack_control_bounds()  # (lower, upper) stacked over nodes, or None
         self.x0 = as_finite_array(x0, (nx,), "x0")
@@ -630,7 +644,9 @@ class HybridProblem:
     def modes(self) -> list[DynamicsModel]:
         """The continuous modes: the dynamics of each run of stage nodes, in time order (mode j runs between the
         j-th and the (j+1)-th reset node)."""
-        return [seg.node.dynamics for seg in self.segments if seg.node.has_control]
+        runs = [seg.node for i, seg in enumerate(self.segments) if seg.node.has_control
+                and not (i > 0 and self.segments[i - 1].node is seg.node)]  # a constraint step splits no mode
+        return [node.dynamics for node in runs]
 
     # -- resets and disturbances -------------------------------------------------------------------------------
     @property

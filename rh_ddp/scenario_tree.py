@@ -63,7 +63,8 @@ Otherwise the gains are a least-squares fit, and the result reports the compress
 dependent (pinv's rcond, the best of a few on the leaves and on points inside the disturbance sets): an exact fit
 through nearly dependent offsets reproduces every leaf with gains that throw a disturbance between them far off.
 
-**Step constraints** (a switching surface before each touchdown, terminal equalities) enter by the augmented
+**Step constraints** (a switching surface before each touchdown, a swing height between them, terminal
+equalities) enter by the augmented
 Lagrangian of :mod:`rh_ddp.constraints`, with one multiplier per constraint and per branch
 (:class:`TreeLagrangian`): a constraint at step s is a term φ_b(x_s) of every leaf below the branch b that holds
 x_s, added to those leaves' gradients and, weighted by w_b, to the branch's Hessian; an outer loop updates
@@ -426,6 +427,8 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                     if tree_sweep(d.l_x, d.l_u, d.l_xx, d.l_uu, d.l_ux, d.f_x, d.f_u, w, Vx, Vxx, seg.lo, seg.hi,
                                   self.mu, Ks, kap, M, leaves.start, nx_t, nu_t) >= 0:
                         return None
+                    if terms:  # a constraint between resets (a swing height): on the branch's x at the cut
+                        Vx, Vxx = terms.add_to_branch(seg.lo, b, it.X[leaves.start, seg.lo], Vx, Vxx, w)
                 V_x[leaves], V_xx[b] = Vx, Vxx
             if level > 0:  # the uncertain reset before this level: each child through its own reset Jacobian
                 m, v = tree.junctions[level - 1], tree.sizes[level - 1]

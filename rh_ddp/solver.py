@@ -569,7 +569,7 @@ class DDPSolver(LevenbergMarquardt):
             if value is None:
                 return None
             V_x, V_xx = value
-            if self.terms and not seg.node.has_control:  # a switching surface g(x_m) = 0 acts on x_m
+            if self.terms:  # a constraint on x_lo: a switching surface (a reset node's), or between resets
                 V_x, V_xx = self.terms.add_to_value(seg.lo, xs[seg.lo], V_x, V_xx)
         dV1, dV2 = float(dV[0]), float(dV[1])
         if not (math.isfinite(dV1) and math.isfinite(dV2)):
@@ -623,10 +623,13 @@ class DDPSolver(LevenbergMarquardt):
                 if not s.node.has_control:
                     P_x, _ = s.node.reset.jacobians(X[i, s.lo], self.vertices[i][s.columns])
                     V_x, V_xx = np.ascontiguousarray(P_x.T @ V_x), np.ascontiguousarray(P_x.T @ V_xx @ P_x)
-                    continue
-                togo += float(np.sum(s.node.cost.value(X[i, s.lo:s.hi], U[i, s.lo:s.hi])))
-                evaluation_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx, s.lo,
-                                 s.hi, Ks_i, kappas_i, dV, self._box)
+                else:
+                    togo += float(np.sum(s.node.cost.value(X[i, s.lo:s.hi], U[i, s.lo:s.hi])))
+                    evaluation_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, V_x, V_xx,
+                                     s.lo, s.hi, Ks_i, kappas_i, dV, self._box)
+                if self.terms:  # constraints on x_lo after the reset, along this vertex's own trajectory
+                    V_x, V_xx = self.terms.add_to_value(s.lo, X[i, s.lo], V_x, V_xx)
+                    V_x, V_xx = np.ascontiguousarray(V_x, dtype=float), np.ascontiguousarray(V_xx, dtype=float)
             P_x, _ = seg.node.reset.jacobians(X[w, m], self.vertices[i][seg.columns])
             A.append(P_x.T @ V_xx @ P_x)
             B.append(P_x.T @ V_x)

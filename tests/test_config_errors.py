@@ -28,6 +28,7 @@ from rh_ddp.solver import SolverOptions
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SOLO = (EXAMPLES / "solo12_landing.toml").read_text()
 WALKER = (EXAMPLES / "two_link_walker.toml").read_text()
+TROT = (EXAMPLES / "solo12_trot.toml").read_text()  # a schedule of two [[impacts]]
 BUILTIN = (Path(__file__).parent / "two_link_walker_builtin.toml").read_text()
 SOURCE = "bad.toml"
 NAN18 = "[" + ", ".join(["nan"] * 18) + "]"
@@ -201,6 +202,27 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "robust_model": [C('"max"'), C("1"), C('["lse"]')],
         "nominal_weight": [C("1.0"), C("-0.1"), C("nan"), C('"0.5"')],
     },
+    "impacts": {  # the first [[impacts]] of the trot edited; messages name the entry
+        "step": [C("0", base=TROT, names="[impacts[0]] step"), C('"10"', base=TROT, names="[impacts[0]] step"),
+                 C("30", base=TROT, names="[impacts[1]] step = 30 must come after the previous impact's step 30"),
+                 C(None, base=TROT, names="[impacts[0]] step is required")],
+        "frames": [C("[]", base=TROT, names="[impacts[0]] frames"), C('["FL_FOT"]', base=TROT, names="[impacts[0]] frames"),
+                   C('["FR_FOOT"]', base=TROT, names="[impacts[0]] frames frame 'FR_FOOT' must also be in [impacts[0]] after"),
+                   C("5", base=TROT, names="[impacts[0]] frames")],
+        "after": [C('["FL_FOOT"]', base=TROT, names="must also be in [impacts[0]] after"),
+                  C('"FL_FOOT"', base=TROT, names="[impacts[0]] after"), C(None, base=TROT, names="[impacts[0]] after")],
+        "touchdown_constraint": [C("1", base=TROT, names="[impacts[0]] touchdown_constraint")],
+        "swing_height": [C(v, base=TROT, names="[impacts[0]] swing_height") for v in ("0.0", "-0.1", "nan", '"0.03"')],
+        "disturbance": [C("5", base=TROT, names="[impacts[0].disturbance] must be a table"),
+                        C('{ coordinates = [[2]], lower = [-0.1], upper = [0.1], kinds = "bad" }', base=TROT,
+                          names="[impacts[0].disturbance] kinds"),
+                        C('{ coordinates = [[99]], lower = [-0.1], upper = [0.1] }', base=TROT,
+                          names="[impacts[0].disturbance] coordinates[0] has index 99"),
+                        C('{ coordinates = [[2]], lower = [0.1], upper = [0.2] }', base=TROT,
+                          names="[impacts[0].disturbance] lower and upper"),
+                        C('{ coordinates = [[2]], lower = [-0.1] }', base=TROT,
+                          names="[impacts[0].disturbance] upper is required")],
+    },
     "evaluation": {
         "grid": [C("1"), C("0"), C("11.0"), C('"11"'), C("true"), C("nan"), C("-11")],
         "lower_bound": [C("1"), C('"true"'), C("nan")],
@@ -246,6 +268,7 @@ def _all_cases():
 
 def _bad_text(title: str, key: str, i: int, case: Case) -> str:
     section, name = SUBTABLE_EDITS.get((key, i), (title, key))
+    section = "[impacts]" if section == "impacts" else section  # set_key finds the first [[impacts]] header
     text = set_key(case.base, section, name, case.value)
     for other in case.also:
         text = set_key(text, *other)
@@ -306,7 +329,7 @@ def test_the_builtin_forms_keys_are_refused_naming_the_key(title, key, value, na
 
 def test_the_bases_are_valid():
     """Each case changes one thing of a config that parses: the refusal is the changed value's."""
-    for base in (SOLO, WALKER, BUILTIN):
+    for base in (SOLO, WALKER, BUILTIN, TROT):
         parse_config(base, base_dir=EXAMPLES, source=SOURCE)
 
 
@@ -337,3 +360,28 @@ def test_cli_plan_refuses_in_one_line_and_writes_nothing(tmp_path, title, key, v
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert lines[0].startswith(f"rh-ddp: error: {cfg}: ") and f"[{title}] {key}" in lines[0], lines[0]
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+# -- a contact schedule: [[impacts]] against the keys of one impact ------------------------------------------------
+@pytest.mark.parametrize("edit, names", [
+    (("contacts", "after", '["FL_FOOT"]'), "[contacts] after describes the one impact of a config without [[impacts]]"),
+    (("contacts", "touchdown_constraint", "true"), "[contacts] touchdown_constraint describes the one impact"),
+    (("timing", "reset_step", "10"), "[timing] reset_step is the step of a config's one impact"),
+    (("timing", "horizon", "30"), "[impacts[1]] step must be smaller than [timing] horizon = 30"),
+], ids=["contacts-after", "contacts-touchdown", "reset-step", "horizon"])
+def test_a_schedule_refuses_the_keys_of_one_impact(edit, names):
+    message = _refusal(set_key(TROT, *edit))
+    assert message.startswith(f"{SOURCE}: ") and "\n" not in message and names in message, message
+
+
+def test_a_schedule_needs_a_disturbance_for_every_impact():
+    text = re.sub(r"(?ms)^\[disturbance\]\n.*?\n\n", "", TROT)  # the section, up to its blank line
+    assert "\n[disturbance]" not in text and "\n[[impacts]]" in text
+    message = _refusal(text)
+    assert "[impacts[0]] has no disturbance table and the config no [disturbance] section" in message, message
+
+
+def test_one_impact_still_needs_after_impact_and_reset_step():
+    for section, key in (("contacts", "after"), ("contacts", "impact"), ("timing", "reset_step")):
+        message = _refusal(set_key(SOLO, section, key, None))
+        assert f"[{section}] {key} is required (or describe the contact schedule as [[impacts]])" in message, message

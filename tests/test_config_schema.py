@@ -30,7 +30,7 @@ def _config_chapter() -> str:
 def _readme_keys(title: str) -> set[str]:
     """The keys of the README's table for section ``[title]``: the backticked names in its rows' first cell."""
     chapter = _config_chapter()
-    heading = chapter.index(f"**`[{title}]`**")
+    heading = chapter.index(f"**`[[{title}]]`**" if title == "impacts" else f"**`[{title}]`**")  # an array of tables
     table = chapter[heading:].split("\n\n| key |", 1)[1].split("\n\n", 1)[0]
     rows = [line for line in ("| key |" + table).splitlines()[2:] if line.startswith("|")]
     return {name for row in rows for name in re.findall(r"`([^`]+)`", row.split("|")[1])}

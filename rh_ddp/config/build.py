@@ -26,14 +26,17 @@ from ..errors import DisturbanceSetError, ModelLoadError
 from ..problem import ControlBounds, DisturbanceSet, HybridProblem
 from ..solver import SolverOptions
 from .sections import (ContactsSection, CostsSection, DisturbanceSection, EvaluationSection, FallSection,
-                       LimitsSection,
-                       InitialStateSection, RobotSection, SolverSection, TimingSection)
-from .values import (GROUND_TOL, MAX_DISTANCE, MAX_SPEED, UNIT_NORM_TOL, WHY_DISTANCE, WHY_SPEED, ConfigError, Table, int_text,
-                     keys_text, weight_diagonal, weight_matrix)
+                       ImpactSection, InitialStateSection, LimitsSection, RobotSection, SolverSection, TimingSection,
+                       read_impacts)
+from .values import (DEFAULT_GRID, GROUND_TOL, MAX_DISTANCE, MAX_SPEED, UNIT_NORM_TOL, WHY_DISTANCE, WHY_SPEED,
+                     ConfigError, Table, int_text, keys_text, weight_diagonal, weight_matrix)
 
 _FLOATING_BLOCKS = ("base_position", "base_orientation", "joints", "base_linear_velocity", "base_angular_velocity",
                     "joint_velocities")
 _FIXED_BLOCKS = ("joints", "joint_velocities")
+#: [evaluation] grid's default with several impacts: 3 points per axis (each box's corners and centre), 3^nd
+#: rollouts that hold every combination of the impacts' vertices (11 per axis would be 11^nd).
+SEVERAL_IMPACTS_GRID = 3
 
 
 @dataclass
@@ -94,39 +97,37 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
     contacts = _contacts(doc, source, robot, legged)
     timing, timing_t = TimingSection.read(doc, source)
     _check_stabilisation(contacts, timing)
-    disturbance = _disturbance(doc, source, robot, contacts, legged)
+    schedule = _schedule(doc, source, robot, contacts, timing, timing_t, legged)
     evaluation, _ = EvaluationSection.read(doc, source)
+    grid = evaluation.grid if evaluation.grid is not None else \
+        (DEFAULT_GRID if len(schedule) == 1 else SEVERAL_IMPACTS_GRID)
     nq, nv, nu = robot.model.nq, robot.model.nv, robot.nu
-    _check_fits(source, resources.PlanSize(timing.horizon, nq + nv, 2 * nv, nu, disturbance.nd, 2 ** disturbance.nd,
-                                           evaluation.grid), timing_t, doc, implied,
-                dt_adjustable=("timing", "dt") not in fixed)
-    try:  # DisturbanceSetError without 0, before anything is built
-        DisturbanceSet.box(disturbance.lower, disturbance.upper)
-    except DisturbanceSetError as exc:
-        raise DisturbanceSetError(f"[disturbance] lower and upper: {exc}") from None  # parse_config prefixes the file
+    nd = sum(imp.disturbance.nd for imp in schedule)
+    _check_fits(source, resources.PlanSize(timing.horizon, nq + nv, 2 * nv, nu, nd, 2 ** nd, grid), timing_t, doc,
+                implied, dt_adjustable=("timing", "dt") not in fixed, several=len(schedule) > 1)
+    for imp in schedule:  # DisturbanceSetError without 0, before anything is built
+        try:
+            DisturbanceSet.box(imp.disturbance.lower, imp.disturbance.upper)
+        except DisturbanceSetError as exc:  # parse_config prefixes the file
+            raise DisturbanceSetError(f"[{imp.disturbance_table.name}] lower and upper: {exc}") from None
 
     modes = dict(dt=timing.dt, actuation=robot.actuated, baumgarte_omega=contacts.omega, contact_type=contacts.type)
-    x0, x0_keys, ground = _initial_state(doc, source, robot, contacts, timing, timing_t, modes, legged)
-    costs = _costs(doc, source, robot, contacts, timing, timing_t, x0, x0_keys, modes, legged)
+    x0, x0_keys, ground = _initial_state(doc, source, robot, contacts, schedule, timing, timing_t, modes, legged)
+    costs = _costs(doc, source, robot, contacts, schedule, timing, timing_t, x0, x0_keys, modes, legged)
     fall, falls = _fall(doc, source, robot, legged)
     solver, warm_start = _solver(doc, source, robot, timing, costs, legged)
-    problem = legged.legged_problem(
-        robot.rm, contacts.section.before, contacts.section.after, contacts.section.impact,
-        disturbance=legged.VelocityDisturbance([list(c) for c in disturbance.coordinates], disturbance.kind_list(),
-                                               disturbance.nominal),
-        d_lower=disturbance.lower, d_upper=disturbance.upper, x0=x0, horizon=timing.horizon, dt=timing.dt,
-        reset_step=timing.reset_step, robust=True, relabel=contacts.relabel,
-        contacts_after_relabel=contacts.after_labels if contacts.relabel is not None else None,
-        projection=contacts.section.projection, touchdown_constraint=contacts.section.touchdown_constraint,
-        ground_height=ground, baumgarte_omega=contacts.omega, actuation=robot.actuated,
-        contact_type=contacts.type, **costs.problem_terms)
+    problem = legged.legged_gait_problem(
+        robot.rm, contacts.section.before, [imp.model(contacts, legged) for imp in schedule], x0=x0,
+        horizon=timing.horizon, dt=timing.dt, robust=True, projection=contacts.section.projection,
+        ground_height=ground, baumgarte_omega=contacts.omega, actuation=robot.actuated, contact_type=contacts.type,
+        **costs.problem_terms)
     _check_costs_at_x0(problem, source, x0_keys, costs.table)
     limits, bounds = _limits(doc, source, robot, contacts, x0, legged)
     problem = problem.with_control_bounds(bounds)
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
         nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
-        rh_warm_start=solver.rh_warm_start, grid_points=evaluation.grid, warm_start=warm_start,
+        rh_warm_start=solver.rh_warm_start, grid_points=grid, warm_start=warm_start,
         visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule(),
         lower_bound=evaluation.lower_bound, friction=limits.friction)
 
@@ -183,31 +184,125 @@ def _robot(doc: dict, source: str, base_dir: Path, label: str | None, legged) ->
 
 @dataclass
 class _Contacts:
-    """[contacts], checked against the model: its type, the relabelling and the contacts' names after it."""
+    """[contacts], checked against the model: its type, the relabelling (one impact only) and the stabilisation."""
 
     section: ContactsSection
     table: Table
     type: str
     relabel: object                 # rh_ddp.legged.Relabelling or None
-    after_labels: list
+    relabelled_after: list | None   # with a relabelling: the frames of [contacts] after, named as after it
     omega: float
+
+
+#: [contacts] keys that describe the one impact of a config without [[impacts]] (each [[impacts]] entry has its own).
+_ONE_IMPACT_KEYS = ("after", "impact", "touchdown_constraint", "relabel", "relabel_frames")
 
 
 def _contacts(doc: dict, source: str, robot: _Robot, legged) -> _Contacts:
     contacts, table = ContactsSection.read(doc, source)
     model = robot.model
+    if "impacts" in doc:
+        given = [k for k in _ONE_IMPACT_KEYS if table.has(k)]
+        if given:
+            table.fail(f"[contacts] {given[0]} describes the one impact of a config without [[impacts]]; with "
+                       f"[[impacts]] each impact gives its own frames, after and touchdown_constraint (and a "
+                       f"relabelling applies to one impact only)")
+    else:
+        for k in ("after", "impact"):
+            if getattr(contacts, k) is None:
+                table.fail(f"[contacts] {k} is required (or describe the contact schedule as [[impacts]])")
     for key in ("before", "after", "impact"):
-        for frame in getattr(contacts, key):
+        for frame in getattr(contacts, key) or ():
             _frame_of(table, key, frame, model, legged)
-    missing = [f for f in contacts.impact if f not in contacts.after]
-    if missing:
-        table.fail(f"[contacts] impact frame {missing[0]!r} must also be in [contacts] after")
-    if not contacts.impact:
-        table.fail("[contacts] impact must name at least one frame")
+    if contacts.impact is not None:
+        missing = [f for f in contacts.impact if f not in contacts.after]
+        if missing:
+            table.fail(f"[contacts] impact frame {missing[0]!r} must also be in [contacts] after")
+        if not contacts.impact:
+            table.fail("[contacts] impact must name at least one frame")
     contact_type = table.string("type", "3d", choices=tuple(legged.CONTACT_ROWS))
-    relabel, after_labels = _relabelling(contacts, table, model, legged)
+    relabel, relabelled_after = _relabelling(contacts, table, model, legged)
     omega = legged.BAUMGARTE_OMEGA if contacts.baumgarte_omega is None else contacts.baumgarte_omega
-    return _Contacts(contacts, table, contact_type, relabel, after_labels, omega)
+    return _Contacts(contacts, table, contact_type, relabel, relabelled_after, omega)
+
+
+@dataclass
+class _Impact:
+    """One impact of the contact schedule, read and checked against the model: an ``[[impacts]]`` entry, or the
+    one impact of [contacts] after and impact, [timing] reset_step and [disturbance]. The tables and keys name
+    where each value came from, for messages."""
+
+    step: int
+    step_key: tuple                 # (Table, key) of the step
+    frames: tuple                   # touching down
+    frames_key: tuple               # (Table, key) of the frames
+    after: tuple                    # in contact after the impact (named as before a relabelling)
+    after_key: tuple
+    after_labels: list              # named as after a relabelling
+    disturbance: DisturbanceSection
+    disturbance_table: Table
+    touchdown_constraint: bool | None = None
+    swing_height: float | None = None
+
+    def where(self, part: str) -> str:
+        """``[contacts] impact`` / ``[impacts[1]] frames`` ...: where ``part`` ("step", "frames", "after") is."""
+        table, k = getattr(self, f"{part}_key")
+        return table.where(k)
+
+    def model(self, contacts: _Contacts, legged):
+        """The :class:`rh_ddp.legged.Impact` it describes."""
+        d = self.disturbance
+        return legged.Impact(
+            self.step, self.frames, self.after,
+            legged.VelocityDisturbance([list(c) for c in d.coordinates], d.kind_list(), d.nominal), d.lower, d.upper,
+            touchdown_constraint=self.touchdown_constraint, swing_height=self.swing_height,
+            relabel=contacts.relabel,
+            after_relabel=None if contacts.relabelled_after is None else tuple(contacts.relabelled_after))
+
+
+def _schedule(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: TimingSection, timing_t: Table,
+              legged) -> list[_Impact]:
+    """The impacts in time order: the ``[[impacts]]`` entries, or the one impact of [contacts], [timing] reset_step
+    and [disturbance]; each disturbance checked against the model and its contacts (:func:`_check_disturbance`)."""
+    entries = read_impacts(doc, source)
+    model = robot.model
+    if entries is None:
+        if timing.reset_step is None:
+            timing_t.fail("[timing] reset_step is required (or describe the contact schedule as [[impacts]])")
+        section = contacts.section
+        dist, dist_t = DisturbanceSection.read(doc, source)
+        impact = _Impact(timing.reset_step, (timing_t, "reset_step"), section.impact, (contacts.table, "impact"),
+                         section.after, (contacts.table, "after"), contacts.relabelled_after or list(section.after),
+                         dist, dist_t, touchdown_constraint=section.touchdown_constraint)
+        _check_disturbance(impact, robot, contacts, legged)
+        return [impact]
+    if timing.reset_step is not None:
+        timing_t.fail("[timing] reset_step is the step of a config's one impact; with [[impacts]] each impact gives "
+                      "its own step")
+    shared = None
+    if "disturbance" in doc:
+        shared = DisturbanceSection.read(doc, source)
+    schedule = []
+    for entry, table in entries:
+        for k in ("frames", "after"):
+            for frame in getattr(entry, k):
+                _frame_of(table, k, frame, model, legged)
+        if entry.step >= timing.horizon:
+            table.fail(f"{table.where('step')} must be smaller than [timing] horizon = {int_text(timing.horizon)}, "
+                       f"got {int_text(entry.step)}")
+        if entry.disturbance is not None:
+            dist, dist_t = entry.disturbance
+        elif shared is not None:
+            dist, dist_t = shared
+        else:
+            table.fail(f"[{table.name}] has no disturbance table and the config no [disturbance] section: give the "
+                       f"impact's d as [{table.name}.disturbance] (or one [disturbance] for every impact)")
+        impact = _Impact(entry.step, (table, "step"), entry.frames, (table, "frames"), entry.after, (table, "after"),
+                         list(entry.after), dist, dist_t, touchdown_constraint=entry.touchdown_constraint,
+                         swing_height=entry.swing_height)
+        _check_disturbance(impact, robot, contacts, legged)
+        schedule.append(impact)
+    return schedule
 
 
 def _check_stabilisation(contacts: _Contacts, timing: TimingSection) -> None:
@@ -221,29 +316,28 @@ def _check_stabilisation(contacts: _Contacts, timing: TimingSection) -> None:
                             f"baumgarte_omega below {1 / dt:.3g} rad/s")
 
 
-def _disturbance(doc: dict, source: str, robot: _Robot, contacts: _Contacts, legged) -> DisturbanceSection:
-    """[disturbance], its velocity indices checked against nv and, with the "keep" projection, against the rows the
-    contacts after the impact hold."""
-    dist, table = DisturbanceSection.read(doc, source)
+def _check_disturbance(impact: _Impact, robot: _Robot, contacts: _Contacts, legged) -> None:
+    """An impact's disturbance: its velocity indices against nv and, with the "keep" projection, against the rows
+    the contacts after the impact hold."""
+    dist, table = impact.disturbance, impact.disturbance_table
     nv = robot.model.nv
     for j, entry in enumerate(dist.coordinates):
         bad = [i for i in entry if not 0 <= i < nv]
         if bad:
-            table.fail(f"[disturbance] coordinates[{j}] has index {int_text(bad[0])} outside the velocity's "
+            table.fail(f"{table.where(f'coordinates[{j}]')} has index {int_text(bad[0])} outside the velocity's "
                        f"0..{nv - 1}")
     kept = sum(len(entry) for entry in dist.coordinates)
-    after = contacts.section.after
+    after = impact.after
     contact_rows = legged.CONTACT_ROWS[contacts.type] * len(after)
     if contacts.section.projection == "keep" and contact_rows <= nv < contact_rows + kept:
-        table.fail(f"[disturbance] coordinates keeps {kept} velocity coordinates through the impact and the "
-                   f"{len(after)} contacts of [contacts] after hold {contact_rows} velocity rows: together more than "
-                   f"nv = {nv}, so [contacts] projection = 'keep' has no solution; disturb fewer coordinates or use "
-                   f"projection = 'energy'")
-    return dist
+        table.fail(f"{table.where('coordinates')} keeps {kept} velocity coordinates through the impact and the "
+                   f"{len(after)} contacts of {impact.where('after')} hold {contact_rows} velocity rows: together "
+                   f"more than nv = {nv}, so [contacts] projection = 'keep' has no solution; disturb fewer "
+                   f"coordinates or use projection = 'energy'")
 
 
-def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: TimingSection,
-                   timing_t: Table, modes: dict, legged) -> tuple[np.ndarray, list, float]:
+def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, schedule: list[_Impact],
+                   timing: TimingSection, timing_t: Table, modes: dict, legged) -> tuple[np.ndarray, list, float]:
     """(x0, the keys it is built from, for messages, the ground's z): [initial_state] x0, or its parts (and the
     lift); the ground from [contacts] ground_height ("feet": from the configuration before the lift, which needs
     the ground), checked against the contact frames at x0 (:func:`_check_ground`)."""
@@ -258,8 +352,8 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, t
         if fast.size:
             table.fail(f"[initial_state] x0[{nq + fast[0]}] (velocity coordinate {fast[0]}) must be within "
                        f"±{MAX_SPEED:g} {WHY_SPEED}, got {x0[nq + fast[0]]:g}")
-        ground = _ground_height(contacts, x0[:nq], model, legged)
-        _check_ground(contacts, x0[:nq], ground, model, legged)
+        ground = _ground_height(contacts, schedule, x0[:nq], model, legged)
+        _check_ground(contacts, schedule, x0[:nq], ground, model, legged)
         return x0, x0_keys, ground
     if init.velocity is not None:
         _check_length(table, "velocity", init.velocity, nv, f" (nv = {nv})")
@@ -271,44 +365,45 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, t
     if init.base_offset is not None:
         q0[:3] += init.base_offset
         _checked_configuration(q0, "[initial_state] configuration + base_offset", table, model, legged)
-    ground = _ground_height(contacts, q0, model, legged)
+    ground = _ground_height(contacts, schedule, q0, model, legged)
     if init.swing_clearance is not None:
-        q0 = _swing_lifted(q0, ground, init.swing_clearance, table, robot, contacts, legged)
+        q0 = _swing_lifted(q0, ground, init.swing_clearance, table, robot, contacts, schedule[0], legged)
     x0 = np.concatenate([q0, v0])
     if init.lift_to_touchdown:
-        x0 = _lifted(x0, ground, table, robot, contacts, timing, timing_t, x0_keys, modes, legged)
-    _check_ground(contacts, x0[:nq], ground, model, legged)
+        x0 = _lifted(x0, ground, table, robot, contacts, schedule[0], timing, timing_t, x0_keys, modes, legged)
+    _check_ground(contacts, schedule, x0[:nq], ground, model, legged)
     return x0, x0_keys, ground
 
 
-def _lifted(x0: np.ndarray, ground: float, table: Table, robot: _Robot, contacts: _Contacts, timing: TimingSection,
-            timing_t: Table, x0_keys: list, modes: dict, legged) -> np.ndarray:
-    """x0 raised by [initial_state] lift_to_touchdown so that the zero-torque flight lands at the ground at x_m."""
+def _lifted(x0: np.ndarray, ground: float, table: Table, robot: _Robot, contacts: _Contacts, first: _Impact,
+            timing: TimingSection, timing_t: Table, x0_keys: list, modes: dict, legged) -> np.ndarray:
+    """x0 raised by [initial_state] lift_to_touchdown so that the zero-torque flight lands the first impact's frames
+    at the ground at its x_m."""
     model, nq = robot.model, robot.model.nq
     if contacts.section.before:
         table.fail("[initial_state] lift_to_touchdown needs a free flight before the impact ([contacts] before = [])")
-    m = timing.reset_step
-    x0, failed = legged.lift_to_touchdown(model, x0, contacts.section.impact, m, ground, **modes)
+    m = first.step
+    x0, failed = legged.lift_to_touchdown(model, x0, first.frames, m, ground, **modes)
     if failed is not None:
-        keys = keys_text([(timing_t, "dt"), (timing_t, "reset_step")] + x0_keys) or "the model"
+        keys = keys_text([(timing_t, "dt"), first.step_key] + x0_keys) or "the model"
         table.fail(f"the zero-torque flight of [initial_state] lift_to_touchdown becomes non-finite at step {failed} "
                    f"of {m}: check {keys}")
     _checked_configuration(x0[:nq], f"the configuration [initial_state] lift_to_touchdown lifts to (a free flight of "
-                                    f"[timing] reset_step = {m} steps of dt = {timing.dt:g} s down to [contacts] "
+                                    f"{first.where('step')} = {m} steps of dt = {timing.dt:g} s down to [contacts] "
                                     f"ground_height = {ground:g})", table, model, legged)
     return x0
 
 
 def _swing_lifted(q0: np.ndarray, ground: float, clearance: float, table: Table, robot: _Robot,
-                  contacts: _Contacts, legged) -> np.ndarray:
-    """q0 with the swing frames (those of [contacts] impact not in before) raised to ``clearance`` above the ground
-    by [initial_state] swing_clearance: inverse kinematics on the joints that move them and not the stance
-    (:func:`rh_ddp.legged.raise_frames`), the base and the stance frames where they were."""
+                  contacts: _Contacts, first: _Impact, legged) -> np.ndarray:
+    """q0 with the swing frames (those of the first impact's frames not in [contacts] before) raised to
+    ``clearance`` above the ground by [initial_state] swing_clearance: inverse kinematics on the joints that move
+    them and not the stance (:func:`rh_ddp.legged.raise_frames`), the base and the stance frames where they were."""
     before = contacts.section.before
-    swing = [f for f in contacts.section.impact if f not in before]
+    swing = [f for f in first.frames if f not in before]
     if not swing:
-        table.fail("[initial_state] swing_clearance lifts the frames of [contacts] impact that are not in [contacts] "
-                   "before, and there are none")
+        table.fail(f"[initial_state] swing_clearance lifts the frames of {first.where('frames')} that are not in "
+                   f"[contacts] before, and there are none")
     q, why = legged.raise_frames(robot.model, q0, swing, before, ground + clearance, contact_type=contacts.type)
     if why is not None:
         table.fail(f"[initial_state] swing_clearance = {clearance:g} m cannot be reached from the configuration: {why}")
@@ -316,20 +411,20 @@ def _swing_lifted(q0: np.ndarray, ground: float, clearance: float, table: Table,
                                   table, robot.model, legged)
 
 
-def _ground_height(contacts: _Contacts, q: np.ndarray, model, legged) -> float:
-    """[contacts] ground_height's z: the number, or for "feet" the lowest contact frame (before, after, impact) at
-    the configuration q."""
+def _ground_height(contacts: _Contacts, schedule: list[_Impact], q: np.ndarray, model, legged) -> float:
+    """[contacts] ground_height's z: the number, or for "feet" the lowest contact frame (before, and each impact's
+    after and frames) at the configuration q."""
     section = contacts.section
     if section.ground_height != "feet":
         return section.ground_height
-    frames = list(dict.fromkeys(section.before + section.after + section.impact))
+    frames = list(dict.fromkeys(section.before + tuple(f for imp in schedule for f in imp.after + imp.frames)))
     return float(legged.frame_positions(model, q, frames)[:, 2].min())
 
 
-def _check_ground(contacts: _Contacts, q0: np.ndarray, ground: float, model, legged) -> None:
-    """At x0's configuration q0 a frame of [contacts] before stands on the ground and no frame of [contacts] impact
-    starts inside it, within :data:`GROUND_TOL`: a ground height of the wrong robot or posture is refused here, not
-    solved as a robot anchored in the air or striking from inside the ground."""
+def _check_ground(contacts: _Contacts, schedule: list[_Impact], q0: np.ndarray, ground: float, model, legged) -> None:
+    """At x0's configuration q0 a frame of [contacts] before stands on the ground and no frame of an impact starts
+    inside it, within :data:`GROUND_TOL`: a ground height of the wrong robot or posture is refused here, not solved
+    as a robot anchored in the air or striking from inside the ground."""
     section, table = contacts.section, contacts.table
     feet = section.ground_height == "feet"
     given = f"[contacts] ground_height = {ground:.4g} m" + (" (the lowest contact frame, 'feet')" if feet else "")
@@ -343,11 +438,12 @@ def _check_ground(contacts: _Contacts, q0: np.ndarray, ground: float, model, leg
     if off:
         table.fail(f"{given} is not where the frames of [contacts] before stand at x0 ({heights(off)}; they must be "
                    f"within {GROUND_TOL:g} m of the ground){hint}")
-    impact = zip(section.impact, legged.frame_positions(model, q0, section.impact)[:, 2])
-    inside = [(f, z) for f, z in impact if z < ground - GROUND_TOL]
-    if inside:
-        table.fail(f"{given} puts frames of [contacts] impact inside the ground at x0 ({heights(inside)}, more than "
-                   f"{GROUND_TOL:g} m below it){hint}")
+    for imp in schedule:
+        impact = zip(imp.frames, legged.frame_positions(model, q0, imp.frames)[:, 2])
+        inside = [(f, z) for f, z in impact if z < ground - GROUND_TOL]
+        if inside:
+            table.fail(f"{given} puts frames of {imp.where('frames')} inside the ground at x0 ({heights(inside)}, "
+                       f"more than {GROUND_TOL:g} m below it){hint}")
 
 
 #: ``[costs] control_weights = "mass"`` (the default): R = this × (2.5 kg / M)² on every actuated joint, M the
@@ -375,8 +471,8 @@ class _Costs:
     u_ref: np.ndarray
 
 
-def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: TimingSection, timing_t: Table,
-           x0: np.ndarray, x0_keys: list, modes: dict, legged) -> _Costs:
+def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, schedule: list[_Impact],
+           timing: TimingSection, timing_t: Table, x0: np.ndarray, x0_keys: list, modes: dict, legged) -> _Costs:
     costs, table = CostsSection.read(doc, source)
     model, nv, nu = robot.model, robot.model.nv, robot.nu
     floating = legged.has_free_flyer(model)
@@ -404,12 +500,12 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: T
         if not floating:
             table.fail("[costs] reference_base_xy needs a floating base")
         if isinstance(costs.reference_base_xy, str):  # "touchdown": above where the zero-torque motion is at x_m
-            before, m = contacts.section.before, timing.reset_step
+            before, m = contacts.section.before, schedule[0].step
             mode = (legged.ContactDynamics.anchored_at(model, before, x0, **modes) if before
                     else legged.ContactDynamics(model, (), anchors=None, **modes))
             x, failed = legged.zero_torque_motion(mode, x0, m)
             if failed is not None:
-                keys = [(timing_t, "dt"), (timing_t, "reset_step"), (contacts.table, "before"),
+                keys = [(timing_t, "dt"), schedule[0].step_key, (contacts.table, "before"),
                         (contacts.table, "baumgarte_omega")] + x0_keys
                 table.fail(f"the zero-torque motion from x0 that [costs] reference_base_xy = 'touchdown' follows "
                            f"becomes non-finite at step {failed} of {m}: check {keys_text(keys) or 'the model'}")
@@ -423,14 +519,14 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing: T
     elif isinstance(costs.control_reference, str):  # "static"
         with np.errstate(all="ignore"):
             try:
-                u_ref = np.asarray(legged.static_torques(model, q_ref, contacts.after_labels, robot.actuated,
+                u_ref = np.asarray(legged.static_torques(model, q_ref, schedule[-1].after_labels, robot.actuated,
                                                          contact_type=contacts.type), dtype=float)
             except np.linalg.LinAlgError:  # the least-squares SVD did not converge: non-finite input
                 u_ref = np.full(nu, np.nan)
         if not np.all(np.isfinite(u_ref)):
             named = keys_text([(table, "reference_configuration")]) or "the reference configuration"
             table.fail(f"[costs] control_reference = 'static' gives non-finite torques: the least-norm torques "
-                       f"holding {named} at rest on the frames of [contacts] after are not finite")
+                       f"holding {named} at rest on the frames of {schedule[-1].where('after')} are not finite")
     else:
         _check_length(table, "control_reference", costs.control_reference, nu, f" (nu = {nu})")
         u_ref = costs.control_reference
@@ -577,7 +673,7 @@ def _frame_of(table: Table, key: str, frame: str, model, legged) -> None:
 def _relabelling(contacts: ContactsSection, table: Table, model, legged):
     """(the Relabelling of ``[contacts] relabel`` or None, the frames of ``after`` under their names after it)."""
     if contacts.relabel is None:
-        return None, list(contacts.after)
+        return None, None
     R = np.asarray(contacts.relabel, dtype=float)
     if model.nq != model.nv:
         table.fail(f"[contacts] relabel needs a robot whose configuration is a vector space (nq = nv, the same matrix "
@@ -640,7 +736,7 @@ def _checked_configuration(q, where: str, table: Table, model, legged) -> np.nda
 
 
 def _check_fits(source: str, size: resources.PlanSize, timing: Table, doc: dict, implied: frozenset,
-                dt_adjustable: bool) -> None:
+                dt_adjustable: bool, several: bool = False) -> None:
     """Refuse, naming the key, a config whose solves or grid evaluation need more memory than the machine has
     available (:mod:`rh_ddp.resources`); called before the problem is built or anything rolled out."""
     available = resources.available_bytes()
@@ -650,11 +746,13 @@ def _check_fits(source: str, size: resources.PlanSize, timing: Table, doc: dict,
     need = resources.plan_bytes(size)
     if need > available:
         if size.vertices > 1 and resources.plan_bytes(dataclasses.replace(size, vertices=1)) <= available:
+            what = (f"the impacts' disturbances have nd = {size.nd} components together, so the scenario tree has "
+                    f"2^{size.nd} = {resources.format_count(size.vertices)} leaves" if several else
+                    f"[disturbance] has nd = {size.nd} components, so D has 2^{size.nd} = "
+                    f"{resources.format_count(size.vertices)} vertices")
             raise ConfigError(
-                f"{source}: [disturbance] has nd = {size.nd} components, so D has 2^{size.nd} = "
-                f"{resources.format_count(size.vertices)} vertices, each rolled out at every line-search trial, and "
-                f"the RH-DDP solve needs about {resources.format_bytes(need)}, {have}; disturb fewer velocity "
-                f"coordinates.")
+                f"{source}: {what}, each rolled out at every line-search trial, and the RH-DDP solve needs about "
+                f"{resources.format_bytes(need)}, {have}; disturb fewer velocity coordinates.")
         default = " (the default)" if ("timing", "horizon") in implied or not timing.has("horizon") else ""
         raise ConfigError(
             f"{source}: [timing] horizon = {int_text(size.horizon)}{default} needs about "

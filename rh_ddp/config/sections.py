@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import RhDdpError
 from ..solver import SolverOptions
-from .values import (DEFAULT_GRID, DEFAULT_PD_GAINS, MAX_DISTANCE, MAX_DT, MAX_SCALE, MAX_SPEED, WHY_DISTANCE,
+from .values import (DEFAULT_PD_GAINS, MAX_DISTANCE, MAX_DT, MAX_SCALE, MAX_SPEED, WHY_DISTANCE,
                      WHY_DT, WHY_SPEED, ConfigError, Table, as_number, as_numbers, check_psd, check_weight_size,
                      describe, int_text)
 
@@ -45,7 +45,13 @@ class Section:
     @classmethod
     def read(cls, doc: dict, source: str):
         """(the section, its Table): the values of ``doc[TITLE]`` (an empty table if absent), each checked."""
-        table = Table(doc.get(cls.TITLE, {}), cls.TITLE, source, cls.keys())
+        return cls.read_table(doc.get(cls.TITLE, {}), cls.TITLE, source)
+
+    @classmethod
+    def read_table(cls, data, name: str, source: str):
+        """(the section, its Table) from one TOML table ``data``, named ``name`` in messages (an entry of an array
+        of tables, e.g. ``impacts[1]``, or a sub-table, ``impacts[1].disturbance``)."""
+        table = Table(data, name, source, cls.keys())
         values = {}
         for f in fields(cls):
             if table.has(f.name):
@@ -161,8 +167,9 @@ class ContactsSection(Section):
 
     TITLE: ClassVar[str] = "contacts"
     before: tuple[str, ...] = key(_strings, ())
-    after: tuple[str, ...] = key(_strings, required=True)
-    impact: tuple[str, ...] = key(_strings, required=True)
+    # after and impact: required for one impact, replaced by [[impacts]] for several (checked when built)
+    after: tuple[str, ...] | None = key(_strings)
+    impact: tuple[str, ...] | None = key(_strings)
     type: str = key(_string(), "3d")             # one of rh_ddp.legged.CONTACT_ROWS, checked when built
     projection: str = key(_string(("keep", "energy")), "keep")
     ground_height: float | str = key(_ground_height, 0.0)  # "feet": resolved when the config is built
@@ -231,14 +238,14 @@ class DisturbanceSection(Section):
         nd = self.nd
         kinds = self.kind_list() if isinstance(self.kinds, (str, list)) else []
         if len(kinds) != nd or any(kd not in ("scale", "offset") for kd in kinds):
-            table.fail(f"[disturbance] kinds must be 'scale' or 'offset', or a list of {nd} of them, got "
+            table.fail(f"[{table.name}] kinds must be 'scale' or 'offset', or a list of {nd} of them, got "
                        f"{describe(self.kinds)}")
         what = f" (one per entry of coordinates, nd = {nd})"
         if isinstance(self.nominal, tuple) and len(self.nominal) != nd:
-            table.fail(f"[disturbance] nominal must have {nd} numbers, got {len(self.nominal)}")
+            table.fail(f"[{table.name}] nominal must have {nd} numbers, got {len(self.nominal)}")
         for name in ("lower", "upper"):
             if len(getattr(self, name)) != nd:
-                table.fail(f"[disturbance] {name} must have {nd} numbers{what}, got {len(getattr(self, name))}")
+                table.fail(f"[{table.name}] {name} must have {nd} numbers{what}, got {len(getattr(self, name))}")
         nominal = np.broadcast_to(np.asarray([1.0 if kd == "scale" else 0.0 for kd in kinds] if self.nominal is None
                                              else self.nominal, dtype=float), (nd,))
         for j, kind in enumerate(kinds):  # nominal + d on every side of the box
@@ -249,8 +256,53 @@ class DisturbanceSection(Section):
                 with np.errstate(over="ignore"):
                     value = nominal[j] + d
                 if not abs(value) <= limit:
-                    table.fail(f"[disturbance] {name}[{j}] = {d:g} makes the {kind} nominal + d = {value:g} on the "
+                    table.fail(f"[{table.name}] {name}[{j}] = {d:g} makes the {kind} nominal + d = {value:g} on the "
                                f"post-impact velocity; it must be within ±{limit:g} {why}")
+
+
+# -- [[impacts]] ---------------------------------------------------------------------------------------------------
+def _disturbance_table(t: Table, k: str):
+    return DisturbanceSection.read_table(t.raw(k), f"{t.name}.{k}", t.source)
+
+
+@dataclass(frozen=True, eq=False)  # holds a DisturbanceSection
+class ImpactSection(Section):
+    """One ``[[impacts]]`` entry of a contact schedule with several impacts: at ``step`` (m) the ``frames`` touch
+    down onto the contacts ``after`` (a contact of the mode before that is not in ``after`` lifts off then), with
+    its own ``disturbance`` table (the keys of ``[disturbance]``; default: ``[disturbance]``), independent of the
+    other impacts'. Read by :func:`read_impacts`; frames are checked against the model when the config is built."""
+
+    TITLE: ClassVar[str] = "impacts"
+    step: int = key(_integer(1), required=True)
+    frames: tuple[str, ...] = key(_strings, required=True)
+    after: tuple[str, ...] = key(_strings, required=True)
+    touchdown_constraint: bool | None = key(_boolean)
+    swing_height: float | None = key(_number(positive=True, bound=MAX_DISTANCE, why=WHY_DISTANCE))
+    disturbance: tuple | None = key(_disturbance_table)  # (DisturbanceSection, its Table)
+
+    def check(self, table: Table) -> None:
+        if not self.frames:
+            table.fail(f"{table.where('frames')} must name at least one frame (those touching down)")
+        missing = [f for f in self.frames if f not in self.after]
+        if missing:
+            table.fail(f"{table.where('frames')} frame {missing[0]!r} must also be in {table.where('after')}")
+
+
+def read_impacts(doc: dict, source: str) -> list[tuple[ImpactSection, Table]] | None:
+    """The ``[[impacts]]`` array of tables, each entry read and checked (None when the config has none); their
+    steps must increase."""
+    if "impacts" not in doc:
+        return None
+    entries = doc["impacts"]
+    if not isinstance(entries, list) or not entries or not all(isinstance(e, dict) for e in entries):
+        raise ConfigError(f"{source}: impacts must be an array of tables, one [[impacts]] per touchdown in time "
+                          f"order, got {describe(entries)}.")
+    impacts = [ImpactSection.read_table(entry, f"impacts[{i}]", source) for i, entry in enumerate(entries)]
+    for (previous, _), (impact, table) in zip(impacts, impacts[1:]):
+        if impact.step <= previous.step:
+            table.fail(f"{table.where('step')} = {int_text(impact.step)} must come after the previous impact's step "
+                       f"{int_text(previous.step)} (one [[impacts]] per touchdown, in time order)")
+    return impacts
 
 
 # -- [timing] ------------------------------------------------------------------------------------------------------
@@ -261,10 +313,10 @@ class TimingSection(Section):
     TITLE: ClassVar[str] = "timing"
     dt: float = key(_number(positive=True, maximum=MAX_DT, why=WHY_DT), required=True)
     horizon: int = key(_integer(2), required=True)
-    reset_step: int = key(_integer(1), required=True)
+    reset_step: int | None = key(_integer(1))  # required for one impact; [[impacts]] give their own steps
 
     def check(self, table: Table) -> None:
-        if self.reset_step >= self.horizon:
+        if self.reset_step is not None and self.reset_step >= self.horizon:
             table.fail(f"[timing] reset_step must be smaller than horizon = {int_text(self.horizon)}, got "
                        f"{int_text(self.reset_step)}")
 
@@ -462,7 +514,7 @@ class EvaluationSection(Section):
     """``[evaluation]``: the closed-loop grid over D both plans are evaluated on (the vertices included)."""
 
     TITLE: ClassVar[str] = "evaluation"
-    grid: int = key(_integer(2), DEFAULT_GRID)
+    grid: int | None = key(_integer(2))  # None: DEFAULT_GRID with one impact, 3 with several (config.build)
     lower_bound: bool = key(_boolean, True)
 
 
@@ -515,5 +567,5 @@ class LimitsSection(Section):
 
 
 #: Every section of a model robot's config, in the order of the README.
-SECTIONS = (RobotSection, ContactsSection, DisturbanceSection, TimingSection, InitialStateSection, CostsSection,
-            LimitsSection, SolverSection, EvaluationSection, FallSection)
+SECTIONS = (RobotSection, ContactsSection, DisturbanceSection, ImpactSection, TimingSection, InitialStateSection,
+            CostsSection, LimitsSection, SolverSection, EvaluationSection, FallSection)
