@@ -138,5 +138,8 @@ def test_plan_over_the_leaves_reports_every_combination_of_vertices(tmp_path, ca
     for method, result in results.items():  # each worst case is the grid's, recomputed from the saved policy
         ev = evaluate(config.problem, result.policy, grid)
         assert report["results"][method]["worst_cost"] == pytest.approx(float(ev.costs.max()), rel=1e-9)
+    from rh_ddp.plan import show
+    shown = show(out)  # show rebuilds the schedule from the stored config and rolls out d = 0 and every leaf
+    assert len(shown["cases"]) == 17 and len(shown["vertex_costs"]["rh-ddp"]) == 16
     text = format_plan_report(report)
     assert re.search(r"impacts at m = 5, 15, .*16 combinations of vertices", text), text
