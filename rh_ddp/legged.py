@@ -134,10 +134,10 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .costs import QuadraticRunningCost, QuadraticTerminalCost, _symmetric_psd
+from .costs import QuadraticRunningCost, QuadraticTerminalCost, RunningCost, _symmetric_psd
 from .errors import DisturbanceSetError, ModelLoadError, ProblemDefinitionError, ShapeError
-from .problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, StateConstraint,
-                      StepConstraint, as_finite_array)
+from .problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, StageNode,
+                      StateConstraint, StepConstraint, as_finite_array)
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 LOCAL = pin.ReferenceFrame.LOCAL
@@ -777,9 +777,10 @@ class _PointContactRows:
         a = pin.forwardDynamics(model, data, q, v, tau, J, gamma).copy()
         return a, data.lambda_c.copy(), J
 
-    def forward_derivatives(self, q, v, tau, Kp: float, Kd: float, anchors):
+    def forward_derivatives(self, q, v, tau, Kp: float, Kd: float, anchors, forces: bool = False):
         """(v̇, λ, ∂v̇/∂q, ∂v̇/∂v, ∂v̇/∂τ) by the implicit-function theorem on the KKT residuals
-        R1 = RNEA(q, v, v̇) − Jᵀλ − τ and R2 = a_c(q, v, v̇) + K_d J v + K_p (p − a)."""
+        R1 = RNEA(q, v, v̇) − Jᵀλ − τ and R2 = a_c(q, v, v̇) + K_d J v + K_p (p − a); with ``forces``, λ's
+        derivatives (∂λ/∂q, ∂λ/∂v, ∂λ/∂τ) instead of v̇'s (the other rows of the same solve)."""
         nv = self.model.nv
         a, lam, J = self.forward(q, v, tau, Kp, Kd, anchors)
         kkt = self._kkt(_mass_matrix(self.model, self.data, q), J)
@@ -790,7 +791,7 @@ class _PointContactRows:
         R2_v = acc_dv + Kd * J
         rhs = -np.block([[dtau_dq - rotation_term, dtau_dv, -np.eye(nv)],
                          [R2_q, R2_v, np.zeros((self.nc, nv))]])
-        sol = _solve_or_nan(kkt, rhs)[:nv]
+        sol = _solve_or_nan(kkt, rhs)[nv:] if forces else _solve_or_nan(kkt, rhs)[:nv]
         return a, lam, sol[:, :nv], sol[:, nv:2 * nv], sol[:, 2 * nv:]
 
     # rigid impact: M (v̂ − v⁻) − JᵀΛ = 0, J v̂ = 0
@@ -972,6 +973,32 @@ class ContactDynamics(DynamicsModel):
                 rotation = self.data.oMf[frame_id(self.model, f)].rotation
                 lam[i] = (lam[i].reshape(-1, 3) @ rotation.T).ravel()
         return lam
+
+    def contact_force_derivatives(self, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, f_x, f_u): the contact forces at (x, u) in the axes of the contact models, one row per contact, as
+        :meth:`contact_forces` gives them but in the contact frame's own axes for "6d" (the sole's: its z is the
+        normal of the ground it stands flat on), and their derivatives, (n·r, ndx) in tangent coordinates and
+        (n·r, nu). Pinocchio's constraint-dynamics derivatives (∂λ/∂q, ∂λ/∂v, ∂λ/∂τ), or for planar and redundant
+        point contacts the implicit-function theorem on the KKT system's force rows."""
+        q, v = self.state.split(x)
+        u = as_finite_array(u, (self.nu,), "u")
+        n = len(self.contact_frames)
+        if self._rows is not None:
+            _, lam, l_q, l_v, l_tau = self._rows.forward_derivatives(q, v, self.B @ u, self.Kp, self.Kd,
+                                                                     self._anchor_points, forces=True)
+            # the kept rows spread into (n, 3) world forces (zero along a dropped redundant row), planar: x and z
+            expand = np.stack([self._rows.full_forces(e).ravel() for e in np.eye(lam.size)], axis=1).reshape(n, 3, -1)
+            if self.contact_type == PLANAR_XZ:
+                expand = expand[:, _XZ]
+            expand = expand.reshape(-1, lam.size)
+            f, f_q, f_v, f_tau = expand @ lam, expand @ l_q, expand @ l_v, expand @ l_tau
+        else:
+            self.acceleration(q, v, u)
+            _, _, _, f_q, f_v, f_tau = (m.copy() for m in pin.computeConstraintDynamicsDerivatives(
+                self.model, self.data, self._cms, self._cds))
+            f = self.data.lambda_c.copy()
+        r = 2 if self.contact_type == PLANAR_XZ else CONTACT_ROWS[self.contact_type]
+        return f.reshape(n, r), np.hstack([f_q, f_v]), f_tau @ self.B
 
     def step(self, x, u):
         q, v = self.state.split(x)
@@ -1353,6 +1380,129 @@ class ManifoldTerminalCost(QuadraticTerminalCost):
 
 
 # -- switching-surface condition -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ContactForceLimits:
+    """What the ground can give: each contact's normal force at least ``min_normal_force`` (N) and its tangential
+    force within the friction cone |f_t| ≤ μ f_n, μ = ``friction``."""
+
+    friction: float = 0.7
+    min_normal_force: float = 0.0
+
+
+#: The weight W of :class:`ContactForcePenalty`: a violation of 1 % of the robot's weight at one node costs W·1e-4.
+CONTACT_FORCE_WEIGHT = 1e3
+
+
+def contact_cone_rows(contact_type: str, limits: ContactForceLimits) -> tuple[np.ndarray, np.ndarray]:
+    r"""(C, c) with g = C f + c ≥ 0 the limits on one contact's force f (its rows as
+    :meth:`ContactDynamics.contact_force_derivatives` gives them): f_n − f_min ≥ 0 and the friction pyramid
+    μ' f_n ± f_t,i ≥ 0. In 3-D (and on a flat 6-D sole, its force part) the pyramid's four faces are inscribed in the
+    cone, μ' = μ/√2, so that meeting them meets |f_t| ≤ μ f_n; in the plane f_t is one component, μ' = μ."""
+    mu, f_min = float(limits.friction), float(limits.min_normal_force)
+    if contact_type == PLANAR_XZ:  # (f_x, f_z)
+        C = np.array([[0.0, 1.0], [-1.0, mu], [1.0, mu]])
+        return C, np.array([-f_min, 0.0, 0.0])
+    m = mu / math.sqrt(2.0)
+    C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, m], [1.0, 0.0, m], [0.0, -1.0, m], [0.0, 1.0, m]])
+    if contact_type == "6d":  # the torque part is free (no centre-of-pressure limits)
+        C = np.hstack([C, np.zeros((5, 3))])
+    return C, np.array([-f_min, 0.0, 0.0, 0.0, 0.0])
+
+
+class ContactForcePenalty(RunningCost):
+    r"""A running cost plus the contact-force limits of one mode, held by an exterior quadratic penalty:
+
+    .. math::  l(x, u) = l_0(x, u) + W \sum_i \min(0,\, g_i(f(x, u)) / s)^2
+
+    g = (C f + c) per contact (:func:`contact_cone_rows`), f the mode's contact forces at (x, u), s the robot's
+    weight (N) so that W (:data:`CONTACT_FORCE_WEIGHT`) means the same on any robot. It is zero wherever the
+    limits hold, so a plan that meets them reports eq. (2)'s cost; a violation costs W (violation / weight)². In
+    every solve it is part of each rollout's running cost, so the robust plans hold it under every disturbance
+    vertex (the worst case of a leaf that pulls on the ground includes its penalty). Gauss–Newton derivatives, from
+    the forces' derivatives (:meth:`ContactDynamics.contact_force_derivatives`)."""
+
+    def __init__(self, base: RunningCost, mode: "ContactDynamics", limits: ContactForceLimits,
+                 weight: float = CONTACT_FORCE_WEIGHT):
+        self.base, self.mode, self.limits = base, mode, limits
+        self.state = getattr(base, "state", None)
+        self.u_ref = getattr(base, "u_ref", None)
+        C, c = contact_cone_rows(mode.contact_type, limits)
+        n = len(mode.contact_frames)
+        self.C, self.c = np.kron(np.eye(n), C), np.tile(c, n)
+        self.scale = float(pin.computeTotalMass(mode.model)) * float(np.linalg.norm(mode.model.gravity.linear))
+        self.weight = float(weight)
+
+    def check_dimensions(self, nx: int, nu: int) -> None:
+        check = getattr(self.base, "check_dimensions", None)
+        if check is not None:
+            check(nx, nu)
+
+    def margins(self, x, u) -> np.ndarray:
+        """g(f(x, u)) (rows,): positive where a limit holds with room, negative where it is violated."""
+        return self.C @ self._forces(x, u) + self.c
+
+    def _forces(self, x, u) -> np.ndarray:
+        f = self.mode.contact_forces(x, u)
+        if self.mode.contact_type == "6d":  # the sole's own axes, as the cone is written
+            q, _ = self.mode.state.split(x)
+            pin.framesForwardKinematics(self.mode.model, self.mode.data, q)
+            for i, name in enumerate(self.mode.contact_frames):
+                R = self.mode.data.oMf[frame_id(self.mode.model, name)].rotation
+                f[i] = (f[i].reshape(-1, 3) @ R).ravel()
+        return f.ravel()
+
+    def value(self, x, u):
+        x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
+        value = np.asarray(self.base.value(x, u), dtype=float)
+        shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        X = np.broadcast_to(x, shape + x.shape[-1:]).reshape(-1, x.shape[-1])
+        U = np.broadcast_to(u, shape + u.shape[-1:]).reshape(-1, u.shape[-1])
+        penalty = np.empty(len(X))
+        with np.errstate(all="ignore"):
+            for i, (xi, ui) in enumerate(zip(X, U)):
+                if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(ui))):
+                    penalty[i] = np.nan
+                    continue
+                g = self.C @ self._forces(xi, ui) + self.c
+                penalty[i] = self.weight * np.sum(np.minimum(g, 0.0) ** 2) / self.scale ** 2
+        return value + penalty.reshape(shape)
+
+    def derivatives(self, xs, us):
+        l_x, l_u, l_xx, l_uu, l_ux = (np.array(a, dtype=float) for a in self.base.derivatives(xs, us))
+        w = 2.0 * self.weight / self.scale ** 2
+        for k, (x, u) in enumerate(zip(xs, us)):
+            f, f_x, f_u = self.mode.contact_force_derivatives(x, u)
+            g = self.C @ f.ravel() + self.c
+            active = g < 0.0
+            if not active.any():
+                continue
+            G_x, G_u = self.C[active] @ f_x, self.C[active] @ f_u
+            viol = g[active]
+            l_x[k] += w * G_x.T @ viol
+            l_u[k] += w * G_u.T @ viol
+            l_xx[k] += w * G_x.T @ G_x
+            l_uu[k] += w * G_u.T @ G_u
+            l_ux[k] += w * G_u.T @ G_x
+        return l_x, l_u, l_xx, l_uu, l_ux
+
+
+def with_contact_force_limits(problem: HybridProblem, limits: ContactForceLimits | None,
+                              weight: float = CONTACT_FORCE_WEIGHT) -> HybridProblem:
+    """The same problem with each stage node whose dynamics have contacts holding their forces' ``limits``
+    (its running cost wrapped in a :class:`ContactForcePenalty`); None: the problem as it is."""
+    if limits is None:
+        return problem
+    nodes, made = [], {}
+    for node in problem.nodes:
+        if node.has_control and getattr(node.dynamics, "contact_frames", ()):
+            if id(node) not in made:  # one new node per old one, so that segments stay segments
+                made[id(node)] = StageNode(node.dynamics, ContactForcePenalty(node.cost, node.dynamics, limits, weight),
+                                           node.control_bounds)
+            node = made[id(node)]
+        nodes.append(node)
+    return HybridProblem(problem.x0, nodes, problem.terminal_cost, problem.constraints)
+
+
 class ContactHeightConstraint(StateConstraint):
     """g(x) = z of each frame − ground height (ng = number of frames): the touchdown condition at x_m.
     Its Jacobian is in tangent coordinates, (ng, ndx): [rows z of the frames' world-aligned Jacobians, 0]."""
@@ -1510,6 +1660,7 @@ def legged_gait_problem(robot, contacts_before: Sequence[str], impacts: Sequence
       (frame, target xyz, weight).
     - ``contact_type``: "3d", "6d" or "planar_xz" (rows x and z of point contacts, world axes, for planar robots;
       ``robots/two_link_walker.py`` builds the two-link walker this way).
+    - contact forces are unconstrained; :func:`with_contact_force_limits` holds them.
     """
     rm = load_robot(robot, floating_base=floating_base)
     model = rm.model

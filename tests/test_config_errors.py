@@ -231,6 +231,9 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "torque": [C("0"), C("-1.0"), C("nan"), C("1e9"), C("true"), C('"urd"'), C("[2.5, 2.5]"),
                    C("[2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 2.5, 0.0]")],
         "friction": [C("0"), C("-0.7"), C("nan"), C("11.0"), C('"0.7"')],
+        "contact_forces": [C("1"), C('"true"')],
+        "min_normal_force": [C("-1.0", (("limits", "contact_forces", "true"),)), C("nan", (("limits", "contact_forces", "true"),)),
+                             C("1.0", names="[limits] min_normal_force applies only with contact_forces = true")],
     },
     "fall": {
         "min_base_height": [C('"0.1"'), C("nan"), C("true"), C("0.1", base=WALKER)],

@@ -124,6 +124,9 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
     _check_costs_at_x0(problem, source, x0_keys, costs.table)
     limits, bounds = _limits(doc, source, robot, contacts, x0, legged)
     problem = problem.with_control_bounds(bounds)
+    if limits.contact_forces:  # the same problem, each mode with contacts holding its forces' limits
+        problem = legged.with_contact_force_limits(
+            problem, legged.ContactForceLimits(limits.friction, limits.min_normal_force))
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
         nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,

@@ -564,6 +564,14 @@ class LimitsSection(Section):
     TITLE: ClassVar[str] = "limits"
     torque: float | tuple | str | None = key(_torque)
     friction: float = key(_number(positive=True, maximum=10.0, why="(a friction coefficient)"), 0.7)
+    # true: both plans hold each contact's normal force >= min_normal_force and the friction cone in every rollout
+    # (rh_ddp.legged.ContactForcePenalty); false: the report measures them only
+    contact_forces: bool = key(_boolean, False)
+    min_normal_force: float = key(_number(minimum=0.0, maximum=1e5, why="N"), 0.0)
+
+    def check(self, table: Table) -> None:
+        if table.has("min_normal_force") and not self.contact_forces:
+            table.fail("[limits] min_normal_force applies only with contact_forces = true (the limits held)")
 
 
 #: Every section of a model robot's config, in the order of the README.

@@ -1,0 +1,157 @@
+"""Contact forces held: their derivatives against central differences on the manifold (point, flat and planar
+contacts, anchored off the feet and at velocity level), the friction pyramid's rows, the penalty cost's derivatives,
+and a problem whose every stance node holds them."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rh_ddp.legged import (ContactDynamics, ContactForceLimits, ContactForcePenalty, ManifoldRunningCost,
+                           MultibodyState, contact_cone_rows, frame_id, load_robot, static_torques,
+                           with_contact_force_limits)
+from rh_ddp.numdiff import NumDiffRunningCost
+from rh_ddp.robots import two_link_walker as walker
+
+H = 1e-6
+SOLO_FEET = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+SOLES = ["left_sole_link", "right_sole_link"]
+
+
+def rel_err(A, A_fd) -> float:
+    return float(np.linalg.norm(A - A_fd) / max(np.linalg.norm(A_fd), 1.0))
+
+
+def _displaced(model, q, frames, offset, flat):
+    """Anchors ``offset`` m (and, flat, ~offset rad) off where the frames are: the feet stand off their anchors."""
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    shift = pin.SE3(pin.exp3(np.array([2.0, -3.0, 1.0]) * offset), np.array([1.0, -1.0, 0.5]) * offset)
+    placed = [data.oMf[frame_id(model, f)] * shift for f in frames]
+    return placed if flat else [p.translation.copy() for p in placed]
+
+
+def _solo(anchored: bool):
+    rm = load_robot("solo12")
+    model = rm.model
+    rng = np.random.default_rng(3)
+    q = pin.integrate(model, rm.reference("standing"), 0.05 * rng.standard_normal(model.nv))
+    x = np.concatenate([q, 0.3 * rng.standard_normal(model.nv)])
+    anchors = _displaced(model, q, SOLO_FEET, 0.01, flat=False) if anchored else None
+    return ContactDynamics(model, SOLO_FEET, anchors=anchors), x, 0.5 * rng.standard_normal(12)
+
+
+def _talos(anchored: bool):
+    rm = load_robot("talos_legs")
+    model = rm.model
+    rng = np.random.default_rng(7)
+    q = pin.integrate(model, rm.reference("half_sitting"), 0.05 * rng.standard_normal(model.nv))
+    x = np.concatenate([q, 0.3 * rng.standard_normal(model.nv)])
+    anchors = _displaced(model, q, SOLES, 0.01, flat=True) if anchored else None
+    return ContactDynamics(model, SOLES, anchors=anchors, contact_type="6d"), x, rng.standard_normal(model.nv - 6)
+
+
+def _walker(anchored: bool):
+    model = load_robot(walker.default_urdf_path(), floating_base=False).model
+    rng = np.random.default_rng(5)
+    x = np.concatenate([[0.1, 0.95, 0.3, -0.6], rng.normal(size=4)])
+    anchors = [np.array([0.12, -0.01])] if anchored else None
+    mode = ContactDynamics(model, ["stance_foot"], anchors=anchors, contact_type="planar_xz")
+    return mode, x, rng.normal(size=mode.nu)
+
+
+MODES = {"solo12 point feet": _solo, "talos_legs flat soles": _talos, "walker planar foot": _walker}
+
+
+@pytest.mark.parametrize("anchored", [True, False], ids=["anchored off the feet", "velocity level"])
+@pytest.mark.parametrize("which", list(MODES))
+def test_contact_force_derivatives_match_central_differences_on_the_manifold(which, anchored):
+    mode, x, u = MODES[which](anchored)
+    state = MultibodyState(mode.model)
+    f, f_x, f_u = mode.contact_force_derivatives(x, u)
+    forces = lambda z: mode.contact_force_derivatives(z, u)[0].ravel()  # noqa: E731
+    fd_x = np.stack([(forces(state.integrate(x, H * e)) - forces(state.integrate(x, -H * e))) / (2 * H)
+                     for e in np.eye(state.ndx)], axis=1)
+    fd_u = np.stack([(mode.contact_force_derivatives(x, u + H * e)[0].ravel()
+                      - mode.contact_force_derivatives(x, u - H * e)[0].ravel()) / (2 * H) for e in np.eye(mode.nu)],
+                    axis=1)
+    assert rel_err(f_x, fd_x) < 1e-6 and rel_err(f_u, fd_u) < 1e-6
+    # the same forces the report measures (contact_forces, world axes), in the contact models' axes
+    world = mode.contact_forces(x, u)
+    if mode.contact_type == "6d":
+        data = mode.model.createData()
+        pin.framesForwardKinematics(mode.model, data, x[:mode.model.nq])
+        for i, name in enumerate(mode.contact_frames):
+            R = data.oMf[frame_id(mode.model, name)].rotation
+            world[i] = (world[i].reshape(-1, 3) @ R).ravel()
+    np.testing.assert_allclose(f, world, rtol=1e-10, atol=1e-10)
+
+
+def test_the_inscribed_pyramid_keeps_every_force_it_admits_inside_the_cone():
+    rng = np.random.default_rng(0)
+    limits = ContactForceLimits(friction=0.7, min_normal_force=2.0)
+    C, c = contact_cone_rows("3d", limits)
+    forces = rng.uniform(-10.0, 10.0, size=(20000, 3))
+    admitted = np.all(forces @ C.T + c >= 0.0, axis=1)
+    assert admitted.sum() > 500
+    f = forces[admitted]
+    assert np.all(f[:, 2] >= 2.0) and np.all(np.hypot(f[:, 0], f[:, 1]) <= 0.7 * f[:, 2] + 1e-12)
+    # a force on a face, and on the normal limit, has a zero row
+    assert np.isclose(min(C @ np.array([0.7 / math.sqrt(2), 0.0, 1.0 + 1.0]) + c), 0.0)
+    Cp, cp = contact_cone_rows("planar_xz", limits)
+    assert np.allclose(Cp @ np.array([0.7 * 3.0, 3.0]) + cp, [1.0, 0.0, 4.2])
+
+
+@pytest.mark.parametrize("which", list(MODES))
+def test_the_penalty_cost_matches_central_differences_and_vanishes_where_the_limits_hold(which):
+    mode, x, u = MODES[which](True)
+    state = MultibodyState(mode.model)
+    base = ManifoldRunningCost(state, 0.1 * np.eye(state.ndx), 1e-2 * np.eye(mode.nu), x)
+    f = mode.contact_force_derivatives(x, u)[0]
+    normal = f[:, 1] if mode.contact_type == "planar_xz" else f[:, 2]
+    # a minimum between the contacts' normal forces (and a tight cone): some rows violated, others not
+    cost = ContactForcePenalty(base, mode, ContactForceLimits(friction=0.3, min_normal_force=float(np.median(normal))))
+    g = cost.margins(x, u)
+    assert np.any(g < 0) and np.any(g > 0), "the case must violate some limits and hold others"
+    l_x, l_u, l_xx, l_uu, l_ux = cost.derivatives(x[None], u[None])
+    n_x, n_u = NumDiffRunningCost(cost).derivatives(x[None], u[None])[:2]
+    assert rel_err(l_x[0], n_x[0]) < 1e-4 and rel_err(l_u[0], n_u[0]) < 1e-4  # a scalar of ~1e4 differenced
+    # Gauss-Newton: the base's Hessians plus 2 W / s^2 G_a' G_a over the violated rows, G from differences of g
+    b_x, b_u, b_xx, b_uu, b_ux = base.derivatives(x[None], u[None])
+    active = g < 0
+    G_x = np.stack([(cost.margins(state.integrate(x, H * e), u) - cost.margins(state.integrate(x, -H * e), u))
+                                / (2 * H) for e in np.eye(state.ndx)], axis=1)[active]
+    G_u = np.stack([(cost.margins(x, u + H * e) - cost.margins(x, u - H * e)) / (2 * H)
+                    for e in np.eye(mode.nu)], axis=1)[active]
+    w = 2 * cost.weight / cost.scale ** 2
+    assert rel_err(l_xx[0], b_xx[0] + w * G_x.T @ G_x) < 1e-5
+    assert rel_err(l_uu[0], b_uu[0] + w * G_u.T @ G_u) < 1e-5
+    assert rel_err(l_ux[0], b_ux[0] + w * G_u.T @ G_x) < 1e-5
+    # at rest on its contacts with the static torques every force pushes well inside the cone: no penalty at all
+    q0 = x[:mode.model.nq]
+    rest = np.concatenate([q0, np.zeros(mode.model.nv)])
+    held = ContactDynamics.anchored_at(mode.model, mode.contact_frames, rest, contact_type=mode.contact_type)
+    tau = np.asarray(static_torques(mode.model, q0, mode.contact_frames, contact_type=mode.contact_type))
+    if mode.contact_type != "planar_xz":
+        resting = ContactForcePenalty(base, held, ContactForceLimits(friction=0.7, min_normal_force=1.0))
+        assert np.all(resting.margins(rest, tau) > 0)
+        assert resting.value(rest, tau) == base.value(rest, tau)
+
+
+def test_with_contact_force_limits_wraps_each_stance_mode_once_and_nothing_else():
+    from rh_ddp.config import parse_config
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    p = parse_config((examples / "solo12_landing.toml").read_text(), base_dir=examples, source="s.toml").problem
+    held = with_contact_force_limits(p, ContactForceLimits())
+    assert [(s.lo, s.hi) for s in held.segments] == [(s.lo, s.hi) for s in p.segments]
+    for old, new in zip(p.segments, held.segments):
+        if old.node.has_control and old.node.dynamics.contact_frames:
+            assert isinstance(new.node.cost, ContactForcePenalty) and new.node.cost.base is old.node.cost
+        else:
+            assert new.node is old.node  # free flight and the reset: the same nodes
+    assert with_contact_force_limits(p, None) is p
