@@ -52,12 +52,20 @@ OPERATORS = re.compile(
     r"|ReplaceContinueWithBreak)$")
 
 # Tests left out of every subset for time (each still runs in CI): the 600-example Theorem 1 property test (80 s),
-# a Solo8 landing solve (6 s) and two CLI/plan runs under control limits (9 s).
+# a Solo8 landing solve (6 s), two CLI/plan runs under control limits (9 s), and the scenario tree's slowest exact
+# references (the two-reset minimax at two of its three x0 and the random pair, 26 s; the epigraph's nominal weight
+# at two of its three weights and its check between the vertices, 60 s; one of each kind stays in the subset).
 SLOW = [
     "tests/test_robust_update.py::test_property_theorem1_on_600_instances",
     "tests/test_model_failures.py::test_solo8_landing_solves",
     "tests/test_control_limits.py::test_plan_holds_the_torque_limit_on_every_grid_rollout_and_reports_it",
     "tests/test_control_limits.py::test_demo_u_max_bounds_both_methods_and_reports_the_largest_control",
+    "tests/test_scenario_tree.py::test_double_integrator_with_two_resets_reaches_the_exact_tree_minimax[x00-steps0]",
+    "tests/test_scenario_tree.py::test_double_integrator_with_two_resets_reaches_the_exact_tree_minimax[x02-steps2]",
+    "tests/test_scenario_tree.py::test_double_integrator_at_a_random_x0_and_reset_pair",
+    "tests/test_robust_model.py::test_the_nominal_weight_reaches_the_exact_weighted_minimax[x00-0.9]",
+    "tests/test_robust_model.py::test_the_nominal_weight_reaches_the_exact_weighted_minimax[x02-0.97]",
+    "tests/test_robust_model.py::test_one_trajectory_from_the_epigraph_holds_between_the_vertices_too",
 ]
 
 # module -> (file, the tests that exercise it, fastest and broadest first (a file of tests/ or file::test), default
@@ -77,6 +85,9 @@ MODULES = {
     "solver": ("rh_ddp/solver.py", ["test_line_search", "test_mutants_line_search", "test_mutants_solver",
                                     "test_robust_update", "test_constraints", "test_model_failures"], 15),
     "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse"], 6),
+    "scenario_tree": ("rh_ddp/scenario_tree.py", ["test_scenario_tree", "test_robust_model"], 30),
+    "io": ("rh_ddp/io.py", ["test_result_files", "test_outputs", "test_reliability",
+                            "test_robust_model::test_an_epigraph_result_round_trips_through_a_result_file"], 30),
 }
 
 
@@ -182,11 +193,11 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
 
 
 def table(rows: list[dict]) -> str:
-    head = (f"{'module':12s} {'in file':>7s} {'sampled':>7s} {'killed':>6s} {'timeout':>7s} {'survived':>8s} "
+    head = (f"{'module':13s} {'in file':>7s} {'sampled':>7s} {'killed':>6s} {'timeout':>7s} {'survived':>8s} "
             f"{'incompetent':>11s} {'score':>6s} {'time [s]':>8s}")
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['module']:12s} {r['run_operators']:7d} {r['mutants']:7d} {r['killed']:6d} "
+        lines.append(f"{r['module']:13s} {r['run_operators']:7d} {r['mutants']:7d} {r['killed']:6d} "
                      f"{r['timeout']:7d} {r['survived']:8d} {r['incompetent']:11d} {r['score']:6.1%} "
                      + (f"{r['seconds']:8.0f}" if r["seconds"] == r["seconds"] else f"{'–':>8s}"))
     tot = {key: sum(r[key] for r in rows) for key in ("run_operators", "mutants", "killed", "timeout", "survived",
@@ -195,7 +206,7 @@ def table(rows: list[dict]) -> str:
     score = (tot["killed"] + tot["timeout"]) / tested if tested else float("nan")
     lines.append("-" * len(head))
     seconds = f"{tot['seconds']:8.0f}" if tot["seconds"] == tot["seconds"] else f"{'–':>8s}"
-    lines.append(f"{'total':12s} {tot['run_operators']:7d} {tot['mutants']:7d} {tot['killed']:6d} {tot['timeout']:7d} "
+    lines.append(f"{'total':13s} {tot['run_operators']:7d} {tot['mutants']:7d} {tot['killed']:6d} {tot['timeout']:7d} "
                  f"{tot['survived']:8d} {tot['incompetent']:11d} {score:6.1%} {seconds}")
     lines += [f"{r['module']}: {r['pending']} sampled mutants not tested (the run was stopped)"
               for r in rows if r.get("pending")]
