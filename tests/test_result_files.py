@@ -187,7 +187,8 @@ DAMAGED_MEMBERS = [
     ("structured dtype", _set("vertices", lambda a: a.view([("d", "<f8")])), "vertices", "dtype [('d', '<f8')]"),
     ("0-d xs", _set("xs", lambda a: np.asarray(1.0)), "xs", "0-d array"),
     ("0-d Ks", _set(HS + "Ks", lambda a: np.asarray(0.0)), HS + "Ks", "0-d array"),
-    ("scalar as a vector", _set("worst_cost", lambda a: np.array([float(a)])), "worst_cost", "1-d array"),
+    ("scalar as a vector", _set("worst_cost", lambda a: np.array([float(a)])), "worst_cost",
+     "is a 1-d array of shape (1,); a result file stores it as a 0-d array (a scalar)."),
     ("Ks one step too long", _set("Ks", lambda a: np.concatenate([a, a[:1]])), "Ks", "(n, nu, ndx)"),
     ("xs one state short", _set(HS + "xs", lambda a: a[:-1]), HS + "xs", "(n+1, nx)"),
     ("kappas transposed", _set("kappas", lambda a: a.T), "kappas", "(n, nu)"),
@@ -197,6 +198,12 @@ DAMAGED_MEMBERS = [
     ("history columns of different lengths", _set("history_alpha", lambda a: a[:-1]), "history_alpha",
      "(iterations,)"),
     ("worst_vertex out of range", _set("worst_vertex", lambda a: np.asarray(7)), "worst_vertex", "not the index"),
+    ("negative worst_vertex", _set("worst_vertex", lambda a: np.asarray(-1)), "worst_vertex",
+     "is -1, not the index of one of the 2 vertices"),
+    ("negative iterations", _set("iterations", lambda a: np.asarray(-1)), "iterations",
+     "is -1; a count of iterations is not negative"),
+    ("negative multiplier count", _set(HS + "multiplier_count", lambda a: np.asarray(-1)), HS + "multiplier_count",
+     "is -1; a count of multipliers is not negative"),
     ("float32 xs", _set("xs", lambda a: a.astype(np.float32)), "xs", "dtype float32"),
     ("integer us", _set("us", lambda a: a.astype(np.int64)), "us", "dtype int64"),
     ("unicode vertices", _set("vertices", lambda a: a.astype(str)), "vertices", "dtype <U"),
@@ -336,6 +343,37 @@ def test_a_zip_directory_claiming_more_than_the_file_holds_is_refused_before_rea
     with pytest.raises(ResultFileError, match="member vertex_xs claims 4.0 GiB .* more than the file can hold") as e:
         load_results(path)
     _one_sentence(e, path, "vertex_xs")
+
+
+def _claiming_uncompressed(path: Path, name: str, size) -> Path:
+    """``path`` with the central directory's uncompressed size of member ``name`` set to ``size(compress_size)``."""
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        entry = archive.start_dir
+        for info in archive.infolist():
+            if info.filename == name:
+                break
+            entry += 46 + len(info.filename.encode()) + len(info.extra) + len(info.comment)
+    assert data[entry:entry + 4] == b"PK\x01\x02"
+    struct.pack_into("<I", data, entry + 24, size(info.compress_size))
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_a_deflated_member_may_claim_deflates_largest_ratio_1032_but_no_more(valid_file, tmp_path):
+    """Deflate expands at most 1032:1 (a 258-byte match per 2 bits): a deflated member claiming one byte more than
+    1032 times its compressed size is refused from the zip directory, before it is read; one claiming exactly that
+    passes the directory check and is refused by its .npy header (which declares less)."""
+    deflated = _write(tmp_path / "deflated.npz", _members(valid_file), zipfile.ZIP_DEFLATED)
+    over = _claiming_uncompressed(deflated, "vertex_xs.npy", lambda c: 1032 * c + 1)
+    with pytest.raises(ResultFileError, match="member vertex_xs claims .* more than the file can hold") as e:
+        load_results(over)
+    _one_sentence(e, over, "vertex_xs")
+    deflated = _write(tmp_path / "deflated.npz", _members(valid_file), zipfile.ZIP_DEFLATED)
+    at = _claiming_uncompressed(deflated, "vertex_xs.npy", lambda c: 1032 * c)
+    with pytest.raises(ResultFileError, match="member vertex_xs declares shape") as e:
+        load_results(at)
+    _one_sentence(e, at, "vertex_xs")
 
 
 def test_members_compressed_by_other_methods_are_refused(valid_file, tmp_path):
