@@ -69,8 +69,9 @@ SLOW = [
 ]
 
 # module -> (file, the tests that exercise it, fastest and broadest first (a file of tests/ or file::test), default
-# sample size or None for all). The tests/test_mutants_*.py files were written after the run in the README, to
-# kill its survivors; the samples and subsets are otherwise those of that run.
+# sample size or None for all). The tests/test_mutants_*.py files were written after the first run (2026-12-17, 81
+# mutants) to kill its survivors; the second run, in the README, includes them, adds scenario_tree and io, and samples
+# riccati (15 -> 25) and solver (15 -> 30) more widely.
 MODULES = {
     "lse": ("rh_ddp/lse.py", ["test_lse", "test_robust_update", "test_solver_linear"], None),
     "lower_bound": ("rh_ddp/lower_bound.py", ["test_mutants_lower_bound", "test_lower_bound"], None),
@@ -79,11 +80,11 @@ MODULES = {
     "riccati": ("rh_ddp/riccati.py", ["test_mutants_riccati", "test_robust_update", "test_fast_path",
                                       "test_control_limits",
                                       "test_solver_linear::test_adaptive_beta_reaches_the_minimax_with_either_rule"],
-                15),
+                25),
     "rollout": ("rh_ddp/rollout.py", ["test_fast_path", "test_nodes", "test_model_failures", "test_mutants_solver"],
                 10),
     "solver": ("rh_ddp/solver.py", ["test_line_search", "test_mutants_line_search", "test_mutants_solver",
-                                    "test_robust_update", "test_constraints", "test_model_failures"], 15),
+                                    "test_robust_update", "test_constraints", "test_model_failures"], 30),
     "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse"], 6),
     "scenario_tree": ("rh_ddp/scenario_tree.py", ["test_scenario_tree", "test_robust_model"], 30),
     "io": ("rh_ddp/io.py", ["test_result_files", "test_outputs", "test_reliability",
