@@ -307,6 +307,9 @@ def test_nan_from_the_model_is_named_and_never_in_the_result():
     for array in (result.xs, result.us, result.Ks, result.vertex_xs):
         assert np.all(np.isfinite(array))
     assert math.isinf(result.worst_cost) and np.any(np.isinf(result.vertex_costs))
+    # no iteration was done, and without constraints there are no multipliers and no penalty (as DDPSolver's)
+    assert result.iterations == 0 and result.history == []
+    assert result.multipliers is None and result.penalty == 0.0
 
 
 def test_derivatives_from_a_node_on_are_the_whole_trajectorys_there():
