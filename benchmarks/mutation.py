@@ -54,12 +54,18 @@ OPERATORS = re.compile(
 # Tests left out of every subset for time (each still runs in CI): the 600-example Theorem 1 property test (80 s),
 # a Solo8 landing solve (6 s), two CLI/plan runs under control limits (9 s), and the scenario tree's slowest exact
 # references (the two-reset minimax at two of its three x0 and the random pair, 26 s; the epigraph's nominal weight
-# at two of its three weights and its check between the vertices, 60 s; one of each kind stays in the subset).
+# at two of its three weights and its check between the vertices, 60 s; one of each kind stays in the subset), and
+# the slowest exact box-constrained minimax checks (the one-percent check and two of the three hard-binding x0, 51 s).
 SLOW = [
     "tests/test_robust_update.py::test_property_theorem1_on_600_instances",
     "tests/test_model_failures.py::test_solo8_landing_solves",
     "tests/test_control_limits.py::test_plan_holds_the_torque_limit_on_every_grid_rollout_and_reports_it",
     "tests/test_control_limits.py::test_demo_u_max_bounds_both_methods_and_reports_the_largest_control",
+    "tests/test_control_limits.py::test_rh_ddp_reaches_the_exact_box_constrained_minimax_within_one_percent",
+    "tests/test_control_limits.py::test_where_the_limit_binds_hard_rh_ddp_balances_the_vertices_at_the_exact_minimax"
+    "[x00-0.5]",
+    "tests/test_control_limits.py::test_where_the_limit_binds_hard_rh_ddp_balances_the_vertices_at_the_exact_minimax"
+    "[x02-0.40625]",
     "tests/test_scenario_tree.py::test_double_integrator_with_two_resets_reaches_the_exact_tree_minimax[x00-steps0]",
     "tests/test_scenario_tree.py::test_double_integrator_with_two_resets_reaches_the_exact_tree_minimax[x02-steps2]",
     "tests/test_scenario_tree.py::test_double_integrator_at_a_random_x0_and_reset_pair",
