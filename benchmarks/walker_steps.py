@@ -1,8 +1,11 @@
-"""The paper's walker over K consecutive uncertain heel strikes (issue 14's "the walker walks", before it is a demo):
-``robots.two_link_walker.make_walker_steps_problem`` planned by HS-DDP from the natural step's swing law, then by
-RH-DDP from HS-DDP's plan (several uncertain resets: the scenario tree's minimax SQP, one trajectory with gains),
-both evaluated in closed loop over a 3^(2K) grid of the combined disturbance space (every combination of vertices,
-the centre and the midpoints), with falls (the hip below 0.7 m) and each method's worst and nominal cost.
+"""The paper's walker over K consecutive uncertain heel strikes, without the demo's bound, figures and animation:
+``rh-ddp demo walker --scenario steps``'s solves and closed loop (:mod:`rh_ddp.demos.walker_demo`, the one
+implementation), on a G^(2K) grid of the combined disturbance space that may be finer than the demo's 3^(2K).
+
+HS-DDP from the natural step's swing law, then RH-DDP from HS-DDP's result (several uncertain resets: the scenario
+tree's minimax SQP, one trajectory with gains), both evaluated in closed loop over the grid (G >= 2 points per axis;
+it holds every combination of vertices, with the centre and the midpoints for odd G), with falls (the hip below
+0.7 m) and each method's worst and nominal cost.
 
 ``python -m benchmarks.walker_steps [--steps K] [--max-iter N] [--grid G] [--json FILE]``; K = 2 takes a few
 minutes on two cores (the robust solve differentiates 16 leaves a step of 687 nodes).
@@ -13,35 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
-import numpy as np
-
-from rh_ddp import SolverOptions, evaluate, solve
+from rh_ddp.demos import walker_demo
 
 
-def run(steps: int = 2, max_iter: int = 100, grid: int = 3) -> dict:
-    from rh_ddp.robots import two_link_walker as walker
-
-    problem = walker.make_walker_steps_problem(steps)
-    t0 = time.perf_counter()
-    hs = solve(problem.nominal(), warm_start=walker.walker_steps_warm_start(problem),
-               options=SolverOptions(max_iter=2 * max_iter))
-    t_hs = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    rh = solve(problem, warm_start=hs, options=SolverOptions(max_iter=max_iter))
-    t_rh = time.perf_counter() - t0
+def run(steps: int = 2, max_iter: int = 200, grid: int = 3) -> dict:
+    problem, results = walker_demo.solve_walker("steps", max_iter, steps=steps)
     ds = problem.disturbance_set.grid(grid)
-    centre = int(np.argmin(np.linalg.norm(ds, axis=1)))
-    rows = {}
-    for name, result, seconds in (("hs-ddp", hs, t_hs), ("rh-ddp", rh, t_rh)):
-        ev = evaluate(problem, result.policy, ds)
-        rows[name] = {"status": result.status.value, "message": result.message, "iterations": result.iterations,
-                      "solve_time_s": seconds, "worst_cost": float(ev.worst_cost), "worst_d": ev.worst_d.tolist(),
-                      "nominal_cost": float(ev.costs[centre]), "falls": int(np.count_nonzero(walker.falls(ev.xs))),
-                      "constraint_violation": float(result.constraint_violation)}
+    _, records = walker_demo.closed_loop(problem, results, ds)
     return {"steps": steps, "reset_steps": list(problem.reset_steps), "horizon": problem.horizon,
-            "leaves": int(problem.scenario_vertices().shape[0]), "grid_points": int(len(ds)), "results": rows}
+            "leaves": int(problem.scenario_vertices().shape[0]), "grid_points": int(len(ds)), "results": records}
 
 
 def format_report(report: dict) -> str:
@@ -57,13 +41,14 @@ def format_report(report: dict) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.walker_steps", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=2)
-    parser.add_argument("--max-iter", type=int, default=100)
-    parser.add_argument("--grid", type=int, default=3, help="points per axis of the 2K-dimensional grid (>= 2)")
+    parser.add_argument("--steps", type=int, default=walker_demo.STEPS_DEFAULT)
+    parser.add_argument("--max-iter", type=int, default=200, help="iteration cap of each solve (default 200)")
+    parser.add_argument("--grid", type=int, default=walker_demo.STEPS_GRID_POINTS,
+                        help="points per axis of the 2K-dimensional grid (>= 2)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.grid < 2:
-        parser.error("--steps must be at least 1 and --grid at least 2 (the vertices)")
+    if args.steps < 2 or args.grid < 2:
+        parser.error("--steps and --grid must be at least 2 (two impacts; the vertices)")
     report = run(args.steps, args.max_iter, args.grid)
     print(format_report(report))
     if args.json:

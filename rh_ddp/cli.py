@@ -3,8 +3,8 @@
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
 [--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose]``
 
-``rh-ddp demo walker [--scenario paper|swing] [--beta-scale fixed|adaptive] [--max-iter N] [--meshcat]
-[--html FILE] [--force] [--out DIR] [--json] [--verbose]``
+``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N]
+[--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose]``
 
 ``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE] [--verbose] [--force]``
 
@@ -83,6 +83,16 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _step_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of steps >= 2, got {text!r}") from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be a whole number of steps >= 2, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rh-ddp", description="Robust Hybrid DDP: robust motions through uncertain impacts.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -106,9 +116,13 @@ def build_parser() -> argparse.ArgumentParser:
     _common_output_args(di, "rh-ddp-output/double-integrator")
 
     wk = demos.add_parser("walker", help="the paper's two-link walker through an uncertain impact (section 5.2)")
-    wk.add_argument("--scenario", choices=("paper", "swing"), default="paper",
+    wk.add_argument("--scenario", choices=("paper", "swing", "steps"), default="paper",
                     help="paper: from one step before the impact (m = 1), as in the paper; swing: from mid-swing, "
-                         "0.45 s before a touchdown held by a switching-surface constraint")
+                         "0.45 s before a touchdown held by a switching-surface constraint; steps: K consecutive "
+                         "steps from there, each heel strike with its own disturbance")
+    wk.add_argument("--steps", type=_step_count, default=None, metavar="K",
+                    help="with --scenario steps: the number of steps (uncertain heel strikes), K >= 2 (default 2); "
+                         "the closed loop is evaluated on 3^(2K) points (K = 2 takes some 20 minutes)")
     wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     wk.add_argument("--beta-scale", choices=("fixed", "adaptive"), default=None,
                     help="RH-DDP's beta: fixed (the paper's over-approximation) or adaptive (SolverOptions.adaptive_beta); "
@@ -169,9 +183,16 @@ def _run_double_integrator(args) -> tuple[dict, str]:
 def _run_walker(args) -> tuple[dict, str]:
     from .demos import walker_demo as demo
 
+    if args.steps is not None and args.scenario != "steps":
+        raise UsageError(f"rh-ddp demo walker: --steps {args.steps} is for --scenario steps (consecutive uncertain "
+                         f"heel strikes), not --scenario {args.scenario}")
+    if args.scenario == "steps" and args.beta_scale is not None:
+        raise UsageError("rh-ddp demo walker: --beta-scale does not apply to --scenario steps (its RH-DDP, the "
+                         "scenario tree's minimax SQP, has no beta)")
     adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
-                      adaptive_beta=adaptive, html=args.html, force=args.force, keep_animation=args.meshcat)
+                      adaptive_beta=adaptive, html=args.html, force=args.force, keep_animation=args.meshcat,
+                      steps=args.steps)
     vis = report.pop("_animation", None)
     if vis is not None:
         report["_serve"] = vis  # served after the report is printed, until Ctrl-C

@@ -152,19 +152,21 @@ def plot_phase_1d(trajectories: dict[str, dict[str, np.ndarray]], reset_step, pa
     return _save(fig, path, outputs)
 
 
-@figure
-def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], path, labels=("d1", "d2"),
-                                  title: str = "", outputs=None) -> Path:
-    """Cost maps over a 2-D tensor grid for each method, and the difference RH − HS (the paper's Figure 4)."""
-    d = np.asarray(d)
+def _cost_map_panels(costs: Mapping[str, np.ndarray]) -> list[str]:
+    """The panels of a row of cost maps: one a method, and the difference when there are two."""
+    methods = list(costs)
+    return methods + (["difference"] if len(methods) == 2 else [])
+
+
+def _draw_cost_maps(fig, axes, d: np.ndarray, costs: Mapping[str, np.ndarray], labels) -> None:
+    """One row of cost maps over a 2-D tensor grid ``d`` (first coordinate slowest): each method's, on a common
+    colour scale with its worst point starred, and RH − HS."""
     xs_, ys_ = np.unique(d[:, 0]), np.unique(d[:, 1])
     shape = (len(xs_), len(ys_))
     methods = list(costs)
-    panels = methods + (["difference"] if len(methods) == 2 else [])
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4), squeeze=False)
     vmin = min(np.min(c) for c in costs.values())
     vmax = max(np.max(c) for c in costs.values())
-    for ax, name in zip(axes[0], panels):
+    for ax, name in zip(axes, _cost_map_panels(costs)):
         if name == "difference":
             z = (np.asarray(costs[methods[1]]) - np.asarray(costs[methods[0]])).reshape(shape)
             lim = np.abs(z).max() or 1.0
@@ -183,6 +185,16 @@ def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], p
             fig.colorbar(im, ax=ax, label="closed-loop cost J (eq. 2)")
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
+
+
+@figure
+def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], path, labels=("d1", "d2"),
+                                  title: str = "", outputs=None) -> Path:
+    """Cost maps over a 2-D tensor grid for each method, and the difference RH − HS (the paper's Figure 4)."""
+    d = np.asarray(d)
+    panels = _cost_map_panels(costs)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4), squeeze=False)
+    _draw_cost_maps(fig, axes[0], d, costs, labels)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -190,23 +202,29 @@ def plot_cost_over_disturbance_2d(d: np.ndarray, costs: dict[str, np.ndarray], p
 
 
 @figure
-def plot_walker_trajectories(trajectories: dict[str, np.ndarray], dt: float, reset_step: int, path,
+def plot_walker_trajectories(trajectories: dict[str, np.ndarray], dt: float, reset_step, path,
                              title: str = "", outputs=None) -> Path:
     """θ1–θ2 portrait (top) and hip forward velocity v_x over time (bottom) per method (the paper's Figure 5).
 
-    ``trajectories[method]`` is (n+1, 8) with x = [p_x, p_z, θ1, θ2, v_x, v_z, θ̇1, θ̇2]; the relabelling at the
-    impact shows as a straight jump, as in the paper.
+    ``trajectories[method]`` is (n+1, 8) with x = [p_x, p_z, θ1, θ2, v_x, v_z, θ̇1, θ̇2]; ``reset_step`` the impact's
+    step m, or the steps of several impacts. The relabelling at each impact shows as a straight jump, as in the
+    paper.
     """
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.4, 7.2))
-    m = reset_step
+    impacts = [int(m) for m in np.atleast_1d(reset_step)]
     portrait = _styles({k: (np.asarray(xs)[:, 2], np.asarray(xs)[:, 3]) for k, xs in trajectories.items()})
     speed = _styles({k: (dt * np.arange(len(xs)), np.asarray(xs)[:, 4]) for k, xs in trajectories.items()})
     for method, xs in trajectories.items():
         style = METHOD_STYLE.get(method, dict(label=method))
         c = style.get("color")
-        ax1.plot(xs[m + 1:, 2], xs[m + 1:, 3], lw=1.8, color=c, label=portrait[method]["label"])
-        ax1.plot(xs[: m + 1, 2], xs[: m + 1, 3], lw=1.8, color=c)
-        ax1.plot(xs[m:m + 2, 2], xs[m:m + 2, 3], "--", lw=1.0, color=c)
+        # the pieces between the impacts, the last one (after the last impact) first as it carries the label
+        starts = [0] + [m + 1 for m in impacts]
+        ends = [m + 1 for m in impacts] + [len(xs)]
+        ax1.plot(xs[starts[-1]:, 2], xs[starts[-1]:, 3], lw=1.8, color=c, label=portrait[method]["label"])
+        for lo, hi in zip(starts[:-1], ends[:-1]):
+            ax1.plot(xs[lo:hi, 2], xs[lo:hi, 3], lw=1.8, color=c)
+        for m in impacts:
+            ax1.plot(xs[m:m + 2, 2], xs[m:m + 2, 3], "--", lw=1.0, color=c)
         ax1.plot(xs[-1, 2], xs[-1, 3], "s", color=c, ms=5)
         t = dt * np.arange(len(xs))
         ax2.plot(t, xs[:, 4], lw=1.8, color=c, label=speed[method]["label"])

@@ -1,4 +1,6 @@
-"""Figures of the two-link walker's swing scenario: how the plans differ before the impact.
+"""Figures of the two-link walker's swing and steps scenarios: how the plans differ before the impact, and, over
+K uncertain impacts (d = (d_1, …, d_K) ∈ D^K ⊂ R^{2K}), the paper's Figure 4 as slices of the cost through one
+point of D^K and the closed-loop costs leaf by leaf against the plan that knows the leaf's d.
 
 The walker (and so Pinocchio) is imported only when a figure is drawn.
 """
@@ -9,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import METHOD_STYLE, _save, _styles, figure, plt
+from .plots import METHOD_STYLE, _cost_map_panels, _draw_cost_maps, _label, _save, _styles, figure, plt
 
 #: The pre-impact quantities compared as bars: (label, index into x).
 PRE_IMPACT_STATE = (("θ1 (rad)", 2), ("θ2 (rad)", 3), ("θ̇1 (rad/s)", 6), ("θ̇2 (rad/s)", 7), ("v_x (m/s)", 4))
@@ -93,6 +95,62 @@ def plot_pre_impact_states(trajectories: dict[str, np.ndarray], reset_step: int,
         ax_diff.legend(fontsize=8)
     else:
         ax_diff.set_visible(False)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path, outputs)
+
+
+@figure
+def plot_cost_slices(d: np.ndarray, costs: dict[str, np.ndarray], through: np.ndarray, path, labels=("d1", "d2"),
+                     title: str = "", outputs=None) -> Path:
+    """The paper's Figure 4 over K impacts: row j the cost maps over impact j's own d_j (and RH − HS), the other
+    impacts' d held at ``through``'s, on the rows of the tensor grid ``d`` (points, 2K) that lie on that slice.
+    ``labels``: the names of one impact's two coordinates (the row's impact number is added)."""
+    d, through = np.asarray(d), np.asarray(through)
+    K = d.shape[1] // 2
+    panels = _cost_map_panels(costs)
+    fig, axes = plt.subplots(K, len(panels), figsize=(4.6 * len(panels), 4 * K), squeeze=False)
+    for j in range(K):
+        own = slice(2 * j, 2 * j + 2)
+        others = np.ones(d.shape[1], dtype=bool)
+        others[own] = False
+        on_slice = np.all(d[:, others] == through[others], axis=1)
+        _draw_cost_maps(fig, axes[j], d[on_slice][:, own], {k: np.asarray(c)[on_slice] for k, c in costs.items()},
+                        tuple(f"{label}, impact {j + 1}" for label in labels))
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path, outputs)
+
+
+@figure
+def plot_leaf_costs(leaves: np.ndarray, costs: dict[str, np.ndarray], bound: np.ndarray, path, title: str = "",
+                    outputs=None) -> Path:
+    """Each method's closed-loop cost at every leaf (a combination of vertices, one a row of ``leaves``) as bars,
+    and V*(leaf), the cost of the plan that knows the leaf's d in advance (black ticks): no policy is below it, and
+    its maximum bounds every policy's worst case (dashed)."""
+    leaves = np.asarray(leaves)
+    methods = list(costs)
+    n = len(leaves)
+    width = 0.8 / max(len(methods), 1)
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * n + 2), 4.8))
+    x = np.arange(n)
+    for j, method in enumerate(methods):
+        style = METHOD_STYLE.get(method, {})
+        ax.bar(x + (j - (len(methods) - 1) / 2) * width, costs[method], width, color=style.get("color"),
+               label=f"{_label(method)} (closed loop): worst {np.max(costs[method]):.2f}")
+    ax.plot(x, bound, "_", color="k", ms=18, mew=2.5, linestyle="none",
+            label="V*(leaf): the plan knowing every d_j")
+    ax.axhline(np.max(bound), color="k", lw=0.8, ls="--", label=f"lower bound max V* = {np.max(bound):.2f}")
+    ax.set_xticks(x)
+    ax.set_xticklabels([" | ".join(",".join("+" if v > 0 else "−" for v in leaf[i:i + 2])
+                                   for i in range(0, len(leaf), 2)) for leaf in leaves],
+                       rotation=90, fontsize=8)
+    ax.set_xlabel("leaf: the sign of (d1, d2) at each impact, | between the impacts")
+    ax.set_ylabel("cost J (eq. 2)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
