@@ -41,20 +41,22 @@ def relative_change(new: float, old: float) -> float:
 def format_table(results: dict[str, dict], extra_columns: dict[str, dict[str, str]] | None = None) -> str:
     """A plain table: method, worst cost and where, nominal cost, change against HS-DDP, iterations, status."""
     base = results.get("hs-ddp")
-    head = f"{'method':<8} {'worst cost':>11} {'at d':>18} {'nominal':>10} {'worst vs HS':>12} {'nominal vs HS':>14} " \
-           f"{'iters':>5} {'time [s]':>8}  status"
+    where = {method: "(" + ", ".join(f"{x:+.3f}" for x in r["worst_d"]) + ")" for method, r in results.items()}
+    at_d = max([18] + [len(d) for d in where.values()])  # (a d of several impacts is wider)
+    head = f"{'method':<8} {'worst cost':>11} {'at d':>{at_d}} {'nominal':>10} {'worst vs HS':>12} " \
+           f"{'nominal vs HS':>14} {'iters':>5} {'time [s]':>8}  status"
     extra_columns = extra_columns or {}
     extra_names = sorted({k for cols in extra_columns.values() for k in cols})
     head += "".join(f" {name:>10}" for name in extra_names)
     lines = [head, "-" * len(head)]
     for method, r in results.items():
-        d = "(" + ", ".join(f"{x:+.3f}" for x in r["worst_d"]) + ")"
+        d = where[method]
         if base is not None and method != "hs-ddp":
             dw = f"{100 * relative_change(r['worst_cost'], base['worst_cost']):+.1f}%"
             dn = f"{100 * relative_change(r['nominal_cost'], base['nominal_cost']):+.1f}%"
         else:
             dw = dn = "—"
-        line = (f"{method:<8} {r['worst_cost']:>11.3f} {d:>18} {r['nominal_cost']:>10.3f} {dw:>12} {dn:>14} "
+        line = (f"{method:<8} {r['worst_cost']:>11.3f} {d:>{at_d}} {r['nominal_cost']:>10.3f} {dw:>12} {dn:>14} "
                 f"{r['iterations']:>5d} {r['solve_time_s']:>8.2f}  {r['status']}")
         line += "".join(f" {extra_columns.get(method, {}).get(name, ''):>10}" for name in extra_names)
         lines.append(line)

@@ -144,9 +144,9 @@ def plot_leaf_costs(leaves: np.ndarray, costs: dict[str, np.ndarray], bound: np.
             label="V*(leaf): the plan knowing every d_j")
     ax.axhline(np.max(bound), color="k", lw=0.8, ls="--", label=f"lower bound max V* = {np.max(bound):.2f}")
     ax.set_xticks(x)
-    ax.set_xticklabels([" | ".join(",".join("+" if v > 0 else "−" for v in leaf[i:i + 2])
+    ax.set_xticklabels([" | ".join("".join("+" if v > 0 else "−" for v in leaf[i:i + 2])
                                    for i in range(0, len(leaf), 2)) for leaf in leaves],
-                       rotation=90, fontsize=8)
+                       rotation=60, ha="right", fontsize=8)
     ax.set_xlabel("leaf: the sign of (d1, d2) at each impact, | between the impacts")
     ax.set_ylabel("cost J (eq. 2)")
     ax.legend(fontsize=8)
