@@ -17,8 +17,8 @@ import rh_ddp.legged as legged_module
 from rh_ddp import (HybridProblem, QuadraticRunningCost, QuadraticTerminalCost, RunningCost, TerminalCost,
                     double_integrator_problem, solve)
 from rh_ddp.errors import ProblemDefinitionError, ShapeError
-from rh_ddp.legged import (FrameTranslationTerm, ManifoldRunningCost, ManifoldTerminalCost, MultibodyState,
-                           frame_positions, load_robot)
+from rh_ddp.legged import (ContactDynamics, ContactForceLimits, ContactForcePenalty, FrameTranslationTerm,
+                           ManifoldRunningCost, ManifoldTerminalCost, MultibodyState, frame_positions, load_robot)
 from rh_ddp.numdiff import NumDiffRunningCost, NumDiffTerminalCost
 
 NX, NU = 4, 2  # the Euclidean costs' dimensions
@@ -81,6 +81,11 @@ def all_costs(solo, state, x_ref):
         QuadraticTerminalCost(Qf, x_ref, state=state),
         ManifoldRunningCost(state, Q, R, x_ref, u_ref, terms),
         ManifoldTerminalCost(state, Qf, x_ref, terms),
+        # the contact-force penalty on Solo12 standing on four feet (its Hessians are Gauss-Newton: only its
+        # gradients are exact, tests/test_contact_forces.py checks the Gauss-Newton form)
+        ContactForcePenalty(ManifoldRunningCost(state, Q, R, x_ref, u_ref, terms),
+                            ContactDynamics(solo.model, ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]),
+                            ContactForceLimits(friction=0.3, min_normal_force=1.0)),
     ]
 
 
@@ -106,9 +111,10 @@ def test_every_cost_class_matches_its_finite_difference_twin_on_the_manifold(sol
     rng = np.random.default_rng(4)
     for cost in instances:
         manifold = cost.state.nx != cost.state.ndx
-        ref = cost.x_ref
+        quadratic = getattr(cost, "base", cost)  # (a penalty wraps the cost that holds the weights)
+        ref = quadratic.x_ref
         x_far = far if manifold else ref + 2.0 * rng.standard_normal(NX)
-        nu = len(cost.R) if isinstance(cost, RunningCost) else 0
+        nu = len(quadratic.R) if isinstance(cost, RunningCost) else 0
         u = rng.standard_normal(nu)
         for x, exact_hessian in ((x_far, False), (ref, True)):
             if isinstance(cost, RunningCost):
@@ -118,6 +124,9 @@ def test_every_cost_class_matches_its_finite_difference_twin_on_the_manifold(sol
                 shapes = [(1, cost.state.ndx), (1, nu), (1, cost.state.ndx, cost.state.ndx), (1, nu, nu),
                           (1, nu, cost.state.ndx)]
                 checked = [0, 1, 3, 4] + ([2] if exact_hessian else [])
+                if isinstance(cost, ContactForcePenalty):
+                    assert cost.margins(x, u).min() < 0  # the limits bind here: the penalty's gradient is checked
+                    checked = [0, 1]
             else:
                 got, want = cost.derivatives(x), NumDiffTerminalCost(cost).derivatives(x)
                 names, shapes = ["l_x", "l_xx"], [(cost.state.ndx,), (cost.state.ndx, cost.state.ndx)]
