@@ -3,7 +3,7 @@
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
 [--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose]``
 
-``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N]
+``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
 [--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose]``
 
 ``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE] [--verbose] [--force]``
@@ -124,6 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --scenario steps: the number of steps (uncertain heel strikes), K >= 2 (default 2); "
                          "the closed loop is evaluated on 3^(2K) points (K = 2 takes some 20 minutes)")
     wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
+    wk.add_argument("--u-max", type=_positive_float, default=None, metavar="U",
+                    help="torque limit |u_j| <= U N·m on both joints for both methods (Box-DDP; paper and swing)")
     wk.add_argument("--beta-scale", choices=("fixed", "adaptive"), default=None,
                     help="RH-DDP's beta: fixed (the paper's over-approximation) or adaptive (SolverOptions.adaptive_beta); "
                          "default: fixed for paper, adaptive for swing")
@@ -189,10 +191,13 @@ def _run_walker(args) -> tuple[dict, str]:
     if args.scenario == "steps" and args.beta_scale is not None:
         raise UsageError("rh-ddp demo walker: --beta-scale does not apply to --scenario steps (its RH-DDP, the "
                          "scenario tree's minimax SQP, has no beta)")
+    if args.scenario == "steps" and args.u_max is not None:
+        raise UsageError("rh-ddp demo walker: --u-max is not supported with --scenario steps yet (the scenario-tree "
+                         "solver has no control bounds)")
     adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
                       adaptive_beta=adaptive, html=args.html, force=args.force, keep_animation=args.meshcat,
-                      steps=args.steps)
+                      steps=args.steps, u_max=args.u_max)
     vis = report.pop("_animation", None)
     if vis is not None:
         report["_serve"] = vis  # served after the report is printed, until Ctrl-C

@@ -42,6 +42,7 @@ import numpy as np
 from ..errors import OptionError
 from ..lower_bound import vertex_optimal_costs
 from ..outputs import StagedOutputs, check_distinct, check_folder, check_output
+from ..problem import ControlBounds
 from ..rollout import evaluate
 from ..solver import SolverOptions, VerboseLog, solve
 from ..viz.plots import plot_cost_over_disturbance_2d, plot_walker_trajectories
@@ -87,22 +88,44 @@ def check_steps(scenario: str, steps=None, adaptive_beta: bool | None = None) ->
     return int(K)
 
 
-def make_walker(scenario: str = "paper", steps=None):
-    """The scenario's problem (RH-DDP's: D at every impact); ``steps`` = K for the ``steps`` scenario."""
+def check_u_max(scenario: str, u_max) -> float | None:
+    """The torque limit |u_j| <= u_max (N·m, both joints) as a float, None for none; :class:`OptionError` for one
+    that is not a positive finite number, or with the ``steps`` scenario (the scenario-tree solver has no control
+    bounds yet)."""
+    if u_max is None:
+        return None
+    if scenario == "steps":
+        raise OptionError("u_max: the steps scenario plans over a scenario tree, whose solver has no control bounds "
+                          "yet: leave the torque unlimited there.")
+    try:
+        limit = float(u_max)
+    except (TypeError, ValueError):
+        limit = float("nan")
+    if not (np.isfinite(limit) and limit > 0):
+        raise OptionError(f"u_max must be a positive number of N·m, got {u_max!r}.")
+    return limit
+
+
+def make_walker(scenario: str = "paper", steps=None, u_max=None):
+    """The scenario's problem (RH-DDP's: D at every impact); ``steps`` = K for the ``steps`` scenario; ``u_max``
+    bounds both joints' torques, |u_j| <= u_max, in every rollout of both methods (Box-DDP)."""
     walker = _walker()
     K = check_steps(scenario, steps)
-    return walker.make_walker_steps_problem(K) if K else walker.make_walker_problem(scenario)
+    limit = check_u_max(scenario, u_max)
+    problem = walker.make_walker_steps_problem(K) if K else walker.make_walker_problem(scenario)
+    return problem if limit is None else problem.with_control_bounds(ControlBounds.symmetric(limit))
 
 
 def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = False,
-                 adaptive_beta: bool | None = None, steps: int | None = None):
+                 adaptive_beta: bool | None = None, steps: int | None = None, u_max: float | None = None):
     """Build the walker problem and solve it with HS-DDP then RH-DDP; returns (problem, {method: result}).
 
     ``adaptive_beta`` None: the scenario's choice (off for ``paper``, on for ``swing``; ``steps`` has no β).
-    ``steps``: the number of impacts K of the ``steps`` scenario (default ``STEPS_DEFAULT``)."""
+    ``steps``: the number of impacts K of the ``steps`` scenario (default ``STEPS_DEFAULT``). ``u_max``: the torque
+    limit of :func:`make_walker`."""
     K = check_steps(scenario, steps, adaptive_beta)
     walker = _walker()
-    problem = make_walker(scenario, K)
+    problem = make_walker(scenario, K, u_max)
     nominal = problem.nominal()
     opts = SolverOptions(max_iter=max_iter)
     warm_start = {"paper": None, "swing": walker.swing_warm_start, "steps": walker.walker_steps_warm_start}[scenario]
@@ -134,6 +157,7 @@ def closed_loop(problem, results: dict, ds: np.ndarray):
         record = method_record(res, evals[name], evals[name].costs[i0], constrained=bool(problem.constraints))
         record["falls"] = int(np.count_nonzero(walker.falls(evals[name].xs)))
         record["min_hip_height"] = float(walker.hip_height(evals[name].xs).min())
+        record["max_control"] = float(np.max(np.abs(evals[name].us)))  # the largest |u_j| over the whole grid
         records[name] = record
     return evals, records
 
@@ -152,13 +176,16 @@ def leaf_rows(ds: np.ndarray, leaves: np.ndarray) -> np.ndarray:
 
 def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker",
         verbose: bool = False, keep_results: bool = False, adaptive_beta: bool | None = None, html=None,
-        force: bool = False, keep_animation: bool = False, steps: int | None = None) -> dict:
+        force: bool = False, keep_animation: bool = False, steps: int | None = None,
+        u_max: float | None = None) -> dict:
     """The whole demo; returns the JSON report (with ``_problem`` and ``_results`` if ``keep_results``).
 
     ``html``: also write the Meshcat animation there (an existing file only with ``force``). ``keep_animation``:
     return the animation's visualizer as ``_animation`` (for a live viewer). ``steps``: the number of impacts K of
-    the ``steps`` scenario (default ``STEPS_DEFAULT``; an error with another scenario)."""
+    the ``steps`` scenario (default ``STEPS_DEFAULT``; an error with another scenario). ``u_max``: both joints'
+    torque limit |u_j| <= u_max in N·m (paper and swing scenarios)."""
     K = check_steps(scenario, steps, adaptive_beta)
+    u_max = check_u_max(scenario, u_max)
     out = check_folder(out_dir)
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in (STEPS_FIGURE_FILES if K else FIGURE_FILES).items()}
@@ -170,7 +197,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     if K:
         return _run_steps(K, max_iter, paths, verbose, keep_results, html, html_in_out, force, keep_animation)
     walker = _walker()
-    problem, results = solve_walker(scenario, max_iter, verbose, adaptive_beta)
+    problem, results = solve_walker(scenario, max_iter, verbose, adaptive_beta, u_max=u_max)
     D = problem.disturbance_set
     ds = disturbance_grid(problem)
     evals, report_results = closed_loop(problem, results, ds)
@@ -209,6 +236,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
             "grid_points": len(ds),
             "fall_hip_height": walker.FALL_HIP_HEIGHT,
             "rh_adaptive_beta": _adaptive(scenario, adaptive_beta),
+            "u_max": u_max,
         },
         "results": report_results,
         "bound": {
@@ -357,6 +385,7 @@ def format_report(report: dict) -> str:
     p, b = report["problem"], report["bound"]
     extra = {m: {"falls": str(r["falls"])} | ({"|g| [m]": f"{r['constraint_violation']:.1e}"}
                                               if "constraint_violation" in r else {})
+             | ({"max |u| [N·m]": f"{r['max_control']:.3f}"} if "max_control" in r else {})
              for m, r in report["results"].items()}
     lb = b["worst_case_lower_bound"]
     if p["scenario"] == "steps":
@@ -377,7 +406,8 @@ def format_report(report: dict) -> str:
     else:
         lines = [f"Two-link walker (paper §5.2, scenario '{p['scenario']}'): n = {p['horizon']} steps of "
                  f"{p['dt']} s, impact at m = {p['reset_step']}, D = [-0.2, 0.2]^2, RH-DDP's beta "
-                 + ("adaptive" if p.get("rh_adaptive_beta") else "fixed"),
+                 + ("adaptive" if p.get("rh_adaptive_beta") else "fixed")
+                 + (f", |u_j| <= {p['u_max']:g} N·m" if p.get("u_max") is not None else ""),
                  f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D "
                  f"(a fall: hip below {p['fall_hip_height']} m):", "",
                  format_table(report["results"], extra), "",
