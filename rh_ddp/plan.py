@@ -81,9 +81,26 @@ def load_plan_results(path) -> tuple[dict[str, SolveResult], dict]:
 
 # -- plan ----------------------------------------------------------------------------------------------------------
 def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveResult]:
-    """HS-DDP on D = {0}, then RH-DDP on D warm-started from it: {"hs-ddp": result, "rh-ddp": result}."""
-    hs = solve(config.nominal_problem, warm_start=config.warm_start(config.problem), options=config.hs_options,
+    """HS-DDP on D = {0}, then RH-DDP on D warm-started from it: {"hs-ddp": result, "rh-ddp": result}.
+
+    With the contact forces held (``[limits] contact_forces``), HS-DDP first solves the nominal problem without
+    them from the config's warm start, then with them from that plan: the penalty on the forces, taken from a warm
+    start whose feet pull and slip everywhere (a PD landing whose torques are clamped), is a landscape of steep
+    walls the line search stalls in (the Solo12 landing with 2.5 N·m and μ = 0.7 ended 100 iterations at 300
+    times its cost), while the plan that ignores the forces already lands and needs only its feet kept in their
+    cones."""
+    warm_start = config.warm_start(config.problem)
+    first = None
+    if config.force_free_nominal is not None:
+        first = solve(config.force_free_nominal, warm_start=warm_start, options=config.hs_options,
+                      callback=VerboseLog(label="HS-DDP without the contact-force limits") if verbose else None)
+        if math.isfinite(first.worst_cost):
+            warm_start = first
+    hs = solve(config.nominal_problem, warm_start=warm_start, options=config.hs_options,
                callback=VerboseLog(label="HS-DDP") if verbose else None)
+    if first is not None:
+        hs.message += (f" (from its plan without the contact-force limits: {first.status.value} after "
+                       f"{first.iterations} iterations)")
     rh = solve(config.problem, warm_start=hs if config.rh_warm_start == "result" else hs.us,
                options=config.rh_options, callback=VerboseLog(label="RH-DDP") if verbose else None)
     return {"hs-ddp": hs, "rh-ddp": rh}
@@ -103,6 +120,8 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
         record = method_record(result, ev, nominal_cost, constrained=bool(problem.constraints))
         if config.falls is not None:
             record["falls"] = int(np.count_nonzero(config.falls(ev.xs)))
+        # the largest |u_j| over every grid rollout and step (N·m; a diverged rollout's steps left out)
+        record["max_control"] = float(np.max(np.abs(ev.us[np.isfinite(ev.us)]), initial=0.0))
         limits = {}
         if problem.u_bounds is not None:  # the largest |u_j| / limit_j over every grid rollout and step
             limits["max_torque_ratio"] = _max_torque_ratio(ev.us, problem.u_bounds)

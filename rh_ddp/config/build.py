@@ -60,6 +60,9 @@ class PlanConfig:
     fall_rule: dict = field(default_factory=dict)
     lower_bound: bool = True        # [evaluation] lower_bound: compute the per-vertex optima (rh_ddp.lower_bound)
     friction: float = 0.7           # [limits] friction: μ of the friction cones the report measures the plans against
+    # With [limits] contact_forces: the nominal problem without the contact-force limits, which HS-DDP solves first
+    # from the warm start (rh_ddp.plan.solve_config); None otherwise
+    force_free_nominal: HybridProblem | None = None
 
 
 def shipped_urdf(name: str) -> Path | None:
@@ -124,7 +127,9 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
     _check_costs_at_x0(problem, source, x0_keys, costs.table)
     limits, bounds = _limits(doc, source, robot, contacts, x0, legged)
     problem = problem.with_control_bounds(bounds)
+    force_free_nominal = None
     if limits.contact_forces:  # the same problem, each mode with contacts holding its forces' limits
+        force_free_nominal = problem.nominal()
         problem = legged.with_contact_force_limits(
             problem, legged.ContactForceLimits(limits.friction, limits.min_normal_force))
     return PlanConfig(
@@ -132,7 +137,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
         rh_warm_start=solver.rh_warm_start, grid_points=grid, warm_start=warm_start,
         visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule(),
-        lower_bound=evaluation.lower_bound, friction=limits.friction)
+        lower_bound=evaluation.lower_bound, friction=limits.friction, force_free_nominal=force_free_nominal)
 
 
 # -- the steps -----------------------------------------------------------------------------------------------------
