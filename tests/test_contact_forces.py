@@ -5,6 +5,7 @@ and a problem whose every stance node holds them."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
@@ -155,3 +156,39 @@ def test_with_contact_force_limits_wraps_each_stance_mode_once_and_nothing_else(
         else:
             assert new.node is old.node  # free flight and the reset: the same nodes
     assert with_contact_force_limits(p, None) is p
+
+
+def test_a_plan_holding_the_forces_solves_hs_ddp_without_them_first(monkeypatch):
+    """With [limits] contact_forces, HS-DDP solves the nominal problem without the force limits from the config's
+    warm start, then the limited one from that result (rh_ddp.plan.solve_config), and RH-DDP starts from the
+    second; without them, one HS-DDP solve."""
+    from pathlib import Path
+
+    from rh_ddp import plan as plan_module
+    from rh_ddp.config import parse_config
+
+    text = (Path(__file__).parents[1] / "examples" / "solo12_landing.toml").read_text()
+    calls = []
+
+    def record(problem, warm_start=None, options=None, callback=None):
+        calls.append((problem, warm_start))
+        return SimpleNamespace(worst_cost=1.0, status=SimpleNamespace(value="converged"), iterations=7,
+                               message="stopped", us=np.zeros((problem.horizon, problem.nu)))
+
+    monkeypatch.setattr(plan_module, "solve", record)
+    held = parse_config(text.replace("[solver]\n", "[limits]\ncontact_forces = true\n\n[solver]\n", 1))
+
+    def penalised(problem):
+        return any(isinstance(s.node.cost, ContactForcePenalty) for s in problem.segments if s.node.has_control)
+
+    results = plan_module.solve_config(held)
+    (first, warm), (second, from_first), (third, from_second) = calls
+    assert first is held.force_free_nominal and not penalised(first) and first.disturbance_set.num_vertices == 1
+    np.testing.assert_array_equal(warm, held.warm_start(held.problem))
+    assert second is held.nominal_problem and penalised(second) and from_first is not None
+    assert from_first is not warm and from_first.iterations == 7  # the first solve's result
+    assert third is held.problem and penalised(third) and from_second is results["hs-ddp"]
+    assert "from its plan without the contact-force limits: converged after 7 iterations" in results["hs-ddp"].message
+    calls.clear()
+    plan_module.solve_config(parse_config(text))
+    assert len(calls) == 2 and parse_config(text).force_free_nominal is None
