@@ -270,20 +270,24 @@ def test_a_line_search_that_only_meets_nan_says_where():
     assert "gave NaN or Inf (the stage dynamics of mode 0 (NaNUnlessIdle) at step 0 returned NaN" in r.message
 
 
-def test_knee_contacts_config_fails_naming_the_step_and_warm_starts():
-    """The campaign's case: Solo12's knee frames as the contacts after the impact. The lower legs then dangle under
-    the template's PD warm start, whose rollout grows without bound after the impact: HS-DDP fails naming the mode
-    and step, with a finite result, and RH-DDP warm-started from it fails the same way instead of raising."""
+def test_knee_contacts_config_fails_under_a_disturbance_naming_the_step_and_warm_starts():
+    """The campaign's case: Solo12's knee frames as the contacts after the impact (singular constraint rows).
+    The template's PD warm start once drove the dangling lower legs with a stance leg's gains, which explicit Euler
+    cannot hold, and HS-DDP failed at once; its gains are now capped where Euler cannot hold them
+    (rh_ddp.legged.stable_pd_gains), so HS-DDP plans d = 0 from a finite rollout (a result that did not fail). Under a
+    vertex of D the singular contacts still drive the rollout of RH-DDP, warm-started from it, without bound: it fails
+    naming the mode, the step and the singular contacts, with a finite result, instead of raising."""
     knees = '"FL_KFE", "FR_KFE", "HL_KFE", "HR_KFE"'
     text = SOLO_TOML.replace('"FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"', knees)
     config = parse_config(_edit(text, "max_iter = 100", "max_iter = 5"), source="knees.toml")
     hs = solve(config.nominal_problem, warm_start=config.warm_start(config.problem), options=config.hs_options)
-    _assert_finite_failure(hs, config.problem.x0)
-    assert "the stage dynamics of mode 1 (ContactDynamics) at step" in hs.message
-    assert "after growing without bound from step" in hs.message
+    assert hs.status is not SolverStatus.FAILED, hs.message
+    assert np.all(np.isfinite(hs.xs)) and math.isfinite(hs.worst_cost)
     rh = solve(config.problem, warm_start=hs, options=config.rh_options)
     _assert_finite_failure(rh, config.problem.x0)
     assert "the stage dynamics of mode 1 (ContactDynamics) at step" in rh.message
+    assert "after growing without bound from step" in rh.message
+    assert "are singular there" in rh.message
 
 
 def test_contacts_singular_at_the_impact_are_named():
