@@ -86,8 +86,8 @@ def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveRe
     With the contact forces held (``[limits] contact_forces``), HS-DDP first solves the nominal problem without
     them from the config's warm start, then with them from that plan: the penalty on the forces, taken from a warm
     start whose feet pull and slip everywhere (a PD landing whose torques are clamped), is a landscape of steep
-    walls the line search stalls in (the Solo12 landing with 2.5 N·m and μ = 0.7 ended 100 iterations at 300
-    times its cost), while the plan that ignores the forces already lands and needs only its feet kept in their
+    walls the line search stalls in (examples/solo12_landing_limits.toml from its PD warm start: both solves
+    ended at 100 iterations, worst cases 855 and 764 against 10.4 and 6.6 staged), while the plan that ignores the forces already lands and needs only its feet kept in their
     cones."""
     warm_start = config.warm_start(config.problem)
     first = None

@@ -192,3 +192,43 @@ def test_a_plan_holding_the_forces_solves_hs_ddp_without_them_first(monkeypatch)
     calls.clear()
     plan_module.solve_config(parse_config(text))
     assert len(calls) == 2 and parse_config(text).force_free_nominal is None
+
+
+def test_the_limits_example_holds_the_forces_in_the_rollout_of_every_vertex():
+    """examples/solo12_landing_limits.toml is the landing with [limits] (2.5 N·m, μ = 0.7, the forces held). The
+    forces' penalty is part of every vertex's cost: on the same rollouts (a policy under each vertex of D)
+    the held problem's cost at vertex i is the landing's plus exactly W Σ_k |min(0, g(f(x_ik, u_ik)))|² / s² over
+    that vertex's own stance nodes, so the worst case the robust solve lowers counts a pull or a slip on any
+    vertex's rollout, not only on the worst or the nominal one; and the penalty binds on some of them."""
+    from pathlib import Path
+
+    from rh_ddp import SolverOptions, evaluate, solve
+    from rh_ddp.config import parse_config
+
+    examples = Path(__file__).parents[1] / "examples"
+    held = parse_config((examples / "solo12_landing_limits.toml").read_text(), base_dir=examples)
+    free = parse_config((examples / "solo12_landing.toml").read_text(), base_dir=examples)
+    np.testing.assert_array_equal(held.problem.x0, free.problem.x0)
+    bounds = [s.node.control_bounds for s in held.problem.segments if s.node.has_control]
+    assert all(np.all(b.lower == -2.5) and np.all(b.upper == 2.5) for b in bounds) and free.problem.u_bounds is None
+    bounded = free.problem.with_control_bounds(bounds[0])
+    # a policy with feedback (an open-loop replay buckles off d = 0): HS-DDP's plan for the landing without limits
+    policy = solve(free.nominal_problem, warm_start=free.warm_start(free.problem),
+                   options=SolverOptions(max_iter=30)).policy
+    vertices = held.problem.disturbance_set.vertices
+    with_forces, without = evaluate(held.problem, policy, vertices), evaluate(bounded, policy, vertices)
+    np.testing.assert_array_equal(with_forces.xs, without.xs)  # the same rollouts, clamped to 2.5 N·m
+    assert np.all(np.isfinite(with_forces.costs)) and np.abs(with_forces.us).max() <= 2.5
+    penalties = []
+    for xs, us in zip(with_forces.xs, with_forces.us):
+        total = 0.0
+        for seg in held.problem.segments:
+            cost = seg.node.cost if seg.node.has_control else None
+            if isinstance(cost, ContactForcePenalty):
+                assert cost.limits == ContactForceLimits(friction=0.7, min_normal_force=0.0)
+                for k in range(seg.lo, seg.hi):
+                    g = cost.margins(xs[k], us[k])
+                    total += cost.weight * np.sum(np.minimum(g, 0.0) ** 2) / cost.scale ** 2
+        penalties.append(total)
+    np.testing.assert_allclose(with_forces.costs - without.costs, penalties, rtol=1e-9, atol=1e-12)
+    assert max(penalties) > 0 and len(penalties) == 4
