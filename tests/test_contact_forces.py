@@ -232,3 +232,28 @@ def test_the_limits_example_holds_the_forces_in_the_rollout_of_every_vertex():
         penalties.append(total)
     np.testing.assert_allclose(with_forces.costs - without.costs, penalties, rtol=1e-9, atol=1e-12)
     assert max(penalties) > 0 and len(penalties) == 4
+
+
+def test_a_normal_force_minimum_the_initial_stance_cannot_carry_is_one_sentence_before_the_solve():
+    """Solo12 (2.5 kg: 24.5 N) trotting from rest on two feet: two contacts each pushing at least 13 N carry more than
+    its weight, which is all they carry at rest: refused naming the key, the contacts and both numbers; 12 N is
+    accepted."""
+    from pathlib import Path
+
+    from rh_ddp.config import ConfigError, parse_config
+
+    examples = Path(__file__).parents[1] / "examples"
+    text = (examples / "solo12_trot.toml").read_text()
+
+    def with_minimum(f_min):
+        return text.replace("[solver]\n", f"[limits]\ncontact_forces = true\nmin_normal_force = {f_min}\n\n[solver]\n",
+                            1)
+
+    with pytest.raises(ConfigError) as excinfo:
+        parse_config(with_minimum(13.0), base_dir=examples, source="trot.toml")
+    message = str(excinfo.value)
+    assert message.startswith("trot.toml: [limits] min_normal_force = 13 N: the 2 contacts of the initial stance "
+                              "(FR_FOOT, HL_FOOT) each pushing that hard carry 26 N, more than the robot's weight")
+    assert message.count("\n") == 0 and "no plan can meet it from x0" in message
+    config = parse_config(with_minimum(12.0), base_dir=examples, source="trot.toml")
+    assert config.force_free_nominal is not None

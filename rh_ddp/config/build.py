@@ -558,9 +558,22 @@ def _limits(doc: dict, source: str, robot: _Robot, contacts, x0, legged
     anything is solved against what the task cannot do without: holding the initial stance, when the robot starts
     at rest on it."""
     limits, table = LimitsSection.read(doc, source)
+    model, before = robot.model, contacts.section.before
+    at_rest = not np.any(x0[model.nq:])
+    if limits.contact_forces and limits.min_normal_force > 0 and before and at_rest:
+        # at rest on level ground the normal forces carry the weight and nothing more: k contacts each pushing at
+        # least f_min need k f_min <= m g
+        import pinocchio as pin
+
+        weight = float(pin.computeTotalMass(model)) * float(np.linalg.norm(model.gravity.linear))
+        if len(before) * limits.min_normal_force > weight * (1.0 + 1e-9):
+            table.fail(f"[limits] min_normal_force = {limits.min_normal_force:g} N: the {len(before)} contacts of the "
+                       f"initial stance ({', '.join(before)}) each pushing that hard carry "
+                       f"{len(before) * limits.min_normal_force:.4g} N, more than the robot's weight "
+                       f"({weight:.4g} N), which is all they carry at rest: no plan can meet it from x0")
     if limits.torque is None:
         return limits, None
-    model, nu = robot.model, robot.nu
+    nu = robot.nu
     B = legged.actuation_matrix(model, robot.actuated)
     rows_of = [np.flatnonzero(B[:, j]) for j in range(nu)]  # control j drives the velocity coordinates it selects
     names = [_joint_of_velocity(model, int(rows[0])) if len(rows) == 1 else f"control {j}"
@@ -585,8 +598,7 @@ def _limits(doc: dict, source: str, robot: _Robot, contacts, x0, legged
     # A robot that starts at rest on its contacts must be able to hold that stance within the limits, with the
     # weight spread over the contacts in the best way (a linear programme); otherwise no plan can meet them from
     # x0. (A robot that starts moving may pass through a pose it could not hold: no check then.)
-    before = contacts.section.before
-    if before and not np.any(x0[model.nq:]):
+    if before and at_rest:
         with np.errstate(all="ignore"):
             ratio, u = legged.static_torque_ratio(model, x0[:model.nq], before, limit, robot.actuated,
                                                   contact_type=contacts.type)
