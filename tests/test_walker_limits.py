@@ -1,48 +1,16 @@
-"""``rh-ddp demo walker --u-max U`` (issue 15): the walker's torque limit. The flag's validation (a positive number,
-not with the steps scenario, whose scenario-tree solver has no control bounds), that the limit reaches every control
-node of the problem, and that the paper task meets 15 N·m (the unlimited plans ask up to 20.6 N·m): HS-DDP's
+"""``rh-ddp demo walker --u-max U`` (issue 15): the walker's torque limit reaches every control node of the problem,
+and the paper task meets 15 N·m (the unlimited plans ask up to 20.6 N·m): HS-DDP's
 limited plan converges, holds |u_j| <= 15 in every closed-loop rollout at the vertices and does not fall. (RH-DDP's
-limited solve takes minutes; the README's table is what the full demo prints.)"""
+limited solve takes minutes; the README's table is what the full demo prints. The flag's validation, a positive
+number and not with the steps scenario, is in tests/test_walker_steps_demo.py with the other flags'.)"""
 
 import numpy as np
 import pytest
 
 from rh_ddp import SolverOptions, evaluate, solve
-from rh_ddp import cli
 from rh_ddp.demos import walker_demo
-from rh_ddp.errors import OptionError
 
 LIMIT = 15.0  # N·m, the README's
-
-
-@pytest.fixture
-def no_run(monkeypatch):
-    def refuse(**kwargs):
-        raise AssertionError(f"the demo ran with {kwargs}")
-
-    monkeypatch.setattr(walker_demo, "run", refuse)
-
-
-@pytest.mark.parametrize("args, message", [
-    (["--u-max", "0"], "argument --u-max"),
-    (["--u-max", "-3"], "argument --u-max"),
-    (["--u-max", "nan"], "argument --u-max"),
-    (["--scenario", "steps", "--u-max", "15"], "--u-max is not supported with --scenario steps"),
-])
-def test_a_bad_torque_limit_is_one_line_and_exit_2_before_any_work(no_run, tmp_path, capsys, args, message):
-    assert cli.main(["demo", "walker", "--out", str(tmp_path / "o"), *args]) == 2
-    captured = capsys.readouterr()
-    assert captured.out == "" and "Traceback" not in captured.err
-    assert captured.err.count("\n") == 1 and message in captured.err
-    assert not (tmp_path / "o").exists()
-
-
-@pytest.mark.parametrize("kwargs", [dict(u_max=0.0), dict(u_max=-1.0), dict(u_max=float("inf")),
-                                    dict(u_max="fifteen"), dict(scenario="steps", u_max=15.0)])
-def test_the_demo_refuses_the_same_before_any_work(tmp_path, kwargs):
-    with pytest.raises(OptionError):
-        walker_demo.run(out_dir=tmp_path / "o", **kwargs)
-    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("scenario", ["paper", "swing"])

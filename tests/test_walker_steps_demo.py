@@ -32,8 +32,13 @@ def no_run(monkeypatch):
     (["--steps", "3"], "--steps 3 is for --scenario steps (consecutive uncertain heel strikes), not --scenario paper"),
     (["--scenario", "swing", "--steps", "2"], "--steps 2 is for --scenario steps"),
     (["--scenario", "steps", "--beta-scale", "fixed"], "--beta-scale does not apply to --scenario steps"),
+    # the torque limit (tests/test_walker_limits.py): a positive number, not over the scenario tree
+    (["--u-max", "0"], "argument --u-max"),
+    (["--u-max", "-3"], "argument --u-max"),
+    (["--u-max", "nan"], "argument --u-max"),
+    (["--scenario", "steps", "--u-max", "15"], "--u-max is not supported with --scenario steps"),
 ])
-def test_a_bad_steps_flag_is_one_line_and_exit_2_before_any_work(no_run, tmp_path, capsys, args, message):
+def test_a_bad_walker_flag_is_one_line_and_exit_2_before_any_work(no_run, tmp_path, capsys, args, message):
     assert cli.main(["demo", "walker", "--out", str(tmp_path / "o"), *args]) == 2
     captured = capsys.readouterr()
     assert captured.out == "" and "Traceback" not in captured.err
@@ -43,7 +48,9 @@ def test_a_bad_steps_flag_is_one_line_and_exit_2_before_any_work(no_run, tmp_pat
 
 @pytest.mark.parametrize("kwargs", [dict(scenario="steps", steps=1), dict(scenario="steps", steps=True),
                                     dict(scenario="steps", steps=2.0), dict(scenario="paper", steps=2),
-                                    dict(scenario="steps", adaptive_beta=True)])
+                                    dict(scenario="steps", adaptive_beta=True), dict(u_max=0.0), dict(u_max=-1.0),
+                                    dict(u_max=float("inf")), dict(u_max="fifteen"),
+                                    dict(scenario="steps", u_max=15.0)])
 def test_the_demo_refuses_the_same_before_any_work(tmp_path, kwargs):
     with pytest.raises(OptionError):
         walker_demo.run(out_dir=tmp_path / "o", **kwargs)
