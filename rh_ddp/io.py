@@ -35,7 +35,7 @@ import os
 import struct
 import zipfile
 import zlib
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -81,11 +81,28 @@ def result_arrays(result: SolveResult, prefix: str = "") -> dict[str, np.ndarray
     return {prefix + k: v for k, v in arrays.items()}
 
 
+@dataclass
+class ContactForceRecord:
+    """The contact forces of a plan's animated rollouts (:mod:`rh_ddp.contact_forces`): ``frames`` the contact
+    frames in their stored order, ``cases`` the disturbances d (cases, nd) of the rollouts, and ``forces``
+    {result name: (cases, n, frames, 3)} float64, world axes, zero where a frame is not in contact."""
+
+    frames: list[str]
+    cases: np.ndarray
+    forces: dict[str, np.ndarray]
+
+
+#: The member holding a result's contact forces (under the result's prefix), and its metadata entry.
+CONTACT_FORCES = "contact_forces"
+
+
 def save_results(path, results: dict[str, SolveResult], metadata: dict | None = None, force: bool = False,
-                 primary: str | None = None, outputs=None) -> Path:
+                 primary: str | None = None, outputs=None, contact_forces: ContactForceRecord | None = None) -> Path:
     """Write several results to one .npz, atomically: ``primary``'s (default: the last) under the plain names that
     :func:`load_result` reads, every other one under the prefix ``"<name>."`` (dashes as underscores).
 
+    ``contact_forces``: stored as one member ``<prefix>contact_forces`` per result and, in the metadata, the entry
+    ``"contact_forces": {"frames": [...], "cases": [[d...], ...]}`` (read back by :func:`load_contact_forces`).
     ``outputs``: a :class:`rh_ddp.outputs.StagedOutputs` to stage the file in, published with the run's other
     files; without it the file is published at once."""
     names = list(results)
@@ -93,7 +110,16 @@ def save_results(path, results: dict[str, SolveResult], metadata: dict | None = 
     arrays = {}
     for name, result in results.items():
         arrays.update(result_arrays(result, "" if name == primary else _prefix(name)))
-    arrays["metadata_json"] = np.asarray(json.dumps(metadata or {}, sort_keys=True))
+    metadata = dict(metadata or {})
+    if contact_forces is not None:
+        if set(contact_forces.forces) != set(results):
+            raise ValueError(f"contact forces are given for {sorted(contact_forces.forces)}, the results are "
+                             f"{sorted(results)}.")
+        metadata[CONTACT_FORCES] = {"frames": list(contact_forces.frames),
+                                    "cases": np.asarray(contact_forces.cases, dtype=float).tolist()}
+        for name, forces in contact_forces.forces.items():
+            arrays[("" if name == primary else _prefix(name)) + CONTACT_FORCES] = np.asarray(forces, dtype=np.float64)
+    arrays["metadata_json"] = np.asarray(json.dumps(metadata, sort_keys=True))
     arrays["format_version"] = np.asarray(FORMAT_VERSION)
     arrays["result_names_json"] = np.asarray(json.dumps({"primary": primary, "names": names}))
     if outputs is not None:
@@ -123,6 +149,7 @@ _LAYOUT = {
     **{"history_" + name: ({float: _FLOAT, int: _INT, bool: _BOOL}[dtype], 1)
        for name, dtype in _HISTORY_DTYPES.items()},
     "format_version": (_INT, 0), "metadata_json": (_STR, 0), "result_names_json": (_STR, 0),
+    CONTACT_FORCES: (_FLOAT, 4),
 }
 # Costs a failed solve may hold as +Inf (its rollout diverged); every other stored number is finite, and no stored
 # number is NaN. The history is only reported, never computed with: it may hold ±Inf but not NaN.
@@ -414,3 +441,57 @@ def result_from_arrays(content: dict[str, np.ndarray], path="<arrays>", prefix: 
     """The :class:`SolveResult` stored under ``prefix`` in ``content`` (the arrays of :func:`result_arrays`),
     checked as a file's members are (dtype, shape, values); ResultFileError naming the member if one is wrong."""
     return _read_result(_Members(path, content), prefix)
+
+
+def load_contact_forces(path) -> ContactForceRecord | None:
+    """The contact forces stored by :func:`save_results` (``contact_forces``), or None if the file holds none (a
+    robot without contacts, a file from an rh-ddp that did not store them).
+
+    Trusts nothing: the metadata entry names distinct frames and finite cases of one dimension (that of the
+    primary result's vertices), and each result's member is a finite float64 array (cases, n, frames, 3) with n
+    that result's horizon (its ``us``); a member without the entry, or the entry without a member, is damage too.
+    A damaged file raises :class:`ResultFileError` naming the member."""
+    path = Path(path)
+    with _result_file(path) as members:
+        primary, names = _result_names(members)
+        metadata = _json_object(members, "metadata_json")
+        prefixes = {name: "" if name == primary else _prefix(name) for name in names}
+        stored = [p + CONTACT_FORCES for p in prefixes.values() if members.has(p + CONTACT_FORCES)]
+        entry = metadata.get(CONTACT_FORCES)
+        if entry is None:
+            if stored:
+                raise members.error("metadata_json", f"has no \"{CONTACT_FORCES}\" entry naming the frames and "
+                                                     f"cases of member {stored[0]}.")
+            return None
+        where = f'"{CONTACT_FORCES}" entry'
+        if not isinstance(entry, dict):
+            raise members.error("metadata_json", f"has a {where} that is a JSON {type(entry).__name__}, not an "
+                                                 f"object with frames and cases.")
+        frames, cases = entry.get("frames"), entry.get("cases")
+        if not (isinstance(frames, list) and frames and all(isinstance(f, str) and f for f in frames)
+                and len(set(frames)) == len(frames)):
+            raise members.error("metadata_json", f"has a {where} whose frames are not a non-empty list of distinct "
+                                                 f"frame names.")
+        nd = members.get("vertices", *_LAYOUT["vertices"]).shape[1]
+        if not (isinstance(cases, list) and cases and all(
+                isinstance(d, list) and len(d) == nd and all(
+                    isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in d)
+                for d in cases)):
+            raise members.error("metadata_json", f"has a {where} whose cases are not a non-empty list of finite "
+                                                 f"disturbances of dimension nd = {nd} (from member vertices).")
+        forces = {}
+        for name, prefix in prefixes.items():
+            member = prefix + CONTACT_FORCES
+            array = members.get(member, *_LAYOUT[CONTACT_FORCES])
+            n = members.get(prefix + "us", *_LAYOUT["us"]).shape[0]
+            want = (len(cases), n, len(frames), 3)
+            if array.shape != want:
+                raise members.error(member, f"has shape {array.shape}, not (cases, n, frames, 3) = {want} with "
+                                            f"{len(cases)} cases and {len(frames)} frames (from member "
+                                            f"metadata_json) and n = {n} (from member {prefix}us).")
+            bad = ~np.isfinite(array)
+            if bad.any():
+                raise members.error(member, f"holds NaN or Inf ({np.count_nonzero(bad)} of {array.size} numbers), "
+                                            f"where a result file stores finite numbers.")
+            forces[name] = array
+        return ContactForceRecord(list(frames), np.array(cases, dtype=float).reshape(len(cases), nd), forces)

@@ -30,11 +30,12 @@ import numpy as np
 
 from . import __version__
 from .config import PlanConfig, load_config, parse_config
+from .contact_forces import contact_frames, forces_along
 from .demos.common import draw_each, format_skipped, format_table, grid_record, method_record
-from .io import ResultFileError, load_results, save_results
+from .io import ContactForceRecord, ResultFileError, load_contact_forces, load_results, save_results
 from .lower_bound import vertex_optimal_costs
 from .outputs import StagedOutputs, check_distinct, check_output
-from .rollout import evaluate
+from .rollout import animated_disturbances, evaluate
 from .solver import SolveResult, VerboseLog, solve, uses_epigraph
 
 #: ``metadata["kind"]`` of the files :func:`plan` writes.
@@ -60,11 +61,29 @@ def _check_html(html, other: Path | None = None, force: bool = False) -> Path | 
 
 # -- the result file -----------------------------------------------------------------------------------------------
 def save_plan_results(path, results: dict[str, SolveResult], metadata: dict, force: bool = False,
-                      outputs: StagedOutputs | None = None) -> Path:
+                      outputs: StagedOutputs | None = None,
+                      contact_forces: ContactForceRecord | None = None) -> Path:
     """One .npz holding RH-DDP's result under the names :func:`rh_ddp.io.load_result` reads (with ``metadata``) and
-    HS-DDP's under the prefix ``hs_ddp.``; atomic, and an existing file is kept unless ``force`` (staged in
-    ``outputs`` if given, to be published with the run's other files)."""
-    return save_results(path, results, metadata, force=force, primary="rh-ddp", outputs=outputs)
+    HS-DDP's under the prefix ``hs_ddp.``, and each one's ``contact_forces`` if given (:func:`animated_forces`);
+    atomic, and an existing file is kept unless ``force`` (staged in ``outputs`` if given, to be published with the
+    run's other files)."""
+    return save_results(path, results, metadata, force=force, primary="rh-ddp", outputs=outputs,
+                        contact_forces=contact_forces)
+
+
+def animated_forces(problem, results: dict[str, SolveResult]) -> ContactForceRecord | None:
+    """The contact forces of each result's closed-loop rollouts under the cases the animation draws (d = 0 and
+    the non-zero vertices of D: :func:`rh_ddp.rollout.animated_disturbances`), (cases, n, frames, 3) per method
+    (:func:`rh_ddp.contact_forces.forces_along`); None for a robot without contacts."""
+    frames = contact_frames(problem)
+    if not frames:
+        return None
+    ds = animated_disturbances(problem)
+    forces = {}
+    for method, result in results.items():
+        ev = evaluate(problem, result.policy, ds)
+        forces[method] = forces_along(problem, ev.xs, ev.us, frames)[0]
+    return ContactForceRecord(frames, ds, forces)
 
 
 def load_plan_results(path) -> tuple[dict[str, SolveResult], dict]:
@@ -181,29 +200,17 @@ def judge_against_bound(record: dict, bound: float) -> None:
 def contact_force_use(problem, xs: np.ndarray, us: np.ndarray, friction: float) -> dict:
     """What the rollouts ask of the ground, over every rollout (g, n+1, nx) and every node with contacts:
     ``min_normal_force`` (N; negative: a contact pulls on the ground) and ``max_friction_ratio``, the largest
-    |f_t| / (μ f_n) over the contacts that push (above 1: the contact would slide). Contact forces from each
-    mode's constraint dynamics (``contact_forces``, world axes, z the ground normal). {} without contacts."""
-    normal, ratio = np.inf, 0.0
-    found = False
-    for seg in problem.segments:
-        mode = seg.node.dynamics if seg.node.has_control else None
-        forces_of = getattr(mode, "contact_forces", None)
-        if forces_of is None or not getattr(mode, "contact_frames", ()):
-            continue
-        planar = mode.contact_type == "planar_xz"
-        for X, U in zip(xs, us):
-            for k in range(seg.lo, seg.hi):
-                if not (np.all(np.isfinite(X[k])) and np.all(np.isfinite(U[k]))):
-                    continue
-                f = forces_of(X[k], U[k])
-                f_n = f[:, 1] if planar else f[:, 2]
-                f_t = np.abs(f[:, 0]) if planar else np.hypot(f[:, 0], f[:, 1])
-                found = True
-                normal = min(normal, float(f_n.min()))
-                push = f_n > 0
-                if push.any():
-                    ratio = max(ratio, float(np.max(f_t[push] / (friction * f_n[push]))))
-    return {"min_normal_force": normal, "max_friction_ratio": ratio} if found else {}
+    |f_t| / (μ f_n) over the contacts that push (above 1: the contact would slide). Contact forces from
+    :func:`rh_ddp.contact_forces.forces_along` (world axes, z the ground normal; a diverged rollout's nodes from
+    where it diverged are left out). {} without contacts."""
+    forces, in_contact = forces_along(problem, xs, us)
+    f = forces[in_contact]  # (contacts over every rollout and node, 3)
+    if not len(f):
+        return {}
+    f_n, f_t = f[:, 2], np.hypot(f[:, 0], f[:, 1])  # planar contacts: f_y = 0, so |f_t| = |f_x|
+    push = f_n > 0
+    ratio = float(np.max(f_t[push] / (friction * f_n[push]))) if push.any() else 0.0
+    return {"min_normal_force": float(f_n.min()), "max_friction_ratio": ratio}
 
 
 def _max_torque_ratio(us: np.ndarray, bounds) -> float:
@@ -266,7 +273,8 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     }
     report["figures_skipped"] = {}
     with StagedOutputs() as outputs:  # the result file and the animation are published together, or neither
-        save_plan_results(out, results, metadata, force=force, outputs=outputs)
+        save_plan_results(out, results, metadata, force=force, outputs=outputs,
+                          contact_forces=animated_forces(problem, results))
         if html_path is not None:
             from .viz import meshcat as viz
 

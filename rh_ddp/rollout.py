@@ -348,3 +348,11 @@ def evaluate(problem: HybridProblem, policy: Policy, ds) -> Evaluation:
         raise ShapeError(f"disturbances must have shape (g, {nd}), got {ds.shape}.")
     X, U = simulate(problem, policy, ds)
     return Evaluation(ds, trajectory_costs(problem, X, U), X, U)
+
+
+def animated_disturbances(problem: HybridProblem) -> np.ndarray:
+    """The cases that ``rh-ddp plan`` and ``rh-ddp show`` animate, and whose contact forces the result file holds:
+    d = 0, then every non-zero vertex of the problem's disturbance set (for several impacts, every combination of
+    their vertices: the scenario tree's leaves), (cases, nd)."""
+    vertices = problem.disturbance_set.vertices
+    return np.vstack([np.zeros((1, vertices.shape[1])), vertices[~np.all(vertices == 0, axis=1)]])

@@ -610,15 +610,11 @@ def display_trajectories(problem, results: Mapping[str, object], robot: RobotVis
     """Closed-loop rollouts of each result's policy under ``ds`` (default: d = 0 then the vertices of the
     problem's disturbance set), with the configuration after each reset mapped back through
     ``robot.relabel`` so that each drawn link stays the same physical link. Returns {method: {label: xs}}."""
-    from ..rollout import evaluate
+    from ..rollout import animated_disturbances, evaluate
 
     if not problem.reset_steps:
         raise ShapeError("the problem has no reset node: there are no disturbance vertices to animate.")
-    if ds is None:
-        vertices = problem.disturbance_set.vertices
-        zero = np.zeros((1, vertices.shape[1]))
-        ds = np.vstack([zero, vertices[~np.all(vertices == 0, axis=1)]])
-    ds = np.atleast_2d(np.asarray(ds, dtype=float))
+    ds = animated_disturbances(problem) if ds is None else np.atleast_2d(np.asarray(ds, dtype=float))
     reset_steps = list(problem.reset_steps)
     nq = robot.model.nq
     out: dict[str, dict[str, np.ndarray]] = {}
