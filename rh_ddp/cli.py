@@ -139,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", type=Path, required=True, metavar="RESULT.npz", help="where to write the result file")
     pl.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     pl.add_argument("--html", type=Path, metavar="FILE", help="also write the animation as one HTML file")
+    pl.add_argument("--forces", action="store_true",
+                    help="with --html: draw the contact forces as arrows (the result file holds them anyway)")
     pl.add_argument("--verbose", action="store_true", help="iteration log on stderr")
     pl.add_argument("--force", action="store_true", help="overwrite an existing result or HTML file")
 
@@ -146,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("result", type=Path, metavar="RESULT.npz")
     sh.add_argument("--html", type=Path, metavar="FILE",
                     help="write one self-contained HTML file instead of serving live")
+    sh.add_argument("--forces", action="store_true",
+                    help="draw the contact forces the result file holds as arrows from the feet")
     sh.add_argument("--force", action="store_true", help="overwrite an existing HTML file")
     return parser
 
@@ -205,14 +209,17 @@ DEMOS = {"double-integrator": _run_double_integrator, "walker": _run_walker}
 def _run_plan(args) -> tuple[dict, str]:
     from . import plan
 
-    report = plan.plan(args.config, args.out, force=args.force, html=args.html, verbose=args.verbose)
+    if args.forces and args.html is None:
+        raise UsageError("rh-ddp plan: --forces draws the contact forces in the animation: give --html FILE too")
+    report = plan.plan(args.config, args.out, force=args.force, html=args.html, verbose=args.verbose,
+                       forces=args.forces)
     return report, plan.format_plan_report(report)
 
 
 def _run_show(args) -> tuple[dict, str]:
     from . import plan
 
-    report = plan.show(args.result, html=args.html, live=args.html is None, force=args.force)
+    report = plan.show(args.result, html=args.html, live=args.html is None, force=args.force, forces=args.forces)
     text = f"animation: {report['html']}" if report.get("html") else "viewer stopped"
     return {"html": report.get("html")}, text
 

@@ -223,9 +223,11 @@ def _max_torque_ratio(us: np.ndarray, bounds) -> float:
     return float(ratio.max()) if ratio.size else 0.0
 
 
-def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False) -> dict:
+def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False, forces: bool = False) -> dict:
     """Solve the config at ``config_path`` with HS-DDP and RH-DDP, evaluate both over D, write the result file
-    ``out_path`` (and the animation ``html`` if given) and return the JSON-ready report.
+    ``out_path`` (and the animation ``html`` if given, with the contact forces as arrows if ``forces``) and return
+    the JSON-ready report. The result file holds the contact forces of the animated rollouts
+    (:func:`animated_forces`) whenever the robot has contacts.
 
     Everything is validated before solving (the config, the robot, the output paths); a bad input raises an
     :class:`~rh_ddp.errors.RhDdpError` with one sentence and writes nothing.
@@ -234,6 +236,9 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     html_path = _check_html(html, out, force)
     check_distinct({"the config": Path(config_path), "the result file": out, "the HTML file": html_path})
     config = load_config(config_path)
+    if forces and html_path is not None and not contact_frames(config.problem):
+        raise ResultFileError(f"{config_path} plans a robot without contacts: there are no contact forces to draw "
+                              f"(leave out --forces).")
     t0 = time.perf_counter()
     results = solve_config(config, verbose)
     ds, evals, records = evaluate_results(config, results)
@@ -272,15 +277,16 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
         "report": report,
     }
     report["figures_skipped"] = {}
+    record = animated_forces(problem, results)
     with StagedOutputs() as outputs:  # the result file and the animation are published together, or neither
-        save_plan_results(out, results, metadata, force=force, outputs=outputs,
-                          contact_forces=animated_forces(problem, results))
+        save_plan_results(out, results, metadata, force=force, outputs=outputs, contact_forces=record)
         if html_path is not None:
             from .viz import meshcat as viz
 
             def animation():
                 vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
-                                          title=f"{config.robot_label}: closed loop under each impact disturbance d")
+                                          title=f"{config.robot_label}: closed loop under each impact disturbance d",
+                                          contact_forces=record if forces else None)
                 return viz.write_html(html_path, vis, title=f"rh-ddp plan: {config.robot_label}", force=force,
                                       outputs=outputs)
 
@@ -291,12 +297,13 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
 
 
 # -- show ----------------------------------------------------------------------------------------------------------
-def show(result_path, html=None, live: bool = False, force: bool = False) -> dict:
+def show(result_path, html=None, live: bool = False, force: bool = False, forces: bool = False) -> dict:
     """Animate a result written by :func:`plan`: rebuild the problem from the stored config, roll both stored
     policies out in closed loop under d = 0 and every vertex of D, and draw them with :mod:`rh_ddp.viz.meshcat`.
 
     ``html``: write the self-contained animation there (an existing file is kept unless ``force``, as for every
-    file rh-ddp writes). ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks; prints the URL on stderr). Returns a
+    file rh-ddp writes). ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks; prints the URL on stderr).
+    ``forces``: draw the contact forces the file holds as arrows (ResultFileError if it holds none). Returns a
     JSON-ready report (with ``"html"`` when written).
     """
     result_path = Path(result_path)
@@ -326,10 +333,12 @@ def show(result_path, html=None, live: bool = False, force: bool = False) -> dic
             raise ResultFileError(
                 f"{result_path}: member {prefix}vertices of the {method} result has disturbances of dimension "
                 f"{result.vertices.shape[1]}, but the problem its stored config builds now has nd = {nd}.")
+    record = _stored_forces(result_path, problem) if forces else None
     from .viz import meshcat as viz
 
     vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
-                              title=f"{config.robot_label}: closed loop under each impact disturbance d")
+                              title=f"{config.robot_label}: closed loop under each impact disturbance d",
+                              contact_forces=record)
     D = problem.disturbance_set
     report = {
         "result": str(result_path),
@@ -343,6 +352,25 @@ def show(result_path, html=None, live: bool = False, force: bool = False) -> dic
     if live:
         viz.serve(vis)
     return report
+
+
+def _stored_forces(result_path: Path, problem) -> ContactForceRecord:
+    """The contact forces of a plan result file (:func:`rh_ddp.io.load_contact_forces` checked the file), checked
+    against the problem its stored config builds now: the same contact frames and the same animated cases."""
+    record = load_contact_forces(result_path)
+    if record is None:
+        raise ResultFileError(f"{result_path} holds no contact forces (its robot has no contacts, or it was "
+                              f"written before result files held them): show it without --forces.")
+    frames = contact_frames(problem)
+    if record.frames != frames:
+        raise ResultFileError(f"{result_path}: member metadata_json stores contact forces of the frames "
+                              f"{record.frames}, but the problem its stored config builds now has contacts at {frames}.")
+    cases = animated_disturbances(problem)
+    if record.cases.shape != cases.shape or not np.allclose(record.cases, cases, rtol=0, atol=1e-12):
+        raise ResultFileError(f"{result_path}: member metadata_json stores contact forces of {len(record.cases)} "
+                              f"cases that are not the {len(cases)} cases (d = 0 and the vertices of D) the problem its "
+                              f"stored config builds now animates.")
+    return record
 
 
 # -- the text report -----------------------------------------------------------------------------------------------

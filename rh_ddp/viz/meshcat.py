@@ -353,6 +353,8 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                   title: str | None = "Closed loop under each impact disturbance d",
                   notes: Sequence[str] = (),
                   aspect: float = 16 / 9, field_of_view: float = 30.0, elevation: float = 6.0,
+                  forces: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
+                  weight: float | None = None,
                   vis: meshcat.Visualizer | None = None) -> meshcat.Visualizer:
     """Animate ``trajectories[method][case] = xs`` (T, nx) of ``robot``, one robot per (method, case).
 
@@ -376,6 +378,11 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
         aspect, field_of_view, elevation: the window aspect ratio the camera distance is computed for (the HTML
             page recomputes it for the browser window's), the vertical field of view and the camera's elevation
             above the horizontal (degrees).
+        forces: method -> case label -> (positions, forces), each (T, frames, 3) in world axes, row k beside
+            ``xs[k]``: each force drawn as an arrow from its position along it (:func:`_arrow_keyframes`), of
+            length :data:`WEIGHT_LENGTH` times the robot's height per ``weight`` newtons, hidden where the force is
+            zero or the position is not finite. A notes line says the scale.
+        weight: the robot's weight m g (N), with ``forces``.
         vis: draw into this visualizer (e.g. one connected to your own server); by default a new
             :func:`offline_visualizer`, ready for :func:`write_html` and :func:`start_live_viewer`.
 
@@ -400,6 +407,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             if len(xs) == 0:
                 raise ShapeError(f"the trajectory of {method!r}, case {label!r} has no finite state to draw.")
             configurations[method][label] = xs[:, :nq]
+    arrows = _checked_arrows(forces, configurations, weight)
 
     methods = list(configurations)
     labels = list(dict.fromkeys(label for cases in configurations.values() for label in cases))
@@ -417,6 +425,22 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     # its case in every method, row r the z-range of its method in every case (and its ground).
     bounds = {(method, label): _geometry_bounds(robot, q[_rows_within(rows, len(q))])
               for method, cases in configurations.items() for label, q in cases.items()}
+    if arrows:
+        # newtons to metres: the weight is WEIGHT_LENGTH of the robot's height (the height of the box around the
+        # geometry of its first drawn pose, each part padded by its bounding sphere: _geometry_bounds)
+        first_method, first_label = next(iter(arrows))
+        lo, hi = _geometry_bounds(robot, configurations[first_method][first_label][:1])
+        height = float(hi[2] - lo[2])
+        force_scale = WEIGHT_LENGTH * height / weight
+        notes = list(notes) + [f"arrows: contact forces; the robot's weight m g = {weight:.3g} N is drawn "
+                               f"{WEIGHT_LENGTH * height:.3g} m long ({WEIGHT_LENGTH:g} of the robot's drawn height)"]
+        for key, (positions, vectors) in arrows.items():  # the column and row hold every arrow's tip too
+            at = _rows_within(rows, len(positions))
+            ends = np.concatenate([positions[at], positions[at] + force_scale * vectors[at]]).reshape(-1, 3)
+            ends = ends[np.all(np.isfinite(ends), axis=1)]
+            if len(ends):
+                lo, hi = bounds[key]
+                bounds[key] = (np.minimum(lo, ends.min(axis=0)), np.maximum(hi, ends.max(axis=0)))
     column_shift, column_span, left = {}, {}, 0.0
     for label in labels:
         lo = min(b[0][0] for (m, c), b in bounds.items() if c == label)
@@ -462,6 +486,9 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             viz.viewer = _KeyframeWriter(animation, vis.path, end_frame)
             viz.display(q[-1])
             viz.viewer = vis
+            if (method, label) in arrows:
+                _draw_arrows(vis[node_name]["forces"], animation, *arrows[method, label], rows, end_frame,
+                             force_scale, 0.015 * height)
         if ground_height is not None:
             margin = ground_margin
             size = [grid_right - grid_left + 2 * margin[0], depth_hi - depth_lo + 2 * margin[1], _GROUND_THICKNESS]
@@ -521,6 +548,84 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     _light_background(vis)
     vis.set_animation(animation, play=True, repetitions=float("inf"))
     return vis
+
+
+#: The length of the arrow of a force equal to the robot's weight, as a fraction of the robot's height.
+WEIGHT_LENGTH = 0.5
+#: The colour of the force arrows (magenta: none of the cases' colours).
+ARROW_COLOR = (0.80, 0.0, 0.65)
+#: An arrow's head is this fraction of its length; its shaft is a cylinder, the head a cone.
+_ARROW_HEAD = 0.25
+#: A hidden arrow is scaled to nothing (not to zero: three.js inverts the matrix for the normals).
+_HIDDEN_SCALE = 1e-9
+
+
+def _checked_arrows(forces, configurations, weight) -> dict:
+    """{(method, label): (positions, forces)} cut to the rows of the drawn trajectory, after checking shapes."""
+    if not forces:
+        return {}
+    if not (isinstance(weight, (int, float)) and math.isfinite(weight) and weight > 0):
+        raise ShapeError(f"contact forces are drawn to the robot's weight, which must be a positive number of "
+                         f"newtons, got {weight!r}.")
+    arrows = {}
+    for method, cases in forces.items():
+        for label, (positions, vectors) in cases.items():
+            q = configurations.get(method, {}).get(label)
+            if q is None:
+                raise ShapeError(f"contact forces are given for {method!r}, case {label!r}, which has no trajectory.")
+            positions, vectors = np.asarray(positions, dtype=float), np.asarray(vectors, dtype=float)
+            if not (positions.ndim == 3 and positions.shape[2] == 3 and vectors.shape == positions.shape
+                    and len(positions) >= len(q)):
+                raise ShapeError(f"the contact forces of {method!r}, case {label!r} need positions and forces of one "
+                                 f"shape (T, frames, 3) with T >= {len(q)} rows, got {positions.shape} and "
+                                 f"{vectors.shape}.")
+            arrows[method, label] = (positions[:len(q)], vectors[:len(q)])
+    return arrows
+
+
+def _arrow_keyframe(force, position, force_scale: float) -> tuple[list[float], list[float], list[float]]:
+    """(position, quaternion [x, y, z, w], scale) of an arrow node whose local +y (a unit arrow's axis) is turned
+    along ``force`` and stretched to force_scale |force|; hidden (scaled to nothing) for a zero force or a
+    non-finite position."""
+    length = force_scale * float(np.linalg.norm(force))
+    if not (length > 0 and np.all(np.isfinite(position)) and math.isfinite(length)):
+        at = [float(c) for c in position] if np.all(np.isfinite(position)) else [0.0, 0.0, 0.0]
+        return at, [0.0, 0.0, 0.0, 1.0], [_HIDDEN_SCALE] * 3
+    direction = np.asarray(force, dtype=float) / np.linalg.norm(force)
+    # the shortest rotation taking +y to the direction: about y x direction by the angle between them
+    axis = np.cross([0.0, 1.0, 0.0], direction)
+    cos = float(direction[1])
+    if np.linalg.norm(axis) < 1e-12:
+        quaternion = [0.0, 0.0, 0.0, 1.0] if cos > 0 else [1.0, 0.0, 0.0, 0.0]  # straight down: half a turn about x
+    else:
+        half = 0.5 * math.acos(max(-1.0, min(1.0, cos)))
+        x, y, z = math.sin(half) * axis / np.linalg.norm(axis)
+        quaternion = [float(x), float(y), float(z), math.cos(half)]
+    return [float(c) for c in position], quaternion, [1.0, length, 1.0]
+
+
+def _draw_arrows(node: meshcat.Visualizer, animation, positions: np.ndarray, vectors: np.ndarray, rows: list[int],
+                 end_frame: float, force_scale: float, radius: float) -> None:
+    """One arrow per frame (column of positions/vectors) under ``node``: a unit arrow along its local +y (a shaft
+    cylinder and a cone head), in a node whose position, quaternion and scale are keyframed at ``rows`` (and held
+    at ``end_frame``). meshcat's AnimationFrameVisualizer.set_transform records only position and quaternion, so
+    the scale track, which carries the force's magnitude, is written into the clip directly, at every keyframe."""
+    material = mg.MeshLambertMaterial(color=_hex(ARROW_COLOR))
+    shaft, head = 1.0 - _ARROW_HEAD, _ARROW_HEAD
+    for j in range(positions.shape[1]):
+        arrow = node[str(j)]
+        # three.js cylinders stand along their local y, centred: shift them to span [0, shaft] and [shaft, 1]
+        arrow["shaft"].set_object(mg.Cylinder(shaft, radius), material)
+        arrow["shaft"].set_transform(mtf.translation_matrix([0.0, shaft / 2, 0.0]))
+        arrow["head"].set_object(mg.Cylinder(head, radiusTop=0.0, radiusBottom=2.5 * radius), material)
+        arrow["head"].set_transform(mtf.translation_matrix([0.0, shaft + head / 2, 0.0]))
+        clip = meshcat.animation.AnimationFrameVisualizer(animation, arrow.path, 0).get_clip()
+        last = len(positions) - 1
+        for frame, row in [(row, min(row, last)) for row in rows] + [(end_frame, last)]:
+            position, quaternion, scale = _arrow_keyframe(vectors[row, j], positions[row, j], force_scale)
+            clip.set_property(frame, "position", "vector3", position)
+            clip.set_property(frame, "quaternion", "quaternion", quaternion)
+            clip.set_property(frame, "scale", "vector3", scale)
 
 
 def _rows_within(rows: list[int], length: int) -> list[int]:
@@ -605,37 +710,43 @@ def case_label(d) -> str:
     return "d = (" + ", ".join(f"{c:+.2f}" for c in d) + ")"
 
 
-def display_trajectories(problem, results: Mapping[str, object], robot: RobotVisual,
-                         ds=None) -> dict[str, dict[str, np.ndarray]]:
-    """Closed-loop rollouts of each result's policy under ``ds`` (default: d = 0 then the vertices of the
-    problem's disturbance set), with the configuration after each reset mapped back through
-    ``robot.relabel`` so that each drawn link stays the same physical link. Returns {method: {label: xs}}."""
+def _display_rollouts(problem, results: Mapping[str, object], ds=None):
+    """(ds, {method: Evaluation}): the closed-loop rollouts the animation draws (default ds: d = 0 then the
+    non-zero vertices of the problem's disturbance set)."""
     from ..rollout import animated_disturbances, evaluate
 
     if not problem.reset_steps:
         raise ShapeError("the problem has no reset node: there are no disturbance vertices to animate.")
     ds = animated_disturbances(problem) if ds is None else np.atleast_2d(np.asarray(ds, dtype=float))
-    reset_steps = list(problem.reset_steps)
-    nq = robot.model.nq
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for method, result in results.items():
-        policy = getattr(result, "policy", result)  # a SolveResult or a Policy
-        evaluation = evaluate(problem, policy, ds)
-        out[method] = {}
-        for d, xs in zip(evaluation.ds, evaluation.xs):
-            xs = xs.copy()
-            if robot.relabel is not None:
-                # x_{m+1} = P(x_m; d) is the first state in the new labelling; after j resets, undo j relabellings.
-                for step in reset_steps:
-                    for k in range(step + 1, len(xs)):
-                        if np.all(np.isfinite(xs[k, :nq])):
-                            xs[k, :nq] = robot.relabel(xs[k, :nq])
-            out[method][case_label(d)] = xs
-    return out
+    return ds, {method: evaluate(problem, getattr(result, "policy", result), ds)  # a SolveResult or a Policy
+                for method, result in results.items()}
+
+
+def _relabelled(problem, xs: np.ndarray, robot: RobotVisual) -> np.ndarray:
+    """The states xs with the configuration after each reset mapped back through ``robot.relabel``."""
+    xs = xs.copy()
+    if robot.relabel is not None:
+        nq = robot.model.nq
+        # x_{m+1} = P(x_m; d) is the first state in the new labelling; after j resets, undo j relabellings.
+        for step in problem.reset_steps:
+            for k in range(step + 1, len(xs)):
+                if np.all(np.isfinite(xs[k, :nq])):
+                    xs[k, :nq] = robot.relabel(xs[k, :nq])
+    return xs
+
+
+def display_trajectories(problem, results: Mapping[str, object], robot: RobotVisual,
+                         ds=None) -> dict[str, dict[str, np.ndarray]]:
+    """Closed-loop rollouts of each result's policy under ``ds`` (default: d = 0 then the vertices of the
+    problem's disturbance set), with the configuration after each reset mapped back through
+    ``robot.relabel`` so that each drawn link stays the same physical link. Returns {method: {label: xs}}."""
+    ds, evaluations = _display_rollouts(problem, results, ds)
+    return {method: {case_label(d): _relabelled(problem, xs, robot) for d, xs in zip(ev.ds, ev.xs)}
+            for method, ev in evaluations.items()}
 
 
 def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, dt: float | None = None,
-                    **options) -> meshcat.Visualizer:
+                    contact_forces=None, **options) -> meshcat.Visualizer:
     """Animate solved policies, e.g. ``{"hs-ddp": result_hs, "rh-ddp": result_rh}``, in closed loop under d = 0
     and every vertex of ``problem``'s disturbance set (or the rows of ``ds``), one lane per method.
 
@@ -644,7 +755,14 @@ def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, d
     one line per component of d says what it does ("d1 scales base v_z by (1 + d1)",
     :func:`rh_ddp.viz.disturbance_text.describe_disturbances`) unless ``notes`` is given. Other keyword options go
     to :func:`animate_cases`.
+
+    ``contact_forces``: a :class:`rh_ddp.io.ContactForceRecord` of these rollouts (its cases are the rows of
+    ``ds``, the default; :func:`rh_ddp.plan.animated_forces`): each force is drawn as an arrow from its frame,
+    whose position comes from the rollout's state (Pinocchio's ``framesForwardKinematics`` on the stance modes'
+    model, before the relabelling, so the arrow stays at the physical foot). The force of control node k is drawn
+    at state k, and the final state holds the last node's.
     """
+    from ..contact_forces import frame_positions_along, robot_weight
     from .disturbance_text import describe_disturbances
 
     robot = _as_robot(robot)
@@ -653,7 +771,24 @@ def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, d
         if dt is None:
             raise ShapeError("the problem's dynamics have no `dt` attribute: pass dt (seconds per step).")
     options.setdefault("notes", describe_disturbances(problem))
-    return animate_cases(robot, display_trajectories(problem, results, robot, ds), float(dt), **options)
+    if contact_forces is not None and ds is None:
+        ds = contact_forces.cases
+    ds, evaluations = _display_rollouts(problem, results, ds)
+    trajectories = {method: {case_label(d): _relabelled(problem, xs, robot) for d, xs in zip(ev.ds, ev.xs)}
+                    for method, ev in evaluations.items()}
+    arrows = None
+    if contact_forces is not None:
+        arrows = {}
+        for method, ev in evaluations.items():
+            forces = contact_forces.forces[method]
+            if forces.shape[0] != len(ev.ds):
+                raise ShapeError(f"the contact forces of {method!r} are for {forces.shape[0]} cases, the animation "
+                                 f"draws {len(ev.ds)}.")
+            positions = frame_positions_along(problem, ev.xs, contact_forces.frames)  # (cases, n+1, frames, 3)
+            held = np.concatenate([forces, forces[:, -1:]], axis=1)  # state n holds node n-1's force
+            arrows[method] = {case_label(d): (p, f) for d, p, f in zip(ev.ds, positions, held)}
+        options.setdefault("weight", robot_weight(problem))
+    return animate_cases(robot, trajectories, float(dt), forces=arrows, **options)
 
 
 # -- the self-contained HTML file -----------------------------------------------------------------------------------
