@@ -1,157 +1,307 @@
-"""Contact forces held: their derivatives against central differences on the manifold (point, flat and planar
-contacts, anchored off the feet and at velocity level), the friction pyramid's rows, the penalty cost's derivatives,
-and a problem whose every stance node holds them."""
+"""Contact forces in plan result files (issue 15): what ``rh-ddp plan`` stores is what the modes' constraint
+dynamics give along the animated rollouts (and holds the weight of a robot at rest), io reads it back checking
+every number, ``show --forces`` draws it as arrows that stand on the feet, and a file without forces is refused
+in one sentence."""
 
 from __future__ import annotations
 
-import math
+import sys
+from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
+import umsgpack
 
-from rh_ddp.legged import (ContactDynamics, ContactForceLimits, ContactForcePenalty, ManifoldRunningCost,
-                           MultibodyState, contact_cone_rows, frame_id, load_robot, static_torques,
-                           with_contact_force_limits)
-from rh_ddp.numdiff import NumDiffRunningCost
-from rh_ddp.robots import two_link_walker as walker
+from browser import CHROMIUM_FLAGS, chromium_or_skip
+from test_cli import TINY_PLAN
+from test_control_limits import STANDING
+from test_meshcat_html import page_commands
+from test_result_files import _array, _drop, _members, _npy, _set, _with_inf, _with_nan, _write
 
-H = 1e-6
-SOLO_FEET = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
-SOLES = ["left_sole_link", "right_sole_link"]
+from rh_ddp.cli import main
+from rh_ddp.config import parse_config
+from rh_ddp.contact_forces import contact_frames, forces_along, robot_weight
+from rh_ddp.io import ContactForceRecord, ResultFileError, load_contact_forces, load_results, save_results
+from rh_ddp.plan import load_plan_results, plan, show
+from rh_ddp.rollout import animated_disturbances, evaluate
 
-
-def rel_err(A, A_fd) -> float:
-    return float(np.linalg.norm(A - A_fd) / max(np.linalg.norm(A_fd), 1.0))
-
-
-def _displaced(model, q, frames, offset, flat):
-    """Anchors ``offset`` m (and, flat, ~offset rad) off where the frames are: the feet stand off their anchors."""
-    data = model.createData()
-    pin.framesForwardKinematics(model, data, q)
-    shift = pin.SE3(pin.exp3(np.array([2.0, -3.0, 1.0]) * offset), np.array([1.0, -1.0, 0.5]) * offset)
-    placed = [data.oMf[frame_id(model, f)] * shift for f in frames]
-    return placed if flat else [p.translation.copy() for p in placed]
+HS = "hs_ddp."
 
 
-def _solo(anchored: bool):
-    rm = load_robot("solo12")
-    model = rm.model
-    rng = np.random.default_rng(3)
-    q = pin.integrate(model, rm.reference("standing"), 0.05 * rng.standard_normal(model.nv))
-    x = np.concatenate([q, 0.3 * rng.standard_normal(model.nv)])
-    anchors = _displaced(model, q, SOLO_FEET, 0.01, flat=False) if anchored else None
-    return ContactDynamics(model, SOLO_FEET, anchors=anchors), x, 0.5 * rng.standard_normal(12)
+@pytest.fixture(scope="module")
+def chromium() -> str:
+    return chromium_or_skip()
 
 
-def _talos(anchored: bool):
-    rm = load_robot("talos_legs")
-    model = rm.model
-    rng = np.random.default_rng(7)
-    q = pin.integrate(model, rm.reference("half_sitting"), 0.05 * rng.standard_normal(model.nv))
-    x = np.concatenate([q, 0.3 * rng.standard_normal(model.nv)])
-    anchors = _displaced(model, q, SOLES, 0.01, flat=True) if anchored else None
-    return ContactDynamics(model, SOLES, anchors=anchors, contact_type="6d"), x, rng.standard_normal(model.nv - 6)
+def _planned(folder: Path, text: str) -> tuple[Path, object]:
+    (folder / "config.toml").write_text(text)
+    out = Path(plan(folder / "config.toml", folder / "result.npz")["out"])
+    return out, parse_config(text, base_dir=folder, source="config.toml").problem
 
 
-def _walker(anchored: bool):
-    model = load_robot(walker.default_urdf_path(), floating_base=False).model
-    rng = np.random.default_rng(5)
-    x = np.concatenate([[0.1, 0.95, 0.3, -0.6], rng.normal(size=4)])
-    anchors = [np.array([0.12, -0.01])] if anchored else None
-    mode = ContactDynamics(model, ["stance_foot"], anchors=anchors, contact_type="planar_xz")
-    return mode, x, rng.normal(size=mode.nu)
+@pytest.fixture(scope="module")
+def walker(tmp_path_factory):
+    """The planar walker's URDF (planar (x, z) contacts, a stance foot and then the other), n = 10, in a second."""
+    return _planned(tmp_path_factory.mktemp("walker"), TINY_PLAN)
 
 
-MODES = {"solo12 point feet": _solo, "talos_legs flat soles": _talos, "walker planar foot": _walker}
+@pytest.fixture(scope="module")
+def standing(tmp_path_factory):
+    """Solo12 standing on three feet, the fourth put down at step 3 ("3d" contacts), n = 10."""
+    return _planned(tmp_path_factory.mktemp("standing"), STANDING.replace("[limits]\ntorque = LIMIT\n", ""))
 
 
-@pytest.mark.parametrize("anchored", [True, False], ids=["anchored off the feet", "velocity level"])
-@pytest.mark.parametrize("which", list(MODES))
-def test_contact_force_derivatives_match_central_differences_on_the_manifold(which, anchored):
-    mode, x, u = MODES[which](anchored)
-    state = MultibodyState(mode.model)
-    f, f_x, f_u = mode.contact_force_derivatives(x, u)
-    forces = lambda z: mode.contact_force_derivatives(z, u)[0].ravel()  # noqa: E731
-    fd_x = np.stack([(forces(state.integrate(x, H * e)) - forces(state.integrate(x, -H * e))) / (2 * H)
-                     for e in np.eye(state.ndx)], axis=1)
-    fd_u = np.stack([(mode.contact_force_derivatives(x, u + H * e)[0].ravel()
-                      - mode.contact_force_derivatives(x, u - H * e)[0].ravel()) / (2 * H) for e in np.eye(mode.nu)],
-                    axis=1)
-    assert rel_err(f_x, fd_x) < 1e-6 and rel_err(f_u, fd_u) < 1e-6
-    # the same forces the report measures (contact_forces, world axes), in the contact models' axes
-    world = mode.contact_forces(x, u)
-    if mode.contact_type == "6d":
-        data = mode.model.createData()
-        pin.framesForwardKinematics(mode.model, data, x[:mode.model.nq])
-        for i, name in enumerate(mode.contact_frames):
-            R = data.oMf[frame_id(mode.model, name)].rotation
-            world[i] = (world[i].reshape(-1, 3) @ R).ravel()
-    np.testing.assert_allclose(f, world, rtol=1e-10, atol=1e-10)
+def _reference_forces(problem, xs, us, frames) -> np.ndarray:
+    """Each node's forces straight from its mode's contact_forces, in world axes, (x, 0, z) for a planar one."""
+    out = np.zeros((len(us), len(frames), 3))
+    for k, node in enumerate(problem.nodes):
+        mode = node.dynamics if node.has_control else None
+        if not getattr(mode, "contact_frames", ()):
+            continue
+        f = mode.contact_forces(xs[k], us[k])
+        for row, name in zip(f, mode.contact_frames):
+            out[k, frames.index(name)] = [row[0], 0.0, row[1]] if mode.contact_type == "planar_xz" else row[:3]
+    return out
 
 
-def test_the_inscribed_pyramid_keeps_every_force_it_admits_inside_the_cone():
-    rng = np.random.default_rng(0)
-    limits = ContactForceLimits(friction=0.7, min_normal_force=2.0)
-    C, c = contact_cone_rows("3d", limits)
-    forces = rng.uniform(-10.0, 10.0, size=(20000, 3))
-    admitted = np.all(forces @ C.T + c >= 0.0, axis=1)
-    assert admitted.sum() > 500
-    f = forces[admitted]
-    assert np.all(f[:, 2] >= 2.0) and np.all(np.hypot(f[:, 0], f[:, 1]) <= 0.7 * f[:, 2] + 1e-12)
-    # a force on a face, and on the normal limit, has a zero row
-    assert np.isclose(min(C @ np.array([0.7 / math.sqrt(2), 0.0, 1.0 + 1.0]) + c), 0.0)
-    Cp, cp = contact_cone_rows("planar_xz", limits)
-    assert np.allclose(Cp @ np.array([0.7 * 3.0, 3.0]) + cp, [1.0, 0.0, 4.2])
+@pytest.mark.parametrize("fixture", ["walker", "standing"])
+def test_the_stored_forces_are_the_modes_contact_forces_along_the_animated_rollouts(fixture, request):
+    path, problem = request.getfixturevalue(fixture)
+    record = load_contact_forces(path)
+    results, metadata = load_plan_results(path)
+    assert record.frames == contact_frames(problem) == metadata["contact_forces"]["frames"]
+    np.testing.assert_array_equal(record.cases, animated_disturbances(problem))
+    assert len(record.cases) == 1 + len(problem.disturbance_set.vertices)  # d = 0 is not a vertex of this box
+    assert set(record.forces) == {"hs-ddp", "rh-ddp"}
+    for method, forces in record.forces.items():
+        assert forces.dtype == np.float64 and forces.shape == (len(record.cases), problem.horizon, len(record.frames), 3)
+        ev = evaluate(problem, results[method].policy, record.cases)
+        for i in range(len(record.cases)):
+            np.testing.assert_allclose(forces[i], _reference_forces(problem, ev.xs[i], ev.us[i], record.frames),
+                                       rtol=1e-12, atol=1e-9)
+        for m in problem.reset_steps:  # a reset node has no control: no forces
+            assert not forces[:, m].any()
+        assert np.all(forces[..., 2] >= 0) and forces[..., 2].max() > 0  # the feet push on the ground
 
 
-@pytest.mark.parametrize("which", list(MODES))
-def test_the_penalty_cost_matches_central_differences_and_vanishes_where_the_limits_hold(which):
-    mode, x, u = MODES[which](True)
-    state = MultibodyState(mode.model)
-    base = ManifoldRunningCost(state, 0.1 * np.eye(state.ndx), 1e-2 * np.eye(mode.nu), x)
-    f = mode.contact_force_derivatives(x, u)[0]
-    normal = f[:, 1] if mode.contact_type == "planar_xz" else f[:, 2]
-    # a minimum between the contacts' normal forces (and a tight cone): some rows violated, others not
-    cost = ContactForcePenalty(base, mode, ContactForceLimits(friction=0.3, min_normal_force=float(np.median(normal))))
-    g = cost.margins(x, u)
-    assert np.any(g < 0) and np.any(g > 0), "the case must violate some limits and hold others"
-    l_x, l_u, l_xx, l_uu, l_ux = cost.derivatives(x[None], u[None])
-    n_x, n_u = NumDiffRunningCost(cost).derivatives(x[None], u[None])[:2]
-    assert rel_err(l_x[0], n_x[0]) < 1e-4 and rel_err(l_u[0], n_u[0]) < 1e-4  # a scalar of ~1e4 differenced
-    # Gauss-Newton: the base's Hessians plus 2 W / s^2 G_a' G_a over the violated rows, G from differences of g
-    b_x, b_u, b_xx, b_uu, b_ux = base.derivatives(x[None], u[None])
-    active = g < 0
-    G_x = np.stack([(cost.margins(state.integrate(x, H * e), u) - cost.margins(state.integrate(x, -H * e), u))
-                                / (2 * H) for e in np.eye(state.ndx)], axis=1)[active]
-    G_u = np.stack([(cost.margins(x, u + H * e) - cost.margins(x, u - H * e)) / (2 * H)
-                    for e in np.eye(mode.nu)], axis=1)[active]
-    w = 2 * cost.weight / cost.scale ** 2
-    assert rel_err(l_xx[0], b_xx[0] + w * G_x.T @ G_x) < 1e-5
-    assert rel_err(l_uu[0], b_uu[0] + w * G_u.T @ G_u) < 1e-5
-    assert rel_err(l_ux[0], b_ux[0] + w * G_u.T @ G_x) < 1e-5
-    # at rest on its contacts with the static torques every force pushes well inside the cone: no penalty at all
-    q0 = x[:mode.model.nq]
-    rest = np.concatenate([q0, np.zeros(mode.model.nv)])
-    held = ContactDynamics.anchored_at(mode.model, mode.contact_frames, rest, contact_type=mode.contact_type)
-    tau = np.asarray(static_torques(mode.model, q0, mode.contact_frames, contact_type=mode.contact_type))
-    if mode.contact_type != "planar_xz":
-        resting = ContactForcePenalty(base, held, ContactForceLimits(friction=0.7, min_normal_force=1.0))
-        assert np.all(resting.margins(rest, tau) > 0)
-        assert resting.value(rest, tau) == base.value(rest, tau)
+def test_a_robot_at_rest_stands_on_its_weight(standing):
+    path, problem = standing
+    forces = load_contact_forces(path).forces["rh-ddp"][0]  # d = 0
+    weight = robot_weight(problem)
+    assert weight == pytest.approx(9.81 * 2.5, rel=0.05)  # Solo12 is some 2.5 kg
+    # the last nodes: four feet down, the body settled; the normal forces carry the weight, the tangential are small
+    np.testing.assert_allclose(forces[-1, :, 2].sum(), weight, rtol=0.03)
+    assert np.all(forces[-1, :, 2] > 0.1 * weight) and abs(forces[-1, :, :2].sum(axis=0)).max() < 0.05 * weight
+    before = problem.reset_steps[0]
+    assert not forces[:before, 3].any() and np.all(forces[:before, :3, 2] > 0)  # HR_FOOT is up before its impact
 
 
-def test_with_contact_force_limits_wraps_each_stance_mode_once_and_nothing_else():
-    from rh_ddp.config import parse_config
-    from pathlib import Path
+def test_forces_along_stops_at_a_diverged_rollout(walker):
+    path, problem = walker
+    results, _ = load_plan_results(path)
+    ev = evaluate(problem, results["rh-ddp"].policy, animated_disturbances(problem)[:2])
+    xs = ev.xs.copy()
+    xs[1, 6:] = np.nan  # the second rollout diverges at node 6
+    forces, in_contact = forces_along(problem, xs, ev.us)
+    clean, clean_in = forces_along(problem, ev.xs, ev.us)
+    assert np.all(np.isfinite(forces)) and not forces[1, 6:].any() and not in_contact[1, 6:].any()
+    np.testing.assert_array_equal(forces[1, :6], clean[1, :6])
+    np.testing.assert_array_equal(forces[0], clean[0])
+    assert in_contact[1, :6].sum() == clean_in[1, :6].sum() > 0
 
-    examples = Path(__file__).resolve().parents[1] / "examples"
-    p = parse_config((examples / "solo12_landing.toml").read_text(), base_dir=examples, source="s.toml").problem
-    held = with_contact_force_limits(p, ContactForceLimits())
-    assert [(s.lo, s.hi) for s in held.segments] == [(s.lo, s.hi) for s in p.segments]
-    for old, new in zip(p.segments, held.segments):
-        if old.node.has_control and old.node.dynamics.contact_frames:
-            assert isinstance(new.node.cost, ContactForcePenalty) and new.node.cost.base is old.node.cost
-        else:
-            assert new.node is old.node  # free flight and the reset: the same nodes
-    assert with_contact_force_limits(p, None) is p
+
+def test_the_forces_round_trip_bit_for_bit(walker, tmp_path):
+    path, _ = walker
+    results, metadata = load_results(path)
+    record = load_contact_forces(path)
+    again = save_results(tmp_path / "again.npz", results, metadata, primary="rh-ddp", contact_forces=record)
+    back = load_contact_forces(again)
+    assert back.frames == record.frames and back.cases.tobytes() == record.cases.tobytes()
+    for method in record.forces:
+        assert back.forces[method].tobytes() == record.forces[method].tobytes()
+    assert load_contact_forces(save_results(tmp_path / "none.npz", results, {})) is None  # none stored, none read
+
+
+def _metadata(edit):
+    def mutate(members):
+        import json
+
+        metadata = json.loads(str(_array(members, "metadata_json")))
+        edit(metadata)
+        members["metadata_json.npy"] = _npy(np.asarray(json.dumps(metadata)))
+    return mutate
+
+
+DAMAGE = [
+    ("one case too many", _set("contact_forces", lambda a: np.concatenate([a, a[:1]])), "contact_forces",
+     "not (cases, n, frames, 3) = (5, 10, 2, 3)"),
+    ("a node short", _set(HS + "contact_forces", lambda a: a[:, :-1]), HS + "contact_forces", "n = 10"),
+    ("(x, z) only", _set("contact_forces", lambda a: a[..., ::2]), "contact_forces", "has shape (5, 10, 2, 2)"),
+    ("rank 3", _set("contact_forces", lambda a: a[0]), "contact_forces", "is a 3-d array"),
+    ("NaN", _set(HS + "contact_forces", _with_nan), HS + "contact_forces", "holds NaN or Inf (1 of 300"),
+    ("Inf", _set("contact_forces", _with_inf), "contact_forces", "holds NaN or Inf (1 of 300"),
+    ("float32", _set("contact_forces", lambda a: a.astype(np.float32)), "contact_forces", "dtype float32"),
+    ("object (a pickle)", _set("contact_forces", lambda a: a.astype(object)), "contact_forces", "dtype object"),
+    ("missing beside its entry", _drop(HS + "contact_forces"), HS + "contact_forces", "is missing"),
+    ("no entry", _metadata(lambda m: m.pop("contact_forces")), "metadata_json", 'no "contact_forces" entry'),
+    ("a frame fewer", _metadata(lambda m: m["contact_forces"]["frames"].pop()), HS + "contact_forces",
+     "(5, 10, 1, 3)"),
+    ("repeated frames", _metadata(lambda m: m["contact_forces"].update(frames=["a", "a"])), "metadata_json",
+     "distinct frame names"),
+    ("a case of another dimension", _metadata(lambda m: m["contact_forces"]["cases"][1].append(0.0)),
+     "metadata_json", "dimension nd = 2"),
+    ("a case not a number", _metadata(lambda m: m["contact_forces"]["cases"][1].__setitem__(0, "x")),
+     "metadata_json", "finite disturbances"),
+    ("entry not an object", _metadata(lambda m: m.update(contact_forces=[1])), "metadata_json", "JSON list"),
+]
+
+
+@pytest.mark.parametrize("damage, member, phrase", [d[1:] for d in DAMAGE], ids=[d[0] for d in DAMAGE])
+def test_a_damaged_forces_member_is_named(walker, tmp_path, damage, member, phrase):
+    members = _members(walker[0])
+    damage(members)
+    path = _write(tmp_path / "damaged.npz", members)
+    with pytest.raises(ResultFileError) as e:
+        load_contact_forces(path)
+    text = str(e.value)
+    assert "\n" not in text and text.endswith(".") and str(path) in text and f"member {member}" in text, text
+    assert phrase in text, text
+    load_plan_results(path)  # the results themselves still load: only --forces reads the member
+    html = tmp_path / "out.html"
+    assert main(["show", str(path), "--html", str(html), "--forces"]) == 2 and not html.exists()
+
+
+def test_a_file_without_forces_still_loads_and_show_forces_says_so_in_one_sentence(walker, tmp_path, capsys):
+    members = _members(walker[0])  # as an rh-ddp from before stored them wrote it
+    for name in ("contact_forces", HS + "contact_forces"):
+        _drop(name)(members)
+    _metadata(lambda m: m.pop("contact_forces"))(members)
+    path = _write(tmp_path / "old.npz", members)
+    assert load_contact_forces(path) is None and set(load_plan_results(path)[0]) == {"hs-ddp", "rh-ddp"}
+    html = tmp_path / "old.html"
+    assert main(["show", str(path), "--html", str(html), "--forces"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1 and "Traceback" not in captured.err
+    assert captured.err == (f"rh-ddp: error: {path} holds no contact forces (its robot has no contacts, or it was "
+                            f"written before result files held them): show it without --forces.\n")
+    assert not html.exists()
+    assert main(["show", str(path), "--html", str(html)]) == 0 and html.exists()  # without --forces it shows
+
+
+def test_plan_forces_needs_html_and_contacts(tmp_path, capsys, monkeypatch):
+    import rh_ddp.plan
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY_PLAN)
+    assert main(["plan", str(cfg), "--out", str(tmp_path / "r.npz"), "--forces"]) == 2
+    assert "--forces draws the contact forces in the animation: give --html FILE too" in capsys.readouterr().err
+    # every robot a config builds stands on something; one without contacts is refused before solving
+    monkeypatch.setattr(rh_ddp.plan, "contact_frames", lambda problem: [])
+    monkeypatch.setattr(rh_ddp.plan, "solve_config", lambda *a: pytest.fail("solved although --forces cannot draw"))
+    assert main(["plan", str(cfg), "--out", str(tmp_path / "w.npz"), "--html", str(tmp_path / "w.html"),
+                 "--forces"]) == 2
+    assert "plans a robot without contacts: there are no contact forces to draw" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+
+
+def _arrow_commands(page: str) -> tuple[set, dict]:
+    """(paths of the arrows' objects, {arrow path: its animation tracks}) in a written page."""
+    objects, tracks = set(), {}
+    for data in page_commands(page)[1]:
+        command = umsgpack.unpackb(data)
+        if command["type"] == "set_object" and "/forces/" in command["path"]:
+            objects.add(command["path"])
+        if command["type"] == "set_animation":
+            for clip in command["animations"]:
+                if "/forces/" in clip["path"]:
+                    tracks[clip["path"]] = {t["name"]: t["keys"] for t in clip["clip"]["tracks"]}
+    return objects, tracks
+
+
+def test_show_forces_draws_an_arrow_per_robot_and_frame_scaled_to_the_force(standing, tmp_path):
+    path, problem = standing
+    html = tmp_path / "forces.html"
+    show(path, html=html, forces=True)
+    page = html.read_text(encoding="utf-8")
+    assert "arrows: contact forces" not in page  # (the notes are pictures, not text: checked on screen below)
+    objects, tracks = _arrow_commands(page)
+    robots = 2 * len(animated_disturbances(problem))
+    assert len(tracks) == robots * 4 and len(objects) == 2 * len(tracks)  # a shaft and a head per arrow
+    record = load_contact_forces(path)
+    f = record.forces["rh-ddp"][0]  # the nominal RH-DDP robot, (n, frames, 3)
+    n = problem.horizon
+    nominal_rh = sorted(p for p in tracks if "/1_rh-ddp/0_d_=_0" in p)
+    assert len(nominal_rh) == 4
+    scales = []
+    for j, p in enumerate(nominal_rh):
+        keys = {name: track for name, track in tracks[p].items()}
+        assert [k["time"] for k in keys[".scale"]] == [k["time"] for k in keys[".quaternion"]]
+        for scale, turn in zip(keys[".scale"], keys[".quaternion"]):
+            force = f[min(int(scale["time"]), n - 1), j]  # state n and the held end: the last node's force
+            if not force.any():  # no contact: scaled to nothing
+                assert max(scale["value"]) < 1e-6
+                continue
+            assert scale["value"][0] == scale["value"][2] == 1.0
+            scales.append(scale["value"][1] / np.linalg.norm(force))
+            x, y, z, w = turn["value"]  # the arrow's axis, its local +y turned by the quaternion, is along the force
+            axis = [2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)]
+            np.testing.assert_allclose(axis, force / np.linalg.norm(force), atol=1e-9)
+    assert len(scales) > 20
+    np.testing.assert_allclose(scales, scales[0], rtol=1e-9)  # one scale: each length proportional to its force
+    assert not f[:problem.reset_steps[0], 3].any()  # (the raised foot's arrow was among the hidden ones)
+
+
+def _screenshot(chromium: str, html: Path, fragment: str, attempts: int = 4) -> np.ndarray:
+    """A 1400 x 800 picture of the page after 3 s of virtual time, rendered by SwiftShader (no GPU).
+
+    Headless Chromium here sometimes never writes its screenshot and hangs (on a loaded machine, about one run in
+    two, whatever the page): a run that takes more than a minute is stopped and tried again."""
+    import subprocess
+    import tempfile
+
+    from PIL import Image
+
+    for _ in range(attempts):
+        with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
+            png = Path(profile) / "shot.png"
+            try:
+                subprocess.run([chromium, *CHROMIUM_FLAGS, "--use-gl=swiftshader", "--enable-unsafe-swiftshader",
+                                "--disable-dev-shm-usage", f"--user-data-dir={profile}/user",
+                                "--window-size=1400,800", f"--screenshot={png}", "--virtual-time-budget=3000",
+                                html.resolve().as_uri() + fragment],
+                               check=True, timeout=60, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            except subprocess.TimeoutExpired:
+                continue
+            return np.asarray(Image.open(png).convert("RGB")).astype(int)
+    pytest.fail(f"headless Chromium did not render {html.name} in {attempts} attempts of a minute")
+
+
+def test_the_arrows_stand_up_from_the_feet_on_screen(chromium, standing, tmp_path):
+    path, _ = standing
+    with_forces, without = tmp_path / "with.html", tmp_path / "without.html"
+    show(path, html=with_forces, forces=True)
+    show(path, html=without)
+    from rh_ddp.viz.meshcat import ARROW_COLOR
+
+    def arrow_pixels(picture):
+        # the arrows' magenta, lit: red and blue well above green
+        r, g, b = picture[..., 0], picture[..., 1], picture[..., 2]
+        return (r - g > 80) & (b - g > 60)
+
+    shot = _screenshot(chromium, with_forces, "#t=0.08")
+    assert not arrow_pixels(_screenshot(chromium, without, "#t=0.08")).any()
+    assert ARROW_COLOR[1] == 0.0 and ARROW_COLOR[0] > ARROW_COLOR[2] > 0.5
+    mask = arrow_pixels(shot)
+    assert mask.sum() > 500, mask.sum()  # 24 arrows of some tens of pixels each
+    # the arrows of the top lane stand above its ground and point up: each blob is taller than wide
+    from scipy import ndimage
+
+    labels, count = ndimage.label(mask)
+    assert count >= 12
+    boxes = ndimage.find_objects(labels)
+    tall = [box for box in boxes if (box[0].stop - box[0].start) >= (box[1].stop - box[1].start)]
+    assert len(tall) >= 0.75 * count, [(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes]
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "-q"]))
