@@ -6,9 +6,9 @@
 ``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N]
 [--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose]``
 
-``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE] [--verbose] [--force]``
+``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces]] [--verbose] [--force]``
 
-``rh-ddp show RESULT.npz [--html FILE] [--force]``
+``rh-ddp show RESULT.npz [--html FILE] [--forces] [--force]``
 
 With ``--json`` exactly one JSON object goes to stdout (DESIGN.md's contract); the iteration log and notes go to
 stderr. A user error (bad arguments, bad input) prints one line on stderr and exits with status 2, without a

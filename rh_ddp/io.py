@@ -5,7 +5,9 @@ vertices, every vertex's cost and trajectory), the iteration history as one arra
 JSON string of metadata (for example the config that reproduces the solve). Strings are stored as numpy unicode
 arrays, so :func:`load_result` reads with ``allow_pickle=False``. :func:`save_results` / :func:`load_results` keep
 several results in one file (``rh-ddp plan`` stores HS-DDP's beside RH-DDP's), each under its own name prefix, and
-a result's augmented-Lagrangian multipliers travel with it.
+a result's augmented-Lagrangian multipliers travel with it. A plan's file may also hold each result's contact forces
+(``<prefix>contact_forces``, (cases, n, frames, 3) float64, with ``metadata["contact_forces"]`` naming the frames
+and the cases' d), read by :func:`load_contact_forces` with the same distrust.
 
 Reading trusts nothing in the file. The loaders open the zip archive themselves, check ``format_version`` (this
 rh-ddp reads version 1), and read only the members they need, each checked from its ``.npy`` header before

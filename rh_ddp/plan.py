@@ -9,10 +9,13 @@
 4. one ``.npz`` result file (written atomically, no pickles): the RH-DDP result under the names
    :func:`rh_ddp.io.save_result` uses, so :func:`rh_ddp.io.load_result` reads it directly, the HS-DDP result
    under the same names prefixed ``hs_ddp.`` (read it with :func:`load_plan_results`), and metadata holding the
-   config's text, its folder (relative URDF paths) and the report, so the file reproduces the run.
+   config's text, its folder (relative URDF paths) and the report, so the file reproduces the run; and, for a
+   robot with contacts, each method's contact forces along the animated rollouts (:func:`animated_forces`,
+   :mod:`rh_ddp.contact_forces`).
 
 :func:`show` rebuilds the problem from the stored config, rolls both stored policies out under d = 0 and the
-vertices, and animates them with :mod:`rh_ddp.viz.meshcat` (a self-contained HTML file and/or the live viewer).
+vertices, and animates them with :mod:`rh_ddp.viz.meshcat` (a self-contained HTML file and/or the live viewer),
+with ``forces=True`` the stored contact forces as arrows.
 
 Bad input — a config that is missing, does not parse or has an unknown key or a wrong value, a URDF that is
 missing or does not parse, an unknown robot or frame, a box without 0, an x0 of the wrong length, an output that
