@@ -9,10 +9,13 @@
 4. one ``.npz`` result file (written atomically, no pickles): the RH-DDP result under the names
    :func:`rh_ddp.io.save_result` uses, so :func:`rh_ddp.io.load_result` reads it directly, the HS-DDP result
    under the same names prefixed ``hs_ddp.`` (read it with :func:`load_plan_results`), and metadata holding the
-   config's text, its folder (relative URDF paths) and the report, so the file reproduces the run.
+   config's text, its folder (relative URDF paths) and the report, so the file reproduces the run; and, for a
+   robot with contacts, each method's contact forces along the animated rollouts (:func:`animated_forces`,
+   :mod:`rh_ddp.contact_forces`).
 
 :func:`show` rebuilds the problem from the stored config, rolls both stored policies out under d = 0 and the
-vertices, and animates them with :mod:`rh_ddp.viz.meshcat` (a self-contained HTML file and/or the live viewer).
+vertices, and animates them with :mod:`rh_ddp.viz.meshcat` (a self-contained HTML file and/or the live viewer),
+with ``forces=True`` the stored contact forces as arrows.
 
 Bad input — a config that is missing, does not parse or has an unknown key or a wrong value, a URDF that is
 missing or does not parse, an unknown robot or frame, a box without 0, an x0 of the wrong length, an output that
@@ -30,11 +33,12 @@ import numpy as np
 
 from . import __version__
 from .config import PlanConfig, load_config, parse_config
+from .contact_forces import contact_frames, forces_along
 from .demos.common import draw_each, format_skipped, format_table, grid_record, method_record
-from .io import ResultFileError, load_results, save_results
+from .io import ContactForceRecord, ResultFileError, load_contact_forces, load_results, save_results
 from .lower_bound import vertex_optimal_costs
 from .outputs import StagedOutputs, check_distinct, check_output
-from .rollout import evaluate
+from .rollout import animated_disturbances, evaluate
 from .solver import SolveResult, VerboseLog, solve, uses_epigraph
 
 #: ``metadata["kind"]`` of the files :func:`plan` writes.
@@ -60,11 +64,29 @@ def _check_html(html, other: Path | None = None, force: bool = False) -> Path | 
 
 # -- the result file -----------------------------------------------------------------------------------------------
 def save_plan_results(path, results: dict[str, SolveResult], metadata: dict, force: bool = False,
-                      outputs: StagedOutputs | None = None) -> Path:
+                      outputs: StagedOutputs | None = None,
+                      contact_forces: ContactForceRecord | None = None) -> Path:
     """One .npz holding RH-DDP's result under the names :func:`rh_ddp.io.load_result` reads (with ``metadata``) and
-    HS-DDP's under the prefix ``hs_ddp.``; atomic, and an existing file is kept unless ``force`` (staged in
-    ``outputs`` if given, to be published with the run's other files)."""
-    return save_results(path, results, metadata, force=force, primary="rh-ddp", outputs=outputs)
+    HS-DDP's under the prefix ``hs_ddp.``, and each one's ``contact_forces`` if given (:func:`animated_forces`);
+    atomic, and an existing file is kept unless ``force`` (staged in ``outputs`` if given, to be published with the
+    run's other files)."""
+    return save_results(path, results, metadata, force=force, primary="rh-ddp", outputs=outputs,
+                        contact_forces=contact_forces)
+
+
+def animated_forces(problem, results: dict[str, SolveResult]) -> ContactForceRecord | None:
+    """The contact forces of each result's closed-loop rollouts under the cases the animation draws (d = 0 and
+    the non-zero vertices of D: :func:`rh_ddp.rollout.animated_disturbances`), (cases, n, frames, 3) per method
+    (:func:`rh_ddp.contact_forces.forces_along`); None for a robot without contacts."""
+    frames = contact_frames(problem)
+    if not frames:
+        return None
+    ds = animated_disturbances(problem)
+    forces = {}
+    for method, result in results.items():
+        ev = evaluate(problem, result.policy, ds)
+        forces[method] = forces_along(problem, ev.xs, ev.us, frames)[0]
+    return ContactForceRecord(frames, ds, forces)
 
 
 def load_plan_results(path) -> tuple[dict[str, SolveResult], dict]:
@@ -200,29 +222,17 @@ def judge_against_bound(record: dict, bound: float) -> None:
 def contact_force_use(problem, xs: np.ndarray, us: np.ndarray, friction: float) -> dict:
     """What the rollouts ask of the ground, over every rollout (g, n+1, nx) and every node with contacts:
     ``min_normal_force`` (N; negative: a contact pulls on the ground) and ``max_friction_ratio``, the largest
-    |f_t| / (μ f_n) over the contacts that push (above 1: the contact would slide). Contact forces from each
-    mode's constraint dynamics (``contact_forces``, world axes, z the ground normal). {} without contacts."""
-    normal, ratio = np.inf, 0.0
-    found = False
-    for seg in problem.segments:
-        mode = seg.node.dynamics if seg.node.has_control else None
-        forces_of = getattr(mode, "contact_forces", None)
-        if forces_of is None or not getattr(mode, "contact_frames", ()):
-            continue
-        planar = mode.contact_type == "planar_xz"
-        for X, U in zip(xs, us):
-            for k in range(seg.lo, seg.hi):
-                if not (np.all(np.isfinite(X[k])) and np.all(np.isfinite(U[k]))):
-                    continue
-                f = forces_of(X[k], U[k])
-                f_n = f[:, 1] if planar else f[:, 2]
-                f_t = np.abs(f[:, 0]) if planar else np.hypot(f[:, 0], f[:, 1])
-                found = True
-                normal = min(normal, float(f_n.min()))
-                push = f_n > 0
-                if push.any():
-                    ratio = max(ratio, float(np.max(f_t[push] / (friction * f_n[push]))))
-    return {"min_normal_force": normal, "max_friction_ratio": ratio} if found else {}
+    |f_t| / (μ f_n) over the contacts that push (above 1: the contact would slide). Contact forces from
+    :func:`rh_ddp.contact_forces.forces_along` (world axes, z the ground normal; a diverged rollout's nodes from
+    where it diverged are left out). {} without contacts."""
+    forces, in_contact = forces_along(problem, xs, us)
+    f = forces[in_contact]  # (contacts over every rollout and node, 3)
+    if not len(f):
+        return {}
+    f_n, f_t = f[:, 2], np.hypot(f[:, 0], f[:, 1])  # planar contacts: f_y = 0, so |f_t| = |f_x|
+    push = f_n > 0
+    ratio = float(np.max(f_t[push] / (friction * f_n[push]))) if push.any() else 0.0
+    return {"min_normal_force": float(f_n.min()), "max_friction_ratio": ratio}
 
 
 def _max_torque_ratio(us: np.ndarray, bounds) -> float:
@@ -235,9 +245,11 @@ def _max_torque_ratio(us: np.ndarray, bounds) -> float:
     return float(ratio.max()) if ratio.size else 0.0
 
 
-def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False) -> dict:
+def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False, forces: bool = False) -> dict:
     """Solve the config at ``config_path`` with HS-DDP and RH-DDP, evaluate both over D, write the result file
-    ``out_path`` (and the animation ``html`` if given) and return the JSON-ready report.
+    ``out_path`` (and the animation ``html`` if given, with the contact forces as arrows if ``forces``) and return
+    the JSON-ready report. The result file holds the contact forces of the animated rollouts
+    (:func:`animated_forces`) whenever the robot has contacts.
 
     Everything is validated before solving (the config, the robot, the output paths); a bad input raises an
     :class:`~rh_ddp.errors.RhDdpError` with one sentence and writes nothing.
@@ -246,6 +258,9 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     html_path = _check_html(html, out, force)
     check_distinct({"the config": Path(config_path), "the result file": out, "the HTML file": html_path})
     config = load_config(config_path)
+    if forces and html_path is not None and not contact_frames(config.problem):
+        raise ResultFileError(f"{config_path} plans a robot without contacts: there are no contact forces to draw "
+                              f"(leave out --forces).")
     t0 = time.perf_counter()
     results = solve_config(config, verbose)
     ds, evals, records = evaluate_results(config, results)
@@ -284,14 +299,16 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
         "report": report,
     }
     report["figures_skipped"] = {}
+    record = animated_forces(problem, results)
     with StagedOutputs() as outputs:  # the result file and the animation are published together, or neither
-        save_plan_results(out, results, metadata, force=force, outputs=outputs)
+        save_plan_results(out, results, metadata, force=force, outputs=outputs, contact_forces=record)
         if html_path is not None:
             from .viz import meshcat as viz
 
             def animation():
                 vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
-                                          title=f"{config.robot_label}: closed loop under each impact disturbance d")
+                                          title=f"{config.robot_label}: closed loop under each impact disturbance d",
+                                          contact_forces=record if forces else None)
                 return viz.write_html(html_path, vis, title=f"rh-ddp plan: {config.robot_label}", force=force,
                                       outputs=outputs)
 
@@ -302,12 +319,13 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
 
 
 # -- show ----------------------------------------------------------------------------------------------------------
-def show(result_path, html=None, live: bool = False, force: bool = False) -> dict:
+def show(result_path, html=None, live: bool = False, force: bool = False, forces: bool = False) -> dict:
     """Animate a result written by :func:`plan`: rebuild the problem from the stored config, roll both stored
     policies out in closed loop under d = 0 and every vertex of D, and draw them with :mod:`rh_ddp.viz.meshcat`.
 
     ``html``: write the self-contained animation there (an existing file is kept unless ``force``, as for every
-    file rh-ddp writes). ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks; prints the URL on stderr). Returns a
+    file rh-ddp writes). ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks; prints the URL on stderr).
+    ``forces``: draw the contact forces the file holds as arrows (ResultFileError if it holds none). Returns a
     JSON-ready report (with ``"html"`` when written).
     """
     result_path = Path(result_path)
@@ -337,10 +355,12 @@ def show(result_path, html=None, live: bool = False, force: bool = False) -> dic
             raise ResultFileError(
                 f"{result_path}: member {prefix}vertices of the {method} result has disturbances of dimension "
                 f"{result.vertices.shape[1]}, but the problem its stored config builds now has nd = {nd}.")
+    record = _stored_forces(result_path, problem) if forces else None
     from .viz import meshcat as viz
 
     vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
-                              title=f"{config.robot_label}: closed loop under each impact disturbance d")
+                              title=f"{config.robot_label}: closed loop under each impact disturbance d",
+                              contact_forces=record)
     D = problem.disturbance_set
     report = {
         "result": str(result_path),
@@ -354,6 +374,25 @@ def show(result_path, html=None, live: bool = False, force: bool = False) -> dic
     if live:
         viz.serve(vis)
     return report
+
+
+def _stored_forces(result_path: Path, problem) -> ContactForceRecord:
+    """The contact forces of a plan result file (:func:`rh_ddp.io.load_contact_forces` checked the file), checked
+    against the problem its stored config builds now: the same contact frames and the same animated cases."""
+    record = load_contact_forces(result_path)
+    if record is None:
+        raise ResultFileError(f"{result_path} holds no contact forces (its robot has no contacts, or it was "
+                              f"written before result files held them): show it without --forces.")
+    frames = contact_frames(problem)
+    if record.frames != frames:
+        raise ResultFileError(f"{result_path}: member metadata_json stores contact forces of the frames "
+                              f"{record.frames}, but the problem its stored config builds now has contacts at {frames}.")
+    cases = animated_disturbances(problem)
+    if record.cases.shape != cases.shape or not np.allclose(record.cases, cases, rtol=0, atol=1e-12):
+        raise ResultFileError(f"{result_path}: member metadata_json stores contact forces of {len(record.cases)} "
+                              f"cases that are not the {len(cases)} cases (d = 0 and the vertices of D) the problem its "
+                              f"stored config builds now animates.")
+    return record
 
 
 # -- the text report -----------------------------------------------------------------------------------------------

@@ -34,18 +34,39 @@ def chromium_or_skip() -> str:
     return path
 
 
+#: Headless Chromium here sometimes never writes its screenshot and hangs (on a loaded 2-core machine, about one run
+#: in two at worst, whatever the page): a run that has not finished in this many seconds is stopped, with every
+#: process it started, and tried again, up to SCREENSHOT_ATTEMPTS times.
+SCREENSHOT_SECONDS = 60
+SCREENSHOT_ATTEMPTS = 4
+
+
 def screenshot(chromium: str, html: Path, fragment: str = "", budget_ms: int = 500,
                window: tuple[int, int] = (960, 540)) -> np.ndarray:
     """Render ``html`` headless and return the picture as an (h, w, 3) int array."""
+    import signal
+
     from PIL import Image
 
-    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:  # Chromium's helpers may outlive it
-        png = Path(profile) / "shot.png"
-        subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}/user",
-                        f"--window-size={window[0]},{window[1]}", f"--screenshot={png}",
-                        f"--virtual-time-budget={budget_ms}", html.resolve().as_uri() + fragment],
-                       check=True, timeout=120, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        return np.asarray(Image.open(png).convert("RGB")).astype(int)
+    for _ in range(SCREENSHOT_ATTEMPTS):
+        with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:  # Chromium's helpers may outlive it
+            png = Path(profile) / "shot.png"
+            run = subprocess.Popen([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}/user",
+                                    f"--window-size={window[0]},{window[1]}", f"--screenshot={png}",
+                                    f"--virtual-time-budget={budget_ms}", html.resolve().as_uri() + fragment],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+            try:
+                code = run.wait(timeout=SCREENSHOT_SECONDS)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(run.pid, signal.SIGKILL)  # the renderer and GPU processes too
+                run.wait()
+                continue
+            if code != 0:
+                raise subprocess.CalledProcessError(code, chromium)
+            return np.asarray(Image.open(png).convert("RGB")).astype(int)
+    pytest.fail(f"headless Chromium did not render {html.name} in {SCREENSHOT_ATTEMPTS} attempts of "
+                f"{SCREENSHOT_SECONDS} s")
 
 
 class Page:
