@@ -546,10 +546,9 @@ def _skew(w: np.ndarray) -> np.ndarray:
 def _solve_or_nan(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A⁻¹B, or NaN where A is exactly singular (a KKT system at a kinematic singularity): the rollout then reports
     the node, as it does for any non-finite model output."""
-    try:
-        return np.linalg.solve(A, B)
-    except np.linalg.LinAlgError:
-        return np.full(np.broadcast_shapes(B.shape), np.nan)
+    from scipy.linalg.lapack import dgesv  # here: importing scipy.linalg costs 0.3 s, a lookup after that 1 µs
+    x, info = dgesv(A, B)[2:]  # LAPACK's LU solve, as np.linalg.solve, at a fraction of its call overhead
+    return x if info == 0 else np.full(B.shape, np.nan)
 
 
 #: A contact row whose component independent of the rows already kept is smaller than this (relative to the largest
@@ -631,17 +630,27 @@ class _PointContactRows:
 
     Any Pinocchio model, fixed or floating base, any frames; q-derivatives in tangent coordinates.
 
-    The KKT systems are assembled from Pinocchio quantities (``crba``, ``nonLinearEffects``, frame Jacobians and
-    classical accelerations) and solved densely; their derivatives follow by the implicit-function theorem on the
-    residuals (as ``tests/reference_walker.py`` does for the walker's two feet), with
+    The KKT systems are assembled from Pinocchio quantities (frame Jacobians and classical accelerations,
+    ``pin.forwardDynamics`` for the forward solve, the mass matrix that ``computeRNEADerivatives`` leaves) and
+    solved densely; their derivatives follow by the implicit-function theorem on the residuals (as
+    ``tests/reference_walker.py`` does for the walker's two feet), with
 
     - ∂(RNEA − Jᵀλ): ``pin.computeRNEADerivatives`` with each λ_i as an external force on its frame's parent joint
       in that joint's frame (Pinocchio holds it constant there), plus the term that keeps λ_i fixed in world axes
       while the joint rotates, J_jointᵀ [[F]× J_ω; [r]×[F]× J_ω] for F = Rᵀλ_i and r the point in the joint frame;
-    - ∂ of the point's world velocity and classical acceleration: ``pin.getFrameVelocityDerivatives`` and
-      ``pin.getFrameAccelerationDerivatives`` in the LOCAL frame, c = a + ω × ν, rotated to world axes
-      (∂(R y)/∂q = R (∂y/∂q − [y]× J_ω)). Pinocchio 4.1's LOCAL_WORLD_ALIGNED variants are not the plain partials
-      of the world-aligned point velocity, hence the LOCAL route.
+    - ∂ of the point's world velocity and classical acceleration: ``pin.getFrameAccelerationDerivatives`` in the
+      LOCAL frame (which also gives the velocity's q-partial, and the LOCAL frame Jacobian as ∂a/∂v̇ = ∂ν/∂v),
+      c = a + ω × ν, rotated to world axes (∂(R y)/∂q = R (∂y/∂q − [y]× J_ω)). Pinocchio 4.1's
+      LOCAL_WORLD_ALIGNED variants are not the plain partials of the world-aligned point velocity, hence the LOCAL
+      route.
+
+    Speed (issue 16): this runs at every node of every rollout and backward pass, on robots with a handful of
+    joints, so the cost is the number of Python-level calls, not the arithmetic. One
+    ``computeRNEADerivatives`` call leaves in ``data`` everything the derivatives read (the kinematics at
+    (q, v, v̇), their derivatives, the joint Jacobians and the symmetric mass matrix), so nothing else is
+    recomputed; the external forces live in one vector per instance; the right-hand sides are filled in place;
+    the small dense solves call LAPACK's ``dgesv`` directly (what ``np.linalg.solve`` calls, without its
+    overhead).
     """
 
     def __init__(self, model: pin.Model, frames: Sequence[str], axes: Sequence[int] = tuple(_XZ),
@@ -652,6 +661,13 @@ class _PointContactRows:
         self.fids = [frame_id(model, f) for f in self.frames]
         self.axes = list(axes)
         self.adaptive = adaptive  # choose the rows at each configuration (else keep every candidate row)
+        self._parents = [model.frames[f].parentJoint for f in self.fids]
+        self._points = [model.frames[f].placement.translation.copy() for f in self.fids]  # in the parent's frame
+        self._fext = pin.StdVec_Force()
+        for _ in range(model.njoints):
+            self._fext.append(pin.Force.Zero())
+        self._local_forces = [np.zeros(3) for _ in self.fids]
+        self._zero = np.zeros(model.nv)
         self._set_rows([list(self.axes) for _ in self.fids])
 
     def _set_rows(self, rows) -> None:
@@ -659,6 +675,8 @@ class _PointContactRows:
         self.nc = sum(len(r) for r in rows)
         self.offsets = np.cumsum([0] + [len(r) for r in rows])
         self._flat = np.array([3 * i + a for i, r in enumerate(rows) for a in r], dtype=int)
+        self._blocks = [(f, r, int(lo), int(hi)) for f, r, lo, hi in
+                        zip(self.fids, self.rows, self.offsets[:-1], self.offsets[1:]) if r]
 
     def select(self, points) -> np.ndarray:
         """The kept rows of world points (n_frames, 3), stacked: (n_c,)."""
@@ -666,96 +684,70 @@ class _PointContactRows:
 
     def full_forces(self, lam) -> np.ndarray:
         """(n_frames, 3): the stacked forces λ (n_c,) as world force vectors, zero along the dropped rows."""
-        out = np.zeros((len(self.fids), 3))
-        for i, r in enumerate(self.rows):
-            out[i, r] = lam[self.offsets[i]:self.offsets[i + 1]]
-        return out
+        out = np.zeros(3 * len(self.fids))
+        out[self._flat] = lam
+        return out.reshape(-1, 3)
 
-    # kinematics
+    # kinematics: each reads what the last Pinocchio call left in data
     def _kept_jacobian(self) -> np.ndarray:
-        """Choose the rows kept at the configuration in data (after computeJointJacobians and the frame placements)
-        and return their stacked world Jacobian (n_c, nv)."""
+        """Choose the rows kept at the configuration in data (after the joint Jacobians) and return their stacked
+        world Jacobian (n_c, nv); updates the frame placements."""
         model, data = self.model, self.data
-        full = [pin.getFrameJacobian(model, data, f, LWA)[:3] for f in self.fids]
+        full = [pin.getFrameJacobian(model, data, f, LWA) for f in self.fids]  # also places each frame (oMf)
         if self.adaptive:
-            self._set_rows(_greedy_independent_rows(full, self.axes))
-        if not self.nc:
-            return np.zeros((0, model.nv))
-        return np.vstack([J[r] for J, r in zip(full, self.rows)])
+            self._set_rows(_greedy_independent_rows([J[:3] for J in full], self.axes))
+        J = np.empty((self.nc, model.nv))
+        for Jf, r, lo, hi in zip(full, self.rows, self.offsets[:-1], self.offsets[1:]):
+            J[lo:hi] = Jf[r]
+        return J
 
     def jacobian(self, q) -> np.ndarray:
         """(n_c, nv): the kept rows of the stacked world point Jacobians (chosen at q); leaves q's kinematics in data."""
-        model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
+        pin.computeJointJacobians(self.model, self.data, q)
         return self._kept_jacobian()
 
-    def drift(self, q, v):
-        """(J, J̇ v, p): the Jacobian (rows chosen at q), the points' classical accelerations at v̇ = 0, their
-        positions."""
+    def _point_derivatives(self):
+        """(vel_dq, acc_dq, acc_dv), each (n_c, nv): ∂ of the kept rows of the world point velocities J v and
+        classical accelerations J a + J̇ v, from data after ``computeRNEADerivatives`` or
+        ``computeForwardKinematicsDerivatives`` at (q, v, a) and the frame placements."""
         model, data = self.model, self.data
-        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        J = self._kept_jacobian()
-        if not self.nc:
-            return J, np.zeros(0), np.zeros(0)
-        Jdot_v = self.select([pin.getFrameClassicalAcceleration(model, data, f, LWA).linear for f in self.fids])
-        p = self.select([data.oMf[f].translation for f in self.fids])
-        return J, Jdot_v, p
-
-    def motion_derivatives(self, q, v, a):
-        """∂ of the kept rows of the world point velocities J v and classical accelerations J a + J̇ v:
-        (vel_dq, vel_dv, acc_dq, acc_dv), each (n_c, nv)."""
-        model, data = self.model, self.data
-        pin.forwardKinematics(model, data, q, v, a)
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        pin.computeForwardKinematicsDerivatives(model, data, q, v, a)
-        out = [[], [], [], []]
-        for f, r in zip(self.fids, self.rows):
-            rotation = data.oMf[f].rotation.copy()
-            J_angular = pin.getFrameJacobian(model, data, f, LOCAL)[3:].copy()
+        out = np.empty((3, self.nc, model.nv))
+        for f, r, lo, hi in self._blocks:
+            rotation = data.oMf[f].rotation[r]
+            v_dq, a_dq, a_dv, J_local = pin.getFrameAccelerationDerivatives(model, data, f, LOCAL)
             twist = pin.getFrameVelocity(model, data, f, LOCAL)
-            lin_vel, ang_vel = twist.linear.copy(), twist.angular.copy()
-            lin_acc = pin.getFrameAcceleration(model, data, f, LOCAL).linear.copy()
-            classical = lin_acc + np.cross(ang_vel, lin_vel)
-            v_dq, v_dv = (m.copy() for m in pin.getFrameVelocityDerivatives(model, data, f, LOCAL))
-            _, a_dq, a_dv, _ = (m.copy() for m in pin.getFrameAccelerationDerivatives(model, data, f, LOCAL))
-            c_dq = a_dq[:3] + _skew(ang_vel) @ v_dq[:3] - _skew(lin_vel) @ v_dq[3:]
-            c_dv = a_dv[:3] + _skew(ang_vel) @ v_dv[:3] - _skew(lin_vel) @ v_dv[3:]
-            out[0].append((rotation @ (v_dq[:3] - _skew(lin_vel) @ J_angular))[r])
-            out[1].append((rotation @ v_dv[:3])[r])
-            out[2].append((rotation @ (c_dq - _skew(classical) @ J_angular))[r])
-            out[3].append((rotation @ c_dv)[r])
-        nv = model.nv
-        return tuple(np.vstack(o) if o else np.zeros((0, nv)) for o in out)
+            skew_nu, skew_omega = _skew(twist.linear), _skew(twist.angular)
+            classical = pin.getFrameAcceleration(model, data, f, LOCAL).linear + skew_omega @ twist.linear
+            J_angular = J_local[3:]
+            c_dq = a_dq[:3] + skew_omega @ v_dq[:3] - skew_nu @ v_dq[3:]
+            c_dv = a_dv[:3] + skew_omega @ J_local[:3] - skew_nu @ J_angular  # ∂ν/∂v = J_local
+            out[0, lo:hi] = rotation @ (v_dq[:3] - skew_nu @ J_angular)
+            out[1, lo:hi] = rotation @ (c_dq - _skew(classical) @ J_angular)
+            out[2, lo:hi] = rotation @ c_dv
+        return out[0], out[1], out[2]
 
-    def velocity_dq(self, q, w) -> np.ndarray:
-        """∂(J(q) w)/∂q (n_c, nv) at fixed w."""
-        return self.motion_derivatives(q, w, np.zeros(self.model.nv))[0]
+    def _external_forces(self, lam):
+        """The stacked world forces λ (kept rows) as Pinocchio external forces on the parent joints, in their
+        frames at the placements in data (held in one vector per instance)."""
+        data, fext = self.data, self._fext
+        for joint in self._parents:
+            fext[joint] = pin.Force.Zero()
+        for i, (joint, r, world_force) in enumerate(zip(self._parents, self._points, self.full_forces(lam))):
+            F = data.oMi[joint].rotation.T @ world_force
+            self._local_forces[i] = F
+            fext[joint] = fext[joint] + pin.Force(F, _skew(r) @ F)
+        return fext
 
-    def world_forces(self, q, lam):
-        """(fext, rotation term): the stacked world forces λ (kept rows) as Pinocchio external forces (joint frames) and
-        the extra −∂(Jᵀλ)/∂q that Pinocchio's derivatives miss, Σ_i J_jointᵀ ∂f_i,local/∂q (nv, nv)."""
+    def _rotation_term(self) -> np.ndarray:
+        """The −∂(Jᵀλ)/∂q that Pinocchio's RNEA derivatives miss for the forces of the last
+        :meth:`_external_forces`, Σ_i J_jointᵀ ∂f_i,local/∂q (nv, nv), from the joint Jacobians in data."""
         model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
-        forces = [pin.Force.Zero() for _ in range(model.njoints)]
         term = np.zeros((model.nv, model.nv))
-        for f, world_force in zip(self.fids, self.full_forces(lam)):
-            frame = model.frames[f]
-            joint = frame.parentJoint
-            rotation = data.oMi[joint].rotation
-            r = frame.placement.translation
-            F = rotation.T @ world_force
-            forces[joint] = forces[joint] + pin.Force(F, np.cross(r, F))
+        for joint, r, F in zip(self._parents, self._points, self._local_forces):
             J_local = pin.getJointJacobian(model, data, joint, LOCAL)
             dF = _skew(F) @ J_local[3:]  # ∂(Rᵀλ)/∂q_k = −ω_k × F = [F]× ω_k
-            term += J_local.T @ np.vstack([dF, _skew(r) @ dF])
-        fext = pin.StdVec_Force()
-        for force in forces:
-            fext.append(force)
-        return fext, term
+            term += J_local[:3].T @ dF + J_local[3:].T @ (_skew(r) @ dF)
+        return term
 
     def _kkt(self, M, J) -> np.ndarray:
         nv, nc = self.model.nv, self.nc
@@ -766,14 +758,20 @@ class _PointContactRows:
     # dynamics: M v̇ − Jᵀλ = τ − h, J v̇ = −γ
     def forward(self, q, v, tau, Kp: float, Kd: float, anchors):
         """(v̇, λ, J) with γ = J̇ v + K_d J v + K_p (p − anchors) on the kept rows (``anchors``: world points
-        (n_frames, 3); no position term when None); ``pin.forwardDynamics`` on them (``pin.aba`` without any)."""
+        (n_frames, 3); no position term when None); ``pin.forwardDynamics`` on them (``pin.aba`` without any).
+        Leaves q's placements in data."""
         model, data = self.model, self.data
-        J, Jdot_v, p = self.drift(q, v)
+        pin.forwardKinematics(model, data, q, v, self._zero)
+        pin.computeJointJacobians(model, data)  # at the placements just computed
+        J = self._kept_jacobian()
         if not self.nc:
             return pin.aba(model, data, q, v, tau).copy(), np.zeros(0), J
-        gamma = Jdot_v + Kd * (J @ v)
-        if anchors is not None:
-            gamma = gamma + Kp * (p - self.select(anchors))
+        gamma = Kd * (J @ v)
+        target = None if anchors is None else self.select(anchors)
+        for f, r, lo, hi in self._blocks:
+            gamma[lo:hi] += pin.getFrameClassicalAcceleration(model, data, f, LWA).linear[r]
+            if target is not None:
+                gamma[lo:hi] += Kp * (data.oMf[f].translation[r] - target[lo:hi])
         a = pin.forwardDynamics(model, data, q, v, tau, J, gamma).copy()
         return a, data.lambda_c.copy(), J
 
@@ -781,25 +779,30 @@ class _PointContactRows:
         """(v̇, λ, ∂v̇/∂q, ∂v̇/∂v, ∂v̇/∂τ) by the implicit-function theorem on the KKT residuals
         R1 = RNEA(q, v, v̇) − Jᵀλ − τ and R2 = a_c(q, v, v̇) + K_d J v + K_p (p − a); with ``forces``, λ's
         derivatives (∂λ/∂q, ∂λ/∂v, ∂λ/∂τ) instead of v̇'s (the other rows of the same solve)."""
-        nv = self.model.nv
+        model, data, nv, = self.model, self.data, self.model.nv
         a, lam, J = self.forward(q, v, tau, Kp, Kd, anchors)
-        kkt = self._kkt(_mass_matrix(self.model, self.data, q), J)
-        fext, rotation_term = self.world_forces(q, lam)
-        dtau_dq, dtau_dv, _ = (m.copy() for m in pin.computeRNEADerivatives(self.model, self.data, q, v, a, fext))
-        vel_dq, _, acc_dq, acc_dv = self.motion_derivatives(q, v, a)
+        nc = self.nc
+        fext = self._external_forces(lam)
+        dtau_dq, dtau_dv, M = pin.computeRNEADerivatives(model, data, q, v, a, fext)
+        pin.updateFramePlacements(model, data)
+        kkt = self._kkt(M, J)
+        rhs = np.zeros((nv + nc, 3 * nv))
+        rhs[:nv, :nv] = self._rotation_term() - dtau_dq
+        rhs[:nv, nv:2 * nv] = -dtau_dv
+        rhs[np.arange(nv), 2 * nv + np.arange(nv)] = 1.0
+        vel_dq, acc_dq, acc_dv = self._point_derivatives()
         R2_q = acc_dq + Kd * vel_dq + (Kp * J if anchors is not None else 0.0)
-        R2_v = acc_dv + Kd * J
-        rhs = -np.block([[dtau_dq - rotation_term, dtau_dv, -np.eye(nv)],
-                         [R2_q, R2_v, np.zeros((self.nc, nv))]])
+        rhs[nv:, :nv] = -R2_q
+        rhs[nv:, nv:2 * nv] = -(acc_dv + Kd * J)
         sol = _solve_or_nan(kkt, rhs)[nv:] if forces else _solve_or_nan(kkt, rhs)[:nv]
         return a, lam, sol[:, :nv], sol[:, nv:2 * nv], sol[:, 2 * nv:]
 
     # rigid impact: M (v̂ − v⁻) − JᵀΛ = 0, J v̂ = 0
     def impulse(self, q, v, derivatives: bool = True):
         """(v̂, ∂v̂/∂q at fixed v⁻ (None without ``derivatives``), Π = ∂v̂/∂v⁻, Λ)."""
-        model, nv = self.model, self.model.nv
+        model, data, nv = self.model, self.data, self.model.nv
         J = self.jacobian(q)
-        M = _mass_matrix(model, self.data, q)
+        M = _mass_matrix(model, data, q)
         kkt = self._kkt(M, J)
         rhs = np.zeros((nv + self.nc, nv + 1))
         rhs[:nv, 0], rhs[:nv, 1:] = M @ v, M
@@ -807,11 +810,13 @@ class _PointContactRows:
         v_hat, impulse, Pi = sol[:nv, 0], sol[nv:, 0], sol[:nv, 1:]
         if not derivatives:
             return v_hat, None, Pi, impulse
-        fext, rotation_term = self.world_forces(q, impulse)
-        dtau_dq = pin.computeRNEADerivatives(model, self.data, q, np.zeros(nv), v_hat - v, fext)[0].copy()
+        fext = self._external_forces(impulse)
+        dtau_dq = pin.computeRNEADerivatives(model, data, q, self._zero, v_hat - v, fext)[0]
         dgravity_dq = pin.computeGeneralizedGravityDerivatives(model, self.gravity_data, q)
-        S1_q = dtau_dq - dgravity_dq - rotation_term
-        S2_q = self.velocity_dq(q, v_hat)
+        S1_q = dtau_dq - dgravity_dq - self._rotation_term()
+        pin.computeForwardKinematicsDerivatives(model, data, q, v_hat, self._zero)  # ∂(J(q) v̂)/∂q at fixed v̂
+        pin.updateFramePlacements(model, data)
+        S2_q = self._point_derivatives()[0]
         v_hat_q = _solve_or_nan(kkt, -np.vstack([S1_q, S2_q]))[:nv]
         return v_hat, v_hat_q, Pi, impulse
 
