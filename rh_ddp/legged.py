@@ -539,9 +539,6 @@ def _as_planar_anchor(value, name: str) -> np.ndarray:
     raise ShapeError(f"{name} must be an (x, z) point, a world point (x, y, z) or a pin.SE3, got shape {arr.shape}.")
 
 
-def _skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
 
 def _solve_or_nan(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A⁻¹B, or NaN where A is exactly singular (a KKT system at a kinematic singularity): the rollout then reports
@@ -662,12 +659,13 @@ class _PointContactRows:
         self.axes = list(axes)
         self.adaptive = adaptive  # choose the rows at each configuration (else keep every candidate row)
         self._parents = [model.frames[f].parentJoint for f in self.fids]
-        self._points = [model.frames[f].placement.translation.copy() for f in self.fids]  # in the parent's frame
+        # [r]× of each point r in its parent joint's frame
+        self._point_skews = [pin.skew(model.frames[f].placement.translation) for f in self.fids]
         self._fext = pin.StdVec_Force()
         for _ in range(model.njoints):
             self._fext.append(pin.Force.Zero())
-        self._local_forces = [np.zeros(3) for _ in self.fids]
-        self._zero = np.zeros(model.nv)
+        self._local_forces = np.zeros((len(self.fids), 3))
+        self._zero, self._eye = np.zeros(model.nv), np.eye(model.nv)
         self._set_rows([list(self.axes) for _ in self.fids])
 
     def _set_rows(self, rows) -> None:
@@ -675,8 +673,11 @@ class _PointContactRows:
         self.nc = sum(len(r) for r in rows)
         self.offsets = np.cumsum([0] + [len(r) for r in rows])
         self._flat = np.array([3 * i + a for i, r in enumerate(rows) for a in r], dtype=int)
-        self._blocks = [(f, r, int(lo), int(hi)) for f, r, lo, hi in
-                        zip(self.fids, self.rows, self.offsets[:-1], self.offsets[1:]) if r]
+        # each frame's kept rows as a slice (a sorted subset of (0, 1, 2) is an arithmetic progression): basic
+        # indexing, a fraction of the cost of a list index
+        self._slices = [slice(r[0], r[-1] + 1, r[1] - r[0] if len(r) > 1 else 1) if r else slice(0, 0) for r in rows]
+        self._blocks = [(f, sl, int(lo), int(hi)) for f, sl, lo, hi in
+                        zip(self.fids, self._slices, self.offsets[:-1], self.offsets[1:]) if hi > lo]
 
     def select(self, points) -> np.ndarray:
         """The kept rows of world points (n_frames, 3), stacked: (n_c,)."""
@@ -691,14 +692,14 @@ class _PointContactRows:
     # kinematics: each reads what the last Pinocchio call left in data
     def _kept_jacobian(self) -> np.ndarray:
         """Choose the rows kept at the configuration in data (after the joint Jacobians) and return their stacked
-        world Jacobian (n_c, nv); updates the frame placements."""
+        world Jacobian (n_c, nv)."""
         model, data = self.model, self.data
-        full = [pin.getFrameJacobian(model, data, f, LWA) for f in self.fids]  # also places each frame (oMf)
+        full = [pin.getFrameJacobian(model, data, f, LWA) for f in self.fids]
         if self.adaptive:
             self._set_rows(_greedy_independent_rows([J[:3] for J in full], self.axes))
         J = np.empty((self.nc, model.nv))
-        for Jf, r, lo, hi in zip(full, self.rows, self.offsets[:-1], self.offsets[1:]):
-            J[lo:hi] = Jf[r]
+        for Jf, sl, lo, hi in zip(full, self._slices, self.offsets[:-1], self.offsets[1:]):
+            J[lo:hi] = Jf[sl]
         return J
 
     def jacobian(self, q) -> np.ndarray:
@@ -709,20 +710,20 @@ class _PointContactRows:
     def _point_derivatives(self):
         """(vel_dq, acc_dq, acc_dv), each (n_c, nv): ∂ of the kept rows of the world point velocities J v and
         classical accelerations J a + J̇ v, from data after ``computeRNEADerivatives`` or
-        ``computeForwardKinematicsDerivatives`` at (q, v, a) and the frame placements."""
+        ``computeForwardKinematicsDerivatives`` at (q, v, a)."""
         model, data = self.model, self.data
         out = np.empty((3, self.nc, model.nv))
-        for f, r, lo, hi in self._blocks:
-            rotation = data.oMf[f].rotation[r]
+        for f, rows, lo, hi in self._blocks:
+            rotation = pin.updateFramePlacement(model, data, f).rotation[rows]  # (reading data.oMf costs more)
             v_dq, a_dq, a_dv, J_local = pin.getFrameAccelerationDerivatives(model, data, f, LOCAL)
             twist = pin.getFrameVelocity(model, data, f, LOCAL)
-            skew_nu, skew_omega = _skew(twist.linear), _skew(twist.angular)
+            skew_nu, skew_omega = pin.skew(twist.linear), pin.skew(twist.angular)
             classical = pin.getFrameAcceleration(model, data, f, LOCAL).linear + skew_omega @ twist.linear
             J_angular = J_local[3:]
             c_dq = a_dq[:3] + skew_omega @ v_dq[:3] - skew_nu @ v_dq[3:]
             c_dv = a_dv[:3] + skew_omega @ J_local[:3] - skew_nu @ J_angular  # ∂ν/∂v = J_local
             out[0, lo:hi] = rotation @ (v_dq[:3] - skew_nu @ J_angular)
-            out[1, lo:hi] = rotation @ (c_dq - _skew(classical) @ J_angular)
+            out[1, lo:hi] = rotation @ (c_dq - pin.skew(classical) @ J_angular)
             out[2, lo:hi] = rotation @ c_dv
         return out[0], out[1], out[2]
 
@@ -732,10 +733,10 @@ class _PointContactRows:
         data, fext = self.data, self._fext
         for joint in self._parents:
             fext[joint] = pin.Force.Zero()
-        for i, (joint, r, world_force) in enumerate(zip(self._parents, self._points, self.full_forces(lam))):
-            F = data.oMi[joint].rotation.T @ world_force
-            self._local_forces[i] = F
-            fext[joint] = fext[joint] + pin.Force(F, _skew(r) @ F)
+        for i, (joint, skew_r, world_force) in enumerate(zip(self._parents, self._point_skews,
+                                                             self.full_forces(lam))):
+            F = self._local_forces[i] = data.oMi[joint].rotation.T @ world_force
+            fext[joint] = fext[joint] + pin.Force(F, skew_r @ F)
         return fext
 
     def _rotation_term(self) -> np.ndarray:
@@ -743,10 +744,10 @@ class _PointContactRows:
         :meth:`_external_forces`, Σ_i J_jointᵀ ∂f_i,local/∂q (nv, nv), from the joint Jacobians in data."""
         model, data = self.model, self.data
         term = np.zeros((model.nv, model.nv))
-        for joint, r, F in zip(self._parents, self._points, self._local_forces):
+        for joint, skew_r, F in zip(self._parents, self._point_skews, self._local_forces):
             J_local = pin.getJointJacobian(model, data, joint, LOCAL)
-            dF = _skew(F) @ J_local[3:]  # ∂(Rᵀλ)/∂q_k = −ω_k × F = [F]× ω_k
-            term += J_local[:3].T @ dF + J_local[3:].T @ (_skew(r) @ dF)
+            dF = pin.skew(F) @ J_local[3:]  # ∂(Rᵀλ)/∂q_k = −ω_k × F = [F]× ω_k
+            term += J_local[:3].T @ dF + J_local[3:].T @ (skew_r @ dF)
         return term
 
     def _kkt(self, M, J) -> np.ndarray:
@@ -768,10 +769,10 @@ class _PointContactRows:
             return pin.aba(model, data, q, v, tau).copy(), np.zeros(0), J
         gamma = Kd * (J @ v)
         target = None if anchors is None else self.select(anchors)
-        for f, r, lo, hi in self._blocks:
-            gamma[lo:hi] += pin.getFrameClassicalAcceleration(model, data, f, LWA).linear[r]
+        for f, rows, lo, hi in self._blocks:
+            gamma[lo:hi] += pin.getFrameClassicalAcceleration(model, data, f, LWA).linear[rows]
             if target is not None:
-                gamma[lo:hi] += Kp * (data.oMf[f].translation[r] - target[lo:hi])
+                gamma[lo:hi] += Kp * (pin.updateFramePlacement(model, data, f).translation[rows] - target[lo:hi])
         a = pin.forwardDynamics(model, data, q, v, tau, J, gamma).copy()
         return a, data.lambda_c.copy(), J
 
@@ -784,12 +785,11 @@ class _PointContactRows:
         nc = self.nc
         fext = self._external_forces(lam)
         dtau_dq, dtau_dv, M = pin.computeRNEADerivatives(model, data, q, v, a, fext)
-        pin.updateFramePlacements(model, data)
         kkt = self._kkt(M, J)
         rhs = np.zeros((nv + nc, 3 * nv))
         rhs[:nv, :nv] = self._rotation_term() - dtau_dq
         rhs[:nv, nv:2 * nv] = -dtau_dv
-        rhs[np.arange(nv), 2 * nv + np.arange(nv)] = 1.0
+        rhs[:nv, 2 * nv:] = self._eye
         vel_dq, acc_dq, acc_dv = self._point_derivatives()
         R2_q = acc_dq + Kd * vel_dq + (Kp * J if anchors is not None else 0.0)
         rhs[nv:, :nv] = -R2_q
@@ -815,7 +815,6 @@ class _PointContactRows:
         dgravity_dq = pin.computeGeneralizedGravityDerivatives(model, self.gravity_data, q)
         S1_q = dtau_dq - dgravity_dq - self._rotation_term()
         pin.computeForwardKinematicsDerivatives(model, data, q, v_hat, self._zero)  # ∂(J(q) v̂)/∂q at fixed v̂
-        pin.updateFramePlacements(model, data)
         S2_q = self._point_derivatives()[0]
         v_hat_q = _solve_or_nan(kkt, -np.vstack([S1_q, S2_q]))[:nv]
         return v_hat, v_hat_q, Pi, impulse
@@ -927,6 +926,7 @@ class ContactDynamics(DynamicsModel):
             raise ProblemDefinitionError(
                 "anchored 6-D contacts need reference_frame LOCAL (the default): in LOCAL_WORLD_ALIGNED Pinocchio "
                 "4.1's constraint-dynamics derivatives are wrong when a foot is off its anchor.")
+        self._diagonal = np.arange(model.nv)
         self._rows = _contact_rows(model, self.contact_frames, contact_type)
         if self._rows is not None:  # planar or redundant point contacts: our KKT on the kept rows
             self._anchor_points = None if self.anchors is None else np.array(
@@ -1036,8 +1036,11 @@ class ContactDynamics(DynamicsModel):
         _, a_q, a_v, a_u = self.acceleration_derivatives(q, v, u)
         dt, nv = self.dt, self.state.nv
         D0, D1 = pin.dIntegrate(self.model, q, dt * v)
-        f_x = np.block([[D0, dt * D1], [dt * a_q, np.eye(nv) + dt * a_v]])
-        f_u = np.vstack([np.zeros((nv, self.nu)), dt * a_u])
+        f_x = np.empty((2 * nv, 2 * nv))  # filled in place: np.block costs more than the rest of this method
+        f_x[:nv, :nv], f_x[:nv, nv:], f_x[nv:, :nv], f_x[nv:, nv:] = D0, dt * D1, dt * a_q, dt * a_v
+        f_x[nv + self._diagonal, nv + self._diagonal] += 1.0
+        f_u = np.zeros((2 * nv, self.nu))
+        f_u[nv:] = dt * a_u
         return f_x, f_u
 
 

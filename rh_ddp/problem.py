@@ -42,7 +42,7 @@ def as_finite_array(value, shape: tuple[int, ...] | None, name: str) -> np.ndarr
         if not ok:
             want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
             raise ShapeError(f"{name} must have shape {want}, got {arr.shape}.")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():  # the method: np.all's dispatch doubles the cost of this check
         raise ShapeError(f"{name} contains NaN or Inf.")
     return arr
 
