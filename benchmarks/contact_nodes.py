@@ -1,5 +1,6 @@
 """Per-node cost of the legged stage models, ``python -m benchmarks.contact_nodes``: µs for ``step`` and for
-``step`` + ``jacobians`` at one state, median of repeated batches.
+``step`` + ``jacobians`` at one state, the fastest of repeated batches (on a shared machine the minimum is what
+the code costs; other jobs only add to it).
 
 Cases: the two-link walker's stance mode (planar contact, :class:`rh_ddp.legged._PointContactRows`, the foot
 displaced from its anchor so that the Baumgarte position term is active), Solo8 on four feet (redundant point
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import time
 
 import numpy as np
@@ -48,7 +48,7 @@ def _per_call_us(fn, batch: int, repeats: int) -> float:
         for _ in range(batch):
             fn()
         samples.append((time.perf_counter() - t) / batch)
-    return 1e6 * statistics.median(samples)
+    return 1e6 * min(samples)
 
 
 def contact_node_benchmark(batch: int = 200, repeats: int = 15) -> dict:
