@@ -72,6 +72,8 @@ SLOW = [
     "tests/test_robust_model.py::test_the_nominal_weight_reaches_the_exact_weighted_minimax[x00-0.9]",
     "tests/test_robust_model.py::test_the_nominal_weight_reaches_the_exact_weighted_minimax[x02-0.97]",
     "tests/test_robust_model.py::test_one_trajectory_from_the_epigraph_holds_between_the_vertices_too",
+    # (headless Chromium: slow, and it can hang on a loaded machine)
+    "tests/test_contact_force_arrows.py::test_the_arrows_stand_up_from_the_feet_on_screen",
 ]
 
 # module -> (file, the tests that exercise it, fastest and broadest first (a file of tests/ or file::test), default
@@ -92,8 +94,9 @@ MODULES = {
     "solver": ("rh_ddp/solver.py", ["test_line_search", "test_mutants_line_search", "test_mutants_solver",
                                     "test_robust_update", "test_constraints", "test_model_failures"], 30),
     "kernels": ("rh_ddp/kernels.py", ["test_fast_path", "test_lse"], 6),
-    "scenario_tree": ("rh_ddp/scenario_tree.py", ["test_scenario_tree", "test_robust_model"], 30),
-    "io": ("rh_ddp/io.py", ["test_result_files", "test_outputs", "test_reliability",
+    "scenario_tree": ("rh_ddp/scenario_tree.py", ["test_mutants_scenario_tree", "test_scenario_tree", "test_robust_model"],
+                      30),
+    "io": ("rh_ddp/io.py", ["test_result_files", "test_outputs", "test_reliability", "test_contact_force_arrows",
                             "test_robust_model::test_an_epigraph_result_round_trips_through_a_result_file"], 30),
 }
 

@@ -51,3 +51,18 @@ def test_a_q_uu_indefinite_only_at_step_0_fails_the_tree_backward_pass_until_mu_
     assert out is not None
     Ks, kap, M = out
     assert np.all(np.isfinite(Ks)) and np.all(np.isfinite(kap)) and np.all(np.isfinite(M))
+
+
+def test_a_backward_pass_that_stays_indefinite_up_to_reg_max_ends_the_solve_at_once():
+    """Step 0 needs μ > 9.6; with reg_max = 5 no regularisation makes it definite: the solve fails at once, saying
+    so, with the warm start's rollout kept (a loop that went on after the failure would never end: the failed
+    backward pass does not count as an iteration)."""
+    from rh_ddp import SolverOptions, SolverStatus, solve
+
+    problem = _tree_with_a_concave_first_step()
+    result = solve(problem, options=SolverOptions(reg_max=5.0, max_iter=20))
+    assert result.status is SolverStatus.FAILED
+    assert result.message == "Q_uu stayed indefinite up to regularisation 5"
+    assert result.iterations == 0 and np.all(np.isfinite(result.xs))
+    # with room for μ, the same problem solves
+    assert solve(problem, options=SolverOptions(max_iter=20)).status is not SolverStatus.FAILED
