@@ -191,19 +191,26 @@ class MultibodyState:
         """The neutral configuration with zero velocity."""
         return np.concatenate([pin.neutral(self.model), np.zeros(self.nv)])
 
+    def _tangent_jacobian(self, D: np.ndarray, velocity: float) -> np.ndarray:
+        """[[D, 0], [0, velocity I]] (ndx, ndx): a map on q's tangent space beside ``velocity`` times the identity
+        on v (filled in place: np.block per call cost a tenth of a walker solve)."""
+        nv = self.nv
+        J = np.zeros((self.ndx, self.ndx))
+        J[:nv, :nv] = D
+        J[range(nv, 2 * nv), range(nv, 2 * nv)] = velocity
+        return J
+
     def Jintegrate(self, x: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(∂(x ⊕ dx)/∂x, ∂(x ⊕ dx)/∂dx) in tangent coordinates, each (ndx, ndx)."""
         q, dq = np.asarray(x, dtype=float)[:self.nq], np.asarray(dx, dtype=float)[:self.nv]
         D0, D1 = pin.dIntegrate(self.model, q, dq)
-        I, Z = np.eye(self.nv), np.zeros((self.nv, self.nv))
-        return np.block([[D0, Z], [Z, I]]), np.block([[D1, Z], [Z, I]])
+        return self._tangent_jacobian(D0, 1.0), self._tangent_jacobian(D1, 1.0)
 
     def Jdifference(self, x0: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(∂(x1 ⊖ x0)/∂x0, ∂(x1 ⊖ x0)/∂x1) in tangent coordinates, each (ndx, ndx)."""
         q0, q1 = np.asarray(x0, dtype=float)[:self.nq], np.asarray(x1, dtype=float)[:self.nq]
         D0, D1 = pin.dDifference(self.model, q0, q1)
-        I, Z = np.eye(self.nv), np.zeros((self.nv, self.nv))
-        return np.block([[D0, Z], [Z, -I]]), np.block([[D1, Z], [Z, I]])
+        return self._tangent_jacobian(D0, -1.0), self._tangent_jacobian(D1, 1.0)
 
     def split(self, x, name: str = "x") -> tuple[np.ndarray, np.ndarray]:
         x = as_finite_array(x, (self.nx,), name)
