@@ -88,8 +88,7 @@ def frame_positions_along(problem, xs: np.ndarray, frames) -> np.ndarray:
 
 
 def robot_weight(problem) -> float:
-    """m g (N) of the problem's robot: Pinocchio's total mass times the model's gravity."""
-    import pinocchio as pin
+    """m g (N) of the problem's robot (:func:`rh_ddp.legged.robot_weight` of its stance modes' model)."""
+    from .legged import robot_weight as weight_of
 
-    model = next(mode.model for _, mode in _stance_modes(problem))
-    return float(pin.computeTotalMass(model) * np.linalg.norm(model.gravity.linear))
+    return weight_of(next(mode.model for _, mode in _stance_modes(problem)))

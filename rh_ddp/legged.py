@@ -1444,7 +1444,7 @@ class ContactForcePenalty(RunningCost):
         C, c = contact_cone_rows(mode.contact_type, limits)
         n = len(mode.contact_frames)
         self.C, self.c = np.kron(np.eye(n), C), np.tile(c, n)
-        self.scale = float(pin.computeTotalMass(mode.model)) * float(np.linalg.norm(mode.model.gravity.linear))
+        self.scale = robot_weight(mode.model)
         self.weight = float(weight)
 
     def check_dimensions(self, nx: int, nu: int) -> None:
@@ -1558,6 +1558,12 @@ def _static_system(model: pin.Model, q, contact_frames: Sequence[str], actuation
     Js = [pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[:rows] for f in contact_frames]
     JT = np.hstack([J.T for J in Js]) if Js else np.zeros((model.nv, 0))
     return B, JT, g
+
+
+def robot_weight(model) -> float:
+    """m g (N): the model's total mass times the norm of its gravity (what the contacts carry at rest)."""
+    model = as_pin_model(model)
+    return float(pin.computeTotalMass(model)) * float(np.linalg.norm(model.gravity.linear))
 
 
 def static_torques(model: pin.Model, q, contact_frames: Sequence[str], actuation=None,

@@ -563,9 +563,7 @@ def _limits(doc: dict, source: str, robot: _Robot, contacts, x0, legged
     if limits.contact_forces and limits.min_normal_force > 0 and before and at_rest:
         # at rest on level ground the normal forces carry the weight and nothing more: k contacts each pushing at
         # least f_min need k f_min <= m g
-        import pinocchio as pin
-
-        weight = float(pin.computeTotalMass(model)) * float(np.linalg.norm(model.gravity.linear))
+        weight = legged.robot_weight(model)
         if len(before) * limits.min_normal_force > weight * (1.0 + 1e-9):
             table.fail(f"[limits] min_normal_force = {limits.min_normal_force:g} N: the {len(before)} contacts of the "
                        f"initial stance ({', '.join(before)}) each pushing that hard carry "
