@@ -16,7 +16,7 @@ from browser import chromium_or_skip, screenshot
 from test_cli import TINY_PLAN
 from test_control_limits import STANDING
 from test_meshcat_html import page_commands
-from test_result_files import _array, _drop, _members, _npy, _set, _with_inf, _with_nan, _write
+from test_result_files import _drop, _members, _set, _stored_config, _with_inf, _with_nan, _write
 
 from rh_ddp.cli import main
 from rh_ddp.config import parse_config
@@ -122,16 +122,6 @@ def test_the_forces_round_trip_bit_for_bit(walker, tmp_path):
     assert load_contact_forces(save_results(tmp_path / "none.npz", results, {})) is None  # none stored, none read
 
 
-def _metadata(edit):
-    def mutate(members):
-        import json
-
-        metadata = json.loads(str(_array(members, "metadata_json")))
-        edit(metadata)
-        members["metadata_json.npy"] = _npy(np.asarray(json.dumps(metadata)))
-    return mutate
-
-
 DAMAGE = [
     ("one case too many", _set("contact_forces", lambda a: np.concatenate([a, a[:1]])), "contact_forces",
      "not (cases, n, frames, 3) = (5, 10, 2, 3)"),
@@ -143,16 +133,16 @@ DAMAGE = [
     ("float32", _set("contact_forces", lambda a: a.astype(np.float32)), "contact_forces", "dtype float32"),
     ("object (a pickle)", _set("contact_forces", lambda a: a.astype(object)), "contact_forces", "dtype object"),
     ("missing beside its entry", _drop(HS + "contact_forces"), HS + "contact_forces", "is missing"),
-    ("no entry", _metadata(lambda m: m.pop("contact_forces")), "metadata_json", 'no "contact_forces" entry'),
-    ("a frame fewer", _metadata(lambda m: m["contact_forces"]["frames"].pop()), HS + "contact_forces",
+    ("no entry", _stored_config(lambda m: m.pop("contact_forces")), "metadata_json", 'no "contact_forces" entry'),
+    ("a frame fewer", _stored_config(lambda m: m["contact_forces"]["frames"].pop()), HS + "contact_forces",
      "(5, 10, 1, 3)"),
-    ("repeated frames", _metadata(lambda m: m["contact_forces"].update(frames=["a", "a"])), "metadata_json",
+    ("repeated frames", _stored_config(lambda m: m["contact_forces"].update(frames=["a", "a"])), "metadata_json",
      "distinct frame names"),
-    ("a case of another dimension", _metadata(lambda m: m["contact_forces"]["cases"][1].append(0.0)),
+    ("a case of another dimension", _stored_config(lambda m: m["contact_forces"]["cases"][1].append(0.0)),
      "metadata_json", "dimension nd = 2"),
-    ("a case not a number", _metadata(lambda m: m["contact_forces"]["cases"][1].__setitem__(0, "x")),
+    ("a case not a number", _stored_config(lambda m: m["contact_forces"]["cases"][1].__setitem__(0, "x")),
      "metadata_json", "finite disturbances"),
-    ("entry not an object", _metadata(lambda m: m.update(contact_forces=[1])), "metadata_json", "JSON list"),
+    ("entry not an object", _stored_config(lambda m: m.update(contact_forces=[1])), "metadata_json", "JSON list"),
 ]
 
 
@@ -175,7 +165,7 @@ def test_a_file_without_forces_still_loads_and_show_forces_says_so_in_one_senten
     members = _members(walker[0])  # as an rh-ddp from before stored them wrote it
     for name in ("contact_forces", HS + "contact_forces"):
         _drop(name)(members)
-    _metadata(lambda m: m.pop("contact_forces"))(members)
+    _stored_config(lambda m: m.pop("contact_forces"))(members)
     path = _write(tmp_path / "old.npz", members)
     assert load_contact_forces(path) is None and set(load_plan_results(path)[0]) == {"hs-ddp", "rh-ddp"}
     html = tmp_path / "old.html"

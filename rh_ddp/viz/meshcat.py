@@ -740,7 +740,11 @@ def display_trajectories(problem, results: Mapping[str, object], robot: RobotVis
     """Closed-loop rollouts of each result's policy under ``ds`` (default: d = 0 then the vertices of the
     problem's disturbance set), with the configuration after each reset mapped back through
     ``robot.relabel`` so that each drawn link stays the same physical link. Returns {method: {label: xs}}."""
-    ds, evaluations = _display_rollouts(problem, results, ds)
+    return _drawn_trajectories(problem, _display_rollouts(problem, results, ds)[1], robot)
+
+
+def _drawn_trajectories(problem, evaluations, robot: RobotVisual) -> dict[str, dict[str, np.ndarray]]:
+    """{method: {case label: xs}} of the evaluations' rollouts, relabelled for drawing (:func:`_relabelled`)."""
     return {method: {case_label(d): _relabelled(problem, xs, robot) for d, xs in zip(ev.ds, ev.xs)}
             for method, ev in evaluations.items()}
 
@@ -774,8 +778,7 @@ def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, d
     if contact_forces is not None and ds is None:
         ds = contact_forces.cases
     ds, evaluations = _display_rollouts(problem, results, ds)
-    trajectories = {method: {case_label(d): _relabelled(problem, xs, robot) for d, xs in zip(ev.ds, ev.xs)}
-                    for method, ev in evaluations.items()}
+    trajectories = _drawn_trajectories(problem, evaluations, robot)
     arrows = None
     if contact_forces is not None:
         arrows = {}
