@@ -25,7 +25,7 @@ from pathlib import Path
 
 from rh_ddp.errors import RhDdpError
 from rh_ddp.plan import plan
-from rh_ddp.solver import ROBUST_MODELS
+from rh_ddp.solver import POLICIES, ROBUST_MODELS
 
 ZOO = Path(__file__).resolve().parents[1] / "examples" / "zoo"
 METHODS = (("hs-ddp", "HS"), ("rh-ddp", "RH"))
@@ -76,24 +76,27 @@ def with_grid(text: str, grid: int) -> str:
 
 def robot_and_task(path: Path) -> tuple[str, str]:
     """(robot, task) from a zoo config's file name ``<robot>_<task>.toml``: the task is the last word (a robot's
-    name may hold underscores, "talos_legs")."""
+    name may hold underscores, "talos_legs"); a config from elsewhere is named by its file ("—" for the task)."""
+    if path.resolve().parent != ZOO.resolve():
+        return path.stem, "—"
     robot, _, task = path.stem.rpartition("_")
     return robot, task
 
 
 def plan_one(path: Path, grid: int | None, folder: Path, robust_model: str | None = None,
-             nominal_weight: float | None = None) -> dict:
+             nominal_weight: float | None = None, policy: str | None = None) -> dict:
     """{"config", "robot", "task", "report" or "error", "time_s"}: one config planned through rh_ddp.plan.plan.
-    With ``grid`` (``robust_model``, ``nominal_weight``) the config is planned from a copy in ``folder`` with that
+    With ``grid`` (``robust_model``, ``nominal_weight``, ``policy``) the config is planned from a copy in ``folder`` with that
     grid (``[solver.rh]`` key; the zoo's configs name their robots, so no relative path breaks)."""
     robot, task = robot_and_task(path)
     row = {"config": str(path), "robot": robot, "task": task}
     source = path
-    if grid is not None or robust_model is not None or nominal_weight is not None:
+    if grid is not None or robust_model is not None or nominal_weight is not None or policy is not None:
         text = path.read_text(encoding="utf-8")
         text = text if grid is None else with_grid(text, grid)
         text = text if robust_model is None else with_key(text, "solver.rh", "robust_model", f'"{robust_model}"')
         text = text if nominal_weight is None else with_key(text, "solver.rh", "nominal_weight", repr(nominal_weight))
+        text = text if policy is None else with_key(text, "solver.rh", "policy", f'"{policy}"')
         source = folder / path.name
         source.write_text(text, encoding="utf-8")
     t0 = time.perf_counter()
@@ -111,9 +114,9 @@ def _ratio(new: float, old: float) -> str:
     return f"{100 * (new - old) / abs(old):+.1f}%" if old else "—"
 
 
-COLUMNS = (("robot", 10), ("task", 7), ("HS status", 22), ("it", 3), ("falls", 7), ("worst", 8), ("nominal", 8),
+COLUMNS = (("robot", 18), ("task", 7), ("HS status", 22), ("it", 3), ("falls", 7), ("worst", 8), ("nominal", 8),
            ("RH status", 35), ("it", 3), ("falls", 7), ("worst", 8), ("nominal", 8), ("RH/HS worst", 11),
-           ("RH/HS nom.", 11), ("HS/bound", 8), ("RH/bound", 8), ("time [s]", 8))
+           ("RH/HS nom.", 11), ("HS/bound", 8), ("RH/bound", 8), ("RH policy", 10), ("time [s]", 8))
 
 
 def format_row(row: dict) -> str:
@@ -129,6 +132,7 @@ def format_row(row: dict) -> str:
     hs, rh = results["hs-ddp"], results["rh-ddp"]
     cells += [_ratio(rh["worst_cost"], hs["worst_cost"]), _ratio(rh["nominal_cost"], hs["nominal_cost"])]
     cells += [f"{results[m]['bound_ratio']:.4f}" if "bound_ratio" in results[m] else "—" for m, _ in METHODS]
+    cells.append(rh.get("policy", "trajectory"))  # one trajectory with gains, or adapting to the impact
     cells.append(f"{row['time_s']:.1f}")
     return "  ".join(f"{c:<{w}}" if i < 2 or "status" in COLUMNS[i][0] else f"{c:>{w}}"
                      for i, (c, (_, w)) in enumerate(zip(cells, COLUMNS)))
@@ -139,7 +143,7 @@ def format_table(rows: list[dict], total_s: float, grid: int | None) -> str:
                      for i, (name, w) in enumerate(COLUMNS))
     lines = [head, "-" * len(head)] + [format_row(r) for r in rows]
     grids = sorted({r["report"]["problem"]["grid_points"] for r in rows if "report" in r})
-    lines += ["", f"{len(rows)} configs in examples/zoo ({sum('error' in r for r in rows)} errors), grid "
+    lines += ["", f"{len(rows)} configs ({sum('error' in r for r in rows)} errors), grid "
               + (f"{grid} x {grid}" if grid else "of each config") + f" ({', '.join(map(str, grids))} points); "
               f"RH/HS: RH-DDP's worst case and nominal cost against HS-DDP's; x/bound: the worst case over the lower "
               f"bound on any policy's; total {total_s:.0f} s"]
@@ -157,17 +161,23 @@ def main(argv=None) -> int:
     parser.add_argument("--nominal-weight", type=float, metavar="W",
                         help="plan RH-DDP with [solver.rh] nominal_weight = W (in [0, 1)): (1 - W) x the worst case "
                              "+ W x the nominal cost")
+    parser.add_argument("--policy", choices=POLICIES,
+                        help="plan RH-DDP with this [solver.rh] policy instead of the default \"auto\" "
+                             "(\"trajectory\": the paper's one trajectory with gains; \"adaptive\": one post-impact "
+                             "law per vertex, blended by the measured post-impact state)")
+    parser.add_argument("configs", nargs="*", type=Path, metavar="CONFIG",
+                        help="plan these configs instead of examples/zoo's")
     args = parser.parse_args(argv)
     if args.grid is not None and args.grid < 2:
         parser.error("--grid must be at least 2 (the vertices of D)")
-    paths = sorted(p for p in ZOO.glob("*.toml") if args.only is None or args.only in p.name)
+    paths = sorted(p for p in (args.configs or ZOO.glob("*.toml")) if args.only is None or args.only in p.name)
     if not paths:
         parser.error(f"no config in {ZOO} matches {args.only!r}")
     t0 = time.perf_counter()
     rows = []
     with tempfile.TemporaryDirectory(prefix="rh-ddp-zoo.") as folder:
         for path in paths:
-            rows.append(plan_one(path, args.grid, Path(folder), args.robust_model, args.nominal_weight))
+            rows.append(plan_one(path, args.grid, Path(folder), args.robust_model, args.nominal_weight, args.policy))
             print(f"{path.name}: {rows[-1]['time_s']:.1f} s" + (" (error)" if "error" in rows[-1] else ""),
                   file=sys.stderr, flush=True)
     total = time.perf_counter() - t0

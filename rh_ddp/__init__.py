@@ -3,6 +3,7 @@
 The public API is what this module re-exports; everything else is internal.
 """
 
+from .adaptive_policy import ImpactAdaptivePolicy
 from .costs import QuadraticRunningCost, QuadraticTerminalCost, RunningCost, TerminalCost
 from .double_integrator import double_integrator_problem
 from .errors import (DisturbanceSetError, ModelLoadError, OptionError, ProblemDefinitionError, RhDdpError,
@@ -20,7 +21,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AffineReset", "ControlBounds", "DDPSolver", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
-    "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
+    "ImpactAdaptivePolicy", "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
     "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "RunningCost", "ScenarioTreeSolver", "ShapeError", "ShiftedReset",
     "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "TerminalCost", "VerboseLog", "double_integrator_problem", "evaluate",
     "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "vertex_optimal_costs", "worst_case_value",

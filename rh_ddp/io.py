@@ -5,7 +5,9 @@ vertices, every vertex's cost and trajectory), the iteration history as one arra
 JSON string of metadata (for example the config that reproduces the solve). Strings are stored as numpy unicode
 arrays, so :func:`load_result` reads with ``allow_pickle=False``. :func:`save_results` / :func:`load_results` keep
 several results in one file (``rh-ddp plan`` stores HS-DDP's beside RH-DDP's), each under its own name prefix, and
-a result's augmented-Lagrangian multipliers travel with it. A plan's file may also hold each result's contact forces
+a result's augmented-Lagrangian multipliers travel with it, and so does a policy that adapts to the impact
+(``adaptive_xs`` (L, n+1, nx), ``adaptive_us`` (L, n, nu), ``adaptive_Ks`` (L, n, nu, ndx), ``adaptive_reset_steps``
+(R,) and one ``adaptive_vertices_<j>`` (v_j, nd_j) an uncertain reset: :mod:`rh_ddp.adaptive_policy`). A plan's file may also hold each result's contact forces
 (``<prefix>contact_forces``, (cases, n, frames, 3) float64, with ``metadata["contact_forces"]`` naming the frames
 and the cases' d), read by :func:`load_contact_forces` with the same distrust.
 
@@ -75,6 +77,12 @@ def result_arrays(result: SolveResult, prefix: str = "") -> dict[str, np.ndarray
     for f in fields(IterationInfo):
         arrays["history_" + f.name] = np.asarray([getattr(h, f.name) for h in result.history],
                                                  dtype=_HISTORY_DTYPES[f.name])
+    adaptive = result.adaptive_policy
+    if adaptive is not None:  # the policy that adapts to the impact: one reference and gain set a leaf
+        arrays["adaptive_xs"], arrays["adaptive_us"], arrays["adaptive_Ks"] = adaptive.xs, adaptive.us, adaptive.Ks
+        arrays["adaptive_reset_steps"] = np.asarray(adaptive.reset_steps, dtype=np.int64)
+        for j, vertices in enumerate(adaptive.vertex_sets):
+            arrays[f"adaptive_vertices_{j}"] = np.asarray(vertices)
     if result.multipliers is not None:  # the augmented Lagrangian's state, so a loaded result warm-starts fully
         arrays["penalty"] = np.asarray(result.penalty)
         arrays["multiplier_count"] = np.asarray(len(result.multipliers))
@@ -152,6 +160,9 @@ _LAYOUT = {
        for name, dtype in _HISTORY_DTYPES.items()},
     "format_version": (_INT, 0), "metadata_json": (_STR, 0), "result_names_json": (_STR, 0),
     CONTACT_FORCES: (_FLOAT, 4),
+    # the adaptive policy (rh_ddp.adaptive_policy): per leaf, and each uncertain reset's step and vertex set
+    "adaptive_xs": (_FLOAT, 3), "adaptive_us": (_FLOAT, 3), "adaptive_Ks": (_FLOAT, 4),
+    "adaptive_reset_steps": (_INT, 1), "adaptive_vertices_": (_FLOAT, 2),
 }
 # Costs a failed solve may hold as +Inf (its rollout diverged); every other stored number is finite, and no stored
 # number is NaN. The history is only reported, never computed with: it may hold ±Inf but not NaN.
@@ -420,7 +431,33 @@ def _read_result(members: _Members, prefix: str) -> SolveResult:
             raise members.error(prefix + "multiplier_count", f"is {count}; a count of multipliers is not negative.")
         result.multipliers = [get(f"multiplier_{i}", "multiplier_") for i in range(count)]
         result.penalty = float(get("penalty"))
+    if members.has(prefix + "adaptive_reset_steps"):
+        result.adaptive_policy = _read_adaptive_policy(members, prefix, get, expect, n, nu, nx, Ks.shape[2])
     return result
+
+
+def _read_adaptive_policy(members: _Members, prefix: str, get, expect, n: int, nu: int, nx: int, ndx: int):
+    """The adaptive policy stored under ``prefix`` (:func:`result_arrays`), its arrays checked against the result's
+    n, nu, nx, ndx and against its reset steps and vertex sets."""
+    from .adaptive_policy import ImpactAdaptivePolicy
+
+    steps = get("adaptive_reset_steps")
+    R = steps.shape[0]
+    if R == 0 or np.any(steps < 0) or np.any(steps >= n) or np.any(np.diff(steps) <= 0):
+        raise members.error(prefix + "adaptive_reset_steps", f"is {steps.tolist()}, not increasing steps in "
+                                                             f"[0, {n}) of at least one uncertain reset.")
+    vertex_sets = [get(f"adaptive_vertices_{j}", "adaptive_vertices_") for j in range(R)]
+    for j, vertices in enumerate(vertex_sets):
+        if vertices.shape[0] < 2:
+            raise members.error(prefix + f"adaptive_vertices_{j}", f"has shape {vertices.shape}: an uncertain reset "
+                                                                   f"has at least two vertices.")
+    L = math.prod(v.shape[0] for v in vertex_sets)
+    known = f"{L} leaves (from {prefix}adaptive_vertices_*), n = {n}, nu = {nu}, nx = {nx}, ndx = {ndx}"
+    xs, us, Ks = get("adaptive_xs"), get("adaptive_us"), get("adaptive_Ks")
+    expect("adaptive_xs", xs, (L, n + 1, nx), "(L, n+1, nx)", known)
+    expect("adaptive_us", us, (L, n, nu), "(L, n, nu)", known)
+    expect("adaptive_Ks", Ks, (L, n, nu, ndx), "(L, n, nu, ndx)", known)
+    return ImpactAdaptivePolicy(xs, us, Ks, steps.tolist(), vertex_sets)
 
 
 def load_result(path) -> tuple[SolveResult, dict]:

@@ -25,7 +25,8 @@ def vertex_optimal_costs(problem: HybridProblem, warm_starts, options: SolverOpt
     uncertain reset its vertices, with several every combination of theirs (the leaves of the scenario tree; the
     plan that knows every d in advance bounds from below any policy, which learns each d only at its impact).
     HS-DDP with d known, from each warm start in ``warm_starts`` (controls, policies or results: a result also
-    brings its constraint multipliers), the least cost kept. A solve that diverges (+inf) does not count unless all
+    brings its constraint multipliers; one whose policy adapts to the impact gives each scenario its own leaf's law),
+    the least cost kept. A solve that diverges (+inf) does not count unless all
     do."""
     if not isinstance(warm_starts, (list, tuple)):
         warm_starts = [warm_starts]
@@ -36,5 +37,14 @@ def vertex_optimal_costs(problem: HybridProblem, warm_starts, options: SolverOpt
         known = problem
         for i in uncertain:
             known = known.with_fixed_disturbance(scenario[resets[i].columns], i)
-        costs.append(min(solve(known, warm_start=w, options=options).worst_cost for w in warm_starts))
+        costs.append(min(solve(known, warm_start=_for_scenario(w, scenario), options=options).worst_cost
+                         for w in warm_starts))
     return np.array(costs)
+
+
+def _for_scenario(warm_start, scenario: np.ndarray):
+    """A result whose policy adapts to the impact warm-starts each scenario from that scenario's own law (its
+    leaf of the tree); any other warm start is used as it is."""
+    adaptive = getattr(warm_start, "adaptive_policy", None)
+    leaf = None if adaptive is None else adaptive.leaf_of(scenario)
+    return warm_start if leaf is None else adaptive.leaf_policy(leaf)

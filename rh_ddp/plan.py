@@ -154,6 +154,7 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult]) -> tup
             options = config.rh_options if method == "rh-ddp" else config.hs_options
             record["robust_model"] = "epigraph" if uses_epigraph(problem, options) else "lse"
             record["nominal_weight"] = float(options.nominal_weight)
+            record["policy"] = result.policy_kind  # one trajectory with gains, or adapting to the impact
         evals[method], records[method] = ev, record
     note_the_trade(records)
     return ds, evals, records
@@ -396,6 +397,10 @@ def _stored_forces(result_path: Path, problem) -> ContactForceRecord:
 
 
 # -- the text report -----------------------------------------------------------------------------------------------
+#: How the plan's report names a robust result's policy class (``results.<method>.policy``).
+POLICY_WORDS = {"trajectory": "one trajectory with gains", "adaptive": "a policy that adapts to the impact"}
+
+
 def format_plan_report(report: dict) -> str:
     """The plan report as the text ``rh-ddp plan`` prints: the problem, a table per method, the files written."""
     p = report["problem"]
@@ -426,7 +431,7 @@ def format_plan_report(report: dict) -> str:
              + (f" (a fall: {rule_text})" if rule_text else "") + ":", "",
              format_table(report["results"], extra), ""]
     for method, r in report["results"].items():  # why each solve ended, in the solver's words
-        model = f" ({r['robust_model']} worst case)" if "robust_model" in r else ""
+        model = (f" ({r['robust_model']} worst case, {POLICY_WORDS[r.get('policy', 'trajectory')]})" if "robust_model" in r else "")
         lines.append(f"{method}{model}: {r['status']}: {r['message']}")
     lines.append("")
     if "bound" in report:

@@ -70,8 +70,9 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
              step: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Roll the policy out from x0 under each disturbance scenario, the rows of ``ds`` (b, nd).
 
-    Returns X (b, n+1, nx) and the applied controls U (b, n, nu); U is zero at reset nodes (a reset takes no
-    input). With ``kappas`` and ``step`` = ε, the controls are those of the forward pass, eq. (9b). Non-finite
+    ``policy``: a :class:`Policy` or an :class:`rh_ddp.adaptive_policy.ImpactAdaptivePolicy` (whose post-impact
+    law depends on the states it measures at each uncertain reset). Returns X (b, n+1, nx) and the applied controls
+    U (b, n, nu); U is zero at reset nodes (a reset takes no input). With ``kappas`` and ``step`` = ε, the controls are those of the forward pass, eq. (9b). Non-finite
     states are propagated, not raised: the caller decides (the line search rejects such a step).
     """
     n, nx, nu = problem.horizon, problem.nx, problem.nu
@@ -83,15 +84,25 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
     U = np.zeros((b, n, nu))
     X[:, 0] = problem.x0
     x = X[:, 0]
+    # a policy that adapts to the impacts (rh_ddp.adaptive_policy) keeps per-rollout weights over its branches,
+    # updated from the states it measures before and after each uncertain reset
+    adapts = not isinstance(policy, Policy)
+    weights = policy.start(b) if adapts else None
     with np.errstate(all="ignore"):
         for seg in problem.segments:
             node = seg.node
             if not node.has_control:
+                x_before = x
                 x = _step_finite_rows(node.propagate, x, None, ds[:, seg.columns])
                 X[:, seg.lo + 1] = x
+                if adapts:
+                    weights = policy.after_reset(state, seg, x_before, x, weights)
                 continue
             for k in range(seg.lo, seg.hi):
-                u = policy.us[k] + state.difference(policy.xs[k], x) @ policy.Ks[k].T
+                if adapts:
+                    u = policy.control(state, k, x, weights)
+                else:
+                    u = policy.us[k] + state.difference(policy.xs[k], x) @ policy.Ks[k].T
                 if kappas is not None and step != 0.0:
                     u = u + step * kappas[k]
                 if bounds is not None:

@@ -63,6 +63,11 @@ Otherwise the gains are a least-squares fit, and the result reports the compress
 dependent (pinv's rcond, the best of a few on the leaves and on points inside the disturbance sets): an exact fit
 through nearly dependent offsets reproduces every leaf with gains that throw a disturbance between them far off.
 
+**Or the tree's own policy, adapting to the impact** (``SolverOptions.policy``, :mod:`rh_ddp.adaptive_policy`):
+"adaptive" returns every branch's reference and gains, blended after each uncertain reset by the post-impact state
+the robot measures (at the leaves it is the tree iterate itself); "auto" returns it only where the compression does
+more than ``adaptive_policy.AUTO_MARGIN`` worse on the check scenarios, and the message gives both numbers.
+
 **Step constraints** (a switching surface before each touchdown, a swing height between them, terminal
 equalities) enter by the augmented
 Lagrangian of :mod:`rh_ddp.constraints`, with one multiplier per constraint and per branch
@@ -616,7 +621,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
 
     def _closed_loop(self, policy: Policy, scenarios: np.ndarray):
         """(X, U, costs) of one policy rolled out under each scenario (a row of d's, one part a reset)."""
-        if self._fast is not None:
+        if self._fast is not None and isinstance(policy, Policy):  # (the compiled rollout runs one trajectory)
             return self._fast(policy, scenarios)
         X, U = simulate(self.problem, policy, scenarios)
         return X, U, trajectory_costs(self.problem, X, U)
@@ -625,27 +630,37 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         p, objective = self.problem, self.objective
         tree_worst = self.tree_worst_cost = float(np.max(it.costs[objective.in_max]))
         policy = Policy(it.X[it.w], it.U[it.w], Ks[it.w])
+        adaptive = None
         if it.finite:
             compressed, policy = self.compress(it, Ks)
-        if it.finite and self._warm is not None:  # one trajectory with gains must not be worse than it started
+            adaptive, message = self.choose_policy(it, Ks, compressed, message)
+        if it.finite and self._warm is not None:  # the returned policy must not be worse than the start
             warm = self.check_objective(self._warm)
-            if warm < compressed and self._holds_as_well(self._warm, policy):
-                policy, status = self._warm, SolverStatus.FAILED
-                message = (f"one trajectory with gains cannot follow the tree policy here: the best does "
-                           f"{compressed:.6g} on the leaves and points inside D, the warm start {warm:.6g}, so the warm "
-                           f"start is returned (the vertices' states after the impact are too alike for one linear "
-                           f"feedback to give each its own control"
-                           + ("; a nominal_weight nearer 0 asks less of it" if objective.nominal is not None else "")
-                           + f"; the tree solve ended: {message})")
+            chosen = compressed if adaptive is None else self.check_objective(adaptive)
+            if warm < chosen and self._holds_as_well(self._warm, policy if adaptive is None else adaptive):
+                what = ("one trajectory with gains cannot follow the tree policy here: the best" if adaptive is None
+                        else "the policy that adapts to the impact")
+                if adaptive is None:
+                    why = (" (the vertices' states after the impact are too alike for one linear feedback to give "
+                           "each its own control" + ("; a nominal_weight nearer 0 asks less of it"
+                                                     if objective.nominal is not None else "") + "; ")
+                else:
+                    why = " ("
+                policy, adaptive, status = self._warm, None, SolverStatus.FAILED
+                message = (f"{what} does {chosen:.6g} on the leaves and points inside D, the warm start {warm:.6g}, "
+                           f"so the warm start is returned{why}the tree solve ended: {message})")
         leaves = self.leaves[objective.in_max]  # the vertex combinations: what the worst case is over
-        X, U, costs = self._closed_loop(policy, leaves)
+        executed = policy if adaptive is None else adaptive
+        X, U, costs = self._closed_loop(executed, leaves)
         if objective.nominal is not None:
-            nominal = float(self._closed_loop(policy, self.leaves[objective.nominal:objective.nominal + 1])[2][0])
+            nominal = float(self._closed_loop(executed, self.leaves[objective.nominal:objective.nominal + 1])[2][0])
             message += f"; nominal cost {nominal:.6g}, weighted {objective.weight:g} against the worst case"
         X, U = hold_finite(X, U)
         w = int(np.argmax(costs))
         J = float(costs[w])
-        if it.finite and J > tree_worst * (1.0 + 1e-6) + 1e-12:
+        if adaptive is not None:  # the worst vertex's own law: what a warm start from this result follows
+            policy = adaptive.leaf_policy(int(objective.in_max[w]))
+        elif it.finite and J > tree_worst * (1.0 + 1e-6) + 1e-12:
             message += (f"; one trajectory with gains has worst case {J:.6g} against the tree policy's "
                         f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
         kappas = self.kappas[it.w] if it.finite else np.zeros((p.horizon, p.nu))
@@ -653,4 +668,23 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         return SolveResult(X[w].copy(), U[w].copy(), policy.Ks, kappas.copy(), J, w, leaves, costs, X,
                            status, message, iterations, self.history, time.perf_counter() - t0, math.inf,
                            terms.violation(X) if terms else 0.0,
-                           [lam.copy() for lam in terms.lams] if terms else None, terms.rho if terms else 0.0)
+                           [lam.copy() for lam in terms.lams] if terms else None, terms.rho if terms else 0.0,
+                           adaptive)
+
+    def choose_policy(self, it, Ks: np.ndarray, compressed: float, message: str):
+        """(the adaptive policy or None, the message with the choice): ``SolverOptions.policy`` "trajectory" keeps
+        one trajectory with gains; "adaptive" returns the tree's own policy with its post-impact laws blended by
+        the measured post-impact state (:mod:`rh_ddp.adaptive_policy`); "auto" that one only when one trajectory
+        does more than AUTO_MARGIN worse on the check scenarios (:meth:`check_objective`)."""
+        from .adaptive_policy import AUTO_MARGIN, ImpactAdaptivePolicy
+
+        choice = self.options.policy
+        if choice == "trajectory":
+            return None, message
+        adaptive = ImpactAdaptivePolicy.from_tree(self.problem, it.X, it.U, Ks)
+        blended = self.check_objective(adaptive)
+        scores = (f"one trajectory with gains does {compressed:.6g} on the leaves and points inside D, the policy "
+                  f"that adapts to the impact {blended:.6g}")
+        if choice == "adaptive" or compressed > (1.0 + AUTO_MARGIN) * blended:
+            return adaptive, message + f"; the policy adapts to the impact (policy {choice!r}: {scores})"
+        return None, message + f"; one trajectory with gains is enough (policy 'auto': {scores})"

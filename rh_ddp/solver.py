@@ -77,6 +77,7 @@ from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_fini
 
 BACKENDS = ("numba",)
 ROBUST_MODELS = ("lse", "epigraph", "auto")
+POLICIES = ("trajectory", "adaptive", "auto")
 
 
 _LINE_SEARCH_FAILED = "the line search found no decrease"
@@ -121,6 +122,11 @@ class SolverOptions:
     # w in [0, 1): the epigraph minimises (1 − w)·(the worst case) + w·(the nominal cost, d = 0), so a robust plan
     # can be asked to give up some worst case for a smaller nominal cost (0: the worst case alone, the paper's).
     nominal_weight: float = 0.0
+    # The policy a robust solve returns (epigraph only): "trajectory", the paper's one trajectory with feedback gains
+    # (the scenario tree compressed); "adaptive", one post-impact law per vertex blended by the post-impact state the
+    # robot measures (rh_ddp.adaptive_policy.ImpactAdaptivePolicy); "auto", the adaptive one only where one
+    # trajectory does more than adaptive_policy.AUTO_MARGIN worse on the vertices and points inside D.
+    policy: str = "trajectory"
 
     def __post_init__(self):
         if self.backend == "numpy":
@@ -134,6 +140,8 @@ class SolverOptions:
                               f"{self.nominal_weight!r}.")
         if self.robust_model not in ROBUST_MODELS:
             raise OptionError(f"robust_model must be one of {', '.join(ROBUST_MODELS)}, got {self.robust_model!r}.")
+        if self.policy not in POLICIES:
+            raise OptionError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}.")
         if self.beta_rule not in BETA_RULES:
             raise OptionError(f"beta_rule must be one of {', '.join(BETA_RULES)}, got {self.beta_rule!r}.")
         positive = ("alpha0", "alpha_max", "tol", "min_step", "reg_max", "reg_factor")
@@ -212,10 +220,24 @@ class SolveResult:
     constraint_violation: float = 0.0  # max |g| over the step constraints and vertices (0 without constraints)
     multipliers: list | None = None    # the augmented Lagrangian's λ (one array a constraint) and penalty ρ at the
     penalty: float = 0.0               # end: passing this result as a warm start resumes from them
+    # SolverOptions.policy "adaptive" (or "auto" choosing it): the policy that adapts to the impact, which is then
+    # the one executed (``policy``); xs, us, Ks are its worst vertex's rollout and that vertex's own gains
+    adaptive_policy: "ImpactAdaptivePolicy | None" = None
 
     @property
-    def policy(self) -> Policy:
+    def policy(self) -> "Policy | ImpactAdaptivePolicy":
+        """The policy to execute: the adaptive one if the solve chose it, else one trajectory with gains."""
+        return self.adaptive_policy if self.adaptive_policy is not None else self.trajectory_policy
+
+    @property
+    def trajectory_policy(self) -> Policy:
+        """xs, us and Ks as one trajectory with gains (for an adaptive result: its worst vertex's own law)."""
         return Policy(self.xs, self.us, self.Ks)
+
+    @property
+    def policy_kind(self) -> str:
+        """"adaptive" or "trajectory": which policy class ``policy`` is (SolverOptions.policy)."""
+        return "adaptive" if self.adaptive_policy is not None else "trajectory"
 
     @property
     def worst_d(self) -> np.ndarray:
@@ -762,7 +784,7 @@ def _warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | No
     if isinstance(warm_start, SolveResult):
         if warm_start.multipliers is not None:
             multipliers = (warm_start.multipliers, warm_start.penalty)
-        warm_start = warm_start.policy
+        warm_start = warm_start.trajectory_policy  # (an adaptive result: its worst vertex's own law)
     if isinstance(warm_start, Policy):
         if warm_start.us.shape != (n, nu) or warm_start.xs.shape != (n + 1, problem.nx) or \
                 warm_start.Ks.shape != (n, nu, problem.ndx):
@@ -824,6 +846,11 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     if opts.nominal_weight > 0 and problem.uncertain_resets and not uses_epigraph(problem, opts):
         raise OptionError(
             "nominal_weight needs the epigraph form: set robust_model to \"epigraph\" (or \"auto\")"
+            + (", which does not yet hold control bounds" if problem.u_bounds is not None else "")
+            + f"; this solve uses robust_model {opts.robust_model!r}.")
+    if opts.policy == "adaptive" and problem.uncertain_resets and not uses_epigraph(problem, opts):
+        raise OptionError(
+            "policy \"adaptive\" is built by the epigraph form: set robust_model to \"epigraph\" (or \"auto\")"
             + (", which does not yet hold control bounds" if problem.u_bounds is not None else "")
             + f"; this solve uses robust_model {opts.robust_model!r}.")
     if uses_epigraph(problem, opts):  # the minimax SQP over the scenario tree (rh_ddp.scenario_tree)

@@ -60,6 +60,15 @@ def test_the_robust_model_override_reaches_the_config():
         assert parse_config(edited, base_dir=zoo.ZOO).rh_options.robust_model == model
 
 
+def test_the_policy_override_reaches_the_config_and_plans_default_to_auto():
+    text = CONFIGS[0].read_text()
+    assert parse_config(text, base_dir=zoo.ZOO).rh_options.policy == "auto"
+    assert parse_config(text, base_dir=zoo.ZOO).hs_options.policy == "trajectory"
+    for policy in ("trajectory", "adaptive"):
+        edited = zoo.with_key(text, "solver.rh", "policy", f'"{policy}"')
+        assert parse_config(edited, base_dir=zoo.ZOO).rh_options.policy == policy
+
+
 @pytest.mark.parametrize("status, message, short", [
     ("converged", "expected reduction below tolerance; constraints held to 2e-05 after 5 outer iteration(s)",
      "converged"),
@@ -80,5 +89,5 @@ def test_a_refused_config_is_a_row_not_a_crash(tmp_path):
     bad = tmp_path / "solo12_bad.toml"
     bad.write_text("[robot]\nname = 'solo13'\n")
     row = zoo.plan_one(bad, None, tmp_path)
-    assert row["robot"] == "solo12" and row["task"] == "bad" and "solo13" in row["error"]
+    assert row["robot"] == "solo12_bad" and row["task"] == "—" and "solo13" in row["error"]  # (not a zoo file)
     assert "error: " in zoo.format_row(row)

@@ -485,6 +485,7 @@ def _solver_options(method: str, values: dict, override: dict, table: Table) -> 
     defaults = SolverOptions()
     if method == "rh":  # plans take the minimax SQP where it applies (no control bounds): README, [solver]
         values.setdefault("robust_model", "auto")
+        values.setdefault("policy", "auto")  # the adaptive policy where one trajectory is not enough (issue 17)
     for name, value in values.items():
         where = f"[solver.{method}] {name}" if name in override else f"[solver] {name}"
         default = getattr(defaults, name, None)

@@ -1,0 +1,220 @@
+r"""A policy that adapts to the impact: one post-impact law per vertex, blended by what the robot measures.
+
+The paper's policy is one trajectory with linear feedback, :math:`u_k = \bar u_k + K_k (x_k \ominus \bar x_k)`,
+for every d in D. After an impact 30 % faster or slower than planned a biped's state can be too far from that one
+trajectory for its linear feedback to recover (Bolt's landing: 26x the lower bound). But after touchdown the robot
+*sees* what happened, so the policy may depend on it. This module is that policy class.
+
+**The policy.** The scenario tree's iterate (:mod:`rh_ddp.scenario_tree`, the minimax over the vertices with each
+vertex's value expanded along its own rollout) holds one reference and gain set per branch b:
+:math:`u = \bar u_{b,k} + K_{b,k} (x \ominus \bar x_{b,k})`. Before the first uncertain reset every vertex shares
+one branch, so the pre-impact controls are shared. At an uncertain reset with vertices :math:`d_1 \dots d_v` the
+robot measures its state just before (:math:`x^-`) and just after (:math:`x^+`) the impact and takes the weights
+
+.. math::  \lambda(x^-, x^+) = \arg\min_{\lambda \in \Delta_v}
+           \Big\| \sum_i \lambda_i\, (x^+_i \ominus x^+_1) - (x^+ \ominus x^+_1) \Big\|^2 + \rho \|\lambda\|^2,
+           \qquad x^+_i = R(x^-, d_i):
+
+the convex combination of the post-impact states the vertices would have given *from the measured* :math:`x^-`
+that is nearest to the measured :math:`x^+` (ρ, 1e-12 of the Gram matrix's trace, keeps the QP strictly convex).
+When R is affine in d at a fixed :math:`x^-` (the resets of this package that scale or shift the post-impact
+velocities), :math:`\sum_i \lambda_i x^+_i = R(x^-, \sum_i \lambda_i d_i)`, so :math:`\hat d = \sum_i
+\lambda_i d_i` is the d that explains the measurement, and at a vertex λ = e_i: there the policy *is* the tree's,
+leaf for leaf. A measurement outside the hull (a d outside D, sensor noise) is projected onto it. When D is a box
+its 2^nd corners have many convex combinations giving one :math:`\hat d` (the four corners of a square give a line
+of them), so the weights are then the multilinear (tensor-product) ones of :math:`\hat d`, unique, continuous in
+the measurement and symmetric (a quarter each at the centre of a square); on a simplex they are unique anyway.
+After the reset the control follows the blend of the children's references and gains,
+
+.. math::  \bar x_\lambda = \bar x_{b_1,k} \oplus \sum_i \lambda_i (\bar x_{b_i,k} \ominus \bar x_{b_1,k}), \quad
+           \bar u_\lambda = \sum_i \lambda_i \bar u_{b_i,k}, \quad K_\lambda = \sum_i \lambda_i K_{b_i,k}, \qquad
+           u_k = \bar u_\lambda + K_\lambda (x_k \ominus \bar x_\lambda),
+
+which at a vertex is that vertex's law (:math:`\bar x_\lambda = \bar x_{b_i}`), and is the plain mean on a
+Euclidean state. Why not the blend of the laws, :math:`\sum_i \lambda_i (\bar u_{b_i} + K_{b_i}(x \ominus
+\bar x_{b_i}))`? The two differ by :math:`\sum_i \lambda_i (K_{b_i} - K_\lambda)(\bar x_\lambda \ominus
+\bar x_{b_i})`: stiff gains, each pulling towards its own reference far from the others, fight between the
+vertices. Measured on Solo12's trot with its contact forces held (``examples/solo12_trot_forces.toml``, 81 grid
+points): the blend of the laws has a worst case of 9.84 at an edge midpoint of the second touchdown's box, the blend
+of references and gains 4.904, the tree's own worst leaf (on Bolt's step 19.44 against 19.39, at an interior
+point). With several uncertain resets the weights multiply down the tree: a child branch weighs its parent's weight
+times its own λ_i.
+
+**What it assumes.** The robot estimates its full state (joint positions and velocities, the base's pose and
+velocity) just before and just after each uncertain impact, and knows the impact model R the planner used. The
+policy is executable for every d in D, not only the vertices, and like every policy of this package it is judged
+in closed loop over a grid of D that includes interior points, through the full nonlinear reset
+(:func:`rh_ddp.rollout.simulate` runs it).
+
+**When one trajectory is enough**: when a linear feedback about one trajectory gives every vertex its own
+post-impact control (the branches' offsets are independent enough), the tree compresses into the paper's policy
+with no loss; ``SolverOptions.policy = "auto"`` keeps the paper's policy then, and chooses this one only when it is
+more than :data:`AUTO_MARGIN` better on the vertices and points inside D.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import prod
+
+import numpy as np
+
+from .errors import ShapeError
+from .rollout import Policy
+
+#: ``SolverOptions.policy = "auto"`` chooses the adaptive policy when one trajectory with gains does more than this
+#: much worse (relatively) on the tree's check scenarios (the vertices, the centre, the midpoints).
+AUTO_MARGIN = 0.01
+_LEAST_NORM_RIDGE = 1e-12  # ρ relative to the trace of the vertices' Gram matrix: picks least-norm exact weights
+
+
+@dataclass
+class ImpactAdaptivePolicy:
+    """One reference and gain set per leaf of the scenario tree, xs (L, n+1, nx), us (L, n, nu), Ks (L, n, nu, ndx)
+    (the leaves of a branch hold equal copies of its part), the uncertain resets' steps, and each reset's vertex
+    set (v_j, nd_j) in the tree's order (the first reset slowest). The module docstring says how it is run."""
+
+    xs: np.ndarray
+    us: np.ndarray
+    Ks: np.ndarray
+    reset_steps: tuple
+    vertex_sets: list
+
+    def __post_init__(self):
+        self.xs = np.asarray(self.xs, dtype=float)
+        self.us = np.asarray(self.us, dtype=float)
+        self.Ks = np.asarray(self.Ks, dtype=float)
+        self.reset_steps = tuple(int(m) for m in self.reset_steps)
+        self.vertex_sets = [np.atleast_2d(np.asarray(v, dtype=float)) for v in self.vertex_sets]
+        self.sizes = [v.shape[0] for v in self.vertex_sets]
+        L = prod(self.sizes)
+        if self.us.ndim != 3 or self.xs.ndim != 3 or self.Ks.ndim != 4:
+            raise ShapeError(f"an adaptive policy needs xs (L, n+1, nx), us (L, n, nu), Ks (L, n, nu, ndx); got "
+                             f"{self.xs.shape}, {self.us.shape}, {self.Ks.shape}.")
+        n = self.us.shape[1]
+        if (self.xs.shape[:2] != (L, n + 1) or self.us.shape[0] != L or self.Ks.shape[:3] != (L, n, self.us.shape[2])
+                or len(self.reset_steps) != len(self.vertex_sets) or not self.reset_steps
+                or list(self.reset_steps) != sorted(set(self.reset_steps)) or not 0 <= self.reset_steps[0]
+                or self.reset_steps[-1] >= n):
+            raise ShapeError(f"an adaptive policy's arrays xs {self.xs.shape}, us {self.us.shape}, Ks "
+                             f"{self.Ks.shape} do not fit its {len(self.reset_steps)} uncertain reset(s) at steps "
+                             f"{list(self.reset_steps)} with {self.sizes} vertices ({L} leaves).")
+        # the number of consecutive leaves a branch holds at each level (level j: after j uncertain resets)
+        self.block = [prod(self.sizes[j:]) for j in range(len(self.sizes) + 1)]
+        self.boxes = [box_of(v) for v in self.vertex_sets]  # (lo, hi) where a vertex set is a box's corners
+
+    @classmethod
+    def from_tree(cls, problem, X: np.ndarray, U: np.ndarray, Ks: np.ndarray) -> "ImpactAdaptivePolicy":
+        """The tree iterate's policy: every leaf's rollout (X, U) as its reference and its copy of its branches'
+        gains, on ``problem``'s uncertain resets (:class:`rh_ddp.scenario_tree.ScenarioTree`'s leaf order)."""
+        uncertain = problem.uncertain_resets
+        return cls(X, U, Ks, [seg.lo for seg in uncertain], [seg.node.disturbances.vertices for seg in uncertain])
+
+    @property
+    def num_leaves(self) -> int:
+        return self.us.shape[0]
+
+    def leaf_policy(self, leaf: int) -> Policy:
+        """Leaf ``leaf``'s own trajectory with gains: what this policy does when every impact is that leaf's."""
+        return Policy(self.xs[leaf], self.us[leaf], self.Ks[leaf])
+
+    def leaf_of(self, scenario: np.ndarray) -> int | None:
+        """The leaf whose impacts are the vertices of ``scenario`` (one d per uncertain reset, concatenated), or
+        None if no leaf is (a scenario of another problem, or the nominal leaf of a nominal-weight plan)."""
+        scenario = np.asarray(scenario, dtype=float)
+        leaf, at = 0, 0
+        for vertices, s in zip(self.vertex_sets, self.block[1:]):
+            part = scenario[at:at + vertices.shape[1]]
+            match = np.flatnonzero(np.all(vertices == part, axis=1))
+            if part.shape[0] != vertices.shape[1] or len(match) != 1:
+                return None
+            leaf, at = leaf + int(match[0]) * s, at + vertices.shape[1]
+        return leaf if at == scenario.shape[0] else None
+
+    # -- run by rollout.simulate -------------------------------------------------------------------------------
+    def start(self, rows: int) -> np.ndarray:
+        """The branch weights (rows, 1) of the rollouts before any uncertain reset: the one shared branch."""
+        return np.ones((rows, 1))
+
+    def control(self, state, k: int, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """u_k (rows, nu) at states x (rows, nx) with the branch weights (rows, branches at this level): the blend of
+        the branches' references and gains (the module docstring)."""
+        s = self.block[sum(1 for m in self.reset_steps if m < k)]
+        leaves = np.arange(weights.shape[1]) * s  # each branch's first leaf holds its reference and gains
+        if len(leaves) == 1:
+            return self.us[0, k] + state.difference(self.xs[0, k], x) @ self.Ks[0, k].T
+        base = self.xs[leaves[0], k]
+        x_ref = state.integrate(base, weights @ state.difference(base, self.xs[leaves, k]))  # (rows, nx)
+        u_ref = weights @ self.us[leaves, k]
+        gains = np.tensordot(weights, self.Ks[leaves, k], axes=(1, 0))                    # (rows, nu, ndx)
+        return u_ref + np.einsum("rij,rj->ri", gains, state.difference(x_ref, x))
+
+    def after_reset(self, state, seg, x_before: np.ndarray, x_after: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """The branch weights after the reset node ``seg``: each branch's weight times the λ of its children (the
+        module docstring) when the reset is one of this policy's uncertain resets, else unchanged."""
+        if seg.lo not in self.reset_steps:
+            return weights
+        j = self.reset_steps.index(seg.lo)
+        lam = vertex_weights(state, seg.node.propagate, self.vertex_sets[j], x_before, x_after, self.boxes[j])
+        return (weights[:, :, None] * lam[:, None, :]).reshape(weights.shape[0], -1)
+
+
+def box_of(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lo, hi) if ``vertices`` (v, nd) are the 2^nd corners of the box [lo, hi] in the order of
+    :meth:`rh_ddp.problem.DisturbanceSet.box` (the first coordinate slowest), else None."""
+    v, nd = vertices.shape
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    if v != 2 ** nd or np.any(hi <= lo):
+        return None
+    bits = (np.arange(v)[:, None] >> np.arange(nd - 1, -1, -1)[None]) & 1  # corner i's coordinate j: hi if 1
+    return (lo, hi) if np.array_equal(np.where(bits == 1, hi, lo), vertices) else None
+
+
+def multilinear_weights(d: np.ndarray, box: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The tensor-product barycentric weights (rows, 2^nd) of points d (rows, nd) in the box (lo, hi) (clipped to
+    it), over its corners in :func:`box_of`'s order."""
+    lo, hi = box
+    nd = lo.shape[0]
+    t = np.clip((d - lo) / (hi - lo), 0.0, 1.0)
+    bits = (np.arange(2 ** nd)[:, None] >> np.arange(nd - 1, -1, -1)[None]) & 1
+    return np.prod(np.where(bits[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
+
+
+def vertex_weights(state, propagate, vertices: np.ndarray, x_before: np.ndarray, x_after: np.ndarray,
+                   box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """λ (rows, v) on the simplex: the convex combination of the post-impact states R(x⁻, d_i) of the vertices
+    ``vertices`` (v, nd) nearest to the measured x⁺ (the module docstring), for each row of x_before, x_after
+    (rows, nx); where the vertices are the corners of ``box`` (lo, hi), the multilinear weights of the d it explains.
+    NaN for a row whose states are not finite (a rollout that diverged stays diverged)."""
+    from .scenario_tree import simplex_qp  # (the scenario tree builds this policy)
+
+    rows, v = x_before.shape[0], vertices.shape[0]
+    lam = np.full((rows, v), np.nan)
+    ok = np.isfinite(x_before).all(axis=1) & np.isfinite(x_after).all(axis=1)
+    if not ok.any():
+        return lam
+    xb, xa = x_before[ok], x_after[ok]
+    r = xb.shape[0]
+    with np.errstate(all="ignore"):
+        candidates = propagate(np.repeat(xb, v, axis=0), None, np.tile(vertices, (r, 1))).reshape(r, v, -1)
+    for row in range(r):
+        cand = candidates[row]
+        if not np.isfinite(cand).all():  # a vertex's impact is singular from here: the nearest finite ones
+            keep = np.isfinite(cand).all(axis=1)
+        else:
+            keep = np.ones(v, dtype=bool)
+        out = np.zeros(v)
+        if keep.sum() <= 1:
+            out[keep] = 1.0
+        else:
+            ref = cand[keep][0]
+            D = state.difference(ref, cand[keep])       # (v', ndx): each vertex's x⁺_i ⊖ x⁺_1
+            y = state.difference(ref, xa[row])                  # the measurement's
+            G = D @ D.T
+            ridge = _LEAST_NORM_RIDGE * max(float(np.trace(G)), 1e-300)
+            out[keep] = simplex_qp(2.0 * (G + ridge * np.eye(G.shape[0])), 2.0 * (D @ y))
+        lam[np.flatnonzero(ok)[row]] = out
+    if box is not None:  # one d, many convex combinations of a box's corners: the multilinear ones
+        rows_ok = np.flatnonzero(ok)
+        lam[rows_ok] = multilinear_weights(lam[rows_ok] @ vertices, box)
+    return lam

@@ -1,0 +1,295 @@
+"""The policy that adapts to the impact (issue 17, rh_ddp.adaptive_policy): its weights are the barycentric
+coordinates of the d that explains the measured post-impact state (on a linear reset and on a floating base's
+impact), it is the scenario tree's own policy at every vertex, its closed-loop rollout through the reset equals an
+independent loop written here, it survives a result file, and ``policy = "auto"`` chooses it only where one
+trajectory with gains does worse."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rh_ddp import (AffineReset, DisturbanceSet, HybridProblem, LinearDynamics, OptionError, QuadraticRunningCost,
+                    QuadraticTerminalCost, ResetEvent, SolverOptions, double_integrator_problem, evaluate, simulate,
+                    solve, trajectory_costs)
+from rh_ddp.adaptive_policy import ImpactAdaptivePolicy, box_of, multilinear_weights, vertex_weights
+from rh_ddp.io import ResultFileError, load_result, result_arrays, result_from_arrays, save_result
+from rh_ddp.state import EuclideanState
+from test_scenario_tree import _pendulum
+
+
+def _box_reset_problem(n=30, m=10):
+    """A double integrator whose reset adds E d with a two-dimensional d in a box (four vertices)."""
+    E = np.array([[0.05, 0.0], [1.0, 0.5]])
+    return HybridProblem.from_schedule(
+        np.array([-1.0, 0.4]), LinearDynamics([[1.0, 0.05], [0.0, 1.0]], [[0.0], [0.05]]),
+        QuadraticRunningCost(np.diag([1.0, 0.1]), [[0.1]]), QuadraticTerminalCost(np.diag([40.0, 10.0])), n,
+        [ResetEvent(m, AffineReset(np.eye(2), E), DisturbanceSet.box([-0.3, -0.2], [0.4, 0.2]))])
+
+
+def test_weights_are_the_barycentric_coordinates_of_the_disturbance_on_a_box():
+    problem = _box_reset_problem()
+    seg = problem.uncertain_resets[0]
+    vertices = seg.node.disturbances.vertices
+    rng = np.random.default_rng(3)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    d = lo + (hi - lo) * rng.random((50, 2))
+    x_before = rng.normal(size=(50, 2))
+    x_after = seg.node.propagate(x_before, None, d)
+    box = box_of(vertices)
+    assert box is not None
+    lam = vertex_weights(EuclideanState(2), seg.node.propagate, vertices, x_before, x_after, box)
+    assert np.all(lam >= -1e-12) and np.allclose(lam.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(lam @ vertices, d, atol=1e-7)
+    # at a vertex the weight is that vertex's alone; at the centre of the box the least-norm weights are equal
+    at_vertices = vertex_weights(EuclideanState(2), seg.node.propagate, vertices, x_before[:4],
+                                 seg.node.propagate(x_before[:4], None, vertices), box)
+    np.testing.assert_allclose(at_vertices, np.eye(4), atol=1e-7)
+    centre = vertex_weights(EuclideanState(2), seg.node.propagate, vertices, x_before[:1],
+                            seg.node.propagate(x_before[:1], None, vertices.mean(axis=0, keepdims=True)), box)
+    np.testing.assert_allclose(centre, np.full((1, 4), 0.25), atol=1e-6)
+    # a measurement outside the hull (d beyond D) is projected onto it: weights still on the simplex
+    outside = vertex_weights(EuclideanState(2), seg.node.propagate, vertices, x_before[:1],
+                             seg.node.propagate(x_before[:1], None, 3.0 * hi[None]), box)
+    np.testing.assert_allclose(outside, [[0.0, 0.0, 0.0, 1.0]], atol=1e-9)  # the nearest corner
+    assert np.all(outside >= -1e-12) and outside.sum() == pytest.approx(1.0)
+    # a diverged rollout stays diverged
+    nan = vertex_weights(EuclideanState(2), seg.node.propagate, vertices, np.full((1, 2), np.nan), x_after[:1], box)
+    assert np.isnan(nan).all()
+
+
+def test_box_detection_and_multilinear_weights():
+    lo, hi = np.array([-0.3, -0.2]), np.array([0.4, 0.2])
+    corners = DisturbanceSet.box(lo, hi).vertices
+    box = box_of(corners)
+    np.testing.assert_array_equal(box[0], lo)
+    np.testing.assert_array_equal(box[1], hi)
+    assert box_of(corners[::-1]) is None                     # another order is not the box's
+    assert box_of(np.vstack([corners[:3], [[0.0, 0.0]]])) is None
+    assert box_of(np.array([[0.0], [0.0]])) is None           # a degenerate interval
+    w = multilinear_weights(corners, box)
+    np.testing.assert_allclose(w, np.eye(4), atol=1e-15)
+    rng = np.random.default_rng(1)
+    d = lo + (hi - lo) * rng.random((20, 2))
+    w = multilinear_weights(d, box)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0)
+    np.testing.assert_allclose(w @ corners, d, atol=1e-14)
+
+
+def test_weights_on_a_floating_base_impact_recover_the_disturbance():
+    """Solo12's landing impact (the contact impulse, then d scaling the base's v_z and v_x): from a pre-impact
+    state off the plan and a d inside D, the weights' d is that d (the reset is affine in d at a fixed x⁻)."""
+    from rh_ddp.config import load_config
+
+    config = load_config("examples/solo12_landing.toml")
+    problem = config.problem
+    seg = problem.uncertain_resets[0]
+    vertices = seg.node.disturbances.vertices
+    rng = np.random.default_rng(0)
+    nq = problem.nx - problem.ndx // 2
+    x = np.tile(problem.x0, (6, 1))
+    x[:, nq:] += 0.3 * rng.normal(size=(6, problem.ndx // 2))   # off-nominal velocities
+    x[:, 7:nq] += 0.05 * rng.normal(size=(6, nq - 7))          # joints off the plan (the feet off their anchors)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    d = lo + (hi - lo) * rng.random((6, vertices.shape[1]))
+    x_after = seg.node.propagate(x, None, d)
+    box = box_of(vertices)
+    for given in (None, box):  # the nearest convex combination, and the multilinear weights of its d
+        lam = vertex_weights(problem.state, seg.node.propagate, vertices, x, x_after, given)
+        np.testing.assert_allclose(lam @ vertices, d, atol=1e-6)
+
+
+def _tree_result(problem, policy="adaptive"):
+    hs = solve(problem.nominal())
+    return solve(problem, warm_start=hs, options=SolverOptions(robust_model="epigraph", policy=policy))
+
+
+def test_at_every_vertex_the_adaptive_policy_is_the_leafs_own_law():
+    problem = _pendulum()
+    result = _tree_result(problem)
+    assert result.policy_kind == "adaptive"
+    adaptive = result.adaptive_policy
+    leaves = problem.scenario_vertices()
+    blended = evaluate(problem, adaptive, leaves)
+    own = [evaluate(problem, adaptive.leaf_policy(i), leaves[i:i + 1]).costs[0] for i in range(len(leaves))]
+    np.testing.assert_allclose(blended.costs, own, rtol=1e-10)
+    np.testing.assert_allclose(result.vertex_costs, blended.costs, rtol=1e-12)
+    assert result.worst_cost == pytest.approx(blended.costs.max(), rel=1e-12)
+    # before the first uncertain reset every leaf shares its controls
+    m = problem.uncertain_resets[0].lo
+    np.testing.assert_array_equal(blended.us[:, :m], np.repeat(blended.us[:1, :m], len(leaves), axis=0))
+
+
+def test_the_closed_loop_rollout_equals_an_independent_loop():
+    """One uncertain reset of a scalar d: λ = (d − d_0)/(d_1 − d_0) known in closed form, and the control the law
+    of the blended references and gains; written here without rh_ddp's rollout."""
+    problem = double_integrator_problem((0.3, -0.8))
+    seg = problem.uncertain_resets[0]
+    n, m = problem.horizon, seg.lo
+    # references and gains of two leaves that differ after the reset (a solved DI's gains would not: LQ gains do not
+    # depend on d, and then a blend of the laws and the law of the blends agree)
+    rng = np.random.default_rng(7)
+    xs, us, Ks = rng.normal(size=(2, n + 1, 2)), 0.1 * rng.normal(size=(2, n, 1)), 0.05 * rng.normal(size=(2, n, 1, 2))
+    xs[1, :m + 1], us[1, :m], Ks[1, :m] = xs[0, :m + 1], us[0, :m], Ks[0, :m]
+    adaptive = ImpactAdaptivePolicy(xs, us, Ks, [m], [seg.node.disturbances.vertices])
+    (d0,), (d1,) = adaptive.vertex_sets[0]
+    for d in (-0.37, 0.05, 0.21, 0.5):
+        x = problem.x0.copy()
+        xs, us = [x], []
+        lam = None
+        for k in range(problem.horizon):
+            node = problem.nodes[k]
+            if not node.has_control:
+                x = node.propagate(x[None], None, np.array([[d]]))[0]
+                lam = np.array([(d1 - d) / (d1 - d0), (d - d0) / (d1 - d0)])
+                us.append(np.zeros(problem.nu))
+            else:
+                if lam is None:
+                    u = adaptive.us[0, k] + adaptive.Ks[0, k] @ (x - adaptive.xs[0, k])
+                else:  # the blend of the two vertices' references and gains
+                    x_ref = lam[0] * adaptive.xs[0, k] + lam[1] * adaptive.xs[1, k]
+                    u_ref = lam[0] * adaptive.us[0, k] + lam[1] * adaptive.us[1, k]
+                    u = u_ref + (lam[0] * adaptive.Ks[0, k] + lam[1] * adaptive.Ks[1, k]) @ (x - x_ref)
+                us.append(u)
+                x = node.propagate(x[None], u[None], None)[0]
+            xs.append(x)
+        X, U = simulate(problem, adaptive, np.array([[d]]))
+        np.testing.assert_allclose(X[0], np.array(xs), atol=1e-10)
+        np.testing.assert_allclose(U[0], np.array(us), atol=1e-10)
+        assert seg.lo < problem.horizon
+
+
+def test_the_double_integrator_keeps_one_trajectory_under_auto_and_its_numbers():
+    """A linear-quadratic reset: one trajectory with gains reproduces the tree, so "auto" keeps it (and the
+    exact minimax), and says so."""
+    problem = double_integrator_problem()
+    auto = _tree_result(problem, "auto")
+    trajectory = _tree_result(problem, "trajectory")
+    assert auto.policy_kind == "trajectory" and auto.adaptive_policy is None
+    assert auto.worst_cost == trajectory.worst_cost
+    assert "one trajectory with gains is enough (policy 'auto'" in auto.message
+    adaptive = _tree_result(problem, "adaptive")
+    ds = problem.disturbance_set.grid(21)
+    np.testing.assert_allclose(evaluate(problem, adaptive.policy, ds).costs,
+                               evaluate(problem, trajectory.policy, ds).costs, rtol=1e-6)
+
+
+def test_a_plan_chooses_the_adaptive_policy_where_one_trajectory_does_worse(tmp_path):
+    """Bolt's step (the zoo's): one trajectory with gains cannot follow the tree (20.35 on the checks), so the
+    plan's default policy "auto" returns the adaptive one, says so, evaluates it over the grid (interior points
+    included) without a fall, and stores it: ``show`` rolls the stored policy out to the same costs."""
+    import json
+
+    from rh_ddp.cli import main
+    from rh_ddp.plan import load_plan_results
+
+    out = tmp_path / "bolt.npz"
+    assert main(["plan", "examples/zoo/bolt_step.toml", "--out", str(out), "--json"]) == 0
+    results, metadata = load_plan_results(out)
+    report = metadata["report"]
+    rh = report["results"]["rh-ddp"]
+    assert rh["policy"] == "adaptive" and report["results"]["hs-ddp"].get("policy", "trajectory") == "trajectory"
+    assert "the policy adapts to the impact (policy 'auto'" in rh["message"]
+    assert rh["falls"] == 0
+    assert rh["worst_cost"] < report["results"]["hs-ddp"]["worst_cost"]
+    assert results["rh-ddp"].policy_kind == "adaptive"
+    # the grid's worst case is the stored policy's, rolled out again from the file
+    from rh_ddp.config import load_config
+
+    problem = load_config("examples/zoo/bolt_step.toml").problem
+    ds = np.array(report["grid"]["d"])
+    again = evaluate(problem, results["rh-ddp"].policy, ds)
+    assert again.worst_cost == pytest.approx(rh["worst_cost"], rel=1e-12)
+    # the worst vertex's own law alone (what a warm start from this result follows) does worse off its vertex
+    one = evaluate(problem, results["rh-ddp"].trajectory_policy, ds)
+    assert one.worst_cost > again.worst_cost
+
+
+def test_an_adaptive_result_survives_its_file_and_refuses_damage(tmp_path):
+    problem = _pendulum()
+    result = _tree_result(problem)
+    path = save_result(tmp_path / "r.npz", result)
+    loaded, _ = load_result(path)
+    assert loaded.policy_kind == "adaptive"
+    for name in ("xs", "us", "Ks"):
+        np.testing.assert_array_equal(getattr(loaded.adaptive_policy, name), getattr(result.adaptive_policy, name))
+    assert loaded.adaptive_policy.reset_steps == result.adaptive_policy.reset_steps
+    ds = problem.disturbance_set.grid(3)
+    np.testing.assert_array_equal(evaluate(problem, loaded.policy, ds).costs,
+                                  evaluate(problem, result.policy, ds).costs)
+    arrays = result_arrays(result)
+    arrays["adaptive_us"] = arrays["adaptive_us"][:, :-1]
+    with pytest.raises(ResultFileError, match="adaptive_us"):
+        result_from_arrays(arrays)
+    arrays = result_arrays(result)
+    arrays["adaptive_reset_steps"] = np.array([5, 3])
+    with pytest.raises(ResultFileError, match="adaptive_reset_steps"):
+        result_from_arrays(arrays)
+    arrays = result_arrays(result)
+    arrays["adaptive_Ks"] = arrays["adaptive_Ks"].copy()
+    arrays["adaptive_Ks"][0, 0, 0, 0] = np.nan
+    with pytest.raises(ResultFileError, match="adaptive_Ks"):
+        result_from_arrays(arrays)
+
+
+def test_a_warm_start_from_an_adaptive_result_is_its_worst_vertex_law():
+    problem = _pendulum()
+    result = _tree_result(problem)
+    again = solve(problem.nominal(), warm_start=result)
+    assert math.isfinite(again.worst_cost)
+    np.testing.assert_array_equal(result.trajectory_policy.Ks,
+                                  result.adaptive_policy.Ks[result.worst_vertex])
+
+
+def test_policy_options_are_checked():
+    with pytest.raises(OptionError, match="policy must be one of"):
+        SolverOptions(policy="blend")
+    problem = double_integrator_problem()
+    with pytest.raises(OptionError, match="epigraph"):
+        solve(problem, options=SolverOptions(policy="adaptive", robust_model="lse"))
+    # without an uncertain reset there is nothing to adapt to: the option is harmless
+    assert solve(problem.nominal(), options=SolverOptions(policy="adaptive")).policy_kind == "trajectory"
+
+
+def test_a_bad_adaptive_policy_is_one_sentence():
+    from rh_ddp.errors import ShapeError
+
+    with pytest.raises(ShapeError, match="do not fit"):
+        ImpactAdaptivePolicy(np.zeros((3, 11, 2)), np.zeros((3, 10, 1)), np.zeros((3, 10, 1, 2)), [4],
+                             [np.array([[0.0], [1.0]])])
+
+
+def test_rollout_costs_of_the_adaptive_policy_are_its_trajectory_costs():
+    problem = _pendulum()
+    result = _tree_result(problem)
+    ds = problem.disturbance_set.grid(3)
+    X, U = simulate(problem, result.policy, ds)
+    np.testing.assert_array_equal(trajectory_costs(problem, X, U), evaluate(problem, result.policy, ds).costs)
+
+
+def test_each_leaf_is_found_by_its_scenario_and_warm_starts_its_bound():
+    from rh_ddp import vertex_optimal_costs
+
+    problem = _pendulum()
+    result = _tree_result(problem)
+    adaptive = result.adaptive_policy
+    leaves = problem.scenario_vertices()
+    assert [adaptive.leaf_of(d) for d in leaves] == list(range(len(leaves)))
+    assert adaptive.leaf_of(np.zeros(leaves.shape[1])) is None        # d = 0 is no leaf
+    assert adaptive.leaf_of(leaves[0][:1]) is None                    # a scenario of another problem
+    # the bound from the adaptive result: each leaf from its own law, never above the tree's leaf costs
+    bound = vertex_optimal_costs(problem, [result])
+    assert np.all(bound <= result.vertex_costs * (1 + 1e-9))
+    # the same numbers as a solve of each leaf from its own law, bit for bit
+    for i in range(len(leaves)):
+        assert bound[i] == vertex_optimal_costs(problem, [adaptive.leaf_policy(i)])[i]
+
+
+def test_a_config_names_a_bad_policy_in_one_sentence():
+    from pathlib import Path
+
+    from rh_ddp.config import ConfigError, parse_config
+
+    text = Path("examples/zoo/bolt_step.toml").read_text().replace("[solver.rh]", '[solver.rh]\npolicy = "blend"')
+    with pytest.raises(ConfigError, match=r"\[solver.rh\] policy must be one of trajectory, adaptive, auto"):
+        parse_config(text, base_dir=Path("examples/zoo"))
