@@ -57,6 +57,7 @@ OPERATORS = re.compile(
 # at two of its three weights and its check between the vertices, 60 s; one of each kind stays in the subset), and
 # the slowest exact box-constrained minimax checks (the one-percent check and two of the three hard-binding x0, 51 s).
 SLOW = [
+    "tests/test_adaptive_policy.py::test_a_plan_chooses_the_adaptive_policy_where_one_trajectory_does_worse",
     "tests/test_robust_update.py::test_property_theorem1_on_600_instances",
     "tests/test_model_failures.py::test_solo8_landing_solves",
     "tests/test_control_limits.py::test_plan_holds_the_torque_limit_on_every_grid_rollout_and_reports_it",
@@ -97,7 +98,9 @@ MODULES = {
     "scenario_tree": ("rh_ddp/scenario_tree.py", ["test_mutants_scenario_tree", "test_scenario_tree", "test_robust_model"],
                       30),
     "io": ("rh_ddp/io.py", ["test_result_files", "test_outputs", "test_reliability", "test_contact_force_arrows",
-                            "test_robust_model::test_an_epigraph_result_round_trips_through_a_result_file"], 30),
+                            "test_robust_model::test_an_epigraph_result_round_trips_through_a_result_file",
+                            "test_adaptive_policy::test_an_adaptive_result_survives_its_file_and_refuses_damage"], 30),
+    "adaptive_policy": ("rh_ddp/adaptive_policy.py", ["test_adaptive_policy"], None),
 }
 
 

@@ -201,6 +201,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "adaptive_beta": [C("1"), C('"true"')],
         "robust_model": [C('"max"'), C("1"), C('["lse"]')],
         "nominal_weight": [C("1.0"), C("-0.1"), C("nan"), C('"0.5"')],
+        "policy": [C('"blend"'), C("1"), C('["adaptive"]')],
     },
     "impacts": {  # the first [[impacts]] of the trot edited; messages name the entry
         "step": [C("0", base=TROT, names="[impacts[0]] step"), C('"10"', base=TROT, names="[impacts[0]] step"),
