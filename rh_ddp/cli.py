@@ -38,6 +38,7 @@ import signal
 import sys
 from pathlib import Path
 
+from . import progress
 from .errors import RhDdpError
 from .outputs import TERMINATION_SIGNALS
 
@@ -145,6 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --html: draw the contact forces as arrows (the result file holds them anyway)")
     pl.add_argument("--verbose", action="store_true", help="iteration log on stderr")
     pl.add_argument("--force", action="store_true", help="overwrite an existing result or HTML file")
+    _quiet_arg(pl)
 
     sh = sub.add_parser("show", help="animate a saved result (live viewer on 127.0.0.1, or --html FILE)")
     sh.add_argument("result", type=Path, metavar="RESULT.npz")
@@ -162,6 +164,13 @@ def _common_output_args(p: argparse.ArgumentParser, default_out: str) -> None:
                         f"(default ./{default_out})")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     p.add_argument("--verbose", action="store_true", help="iteration log on stderr")
+    _quiet_arg(p)
+
+
+def _quiet_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress display on stderr (it shows only on a terminal, and never with --json or "
+                        "--verbose)")
 
 
 def _run_double_integrator(args) -> tuple[dict, str]:
@@ -315,7 +324,10 @@ def _print_report(report: dict, text: str, as_json: bool) -> int:
 def _run(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        report, text = _dispatch(args)
+        display = progress.for_command(json=getattr(args, "json", False), quiet=getattr(args, "quiet", False),
+                                       verbose=getattr(args, "verbose", False))
+        with progress.showing(display):
+            report, text = _dispatch(args)
     except UsageError as exc:
         print(f"{exc}", file=sys.stderr)  # already "rh-ddp <command>: <what is wrong>"
         return EXIT_USAGE

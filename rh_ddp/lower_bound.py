@@ -14,19 +14,22 @@ lower it); on linear-quadratic problems it is exact.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from .problem import HybridProblem
 from .solver import SolverOptions, solve
 
 
-def vertex_optimal_costs(problem: HybridProblem, warm_starts, options: SolverOptions | None = None) -> np.ndarray:
+def vertex_optimal_costs(problem: HybridProblem, warm_starts, options: SolverOptions | None = None,
+                         on_vertex: Callable[[float], None] | None = None) -> np.ndarray:
     """V*(d) for each scenario vertex d of the problem, in the order of ``problem.scenario_vertices()``: with one
     uncertain reset its vertices, with several every combination of theirs (the leaves of the scenario tree; the
     plan that knows every d in advance bounds from below any policy, which learns each d only at its impact).
     HS-DDP with d known, from each warm start in ``warm_starts`` (controls, policies or results: a result also
     brings its constraint multipliers), the least cost kept. A solve that diverges (+inf) does not count unless all
-    do."""
+    do. ``on_vertex(cost)`` is called after each vertex (a progress display counts them: :mod:`rh_ddp.progress`)."""
     if not isinstance(warm_starts, (list, tuple)):
         warm_starts = [warm_starts]
     resets = problem.reset_segments
@@ -37,4 +40,6 @@ def vertex_optimal_costs(problem: HybridProblem, warm_starts, options: SolverOpt
         for i in uncertain:
             known = known.with_fixed_disturbance(scenario[resets[i].columns], i)
         costs.append(min(solve(known, warm_start=w, options=options).worst_cost for w in warm_starts))
+        if on_vertex is not None:
+            on_vertex(costs[-1])
     return np.array(costs)

@@ -38,6 +38,7 @@ from .demos.common import draw_each, format_skipped, format_table, grid_record, 
 from .io import ContactForceRecord, ResultFileError, load_contact_forces, load_results, save_results
 from .lower_bound import vertex_optimal_costs
 from .outputs import StagedOutputs, check_distinct, check_output
+from .progress import phase
 from .rollout import animated_disturbances, evaluate
 from .solver import SolveResult, VerboseLog, solve, uses_epigraph
 
@@ -114,17 +115,20 @@ def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveRe
     warm_start = config.warm_start(config.problem)
     first = None
     if config.force_free_nominal is not None:
-        first = solve(config.force_free_nominal, warm_start=warm_start, options=config.hs_options,
-                      callback=VerboseLog(label="HS-DDP without the contact-force limits") if verbose else None)
+        with phase("HS-DDP without the contact-force limits", cap=config.hs_options.max_iter) as shown:
+            first = solve(config.force_free_nominal, warm_start=warm_start, options=config.hs_options,
+                          callback=VerboseLog(label="HS-DDP without the contact-force limits") if verbose else shown)
         if math.isfinite(first.worst_cost):
             warm_start = first
-    hs = solve(config.nominal_problem, warm_start=warm_start, options=config.hs_options,
-               callback=VerboseLog(label="HS-DDP") if verbose else None)
+    with phase("HS-DDP", cap=config.hs_options.max_iter) as shown:
+        hs = solve(config.nominal_problem, warm_start=warm_start, options=config.hs_options,
+                   callback=VerboseLog(label="HS-DDP") if verbose else shown)
     if first is not None:
         hs.message += (f" (from its plan without the contact-force limits: {first.status.value} after "
                        f"{first.iterations} iterations)")
-    rh = solve(config.problem, warm_start=hs if config.rh_warm_start == "result" else hs.us,
-               options=config.rh_options, callback=VerboseLog(label="RH-DDP") if verbose else None)
+    with phase("RH-DDP", cap=config.rh_options.max_iter, alpha=True) as shown:
+        rh = solve(config.problem, warm_start=hs if config.rh_warm_start == "result" else hs.us,
+                   options=config.rh_options, callback=VerboseLog(label="RH-DDP") if verbose else shown)
     return {"hs-ddp": hs, "rh-ddp": rh}
 
 
@@ -195,7 +199,10 @@ def lower_bound(config: PlanConfig, results: dict[str, SolveResult], records: di
     say that the feedback policy cannot absorb the disturbance, and what to try."""
     if not config.lower_bound:
         return None
-    costs = vertex_optimal_costs(config.problem, [results["rh-ddp"], results["hs-ddp"]], config.hs_options)
+    vertices = len(config.problem.scenario_vertices())
+    with phase("per-vertex bound", total=vertices, unit="vertices") as shown:
+        costs = vertex_optimal_costs(config.problem, [results["rh-ddp"], results["hs-ddp"]], config.hs_options,
+                                     on_vertex=lambda cost: shown.advance(worst_cost=cost))
     bound = float(costs.max())
     for record in records.values():
         judge_against_bound(record, bound)
@@ -245,25 +252,29 @@ def _max_torque_ratio(us: np.ndarray, bounds) -> float:
     return float(ratio.max()) if ratio.size else 0.0
 
 
-def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False, forces: bool = False) -> dict:
+def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False, forces: bool = False,
+         config: PlanConfig | None = None) -> dict:
     """Solve the config at ``config_path`` with HS-DDP and RH-DDP, evaluate both over D, write the result file
     ``out_path`` (and the animation ``html`` if given, with the contact forces as arrows if ``forces``) and return
     the JSON-ready report. The result file holds the contact forces of the animated rollouts
     (:func:`animated_forces`) whenever the robot has contacts.
 
     Everything is validated before solving (the config, the robot, the output paths); a bad input raises an
-    :class:`~rh_ddp.errors.RhDdpError` with one sentence and writes nothing.
+    :class:`~rh_ddp.errors.RhDdpError` with one sentence and writes nothing. ``config``: the config already built
+    (:func:`rh_ddp.config.parse_config`; a batch's sweep builds each value's), planned instead of the file at
+    ``config_path``, which then only names it in the report.
     """
     out = _check_output(out_path, force)  # the outputs first: they are cheap to check, the robot is not
     html_path = _check_html(html, out, force)
     check_distinct({"the config": Path(config_path), "the result file": out, "the HTML file": html_path})
-    config = load_config(config_path)
+    config = load_config(config_path) if config is None else config
     if forces and html_path is not None and not contact_frames(config.problem):
         raise ResultFileError(f"{config_path} plans a robot without contacts: there are no contact forces to draw "
                               f"(leave out --forces).")
     t0 = time.perf_counter()
     results = solve_config(config, verbose)
-    ds, evals, records = evaluate_results(config, results)
+    with phase("grid evaluation"):
+        ds, evals, records = evaluate_results(config, results)
     bound = lower_bound(config, results, records)
     problem = config.problem
     D = problem.disturbance_set
@@ -306,11 +317,12 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
             from .viz import meshcat as viz
 
             def animation():
-                vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
-                                          title=f"{config.robot_label}: closed loop under each impact disturbance d",
-                                          contact_forces=record if forces else None)
-                return viz.write_html(html_path, vis, title=f"rh-ddp plan: {config.robot_label}", force=force,
-                                      outputs=outputs)
+                with phase("animation"):
+                    vis = viz.animate_results(problem, results, robot=config.visual(), dt=config.dt,
+                                              title=f"{config.robot_label}: closed loop under each impact "
+                                                    f"disturbance d", contact_forces=record if forces else None)
+                    return viz.write_html(html_path, vis, title=f"rh-ddp plan: {config.robot_label}", force=force,
+                                          outputs=outputs)
 
             drawn, report["figures_skipped"] = draw_each({"animation": animation})
             if drawn:

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..double_integrator import DEFAULT_X0, double_integrator_problem
 from ..outputs import StagedOutputs, check_folder, check_output
+from ..progress import phase
 from ..rollout import evaluate
 from ..solver import SolverOptions, VerboseLog, solve
 from ..viz.plots import plot_cost_over_disturbance_1d, plot_cost_over_disturbance_2d, plot_phase_1d
@@ -46,13 +47,17 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
     nominal_problem = robust_problem.nominal()
     rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, alpha_growth=alpha_growth, max_iter=max_iter)
     hs_opts = SolverOptions(max_iter=max_iter)
-    hs = solve(nominal_problem, options=hs_opts, callback=VerboseLog(label="HS-DDP") if verbose else None)
-    rh = solve(robust_problem, warm_start=hs if u_max is not None else None, options=rh_opts,
-               callback=VerboseLog(label="RH-DDP") if verbose else None)
+    with phase("HS-DDP", cap=max_iter) as shown:
+        hs = solve(nominal_problem, options=hs_opts, callback=VerboseLog(label="HS-DDP") if verbose else shown)
+    with phase("RH-DDP", cap=max_iter, alpha=True) as shown:
+        rh = solve(robust_problem, warm_start=hs if u_max is not None else None, options=rh_opts,
+                   callback=VerboseLog(label="RH-DDP") if verbose else shown)
 
     ds = robust_problem.disturbance_set.grid(GRID_POINTS if len(steps) == 1 else
                                              GRID_POINTS_PER_RESET.get(len(steps), 5))
-    evals = {"hs-ddp": evaluate(robust_problem, hs.policy, ds), "rh-ddp": evaluate(robust_problem, rh.policy, ds)}
+    with phase("grid evaluation"):
+        evals = {"hs-ddp": evaluate(robust_problem, hs.policy, ds),
+                 "rh-ddp": evaluate(robust_problem, rh.policy, ds)}
     i0 = int(np.argmin(np.abs(ds).sum(axis=1)))  # d = 0 at every reset
     results = {name: method_record(res, evals[name], evals[name].costs[i0])
                for name, res in (("hs-ddp", hs), ("rh-ddp", rh))}

@@ -43,6 +43,7 @@ from ..errors import OptionError
 from ..lower_bound import vertex_optimal_costs
 from ..outputs import StagedOutputs, check_distinct, check_folder, check_output
 from ..problem import ControlBounds
+from ..progress import phase
 from ..rollout import evaluate
 from ..solver import SolverOptions, VerboseLog, solve
 from ..viz.plots import plot_cost_over_disturbance_2d, plot_walker_trajectories
@@ -129,13 +130,15 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     nominal = problem.nominal()
     opts = SolverOptions(max_iter=max_iter)
     warm_start = {"paper": None, "swing": walker.swing_warm_start, "steps": walker.walker_steps_warm_start}[scenario]
-    hs = solve(nominal, warm_start=None if warm_start is None else warm_start(problem), options=opts,
-               callback=VerboseLog(label="HS-DDP") if verbose else None)
+    with phase("HS-DDP", cap=max_iter) as shown:
+        hs = solve(nominal, warm_start=None if warm_start is None else warm_start(problem), options=opts,
+                   callback=VerboseLog(label="HS-DDP") if verbose else shown)
     rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta))
     # with a touchdown constraint, RH-DDP starts from HS-DDP's policy and multipliers: its controls replayed open
     # loop would miss the touchdown under another d
-    rh = solve(problem, warm_start=hs if problem.constraints else hs.us, options=rh_opts,
-               callback=VerboseLog(label="RH-DDP") if verbose else None)
+    with phase("RH-DDP", cap=max_iter, alpha=True) as shown:
+        rh = solve(problem, warm_start=hs if problem.constraints else hs.us, options=rh_opts,
+                   callback=VerboseLog(label="RH-DDP") if verbose else shown)
     return problem, {"hs-ddp": hs, "rh-ddp": rh}
 
 
@@ -150,7 +153,11 @@ def closed_loop(problem, results: dict, ds: np.ndarray):
     """Each policy rolled out in closed loop under every row of ``ds``: ({method: Evaluation}, {method: its JSON
     record}), the record's nominal cost the one at the grid point nearest d = 0, with falls and the lowest hip."""
     walker = _walker()
-    evals = {name: evaluate(problem, res.policy, ds) for name, res in results.items()}
+    with phase("grid evaluation", total=len(results), unit="policies") as shown:
+        evals = {}
+        for name, res in results.items():
+            evals[name] = evaluate(problem, res.policy, ds)
+            shown.advance(worst_cost=float(evals[name].costs.max()))
     i0 = int(np.argmin(np.linalg.norm(ds, axis=1)))
     records = {}
     for name, res in results.items():
@@ -202,7 +209,10 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     ds = disturbance_grid(problem)
     evals, report_results = closed_loop(problem, results, ds)
     hs = results["hs-ddp"]
-    bound_costs = vertex_optimal_costs(problem, hs if problem.constraints else hs.us, SolverOptions(max_iter=max_iter))
+    with phase("per-vertex bound", total=len(problem.scenario_vertices()), unit="vertices") as shown:
+        bound_costs = vertex_optimal_costs(problem, hs if problem.constraints else hs.us,
+                                           SolverOptions(max_iter=max_iter),
+                                           on_vertex=lambda cost: shown.advance(worst_cost=cost))
     comparison = _relative_change_over_grid(ds, evals["hs-ddp"].costs, evals["rh-ddp"].costs)
     i_hs = evals["hs-ddp"].worst_index
     with StagedOutputs() as outputs:  # every figure and the animation are published together, or none
@@ -262,8 +272,10 @@ def _run_steps(K: int, max_iter: int, paths: dict, verbose: bool, keep_results: 
     ds = disturbance_grid(problem)
     evals, report_results = closed_loop(problem, results, ds)
     leaves = problem.scenario_vertices()
-    bound_costs = vertex_optimal_costs(problem, [results["rh-ddp"], results["hs-ddp"]],
-                                       SolverOptions(max_iter=max_iter))
+    with phase("per-vertex bound", total=len(problem.scenario_vertices()), unit="leaves") as shown:
+        bound_costs = vertex_optimal_costs(problem, [results["rh-ddp"], results["hs-ddp"]],
+                                           SolverOptions(max_iter=max_iter),
+                                           on_vertex=lambda cost: shown.advance(worst_cost=cost))
     lower_bound = float(bound_costs.max())
     comparison = _relative_change_over_grid(ds, evals["hs-ddp"].costs, evals["rh-ddp"].costs)
     worst = {name: e.worst_index for name, e in evals.items()}
@@ -334,14 +346,15 @@ def _animate(problem, results, ds, html, force, keep_animation, outputs, skipped
     from ..viz import meshcat as viz
 
     walker = _walker()
-    animation, not_animated = draw_each({"animation": lambda: viz.animate_results(problem, results, walker.visual(),
-                                                                                  ds=ds)})
-    skipped.update(not_animated)
-    if animation and html is not None:
-        _, not_written = draw_each({"html": lambda: viz.write_html(
-            html, animation["animation"], title=HTML_TITLE, force=force, outputs=outputs,
-            create_folder=create_folder)})
-        skipped.update(not_written)
+    with phase("animation"):
+        animation, not_animated = draw_each({"animation": lambda: viz.animate_results(problem, results,
+                                                                                      walker.visual(), ds=ds)})
+        skipped.update(not_animated)
+        if animation and html is not None:
+            _, not_written = draw_each({"html": lambda: viz.write_html(
+                html, animation["animation"], title=HTML_TITLE, force=force, outputs=outputs,
+                create_folder=create_folder)})
+            skipped.update(not_written)
     return animation
 
 
