@@ -1,14 +1,20 @@
 """The ``rh-ddp`` command.
 
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
-[--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose]``
+[--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose] [--quiet]``
 
 ``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
-[--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose]``
+[--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose] [--quiet]``
 
-``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces]] [--verbose] [--force]``
+``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces]] [--verbose] [--force] [--quiet]``
 
 ``rh-ddp show RESULT.npz [--html FILE] [--forces] [--force]``
+
+``rh-ddp batch CONFIG.toml [CONFIG.toml ...] --out DIR [--sweep KEY=V1,V2,...] [--workers N] [--scheduler ADDRESS]
+[--force] [--json] [--quiet]`` (:mod:`rh_ddp.batch`)
+
+On a terminal, the long work shows its progress on stderr (:mod:`rh_ddp.progress`); ``--quiet``, ``--json`` and
+``--verbose`` turn it off (``--verbose`` prints the iteration log instead).
 
 With ``--json`` exactly one JSON object goes to stdout (DESIGN.md's contract); the iteration log and notes go to
 stderr. A user error (bad arguments, bad input) prints one line on stderr and exits with status 2, without a
@@ -84,6 +90,16 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _worker_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of workers >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of workers >= 1, got {text}")
+    return value
+
+
 def _step_count(text: str) -> int:
     try:
         value = int(text)
@@ -147,6 +163,23 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--verbose", action="store_true", help="iteration log on stderr")
     pl.add_argument("--force", action="store_true", help="overwrite an existing result or HTML file")
     _quiet_arg(pl)
+
+    ba = sub.add_parser("batch", help="plan many configs, and a sweep of one key, on every core or a Dask cluster")
+    ba.add_argument("configs", nargs="+", type=Path, metavar="CONFIG.toml", help="the tasks (as for rh-ddp plan)")
+    ba.add_argument("--sweep", metavar="KEY=V1,V2,...",
+                    help="plan each config with its KEY (a dotted config key, e.g. solver.max_iter, or "
+                         "disturbance.scale, which multiplies the box D) set to each value in turn")
+    ba.add_argument("--out", type=Path, required=True, metavar="DIR",
+                    help="folder of the result files (one a task), the summary and the trade-off figure")
+    ba.add_argument("--workers", type=_worker_count, default=None, metavar="N",
+                    help="local worker processes (default: every core; 1: one task after the other here)")
+    ba.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run the tasks on the Dask cluster of this scheduler (tcp://host:8786; needs "
+                         "rh-ddp[cluster] and a DIR every worker can write)")
+    ba.add_argument("--force", action="store_true",
+                    help="plan again the tasks whose result files exist, replacing them (default: skip them)")
+    ba.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
+    _quiet_arg(ba)
 
     sh = sub.add_parser("show", help="animate a saved result (live viewer on 127.0.0.1, or --html FILE)")
     sh.add_argument("result", type=Path, metavar="RESULT.npz")
@@ -238,10 +271,23 @@ def _run_show(args) -> tuple[dict, str]:
     return {"html": report.get("html")}, text
 
 
+def _run_batch(args) -> tuple[dict, str]:
+    from . import batch
+    from .sweep import parse_sweep
+
+    if args.scheduler is not None and args.workers is not None:
+        raise UsageError("rh-ddp batch: --workers is for a local batch; on a cluster the scheduler's workers run "
+                         "the tasks (leave out one of --workers and --scheduler)")
+    sweep = parse_sweep(args.sweep) if args.sweep is not None else None
+    summary = batch.run_batch(args.configs, args.out, sweep=sweep, workers=args.workers, scheduler=args.scheduler,
+                              force=args.force)
+    return summary, batch.format_summary(summary)
+
+
 def _dispatch(args) -> tuple[dict, str]:
     if args.command == "demo":
         return DEMOS[args.demo](args)
-    return {"plan": _run_plan, "show": _run_show}[args.command](args)
+    return {"plan": _run_plan, "show": _run_show, "batch": _run_batch}[args.command](args)
 
 
 def _json_safe(obj):

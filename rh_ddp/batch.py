@@ -1,0 +1,368 @@
+"""``rh-ddp batch``: many plans at once — every config × every value of a sweep — spread over the cores of this
+machine or over a Dask cluster, each written as ``rh-ddp plan`` writes it, and one summary of them all.
+
+Each task is exactly :func:`rh_ddp.plan.plan` for one config (with a sweep, the config with the sweep's value put
+into its key: :mod:`rh_ddp.sweep`), writing ``DIR/<config name>.npz`` (with a sweep
+``DIR/<config name>__<key>=<value>.npz``) atomically, under the one overwrite rule (:mod:`rh_ddp.outputs`). A task
+runs where it is sent and writes its own file there, so on a cluster DIR must be a folder every worker can write
+(a shared file system), as for any Dask job that writes files.
+
+- **Locally** (the default) the tasks go to a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers``
+  processes (default: every core this process may use): nothing to start, and one task a core since each solve is
+  single-threaded. ``workers = 1`` runs them one after the other in this process. The workers are started with
+  ``spawn``, a clean interpreter each, so a batch behaves the same on every platform and no lock held by a thread
+  of the parent (a progress bar's, a BLAS pool's) is copied into a child half-taken.
+- **On a cluster**, ``scheduler = "tcp://host:port"`` sends them to a running Dask ``distributed`` scheduler
+  (``pip install 'rh-ddp[cluster]'``). Dask rather than Ray: a plan is one Python function call on a few arrays
+  from end to end, exactly a Dask future; ``distributed`` is a pure-Python package that installs with pip where
+  rh-ddp does (Ray is a large native runtime with its own object store, dashboard and daemons, tied to particular
+  platforms and Python versions); and its ``LocalCluster`` starts in a test, in seconds, the same scheduler
+  protocol a real cluster speaks. Its schedulers also run under the batch systems labs already have
+  (dask-jobqueue for Slurm or PBS, dask-kubernetes).
+
+The results are the same bit for bit wherever a task runs: a plan is deterministic, and each task is planned alone
+in its process (a test compares the arrays of a batch on a Dask ``LocalCluster`` with those of a serial one).
+
+A task that fails — a config that does not build (a bad value, a missing URDF), a solver error — is reported in
+the summary with its reason and the others go on. A task whose result file exists is not planned again ("skipped
+(exists)", its numbers read from the file) unless ``force``, so a rerun after an interruption finishes what is
+missing. An interruption (Ctrl-C, SIGTERM) stops every worker the way ``rh-ddp plan`` stops: each removes its
+temporary file, so DIR holds only complete result files.
+
+The summary — for each task its status, each method's worst and nominal cost, the worst case against the lower
+bound, the falls, the time — is returned (the JSON report), printed as one table (:func:`format_summary`) and
+written as ``DIR/batch_summary.json``; with a sweep, ``DIR/tradeoff.png`` draws each method's worst against its
+nominal cost over the sweep (:mod:`rh_ddp.viz.tradeoff_plot`). Those two are the batch's own files, replaced on
+every run.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import math
+import multiprocessing
+import os
+import signal
+import time
+from pathlib import Path
+
+from .config import read_config_text
+from .errors import RhDdpError
+from .outputs import StagedOutputs, check_distinct, check_folder, check_output, write_atomically
+from .progress import phase
+from .sweep import Sweep, check_key
+
+#: The summary and the trade-off figure a batch writes into its folder.
+SUMMARY_FILE = "batch_summary.json"
+TRADEOFF_FILE = "tradeoff.png"
+PLANNED, FAILED, SKIPPED = "planned", "failed", "skipped (exists)"
+METHODS = ("hs-ddp", "rh-ddp")
+
+
+class BatchError(RhDdpError):
+    """A batch that cannot start: bad workers, an unreachable scheduler, two tasks writing one file."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One plan of a batch: a config, the sweep's key and value (None without a sweep), and its result file."""
+
+    config: str
+    out: str
+    key: str | None = None
+    value: object = None
+    label: str | None = None  # the value as file names and tables show it
+
+    @property
+    def name(self) -> str:
+        return Path(self.out).stem
+
+
+def make_tasks(configs, out_dir, sweep: Sweep | None = None) -> list[Task]:
+    """Every config × every sweep value as a :class:`Task`, in that order; :class:`BatchError` if two of them
+    would write the same file (two configs of one name in different folders)."""
+    tasks = []
+    for config in configs:
+        stem = Path(config).stem
+        if sweep is None:
+            tasks.append(Task(str(config), str(Path(out_dir) / f"{stem}.npz")))
+            continue
+        for value, label in zip(sweep.values, sweep.labels):
+            tasks.append(Task(str(config), str(Path(out_dir) / f"{stem}__{sweep.key}={label}.npz"), sweep.key, value,
+                              label))
+    seen = {}
+    for task in tasks:
+        if task.out in seen:
+            raise BatchError(f"the configs {seen[task.out]} and {task.config} would both write {task.out}; give them "
+                             f"different file names.")
+        seen[task.out] = task.config
+    return tasks
+
+
+def check_inputs(configs, out_dir, sweep: Sweep | None = None, workers: int | None = None) -> list[Task]:
+    """Everything a batch needs, checked before any work: each config exists and is readable, the sweep's key is
+    one of each config's, ``out_dir`` can hold the files, ``workers`` is a whole number >= 1. Returns the tasks."""
+    if not configs:
+        raise BatchError("give at least one config.")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise BatchError(f"workers must be a whole number >= 1, got {workers!r}.")
+    for config in configs:
+        text = read_config_text(config)  # a missing or unreadable config: one sentence, exit 2
+        if sweep is not None:
+            check_key(text, sweep.key, str(config))
+    out = check_folder(out_dir, what="batch folder")
+    tasks = make_tasks(configs, out, sweep)
+    for own in (SUMMARY_FILE, TRADEOFF_FILE):
+        check_output(out / own, force=True, what="batch summary", create_folder=True)
+    check_distinct({f"the result file of {t.name}": Path(t.out) for t in tasks}
+                   | {"the summary": out / SUMMARY_FILE, "the trade-off figure": out / TRADEOFF_FILE})
+    return tasks
+
+
+# -- one task -------------------------------------------------------------------------------------------------------
+def _record(task: Task, status: str, seconds: float | None, reason: str = "", report: dict | None = None) -> dict:
+    record = {"task": task.name, "config": task.config, "out": task.out, "status": status, "time_s": seconds}
+    if task.key is not None:
+        record["sweep"] = {"key": task.key, "value": task.value}
+    if reason:
+        record["reason"] = reason
+    if report is not None:
+        record["methods"] = {m: _method_numbers(r) for m, r in report.get("results", {}).items()}
+    return record
+
+
+def _method_numbers(r: dict) -> dict:
+    return {"status": r.get("status"), "worst_cost": r.get("worst_cost"), "nominal_cost": r.get("nominal_cost"),
+            "bound_ratio": r.get("bound_ratio"), "falls": r.get("falls")}
+
+
+def run_task(task: Task, force: bool = False) -> dict:
+    """Plan one task (what ``rh-ddp plan`` does for its config) and return its summary record; a failure is the
+    record's ``reason``, not an exception (an interruption still propagates)."""
+    from .plan import plan
+    from .progress import showing
+    from .sweep import swept_config
+
+    t0 = time.perf_counter()
+    try:
+        with showing(None):  # a task's own phases are not shown: the batch's line counts the tasks
+            config = None if task.key is None else swept_config(task.config, task.key, task.value)
+            report = plan(task.config, task.out, force=force, config=config)
+    except RhDdpError as exc:
+        return _record(task, FAILED, time.perf_counter() - t0, str(exc))
+    except Exception as exc:  # a solver error: the batch goes on, the summary says what it was
+        return _record(task, FAILED, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}")
+    return _record(task, PLANNED, time.perf_counter() - t0, report=report)
+
+
+def _skipped(task: Task) -> dict:
+    """The record of a task whose result file exists: its numbers read from the file (if it reads)."""
+    from .plan import load_plan_results
+
+    try:
+        _, metadata = load_plan_results(task.out)
+    except RhDdpError as exc:
+        return _record(task, SKIPPED, None, f"its result file does not read: {exc}")
+    report = metadata.get("report") if isinstance(metadata.get("report"), dict) else {}
+    return _record(task, SKIPPED, None, report=report)
+
+
+class _Interrupted(BaseException):
+    """SIGTERM (or SIGHUP) in a worker process: raised like KeyboardInterrupt so that the plan's cleanup runs."""
+
+
+def _raise_interrupted(signum, frame):
+    raise _Interrupted(signum)
+
+
+def _worker_start() -> None:
+    """In each local worker process: a termination signal unwinds the task (its temporary file is removed)."""
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), _raise_interrupted)
+
+
+# -- the batch ------------------------------------------------------------------------------------------------------
+def default_workers() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def run_batch(configs, out_dir, sweep: Sweep | None = None, workers: int | None = None,
+              scheduler: str | None = None, force: bool = False) -> dict:
+    """Plan every config × sweep value (the module docstring); returns the JSON-ready summary. Bad input raises an
+    :class:`~rh_ddp.errors.RhDdpError` with one sentence before anything is planned or written."""
+    tasks = check_inputs(configs, out_dir, sweep, workers)
+    client = _connect(scheduler) if scheduler is not None else None
+    Path(out_dir).mkdir(parents=True, exist_ok=True)  # (check_inputs made sure it can be)
+    t0 = time.perf_counter()
+    records: dict[str, dict] = {}
+    todo = []
+    for task in tasks:
+        if not force and os.path.lexists(task.out):
+            records[task.out] = _skipped(task)
+        else:
+            todo.append(task)
+    workers = workers or default_workers()
+    try:
+        with phase("batch", total=len(todo), unit="tasks") as shown:
+            def done(record: dict) -> None:
+                records[record["out"]] = record
+                worst = [m["worst_cost"] for m in record.get("methods", {}).values()]
+                shown.advance(note=f"{record['task']}: {record['status']}"
+                              + (f" (worst {max(worst):.4g})" if worst and None not in worst else ""))
+
+            if client is not None:
+                _run_on_dask(client, todo, force, done)
+            elif workers == 1 or len(todo) <= 1:
+                for task in todo:
+                    done(run_task(task, force))
+            else:
+                _run_on_processes(todo, force, min(workers, len(todo)), done)
+    finally:
+        if client is not None:
+            client.close()
+    summary = {
+        "out": str(out_dir),
+        "engine": ("dask " + scheduler) if client is not None else
+                  ("serial" if workers == 1 or len(todo) <= 1 else f"{min(workers, len(todo))} local processes"),
+        "sweep": None if sweep is None else {"key": sweep.key, "values": list(sweep.values)},
+        "tasks": [records[t.out] for t in tasks],
+        "counts": {status: sum(records[t.out]["status"] == status for t in tasks)
+                   for status in (PLANNED, FAILED, SKIPPED)},
+        "total_time_s": time.perf_counter() - t0,
+    }
+    out = Path(out_dir)
+    summary["summary"] = str(out / SUMMARY_FILE)
+    from .demos.common import draw_each
+
+    with StagedOutputs() as outputs:
+        drawers = {}
+        if sweep is not None:
+            from .viz.tradeoff_plot import plot_tradeoff
+
+            drawers["tradeoff"] = lambda: plot_tradeoff(_tradeoff_points(summary["tasks"]), out / TRADEOFF_FILE,
+                                                        key=sweep.key, outputs=outputs)
+        drawn, summary["figures_skipped"] = draw_each(drawers)
+        if drawn:
+            summary["tradeoff"] = str(drawn["tradeoff"])
+        outputs.add(out / SUMMARY_FILE, lambda f: f.write(json.dumps(_json_safe(summary), indent=1).encode() + b"\n"),
+                    force=True, what="batch summary", create_folder=True)
+    return summary
+
+
+def _tradeoff_points(records: list[dict]) -> dict:
+    """{config: {method: [(value label, nominal cost, worst cost), ...]}} of the tasks with finite numbers."""
+    points: dict = {}
+    for r in records:
+        if "methods" not in r or "sweep" not in r:
+            continue
+        for method, m in r["methods"].items():
+            worst, nominal = m.get("worst_cost"), m.get("nominal_cost")
+            if isinstance(worst, float) and isinstance(nominal, float) and math.isfinite(worst) and \
+                    math.isfinite(nominal):
+                label = r["task"].rpartition("=")[2]
+                points.setdefault(Path(r["config"]).stem, {}).setdefault(method, []).append((label, nominal, worst))
+    return points
+
+
+def _json_safe(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def _run_on_processes(tasks: list[Task], force: bool, workers: int, done) -> None:
+    """The tasks on a pool of local processes; an interruption stops every worker (each cleans up) before it
+    propagates."""
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                                  initializer=_worker_start)
+    futures = [pool.submit(run_task, task, force) for task in tasks]
+    try:
+        for future in concurrent.futures.as_completed(futures):
+            done(future.result())
+    except BaseException:
+        for future in futures:
+            future.cancel()
+        # the running tasks unwind on SIGTERM (_worker_start) and remove their temporary files
+        for process in list(getattr(pool, "_processes", {}).values()):
+            if process.is_alive():
+                process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _connect(address: str):
+    """A Dask client of the scheduler at ``address``; :class:`BatchError` if distributed is missing or the
+    scheduler does not answer."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise BatchError("--scheduler needs Dask's distributed: pip install 'rh-ddp[cluster]'.") from None
+    if "://" not in address and not address.count(":") == 1:
+        raise BatchError(f"--scheduler {address!r} is not a scheduler address such as tcp://host:8786.")
+    try:
+        return Client(address, timeout=10, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise BatchError(f"cannot reach the Dask scheduler at {address} ({exc}).") from None
+
+
+def _run_on_dask(client, tasks: list[Task], force: bool, done) -> None:
+    """The tasks as Dask futures; an interruption cancels those not finished."""
+    from distributed import as_completed
+
+    futures = [client.submit(run_task, task, force, pure=False, key=f"rh-ddp-batch-{task.name}-{os.getpid()}-{i}")
+               for i, task in enumerate(tasks)]
+    try:
+        for future in as_completed(futures):
+            done(future.result())
+    except BaseException:
+        client.cancel(futures)
+        raise
+
+
+# -- the table ------------------------------------------------------------------------------------------------------
+def format_summary(summary: dict) -> str:
+    """The summary as the text ``rh-ddp batch`` prints: one row a task, the counts, the files."""
+    rows = [("task", "status", "method", "worst", "nominal", "vs bound", "falls", "time [s]")]
+    reasons = []
+    for r in summary["tasks"]:
+        time_text = "-" if r["time_s"] is None else f"{r['time_s']:.1f}"
+        methods = r.get("methods") or {}
+        if not methods:
+            rows.append((r["task"], r["status"], "-", "-", "-", "-", "-", time_text))
+        for i, (method, m) in enumerate(methods.items()):
+            rows.append((r["task"] if i == 0 else "", r["status"] if i == 0 else "", method, _number(m["worst_cost"]),
+                         _number(m["nominal_cost"]), "-" if m.get("bound_ratio") is None else
+                         f"{m['bound_ratio']:.4f}", "-" if m.get("falls") is None else str(m["falls"]),
+                         time_text if i == 0 else ""))
+        if r.get("reason"):
+            reasons.append(f"{r['task']}: {r['reason']}")
+    widths = [max(len(row[j]) for row in rows) for j in range(len(rows[0]))]
+    lines = ["  ".join(cell.ljust(w) if j < 3 else cell.rjust(w) for j, (cell, w) in enumerate(zip(row, widths)))
+             .rstrip() for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    c = summary["counts"]
+    lines += ["", f"{len(summary['tasks'])} tasks on {summary['engine']}: {c[PLANNED]} planned, {c[FAILED]} failed, "
+              f"{c[SKIPPED]} skipped (result file exists); {summary['total_time_s']:.1f} s"]
+    lines += reasons
+    lines.append(f"summary: {summary['summary']}")
+    if "tradeoff" in summary:
+        lines.append(f"trade-off figure: {summary['tradeoff']}")
+    for name, why in summary.get("figures_skipped", {}).items():
+        lines.append(f"{name} not drawn: {why}")
+    return "\n".join(lines)
+
+
+def _number(value) -> str:
+    return "-" if value is None else f"{value:.4f}" if math.isfinite(value) else "inf"
