@@ -324,7 +324,7 @@ def _run_on_dask(client, tasks: list[Task], force: bool, done) -> None:
     futures = [client.submit(run_task, task, force, pure=False, key=f"rh-ddp-batch-{task.name}-{os.getpid()}-{i}")
                for i, task in enumerate(tasks)]
     try:
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             done(future.result())
     except BaseException:
         client.cancel(futures)
