@@ -58,6 +58,8 @@ from .sweep import Sweep, check_key
 SUMMARY_FILE = "batch_summary.json"
 TRADEOFF_FILE = "tradeoff.png"
 PLANNED, FAILED, SKIPPED = "planned", "failed", "skipped (exists)"
+#: Seconds a scheduler has to answer before the batch gives up (before any work).
+CONNECT_TIMEOUT = 10
 METHODS = ("hs-ddp", "rh-ddp")
 
 
@@ -223,7 +225,7 @@ def run_batch(configs, out_dir, sweep: Sweep | None = None, workers: int | None 
                 for task in todo:
                     done(run_task(task, force))
             else:
-                _run_on_processes(todo, force, min(workers, len(todo)), done)
+                run_on_processes(todo, force, min(workers, len(todo)), done)
     finally:
         if client is not None:
             client.close()
@@ -281,7 +283,7 @@ def _json_safe(obj):
     return obj
 
 
-def _run_on_processes(tasks: list[Task], force: bool, workers: int, done) -> None:
+def run_on_processes(tasks: list[Task], force: bool, workers: int, done) -> None:
     """The tasks on a pool of local processes; an interruption stops every worker (each cleans up) before it
     propagates."""
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
@@ -312,7 +314,7 @@ def _connect(address: str):
     if "://" not in address and not address.count(":") == 1:
         raise BatchError(f"--scheduler {address!r} is not a scheduler address such as tcp://host:8786.")
     try:
-        return Client(address, timeout=10, set_as_default=False)
+        return Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         raise BatchError(f"cannot reach the Dask scheduler at {address} ({exc}).") from None
 

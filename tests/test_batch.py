@@ -147,7 +147,7 @@ def test_an_interrupted_batch_leaves_only_complete_result_files(tmp_path, config
 
 def test_sigterm_stops_the_local_workers_and_leaves_only_complete_files(tmp_path):
     """A real batch on two worker processes, terminated once its first file is there: every worker unwinds."""
-    (tmp_path / "slow.toml").write_text(planar_walker_config(60, "[evaluation]\ngrid = 3\n[solver]\nmax_iter = 20\n"))
+    (tmp_path / "slow.toml").write_text(planar_walker_config(30, "[evaluation]\ngrid = 3\n[solver]\nmax_iter = 20\n"))
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-P", "-m", "rh_ddp.cli", "batch", str(tmp_path / "slow.toml"), "--out",
                              str(out), "--sweep", "disturbance.scale=0.2,0.4,0.6,0.8,1,1.2,1.4,1.6", "--workers", "2"],
@@ -229,6 +229,7 @@ def _no_task(*args, **kwargs):
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(args, words, configs, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(batch, "run_task", _no_task)
+    monkeypatch.setattr(batch, "CONNECT_TIMEOUT", 1)
     monkeypatch.chdir(configs)
     assert cli.main(["batch", *args, "--out", str(tmp_path / "out")]) == 2
     captured = capsys.readouterr()
