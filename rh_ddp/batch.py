@@ -288,10 +288,10 @@ def run_on_processes(tasks: list[Task], force: bool, workers: int, done) -> None
     propagates."""
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                                   initializer=_worker_start)
-    futures = [pool.submit(run_task, task, force) for task in tasks]
+    futures = {pool.submit(run_task, task, force): task for task in tasks}
     try:
         for future in concurrent.futures.as_completed(futures):
-            done(future.result())
+            done(_outcome(future, futures[future]))
     except BaseException:
         for future in futures:
             future.cancel()
@@ -323,14 +323,23 @@ def _run_on_dask(client, tasks: list[Task], force: bool, done) -> None:
     """The tasks as Dask futures; an interruption cancels those not finished."""
     from distributed import as_completed
 
-    futures = [client.submit(run_task, task, force, pure=False, key=f"rh-ddp-batch-{task.name}-{os.getpid()}-{i}")
-               for i, task in enumerate(tasks)]
+    futures = {client.submit(run_task, task, force, pure=False, key=f"rh-ddp-batch-{task.name}-{os.getpid()}-{i}"): task
+               for i, task in enumerate(tasks)}
     try:
-        for future in as_completed(futures, loop=client.loop):
-            done(future.result())
+        for future in as_completed(list(futures), loop=client.loop):
+            done(_outcome(future, futures[future]))
     except BaseException:
-        client.cancel(futures)
+        client.cancel(list(futures))
         raise
+
+
+def _outcome(future, task: Task) -> dict:
+    """A finished future's record; a worker that died under its task (a crash in native code, killed for memory)
+    fails that task, not the batch."""
+    try:
+        return future.result()
+    except Exception as exc:  # noqa: BLE001 - BrokenProcessPool, Dask's KilledWorker, ...
+        return _record(task, FAILED, None, f"its worker stopped ({type(exc).__name__}: {exc})")
 
 
 # -- the table ------------------------------------------------------------------------------------------------------

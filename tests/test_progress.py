@@ -105,3 +105,13 @@ def test_rh_ddp_plan_with_json_or_quiet_shows_nothing(flag, tiny, tmp_path, monk
     out = capsys.readouterr().out
     if flag == "--json":
         assert json.loads(out)["out"] == str(tmp_path / "r.npz")  # exactly one object (loads refuses more)
+
+
+def test_rh_ddp_batch_on_a_terminal_shows_its_tasks_not_theirs(tiny, tmp_path, monkeypatch, capsys):
+    terminal = FakeTerminal()
+    monkeypatch.setattr("sys.stderr", terminal)
+    assert cli.main(["batch", str(tiny), "--sweep", "disturbance.scale=0.5,1", "--out", str(tmp_path / "b"),
+                     "--workers", "1"]) == 0
+    lines = _final_lines(terminal.getvalue())
+    assert len(lines) == 1 and lines[0].startswith("batch: 2/2 tasks, tiny__disturbance.scale=1: planned"), lines
+    assert "2 tasks on serial: 2 planned" in capsys.readouterr().out
