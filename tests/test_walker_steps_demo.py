@@ -101,7 +101,7 @@ def steps_report(tmp_path_factory):
         evaluations.append((policy, np.array(ds), evaluation))
         return evaluation
 
-    def recorded_bound(problem, warm_starts, options=None):
+    def recorded_bound(problem, warm_starts, options=None, on_vertex=None):
         leaves = problem.scenario_vertices()
         costs = 10.0 + np.arange(len(leaves)) * 0.25  # distinct values: the report must keep their order
         bound_calls.append(dict(problem=problem, warm_starts=warm_starts, options=options, costs=costs))
