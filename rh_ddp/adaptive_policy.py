@@ -204,7 +204,9 @@ def vertex_weights(state, propagate, vertices: np.ndarray, x_before: np.ndarray,
         else:
             keep = np.ones(v, dtype=bool)
         out = np.zeros(v)
-        if keep.sum() <= 1:
+        if not keep.any():  # no vertex's impact is defined from this state: nothing to blend, the rollout diverges
+            out[:] = np.nan
+        elif keep.sum() == 1:
             out[keep] = 1.0
         else:
             ref = cand[keep][0]

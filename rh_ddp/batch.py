@@ -151,7 +151,8 @@ def run_task(task: Task, force: bool = False) -> dict:
     try:
         with showing(None):  # a task's own phases are not shown: the batch's line counts the tasks
             config = None if task.key is None else swept_config(task.config, task.key, task.value)
-            report = plan(task.config, task.out, force=force, config=config)
+            report = plan(task.config, task.out, force=force, config=config,
+                          sweep=None if task.key is None else {"key": task.key, "value": task.value})
     except RhDdpError as exc:
         return _record(task, FAILED, time.perf_counter() - t0, str(exc))
     except Exception as exc:  # a solver error: the batch goes on, the summary says what it was

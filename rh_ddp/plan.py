@@ -254,7 +254,7 @@ def _max_torque_ratio(us: np.ndarray, bounds) -> float:
 
 
 def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False, forces: bool = False,
-         config: PlanConfig | None = None) -> dict:
+         config: PlanConfig | None = None, sweep: dict | None = None) -> dict:
     """Solve the config at ``config_path`` with HS-DDP and RH-DDP, evaluate both over D, write the result file
     ``out_path`` (and the animation ``html`` if given, with the contact forces as arrows if ``forces``) and return
     the JSON-ready report. The result file holds the contact forces of the animated rollouts
@@ -263,7 +263,8 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     Everything is validated before solving (the config, the robot, the output paths); a bad input raises an
     :class:`~rh_ddp.errors.RhDdpError` with one sentence and writes nothing. ``config``: the config already built
     (:func:`rh_ddp.config.parse_config`; a batch's sweep builds each value's), planned instead of the file at
-    ``config_path``, which then only names it in the report.
+    ``config_path``, which then only names it in the report; ``sweep`` ({"key", "value"}: what a batch's sweep
+    changed in it) is said beside that name and stored in the report as ``problem.sweep``.
     """
     out = _check_output(out_path, force)  # the outputs first: they are cheap to check, the robot is not
     html_path = _check_html(html, out, force)
@@ -281,7 +282,8 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     D = problem.disturbance_set
     report = {
         "problem": {
-            "config": str(config_path),
+            "config": str(config_path) + ("" if sweep is None else f" with {sweep['key']} = {sweep['value']!r}"),
+            **({} if sweep is None else {"sweep": dict(sweep)}),
             "robot": config.robot_label,
             "nx": problem.nx, "ndx": problem.ndx, "nu": problem.nu,
             "horizon": problem.horizon,

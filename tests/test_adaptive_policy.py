@@ -58,6 +58,29 @@ def test_weights_are_the_barycentric_coordinates_of_the_disturbance_on_a_box():
     assert np.isnan(nan).all()
 
 
+def test_a_vertex_whose_impact_is_singular_from_the_measured_state_gets_no_weight():
+    """R(x⁻, d_i) not finite for some vertices (a contact singular from x⁻ under them): the weights are those of
+    the finite ones; with one left, all its own; with none, NaN (the rollout is marked diverged)."""
+    vertices = np.array([[0.0], [1.0], [2.0]])
+
+    def propagate(x, u, d, singular=()):
+        out = x + d
+        for i in singular:
+            out[np.isclose(d[:, 0], vertices[i, 0])] = np.nan
+        return out
+
+    x_before, x_after = np.zeros((1, 1)), np.array([[0.5]])
+    state = EuclideanState(1)
+    lam = vertex_weights(state, propagate, vertices, x_before, x_after)  # (three points on a line: not unique)
+    assert np.all(lam >= 0) and lam.sum() == pytest.approx(1.0) and (lam @ vertices)[0, 0] == pytest.approx(0.5)
+    lam = vertex_weights(state, lambda x, u, d: propagate(x, u, d, (0,)), vertices, x_before, x_after)
+    np.testing.assert_allclose(lam, [[0.0, 1.0, 0.0]], atol=1e-9)          # 0.5 projected onto [1, 2]
+    lam = vertex_weights(state, lambda x, u, d: propagate(x, u, d, (0, 2)), vertices, x_before, x_after)
+    np.testing.assert_array_equal(lam, [[0.0, 1.0, 0.0]])
+    lam = vertex_weights(state, lambda x, u, d: propagate(x, u, d, (0, 1, 2)), vertices, x_before, x_after)
+    assert np.isnan(lam).all()
+
+
 def test_box_detection_and_multilinear_weights():
     lo, hi = np.array([-0.3, -0.2]), np.array([0.4, 0.2])
     corners = DisturbanceSet.box(lo, hi).vertices
@@ -257,6 +280,12 @@ def test_a_bad_adaptive_policy_is_one_sentence():
     with pytest.raises(ShapeError, match="do not fit"):
         ImpactAdaptivePolicy(np.zeros((3, 11, 2)), np.zeros((3, 10, 1)), np.zeros((3, 10, 1, 2)), [4],
                              [np.array([[0.0], [1.0]])])
+    # each array of the wrong rank alone (one trajectory's arrays where one a leaf is wanted)
+    xs, us, Ks = np.zeros((2, 11, 2)), np.zeros((2, 10, 1)), np.zeros((2, 10, 1, 2))
+    for bad in ((xs[0], us, Ks), (xs, us[0], Ks), (xs, us, Ks[0])):
+        with pytest.raises(ShapeError, match=r"needs xs \(L, n\+1, nx\)"):
+            ImpactAdaptivePolicy(*bad, [4], [np.array([[0.0], [1.0]])])
+    ImpactAdaptivePolicy(xs, us, Ks, [4], [np.array([[0.0], [1.0]])])  # and these fit
 
 
 def test_rollout_costs_of_the_adaptive_policy_are_its_trajectory_costs():

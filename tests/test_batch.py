@@ -66,6 +66,9 @@ def test_a_sweep_plans_every_value_and_writes_the_summary_and_the_tradeoff(seria
         results, metadata = load_plan_results(task["out"])
         stored = tomllib.loads(metadata["config"]["text"])  # the swept config, so rh-ddp show rebuilds the task
         assert stored["disturbance"]["lower"] == [-0.2 * scale] * 2 and stored["disturbance"]["upper"] == [0.2 * scale] * 2
+        problem = metadata["report"]["problem"]  # the stored report says what the sweep changed
+        assert problem["sweep"] == {"key": "disturbance.scale", "value": scale}
+        assert problem["config"].endswith(f"tiny.toml with disturbance.scale = {scale!r}")
         rh = metadata["report"]["results"]["rh-ddp"]
         assert task["methods"]["rh-ddp"] == {k: rh.get(k) for k in ("status", "worst_cost", "nominal_cost",
                                                                      "bound_ratio", "falls")}
