@@ -50,7 +50,7 @@ from pathlib import Path
 
 from .config import read_config_text
 from .errors import RhDdpError
-from .outputs import StagedOutputs, check_distinct, check_folder, check_output, write_atomically
+from .outputs import StagedOutputs, check_distinct, check_folder, check_output, json_safe, write_atomically
 from .progress import phase
 from .sweep import Sweep, check_key
 
@@ -254,7 +254,7 @@ def run_batch(configs, out_dir, sweep: Sweep | None = None, workers: int | None 
         drawn, summary["figures_skipped"] = draw_each(drawers)
         if drawn:
             summary["tradeoff"] = str(drawn["tradeoff"])
-        outputs.add(out / SUMMARY_FILE, lambda f: f.write(json.dumps(_json_safe(summary), indent=1).encode() + b"\n"),
+        outputs.add(out / SUMMARY_FILE, lambda f: f.write(json.dumps(json_safe(summary), indent=1).encode() + b"\n"),
                     force=True, what="batch summary", create_folder=True)
     return summary
 
@@ -272,16 +272,6 @@ def _tradeoff_points(records: list[dict]) -> dict:
                 label = r["task"].rpartition("=")[2]
                 points.setdefault(Path(r["config"]).stem, {}).setdefault(method, []).append((label, nominal, worst))
     return points
-
-
-def _json_safe(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
 
 
 def run_on_processes(tasks: list[Task], force: bool, workers: int, done) -> None:

@@ -46,7 +46,7 @@ from pathlib import Path
 
 from . import progress
 from .errors import RhDdpError
-from .outputs import TERMINATION_SIGNALS
+from .outputs import TERMINATION_SIGNALS, json_safe
 
 EXIT_USAGE = 2
 EXIT_BROKEN_PIPE = 128 + getattr(signal, "SIGPIPE", 13)  # what a shell reports for a tool killed by SIGPIPE
@@ -290,17 +290,6 @@ def _dispatch(args) -> tuple[dict, str]:
     return {"plan": _run_plan, "show": _run_show, "batch": _run_batch}[args.command](args)
 
 
-def _json_safe(obj):
-    """NaN and Inf are not JSON: a failed solve's infinite cost is reported as null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
-
-
 class Terminated(BaseException):
     """A termination signal (SIGTERM, SIGHUP, SIGQUIT) arrived: raised like KeyboardInterrupt for SIGINT, so that
     every ``finally`` and cleanup on the way out runs (the temporary files of :mod:`rh_ddp.outputs`)."""
@@ -354,7 +343,7 @@ def _print_report(report: dict, text: str, as_json: bool) -> int:
     try:
         if sys.stdout is None:
             raise OSError("standard output is closed")
-        sys.stdout.write(json.dumps(_json_safe(report), allow_nan=False) + "\n" if as_json else text + "\n")
+        sys.stdout.write(json.dumps(json_safe(report), allow_nan=False) + "\n" if as_json else text + "\n")
         sys.stdout.flush()
     except BrokenPipeError:  # the reader left (| head): stop quietly, as Unix tools do
         _silence_stdout()

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import math
 import os
 import signal
 import stat
@@ -337,3 +338,14 @@ def write_atomically(path, write: Callable[[BinaryIO], object], *, force: bool =
         path = outputs.add(path, write, force=force, what=what, create_folder=create_folder)
     return path
 
+
+def json_safe(obj):
+    """A report as JSON can hold it: NaN and Inf are not JSON, so a failed solve's infinite cost is written as null
+    (in nested dicts, lists and tuples)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj

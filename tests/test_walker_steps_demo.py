@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from rh_ddp import cli
+from rh_ddp import cli, outputs
 from rh_ddp.demos import walker_demo
 from rh_ddp.errors import OptionError, RhDdpError
 
@@ -180,4 +180,4 @@ def test_the_figures_and_the_animation_are_written(steps_report):
     assert report["html"] == str(out / "steps.html")
     assert (out / "steps.html").read_text().lstrip().lower().startswith("<!doctype html")
     public = {k: v for k, v in report.items() if not k.startswith("_")}
-    json.dumps(cli._json_safe(public), allow_nan=False)  # the CLI's --json prints it as it is
+    json.dumps(outputs.json_safe(public), allow_nan=False)  # the CLI's --json prints it as it is
