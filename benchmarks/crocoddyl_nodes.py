@@ -26,23 +26,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
 import pinocchio as pin
 
+from .contact_nodes import _per_call_us  # the same timing: the fastest of repeated batches
+
 TARGET = 1.5
-
-
-def _per_call_us(fn, batch: int, repeats: int) -> float:
-    fn()
-    samples = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(batch):
-            fn()
-        samples.append((time.perf_counter() - t) / batch)
-    return 1e6 * min(samples)
 
 
 def _crocoddyl_node(model, frames, anchors, kind: str, actuation: str, omega: float, dt: float, nu_rh: int):
