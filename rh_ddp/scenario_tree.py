@@ -633,10 +633,10 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         adaptive = None
         if it.finite:
             compressed, policy = self.compress(it, Ks)
-            adaptive, message = self.choose_policy(it, Ks, compressed, message)
+            adaptive, blended, message = self.choose_policy(it, Ks, compressed, message)
         if it.finite and self._warm is not None:  # the returned policy must not be worse than the start
             warm = self.check_objective(self._warm)
-            chosen = compressed if adaptive is None else self.check_objective(adaptive)
+            chosen = compressed if adaptive is None else blended
             if warm < chosen and self._holds_as_well(self._warm, policy if adaptive is None else adaptive):
                 what = ("one trajectory with gains cannot follow the tree policy here: the best" if adaptive is None
                         else "the policy that adapts to the impact")
@@ -672,19 +672,20 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                            adaptive)
 
     def choose_policy(self, it, Ks: np.ndarray, compressed: float, message: str):
-        """(the adaptive policy or None, the message with the choice): ``SolverOptions.policy`` "trajectory" keeps
-        one trajectory with gains; "adaptive" returns the tree's own policy with its post-impact laws blended by
-        the measured post-impact state (:mod:`rh_ddp.adaptive_policy`); "auto" that one only when one trajectory
-        does more than AUTO_MARGIN worse on the check scenarios (:meth:`check_objective`)."""
+        """(the adaptive policy or None, its objective on the check scenarios or None, the message with the
+        choice): ``SolverOptions.policy`` "trajectory" keeps one trajectory with gains; "adaptive" returns the
+        tree's own policy, its vertices' post-impact references and gains blended by the measured post-impact state
+        (:mod:`rh_ddp.adaptive_policy`); "auto" that one only when one trajectory does more than AUTO_MARGIN worse
+        on the check scenarios (:meth:`check_objective`)."""
         from .adaptive_policy import AUTO_MARGIN, ImpactAdaptivePolicy
 
         choice = self.options.policy
         if choice == "trajectory":
-            return None, message
+            return None, None, message
         adaptive = ImpactAdaptivePolicy.from_tree(self.problem, it.X, it.U, Ks)
         blended = self.check_objective(adaptive)
         scores = (f"one trajectory with gains does {compressed:.6g} on the leaves and points inside D, the policy "
                   f"that adapts to the impact {blended:.6g}")
         if choice == "adaptive" or compressed > (1.0 + AUTO_MARGIN) * blended:
-            return adaptive, message + f"; the policy adapts to the impact (policy {choice!r}: {scores})"
-        return None, message + f"; one trajectory with gains is enough (policy 'auto': {scores})"
+            return adaptive, blended, message + f"; the policy adapts to the impact (policy {choice!r}: {scores})"
+        return None, None, message + f"; one trajectory with gains is enough (policy 'auto': {scores})"
