@@ -1427,14 +1427,15 @@ def contact_cone_rows(contact_type: str, limits: ContactForceLimits) -> tuple[np
 class ContactForcePenalty(RunningCost):
     r"""A running cost plus the contact-force limits of one mode, held by an exterior quadratic penalty:
 
-    .. math::  l(x, u) = l_0(x, u) + W \sum_i \min(0,\, g_i(f(x, u)) / s)^2
+    .. math::  l(x, u) = l_0(x, u) + \sum_i \phi(z_i), \quad z = g(f(x, u)) / s, \quad \phi(z) = W \min(0, z)^2
 
     g = (C f + c) per contact (:func:`contact_cone_rows`), f the mode's contact forces at (x, u), s the robot's
     weight (N) so that W (:data:`CONTACT_FORCE_WEIGHT`) means the same on any robot. It is zero wherever the
     limits hold, so a plan that meets them reports eq. (2)'s cost; a violation costs W (violation / weight)². In
     every solve it is part of each rollout's running cost, so the robust plans hold it under every disturbance
     vertex (the worst case of a leaf that pulls on the ground includes its penalty). Gauss–Newton derivatives, from
-    the forces' derivatives (:meth:`ContactDynamics.contact_force_derivatives`)."""
+    the forces' derivatives (:meth:`ContactDynamics.contact_force_derivatives`):
+    l_x += G_xᵀ φ'(z), l_xx += G_xᵀ diag(φ''(z)) G_x with G_x = ∂z/∂x (and the same for u)."""
 
     def __init__(self, base: RunningCost, mode: "ContactDynamics", limits: ContactForceLimits,
                  weight: float = CONTACT_FORCE_WEIGHT):
@@ -1446,6 +1447,11 @@ class ContactForcePenalty(RunningCost):
         self.C, self.c = np.kron(np.eye(n), C), np.tile(c, n)
         self.scale = robot_weight(mode.model)
         self.weight = float(weight)
+
+    def row_cost(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(φ(z), φ'(z), φ''(z)) per row of the scaled margins z = g / s."""
+        violation = np.minimum(z, 0.0)
+        return self.weight * violation ** 2, 2.0 * self.weight * violation, 2.0 * self.weight * (z < 0.0)
 
     def check_dimensions(self, nx: int, nu: int) -> None:
         check = getattr(self.base, "check_dimensions", None)
@@ -1478,40 +1484,81 @@ class ContactForcePenalty(RunningCost):
                 if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(ui))):
                     penalty[i] = np.nan
                     continue
-                g = self.C @ self._forces(xi, ui) + self.c
-                penalty[i] = self.weight * np.sum(np.minimum(g, 0.0) ** 2) / self.scale ** 2
+                penalty[i] = np.sum(self.row_cost(self.margins(xi, ui) / self.scale)[0])
         return value + penalty.reshape(shape)
 
     def derivatives(self, xs, us):
         l_x, l_u, l_xx, l_uu, l_ux = (np.array(a, dtype=float) for a in self.base.derivatives(xs, us))
-        w = 2.0 * self.weight / self.scale ** 2
         for k, (x, u) in enumerate(zip(xs, us)):
             f, f_x, f_u = self.mode.contact_force_derivatives(x, u)
-            g = self.C @ f.ravel() + self.c
-            active = g < 0.0
-            if not active.any():
+            _, d1, d2 = self.row_cost((self.C @ f.ravel() + self.c) / self.scale)
+            rows = d2 > 0.0  # the penalty's zero rows add nothing (most rows of a plan that holds its limits)
+            if not rows.any():
                 continue
-            G_x, G_u = self.C[active] @ f_x, self.C[active] @ f_u
-            viol = g[active]
-            l_x[k] += w * G_x.T @ viol
-            l_u[k] += w * G_u.T @ viol
-            l_xx[k] += w * G_x.T @ G_x
-            l_uu[k] += w * G_u.T @ G_u
-            l_ux[k] += w * G_u.T @ G_x
+            G_x, G_u = self.C[rows] @ f_x / self.scale, self.C[rows] @ f_u / self.scale
+            d1, d2 = d1[rows], d2[rows]
+            l_x[k] += G_x.T @ d1
+            l_u[k] += G_u.T @ d1
+            l_xx[k] += G_x.T @ (d2[:, None] * G_x)
+            l_uu[k] += G_u.T @ (d2[:, None] * G_u)
+            l_ux[k] += G_u.T @ (d2[:, None] * G_x)
         return l_x, l_u, l_xx, l_uu, l_ux
 
 
+#: The weight W and the relaxation δ of :class:`ContactForceBarrier`, in the scaled margins z = g / s (s the
+#: robot's weight), so that they mean the same on any robot.
+CONTACT_FORCE_BARRIER_WEIGHT = 1e-3
+CONTACT_FORCE_BARRIER_RELAXATION = 1e-2
+
+
+class ContactForceBarrier(ContactForcePenalty):
+    r"""The contact-force limits of one mode held by a relaxed logarithmic barrier (Hauser & Saccon 2006; the
+    inequality constraints of HS-DDP [17]) instead of :class:`ContactForcePenalty`'s exterior penalty:
+
+    .. math::  \phi(z) = W \begin{cases} -\ln z & z > \delta \\
+               \tfrac12 \big[ ((z - 2\delta)/\delta)^2 - 1 \big] - \ln \delta & z \le \delta \end{cases}
+
+    C² at z = δ (value, slope −1/δ and curvature 1/δ² agree), convex, defined for any z, so a rollout that violates
+    a limit still has a finite cost and a descent direction back; zero at z = 1 (a margin of the robot's weight).
+    Unlike the penalty it is active where the limits hold: it keeps the plan's forces off the cone's faces, and its
+    curvature enters the feedback gains, so that the gains trade a little tracking for friction when the state is
+    off the plan. That is what a plan of the nominal rollout alone (HS-DDP) needs for its limits to survive a
+    disturbance; RH-DDP, which plans the rollout of every vertex, holds them with the penalty."""
+
+    def __init__(self, base: RunningCost, mode: "ContactDynamics", limits: ContactForceLimits,
+                 weight: float = CONTACT_FORCE_BARRIER_WEIGHT, relaxation: float = CONTACT_FORCE_BARRIER_RELAXATION):
+        super().__init__(base, mode, limits, weight)
+        if not 0.0 < relaxation < 1.0:
+            raise ShapeError(f"the barrier's relaxation must be in (0, 1), got {relaxation}.")
+        self.relaxation = float(relaxation)
+
+    def row_cost(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        delta, w = self.relaxation, self.weight
+        inside = z > delta
+        zi = np.where(inside, z, 1.0)  # (the logarithm's branch evaluated only where it is taken)
+        s = (z - 2.0 * delta) / delta
+        phi = np.where(inside, -np.log(zi), 0.5 * (s * s - 1.0) - math.log(delta))
+        d1 = np.where(inside, -1.0 / zi, s / delta)
+        d2 = np.where(inside, 1.0 / (zi * zi), 1.0 / delta ** 2)
+        return w * phi, w * d1, w * d2
+
+
 def with_contact_force_limits(problem: HybridProblem, limits: ContactForceLimits | None,
-                              weight: float = CONTACT_FORCE_WEIGHT) -> HybridProblem:
-    """The same problem with each stage node whose dynamics have contacts holding their forces' ``limits``
-    (its running cost wrapped in a :class:`ContactForcePenalty`); None: the problem as it is."""
+                              weight: float | None = None, barrier: bool = False) -> HybridProblem:
+    """The same problem with each stage node whose dynamics have contacts holding their forces' ``limits``: its
+    running cost wrapped in a :class:`ContactForcePenalty`, or with ``barrier`` a :class:`ContactForceBarrier`
+    (``weight``: their W, by default :data:`CONTACT_FORCE_WEIGHT` or :data:`CONTACT_FORCE_BARRIER_WEIGHT`); None:
+    the problem as it is."""
     if limits is None:
         return problem
+    wrap = ContactForceBarrier if barrier else ContactForcePenalty
+    if weight is None:
+        weight = CONTACT_FORCE_BARRIER_WEIGHT if barrier else CONTACT_FORCE_WEIGHT
     nodes, made = [], {}
     for node in problem.nodes:
         if node.has_control and getattr(node.dynamics, "contact_frames", ()):
             if id(node) not in made:  # one new node per old one, so that segments stay segments
-                made[id(node)] = StageNode(node.dynamics, ContactForcePenalty(node.cost, node.dynamics, limits, weight),
+                made[id(node)] = StageNode(node.dynamics, wrap(node.cost, node.dynamics, limits, weight),
                                            node.control_bounds)
             node = made[id(node)]
         nodes.append(node)

@@ -11,7 +11,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rh_ddp.legged import (ContactDynamics, ContactForceLimits, ContactForcePenalty, ManifoldRunningCost,
+from rh_ddp.errors import ShapeError
+from rh_ddp.legged import (ContactDynamics, ContactForceBarrier, ContactForceLimits, ContactForcePenalty,
+                           ManifoldRunningCost,
                            MultibodyState, contact_cone_rows, frame_id, load_robot, static_torques,
                            with_contact_force_limits)
 from rh_ddp.numdiff import NumDiffRunningCost
@@ -142,19 +144,86 @@ def test_the_penalty_cost_matches_central_differences_and_vanishes_where_the_lim
         assert resting.value(rest, tau) == base.value(rest, tau)
 
 
+def test_the_relaxed_barrier_is_twice_differentiable_convex_and_finite_through_its_relaxation():
+    """φ(z) = −W ln z above δ, its quadratic extension below: value, slope and curvature agree at δ from both sides
+    (against central differences of φ itself), φ'' > 0 everywhere, φ(1) = 0, finite for violated rows (z < 0)."""
+    mode, x, u = _solo(True)
+    base = ManifoldRunningCost(MultibodyState(mode.model), np.eye(36), np.eye(12), x)
+    barrier = ContactForceBarrier(base, mode, ContactForceLimits(), weight=2.0, relaxation=0.05)
+    delta, h = 0.05, 1e-7
+    below, above = barrier.row_cost(np.array([delta - 1e-9])), barrier.row_cost(np.array([delta + 1e-9]))
+    for a, b in zip(below, above):
+        assert np.allclose(a, b, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose([a[0] for a in above], [-2.0 * math.log(delta), -2.0 / delta, 2.0 / delta ** 2],
+                               rtol=1e-6)
+    z = np.array([-0.3, -1e-3, 0.0, 0.02, 0.049, 0.051, 0.2, 1.0, 3.0])
+    phi, d1, d2 = barrier.row_cost(z)
+    fd1 = (barrier.row_cost(z + h)[0] - barrier.row_cost(z - h)[0]) / (2 * h)
+    fd2 = (barrier.row_cost(z + h)[1] - barrier.row_cost(z - h)[1]) / (2 * h)
+    np.testing.assert_allclose(d1, fd1, rtol=1e-6)
+    np.testing.assert_allclose(d2, fd2, rtol=1e-5)
+    assert np.all(np.isfinite(phi)) and np.all(d2 > 0) and phi[7] == 0.0 and np.all(np.diff(phi) < 0)
+    with pytest.raises(ShapeError, match="relaxation"):
+        ContactForceBarrier(base, mode, ContactForceLimits(), relaxation=0.0)
+
+
+@pytest.mark.parametrize("which", list(MODES))
+def test_the_barrier_cost_matches_central_differences_and_is_active_where_the_limits_hold(which):
+    """The barrier's gradient against central differences on the manifold (feet off their anchors; rows on both
+    sides of its relaxation), its Gauss–Newton Hessians G' diag(φ'') G over every row, and, unlike the penalty, a
+    curvature where every limit holds: the one that enters the feedback gains of a plan that keeps its forces in."""
+    mode, x, u = MODES[which](True)
+    state = MultibodyState(mode.model)
+    base = ManifoldRunningCost(state, 0.1 * np.eye(state.ndx), 1e-2 * np.eye(mode.nu), x)
+    f = mode.contact_force_derivatives(x, u)[0]
+    normal = f[:, 1] if mode.contact_type == "planar_xz" else f[:, 2]
+    cost = ContactForceBarrier(base, mode, ContactForceLimits(friction=0.3, min_normal_force=float(np.median(normal))))
+    z = cost.margins(x, u) / cost.scale
+    assert np.any(z <= cost.relaxation) and np.any(z > cost.relaxation), "rows on both branches"
+    l_x, l_u, l_xx, l_uu, l_ux = cost.derivatives(x[None], u[None])
+    n_x, n_u = NumDiffRunningCost(cost).derivatives(x[None], u[None])[:2]
+    assert rel_err(l_x[0], n_x[0]) < 1e-5 and rel_err(l_u[0], n_u[0]) < 1e-5
+    b_x, b_u, b_xx, b_uu, b_ux = base.derivatives(x[None], u[None])
+    G_x = np.stack([(cost.margins(state.integrate(x, H * e), u) - cost.margins(state.integrate(x, -H * e), u))
+                    / (2 * H) for e in np.eye(state.ndx)], axis=1) / cost.scale
+    G_u = np.stack([(cost.margins(x, u + H * e) - cost.margins(x, u - H * e)) / (2 * H)
+                    for e in np.eye(mode.nu)], axis=1) / cost.scale
+    d2 = cost.row_cost(z)[2]
+    assert rel_err(l_xx[0], b_xx[0] + G_x.T @ (d2[:, None] * G_x)) < 1e-5
+    assert rel_err(l_uu[0], b_uu[0] + G_u.T @ (d2[:, None] * G_u)) < 1e-5
+    assert rel_err(l_ux[0], b_ux[0] + G_u.T @ (d2[:, None] * G_x)) < 1e-5
+    if mode.contact_type == "planar_xz":  # (the walker has no static stance on its one foot)
+        return
+    # at rest with the static torques every limit holds with room: the penalty adds nothing, the barrier a
+    # positive curvature in u
+    q0 = x[:mode.model.nq]
+    rest = np.concatenate([q0, np.zeros(mode.model.nv)])
+    standing = ContactDynamics.anchored_at(mode.model, mode.contact_frames, rest, contact_type=mode.contact_type)
+    tau = np.asarray(static_torques(mode.model, q0, mode.contact_frames, contact_type=mode.contact_type))
+    limits = ContactForceLimits(friction=0.7, min_normal_force=1.0)
+    held, penalty = ContactForceBarrier(base, standing, limits), ContactForcePenalty(base, standing, limits)
+    assert np.all(held.margins(rest, tau) > 0)
+    plain = base.derivatives(rest[None], tau[None])[3][0]
+    extra = np.linalg.eigvalsh(held.derivatives(rest[None], tau[None])[3][0] - plain)
+    assert extra.max() > 1e-6 and extra.min() > -1e-12
+    np.testing.assert_array_equal(penalty.derivatives(rest[None], tau[None])[3][0], plain)
+
+
 def test_with_contact_force_limits_wraps_each_stance_mode_once_and_nothing_else():
     from rh_ddp.config import parse_config
     from pathlib import Path
 
     examples = Path(__file__).resolve().parents[1] / "examples"
     p = parse_config((examples / "solo12_landing.toml").read_text(), base_dir=examples, source="s.toml").problem
-    held = with_contact_force_limits(p, ContactForceLimits())
-    assert [(s.lo, s.hi) for s in held.segments] == [(s.lo, s.hi) for s in p.segments]
-    for old, new in zip(p.segments, held.segments):
-        if old.node.has_control and old.node.dynamics.contact_frames:
-            assert isinstance(new.node.cost, ContactForcePenalty) and new.node.cost.base is old.node.cost
-        else:
-            assert new.node is old.node  # free flight and the reset: the same nodes
+    for barrier, wrap in ((False, ContactForcePenalty), (True, ContactForceBarrier)):
+        held = with_contact_force_limits(p, ContactForceLimits(), barrier=barrier)
+        assert [(s.lo, s.hi) for s in held.segments] == [(s.lo, s.hi) for s in p.segments]
+        for old, new in zip(p.segments, held.segments):
+            if old.node.has_control and old.node.dynamics.contact_frames:
+                assert type(new.node.cost) is wrap and new.node.cost.base is old.node.cost
+                assert new.node.cost.weight == (1e-3 if barrier else 1e3)
+            else:
+                assert new.node is old.node  # free flight and the reset: the same nodes
     assert with_contact_force_limits(p, None) is p
 
 
@@ -186,6 +255,11 @@ def test_a_plan_holding_the_forces_solves_hs_ddp_without_them_first(monkeypatch)
     assert first is held.force_free_nominal and not penalised(first) and first.disturbance_set.num_vertices == 1
     np.testing.assert_array_equal(warm, held.warm_start(held.problem))
     assert second is held.nominal_problem and penalised(second) and from_first is not None
+    # HS-DDP (d = 0 alone) holds them by the barrier, RH-DDP (every vertex) by the penalty
+    assert all(type(s.node.cost) is ContactForceBarrier for s in second.segments
+               if s.node.has_control and s.node.dynamics.contact_frames)
+    assert all(type(s.node.cost) is ContactForcePenalty for s in held.problem.segments
+               if s.node.has_control and s.node.dynamics.contact_frames)
     assert from_first is not warm and from_first.iterations == 7  # the first solve's result
     assert third is held.problem and penalised(third) and from_second is results["hs-ddp"]
     assert "from its plan without the contact-force limits: converged after 7 iterations" in results["hs-ddp"].message
@@ -232,6 +306,37 @@ def test_the_limits_example_holds_the_forces_in_the_rollout_of_every_vertex():
         penalties.append(total)
     np.testing.assert_allclose(with_forces.costs - without.costs, penalties, rtol=1e-9, atol=1e-12)
     assert max(penalties) > 0 and len(penalties) == 4
+
+
+def test_hs_ddp_holds_the_limits_under_every_disturbance_by_the_barrier_not_by_the_penalty():
+    """examples/solo12_landing_limits.toml: HS-DDP plans d = 0 alone. Holding the force limits by the exterior
+    penalty there, its feedback under d = (−0.3, +0.3) (a softer, faster touchdown) asks a foot for more friction
+    than the cone gives; by the barrier (the plan it solves in rh-ddp plan) every closed-loop rollout of a 5 x 5
+    grid over D, through the full nonlinear reset, keeps every foot pushing inside its cone, within 2.5 N·m, and
+    lands."""
+    from pathlib import Path
+
+    from rh_ddp import evaluate, solve
+    from rh_ddp.config import parse_config
+    from rh_ddp.plan import contact_force_use
+
+    examples = Path(__file__).parents[1] / "examples"
+    config = parse_config((examples / "solo12_landing_limits.toml").read_text(), base_dir=examples)
+    free = solve(config.force_free_nominal, warm_start=config.warm_start(config.problem), options=config.hs_options)
+    by_penalty = config.force_free_nominal
+    by_penalty = with_contact_force_limits(by_penalty, ContactForceLimits(friction=0.7))
+    ds = config.problem.disturbance_set.grid(5)
+    use = {}
+    for name, nominal in (("barrier", config.nominal_problem), ("penalty", by_penalty)):
+        plan = solve(nominal, warm_start=free, options=config.hs_options)
+        ev = evaluate(config.problem, plan.policy, ds)  # the robust problem's rollouts: every grid point
+        use[name] = contact_force_use(config.problem, ev.xs, ev.us, config.friction)
+        use[name]["falls"] = int(np.count_nonzero(config.falls(ev.xs)))
+        use[name]["max_torque"] = float(np.abs(ev.us).max())
+    assert use["penalty"]["max_friction_ratio"] > 1.1, use
+    held = use["barrier"]
+    assert held["max_friction_ratio"] <= 1.0 and held["min_normal_force"] >= 0.0, use
+    assert held["falls"] == 0 and held["max_torque"] <= 2.5 + 1e-12, use
 
 
 def test_a_normal_force_minimum_the_initial_stance_cannot_carry_is_one_sentence_before_the_solve():

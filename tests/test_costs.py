@@ -17,7 +17,7 @@ import rh_ddp.legged as legged_module
 from rh_ddp import (HybridProblem, QuadraticRunningCost, QuadraticTerminalCost, RunningCost, TerminalCost,
                     double_integrator_problem, solve)
 from rh_ddp.errors import ProblemDefinitionError, ShapeError
-from rh_ddp.legged import (ContactDynamics, ContactForceLimits, ContactForcePenalty, FrameTranslationTerm,
+from rh_ddp.legged import (ContactDynamics, ContactForceBarrier, ContactForceLimits, ContactForcePenalty, FrameTranslationTerm,
                            ManifoldRunningCost, ManifoldTerminalCost, MultibodyState, frame_positions, load_robot)
 from rh_ddp.numdiff import NumDiffRunningCost, NumDiffTerminalCost
 
@@ -84,6 +84,10 @@ def all_costs(solo, state, x_ref):
         # the contact-force penalty on Solo12 standing on four feet (its Hessians are Gauss-Newton: only its
         # gradients are exact, tests/test_contact_forces.py checks the Gauss-Newton form)
         ContactForcePenalty(ManifoldRunningCost(state, Q, R, x_ref, u_ref, terms),
+                            ContactDynamics(solo.model, ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]),
+                            ContactForceLimits(friction=0.3, min_normal_force=1.0)),
+        # and its relaxed barrier (rows on both sides of its relaxation: the logarithm's and the quadratic's)
+        ContactForceBarrier(ManifoldRunningCost(state, Q, R, x_ref, u_ref, terms),
                             ContactDynamics(solo.model, ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]),
                             ContactForceLimits(friction=0.3, min_normal_force=1.0)),
     ]

@@ -127,14 +127,17 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
     _check_costs_at_x0(problem, source, x0_keys, costs.table)
     limits, bounds = _limits(doc, source, robot, contacts, x0, legged)
     problem = problem.with_control_bounds(bounds)
-    force_free_nominal = None
+    force_free_nominal, nominal_problem = None, problem.nominal()
     if limits.contact_forces:  # the same problem, each mode with contacts holding its forces' limits
-        force_free_nominal = problem.nominal()
-        problem = legged.with_contact_force_limits(
-            problem, legged.ContactForceLimits(limits.friction, limits.min_normal_force))
+        held = legged.ContactForceLimits(limits.friction, limits.min_normal_force)
+        # HS-DDP plans d = 0 alone: its limits need room and gains that know them to survive the disturbance,
+        # which the barrier gives (legged.ContactForceBarrier); RH-DDP plans every vertex's rollout: the penalty
+        force_free_nominal = nominal_problem
+        nominal_problem = legged.with_contact_force_limits(nominal_problem, held, barrier=True)
+        problem = legged.with_contact_force_limits(problem, held)
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
-        nominal_problem=problem.nominal(), dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
+        nominal_problem=nominal_problem, dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
         rh_warm_start=solver.rh_warm_start, grid_points=grid, warm_start=warm_start,
         visual=_visual(robot, contacts.section.relabel, legged), falls=falls, fall_rule=fall.rule(),
         lower_bound=evaluation.lower_bound, friction=limits.friction, force_free_nominal=force_free_nominal)

@@ -566,7 +566,8 @@ class LimitsSection(Section):
     torque: float | tuple | str | None = key(_torque)
     friction: float = key(_number(positive=True, maximum=10.0, why="(a friction coefficient)"), 0.7)
     # true: both plans hold each contact's normal force >= min_normal_force and the friction cone in every rollout
-    # (rh_ddp.legged.ContactForcePenalty); false: the report measures them only
+    # (HS-DDP by rh_ddp.legged.ContactForceBarrier, RH-DDP by rh_ddp.legged.ContactForcePenalty on every vertex);
+    # false: the report measures them only
     contact_forces: bool = key(_boolean, False)
     min_normal_force: float = key(_number(minimum=0.0, maximum=1e5, why="N"), 0.0)
 
