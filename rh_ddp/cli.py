@@ -1,7 +1,7 @@
 """The ``rh-ddp`` command.
 
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
-[--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose] [--quiet]``
+[--robust-model lse|epigraph] [--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose] [--quiet]``
 
 ``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
 [--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose] [--quiet]``
@@ -127,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     di.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     di.add_argument("--u-max", type=_positive_float, default=None, metavar="U",
                     help="control limit |u_k| <= U for both methods (Box-DDP); RH-DDP then starts from HS-DDP's plan")
+    di.add_argument("--robust-model", choices=("lse", "epigraph"), default="lse",
+                    help="how RH-DDP takes the worst case over one reset's vertices: the paper's log-sum-exp (lse, "
+                         "default) or the minimax SQP of the scenario tree (epigraph); several resets always take "
+                         "the epigraph")
     di.add_argument("--reset-steps", nargs="+", type=_non_negative_int, default=None, metavar="M",
                     help="the steps of the resets, increasing, each with its own d in [-0.5, 0.5] (default: one at "
                          "800); with several, RH-DDP plans over their scenario tree")
@@ -218,13 +222,10 @@ def _run_double_integrator(args) -> tuple[dict, str]:
         if any(b <= a for a, b in zip(steps, steps[1:])):
             raise UsageError(f"rh-ddp demo double-integrator: --reset-steps must be increasing, got "
                              f"{' '.join(map(str, steps))}")
-        if args.u_max is not None and len(steps) > 1:
-            raise UsageError("rh-ddp demo double-integrator: --u-max with several --reset-steps is not supported yet "
-                             "(the scenario-tree solver has no control bounds)")
 
     report = demo.run(x0=tuple(args.x0) if args.x0 else DEFAULT_X0, beta_rule=args.beta, alpha0=args.alpha0,
                       alpha_growth=args.alpha_growth, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
-                      u_max=args.u_max, reset_steps=steps)
+                      u_max=args.u_max, reset_steps=steps, robust_model=args.robust_model)
     return report, demo.format_report(report)
 
 
@@ -237,9 +238,6 @@ def _run_walker(args) -> tuple[dict, str]:
     if args.scenario == "steps" and args.beta_scale is not None:
         raise UsageError("rh-ddp demo walker: --beta-scale does not apply to --scenario steps (its RH-DDP, the "
                          "scenario tree's minimax SQP, has no beta)")
-    if args.scenario == "steps" and args.u_max is not None:
-        raise UsageError("rh-ddp demo walker: --u-max is not supported with --scenario steps yet (the scenario-tree "
-                         "solver has no control bounds)")
     adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
                       adaptive_beta=adaptive, html=args.html, force=args.force, keep_animation=args.meshcat,

@@ -258,7 +258,8 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
 
 
 @_jit
-def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, Ks, kappas, M, first, nx_t, nu_t):
+def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, Ks, kappas, M, first, us, u_lo, u_hi,
+               bounded, weights, nx_t, nu_t):
     """The backward sweep of one branch of a scenario tree (:mod:`rh_ddp.scenario_tree`) at k = hi−1, …, lo.
 
     One right-hand side per leaf of the branch: ``V_x`` (s, nx) holds leaf ``first + r``'s closed-loop gradient in
@@ -266,7 +267,13 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     by ``w``, the gradients are not. Writes the gains ``Ks[first + r, k]`` (the same for every leaf of the branch)
     and feed-forwards ``kappas[first + r, k]`` = −(Q_uu + μI)⁻¹ Q_u^(r), and accumulates M[first + r, first + q]
     += Q_u^(r)'(Q_uu + μI)⁻¹ Q_u^(q). V_x^(r) ← Q_x^(r) + K'Q_u^(r); V_xx as eq. (8c). Returns the step at which
-    Q_uu + μI is not positive definite, or −1."""
+    Q_uu + μI is not positive definite, or −1.
+
+    Control bounds, as Box-DDP does it (Tassa, Mansard & Todorov 2014), where ``bounded[k]``: a component whose
+    reference control ``us[k]`` (the branch's own, clamped in its rollout) is at a bound of [u_lo[k], u_hi[k]] and
+    whose leaf-weighted gradient Σ_r weights[r] Q_u^(r) pushes it out is clamped: its gain row and every leaf's
+    feed-forward are zero, and the others and M use (Q_uu + μI) restricted to the free components. The rollouts
+    clamp what a step asks beyond the bounds."""
     nx = len(nx_t)
     nu = len(nu_t)
     s_rows = V_x.shape[0]
@@ -283,6 +290,11 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     K = np.empty((nu, nx))
     KT_Quu = np.empty((nx, nu))
     V_xx_new = np.empty((nx, nx))
+    free = np.ones(nu, dtype=np.bool_)
+    H = np.empty((nu, nu))
+    Hf = np.zeros((nu, nu))
+    rhs = np.empty(nu)
+    out = np.empty(nu)
     for k in range(hi - 1, lo - 1, -1):
         fx = f_x[k]
         fu = f_u[k]
@@ -305,7 +317,29 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
                 sol[i, c] = Q_ux[i, c]
             for r in range(s_rows):
                 sol[i, nx + r] = Q_u[r, i]
-        _cholesky_solve(L, L_inv, sol, nu_t)
+        n_clamped = 0
+        if bounded[k]:
+            for i in range(nu):
+                g = 0.0
+                for r in range(s_rows):
+                    g += weights[r] * Q_u[r, i]
+                free[i] = not ((us[k, i] <= u_lo[k, i] and g > 0.0) or (us[k, i] >= u_hi[k, i] and g < 0.0))
+                if not free[i]:
+                    n_clamped += 1
+        if n_clamped == 0:
+            _cholesky_solve(L, L_inv, sol, nu_t)
+        else:  # the same solves on the free components (the full matrix is definite, so is its free block)
+            for i in range(nu):
+                for j in range(nu):
+                    H[i, j] = Q_uu[i, j]
+                H[i, i] += mu
+            m_free = _cholesky_free(H, free, Hf, nu_t)
+            for c in range(nx + s_rows):
+                for i in range(nu):
+                    rhs[i] = sol[i, c]
+                _solve_free(Hf, m_free, free, rhs, out, nu_t)
+                for i in range(nu):
+                    sol[i, c] = -out[i]
         for i in range(nu):
             for j in range(nx):
                 K[i, j] = -sol[i, j]

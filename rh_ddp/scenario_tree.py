@@ -86,7 +86,12 @@ each uncertain reset's vertices (:func:`with_nominal_leaves`), its leaf is weigh
 **Never worse than the start**: if no compression does better than the warm start on the check scenarios (with
 the constraints held as well), the warm start is returned, failed, with the reason.
 
-Scope: no control bounds yet (refused in one sentence). Each leaf's derivatives are taken only where it stands for
+**Control bounds** (Box-DDP, as in :mod:`rh_ddp.solver`): at a node where a branch's control is at a bound and the
+leaves' λ_H-weighted gradient pushes it out, that component is clamped: zero gain row and feed-forwards, and
+Q_uu + μI, the κ^(ℓ) and M restricted to the free components (:func:`rh_ddp.kernels.tree_sweep`). Every rollout
+clamps what a step asks beyond the bounds, so the line search compares the worst case of what is executed.
+
+Each leaf's derivatives are taken only where it stands for
 its branch (from the reset before the first level at which it is its branch's first leaf), so the shared parts of
 the tree are differentiated once.
 """
@@ -100,8 +105,8 @@ from math import prod
 import numpy as np
 
 from .constraints import AugmentedLagrangian, ConstraintOptions
-from .errors import ProblemDefinitionError
 from .problem import DisturbanceSet, HybridProblem, ResetNode
+from .riccati import ControlBox
 from .rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 from .solver import (DDPSolver, IterationInfo, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus, _Iterate,
                      _NonFinite, armijo_line_search, constrained_outcome, line_search_stopped, outer_iterations_done)
@@ -335,10 +340,6 @@ class ScenarioTreeSolver(LevenbergMarquardt):
     closed-loop costs under every leaf (``vertices`` are the leaves, ``vertex_costs`` their costs)."""
 
     def __init__(self, problem: HybridProblem, options=None, callbacks=(), constraint_options=None):
-        if problem.u_bounds is not None:
-            raise ProblemDefinitionError(
-                "control bounds are not yet supported with more than one uncertain reset; solve without them or "
-                "give all but one reset D = {0} (DisturbanceSet.nominal).")
         self.options = options or SolverOptions()
         self.given_problem = problem
         if self.options.nominal_weight > 0:  # a nominal leaf beside the vertices (TreeObjective)
@@ -355,6 +356,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         self.lam = np.full(L, 1.0 / L)                 # λ*, the QP's leaf weights (Hessian weights of the next pass)
         self._models = DDPSolver(problem.nominal(), self.options)  # its derivative stacking, at any d
         self._fast = LinearQuadraticRollout.for_problem(problem)
+        self._box = ControlBox.of(problem.u_bounds, problem.horizon, problem.nu)  # Box-DDP in tree_sweep
         self.kappas = np.zeros((L, problem.horizon, problem.nu))  # each leaf's copy of its branches' last step
         self.history = []
         self.tree_worst_cost = math.inf      # the tree policy's worst case at the end of solve (before compression)
@@ -418,6 +420,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         kap = np.zeros((L, n, nu))
         M = np.zeros((L, L))
         nx_t, nu_t = dims(ndx), dims(nu)
+        box = self._box
         for level in range(len(tree.levels) - 1, -1, -1):
             for b, leaves in enumerate(tree.branches(level)):
                 d, w = der[leaves.start], float(lam[leaves].sum())
@@ -430,7 +433,8 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                             Vx, Vxx = terms.add_to_branch(seg.lo, b, it.X[leaves.start, seg.lo], Vx, Vxx, w)
                         continue
                     if tree_sweep(d.l_x, d.l_u, d.l_xx, d.l_uu, d.l_ux, d.f_x, d.f_u, w, Vx, Vxx, seg.lo, seg.hi,
-                                  self.mu, Ks, kap, M, leaves.start, nx_t, nu_t) >= 0:
+                                  self.mu, Ks, kap, M, leaves.start, it.U[leaves.start], box.lower, box.upper,
+                                  box.bounded, lam[leaves], nx_t, nu_t) >= 0:
                         return None
                     if terms:  # a constraint between resets (a swing height): on the branch's x at the cut
                         Vx, Vxx = terms.add_to_branch(seg.lo, b, it.X[leaves.start, seg.lo], Vx, Vxx, w)

@@ -116,8 +116,8 @@ class SolverOptions:
     # How rh_ddp.solve takes the worst case over one uncertain reset's vertices: "lse", the paper's log-sum-exp
     # surrogate with α annealing and β (DDPSolver); "epigraph", the minimax SQP of rh_ddp.scenario_tree, which
     # holds the max exactly by a QP over the vertices' weights, each vertex's value expanded along its own rollout
-    # (no α, no β; no control bounds yet); "auto", the epigraph unless the problem has control bounds. Several
-    # uncertain resets always take the epigraph (the scenario tree).
+    # (no α, no β; control bounds by Box-DDP in its sweep); "auto", the epigraph. Several uncertain resets always
+    # take the epigraph (the scenario tree).
     robust_model: str = "lse"
     # w in [0, 1): the epigraph minimises (1 − w)·(the worst case) + w·(the nominal cost, d = 0), so a robust plan
     # can be asked to give up some worst case for a smaller nominal cost (0: the worst case alone, the paper's).
@@ -810,13 +810,13 @@ def _warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | No
 
 def uses_epigraph(problem: HybridProblem, options: SolverOptions) -> bool:
     """Whether :func:`solve` plans ``problem`` with the scenario tree's minimax SQP (several uncertain resets, or
-    one with ``robust_model`` "epigraph", or "auto" without control bounds) rather than the paper's RH-DDP."""
+    one with ``robust_model`` "epigraph" or "auto") rather than the paper's RH-DDP."""
     uncertain = len(problem.uncertain_resets)
     if uncertain > 1:
         return True
     if uncertain == 0:
         return False
-    return options.robust_model == "epigraph" or (options.robust_model == "auto" and problem.u_bounds is None)
+    return options.robust_model in ("epigraph", "auto")
 
 
 def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None = None,
@@ -830,7 +830,7 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     :class:`IterationInfo` after every iteration (a list of callables is accepted); ``verbose`` adds
     :class:`VerboseLog` on stderr. A problem with step constraints is solved by an augmented-Lagrangian outer
     loop (:mod:`rh_ddp.constraints`) around the DDP; the iteration cap counts DDP iterations over all of it.
-    Several uncertain resets, or one with ``options.robust_model`` "epigraph" (or "auto" without control bounds),
+    Several uncertain resets, or one with ``options.robust_model`` "epigraph" (or "auto"),
     are planned by :class:`rh_ddp.scenario_tree.ScenarioTreeSolver` instead (:func:`uses_epigraph`).
     ``us_init`` is the earlier name of ``warm_start``, still accepted.
     """
@@ -846,13 +846,11 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     if opts.nominal_weight > 0 and problem.uncertain_resets and not uses_epigraph(problem, opts):
         raise OptionError(
             "nominal_weight needs the epigraph form: set robust_model to \"epigraph\" (or \"auto\")"
-            + (", which does not yet hold control bounds" if problem.u_bounds is not None else "")
-            + f"; this solve uses robust_model {opts.robust_model!r}.")
+            f"; this solve uses robust_model {opts.robust_model!r}.")
     if opts.policy == "adaptive" and problem.uncertain_resets and not uses_epigraph(problem, opts):
         raise OptionError(
             "policy \"adaptive\" is built by the epigraph form: set robust_model to \"epigraph\" (or \"auto\")"
-            + (", which does not yet hold control bounds" if problem.u_bounds is not None else "")
-            + f"; this solve uses robust_model {opts.robust_model!r}.")
+            f"; this solve uses robust_model {opts.robust_model!r}.")
     if uses_epigraph(problem, opts):  # the minimax SQP over the scenario tree (rh_ddp.scenario_tree)
         from .scenario_tree import ScenarioTreeSolver
 

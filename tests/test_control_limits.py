@@ -243,6 +243,24 @@ def test_demo_u_max_bounds_both_methods_and_reports_the_largest_control(tmp_path
                                                                          rel=1e-8)
 
 
+def test_demo_u_max_with_the_epigraph_is_the_exact_minimax(tmp_path, capsys):
+    """--robust-model epigraph: the report names it, and RH-DDP's worst case over the grid is the exact
+    box-constrained minimax (box_lq_reference) to 1e-8, converged, within the bound; the default stays the paper's."""
+    from rh_ddp.cli import main
+
+    assert main(["demo", "double-integrator", "--u-max", "0.5", "--robust-model", "epigraph", "--json", "--out",
+                 str(tmp_path)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    rh = report["results"]["rh-ddp"]
+    assert report["problem"]["robust_model"] == "epigraph" and rh["status"] == "converged"
+    assert rh["worst_cost"] == pytest.approx(exact.minimax_optimum(DEFAULT_X0, 0.5), rel=1e-8)
+    assert rh["max_control"] <= 0.5
+    assert main(["demo", "double-integrator", "--max-iter", "1", "--json", "--out", str(tmp_path)]) == 0
+    assert json.loads(capsys.readouterr().out)["problem"]["robust_model"] == "lse"
+    assert main(["demo", "double-integrator", "--robust-model", "max", "--out", str(tmp_path)]) == 2
+    assert "--robust-model" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "x"])
 def test_demo_u_max_must_be_a_positive_number(value, capsys):
     from rh_ddp.cli import main

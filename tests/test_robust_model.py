@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from rh_ddp import (ControlBounds, HybridProblem, LinearStateConstraint, SolverOptions, double_integrator_problem,
                     evaluate, solve)
@@ -56,16 +57,38 @@ def test_which_problems_the_epigraph_plans():
     two = double_integrator_problem(reset_steps=(400, 800))
     lse, epi, auto = (SolverOptions(robust_model=m) for m in ("lse", "epigraph", "auto"))
     assert not uses_epigraph(free, lse) and uses_epigraph(free, epi) and uses_epigraph(free, auto)
-    assert not uses_epigraph(bounded, auto) and not uses_epigraph(bounded, lse)  # the tree holds no bounds yet
+    assert uses_epigraph(bounded, auto) and not uses_epigraph(bounded, lse)  # the tree holds bounds (Box-DDP)
     assert all(uses_epigraph(two, o) for o in (lse, epi, auto))                  # several resets: always the tree
     assert not uses_epigraph(free.nominal(), epi)                                  # D = {0}: plain DDP
 
 
-def test_the_epigraph_with_control_bounds_is_refused_in_one_sentence():
-    bounded = double_integrator_problem().with_control_bounds(ControlBounds.symmetric(0.5))
-    with pytest.raises(Exception, match="control bounds are not yet supported"):
-        solve(bounded, options=SolverOptions(robust_model="epigraph"))
-    assert solve(bounded, options=SolverOptions(robust_model="auto", max_iter=3)).alpha < math.inf  # auto: the LSE
+@settings(max_examples=3, deadline=None)
+@given(px=st.floats(-1.0, 1.0), vx=st.floats(-1.5, 1.5), U=st.floats(0.4, 1.0))
+def test_the_epigraph_with_control_bounds_reaches_the_exact_box_constrained_minimax(px, vx, U):
+    """|u_k| <= U on the double integrator: the epigraph's closed-loop worst case over a 41-point grid is the exact
+    box-constrained minimax (tests/box_lq_reference.py, computed without the solver) to 1e-8, one trajectory with
+    gains and the adaptive policy alike, every control within U (the log-sum-exp comes within 1 %,
+    tests/test_control_limits.py)."""
+    import box_lq_reference as exact
+
+    x0 = (px, vx)
+    p = double_integrator_problem(x0, u_max=U)
+    hs = solve(p.nominal())
+    minimax = exact.minimax_optimum(x0, U)
+    grid = p.disturbance_set.grid(41)
+    for policy in ("trajectory", "adaptive"):
+        rh = solve(p, warm_start=hs, options=SolverOptions(robust_model="epigraph", policy=policy))
+        ev = evaluate(p, rh.policy, grid)
+        assert rh.status.value == "converged", rh.message
+        assert minimax * (1 - 1e-9) <= ev.worst_cost <= minimax * (1 + 1e-8), (policy, ev.worst_cost, minimax)
+        assert np.abs(ev.us).max() <= U
+
+
+def test_the_epigraph_with_control_bounds_at_the_issues_example():
+    """The issue's numbers: the default x0 with U = 0.5, minimax 327.631, in a few iterations."""
+    p = double_integrator_problem(u_max=0.5)
+    rh = solve(p, warm_start=solve(p.nominal()), options=SolverOptions(robust_model="auto"))
+    assert rh.worst_cost == pytest.approx(327.631193168636, rel=1e-9) and rh.iterations <= 10
 
 
 def test_a_bad_robust_model_is_refused_naming_the_choices():
@@ -175,9 +198,9 @@ def test_the_nominal_weight_is_refused_where_it_cannot_act():
         SolverOptions(nominal_weight=1.0)
     with pytest.raises(OptionError, match="nominal_weight needs the epigraph form"):
         solve(double_integrator_problem(), options=SolverOptions(nominal_weight=0.5))  # robust_model "lse"
-    bounded = double_integrator_problem().with_control_bounds(ControlBounds.symmetric(0.5))
-    with pytest.raises(OptionError, match="which does not yet hold control bounds"):
-        solve(bounded, options=SolverOptions(robust_model="auto", nominal_weight=0.5))
+    with pytest.raises(OptionError, match="nominal_weight needs the epigraph form"):
+        bounded = double_integrator_problem().with_control_bounds(ControlBounds.symmetric(0.5))
+        solve(bounded, options=SolverOptions(robust_model="lse", nominal_weight=0.5))
 
 
 def test_one_trajectory_never_ends_worse_than_its_warm_start():

@@ -120,8 +120,28 @@ def test_several_uncertain_resets_go_to_the_tree_and_ddp_solver_still_refuses_th
     problem = _walk()
     with pytest.raises(ProblemDefinitionError, match="rh_ddp.solve, which plans through several"):
         DDPSolver(problem)
-    with pytest.raises(ProblemDefinitionError, match="control bounds are not yet supported"):
-        ScenarioTreeSolver(problem.with_control_bounds(ControlBounds.symmetric(1.0)))
+
+
+def test_the_tree_holds_control_bounds_on_every_leaf():
+    """Two uncertain resets (400, 800) and |u| <= U: a bound that never binds gives the unbounded solve's numbers;
+    one that binds is held on every leaf's rollout, costs at least the unbounded minimax, and keeps the one
+    trajectory with gains at least as good as HS-DDP's plan on the leaves."""
+    free = double_integrator_problem(reset_steps=(400, 800))
+    hs = solve(free.nominal())
+    unbounded = solve(free, warm_start=hs)
+    loose = free.with_control_bounds(ControlBounds.symmetric(100.0))
+    same = solve(loose, warm_start=hs)
+    assert same.worst_cost == pytest.approx(unbounded.worst_cost, rel=1e-10) and same.iterations == unbounded.iterations
+    U = 0.45
+    tight = free.with_control_bounds(ControlBounds.symmetric(U))
+    hs_tight = solve(tight.nominal())
+    held = solve(tight, warm_start=hs_tight)
+    leaves = evaluate(tight, held.policy, tight.scenario_vertices())
+    assert np.abs(leaves.us).max() <= U and np.abs(unbounded.vertex_xs).max() > 0
+    assert np.abs(evaluate(free, unbounded.policy, free.scenario_vertices()).us).max() > U  # the bound binds
+    assert held.status.value == "converged", held.message
+    assert leaves.worst_cost >= unbounded.worst_cost * (1 - 1e-9)
+    assert leaves.worst_cost <= evaluate(tight, hs_tight.policy, tight.scenario_vertices()).worst_cost
 
 
 @pytest.mark.parametrize("where", ["resets", "terminal"])
@@ -273,12 +293,24 @@ def test_demo_with_two_resets_reports_every_leaf(tmp_path, capsys):
     assert set(report["figures"]) == {"cost_over_d", "phase"}
 
 
+def test_demo_two_resets_within_a_torque_limit(tmp_path, capsys):
+    """--reset-steps 400 800 --u-max 0.5: both methods hold |u| <= 0.5 on every grid rollout, RH-DDP (the tree, from
+    HS-DDP's plan) below HS-DDP's worst case."""
+    code = main(["demo", "double-integrator", "--reset-steps", "400", "800", "--u-max", "0.5", "--json",
+                 "--out", str(tmp_path / "out")])
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    hs, rh = report["results"]["hs-ddp"], report["results"]["rh-ddp"]
+    assert report["problem"]["u_max"] == 0.5 and report["problem"]["reset_steps"] == [400, 800]
+    assert hs["max_control"] <= 0.5 and rh["max_control"] <= 0.5 and rh["max_control"] > 0.49
+    assert rh["worst_cost"] < hs["worst_cost"] and rh["status"] == "converged"
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--reset-steps", "800", "400"], "must be increasing"),
     (["--reset-steps", "400", "400"], "must be increasing"),
     (["--reset-steps", "0", "400"], "each step must lie in 1..998"),
     (["--reset-steps", "400", "999"], "each step must lie in 1..998"),
-    (["--reset-steps", "400", "800", "--u-max", "0.5"], "not supported yet"),
     (["--reset-steps"], "expected at least one argument"),
 ])
 def test_demo_refuses_bad_reset_steps(tmp_path, capsys, argv, message):

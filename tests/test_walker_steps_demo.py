@@ -32,11 +32,10 @@ def no_run(monkeypatch):
     (["--steps", "3"], "--steps 3 is for --scenario steps (consecutive uncertain heel strikes), not --scenario paper"),
     (["--scenario", "swing", "--steps", "2"], "--steps 2 is for --scenario steps"),
     (["--scenario", "steps", "--beta-scale", "fixed"], "--beta-scale does not apply to --scenario steps"),
-    # the torque limit (tests/test_walker_limits.py): a positive number, not over the scenario tree
+    # the torque limit (tests/test_walker_limits.py): a positive number
     (["--u-max", "0"], "argument --u-max"),
     (["--u-max", "-3"], "argument --u-max"),
     (["--u-max", "nan"], "argument --u-max"),
-    (["--scenario", "steps", "--u-max", "15"], "--u-max is not supported with --scenario steps"),
 ])
 def test_a_bad_walker_flag_is_one_line_and_exit_2_before_any_work(no_run, tmp_path, capsys, args, message):
     assert cli.main(["demo", "walker", "--out", str(tmp_path / "o"), *args]) == 2
@@ -50,7 +49,7 @@ def test_a_bad_walker_flag_is_one_line_and_exit_2_before_any_work(no_run, tmp_pa
                                     dict(scenario="steps", steps=2.0), dict(scenario="paper", steps=2),
                                     dict(scenario="steps", adaptive_beta=True), dict(u_max=0.0), dict(u_max=-1.0),
                                     dict(u_max=float("inf")), dict(u_max="fifteen"),
-                                    dict(scenario="steps", u_max=15.0)])
+                                    dict(scenario="steps", u_max=0.0)])
 def test_the_demo_refuses_the_same_before_any_work(tmp_path, kwargs):
     with pytest.raises(OptionError):
         walker_demo.run(out_dir=tmp_path / "o", **kwargs)
@@ -61,7 +60,7 @@ class _Stop(RhDdpError):
     """Raised by the recorder once both solves are recorded."""
 
 
-@pytest.mark.parametrize("args, K", [([], 2), (["--steps", "3"], 3)])
+@pytest.mark.parametrize("args, K", [([], 2), (["--steps", "3"], 3), (["--u-max", "15"], 2)])
 def test_steps_reach_the_problem_and_both_solves(monkeypatch, tmp_path, capsys, args, K):
     calls = []
 
@@ -85,6 +84,12 @@ def test_steps_reach_the_problem_and_both_solves(monkeypatch, tmp_path, capsys, 
     np.testing.assert_array_equal(hs["warm_start"], W.walker_steps_warm_start(rh["problem"]))
     assert hasattr(rh["warm_start"], "policy")  # RH-DDP from HS-DDP's whole result, its gains and multipliers
     assert hs["options"].max_iter == rh["options"].max_iter == 200
+    bounds = [p.u_bounds for p in (hs["problem"], rh["problem"])]
+    if "--u-max" in args:  # the torque limit on every control node of both problems (the tree holds it)
+        control = np.array([s.node.has_control for s in rh["problem"].segments for _ in range(s.lo, s.hi)])
+        assert all(np.all(lo[control] == -15.0) and np.all(hi[control] == 15.0) for lo, hi in bounds)
+    else:
+        assert bounds == [None, None]
 
 
 @pytest.fixture(scope="module")

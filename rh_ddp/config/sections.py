@@ -483,7 +483,7 @@ def _solver_options(method: str, values: dict, override: dict, table: Table) -> 
     """SolverOptions from the merged [solver] and [solver.hs|rh] values, each type-checked first (naming its key:
     ``from_mapping`` names an unknown one with the known ones)."""
     defaults = SolverOptions()
-    if method == "rh":  # plans take the minimax SQP where it applies (no control bounds): README, [solver]
+    if method == "rh":  # plans take the minimax SQP (README, [solver])
         values.setdefault("robust_model", "auto")
         values.setdefault("policy", "auto")  # the adaptive policy where one trajectory is not enough (issue 17)
     for name, value in values.items():

@@ -20,7 +20,7 @@ from ..double_integrator import DEFAULT_X0, double_integrator_problem
 from ..outputs import StagedOutputs, check_folder, check_output
 from ..progress import phase
 from ..rollout import evaluate
-from ..solver import SolverOptions, VerboseLog, solve
+from ..solver import SolverOptions, VerboseLog, solve, uses_epigraph
 from ..viz.plots import plot_cost_over_disturbance_1d, plot_cost_over_disturbance_2d, plot_phase_1d
 from .common import draw_each, format_skipped, format_table, grid_record, method_record
 
@@ -32,20 +32,22 @@ FIGURE_FILES = {"cost_over_d": "fig1_cost_over_d.png", "phase": "fig2_phase.png"
 
 def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_growth: float = 10.0, max_iter: int = 200,
         out_dir: str | Path = "rh-ddp-output/double-integrator", verbose: bool = False, u_max: float | None = None,
-        reset_steps=None) -> dict:
+        reset_steps=None, robust_model: str = "lse") -> dict:
     """Solve both methods, evaluate them over a grid on D, write the figures; return the JSON report.
 
     ``u_max`` bounds |u_k| for both methods. RH-DDP then starts from HS-DDP's plan (Algorithm 3's warm start U_WS
     as a policy): from zero controls the worst vertex saturates the limit for hundreds of steps and the first
     iterates are far from anything the local models describe. Without a limit it starts from zero controls, as
-    the paper does."""
+    the paper does. ``robust_model``: :class:`rh_ddp.SolverOptions`' (the paper's log-sum-exp by default; several
+    resets always take the epigraph)."""
     out = check_folder(out_dir)
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in FIGURE_FILES.items()}
     robust_problem = double_integrator_problem(x0, u_max=u_max, reset_steps=reset_steps)
     steps = robust_problem.reset_steps
     nominal_problem = robust_problem.nominal()
-    rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, alpha_growth=alpha_growth, max_iter=max_iter)
+    rh_opts = SolverOptions(beta_rule=beta_rule, alpha0=alpha0, alpha_growth=alpha_growth, max_iter=max_iter,
+                            robust_model=robust_model)
     hs_opts = SolverOptions(max_iter=max_iter)
     with phase("HS-DDP", cap=max_iter) as shown:
         hs = solve(nominal_problem, options=hs_opts, callback=VerboseLog(label="HS-DDP") if verbose else shown)
@@ -101,6 +103,7 @@ def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_grow
             "alpha_growth": alpha_growth,
             "u_max": u_max,
             "rh_warm_start": "hs-ddp" if u_max is not None else "zeros",
+            "robust_model": "epigraph" if uses_epigraph(robust_problem, rh_opts) else "lse",
         },
         "results": results,
         "grid": grid_record(ds, evals),
@@ -115,6 +118,7 @@ def format_report(report: dict) -> str:
              f"m = {', '.join(str(m) for m in p['reset_steps'])}, D = [-0.5, 0.5]"
              + (f" at each reset ({p['leaves']} combinations of vertices; RH-DDP over the scenario tree)"
                 if len(p['reset_steps']) > 1 else
+                ", RH-DDP by the epigraph (minimax SQP)" if p.get("robust_model") == "epigraph" else
                 f", beta rule '{p['beta_rule']}', alpha0 = {p['alpha0']:g}, alpha growth {p['alpha_growth']:g}")
              + (f", |u| <= {p['u_max']:g} (RH-DDP from HS-DDP's plan)" if p.get("u_max") is not None else ""),
              f"closed-loop costs over a {len(report['grid']['d'])}-point grid on D:", "",

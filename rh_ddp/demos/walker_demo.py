@@ -91,13 +91,10 @@ def check_steps(scenario: str, steps=None, adaptive_beta: bool | None = None) ->
 
 def check_u_max(scenario: str, u_max) -> float | None:
     """The torque limit |u_j| <= u_max (N·m, both joints) as a float, None for none; :class:`OptionError` for one
-    that is not a positive finite number, or with the ``steps`` scenario (the scenario-tree solver has no control
-    bounds yet)."""
+    that is not a positive finite number (every scenario holds it: the steps scenario's scenario tree by Box-DDP in
+    its sweep too)."""
     if u_max is None:
         return None
-    if scenario == "steps":
-        raise OptionError("u_max: the steps scenario plans over a scenario tree, whose solver has no control bounds "
-                          "yet: leave the torque unlimited there.")
     try:
         limit = float(u_max)
     except (TypeError, ValueError):
@@ -190,7 +187,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     ``html``: also write the Meshcat animation there (an existing file only with ``force``). ``keep_animation``:
     return the animation's visualizer as ``_animation`` (for a live viewer). ``steps``: the number of impacts K of
     the ``steps`` scenario (default ``STEPS_DEFAULT``; an error with another scenario). ``u_max``: both joints'
-    torque limit |u_j| <= u_max in N·m (paper and swing scenarios)."""
+    torque limit |u_j| <= u_max in N·m."""
     K = check_steps(scenario, steps, adaptive_beta)
     u_max = check_u_max(scenario, u_max)
     out = check_folder(out_dir)
@@ -202,7 +199,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
         html = check_output(html, force=force, what="HTML file", create_folder=html_in_out)
     check_distinct({"the HTML file": html, **{f"the figure {name}": path for name, path in paths.items()}})
     if K:
-        return _run_steps(K, max_iter, paths, verbose, keep_results, html, html_in_out, force, keep_animation)
+        return _run_steps(K, max_iter, paths, verbose, keep_results, html, html_in_out, force, keep_animation, u_max)
     walker = _walker()
     problem, results = solve_walker(scenario, max_iter, verbose, adaptive_beta, u_max=u_max)
     D = problem.disturbance_set
@@ -262,13 +259,13 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
 
 
 def _run_steps(K: int, max_iter: int, paths: dict, verbose: bool, keep_results: bool, html, html_in_out: bool,
-               force: bool, keep_animation: bool) -> dict:
+               force: bool, keep_animation: bool, u_max: float | None = None) -> dict:
     """The ``steps`` scenario after the outputs are checked: the solves, the closed loop over the 3^(2K) grid, the
     per-leaf bound (HS-DDP knowing every d_j, from the RH-DDP and the HS-DDP results), figures, animation."""
     from ..viz.walker_plots import plot_cost_slices, plot_leaf_costs, plot_pre_impact_states
 
     walker = _walker()
-    problem, results = solve_walker("steps", max_iter, verbose, None, K)
+    problem, results = solve_walker("steps", max_iter, verbose, None, K, u_max)
     ds = disturbance_grid(problem)
     evals, report_results = closed_loop(problem, results, ds)
     leaves = problem.scenario_vertices()
@@ -320,6 +317,7 @@ def _run_steps(K: int, max_iter: int, paths: dict, verbose: bool, keep_results: 
             "grid_points_per_axis": STEPS_GRID_POINTS,
             "fall_hip_height": walker.FALL_HIP_HEIGHT,
             "rh_planner": "scenario tree, minimax SQP (rh_ddp.scenario_tree)",
+            "u_max": u_max,
         },
         "results": report_results,
         "bound": {
