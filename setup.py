@@ -1,0 +1,77 @@
+"""The optional compiled contact node, ``rh_ddp._contact_node`` from ``csrc/contact_node.cpp`` (everything else about
+the package is in pyproject.toml; rh_ddp/compiled.py says what the node does and when it is used).
+
+It is compiled against the Pinocchio headers and libraries that the ``pin`` wheel ships in its ``cmeel.prefix``
+(pyproject.toml's build requirements bring pin and the Eigen headers into pip's isolated build environment). If it
+cannot be built (no C++ compiler, no Pinocchio to build against, RH_DDP_NO_COMPILED=1 at install) the install goes
+on without it and rh-ddp computes the same numbers in Python.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+HERE = Path(__file__).resolve().parent
+DISABLE_VARIABLE = "RH_DDP_NO_COMPILED"
+
+
+def _cmeel_prefix() -> Path | None:
+    """The ``cmeel.prefix`` holding the Pinocchio that ``import pinocchio`` would load here: its include/ and lib/."""
+    spec = importlib.util.find_spec("pinocchio")
+    if spec is None or spec.origin is None:
+        return None
+    # .../cmeel.prefix/lib/python3.X/site-packages/pinocchio/__init__.py
+    prefix = Path(spec.origin).resolve().parents[4]
+    if not (prefix / "include" / "pinocchio" / "config.hpp").is_file():
+        return None
+    return prefix
+
+
+class OptionalBuildExt(build_ext):
+    """build_ext that leaves the contact node out, with a warning, instead of failing the install."""
+
+    def run(self):
+        if os.environ.get(DISABLE_VARIABLE, "") not in ("", "0"):
+            print(f"rh-ddp: {DISABLE_VARIABLE} is set, the compiled contact node is not built", file=sys.stderr)
+            return
+        prefix = _cmeel_prefix()
+        if prefix is None:
+            print("rh-ddp: no Pinocchio headers (the pin wheel's cmeel.prefix) to build against, the compiled "
+                  "contact node is not built", file=sys.stderr)
+            return
+        for ext in self.extensions:
+            ext.include_dirs = [str(HERE / "csrc" / "definitions_in_libpinocchio"), str(prefix / "include"),
+                                str(prefix / "include" / "eigen3")] + ext.include_dirs
+            ext.library_dirs = [str(prefix / "lib")] + ext.library_dirs
+        try:
+            super().run()
+        except Exception as err:  # noqa: BLE001 - any failure to build leaves the Python path, which is complete
+            print(f"rh-ddp: the compiled contact node was not built ({err}); the Python path is used",
+                  file=sys.stderr)
+
+
+contact_node = Extension(
+    "rh_ddp._contact_node",
+    sources=["csrc/contact_node.cpp"],
+    language="c++",
+    # Pinocchio's own interface definitions (its pinocchioTargets.cmake): the MPL/Fusion limits change the layout of
+    # its variant types, PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION declares the instantiations libpinocchio_default has
+    define_macros=[("NDEBUG", None), ("PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION", None),
+                   ("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
+                   ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12")],
+    # no -march: Eigen's alignment (and so the layout of Pinocchio's types) must be the wheel's, built for baseline
+    # x86-64; -O2, since the node's own code is glue and the algorithms are the library's
+    extra_compile_args=["-std=c++17", "-O2", "-Wno-deprecated-declarations"],
+    # resolved at run time against the copies that `import pinocchio` has already loaded (rh_ddp/compiled.py
+    # imports it first; the dynamic linker matches them by soname), so no rpath into the build environment
+    libraries=["pinocchio_default", f"boost_python{sys.version_info.major}{sys.version_info.minor}"],
+    optional=True,
+)
+
+setup(ext_modules=[contact_node], cmdclass={"build_ext": OptionalBuildExt})
