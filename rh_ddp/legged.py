@@ -66,6 +66,9 @@ configuration fixed by x0):
           f_u = \begin{bmatrix} 0 \\ Δt\, \dot v_τ B \end{bmatrix}
 
 with D_0, D_1 = ``pin.dIntegrate(q, Δt v)`` with respect to its first and second arguments.
+On Pinocchio's constraint-dynamics path (independent point contacts, 6-D contacts, free flight) ``step`` and
+``jacobians`` are one compiled call each where the optional extension is built and matches the installed Pinocchio
+(:mod:`rh_ddp.compiled`: the same routines and numbers without Python's per-call overhead).
 
 Impact reset (:class:`ImpactReset`, eqs. (1b), (35))
 ---------------------------------------------------
@@ -134,6 +137,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
+from . import compiled
 from .costs import QuadraticRunningCost, QuadraticTerminalCost, RunningCost, _symmetric_psd
 from .errors import DisturbanceSetError, ModelLoadError, ProblemDefinitionError, ShapeError
 from .problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, StageNode,
@@ -935,6 +939,7 @@ class ContactDynamics(DynamicsModel):
                 "4.1's constraint-dynamics derivatives are wrong when a foot is off its anchor.")
         self._diagonal = np.arange(model.nv)
         self._rows = _contact_rows(model, self.contact_frames, contact_type)
+        self._node = None
         if self._rows is not None:  # planar or redundant point contacts: our KKT on the kept rows
             self._anchor_points = None if self.anchors is None else np.array(
                 [_anchor_point(a, contact_type) for a in self.anchors]).reshape(-1, 3)
@@ -942,6 +947,8 @@ class ContactDynamics(DynamicsModel):
         self._cms, self._cds = _constraint_set(model, self.contact_frames, contact_type, self.reference_frame,
                                                self.anchors, self.Kp, self.Kd)
         pin.initConstraintDynamics(model, self.data, self._cms, self._cds)
+        # step and jacobians in one compiled call each where the extension is in use (rh_ddp.compiled), else None
+        self._node = compiled.contact_node(model, self._cms, self.B, self.dt)
 
     @classmethod
     def anchored_at(cls, model: pin.Model, contact_frames: Sequence[str], x, **kwargs) -> "ContactDynamics":
@@ -1013,6 +1020,10 @@ class ContactDynamics(DynamicsModel):
         return f.reshape(n, r), np.hstack([f_q, f_v]), f_tau @ self.B
 
     def step(self, x, u):
+        if self._node is not None:  # None back: x or u needs the checks and conversions below
+            out = self._node.step(x, u)
+            if out is not None:
+                return out
         q, v = self.state.split(x)
         u = as_finite_array(u, (self.nu,), "u")
         a, _ = self.acceleration(q, v, u)
@@ -1038,6 +1049,10 @@ class ContactDynamics(DynamicsModel):
                                          np.asarray(x, dtype=float)[:self.state.nq])
 
     def jacobians(self, x, u):
+        if self._node is not None:
+            out = self._node.jacobians(x, u)
+            if out is not None:
+                return out
         q, v = self.state.split(x)
         u = as_finite_array(u, (self.nu,), "u")
         _, a_q, a_v, a_u = self.acceleration_derivatives(q, v, u)

@@ -1,0 +1,88 @@
+r"""The optional compiled contact node: :class:`rh_ddp.legged.ContactDynamics`'s ``step`` and ``jacobians`` on the
+path through Pinocchio's constraint dynamics (independent 3-D point contacts, 6-D contacts, free flight) in one call
+each, built at install from ``csrc/contact_node.cpp`` (setup.py).
+
+It computes what the Python methods compute, with the same Pinocchio routines (``constraintDynamics``,
+``computeConstraintDynamicsDerivatives``, ``integrate``, ``dIntegrate`` of libpinocchio_default), explicit Euler on
+the manifold:
+
+.. math:: x^+ = [\,\mathrm{integrate}(q, Δt\, v);\ v + Δt\, \dot v\,], \qquad
+          f_x = \begin{bmatrix} D_0 & Δt\, D_1 \\ Δt\, \dot v_q & I + Δt\, \dot v_v \end{bmatrix}, \qquad
+          f_u = \begin{bmatrix} 0 \\ Δt\, \dot v_τ B \end{bmatrix}
+
+(the same numbers to rounding, ~1e-15, tests/test_compiled_node.py); what it saves is Python's per-call overhead:
+argument checks, the split of x, copies and the bindings' conversions, about two thirds of a Solo12 node
+(``python -m benchmarks.compiled_nodes``).
+
+It is used only when it was built and was compiled against the Pinocchio that is imported (its headers' version is
+pin's version; a module compiled against another one would run on mismatched data structures), and not when the
+environment variable ``RH_DDP_NO_COMPILED`` is set (to anything but ``0``) when rh-ddp is imported. Otherwise
+:func:`contact_node` returns None and the Python path computes the same numbers. :func:`status` says which.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pinocchio as pin  # first: the extension's libpinocchio_default and libboost_python are then the loaded ones
+
+DISABLE_VARIABLE = "RH_DDP_NO_COMPILED"
+
+
+def _load():
+    """(the extension module or None, why not)."""
+    if os.environ.get(DISABLE_VARIABLE, "") not in ("", "0"):
+        return None, f"disabled ({DISABLE_VARIABLE} is set)"
+    try:
+        from rh_ddp import _contact_node
+    except ImportError as err:  # not built (no compiler at install), or built against libraries not present
+        return None, f"not available ({err})"
+    if _contact_node.PINOCCHIO_VERSION != pin.__version__:
+        return None, (f"compiled against Pinocchio {_contact_node.PINOCCHIO_VERSION}, but Pinocchio "
+                      f"{pin.__version__} is installed")
+    return _contact_node, None
+
+
+_MODULE, _WHY_NOT = _load()
+
+
+def available() -> bool:
+    """Whether ContactDynamics uses the compiled node in this process."""
+    return _MODULE is not None
+
+
+def status() -> str:
+    """One line: the compiled node in use, or why not."""
+    if _MODULE is None:
+        return f"compiled contact node: {_WHY_NOT}; the Python path is used"
+    return f"compiled contact node: in use (Pinocchio {_MODULE.PINOCCHIO_VERSION})"
+
+
+class ContactNode:
+    """One ContactDynamics mode's compiled node: its own pinocchio.Data and copies of the rigid constraint models.
+
+    :meth:`step` and :meth:`jacobians` return None, having computed nothing, when x or u is not a finite 1-D float64
+    C-contiguous array of the right length; the caller then takes the Python path, which converts or raises.
+    """
+
+    def __init__(self, module, model: pin.Model, constraint_models, B: np.ndarray, dt: float):
+        self._step, self._jacobians = module.step, module.jacobians
+        self._node = module.make(model, constraint_models, np.ascontiguousarray(B, dtype=float), float(dt))
+        self.nx, self.ndx, self.nu = model.nq + model.nv, 2 * model.nv, B.shape[1]
+
+    def step(self, x, u) -> np.ndarray | None:
+        out = np.empty(self.nx)
+        return out if self._step(self._node, x, u, out) else None
+
+    def jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray] | None:
+        f_x, f_u = np.empty((self.ndx, self.ndx)), np.empty((self.ndx, self.nu))
+        return (f_x, f_u) if self._jacobians(self._node, x, u, f_x, f_u) else None
+
+
+def contact_node(model: pin.Model, constraint_models, B: np.ndarray, dt: float) -> ContactNode | None:
+    """The compiled node for these constraint models (``pin.StdVec_RigidConstraintModel``, anchors and Baumgarte
+    gains set), or None when the compiled node is not in use (:func:`status`)."""
+    if _MODULE is None:
+        return None
+    return ContactNode(_MODULE, model, constraint_models, B, dt)
