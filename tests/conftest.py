@@ -5,6 +5,7 @@
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
@@ -17,3 +18,17 @@ settings.register_profile(
     print_blob=True,
 )
 settings.load_profile("rh-ddp")
+
+
+@pytest.fixture(params=["compiled", "python"])
+def contact_path(request, monkeypatch):
+    """A ContactDynamics made in a test that takes this fixture computes its steps and Jacobians on this path: the
+    compiled node (rh_ddp.compiled; skipped where it is not in use, which test_compiled_node.py checks in CI) or
+    the Python one."""
+    from rh_ddp import compiled
+
+    if request.param == "python":
+        monkeypatch.setattr(compiled, "_MODULE", None)
+    elif not compiled.available():
+        pytest.skip(compiled.status())
+    return request.param

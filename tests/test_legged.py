@@ -96,12 +96,13 @@ def test_state_jacobians_match_manifold_differences(state, point):
 
 # -- contact dynamics --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("contacts,anchored", [((), False), (FEET, True), (FEET[:2], False)])
-def test_contact_dynamics_jacobians_match_manifold_fd(solo, state, point, contacts, anchored):
+def test_contact_dynamics_jacobians_match_manifold_fd(solo, state, point, contacts, anchored, contact_path):
     x, u = point
     anchors = None
     if anchored:  # anchors a few mm off the feet, so the Baumgarte position term acts
         anchors = list(frame_positions(solo.model, x[:19], contacts) + 0.005 * np.arange(12).reshape(4, 3) / 12)
     dyn = ContactDynamics(solo.model, contacts, anchors=anchors, dt=0.01)
+    assert (dyn._node is not None) == (contact_path == "compiled")
     assert dyn.state.ndx == 36 and dyn.nu == 12
     f_x, f_u = dyn.jacobians(x, u)
     assert f_x.shape == (36, 36) and f_u.shape == (36, 12)

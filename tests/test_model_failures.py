@@ -453,7 +453,7 @@ def _displaced_anchors(model, q, frames, offset):
 
 
 @pytest.mark.parametrize("offset", [0.01, 0.03])
-def test_anchored_flat_contacts_jacobians_match_fd_off_their_anchors(talos, offset):
+def test_anchored_flat_contacts_jacobians_match_fd_off_their_anchors(talos, offset, contact_path):
     """The check that would have caught Pinocchio 4.1's LOCAL_WORLD_ALIGNED ∂v̇/∂q: with that frame this f_x is off
     by 3.4e-2 (offset 0.01) and 1.0e-1 (0.03) in this metric, in LOCAL (now the default) by 1.4e-10; anchored 6-D
     contacts in LOCAL_WORLD_ALIGNED are refused."""
@@ -461,7 +461,7 @@ def test_anchored_flat_contacts_jacobians_match_fd_off_their_anchors(talos, offs
     x, u = _talos_point(talos)
     anchors = _displaced_anchors(model, x[:model.nq], SOLES, offset)
     dyn = ContactDynamics(model, SOLES, anchors=anchors, contact_type="6d")
-    assert dyn.reference_frame == LOCAL
+    assert dyn.reference_frame == LOCAL and (dyn._node is not None) == (contact_path == "compiled")
     f_x, f_u = dyn.jacobians(x, u)
     assert rel_err(f_x, manifold_jacobian(lambda z: dyn.step(z, u), x, state)) < TOL
     assert rel_err(f_u, euclidean_jacobian(lambda w: dyn.step(x, w), u, state)) < TOL

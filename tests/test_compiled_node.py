@@ -1,0 +1,156 @@
+"""The compiled contact node (rh_ddp.compiled) against the Python path of ContactDynamics: the same steps and
+Jacobians to 1e-12 at states off the plan with the feet off their anchors (Solo12's point feet, TALOS's soles in
+LOCAL, free flight, velocity-level contacts), the same errors for bad inputs, and the fallbacks: disabled by
+RH_DDP_NO_COMPILED, refused beside another Pinocchio than the one it was compiled against. The finite-difference
+checks of both paths are tests/test_legged.py's and tests/test_model_failures.py's (the ``contact_path`` fixture)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rh_ddp import compiled
+from rh_ddp.errors import ShapeError
+from rh_ddp.legged import ContactDynamics, frame_id, load_robot
+
+FEET = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+SOLES = ["left_sole_link", "right_sole_link"]
+TOL = 1e-12
+
+needs_compiled = pytest.mark.skipif(not compiled.available(), reason=compiled.status())
+
+
+@pytest.fixture(scope="module")
+def solo():
+    return load_robot("solo12")
+
+
+@pytest.fixture(scope="module")
+def talos():
+    return load_robot("talos_legs")
+
+
+def _displaced(model, q, frames, offset):
+    """The frames' placements moved by ``offset`` m and about ``offset`` rad: anchors the feet are off."""
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    shift = pin.SE3(pin.exp3(np.array([2.0, -3.0, 1.0]) * offset), np.array([1.0, -1.0, 0.5]) * offset)
+    return [data.oMf[frame_id(model, f)] * shift for f in frames]
+
+
+def _modes(solo, talos):
+    """(name, model, kwargs of ContactDynamics, reference configuration)."""
+    q_solo, q_talos = solo.reference("standing"), talos.reference("half_sitting")
+    feet = [p.translation for p in _displaced(solo.model, q_solo, FEET, 0.02)]
+    yield "solo12 four feet, anchored", solo.model, dict(contact_frames=FEET, anchors=feet), q_solo
+    yield "solo12 two feet, velocity level", solo.model, dict(contact_frames=FEET[:2]), q_solo
+    yield "solo12 free flight", solo.model, dict(contact_frames=()), q_solo
+    soles = _displaced(talos.model, q_talos, SOLES, 0.02)
+    yield "talos_legs soles, LOCAL, anchored", talos.model, dict(contact_frames=SOLES, anchors=soles,
+                                                                 contact_type="6d"), q_talos
+
+
+def _both(model, kwargs, monkeypatch):
+    """The same mode on the compiled path and on the Python path."""
+    fast = ContactDynamics(model, dt=0.01, baumgarte_omega=20.0, **kwargs)
+    with monkeypatch.context() as m:
+        m.setattr(compiled, "_MODULE", None)
+        slow = ContactDynamics(model, dt=0.01, baumgarte_omega=20.0, **kwargs)
+    assert fast._node is not None and slow._node is None
+    return fast, slow
+
+
+def _points(model, q0, nu, n=4):
+    rng = np.random.default_rng(3)
+    for _ in range(n):
+        q = pin.integrate(model, q0, 0.1 * rng.standard_normal(model.nv))
+        yield np.concatenate([q, 0.5 * rng.standard_normal(model.nv)]), rng.standard_normal(nu)
+
+
+def _close(a, b):
+    return np.abs(a - b).max() <= TOL * max(1.0, np.abs(b).max())
+
+
+def test_the_compiled_node_is_in_use_in_ci():
+    """CI installs with a compiler beside the pin it builds against: there the node must have been built and
+    taken, or every ``compiled`` case here and in the finite-difference tests would be skipped unseen."""
+    if not os.environ.get("CI") or os.environ.get(compiled.DISABLE_VARIABLE, "") not in ("", "0"):
+        pytest.skip("outside CI the compiled node is optional")
+    assert compiled.available(), compiled.status()
+
+
+@needs_compiled
+def test_compiled_and_python_paths_agree(solo, talos, monkeypatch):
+    for name, model, kwargs, q0 in _modes(solo, talos):
+        fast, slow = _both(model, kwargs, monkeypatch)
+        for x, u in _points(model, q0, fast.nu):
+            y_fast, y_slow = fast.step(x, u), slow.step(x, u)
+            assert _close(y_fast, y_slow), name
+            (fx, fu), (Fx, Fu) = fast.jacobians(x, u), slow.jacobians(x, u)
+            assert fx.shape == Fx.shape and fu.shape == Fu.shape, name
+            assert _close(fx, Fx) and _close(fu, Fu), name
+            # the node keeps no state between calls that changes a result: the same call again, the same numbers
+            assert np.array_equal(fast.step(x, u), y_fast) and np.array_equal(fast.jacobians(x, u)[0], fx), name
+
+
+@needs_compiled
+def test_results_are_fresh_arrays(solo):
+    """Callers keep the arrays (a trajectory of Jacobians): every call returns new ones."""
+    dyn = ContactDynamics.anchored_at(solo.model, FEET, np.concatenate([solo.reference("standing"), np.zeros(18)]))
+    x, u = next(_points(solo.model, solo.reference("standing"), dyn.nu))
+    a, b = dyn.step(x, u), dyn.step(x, u)
+    (fa, _), (fb, _) = dyn.jacobians(x, u), dyn.jacobians(x, u)
+    assert a is not b and fa is not fb and not np.shares_memory(a, b) and not np.shares_memory(fa, fb)
+
+
+@needs_compiled
+def test_other_inputs_take_the_python_checks(solo, monkeypatch):
+    """Lists, integer or non-contiguous arrays are converted as on the Python path; wrong shapes and NaN raise the
+    Python path's errors."""
+    kwargs = dict(contact_frames=FEET, anchors=[p.translation for p in _displaced(
+        solo.model, solo.reference("standing"), FEET, 0.01)])
+    fast, slow = _both(solo.model, kwargs, monkeypatch)
+    x, u = next(_points(solo.model, solo.reference("standing"), fast.nu))
+    reference = slow.step(x, u)
+    wide = np.stack([u, u], axis=1)
+    for uu in (list(u), wide[:, 0], np.round(u).astype(int)):
+        expected = slow.step(x, uu)
+        assert _close(fast.step(x, uu), expected) and _close(fast.jacobians(x, uu)[1], slow.jacobians(x, uu)[1])
+    assert _close(fast.step(list(x), u), reference)
+    for bad_x, bad_u in ((x[None, :], u), (x, u[:-1]), (x, np.where(np.arange(12) == 3, np.nan, u)),
+                         (np.where(np.arange(37) == 20, np.inf, x), u)):
+        for method in ("step", "jacobians"):
+            with pytest.raises(ShapeError) as fast_err:
+                getattr(fast, method)(bad_x, bad_u)
+            with pytest.raises(ShapeError) as slow_err:
+                getattr(slow, method)(bad_x, bad_u)
+            assert str(fast_err.value) == str(slow_err.value)
+
+
+@needs_compiled
+def test_refused_beside_another_pinocchio(monkeypatch):
+    monkeypatch.setattr(pin, "__version__", "0.0.1")
+    module, why = compiled._load()
+    assert module is None and "compiled against Pinocchio" in why and "0.0.1 is installed" in why
+
+
+def test_disabled_by_the_environment_variable(solo):
+    """RH_DDP_NO_COMPILED=1: no node, the status says why, and the numbers are the Python path's."""
+    x, u = next(_points(solo.model, solo.reference("standing"), 12))
+    script = ("import sys, numpy as np; from rh_ddp import compiled; from rh_ddp.legged import ContactDynamics, "
+              "load_robot; m = load_robot('solo12').model; x = np.array(sys.argv[1].split(','), float); "
+              "u = np.array(sys.argv[2].split(','), float); d = ContactDynamics(m, ['FL_FOOT', 'FR_FOOT'], dt=0.01); "
+              "print(compiled.available(), d._node is None); print(compiled.status()); "
+              "print(','.join(repr(float(z)) for z in d.step(x, u)))")
+    env = dict(os.environ, RH_DDP_NO_COMPILED="1")
+    args = [",".join(repr(float(z)) for z in x), ",".join(repr(float(z)) for z in u)]
+    out = subprocess.run([sys.executable, "-P", "-c", script, *args],
+                         env=env, capture_output=True, text=True, check=True).stdout.splitlines()
+    assert out[0] == "False True" and "disabled (RH_DDP_NO_COMPILED is set)" in out[1]
+    here = ContactDynamics(solo.model, FEET[:2], dt=0.01).step(x, u)
+    assert _close(np.array(out[2].split(","), dtype=float), here)
