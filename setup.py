@@ -33,6 +33,19 @@ def _cmeel_prefix() -> Path | None:
     return prefix
 
 
+def _eigen_include() -> Path | None:
+    """Eigen's headers: the cmeel-eigen wheel's (a build requirement) wherever it is on sys.path, else Debian's.
+    Not necessarily beside Pinocchio's: when the target environment already has pin (a reinstall, or CI's second
+    `pip install ".[test]"`), ``import pinocchio`` finds that one, while the build requirements' Eigen lies in pip's
+    isolated build environment."""
+    for entry in sys.path:
+        include = Path(entry) / "cmeel.prefix" / "include" / "eigen3"
+        if (include / "Eigen" / "Core").is_file():
+            return include
+    debian = Path("/usr/include/eigen3")
+    return debian if (debian / "Eigen" / "Core").is_file() else None
+
+
 class OptionalBuildExt(build_ext):
     """build_ext that leaves the contact node out, with a warning, instead of failing the install."""
 
@@ -45,9 +58,14 @@ class OptionalBuildExt(build_ext):
             print("rh-ddp: no Pinocchio headers (the pin wheel's cmeel.prefix) to build against, the compiled "
                   "contact node is not built", file=sys.stderr)
             return
+        eigen = _eigen_include()
+        if eigen is None:
+            print("rh-ddp: no Eigen headers (the cmeel-eigen wheel) to build against, the compiled contact node is "
+                  "not built", file=sys.stderr)
+            return
         for ext in self.extensions:
             ext.include_dirs = [str(HERE / "csrc" / "definitions_in_libpinocchio"), str(prefix / "include"),
-                                str(prefix / "include" / "eigen3")] + ext.include_dirs
+                                str(eigen)] + ext.include_dirs
             ext.library_dirs = [str(prefix / "lib")] + ext.library_dirs
         try:
             super().run()
