@@ -1,6 +1,8 @@
 r"""The optional compiled contact node: :class:`rh_ddp.legged.ContactDynamics`'s ``step`` and ``jacobians`` on the
-path through Pinocchio's constraint dynamics (independent 3-D point contacts, 6-D contacts, free flight) in one call
-each, built at install from ``csrc/contact_node.cpp`` (setup.py).
+path through Pinocchio's constraint dynamics (independent 3-D point contacts, 6-D contacts, free flight), and on the
+path of planar contacts (:class:`rh_ddp.legged._PointContactRows` with its rows fixed: the two-link walker), in one
+call each, built at install from ``csrc/contact_node.cpp`` (setup.py). Solo8's redundant point contacts, whose rows
+are chosen afresh at each configuration, stay on the Python path.
 
 It computes what the Python methods compute, with the same Pinocchio routines (``constraintDynamics``,
 ``computeConstraintDynamicsDerivatives``, ``integrate``, ``dIntegrate`` of libpinocchio_default), explicit Euler on
@@ -10,7 +12,10 @@ the manifold:
           f_x = \begin{bmatrix} D_0 & Δt\, D_1 \\ Δt\, \dot v_q & I + Δt\, \dot v_v \end{bmatrix}, \qquad
           f_u = \begin{bmatrix} 0 \\ Δt\, \dot v_τ B \end{bmatrix}
 
-(the same numbers to rounding, ~1e-15, tests/test_compiled_node.py); what it saves is Python's per-call overhead:
+(the same numbers to rounding, ~1e-15, tests/test_compiled_node.py); for planar contacts v̇ and its derivatives are
+_PointContactRows's, from the same Pinocchio routines in C++ (``forwardDynamics`` on the kept rows,
+``computeRNEADerivatives`` with the forces as external ones, ``getFrameAccelerationDerivatives``) and an LU solve
+of the same KKT system. What it saves is Python's per-call overhead:
 argument checks, the split of x, copies and the bindings' conversions, about two thirds of a Solo12 node
 (``python -m benchmarks.compiled_nodes``).
 
@@ -78,6 +83,30 @@ class ContactNode:
     def jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray] | None:
         f_x, f_u = np.empty((self.ndx, self.ndx)), np.empty((self.ndx, self.nu))
         return (f_x, f_u) if self._jacobians(self._node, x, u, f_x, f_u) else None
+
+
+class RowsNode(ContactNode):
+    """One planar (fixed-rows) ContactDynamics mode's compiled node: what :class:`rh_ddp.legged._PointContactRows`
+    computes (its KKT system on the kept world rows of each contact point, Baumgarte terms with the anchors, the
+    implicit-function theorem on its residuals), then the same f_x, f_u; None back as for :class:`ContactNode`."""
+
+    def __init__(self, module, model: pin.Model, frame_ids, axes, anchors, Kp: float, Kd: float, B: np.ndarray,
+                 dt: float):
+        self._step, self._jacobians = module.rows_step, module.rows_jacobians
+        anchors = None if anchors is None else np.ascontiguousarray(anchors, dtype=float).reshape(len(frame_ids), 3)
+        self._node = module.make_rows(model, [int(f) for f in frame_ids], [int(a) for a in axes], anchors,
+                                      float(Kp), float(Kd), np.ascontiguousarray(B, dtype=float), float(dt))
+        self.nx, self.ndx, self.nu = model.nq + model.nv, 2 * model.nv, B.shape[1]
+
+
+def rows_node(model: pin.Model, frame_ids, axes, anchors, Kp: float, Kd: float, B: np.ndarray,
+              dt: float) -> RowsNode | None:
+    """The compiled node for point contacts on fixed world rows ``axes`` of each frame (planar contacts: x and z),
+    ``anchors`` the world points (n_frames, 3) or None (velocity level), or None when the compiled node is not in
+    use (:func:`status`)."""
+    if _MODULE is None:
+        return None
+    return RowsNode(_MODULE, model, frame_ids, axes, anchors, Kp, Kd, B, dt)
 
 
 def contact_node(model: pin.Model, constraint_models, B: np.ndarray, dt: float) -> ContactNode | None:

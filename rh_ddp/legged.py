@@ -66,7 +66,8 @@ configuration fixed by x0):
           f_u = \begin{bmatrix} 0 \\ Δt\, \dot v_τ B \end{bmatrix}
 
 with D_0, D_1 = ``pin.dIntegrate(q, Δt v)`` with respect to its first and second arguments.
-On Pinocchio's constraint-dynamics path (independent point contacts, 6-D contacts, free flight) ``step`` and
+On Pinocchio's constraint-dynamics path (independent point contacts, 6-D contacts, free flight) and for planar
+contacts (fixed x–z rows, the walker) ``step`` and
 ``jacobians`` are one compiled call each where the optional extension is built and matches the installed Pinocchio
 (:mod:`rh_ddp.compiled`: the same routines and numbers without Python's per-call overhead).
 
@@ -943,6 +944,11 @@ class ContactDynamics(DynamicsModel):
         if self._rows is not None:  # planar or redundant point contacts: our KKT on the kept rows
             self._anchor_points = None if self.anchors is None else np.array(
                 [_anchor_point(a, contact_type) for a in self.anchors]).reshape(-1, 3)
+            # fixed rows (independent planar contacts): step and jacobians compiled too; rows chosen per call
+            # (Solo8's redundant feet) stay on the Python path
+            if not self._rows.adaptive and self._rows.nc:
+                self._node = compiled.rows_node(model, self._rows.fids, self._rows.axes, self._anchor_points,
+                                                self.Kp, self.Kd, self.B, self.dt)
             return
         self._cms, self._cds = _constraint_set(model, self.contact_frames, contact_type, self.reference_frame,
                                                self.anchors, self.Kp, self.Kd)

@@ -1,8 +1,10 @@
 """The compiled contact node (rh_ddp.compiled) against the Python path of ContactDynamics: the same steps and
 Jacobians to 1e-12 at states off the plan with the feet off their anchors (Solo12's point feet, TALOS's soles in
-LOCAL, free flight, velocity-level contacts), the same errors for bad inputs, and the fallbacks: disabled by
-RH_DDP_NO_COMPILED, refused beside another Pinocchio than the one it was compiled against. The finite-difference
-checks of both paths are tests/test_legged.py's and tests/test_model_failures.py's (the ``contact_path`` fixture)."""
+LOCAL, free flight, velocity-level contacts, the walker's planar stance foot and a free-flyer walker on both feet),
+the same errors for bad inputs, and the fallbacks: disabled by RH_DDP_NO_COMPILED, refused beside another Pinocchio
+than the one it was compiled against, Solo8's redundant feet (rows chosen per call) left to the Python path. The
+finite-difference checks of both paths are tests/test_legged.py's, tests/test_model_failures.py's,
+tests/test_legged_planar.py's and tests/test_walker_model.py's (the ``contact_path`` fixture)."""
 
 from __future__ import annotations
 
@@ -16,7 +18,8 @@ import pytest
 
 from rh_ddp import compiled
 from rh_ddp.errors import ShapeError
-from rh_ddp.legged import ContactDynamics, frame_id, load_robot
+from rh_ddp.legged import PLANAR_XZ, ContactDynamics, frame_id, load_robot
+from rh_ddp.robots import two_link_walker as walker
 
 FEET = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
 SOLES = ["left_sole_link", "right_sole_link"]
@@ -33,6 +36,43 @@ def solo():
 @pytest.fixture(scope="module")
 def talos():
     return load_robot("talos_legs")
+
+
+@pytest.fixture(scope="module")
+def planar_walker():
+    return walker.robot()
+
+
+@pytest.fixture(scope="module")
+def floating_walker():
+    """The walker's legs on a free-flyer hip, its hip sliders locked (tests/test_legged_planar.py's): nq = 9 ≠ nv."""
+    model = pin.buildModelFromUrdf(walker.default_urdf_path(), pin.JointModelFreeFlyer())
+    sliders = [model.getJointId(name) for name in ("hip_x", "hip_z")]
+    return pin.buildReducedModel(model, sliders, pin.neutral(model))
+
+
+def _planar_anchors(model, q, frames, offset):
+    """World (x, z) anchors ``offset`` m off the frames' positions at q (along x and −z)."""
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    return [data.oMf[frame_id(model, f)].translation[[0, 2]] + np.array([1.0, -1.0]) * offset for f in frames]
+
+
+def _planar_modes(planar_walker, floating_walker):
+    """The walker's stance modes and a free-flyer walker on both feet: (name, model, kwargs, configuration)."""
+    model = planar_walker.model
+    q = np.array([0.1, 0.95, 0.25, 0.5])
+    stance = dict(contact_frames=[walker.STANCE_FOOT], actuation=list(walker.ACTUATED_JOINTS),
+                  contact_type=PLANAR_XZ)
+    yield ("walker stance, foot 1 cm off its anchor", model,
+           dict(stance, anchors=_planar_anchors(model, q, [walker.STANCE_FOOT], 0.01)), q)
+    yield "walker stance, velocity level", model, stance, q
+    feet = [walker.STANCE_FOOT, walker.SWING_FOOT]
+    q_ff = pin.integrate(floating_walker, pin.neutral(floating_walker),
+                         0.4 * np.random.default_rng(5).standard_normal(floating_walker.nv))
+    yield ("free-flyer walker, both feet anchored", floating_walker,
+           dict(contact_frames=feet, contact_type=PLANAR_XZ, anchors=_planar_anchors(floating_walker, q_ff, feet, 0.01)),
+           q_ff)
 
 
 def _displaced(model, q, frames, offset):
@@ -96,6 +136,72 @@ def test_compiled_and_python_paths_agree(solo, talos, monkeypatch):
             assert _close(fx, Fx) and _close(fu, Fu), name
             # the node keeps no state between calls that changes a result: the same call again, the same numbers
             assert np.array_equal(fast.step(x, u), y_fast) and np.array_equal(fast.jacobians(x, u)[0], fx), name
+
+
+@needs_compiled
+def test_compiled_and_python_planar_paths_agree(planar_walker, floating_walker, monkeypatch):
+    """The planar node (rh_ddp._contact_node.make_rows) against _PointContactRows, off the anchors and at velocity
+    level, then through the walker's own constructor."""
+    for name, model, kwargs, q0 in _planar_modes(planar_walker, floating_walker):
+        fast, slow = _both(model, kwargs, monkeypatch)
+        assert isinstance(fast._node, compiled.RowsNode) and not fast._rows.adaptive, name
+        for x, u in _points(model, q0, fast.nu):
+            y_fast, y_slow = fast.step(x, u), slow.step(x, u)
+            assert _close(y_fast, y_slow), name
+            (fx, fu), (Fx, Fu) = fast.jacobians(x, u), slow.jacobians(x, u)
+            assert fx.shape == Fx.shape and fu.shape == Fu.shape, name
+            assert _close(fx, Fx) and _close(fu, Fu), name
+            assert np.array_equal(fast.step(x, u), y_fast) and np.array_equal(fast.jacobians(x, u)[0], fx), name
+    fast = walker.stance_mode(anchor=(0.03, -0.01))
+    with monkeypatch.context() as m:
+        m.setattr(compiled, "_MODULE", None)
+        slow = walker.stance_mode(anchor=(0.03, -0.01))
+    assert isinstance(fast._node, compiled.RowsNode) and slow._node is None
+    x, u = next(_points(planar_walker.model, np.array([0.0, 0.9, 0.3, 0.6]), 2))
+    assert _close(fast.step(x, u), slow.step(x, u))
+    assert all(_close(a, b) for a, b in zip(fast.jacobians(x, u), slow.jacobians(x, u)))
+
+
+@needs_compiled
+def test_planar_node_takes_the_python_checks(planar_walker, monkeypatch):
+    """As for the constraint-dynamics node: converted inputs give the Python path's numbers, bad ones its errors."""
+    model = planar_walker.model
+    kwargs = dict(contact_frames=[walker.STANCE_FOOT], actuation=list(walker.ACTUATED_JOINTS),
+                  contact_type=PLANAR_XZ, anchors=[(0.02, -0.01)])
+    fast, slow = _both(model, kwargs, monkeypatch)
+    x, u = next(_points(model, np.array([0.0, 0.9, 0.3, 0.6]), 2))
+    for xx, uu in ((list(x), u), (x, np.stack([u, u], axis=1)[:, 0]), (x, np.round(5 * u).astype(int))):
+        assert _close(fast.step(xx, uu), slow.step(xx, uu))
+        assert _close(fast.jacobians(xx, uu)[0], slow.jacobians(xx, uu)[0])
+    for bad_x, bad_u in ((x[None, :], u), (x, u[:-1]), (x, np.array([np.nan, 1.0])),
+                         (np.where(np.arange(8) == 5, np.inf, x), u)):
+        for method in ("step", "jacobians"):
+            with pytest.raises(ShapeError) as fast_err:
+                getattr(fast, method)(bad_x, bad_u)
+            with pytest.raises(ShapeError) as slow_err:
+                getattr(slow, method)(bad_x, bad_u)
+            assert str(fast_err.value) == str(slow_err.value)
+
+
+def test_redundant_point_contacts_stay_on_the_python_path():
+    """Solo8's four feet: rows chosen at each configuration, which the compiled node does not do."""
+    solo8 = load_robot("solo8")
+    dyn = ContactDynamics(solo8.model, FEET, dt=0.01)
+    assert dyn._rows is not None and dyn._rows.adaptive and dyn._node is None
+
+
+@needs_compiled
+def test_make_rows_refuses_what_it_cannot_compute(planar_walker):
+    module, model, B = compiled._MODULE, planar_walker.model, np.eye(planar_walker.model.nv)
+    fid = frame_id(model, walker.STANCE_FOOT)
+    for frames, axes, anchors, error in (([], [0, 2], None, ValueError), ([fid], [], None, ValueError),
+                                         ([fid], [2, 0], None, ValueError), ([fid], [0, 3], None, ValueError),
+                                         ([10 ** 6], [0, 2], None, ValueError),
+                                         ([fid], [0, 2], np.zeros(2), ValueError)):
+        with pytest.raises(error):
+            module.make_rows(model, frames, axes, anchors, 1.0, 1.0, B, 0.01)
+    with pytest.raises(TypeError):
+        module.make_rows(object(), [fid], [0, 2], None, 1.0, 1.0, B, 0.01)
 
 
 @needs_compiled
