@@ -77,7 +77,7 @@ CASES = [("fixed", ["stance_foot"]), ("floating", ["stance_foot"]), ("floating",
 
 @pytest.mark.parametrize("which,frames", CASES)
 @pytest.mark.parametrize("anchored", [True, False])
-def test_planar_contact_dynamics_jacobians_match_fd(fixed, floating, which, frames, anchored):
+def test_planar_contact_dynamics_jacobians_match_fd(fixed, floating, which, frames, anchored, contact_path):
     model = fixed if which == "fixed" else floating
     rng = np.random.default_rng(3)
     state = MultibodyState(model)
@@ -87,6 +87,8 @@ def test_planar_contact_dynamics_jacobians_match_fd(fixed, floating, which, fram
         B = reference.B_INPUT if which == "fixed" else np.eye(model.nv)[:, 6:]  # the free-flyer is unactuated
         dyn = ContactDynamics(model, frames, anchors=anchors, dt=0.003, contact_type=PLANAR_XZ,
                               actuation=reference.B_INPUT if which == "fixed" else None, baumgarte_omega=OMEGA)
+        # independent planar contacts (all of these) keep both rows at every configuration: the compiled node's case
+        assert not dyn._rows.adaptive and (dyn._node is not None) == (contact_path == "compiled")
         u = rng.normal(scale=5.0, size=dyn.nu)
         f_x, f_u = dyn.jacobians(x, u)
         assert rel_err(f_x, manifold_jacobian(lambda y: dyn.step(y, u), x, state)) < DERIVATIVE_TOL
