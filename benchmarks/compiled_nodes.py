@@ -4,8 +4,10 @@
 in that environment, with setuptools, wheel and cmeel-eigen installed; else the node is not in use there and only
 the Python path is timed).
 
-The cases are :mod:`benchmarks.crocoddyl_nodes`'s that take Pinocchio's constraint-dynamics path (Solo12 on four
-point feet, TALOS's legs on two soles in LOCAL; states off the plan, feet off their anchors). Each mode is timed as
+The cases are :mod:`benchmarks.crocoddyl_nodes`'s: the two-link walker's stance node (planar contact, the compiled
+rows node; its foot on the anchor, where Crocoddyl's ContactModel2D computes the same model), Solo12 on four point
+feet and TALOS's legs on two soles in LOCAL (Pinocchio's constraint-dynamics path; states off the plan, feet off
+their anchors). Each mode is timed as
 it is (compiled where in use) and with its node removed (the Python path, the same numbers), as the fastest of
 repeated batches (``contact_nodes._per_call_us``): ``step`` alone and ``step`` + ``jacobians``.
 """
@@ -32,7 +34,7 @@ def compiled_node_benchmark(batch: int = 200, repeats: int = 15, crocoddyl: bool
 
     out = {"status": compiled.status(), "cases": {}}
     for name, mode, x, u, spec, _ in _cases():
-        if mode._rows is not None:  # the walker's planar contact: not Pinocchio's constraint dynamics
+        if mode._rows is not None and mode._rows.adaptive:  # rows chosen per call (Solo8): no compiled node
             continue
         r = {}
         node = mode._node
@@ -66,7 +68,7 @@ def compiled_node_benchmark(batch: int = 200, repeats: int = 15, crocoddyl: bool
 
 def format_table(results: dict) -> str:
     lines = [results["status"]]
-    head = f"{'robot, contacts':28s} {'':8s} {'step':>9s} {'+jacobians':>11s}"
+    head = f"{'robot, contacts':42s} {'':8s} {'step':>9s} {'+jacobians':>11s}"
     lines += [head, "-" * len(head)]
     for name, r in results["cases"].items():
         rows = [("python", r["python_step_us"], r["python_step_jacobians_us"])]
@@ -75,16 +77,16 @@ def format_table(results: dict) -> str:
         if "crocoddyl_calc_us" in r:
             rows.append(("crocoddyl", r["crocoddyl_calc_us"], r["crocoddyl_calc_calcdiff_us"]))
         for i, (what, step, both) in enumerate(rows):
-            lines.append(f"{name if i == 0 else '':28s} {what:8s} {step:7.1f}µs {both:9.1f}µs")
+            lines.append(f"{name if i == 0 else '':42s} {what:8s} {step:7.1f}µs {both:9.1f}µs")
         if "compiled_step_us" in r:
-            lines.append(f"{'':28s} {'speedup':8s} {r['step_speedup']:8.2f}x {r['step_jacobians_speedup']:10.2f}x"
+            lines.append(f"{'':42s} {'speedup':8s} {r['step_speedup']:8.2f}x {r['step_jacobians_speedup']:10.2f}x"
                          f"   (max |compiled - python| {r['max_difference']:.1e})")
         if "crocoddyl_calc_us" in r:
             best = "compiled_step_us" if "compiled_step_us" in r else "python_step_us"
             best_both = best.replace("step_us", "step_jacobians_us")
             s, b = r[best] / r["crocoddyl_calc_us"], r[best_both] / r["crocoddyl_calc_calcdiff_us"]
             met = "yes" if max(s, b) <= TARGET else "no"
-            lines.append(f"{'':28s} {'/ croc':8s} {s:8.2f}x {b:10.2f}x   (rh-ddp's {best.split('_')[0]} path; "
+            lines.append(f"{'':42s} {'/ croc':8s} {s:8.2f}x {b:10.2f}x   (rh-ddp's {best.split('_')[0]} path; "
                          f"target <= {TARGET:g}: {met})")
     return "\n".join(lines)
 
