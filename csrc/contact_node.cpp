@@ -26,6 +26,7 @@
 #include <boost/python/converter/from_python.hpp>
 #include <boost/python/errors.hpp>
 
+#include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/constrained-dynamics-derivatives.hpp>
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
 #include <pinocchio/algorithm/contact-dynamics.hpp>
@@ -267,9 +268,12 @@ struct RowsNode {
   double Kp, Kd, dt;
   RowMatrix B;
   Eigen::Index nc;
-  Eigen::VectorXd q, v, tau, dq, zero, gamma, a, lam;
+  Eigen::VectorXd q, v, tau, dq, gamma, a, lam;
   Eigen::MatrixXd J, D0, D1, kkt, rhs, term, a_q, a_v, a_tau;
   pinocchio::Data::Matrix6x J6, v_dq, a_dq, a_dv, a_da;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> dF, c_dq, c_dv, vel_dq, acc_dq, acc_dv;  // workspaces: no allocation
+  Eigen::RowVectorXd r2_q;                                                           // per call
+  Eigen::MatrixXd sol;
   pinocchio::container::aligned_vector<pinocchio::Force> fext;
   std::vector<Eigen::Vector3d> local_forces;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
@@ -279,10 +283,11 @@ struct RowsNode {
            double step)
       : model_object(obj), model(&m), data(m), frames(fids), axes(kept), anchored(anchor_points != nullptr),
         Kp(kp), Kd(kd), dt(step), B(b), nc(static_cast<Eigen::Index>(fids.size() * kept.size())), q(m.nq), v(m.nv),
-        tau(m.nv), dq(m.nv), zero(Eigen::VectorXd::Zero(m.nv)), gamma(nc), a(m.nv), lam(nc), J(nc, m.nv),
+        tau(m.nv), dq(m.nv), gamma(nc), a(m.nv), lam(nc), J(nc, m.nv),
         D0(Eigen::MatrixXd::Zero(m.nv, m.nv)), D1(Eigen::MatrixXd::Zero(m.nv, m.nv)), kkt(m.nv + nc, m.nv + nc),
         rhs(m.nv + nc, 3 * m.nv), term(m.nv, m.nv), a_q(m.nv, m.nv), a_v(m.nv, m.nv), a_tau(m.nv, m.nv),
-        J6(6, m.nv), v_dq(6, m.nv), a_dq(6, m.nv), a_dv(6, m.nv), a_da(6, m.nv),
+        J6(6, m.nv), v_dq(6, m.nv), a_dq(6, m.nv), a_dv(6, m.nv), a_da(6, m.nv), dF(3, m.nv), c_dq(3, m.nv),
+        c_dv(3, m.nv), vel_dq(3, m.nv), acc_dq(3, m.nv), acc_dv(3, m.nv), r2_q(m.nv), sol(m.nv + nc, 3 * m.nv),
         fext(m.njoints, pinocchio::Force::Zero()), local_forces(fids.size(), Eigen::Vector3d::Zero()) {
     Py_INCREF(model_object);
     target.setZero(nc);
@@ -319,8 +324,10 @@ bool rows_forward(RowsNode &n, PyObject *x_obj, PyObject *u_obj) {
   n.v = Eigen::Map<const Eigen::VectorXd>(x.data() + nq, nv);
   n.tau.noalias() = n.B * Eigen::Map<const Eigen::VectorXd>(u.data(), n.B.cols());
   pinocchio::Data &data = n.data;
-  pinocchio::forwardKinematics(model, data, n.q, n.v, n.zero);
-  pinocchio::computeJointJacobians(model, data);  // at the placements just computed
+  // the placements, velocities, joint Jacobians, bias accelerations (v' = 0), M and h in one pass: the Python
+  // path's forwardKinematics(q, v, 0) + computeJointJacobians leave the same kinematics, then forwardDynamics
+  // recomputes all of it (computeAllTerms), which here is done once
+  pinocchio::computeAllTerms(model, data, n.q, n.v);
   for (std::size_t i = 0; i < n.frames.size(); ++i) {
     n.J6.setZero();
     pinocchio::getFrameJacobian(model, data, n.frames[i], pinocchio::LOCAL_WORLD_ALIGNED, n.J6);
@@ -337,7 +344,7 @@ bool rows_forward(RowsNode &n, PyObject *x_obj, PyObject *u_obj) {
         n.gamma[n.row(i, k)] += n.Kp * (p[n.axes[k]] - n.target[n.row(i, k)]);
     }
   }
-  n.a = pinocchio::forwardDynamics(model, data, n.q, n.v, n.tau, n.J, n.gamma, 0.0);
+  n.a = pinocchio::forwardDynamics(model, data, n.tau, n.J, n.gamma, 0.0);  // on computeAllTerms' M and h
   n.lam = data.lambda_c;
   return true;
 }
@@ -373,9 +380,10 @@ void rows_write_jacobians(RowsNode &n, double *fx_out, double *fu_out) {
   for (std::size_t i = 0; i < n.frames.size(); ++i) {
     n.J6.setZero();
     pinocchio::getJointJacobian(model, data, n.parents[i], pinocchio::LOCAL, n.J6);
-    const Eigen::MatrixXd dF = pinocchio::skew(n.local_forces[i]) * n.J6.bottomRows<3>();
-    n.term.noalias() += n.J6.topRows<3>().transpose() * dF;
-    n.term.noalias() += n.J6.bottomRows<3>().transpose() * (n.point_skews[i] * dF);
+    n.dF.noalias() = pinocchio::skew(n.local_forces[i]) * n.J6.bottomRows<3>();
+    n.term.noalias() += n.J6.topRows<3>().transpose() * n.dF;
+    n.c_dq.noalias() = n.point_skews[i] * n.dF;
+    n.term.noalias() += n.J6.bottomRows<3>().transpose() * n.c_dq;
   }
   n.kkt.setZero();
   n.kkt.topLeftCorner(nv, nv) = data.M;
@@ -400,18 +408,26 @@ void rows_write_jacobians(RowsNode &n, double *fx_out, double *fu_out) {
     const Eigen::Vector3d classical =
         pinocchio::getFrameAcceleration(model, data, f, pinocchio::LOCAL).linear() + skew_omega * twist.linear();
     const auto J_angular = n.a_da.bottomRows<3>();  // da/d(v') = d(nu)/dv = the LOCAL frame Jacobian
-    const Eigen::MatrixXd c_dq = n.a_dq.topRows<3>() + skew_omega * n.v_dq.topRows<3>() - skew_nu * n.v_dq.bottomRows<3>();
-    const Eigen::MatrixXd c_dv = n.a_dv.topRows<3>() + skew_omega * n.a_da.topRows<3>() - skew_nu * J_angular;
-    const Eigen::MatrixXd vel_dq = rotation * (n.v_dq.topRows<3>() - skew_nu * J_angular);
-    const Eigen::MatrixXd acc_dq = rotation * (c_dq - pinocchio::skew(classical) * J_angular);
-    const Eigen::MatrixXd acc_dv = rotation * c_dv;
+    n.c_dq = n.a_dq.topRows<3>();
+    n.c_dq.noalias() += skew_omega * n.v_dq.topRows<3>();
+    n.c_dq.noalias() -= skew_nu * n.v_dq.bottomRows<3>();
+    n.c_dv = n.a_dv.topRows<3>();
+    n.c_dv.noalias() += skew_omega * n.a_da.topRows<3>();
+    n.c_dv.noalias() -= skew_nu * J_angular;
+    n.dF = n.v_dq.topRows<3>();
+    n.dF.noalias() -= skew_nu * J_angular;
+    n.vel_dq.noalias() = rotation * n.dF;
+    n.c_dq.noalias() -= pinocchio::skew(classical) * J_angular;
+    n.acc_dq.noalias() = rotation * n.c_dq;
+    n.acc_dv.noalias() = rotation * n.c_dv;
+    const auto &vel_dq = n.vel_dq, &acc_dq = n.acc_dq, &acc_dv = n.acc_dv;
     for (std::size_t k = 0; k < n.axes.size(); ++k) {
       const auto r = n.row(i, k);
       const int axis = n.axes[k];
       // R2_q = acc_dq + Kd vel_dq + Kp J (no position term at velocity level), R2_v = acc_dv + Kd J
-      Eigen::RowVectorXd r2_q = acc_dq.row(axis) + n.Kd * vel_dq.row(axis);
-      if (n.anchored) r2_q += n.Kp * n.J.row(r);
-      n.rhs.block(nv + r, 0, 1, nv) = -r2_q;
+      n.r2_q = acc_dq.row(axis) + n.Kd * vel_dq.row(axis);
+      if (n.anchored) n.r2_q += n.Kp * n.J.row(r);
+      n.rhs.block(nv + r, 0, 1, nv) = -n.r2_q;
       n.rhs.block(nv + r, nv, 1, nv) = -(acc_dv.row(axis) + n.Kd * n.J.row(r));
     }
   }
@@ -422,10 +438,10 @@ void rows_write_jacobians(RowsNode &n, double *fx_out, double *fu_out) {
     n.a_v.setConstant(std::nan(""));
     n.a_tau.setConstant(std::nan(""));
   } else {
-    const Eigen::MatrixXd sol = n.lu.solve(n.rhs);
-    n.a_q = sol.block(0, 0, nv, nv);
-    n.a_v = sol.block(0, nv, nv, nv);
-    n.a_tau = sol.block(0, 2 * nv, nv, nv);
+    n.sol = n.lu.solve(n.rhs);
+    n.a_q = n.sol.block(0, 0, nv, nv);
+    n.a_v = n.sol.block(0, nv, nv, nv);
+    n.a_tau = n.sol.block(0, 2 * nv, nv, nv);
   }
   n.dq = n.dt * n.v;
   pinocchio::dIntegrate(model, n.q, n.dq, n.D0, pinocchio::ARG0);
