@@ -29,7 +29,6 @@
 #include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/constrained-dynamics-derivatives.hpp>
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
-#include <pinocchio/algorithm/contact-dynamics.hpp>
 #include <pinocchio/algorithm/frames-derivatives.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
@@ -247,7 +246,8 @@ PyObject *jacobians(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
 //
 // The same maths as the Python class, step for step and with the same Pinocchio routines (its docstrings state it):
 //   forward:  M v' - J^T lam = tau - h,  J v' = -gamma,  gamma = Jdot v + Kd J v + Kp (p - anchor)  on the kept
-//             world rows of each point (J: the LOCAL_WORLD_ALIGNED frame Jacobian's rows), forwardDynamics(J, gamma);
+//             world rows of each point (J: the LOCAL_WORLD_ALIGNED frame Jacobian's rows), M and h from
+//             computeAllTerms, solved densely (the Python path: forwardDynamics(J, gamma));
 //   derivatives: the implicit-function theorem on R1 = RNEA(q, v, v') - J^T lam - tau, R2 = c(q, v, v') + Kd J v
 //             + Kp (p - anchor), [[M, -J^T], [J, 0]] [d v'; d lam] = -[dR1; dR2], where dR1 comes from
 //             computeRNEADerivatives with lam as external forces held in the parent joints' frames plus the term
@@ -274,6 +274,7 @@ struct RowsNode {
   Eigen::Matrix<double, 3, Eigen::Dynamic> dF, c_dq, c_dv, vel_dq, acc_dq, acc_dv;  // workspaces: no allocation
   Eigen::RowVectorXd r2_q;                                                           // per call
   Eigen::MatrixXd sol;
+  Eigen::VectorXd rhs_forward, sol_forward;
   pinocchio::container::aligned_vector<pinocchio::Force> fext;
   std::vector<Eigen::Vector3d> local_forces;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
@@ -288,6 +289,7 @@ struct RowsNode {
         rhs(m.nv + nc, 3 * m.nv), term(m.nv, m.nv), a_q(m.nv, m.nv), a_v(m.nv, m.nv), a_tau(m.nv, m.nv),
         J6(6, m.nv), v_dq(6, m.nv), a_dq(6, m.nv), a_dv(6, m.nv), a_da(6, m.nv), dF(3, m.nv), c_dq(3, m.nv),
         c_dv(3, m.nv), vel_dq(3, m.nv), acc_dq(3, m.nv), acc_dv(3, m.nv), r2_q(m.nv), sol(m.nv + nc, 3 * m.nv),
+        rhs_forward(m.nv + nc), sol_forward(m.nv + nc),
         fext(m.njoints, pinocchio::Force::Zero()), local_forces(fids.size(), Eigen::Vector3d::Zero()) {
     Py_INCREF(model_object);
     target.setZero(nc);
@@ -344,8 +346,25 @@ bool rows_forward(RowsNode &n, PyObject *x_obj, PyObject *u_obj) {
         n.gamma[n.row(i, k)] += n.Kp * (p[n.axes[k]] - n.target[n.row(i, k)]);
     }
   }
-  n.a = pinocchio::forwardDynamics(model, data, n.tau, n.J, n.gamma, 0.0);  // on computeAllTerms' M and h
-  n.lam = data.lambda_c;
+  // [[M, -J^T], [J, 0]] [a; lam] = [tau - h; -gamma]: what the Python path's forwardDynamics solves (by Cholesky
+  // of M and of J M^-1 J^T), here by the LU that the derivatives use; the same numbers to rounding, without
+  // compiling forwardDynamics and Pinocchio's joint-wise Cholesky into this module (7 s and 140 MB of its build)
+  data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  n.kkt.setZero();
+  n.kkt.topLeftCorner(nv, nv) = data.M;
+  n.kkt.topRightCorner(nv, n.nc) = -n.J.transpose();
+  n.kkt.bottomLeftCorner(n.nc, nv) = n.J;
+  n.lu.compute(n.kkt);
+  n.rhs_forward.head(nv) = n.tau - data.nle;
+  n.rhs_forward.tail(n.nc) = -n.gamma;
+  if ((n.lu.matrixLU().diagonal().array() == 0.0).any()) {  // singular contacts: NaN, reported by the rollout
+    n.a.setConstant(std::nan(""));
+    n.lam.setConstant(std::nan(""));
+  } else {
+    n.sol_forward = n.lu.solve(n.rhs_forward);
+    n.a = n.sol_forward.head(nv);
+    n.lam = n.sol_forward.tail(n.nc);
+  }
   return true;
 }
 
