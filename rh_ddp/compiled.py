@@ -93,7 +93,8 @@ class RowsNode(ContactNode):
     def __init__(self, module, model: pin.Model, frame_ids, axes, anchors, Kp: float, Kd: float, B: np.ndarray,
                  dt: float):
         self._step, self._jacobians = module.rows_step, module.rows_jacobians
-        anchors = None if anchors is None else np.ascontiguousarray(anchors, dtype=float).reshape(len(frame_ids), 3)
+        # a fresh writable copy: the module reads the anchors through a writable buffer (an (n, 3) array)
+        anchors = None if anchors is None else np.array(anchors, dtype=float).reshape(len(frame_ids), 3)
         self._node = module.make_rows(model, [int(f) for f in frame_ids], [int(a) for a in axes], anchors,
                                       float(Kp), float(Kd), np.ascontiguousarray(B, dtype=float), float(dt))
         self.nx, self.ndx, self.nu = model.nq + model.nv, 2 * model.nv, B.shape[1]
@@ -103,8 +104,8 @@ def rows_node(model: pin.Model, frame_ids, axes, anchors, Kp: float, Kd: float, 
               dt: float) -> RowsNode | None:
     """The compiled node for point contacts on fixed world rows ``axes`` of each frame (planar contacts: x and z),
     ``anchors`` the world points (n_frames, 3) or None (velocity level), or None when the compiled node is not in
-    use (:func:`status`)."""
-    if _MODULE is None:
+    use (:func:`status`) or was built from a source without the planar node (an older build in place)."""
+    if _MODULE is None or not hasattr(_MODULE, "make_rows"):
         return None
     return RowsNode(_MODULE, model, frame_ids, axes, anchors, Kp, Kd, B, dt)
 

@@ -190,6 +190,16 @@ def test_redundant_point_contacts_stay_on_the_python_path():
     assert dyn._rows is not None and dyn._rows.adaptive and dyn._node is None
 
 
+def test_a_module_without_the_planar_node_leaves_planar_modes_in_python(monkeypatch):
+    """An extension built from an older source (no make_rows) beside the right Pinocchio: the constraint-dynamics
+    node may be used, the planar modes fall back to Python instead of failing."""
+    class Old:
+        PINOCCHIO_VERSION = pin.__version__
+
+    monkeypatch.setattr(compiled, "_MODULE", Old())
+    assert walker.stance_mode(anchor=(0.0, 0.0))._node is None
+
+
 @needs_compiled
 def test_make_rows_refuses_what_it_cannot_compute(planar_walker):
     module, model, B = compiled._MODULE, planar_walker.model, np.eye(planar_walker.model.nv)
