@@ -89,7 +89,7 @@ def check_steps(scenario: str, steps=None, adaptive_beta: bool | None = None) ->
     return int(K)
 
 
-def check_u_max(scenario: str, u_max) -> float | None:
+def check_u_max(u_max) -> float | None:
     """The torque limit |u_j| <= u_max (N·m, both joints) as a float, None for none; :class:`OptionError` for one
     that is not a positive finite number (every scenario holds it: the steps scenario's scenario tree by Box-DDP in
     its sweep too)."""
@@ -109,7 +109,7 @@ def make_walker(scenario: str = "paper", steps=None, u_max=None):
     bounds both joints' torques, |u_j| <= u_max, in every rollout of both methods (Box-DDP)."""
     walker = _walker()
     K = check_steps(scenario, steps)
-    limit = check_u_max(scenario, u_max)
+    limit = check_u_max(u_max)
     problem = walker.make_walker_steps_problem(K) if K else walker.make_walker_problem(scenario)
     return problem if limit is None else problem.with_control_bounds(ControlBounds.symmetric(limit))
 
@@ -189,7 +189,7 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     the ``steps`` scenario (default ``STEPS_DEFAULT``; an error with another scenario). ``u_max``: both joints'
     torque limit |u_j| <= u_max in N·m."""
     K = check_steps(scenario, steps, adaptive_beta)
-    u_max = check_u_max(scenario, u_max)
+    u_max = check_u_max(u_max)
     out = check_folder(out_dir)
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in (STEPS_FIGURE_FILES if K else FIGURE_FILES).items()}
