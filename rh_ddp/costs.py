@@ -122,8 +122,10 @@ def _state_weight(W, x_ref, state, name: str):
 
 def _is_euclidean(state) -> bool:
     """A Euclidean difference is x − x_ref with Jacobian I: the derivatives are then the closed forms 2 W (x − x_ref)
-    and 2 W, and a quadratic cost may declare its structure. Any other state takes the general path."""
-    return isinstance(state, EuclideanState)
+    and 2 W, and a quadratic cost may declare its structure. R^n is, and so is a multibody state whose joints are
+    all vector spaces (``MultibodyState.euclidean``: a planar walker, a fixed-base arm). Any other state takes the
+    general path."""
+    return isinstance(state, EuclideanState) or getattr(state, "euclidean", False) is True
 
 
 def _state_value(state, W, x_ref, x):

@@ -157,13 +157,31 @@ BAUMGARTE_OMEGA = 20.0
 
 
 # -- state space -----------------------------------------------------------------------------------------------
+#: Joints whose configuration space is a vector space, R^k with ⊕ = + and ⊖ = − (Pinocchio's VectorSpace Lie
+#: group): bounded revolute and prismatic joints, aligned or not, and the 3-D translation.
+_VECTOR_SPACE_JOINTS = frozenset({"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+                                  "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned",
+                                  "JointModelTranslation"})
+
+
+def is_vector_space(model: pin.Model) -> bool:
+    """Whether every joint of ``model`` has a vector-space configuration (nq = nv; no free-flyer, planar,
+    spherical, continuous, composite or mimic joint), where ``pin.integrate`` and ``pin.difference`` are + and −."""
+    return model.nq == model.nv and all(j.shortname() in _VECTOR_SPACE_JOINTS for j in model.joints[1:])
+
+
 class MultibodyState:
-    """x = [q; v] of a Pinocchio model: nx = nq + nv, ndx = 2 nv; ⊕/⊖ by ``pin.integrate``/``pin.difference``."""
+    """x = [q; v] of a Pinocchio model: nx = nq + nv, ndx = 2 nv; ⊕/⊖ by ``pin.integrate``/``pin.difference``.
+
+    When every joint is a vector space (:func:`is_vector_space`: a planar walker built from sliders and hinges,
+    a fixed-base arm) the state is Euclidean and ⊕/⊖ are + and − on whole arrays, with identity Jacobians: the
+    same numbers as Pinocchio's, without a Python loop over rows (``euclidean``, which the costs read too)."""
 
     def __init__(self, model: pin.Model):
         self.model = model
         self.nq, self.nv = model.nq, model.nv
         self.nx, self.ndx = self.nq + self.nv, 2 * self.nv
+        self.euclidean = is_vector_space(model)
 
     def _rows(self, a: np.ndarray, b: np.ndarray, wa: int, wb: int):
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -174,6 +192,8 @@ class MultibodyState:
 
     def integrate(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         """x ⊕ dx, broadcasting over leading dimensions: x (..., nx), dx (..., ndx) -> (..., nx)."""
+        if self.euclidean:
+            return np.asarray(x, dtype=float) + np.asarray(dx, dtype=float)
         lead, X, DX = self._rows(x, dx, self.nx, self.ndx)
         nq, nv = self.nq, self.nv
         out = np.empty((len(X), self.nx))
@@ -184,6 +204,8 @@ class MultibodyState:
 
     def difference(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
         """x1 ⊖ x0 (the tangent vector taking x0 to x1), broadcasting: (..., nx), (..., nx) -> (..., ndx)."""
+        if self.euclidean:
+            return np.asarray(x1, dtype=float) - np.asarray(x0, dtype=float)
         lead, X0, X1 = self._rows(x0, x1, self.nx, self.nx)
         nq, nv = self.nq, self.nv
         out = np.empty((len(X0), self.ndx))
@@ -207,12 +229,16 @@ class MultibodyState:
 
     def Jintegrate(self, x: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(∂(x ⊕ dx)/∂x, ∂(x ⊕ dx)/∂dx) in tangent coordinates, each (ndx, ndx)."""
+        if self.euclidean:
+            return np.eye(self.ndx), np.eye(self.ndx)
         q, dq = np.asarray(x, dtype=float)[:self.nq], np.asarray(dx, dtype=float)[:self.nv]
         D0, D1 = pin.dIntegrate(self.model, q, dq)
         return self._tangent_jacobian(D0, 1.0), self._tangent_jacobian(D1, 1.0)
 
     def Jdifference(self, x0: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(∂(x1 ⊖ x0)/∂x0, ∂(x1 ⊖ x0)/∂x1) in tangent coordinates, each (ndx, ndx)."""
+        if self.euclidean:
+            return -np.eye(self.ndx), np.eye(self.ndx)
         q0, q1 = np.asarray(x0, dtype=float)[:self.nq], np.asarray(x1, dtype=float)[:self.nq]
         D0, D1 = pin.dDifference(self.model, q0, q1)
         return self._tangent_jacobian(D0, -1.0), self._tangent_jacobian(D1, 1.0)

@@ -94,6 +94,53 @@ def test_state_jacobians_match_manifold_differences(state, point):
         assert rel_err(J, np.stack(cols, 1)) < TOL
 
 
+def _vector_space_models():
+    """Models whose joints are all vector spaces: the two-link walker (two sliders, two hinges, one of them
+    unaligned) and a fixed-base arm of every such joint type."""
+    from rh_ddp.robots import two_link_walker
+    arm = pin.Model()
+    parent = 0
+    for i, joint in enumerate([pin.JointModelRZ(), pin.JointModelPX(), pin.JointModelRevoluteUnaligned(0.6, 0.0, 0.8),
+                               pin.JointModelPrismaticUnaligned(0.0, 0.6, 0.8), pin.JointModelTranslation(),
+                               pin.JointModelRY()]):
+        parent = arm.addJoint(parent, joint, pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.3])), f"j{i}")
+        arm.appendBodyToJoint(parent, pin.Inertia.Random(), pin.SE3.Identity())
+    return {"walker": two_link_walker.robot().model, "arm": arm}
+
+
+@pytest.mark.parametrize("which", ["walker", "arm"])
+def test_a_vector_space_state_is_euclidean_with_pinocchios_numbers(which):
+    """On vector-space joints the state's ⊕/⊖ (whole arrays, no loop) and its Jacobians are Pinocchio's."""
+    model = _vector_space_models()[which]
+    st = MultibodyState(model)
+    assert st.euclidean and st.nx == st.ndx
+    rng = np.random.default_rng(7)
+    X0, X1 = rng.standard_normal((2, 5, st.nx))
+    nq = model.nq
+    ref_diff = np.stack([np.concatenate([pin.difference(model, a[:nq], b[:nq]), b[nq:] - a[nq:]])
+                         for a, b in zip(X0, X1)])
+    ref_int = np.stack([np.concatenate([pin.integrate(model, a[:nq], b[:nq]), a[nq:] + b[nq:]])
+                        for a, b in zip(X0, X1)])
+    np.testing.assert_array_equal(st.difference(X0, X1), ref_diff)
+    np.testing.assert_array_equal(st.integrate(X0, X1), ref_int)
+    D0, D1 = pin.dDifference(model, X0[0, :nq], X1[0, :nq])
+    J0, J1 = st.Jdifference(X0[0], X1[0])
+    np.testing.assert_array_equal(J0[:nq, :nq], D0)
+    np.testing.assert_array_equal(J1[:nq, :nq], D1)
+    I0, I1 = pin.dIntegrate(model, X0[0, :nq], X1[0, :nq])
+    K0, K1 = st.Jintegrate(X0[0], X1[0])
+    np.testing.assert_array_equal(K0[:nq, :nq], I0)
+    np.testing.assert_array_equal(K1[:nq, :nq], I1)
+
+
+def test_a_state_with_a_lie_group_joint_is_not_euclidean(state):
+    """Solo12's free flyer, and one continuous (unbounded) joint, keep Pinocchio's ⊕/⊖ row by row."""
+    assert not state.euclidean
+    model = pin.Model()
+    model.addJoint(0, pin.JointModelRUBZ(), pin.SE3.Identity(), "wheel")
+    assert not MultibodyState(model).euclidean
+
+
 # -- contact dynamics --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("contacts,anchored", [((), False), (FEET, True), (FEET[:2], False)])
 def test_contact_dynamics_jacobians_match_manifold_fd(solo, state, point, contacts, anchored, contact_path):
