@@ -15,8 +15,12 @@
 // compiled against: rh_ddp/compiled.py checks PINOCCHIO_VERSION (below) against pin.__version__ before using it.
 // The algorithms themselves are the library's (csrc/definitions_in_libpinocchio says why and how).
 //
-// Arrays cross as buffers (float64, C-contiguous, checked here); a call returns False when an input is not a
-// 1-D such array of the right length or holds NaN/Inf, and the caller then raises the Python path's error.
+// Beside one node's step and Jacobians, each node kind evaluates the Jacobians along a whole segment of the horizon
+// and rolls trajectories through it in closed loop in one call (jacobians_along, closed_loop: the entry points
+// near the end), so that an iteration of DDP crosses into Python once per segment, not once per node.
+//
+// Arrays cross as buffers (float64, C-contiguous, checked here); a call returns False when an input is not such
+// an array of the right length or holds NaN/Inf, and the caller then takes the Python path, which raises its error.
 // Not thread-safe: a node owns one pinocchio::Data, as ContactDynamics does.
 
 #define PY_SSIZE_T_CLEAN
@@ -40,7 +44,9 @@
 #include <Eigen/LU>
 
 #include <cmath>
+#include <algorithm>
 #include <exception>
+#include <memory>
 #include <vector>
 
 namespace bp = boost::python;
@@ -78,27 +84,54 @@ struct Node {
     pinocchio::initConstraintDynamics(*model, data, constraints, datas);
   }
   ~Node() { Py_DECREF(model_object); }
+  static constexpr const char *kCapsule = "rh_ddp._contact_node.Node";
+  Eigen::Index nx() const { return model->nq + model->nv; }
+  Eigen::Index ndx() const { return 2 * model->nv; }
+  Eigen::Index nu() const { return B.cols(); }
+  void forward(const double *x, const double *u);
+  void write_next(double *out);
+  void write_jacobians(double *fx_out, double *fu_out);
 };
 
-const char *const kCapsule = "rh_ddp._contact_node.Node";
+// Explicit Euler on the manifold, in tangent coordinates, from v' 's derivatives (both node kinds):
+//   f_x = [[D0, dt D1], [dt a_q, I + dt a_v]],  f_u = [0; dt a_tau B],  D0, D1 = dIntegrate(q, dt v).
+void write_euler_jacobians(const pinocchio::Model &model, const Eigen::VectorXd &q, const Eigen::VectorXd &v,
+                           double dt, const Eigen::MatrixXd &a_q, const Eigen::MatrixXd &a_v,
+                           const Eigen::MatrixXd &a_tau, const RowMatrix &B, Eigen::VectorXd &dq, Eigen::MatrixXd &D0,
+                           Eigen::MatrixXd &D1, double *fx_out, double *fu_out) {
+  const auto nv = model.nv;
+  dq = dt * v;
+  pinocchio::dIntegrate(model, q, dq, D0, pinocchio::ARG0);
+  pinocchio::dIntegrate(model, q, dq, D1, pinocchio::ARG1);
+  Eigen::Map<RowMatrix> fx(fx_out, 2 * nv, 2 * nv), fu(fu_out, 2 * nv, B.cols());
+  fx.topLeftCorner(nv, nv) = D0;
+  fx.topRightCorner(nv, nv) = dt * D1;
+  fx.bottomLeftCorner(nv, nv) = dt * a_q;
+  fx.bottomRightCorner(nv, nv) = dt * a_v;
+  fx.bottomRightCorner(nv, nv).diagonal().array() += 1.0;
+  fu.topRows(nv).setZero();
+  fu.bottomRows(nv).noalias() = dt * (a_tau * B);
+}
 
+template <class N>
 void destroy(PyObject *capsule) {
-  delete static_cast<Node *>(PyCapsule_GetPointer(capsule, kCapsule));
+  delete static_cast<N *>(PyCapsule_GetPointer(capsule, N::kCapsule));
 }
 
 // A float64 C-contiguous buffer of exactly n numbers (an output: writable, any shape; an input: 1-D), else ok is
 // false with no Python error set.
+// (A stack of inputs, `stacked`: any shape too.)
 struct Buffer {
   Py_buffer view{};
   bool ok = false;
-  Buffer(PyObject *obj, Py_ssize_t n, bool writable) {
+  Buffer(PyObject *obj, Py_ssize_t n, bool writable, bool stacked = false) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(obj, &view, flags) != 0) {
       PyErr_Clear();
       return;
     }
     ok = view.itemsize == 8 && view.format != nullptr && view.format[0] == 'd' && view.format[1] == '\0' &&
-         view.len == n * 8 && (writable || view.ndim == 1);
+         view.len == n * 8 && (writable || stacked || view.ndim == 1);
   }
   ~Buffer() {
     if (view.obj != nullptr) PyBuffer_Release(&view);
@@ -112,48 +145,32 @@ bool all_finite(const double *p, Py_ssize_t n) {
   return true;
 }
 
-Node *node_of(PyObject *capsule) { return static_cast<Node *>(PyCapsule_GetPointer(capsule, kCapsule)); }
-
-// Reads x and u into the node's workspaces and computes tau = B u and a; false if x or u is not valid.
-bool load(Node &n, PyObject *x_obj, PyObject *u_obj) {
-  const auto nq = n.model->nq, nv = n.model->nv;
-  Buffer x(x_obj, nq + nv, false), u(u_obj, n.B.cols(), false);
-  if (!x.ok || !u.ok || !all_finite(x.data(), nq + nv) || !all_finite(u.data(), n.B.cols())) return false;
-  n.q = Eigen::Map<const Eigen::VectorXd>(x.data(), nq);
-  n.v = Eigen::Map<const Eigen::VectorXd>(x.data() + nq, nv);
-  n.tau.noalias() = n.B * Eigen::Map<const Eigen::VectorXd>(u.data(), n.B.cols());
-  pinocchio::constraintDynamics(*n.model, n.data, n.q, n.v, n.tau, n.constraints, n.datas);
-  return true;
+// The node's three computations, on inputs the entry points below have checked (finite, the right lengths).
+// forward: tau = B u and a = constraintDynamics(q, v, tau).
+void Node::forward(const double *x, const double *u) {
+  const auto nq = model->nq, nv = model->nv;
+  q = Eigen::Map<const Eigen::VectorXd>(x, nq);
+  v = Eigen::Map<const Eigen::VectorXd>(x + nq, nv);
+  tau.noalias() = B * Eigen::Map<const Eigen::VectorXd>(u, B.cols());
+  pinocchio::constraintDynamics(*model, data, q, v, tau, constraints, datas);
 }
 
-void write_next(Node &n, double *out) {
-  const auto nq = n.model->nq, nv = n.model->nv;
-  n.dq = n.dt * n.v;
+void Node::write_next(double *out) {
+  const auto nq = model->nq, nv = model->nv;
+  dq = dt * v;
   Eigen::Map<Eigen::VectorXd> q_next(out, nq);
-  pinocchio::integrate(*n.model, n.q, n.dq, q_next);
-  Eigen::Map<Eigen::VectorXd>(out + nq, nv) = n.v + n.dt * n.data.ddq;
+  pinocchio::integrate(*model, q, dq, q_next);
+  Eigen::Map<Eigen::VectorXd>(out + nq, nv) = v + dt * data.ddq;
 }
 
-void write_jacobians(Node &n, double *fx_out, double *fu_out) {
-  const auto nv = n.model->nv;
-  const auto nu = n.B.cols();
-  const auto nc = n.data.lambda_c.size();  // set by constraintDynamics in load(); resize is free once sized
-  n.l_q.resize(nc, nv);
-  n.l_v.resize(nc, nv);
-  n.l_tau.resize(nc, nv);
-  pinocchio::computeConstraintDynamicsDerivatives(*n.model, n.data, n.constraints, n.datas, n.settings, n.a_q, n.a_v,
-                                                  n.a_tau, n.l_q, n.l_v, n.l_tau);
-  n.dq = n.dt * n.v;
-  pinocchio::dIntegrate(*n.model, n.q, n.dq, n.D0, pinocchio::ARG0);
-  pinocchio::dIntegrate(*n.model, n.q, n.dq, n.D1, pinocchio::ARG1);
-  Eigen::Map<RowMatrix> fx(fx_out, 2 * nv, 2 * nv), fu(fu_out, 2 * nv, nu);
-  fx.topLeftCorner(nv, nv) = n.D0;
-  fx.topRightCorner(nv, nv) = n.dt * n.D1;
-  fx.bottomLeftCorner(nv, nv) = n.dt * n.a_q;
-  fx.bottomRightCorner(nv, nv) = n.dt * n.a_v;
-  fx.bottomRightCorner(nv, nv).diagonal().array() += 1.0;
-  fu.topRows(nv).setZero();
-  fu.bottomRows(nv).noalias() = n.dt * (n.a_tau * n.B);
+void Node::write_jacobians(double *fx_out, double *fu_out) {
+  const auto nc = data.lambda_c.size();  // set by constraintDynamics in forward(); resize is free once sized
+  l_q.resize(nc, model->nv);
+  l_v.resize(nc, model->nv);
+  l_tau.resize(nc, model->nv);
+  pinocchio::computeConstraintDynamicsDerivatives(*model, data, constraints, datas, settings, a_q, a_v, a_tau, l_q,
+                                                  l_v, l_tau);
+  write_euler_jacobians(*model, q, v, dt, a_q, a_v, a_tau, B, dq, D0, D1, fx_out, fu_out);
 }
 
 // make(model, constraint_models, B, dt) -> capsule
@@ -184,7 +201,7 @@ PyObject *make(PyObject *, PyObject *args) {
       return nullptr;
     }
     Node *node = new Node(model_obj, m, constraint_models, B, dt);
-    PyObject *capsule = PyCapsule_New(node, kCapsule, destroy);
+    PyObject *capsule = PyCapsule_New(node, Node::kCapsule, destroy<Node>);
     if (capsule == nullptr) delete node;
     return capsule;
   } catch (const bp::error_already_set &) {
@@ -193,53 +210,6 @@ PyObject *make(PyObject *, PyObject *args) {
     PyErr_SetString(PyExc_RuntimeError, e.what());
     return nullptr;
   }
-}
-
-// step(node, x, u, out) -> bool: out = x'
-PyObject *step(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
-  if (nargs != 4) {
-    PyErr_SetString(PyExc_TypeError, "step(node, x, u, out)");
-    return nullptr;
-  }
-  Node *n = node_of(args[0]);
-  if (n == nullptr) return nullptr;
-  try {
-    Buffer out(args[3], n->model->nq + n->model->nv, true);
-    if (!out.ok) {
-      PyErr_SetString(PyExc_ValueError, "out must be a writable float64 array of nx numbers");
-      return nullptr;
-    }
-    if (!load(*n, args[1], args[2])) Py_RETURN_FALSE;
-    write_next(*n, out.data());
-  } catch (const std::exception &e) {
-    PyErr_SetString(PyExc_RuntimeError, e.what());
-    return nullptr;
-  }
-  Py_RETURN_TRUE;
-}
-
-// jacobians(node, x, u, f_x, f_u) -> bool
-PyObject *jacobians(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
-  if (nargs != 5) {
-    PyErr_SetString(PyExc_TypeError, "jacobians(node, x, u, f_x, f_u)");
-    return nullptr;
-  }
-  Node *n = node_of(args[0]);
-  if (n == nullptr) return nullptr;
-  const auto nv = n->model->nv;
-  try {
-    Buffer fx(args[3], 4 * nv * nv, true), fu(args[4], 2 * nv * n->B.cols(), true);
-    if (!fx.ok || !fu.ok) {
-      PyErr_SetString(PyExc_ValueError, "f_x, f_u must be writable float64 (ndx, ndx) and (ndx, nu) arrays");
-      return nullptr;
-    }
-    if (!load(*n, args[1], args[2])) Py_RETURN_FALSE;
-    write_jacobians(*n, fx.data(), fu.data());
-  } catch (const std::exception &e) {
-    PyErr_SetString(PyExc_RuntimeError, e.what());
-    return nullptr;
-  }
-  Py_RETURN_TRUE;
 }
 
 // ---- point contacts by fixed world rows (rh_ddp.legged._PointContactRows, planar contacts) ---------------------
@@ -304,27 +274,23 @@ struct RowsNode {
   }
   ~RowsNode() { Py_DECREF(model_object); }
   Eigen::Index row(std::size_t i, std::size_t k) const { return static_cast<Eigen::Index>(i * axes.size() + k); }
+  static constexpr const char *kCapsule = "rh_ddp._contact_node.RowsNode";
+  Eigen::Index nx() const { return model->nq + model->nv; }
+  Eigen::Index ndx() const { return 2 * model->nv; }
+  Eigen::Index nu() const { return B.cols(); }
+  void forward(const double *x, const double *u);
+  void write_next(double *out);
+  void write_jacobians(double *fx_out, double *fu_out);
 };
 
-const char *const kRowsCapsule = "rh_ddp._contact_node.RowsNode";
-
-void destroy_rows(PyObject *capsule) {
-  delete static_cast<RowsNode *>(PyCapsule_GetPointer(capsule, kRowsCapsule));
-}
-
-RowsNode *rows_node_of(PyObject *capsule) {
-  return static_cast<RowsNode *>(PyCapsule_GetPointer(capsule, kRowsCapsule));
-}
-
-// _PointContactRows.forward: a, lam (and J) at (q, v, tau = B u); false if x or u is not valid.
-bool rows_forward(RowsNode &n, PyObject *x_obj, PyObject *u_obj) {
+// _PointContactRows.forward: a, lam (and J) at (q, v, tau = B u).
+void RowsNode::forward(const double *x, const double *u) {
+  RowsNode &n = *this;
   const pinocchio::Model &model = *n.model;
   const auto nq = model.nq, nv = model.nv;
-  Buffer x(x_obj, nq + nv, false), u(u_obj, n.B.cols(), false);
-  if (!x.ok || !u.ok || !all_finite(x.data(), nq + nv) || !all_finite(u.data(), n.B.cols())) return false;
-  n.q = Eigen::Map<const Eigen::VectorXd>(x.data(), nq);
-  n.v = Eigen::Map<const Eigen::VectorXd>(x.data() + nq, nv);
-  n.tau.noalias() = n.B * Eigen::Map<const Eigen::VectorXd>(u.data(), n.B.cols());
+  n.q = Eigen::Map<const Eigen::VectorXd>(x, nq);
+  n.v = Eigen::Map<const Eigen::VectorXd>(x + nq, nv);
+  n.tau.noalias() = n.B * Eigen::Map<const Eigen::VectorXd>(u, n.B.cols());
   pinocchio::Data &data = n.data;
   // the placements, velocities, joint Jacobians, bias accelerations (v' = 0), M and h in one pass: the Python
   // path's forwardKinematics(q, v, 0) + computeJointJacobians leave the same kinematics, then forwardDynamics
@@ -365,23 +331,22 @@ bool rows_forward(RowsNode &n, PyObject *x_obj, PyObject *u_obj) {
     n.a = n.sol_forward.head(nv);
     n.lam = n.sol_forward.tail(n.nc);
   }
-  return true;
 }
 
-void rows_write_next(RowsNode &n, double *out) {
-  const auto nq = n.model->nq, nv = n.model->nv;
-  n.dq = n.dt * n.v;
+void RowsNode::write_next(double *out) {
+  const auto nq = model->nq, nv = model->nv;
+  dq = dt * v;
   Eigen::Map<Eigen::VectorXd> q_next(out, nq);
-  pinocchio::integrate(*n.model, n.q, n.dq, q_next);
-  Eigen::Map<Eigen::VectorXd>(out + nq, nv) = n.v + n.dt * n.a;
+  pinocchio::integrate(*model, q, dq, q_next);
+  Eigen::Map<Eigen::VectorXd>(out + nq, nv) = v + dt * a;
 }
 
-// _PointContactRows.forward_derivatives after rows_forward, then the node's f_x, f_u as write_jacobians does.
-void rows_write_jacobians(RowsNode &n, double *fx_out, double *fu_out) {
+// _PointContactRows.forward_derivatives after forward(), then the node's f_x, f_u as Node's.
+void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
+  RowsNode &n = *this;
   const pinocchio::Model &model = *n.model;
   pinocchio::Data &data = n.data;
   const Eigen::Index nv = model.nv, nc = n.nc;
-  const auto nu = n.B.cols();
   // the world forces as external forces on the parent joints, in their frames at q's placements
   for (const auto joint : n.parents) n.fext[joint].setZero();
   for (std::size_t i = 0; i < n.frames.size(); ++i) {
@@ -462,17 +427,7 @@ void rows_write_jacobians(RowsNode &n, double *fx_out, double *fu_out) {
     n.a_v = n.sol.block(0, nv, nv, nv);
     n.a_tau = n.sol.block(0, 2 * nv, nv, nv);
   }
-  n.dq = n.dt * n.v;
-  pinocchio::dIntegrate(model, n.q, n.dq, n.D0, pinocchio::ARG0);
-  pinocchio::dIntegrate(model, n.q, n.dq, n.D1, pinocchio::ARG1);
-  Eigen::Map<RowMatrix> fx(fx_out, 2 * nv, 2 * nv), fu(fu_out, 2 * nv, nu);
-  fx.topLeftCorner(nv, nv) = n.D0;
-  fx.topRightCorner(nv, nv) = n.dt * n.D1;
-  fx.bottomLeftCorner(nv, nv) = n.dt * n.a_q;
-  fx.bottomRightCorner(nv, nv) = n.dt * n.a_v;
-  fx.bottomRightCorner(nv, nv).diagonal().array() += 1.0;
-  fu.topRows(nv).setZero();
-  fu.bottomRows(nv).noalias() = n.dt * (n.a_tau * n.B);
+  write_euler_jacobians(model, n.q, n.v, n.dt, n.a_q, n.a_v, n.a_tau, n.B, n.dq, n.D0, n.D1, fx_out, fu_out);
 }
 
 bool read_ints(PyObject *seq, std::vector<long> &out) {
@@ -548,7 +503,7 @@ PyObject *make_rows(PyObject *, PyObject *args) {
       return nullptr;
     }
     auto *node = new RowsNode(model_obj, m, fids, axes, anchors.empty() ? nullptr : anchors.data(), kp, kd, B, dt);
-    PyObject *capsule = PyCapsule_New(node, kRowsCapsule, destroy_rows);
+    PyObject *capsule = PyCapsule_New(node, RowsNode::kCapsule, destroy<RowsNode>);
     if (capsule == nullptr) delete node;
     return capsule;
   } catch (const bp::error_already_set &) {
@@ -559,64 +514,198 @@ PyObject *make_rows(PyObject *, PyObject *args) {
   }
 }
 
-// rows_step(node, x, u, out) -> bool
-PyObject *rows_step(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
-  if (nargs != 4) {
-    PyErr_SetString(PyExc_TypeError, "rows_step(node, x, u, out)");
-    return nullptr;
-  }
-  RowsNode *n = rows_node_of(args[0]);
-  if (n == nullptr) return nullptr;
-  try {
-    Buffer out(args[3], n->model->nq + n->model->nv, true);
-    if (!out.ok) {
-      PyErr_SetString(PyExc_ValueError, "out must be a writable float64 array of nx numbers");
-      return nullptr;
-    }
-    if (!rows_forward(*n, args[1], args[2])) Py_RETURN_FALSE;
-    rows_write_next(*n, out.data());
-  } catch (const std::exception &e) {
-    PyErr_SetString(PyExc_RuntimeError, e.what());
-    return nullptr;
-  }
-  Py_RETURN_TRUE;
+// ---- the Python entry points, one template for both node kinds ----------------------------------------------
+//
+// step(node, x, u, out) -> bool                         out = x'
+// jacobians(node, x, u, f_x, f_u) -> bool               f_x (ndx, ndx), f_u (ndx, nu)
+// jacobians_along(node, T, xs, us, f_x, f_u) -> bool    every row of xs (T, nx), us (T, nu): f_x (T, ndx, ndx), f_u
+//                                                       (T, ndx, nu), in one call (rh_ddp.problem.DynamicsModel)
+// closed_loop(node, X, U, b, n, lo, hi, xs, us, Ks, kappas, step, lower, upper) -> bool
+//     rolls b trajectories through the stage nodes lo..hi-1 of this mode, in place, under the policy
+//     u_k = us[k] + Ks[k] (x_k [-] xs[k]) + step kappas[k], clipped to [lower[k], upper[k]], x_{k+1} = f(x_k, u_k):
+//     X (b, n+1, nx) holds each x_lo on entry and gets x_{lo+1..hi}, U (b, n, nu) gets u_lo..u_{hi-1};
+//     xs (n+1, nx), us (n, nu), Ks (n, nu, ndx), kappas and the bounds (n, nu) or None. [-] is
+//     pinocchio::difference on q. A row whose state or control is not finite goes on as NaN (what
+//     rh_ddp.rollout.simulate does: the line search rejects it), as does one the dynamics turn NaN.
+// A False return means an input was not finite float64 C-contiguous of the right size: the caller takes the Python
+// path, which converts the input or raises its error. An output of the wrong size is a ValueError.
+
+template <class N>
+N *node_from(PyObject *capsule) {
+  return static_cast<N *>(PyCapsule_GetPointer(capsule, N::kCapsule));
 }
 
-// rows_jacobians(node, x, u, f_x, f_u) -> bool
-PyObject *rows_jacobians(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
-  if (nargs != 5) {
-    PyErr_SetString(PyExc_TypeError, "rows_jacobians(node, x, u, f_x, f_u)");
-    return nullptr;
+// An input of n finite numbers (stacked: any shape, else 1-D).
+struct Input : Buffer {
+  Input(PyObject *obj, Py_ssize_t n, bool stacked = false) : Buffer(obj, n, false, stacked) {
+    ok = ok && all_finite(data(), n);
   }
-  RowsNode *n = rows_node_of(args[0]);
-  if (n == nullptr) return nullptr;
-  const auto nv = n->model->nv;
+};
+
+// An optional input (None: absent, ok; otherwise float64 C-contiguous of n numbers, not checked for finiteness:
+// a NaN there makes the controls NaN, which the rollout handles).
+struct Optional {
+  std::unique_ptr<Buffer> buffer;
+  bool ok = true;
+  Optional(PyObject *obj, Py_ssize_t n) {
+    if (obj == Py_None) return;
+    buffer = std::make_unique<Buffer>(obj, n, false, true);
+    ok = buffer->ok;
+  }
+  const double *data() const { return buffer ? buffer->data() : nullptr; }
+};
+
+PyObject *wrong_output(const char *what) {
+  PyErr_SetString(PyExc_ValueError, what);
+  return nullptr;
+}
+
+template <class F>
+PyObject *guarded(F &&body) {
   try {
-    Buffer fx(args[3], 4 * nv * nv, true), fu(args[4], 2 * nv * n->B.cols(), true);
-    if (!fx.ok || !fu.ok) {
-      PyErr_SetString(PyExc_ValueError, "f_x, f_u must be writable float64 (ndx, ndx) and (ndx, nu) arrays");
-      return nullptr;
-    }
-    if (!rows_forward(*n, args[1], args[2])) Py_RETURN_FALSE;
-    rows_write_jacobians(*n, fx.data(), fu.data());
+    return body();
+  } catch (const bp::error_already_set &) {
+    return nullptr;
   } catch (const std::exception &e) {
     PyErr_SetString(PyExc_RuntimeError, e.what());
     return nullptr;
   }
-  Py_RETURN_TRUE;
+}
+
+template <class N>
+PyObject *step(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 4) return wrong_output("step(node, x, u, out)");
+  N *n = node_from<N>(args[0]);
+  if (n == nullptr) return nullptr;
+  return guarded([&]() -> PyObject * {
+    Buffer out(args[3], n->nx(), true);
+    if (!out.ok) return wrong_output("out must be a writable float64 array of nx numbers");
+    Input x(args[1], n->nx()), u(args[2], n->nu());
+    if (!x.ok || !u.ok) Py_RETURN_FALSE;
+    n->forward(x.data(), u.data());
+    n->write_next(out.data());
+    Py_RETURN_TRUE;
+  });
+}
+
+template <class N>
+PyObject *jacobians(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 5) return wrong_output("jacobians(node, x, u, f_x, f_u)");
+  N *n = node_from<N>(args[0]);
+  if (n == nullptr) return nullptr;
+  return guarded([&]() -> PyObject * {
+    Buffer fx(args[3], n->ndx() * n->ndx(), true), fu(args[4], n->ndx() * n->nu(), true);
+    if (!fx.ok || !fu.ok) return wrong_output("f_x, f_u must be writable float64 (ndx, ndx) and (ndx, nu) arrays");
+    Input x(args[1], n->nx()), u(args[2], n->nu());
+    if (!x.ok || !u.ok) Py_RETURN_FALSE;
+    n->forward(x.data(), u.data());
+    n->write_jacobians(fx.data(), fu.data());
+    Py_RETURN_TRUE;
+  });
+}
+
+template <class N>
+PyObject *jacobians_along(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 6) return wrong_output("jacobians_along(node, T, xs, us, f_x, f_u)");
+  N *n = node_from<N>(args[0]);
+  if (n == nullptr) return nullptr;
+  const Py_ssize_t T = PyLong_AsSsize_t(args[1]);
+  if (PyErr_Occurred()) return nullptr;
+  if (T < 0) return wrong_output("jacobians_along needs T >= 0");
+  return guarded([&]() -> PyObject * {
+    const Eigen::Index nx = n->nx(), ndx = n->ndx(), nu = n->nu();
+    Buffer fx(args[4], T * ndx * ndx, true), fu(args[5], T * ndx * nu, true);
+    if (!fx.ok || !fu.ok) return wrong_output("f_x, f_u must be writable float64 (T, ndx, ndx), (T, ndx, nu) arrays");
+    Input xs(args[2], T * nx, true), us(args[3], T * nu, true);
+    if (!xs.ok || !us.ok) Py_RETURN_FALSE;
+    for (Py_ssize_t k = 0; k < T; ++k) {
+      n->forward(xs.data() + k * nx, us.data() + k * nu);
+      n->write_jacobians(fx.data() + k * ndx * ndx, fu.data() + k * ndx * nu);
+    }
+    Py_RETURN_TRUE;
+  });
+}
+
+template <class N>
+PyObject *closed_loop(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 14)
+    return wrong_output("closed_loop(node, X, U, b, n, lo, hi, xs, us, Ks, kappas, step, lower, upper)");
+  N *n = node_from<N>(args[0]);
+  if (n == nullptr) return nullptr;
+  const Py_ssize_t b = PyLong_AsSsize_t(args[3]), horizon = PyLong_AsSsize_t(args[4]);
+  const Py_ssize_t lo = PyLong_AsSsize_t(args[5]), hi = PyLong_AsSsize_t(args[6]);
+  const double eps = PyFloat_AsDouble(args[11]);
+  if (PyErr_Occurred()) return nullptr;
+  if (b < 0 || horizon < 0 || lo < 0 || hi < lo || hi > horizon)
+    return wrong_output("closed_loop needs b, n >= 0 and 0 <= lo <= hi <= n");
+  return guarded([&]() -> PyObject * {
+    const pinocchio::Model &model = *n->model;
+    const Eigen::Index nq = model.nq, nv = model.nv, nx = n->nx(), ndx = n->ndx(), nu = n->nu();
+    Buffer X(args[1], b * (horizon + 1) * nx, true), U(args[2], b * horizon * nu, true);
+    if (!X.ok || !U.ok) return wrong_output("X, U must be writable float64 (b, n+1, nx) and (b, n, nu) arrays");
+    Buffer xs(args[7], (horizon + 1) * nx, false, true), us(args[8], horizon * nu, false, true),
+        Ks(args[9], horizon * nu * ndx, false, true);
+    Optional kappas(args[10], horizon * nu), lower(args[12], horizon * nu), upper(args[13], horizon * nu);
+    if (!xs.ok || !us.ok || !Ks.ok || !kappas.ok || !lower.ok || !upper.ok) Py_RETURN_FALSE;
+    const bool feedforward = kappas.data() != nullptr && eps != 0.0;
+    Eigen::VectorXd dx(ndx), u(nu), dq(nv);
+    const double nan = std::nan("");
+    for (Py_ssize_t r = 0; r < b; ++r) {
+      double *Xr = X.data() + r * (horizon + 1) * nx;
+      double *Ur = U.data() + r * horizon * nu;
+      for (Py_ssize_t k = lo; k < hi; ++k) {
+        const double *x = Xr + k * nx, *ref = xs.data() + k * nx;
+        double *x_next = Xr + (k + 1) * nx, *u_out = Ur + k * nu;
+        if (!all_finite(x, nx)) {
+          std::fill(u_out, u_out + nu, nan);
+          std::fill(x_next, x_next + nx, nan);
+          continue;
+        }
+        pinocchio::difference(model, Eigen::Map<const Eigen::VectorXd>(ref, nq),
+                              Eigen::Map<const Eigen::VectorXd>(x, nq), dq);
+        dx.head(nv) = dq;
+        dx.tail(nv) = Eigen::Map<const Eigen::VectorXd>(x + nq, nv) - Eigen::Map<const Eigen::VectorXd>(ref + nq, nv);
+        u.noalias() = Eigen::Map<const RowMatrix>(Ks.data() + k * nu * ndx, nu, ndx) * dx;
+        u += Eigen::Map<const Eigen::VectorXd>(us.data() + k * nu, nu);
+        if (feedforward) u += eps * Eigen::Map<const Eigen::VectorXd>(kappas.data() + k * nu, nu);
+        for (Eigen::Index i = 0; i < nu; ++i) {  // np.clip: NaN stays NaN
+          if (lower.data() != nullptr && u[i] < lower.data()[k * nu + i]) u[i] = lower.data()[k * nu + i];
+          if (upper.data() != nullptr && u[i] > upper.data()[k * nu + i]) u[i] = upper.data()[k * nu + i];
+        }
+        std::copy(u.data(), u.data() + nu, u_out);
+        if (!all_finite(u.data(), nu)) {
+          std::fill(x_next, x_next + nx, nan);
+          continue;
+        }
+        n->forward(x, u.data());
+        n->write_next(x_next);
+      }
+    }
+    Py_RETURN_TRUE;
+  });
+}
+
+PyCFunction fast(PyObject *(*f)(PyObject *, PyObject *const *, Py_ssize_t)) {
+  return reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(f));
 }
 
 PyMethodDef methods[] = {
     {"make", make, METH_VARARGS, "make(model, constraint_models, B, dt) -> node"},
-    {"step", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(step)), METH_FASTCALL,
+    {"step", fast(step<Node>), METH_FASTCALL,
      "step(node, x, u, out) -> bool: out = x' (False: x or u not finite float64 arrays of the right length)"},
-    {"jacobians", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(jacobians)), METH_FASTCALL,
-     "jacobians(node, x, u, f_x, f_u) -> bool"},
+    {"jacobians", fast(jacobians<Node>), METH_FASTCALL, "jacobians(node, x, u, f_x, f_u) -> bool"},
+    {"jacobians_along", fast(jacobians_along<Node>), METH_FASTCALL,
+     "jacobians_along(node, T, xs, us, f_x, f_u) -> bool"},
+    {"closed_loop", fast(closed_loop<Node>), METH_FASTCALL,
+     "closed_loop(node, X, U, b, n, lo, hi, xs, us, Ks, kappas, step, lower, upper) -> bool"},
     {"make_rows", make_rows, METH_VARARGS, "make_rows(model, frame_ids, axes, anchors, Kp, Kd, B, dt) -> node"},
-    {"rows_step", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(rows_step)), METH_FASTCALL,
-     "rows_step(node, x, u, out) -> bool"},
-    {"rows_jacobians", reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(rows_jacobians)), METH_FASTCALL,
+    {"rows_step", fast(step<RowsNode>), METH_FASTCALL, "rows_step(node, x, u, out) -> bool"},
+    {"rows_jacobians", fast(jacobians<RowsNode>), METH_FASTCALL,
      "rows_jacobians(node, x, u, f_x, f_u) -> bool"},
+    {"rows_jacobians_along", fast(jacobians_along<RowsNode>), METH_FASTCALL,
+     "rows_jacobians_along(node, T, xs, us, f_x, f_u) -> bool"},
+    {"rows_closed_loop", fast(closed_loop<RowsNode>), METH_FASTCALL,
+     "rows_closed_loop(node, X, U, b, n, lo, hi, xs, us, Ks, kappas, step, lower, upper) -> bool"},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef module = {PyModuleDef_HEAD_INIT, "_contact_node", "One ContactDynamics node in one compiled call.", -1,

@@ -72,9 +72,15 @@ class ContactNode:
     """
 
     def __init__(self, module, model: pin.Model, constraint_models, B: np.ndarray, dt: float):
-        self._step, self._jacobians = module.step, module.jacobians
+        self._bind(module, "")
         self._node = module.make(model, constraint_models, np.ascontiguousarray(B, dtype=float), float(dt))
         self.nx, self.ndx, self.nu = model.nq + model.nv, 2 * model.nv, B.shape[1]
+
+    def _bind(self, module, prefix: str):
+        self._step, self._jacobians = getattr(module, prefix + "step"), getattr(module, prefix + "jacobians")
+        # an older build in place may lack the segment-wise calls: the Python loops then serve
+        self._jacobians_along = getattr(module, prefix + "jacobians_along", None)
+        self._closed_loop = getattr(module, prefix + "closed_loop", None)
 
     def step(self, x, u) -> np.ndarray | None:
         out = np.empty(self.nx)
@@ -84,6 +90,25 @@ class ContactNode:
         f_x, f_u = np.empty((self.ndx, self.ndx)), np.empty((self.ndx, self.nu))
         return (f_x, f_u) if self._jacobians(self._node, x, u, f_x, f_u) else None
 
+    def jacobians_along(self, xs, us) -> tuple[np.ndarray, np.ndarray] | None:
+        """(f_x (T, ndx, ndx), f_u (T, ndx, nu)) at every row of xs (T, nx), us (T, nu), in one call."""
+        if self._jacobians_along is None:
+            return None
+        T = len(xs)
+        f_x, f_u = np.empty((T, self.ndx, self.ndx)), np.empty((T, self.ndx, self.nu))
+        return (f_x, f_u) if self._jacobians_along(self._node, T, xs, us, f_x, f_u) else None
+
+    def closed_loop(self, X, U, lo: int, hi: int, xs, us, Ks, kappas, step: float, bounds) -> bool:
+        """The rows of X (b, n+1, nx) rolled from node lo to hi in place under u_k = us[k] + Ks[k] (x_k ⊖ xs[k]) +
+        step kappas[k], clipped to ``bounds`` (lower, upper) stacked over nodes or None; U (b, n, nu) gets the
+        controls. False, having done nothing, where the arrays are not float64 C-contiguous (the caller loops)."""
+        if self._closed_loop is None:
+            return False
+        lower, upper = (None, None) if bounds is None else bounds
+        b, n = X.shape[0], U.shape[1]
+        return bool(self._closed_loop(self._node, X, U, b, n, int(lo), int(hi), xs, us, Ks, kappas, float(step),
+                                      lower, upper))
+
 
 class RowsNode(ContactNode):
     """One planar (fixed-rows) ContactDynamics mode's compiled node: what :class:`rh_ddp.legged._PointContactRows`
@@ -92,7 +117,7 @@ class RowsNode(ContactNode):
 
     def __init__(self, module, model: pin.Model, frame_ids, axes, anchors, Kp: float, Kd: float, B: np.ndarray,
                  dt: float):
-        self._step, self._jacobians = module.rows_step, module.rows_jacobians
+        self._bind(module, "rows_")
         # a fresh writable copy: the module reads the anchors through a writable buffer (an (n, 3) array)
         anchors = None if anchors is None else np.array(anchors, dtype=float).reshape(len(frame_ids), 3)
         self._node = module.make_rows(model, [int(f) for f in frame_ids], [int(a) for a in axes], anchors,

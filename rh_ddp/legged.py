@@ -142,7 +142,7 @@ from . import compiled
 from .costs import QuadraticRunningCost, QuadraticTerminalCost, RunningCost, _symmetric_psd
 from .errors import DisturbanceSetError, ModelLoadError, ProblemDefinitionError, ShapeError
 from .problem import (DisturbanceSet, DynamicsModel, HybridProblem, ResetEvent, ResetModel, StageNode,
-                      StateConstraint, StepConstraint, as_finite_array)
+                      StateConstraint, StepConstraint, as_finite_array, keeps_methods)
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 LOCAL = pin.ReferenceFrame.LOCAL
@@ -1079,6 +1079,29 @@ class ContactDynamics(DynamicsModel):
             return None
         return _singular_contacts_clause(self.model, self.contact_frames, self.contact_type,
                                          np.asarray(x, dtype=float)[:self.state.nq])
+
+    def _compiled_loop(self, *overridable) -> bool:
+        """Whether the segment-wise compiled calls stand for this instance's per-node methods: a compiled node,
+        and a class that does not override them (a subclass's own step or jacobians must be the ones called)."""
+        return self._node is not None and keeps_methods(self, ContactDynamics, *overridable)
+
+    def jacobians_along(self, xs, us):
+        if self._compiled_loop("jacobians"):
+            out = self._node.jacobians_along(xs, us)
+            if out is not None:
+                return out
+        return super().jacobians_along(xs, us)
+
+    def closed_loop(self, X, U, lo, hi, policy, state, kappas, step, bounds) -> bool:
+        """One compiled call for the segment (:meth:`DynamicsModel.closed_loop`) when the node is compiled and the
+        policy's ⊖ is this model's (a MultibodyState of an equal Pinocchio model)."""
+        if not self._compiled_loop("step", "step_batch"):
+            return False
+        if state is not self.state and not (isinstance(state, MultibodyState) and
+                                            (state.model is self.model or state.model == self.model)):
+            return False
+        kappas = None if kappas is None or step == 0.0 else kappas
+        return self._node.closed_loop(X, U, lo, hi, policy.xs, policy.us, policy.Ks, kappas, step, bounds)
 
     def jacobians(self, x, u):
         if self._node is not None:

@@ -84,6 +84,15 @@ class DynamicsModel:
         This is how a model declares its structure to the solver; the default declares none."""
         return None
 
+    def closed_loop(self, X: np.ndarray, U: np.ndarray, lo: int, hi: int, policy, state, kappas, step: float,
+                    bounds) -> bool:
+        """Roll the rows of X (b, n+1, nx), which hold x_lo, through this mode's stage nodes lo..hi-1 in place under
+        ``policy``'s law u_k = us[k] + K_k (x_k ⊖ xs[k]) (⊖ of ``state``) + step κ_k, clipped to ``bounds``
+        (lower, upper stacked over nodes, or None), filling X[:, lo+1:hi+1] and U[:, lo:hi] as
+        :func:`rh_ddp.rollout.simulate` does (a row that turns non-finite stays NaN). A model that can do this in
+        one call (a compiled node) returns True; the default returns False and the caller loops over nodes."""
+        return False
+
 
 def keeps_methods(obj, cls, *names: str) -> bool:
     """Whether ``obj`` uses ``cls``'s own ``names`` (a subclass that overrides one of them changes the map, so

@@ -270,3 +270,112 @@ def test_disabled_by_the_environment_variable(solo):
     assert out[0] == "False True" and "disabled (RH_DDP_NO_COMPILED is set)" in out[1]
     here = ContactDynamics(solo.model, FEET[:2], dt=0.01).step(x, u)
     assert _close(np.array(out[2].split(","), dtype=float), here)
+
+
+# -- the segment-wise calls: Jacobians along a segment, closed-loop rollouts ---------------------------------------
+def _all_modes(solo, talos, planar_walker, floating_walker):
+    yield from _modes(solo, talos)
+    yield from _planar_modes(planar_walker, floating_walker)
+
+
+def _trajectory(model, q0, nu, T, seed):
+    """T states and controls off the plan, xs (T, nx), us (T, nu)."""
+    rng = np.random.default_rng(seed)
+    qs = [pin.integrate(model, q0, 0.1 * rng.standard_normal(model.nv)) for _ in range(T)]
+    xs = np.stack([np.concatenate([q, 0.5 * rng.standard_normal(model.nv)]) for q in qs])
+    return xs, rng.standard_normal((T, nu))
+
+
+@needs_compiled
+def test_jacobians_along_a_segment_are_the_per_node_jacobians(solo, talos, planar_walker, floating_walker,
+                                                              monkeypatch):
+    """One call for a whole segment gives each node's Jacobians, the compiled and the Python path's."""
+    for name, model, kwargs, q0 in _all_modes(solo, talos, planar_walker, floating_walker):
+        fast, slow = _both(model, kwargs, monkeypatch)
+        xs, us = _trajectory(model, q0, fast.nu, 5, 11)
+        f_x, f_u = fast.jacobians_along(xs, us)
+        assert f_x.shape == (5, fast.state.ndx, fast.state.ndx) and f_u.shape == (5, fast.state.ndx, fast.nu)
+        for k in range(5):
+            per_x, per_u = fast.jacobians(xs[k], us[k])
+            assert np.array_equal(f_x[k], per_x) and np.array_equal(f_u[k], per_u), name
+            ref_x, ref_u = slow.jacobians(xs[k], us[k])
+            assert _close(f_x[k], ref_x) and _close(f_u[k], ref_u), name
+        # a row that is not finite: the Python path decides (here its loop gives that node NaN or raises)
+        bad = xs.copy()
+        bad[2, 0] = np.nan
+        assert fast._node.jacobians_along(bad, us) is None, name
+
+
+def _python_loop(dyn, X, U, lo, hi, xs, us, Ks, kappas, step, bounds):
+    """rh_ddp.rollout.simulate's loop over nodes, for one mode: the reference of the compiled closed loop."""
+    for k in range(lo, hi):
+        x = X[:, k]
+        u = us[k] + dyn.state.difference(xs[k], x) @ Ks[k].T
+        if kappas is not None:
+            u = u + step * kappas[k]
+        if bounds is not None:
+            u = np.clip(u, bounds[0][k], bounds[1][k])
+        U[:, k] = u
+        out = np.full_like(x, np.nan)
+        ok = np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1)
+        out[ok] = np.stack([dyn.step(a, b) for a, b in zip(x[ok], u[ok])]) if ok.any() else out[ok]
+        X[:, k + 1] = out
+
+
+@needs_compiled
+@pytest.mark.parametrize("bounded", [False, True])
+def test_the_compiled_closed_loop_is_the_python_loop(solo, talos, planar_walker, floating_walker, bounded,
+                                                     monkeypatch):
+    """Three rollouts through a segment under a feedback law with a feed-forward step, on the manifold for the
+    floating bases, one of them starting NaN (it stays NaN, as simulate's rows do), the bounds clipping."""
+    from rh_ddp.rollout import Policy
+
+    for name, model, kwargs, q0 in _all_modes(solo, talos, planar_walker, floating_walker):
+        fast, slow = _both(model, kwargs, monkeypatch)
+        n, lo, hi, nu, ndx = 6, 1, 5, fast.nu, fast.state.ndx
+        xs, us = _trajectory(model, q0, nu, n + 1, 12)
+        us = us[:n]
+        rng = np.random.default_rng(13)
+        policy = Policy(xs, us, 0.3 * rng.standard_normal((n, nu, ndx)))
+        kappas = rng.standard_normal((n, nu))
+        bounds = (np.full((n, nu), -0.8), np.full((n, nu), 0.8)) if bounded else None
+        X = np.zeros((3, n + 1, fast.nx))
+        X[:, lo] = xs[lo]
+        X[1, lo] = fast.state.integrate(xs[lo], 0.05 * rng.standard_normal(ndx))
+        X[2, lo, 0] = np.nan
+        U = np.zeros((3, n, nu))
+        X_ref, U_ref = X.copy(), U.copy()
+        assert fast.closed_loop(X, U, lo, hi, policy, fast.state, kappas, 0.5, bounds), name
+        _python_loop(slow, X_ref, U_ref, lo, hi, xs, us, policy.Ks, kappas, 0.5, bounds)
+        assert np.isnan(X[2, lo + 1:hi + 1]).all() and np.isnan(U[2, lo:hi]).all(), name
+        assert _close(X[:2], X_ref[:2]) and _close(U[:2], U_ref[:2]), name
+        assert (X[:, hi + 1:] == 0).all() and (U[:, hi:] == 0).all() and (U[:, :lo] == 0).all(), name
+        if bounded:
+            assert np.abs(U[:2, lo:hi]).max() <= 0.8 and np.isclose(np.abs(U[:2, lo:hi]).max(), 0.8), name
+
+
+@needs_compiled
+def test_simulate_takes_the_compiled_loop_with_the_same_rollouts(monkeypatch):
+    """rh_ddp.rollout.simulate on the walker's robust problem (two stance segments and the impact between them,
+    every vertex): the compiled segments give the Python loop's trajectories and controls."""
+    from rh_ddp.rollout import Policy, simulate
+
+    problem = walker.make_walker_problem("paper", robust=True)
+    rng = np.random.default_rng(14)
+    base = Policy.open_loop(problem, 0.1 * rng.standard_normal((problem.horizon, problem.nu)))
+    policy = Policy(base.xs, base.us, 0.5 * rng.standard_normal(base.Ks.shape))
+    kappas = rng.standard_normal(base.us.shape)
+    ds = np.array([[0.0] * problem.nd, [0.1] * problem.nd, [-0.1] * problem.nd])
+    calls = []
+    real = ContactDynamics.closed_loop
+
+    def counting(self, *args):
+        calls.append(1)
+        return real(self, *args)
+
+    monkeypatch.setattr(ContactDynamics, "closed_loop", counting)
+    X, U = simulate(problem, policy, ds, kappas, 0.25)
+    assert len(calls) == 2  # one call per stance segment
+    monkeypatch.setattr(ContactDynamics, "closed_loop", lambda self, *args: False)
+    X_ref, U_ref = simulate(problem, policy, ds, kappas, 0.25)
+    assert _close(X, X_ref) and _close(U, U_ref)
