@@ -3,7 +3,8 @@
 1. Double integrator, HS-DDP (D = {0}), rh-ddp against Crocoddyl's SolverDDP on the same shooting problem
    (LQR nodes for running, reset and terminal; see crocoddyl_models). The costs must agree to 1e-8 relative.
 2. Double integrator, RH-DDP: rh-ddp's complete robust solve against Crocoddyl's nominal solve.
-3. Two-link walker, HS-DDP: time per iteration against Crocoddyl on the same walker (benchmarks.walker).
+3. Two-link walker: HS-DDP per iteration against Crocoddyl's SolverDDP on its own compiled contact and impulse
+   models, and RH-DDP per iteration against HS-DDP (benchmarks.crocoddyl_walker).
 4. Scaling: solve time against the horizon n (double integrator, m = 0.8 n) and against the number of vertices
    v = 2^nd (benchmarks.problems.box_problem), with one forward pass (rollout of all vertices) and one backward
    pass timed on their own.
@@ -222,11 +223,14 @@ def table(results: dict) -> str:
                  f"{di['rh']['paired_ratio_median']:.2f} | ≤ 5.0 | {'yes' if di['rh']['ratio'] <= 5.0 else 'no'} |")
     wk = results.get("walker", {})
     if wk.get("status") == "ok":
-        lines.append(f"| walker HS-DDP, per iteration (n = {wk['n']}, {wk['rh_ddp']['iterations']} it.; Crocoddyl on "
-                     f"rh-ddp's walker models, {wk['crocoddyl_same_models']['iterations']} it.) | "
-                     f"{_ms(wk['rh_ddp_per_iteration_s'])} | "
-                     f"{_ms(wk['crocoddyl_per_iteration_s'])} | {wk['ratio']:.2f} | – | ≤ 2.0 | "
-                     f"{'yes' if wk['ratio'] <= 2.0 else 'no'} |")
+        h, q = wk["hs_ddp"], wk["rh_vs_hs"]
+        lines.append(f"| walker HS-DDP, per iteration (n = {wk['n']}, {wk['fixed_iterations']} it. each; Crocoddyl's "
+                     f"own contact and impulse models; rh-ddp node {'compiled' if wk['compiled_in_use'] else 'Python'}) "
+                     f"| {_ms(h['rh_ddp_per_iteration_s'])} | {_ms(h['crocoddyl_per_iteration_s'])} | "
+                     f"{h['ratio']:.2f} | {h['paired_ratio']:.2f} | ≤ {h['target']:g} | {'yes' if h['met'] else 'no'} |")
+        lines.append(f"| walker RH-DDP per iteration against HS-DDP's (v = {q['vertices']}, both converged; rh-ddp both) "
+                     f"| {_ms(q['rh_per_iteration_s'])} | {_ms(q['hs_per_iteration_s'])} (HS) | {q['ratio']:.2f} | – | "
+                     f"≤ {q['target']:g} | {'yes' if q['met'] else 'no'} |")
     else:
         lines.append(f"| walker HS-DDP, per iteration | – | – | – | – | ≤ 2.0 | skipped: {wk.get('reason', 'not run')} |")
     out = [f"load average (1, 5, 15 min) before / after: {results['load_average_before']} / "
@@ -294,9 +298,9 @@ def main(argv=None) -> int:
         results["walker"] = {"status": "skipped", "reason": "--skip-walker"}
     else:
         try:
-            from .walker import walker_benchmark
-            results["walker"] = walker_benchmark(max(3, repeats // 6))
-        except Exception as exc:  # the walker model or its Crocoddyl twin is missing: say so, go on
+            from .crocoddyl_walker import crocoddyl_walker_benchmark
+            results["walker"] = {"status": "ok", **crocoddyl_walker_benchmark(max(3, repeats // 6))}
+        except Exception as exc:  # the walker model or Crocoddyl is missing: say so, go on
             results["walker"] = {"status": "skipped", "reason": f"{type(exc).__name__}: {exc}"}
         print("walker done", file=sys.stderr)
 

@@ -685,6 +685,50 @@ PyObject *closed_loop(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
   });
 }
 
+// frame_translations(model, frame_id, X, N, out) -> bool: the world position of one frame at the configurations
+// q_i = X[i, :nq] of N states X (N, nx), into out (N, 3); a row of X that is not finite gives NaN (rh_ddp.legged
+// .frame_heights, which the fall rules evaluate over whole grids of rollouts). forwardKinematics and one
+// updateFramePlacement a row, Pinocchio's own; False if X is not float64 C-contiguous (the caller loops in Python).
+PyObject *frame_translations(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 5) return wrong_output("frame_translations(model, frame_id, X, N, out)");
+  void *model_ptr =
+      bp::converter::get_lvalue_from_python(args[0], bp::converter::registered<pinocchio::Model>::converters);
+  if (model_ptr == nullptr) {
+    PyErr_Clear();
+    PyErr_SetString(PyExc_TypeError, "frame_translations() needs a pinocchio.Model");
+    return nullptr;
+  }
+  const pinocchio::Model &model = *static_cast<const pinocchio::Model *>(model_ptr);
+  const long frame = PyLong_AsLong(args[1]);
+  const Py_ssize_t N = PyLong_AsSsize_t(args[3]);
+  if (PyErr_Occurred()) return nullptr;
+  if (frame < 0 || frame >= static_cast<long>(model.nframes) || N < 0)
+    return wrong_output("frame_translations needs a frame id of the model and N >= 0");
+  return guarded([&]() -> PyObject * {
+    const Eigen::Index nq = model.nq, nx = model.nq + model.nv;
+    Buffer out(args[4], 3 * N, true);
+    if (!out.ok) return wrong_output("out must be a writable float64 (N, 3) array");
+    Buffer X(args[2], N * nx, false, true);
+    if (!X.ok) Py_RETURN_FALSE;
+    pinocchio::Data data(model);
+    Eigen::VectorXd q(nq);
+    const auto fid = static_cast<pinocchio::FrameIndex>(frame);
+    for (Py_ssize_t i = 0; i < N; ++i) {
+      const double *x = X.data() + i * nx;
+      double *p = out.data() + 3 * i;
+      if (!all_finite(x, nx)) {
+        std::fill(p, p + 3, std::nan(""));
+        continue;
+      }
+      q = Eigen::Map<const Eigen::VectorXd>(x, nq);
+      pinocchio::forwardKinematics(model, data, q);
+      const Eigen::Vector3d t = pinocchio::updateFramePlacement(model, data, fid).translation();
+      std::copy(t.data(), t.data() + 3, p);
+    }
+    Py_RETURN_TRUE;
+  });
+}
+
 PyCFunction fast(PyObject *(*f)(PyObject *, PyObject *const *, Py_ssize_t)) {
   return reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(f));
 }
@@ -706,6 +750,8 @@ PyMethodDef methods[] = {
      "rows_jacobians_along(node, T, xs, us, f_x, f_u) -> bool"},
     {"rows_closed_loop", fast(closed_loop<RowsNode>), METH_FASTCALL,
      "rows_closed_loop(node, X, U, b, n, lo, hi, xs, us, Ks, kappas, step, lower, upper) -> bool"},
+    {"frame_translations", fast(frame_translations), METH_FASTCALL,
+     "frame_translations(model, frame_id, X, N, out) -> bool"},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef module = {PyModuleDef_HEAD_INIT, "_contact_node", "One ContactDynamics node in one compiled call.", -1,

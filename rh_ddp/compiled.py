@@ -141,3 +141,14 @@ def contact_node(model: pin.Model, constraint_models, B: np.ndarray, dt: float) 
     if _MODULE is None:
         return None
     return ContactNode(_MODULE, model, constraint_models, B, dt)
+
+
+def frame_translations(model: pin.Model, frame: int, X: np.ndarray) -> np.ndarray | None:
+    """The world position (N, 3) of frame id ``frame`` at the configurations of the states X (N, nx), NaN where a
+    state is not finite, in one call; None when the compiled node is not in use (or is an older build without
+    this call) or X is not float64 C-contiguous: the caller loops in Python."""
+    function = getattr(_MODULE, "frame_translations", None)
+    if function is None:
+        return None
+    out = np.empty((len(X), 3))
+    return out if function(model, int(frame), X, len(X), out) else None

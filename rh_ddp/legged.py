@@ -1981,13 +1981,16 @@ def frame_heights(model: pin.Model, frame: str, xs) -> np.ndarray:
     """z of a frame for states (..., nx) (NaN where a state is not finite)."""
     model = as_pin_model(model)
     xs = np.asarray(xs, dtype=float)
-    flat = xs.reshape(-1, xs.shape[-1])
-    fid, data = frame_id(model, frame), model.createData()
+    flat = np.ascontiguousarray(xs.reshape(-1, xs.shape[-1]))
+    fid = frame_id(model, frame)
+    positions = compiled.frame_translations(model, fid, flat)  # one call for every state (fall rules on grids)
+    if positions is not None:
+        return positions[:, 2].reshape(xs.shape[:-1])
+    data = model.createData()
     out = np.full(len(flat), np.nan)
-    for i, x in enumerate(flat):
-        if np.all(np.isfinite(x)):
-            pin.framesForwardKinematics(model, data, x[:model.nq])
-            out[i] = data.oMf[fid].translation[2]
+    for i in np.flatnonzero(np.isfinite(flat).all(axis=1)):
+        pin.forwardKinematics(model, data, flat[i, :model.nq])
+        out[i] = pin.updateFramePlacement(model, data, fid).translation[2]
     return out.reshape(xs.shape[:-1])
 
 

@@ -379,3 +379,27 @@ def test_simulate_takes_the_compiled_loop_with_the_same_rollouts(monkeypatch):
     monkeypatch.setattr(ContactDynamics, "closed_loop", lambda self, *args: False)
     X_ref, U_ref = simulate(problem, policy, ds, kappas, 0.25)
     assert _close(X, X_ref) and _close(U, U_ref)
+
+
+@needs_compiled
+def test_frame_heights_in_one_call_are_pinocchios(solo, planar_walker, monkeypatch):
+    """The fall rules' frame heights over a stack of states: the compiled call against Pinocchio's
+    framesForwardKinematics per state, NaN for a state that is not finite, on a free flyer and on the walker."""
+    from rh_ddp.legged import frame_heights
+
+    for model, frame, q0 in ((solo.model, "FL_FOOT", solo.reference("standing")),
+                             (planar_walker.model, walker.HIP_FRAME, np.array([0.1, 0.95, 0.25, 0.5]))):
+        xs, _ = _trajectory(model, q0, 1, 6, 15)
+        xs = xs.reshape(2, 3, -1)
+        xs[1, 2, -1] = np.inf
+        heights = frame_heights(model, frame, xs)
+        data = model.createData()
+        expected = np.full((2, 3), np.nan)
+        for i, j in np.ndindex(2, 3):
+            if np.isfinite(xs[i, j]).all():
+                pin.framesForwardKinematics(model, data, xs[i, j, :model.nq])
+                expected[i, j] = data.oMf[model.getFrameId(frame)].translation[2]
+        np.testing.assert_array_equal(heights, expected)
+        monkeypatch.setattr(compiled, "_MODULE", None)
+        np.testing.assert_array_equal(frame_heights(model, frame, xs), expected)  # the Python loop
+        monkeypatch.undo()
