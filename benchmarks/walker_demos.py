@@ -6,7 +6,7 @@ of an earlier version (``git worktree add /tmp/before fd33fc9``); its runs take 
 and the environment given by ``--before-env`` (e.g. ``RH_DDP_NO_COMPILED=1``: the Python path, the version issue 16
 measured), so both versions run in this one process's run, alternating pair by pair, on the same load. Without
 ``--before`` only this checkout is timed. The ratio is of the medians (before / now) and, pair by pair, the
-median of the per-pair ratios.
+median of the per-pair ratios. One untimed run of each version comes first (numba compiles into its cache).
 
 The figures must come out the same: each pair's JSON summaries (``--json``) are compared, worst costs to 1e-6
 relative, and a pair that disagrees stops the benchmark (a faster demo that computes something else is no result).
@@ -63,6 +63,9 @@ def walker_demos_benchmark(before: str | None, before_env: dict, scenarios, pair
     results = {}
     for scenario in scenarios:
         now_s, before_s, ratios = [], [], []
+        _run(HERE, scenario, {})  # untimed: numba's cache (and the earlier checkout's) filled, files in the OS cache
+        if before is not None:
+            _run(before, scenario, before_env)
         for _ in range(pairs):
             t_now, s_now = _run(HERE, scenario, {})
             now_s.append(t_now)
