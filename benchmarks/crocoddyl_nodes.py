@@ -138,6 +138,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
     results = crocoddyl_node_benchmark(args.batch, args.repeats)
+    from rh_ddp import compiled
+
+    print(f"rh-ddp: {compiled.status()}; Pinocchio {pin.__version__}")  # which path the rh step columns are
     print(format_table(results))
     if args.json:
         with open(args.json, "w") as fh:
