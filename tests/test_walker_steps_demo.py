@@ -1,7 +1,7 @@
 """``rh-ddp demo walker --scenario steps [--steps K]`` (issue 14): the flag's validation, that K reaches the
 problem and the solves, and that the report holds what the solves, the closed loop and the bound computed, on the
-3^(2K) grid that holds every combination of vertices. The real plans take some 20 minutes (the README's numbers);
-here the solves stop at once (``max_iter=0``: each returns its warm start's rollout) and the per-leaf bound, a
+3^(2K) grid that holds every combination of vertices. The real plans (the README's numbers, 25 s with the
+compiled contact node) are checked once, at the end; elsewhere the solves stop at once (``max_iter=0``: each returns its warm start's rollout) and the per-leaf bound, a
 separate 2 × 4^K HS-DDP solves, is a recorder (``vertex_optimal_costs`` itself is tests/test_mutants_lower_bound.py's)."""
 
 import itertools
@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from rh_ddp import cli, outputs
+from rh_ddp import cli, compiled, outputs
 from rh_ddp.demos import walker_demo
 from rh_ddp.errors import OptionError, RhDdpError
 
@@ -186,3 +186,17 @@ def test_the_figures_and_the_animation_are_written(steps_report):
     assert (out / "steps.html").read_text().lstrip().lower().startswith("<!doctype html")
     public = {k: v for k, v in report.items() if not k.startswith("_")}
     json.dumps(outputs.json_safe(public), allow_nan=False)  # the CLI's --json prints it as it is
+
+
+@pytest.mark.skipif(not compiled.available(),
+                    reason="the real plans take some 20 minutes on the Python path (the compiled node is not in use)")
+def test_the_real_plans_give_the_readmes_numbers(tmp_path, capsys):
+    """``rh-ddp demo walker --scenario steps``, its solves run to convergence: the README's table (worst and
+    nominal costs, iterations, no fall) and the per-leaf bound."""
+    assert cli.main(["demo", "walker", "--scenario", "steps", "--out", str(tmp_path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    hs, rh = report["results"]["hs-ddp"], report["results"]["rh-ddp"]
+    assert (round(hs["worst_cost"], 3), round(hs["nominal_cost"], 3), hs["iterations"]) == (21.219, 5.278, 61)
+    assert (round(rh["worst_cost"], 3), round(rh["nominal_cost"], 3), rh["iterations"]) == (16.552, 9.272, 27)
+    assert hs["status"] == rh["status"] == "converged" and hs["falls"] == rh["falls"] == 0
+    assert round(report["bound"]["worst_case_lower_bound"], 3) == 16.457
