@@ -7,8 +7,10 @@ tree's minimax SQP, one trajectory with gains), both evaluated in closed loop ov
 it holds every combination of vertices, with the centre and the midpoints for odd G), with falls (the hip below
 0.7 m) and each method's worst and nominal cost.
 
-``python -m benchmarks.walker_steps [--steps K] [--max-iter N] [--grid G] [--json FILE]``; K = 2 takes a few
-minutes on two cores (the robust solve differentiates 16 leaves a step of 687 nodes).
+``python -m benchmarks.walker_steps [--steps K] [--max-iter N] [--grid G] [--json FILE]``; K = 2 takes some 25 s
+on two cores with the compiled contact node (the robust solve differentiates 16 leaves a step of 687 nodes), K = 3
+(64 leaves of 925 nodes) a few minutes. The ms/iter column is each solve's time over its iterations: how an
+iteration grows with the leaves and the horizon.
 """
 
 from __future__ import annotations
@@ -31,11 +33,13 @@ def run(steps: int = 2, max_iter: int = 200, grid: int = 3) -> dict:
 def format_report(report: dict) -> str:
     lines = [f"two-link walker, {report['steps']} uncertain heel strikes at {report['reset_steps']}, n = "
              f"{report['horizon']}, {report['leaves']} leaves; closed loop over {report['grid_points']} grid points",
-             f"{'method':<8} {'worst':>9} {'nominal':>9} {'falls':>7} {'iters':>5} {'time [s]':>9}  status"]
+             f"{'method':<8} {'worst':>9} {'nominal':>9} {'falls':>9} {'iters':>5} {'time [s]':>9} {'ms/iter':>8}  "
+             f"status"]
     for name, r in report["results"].items():
+        per = 1e3 * r["solve_time_s"] / max(r["iterations"], 1)
         lines.append(f"{name:<8} {r['worst_cost']:>9.3f} {r['nominal_cost']:>9.3f} "
-                     f"{r['falls']:>3}/{report['grid_points']:<3} {r['iterations']:>5} {r['solve_time_s']:>9.1f}  "
-                     f"{r['status']}")
+                     f"{r['falls']:>4}/{report['grid_points']:<4} {r['iterations']:>5} {r['solve_time_s']:>9.2f} "
+                     f"{per:>8.1f}  {r['status']}")
     return "\n".join(lines)
 
 

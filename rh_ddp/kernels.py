@@ -57,6 +57,16 @@ def dims(size: int) -> tuple:
 
 
 @_jit(inline="always")
+def _fill_regularised(Q_uu, mu, H) -> None:
+    """H = Q_uu + μI in place: the matrix the box QP and the solves on a clamped step's free components work on."""
+    nu = Q_uu.shape[0]
+    for i in range(nu):
+        for j in range(nu):
+            H[i, j] = Q_uu[i, j]
+        H[i, i] += mu
+
+
+@_jit(inline="always")
 def _cholesky(H, mu, L, L_inv, nu_t) -> bool:
     """L L' = H + μI from H's lower triangle (as LAPACK's potrf), with L_inv the pivots' inverses (one division
     per pivot; the substitutions multiply); False on a pivot <= 0 or NaN (H + μI not positive definite)."""
@@ -202,10 +212,8 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
                     if not (box_lo[i] <= kappas[k, i] <= box_hi[i]):
                         inside = False
                 if not inside:
+                    _fill_regularised(Q_uu, mu, H)
                     for i in range(nu):
-                        for j in range(nu):
-                            H[i, j] = Q_uu[i, j]
-                        H[i, i] += mu
                         box_x[i] = min(max(kappas[k, i], box_lo[i]), box_hi[i])
                     box_qp(H, Q_u, box_lo, box_hi, box_x, free, Hf, nu_t)
                     for i in range(nu):
@@ -329,10 +337,7 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
         if n_clamped == 0:
             _cholesky_solve(L, L_inv, sol, nu_t)
         else:  # the same solves on the free components (the full matrix is definite, so is its free block)
-            for i in range(nu):
-                for j in range(nu):
-                    H[i, j] = Q_uu[i, j]
-                H[i, i] += mu
+            _fill_regularised(Q_uu, mu, H)
             m_free = _cholesky_free(H, free, Hf, nu_t)
             for c in range(nx + s_rows):
                 for i in range(nu):
