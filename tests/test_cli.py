@@ -383,3 +383,16 @@ def test_a_termination_signal_while_writing_removes_the_temporary_files(tmp_path
     assert proc.returncode == 128 + signum, err
     assert err.strip().splitlines() == [f"rh-ddp: interrupted ({name})"] and out == ""
     assert not figs.exists()  # ... and gone, with the folder the run created
+
+
+def test_a_config_error_is_reported_without_numbas_start_up(tmp_path):
+    """Checking a config is done before any solve, and without importing numba (its start-up, some 0.5 s a process,
+    is paid only by a process that solves): a typo in a key is one line, exit status 2, numba never loaded."""
+    config = tmp_path / "typo.toml"
+    config.write_text((EXAMPLES / "solo12_landing.toml").read_text().replace("\nhorizon", "\nhorizn", 1))
+    probe = ("import sys\nfrom rh_ddp import cli\ncode = cli.main(['plan', sys.argv[1], '--out', sys.argv[2]])\n"
+             "print('numba' in sys.modules, code)")
+    proc = subprocess.run([sys.executable, "-P", "-c", probe, str(config), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["False", "2"], proc.stdout + proc.stderr
+    assert "unknown key 'horizn' in [timing]" in proc.stderr and not (tmp_path / "out").exists()
