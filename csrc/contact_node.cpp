@@ -729,6 +729,114 @@ PyObject *frame_translations(PyObject *, PyObject *const *args, Py_ssize_t nargs
   });
 }
 
+// ---- the multibody state x = [q; v] over stacks of states (rh_ddp.legged.MultibodyState) ----------------------
+//
+// state_difference(model, X0, X1, N, out) -> bool     out_i = X1_i [-] X0_i = [difference(q0, q1); v1 - v0] (N, ndx)
+// state_integrate(model, X, DX, N, out) -> bool       out_i = X_i [+] DX_i = [integrate(q, dq); v + dv]   (N, nx)
+// quadratic_state_derivatives(model, W, x_ref, X, T, l_x, l_xx) -> bool
+//     the gradient and Gauss-Newton-exact Hessian of r' W r, r = X_t [-] x_ref, at each of T states:
+//     l_x = 2 J' W r, l_xx = 2 J' W J, J = dr/dx = [[dDifference(q_ref, q, ARG1), 0], [0, I]] (the quadratic costs
+//     of rh_ddp.costs on a floating base; W (ndx, ndx) symmetric).
+// Pinocchio's own difference, integrate and dDifference, row by row without Python between them; False when an
+// array is not float64 C-contiguous of the right size (the caller loops in Python).
+
+const pinocchio::Model *model_from(PyObject *obj) {
+  void *ptr = bp::converter::get_lvalue_from_python(obj, bp::converter::registered<pinocchio::Model>::converters);
+  if (ptr == nullptr) {
+    PyErr_Clear();
+    PyErr_SetString(PyExc_TypeError, "expected a pinocchio.Model");
+  }
+  return static_cast<const pinocchio::Model *>(ptr);
+}
+
+Py_ssize_t count_from(PyObject *obj) {
+  const Py_ssize_t n = PyLong_AsSsize_t(obj);
+  if (n < 0 && !PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "a count must be >= 0");
+  return n;
+}
+
+PyObject *state_difference(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 5) return wrong_output("state_difference(model, X0, X1, N, out)");
+  const pinocchio::Model *model = model_from(args[0]);
+  const Py_ssize_t N = model == nullptr ? -1 : count_from(args[3]);
+  if (PyErr_Occurred()) return nullptr;
+  return guarded([&]() -> PyObject * {
+    const Eigen::Index nq = model->nq, nv = model->nv, nx = nq + nv;
+    Buffer out(args[4], N * 2 * nv, true);
+    if (!out.ok) return wrong_output("out must be a writable float64 (N, ndx) array");
+    Buffer X0(args[1], N * nx, false, true), X1(args[2], N * nx, false, true);
+    if (!X0.ok || !X1.ok) Py_RETURN_FALSE;
+    Eigen::VectorXd dq(nv);
+    for (Py_ssize_t i = 0; i < N; ++i) {
+      const double *a = X0.data() + i * nx, *b = X1.data() + i * nx;
+      double *o = out.data() + i * 2 * nv;
+      pinocchio::difference(*model, Eigen::Map<const Eigen::VectorXd>(a, nq), Eigen::Map<const Eigen::VectorXd>(b, nq),
+                            dq);
+      Eigen::Map<Eigen::VectorXd>(o, nv) = dq;
+      Eigen::Map<Eigen::VectorXd>(o + nv, nv) =
+          Eigen::Map<const Eigen::VectorXd>(b + nq, nv) - Eigen::Map<const Eigen::VectorXd>(a + nq, nv);
+    }
+    Py_RETURN_TRUE;
+  });
+}
+
+PyObject *state_integrate(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 5) return wrong_output("state_integrate(model, X, DX, N, out)");
+  const pinocchio::Model *model = model_from(args[0]);
+  const Py_ssize_t N = model == nullptr ? -1 : count_from(args[3]);
+  if (PyErr_Occurred()) return nullptr;
+  return guarded([&]() -> PyObject * {
+    const Eigen::Index nq = model->nq, nv = model->nv, nx = nq + nv;
+    Buffer out(args[4], N * nx, true);
+    if (!out.ok) return wrong_output("out must be a writable float64 (N, nx) array");
+    Buffer X(args[1], N * nx, false, true), DX(args[2], N * 2 * nv, false, true);
+    if (!X.ok || !DX.ok) Py_RETURN_FALSE;
+    Eigen::VectorXd q(nq);
+    for (Py_ssize_t i = 0; i < N; ++i) {
+      const double *x = X.data() + i * nx, *dx = DX.data() + i * 2 * nv;
+      double *o = out.data() + i * nx;
+      pinocchio::integrate(*model, Eigen::Map<const Eigen::VectorXd>(x, nq), Eigen::Map<const Eigen::VectorXd>(dx, nv),
+                           q);
+      Eigen::Map<Eigen::VectorXd>(o, nq) = q;
+      Eigen::Map<Eigen::VectorXd>(o + nq, nv) =
+          Eigen::Map<const Eigen::VectorXd>(x + nq, nv) + Eigen::Map<const Eigen::VectorXd>(dx + nv, nv);
+    }
+    Py_RETURN_TRUE;
+  });
+}
+
+PyObject *quadratic_state_derivatives(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 7) return wrong_output("quadratic_state_derivatives(model, W, x_ref, X, T, l_x, l_xx)");
+  const pinocchio::Model *model = model_from(args[0]);
+  const Py_ssize_t T = model == nullptr ? -1 : count_from(args[4]);
+  if (PyErr_Occurred()) return nullptr;
+  return guarded([&]() -> PyObject * {
+    const Eigen::Index nq = model->nq, nv = model->nv, nx = nq + nv, ndx = 2 * nv;
+    Buffer l_x(args[5], T * ndx, true), l_xx(args[6], T * ndx * ndx, true);
+    if (!l_x.ok || !l_xx.ok) return wrong_output("l_x, l_xx must be writable float64 (T, ndx), (T, ndx, ndx) arrays");
+    Buffer W(args[1], ndx * ndx, false, true), ref(args[2], nx, false, true), X(args[3], T * nx, false, true);
+    if (!W.ok || !ref.ok || !X.ok) Py_RETURN_FALSE;
+    const Eigen::Map<const RowMatrix> Wm(W.data(), ndx, ndx);
+    const Eigen::Map<const Eigen::VectorXd> q_ref(ref.data(), nq), v_ref(ref.data() + nq, nv);
+    Eigen::VectorXd r(ndx), dq(nv);
+    Eigen::MatrixXd D1 = Eigen::MatrixXd::Zero(nv, nv), J = Eigen::MatrixXd::Zero(ndx, ndx), WJ(ndx, ndx);
+    J.bottomRightCorner(nv, nv).setIdentity();
+    for (Py_ssize_t t = 0; t < T; ++t) {
+      const double *x = X.data() + t * nx;
+      const Eigen::Map<const Eigen::VectorXd> q(x, nq), v(x + nq, nv);
+      pinocchio::difference(*model, q_ref, q, dq);
+      r.head(nv) = dq;
+      r.tail(nv) = v - v_ref;
+      pinocchio::dDifference(*model, q_ref, q, D1, pinocchio::ARG1);
+      J.topLeftCorner(nv, nv) = D1;
+      WJ.noalias() = Wm * J;
+      Eigen::Map<Eigen::VectorXd>(l_x.data() + t * ndx, ndx).noalias() = 2.0 * (WJ.transpose() * r);
+      Eigen::Map<RowMatrix>(l_xx.data() + t * ndx * ndx, ndx, ndx).noalias() = 2.0 * (J.transpose() * WJ);
+    }
+    Py_RETURN_TRUE;
+  });
+}
+
 PyCFunction fast(PyObject *(*f)(PyObject *, PyObject *const *, Py_ssize_t)) {
   return reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(f));
 }
@@ -752,6 +860,10 @@ PyMethodDef methods[] = {
      "rows_closed_loop(node, X, U, b, n, lo, hi, xs, us, Ks, kappas, step, lower, upper) -> bool"},
     {"frame_translations", fast(frame_translations), METH_FASTCALL,
      "frame_translations(model, frame_id, X, N, out) -> bool"},
+    {"state_difference", fast(state_difference), METH_FASTCALL, "state_difference(model, X0, X1, N, out) -> bool"},
+    {"state_integrate", fast(state_integrate), METH_FASTCALL, "state_integrate(model, X, DX, N, out) -> bool"},
+    {"quadratic_state_derivatives", fast(quadratic_state_derivatives), METH_FASTCALL,
+     "quadratic_state_derivatives(model, W, x_ref, X, T, l_x, l_xx) -> bool"},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef module = {PyModuleDef_HEAD_INIT, "_contact_node", "One ContactDynamics node in one compiled call.", -1,

@@ -147,8 +147,45 @@ def frame_translations(model: pin.Model, frame: int, X: np.ndarray) -> np.ndarra
     """The world position (N, 3) of frame id ``frame`` at the configurations of the states X (N, nx), NaN where a
     state is not finite, in one call; None when the compiled node is not in use (or is an older build without
     this call) or X is not float64 C-contiguous: the caller loops in Python."""
-    function = getattr(_MODULE, "frame_translations", None)
+    function = _function("frame_translations")
     if function is None:
         return None
     out = np.empty((len(X), 3))
     return out if function(model, int(frame), X, len(X), out) else None
+
+
+def _function(name: str):
+    """The extension's function ``name``, or None when the node is not in use or is an older build without it."""
+    return getattr(_MODULE, name, None)
+
+
+def state_difference(model: pin.Model, X0: np.ndarray, X1: np.ndarray) -> np.ndarray | None:
+    """[difference(q0, q1); v1 − v0] (N, 2 nv) for the rows of X0, X1 (N, nx), in one call; None as for
+    :func:`frame_translations`."""
+    function = _function("state_difference")
+    if function is None:
+        return None
+    out = np.empty((len(X0), 2 * model.nv))
+    return out if function(model, X0, X1, len(X0), out) else None
+
+
+def state_integrate(model: pin.Model, X: np.ndarray, DX: np.ndarray) -> np.ndarray | None:
+    """[integrate(q, dq); v + dv] (N, nx) for the rows of X (N, nx), DX (N, 2 nv), in one call; None as for
+    :func:`frame_translations`."""
+    function = _function("state_integrate")
+    if function is None:
+        return None
+    out = np.empty((len(X), model.nq + model.nv))
+    return out if function(model, X, DX, len(X), out) else None
+
+
+def quadratic_state_derivatives(model: pin.Model, W: np.ndarray, x_ref: np.ndarray,
+                                X: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(l_x (T, ndx), l_xx (T, ndx, ndx)) of r' W r, r = x ⊖ x_ref, at the T rows of X, in one call (2 J' W r and
+    2 J' W J with J = ∂r/∂x from ``dDifference``); None as for :func:`frame_translations`."""
+    function = _function("quadratic_state_derivatives")
+    if function is None:
+        return None
+    ndx = 2 * model.nv
+    l_x, l_xx = np.empty((len(X), ndx)), np.empty((len(X), ndx, ndx))
+    return (l_x, l_xx) if function(model, W, x_ref, X, len(X), l_x, l_xx) else None

@@ -148,6 +148,11 @@ def _state_derivatives_along(state, W, x_ref, xs):
         T, n = len(xs), W.shape[0]
         return 2.0 * (xs - x_ref) @ W, np.broadcast_to(2.0 * W, (T, n, n))
     xs = np.asarray(xs, dtype=float)
+    along = getattr(state, "quadratic_derivatives_along", None)  # a state that does all rows at once (compiled)
+    if along is not None:
+        out = along(W, x_ref, xs)
+        if out is not None:
+            return out
     l_x, l_xx = np.empty((len(xs), state.ndx)), np.empty((len(xs), state.ndx, state.ndx))
     for k, x in enumerate(xs):
         l_x[k], l_xx[k] = _state_gradient_hessian(state, W, x_ref, x)

@@ -184,17 +184,30 @@ class MultibodyState:
         self.euclidean = is_vector_space(model)
 
     def _rows(self, a: np.ndarray, b: np.ndarray, wa: int, wb: int):
+        """(the broadcast leading shape, a and b as C-contiguous rows (N, wa), (N, wb))."""
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
-        A = np.broadcast_to(a, lead + (wa,)).reshape(-1, wa)
-        B = np.broadcast_to(b, lead + (wb,)).reshape(-1, wb)
+        A = np.ascontiguousarray(np.broadcast_to(a, lead + (wa,)).reshape(-1, wa))
+        B = np.ascontiguousarray(np.broadcast_to(b, lead + (wb,)).reshape(-1, wb))
         return lead, A, B
+
+    def quadratic_derivatives_along(self, W: np.ndarray, x_ref: np.ndarray, xs: np.ndarray):
+        """(l_x (T, ndx), l_xx (T, ndx, ndx)) of (x ⊖ x_ref)' W (x ⊖ x_ref) at the rows of xs in one compiled call,
+        or None (no compiled node, or an array it does not take): :mod:`rh_ddp.costs` then loops over the rows."""
+        if self.euclidean:
+            return None  # the costs' closed forms
+        return compiled.quadratic_state_derivatives(self.model, np.ascontiguousarray(W, dtype=float),
+                                                    np.ascontiguousarray(x_ref, dtype=float),
+                                                    np.ascontiguousarray(xs, dtype=float))
 
     def integrate(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         """x ⊕ dx, broadcasting over leading dimensions: x (..., nx), dx (..., ndx) -> (..., nx)."""
         if self.euclidean:
             return np.asarray(x, dtype=float) + np.asarray(dx, dtype=float)
         lead, X, DX = self._rows(x, dx, self.nx, self.ndx)
+        out = compiled.state_integrate(self.model, X, DX)  # every row in one call where the node is compiled
+        if out is not None:
+            return out.reshape(lead + (self.nx,))
         nq, nv = self.nq, self.nv
         out = np.empty((len(X), self.nx))
         for i in range(len(X)):
@@ -207,6 +220,9 @@ class MultibodyState:
         if self.euclidean:
             return np.asarray(x1, dtype=float) - np.asarray(x0, dtype=float)
         lead, X0, X1 = self._rows(x0, x1, self.nx, self.nx)
+        out = compiled.state_difference(self.model, X0, X1)
+        if out is not None:
+            return out.reshape(lead + (self.ndx,))
         nq, nv = self.nq, self.nv
         out = np.empty((len(X0), self.ndx))
         for i in range(len(X0)):

@@ -403,3 +403,31 @@ def test_frame_heights_in_one_call_are_pinocchios(solo, planar_walker, monkeypat
         monkeypatch.setattr(compiled, "_MODULE", None)
         np.testing.assert_array_equal(frame_heights(model, frame, xs), expected)  # the Python loop
         monkeypatch.undo()
+
+
+@needs_compiled
+def test_state_operations_over_stacks_are_pinocchios_row_by_row(solo, talos, monkeypatch):
+    """MultibodyState's ⊖ and ⊕ over stacks (broadcast too) and the quadratic costs' derivatives along a trajectory,
+    one compiled call each, against the Python loops over pin.difference, pin.integrate and pin.dDifference, on two
+    floating bases far from the neutral configuration."""
+    from rh_ddp.costs import _state_derivatives_along
+    from rh_ddp.legged import MultibodyState
+
+    for model, q0 in ((solo.model, solo.reference("standing")), (talos.model, talos.reference("half_sitting"))):
+        state = MultibodyState(model)
+        X0, _ = _trajectory(model, q0, 1, 6, 16)
+        X1, _ = _trajectory(model, q0, 1, 6, 17)
+        rng = np.random.default_rng(18)
+        DX = 0.3 * rng.standard_normal((6, state.ndx))
+        A = rng.standard_normal((state.ndx, state.ndx))
+        W, x_ref = A @ A.T, X0[0]
+        fast = (state.difference(X0, X1), state.difference(x_ref, X1.reshape(2, 3, -1)), state.integrate(X0, DX),
+                _state_derivatives_along(state, W, x_ref, X1))
+        with monkeypatch.context() as m:
+            m.setattr(compiled, "_MODULE", None)
+            slow = (state.difference(X0, X1), state.difference(x_ref, X1.reshape(2, 3, -1)), state.integrate(X0, DX),
+                    _state_derivatives_along(state, W, x_ref, X1))
+        assert fast[1].shape == (2, 3, state.ndx)
+        for a, b in zip(fast[:3], slow[:3]):
+            assert a.shape == b.shape and _close(a, b)
+        assert _close(fast[3][0], slow[3][0]) and _close(fast[3][1], slow[3][1])
