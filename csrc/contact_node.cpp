@@ -45,6 +45,7 @@
 
 #include <cmath>
 #include <algorithm>
+#include <array>
 #include <exception>
 #include <memory>
 #include <vector>
@@ -755,54 +756,53 @@ Py_ssize_t count_from(PyObject *obj) {
   return n;
 }
 
-PyObject *state_difference(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
-  if (nargs != 5) return wrong_output("state_difference(model, X0, X1, N, out)");
+// The shape both row-wise state maps share: (model, A, B, N, out) with rows of widths a, b -> out of width o,
+// widths from (nq, nv); op(model, row of A, row of B, row of out).
+template <class Widths, class RowOp>
+PyObject *state_rows(PyObject *const *args, Py_ssize_t nargs, const char *signature, Widths widths, RowOp op) {
+  if (nargs != 5) return wrong_output(signature);
   const pinocchio::Model *model = model_from(args[0]);
   const Py_ssize_t N = model == nullptr ? -1 : count_from(args[3]);
   if (PyErr_Occurred()) return nullptr;
   return guarded([&]() -> PyObject * {
-    const Eigen::Index nq = model->nq, nv = model->nv, nx = nq + nv;
-    Buffer out(args[4], N * 2 * nv, true);
-    if (!out.ok) return wrong_output("out must be a writable float64 (N, ndx) array");
-    Buffer X0(args[1], N * nx, false, true), X1(args[2], N * nx, false, true);
-    if (!X0.ok || !X1.ok) Py_RETURN_FALSE;
-    Eigen::VectorXd dq(nv);
-    for (Py_ssize_t i = 0; i < N; ++i) {
-      const double *a = X0.data() + i * nx, *b = X1.data() + i * nx;
-      double *o = out.data() + i * 2 * nv;
-      pinocchio::difference(*model, Eigen::Map<const Eigen::VectorXd>(a, nq), Eigen::Map<const Eigen::VectorXd>(b, nq),
-                            dq);
-      Eigen::Map<Eigen::VectorXd>(o, nv) = dq;
-      Eigen::Map<Eigen::VectorXd>(o + nv, nv) =
-          Eigen::Map<const Eigen::VectorXd>(b + nq, nv) - Eigen::Map<const Eigen::VectorXd>(a + nq, nv);
-    }
+    const auto [a, b, o] = widths(model->nq, model->nv);
+    Buffer out(args[4], N * o, true);
+    if (!out.ok) return wrong_output("out must be a writable float64 array of N rows of the output's width");
+    Buffer A(args[1], N * a, false, true), B(args[2], N * b, false, true);
+    if (!A.ok || !B.ok) Py_RETURN_FALSE;
+    for (Py_ssize_t i = 0; i < N; ++i) op(*model, A.data() + i * a, B.data() + i * b, out.data() + i * o);
     Py_RETURN_TRUE;
   });
 }
 
+using ConstVector = Eigen::Map<const Eigen::VectorXd>;
+
+PyObject *state_difference(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  Eigen::VectorXd dq;
+  return state_rows(
+      args, nargs, "state_difference(model, X0, X1, N, out)",
+      [](Eigen::Index nq, Eigen::Index nv) { return std::array<Eigen::Index, 3>{nq + nv, nq + nv, 2 * nv}; },
+      [&dq](const pinocchio::Model &model, const double *x0, const double *x1, double *out) {
+        const auto nq = model.nq, nv = model.nv;
+        dq.resize(nv);
+        pinocchio::difference(model, ConstVector(x0, nq), ConstVector(x1, nq), dq);
+        Eigen::Map<Eigen::VectorXd>(out, nv) = dq;
+        Eigen::Map<Eigen::VectorXd>(out + nv, nv) = ConstVector(x1 + nq, nv) - ConstVector(x0 + nq, nv);
+      });
+}
+
 PyObject *state_integrate(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
-  if (nargs != 5) return wrong_output("state_integrate(model, X, DX, N, out)");
-  const pinocchio::Model *model = model_from(args[0]);
-  const Py_ssize_t N = model == nullptr ? -1 : count_from(args[3]);
-  if (PyErr_Occurred()) return nullptr;
-  return guarded([&]() -> PyObject * {
-    const Eigen::Index nq = model->nq, nv = model->nv, nx = nq + nv;
-    Buffer out(args[4], N * nx, true);
-    if (!out.ok) return wrong_output("out must be a writable float64 (N, nx) array");
-    Buffer X(args[1], N * nx, false, true), DX(args[2], N * 2 * nv, false, true);
-    if (!X.ok || !DX.ok) Py_RETURN_FALSE;
-    Eigen::VectorXd q(nq);
-    for (Py_ssize_t i = 0; i < N; ++i) {
-      const double *x = X.data() + i * nx, *dx = DX.data() + i * 2 * nv;
-      double *o = out.data() + i * nx;
-      pinocchio::integrate(*model, Eigen::Map<const Eigen::VectorXd>(x, nq), Eigen::Map<const Eigen::VectorXd>(dx, nv),
-                           q);
-      Eigen::Map<Eigen::VectorXd>(o, nq) = q;
-      Eigen::Map<Eigen::VectorXd>(o + nq, nv) =
-          Eigen::Map<const Eigen::VectorXd>(x + nq, nv) + Eigen::Map<const Eigen::VectorXd>(dx + nv, nv);
-    }
-    Py_RETURN_TRUE;
-  });
+  Eigen::VectorXd q;
+  return state_rows(
+      args, nargs, "state_integrate(model, X, DX, N, out)",
+      [](Eigen::Index nq, Eigen::Index nv) { return std::array<Eigen::Index, 3>{nq + nv, 2 * nv, nq + nv}; },
+      [&q](const pinocchio::Model &model, const double *x, const double *dx, double *out) {
+        const auto nq = model.nq, nv = model.nv;
+        q.resize(nq);
+        pinocchio::integrate(model, ConstVector(x, nq), ConstVector(dx, nv), q);
+        Eigen::Map<Eigen::VectorXd>(out, nq) = q;
+        Eigen::Map<Eigen::VectorXd>(out + nq, nv) = ConstVector(x + nq, nv) + ConstVector(dx + nv, nv);
+      });
 }
 
 PyObject *quadratic_state_derivatives(PyObject *, PyObject *const *args, Py_ssize_t nargs) {

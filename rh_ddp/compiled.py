@@ -19,6 +19,14 @@ of the same KKT system. What it saves is Python's per-call overhead:
 argument checks, the split of x, copies and the bindings' conversions, about two thirds of a Solo12 node
 (``python -m benchmarks.compiled_nodes``).
 
+Beyond one node, what an iteration repeats over the horizon is one call per segment or per stack (issue 16):
+:meth:`ContactNode.jacobians_along` (every node's f_x, f_u), :meth:`ContactNode.closed_loop` (the rollouts of the
+line search and of the grid evaluations through a segment, u = ū + K (x ⊖ x̄) + εκ clipped, then the step), and for
+any Pinocchio model :func:`frame_translations` (the fall rules' frame heights), :func:`state_difference`,
+:func:`state_integrate` and :func:`quadratic_state_derivatives` (a floating base's ⊖, ⊕ and the quadratic costs'
+derivatives along a trajectory). Each returns None (or False) where it cannot serve, and the caller's Python loop
+computes the same numbers.
+
 It is used only when it was built and was compiled against the Pinocchio that is imported (its headers' version is
 pin's version; a module compiled against another one would run on mismatched data structures), and not when the
 environment variable ``RH_DDP_NO_COMPILED`` is set (to anything but ``0``) when rh-ddp is imported. Otherwise
