@@ -735,7 +735,7 @@ PyObject *frame_translations(PyObject *, PyObject *const *args, Py_ssize_t nargs
 // state_difference(model, X0, X1, N, out) -> bool     out_i = X1_i [-] X0_i = [difference(q0, q1); v1 - v0] (N, ndx)
 // state_integrate(model, X, DX, N, out) -> bool       out_i = X_i [+] DX_i = [integrate(q, dq); v + dv]   (N, nx)
 // quadratic_state_derivatives(model, W, x_ref, X, T, l_x, l_xx) -> bool
-//     the gradient and Gauss-Newton-exact Hessian of r' W r, r = X_t [-] x_ref, at each of T states:
+//     the gradient and the Gauss-Newton Hessian of r' W r (rh_ddp.costs' own), r = X_t [-] x_ref, at each of T states:
 //     l_x = 2 J' W r, l_xx = 2 J' W J, J = dr/dx = [[dDifference(q_ref, q, ARG1), 0], [0, I]] (the quadratic costs
 //     of rh_ddp.costs on a floating base; W (ndx, ndx) symmetric).
 // Pinocchio's own difference, integrate and dDifference, row by row without Python between them; False when an
@@ -816,11 +816,12 @@ PyObject *quadratic_state_derivatives(PyObject *, PyObject *const *args, Py_ssiz
     if (!l_x.ok || !l_xx.ok) return wrong_output("l_x, l_xx must be writable float64 (T, ndx), (T, ndx, ndx) arrays");
     Buffer W(args[1], ndx * ndx, false, true), ref(args[2], nx, false, true), X(args[3], T * nx, false, true);
     if (!W.ok || !ref.ok || !X.ok) Py_RETURN_FALSE;
+    // J = [[D1, 0], [0, I]] is block diagonal: J' W J = [[D1' Wqq D1, D1' Wqv], [Wvq D1, Wvv]] and
+    // J' W r = [D1' (W r)_q; (W r)_v], an eighth of the dense products' work
     const Eigen::Map<const RowMatrix> Wm(W.data(), ndx, ndx);
     const Eigen::Map<const Eigen::VectorXd> q_ref(ref.data(), nq), v_ref(ref.data() + nq, nv);
-    Eigen::VectorXd r(ndx), dq(nv);
-    Eigen::MatrixXd D1 = Eigen::MatrixXd::Zero(nv, nv), J = Eigen::MatrixXd::Zero(ndx, ndx), WJ(ndx, ndx);
-    J.bottomRightCorner(nv, nv).setIdentity();
+    Eigen::VectorXd r(ndx), Wr(ndx), dq(nv);
+    Eigen::MatrixXd D1 = Eigen::MatrixXd::Zero(nv, nv), WqqD1(nv, nv), WvqD1(nv, nv);
     for (Py_ssize_t t = 0; t < T; ++t) {
       const double *x = X.data() + t * nx;
       const Eigen::Map<const Eigen::VectorXd> q(x, nq), v(x + nq, nv);
@@ -828,10 +829,17 @@ PyObject *quadratic_state_derivatives(PyObject *, PyObject *const *args, Py_ssiz
       r.head(nv) = dq;
       r.tail(nv) = v - v_ref;
       pinocchio::dDifference(*model, q_ref, q, D1, pinocchio::ARG1);
-      J.topLeftCorner(nv, nv) = D1;
-      WJ.noalias() = Wm * J;
-      Eigen::Map<Eigen::VectorXd>(l_x.data() + t * ndx, ndx).noalias() = 2.0 * (WJ.transpose() * r);
-      Eigen::Map<RowMatrix>(l_xx.data() + t * ndx * ndx, ndx, ndx).noalias() = 2.0 * (J.transpose() * WJ);
+      Wr.noalias() = Wm * r;
+      Eigen::Map<Eigen::VectorXd> gx(l_x.data() + t * ndx, ndx);
+      gx.head(nv).noalias() = 2.0 * (D1.transpose() * Wr.head(nv));
+      gx.tail(nv) = 2.0 * Wr.tail(nv);
+      WqqD1.noalias() = Wm.topLeftCorner(nv, nv) * D1;
+      WvqD1.noalias() = Wm.bottomLeftCorner(nv, nv) * D1;
+      Eigen::Map<RowMatrix> H(l_xx.data() + t * ndx * ndx, ndx, ndx);
+      H.topLeftCorner(nv, nv).noalias() = 2.0 * (D1.transpose() * WqqD1);
+      H.bottomLeftCorner(nv, nv) = 2.0 * WvqD1;
+      H.topRightCorner(nv, nv) = H.bottomLeftCorner(nv, nv).transpose();  // W symmetric: D1' Wqv = (Wvq D1)'
+      H.bottomRightCorner(nv, nv) = 2.0 * Wm.bottomRightCorner(nv, nv);
     }
     Py_RETURN_TRUE;
   });

@@ -194,8 +194,8 @@ class MultibodyState:
     def quadratic_derivatives_along(self, W: np.ndarray, x_ref: np.ndarray, xs: np.ndarray):
         """(l_x (T, ndx), l_xx (T, ndx, ndx)) of (x ⊖ x_ref)' W (x ⊖ x_ref) at the rows of xs in one compiled call,
         or None (no compiled node, or an array it does not take): :mod:`rh_ddp.costs` then loops over the rows."""
-        if self.euclidean:
-            return None  # the costs' closed forms
+        if self.euclidean or not np.array_equal(W, np.transpose(W)):
+            return None  # the costs' closed forms; the compiled call uses W's symmetry (the costs symmetrise theirs)
         return compiled.quadratic_state_derivatives(self.model, np.ascontiguousarray(W, dtype=float),
                                                     np.ascontiguousarray(x_ref, dtype=float),
                                                     np.ascontiguousarray(xs, dtype=float))

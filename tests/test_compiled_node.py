@@ -420,7 +420,10 @@ def test_state_operations_over_stacks_are_pinocchios_row_by_row(solo, talos, mon
         rng = np.random.default_rng(18)
         DX = 0.3 * rng.standard_normal((6, state.ndx))
         A = rng.standard_normal((state.ndx, state.ndx))
-        W, x_ref = A @ A.T, X0[0]
+        W = A @ A.T
+        W, x_ref = 0.5 * (W + W.T), X0[0]  # exactly symmetric, as the costs' weights are
+        assert state.quadratic_derivatives_along(W, x_ref, X1) is not None  # the compiled call serves it
+        assert state.quadratic_derivatives_along(W + np.triu(W, 1) * 1e-9, x_ref, X1) is None  # it needs W = W'
         fast = (state.difference(X0, X1), state.difference(x_ref, X1.reshape(2, 3, -1)), state.integrate(X0, DX),
                 _state_derivatives_along(state, W, x_ref, X1))
         with monkeypatch.context() as m:
