@@ -6,7 +6,7 @@
 // exactly what the Python methods compute, from the same Pinocchio routines: the per-call Python overhead
 // (argument checks, splits, copies, the wrappers' conversions) is what this saves.
 // The planar contacts (rh_ddp.legged._PointContactRows with fixed rows) have their own node below (RowsNode,
-// make_rows / rows_step / rows_jacobians): the same x', f_x, f_u with v' and its derivatives from that class's KKT
+// make_rows and the rows_ entry points): the same x', f_x, f_u with v' and its derivatives from that class's KKT
 // system on the kept world rows instead of constraintDynamics.
 //
 // The pinocchio::Model is the Python object's own and the rigid constraint models are copied from the Python ones
