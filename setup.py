@@ -85,7 +85,7 @@ contact_node = Extension(
                    ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12")],
     # no -march: Eigen's alignment (and so the layout of Pinocchio's types) must be the wheel's, built for baseline
     # x86-64; -O2, since the node's own code is glue and the algorithms are the library's; -g0 against Python's
-    # own -g: with it the module is 15 MB of debug information on the headers' templates, without it 230 KB
+    # own -g: with it the module is 15 MB of debug information on the headers' templates, without it some 400 KB
     extra_compile_args=["-std=c++17", "-O2", "-g0", "-Wno-deprecated-declarations"],
     # resolved at run time against the copies that `import pinocchio` has already loaded (rh_ddp/compiled.py
     # imports it first; the dynamic linker matches them by soname), so no rpath into the build environment
