@@ -94,7 +94,17 @@ struct Node {
   void write_jacobians(double *fx_out, double *fu_out);
 };
 
-// Explicit Euler on the manifold, in tangent coordinates, from v' 's derivatives (both node kinds):
+// Explicit Euler on the manifold (both node kinds): x' = [integrate(q, dt v); v + dt a].
+void write_euler_step(const pinocchio::Model &model, const Eigen::VectorXd &q, const Eigen::VectorXd &v,
+                      const Eigen::VectorXd &a, double dt, Eigen::VectorXd &dq, double *out) {
+  const auto nq = model.nq, nv = model.nv;
+  dq = dt * v;
+  Eigen::Map<Eigen::VectorXd> q_next(out, nq);
+  pinocchio::integrate(model, q, dq, q_next);
+  Eigen::Map<Eigen::VectorXd>(out + nq, nv) = v + dt * a;
+}
+
+// Its Jacobians in tangent coordinates, from v' 's derivatives (both node kinds):
 //   f_x = [[D0, dt D1], [dt a_q, I + dt a_v]],  f_u = [0; dt a_tau B],  D0, D1 = dIntegrate(q, dt v).
 void write_euler_jacobians(const pinocchio::Model &model, const Eigen::VectorXd &q, const Eigen::VectorXd &v,
                            double dt, const Eigen::MatrixXd &a_q, const Eigen::MatrixXd &a_v,
@@ -156,13 +166,7 @@ void Node::forward(const double *x, const double *u) {
   pinocchio::constraintDynamics(*model, data, q, v, tau, constraints, datas);
 }
 
-void Node::write_next(double *out) {
-  const auto nq = model->nq, nv = model->nv;
-  dq = dt * v;
-  Eigen::Map<Eigen::VectorXd> q_next(out, nq);
-  pinocchio::integrate(*model, q, dq, q_next);
-  Eigen::Map<Eigen::VectorXd>(out + nq, nv) = v + dt * data.ddq;
-}
+void Node::write_next(double *out) { write_euler_step(*model, q, v, data.ddq, dt, dq, out); }
 
 void Node::write_jacobians(double *fx_out, double *fu_out) {
   const auto nc = data.lambda_c.size();  // set by constraintDynamics in forward(); resize is free once sized
@@ -174,33 +178,46 @@ void Node::write_jacobians(double *fx_out, double *fu_out) {
   write_euler_jacobians(*model, q, v, dt, a_q, a_v, a_tau, B, dq, D0, D1, fx_out, fu_out);
 }
 
+// The pinocchio.Model behind a Python object (Pinocchio's Boost.Python converter), or nullptr with a TypeError.
+const pinocchio::Model *model_from(PyObject *obj) {
+  void *ptr = bp::converter::get_lvalue_from_python(obj, bp::converter::registered<pinocchio::Model>::converters);
+  if (ptr == nullptr) {
+    PyErr_Clear();
+    PyErr_SetString(PyExc_TypeError, "expected a pinocchio.Model");
+  }
+  return static_cast<const pinocchio::Model *>(ptr);
+}
+
+// The actuation matrix B, a float64 (nv, nu) C-contiguous array, into B; false with a Python error otherwise.
+bool read_actuation(PyObject *b_obj, Eigen::Index nv, RowMatrix &B) {
+  Py_buffer view;
+  if (PyObject_GetBuffer(b_obj, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) != 0) return false;
+  const bool shaped = view.ndim == 2 && view.shape[0] == nv && view.format[0] == 'd' && view.format[1] == '\0';
+  if (shaped) B = Eigen::Map<const RowMatrix>(static_cast<double *>(view.buf), view.shape[0], view.shape[1]);
+  PyBuffer_Release(&view);
+  if (!shaped) PyErr_SetString(PyExc_ValueError, "B must be a float64 (nv, nu) C-contiguous array");
+  return shaped;
+}
+
 // make(model, constraint_models, B, dt) -> capsule
 PyObject *make(PyObject *, PyObject *args) {
   PyObject *model_obj, *cms_obj, *b_obj;
   double dt;
   if (!PyArg_ParseTuple(args, "OOOd", &model_obj, &cms_obj, &b_obj, &dt)) return nullptr;
   try {
-    void *model_ptr = bp::converter::get_lvalue_from_python(
-        model_obj, bp::converter::registered<pinocchio::Model>::converters);
+    const pinocchio::Model *model = model_from(model_obj);
+    if (model == nullptr) return nullptr;
     void *cms_ptr = bp::converter::get_lvalue_from_python(
         cms_obj, bp::converter::registered<ConstraintModels>::converters);
-    if (model_ptr == nullptr || cms_ptr == nullptr) {
+    if (cms_ptr == nullptr) {
       PyErr_Clear();
-      PyErr_SetString(PyExc_TypeError, "make() needs a pinocchio.Model and a StdVec_RigidConstraintModel");
+      PyErr_SetString(PyExc_TypeError, "make() needs a StdVec_RigidConstraintModel");
       return nullptr;
     }
-    const pinocchio::Model &m = *static_cast<const pinocchio::Model *>(model_ptr);
+    const pinocchio::Model &m = *model;
     const ConstraintModels &constraint_models = *static_cast<const ConstraintModels *>(cms_ptr);
-    Py_buffer view;
-    if (PyObject_GetBuffer(b_obj, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) != 0) return nullptr;
-    bool shaped = view.ndim == 2 && view.shape[0] == m.nv && view.format[0] == 'd' && view.format[1] == '\0';
     RowMatrix B;
-    if (shaped) B = Eigen::Map<const RowMatrix>(static_cast<double *>(view.buf), view.shape[0], view.shape[1]);
-    PyBuffer_Release(&view);
-    if (!shaped) {
-      PyErr_SetString(PyExc_ValueError, "B must be a float64 (nv, nu) C-contiguous array");
-      return nullptr;
-    }
+    if (!read_actuation(b_obj, m.nv, B)) return nullptr;
     Node *node = new Node(model_obj, m, constraint_models, B, dt);
     PyObject *capsule = PyCapsule_New(node, Node::kCapsule, destroy<Node>);
     if (capsule == nullptr) delete node;
@@ -334,13 +351,7 @@ void RowsNode::forward(const double *x, const double *u) {
   }
 }
 
-void RowsNode::write_next(double *out) {
-  const auto nq = model->nq, nv = model->nv;
-  dq = dt * v;
-  Eigen::Map<Eigen::VectorXd> q_next(out, nq);
-  pinocchio::integrate(*model, q, dq, q_next);
-  Eigen::Map<Eigen::VectorXd>(out + nq, nv) = v + dt * a;
-}
+void RowsNode::write_next(double *out) { write_euler_step(*model, q, v, a, dt, dq, out); }
 
 // _PointContactRows.forward_derivatives after forward(), then the node's f_x, f_u as Node's.
 void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
@@ -454,14 +465,9 @@ PyObject *make_rows(PyObject *, PyObject *args) {
   if (!PyArg_ParseTuple(args, "OOOOddOd", &model_obj, &fids_obj, &axes_obj, &anchors_obj, &kp, &kd, &b_obj, &dt))
     return nullptr;
   try {
-    void *model_ptr = bp::converter::get_lvalue_from_python(
-        model_obj, bp::converter::registered<pinocchio::Model>::converters);
-    if (model_ptr == nullptr) {
-      PyErr_Clear();
-      PyErr_SetString(PyExc_TypeError, "make_rows() needs a pinocchio.Model");
-      return nullptr;
-    }
-    const pinocchio::Model &m = *static_cast<const pinocchio::Model *>(model_ptr);
+    const pinocchio::Model *model = model_from(model_obj);
+    if (model == nullptr) return nullptr;
+    const pinocchio::Model &m = *model;
     std::vector<long> fids_in, axes_in;
     if (!read_ints(fids_obj, fids_in) || !read_ints(axes_obj, axes_in)) return nullptr;
     std::vector<pinocchio::FrameIndex> fids;
@@ -493,16 +499,8 @@ PyObject *make_rows(PyObject *, PyObject *args) {
       }
       anchors.assign(view.data(), view.data() + 3 * fids.size());
     }
-    Py_buffer view;
-    if (PyObject_GetBuffer(b_obj, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) != 0) return nullptr;
-    bool shaped = view.ndim == 2 && view.shape[0] == m.nv && view.format[0] == 'd' && view.format[1] == '\0';
     RowMatrix B;
-    if (shaped) B = Eigen::Map<const RowMatrix>(static_cast<double *>(view.buf), view.shape[0], view.shape[1]);
-    PyBuffer_Release(&view);
-    if (!shaped) {
-      PyErr_SetString(PyExc_ValueError, "B must be a float64 (nv, nu) C-contiguous array");
-      return nullptr;
-    }
+    if (!read_actuation(b_obj, m.nv, B)) return nullptr;
     auto *node = new RowsNode(model_obj, m, fids, axes, anchors.empty() ? nullptr : anchors.data(), kp, kd, B, dt);
     PyObject *capsule = PyCapsule_New(node, RowsNode::kCapsule, destroy<RowsNode>);
     if (capsule == nullptr) delete node;
@@ -692,14 +690,9 @@ PyObject *closed_loop(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
 // updateFramePlacement a row, Pinocchio's own; False if X is not float64 C-contiguous (the caller loops in Python).
 PyObject *frame_translations(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
   if (nargs != 5) return wrong_output("frame_translations(model, frame_id, X, N, out)");
-  void *model_ptr =
-      bp::converter::get_lvalue_from_python(args[0], bp::converter::registered<pinocchio::Model>::converters);
-  if (model_ptr == nullptr) {
-    PyErr_Clear();
-    PyErr_SetString(PyExc_TypeError, "frame_translations() needs a pinocchio.Model");
-    return nullptr;
-  }
-  const pinocchio::Model &model = *static_cast<const pinocchio::Model *>(model_ptr);
+  const pinocchio::Model *model_ptr = model_from(args[0]);
+  if (model_ptr == nullptr) return nullptr;
+  const pinocchio::Model &model = *model_ptr;
   const long frame = PyLong_AsLong(args[1]);
   const Py_ssize_t N = PyLong_AsSsize_t(args[3]);
   if (PyErr_Occurred()) return nullptr;
@@ -740,15 +733,6 @@ PyObject *frame_translations(PyObject *, PyObject *const *args, Py_ssize_t nargs
 //     of rh_ddp.costs on a floating base; W (ndx, ndx) symmetric).
 // Pinocchio's own difference, integrate and dDifference, row by row without Python between them; False when an
 // array is not float64 C-contiguous of the right size (the caller loops in Python).
-
-const pinocchio::Model *model_from(PyObject *obj) {
-  void *ptr = bp::converter::get_lvalue_from_python(obj, bp::converter::registered<pinocchio::Model>::converters);
-  if (ptr == nullptr) {
-    PyErr_Clear();
-    PyErr_SetString(PyExc_TypeError, "expected a pinocchio.Model");
-  }
-  return static_cast<const pinocchio::Model *>(ptr);
-}
 
 Py_ssize_t count_from(PyObject *obj) {
   const Py_ssize_t n = PyLong_AsSsize_t(obj);
