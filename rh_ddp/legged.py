@@ -1116,7 +1116,6 @@ class ContactDynamics(DynamicsModel):
         if state is not self.state and not (isinstance(state, MultibodyState) and
                                             (state.model is self.model or state.model == self.model)):
             return False
-        kappas = None if kappas is None or step == 0.0 else kappas
         return self._node.closed_loop(X, U, lo, hi, policy.xs, policy.us, policy.Ks, kappas, step, bounds)
 
     def jacobians(self, x, u):
