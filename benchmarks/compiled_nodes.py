@@ -15,12 +15,12 @@ repeated batches (``contact_nodes._per_call_us``): ``step`` alone and ``step`` +
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 
 from .contact_nodes import _per_call_us
 from .crocoddyl_nodes import TARGET, _cases, _crocoddyl_node
+from .report import report
 
 
 def _times(mode, x, u, batch, repeats) -> tuple[float, float]:
@@ -99,11 +99,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
     results = compiled_node_benchmark(args.batch, args.repeats, crocoddyl=not args.no_crocoddyl)
-    print(format_table(results))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
-    return 0
+    return report(format_table(results), results, args.json)
 
 
 if __name__ == "__main__":

@@ -13,11 +13,12 @@ contacts, the same class with its rows chosen at each call) and Solo12 on four f
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
 import pinocchio as pin
+
+from .report import report
 
 
 def _cases():
@@ -67,12 +68,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
     results = contact_node_benchmark(args.batch, args.repeats)
-    for name, r in results.items():
-        print(f"{name:48s} step {r['step_us']:8.1f} µs   step + jacobians {r['step_jacobians_us']:8.1f} µs")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
-    return 0
+    table = "\n".join(f"{name:48s} step {r['step_us']:8.1f} µs   step + jacobians {r['step_jacobians_us']:8.1f} µs"
+                      for name, r in results.items())
+    return report(table, results, args.json)
 
 
 if __name__ == "__main__":

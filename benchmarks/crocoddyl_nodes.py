@@ -25,12 +25,12 @@ joints, the two sliders of the hip too), where rh-ddp selects the two hip joints
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 import pinocchio as pin
 
 from .contact_nodes import _per_call_us  # the same timing: the fastest of repeated batches
+from .report import report
 
 TARGET = 1.5
 
@@ -140,12 +140,9 @@ def main(argv=None) -> int:
     results = crocoddyl_node_benchmark(args.batch, args.repeats)
     from rh_ddp import compiled
 
-    print(f"rh-ddp: {compiled.status()}; Pinocchio {pin.__version__}")  # which path the rh step columns are
-    print(format_table(results))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
-    return 0
+    # which path the rh step columns are
+    return report(f"rh-ddp: {compiled.status()}; Pinocchio {pin.__version__}\n{format_table(results)}", results,
+                  args.json)
 
 
 if __name__ == "__main__":

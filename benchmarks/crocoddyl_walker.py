@@ -50,7 +50,6 @@ Where the two problems differ (not the same optimum, the same structure and size
 from __future__ import annotations
 
 import argparse
-import json
 import time
 import xml.etree.ElementTree as ET
 
@@ -59,6 +58,7 @@ import pinocchio as pin
 
 from rh_ddp import SolverOptions, compiled, solve
 
+from .report import report
 from .timing import interleaved_medians, paired_ratio_median
 
 TARGET = 2.0
@@ -198,14 +198,13 @@ class CrocoddylWalker:
 
         self.problem, self.facts = crocoddyl_walker_problem(problem)
         self.solver = crocoddyl.SolverDDP(self.problem)
-        self.solver.th_stop = 1e-300  # (it must be > 0) never "converged": exactly `iterations` iterations
         self.us0 = [np.zeros(model.nu) for model in self.problem.runningModels]
         self.xs0 = self.problem.rollout(self.us0)
         self.iterations = iterations
         self.cost0 = float(self.problem.calc(self.xs0, self.us0))
 
     def solve(self):
-        self.solver.th_stop = 1e-300
+        self.solver.th_stop = 1e-300  # (it must be > 0) never "converged": exactly `iterations` iterations
         self.solver.solve(self.xs0, self.us0, self.iterations, True)
         return int(self.solver.iter), float(self.solver.cost)
 
@@ -335,11 +334,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
     results = crocoddyl_walker_benchmark(args.repeats, args.iterations)
-    print(format_table(results))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
-    return 0
+    return report(format_table(results), results, args.json)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ import sys
 import tempfile
 import time
 
+from .report import report
+
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TARGET = 5.0
 
@@ -40,18 +42,8 @@ def _run(checkout: str, scenario: str, env_extra: dict) -> tuple[float, dict]:
 
 
 def _worst_costs(summary: dict) -> dict:
-    """{method: worst cost} from a demo's JSON summary."""
-    found = {}
-
-    def walk(node, path):
-        if isinstance(node, dict):
-            for key, value in node.items():
-                walk(value, path + (key,))
-        elif path and path[-1] == "worst_cost" and isinstance(node, (int, float)):
-            found["/".join(path[:-1])] = float(node)
-
-    walk(summary, ())
-    return found
+    """{method: worst cost} from a demo's JSON summary (its ``results``)."""
+    return {method: float(r["worst_cost"]) for method, r in summary["results"].items()}
 
 
 def _same(a: dict, b: dict, rtol: float = 1e-6) -> bool:
@@ -120,11 +112,7 @@ def main(argv=None) -> int:
     if args.before is not None and not os.path.isdir(os.path.join(args.before, "rh_ddp")):
         ap.error(f"--before {args.before!r} is not a checkout of rh-ddp (no rh_ddp folder in it)")
     results = walker_demos_benchmark(args.before, env, args.scenarios, args.pairs)
-    print(format_table(results))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
-    return 0
+    return report(format_table(results), results, args.json)
 
 
 if __name__ == "__main__":
