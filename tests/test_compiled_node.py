@@ -124,18 +124,23 @@ def test_the_compiled_node_is_in_use_in_ci():
     assert compiled.available(), compiled.status()
 
 
+def _assert_paths_agree(fast, slow, model, q0, name):
+    """The same steps and Jacobians from both paths at states around q0."""
+    for x, u in _points(model, q0, fast.nu):
+        y_fast, y_slow = fast.step(x, u), slow.step(x, u)
+        assert _close(y_fast, y_slow), name
+        (fx, fu), (Fx, Fu) = fast.jacobians(x, u), slow.jacobians(x, u)
+        assert fx.shape == Fx.shape and fu.shape == Fu.shape, name
+        assert _close(fx, Fx) and _close(fu, Fu), name
+        # the node keeps no state between calls that changes a result: the same call again, the same numbers
+        assert np.array_equal(fast.step(x, u), y_fast) and np.array_equal(fast.jacobians(x, u)[0], fx), name
+
+
 @needs_compiled
 def test_compiled_and_python_paths_agree(solo, talos, monkeypatch):
     for name, model, kwargs, q0 in _modes(solo, talos):
         fast, slow = _both(model, kwargs, monkeypatch)
-        for x, u in _points(model, q0, fast.nu):
-            y_fast, y_slow = fast.step(x, u), slow.step(x, u)
-            assert _close(y_fast, y_slow), name
-            (fx, fu), (Fx, Fu) = fast.jacobians(x, u), slow.jacobians(x, u)
-            assert fx.shape == Fx.shape and fu.shape == Fu.shape, name
-            assert _close(fx, Fx) and _close(fu, Fu), name
-            # the node keeps no state between calls that changes a result: the same call again, the same numbers
-            assert np.array_equal(fast.step(x, u), y_fast) and np.array_equal(fast.jacobians(x, u)[0], fx), name
+        _assert_paths_agree(fast, slow, model, q0, name)
 
 
 @needs_compiled
@@ -145,13 +150,7 @@ def test_compiled_and_python_planar_paths_agree(planar_walker, floating_walker, 
     for name, model, kwargs, q0 in _planar_modes(planar_walker, floating_walker):
         fast, slow = _both(model, kwargs, monkeypatch)
         assert isinstance(fast._node, compiled.RowsNode) and not fast._rows.adaptive, name
-        for x, u in _points(model, q0, fast.nu):
-            y_fast, y_slow = fast.step(x, u), slow.step(x, u)
-            assert _close(y_fast, y_slow), name
-            (fx, fu), (Fx, Fu) = fast.jacobians(x, u), slow.jacobians(x, u)
-            assert fx.shape == Fx.shape and fu.shape == Fu.shape, name
-            assert _close(fx, Fx) and _close(fu, Fu), name
-            assert np.array_equal(fast.step(x, u), y_fast) and np.array_equal(fast.jacobians(x, u)[0], fx), name
+        _assert_paths_agree(fast, slow, model, q0, name)
     fast = walker.stance_mode(anchor=(0.03, -0.01))
     with monkeypatch.context() as m:
         m.setattr(compiled, "_MODULE", None)

@@ -138,10 +138,10 @@ def test_reference_loader_reports_missing_unparsable_and_incomplete_urdf(tmp_pat
 
 # -- derivatives against finite differences -----------------------------------------------------------------
 
-def test_stance_jacobians_match_central_differences(stance):
-    rng = np.random.default_rng(11)
+def _assert_jacobians_match_central_differences(stance, seed: int, points: int):
+    rng = np.random.default_rng(seed)
     numdiff = NumDiffDynamics(stance, h=FD_STEP)
-    for _ in range(6):
+    for _ in range(points):
         x = random_state(rng)
         u = rng.normal(scale=5.0, size=2)
         f_x, f_u = stance.jacobians(x, u)
@@ -151,21 +151,17 @@ def test_stance_jacobians_match_central_differences(stance):
         assert relative_error(f_u, f_u_fd) <= DERIVATIVE_TOL
 
 
+def test_stance_jacobians_match_central_differences(stance):
+    _assert_jacobians_match_central_differences(stance, 11, 6)
+
+
 @pytest.mark.parametrize("anchor", [(0.03, -0.01), None])
 def test_stance_mode_jacobians_match_central_differences_on_both_paths(anchor, contact_path):
     """The product's stance mode, anchored away from the foot and at velocity level, on the compiled node and on
     the Python path (the ``stance`` fixture above is built once, on whichever path is in use)."""
     stance = walker.stance_mode(anchor=anchor)
     assert (stance._node is not None) == (contact_path == "compiled")
-    rng = np.random.default_rng(13)
-    numdiff = NumDiffDynamics(stance, h=FD_STEP)
-    for _ in range(4):
-        x = random_state(rng)
-        u = rng.normal(scale=5.0, size=2)
-        f_x, f_u = stance.jacobians(x, u)
-        f_x_fd, f_u_fd = numdiff.jacobians(x, u)
-        assert relative_error(f_x, f_x_fd) <= DERIVATIVE_TOL
-        assert relative_error(f_u, f_u_fd) <= DERIVATIVE_TOL
+    _assert_jacobians_match_central_differences(stance, 13, 4)
 
 
 def test_reset_jacobians_match_central_differences(impact):
