@@ -5,8 +5,8 @@ crocoddyl 3.2.1 beside pin 4.0.0; with rh-ddp's compiled node built against that
    Crocoddyl's ``SolverDDP`` on Crocoddyl's own equivalent problem, built from the same URDF with its compiled
    models (``crocoddyl_walker_problem``), the target rh-ddp ≤ 2.0 × Crocoddyl. Both start from zero torques and
    run the same fixed number of iterations (rh-ddp's converged count by default; Crocoddyl with ``th_stop`` =
-   1e-300, it must be positive, so that it runs exactly that many), ``nthreads = 1``; per iteration = wall time of the solve / iterations,
-   medians of interleaved repeats (:func:`benchmarks.timing.interleaved_medians`). rh-ddp's solve includes its
+   1e-300, it must be positive, so that it runs exactly that many), ``nthreads = 1``; per iteration = wall time
+   of the solve / iterations, medians of interleaved repeats (:func:`benchmarks.timing.interleaved_medians`). rh-ddp's solve includes its
    warm-start rollout; Crocoddyl's is handed the rollout of the warm start.
 2. RH-DDP per iteration against HS-DDP per iteration (both rh-ddp, the same walker task with D = [−0.2, 0.2]²,
    v = 4 vertices, and with D = {0}), the target (1 + v/2)×. Per iteration as wall / iterations (HS-DDP's 3

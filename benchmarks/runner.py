@@ -224,13 +224,15 @@ def table(results: dict) -> str:
     wk = results.get("walker", {})
     if wk.get("status") == "ok":
         h, q = wk["hs_ddp"], wk["rh_vs_hs"]
+        node = "compiled" if wk["compiled_in_use"] else "Python"
+        met_h, met_q = ("yes" if h["met"] else "no"), ("yes" if q["met"] else "no")
         lines.append(f"| walker HS-DDP, per iteration (n = {wk['n']}, {wk['fixed_iterations']} it. each; Crocoddyl's "
-                     f"own contact and impulse models; rh-ddp node {'compiled' if wk['compiled_in_use'] else 'Python'}) "
+                     f"own contact and impulse models; rh-ddp node {node}) "
                      f"| {_ms(h['rh_ddp_per_iteration_s'])} | {_ms(h['crocoddyl_per_iteration_s'])} | "
-                     f"{h['ratio']:.2f} | {h['paired_ratio']:.2f} | ≤ {h['target']:g} | {'yes' if h['met'] else 'no'} |")
-        lines.append(f"| walker RH-DDP per iteration against HS-DDP's (v = {q['vertices']}, both converged; rh-ddp both) "
-                     f"| {_ms(q['rh_per_iteration_s'])} | {_ms(q['hs_per_iteration_s'])} (HS) | {q['ratio']:.2f} | – | "
-                     f"≤ {q['target']:g} | {'yes' if q['met'] else 'no'} |")
+                     f"{h['ratio']:.2f} | {h['paired_ratio']:.2f} | ≤ {h['target']:g} | {met_h} |")
+        lines.append(f"| walker RH-DDP per iteration against HS-DDP's (v = {q['vertices']}, both converged; "
+                     f"rh-ddp both) | {_ms(q['rh_per_iteration_s'])} | {_ms(q['hs_per_iteration_s'])} (HS) | "
+                     f"{q['ratio']:.2f} | – | ≤ {q['target']:g} | {met_q} |")
     else:
         lines.append(f"| walker HS-DDP, per iteration | – | – | – | – | ≤ 2.0 | skipped: {wk.get('reason', 'not run')} |")
     out = [f"load average (1, 5, 15 min) before / after: {results['load_average_before']} / "

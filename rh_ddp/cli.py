@@ -143,7 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "steps from there, each heel strike with its own disturbance")
     wk.add_argument("--steps", type=_step_count, default=None, metavar="K",
                     help="with --scenario steps: the number of steps (uncertain heel strikes), K >= 2 (default 2); "
-                         "the closed loop is evaluated on 3^(2K) points (K = 2 takes some 25 s with the compiled contact node)")
+                         "the closed loop is evaluated on 3^(2K) points (K = 2 takes some 25 s with the compiled "
+                         "contact node)")
     wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     wk.add_argument("--u-max", type=_positive_float, default=None, metavar="U",
                     help="torque limit |u_j| <= U N·m on both joints for both methods (Box-DDP; paper and swing)")

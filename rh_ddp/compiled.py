@@ -80,11 +80,12 @@ class ContactNode:
     """
 
     def __init__(self, module, model: pin.Model, constraint_models, B: np.ndarray, dt: float):
-        self._bind(module, "")
+        self._bind(module, "", model, B)
         self._node = module.make(model, constraint_models, np.ascontiguousarray(B, dtype=float), float(dt))
-        self.nx, self.ndx, self.nu = model.nq + model.nv, 2 * model.nv, B.shape[1]
 
-    def _bind(self, module, prefix: str):
+    def _bind(self, module, prefix: str, model: pin.Model, B: np.ndarray):
+        """The node kind's entry points (``prefix``: "" or "rows_") and the mode's dimensions."""
+        self.nx, self.ndx, self.nu = model.nq + model.nv, 2 * model.nv, B.shape[1]
         self._step, self._jacobians = getattr(module, prefix + "step"), getattr(module, prefix + "jacobians")
         # an older build in place may lack the segment-wise calls: the Python loops then serve
         self._jacobians_along = getattr(module, prefix + "jacobians_along", None)
@@ -125,12 +126,11 @@ class RowsNode(ContactNode):
 
     def __init__(self, module, model: pin.Model, frame_ids, axes, anchors, Kp: float, Kd: float, B: np.ndarray,
                  dt: float):
-        self._bind(module, "rows_")
+        self._bind(module, "rows_", model, B)
         # a fresh writable copy: the module reads the anchors through a writable buffer (an (n, 3) array)
         anchors = None if anchors is None else np.array(anchors, dtype=float).reshape(len(frame_ids), 3)
         self._node = module.make_rows(model, [int(f) for f in frame_ids], [int(a) for a in axes], anchors,
                                       float(Kp), float(Kd), np.ascontiguousarray(B, dtype=float), float(dt))
-        self.nx, self.ndx, self.nu = model.nq + model.nv, 2 * model.nv, B.shape[1]
 
 
 def rows_node(model: pin.Model, frame_ids, axes, anchors, Kp: float, Kd: float, B: np.ndarray,

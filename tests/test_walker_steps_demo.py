@@ -1,8 +1,9 @@
 """``rh-ddp demo walker --scenario steps [--steps K]`` (issue 14): the flag's validation, that K reaches the
 problem and the solves, and that the report holds what the solves, the closed loop and the bound computed, on the
 3^(2K) grid that holds every combination of vertices. The real plans (the README's numbers, 25 s with the
-compiled contact node) are checked once, at the end; elsewhere the solves stop at once (``max_iter=0``: each returns its warm start's rollout) and the per-leaf bound, a
-separate 2 × 4^K HS-DDP solves, is a recorder (``vertex_optimal_costs`` itself is tests/test_mutants_lower_bound.py's)."""
+compiled contact node) are checked once, at the end; elsewhere the solves stop at once (``max_iter=0``: each
+returns its warm start's rollout) and the per-leaf bound, a separate 2 × 4^K HS-DDP solves, is a recorder
+(``vertex_optimal_costs`` itself is tests/test_mutants_lower_bound.py's)."""
 
 import itertools
 import json
