@@ -265,6 +265,14 @@ def test_simplex_qp_equals_enumeration(seed):
     assert c @ lam - 0.5 * lam @ M @ lam == pytest.approx(best, rel=1e-9, abs=1e-9 * (1 + np.abs(c).max()))
 
 
+def test_simplex_qp_answers_the_worst_leaf_where_the_curvature_overflowed():
+    """A leaf astronomically far off (a warm start that breaks a limit by orders of magnitude) can overflow
+    M = GᵀH⁻¹G; the QP then has no answer, and the active set used to drop every leaf and fail on an empty index."""
+    M = np.array([[np.inf, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, np.nan]])
+    np.testing.assert_array_equal(simplex_qp(M, np.array([1.0, 5.0, 2.0])), [0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(simplex_qp(np.eye(2), np.array([np.nan, -1.0])), [0.0, 1.0])
+
+
 def test_the_tree_of_a_problem():
     tree = ScenarioTree(_walk(((-0.2, 0.4), None, (-0.2, 0.2)), n=50, steps=(12, 27, 38)))
     assert tree.junctions == [12, 38] and tree.sizes == [2, 2] and tree.num_leaves == 4
