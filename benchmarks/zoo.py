@@ -9,7 +9,8 @@ RH-DDP's worst case and nominal cost against HS-DDP's (the trade-off), each meth
 bound, and the wall time of the whole plan. A config that is refused or raises is a row with its error, and the
 run goes on. ``--grid N`` evaluates every config on an N x N grid instead of its own (the zoo's configs say 11,
 as the Solo12 example; the whole zoo takes about a minute and a half on two cores); ``--only PATTERN`` keeps the
-configs whose file name contains it; ``--json FILE`` writes every report (or error) as well; ``--robust-model lse`` plans RH-DDP with the paper's
+configs whose file name contains it; ``--json FILE`` writes every report (or error) as well. A second table gives
+each method's worst use of every limit in force over the points its verification tried; ``--robust-model lse`` plans RH-DDP with the paper's
 log-sum-exp instead of the configs' default (README, "Why RH-DDP's line search stops").
 """
 
@@ -150,6 +151,37 @@ def format_table(rows: list[dict], total_s: float, grid: int | None) -> str:
     return "\n".join(lines)
 
 
+#: The limits table's columns: {report field: (title, format)}, each the worst value over every point the
+#: verification over D tried (``results.<method>.limits``); "—" where the limit is not in force.
+LIMITS = {"max_torque_ratio": ("|u|/lim", ".3g"), "max_joint_speed_ratio": ("|v|/lim", ".3g"),
+          "min_normal_force": ("min f_n [N]", ".3g"), "max_friction_ratio": ("|f_t|/μf_n", ".3g"),
+          "max_touchdown_speed": ("td [m/s]", ".2f")}
+
+
+def format_limits_table(rows: list[dict]) -> str:
+    """One row per config: each method's worst use of every limit over the points its verification tried, and
+    how many points that was."""
+    head = [f"{'robot':<18}", f"{'task':<7}"]
+    for _, short in METHODS:
+        head += [f"{short + ' ' + title:>{max(len(short + ' ' + title), 9)}}" for title, _ in LIMITS.values()]
+        head.append(f"{short + ' points':>9}")
+    lines = ["  ".join(head), "-" * len("  ".join(head))]
+    for row in rows:
+        if "error" in row:
+            continue
+        cells = [f"{row['robot']:<18}", f"{row['task']:<7}"]
+        for method, short in METHODS:
+            r = row["report"]["results"][method]
+            limits, in_force = r.get("limits", {}), r.get("limits", {}).get("limits_in_force", [])
+            for (name, (title, spec)), width in zip(LIMITS.items(), (len(h) for h in head[len(cells):])):
+                value = limits.get(name)
+                text = "—" if value is None or name not in in_force else format(value, spec)
+                cells.append(f"{text:>{width}}")
+            cells.append(f"{r.get('verified_worst', {}).get('points_tried', '—')!s:>9}")
+        lines.append("  ".join(cells))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.zoo", description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", help="plan only the configs whose file name contains PATTERN")
@@ -182,6 +214,9 @@ def main(argv=None) -> int:
                   file=sys.stderr, flush=True)
     total = time.perf_counter() - t0
     print(format_table(rows, total, args.grid))
+    print("\nThe limits, each method's worst over every point its verification over D tried (the statuses above "
+          "judge them):\n")
+    print(format_limits_table(rows))
     if args.json:
         for row in rows:  # the result files were temporary
             row.get("report", {}).pop("out", None)

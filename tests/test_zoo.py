@@ -91,3 +91,20 @@ def test_a_refused_config_is_a_row_not_a_crash(tmp_path):
     row = zoo.plan_one(bad, None, tmp_path)
     assert row["robot"] == "solo12_bad" and row["task"] == "—" and "solo13" in row["error"]  # (not a zoo file)
     assert "error: " in zoo.format_row(row)
+
+
+def test_the_limits_table_shows_each_methods_worst_of_every_limit_in_force():
+    """A row per config with each method's limits as the report gives them (its verified worst over every point
+    tried), "—" for a limit not in force, and a refused config left out."""
+    def result(friction, speed, in_force):
+        return {"limits": {"max_torque_ratio": 0.5, "max_joint_speed_ratio": speed, "min_normal_force": -0.0418,
+                           "max_friction_ratio": friction, "max_touchdown_speed": 1.9, "limits_in_force": in_force},
+                "verified_worst": {"points_tried": 245}}
+
+    every = list(zoo.LIMITS)
+    report = {"results": {"hs-ddp": result(348.08, 0.54, every),
+                          "rh-ddp": result(0.98, 0.55, [n for n in every if n != "max_joint_speed_ratio"])}}
+    rows = [{"robot": "solo12", "task": "trot", "report": report}, {"robot": "bad", "task": "—", "error": "no"}]
+    lines = zoo.format_limits_table(rows).splitlines()
+    assert len(lines) == 3 and lines[2].split() == ["solo12", "trot", "0.5", "0.54", "-0.0418", "348", "1.90", "245",
+                                                    "0.5", "—", "-0.0418", "0.98", "1.90", "245"]
