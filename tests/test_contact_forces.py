@@ -117,22 +117,24 @@ def test_the_penalty_cost_matches_central_differences_and_vanishes_where_the_lim
     normal = f[:, 1] if mode.contact_type == "planar_xz" else f[:, 2]
     # a minimum between the contacts' normal forces (and a tight cone): some rows violated, others not
     cost = ContactForcePenalty(base, mode, ContactForceLimits(friction=0.3, min_normal_force=float(np.median(normal))))
-    g = cost.margins(x, u)
-    assert np.any(g < 0) and np.any(g > 0), "the case must violate some limits and hold others"
+    z = cost.scaled_margins(x, u)
+    assert np.any(z < 0) and np.any(z > 0), "the case must violate some limits and hold others"
     l_x, l_u, l_xx, l_uu, l_ux = cost.derivatives(x[None], u[None])
     n_x, n_u = NumDiffRunningCost(cost).derivatives(x[None], u[None])[:2]
     assert rel_err(l_x[0], n_x[0]) < 1e-4 and rel_err(l_u[0], n_u[0]) < 1e-4  # a scalar of ~1e4 differenced
-    # Gauss-Newton: the base's Hessians plus 2 W / s^2 G_a' G_a over the violated rows, G from differences of g
+    # Gauss-Newton: the base's Hessians plus G' diag(φ'') G over the rows (2 W on the violated rows within the
+    # quadratic range, 0 elsewhere), G from differences of z
     b_x, b_u, b_xx, b_uu, b_ux = base.derivatives(x[None], u[None])
-    active = g < 0
-    G_x = np.stack([(cost.margins(state.integrate(x, H * e), u) - cost.margins(state.integrate(x, -H * e), u))
-                                / (2 * H) for e in np.eye(state.ndx)], axis=1)[active]
-    G_u = np.stack([(cost.margins(x, u + H * e) - cost.margins(x, u - H * e)) / (2 * H)
-                    for e in np.eye(mode.nu)], axis=1)[active]
-    w = 2 * cost.weight / cost.scale ** 2
-    assert rel_err(l_xx[0], b_xx[0] + w * G_x.T @ G_x) < 1e-5
-    assert rel_err(l_uu[0], b_uu[0] + w * G_u.T @ G_u) < 1e-5
-    assert rel_err(l_ux[0], b_ux[0] + w * G_u.T @ G_x) < 1e-5
+    d2 = cost.row_cost(z)[2]
+    assert np.any(d2 > 0)
+    G_x = np.stack([(cost.scaled_margins(state.integrate(x, H * e), u)
+                     - cost.scaled_margins(state.integrate(x, -H * e), u)) / (2 * H) for e in np.eye(state.ndx)],
+                   axis=1)
+    G_u = np.stack([(cost.scaled_margins(x, u + H * e) - cost.scaled_margins(x, u - H * e)) / (2 * H)
+                    for e in np.eye(mode.nu)], axis=1)
+    assert rel_err(l_xx[0], b_xx[0] + G_x.T @ (d2[:, None] * G_x)) < 1e-5
+    assert rel_err(l_uu[0], b_uu[0] + G_u.T @ (d2[:, None] * G_u)) < 1e-5
+    assert rel_err(l_ux[0], b_ux[0] + G_u.T @ (d2[:, None] * G_x)) < 1e-5
     # at rest on its contacts with the static torques every force pushes well inside the cone: no penalty at all
     q0 = x[:mode.model.nq]
     rest = np.concatenate([q0, np.zeros(mode.model.nv)])
@@ -142,6 +144,43 @@ def test_the_penalty_cost_matches_central_differences_and_vanishes_where_the_lim
         resting = ContactForcePenalty(base, held, ContactForceLimits(friction=0.7, min_normal_force=1.0))
         assert np.all(resting.margins(rest, tau) > 0)
         assert resting.value(rest, tau) == base.value(rest, tau)
+
+
+def test_the_penalty_holds_the_normal_force_a_margin_above_its_limit():
+    """The normal row is f_n − f_min − η s (η = CONTACT_NORMAL_MARGIN): a foot the plan unloads ends at or above
+    f_min, not a residual below it; the barrier (HS-DDP's, from inside) keeps no margin of its own."""
+    from rh_ddp.legged import CONTACT_NORMAL_MARGIN
+
+    mode, x, u = _solo(True)
+    base = ManifoldRunningCost(MultibodyState(mode.model), np.eye(36), np.eye(12), x)
+    limits = ContactForceLimits(friction=0.5, min_normal_force=1.0)
+    penalty, barrier = ContactForcePenalty(base, mode, limits), ContactForceBarrier(base, mode, limits)
+    s = penalty.scale
+    f = np.tile([0.0, 0.0, 1.0 + 0.5 * CONTACT_NORMAL_MARGIN * s], len(mode.contact_frames))
+    rows = penalty.C @ f + penalty.c
+    np.testing.assert_allclose(rows[0::5], -0.5 * CONTACT_NORMAL_MARGIN * s)  # within the margin: priced
+    np.testing.assert_allclose((barrier.C @ f + barrier.c)[0::5], 0.5 * CONTACT_NORMAL_MARGIN * s)
+    assert penalty.limits == limits  # what the plan is judged by is the limit itself
+    with pytest.raises(ShapeError, match="normal margin"):
+        ContactForcePenalty(base, mode, limits, normal_margin=1.0)
+
+
+def test_the_penalty_is_quadratic_near_its_limits_and_linear_far_beyond():
+    """φ = W min(0, z)² down to z = −h, then its tangent: value and slope continuous at −h (central differences of φ
+    itself), zero where the limits hold, a bounded slope however far a warm start breaks them."""
+    from rh_ddp.legged.force_limits import PENALTY_QUADRATIC_RANGE as h
+
+    mode, x, u = _solo(True)
+    base = ManifoldRunningCost(MultibodyState(mode.model), np.eye(36), np.eye(12), x)
+    cost = ContactForcePenalty(base, mode, ContactForceLimits(), weight=3.0)
+    z = np.array([-50.0, -h - 0.3, -h - 1e-6, -h + 1e-6, -0.4, -1e-3, 0.0, 0.2])
+    phi, d1, d2 = cost.row_cost(z)
+    eps = 1e-7
+    np.testing.assert_allclose(d1, (cost.row_cost(z + eps)[0] - cost.row_cost(z - eps)[0]) / (2 * eps), rtol=1e-6,
+                               atol=1e-6)
+    np.testing.assert_allclose(phi[[2, 3]], 3.0 * h * h, rtol=1e-5)
+    np.testing.assert_allclose(phi[4], 3.0 * 0.16) and np.testing.assert_array_equal(phi[6:], 0.0)
+    assert np.all(d1[:2] == -6.0 * h) and np.all(d2[:3] == 0.0) and np.all(d2[3:6] == 6.0)
 
 
 def test_the_relaxed_barrier_is_twice_differentiable_convex_and_finite_through_its_relaxation():
@@ -178,7 +217,7 @@ def test_the_barrier_cost_matches_central_differences_and_is_active_where_the_li
     f = mode.contact_force_derivatives(x, u)[0]
     normal = f[:, 1] if mode.contact_type == "planar_xz" else f[:, 2]
     cost = ContactForceBarrier(base, mode, ContactForceLimits(friction=0.3, min_normal_force=float(np.median(normal))))
-    z = cost.margins(x, u) / cost.scale
+    z = cost.scaled_margins(x, u)
     assert np.any(z <= cost.relaxation) and np.any(z > cost.relaxation), "rows on both branches"
     l_x, l_u, l_xx, l_uu, l_ux = cost.derivatives(x[None], u[None])
     n_x, n_u = NumDiffRunningCost(cost).derivatives(x[None], u[None])[:2]
@@ -272,8 +311,8 @@ def test_a_plan_holding_the_forces_solves_hs_ddp_without_them_first(monkeypatch)
 def test_the_limits_example_holds_the_forces_in_the_rollout_of_every_vertex():
     """examples/solo12_landing_limits.toml is the landing with [limits] (2.5 N·m, μ = 0.7, the forces held). The
     forces' penalty is part of every vertex's cost: on the same rollouts (a policy under each vertex of D)
-    the held problem's cost at vertex i is the landing's plus exactly W Σ_k |min(0, g(f(x_ik, u_ik)))|² / s² over
-    that vertex's own stance nodes, so the worst case the robust solve lowers counts a pull or a slip on any
+    the held problem's cost at vertex i is the landing's plus exactly W Σ_k |min(0, z(f(x_ik, u_ik)))|² over
+    that vertex's own stance nodes (z the penalty's scaled rows), so the worst case the robust solve lowers counts a pull or a slip on any
     vertex's rollout, not only on the worst or the nominal one; and the penalty binds on some of them."""
     from pathlib import Path
 
@@ -308,11 +347,25 @@ def test_the_limits_example_holds_the_forces_in_the_rollout_of_every_vertex():
             if isinstance(cost, ContactForcePenalty):
                 assert cost.limits == ContactForceLimits(friction=0.2, min_normal_force=0.0)
                 for k in range(seg.lo, seg.hi):
-                    g = cost.margins(xs[k], us[k])
-                    total += cost.weight * np.sum(np.minimum(g, 0.0) ** 2) / cost.scale ** 2
+                    v = -np.minimum(_penalised_rows(cost, xs[k], us[k]), 0.0)  # each row's violation
+                    total += cost.weight * np.sum(np.where(v > 1.0, 2.0 * v - 1.0, v * v))  # (Huber beyond 1)
         penalties.append(total)
     np.testing.assert_allclose(with_forces.costs - without.costs, penalties, rtol=1e-9, atol=1e-12)
     assert max(penalties) > 0 and len(penalties) == 4
+
+
+def _penalised_rows(cost, x, u):
+    """The penalty's rows at (x, u) for point feet, written out from the class docstring, in units of the robot's
+    weight s: f_n − f_min − η s, and each face of the pyramid of (1 − ε) μ, μ' f_n ± f_t,i (μ' = (1 − ε) μ / √2)."""
+    from rh_ddp.legged import CONTACT_FORCE_MARGIN, CONTACT_NORMAL_MARGIN
+
+    s, limits = cost.scale, cost.limits
+    mu = (1.0 - CONTACT_FORCE_MARGIN) * limits.friction / math.sqrt(2.0)
+    rows = []
+    for f in cost.mode.cone_axes_forces(x, u).reshape(-1, 3):
+        rows += [f[2] - limits.min_normal_force - CONTACT_NORMAL_MARGIN * s]
+        rows += [mu * f[2] + sign * f[axis] for axis in (0, 1) for sign in (-1.0, 1.0)]
+    return np.array(rows) / s
 
 
 @pytest.mark.slow

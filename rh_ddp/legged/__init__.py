@@ -41,7 +41,8 @@ from .disturbances import DisturbanceFunction, Relabelling, VelocityDisturbance,
 from .dynamics import ContactDynamics
 from .falls import base_tilt, fall_rule, frame_heights
 from .force_limits import (CONTACT_FORCE_BARRIER_RELAXATION, CONTACT_FORCE_BARRIER_WEIGHT, CONTACT_FORCE_MARGIN,
-                           CONTACT_FORCE_WEIGHT, ContactForceBarrier, ContactForcePenalty, with_contact_force_limits)
+                           CONTACT_FORCE_WEIGHT, CONTACT_NORMAL_MARGIN, ContactForceBarrier,
+                           ContactForcePenalty, with_contact_force_limits)
 from .impact import ContactHeightConstraint, ImpactReset
 from .inertias import check_inertias
 from .model import (LOCAL, LWA, actuation_matrix, as_pin_model, frame_id, frame_positions, has_free_flyer,
@@ -52,9 +53,9 @@ from .statics import static_torque_ratio, static_torques
 from .tasks import lift_to_touchdown, pd_warm_start, raise_frames, stable_pd_gains, zero_torque_motion
 
 __all__ = ["BAUMGARTE_OMEGA", "CONTACT_FORCE_BARRIER_RELAXATION", "CONTACT_FORCE_BARRIER_WEIGHT",
-           "CONTACT_FORCE_MARGIN", "CONTACT_FORCE_WEIGHT", "CONTACT_ROWS", "ContactDynamics", "ContactForceBarrier",
-           "ContactForceLimits", "ContactForcePenalty", "ContactHeightConstraint", "DEFAULT_INTEGRATOR",
-           "DisturbanceFunction", "FrameTranslationTerm", "Impact", "ImpactReset", "LOCAL", "LWA",
+           "CONTACT_FORCE_MARGIN", "CONTACT_FORCE_WEIGHT", "CONTACT_NORMAL_MARGIN", "CONTACT_ROWS", "ContactDynamics",
+           "ContactForceBarrier", "ContactForceLimits", "ContactForcePenalty", "ContactHeightConstraint",
+           "DEFAULT_INTEGRATOR", "DisturbanceFunction", "FrameTranslationTerm", "Impact", "ImpactReset", "LOCAL", "LWA",
            "ManifoldRunningCost", "ManifoldTerminalCost", "MultibodyState", "NAME_SUFFIXES", "PLANAR_XZ",
            "Relabelling", "RobotModel", "VENDOR_PREFIXES", "VelocityDisturbance", "actuation_matrix", "as_pin_model",
            "base_tilt", "check_inertias", "contact_cone_rows", "fall_rule", "frame_heights", "frame_id",

@@ -21,49 +21,73 @@ if TYPE_CHECKING:
 
 
 #: The weight W of :class:`ContactForcePenalty`: a violation of 1 % of the robot's weight at one node costs W·1e-4.
-#: (1e3 let the Solo12 landing's RH-DDP plan slip at a vertex, 1.19 times its friction cone, for the same worst
-#: cost: an exterior penalty holds a limit only as well as its weight outprices what breaking it buys.)
+#: (1e3 let the Solo12 landing's RH-DDP plan slip at a
+#: vertex, 1.19 times its friction cone, for the same worst cost: an exterior penalty holds a limit only as well as
+#: its weight outprices what breaking it buys.)
 CONTACT_FORCE_WEIGHT = 1e4
 #: ε of :class:`ContactForcePenalty`: the penalty holds the friction pyramid of (1 − ε) μ, so that the plan ends
 #: inside the cone of μ itself (an exterior penalty's minimum lies a little outside the limit it prices).
 CONTACT_FORCE_MARGIN = 0.02
+#: The same for the normal force: the penalty holds f_n ≥ f_min + this fraction of the robot's weight, so that a
+#: foot the plan unloads (one that would rather lift off) ends at or above f_min, not a residual below it.
+CONTACT_NORMAL_MARGIN = 0.01
+#: How far below zero a scaled margin is priced quadratically; beyond it the price grows linearly.
+PENALTY_QUADRATIC_RANGE = 1.0
 
 
 class ContactForcePenalty(PenalisedCost):
     r"""A running cost plus the contact-force limits of one mode, held by an exterior quadratic penalty:
 
-    .. math::  l(x, u) = l_0(x, u) + \sum_i \phi(z_i), \quad z = g(f(x, u)) / s, \quad \phi(z) = W \min(0, z)^2
+    .. math::  l(x, u) = l_0(x, u) + \sum_i \phi(z_i), \quad \phi(z) = W \min(0, z)^2
 
-    g = (C f + c) per contact (:func:`contact_cone_rows` of the friction coefficient (1 − ε) μ, ε
-    :data:`CONTACT_FORCE_MARGIN`), f the mode's contact forces at (x, u), s the robot's weight (N) so that W
-    (:data:`CONTACT_FORCE_WEIGHT`) means the same on any robot. It is zero wherever the
-    limits hold, so a plan that meets them reports eq. (2)'s cost; a violation costs W (violation / weight)². In
-    every solve it is part of each rollout's running cost, so the robust plans hold it under every disturbance
-    vertex (the worst case of a leaf that pulls on the ground includes its penalty). Gauss–Newton derivatives, from
-    the forces' derivatives (:meth:`ContactDynamics.contact_force_derivatives`):
-    l_x += G_xᵀ φ'(z), l_xx += G_xᵀ diag(φ''(z)) G_x with G_x = ∂z/∂x (and the same for u)."""
+    on the scaled margins z = g / s of each contact's rows g = C f + c (:func:`contact_cone_rows` of the friction
+    coefficient (1 − ε) μ, ε :data:`CONTACT_FORCE_MARGIN`, and the least normal force f_min + η s, η
+    :data:`CONTACT_NORMAL_MARGIN`), f the mode's contact forces at (x, u), s the robot's weight (N), and φ linear
+    beyond z = −:data:`PENALTY_QUADRATIC_RANGE`. The margins ε and η put the penalty's minimum, which lies a little
+    outside the limits it prices, inside the limits themselves: without η, a foot the plan unloads (one that would
+    rather lift off) ends a residual below f_min, and its friction use, a ratio of two forces near zero, anywhere.
+    W (:data:`CONTACT_FORCE_WEIGHT`) means the same on any robot. The penalty is zero wherever the limits hold
+    (with their margins), so a plan that meets them reports eq. (2)'s cost. In every solve it is part of each
+    rollout's running cost, so the robust plans hold it under every disturbance vertex (the worst case of a leaf
+    that pulls on the ground includes its penalty). Gauss–Newton derivatives, from the forces' derivatives
+    (:meth:`ContactDynamics.contact_force_derivatives`): l_x += G_xᵀ φ'(z), l_xx += G_xᵀ diag(φ''(z)) G_x with
+    G_x = C f_x / s (and the same for u)."""
 
     def __init__(self, base: RunningCost, mode: "ContactDynamics", limits: ContactForceLimits,
-                 weight: float = CONTACT_FORCE_WEIGHT, margin: float = CONTACT_FORCE_MARGIN):
+                 weight: float = CONTACT_FORCE_WEIGHT, margin: float = CONTACT_FORCE_MARGIN,
+                 normal_margin: float = CONTACT_NORMAL_MARGIN):
         super().__init__(base)
         if not 0.0 <= margin < 1.0:
             raise ShapeError(f"the contact-force penalty's margin must be in [0, 1), got {margin}.")
+        if not 0.0 <= normal_margin < 1.0:
+            raise ShapeError(f"the contact-force penalty's normal margin must be in [0, 1), got {normal_margin}.")
         self.mode, self.limits, self.margin = mode, limits, float(margin)
-        held = dataclasses.replace(limits, friction=(1.0 - self.margin) * limits.friction)
+        self.scale = robot_weight(mode.model)
+        self.normal_margin = float(normal_margin)
+        held = dataclasses.replace(limits, friction=(1.0 - self.margin) * limits.friction,
+                                   min_normal_force=limits.min_normal_force + self.normal_margin * self.scale)
         C, c = contact_cone_rows(mode.contact_type, held)
         n = len(mode.contact_frames)
         self.C, self.c = np.kron(np.eye(n), C), np.tile(c, n)
-        self.scale = robot_weight(mode.model)
         self.weight = float(weight)
 
     def row_cost(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(φ(z), φ'(z), φ''(z)) per row of the scaled margins z = g / s."""
+        """(φ(z), φ'(z), φ''(z)) per row of the scaled margins z: W z² below zero, and linear in z beyond
+        −:data:`PENALTY_QUADRATIC_RANGE` (a Huber penalty), so that a warm start that breaks a limit by many times
+        the robot's weight meets a slope, not a wall."""
+        w, h = self.weight, PENALTY_QUADRATIC_RANGE
         violation = np.minimum(z, 0.0)
-        return self.weight * violation ** 2, 2.0 * self.weight * violation, 2.0 * self.weight * (z < 0.0)
+        far = violation < -h
+        phi = np.where(far, w * (2.0 * h * -violation - h * h), w * violation ** 2)
+        return phi, np.where(far, -2.0 * w * h, 2.0 * w * violation), 2.0 * w * ((z < 0.0) & ~far)
 
     def margins(self, x, u) -> np.ndarray:
-        """g(f(x, u)) (rows,): positive where a limit holds with room, negative where it is violated."""
+        """g(f(x, u)) (rows,) in newtons: positive where a limit holds with room, negative where it is violated."""
         return self.C @ self._forces(x, u) + self.c
+
+    def scaled_margins(self, x, u) -> np.ndarray:
+        """z = g / s (rows,) at (x, u), the margins the penalty prices."""
+        return self.margins(x, u) / self.scale
 
     def _forces(self, x, u) -> np.ndarray:
         return self.mode.cone_axes_forces(x, u)
@@ -72,20 +96,20 @@ class ContactForcePenalty(PenalisedCost):
         value = np.asarray(self.base.value(x, u), dtype=float)
         shape, X, U = stacked_rows(x, u)
         with np.errstate(all="ignore"):
-            margins = self.mode.contact_forces_along(X, U) @ self.C.T + self.c  # every row's forces at once
-            penalty = np.sum(self.row_cost(margins / self.scale)[0], axis=1)
+            z = (self.mode.contact_forces_along(X, U) @ self.C.T + self.c) / self.scale  # every row at once
+            penalty = np.sum(self.row_cost(z)[0], axis=1)
         return value + penalty.reshape(shape)
 
     def derivatives(self, xs, us):
         l_x, l_u, l_xx, l_uu, l_ux = (np.array(a, dtype=float) for a in self.base.derivatives(xs, us))
         with np.errstate(all="ignore"):  # every node's forces in one call: the derivatives only where a row acts
             acting = np.any(self.row_cost((self.mode.contact_forces_along(xs, us) @ self.C.T + self.c)
-                                          / self.scale)[2] > 0.0, axis=1)
+                                          / self.scale)[1] != 0.0, axis=1)
         for k in np.flatnonzero(acting):
             x, u = xs[k], us[k]
             f, f_x, f_u = self.mode.contact_force_derivatives(x, u)
             _, d1, d2 = self.row_cost((self.C @ f.ravel() + self.c) / self.scale)
-            rows = d2 > 0.0  # the penalty's zero rows add nothing (most rows of a plan that holds its limits)
+            rows = d1 != 0.0  # the penalty's zero rows add nothing (most rows of a plan that holds its limits)
             if not rows.any():
                 continue
             G_x, G_u = self.C[rows] @ f_x / self.scale, self.C[rows] @ f_u / self.scale
@@ -120,7 +144,7 @@ class ContactForceBarrier(ContactForcePenalty):
 
     def __init__(self, base: RunningCost, mode: "ContactDynamics", limits: ContactForceLimits,
                  weight: float = CONTACT_FORCE_BARRIER_WEIGHT, relaxation: float = CONTACT_FORCE_BARRIER_RELAXATION):
-        super().__init__(base, mode, limits, weight, margin=0.0)  # (it holds the cone from inside)
+        super().__init__(base, mode, limits, weight, margin=0.0, normal_margin=0.0)  # (it holds them from inside)
         if not 0.0 < relaxation < 1.0:
             raise ShapeError(f"the barrier's relaxation must be in (0, 1), got {relaxation}.")
         self.relaxation = float(relaxation)
