@@ -229,7 +229,8 @@ def _rh(problem, max_iter: int | None):
     def run():
         stamps = _Stamps()
         t0 = time.perf_counter()
-        res = solve(problem, options=SolverOptions() if max_iter is None else SolverOptions(max_iter=max_iter),
+        res = solve(problem, options=SolverOptions(robust_model="lse") if max_iter is None else  # the paper's
+                    SolverOptions(robust_model="lse", max_iter=max_iter),
                     callback=stamps)
         gaps = np.diff(stamps.t)
         return {"iterations": res.iterations, "cost": float(res.worst_cost), "status": str(res.status.value),

@@ -35,6 +35,8 @@ from .timing import interleaved_medians, paired_ratio_median
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COST_RTOL = 1e-8
+#: the paper's RH-DDP, whose speed these benchmarks measure (docs/performance.md)
+LSE = SolverOptions(robust_model="lse")
 
 
 def _versions() -> dict:
@@ -83,7 +85,7 @@ def double_integrator(repeats: int) -> dict:
     stats, outs = interleaved_medians({
         **{name: c.solve for name, c in crocs.items()},
         "hs": lambda: solve(hs),
-        "rh": lambda: solve(rh),
+        "rh": lambda: solve(rh, options=LSE),
     }, repeats)
     r_hs, r_rh = outs["hs"], outs["rh"]
     best, t_c = _best_croc(stats, crocs)
@@ -117,7 +119,7 @@ def scaling_horizon(horizons, repeats: int) -> list[dict]:
         hs, rh = problems.double_integrator(n, robust=False), problems.double_integrator(n, robust=True)
         crocs = _crocs(hs)
         stats, outs = interleaved_medians({**{name: c.solve for name, c in crocs.items()}, "hs": lambda: solve(hs),
-                                           "rh": lambda: solve(rh)}, _repeats_for(n, repeats))
+                                           "rh": lambda: solve(rh, options=LSE)}, _repeats_for(n, repeats))
         best, t_c = _best_croc(stats, crocs)
         croc = crocs[best]
         _check_costs(outs["hs"].worst_cost, croc.cost + cost_offset(hs), f"double integrator n = {n}")
@@ -135,7 +137,7 @@ def scaling_vertices(nds, repeats: int, horizon: int = 1000) -> list[dict]:
     for nd in nds:
         problem = problems.box_problem(nd, horizon)
         D = problem.disturbance_set.vertices
-        result = solve(problem)
+        result = solve(problem, options=LSE)
         fast = LinearQuadraticRollout.for_problem(problem)
         policy = result.policy
         w = result.worst_vertex
@@ -143,7 +145,7 @@ def scaling_vertices(nds, repeats: int, horizon: int = 1000) -> list[dict]:
         bp.alpha, bp.mu = 1e4, 1e-9
         xs, us = result.xs, result.us
         stats, _ = interleaved_medians({
-            "solve": lambda: solve(problem),
+            "solve": lambda: solve(problem, options=LSE),
             "forward": lambda: fast(policy, D, result.kappas, 0.5),
             "backward": lambda: bp.backward_pass(xs, us, w),
         }, repeats)
@@ -289,9 +291,9 @@ def main(argv=None) -> int:
     horizons = [250, 1000] if args.quick else [250, 1000, 4000, 16000]
     nds = [1, 2, 3] if args.quick else [1, 2, 3, 4, 5]
     t0 = time.perf_counter()
-    results = {"versions": _versions(), "repeats": repeats, "backend": SolverOptions().backend}
+    results = {"versions": _versions(), "repeats": repeats, "backend": "numba"}  # the kernels' one implementation
     # Warm up (compile or load every kernel this run uses) before any timing.
-    solve(problems.double_integrator(robust=True))
+    solve(problems.double_integrator(robust=True), options=LSE)
     results["load_average_before"] = [round(x, 2) for x in os.getloadavg()]
     results["double_integrator"] = double_integrator(repeats if args.quick else max(repeats, 101))
     print("double integrator done", file=sys.stderr)
@@ -308,7 +310,7 @@ def main(argv=None) -> int:
 
     results["scaling_horizon"] = scaling_horizon(horizons, max(3, repeats // 2))
     for nd in nds:
-        solve(problems.box_problem(nd, 50))  # compile the box problem's sizes before timing
+        solve(problems.box_problem(nd, 50), options=LSE)  # compile the box problem's sizes before timing
     results["scaling_vertices"] = scaling_vertices(nds, max(3, repeats // 3))
     sh, sv = results["scaling_horizon"], results["scaling_vertices"]
     results["slopes"] = {

@@ -58,7 +58,7 @@ def main(html=None):
 
     nominal = problem.nominal()
     hs = solve(nominal, warm_start=us0, options=SolverOptions(max_iter=50))                    # HS-DDP, D = {0}
-    rh = solve(problem, warm_start=hs, options=SolverOptions(max_iter=50, adaptive_beta=True))  # RH-DDP, from HS
+    rh = solve(problem, warm_start=hs, options=SolverOptions(max_iter=50))  # RH-DDP (the epigraph, as plans), from HS
 
     ds = problem.disturbance_set.grid(11)       # closed loop over D, the vertices included
     for name, result in (("HS-DDP", hs), ("RH-DDP", rh)):

@@ -1,7 +1,7 @@
 """The ``rh-ddp`` command.
 
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
-[--robust-model lse|epigraph] [--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose] [--quiet]``
+[--robust-model epigraph|lse] [--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose] [--quiet]``
 
 ``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
 [--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose] [--quiet]``
@@ -55,6 +55,7 @@ from pathlib import Path
 from . import progress
 from .errors import RhDdpError
 from .outputs import TERMINATION_SIGNALS, json_safe
+from .solvers.options import ROBUST_MODELS
 
 EXIT_USAGE = 2
 #: A plan that was written but is not converged (a solve failed, a limit broke, a rollout fell), or a batch with
@@ -140,10 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
     di.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     di.add_argument("--u-max", type=_positive_float, default=None, metavar="U",
                     help="control limit |u_k| <= U for both methods (Box-DDP); RH-DDP then starts from HS-DDP's plan")
-    di.add_argument("--robust-model", choices=("lse", "epigraph"), default="lse",
-                    help="how RH-DDP takes the worst case over one reset's vertices: the paper's log-sum-exp (lse, "
-                         "default) or the minimax SQP of the scenario tree (epigraph); several resets always take "
-                         "the epigraph")
+    di.add_argument("--robust-model", choices=ROBUST_MODELS, default=ROBUST_MODELS[0],
+                    help="how RH-DDP takes the worst case over one reset's vertices: the minimax SQP of the scenario "
+                         "tree (epigraph, default) or the paper's log-sum-exp (lse, which --beta, --alpha0 and "
+                         "--alpha-growth tune); several resets always take the epigraph")
     di.add_argument("--reset-steps", nargs="+", type=_non_negative_int, default=None, metavar="M",
                     help="the steps of the resets, increasing, each with its own d in [-0.5, 0.5] (default: one at "
                          "800); with several, RH-DDP plans over their scenario tree")

@@ -3,10 +3,10 @@
 paper's RH-DDP, :class:`DDPSolver`; :mod:`~rh_ddp.solvers.entry`: :func:`solve`)."""
 
 from .derivatives import Derivatives
-from .solvers.base import (BACKENDS, POLICIES, ROBUST_MODELS, IterationInfo, SolveResult, SolverOptions, SolverStatus,
+from .solvers.base import (POLICIES, ROBUST_MODELS, IterationInfo, SolveResult, SolverOptions, SolverStatus,
                            VerboseLog)
 from .solvers.entry import solve, uses_epigraph, warm_policy
 from .solvers.lse import DDPSolver
 
-__all__ = ["BACKENDS", "POLICIES", "ROBUST_MODELS", "DDPSolver", "Derivatives", "IterationInfo", "SolveResult",
+__all__ = ["POLICIES", "ROBUST_MODELS", "DDPSolver", "Derivatives", "IterationInfo", "SolveResult",
            "SolverOptions", "SolverStatus", "VerboseLog", "solve", "uses_epigraph", "warm_policy"]

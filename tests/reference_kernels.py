@@ -204,7 +204,7 @@ class ReferenceSolver(DDPSolver):
 
 
 def reference_solve(problem, warm_start=None, options=None):
-    """``rh_ddp.solve`` (no step constraints) with :class:`ReferenceSolver`."""
+    """``rh_ddp.solve`` with ``robust_model="lse"`` (no step constraints) with :class:`ReferenceSolver`."""
     assert not problem.constraints, "the reference solve has no augmented-Lagrangian loop"
     warm, _ = warm_policy(problem, warm_start)
     return ReferenceSolver(problem, options).solve(warm)

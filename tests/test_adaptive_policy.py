@@ -332,5 +332,5 @@ def test_a_config_names_a_bad_policy_in_one_sentence():
     from rh_ddp.config import ConfigError, parse_config
 
     text = Path("examples/zoo/bolt_step.toml").read_text().replace("[solver.rh]", '[solver.rh]\npolicy = "blend"')
-    with pytest.raises(ConfigError, match=r"\[solver.rh\] policy must be one of trajectory, adaptive, auto"):
+    with pytest.raises(ConfigError, match=r"\[solver.rh\] policy must be one of auto, trajectory, adaptive"):
         parse_config(text, base_dir=Path("examples/zoo"))

@@ -15,8 +15,10 @@ import pytest
 from rh_ddp import DisturbanceSet, SolverOptions, double_integrator_problem, evaluate, solve
 
 CASES = {
-    "defaults": ([], dict(x0=(-0.4162, -1.2591), beta_rule="tight", alpha0=1.0, alpha_growth=10.0, max_iter=200)),
-    "paper-beta-annealed": (["--beta", "paper", "--alpha0", "1e-3", "--alpha-growth", "2", "--max-iter", "40",
+    # the flags tune the paper's log-sum-exp RH-DDP, named (the demo's default is the epigraph)
+    "defaults": (["--robust-model", "lse"],
+                 dict(x0=(-0.4162, -1.2591), beta_rule="tight", alpha0=1.0, alpha_growth=10.0, max_iter=200)),
+    "paper-beta-annealed": (["--robust-model", "lse", "--beta", "paper", "--alpha0", "1e-3", "--alpha-growth", "2", "--max-iter", "40",
                              "--x0", "0.3", "0.8"],
                             dict(x0=(0.3, 0.8), beta_rule="paper", alpha0=1e-3, alpha_growth=2.0, max_iter=40)),
 }
@@ -37,7 +39,7 @@ def case(request, tmp_path_factory):
     robust = double_integrator_problem(expect["x0"])
     nominal = robust.with_disturbances(DisturbanceSet.nominal(1))
     hs = solve(nominal, options=SolverOptions(max_iter=expect["max_iter"]))
-    rh = solve(robust, options=SolverOptions(beta_rule=expect["beta_rule"], alpha0=expect["alpha0"],
+    rh = solve(robust, options=SolverOptions(robust_model="lse", beta_rule=expect["beta_rule"], alpha0=expect["alpha0"],
                                              alpha_growth=expect["alpha_growth"], max_iter=expect["max_iter"]))
     return report, expect, robust, {"hs-ddp": hs, "rh-ddp": rh}
 
@@ -73,9 +75,9 @@ def test_the_flags_change_the_robust_solve():
     """The paper's β with α0 = 1e-3 and slow annealing is a different solve from the default one (README table)."""
     default, paper = (CASES[k][1] for k in ("defaults", "paper-beta-annealed"))
     x0 = paper["x0"]
-    a = solve(double_integrator_problem(x0), options=SolverOptions(max_iter=paper["max_iter"]))
+    a = solve(double_integrator_problem(x0), options=SolverOptions(robust_model="lse", max_iter=paper["max_iter"]))
     b = solve(double_integrator_problem(x0), options=SolverOptions(
-        beta_rule="paper", alpha0=paper["alpha0"], alpha_growth=paper["alpha_growth"], max_iter=paper["max_iter"]))
+        robust_model="lse", beta_rule="paper", alpha0=paper["alpha0"], alpha_growth=paper["alpha_growth"], max_iter=paper["max_iter"]))
     assert default["beta_rule"] != paper["beta_rule"]
     assert a.iterations != b.iterations or a.worst_cost != b.worst_cost
     assert a.history[0].alpha == 1.0 and b.history[0].alpha == 1e-3

@@ -199,7 +199,6 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "reg_min": [C("-1"), C("1.0"), C("true")],  # 1.0 > reg_init
         "reg_max": [C("0"), C("1e-12"), C("inf")],
         "reg_factor": [C("1.0"), C("0.5"), C("nan")],
-        "backend": [C('"numpy"'), C('"torch"'), C("3")],
         "adaptive_beta": [C("1"), C('"true"')],
         "robust_model": [C('"max"'), C("1"), C('["lse"]')],
         "nominal_weight": [C("1.0"), C("-0.1"), C("nan"), C('"0.5"')],

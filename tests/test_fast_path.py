@@ -55,21 +55,21 @@ def assert_same_result(r_np, r_nb, tol=TOL, beta_tol=1e-8):
 @pytest.mark.parametrize("robust", [False, True])
 def test_double_integrator_solver_equals_the_reference(robust):
     problem = double_integrator_problem(robust=robust)
-    r_np, r_nb = reference.reference_solve(problem), solve(problem)
+    r_np, r_nb = reference.reference_solve(problem), solve(problem, options=SolverOptions(robust_model="lse"))
     assert r_nb.converged
     assert_same_result(r_np, r_nb)
     # and the figures the README quotes
     assert math.isclose(r_nb.worst_cost, 321.02 if robust else 229.04, abs_tol=0.01)
 
 
-def test_the_only_backend_is_numba_and_numpy_is_refused_in_one_sentence():
-    assert SolverOptions().backend == "numba"
-    assert SolverOptions.from_mapping({"backend": "numba"}).backend == "numba"  # configs that name it still work
-    with pytest.raises(OptionError, match=r'backend "numpy" is no longer available.*lives in the tests now') as exc:
+def test_the_retired_backend_option_is_ignored_when_numba_and_refused_otherwise_in_one_sentence():
+    with pytest.warns(FutureWarning, match="backend is retired and ignored"):
+        assert SolverOptions.from_mapping({"backend": "numba"}) == SolverOptions()  # configs that name it still work
+    with pytest.raises(OptionError, match=r"backend is retired.*tests/reference_kernels.py.*'numpy'") as exc:
         SolverOptions.from_mapping({"backend": "numpy"})
     assert str(exc.value).count(". ") == 0 and "\n" not in str(exc.value)
     with pytest.raises(OptionError, match="backend"):
-        SolverOptions(backend="fortran")
+        SolverOptions.from_mapping({"backend": "fortran"})
 
 
 def test_compiled_rollout_applies_only_to_linear_quadratic_models():
@@ -224,7 +224,7 @@ def test_property_solves_agree(case):
     """Slow (marked slow, run in CI): a hypothesis property: two whole solves (compiled and reference) per generated
     problem."""
     problem, us, alpha, rule = case
-    opts = dict(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3), max_iter=30)
+    opts = dict(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3), max_iter=30, robust_model="lse")
     r_np = reference.reference_solve(problem, warm_start=us, options=SolverOptions(**opts))
     r_nb = solve(problem, warm_start=us, options=SolverOptions(**opts))
     # Whole solves compound rounding over 30 iterations, and on rare ill-conditioned instances the tight β's
@@ -315,7 +315,7 @@ class NonlinearPendulumProblem:
 @pytest.mark.parametrize("robust", [False, True])
 def test_nonlinear_user_model_solver_equals_the_reference(robust):
     problem = NonlinearPendulumProblem.make(robust)
-    opts = SolverOptions(max_iter=60)
+    opts = SolverOptions(max_iter=60, robust_model="lse")  # the reference is the paper's RH-DDP
     r_np = reference.reference_solve(problem, options=opts)
     r_nb = solve(problem, options=opts)
     assert r_nb.iterations > 1

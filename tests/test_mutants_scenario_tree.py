@@ -62,7 +62,8 @@ def test_a_backward_pass_that_stays_indefinite_up_to_reg_max_ends_the_solve_at_o
     problem = _tree_with_a_concave_first_step()
     result = solve(problem, options=SolverOptions(reg_max=5.0, max_iter=20))
     assert result.status is SolverStatus.FAILED
-    assert result.message == "Q_uu stayed indefinite up to regularisation 5"
+    # (then the policy "auto" compares one trajectory with the tree's own policy on the warm start, and says so)
+    assert result.message.startswith("Q_uu stayed indefinite up to regularisation 5")
     assert result.iterations == 0 and np.all(np.isfinite(result.xs))
     # with room for μ, the same problem solves
     assert solve(problem, options=SolverOptions(max_iter=20)).status is not SolverStatus.FAILED

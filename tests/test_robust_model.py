@@ -45,9 +45,10 @@ def test_the_epigraph_reaches_the_exact_one_reset_minimax_in_few_iterations(x0):
     assert math.isinf(result.alpha) and all(math.isinf(h.alpha) and h.beta == 0.0 for h in result.history)
 
 
-def test_the_default_stays_the_papers_rh_ddp():
-    result = solve(double_integrator_problem(), options=SolverOptions(max_iter=200))
-    assert SolverOptions().robust_model == "lse"
+def test_the_default_is_the_epigraph_and_lse_the_papers_rh_ddp_one_flag_away():
+    assert SolverOptions().robust_model == "epigraph" and SolverOptions().policy == "auto"
+    assert uses_epigraph(double_integrator_problem(), SolverOptions())
+    result = solve(double_integrator_problem(), options=SolverOptions(robust_model="lse", max_iter=200))
     assert result.worst_cost == pytest.approx(321.0192611730248, rel=1e-12) and result.iterations == 14
     assert math.isfinite(result.alpha)
 
@@ -56,10 +57,10 @@ def test_which_problems_the_epigraph_plans():
     free = double_integrator_problem()
     bounded = free.with_control_bounds(ControlBounds.symmetric(0.5))
     two = double_integrator_problem(reset_steps=(400, 800))
-    lse, epi, auto = (SolverOptions(robust_model=m) for m in ("lse", "epigraph", "auto"))
-    assert not uses_epigraph(free, lse) and uses_epigraph(free, epi) and uses_epigraph(free, auto)
-    assert uses_epigraph(bounded, auto) and not uses_epigraph(bounded, lse)  # the tree holds bounds (Box-DDP)
-    assert all(uses_epigraph(two, o) for o in (lse, epi, auto))                  # several resets: always the tree
+    lse, epi, default = SolverOptions(robust_model="lse"), SolverOptions(robust_model="epigraph"), SolverOptions()
+    assert not uses_epigraph(free, lse) and uses_epigraph(free, epi) and uses_epigraph(free, default)
+    assert uses_epigraph(bounded, default) and not uses_epigraph(bounded, lse)  # the tree holds bounds (Box-DDP)
+    assert all(uses_epigraph(two, o) for o in (lse, epi, default))              # several resets: always the tree
     assert not uses_epigraph(free.nominal(), epi)                                  # D = {0}: plain DDP
 
 
@@ -93,13 +94,15 @@ def test_the_epigraph_with_control_bounds_reaches_the_exact_box_constrained_mini
 def test_the_epigraph_with_control_bounds_at_the_issues_example():
     """The issue's numbers: the default x0 with U = 0.5, minimax 327.631, in a few iterations."""
     p = double_integrator_problem(u_max=0.5)
-    rh = solve(p, warm_start=solve(p.nominal()), options=SolverOptions(robust_model="auto"))
+    rh = solve(p, warm_start=solve(p.nominal()), options=SolverOptions())
     assert rh.worst_cost == pytest.approx(327.631193168636, rel=1e-9) and rh.iterations <= 10
 
 
 def test_a_bad_robust_model_is_refused_naming_the_choices():
-    with pytest.raises(OptionError, match=r"robust_model must be one of lse, epigraph, auto, got 'max'"):
+    with pytest.raises(OptionError, match=r"robust_model must be one of epigraph, lse, got 'max'"):
         SolverOptions(robust_model="max")
+    with pytest.raises(OptionError, match=r"robust_model must be one of epigraph, lse, got 'auto'"):
+        SolverOptions(robust_model="auto")  # the retired name is translated for configs only (from_mapping)
 
 
 def _solo_config(extra: str = "") -> str:
@@ -109,11 +112,12 @@ def _solo_config(extra: str = "") -> str:
     return text.replace("[solver.rh]\n", "[solver.rh]\n" + extra)
 
 
-def test_plans_default_to_auto_and_the_config_names_a_bad_value():
-    assert parse_config(_solo_config()).rh_options.robust_model == "auto"
-    assert parse_config(_solo_config()).hs_options.robust_model == "lse"
+def test_plans_take_the_api_s_defaults_and_the_config_names_a_bad_value():
+    config = parse_config(_solo_config())
+    for options in (config.rh_options, config.hs_options):  # the API's defaults, no plan-only ones
+        assert (options.robust_model, options.policy) == (SolverOptions().robust_model, SolverOptions().policy)
     assert parse_config(_solo_config('robust_model = "lse"\n')).rh_options.robust_model == "lse"
-    with pytest.raises(ConfigError, match=r"\[solver.rh\] robust_model must be one of lse, epigraph, auto"):
+    with pytest.raises(ConfigError, match=r"\[solver.rh\] robust_model must be one of epigraph, lse"):
         parse_config(_solo_config('robust_model = "minimax"\n'))
 
 
@@ -157,7 +161,7 @@ def test_one_trajectory_from_the_epigraph_holds_between_the_vertices_too():
 
     config = parse_config((Path(__file__).parents[1] / "examples" / "two_link_walker.toml").read_text(),
                           base_dir=Path(__file__).parents[1] / "examples")
-    config = dataclasses.replace(config, rh_options=dataclasses.replace(config.rh_options, robust_model="auto"))
+    config = dataclasses.replace(config, rh_options=dataclasses.replace(config.rh_options, robust_model="epigraph"))
     assert uses_epigraph(config.problem, config.rh_options)
     rh = solve_config(config)["rh-ddp"]
     assert rh.converged, rh.message
@@ -206,7 +210,7 @@ def test_the_nominal_weight_is_refused_where_it_cannot_act():
     with pytest.raises(OptionError, match=r"nominal_weight must be a number in \[0, 1\)"):
         SolverOptions(nominal_weight=1.0)
     with pytest.raises(OptionError, match="nominal_weight needs the epigraph form"):
-        solve(double_integrator_problem(), options=SolverOptions(nominal_weight=0.5))  # robust_model "lse"
+        solve(double_integrator_problem(), options=SolverOptions(robust_model="lse", nominal_weight=0.5))
     with pytest.raises(OptionError, match="nominal_weight needs the epigraph form"):
         bounded = double_integrator_problem().with_control_bounds(ControlBounds.symmetric(0.5))
         solve(bounded, options=SolverOptions(robust_model="lse", nominal_weight=0.5))
@@ -222,7 +226,7 @@ def test_one_trajectory_never_ends_worse_than_its_warm_start():
     from rh_ddp.solver import warm_policy
 
     problem = double_integrator_problem()
-    solver = ScenarioTreeSolver(problem, SolverOptions(robust_model="epigraph"))
+    solver = ScenarioTreeSolver(problem, SolverOptions(policy="trajectory"))  # one trajectory asked for
     warm, _ = warm_policy(problem, solve(problem.nominal()))
     # a compression that throws the tree policy away: every gain and control zero
     def thrown_away(it, Ks):
@@ -234,3 +238,20 @@ def test_one_trajectory_never_ends_worse_than_its_warm_start():
     assert result.status.value == "failed" and "cannot follow the tree policy" in result.message
     assert np.array_equal(result.us, warm.us) or result.worst_cost == pytest.approx(
         evaluate(problem, warm, result.vertices).worst_cost, rel=1e-12)
+
+
+def test_retired_solver_keys_of_a_config_are_translated_with_one_warning_naming_file_and_key():
+    """``robust_model = "auto"`` (the epigraph's earlier name) and ``backend = "numba"`` (its one legal value) are read
+    as before, each with one FutureWarning naming the file and the key; any other backend is refused."""
+    plain = parse_config(_solo_config(), source="solo.toml")
+    with pytest.warns(FutureWarning) as said:
+        old = parse_config(_solo_config('robust_model = "auto"\nbackend = "numba"\n'), source="solo.toml")
+    messages = [str(w.message) for w in said]
+    assert len(messages) == 2 and all(m.startswith("solo.toml: [solver.rh] ") for m in messages)
+    assert any('robust_model = "auto"' in m for m in messages) and any("backend" in m for m in messages)
+    assert old.rh_options == plain.rh_options
+    for bad in ('"numpy"', '"torch"', "3"):  # (the retired keys are not in test_config_errors' table of fields)
+        with pytest.raises(ConfigError, match=r"solo.toml: \[solver.rh\] backend is retired.*remove it\.$"):
+            parse_config(_solo_config(f"backend = {bad}\n"), source="solo.toml")
+    with pytest.raises(TypeError):
+        SolverOptions(backend="numba")  # the API has no such field any more

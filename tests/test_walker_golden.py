@@ -30,7 +30,7 @@ GOLDEN_ITERATIONS = {"hs-ddp": 3, "rh-ddp": 70}
 @pytest.fixture(scope="module")
 def paper():
     problem = walker.make_walker_problem("paper")
-    options = SolverOptions(max_iter=200)
+    options = SolverOptions(max_iter=200, robust_model="lse")  # the paper's RH-DDP, as the demo names it
     hs = solve(problem.nominal(), options=options)
     rh = solve(problem, warm_start=hs.us, options=options)
     return problem, hs, rh

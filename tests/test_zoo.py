@@ -63,7 +63,7 @@ def test_the_robust_model_override_reaches_the_config():
 def test_the_policy_override_reaches_the_config_and_plans_default_to_auto():
     text = CONFIGS[0].read_text()
     assert parse_config(text, base_dir=zoo.ZOO).rh_options.policy == "auto"
-    assert parse_config(text, base_dir=zoo.ZOO).hs_options.policy == "trajectory"
+    assert parse_config(text, base_dir=zoo.ZOO).hs_options.policy == "auto"  # one default (HS-DDP has no D)
     for policy in ("trajectory", "adaptive"):
         edited = zoo.with_key(text, "solver.rh", "policy", f'"{policy}"')
         assert parse_config(edited, base_dir=zoo.ZOO).rh_options.policy == policy

@@ -12,6 +12,7 @@ its section's table and every row a field.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, ClassVar
 
@@ -20,6 +21,7 @@ import numpy as np
 from ..errors import RhDdpError
 from ..integrators import DEFAULT_INTEGRATOR, INTEGRATORS
 from ..solver import SolverOptions
+from ..solvers.options import retired
 from .values import (DEFAULT_PD_GAINS, MAX_DISTANCE, MAX_DT, MAX_SCALE, MAX_SPEED, WHY_DISTANCE,
                      WHY_DT, WHY_SPEED, ConfigError, Table, as_number, as_numbers, check_psd, check_weight_size,
                      describe, int_text)
@@ -475,10 +477,12 @@ class SolverSection(Section):
         values = {f.name: f.metadata["read"](table, f.name) for f in fields(cls)
                   if f.name in PLAN_SOLVER_KEYS and table.has(f.name)}
         common = {k: v for k, v in data.items() if k not in PLAN_SOLVER_KEYS and k not in ("hs", "rh")}
+        common = _without_retired(common, "[solver]", table)
         for method in ("hs", "rh"):
             override = data.get(method, {})
             if not isinstance(override, dict):
                 table.fail(f"[solver.{method}] must be a table of solver options")
+            override = _without_retired(override, f"[solver.{method}]", table)
             values[method] = _solver_options(method, dict(common, **override), override, table)
         section = cls(**values)
         section.check(table)
@@ -489,6 +493,21 @@ class SolverSection(Section):
             table.fail("[solver] warm_start_gains applies only to warm_start = 'pd'")
 
 
+def _without_retired(values: dict, where: str, table: Table) -> dict:
+    """``values`` with the retired solver options translated (:func:`rh_ddp.solvers.options.retired`), each
+    warning given once with the file and the table that holds the key; a retired key whose value never worked is
+    refused the same way."""
+    try:
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always", FutureWarning)
+            kept = retired(values)
+    except RhDdpError as exc:
+        raise ConfigError(f"{table.source}: {where} {str(exc).rstrip('.')}.") from None
+    for w in said:
+        warnings.warn(f"{table.source}: {where} {w.message}", FutureWarning, stacklevel=4)
+    return kept
+
+
 def _solver_options(method: str, values: dict, override: dict, table: Table) -> SolverOptions:
     """SolverOptions from the merged [solver] and [solver.hs|rh] values, each type-checked first (naming its key:
     ``from_mapping`` names an unknown one with the known ones)."""
@@ -496,9 +515,6 @@ def _solver_options(method: str, values: dict, override: dict, table: Table) -> 
     if method == "hs" and override.get("policy") == "adaptive":
         table.fail("[solver.hs] policy = 'adaptive' has no effect: HS-DDP plans d = 0 alone, with no impact "
                    "disturbance to adapt to (set it under [solver.rh])")
-    if method == "rh":  # plans take the minimax SQP (docs/config.md, [solver])
-        values.setdefault("robust_model", "auto")
-        values.setdefault("policy", "auto")  # the adaptive policy where one trajectory is not enough (issue 17)
     for name, value in values.items():
         where = f"[solver.{method}] {name}" if name in override else f"[solver] {name}"
         default = getattr(defaults, name, None)

@@ -37,14 +37,15 @@ def grid_points(resets: int) -> int:
 
 def run(x0=DEFAULT_X0, beta_rule: str = "tight", alpha0: float = 1.0, alpha_growth: float = 10.0, max_iter: int = 200,
         out_dir: str | Path = "rh-ddp-output/double-integrator", verbose: bool = False, u_max: float | None = None,
-        reset_steps=None, robust_model: str = "lse") -> dict:
+        reset_steps=None, robust_model: str = SolverOptions.robust_model) -> dict:
     """Solve both methods, evaluate them over a grid on D, write the figures; return the JSON report.
 
     ``u_max`` bounds |u_k| for both methods. RH-DDP then starts from HS-DDP's plan (Algorithm 3's warm start U_WS
     as a policy): from zero controls the worst vertex saturates the limit for hundreds of steps and the first
     iterates are far from anything the local models describe. Without a limit it starts from zero controls, as
-    the paper does. ``robust_model``: :class:`rh_ddp.SolverOptions`' (the paper's log-sum-exp by default; several
-    resets always take the epigraph)."""
+    the paper does. ``robust_model``: :class:`rh_ddp.SolverOptions`' (its default, the epigraph; "lse" for the
+    paper's log-sum-exp, which ``beta_rule``, ``alpha0`` and ``alpha_growth`` tune; several resets always take the
+    epigraph)."""
     out = check_folder(out_dir)
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in FIGURE_FILES.items()}

@@ -8,9 +8,10 @@ touchdown constraint, each heel strike j followed by its own paper disturbance d
 combined disturbance d = (d_1, …, d_K) ranges over D^K ⊂ R^{2K} and the scenario tree has 4^K leaves.
 
 1. HS-DDP (D = {0}) from zero torques (``paper``), the simulated step's torques (``swing``) or the natural step's
-   swing law at every step (``steps``, ``walker_steps_warm_start``); RH-DDP on D = [−0.2, 0.2]² warm-started
-   from HS-DDP: from its controls (Algorithm 3's U_WS) in ``paper``, from its whole result (policy and constraint
-   multipliers) in ``swing`` and ``steps``. In ``swing`` RH-DDP also uses the adaptive β scale
+   swing law at every step (``steps``, ``walker_steps_warm_start``); RH-DDP on D = [−0.2, 0.2]², the paper's
+   log-sum-exp (``robust_model="lse"``, named: this demo reproduces the paper), warm-started from HS-DDP: from its
+   controls (Algorithm 3's U_WS) in ``paper``, from its whole result (policy and constraint multipliers) in
+   ``swing`` and ``steps``. In ``swing`` RH-DDP also uses the adaptive β scale
    (``SolverOptions.adaptive_beta``) without which it crawls (docs/walker.md); ``steps`` has several uncertain
    resets, so RH-DDP is the scenario tree's minimax SQP (:mod:`rh_ddp.scenario_tree`), which has no β.
 2. Both policies rolled out in closed loop through the nonlinear impacts on a grid over the disturbance space: 21 × 21
@@ -130,7 +131,8 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     with phase("HS-DDP", cap=max_iter) as shown:
         hs = solve(nominal, warm_start=None if warm_start is None else warm_start(problem), options=opts,
                    callback=VerboseLog(label="HS-DDP") if verbose else shown)
-    rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta))
+    # the paper's reproduction: its log-sum-exp RH-DDP named (the steps' several resets take the scenario tree)
+    rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta), robust_model="lse")
     # with a touchdown constraint, RH-DDP starts from HS-DDP's policy and multipliers: its controls replayed open
     # loop would miss the touchdown under another d
     with phase("RH-DDP", cap=max_iter, alpha=True) as shown:

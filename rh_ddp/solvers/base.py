@@ -1,5 +1,5 @@
-"""What every solver of the package shares: the options, the statuses, one iteration's record, the result (built by
-keyword), the accepted iterate, the line search of eq. (25), the Levenberg–Marquardt regularisation, the merit of
+"""What every solver of the package shares: the options (:mod:`rh_ddp.solvers.options`, re-exported here), the
+statuses, one iteration's record, the result (built by keyword), the accepted iterate, the line search of eq. (25), the Levenberg–Marquardt regularisation, the merit of
 the constraint terms and the augmented-Lagrangian outer loop, written once for both solvers.
 
 The solvers themselves (:class:`rh_ddp.solvers.lse.DDPSolver`, the paper's log-sum-exp RH-DDP, and
@@ -11,27 +11,21 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
 
 from ..constraints import AugmentedLagrangian
 from ..derivatives import NonFinite
-from ..errors import OptionError
-from ..lse import BETA_RULES
 from ..problem import HybridProblem
 from ..rollout import Policy, first_non_finite
+from .options import POLICIES, ROBUST_MODELS, SolverOptions
 
-__all__ = ["BACKENDS", "POLICIES", "ROBUST_MODELS", "IterationInfo", "Iterate", "LevenbergMarquardt", "NonFinite",
+__all__ = ["POLICIES", "ROBUST_MODELS", "IterationInfo", "Iterate", "LevenbergMarquardt", "NonFinite",
            "SolveResult", "SolverOptions", "SolverStatus", "VerboseLog", "armijo_line_search",
            "augmented_lagrangian_loop", "constrained_outcome", "line_search_stopped", "outer_iterations_done",
            "with_constraint_merit"]
-
-BACKENDS = ("numba",)
-ROBUST_MODELS = ("lse", "epigraph", "auto")
-POLICIES = ("trajectory", "adaptive", "auto")
-
 
 _LINE_SEARCH_FAILED = "the line search found no decrease"
 
@@ -40,89 +34,6 @@ class SolverStatus(str, Enum):
     CONVERGED = "converged"
     MAX_ITERATIONS = "max-iterations"
     FAILED = "failed"
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """Every knob of the solver, with the paper's constants as defaults where it gives them."""
-
-    beta_rule: str = "tight"        # "tight" (exact over-approximation condition) or "paper" (eq. 24)
-    alpha0: float = 1.0             # initial LSE tightness α
-    alpha_growth: float = 10.0      # annealing factor (§4.3)
-    alpha_max: float = 1e4          # last α; log(v)/α_max is the surrogate's remaining gap
-    max_iter: int = 200
-    tol: float = 1e-9               # relative tolerance on expected and accepted reductions
-    armijo_b: float = 0.5           # b of eq. (10)/(25)
-    backtrack_c: float = 0.5        # c: ε <- c ε
-    min_step: float = 2.0 ** -12    # smallest ε tried
-    reg_init: float = 1e-9          # μ, Levenberg–Marquardt on Q_uu
-    reg_min: float = 1e-9
-    reg_max: float = 1e9
-    reg_factor: float = 10.0
-    backend: str = "numba"          # the only one: the kernels are compiled (numba); kept so configs naming it work
-    # Scale β by η ∈ (0, 1], adapted like a trust region: η shrinks tenfold after a full step that did better than
-    # the model predicted (the over-approximation was needlessly conservative) and grows back tenfold after a
-    # shortened or rejected step. η = 1 always (False) is the paper's Theorem-1-safe model, which can crawl when the
-    # softmax saturates far from the balance of the vertices (β ~ |ΔB|²/gap); the line search on the true worst case
-    # keeps every accepted iterate a decrease either way.
-    adaptive_beta: bool = False
-    # How rh_ddp.solve takes the worst case over one uncertain reset's vertices: "lse", the paper's log-sum-exp
-    # surrogate with α annealing and β (DDPSolver); "epigraph", the minimax SQP of rh_ddp.scenario_tree, which
-    # holds the max exactly by a QP over the vertices' weights, each vertex's value expanded along its own rollout
-    # (no α, no β; control bounds by Box-DDP in its sweep); "auto", the epigraph. Several uncertain resets always
-    # take the epigraph (the scenario tree).
-    robust_model: str = "lse"
-    # w in [0, 1): the epigraph minimises (1 − w)·(the worst case) + w·(the nominal cost, d = 0), so a robust plan
-    # can be asked to give up some worst case for a smaller nominal cost (0: the worst case alone, the paper's).
-    nominal_weight: float = 0.0
-    # The policy a robust solve returns (epigraph only): "trajectory", the paper's one trajectory with feedback gains
-    # (the scenario tree compressed); "adaptive", one post-impact law per vertex blended by the post-impact state the
-    # robot measures (rh_ddp.adaptive_policy.ImpactAdaptivePolicy); "auto", the adaptive one only where one
-    # trajectory does more than adaptive_policy.AUTO_MARGIN worse on the vertices and points inside D.
-    policy: str = "trajectory"
-
-    def __post_init__(self):
-        if self.backend == "numpy":
-            raise OptionError('backend "numpy" is no longer available: the solver has one implementation of each '
-                              'kernel, compiled with numba, and the numpy reference lives in the tests now '
-                              '(tests/reference_kernels.py); leave backend out or set it to "numba".')
-        if self.backend not in BACKENDS:
-            raise OptionError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}.")
-        if not (isinstance(self.nominal_weight, (int, float)) and 0.0 <= self.nominal_weight < 1.0):
-            raise OptionError(f"nominal_weight must be a number in [0, 1) (0: the worst case alone), got "
-                              f"{self.nominal_weight!r}.")
-        if self.robust_model not in ROBUST_MODELS:
-            raise OptionError(f"robust_model must be one of {', '.join(ROBUST_MODELS)}, got {self.robust_model!r}.")
-        if self.policy not in POLICIES:
-            raise OptionError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}.")
-        if self.beta_rule not in BETA_RULES:
-            raise OptionError(f"beta_rule must be one of {', '.join(BETA_RULES)}, got {self.beta_rule!r}.")
-        positive = ("alpha0", "alpha_max", "tol", "min_step", "reg_max", "reg_factor")
-        for name in positive:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise OptionError(f"solver option {name} must be a positive finite number, got {v!r}.")
-        if self.alpha_growth <= 1.0:
-            raise OptionError(f"alpha_growth must be > 1, got {self.alpha_growth!r}.")
-        if self.reg_factor <= 1.0:  # μ must grow past reg_max, or an indefinite Q_uu would loop for ever
-            raise OptionError(f"reg_factor must be > 1, got {self.reg_factor!r}.")
-        if self.alpha0 > self.alpha_max:
-            raise OptionError(f"alpha0 ({self.alpha0}) must not exceed alpha_max ({self.alpha_max}).")
-        if not (0.0 < self.armijo_b < 1.0 and 0.0 < self.backtrack_c < 1.0):
-            raise OptionError("armijo_b and backtrack_c must lie in (0, 1).")
-        if int(self.max_iter) != self.max_iter or self.max_iter < 0:
-            raise OptionError(f"max_iter must be a non-negative integer, got {self.max_iter!r}.")
-        if not (0.0 <= self.reg_min <= self.reg_init <= self.reg_max):
-            raise OptionError("regularisation must satisfy 0 <= reg_min <= reg_init <= reg_max.")
-
-    @classmethod
-    def from_mapping(cls, values: dict) -> "SolverOptions":
-        """Options from a dict (a config file), rejecting unknown names."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise OptionError(f"unknown solver option(s): {', '.join(unknown)}; known: {', '.join(sorted(known))}.")
-        return cls(**values)
 
 
 @dataclass

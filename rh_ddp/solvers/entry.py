@@ -1,6 +1,7 @@
 """The entry point, :func:`solve`: the warm start made a policy (:func:`warm_policy`), and the solver chosen
-(:func:`uses_epigraph`): the paper's log-sum-exp RH-DDP (:mod:`rh_ddp.solvers.lse`; HS-DDP when D = {0}, classical
-DDP without a reset) or the minimax in epigraph form over the scenario tree (:mod:`rh_ddp.solvers.epigraph`)."""
+(:func:`uses_epigraph`): the minimax in epigraph form over the scenario tree (:mod:`rh_ddp.solvers.epigraph`, the
+default) or the paper's log-sum-exp RH-DDP (:mod:`rh_ddp.solvers.lse`; HS-DDP when D = {0}, classical DDP without
+a reset)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,13 @@ from typing import Callable
 import numpy as np
 
 from ..constraints import ConstraintOptions
-from ..errors import OptionError, ShapeError
+from ..errors import ShapeError
 from ..problem import HybridProblem, as_finite_array
 from ..rollout import Policy
 from .base import IterationInfo, SolveResult, SolverOptions, VerboseLog
 from .epigraph import ScenarioTreeSolver
 from .lse import solve_lse
+from .options import solver_for
 
 __all__ = ["solve", "uses_epigraph", "warm_policy"]
 
@@ -52,19 +54,17 @@ def warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | Non
 
 def uses_epigraph(problem: HybridProblem, options: SolverOptions) -> bool:
     """Whether :func:`solve` plans ``problem`` with the scenario tree's minimax SQP (several uncertain resets, or
-    one with ``robust_model`` "epigraph" or "auto") rather than the paper's RH-DDP."""
-    uncertain = len(problem.uncertain_resets)
-    if uncertain > 1:
-        return True
-    if uncertain == 0:
-        return False
-    return options.robust_model in ("epigraph", "auto")
+    one with ``robust_model`` "epigraph", the default) rather than the paper's log-sum-exp RH-DDP
+    (:func:`rh_ddp.solvers.options.solver_for`, which refuses options the chosen solver ignores)."""
+    return solver_for(options, len(problem.uncertain_resets)) == "epigraph"
 
 
 def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None = None,
           callback: Callable[[IterationInfo], None] | list | None = None, verbose: bool = False,
-          constraint_options: ConstraintOptions | None = None, *, us_init=None) -> SolveResult:
-    """Solve problem (3) by RH-DDP (HS-DDP if the disturbance set is {0}; classical DDP with no reset).
+          constraint_options: ConstraintOptions | None = None) -> SolveResult:
+    """Solve problem (3) robustly: by the minimax SQP in epigraph form (the default), or by the paper's
+    log-sum-exp RH-DDP with ``options.robust_model`` "lse" (HS-DDP if the disturbance set is {0}; classical DDP
+    with no reset).
 
     ``warm_start``: controls (n, nu), Algorithm 3's U_WS, rolled out open loop (zeros by default); or a
     :class:`Policy` (or a :class:`SolveResult`), rolled out with its gains — what an unstable robot needs,
@@ -72,27 +72,16 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     :class:`IterationInfo` after every iteration (a list of callables is accepted); ``verbose`` adds
     :class:`VerboseLog` on stderr. A problem with step constraints is solved by an augmented-Lagrangian outer
     loop (:mod:`rh_ddp.constraints`) around the DDP; the iteration cap counts DDP iterations over all of it.
-    Several uncertain resets, or one with ``options.robust_model`` "epigraph" (or "auto"),
-    are planned by :class:`rh_ddp.solvers.epigraph.ScenarioTreeSolver` instead (:func:`uses_epigraph`).
-    ``us_init`` is the earlier name of ``warm_start``, still accepted.
+    Several uncertain resets, or one with ``options.robust_model`` "epigraph" (the default), are planned by
+    :class:`rh_ddp.solvers.epigraph.ScenarioTreeSolver` (:func:`uses_epigraph`), the others by
+    :func:`rh_ddp.solvers.lse.solve_lse`.
     """
     opts = options or SolverOptions()
-    if us_init is not None:
-        if warm_start is not None:
-            raise OptionError("give the warm start once: warm_start (or its earlier name us_init), not both.")
-        warm_start = us_init
+    epigraph = uses_epigraph(problem, opts)  # checks the options against the solver first
     warm, warm_multipliers = warm_policy(problem, warm_start)
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
-    if opts.nominal_weight > 0 and problem.uncertain_resets and not uses_epigraph(problem, opts):
-        raise OptionError(
-            "nominal_weight needs the epigraph form: set robust_model to \"epigraph\" (or \"auto\")"
-            f"; this solve uses robust_model {opts.robust_model!r}.")
-    if opts.policy == "adaptive" and problem.uncertain_resets and not uses_epigraph(problem, opts):
-        raise OptionError(
-            "policy \"adaptive\" is built by the epigraph form: set robust_model to \"epigraph\" (or \"auto\")"
-            f"; this solve uses robust_model {opts.robust_model!r}.")
-    if uses_epigraph(problem, opts):  # the minimax SQP over the scenario tree (rh_ddp.solvers.epigraph)
+    if epigraph:  # the minimax SQP over the scenario tree (rh_ddp.solvers.epigraph)
         return ScenarioTreeSolver(problem, opts, callbacks, constraint_options).solve(warm, warm_multipliers)
     return solve_lse(problem, warm, warm_multipliers, opts, callbacks, constraint_options)
