@@ -3,7 +3,8 @@
 Each measurement runs ``python -c ...`` with ``NUMBA_CACHE_DIR`` pointing at a fresh temporary directory (empty
 cache: everything compiles) and then again at the same directory (warm cache: compiled code loads from disk).
 Reported per process: ``import rh_ddp``, the first HS-DDP solve, the second (already compiled) one, and the same
-for RH-DDP right after (which adds the β-search kernels); first − second is the one-time cost.
+for the paper's RH-DDP (``robust_model="lse"``) right after (which adds the β-search kernels); first − second is
+the one-time cost.
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ t0 = time.perf_counter()
 import rh_ddp
 t_import = time.perf_counter() - t0
 out = {"import_s": t_import}
+lse = rh_ddp.SolverOptions(robust_model="lse")  # the paper's RH-DDP: its β-search kernels
 for name, robust in (("hs", False), ("rh", True)):
     problem = rh_ddp.double_integrator_problem(robust=robust)
     for run in ("first", "second"):
         t = time.perf_counter()
-        rh_ddp.solve(problem)
+        rh_ddp.solve(problem, options=lse)
         out[f"{name}_{run}_s"] = time.perf_counter() - t
 print(json.dumps(out))
 """

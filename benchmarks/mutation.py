@@ -84,8 +84,8 @@ DEFAULT_SAMPLE = 20
 #: The files whose contents decide what the tests execute: the coverage map is recorded again when one changes.
 TREE = ("rh_ddp", "tests", "examples", "robots", "urdf", "csrc", "pyproject.toml", "setup.py")
 
-#: A decorator that compiles its function with numba (the kernels' ``_jit`` wraps ``numba.njit``).
-JIT = re.compile(r"(^|\.)(_?n?jit|vectorize|guvectorize|cfunc|stencil)\b")
+#: A decorator that compiles its function with numba (the kernels' ``njit_cached``, rh_ddp.jit, wraps ``numba.njit``).
+JIT = re.compile(r"(^|\.)(_?n?jit|njit_cached|vectorize|guvectorize|cfunc|stencil)\b")
 
 #: Environment variable naming the file the recording run's plugin hooks (below) write each test's facts to.
 META_ENV = "RH_DDP_MUTATION_META"

@@ -10,53 +10,37 @@ The maths, tagged with the paper's equations, is in the modules whose entry poin
 * :func:`tree_sweep` — the same recursion over one branch of a scenario tree with one right-hand side per leaf
   below it, called by :meth:`rh_ddp.scenario_tree.ScenarioTreeSolver.backward_pass` (the maths is in
   :mod:`rh_ddp.scenario_tree`).
-* :func:`worst_case_kernel` with :func:`lse_gaps`, :func:`beta_paper` (eq. 24) and :func:`beta_tight` (the exact
-  over-approximation condition, by bisection) — eqs. (22)–(24), the value update at a reset with several vertices,
-  called by :func:`rh_ddp.lse.worst_case_value` (the derivation is in :mod:`rh_ddp.lse`).
-* :func:`rollout_linear_quadratic` rolls a policy out under a batch of disturbance scenarios through any number of
-  affine reset nodes for affine dynamics ``x' = F x + G u + c`` and returns the costs of eq. (2) for quadratic
-  costs. The nodes before the first reset are the same for every scenario, so they are simulated once and copied.
-  The solver uses it only when every model declares that structure (``affine()``, ``quadratic()``, see
-  :class:`rh_ddp.rollout.LinearQuadraticRollout`); any other model goes through the generic rollout
-  (:func:`rh_ddp.rollout.simulate`), which ``tests/test_fast_path.py`` checks it against.
 
-``tests/reference_kernels.py`` holds plain numpy versions of the first two as test oracles; ``tests/test_fast_path.py``
-checks that the solver with either agrees to 1e-10. This module is imported on the first solve, not by
-``import rh_ddp`` (numba's import alone takes 0.2–0.3 s).
+Two more kernel modules, re-exported here: :mod:`rh_ddp.worst_case_kernels` (the reset's worst-case update,
+eqs. 22–24: :func:`worst_case_kernel`, :func:`lse_gaps`, :func:`beta_paper`, :func:`beta_tight`) and
+:mod:`rh_ddp.rollout_kernel` (:func:`rollout_linear_quadratic`, the linear-quadratic problems' closed-loop
+rollouts under a batch of disturbances).
 
-Compilation is cached on disk (``cache=True``): next to this file in ``__pycache__`` when that directory is
-writable, otherwise numba's user-wide cache directory, or ``NUMBA_CACHE_DIR`` when set. Where no location is
-writable the kernels are compiled in memory on every new process (slower first call, same results).
-All arrays passed in must be C-contiguous float64 (the callers ensure it). The state and control dimensions
-also come in as tuples of those lengths (``dims(nx)``, ``dims(nu)``): a tuple's length is part of its type, so
-each (nx, nu) gets its own compiled (and cached) version in which the tiny inner loops have constant trip counts
-and unroll. With run-time sizes the same loops run 2.5–10 times slower for nx = 2, nu = 1. The price is a
-compilation per new (nx, nu), about 3 s (plus 2.5 s for the worst-case update) on a 2-core machine, paid once per
-cache location; a warm cache costs about 0.4 s in a fresh process (numba's start-up), see benchmarks/.
+``tests/reference_kernels.py`` holds plain numpy versions of the sweeps and the worst-case update as test oracles;
+``tests/test_fast_path.py`` checks that the solver with either agrees to 1e-10. This module is imported on the
+first solve, not by ``import rh_ddp``, because importing numba is slow.
+
+How the kernels are compiled and cached on disk: :mod:`rh_ddp.jit`. All arrays passed in must be C-contiguous
+float64 (the callers ensure it). The state and control dimensions also come in as tuples of those lengths
+(``dims(nx)``, ``dims(nu)``): each (nx, nu) gets its own compiled (and cached) version in which the tiny inner
+loops have constant trip counts and unroll, much faster than with run-time sizes for the small dimensions of the
+paper's examples, at the price of one compilation per new (nx, nu), paid once per cache location. ``python -m
+benchmarks.compile_time`` prints what a fresh process pays with an empty and a warm cache (docs/performance.md).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import numba
+
+from .jit import dims, njit_cached
+from .rollout_kernel import rollout_linear_quadratic
+from .worst_case_kernels import BETA_RTOL, beta_paper, beta_tight, lse_gaps, worst_case_kernel
+
+__all__ = ["BETA_RTOL", "beta_paper", "beta_tight", "box_qp", "dims", "lse_gaps", "riccati_sweep",
+           "rollout_linear_quadratic", "tree_sweep", "worst_case_kernel"]
 
 
-def _jit(fn=None, **options):
-    """``numba.njit`` with the on-disk cache, or without it where no cache directory is writable."""
-    if fn is None:
-        return lambda f: _jit(f, **options)
-    try:
-        return numba.njit(cache=True, nogil=True, error_model="numpy", **options)(fn)
-    except RuntimeError:  # numba: "cannot cache function ...: no locator available for file ..."
-        return numba.njit(nogil=True, error_model="numpy", **options)(fn)
-
-
-def dims(size: int) -> tuple:
-    """A tuple of length ``size``: how a dimension is passed to the kernels as a compile-time constant."""
-    return (0,) * int(size)
-
-
-@_jit(inline="always")
+@njit_cached(inline="always")
 def _fill_regularised(Q_uu, mu, H) -> None:
     """H = Q_uu + μI in place: the matrix the box QP and the solves on a clamped step's free components work on."""
     nu = Q_uu.shape[0]
@@ -66,7 +50,7 @@ def _fill_regularised(Q_uu, mu, H) -> None:
         H[i, i] += mu
 
 
-@_jit(inline="always")
+@njit_cached(inline="always")
 def _cholesky(H, mu, L, L_inv, nu_t) -> bool:
     """L L' = H + μI from H's lower triangle (as LAPACK's potrf), with L_inv the pivots' inverses (one division
     per pivot; the substitutions multiply); False on a pivot <= 0 or NaN (H + μI not positive definite)."""
@@ -87,7 +71,7 @@ def _cholesky(H, mu, L, L_inv, nu_t) -> bool:
     return True
 
 
-@_jit(inline="always")
+@njit_cached(inline="always")
 def _cholesky_solve(L, L_inv, sol, nu_t) -> None:
     """sol ← (L L')⁻¹ sol, every column, by forward then back substitution (L and L_inv from :func:`_cholesky`)."""
     nu = len(nu_t)
@@ -104,7 +88,7 @@ def _cholesky_solve(L, L_inv, sol, nu_t) -> None:
             sol[i, c] = t * L_inv[i]
 
 
-@_jit(inline="always")
+@njit_cached(inline="always")
 def _q_hessians(V_xx, fx, fu, l_xx, l_uu, l_ux, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t) -> None:
     """Eqs. (6c)–(6e) at one step, Gauss–Newton (no tensor term), the stage Hessians weighted by ``w`` (1 in the
     Riccati sweep, the branch's weight in the tree's): Q_xx = w l_xx + f_x'V_xx f_x, Q_uu = w l_uu + f_u'V_xx f_u,
@@ -141,7 +125,7 @@ def _q_hessians(V_xx, fx, fu, l_xx, l_uu, l_ux, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q
             Q_ux[i, j] = w * l_ux[i, j] + t
 
 
-@_jit
+@njit_cached
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, us, u_lo, u_hi,
                   bounded, fixed_gains, nx_t, nu_t):
     """Eqs. (6)–(8) at k = hi−1, …, lo (:mod:`rh_ddp.riccati`), one step after the other.
@@ -265,7 +249,7 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     return -1
 
 
-@_jit
+@njit_cached
 def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, Ks, kappas, M, first, us, u_lo, u_hi,
                bounded, weights, nx_t, nu_t):
     """The backward sweep of one branch of a scenario tree (:mod:`rh_ddp.scenario_tree`) at k = hi−1, …, lo.
@@ -385,7 +369,7 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     return -1
 
 
-@_jit
+@njit_cached
 def _cholesky_free(H, free, Lf, nu_t):
     """Lower Cholesky factor of H restricted to the free components, packed into the leading block of Lf;
     returns its size, or −1 if that block is not positive definite."""
@@ -411,7 +395,7 @@ def _cholesky_free(H, free, Lf, nu_t):
     return m
 
 
-@_jit
+@njit_cached
 def _solve_free(Lf, m, free, rhs, out, nu_t):
     """out_f = −H_ff⁻¹ rhs_f on the free components (Lf from :func:`_cholesky_free`), out_c = 0 elsewhere."""
     nu = len(nu_t)
@@ -438,7 +422,7 @@ def _solve_free(Lf, m, free, rhs, out, nu_t):
         out[idx[i]] = -y[i]
 
 
-@_jit
+@njit_cached
 def box_qp(H, g, lo, hi, x, free, Lf, nu_t):
     """min ½x'Hx + g'x subject to lo ≤ x ≤ hi, H positive definite, by projected Newton (Bertsekas 1982, as
     Tassa, Mansard & Todorov's Box-DDP solves its control QP): from x (inside the box) repeat: the clamped set
@@ -509,304 +493,3 @@ def box_qp(H, g, lo, hi, x, free, Lf, nu_t):
         for j in range(nu):
             t += H[i, j] * x[j]
         free[i] = not ((x[i] <= lo[i] and t > 0.0) or (x[i] >= hi[i] and t < 0.0))
-
-
-@_jit
-def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E, c_reset, d_lo, d_hi, ds,
-                             xs, us, Ks, kappas, eps, u_lo, u_hi, Qf, xf_ref, X, U, costs, nx_t, nu_t):
-    """Closed-loop rollouts u_k = clamp(us_k + ε κ_k + K_k (x_k − xs_k), u_lo_k, u_hi_k) under every disturbance
-    scenario row of ``ds`` (the box (n, nu) is ±inf where a control is unbounded).
-
-    Node k is a stage (``kind[k]`` 0) with the affine dynamics and quadratic cost of stage model j = ``model[k]``,
-    x' = F[j] x + G[j] u + c[j], l = (x−x_ref[j])'Q[j](x−x_ref[j]) + (u−u_ref[j])'R[j](u−u_ref[j]); or a reset
-    (``kind[k]`` 1) with the affine map of reset model j, x_{k+1} = P[j] x_k + E[j] d + c_reset[j], d the columns
-    d_lo[j]..d_hi[j] of the scenario, u_k = 0 and no stage cost. Fills X (b, n+1, nx), U (b, n, nu) and the costs
-    of eq. (2), ``costs`` (b,), with the terminal (x_n−xf_ref)'Qf(x_n−xf_ref). Non-finite values propagate (the line
-    search rejects them). ``nx_t``, ``nu_t``: :func:`dims` of nx and nu.
-    """
-    b = ds.shape[0]
-    n = us.shape[0]
-    nx = len(nx_t)
-    nu = len(nu_t)
-    dx = np.empty(nx)
-    du = np.empty(nu)
-    # Before the first reset every rollout is the same: simulate row 0 up to it (to x_n without one) and copy it.
-    pre = n
-    for k in range(n):
-        if kind[k] == 1:
-            pre = k
-            break
-    for i in range(nx):
-        X[0, 0, i] = x0[i]
-    total = 0.0
-    for k in range(pre):
-        j = model[k]
-        total += _stage(X, U, 0, k, xs, us, Ks, kappas, eps, u_lo, u_hi, F[j], G[j], c[j], Q[j], R[j], x_ref[j],
-                        u_ref[j], dx, du, nx_t, nu_t)
-    for r in range(b):
-        costs[r] = total
-        if r > 0:
-            for k in range(pre + 1):
-                for i in range(nx):
-                    X[r, k, i] = X[0, k, i]
-            for k in range(pre):
-                for i in range(nu):
-                    U[r, k, i] = U[0, k, i]
-    for r in range(b):
-        total = costs[r]
-        for k in range(pre, n):
-            j = model[k]
-            if kind[k] == 1:
-                for i in range(nu):
-                    U[r, k, i] = 0.0
-                for i in range(nx):
-                    s = c_reset[j, i]
-                    for a in range(nx):
-                        s += P[j, i, a] * X[r, k, a]
-                    for a in range(d_hi[j] - d_lo[j]):
-                        s += E[j, i, a] * ds[r, d_lo[j] + a]
-                    X[r, k + 1, i] = s
-            else:
-                total += _stage(X, U, r, k, xs, us, Ks, kappas, eps, u_lo, u_hi, F[j], G[j], c[j], Q[j], R[j],
-                                x_ref[j], u_ref[j], dx, du, nx_t, nu_t)
-        costs[r] = total
-    for r in range(b):
-        t = 0.0
-        for i in range(nx):
-            dx[i] = X[r, n, i] - xf_ref[i]
-        for i in range(nx):
-            s = 0.0
-            for j in range(nx):
-                s += Qf[i, j] * dx[j]
-            t += dx[i] * s
-        costs[r] += t
-    return costs
-
-
-@_jit(inline="always")
-def _stage(X, U, r, k, xs, us, Ks, kappas, eps, u_lo, u_hi, F, G, c, Q, R, x_ref, u_ref, dx, du, nx_t, nu_t):
-    """One continuous step of row r: the control (9b) clamped to its box, x_{k+1} (9c), and the stage cost."""
-    nx = len(nx_t)
-    nu = len(nu_t)
-    for i in range(nx):
-        dx[i] = X[r, k, i] - xs[k, i]
-    for j in range(nu):
-        s = 0.0
-        for i in range(nx):
-            s += Ks[k, j, i] * dx[i]
-        u = us[k, j] + s + eps * kappas[k, j]
-        if u < u_lo[k, j]:  # comparisons, not min/max: a NaN control stays NaN (the line search rejects it)
-            u = u_lo[k, j]
-        elif u > u_hi[k, j]:
-            u = u_hi[k, j]
-        U[r, k, j] = u
-    for i in range(nx):
-        s = c[i]
-        for a in range(nx):
-            s += F[i, a] * X[r, k, a]
-        for a in range(nu):
-            s += G[i, a] * U[r, k, a]
-        X[r, k + 1, i] = s
-    t = 0.0
-    for i in range(nx):
-        dx[i] = X[r, k, i] - x_ref[i]
-    for i in range(nx):
-        s = 0.0
-        for j in range(nx):
-            s += Q[i, j] * dx[j]
-        t += dx[i] * s
-    for i in range(nu):
-        du[i] = U[r, k, i] - u_ref[i]
-    for i in range(nu):
-        s = 0.0
-        for j in range(nu):
-            s += R[i, j] * du[j]
-        t += du[i] * s
-    return t
-
-
-# -- the reset's worst-case update (eqs. 22–24) ----------------------------------------------------------
-
-# The bisection's relative tolerance on the tight β. Far below what the solver needs, so that a reference
-# implementation that bisects in the same way but rounds differently (tests/reference_kernels.py) lands on the
-# same β to 1e-8 relative or better.
-BETA_RTOL = 1e-13
-
-
-@_jit
-def worst_case_kernel(A, B, C, alpha, paper_rule):
-    """(LSE_α(C), V_x⁻, V_xx⁻, s, β, gaps) of eqs. (22)–(24), as :func:`rh_ddp.lse.worst_case_value` returns them.
-
-    Compiled because the same steps as ~60 small numpy calls (and the tight β's 30–100 evaluations of its
-    condition) cost more than the whole Riccati sweep of a 1000-step double integrator.
-    """
-    v, nx = B.shape
-    # softmax and LSE, shifted by max C (eqs. 12, 14)
-    c_max = C[0]
-    for i in range(1, v):
-        c_max = max(c_max, C[i])
-    e = np.empty(v)
-    total = 0.0
-    for i in range(v):
-        e[i] = np.exp(alpha * (C[i] - c_max))
-        total += e[i]
-    s = e / total
-    lse0 = c_max + np.log(total) / alpha
-    V_x = np.zeros(nx)                                   # eq. (23a) with (14a): B's
-    for k in range(nx):
-        t = 0.0
-        for j in range(v):
-            t += B[j, k] * s[j]
-        V_x[k] = t
-    # r_i = V_x⁻ − B_iᵀ = Σ_j s_j (B_j − B_i): summed this way it is exact for a saturated softmax (no
-    # cancellation between V_x and B_i), so tiny r_i and tiny gaps keep their true ratio.
-    r = np.empty((v, nx))
-    for i in range(v):
-        for k in range(nx):
-            t = 0.0
-            for j in range(v):
-                t += s[j] * (B[j, k] - B[i, k])
-            r[i, k] = t
-    # M = α B'(diag s − s s')B = α Σ_j s_j r_j r_j' (eq. 14b minus A): a sum of PSD terms, no cancellation either
-    M = np.empty((nx, nx))
-    for a in range(nx):
-        for b in range(nx):
-            t = 0.0
-            for j in range(v):
-                t += r[j, a] * s[j] * r[j, b]
-            M[a, b] = alpha * t
-    M = 0.5 * (M + M.T)
-    gaps = lse_gaps(C, alpha)
-    beta_upper = beta_paper(r, gaps)
-    beta = beta_upper if paper_rule else beta_tight(M, r, gaps, beta_upper)
-    V_xx = A + M                                          # eq. (23b)
-    for k in range(nx):
-        V_xx[k, k] += beta
-    return lse0, V_x, 0.5 * (V_xx + V_xx.T), s, beta, gaps
-
-
-@_jit
-def lse_gaps(C, alpha):
-    """g_i = LSE_α(C) − C_i = (1/α) log Σ_j exp(α (C_j − C_i)), in the log domain (≥ 0, exact near 0).
-
-    Σ_j exp(α(C_j − C_i)) = 1 + Σ_{j≠i} exp(α(C_j − C_i)); log1p keeps the gap of the dominant vertex accurate when
-    the others are exponentially small (as :func:`rh_ddp.lse.lse_gaps`).
-    """
-    v = C.shape[0]
-    gaps = np.zeros(v)
-    for i in range(v):
-        big = -np.inf
-        for j in range(v):
-            if j != i:
-                big = max(big, alpha * (C[j] - C[i]))
-        if not np.isfinite(big):  # a single vertex
-            gaps[i] = 0.0
-        elif big > 0.0:
-            t = np.exp(-big)
-            for j in range(v):
-                if j != i:
-                    t += np.exp(alpha * (C[j] - C[i]) - big)
-            gaps[i] = (big + np.log(t)) / alpha
-        else:
-            t = 0.0
-            for j in range(v):
-                if j != i:
-                    t += np.exp(alpha * (C[j] - C[i]))
-            gaps[i] = np.log1p(t) / alpha
-    return gaps
-
-
-@_jit
-def beta_paper(r, gaps):
-    """Eq. (24): max_i |r_i|² / (2 g_i), each term taken as its limit 0 where both underflow.
-
-    Where g_i underflowed to 0 the softmax is saturated on vertex i: then |r_i|² = O(s²) while g_i = O(s/α) for the
-    tiny weights s of the other vertices, so the term, O(α s), tends to 0.
-    """
-    v, nx = r.shape
-    beta = 0.0
-    for i in range(v):
-        num = 0.0
-        for k in range(nx):
-            num += r[i, k] * r[i, k]
-        if num > 0.0 and gaps[i] > 0.0:
-            beta = max(beta, num / (2.0 * gaps[i]))
-    return beta
-
-
-@_jit
-def beta_tight(M, r, gaps, beta_upper):
-    """The smallest β ≥ 0 with r_i'(M + βI)⁺ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i (rh_ddp.lse, rule
-    ``tight``), within :data:`BETA_RTOL`.
-
-    One eigendecomposition of M turns each condition into a decreasing scalar function of β; the bisection runs on
-    [0, beta_upper] (eq. (24)'s β, always feasible), on a log scale first (β may be many orders of magnitude below
-    the paper's), then linearly.
-    """
-    v, nx = r.shape
-    lam, U = np.linalg.eigh(0.5 * (M + M.T))
-    lam_max = 0.0
-    for k in range(nx):
-        lam[k] = max(lam[k], 0.0)
-        lam_max = max(lam_max, lam[k])
-    w2 = np.empty((v, nx))      # squared coordinates of each r_i in M's eigenbasis
-    r_norm2 = np.zeros(v)
-    for i in range(v):
-        for k in range(nx):
-            t = 0.0
-            for a in range(nx):
-                t += r[i, a] * U[a, k]
-            w2[i, k] = t * t
-            r_norm2[i] += t * t
-    null = lam <= 1e-12 * max(lam_max, 1e-300)   # numerically null directions of M
-    need = 2.0 * gaps
-    if _beta_feasible(0.0, lam, w2, r_norm2, null, need):
-        return 0.0
-    hi = beta_upper
-    while not (hi > 0.0 and _beta_feasible(hi, lam, w2, r_norm2, null, need)):
-        hi = max(2.0 * hi, 1e-300)  # guards rounding at the paper bound; φ → 0 as β grows, so this ends
-    lo = hi * 1e-16
-    if _beta_feasible(lo, lam, w2, r_norm2, null, need):
-        return lo
-    for _ in range(60):
-        mid = np.sqrt(lo * hi)
-        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
-            hi = mid
-        else:
-            lo = mid
-        if hi <= 4.0 * lo:
-            break
-    while hi - lo > BETA_RTOL * hi:
-        mid = 0.5 * (lo + hi)
-        if _beta_feasible(mid, lam, w2, r_norm2, null, need):
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
-@_jit
-def _beta_feasible(beta, lam, w2, r_norm2, null, need):
-    """φ_i(β) = r_i'(M + βI)⁺ r_i ≤ 2 g_i and r_i ∈ range(M + βI) for every i, in M's eigenbasis."""
-    v, nx = w2.shape
-    for i in range(v):
-        if r_norm2[i] == 0.0:
-            continue  # where r_i vanishes the condition holds whatever g_i (including g_i = 0)
-        phi = 0.0
-        if beta == 0.0:
-            # r_i must lie in range(M): its weight on the null directions must be negligible
-            off = 0.0
-            for j in range(nx):
-                if null[j]:
-                    off += w2[i, j]
-            if off > 1e-20 * r_norm2[i]:
-                return False
-            for j in range(nx):
-                if not null[j]:
-                    phi += w2[i, j] / lam[j]
-        else:
-            for j in range(nx):
-                phi += w2[i, j] / (lam[j] + beta)
-        if not (phi <= need[i]):
-            return False
-    return True

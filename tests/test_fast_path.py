@@ -20,6 +20,7 @@ from rh_ddp import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, L
                     QuadraticRunningCost, QuadraticTerminalCost, ResetEvent, ResetModel, SolverOptions,
                     double_integrator_problem, solve, trajectory_costs, worst_case_value)
 from rh_ddp import kernels
+from rh_ddp.jit import njit_cached
 from rh_ddp.rollout import LinearQuadraticRollout, Policy, simulate
 from rh_ddp.solver import DDPSolver
 
@@ -329,7 +330,7 @@ def test_kernels_compile_without_a_cache_location():
     falls back to in-memory compilation instead of raising."""
     namespace = {}
     exec(compile("def twice(a):\n    return 2.0 * a\n", "<generated>", "exec"), namespace)
-    twice = kernels._jit(namespace["twice"])
+    twice = njit_cached(namespace["twice"])
     assert twice(np.ones(3)).tolist() == [2.0, 2.0, 2.0]
 
 
