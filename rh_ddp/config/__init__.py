@@ -20,7 +20,8 @@ document them (a test keeps the two equal). The modules, one concern each:
   of ``[contacts] ground_height`` at x0);
 - :mod:`~rh_ddp.config.sections`: one frozen dataclass per section, its keys' types, ranges and defaults;
 - :mod:`~rh_ddp.config.build`: what depends on the robot model (names, lengths, the weights' blocks, the
-  configurations' unit quaternions), the memory the solves need (:mod:`rh_ddp.resources`, before anything is
+  configurations' unit quaternions: :mod:`~rh_ddp.config.model_checks`; ``[limits]``:
+  :mod:`~rh_ddp.config.limits`), the memory the solves need (:mod:`~rh_ddp.config.preflight`, before anything is
   built), then :func:`rh_ddp.legged.legged_problem`;
 - :mod:`~rh_ddp.config.builtin`: ``[robot] builtin = "two_link_walker"``, the form of earlier versions, which the
   robot module turns into an ordinary config (``examples/two_link_walker.toml`` is that config written out).

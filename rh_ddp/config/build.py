@@ -5,15 +5,15 @@ and the fall rule.
 Order: the sections are read (types and ranges), the robot is loaded, every name and length that depends on it is
 checked, then the memory the solves and the grid evaluation need (:mod:`rh_ddp.resources`), and only then is
 anything built or rolled out (the lift, the touchdown reference, the problem); what those computations give must
-be finite, or the refusal names the keys it came from.
+be finite, or the refusal names the keys it came from. The checks against the model live in
+:mod:`~rh_ddp.config.model_checks`, ``[limits]`` resolved in :mod:`~rh_ddp.config.limits`, and the refusals before
+anything is built (memory, costs at x0) in :mod:`~rh_ddp.config.preflight`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import importlib.resources
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,19 +24,19 @@ import pinocchio as pin
 
 from .. import resources
 from ..legged import (BAUMGARTE_OMEGA, CONTACT_ROWS, ContactDynamics, ContactForceLimits, Impact,
-                      VelocityDisturbance, actuation_matrix, fall_rule, frame_id, frame_positions, has_free_flyer,
-                      legged_gait_problem, lift_to_touchdown, linear_relabelling, load_example_robot, load_robot,
-                      pd_warm_start, raise_frames, robot_weight, static_torque_ratio, static_torques,
-                      unnormalised_joint, with_contact_force_limits, zero_torque_motion)
-from ..legged.model import did_you_mean
+                      VelocityDisturbance, actuation_matrix, fall_rule, frame_positions, has_free_flyer,
+                      legged_gait_problem, lift_to_touchdown, load_example_robot, load_robot, pd_warm_start,
+                      raise_frames, static_torques, with_contact_force_limits, zero_torque_motion)
 from ..errors import DisturbanceSetError, ModelLoadError
-from ..problem import ControlBounds, DisturbanceSet, HybridProblem
+from ..problem import DisturbanceSet, HybridProblem
 from ..solver import SolverOptions
+from .limits import read_limits
+from .model_checks import actuated_joints, check_length, checked_configuration, configuration, frame_of, relabelling
+from .preflight import check_costs_at_x0, check_fits
 from .sections import (DEFAULT_REFINE_ROUNDS, ContactsSection, CostsSection, DisturbanceSection, EvaluationSection,
-                       FallSection, ImpactSection, InitialStateSection, LimitsSection, RobotSection, SolverSection,
-                       TimingSection, read_impacts)
-from .values import (DEFAULT_GRID, GROUND_TOL, MAX_DISTANCE, MAX_SPEED, UNIT_NORM_TOL, WHY_DISTANCE, WHY_SPEED,
-                     ConfigError, Table, int_text, keys_text, weight_diagonal, weight_matrix)
+                       FallSection, InitialStateSection, RobotSection, SolverSection, TimingSection, read_impacts)
+from .values import (DEFAULT_GRID, GROUND_TOL, MAX_SPEED, WHY_SPEED, Table, int_text, keys_text, weight_diagonal,
+                     weight_matrix)
 
 _FLOATING_BLOCKS = ("base_position", "base_orientation", "joints", "base_linear_velocity", "base_angular_velocity",
                     "joint_velocities")
@@ -120,7 +120,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         (DEFAULT_GRID if len(schedule) == 1 else SEVERAL_IMPACTS_GRID)
     nq, nv, nu = robot.model.nq, robot.model.nv, robot.nu
     nd = sum(imp.disturbance.nd for imp in schedule)
-    _check_fits(source, resources.PlanSize(timing.horizon, nq + nv, 2 * nv, nu, nd, 2 ** nd, grid), timing_t, doc,
+    check_fits(source, resources.PlanSize(timing.horizon, nq + nv, 2 * nv, nu, nd, 2 ** nd, grid), timing_t, doc,
                 implied, dt_adjustable=("timing", "dt") not in fixed, several=len(schedule) > 1)
     for imp in schedule:  # DisturbanceSetError without 0, before anything is built
         try:
@@ -139,8 +139,8 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         horizon=timing.horizon, dt=timing.dt, robust=True, projection=contacts.section.projection,
         ground_height=ground, baumgarte_omega=contacts.omega, actuation=robot.actuated, contact_type=contacts.type,
         integrator=timing.integrator, **costs.problem_terms)
-    _check_costs_at_x0(problem, source, x0_keys, costs.table)
-    resolved = _limits(doc, source, robot, contacts, x0)
+    check_costs_at_x0(problem, source, x0_keys, costs.table)
+    resolved = read_limits(doc, source, robot, contacts, x0)
     limits = resolved.section
     problem = problem.with_control_bounds(resolved.bounds)
     touchdown = None if limits.max_touchdown_speed is False else float(limits.max_touchdown_speed)
@@ -213,7 +213,7 @@ def _robot(doc: dict, source: str, base_dir: Path, label: str | None) -> _Robot:
             mesh_files(urdf_path, package_dirs, require_files=False)
     except ModelLoadError as exc:
         raise ModelLoadError(f"{table.where('urdf' if table.has('urdf') else 'name')}: {exc}") from None
-    actuated = _actuated_joints(robot, table, rm.model)
+    actuated = actuated_joints(robot, table, rm.model)
     nu = actuation_matrix(rm.model, actuated).shape[1]
     if nu == 0:
         table.fail("the robot has no actuated joint")
@@ -251,7 +251,7 @@ def _contacts(doc: dict, source: str, robot: _Robot) -> _Contacts:
                 table.fail(f"[contacts] {k} is required (or describe the contact schedule as [[impacts]])")
     for key in ("before", "after", "impact"):
         for frame in getattr(contacts, key) or ():
-            _frame_of(table, key, frame, model)
+            frame_of(table, key, frame, model)
     if contacts.impact is not None:
         missing = [f for f in contacts.impact if f not in contacts.after]
         if missing:
@@ -259,7 +259,7 @@ def _contacts(doc: dict, source: str, robot: _Robot) -> _Contacts:
         if not contacts.impact:
             table.fail("[contacts] impact must name at least one frame")
     contact_type = table.string("type", "3d", choices=tuple(CONTACT_ROWS))
-    relabel, relabelled_after = _relabelling(contacts, table, model)
+    relabel, relabelled_after = relabelling(contacts, table, model)
     omega = BAUMGARTE_OMEGA if contacts.baumgarte_omega is None else contacts.baumgarte_omega
     return _Contacts(contacts, table, contact_type, relabel, relabelled_after, omega)
 
@@ -324,7 +324,7 @@ def _schedule(doc: dict, source: str, robot: _Robot, contacts: _Contacts, timing
     for entry, table in entries:
         for k in ("frames", "after"):
             for frame in getattr(entry, k):
-                _frame_of(table, k, frame, model)
+                frame_of(table, k, frame, model)
         if entry.step >= timing.horizon:
             table.fail(f"{table.where('step')} must be smaller than [timing] horizon = {int_text(timing.horizon)}, "
                        f"got {int_text(entry.step)}")
@@ -383,9 +383,9 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, s
     model, nq, nv = robot.model, robot.model.nq, robot.model.nv
     x0_keys = [(table, "x0"), (table, "configuration"), (table, "velocity"), (table, "base_offset")]
     if init.x0 is not None:
-        _check_length(table, "x0", init.x0, nq + nv, f" (nq + nv = {nq} + {nv})")
+        check_length(table, "x0", init.x0, nq + nv, f" (nq + nv = {nq} + {nv})")
         x0 = np.array(init.x0)
-        _checked_configuration(x0[:nq], "[initial_state] x0", table, model)
+        checked_configuration(x0[:nq], "[initial_state] x0", table, model)
         fast = np.flatnonzero(np.abs(x0[nq:]) > MAX_SPEED)
         if fast.size:
             table.fail(f"[initial_state] x0[{nq + fast[0]}] (velocity coordinate {fast[0]}) must be within "
@@ -394,15 +394,15 @@ def _initial_state(doc: dict, source: str, robot: _Robot, contacts: _Contacts, s
         _check_ground(contacts, schedule, x0[:nq], ground, model)
         return x0, x0_keys, ground
     if init.velocity is not None:
-        _check_length(table, "velocity", init.velocity, nv, f" (nv = {nv})")
-    q0 = _configuration(table, "configuration", robot.rm).copy()
+        check_length(table, "velocity", init.velocity, nv, f" (nv = {nv})")
+    q0 = configuration(table, "configuration", robot.rm).copy()
     v0 = np.zeros(nv) if init.velocity is None else init.velocity
     floating = has_free_flyer(model)
     if (init.base_offset is not None or init.lift_to_touchdown) and not floating:
         table.fail("[initial_state] base_offset and lift_to_touchdown need a floating base")
     if init.base_offset is not None:
         q0[:3] += init.base_offset
-        _checked_configuration(q0, "[initial_state] configuration + base_offset", table, model)
+        checked_configuration(q0, "[initial_state] configuration + base_offset", table, model)
     ground = _ground_height(contacts, schedule, q0, model)
     if init.swing_clearance is not None:
         q0 = _swing_lifted(q0, ground, init.swing_clearance, table, robot, contacts, schedule[0])
@@ -426,7 +426,7 @@ def _lifted(x0: np.ndarray, ground: float, table: Table, robot: _Robot, contacts
         keys = keys_text([(timing_t, "dt"), first.step_key] + x0_keys) or "the model"
         table.fail(f"the zero-torque flight of [initial_state] lift_to_touchdown becomes non-finite at step {failed} "
                    f"of {m}: check {keys}")
-    _checked_configuration(x0[:nq], f"the configuration [initial_state] lift_to_touchdown lifts to (a free flight of "
+    checked_configuration(x0[:nq], f"the configuration [initial_state] lift_to_touchdown lifts to (a free flight of "
                                     f"{first.where('step')} = {m} steps of dt = {timing.dt:g} s down to [contacts] "
                                     f"ground_height = {ground:g})", table, model)
     return x0
@@ -445,7 +445,7 @@ def _swing_lifted(q0: np.ndarray, ground: float, clearance: float, table: Table,
     q, why = raise_frames(robot.model, q0, swing, before, ground + clearance, contact_type=contacts.type)
     if why is not None:
         table.fail(f"[initial_state] swing_clearance = {clearance:g} m cannot be reached from the configuration: {why}")
-    return _checked_configuration(q, "the configuration [initial_state] swing_clearance lifts the swing frames to",
+    return checked_configuration(q, "the configuration [initial_state] swing_clearance lifts the swing frames to",
                                   table, robot.model)
 
 
@@ -532,17 +532,17 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, schedule:
         table.fail("[costs] control_weights must be positive (the control weight R must be definite)")
     for targets in (costs.frame_targets, costs.terminal_frame_targets):
         for target in targets:
-            _frame_of(target.table, "frame", target.frame, model)
+            frame_of(target.table, "frame", target.frame, model)
     start = _start_configuration(doc, source, robot)
     ground = _ground_height(contacts, schedule, start, model)
     if table.has("reference_configuration"):
-        q_ref = _configuration(table, "reference_configuration", robot.rm).copy()
+        q_ref = configuration(table, "reference_configuration", robot.rm).copy()
         if floating and (Q[2, 2] > 0 or Qf[2, 2] > 0):
             _check_reference_above_ground(q_ref, ground, table, robot, contacts, schedule, x0)
     else:
         q_ref = _on_ground(start, ground, table, robot, contacts, schedule)
     if costs.reference_velocity is not None:
-        _check_length(table, "reference_velocity", costs.reference_velocity, nv, f" (nv = {nv})")
+        check_length(table, "reference_velocity", costs.reference_velocity, nv, f" (nv = {nv})")
     v_ref = np.zeros(nv) if costs.reference_velocity is None else costs.reference_velocity
     if costs.reference_base_xy is not None:
         if not floating:
@@ -558,7 +558,7 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, schedule:
                 table.fail(f"the zero-torque motion from x0 that [costs] reference_base_xy = 'touchdown' follows "
                            f"becomes non-finite at step {failed} of {m}: check {keys_text(keys) or 'the model'}")
             q_ref[:2] = x[:2]
-            _checked_configuration(q_ref, "[costs] reference_configuration with reference_base_xy = 'touchdown'",
+            checked_configuration(q_ref, "[costs] reference_configuration with reference_base_xy = 'touchdown'",
                                    table, model)
         else:
             q_ref[:2] = costs.reference_base_xy
@@ -576,7 +576,7 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, schedule:
             table.fail(f"[costs] control_reference = 'static' gives non-finite torques: the least-norm torques "
                        f"holding {named} at rest on the frames of {schedule[-1].where('after')} are not finite")
     else:
-        _check_length(table, "control_reference", costs.control_reference, nu, f" (nu = {nu})")
+        check_length(table, "control_reference", costs.control_reference, nu, f" (nu = {nu})")
         u_ref = costs.control_reference
     terms = dict(Q=Q, R=np.diag(r), Qf=Qf, x_ref=np.concatenate([q_ref, v_ref]), u_ref=u_ref,
                  frame_targets=[(t.frame, t.target, t.weight) for t in costs.frame_targets],
@@ -591,7 +591,7 @@ def _start_configuration(doc: dict, source: str, robot: _Robot) -> np.ndarray:
     init, table = InitialStateSection.read(doc, source)
     if init.x0 is not None:
         return np.array(init.x0[:robot.model.nq], dtype=float)
-    q = _configuration(table, "configuration", robot.rm).copy()
+    q = configuration(table, "configuration", robot.rm).copy()
     if init.base_offset is not None:
         q[:3] += init.base_offset
     return q
@@ -610,7 +610,7 @@ def _on_ground(start: np.ndarray, ground: float, table: Table, robot: _Robot, co
     q, model = start.copy(), robot.model
     if has_free_flyer(model):
         q[2] += ground - float(frame_positions(model, q, _contact_frames(contacts, schedule))[:, 2].min())
-    return _checked_configuration(q, "[costs] reference_configuration (its default: x0's configuration on the "
+    return checked_configuration(q, "[costs] reference_configuration (its default: x0's configuration on the "
                                      "ground)", table, model)
 
 
@@ -638,128 +638,6 @@ def _check_reference_above_ground(q_ref: np.ndarray, ground: float, table: Table
                f"height")
 
 
-def _joint_of_velocity(model, i: int) -> str:
-    """The name of the joint that velocity coordinate i belongs to."""
-    for j in range(1, model.njoints):
-        if model.joints[j].idx_v <= i < model.joints[j].idx_v + model.joints[j].nv:
-            return model.names[j]
-    return f"velocity coordinate {i}"
-
-
-def _limits(doc: dict, source: str, robot: _Robot, contacts, x0) -> "_Limits":
-    """[limits], read and resolved (the torque box on every control, None when off), checked before
-    anything is solved against what the task cannot do without: holding the initial stance, when the robot starts
-    at rest on it."""
-    limits, table = LimitsSection.read(doc, source)
-    model, before = robot.model, contacts.section.before
-    at_rest = not np.any(x0[model.nq:])
-    if limits.contact_forces and limits.min_normal_force > 0 and before and at_rest:
-        # at rest on level ground the normal forces carry the weight and nothing more: k contacts each pushing at
-        # least f_min need k f_min <= m g
-        weight = robot_weight(model)
-        if len(before) * limits.min_normal_force > weight * (1.0 + 1e-9):
-            table.fail(f"[limits] min_normal_force = {limits.min_normal_force:g} N: the {len(before)} contacts of the "
-                       f"initial stance ({', '.join(before)}) each pushing that hard carry "
-                       f"{len(before) * limits.min_normal_force:.4g} N, more than the robot's weight "
-                       f"({weight:.4g} N), which is all they carry at rest: no plan can meet it from x0")
-    nu = robot.nu
-    B = actuation_matrix(model, robot.actuated)
-    rows_of = [np.flatnonzero(B[:, j]) for j in range(nu)]  # control j drives the velocity coordinates it selects
-    names = [_joint_of_velocity(model, int(rows[0])) if len(rows) == 1 else f"control {j}"
-             for j, rows in enumerate(rows_of)]
-    one_joint_each = all(len(rows) == 1 and B[rows[0], j] == 1.0 for j, rows in enumerate(rows_of))
-    coordinates = [int(rows[0]) for rows in rows_of] if one_joint_each else []
-    in_force = {}
-    torque = _actuator_values(limits.torque, "torque", "N·m", table, model, coordinates, names, nu, robot,
-                              one_joint_each, in_force, "effort")
-    speed = _actuator_values(limits.joint_speed, "joint_speed", "rad/s", table, model, coordinates, names, nu,
-                             robot, one_joint_each, in_force, "velocity")
-    in_force["contact_forces"] = ({"value": {"friction": limits.friction, "min_normal_force": limits.min_normal_force},
-                                   "source": "[limits] (default on)"} if limits.contact_forces else
-                                  {"value": None, "source": "off ([limits] contact_forces = false)"})
-    in_force["max_touchdown_speed"] = (
-        {"value": limits.max_touchdown_speed, "source": "[limits] max_touchdown_speed" if
-         table.has("max_touchdown_speed") else "the default (rh_ddp.config.sections.DEFAULT_TOUCHDOWN_SPEED)"}
-        if limits.max_touchdown_speed is not False else {"value": None, "source": "off ([limits] "
-                                                                                   "max_touchdown_speed = false)"})
-    joint_speeds = None
-    if speed is not None:
-        joint_speeds = np.full(model.nv, np.inf)
-        for j, rows in enumerate(rows_of):
-            joint_speeds[rows] = speed[j]
-    if torque is None:
-        return _Limits(limits, None, in_force, joint_speeds)
-    limit = torque
-    # A robot that starts at rest on its contacts must be able to hold that stance within the limits, with the
-    # weight spread over the contacts in the best way (a linear programme); otherwise no plan can meet them from
-    # x0. (A robot that starts moving may pass through a pose it could not hold: no check then.)
-    if before and at_rest:
-        with np.errstate(all="ignore"):
-            ratio, u = static_torque_ratio(model, x0[:model.nq], before, limit, robot.actuated,
-                                           contact_type=contacts.type)
-        # (a stance no torques could hold at rest, e.g. two feet of a quadruped: inf; the robot starts falling
-        # whatever the limits, and the check says nothing)
-        if np.isfinite(ratio) and ratio > 1.0 + 1e-9:
-            j = int(np.nanargmax(np.abs(u) / limit)) if np.all(np.isfinite(u)) else 0
-            source = in_force["torque"]["source"]
-            origin = "" if source == "[limits] torque" else f" (from {source})"
-            table.fail(f"[limits] torque{origin}: holding the initial stance at rest on "
-                       f"{', '.join(before)} needs at least "
-                       f"{ratio:.3g} times the limits, whatever the weight's distribution (joint {names[j]}: "
-                       f"{abs(u[j]):.3g} N·m against {limit[j]:.3g}): no plan can meet them from x0 (give the "
-                       f"robot's real limits, or torque = false)")
-    return _Limits(limits, ControlBounds(-limit, limit), in_force, joint_speeds)
-
-
-@dataclass
-class _Limits:
-    """[limits], resolved: the section, the torque box (None: off), each limit's value and source, and the joint
-    speed limit of every velocity coordinate (inf where none; None: off)."""
-
-    section: LimitsSection
-    bounds: ControlBounds | None
-    in_force: dict
-    joint_speeds: np.ndarray | None
-
-
-def _actuator_values(given, name: str, unit: str, table, model, coordinates, names, nu, robot, one_joint_each,
-                     in_force: dict, urdf_word: str) -> np.ndarray | None:
-    """One per-joint limit of [limits] (``torque`` or ``joint_speed``) as numbers, one per control, or None (off,
-    or none known); records its value and source in ``in_force``."""
-    from .. import robot_limits
-
-    if given is False:
-        in_force[name] = {"value": None, "source": f"off ([limits] {name} = false)"}
-        return None
-    if given in ("urdf", "robot"):
-        if not one_joint_each:
-            if given == "urdf":
-                table.fail(f"[limits] {name} = 'urdf' needs each control to drive one joint; the actuation drives "
-                           f"several velocity coordinates with one control: give the limits as numbers")
-            in_force[name] = {"value": None, "source": "none: a control drives several joints (give numbers)"}
-            return None
-        if given == "urdf":
-            values = robot_limits.urdf_limits(model, coordinates, name)
-            for j, v in enumerate(values):
-                if not (np.isfinite(v) and v > 0):
-                    table.fail(f"[limits] {name} = 'urdf': the URDF gives joint {names[j]} no {urdf_word} limit "
-                               f"({v:g}): give the limits as numbers")
-            in_force[name] = {"value": values.tolist(), "source": "the URDF"}
-            return values
-        found = robot_limits.robot_limits(model, coordinates, name, robot.section.name)
-        in_force[name] = {"value": None if found.values is None else found.values.tolist(), "source": found.source}
-        return found.values
-    if isinstance(given, tuple):
-        if len(given) != nu:
-            table.fail(f"[limits] {name} must have {nu} numbers (one per actuated joint: {', '.join(names)}), got "
-                       f"{len(given)}")
-        values = np.array(given)
-    else:
-        values = np.full(nu, float(given))
-    in_force[name] = {"value": values.tolist(), "source": f"[limits] {name}"}
-    return values
-
-
 def _fall(doc: dict, source: str, robot: _Robot):
     """([fall], its rule falls(xs) or None)."""
     fall, table = FallSection.read(doc, source)
@@ -767,7 +645,7 @@ def _fall(doc: dict, source: str, robot: _Robot):
     if base_rules and not has_free_flyer(robot.model):
         table.fail(f"{table.where(base_rules[0])} is a rule about the floating base; this robot has none")
     for frame in fall.min_frame_height:
-        _frame_of(table, "min_frame_height", frame, robot.model)
+        frame_of(table, "min_frame_height", frame, robot.model)
     if not fall.rule():
         return fall, None
     return fall, fall_rule(robot.model, min_base_height=fall.min_base_height, max_tilt=fall.max_tilt,
@@ -812,147 +690,3 @@ def _visual(robot: _Robot, relabel) -> Callable[[], object]:
     return visual
 
 
-# -- checks against the model --------------------------------------------------------------------------------------
-def _actuated_joints(robot: RobotSection, table: Table, model) -> list | None:
-    """``[robot] actuated_joints``: None (every joint but a free-flyer root) or the model's own joints; an unknown
-    name gets its close matches."""
-    if robot.actuated_joints is None:
-        return None
-    joints = list(model.names)[1:]  # names[0] is the universe
-    root = joints[0] if has_free_flyer(model) else None
-    for name in robot.actuated_joints:
-        if name == root:
-            table.fail(f"[robot] actuated_joints names the free-flyer root joint {name!r}, which no motor drives")
-        if name not in joints:
-            hint = did_you_mean(name, [j for j in joints if j != root])
-            table.fail(f"[robot] actuated_joints names {name!r}, which is not a joint of the model{hint}")
-    return list(robot.actuated_joints)
-
-
-def _frame_of(table: Table, key: str, frame: str, model) -> None:
-    """A frame name of ``table``'s ``key`` must be in the model: the model's error (with its close matches),
-    naming the key."""
-    try:
-        frame_id(model, frame)
-    except ModelLoadError as exc:
-        raise ModelLoadError(f"{table.where(key)}: {exc}") from None  # parse_config prefixes the file
-
-
-def _relabelling(contacts: ContactsSection, table: Table, model):
-    """(the Relabelling of ``[contacts] relabel`` or None, the frames of ``after`` under their names after it)."""
-    if contacts.relabel is None:
-        return None, None
-    R = np.asarray(contacts.relabel, dtype=float)
-    if model.nq != model.nv:
-        table.fail(f"[contacts] relabel needs a robot whose configuration is a vector space (nq = nv, the same matrix "
-                   f"acting on q and v); this one has nq = {model.nq}, nv = {model.nv} (a free-flyer base or "
-                   f"continuous joints)")
-    if R.shape != (model.nv, model.nv):
-        table.fail(f"[contacts] relabel must be nv = {model.nv} lists of {model.nv} numbers, got {len(R)} lists")
-    singular = np.linalg.svd(R, compute_uv=False)
-    if not singular[-1] > 1e-12 * singular[0]:
-        table.fail("[contacts] relabel must be invertible (a relabelling renames the coordinates)")
-    for old, new in contacts.relabel_frames.items():
-        _frame_of(table, "relabel_frames", old, model)
-    return linear_relabelling(model, R), [contacts.relabel_frames.get(f, f) for f in contacts.after]
-
-
-def _check_length(table: Table, key: str, values, length: int, what: str) -> None:
-    if len(values) != length:
-        table.fail(f"{table.where(key)} must have {length} numbers{what}, got {len(values)}")
-
-
-def _configuration(table: Table, key: str, rm) -> np.ndarray:
-    """A configuration key: absent (the "standing" reference, else the neutral configuration), a reference name of
-    the model's SRDF, or nq numbers; checked by :func:`_checked_configuration`."""
-    value = table.raw(key, None)
-    nq = rm.model.nq
-    where = table.where(key) if table.has(key) else f"{table.where(key)} (its default)"
-    if value is None:
-        q = rm.reference("standing")
-    elif isinstance(value, str):
-        if value not in rm.references:
-            known = ", ".join(map(repr, rm.references)) or "none"
-            table.fail(f"{table.where(key)} {value!r} is not a reference configuration of the model (known: {known}); "
-                       f"give a name or a list of nq = {nq} numbers")
-        q = rm.references[value].copy()
-    else:
-        q = table.numbers(key, nq, what=f" (nq = {nq})")
-    return _checked_configuration(q, where, table, rm.model)
-
-
-def _checked_configuration(q, where: str, table: Table, model) -> np.ndarray:
-    """The one check of every configuration a config reads (x0's q, ``configuration``, ``reference_configuration``,
-    what a lift or a touchdown reference makes of them): nq finite numbers, a free-flyer base within
-    :data:`MAX_DISTANCE` of the origin, and the normalised coordinates of every joint that has them of unit norm
-    (:func:`rh_ddp.legged.unnormalised_joint`)."""
-    q = np.asarray(q, dtype=float)
-    bad = np.flatnonzero(~np.isfinite(q))
-    if bad.size:
-        table.fail(f"{where}[{bad[0]}] must be finite, got {q[bad[0]]}")
-    if has_free_flyer(model):
-        far = np.flatnonzero(np.abs(q[:3]) > MAX_DISTANCE)
-        if far.size:
-            table.fail(f"{where}[{far[0]}] (the base position) must be within ±{MAX_DISTANCE:g} {WHY_DISTANCE}, "
-                       f"got {q[far[0]]:g}")
-    joint = unnormalised_joint(model, q, UNIT_NORM_TOL)
-    if joint is not None:
-        name, start, stop, what = joint
-        table.fail(f"{where}[{start}:{stop}], the {what} of joint {name!r}, must have unit norm, got norm "
-                   f"{np.linalg.norm(q[start:stop]):.6g}")
-    return q
-
-
-def _check_fits(source: str, size: resources.PlanSize, timing: Table, doc: dict, implied: frozenset,
-                dt_adjustable: bool, several: bool = False) -> None:
-    """Refuse, naming the key, a config whose solves or grid evaluation need more memory than the machine has
-    available (:mod:`rh_ddp.resources`); called before the problem is built or anything rolled out."""
-    available = resources.available_bytes()
-    if available is None:
-        return
-    have = f"more than the {resources.format_bytes(available)} this machine has available"
-    need = resources.plan_bytes(size)
-    if need > available:
-        if size.vertices > 1 and resources.plan_bytes(dataclasses.replace(size, vertices=1)) <= available:
-            what = (f"the impacts' disturbances have nd = {size.nd} components together, so the scenario tree has "
-                    f"2^{size.nd} = {resources.format_count(size.vertices)} leaves" if several else
-                    f"[disturbance] has nd = {size.nd} components, so D has 2^{size.nd} = "
-                    f"{resources.format_count(size.vertices)} vertices")
-            raise ConfigError(
-                f"{source}: {what}, each rolled out at every line-search trial, and the RH-DDP solve needs about "
-                f"{resources.format_bytes(need)}, {have}; disturb fewer velocity coordinates.")
-        default = " (the default)" if ("timing", "horizon") in implied or not timing.has("horizon") else ""
-        raise ConfigError(
-            f"{source}: [timing] horizon = {int_text(size.horizon)}{default} needs about "
-            f"{resources.format_bytes(need)} for the solves, {have}; use a shorter horizon"
-            f"{' or a larger dt' if dt_adjustable else ''}.")
-    need = resources.evaluation_bytes(size)
-    if need > available:
-        given = isinstance(doc.get("evaluation"), dict) and "grid" in doc["evaluation"]
-        raise ConfigError(
-            f"{source}: [evaluation] grid = {int_text(size.grid)}{'' if given else ' (the default)'} means "
-            f"{int_text(size.grid)}^{size.nd} = {resources.format_count(size.grid_rollouts)} closed-loop rollouts "
-            f"of n = {int_text(size.horizon)} steps, which need about {resources.format_bytes(need)}, {have}; use a "
-            f"smaller grid or a shorter horizon.")
-
-
-def _check_costs_at_x0(problem: HybridProblem, source: str, x0_keys: list, costs: Table) -> None:
-    """The costs the first rollout starts with must be finite: the running cost's state terms at x0 (with u = u_ref),
-    the running cost at x0 with zero controls (the warm starts' first control), the terminal cost at x0; a
-    non-finite one is refused naming the keys it is computed from."""
-    references = [(costs, k) for k in ("reference_configuration", "reference_velocity", "reference_base_xy")]
-    state = [(costs, "state_weights"), (costs, "frame_targets")] + references
-    control = [(costs, "control_weights"), (costs, "control_reference")]
-    terminal = [(costs, "terminal_weights"), (costs, "terminal_frame_targets")] + references
-    rc = next(node for node in problem.nodes if node.has_control).cost
-    tc, x0 = problem.terminal_cost, problem.x0
-    u_ref = getattr(rc, "u_ref", np.zeros(problem.nu))
-    with np.errstate(all="ignore"):
-        values = (("the running cost at x0 and u = u_ref", float(rc.value(x0, u_ref)), state),
-                  ("the running cost at x0 and u = 0", float(rc.value(x0, np.zeros(problem.nu))), control),
-                  ("the terminal cost at x0", float(tc.value(x0)), terminal))
-    for what, value, keys in values:
-        if not math.isfinite(value):
-            named = keys_text(keys + x0_keys)
-            raise ConfigError(f"{source}: {what} is {value}, not a finite number: check "
-                              f"{named or 'the weights and x0'}.")
