@@ -1,9 +1,9 @@
 r"""A policy that adapts to the impact: one post-impact law per vertex, blended by what the robot measures.
 
 The paper's policy is one trajectory with linear feedback, :math:`u_k = \bar u_k + K_k (x_k \ominus \bar x_k)`,
-for every d in D. After an impact 30 % faster or slower than planned a biped's state can be too far from that one
-trajectory for its linear feedback to recover (Bolt's landing: 26x the lower bound). But after touchdown the robot
-*sees* what happened, so the policy may depend on it. This module is that policy class.
+for every d in D. After an impact much faster or slower than planned a biped's state can be too far from that one
+trajectory for its linear feedback to recover (Bolt's landing in the zoo, docs/zoo.md). But after touchdown the
+robot *sees* what happened, so the policy may depend on it. This module is that policy class.
 
 **The policy.** The scenario tree's iterate (:mod:`rh_ddp.scenario_tree`, the minimax over the vertices with each
 vertex's value expanded along its own rollout) holds one reference and gain set per branch b:
@@ -34,10 +34,10 @@ which at a vertex is that vertex's law (:math:`\bar x_\lambda = \bar x_{b_i}`), 
 Euclidean state. Why not the blend of the laws, :math:`\sum_i \lambda_i (\bar u_{b_i} + K_{b_i}(x \ominus
 \bar x_{b_i}))`? The two differ by :math:`\sum_i \lambda_i (K_{b_i} - K_\lambda)(\bar x_\lambda \ominus
 \bar x_{b_i})`: stiff gains, each pulling towards its own reference far from the others, fight between the
-vertices. Measured on Solo12's trot with its contact forces held (``examples/solo12_trot_forces.toml``, 81 grid
-points): the blend of the laws has a worst case of 9.84 at an edge midpoint of the second touchdown's box, the blend
-of references and gains 4.904, the tree's own worst leaf (on Bolt's step 19.44 against 19.39, at an interior
-point). With several uncertain resets the weights multiply down the tree: a child branch weighs its parent's weight
+vertices, worst between the vertices (an edge midpoint of a touchdown's box), while the blend of references and
+gains stays near the tree's own worst leaf (as it did on Solo12's trot with its contact forces held,
+``examples/solo12_trot_forces.toml``; docs/adaptive-policy.md measures this policy against one trajectory on the
+zoo's tasks). With several uncertain resets the weights multiply down the tree: a child branch weighs its parent's weight
 times its own λ_i.
 
 **What it assumes.** The robot estimates its full state (joint positions and velocities, the base's pose and

@@ -33,9 +33,10 @@ grid has one axis per disturbance component, at most :data:`MAX_GRID_AXES` (NumP
 :func:`check_fits` is the one refusal every entry point uses: ``rh-ddp plan`` and ``batch`` through the config, and
 the demos, whose sizes come from their flags.
 
-Checked with tracemalloc (NumPy's allocations) on the Solo12 landing (nx = 37, ndx = 36, nu = 12, 4 vertices):
-the two solves' peak grows by about 74 KiB a node (estimate 81 KiB; 67 MiB measured against 96 MiB estimated at
-n = 400), and the evaluation of a 41 × 41 grid at n = 400 peaked at 1074 MiB (estimate 1334 MiB).
+The estimates are upper bounds by construction (every array the solves and the evaluation hold at their peak,
+counted at once), meant to be checked against NumPy's measured allocations (tracemalloc) on a real plan such as the
+Solo12 landing: an estimate that falls below the measured peak is a bug of this module, one far above it refuses
+plans that would fit.
 """
 
 from __future__ import annotations

@@ -30,13 +30,14 @@ Unlike Box-DDP we keep the gains of (7) for the clamped components instead of ze
 because, on its one trajectory, a clamped actuator cannot respond to a small state change. Here the gains also
 act on the other vertices' trajectories after the reset, which are far from the linearisation vertex and often
 not clamped where it is (on the double integrator with |u| ≤ 0.5 the exact minimax saturates the two vertices in
-opposite directions after the reset); zeroed gains leave them open loop (measured there, from the HS-DDP plan:
-RH-DDP then found no decrease at all, worst case 430.4). For the same reason the reset's vertex quadratics are not
+opposite directions after the reset); zeroed gains leave them open loop, and from HS-DDP's plan RH-DDP then finds
+no decrease at all (docs/double-integrator.md, "Control limits"). For the same reason the reset's vertex quadratics are not
 offsets about the linearisation vertex when a bound binds after the reset: each vertex's value is expanded along
 its own trajectory under the clamped step, its own clamped components without feedback
 (:meth:`rh_ddp.solver.DDPSolver.vertex_models`, :func:`evaluation_sweep`, :func:`reset_step_from_vertex_models`).
-With offsets RH-DDP stopped 1.2–4.6 % above the exact box-constrained minimax with the vertices unbalanced; with
-the vertices' own expansions it comes within 0.02–0.22 % (tests/test_control_limits.py).
+With offsets RH-DDP stops above the exact box-constrained minimax with the vertices unbalanced; with the vertices'
+own expansions it comes close to it (tests/test_control_limits.py holds the bound; docs/double-integrator.md gives
+the numbers and the commands that print them).
 
 Reset step (superscript + = just after, − = just before; expansion about the worst vertex w, δd_i = d_i − d_w):
 eq. (11) for a single disturbance, V_x⁻ = P_xᵀV_x⁺, V_xx⁻ = P_xᵀV_xx⁺P_x; otherwise eq. (18) builds

@@ -14,10 +14,10 @@ policy*: on each branch b its own reference (x̄_b, ū_b) and gains K_b, u = ū_
 one trajectory with gains (the compression below).
 
 **Why not the log-sum-exp at each reset.** Nesting the paper's robust update (eqs. 17–24) reset by reset about
-the worst leaf stops far from the tree optimum (the double integrator with resets at 400 and 800: 353.90 against
-337.198): between the resets the branches want different feed-forwards, and the worst leaf's quadratic cannot
-say so. A tree policy with the log-sum-exp at each reset gets close (339.4) and then crawls: at the first reset
-the softmax is unbalanced (0.76 / 0.24) and its curvature term grows with α, so the step shrinks as α grows.
+the worst leaf stops far from the tree optimum (the double integrator with resets at 400 and 800,
+docs/double-integrator.md): between the resets the branches want different feed-forwards, and the worst leaf's
+quadratic cannot say so. A tree policy with the log-sum-exp at each reset gets closer and then crawls: at the first
+reset the softmax is unbalanced and its curvature term grows with α, so the step shrinks as α grows.
 The epigraph form needs no α: it is the α → ∞ limit, held exactly by a small QP over the leaves' weights.
 
 **One iteration** (the minimax SQP of Han and Polak; Gauss–Newton Hessians, as everywhere in this package):
@@ -75,9 +75,10 @@ Lagrangian of :mod:`rh_ddp.constraints`, with one multiplier per constraint and 
 x_s, added to those leaves' gradients and, weighted by w_b, to the branch's Hessian; an outer loop updates
 λ_b ← λ_b + ρ g(x_b) and ρ, keeping the tree iterate from one outer iteration to the next.
 
-**One uncertain reset** is a tree of one level: ``SolverOptions.robust_model = "epigraph"`` plans it here instead of
-by the paper's log-sum-exp (:mod:`rh_ddp.solvers.lse`), whose reset model expands every vertex about the worst one and
-stalls where two vertices tie. Here each vertex is expanded along its own rollout and the max is held exactly.
+**One uncertain reset** is a tree of one level, planned here by default (``SolverOptions.robust_model``
+"epigraph"; "lse" asks for the paper's log-sum-exp, :mod:`rh_ddp.solvers.lse`, whose reset model expands every
+vertex about the worst one and stalls where two vertices tie). Here each vertex is expanded along its own rollout
+and the max is held exactly.
 
 **A nominal weight** w (``SolverOptions.nominal_weight``) makes the objective (1 − w) max_ℓ J_ℓ + w J_0: d = 0 joins
 each uncertain reset's vertices (:func:`with_nominal_leaves`), its leaf is weighed w outside the max
