@@ -1,6 +1,7 @@
 """What every solver of the package shares: the options (:mod:`rh_ddp.solvers.options`, re-exported here), the
-statuses, one iteration's record, the result (built by keyword), the accepted iterate, the line search of eq. (25), the Levenberg–Marquardt regularisation, the merit of
-the constraint terms and the augmented-Lagrangian outer loop, written once for both solvers.
+statuses, one iteration's record, the result (built by keyword), the accepted iterate, the line search of eq. (25),
+the Levenberg–Marquardt regularisation, the merit of the constraint terms and the augmented-Lagrangian outer loop,
+written once for both solvers.
 
 The solvers themselves (:class:`rh_ddp.solvers.lse.DDPSolver`, the paper's log-sum-exp RH-DDP, and
 :class:`rh_ddp.solvers.epigraph.ScenarioTreeSolver`, the minimax in epigraph form) import this module and never
