@@ -50,6 +50,7 @@ import math
 import os
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 from . import progress
@@ -461,8 +462,16 @@ def _run(argv: list[str] | None) -> int:
     return status
 
 
+def _say_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning on stderr as one line, without the package's file and line (a retired config key's names the
+    config file and the key: solvers.options.retired)."""
+    with contextlib.suppress(OSError, ValueError):
+        print(f"rh-ddp: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
-    with _signals_raise():
+    with _signals_raise(), warnings.catch_warnings():
+        warnings.showwarning = _say_warning
         try:
             return _run(argv)
         except KeyboardInterrupt:

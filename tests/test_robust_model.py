@@ -255,3 +255,17 @@ def test_retired_solver_keys_of_a_config_are_translated_with_one_warning_naming_
             parse_config(_solo_config(f"backend = {bad}\n"), source="solo.toml")
     with pytest.raises(TypeError):
         SolverOptions(backend="numba")  # the API has no such field any more
+
+
+def test_the_command_line_says_a_retired_key_in_one_line_naming_file_and_key(tmp_path, capsys):
+    """``rh-ddp plan`` shows the translation as one line, without the package's source location (here the config
+    is refused afterwards, at a bad [limits] key, so that nothing is solved)."""
+    from rh_ddp import cli
+
+    config = tmp_path / "old.toml"
+    config.write_text(_solo_config('robust_model = "auto"\n') + "\n[limits]\nfriction = -1\n")
+    assert cli.main(["plan", str(config), "--out", str(tmp_path / "r.npz")]) == 2
+    said = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert said == [f'rh-ddp: warning: {config}: [solver.rh] robust_model = "auto" is retired: it meant "epigraph", '
+                    f'the default now; leave it out (or set "lse" for the paper\'s log-sum-exp).']
+    assert not (tmp_path / "r.npz").exists()
