@@ -132,7 +132,7 @@ def _two_input_problem(bounds: ControlBounds, robust: bool) -> HybridProblem:
 @pytest.mark.slow
 def test_box_ddp_equals_the_oracle_that_enumerates_active_sets(robust):
     p = _two_input_problem(ControlBounds([-0.6, -0.4], [0.5, 0.8]), robust)
-    r_np, r_nb = reference.reference_solve(p), solve(p)
+    r_np, r_nb = reference.reference_solve(p), solve(p, options=SolverOptions(robust_model="lse"))  # the oracle's
     assert r_nb.status == r_np.status and r_nb.iterations == r_np.iterations
     np.testing.assert_allclose(r_nb.xs, r_np.xs, rtol=1e-9, atol=1e-10)
     assert r_nb.worst_cost == pytest.approx(r_np.worst_cost, rel=1e-10)
@@ -252,7 +252,8 @@ def test_demo_u_max_bounds_both_methods_and_reports_the_largest_control(tmp_path
 @pytest.mark.slow
 def test_demo_u_max_with_the_epigraph_is_the_exact_minimax(tmp_path, capsys):
     """--robust-model epigraph: the report names it, and RH-DDP's worst case over the grid is the exact
-    box-constrained minimax (box_lq_reference) to 1e-8, converged, within the bound; the default stays the paper's."""
+    box-constrained minimax (box_lq_reference) to 1e-8, converged, within the bound; it is the default, and
+    --robust-model lse names the paper's."""
     from rh_ddp.cli import main
 
     assert main(["demo", "double-integrator", "--u-max", "0.5", "--robust-model", "epigraph", "--json", "--out",
@@ -263,6 +264,9 @@ def test_demo_u_max_with_the_epigraph_is_the_exact_minimax(tmp_path, capsys):
     assert rh["worst_cost"] == pytest.approx(exact.minimax_optimum(DEFAULT_X0, 0.5), rel=1e-8)
     assert rh["max_control"] <= 0.5
     assert main(["demo", "double-integrator", "--max-iter", "1", "--json", "--out", str(tmp_path)]) == 0
+    assert json.loads(capsys.readouterr().out)["problem"]["robust_model"] == "epigraph"
+    assert main(["demo", "double-integrator", "--max-iter", "1", "--robust-model", "lse", "--json", "--out",
+                 str(tmp_path)]) == 0
     assert json.loads(capsys.readouterr().out)["problem"]["robust_model"] == "lse"
     assert main(["demo", "double-integrator", "--robust-model", "max", "--out", str(tmp_path)]) == 2
     assert "--robust-model" in capsys.readouterr().err
