@@ -228,7 +228,7 @@ def test_nominal_rebuild_has_the_nominal_disturbance_set():
 # -- (c) HS-DDP and RH-DDP give the same numbers -----------------------------------------------------------
 def _solve_and_grid(problem):
     nominal = problem.nominal()
-    opts = SolverOptions(max_iter=200)
+    opts = SolverOptions(max_iter=200, robust_model="lse")  # the demo's: the paper's RH-DDP
     hs = solve(nominal, options=opts)
     rh = solve(problem, warm_start=hs.us, options=opts)
     ds = problem.disturbance_set.grid(21)

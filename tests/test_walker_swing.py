@@ -176,7 +176,8 @@ def test_hs_ddp_holds_the_touchdown_and_stops_without_falling(problem, hs_soluti
 def test_rh_ddp_holds_the_touchdown_without_falling(problem, hs_solution):
     """RH-DDP warm-started from HS-DDP's result (policy and multipliers), with the adaptive β scale: it holds the
     touchdown, nothing falls, and its worst case over the vertices is at least 5 % below HS-DDP's."""
-    result = solve(problem, warm_start=hs_solution, options=SolverOptions(max_iter=120, adaptive_beta=True))
+    result = solve(problem, warm_start=hs_solution, options=SolverOptions(max_iter=120, adaptive_beta=True,
+                                                                          robust_model="lse"))  # the demo's
     assert result.converged, result.message
     check_solution(problem, result)
     hs_vertices = evaluate(problem, hs_solution.policy, problem.disturbance_set.vertices).costs
