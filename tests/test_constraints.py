@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rh_ddp import (LinearStateConstraint, StepConstraint, double_integrator_problem, evaluate, solve)
+from rh_ddp import (LinearStateConstraint, SolverOptions, StepConstraint, double_integrator_problem, evaluate, solve)
 from rh_ddp.errors import ProblemDefinitionError
 
 from lq_reference import branch_lq
@@ -40,7 +40,7 @@ def test_rh_ddp_with_switching_surface_and_terminal_constraint():
     problem = with_constraints(double_integrator_problem(X0),
                                [StepConstraint(800, LinearStateConstraint(C, h)),
                                 StepConstraint(1000, LinearStateConstraint(Cf, hf))])
-    result = solve(problem)
+    result = solve(problem, options=SolverOptions(robust_model="lse"))  # the paper's RH-DDP with its AL loop
     assert result.converged, result.message
     assert result.constraint_violation <= 1e-4
     ev = evaluate(problem, result.policy, problem.disturbance_set.vertices)

@@ -5,7 +5,7 @@ warm-start policy of which only xs or only Ks has the wrong shape."""
 import numpy as np
 import pytest
 
-from rh_ddp import double_integrator_problem, solve
+from rh_ddp import SolverOptions, double_integrator_problem, solve
 from rh_ddp.costs import QuadraticRunningCost, QuadraticTerminalCost
 from rh_ddp.errors import ShapeError
 from rh_ddp.rollout import Policy, first_non_finite, simulate
@@ -30,7 +30,7 @@ class NaNGradientTerminal(QuadraticTerminalCost):
 
 def test_a_terminal_cost_with_a_nan_gradient_and_a_finite_hessian_is_named():
     problem = _problem(terminal_cost=NaNGradientTerminal(np.diag([500.0, 1000.0])))
-    result = solve(problem)
+    result = solve(problem, options=SolverOptions(robust_model="lse"))  # the paper's RH-DDP (solvers/lse.py)
     assert result.status.value == "failed"
     assert "terminal cost's derivatives are NaN or Inf" in result.message
 

@@ -22,7 +22,7 @@ from test_solver_linear import (F_DI, G_DI, Q_DI, QF_DI, R_DI, linear_hybrid_pro
                                 as _theorem1)
 
 # α up to 1e8 leaves the surrogate a gap of log 2 / 1e8: the minimax itself, not an approximation of it, is the target.
-TIGHT = SolverOptions(tol=1e-12, alpha_max=1e8)
+TIGHT = SolverOptions(robust_model="lse", tol=1e-12, alpha_max=1e8)  # the robust update at the reset: the LSE's
 X0S = [(-0.4162, -1.2591), (0.3, 0.8), (-1.0, 0.0)]
 
 

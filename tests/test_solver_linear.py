@@ -19,6 +19,8 @@ DT = 0.01
 F_DI = np.array([[1.0, DT], [0.0, 1.0]])
 G_DI = np.array([[0.0], [DT]])
 Q_DI, R_DI, QF_DI = np.diag([0.01, 0.01]), np.array([[2.5]]), np.diag([500.0, 1000.0])
+#: the paper's RH-DDP, which these tests are about (the default, the epigraph: tests/test_robust_model.py)
+LSE = SolverOptions(robust_model="lse")
 
 
 def test_classical_ddp_is_exact_lqr_in_one_iteration():
@@ -58,7 +60,7 @@ def test_rh_ddp_reaches_exact_minimax(x0):
     exact, lam = exact_minimax(F_DI, G_DI, Q_DI, R_DI, QF_DI, x0, 1000, 800, np.eye(2),
                                offsets=([0.0, 0.0], [0.0, 1.0]))  # 0.5 + d at d = -0.5 and d = 0.5
     problem = double_integrator_problem(x0)
-    result = solve(problem)
+    result = solve(problem, options=LSE)
     assert result.converged
     # closed loop through the reset on a grid over D: the worst case is within 0.2 % of the minimax ...
     grid = evaluate(problem, result.policy, problem.disturbance_set.grid(101))
@@ -70,7 +72,7 @@ def test_rh_ddp_reaches_exact_minimax(x0):
 
 
 def test_rh_ddp_default_run_within_25_iterations():
-    result = solve(double_integrator_problem())
+    result = solve(double_integrator_problem(), options=LSE)
     assert result.converged and result.iterations <= 25
 
 
