@@ -98,8 +98,9 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
 def _gain_notes(name: str, report: dict) -> list[str]:
     """Each policy's feedback on its stance contacts' velocity (rh_ddp.sim.contact_gains), one line per method."""
     return [f"{name} {method}: feedback on the stance contacts' velocity |K_v J+| median {g['median_on_contacts']:.3g}, "
-            f"max {g['max_on_contacts']:.3g} N·m per m/s; on the motion they allow |K_v N| median "
-            f"{g['median_on_motion']:.3g}, max {g['max_on_motion']:.3g}"
+            f"max {g['max_on_contacts']:.3g} N·m per m/s; on their displacement |K_q J_p+| median "
+            f"{g['median_on_positions']:.3g}, max {g['max_on_positions']:.3g} N·m per m; on the motion they allow "
+            f"|K_v N| median {g['median_on_motion']:.3g}, max {g['max_on_motion']:.3g}"
             for method, g in report.get("contact_velocity_gains", {}).items()]
 
 

@@ -23,8 +23,9 @@ from ..progress import phase
 
 ENGINES = ("mujoco",)
 #: How the stored policies' feedback is executed: "as-planned", u = ū_k + K_k (x ⊖ x̄_k) as the package defines it;
-#: "contact-consistent", a diagnostic: the gains' part on the stance contacts' velocity removed
-#: (:func:`rh_ddp.sim.contact_gains.without_contact_velocity_feedback`), to see whether a fall comes from it.
+#: "contact-consistent", a diagnostic: the gains' part on the stance contacts' displacement and velocity removed
+#: (:func:`rh_ddp.legged.contact_feedback.without_contact_feedback`; what a plan stored with ``[solver] feedback =
+#: "as-solved"`` would have had), to see whether a fall comes from it.
 FEEDBACK = ("as-planned", "contact-consistent")
 
 
@@ -124,12 +125,12 @@ def simulate(result_path, *, engine: str = "mujoco", grid: int | None = None, te
     the MuJoCo model may differ from Pinocchio's (default :data:`rh_ddp.sim.model.CHECK_TOL`; the report holds
     the differences measured). ``feedback``: one of :data:`FEEDBACK` (the report says which ran; the plan's own
     closed loop beside it is that of the policy run). The report holds each stored policy's feedback on its stance
-    contacts' velocity either way (:func:`rh_ddp.sim.contact_gains.contact_velocity_gains`)."""
+    contacts' displacement and velocity either way (:func:`rh_ddp.legged.contact_feedback.contact_velocity_gains`)."""
     out, html = check_inputs(engine, grid, out, html, force, result_path, feedback)
     offsets = [0.0] + [float(h) for h in terrain_offsets if float(h) != 0.0]
     mujoco = require_mujoco()
     from ..rollout import evaluate
-    from ..legged.contact_feedback import contact_velocity_gains, without_contact_velocity_feedback
+    from ..legged.contact_feedback import contact_velocity_gains, without_contact_feedback
     from .model import FOOT_RADIUS
     from .report import run_record, summary, task_costs
     from .run import PolicyRunner
@@ -144,7 +145,7 @@ def simulate(result_path, *, engine: str = "mujoco", grid: int | None = None, te
         policy = result.policy
         gains[method] = _gain_summary(contact_velocity_gains(problem, policy))
         if feedback == "contact-consistent":
-            policy = without_contact_velocity_feedback(problem, policy)
+            policy = without_contact_feedback(problem, policy)
         plan = evaluate(problem, policy, ds)
         arrays[f"{method}.plan_xs"] = plan.xs
         plan_costs = task_costs(problem, plan.xs, plan.us)
@@ -191,7 +192,7 @@ def _gain_summary(gains: dict) -> dict:
     """The median and the largest over the stance nodes of each gain measure (N·m per m/s; N·m per rad/s), and the
     node of the largest."""
     out = {}
-    for key in ("on_contacts", "on_motion"):
+    for key in ("on_contacts", "on_positions", "on_motion"):
         values = gains[key]
         out[f"median_{key}"] = float(np.median(values)) if len(values) else 0.0
         out[f"max_{key}"] = float(values.max()) if len(values) else 0.0

@@ -150,16 +150,17 @@ def format_report(report: dict) -> str:
 
 
 def _feedback_lines(report: dict) -> list[str]:
-    """The feedback executed, and each policy's feedback on its stance contacts' velocity."""
+    """The feedback executed, and each policy's feedback on its stance contacts' velocity and displacement."""
     lines = []
     if report.get("feedback", "as-planned") != "as-planned":
-        lines.append(f"feedback: {report['feedback']} (a diagnostic: the gains' part on the stance contacts' velocity "
-                     f"removed; not the package's policy)")
+        lines.append(f"feedback: {report['feedback']} (a diagnostic: the gains' part on the stance contacts' "
+                     f"displacement and velocity removed; not the package's policy)")
     for method, g in report.get("contact_velocity_gains", {}).items():
         lines.append(f"{method}: feedback on the stance contacts' velocity |K_v J+| median "
                      f"{g['median_on_contacts']:.3g}, max {g['max_on_contacts']:.3g} (step {g['max_on_contacts_step']}) "
-                     f"N·m per m/s; on the motion they allow |K_v N| median {g['median_on_motion']:.3g}, max "
-                     f"{g['max_on_motion']:.3g}")
+                     f"N·m per m/s; on their displacement |K_q J_p+| median {g['median_on_positions']:.3g}, max "
+                     f"{g['max_on_positions']:.3g} N·m per m; on the motion they allow |K_v N| median "
+                     f"{g['median_on_motion']:.3g}, max {g['max_on_motion']:.3g}")
     return lines
 
 
