@@ -6,16 +6,19 @@ its result replayed in MuJoCo as ``rh-ddp simulate`` replays it (:func:`rh_ddp.s
 ground and with the ground raised and lowered by 1 and 2 cm. Nothing here depends on the plan's integrator or
 limits: the replay reads dt, the policies and the problem from the result file.
 
-One row per config and method: falls over the grid at the plan's ground, MuJoCo's worst and nominal cost, the plan's
-own worst and nominal cost, the sim-to-model gap (the largest state distance between MuJoCo's trajectory and the
+One row per config and method: falls over the grid at the plan's ground, MuJoCo's worst and nominal cost (the first
+post-impact state costed where the plan's impact leaves MuJoCo's pre-impact state, :mod:`rh_ddp.sim.report`), the
+worst with MuJoCo's own state at the detected touchdown costed there instead ("worst at td"), the plan's own worst
+and nominal cost, the sim-to-model gap (the largest state distance between MuJoCo's trajectory and the
 plan's closed loop under the same d, over the grid; and the same from one control period after the last impact on),
 and falls / worst cost at each terrain offset. A config that cannot be planned or replayed (its MuJoCo model does
 not match Pinocchio's, for instance) is a row with the reason, and the run goes on.
 
 ``--feedback as-planned,contact-consistent`` replays each plan a second time with the diagnostic execution of
-:data:`rh_ddp.sim.replay.FEEDBACK` (its rows' method marked ``*``: the gains' part on the stance contacts' velocity
-removed, not the package's policy). Under the table: each policy's feedback on its stance contacts' velocity, and
-each config's planning and replay time.
+:data:`rh_ddp.sim.replay.FEEDBACK` (its rows' method marked ``*``: the gains' part on the stance contacts'
+displacement and velocity removed, not the package's policy). Under the table: which feedback each plan stored,
+each policy's feedback on its stance contacts' velocity and displacement, and each config's planning and replay
+time.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ def replay(config: Path, grid: int | None, tolerance: float | None = None,
         result = Path(folder) / "plan.npz"
         plan(config, result)
         t1 = time.perf_counter()
+        stored = _stored_feedback(result)
         for feedback in feedbacks:
             t2 = time.perf_counter()
             report, _ = simulate(result, grid=grid, terrain_offsets=OFFSETS, model_tolerance=tolerance,
@@ -60,8 +64,18 @@ def replay(config: Path, grid: int | None, tolerance: float | None = None,
             for block in report["offsets"]:
                 block.pop("runs")  # per-run records: rh-ddp simulate --json has them
             report["plan_time_s"], report["simulate_time_s"] = t1 - t0, time.perf_counter() - t2
+            report["stored_feedback"] = stored
             reports.append(report)
     return reports
+
+
+def _stored_feedback(result: Path) -> dict:
+    """{method: the feedback its stored policy has ([solver] feedback, as the plan's report says it)}."""
+    from rh_ddp.plan import load_plan_results
+
+    _, metadata = load_plan_results(result)
+    methods = metadata.get("report", {}).get("results", {})
+    return {method: str(entry.get("feedback", "as-solved")) for method, entry in methods.items()}
 
 
 def _cost(value) -> str:
@@ -69,7 +83,8 @@ def _cost(value) -> str:
 
 
 def table(rows: list[tuple[str, dict | str]]) -> str:
-    head = ["config", "method", "falls", "worst", "nominal", "plan worst", "plan nominal", "gap", "gap after"]
+    head = ["config", "method", "falls", "worst", "nominal", "worst at td", "plan worst", "plan nominal", "gap",
+            "gap after"]
     head += [f"{h * 100:+g} cm falls / worst" for h in OFFSETS]
     lines = []
     for name, report in rows:
@@ -82,7 +97,7 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
             s = blocks[0.0][method]
             runs = s["runs"]
             row = [name, method + mark, f"{s['falls']}/{runs}", _cost(s["worst_cost"]), _cost(s["nominal_cost"]),
-                   _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]), _cost(s["max_gap"]),
+                   _cost(s["worst_cost_at_detection"]), _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]), _cost(s["max_gap"]),
                    _cost(s["max_gap_after_impact"])]
             for h in OFFSETS:
                 o = blocks[h][method]
@@ -96,8 +111,11 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
 
 
 def _gain_notes(name: str, report: dict) -> list[str]:
-    """Each policy's feedback on its stance contacts' velocity (rh_ddp.sim.contact_gains), one line per method."""
-    return [f"{name} {method}: feedback on the stance contacts' velocity |K_v J+| median {g['median_on_contacts']:.3g}, "
+    """Each stored policy's feedback ([solver] feedback, and on its stance contacts' velocity and displacement:
+    rh_ddp.legged.contact_feedback.contact_velocity_gains), one line per method."""
+    stored = report.get("stored_feedback", {})
+    return [f"{name} {method} (stored: {stored.get(method, '?')}): feedback on the stance contacts' velocity "
+            f"|K_v J+| median {g['median_on_contacts']:.3g}, "
             f"max {g['max_on_contacts']:.3g} N·m per m/s; on their displacement |K_q J_p+| median "
             f"{g['median_on_positions']:.3g}, max {g['max_on_positions']:.3g} N·m per m; on the motion they allow "
             f"|K_v N| median {g['median_on_motion']:.3g}, max {g['max_on_motion']:.3g}"
@@ -141,8 +159,8 @@ def main(argv=None) -> int:
           "nominal cost eq. (2), the plan's own, the sim-to-model gap; then ground raised/lowered")
     print(table(rows))
     if any(r.get("feedback", "as-planned") != "as-planned" for _, r in rows if isinstance(r, dict)):
-        print("*: the same plan replayed with its gains' part on the stance contacts' velocity removed "
-              "(feedback = contact-consistent, a diagnostic: not the package's policy)")
+        print("*: the same plan replayed with its gains' part on the stance contacts' displacement and velocity "
+              "removed (feedback = contact-consistent, a diagnostic: not the package's policy)")
     for note in notes:
         print(note)
     if args.json is not None:

@@ -11,6 +11,14 @@ same from one control period after the last impact on (``gap_after_impact``, x_{
 just begun to resolve the impact the plan made instantaneous; and a plan whose legs whip just before the impact,
 which its impact map then stops, is far from any physical trajectory at x_m alone).
 
+The first post-impact node's state is costed as the plan costs it, at a post-impact state: the plan's impact of
+MuJoCo's measured pre-impact state, R(x⁻, d) (:attr:`rh_ddp.sim.run.SimRun.impact_states`; the control is MuJoCo's,
+every other step MuJoCo's state). MuJoCo's own sample there, at the detected touchdown, still has the legs' and the
+feet's pre-impact velocities, which the plan's impact map removes and its cost never sees (it costs no pre-impact
+state x_m); costed there, one sample of the unresolved impact can outweigh the rest of a landing and rank the
+disturbances against their effect on the rest of the trajectory. ``cost_at_detection`` keeps that sample (the
+report's ``worst_cost_at_detection``), so both are printed.
+
 Why the penalties are left out of the cost: they are the plan's own model of its limits, evaluated through its own
 dynamics (the contact forces of its rigid, Baumgarte-stabilised contacts; the next state of its integrator), which
 at a MuJoCo state are not MuJoCo's: at the detected touchdown MuJoCo's feet are still moving into the ground, and the
@@ -80,12 +88,14 @@ def run_record(problem, falls, run, plan_xs: np.ndarray) -> dict:
     finite = bool(np.isfinite(xs).all())
     fell = (not finite) or run.diverged or run.missed_touchdown or \
         (falls is not None and bool(np.asarray(falls(xs[None]))[0]))
-    cost = float(task_costs(problem, xs[None], us[None])[0]) if finite else math.inf
-    penalised = float(trajectory_costs(problem, xs[None], us[None])[0]) if finite else math.inf
+    costed = costed_states(run)
+    cost = float(task_costs(problem, costed[None], us[None])[0]) if finite else math.inf
+    at_detection = float(task_costs(problem, xs[None], us[None])[0]) if finite else math.inf
+    penalised = float(trajectory_costs(problem, costed[None], us[None])[0]) if finite else math.inf
     final = float(np.linalg.norm(problem.state.difference(target_state(problem, plan_xs), xs[-1]))) \
         if finite else math.inf
     return {"fell": fell, "diverged": run.diverged, "missed_touchdown": run.missed_touchdown, "cost": cost,
-            "penalised_cost": penalised,
+            "cost_at_detection": at_detection, "penalised_cost": penalised,
             "final_error": final, "gap": state_gap(problem.state, plan_xs, xs),
             "gap_after_impact": state_gap(problem.state, plan_xs, xs, max(problem.reset_steps, default=-2) + 2),
             "slip": run.slip,
@@ -93,6 +103,16 @@ def run_record(problem, falls, run, plan_xs: np.ndarray) -> dict:
             "friction_use": run.friction_use, "peak_joint_speed": run.peak_joint_speed,
             "touchdown_speed": run.touchdown_speed, "touchdown_times": list(run.touchdown_times),
             "touchdown_steps": list(run.touchdown_steps)}
+
+
+def costed_states(run) -> np.ndarray:
+    """The trajectory a run is costed on: MuJoCo's samples, the first post-impact one of each reset replaced by the
+    plan's impact of MuJoCo's pre-impact state (module docstring)."""
+    xs = np.array(run.xs, dtype=float, copy=True)
+    for row, state in run.impact_states.items():
+        if row < len(xs) and np.isfinite(xs[row]).all():
+            xs[row] = state
+    return xs
 
 
 def summary(records: list[dict], nominal: int, plan_costs: np.ndarray) -> dict:
@@ -104,7 +124,9 @@ def summary(records: list[dict], nominal: int, plan_costs: np.ndarray) -> dict:
     out = {"falls": int(sum(r["fell"] for r in records)), "runs": len(records), "worst_cost": float(costs[worst]),
            "worst_index": worst, "nominal_cost": float(costs[nominal]), "plan_worst_cost": float(np.max(plan_costs)),
            "plan_nominal_cost": float(plan_costs[nominal]),
-           "worst_penalised_cost": float(max(r["penalised_cost"] for r in records))}
+           "worst_penalised_cost": float(max(r["penalised_cost"] for r in records)),
+           "worst_cost_at_detection": float(max(r["cost_at_detection"] for r in records)),
+           "nominal_cost_at_detection": float(records[nominal]["cost_at_detection"])}
     for key, _, _ in RUN_FIELDS:
         if key != "cost":
             out["max_" + key] = float(max(r[key] for r in records))
@@ -121,14 +143,16 @@ def format_report(report: dict) -> str:
              f"{report['grid_points']} disturbances over D per method and terrain offset; the policy executed from "
              f"MuJoCo's measured state at the plan's control rate, the disturbance applied at the detected touchdown",
              *_feedback_lines(report), ""]
-    head = ["offset [m]", "method", "falls", "worst cost", "nominal", "plan worst", "plan nominal", "max gap",
+    head = ["offset [m]", "method", "falls", "worst cost", "nominal", "worst at td", "plan worst", "plan nominal",
+            "max gap",
             "gap after",
             "max slip", "max pen.", "max f_n [N]", "|f_t|/μf_n", "max |q̇|", "td speed"]
     rows = []
     for block in report["offsets"]:
         for method, s in block["methods"].items():
             rows.append([f"{block['offset']:+g}", method, f"{s['falls']}/{s['runs']}", f"{s['worst_cost']:.4g}",
-                         f"{s['nominal_cost']:.4g}", f"{s['plan_worst_cost']:.4g}", f"{s['plan_nominal_cost']:.4g}",
+                         f"{s['nominal_cost']:.4g}", f"{s['worst_cost_at_detection']:.4g}",
+                         f"{s['plan_worst_cost']:.4g}", f"{s['plan_nominal_cost']:.4g}",
                          f"{s['max_gap']:.3g}", f"{s['max_gap_after_impact']:.3g}", f"{s['max_slip']:.3g}", f"{s['max_penetration']:.3g}",
                          f"{s['max_peak_normal_force']:.4g}", f"{s['max_friction_use']:.2f}",
                          f"{s['max_peak_joint_speed']:.3g}", f"{s['max_touchdown_speed']:.3g}"])
@@ -138,7 +162,9 @@ def format_report(report: dict) -> str:
     lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
     lines.append("")
     lines.append("cost: eq. (2) of the config's state, control and terminal costs, the limits' penalties left out (the "
-                 "limits as MuJoCo measured them are the columns after the gaps)")
+                 "limits as MuJoCo measured them are the columns after the gaps), the first post-impact state the "
+                 "plan's impact of MuJoCo's pre-impact state; worst at td: the same with MuJoCo's own state at the "
+                 "detected touchdown there (its feet still moving)")
     lines.append("gap: max_k |x_k(MuJoCo) ⊖ x_k(plan's closed loop)| under the same d (inf: MuJoCo's run diverged), "
                  "gap after: the same after the last impact; a fall: the plan's fall rule, a diverged run or no "
                  "touchdown")

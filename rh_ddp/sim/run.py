@@ -32,7 +32,10 @@ of a frame the next reset strikes (a frame in contact after it and not before) t
 **The sampled trajectory** X (n+1, nx), U (n, nu), in the plan's coordinates: X[k] the state at which control k
 was computed, X[m] the state at the detected touchdown, X[m+1] the state just after the disturbance, X[n] the final
 state; U zero at reset nodes; NaN rows from where MuJoCo's state stopped being finite (or no touchdown came within
-the horizon) to the end. Costing and comparing it is :mod:`rh_ddp.sim.report`'s.
+the horizon) to the end. Beside it, per reset reached, the plan's own post-impact state of MuJoCo's measured
+pre-impact state, R(x⁻, d) (``impact_states``): X[m+1] is MuJoCo's state at the detected touchdown, whose feet
+still move at their pre-impact speed (MuJoCo's soft contact stops them over the next milliseconds), where the plan's
+x_{m+1} is the state its instantaneous impact leaves. Costing and comparing it is :mod:`rh_ddp.sim.report`'s.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ class SimRun:
     physical_xs: np.ndarray          # the same samples before any relabelling: MuJoCo's state in Pinocchio's q, v
     touchdown_times: list = field(default_factory=list)  # s, one per reset reached
     touchdown_steps: list = field(default_factory=list)  # the control index the touchdown came in
+    impact_states: dict = field(default_factory=dict)    # m + 1 -> R(x⁻, d), plan coordinates (module docstring)
     touchdown_speed: float = 0.0     # the largest speed (m/s) of an impacting frame at a detected touchdown
     slip: float = 0.0                # the largest horizontal travel (m) of a frame while it stays on the ground
     penetration: float = 0.0         # the deepest sphere-ground penetration (m)
@@ -230,6 +234,7 @@ class PolicyRunner:
             P[min(k + 1, m):m + 1] = self._measure(data, None)
             if k + 1 < m:
                 U[k + 1:m] = u
+            out.impact_states[m + 1] = np.asarray(seg.node.reset.apply(x_pre, d[seg.columns]), dtype=float)
             x_post, L_after = self._disturbed(seg, x_pre, d[seg.columns], L, r)
             self._set(data, x_post, L_after)
             mujoco.mj_forward(m_model, data)
