@@ -6,10 +6,10 @@ its result replayed in MuJoCo as ``rh-ddp simulate`` replays it (:func:`rh_ddp.s
 ground and with the ground raised and lowered by 1 and 2 cm. Nothing here depends on the plan's integrator or
 limits: the replay reads dt, the policies and the problem from the result file.
 
-One row per config and method: falls over the grid at the plan's ground, MuJoCo's worst and nominal cost (the first
-post-impact state costed where the plan's impact leaves MuJoCo's pre-impact state, :mod:`rh_ddp.sim.report`), the
-worst with MuJoCo's own state at the detected touchdown costed there instead ("worst at td"), the plan's own worst
-and nominal cost, the sim-to-model gap (the largest state distance between MuJoCo's trajectory and the
+One row per config and method: falls over the grid at the plan's ground, MuJoCo's worst and nominal cost, the worst
+with MuJoCo's first post-impact sample (at the detected touchdown, its feet still moving) replaced by the plan's
+impact of MuJoCo's pre-impact state ("plan's impact", :mod:`rh_ddp.sim.report`), the plan's own worst and nominal
+cost, the sim-to-model gap (the largest state distance between MuJoCo's trajectory and the
 plan's closed loop under the same d, over the grid; and the same from one control period after the last impact on),
 and falls / worst cost at each terrain offset. A config that cannot be planned or replayed (its MuJoCo model does
 not match Pinocchio's, for instance) is a row with the reason, and the run goes on.
@@ -83,7 +83,7 @@ def _cost(value) -> str:
 
 
 def table(rows: list[tuple[str, dict | str]]) -> str:
-    head = ["config", "method", "falls", "worst", "nominal", "worst at td", "plan worst", "plan nominal", "gap",
+    head = ["config", "method", "falls", "worst", "nominal", "plan's impact", "plan worst", "plan nominal", "gap",
             "gap after"]
     head += [f"{h * 100:+g} cm falls / worst" for h in OFFSETS]
     lines = []
@@ -97,7 +97,7 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
             s = blocks[0.0][method]
             runs = s["runs"]
             row = [name, method + mark, f"{s['falls']}/{runs}", _cost(s["worst_cost"]), _cost(s["nominal_cost"]),
-                   _cost(s["worst_cost_at_detection"]), _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]), _cost(s["max_gap"]),
+                   _cost(s["worst_cost_plan_impact"]), _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]), _cost(s["max_gap"]),
                    _cost(s["max_gap_after_impact"])]
             for h in OFFSETS:
                 o = blocks[h][method]

@@ -72,11 +72,10 @@ def test_touchdown_comes_from_contact_and_the_disturbance_is_applied_there(solo)
     np.testing.assert_allclose(expected[[2, 0]], 0.3 * v_hat[[2, 0]], rtol=1e-9)
 
 
-def test_the_first_post_impact_state_is_costed_where_the_plans_impact_leaves_it(solo):
-    """X[m+1] is MuJoCo's state at the detected touchdown (its feet still moving); the record's cost takes the plan's
-    impact of MuJoCo's pre-impact state there, R(x⁻, d), and MuJoCo's own samples everywhere else;
-    ``cost_at_detection`` is the cost of MuJoCo's samples alone."""
-    from rh_ddp.sim.report import costed_states, run_record, task_costs
+def test_the_plans_impact_of_the_measured_pre_impact_state_is_kept_and_costed_beside_mujocos(solo):
+    """X[m+1] is MuJoCo's state at the detected touchdown (its feet still moving); the record's cost is MuJoCo's
+    samples', ``cost_plan_impact`` the same with the plan's impact of MuJoCo's pre-impact state there, R(x⁻, d)."""
+    from rh_ddp.sim.report import run_record, task_costs, with_plan_impact
 
     config, problem, sim, policy = solo
     d = problem.disturbance_set.vertices[0]
@@ -85,17 +84,17 @@ def test_the_first_post_impact_state_is_costed_where_the_plans_impact_leaves_it(
     reset = next(s for s in problem.segments if not s.node.has_control).node.reset
     assert list(run.impact_states) == [m + 1]
     np.testing.assert_allclose(run.impact_states[m + 1], reset.apply(run.xs[m], d), rtol=1e-12, atol=1e-12)
-    costed = costed_states(run)
+    costed = with_plan_impact(run)
     rows = np.arange(len(run.xs)) != m + 1
     np.testing.assert_array_equal(costed[rows], run.xs[rows])
     np.testing.assert_array_equal(costed[m + 1], run.impact_states[m + 1])
     # the impact stops the feet in the plan's model, not yet in MuJoCo's at the detected touchdown
     assert not np.allclose(costed[m + 1], run.xs[m + 1], atol=1e-3)
     record = run_record(problem, config.falls, run, evaluate(problem, policy, d[None]).xs[0])
-    assert record["cost"] == pytest.approx(task_costs(problem, costed[None], run.us[None])[0], rel=1e-12)
-    assert record["cost_at_detection"] == pytest.approx(task_costs(problem, run.xs[None], run.us[None])[0],
-                                                        rel=1e-12)
-    assert record["cost"] != record["cost_at_detection"]
+    assert record["cost_plan_impact"] == pytest.approx(task_costs(problem, costed[None], run.us[None])[0],
+                                                       rel=1e-12)
+    assert record["cost"] == pytest.approx(task_costs(problem, run.xs[None], run.us[None])[0], rel=1e-12)
+    assert record["cost"] != record["cost_plan_impact"]
 
 
 def test_terrain_offset_moves_the_touchdown(solo):

@@ -11,13 +11,16 @@ same from one control period after the last impact on (``gap_after_impact``, x_{
 just begun to resolve the impact the plan made instantaneous; and a plan whose legs whip just before the impact,
 which its impact map then stops, is far from any physical trajectory at x_m alone).
 
-The first post-impact node's state is costed as the plan costs it, at a post-impact state: the plan's impact of
-MuJoCo's measured pre-impact state, R(x⁻, d) (:attr:`rh_ddp.sim.run.SimRun.impact_states`; the control is MuJoCo's,
-every other step MuJoCo's state). MuJoCo's own sample there, at the detected touchdown, still has the legs' and the
-feet's pre-impact velocities, which the plan's impact map removes and its cost never sees (it costs no pre-impact
-state x_m); costed there, one sample of the unresolved impact can outweigh the rest of a landing and rank the
-disturbances against their effect on the rest of the trajectory. ``cost_at_detection`` keeps that sample (the
-report's ``worst_cost_at_detection``), so both are printed.
+The cost is MuJoCo's: its samples at the plan's steps. Its first post-impact sample X[m+1] is MuJoCo's state at
+the detected touchdown, whose legs and feet still move at their pre-impact velocities (MuJoCo's soft contact stops
+them over the next milliseconds), where the plan's x_{m+1} is the state its instantaneous impact leaves: a plan's
+cost never sees its pre-impact velocities (it costs no pre-impact state x_m; its impact map removes them), MuJoCo's
+does. ``cost_plan_impact`` (the report's ``worst_cost_plan_impact``) is the same cost with that one sample replaced
+by the plan's impact of MuJoCo's measured pre-impact state, R(x⁻, d) (:attr:`rh_ddp.sim.run.SimRun.impact_states`):
+what the plan's own model makes of the touchdown MuJoCo reached; the difference between the two is the share of the
+cost the plan's impact map hides. Neither is MuJoCo's post-impact state: on MuJoCo's soft ground the feet, not the
+knees, take the landing, so the plan's impact from an unplanned touchdown (a raised or lowered ground) can cost far
+more than MuJoCo's next samples do.
 
 Why the penalties are left out of the cost: they are the plan's own model of its limits, evaluated through its own
 dynamics (the contact forces of its rigid, Baumgarte-stabilised contacts; the next state of its integrator), which
@@ -88,14 +91,13 @@ def run_record(problem, falls, run, plan_xs: np.ndarray) -> dict:
     finite = bool(np.isfinite(xs).all())
     fell = (not finite) or run.diverged or run.missed_touchdown or \
         (falls is not None and bool(np.asarray(falls(xs[None]))[0]))
-    costed = costed_states(run)
-    cost = float(task_costs(problem, costed[None], us[None])[0]) if finite else math.inf
-    at_detection = float(task_costs(problem, xs[None], us[None])[0]) if finite else math.inf
-    penalised = float(trajectory_costs(problem, costed[None], us[None])[0]) if finite else math.inf
+    cost = float(task_costs(problem, xs[None], us[None])[0]) if finite else math.inf
+    plan_impact = float(task_costs(problem, with_plan_impact(run)[None], us[None])[0]) if finite else math.inf
+    penalised = float(trajectory_costs(problem, xs[None], us[None])[0]) if finite else math.inf
     final = float(np.linalg.norm(problem.state.difference(target_state(problem, plan_xs), xs[-1]))) \
         if finite else math.inf
     return {"fell": fell, "diverged": run.diverged, "missed_touchdown": run.missed_touchdown, "cost": cost,
-            "cost_at_detection": at_detection, "penalised_cost": penalised,
+            "cost_plan_impact": plan_impact, "penalised_cost": penalised,
             "final_error": final, "gap": state_gap(problem.state, plan_xs, xs),
             "gap_after_impact": state_gap(problem.state, plan_xs, xs, max(problem.reset_steps, default=-2) + 2),
             "slip": run.slip,
@@ -105,9 +107,9 @@ def run_record(problem, falls, run, plan_xs: np.ndarray) -> dict:
             "touchdown_steps": list(run.touchdown_steps)}
 
 
-def costed_states(run) -> np.ndarray:
-    """The trajectory a run is costed on: MuJoCo's samples, the first post-impact one of each reset replaced by the
-    plan's impact of MuJoCo's pre-impact state (module docstring)."""
+def with_plan_impact(run) -> np.ndarray:
+    """MuJoCo's samples with the first post-impact one of each reset replaced by the plan's impact of MuJoCo's
+    measured pre-impact state (module docstring: ``cost_plan_impact``)."""
     xs = np.array(run.xs, dtype=float, copy=True)
     for row, state in run.impact_states.items():
         if row < len(xs) and np.isfinite(xs[row]).all():
@@ -125,8 +127,8 @@ def summary(records: list[dict], nominal: int, plan_costs: np.ndarray) -> dict:
            "worst_index": worst, "nominal_cost": float(costs[nominal]), "plan_worst_cost": float(np.max(plan_costs)),
            "plan_nominal_cost": float(plan_costs[nominal]),
            "worst_penalised_cost": float(max(r["penalised_cost"] for r in records)),
-           "worst_cost_at_detection": float(max(r["cost_at_detection"] for r in records)),
-           "nominal_cost_at_detection": float(records[nominal]["cost_at_detection"])}
+           "worst_cost_plan_impact": float(max(r["cost_plan_impact"] for r in records)),
+           "nominal_cost_plan_impact": float(records[nominal]["cost_plan_impact"])}
     for key, _, _ in RUN_FIELDS:
         if key != "cost":
             out["max_" + key] = float(max(r[key] for r in records))
@@ -143,7 +145,7 @@ def format_report(report: dict) -> str:
              f"{report['grid_points']} disturbances over D per method and terrain offset; the policy executed from "
              f"MuJoCo's measured state at the plan's control rate, the disturbance applied at the detected touchdown",
              *_feedback_lines(report), ""]
-    head = ["offset [m]", "method", "falls", "worst cost", "nominal", "worst at td", "plan worst", "plan nominal",
+    head = ["offset [m]", "method", "falls", "worst cost", "nominal", "plan's impact", "plan worst", "plan nominal",
             "max gap",
             "gap after",
             "max slip", "max pen.", "max f_n [N]", "|f_t|/μf_n", "max |q̇|", "td speed"]
@@ -151,7 +153,7 @@ def format_report(report: dict) -> str:
     for block in report["offsets"]:
         for method, s in block["methods"].items():
             rows.append([f"{block['offset']:+g}", method, f"{s['falls']}/{s['runs']}", f"{s['worst_cost']:.4g}",
-                         f"{s['nominal_cost']:.4g}", f"{s['worst_cost_at_detection']:.4g}",
+                         f"{s['nominal_cost']:.4g}", f"{s['worst_cost_plan_impact']:.4g}",
                          f"{s['plan_worst_cost']:.4g}", f"{s['plan_nominal_cost']:.4g}",
                          f"{s['max_gap']:.3g}", f"{s['max_gap_after_impact']:.3g}", f"{s['max_slip']:.3g}", f"{s['max_penetration']:.3g}",
                          f"{s['max_peak_normal_force']:.4g}", f"{s['max_friction_use']:.2f}",
@@ -162,9 +164,9 @@ def format_report(report: dict) -> str:
     lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
     lines.append("")
     lines.append("cost: eq. (2) of the config's state, control and terminal costs, the limits' penalties left out (the "
-                 "limits as MuJoCo measured them are the columns after the gaps), the first post-impact state the "
-                 "plan's impact of MuJoCo's pre-impact state; worst at td: the same with MuJoCo's own state at the "
-                 "detected touchdown there (its feet still moving)")
+                 "limits as MuJoCo measured them are the columns after the gaps), on MuJoCo's samples; plan's impact: "
+                 "the worst with the first post-impact sample (MuJoCo's at the detected touchdown, its feet still "
+                 "moving) replaced by the plan's impact of MuJoCo's pre-impact state")
     lines.append("gap: max_k |x_k(MuJoCo) ⊖ x_k(plan's closed loop)| under the same d (inf: MuJoCo's run diverged), "
                  "gap after: the same after the last impact; a fall: the plan's fall rule, a diverged run or no "
                  "touchdown")

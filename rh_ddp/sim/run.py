@@ -35,7 +35,7 @@ state; U zero at reset nodes; NaN rows from where MuJoCo's state stopped being f
 the horizon) to the end. Beside it, per reset reached, the plan's own post-impact state of MuJoCo's measured
 pre-impact state, R(x⁻, d) (``impact_states``): X[m+1] is MuJoCo's state at the detected touchdown, whose feet
 still move at their pre-impact speed (MuJoCo's soft contact stops them over the next milliseconds), where the plan's
-x_{m+1} is the state its instantaneous impact leaves. Costing and comparing it is :mod:`rh_ddp.sim.report`'s.
+x_{m+1} is the state its instantaneous impact leaves. Costing and comparing them is :mod:`rh_ddp.sim.report`'s.
 """
 
 from __future__ import annotations
