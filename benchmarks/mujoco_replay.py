@@ -16,7 +16,7 @@ not match Pinocchio's, for instance) is a row with the reason, and the run goes 
 
 ``--feedback as-planned,contact-consistent`` replays each plan a second time with the diagnostic execution of
 :data:`rh_ddp.sim.replay.FEEDBACK` (its rows' method marked ``*``: the gains' part on the stance contacts'
-displacement and velocity removed, not the package's policy). Under the table: which feedback each plan stored,
+velocity removed, not the package's policy). Under the table: which feedback each plan stored,
 each policy's feedback on its stance contacts' velocity and displacement, and each config's planning and replay
 time.
 """
@@ -159,8 +159,8 @@ def main(argv=None) -> int:
           "nominal cost eq. (2), the plan's own, the sim-to-model gap; then ground raised/lowered")
     print(table(rows))
     if any(r.get("feedback", "as-planned") != "as-planned" for _, r in rows if isinstance(r, dict)):
-        print("*: the same plan replayed with its gains' part on the stance contacts' displacement and velocity "
-              "removed (feedback = contact-consistent, a diagnostic: not the package's policy)")
+        print("*: the same plan replayed with its gains' part on the stance contacts' velocity removed "
+              "(feedback = contact-consistent, a diagnostic: not the package's policy)")
     for note in notes:
         print(note)
     if args.json is not None:

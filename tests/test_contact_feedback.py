@@ -1,6 +1,6 @@
-"""The stored policy's stance gains leave out the stance contacts' displacement and velocity by default ([solver]
-feedback = "auto" or "contact-consistent", rh_ddp.legged.contact_feedback), and keep them with "as-solved"; only that
-part of the gains changes."""
+"""The stored policy's stance gains leave out the stance contacts' velocity by default ([solver] feedback =
+"contact-consistent", rh_ddp.legged.contact_feedback), and keep it with "as-solved"; only that part of the gains
+changes."""
 
 from __future__ import annotations
 
@@ -37,17 +37,15 @@ def test_the_default_stance_gains_do_not_act_on_the_stance_feet_velocity(plans):
         gains = contact_velocity_gains(config.problem, result.policy)
         assert len(gains["steps"]) == len(list(stance_nodes(config.problem))) > 0
         assert np.max(gains["on_contacts"]) < 1e-9 * max(1.0, np.max(gains["on_motion"]))
-        assert np.max(gains["on_positions"]) < 1e-9 * max(1.0, np.max(gains["on_motion"]))
     _, solved, _ = plans["as-solved"]
     raw = contact_velocity_gains(config.problem, solved["rh-ddp"].policy)
-    assert np.max(raw["on_contacts"]) > 1e-3 and np.max(raw["on_positions"]) > 1e-3  # the solver's own gains do
+    assert np.max(raw["on_contacts"]) > 1e-3  # the solver's own gains do act there
 
 
 def test_only_the_contacts_part_changes_and_projecting_twice_changes_nothing(plans):
-    """[K_q (I − P_p)  K_v (I − P)]: on every velocity the stance contacts allow (J's null space) and every
-    configuration error that leaves the contact points where they are (J_p's) the law is the solver's, on the
-    contacts' own velocity and displacement it is zero; the references and the flight gains are untouched."""
-    from rh_ddp.legged.contact_feedback import contact_position_maps, contact_velocity_maps
+    """K_v (I − P): on every velocity the stance contacts allow (J's null space) the law is the solver's, on the
+    contacts' own velocity it is zero; the references and the position gains are untouched."""
+    from rh_ddp.legged.contact_feedback import contact_velocity_maps
 
     config, results, found = plans["as-solved"]
     assert found["rh-ddp"].feedback == "as-solved"
@@ -63,16 +61,13 @@ def test_only_the_contacts_part_changes_and_projecting_twice_changes_nothing(pla
     stance = {k for k, _, _ in stance_nodes(problem)}
     for k in range(problem.horizon):
         K0, K1 = result.Ks[k], once.Ks[k]
+        np.testing.assert_array_equal(K1[:, :nv], K0[:, :nv])
         if k not in stance:
             np.testing.assert_array_equal(K1, K0)
     for k, frames, kind in stance_nodes(problem):
         J_plus, N, _ = contact_velocity_maps(model, result.xs[k][:problem.state.nq], frames, kind)
         np.testing.assert_allclose(once.Ks[k][:, nv:] @ N, result.Ks[k][:, nv:] @ N, atol=1e-9)
         np.testing.assert_allclose(once.Ks[k][:, nv:] @ J_plus, 0.0, atol=1e-9)
-        J_p_plus, P_p = contact_position_maps(model, result.xs[k][:problem.state.nq], frames, kind)
-        keep = np.eye(nv) - P_p
-        np.testing.assert_allclose(once.Ks[k][:, :nv] @ keep, result.Ks[k][:, :nv] @ keep, atol=1e-9)
-        np.testing.assert_allclose(once.Ks[k][:, :nv] @ J_p_plus, 0.0, atol=1e-9 * np.abs(result.Ks[k]).max())
 
 
 def test_auto_keeps_the_gains_that_verify_better_and_says_why():

@@ -11,7 +11,7 @@ from rh_ddp.adaptive_policy import ImpactAdaptivePolicy  # noqa: E402
 from rh_ddp.config import load_config  # noqa: E402
 from rh_ddp.rollout import Policy  # noqa: E402
 from rh_ddp.legged.contact_feedback import (contact_jacobian, contact_point_rows, contact_position_maps,  # noqa: E402
-                                            contact_velocity_gains, stance_nodes, without_contact_feedback)
+                                            contact_velocity_gains, stance_nodes, without_contact_velocity_feedback)
 from rh_ddp.sim.replay import SimulateError, check_inputs  # noqa: E402
 
 
@@ -32,7 +32,7 @@ def _feedback(problem, policy, k, dv):
 def test_the_contacts_velocity_is_not_fed_back_and_the_motion_they_allow_is(landing):
     problem, policy = landing
     model, nq, nv = problem.state.model, problem.state.nq, problem.state.nv
-    blind = without_contact_feedback(problem, policy)
+    blind = without_contact_velocity_feedback(problem, policy)
     nodes = list(stance_nodes(problem))
     assert nodes and nodes[0][0] == problem.reset_steps[0] + 1  # the stance after the landing
     rng = np.random.default_rng(1)
@@ -47,38 +47,31 @@ def test_the_contacts_velocity_is_not_fed_back_and_the_motion_they_allow_is(land
         moving = np.linalg.solve(Mq, J.T @ rng.standard_normal(J.shape[0]))
         assert np.abs(_feedback(problem, blind, k, moving)).max() < 1e-9 * np.abs(_feedback(problem, policy, k,
                                                                                             moving)).max()
-    # flight gains and the policy given are untouched
-    np.testing.assert_array_equal(blind.Ks[:nodes[0][0]], policy.Ks[:nodes[0][0]])
+    # position gains, flight gains and the policy given are untouched
+    nv_cols = slice(nv, None)
+    np.testing.assert_array_equal(blind.Ks[..., :nv], policy.Ks[..., :nv])
+    np.testing.assert_array_equal(blind.Ks[:nodes[0][0], :, nv_cols], policy.Ks[:nodes[0][0], :, nv_cols])
     gains, after = contact_velocity_gains(problem, policy), contact_velocity_gains(problem, blind)
     assert np.all(gains["on_contacts"] > 1.0) and np.all(after["on_contacts"] < 1e-9 * gains["on_contacts"])
-    assert np.all(gains["on_positions"] > 1.0) and np.all(after["on_positions"] < 1e-9 * gains["on_positions"])
     np.testing.assert_allclose(after["on_motion"], gains["on_motion"], rtol=1e-9)
+    np.testing.assert_allclose(after["on_positions"], gains["on_positions"], rtol=1e-12)
 
 
-def _position_feedback(policy, k, dq):
-    nv = dq.shape[0]
-    return policy.Ks[k][:, :nv] @ dq
-
-
-def test_the_contact_points_displacement_is_not_fed_back_and_the_configurations_they_allow_are(landing):
-    """K_q (I − P_p): a configuration error that keeps the stance feet where the plan holds them (J_p δq = 0) is
-    answered as the solver's gains answer it; the least-energy one that moves them (a sunk or slipped foot) is not."""
+def test_the_gain_on_the_contact_points_displacement_is_what_the_position_gains_answer_a_sunk_foot_with(landing):
+    """‖K_q J_p⁺‖₂: the largest torque per m of a contact point's displacement along the least-energy configuration
+    change that makes it (every foot sunk 1.5 cm is one such displacement); zero for gains that do not see it."""
     problem, policy = landing
     model, nq, nv = problem.state.model, problem.state.nq, problem.state.nv
-    blind = without_contact_feedback(problem, policy)
-    rng = np.random.default_rng(2)
-    for k, frames, kind in list(stance_nodes(problem))[::9]:
-        q = policy.xs[k][:nq]
-        J_p = contact_point_rows(contact_jacobian(model, model.createData(), q, frames, kind), kind)
-        keeping = np.linalg.svd(J_p)[2][J_p.shape[0]:].T @ rng.standard_normal(nv - J_p.shape[0])
-        scale = np.abs(policy.Ks[k]).max() * np.abs(keeping).max()
-        np.testing.assert_allclose(_position_feedback(blind, k, keeping), _position_feedback(policy, k, keeping),
-                                   atol=1e-9 * scale)
-        J_p_plus, P_p = contact_position_maps(model, q, frames, kind)
-        sunk = J_p_plus @ np.tile([0.0, 0.0, -0.015], len(frames))  # every foot 1.5 cm into the ground
-        assert np.abs(_position_feedback(blind, k, sunk)).max() < 1e-9 * np.abs(_position_feedback(policy, k,
-                                                                                                  sunk)).max()
-        np.testing.assert_allclose(P_p @ P_p, P_p, atol=1e-9)
+    k, frames, kind = next(iter(stance_nodes(problem)))
+    J_p_plus, P_p = contact_position_maps(model, policy.xs[k][:nq], frames, kind)
+    np.testing.assert_allclose(P_p @ P_p, P_p, atol=1e-9)
+    sunk = np.tile([0.0, 0.0, -0.015], len(frames))
+    gains = contact_velocity_gains(problem, policy)
+    torque = policy.Ks[k][:, :nv] @ (J_p_plus @ sunk)
+    assert np.linalg.norm(torque) <= gains["on_positions"][0] * np.linalg.norm(sunk) * (1 + 1e-12)
+    blind_q = Policy(policy.xs, policy.us, policy.Ks.copy())
+    blind_q.Ks[k][:, :nv] = blind_q.Ks[k][:, :nv] @ (np.eye(nv) - P_p)
+    assert contact_velocity_gains(problem, blind_q)["on_positions"][0] < 1e-9 * gains["on_positions"][0]
 
 
 def test_the_contact_point_jacobian_is_the_feet_displacement_under_a_tangent_configuration_error(landing):
@@ -102,27 +95,16 @@ def test_the_contact_point_jacobian_is_the_feet_displacement_under_a_tangent_con
         np.testing.assert_allclose(J_p @ dq, fd, atol=1e-7 * max(1.0, np.abs(fd).max()))
 
 
-def test_a_flat_contact_keeps_the_feedback_on_its_orientation():
-    """A sole's tilt (a rotation of the sole about its own origin, the feet's points left where they are) is still
-    answered: only the contact points' linear rows are projected off the position gains."""
+def test_a_flat_contacts_points_are_its_linear_rows():
+    """A sole's contact points move with the three linear rows of its six; its rotation rows are left out."""
     config = load_config("examples/zoo/talos_legs_landing.toml")
     problem = config.problem
-    model, nq, nv = problem.state.model, problem.state.nq, problem.state.nv
-    warm = Policy.open_loop(problem, config.warm_start(problem))
-    policy = Policy(warm.xs, warm.us, np.random.default_rng(4).standard_normal(warm.Ks.shape))
-    blind = without_contact_feedback(problem, policy)
+    model, nq = problem.state.model, problem.state.nq
     k, frames, kind = next(iter(stance_nodes(problem)))
     assert kind == "6d"
-    q = policy.xs[k][:nq]
-    data = model.createData()
-    J = contact_jacobian(model, data, q, frames, kind)  # six local rows per sole
+    J = contact_jacobian(model, model.createData(), problem.x0[:nq], frames, kind)
     J_p = contact_point_rows(J, kind)
-    assert J_p.shape[0] == 3 * len(frames)
-    # a configuration error that tilts the first sole and moves no contact point
-    tilt = np.linalg.lstsq(np.vstack([J_p, J[3:6]]), np.concatenate([np.zeros(J_p.shape[0]), [0.05, 0.0, 0.0]]),
-                           rcond=None)[0]
-    np.testing.assert_allclose(_position_feedback(blind, k, tilt), _position_feedback(policy, k, tilt),
-                               atol=1e-9 * np.abs(_position_feedback(policy, k, tilt)).max())
+    np.testing.assert_array_equal(J_p, np.vstack([J[0:3], J[6:9]]))
 
 
 def test_an_adaptive_policy_loses_it_on_every_leaf(landing):
@@ -133,8 +115,8 @@ def test_an_adaptive_policy_loses_it_on_every_leaf(landing):
     Ks = np.stack([policy.Ks * (1 + i) for i in range(L)])
     adaptive = ImpactAdaptivePolicy(np.repeat(policy.xs[None], L, 0), np.repeat(policy.us[None], L, 0), Ks,
                                     [seg.lo], [vertices])
-    blind = without_contact_feedback(problem, adaptive)
-    single = without_contact_feedback(problem, policy)
+    blind = without_contact_velocity_feedback(problem, adaptive)
+    single = without_contact_velocity_feedback(problem, policy)
     for i in range(L):
         np.testing.assert_allclose(blind.Ks[i], single.Ks * (1 + i), rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(adaptive.Ks, Ks)

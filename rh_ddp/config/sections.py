@@ -447,7 +447,7 @@ def _gains(t: Table, k: str):
 #: The plan's own keys of [solver]; the others are SolverOptions fields.
 PLAN_SOLVER_KEYS = ("warm_start", "warm_start_gains", "rh_warm_start", "feedback")
 #: ``[solver] feedback``: "auto" (the default: the contact-consistent gains unless they verify worse over D),
-#: "contact-consistent" (the stance gains projected off the stance contacts' velocity and displacement,
+#: "contact-consistent" (the stance gains' velocity part projected off the stance contacts' velocity,
 #: :mod:`rh_ddp.legged.contact_feedback`), or "as-solved" (the gains as the Riccati recursion gave them);
 #: :func:`rh_ddp.plan.executable`.
 FEEDBACK = ("auto", "contact-consistent", "as-solved")

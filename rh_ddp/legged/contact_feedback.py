@@ -1,38 +1,40 @@
-r"""Feedback that does not act on motions the plan's contacts forbid: the stance gains projected off the stance
-contacts' displacement and velocity, the default of every plan (``[solver] feedback``, :func:`rh_ddp.plan.executable`).
+r"""Feedback that does not act on motions the plan's contacts forbid: the stance gains' velocity part projected off the
+stance contacts' velocity, the default of every plan (``[solver] feedback``, :func:`rh_ddp.plan.executable`).
 
 In a stance mode the plan's contacts are rigid (Baumgarte-stabilised): from a post-impact state its rollouts never
-move a foot in contact, so the part of a gain K_k that acts on a stance foot's velocity, or on its displacement from
-where the plan holds it, is never exercised by any rollout the solver or the verification makes, and nothing bounds
-it. A robot's feet and a simulator's soft contacts do move (MuJoCo's feet sink into its default soft ground after a
-landing, slip, and bounce), and that part of the gain then acts: on the zoo's ANYmal landing RH-DDP's stance law
-answered a stance foot's velocity so strongly that it fell at every d; with that part removed it landed, but its
-legs kept ringing through the stance, driven by its position gains' answer to the sunk feet, until that part was
-removed too (docs/mujoco.md has the measurements).
+move a foot in contact, so the part of a gain K_k that acts on a stance foot's velocity is never exercised by any
+rollout the solver or the verification makes, and nothing bounds it. A robot's feet and a simulator's soft contacts
+do move (MuJoCo's feet keep sinking into the ground for a few milliseconds after the touchdown, and bounce), and
+that part of the gain then acts: on the zoo's ANYmal landing RH-DDP's stance law answered a stance foot's velocity
+with hundreds of N·m per m/s, pulled the hind feet off MuJoCo's ground and fell at every d, while the same plan with
+that part removed lands everywhere (docs/mujoco.md).
 
-At a stance node k with joint-space mass matrix M at x̄_k, for a Jacobian A (rows below) let
-A⁺ = M⁻¹Aᵀ(A M⁻¹ Aᵀ)⁺ (the motion of least kinetic energy that moves the rows at a given rate) and P_A = A⁺ A, a
-projection (P_A² = P_A) whose complement keeps exactly the motions with A δ = 0:
+At a stance node k with joint-space mass matrix M at x̄_k, for a Jacobian A let A⁺ = M⁻¹Aᵀ(A M⁻¹ Aᵀ)⁺ (the motion
+of least kinetic energy that moves A's rows at a given rate):
 
-- **velocity**: A = J, the rows the mode constrains (linear world-aligned rows of a point contact, the x and z rows
-  of a planar one, all six local rows of a flat one); P = J⁺ J is what a plastic impact removes (v⁺ = (I − P) v⁻);
-- **position**: A = J_p, the contact *points'* linear rows (a flat sole's three local linear rows, not its
-  rotation): δq ↦ J_p δq is, to first order, how far the configuration error δq = q̄ ⊖ q (the plan's tangent-space
-  difference) moves the contact points off where the plan holds them. A flat sole's orientation error is left to
-  the law: a sole that tilts on a flat ground is rolling about its edge, which its ankles must answer (projected
-  too, TALOS's MuJoCo landings cost far more).
+- J, the rows the mode constrains (linear world-aligned rows of a point contact, the x and z rows of a planar one,
+  all six local rows of a flat one); P = J⁺ J is the projection a plastic impact removes (v⁺ = (I − P) v⁻);
+- J_p, the contact *points'* linear rows (a flat sole's three local linear rows, not its rotation): δq ↦ J_p δq is,
+  to first order, how far a configuration error δq = q ⊖ q̄ (the plan's tangent-space difference) moves the contact
+  points off where the plan holds them (a foot sunk into a soft ground, or slipped);
+- :func:`contact_velocity_gains`: per stance node ‖K_v J⁺‖₂ (N·m per m/s of contact velocity), ‖K_q J_p⁺‖₂ (N·m
+  per m of contact-point displacement), and ‖K_v N‖₂ (N·m per unit of a velocity the contacts allow, N an
+  orthonormal basis of J's null space);
+- :func:`without_contact_velocity_feedback`: the policy with K_v replaced by K_v (I − P) at every stance node: the
+  law fed the measured velocity with the contacts' part removed, as the plan's own impact would leave it. On the
+  velocities the contacts allow (J's null space) the law is the solver's; P is a projection, so doing it twice
+  changes nothing. :func:`contact_consistent` does it to a solve's result. The plan's own rollouts hardly move a
+  stance foot, so there the law changes little; a disturbance that moves one (a post-impact velocity scaled with
+  the feet on the ground) is where it changes, and the verification over D judges the policy as stored.
 
-:func:`without_contact_feedback` replaces K = [K_q K_v] by [K_q (I − P_p)  K_v (I − P)] at every stance node: the
-law fed the measured state with its contact-violating part removed, as the plan's own contacts would leave it. On
-every state error the contacts allow (J_p δq = 0, J δv = 0) the law is the solver's; projecting twice changes
-nothing; flight gains are untouched. :func:`contact_consistent` does it to a solve's result.
-:func:`contact_velocity_gains` measures what is removed: ‖K_v J⁺‖₂ (N·m per m/s of contact velocity),
-‖K_q J_p⁺‖₂ (N·m per m of contact-point displacement), beside ‖K_v N‖₂ on the velocities the contacts allow
-(N an orthonormal basis of J's null space), per stance node. The plan's own rollouts hardly move a stance foot, so
-there the law changes little; a disturbance that moves one is where it changes, and the verification over D
-judges the policy as stored.
+Only the velocity part. The position part's answer to a contact point's displacement is never exercised by the
+plan's rollouts either, but it is also the law's answer to a ground higher or lower than planned (the feet then
+touch down off the plan's contact points, and the base must still come to its target height): projected off too,
+it took RH-DDP's ANYmal landing in MuJoCo from the costliest of the two methods to within a few per cent of HS-DDP
+on the plan's ground, and made both far costlier on a ground raised or lowered by 2 cm (and a flat sole's
+orientation projected too cost TALOS's landing far more: a sole that tilts is rolling about its edge, which its
+ankles must answer). ``python -m benchmarks.mujoco_mechanism`` measures it; docs/mujoco.md has the numbers.
 """
-
 from __future__ import annotations
 
 import dataclasses
@@ -100,8 +102,8 @@ def contact_velocity_maps(model: pin.Model, q: np.ndarray, frames, contact_type:
 
 
 def contact_position_maps(model: pin.Model, q: np.ndarray, frames, contact_type: str):
-    """(J_p⁺ (nv, rows), P_p (nv, nv)) at configuration q: the least-energy configuration change that moves the
-    contact points, and the projection of a configuration error onto it (module docstring)."""
+    """(J_p⁺ (nv, rows), P_p = J_p⁺ J_p (nv, nv)) at configuration q: the least-energy configuration change that
+    moves the contact points, and the projection of a configuration error onto it (module docstring)."""
     data = model.createData()
     M = _mass_matrix(model, data, q)
     J_p = contact_point_rows(contact_jacobian(model, data, q, frames, contact_type), contact_type)
@@ -134,27 +136,24 @@ def contact_velocity_gains(problem, policy) -> dict:
             "on_positions": on_positions, "on_motion": on_motion}
 
 
-def without_contact_feedback(problem, policy):
-    """A copy of ``policy`` with [K_q (I − P_p)  K_v (I − P)] for [K_q K_v] at every stance node (module
-    docstring)."""
+def without_contact_velocity_feedback(problem, policy):
+    """A copy of ``policy`` with K_v (I − P) for K_v at every stance node (module docstring)."""
     model, nq, nv = problem.state.model, problem.state.nq, problem.state.nv
     out = dataclasses.replace(policy, Ks=np.array(policy.Ks, dtype=float, copy=True))
-    eye = np.eye(nv)
     for xs, Ks in _leaves(out):
         for k, frames, kind in stance_nodes(problem):
             _, _, P = contact_velocity_maps(model, xs[k][:nq], frames, kind)
-            _, P_p = contact_position_maps(model, xs[k][:nq], frames, kind)
-            Ks[k][:, :nv] = Ks[k][:, :nv] @ (eye - P_p)
-            Ks[k][:, nv:] = Ks[k][:, nv:] @ (eye - P)
+            Ks[k][:, nv:] = Ks[k][:, nv:] @ (np.eye(nv) - P)
     return out
 
 
 def contact_consistent(problem, result):
     """``result`` (a :class:`rh_ddp.solver.SolveResult`) with every policy it holds, its gains ``Ks`` and its
-    adaptive policy's, given :func:`without_contact_feedback`; the same result when ``problem`` has no stance
-    node."""
+    adaptive policy's, given :func:`without_contact_velocity_feedback`; the same result when ``problem`` has no
+    stance node."""
     if not any(True for _ in stance_nodes(problem)):
         return result
-    trajectory = without_contact_feedback(problem, Policy(result.xs, result.us, result.Ks))
-    adaptive = None if result.adaptive_policy is None else without_contact_feedback(problem, result.adaptive_policy)
+    trajectory = without_contact_velocity_feedback(problem, Policy(result.xs, result.us, result.Ks))
+    adaptive = None if result.adaptive_policy is None else \
+        without_contact_velocity_feedback(problem, result.adaptive_policy)
     return dataclasses.replace(result, Ks=trajectory.Ks, adaptive_policy=adaptive)

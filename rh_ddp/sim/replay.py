@@ -23,9 +23,9 @@ from ..progress import phase
 
 ENGINES = ("mujoco",)
 #: How the stored policies' feedback is executed: "as-planned", u = ū_k + K_k (x ⊖ x̄_k) as the package defines it;
-#: "contact-consistent", a diagnostic: the gains' part on the stance contacts' displacement and velocity removed
-#: (:func:`rh_ddp.legged.contact_feedback.without_contact_feedback`; what a plan stored with ``[solver] feedback =
-#: "as-solved"`` would have had), to see whether a fall comes from it.
+#: "contact-consistent", a diagnostic: the gains' part on the stance contacts' velocity removed
+#: (:func:`rh_ddp.legged.contact_feedback.without_contact_velocity_feedback`: what the default ``[solver] feedback``
+#: stores unless it verifies worse), to see whether a fall comes from it.
 FEEDBACK = ("as-planned", "contact-consistent")
 
 
@@ -130,7 +130,7 @@ def simulate(result_path, *, engine: str = "mujoco", grid: int | None = None, te
     offsets = [0.0] + [float(h) for h in terrain_offsets if float(h) != 0.0]
     mujoco = require_mujoco()
     from ..rollout import evaluate
-    from ..legged.contact_feedback import contact_velocity_gains, without_contact_feedback
+    from ..legged.contact_feedback import contact_velocity_gains, without_contact_velocity_feedback
     from .model import FOOT_RADIUS
     from .report import run_record, summary, task_costs
     from .run import PolicyRunner
@@ -145,7 +145,7 @@ def simulate(result_path, *, engine: str = "mujoco", grid: int | None = None, te
         policy = result.policy
         gains[method] = _gain_summary(contact_velocity_gains(problem, policy))
         if feedback == "contact-consistent":
-            policy = without_contact_feedback(problem, policy)
+            policy = without_contact_velocity_feedback(problem, policy)
         plan = evaluate(problem, policy, ds)
         arrays[f"{method}.plan_xs"] = plan.xs
         plan_costs = task_costs(problem, plan.xs, plan.us)

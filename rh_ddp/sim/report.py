@@ -182,7 +182,7 @@ def _feedback_lines(report: dict) -> list[str]:
     lines = []
     if report.get("feedback", "as-planned") != "as-planned":
         lines.append(f"feedback: {report['feedback']} (a diagnostic: the gains' part on the stance contacts' "
-                     f"displacement and velocity removed; not the package's policy)")
+                     f"velocity removed; not the package's policy)")
     for method, g in report.get("contact_velocity_gains", {}).items():
         lines.append(f"{method}: feedback on the stance contacts' velocity |K_v J+| median "
                      f"{g['median_on_contacts']:.3g}, max {g['max_on_contacts']:.3g} (step {g['max_on_contacts_step']}) "
