@@ -17,9 +17,10 @@ D, on the plan's ground and on a ground raised and lowered by 2 cm) with its sta
 Per execution: MuJoCo's worst and nominal task cost (:func:`rh_ddp.sim.report.task_costs` of MuJoCo's samples), the
 plan's own worst and nominal over the same grid, MuJoCo's cost at its worst d split into the flight (k < m), the
 first post-impact sample (X[m+1], MuJoCo's state at the detected touchdown), the next four steps, the rest and the
-terminal cost, and MuJoCo's worst cost on the ground raised and lowered by 2 cm. Per plan: the speed of its joints in its pre-impact state x̄_m, which its impact map removes and its
-cost never sees. ``--contact-time-constant`` replays everything on a stiffer (or softer) MuJoCo contact (the
-``solref`` time constant of every geom; MuJoCo's default 0.02 s).
+terminal cost, and MuJoCo's worst cost on the ground raised and lowered by 2 cm. Per plan: the speed of its joints
+in its pre-impact state x̄_m, which its impact map removes and its cost never sees. ``--contact-time-constant``
+replays everything on a stiffer (or softer) MuJoCo contact (the ``solref`` time constant of every geom; MuJoCo's
+default 0.02 s).
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
 """``python -m benchmarks.mujoco_replay [--only PATTERN] [--grid N] [--feedback F,...] [--json FILE]``: the README's
-MuJoCo table.
+MuJoCo table (``--grid`` sets a landing's points per axis of D; the trot's four-dimensional D is replayed on its
+config's grid, :data:`GRID_DIMENSIONS`).
 
 Each listed config is planned as ``rh-ddp plan`` plans it (:func:`rh_ddp.plan.plan`, into a temporary folder) and
 its result replayed in MuJoCo as ``rh-ddp simulate`` replays it (:func:`rh_ddp.sim.replay.simulate`) on its own
@@ -37,6 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ("examples/solo12_landing.toml", "examples/solo12_landing_limits.toml", "examples/zoo/anymal_landing.toml",
            "examples/zoo/talos_legs_landing.toml", "examples/solo12_trot.toml", "examples/two_link_walker.toml")
 OFFSETS = (0.01, -0.01, 0.02, -0.02)
+#: ``--grid`` sets the points per axis of a D of at most this many dimensions (a landing's 2); a D of more (the
+#: trot's 4: 5⁴ = 625 points) is replayed on its config's own grid.
+GRID_DIMENSIONS = 2
 #: Configs whose Pinocchio model is known not to be their URDF's, the tolerance they are replayed at, and why.
 MODEL_TOLERANCE = {"examples/zoo/talos_legs_landing.toml": (
     1e-2, "example-robot-data's talos_legs model counts each sole link's 0.01 kg twice (the loader appends the "
@@ -46,10 +50,14 @@ MODEL_TOLERANCE = {"examples/zoo/talos_legs_landing.toml": (
 
 def replay(config: Path, grid: int | None, tolerance: float | None = None,
            feedbacks=("as-planned",)) -> list[dict]:
-    """One report per feedback of ``feedbacks``, of one plan of ``config``."""
+    """One report per feedback of ``feedbacks``, of one plan of ``config``; ``grid`` points per axis of a D of at most
+    :data:`GRID_DIMENSIONS` dimensions, a D of more on its config's own grid (``[evaluation] grid``)."""
+    from rh_ddp.config import load_config
     from rh_ddp.plan import plan
     from rh_ddp.sim.replay import simulate
 
+    if load_config(config).problem.nd > GRID_DIMENSIONS:
+        grid = None
     reports = []
     with tempfile.TemporaryDirectory() as folder:
         t0 = time.perf_counter()
@@ -97,7 +105,8 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
             s = blocks[0.0][method]
             runs = s["runs"]
             row = [name, method + mark, f"{s['falls']}/{runs}", _cost(s["worst_cost"]), _cost(s["nominal_cost"]),
-                   _cost(s["worst_cost_plan_impact"]), _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]), _cost(s["max_gap"]),
+                   _cost(s["worst_cost_plan_impact"]), _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]),
+                   _cost(s["max_gap"]),
                    _cost(s["max_gap_after_impact"])]
             for h in OFFSETS:
                 o = blocks[h][method]
@@ -125,7 +134,9 @@ def _gain_notes(name: str, report: dict) -> list[str]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.mujoco_replay", description=__doc__.splitlines()[0])
     parser.add_argument("--only", default="", help="the configs whose path contains one of these (comma-separated)")
-    parser.add_argument("--grid", type=int, default=None, help="points per axis of D (default: each plan's grid)")
+    parser.add_argument("--grid", type=int, default=None,
+                        help="points per axis of a D of at most 2 dimensions (default, and for a D of more: each "
+                             "plan's grid)")
     parser.add_argument("--json", type=Path, default=None, help="also write every report there")
     parser.add_argument("--feedback", default="as-planned",
                         help="the executions replayed, comma-separated: as-planned (the package's policy), "

@@ -35,6 +35,7 @@ on the plan's ground, and made both far costlier on a ground raised or lowered b
 orientation projected too cost TALOS's landing far more: a sole that tilts is rolling about its edge, which its
 ankles must answer). ``python -m benchmarks.mujoco_mechanism`` measures it; docs/mujoco.md has the numbers.
 """
+
 from __future__ import annotations
 
 import dataclasses
