@@ -1,21 +1,25 @@
 """``python -m benchmarks.mujoco_replay [--only PATTERN] [--grid N] [--feedback F,...] [--json FILE]``: the README's
-MuJoCo table.
+MuJoCo table (``--grid`` sets a landing's points per axis of D; the trot's four-dimensional D is replayed on its
+config's grid, :data:`GRID_DIMENSIONS`).
 
 Each listed config is planned as ``rh-ddp plan`` plans it (:func:`rh_ddp.plan.plan`, into a temporary folder) and
 its result replayed in MuJoCo as ``rh-ddp simulate`` replays it (:func:`rh_ddp.sim.replay.simulate`) on its own
 ground and with the ground raised and lowered by 1 and 2 cm. Nothing here depends on the plan's integrator or
 limits: the replay reads dt, the policies and the problem from the result file.
 
-One row per config and method: falls over the grid at the plan's ground, MuJoCo's worst and nominal cost, the plan's
-own worst and nominal cost, the sim-to-model gap (the largest state distance between MuJoCo's trajectory and the
+One row per config and method: falls over the grid at the plan's ground, MuJoCo's worst and nominal cost, the worst
+with MuJoCo's first post-impact sample (at the detected touchdown, its feet still moving) replaced by the plan's
+impact of MuJoCo's pre-impact state ("plan's impact", :mod:`rh_ddp.sim.report`), the plan's own worst and nominal
+cost, the sim-to-model gap (the largest state distance between MuJoCo's trajectory and the
 plan's closed loop under the same d, over the grid; and the same from one control period after the last impact on),
 and falls / worst cost at each terrain offset. A config that cannot be planned or replayed (its MuJoCo model does
 not match Pinocchio's, for instance) is a row with the reason, and the run goes on.
 
 ``--feedback as-planned,contact-consistent`` replays each plan a second time with the diagnostic execution of
-:data:`rh_ddp.sim.replay.FEEDBACK` (its rows' method marked ``*``: the gains' part on the stance contacts' velocity
-removed, not the package's policy). Under the table: each policy's feedback on its stance contacts' velocity, and
-each config's planning and replay time.
+:data:`rh_ddp.sim.replay.FEEDBACK` (its rows' method marked ``*``: the gains' part on the stance contacts'
+velocity removed, not the package's policy). Under the table: which feedback each plan stored,
+each policy's feedback on its stance contacts' velocity and displacement, and each config's planning and replay
+time.
 """
 
 from __future__ import annotations
@@ -34,6 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ("examples/solo12_landing.toml", "examples/solo12_landing_limits.toml", "examples/zoo/anymal_landing.toml",
            "examples/zoo/talos_legs_landing.toml", "examples/solo12_trot.toml", "examples/two_link_walker.toml")
 OFFSETS = (0.01, -0.01, 0.02, -0.02)
+#: ``--grid`` sets the points per axis of a D of at most this many dimensions (a landing's 2); a D of more (the
+#: trot's 4: 5⁴ = 625 points) is replayed on its config's own grid.
+GRID_DIMENSIONS = 2
 #: Configs whose Pinocchio model is known not to be their URDF's, the tolerance they are replayed at, and why.
 MODEL_TOLERANCE = {"examples/zoo/talos_legs_landing.toml": (
     1e-2, "example-robot-data's talos_legs model counts each sole link's 0.01 kg twice (the loader appends the "
@@ -43,16 +50,21 @@ MODEL_TOLERANCE = {"examples/zoo/talos_legs_landing.toml": (
 
 def replay(config: Path, grid: int | None, tolerance: float | None = None,
            feedbacks=("as-planned",)) -> list[dict]:
-    """One report per feedback of ``feedbacks``, of one plan of ``config``."""
+    """One report per feedback of ``feedbacks``, of one plan of ``config``; ``grid`` points per axis of a D of at most
+    :data:`GRID_DIMENSIONS` dimensions, a D of more on its config's own grid (``[evaluation] grid``)."""
+    from rh_ddp.config import load_config
     from rh_ddp.plan import plan
     from rh_ddp.sim.replay import simulate
 
+    if load_config(config).problem.nd > GRID_DIMENSIONS:
+        grid = None
     reports = []
     with tempfile.TemporaryDirectory() as folder:
         t0 = time.perf_counter()
         result = Path(folder) / "plan.npz"
         plan(config, result)
         t1 = time.perf_counter()
+        stored = _stored_feedback(result)
         for feedback in feedbacks:
             t2 = time.perf_counter()
             report, _ = simulate(result, grid=grid, terrain_offsets=OFFSETS, model_tolerance=tolerance,
@@ -60,8 +72,18 @@ def replay(config: Path, grid: int | None, tolerance: float | None = None,
             for block in report["offsets"]:
                 block.pop("runs")  # per-run records: rh-ddp simulate --json has them
             report["plan_time_s"], report["simulate_time_s"] = t1 - t0, time.perf_counter() - t2
+            report["stored_feedback"] = stored
             reports.append(report)
     return reports
+
+
+def _stored_feedback(result: Path) -> dict:
+    """{method: the feedback its stored policy has ([solver] feedback, as the plan's report says it)}."""
+    from rh_ddp.plan import load_plan_results
+
+    _, metadata = load_plan_results(result)
+    methods = metadata.get("report", {}).get("results", {})
+    return {method: str(entry.get("feedback", "as-solved")) for method, entry in methods.items()}
 
 
 def _cost(value) -> str:
@@ -69,7 +91,8 @@ def _cost(value) -> str:
 
 
 def table(rows: list[tuple[str, dict | str]]) -> str:
-    head = ["config", "method", "falls", "worst", "nominal", "plan worst", "plan nominal", "gap", "gap after"]
+    head = ["config", "method", "falls", "worst", "nominal", "plan's impact", "plan worst", "plan nominal", "gap",
+            "gap after"]
     head += [f"{h * 100:+g} cm falls / worst" for h in OFFSETS]
     lines = []
     for name, report in rows:
@@ -82,7 +105,8 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
             s = blocks[0.0][method]
             runs = s["runs"]
             row = [name, method + mark, f"{s['falls']}/{runs}", _cost(s["worst_cost"]), _cost(s["nominal_cost"]),
-                   _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]), _cost(s["max_gap"]),
+                   _cost(s["worst_cost_plan_impact"]), _cost(s["plan_worst_cost"]), _cost(s["plan_nominal_cost"]),
+                   _cost(s["max_gap"]),
                    _cost(s["max_gap_after_impact"])]
             for h in OFFSETS:
                 o = blocks[h][method]
@@ -96,17 +120,23 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
 
 
 def _gain_notes(name: str, report: dict) -> list[str]:
-    """Each policy's feedback on its stance contacts' velocity (rh_ddp.sim.contact_gains), one line per method."""
-    return [f"{name} {method}: feedback on the stance contacts' velocity |K_v J+| median {g['median_on_contacts']:.3g}, "
-            f"max {g['max_on_contacts']:.3g} N·m per m/s; on the motion they allow |K_v N| median "
-            f"{g['median_on_motion']:.3g}, max {g['max_on_motion']:.3g}"
+    """Each stored policy's feedback ([solver] feedback, and on its stance contacts' velocity and displacement:
+    rh_ddp.legged.contact_feedback.contact_velocity_gains), one line per method."""
+    stored = report.get("stored_feedback", {})
+    return [f"{name} {method} (stored: {stored.get(method, '?')}): feedback on the stance contacts' velocity "
+            f"|K_v J+| median {g['median_on_contacts']:.3g}, "
+            f"max {g['max_on_contacts']:.3g} N·m per m/s; on their displacement |K_q J_p+| median "
+            f"{g['median_on_positions']:.3g}, max {g['max_on_positions']:.3g} N·m per m; on the motion they allow "
+            f"|K_v N| median {g['median_on_motion']:.3g}, max {g['max_on_motion']:.3g}"
             for method, g in report.get("contact_velocity_gains", {}).items()]
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.mujoco_replay", description=__doc__.splitlines()[0])
     parser.add_argument("--only", default="", help="the configs whose path contains one of these (comma-separated)")
-    parser.add_argument("--grid", type=int, default=None, help="points per axis of D (default: each plan's grid)")
+    parser.add_argument("--grid", type=int, default=None,
+                        help="points per axis of a D of at most 2 dimensions (default, and for a D of more: each "
+                             "plan's grid)")
     parser.add_argument("--json", type=Path, default=None, help="also write every report there")
     parser.add_argument("--feedback", default="as-planned",
                         help="the executions replayed, comma-separated: as-planned (the package's policy), "
