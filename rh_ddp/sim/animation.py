@@ -16,7 +16,7 @@ from ..rollout import animated_disturbances
 
 def mujoco_lane_trajectories(ds: np.ndarray, physical_xs: np.ndarray, cases: np.ndarray) -> dict[str, np.ndarray]:
     """{case label: MuJoCo states (n+1, nx)} of the grid rows ``ds`` that are the animated ``cases``."""
-    from ..viz.meshcat import case_label
+    from ..viz.cases import case_label
 
     out = {}
     for d in cases:

@@ -4,7 +4,7 @@ The closed-loop rollouts of each method under d = 0 and every vertex of D differ
 grid each robot is 80 px wide and the differences vanish. Here, one column of panels per method (x
 forward, z up, as the animation): the height and forward position of the robot's base (its root joint) against
 time, and the paths of its contact frames seen from the side, each panel scaled to its own paths, each case in its
-colour (the animation's: :data:`rh_ddp.viz.meshcat.CASE_COLORS`), the state at each touchdown (x_m, before each
+colour (the animation's: :data:`rh_ddp.viz.cases.CASE_COLORS`), the state at each touchdown (x_m, before each
 reset) marked with a cross, and the ground's height as a line.
 
     fig = plot_gait_overlay(problem, {"hs-ddp": r_hs, "rh-ddp": r_rh}, ground_height=0.0)
@@ -17,7 +17,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .meshcat import CASE_COLORS, NOMINAL_COLOR, case_label
+from .cases import CASE_COLORS, NOMINAL_COLOR, case_label
 
 
 def _model(problem):
