@@ -67,8 +67,10 @@ def swatch_label_image(label: str, rgb):
     return image
 
 
-def billboard(vis: meshcat.Visualizer, image, height: float, centre) -> float:
+def billboard(vis: meshcat.Visualizer, image, height: float, centre, vertical: bool = False) -> float:
     """Draw ``image`` on a plane ``height`` m tall centred at ``centre``, facing −y (the camera); returns its width.
+    ``vertical``: turned a quarter turn, so that its text reads upwards (a row's name beside the row, which then
+    takes ``height`` of the scene's width, not the text's length).
 
     The material is unlit (MeshBasicMaterial), so the text keeps its colours whatever the lights.
     """
@@ -76,6 +78,10 @@ def billboard(vis: meshcat.Visualizer, image, height: float, centre) -> float:
     texture = mg.ImageTexture(image=mg.PngImage(_png(image)))
     material = mg.MeshBasicMaterial(map=texture, transparent=True, side=2)
     vis.set_object(_PlaneGeometry(width, height), material)
-    # The plane's normal is its local +z; rotating +90° about x turns it to −y and its local y (text up) to +z.
-    vis.set_transform(mtf.translation_matrix(centre) @ mtf.rotation_matrix(math.pi / 2, [1, 0, 0]))
+    # The plane's normal is its local +z; rotating +90° about x turns it to −y and its local y (text up) to +z;
+    # a further −90° about y turns its text's direction (local x) from +x to +z.
+    placement = mtf.translation_matrix(centre)
+    if vertical:
+        placement = placement @ mtf.rotation_matrix(-math.pi / 2, [0, 1, 0])
+    vis.set_transform(placement @ mtf.rotation_matrix(math.pi / 2, [1, 0, 0]))
     return width

@@ -48,7 +48,7 @@ from .scene import SceneRecorder, offline_visualizer
 
 #: The names importable from here, as before the split (the animation's own and its parts').
 __all__ = ["ARROW_COLOR", "CASE_COLORS", "LOOPBACK", "METHOD_DISPLAY_NAMES", "NOMINAL_COLOR", "NOMINAL_LABEL",
-           "WEIGHT_LENGTH", "LiveViewer", "RobotVisual", "SceneRecorder", "animate_cases", "animate_results",
+           "OVERLAY_OPACITY", "WEIGHT_LENGTH", "LiveViewer", "RobotVisual", "SceneRecorder", "animate_cases", "animate_results",
            "camera_distance", "case_label", "decompose_transform", "display_trajectories", "offline_visualizer",
            "robot_name", "scene_html", "serve", "shared_payload_commands", "start_live_viewer", "write_html"]
 
@@ -71,12 +71,12 @@ def _slug(text: str) -> str:
 # -- the animation -------------------------------------------------------------------------------------------------
 def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], dt: float, *,
                   case_colors: Mapping[str, tuple] | None = None, fps: float = 60.0, hold: float = 0.8,
-                  column_gap: float = 0.5, row_gap: float = 0.45, ground_height: float | None = 0.0,
+                  column_gap: float | None = None, row_gap: float | None = None, ground_height: float | None = 0.0,
                   title: str | None = "Closed loop under each impact disturbance d",
                   notes: Sequence[str] = (),
                   aspect: float = 16 / 9, field_of_view: float = 30.0, elevation: float = 6.0,
                   forces: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
-                  weight: float | None = None, meshes: str = "buffers",
+                  weight: float | None = None, meshes: str = "buffers", layout: str = "grid",
                   vis: meshcat.Visualizer | None = None) -> meshcat.Visualizer:
     """Animate ``trajectories[method][case] = xs`` (T, nx) of ``robot``, one robot per (method, case).
 
@@ -93,7 +93,9 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
         case_colors: case label -> RGB in [0, 1]; by default the label :data:`NOMINAL_LABEL` is dark grey and
             the others take :data:`CASE_COLORS` in order of first appearance.
         hold: seconds the final pose is held before the animation repeats.
-        column_gap, row_gap: free space between columns and between rows (m).
+        column_gap, row_gap: free space between columns and between rows (m); by default a fifth of the widest
+            column and a third of the tallest row, so that the robots, not the space between them, fill the view
+            whatever the robot's size.
         ground_height: z of the ground strips' top face, or None for no ground.
         title: a line of text above the grid, or None.
         notes: lines of text below the grid (:func:`animate_results` says there what each component of d does).
@@ -109,11 +111,16 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             page shares, shaded from its materials: :mod:`rh_ddp.viz.mesh_buffers`) or "files" (the files as they
             are, parsed by the viewer's own loaders for every robot: slow for large Collada meshes). Either way each
             mesh is drawn in its case's colour.
+        layout: "grid" (one column per case) or "overlay" (every case of a method drawn at one place, over one
+            another, semi-transparent (:data:`OVERLAY_OPACITY`), the colour legend beside the rows): the robots
+            are as large as the view allows and the centimetres by which the cases part are seen directly.
         vis: draw into this visualizer (e.g. one connected to your own server); by default a new
             :func:`offline_visualizer`, ready for :func:`write_html` and :func:`start_live_viewer`.
 
     Returns the visualizer, with the animation set to play on load and loop.
     """
+    if layout not in ("grid", "overlay"):
+        raise ShapeError(f"layout must be 'grid' or 'overlay', got {layout!r}.")
     robot = as_robot(robot)
     if robot.visual_model.ngeoms == 0:
         raise ModelLoadError(f"the robot model {robot.model.name!r} has no visual geometry to draw.")
@@ -172,10 +179,14 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             if len(ends):
                 lo, hi = bounds[key]
                 bounds[key] = (np.minimum(lo, ends.min(axis=0)), np.maximum(hi, ends.max(axis=0)))
+    column_gap, row_gap = _gaps(bounds, column_gap, row_gap)
     column_shift, column_span, left = {}, {}, 0.0
     for label in labels:
-        lo = min(b[0][0] for (m, c), b in bounds.items() if c == label)
-        hi = max(b[1][0] for (m, c), b in bounds.items() if c == label)
+        in_column = [b for (m, c), b in bounds.items() if c == label or layout == "overlay"]
+        lo, hi = min(b[0][0] for b in in_column), max(b[1][0] for b in in_column)
+        if layout == "overlay":  # one column for all
+            column_shift[label], column_span[label] = -lo, (0.0, hi - lo)
+            continue
         column_shift[label] = left - lo
         column_span[label] = (left, left + hi - lo)
         left += hi - lo + column_gap
@@ -190,11 +201,12 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
         top -= hi - lo + row_gap
     depth_lo = min(b[0][1] for b in bounds.values())
     depth_hi = max(b[1][1] for b in bounds.values())
-    grid_left, grid_right = column_span[labels[0]][0], column_span[labels[-1]][1]
+    grid_left, grid_right = min(s[0] for s in column_span.values()), max(s[1] for s in column_span.values())
     grid_bottom, grid_top = row_span[methods[-1]][0], row_span[methods[0]][1]
     # Text sizes follow the size of one robot, so labels read the same for a small or a large robot.
     text_height = 0.16 * max(row_span[m][1] - row_span[m][0] for m in methods)
 
+    opacity = OVERLAY_OPACITY if layout == "overlay" and len(labels) > 1 else 1.0
     animation = meshcat.animation.Animation(default_framerate=1.0 / dt)
     # The ground strips reach past the grid by half a column gap (and 0.1 m in depth): the scene's box holds them.
     ground_margin = np.array([0.5 * column_gap, 0.1]) if ground_height is not None else np.zeros(2)
@@ -208,7 +220,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             node_name = f"{row_node}/{column_index}_{_slug(label)}"
             viz = LaneVisualizer(robot.model, robot.visual_model, buffers)
             viz.initViewer(viewer=vis)
-            viz.loadViewerModel(rootNodeName=node_name, visual_color=list(colors[label]) + [1.0])
+            viz.loadViewerModel(rootNodeName=node_name, visual_color=list(colors[label]) + [opacity])
             vis[node_name].set_transform(mtf.translation_matrix([column_shift[label], 0.0, row_shift[method]]))
             # Pinocchio places the geometry; the writer turns its set_transform calls into keyframes.
             for row in rows:
@@ -227,18 +239,25 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                       ground_height + row_shift[method] - _GROUND_THICKNESS / 2]
             vis[row_node]["ground"].set_object(mg.Box(size), mg.MeshPhongMaterial(color=hex_color(_GROUND_COLOR)))
             vis[row_node]["ground"].set_transform(mtf.translation_matrix(centre))
-        # The method's name left of its row, vertically centred on it, in front of everything.
+        # The method's name left of its row, reading upwards, vertically centred on it, in front of everything.
         image = text_image(display_name(method))
-        width = text_height * image.size[0] / image.size[1]
-        centre = [grid_left - column_gap - width / 2, depth_lo - 0.05, sum(row_span[method]) / 2]
-        billboard(vis[row_node]["label"], image, text_height, centre)
-        scene_left = min(scene_left, centre[0] - width / 2)
+        row_height = row_span[method][1] - row_span[method][0]
+        thickness = min(text_height, 0.95 * row_height * image.size[1] / image.size[0])
+        centre = [grid_left - ground_margin[0] - 0.3 * text_height - thickness / 2, depth_lo - 0.05,
+                  sum(row_span[method]) / 2]
+        billboard(vis[row_node]["label"], image, thickness, centre, vertical=True)
+        scene_left = min(scene_left, centre[0] - thickness / 2)
 
-    # Each column's header: its colour and its case label, above the top row, no wider than the column.
+    # Each column's header: its colour and its case label, above the top row, no wider than the column; overlaid,
+    # the legend: one line per case right of the rows, from their top down.
     header_z = grid_top + 0.5 * text_height
     header_top = header_z
     scene_right = grid_right + ground_margin[0]
-    for column_index, label in enumerate(labels):
+    legend_bottom = grid_bottom
+    if layout == "overlay":
+        scene_right, legend_bottom = _legend(root["headers"], labels, colors, scene_right + 0.5 * text_height, grid_top,
+                              0.8 * text_height, depth_lo - 0.05)
+    for column_index, label in enumerate(labels if layout == "grid" else ()):
         image = swatch_label_image(label, colors[label])
         span = column_span[label]
         pitch = span[1] - span[0] + column_gap
@@ -255,7 +274,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                                                   header_top + 0.4 * height + height / 2])
         header_top += 1.4 * height
 
-    scene_bottom = grid_bottom
+    scene_bottom = min(grid_bottom, legend_bottom)
     if notes:
         # One line each, centred under the grid, as tall as the headers at most and no wider than the scene.
         images = [text_image(line, bold=False) for line in notes]
@@ -279,6 +298,31 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     light_background(vis)
     vis.set_animation(animation, play=True, repetitions=float("inf"))
     return vis
+
+
+#: The opacity of the robots in the "overlay" layout, where every case of a method is drawn at one place.
+OVERLAY_OPACITY = 0.45
+
+
+def _legend(node, labels, colors, left: float, top: float, height: float, depth: float) -> float:
+    """One swatch-and-label line per case under ``node``, left-aligned at x = ``left``, from z = ``top`` down;
+    returns the x of the widest line's right end and the z of the last line's bottom."""
+    right = left
+    for index, label in enumerate(labels):
+        image = swatch_label_image(label, colors[label])
+        width = height * image.size[0] / image.size[1]
+        billboard(node[f"{index}_{_slug(label)}"], image, height,
+                  [left + width / 2, depth, top - (index + 0.5) * 1.2 * height])
+        right = max(right, left + width)
+    return right, top - len(labels) * 1.2 * height
+
+
+def _gaps(bounds, column_gap: float | None, row_gap: float | None) -> tuple[float, float]:
+    """The gaps between columns and rows: as given, or a fifth of the widest robot box and a third of the tallest
+    (``bounds``: (method, label) -> (lo, hi) of its geometry over its motion)."""
+    extent = np.max([hi - lo for lo, hi in bounds.values()], axis=0)
+    return (0.2 * float(extent[0]) if column_gap is None else float(column_gap),
+            0.35 * float(extent[2]) if row_gap is None else float(row_gap))
 
 
 def _rows_within(rows: list[int], length: int) -> list[int]:
