@@ -47,6 +47,7 @@ from .legged.contact_feedback import contact_consistent
 from .penalties import PENALTY_GROWTH, with_penalties_scaled, without_penalties
 from .verify import COST_TOLERANCE, Verification, refinement_point, verify, with_scenario
 from .plan_report import format_plan_report, point_text, value_text, verification_lines  # noqa: F401 (re-exported)
+from .viz.plan_figure import plan_figure_path, write_plan_figure
 
 #: ``metadata["kind"]`` of the files :func:`plan` writes.
 RESULT_KIND = "rh-ddp plan"
@@ -467,8 +468,9 @@ def _max_torque_ratio(us: np.ndarray, bounds) -> float:
 def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = False, forces: bool = False,
          config: PlanConfig | None = None, sweep: dict | None = None) -> dict:
     """Solve the config at ``config_path`` with HS-DDP and RH-DDP, evaluate both over D, write the result file
-    ``out_path`` (and the animation ``html`` if given, with the contact forces as arrows if ``forces``) and return
-    the JSON-ready report. The result file holds the contact forces of the animated rollouts
+    ``out_path``, beside it the figure of the gaits and of the cost over D (:mod:`rh_ddp.viz.plan_figure`,
+    ``<stem>_gaits.png``; under the same overwrite rule), and the animation ``html`` if given (with the contact
+    forces as arrows if ``forces``), and return the JSON-ready report. The result file holds the contact forces of the animated rollouts
     (:func:`animated_forces`) whenever the robot has contacts.
 
     Everything is validated before solving (the config, the robot, the output paths); a bad input raises an
@@ -479,7 +481,9 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     """
     out = _check_output(out_path, force)  # the outputs first: they are cheap to check, the robot is not
     html_path = _check_html(html, out, force)
-    check_distinct({"the config": Path(config_path), "the result file": out, "the HTML file": html_path})
+    figure_path = _check_output(plan_figure_path(out), force, what="figure")  # the gaits and the cost over D
+    check_distinct({"the config": Path(config_path), "the result file": out, "the HTML file": html_path,
+                    "the figure": figure_path})
     config = load_config(config_path) if config is None else config
     if forces and html_path is not None and not contact_frames(config.problem):
         raise ResultFileError(f"{config_path} plans a robot without contacts: there are no contact forces to draw "
@@ -533,6 +537,16 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     record = animated_forces(problem, results)
     with StagedOutputs() as outputs:  # the result file and the animation are published together, or neither
         save_plan_results(out, results, metadata, force=force, outputs=outputs, contact_forces=record)
+
+        def gait_figure():
+            with phase("figure"):
+                return write_plan_figure(figure_path, problem, results, ds, {m: e.costs for m, e in evals.items()},
+                                         ground_height=config.ground_height, title=str(config_path), force=force,
+                                         outputs=outputs)
+
+        drawn, report["figures_skipped"] = draw_each({"figure": gait_figure})
+        if drawn:
+            report["figure"] = str(drawn["figure"])
         if html_path is not None:
             from .viz import meshcat as viz
 
@@ -541,7 +555,8 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
                     name, vis = _animation(config, problem, results, record if forces else None)
                     return viz.write_html(html_path, vis, title=f"rh-ddp plan: {name}", force=force, outputs=outputs)
 
-            drawn, report["figures_skipped"] = draw_each({"animation": animation})
+            drawn, skipped = draw_each({"animation": animation})
+            report["figures_skipped"].update(skipped)
             if drawn:
                 report["html"] = str(drawn["animation"])
     return report

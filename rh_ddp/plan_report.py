@@ -89,6 +89,8 @@ def format_plan_report(report: dict) -> str:
         lines.append(f"{what} (the plans that know d, per vertex): {cell(b['worst_case_lower_bound'], '.3f')} ("
                      + ", ".join(cell(c, ".3f") for c in b["vertex_optimal_costs"]) + ")")
     lines.append(f"result: {report['out']}")
+    if "figure" in report:
+        lines.append(f"figure: {report['figure']}")
     if "html" in report:
         lines.append(f"animation: {report['html']}")
     lines += format_skipped(report.get("figures_skipped", {}))

@@ -146,7 +146,8 @@ def test_an_interrupted_batch_leaves_only_complete_result_files(tmp_path, config
     out = tmp_path / "out"
     with pytest.raises(KeyboardInterrupt):
         batch.run_batch([configs / "tiny.toml"], out, sweep=parse_sweep("disturbance.scale=0.5,1,1.5"), workers=1)
-    assert sorted(p.name for p in out.iterdir()) == ["tiny__disturbance.scale=0.5.npz"]
+    assert sorted(p.name for p in out.iterdir()) == ["tiny__disturbance.scale=0.5.npz",
+                                                     "tiny__disturbance.scale=0.5_gaits.png"]  # its figure beside it
     load_plan_results(out / "tiny__disturbance.scale=0.5.npz")
 
 
@@ -165,6 +166,7 @@ def test_sigterm_stops_the_local_workers_and_leaves_only_complete_files(tmp_path
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM and "rh-ddp: interrupted (SIGTERM)" in err, err
     files = sorted(out.iterdir())
+    files = [p for p in files if not p.name.endswith("_gaits.png")]  # each result's figure beside it
     assert files and all(p.suffix == ".npz" for p in files), files  # no temporary file, no summary
     assert len(files) < 8
     for p in files:

@@ -20,7 +20,7 @@ import numpy as np
 from .cases import CASE_COLORS, NOMINAL_COLOR, case_label
 
 
-def _model(problem):
+def problem_model(problem):
     """The Pinocchio model of the problem's dynamics (the first mode that has one)."""
     for node in problem.nodes:
         model = getattr(node.dynamics, "model", None)
@@ -29,7 +29,7 @@ def _model(problem):
     raise ValueError("the problem's dynamics hold no Pinocchio model: there is no robot to trace.")
 
 
-def _root_frame(model) -> str:
+def root_frame(model) -> str:
     """The frame of the first joint after the universe (a floating base's root, or the first link's joint)."""
     return model.names[1]
 
@@ -55,7 +55,7 @@ def plot_gait_overlay(problem, results: Mapping[str, object], *, ground_height: 
     from ..contact_forces import contact_frames, frame_positions_along
     from ..rollout import animated_disturbances, evaluate
 
-    model = _model(problem)
+    model = problem_model(problem)
     frames = contact_frames(problem)
     ds = animated_disturbances(problem) if ds is None else np.atleast_2d(np.asarray(ds, dtype=float))
     colours = case_colours(ds)
@@ -67,7 +67,7 @@ def plot_gait_overlay(problem, results: Mapping[str, object], *, ground_height: 
     for column, (method, result) in enumerate(results.items()):
         height, forward, side = (axes[row][column] for row in range(3))
         evaluation = evaluate(problem, getattr(result, "policy", result), ds)
-        base = frame_positions_along(problem, evaluation.xs, [_root_frame(model)])[:, :, 0]  # (cases, n+1, 3)
+        base = frame_positions_along(problem, evaluation.xs, [root_frame(model)])[:, :, 0]  # (cases, n+1, 3)
         feet = frame_positions_along(problem, evaluation.xs, frames) if frames else None
         t = dt * np.arange(base.shape[1])
         for case, (d, colour) in enumerate(zip(evaluation.ds, colours)):
@@ -87,7 +87,7 @@ def plot_gait_overlay(problem, results: Mapping[str, object], *, ground_height: 
             side.axhline(ground_height, color="0.5", lw=1.0, ls="--", label="ground")
             side.legend(loc="best", fontsize=8)
         name = names.get(method, method)
-        height.set(title=f"{name}: base height ({_root_frame(model)})", xlabel="t [s]", ylabel="z [m]")
+        height.set(title=f"{name}: base height ({root_frame(model)})", xlabel="t [s]", ylabel="z [m]")
         forward.set(title=f"{name}: base forward position", xlabel="t [s]", ylabel="x [m]")
         side.set(title=f"{name}: contact frames, side view" if feet is not None else "no contact frames",
                  xlabel="x [m]", ylabel="z [m]")
