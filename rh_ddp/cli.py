@@ -8,7 +8,7 @@
 
 ``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces]] [--verbose] [--force] [--quiet]``
 
-``rh-ddp show RESULT.npz [--html FILE] [--forces] [--force]``
+``rh-ddp show RESULT.npz [--html FILE] [--forces | --simulation S.npz] [--force]``
 
 ``rh-ddp simulate RESULT.npz [--engine mujoco] [--grid N] [--terrain-offset=H1,H2,...] [--out S.npz] [--html FILE]
 [--force] [--json] [--quiet]`` (:mod:`rh_ddp.sim`; needs the ``sim`` extra)
@@ -210,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="write one self-contained HTML file instead of serving live")
     sh.add_argument("--forces", action="store_true",
                     help="draw the contact forces the result file holds as arrows from the feet")
+    sh.add_argument("--simulation", type=Path, metavar="S.npz",
+                    help="also draw the MuJoCo rollouts of this file of rh-ddp simulate --out beside the plan's")
     sh.add_argument("--force", action="store_true", help="overwrite an existing HTML file")
     _simulate_parser(sub)
     return parser
@@ -332,7 +334,8 @@ def _run_plan(args) -> tuple[dict, str]:
 def _run_show(args) -> tuple[dict, str]:
     from . import plan
 
-    report = plan.show(args.result, html=args.html, live=args.html is None, force=args.force, forces=args.forces)
+    report = plan.show(args.result, html=args.html, live=args.html is None, force=args.force, forces=args.forces,
+                       simulation=args.simulation)
     text = f"animation: {report['html']}" if report.get("html") else "viewer stopped"
     return {"html": report.get("html")}, text
 

@@ -563,14 +563,16 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
 
 
 # -- show ----------------------------------------------------------------------------------------------------------
-def show(result_path, html=None, live: bool = False, force: bool = False, forces: bool = False) -> dict:
+def show(result_path, html=None, live: bool = False, force: bool = False, forces: bool = False,
+         simulation=None) -> dict:
     """Animate a result written by :func:`plan`: rebuild the problem from the stored config, roll both stored
     policies out in closed loop under d = 0 and every vertex of D, and draw them with :mod:`rh_ddp.viz.meshcat`.
 
     ``html``: write the self-contained animation there (an existing file is kept unless ``force``, as for every
     file rh-ddp writes). ``live``: serve it on 127.0.0.1 until Ctrl-C (blocks; prints the URL on stderr).
-    ``forces``: draw the contact forces the file holds as arrows (ResultFileError if it holds none). Returns a
-    JSON-ready report (with ``"html"`` when written).
+    ``forces``: draw the contact forces the file holds as arrows (ResultFileError if it holds none).
+    ``simulation``: a file of ``rh-ddp simulate --out``, whose MuJoCo rollouts are drawn beside the plan's
+    (:mod:`rh_ddp.sim.animation`; not with ``forces``). Returns a JSON-ready report (with ``"html"`` when written).
     """
     result_path = Path(result_path)
     html_path = _check_html(html, result_path, force)
@@ -589,7 +591,15 @@ def show(result_path, html=None, live: bool = False, force: bool = False, forces
     record = _stored_forces(result_path, problem) if forces else None
     from .viz import meshcat as viz
 
-    name, vis = _animation(config, problem, results, record)
+    if simulation is not None:
+        from .sim.animation import animate_simulation, load_simulation
+
+        if forces:
+            raise ResultFileError("the contact forces are drawn on the plan's own animation: give --forces or "
+                                  "--simulation, not both.")
+        name, vis = animate_simulation(config, problem, results, load_simulation(simulation, problem, results))
+    else:
+        name, vis = _animation(config, problem, results, record)
     D = problem.disturbance_set
     report = {
         "result": str(result_path),
