@@ -87,6 +87,7 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
         console.error("rh-ddp: scene command " + i + " failed: " + error);
       }}
     }}
+    playing_detail();
     // file.html#t=0.4 shows the animation paused at t = 0.4 s; otherwise it plays (set_animation autoplays).
     var match = /(?:^#|&)t=([0-9]*\\.?[0-9]+)/.exec(window.location.hash);
     if (match) {{
@@ -98,6 +99,36 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
       frame_camera();
       show_time();
     }}
+  }}
+  // While the animation plays, a mesh that has a lighter level of detail (its node's "while_playing" child, hidden)
+  // draws that instead; paused or seeking, its full one: software rendering's frame time grows with the triangles.
+  function playing_detail() {{
+    var nodes = [];
+    viewer.scene.traverse(function (o) {{ if (o.name === "while_playing") nodes.push(o); }});
+    var swaps = nodes.map(function (node) {{
+      // meshcat's node of a mesh is a group holding the mesh and, beside it, the group of each child node
+      var light = null, full = null;
+      node.traverse(function (o) {{ if (!light && o.isMesh) light = o; }});
+      (node.parent ? node.parent.children : []).forEach(function (o) {{ if (!full && o.isMesh) full = o; }});
+      node.visible = false;
+      return light && full ? {{mesh: full, full: [full.geometry, full.material],
+                               light: [light.geometry, light.material]}} : null;
+    }}).filter(Boolean);
+    if (swaps.length === 0) return;
+    var drawn = null;
+    (function update() {{
+      var playing = viewer.animator.playing;
+      if (playing !== drawn) {{
+        swaps.forEach(function (s) {{
+          var use = playing ? s.light : s.full;
+          s.mesh.geometry = use[0];
+          s.mesh.material = use[1];
+        }});
+        drawn = playing;
+        viewer.set_dirty();
+      }}
+      requestAnimationFrame(update);
+    }})();
   }}
   // The camera distance that fits the scene's box in this window (Python framed it for an assumed 16:9 one);
   // again on resizing, until the user moves the camera.

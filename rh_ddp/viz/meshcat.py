@@ -48,7 +48,7 @@ from .scene import SceneRecorder, offline_visualizer
 
 #: The names importable from here, as before the split (the animation's own and its parts').
 __all__ = ["ARROW_COLOR", "CASE_COLORS", "LOOPBACK", "METHOD_DISPLAY_NAMES", "NOMINAL_COLOR", "NOMINAL_LABEL",
-           "OVERLAY_OPACITY", "WEIGHT_LENGTH", "LiveViewer", "RobotVisual", "SceneRecorder", "animate_cases", "animate_results",
+           "OVERLAY_OPACITY", "PLAYING_TRIANGLES", "WEIGHT_LENGTH", "LiveViewer", "RobotVisual", "SceneRecorder", "animate_cases", "animate_results",
            "camera_distance", "case_label", "decompose_transform", "display_trajectories", "offline_visualizer",
            "robot_name", "scene_html", "serve", "shared_payload_commands", "start_live_viewer", "write_html"]
 
@@ -77,6 +77,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                   aspect: float = 16 / 9, field_of_view: float = 30.0, elevation: float = 6.0,
                   forces: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
                   weight: float | None = None, meshes: str = "buffers", layout: str = "grid",
+                  playing_detail: bool = True,
                   vis: meshcat.Visualizer | None = None) -> meshcat.Visualizer:
     """Animate ``trajectories[method][case] = xs`` (T, nx) of ``robot``, one robot per (method, case).
 
@@ -114,6 +115,9 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
         layout: "grid" (one column per case) or "overlay" (every case of a method drawn at one place, over one
             another, semi-transparent (:data:`OVERLAY_OPACITY`), the colour legend beside the rows): the robots
             are as large as the view allows and the centimetres by which the cases part are seen directly.
+        playing_detail: with "buffers", also send each mesh decimated to about :data:`PLAYING_TRIANGLES` a
+            robot, which the page draws while the animation plays (the full buffers when paused or seeking), so
+            that software rendering plays more frames a second.
         vis: draw into this visualizer (e.g. one connected to your own server); by default a new
             :func:`offline_visualizer`, ready for :func:`write_html` and :func:`start_live_viewer`.
 
@@ -149,6 +153,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     methods = list(configurations)
     labels = list(dict.fromkeys(label for cases in configurations.values() for label in cases))
     buffers = robot_buffers(robot.visual_model) if meshes == "buffers" else {}
+    playing = robot_buffers(robot.visual_model, PLAYING_TRIANGLES) if meshes == "buffers" and playing_detail else {}
     colors = label_colors(labels, case_colors)
     vis = offline_visualizer() if vis is None else vis
     root = vis[_ROOT]
@@ -218,7 +223,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                 continue
             q = configurations[method][label]
             node_name = f"{row_node}/{column_index}_{_slug(label)}"
-            viz = LaneVisualizer(robot.model, robot.visual_model, buffers)
+            viz = LaneVisualizer(robot.model, robot.visual_model, buffers, playing)
             viz.initViewer(viewer=vis)
             viz.loadViewerModel(rootNodeName=node_name, visual_color=list(colors[label]) + [opacity])
             vis[node_name].set_transform(mtf.translation_matrix([column_shift[label], 0.0, row_shift[method]]))
@@ -298,6 +303,10 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     light_background(vis)
     vis.set_animation(animation, play=True, repetitions=float("inf"))
     return vis
+
+
+#: Triangles a robot while the animation plays (``playing_detail``), against ROBOT_TRIANGLES when paused.
+PLAYING_TRIANGLES = 3_000
 
 
 #: The opacity of the robots in the "overlay" layout, where every case of a method is drawn at one place.

@@ -116,14 +116,21 @@ def _lane_material(rgba, shaded: bool) -> mg.MeshPhongMaterial:
     return material
 
 
+#: The child node of a mesh that holds its lighter triangle buffer, drawn while the animation plays.
+PLAYING_NODE = "while_playing"
+
+
 class LaneVisualizer(MeshcatVisualizer):
     """Pinocchio's Meshcat visualizer drawing each mesh in the lane's colour, whatever the file's materials:
     from the triangle buffers given (``buffers``: geometry object name -> MeshBuffer), and a mesh file without
-    one with its material overridden by the lane's (so a Collada file's own colours do not hide it)."""
+    one with its material overridden by the lane's (so a Collada file's own colours do not hide it).
+    ``playing_buffers``: lighter buffers of the same meshes, sent as each mesh's :data:`PLAYING_NODE` child, which
+    the page draws instead while the animation plays (software rendering's frame time grows with the triangles)."""
 
-    def __init__(self, model, visual_model, buffers):
+    def __init__(self, model, visual_model, buffers, playing_buffers=None):
         super().__init__(model, None, visual_model)
         self._buffers = buffers
+        self._playing = playing_buffers or {}
 
     def loadViewerGeometryObject(self, geometry_object, geometry_type, color=None):
         buffer = self._buffers.get(geometry_object.name)
@@ -134,6 +141,10 @@ class LaneVisualizer(MeshcatVisualizer):
             return super().loadViewerGeometryObject(geometry_object, geometry_type, color)
         node = self.viewer[self.getViewerNodeName(geometry_object, geometry_type)]
         node.set_object(_BufferGeometry(buffer), _lane_material(color, buffer.shade is not None))
+        lighter = self._playing.get(geometry_object.name)
+        if lighter is not None and len(lighter.faces) < len(buffer.faces):
+            # the page swaps it in while the animation plays (rh_ddp.viz.html_page), and hides it
+            node[PLAYING_NODE].set_object(_BufferGeometry(lighter), _lane_material(color, lighter.shade is not None))
 
 
 # -- keyframes --------------------------------------------------------------------------------------------------
