@@ -152,7 +152,9 @@ def test_a_mixed_collada_mesh_is_drawn(chromium, tmp_path, monkeypatch):
     page = mc.write_html(tmp_path / "square.html", mc.animate_cases(robot, {"m": {"c": qs}}, 0.01, title=None, meshes="files"))
     assert list(asyncio.run(meshes_drawn(chromium, page.resolve().as_uri())).values()) == [1]
     # the same file sent as it is: the viewer draws nothing for it
-    monkeypatch.setattr(mc, "_viewer_loadable_collada", lambda text: text)
+    from rh_ddp.viz import scene
+
+    monkeypatch.setattr(scene, "_viewer_loadable_collada", lambda text: text)  # (where the recorder converts)
     raw = mc.write_html(tmp_path / "raw.html", mc.animate_cases(robot, {"m": {"c": qs}}, 0.01, title=None, meshes="files"))
     assert list(asyncio.run(meshes_drawn(chromium, raw.resolve().as_uri())).values()) == [0]
 
