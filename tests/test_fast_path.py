@@ -9,10 +9,11 @@ in benchmarks/.
 """
 
 import math
+import os
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import reference_kernels as reference
@@ -41,8 +42,10 @@ def assert_same_result(r_np, r_nb, tol=TOL, beta_tol=1e-8):
     assert r_np.iterations == r_nb.iterations
     assert r_np.worst_vertex == r_nb.worst_vertex
     assert math.isclose(r_np.worst_cost, r_nb.worst_cost, rel_tol=tol, abs_tol=tol)
-    for name in ("xs", "us", "Ks", "kappas", "vertex_costs", "vertex_xs"):
+    for name in ("xs", "us", "vertex_costs", "vertex_xs"):
         assert close(getattr(r_nb, name), getattr(r_np, name), tol), name
+    for name in ("Ks", "kappas"):  # the backward pass's, which β scales: to β's tolerance where it is looser
+        assert close(getattr(r_nb, name), getattr(r_np, name), max(tol, beta_tol)), name
     assert len(r_np.history) == len(r_nb.history)
     for a, b in zip(r_np.history, r_nb.history):
         assert (a.accepted, a.step, a.alpha, a.worst_vertex) == (b.accepted, b.step, b.alpha, b.worst_vertex)
@@ -220,10 +223,12 @@ def test_the_reference_solver_runs_the_numpy_oracles_and_the_solver_the_compiled
 
 
 @given(linear_hybrid_problems())
+@settings(max_examples=int(os.environ.get("RH_DDP_PROPERTY_EXAMPLES", "20")))
 @pytest.mark.slow
 def test_property_solves_agree(case):
     """Slow (marked slow, run in CI): a hypothesis property: two whole solves (compiled and reference) per generated
-    problem."""
+    problem, on 20 problems (each is two 30-iteration solves; the long campaign, RH_DDP_PROPERTY_EXAMPLES, runs as
+    many as the other properties)."""
     problem, us, alpha, rule = case
     opts = dict(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3), max_iter=30, robust_model="lse")
     r_np = reference.reference_solve(problem, warm_start=us, options=SolverOptions(**opts))
@@ -231,7 +236,7 @@ def test_property_solves_agree(case):
     # Whole solves compound rounding over 30 iterations, and on rare ill-conditioned instances the tight β's
     # bisection decides feasibility on a nearly active condition, where the oracle's and the kernel's eigenvalue
     # rounding move β by up to ~1e-5 relative (both valid; README "Guarantees"): costs and trajectories to 1e-6,
-    # β and the expected reduction to 1e-4. A wrong formula differs by orders more; the single-kernel properties
+    # β, the expected reduction and the gains β scales to 1e-4. A wrong formula differs by orders more; the single-kernel properties
     # above hold to 1e-10.
     assert_same_result(r_np, r_nb, tol=1e-6, beta_tol=1e-4)
 
