@@ -170,9 +170,19 @@ def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.n
     raw = verified(result, " (the solver's own gains)")
     if _no_worse(found, raw):
         return projected, found, "contact-consistent"
+    further = broken_further(found, raw)
     return result, raw, ("as-solved (the contact-consistent gains verified worse: worst cost "
                          f"{found.worst_cost()['cost']:.4g} against {raw.worst_cost()['cost']:.4g}, "
-                         f"{found.falls()} falls against {raw.falls()})")
+                         f"{found.falls()} falls against {raw.falls()}"
+                         + (f"; broken further: {', '.join(further)}" if further else "") + ")")
+
+
+def broken_further(new: Verification, old: Verification) -> list[str]:
+    """The limits ``new`` breaks further than ``old`` (as :func:`_none_broken_further` judges them), each as
+    "<label> <new worst> against <old worst>"."""
+    a, b = _excess(new), _excess(old)
+    return [f"{limit.label} {value_text(new.worst_of(limit)[0])} against {value_text(old.worst_of(limit)[0])}"
+            for limit in new.limits if a[limit.name] > max(b[limit.name], 0.0) + 1e-12]
 
 
 def _no_worse(new: Verification, old: Verification) -> bool:

@@ -93,3 +93,30 @@ def test_an_unknown_feedback_is_one_sentence_naming_the_key():
 
     with pytest.raises(RhDdpError, match=r"\[solver\] feedback"):
         parse_config(CONFIG.replace("[solver]\n", '[solver]\nfeedback = "stiff"\n'))
+
+
+def test_the_feedback_choice_names_the_limits_the_projected_gains_break_further():
+    """"auto" keeps the solver's gains when the projected ones break a limit further; its reason names which, with
+    both worst values (a limit that holds under both, or that both break as much, is not named)."""
+    from rh_ddp.closed_loop_limits import Limit
+    from rh_ddp.plan import broken_further
+    from rh_ddp.verify import Verification
+
+    def limit(name, label, bound, upper):
+        return Limit(name, label, bound, upper, 1e-3, "test", lambda r: None)
+
+    limits = [limit("max_friction_ratio", "friction", 1.0, True), limit("min_normal_force", "normal force", 0.0, False),
+              limit("max_torque_ratio", "torque", 1.0, True)]
+    ds = np.zeros((2, 1))
+
+    def found(friction, normal, torque):
+        return Verification(limits, ds, np.ones(2), values={"max_friction_ratio": np.array([0.5, friction]),
+                                                            "min_normal_force": np.array([3.0, normal]),
+                                                            "max_torque_ratio": np.array([0.2, torque])},
+                            steps={n: np.zeros(2, dtype=int) for n in ("max_friction_ratio", "min_normal_force",
+                                                                        "max_torque_ratio")})
+
+    projected, solved = found(1.54, -0.5, 0.9), found(1.03, -0.5, 0.8)
+    assert broken_further(projected, solved) == ["friction 1.54 against 1.03"]
+    assert broken_further(solved, projected) == []
+    assert broken_further(found(0.9, 1.0, 1.2), found(0.8, 2.0, 0.7)) == ["torque 1.2 against 0.7"]
