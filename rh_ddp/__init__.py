@@ -16,6 +16,7 @@ from .problem import (AffineReset, ControlBounds, DisturbanceSet, DynamicsModel,
 from .rollout import Evaluation, Policy, evaluate, simulate, trajectory_costs
 from .scenario_tree import ScenarioTreeSolver
 from .solver import DDPSolver, IterationInfo, SolveResult, SolverOptions, SolverStatus, VerboseLog, solve
+from .solvers.options import IgnoredOptionWarning
 
 __version__ = "0.1.0"
 
@@ -23,6 +24,6 @@ __all__ = [
     "AffineReset", "ControlBounds", "DDPSolver", "DisturbanceSet", "DisturbanceSetError", "DynamicsModel", "Evaluation", "HybridProblem",
     "ImpactAdaptivePolicy", "IterationInfo", "LinearDynamics", "LinearStateConstraint", "ModelLoadError", "OptionError", "Policy", "ProblemDefinitionError",
     "QuadraticRunningCost", "QuadraticTerminalCost", "ResetEvent", "ResetModel", "ResetNode", "RhDdpError", "RunningCost", "ScenarioTreeSolver", "ShapeError", "ShiftedReset",
-    "SolveResult", "StageNode", "SolverOptions", "SolverStatus", "StateConstraint", "StepConstraint", "TerminalCost", "VerboseLog", "double_integrator_problem", "evaluate",
+    "SolveResult", "StageNode", "SolverOptions", "IgnoredOptionWarning", "SolverStatus", "StateConstraint", "StepConstraint", "TerminalCost", "VerboseLog", "double_integrator_problem", "evaluate",
     "log_sum_exp", "simulate", "softmax", "solve", "trajectory_costs", "vertex_optimal_costs", "worst_case_value",
 ]

@@ -331,6 +331,6 @@ def test_a_config_names_a_bad_policy_in_one_sentence():
 
     from rh_ddp.config import ConfigError, parse_config
 
-    text = Path("examples/zoo/bolt_step.toml").read_text().replace("[solver.rh]", '[solver.rh]\npolicy = "blend"')
+    text = Path("examples/zoo/bolt_step.toml").read_text().replace("[evaluation]", '[solver.rh]\npolicy = "blend"\n\n[evaluation]')
     with pytest.raises(ConfigError, match=r"\[solver.rh\] policy must be one of auto, trajectory, adaptive"):
         parse_config(text, base_dir=Path("examples/zoo"))

@@ -215,7 +215,7 @@ RANGES = [
      r"\[contacts\] touchdown_constraint must be true or false, got the integer 1"),
     ("solver option nan", "max_iter = 100", "max_iter = 100\nalpha_growth = nan",
      r"\[solver\] alpha_growth must be finite"),
-    ("solver option too large", "adaptive_beta = true", "alpha_max = 1" + "0" * 400,
+    ("solver option too large", "[evaluation]", "[solver.rh]\nalpha_max = 1" + "0" * 400 + "\n\n[evaluation]",
      r"\[solver.rh\] alpha_max is too large"),
     ("solver option a boolean", "max_iter = 100", "max_iter = true", r"\[solver\] max_iter must be an integer"),
     ("tilt beyond upside down", "max_tilt = 0.6", "max_tilt = 4.0", r"\[fall\] max_tilt must be at most 3.14159 rad"),

@@ -226,7 +226,7 @@ BAD_CONFIGS = [
     ("unit quaternion", lambda t: _with_x0(t, [0.0] * 37), ConfigError, r"\[initial_state\] x0\[3:7\].*unit norm"),
     ("unknown solver option", lambda t: t.replace("max_iter = 100", "max_iters = 100"), ConfigError,
      r"unknown solver option\(s\): max_iters; known: adaptive_beta"),
-    ("bad solver value", lambda t: t.replace("adaptive_beta = true", "alpha_growth = 0.5"), ConfigError,
+    ("bad solver value", lambda t: t.replace("[evaluation]", "[solver.rh]\nalpha_growth = 0.5\n\n[evaluation]"), ConfigError,
      r"\[solver.rh\] alpha_growth must be > 1"),
     ("unknown reference", lambda t: t.replace('reference_configuration = "standing"',
                                               'reference_configuration = "sitting"'), ConfigError,

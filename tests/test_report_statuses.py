@@ -164,7 +164,7 @@ def test_every_table_cell_has_a_bounded_width():
 
 
 def test_solver_hs_policy_adaptive_is_refused_naming_the_key():
-    text = _edit(short_trot(), "[solver.rh]", "[solver.hs]\npolicy = \"adaptive\"\n\n[solver.rh]")
+    text = _edit(short_trot(), "[evaluation]", "[solver.hs]\npolicy = \"adaptive\"\n\n[evaluation]")
     with pytest.raises(ConfigError, match=r"\[solver.hs\] policy = 'adaptive'") as e:
         parse_config(text, base_dir=EXAMPLES)
     assert str(e.value).count(". ") == 0

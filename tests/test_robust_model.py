@@ -6,6 +6,7 @@ along its own rollout), so it needs no α and no β; the log-sum-exp expands eve
 trajectory. References are independent: the exact minimax of ``lq_reference`` (convex duality, no solver code).
 """
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from rh_ddp import (ControlBounds, HybridProblem, LinearStateConstraint, SolverO
                     evaluate, solve)
 from rh_ddp.config import ConfigError, parse_config
 from rh_ddp.errors import OptionError
+from rh_ddp.solvers.options import IgnoredOptionWarning
 from rh_ddp.io import load_results, save_results
 from rh_ddp.problem import StepConstraint
 from rh_ddp.scenario_tree import ScenarioTree, TreeLagrangian
@@ -60,7 +62,8 @@ def test_which_problems_the_epigraph_plans():
     lse, epi, default = SolverOptions(robust_model="lse"), SolverOptions(robust_model="epigraph"), SolverOptions()
     assert not uses_epigraph(free, lse) and uses_epigraph(free, epi) and uses_epigraph(free, default)
     assert uses_epigraph(bounded, default) and not uses_epigraph(bounded, lse)  # the tree holds bounds (Box-DDP)
-    assert all(uses_epigraph(two, o) for o in (lse, epi, default))              # several resets: always the tree
+    with pytest.warns(IgnoredOptionWarning, match="robust_model"):  # several resets: always the tree, lse said
+        assert all(uses_epigraph(two, o) for o in (lse, epi, default))
     assert not uses_epigraph(free.nominal(), epi)                                  # D = {0}: plain DDP
 
 
@@ -109,7 +112,7 @@ def _solo_config(extra: str = "") -> str:
     from pathlib import Path
 
     text = (Path(__file__).parents[1] / "examples" / "solo12_landing.toml").read_text()
-    return text.replace("[solver.rh]\n", "[solver.rh]\n" + extra)
+    return text.replace("[evaluation]", "[solver.rh]\n" + extra + "\n[evaluation]")
 
 
 def test_plans_take_the_api_s_defaults_and_the_config_names_a_bad_value():
@@ -269,3 +272,46 @@ def test_the_command_line_says_a_retired_key_in_one_line_naming_file_and_key(tmp
     assert said == [f'rh-ddp: warning: {config}: [solver.rh] robust_model = "auto" is retired: it meant "epigraph", '
                     f'the default now; leave it out (or set "lse" for the paper\'s log-sum-exp).']
     assert not (tmp_path / "r.npz").exists()
+
+
+def test_an_option_the_chosen_solver_does_not_read_is_said_once_and_nothing_else_changes():
+    """The log-sum-exp's own options (α's annealing, β) set where the epigraph plans the problem, and
+    ``robust_model = "lse"`` on a problem with several uncertain resets (the tree's), get an IgnoredOptionWarning
+    that names them; the log-sum-exp, and HS-DDP (no uncertain reset), read theirs without a word, and a solve with
+    an ignored option gives the same plan as one without."""
+    import warnings
+
+    from rh_ddp.solvers.options import ignored_options
+
+    one, two = double_integrator_problem(), double_integrator_problem(reset_steps=(400, 800))
+    tuned = SolverOptions(alpha0=5.0, beta_rule="paper", adaptive_beta=True, max_iter=4)
+    assert ignored_options(tuned, 1) == ["alpha0", "beta_rule", "adaptive_beta"]
+    assert ignored_options(dataclasses.replace(tuned, robust_model="lse"), 1) == []
+    assert ignored_options(tuned, 0) == [] and ignored_options(SolverOptions(), 2) == []
+    assert ignored_options(SolverOptions(robust_model="lse"), 2) == ["robust_model"]
+    with pytest.warns(IgnoredOptionWarning, match=r'^alpha0, beta_rule, adaptive_beta: options of robust_model "lse"'):
+        said = solve(one, options=tuned)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plain = solve(one, options=SolverOptions(max_iter=4))
+        solve(one, options=dataclasses.replace(tuned, robust_model="lse"))
+        solve(one.nominal(), options=tuned)
+    np.testing.assert_array_equal(said.us, plain.us)
+    with pytest.warns(IgnoredOptionWarning, match=r'robust_model "lse" .* plans one uncertain reset; this problem has 2'):
+        assert uses_epigraph(two, SolverOptions(robust_model="lse"))
+
+
+def test_a_config_says_which_of_its_solver_options_the_solver_does_not_read_naming_the_file():
+    """A config's [solver.rh] adaptive_beta under the epigraph (the default): one warning naming the file (which the
+    command line prints as one line, as every warning), and the options the solves get are the defaults, so that
+    they do not say it again; under robust_model "lse" the option is read without a word."""
+    import warnings
+
+    with pytest.warns(IgnoredOptionWarning) as said:
+        config = parse_config(_solo_config("adaptive_beta = true\n"), source="solo.toml")
+    assert [str(w.message).split(": ")[:2] for w in said] == [["solo.toml", "[solver] or [solver.rh] adaptive_beta"]]
+    assert config.rh_options == parse_config(_solo_config(), source="solo.toml").rh_options
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lse = parse_config(_solo_config('robust_model = "lse"\nadaptive_beta = true\n'), source="solo.toml")
+    assert lse.rh_options.adaptive_beta and lse.rh_options.robust_model == "lse"

@@ -33,6 +33,7 @@ from ..solver import SolverOptions
 from .limits import read_limits
 from .model_checks import actuated_joints, check_length, checked_configuration, configuration, frame_of, relabelling
 from .preflight import check_costs_at_x0, check_fits
+from .solver_options import read_options
 from .sections import (DEFAULT_REFINE_ROUNDS, ContactsSection, CostsSection, DisturbanceSection, EvaluationSection,
                        FallSection, InitialStateSection, RobotSection, SolverSection, TimingSection, read_impacts)
 from .values import (DEFAULT_GRID, GROUND_TOL, MAX_SPEED, WHY_SPEED, Table, int_text, keys_text, weight_diagonal,
@@ -155,9 +156,10 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         force_free_nominal = nominal_problem
         nominal_problem = with_contact_force_limits(nominal_problem, held, barrier=True)
         problem = with_contact_force_limits(problem, held)
+    rh_options = read_options(solver.rh, problem, source)  # without the options its solver does not read
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
-        nominal_problem=nominal_problem, dt=timing.dt, hs_options=solver.hs, rh_options=solver.rh,
+        nominal_problem=nominal_problem, dt=timing.dt, hs_options=solver.hs, rh_options=rh_options,
         rh_warm_start=solver.rh_warm_start, grid_points=grid, warm_start=warm_start,
         visual=_visual(robot, contacts.section.relabel), falls=falls, fall_rule=fall.rule(),
         lower_bound=evaluation.lower_bound, refine_rounds=evaluation.refine_rounds, friction=limits.friction,

@@ -131,8 +131,9 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     with phase("HS-DDP", cap=max_iter) as shown:
         hs = solve(nominal, warm_start=None if warm_start is None else warm_start(problem), options=opts,
                    callback=VerboseLog(label="HS-DDP") if verbose else shown)
-    # the paper's reproduction: its log-sum-exp RH-DDP named (the steps' several resets take the scenario tree)
-    rh_opts = SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta), robust_model="lse")
+    # the paper's reproduction: its log-sum-exp RH-DDP named; the steps' several resets take the scenario tree
+    rh_opts = (SolverOptions(max_iter=max_iter) if scenario == "steps" else
+               SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta), robust_model="lse"))
     # with a touchdown constraint, RH-DDP starts from HS-DDP's policy and multipliers: its controls replayed open
     # loop would miss the touchdown under another d
     with phase("RH-DDP", cap=max_iter, alpha=True) as shown:

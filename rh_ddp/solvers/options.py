@@ -22,12 +22,20 @@ from dataclasses import dataclass, fields
 from ..errors import OptionError
 from ..lse import BETA_RULES
 
-__all__ = ["POLICIES", "ROBUST_MODELS", "SolverOptions", "solver_for"]
+__all__ = ["IgnoredOptionWarning", "LSE_OPTIONS", "POLICIES", "ROBUST_MODELS", "SolverOptions", "ignored_options",
+           "solver_for"]
 
 #: ``robust_model``: the default first.
 ROBUST_MODELS = ("epigraph", "lse")
 #: ``policy``: the default first.
 POLICIES = ("auto", "trajectory", "adaptive")
+#: The options only the log-sum-exp RH-DDP reads: its α annealing and its β (the epigraph holds the max exactly and
+#: has neither).
+LSE_OPTIONS = ("alpha0", "alpha_growth", "alpha_max", "beta_rule", "adaptive_beta")
+
+
+class IgnoredOptionWarning(UserWarning):
+    """An option was set that the solver chosen for the problem does not read."""
 
 
 @dataclass(frozen=True)
@@ -130,11 +138,41 @@ def retired(values: dict) -> dict:
     return values
 
 
+def ignored_options(options: SolverOptions, uncertain_resets: int) -> list[str]:
+    """The options set away from their defaults that the solver :func:`solver_for` chooses does not read: the
+    log-sum-exp's (:data:`LSE_OPTIONS`) where the epigraph plans the problem, and ``robust_model = "lse"`` itself
+    where several uncertain resets make it the epigraph's (the scenario tree)."""
+    if uncertain_resets == 0:  # no worst case to take: HS-DDP or classical DDP, which no option of either changes
+        return []
+    default = SolverOptions()
+    lse = options.robust_model == "lse"
+    if lse and uncertain_resets == 1:
+        return []
+    return (["robust_model"] if lse else []) + [name for name in LSE_OPTIONS
+                                                if getattr(options, name) != getattr(default, name)]
+
+
+def ignored_sentence(names: list[str], uncertain_resets: int) -> str:
+    """What a warning says of :func:`ignored_options`' names."""
+    said = ", ".join(names)
+    if "robust_model" in names:
+        return (f'{said}: robust_model "lse" (the paper\'s log-sum-exp) plans one uncertain reset; this problem has '
+                f"{uncertain_resets}, which the epigraph solver plans (the scenario tree), and it does not read the "
+                f"log-sum-exp's options")
+    return (f'{said}: {"an option" if len(names) == 1 else "options"} of robust_model "lse" (the paper\'s '
+            f"log-sum-exp), which the epigraph solver that plans this problem does not read: leave "
+            f'{"it" if len(names) == 1 else "them"} out, or set robust_model = "lse"')
+
+
 def solver_for(options: SolverOptions, uncertain_resets: int) -> str:
     """"epigraph" or "lse": which solver plans a problem with ``uncertain_resets`` uncertain resets under
     ``options`` (several: always the scenario tree's epigraph; none: the DDP of :mod:`rh_ddp.solvers.lse`, HS-DDP
     or classical DDP; one: ``robust_model``). Refuses, in one sentence, an option that only the epigraph honours
-    when the log-sum-exp is chosen for an uncertain reset."""
+    when the log-sum-exp is chosen for an uncertain reset; warns (:class:`IgnoredOptionWarning`) of the options the
+    chosen solver does not read (:func:`ignored_options`)."""
+    ignored = ignored_options(options, uncertain_resets)
+    if ignored:
+        warnings.warn(ignored_sentence(ignored, uncertain_resets) + ".", IgnoredOptionWarning, stacklevel=4)
     if uncertain_resets > 1:
         return "epigraph"
     if uncertain_resets == 0:

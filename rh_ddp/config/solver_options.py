@@ -1,0 +1,33 @@
+"""The solver options a config sets that the solver chosen for its problem does not read: said once, naming the
+file, and left out of the options the solves get (so that the solves do not say it again).
+
+A config's ``[solver]`` and ``[solver.rh]`` hold the options of both solvers (:mod:`rh_ddp.solvers.options`); only
+the problem, built from the schedule, says which solver plans RH-DDP (several uncertain resets: the epigraph always;
+one: ``robust_model``). HS-DDP plans D = {0}, where no option of either changes anything.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+from ..problem import HybridProblem
+from ..solvers.options import IgnoredOptionWarning, SolverOptions, ignored_options, ignored_sentence
+
+__all__ = ["read_options"]
+
+
+def read_options(options: SolverOptions, problem: HybridProblem, source: str) -> SolverOptions:
+    """``options`` with the ones RH-DDP's solver does not read for ``problem`` back at their defaults, each named
+    in one warning with the config file (:class:`~rh_ddp.solvers.options.IgnoredOptionWarning`)."""
+    resets = len(problem.uncertain_resets)
+    ignored = ignored_options(options, resets)
+    if not ignored:
+        return options
+    warnings.warn(f"{source}: [solver] or [solver.rh] {ignored_sentence(ignored, resets)}.", IgnoredOptionWarning,
+                  stacklevel=3)
+    default = SolverOptions()
+    kept = {name: getattr(default, name) for name in ignored}
+    if "robust_model" in kept:
+        kept["robust_model"] = "epigraph"
+    return dataclasses.replace(options, **kept)
