@@ -475,6 +475,9 @@ def _say_warning(message, category, filename, lineno, file=None, line=None) -> N
 def main(argv: list[str] | None = None) -> int:
     with _signals_raise(), warnings.catch_warnings():
         warnings.showwarning = _say_warning
+        # a library's deprecation notice is for its developers, not for a command's user (as Python's own default)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
         try:
             return _run(argv)
         except KeyboardInterrupt:

@@ -405,3 +405,24 @@ def test_a_config_error_is_reported_without_numbas_start_up(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.stdout.split() == ["False", "2"], proc.stdout + proc.stderr
     assert "unknown key 'horizn' in [timing]" in proc.stderr and not (tmp_path / "out").exists()
+
+
+def test_the_command_line_says_its_own_warnings_in_one_line_and_no_librarys_deprecation(monkeypatch, capsys):
+    """A warning of the package (a retired or ignored option) is one line on stderr; a library's
+    DeprecationWarning (meshcat's import of zmq's ioloop, say) is not the user's business and is not shown, whether
+    or not the interpreter's filters would show it (pytest's do)."""
+    import warnings
+
+    from rh_ddp import IgnoredOptionWarning
+
+    def run(argv):
+        warnings.warn("zmq.eventloop.ioloop is deprecated", DeprecationWarning)
+        warnings.warn("pending", PendingDeprecationWarning)
+        warnings.warn("tuned.toml: [solver.rh] alpha0: not read", IgnoredOptionWarning)
+        return 0
+
+    monkeypatch.setattr(cli, "_run", run)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert cli.main(["plan"]) == 0
+    assert capsys.readouterr().err.splitlines() == ["rh-ddp: warning: tuned.toml: [solver.rh] alpha0: not read"]
