@@ -51,3 +51,25 @@ def test_a_member_holding_nan_is_refused_naming_it(arrays, name):
     damaged[name].flat[-1] = np.nan
     with pytest.raises(ResultFileError, match=name):
         result_from_arrays(damaged)
+
+
+def test_a_floating_base_files_adaptive_members_are_checked_against_nx_and_ndx_apart(arrays):
+    """On a floating base nx = ndx + 1 (the base's quaternion): the states (xs, vertex_xs, adaptive_xs) have nx
+    columns and every gain (Ks, adaptive_Ks) ndx. The pendulum's file, its states given one more coordinate, reads;
+    its adaptive gains or states with the other one's width are refused naming the member (a check that confused
+    the two could not fail on a vector space, where nx = ndx)."""
+    wide = dict(arrays)
+    for name in ("xs", "vertex_xs", "adaptive_xs"):
+        a = arrays[name]
+        wide[name] = np.concatenate([a, np.ones(a.shape[:-1] + (1,))], axis=-1)
+    nx, ndx = wide["xs"].shape[-1], wide["Ks"].shape[-1]
+    assert nx == ndx + 1
+    assert result_from_arrays(dict(wide)).adaptive_policy.Ks.shape[-1] == ndx
+    as_states = dict(wide)
+    as_states["adaptive_Ks"] = np.concatenate([wide["adaptive_Ks"], wide["adaptive_Ks"][..., :1]], axis=-1)  # nx wide
+    with pytest.raises(ResultFileError, match=r"adaptive_Ks.*\(L, n, nu, ndx\)"):
+        result_from_arrays(as_states)
+    as_gains = dict(wide)
+    as_gains["adaptive_xs"] = arrays["adaptive_xs"]  # ndx wide
+    with pytest.raises(ResultFileError, match=r"adaptive_xs.*\(L, n\+1, nx\)"):
+        result_from_arrays(as_gains)
