@@ -97,9 +97,9 @@ def test_rh_ddp_plan_on_a_terminal_shows_every_phase(tiny, tmp_path, monkeypatch
                                                       "hs-ddp verification over D (the solver's own gains)",
                                                       "rh-ddp verification over D",
                                                       "rh-ddp verification over D (the solver's own gains)",
-                                                      "grid evaluation", "per-vertex bound"]
+                                                      "grid evaluation", "per-vertex bound", "figure"]
     assert "/3 iterations, worst cost " in lines[0] and lines[1].startswith("HS-DDP: ")
-    assert lines[-1].startswith("per-vertex bound: 4/4 vertices, worst cost ")
+    assert lines[-2].startswith("per-vertex bound: 4/4 vertices, worst cost ") and lines[-1].startswith("figure: ")
     assert "result: " in capsys.readouterr().out
 
 

@@ -53,8 +53,8 @@ def test_the_costs_at_every_grid_point_the_worst_and_the_nominal(stored, method)
     grid = problem.disturbance_set.grid(config.grid_points)
     np.testing.assert_array_equal(report["grid"]["d"], grid)
     costs = np.array([evaluate(problem, policy, d[None]).costs[0] for d in grid])  # one rollout at a time
-    np.testing.assert_allclose(report["grid"][method], costs, rtol=1e-12)
-    assert r["worst_cost"] == pytest.approx(costs.max(), rel=1e-12)
+    np.testing.assert_allclose(report["grid"][method], costs, rtol=1e-10)  # (batched against one at a time: rounding)
+    assert r["worst_cost"] == pytest.approx(costs.max(), rel=1e-10)
     assert r["worst_d"] == grid[np.argmax(costs)].tolist()
     assert np.any(np.all(grid == 0, axis=1))  # d = 0 is on this grid: the nominal cost is its cost, not a neighbour's
     nominal = evaluate(problem, policy, np.zeros((1, problem.nd))).costs[0]

@@ -193,7 +193,9 @@ def _weighted_minimax(x0, w):
 def test_the_nominal_weight_reaches_the_exact_weighted_minimax(x0, w):
     """Slow (marked slow, run in CI): an epigraph solve to tol 1e-12 and the exact weighted minimax per case."""
     problem = double_integrator_problem(x0)
-    result = solve(problem, options=SolverOptions(robust_model="epigraph", nominal_weight=w, tol=1e-12))
+    # the exact weighted minimax is over one trajectory with linear feedback: the policy named ("auto" may adapt)
+    result = solve(problem, options=SolverOptions(robust_model="epigraph", nominal_weight=w, tol=1e-12,
+                                                  policy="trajectory"))
     assert result.converged, result.message
     nominal = evaluate(problem, result.policy, np.zeros((1, 1))).costs[0]
     objective = (1 - w) * result.worst_cost + w * nominal

@@ -21,11 +21,9 @@ def simplex_qp(M: np.ndarray, c: np.ndarray, tol: float = 1e-12, max_iter: int |
         lam[int(np.argmax(np.where(np.isnan(c), -np.inf, c)))] = 1.0
         return lam
     M = 0.5 * (M + M.T)
+    scale = max(float(np.max(np.abs(np.diag(M)))) if L else 0.0, 1e-300)
+    M = M + 1e-13 * scale * np.eye(L)  # a ridge: M may be singular (two leaves with one gradient)
     c = c - np.max(c)                  # a constant shift changes nothing on the simplex
-    # one scale for both (the argmax is the same): the tolerances are relative, and costs of 1e10 stay in range
-    scale = max(float(np.max(np.abs(np.diag(M)))) if L else 0.0, float(np.max(-c)) if L else 0.0, 1e-300)
-    M, c = M / scale, c / scale
-    M = M + 1e-13 * float(np.max(np.abs(np.diag(M))) if L else 0.0) * np.eye(L)  # a ridge: M may be singular
     lam = np.zeros(L)
     i0 = int(np.argmax(c))
     lam[i0] = 1.0
