@@ -116,7 +116,7 @@ def test_rh_ddp_with_one_uncertain_reset_among_two_balances_its_vertices():
     problem = _walk(robust_at=1)
     assert problem.scenario_vertices().tolist() == [[0.0, -0.2], [0.0, 0.2]]
     # adaptive β: with the paper's fixed β this problem crawls (β ~ 1e5 under a saturated softmax, see README)
-    result = solve(problem, options=SolverOptions(tol=1e-12, alpha_max=1e8, adaptive_beta=True))
+    result = solve(problem, options=SolverOptions(tol=1e-12, alpha_max=1e8, adaptive_beta=True, robust_model="lse"))
     assert result.converged, result.message
     assert np.ptp(result.vertex_costs) <= 1e-7 * result.worst_cost  # both vertices active at the minimax
     hs = solve(problem.nominal())

@@ -134,7 +134,7 @@ def test_nonlinear_floating_base_solve_is_bit_identical_run_after_run():
         problem = solo.make_problem(robust=True)
         hs = solve(problem.nominal(),
                    warm_start=solo.warm_start(problem), options=SolverOptions(max_iter=20))
-        results.append(solve(problem, warm_start=hs, options=SolverOptions(max_iter=10, adaptive_beta=True)))
+        results.append(solve(problem, warm_start=hs, options=SolverOptions(max_iter=10, adaptive_beta=True, robust_model="lse")))
     a, b = results
     for name in ("xs", "us", "Ks", "vertex_costs", "vertex_xs"):
         assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name

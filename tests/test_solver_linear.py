@@ -125,7 +125,7 @@ def test_property_theorem1_one_full_step_raises_worst_case_by_at_most_log_v_over
 def test_property_solver_never_returns_nan_and_accepted_steps_respect_theorem1(case):
     problem, us, alpha, rule = case
     result = solve(problem, warm_start=us, options=SolverOptions(beta_rule=rule, alpha0=alpha, alpha_max=max(alpha, 1e3),
-                                                             max_iter=30))
+                                                             max_iter=30, robust_model="lse"))  # Theorem 1's
     assert np.all(np.isfinite(result.xs)) and np.all(np.isfinite(result.us)) and np.all(np.isfinite(result.Ks))
     assert np.isfinite(result.worst_cost)
     for info in result.history:
@@ -144,7 +144,7 @@ def test_adaptive_beta_reaches_the_minimax_with_either_rule(rule):
     exact, _ = exact_minimax(F_DI, G_DI, Q_DI, R_DI, QF_DI, x0, 1000, 800, np.eye(2),
                              offsets=([0.0, 0.0], [0.0, 1.0]))
     problem = double_integrator_problem(x0)
-    result = solve(problem, options=SolverOptions(beta_rule=rule, adaptive_beta=True))
+    result = solve(problem, options=SolverOptions(beta_rule=rule, adaptive_beta=True, robust_model="lse"))
     assert np.all(np.isfinite(result.us)) and np.isfinite(result.worst_cost)
     assert exact * (1 - 1e-9) <= result.worst_cost <= exact * 1.002
     # every accepted iterate lowered the true worst case
