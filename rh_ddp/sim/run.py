@@ -8,7 +8,13 @@ the plan's coordinates), and computes the plan's law u = ū_k + K_k (x ⊖ x̄_k
 over the MuJoCo sub-steps of the period (zero-order hold).
 
 **Touchdown** is detected from MuJoCo's contacts, not from the planned step: the first sub-step at which a sphere
-of a frame the next reset strikes (a frame in contact after it and not before) touches the ground. Then:
+of a frame the next reset strikes (a frame in contact after it and not before) touches the ground *after it has
+been off it* since the previous reset (or the start). A trot's feet that lift off at one reset and strike at the next
+stand on the ground when the first happens: their contact then is the stance they are leaving, not the touchdown
+(counted as one, it skipped the whole swing); "off" is its sphere :data:`LIFT_OFF_HEIGHT` above the ground, so that
+a foot that skims or chatters on its stance (MuJoCo's soft contact breaks and remakes for a sub-step) has not yet
+lifted off. A foot that has not left the ground when the plan's touchdown step
+comes has its touchdown then (it stayed down: the plan's time). Then:
 
 1. the impact disturbance d of that reset is applied to MuJoCo's velocity *relative to the nominal*, as the plan's
    reset model defines it: MuJoCo's velocity gets R(x⁻, d) − R(x⁻, 0) added, the difference the plan's own reset
@@ -50,6 +56,9 @@ from .model import SimModel, SphereSensors
 
 #: A MuJoCo state with a velocity above this (m/s or rad/s) has diverged.
 DIVERGED_SPEED = 1e3
+#: m: how far above the ground a sphere a reset strikes must have risen since the previous reset before its contact
+#: counts as that reset's touchdown (module docstring).
+LIFT_OFF_HEIGHT = 0.005
 
 
 @dataclass
@@ -110,6 +119,10 @@ class PolicyRunner:
         # the contact-count columns of the spheres each reset strikes
         self._impacting_found = [self.sensors.found[np.isin(self.sensors.geoms, sorted(geoms))]
                                  for geoms in self.impacting]
+        self._impacting_z = [self.sensors.position[np.isin(self.sensors.geoms, sorted(geoms)), 2]
+                             for geoms in self.impacting]  # their centres' heights
+        self._armed = np.zeros(0, dtype=bool)  # per sphere the next reset strikes: lifted off since the last reset
+        self._lifted = 0.0                     # the height of a sphere's centre that is lifted off (``_arm``)
         self._rows = np.empty((sim.substeps, sim.mj_model.nsensordata))  # one control period's sensor readings
         self._speeds = np.empty((sim.substeps, sim.mj_model.nv))         # and |qvel|
         self.B = next(seg.node.dynamics.B for seg in problem.segments if seg.node.has_control)
@@ -193,6 +206,7 @@ class PolicyRunner:
         L = None  # the product of the relabellings passed so far
         self._set(data, problem.x0, L)
         mujoco.mj_forward(m_model, data)
+        self._arm(data, 0)
         weights = self.policy.start(1) if self.adapts else None
         k, r, waited = 0, 0, 0
         slip_start = np.full((len(self.sensors.geoms), 2), np.nan)  # where each sphere on the ground touched it
@@ -213,7 +227,7 @@ class PolicyRunner:
             if not waiting:
                 U[k] = u
             data.ctrl[:] = self._ctrl(u, L)
-            touched, steps, diverged = self._period(data, r)
+            touched, steps, diverged = self._period(data, r, waiting)
             self._contacts(out, slip_start, self._rows[:steps], self._speeds[:steps])
             if diverged:
                 out.diverged = True
@@ -238,6 +252,7 @@ class PolicyRunner:
             x_post, L_after = self._disturbed(seg, x_pre, d[seg.columns], L, r)
             self._set(data, x_post, L_after)
             mujoco.mj_forward(m_model, data)
+            self._arm(data, r + 1)
             L = L_after
             X[m + 1], P[m + 1] = x_post, self._measure(data, None)
             if self.adapts:
@@ -284,20 +299,35 @@ class PolicyRunner:
                 speed = max(speed, float(np.linalg.norm(velocity[3:])))
         return speed
 
-    def _period(self, data, r: int) -> tuple[bool, int, bool]:
+    def _arm(self, data, r: int) -> None:
+        """Start waiting for reset ``r``'s touchdown from MuJoCo's present state (its sensors computed): a sphere it
+        strikes that is not :data:`LIFT_OFF_HEIGHT` above the ground now (a foot still in the stance it leaves)
+        counts only once it has been (module docstring)."""
+        self._lifted = self.sim.ground_height + self.sim.terrain_offset + LIFT_OFF_HEIGHT
+        if r < len(self.resets):
+            self._armed = data.sensordata[self._impacting_z[r]] > self._lifted
+
+    def _period(self, data, r: int, due: bool = False) -> tuple[bool, int, bool]:
         """MuJoCo's sub-steps of one control period, the control held: (whether the touchdown of reset ``r`` came, the
         sub-steps taken whose readings ``_rows`` and ``_speeds`` hold, whether MuJoCo's state diverged). Stops at
-        the touchdown's sub-step, and before reading the sub-step at which the state diverged."""
+        the touchdown's sub-step, and before reading the sub-step at which the state diverged. A touchdown is a
+        sphere of the reset on the ground after it was seen off it (``_arm``); once the plan's touchdown step has
+        come (``due``), any sphere of the reset on the ground."""
         m_model, rows, speeds = self.sim.mj_model, self._rows, self._speeds
         found = self._impacting_found[r] if r < len(self.resets) else None
+        z = self._impacting_z[r] if found is not None else None
+        armed, lifted = self._armed, self._lifted
         for j in range(self.sim.substeps):
             mujoco.mj_step(m_model, data)
             np.abs(data.qvel, out=speeds[j])
             if not speeds[j].max() < DIVERGED_SPEED:  # NaN too
                 return False, j, True
             rows[j] = data.sensordata
-            if found is not None and rows[j, found].any():
-                return True, j + 1, False
+            if found is not None:
+                on = rows[j, found] > 0
+                if (on & (armed | due)).any():
+                    return True, j + 1, False
+                armed |= rows[j, z] > lifted
         return False, self.sim.substeps, False
 
     def _contacts(self, out: SimRun, slip_start: np.ndarray, rows: np.ndarray, speeds: np.ndarray) -> None:
