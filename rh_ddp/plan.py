@@ -153,8 +153,7 @@ def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.n
     ``"contact-consistent"`` takes the stance gains' velocity part off the stance contacts' velocity, which the plan's
     rigid contacts never let move and a robot's do; ``"auto"`` (the default) verifies both over D and keeps the
     contact-consistent one unless it breaks a limit further, falls more often or costs more than
-    :data:`rh_ddp.verify.COST_TOLERANCE` more in the worst case (a disturbance that moves a stance foot in the plan's
-    model is where the solver's gains on it act)."""
+    :data:`FEEDBACK_COST_TOLERANCE` more in the worst case (:func:`projection_kept`)."""
     def verified(candidate, what):
         with phase(f"{label} verification over D{what}"):
             return verify(config.problem, candidate.policy, limits, grid, config.falls)
@@ -168,7 +167,7 @@ def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.n
     if config.feedback == "contact-consistent":
         return projected, found, "contact-consistent"
     raw = verified(result, " (the solver's own gains)")
-    if _no_worse(found, raw):
+    if projection_kept(found, raw):
         return projected, found, "contact-consistent"
     further = broken_further(found, raw)
     return result, raw, ("as-solved (the contact-consistent gains verified worse: worst cost "
@@ -185,10 +184,25 @@ def broken_further(new: Verification, old: Verification) -> list[str]:
             for limit in new.limits if a[limit.name] > max(b[limit.name], 0.0) + 1e-12]
 
 
-def _no_worse(new: Verification, old: Verification) -> bool:
-    """No limit broken further, no more falls, and a verified worst cost at most :data:`COST_TOLERANCE` higher."""
-    worst_new, worst_old = new.worst_cost()["cost"], old.worst_cost()["cost"]
-    return _none_broken_further(new, old) and worst_new <= worst_old + COST_TOLERANCE * abs(worst_old)
+#: How much higher (a fraction) the contact-consistent gains' verified worst cost may be than the solver's own for
+#: ``[solver] feedback = "auto"`` to keep them (:func:`projection_kept`).
+FEEDBACK_COST_TOLERANCE = 0.1
+
+
+def projection_kept(projected: Verification, solved: Verification) -> bool:
+    """Whether ``"auto"`` keeps the contact-consistent gains (verified as ``projected``) over the solver's own
+    (``solved``): no limit broken further, no more falls, and a verified worst cost at most
+    :data:`FEEDBACK_COST_TOLERANCE` higher.
+
+    The tolerance is wide because the plan's model can hardly judge the part projected off: its stance feet move only
+    where a disturbance moves them or by the integration's drift, so a few per cent between the two is the gains'
+    answer to that drift (Solo12's landing: 3.5 %, its trot: 1.1 %), while on a robot's soft ground the same gains
+    act on every millimetre its feet sink and slip, and in MuJoCo they made those plans ring and fall (docs/mujoco.md).
+    Where the plan's own model does move a stance foot (a disturbance that scales the velocities with the foot down)
+    the solver's gains hold it and the projection costs many times more: that is what the rule keeps them for."""
+    worst_new, worst_old = projected.worst_cost()["cost"], solved.worst_cost()["cost"]
+    return (_none_broken_further(projected, solved)
+            and worst_new <= worst_old + FEEDBACK_COST_TOLERANCE * abs(worst_old))
 
 
 def _excess(found: Verification) -> dict[str, float]:

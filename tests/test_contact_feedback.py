@@ -120,3 +120,26 @@ def test_the_feedback_choice_names_the_limits_the_projected_gains_break_further(
     assert broken_further(projected, solved) == ["friction 1.54 against 1.03"]
     assert broken_further(solved, projected) == []
     assert broken_further(found(0.9, 1.0, 1.2), found(0.8, 2.0, 0.7)) == ["torque 1.2 against 0.7"]
+
+
+def test_auto_keeps_the_projected_gains_within_ten_percent_and_no_limit_broken_further():
+    """projection_kept's rule at its edges: up to FEEDBACK_COST_TOLERANCE higher in the worst case, no more falls,
+    no limit broken further; the solver's gains otherwise."""
+    from rh_ddp.closed_loop_limits import Limit
+    from rh_ddp.plan import FEEDBACK_COST_TOLERANCE, projection_kept
+    from rh_ddp.verify import Verification
+
+    limits = [Limit("max_torque_ratio", "torque", 1.0, True, 1e-3, "test", lambda r: None)]
+    ds = np.zeros((2, 1))
+
+    def found(worst, torque=0.5, falls=(False, False)):
+        return Verification(limits, ds, np.array([1.0, worst]), values={"max_torque_ratio": np.array([0.2, torque])},
+                            steps={"max_torque_ratio": np.zeros(2, dtype=int)}, fell=np.array(falls))
+
+    solved = found(10.0)
+    assert projection_kept(found(10.0 * (1 + FEEDBACK_COST_TOLERANCE) - 1e-9), solved)
+    assert not projection_kept(found(10.0 * (1 + FEEDBACK_COST_TOLERANCE) + 1e-9), solved)
+    assert projection_kept(found(3.0), solved)
+    assert not projection_kept(found(3.0, torque=1.2), found(10.0, torque=1.1))  # broken further
+    assert projection_kept(found(3.0, torque=0.9), found(10.0, torque=0.5))      # closer, still held
+    assert not projection_kept(found(3.0, falls=(False, True)), solved)
