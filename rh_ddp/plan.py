@@ -152,7 +152,7 @@ def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.n
     ``[solver] feedback`` (:mod:`rh_ddp.legged.contact_feedback`): ``"as-solved"`` keeps the solver's gains;
     ``"contact-consistent"`` takes the stance gains' velocity part off the stance contacts' velocity, which the plan's
     rigid contacts never let move and a robot's do; ``"auto"`` (the default) verifies both over D and keeps the
-    contact-consistent one unless it breaks a limit further, falls more often or costs more than
+    contact-consistent one unless it breaks a limit the solver's gains hold, falls more often or costs more than
     :data:`FEEDBACK_COST_TOLERANCE` more in the worst case (:func:`projection_kept`)."""
     def verified(candidate, what):
         with phase(f"{label} verification over D{what}"):
@@ -169,19 +169,19 @@ def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.n
     raw = verified(result, " (the solver's own gains)")
     if projection_kept(found, raw):
         return projected, found, "contact-consistent"
-    further = broken_further(found, raw)
+    broken = broken_anew(found, raw)
     return result, raw, ("as-solved (the contact-consistent gains verified worse: worst cost "
                          f"{found.worst_cost()['cost']:.4g} against {raw.worst_cost()['cost']:.4g}, "
                          f"{found.falls()} falls against {raw.falls()}"
-                         + (f"; broken further: {', '.join(further)}" if further else "") + ")")
+                         + (f"; broken where the solver's gains hold it: {', '.join(broken)}" if broken else "")
+                         + ")")
 
 
-def broken_further(new: Verification, old: Verification) -> list[str]:
-    """The limits ``new`` breaks further than ``old`` (as :func:`_none_broken_further` judges them), each as
-    "<label> <new worst> against <old worst>"."""
+def broken_anew(new: Verification, old: Verification) -> list[str]:
+    """The limits ``new`` breaks that ``old`` holds, each as "<label> <new worst> against <old worst>"."""
     a, b = _excess(new), _excess(old)
     return [f"{limit.label} {value_text(new.worst_of(limit)[0])} against {value_text(old.worst_of(limit)[0])}"
-            for limit in new.limits if a[limit.name] > max(b[limit.name], 0.0) + 1e-12]
+            for limit in new.limits if a[limit.name] > 1e-12 and b[limit.name] <= 0.0]
 
 
 #: How much higher (a fraction) the contact-consistent gains' verified worst cost may be than the solver's own for
@@ -191,8 +191,9 @@ FEEDBACK_COST_TOLERANCE = 0.1
 
 def projection_kept(projected: Verification, solved: Verification) -> bool:
     """Whether ``"auto"`` keeps the contact-consistent gains (verified as ``projected``) over the solver's own
-    (``solved``): no limit broken further, no more falls, and a verified worst cost at most
-    :data:`FEEDBACK_COST_TOLERANCE` higher.
+    (``solved``): no limit broken that the solver's gains hold (:func:`broken_anew`), no more falls, and a verified
+    worst cost at most :data:`FEEDBACK_COST_TOLERANCE` higher. A limit both break leaves the plan
+    ``limits-violated`` under either, and the cost decides.
 
     The tolerance is wide because the plan's model can hardly judge the part projected off: its stance feet move only
     where a disturbance moves them or by the integration's drift, so a few per cent between the two is the gains'
@@ -201,7 +202,7 @@ def projection_kept(projected: Verification, solved: Verification) -> bool:
     Where the plan's own model does move a stance foot (a disturbance that scales the velocities with the foot down)
     the solver's gains hold it and the projection costs many times more: that is what the rule keeps them for."""
     worst_new, worst_old = projected.worst_cost()["cost"], solved.worst_cost()["cost"]
-    return (_none_broken_further(projected, solved)
+    return (not broken_anew(projected, solved) and projected.falls() <= solved.falls()
             and worst_new <= worst_old + FEEDBACK_COST_TOLERANCE * abs(worst_old))
 
 

@@ -95,11 +95,11 @@ def test_an_unknown_feedback_is_one_sentence_naming_the_key():
         parse_config(CONFIG.replace("[solver]\n", '[solver]\nfeedback = "stiff"\n'))
 
 
-def test_the_feedback_choice_names_the_limits_the_projected_gains_break_further():
-    """"auto" keeps the solver's gains when the projected ones break a limit further; its reason names which, with
-    both worst values (a limit that holds under both, or that both break as much, is not named)."""
+def test_the_feedback_choice_names_the_limits_the_projected_gains_break_where_the_solvers_hold():
+    """"auto" keeps the solver's gains when the projected ones break a limit they hold; its reason names which, with
+    both worst values (a limit that holds under both, or that both break, is not named)."""
     from rh_ddp.closed_loop_limits import Limit
-    from rh_ddp.plan import broken_further
+    from rh_ddp.plan import broken_anew
     from rh_ddp.verify import Verification
 
     def limit(name, label, bound, upper):
@@ -116,15 +116,16 @@ def test_the_feedback_choice_names_the_limits_the_projected_gains_break_further(
                             steps={n: np.zeros(2, dtype=int) for n in ("max_friction_ratio", "min_normal_force",
                                                                         "max_torque_ratio")})
 
-    projected, solved = found(1.54, -0.5, 0.9), found(1.03, -0.5, 0.8)
-    assert broken_further(projected, solved) == ["friction 1.54 against 1.03"]
-    assert broken_further(solved, projected) == []
-    assert broken_further(found(0.9, 1.0, 1.2), found(0.8, 2.0, 0.7)) == ["torque 1.2 against 0.7"]
+    projected, solved = found(1.54, -0.5, 0.9), found(0.97, -0.5, 0.8)
+    assert broken_anew(projected, solved) == ["friction 1.54 against 0.97"]
+    assert broken_anew(solved, projected) == []
+    assert broken_anew(found(1.54, -0.5, 0.9), found(1.03, -0.5, 0.8)) == []  # both break it
+    assert broken_anew(found(0.9, 1.0, 1.2), found(0.8, 2.0, 0.7)) == ["torque 1.2 against 0.7"]
 
 
-def test_auto_keeps_the_projected_gains_within_ten_percent_and_no_limit_broken_further():
+def test_auto_keeps_the_projected_gains_within_ten_percent_and_no_limit_newly_broken():
     """projection_kept's rule at its edges: up to FEEDBACK_COST_TOLERANCE higher in the worst case, no more falls,
-    no limit broken further; the solver's gains otherwise."""
+    no limit broken that the solver's gains hold; the solver's gains otherwise."""
     from rh_ddp.closed_loop_limits import Limit
     from rh_ddp.plan import FEEDBACK_COST_TOLERANCE, projection_kept
     from rh_ddp.verify import Verification
@@ -140,6 +141,7 @@ def test_auto_keeps_the_projected_gains_within_ten_percent_and_no_limit_broken_f
     assert projection_kept(found(10.0 * (1 + FEEDBACK_COST_TOLERANCE) - 1e-9), solved)
     assert not projection_kept(found(10.0 * (1 + FEEDBACK_COST_TOLERANCE) + 1e-9), solved)
     assert projection_kept(found(3.0), solved)
-    assert not projection_kept(found(3.0, torque=1.2), found(10.0, torque=1.1))  # broken further
+    assert not projection_kept(found(3.0, torque=1.2), found(10.0, torque=0.9))  # broken where the solver's hold
+    assert projection_kept(found(3.0, torque=1.2), found(10.0, torque=1.1))      # both break it: the cost decides
     assert projection_kept(found(3.0, torque=0.9), found(10.0, torque=0.5))      # closer, still held
     assert not projection_kept(found(3.0, falls=(False, True)), solved)
