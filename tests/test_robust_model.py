@@ -311,9 +311,19 @@ def test_a_config_says_which_of_its_solver_options_the_solver_does_not_read_nami
 
     with pytest.warns(IgnoredOptionWarning) as said:
         config = parse_config(_solo_config("adaptive_beta = true\n"), source="solo.toml")
-    assert [str(w.message).split(": ")[:2] for w in said] == [["solo.toml", "[solver] or [solver.rh] adaptive_beta"]]
+    assert [str(w.message).split(": ")[:2] for w in said] == [["solo.toml", "[solver.rh] adaptive_beta"]]
     assert config.rh_options == parse_config(_solo_config(), source="solo.toml").rh_options
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         lse = parse_config(_solo_config('robust_model = "lse"\nadaptive_beta = true\n'), source="solo.toml")
     assert lse.rh_options.adaptive_beta and lse.rh_options.robust_model == "lse"
+
+
+def test_the_ignored_options_warning_names_the_tables_that_set_them():
+    from rh_ddp.config.solver_options import setting_tables
+
+    assert setting_tables({"solver": {"rh": {"adaptive_beta": True}}}, ["adaptive_beta"]) == "[solver.rh]"
+    assert setting_tables({"solver": {"adaptive_beta": True}}, ["adaptive_beta"]) == "[solver]"
+    assert setting_tables({"solver": {"beta": 1.0, "rh": {"adaptive_beta": True}}},
+                          ["adaptive_beta", "beta"]) == "[solver] and [solver.rh]"
+    assert setting_tables(None, ["beta"]) == "[solver] or [solver.rh]"

@@ -156,7 +156,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         force_free_nominal = nominal_problem
         nominal_problem = with_contact_force_limits(nominal_problem, held, barrier=True)
         problem = with_contact_force_limits(problem, held)
-    rh_options = read_options(solver.rh, problem, source)  # without the options its solver does not read
+    rh_options = read_options(solver.rh, problem, source, doc)  # without the options its solver does not read
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
         nominal_problem=nominal_problem, dt=timing.dt, hs_options=solver.hs, rh_options=rh_options,

@@ -14,18 +14,30 @@ import warnings
 from ..problem import HybridProblem
 from ..solvers.options import IgnoredOptionWarning, SolverOptions, ignored_options, ignored_sentence
 
-__all__ = ["read_options"]
+__all__ = ["read_options", "setting_tables"]
 
 
-def read_options(options: SolverOptions, problem: HybridProblem, source: str) -> SolverOptions:
+def setting_tables(doc: dict | None, names: list[str]) -> str:
+    """The config tables that set any of ``names``: "[solver]", "[solver.rh]" or both ("[solver] or [solver.rh]"
+    when ``doc`` is not known)."""
+    solver = (doc or {}).get("solver", {})
+    solver = solver if isinstance(solver, dict) else {}
+    rh = solver.get("rh", {})
+    found = [table for table, keys in (("[solver]", solver), ("[solver.rh]", rh if isinstance(rh, dict) else {}))
+             if any(name in keys for name in names)]
+    return " and ".join(found) if found else "[solver] or [solver.rh]"
+
+
+def read_options(options: SolverOptions, problem: HybridProblem, source: str, doc: dict | None = None) -> SolverOptions:
     """``options`` with the ones RH-DDP's solver does not read for ``problem`` back at their defaults, each named
-    in one warning with the config file (:class:`~rh_ddp.solvers.options.IgnoredOptionWarning`)."""
+    in one warning with the config file and the tables of ``doc`` (the parsed config) that set them
+    (:class:`~rh_ddp.solvers.options.IgnoredOptionWarning`)."""
     resets = len(problem.uncertain_resets)
     ignored = ignored_options(options, resets)
     if not ignored:
         return options
-    warnings.warn(f"{source}: [solver] or [solver.rh] {ignored_sentence(ignored, resets)}.", IgnoredOptionWarning,
-                  stacklevel=3)
+    warnings.warn(f"{source}: {setting_tables(doc, ignored)} {ignored_sentence(ignored, resets)}.",
+                  IgnoredOptionWarning, stacklevel=3)
     default = SolverOptions()
     kept = {name: getattr(default, name) for name in ignored}
     if "robust_model" in kept:
