@@ -48,10 +48,21 @@ MODEL_TOLERANCE = {"examples/zoo/talos_legs_landing.toml": (
           "mass, at the ankles, 2.5e-3 of the free-flight accelerations")}
 
 
+def with_pre_impact_weight(text: str, weight: float) -> str:
+    """The config ``text`` with ``[costs] pre_impact_weight = weight`` (rh_ddp.pre_impact_cost), set or replaced."""
+    lines = [line for line in text.splitlines() if not line.strip().startswith("pre_impact_weight")]
+    if "[costs]" not in (line.strip() for line in lines):
+        lines.append("[costs]")
+    at = [line.strip() for line in lines].index("[costs]")
+    return "\n".join(lines[:at + 1] + [f"pre_impact_weight = {weight!r}"] + lines[at + 1:]) + "\n"
+
+
 def replay(config: Path, grid: int | None, tolerance: float | None = None,
-           feedbacks=("as-planned",)) -> list[dict]:
+           feedbacks=("as-planned",), pre_impact_weight: float | None = None) -> list[dict]:
     """One report per feedback of ``feedbacks``, of one plan of ``config``; ``grid`` points per axis of a D of at most
-    :data:`GRID_DIMENSIONS` dimensions, a D of more on its config's own grid (``[evaluation] grid``)."""
+    :data:`GRID_DIMENSIONS` dimensions, a D of more on its config's own grid (``[evaluation] grid``).
+    ``pre_impact_weight``: plan the config with that ``[costs] pre_impact_weight`` instead of its own (a copy of
+    the config beside the plan; its robot must be named, not a URDF relative to the config)."""
     from rh_ddp.config import load_config
     from rh_ddp.plan import plan
     from rh_ddp.sim.replay import simulate
@@ -62,6 +73,10 @@ def replay(config: Path, grid: int | None, tolerance: float | None = None,
     with tempfile.TemporaryDirectory() as folder:
         t0 = time.perf_counter()
         result = Path(folder) / "plan.npz"
+        if pre_impact_weight is not None:
+            copy = Path(folder) / config.name
+            copy.write_text(with_pre_impact_weight(config.read_text(), pre_impact_weight))
+            config = copy
         plan(config, result)
         t1 = time.perf_counter()
         stored = _stored_feedback(result)
@@ -141,6 +156,8 @@ def main(argv=None) -> int:
     parser.add_argument("--feedback", default="as-planned",
                         help="the executions replayed, comma-separated: as-planned (the package's policy), "
                              "contact-consistent (a diagnostic, rows marked *)")
+    parser.add_argument("--pre-impact-weight", type=float, default=None,
+                        help="plan every config with this [costs] pre_impact_weight (default: the config's own)")
     args = parser.parse_args(argv)
     feedbacks = [f.strip() for f in args.feedback.split(",") if f.strip()]
     rows, reports, notes = [], {}, []
@@ -151,7 +168,7 @@ def main(argv=None) -> int:
         print(f"{rel} ...", file=sys.stderr, flush=True)
         try:
             tolerance, why = MODEL_TOLERANCE.get(rel, (None, None))
-            runs = replay(ROOT / rel, args.grid, tolerance, feedbacks)
+            runs = replay(ROOT / rel, args.grid, tolerance, feedbacks, args.pre_impact_weight)
             report = runs[0]
             if why:
                 report["model_note"] = why

@@ -145,9 +145,11 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
     limits = resolved.section
     problem = problem.with_control_bounds(resolved.bounds)
     touchdown = None if limits.max_touchdown_speed is False else float(limits.max_touchdown_speed)
+    from ..pre_impact_cost import with_pre_impact_cost
     from ..speed_limits import with_speed_limits  # (the dynamics are loaded by now)
 
-    problem = with_speed_limits(problem, resolved.joint_speeds, touchdown)
+    problem = with_speed_limits(with_pre_impact_cost(problem, costs.pre_impact_weight), resolved.joint_speeds,
+                                touchdown)
     force_free_nominal, nominal_problem = None, problem.nominal()
     if limits.contact_forces:  # the same problem, each mode with contacts holding its forces' limits
         held = ContactForceLimits(limits.friction, limits.min_normal_force)
@@ -512,6 +514,7 @@ class _Costs:
     problem_terms: dict             # Q, R, Qf, x_ref, u_ref, frame_targets, terminal_frame_targets
     q_ref: np.ndarray
     u_ref: np.ndarray
+    pre_impact_weight: float        # [costs] pre_impact_weight (rh_ddp.pre_impact_cost)
 
 
 def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, schedule: list[_Impact],
@@ -583,7 +586,7 @@ def _costs(doc: dict, source: str, robot: _Robot, contacts: _Contacts, schedule:
     terms = dict(Q=Q, R=np.diag(r), Qf=Qf, x_ref=np.concatenate([q_ref, v_ref]), u_ref=u_ref,
                  frame_targets=[(t.frame, t.target, t.weight) for t in costs.frame_targets],
                  terminal_frame_targets=[(t.frame, t.target, t.weight) for t in costs.terminal_frame_targets])
-    return _Costs(table, terms, q_ref, u_ref)
+    return _Costs(table, terms, q_ref, u_ref, costs.pre_impact_weight)
 
 
 def _start_configuration(doc: dict, source: str, robot: _Robot) -> np.ndarray:

@@ -422,6 +422,8 @@ class CostsSection(Section):
     control_reference: Any = key(_control_reference)
     frame_targets: tuple[FrameTarget, ...] = key(_frame_targets, ())
     terminal_frame_targets: tuple[FrameTarget, ...] = key(_frame_targets, ())
+    # c: each pre-impact state x_m costs c times the running cost's state part (rh_ddp.pre_impact_cost; 0: eq. 2)
+    pre_impact_weight: float = key(_number(minimum=0.0, maximum=1e3, why="(a factor on the running cost)"), 0.0)
 
 
 # -- [solver] ------------------------------------------------------------------------------------------------------
