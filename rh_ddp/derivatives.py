@@ -4,7 +4,11 @@ shared by every solver.
 :class:`ProblemDerivatives` takes, for any node sequence, every stage node's dynamics Jacobians and cost
 derivatives (one call per segment, stacked over its nodes), each reset node's Jacobians (P_x, P_d) at its part of a
 disturbance scenario, and the terminal cost's; the parts that do not depend on the trajectory (the Jacobians of
-affine dynamics, the Hessians of quadratic costs) are built once. Derivatives are in tangent coordinates of the
+affine dynamics, the Hessians of quadratic costs) are built once, from what the models declare
+(``DynamicsModel.affine()``, ``RunningCost.quadratic()``), and a declared quadratic's gradients along a trajectory
+are the declaration's, 2(x − x_ref)'Q and 2(u − u_ref)'R, the same expressions as
+:class:`rh_ddp.costs.QuadraticRunningCost`'s own derivatives: a solve's numbers do not change, and no Hessian is
+built and dropped an iteration. Derivatives are in tangent coordinates of the
 problem's state (:mod:`rh_ddp.state`). A NaN or Inf raises :class:`NonFinite`, whose message names the first node
 and model that produced it: a solver ends the solve with that message.
 """
@@ -47,7 +51,9 @@ def first_bad_step(*stacks) -> int | None:
     bad = None
     for a in stacks:
         a = np.asarray(a, dtype=float)
-        rows = np.flatnonzero(~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)) if a.ndim and a.shape[0] else []
+        if not a.ndim or not a.shape[0] or np.isfinite(a).all():
+            continue  # (the common case: one pass over the array, no row scan)
+        rows = np.flatnonzero(~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1))
         if len(rows) and (bad is None or rows[0] < bad):
             bad = int(rows[0])
     return bad
@@ -62,25 +68,31 @@ class ProblemDerivatives:
         self._constants = None
 
     def _constant_derivatives(self):
-        """(f_x, f_u) stacked over nodes when every stage node's dynamics declare constant Jacobians (affine), and
-        (l_xx, l_uu, l_ux) when every stage cost declares constant Hessians (quadratic): built once, C-contiguous;
-        None where they depend on the trajectory."""
+        """(f_x, f_u) stacked over nodes when every stage node's dynamics declare that they are affine (their
+        Jacobians F, G), and (l_xx, l_uu, l_ux) = (2Q, 2R, 0) when every stage cost declares that it is a
+        quadratic (Q, R, x_ref, u_ref), with those declarations by segment (None for a reset); built once,
+        C-contiguous, checked finite once; None where they depend on the trajectory."""
         p = self.problem
         n = p.horizon
         stages = [seg for seg in p.segments if seg.node.has_control]
+        affine = [seg.node.dynamics.affine() for seg in stages]
         f = None
-        if all(seg.node.dynamics.affine() is not None for seg in stages):
-            f = self.jacobians(np.zeros((n + 1, p.nx)), np.zeros((n, p.nu)))
-        hess = None
-        if all(getattr(seg.node.cost, "quadratic", lambda: None)() is not None for seg in stages):
-            hess = [np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.nu, p.nu)), np.zeros((n, p.nu, p.ndx))]
-            for seg in stages:
-                T = seg.hi - seg.lo
-                _, _, l_xx, l_uu, l_ux = seg.node.cost.derivatives(np.zeros((T, p.nx)), np.zeros((T, p.nu)))
-                for out, part in zip(hess, (l_xx, l_uu, l_ux)):
-                    out[seg.lo:seg.hi] = part
-            hess = tuple(hess)
-        return f, hess
+        if all(a is not None for a in affine):
+            f = (np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.ndx, p.nu)))
+            for seg, (F, G, _) in zip(stages, affine):
+                f[0][seg.lo:seg.hi], f[1][seg.lo:seg.hi] = F, G
+        quadratic = [getattr(seg.node.cost, "quadratic", lambda: None)() for seg in stages]
+        hess = declared = None
+        if all(q is not None for q in quadratic):
+            hess = (np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.nu, p.nu)), np.zeros((n, p.nu, p.ndx)))
+            for seg, (Q, R, _, _) in zip(stages, quadratic):
+                hess[0][seg.lo:seg.hi], hess[1][seg.lo:seg.hi] = 2.0 * Q, 2.0 * R
+            declared = dict(zip((seg.lo for seg in stages), quadratic))
+        if f is not None and first_bad_step(*f) is not None:
+            raise NonFinite("the Jacobians of the affine stage dynamics are NaN or Inf")
+        if hess is not None and first_bad_step(*hess) is not None:
+            raise NonFinite("the running cost's Hessians are NaN or Inf")
+        return f, hess, declared
 
     def jacobians(self, xs, us, lo: int = 0):
         """Dynamics Jacobians of every stage node from ``lo`` on, one call per segment (zero at reset nodes and
@@ -104,7 +116,7 @@ class ProblemDerivatives:
         n = p.horizon
         if self._constants is None:
             self._constants = self._constant_derivatives()
-        f_const, hess_const = self._constants
+        f_const, hess_const, declared = self._constants
         c = np.ascontiguousarray
         l_x, l_u = np.zeros((n, p.ndx)), np.zeros((n, p.nu))
         if hess_const is None:
@@ -114,6 +126,10 @@ class ProblemDerivatives:
         for seg in p.segments:
             if seg.node.has_control and seg.hi > lo:
                 a = max(seg.lo, lo)
+                if declared is not None:  # the declared quadratic's gradients (its Hessians are hess_const)
+                    Q, R, x_ref, u_ref = declared[seg.lo]
+                    l_x[a:seg.hi], l_u[a:seg.hi] = 2.0 * (xs[a:seg.hi] - x_ref) @ Q, 2.0 * (us[a:seg.hi] - u_ref) @ R
+                    continue
                 parts = seg.node.cost.derivatives(xs[a:seg.hi], us[a:seg.hi])
                 l_x[a:seg.hi], l_u[a:seg.hi] = parts[0], parts[1]
                 if hess_const is None:
@@ -128,17 +144,17 @@ class ProblemDerivatives:
                 j = sum(1 for r in p.reset_steps if r < k)
                 raise NonFinite(f"the Jacobians of the stage dynamics of mode {j} ({type(node.dynamics).__name__}) "
                                 f"at step {k} are NaN or Inf")
-        k = first_bad_step(l_x, l_u, l_xx, l_uu, l_ux)
+        k = first_bad_step(l_x, l_u) if hess_const is not None else first_bad_step(l_x, l_u, l_xx, l_uu, l_ux)
         if k is not None:
             raise NonFinite(f"the running cost's derivatives at step {k} are NaN or Inf")
-        if not (np.all(np.isfinite(V_x)) and np.all(np.isfinite(V_xx))):
+        if not (np.isfinite(V_x).all() and np.isfinite(V_xx).all()):
             raise NonFinite("the terminal cost's derivatives are NaN or Inf")
         resets = {}
         for seg in p.reset_segments:
             if seg.lo < lo:
                 continue
             P_x, P_d = seg.node.reset.jacobians(xs[seg.lo], d[seg.columns])
-            if not (np.all(np.isfinite(P_x)) and np.all(np.isfinite(P_d))):
+            if not (np.isfinite(P_x).all() and np.isfinite(P_d).all()):
                 raise NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
                                 f"are NaN or Inf")
             resets[seg.lo] = (P_x, P_d)

@@ -289,6 +289,9 @@ class LinearQuadraticRollout:
         bounds = problem.u_bounds
         self.u_lo = f64(bounds[0]) if bounds is not None else np.full((n, nu), -np.inf)
         self.u_hi = f64(bounds[1]) if bounds is not None else np.full((n, nu), np.inf)
+        from .kernels import dims, rollout_linear_quadratic  # (numba: imported by the first solve, not by rh_ddp)
+        self._kernel, self._dims = rollout_linear_quadratic, (dims(nx), dims(nu))
+        self._no_step = np.zeros((n, nu))  # κ of a rollout without a step (the kernel only reads it)
 
     @classmethod
     def for_problem(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":
@@ -317,20 +320,18 @@ class LinearQuadraticRollout:
     def __call__(self, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None, step: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """X (b, n+1, nx), U (b, n, nu) and costs (b,) of the policy (with step ε·κ) under each scenario row of ds."""
-        from .kernels import dims, rollout_linear_quadratic
-
-        f64 = lambda a: np.ascontiguousarray(a, dtype=float)
-        ds = f64(scenario_rows(ds, self.nd))
+        f64 = np.ascontiguousarray
+        ds = f64(scenario_rows(ds, self.nd), dtype=float)
         b = ds.shape[0]
         X = np.empty((b, self.n + 1, self.nx))
         U = np.empty((b, self.n, self.nu))
         costs = np.empty(b)
         if kappas is None or step == 0.0:
-            kappas, step = np.zeros((self.n, self.nu)), 0.0
-        rollout_linear_quadratic(self.x0, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref,
-                                 self.u_ref, self.P, self.E, self.c_reset, self.d_lo, self.d_hi, ds,
-                                 f64(policy.xs), f64(policy.us), f64(policy.Ks), f64(kappas), float(step),
-                                 self.u_lo, self.u_hi, self.Qf, self.xf_ref, X, U, costs, dims(self.nx), dims(self.nu))
+            kappas, step = self._no_step, 0.0
+        self._kernel(self.x0, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref, self.u_ref,
+                     self.P, self.E, self.c_reset, self.d_lo, self.d_hi, ds, f64(policy.xs, dtype=float),
+                     f64(policy.us, dtype=float), f64(policy.Ks, dtype=float), f64(kappas, dtype=float), float(step),
+                     self.u_lo, self.u_hi, self.Qf, self.xf_ref, X, U, costs, *self._dims)
         return X, U, costs
 
 

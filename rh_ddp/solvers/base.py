@@ -153,7 +153,7 @@ class Iterate:
 
     @property
     def finite(self) -> bool:
-        return bool(np.all(np.isfinite(self._costs)) and np.all(np.isfinite(self.X)))
+        return bool(np.isfinite(self._costs).all() and np.isfinite(self.X).all())
 
     @property
     def w(self) -> int:
