@@ -16,6 +16,7 @@ and model that produced it: a solver ends the solve with that message.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -59,40 +60,67 @@ def first_bad_step(*stacks) -> int | None:
     return bad
 
 
+class _Constants(NamedTuple):
+    """What :class:`ProblemDerivatives` builds once for a problem, from its models' declarations (None where a model
+    declares nothing): the stage Jacobians (f_x, f_u) of affine dynamics; the stage Hessians (l_xx, l_uu, l_ux) and,
+    by stage segment, the (lo, hi, Q, R, x_ref, u_ref) of declared quadratic costs; the terminal quadratic's
+    (2Q_f, x_ref, V_xx = 2Q_f); and, by step, the (P_x, P_d) = (P, E) of each affine reset."""
+
+    f: tuple | None
+    hess: tuple | None
+    gradients: list | None
+    terminal: tuple | None
+    resets: dict
+
+
 class ProblemDerivatives:
     """The derivatives of one problem's nodes along any trajectory (:meth:`along`); the trajectory-independent
     parts are built on first use and kept."""
 
     def __init__(self, problem: HybridProblem):
         self.problem = problem
-        self._constants = None
+        self._constants: _Constants | None = None
 
-    def _constant_derivatives(self):
-        """(f_x, f_u) stacked over nodes when every stage node's dynamics declare that they are affine (their
-        Jacobians F, G), and (l_xx, l_uu, l_ux) = (2Q, 2R, 0) when every stage cost declares that it is a
-        quadratic (Q, R, x_ref, u_ref), with those declarations by segment (None for a reset); built once,
-        C-contiguous, checked finite once; None where they depend on the trajectory."""
+    def _constant_derivatives(self) -> _Constants:
+        """The trajectory-independent derivatives (:class:`_Constants`), stacked over nodes with one gather per
+        array (a reset node's rows zero), checked finite once; :class:`NonFinite` if a declaration is not."""
         p = self.problem
         n = p.horizon
         stages = [seg for seg in p.segments if seg.node.has_control]
+        row = np.full(n, len(stages), dtype=np.int64)  # each node's stage segment (len(stages): a reset node)
+        for i, seg in enumerate(stages):
+            row[seg.lo:seg.hi] = i
+
+        def stacked(parts, shape):
+            return np.take(np.stack([*parts, np.zeros(shape)]), row, axis=0)
+
         affine = [seg.node.dynamics.affine() for seg in stages]
         f = None
         if all(a is not None for a in affine):
-            f = (np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.ndx, p.nu)))
-            for seg, (F, G, _) in zip(stages, affine):
-                f[0][seg.lo:seg.hi], f[1][seg.lo:seg.hi] = F, G
+            f = (stacked([F for F, _, _ in affine], (p.ndx, p.ndx)), stacked([G for _, G, _ in affine], (p.ndx, p.nu)))
+            if not _finite(*f):
+                raise NonFinite("the Jacobians of the affine stage dynamics are NaN or Inf")
         quadratic = [getattr(seg.node.cost, "quadratic", lambda: None)() for seg in stages]
-        hess = declared = None
+        hess = gradients = None
         if all(q is not None for q in quadratic):
-            hess = (np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.nu, p.nu)), np.zeros((n, p.nu, p.ndx)))
-            for seg, (Q, R, _, _) in zip(stages, quadratic):
-                hess[0][seg.lo:seg.hi], hess[1][seg.lo:seg.hi] = 2.0 * Q, 2.0 * R
-            declared = dict(zip((seg.lo for seg in stages), quadratic))
-        if f is not None and first_bad_step(*f) is not None:
-            raise NonFinite("the Jacobians of the affine stage dynamics are NaN or Inf")
-        if hess is not None and first_bad_step(*hess) is not None:
-            raise NonFinite("the running cost's Hessians are NaN or Inf")
-        return f, hess, declared
+            hess = (stacked([2.0 * Q for Q, _, _, _ in quadratic], (p.ndx, p.ndx)),
+                    stacked([2.0 * R for _, R, _, _ in quadratic], (p.nu, p.nu)), np.zeros((n, p.nu, p.ndx)))
+            gradients = [(seg.lo, seg.hi, *q) for seg, q in zip(stages, quadratic)]
+            if not _finite(*hess):
+                raise NonFinite("the running cost's Hessians are NaN or Inf")
+        declared = getattr(p.terminal_cost, "quadratic", lambda: None)()
+        terminal = None
+        if declared is not None:
+            Qf2 = 2.0 * np.asarray(declared[0], dtype=float)
+            terminal = (Qf2, declared[1], Qf2)
+            if not _finite(Qf2):
+                raise NonFinite("the terminal cost's derivatives are NaN or Inf")
+        resets = {}
+        for seg in p.reset_segments:
+            a = seg.node.reset.affine()
+            if a is not None and _finite(a[0], a[1]):  # (a reset that is not: its own jacobians say where)
+                resets[seg.lo] = (a[0], a[1])
+        return _Constants(f, hess, gradients, terminal, resets)
 
     def jacobians(self, xs, us, lo: int = 0):
         """Dynamics Jacobians of every stage node from ``lo`` on, one call per segment (zero at reset nodes and
@@ -116,46 +144,67 @@ class ProblemDerivatives:
         n = p.horizon
         if self._constants is None:
             self._constants = self._constant_derivatives()
-        f_const, hess_const, declared = self._constants
+        const = self._constants
         c = np.ascontiguousarray
-        l_x, l_u = np.zeros((n, p.ndx)), np.zeros((n, p.nu))
-        if hess_const is None:
+        l_x, l_u = self._cost_gradients(xs, us, lo)
+        if const.hess is None:
             l_xx, l_uu, l_ux = np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.nu, p.nu)), np.zeros((n, p.nu, p.ndx))
+            for seg in p.segments:
+                if seg.node.has_control and seg.hi > lo:
+                    a = max(seg.lo, lo)
+                    l_x[a:seg.hi], l_u[a:seg.hi], l_xx[a:seg.hi], l_uu[a:seg.hi], l_ux[a:seg.hi] = \
+                        seg.node.cost.derivatives(xs[a:seg.hi], us[a:seg.hi])
         else:
-            l_xx, l_uu, l_ux = hess_const
-        for seg in p.segments:
-            if seg.node.has_control and seg.hi > lo:
-                a = max(seg.lo, lo)
-                if declared is not None:  # the declared quadratic's gradients (its Hessians are hess_const)
-                    Q, R, x_ref, u_ref = declared[seg.lo]
-                    l_x[a:seg.hi], l_u[a:seg.hi] = 2.0 * (xs[a:seg.hi] - x_ref) @ Q, 2.0 * (us[a:seg.hi] - u_ref) @ R
-                    continue
-                parts = seg.node.cost.derivatives(xs[a:seg.hi], us[a:seg.hi])
-                l_x[a:seg.hi], l_u[a:seg.hi] = parts[0], parts[1]
-                if hess_const is None:
-                    l_xx[a:seg.hi], l_uu[a:seg.hi], l_ux[a:seg.hi] = parts[2:]
-        f_x, f_u = f_const if f_const is not None else self.jacobians(xs, us, lo)
-        V_x, V_xx = p.terminal_cost.derivatives(xs[n])
-        V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
-        if f_const is None:
+            l_xx, l_uu, l_ux = const.hess
+        f_x, f_u = const.f if const.f is not None else self.jacobians(xs, us, lo)
+        if const.terminal is not None:  # 2Q_f(x − x_ref) and the constant 2Q_f, as QuadraticTerminalCost's
+            Qf2, x_ref, V_xx = const.terminal
+            V_x, V_xx = Qf2 @ (xs[n] - x_ref), V_xx.copy()
+        else:
+            V_x, V_xx = p.terminal_cost.derivatives(xs[n])
+            V_x, V_xx = np.array(V_x, dtype=float), np.array(V_xx, dtype=float)
+        if const.f is None:
             k = first_bad_step(f_x, f_u)
             if k is not None:
                 node = p.nodes[k]
                 j = sum(1 for r in p.reset_steps if r < k)
                 raise NonFinite(f"the Jacobians of the stage dynamics of mode {j} ({type(node.dynamics).__name__}) "
                                 f"at step {k} are NaN or Inf")
-        k = first_bad_step(l_x, l_u) if hess_const is not None else first_bad_step(l_x, l_u, l_xx, l_uu, l_ux)
-        if k is not None:
+        if not (_finite(l_x, l_u) if const.hess is not None else _finite(l_x, l_u, l_xx, l_uu, l_ux)):
+            k = first_bad_step(l_x, l_u, l_xx, l_uu, l_ux)
             raise NonFinite(f"the running cost's derivatives at step {k} are NaN or Inf")
-        if not (np.isfinite(V_x).all() and np.isfinite(V_xx).all()):
+        if not (_finite(V_x) if const.terminal is not None else _finite(V_x, V_xx)):
             raise NonFinite("the terminal cost's derivatives are NaN or Inf")
         resets = {}
         for seg in p.reset_segments:
             if seg.lo < lo:
                 continue
+            if seg.lo in const.resets:  # an affine reset's constant (P, E), checked once
+                resets[seg.lo] = const.resets[seg.lo]
+                continue
             P_x, P_d = seg.node.reset.jacobians(xs[seg.lo], d[seg.columns])
-            if not (np.isfinite(P_x).all() and np.isfinite(P_d).all()):
+            if not _finite(P_x, P_d):
                 raise NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
                                 f"are NaN or Inf")
             resets[seg.lo] = (P_x, P_d)
         return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets)
+
+    def _cost_gradients(self, xs, us, lo: int) -> tuple[np.ndarray, np.ndarray]:
+        """(l_x, l_u) stacked over nodes, zero before ``lo`` and at reset nodes: where every stage cost declares its
+        quadratic, 2(x − x_ref)'Q and 2(u − u_ref)'R segment by segment (QuadraticRunningCost's own expressions);
+        otherwise zeros, which :meth:`along` fills from each cost's derivatives."""
+        p = self.problem
+        l_x, l_u = np.zeros((p.horizon, p.ndx)), np.zeros((p.horizon, p.nu))
+        for seg_lo, seg_hi, Q, R, x_ref, u_ref in self._constants.gradients or ():
+            if seg_hi > lo:
+                a = max(seg_lo, lo)
+                l_x[a:seg_hi], l_u[a:seg_hi] = 2.0 * (xs[a:seg_hi] - x_ref) @ Q, 2.0 * (us[a:seg_hi] - u_ref) @ R
+        return l_x, l_u
+
+
+def _finite(*arrays) -> bool:
+    """Whether every entry of every array is finite."""
+    for a in arrays:
+        if not np.isfinite(a).all():
+            return False
+    return True
