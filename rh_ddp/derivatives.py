@@ -63,7 +63,8 @@ def first_bad_step(*stacks) -> int | None:
 class _Constants(NamedTuple):
     """What :class:`ProblemDerivatives` builds once for a problem, from its models' declarations (None where a model
     declares nothing): the stage Jacobians (f_x, f_u) of affine dynamics; the stage Hessians (l_xx, l_uu, l_ux) and,
-    by stage segment, the (lo, hi, Q, R, x_ref, u_ref) of declared quadratic costs; the terminal quadratic's
+    by stage segment, the (lo, hi, Q, R, x_ref, u_ref) of declared quadratic costs (x_ref, u_ref repeated over
+    its rows); the terminal quadratic's
     (2Q_f, x_ref, V_xx = 2Q_f); and, by step, the (P_x, P_d) = (P, E) of each affine reset."""
 
     f: tuple | None
@@ -105,7 +106,10 @@ class ProblemDerivatives:
         if all(q is not None for q in quadratic):
             hess = (stacked([2.0 * Q for Q, _, _, _ in quadratic], (p.ndx, p.ndx)),
                     stacked([2.0 * R for _, R, _, _ in quadratic], (p.nu, p.nu)), np.zeros((n, p.nu, p.ndx)))
-            gradients = [(seg.lo, seg.hi, *q) for seg, q in zip(stages, quadratic)]
+            # x_ref, u_ref repeated over the segment's rows: a subtraction of equal shapes, the same numbers as the
+            # broadcast one in a fraction of its time
+            gradients = [(seg.lo, seg.hi, Q, R, np.tile(x_ref, (seg.hi - seg.lo, 1)),
+                          np.tile(u_ref, (seg.hi - seg.lo, 1))) for seg, (Q, R, x_ref, u_ref) in zip(stages, quadratic)]
             if not _finite(*hess):
                 raise NonFinite("the running cost's Hessians are NaN or Inf")
         declared = getattr(p.terminal_cost, "quadratic", lambda: None)()
@@ -195,10 +199,11 @@ class ProblemDerivatives:
         otherwise zeros, which :meth:`along` fills from each cost's derivatives."""
         p = self.problem
         l_x, l_u = np.zeros((p.horizon, p.ndx)), np.zeros((p.horizon, p.nu))
-        for seg_lo, seg_hi, Q, R, x_ref, u_ref in self._constants.gradients or ():
+        for seg_lo, seg_hi, Q, R, x_refs, u_refs in self._constants.gradients or ():
             if seg_hi > lo:
                 a = max(seg_lo, lo)
-                l_x[a:seg_hi], l_u[a:seg_hi] = 2.0 * (xs[a:seg_hi] - x_ref) @ Q, 2.0 * (us[a:seg_hi] - u_ref) @ R
+                l_x[a:seg_hi] = 2.0 * (xs[a:seg_hi] - x_refs[a - seg_lo:]) @ Q
+                l_u[a:seg_hi] = 2.0 * (us[a:seg_hi] - u_refs[a - seg_lo:]) @ R
         return l_x, l_u
 
 

@@ -146,9 +146,10 @@ class Iterate:
 
     @costs.setter
     def costs(self, value: np.ndarray) -> None:
-        value = np.asarray(value, dtype=float)
-        self._costs = np.where(np.isnan(value), np.inf, value)
-        self._w = int(np.argmax(self._costs))
+        costs = np.array(value, dtype=float)
+        costs[np.isnan(costs)] = np.inf
+        self._costs = costs
+        self._w = int(costs.argmax())
         self._J = float(self._costs[self._w])
 
     @property
