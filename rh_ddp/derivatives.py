@@ -15,6 +15,7 @@ and model that produced it: a solver ends the solve with that message.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -99,7 +100,7 @@ class ProblemDerivatives:
         f = None
         if all(a is not None for a in affine):
             f = (stacked([F for F, _, _ in affine], (p.ndx, p.ndx)), stacked([G for _, G, _ in affine], (p.ndx, p.nu)))
-            if not _finite(*f):
+            if not all_finite(*f):
                 raise NonFinite("the Jacobians of the affine stage dynamics are NaN or Inf")
         quadratic = [getattr(seg.node.cost, "quadratic", lambda: None)() for seg in stages]
         hess = gradients = None
@@ -110,19 +111,19 @@ class ProblemDerivatives:
             # broadcast one in a fraction of its time
             gradients = [(seg.lo, seg.hi, Q, R, np.tile(x_ref, (seg.hi - seg.lo, 1)),
                           np.tile(u_ref, (seg.hi - seg.lo, 1))) for seg, (Q, R, x_ref, u_ref) in zip(stages, quadratic)]
-            if not _finite(*hess):
+            if not all_finite(*hess):
                 raise NonFinite("the running cost's Hessians are NaN or Inf")
         declared = getattr(p.terminal_cost, "quadratic", lambda: None)()
         terminal = None
         if declared is not None:
             Qf2 = 2.0 * np.asarray(declared[0], dtype=float)
             terminal = (Qf2, declared[1], Qf2)
-            if not _finite(Qf2):
+            if not all_finite(Qf2):
                 raise NonFinite("the terminal cost's derivatives are NaN or Inf")
         resets = {}
         for seg in p.reset_segments:
             a = seg.node.reset.affine()
-            if a is not None and _finite(a[0], a[1]):  # (a reset that is not: its own jacobians say where)
+            if a is not None and all_finite(a[0], a[1]):  # (a reset that is not: its own jacobians say where)
                 resets[seg.lo] = (a[0], a[1])
         return _Constants(f, hess, gradients, terminal, resets)
 
@@ -174,10 +175,10 @@ class ProblemDerivatives:
                 j = sum(1 for r in p.reset_steps if r < k)
                 raise NonFinite(f"the Jacobians of the stage dynamics of mode {j} ({type(node.dynamics).__name__}) "
                                 f"at step {k} are NaN or Inf")
-        if not (_finite(l_x, l_u) if const.hess is not None else _finite(l_x, l_u, l_xx, l_uu, l_ux)):
+        if not (all_finite(l_x, l_u) if const.hess is not None else all_finite(l_x, l_u, l_xx, l_uu, l_ux)):
             k = first_bad_step(l_x, l_u, l_xx, l_uu, l_ux)
             raise NonFinite(f"the running cost's derivatives at step {k} are NaN or Inf")
-        if not (_finite(V_x) if const.terminal is not None else _finite(V_x, V_xx)):
+        if not (all_finite(V_x) if const.terminal is not None else all_finite(V_x, V_xx)):
             raise NonFinite("the terminal cost's derivatives are NaN or Inf")
         resets = {}
         for seg in p.reset_segments:
@@ -187,7 +188,7 @@ class ProblemDerivatives:
                 resets[seg.lo] = const.resets[seg.lo]
                 continue
             P_x, P_d = seg.node.reset.jacobians(xs[seg.lo], d[seg.columns])
-            if not _finite(P_x, P_d):
+            if not all_finite(P_x, P_d):
                 raise NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
                                 f"are NaN or Inf")
             resets[seg.lo] = (P_x, P_d)
@@ -207,9 +208,10 @@ class ProblemDerivatives:
         return l_x, l_u
 
 
-def _finite(*arrays) -> bool:
-    """Whether every entry of every array is finite."""
+def all_finite(*arrays) -> bool:
+    """Whether every entry of every array is finite. One sum an array, whose result is finite only if every entry is
+    (NaN and ±inf propagate); a sum that overflows from finite entries falls back to the entry-wise test."""
     for a in arrays:
-        if not np.isfinite(a).all():
+        if not (math.isfinite(np.add.reduce(a, axis=None)) or np.isfinite(a).all()):
             return False
     return True

@@ -52,11 +52,21 @@ products a reset node) and calls the compiled worst-case update. Numba is import
 
 from __future__ import annotations
 
+from functools import cache
 from typing import NamedTuple
 
 import numpy as np
 
 from .lse import WorstCaseQuadratic, softmax, worst_case_value
+
+
+@cache
+def _kernels():
+    """:mod:`rh_ddp.kernels`, imported by the first sweep (numba with it) and then kept: a sweep is called a few times
+    an iteration, and an import statement in it would cost as much as a short sweep."""
+    from . import kernels
+
+    return kernels
 
 
 def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: int, mu: float, Ks, kappas,
@@ -68,12 +78,11 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: 
     bounds and the reference controls they are taken about (Box-DDP, above). Returns None, or the step at which
     Q_uu + μI is not positive definite (the sweep stops there). Every array C-contiguous float64.
     """
-    from .kernels import dims, riccati_sweep as compiled
-
+    k = _kernels()
     if box is None:
         box = ControlBox.of(None, Ks.shape[0], Ks.shape[1])
-    failed = compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, box.us,
-                      box.lower, box.upper, box.bounded, False, dims(V_x.shape[0]), dims(Ks.shape[1]))
+    failed = k.riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, box.us,
+                             box.lower, box.upper, box.bounded, False, k.dims(V_x.shape[0]), k.dims(Ks.shape[1]))
     return None if failed < 0 else int(failed)
 
 
@@ -83,12 +92,11 @@ def evaluation_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, h
     expansion of that step along the trajectory the derivatives were taken on, V_x, V_xx updated in place, and dV
     accumulating its predicted change Σ κ'Q_u, Σ ½κ'Q_uu κ. The same compiled sweep as :func:`riccati_sweep`,
     with its gain computation (7) skipped (``box``, any box of the right size, is not read)."""
-    from .kernels import dims, riccati_sweep as compiled
-
+    k = _kernels()
     if box is None:
         box = ControlBox.of(None, Ks.shape[0], Ks.shape[1])
-    compiled(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, 0.0, Ks, kappas, dV, box.us, box.lower,
-             box.upper, box.bounded, True, dims(V_x.shape[0]), dims(Ks.shape[1]))
+    k.riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, 0.0, Ks, kappas, dV, box.us, box.lower,
+                    box.upper, box.bounded, True, k.dims(V_x.shape[0]), k.dims(Ks.shape[1]))
 
 
 class ControlBox(NamedTuple):

@@ -18,7 +18,7 @@ from enum import Enum
 import numpy as np
 
 from ..constraints import AugmentedLagrangian
-from ..derivatives import NonFinite
+from ..derivatives import NonFinite, all_finite
 from ..problem import HybridProblem
 from ..rollout import Policy, first_non_finite
 from .options import POLICIES, ROBUST_MODELS, SolverOptions
@@ -154,7 +154,7 @@ class Iterate:
 
     @property
     def finite(self) -> bool:
-        return bool(np.isfinite(self._costs).all() and np.isfinite(self.X).all())
+        return all_finite(self._costs, self.X)
 
     @property
     def w(self) -> int:

@@ -120,6 +120,7 @@ class DDPSolver(LevenbergMarquardt):
         self.iterate: Iterate | None = None
         self.iterate_Ks = self.Ks.copy()  # the gains the accepted iterate was rolled out with
         self._derivatives_of, self._derivatives = None, None  # the iterate's derivatives, taken once per iterate
+        self._offsets = {}  # (reset step, linearisation vertex) -> that reset's vertex offsets δd_i
         self.history: list[IterationInfo] = []
 
     # -- rollouts ----------------------------------------------------------------------------------------------
@@ -221,13 +222,22 @@ class DDPSolver(LevenbergMarquardt):
             rs = reset_step_from_vertex_models(*models, self.alpha, self.options.beta_rule, self.worst_case, self.eta)
         else:
             P_x, P_d = derivatives.resets[seg.lo]
-            rs = reset_step(P_x, P_d, V_x, V_xx, node.vertex_offsets(d_w[seg.columns]), self.alpha,
-                            self.options.beta_rule, self.worst_case, self.eta)
+            rs = reset_step(P_x, P_d, V_x, V_xx, self.vertex_offsets(seg, d_w), self.alpha, self.options.beta_rule,
+                            self.worst_case, self.eta)
         if rs.worst_case is not None:
             self.beta = rs.worst_case.beta
         self.Ks[seg.lo] = 0.0
         self.kappas[seg.lo] = 0.0
         return rs.V_x, rs.V_xx
+
+    def vertex_offsets(self, seg, d_w) -> np.ndarray:
+        """The reset node ``seg``'s vertex offsets δd_i about the scenario d_w (``ResetNode.vertex_offsets``), kept
+        by linearisation scenario: the vertices do not change during a solve, and d_w is one of them."""
+        key = (seg.lo, d_w.tobytes())
+        offsets = self._offsets.get(key)
+        if offsets is None:
+            offsets = self._offsets[key] = seg.node.vertex_offsets(d_w[seg.columns])
+        return offsets
 
     def stage_evaluation(self, s, i: int, der: Derivatives, V_x, V_xx, Ks_i, kappas_i, dV) -> tuple:
         """Vertex i's value expansion through the stage segment ``s`` under its own step (Ks_i, κ_i), eqs. (6) and
