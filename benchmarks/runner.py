@@ -2,7 +2,9 @@
 
 1. Double integrator, HS-DDP (D = {0}), rh-ddp against Crocoddyl's SolverDDP on the same shooting problem
    (LQR nodes for running, reset and terminal; see crocoddyl_models). The costs must agree to 1e-8 relative.
-2. Double integrator, RH-DDP: rh-ddp's complete robust solve against Crocoddyl's nominal solve.
+2. Double integrator, RH-DDP: rh-ddp's complete robust solve against Crocoddyl's nominal solve. With ``--before DIR``
+   (a checkout of an earlier version) that version's HS-DDP and RH-DDP solves are timed in the same rounds, in a
+   child process (benchmarks.earlier_version), and must give the same worst costs and iteration counts.
 3. Two-link walker: HS-DDP per iteration against Crocoddyl's SolverDDP on its own compiled contact and impulse
    models, and RH-DDP per iteration against HS-DDP (benchmarks.crocoddyl_walker).
 4. Scaling: solve time against the horizon n (double integrator, m = 0.8 n) and against the number of vertices
@@ -34,7 +36,14 @@ from . import problems
 from .timing import interleaved_medians, paired_ratio_median
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# Crocoddyl's OpenMP threads sleep at the end of a parallel region instead of spinning (libgomp's default spins for a
+# while): a spinning thread of its multi-threaded configuration would take a core from whatever runs next in the
+# interleaved rounds. Read when libgomp loads (the first Crocoddyl import, below); set it to override.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 COST_RTOL = 1e-8
+#: issue 33's targets for the double integrator: HS-DDP's solve and the whole RH-DDP solve (14 iterations) against
+#: Crocoddyl's nominal solve (the faster of its thread counts)
+HS_TARGET, RH_TARGET = 0.5, 2.5
 #: the paper's RH-DDP, whose speed these benchmarks measure (docs/performance.md)
 LSE = SolverOptions(robust_model="lse")
 
@@ -77,32 +86,57 @@ def _check_costs(ours: float, theirs: float, what: str) -> float:
 
 # -- 1, 2: the double integrator -------------------------------------------------------------------------------
 
-def double_integrator(repeats: int) -> dict:
+def double_integrator(repeats: int, before: str | None = None) -> dict:
+    """HS-DDP and the whole RH-DDP solve against Crocoddyl's nominal solve, and, with ``before`` (a checkout of an
+    earlier version, :mod:`benchmarks.earlier_version`), that version's two solves interleaved with them; the
+    earlier version must give the same worst costs and iteration counts (a faster solve of something else is no
+    result)."""
     from .crocoddyl_models import cost_offset
+    from .earlier_version import EarlierVersion
 
     hs, rh = problems.double_integrator(robust=False), problems.double_integrator(robust=True)
     crocs = _crocs(hs)
-    stats, outs = interleaved_medians({
-        **{name: c.solve for name, c in crocs.items()},
-        "hs": lambda: solve(hs),
-        "rh": lambda: solve(rh, options=LSE),
-    }, repeats)
+    fns = {**{name: c.solve for name, c in crocs.items()}, "hs": lambda: solve(hs),
+           "rh": lambda: solve(rh, options=LSE)}
+    earlier = None if before is None else EarlierVersion(before, hs.horizon, hs.reset_steps[0])
+    try:
+        if earlier is not None:
+            fns.update(before_hs=earlier.solver("hs"), before_rh=earlier.solver("rh"))
+        stats, outs = interleaved_medians(fns, repeats)
+    finally:
+        if earlier is not None:
+            earlier.close()
     r_hs, r_rh = outs["hs"], outs["rh"]
     best, t_c = _best_croc(stats, crocs)
     paired = {k: paired_ratio_median(stats, k, best) for k in ("hs", "rh")}
     croc = crocs[best]
     croc_cost = croc.cost + cost_offset(hs)
     rel = _check_costs(r_hs.worst_cost, croc_cost, "double integrator HS-DDP")
-    return {
+    out = {
         "crocoddyl": {**stats[best], "cost": croc_cost, "iterations": croc.iterations, "config": best,
                       "all": {name: stats[name] for name in crocs}},
         "hs": {**stats["hs"], "cost": r_hs.worst_cost, "iterations": r_hs.iterations, "status": r_hs.status.value,
                "cost_rel_diff_vs_crocoddyl": rel, "ratio": stats["hs"]["median_s"] / t_c,
-               "paired_ratio_median": paired["hs"]},
+               "paired_ratio_median": paired["hs"], "target": HS_TARGET},
         "rh": {**stats["rh"], "worst_cost": r_rh.worst_cost, "iterations": r_rh.iterations,
                "status": r_rh.status.value, "ratio": stats["rh"]["median_s"] / t_c,
-               "paired_ratio_median": paired["rh"]},
+               "paired_ratio_median": paired["rh"], "target": RH_TARGET},
     }
+    if earlier is not None:
+        out["before"] = {"checkout": earlier.checkout, "commit": earlier.commit}
+        for name, now in (("hs", r_hs), ("rh", r_rh)):
+            key = f"before_{name}"
+            cost, iterations = outs[key]
+            if (cost, iterations) != (now.worst_cost, now.iterations):
+                raise AssertionError(f"double integrator {name}: the earlier version ({before}) gives worst cost "
+                                     f"{cost!r} in {iterations} iterations, this one {now.worst_cost!r} in "
+                                     f"{now.iterations}: the versions compute different numbers.")
+            out["before"][name] = {**stats[key], "worst_cost": cost, "iterations": iterations,
+                                   "ratio": stats[key]["median_s"] / t_c,
+                                   "paired_ratio_median": paired_ratio_median(stats, key, best),
+                                   "speedup": stats[key]["median_s"] / stats[name]["median_s"],
+                                   "paired_speedup": paired_ratio_median(stats, key, name)}
+    return out
 
 
 # -- 4: scaling --------------------------------------------------------------------------------------------
@@ -216,13 +250,21 @@ def table(results: dict) -> str:
     lines = ["| benchmark | rh-ddp (ms) | Crocoddyl (ms) | ratio | paired ratio | target | met |",
              "|---|---:|---:|---:|---:|---:|:-:|"]
     c = di["crocoddyl"]["median_s"]
-    lines.append(f"| double integrator HS-DDP (n = 1000, {di['hs']['iterations']} it.; Crocoddyl "
-                 f"{di['crocoddyl']['iterations']} it., {di['crocoddyl']['config'].split('_')[1]}) | {_ms(di['hs']['median_s'])} | {_ms(c)} | "
-                 f"{di['hs']['ratio']:.2f} | {di['hs']['paired_ratio_median']:.2f} | ≤ 1.0 | "
-                 f"{'yes' if di['hs']['ratio'] <= 1.0 else 'no'} |")
-    lines.append(f"| double integrator RH-DDP, complete solve ({di['rh']['iterations']} it.) vs Crocoddyl nominal "
-                 f"| {_ms(di['rh']['median_s'])} | {_ms(c)} | {di['rh']['ratio']:.2f} | "
-                 f"{di['rh']['paired_ratio_median']:.2f} | ≤ 5.0 | {'yes' if di['rh']['ratio'] <= 5.0 else 'no'} |")
+    h, r = di["hs"], di["rh"]
+    lines.append(f"| double integrator HS-DDP (n = 1000, {h['iterations']} it.; Crocoddyl "
+                 f"{di['crocoddyl']['iterations']} it., {di['crocoddyl']['config'].split('_')[1]}) | {_ms(h['median_s'])} | {_ms(c)} | "
+                 f"{h['ratio']:.2f} | {h['paired_ratio_median']:.2f} | ≤ {h['target']:g} | "
+                 f"{'yes' if h['ratio'] <= h['target'] else 'no'} |")
+    lines.append(f"| double integrator RH-DDP, complete solve ({r['iterations']} it.) vs Crocoddyl nominal "
+                 f"| {_ms(r['median_s'])} | {_ms(c)} | {r['ratio']:.2f} | "
+                 f"{r['paired_ratio_median']:.2f} | ≤ {r['target']:g} | {'yes' if r['ratio'] <= r['target'] else 'no'} |")
+    b = di.get("before")
+    if b:
+        for name, label in (("hs", "HS-DDP"), ("rh", "RH-DDP, complete solve")):
+            e = b[name]
+            lines.append(f"| the same {label}, earlier version {b['commit'] or b['checkout']} (same numbers; this "
+                         f"version {e['speedup']:.2f}× faster, paired {e['paired_speedup']:.2f}×) | "
+                         f"{_ms(e['median_s'])} | {_ms(c)} | {e['ratio']:.2f} | {e['paired_ratio_median']:.2f} | – | – |")
     wk = results.get("walker", {})
     if wk.get("status") == "ok":
         h, q = wk["hs_ddp"], wk["rh_vs_hs"]
@@ -285,7 +327,11 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="few repeats, short scaling sweeps (a smoke test)")
     ap.add_argument("--skip-walker", action="store_true")
     ap.add_argument("--skip-compile", action="store_true", help="skip the fresh-process compile-time runs")
+    ap.add_argument("--before", metavar="DIR", help="a checkout of an earlier version (git worktree add DIR COMMIT): "
+                    "its double-integrator solves timed interleaved with this version's")
     args = ap.parse_args(argv)
+    if args.before is not None and not os.path.isdir(os.path.join(args.before, "rh_ddp")):
+        ap.error(f"--before {args.before!r} is not a checkout of rh-ddp (no rh_ddp folder in it)")
 
     repeats = 3 if args.quick else args.repeats
     horizons = [250, 1000] if args.quick else [250, 1000, 4000, 16000]
@@ -295,7 +341,7 @@ def main(argv=None) -> int:
     # Warm up (compile or load every kernel this run uses) before any timing.
     solve(problems.double_integrator(robust=True), options=LSE)
     results["load_average_before"] = [round(x, 2) for x in os.getloadavg()]
-    results["double_integrator"] = double_integrator(repeats if args.quick else max(repeats, 101))
+    results["double_integrator"] = double_integrator(repeats if args.quick else max(repeats, 101), args.before)
     print("double integrator done", file=sys.stderr)
 
     if args.skip_walker:

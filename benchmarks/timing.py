@@ -5,13 +5,23 @@ from __future__ import annotations
 import gc
 import statistics
 import time
-from typing import Callable
+from typing import Callable, NamedTuple
+
+
+class Timed(NamedTuple):
+    """What a function returns that times itself (another process's solve: the pipe to it is not timed)."""
+
+    seconds: float
+    output: object
 
 
 def time_once(fn: Callable[[], object]) -> tuple[float, object]:
+    """(seconds, output) of one call: the wall clock around it, or the function's own time if it returns a
+    :class:`Timed`."""
     t = time.perf_counter()
     out = fn()
-    return time.perf_counter() - t, out
+    dt = time.perf_counter() - t
+    return (out.seconds, out.output) if isinstance(out, Timed) else (dt, out)
 
 
 def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1
@@ -23,7 +33,7 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warm
     outs = {}
     for _ in range(warmup):
         for name, fn in fns.items():
-            outs[name] = fn()
+            outs[name] = time_once(fn)[1]
     samples = {name: [] for name in fns}
     gc_was_enabled = gc.isenabled()
     gc.disable()  # no collector pauses inside a sample (both peers allocate little)
