@@ -9,7 +9,8 @@ affine dynamics, the Hessians of quadratic costs) are built once, from what the 
 are the declaration's, 2(x − x_ref)'Q and 2(u − u_ref)'R, the same expressions as
 :class:`rh_ddp.costs.QuadraticRunningCost`'s own derivatives: a solve's numbers do not change, and no Hessian is
 built and dropped an iteration. Derivatives are in tangent coordinates of the
-problem's state (:mod:`rh_ddp.state`). A NaN or Inf raises :class:`NonFinite`, whose message names the first node
+problem's state (:mod:`rh_ddp.state`). The constant parts are kept for the same problem's next solve while its
+models declare the same matrices (:func:`rh_ddp.declared.kept`). A NaN or Inf raises :class:`NonFinite`, whose message names the first node
 and model that produced it: a solver ends the solve with that message.
 """
 
@@ -21,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .declared import kept
 from .problem import HybridProblem
 
 
@@ -147,8 +149,8 @@ class ProblemDerivatives:
         another one's derivatives already cover (a vertex after its reset, a leaf of a scenario tree)."""
         p = self.problem
         n = p.horizon
-        if self._constants is None:
-            self._constants = self._constant_derivatives()
+        if self._constants is None:  # (the same problem's next solve finds them built: rh_ddp.declared)
+            self._constants = kept(p, "constant derivatives", self._constant_derivatives)
         const = self._constants
         c = np.ascontiguousarray
         l_x, l_u = self._cost_gradients(xs, us, lo)

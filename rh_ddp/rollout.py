@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .declared import kept
 from .errors import ShapeError
 from .problem import HybridProblem, as_finite_array
 
@@ -295,6 +296,12 @@ class LinearQuadraticRollout:
 
     @classmethod
     def for_problem(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":
+        """The rollout of a problem whose models all declare the structure (None otherwise), kept for the same
+        problem's next solve while they declare the same matrices (:func:`rh_ddp.declared.kept`)."""
+        return kept(problem, "linear-quadratic rollout", lambda: cls._of(problem))
+
+    @classmethod
+    def _of(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":
         terminal = getattr(problem.terminal_cost, "quadratic", None)
         if terminal is None or terminal() is None:
             return None

@@ -1,0 +1,64 @@
+"""What a problem's models declare of their structure, as one value: the key under which the structures built from
+the declarations (the stacked constant derivatives, :mod:`rh_ddp.derivatives`; the compiled rollout's arrays,
+:class:`rh_ddp.rollout.LinearQuadraticRollout`) are kept from one solve of the same problem to the next.
+
+The key holds the problem's node layout and the contents (not the identities) of every matrix the models declare
+(``affine()`` of the dynamics and resets, ``quadratic()`` of the costs), with x0 and the control bounds: a model
+changed in place, or a new x0, gives another key, and the structures are built again. Building the key costs a few
+microseconds; building the structures, a fair part of a short solve.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+
+from .problem import HybridProblem
+
+__all__ = ["declarations_key", "kept"]
+
+
+def _contents(declaration) -> tuple | None:
+    """A declaration (a tuple of arrays, or None) by the shapes and bytes of its arrays."""
+    if declaration is None:
+        return None
+    arrays = [np.asarray(a, dtype=float) for a in declaration]
+    return tuple((a.shape, a.tobytes()) for a in arrays)
+
+
+def declarations_key(problem: HybridProblem) -> tuple:
+    """The problem's layout (each segment's steps, scenario columns, node kind, and which earlier segment has the
+    same node), x0, the control bounds and every declaration's contents."""
+    first = {}
+    parts = [problem.nx, problem.nu, problem.ndx, _contents((problem.x0,))]
+    bounds = problem.u_bounds
+    parts.append(None if bounds is None else _contents(bounds))
+    for i, seg in enumerate(problem.segments):
+        node = seg.node
+        same = first.setdefault(id(node), i)
+        if node.has_control:
+            cost = getattr(node.cost, "quadratic", lambda: None)()
+            parts.append((seg.lo, seg.hi, same, _contents(node.dynamics.affine()), _contents(cost)))
+        else:
+            parts.append((seg.lo, seg.hi, same, seg.columns.start, seg.columns.stop,
+                          _contents(node.reset.affine())))
+    terminal = getattr(problem.terminal_cost, "quadratic", lambda: None)()
+    parts.append(_contents(terminal))
+    return tuple(parts)
+
+
+_KEPT: "weakref.WeakKeyDictionary[HybridProblem, dict]" = weakref.WeakKeyDictionary()
+
+
+def kept(problem: HybridProblem, what: str, build):
+    """``build()``, or what it returned for ``problem`` under the same :func:`declarations_key` (``what`` names the
+    structure: each consumer keeps its own). What is kept must not be changed by its users."""
+    key = declarations_key(problem)
+    store = _KEPT.setdefault(problem, {})
+    hit = store.get(what)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    value = build()
+    store[what] = (key, value)
+    return value
