@@ -205,8 +205,8 @@ class ProblemDerivatives:
         for seg_lo, seg_hi, Q, R, x_refs, u_refs in self._constants.gradients or ():
             if seg_hi > lo:
                 a = max(seg_lo, lo)
-                l_x[a:seg_hi] = 2.0 * (xs[a:seg_hi] - x_refs[a - seg_lo:]) @ Q
-                l_u[a:seg_hi] = 2.0 * (us[a:seg_hi] - u_refs[a - seg_lo:]) @ R
+                np.matmul(2.0 * (xs[a:seg_hi] - x_refs[a - seg_lo:]), Q, out=l_x[a:seg_hi])  # (no temporary result)
+                np.matmul(2.0 * (us[a:seg_hi] - u_refs[a - seg_lo:]), R, out=l_u[a:seg_hi])
         return l_x, l_u
 
 

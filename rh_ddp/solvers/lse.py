@@ -121,6 +121,7 @@ class DDPSolver(LevenbergMarquardt):
         self.iterate_Ks = self.Ks.copy()  # the gains the accepted iterate was rolled out with
         self._derivatives_of, self._derivatives = None, None  # the iterate's derivatives, taken once per iterate
         self._offsets = {}  # (reset step, linearisation vertex) -> that reset's vertex offsets δd_i
+        self._backward_steps = [(seg, self.node_steps(seg.node)[0]) for seg in reversed(problem.segments)]
         self.history: list[IterationInfo] = []
 
     # -- rollouts ----------------------------------------------------------------------------------------------
@@ -173,8 +174,7 @@ class DDPSolver(LevenbergMarquardt):
             V_x, V_xx = self.terms.add_to_value(p.horizon, xs[p.horizon], V_x, V_xx)  # terminal constraints
         self.beta = 0.0
         dV = np.zeros(2)
-        for seg in reversed(p.segments):  # the step of each node's kind: Riccati (stage), robust update (reset)
-            backward, _ = self.node_steps(seg.node)
+        for seg, backward in self._backward_steps:  # each node kind's step: Riccati (stage), robust update (reset)
             value = backward(seg, der, V_x, V_xx, dV, d_w)
             if value is None:
                 return None
