@@ -19,12 +19,15 @@ from .problem import HybridProblem
 __all__ = ["declarations_key", "kept"]
 
 
+_FLOAT = np.dtype(float)
+
+
 def _contents(declaration) -> tuple | None:
-    """A declaration (a tuple of arrays, or None) by the shapes and bytes of its arrays."""
+    """A declaration (a tuple of arrays, or None) by the shapes and bytes of its arrays (as float64)."""
     if declaration is None:
         return None
-    arrays = [np.asarray(a, dtype=float) for a in declaration]
-    return tuple((a.shape, a.tobytes()) for a in arrays)
+    return tuple([(a.shape, a.tobytes()) if isinstance(a, np.ndarray) and a.dtype is _FLOAT
+                  else (np.shape(a), np.asarray(a, dtype=float).tobytes()) for a in declaration])
 
 
 def declarations_key(problem: HybridProblem) -> tuple:
@@ -48,17 +51,16 @@ def declarations_key(problem: HybridProblem) -> tuple:
     return tuple(parts)
 
 
-_KEPT: "weakref.WeakKeyDictionary[HybridProblem, dict]" = weakref.WeakKeyDictionary()
+_KEPT: "weakref.WeakKeyDictionary[HybridProblem, tuple]" = weakref.WeakKeyDictionary()
 
 
-def kept(problem: HybridProblem, what: str, build):
-    """``build()``, or what it returned for ``problem`` under the same :func:`declarations_key` (``what`` names the
-    structure: each consumer keeps its own). What is kept must not be changed by its users."""
+def kept(problem: HybridProblem) -> dict:
+    """The structures built for ``problem`` under its current :func:`declarations_key`, by name (each consumer
+    keeps its own under its own name, and builds it where it is missing); a new, empty store when the declarations
+    changed. What is kept must not be changed by its users. One key per call: a solver takes the store once and
+    hands it to the parts it builds."""
     key = declarations_key(problem)
-    store = _KEPT.setdefault(problem, {})
-    hit = store.get(what)
-    if hit is not None and hit[0] == key:
-        return hit[1]
-    value = build()
-    store[what] = (key, value)
-    return value
+    entry = _KEPT.get(problem)
+    if entry is None or entry[0] != key:
+        entry = _KEPT[problem] = (key, {})
+    return entry[1]

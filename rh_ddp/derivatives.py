@@ -81,8 +81,10 @@ class ProblemDerivatives:
     """The derivatives of one problem's nodes along any trajectory (:meth:`along`); the trajectory-independent
     parts are built on first use and kept."""
 
-    def __init__(self, problem: HybridProblem):
+    def __init__(self, problem: HybridProblem, store: dict | None = None):
+        """``store``: the problem's kept structures (:func:`rh_ddp.declared.kept`, taken here if not given)."""
         self.problem = problem
+        self._store = kept(problem) if store is None else store
         self._constants: _Constants | None = None
 
     def _constant_derivatives(self) -> _Constants:
@@ -150,7 +152,9 @@ class ProblemDerivatives:
         p = self.problem
         n = p.horizon
         if self._constants is None:  # (the same problem's next solve finds them built: rh_ddp.declared)
-            self._constants = kept(p, "constant derivatives", self._constant_derivatives)
+            self._constants = self._store.get("constant derivatives")
+            if self._constants is None:
+                self._constants = self._store["constant derivatives"] = self._constant_derivatives()
         const = self._constants
         c = np.ascontiguousarray
         l_x, l_u = self._cost_gradients(xs, us, lo)

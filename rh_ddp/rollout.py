@@ -295,10 +295,14 @@ class LinearQuadraticRollout:
         self._no_step = np.zeros((n, nu))  # κ of a rollout without a step (the kernel only reads it)
 
     @classmethod
-    def for_problem(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":
+    def for_problem(cls, problem: HybridProblem, store: dict | None = None) -> "LinearQuadraticRollout | None":
         """The rollout of a problem whose models all declare the structure (None otherwise), kept for the same
-        problem's next solve while they declare the same matrices (:func:`rh_ddp.declared.kept`)."""
-        return kept(problem, "linear-quadratic rollout", lambda: cls._of(problem))
+        problem's next solve while they declare the same matrices (``store``: the problem's kept structures,
+        :func:`rh_ddp.declared.kept`, taken here if not given)."""
+        store = kept(problem) if store is None else store
+        if "linear-quadratic rollout" not in store:
+            store["linear-quadratic rollout"] = cls._of(problem)
+        return store["linear-quadratic rollout"]
 
     @classmethod
     def _of(cls, problem: HybridProblem) -> "LinearQuadraticRollout | None":

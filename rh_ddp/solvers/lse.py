@@ -65,6 +65,7 @@ import time
 import numpy as np
 
 from ..constraints import AugmentedLagrangian, ConstraintOptions
+from ..declared import kept
 from ..derivatives import Derivatives, NonFinite, ProblemDerivatives
 from ..errors import ProblemDefinitionError
 from ..lse import worst_case_value
@@ -114,9 +115,12 @@ class DDPSolver(LevenbergMarquardt):
         self.alpha = float(opts.alpha0) if self.robust else float(opts.alpha_max)
         self.mu = opts.reg_init
         self.eta = 1.0                    # the β scale of adaptive_beta
-        self.fast_rollout = LinearQuadraticRollout.for_problem(problem)  # None unless every model declares it
-        self.derivatives = ProblemDerivatives(problem)  # the shared derivatives layer (rh_ddp.derivatives)
-        self._box = ControlBox.of(problem.u_bounds, n, nu)  # the control bounds, set about each pass's controls
+        store = kept(problem)  # what the same problem's last solve built from the same declarations (rh_ddp.declared)
+        self.fast_rollout = LinearQuadraticRollout.for_problem(problem, store)  # None unless every model declares it
+        self.derivatives = ProblemDerivatives(problem, store)  # the shared derivatives layer (rh_ddp.derivatives)
+        if "control box" not in store:  # the control bounds, set about each pass's controls
+            store["control box"] = ControlBox.of(problem.u_bounds, n, nu)
+        self._box = store["control box"]
         self.iterate: Iterate | None = None
         self.iterate_Ks = self.Ks.copy()  # the gains the accepted iterate was rolled out with
         self._derivatives_of, self._derivatives = None, None  # the iterate's derivatives, taken once per iterate
