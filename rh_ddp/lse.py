@@ -37,10 +37,20 @@ numpy.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
 BETA_RULES = ("tight", "paper")
+
+
+@cache
+def _kernels():
+    """:mod:`rh_ddp.kernels`, imported by the first call (numba with it) and then kept: the worst-case update runs
+    once a backward pass, and an import statement in it would cost as much as its kernel."""
+    from . import kernels
+
+    return kernels
 
 
 def log_sum_exp(y: np.ndarray, alpha: float) -> float:
@@ -59,9 +69,7 @@ def softmax(y: np.ndarray, alpha: float) -> np.ndarray:
 
 def lse_gaps(C: np.ndarray, alpha: float) -> np.ndarray:
     """g_i = LSE_α(C) - C_i = (1/α) log Σ_j exp(α (C_j - C_i)), in the log domain (≥ 0, exact near 0)."""
-    from .kernels import lse_gaps as compiled
-
-    return compiled(np.ascontiguousarray(C, dtype=float), float(alpha))
+    return _kernels().lse_gaps(np.ascontiguousarray(C, dtype=float), float(alpha))
 
 
 def lse_quadratic(A, B, C, x, alpha: float):
@@ -100,8 +108,8 @@ def worst_case_value(A: np.ndarray, B: np.ndarray, C: np.ndarray, alpha: float, 
     """
     if beta_rule not in BETA_RULES:
         raise ValueError(f"beta_rule must be one of {BETA_RULES}, got {beta_rule!r}.")
-    from .kernels import worst_case_kernel
-
-    A, B, C = (np.ascontiguousarray(a, dtype=float) for a in (A, B, C))
-    lse0, V_x, V_xx, s, beta, gaps = worst_case_kernel(A, B, C, float(alpha), beta_rule == "paper")
+    f64 = np.ascontiguousarray
+    lse0, V_x, V_xx, s, beta, gaps = _kernels().worst_case_kernel(f64(A, dtype=float), f64(B, dtype=float),
+                                                                  f64(C, dtype=float), float(alpha),
+                                                                  beta_rule == "paper")
     return WorstCaseQuadratic(float(lse0), V_x, V_xx, s, float(beta), gaps)
