@@ -33,7 +33,15 @@ def _contents(declaration) -> tuple | None:
 def declarations_key(problem: HybridProblem) -> tuple:
     """The problem's layout (each segment's steps, scenario columns, node kind, and which earlier segment has the
     same node), x0, the control bounds and every declaration's contents."""
-    first = {}
+    first, seen = {}, {}
+
+    def declared(model, method: str):
+        """The contents of ``model.method()``, once per model (the modes of a schedule share their models)."""
+        key = (id(model), method)
+        if key not in seen:
+            seen[key] = _contents(getattr(model, method, lambda: None)())
+        return seen[key]
+
     parts = [problem.nx, problem.nu, problem.ndx, _contents((problem.x0,))]
     bounds = problem.u_bounds
     parts.append(None if bounds is None else _contents(bounds))
@@ -41,13 +49,10 @@ def declarations_key(problem: HybridProblem) -> tuple:
         node = seg.node
         same = first.setdefault(id(node), i)
         if node.has_control:
-            cost = getattr(node.cost, "quadratic", lambda: None)()
-            parts.append((seg.lo, seg.hi, same, _contents(node.dynamics.affine()), _contents(cost)))
+            parts.append((seg.lo, seg.hi, same, declared(node.dynamics, "affine"), declared(node.cost, "quadratic")))
         else:
-            parts.append((seg.lo, seg.hi, same, seg.columns.start, seg.columns.stop,
-                          _contents(node.reset.affine())))
-    terminal = getattr(problem.terminal_cost, "quadratic", lambda: None)()
-    parts.append(_contents(terminal))
+            parts.append((seg.lo, seg.hi, same, seg.columns.start, seg.columns.stop, declared(node.reset, "affine")))
+    parts.append(declared(problem.terminal_cost, "quadratic"))
     return tuple(parts)
 
 
