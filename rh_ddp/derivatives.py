@@ -16,7 +16,6 @@ and model that produced it: a solver ends the solve with that message.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -215,9 +214,8 @@ class ProblemDerivatives:
 
 
 def all_finite(*arrays) -> bool:
-    """Whether every entry of every array is finite. One sum an array, whose result is finite only if every entry is
-    (NaN and ±inf propagate); a sum that overflows from finite entries falls back to the entry-wise test."""
+    """Whether every entry of every array is finite."""
     for a in arrays:
-        if not (math.isfinite(np.add.reduce(a, axis=None)) or np.isfinite(a).all()):
+        if not np.isfinite(a).all():
             return False
     return True
