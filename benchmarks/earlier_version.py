@@ -25,6 +25,7 @@ import gc, json, sys, time
 import rh_ddp
 from rh_ddp import double_integrator_problem, solve
 horizon, reset_step = int(sys.argv[1]), int(sys.argv[2])
+clock = {"wall": time.perf_counter, "cpu": time.process_time}[sys.argv[3]]
 try:
     lse = rh_ddp.SolverOptions(robust_model="lse")
 except (AttributeError, TypeError):  # a version from before the option: the log-sum-exp was its robust solver
@@ -35,9 +36,9 @@ print(json.dumps({"rh_ddp": rh_ddp.__file__}), flush=True)
 gc.disable()
 for line in sys.stdin:
     name = line.strip()
-    t = time.perf_counter()
+    t = clock()
     r = solve(problems[name]) if lse is None else solve(problems[name], options=lse)
-    dt = time.perf_counter() - t
+    dt = clock() - t
     gc.collect()
     print(json.dumps({"s": dt, "worst_cost": r.worst_cost, "iterations": r.iterations}), flush=True)
 """
@@ -54,18 +55,19 @@ def commit_of(checkout: str) -> str | None:
 
 
 class EarlierVersion:
-    """A child process solving the double integrator (horizon, reset step) with the rh-ddp of ``checkout``.
+    """A child process solving the double integrator (horizon, reset step) with the rh-ddp of ``checkout``, timing
+    each solve by ``clock`` (a name of :data:`benchmarks.timing.CLOCKS`).
 
     :meth:`solver` gives a function for :func:`benchmarks.timing.interleaved_medians` that returns a
     :class:`benchmarks.timing.Timed`: the child's own time of one solve and its (worst cost, iterations)."""
 
-    def __init__(self, checkout: str, horizon: int, reset_step: int):
+    def __init__(self, checkout: str, horizon: int, reset_step: int, clock: str = "wall"):
         if not os.path.isdir(os.path.join(checkout, "rh_ddp")):
             raise ValueError(f"--before {checkout!r} is not a checkout of rh-ddp (no rh_ddp folder in it).")
         self.checkout = os.path.abspath(checkout)
         self.commit = commit_of(self.checkout)
         env = dict(os.environ, PYTHONPATH=self.checkout)
-        self.proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(horizon), str(reset_step)], env=env,
+        self.proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(horizon), str(reset_step), clock], env=env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=self.checkout)
         hello = self._read()
         if not os.path.abspath(hello["rh_ddp"]).startswith(self.checkout + os.sep):

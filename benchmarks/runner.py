@@ -33,7 +33,7 @@ from rh_ddp.rollout import LinearQuadraticRollout
 from rh_ddp.solver import DDPSolver
 
 from . import problems
-from .timing import interleaved_medians, paired_ratio_median
+from .timing import CLOCKS, interleaved_medians, paired_ratio_median
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Crocoddyl's OpenMP threads sleep at the end of a parallel region instead of spinning (libgomp's default spins for a
@@ -86,11 +86,11 @@ def _check_costs(ours: float, theirs: float, what: str) -> float:
 
 # -- 1, 2: the double integrator -------------------------------------------------------------------------------
 
-def double_integrator(repeats: int, before: str | None = None) -> dict:
+def double_integrator(repeats: int, before: str | None = None, clock: str = "wall") -> dict:
     """HS-DDP and the whole RH-DDP solve against Crocoddyl's nominal solve, and, with ``before`` (a checkout of an
     earlier version, :mod:`benchmarks.earlier_version`), that version's two solves interleaved with them; the
     earlier version must give the same worst costs and iteration counts (a faster solve of something else is no
-    result)."""
+    result). ``clock``: a name of :data:`benchmarks.timing.CLOCKS`."""
     from .crocoddyl_models import cost_offset
     from .earlier_version import EarlierVersion
 
@@ -98,11 +98,11 @@ def double_integrator(repeats: int, before: str | None = None) -> dict:
     crocs = _crocs(hs)
     fns = {**{name: c.solve for name, c in crocs.items()}, "hs": lambda: solve(hs),
            "rh": lambda: solve(rh, options=LSE)}
-    earlier = None if before is None else EarlierVersion(before, hs.horizon, hs.reset_steps[0])
+    earlier = None if before is None else EarlierVersion(before, hs.horizon, hs.reset_steps[0], clock)
     try:
         if earlier is not None:
             fns.update(before_hs=earlier.solver("hs"), before_rh=earlier.solver("rh"))
-        stats, outs = interleaved_medians(fns, repeats)
+        stats, outs = interleaved_medians(fns, repeats, clock=CLOCKS[clock])
     finally:
         if earlier is not None:
             earlier.close()
@@ -113,6 +113,7 @@ def double_integrator(repeats: int, before: str | None = None) -> dict:
     croc_cost = croc.cost + cost_offset(hs)
     rel = _check_costs(r_hs.worst_cost, croc_cost, "double integrator HS-DDP")
     out = {
+        "clock": clock,
         "crocoddyl": {**stats[best], "cost": croc_cost, "iterations": croc.iterations, "config": best,
                       "all": {name: stats[name] for name in crocs}},
         "hs": {**stats["hs"], "cost": r_hs.worst_cost, "iterations": r_hs.iterations, "status": r_hs.status.value,
@@ -251,7 +252,8 @@ def table(results: dict) -> str:
              "|---|---:|---:|---:|---:|---:|:-:|"]
     c = di["crocoddyl"]["median_s"]
     h, r = di["hs"], di["rh"]
-    lines.append(f"| double integrator HS-DDP (n = 1000, {h['iterations']} it.; Crocoddyl "
+    clock = "" if di.get("clock", "wall") == "wall" else f", {di['clock']} time"
+    lines.append(f"| double integrator HS-DDP (n = 1000, {h['iterations']} it.{clock}; Crocoddyl "
                  f"{di['crocoddyl']['iterations']} it., {di['crocoddyl']['config'].split('_')[1]}) | {_ms(h['median_s'])} | {_ms(c)} | "
                  f"{h['ratio']:.2f} | {h['paired_ratio_median']:.2f} | ≤ {h['target']:g} | "
                  f"{'yes' if h['ratio'] <= h['target'] else 'no'} |")
@@ -327,6 +329,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="few repeats, short scaling sweeps (a smoke test)")
     ap.add_argument("--skip-walker", action="store_true")
     ap.add_argument("--skip-compile", action="store_true", help="skip the fresh-process compile-time runs")
+    ap.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                    help="the double-integrator rows' clock: wall, or the process's CPU time (fairer on a shared "
+                         "machine: it leaves out the time other processes hold the cores)")
     ap.add_argument("--before", metavar="DIR", help="a checkout of an earlier version (git worktree add DIR COMMIT): "
                     "its double-integrator solves timed interleaved with this version's")
     args = ap.parse_args(argv)
@@ -341,7 +346,8 @@ def main(argv=None) -> int:
     # Warm up (compile or load every kernel this run uses) before any timing.
     solve(problems.double_integrator(robust=True), options=LSE)
     results["load_average_before"] = [round(x, 2) for x in os.getloadavg()]
-    results["double_integrator"] = double_integrator(repeats if args.quick else max(repeats, 101), args.before)
+    results["double_integrator"] = double_integrator(repeats if args.quick else max(repeats, 101), args.before,
+                                                    args.clock)
     print("double integrator done", file=sys.stderr)
 
     if args.skip_walker:

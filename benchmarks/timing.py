@@ -15,17 +15,23 @@ class Timed(NamedTuple):
     output: object
 
 
-def time_once(fn: Callable[[], object]) -> tuple[float, object]:
-    """(seconds, output) of one call: the wall clock around it, or the function's own time if it returns a
+#: The clocks a benchmark can time with: the wall clock, or the CPU time of the process (all its threads), which
+#: on a shared machine leaves out the time other processes hold the cores (a run longer than the scheduler's slice
+#: is preempted more often than a shorter one, so under load the wall clock inflates the longer peer's time more).
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def time_once(fn: Callable[[], object], clock: Callable[[], float] = time.perf_counter) -> tuple[float, object]:
+    """(seconds, output) of one call: ``clock`` around it, or the function's own time if it returns a
     :class:`Timed`."""
-    t = time.perf_counter()
+    t = clock()
     out = fn()
-    dt = time.perf_counter() - t
+    dt = clock() - t
     return (out.seconds, out.output) if isinstance(out, Timed) else (dt, out)
 
 
-def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1
-                        ) -> tuple[dict[str, dict], dict[str, object]]:
+def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1,
+                        clock: Callable[[], float] = time.perf_counter) -> tuple[dict[str, dict], dict[str, object]]:
     """Run every function ``repeats`` times, round-robin, after ``warmup`` untimed rounds.
 
     Returns ({name: {"median_s", "min_s", "max_s", "repeats"}}, {name: last output}).
@@ -40,7 +46,7 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warm
     try:
         for _ in range(repeats):
             for name, fn in fns.items():
-                dt, outs[name] = time_once(fn)
+                dt, outs[name] = time_once(fn, clock)
                 samples[name].append(dt)
             gc.collect()
     finally:
