@@ -19,41 +19,35 @@ from .problem import HybridProblem
 __all__ = ["declarations_key", "kept"]
 
 
-_FLOAT = np.dtype(float)
-
-
-def _contents(declaration) -> tuple | None:
-    """A declaration (a tuple of arrays, or None) by the shapes and bytes of its arrays (as float64)."""
-    if declaration is None:
-        return None
-    return tuple([(a.shape, a.tobytes()) if isinstance(a, np.ndarray) and a.dtype is _FLOAT
-                  else (np.shape(a), np.asarray(a, dtype=float).tobytes()) for a in declaration])
-
-
 def declarations_key(problem: HybridProblem) -> tuple:
     """The problem's layout (each segment's steps, scenario columns, node kind, and which earlier segment has the
-    same node), x0, the control bounds and every declaration's contents."""
-    first, seen = {}, {}
+    same node), x0, the control bounds and every declaration's contents (its arrays' shapes and float64 bytes)."""
+    layout, arrays, first, seen = [problem.nx, problem.nu, problem.ndx], [problem.x0], {}, {}
 
     def declared(model, method: str):
-        """The contents of ``model.method()``, once per model (the modes of a schedule share their models)."""
+        """Where ``model.method()``'s arrays enter ``arrays`` (None: it declares nothing), once per model (the
+        modes of a schedule share their models)."""
         key = (id(model), method)
         if key not in seen:
-            seen[key] = _contents(getattr(model, method, lambda: None)())
+            declaration = getattr(model, method, lambda: None)()
+            seen[key] = None if declaration is None else (len(arrays), len(declaration))
+            arrays.extend(declaration or ())
         return seen[key]
 
-    parts = [problem.nx, problem.nu, problem.ndx, _contents((problem.x0,))]
     bounds = problem.u_bounds
-    parts.append(None if bounds is None else _contents(bounds))
+    layout.append(None if bounds is None else (len(arrays), len(bounds)))
+    arrays.extend(bounds or ())
     for i, seg in enumerate(problem.segments):
         node = seg.node
         same = first.setdefault(id(node), i)
         if node.has_control:
-            parts.append((seg.lo, seg.hi, same, declared(node.dynamics, "affine"), declared(node.cost, "quadratic")))
+            layout.append((seg.lo, seg.hi, same, declared(node.dynamics, "affine"), declared(node.cost, "quadratic")))
         else:
-            parts.append((seg.lo, seg.hi, same, seg.columns.start, seg.columns.stop, declared(node.reset, "affine")))
-    parts.append(declared(problem.terminal_cost, "quadratic"))
-    return tuple(parts)
+            layout.append((seg.lo, seg.hi, same, seg.columns.start, seg.columns.stop,
+                           declared(node.reset, "affine")))
+    layout.append(declared(problem.terminal_cost, "quadratic"))
+    arrays = [np.asarray(a, dtype=float) for a in arrays]
+    return tuple(layout), tuple([a.shape for a in arrays]), b"".join([a.tobytes() for a in arrays])
 
 
 _KEPT: "weakref.WeakKeyDictionary[HybridProblem, tuple]" = weakref.WeakKeyDictionary()
