@@ -159,6 +159,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "reference_configuration": [C("3"), C("[" + ", ".join(["nan"] * 19) + "]"), C(ZEROS(3)), C("true"),
                                     C('"sitting"')],
         "reference_velocity": [C("0.0"), C(ZEROS(17)), C(NAN18), C('"zeros"')],
+        "pre_impact_weight": [C("-1.0"), C("1e4"), C("nan"), C('"1"'), C("true")],
         "reference_base_xy": [C('"origin"'), C("[0.0]"), C("[nan, 0.0]"), C("1.0"), C("[0, 0]", base=WALKER)],
         "control_reference": [C('"dynamic"'), C(ZEROS(11)), C("[" + ", ".join(["nan"] * 12) + "]"), C("1.0"),
                               C("true")],
