@@ -6,12 +6,12 @@
 ``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
 [--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose] [--quiet]``
 
-``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces]] [--verbose] [--force] [--quiet]``
+``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces] [--layout overlay|grid]] [--verbose] [--force] [--quiet]``
 
-``rh-ddp show RESULT.npz [--html FILE] [--forces | --simulation S.npz] [--force]``
+``rh-ddp show RESULT.npz [--html FILE] [--forces | --simulation S.npz] [--layout overlay|grid] [--force]``
 
-``rh-ddp simulate RESULT.npz [--engine mujoco] [--grid N] [--terrain-offset=H1,H2,...] [--out S.npz] [--html FILE]
-[--force] [--json] [--quiet]`` (:mod:`rh_ddp.sim`; needs the ``sim`` extra)
+``rh-ddp simulate RESULT.npz [--engine mujoco] [--grid N] [--terrain-offset=H1,H2,...] [--out S.npz] [--html FILE
+[--layout overlay|grid]] [--force] [--json] [--quiet]`` (:mod:`rh_ddp.sim`; needs the ``sim`` extra)
 
 ``rh-ddp batch CONFIG.toml [CONFIG.toml ...] --out DIR [--sweep KEY=V1,V2,...] [--workers N] [--scheduler ADDRESS]
 [--simulate] [--force] [--json] [--quiet]`` (:mod:`rh_ddp.batch`)
@@ -180,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--html", type=Path, metavar="FILE", help="also write the animation as one HTML file")
     pl.add_argument("--forces", action="store_true",
                     help="with --html: draw the contact forces as arrows (the result file holds them anyway)")
+    _layout_arg(pl)
     pl.add_argument("--verbose", action="store_true", help="iteration log on stderr")
     pl.add_argument("--force", action="store_true", help="overwrite an existing result or HTML file")
     _quiet_arg(pl)
@@ -212,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="draw the contact forces the result file holds as arrows from the feet")
     sh.add_argument("--simulation", type=Path, metavar="S.npz",
                     help="also draw the MuJoCo rollouts of this file of rh-ddp simulate --out beside the plan's")
+    _layout_arg(sh)
     sh.add_argument("--force", action="store_true", help="overwrite an existing HTML file")
     _simulate_parser(sub)
     return parser
@@ -244,9 +246,27 @@ def _simulate_parser(sub) -> None:
                          "--terrain-offset=-0.01,0.01 when the first is negative)")
     si.add_argument("--out", type=Path, metavar="S.npz", help="write every trajectory and the report there")
     si.add_argument("--html", type=Path, metavar="FILE", help="the MuJoCo rollouts animated beside the plan's")
+    _layout_arg(si)
     si.add_argument("--force", action="store_true", help="overwrite an existing output file")
     si.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     _quiet_arg(si)
+
+
+def _layout_arg(p: argparse.ArgumentParser) -> None:
+    from .viz.layout import DEFAULT_LAYOUT, LAYOUTS
+
+    p.add_argument("--layout", choices=LAYOUTS, default=None,
+                   help=f"the animation's layout: overlay (every case of a method at one place, with its base and feet "
+                        f"paths) or grid (one column per case); default {DEFAULT_LAYOUT}")
+
+
+def _page_layout(args, command: str):
+    """The block in which the animation is drawn in ``args.layout`` (checked: it needs an animation to apply to)."""
+    from .viz.layout import page_layout
+
+    if args.layout is not None and args.html is None and command != "show":
+        raise UsageError(f"rh-ddp {command}: --layout is the animation's: give --html FILE too")
+    return page_layout(args.layout)
 
 
 def _common_output_args(p: argparse.ArgumentParser, default_out: str) -> None:
@@ -326,16 +346,18 @@ def _run_plan(args) -> tuple[dict, str]:
 
     if args.forces and args.html is None:
         raise UsageError("rh-ddp plan: --forces draws the contact forces in the animation: give --html FILE too")
-    report = plan.plan(args.config, args.out, force=args.force, html=args.html, verbose=args.verbose,
-                       forces=args.forces)
+    with _page_layout(args, "plan"):
+        report = plan.plan(args.config, args.out, force=args.force, html=args.html, verbose=args.verbose,
+                           forces=args.forces)
     return report, plan.format_plan_report(report)
 
 
 def _run_show(args) -> tuple[dict, str]:
     from . import plan
 
-    report = plan.show(args.result, html=args.html, live=args.html is None, force=args.force, forces=args.forces,
-                       simulation=args.simulation)
+    with _page_layout(args, "show"):
+        report = plan.show(args.result, html=args.html, live=args.html is None, force=args.force,
+                           forces=args.forces, simulation=args.simulation)
     text = f"animation: {report['html']}" if report.get("html") else "viewer stopped"
     return {"html": report.get("html")}, text
 
@@ -357,8 +379,9 @@ def _run_simulate(args) -> tuple[dict, str]:
     from .sim.replay import parse_offsets, simulate
 
     offsets = parse_offsets(args.terrain_offset)
-    report, _ = simulate(args.result, engine=args.engine, grid=args.grid, terrain_offsets=offsets, out=args.out,
-                         html=args.html, force=args.force)
+    with _page_layout(args, "simulate"):
+        report, _ = simulate(args.result, engine=args.engine, grid=args.grid, terrain_offsets=offsets,
+                             out=args.out, html=args.html, force=args.force)
     from .sim.report import format_report
 
     return report, format_report(report)

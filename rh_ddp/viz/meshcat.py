@@ -38,10 +38,12 @@ from .billboards import billboard, swatch_label_image, text_image
 from .camera import FRAME_MARGINS, camera_distance, frame_camera, light_background
 from .cases import (CASE_COLORS, METHOD_DISPLAY_NAMES, NOMINAL_COLOR, NOMINAL_LABEL, case_label, display_name,
                     hex_color, label_colors)
+from .layout import DEFAULT_LAYOUT, LAYOUTS, checked_layout, current_layout, page_layout
 from .force_arrows import ARROW_COLOR, WEIGHT_LENGTH, checked_arrows, draw_arrows
 from .html_page import scene_html, shared_payload_commands, write_html
 from .live_viewer import LOOPBACK, LiveViewer, serve, start_live_viewer
 from .mesh_buffers import robot_buffers
+from .paths import checked_paths, draw_paths
 from .robot_visual import (KeyframeWriter, LaneVisualizer, RobotVisual, as_robot, decompose_transform,
                            geometry_bounds, robot_name)
 from .scene import SceneRecorder, offline_visualizer
@@ -76,8 +78,9 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                   notes: Sequence[str] = (),
                   aspect: float = 16 / 9, field_of_view: float = 30.0, elevation: float = 6.0,
                   forces: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None,
-                  weight: float | None = None, meshes: str = "buffers", layout: str = "grid",
+                  weight: float | None = None, meshes: str = "buffers", layout: str | None = None,
                   playing_detail: bool = True,
+                  paths: Mapping[str, Mapping[str, np.ndarray]] | None = None, touchdowns: Sequence[int] = (),
                   vis: meshcat.Visualizer | None = None) -> meshcat.Visualizer:
     """Animate ``trajectories[method][case] = xs`` (T, nx) of ``robot``, one robot per (method, case).
 
@@ -112,19 +115,24 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             page shares, shaded from its materials: :mod:`rh_ddp.viz.mesh_buffers`) or "files" (the files as they
             are, parsed by the viewer's own loaders for every robot: slow for large Collada meshes). Either way each
             mesh is drawn in its case's colour.
-        layout: "grid" (one column per case) or "overlay" (every case of a method drawn at one place, over one
-            another, semi-transparent (:data:`OVERLAY_OPACITY`), the colour legend beside the rows): the robots
-            are as large as the view allows and the centimetres by which the cases part are seen directly.
+        layout: "overlay" (every case of a method drawn at one place, over one another, semi-transparent
+            (:data:`OVERLAY_OPACITY`), the title, colour legend and notes in a column right of the rows: the robots
+            are as large as the window's height allows and the centimetres by which the cases part are seen
+            directly) or "grid" (one column per case, headed by its label); None: :func:`current_layout`
+            (:data:`DEFAULT_LAYOUT`, or what an enclosing :func:`page_layout` chose, :mod:`rh_ddp.viz.layout`).
         playing_detail: with "buffers", also send each mesh decimated to about :data:`PLAYING_TRIANGLES` a
             robot, which the page draws while the animation plays (the full buffers when paused or seeking), so
             that software rendering plays more frames a second.
+        paths: method -> case label -> points (T, P, 3) in world axes, row k beside ``xs[k]`` (e.g. the base and
+            the contact frames): each point's whole path drawn as a line in the case's colour beside its robot,
+            a cross at each point of every row in ``touchdowns`` (e.g. the problem's reset steps), sizes relative
+            to the robot's height (:mod:`rh_ddp.viz.paths`). :func:`animate_results` traces the base and the feet.
         vis: draw into this visualizer (e.g. one connected to your own server); by default a new
             :func:`offline_visualizer`, ready for :func:`write_html` and :func:`start_live_viewer`.
 
     Returns the visualizer, with the animation set to play on load and loop.
     """
-    if layout not in ("grid", "overlay"):
-        raise ShapeError(f"layout must be 'grid' or 'overlay', got {layout!r}.")
+    layout = current_layout() if layout is None else checked_layout(layout)
     robot = as_robot(robot)
     if robot.visual_model.ngeoms == 0:
         raise ModelLoadError(f"the robot model {robot.model.name!r} has no visual geometry to draw.")
@@ -147,6 +155,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                 raise ShapeError(f"the trajectory of {method!r}, case {label!r} has no finite state to draw.")
             configurations[method][label] = xs[:, :nq]
     arrows = checked_arrows(forces, configurations, weight)
+    traced = checked_paths(paths, configurations)
     if meshes not in ("buffers", "files"):
         raise ShapeError(f"meshes must be 'buffers' or 'files', got {meshes!r}.")
 
@@ -168,12 +177,13 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     # its case in every method, row r the z-range of its method in every case (and its ground).
     bounds = {(method, label): geometry_bounds(robot, q[_rows_within(rows, len(q))])
               for method, cases in configurations.items() for label, q in cases.items()}
+    # the robot's height: of the box around the geometry of its first drawn pose, each part padded by its bounding
+    # sphere (geometry_bounds); arrows, paths and marks are sized by it
+    first_method, first_label = next(iter(arrows or traced or bounds))
+    lo, hi = geometry_bounds(robot, configurations[first_method][first_label][:1])
+    height = float(hi[2] - lo[2])
     if arrows:
-        # newtons to metres: the weight is WEIGHT_LENGTH of the robot's height (the height of the box around the
-        # geometry of its first drawn pose, each part padded by its bounding sphere: geometry_bounds)
-        first_method, first_label = next(iter(arrows))
-        lo, hi = geometry_bounds(robot, configurations[first_method][first_label][:1])
-        height = float(hi[2] - lo[2])
+        # newtons to metres: the weight is WEIGHT_LENGTH of the robot's height
         force_scale = WEIGHT_LENGTH * height / weight
         notes = list(notes) + [f"arrows: contact forces; the robot's weight m g = {weight:.3g} N is drawn "
                                f"{WEIGHT_LENGTH * height:.3g} m long ({WEIGHT_LENGTH:g} of the robot's drawn height)"]
@@ -184,7 +194,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             if len(ends):
                 lo, hi = bounds[key]
                 bounds[key] = (np.minimum(lo, ends.min(axis=0)), np.maximum(hi, ends.max(axis=0)))
-    column_gap, row_gap = _gaps(bounds, column_gap, row_gap)
+    column_gap, row_gap = _gaps(bounds, column_gap, row_gap, 0.2 if layout == "overlay" else 0.35)
     column_shift, column_span, left = {}, {}, 0.0
     for label in labels:
         in_column = [b for (m, c), b in bounds.items() if c == label or layout == "overlay"]
@@ -234,6 +244,8 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
             viz.viewer = KeyframeWriter(animation, vis.path, end_frame)
             viz.display(q[-1])
             viz.viewer = vis
+            if (method, label) in traced:
+                draw_paths(vis[node_name], traced[method, label], touchdowns, colors[label], height)
             if (method, label) in arrows:
                 draw_arrows(vis[node_name]["forces"], animation, *arrows[method, label], rows, end_frame,
                              force_scale, 0.015 * height)
@@ -258,10 +270,11 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
     header_z = grid_top + 0.5 * text_height
     header_top = header_z
     scene_right = grid_right + ground_margin[0]
-    legend_bottom = grid_bottom
+    panel_bottom = grid_bottom
     if layout == "overlay":
-        scene_right, legend_bottom = _legend(root["headers"], labels, colors, scene_right + 0.5 * text_height, grid_top,
-                              0.8 * text_height, depth_lo - 0.05)
+        scene_right, panel_bottom = _side_panel(root, labels, colors, title, notes, scene_right + 0.5 * text_height,
+                                                grid_top, PANEL_TEXT * text_height, depth_lo - 0.05)
+        header_top, title, notes = grid_top, None, ()
     for column_index, label in enumerate(labels if layout == "grid" else ()):
         image = swatch_label_image(label, colors[label])
         span = column_span[label]
@@ -279,7 +292,7 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                                                   header_top + 0.4 * height + height / 2])
         header_top += 1.4 * height
 
-    scene_bottom = min(grid_bottom, legend_bottom)
+    scene_bottom = min(grid_bottom, panel_bottom)
     if notes:
         # One line each, centred under the grid, as tall as the headers at most and no wider than the scene.
         images = [text_image(line, bold=False) for line in notes]
@@ -313,25 +326,48 @@ PLAYING_TRIANGLES = 3_000
 OVERLAY_OPACITY = 0.45
 
 
-def _legend(node, labels, colors, left: float, top: float, height: float, depth: float) -> float:
-    """One swatch-and-label line per case under ``node``, left-aligned at x = ``left``, from z = ``top`` down;
-    returns the x of the widest line's right end and the z of the last line's bottom."""
-    right = left
-    for index, label in enumerate(labels):
-        image = swatch_label_image(label, colors[label])
-        width = height * image.size[0] / image.size[1]
-        billboard(node[f"{index}_{_slug(label)}"], image, height,
-                  [left + width / 2, depth, top - (index + 0.5) * 1.2 * height])
-        right = max(right, left + width)
-    return right, top - len(labels) * 1.2 * height
+#: The overlay's side panel: the height of its lines as a fraction of the grid's text height, and the characters
+#: a line of its title or notes holds before it is wrapped (so that the panel stays narrower than the robots' rows).
+PANEL_TEXT = 0.7
+PANEL_LINE_CHARACTERS = 34
 
 
-def _gaps(bounds, column_gap: float | None, row_gap: float | None) -> tuple[float, float]:
-    """The gaps between columns and rows: as given, or a fifth of the widest robot box and a third of the tallest
-    (``bounds``: (method, label) -> (lo, hi) of its geometry over its motion)."""
+def _side_panel(root, labels, colors, title, notes, left: float, top: float, height: float,
+                depth: float) -> tuple[float, float]:
+    """The overlay's column right of the rows, left-aligned at x = ``left`` from z = ``top`` down: the title
+    (``root["title"]``), one swatch-and-label line per case (``root["headers"]``), then the notes
+    (``root["notes"]``), long lines wrapped; returns the x of the widest line's right end and the z of the last
+    line's bottom."""
+    import textwrap
+
+    def wrapped(text: str) -> list[str]:
+        return textwrap.wrap(text, PANEL_LINE_CHARACTERS, break_long_words=False) or [text]
+
+    blocks = [  # (node, image, relative height) per line; a larger gap between blocks than between lines
+        [(root["title"][str(i)], text_image(line, bold=False), 1.0) for i, line in enumerate(wrapped(title or ""))
+         if title],
+        [(root["headers"][f"{index}_{_slug(label)}"], swatch_label_image(label, colors[label]), 1.0)
+         for index, label in enumerate(labels)],
+        [(root["notes"][f"{index}_{part}_{_slug(text)}"], text_image(text, bold=False), 0.85)
+         for index, line in enumerate(notes) for part, text in enumerate(wrapped(line))],
+    ]
+    right, z, first = left, top, True
+    for block in filter(None, blocks):
+        for index, (node, image, scale) in enumerate(block):
+            line_height = scale * height
+            z -= (0.0 if first else 0.2 * height if index else 0.7 * height) + line_height
+            width = line_height * image.size[0] / image.size[1]
+            billboard(node, image, line_height, [left + width / 2, depth, z + line_height / 2])
+            right, first = max(right, left + width), False
+    return right, z
+
+
+def _gaps(bounds, column_gap: float | None, row_gap: float | None, row_fraction: float) -> tuple[float, float]:
+    """The gaps between columns and rows: as given, or a fifth of the widest robot box and ``row_fraction`` of the
+    tallest (``bounds``: (method, label) -> (lo, hi) of its geometry over its motion)."""
     extent = np.max([hi - lo for lo, hi in bounds.values()], axis=0)
     return (0.2 * float(extent[0]) if column_gap is None else float(column_gap),
-            0.35 * float(extent[2]) if row_gap is None else float(row_gap))
+            row_fraction * float(extent[2]) if row_gap is None else float(row_gap))
 
 
 def _rows_within(rows: list[int], length: int) -> list[int]:
@@ -378,7 +414,7 @@ def _drawn_trajectories(problem, evaluations, robot: RobotVisual) -> dict[str, d
 
 
 def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, dt: float | None = None,
-                    contact_forces=None, **options) -> meshcat.Visualizer:
+                    contact_forces=None, paths: bool = True, **options) -> meshcat.Visualizer:
     """Animate solved policies, e.g. ``{"hs-ddp": result_hs, "rh-ddp": result_rh}``, in closed loop under d = 0
     and every vertex of ``problem``'s disturbance set (or the rows of ``ds``), one lane per method.
 
@@ -393,6 +429,10 @@ def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, d
     whose position comes from the rollout's state (Pinocchio's ``framesForwardKinematics`` on the stance modes'
     model, before the relabelling, so the arrow stays at the physical foot). The force of control node k is drawn
     at state k, and the final state holds the last node's.
+
+    ``paths``: draw each rollout's base (root joint) and contact-frame paths beside its robot, a cross at each at
+    every touchdown (the states x_m before each reset), as the figure beside every plan does
+    (:func:`rollout_paths`); a problem without contact frames has none.
     """
     from ..contact_forces import frame_positions_along, robot_weight
     from .disturbance_text import describe_disturbances
@@ -419,4 +459,22 @@ def animate_results(problem, results: Mapping[str, object], robot, *, ds=None, d
             held = np.concatenate([forces, forces[:, -1:]], axis=1)  # state n holds node n-1's force
             arrows[method] = {case_label(d): (p, f) for d, p, f in zip(ev.ds, positions, held)}
         options.setdefault("weight", robot_weight(problem))
+    if paths:
+        options.setdefault("paths", rollout_paths(problem, evaluations))
+        options.setdefault("touchdowns", tuple(problem.reset_steps))
     return animate_cases(robot, trajectories, float(dt), forces=arrows, **options)
+
+
+def rollout_paths(problem, evaluations) -> dict[str, dict[str, np.ndarray]] | None:
+    """{method: {case label: (n+1, 1 + frames, 3)}}: the world positions of the base (the root joint's frame) and
+    of every contact frame along each rollout of ``evaluations`` ({method: Evaluation}), from the problem's model
+    before the relabelling (the physical feet, as the drawn robot's); None without contact frames."""
+    from ..contact_forces import contact_frames, frame_positions_along
+    from .gait_overlay import problem_model, root_frame
+
+    frames = contact_frames(problem)
+    if not frames:
+        return None
+    traced = [root_frame(problem_model(problem))] + list(frames)
+    return {method: {case_label(d): points for d, points in zip(ev.ds, frame_positions_along(problem, ev.xs, traced))}
+            for method, ev in evaluations.items()}
