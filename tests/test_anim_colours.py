@@ -32,7 +32,8 @@ def pictures(chromium, tmp_path_factory):
     robot = example_robot_data.load("a1")
     xs = np.tile(np.asarray(robot.q0), (3, 1))
     directory = tmp_path_factory.mktemp("colours")
-    vis = mc.animate_cases(robot, {"m": {label: xs for label in CASES}}, 0.01, case_colors=CASES, title=None)
+    vis = mc.animate_cases(robot, {"m": {label: xs for label in CASES}}, 0.01, case_colors=CASES, title=None,
+                           layout="grid")
     vis["rh_ddp/headers"].set_property("visible", False)
     drawn = mc.write_html(directory / "drawn.html", vis)
     for kind, path, _ in list(vis.window.commands):

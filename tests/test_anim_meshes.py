@@ -71,7 +71,7 @@ def chromium() -> str:
 @pytest.mark.slow
 def test_anymal_is_drawn_with_its_base(chromium, anymal, tmp_path):
     xs = np.tile(np.asarray(anymal.model.referenceConfigurations["standing"]), (3, 1))
-    vis = mc.animate_cases(anymal, {"m": {"a": xs, "b": xs}}, 0.01, title=None)
+    vis = mc.animate_cases(anymal, {"m": {"a": xs, "b": xs}}, 0.01, title=None, layout="grid")
     vis["rh_ddp/headers"].set_property("visible", False)
     drawn = screenshot(chromium, mc.write_html(tmp_path / "drawn.html", vis), window=WINDOW)
     for kind, path, _ in list(vis.window.commands):

@@ -39,7 +39,7 @@ def page(tmp_path_factory):
     results = {"hs-ddp": solve(walker.make_walker_problem(x0=step.x0, horizon=HORIZON, robust=False),
                                options=options),
                "rh-ddp": solve(problem, options=options)}
-    vis = mc.animate_results(problem, results, walker.visual())
+    vis = mc.animate_results(problem, results, walker.visual(), layout="grid")  # the grid's labels and headers
     return mc.write_html(tmp_path_factory.mktemp("readable") / "walker.html", vis), problem
 
 
@@ -116,7 +116,7 @@ def test_ground_strips_are_inside_the_window_when_the_headers_are_narrow(chromiu
     scene's right edge."""
     robot = walker.visual()
     xs = np.tile([0.0, 1.0, 0.2, 0.4], (5, 1))
-    vis = mc.animate_cases(robot, {"m": {"a": xs, "b": xs + [0.3, 0, 0, 0]}}, 0.01, title=None)
+    vis = mc.animate_cases(robot, {"m": {"a": xs, "b": xs + [0.3, 0, 0, 0]}}, 0.01, title=None, layout="grid")
     html = mc.write_html(tmp_path / "narrow.html", vis)
     found = asyncio.run(layout(chromium, html.resolve().as_uri(), (1280, 800)))
     (ground,) = [b for b in found["billboards"] if b["path"].endswith("/ground")]

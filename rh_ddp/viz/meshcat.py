@@ -329,7 +329,7 @@ OVERLAY_OPACITY = 0.45
 #: The overlay's side panel: the height of its lines as a fraction of the grid's text height, and the characters
 #: a line of its title or notes holds before it is wrapped (so that the panel stays narrower than the robots' rows).
 PANEL_TEXT = 0.7
-PANEL_LINE_CHARACTERS = 34
+PANEL_LINE_CHARACTERS = 44
 
 
 def _side_panel(root, labels, colors, title, notes, left: float, top: float, height: float,
@@ -348,8 +348,8 @@ def _side_panel(root, labels, colors, title, notes, left: float, top: float, hei
          if title],
         [(root["headers"][f"{index}_{_slug(label)}"], swatch_label_image(label, colors[label]), 1.0)
          for index, label in enumerate(labels)],
-        [(root["notes"][f"{index}_{part}_{_slug(text)}"], text_image(text, bold=False), 0.85)
-         for index, line in enumerate(notes) for part, text in enumerate(wrapped(line))],
+        [(root["notes"][f"{index}_{_slug(text)}"], text_image(text, bold=False), 0.85)
+         for index, text in enumerate(part for line in notes for part in wrapped(line))],
     ]
     right, z, first = left, top, True
     for block in filter(None, blocks):
