@@ -7,10 +7,17 @@ exported with :func:`rh_ddp.viz.meshcat.write_html`, then opened in headless Chr
 loaded (the animation set) and until the first frame after that is drawn, and the triangles drawn and one frame's
 time while the animation plays (the lighter level of detail, ``animate_cases(playing_detail=True)``) and paused.
 
-    python -m benchmarks.animation_pages [robot ...] [--meshes buffers|files] [--triangles N]
+    python -m benchmarks.animation_pages [robot ...] [--meshes buffers|files] [--triangles N] [--layout L]
+    python -m benchmarks.animation_pages --zoo [CONFIG.toml ...] [--layout L]
 
 ``--triangles N``: decimate each robot to about N triangles instead of
 :data:`rh_ddp.viz.mesh_buffers.ROBOT_TRIANGLES` (what a lighter level of detail would save per frame).
+
+``--zoo``: the page ``rh-ddp plan CONFIG --html`` writes for each config (every one of examples/zoo/ by default),
+built as the plan builds it (:func:`rh_ddp.viz.meshcat.animate_results`: the robot's name, the config's ground
+height, the base and feet paths, what d does), but from the config's warm start (both methods' closed loops from a
+solve of no iteration), not from a solve of minutes: the same robots, meshes, cases and number of keyframes. The
+machine's cores, its load average and Chromium's version are printed with the table.
 
 Needs Chromium (Debian's ``chromium``) and the ``viz`` extra. Wall-clock times depend on the machine and its load.
 """
@@ -39,7 +46,8 @@ _TRIANGLES = """(function () { var n = 0; viewer.scene.traverse(function (o) {
 }); return n; })()"""
 
 
-def export(robot_name: str, directory: Path, meshes: str, triangles: int | None = None) -> Path:
+def export(robot_name: str, directory: Path, meshes: str, triangles: int | None = None,
+           layout: str | None = None) -> Path:
     import functools
 
     import example_robot_data
@@ -53,8 +61,36 @@ def export(robot_name: str, directory: Path, meshes: str, triangles: int | None 
     robot = example_robot_data.load(robot_name)
     xs = np.tile(np.asarray(robot.q0, dtype=float), (ROWS, 1))
     cases = {f"case {i}": xs for i in range(5)}
-    vis = mc.animate_cases(robot, {"hs-ddp": cases, "rh-ddp": cases}, DT, title=robot_name, meshes=meshes)
+    vis = mc.animate_cases(robot, {"hs-ddp": cases, "rh-ddp": cases}, DT, title=robot_name, meshes=meshes,
+                           layout=layout)
     return mc.write_html(directory / f"{robot_name}.html", vis)
+
+
+def export_config(config_path: Path, directory: Path, layout: str | None = None) -> tuple[Path, int]:
+    """(the page, the robots it draws) of ``rh-ddp plan config_path --html``, from the config's warm start."""
+    from rh_ddp import SolverOptions, solve
+    from rh_ddp.config import load_config
+    from rh_ddp.viz import meshcat as mc
+
+    config = load_config(config_path)
+    start = solve(config.nominal_problem, warm_start=config.warm_start(config.problem),
+                  options=SolverOptions(max_iter=0))
+    robot = config.visual()
+    name = mc.robot_name(config.robot_label, robot)
+    vis = mc.animate_results(config.problem, {"hs-ddp": start, "rh-ddp": start}, robot, dt=config.dt,
+                             ground_height=config.ground_height,
+                             title=f"{name}: closed loop under each impact disturbance d", layout=layout)
+    return mc.write_html(directory / f"{config_path.stem}.html", vis, title=f"rh-ddp plan: {name}"), page_robots(vis)
+
+
+def machine() -> str:
+    """The cores, the load average and Chromium's version: what the times depend on."""
+    import os
+    import subprocess
+
+    version = subprocess.run(["chromium", "--version"], capture_output=True, text=True).stdout.strip()
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return f"{os.cpu_count()} cores, load average {load} (1, 5, 15 min); {version}; software rendering (SwiftShader)"
 
 
 async def draw_times(chromium: str, page: Path) -> tuple[float, float, float, float, int, int]:
@@ -87,20 +123,55 @@ def main(argv=None) -> None:
     parser.add_argument("--meshes", choices=("buffers", "files"), default="buffers")
     parser.add_argument("--triangles", type=int, default=None, metavar="N",
                         help="triangles a robot (default: rh_ddp.viz.mesh_buffers.ROBOT_TRIANGLES)")
+    parser.add_argument("--zoo", action="store_true",
+                        help="the plans' pages of zoo configs (the positional arguments: configs, default "
+                             "examples/zoo/*.toml) from their warm starts")
+    parser.add_argument("--layout", choices=("overlay", "grid"), default=None,
+                        help="the page's layout (default: rh_ddp.viz.layout.DEFAULT_LAYOUT)")
     args = parser.parse_args(argv)
     chromium = shutil.which("chromium")
     if chromium is None:
         sys.exit("benchmarks.animation_pages: Chromium is not installed")
+    if args.zoo:
+        return zoo_pages(chromium, args.robots or sorted(ZOO.glob("*.toml")), args.layout)
     print(f"{'robot':<12}{'page [MB]':>10}{'export [s]':>11}{'loaded [s]':>11}{'drawn [s]':>10}{'playing':>10}"
           f"{'[ms]':>7}{'paused':>10}{'[ms]':>7}   (triangles and ms per frame)")
     with tempfile.TemporaryDirectory() as directory:
         for name in args.robots:
             start = time.monotonic()
-            page = export(name, Path(directory), args.meshes, args.triangles)
+            page = export(name, Path(directory), args.meshes, args.triangles, args.layout)
             exported = time.monotonic() - start
             loaded, drawn, playing, paused, playing_triangles, paused_triangles = asyncio.run(draw_times(chromium, page))
             print(f"{name:<12}{page.stat().st_size / 1e6:>10.2f}{exported:>11.1f}{loaded:>11.1f}{drawn:>10.1f}"
                   f"{playing_triangles:>10d}{playing:>7.0f}{paused_triangles:>10d}{paused:>7.0f}", flush=True)
+
+
+
+ZOO = Path(__file__).resolve().parent.parent / "examples" / "zoo"
+
+
+def zoo_pages(chromium: str, configs, layout: str | None) -> None:
+    print(machine())
+    print(f"{'config':<22}{'robots':>7}{'page [MB]':>10}{'export [s]':>11}{'loaded [s]':>11}{'drawn [s]':>10}"
+          f"{'playing':>10}{'[ms]':>7}{'paused':>10}{'[ms]':>7}", flush=True)
+    with tempfile.TemporaryDirectory() as directory:
+        for config in map(Path, configs):
+            start = time.monotonic()
+            page, robots = export_config(config, Path(directory), layout)
+            exported = time.monotonic() - start
+            loaded, drawn, playing, paused, playing_triangles, paused_triangles = asyncio.run(draw_times(chromium, page))
+            print(f"{config.stem:<22}{robots:>7d}{page.stat().st_size / 1e6:>10.2f}{exported:>11.1f}{loaded:>11.1f}"
+                  f"{drawn:>10.1f}{playing_triangles:>10d}{playing:>7.0f}{paused_triangles:>10d}{paused:>7.0f}",
+                  flush=True)
+    print(machine())
+
+
+def page_robots(vis) -> int:
+    """The robots a page draws: its nodes rows/<lane>/<case> that hold visuals."""
+    import re
+
+    found = (re.match(r".*/rh_ddp/rows/[^/]+/[^/]+/visuals/", path) for _, path, _ in vis.window.commands)
+    return len({match.group(0) for match in found if match})
 
 
 if __name__ == "__main__":

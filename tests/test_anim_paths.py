@@ -49,11 +49,11 @@ def set_objects(vis, suffix: str) -> dict[str, dict]:
             if kind == "set_object" and path.endswith(suffix)}
 
 
-def mesh_arrays(command: dict) -> tuple[np.ndarray, np.ndarray]:
+def triangles(command: dict) -> np.ndarray:
+    """The (triangles, 3, 3) corners a path mesh sends (three vertices a triangle, no index)."""
     data = command["object"]["geometries"][0]["data"]
-    position, index = data["attributes"]["position"], data["index"]
-    vertices = np.frombuffer(position["array"].data, dtype=np.float32).reshape(-1, 3)
-    return vertices, np.frombuffer(index["array"].data, dtype=np.uint32).reshape(-1, 3)
+    assert "index" not in data
+    return np.frombuffer(data["attributes"]["position"]["array"].data, dtype=np.float32).reshape(-1, 3, 3)
 
 
 @pytest.mark.slow
@@ -96,6 +96,10 @@ lower_bound = false
     problem = config.problem
     robot = example_robot_data.load("solo12")
     vis = mc.animate_results(problem, results, robot, dt=config.dt, meshes="files")
+    from rh_ddp.viz.robot_visual import as_robot, geometry_bounds
+
+    lo, hi = geometry_bounds(as_robot(robot), problem.x0[None, :robot.model.nq])
+    height = float(hi[2] - lo[2])  # what the page sizes its paths by: the first robot's first pose (x0)
     ribbons, crosses = set_objects(vis, "/paths"), set_objects(vis, "/touchdowns")
     ds = animated_disturbances(problem)
     assert len(ribbons) == len(crosses) == 2 * len(ds)  # every method, every case
@@ -106,14 +110,16 @@ lower_bound = false
         for d, xs in zip(evaluation.ds, evaluation.xs):
             points = frame_positions_along(problem, xs, traced)  # (n+1, 5, 3)
             (path,) = [p for p in ribbons if f"_{mc._slug(method)}/" in p and f"_{mc._slug(mc.case_label(d))}/" in p]
-            vertices, _ = mesh_arrays(ribbons[path])
-            # one ribbon per traced point after the other, each its two edges point by point: their middle, the path
-            centre = vertices.reshape(len(traced), 2, len(xs), 3).mean(axis=1)
-            np.testing.assert_allclose(centre, points.transpose(1, 0, 2), atol=1e-5)
-            marks, _ = mesh_arrays(crosses[path[: -len("/paths")] + "/touchdowns"])
-            # one cross (two bars, four vertices each) per traced point at the touchdown, centred on it
+            # one ribbon per traced point after the other, along that point's path (test above: the ribbon)
+            sent = triangles(ribbons[path])
+            wanted = [vp._ribbon(points[:, j], vp.PATH_WIDTH * height) for j in range(len(traced))]
+            np.testing.assert_allclose(sent, np.concatenate([v[f] for v, f in wanted]), atol=1e-5)
+            # every segment of every path is drawn (the rollouts are finite): two triangles each
+            assert len(sent) == 2 * len(traced) * (len(xs) - 1)
+            # one cross (two bars of two triangles) per traced point at the touchdown, centred on it
+            marks = triangles(crosses[path[: -len("/paths")] + "/touchdowns"])
             (m,) = problem.reset_steps
-            np.testing.assert_allclose(marks.reshape(len(traced), 8, 3).mean(axis=1), points[m], atol=1e-5)
+            np.testing.assert_allclose(marks.reshape(len(traced), 12, 3).mean(axis=1), points[m], atol=1e-5)
 
 
 @pytest.fixture(scope="module")

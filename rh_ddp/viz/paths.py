@@ -22,6 +22,21 @@ PATH_WIDTH = 0.012
 MARK_SIZE = 0.12
 
 
+class _Triangles(mg.Geometry):
+    """A three.js BufferGeometry of separate triangles (three vertices each, no index): the index of every case's
+    ribbons would be the same bytes, which the page would then store once and inflate asynchronously, and a page
+    opened paused (``#t=``) after an asynchronous start is never captured by headless Chromium's
+    ``--virtual-time-budget`` screenshots; each case's positions are its own."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        super().__init__()
+        self.positions = np.asarray(vertices, dtype=np.float32)[np.asarray(faces, dtype=np.int64)].reshape(-1, 3)
+
+    def lower(self, object_data):
+        return {"uuid": self.uuid, "type": "BufferGeometry",
+                "data": {"attributes": {"position": mg.pack_numpy_array(self.positions.T)}}}
+
+
 class _OnTop(mg.Mesh):
     """A mesh drawn after every other (three.js's renderOrder 1, in the transparent pass) and without the depth
     test: a path inside or behind the robots (the base's runs through the body, and five semi-transparent robots
@@ -96,10 +111,10 @@ def draw_paths(node: meshcat.Visualizer, points: np.ndarray, marks_at, colour, r
     ribbons = [_ribbon(points[:, j], width) for j in range(points.shape[1])]
     if any(len(f) for _, f in ribbons):
         vertices, faces = _merged(ribbons)
-        node["paths"].set_object(_OnTop(mg.TriangularMeshGeometry(vertices, faces), material))
+        node["paths"].set_object(_OnTop(_Triangles(vertices, faces), material))
     crosses = [_cross(points[row, j], MARK_SIZE * robot_height, 1.5 * width)
                for row in marks_at if 0 <= row < len(points)
                for j in range(points.shape[1]) if np.all(np.isfinite(points[row, j]))]
     if crosses:
         vertices, faces = _merged(crosses)
-        node["touchdowns"].set_object(_OnTop(mg.TriangularMeshGeometry(vertices, faces), material))
+        node["touchdowns"].set_object(_OnTop(_Triangles(vertices, faces), material))
