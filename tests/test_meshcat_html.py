@@ -60,7 +60,7 @@ def exported(solved, tmp_path_factory):
     """The animation, the same scene with every robot hidden, and an empty scene, each as an HTML file."""
     problem, results = solved
     directory = tmp_path_factory.mktemp("html")
-    vis = mc.animate_results(problem, results, walker.visual())
+    vis = mc.animate_results(problem, results, walker.visual(), layout="grid")  # each case's robot apart
     animation = mc.write_html(directory / "animation.html", vis)
     for kind, path, _ in list(vis.window.commands):
         if kind == "set_object" and "/visuals/" in path:
