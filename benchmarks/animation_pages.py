@@ -119,7 +119,7 @@ def main(argv=None) -> None:
     import shutil
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("robots", nargs="*", default=list(ROBOTS))
+    parser.add_argument("robots", nargs="*", help=f"robots (default: {' '.join(ROBOTS)}); with --zoo, configs")
     parser.add_argument("--meshes", choices=("buffers", "files"), default="buffers")
     parser.add_argument("--triangles", type=int, default=None, metavar="N",
                         help="triangles a robot (default: rh_ddp.viz.mesh_buffers.ROBOT_TRIANGLES)")
@@ -137,7 +137,7 @@ def main(argv=None) -> None:
     print(f"{'robot':<12}{'page [MB]':>10}{'export [s]':>11}{'loaded [s]':>11}{'drawn [s]':>10}{'playing':>10}"
           f"{'[ms]':>7}{'paused':>10}{'[ms]':>7}   (triangles and ms per frame)")
     with tempfile.TemporaryDirectory() as directory:
-        for name in args.robots:
+        for name in args.robots or ROBOTS:
             start = time.monotonic()
             page = export(name, Path(directory), args.meshes, args.triangles, args.layout)
             exported = time.monotonic() - start

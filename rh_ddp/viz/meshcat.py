@@ -1,8 +1,10 @@
 """Meshcat animations of solved legged problems: closed-loop gaits under every disturbance vertex, side by side.
 
 What it draws: for each method (e.g. HS-DDP and RH-DDP) a lane on its own ground tile, labelled with the method's
-name; in each lane one robot per case (every disturbance vertex and the nominal d = 0), overlaid, each case in its
-own colour; below the lanes a colour legend saying which case is which colour. Playback is at real time (keyframe
+name; in each lane one robot per case (every disturbance vertex and the nominal d = 0), each case in its own colour,
+drawn over one another semi-transparent beside a colour legend (the "overlay" layout, the default) or side by side
+under column headers ("grid"; :mod:`rh_ddp.viz.layout`), with each rollout's base and feet paths and touchdowns
+(:mod:`rh_ddp.viz.paths`). Playback is at real time (keyframe
 k at time k·Δt), loops, and holds the final pose for a moment before each repeat. The camera looks at the scene
 from the side (−y, slightly above), framed on the robots (:mod:`rh_ddp.viz.camera`).
 
@@ -84,9 +86,10 @@ def animate_cases(robot, trajectories: Mapping[str, Mapping[str, np.ndarray]], d
                   vis: meshcat.Visualizer | None = None) -> meshcat.Visualizer:
     """Animate ``trajectories[method][case] = xs`` (T, nx) of ``robot``, one robot per (method, case).
 
-    The robots stand in a grid seen from the side: one row per method (top to bottom in the order given), on its
-    own ground strip, with the method's name at its left; one column per case, headed by the case's label and
-    the colour its robots are drawn in. Columns are as wide as the robots' motion needs, so no robot hides another.
+    The robots are seen from the side: one row per method (top to bottom in the order given), on its own ground
+    strip, with the method's name at its left. In the "overlay" layout (the default) every case of a row stands at
+    one place, semi-transparent, the legend right of the rows; in the "grid" one column per case, headed by the
+    case's label and the colour its robots are drawn in, as wide as the robots' motion needs.
 
     Parameters:
         robot: a URDF path, a :class:`RobotVisual`, or an object with Pinocchio ``model`` and ``visual_model``
