@@ -38,12 +38,16 @@ def _png(image) -> bytes:
     return buffer.getvalue()
 
 
-def text_image(text: str, bold: bool = True):
-    """A tight, transparent PNG of one line of dark text."""
+def text_image(text: str, bold: bool = True, line_height: bool = False):
+    """A tight, transparent PNG of one line of dark text. ``line_height``: as tall as any line of the font (its
+    ascenders and descenders), not only as this text's letters, so that the lines of a wrapped text drawn at one
+    height show their letters at one size."""
     from PIL import Image, ImageDraw
 
     font = _font(_TEXT_PIXELS, bold)
     left, top, right, bottom = font.getbbox(text)
+    if line_height:
+        _, top, _, bottom = font.getbbox("Ag|_(" + text)
     pad = _TEXT_PIXELS // 8
     image = Image.new("RGBA", (right - left + 2 * pad, bottom - top + 2 * pad), (255, 255, 255, 0))
     ImageDraw.Draw(image).text((pad - left, pad - top), text, font=font, fill=(20, 20, 20, 255))

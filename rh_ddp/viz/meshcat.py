@@ -331,7 +331,7 @@ OVERLAY_OPACITY = 0.45
 
 #: The overlay's side panel: the height of its lines as a fraction of the grid's text height, and the characters
 #: a line of its title or notes holds before it is wrapped (so that the panel stays narrower than the robots' rows).
-PANEL_TEXT = 0.7
+PANEL_TEXT = 0.6
 PANEL_LINE_CHARACTERS = 44
 
 
@@ -347,11 +347,11 @@ def _side_panel(root, labels, colors, title, notes, left: float, top: float, hei
         return textwrap.wrap(text, PANEL_LINE_CHARACTERS, break_long_words=False) or [text]
 
     blocks = [  # (node, image, relative height) per line; a larger gap between blocks than between lines
-        [(root["title"][str(i)], text_image(line, bold=False), 1.0) for i, line in enumerate(wrapped(title or ""))
+        [(root["title"][str(i)], text_image(line, bold=False, line_height=True), 1.0) for i, line in enumerate(wrapped(title or ""))
          if title],
         [(root["headers"][f"{index}_{_slug(label)}"], swatch_label_image(label, colors[label]), 1.0)
          for index, label in enumerate(labels)],
-        [(root["notes"][f"{index}_{_slug(text)}"], text_image(text, bold=False), 0.85)
+        [(root["notes"][f"{index}_{_slug(text)}"], text_image(text, bold=False, line_height=True), 0.85)
          for index, text in enumerate(part for line in notes for part in wrapped(line))],
     ]
     right, z, first = left, top, True
