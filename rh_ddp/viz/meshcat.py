@@ -40,8 +40,8 @@ from .billboards import billboard, swatch_label_image, text_image
 from .camera import FRAME_MARGINS, camera_distance, frame_camera, light_background
 from .cases import (CASE_COLORS, METHOD_DISPLAY_NAMES, NOMINAL_COLOR, NOMINAL_LABEL, case_label, display_name,
                     hex_color, label_colors)
-from .layout import DEFAULT_LAYOUT, LAYOUTS, checked_layout, current_layout, page_layout
 from .force_arrows import ARROW_COLOR, WEIGHT_LENGTH, checked_arrows, draw_arrows
+from .layout import DEFAULT_LAYOUT, LAYOUTS, checked_layout, current_layout, page_layout
 from .html_page import scene_html, shared_payload_commands, write_html
 from .live_viewer import LOOPBACK, LiveViewer, serve, start_live_viewer
 from .mesh_buffers import robot_buffers
@@ -51,10 +51,10 @@ from .robot_visual import (KeyframeWriter, LaneVisualizer, RobotVisual, as_robot
 from .scene import SceneRecorder, offline_visualizer
 
 #: The names importable from here, as before the split (the animation's own and its parts').
-__all__ = ["ARROW_COLOR", "CASE_COLORS", "LOOPBACK", "METHOD_DISPLAY_NAMES", "NOMINAL_COLOR", "NOMINAL_LABEL",
+__all__ = ["ARROW_COLOR", "CASE_COLORS", "DEFAULT_LAYOUT", "LAYOUTS", "LOOPBACK", "METHOD_DISPLAY_NAMES", "NOMINAL_COLOR", "NOMINAL_LABEL",
            "OVERLAY_OPACITY", "PLAYING_TRIANGLES", "WEIGHT_LENGTH", "LiveViewer", "RobotVisual", "SceneRecorder", "animate_cases", "animate_results",
            "camera_distance", "case_label", "decompose_transform", "display_trajectories", "offline_visualizer",
-           "robot_name", "scene_html", "serve", "shared_payload_commands", "start_live_viewer", "write_html"]
+           "page_layout", "robot_name", "rollout_paths", "scene_html", "serve", "shared_payload_commands", "start_live_viewer", "write_html"]
 
 _ROOT = "rh_ddp"                 # every node this module draws lives under /meshcat/rh_ddp
 _GROUND_COLOR = (0.80, 0.80, 0.78)
