@@ -86,7 +86,9 @@ from rh_ddp.errors import ProblemDefinitionError
 from rh_ddp.legged import (BAUMGARTE_OMEGA, PLANAR_XZ, ContactDynamics, ContactHeightConstraint, ImpactReset,
                            ManifoldRunningCost, ManifoldTerminalCost, MultibodyState, RobotModel,
                            VelocityDisturbance, fall_rule, legged_problem, linear_relabelling, load_robot)
-from rh_ddp.problem import DisturbanceSet, HybridProblem, ResetEvent, StepConstraint, as_finite_array
+from rh_ddp.problem import (DisturbanceSet, HybridProblem, ResetEvent, StateConstraint, StepConstraint,
+                            as_finite_array)
+from rh_ddp.rollout import Policy
 
 # Paper section 5.2.
 DT = 0.003
@@ -443,18 +445,65 @@ def visual():
 #: scenario, each next one a natural step later (the simulated step's length, from just after a heel strike to
 #: touchdown), and SWING_POST_IMPACT_STEPS after the last one.
 STEPS_DEFAULT = 2
+#: The warm start's step-by-step solves (:func:`walker_steps_warm_start`): the weight of the periodic step's
+#: pre-impact velocity (each step is to meet its touchdown moving as the first step does) and each solve's
+#: iteration cap.
+PERIODIC_VELOCITY_WEIGHT = 10.0
+WARM_START_MAX_ITER = 100
+
+
+class TouchdownConstraint(StateConstraint):
+    """g(x) = [z of the swing foot; x of the swing foot − x of the stance foot − step_length] (m): the swing foot
+    on the ground a step length ahead of the stance foot, so that a heel strike is a step of that length (the
+    swing foot's height alone is also met with both legs together, a shuffle in place). Its Jacobian is in
+    tangent coordinates (2, ndx), the velocity columns zero."""
+
+    ng = 2
+
+    def __init__(self, step_length: float):
+        self.step_length = float(step_length)
+        self.model = robot().model
+        self.data = self.model.createData()
+        self.feet = [self.model.getFrameId(f) for f in (STANCE_FOOT, SWING_FOOT)]
+
+    def value(self, x):
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(x, dtype=float)[:NQ])
+        stance, swing = (self.data.oMf[f].translation for f in self.feet)
+        return np.array([swing[2], swing[0] - stance[0] - self.step_length])
+
+    def jacobian(self, x):
+        pin.computeJointJacobians(self.model, self.data, np.asarray(x, dtype=float)[:NQ])
+        pin.updateFramePlacements(self.model, self.data)
+        stance, swing = (pin.getFrameJacobian(self.model, self.data, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+                         for f in self.feet)
+        G = np.zeros((2, NX))
+        G[0, :NV], G[1, :NV] = swing[2], swing[0] - stance[0]
+        return G
+
+
+def natural_step_length() -> float:
+    """The natural step's length (m): how far ahead of the stance foot its swing foot touches down (at the
+    configuration q0 + Δt v0 of the paper's x0, where it is exactly on the ground)."""
+    x0 = natural_step_x0().x0
+    stance, swing = foot_positions(np.concatenate([x0[:NQ] + DT * x0[NQ:], x0[NQ:]]))
+    return float(swing[0] - stance[0])
 
 
 def make_walker_steps_problem(steps: int = STEPS_DEFAULT, *, robust: bool = True, d_bound: float = PAPER_D_BOUND,
-                              weights: dict | None = None) -> HybridProblem:
-    """K = ``steps`` consecutive steps from the swing scenario's x0: each swing planned with its touchdown
-    constraint (the swing foot's height zero at x_m, as in the swing scenario), each heel strike followed by the
-    paper's disturbance, d_j ∈ [−d_bound, d_bound]² independently at each impact (``robust=False``: D = {0} at
-    every one, HS-DDP's problem). The stance modes after each impact are velocity-level (the foot lands where the
-    plan puts it); l = r|u|² over every step, l_f the paper's. The scenario tree has 4^K leaves."""
+                              weights: dict | None = None, step_length: float | None = None) -> HybridProblem:
+    """K = ``steps`` consecutive steps from the swing scenario's x0, then the paper's stop: each swing planned with
+    its touchdown constraint (:class:`TouchdownConstraint`: the swing foot on the ground ``step_length`` ahead of
+    the stance foot at x_m, by default the natural step's, :func:`natural_step_length`), each heel strike followed
+    by the paper's disturbance, d_j ∈ [−d_bound, d_bound]² independently at each impact (``robust=False``: D = {0}
+    at every one, HS-DDP's problem). The stance modes after each impact are velocity-level (the foot lands where
+    the plan puts it); l = r|u|² over every step, l_f the paper's. The scenario tree has 4^K leaves."""
     K = int(steps)
     if K != steps or K < 1:
         raise ProblemDefinitionError(f"the steps scenario needs a whole number of steps >= 1, got {steps}.")
+    length = natural_step_length() if step_length is None else float(step_length)
+    if not (np.isfinite(length) and 0.0 < length < 2.0 * LEG_LENGTH):
+        raise ProblemDefinitionError(f"the steps scenario's step length must lie in (0, {2.0 * LEG_LENGTH}) m "
+                                     f"(the legs' reach), got {step_length}.")
     w = dict(PAPER_WEIGHTS, **(weights or {}))
     start = swing_x0(SWING_RESET_STEP)
     step_nodes = len(start.step.xs) + 1  # x_{m+1} .. the next pre-impact state: one natural step, then the reset
@@ -465,24 +514,79 @@ def make_walker_steps_problem(steps: int = STEPS_DEFAULT, *, robust: bool = True
     D = DisturbanceSet.box([-d_bound] * ND, [d_bound] * ND) if robust else DisturbanceSet.nominal(ND)
     running = ManifoldRunningCost(state, np.zeros((NX, NX)), w["torque"] * np.eye(NU), X_REF)
     terminal = ManifoldTerminalCost(state, terminal_weight_matrix(w), X_REF)
-    touchdowns = [StepConstraint(m, ContactHeightConstraint(model, [SWING_FOOT])) for m in impacts]
+    touchdowns = [StepConstraint(m, TouchdownConstraint(length)) for m in impacts]
     modes = [stance_mode_for(start.x0)] + [stance_mode(anchor=None)] * K
     return HybridProblem.from_schedule(start.x0, modes, running, terminal, horizon,
                                        [ResetEvent(m, impact_reset(), D) for m in impacts], constraints=touchdowns)
 
 
-def walker_steps_warm_start(problem: HybridProblem) -> np.ndarray:
-    """(n, nu) for :func:`make_walker_steps_problem`: the natural step's controls up to the first impact, the
-    natural step's swing law (τ1 = 0, a PD on the swing leg) between impacts, rolled out at d = 0, zeros after
-    the last impact."""
-    m1, last = problem.reset_steps[0], problem.reset_steps[-1]
-    start = swing_x0(m1)
-    us = np.zeros((problem.horizon, NU))
-    x = problem.x0.copy()
-    for k, node in enumerate(problem.nodes):
-        if not node.has_control:
-            x = node.reset.apply(x, np.zeros(ND))
-            continue
-        us[k] = start.us[k] if k < m1 else (_natural_swing_control(x) if k < last else 0.0)
+@dataclass
+class StepByStepStart:
+    """The steps scenario's warm start as :func:`walker_steps_warm_start` built it: the policy over the whole
+    horizon, and each piece's solve (None for the first step, the natural step's own controls)."""
+
+    policy: Policy
+    pieces: list
+
+
+def walker_steps_warm_start(problem: HybridProblem, max_iter: int = WARM_START_MAX_ITER) -> Policy:
+    """A :class:`~rh_ddp.rollout.Policy` over the whole horizon of :func:`make_walker_steps_problem`, built step by
+    step at d = 0 (:func:`step_by_step_start`)."""
+    return step_by_step_start(problem, max_iter).policy
+
+
+def step_by_step_start(problem: HybridProblem, max_iter: int = WARM_START_MAX_ITER) -> StepByStepStart:
+    """The steps scenario's warm start built one step at a time, at d = 0, so that it walks for any number of steps.
+
+    1. The first step is the swing scenario's: the natural step's controls up to the first impact
+       (:func:`swing_x0`), which bring the swing foot to the ground a natural step ahead.
+    2. Each next step j is solved on its own by HS-DDP from the state just after heel strike j − 1 (the nominal
+       reset): the problem's own nodes up to impact j, its touchdown constraint there, and a terminal cost on the
+       pre-impact velocity of step 1 (weight ``PERIODIC_VELOCITY_WEIGHT``), so that every step meets its heel
+       strike as the first one does: the same step repeated. Step 2 starts from the natural step's swing law
+       rolled out, every later step from the previous step's solution (the steps have the same length).
+    3. After the last impact, the stop: the problem's own terminal cost over the remaining nodes, from zeros.
+
+    The pieces' trajectories and gains are laid end to end, the reset nodes' controls and gains zero: rolled out
+    under d = 0 the policy reproduces every piece's trajectory (the same nodes from the same states).
+    """
+    from rh_ddp.solver import SolverOptions, solve  # (the solver is not needed to build the problems)
+
+    nominal = problem.nominal()
+    n, resets = problem.horizon, list(problem.reset_steps)
+    xs, us, Ks = np.zeros((n + 1, NX)), np.zeros((n, NU)), np.zeros((n, NU, NX))
+    first = swing_x0(resets[0])
+    xs[0] = nominal.x0
+    for k in range(resets[0]):
+        us[k] = first.us[k]
+        xs[k + 1] = nominal.nodes[k].dynamics.step(xs[k], us[k])
+    target = xs[resets[0]].copy()  # the periodic step's pre-impact state (its velocity is tracked)
+    periodic = ManifoldTerminalCost(MultibodyState(robot().model),
+                                    np.diag([0.0] * NQ + [PERIODIC_VELOCITY_WEIGHT] * NV), target)
+    pieces, previous = [None], None
+    bounds = resets + [n]
+    for j, (m, end) in enumerate(zip(bounds[:-1], bounds[1:])):
+        xs[m + 1] = nominal.nodes[m].reset.apply(xs[m], np.zeros(nominal.nodes[m].disturbances.nd))
+        last = end == n
+        piece = HybridProblem(xs[m + 1], nominal.nodes[m + 1:end], nominal.terminal_cost if last else periodic,
+                              [] if last else [StepConstraint(end - m - 1, c.constraint)
+                                               for c in problem.constraints if c.step == end])
+        if last or previous is None:
+            warm = np.zeros((piece.horizon, NU)) if last else _natural_swing_controls(piece)
+        else:
+            warm = previous.us
+        result = solve(piece, warm_start=warm, options=SolverOptions(max_iter=max_iter))
+        xs[m + 1:end + 1], us[m + 1:end], Ks[m + 1:end] = result.xs, result.us, result.Ks
+        pieces.append(result)
+        previous = result
+    return StepByStepStart(Policy(xs, us, Ks), pieces)
+
+
+def _natural_swing_controls(piece: HybridProblem) -> np.ndarray:
+    """The natural step's swing law (τ1 = 0, a PD on the swing leg) rolled out over a piece without resets."""
+    us = np.zeros((piece.horizon, NU))
+    x = piece.x0.copy()
+    for k, node in enumerate(piece.nodes):
+        us[k] = _natural_swing_control(x)
         x = node.dynamics.step(x, us[k])
     return us

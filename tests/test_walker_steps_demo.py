@@ -82,7 +82,9 @@ def test_steps_reach_the_problem_and_both_solves(monkeypatch, tmp_path, capsys, 
     assert rh["problem"].reset_steps == [W.SWING_RESET_STEP + j * steps for j in range(K)]
     assert len(rh["problem"].uncertain_resets) == K and rh["problem"].scenario_vertices().shape == (4 ** K, 2 * K)
     assert hs["problem"].disturbance_set.is_nominal and hs["problem"].reset_steps == rh["problem"].reset_steps
-    np.testing.assert_array_equal(hs["warm_start"], W.walker_steps_warm_start(rh["problem"]))
+    warm = W.walker_steps_warm_start(hs["problem"])  # built step by step at d = 0 (tests/test_walker_steps.py)
+    for name in ("xs", "us", "Ks"):
+        np.testing.assert_array_equal(getattr(hs["warm_start"], name), getattr(warm, name))
     assert hasattr(rh["warm_start"], "policy")  # RH-DDP from HS-DDP's whole result, its gains and multipliers
     assert hs["options"].max_iter == rh["options"].max_iter == 200
     bounds = [p.u_bounds for p in (hs["problem"], rh["problem"])]

@@ -4,11 +4,13 @@ Scenarios: ``paper`` starts one step before the impact (m = 1), as the paper doe
 (m = 150 steps, 0.45 s, before touchdown), with the touchdown held by a switching-surface constraint, so that the
 robust plan has time to shape the state it meets the impact with; ``steps`` walks K ≥ 2 consecutive steps from
 the swing scenario's start (``robots.two_link_walker.make_walker_steps_problem``): each swing planned with its
-touchdown constraint, each heel strike j followed by its own paper disturbance d_j ∈ D, independently, so the
+touchdown constraint (the swing foot on the ground a natural step's length ahead), each heel strike j followed by its own paper disturbance d_j ∈ D, independently, so the
 combined disturbance d = (d_1, …, d_K) ranges over D^K ⊂ R^{2K} and the scenario tree has 4^K leaves.
 
-1. HS-DDP (D = {0}) from zero torques (``paper``), the simulated step's torques (``swing``) or the natural step's
-   swing law at every step (``steps``, ``walker_steps_warm_start``); RH-DDP on D = [−0.2, 0.2]², the paper's
+1. HS-DDP (D = {0}) from zero torques (``paper``), the simulated step's torques (``swing``) or, in ``steps``, a
+   warm start built one step at a time (``walker_steps_warm_start``: the natural step's controls to the first
+   heel strike, then each step solved on its own from the previous one's end and warm-started from its solution,
+   the same step repeated, then the stop); RH-DDP on D = [−0.2, 0.2]², the paper's
    log-sum-exp (``robust_model="lse"``, named: this demo reproduces the paper), warm-started from HS-DDP: from its
    controls (Algorithm 3's U_WS) in ``paper``, from its whole result (policy and constraint multipliers) in
    ``swing`` and ``steps``. In ``swing`` RH-DDP also uses the adaptive β scale
@@ -128,8 +130,11 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     nominal = problem.nominal()
     opts = SolverOptions(max_iter=max_iter)
     warm_start = {"paper": None, "swing": walker.swing_warm_start, "steps": walker.walker_steps_warm_start}[scenario]
+    if warm_start is not None:
+        with phase("warm start" + (", step by step" if scenario == "steps" else "")):
+            warm_start = warm_start(problem)
     with phase("HS-DDP", cap=max_iter) as shown:
-        hs = solve(nominal, warm_start=None if warm_start is None else warm_start(problem), options=opts,
+        hs = solve(nominal, warm_start=warm_start, options=opts,
                    callback=VerboseLog(label="HS-DDP") if verbose else shown)
     # the paper's reproduction: its log-sum-exp RH-DDP named; the steps' several resets take the scenario tree
     rh_opts = (SolverOptions(max_iter=max_iter) if scenario == "steps" else
