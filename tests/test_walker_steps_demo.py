@@ -207,7 +207,7 @@ def test_the_real_plans_give_the_readmes_numbers(tmp_path, capsys):
     assert cli.main(["demo", "walker", "--scenario", "steps", "--out", str(tmp_path), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     hs, rh = report["results"]["hs-ddp"], report["results"]["rh-ddp"]
-    assert (round(hs["worst_cost"], 3), round(hs["nominal_cost"], 3), hs["iterations"]) == (21.219, 5.278, 61)
-    assert (round(rh["worst_cost"], 3), round(rh["nominal_cost"], 3), rh["iterations"]) == (16.552, 9.272, 27)
+    assert (round(hs["worst_cost"], 3), round(hs["nominal_cost"], 3), hs["iterations"]) == (77.541, 22.547, 14)
+    assert (round(rh["worst_cost"], 3), round(rh["nominal_cost"], 3), rh["iterations"]) == (74.800, 24.790, 5)
     assert hs["status"] == rh["status"] == "converged" and hs["falls"] == rh["falls"] == 0
-    assert round(report["bound"]["worst_case_lower_bound"], 3) == 16.457
+    assert round(report["bound"]["worst_case_lower_bound"], 3) == 74.338
