@@ -108,3 +108,21 @@ def test_a_nominal_problem_and_bad_step_counts_and_lengths():
     for bad in (0.0, -0.1, 2.0, float("nan")):
         with pytest.raises(ProblemDefinitionError, match="step length must lie in"):
             W.make_walker_steps_problem(2, step_length=bad)
+
+
+def test_hs_ddp_walks_three_steps_from_the_warm_start(three_steps):
+    """HS-DDP from the step-by-step warm start (a few seconds at K = 3): converged, every heel strike a step of the
+    planned length, and its policy walks every leaf of D^3 in closed loop through the full resets without a fall
+    (the robust comparison is ``python -m benchmarks.walker_steps --steps 3``)."""
+    from rh_ddp.rollout import evaluate
+    from rh_ddp.solver import SolverOptions, solve
+
+    p, start = three_steps
+    hs = solve(p.nominal(), warm_start=start.policy, options=SolverOptions(max_iter=60))
+    assert hs.status.value == "converged" and hs.constraint_violation <= 1e-4
+    for c in p.constraints:
+        assert np.all(np.abs(c.constraint.value(hs.xs[c.step])) <= 1e-4)
+    leaves = p.scenario_vertices()
+    closed_loop = evaluate(p, hs.policy, leaves)
+    assert leaves.shape == (64, 6) and not np.any(W.falls(closed_loop.xs))
+    assert np.all(np.isfinite(closed_loop.costs))
