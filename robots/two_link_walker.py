@@ -69,6 +69,15 @@ plan puts it, so the mode after the impact is velocity-level (no anchor, K_p = 0
 foot stands. Reset, D, costs and fall rule as in the paper scenario, the running cost now also pricing the m
 pre-impact controls; horizon n = m + ``SWING_POST_IMPACT_STEPS`` (the paper's 0.9 s after the impact).
 
+The steps scenario (:func:`make_walker_steps_problem`, beyond the paper)
+------------------------------------------------------------------------
+K heel strikes from the swing scenario's x0, a natural step apart, then the paper's stop: each touchdown the
+constraint :class:`TouchdownConstraint` (the swing foot on the ground a natural step's length ahead of the stance
+foot; the height alone is also met with the legs together), each heel strike followed by its own disturbance
+d_j ∈ D. Its warm start is built step by step (:func:`step_by_step_start`): each step solved on its own from where
+the previous one ended, warm-started from its solution, so that the same step repeated carries the walker over any
+number of heel strikes.
+
 ``examples/two_link_walker.toml`` is the paper task as an ordinary config of :mod:`rh_ddp.config`; the form of
 earlier versions, ``[robot] builtin = "two_link_walker"``, is read by :mod:`rh_ddp.robots.two_link_walker_builtin`.
 """
