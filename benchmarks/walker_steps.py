@@ -2,15 +2,17 @@
 ``rh-ddp demo walker --scenario steps``'s solves and closed loop (:mod:`rh_ddp.demos.walker_demo`, the one
 implementation), on a G^(2K) grid of the combined disturbance space that may be finer than the demo's 3^(2K).
 
-HS-DDP from the natural step's swing law, then RH-DDP from HS-DDP's result (several uncertain resets: the scenario
-tree's minimax SQP, one trajectory with gains), both evaluated in closed loop over the grid (G >= 2 points per axis;
-it holds every combination of vertices, with the centre and the midpoints for odd G), with falls (the hip below
-0.7 m) and each method's worst and nominal cost.
+HS-DDP from the warm start built step by step, then RH-DDP from HS-DDP's result (several uncertain resets: the
+scenario tree's minimax SQP, one trajectory with gains), both evaluated in closed loop over the grid (G >= 2 points
+per axis; it holds every combination of vertices, with the centre and the midpoints for odd G), with falls (the hip
+below 0.7 m) and each method's worst and nominal cost.
 
-``python -m benchmarks.walker_steps [--steps K] [--max-iter N] [--grid G] [--json FILE]``; K = 2 takes some 25 s
-on two cores with the compiled contact node (the robust solve differentiates 16 leaves a step of 687 nodes), K = 3
-(64 leaves of 925 nodes) a few minutes. The ms/iter column is each solve's time over its iterations: how an
-iteration grows with the leaves and the horizon.
+``python -m benchmarks.walker_steps [--steps K] [--max-iter N] [--grid G] [--hs-only] [--json FILE]``; K = 2
+takes some 10 s on two cores with the compiled contact node (the robust solve differentiates 16 leaves a step of
+687 nodes), K = 3 (64 leaves of 925 nodes) several minutes, K = 4 (256 leaves of 1163 nodes) most of an hour.
+The ms/iter column is each solve's time over its iterations: how an iteration grows with the leaves and the
+horizon. ``--hs-only``: HS-DDP alone, for a K whose tree is out of reach (with ``--grid 2``: its closed loop at
+every leaf).
 """
 
 from __future__ import annotations
@@ -22,8 +24,8 @@ import sys
 from rh_ddp.demos import walker_demo
 
 
-def run(steps: int = 2, max_iter: int = 200, grid: int = 3) -> dict:
-    problem, results = walker_demo.solve_walker("steps", max_iter, steps=steps)
+def run(steps: int = 2, max_iter: int = 200, grid: int = 3, hs_only: bool = False) -> dict:
+    problem, results = walker_demo.solve_walker("steps", max_iter, steps=steps, robust=not hs_only)
     ds = problem.disturbance_set.grid(grid)
     _, records = walker_demo.closed_loop(problem, results, ds)
     return {"steps": steps, "reset_steps": list(problem.reset_steps), "horizon": problem.horizon,
@@ -49,11 +51,13 @@ def main(argv=None) -> int:
     parser.add_argument("--max-iter", type=int, default=200, help="iteration cap of each solve (default 200)")
     parser.add_argument("--grid", type=int, default=walker_demo.STEPS_GRID_POINTS,
                         help="points per axis of the 2K-dimensional grid (>= 2)")
+    parser.add_argument("--hs-only", action="store_true",
+                        help="HS-DDP alone, for a K whose tree (4^K leaves) is too large to solve")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args(argv)
     if args.steps < 2 or args.grid < 2:
         parser.error("--steps and --grid must be at least 2 (two impacts; the vertices)")
-    report = run(args.steps, args.max_iter, args.grid)
+    report = run(args.steps, args.max_iter, args.grid, args.hs_only)
     print(format_report(report))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:

@@ -211,3 +211,10 @@ def test_the_real_plans_give_the_readmes_numbers(tmp_path, capsys):
     assert (round(rh["worst_cost"], 3), round(rh["nominal_cost"], 3), rh["iterations"]) == (74.800, 24.790, 5)
     assert hs["status"] == rh["status"] == "converged" and hs["falls"] == rh["falls"] == 0
     assert round(report["bound"]["worst_case_lower_bound"], 3) == 74.338
+
+
+def test_hs_ddp_alone_for_a_tree_out_of_reach():
+    """``robust=False`` (``benchmarks.walker_steps --hs-only``): HS-DDP alone, on the nominal problem of the same K."""
+    problem, results = walker_demo.solve_walker("steps", max_iter=0, steps=3, robust=False)
+    assert list(results) == ["hs-ddp"] and len(problem.uncertain_resets) == 3
+    assert results["hs-ddp"].vertices.shape == (1, 6)  # D = {0} at every heel strike

@@ -118,8 +118,10 @@ def make_walker(scenario: str = "paper", steps=None, u_max=None):
 
 
 def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = False,
-                 adaptive_beta: bool | None = None, steps: int | None = None, u_max: float | None = None):
+                 adaptive_beta: bool | None = None, steps: int | None = None, u_max: float | None = None,
+                 robust: bool = True):
     """Build the walker problem and solve it with HS-DDP then RH-DDP; returns (problem, {method: result}).
+    ``robust`` False: HS-DDP alone (where RH-DDP's tree is too large to solve: ``benchmarks.walker_steps``).
 
     ``adaptive_beta`` None: the scenario's choice (off for ``paper``, on for ``swing``; ``steps`` has no β).
     ``steps``: the number of impacts K of the ``steps`` scenario (default ``STEPS_DEFAULT``). ``u_max``: the torque
@@ -136,6 +138,8 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     with phase("HS-DDP", cap=max_iter) as shown:
         hs = solve(nominal, warm_start=warm_start, options=opts,
                    callback=VerboseLog(label="HS-DDP") if verbose else shown)
+    if not robust:
+        return problem, {"hs-ddp": hs}
     # the paper's reproduction: its log-sum-exp RH-DDP named; the steps' several resets take the scenario tree
     rh_opts = (SolverOptions(max_iter=max_iter) if scenario == "steps" else
                SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta), robust_model="lse"))
