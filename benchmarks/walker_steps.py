@@ -4,8 +4,8 @@ implementation), on a G^(2K) grid of the combined disturbance space that may be 
 
 HS-DDP from the warm start built step by step, then RH-DDP from HS-DDP's result (several uncertain resets: the
 scenario tree's minimax SQP, one trajectory with gains), both evaluated in closed loop over the grid (G >= 2 points
-per axis; it holds every combination of vertices, with the centre and the midpoints for odd G), with falls (the hip
-below 0.7 m) and each method's worst and nominal cost.
+per axis; it holds every combination of vertices, with the centre and the midpoints for odd G; for even G, d = 0 is
+added), with falls (the hip below 0.7 m) and each method's worst and nominal cost.
 
 ``python -m benchmarks.walker_steps [--steps K] [--max-iter N] [--grid G] [--hs-only] [--json FILE]``; K = 2
 takes some 10 s on two cores with the compiled contact node (the robust solve differentiates 16 leaves a step of
@@ -21,12 +21,16 @@ import argparse
 import json
 import sys
 
+import numpy as np
+
 from rh_ddp.demos import walker_demo
 
 
 def run(steps: int = 2, max_iter: int = 200, grid: int = 3, hs_only: bool = False) -> dict:
     problem, results = walker_demo.solve_walker("steps", max_iter, steps=steps, robust=not hs_only)
     ds = problem.disturbance_set.grid(grid)
+    if not np.any(np.all(ds == 0.0, axis=1)):  # an even grid has no centre: d = 0 joins it, for the nominal cost
+        ds = np.vstack([ds, np.zeros(ds.shape[1])])
     _, records = walker_demo.closed_loop(problem, results, ds)
     return {"steps": steps, "reset_steps": list(problem.reset_steps), "horizon": problem.horizon,
             "leaves": int(problem.scenario_vertices().shape[0]), "grid_points": int(len(ds)), "results": records}
