@@ -81,3 +81,18 @@ def test_a_ratio_limit_holds_to_a_tenth_of_a_percent(value, holds):
     record = {"status": "converged", "message": "", "worst_cost": 1.0}
     judge_verification(record, _found(value))
     assert (record["status"] == "converged") == holds and record["verified"] == holds
+
+
+@pytest.mark.parametrize("violation, converged", [(0.0, True), (1e-4, True), (1.0001e-4, False), (2.36e-4, False)])
+def test_a_converged_tree_whose_returned_policy_breaks_its_constraints_is_max_iterations(violation, converged):
+    """The scenario tree's status judges the policy it returns (executed_outcome): converged only while that
+    policy's closed-loop leaves hold the constraints to the tolerance; the message names the violation."""
+    from rh_ddp.solvers.base import SolverStatus, executed_outcome
+
+    status, message = executed_outcome(SolverStatus.CONVERGED, "accepted reduction below tolerance", violation, 1e-4)
+    assert (status is SolverStatus.CONVERGED) == converged
+    assert ("holds the constraints only to" in message) == (not converged)
+    if not converged:
+        assert status is SolverStatus.MAX_ITERATIONS and f"{violation:.3g}" in message
+    # a solve that did not converge keeps its own status and message
+    assert executed_outcome(SolverStatus.FAILED, "x", 1.0, 1e-4) == (SolverStatus.FAILED, "x")

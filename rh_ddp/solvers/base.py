@@ -25,8 +25,8 @@ from .options import POLICIES, ROBUST_MODELS, SolverOptions
 
 __all__ = ["POLICIES", "ROBUST_MODELS", "IterationInfo", "Iterate", "LevenbergMarquardt", "NonFinite",
            "SolveResult", "SolverOptions", "SolverStatus", "VerboseLog", "armijo_line_search",
-           "augmented_lagrangian_loop", "constrained_outcome", "line_search_stopped", "outer_iterations_done",
-           "with_constraint_merit"]
+           "augmented_lagrangian_loop", "constrained_outcome", "executed_outcome", "line_search_stopped",
+           "outer_iterations_done", "with_constraint_merit"]
 
 _LINE_SEARCH_FAILED = "the line search found no decrease"
 
@@ -220,6 +220,19 @@ def constrained_outcome(status: "SolverStatus", message: str, violation: float, 
             f"iteration(s)")
     if status is not SolverStatus.FAILED:
         message += f"; constraints held to {violation:.2e} after {outer_iterations} outer iteration(s)"
+    return status, message
+
+
+def executed_outcome(status: "SolverStatus", message: str, executed_violation: float,
+                     tol: float) -> tuple["SolverStatus", str]:
+    """The status and message of a solve whose returned policy is not the iterate the constraints were judged on
+    (the scenario tree's policy compressed into one trajectory with gains): a converged solve whose returned
+    policy breaks the constraints beyond ``tol`` on the leaves, ``executed_violation``, is max-iterations, its
+    message naming that violation; otherwise unchanged."""
+    if status is SolverStatus.CONVERGED and executed_violation > tol:
+        return SolverStatus.MAX_ITERATIONS, (
+            f"{message}; but the policy returned holds the constraints only to {executed_violation:.3g} on the "
+            f"leaves, above the tolerance {tol:g}")
     return status, message
 
 

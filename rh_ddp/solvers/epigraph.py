@@ -112,7 +112,8 @@ from ..problem import DisturbanceSet, HybridProblem, ResetNode, StageNode, unsup
 from ..riccati import ControlBox
 from ..rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 from .base import (IterationInfo, Iterate, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus,
-                   armijo_line_search, augmented_lagrangian_loop, line_search_stopped, with_constraint_merit)
+                   armijo_line_search, augmented_lagrangian_loop, executed_outcome, line_search_stopped,
+                   with_constraint_merit)
 from .simplex_qp import simplex_qp
 
 __all__ = ["COMPRESSION_RCONDS", "ScenarioTree", "ScenarioTreeSolver", "TreeLagrangian", "TreeObjective",
@@ -653,11 +654,14 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                         f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
         kappas = self.kappas[it.w] if it.finite else np.zeros((p.horizon, p.nu))
         terms = self.terms
+        violation = terms.violation(X) if terms else 0.0
+        if terms:
+            status, message = executed_outcome(status, message, violation, terms.options.tol)
         return SolveResult(xs=X[w].copy(), us=U[w].copy(), Ks=policy.Ks, kappas=kappas.copy(), worst_cost=J,
                            worst_vertex=w, vertices=leaves, vertex_costs=costs, vertex_xs=X, status=status,
                            message=message, iterations=iterations, history=self.history,
                            solve_time_s=time.perf_counter() - t0, alpha=math.inf,
-                           constraint_violation=terms.violation(X) if terms else 0.0,
+                           constraint_violation=violation,
                            multipliers=[lam.copy() for lam in terms.lams] if terms else None,
                            penalty=terms.rho if terms else 0.0, adaptive_policy=adaptive)
 
