@@ -250,8 +250,11 @@ def test_the_arrows_stand_up_from_the_feet_on_screen(chromium, standing, tmp_pat
     each kind."""
     path, _ = standing
     with_forces, without = tmp_path / "with.html", tmp_path / "without.html"
-    show(path, html=with_forces, forces=True)
-    show(path, html=without)
+    from rh_ddp.viz.layout import page_layout
+
+    with page_layout("grid"):  # each case's robot apart: its four arrows their own blobs
+        show(path, html=with_forces, forces=True)
+        show(path, html=without)
     from rh_ddp.viz.meshcat import ARROW_COLOR
 
     def arrow_pixels(picture):
