@@ -27,8 +27,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .costs import PenalisedCost, RunningCost, stacked_rows
+from .costs import PenalisedCost, RunningCost
 from .errors import ShapeError
+from .next_state_cost import NextStateTerm
 from .problem import HybridProblem, StageNode
 
 #: W of the speed penalties: a 10 % violation at one node costs W · 1e-2.
@@ -39,15 +40,15 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _LOCAL = pin.ReferenceFrame.LOCAL
 
 
-class NextStatePenalty(PenalisedCost):
+class NextStatePenalty(NextStateTerm):
     """A running cost plus W Σ min(0, z_i)² on margins z(x⁺) of the node's next state x⁺ = dynamics.step(x, u).
     Subclasses give :meth:`next_margins` (z and ∂z/∂x⁺ in tangent coordinates)."""
 
     def __init__(self, base: RunningCost, dynamics, weight: float = SPEED_LIMIT_WEIGHT):
         if not weight > 0:
             raise ShapeError(f"the speed penalty's weight must be positive, got {weight}.")
-        super().__init__(base)
-        self.dynamics, self.weight = dynamics, float(weight)
+        super().__init__(base, dynamics)
+        self.weight = float(weight)
 
     def next_margins(self, x_next: np.ndarray, derivatives: bool = False):
         """(z (rows,), ∂z/∂x⁺ (rows, ndx) or None) at the next state."""
@@ -57,38 +58,16 @@ class NextStatePenalty(PenalisedCost):
         """z at (x, u): positive where each limit holds with room, negative where it is violated."""
         return self.next_margins(self.dynamics.step(np.asarray(x, dtype=float), np.asarray(u, dtype=float)))[0]
 
-    def value(self, x, u):
-        value = np.asarray(self.base.value(x, u), dtype=float)
-        shape, X, U = stacked_rows(x, u)
-        penalty = np.full(len(X), np.nan)
-        with np.errstate(all="ignore"):
-            finite = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(U), axis=1)
-            for i in np.flatnonzero(finite):
-                x_next = self.dynamics.step(X[i], U[i])
-                # a next state that is not finite costs nothing here: the rollout reports the dynamics that gave
-                # it, at the step where they did (rh_ddp.rollout.first_non_finite)
-                penalty[i] = self.weight * np.sum(np.minimum(self.next_margins(x_next)[0], 0.0) ** 2) \
-                    if np.all(np.isfinite(x_next)) else 0.0
-        return value + penalty.reshape(shape)
+    def next_value(self, x_next):
+        return self.weight * float(np.sum(np.minimum(self.next_margins(x_next)[0], 0.0) ** 2))
 
-    def derivatives(self, xs, us):
-        l_x, l_u, l_xx, l_uu, l_ux = (np.array(a, dtype=float) for a in self.base.derivatives(xs, us))
-        for k, (x, u) in enumerate(zip(xs, us)):
-            x_next = self.dynamics.step(x, u)
-            z = self.next_margins(x_next)[0]
-            rows = z < 0.0
-            if not rows.any():
-                continue
-            _, z_x = self.next_margins(x_next, derivatives=True)
-            f_x, f_u = self.dynamics.jacobians(x, u)
-            G_x, G_u = z_x[rows] @ f_x, z_x[rows] @ f_u
-            d1 = 2.0 * self.weight * z[rows]
-            l_x[k] += G_x.T @ d1
-            l_u[k] += G_u.T @ d1
-            l_xx[k] += 2.0 * self.weight * G_x.T @ G_x
-            l_uu[k] += 2.0 * self.weight * G_u.T @ G_u
-            l_ux[k] += 2.0 * self.weight * G_u.T @ G_x
-        return l_x, l_u, l_xx, l_uu, l_ux
+    def next_derivatives(self, x_next):
+        z = self.next_margins(x_next)[0]
+        rows = z < 0.0
+        if not rows.any():  # computed only where some row is violated
+            return None
+        z_x = self.next_margins(x_next, derivatives=True)[1][rows]
+        return 2.0 * self.weight * (z_x.T @ z[rows]), 2.0 * self.weight * (z_x.T @ z_x)
 
 
 def _speed_rows(coordinates, limits) -> tuple[np.ndarray, np.ndarray]:
