@@ -153,3 +153,26 @@ def test_a_late_touchdown_waits_on_the_law_toward_the_plans_touchdown_state(solo
     assert plain.touchdown_times[0] > m * sim.dt + 1e-3  # MuJoCo's touchdown comes during a waiting period
     assert fed_back.touchdown_times == plain.touchdown_times
     np.testing.assert_allclose(fed_back.xs, plain.xs, atol=1e-8)
+
+
+def test_a_late_touchdown_follows_the_plans_arrival_carried_on(solo):
+    """Each waiting period moves the waiting law's reference on along the plan's touchdown velocity: after w periods
+    it is x̄_m ⊕ (w Δt v̄_m, 0), so that a foot the ground is not under yet keeps coming down at its planned speed
+    (a reference held at x̄_m held it hovering above a lowered ground)."""
+    config, problem, sim, policy = solo
+    runner = PolicyRunner(sim, problem, policy)
+    m, nq, nv = problem.reset_steps[0], problem.state.nq, problem.state.nv
+    x_m = policy.xs[m]
+    np.testing.assert_array_equal(runner._waiting_law(0).xs[m - 1], x_m)
+    for w in (1, 3):
+        ref = runner._waiting_law(w).xs[m - 1]
+        moved = problem.state.integrate(x_m, np.concatenate([w * sim.dt * x_m[nq:], np.zeros(nv)]))
+        np.testing.assert_allclose(ref, moved, atol=1e-14)
+        np.testing.assert_array_equal(ref[nq:], x_m[nq:])  # the velocity is the plan's touchdown velocity
+        # the feet the reset strikes are lower by w Δt times their planned downward speed (to first order)
+        lower = _lowest_impacting_height(sim, problem, x_m) - _lowest_impacting_height(sim, problem, ref)
+        assert lower > 0.0
+    # the rest of the plan is untouched
+    untouched = np.ones(problem.horizon + 1, dtype=bool)
+    untouched[m - 1] = False
+    np.testing.assert_array_equal(runner._waiting_law(3).xs[untouched], policy.xs[untouched])

@@ -26,11 +26,15 @@ comes has its touchdown then (it stayed down: the plan's time). Then:
 2. the time index is re-aligned: the controller continues at once with the post-impact law k = m + 1 (a new
    control period starts at the detected touchdown). A touchdown earlier than planned skips the steps k+1..m (their
    rows of the sampled trajectory hold the touchdown state and the last control); a later one runs the last
-   pre-impact law (ū_{m−1}, K_{m−1}) until it comes, its feedback toward the plan's touchdown state x̄_m, the
-   plan's state at the present time (:meth:`PolicyRunner._waiting_law`: toward its own x̄_{m−1}, a period in the
-   past, the feedback would pull the robot back along the plan's last step, which on the plans' stiff last flight
-   gains flung the legs up), and that waiting time is not a step of the sampled trajectory;
-3. an adaptive policy takes its weights from the state it measured just before (1) and, for just after it, the
+   pre-impact law (ū_{m−1}, K_{m−1}) until it comes, its feedback toward the plan's touchdown state carried on at
+   the plan's touchdown velocity: after w waiting periods toward x̄_m ⊕ (w Δt v̄_m, 0), the configuration moved on
+   at v̄_m with the velocity v̄_m (:meth:`PolicyRunner._waiting_law`). So a foot that finds no ground where the plan
+   put it keeps coming down at its planned speed until it finds it (held at x̄_m, the feedback kept it hovering
+   above a lowered ground), and at w = 0 the law is the one toward the plan's state at the present time (toward its
+   own x̄_{m−1}, a period in the past, the feedback would pull the robot back along the plan's last step, which on
+   the plans' stiff last flight gains flung the legs up). That waiting time is not a step of the sampled
+   trajectory;
+   3. an adaptive policy takes its weights from the state it measured just before (1) and, for just after it, the
    plan's impact from that state with the velocity jump of (1) added (:meth:`PolicyRunner._post_impact_estimate`:
    MuJoCo's soft contact stops the feet over a few ms, so its state at the detected touchdown is not yet a
    post-impact state).
@@ -112,7 +116,6 @@ class PolicyRunner:
         self.state = problem.state
         self.adapts = hasattr(policy, "after_reset")
         self.resets = [seg for seg in problem.segments if not seg.node.has_control]
-        self.waiting_policy = self._waiting_law(policy, [seg.lo for seg in self.resets])
         self.relabels = _plan_relabel_matrices(problem)
         self.impacting = [self._impacting_geoms(seg) for seg in self.resets]
         self.sensors = SphereSensors.of(sim.mj_model, [g for gs in sim.frame_geoms.values() for g in gs])
@@ -168,15 +171,19 @@ class PolicyRunner:
             tau = L[self.state.nq:, self.state.nq:].T @ tau
         return tau[self.sim.actuator_dofs]
 
-    @staticmethod
-    def _waiting_law(policy, reset_steps: list[int]):
-        """The law run while a touchdown is late: the policy with its reference at m − 1 moved to x̄_m for each
-        reset node m, so that ū_{m−1} + K_{m−1} (x ⊖ x̄_m) feeds back toward the plan's state at the present time (it
-        is ū_{m−1}, the last control, on the plan's touchdown state) rather than toward a state a period old."""
+    def _waiting_law(self, periods: int):
+        """The law run in the ``periods``-th control period (0, 1, …) after the plan's touchdown step while a
+        touchdown is late: the policy with its reference at m − 1 moved to the plan's touchdown state carried on at
+        its own velocity, x̄_m ⊕ (periods Δt v̄_m, 0), for each reset node m (module docstring), so that
+        ū_{m−1} + K_{m−1} (x ⊖ ·) feeds back toward the plan's arrival continued."""
+        policy, nv, dt = self.policy, self.state.nv, self.sim.dt
         xs = np.array(policy.xs, dtype=float, copy=True)
-        for m in reset_steps:
+        for m in (seg.lo for seg in self.resets):
             if m >= 1:
-                xs[..., m - 1, :] = policy.xs[..., m, :]
+                x_m = policy.xs[..., m, :]
+                step = np.zeros(x_m.shape[:-1] + (2 * nv,))
+                step[..., :nv] = periods * dt * x_m[..., self.state.nq:]
+                xs[..., m - 1, :] = self.state.integrate(x_m, step) if periods else x_m
         return dataclasses.replace(policy, xs=xs)
 
     def _law(self, k: int, x: np.ndarray, weights, policy=None) -> np.ndarray:
@@ -223,7 +230,7 @@ class PolicyRunner:
                     return out
             else:
                 X[k], P[k] = x, self._measure(data, None)
-            u = self._law(k_law, x, weights, self.waiting_policy if waiting else None)
+            u = self._law(k_law, x, weights, self._waiting_law(waited - 1) if waiting else None)
             if not waiting:
                 U[k] = u
             data.ctrl[:] = self._ctrl(u, L)
