@@ -108,6 +108,28 @@ def test_the_inscribed_pyramid_keeps_every_force_it_admits_inside_the_cone():
     assert np.allclose(Cp @ np.array([0.7 * 3.0, 3.0]) + cp, [1.0, 0.0, 4.2])
 
 
+def test_a_raised_apex_keeps_every_force_it_admits_a_margin_inside_the_cone():
+    """The pyramid with its apex at f_n = a: every force it admits is inside the cone shifted up by a (so inside
+    the cone itself with room μ a / √2 at least), a force on its face is a cone's force with a less normal force,
+    and the normal row is unchanged."""
+    rng = np.random.default_rng(1)
+    limits, a = ContactForceLimits(friction=0.7, min_normal_force=0.0), 1.5
+    for kind in ("3d", "planar_xz"):
+        C, c = contact_cone_rows(kind, limits, apex=a)
+        C0, c0 = contact_cone_rows(kind, limits)
+        np.testing.assert_array_equal(C, C0)
+        assert c[0] == c0[0]
+        forces = rng.uniform(-10.0, 10.0, size=(20000, C.shape[1]))
+        admitted = forces[np.all(forces @ C.T + c >= 0.0, axis=1)]
+        assert len(admitted) > 300
+        tangential = np.abs(admitted[:, 0]) if kind == "planar_xz" else np.hypot(admitted[:, 0], admitted[:, 1])
+        normal = admitted[:, -1]
+        assert np.all(tangential <= 0.7 * (normal - a) + 1e-12)
+        on_face = np.array([0.7 * 2.0, 2.0 + a]) if kind == "planar_xz" else \
+            np.array([0.7 / math.sqrt(2) * 2.0, 0.0, 2.0 + a])
+        assert np.isclose(min((C @ on_face + c)[1:]), 0.0)
+
+
 @pytest.mark.parametrize("which", list(MODES))
 def test_the_penalty_cost_matches_central_differences_and_vanishes_where_the_limits_hold(which):
     mode, x, u = MODES[which](True)
@@ -356,7 +378,8 @@ def test_the_limits_example_holds_the_forces_in_the_rollout_of_every_vertex():
 
 def _penalised_rows(cost, x, u):
     """The penalty's rows at (x, u) for point feet, written out from the class docstring, in units of the robot's
-    weight s: f_n − f_min − η s, and each face of the pyramid of (1 − ε) μ, μ' f_n ± f_t,i (μ' = (1 − ε) μ / √2)."""
+    weight s: f_n − f_min − η s, and each face of the pyramid of (1 − ε) μ with its apex at η s,
+    μ' (f_n − η s) ± f_t,i (μ' = (1 − ε) μ / √2)."""
     from rh_ddp.legged import CONTACT_FORCE_MARGIN, CONTACT_NORMAL_MARGIN
 
     s, limits = cost.scale, cost.limits
@@ -364,7 +387,7 @@ def _penalised_rows(cost, x, u):
     rows = []
     for f in cost.mode.cone_axes_forces(x, u).reshape(-1, 3):
         rows += [f[2] - limits.min_normal_force - CONTACT_NORMAL_MARGIN * s]
-        rows += [mu * f[2] + sign * f[axis] for axis in (0, 1) for sign in (-1.0, 1.0)]
+        rows += [mu * (f[2] - CONTACT_NORMAL_MARGIN * s) + sign * f[axis] for axis in (0, 1) for sign in (-1.0, 1.0)]
     return np.array(rows) / s
 
 

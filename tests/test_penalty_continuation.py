@@ -73,16 +73,17 @@ def test_a_barrier_keeps_its_weight_and_holds_the_cone_itself():
 
 
 def test_the_contact_force_penalty_holds_its_margin_inside_the_cone():
-    """A force on the face of the cone of μ breaks the penalty's cone of (1 − ε) μ, and one inside that holds."""
+    """A force on the face of the cone of μ breaks the penalty's cone of (1 − ε) μ, and one inside that holds (at a
+    normal force far above the apex the penalty raises to η s: tests/test_contact_forces.py checks the apex)."""
     mode, x, u = MODES["solo12 point feet"](True)
     state = MultibodyState(mode.model)
     base = ManifoldRunningCost(state, np.eye(state.ndx), np.eye(mode.nu), x)
     mu = 0.5
     cost = ContactForcePenalty(base, mode, ContactForceLimits(friction=mu))
-    free = ContactForcePenalty(base, mode, ContactForceLimits(friction=mu), margin=0.0)
+    free = ContactForcePenalty(base, mode, ContactForceLimits(friction=mu), margin=0.0, normal_margin=0.0)
     n = len(mode.contact_frames)
     for ratio, held, held_free in ((1.0, False, True), (1.0 - 1.5 * CONTACT_FORCE_MARGIN, True, True)):
-        f = np.tile([ratio * mu / math.sqrt(2.0), 0.0, 1.0], n)  # on (or inside) a face of the pyramid of μ
+        f = np.tile([100.0 * ratio * mu / math.sqrt(2.0), 0.0, 100.0], n)  # on (or inside) a face of μ's pyramid
         assert bool(np.all(cost.C @ f + cost.c >= -1e-12)) is held
         assert bool(np.all(free.C @ f + free.c >= -1e-12)) is held_free
     with pytest.raises(Exception, match="margin"):

@@ -184,17 +184,19 @@ class ContactForceLimits:
     min_normal_force: float = 0.0
 
 
-def contact_cone_rows(contact_type: str, limits: ContactForceLimits) -> tuple[np.ndarray, np.ndarray]:
+def contact_cone_rows(contact_type: str, limits: ContactForceLimits,
+                      apex: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     r"""(C, c) with g = C f + c ≥ 0 the limits on one contact's force f (its rows as
     :meth:`ContactDynamics.contact_force_derivatives` gives them): f_n − f_min ≥ 0 and the friction pyramid
-    μ' f_n ± f_t,i ≥ 0. In 3-D (and on a flat 6-D sole, its force part) the pyramid's four faces are inscribed in the
-    cone, μ' = μ/√2, so that meeting them meets |f_t| ≤ μ f_n; in the plane f_t is one component, μ' = μ."""
-    mu, f_min = float(limits.friction), float(limits.min_normal_force)
+    μ' (f_n − a) ± f_t,i ≥ 0, its apex at the normal force a = ``apex`` (0: the cone's own). In 3-D (and on a flat
+    6-D sole, its force part) the pyramid's four faces are inscribed in the cone, μ' = μ/√2, so that meeting them
+    meets |f_t| ≤ μ f_n; in the plane f_t is one component, μ' = μ."""
+    mu, f_min, a = float(limits.friction), float(limits.min_normal_force), float(apex)
     if contact_type == PLANAR_XZ:  # (f_x, f_z)
         C = np.array([[0.0, 1.0], [-1.0, mu], [1.0, mu]])
-        return C, np.array([-f_min, 0.0, 0.0])
+        return C, np.array([-f_min, -mu * a, -mu * a])
     m = mu / math.sqrt(2.0)
     C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, m], [1.0, 0.0, m], [0.0, -1.0, m], [0.0, 1.0, m]])
     if contact_type == "6d":  # the torque part is free (no centre-of-pressure limits)
         C = np.hstack([C, np.zeros((5, 3))])
-    return C, np.array([-f_min, 0.0, 0.0, 0.0, 0.0])
+    return C, np.array([-f_min, -m * a, -m * a, -m * a, -m * a])

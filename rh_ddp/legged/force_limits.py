@@ -41,11 +41,15 @@ class ContactForcePenalty(PenalisedCost):
     .. math::  l(x, u) = l_0(x, u) + \sum_i \phi(z_i), \quad \phi(z) = W \min(0, z)^2
 
     on the scaled margins z = g / s of each contact's rows g = C f + c (:func:`contact_cone_rows` of the friction
-    coefficient (1 − ε) μ, ε :data:`CONTACT_FORCE_MARGIN`, and the least normal force f_min + η s, η
-    :data:`CONTACT_NORMAL_MARGIN`), f the mode's contact forces at (x, u), s the robot's weight (N), and φ linear
-    beyond z = −:data:`PENALTY_QUADRATIC_RANGE`. The margins ε and η put the penalty's minimum, which lies a little
-    outside the limits it prices, inside the limits themselves: without η, a foot the plan unloads (one that would
-    rather lift off) ends a residual below f_min, and its friction use, a ratio of two forces near zero, anywhere.
+    coefficient (1 − ε) μ, ε :data:`CONTACT_FORCE_MARGIN`, the least normal force f_min + η s, η
+    :data:`CONTACT_NORMAL_MARGIN`, and the pyramid's apex raised to η s), f the mode's contact forces at (x, u), s
+    the robot's weight (N), and φ linear beyond z = −:data:`PENALTY_QUADRATIC_RANGE`. The margins put the penalty's
+    minimum, which lies a little outside the limits it prices, inside the limits themselves: without η, a foot the
+    plan unloads (one that would rather lift off) ends a residual below f_min, and its friction use, a ratio of two
+    forces near zero, anywhere; with η but the apex at zero, such a foot, unloaded to η s, may still spend more than
+    its cone a little beyond the penalty's pyramid (ε μ η s is a small fraction of a small force), and its friction
+    use comes out above 1. With the apex at η s, the pyramid the penalty holds lies μ η s / √2 inside the cone
+    everywhere, at the feet with the least force too.
     W (:data:`CONTACT_FORCE_WEIGHT`) means the same on any robot. The penalty is zero wherever the limits hold
     (with their margins), so a plan that meets them reports eq. (2)'s cost. In every solve it is part of each
     rollout's running cost, so the robust plans hold it under every disturbance vertex (the worst case of a leaf
@@ -66,7 +70,7 @@ class ContactForcePenalty(PenalisedCost):
         self.normal_margin = float(normal_margin)
         held = dataclasses.replace(limits, friction=(1.0 - self.margin) * limits.friction,
                                    min_normal_force=limits.min_normal_force + self.normal_margin * self.scale)
-        C, c = contact_cone_rows(mode.contact_type, held)
+        C, c = contact_cone_rows(mode.contact_type, held, apex=self.normal_margin * self.scale)
         n = len(mode.contact_frames)
         self.C, self.c = np.kron(np.eye(n), C), np.tile(c, n)
         self.weight = float(weight)
