@@ -1,0 +1,61 @@
+r"""The reference robot of the terrain-height problem: a vertical two-mass hopper, a body and a foot joined by a
+force-controlled prismatic leg, dropping onto ground of uncertain height (docs/design-terrain.md, "The reference
+problem").
+
+State x = (z_b, z_f, v_b, v_f) (body and foot heights and velocities), control u the leg force (pushing the body
+up and the foot down). In flight both fall,
+
+.. math::  \ddot z_b = u / m_b - g_0, \qquad \ddot z_f = -u / m_f - g_0;
+
+the touchdown is where the foot reaches the ground, g(x) = z_f − h; the impact is plastic (the foot stops,
+restitution zero; the body keeps its velocity, the leg's force being finite); in stance the foot stays and the leg
+pushes the body, \ddot z_b = u / m_b − g_0, \ddot z_f = 0. The unilateral contact (the ground pulls nothing:
+u ≥ −m_f g_0) is not modelled: the planned stance forces are checked against it instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .guard import StateComponentHeight
+from .mode import Mode
+from .reset import PlasticImpact
+
+GRAVITY = 9.81
+
+
+class HopperFlight(Mode):
+    """Both masses in free fall, the leg force between them."""
+
+    nv, nu = 2, 1
+
+    def __init__(self, body_mass: float = 1.0, foot_mass: float = 0.1, gravity: float = GRAVITY):
+        if body_mass <= 0 or foot_mass <= 0:
+            raise ValueError(f"the hopper's masses must be positive, got body {body_mass!r} and foot {foot_mass!r}.")
+        self.m_b, self.m_f, self.g0 = float(body_mass), float(foot_mass), float(gravity)
+
+    def acceleration(self, x, u):
+        return np.array([u[0] / self.m_b - self.g0, -u[0] / self.m_f - self.g0])
+
+    def acceleration_jacobians(self, x, u):
+        return np.zeros((2, 4)), np.array([[1.0 / self.m_b], [-1.0 / self.m_f]])
+
+
+class HopperStance(HopperFlight):
+    """The foot on the ground, the leg pushing the body."""
+
+    def acceleration(self, x, u):
+        return np.array([u[0] / self.m_b - self.g0, 0.0])
+
+    def acceleration_jacobians(self, x, u):
+        return np.zeros((2, 4)), np.array([[1.0 / self.m_b], [0.0]])
+
+
+def hopper_foot() -> StateComponentHeight:
+    """The hopper's foot height, z_f."""
+    return StateComponentHeight(1, 4)
+
+
+def hopper_impact() -> PlasticImpact:
+    """The plastic touchdown of the hopper's foot: v_f⁺ = 0."""
+    return PlasticImpact([3], 4)

@@ -1,0 +1,136 @@
+r"""One control period through a touchdown: the guard-triggered step with a sub-step touchdown time and its exact
+derivatives, the discrete saltation matrix (docs/design-terrain.md, eqs. (T3)–(T6)).
+
+From x_k under the held control u_k, the flight step of the whole period dt ends below the ground
+(g(f^F_dt(x_k, u_k)) ≤ 0, with g(x_k) > 0). The touchdown fraction τ ∈ (0, 1] is the first root of
+
+.. math::  \varphi(\tau) = g\big(f^F_{\tau\,dt}(x_k, u_k)\big) = 0                                  \quad (T3)
+
+(bracketed on a grid of τ, then Brent's method and a Newton polish to machine precision). The step is the flight
+part of length τ dt, the reset, and the stance part of the remaining (1 − τ) dt under the same u_k:
+
+.. math::  x^- = f^F_{\tau dt}(x_k, u_k), \quad x^+ = R(x^-), \quad x_{k+1} = f^S_{(1-\tau) dt}(x^+, u_k).
+
+τ depends on (x_k, u_k) through (T3); by the implicit function theorem, with f^F_h = ∂f^F/∂h at h = τ dt,
+
+.. math::  \tau_x = -\frac{g_x f^F_x}{dt\; g_x f^F_h}, \qquad \tau_u = -\frac{g_x f^F_u}{dt\; g_x f^F_h}  \quad (T4)
+
+and the chain rule through the three parts (the stance part's length falls as τ grows) gives
+
+.. math::  A = f^S_x R_x (f^F_x + dt\, f^F_h \tau_x) - dt\, f^S_h \tau_x, \qquad
+           B = f^S_x R_x (f^F_u + dt\, f^F_h \tau_u) + f^S_u - dt\, f^S_h \tau_u              \quad (T5)
+
+A is the discrete saltation matrix. As dt → 0 (f_x → I, f^F_h → F⁻, f^S_h → F⁺) it tends to the classical one,
+
+.. math::  \Xi = R_x + \frac{(F^+ - R_x F^-)\, g_x}{g_x F^-}                                         \quad (T6)
+
+(:func:`classical_saltation`). A crossing with g_x f^F_h = 0 (grazing) has no derivative: :class:`GrazingTouchdown`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .mode import Mode, semi_implicit_jacobians, semi_implicit_step, vector_field
+
+#: Points of the grid on which the first sign change of φ(τ) is bracketed before Brent's method (a foot that dips
+#: below its ground and rises again within a fraction 1/16 of a period is not resolved).
+CROSSING_GRID = 17
+
+
+class GrazingTouchdown(ArithmeticError):
+    """The guard is crossed tangentially (g_x f_h = 0): the touchdown time has no derivative."""
+
+
+class TouchdownStep(NamedTuple):
+    """One period through a touchdown: the state at its end, the fraction τ, the states just before and after the
+    reset, and the exact Jacobians A = ∂x_{k+1}/∂x_k (the discrete saltation matrix), B = ∂x_{k+1}/∂u_k and the
+    gradients of τ, eqs. (T4)–(T5)."""
+
+    x_next: np.ndarray
+    tau: float
+    x_minus: np.ndarray
+    x_plus: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    tau_x: np.ndarray
+    tau_u: np.ndarray
+
+
+def crossing_fraction(flight: Mode, guard, x: np.ndarray, u: np.ndarray, dt: float) -> float:
+    """Eq. (T3): the first τ ∈ (0, 1] at which the flight step of length τ dt reaches the guard, to machine
+    precision. Requires g(x) > 0 ≥ g(f^F_dt(x, u))."""
+    def phi(tau):
+        return guard.value(semi_implicit_step(flight, x, u, tau * dt))
+
+    if not phi(0.0) > 0.0:
+        raise ValueError(f"the touchdown step starts on or below the ground (g = {phi(0.0):.3g}).")
+    grid = np.linspace(0.0, 1.0, CROSSING_GRID)
+    values = [phi(t) for t in grid]
+    first = next((i for i, v in enumerate(values) if v <= 0.0), None)
+    if first is None:
+        raise ValueError("the flight step does not reach the guard within the period.")
+    lo, hi = grid[first - 1], grid[first]
+    tau = hi if values[first] == 0.0 else brentq(phi, lo, hi, xtol=1e-17, rtol=4 * np.finfo(float).eps,
+                                                 maxiter=200)
+    for _ in range(2):  # Newton polish: brentq stops within its tolerance, Newton reaches the rounding floor
+        slope = _guard_rate(flight, guard, x, u, tau, dt)
+        if slope == 0.0:
+            break
+        step = phi(tau) / slope
+        if not lo <= tau - step <= hi:
+            break
+        tau -= step
+    return float(tau)
+
+
+def _guard_rate(flight: Mode, guard, x, u, tau: float, dt: float) -> float:
+    """dφ/dτ = dt g_x f^F_h at τ."""
+    jac = semi_implicit_jacobians(flight, x, u, tau * dt)
+    return float(dt * guard.gradient(semi_implicit_step(flight, x, u, tau * dt)) @ jac.f_h)
+
+
+def touchdown_fraction_gradients(g_x: np.ndarray, flight_jac, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (T4): (τ_x, τ_u) from the guard's gradient at x⁻ and the flight part's Jacobians at h = τ dt."""
+    rate = dt * float(g_x @ flight_jac.f_h)
+    if rate == 0.0 or not np.isfinite(rate):
+        raise GrazingTouchdown("the foot reaches the ground with zero normal speed (g_x f_h = 0): the touchdown "
+                               "time has no derivative.")
+    return -(g_x @ flight_jac.f_x) / rate, -(g_x @ flight_jac.f_u) / rate
+
+
+def touchdown_jacobians(flight_jac, R_x: np.ndarray, stance_jac, tau_x, tau_u, dt: float):
+    """Eq. (T5): (A, B) of the whole period from its three parts' Jacobians and τ's gradients."""
+    dxm_dx = flight_jac.f_x + dt * np.outer(flight_jac.f_h, tau_x)
+    dxm_du = flight_jac.f_u + dt * np.outer(flight_jac.f_h, tau_u)
+    SR = stance_jac.f_x @ R_x
+    A = SR @ dxm_dx - dt * np.outer(stance_jac.f_h, tau_x)
+    B = SR @ dxm_du + stance_jac.f_u - dt * np.outer(stance_jac.f_h, tau_u)
+    return A, B
+
+
+def touchdown_step(flight: Mode, stance: Mode, guard, reset, x: np.ndarray, u: np.ndarray, dt: float) -> TouchdownStep:
+    """One period of length dt from x under u through the touchdown on ``guard``, with its exact derivatives."""
+    tau = crossing_fraction(flight, guard, x, u, dt)
+    x_minus = semi_implicit_step(flight, x, u, tau * dt)
+    x_plus = reset.apply(x_minus)
+    h_stance = (1.0 - tau) * dt
+    x_next = semi_implicit_step(stance, x_plus, u, h_stance)
+    flight_jac = semi_implicit_jacobians(flight, x, u, tau * dt)
+    tau_x, tau_u = touchdown_fraction_gradients(guard.gradient(x_minus), flight_jac, dt)
+    stance_jac = semi_implicit_jacobians(stance, x_plus, u, h_stance)
+    A, B = touchdown_jacobians(flight_jac, reset.jacobian(x_minus), stance_jac, tau_x, tau_u, dt)
+    return TouchdownStep(x_next, tau, x_minus, x_plus, A, B, tau_x, tau_u)
+
+
+def classical_saltation(flight: Mode, stance: Mode, guard, reset, x_minus: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Eq. (T6): the continuous-time saltation matrix Ξ at the pre-impact state x⁻ on the guard."""
+    F_minus = vector_field(flight, x_minus, u)
+    x_plus = reset.apply(x_minus)
+    F_plus = vector_field(stance, x_plus, u)
+    R_x = reset.jacobian(x_minus)
+    g_x = guard.gradient(x_minus)
+    return R_x + np.outer(F_plus - R_x @ F_minus, g_x) / float(g_x @ F_minus)

@@ -1,0 +1,170 @@
+"""The guard-triggered period with a sub-step touchdown (rh_ddp.events.touchdown): the touchdown fraction to
+machine precision, the exact Jacobians (the discrete saltation matrix, eq. (T5) of docs/design-terrain.md) against
+central finite differences at off-nominal points and at crossings near τ → 0 and τ → 1, and their dt → 0 limit,
+the classical saltation matrix (T6)."""
+
+import numpy as np
+import pytest
+
+from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, classical_saltation,
+                           crossing_fraction, semi_implicit_jacobians, semi_implicit_step, touchdown_step)
+from rh_ddp.events.hopper import HopperFlight, HopperStance, hopper_foot, hopper_impact
+
+
+class Swinging(Mode):
+    """A nonlinear test mode (a pendulum-like q0 coupled to a falling q1): nothing in the step is linear."""
+
+    nv, nu = 2, 2
+
+    def __init__(self, c=1.0):
+        self.c = c
+
+    def acceleration(self, x, u):
+        q0, q1, v0, v1 = x
+        return np.array([-self.c * np.sin(q0) + u[0] - 0.1 * v0 * q1, -9.81 + u[1] * np.cos(q0) + 0.2 * v0 * v1])
+
+    def acceleration_jacobians(self, x, u):
+        q0, q1, v0, v1 = x
+        a_x = np.array([[-self.c * np.cos(q0), -0.1 * v0, -0.1 * q1, 0.0],
+                        [-u[1] * np.sin(q0), 0.0, 0.2 * v1, 0.2 * v0]])
+        a_u = np.array([[1.0, 0.0], [0.0, np.cos(q0)]])
+        return a_x, a_u
+
+
+class TipHeight(FootHeight):
+    """A leg tip: q1 − 0.2 cos q0 + 0.05 q0²."""
+
+    def value(self, x):
+        return float(x[1] - 0.2 * np.cos(x[0]) + 0.05 * x[0] ** 2)
+
+    def gradient(self, x):
+        return np.array([0.2 * np.sin(x[0]) + 0.1 * x[0], 1.0, 0.0, 0.0])
+
+
+class Bounce(Reset):
+    """A nonlinear reset: the velocities mixed by the configuration."""
+
+    def apply(self, x):
+        q0, q1, v0, v1 = x
+        return np.array([q0, q1, v0 + 0.3 * np.sin(q0) * v1, -0.2 * v1 + 0.1 * v0 * v0])
+
+    def jacobian(self, x):
+        q0, q1, v0, v1 = x
+        return np.array([[1, 0, 0, 0], [0, 1, 0, 0],
+                         [0.3 * np.cos(q0) * v1, 0, 1, 0.3 * np.sin(q0)], [0, 0, 0.2 * v0, -0.2]], dtype=float)
+
+
+def nonlinear_system(ground=0.0):
+    return Swinging(1.0), Swinging(2.5), GroundGuard(TipHeight(), ground), Bounce()
+
+
+def hopper_system(ground=0.0):
+    return HopperFlight(), HopperStance(), GroundGuard(hopper_foot(), ground), hopper_impact()
+
+
+def central_jacobian(fun, z, eps):
+    cols = []
+    for i in range(len(z)):
+        e = np.zeros(len(z))
+        e[i] = eps
+        cols.append((fun(z + e) - fun(z - e)) / (2 * eps))
+    return np.array(cols).T
+
+
+def state_crossing_at(system, x_ref, u, dt, tau_target):
+    """x_ref shifted in its foot coordinate q1 so that the period's touchdown comes at τ = tau_target."""
+    flight, _, guard, _ = system
+
+    def miss(shift):
+        x = x_ref.copy()
+        x[1] += shift
+        return guard.value(semi_implicit_step(flight, x, u, tau_target * dt))
+
+    from scipy.optimize import brentq
+    shift = brentq(miss, -1.0, 1.0, xtol=1e-15)
+    x = x_ref.copy()
+    x[1] += shift
+    return x
+
+
+SYSTEMS = {"nonlinear": (nonlinear_system, np.array([0.3, 0.25, 0.4, -1.2]), np.array([0.7, 2.0])),
+           "hopper": (hopper_system, np.array([0.42, 0.1, -1.1, -1.3]), np.array([3.0]))}
+
+
+def test_semi_implicit_step_jacobians_match_finite_differences():
+    mode = Swinging()
+    x, u, h = np.array([0.3, -0.2, 0.5, 1.1]), np.array([0.4, -0.7]), 0.013
+    jac = semi_implicit_jacobians(mode, x, u, h)
+    assert np.allclose(jac.f_x, central_jacobian(lambda z: semi_implicit_step(mode, z, u, h), x, 1e-6), atol=1e-9)
+    assert np.allclose(jac.f_u, central_jacobian(lambda z: semi_implicit_step(mode, x, z, h), u, 1e-6), atol=1e-9)
+    f_h = (semi_implicit_step(mode, x, u, h + 1e-6) - semi_implicit_step(mode, x, u, h - 1e-6)) / 2e-6
+    assert np.allclose(jac.f_h, f_h, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+@pytest.mark.parametrize("tau_target", [1e-4, 0.37, 1 - 1e-4])
+def test_touchdown_fraction_reaches_the_guard_to_machine_precision(name, tau_target):
+    make, x_ref, u = SYSTEMS[name]
+    system = make(0.02)
+    dt = 0.01
+    x = state_crossing_at(system, x_ref, u, dt, tau_target)
+    flight, _, guard, _ = system
+    tau = crossing_fraction(flight, guard, x, u, dt)
+    assert tau == pytest.approx(tau_target, rel=1e-9)
+    assert abs(guard.value(semi_implicit_step(flight, x, u, tau * dt))) <= 1e-15
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+@pytest.mark.parametrize("tau_target", [1e-4, 0.37, 1 - 1e-4])
+def test_touchdown_jacobians_match_central_finite_differences(name, tau_target):
+    make, x_ref, u = SYSTEMS[name]
+    system = make(0.02)
+    dt = 0.01
+    x = state_crossing_at(system, x_ref, u, dt, tau_target)
+    step = touchdown_step(*system, x, u, dt)
+    eps = 1e-8  # moves τ by ~1e-6 at these speeds: the crossing stays inside the period
+    fd_x = central_jacobian(lambda z: touchdown_step(*system, z, u, dt).x_next, x, eps)
+    fd_u = central_jacobian(lambda z: touchdown_step(*system, x, z, dt).x_next, u, eps)
+    scale = 1.0 + np.abs(step.A).max()
+    assert np.abs(step.A - fd_x).max() <= 1e-6 * scale
+    assert np.abs(step.B - fd_u).max() <= 1e-6 * (1.0 + np.abs(step.B).max())
+    fd_tau = central_jacobian(lambda z: np.array([touchdown_step(*system, z, u, dt).tau]), x, eps)[0]
+    assert np.allclose(step.tau_x, fd_tau, rtol=1e-5, atol=1e-5 * np.abs(fd_tau).max())
+    # the saltation is not the smooth step's Jacobian: the touchdown's dependence on x matters
+    smooth = semi_implicit_jacobians(system[1], system[3].apply(x), u, dt).f_x @ system[3].jacobian(x)
+    assert np.abs(step.A - smooth).max() > 1e-2
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_discrete_saltation_tends_to_the_classical_one_as_dt_shrinks(name):
+    make, x_ref, u = SYSTEMS[name]
+    system = make(0.0)
+    flight, stance, guard, reset = system
+    # a fixed pre-impact state on the guard, and a period that reaches it half-way
+    x_star = state_crossing_at(system, x_ref, u, 0.0, 0.5)
+    xi = classical_saltation(flight, stance, guard, reset, x_star, u)
+    errors = []
+    for dt in (1e-2, 1e-3, 1e-4):
+        x_k = x_star.copy()
+        for _ in range(30):  # x_k whose flight step of 0.5 dt ends at x_star (fixed point of one backward step)
+            x_k = x_k + (x_star - semi_implicit_step(flight, x_k, u, 0.5 * dt))
+        step = touchdown_step(*system, x_k, u, dt)
+        assert step.tau == pytest.approx(0.5, abs=1e-9)
+        errors.append(np.abs(step.A - xi).max())
+    assert errors[2] < 1e-3 * (1 + np.abs(xi).max())
+    assert errors[1] / errors[2] > 5 and errors[0] / errors[1] > 5  # first order in dt
+
+
+def test_grazing_touchdown_has_no_derivative():
+    from rh_ddp.events.touchdown import touchdown_fraction_gradients
+    flight = HopperFlight()
+    x, u, dt = np.array([0.4, 0.0, 0.0, 0.0]), np.array([0.0]), 0.01
+    jac = semi_implicit_jacobians(flight, x, u, 0.0)  # f_h = (v, a): the foot's vertical speed is zero at h = 0
+    with pytest.raises(GrazingTouchdown, match="zero normal speed"):
+        touchdown_fraction_gradients(hopper_foot().gradient(x), jac, dt)
+
+
+def test_touchdown_step_refuses_a_start_below_the_ground():
+    flight, stance, guard, reset = hopper_system(0.1)
+    with pytest.raises(ValueError, match="on or below the ground"):
+        touchdown_step(flight, stance, guard, reset, np.array([0.4, 0.05, 0.0, -1.0]), np.array([0.0]), 0.01)
