@@ -1,0 +1,100 @@
+"""A touchdown problem: one flight phase ending where the foot meets the ground, whatever the ground's height,
+then a stance phase of fixed length counted from the touchdown (docs/design-terrain.md, "The formulation").
+
+The problem computes every node's model (its next state, Jacobians and cost derivatives); the solvers and the
+rollouts only loop over nodes and never look inside a mode, the guard or the reset. The ground height is not part
+of the problem: every method that needs it takes it, so that one problem serves every scenario of an uncertainty
+interval.
+
+Time convention: the flight controls are indexed by the clock, k = 0 … ``pre_steps`` − 1 from x0; the touchdown
+happens in the period k_td whose flight step ends on or below the ground, under the flight control of k_td (it is
+not yet detected when that control is chosen); the stance controls are indexed from the touchdown, j = 0 …
+``post_steps`` − 1 from the first state after the touchdown period, and the terminal cost is at j = ``post_steps``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..costs import RunningCost, TerminalCost
+from .guard import FootHeight, GroundGuard
+from .mode import Mode, semi_implicit_jacobians, semi_implicit_step
+from .reset import Reset
+from .touchdown import TouchdownStep, touchdown_step
+
+
+class CostDerivatives(NamedTuple):
+    """(l_x, l_u, l_xx, l_uu, l_ux) of one node's running cost."""
+
+    l_x: np.ndarray
+    l_u: np.ndarray
+    l_xx: np.ndarray
+    l_uu: np.ndarray
+    l_ux: np.ndarray
+
+
+class TouchdownProblem:
+    """Flight mode, stance mode, the foot height, the touchdown reset, the period ``dt``, the start ``x0``, the
+    running costs of each mode (per period), the terminal cost, and the numbers of flight and stance periods."""
+
+    def __init__(self, flight: Mode, stance: Mode, foot: FootHeight, reset: Reset, dt: float, x0,
+                 flight_cost: RunningCost, stance_cost: RunningCost, terminal_cost: TerminalCost,
+                 pre_steps: int, post_steps: int):
+        if flight.nv != stance.nv or flight.nu != stance.nu:
+            raise ValueError("the flight and stance modes have different dimensions.")
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ValueError(f"the period dt must be positive and finite, got {dt!r}.")
+        if int(pre_steps) < 1 or int(post_steps) < 1:
+            raise ValueError(f"pre_steps and post_steps must be at least 1, got {pre_steps!r} and {post_steps!r}.")
+        self.flight, self.stance, self.foot, self.reset = flight, stance, foot, reset
+        self.dt = float(dt)
+        self.x0 = np.array(x0, dtype=float)
+        self.nx, self.nu = 2 * flight.nv, flight.nu
+        if self.x0.shape != (self.nx,) or not np.all(np.isfinite(self.x0)):
+            raise ValueError(f"x0 must be {self.nx} finite numbers, got {x0!r}.")
+        self.flight_cost, self.stance_cost, self.terminal_cost = flight_cost, stance_cost, terminal_cost
+        self.pre_steps, self.post_steps = int(pre_steps), int(post_steps)
+
+    def guard(self, ground: float) -> GroundGuard:
+        """The touchdown guard on a ground at height ``ground``."""
+        return GroundGuard(self.foot, ground)
+
+    def flight_step(self, x, u) -> np.ndarray:
+        return semi_implicit_step(self.flight, x, u, self.dt)
+
+    def flight_jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        jac = semi_implicit_jacobians(self.flight, x, u, self.dt)
+        return jac.f_x, jac.f_u
+
+    def lands(self, x_next, ground: float) -> bool:
+        """Whether a flight period ending at ``x_next`` has touched the ground (g ≤ 0): how the touchdown is
+        detected, at the end of the period."""
+        return self.guard(ground).value(x_next) <= 0.0
+
+    def touchdown(self, x, u, ground: float) -> TouchdownStep:
+        """The touchdown period from x under u (rh_ddp.events.touchdown, eqs. (T3)–(T5))."""
+        return touchdown_step(self.flight, self.stance, self.guard(ground), self.reset, x, u, self.dt)
+
+    def stance_step(self, x, u) -> np.ndarray:
+        return semi_implicit_step(self.stance, x, u, self.dt)
+
+    def stance_jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        jac = semi_implicit_jacobians(self.stance, x, u, self.dt)
+        return jac.f_x, jac.f_u
+
+    def running_cost(self, in_stance: bool, x, u) -> float:
+        cost = self.stance_cost if in_stance else self.flight_cost
+        return float(cost.value(x, u))
+
+    def running_derivatives(self, in_stance: bool, x, u) -> CostDerivatives:
+        cost = self.stance_cost if in_stance else self.flight_cost
+        return CostDerivatives(*(np.array(d[0]) for d in cost.derivatives(x[None], u[None])))
+
+    def terminal(self, x) -> float:
+        return float(self.terminal_cost.value(x))
+
+    def terminal_derivatives(self, x) -> tuple[np.ndarray, np.ndarray]:
+        l_x, l_xx = self.terminal_cost.derivatives(x)
+        return np.asarray(l_x), np.asarray(l_xx)

@@ -1,0 +1,117 @@
+"""The event-triggered closed-loop rollout of one scenario (rh_ddp.events.rollout): the flight law until the guard
+fires, early or late, then the stance law from the touchdown; its cost's exact gradient (eq. (T8) of
+docs/design-terrain.md) in every policy parameter and x0 against central differences through the whole rollout,
+including a perturbation that moves the touchdown fraction τ but not its period."""
+
+import numpy as np
+import pytest
+
+from rh_ddp.events.hopper import GRAVITY, hopper_landing
+from rh_ddp.events.policy import EventPolicy, FeedbackLaw
+from rh_ddp.events.rollout import event_rollout, rollout_gradient
+
+BLOCKS = ("pre_us", "pre_Ks", "pre_xs", "post_us", "post_Ks", "post_xs")
+
+
+def landing_policy(problem, seed=0):
+    """A closed-loop policy with nonzero gains everywhere: a light leg-length feedback in flight about a drifting
+    reference, a PD landing law in stance."""
+    rng = np.random.default_rng(seed)
+    N, M = problem.pre_steps, problem.post_steps
+    pre_xs = problem.x0 + 0.01 * rng.standard_normal((N, 4))
+    pre_Ks = np.tile([[-20.0, 20.0, -1.0, 1.0]], (N, 1, 1)) + 0.5 * rng.standard_normal((N, 1, 4))
+    pre_us = 0.3 * rng.standard_normal((N, 1))
+    post_xs = np.tile([0.25, 0.0, 0.0, 0.0], (M, 1)) + 0.01 * rng.standard_normal((M, 4))
+    post_Ks = np.tile([[-300.0, 300.0, -30.0, 0.0]], (M, 1, 1)) + rng.standard_normal((M, 1, 4))
+    post_us = GRAVITY + 0.3 * rng.standard_normal((M, 1))
+    return EventPolicy(FeedbackLaw(pre_xs, pre_us, pre_Ks), FeedbackLaw(post_xs, post_us, post_Ks))
+
+
+def perturbed(policy, block, direction, eps):
+    laws = {"pre": policy.pre, "post": policy.post}
+    phase, name = block.split("_")
+    law = laws[phase]
+    new = FeedbackLaw(law.xs.copy(), law.us.copy(), law.Ks.copy())
+    setattr(new, name, getattr(new, name) + eps * direction)
+    laws[phase] = new
+    return EventPolicy(laws["pre"], laws["post"])
+
+
+@pytest.mark.parametrize("ground", [-0.02, 0.0, 0.013])
+def test_cost_gradient_matches_central_differences_through_the_touchdown(ground):
+    problem = hopper_landing()
+    policy = landing_policy(problem)
+    roll, grad = rollout_gradient(problem, policy, ground)
+    rng = np.random.default_rng(1)
+    eps = 1e-7
+    for block in BLOCKS:
+        analytic_full = getattr(grad, block)
+        for _ in range(2):
+            direction = rng.standard_normal(analytic_full.shape)
+            plus = event_rollout(problem, perturbed(policy, block, direction, eps), ground)
+            minus = event_rollout(problem, perturbed(policy, block, direction, -eps), ground)
+            assert plus.touchdown_index == minus.touchdown_index == roll.touchdown_index
+            fd = (plus.cost - minus.cost) / (2 * eps)
+            analytic = float(np.sum(analytic_full * direction))
+            assert analytic == pytest.approx(fd, rel=1e-5, abs=1e-6 * (1 + abs(fd))), block
+    for i in range(4):
+        e = np.zeros(4)
+        e[i] = eps
+        fd = (event_rollout(problem, policy, ground, problem.x0 + e).cost
+              - event_rollout(problem, policy, ground, problem.x0 - e).cost) / (2 * eps)
+        assert grad.x0[i] == pytest.approx(fd, rel=1e-5, abs=1e-6 * (1 + abs(fd)))
+
+
+def test_gradient_is_exact_where_a_perturbation_moves_tau_but_not_the_period(monkeypatch):
+    """Lowering the start by 3 mm moves the touchdown fraction a lot but keeps its period: the cost along that
+    path is smooth and the gradient predicts it (a fixed-τ derivative would not)."""
+    problem = hopper_landing()
+    policy = landing_policy(problem, seed=3)
+    ground = 0.0
+    roll, grad = rollout_gradient(problem, policy, ground)
+    direction = np.array([-1.0, -1.0, 0.0, 0.0])  # the whole robot lower
+    s = 3e-3
+    moved = event_rollout(problem, policy, ground, problem.x0 + s * direction)
+    assert moved.touchdown_index == roll.touchdown_index
+    assert abs(moved.touchdown.tau - roll.touchdown.tau) > 0.05
+    # along the path, central differences at a few points against the analytic directional derivative
+    for t in (0.0, 0.5 * s, s):
+        x0 = problem.x0 + t * direction
+        r, g = rollout_gradient(problem, policy, ground, x0)
+        fd = (event_rollout(problem, policy, ground, x0 + 1e-7 * direction).cost
+              - event_rollout(problem, policy, ground, x0 - 1e-7 * direction).cost) / 2e-7
+        assert r.touchdown_index == roll.touchdown_index
+        assert float(g.x0 @ direction) == pytest.approx(fd, rel=1e-5)
+    # the fixed-τ derivative (τ's gradients dropped from eq. (T5)) is visibly wrong along the same path
+    import rh_ddp.events.touchdown as touchdown
+    monkeypatch.setattr(touchdown, "touchdown_fraction_gradients", lambda g_x, jac, dt: (0 * g_x, np.zeros(1)))
+    _, fixed_tau = rollout_gradient(problem, policy, ground)
+    fd = (event_rollout(problem, policy, ground, problem.x0 + 1e-7 * direction).cost
+          - event_rollout(problem, policy, ground, problem.x0 - 1e-7 * direction).cost) / 2e-7
+    assert abs(float(fixed_tau.x0 @ direction) - fd) > 1e-2 * abs(fd)
+
+
+def test_touchdown_is_detected_early_or_late_and_the_stance_law_starts_there():
+    problem = hopper_landing()
+    policy = landing_policy(problem)
+    high, low = event_rollout(problem, policy, 0.02), event_rollout(problem, policy, -0.02)
+    assert high.touchdown_index < low.touchdown_index
+    for roll in (high, low):
+        k = roll.touchdown_index
+        for i in range(k + 1):
+            assert np.allclose(roll.us_pre[i], policy.pre.control(i, roll.xs_pre[i]))
+        # the flight periods before k end above the ground, the touchdown period's flight step below it
+        assert all(problem.guard(roll.ground).value(x) > 0 for x in roll.xs_pre)
+        assert problem.guard(roll.ground).value(problem.flight_step(roll.xs_pre[k], roll.us_pre[k])) <= 0
+        assert np.allclose(roll.us_post[0], policy.post.control(0, roll.touchdown.x_next))
+        assert roll.xs_post[-1][1] == pytest.approx(roll.ground, abs=1e-12)  # the foot stays on its ground
+
+
+def test_no_touchdown_within_the_flight_law_is_an_infinite_cost():
+    problem = hopper_landing(pre_steps=5)
+    policy = landing_policy(hopper_landing())
+    policy = EventPolicy(FeedbackLaw(policy.pre.xs[:5], policy.pre.us[:5], policy.pre.Ks[:5]), policy.post)
+    roll = event_rollout(problem, policy, -0.02)
+    assert roll.touchdown_index is None and roll.cost == np.inf
+    with pytest.raises(ValueError, match="does not reach the ground"):
+        rollout_gradient(problem, policy, -0.02)
