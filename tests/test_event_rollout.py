@@ -103,7 +103,7 @@ def test_touchdown_is_detected_early_or_late_and_the_stance_law_starts_there():
         # the flight periods before k end above the ground, the touchdown period's flight step below it
         assert all(problem.guard(roll.ground).value(x) > 0 for x in roll.xs_pre)
         assert problem.guard(roll.ground).value(problem.flight_step(roll.xs_pre[k], roll.us_pre[k])) <= 0
-        assert np.allclose(roll.us_post[0], policy.post.control(0, roll.touchdown.x_next))
+        assert np.allclose(roll.us_post[0], policy.post.control(0, roll.touchdown.x_plus))
         assert roll.xs_post[-1][1] == pytest.approx(roll.ground, abs=1e-12)  # the foot stays on its ground
 
 
@@ -115,3 +115,24 @@ def test_no_touchdown_within_the_flight_law_is_an_infinite_cost():
     assert roll.touchdown_index is None and roll.cost == np.inf
     with pytest.raises(ValueError, match="does not reach the ground"):
         rollout_gradient(problem, policy, -0.02)
+
+
+def test_cost_is_continuous_where_the_touchdown_moves_to_the_next_period():
+    """Switching at the contact, with the touchdown period costed for its fraction τ, makes the cost continuous in
+    the ground height where the touchdown crosses a period boundary (τ → 1 in one period, τ → 0 in the next)."""
+    problem = hopper_landing()
+    policy = landing_policy(problem)
+    lo, hi = -0.02, 0.02
+    k_lo = event_rollout(problem, policy, lo).touchdown_index
+    assert event_rollout(problem, policy, hi).touchdown_index < k_lo
+    for _ in range(60):  # bisect the ground height where the touchdown period changes
+        mid = 0.5 * (lo + hi)
+        if event_rollout(problem, policy, mid).touchdown_index == k_lo:
+            lo = mid
+        else:
+            hi = mid
+    late, early = event_rollout(problem, policy, lo), event_rollout(problem, policy, hi)
+    assert late.touchdown_index == early.touchdown_index + 1
+    assert late.touchdown.tau < 1e-6 and early.touchdown.tau > 1 - 1e-6
+    assert late.cost == pytest.approx(early.cost, rel=1e-8)
+    assert np.allclose(late.xs_post[-1], early.xs_post[-1], atol=1e-8)

@@ -128,6 +128,10 @@ def test_touchdown_jacobians_match_central_finite_differences(name, tau_target):
     scale = 1.0 + np.abs(step.A).max()
     assert np.abs(step.A - fd_x).max() <= 1e-6 * scale
     assert np.abs(step.B - fd_u).max() <= 1e-6 * (1.0 + np.abs(step.B).max())
+    fd_plus_x = central_jacobian(lambda z: touchdown_step(*system, z, u, dt).x_plus, x, eps)
+    fd_plus_u = central_jacobian(lambda z: touchdown_step(*system, x, z, dt).x_plus, u, eps)
+    assert np.abs(step.A_plus - fd_plus_x).max() <= 1e-6 * (1.0 + np.abs(step.A_plus).max())
+    assert np.abs(step.B_plus - fd_plus_u).max() <= 1e-6 * (1.0 + np.abs(step.B_plus).max())
     fd_tau = central_jacobian(lambda z: np.array([touchdown_step(*system, z, u, dt).tau]), x, eps)[0]
     assert np.allclose(step.tau_x, fd_tau, rtol=1e-5, atol=1e-5 * np.abs(fd_tau).max())
     # the saltation is not the smooth step's Jacobian: the touchdown's dependence on x matters

@@ -61,12 +61,13 @@ def hopper_impact() -> PlasticImpact:
     return PlasticImpact([3], 4)
 
 
-def hopper_landing(dt: float = 0.01, drop: float = 0.10, flight_leg: float = 0.30, stand_leg: float = 0.25,
-                   pre_steps: int = 25, post_steps: int = 30, body_mass: float = 1.0, foot_mass: float = 0.1):
+def hopper_landing(dt: float = 0.02, drop: float = 0.10, flight_leg: float = 0.30, stand_leg: float = 0.25,
+                   pre_steps: int = 12, post_steps: int = 15, body_mass: float = 1.0, foot_mass: float = 0.1):
     """The reference landing (docs/design-terrain.md, "The reference problem"): the hopper dropped at rest with its
     foot ``drop`` above the nominal ground and its leg at ``flight_leg``, to stand at rest with the leg at
     ``stand_leg`` ``post_steps`` periods after the touchdown. Costs per period: in flight 10 (ℓ − ℓ_flight)² +
-    1e-3 u² (ℓ = z_b − z_f, the leg's length), in stance 100 (ℓ − ℓ_stand)² + v_b² + 1e-3 (u − m_b g)², all times
+    10 ℓ̇² + 0.1 u² (ℓ = z_b − z_f, the leg's length: the leg is not flung at the ground to dump the body's momentum
+    into the foot's plastic impact), in stance 100 (ℓ − ℓ_stand)² + v_b² + 1e-3 (u − m_b g)², all times
     dt, and at the end 100 (ℓ − ℓ_stand)² + 10 v_b²."""
     from ..costs import QuadraticRunningCost, QuadraticTerminalCost
     from .problem import TouchdownProblem
@@ -74,7 +75,9 @@ def hopper_landing(dt: float = 0.01, drop: float = 0.10, flight_leg: float = 0.3
     flight, stance = HopperFlight(body_mass, foot_mass), HopperStance(body_mass, foot_mass)
     leg = np.array([1.0, -1.0, 0.0, 0.0])
     body_speed = np.array([0.0, 0.0, 1.0, 0.0])
-    flight_cost = QuadraticRunningCost(dt * 10.0 * np.outer(leg, leg), [[dt * 1e-3]], x_ref=[flight_leg, 0, 0, 0])
+    leg_speed = np.array([0.0, 0.0, 1.0, -1.0])
+    flight_Q = dt * (10.0 * np.outer(leg, leg) + 10.0 * np.outer(leg_speed, leg_speed))
+    flight_cost = QuadraticRunningCost(flight_Q, [[dt * 0.1]], x_ref=[flight_leg, 0, 0, 0])
     stance_Q = dt * (100.0 * np.outer(leg, leg) + np.outer(body_speed, body_speed))
     stance_cost = QuadraticRunningCost(stance_Q, [[dt * 1e-3]], x_ref=[stand_leg, 0, 0, 0],
                                        u_ref=[body_mass * GRAVITY])

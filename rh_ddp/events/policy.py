@@ -50,3 +50,35 @@ class EventPolicy:
     def post_law(self, ground: float) -> FeedbackLaw:
         """The stance law after a touchdown on ``ground`` (one law here; a branched policy chooses by it)."""
         return self.post
+
+
+@dataclass
+class BranchedEventPolicy:
+    """One flight law ``pre`` shared by every ground until its touchdown, and a stance law per planned ground
+    (``grounds`` increasing, ``posts`` in the same order): after a touchdown on a measured ground h, the stance law
+    is the linear interpolation in h of the two planned laws that bracket it (references, feed-forwards and gains),
+    the nearest one beyond the planned range. On a planned ground it is that ground's own law."""
+
+    grounds: np.ndarray
+    pre: FeedbackLaw
+    posts: list
+
+    def __post_init__(self):
+        self.grounds = np.asarray(self.grounds, dtype=float)
+        if len(self.grounds) != len(self.posts) or np.any(np.diff(self.grounds) <= 0):
+            raise ValueError("a branched policy needs one stance law per ground, the grounds strictly increasing.")
+
+    def post_law(self, ground: float) -> FeedbackLaw:
+        g = self.grounds
+        if ground <= g[0]:
+            return self.posts[0]
+        if ground >= g[-1]:
+            return self.posts[-1]
+        i = int(np.searchsorted(g, ground)) - 1
+        t = (ground - g[i]) / (g[i + 1] - g[i])
+        a, b = self.posts[i], self.posts[i + 1]
+        return FeedbackLaw((1 - t) * a.xs + t * b.xs, (1 - t) * a.us + t * b.us, (1 - t) * a.Ks + t * b.Ks)
+
+    def scenario(self, s: int) -> EventPolicy:
+        """The policy planned ground ``s`` follows: the shared flight law and its own stance law."""
+        return EventPolicy(self.pre, self.posts[s])

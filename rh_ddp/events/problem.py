@@ -7,9 +7,10 @@ of the problem: every method that needs it takes it, so that one problem serves 
 interval.
 
 Time convention: the flight controls are indexed by the clock, k = 0 … ``pre_steps`` − 1 from x0; the touchdown
-happens in the period k_td whose flight step ends on or below the ground, under the flight control of k_td (it is
-not yet detected when that control is chosen); the stance controls are indexed from the touchdown, j = 0 …
-``post_steps`` − 1 from the first state after the touchdown period, and the terminal cost is at j = ``post_steps``.
+happens in the period k_td whose flight step ends on or below the ground, at the fraction τ of it, under the flight
+control of k_td (chosen before the contact); the controller switches at the contact and its stance periods start
+there: the stance controls are indexed from the touchdown, j = 0 … ``post_steps`` − 1 from the post-impact state
+x⁺, and the terminal cost is at j = ``post_steps`` (a fixed time after the contact, whenever it happens).
 """
 
 from __future__ import annotations

@@ -1,15 +1,18 @@
 r"""The event-triggered closed-loop rollout of one scenario (one ground height) and the exact gradient of its cost
 with respect to the policy's parameters and x0, through the touchdown (docs/design-terrain.md, eqs. (T7)–(T8)).
 
-The flight law runs from x0 until a flight period ends on or below the ground, early or late relative to any plan;
-that period is the touchdown period (:meth:`rh_ddp.events.problem.TouchdownProblem.touchdown`, sub-step τ, reset,
-stance remainder); the stance law then runs from the first state after it for ``post_steps`` periods. The cost
+The flight law runs from x0 until a flight period reaches the ground, early or late relative to any plan; that
+period k_td is the touchdown period, cut at the contact (:meth:`rh_ddp.events.problem.TouchdownProblem.touchdown`:
+the fraction τ, the reset); the stance law then runs from the post-impact state y_0 = x⁺ for ``post_steps`` periods
+that start at the contact. The cost
 
-.. math::  J = \sum_{k=0}^{k_{td}} l^F(x_k, u_k) + \sum_{j=0}^{N^+-1} l^S(y_j, w_j) + l_T(y_{N^+})      \quad (T7)
+.. math::  J = \sum_{k=0}^{k_{td}-1} l^F(x_k, u_k) + \tau\, l^F(x_{k_{td}}, u_{k_{td}})
+           + \sum_{j=0}^{N^+-1} l^S(y_j, w_j) + l_T(y_{N^+})                                          \quad (T7)
 
-(x flight states, y stance states; the touchdown period is costed as a flight period, by its start). Its gradient
-is the adjoint recursion along the executed nodes, with the touchdown period's Jacobians (A, B) of eq. (T5): with
-λ the gradient of the cost-to-go in the state and g_u = l_u + Bᵀλ' at a node of the law u = ū + K(x − x̄),
+(x flight states, y stance states; the touchdown period costed for the fraction τ of it spent in flight). Its
+gradient is the adjoint recursion along the executed nodes, with the touchdown period's Jacobians (A⁺, B⁺) of eq.
+(T5a) and its cost's τ l_x + l τ_x, τ l_u + l τ_u: with λ the gradient of the cost-to-go in the state and
+g_u = l_u + Bᵀλ' at a node of the law u = ū + K(x − x̄),
 
 .. math::  \partial_{\bar u} J = g_u, \quad \partial_K J = g_u (x - \bar x)^\top, \quad
            \partial_{\bar x} J = -K^\top g_u, \quad \lambda = l_x + A^\top \lambda' + K^\top g_u          \quad (T8)
@@ -27,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .policy import EventPolicy, FeedbackLaw
-from .problem import TouchdownProblem
+from .problem import CostDerivatives, TouchdownProblem
 from .touchdown import TouchdownStep
 
 
@@ -41,7 +44,7 @@ class EventRollout:
     us_pre: np.ndarray        # (k_td + 1, nu)
     touchdown_index: int | None
     touchdown: TouchdownStep | None
-    xs_post: np.ndarray       # (N⁺ + 1, nx): y_0 = x_{k_td + 1} … y_{N⁺}
+    xs_post: np.ndarray       # (N⁺ + 1, nx): y_0 = x⁺ … y_{N⁺}
     us_post: np.ndarray       # (N⁺, nu)
     cost: float
 
@@ -79,8 +82,9 @@ def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None) -> 
         if problem.lands(x_flight, ground):
             step = problem.touchdown(x, u, ground)
             post = policy.post_law(problem.foot.value(step.x_minus))
-            ys, ws, cost = _stance_rollout(problem, post, step.x_next)
-            cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs, us))
+            ys, ws, cost = _stance_rollout(problem, post, step.x_plus)
+            cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
+            cost += step.tau * problem.running_cost(False, x, u)
             return EventRollout(float(ground), np.array(xs), np.array(us), k, step, ys, ws, cost)
         x = x_flight
         xs.append(x)
@@ -119,11 +123,24 @@ def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: flo
     k_td = roll.touchdown_index
     for k in reversed(range(k_td + 1)):
         x, u = roll.xs_pre[k], roll.us_pre[k]
-        A, B = (roll.touchdown.A, roll.touchdown.B) if k == k_td else problem.flight_jacobians(x, u)
-        lam = _adjoint_node(problem.running_derivatives(False, x, u), A, B, lam, pre, k, x,
-                            (grad.pre_us, grad.pre_Ks, grad.pre_xs))
+        cost = problem.running_derivatives(False, x, u)
+        if k == k_td:
+            step = roll.touchdown
+            A, B = step.A_plus, step.B_plus
+            cost = touchdown_cost_derivatives(cost, problem.running_cost(False, x, u), step.tau, step.tau_x,
+                                              step.tau_u)
+        else:
+            A, B = problem.flight_jacobians(x, u)
+        lam = _adjoint_node(cost, A, B, lam, pre, k, x, (grad.pre_us, grad.pre_Ks, grad.pre_xs))
     grad.x0 = lam
     return roll, grad
+
+
+def touchdown_cost_derivatives(cost: CostDerivatives, value: float, tau: float, tau_x, tau_u) -> CostDerivatives:
+    """The derivatives of τ l^F(x, u), the touchdown period's cost in (T7): gradients exact, Hessians Gauss–Newton
+    (τ l_xx, τ l_uu, τ l_ux: τ's own curvature left out, as the dynamics' is)."""
+    return CostDerivatives(tau * cost.l_x + value * tau_x, tau * cost.l_u + value * tau_u, tau * cost.l_xx,
+                           tau * cost.l_uu, tau * cost.l_ux)
 
 
 def _adjoint_node(cost, A, B, lam_next, law: FeedbackLaw, k: int, x, out) -> np.ndarray:

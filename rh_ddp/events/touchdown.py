@@ -25,6 +25,15 @@ A is the discrete saltation matrix. As dt → 0 (f_x → I, f^F_h → F⁻, f^S_
 .. math::  \Xi = R_x + \frac{(F^+ - R_x F^-)\, g_x}{g_x F^-}                                         \quad (T6)
 
 (:func:`classical_saltation`). A crossing with g_x f^F_h = 0 (grazing) has no derivative: :class:`GrazingTouchdown`.
+
+**Switching at the contact.** A controller that switches to its stance law at the contact instant, its periods
+restarting there, needs the period only up to the reset, x⁺ = R(f^F_{τdt}(x_k, u_k)):
+
+.. math::  A^+ = R_x (f^F_x + dt\, f^F_h \tau_x), \qquad B^+ = R_x (f^F_u + dt\, f^F_h \tau_u)          \quad (T5a)
+
+(the first factor of (T5)). This is what the event-triggered rollouts and the solver use: with it the cost is
+continuous where the touchdown moves from one period to the next (docs/design-terrain.md, "Why switch at the
+contact"); A⁺ followed by the stance flow tends to Ξ all the same.
 """
 
 from __future__ import annotations
@@ -47,8 +56,8 @@ class GrazingTouchdown(ArithmeticError):
 
 class TouchdownStep(NamedTuple):
     """One period through a touchdown: the state at its end, the fraction τ, the states just before and after the
-    reset, and the exact Jacobians A = ∂x_{k+1}/∂x_k (the discrete saltation matrix), B = ∂x_{k+1}/∂u_k and the
-    gradients of τ, eqs. (T4)–(T5)."""
+    reset, and the exact Jacobians A = ∂x_{k+1}/∂x_k (the discrete saltation matrix), B = ∂x_{k+1}/∂u_k, those of
+    the post-reset state, A⁺ = ∂x⁺/∂x_k, B⁺ = ∂x⁺/∂u_k, and the gradients of τ, eqs. (T4)–(T5a)."""
 
     x_next: np.ndarray
     tau: float
@@ -58,6 +67,8 @@ class TouchdownStep(NamedTuple):
     B: np.ndarray
     tau_x: np.ndarray
     tau_u: np.ndarray
+    A_plus: np.ndarray
+    B_plus: np.ndarray
 
 
 def crossing_fraction(flight: Mode, guard, x: np.ndarray, u: np.ndarray, dt: float) -> float:
@@ -102,13 +113,23 @@ def touchdown_fraction_gradients(g_x: np.ndarray, flight_jac, dt: float) -> tupl
     return -(g_x @ flight_jac.f_x) / rate, -(g_x @ flight_jac.f_u) / rate
 
 
+def pre_impact_jacobians(flight_jac, tau_x, tau_u, dt: float):
+    """(∂x⁻/∂x_k, ∂x⁻/∂u_k): the flight part's Jacobians with its length moving with τ."""
+    return (flight_jac.f_x + dt * np.outer(flight_jac.f_h, tau_x),
+            flight_jac.f_u + dt * np.outer(flight_jac.f_h, tau_u))
+
+
+def contact_jacobians(flight_jac, R_x: np.ndarray, tau_x, tau_u, dt: float):
+    """Eq. (T5a): (A⁺, B⁺) of the post-reset state."""
+    dxm_dx, dxm_du = pre_impact_jacobians(flight_jac, tau_x, tau_u, dt)
+    return R_x @ dxm_dx, R_x @ dxm_du
+
+
 def touchdown_jacobians(flight_jac, R_x: np.ndarray, stance_jac, tau_x, tau_u, dt: float):
     """Eq. (T5): (A, B) of the whole period from its three parts' Jacobians and τ's gradients."""
-    dxm_dx = flight_jac.f_x + dt * np.outer(flight_jac.f_h, tau_x)
-    dxm_du = flight_jac.f_u + dt * np.outer(flight_jac.f_h, tau_u)
-    SR = stance_jac.f_x @ R_x
-    A = SR @ dxm_dx - dt * np.outer(stance_jac.f_h, tau_x)
-    B = SR @ dxm_du + stance_jac.f_u - dt * np.outer(stance_jac.f_h, tau_u)
+    A_plus, B_plus = contact_jacobians(flight_jac, R_x, tau_x, tau_u, dt)
+    A = stance_jac.f_x @ A_plus - dt * np.outer(stance_jac.f_h, tau_x)
+    B = stance_jac.f_x @ B_plus + stance_jac.f_u - dt * np.outer(stance_jac.f_h, tau_u)
     return A, B
 
 
@@ -122,8 +143,10 @@ def touchdown_step(flight: Mode, stance: Mode, guard, reset, x: np.ndarray, u: n
     flight_jac = semi_implicit_jacobians(flight, x, u, tau * dt)
     tau_x, tau_u = touchdown_fraction_gradients(guard.gradient(x_minus), flight_jac, dt)
     stance_jac = semi_implicit_jacobians(stance, x_plus, u, h_stance)
-    A, B = touchdown_jacobians(flight_jac, reset.jacobian(x_minus), stance_jac, tau_x, tau_u, dt)
-    return TouchdownStep(x_next, tau, x_minus, x_plus, A, B, tau_x, tau_u)
+    R_x = reset.jacobian(x_minus)
+    A, B = touchdown_jacobians(flight_jac, R_x, stance_jac, tau_x, tau_u, dt)
+    A_plus, B_plus = contact_jacobians(flight_jac, R_x, tau_x, tau_u, dt)
+    return TouchdownStep(x_next, tau, x_minus, x_plus, A, B, tau_x, tau_u, A_plus, B_plus)
 
 
 def classical_saltation(flight: Mode, stance: Mode, guard, reset, x_minus: np.ndarray, u: np.ndarray) -> np.ndarray:
