@@ -1,0 +1,383 @@
+r"""The worst case over grounds of uncertain height with touchdowns triggered by contact: the comb-tree minimax
+solved by sequential quadratic programming in epigraph form (docs/design-terrain.md, "The comb-tree solver",
+eqs. (T11)–(T14)).
+
+**The tree.** Grounds h_1 < … < h_S (sorted so that the touchdown periods k_S ≤ … ≤ k_1 are ordered: a higher
+ground is reached no later). Until its touchdown every scenario flies the same flight law from the same x0, so the
+still-flying scenarios share one *trunk*: one state x_k, one control u_k. Scenario s leaves the trunk in its
+touchdown period k_s (cut at the contact, eq. (T5a) of :mod:`rh_ddp.events.touchdown`), and follows its own *branch*
+from the post-impact state: stance states y^s_j and controls w^s_j, j = 0 … N⁺ − 1, indexed from the contact. A leaf
+is a scenario; its cost J_s is eq. (T7) of :mod:`rh_ddp.events.rollout`. The objective is min_π max_s J_s(π) over
+the tree policy π: the trunk's (x̄_k, ū_k, K_k) and each branch's (ȳ^s_j, w̄^s_j, K^s_j).
+
+**One iteration** (as :mod:`rh_ddp.solvers.epigraph`; Gauss–Newton Hessians). With λ_H the last iteration's leaf
+weights (uniform at the start), the Hessians are weighted: branch s by λ_H,s, trunk node k by the sum over the
+leaves on it, W_k = Σ_{s: k_s ≥ k} λ_H,s. Each leaf keeps its own gradient V_x^(s). Backward along a branch,
+
+.. math::  Q^{(s)}_u = l_u + B^\top V^{(s)\prime}_x, \quad
+           Q_{uu} = \lambda_{H,s} l_{uu} + B^\top V'_{xx} B, \ \dots, \quad
+           K = -(Q_{uu} + \mu I)^{-1} Q_{ux}, \quad \kappa^{(s)} = -(Q_{uu} + \mu I)^{-1} Q^{(s)}_u      \quad (T11)
+
+and at a trunk node k the Hessian gathers the trunk below (the leaves still flying, flight Jacobians) and the
+branches that start there (the leaves landing in period k, through the saltation-aware A⁺_s, B⁺_s of (T5a) and the
+τ_s-weighted cost of the touchdown period):
+
+.. math::  Q_{uu,k} = \sum_{s: k_s > k} \lambda_{H,s} l_{uu} + B^\top V_{xx,k+1} B
+           + \sum_{s: k_s = k} \big(\lambda_{H,s} \tau_s l_{uu} + B_s^{+\top} V^s_{xx,0} B^+_s\big)          \quad (T12)
+
+one right-hand side a leaf for the gradients, V_x^(s) = Q_x^(s) + Kᵀ Q_u^(s) (closed loop, eq. (8)'s first-order
+part). The QP over the leaves' weights is that of the epigraph step,
+
+.. math::  M_{sr} = \sum_{\text{nodes on both}} Q^{(s)\top}_u (Q_{uu} + \mu I)^{-1} Q^{(r)}_u, \qquad
+           \lambda^\star = \arg\max_{\lambda \in \Delta_S} \lambda^\top J - \tfrac12 \lambda^\top M \lambda  \quad (T13)
+
+(:func:`rh_ddp.solvers.simplex_qp.simplex_qp`), the step on each node κ = Σ_{s on it} λ*_s κ^(s), the model's
+decrease Δ = max_s J_s − (λ*ᵀJ − ½ λ*ᵀMλ*) ≥ 0.
+
+**Line search** on the true worst case: every scenario rolled out event-triggered under the trunk and its branch,
+feed-forwards ε κ (its touchdown may move, to another period too: the rollout finds it), accepted at the first
+ε = 1, c, c², … with max_s J_s(ε) ≤ max_s J_s − b ε Δ (:func:`rh_ddp.solvers.base.armijo_line_search`). No step:
+μ is raised and the backward pass redone. Converged when Δ ≤ tol (1 + |J|):
+
+.. math::  \Delta \le \text{tol}\,(1 + \max_s J_s)                                                  \quad (T14)
+
+a stationary point of the minimax (0 in the convex hull of the active leaves' gradients). A cost kink (a
+touchdown on a period boundary, where J_s is continuous but not differentiable) can stop the line search first: the
+status is then failed with the reason, never converged.
+
+The solver knows nothing of the robot: it loops over the nodes and asks the problem
+(:class:`rh_ddp.events.problem.TouchdownProblem`) for their Jacobians and cost derivatives, as Crocoddyl's
+ddp.cpp loops over its action models. The returned policy (:class:`rh_ddp.events.policy.BranchedEventPolicy`) is
+the tree's: the trunk, and each ground's branch, interpolated in the measured ground between planned ones.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..events.policy import BranchedEventPolicy, EventPolicy, FeedbackLaw
+from ..events.problem import TouchdownProblem
+from ..events.rollout import EventRollout, event_rollout, touchdown_cost_derivatives
+from .base import IterationInfo, LevenbergMarquardt, SolverOptions, SolverStatus, armijo_line_search
+from .simplex_qp import simplex_qp
+
+__all__ = ["EventTreeResult", "EventTreeSolver"]
+
+_HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/S: a leaf no weight falls on still has a curvature
+
+
+@dataclass
+class EventTreeResult:
+    """The solution: the tree policy, each ground's cost, touchdown period and fraction, the worst case, the
+    status (:class:`rh_ddp.solvers.base.SolverStatus`) and its reason, and the iterations' record."""
+
+    policy: BranchedEventPolicy
+    grounds: np.ndarray
+    costs: np.ndarray
+    touchdown_indices: list
+    touchdown_fractions: list
+    status: SolverStatus
+    message: str
+    iterations: int
+    weights: np.ndarray                 # λ* of the last QP: which grounds are active
+    history: list = field(default_factory=list)
+    solve_time_s: float = 0.0
+
+    @property
+    def worst_cost(self) -> float:
+        return float(self.costs.max())
+
+    @property
+    def worst_ground(self) -> float:
+        return float(self.grounds[int(self.costs.argmax())])
+
+    @property
+    def converged(self) -> bool:
+        return self.status is SolverStatus.CONVERGED
+
+
+class TreeIterate:
+    """The tree policy and its rollouts under every ground: the trunk's flight trajectory over all its periods
+    (the still-flying continuation, which every scenario follows up to its touchdown) and each scenario's
+    event-triggered rollout. ``J`` and ``finite`` are what the line search compares."""
+
+    def __init__(self, problem: TouchdownProblem, grounds, trunk: FeedbackLaw, branches: list):
+        self.trunk_law, self.branch_laws = trunk, branches
+        self.rolls: list[EventRollout] = [event_rollout(problem, EventPolicy(trunk, b), h)
+                                          for h, b in zip(grounds, branches)]
+        self.costs = np.array([r.cost for r in self.rolls])
+        self.costs[~np.isfinite(self.costs)] = np.inf
+        self.J = float(self.costs.max())
+        self.finite = bool(np.all(np.isfinite(self.costs)))
+        if self.finite:
+            x, xs, us = problem.x0, [problem.x0], []
+            for k in range(trunk.steps):
+                u = trunk.control(k, x)
+                x = problem.flight_step(x, u)
+                us.append(u)
+                xs.append(x)
+            self.X, self.U = np.array(xs), np.array(us)
+
+    def reference_policy(self) -> tuple[FeedbackLaw, list]:
+        """The laws re-centred on this iterate's own rollouts (x̄ = x, ū = u, same gains): their rollout with zero
+        feed-forward step is this iterate."""
+        trunk = FeedbackLaw(self.X[:-1], self.U, self.trunk_law.Ks)
+        branches = [FeedbackLaw(r.xs_post[:-1], r.us_post, b.Ks) for r, b in zip(self.rolls, self.branch_laws)]
+        return trunk, branches
+
+
+class EventTreeSolver(LevenbergMarquardt):
+    """The comb-tree minimax over ``grounds`` of a :class:`~rh_ddp.events.problem.TouchdownProblem`.
+
+    ``options``: :class:`rh_ddp.solvers.base.SolverOptions` (max_iter, tol, armijo_b, backtrack_c, min_step and
+    the regularisation are used; the robust-model and policy options do not apply)."""
+
+    def __init__(self, problem: TouchdownProblem, grounds, options: SolverOptions | None = None):
+        grounds = np.asarray(grounds, dtype=float)
+        if grounds.ndim != 1 or len(grounds) < 1 or not np.all(np.isfinite(grounds)):
+            raise ValueError(f"the grounds must be a non-empty list of finite heights, got {grounds!r}.")
+        if len(np.unique(grounds)) != len(grounds):
+            raise ValueError(f"the grounds {grounds.tolist()} repeat a height.")
+        self.problem = problem
+        self.grounds = np.sort(grounds)
+        self.options = options if options is not None else SolverOptions()
+        self.mu = self.options.reg_init
+        self.history: list[IterationInfo] = []
+
+    def initial_policy(self) -> BranchedEventPolicy:
+        """Zero feed-forwards and gains on the trunk and on every branch."""
+        p, S = self.problem, len(self.grounds)
+        trunk = FeedbackLaw.open_loop(np.zeros((p.pre_steps, p.nu)), p.nx)
+        return BranchedEventPolicy(self.grounds, trunk, [FeedbackLaw.open_loop(np.zeros((p.post_steps, p.nu)), p.nx)
+                                                         for _ in range(S)])
+
+    def solve(self, init: BranchedEventPolicy | None = None) -> EventTreeResult:
+        """Minimise the worst case over the grounds from ``init`` (default :meth:`initial_policy`)."""
+        start = time.perf_counter()
+        init = self.initial_policy() if init is None else init
+        if not np.array_equal(np.asarray(init.grounds), self.grounds):
+            raise ValueError("the initial policy is planned for other grounds than the solver's.")
+        p, opts, S = self.problem, self.options, len(self.grounds)
+        it = TreeIterate(p, self.grounds, init.pre, list(init.posts))
+        if not it.finite:
+            missing = [float(h) for h, r in zip(self.grounds, it.rolls) if r.touchdown_index is None]
+            return self._result(it, np.full(S, 1.0 / S), SolverStatus.FAILED,
+                                f"the initial policy does not reach the grounds {missing} within "
+                                f"{p.pre_steps} flight periods", 0, start)
+        lam_H = np.full(S, 1.0 / S)
+        status, message, lam = SolverStatus.MAX_ITERATIONS, f"{opts.max_iter} iterations without convergence", lam_H
+        iteration = 0
+        for iteration in range(1, opts.max_iter + 1):
+            trunk, branches = it.reference_policy()
+            step = self.regularized(lambda: tree_backward_pass(p, it, trunk, branches, lam_H, self.mu))
+            if step is None:
+                status, message = SolverStatus.FAILED, f"Q_uu not positive definite up to regularisation " \
+                                                       f"{opts.reg_max:g}"
+                break
+            lam, expected = step.weights(it.costs)
+            if expected <= opts.tol * (1.0 + abs(it.J)):
+                status, message = SolverStatus.CONVERGED, (f"the model's decrease of the worst case {expected:.3g} "
+                                                           f"is below tol·(1 + |J|)")
+                self._record(iteration, it, lam, expected, 0.0, 0.0, True)
+                break
+            trial, eps = self._line_search(it, trunk, branches, step, lam, expected)
+            if trial is None:
+                if not self.increase_regularization():
+                    status, message = SolverStatus.FAILED, (
+                        f"the line search found no decrease (expected {expected:.3g}) up to regularisation "
+                        f"{opts.reg_max:g}: a cost kink (a touchdown on a period boundary) or curvature the "
+                        f"Gauss–Newton model misses")
+                    break
+                self._record(iteration, it, lam, expected, 0.0, 0.0, False)
+                continue
+            reduction = it.J - trial.J
+            it, lam_H = trial, lam
+            self.decrease_regularization()
+            self._record(iteration, it, lam, expected, reduction, eps, True)
+        if status is SolverStatus.CONVERGED:
+            it = self._refine_branches(it)
+        return self._result(it, lam, status, message, iteration, start)
+
+    def _refine_branches(self, it: TreeIterate) -> TreeIterate:
+        """Each leaf's branch brought to its own optimum with the trunk fixed (eq. (T15)): a branch acts on its
+        leaf's cost alone, so this lowers the leaves the minimax left inactive (λ*_s = 0: their branches got no
+        step) and changes neither the trunk, nor the active leaves (their branch gradients vanish at the
+        optimum), nor the worst case."""
+        opts = self.options
+        for _ in range(opts.max_iter):
+            trunk, branches = it.reference_policy()
+            steps = [branch_backward_pass(self.problem, r, 1.0, self.mu) for r in it.rolls]
+            if any(step is None for step in steps):
+                return it
+            expected = np.array([step[4] for step in steps])
+            if np.all(expected <= opts.tol * (1.0 + np.abs(it.costs))):
+                return it
+            improved = False
+            for eps in opts.backtrack_c ** np.arange(int(math.log(opts.min_step) / math.log(opts.backtrack_c)) + 1):
+                new = [FeedbackLaw(b.xs, b.us + eps * step[1], step[0]) for b, step in zip(branches, steps)]
+                trial = TreeIterate(self.problem, self.grounds, trunk, new)
+                # leaf by leaf: the new branch where it lowers its leaf's cost enough, the old one elsewhere
+                better = trial.costs <= it.costs - opts.armijo_b * eps * expected
+                if better.any():
+                    keep = [n if b else o for n, o, b in zip(new, branches, better)]
+                    it = TreeIterate(self.problem, self.grounds, trunk, keep)
+                    improved = True
+                    break
+            if not improved:
+                return it
+        return it
+
+    def _line_search(self, it, trunk, branches, step, lam, expected):
+        def try_step(eps):
+            new_trunk = FeedbackLaw(trunk.xs, trunk.us + eps * step.trunk_kappa(lam), step.trunk_K)
+            new_branches = [FeedbackLaw(b.xs, b.us + eps * lam[s] * step.branch_kappa[s], step.branch_K[s])
+                            for s, b in enumerate(branches)]
+            return TreeIterate(self.problem, self.grounds, new_trunk, new_branches)
+
+        trial, eps, _ = armijo_line_search(try_step, it.J, lambda e: e * expected, self.options)
+        return trial, eps
+
+    def _record(self, iteration, it, lam, expected, reduction, eps, accepted):
+        self.history.append(IterationInfo(iteration, it.J, int(it.costs.argmax()), math.inf, 0.0, expected,
+                                          reduction, eps, self.mu, accepted))
+
+    def _result(self, it, lam, status, message, iterations, start) -> EventTreeResult:
+        policy = BranchedEventPolicy(self.grounds, it.trunk_law, list(it.branch_laws))
+        if it.finite:
+            trunk, branches = it.reference_policy()
+            policy = BranchedEventPolicy(self.grounds, trunk, branches)
+        return EventTreeResult(policy, self.grounds.copy(), it.costs.copy(),
+                               [r.touchdown_index for r in it.rolls],
+                               [None if r.touchdown is None else r.touchdown.tau for r in it.rolls],
+                               status, message, iterations, np.asarray(lam), list(self.history),
+                               time.perf_counter() - start)
+
+
+@dataclass
+class TreeStep:
+    """One backward pass: the gains of the trunk (N⁻, nu, nx) and of each branch, each leaf's feed-forward on the
+    nodes it passes (trunk: (S, N⁻, nu), zero where the leaf has landed), and M of eq. (T13)."""
+
+    trunk_K: np.ndarray
+    trunk_kappas: np.ndarray
+    branch_K: list
+    branch_kappa: list
+    M: np.ndarray
+
+    def trunk_kappa(self, lam: np.ndarray) -> np.ndarray:
+        """κ_k = Σ_{s on k} λ_s κ^(s)_k (the per-leaf feed-forwards are zero off the leaf's path)."""
+        return np.einsum("s,skj->kj", lam, self.trunk_kappas)
+
+    def weights(self, costs: np.ndarray) -> tuple[np.ndarray, float]:
+        """λ* of eq. (T13) and the model's decrease Δ."""
+        lam = simplex_qp(self.M, costs)
+        model = float(lam @ costs - 0.5 * lam @ self.M @ lam)
+        return lam, max(float(costs.max()) - model, 0.0)
+
+
+def regularized_solve(Q_uu: np.ndarray, mu: float):
+    """(Q_uu + μI)'s Cholesky factor, None when it is not positive definite."""
+    try:
+        return np.linalg.cholesky(Q_uu + mu * np.eye(len(Q_uu)))
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _cho_solve(L, b):
+    return np.linalg.solve(L.T, np.linalg.solve(L, b))
+
+
+def node_update(Q_x_rows, Q_u_rows, Q_xx, Q_uu, Q_ux, mu: float):
+    """Eqs. (7)–(8) at one node with one gradient a leaf (rows): (K, κ rows, V_x rows, V_xx, the node's part of
+    M), None if Q_uu + μI is not positive definite."""
+    L = regularized_solve(Q_uu, mu)
+    if L is None:
+        return None
+    K = -_cho_solve(L, Q_ux)
+    kappas = -_cho_solve(L, Q_u_rows.T).T
+    M_part = -Q_u_rows @ kappas.T
+    V_x_rows = Q_x_rows + Q_u_rows @ K
+    V_xx = Q_xx + K.T @ Q_uu @ K + K.T @ Q_ux + Q_ux.T @ K
+    return K, kappas, V_x_rows, 0.5 * (V_xx + V_xx.T), M_part
+
+
+def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: FeedbackLaw, branches: list,
+                       lam_H: np.ndarray, mu: float) -> TreeStep | None:
+    """Eqs. (T11)–(T13) over the comb tree of the iterate ``it``; None if some Q_uu + μI is not positive
+    definite."""
+    S, nx, nu = len(branches), problem.nx, problem.nu
+    w = np.maximum(lam_H, _HESSIAN_WEIGHT_FLOOR / S)
+    M = np.zeros((S, S))
+    branch_K, branch_kappa, heads = [], [], []
+    for s, roll in enumerate(it.rolls):
+        out = branch_backward_pass(problem, roll, w[s], mu)
+        if out is None:
+            return None
+        K_s, kappa_s, V_x0, V_xx0, M_ss = out
+        branch_K.append(K_s)
+        branch_kappa.append(kappa_s)
+        heads.append((V_x0, V_xx0))
+        M[s, s] += M_ss
+    N = problem.pre_steps
+    trunk_K, trunk_kappas = np.zeros((N, nu, nx)), np.zeros((S, N, nu))
+    landing = np.array([r.touchdown_index for r in it.rolls])
+    V_x = np.zeros((S, nx))     # each leaf's trunk gradient at k + 1 (rows of leaves still flying after k)
+    V_xx = np.zeros((nx, nx))   # the trunk's weighted Hessian at k + 1
+    for k in reversed(range(int(landing.max()) + 1)):
+        x, u = it.X[k], it.U[k]
+        flying, here = np.flatnonzero(landing > k), np.flatnonzero(landing == k)
+        on = np.concatenate([flying, here])
+        c = problem.running_derivatives(False, x, u)
+        A, B = problem.flight_jacobians(x, u)
+        Q_x, Q_u = np.zeros((S, nx)), np.zeros((S, nu))
+        W_fly = float(w[flying].sum())
+        Q_xx = W_fly * c.l_xx + A.T @ V_xx @ A
+        Q_uu = W_fly * c.l_uu + B.T @ V_xx @ B
+        Q_ux = W_fly * c.l_ux + B.T @ V_xx @ A
+        Q_x[flying] = c.l_x + V_x[flying] @ A
+        Q_u[flying] = c.l_u + V_x[flying] @ B
+        for s in here:  # the leaves landing in period k: their branches start here, through the saltation
+            step = it.rolls[s].touchdown
+            ct = touchdown_cost_derivatives(c, problem.running_cost(False, x, u), step.tau, step.tau_x, step.tau_u)
+            V_x0, V_xx0 = heads[s]
+            A_p, B_p = step.A_plus, step.B_plus
+            Q_x[s] = ct.l_x + A_p.T @ V_x0
+            Q_u[s] = ct.l_u + B_p.T @ V_x0
+            Q_xx = Q_xx + w[s] * ct.l_xx + A_p.T @ V_xx0 @ A_p
+            Q_uu = Q_uu + w[s] * ct.l_uu + B_p.T @ V_xx0 @ B_p
+            Q_ux = Q_ux + w[s] * ct.l_ux + B_p.T @ V_xx0 @ A_p
+        out = node_update(Q_x[on], Q_u[on], Q_xx, Q_uu, Q_ux, mu)
+        if out is None:
+            return None
+        K, kappas, V_x_on, V_xx, M_part = out
+        trunk_K[k] = K
+        trunk_kappas[on, k] = kappas
+        M[np.ix_(on, on)] += M_part
+        V_x = np.zeros((S, nx))
+        V_x[on] = V_x_on
+    return TreeStep(trunk_K, trunk_kappas, branch_K, branch_kappa, 0.5 * (M + M.T))
+
+
+def branch_backward_pass(problem: TouchdownProblem, roll: EventRollout, weight: float, mu: float):
+    """Eq. (T11) along one leaf's branch: (gains, the leaf's feed-forwards, V_x and V_xx at its head, its part
+    of M_ss), None if some Q_uu + μI is not positive definite."""
+    N, nx, nu = problem.post_steps, problem.nx, problem.nu
+    l_x, l_xx = problem.terminal_derivatives(roll.xs_post[-1])
+    V_x, V_xx = l_x[None, :], weight * l_xx
+    Ks, kappas, M_ss = np.zeros((N, nu, nx)), np.zeros((N, nu)), 0.0
+    for j in reversed(range(N)):
+        y, v = roll.xs_post[j], roll.us_post[j]
+        c = problem.running_derivatives(True, y, v)
+        A, B = problem.stance_jacobians(y, v)
+        out = node_update(c.l_x + V_x @ A, c.l_u + V_x @ B, weight * c.l_xx + A.T @ V_xx @ A,
+                          weight * c.l_uu + B.T @ V_xx @ B, weight * c.l_ux + B.T @ V_xx @ A, mu)
+        if out is None:
+            return None
+        Ks[j], kappa, V_x, V_xx, M_part = out
+        kappas[j] = kappa[0]
+        M_ss += float(M_part[0, 0])
+    return Ks, kappas, V_x[0], V_xx, M_ss
