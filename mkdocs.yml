@@ -70,6 +70,7 @@ nav:
       - Extending rh-ddp: extending.md
       - Design notes: design.md
       - "Design notes: executable plans": design-executable-plans.md
+      - "Design notes: uncertain ground height": design-terrain.md
       - Performance: performance.md
       - Testing: testing.md
       - "Testing: the mutation run": testing-mutation.md
