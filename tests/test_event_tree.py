@@ -73,6 +73,8 @@ def test_statuses_say_what_happened():
     assert "does not reach the grounds" in unreachable.message and np.isinf(unreachable.worst_cost)
     with pytest.raises(ValueError, match="repeat"):
         EventTreeSolver(problem, [0.0, 0.0])
+    with pytest.raises(ValueError, match="must start in flight"):
+        EventTreeSolver(problem, [0.0, 0.2])
 
 
 def test_two_grounds_balanced_at_the_optimum():

@@ -142,6 +142,10 @@ class EventTreeSolver(LevenbergMarquardt):
             raise ValueError(f"the grounds must be a non-empty list of finite heights, got {grounds!r}.")
         if len(np.unique(grounds)) != len(grounds):
             raise ValueError(f"the grounds {grounds.tolist()} repeat a height.")
+        guard = problem.foot.value(problem.x0)
+        if np.any(guard <= grounds):
+            raise ValueError(f"x0's foot height {guard:g} is not above every ground {grounds.tolist()}: the robot "
+                             f"must start in flight.")
         self.problem = problem
         self.grounds = np.sort(grounds)
         self.options = options if options is not None else SolverOptions()
@@ -215,7 +219,10 @@ class EventTreeSolver(LevenbergMarquardt):
                 return it
             expected = np.array([step[4] for step in steps])
             if np.all(expected <= opts.tol * (1.0 + np.abs(it.costs))):
-                return it
+                # every branch's own Riccati gains (the minimax weighed an inactive branch ~0, its gains with it);
+                # on the planned grounds the rollout is unchanged, x = x̄ along it
+                return TreeIterate(self.problem, self.grounds, trunk,
+                                   [FeedbackLaw(b.xs, b.us, step[0]) for b, step in zip(branches, steps)])
             improved = False
             for eps in opts.backtrack_c ** np.arange(int(math.log(opts.min_step) / math.log(opts.backtrack_c)) + 1):
                 new = [FeedbackLaw(b.xs, b.us + eps * step[1], step[0]) for b, step in zip(branches, steps)]
