@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from rh_ddp.costs import QuadraticTerminalCost
-from rh_ddp.events.hopper import hopper_landing
+from rh_ddp.events.hopper import HopperFlight, hopper_landing
+from rh_ddp.events.problem import TouchdownProblem
 from rh_ddp.events.reference import epigraph_reference, interval_values
 from rh_ddp.events.rollout import event_rollout
 from rh_ddp.solvers.base import SolverOptions, SolverStatus
@@ -95,3 +96,42 @@ def test_two_grounds_balanced_at_the_optimum():
     assert result.weights[0] > 1e-2 and result.weights[2] > 1e-2
     assert result.costs[0] == pytest.approx(result.costs[2], rel=1e-9)
     assert np.allclose(result.costs, ref.costs, rtol=1e-7)
+
+
+class DraggedFlight(HopperFlight):
+    """The hopper's flight with quadratic air drag on the body and a nonlinear leg term: nonlinear dynamics before
+    the touchdown (the solver's Hessians are then Gauss–Newton, not exact)."""
+
+    drag = 2.0
+
+    def acceleration(self, x, u):
+        a = super().acceleration(x, u)
+        a[0] -= self.drag * x[2] * abs(x[2])
+        a[1] -= 0.5 * np.sin(8 * (x[0] - x[1]))
+        return a
+
+    def acceleration_jacobians(self, x, u):
+        a_x, a_u = super().acceleration_jacobians(x, u)
+        a_x = a_x.copy()
+        a_x[0, 2] -= 2 * self.drag * abs(x[2])
+        c = 4.0 * np.cos(8 * (x[0] - x[1]))
+        a_x[1, 0] -= c
+        a_x[1, 1] += c
+        return a_x, a_u
+
+
+def test_nonlinear_flight_dynamics_agree_with_the_reference():
+    mode = DraggedFlight()
+    x, u = np.array([0.41, 0.09, -0.7, -0.9]), np.array([2.0])
+    a_x, _ = mode.acceleration_jacobians(x, u)
+    fd = np.array([(mode.acceleration(x + e, u) - mode.acceleration(x - e, u)) / 2e-7 for e in 1e-7 * np.eye(4)]).T
+    assert np.allclose(a_x, fd, atol=1e-7)
+    base = hopper_landing()
+    problem = TouchdownProblem(mode, base.stance, base.foot, base.reset, base.dt, base.x0, base.flight_cost,
+                               base.stance_cost, base.terminal_cost, base.pre_steps, base.post_steps)
+    result = EventTreeSolver(problem, GROUNDS, OPTIONS).solve()
+    ref = epigraph_reference(problem, GROUNDS)
+    assert result.status is SolverStatus.CONVERGED, result.message
+    assert ref.success, ref.message
+    assert result.worst_cost == pytest.approx(ref.worst_cost, rel=1e-8)
+    assert result.touchdown_indices == ref.touchdown_indices

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..costs import QuadraticRunningCost, QuadraticTerminalCost
 from .guard import StateComponentHeight
 from .mode import Mode
+from .problem import TouchdownProblem
 from .reset import PlasticImpact
 
 GRAVITY = 9.81
@@ -69,9 +71,6 @@ def hopper_landing(dt: float = 0.02, drop: float = 0.10, flight_leg: float = 0.3
     10 ℓ̇² + 0.1 u² (ℓ = z_b − z_f, the leg's length: the leg is not flung at the ground to dump the body's momentum
     into the foot's plastic impact), in stance 100 (ℓ − ℓ_stand)² + v_b² + 1e-3 (u − m_b g)², all times
     dt, and at the end 100 (ℓ − ℓ_stand)² + 10 v_b²."""
-    from ..costs import QuadraticRunningCost, QuadraticTerminalCost
-    from .problem import TouchdownProblem
-
     flight, stance = HopperFlight(body_mass, foot_mass), HopperStance(body_mass, foot_mass)
     leg = np.array([1.0, -1.0, 0.0, 0.0])
     body_speed = np.array([0.0, 0.0, 1.0, 0.0])
