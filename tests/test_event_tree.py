@@ -135,3 +135,12 @@ def test_nonlinear_flight_dynamics_agree_with_the_reference():
     assert ref.success, ref.message
     assert result.worst_cost == pytest.approx(ref.worst_cost, rel=1e-8)
     assert result.touchdown_indices == ref.touchdown_indices
+
+
+def test_the_plan_for_the_nominal_ground_alone_does_worse_over_the_interval(solved):
+    problem, result, _ = solved
+    nominal = EventTreeSolver(problem, [0.0], OPTIONS).solve()
+    assert nominal.status is SolverStatus.CONVERGED
+    grid = np.linspace(GROUNDS[0], GROUNDS[-1], 41)
+    worst_nominal = max(event_rollout(problem, nominal.policy, h).cost for h in grid)
+    assert nominal.worst_cost < result.worst_cost < worst_nominal

@@ -113,6 +113,14 @@ def solve_and_compare(problem, grounds, label: str) -> None:
           f"each ground's own best stance {np.max((costs - best) / best):.1e}")
 
 
+def nominal_plan_over_the_interval(problem) -> None:
+    """The landing planned for the nominal ground alone, executed event-triggered over the interval."""
+    res = EventTreeSolver(problem, [0.0], SolverOptions(max_iter=100, tol=1e-12)).solve()
+    costs = np.array([event_rollout(problem, res.policy, h).cost for h in DENSE])
+    print(f"  planned for the nominal ground alone ({res.status.value}): cost {res.worst_cost:.10f} there; over the "
+          f"{len(DENSE)} grounds worst {costs.max():.10f} at ground {DENSE[int(costs.argmax())]:g}")
+
+
 def balanced_problem():
     """The landing with a world-fixed body height (0.2459 m) in the terminal cost beside the leg's: both ends of
     the interval are worst at the optimum."""
@@ -130,7 +138,10 @@ def main() -> None:
     saltation_limit()
     rollout_gradient_error(problem)
     solve_and_compare(problem, GROUNDS, "hopper landing")
-    solve_and_compare(balanced_problem(), np.array([-0.02, 0.0, 0.02]), "hopper landing, world-fixed height too")
+    nominal_plan_over_the_interval(problem)
+    balanced = balanced_problem()
+    solve_and_compare(balanced, np.array([-0.02, 0.0, 0.02]), "hopper landing, world-fixed height too")
+    nominal_plan_over_the_interval(balanced)
 
 
 if __name__ == "__main__":

@@ -62,6 +62,7 @@ import numpy as np
 from ..events.policy import BranchedEventPolicy, EventPolicy, FeedbackLaw
 from ..events.problem import TouchdownProblem
 from ..events.rollout import EventRollout, event_rollout, touchdown_cost_derivatives
+from ..events.touchdown import GrazingTouchdown
 from .base import IterationInfo, LevenbergMarquardt, SolverOptions, SolverStatus, armijo_line_search
 from .simplex_qp import simplex_qp
 
@@ -107,9 +108,9 @@ class TreeIterate:
 
     def __init__(self, problem: TouchdownProblem, grounds, trunk: FeedbackLaw, branches: list):
         self.trunk_law, self.branch_laws = trunk, branches
-        self.rolls: list[EventRollout] = [event_rollout(problem, EventPolicy(trunk, b), h)
+        self.rolls: list[EventRollout] = [_rollout_or_none(problem, EventPolicy(trunk, b), h)
                                           for h, b in zip(grounds, branches)]
-        self.costs = np.array([r.cost for r in self.rolls])
+        self.costs = np.array([math.inf if r is None else r.cost for r in self.rolls])
         self.costs[~np.isfinite(self.costs)] = np.inf
         self.J = float(self.costs.max())
         self.finite = bool(np.all(np.isfinite(self.costs)))
@@ -128,6 +129,15 @@ class TreeIterate:
         trunk = FeedbackLaw(self.X[:-1], self.U, self.trunk_law.Ks)
         branches = [FeedbackLaw(r.xs_post[:-1], r.us_post, b.Ks) for r, b in zip(self.rolls, self.branch_laws)]
         return trunk, branches
+
+
+def _rollout_or_none(problem: TouchdownProblem, policy: EventPolicy, ground: float) -> EventRollout | None:
+    """The event-triggered rollout, None where the foot grazes its ground (no derivative: a trial the line search
+    rejects like a diverged one)."""
+    try:
+        return event_rollout(problem, policy, ground)
+    except GrazingTouchdown:
+        return None
 
 
 class EventTreeSolver(LevenbergMarquardt):
@@ -168,10 +178,10 @@ class EventTreeSolver(LevenbergMarquardt):
         p, opts, S = self.problem, self.options, len(self.grounds)
         it = TreeIterate(p, self.grounds, init.pre, list(init.posts))
         if not it.finite:
-            missing = [float(h) for h, r in zip(self.grounds, it.rolls) if r.touchdown_index is None]
+            missing = [float(h) for h, r in zip(self.grounds, it.rolls) if r is None or r.touchdown_index is None]
             return self._result(it, np.full(S, 1.0 / S), SolverStatus.FAILED,
                                 f"the initial policy does not reach the grounds {missing} within "
-                                f"{p.pre_steps} flight periods", 0, start)
+                                f"{p.pre_steps} flight periods (or grazes them)", 0, start)
         lam_H = np.full(S, 1.0 / S)
         status, message, lam = SolverStatus.MAX_ITERATIONS, f"{opts.max_iter} iterations without convergence", lam_H
         iteration = 0
@@ -258,8 +268,8 @@ class EventTreeSolver(LevenbergMarquardt):
             trunk, branches = it.reference_policy()
             policy = BranchedEventPolicy(self.grounds, trunk, branches)
         return EventTreeResult(policy, self.grounds.copy(), it.costs.copy(),
-                               [r.touchdown_index for r in it.rolls],
-                               [None if r.touchdown is None else r.touchdown.tau for r in it.rolls],
+                               [None if r is None else r.touchdown_index for r in it.rolls],
+                               [None if r is None or r.touchdown is None else r.touchdown.tau for r in it.rolls],
                                status, message, iterations, np.asarray(lam), list(self.history),
                                time.perf_counter() - start)
 
