@@ -18,8 +18,9 @@ g_u = l_u + Bᵀλ' at a node of the law u = ū + K(x − x̄),
            \partial_{\bar x} J = -K^\top g_u, \quad \lambda = l_x + A^\top \lambda' + K^\top g_u          \quad (T8)
 
 and ∂J/∂x0 = λ_0. Flight controls after k_td do not act (zero gradient). The gradient is that of a fixed touchdown
-period: it is exact wherever τ moves inside the period; where a perturbation moves the touchdown to another period
-the cost jumps (the control held through the touchdown is then another one), and no derivative exists.
+period: it is exact wherever τ moves inside the period. Where the touchdown moves to another period the cost is
+continuous (τ → 1 in one period and τ → 0 in the next reach the same x⁻ at the same cost) but has a kink: the flight
+control acting on the last part of the fall changes, and the one-sided derivatives differ.
 """
 
 from __future__ import annotations
