@@ -6,7 +6,7 @@ the classical saltation matrix (T6)."""
 import numpy as np
 import pytest
 
-from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, classical_saltation,
+from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, classical_saltation, contact_saltation,
                            crossing_fraction, semi_implicit_jacobians, semi_implicit_step, touchdown_step)
 from rh_ddp.events.hopper import HopperFlight, HopperStance, hopper_foot, hopper_impact
 
@@ -147,16 +147,20 @@ def test_discrete_saltation_tends_to_the_classical_one_as_dt_shrinks(name):
     # a fixed pre-impact state on the guard, and a period that reaches it half-way
     x_star = state_crossing_at(system, x_ref, u, 0.0, 0.5)
     xi = classical_saltation(flight, stance, guard, reset, x_star, u)
-    errors = []
-    for dt in (1e-2, 1e-3, 1e-4):
+    xi_contact = contact_saltation(flight, guard, reset, x_star, u)
+    errors, contact_errors = [], []
+    for dt in (1e-3, 1e-4, 1e-5):
         x_k = x_star.copy()
         for _ in range(30):  # x_k whose flight step of 0.5 dt ends at x_star (fixed point of one backward step)
             x_k = x_k + (x_star - semi_implicit_step(flight, x_k, u, 0.5 * dt))
         step = touchdown_step(*system, x_k, u, dt)
         assert step.tau == pytest.approx(0.5, abs=1e-9)
         errors.append(np.abs(step.A - xi).max())
-    assert errors[2] < 1e-3 * (1 + np.abs(xi).max())
-    assert errors[1] / errors[2] > 5 and errors[0] / errors[1] > 5  # first order in dt
+        contact_errors.append(np.abs(step.A_plus - xi_contact).max())
+    for errs, limit in ((errors, xi), (contact_errors, xi_contact)):
+        assert errs[2] < 1e-3 * (1 + np.abs(limit).max())
+        assert errs[1] / errs[2] > 5 and errs[0] / errs[1] > 5  # first order in dt
+    assert np.abs(xi - xi_contact).max() > 1e-1  # the two limits differ by the stance flow over the time shift
 
 
 def test_grazing_touchdown_has_no_derivative():

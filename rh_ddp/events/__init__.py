@@ -17,10 +17,11 @@ from .problem import TouchdownProblem
 from .reference import ReferenceSolution, epigraph_reference, interval_values
 from .reset import PlasticImpact, Reset
 from .rollout import EventRollout, PolicyGradient, event_rollout, rollout_gradient
-from .touchdown import GrazingTouchdown, TouchdownStep, classical_saltation, crossing_fraction, touchdown_step
+from .touchdown import (GrazingTouchdown, TouchdownStep, classical_saltation, contact_saltation, crossing_fraction,
+                        touchdown_step)
 
 __all__ = ["BranchedEventPolicy", "EventPolicy", "EventRollout", "FeedbackLaw", "FootHeight", "GrazingTouchdown",
            "GroundGuard", "Mode", "PlasticImpact", "PolicyGradient", "ReferenceSolution", "Reset",
            "StateComponentHeight", "StepJacobians", "TouchdownProblem", "TouchdownStep", "classical_saltation",
-           "crossing_fraction", "epigraph_reference", "event_rollout", "hopper_landing", "interval_values",
+           "contact_saltation", "crossing_fraction", "epigraph_reference", "event_rollout", "hopper_landing", "interval_values",
            "rollout_gradient", "semi_implicit_jacobians", "semi_implicit_step", "touchdown_step", "vector_field"]

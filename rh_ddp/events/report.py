@@ -22,7 +22,7 @@ from .mode import semi_implicit_step
 from .policy import EventPolicy, FeedbackLaw
 from .reference import epigraph_reference, interval_values
 from .rollout import event_rollout, rollout_gradient
-from .touchdown import classical_saltation
+from .touchdown import classical_saltation, contact_saltation
 
 GROUNDS = np.linspace(-0.02, 0.02, 5)
 DENSE = np.linspace(-0.02, 0.02, 81)
@@ -58,16 +58,20 @@ def touchdown_jacobian_errors(problem) -> None:
 
 
 def saltation_limit() -> None:
-    print("discrete saltation A(dt) against the classical saltation matrix (T6), crossing at tau = 0.5:")
-    for dt in (1e-2, 1e-3, 1e-4):
+    print("discrete saltation A(dt) against the classical saltation matrix (T6), A+(dt) against its limit (T6a), "
+          "crossing at tau = 0.5:")
+    for dt in (1e-2, 1e-3, 1e-4, 1e-5):
         problem = hopper_landing(dt=dt)
         u = np.array([3.0])
         x_star = _start_crossing_at(problem, 0.0, u, 0.0)
         xi = classical_saltation(problem.flight, problem.stance, problem.guard(0.0), problem.reset, x_star, u)
+        xi_contact = contact_saltation(problem.flight, problem.guard(0.0), problem.reset, x_star, u)
         x = x_star.copy()
         for _ in range(30):
             x = x + (x_star - semi_implicit_step(problem.flight, x, u, 0.5 * dt))
-        print(f"  dt = {dt:g}: max |A - Xi| = {np.abs(problem.touchdown(x, u, 0.0).A - xi).max():.3e}")
+        step = problem.touchdown(x, u, 0.0)
+        print(f"  dt = {dt:g}: max |A - Xi| = {np.abs(step.A - xi).max():.3e}, "
+              f"max |A+ - (T6a)| = {np.abs(step.A_plus - xi_contact).max():.3e}")
 
 
 def rollout_gradient_error(problem) -> None:

@@ -33,7 +33,9 @@ restarting there, needs the period only up to the reset, x⁺ = R(f^F_{τdt}(x_k
 
 (the first factor of (T5)). This is what the event-triggered rollouts and the solver use: with it the cost is
 continuous where the touchdown moves from one period to the next (docs/design-terrain.md, "Why switch at the
-contact"); A⁺ followed by the stance flow tends to Ξ all the same.
+contact"). As dt → 0, A⁺ tends to R_x (I − F⁻ g_x / (g_x F⁻)) = Ξ − F⁺ g_x / (g_x F⁻): Ξ compares the
+perturbed and nominal trajectories at the same clock time, A⁺ at the same time after their own contacts, and the
+two differ by the stance flow over the shift of the contact time (:func:`contact_saltation`).
 """
 
 from __future__ import annotations
@@ -147,6 +149,15 @@ def touchdown_step(flight: Mode, stance: Mode, guard, reset, x: np.ndarray, u: n
     A, B = touchdown_jacobians(flight_jac, R_x, stance_jac, tau_x, tau_u, dt)
     A_plus, B_plus = contact_jacobians(flight_jac, R_x, tau_x, tau_u, dt)
     return TouchdownStep(x_next, tau, x_minus, x_plus, A, B, tau_x, tau_u, A_plus, B_plus)
+
+
+def contact_saltation(flight: Mode, guard, reset, x_minus: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The dt → 0 limit of A⁺ (T5a) at x⁻ on the guard: R_x (I − F⁻ g_x / (g_x F⁻)), the jump of a perturbation
+    compared at the same time after the contact."""
+    F_minus = vector_field(flight, x_minus, u)
+    g_x = guard.gradient(x_minus)
+    R_x = reset.jacobian(x_minus)
+    return R_x @ (np.eye(len(x_minus)) - np.outer(F_minus, g_x) / float(g_x @ F_minus))
 
 
 def classical_saltation(flight: Mode, stance: Mode, guard, reset, x_minus: np.ndarray, u: np.ndarray) -> np.ndarray:
