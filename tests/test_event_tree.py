@@ -144,3 +144,15 @@ def test_the_plan_for_the_nominal_ground_alone_does_worse_over_the_interval(solv
     grid = np.linspace(GROUNDS[0], GROUNDS[-1], 41)
     worst_nominal = max(event_rollout(problem, nominal.policy, h).cost for h in grid)
     assert nominal.worst_cost < result.worst_cost < worst_nominal
+
+
+def test_a_warm_start_from_the_result_stays_there_and_solves_are_repeatable(solved):
+    problem, result, _ = solved
+    again = EventTreeSolver(problem, GROUNDS, OPTIONS).solve(result.policy)
+    assert again.status is SolverStatus.CONVERGED and again.iterations <= 2
+    assert np.allclose(again.costs, result.costs, rtol=1e-10)
+    assert again.worst_cost <= result.worst_cost * (1 + 1e-12)
+    with pytest.raises(ValueError, match="other grounds"):
+        EventTreeSolver(problem, GROUNDS[:3], OPTIONS).solve(result.policy)
+    fresh = EventTreeSolver(problem, GROUNDS, OPTIONS).solve()
+    assert np.array_equal(fresh.costs, result.costs) and fresh.iterations == result.iterations
