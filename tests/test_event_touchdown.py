@@ -6,8 +6,9 @@ the classical saltation matrix (T6)."""
 import numpy as np
 import pytest
 
-from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, classical_saltation, contact_saltation,
-                           crossing_fraction, semi_implicit_jacobians, semi_implicit_step, touchdown_step)
+from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, classical_saltation,
+                           contact_saltation, crossing_fraction, semi_implicit_jacobians, semi_implicit_step,
+                           touchdown_step)
 from rh_ddp.events.hopper import HopperFlight, HopperStance, hopper_foot, hopper_impact
 
 
