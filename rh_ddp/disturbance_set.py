@@ -103,7 +103,8 @@ class DisturbanceSet:
     def grid(self, num: int | Sequence[int] = 21) -> np.ndarray:
         """Points on a regular grid over D, (g, nd), including every vertex of a box.
 
-        For a box this is the tensor grid with ``num`` points per axis; for a general polytope, the points of
+        For a box this is the tensor grid with ``num`` points per axis (one on an axis of zero width: a box with
+        lower = upper there, an impact planned as it comes, holds one value); for a general polytope, the points of
         the bounding box's grid that lie in D, plus the vertices.
         """
         nums = np.broadcast_to(np.asarray(num, dtype=int), (self.nd,))
@@ -113,7 +114,7 @@ class DisturbanceSet:
             lo, hi = self._box
         else:
             lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
-        axes = [np.linspace(a, b, k) if k > 1 else np.array([0.5 * (a + b)]) for a, b, k in zip(lo, hi, nums)]
+        axes = [np.linspace(a, b, k) if k > 1 and b > a else np.array([0.5 * (a + b)]) for a, b, k in zip(lo, hi, nums)]
         pts = np.array(np.meshgrid(*axes, indexing="ij")).reshape(self.nd, -1).T
         if self._box is None:
             pts = np.array([p for p in pts if self.contains(p)] + list(self.vertices))

@@ -51,6 +51,21 @@ def test_disturbance_polytope_membership():
         DisturbanceSet.box([0.1], [0.3])
 
 
+def test_a_box_of_zero_width_on_an_axis_holds_one_grid_value_there():
+    """An impact planned as it comes (lower = upper = 0 in a schedule of several) is one scenario and one value on
+    every grid: the grid over the product of the impacts' boxes has num points on each other axis only."""
+    planned = DisturbanceSet.box([0.0, 0.0], [0.0, 0.0])
+    uncertain = DisturbanceSet.box([-0.1, -0.2], [0.1, 0.2])
+    D = DisturbanceSet.product([planned, uncertain, planned])
+    assert planned.num_vertices == 1 and D.num_vertices == 4
+    g = D.grid(3)
+    assert g.shape == (9, 6)
+    assert np.all(g[:, [0, 1, 4, 5]] == 0.0)
+    assert sorted(set(g[:, 2])) == [-0.1, 0.0, 0.1] and sorted(set(g[:, 3])) == [-0.2, 0.0, 0.2]
+    for vtx in D.vertices:
+        assert np.any(np.all(np.isclose(g, vtx), axis=1))
+
+
 def test_options_are_validated():
     with pytest.raises(OptionError, match="beta_rule"):
         SolverOptions(beta_rule="loose")
