@@ -107,9 +107,10 @@ class ImpactAdaptivePolicy:
     @classmethod
     def from_tree(cls, problem, X: np.ndarray, U: np.ndarray, Ks: np.ndarray) -> "ImpactAdaptivePolicy":
         """The tree iterate's policy: every leaf's rollout (X, U) as its reference and its copy of its branches'
-        gains, on ``problem``'s uncertain resets (:class:`rh_ddp.scenario_tree.ScenarioTree`'s leaf order)."""
-        uncertain = problem.uncertain_resets
-        return cls(X, U, Ks, [seg.lo for seg in uncertain], [seg.node.disturbances.vertices for seg in uncertain])
+        gains, on ``problem``'s resets that read a disturbance (:class:`rh_ddp.scenario_tree.ScenarioTree`'s leaf
+        order: a reset whose set is one point is a level of one branch, which changes no weight)."""
+        resets = problem.disturbed_resets
+        return cls(X, U, Ks, [seg.lo for seg in resets], [seg.node.disturbances.vertices for seg in resets])
 
     @property
     def num_leaves(self) -> int:

@@ -468,16 +468,16 @@ def _read_adaptive_policy(members: _Members, prefix: str, get, expect, n: int, n
     R = steps.shape[0]
     if R == 0 or np.any(steps < 0) or np.any(steps >= n) or np.any(np.diff(steps) <= 0):
         raise members.error(prefix + "adaptive_reset_steps", f"is {steps.tolist()}, not increasing steps in "
-                                                             f"[0, {n}) of at least one uncertain reset.")
+                                                             f"[0, {n}) of at least one disturbed reset.")
     vertex_sets = [get(f"adaptive_vertices_{j}", "adaptive_vertices_") for j in range(R)]
     if members.has(prefix + f"adaptive_vertices_{R}"):
         raise members.error(prefix + f"adaptive_vertices_{R}", f"is there, but {prefix}adaptive_reset_steps has only "
-                                                               f"{R} uncertain reset{'s' if R > 1 else ''}: a damaged "
+                                                               f"{R} disturbed reset{'s' if R > 1 else ''}: a damaged "
                                                                f"file.")
     for j, vertices in enumerate(vertex_sets):
-        if vertices.shape[0] < 2:
-            raise members.error(prefix + f"adaptive_vertices_{j}", f"has shape {vertices.shape}: an uncertain reset "
-                                                                   f"has at least two vertices.")
+        if vertices.shape[0] < 1:
+            raise members.error(prefix + f"adaptive_vertices_{j}", f"has shape {vertices.shape}: a disturbed reset "
+                                                                   f"has at least one vertex.")
     L = math.prod(v.shape[0] for v in vertex_sets)
     known = f"{L} leaves (from {prefix}adaptive_vertices_*), n = {n}, nu = {nu}, nx = {nx}, ndx = {ndx}"
     xs, us, Ks = get("adaptive_xs"), get("adaptive_us"), get("adaptive_Ks")
@@ -515,15 +515,16 @@ def check_matches_problem(path, name: str, prefix: str, result: SolveResult, pro
     adaptive = result.adaptive_policy
     if adaptive is None:
         return
-    steps = [seg.lo for seg in problem.uncertain_resets]
+    resets = problem.disturbed_resets
+    steps = [seg.lo for seg in resets]
     if list(adaptive.reset_steps) != steps:
-        raise error("adaptive_reset_steps", f"is {list(adaptive.reset_steps)}, but the stored config's uncertain "
+        raise error("adaptive_reset_steps", f"is {list(adaptive.reset_steps)}, but the stored config's disturbed "
                                             f"resets are at the steps {steps}.")
-    for j, (stored, seg) in enumerate(zip(adaptive.vertex_sets, problem.uncertain_resets)):
+    for j, (stored, seg) in enumerate(zip(adaptive.vertex_sets, resets)):
         own = seg.node.disturbances.vertices
         if stored.shape != own.shape or not np.allclose(stored, own, rtol=0, atol=1e-12):
             raise error(f"adaptive_vertices_{j}", f"(shape {stored.shape}) is not the vertex set {own.shape} of "
-                                                  f"uncertain reset {j} of the stored config.")
+                                                  f"disturbed reset {j} of the stored config.")
 
 
 def load_result(path) -> tuple[SolveResult, dict]:

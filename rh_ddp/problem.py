@@ -386,6 +386,12 @@ class HybridProblem:
         return [seg for seg in self.reset_segments if seg.node.disturbances.num_vertices > 1]
 
     @property
+    def disturbed_resets(self) -> list[Segment]:
+        """The reset segments that read components of a disturbance scenario: the uncertain ones and those whose
+        set is one point (an impact planned as it comes in a schedule of several, its box of zero width)."""
+        return [seg for seg in self.reset_segments if seg.columns.stop > seg.columns.start]
+
+    @property
     def disturbance_set(self) -> "DisturbanceSet | None":
         """The set of disturbance scenarios: the product of the reset nodes' sets (None without a reset node)."""
         sets = [seg.node.disturbances for seg in self.reset_segments]

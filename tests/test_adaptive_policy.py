@@ -267,6 +267,37 @@ def test_an_adaptive_result_survives_its_file_and_refuses_damage(tmp_path):
         result_from_arrays(arrays)
 
 
+def _planned_then_uncertain_problem(n=30):
+    """The box-reset double integrator with a reset before it planned as it comes: its box of zero width is one
+    scenario, so the tree has the four leaves of the second reset, and every scenario has four components."""
+    E = np.array([[0.05, 0.0], [1.0, 0.5]])
+    return HybridProblem.from_schedule(
+        np.array([-1.0, 0.4]), LinearDynamics([[1.0, 0.05], [0.0, 1.0]], [[0.0], [0.05]]),
+        QuadraticRunningCost(np.diag([1.0, 0.1]), [[0.1]]), QuadraticTerminalCost(np.diag([40.0, 10.0])), n,
+        [ResetEvent(5, AffineReset(np.eye(2), E), DisturbanceSet.box([0.0, 0.0], [0.0, 0.0])),
+         ResetEvent(12, AffineReset(np.eye(2), E), DisturbanceSet.box([-0.3, -0.2], [0.4, 0.2]))])
+
+
+def test_a_reset_planned_as_it_comes_is_a_level_of_one_branch_and_survives_the_file(tmp_path):
+    """The adaptive policy holds every reset that reads a disturbance, the planned one with its single vertex
+    (its weight is always 1), so its leaves are the result's vertices, component by component, and the file loads
+    (it refused: two components against four)."""
+    problem = _planned_then_uncertain_problem()
+    assert len(problem.uncertain_resets) == 1 and len(problem.disturbed_resets) == 2 and problem.nd == 4
+    result = _tree_result(problem)
+    adaptive = result.adaptive_policy
+    assert adaptive.reset_steps == (5, 12) and [len(v) for v in adaptive.vertex_sets] == [1, 4]
+    leaves = problem.scenario_vertices()
+    blended = evaluate(problem, adaptive, leaves)
+    own = [evaluate(problem, adaptive.leaf_policy(i), leaves[i:i + 1]).costs[0] for i in range(len(leaves))]
+    np.testing.assert_allclose(blended.costs, own, rtol=1e-10)
+    loaded, _ = load_result(save_result(tmp_path / "r.npz", result))
+    assert loaded.adaptive_policy.reset_steps == (5, 12)
+    ds = problem.disturbance_set.grid(3)
+    assert ds.shape == (9, 4)
+    np.testing.assert_array_equal(evaluate(problem, loaded.policy, ds).costs, evaluate(problem, result.policy, ds).costs)
+
+
 def test_a_warm_start_from_an_adaptive_result_is_its_worst_vertex_law():
     problem = _pendulum()
     result = _tree_result(problem)
