@@ -17,12 +17,21 @@ and model that produced it: a solver ends the solve with that message.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from typing import NamedTuple
 
 import numpy as np
 
 from .declared import kept
 from .problem import HybridProblem
+
+
+@cache
+def _kernels():
+    """:mod:`rh_ddp.kernels`, imported by the first solve (numba with it, not by ``import rh_ddp``) and then kept."""
+    from . import kernels
+
+    return kernels
 
 
 class NonFinite(Exception):
@@ -64,10 +73,10 @@ def first_bad_step(*stacks) -> int | None:
 
 class _Constants(NamedTuple):
     """What :class:`ProblemDerivatives` builds once for a problem, from its models' declarations (None where a model
-    declares nothing): the stage Jacobians (f_x, f_u) of affine dynamics; the stage Hessians (l_xx, l_uu, l_ux) and,
-    by stage segment, the (lo, hi, Q, R, x_ref, u_ref) of declared quadratic costs (x_ref, u_ref repeated over
-    its rows); the terminal quadratic's
-    (2Q_f, x_ref, V_xx = 2Q_f); and, by step, the (P_x, P_d) = (P, E) of each affine reset."""
+    declares nothing): the stage Jacobians (f_x, f_u) of affine dynamics; the stage Hessians (l_xx, l_uu, l_ux) and
+    the declared quadratic costs' (lo, hi, Q, R, x_ref, u_ref), each stacked over stage segments (the arguments of
+    :func:`rh_ddp.kernels.quadratic_gradients`); the terminal quadratic's (2Q_f, x_ref, V_xx = 2Q_f); and, by
+    step, the (P_x, P_d) = (P, E) of each affine reset."""
 
     f: tuple | None
     hess: tuple | None
@@ -85,6 +94,7 @@ class ProblemDerivatives:
         self.problem = problem
         self._store = kept(problem) if store is None else store
         self._constants: _Constants | None = None
+        self._dims = ((0,) * problem.ndx, (0,) * problem.nu)  # (rh_ddp.jit.dims of ndx and nu, for the kernels)
 
     def _constant_derivatives(self) -> _Constants:
         """The trajectory-independent derivatives (:class:`_Constants`), stacked over nodes with one gather per
@@ -110,10 +120,9 @@ class ProblemDerivatives:
         if all(q is not None for q in quadratic):
             hess = (stacked([2.0 * Q for Q, _, _, _ in quadratic], (p.ndx, p.ndx)),
                     stacked([2.0 * R for _, R, _, _ in quadratic], (p.nu, p.nu)), np.zeros((n, p.nu, p.ndx)))
-            # x_ref, u_ref repeated over the segment's rows: a subtraction of equal shapes, the same numbers as the
-            # broadcast one in a fraction of its time
-            gradients = [(seg.lo, seg.hi, Q, R, np.tile(x_ref, (seg.hi - seg.lo, 1)),
-                          np.tile(u_ref, (seg.hi - seg.lo, 1))) for seg, (Q, R, x_ref, u_ref) in zip(stages, quadratic)]
+            gradients = (np.array([seg.lo for seg in stages], dtype=np.int64),
+                         np.array([seg.hi for seg in stages], dtype=np.int64),
+                         *(np.ascontiguousarray(np.stack([q[i] for q in quadratic]), dtype=float) for i in range(4)))
             if not all_finite(*hess):
                 raise NonFinite("the running cost's Hessians are NaN or Inf")
         declared = getattr(p.terminal_cost, "quadratic", lambda: None)()
@@ -156,7 +165,7 @@ class ProblemDerivatives:
                 self._constants = self._store["constant derivatives"] = self._constant_derivatives()
         const = self._constants
         c = np.ascontiguousarray
-        l_x, l_u = self._cost_gradients(xs, us, lo)
+        l_x, l_u, gradients_finite = self._cost_gradients(xs, us, lo)
         if const.hess is None:
             l_xx, l_uu, l_ux = np.zeros((n, p.ndx, p.ndx)), np.zeros((n, p.nu, p.nu)), np.zeros((n, p.nu, p.ndx))
             for seg in p.segments:
@@ -180,7 +189,7 @@ class ProblemDerivatives:
                 j = sum(1 for r in p.reset_steps if r < k)
                 raise NonFinite(f"the Jacobians of the stage dynamics of mode {j} ({type(node.dynamics).__name__}) "
                                 f"at step {k} are NaN or Inf")
-        if not (all_finite(l_x, l_u) if const.hess is not None else all_finite(l_x, l_u, l_xx, l_uu, l_ux)):
+        if not (gradients_finite if const.hess is not None else all_finite(l_x, l_u, l_xx, l_uu, l_ux)):
             k = first_bad_step(l_x, l_u, l_xx, l_uu, l_ux)
             raise NonFinite(f"the running cost's derivatives at step {k} are NaN or Inf")
         if not (all_finite(V_x) if const.terminal is not None else all_finite(V_x, V_xx)):
@@ -199,18 +208,21 @@ class ProblemDerivatives:
             resets[seg.lo] = (P_x, P_d)
         return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets)
 
-    def _cost_gradients(self, xs, us, lo: int) -> tuple[np.ndarray, np.ndarray]:
-        """(l_x, l_u) stacked over nodes, zero before ``lo`` and at reset nodes: where every stage cost declares its
-        quadratic, 2(x − x_ref)'Q and 2(u − u_ref)'R segment by segment (QuadraticRunningCost's own expressions);
+    def _cost_gradients(self, xs, us, lo: int) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(l_x, l_u) stacked over nodes, zero before ``lo`` and at reset nodes, and whether they are finite: where
+        every stage cost declares its quadratic, 2(x − x_ref)'Q and 2(u − u_ref)'R segment by segment
+        (QuadraticRunningCost's own expressions) in one compiled call (:func:`rh_ddp.kernels.quadratic_gradients`);
         otherwise zeros, which :meth:`along` fills from each cost's derivatives."""
         p = self.problem
-        l_x, l_u = np.zeros((p.horizon, p.ndx)), np.zeros((p.horizon, p.nu))
-        for seg_lo, seg_hi, Q, R, x_refs, u_refs in self._constants.gradients or ():
-            if seg_hi > lo:
-                a = max(seg_lo, lo)
-                np.matmul(2.0 * (xs[a:seg_hi] - x_refs[a - seg_lo:]), Q, out=l_x[a:seg_hi])  # (no temporary result)
-                np.matmul(2.0 * (us[a:seg_hi] - u_refs[a - seg_lo:]), R, out=l_u[a:seg_hi])
-        return l_x, l_u
+        l_x, l_u = np.empty((p.horizon, p.ndx)), np.empty((p.horizon, p.nu))
+        gradients = self._constants.gradients
+        if gradients is None:
+            l_x[:], l_u[:] = 0.0, 0.0
+            return l_x, l_u, True
+        c, k = np.ascontiguousarray, _kernels()
+        finite = k.quadratic_gradients(c(xs, dtype=float), c(us, dtype=float), *gradients, int(lo), l_x, l_u,
+                                       *self._dims)
+        return l_x, l_u, finite
 
 
 def all_finite(*arrays) -> bool:

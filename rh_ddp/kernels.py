@@ -7,12 +7,15 @@ The maths, tagged with the paper's equations, is in the modules whose entry poin
   control step of a node whose control bounds are active. It takes stacked arrays
   (``l_x`` (n, nx), ``f_x`` (n, nx, nx), …), so it serves any model, linear or not, without a Python call or an
   allocation per step.
+* :func:`quadratic_gradients` — the gradients of declared quadratic stage costs along a trajectory, for
+  :class:`rh_ddp.derivatives.ProblemDerivatives` (one call where numpy took a few an array and segment).
 * :func:`tree_sweep` — the same recursion over one branch of a scenario tree with one right-hand side per leaf
   below it, called by :meth:`rh_ddp.scenario_tree.ScenarioTreeSolver.backward_pass` (the maths is in
   :mod:`rh_ddp.scenario_tree`).
 
 Two more kernel modules, re-exported here: :mod:`rh_ddp.worst_case_kernels` (the reset's worst-case update,
-eqs. 22–24: :func:`worst_case_kernel`, :func:`lse_gaps`, :func:`beta_paper`, :func:`beta_tight`) and
+eqs. 22–24: :func:`worst_case_kernel`, :func:`lse_gaps`, :func:`beta_paper`, :func:`beta_tight`, and the whole
+update across a reset node with eq. (18), :func:`reset_update_kernel`) and
 :mod:`rh_ddp.rollout_kernel` (:func:`rollout_linear_quadratic`, the linear-quadratic problems' closed-loop
 rollouts under a batch of disturbances).
 
@@ -34,10 +37,10 @@ import numpy as np
 
 from .jit import dims, njit_cached
 from .rollout_kernel import rollout_linear_quadratic
-from .worst_case_kernels import BETA_RTOL, beta_paper, beta_tight, lse_gaps, worst_case_kernel
+from .worst_case_kernels import BETA_RTOL, beta_paper, beta_tight, lse_gaps, reset_update_kernel, worst_case_kernel
 
-__all__ = ["BETA_RTOL", "beta_paper", "beta_tight", "box_qp", "dims", "lse_gaps", "riccati_sweep",
-           "rollout_linear_quadratic", "tree_sweep", "worst_case_kernel"]
+__all__ = ["BETA_RTOL", "beta_paper", "beta_tight", "box_qp", "dims", "lse_gaps", "quadratic_gradients",
+           "reset_update_kernel", "riccati_sweep", "rollout_linear_quadratic", "tree_sweep", "worst_case_kernel"]
 
 
 @njit_cached(inline="always")
@@ -247,6 +250,37 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
         dV[0] += d1
         dV[1] += 0.5 * d2
     return -1
+
+
+@njit_cached
+def quadratic_gradients(xs, us, seg_lo, seg_hi, Q, R, x_ref, u_ref, lo, l_x, l_u, nx_t, nu_t):
+    """The gradients of declared quadratic stage costs along a trajectory, l_x = 2(x_k − x_ref)'Q and
+    l_u = 2(u_k − u_ref)'R (:class:`rh_ddp.costs.QuadraticRunningCost`'s expressions, in numpy's order: the
+    scaled difference first, then its product with the weight), at the nodes of stage segment j (seg_lo[j] ≤ k <
+    seg_hi[j], its weights Q[j], R[j], x_ref[j], u_ref[j]) from node ``lo`` on, zero elsewhere (reset nodes, nodes
+    before lo); ``l_x`` (n, nx), ``l_u`` (n, nu) are filled. Called by :class:`rh_ddp.derivatives.ProblemDerivatives`;
+    ``tests/test_fast_path.py`` checks it against the numpy statement. Returns whether every entry is finite.
+    ``nx_t``, ``nu_t``: :func:`dims` of nx and nu."""
+    nx = len(nx_t)
+    nu = len(nu_t)
+    l_x[:] = 0.0
+    l_u[:] = 0.0
+    nan_if_not_finite = 0.0  # 0·t is 0 for a finite t and NaN otherwise: no branch in the loop
+    for j in range(seg_lo.shape[0]):
+        for k in range(max(seg_lo[j], lo), seg_hi[j]):
+            for i in range(nx):
+                t = 0.0
+                for a in range(nx):
+                    t += (2.0 * (xs[k, a] - x_ref[j, a])) * Q[j, a, i]
+                l_x[k, i] = t
+                nan_if_not_finite += 0.0 * t
+            for i in range(nu):
+                t = 0.0
+                for a in range(nu):
+                    t += (2.0 * (us[k, a] - u_ref[j, a])) * R[j, a, i]
+                l_u[k, i] = t
+                nan_if_not_finite += 0.0 * t
+    return nan_if_not_finite == 0.0
 
 
 @njit_cached

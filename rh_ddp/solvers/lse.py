@@ -70,7 +70,8 @@ from ..derivatives import Derivatives, NonFinite, ProblemDerivatives
 from ..errors import ProblemDefinitionError
 from ..lse import worst_case_value
 from ..problem import HybridProblem, ResetNode, StageNode, unsupported_node
-from ..riccati import ControlBox, evaluation_sweep, reset_step, reset_step_from_vertex_models, riccati_sweep
+from ..riccati import (ControlBox, compiled_reset_step, evaluation_sweep, reset_step, reset_step_from_vertex_models,
+                       riccati_sweep)
 from ..rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 from .base import (IterationInfo, Iterate, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus,
                    armijo_line_search, augmented_lagrangian_loop, line_search_stopped, with_constraint_merit)
@@ -226,8 +227,14 @@ class DDPSolver(LevenbergMarquardt):
             rs = reset_step_from_vertex_models(*models, self.alpha, self.options.beta_rule, self.worst_case, self.eta)
         else:
             P_x, P_d = derivatives.resets[seg.lo]
-            rs = reset_step(P_x, P_d, V_x, V_xx, self.vertex_offsets(seg, d_w), self.alpha, self.options.beta_rule,
-                            self.worst_case, self.eta)
+            if self.worst_case is worst_case_value:  # the same update in one compiled call
+                c = np.ascontiguousarray
+                rs = compiled_reset_step(c(P_x, dtype=float), c(P_d, dtype=float), c(V_x, dtype=float),
+                                         c(V_xx, dtype=float), self.vertex_offsets(seg, d_w), self.alpha,
+                                         self.options.beta_rule, self.eta)
+            else:
+                rs = reset_step(P_x, P_d, V_x, V_xx, self.vertex_offsets(seg, d_w), self.alpha,
+                                self.options.beta_rule, self.worst_case, self.eta)
         if rs.worst_case is not None:
             self.beta = rs.worst_case.beta
         self.Ks[seg.lo] = 0.0
@@ -240,7 +247,8 @@ class DDPSolver(LevenbergMarquardt):
         key = (seg.lo, d_w.tobytes())
         offsets = self._offsets.get(key)
         if offsets is None:
-            offsets = self._offsets[key] = seg.node.vertex_offsets(d_w[seg.columns])
+            offsets = self._offsets[key] = np.ascontiguousarray(seg.node.vertex_offsets(d_w[seg.columns]),
+                                                                dtype=float)
         return offsets
 
     def stage_evaluation(self, s, i: int, der: Derivatives, V_x, V_xx, Ks_i, kappas_i, dV) -> tuple:
