@@ -92,9 +92,9 @@ def _cholesky_solve(L, L_inv, sol, nu_t) -> None:
 
 
 @njit_cached(inline="always")
-def _q_hessians(V_xx, fx, fu, l_xx, l_uu, l_ux, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t) -> None:
-    """Eqs. (6c)–(6e) at one step, Gauss–Newton (no tensor term), the stage Hessians weighted by ``w`` (1 in the
-    Riccati sweep, the branch's weight in the tree's): Q_xx = w l_xx + f_x'V_xx f_x, Q_uu = w l_uu + f_u'V_xx f_u,
+def _q_hessians(V_xx, f_x, f_u, l_xx, l_uu, l_ux, k, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t) -> None:
+    """Eqs. (6c)–(6e) at step k of the stacked derivatives, Gauss–Newton (no tensor term), the stage Hessians
+    weighted by ``w`` (1 in the Riccati sweep, the branch's weight in the tree's): Q_xx = w l_xx + f_x'V_xx f_x, Q_uu = w l_uu + f_u'V_xx f_u,
     Q_ux = w l_ux + f_u'V_xx f_x, with V_xx f_x and V_xx f_u left in ``Vxx_fx``, ``Vxx_fu``."""
     nx = len(nx_t)
     nu = len(nu_t)
@@ -102,30 +102,30 @@ def _q_hessians(V_xx, fx, fu, l_xx, l_uu, l_ux, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q
         for j in range(nx):
             t = 0.0
             for a in range(nx):
-                t += V_xx[i, a] * fx[a, j]
+                t += V_xx[i, a] * f_x[k, a, j]
             Vxx_fx[i, j] = t
         for j in range(nu):
             t = 0.0
             for a in range(nx):
-                t += V_xx[i, a] * fu[a, j]
+                t += V_xx[i, a] * f_u[k, a, j]
             Vxx_fu[i, j] = t
     for i in range(nx):
         for j in range(nx):
             t = 0.0
             for a in range(nx):
-                t += fx[a, i] * Vxx_fx[a, j]
-            Q_xx[i, j] = w * l_xx[i, j] + t
+                t += f_x[k, a, i] * Vxx_fx[a, j]
+            Q_xx[i, j] = w * l_xx[k, i, j] + t
     for i in range(nu):
         for j in range(nu):
             t = 0.0
             for a in range(nx):
-                t += fu[a, i] * Vxx_fu[a, j]
-            Q_uu[i, j] = w * l_uu[i, j] + t
+                t += f_u[k, a, i] * Vxx_fu[a, j]
+            Q_uu[i, j] = w * l_uu[k, i, j] + t
         for j in range(nx):
             t = 0.0
             for a in range(nx):
-                t += fu[a, i] * Vxx_fx[a, j]
-            Q_ux[i, j] = w * l_ux[i, j] + t
+                t += f_u[k, a, i] * Vxx_fx[a, j]
+            Q_ux[i, j] = w * l_ux[k, i, j] + t
 
 
 @njit_cached
@@ -165,18 +165,17 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     H = np.empty((nu, nu))
     Hf = np.zeros((nu, nu))
     for k in range(hi - 1, lo - 1, -1):
-        fx = f_x[k]
-        fu = f_u[k]
-        _q_hessians(V_xx, fx, fu, l_xx[k], l_uu[k], l_ux[k], 1.0, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
+        # (the stacked arrays indexed in place: a view a node would cost a reference count each)
+        _q_hessians(V_xx, f_x, f_u, l_xx, l_uu, l_ux, k, 1.0, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
         for i in range(nx):
             s = 0.0
             for a in range(nx):
-                s += fx[a, i] * V_x[a]
+                s += f_x[k, a, i] * V_x[a]
             Q_x[i] = l_x[k, i] + s                              # (6a)
         for i in range(nu):
             s = 0.0
             for a in range(nx):
-                s += fu[a, i] * V_x[a]
+                s += f_u[k, a, i] * V_x[a]
             Q_u[i] = l_u[k, i] + s                              # (6b)
         if not fixed_gains:  # (7), or the gains given (the value of a fixed policy along a trajectory)
             if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
@@ -205,13 +204,11 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
                     box_qp(H, Q_u, box_lo, box_hi, box_x, free, Hf, nu_t)
                     for i in range(nu):
                         kappas[k, i] = box_x[i]
-        kap = kappas[k]
-        K = Ks[k]
         for i in range(nx):
             for j in range(nu):
                 s = 0.0
                 for a in range(nu):
-                    s += K[a, i] * Q_uu[a, j]
+                    s += Ks[k, a, i] * Q_uu[a, j]
                 KT_Quu[i, j] = s
         # (8b): V_x = Q_x + K'Q_uu κ + K'Q_u + Q_ux'κ
         for i in range(nx):
@@ -219,9 +216,9 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
             s2 = 0.0
             s3 = 0.0
             for a in range(nu):
-                s1 += KT_Quu[i, a] * kap[a]
-                s2 += K[a, i] * Q_u[a]
-                s3 += Q_ux[a, i] * kap[a]
+                s1 += KT_Quu[i, a] * kappas[k, a]
+                s2 += Ks[k, a, i] * Q_u[a]
+                s3 += Q_ux[a, i] * kappas[k, a]
             V_x_new[i] = Q_x[i] + s1 + s2 + s3
         # (8c): V_xx = Q_xx + K'Q_uu K + K'Q_ux + Q_ux'K, then symmetrised
         for i in range(nx):
@@ -230,9 +227,9 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
                 s2 = 0.0
                 s3 = 0.0
                 for a in range(nu):
-                    s1 += KT_Quu[i, a] * K[a, j]
-                    s2 += K[a, i] * Q_ux[a, j]
-                    s3 += Q_ux[a, i] * K[a, j]
+                    s1 += KT_Quu[i, a] * Ks[k, a, j]
+                    s2 += Ks[k, a, i] * Q_ux[a, j]
+                    s3 += Q_ux[a, i] * Ks[k, a, j]
                 V_xx_new[i, j] = Q_xx[i, j] + s1 + s2 + s3
         for i in range(nx):
             V_x[i] = V_x_new[i]
@@ -242,11 +239,11 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
         d1 = 0.0
         d2 = 0.0
         for i in range(nu):
-            d1 += kap[i] * Q_u[i]
+            d1 += kappas[k, i] * Q_u[i]
             s = 0.0
             for a in range(nu):
-                s += Q_uu[i, a] * kap[a]
-            d2 += kap[i] * s
+                s += Q_uu[i, a] * kappas[k, a]
+            d2 += kappas[k, i] * s
         dV[0] += d1
         dV[1] += 0.5 * d2
     return -1
@@ -322,19 +319,17 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     rhs = np.empty(nu)
     out = np.empty(nu)
     for k in range(hi - 1, lo - 1, -1):
-        fx = f_x[k]
-        fu = f_u[k]
-        _q_hessians(V_xx, fx, fu, l_xx[k], l_uu[k], l_ux[k], w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
+        _q_hessians(V_xx, f_x, f_u, l_xx, l_uu, l_ux, k, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
         for r in range(s_rows):
             for i in range(nx):
                 t = 0.0
                 for a in range(nx):
-                    t += fx[a, i] * V_x[r, a]
+                    t += f_x[k, a, i] * V_x[r, a]
                 Q_x[r, i] = l_x[k, i] + t
             for i in range(nu):
                 t = 0.0
                 for a in range(nx):
-                    t += fu[a, i] * V_x[r, a]
+                    t += f_u[k, a, i] * V_x[r, a]
                 Q_u[r, i] = l_u[k, i] + t
         if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
             return k
