@@ -1,19 +1,34 @@
-"""First-call cost for a user: a fresh process solving the double integrator, with an empty and a warm numba cache.
+"""First-call cost for a user: fresh processes with an empty and then a warm numba cache.
 
-Each measurement runs ``python -c ...`` with ``NUMBA_CACHE_DIR`` pointing at a fresh temporary directory (empty
-cache: everything compiles) and then again at the same directory (warm cache: compiled code loads from disk).
-Reported per process: ``import rh_ddp``, the first HS-DDP solve, the second (already compiled) one, and the same
-for the paper's RH-DDP (``robust_model="lse"``) right after (which adds the β-search kernels); first − second is
-the one-time cost.
+``python -m benchmarks.compile_time`` prints two tables:
+
+1. *The double integrator* (:func:`measure`, also a part of ``python -m benchmarks``): ``python -c ...`` with
+   ``NUMBA_CACHE_DIR`` pointing at a fresh temporary directory (empty cache: everything compiles) and then again at
+   the same directory (warm cache: compiled code loads from disk). Reported per process: ``import rh_ddp``, the
+   first HS-DDP solve, the second (already compiled) one, and the same for the paper's RH-DDP
+   (``robust_model="lse"``) right after (which adds the β-search kernels); first − second is the one-time cost.
+2. *The first runs of whole commands* (:func:`first_runs`): the README's Quickstart command ``rh-ddp demo walker``
+   and the first plan on a robot (``rh-ddp plan examples/solo12_landing.toml``), each run as a fresh process
+   (``python -m rh_ddp.cli ...``) first with an empty numba cache, then ``warm_runs`` times with the cache the
+   first run filled; the wall time of each process, and first / second (issue 33 asks for at most 2).
+
+Every process runs in a temporary working directory (the commands' outputs go there) with the checkout first on
+``PYTHONPATH``, so that it times this tree's code. The second Quickstart command (the test suite) is not timed:
+its first run compiles the same kernels, and its length is the suite's.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 _SCRIPT = r"""
 import json, time
@@ -31,11 +46,23 @@ for name, robust in (("hs", False), ("rh", True)):
 print(json.dumps(out))
 """
 
+#: The commands whose first run :func:`first_runs` times: (name, arguments of ``python -m rh_ddp.cli``), paths
+#: relative to the checkout.
+COMMANDS = (
+    ("rh-ddp demo walker (Quickstart)", ["demo", "walker", "--quiet"]),
+    ("rh-ddp plan examples/solo12_landing.toml", ["plan", "{repo}/examples/solo12_landing.toml", "--out",
+                                                  "landing.npz", "--quiet", "--force"]),
+)
+
+
+def _env(cache_dir: str, repo: str) -> dict:
+    path = os.environ.get("PYTHONPATH")
+    return dict(os.environ, NUMBA_CACHE_DIR=cache_dir, PYTHONPATH=repo if not path else f"{repo}{os.pathsep}{path}")
+
 
 def _run(cache_dir: str, cwd: str) -> dict:
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    proc = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, env=env, cwd=cwd,
-                          check=True)
+    proc = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True,
+                          env=_env(cache_dir, cwd), cwd=cwd, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -49,3 +76,74 @@ def measure(cwd: str, warm_runs: int = 3) -> dict:
         d["hs_one_time_s"] = d["hs_first_s"] - d["hs_second_s"]
         d["rh_one_time_s"] = d["rh_first_s"] - d["rh_second_s"]
     return {"cold": cold, "warm": warm, "warm_runs": warm_runs}
+
+
+#: The exit statuses of a command that ran to its end: 0, and 3 (rh_ddp.cli.EXIT_NOT_CONVERGED: a plan whose status
+#: is not converged, reported and written as any other).
+_COMPLETED = (0, 3)
+
+
+def _timed_command(args: list[str], cache_dir: str, repo: str, workdir: str) -> float:
+    """Wall time of one fresh ``python -m rh_ddp.cli *args`` process; raises with its stderr if it fails."""
+    argv = [sys.executable, "-m", "rh_ddp.cli", *[a.format(repo=repo) for a in args]]
+    t = time.perf_counter()
+    proc = subprocess.run(argv, capture_output=True, text=True, env=_env(cache_dir, repo), cwd=workdir)
+    dt = time.perf_counter() - t
+    if proc.returncode not in _COMPLETED:
+        raise RuntimeError(f"{' '.join(argv)} exited with {proc.returncode}: {proc.stderr.strip()[-2000:]}")
+    return dt
+
+
+def first_runs(repo: str = REPO, warm_runs: int = 2, commands=COMMANDS) -> list[dict]:
+    """Each command's first run with an empty numba cache and its next ``warm_runs`` with the cache it filled
+    (fresh processes, a fresh cache directory per command): {"command", "first_s", "warm_s" (list),
+    "second_s" (the median warm run), "ratio"}."""
+    rows = []
+    for name, args in commands:
+        with tempfile.TemporaryDirectory(prefix="rh-ddp-numba-cache-") as cache, \
+                tempfile.TemporaryDirectory(prefix="rh-ddp-first-run-") as workdir:
+            first = _timed_command(args, cache, repo, workdir)
+            warm = [_timed_command(args, cache, repo, workdir) for _ in range(warm_runs)]
+        second = statistics.median(warm)
+        rows.append({"command": name, "first_s": first, "warm_s": warm, "second_s": second, "ratio": first / second})
+        print(f"{name}: first {first:.1f} s, then {', '.join(f'{w:.1f}' for w in warm)} s", file=sys.stderr)
+    return rows
+
+
+def table(double_integrator: dict | None, commands: list[dict] | None) -> str:
+    out = []
+    if double_integrator:
+        out += ["| first call in a fresh process | import rh_ddp (s) | first HS solve (s) | one-time HS (s) | "
+                "one-time RH extra (s) |", "|---|---:|---:|---:|---:|"]
+        for key, label in (("cold", "empty numba cache (compiles)"), ("warm", "warm numba cache (loads)")):
+            d = double_integrator[key]
+            out.append(f"| {label} | {d['import_s']:.3f} | {d['hs_first_s']:.3f} | {d['hs_one_time_s']:.3f} | "
+                       f"{d['rh_one_time_s']:.3f} |")
+        out.append("")
+    if commands:
+        out += ["| command, fresh process | first run, empty numba cache (s) | next runs, warm cache (s) | "
+                "first / second | target |", "|---|---:|---:|---:|---:|"]
+        for r in commands:
+            out.append(f"| `{r['command']}` | {r['first_s']:.1f} | {', '.join(f'{w:.1f}' for w in r['warm_s'])} | "
+                       f"{r['ratio']:.2f} | ≤ 2 |")
+        out.append("")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.compile_time", description=__doc__.splitlines()[0])
+    ap.add_argument("--warm-runs", type=int, default=2, help="warm-cache runs after each first run")
+    ap.add_argument("--skip-double-integrator", action="store_true")
+    ap.add_argument("--skip-commands", action="store_true")
+    args = ap.parse_args(argv)
+    load = [round(x, 2) for x in os.getloadavg()]
+    di = None if args.skip_double_integrator else measure(REPO, warm_runs=max(1, args.warm_runs))
+    commands = None if args.skip_commands else first_runs(REPO, warm_runs=max(1, args.warm_runs))
+    print(f"load average (1, 5, 15 min) before / after: {load} / {[round(x, 2) for x in os.getloadavg()]}; "
+          f"{os.cpu_count()} CPUs")
+    print(table(di, commands))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -12,6 +12,8 @@ benchmarks.compile_time`` measures a fresh process's first solve with an empty a
 
 from __future__ import annotations
 
+from functools import cache
+
 import numba
 
 __all__ = ["dims", "njit_cached"]
@@ -27,8 +29,9 @@ def njit_cached(fn=None, **options):
         return numba.njit(nogil=True, error_model="numpy", **options)(fn)
 
 
+@cache
 def dims(size: int) -> tuple:
-    """A tuple of length ``size``: how a dimension is passed to the kernels as a compile-time constant. A tuple's
+    """A tuple of length ``size`` (the same tuple for the same size: a sweep asks for it at every call): how a dimension is passed to the kernels as a compile-time constant. A tuple's
     length is part of its numba type, so each (nx, nu) gets its own compiled (and cached) version of a kernel, in
     which the tiny inner loops have constant trip counts and unroll; the price is one compilation per new size."""
     return (0,) * int(size)

@@ -15,7 +15,7 @@ The maths, tagged with the paper's equations, is in the modules whose entry poin
 
 Two more kernel modules, re-exported here: :mod:`rh_ddp.worst_case_kernels` (the reset's worst-case update,
 eqs. 22–24: :func:`worst_case_kernel`, :func:`lse_gaps`, :func:`beta_paper`, :func:`beta_tight`, and the whole
-update across a reset node with eq. (18), :func:`reset_update_kernel`) and
+eq. (18) across a reset node, :func:`reset_quadratics`) and
 :mod:`rh_ddp.rollout_kernel` (:func:`rollout_linear_quadratic`, the linear-quadratic problems' closed-loop
 rollouts under a batch of disturbances).
 
@@ -37,10 +37,10 @@ import numpy as np
 
 from .jit import dims, njit_cached
 from .rollout_kernel import rollout_linear_quadratic
-from .worst_case_kernels import BETA_RTOL, beta_paper, beta_tight, lse_gaps, reset_update_kernel, worst_case_kernel
+from .worst_case_kernels import BETA_RTOL, beta_paper, beta_tight, lse_gaps, reset_quadratics, worst_case_kernel
 
 __all__ = ["BETA_RTOL", "beta_paper", "beta_tight", "box_qp", "dims", "lse_gaps", "quadratic_gradients",
-           "reset_update_kernel", "riccati_sweep", "rollout_linear_quadratic", "tree_sweep", "worst_case_kernel"]
+           "reset_quadratics", "riccati_sweep", "rollout_linear_quadratic", "tree_sweep", "worst_case_kernel"]
 
 
 @njit_cached(inline="always")

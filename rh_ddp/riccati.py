@@ -47,8 +47,8 @@ A, B_i, C_i and :func:`rh_ddp.lse.worst_case_value` returns eqs. (22)–(24).
 (:func:`rh_ddp.kernels.riccati_sweep`, the package's one implementation of the step; a numpy version is kept in
 ``tests/reference_kernels.py`` as the tests' oracle). :func:`reset_step` assembles eq. (18) in numpy (a few
 products a reset node) and calls the worst-case update it is given; :func:`compiled_reset_step`, the solver's fast
-path, is the same update in one compiled call (:func:`rh_ddp.kernels.reset_update_kernel`, eq. 18 with the
-compiled worst case; ``tests/test_fast_path.py`` checks it against :func:`reset_step`). Numba is imported on the
+path, is the same update with eq. (18)'s products compiled (:func:`rh_ddp.kernels.reset_quadratics`;
+``tests/test_fast_path.py`` checks it against :func:`reset_step`). Numba is imported on the
 first call, not by ``import rh_ddp``.
 """
 
@@ -59,7 +59,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .lse import BETA_RULES, WorstCaseQuadratic, softmax, worst_case_value
+from .lse import WorstCaseQuadratic, softmax, worst_case_value
 
 
 @cache
@@ -170,19 +170,16 @@ def reset_step(P_x, P_d, V_x, V_xx, vertex_offsets: np.ndarray, alpha: float, be
     return ResetStep(wc.V_x, wc.V_xx, wc)
 
 
-class _CompiledWorstCase(NamedTuple):
-    """What the solver reads of :func:`compiled_reset_step`'s worst case: its β."""
-
-    beta: float
-
-
 def compiled_reset_step(P_x, P_d, V_x, V_xx, vertex_offsets: np.ndarray, alpha: float, beta_rule: str,
                         beta_scale: float = 1.0) -> ResetStep:
-    """:func:`reset_step` with :func:`rh_ddp.lse.worst_case_value`, eqs. (11) or (18) and (22)–(24), in one compiled
-    call (:func:`rh_ddp.kernels.reset_update_kernel`); its ``worst_case`` holds only β. Every array C-contiguous
-    float64."""
-    if beta_rule not in BETA_RULES:
-        raise ValueError(f"beta_rule must be one of {BETA_RULES}, got {beta_rule!r}.")
-    V_x, V_xx, beta, robust = _kernels().reset_update_kernel(P_x, P_d, V_x, V_xx, vertex_offsets, float(alpha),
-                                                             beta_rule == "paper", float(beta_scale))
-    return ResetStep(V_x, V_xx, _CompiledWorstCase(beta) if robust else None)
+    """:func:`reset_step` with :func:`rh_ddp.lse.worst_case_value`, its products (eq. 11, or eq. 18) compiled
+    (:func:`rh_ddp.kernels.reset_quadratics`) instead of a dozen numpy calls on tiny arrays. Every array
+    C-contiguous float64."""
+    k = _kernels()
+    PxT_Vx, A, B, C = k.reset_quadratics(P_x, P_d, V_x, V_xx, vertex_offsets)
+    if vertex_offsets.shape[0] == 1:
+        return ResetStep(PxT_Vx, A, None)                                 # (11c), (11b)
+    wc = worst_case_value(A, B, C, alpha, beta_rule)                      # (22)–(24)
+    if beta_scale != 1.0:
+        return ResetStep(wc.V_x, wc.V_xx - (1.0 - beta_scale) * wc.beta * np.eye(len(wc.V_x)), wc)
+    return ResetStep(wc.V_x, wc.V_xx, wc)

@@ -1,10 +1,10 @@
 r"""The compiled kernels of the reset's worst-case update, eqs. (22)–(24): :func:`worst_case_kernel` with
 :func:`lse_gaps`, :func:`beta_paper` (eq. 24) and :func:`beta_tight` (the exact over-approximation condition, by
 bisection), called by :func:`rh_ddp.lse.worst_case_value` (the derivation is in :mod:`rh_ddp.lse`); and
-:func:`reset_update_kernel`, the whole value update across a reset node (eq. 11, or eq. 18 then eqs. 22–24) in one
-call, the solver's fast path beside :func:`rh_ddp.riccati.reset_step` (its numpy statement, which
-``tests/test_fast_path.py`` checks it against): a backward pass crosses a reset once, and eq. (18)'s few products
-of tiny matrices in numpy cost more than the worst-case update itself.
+:func:`reset_quadratics`, eq. (11) or eq. (18) across a reset node, for the solver's fast path beside
+:func:`rh_ddp.riccati.reset_step` (its numpy statement, which ``tests/test_fast_path.py`` checks it against): a
+backward pass crosses a reset once, and eq. (18)'s few products of tiny matrices in numpy cost more than the
+worst-case update itself.
 
 The package's one implementation of these formulas; ``tests/reference_kernels.py`` holds the numpy oracle that
 ``tests/test_fast_path.py`` compares them with. Compiled and cached as every kernel (:mod:`rh_ddp.jit`), and
@@ -17,7 +17,7 @@ import numpy as np
 
 from .jit import njit_cached
 
-__all__ = ["BETA_RTOL", "beta_paper", "beta_tight", "lse_gaps", "reset_update_kernel", "worst_case_kernel"]
+__all__ = ["BETA_RTOL", "beta_paper", "beta_tight", "lse_gaps", "reset_quadratics", "worst_case_kernel"]
 
 # The bisection's relative tolerance on the tight β. Far below what the solver needs, so that a reference
 # implementation that bisects in the same way but rounds differently (tests/reference_kernels.py) lands on the
@@ -78,12 +78,13 @@ def worst_case_kernel(A, B, C, alpha, paper_rule):
 
 
 @njit_cached
-def reset_update_kernel(P_x, P_d, V_x, V_xx, offsets, alpha, paper_rule, beta_scale):
-    """(V_x⁻, V_xx⁻, β, robust) across a reset node from the value expansion (V_x, V_xx) just after it, as
-    :func:`rh_ddp.riccati.reset_step` computes it: eq. (11) for one vertex (``robust`` False, β = 0), otherwise
-    A, B_i, C_i of eq. (18) about the vertex offsets δd_i (rows of ``offsets``) and :func:`worst_case_kernel`'s
-    eqs. (22)–(24), with η = ``beta_scale`` on β in eq. (23b). The products are summed in numpy's order for the
-    same expressions (left to right, eq. 18c's three factors as ``einsum`` multiplies them)."""
+def reset_quadratics(P_x, P_d, V_x, V_xx, offsets):
+    """(P_x'V_x, A, B, C) across a reset node from the value expansion (V_x, V_xx) just after it, as
+    :func:`rh_ddp.riccati.reset_step` computes them: P_x'V_x and A = P_x'V_xx P_x, eq. (11) for one vertex (B, C
+    then empty), and the rows B_i and constants C_i of eq. (18) about the vertex offsets δd_i (rows of
+    ``offsets``) otherwise, for :func:`worst_case_kernel`. The products are summed in numpy's order for the same
+    expressions (left to right, eq. 18c's three factors as ``einsum`` multiplies them). Apart from the worst case
+    so that neither kernel compiles the other's code."""
     nx = V_x.shape[0]
     v, nd = offsets.shape
     PxT_Vx = np.empty(nx)                                  # P_x'V_x (11c), and the shared part of (18b)
@@ -107,7 +108,7 @@ def reset_update_kernel(P_x, P_d, V_x, V_xx, offsets, alpha, paper_rule, beta_sc
                 t += PxT_Vxx[i, a] * P_x[a, j]
             A[i, j] = t
     if v == 1:
-        return PxT_Vx, A, 0.0, False
+        return PxT_Vx, A, np.empty((0, nx)), np.empty(0)
     Pd_dd = np.empty((v, nx))                              # rows P_d δd_i
     for i in range(v):
         for a in range(nx):
@@ -138,11 +139,7 @@ def reset_update_kernel(P_x, P_d, V_x, V_xx, offsets, alpha, paper_rule, beta_sc
         for a in range(nx):
             g += Pd_dd[i, a] * V_x[a]
         C[i] = 0.5 * q + g
-    _, V_x_minus, V_xx_minus, _, beta, _ = worst_case_kernel(A, B, C, alpha, paper_rule)
-    if beta_scale != 1.0:
-        for k in range(nx):
-            V_xx_minus[k, k] -= (1.0 - beta_scale) * beta
-    return V_x_minus, V_xx_minus, beta, True
+    return PxT_Vx, A, B, C
 
 
 @njit_cached

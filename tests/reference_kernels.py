@@ -7,6 +7,8 @@ The package runs each kernel once, compiled (:mod:`rh_ddp.kernels`, the maths in
   active set tried: exact for the small nu of the tests, and independent of the compiled projected Newton);
 * :func:`worst_case_value`, with :func:`lse_gaps`, :func:`beta_paper` (eq. 24) and :func:`beta_tight` (the exact
   condition, its bisection) — the worst-case update at a reset, eqs. (22)–(24);
+* :func:`quadratic_gradients` — the declared quadratic stage costs' gradients along a trajectory, 2(x − x_ref)'Q and
+  2(u − u_ref)'R, segment by segment (the oracle of :func:`rh_ddp.kernels.quadratic_gradients`);
 * :class:`ReferenceSolver` — :class:`rh_ddp.solver.DDPSolver` with both swapped in (``riccati_step`` node by node,
   this worst case at the reset) and the generic rollout (:func:`rh_ddp.rollout.simulate`) for every model, and
   :func:`reference_solve`, ``rh_ddp.solve`` with it.
@@ -208,3 +210,16 @@ def reference_solve(problem, warm_start=None, options=None):
     assert not problem.constraints, "the reference solve has no augmented-Lagrangian loop"
     warm, _ = warm_policy(problem, warm_start)
     return ReferenceSolver(problem, options).solve(warm)
+
+
+def quadratic_gradients(problem, xs, us, lo: int = 0):
+    """(l_x, l_u) of a problem whose stage costs all declare ``quadratic()``, stacked over nodes: 2(x − x_ref)'Q and
+    2(u − u_ref)'R at the stage nodes from ``lo`` on, zero at reset nodes and before lo."""
+    l_x, l_u = np.zeros((problem.horizon, problem.ndx)), np.zeros((problem.horizon, problem.nu))
+    for seg in problem.segments:
+        if seg.node.has_control and seg.hi > lo:
+            Q, R, x_ref, u_ref = seg.node.cost.quadratic()
+            a = max(seg.lo, lo)
+            l_x[a:seg.hi] = 2.0 * (xs[a:seg.hi] - x_ref) @ Q
+            l_u[a:seg.hi] = 2.0 * (us[a:seg.hi] - u_ref) @ R
+    return l_x, l_u

@@ -21,7 +21,10 @@ from rh_ddp import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, L
                     QuadraticRunningCost, QuadraticTerminalCost, ResetEvent, ResetModel, SolverOptions,
                     double_integrator_problem, solve, trajectory_costs, worst_case_value)
 from rh_ddp import kernels
+from rh_ddp.derivatives import ProblemDerivatives
 from rh_ddp.jit import njit_cached
+from rh_ddp.problem import ResetNode, StageNode
+from rh_ddp.riccati import compiled_reset_step, reset_step
 from rh_ddp.rollout import LinearQuadraticRollout, Policy, simulate
 from rh_ddp.solver import DDPSolver
 
@@ -277,6 +280,48 @@ def test_property_worst_case_value_matches_the_reference(seed, nx, v, alpha, rul
     assert math.isclose(got.lse0, ref.lse0, rel_tol=1e-14)
     assert close(got.V_x, ref.V_x) and close(got.V_xx, ref.V_xx, 1e-9) and close(got.s, ref.s)
     assert close(got.gaps, ref.gaps, 1e-12)
+
+
+@given(st.integers(0, 2**31 - 1), st.integers(1, 5), st.integers(1, 3), st.integers(1, 6),
+       st.sampled_from([0.01, 1.0, 100.0]), st.sampled_from(["tight", "paper"]), st.sampled_from([1.0, 0.3]))
+def test_property_compiled_reset_step_matches_the_numpy_statement(seed, nx, nd, v, alpha, rule, eta):
+    """rh_ddp.riccati.compiled_reset_step (eq. 11 or eq. 18 compiled, rh_ddp.kernels.reset_quadratics) against
+    rh_ddp.riccati.reset_step (eq. 18 in numpy), both with the compiled worst case: the same update."""
+    rng = np.random.default_rng(seed)
+    P_x, P_d = rng.normal(size=(nx, nx)), rng.normal(size=(nx, nd))
+    L = rng.normal(size=(nx, nx))
+    V_x, V_xx = rng.normal(size=nx), L @ L.T + 0.1 * np.eye(nx)
+    offsets = rng.normal(size=(v, nd))
+    offsets[rng.integers(v)] = 0.0  # the linearisation vertex
+    ref = reset_step(P_x, P_d, V_x, V_xx, offsets, alpha, rule, worst_case_value, eta)
+    got = compiled_reset_step(P_x, P_d, V_x, V_xx, offsets, alpha, rule, eta)
+    assert close(got.V_x, ref.V_x, 1e-12) and close(got.V_xx, ref.V_xx, 1e-9)
+    assert (got.worst_case is None) == (ref.worst_case is None) == (v == 1)
+    if v > 1:
+        assert math.isclose(got.worst_case.beta, ref.worst_case.beta, rel_tol=1e-8, abs_tol=1e-300)
+
+
+@given(st.integers(0, 2**31 - 1), st.integers(0, 40))
+def test_property_declared_cost_gradients_match_the_numpy_statement(seed, lo):
+    """The derivatives layer's gradients of declared quadratic costs (rh_ddp.kernels.quadratic_gradients, one
+    compiled call) against 2(x − x_ref)'Q and 2(u − u_ref)'R in numpy, from node lo on, on a problem whose two
+    modes have different weights and references (zero rows at the reset node and before lo)."""
+    rng = np.random.default_rng(seed)
+    nx, nu, n, m = 3, 2, 40, 25
+    def cost():
+        Lq, Lr = rng.normal(size=(nx, nx)), rng.normal(size=(nu, nu))
+        return QuadraticRunningCost(Lq @ Lq.T, Lr @ Lr.T + np.eye(nu), x_ref=rng.normal(size=nx),
+                                    u_ref=rng.normal(size=nu))
+    F, G = np.eye(nx) + 0.1 * rng.normal(size=(nx, nx)), rng.normal(size=(nx, nu))
+    before, after = StageNode(LinearDynamics(F, G), cost()), StageNode(LinearDynamics(F, G), cost())
+    reset = ResetNode(AffineReset(np.eye(nx), np.ones((nx, 1))), DisturbanceSet.box([-1.0], [1.0]))
+    problem = HybridProblem(rng.normal(size=nx), [before] * m + [reset] + [after] * (n - m - 1),
+                            QuadraticTerminalCost(np.eye(nx)))
+    xs, us = rng.normal(size=(n + 1, nx)), rng.normal(size=(n, nu))
+    der = ProblemDerivatives(problem).along(xs, us, np.zeros(1), lo)
+    l_x, l_u = reference.quadratic_gradients(problem, xs, us, lo)
+    assert close(der.l_x, l_x, 1e-13) and close(der.l_u, l_u, 1e-13)
+    assert not der.l_x[m].any() and not der.l_x[:lo].any() and not der.l_u[:lo].any()
 
 
 # -- a nonlinear user model: generic rollout, compiled Riccati sweep --------------------------------------

@@ -45,7 +45,9 @@ def warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | Non
         us0 = np.zeros((n, nu)) if warm_start is None else as_finite_array(warm_start, (n, nu),
                                                                            "the warm-start controls")
         # open loop: zero gains, and any valid reference states (x0; zeros are no quaternion)
-        warm = Policy(np.tile(problem.x0, (n + 1, 1)), us0.copy(), np.zeros((n, nu, problem.ndx)))
+        xs = np.empty((n + 1, problem.nx))
+        xs[:] = problem.x0
+        warm = Policy(xs, us0.copy(), np.zeros((n, nu, problem.ndx)))
     for k in problem.reset_steps:  # a reset node has no control
         warm.us[k] = 0.0
         warm.Ks[k] = 0.0
