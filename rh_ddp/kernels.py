@@ -136,7 +136,8 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     ``V_x`` (nx,), ``V_xx`` (nx, nx) enter as the value expansion at step hi and leave as the one at lo (updated
     in place); ``Ks[k]``, ``kappas[k]`` are written; ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. Returns the
     step at which Q_uu + μI is not positive definite (Cholesky fails), or −1 when the sweep completes.
-    Where ``bounded[k]`` and the unconstrained κ leaves the box u_lo[k] − us[k] ≤ κ ≤ u_hi[k] − us[k] (``us`` the
+    ``bounded`` is None for a problem without control bounds (numba prunes the box's branch, so that the box QP is
+    not compiled for it). Where ``bounded[k]`` and the unconstrained κ leaves the box u_lo[k] − us[k] ≤ κ ≤ u_hi[k] − us[k] (``us`` the
     reference controls), κ is the box-constrained minimiser (:func:`box_qp`); the gains stay those of (7) (see
     :mod:`rh_ddp.riccati` for why they are not zeroed). With ``fixed_gains`` the sweep computes no gains: it reads
     ``Ks[k]``, ``kappas[k]`` and applies (6) and (8), the value expansion of that given step along the trajectory
@@ -190,7 +191,7 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
                 kappas[k, i] = -sol[i, 0]
                 for j in range(nx):
                     Ks[k, i, j] = -sol[i, j + 1]
-            if bounded[k]:
+            if bounded is not None and bounded[k]:
                 inside = True
                 for i in range(nu):
                     box_lo[i] = u_lo[k, i] - us[k, i]
@@ -296,7 +297,8 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     reference control ``us[k]`` (the branch's own, clamped in its rollout) is at a bound of [u_lo[k], u_hi[k]] and
     whose leaf-weighted gradient Σ_r weights[r] Q_u^(r) pushes it out is clamped: its gain row and every leaf's
     feed-forward are zero, and the others and M use (Q_uu + μI) restricted to the free components. The rollouts
-    clamp what a step asks beyond the bounds."""
+    clamp what a step asks beyond the bounds. ``bounded`` None (no bound anywhere): numba prunes the clamped
+    branches, so that their solves are not compiled for problems without bounds."""
     nx = len(nx_t)
     nu = len(nu_t)
     s_rows = V_x.shape[0]
@@ -339,7 +341,7 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
             for r in range(s_rows):
                 sol[i, nx + r] = Q_u[r, i]
         n_clamped = 0
-        if bounded[k]:
+        if bounded is not None and bounded[k]:
             for i in range(nu):
                 g = 0.0
                 for r in range(s_rows):
@@ -347,7 +349,7 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
                 free[i] = not ((us[k, i] <= u_lo[k, i] and g > 0.0) or (us[k, i] >= u_hi[k, i] and g < 0.0))
                 if not free[i]:
                     n_clamped += 1
-        if n_clamped == 0:
+        if bounded is None or n_clamped == 0:
             _cholesky_solve(L, L_inv, sol, nu_t)
         else:  # the same solves on the free components (the full matrix is definite, so is its free block)
             _fill_regularised(Q_uu, mu, H)

@@ -84,7 +84,7 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: 
     if box is None:
         box = ControlBox.of(None, Ks.shape[0], Ks.shape[1])
     failed = k.riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, box.us,
-                             box.lower, box.upper, box.bounded, False, k.dims(V_x.shape[0]), k.dims(Ks.shape[1]))
+                             box.lower, box.upper, box.bounded_nodes(), False, k.dims(V_x.shape[0]), k.dims(Ks.shape[1]))
     return None if failed < 0 else int(failed)
 
 
@@ -98,7 +98,7 @@ def evaluation_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, h
     if box is None:
         box = ControlBox.of(None, Ks.shape[0], Ks.shape[1])
     k.riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, 0.0, Ks, kappas, dV, box.us, box.lower,
-                    box.upper, box.bounded, True, k.dims(V_x.shape[0]), k.dims(Ks.shape[1]))
+                    box.upper, box.bounded_nodes(), True, k.dims(V_x.shape[0]), k.dims(Ks.shape[1]))
 
 
 class ControlBox(NamedTuple):
@@ -120,6 +120,11 @@ class ControlBox(NamedTuple):
             return cls(-inf, inf, np.zeros((n, nu)), np.zeros(n, dtype=np.bool_))
         lower, upper = (np.ascontiguousarray(b, dtype=float) for b in bounds)
         return cls(lower, upper, np.zeros((n, nu)), np.any(np.isfinite(lower) | np.isfinite(upper), axis=1))
+
+    def bounded_nodes(self) -> np.ndarray | None:
+        """``bounded`` for the compiled sweeps, or None where no node has a bound: a sweep is then compiled without
+        the box QP's branch (the same numbers: that branch is never entered)."""
+        return self.bounded if self.bounded.any() else None
 
     def about(self, us: np.ndarray) -> "ControlBox":
         """The same box about the reference controls us."""

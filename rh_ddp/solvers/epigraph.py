@@ -101,6 +101,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import cache
 from math import prod
 
 import numpy as np
@@ -123,6 +124,15 @@ __all__ = ["COMPRESSION_RCONDS", "ScenarioTree", "ScenarioTreeSolver", "TreeLagr
 #: node, numpy.linalg.pinv's rcond), most exact first; ScenarioTreeSolver.compress keeps the best on its checks.
 COMPRESSION_RCONDS = (1e-12, 1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1)
 _HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/L: a branch no leaf weighs still has a positive Q_uu
+
+
+@cache
+def _kernels():
+    """:mod:`rh_ddp.kernels`, imported by the first solve (numba with it, not by ``import rh_ddp``) and then kept:
+    an import statement in a branch's sweep would cost a part of a short sweep."""
+    from .. import kernels
+
+    return kernels
 
 
 class ScenarioTree:
@@ -419,13 +429,12 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         Box-DDP about the branch's controls ``us``): fills the branch's rows of (Ks, κ^(ℓ), M) = ``out`` and
         updates Vx (its leaves' gradients) and Vxx (the branch's Hessian, weighted by ``weight``) in place; None if
         some Q_uu + μI is not positive definite."""
-        from ..kernels import dims, tree_sweep  # (numba is imported on the first solve, not by import rh_ddp)
-
+        k = _kernels()
         p, box = self.problem, self._box
         Ks, kap, M = out
-        if tree_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, weight, Vx, Vxx, seg.lo,
-                      seg.hi, self.mu, Ks, kap, M, leaves.start, us, box.lower, box.upper, box.bounded, lam[leaves],
-                      dims(p.ndx), dims(p.nu)) >= 0:
+        if k.tree_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, weight, Vx, Vxx, seg.lo,
+                        seg.hi, self.mu, Ks, kap, M, leaves.start, us, box.lower, box.upper, box.bounded_nodes(),
+                        lam[leaves], k.dims(p.ndx), k.dims(p.nu)) >= 0:
             return None
         return Vx, Vxx
 
