@@ -94,6 +94,7 @@ class ProblemDerivatives:
         self.problem = problem
         self._store = kept(problem) if store is None else store
         self._constants: _Constants | None = None
+        self._dims = ((0,) * problem.ndx, (0,) * problem.nu)  # (rh_ddp.jit.dims of ndx and nu, for the kernels)
 
     def _constant_derivatives(self) -> _Constants:
         """The trajectory-independent derivatives (:class:`_Constants`), stacked over nodes with one gather per
@@ -220,7 +221,7 @@ class ProblemDerivatives:
             return l_x, l_u, True
         c, k = np.ascontiguousarray, _kernels()
         finite = k.quadratic_gradients(c(xs, dtype=float), c(us, dtype=float), *gradients, int(lo), l_x, l_u,
-                                       k.dims(p.ndx), k.dims(p.nu))
+                                       *self._dims)
         return l_x, l_u, finite
 
 

@@ -16,7 +16,7 @@ from functools import cache
 
 import numba
 
-__all__ = ["UNROLLED_MAX", "dims", "njit_cached"]
+__all__ = ["dims", "njit_cached"]
 
 
 def njit_cached(fn=None, **options):
@@ -29,19 +29,9 @@ def njit_cached(fn=None, **options):
         return numba.njit(nogil=True, error_model="numpy", **options)(fn)
 
 
-#: The largest dimension passed to the kernels as a compile-time constant (:func:`dims`); larger ones are run-time
-#: sizes, one compiled version for all of them.
-UNROLLED_MAX = 4
-
-
 @cache
 def dims(size: int) -> tuple:
-    """How a dimension reaches the kernels: a tuple of length ``size`` up to :data:`UNROLLED_MAX`, the empty tuple
-    above it (the same tuple for the same size: a sweep asks for it at every call). A tuple's length is part of its
-    numba type, so each small size gets its own compiled (and cached) version of a kernel, in which the tiny inner
-    loops have constant trip counts and unroll (the paper's double integrator: nx = 2, nu = 1); the price is one
-    compilation per new size. A kernel reads the size as ``len(t)``, or from its arrays where ``t`` is empty: one
-    version serves every larger size, whose loops gain little from unrolling and whose unrolled code takes LLVM
-    seconds to compile (a robot's nx = 36). The same loops in the same order either way: the same numbers."""
-    size = int(size)
-    return (0,) * size if size <= UNROLLED_MAX else ()
+    """A tuple of length ``size`` (the same tuple for the same size: a sweep asks for it at every call): how a dimension is passed to the kernels as a compile-time constant. A tuple's
+    length is part of its numba type, so each (nx, nu) gets its own compiled (and cached) version of a kernel, in
+    which the tiny inner loops have constant trip counts and unroll; the price is one compilation per new size."""
+    return (0,) * int(size)

@@ -57,7 +57,7 @@ def _fill_regularised(Q_uu, mu, H) -> None:
 def _cholesky(H, mu, L, L_inv, nu_t) -> bool:
     """L L' = H + μI from H's lower triangle (as LAPACK's potrf), with L_inv the pivots' inverses (one division
     per pivot; the substitutions multiply); False on a pivot <= 0 or NaN (H + μI not positive definite)."""
-    nu = len(nu_t) if len(nu_t) else L.shape[0]
+    nu = len(nu_t)
     for j in range(nu):
         s = H[j, j] + mu
         for a in range(j):
@@ -77,7 +77,7 @@ def _cholesky(H, mu, L, L_inv, nu_t) -> bool:
 @njit_cached(inline="always")
 def _cholesky_solve(L, L_inv, sol, nu_t) -> None:
     """sol ← (L L')⁻¹ sol, every column, by forward then back substitution (L and L_inv from :func:`_cholesky`)."""
-    nu = len(nu_t) if len(nu_t) else L.shape[0]
+    nu = len(nu_t)
     for c in range(sol.shape[1]):
         for i in range(nu):
             t = sol[i, c]
@@ -96,8 +96,8 @@ def _q_hessians(V_xx, f_x, f_u, l_xx, l_uu, l_ux, k, w, Vxx_fx, Vxx_fu, Q_xx, Q_
     """Eqs. (6c)–(6e) at step k of the stacked derivatives, Gauss–Newton (no tensor term), the stage Hessians
     weighted by ``w`` (1 in the Riccati sweep, the branch's weight in the tree's): Q_xx = w l_xx + f_x'V_xx f_x, Q_uu = w l_uu + f_u'V_xx f_u,
     Q_ux = w l_ux + f_u'V_xx f_x, with V_xx f_x and V_xx f_u left in ``Vxx_fx``, ``Vxx_fu``."""
-    nx = len(nx_t) if len(nx_t) else V_xx.shape[0]
-    nu = len(nu_t) if len(nu_t) else f_u.shape[2]
+    nx = len(nx_t)
+    nu = len(nu_t)
     for i in range(nx):
         for j in range(nx):
             t = 0.0
@@ -144,8 +144,8 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     the derivatives were taken on (μ, the box and the Cholesky test unused). ``nx_t``, ``nu_t``: :func:`dims` of nx
     and nu.
     """
-    nx = len(nx_t) if len(nx_t) else V_x.shape[0]
-    nu = len(nu_t) if len(nu_t) else Ks.shape[1]
+    nx = len(nx_t)
+    nu = len(nu_t)
     Vxx_fx = np.empty((nx, nx))
     Vxx_fu = np.empty((nx, nu))
     Q_x = np.empty(nx)
@@ -259,8 +259,8 @@ def quadratic_gradients(xs, us, seg_lo, seg_hi, Q, R, x_ref, u_ref, lo, l_x, l_u
     before lo); ``l_x`` (n, nx), ``l_u`` (n, nu) are filled. Called by :class:`rh_ddp.derivatives.ProblemDerivatives`;
     ``tests/test_fast_path.py`` checks it against the numpy statement. Returns whether every entry is finite.
     ``nx_t``, ``nu_t``: :func:`dims` of nx and nu."""
-    nx = len(nx_t) if len(nx_t) else l_x.shape[1]
-    nu = len(nu_t) if len(nu_t) else l_u.shape[1]
+    nx = len(nx_t)
+    nu = len(nu_t)
     l_x[:] = 0.0
     l_u[:] = 0.0
     nan_if_not_finite = 0.0  # 0·t is 0 for a finite t and NaN otherwise: no branch in the loop
@@ -299,8 +299,8 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     feed-forward are zero, and the others and M use (Q_uu + μI) restricted to the free components. The rollouts
     clamp what a step asks beyond the bounds. ``bounded`` None (no bound anywhere): numba prunes the clamped
     branches, so that their solves are not compiled for problems without bounds."""
-    nx = len(nx_t) if len(nx_t) else V_xx.shape[0]
-    nu = len(nu_t) if len(nu_t) else Ks.shape[2]
+    nx = len(nx_t)
+    nu = len(nu_t)
     s_rows = V_x.shape[0]
     Vxx_fx = np.empty((nx, nx))
     Vxx_fu = np.empty((nx, nu))
@@ -404,7 +404,7 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
 def _cholesky_free(H, free, Lf, nu_t):
     """Lower Cholesky factor of H restricted to the free components, packed into the leading block of Lf;
     returns its size, or −1 if that block is not positive definite."""
-    nu = len(nu_t) if len(nu_t) else H.shape[0]
+    nu = len(nu_t)
     idx = np.empty(nu, dtype=np.int64)
     m = 0
     for i in range(nu):
@@ -429,7 +429,7 @@ def _cholesky_free(H, free, Lf, nu_t):
 @njit_cached
 def _solve_free(Lf, m, free, rhs, out, nu_t):
     """out_f = −H_ff⁻¹ rhs_f on the free components (Lf from :func:`_cholesky_free`), out_c = 0 elsewhere."""
-    nu = len(nu_t) if len(nu_t) else Lf.shape[0]
+    nu = len(nu_t)
     y = np.empty(nu)
     idx = np.empty(nu, dtype=np.int64)
     j = 0
@@ -462,7 +462,7 @@ def box_qp(H, g, lo, hi, x, free, Lf, nu_t):
     not clamped there. Ends when the free gradient vanishes (relative 1e-13), no component is free, or a step
     gains nothing; 100 iterations at most. A handful for nu ≤ 12.
     """
-    nu = len(nu_t) if len(nu_t) else H.shape[0]
+    nu = len(nu_t)
     grad = np.empty(nu)
     d = np.empty(nu)
     xn = np.empty(nu)

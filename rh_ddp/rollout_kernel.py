@@ -32,8 +32,8 @@ def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E,
     """
     b = ds.shape[0]
     n = us.shape[0]
-    nx = len(nx_t) if len(nx_t) else X.shape[2]
-    nu = len(nu_t) if len(nu_t) else U.shape[2]
+    nx = len(nx_t)
+    nu = len(nu_t)
     dx = np.empty(nx)
     du = np.empty(nu)
     # Before the first reset every rollout is the same: simulate row 0 up to it (to x_n without one) and copy it.
@@ -92,8 +92,8 @@ def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E,
 @njit_cached(inline="always")
 def _stage(X, U, r, k, xs, us, Ks, kappas, eps, u_lo, u_hi, F, G, c, Q, R, x_ref, u_ref, dx, du, nx_t, nu_t):
     """One continuous step of row r: the control (9b) clamped to its box, x_{k+1} (9c), and the stage cost."""
-    nx = len(nx_t) if len(nx_t) else X.shape[2]
-    nu = len(nu_t) if len(nu_t) else U.shape[2]
+    nx = len(nx_t)
+    nu = len(nu_t)
     for i in range(nx):
         dx[i] = X[r, k, i] - xs[k, i]
     for j in range(nu):

@@ -22,7 +22,7 @@ from rh_ddp import (AffineReset, DisturbanceSet, DynamicsModel, HybridProblem, L
                     double_integrator_problem, solve, trajectory_costs, worst_case_value)
 from rh_ddp import kernels
 from rh_ddp.derivatives import ProblemDerivatives
-from rh_ddp.jit import UNROLLED_MAX, njit_cached
+from rh_ddp.jit import njit_cached
 from rh_ddp.problem import ResetNode, StageNode
 from rh_ddp.riccati import compiled_reset_step, reset_step
 from rh_ddp.rollout import LinearQuadraticRollout, Policy, simulate
@@ -384,11 +384,9 @@ def test_kernels_compile_without_a_cache_location():
     assert twice(np.ones(3)).tolist() == [2.0, 2.0, 2.0]
 
 
-def test_each_small_problem_size_gets_its_own_compiled_kernel_and_larger_ones_share_one():
-    """Sizes up to rh_ddp.jit.UNROLLED_MAX are compile-time constants (a version each), larger ones run-time sizes
-    (one version for all, the empty tuple); both give the reference's numbers."""
-    assert kernels.dims(3) == (0, 0, 0) and kernels.dims(UNROLLED_MAX + 1) == kernels.dims(12) == ()
-    for nx, nu in ((1, 1), (3, 2), (UNROLLED_MAX + 2, UNROLLED_MAX + 1)):
+def test_each_problem_size_gets_its_own_compiled_kernel():
+    assert kernels.dims(3) == (0, 0, 0)
+    for nx, nu in ((1, 1), (3, 2)):
         rng = np.random.default_rng(nx)
         problem = HybridProblem.from_schedule(rng.normal(size=nx), LinearDynamics(np.eye(nx), rng.normal(size=(nx, nu))),
                                 QuadraticRunningCost(np.eye(nx), np.eye(nu)), QuadraticTerminalCost(np.eye(nx)), 5)
