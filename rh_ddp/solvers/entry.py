@@ -20,6 +20,10 @@ from .options import solver_for
 
 __all__ = ["solve", "uses_epigraph", "warm_policy"]
 
+#: The options of a solve that is given none (SolverOptions is frozen: one instance serves every such solve, and
+#: its checks run once, not at every call).
+_DEFAULT_OPTIONS = SolverOptions()
+
 
 def warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | None]:
     """The warm start as a policy (controls are rolled out open loop) and the multipliers it carries."""
@@ -78,7 +82,7 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     :class:`rh_ddp.solvers.epigraph.ScenarioTreeSolver` (:func:`uses_epigraph`), the others by
     :func:`rh_ddp.solvers.lse.solve_lse`.
     """
-    opts = options or SolverOptions()
+    opts = options or _DEFAULT_OPTIONS
     epigraph = uses_epigraph(problem, opts)  # checks the options against the solver first
     warm, warm_multipliers = warm_policy(problem, warm_start)
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
