@@ -206,6 +206,8 @@ class ProblemDerivatives:
                 raise NonFinite(f"the Jacobians of the reset ({type(seg.node.reset).__name__}) at step {seg.lo} "
                                 f"are NaN or Inf")
             resets[seg.lo] = (P_x, P_d)
+        if const.hess is not None:  # (the kernel's fresh arrays and the constant stacks: contiguous already)
+            return Derivatives(f_x, f_u, l_x, l_u, l_xx, l_uu, l_ux, V_x, V_xx, resets)
         return Derivatives(f_x, f_u, c(l_x), c(l_u), c(l_xx), c(l_uu), c(l_ux), V_x, V_xx, resets)
 
     def _cost_gradients(self, xs, us, lo: int) -> tuple[np.ndarray, np.ndarray, bool]:

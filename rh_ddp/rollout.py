@@ -332,7 +332,9 @@ class LinearQuadraticRollout:
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """X (b, n+1, nx), U (b, n, nu) and costs (b,) of the policy (with step ε·κ) under each scenario row of ds."""
         f64 = np.ascontiguousarray
-        ds = f64(scenario_rows(ds, self.nd), dtype=float)
+        if not (isinstance(ds, np.ndarray) and ds.ndim == 2 and ds.dtype == np.float64 and ds.flags.c_contiguous
+                and (self.nd or not ds.shape[1])):  # (the solver's vertices are already scenario rows)
+            ds = f64(scenario_rows(ds, self.nd), dtype=float)
         b = ds.shape[0]
         X = np.empty((b, self.n + 1, self.nx))
         U = np.empty((b, self.n, self.nu))

@@ -46,12 +46,12 @@ def warm_policy(problem: HybridProblem, warm_start) -> tuple[Policy, tuple | Non
                                  f"this version's solve (never NaN) or controls.")
         warm = Policy(warm_start.xs.copy(), warm_start.us.copy(), warm_start.Ks.copy())
     else:
-        us0 = np.zeros((n, nu)) if warm_start is None else as_finite_array(warm_start, (n, nu),
-                                                                           "the warm-start controls")
+        us0 = np.zeros((n, nu)) if warm_start is None else \
+            as_finite_array(warm_start, (n, nu), "the warm-start controls").copy()
         # open loop: zero gains, and any valid reference states (x0; zeros are no quaternion)
         xs = np.empty((n + 1, problem.nx))
         xs[:] = problem.x0
-        warm = Policy(xs, us0.copy(), np.zeros((n, nu, problem.ndx)))
+        warm = Policy(xs, us0, np.zeros((n, nu, problem.ndx)))
     for k in problem.reset_steps:  # a reset node has no control
         warm.us[k] = 0.0
         warm.Ks[k] = 0.0
