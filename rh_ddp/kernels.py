@@ -254,7 +254,8 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
 def quadratic_gradients(xs, us, seg_lo, seg_hi, Q, R, x_ref, u_ref, lo, l_x, l_u, nx_t, nu_t):
     """The gradients of declared quadratic stage costs along a trajectory, l_x = 2(x_k − x_ref)'Q and
     l_u = 2(u_k − u_ref)'R (:class:`rh_ddp.costs.QuadraticRunningCost`'s expressions, in numpy's order: the
-    scaled difference first, then its product with the weight), at the nodes of stage segment j (seg_lo[j] ≤ k <
+    scaled difference first, then its product with the weight; to rounding where OpenBLAS fuses a multiply-add,
+    bit for bit where each sum has one non-zero term, as with a diagonal weight), at the nodes of stage segment j (seg_lo[j] ≤ k <
     seg_hi[j], its weights Q[j], R[j], x_ref[j], u_ref[j]) from node ``lo`` on, zero elsewhere (reset nodes, nodes
     before lo); ``l_x`` (n, nx), ``l_u`` (n, nu) are filled. Called by :class:`rh_ddp.derivatives.ProblemDerivatives`;
     ``tests/test_fast_path.py`` checks it against the numpy statement. Returns whether every entry is finite.

@@ -83,8 +83,9 @@ def reset_quadratics(P_x, P_d, V_x, V_xx, offsets):
     :func:`rh_ddp.riccati.reset_step` computes them: P_x'V_x and A = P_x'V_xx P_x, eq. (11) for one vertex (B, C
     then empty), and the rows B_i and constants C_i of eq. (18) about the vertex offsets δd_i (rows of
     ``offsets``) otherwise, for :func:`worst_case_kernel`. The products are summed in numpy's order for the same
-    expressions (left to right, eq. 18c's three factors as ``einsum`` multiplies them). Apart from the worst case
-    so that neither kernel compiles the other's code."""
+    expressions (left to right, eq. 18c's three factors as ``einsum`` multiplies them): the same numbers to
+    rounding (OpenBLAS may fuse a multiply-add). Apart from the worst case so that neither kernel compiles the
+    other's code."""
     nx = V_x.shape[0]
     v, nd = offsets.shape
     PxT_Vx = np.empty(nx)                                  # P_x'V_x (11c), and the shared part of (18b)
