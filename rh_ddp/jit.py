@@ -31,7 +31,8 @@ def njit_cached(fn=None, **options):
 
 @cache
 def dims(size: int) -> tuple:
-    """A tuple of length ``size`` (the same tuple for the same size: a sweep asks for it at every call): how a dimension is passed to the kernels as a compile-time constant. A tuple's
-    length is part of its numba type, so each (nx, nu) gets its own compiled (and cached) version of a kernel, in
-    which the tiny inner loops have constant trip counts and unroll; the price is one compilation per new size."""
+    """A tuple of length ``size`` (the same tuple for the same size: a sweep asks for it at every call): how a
+    dimension is passed to the kernels as a compile-time constant. A tuple's length is part of its numba type, so
+    each (nx, nu) gets its own compiled (and cached) version of a kernel, in which the tiny inner loops have
+    constant trip counts and unroll; the price is one compilation per new size."""
     return (0,) * int(size)

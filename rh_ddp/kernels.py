@@ -93,9 +93,9 @@ def _cholesky_solve(L, L_inv, sol, nu_t) -> None:
 
 @njit_cached(inline="always")
 def _q_hessians(V_xx, f_x, f_u, l_xx, l_uu, l_ux, k, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t) -> None:
-    """Eqs. (6c)–(6e) at step k of the stacked derivatives, Gauss–Newton (no tensor term), the stage Hessians
-    weighted by ``w`` (1 in the Riccati sweep, the branch's weight in the tree's): Q_xx = w l_xx + f_x'V_xx f_x, Q_uu = w l_uu + f_u'V_xx f_u,
-    Q_ux = w l_ux + f_u'V_xx f_x, with V_xx f_x and V_xx f_u left in ``Vxx_fx``, ``Vxx_fu``."""
+    """Eqs. (6c)–(6e) at step k of the stacked derivatives, Gauss–Newton (no tensor term), the stage Hessians weighted
+    by ``w`` (1 in the Riccati sweep, the branch's weight in the tree's): Q_xx = w l_xx + f_x'V_xx f_x, Q_uu = w
+    l_uu + f_u'V_xx f_u, Q_ux = w l_ux + f_u'V_xx f_x, with V_xx f_x and V_xx f_u left in ``Vxx_fx``, ``Vxx_fu``."""
     nx = len(nx_t)
     nu = len(nu_t)
     for i in range(nx):
@@ -137,12 +137,12 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
     in place); ``Ks[k]``, ``kappas[k]`` are written; ``dV`` (2,) accumulates Σ κ'Q_u and Σ ½κ'Q_uu κ. Returns the
     step at which Q_uu + μI is not positive definite (Cholesky fails), or −1 when the sweep completes.
     ``bounded`` is None for a problem without control bounds (numba prunes the box's branch, so that the box QP is
-    not compiled for it). Where ``bounded[k]`` and the unconstrained κ leaves the box u_lo[k] − us[k] ≤ κ ≤ u_hi[k] − us[k] (``us`` the
-    reference controls), κ is the box-constrained minimiser (:func:`box_qp`); the gains stay those of (7) (see
-    :mod:`rh_ddp.riccati` for why they are not zeroed). With ``fixed_gains`` the sweep computes no gains: it reads
-    ``Ks[k]``, ``kappas[k]`` and applies (6) and (8), the value expansion of that given step along the trajectory
-    the derivatives were taken on (μ, the box and the Cholesky test unused). ``nx_t``, ``nu_t``: :func:`dims` of nx
-    and nu.
+    not compiled for it). Where ``bounded[k]`` and the unconstrained κ leaves the box u_lo[k] − us[k] ≤ κ ≤ u_hi[k]
+    − us[k] (``us`` the reference controls), κ is the box-constrained minimiser (:func:`box_qp`); the gains stay
+    those of (7) (see :mod:`rh_ddp.riccati` for why they are not zeroed). With ``fixed_gains`` the sweep computes no
+    gains: it reads ``Ks[k]``, ``kappas[k]`` and applies (6) and (8), the value expansion of that given step along
+    the trajectory the derivatives were taken on (μ, the box and the Cholesky test unused). ``nx_t``, ``nu_t``:
+    :func:`dims` of nx and nu.
     """
     nx = len(nx_t)
     nu = len(nu_t)
@@ -252,14 +252,14 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, K
 
 @njit_cached
 def quadratic_gradients(xs, us, seg_lo, seg_hi, Q, R, x_ref, u_ref, lo, l_x, l_u, nx_t, nu_t):
-    """The gradients of declared quadratic stage costs along a trajectory, l_x = 2(x_k − x_ref)'Q and
-    l_u = 2(u_k − u_ref)'R (:class:`rh_ddp.costs.QuadraticRunningCost`'s expressions, in numpy's order: the
-    scaled difference first, then its product with the weight; to rounding where OpenBLAS fuses a multiply-add,
-    bit for bit where each sum has one non-zero term, as with a diagonal weight), at the nodes of stage segment j (seg_lo[j] ≤ k <
+    """The gradients of declared quadratic stage costs along a trajectory, l_x = 2(x_k − x_ref)'Q and l_u = 2(u_k −
+    u_ref)'R (:class:`rh_ddp.costs.QuadraticRunningCost`'s expressions, in numpy's order: the scaled difference
+    first, then its product with the weight; to rounding where OpenBLAS fuses a multiply-add, bit for bit where each
+    sum has one non-zero term, as with a diagonal weight), at the nodes of stage segment j (seg_lo[j] ≤ k <
     seg_hi[j], its weights Q[j], R[j], x_ref[j], u_ref[j]) from node ``lo`` on, zero elsewhere (reset nodes, nodes
-    before lo); ``l_x`` (n, nx), ``l_u`` (n, nu) are filled. Called by :class:`rh_ddp.derivatives.ProblemDerivatives`;
-    ``tests/test_fast_path.py`` checks it against the numpy statement. Returns whether every entry is finite.
-    ``nx_t``, ``nu_t``: :func:`dims` of nx and nu."""
+    before lo); ``l_x`` (n, nx), ``l_u`` (n, nu) are filled. Called by
+    :class:`rh_ddp.derivatives.ProblemDerivatives`; ``tests/test_fast_path.py`` checks it against the numpy
+    statement. Returns whether every entry is finite. ``nx_t``, ``nu_t``: :func:`dims` of nx and nu."""
     nx = len(nx_t)
     nu = len(nu_t)
     l_x[:] = 0.0

@@ -84,7 +84,8 @@ def riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo: int, hi: 
     if box is None:
         box = ControlBox.of(None, Ks.shape[0], Ks.shape[1])
     failed = k.riccati_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, V_x, V_xx, lo, hi, mu, Ks, kappas, dV, box.us,
-                             box.lower, box.upper, box.bounded_nodes(), False, k.dims(V_x.shape[0]), k.dims(Ks.shape[1]))
+                             box.lower, box.upper, box.bounded_nodes(), False, k.dims(V_x.shape[0]),
+                             k.dims(Ks.shape[1]))
     return None if failed < 0 else int(failed)
 
 
