@@ -1,0 +1,136 @@
+"""A legged landing from a config, as a touchdown problem of the events layer: the config's robot, x0, costs, dt
+and horizon, with the touchdown triggered where the lowest foot meets the ground instead of at the config's reset
+step (docs/design-terrain.md, "The legged robot").
+
+The config's problem (:func:`rh_ddp.config.load_config`) is a fixed-step landing on a free-flyer model: flight
+from x0 for ``reset_step`` nodes, the impact onto the config's impact feet, stance on its after-impact feet to the
+horizon. Here the same robot is rebuilt on the Euclidean base chart (:mod:`rh_ddp.events.multibody`), x0 and the
+references mapped through :class:`~rh_ddp.events.multibody.EulerBaseChart`, the quadratic state and control
+weights kept (diagonal, each coordinate's weight on its chart coordinate: the base orientation's on the Z–Y–X
+angles, the base velocities' on the chart's rates, which agree with the free-flyer's tangent coordinates to first
+order at a level base), and the flight periods allowed beyond the config's reset step by ``extra_flight_steps``
+(a lower ground lands later). The stance phase lasts the config's post-impact nodes, counted from the contact.
+The config's fall rule is applied to the rollouts mapped back to the free-flyer model.
+
+Not carried over: the config's contact-force barrier, joint-speed penalty and torque bounds (the comb-tree solver
+holds no limit; the script reports the torques and contact forces of its plans), and frame-target costs.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..config.sections import SolverSection
+from ..costs import QuadraticRunningCost, QuadraticTerminalCost
+from ..legged.robot import load_example_robot
+from .multibody import (BASE_CHAIN, EulerBaseChart, FlightDynamics, LowestFootHeight, RigidImpact, StanceDynamics,
+                        euclidean_floating_base)
+from .policy import FeedbackLaw
+from .problem import TouchdownProblem
+from .rollout import EventRollout
+
+
+@dataclass
+class LeggedLanding:
+    """The touchdown problem built from a config, the chart to the config's free-flyer model, the feet's ground
+    height (the foot frames' z when they stand on the nominal ground), the fall rule on Euclidean trajectories, the
+    stance mode (for its contact forces), the torque limits of the config (None: none) and the PD warm start."""
+
+    problem: TouchdownProblem
+    chart: EulerBaseChart
+    ground: float
+    stance: StanceDynamics
+    falls_free_flyer: Callable | None
+    torque_limit: np.ndarray | None
+    pd_gains: tuple[float, float]
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+
+    def falls(self, roll: EventRollout) -> bool:
+        """The config's fall rule on the rollout (flight and stance states), mapped to the free-flyer model; a
+        rollout that never lands counts as a fall."""
+        if roll.touchdown_index is None:
+            return True
+        if self.falls_free_flyer is None:
+            return False
+        xs = np.vstack([roll.xs_pre, roll.xs_post])
+        return bool(self.falls_free_flyer(self.chart.trajectory_to_free_flyer(xs)[None])[0])
+
+    def pd_laws(self) -> tuple[FeedbackLaw, FeedbackLaw]:
+        """The config's PD warm start as affine laws: zero torque in flight (the config lifts x0 so that the
+        zero-torque fall lands at its reset step), then u = u_ref + k_p (q_ref − q) − k_d v on the joints."""
+        p = self.problem
+        nb = len(BASE_CHAIN)
+        K = np.zeros((p.nu, p.nx))
+        kp, kd = self.pd_gains
+        nv = p.nx // 2
+        K[:, nb:nv] = -kp * np.eye(p.nu)
+        K[:, nv + nb:] = -kd * np.eye(p.nu)
+        pre = FeedbackLaw.open_loop(np.zeros((p.pre_steps, p.nu)), p.nx)
+        post = FeedbackLaw(np.tile(self.x_ref, (p.post_steps, 1)), np.tile(self.u_ref, (p.post_steps, 1)),
+                           np.tile(K, (p.post_steps, 1, 1)))
+        return pre, post
+
+
+def _quadratic_weights(cost):
+    """(Q, R or None, x_ref, u_ref or None) of a config's cost, through its penalty wrappers (``base``)."""
+    while not hasattr(cost, "Q") and not hasattr(cost, "Qf"):
+        if not hasattr(cost, "base"):
+            raise ValueError(f"the config's cost {type(cost).__name__} is not a quadratic state cost.")
+        cost = cost.base
+    if getattr(cost, "frame_terms", None):
+        raise ValueError("the config's costs have frame targets, which the legged touchdown problem does not carry.")
+    Q = cost.Q if hasattr(cost, "Q") else cost.Qf
+    if not np.array_equal(Q, np.diag(np.diag(Q))):
+        raise ValueError("the config's state weights are not diagonal: they cannot be carried to the Euler chart.")
+    return Q, getattr(cost, "R", None), cost.x_ref, getattr(cost, "u_ref", None)
+
+
+def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | None = None) -> LeggedLanding:
+    """The legged touchdown problem of a config with one impact from free flight (a landing), on the robot of
+    ``[robot] name`` (example-robot-data). ``post_steps``: the stance periods after the contact (default the
+    config's nodes after its impact; fewer for a quick check)."""
+    nominal = config.nominal_problem
+    if len(nominal.reset_steps) != 1:
+        raise ValueError(f"{config.source}: the touchdown problem needs exactly one impact, the config has "
+                         f"{len(nominal.reset_steps)}.")
+    m = int(nominal.reset_steps[0])
+    flight_node, stance_node = nominal.nodes[0], nominal.nodes[m + 1]
+    if flight_node.dynamics.contact_frames:
+        raise ValueError(f"{config.source}: [contacts] before must be empty (a landing from free flight).")
+    doc = tomllib.loads(config.text)
+    name = doc.get("robot", {}).get("name")
+    if name is None:
+        raise ValueError(f"{config.source}: [robot] name (an example-robot-data robot) is needed for the Euclidean "
+                         f"base chart.")
+    free = flight_node.dynamics.model
+    model = euclidean_floating_base(load_example_robot(name).urdf)
+    chart = EulerBaseChart(free, model)
+    impact = nominal.reset_node(0).reset
+    feet = list(impact.contact_frames)
+    stance_frames = list(stance_node.dynamics.contact_frames)
+    dt = float(config.dt)
+    omega = stance_node.dynamics.Kd / 2.0
+    flight = FlightDynamics(model)
+    stance = StanceDynamics(model, stance_frames, dt=dt, baumgarte_omega=omega,
+                            contact_type=stance_node.dynamics.contact_type)
+    Q, R, x_ref_ff, u_ref = _quadratic_weights(flight_node.cost)
+    Q_s, R_s, _, u_ref_s = _quadratic_weights(stance_node.cost)
+    Qf, _, xf_ref_ff, _ = _quadratic_weights(nominal.terminal_cost)
+    x_ref, xf_ref = chart.from_free_flyer(x_ref_ff), chart.from_free_flyer(xf_ref_ff)
+    problem = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, feet), dt,
+                               chart.from_free_flyer(nominal.x0),
+                               QuadraticRunningCost(Q, R, x_ref=x_ref, u_ref=u_ref),
+                               QuadraticRunningCost(Q_s, R_s, x_ref=x_ref, u_ref=u_ref_s),
+                               QuadraticTerminalCost(Qf, x_ref=xf_ref), m + int(extra_flight_steps),
+                               nominal.horizon - m - 1 if post_steps is None else int(post_steps))
+    lo, hi = nominal.u_bounds if nominal.u_bounds is not None else (None, None)
+    torque = None if hi is None else np.asarray(hi, dtype=float)[0]
+    gains = SolverSection.read(doc, config.source)[0].warm_start_gains
+    return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
+                         None if torque is None or not np.all(np.isfinite(torque)) else torque,
+                         (float(gains[0]), float(gains[1])), x_ref, np.asarray(u_ref_s, dtype=float))

@@ -1,0 +1,157 @@
+"""The Solo12 landing onto ground of uncertain height, planned by the comb-tree minimax and evaluated event-triggered
+over a dense set of grounds: ``python -m rh_ddp.events.solo12_terrain [--config examples/solo12_landing.toml]``.
+
+The config's landing (:func:`rh_ddp.events.legged_landing.landing_from_config`) with the ground at h ∈ [−δ, +δ]
+(``--offset`` δ, default 2 cm). Three plans, all by :class:`rh_ddp.solvers.event_tree.EventTreeSolver` on the same
+multibody touchdown problem:
+
+- **nominal**: planned for h = 0 alone (the hybrid DDP of the nominal ground with its touchdown at the guard),
+  from the config's PD warm start, then executed event-triggered on every ground, its stance law indexed from the
+  detected touchdown;
+- **RH-terrain**: the worst case over ``--planned`` grounds evenly spaced in [−δ, +δ] (the ends included), warm
+  started from the nominal plan, its stance law interpolated in the measured ground between the planned ones;
+- **per-ground**: each planned ground known in advance and planned alone (the nominal plan's warm start); the worst
+  of these optima is a lower bound on the worst case of any non-anticipative policy over the planned grounds
+  (hence over the interval) when every such solve converged, and is called an estimate otherwise.
+
+Each plan is rolled out on ``--evaluate`` grounds evenly spaced in [−δ, +δ]; the table gives falls (the config's
+fall rule), the worst and mean cost, the touchdown times, and the limits measured along the rollouts: the largest
+torque against the config's bound (not held by the solver), and on the stance nodes the smallest normal contact
+force and the largest tangential-to-normal ratio against the config's friction coefficient (reported, not held).
+Deterministic: the same numbers every run, up to the timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from ..config import load_config
+from ..errors import RhDdpError
+from ..solvers.base import SolverOptions
+from ..solvers.event_tree import EventTreeSolver
+from .legged_landing import LeggedLanding, landing_from_config
+from .policy import BranchedEventPolicy
+from .rollout import event_rollout
+
+DEFAULT_CONFIG = "examples/solo12_landing.toml"
+
+
+def _solve(landing: LeggedLanding, offsets, init: BranchedEventPolicy, max_iter: int):
+    grounds = landing.ground + np.asarray(offsets, dtype=float)
+    init = BranchedEventPolicy(grounds, init.pre, list(init.posts))
+    solver = EventTreeSolver(landing.problem, grounds, SolverOptions(max_iter=max_iter))
+    return solver.solve(init)
+
+
+def _replicated(policy: BranchedEventPolicy, n: int) -> BranchedEventPolicy:
+    """A one-ground policy's trunk and its stance law for each of n grounds (the grounds are set by the solve)."""
+    return BranchedEventPolicy(np.arange(n, dtype=float), policy.pre, [policy.posts[0]] * n)
+
+
+def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float) -> dict:
+    """The policy rolled out event-triggered on each ground offset: costs, falls, touchdown times and limits."""
+    rows = []
+    for h in offsets:
+        roll = event_rollout(landing.problem, policy, landing.ground + h)
+        if roll.touchdown_index is None:
+            rows.append(dict(offset=h, cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan, fz_min=np.nan,
+                             ratio=np.nan))
+            continue
+        forces = np.array([landing.stance.contact_forces(y, w) for y, w in zip(roll.xs_post[:-1], roll.us_post)])
+        fz = forces[..., 2]
+        tangential = np.linalg.norm(forces[..., :2], axis=-1)
+        ratio = np.where(fz > 0, tangential / np.maximum(fz, 1e-12), np.inf)
+        us = np.vstack([roll.us_pre, roll.us_post])
+        rows.append(dict(offset=h, cost=roll.cost, fell=landing.falls(roll), t_td=roll.touchdown_time,
+                         u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max())))
+    costs = np.array([r["cost"] for r in rows])
+    return dict(rows=rows, worst=float(costs.max()), mean=float(costs.mean()),
+                worst_offset=float(rows[int(costs.argmax())]["offset"]), falls=sum(r["fell"] for r in rows),
+                u_max=max(r["u_max"] for r in rows), fz_min=min(r["fz_min"] for r in rows),
+                ratio=max(r["ratio"] for r in rows), t_first=min(r["t_td"] for r in rows),
+                t_last=max(r["t_td"] for r in rows), friction=friction)
+
+
+def _status(result) -> str:
+    return f"{result.status.value}, {result.iterations} iterations, {result.solve_time_s:.1f} s"
+
+
+def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
+    print(f"| {name} | {ev['falls']}/{n} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
+          f"{ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
+          f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} |")
+
+
+def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter: int) -> None:
+    config = load_config(config_path)
+    landing = landing_from_config(config)
+    planned_offsets = np.linspace(-offset, offset, planned)
+    dense = np.linspace(-offset, offset, evaluated)
+    pre, post = landing.pd_laws()
+    pd = BranchedEventPolicy(np.zeros(1), pre, [post])
+    nominal = _solve(landing, [0.0], pd, max_iter)
+    robust = _solve(landing, planned_offsets, _replicated(pd, planned), max_iter)
+    singles = [nominal if h == 0.0 else _solve(landing, [h], pd, max_iter) for h in planned_offsets]
+    bound = max(s.worst_cost for s in singles)
+    all_converged = all(s.converged for s in singles)
+    torque = None if landing.torque_limit is None else float(np.max(landing.torque_limit))
+    print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
+          f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact")
+    print(f"nominal plan (h = 0): {_status(nominal)}, cost {nominal.worst_cost:.6f}, touchdown in period "
+          f"{nominal.touchdown_indices[0]} at tau {nominal.touchdown_fractions[0]:.4f}")
+    print(f"RH-terrain plan over {planned} grounds: {_status(robust)}, worst {robust.worst_cost:.6f}, "
+          f"weights {np.round(robust.weights, 4).tolist()}, touchdown periods {robust.touchdown_indices}")
+    for h, s in zip(planned_offsets, singles):
+        print(f"  ground {100 * h:+.1f} cm planned alone: {_status(s)}, cost {s.worst_cost:.6f}")
+    kind = "lower bound" if all_converged else "estimate (a per-ground solve did not converge)"
+    print(f"per-ground {kind}: {bound:.6f}; RH-terrain's planned worst case / it = {robust.worst_cost / bound:.4f}")
+    print()
+    print(f"evaluated event-triggered on {evaluated} grounds (the config's fall rule; friction {config.friction:g}):")
+    print("| plan | falls | worst cost | mean cost | touchdown times (periods) | max abs torque (N m) "
+          "| min normal force (N) | max tangential/normal |")
+    print("|---|---|---|---|---|---|---|---|")
+    ev_nominal = evaluate(landing, nominal.policy, dense, config.friction)
+    ev_robust = evaluate(landing, robust.policy, dense, config.friction)
+    _print_plan_line("nominal, event-triggered", ev_nominal, evaluated, torque)
+    _print_plan_line(f"RH-terrain ({planned} grounds)", ev_robust, evaluated, torque)
+    print(f"RH-terrain's worst / nominal's worst = {ev_robust['worst'] / ev_nominal['worst']:.4f}; "
+          f"RH-terrain's worst over the {evaluated} grounds / the per-ground {kind.split(' (')[0]} = "
+          f"{ev_robust['worst'] / bound:.4f}")
+    print()
+    print("per ground (offset cm: nominal cost, RH-terrain cost):")
+    for a, b in zip(ev_nominal["rows"], ev_robust["rows"]):
+        print(f"  {100 * a['offset']:+5.1f}: {a['cost']:.6f} {'FALL' if a['fell'] else '    '}  "
+              f"{b['cost']:.6f} {'FALL' if b['fell'] else ''}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rh_ddp.events.solo12_terrain", description=__doc__.split("\n")[0])
+    parser.add_argument("--config", default=DEFAULT_CONFIG, help=f"a landing config (default {DEFAULT_CONFIG})")
+    parser.add_argument("--offset", type=float, default=0.02, help="the ground's half-range in m (default 0.02)")
+    parser.add_argument("--planned", type=int, default=3, help="grounds planned, ends included (default 3)")
+    parser.add_argument("--evaluate", type=int, default=21, help="grounds evaluated, ends included (default 21)")
+    parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
+    args = parser.parse_args(argv)
+    if not (np.isfinite(args.offset) and 0 < args.offset < 0.1):
+        print(f"--offset must be in (0, 0.1) m, got {args.offset!r}.", file=sys.stderr)
+        return 2
+    if args.planned < 2 or args.evaluate < 2 or args.max_iter < 1:
+        print("--planned and --evaluate must be at least 2 and --max-iter at least 1.", file=sys.stderr)
+        return 2
+    try:
+        run(args.config, args.offset, args.planned, args.evaluate, args.max_iter)
+    except (RhDdpError, ValueError, OSError) as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    start = time.perf_counter()
+    code = main()
+    print(f"(total {time.perf_counter() - start:.0f} s)", file=sys.stderr)
+    sys.exit(code)

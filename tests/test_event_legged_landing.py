@@ -1,0 +1,85 @@
+"""The Solo12 landing of examples/solo12_landing.toml as a touchdown problem of the events layer, on a shortened
+stance phase: the config's start and references carried to the Euclidean base chart, the PD warm start landing on
+every ground of ±2 cm, the event-triggered gradient through the multibody touchdown against central differences,
+and a few comb-tree iterations lowering the worst case."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("example_robot_data")
+
+from rh_ddp.config import load_config  # noqa: E402
+from rh_ddp.events import BranchedEventPolicy, EventPolicy, event_rollout, rollout_gradient  # noqa: E402
+from rh_ddp.events.legged_landing import landing_from_config  # noqa: E402
+from rh_ddp.solvers.base import SolverOptions  # noqa: E402
+from rh_ddp.solvers.event_tree import EventTreeSolver  # noqa: E402
+
+CONFIG = Path(__file__).resolve().parents[1] / "examples" / "solo12_landing.toml"
+
+
+@pytest.fixture(scope="module")
+def landing():
+    config = load_config(CONFIG)
+    return config, landing_from_config(config, post_steps=4)
+
+
+def test_start_and_references_carried_to_the_chart(landing):
+    config, L = landing
+    x0 = config.nominal_problem.x0
+    assert np.allclose(L.chart.to_free_flyer(L.problem.x0), x0, atol=1e-12)
+    assert L.problem.foot.value(L.problem.x0) > L.ground + 0.02  # in flight above the highest ground
+    assert L.torque_limit is not None and np.all(L.torque_limit > 0)
+
+
+@pytest.mark.parametrize("offset", [-0.02, 0.0, 0.013, 0.02])
+def test_pd_warm_start_lands_on_every_ground(landing, offset):
+    _, L = landing
+    pre, post = L.pd_laws()
+    roll = event_rollout(L.problem, EventPolicy(pre, post), L.ground + offset)
+    assert roll.touchdown_index is not None and np.isfinite(roll.cost)
+    assert abs(L.problem.foot.value(roll.touchdown.x_minus) - (L.ground + offset)) < 1e-12
+    assert not L.falls(roll)
+
+
+def test_event_triggered_gradient_through_the_multibody_touchdown(landing):
+    """∂J/∂x0 and ∂J/∂ū of the touchdown period and the one before it, against central differences of the whole
+    event-triggered rollout, on a ground the touchdown meets mid-period."""
+    _, L = landing
+    p = L.problem
+    pre, post = L.pd_laws()
+    rng = np.random.default_rng(0)
+    pre.us[:] = rng.normal(scale=0.3, size=pre.us.shape)  # off the warm start: legs moving, feet at odd heights
+    policy = EventPolicy(pre, post)
+    ground = L.ground - 0.007
+    roll, grad = rollout_gradient(p, policy, ground)
+    assert 0.05 < roll.touchdown.tau < 0.95
+    eps = 1e-6
+
+    def cost_x0(x0):
+        return event_rollout(p, policy, ground, x0).cost
+
+    fd = np.array([(cost_x0(p.x0 + eps * e) - cost_x0(p.x0 - eps * e)) / (2 * eps) for e in np.eye(p.nx)])
+    assert np.abs(grad.x0 - fd).max() < 1e-5 * max(1.0, np.abs(fd).max())
+    k = roll.touchdown_index
+    for node in (k - 1, k):
+        for j in range(p.nu):
+            def cost_u(delta):
+                us = pre.us.copy()
+                us[node, j] += delta
+                return event_rollout(p, EventPolicy(type(pre)(pre.xs, us, pre.Ks), post), ground).cost
+            fd_u = (cost_u(eps) - cost_u(-eps)) / (2 * eps)
+            assert abs(grad.pre_us[node, j] - fd_u) < 1e-5 * max(1.0, abs(fd_u))
+
+
+def test_a_few_comb_tree_iterations_lower_the_worst_case(landing):
+    _, L = landing
+    grounds = L.ground + np.array([-0.02, 0.02])
+    pre, post = L.pd_laws()
+    init = BranchedEventPolicy(grounds, pre, [post, post])
+    start = max(event_rollout(L.problem, init.scenario(s), h).cost for s, h in enumerate(grounds))
+    result = EventTreeSolver(L.problem, grounds, SolverOptions(max_iter=6)).solve(init)
+    assert result.worst_cost < 0.9 * start
+    again = [event_rollout(L.problem, result.policy.scenario(s), h).cost for s, h in enumerate(grounds)]
+    assert np.allclose(again, result.costs, rtol=1e-12)
