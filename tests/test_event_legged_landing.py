@@ -83,3 +83,18 @@ def test_a_few_comb_tree_iterations_lower_the_worst_case(landing):
     assert result.worst_cost < 0.9 * start
     again = [event_rollout(L.problem, result.policy.scenario(s), h).cost for s, h in enumerate(grounds)]
     assert np.allclose(again, result.costs, rtol=1e-12)
+
+
+def test_clipped_rollout_holds_the_torque_bound(landing):
+    _, L = landing
+    pre, post = L.pd_laws()
+    policy = EventPolicy(pre, post)
+    ground = L.ground - 0.02
+    free = event_rollout(L.problem, policy, ground)
+    assert np.abs(free.us_post).max() > L.torque_limit.max()  # the PD asks for more than the bound
+    clipped = event_rollout(L.problem, policy, ground, u_limit=L.torque_limit)
+    assert np.all(np.abs(np.vstack([clipped.us_pre, clipped.us_post])) <= L.torque_limit)
+    same = event_rollout(L.problem, policy, ground, u_limit=np.full(L.problem.nu, 1e6))
+    assert same.cost == free.cost
+    with pytest.raises(ValueError, match="positive"):
+        event_rollout(L.problem, policy, ground, u_limit=np.zeros(L.problem.nu))

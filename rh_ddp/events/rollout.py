@@ -68,22 +68,25 @@ class PolicyGradient:
     x0: np.ndarray
 
 
-def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None) -> EventRollout:
+def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None, u_limit=None) -> EventRollout:
     """Roll ``policy`` (an :class:`EventPolicy`, or any object with ``pre`` and ``post_law(measured ground)``) out
-    from x0 (default the problem's) onto a ground at height ``ground``."""
+    from x0 (default the problem's) onto a ground at height ``ground``. ``u_limit`` (nu,): each control clipped to
+    [−u_limit, u_limit] before it acts, as actuators saturate (an execution check: :func:`rollout_gradient` and the
+    solver use the unclipped rollout)."""
     x = problem.x0.copy() if x0 is None else np.array(x0, dtype=float)
+    clip = _clipper(u_limit)
     if problem.lands(x, ground):
         raise ValueError(f"the start is on or below the ground at height {ground:g}: nothing to land.")
     pre: FeedbackLaw = policy.pre
     xs, us = [x], []
     for k in range(min(pre.steps, problem.pre_steps)):
-        u = pre.control(k, x)
+        u = clip(pre.control(k, x))
         us.append(u)
         x_flight = problem.flight_step(x, u)
         if problem.lands(x_flight, ground):
             step = problem.touchdown(x, u, ground)
             post = policy.post_law(problem.foot.value(step.x_minus))
-            ys, ws, cost = _stance_rollout(problem, post, step.x_plus)
+            ys, ws, cost = _stance_rollout(problem, post, step.x_plus, clip)
             cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
             cost += step.tau * problem.running_cost(False, x, u)
             return EventRollout(float(ground), np.array(xs), np.array(us), k, step, ys, ws, cost)
@@ -94,10 +97,20 @@ def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None) -> 
                         np.empty((0, nx)), np.empty((0, nu)), math.inf)
 
 
-def _stance_rollout(problem: TouchdownProblem, post: FeedbackLaw, y0):
+def _clipper(u_limit):
+    """u ↦ u clipped to [−u_limit, u_limit], or the identity without a limit."""
+    if u_limit is None:
+        return lambda u: u
+    limit = np.asarray(u_limit, dtype=float)
+    if np.any(~(limit > 0)):
+        raise ValueError(f"the control limit must be positive, got {limit.tolist()}.")
+    return lambda u: np.clip(u, -limit, limit)
+
+
+def _stance_rollout(problem: TouchdownProblem, post: FeedbackLaw, y0, clip):
     y, ys, ws, cost = y0, [y0], [], 0.0
     for j in range(problem.post_steps):
-        w = post.control(j, y)
+        w = clip(post.control(j, y))
         cost += problem.running_cost(True, y, w)
         y = problem.stance_step(y, w)
         ys.append(y)

@@ -52,11 +52,13 @@ def _replicated(policy: BranchedEventPolicy, n: int) -> BranchedEventPolicy:
     return BranchedEventPolicy(np.arange(n, dtype=float), policy.pre, [policy.posts[0]] * n)
 
 
-def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float) -> dict:
-    """The policy rolled out event-triggered on each ground offset: costs, falls, touchdown times and limits."""
+def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float, u_limit=None) -> dict:
+    """The policy rolled out event-triggered on each ground offset (its torques clipped to ``u_limit`` if given):
+    costs, falls (a foot that never reaches its ground within the flight periods counts as one), touchdown times
+    and limits."""
     rows = []
     for h in offsets:
-        roll = event_rollout(landing.problem, policy, landing.ground + h)
+        roll = event_rollout(landing.problem, policy, landing.ground + h, u_limit=u_limit)
         if roll.touchdown_index is None:
             rows.append(dict(offset=h, cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan, fz_min=np.nan,
                              ratio=np.nan))
@@ -69,11 +71,16 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
         rows.append(dict(offset=h, cost=roll.cost, fell=landing.falls(roll), t_td=roll.touchdown_time,
                          u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max())))
     costs = np.array([r["cost"] for r in rows])
+    landed = [r for r in rows if np.isfinite(r["cost"])]
+
+    def over_landed(key, pick):
+        return pick(r[key] for r in landed) if landed else np.nan
+
     return dict(rows=rows, worst=float(costs.max()), mean=float(costs.mean()),
                 worst_offset=float(rows[int(costs.argmax())]["offset"]), falls=sum(r["fell"] for r in rows),
-                u_max=max(r["u_max"] for r in rows), fz_min=min(r["fz_min"] for r in rows),
-                ratio=max(r["ratio"] for r in rows), t_first=min(r["t_td"] for r in rows),
-                t_last=max(r["t_td"] for r in rows), friction=friction)
+                missed=len(rows) - len(landed), u_max=over_landed("u_max", max), fz_min=over_landed("fz_min", min),
+                ratio=over_landed("ratio", max), t_first=over_landed("t_td", min), t_last=over_landed("t_td", max),
+                friction=friction)
 
 
 def _status(result) -> str:
@@ -81,7 +88,8 @@ def _status(result) -> str:
 
 
 def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
-    print(f"| {name} | {ev['falls']}/{n} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
+    missed = f" ({ev['missed']} never touch down)" if ev["missed"] else ""
+    print(f"| {name} | {ev['falls']}/{n}{missed} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
           f"{ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
           f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} |")
 
@@ -95,9 +103,15 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     pd = BranchedEventPolicy(np.zeros(1), pre, [post])
     nominal = _solve(landing, [0.0], pd, max_iter)
     robust = _solve(landing, planned_offsets, _replicated(pd, planned), max_iter)
-    singles = [nominal if h == 0.0 else _solve(landing, [h], pd, max_iter) for h in planned_offsets]
-    bound = max(s.worst_cost for s in singles)
-    all_converged = all(s.converged for s in singles)
+    # each ground alone, from the RH-terrain plan's trunk and that ground's branch (feasible, and no worse than
+    # the robust plan on that ground), and from the PD warm start: the lower of the two
+    singles = [min((_solve(landing, [h], BranchedEventPolicy(np.zeros(1), robust.policy.pre,
+                                                             [robust.policy.posts[s]]), max_iter),
+                    nominal if h == 0.0 else _solve(landing, [h], pd, max_iter)), key=lambda r: r.worst_cost)
+               for s, h in enumerate(planned_offsets)]
+    converged = [s for s in singles if s.converged]
+    # a converged ground's own optimum bounds every non-anticipative policy's worst case from below
+    bound = max(s.worst_cost for s in converged) if converged else max(s.worst_cost for s in singles)
     torque = None if landing.torque_limit is None else float(np.max(landing.torque_limit))
     print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
           f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact")
@@ -107,8 +121,15 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
           f"weights {np.round(robust.weights, 4).tolist()}, touchdown periods {robust.touchdown_indices}")
     for h, s in zip(planned_offsets, singles):
         print(f"  ground {100 * h:+.1f} cm planned alone: {_status(s)}, cost {s.worst_cost:.6f}")
-    kind = "lower bound" if all_converged else "estimate (a per-ground solve did not converge)"
-    print(f"per-ground {kind}: {bound:.6f}; RH-terrain's planned worst case / it = {robust.worst_cost / bound:.4f}")
+    if converged:
+        kind = "lower bound"
+        which = ", ".join(f"{100 * h:+.1f}" for h, s in zip(planned_offsets, singles) if s.converged)
+        print(f"per-ground lower bound (the worst optimum of the grounds whose solve converged: {which} cm): "
+              f"{bound:.6f}; the grounds not converged are estimates; RH-terrain's planned worst case / the bound "
+              f"= {robust.worst_cost / bound:.4f}")
+    else:
+        kind = "estimate"
+        print(f"per-ground estimate (no per-ground solve converged): {bound:.6f}")
     print()
     print(f"evaluated event-triggered on {evaluated} grounds (the config's fall rule; friction {config.friction:g}):")
     print("| plan | falls | worst cost | mean cost | touchdown times (periods) | max abs torque (N m) "
@@ -118,9 +139,14 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     ev_robust = evaluate(landing, robust.policy, dense, config.friction)
     _print_plan_line("nominal, event-triggered", ev_nominal, evaluated, torque)
     _print_plan_line(f"RH-terrain ({planned} grounds)", ev_robust, evaluated, torque)
-    print(f"RH-terrain's worst / nominal's worst = {ev_robust['worst'] / ev_nominal['worst']:.4f}; "
-          f"RH-terrain's worst over the {evaluated} grounds / the per-ground {kind.split(' (')[0]} = "
-          f"{ev_robust['worst'] / bound:.4f}")
+    if landing.torque_limit is not None:
+        clipped = [evaluate(landing, plan.policy, dense, config.friction, landing.torque_limit)
+                   for plan in (nominal, robust)]
+        _print_plan_line("nominal, torques clipped to the bound", clipped[0], evaluated, torque)
+        _print_plan_line(f"RH-terrain ({planned} grounds), torques clipped", clipped[1], evaluated, torque)
+    print(f"RH-terrain's worst over the {evaluated} grounds / the per-ground {kind} = {ev_robust['worst'] / bound:.4f}"
+          f"; / the nominal plan's worst = {ev_robust['worst'] / ev_nominal['worst']:.4f} (0: the nominal plan's "
+          f"worst is infinite)")
     print()
     print("per ground (offset cm: nominal cost, RH-terrain cost):")
     for a, b in zip(ev_nominal["rows"], ev_robust["rows"]):
@@ -132,7 +158,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rh_ddp.events.solo12_terrain", description=__doc__.split("\n")[0])
     parser.add_argument("--config", default=DEFAULT_CONFIG, help=f"a landing config (default {DEFAULT_CONFIG})")
     parser.add_argument("--offset", type=float, default=0.02, help="the ground's half-range in m (default 0.02)")
-    parser.add_argument("--planned", type=int, default=3, help="grounds planned, ends included (default 3)")
+    parser.add_argument("--planned", type=int, default=9, help="grounds planned, ends included (default 9)")
     parser.add_argument("--evaluate", type=int, default=21, help="grounds evaluated, ends included (default 21)")
     parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
     args = parser.parse_args(argv)
