@@ -76,17 +76,18 @@ class LeggedLanding:
         return pre, post
 
 
-def _quadratic_weights(cost):
+def _quadratic_weights(cost, source: str):
     """(Q, R or None, x_ref, u_ref or None) of a config's cost, through its penalty wrappers (``base``)."""
     while not hasattr(cost, "Q") and not hasattr(cost, "Qf"):
         if not hasattr(cost, "base"):
-            raise ValueError(f"the config's cost {type(cost).__name__} is not a quadratic state cost.")
+            raise ValueError(f"{source}: the cost {type(cost).__name__} is not a quadratic state cost.")
         cost = cost.base
     if getattr(cost, "frame_terms", None):
-        raise ValueError("the config's costs have frame targets, which the legged touchdown problem does not carry.")
+        raise ValueError(f"{source}: [costs] frame targets are not carried by the legged touchdown problem.")
     Q = cost.Q if hasattr(cost, "Q") else cost.Qf
     if not np.array_equal(Q, np.diag(np.diag(Q))):
-        raise ValueError("the config's state weights are not diagonal: they cannot be carried to the Euler chart.")
+        raise ValueError(f"{source}: [costs] state weights that are not diagonal cannot be carried to the Euler "
+                         f"chart.")
     return Q, getattr(cost, "R", None), cost.x_ref, getattr(cost, "u_ref", None)
 
 
@@ -118,9 +119,9 @@ def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | N
     flight = FlightDynamics(model)
     stance = StanceDynamics(model, stance_frames, dt=dt, baumgarte_omega=omega,
                             contact_type=stance_node.dynamics.contact_type)
-    Q, R, x_ref_ff, u_ref = _quadratic_weights(flight_node.cost)
-    Q_s, R_s, _, u_ref_s = _quadratic_weights(stance_node.cost)
-    Qf, _, xf_ref_ff, _ = _quadratic_weights(nominal.terminal_cost)
+    Q, R, x_ref_ff, u_ref = _quadratic_weights(flight_node.cost, config.source)
+    Q_s, R_s, _, u_ref_s = _quadratic_weights(stance_node.cost, config.source)
+    Qf, _, xf_ref_ff, _ = _quadratic_weights(nominal.terminal_cost, config.source)
     x_ref, xf_ref = chart.from_free_flyer(x_ref_ff), chart.from_free_flyer(xf_ref_ff)
     problem = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, feet), dt,
                                chart.from_free_flyer(nominal.x0),

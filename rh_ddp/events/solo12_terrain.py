@@ -61,7 +61,7 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
         roll = event_rollout(landing.problem, policy, landing.ground + h, u_limit=u_limit)
         if roll.touchdown_index is None:
             rows.append(dict(offset=h, cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan, fz_min=np.nan,
-                             ratio=np.nan))
+                             ratio=np.nan, others=np.nan))
             continue
         forces = np.array([landing.stance.contact_forces(y, w) for y, w in zip(roll.xs_post[:-1], roll.us_post)])
         fz = forces[..., 2]
@@ -69,7 +69,8 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
         ratio = np.where(fz > 0, tangential / np.maximum(fz, 1e-12), np.inf)
         us = np.vstack([roll.us_pre, roll.us_post])
         rows.append(dict(offset=h, cost=roll.cost, fell=landing.falls(roll), t_td=roll.touchdown_time,
-                         u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max())))
+                         u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max()),
+                         others=float(_feet_at_contact(landing, roll, h).max())))
     costs = np.array([r["cost"] for r in rows])
     landed = [r for r in rows if np.isfinite(r["cost"])]
 
@@ -79,8 +80,13 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
     return dict(rows=rows, worst=float(costs.max()), mean=float(costs.mean()),
                 worst_offset=float(rows[int(costs.argmax())]["offset"]), falls=sum(r["fell"] for r in rows),
                 missed=len(rows) - len(landed), u_max=over_landed("u_max", max), fz_min=over_landed("fz_min", min),
-                ratio=over_landed("ratio", max), t_first=over_landed("t_td", min), t_last=over_landed("t_td", max),
+                ratio=over_landed("ratio", max), others=over_landed("others", max), t_first=over_landed("t_td", min), t_last=over_landed("t_td", max),
                 friction=friction)
+
+
+def _feet_at_contact(landing: LeggedLanding, roll, offset: float) -> np.ndarray:
+    """Each impact foot's height above its ground at the contact (the lowest is at zero), m."""
+    return landing.problem.foot.heights(roll.touchdown.x_minus) - (landing.ground + offset)
 
 
 def _status(result) -> str:
@@ -91,7 +97,8 @@ def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
     missed = f" ({ev['missed']} never touch down)" if ev["missed"] else ""
     print(f"| {name} | {ev['falls']}/{n}{missed} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
           f"{ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
-          f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} |")
+          f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} | "
+          f"{1000 * ev['others']:.2f} |")
 
 
 def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter: int) -> None:
@@ -120,7 +127,9 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     print(f"RH-terrain plan over {planned} grounds: {_status(robust)}, worst {robust.worst_cost:.6f}, "
           f"weights {np.round(robust.weights, 4).tolist()}, touchdown periods {robust.touchdown_indices}")
     for h, s in zip(planned_offsets, singles):
-        print(f"  ground {100 * h:+.1f} cm planned alone: {_status(s)}, cost {s.worst_cost:.6f}")
+        feet = _feet_at_contact(landing, event_rollout(landing.problem, s.policy, landing.ground + h), h)
+        print(f"  ground {100 * h:+.1f} cm planned alone: {_status(s)}, cost {s.worst_cost:.6f}, feet above the "
+              f"ground at the contact (mm): {', '.join(f'{1000 * z:.3f}' for z in feet)}")
     if converged:
         kind = "lower bound"
         which = ", ".join(f"{100 * h:+.1f}" for h, s in zip(planned_offsets, singles) if s.converged)
@@ -133,8 +142,8 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     print()
     print(f"evaluated event-triggered on {evaluated} grounds (the config's fall rule; friction {config.friction:g}):")
     print("| plan | falls | worst cost | mean cost | touchdown times (periods) | max abs torque (N m) "
-          "| min normal force (N) | max tangential/normal |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| min normal force (N) | max tangential/normal | highest foot at the contact (mm) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     ev_nominal = evaluate(landing, nominal.policy, dense, config.friction)
     ev_robust = evaluate(landing, robust.policy, dense, config.friction)
     _print_plan_line("nominal, event-triggered", ev_nominal, evaluated, torque)
@@ -144,6 +153,8 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
                    for plan in (nominal, robust)]
         _print_plan_line("nominal, torques clipped to the bound", clipped[0], evaluated, torque)
         _print_plan_line(f"RH-terrain ({planned} grounds), torques clipped", clipped[1], evaluated, torque)
+        print(f"torques clipped: RH-terrain's worst / the per-ground {kind} = {clipped[1]['worst'] / bound:.4f}, "
+              f"/ the nominal plan's = {clipped[1]['worst'] / clipped[0]['worst']:.4f}")
     print(f"RH-terrain's worst over the {evaluated} grounds / the per-ground {kind} = {ev_robust['worst'] / bound:.4f}"
           f"; / the nominal plan's worst = {ev_robust['worst'] / ev_nominal['worst']:.4f} (0: the nominal plan's "
           f"worst is infinite)")
