@@ -24,4 +24,5 @@ __all__ = ["BranchedEventPolicy", "EventPolicy", "EventRollout", "FeedbackLaw", 
            "GroundGuard", "Mode", "PlasticImpact", "PolicyGradient", "ReferenceSolution", "Reset",
            "StateComponentHeight", "StepJacobians", "TouchdownProblem", "TouchdownStep", "classical_saltation",
            "contact_saltation", "crossing_fraction", "epigraph_reference", "event_rollout", "hopper_landing",
-           "interval_values", "rollout_gradient", "semi_implicit_jacobians", "semi_implicit_step", "touchdown_step", "vector_field"]
+           "interval_values", "rollout_gradient", "semi_implicit_jacobians", "semi_implicit_step", "touchdown_step",
+           "vector_field"]

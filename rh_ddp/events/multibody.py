@@ -137,7 +137,8 @@ class FlightDynamics(Mode):
 class StanceDynamics(Mode):
     """The feet ``contact_frames`` held, at the velocity level (they stay where they touched down): the
     acceleration and derivatives of :class:`rh_ddp.legged.dynamics.ContactDynamics` (``anchors=None``, the
-    Baumgarte damping 2 ω on the feet's velocity; ``actuation`` by default :func:`legs_actuation`). ``contact_forces(x, u)``: the feet's forces in world axes."""
+    Baumgarte damping 2 ω on the feet's velocity; ``actuation`` by default :func:`legs_actuation`).
+    ``contact_forces(x, u)``: the feet's forces in world axes."""
 
     def __init__(self, model: pin.Model, contact_frames: Sequence[str], *, dt: float, actuation=None,
                  baumgarte_omega: float = BAUMGARTE_OMEGA, contact_type: str = "3d"):
