@@ -98,3 +98,21 @@ def test_clipped_rollout_holds_the_torque_bound(landing):
     assert same.cost == free.cost
     with pytest.raises(ValueError, match="positive"):
         event_rollout(L.problem, policy, ground, u_limit=np.zeros(L.problem.nu))
+
+
+def test_event_triggered_gradient_with_the_level_feet_cost(landing):
+    """The contact cost at x⁻ enters (T8) through ∂x⁻/∂(x_k, u_k): ∂J/∂x0 against central differences."""
+    config, _ = landing
+    L = landing_from_config(config, post_steps=3, level_feet_weight=1e4)
+    assert L.problem.contact_cost is not None
+    p = L.problem
+    pre, post = L.pd_laws()
+    pre.us[:] = np.random.default_rng(1).normal(scale=0.3, size=pre.us.shape)
+    policy = EventPolicy(pre, post)
+    ground = L.ground - 0.004
+    roll, grad = rollout_gradient(p, policy, ground)
+    assert p.contact_cost.value(roll.touchdown.x_minus) > 1e-3  # the feet are not level: the term acts
+    eps = 1e-6
+    fd = np.array([(event_rollout(p, policy, ground, p.x0 + eps * e).cost
+                    - event_rollout(p, policy, ground, p.x0 - eps * e).cost) / (2 * eps) for e in np.eye(p.nx)])
+    assert np.abs(grad.x0 - fd).max() < 1e-5 * max(1.0, np.abs(fd).max())

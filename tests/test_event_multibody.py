@@ -118,3 +118,18 @@ def test_touchdown_period_jacobians_match_central_differences(solo, seed):
     assert _relative(step.B_plus, central_difference(lambda w: plus(x, w), u)) < 1e-5
     assert _relative(step.tau_x, central_difference(lambda z: tau(z, u), x)[0]) < 1e-6
     assert _relative(step.tau_u, central_difference(lambda w: tau(x, w), u)[0]) < 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_level_feet_cost_gradient_and_gauss_newton_hessian(solo, seed):
+    from rh_ddp.events.multibody import LevelFeetCost
+    _, model = solo
+    cost = LevelFeetCost(model, FEET, 1e3)
+    x, _ = _state(model, seed)
+    g, H = cost.derivatives(x)
+    assert _relative(g, central_difference(cost.value, x)) < 1e-7
+    assert np.allclose(H, H.T) and np.linalg.eigvalsh(H).min() > -1e-9
+    level = x.copy()
+    level[3:] = 0.0  # level base, the legs in the same pose: every foot at one height
+    level[6:18] = np.tile([0.0, 0.8, -1.6], 4)
+    assert cost.value(level) < 1e-20

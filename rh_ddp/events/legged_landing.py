@@ -10,7 +10,10 @@ weights kept (diagonal, each coordinate's weight on its chart coordinate: the ba
 angles, the base velocities' on the chart's rates, which agree with the free-flyer's tangent coordinates to first
 order at a level base), and the flight periods allowed beyond the config's reset step by ``extra_flight_steps``
 (a lower ground lands later). The stance phase lasts the config's post-impact nodes, counted from the contact.
-The config's fall rule is applied to the rollouts mapped back to the free-flyer model.
+The config's fall rule is applied to the rollouts mapped back to the free-flyer model. The config's
+``touchdown_constraint`` (every impact foot on the ground at the impact) becomes a penalty on the feet's spread at
+the contact (:class:`~rh_ddp.events.multibody.LevelFeetCost`): the touchdown fires at the lowest foot, and all the
+impact feet are stopped there, so a foot left above the ground would be held in the air.
 
 Not carried over: the config's contact-force barrier, joint-speed penalty and torque bounds (the comb-tree solver
 holds no limit; the script reports the torques and contact forces of its plans), and frame-target costs.
@@ -27,8 +30,8 @@ import numpy as np
 from ..config.sections import SolverSection
 from ..costs import QuadraticRunningCost, QuadraticTerminalCost
 from ..legged.robot import load_example_robot
-from .multibody import (BASE_CHAIN, EulerBaseChart, FlightDynamics, LowestFootHeight, RigidImpact, StanceDynamics,
-                        euclidean_floating_base)
+from .multibody import (BASE_CHAIN, EulerBaseChart, FlightDynamics, LevelFeetCost, LowestFootHeight, RigidImpact,
+                        StanceDynamics, euclidean_floating_base)
 from .policy import FeedbackLaw
 from .problem import TouchdownProblem
 from .rollout import EventRollout
@@ -76,6 +79,13 @@ class LeggedLanding:
         return pre, post
 
 
+def _level_feet(model, feet, doc: dict, weight: float | None):
+    """The contact cost of the feet's spread, or None (weight 0, or no ``touchdown_constraint`` in the config)."""
+    if weight is None:
+        weight = LEVEL_FEET_WEIGHT if doc.get("contacts", {}).get("touchdown_constraint", False) else 0.0
+    return LevelFeetCost(model, feet, weight) if weight > 0 and len(feet) > 1 else None
+
+
 def _quadratic_weights(cost, source: str):
     """(Q, R or None, x_ref, u_ref or None) of a config's cost, through its penalty wrappers (``base``)."""
     while not hasattr(cost, "Q") and not hasattr(cost, "Qf"):
@@ -91,10 +101,18 @@ def _quadratic_weights(cost, source: str):
     return Q, getattr(cost, "R", None), cost.x_ref, getattr(cost, "u_ref", None)
 
 
-def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | None = None) -> LeggedLanding:
+#: The weight of :class:`~rh_ddp.events.multibody.LevelFeetCost` (per m²) that stands in for a config's
+#: ``touchdown_constraint``: a 1 mm spread of one foot costs 0.1, about 2 % of the Solo12 landing's nominal cost.
+LEVEL_FEET_WEIGHT = 1e5
+
+
+def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | None = None,
+                        level_feet_weight: float | None = None) -> LeggedLanding:
     """The legged touchdown problem of a config with one impact from free flight (a landing), on the robot of
     ``[robot] name`` (example-robot-data). ``post_steps``: the stance periods after the contact (default the
-    config's nodes after its impact; fewer for a quick check)."""
+    config's nodes after its impact; fewer for a quick check). ``level_feet_weight``: the weight of the feet's
+    spread at the contact (:class:`~rh_ddp.events.multibody.LevelFeetCost`), by default :data:`LEVEL_FEET_WEIGHT`
+    when the config holds ``[contacts] touchdown_constraint``, else 0 (no such cost)."""
     nominal = config.nominal_problem
     if len(nominal.reset_steps) != 1:
         raise ValueError(f"{config.source}: the touchdown problem needs exactly one impact, the config has "
@@ -128,7 +146,8 @@ def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | N
                                QuadraticRunningCost(Q, R, x_ref=x_ref, u_ref=u_ref),
                                QuadraticRunningCost(Q_s, R_s, x_ref=x_ref, u_ref=u_ref_s),
                                QuadraticTerminalCost(Qf, x_ref=xf_ref), m + int(extra_flight_steps),
-                               nominal.horizon - m - 1 if post_steps is None else int(post_steps))
+                               nominal.horizon - m - 1 if post_steps is None else int(post_steps),
+                               _level_feet(model, feet, doc, level_feet_weight))
     lo, hi = nominal.u_bounds if nominal.u_bounds is not None else (None, None)
     torque = None if hi is None else np.asarray(hi, dtype=float)[0]
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains

@@ -206,3 +206,33 @@ class RigidImpact(Reset):
 
     def jacobian(self, x):
         return self.impact.jacobians(np.asarray(x, dtype=float), self._d)[0]
+
+
+class LevelFeetCost:
+    """w Σ_i (z_i − z̄)² at the pre-impact state, z̄ the mean of the feet's heights: zero when the feet that impact
+    together are level, so that they all meet the ground at the first one's contact (the config's
+    ``touchdown_constraint``, the feet on the ground at x_m, as a penalty: every foot in the impact set reaches the
+    ground at once only if it is level with the lowest). Gradient 2w Σ (z_i − z̄) J_i, Gauss–Newton Hessian
+    2w Σ (J_i − J̄)ᵀ (J_i − J̄), with J_i the z rows of the feet's LOCAL_WORLD_ALIGNED Jacobians."""
+
+    def __init__(self, model: pin.Model, frames: Sequence[str], weight: float):
+        if not weight >= 0:
+            raise ValueError(f"the level-feet weight must be non-negative, got {weight!r}.")
+        self.feet = LowestFootHeight(model, frames)
+        self.weight = float(weight)
+
+    def value(self, x) -> float:
+        z = self.feet.heights(x)
+        return self.weight * float(np.sum((z - z.mean()) ** 2))
+
+    def derivatives(self, x) -> tuple[np.ndarray, np.ndarray]:
+        feet, nv = self.feet, self.feet.nv
+        z = feet.heights(x)
+        pin.computeJointJacobians(feet.model, feet.data, np.asarray(x[:nv], dtype=float))
+        pin.updateFramePlacements(feet.model, feet.data)
+        J = np.array([pin.getFrameJacobian(feet.model, feet.data, f, LWA)[2] for f in feet.fids])
+        Jc = J - J.mean(axis=0)
+        g, H = np.zeros(2 * nv), np.zeros((2 * nv, 2 * nv))
+        g[:nv] = 2.0 * self.weight * (z - z.mean()) @ Jc
+        H[:nv, :nv] = 2.0 * self.weight * Jc.T @ Jc
+        return g, H

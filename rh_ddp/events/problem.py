@@ -38,11 +38,13 @@ class CostDerivatives(NamedTuple):
 
 class TouchdownProblem:
     """Flight mode, stance mode, the foot height, the touchdown reset, the period ``dt``, the start ``x0``, the
-    running costs of each mode (per period), the terminal cost, and the numbers of flight and stance periods."""
+    running costs of each mode (per period), the terminal cost, the numbers of flight and stance periods, and an
+    optional cost on the pre-impact state x⁻ (``contact_cost``: ``value(x)`` and ``derivatives(x)`` -> (gradient,
+    Gauss–Newton Hessian), e.g. the feet level at a multibody touchdown)."""
 
     def __init__(self, flight: Mode, stance: Mode, foot: FootHeight, reset: Reset, dt: float, x0,
                  flight_cost: RunningCost, stance_cost: RunningCost, terminal_cost: TerminalCost,
-                 pre_steps: int, post_steps: int):
+                 pre_steps: int, post_steps: int, contact_cost=None):
         if flight.nv != stance.nv or flight.nu != stance.nu:
             raise ValueError("the flight and stance modes have different dimensions.")
         if not (dt > 0 and np.isfinite(dt)):
@@ -57,6 +59,7 @@ class TouchdownProblem:
             raise ValueError(f"x0 must be {self.nx} finite numbers, got {x0!r}.")
         self.flight_cost, self.stance_cost, self.terminal_cost = flight_cost, stance_cost, terminal_cost
         self.pre_steps, self.post_steps = int(pre_steps), int(post_steps)
+        self.contact_cost = contact_cost
 
     def guard(self, ground: float) -> GroundGuard:
         """The touchdown guard on a ground at height ``ground``."""
@@ -93,9 +96,35 @@ class TouchdownProblem:
         cost = self.stance_cost if in_stance else self.flight_cost
         return CostDerivatives(*(np.array(d[0]) for d in cost.derivatives(x[None], u[None])))
 
+    def touchdown_cost(self, x, u, step: TouchdownStep) -> float:
+        """The touchdown period's cost in (T7): τ l^F(x_k, u_k), plus the contact cost at x⁻ if there is one."""
+        value = step.tau * self.running_cost(False, x, u)
+        if self.contact_cost is not None:
+            value += float(self.contact_cost.value(step.x_minus))
+        return value
+
+    def touchdown_derivatives(self, x, u, step: TouchdownStep) -> CostDerivatives:
+        """The derivatives of :meth:`touchdown_cost` in (x_k, u_k): gradients exact (through τ and x⁻), Hessians
+        Gauss–Newton."""
+        c = touchdown_cost_derivatives(self.running_derivatives(False, x, u), self.running_cost(False, x, u),
+                                       step.tau, step.tau_x, step.tau_u)
+        if self.contact_cost is None:
+            return c
+        g, H = self.contact_cost.derivatives(step.x_minus)
+        Dx, Du = step.x_minus_x, step.x_minus_u
+        return CostDerivatives(c.l_x + Dx.T @ g, c.l_u + Du.T @ g, c.l_xx + Dx.T @ H @ Dx, c.l_uu + Du.T @ H @ Du,
+                               c.l_ux + Du.T @ H @ Dx)
+
     def terminal(self, x) -> float:
         return float(self.terminal_cost.value(x))
 
     def terminal_derivatives(self, x) -> tuple[np.ndarray, np.ndarray]:
         l_x, l_xx = self.terminal_cost.derivatives(x)
         return np.asarray(l_x), np.asarray(l_xx)
+
+
+def touchdown_cost_derivatives(cost: CostDerivatives, value: float, tau: float, tau_x, tau_u) -> CostDerivatives:
+    """The derivatives of τ l^F(x, u), the touchdown period's running cost in (T7): gradients exact, Hessians
+    Gauss–Newton (τ l_xx, τ l_uu, τ l_ux: τ's own curvature left out, as the dynamics' is)."""
+    return CostDerivatives(tau * cost.l_x + value * tau_x, tau * cost.l_u + value * tau_u, tau * cost.l_xx,
+                           tau * cost.l_uu, tau * cost.l_ux)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .policy import EventPolicy, FeedbackLaw
-from .problem import CostDerivatives, TouchdownProblem
+from .problem import TouchdownProblem
 from .touchdown import TouchdownStep
 
 
@@ -88,7 +88,7 @@ def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None, u_l
             post = policy.post_law(problem.foot.value(step.x_minus))
             ys, ws, cost = _stance_rollout(problem, post, step.x_plus, clip)
             cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
-            cost += step.tau * problem.running_cost(False, x, u)
+            cost += problem.touchdown_cost(x, u, step)
             return EventRollout(float(ground), np.array(xs), np.array(us), k, step, ys, ws, cost)
         x = x_flight
         xs.append(x)
@@ -137,24 +137,16 @@ def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: flo
     k_td = roll.touchdown_index
     for k in reversed(range(k_td + 1)):
         x, u = roll.xs_pre[k], roll.us_pre[k]
-        cost = problem.running_derivatives(False, x, u)
         if k == k_td:
             step = roll.touchdown
             A, B = step.A_plus, step.B_plus
-            cost = touchdown_cost_derivatives(cost, problem.running_cost(False, x, u), step.tau, step.tau_x,
-                                              step.tau_u)
+            cost = problem.touchdown_derivatives(x, u, step)
         else:
+            cost = problem.running_derivatives(False, x, u)
             A, B = problem.flight_jacobians(x, u)
         lam = _adjoint_node(cost, A, B, lam, pre, k, x, (grad.pre_us, grad.pre_Ks, grad.pre_xs))
     grad.x0 = lam
     return roll, grad
-
-
-def touchdown_cost_derivatives(cost: CostDerivatives, value: float, tau: float, tau_x, tau_u) -> CostDerivatives:
-    """The derivatives of τ l^F(x, u), the touchdown period's cost in (T7): gradients exact, Hessians Gauss–Newton
-    (τ l_xx, τ l_uu, τ l_ux: τ's own curvature left out, as the dynamics' is)."""
-    return CostDerivatives(tau * cost.l_x + value * tau_x, tau * cost.l_u + value * tau_u, tau * cost.l_xx,
-                           tau * cost.l_uu, tau * cost.l_ux)
 
 
 def _adjoint_node(cost, A, B, lam_next, law: FeedbackLaw, k: int, x, out) -> np.ndarray:

@@ -59,7 +59,8 @@ class GrazingTouchdown(ArithmeticError):
 class TouchdownStep(NamedTuple):
     """One period through a touchdown: the state at its end, the fraction τ, the states just before and after the
     reset, and the exact Jacobians A = ∂x_{k+1}/∂x_k (the discrete saltation matrix), B = ∂x_{k+1}/∂u_k, those of
-    the post-reset state, A⁺ = ∂x⁺/∂x_k, B⁺ = ∂x⁺/∂u_k, and the gradients of τ, eqs. (T4)–(T5a)."""
+    the post-reset state, A⁺ = ∂x⁺/∂x_k, B⁺ = ∂x⁺/∂u_k, the gradients of τ, eqs. (T4)–(T5a), and those of the
+    pre-impact state."""
 
     x_next: np.ndarray
     tau: float
@@ -71,6 +72,8 @@ class TouchdownStep(NamedTuple):
     tau_u: np.ndarray
     A_plus: np.ndarray
     B_plus: np.ndarray
+    x_minus_x: np.ndarray     # ∂x⁻/∂x_k, the flight part with its length moving with τ
+    x_minus_u: np.ndarray     # ∂x⁻/∂u_k
 
 
 def crossing_fraction(flight: Mode, guard, x: np.ndarray, u: np.ndarray, dt: float) -> float:
@@ -148,7 +151,8 @@ def touchdown_step(flight: Mode, stance: Mode, guard, reset, x: np.ndarray, u: n
     R_x = reset.jacobian(x_minus)
     A, B = touchdown_jacobians(flight_jac, R_x, stance_jac, tau_x, tau_u, dt)
     A_plus, B_plus = contact_jacobians(flight_jac, R_x, tau_x, tau_u, dt)
-    return TouchdownStep(x_next, tau, x_minus, x_plus, A, B, tau_x, tau_u, A_plus, B_plus)
+    dxm_dx, dxm_du = pre_impact_jacobians(flight_jac, tau_x, tau_u, dt)
+    return TouchdownStep(x_next, tau, x_minus, x_plus, A, B, tau_x, tau_u, A_plus, B_plus, dxm_dx, dxm_du)
 
 
 def contact_saltation(flight: Mode, guard, reset, x_minus: np.ndarray, u: np.ndarray) -> np.ndarray:

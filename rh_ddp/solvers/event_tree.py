@@ -61,7 +61,7 @@ import numpy as np
 
 from ..events.policy import BranchedEventPolicy, EventPolicy, FeedbackLaw
 from ..events.problem import TouchdownProblem
-from ..events.rollout import EventRollout, event_rollout, touchdown_cost_derivatives
+from ..events.rollout import EventRollout, event_rollout
 from ..events.touchdown import GrazingTouchdown
 from .base import IterationInfo, LevenbergMarquardt, SolverOptions, SolverStatus, armijo_line_search
 from .simplex_qp import simplex_qp
@@ -359,7 +359,7 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
         Q_u[flying] = c.l_u + V_x[flying] @ B
         for s in here:  # the leaves landing in period k: their branches start here, through the saltation
             step = it.rolls[s].touchdown
-            ct = touchdown_cost_derivatives(c, problem.running_cost(False, x, u), step.tau, step.tau_x, step.tau_u)
+            ct = problem.touchdown_derivatives(x, u, step)
             V_x0, V_xx0 = heads[s]
             A_p, B_p = step.A_plus, step.B_plus
             Q_x[s] = ct.l_x + A_p.T @ V_x0
