@@ -102,9 +102,10 @@ def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
           f"{1000 * ev['others']:.2f} |")
 
 
-def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter: int) -> None:
+def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter: int,
+        level_feet_weight: float | None = None) -> None:
     config = load_config(config_path)
-    landing = landing_from_config(config)
+    landing = landing_from_config(config, level_feet_weight=level_feet_weight)
     planned_offsets = np.linspace(-offset, offset, planned)
     dense = np.linspace(-offset, offset, evaluated)
     pre, post = landing.pd_laws()
@@ -121,8 +122,10 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     # a converged ground's own optimum bounds every non-anticipative policy's worst case from below
     bound = max(s.worst_cost for s in converged) if converged else max(s.worst_cost for s in singles)
     torque = None if landing.torque_limit is None else float(np.max(landing.torque_limit))
+    level = landing.problem.contact_cost
     print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
-          f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact")
+          f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact, "
+          f"level-feet weight {0.0 if level is None else level.weight:g} per m^2")
     print(f"nominal plan (h = 0): {_status(nominal)}, cost {nominal.worst_cost:.6f}, touchdown in period "
           f"{nominal.touchdown_indices[0]} at tau {nominal.touchdown_fractions[0]:.4f}")
     print(f"RH-terrain plan over {planned} grounds: {_status(robust)}, worst {robust.worst_cost:.6f}, "
@@ -173,15 +176,23 @@ def main(argv=None) -> int:
     parser.add_argument("--planned", type=int, default=9, help="grounds planned, ends included (default 9)")
     parser.add_argument("--evaluate", type=int, default=21, help="grounds evaluated, ends included (default 21)")
     parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
+    parser.add_argument("--level-feet-weight", type=float, default=None,
+                        help="the weight of the feet's spread at the contact, per m^2 (default: "
+                             "rh_ddp.events.legged_landing.LEVEL_FEET_WEIGHT with the config's touchdown_constraint, "
+                             "else 0)")
     args = parser.parse_args(argv)
     if not (np.isfinite(args.offset) and 0 < args.offset < 0.1):
         print(f"--offset must be in (0, 0.1) m, got {args.offset!r}.", file=sys.stderr)
+        return 2
+    if args.level_feet_weight is not None and not (np.isfinite(args.level_feet_weight) and
+                                                   args.level_feet_weight >= 0):
+        print(f"--level-feet-weight must be a non-negative number, got {args.level_feet_weight!r}.", file=sys.stderr)
         return 2
     if args.planned < 2 or args.evaluate < 2 or args.max_iter < 1:
         print("--planned and --evaluate must be at least 2 and --max-iter at least 1.", file=sys.stderr)
         return 2
     try:
-        run(args.config, args.offset, args.planned, args.evaluate, args.max_iter)
+        run(args.config, args.offset, args.planned, args.evaluate, args.max_iter, args.level_feet_weight)
     except (RhDdpError, ValueError, OSError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
