@@ -102,7 +102,7 @@ def _quadratic_weights(cost, source: str):
 
 
 #: The weight of :class:`~rh_ddp.events.multibody.LevelFeetCost` (per m²) that stands in for a config's
-#: ``touchdown_constraint``: a 1 mm spread of one foot costs 0.1, about 2 % of the Solo12 landing's nominal cost.
+#: ``touchdown_constraint``: one foot 1 mm above three level ones costs 0.075.
 LEVEL_FEET_WEIGHT = 1e5
 
 
