@@ -9,7 +9,8 @@ that start at the contact. The cost
 .. math::  J = \sum_{k=0}^{k_{td}-1} l^F(x_k, u_k) + \tau\, l^F(x_{k_{td}}, u_{k_{td}})
            + \sum_{j=0}^{N^+-1} l^S(y_j, w_j) + l_T(y_{N^+})                                          \quad (T7)
 
-(x flight states, y stance states; the touchdown period costed for the fraction τ of it spent in flight). Its
+(x flight states, y stance states; the touchdown period costed for the fraction τ of it spent in flight, plus the
+problem's contact cost c(x⁻) if it has one: :meth:`~rh_ddp.events.problem.TouchdownProblem.touchdown_cost`). Its
 gradient is the adjoint recursion along the executed nodes, with the touchdown period's Jacobians (A⁺, B⁺) of eq.
 (T5a) and its cost's τ l_x + l τ_x, τ l_u + l τ_u: with λ the gradient of the cost-to-go in the state and
 g_u = l_u + Bᵀλ' at a node of the law u = ū + K(x − x̄),
