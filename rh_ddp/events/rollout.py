@@ -9,7 +9,8 @@ that start at the contact. The cost
 .. math::  J = \sum_{k=0}^{k_{td}-1} l^F(x_k, u_k) + \tau\, l^F(x_{k_{td}}, u_{k_{td}})
            + \sum_{j=0}^{N^+-1} l^S(y_j, w_j) + l_T(y_{N^+})                                          \quad (T7)
 
-(x flight states, y stance states; the touchdown period costed for the fraction τ of it spent in flight). Its
+(x flight states, y stance states; the touchdown period costed for the fraction τ of it spent in flight, plus the
+problem's contact cost c(x⁻) if it has one: :meth:`~rh_ddp.events.problem.TouchdownProblem.touchdown_cost`). Its
 gradient is the adjoint recursion along the executed nodes, with the touchdown period's Jacobians (A⁺, B⁺) of eq.
 (T5a) and its cost's τ l_x + l τ_x, τ l_u + l τ_u: with λ the gradient of the cost-to-go in the state and
 g_u = l_u + Bᵀλ' at a node of the law u = ū + K(x − x̄),
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .policy import EventPolicy, FeedbackLaw
-from .problem import CostDerivatives, TouchdownProblem
+from .problem import TouchdownProblem
 from .touchdown import TouchdownStep
 
 
@@ -68,24 +69,27 @@ class PolicyGradient:
     x0: np.ndarray
 
 
-def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None) -> EventRollout:
+def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None, u_limit=None) -> EventRollout:
     """Roll ``policy`` (an :class:`EventPolicy`, or any object with ``pre`` and ``post_law(measured ground)``) out
-    from x0 (default the problem's) onto a ground at height ``ground``."""
+    from x0 (default the problem's) onto a ground at height ``ground``. ``u_limit`` (nu,): each control clipped to
+    [−u_limit, u_limit] before it acts, as actuators saturate (an execution check: :func:`rollout_gradient` and the
+    solver use the unclipped rollout)."""
     x = problem.x0.copy() if x0 is None else np.array(x0, dtype=float)
+    clip = _clipper(u_limit)
     if problem.lands(x, ground):
         raise ValueError(f"the start is on or below the ground at height {ground:g}: nothing to land.")
     pre: FeedbackLaw = policy.pre
     xs, us = [x], []
     for k in range(min(pre.steps, problem.pre_steps)):
-        u = pre.control(k, x)
+        u = clip(pre.control(k, x))
         us.append(u)
         x_flight = problem.flight_step(x, u)
         if problem.lands(x_flight, ground):
             step = problem.touchdown(x, u, ground)
             post = policy.post_law(problem.foot.value(step.x_minus))
-            ys, ws, cost = _stance_rollout(problem, post, step.x_plus)
+            ys, ws, cost = _stance_rollout(problem, post, step.x_plus, clip)
             cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
-            cost += step.tau * problem.running_cost(False, x, u)
+            cost += problem.touchdown_cost(x, u, step)
             return EventRollout(float(ground), np.array(xs), np.array(us), k, step, ys, ws, cost)
         x = x_flight
         xs.append(x)
@@ -94,10 +98,20 @@ def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None) -> 
                         np.empty((0, nx)), np.empty((0, nu)), math.inf)
 
 
-def _stance_rollout(problem: TouchdownProblem, post: FeedbackLaw, y0):
+def _clipper(u_limit):
+    """u ↦ u clipped to [−u_limit, u_limit], or the identity without a limit."""
+    if u_limit is None:
+        return lambda u: u
+    limit = np.asarray(u_limit, dtype=float)
+    if np.any(~(limit > 0)):
+        raise ValueError(f"the control limit must be positive, got {limit.tolist()}.")
+    return lambda u: np.clip(u, -limit, limit)
+
+
+def _stance_rollout(problem: TouchdownProblem, post: FeedbackLaw, y0, clip):
     y, ys, ws, cost = y0, [y0], [], 0.0
     for j in range(problem.post_steps):
-        w = post.control(j, y)
+        w = clip(post.control(j, y))
         cost += problem.running_cost(True, y, w)
         y = problem.stance_step(y, w)
         ys.append(y)
@@ -124,24 +138,16 @@ def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: flo
     k_td = roll.touchdown_index
     for k in reversed(range(k_td + 1)):
         x, u = roll.xs_pre[k], roll.us_pre[k]
-        cost = problem.running_derivatives(False, x, u)
         if k == k_td:
             step = roll.touchdown
             A, B = step.A_plus, step.B_plus
-            cost = touchdown_cost_derivatives(cost, problem.running_cost(False, x, u), step.tau, step.tau_x,
-                                              step.tau_u)
+            cost = problem.touchdown_derivatives(x, u, step)
         else:
+            cost = problem.running_derivatives(False, x, u)
             A, B = problem.flight_jacobians(x, u)
         lam = _adjoint_node(cost, A, B, lam, pre, k, x, (grad.pre_us, grad.pre_Ks, grad.pre_xs))
     grad.x0 = lam
     return roll, grad
-
-
-def touchdown_cost_derivatives(cost: CostDerivatives, value: float, tau: float, tau_x, tau_u) -> CostDerivatives:
-    """The derivatives of τ l^F(x, u), the touchdown period's cost in (T7): gradients exact, Hessians Gauss–Newton
-    (τ l_xx, τ l_uu, τ l_ux: τ's own curvature left out, as the dynamics' is)."""
-    return CostDerivatives(tau * cost.l_x + value * tau_x, tau * cost.l_u + value * tau_u, tau * cost.l_xx,
-                           tau * cost.l_uu, tau * cost.l_ux)
 
 
 def _adjoint_node(cost, A, B, lam_next, law: FeedbackLaw, k: int, x, out) -> np.ndarray:

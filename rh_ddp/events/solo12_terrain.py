@@ -1,0 +1,206 @@
+"""The Solo12 landing onto ground of uncertain height, planned by the comb-tree minimax and evaluated event-triggered
+over a dense set of grounds: ``python -m rh_ddp.events.solo12_terrain [--config examples/solo12_landing.toml]``.
+
+The config's landing (:func:`rh_ddp.events.legged_landing.landing_from_config`) with the ground at h ∈ [−δ, +δ]
+(``--offset`` δ, default 2 cm). Three plans, all by :class:`rh_ddp.solvers.event_tree.EventTreeSolver` on the same
+multibody touchdown problem:
+
+- **nominal**: planned for h = 0 alone (the hybrid DDP of the nominal ground with its touchdown at the guard),
+  from the config's PD warm start, then executed event-triggered on every ground, its stance law indexed from the
+  detected touchdown;
+- **RH-terrain**: the worst case over ``--planned`` grounds evenly spaced in [−δ, +δ] (the ends included), warm
+  started from the nominal plan, its stance law interpolated in the measured ground between the planned ones;
+- **per-ground**: each planned ground known in advance and planned alone (the nominal plan's warm start); the worst
+  of these optima is a lower bound on the worst case of any non-anticipative policy over the planned grounds
+  (hence over the interval) when every such solve converged, and is called an estimate otherwise.
+
+Each plan is rolled out on ``--evaluate`` grounds evenly spaced in [−δ, +δ]; the table gives falls (the config's
+fall rule), the worst and mean cost, the touchdown times, and the limits measured along the rollouts: the largest
+torque against the config's bound (not held by the solver), and on the stance nodes the smallest normal contact
+force and the largest tangential-to-normal ratio against the config's friction coefficient (reported, not held).
+Deterministic: the same numbers every run, up to the timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from ..config import load_config
+from ..errors import RhDdpError
+from ..solvers.base import SolverOptions
+from ..solvers.event_tree import EventTreeSolver
+from .legged_landing import LeggedLanding, landing_from_config
+from .policy import BranchedEventPolicy
+from .rollout import event_rollout
+
+DEFAULT_CONFIG = "examples/solo12_landing.toml"
+
+
+def _solve(landing: LeggedLanding, offsets, init: BranchedEventPolicy, max_iter: int):
+    grounds = landing.ground + np.asarray(offsets, dtype=float)
+    init = BranchedEventPolicy(grounds, init.pre, list(init.posts))
+    solver = EventTreeSolver(landing.problem, grounds, SolverOptions(max_iter=max_iter))
+    return solver.solve(init)
+
+
+def _replicated(policy: BranchedEventPolicy, n: int) -> BranchedEventPolicy:
+    """A one-ground policy's trunk and its stance law for each of n grounds (the grounds are set by the solve)."""
+    return BranchedEventPolicy(np.arange(n, dtype=float), policy.pre, [policy.posts[0]] * n)
+
+
+def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float, u_limit=None) -> dict:
+    """The policy rolled out event-triggered on each ground offset (its torques clipped to ``u_limit`` if given):
+    costs, falls (a foot that never reaches its ground within the flight periods counts as one), touchdown times
+    and limits."""
+    rows = []
+    for h in offsets:
+        roll = event_rollout(landing.problem, policy, landing.ground + h, u_limit=u_limit)
+        if roll.touchdown_index is None:
+            rows.append(dict(offset=h, cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan, fz_min=np.nan,
+                             ratio=np.nan, others=np.nan))
+            continue
+        forces = np.array([landing.stance.contact_forces(y, w) for y, w in zip(roll.xs_post[:-1], roll.us_post)])
+        fz = forces[..., 2]
+        tangential = np.linalg.norm(forces[..., :2], axis=-1)
+        ratio = np.where(fz > 0, tangential / np.maximum(fz, 1e-12), np.inf)
+        us = np.vstack([roll.us_pre, roll.us_post])
+        rows.append(dict(offset=h, cost=roll.cost, fell=landing.falls(roll), t_td=roll.touchdown_time,
+                         u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max()),
+                         others=float(_feet_at_contact(landing, roll, h).max())))
+    costs = np.array([r["cost"] for r in rows])
+    landed = [r for r in rows if np.isfinite(r["cost"])]
+
+    def over_landed(key, pick):
+        return pick(r[key] for r in landed) if landed else np.nan
+
+    return dict(rows=rows, worst=float(costs.max()), mean=float(costs.mean()),
+                worst_offset=float(rows[int(costs.argmax())]["offset"]), falls=sum(r["fell"] for r in rows),
+                missed=len(rows) - len(landed), u_max=over_landed("u_max", max), fz_min=over_landed("fz_min", min),
+                ratio=over_landed("ratio", max), others=over_landed("others", max),
+                t_first=over_landed("t_td", min), t_last=over_landed("t_td", max),
+                friction=friction)
+
+
+def _feet_at_contact(landing: LeggedLanding, roll, offset: float) -> np.ndarray:
+    """Each impact foot's height above its ground at the contact (the lowest is at zero), m."""
+    return landing.problem.foot.heights(roll.touchdown.x_minus) - (landing.ground + offset)
+
+
+def _status(result) -> str:
+    return f"{result.status.value}, {result.iterations} iterations, {result.solve_time_s:.1f} s"
+
+
+def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
+    missed = f" ({ev['missed']} never touch down)" if ev["missed"] else ""
+    print(f"| {name} | {ev['falls']}/{n}{missed} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
+          f"{ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
+          f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} | "
+          f"{1000 * ev['others']:.2f} |")
+
+
+def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter: int,
+        level_feet_weight: float | None = None) -> None:
+    config = load_config(config_path)
+    landing = landing_from_config(config, level_feet_weight=level_feet_weight)
+    planned_offsets = np.linspace(-offset, offset, planned)
+    dense = np.linspace(-offset, offset, evaluated)
+    pre, post = landing.pd_laws()
+    pd = BranchedEventPolicy(np.zeros(1), pre, [post])
+    nominal = _solve(landing, [0.0], pd, max_iter)
+    robust = _solve(landing, planned_offsets, _replicated(pd, planned), max_iter)
+    # each ground alone, from the RH-terrain plan's trunk and that ground's branch (feasible, and no worse than
+    # the robust plan on that ground), and from the PD warm start: the lower of the two
+    singles = [min((_solve(landing, [h], BranchedEventPolicy(np.zeros(1), robust.policy.pre,
+                                                             [robust.policy.posts[s]]), max_iter),
+                    nominal if h == 0.0 else _solve(landing, [h], pd, max_iter)), key=lambda r: r.worst_cost)
+               for s, h in enumerate(planned_offsets)]
+    converged = [s for s in singles if s.converged]
+    # a converged ground's own optimum bounds every non-anticipative policy's worst case from below
+    bound = max(s.worst_cost for s in converged) if converged else max(s.worst_cost for s in singles)
+    torque = None if landing.torque_limit is None else float(np.max(landing.torque_limit))
+    level = landing.problem.contact_cost
+    print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
+          f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact, "
+          f"level-feet weight {0.0 if level is None else level.weight:g} per m^2")
+    print(f"nominal plan (h = 0): {_status(nominal)}, cost {nominal.worst_cost:.6f}, touchdown in period "
+          f"{nominal.touchdown_indices[0]} at tau {nominal.touchdown_fractions[0]:.4f}")
+    print(f"RH-terrain plan over {planned} grounds: {_status(robust)}, worst {robust.worst_cost:.6f}, "
+          f"weights {np.round(robust.weights, 4).tolist()}, touchdown periods {robust.touchdown_indices}")
+    for h, s in zip(planned_offsets, singles):
+        feet = _feet_at_contact(landing, event_rollout(landing.problem, s.policy, landing.ground + h), h)
+        print(f"  ground {100 * h:+.1f} cm planned alone: {_status(s)}, cost {s.worst_cost:.6f}, feet above the "
+              f"ground at the contact (mm): {', '.join(f'{1000 * z:.3f}' for z in feet)}")
+    if converged:
+        kind = "lower bound"
+        which = ", ".join(f"{100 * h:+.1f}" for h, s in zip(planned_offsets, singles) if s.converged)
+        print(f"per-ground lower bound (the worst optimum of the grounds whose solve converged: {which} cm): "
+              f"{bound:.6f}; the grounds not converged are estimates; RH-terrain's planned worst case / the bound "
+              f"= {robust.worst_cost / bound:.4f}")
+    else:
+        kind = "estimate"
+        print(f"per-ground estimate (no per-ground solve converged): {bound:.6f}")
+    print()
+    print(f"evaluated event-triggered on {evaluated} grounds (the config's fall rule; friction {config.friction:g}):")
+    print("| plan | falls | worst cost | mean cost | touchdown times (periods) | max abs torque (N m) "
+          "| min normal force (N) | max tangential/normal | highest foot at the contact (mm) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    ev_nominal = evaluate(landing, nominal.policy, dense, config.friction)
+    ev_robust = evaluate(landing, robust.policy, dense, config.friction)
+    _print_plan_line("nominal, event-triggered", ev_nominal, evaluated, torque)
+    _print_plan_line(f"RH-terrain ({planned} grounds)", ev_robust, evaluated, torque)
+    if landing.torque_limit is not None:
+        clipped = [evaluate(landing, plan.policy, dense, config.friction, landing.torque_limit)
+                   for plan in (nominal, robust)]
+        _print_plan_line("nominal, torques clipped to the bound", clipped[0], evaluated, torque)
+        _print_plan_line(f"RH-terrain ({planned} grounds), torques clipped", clipped[1], evaluated, torque)
+        print(f"torques clipped: RH-terrain's worst / the per-ground {kind} = {clipped[1]['worst'] / bound:.4f}, "
+              f"/ the nominal plan's = {clipped[1]['worst'] / clipped[0]['worst']:.4f}")
+    print(f"RH-terrain's worst over the {evaluated} grounds / the per-ground {kind} = {ev_robust['worst'] / bound:.4f}"
+          f"; / the nominal plan's worst = {ev_robust['worst'] / ev_nominal['worst']:.4f} (0: the nominal plan's "
+          f"worst is infinite)")
+    print()
+    print("per ground (offset cm: nominal cost, RH-terrain cost):")
+    for a, b in zip(ev_nominal["rows"], ev_robust["rows"]):
+        print(f"  {100 * a['offset']:+5.1f}: {a['cost']:.6f} {'FALL' if a['fell'] else '    '}  "
+              f"{b['cost']:.6f} {'FALL' if b['fell'] else ''}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rh_ddp.events.solo12_terrain", description=__doc__.split("\n")[0])
+    parser.add_argument("--config", default=DEFAULT_CONFIG, help=f"a landing config (default {DEFAULT_CONFIG})")
+    parser.add_argument("--offset", type=float, default=0.02, help="the ground's half-range in m (default 0.02)")
+    parser.add_argument("--planned", type=int, default=9, help="grounds planned, ends included (default 9)")
+    parser.add_argument("--evaluate", type=int, default=21, help="grounds evaluated, ends included (default 21)")
+    parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
+    parser.add_argument("--level-feet-weight", type=float, default=None,
+                        help="the weight of the feet's spread at the contact, per m^2 (default: "
+                             "rh_ddp.events.legged_landing.LEVEL_FEET_WEIGHT with the config's touchdown_constraint, "
+                             "else 0)")
+    args = parser.parse_args(argv)
+    if not (np.isfinite(args.offset) and 0 < args.offset < 0.1):
+        print(f"--offset must be in (0, 0.1) m, got {args.offset!r}.", file=sys.stderr)
+        return 2
+    if args.level_feet_weight is not None and not (np.isfinite(args.level_feet_weight) and
+                                                   args.level_feet_weight >= 0):
+        print(f"--level-feet-weight must be a non-negative number, got {args.level_feet_weight!r}.", file=sys.stderr)
+        return 2
+    if args.planned < 2 or args.evaluate < 2 or args.max_iter < 1:
+        print("--planned and --evaluate must be at least 2 and --max-iter at least 1.", file=sys.stderr)
+        return 2
+    try:
+        run(args.config, args.offset, args.planned, args.evaluate, args.max_iter, args.level_feet_weight)
+    except (RhDdpError, ValueError, OSError) as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    start = time.perf_counter()
+    code = main()
+    print(f"(total {time.perf_counter() - start:.0f} s)", file=sys.stderr)
+    sys.exit(code)
