@@ -146,8 +146,10 @@ def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveRe
 
 
 def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.ndarray,
-               label: str) -> tuple[SolveResult, Verification, str]:
-    """(the policy the plan stores and executes, its verification over D, which feedback it has) for one solve.
+               label: str, solved_on=None) -> tuple[SolveResult, Verification, str]:
+    """(the policy the plan stores and executes, its verification over D, which feedback it has) for one solve,
+    ``result``, solved on ``solved_on`` (default ``config.problem``), on which a changed policy's closed-loop fields
+    are computed again (:func:`rh_ddp.legged.contact_feedback.closed_loop_fields`).
 
     ``[solver] feedback`` (:mod:`rh_ddp.legged.contact_feedback`): ``"as-solved"`` keeps the solver's gains;
     ``"contact-consistent"`` takes the stance gains' velocity part off the stance contacts' velocity, which the plan's
@@ -160,7 +162,7 @@ def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.n
 
     if config.feedback == "as-solved":
         return result, verified(result, ""), "as-solved"
-    projected = contact_consistent(config.problem, result)
+    projected = contact_consistent(config.problem if solved_on is None else solved_on, result)
     if projected is result:  # no stance node: nothing to project
         return result, verified(result, ""), "as-solved"
     found = verified(projected, "")
@@ -260,7 +262,9 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
     problem, cap = config.problem, config.refine_rounds
     found, feedback = {}, {}
     for method, result in results.items():
-        results[method], found[method], feedback[method] = executable(config, result, limits, grid, method)
+        solved_on = config.nominal_problem if method == "hs-ddp" else problem
+        results[method], found[method], feedback[method] = executable(config, result, limits, grid, method,
+                                                                      solved_on)
     robust, added, escalated, kept = problem, [], [], 0
     while len(added) + len(escalated) < cap and "rh-ddp" in results:
         d = refinement_point(found["rh-ddp"], results["rh-ddp"].worst_cost)
@@ -281,7 +285,7 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
         with phase(label, cap=config.rh_options.max_iter, alpha=True) as shown:
             result = solve(robust, warm_start=results["rh-ddp"], options=config.rh_options,
                            callback=VerboseLog(label=label) if verbose else shown)
-        result, again, how = executable(config, result, limits, grid, f"rh-ddp, round {rounds}")
+        result, again, how = executable(config, result, limits, grid, f"rh-ddp, round {rounds}", robust)
         previous = results["rh-ddp"]
         solved = result.status.value != "failed" and (result.converged or not previous.converged)
         if not (solved and _better(again, found["rh-ddp"])):  # the plan before the round stays: no help

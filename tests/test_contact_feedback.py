@@ -70,6 +70,28 @@ def test_only_the_contacts_part_changes_and_projecting_twice_changes_nothing(pla
         np.testing.assert_allclose(once.Ks[k][:, nv:] @ J_plus, 0.0, atol=1e-9)
 
 
+def test_the_projected_result_reports_what_its_own_policy_does(plans):
+    """The stored result's closed-loop fields are its stored policy's: every vertex's cost and rollout, the worst
+    vertex and its cost, the constraint violation, evaluated again after the projection (they were the solver's
+    policy's: the Solo12 landing's plan reported 5.97 at a vertex where its stored policy costs 10.9)."""
+    from rh_ddp.constraints import AugmentedLagrangian
+    from rh_ddp.rollout import evaluate
+
+    config, results, _ = plans["as-solved"]
+    for method, problem in (("rh-ddp", config.problem), ("hs-ddp", config.nominal_problem)):
+        result = results[method]
+        once = contact_consistent(problem, result)
+        ev = evaluate(problem, once.policy, once.vertices)
+        np.testing.assert_array_equal(once.vertex_costs, ev.costs)
+        np.testing.assert_array_equal(once.vertex_xs, ev.xs)
+        assert once.worst_vertex == int(np.argmax(ev.costs)) and once.worst_cost == ev.costs.max()
+        expected = AugmentedLagrangian(problem).violation(ev.xs) if problem.constraints else 0.0
+        assert once.constraint_violation == expected
+    # the projection changed what the walker's stance law does, so the fields did change
+    rh = results["rh-ddp"]
+    assert not np.array_equal(contact_consistent(config.problem, rh).vertex_costs, rh.vertex_costs)
+
+
 def test_auto_keeps_the_gains_that_verify_better_and_says_why():
     """A short walker step (n = 10, 3 iterations): its disturbance scales the post-impact velocities with the stance
     foot on the ground, so the plan's own model moves the foot, and RH-DDP's gains on that motion are what hold it

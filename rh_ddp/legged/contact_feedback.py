@@ -44,7 +44,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import null_space
 
-from ..rollout import Policy
+from ..constraints import AugmentedLagrangian
+from ..rollout import Policy, evaluate, hold_finite
 from .model import LWA
 
 
@@ -149,12 +150,26 @@ def without_contact_velocity_feedback(problem, policy):
 
 
 def contact_consistent(problem, result):
-    """``result`` (a :class:`rh_ddp.solver.SolveResult`) with every policy it holds, its gains ``Ks`` and its
-    adaptive policy's, given :func:`without_contact_velocity_feedback`; the same result when ``problem`` has no
-    stance node."""
+    """``result`` (a :class:`rh_ddp.solver.SolveResult`, solved on ``problem``) with every policy it holds, its gains
+    ``Ks`` and its adaptive policy's, given :func:`without_contact_velocity_feedback`, and its closed-loop fields
+    those of the new policy (:func:`closed_loop_fields`); the same result when ``problem`` has no stance node."""
     if not any(True for _ in stance_nodes(problem)):
         return result
     trajectory = without_contact_velocity_feedback(problem, Policy(result.xs, result.us, result.Ks))
     adaptive = None if result.adaptive_policy is None else \
         without_contact_velocity_feedback(problem, result.adaptive_policy)
-    return dataclasses.replace(result, Ks=trajectory.Ks, adaptive_policy=adaptive)
+    return closed_loop_fields(problem, dataclasses.replace(result, Ks=trajectory.Ks, adaptive_policy=adaptive))
+
+
+def closed_loop_fields(problem, result):
+    """``result`` with the fields a solver computes from its policy's closed loop at its vertices on ``problem``
+    (``vertex_costs``, ``vertex_xs``, ``worst_cost``, ``worst_vertex``, ``constraint_violation``) computed again for
+    the policy it now holds: a result whose gains were changed after the solve reports what the stored policy does
+    (the references xs, us, which define it, are kept)."""
+    ev = evaluate(problem, result.policy, result.vertices)
+    costs = np.asarray(ev.costs, dtype=float)
+    worst = int(np.argmax(np.where(np.isnan(costs), np.inf, costs)))
+    held, _ = hold_finite(ev.xs, ev.us)
+    violation = AugmentedLagrangian(problem).violation(held) if problem.constraints else 0.0
+    return dataclasses.replace(result, vertex_costs=costs, vertex_xs=held, worst_cost=float(costs[worst]),
+                               worst_vertex=worst, constraint_violation=float(violation))
