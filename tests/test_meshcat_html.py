@@ -319,4 +319,8 @@ def test_shared_meshes_look_the_same(chromium, solo_grid):
     whole = screenshot(chromium, solo_grid[3]["whole"])
     empty = screenshot(chromium, mc.write_html(solo_grid[3]["shared"].with_name("empty.html"), mc.offline_visualizer()))
     assert changed_fraction(shared, empty) > 0.05  # the robots are drawn
-    assert changed_fraction(shared, whole) < 0.001
+    # the same picture, but for a few hundred pixels: a playing page draws each mesh's lighter level of detail, and
+    # whether the 0.04 s animation still plays when Chromium takes the picture depends on the machine's load (0.13 %
+    # of the pixels differed once in CI); paused (#t=), the full meshes of three robots take software rendering
+    # more than a minute. A mesh the shared page lost or garbled would change far more than 0.5 %.
+    assert changed_fraction(shared, whole) < 0.005
