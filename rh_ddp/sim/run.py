@@ -34,7 +34,7 @@ comes has its touchdown then (it stayed down: the plan's time). Then:
    own x̄_{m−1}, a period in the past, the feedback would pull the robot back along the plan's last step, which on
    the plans' stiff last flight gains flung the legs up). That waiting time is not a step of the sampled
    trajectory;
-   3. an adaptive policy takes its weights from the state it measured just before (1) and, for just after it, the
+3. an adaptive policy takes its weights from the state it measured just before (1) and, for just after it, the
    plan's impact from that state with the velocity jump of (1) added (:meth:`PolicyRunner._post_impact_estimate`:
    MuJoCo's soft contact stops the feet over a few ms, so its state at the detected touchdown is not yet a
    post-impact state).
