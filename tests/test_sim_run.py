@@ -163,9 +163,9 @@ def test_a_late_touchdown_follows_the_plans_arrival_carried_on(solo):
     runner = PolicyRunner(sim, problem, policy)
     m, nq, nv = problem.reset_steps[0], problem.state.nq, problem.state.nv
     x_m = policy.xs[m]
-    np.testing.assert_array_equal(runner._waiting_law(0).xs[m - 1], x_m)
+    np.testing.assert_array_equal(runner._waiting_law(0, 0).xs[m - 1], x_m)
     for w in (1, 3):
-        ref = runner._waiting_law(w).xs[m - 1]
+        ref = runner._waiting_law(w, 0).xs[m - 1]
         moved = problem.state.integrate(x_m, np.concatenate([w * sim.dt * x_m[nq:], np.zeros(nv)]))
         np.testing.assert_allclose(ref, moved, atol=1e-14)
         np.testing.assert_array_equal(ref[nq:], x_m[nq:])  # the velocity is the plan's touchdown velocity
@@ -175,4 +175,4 @@ def test_a_late_touchdown_follows_the_plans_arrival_carried_on(solo):
     # the rest of the plan is untouched
     untouched = np.ones(problem.horizon + 1, dtype=bool)
     untouched[m - 1] = False
-    np.testing.assert_array_equal(runner._waiting_law(3).xs[untouched], policy.xs[untouched])
+    np.testing.assert_array_equal(runner._waiting_law(3, 0).xs[untouched], policy.xs[untouched])

@@ -171,19 +171,20 @@ class PolicyRunner:
             tau = L[self.state.nq:, self.state.nq:].T @ tau
         return tau[self.sim.actuator_dofs]
 
-    def _waiting_law(self, periods: int):
-        """The law run in the ``periods``-th control period (0, 1, …) after the plan's touchdown step while a
-        touchdown is late: the policy with its reference at m − 1 moved to the plan's touchdown state carried on at
-        its own velocity, x̄_m ⊕ (periods Δt v̄_m, 0), for each reset node m (module docstring), so that
-        ū_{m−1} + K_{m−1} (x ⊖ ·) feeds back toward the plan's arrival continued."""
-        policy, nv, dt = self.policy, self.state.nv, self.sim.dt
+    def _waiting_law(self, periods: int, r: int):
+        """The law run in the ``periods``-th control period (0, 1, …) after the plan's touchdown step m of reset
+        ``r`` while its touchdown is late: the policy with its reference at m − 1 moved to the plan's touchdown
+        state carried on at its own velocity, x̄_m ⊕ (periods Δt v̄_m, 0) (module docstring), so that
+        ū_{m−1} + K_{m−1} (x ⊖ ·) feeds back toward the plan's arrival continued. Only that row moves: the law
+        reads no other while it waits."""
+        policy, nv = self.policy, self.state.nv
+        m = self.resets[r].lo
         xs = np.array(policy.xs, dtype=float, copy=True)
-        for m in (seg.lo for seg in self.resets):
-            if m >= 1:
-                x_m = policy.xs[..., m, :]
-                step = np.zeros(x_m.shape[:-1] + (2 * nv,))
-                step[..., :nv] = periods * dt * x_m[..., self.state.nq:]
-                xs[..., m - 1, :] = self.state.integrate(x_m, step) if periods else x_m
+        if m >= 1:
+            x_m = policy.xs[..., m, :]
+            step = np.zeros(x_m.shape[:-1] + (2 * nv,))
+            step[..., :nv] = periods * self.sim.dt * x_m[..., self.state.nq:]
+            xs[..., m - 1, :] = self.state.integrate(x_m, step) if periods else x_m
         return dataclasses.replace(policy, xs=xs)
 
     def _law(self, k: int, x: np.ndarray, weights, policy=None) -> np.ndarray:
@@ -230,7 +231,7 @@ class PolicyRunner:
                     return out
             else:
                 X[k], P[k] = x, self._measure(data, None)
-            u = self._law(k_law, x, weights, self._waiting_law(waited - 1) if waiting else None)
+            u = self._law(k_law, x, weights, self._waiting_law(waited - 1, r) if waiting else None)
             if not waiting:
                 U[k] = u
             data.ctrl[:] = self._ctrl(u, L)
