@@ -10,6 +10,7 @@ from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Rese
                            contact_saltation, crossing_fraction, semi_implicit_jacobians, semi_implicit_step,
                            touchdown_step)
 from rh_ddp.events.hopper import HopperFlight, HopperStance, hopper_foot, hopper_impact
+from rh_ddp.numdiff import central_difference
 
 
 class Swinging(Mode):
@@ -63,15 +64,6 @@ def hopper_system(ground=0.0):
     return HopperFlight(), HopperStance(), GroundGuard(hopper_foot(), ground), hopper_impact()
 
 
-def central_jacobian(fun, z, eps):
-    cols = []
-    for i in range(len(z)):
-        e = np.zeros(len(z))
-        e[i] = eps
-        cols.append((fun(z + e) - fun(z - e)) / (2 * eps))
-    return np.array(cols).T
-
-
 def state_crossing_at(system, x_ref, u, dt, tau_target):
     """x_ref shifted in its foot coordinate q1 so that the period's touchdown comes at τ = tau_target."""
     flight, _, guard, _ = system
@@ -96,8 +88,8 @@ def test_semi_implicit_step_jacobians_match_finite_differences():
     mode = Swinging()
     x, u, h = np.array([0.3, -0.2, 0.5, 1.1]), np.array([0.4, -0.7]), 0.013
     jac = semi_implicit_jacobians(mode, x, u, h)
-    assert np.allclose(jac.f_x, central_jacobian(lambda z: semi_implicit_step(mode, z, u, h), x, 1e-6), atol=1e-9)
-    assert np.allclose(jac.f_u, central_jacobian(lambda z: semi_implicit_step(mode, x, z, h), u, 1e-6), atol=1e-9)
+    assert np.allclose(jac.f_x, central_difference(lambda z: semi_implicit_step(mode, z, u, h), x, h=1e-6), atol=1e-9)
+    assert np.allclose(jac.f_u, central_difference(lambda z: semi_implicit_step(mode, x, z, h), u, h=1e-6), atol=1e-9)
     f_h = (semi_implicit_step(mode, x, u, h + 1e-6) - semi_implicit_step(mode, x, u, h - 1e-6)) / 2e-6
     assert np.allclose(jac.f_h, f_h, atol=1e-8)
 
@@ -124,16 +116,16 @@ def test_touchdown_jacobians_match_central_finite_differences(name, tau_target):
     x = state_crossing_at(system, x_ref, u, dt, tau_target)
     step = touchdown_step(*system, x, u, dt)
     eps = 1e-8  # moves τ by ~1e-6 at these speeds: the crossing stays inside the period
-    fd_x = central_jacobian(lambda z: touchdown_step(*system, z, u, dt).x_next, x, eps)
-    fd_u = central_jacobian(lambda z: touchdown_step(*system, x, z, dt).x_next, u, eps)
+    fd_x = central_difference(lambda z: touchdown_step(*system, z, u, dt).x_next, x, h=eps)
+    fd_u = central_difference(lambda z: touchdown_step(*system, x, z, dt).x_next, u, h=eps)
     scale = 1.0 + np.abs(step.A).max()
     assert np.abs(step.A - fd_x).max() <= 1e-6 * scale
     assert np.abs(step.B - fd_u).max() <= 1e-6 * (1.0 + np.abs(step.B).max())
-    fd_plus_x = central_jacobian(lambda z: touchdown_step(*system, z, u, dt).x_plus, x, eps)
-    fd_plus_u = central_jacobian(lambda z: touchdown_step(*system, x, z, dt).x_plus, u, eps)
+    fd_plus_x = central_difference(lambda z: touchdown_step(*system, z, u, dt).x_plus, x, h=eps)
+    fd_plus_u = central_difference(lambda z: touchdown_step(*system, x, z, dt).x_plus, u, h=eps)
     assert np.abs(step.A_plus - fd_plus_x).max() <= 1e-6 * (1.0 + np.abs(step.A_plus).max())
     assert np.abs(step.B_plus - fd_plus_u).max() <= 1e-6 * (1.0 + np.abs(step.B_plus).max())
-    fd_tau = central_jacobian(lambda z: np.array([touchdown_step(*system, z, u, dt).tau]), x, eps)[0]
+    fd_tau = central_difference(lambda z: np.array([touchdown_step(*system, z, u, dt).tau]), x, h=eps)[0]
     assert np.allclose(step.tau_x, fd_tau, rtol=1e-5, atol=1e-5 * np.abs(fd_tau).max())
     # the saltation is not the smooth step's Jacobian: the touchdown's dependence on x matters
     smooth = semi_implicit_jacobians(system[1], system[3].apply(x), u, dt).f_x @ system[3].jacobian(x)

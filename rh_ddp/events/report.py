@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from ..costs import QuadraticTerminalCost
+from ..numdiff import central_difference
 from ..solvers.base import SolverOptions
 from ..solvers.event_tree import EventTreeSolver
 from .hopper import GRAVITY, hopper_landing
@@ -26,15 +27,6 @@ from .touchdown import classical_saltation, contact_saltation
 
 GROUNDS = np.linspace(-0.02, 0.02, 5)
 DENSE = np.linspace(-0.02, 0.02, 81)
-
-
-def _central(fun, z, eps=1e-8):
-    cols = []
-    for i in range(len(z)):
-        e = np.zeros(len(z))
-        e[i] = eps
-        cols.append((fun(z + e) - fun(z - e)) / (2 * eps))
-    return np.array(cols).T
 
 
 def _start_crossing_at(problem, ground, u, tau):
@@ -51,9 +43,9 @@ def touchdown_jacobian_errors(problem) -> None:
     for tau in (1e-4, 0.37, 1 - 1e-4):
         x = _start_crossing_at(problem, 0.02, u, tau)
         step = problem.touchdown(x, u, 0.02)
-        errs = [np.abs(step.A - _central(lambda z: problem.touchdown(z, u, 0.02).x_next, x)).max(),
-                np.abs(step.B - _central(lambda z: problem.touchdown(x, z, 0.02).x_next, u)).max(),
-                np.abs(step.A_plus - _central(lambda z: problem.touchdown(z, u, 0.02).x_plus, x)).max()]
+        errs = [np.abs(step.A - central_difference(lambda z: problem.touchdown(z, u, 0.02).x_next, x, h=1e-8)).max(),
+                np.abs(step.B - central_difference(lambda z: problem.touchdown(x, z, 0.02).x_next, u, h=1e-8)).max(),
+                np.abs(step.A_plus - central_difference(lambda z: problem.touchdown(z, u, 0.02).x_plus, x, h=1e-8)).max()]
         print(f"  tau = {step.tau:.6f}: max |A - FD| {errs[0]:.1e}, |B - FD| {errs[1]:.1e}, |A+ - FD| {errs[2]:.1e}")
 
 
