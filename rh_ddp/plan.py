@@ -256,8 +256,8 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
     (:func:`rh_ddp.verify.refinement_point`), add it to the robust problem as a scenario, or, where a limit breaks at
     a d that is a scenario already, weigh the penalties :data:`rh_ddp.penalties.PENALTY_GROWTH` times as much
     (:func:`rh_ddp.penalties.with_penalties_scaled`), and solve again from the plan, at most
-    ``[evaluation] refine_rounds`` times. ``results["rh-ddp"]`` is replaced by each solve whose
-    verification is better (:func:`_better`); one that is not ends the refinement and the plan before it stays. Returns ({method:
+    ``[evaluation] refine_rounds`` times. ``results["rh-ddp"]`` is replaced by each solve that
+    :func:`keeps_round` keeps (a better verification); one that is not ends the refinement and the plan before it stays. Returns ({method:
     verification}, the refinement's record: rounds run, the cap, the points added, the rounds whose plan was kept)."""
     problem, cap = config.problem, config.refine_rounds
     found, feedback = {}, {}
@@ -286,9 +286,7 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
             result = solve(robust, warm_start=results["rh-ddp"], options=config.rh_options,
                            callback=VerboseLog(label=label) if verbose else shown)
         result, again, how = executable(config, result, limits, grid, f"rh-ddp, round {rounds}", robust)
-        previous = results["rh-ddp"]
-        solved = result.status.value != "failed" and (result.converged or not previous.converged)
-        if not (solved and _better(again, found["rh-ddp"])):  # the plan before the round stays: no help
+        if not keeps_round(result, results["rh-ddp"], again, found["rh-ddp"]):  # the plan before stays: no help
             break
         kept += 1
         results["rh-ddp"], found["rh-ddp"], feedback["rh-ddp"] = result, again, how
@@ -296,6 +294,22 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
         found[method].feedback = how
     return found, {"rounds": len(added) + len(escalated), "max_rounds": cap, "added_scenarios": added,
                    "penalty_rounds": escalated, "penalty_growth": PENALTY_GROWTH, "rounds_kept": kept}
+
+
+def keeps_round(result: SolveResult, previous: SolveResult, new: Verification, old: Verification) -> bool:
+    """Whether a refinement round's plan replaces the plan before it: never a failed solve, and only a better
+    verification (:func:`_better`: limits first, then the verified worst cost). A converged plan that holds every
+    limit gives way to one whose solve stopped unconverged (max-iterations) only where that plan's verified worst
+    cost is lower by more than :data:`rh_ddp.verify.COST_TOLERANCE` of it: the converged solve converged on
+    scenarios that missed its verified worst case, so its status spoke for its scenarios, not for D (the kept
+    plan's status then says max-iterations, its verified worst beside it). One that breaks a limit is
+    limits-violated whatever its solve did, and the better verification decides."""
+    if result.status.value == "failed" or not _better(new, old):
+        return False
+    if result.converged or not previous.converged or old.violations():
+        return True
+    before = old.worst_cost()["cost"]
+    return new.worst_cost()["cost"] < before - COST_TOLERANCE * abs(before)
 
 
 def _better(new: Verification, old: Verification) -> bool:

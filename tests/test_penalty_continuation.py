@@ -133,3 +133,36 @@ def test_without_penalties_gives_the_task_cost_of_the_same_rollouts():
     assert np.all(penalised.costs >= plain.costs) and np.any(penalised.costs > plain.costs + 1e-6)
     assert task_cost(task.nodes[RESET + 1].cost) is task.nodes[RESET + 1].cost
     assert without_penalties(unchanged) is unchanged
+
+
+def _found(cost: float, speed: float) -> "Verification":
+    """A verification of two points whose worst cost is ``cost`` and whose worst speed over its limit is ``speed``."""
+    from rh_ddp.verify import Verification
+    ds = np.array([[0.0], [0.5]])
+    return Verification([SPEED], ds, np.array([0.5 * cost, cost]), {"max_speed": np.array([0.1, speed])},
+                        {"max_speed": np.array([RESET + 1, RESET + 2])}, np.zeros(2, dtype=bool))
+
+
+def _solved(status: str) -> SimpleNamespace:
+    return SimpleNamespace(status=SimpleNamespace(value=status), converged=status == "converged")
+
+
+@pytest.mark.parametrize("status, previous, new, old, kept", [
+    ("converged", "converged", (6.0, 0.9), (41.0, 0.9), True),
+    ("converged", "converged", (42.0, 0.9), (41.0, 0.9), False),        # costs more, breaks nothing less
+    ("failed", "max-iterations", (6.0, 0.9), (41.0, 0.9), False),       # a failed solve never replaces a plan
+    ("max-iterations", "max-iterations", (40.0, 0.9), (41.0, 0.9), True),
+    # an unconverged round over a converged plan: only verified lower by more than 1 %, holding every limit
+    ("max-iterations", "converged", (6.73, 0.9), (41.2, 0.9), True),
+    ("max-iterations", "converged", (40.9, 0.9), (41.2, 0.9), False),   # 0.7 % lower: within the tolerance
+    ("max-iterations", "converged", (6.0, 1.05), (41.0, 1.2), True),    # breaks less a limit the converged one broke
+    ("max-iterations", "converged", (45.0, 1.05), (41.0, 1.2), True),   # the limits decide first, then the cost
+    ("max-iterations", "converged", (6.0, 1.3), (5.0, 1.2), False),     # breaks it further
+])
+def test_a_refinement_round_replaces_the_plan_before_it_only_when_it_verifies_better(status, previous, new, old,
+                                                                                   kept):
+    """rh_ddp.plan.keeps_round: a converged plan that holds its limits, whose verification found a worst case far
+    above its scenarios', gives way to a round that stopped at its iteration cap only where that round verifies
+    lower by more than COST_TOLERANCE; otherwise the better verification decides (limits first, then cost)."""
+    from rh_ddp.plan import keeps_round
+    assert keeps_round(_solved(status), _solved(previous), _found(*new), _found(*old)) is kept
