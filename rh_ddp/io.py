@@ -437,8 +437,11 @@ _ADAPTIVE_ARRAYS = ("adaptive_xs", "adaptive_us", "adaptive_Ks", "adaptive_verti
 
 
 def _check_adaptive_leaves(members: _Members, prefix: str, policy, vertices: np.ndarray) -> None:
-    """The adaptive policy's leaves are the result's vertices: each leaf one combination of the resets' vertex sets
-    (the first reset's the slowest to vary), with as many components in all as the result's disturbances."""
+    """The result's vertices are leaves of the adaptive policy: each one combination of the resets' vertex sets (the
+    first reset's the slowest to vary), with as many components in all as the result's disturbances. The policy may
+    hold more leaves than the result's vertices: a nominal weight (``SolverOptions.nominal_weight``) adds d = 0 to
+    each uncertain reset's set, and the tree's leaves that mix it with the vertices, while the worst case and the
+    result's vertices are the vertex combinations."""
     nd = sum(v.shape[1] for v in policy.vertex_sets)
     names = ", ".join(f"{prefix}adaptive_vertices_{j}" for j in range(len(policy.vertex_sets)))
     if nd != vertices.shape[1]:
@@ -450,9 +453,12 @@ def _check_adaptive_leaves(members: _Members, prefix: str, policy, vertices: np.
     index = np.stack(np.meshgrid(*[np.arange(len(v)) for v in policy.vertex_sets], indexing="ij"),
                      axis=-1).reshape(-1, len(policy.vertex_sets))
     leaves = np.array([np.concatenate([v[i] for v, i in zip(policy.vertex_sets, row)]) for row in index])
-    if leaves.shape != vertices.shape or not np.allclose(leaves, vertices, rtol=0, atol=1e-12):
-        raise members.error(prefix + "vertices", f"(shape {vertices.shape}) are not the {len(leaves)} combinations "
-                                                 f"of the adaptive policy's vertex sets ({names}).")
+    found = np.all(np.isclose(vertices[:, None, :], leaves[None, :, :], rtol=0, atol=1e-12), axis=2).any(axis=1)
+    if not found.all():
+        missing = vertices[int(np.flatnonzero(~found)[0])].tolist()
+        raise members.error(prefix + "vertices", f"(shape {vertices.shape}) holds {missing}, which is none of the "
+                                                 f"{len(leaves)} combinations of the adaptive policy's vertex sets "
+                                                 f"({names}).")
 
 
 def _read_adaptive_policy(members: _Members, prefix: str, get, expect, n: int, nu: int, nx: int, ndx: int):

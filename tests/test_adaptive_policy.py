@@ -267,6 +267,28 @@ def test_an_adaptive_result_survives_its_file_and_refuses_damage(tmp_path):
         result_from_arrays(arrays)
 
 
+def test_an_adaptive_result_with_a_nominal_weight_survives_its_file(tmp_path):
+    """A nominal weight adds d = 0 to each uncertain reset's set, so the adaptive policy holds more leaves than the
+    result's vertices (the vertex combinations the worst case is over: 9 against 4 on the two-reset pendulum). The
+    file loads (it was refused: "vertices are not the 9 combinations"), the loaded policy rolls out to the same
+    costs, and the result's own law is its worst vertex's leaf."""
+    problem = _pendulum()
+    hs = solve(problem.nominal())
+    result = solve(problem, warm_start=hs, options=SolverOptions(policy="adaptive", nominal_weight=0.1))
+    adaptive = result.adaptive_policy
+    assert len(result.vertices) == 4 and [len(v) for v in adaptive.vertex_sets] == [3, 3]
+    loaded, _ = load_result(save_result(tmp_path / "r.npz", result))
+    assert loaded.policy_kind == "adaptive"
+    ds = problem.disturbance_set.grid(3)
+    np.testing.assert_array_equal(evaluate(problem, loaded.policy, ds).costs, evaluate(problem, result.policy, ds).costs)
+    leaf = adaptive.leaf_of(result.worst_d)
+    np.testing.assert_array_equal(result.trajectory_policy.Ks, adaptive.Ks[leaf])
+    arrays = result_arrays(result)
+    arrays["vertices"] = arrays["vertices"] * 2.0  # a vertex no leaf of the policy holds
+    with pytest.raises(ResultFileError, match="none of the 9 combinations"):
+        result_from_arrays(arrays)
+
+
 def _planned_then_uncertain_problem(n=30):
     """The box-reset double integrator with a reset before it planned as it comes: its box of zero width is one
     scenario, so the tree has the four leaves of the second reset, and every scenario has four components."""
