@@ -24,6 +24,11 @@ leaf for leaf. A measurement outside the hull (a d outside D, sensor noise) is p
 its 2^nd corners have many convex combinations giving one :math:`\hat d` (the four corners of a square give a line
 of them), so the weights are then the multilinear (tensor-product) ones of :math:`\hat d`, unique, continuous in
 the measurement and symmetric (a quarter each at the centre of a square); on a simplex they are unique anyway.
+Any other set with more points than a simplex (a box's corners with the points inside it that the scenario
+refinement adds, or with the nominal leaf d = 0 of a nominal weight; a polygon) takes the barycentric weights of
+:math:`\hat d` in its simplex of the set's Delaunay triangulation (:func:`simplicial_weights`): exact at every
+point, local (a :math:`\hat d` on an edge of D blends that edge's ends alone) and continuous, where the
+least-norm λ spread a point on an edge over the far corners and the points inside.
 After the reset the control follows the blend of the children's references and gains,
 
 .. math::  \bar x_\lambda = \bar x_{b_1,k} \oplus \sum_i \lambda_i (\bar x_{b_i,k} \ominus \bar x_{b_1,k}), \quad
@@ -67,6 +72,7 @@ from .solvers.simplex_qp import simplex_qp
 #: much worse (relatively) on the tree's check scenarios (the vertices, the centre, the midpoints).
 AUTO_MARGIN = 0.01
 _LEAST_NORM_RIDGE = 1e-12  # ρ relative to the trace of the vertices' Gram matrix: picks least-norm exact weights
+_AFFINE_TOLERANCE = 1e-10  # a singular value of the vertices below this fraction of the largest: no dimension
 
 
 @dataclass
@@ -197,10 +203,12 @@ def vertex_weights(state, propagate, vertices: np.ndarray, x_before: np.ndarray,
     r = xb.shape[0]
     with np.errstate(all="ignore"):
         candidates = propagate(np.repeat(xb, v, axis=0), None, np.tile(vertices, (r, 1))).reshape(r, v, -1)
+    every = np.ones(r, dtype=bool)  # every vertex's impact finite from the row's state
     for row in range(r):
         cand = candidates[row]
         if not np.isfinite(cand).all():  # a vertex's impact is singular from here: the nearest finite ones
             keep = np.isfinite(cand).all(axis=1)
+            every[row] = False
         else:
             keep = np.ones(v, dtype=bool)
         out = np.zeros(v)
@@ -216,7 +224,53 @@ def vertex_weights(state, propagate, vertices: np.ndarray, x_before: np.ndarray,
             ridge = _LEAST_NORM_RIDGE * max(float(np.trace(G)), 1e-300)
             out[keep] = simplex_qp(2.0 * (G + ridge * np.eye(G.shape[0])), 2.0 * (D @ y))
         lam[np.flatnonzero(ok)[row]] = out
-    if box is not None:  # one d, many convex combinations of a box's corners: the multilinear ones
-        rows_ok = np.flatnonzero(ok)
-        lam[rows_ok] = multilinear_weights(lam[rows_ok] @ vertices, box)
+    # where every vertex's impact is defined from the measured state, one d has many convex combinations: take
+    # the multilinear ones of a box's corners, or those of d's simplex of a triangulation of any other set
+    rows = np.flatnonzero(ok)[every]
+    if box is not None:
+        lam[rows] = multilinear_weights(lam[rows] @ vertices, box)
+    elif v > affine_rank(vertices) + 1:
+        lam[rows] = simplicial_weights(lam[rows] @ vertices, vertices, lam[rows])
     return lam
+
+
+def affine_rank(points: np.ndarray) -> int:
+    """The dimension of the affine hull of ``points`` (rows)."""
+    if points.shape[0] < 2:
+        return 0
+    s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    return int(np.count_nonzero(s > _AFFINE_TOLERANCE * max(float(s[0]), 1e-300)))
+
+
+def simplicial_weights(d: np.ndarray, vertices: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """The barycentric weights (rows, v) of points d (rows, nd) in the simplex that holds them of the Delaunay
+    triangulation of ``vertices`` (v, nd) (in the coordinates of their affine hull; on a line, its intervals):
+    exact at each vertex (e_i), local (a point on an edge of the hull is weighed by that edge's ends alone),
+    continuous, and unique for a set with more points than a simplex has, such as a box's corners with points
+    inside it (a scenario the refinement added, or the nominal leaf of a nominal weight). A row no simplex holds
+    (outside the hull by more than rounding) keeps its ``fallback`` weights."""
+    from scipy.spatial import Delaunay
+
+    center = vertices.mean(axis=0)
+    r = affine_rank(vertices)
+    basis = np.linalg.svd(vertices - center)[2][:r]
+    P, Y = (vertices - center) @ basis.T, (d - center) @ basis.T
+    out = np.array(fallback, dtype=float, copy=True)
+    if r == 1:
+        order = np.argsort(P[:, 0], kind="stable")
+        p = P[order, 0]
+        for row, y in enumerate(Y[:, 0]):
+            i = int(np.clip(np.searchsorted(p, y, side="right") - 1, 0, len(p) - 2))
+            t = float(np.clip((y - p[i]) / (p[i + 1] - p[i]), 0.0, 1.0))
+            out[row] = 0.0
+            out[row, order[i]], out[row, order[i + 1]] = 1.0 - t, t
+        return out
+    tri = Delaunay(P)
+    simplex = tri.find_simplex(Y, tol=_AFFINE_TOLERANCE * max(float(np.ptp(P)), 1e-300))
+    for row in np.flatnonzero(simplex >= 0):
+        T = tri.transform[simplex[row]]
+        b = T[:r] @ (Y[row] - T[r])
+        out[row] = 0.0
+        out[row, tri.simplices[simplex[row]]] = np.clip(np.append(b, 1.0 - b.sum()), 0.0, 1.0)
+        out[row] /= out[row].sum()
+    return out

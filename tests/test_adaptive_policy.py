@@ -387,3 +387,45 @@ def test_a_config_names_a_bad_policy_in_one_sentence():
     text = Path("examples/zoo/bolt_step.toml").read_text().replace("[evaluation]", '[solver.rh]\npolicy = "blend"\n\n[evaluation]')
     with pytest.raises(ConfigError, match=r"\[solver.rh\] policy must be one of auto, trajectory, adaptive"):
         parse_config(text, base_dir=Path("examples/zoo"))
+
+
+def test_a_box_with_points_inside_is_blended_by_its_triangulation_locally_and_exactly():
+    """A box's corners with points inside (the refinement's scenarios, a nominal weight's d = 0) have many convex
+    combinations for one d; rh_ddp.adaptive_policy.simplicial_weights takes the barycentric ones of d's simplex of
+    the Delaunay triangulation: e_i at each point, d reproduced, a d on an edge of D weighed by that edge's two
+    corners alone (the least-norm weights put some on the far corners and the centre), continuous; on a line, the
+    interval's two ends."""
+    from rh_ddp.adaptive_policy import affine_rank, simplicial_weights
+    V = np.array([[-0.3, -0.3], [-0.3, 0.3], [0.3, -0.3], [0.3, 0.3], [0.0, 0.0], [-0.3, -0.225]])
+    rng = np.random.default_rng(3)
+    d = np.vstack([V, rng.uniform(-0.3, 0.3, (40, 2)), [[-0.3, 0.1], [0.3, 0.05], [0.2, -0.3]]])
+    w = simplicial_weights(d, V, np.full((len(d), len(V)), np.nan))
+    assert np.all(w >= 0) and np.allclose(w.sum(axis=1), 1.0)
+    np.testing.assert_allclose(w[:len(V)], np.eye(len(V)), atol=1e-12)
+    np.testing.assert_allclose(w @ V, d, atol=1e-12)
+    on_edge = {(-0.3, 0.1): {1, 5}, (0.3, 0.05): {2, 3}, (0.2, -0.3): {0, 2}}  # the corners (and point) on that edge
+    for row, (point, ends) in zip(w[-3:], on_edge.items()):
+        assert set(np.flatnonzero(row > 1e-12)) <= ends, (point, row)
+    inside = slice(len(V), len(V) + 40)
+    near = simplicial_weights(d[inside] + 1e-9, V, np.zeros((40, len(V))))
+    assert np.abs(near - w[inside]).max() < 1e-6  # continuous inside
+    line = np.array([[0.0, 0.1], [0.0, -0.2], [0.0, 0.3], [0.0, 0.0]])
+    assert affine_rank(line) == 1
+    np.testing.assert_allclose(simplicial_weights(np.array([[0.0, 0.05], [0.0, -0.1]]), line, np.zeros((2, 4))),
+                               [[0.5, 0, 0, 0.5], [0, 0.5, 0, 0.5]], atol=1e-12)
+
+
+def test_the_measured_impact_on_an_edge_of_a_box_with_its_centre_blends_that_edges_corners_alone():
+    """vertex_weights with the box's corners and its centre (a nominal weight's leaf): the measured post-impact state
+    of a d on an edge is explained by that edge's two corners (it was spread over the far corners and the centre
+    by the least-norm weights); at the centre, the centre's own law."""
+    corners = DisturbanceSet.box([-0.3, -0.3], [0.3, 0.3]).vertices
+    vertices = np.vstack([corners, [[0.0, 0.0]]])
+    state = EuclideanState(2)
+    x_before = np.zeros((3, 2))
+    d = np.array([[-0.3, 0.1], [0.0, 0.0], [0.15, 0.3]])
+    lam = vertex_weights(state, lambda x, u, dd: x + dd, vertices, x_before, x_before + d)
+    np.testing.assert_allclose(lam @ vertices, d, atol=1e-9)
+    assert set(np.flatnonzero(lam[0] > 1e-9)) == {0, 1}     # (-0.3, ±0.3)
+    np.testing.assert_allclose(lam[1], np.eye(5)[4], atol=1e-9)
+    assert set(np.flatnonzero(lam[2] > 1e-9)) == {1, 3}     # (±0.3, 0.3)
