@@ -39,13 +39,17 @@ from .demos.common import draw_each, grid_record, method_record
 from .io import (ContactForceRecord, ResultFileError, check_matches_problem, load_contact_forces, load_results,
                  save_results)
 from .lower_bound import vertex_bounds
+from .nominal_tie_break import (TIE_BREAK_ESCALATIONS, TIE_BREAK_TOLERANCE, TIE_BREAK_WEIGHT, keeps_tie_break,
+                                tie_break_options)
+from .nominal_tie_break import applies as tie_break_applies
 from .outputs import StagedOutputs, check_distinct, check_output
 from .progress import phase
 from .rollout import animated_disturbances, evaluate, perturbation_growth
 from .solver import SolveResult, VerboseLog, solve, uses_epigraph
 from .legged.contact_feedback import contact_consistent
 from .penalties import PENALTY_GROWTH, with_penalties_scaled, without_penalties
-from .verify import COST_TOLERANCE, Verification, refinement_point, verify, with_scenario
+from .verify import (COST_TOLERANCE, Verification, limit_excess, none_broken_further, refinement_point, verify,
+                     with_scenario)
 from .plan_report import format_plan_report, point_text, value_text, verification_lines  # noqa: F401 (re-exported)
 from .viz.plan_figure import plan_figure_path, write_plan_figure
 
@@ -181,7 +185,7 @@ def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.n
 
 def broken_anew(new: Verification, old: Verification) -> list[str]:
     """The limits ``new`` breaks that ``old`` holds, each as "<label> <new worst> against <old worst>"."""
-    a, b = _excess(new), _excess(old)
+    a, b = limit_excess(new), limit_excess(old)
     return [f"{limit.label} {value_text(new.worst_of(limit)[0])} against {value_text(old.worst_of(limit)[0])}"
             for limit in new.limits if a[limit.name] > 1e-12 and b[limit.name] <= 0.0]
 
@@ -206,17 +210,6 @@ def projection_kept(projected: Verification, solved: Verification) -> bool:
     worst_new, worst_old = projected.worst_cost()["cost"], solved.worst_cost()["cost"]
     return (not broken_anew(projected, solved) and projected.falls() <= solved.falls()
             and worst_new <= worst_old + FEEDBACK_COST_TOLERANCE * abs(worst_old))
-
-
-def _excess(found: Verification) -> dict[str, float]:
-    """How far beyond its limit each limit's worst value is, over every point the verification tried."""
-    return {limit.name: float(limit.excess(found.worst_of(limit)[0])) for limit in found.limits}
-
-
-def _none_broken_further(new: Verification, old: Verification) -> bool:
-    """No limit broken further than before (one that held may come closer to its limit) and no more falls."""
-    a, b = _excess(new), _excess(old)
-    return all(a[k] <= max(b[k], 0.0) + 1e-12 for k in a) and new.falls() <= old.falls()
 
 
 def limits_of(config: PlanConfig) -> list:
@@ -258,7 +251,8 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
     (:func:`rh_ddp.penalties.with_penalties_scaled`), and solve again from the plan, at most
     ``[evaluation] refine_rounds`` times. ``results["rh-ddp"]`` is replaced by each solve that
     :func:`keeps_round` keeps (a better verification); one that is not ends the refinement and the plan before it stays. Returns ({method:
-    verification}, the refinement's record: rounds run, the cap, the points added, the rounds whose plan was kept)."""
+    verification}, the refinement's record: rounds run, the cap, the points added, the rounds whose plan was kept,
+    and the nominal tie-break's record, :func:`tie_break_round`, after them)."""
     problem, cap = config.problem, config.refine_rounds
     found, feedback = {}, {}
     for method, result in results.items():
@@ -290,10 +284,55 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
             break
         kept += 1
         results["rh-ddp"], found["rh-ddp"], feedback["rh-ddp"] = result, again, how
+    tie = None
+    if config.nominal_tie_break and "rh-ddp" in results:
+        tie = tie_break_round(config, robust, results, found, feedback, limits, grid, verbose)
     for method, how in feedback.items():
         found[method].feedback = how
     return found, {"rounds": len(added) + len(escalated), "max_rounds": cap, "added_scenarios": added,
-                   "penalty_rounds": escalated, "penalty_growth": PENALTY_GROWTH, "rounds_kept": kept}
+                   "penalty_rounds": escalated, "penalty_growth": PENALTY_GROWTH, "rounds_kept": kept,
+                   "nominal_tie_break": tie}
+
+
+def tie_break_round(config: PlanConfig, robust, results: dict, found: dict, feedback: dict, limits: list,
+                    grid: np.ndarray, verbose: bool = False) -> dict | None:
+    """RH-DDP's nominal tie-break (:mod:`rh_ddp.nominal_tie_break`) on the refined robust problem ``robust``: solved
+    from RH-DDP's own warm start (HS-DDP's plan, ``[solver] rh_warm_start``: from the minimax's plan the solve keeps
+    the minimax's pre-impact path and moves what the worst case does not price), made executable and verified over
+    D like a refinement round, and kept (``results``, ``found``,
+    ``feedback`` updated) where :func:`rh_ddp.nominal_tie_break.keeps_tie_break` says so. A tie-break plan that
+    breaks a limit the plan held (a leaf below the worst case, which the minimax does not price, gave way to the
+    nominal) is solved again with every exterior penalty :data:`rh_ddp.penalties.PENALTY_GROWTH` times heavier, at
+    most :data:`rh_ddp.nominal_tie_break.TIE_BREAK_ESCALATIONS` times. Its record (None where it does not apply):
+    weight, tolerance, kept, the penalty escalations, the last solve's status, the verified worst and the nominal
+    cost before and after."""
+    previous = results["rh-ddp"]
+    if not tie_break_applies(robust, previous, config.rh_options):
+        return None
+    zero = np.zeros((1, config.problem.nd))
+    before = float(evaluate(config.problem, previous.policy, zero).costs[0])
+    hs = results.get("hs-ddp")
+    warm = previous if hs is None else (hs if config.rh_warm_start == "result" else hs.us)
+    problem, escalations = robust, 0
+    while True:
+        label = "RH-DDP, nominal tie-break" + (f" (penalties ×{PENALTY_GROWTH ** escalations:g})" if escalations else "")
+        with phase(label, cap=config.rh_options.max_iter, alpha=True) as shown:
+            result = solve(problem, warm_start=warm, options=tie_break_options(config.rh_options),
+                           callback=VerboseLog(label=label) if verbose else shown)
+        result, again, how = executable(config, result, limits, grid, "rh-ddp, nominal tie-break", problem)
+        after = float(evaluate(config.problem, result.policy, zero).costs[0])
+        kept = keeps_tie_break(result, previous, again, found["rh-ddp"], after, before)
+        scaled = None if kept or escalations >= TIE_BREAK_ESCALATIONS else with_penalties_scaled(problem)
+        if scaled is None or none_broken_further(again, found["rh-ddp"]):  # kept, or not for want of a limit
+            break
+        problem, escalations = scaled, escalations + 1
+    record = {"weight": TIE_BREAK_WEIGHT, "tolerance": TIE_BREAK_TOLERANCE, "kept": kept,
+              "penalty_escalations": escalations, "status": result.status.value,
+              "worst_before": found["rh-ddp"].worst_cost()["cost"], "worst_after": again.worst_cost()["cost"],
+              "nominal_before": before, "nominal_after": after}
+    if kept:
+        results["rh-ddp"], found["rh-ddp"], feedback["rh-ddp"] = result, again, how
+    return record
 
 
 def keeps_round(result: SolveResult, previous: SolveResult, new: Verification, old: Verification) -> bool:
@@ -317,9 +356,9 @@ def _better(new: Verification, old: Verification) -> bool:
     and no more falls; then it is better if it breaks a limit less or falls less (whatever its cost: a plan that
     holds the robot's limits is worth more than a cheaper one that does not), or, breaking nothing less, if its
     verified worst cost is lower and no more than :data:`rh_ddp.verify.COST_TOLERANCE` of it higher is needed."""
-    if not _none_broken_further(new, old):
+    if not none_broken_further(new, old):
         return False
-    a, b = _excess(new), _excess(old)
+    a, b = limit_excess(new), limit_excess(old)
     if any(a[k] < b[k] for k in a if b[k] > 0) or new.falls() < old.falls():
         return True
     return new.worst_cost()["cost"] < old.worst_cost()["cost"]

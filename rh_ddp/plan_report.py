@@ -39,6 +39,12 @@ def verification_lines(report: dict) -> list[str]:
                      + (f", penalties ×{ref['penalty_growth']:g} in round(s) "
                         + ", ".join(str(k) for k in ref["penalty_rounds"]) if ref.get("penalty_rounds") else ""))
         lines.append(line)
+        tie = r.get("refinement", {}).get("nominal_tie_break")
+        if tie:
+            lines.append(f"{method}: nominal tie-break (weight {tie['weight']:g}, {tie['status']}): "
+                         + ("kept" if tie["kept"] else "not kept")
+                         + f", verified worst {cell(tie['worst_before'], '.5g')} -> {cell(tie['worst_after'], '.5g')}, "
+                         f"nominal {cell(tie['nominal_before'], '.5g')} -> {cell(tie['nominal_after'], '.5g')}")
         g = r.get("perturbation_growth")
         if g is not None:
             lines.append(f"{method}: an x0 error of {g['size']:g} grows {cell(g['at_first_touchdown'], '.3g')}x by the "

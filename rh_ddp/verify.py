@@ -198,6 +198,19 @@ def _ascend(problem, policy, limits, falls, found: Verification, lo, hi, D) -> V
     return found
 
 
+def limit_excess(found: Verification) -> dict[str, float]:
+    """How far beyond its limit each limit's worst value is, over every point the verification tried (≤ 0 where it
+    holds)."""
+    return {limit.name: float(limit.excess(found.worst_of(limit)[0])) for limit in found.limits}
+
+
+def none_broken_further(new: Verification, old: Verification) -> bool:
+    """No limit broken further in ``new`` than in ``old`` (one that held may come closer to its limit, and still
+    holds) and no more falls."""
+    a, b = limit_excess(new), limit_excess(old)
+    return all(a[k] <= max(b[k], 0.0) + 1e-12 for k in a) and new.falls() <= old.falls()
+
+
 def refinement_point(found: Verification, planned_worst: float) -> np.ndarray | None:
     """The d to add as a scenario: where the worst violation of a limit occurs, else where the cost is worst if it
     is above ``planned_worst`` (the plan's own worst case over its scenarios) by more than :data:`COST_TOLERANCE`

@@ -184,6 +184,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
                                                                                         '"zeros"'),))],
         "rh_warm_start": [C('"policy"'), C("true"), C('["result"]')],
         "feedback": [C('"stiff"'), C("true"), C('["auto"]')],
+        "nominal_tie_break": [C('"yes"'), C("1"), C("[true]")],
         "hs": [C("3", names="[solver.hs]"), C("-1", (), names="[solver.hs] max_iter")],
         "rh": [C("3", base=WALKER, names="[solver.rh]"), C("1", names="[solver.rh] adaptive_beta")],
         # every SolverOptions field, given in [solver]

@@ -97,7 +97,9 @@ def test_auto_keeps_the_gains_that_verify_better_and_says_why():
     foot on the ground, so the plan's own model moves the foot, and RH-DDP's gains on that motion are what hold it
     (without them its worst case is thousands of times higher): "auto" keeps them and says why, and the verification
     it reports is the stored policy's; "contact-consistent" would store the worse one."""
-    tiny = planar_walker_config(10, "[evaluation]\ngrid = 2\n[solver]\nmax_iter = 3\n")
+    # the minimax alone (no nominal tie-break, which would solve each feedback's plan again): the same plan, three
+    # feedbacks
+    tiny = planar_walker_config(10, "[evaluation]\ngrid = 2\n[solver]\nmax_iter = 3\nnominal_tie_break = false\n")
     found = {}
     for feedback in ("auto", "contact-consistent", "as-solved"):
         config = parse_config(tiny.replace("[solver]\n", f'[solver]\nfeedback = "{feedback}"\n'))

@@ -109,7 +109,7 @@ def test_a_limit_broken_at_a_planned_vertex_raises_the_penalties_and_the_kept_pl
     (_, value, d, _), = before.violations()
     assert value > 1.1 and np.allclose(np.abs(d), 0.5)  # at a vertex: no scenario to add
     config = SimpleNamespace(problem=problem, refine_rounds=3, rh_options=options, falls=None,
-                             feedback="auto")
+                             feedback="auto", nominal_tie_break=False)
     results = {"rh-ddp": first}
     found, record = verify_and_refine(config, results, [SPEED], grid)
     assert record["added_scenarios"] == [] and record["penalty_rounds"] and record["penalty_growth"] == PENALTY_GROWTH

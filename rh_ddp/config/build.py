@@ -79,6 +79,7 @@ class PlanConfig:
     joint_speed_limits: np.ndarray | None = None   # (nv,) per velocity coordinate, inf where none; None: off
     max_touchdown_speed: float | None = None       # m/s, the feet in contact after each impact; None: off
     feedback: str = "auto"          # [solver] feedback (rh_ddp.plan.executable)
+    nominal_tie_break: bool = True  # [solver] nominal_tie_break (rh_ddp.plan.solve_config)
     ground_height: float = 0.0      # [contacts] ground_height resolved ("feet": the lowest contact frame's z)
 
 
@@ -167,7 +168,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         lower_bound=evaluation.lower_bound, refine_rounds=evaluation.refine_rounds, friction=limits.friction,
         force_free_nominal=force_free_nominal, limits_in_force=resolved.in_force,
         joint_speed_limits=resolved.joint_speeds, max_touchdown_speed=touchdown, feedback=solver.feedback,
-        ground_height=ground)
+        nominal_tie_break=solver.nominal_tie_break, ground_height=ground)
 
 
 # -- the steps -----------------------------------------------------------------------------------------------------

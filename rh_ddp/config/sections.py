@@ -449,7 +449,7 @@ def _gains(t: Table, k: str):
 
 
 #: The plan's own keys of [solver]; the others are SolverOptions fields.
-PLAN_SOLVER_KEYS = ("warm_start", "warm_start_gains", "rh_warm_start", "feedback")
+PLAN_SOLVER_KEYS = ("warm_start", "warm_start_gains", "rh_warm_start", "feedback", "nominal_tie_break")
 #: ``[solver] feedback``: "auto" (the default: the contact-consistent gains unless they verify worse over D),
 #: "contact-consistent" (the stance gains' velocity part projected off the stance contacts' velocity,
 #: :mod:`rh_ddp.legged.contact_feedback`), or "as-solved" (the gains as the Riccati recursion gave them);
@@ -467,6 +467,7 @@ class SolverSection(Section):
     warm_start_gains: tuple[float, float] = key(_gains, DEFAULT_PD_GAINS)
     rh_warm_start: str = key(_string(("result", "controls")), "result")
     feedback: str = key(_string(FEEDBACK), FEEDBACK[0])
+    nominal_tie_break: bool = key(_boolean, True)  # rh_ddp.nominal_tie_break after RH-DDP's minimax
     hs: SolverOptions = key(None, factory=SolverOptions)
     rh: SolverOptions = key(None, factory=SolverOptions)
 
