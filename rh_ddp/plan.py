@@ -33,6 +33,7 @@ import numpy as np
 
 from . import __version__
 from .config import PlanConfig, load_config, parse_config
+from .constraints import ConstraintOptions
 from .contact_forces import contact_frames, forces_along
 from .closed_loop_limits import Rollouts, friction_ratio, min_normal_force, plan_limits, torque_ratio
 from .demos.common import draw_each, grid_record, method_record
@@ -511,13 +512,16 @@ def _verified_cost(record: dict) -> float:
 def judge_against_bound(record: dict, bound: float, judge: bool = True) -> None:
     """Add ``bound_ratio`` (the verified worst case over the bound) to a method's record and, if ``judge`` (the
     bound is one), let it decide what the status means (:func:`lower_bound`): a solve whose only fault is that the
-    solver did not report convergence, within :data:`AT_BOUND` of the bound, is "converged"."""
+    solver did not report convergence, within :data:`AT_BOUND` of the bound, is "converged". Not one whose stored
+    policy leaves a step constraint (a touchdown on the ground) above its tolerance: that is a fault of the plan,
+    not of the solver's stopping rule."""
     cost = _verified_cost(record)
     ratio = float(cost / bound) if bound > 0 else float("nan")
     record["bound_ratio"] = ratio
     if not (judge and math.isfinite(ratio)):
         return
-    only_the_solver = record.get("verified", True) and "solver_status" not in record
+    feasible = not record.get("constraint_violation", 0.0) > ConstraintOptions.tol
+    only_the_solver = record.get("verified", True) and "solver_status" not in record and feasible
     if ratio <= 1.0 + AT_BOUND and record["status"] != "converged" and only_the_solver:
         record["solver_status"] = record["status"]
         record["status"] = "converged"

@@ -151,6 +151,18 @@ def test_neither_an_estimate_nor_a_broken_limit_is_judged_converged_by_the_bound
     assert record["status"].startswith("max-iterations; limits-violated")
 
 
+def test_a_plan_that_misses_its_touchdown_constraint_is_not_judged_converged_by_the_bound():
+    """Within 1 % of the bound but with the stored policy's touchdown 4.2 mm off the ground (the four-step trot's
+    refinement round at its iteration cap): the status stays the solver's; at the tolerance it is judged."""
+    from rh_ddp.constraints import ConstraintOptions
+    record = dict(_record("max-iterations", worst=3.0), constraint_violation=0.0042)
+    judge_against_bound(record, 3.0)
+    assert record["status"] == "max-iterations" and "solver_status" not in record
+    record = dict(_record("max-iterations", worst=3.0), constraint_violation=ConstraintOptions.tol)
+    judge_against_bound(record, 3.0)
+    assert record["status"] == "converged"
+
+
 # -- tables and config -------------------------------------------------------------------------------------------
 def test_every_table_cell_has_a_bounded_width():
     huge = -1.2345e250
