@@ -322,7 +322,7 @@ def tie_break_round(config: PlanConfig, robust, results: dict, found: dict, feed
                            callback=VerboseLog(label=label) if verbose else shown)
         result, again, how = executable(config, result, limits, grid, "rh-ddp, nominal tie-break", problem)
         after = float(evaluate(config.problem, result.policy, zero).costs[0])
-        kept = keeps_tie_break(result, previous, again, found["rh-ddp"], after, before)
+        kept = keeps_tie_break(result, previous, again, found["rh-ddp"], after, before, how, feedback["rh-ddp"])
         scaled = None if kept or escalations >= TIE_BREAK_ESCALATIONS else with_penalties_scaled(problem)
         if scaled is None or none_broken_further(again, found["rh-ddp"]):  # kept, or not for want of a limit
             break

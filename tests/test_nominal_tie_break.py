@@ -41,6 +41,7 @@ WITHIN, BEYOND = W * (1 + 0.9 * TIE_BREAK_TOLERANCE), W * (1 + 1.1 * TIE_BREAK_T
     ("converged", "converged", _found(WITHIN), _found(W), (8.6, 10.8), True),
     ("converged", "converged", _found(BEYOND), _found(W), (8.6, 10.8), False),     # the worst case decides
     ("converged", "converged", _found(W), _found(W), (10.9, 10.8), False),         # no lower nominal: no tie-break
+    ("converged", "converged", _found(W), _found(W), (10.7, 10.8), False),         # 0.9 % lower: not worth a change
     ("max-iterations", "converged", _found(W), _found(W), (8.6, 10.8), False),     # a solve that ended worse
     ("max-iterations", "max-iterations", _found(W), _found(W), (8.6, 10.8), True),
     ("failed", "max-iterations", _found(W), _found(W), (8.6, 10.8), False),
@@ -50,6 +51,18 @@ WITHIN, BEYOND = W * (1 + 0.9 * TIE_BREAK_TOLERANCE), W * (1 + 1.1 * TIE_BREAK_T
 ])
 def test_the_tie_break_is_kept_only_where_it_loses_nothing(status, previous, new, old, nominals, kept):
     assert keeps_tie_break(_solved(status), _solved(previous), new, old, *nominals) is kept
+
+
+@pytest.mark.parametrize("feedback_new, feedback_old, kept", [
+    ("contact-consistent", "contact-consistent", True),
+    ("as-solved (the contact-consistent gains verified worse: worst cost 19.56 against 3.793)", "contact-consistent",
+     False),  # the TALOS legs landing's tie-break: the same model cost, the solver's gains, falls in MuJoCo
+    ("as-solved", "as-solved", True),
+    ("contact-consistent", "as-solved (the contact-consistent gains verified worse)", True),
+])
+def test_the_tie_break_never_trades_contact_consistent_gains_for_the_solvers(feedback_new, feedback_old, kept):
+    assert keeps_tie_break(_solved("converged"), _solved("converged"), _found(W), _found(W), 8.6, 10.8,
+                           feedback_new, feedback_old) is kept
 
 
 def _config(extra: str = ""):
