@@ -628,7 +628,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         p, objective = self.problem, self.objective
         tree_worst = self.tree_worst_cost = float(np.max(it.costs[objective.in_max]))
         policy = Policy(it.X[it.w], it.U[it.w], Ks[it.w])
-        adaptive = None
+        adaptive, returned_warm = None, False
         if it.finite:
             compressed, policy = self.compress(it, Ks)
             adaptive, blended, message = self.choose_policy(it, Ks, compressed, message)
@@ -644,7 +644,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                                                      if objective.nominal is not None else "") + "; ")
                 else:
                     why = " ("
-                policy, adaptive, status = self._warm, None, SolverStatus.FAILED
+                policy, adaptive, status, returned_warm = self._warm, None, SolverStatus.FAILED, True
                 message = (f"{what} does {chosen:.6g} on the leaves and points inside D, the warm start {warm:.6g}, "
                            f"so the warm start is returned{why}the tree solve ended: {message})")
         leaves = self.leaves[objective.in_max]  # the vertex combinations: what the worst case is over
@@ -666,7 +666,10 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         violation = terms.violation(X) if terms else 0.0
         if terms:
             status, message = executed_outcome(status, message, violation, terms.options.tol)
-        return SolveResult(xs=X[w].copy(), us=U[w].copy(), Ks=policy.Ks, kappas=kappas.copy(), worst_cost=J,
+        # xs, us: the worst leaf's rollout, which with the gains is the same law as the iterate's; the warm start's
+        # is not (its worst leaf's controls may be clipped, or held after a divergence), so it keeps its own
+        xs, us = (policy.xs, policy.us) if returned_warm else (X[w], U[w])
+        return SolveResult(xs=xs.copy(), us=us.copy(), Ks=policy.Ks, kappas=kappas.copy(), worst_cost=J,
                            worst_vertex=w, vertices=leaves, vertex_costs=costs, vertex_xs=X, status=status,
                            message=message, iterations=iterations, history=self.history,
                            solve_time_s=time.perf_counter() - t0, alpha=math.inf,
