@@ -11,7 +11,8 @@ whose reset is shifted by :math:`d_i` (``HybridProblem.with_fixed_disturbance``)
 the least cost of the solves that converged and are feasible (every step constraint within
 :attr:`rh_ddp.constraints.ConstraintOptions.tol`), and the warm start's own cost at :math:`d_i` where it is feasible
 and lower (a solve that ends above the policy it started from has not found the optimum that policy shows exists).
-A vertex with no converged, feasible solve has only an estimate of :math:`V^*(d_i)` (the least cost found): then
+A vertex with no converged, feasible solve has only an estimate of :math:`V^*(d_i)` (the least cost found, a
+feasible warm start's included: a policy's cost bounds V*(d_i) from above, not from below): then
 the maximum is an estimate too, not a bound (:attr:`VertexBounds.is_bound`), and nothing may be judged against it. With several uncertain resets the vertices are the scenario tree's leaves, every reset's d known. DDP finds local optima, so on a nonconvex robot the bound is a local one (a better optimum would
 lower it); on linear-quadratic problems it is exact.
 """
@@ -31,8 +32,8 @@ from .solver import SolverOptions, solve
 
 @dataclass
 class VertexBounds:
-    """Each scenario vertex's V*(d) (``costs``, (v,)) and whether it comes from a converged, feasible solve or a
-    feasible warm start (``exact``, (v,) bool; False: the least cost found, an estimate)."""
+    """Each scenario vertex's V*(d) (``costs``, (v,)) and whether some solve converged there and met every step
+    constraint (``exact``, (v,) bool; False: the least cost found, an estimate)."""
 
     costs: np.ndarray
     exact: np.ndarray
@@ -61,8 +62,9 @@ def vertex_bounds(problem: HybridProblem, warm_starts, options: SolverOptions | 
     plan that knows every d in advance bounds from below any policy, which learns each d only at its impact).
     HS-DDP with d known, from each warm start in ``warm_starts`` (controls, policies or results: a result also
     brings its constraint multipliers; one whose policy adapts to the impact gives each scenario its own leaf's law).
-    Kept: the least cost of the converged, feasible solves and of the feasible warm starts' own costs (exact); where
-    there are none, the least cost of any (an estimate; a solve that diverges, +inf, counts only if all do).
+    Kept: the least cost of the converged, feasible solves and of the feasible warm starts' own costs (exact) where
+    some solve converged feasibly; where none did, the least cost of any solve or feasible warm start (an estimate;
+    a solve that diverges, +inf, counts only if all do).
     ``on_vertex(cost)`` is called after each vertex (a progress display counts them: :mod:`rh_ddp.progress`)."""
     if not isinstance(warm_starts, (list, tuple)):
         warm_starts = [warm_starts]
@@ -73,7 +75,7 @@ def vertex_bounds(problem: HybridProblem, warm_starts, options: SolverOptions | 
         known = problem
         for i in uncertain:
             known = known.with_fixed_disturbance(scenario[resets[i].columns], i)
-        sound, found = [], []
+        sound, found, policies = [], [], []
         for w in warm_starts:
             start = _for_scenario(w, scenario)
             result = solve(known, warm_start=start, options=options)
@@ -82,8 +84,10 @@ def vertex_bounds(problem: HybridProblem, warm_starts, options: SolverOptions | 
                 sound.append(result.worst_cost)
             own = _feasible_cost(known, start)
             if own is not None:
-                sound.append(own)
-        costs.append(min(sound) if sound else min(found))
+                policies.append(own)
+        # a feasible warm start lowers a converged solve's optimum (the solve stopped above a policy that exists),
+        # but alone it is only an upper bound on V*(d): the vertex is then an estimate
+        costs.append(min(sound + policies) if sound else min(found + policies))
         exact.append(bool(sound))
         if on_vertex is not None:
             on_vertex(costs[-1])

@@ -76,10 +76,10 @@ def test_each_vertex_reports_its_own_cost_as_it_is_found():
     assert seen == costs.tolist()
 
 
-def test_a_warm_starts_own_cost_is_exact_only_if_its_rollout_meets_every_step_constraint():
-    """With no iteration allowed, a vertex's bound can only be its warm-start policy's own cost, which counts as exact
-    only when the policy's rollout meets every step constraint (within ConstraintOptions.tol): met at the reset step,
-    exact; 0.1 off, an estimate (survivors of the coverage-chosen mutation run: the constraint loop run zero times,
+def test_a_warm_starts_own_cost_enters_only_if_its_rollout_meets_every_step_constraint(monkeypatch):
+    """A vertex solve that converges above its warm-start policy is lowered to the policy's own cost only when the
+    policy's rollout meets every step constraint (within ConstraintOptions.tol): met at the reset step, the policy's
+    cost; 0.1 off, the solve's (survivors of the coverage-chosen mutation run: the constraint loop run zero times,
     its test negated)."""
     from rh_ddp import LinearStateConstraint, StepConstraint
     from rh_ddp.rollout import simulate
@@ -94,16 +94,40 @@ def test_a_warm_starts_own_cost_is_exact_only_if_its_rollout_meets_every_step_co
         return HybridProblem(problem.x0, problem.nodes, problem.terminal_cost,
                              [StepConstraint(30, LinearStateConstraint(G, h))])
 
-    met = _bound_of(constrained(x_m), optimum.policy)
-    assert met.exact.all()
-    broken = _bound_of(constrained(x_m + 0.1), optimum.policy)
-    assert not broken.exact.any() and broken.kind == "estimate"
+    own = _own_costs(problem, optimum.policy)
+    met = _bound_of(constrained(x_m), optimum.policy, monkeypatch)
+    assert met.exact.all() and np.allclose(met.costs, own, rtol=1e-12)
+    broken = _bound_of(constrained(x_m + 0.1), optimum.policy, monkeypatch)
+    assert broken.exact.all() and np.allclose(broken.costs, own + ABOVE, rtol=1e-12)
 
 
-def _bound_of(problem, policy):
-    from rh_ddp.lower_bound import vertex_bounds
+#: How far above its warm start's own cost :func:`_bound_of`'s vertex solves converge.
+ABOVE = 1.0
 
-    return vertex_bounds(problem, [policy], SolverOptions(max_iter=0))
+
+def _own_costs(problem, policy):
+    return np.array([evaluate(problem.with_fixed_disturbance(d), policy, np.zeros((1, 1))).costs[0]
+                     for d in problem.scenario_vertices()])
+
+
+def _bound_of(problem, policy, monkeypatch):
+    """vertex_bounds from ``policy`` with each vertex solve stopped at once and reported converged, ABOVE above the
+    policy's own cost: the vertex is exact, and the warm start's feasibility decides which of the two is kept."""
+    import dataclasses
+
+    from rh_ddp import SolverStatus
+    from rh_ddp import lower_bound
+
+    real = lower_bound.solve
+
+    def converged_above(known, warm_start=None, options=None):
+        result = real(known, warm_start=warm_start, options=SolverOptions(max_iter=0))
+        return dataclasses.replace(result, status=SolverStatus.CONVERGED, worst_cost=result.worst_cost + ABOVE,
+                                   constraint_violation=0.0)
+
+    with monkeypatch.context() as patched:
+        patched.setattr(lower_bound, "solve", converged_above)
+        return lower_bound.vertex_bounds(problem, [policy])
 
 
 def test_a_violation_of_exactly_the_tolerance_is_within_it(monkeypatch):
@@ -121,7 +145,8 @@ def test_a_violation_of_exactly_the_tolerance_is_within_it(monkeypatch):
     tol = ConstraintOptions.tol
     at_tol = HybridProblem(problem.x0, problem.nodes, problem.terminal_cost,
                            [StepConstraint(30, LinearStateConstraint(np.zeros((1, 2)), np.array([-tol])))])
-    assert _bound_of(at_tol, optimum.policy).exact.all()
+    assert np.allclose(_bound_of(at_tol, optimum.policy, monkeypatch).costs, _own_costs(problem, optimum.policy),
+                       rtol=1e-12)
 
     real = lower_bound.solve
 

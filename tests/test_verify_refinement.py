@@ -118,13 +118,16 @@ def test_a_vertex_solve_that_ends_infeasible_does_not_enter_the_bound(monkeypatc
     assert found.costs[0] == honest.costs[0] - 100.0 and found.costs[1] == honest.costs[1]
 
 
-def test_an_unconverged_vertex_solve_counts_only_through_its_feasible_warm_start():
+def test_an_unconverged_vertex_solve_leaves_an_estimate_even_from_a_feasible_warm_start():
     problem = _small()
     optimum = solve(problem.with_fixed_disturbance(problem.scenario_vertices()[1]), options=SolverOptions())
     stopped = lower_bound.vertex_bounds(problem, [np.zeros((60, 1))], SolverOptions(max_iter=0))
     assert not stopped.exact.any() and stopped.kind == "estimate"  # controls bring no cost of their own
     from_policy = lower_bound.vertex_bounds(problem, [optimum.policy], SolverOptions(max_iter=0))
-    assert from_policy.exact.all()  # the warm start's own cost at each vertex: a policy that exists
+    # the warm start's own cost at each vertex is a policy that exists: an upper bound on V*(d), so without a
+    # converged solve the vertex is an estimate (the zoo's Bolt landing: a diverging warm start's 5.8e7 at a vertex
+    # was reported as "the bound", where a plan knowing d does 17)
+    assert not from_policy.exact.any() and from_policy.kind == "estimate"
     from rh_ddp.rollout import evaluate
 
     own = [evaluate(problem.with_fixed_disturbance(d), optimum.policy, np.zeros((1, 1))).costs[0]
