@@ -48,6 +48,7 @@ from .progress import phase
 from .rollout import animated_disturbances, evaluate, perturbation_growth
 from .solver import SolveResult, VerboseLog, solve, uses_epigraph
 from .legged.contact_feedback import contact_consistent
+from .legged.support_line import line_momentum_records
 from .penalties import PENALTY_GROWTH, with_penalties_scaled, without_penalties
 from .verify import (COST_TOLERANCE, Verification, limit_excess, none_broken_further, refinement_point, verify,
                      with_scenario)
@@ -399,6 +400,9 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult], verifi
         if off:
             record["limits_off"] = off
         record["perturbation_growth"] = perturbation_growth(problem, result.policy)
+        line = line_momentum_records(problem, result.xs, ds)
+        if line:  # point feet on one line after an uncertain impact: what D asks that no joint torque can give
+            record["support_line"] = line
         judge_verification(record, found)
         if result.vertices.shape[0] > 1:  # which worst-case model planned it (SolverOptions.robust_model)
             options = config.rh_options if method == "rh-ddp" else config.hs_options

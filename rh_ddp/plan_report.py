@@ -50,6 +50,13 @@ def verification_lines(report: dict) -> list[str]:
             lines.append(f"{method}: an x0 error of {g['size']:g} grows {cell(g['at_first_touchdown'], '.3g')}x by the "
                          f"first touchdown and {cell(g['at_end'], '.3g')}x by the end (worst of {g['directions']} "
                          f"directions, d = 0)")
+        for line in r.get("support_line", ()):
+            lines.append(f"{method}: after the impact at step {line['step']} the contacts {', '.join(line['frames'])} "
+                         f"lie on one line, about which no contact force has a moment: D changes the angular momentum "
+                         f"about it by up to {line['largest_change']:.3g} kg m^2/s (at d = {point_text(line['at'])}; "
+                         f"{line['momentum'][0]:+.3g} at d = 0 on the line's first axis), the centre of mass crossing "
+                         f"it {line['crossing_speed']:.3g} m/s faster or slower, which only gravity takes back (the "
+                         f"capture point moves {100 * line['capture_shift']:.3g} cm; rh_ddp.legged.support_line)")
     return lines + ([""] if lines else [])
 
 

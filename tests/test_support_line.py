@@ -96,3 +96,25 @@ def test_momentum_about_a_point_of_a_body_at_rest_is_zero():
     model, _, q = _bolt_stance()
     L = momentum_about(model, model.createData(), q, np.zeros(model.nv), np.zeros(3))
     assert np.allclose(L, 0.0)
+
+
+def test_the_plan_report_says_what_D_asks_of_the_line():
+    import json
+
+    from rh_ddp.legged.support_line import line_momentum_records
+    from rh_ddp.plan_report import verification_lines
+
+    config = load_config(BOLT_LANDING)
+    problem = config.problem
+    xs = Policy.open_loop(problem, np.zeros((problem.horizon, problem.nu))).xs
+    ds = problem.disturbance_set.grid(3)
+    records = line_momentum_records(problem, xs, ds)
+    assert len(records) == 1 and json.loads(json.dumps(records)) == records
+    (line,) = records
+    largest, at = injected_line_momentum(problem, xs, ds)[0].largest()
+    assert line["largest_change"] == largest and line["at"] == at.tolist() and line["frames"] == ["FL_FOOT", "FR_FOOT"]
+    assert line["crossing_speed"] > 0 and line["capture_shift"] > 0
+    report = {"results": {"rh-ddp": {"verified_worst": {"cost": 1.0, "d": [0.0, 0.0], "points_tried": 9},
+                                     "support_line": records}}}
+    text = "\n".join(verification_lines(report))
+    assert "the contacts FL_FOOT, FR_FOOT lie on one line" in text and f"{largest:.3g} kg m^2/s" in text

@@ -118,3 +118,18 @@ def injected_line_momentum(problem, xs: np.ndarray, ds: np.ndarray | None = None
         found.append(LineMomentum(seg.lo, frames, p, axes, before, L[0], ds, L[1:] - L[0],
                                   float(pin.computeTotalMass(model)), height, gn))
     return found
+
+
+def line_momentum_records(problem, xs: np.ndarray, ds: np.ndarray) -> list[dict]:
+    """:func:`injected_line_momentum` over ``ds`` as the report's JSON records, one per such impact: ``step``,
+    ``frames``, ``momentum`` (about the line after the nominal impact, kg m²/s), ``largest_change`` and the d
+    where it is (``at``), ``crossing_speed`` (ΔL / (m h), m/s) and ``capture_shift`` (m), the largest over ``ds``
+    and the free axes."""
+    records = []
+    for lm in injected_line_momentum(problem, xs, ds):
+        largest, at = lm.largest()
+        records.append({"step": lm.step, "frames": list(lm.frames), "axes": lm.axes.tolist(),
+                        "momentum": lm.nominal.tolist(), "largest_change": largest, "at": at.tolist(),
+                        "crossing_speed": largest / (lm.mass * lm.height) if lm.height > 0 else float("inf"),
+                        "capture_shift": float(np.max(np.abs(lm.capture_shift)))})
+    return records

@@ -1,0 +1,70 @@
+"""``python -m benchmarks.support_line RESULT.npz [--grid N]``: for a plan whose contacts after an uncertain impact
+lie on one line (point feet: a biped's two, a quadruped's diagonal pair), what D does to the angular momentum about
+that line, which no contact force changes (:mod:`rh_ddp.legged.support_line`), beside where each plan falls.
+
+Per method, from its own pre-impact state: the momentum about the line just before and after the nominal impact
+(the same: the impulses act on the line), the largest change |ΔL| over an N x N grid on D and where, the capture
+point's shift it asks, ΔL / (m √(g h)); then, of the grid's closed-loop rollouts under the method's stored policy,
+the least |ΔL| among those that fall and the largest among those that do not, and the grid of falls with ΔL
+(docs/zoo.md, Bolt).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from rh_ddp.legged.support_line import injected_line_momentum
+from rh_ddp.rollout import evaluate
+from rh_ddp.sim.replay import load_plan
+
+
+def report(path: str, grid: int) -> str:
+    config, problem, results = load_plan(path)
+    ds = problem.disturbance_set.grid(grid)
+    lines = [str(path)]
+    for method, result in results.items():
+        found = injected_line_momentum(problem, result.xs, ds)
+        if not found:
+            lines.append(f"{method}: no uncertain impact onto contacts on one line")
+            continue
+        ev = evaluate(problem, result.policy, ds)
+        falls = config.falls(ev.xs) if config.falls is not None else np.zeros(len(ds), dtype=bool)
+        falls = falls | ~np.isfinite(ev.costs)
+        for lm in found:
+            change = lm.change[:, 0] if lm.axes.shape[0] == 1 else np.max(np.abs(lm.change), axis=1)
+            largest, where = lm.largest()
+            shift = np.max(np.abs(lm.capture_shift))
+            fell = np.abs(change[falls])
+            held = np.abs(change[~falls])
+            lines.append(
+                f"{method}: impact at step {lm.step} onto {', '.join(lm.frames)} (mass {lm.mass:.4g} kg, centre of "
+                f"mass {lm.height:.4g} m above the line): momentum about the line {lm.before[0]:+.4g} kg m^2/s "
+                f"before the impact, {lm.nominal[0]:+.4g} after; D changes it by up to {largest:.4g} at "
+                f"d=({', '.join(f'{v:+.3g}' for v in where)}): the centre of mass crossing the line "
+                f"{largest / (lm.mass * lm.height):.3g} m/s faster or slower, a capture-point shift of "
+                f"{100 * shift:.3g} cm")
+            lines.append(f"{method}: falls at {int(falls.sum())} of {len(ds)} grid points; least |dL| of a fall "
+                         f"{fell.min() if fell.size else float('nan'):.4g}, largest |dL| held "
+                         f"{held.max() if held.size else float('nan'):.4g}")
+            if ds.shape[1] == 2:
+                n = int(round(np.sqrt(len(ds))))
+                lines.append("  dL [kg m^2/s] over the grid (rows d_1, columns d_2; F: falls)")
+                for i in range(n):
+                    lines.append(f"  {ds[i * n, 0]:+.3f} " + " ".join(
+                        ("F" if falls[i * n + j] else ".") + f"{change[i * n + j]:+.3f}" for j in range(n)))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.support_line", description=__doc__.split("\n\n")[0])
+    parser.add_argument("result", help="a result file of rh-ddp plan")
+    parser.add_argument("--grid", type=int, default=11, help="points per axis of the grid on D (default 11)")
+    args = parser.parse_args(argv)
+    print(report(args.result, args.grid))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
