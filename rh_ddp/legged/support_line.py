@@ -60,9 +60,9 @@ class LineMomentum:
     """What D does to the momentum about the free axes after one impact: the step ``m`` of the reset, the
     contacts after it, the ``axes`` (k, 3) and point on them, the momentum about each axis just before the impact
     (``before``, k; the impact's impulses act at the contacts, so the nominal impact keeps it), the nominal momentum
-    after the impact (k,), its change under each of ``ds`` (b, k), and the pendulum height h of the centre of mass above the
-    support (m), with which ``capture_shift`` (b, k) = ΔL / (m √(g h)) is how far (m) each d moves the capture
-    point across the line."""
+    after the impact (k,), its change under each of ``ds`` (b, k), and the pendulum height h of the centre of mass
+    above the support (m), with which ``capture_shift`` (b, k) = ΔL / (m √(g h)) is how far (m) each d moves the
+    capture point across the line."""
 
     step: int
     frames: tuple[str, ...]
