@@ -6,7 +6,8 @@ Per method, from its own pre-impact state: the momentum about the line just befo
 (the same: the impulses act on the line), the largest change |ΔL| over an N x N grid on D and where, the capture
 point's shift it asks, ΔL / (m √(g h)); then, of the grid's closed-loop rollouts under the method's stored policy,
 the least |ΔL| among those that fall and the largest among those that do not, and the grid of falls with ΔL
-(docs/zoo.md, Bolt).
+(docs/zoo.md, Bolt). ``--vertex-plans``: also each vertex's plan made knowing d, and where it puts its centre of mass
+over the contacts before the impact (the plans the lower bound is made of prepare for their d there).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import pinocchio as pin
 
 from rh_ddp.legged.support_line import injected_line_momentum
 from rh_ddp.rollout import evaluate
@@ -57,12 +59,45 @@ def report(path: str, grid: int) -> str:
     return "\n".join(lines)
 
 
+def vertex_plans(path: str) -> str:
+    """Each vertex's plan made knowing d (HS-DDP with d fixed, warm-started from the stored RH-DDP plan, as the lower
+    bound solves it): its status, cost and where its centre of mass is over the impact contacts just before the
+    impact, beside each stored plan's; what a plan that knows d prepares before the touchdown."""
+    from rh_ddp.solver import solve
+
+    config, problem, results = load_plan(path)
+    seg = problem.uncertain_resets[0]
+    mode = problem.nodes[seg.lo + 1].dynamics
+    model = mode.model
+    data = model.createData()
+
+    def offset(x):
+        q = x[:model.nq]
+        pin.framesForwardKinematics(model, data, q)
+        feet = np.array([data.oMf[model.getFrameId(f)].translation for f in mode.contact_frames])
+        return pin.centerOfMass(model, data, q) - feet.mean(axis=0)
+
+    lines = [f"the centre of mass over the mean of {', '.join(mode.contact_frames)} at x_m (step {seg.lo}), m:"]
+    for method, result in results.items():
+        lines.append(f"  {method}: {np.array2string(offset(result.xs[seg.lo]), precision=4)}")
+    for d in problem.scenario_vertices():
+        known = problem.with_fixed_disturbance(d[seg.columns], 0)
+        r = solve(known, warm_start=results["rh-ddp"], options=config.hs_options)
+        lines.append(f"  d = ({', '.join(f'{v:+.3g}' for v in d)}) known: {r.status.value}, cost {r.worst_cost:.4g}, "
+                     f"{np.array2string(offset(r.xs[seg.lo]), precision=4)}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.support_line", description=__doc__.split("\n\n")[0])
     parser.add_argument("result", help="a result file of rh-ddp plan")
     parser.add_argument("--grid", type=int, default=11, help="points per axis of the grid on D (default 11)")
+    parser.add_argument("--vertex-plans", action="store_true",
+                        help="also solve each vertex knowing d and print where its centre of mass is at the impact")
     args = parser.parse_args(argv)
     print(report(args.result, args.grid))
+    if args.vertex_plans:
+        print(vertex_plans(args.result))
     return 0
 
 
