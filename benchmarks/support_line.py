@@ -60,9 +60,10 @@ def report(path: str, grid: int) -> str:
 
 
 def vertex_plans(path: str) -> str:
-    """Each vertex's plan made knowing d (HS-DDP with d fixed, warm-started from the stored RH-DDP plan, as the lower
-    bound solves it): its status, cost and where its centre of mass is over the impact contacts just before the
-    impact, beside each stored plan's; what a plan that knows d prepares before the touchdown."""
+    """Each vertex's plan made knowing d (HS-DDP with d fixed, warm-started from each stored plan, as the lower bound
+    solves it; the converged one of least cost): its status, cost and where its centre of mass is over the impact
+    contacts just before the impact, beside each stored plan's; what a plan that knows d prepares before the
+    touchdown."""
     from rh_ddp.solver import solve
 
     config, problem, results = load_plan(path)
@@ -82,9 +83,12 @@ def vertex_plans(path: str) -> str:
         lines.append(f"  {method}: {np.array2string(offset(result.xs[seg.lo]), precision=4)}")
     for d in problem.scenario_vertices():
         known = problem.with_fixed_disturbance(d[seg.columns], 0)
-        r = solve(known, warm_start=results["rh-ddp"], options=config.hs_options)
-        lines.append(f"  d = ({', '.join(f'{v:+.3g}' for v in d)}) known: {r.status.value}, cost {r.worst_cost:.4g}, "
-                     f"{np.array2string(offset(r.xs[seg.lo]), precision=4)}")
+        solved = [(method, solve(known, warm_start=result, options=config.hs_options))
+                  for method, result in results.items()]
+        # the least cost of the converged solves (as the bound keeps it), else of any
+        method, r = min(solved, key=lambda mr: (not mr[1].converged, mr[1].worst_cost))
+        lines.append(f"  d = ({', '.join(f'{v:+.3g}' for v in d)}) known, from {method}'s plan: {r.status.value}, "
+                     f"cost {r.worst_cost:.4g}, {np.array2string(offset(r.xs[seg.lo]), precision=4)}")
     return "\n".join(lines)
 
 
