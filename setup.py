@@ -1,5 +1,6 @@
-"""The optional compiled contact node, ``rh_ddp._contact_node`` from ``csrc/contact_node.cpp`` (everything else about
-the package is in pyproject.toml; rh_ddp/compiled.py says what the node does and when it is used).
+"""The optional compiled contact node, ``rh_ddp._contact_node`` from ``csrc/contact_node.cpp``, and the numba kernels
+compiled ahead into the package's cache (everything else about the package is in pyproject.toml; rh_ddp/compiled.py
+says what the node does and when it is used, rh_ddp/kernel_cache.py and rh_ddp/precompile.py what the cache holds).
 
 It is compiled against the Pinocchio headers and libraries that the ``pin`` wheel ships in its ``cmeel.prefix``
 (pyproject.toml's build requirements bring pin and the Eigen headers into pip's isolated build environment). If it
@@ -12,11 +13,13 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import subprocess
 import sys
 from pathlib import Path
 
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
+from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
 DISABLE_VARIABLE = "RH_DDP_NO_COMPILED"
@@ -89,6 +92,36 @@ def _record_checksum(module_file: Path) -> None:
     record.write_text(f"{digest}  {module_file.name}\n")
 
 
+class PrecompilingBuildPy(build_py):
+    """build_py that then compiles the Quickstart's numba kernels (``python -m rh_ddp.precompile`` on the copy in
+    the build tree) into that copy's ``rh_ddp/_kernel_cache``, which the wheel and so the install carry: the
+    cache's key is the kernel files' contents and numba's and numpy's versions (rh_ddp/kernel_cache.py), so it is
+    valid where pip installs the files, with the same versions on the same CPU; anything else compiles on first
+    use as without it. Left out of editable installs (the source tree's own cache fills on first use) and, with a
+    warning, where it fails (no numba in the build environment): the install goes on and the first run compiles."""
+
+    def run(self):
+        super().run()
+        if getattr(self, "editable_mode", False):
+            return
+        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+        # the build tree first; pip's isolated build environment reaches the child through PYTHONPATH too
+        path = [os.path.abspath(self.build_lib)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+        env.update(PYTHONPATH=os.pathsep.join(path), PYTHONDONTWRITEBYTECODE="1")
+        print("rh-ddp: compiling the numba kernels into the package's cache (python -m rh_ddp.precompile)",
+              file=sys.stderr)
+        try:
+            done = subprocess.run([sys.executable, "-m", "rh_ddp.precompile"], env=env, cwd=self.build_lib,
+                                  capture_output=True, text=True)
+        except OSError as err:
+            done = subprocess.CompletedProcess([], 1, "", str(err))
+        if done.returncode != 0:
+            print("rh-ddp: the numba kernels were not compiled ahead; the first run compiles them "
+                  f"({done.stderr.strip()[-1000:]})", file=sys.stderr)
+        else:
+            print(done.stdout.strip().splitlines()[-1], file=sys.stderr)
+
+
 contact_node = Extension(
     "rh_ddp._contact_node",
     sources=["csrc/contact_node.cpp"],
@@ -108,4 +141,4 @@ contact_node = Extension(
     optional=True,
 )
 
-setup(ext_modules=[contact_node], cmdclass={"build_ext": OptionalBuildExt})
+setup(ext_modules=[contact_node], cmdclass={"build_ext": OptionalBuildExt, "build_py": PrecompilingBuildPy})
