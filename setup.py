@@ -115,11 +115,12 @@ class PrecompilingBuildPy(build_py):
                                   capture_output=True, text=True)
         except OSError as err:
             done = subprocess.CompletedProcess([], 1, "", str(err))
+        summary = done.stdout.strip().splitlines()[-1:] or [""]
         if done.returncode != 0:
-            print("rh-ddp: the numba kernels were not compiled ahead; the first run compiles them "
-                  f"({done.stderr.strip()[-1000:]})", file=sys.stderr)
+            print(f"rh-ddp: not every numba kernel was compiled ahead; the first run compiles the rest ({summary[0]} "
+                  f"{done.stderr.strip()[-1500:]})", file=sys.stderr)
         else:
-            print(done.stdout.strip().splitlines()[-1], file=sys.stderr)
+            print(summary[0], file=sys.stderr)
 
 
 contact_node = Extension(

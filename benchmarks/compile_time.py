@@ -10,7 +10,13 @@
 2. *The first runs of whole commands* (:func:`first_runs`): the README's Quickstart command ``rh-ddp demo walker``
    and the first plan on a robot (``rh-ddp plan examples/solo12_landing.toml``), each run as a fresh process
    (``python -m rh_ddp.cli ...``) first with an empty numba cache, then ``warm_runs`` times with the cache the
-   first run filled; the wall time of each process, and first / second (issue 33 asks for at most 2).
+   first run filled; the wall time of each process, and first / second.
+3. *A fresh install* (:func:`install_runs`): ``pip install`` of the checkout into a new virtual environment, as
+   the README's Quickstart and ``.ci/run`` do (the build compiles the Quickstart's kernels into the installed
+   package's cache, :mod:`rh_ddp.precompile`), timed; then ``rh-ddp demo walker`` twice from that environment,
+   each a fresh process with no ``NUMBA_CACHE_DIR`` and a new, at first empty, matplotlib configuration folder
+   (a new user has no font cache either), and first / second (issue 33 asks for at most 2). pip's own cache of
+   downloaded wheels is the machine's, so the install time is a rebuilt one, not a first download's.
 
 Every process runs in a temporary working directory (the commands' outputs go there) with the checkout first on
 ``PYTHONPATH``, so that it times this tree's code. The second Quickstart command (the test suite) is not timed:
@@ -110,7 +116,46 @@ def first_runs(repo: str = REPO, warm_runs: int = 2, commands=COMMANDS) -> list[
     return rows
 
 
-def table(double_integrator: dict | None, commands: list[dict] | None) -> str:
+def _install_env(workdir: str) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH", "VIRTUAL_ENV")}
+    env["MPLCONFIGDIR"] = os.path.join(workdir, "matplotlib")
+    return env
+
+
+def install_runs(repo: str = REPO, runs: int = 2) -> dict:
+    """``pip install repo`` into a fresh virtual environment, then ``runs`` fresh ``rh-ddp demo walker`` processes
+    from it: {"install_s", "runs_s" (list), "ratio" (first / second), "cached_files" (the installed package's
+    kernel cache)}."""
+    with tempfile.TemporaryDirectory(prefix="rh-ddp-install-") as root:
+        venv, workdir = os.path.join(root, "venv"), os.path.join(root, "work")
+        os.makedirs(workdir)
+        env = _install_env(workdir)
+        subprocess.run([sys.executable, "-m", "venv", venv], check=True, env=env)
+        python = os.path.join(venv, "bin", "python")
+        t = time.perf_counter()
+        proc = subprocess.run([python, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", repo],
+                              capture_output=True, text=True, env=env, cwd=workdir)
+        install = time.perf_counter() - t
+        if proc.returncode != 0:
+            raise RuntimeError(f"pip install {repo} exited with {proc.returncode}: {proc.stderr.strip()[-2000:]}")
+        located = subprocess.run([python, "-c", "import os, rh_ddp.kernel_cache as c; d = os.path.join("
+                                  "c.PACKAGE_DIR, c.CACHE_FOLDER); print(len(os.listdir(d)) if os.path.isdir(d) "
+                                  "else 0)"], capture_output=True, text=True, env=env, cwd=workdir, check=True)
+        cached = int(located.stdout.strip())
+        times = []
+        for i in range(runs):
+            argv = [os.path.join(venv, "bin", "rh-ddp"), "demo", "walker", "--out", os.path.join(workdir, "walker")]
+            t = time.perf_counter()
+            run = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=workdir)
+            times.append(time.perf_counter() - t)
+            if run.returncode not in _COMPLETED:
+                raise RuntimeError(f"{' '.join(argv)} exited with {run.returncode}: {run.stderr.strip()[-2000:]}")
+    print(f"pip install: {install:.1f} s; rh-ddp demo walker: {', '.join(f'{x:.1f}' for x in times)} s",
+          file=sys.stderr)
+    return {"install_s": install, "runs_s": times, "ratio": times[0] / times[1], "cached_files": cached}
+
+
+def table(double_integrator: dict | None, commands: list[dict] | None, install: dict | None = None) -> str:
     out = []
     if double_integrator:
         out += ["| first call in a fresh process | import rh_ddp (s) | first HS solve (s) | one-time HS (s) | "
@@ -127,6 +172,13 @@ def table(double_integrator: dict | None, commands: list[dict] | None) -> str:
             out.append(f"| `{r['command']}` | {r['first_s']:.1f} | {', '.join(f'{w:.1f}' for w in r['warm_s'])} | "
                        f"{r['ratio']:.2f} | ≤ 2 |")
         out.append("")
+    if install:
+        out += ["| fresh virtual environment | pip install . (s) | kernel cache files installed | "
+                "rh-ddp demo walker, first run (s) | next run (s) | first / second | target |",
+                "|---|---:|---:|---:|---:|---:|---:|",
+                f"| `pip install .` then `rh-ddp demo walker` | {install['install_s']:.1f} | {install['cached_files']} | "
+                f"{install['runs_s'][0]:.1f} | {', '.join(f'{x:.1f}' for x in install['runs_s'][1:])} | "
+                f"{install['ratio']:.2f} | ≤ 2 |", ""]
     return "\n".join(out)
 
 
@@ -135,13 +187,16 @@ def main(argv=None) -> int:
     ap.add_argument("--warm-runs", type=int, default=2, help="warm-cache runs after each first run")
     ap.add_argument("--skip-double-integrator", action="store_true")
     ap.add_argument("--skip-commands", action="store_true")
+    ap.add_argument("--skip-install", action="store_true", help="leave out the fresh install (minutes: it builds "
+                    "the compiled contact node and compiles the kernels)")
     args = ap.parse_args(argv)
     load = [round(x, 2) for x in os.getloadavg()]
     di = None if args.skip_double_integrator else measure(REPO, warm_runs=max(1, args.warm_runs))
     commands = None if args.skip_commands else first_runs(REPO, warm_runs=max(1, args.warm_runs))
+    install = None if args.skip_install else install_runs(REPO, runs=1 + max(1, args.warm_runs))
     print(f"load average (1, 5, 15 min) before / after: {load} / {[round(x, 2) for x in os.getloadavg()]}; "
           f"{os.cpu_count()} CPUs")
-    print(table(di, commands))
+    print(table(di, commands, install))
     return 0
 
 

@@ -6,7 +6,8 @@ when that is set) and prints what it compiled.
 Each entry is a kernel and the numba types of its arguments, exactly as the solver's calls give them: the sweeps
 for the state and control sizes of :data:`SIZES` (the README's Quickstart, the paper's two-link walker at nx = 8,
 nu = 2; the double integrator of the tutorial, 2 and 1), without control bounds (``None``, which numba prunes) as
-those problems have none, and the reset's worst-case kernels, whose types do not depend on the sizes.
+those problems have none, and the reset's worst-case kernels, whose types do not depend on the sizes. A kernel's
+own helper kernels (``box_qp``'s, the tight β's feasibility test) compile, and are cached, with it.
 ``tests/test_kernel_cache.py`` checks that after :func:`fill` the Quickstart's solves compile no kernel of the
 package. Other sizes (a robot's, nx = 2 nv) compile on their first solve and are cached then.
 """
@@ -67,8 +68,7 @@ _WORST_CASE = ((worst_case_kernels.reset_quadratics, (_a(2), _a(2), _a(1), _a(2)
                (worst_case_kernels.worst_case_kernel, (_a(2), _a(2), _a(1), _F, _B)),
                (worst_case_kernels.lse_gaps, (_a(1), _F)),
                (worst_case_kernels.beta_paper, (_a(2), _a(1))),
-               (worst_case_kernels.beta_tight, (_a(2), _a(2), _a(1), _F)),
-               (worst_case_kernels._beta_feasible, (_F, _a(1), _a(2), _a(1), _a(1, _B), _a(1))))
+               (worst_case_kernels.beta_tight, (_a(2), _a(2), _a(1), _F)))
 
 
 def signatures() -> list[tuple]:
@@ -81,26 +81,34 @@ def signatures() -> list[tuple]:
     return out
 
 
-def fill(log=None) -> int:
-    """Compile (or load, where the cache has them) every kernel of :func:`signatures` into the cache; the number
-    of kernels. ``log``, a text stream, gets a line per kernel with its time."""
-    entries = signatures()
-    for kernel, argtypes in entries:
+def fill(log=None) -> list[str]:
+    """Compile (or load, where the cache has them) every kernel of :func:`signatures` into the cache; the
+    failures, one sentence each (none: every kernel is cached), a failing kernel not stopping the others. ``log``,
+    a text stream, gets a line per kernel with its time."""
+    failures = []
+    for kernel, argtypes in signatures():
+        name = kernel.py_func.__name__
         t = time.perf_counter()
-        kernel.compile(argtypes)
+        try:
+            kernel.compile(argtypes)
+        except Exception as err:  # noqa: BLE001 - reported; that kernel then compiles on its first call
+            failures.append(f"{name}{argtypes}: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}")
+            continue
         if log is not None:
-            print(f"  {kernel.py_func.__name__}: {time.perf_counter() - t:.1f} s", file=log)
-    return len(entries)
+            print(f"  {name}: {time.perf_counter() - t:.1f} s", file=log)
+    return failures
 
 
 def main() -> int:
     from .kernel_cache import cache_locations
 
     t = time.perf_counter()
-    n = fill(log=sys.stdout)
-    print(f"rh-ddp: {n} kernels compiled or loaded in {time.perf_counter() - t:.1f} s, cached in "
-          f"{cache_locations()[0]}")
-    return 0
+    failures = fill(log=sys.stdout)
+    for failure in failures:
+        print(f"rh-ddp: not compiled: {failure}", file=sys.stderr)
+    print(f"rh-ddp: {len(signatures()) - len(failures)} of {len(signatures())} kernels compiled or loaded in "
+          f"{time.perf_counter() - t:.1f} s, cached in {cache_locations()[0]}")
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":
