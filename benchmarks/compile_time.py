@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -122,6 +123,10 @@ def _install_env(workdir: str) -> dict:
     return env
 
 
+#: setup.py's line on the kernels it compiled ahead (rh_ddp.precompile's summary)
+_PRECOMPILE_SUMMARY = re.compile(r"rh-ddp: (\d+ of \d+ kernels compiled or loaded in [\d.]+ s)")
+
+
 def install_runs(repo: str = REPO, runs: int = 2) -> dict:
     """``pip install repo`` into a fresh virtual environment, then ``runs`` fresh ``rh-ddp demo walker`` processes
     from it: {"install_s", "runs_s" (list), "ratio" (first / second), "cached_files" (the installed package's
@@ -133,11 +138,13 @@ def install_runs(repo: str = REPO, runs: int = 2) -> dict:
         subprocess.run([sys.executable, "-m", "venv", venv], check=True, env=env)
         python = os.path.join(venv, "bin", "python")
         t = time.perf_counter()
-        proc = subprocess.run([python, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", repo],
+        # -v: pip then shows the build's own lines, setup.py's summary of the kernels it compiled among them
+        proc = subprocess.run([python, "-m", "pip", "install", "-v", "--disable-pip-version-check", repo],
                               capture_output=True, text=True, env=env, cwd=workdir)
         install = time.perf_counter() - t
         if proc.returncode != 0:
             raise RuntimeError(f"pip install {repo} exited with {proc.returncode}: {proc.stderr.strip()[-2000:]}")
+        precompiled = _PRECOMPILE_SUMMARY.search(proc.stdout + proc.stderr)
         located = subprocess.run([python, "-c", "import os, rh_ddp.kernel_cache as c; d = os.path.join("
                                   "c.PACKAGE_DIR, c.CACHE_FOLDER); print(len(os.listdir(d)) if os.path.isdir(d) "
                                   "else 0)"], capture_output=True, text=True, env=env, cwd=workdir, check=True)
@@ -152,7 +159,8 @@ def install_runs(repo: str = REPO, runs: int = 2) -> dict:
                 raise RuntimeError(f"{' '.join(argv)} exited with {run.returncode}: {run.stderr.strip()[-2000:]}")
     print(f"pip install: {install:.1f} s; rh-ddp demo walker: {', '.join(f'{x:.1f}' for x in times)} s",
           file=sys.stderr)
-    return {"install_s": install, "runs_s": times, "ratio": times[0] / times[1], "cached_files": cached}
+    return {"install_s": install, "runs_s": times, "ratio": times[0] / statistics.median(times[1:]), "cached_files": cached,
+            "precompile": precompiled.group(1) if precompiled else "no summary from setup.py"}
 
 
 def table(double_integrator: dict | None, commands: list[dict] | None, install: dict | None = None) -> str:
@@ -173,12 +181,12 @@ def table(double_integrator: dict | None, commands: list[dict] | None, install: 
                        f"{r['ratio']:.2f} | ≤ 2 |")
         out.append("")
     if install:
-        out += ["| fresh virtual environment | pip install . (s) | kernel cache files installed | "
-                "rh-ddp demo walker, first run (s) | next run (s) | first / second | target |",
-                "|---|---:|---:|---:|---:|---:|---:|",
-                f"| `pip install .` then `rh-ddp demo walker` | {install['install_s']:.1f} | {install['cached_files']} | "
-                f"{install['runs_s'][0]:.1f} | {', '.join(f'{x:.1f}' for x in install['runs_s'][1:])} | "
-                f"{install['ratio']:.2f} | ≤ 2 |", ""]
+        out += ["| fresh virtual environment | pip install . (s) | its build's kernels | kernel cache files installed | "
+                "rh-ddp demo walker, first run (s) | next runs (s) | first / second | target |",
+                "|---|---:|---|---:|---:|---:|---:|---:|",
+                f"| `pip install .` then `rh-ddp demo walker` | {install['install_s']:.1f} | {install['precompile']} | "
+                f"{install['cached_files']} | {install['runs_s'][0]:.1f} | "
+                f"{', '.join(f'{x:.1f}' for x in install['runs_s'][1:])} | {install['ratio']:.2f} | ≤ 2 |", ""]
     return "\n".join(out)
 
 
