@@ -93,7 +93,7 @@ def test_the_key_follows_the_contents_not_the_paths_or_times(tmp_path):
     assert kernel_cache.kernel_stamp(str(edited)) != stamp
 
 
-def test_the_key_follows_numbas_version(monkeypatch, tmp_path):
+def test_the_key_follows_numbas_version(monkeypatch):
     stamp = kernel_cache.kernel_stamp(str(PACKAGE))
     monkeypatch.setattr(numba, "__version__", "0.0.1")
     assert kernel_cache.kernel_stamp(str(PACKAGE)) != stamp
