@@ -497,7 +497,8 @@ def check_matches_problem(path, name: str, prefix: str, result: SolveResult, pro
     """:class:`ResultFileError` (naming the file and the member) unless the result stored under ``prefix`` fits the
     problem built now from the file's stored config: the trajectory's and the gains' shapes, the disturbances (the
     problem's scenario vertices for a robust result, d = 0 for a nominal one) and an adaptive policy's reset steps
-    and vertex sets. The file's members are consistent with each other already (the loaders check that)."""
+    and vertex sets (each the config's, with any point inside its box that the plan added). The file's members are
+    consistent with each other already (the loaders check that)."""
     def error(member: str, text: str, what: str = "result") -> ResultFileError:
         return ResultFileError(f"{path}: member {prefix}{member} of the {name} {what} {text}")
 
@@ -527,10 +528,17 @@ def check_matches_problem(path, name: str, prefix: str, result: SolveResult, pro
         raise error("adaptive_reset_steps", f"is {list(adaptive.reset_steps)}, but the stored config's disturbed "
                                             f"resets are at the steps {steps}.")
     for j, (stored, seg) in enumerate(zip(adaptive.vertex_sets, resets)):
+        # the config's vertices, and inside their box any point the plan added (a refinement's scenario, the
+        # nominal leaf of a nominal weight or tie-break)
         own = seg.node.disturbances.vertices
-        if stored.shape != own.shape or not np.allclose(stored, own, rtol=0, atol=1e-12):
-            raise error(f"adaptive_vertices_{j}", f"(shape {stored.shape}) is not the vertex set {own.shape} of "
-                                                  f"disturbed reset {j} of the stored config.")
+        same = stored.shape[1] == own.shape[1]
+        held = same and bool(np.all(np.isclose(own[:, None, :], stored[None], rtol=0, atol=1e-12).all(axis=2)
+                                    .any(axis=1)))
+        inside = same and bool(np.all((stored >= own.min(axis=0) - 1e-12) & (stored <= own.max(axis=0) + 1e-12)))
+        if not (held and inside):
+            raise error(f"adaptive_vertices_{j}", f"(shape {stored.shape}) does not hold the vertex set "
+                                                  f"{own.shape} of disturbed reset {j} of the stored config, with "
+                                                  f"only points inside its box beside it.")
 
 
 def load_result(path) -> tuple[SolveResult, dict]:

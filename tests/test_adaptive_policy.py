@@ -429,3 +429,22 @@ def test_the_measured_impact_on_an_edge_of_a_box_with_its_centre_blends_that_edg
     assert set(np.flatnonzero(lam[0] > 1e-9)) == {0, 1}     # (-0.3, ±0.3)
     np.testing.assert_allclose(lam[1], np.eye(5)[4], atol=1e-9)
     assert set(np.flatnonzero(lam[2] > 1e-9)) == {1, 3}     # (±0.3, 0.3)
+
+
+def test_a_stored_adaptive_policy_fits_its_config_with_the_points_it_added_inside_d():
+    """rh_ddp.io.check_matches_problem (rh-ddp show, simulate): each vertex set of a stored adaptive policy holds
+    the config's vertices, and may hold points inside their box that the plan added (a refinement's scenario, a
+    nominal weight's d = 0: show refused a refined Solo12 landing); a set missing a vertex, or with a point outside
+    the box, does not belong to the config."""
+    from rh_ddp.io import check_matches_problem
+    problem = _pendulum()
+    hs = solve(problem.nominal())
+    result = solve(problem, warm_start=hs, options=SolverOptions(policy="adaptive", nominal_weight=0.1))
+    assert [len(v) for v in result.adaptive_policy.vertex_sets] == [3, 3]   # each reset's 2 vertices and d = 0
+    check_matches_problem("r.npz", "rh-ddp", "", result, problem)
+    sets = result.adaptive_policy.vertex_sets
+    for damaged in ([sets[0][1:], sets[1]], [sets[0] * np.array([[1.0], [1.0], [0.0]]) + np.array([[0.0], [0.0], [9.0]]),
+                                             sets[1]]):
+        result.adaptive_policy.vertex_sets = damaged
+        with pytest.raises(ResultFileError, match="adaptive_vertices_0 .* does not hold the vertex set"):
+            check_matches_problem("r.npz", "rh-ddp", "", result, problem)
