@@ -289,7 +289,9 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
 
     One right-hand side per leaf of the branch: ``V_x`` (s, nx) holds leaf ``first + r``'s closed-loop gradient in
     row r, ``V_xx`` (nx, nx) the branch's weighted Hessian (both updated in place); the stage Hessians are weighted
-    by ``w``, the gradients are not. Writes the gains ``Ks[first + r, k]`` (the same for every leaf of the branch)
+    by ``w``, the gradients are not. The first-order terms ``l_x``, ``l_u``, ``f_x``, ``f_u`` have a leading axis of
+    c starts (an initial-state box's rows, :mod:`rh_ddp.initial_state_box`; c = 1 without one): row r's gradient
+    takes start r % c's, along its own rollout; the Hessians are start 0's (Gauss-Newton). Writes the gains ``Ks[first + r, k]`` (the same for every leaf of the branch)
     and feed-forwards ``kappas[first + r, k]`` = −(Q_uu + μI)⁻¹ Q_u^(r), and accumulates M[first + r, first + q]
     += Q_u^(r)'(Q_uu + μI)⁻¹ Q_u^(q). V_x^(r) ← Q_x^(r) + K'Q_u^(r); V_xx as eq. (8c). Returns the step at which
     Q_uu + μI is not positive definite, or −1.
@@ -321,19 +323,21 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     Hf = np.zeros((nu, nu))
     rhs = np.empty(nu)
     out = np.empty(nu)
+    starts = l_x.shape[0]
     for k in range(hi - 1, lo - 1, -1):
-        _q_hessians(V_xx, f_x, f_u, l_xx, l_uu, l_ux, k, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
+        _q_hessians(V_xx, f_x[0], f_u[0], l_xx, l_uu, l_ux, k, w, Vxx_fx, Vxx_fu, Q_xx, Q_uu, Q_ux, nx_t, nu_t)
         for r in range(s_rows):
+            c = r % starts
             for i in range(nx):
                 t = 0.0
                 for a in range(nx):
-                    t += f_x[k, a, i] * V_x[r, a]
-                Q_x[r, i] = l_x[k, i] + t
+                    t += f_x[c, k, a, i] * V_x[r, a]
+                Q_x[r, i] = l_x[c, k, i] + t
             for i in range(nu):
                 t = 0.0
                 for a in range(nx):
-                    t += f_u[k, a, i] * V_x[r, a]
-                Q_u[r, i] = l_u[k, i] + t
+                    t += f_u[c, k, a, i] * V_x[r, a]
+                Q_u[r, i] = l_u[c, k, i] + t
         if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
             return k
         for i in range(nu):  # [K κ^(1) … κ^(s)] = −(Q_uu + μI)⁻¹ [Q_ux Q_u^(1) … Q_u^(s)]

@@ -57,4 +57,4 @@ def with_pre_impact_cost(problem: HybridProblem, weight: float) -> HybridProblem
     before = {m - 1 for m in problem.reset_steps}
     nodes = [StageNode(node.dynamics, PreImpactStateCost(node.cost, node.dynamics, weight), node.control_bounds)
              if node.has_control and k in before else node for k, node in enumerate(problem.nodes)]
-    return HybridProblem(problem.x0, nodes, problem.terminal_cost, problem.constraints)
+    return problem.with_nodes(nodes)

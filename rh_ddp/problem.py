@@ -31,6 +31,7 @@ import numpy as np
 from .arrays import as_finite_array
 from .disturbance_set import DisturbanceSet
 from .errors import DisturbanceSetError, ProblemDefinitionError, ShapeError
+from .initial_state_box import InitialStateBox
 from .models import AffineReset, DynamicsModel, LinearDynamics, ResetModel, ShiftedReset, keeps_methods
 from .state import EuclideanState
 
@@ -246,7 +247,7 @@ class HybridProblem:
     writing a problem: modes, a running cost and reset steps.
     """
 
-    def __init__(self, x0, nodes, terminal_cost, constraints=()):
+    def __init__(self, x0, nodes, terminal_cost, constraints=(), x0_box=None):
         self.nodes = _as_node_list(nodes)
         if not self.nodes:
             raise ProblemDefinitionError("the horizon n must be a positive integer, got 0 nodes.")
@@ -296,6 +297,13 @@ class HybridProblem:
         check = getattr(terminal_cost, "check_dimensions", None)
         if check is not None:
             check(nx, nu)
+        if x0_box is not None and not isinstance(x0_box, InitialStateBox):
+            raise ProblemDefinitionError(f"x0_box must be an InitialStateBox (or None), got {type(x0_box).__name__}.")
+        if x0_box is not None and x0_box.ndx != self.ndx:
+            raise ProblemDefinitionError(f"the initial-state box has {x0_box.ndx} components; the state's tangent "
+                                         f"space has ndx = {self.ndx}.")
+        #: the initial-state uncertainty (:mod:`rh_ddp.initial_state_box`), None when x0 is known
+        self.x0_box = x0_box if x0_box is not None and len(x0_box.free) else None
 
     @classmethod
     def from_schedule(cls, x0, dynamics, running_cost, terminal_cost, horizon: int, resets=(), constraints=(),
@@ -412,7 +420,7 @@ class HybridProblem:
         seg = self.reset_segments[index]
         nodes = list(self.nodes)
         nodes[seg.lo] = make(seg.node)
-        return HybridProblem(self.x0, nodes, self.terminal_cost, self.constraints)
+        return self.with_nodes(nodes)
 
     def with_disturbances(self, disturbances: DisturbanceSet, reset: int = 0) -> "HybridProblem":
         """The same problem with another disturbance set at one reset node (``DisturbanceSet.nominal`` gives
@@ -420,7 +428,8 @@ class HybridProblem:
         return self._replace_reset(reset, lambda node: ResetNode(node.reset, disturbances))
 
     def nominal(self) -> "HybridProblem":
-        """The same problem with D = {0} at every reset node: HS-DDP's problem."""
+        """The same problem with D = {0} at every reset node and x0 known (no initial-state box): HS-DDP's
+        problem."""
         nodes = [node if node.has_control else ResetNode(node.reset, DisturbanceSet.nominal(node.disturbances.nd))
                  for node in self.nodes]
         return HybridProblem(self.x0, nodes, self.terminal_cost, self.constraints)
@@ -454,11 +463,26 @@ class HybridProblem:
                     made[id(node)] = make(node) or node
                 node = made[id(node)]
             nodes.append(node)
-        return HybridProblem(self.x0, nodes, self.terminal_cost, self.constraints)
+        return self.with_nodes(nodes)
 
     def with_control_bounds(self, bounds: ControlBounds | None) -> "HybridProblem":
         """The same problem with ``bounds`` on every control (None removes them)."""
         return self.with_stage_nodes(lambda node: StageNode(node.dynamics, node.cost, bounds))
 
     def with_x0(self, x0) -> "HybridProblem":
-        return HybridProblem(x0, self.nodes, self.terminal_cost, self.constraints)
+        return HybridProblem(x0, self.nodes, self.terminal_cost, self.constraints, self.x0_box)
+
+    def with_nodes(self, nodes, constraints=None) -> "HybridProblem":
+        """The same x0, terminal cost, initial-state box and (unless given) step constraints over other nodes."""
+        return HybridProblem(self.x0, nodes, self.terminal_cost,
+                             self.constraints if constraints is None else constraints, self.x0_box)
+
+    def with_x0_box(self, box: "InitialStateBox | None") -> "HybridProblem":
+        """The same problem with the initial-state uncertainty ``box`` (:mod:`rh_ddp.initial_state_box`; None: x0
+        known)."""
+        return HybridProblem(self.x0, self.nodes, self.terminal_cost, self.constraints, box)
+
+    def start_states(self, deltas) -> np.ndarray:
+        """x0 ⊕ δ for each row of ``deltas`` (b, ndx), (b, nx)."""
+        deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+        return np.array([self.state.integrate(self.x0, d) for d in deltas]).reshape(len(deltas), self.nx)

@@ -68,8 +68,10 @@ def scenario_rows(ds, nd: int) -> np.ndarray:
 
 
 def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None,
-             step: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Roll the policy out from x0 under each disturbance scenario, the rows of ``ds`` (b, nd).
+             step: float = 0.0, starts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Roll the policy out from x0 under each disturbance scenario, the rows of ``ds`` (b, nd); with ``starts``
+    (b, nx), row i from starts[i] instead (x0 ⊕ δ_i of an initial-state box, :meth:`HybridProblem.start_states`),
+    under the same law.
 
     ``policy``: a :class:`Policy` or an :class:`rh_ddp.adaptive_policy.ImpactAdaptivePolicy` (whose post-impact
     law depends on the states it measures at each uncertain reset). Returns X (b, n+1, nx) and the applied controls
@@ -83,7 +85,7 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
     bounds = problem.u_bounds
     X = np.empty((b, n + 1, nx))
     U = np.zeros((b, n, nu))
-    X[:, 0] = problem.x0
+    X[:, 0] = problem.x0 if starts is None else np.asarray(starts, dtype=float).reshape(b, nx)
     x = X[:, 0]
     # a policy that adapts to the impacts (rh_ddp.adaptive_policy) keeps per-rollout weights over its branches,
     # updated from the states it measures before and after each uncertain reset
@@ -328,9 +330,10 @@ class LinearQuadraticRollout:
                 reset_models.append(reset)
         return cls(problem, stage_models, reset_models)
 
-    def __call__(self, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None, step: float = 0.0
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """X (b, n+1, nx), U (b, n, nu) and costs (b,) of the policy (with step ε·κ) under each scenario row of ds."""
+    def __call__(self, policy: Policy, ds: np.ndarray, kappas: np.ndarray | None = None, step: float = 0.0,
+                 starts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """X (b, n+1, nx), U (b, n, nu) and costs (b,) of the policy (with step ε·κ) under each scenario row of ds,
+        each from x0 or, with ``starts`` (b, nx), from its own start state."""
         f64 = np.ascontiguousarray
         if not (isinstance(ds, np.ndarray) and ds.ndim == 2 and ds.dtype == np.float64 and ds.flags.c_contiguous
                 and (self.nd or not ds.shape[1])):  # (the solver's vertices are already scenario rows)
@@ -341,7 +344,8 @@ class LinearQuadraticRollout:
         costs = np.empty(b)
         if kappas is None or step == 0.0:
             kappas, step = self._no_step, 0.0
-        self._kernel(self.x0, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref, self.u_ref,
+        x0s = np.broadcast_to(self.x0, (b, self.nx)) if starts is None else starts
+        self._kernel(f64(x0s, dtype=float), starts is None, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref, self.u_ref,
                      self.P, self.E, self.c_reset, self.d_lo, self.d_hi, ds, f64(policy.xs, dtype=float),
                      f64(policy.us, dtype=float), f64(policy.Ks, dtype=float), f64(kappas, dtype=float), float(step),
                      self.u_lo, self.u_hi, self.Qf, self.xf_ref, X, U, costs, *self._dims)
@@ -370,15 +374,20 @@ class Evaluation:
         return self.ds[self.worst_index]
 
 
-def evaluate(problem: HybridProblem, policy: Policy, ds) -> Evaluation:
-    """Roll ``policy`` out in closed loop through the full reset under every d in ``ds`` (g, nd) and cost it.
+def evaluate(problem: HybridProblem, policy: Policy, ds, deltas=None) -> Evaluation:
+    """Roll ``policy`` out in closed loop through the full reset under every d in ``ds`` (g, nd) and cost it; with
+    ``deltas`` (g, ndx), row i from x0 ⊕ deltas[i] (an initial-state error, the same law).
 
     A rollout that diverges keeps its NaN states in ``xs`` (fall rules count it as a fall) and costs +inf."""
     nd = problem.nd
     ds = scenario_rows(as_finite_array(ds, None, "disturbances"), nd)
     if ds.shape[1] != nd:
         raise ShapeError(f"disturbances must have shape (g, {nd}), got {ds.shape}.")
-    X, U = simulate(problem, policy, ds)
+    starts = None
+    if deltas is not None:
+        deltas = as_finite_array(deltas, (ds.shape[0], problem.ndx), "initial-state errors")
+        starts = problem.start_states(deltas)
+    X, U = simulate(problem, policy, ds, starts=starts)
     return Evaluation(ds, trajectory_costs(problem, X, U), X, U)
 
 

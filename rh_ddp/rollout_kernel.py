@@ -18,10 +18,11 @@ from .jit import njit_cached
 __all__ = ["rollout_linear_quadratic"]
 
 @njit_cached
-def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E, c_reset, d_lo, d_hi, ds,
+def rollout_linear_quadratic(x0s, shared_start, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E, c_reset, d_lo, d_hi, ds,
                              xs, us, Ks, kappas, eps, u_lo, u_hi, Qf, xf_ref, X, U, costs, nx_t, nu_t):
     """Closed-loop rollouts u_k = clamp(us_k + ε κ_k + K_k (x_k − xs_k), u_lo_k, u_hi_k) under every disturbance
-    scenario row of ``ds`` (the box (n, nu) is ±inf where a control is unbounded).
+    scenario row of ``ds`` (the box (n, nu) is ±inf where a control is unbounded), row r from x0s[r] (``shared_start``:
+    every row from x0s[0], so the nodes before the first reset are simulated once).
 
     Node k is a stage (``kind[k]`` 0) with the affine dynamics and quadratic cost of stage model j = ``model[k]``,
     x' = F[j] x + G[j] u + c[j], l = (x−x_ref[j])'Q[j](x−x_ref[j]) + (u−u_ref[j])'R[j](u−u_ref[j]); or a reset
@@ -42,8 +43,13 @@ def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E,
         if kind[k] == 1:
             pre = k
             break
+    if not shared_start:  # rows that start apart are apart from step 0
+        pre = 0
+        for r in range(b):
+            for i in range(nx):
+                X[r, 0, i] = x0s[r, i]
     for i in range(nx):
-        X[0, 0, i] = x0[i]
+        X[0, 0, i] = x0s[0, i]
     total = 0.0
     for k in range(pre):
         j = model[k]
@@ -51,7 +57,7 @@ def rollout_linear_quadratic(x0, kind, model, F, G, c, Q, R, x_ref, u_ref, P, E,
                         u_ref[j], dx, du, nx_t, nu_t)
     for r in range(b):
         costs[r] = total
-        if r > 0:
+        if r > 0 and shared_start:
             for k in range(pre + 1):
                 for i in range(nx):
                     X[r, k, i] = X[0, k, i]

@@ -216,7 +216,7 @@ def with_speed_limits(problem: HybridProblem, joint_limits: np.ndarray | None = 
                 made[key] = StageNode(node.dynamics, cost, node.control_bounds)
             node = made[key]
         nodes.append(node)
-    return HybridProblem(problem.x0, nodes, problem.terminal_cost, problem.constraints)
+    return problem.with_nodes(nodes)
 
 
 def joint_speed_ratio(xs: np.ndarray, nq: int, joint_limits: np.ndarray) -> float:

@@ -88,6 +88,9 @@ class SolveResult:
     # SolverOptions.policy "adaptive" (or "auto" choosing it): the policy that adapts to the impact, which is then
     # the one executed (``policy``); xs, us, Ks are its worst vertex's rollout and that vertex's own gains
     adaptive_policy: "ImpactAdaptivePolicy | None" = None
+    # a problem with an initial-state box (rh_ddp.initial_state_box): each vertex row's start error δ (v, ndx),
+    # x0 ⊕ δ the state it was rolled out from (the rows of one d share its laws); None when x0 is known
+    vertex_x0_deltas: np.ndarray | None = None
 
     @property
     def policy(self) -> "Policy | ImpactAdaptivePolicy":

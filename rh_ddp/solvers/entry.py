@@ -10,15 +10,16 @@ from typing import Callable
 import numpy as np
 
 from ..constraints import ConstraintOptions
-from ..errors import ShapeError
+from ..errors import OptionError, ShapeError
 from ..problem import HybridProblem, as_finite_array
 from ..rollout import Policy
 from .base import IterationInfo, SolveResult, SolverOptions, VerboseLog
 from .epigraph import ScenarioTreeSolver
 from .lse import solve_lse
-from .options import solver_for
+from .options import X0_BOX_NEEDS_EPIGRAPH, solver_for
 
 __all__ = ["solve", "uses_epigraph", "warm_policy"]
+
 
 #: The options of a solve that is given none (SolverOptions is frozen: one instance serves every such solve, and
 #: its checks run once, not at every call).
@@ -62,7 +63,13 @@ def uses_epigraph(problem: HybridProblem, options: SolverOptions) -> bool:
     """Whether :func:`solve` plans ``problem`` with the scenario tree's minimax SQP (several uncertain resets, or
     one with ``robust_model`` "epigraph", the default) rather than the paper's log-sum-exp RH-DDP
     (:func:`rh_ddp.solvers.options.solver_for`, which refuses options the chosen solver ignores)."""
-    return solver_for(options, len(problem.uncertain_resets)) == "epigraph"
+    uncertain = len(problem.uncertain_resets)
+    if problem.x0_box is not None:
+        if uncertain == 1 and options.robust_model == "lse":
+            raise OptionError(X0_BOX_NEEDS_EPIGRAPH)
+        solver_for(options, max(uncertain, 1))  # (the option checks of a robust solve)
+        return True
+    return solver_for(options, uncertain) == "epigraph"
 
 
 def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None = None,

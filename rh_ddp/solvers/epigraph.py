@@ -138,15 +138,21 @@ def _kernels():
 class ScenarioTree:
     """The leaves and branches of a problem's uncertain resets: ``junctions`` (steps m_1 < … < m_R), ``sizes``
     (v_j), and for each level j = 0 … R its node range [start, end) and ``block[j]``, the number of consecutive
-    leaves every branch at that level holds."""
+    leaves every branch at that level holds.
 
-    def __init__(self, problem: HybridProblem):
+    With ``copies`` c > 1 (the starts of an initial-state box, :mod:`rh_ddp.initial_state_box`) each impact leaf is
+    c consecutive rows, one a start x0 ⊕ δ, the first δ = 0: the rows of a leaf are no branch of their own (they
+    share every law of the leaf's branches), so the blocks and ``num_leaves`` count rows and the levels are
+    unchanged."""
+
+    def __init__(self, problem: HybridProblem, copies: int = 1):
         uncertain = problem.uncertain_resets
         self.junctions = [seg.lo for seg in uncertain]
         self.sizes = [seg.node.disturbances.num_vertices for seg in uncertain]
-        self.num_leaves = prod(self.sizes)
+        self.copies = int(copies)
+        self.num_leaves = prod(self.sizes) * self.copies
         R = len(uncertain)
-        self.block = [prod(self.sizes[j:]) for j in range(R + 1)]
+        self.block = [prod(self.sizes[j:]) * self.copies for j in range(R + 1)]
         starts = [0] + [m + 1 for m in self.junctions]
         ends = self.junctions + [problem.horizon]
         self.levels = list(zip(starts, ends))
@@ -240,7 +246,7 @@ def with_nominal_leaves(problem: HybridProblem) -> HybridProblem:
     nodes = [ResetNode(node.reset, DisturbanceSet(np.vstack([node.disturbances.vertices,
                                                              np.zeros((1, node.disturbances.nd))])))
              if not node.has_control and node.disturbances.num_vertices > 1 else node for node in problem.nodes]
-    return HybridProblem(problem.x0, nodes, problem.terminal_cost, problem.constraints)
+    return problem.with_nodes(nodes)
 
 
 class TreeObjective:
@@ -261,6 +267,14 @@ class TreeObjective:
         index = np.array(np.meshgrid(*[np.arange(v) for v in sizes], indexing="ij")).reshape(len(sizes), -1)
         last = np.array(sizes)[:, None] - 1
         return cls(np.all(index < last, axis=0), int(np.flatnonzero(np.all(index == last, axis=0))[0]), weight)
+
+    def repeated(self, leaves: int, copies: int) -> "TreeObjective":
+        """The same objective over ``leaves`` leaves of ``copies`` consecutive rows each (:class:`ScenarioTree`):
+        every row of a leaf in S is in the max; the nominal leaf's first row (δ = 0) is the nominal one."""
+        mask = np.zeros(leaves, dtype=bool)
+        mask[self.in_max] = True
+        nominal = None if self.nominal is None else self.nominal * copies
+        return TreeObjective(np.repeat(mask, copies), nominal, self.weight)
 
     def worst(self, costs: np.ndarray) -> int:
         return int(self.in_max[np.argmax(costs[self.in_max])])
@@ -317,11 +331,22 @@ class ScenarioTreeSolver(LevenbergMarquardt):
             problem = with_nominal_leaves(problem)
         self.problem = problem
         self.callbacks = list(callbacks)
-        self.tree = ScenarioTree(problem)
-        self.objective = TreeObjective.of(self.tree.sizes, self.options.nominal_weight)
-        # step constraints (a touchdown on every branch): the augmented Lagrangian, one multiplier per branch
-        self.terms = TreeLagrangian(problem, self.tree, constraint_options) if problem.constraints else None
-        self.leaves = problem.scenario_vertices()
+        # an initial-state box: every impact leaf rolled out from each start x0 ⊕ δ (δ = 0 first), one row each,
+        # under the leaf's laws (rh_ddp.initial_state_box): rows, not branches
+        box = problem.x0_box
+        self.deltas = box.starts() if box is not None else np.zeros((1, problem.ndx))
+        C = self.copies = len(self.deltas)
+        self.leaf_tree = ScenarioTree(problem)
+        self.tree = ScenarioTree(problem, C)
+        self.objective = TreeObjective.of(self.tree.sizes, self.options.nominal_weight).repeated(
+            self.leaf_tree.num_leaves, C)
+        # step constraints (a touchdown on every branch): the augmented Lagrangian, one multiplier per branch, held
+        # on each leaf's own row (δ = 0): a start off x0 cannot also meet a time-triggered switching surface
+        self.terms = TreeLagrangian(problem, self.leaf_tree, constraint_options) if problem.constraints else None
+        self.leaves = np.repeat(problem.scenario_vertices(), C, axis=0)   # (rows, nd): each row's d
+        self.row_deltas = np.tile(self.deltas, (self.leaf_tree.num_leaves, 1))
+        self.row_starts = None if C == 1 else problem.start_states(self.row_deltas)
+        self.ref_rows = np.arange(0, self.tree.num_leaves, C)         # each leaf's own row (δ = 0)
         self.mu = self.options.reg_init
         L = self.tree.num_leaves
         self.lam = np.full(L, 1.0 / L)                 # λ*, the QP's leaf weights (Hessian weights of the next pass)
@@ -336,30 +361,50 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         # the first node whose derivatives each leaf supplies: a leaf stands for its branch from the first level at
         # which it is the branch's first leaf (from the reset node before that level), the shared part before it is
         # another leaf's
-        first_level = [next(j for j, s in enumerate(self.tree.block) if leaf % s == 0) for leaf in range(L)]
-        self.first_node = [0 if j == 0 else self.tree.junctions[j - 1] for j in first_level]
+        # (a row of a start δ ≠ 0 follows its leaf: it shares its states with the same start's row of the branch's
+        # first leaf up to the same reset)
+        first_level = [next(j for j, s in enumerate(self.leaf_tree.block) if leaf % s == 0)
+                       for leaf in range(self.leaf_tree.num_leaves)]
+        self.first_node = [0 if first_level[row // C] == 0 else self.tree.junctions[first_level[row // C] - 1]
+                           for row in range(L)]
 
     # -- rollouts ----------------------------------------------------------------------------------------------
     def rollout(self, refs_X, refs_U, Ks, kappas=None, eps: float = 0.0):
-        """Every leaf's rollout under its own branches' policy; (X, U, costs)."""
+        """Every leaf's rollout under its own branches' policy, from each start (its rows: the references are its
+        δ = 0 row's); (X, U, costs)."""
         p = self.problem
-        L = self.tree.num_leaves
+        L, C = self.tree.num_leaves, self.copies
         X = np.empty((L, p.horizon + 1, p.nx))
         U = np.empty((L, p.horizon, p.nu))
         costs = np.empty(L)
-        for leaf in range(L):
-            policy = Policy(refs_X[leaf], refs_U[leaf], Ks[leaf])
-            kap = None if kappas is None else kappas[leaf]
-            ds = self.leaves[leaf:leaf + 1]
+        for row in self.ref_rows:
+            rows = slice(row, row + C)
+            policy = Policy(refs_X[row], refs_U[row], Ks[row])
+            kap = None if kappas is None else kappas[row]
+            ds = self.leaves[rows]
+            starts = None if self.row_starts is None else self.row_starts[rows]
             if self._fast is not None:
-                Xl, Ul, cl = self._fast(policy, ds, kap, eps)
+                Xl, Ul, cl = self._fast(policy, ds, kap, eps, starts)
             else:
-                Xl, Ul = simulate(p, policy, ds, kap, eps)
+                Xl, Ul = simulate(p, policy, ds, kap, eps, starts)
                 cl = trajectory_costs(p, Xl, Ul)
-            X[leaf], U[leaf], costs[leaf] = Xl[0], Ul[0], cl[0]
+            X[rows], U[rows], costs[rows] = Xl, Ul, cl
         if self.terms:  # the merit: eq. (2) plus the constraints' φ, each leaf with its branches' multipliers
-            costs = with_constraint_merit(costs, X, self.terms.values)
+            costs = with_constraint_merit(costs, X, self._constraint_terms)
         return _TreeIterate(X, U, costs, self.objective)
+
+    def _constraint_terms(self, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The constraints' φ of the rollouts X of the given rows: on each leaf's own row (δ = 0), with its
+        branches' multipliers; zero on the rows of other starts."""
+        out = np.zeros(len(rows))
+        own = rows % self.copies == 0
+        if own.any():
+            out[own] = self.terms.values(X[own], rows[own] // self.copies)
+        return out
+
+    def own_rows(self, X: np.ndarray) -> np.ndarray:
+        """The rows of X (one a row of the tree) that the step constraints are held on: each leaf's δ = 0 row."""
+        return X[self.ref_rows]
 
     # -- backward pass -----------------------------------------------------------------------------------------
     def backward_pass(self, it) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -372,21 +417,24 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                                  for l in range(L)]
             self._derivatives_of = it
         der = self._derivatives
+        C = self.copies
         lam = np.maximum(self.lam, _HESSIAN_WEIGHT_FLOOR / L)
         lam = lam / lam.sum()
-        V_x = np.array([d.V_x for d in der], dtype=float)                          # (L, ndx): one gradient a leaf
-        V_xx = np.array([w * d.V_xx for w, d in zip(lam, der)], dtype=float)      # one Hessian a branch (level R)
+        V_x = np.array([d.V_x for d in der], dtype=float)                          # (L, ndx): one gradient a row
+        # one Hessian a branch at level R (a leaf: its rows' weights on its own row's Hessian, Gauss-Newton)
+        V_xx = np.array([float(lam[r:r + C].sum()) * der[r].V_xx for r in self.ref_rows], dtype=float)
         terms = self.terms
-        if terms:  # terminal constraints, each leaf its own branch at the last level
-            for leaf in range(L):
-                V_x[leaf:leaf + 1], V_xx[leaf] = terms.add_to_branch(n, leaf, it.X[leaf, n], V_x[leaf:leaf + 1],
-                                                                     V_xx[leaf], lam[leaf])
+        if terms:  # terminal constraints, each leaf its own branch at the last level (on its own row)
+            for leaf, r in enumerate(self.ref_rows):
+                V_x[r:r + 1], V_xx[leaf] = terms.add_to_branch(n, leaf, it.X[r, n], V_x[r:r + 1], V_xx[leaf],
+                                                               float(lam[r:r + C].sum()))
         Ks = np.zeros((L, n, nu, ndx))
         kap = np.zeros((L, n, nu))
         M = np.zeros((L, L))
         for level in range(len(tree.levels) - 1, -1, -1):
             for b, leaves in enumerate(tree.branches(level)):
-                d, w = der[leaves.start], float(lam[leaves].sum())
+                # the derivatives of the branch's first leaf from each start: row r of the branch takes start r % C
+                d, w = der[leaves.start:leaves.start + C], float(lam[leaves].sum())
                 Vx, Vxx = np.ascontiguousarray(V_x[leaves]), np.ascontiguousarray(V_xx[b])
                 for seg in reversed(tree.segments[level]):
                     backward, _ = self.node_steps(seg.node)
@@ -395,21 +443,25 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                         return None
                     Vx, Vxx = value
                     if terms:  # a constraint on the branch's x at the segment's start (a switching surface before
-                        # a certain reset, a swing height between resets)
-                        Vx, Vxx = terms.add_to_branch(seg.lo, b, it.X[leaves.start, seg.lo], Vx, Vxx, w)
+                        # a certain reset, a swing height between resets), on its leaves' own rows
+                        own, Vxx = terms.add_to_branch(seg.lo, b, it.X[leaves.start, seg.lo], Vx[::C], Vxx, w)
+                        Vx = np.ascontiguousarray(Vx)
+                        Vx[::C] = own
                 V_x[leaves], V_xx[b] = Vx, Vxx
             if level > 0:  # the uncertain reset before this level: each child through its own reset Jacobian
                 m, v = tree.junctions[level - 1], tree.sizes[level - 1]
                 s = tree.block[level]
                 P = [der[c * s].resets[m][0] for c in range(L // s)]
-                for leaf in range(L):
-                    V_x[leaf] = P[leaf // s].T @ V_x[leaf]
+                for row in range(L):  # each row through its own start's reset Jacobian
+                    V_x[row] = der[(row // s) * s + row % C].resets[m][0].T @ V_x[row]
                 V_xx = np.array([sum(P[c].T @ V_xx[c] @ P[c] for c in range(q * v, (q + 1) * v))
                                  for q in range(L // (s * v))])
                 if terms:  # a switching surface on each parent branch's state before this reset
                     for q, leaves in enumerate(tree.branches(level - 1)):
-                        V_x[leaves], V_xx[q] = terms.add_to_branch(m, q, it.X[leaves.start, m], V_x[leaves],
-                                                                   V_xx[q], float(lam[leaves].sum()))
+                        own = V_x[leaves][::C]
+                        own, V_xx[q] = terms.add_to_branch(m, q, it.X[leaves.start, m], own, V_xx[q],
+                                                           float(lam[leaves].sum()))
+                        V_x[leaves.start:leaves.stop:C] = own
         return Ks, kap, M
 
     def node_steps(self, node):
@@ -432,16 +484,26 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         k = _kernels()
         p, box = self.problem, self._box
         Ks, kap, M = out
-        if k.tree_sweep(der.l_x, der.l_u, der.l_xx, der.l_uu, der.l_ux, der.f_x, der.f_u, weight, Vx, Vxx, seg.lo,
-                        seg.hi, self.mu, Ks, kap, M, leaves.start, us, box.lower, box.upper, box.bounded_nodes(),
+        first = der[0]
+        # each start's first-order terms, (starts, n, ...); the Hessians are the δ = 0 row's (Gauss-Newton)
+        l_x, l_u, f_x, f_u = (getattr(first, name)[None] if len(der) == 1 else
+                              np.ascontiguousarray(np.stack([getattr(d, name) for d in der]))
+                              for name in ("l_x", "l_u", "f_x", "f_u"))
+        if k.tree_sweep(l_x, l_u, first.l_xx, first.l_uu, first.l_ux, f_x, f_u, weight, Vx, Vxx, seg.lo, seg.hi,
+                        self.mu, Ks, kap, M, leaves.start, us, box.lower, box.upper, box.bounded_nodes(),
                         lam[leaves], k.dims(p.ndx), k.dims(p.nu)) >= 0:
             return None
         return Vx, Vxx
 
     def reset_backward(self, seg, der, leaves: slice, weight: float, Vx, Vxx, us, lam, out):
-        """A reset with D = {0} inside a branch (the uncertain ones are the tree's junctions): eq. (11)."""
-        P_x = der.resets[seg.lo][0]
-        return np.ascontiguousarray(Vx @ P_x), np.ascontiguousarray(P_x.T @ Vxx @ P_x)
+        """A reset with D = {0} inside a branch (the uncertain ones are the tree's junctions): eq. (11), each row's
+        gradient through its own start's Jacobian."""
+        P_x = der[0].resets[seg.lo][0]
+        C = len(der)
+        Vx_new = np.empty_like(Vx)
+        for c in range(C):
+            Vx_new[c::C] = Vx[c::C] @ der[c].resets[seg.lo][0]
+        return np.ascontiguousarray(Vx_new), np.ascontiguousarray(P_x.T @ Vxx @ P_x)
 
     def stage_compression(self, seg, it, others: list, xs, us, K, rcond: float) -> None:
         """The gains of the compressed policy over a stage segment (:meth:`compress`), corrected in place by the
@@ -490,7 +552,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
             """SQP iterations at fixed multipliers, from the tree iterate of the last inner solve."""
             state["it"], state["Ks"], status, message, iterations = self.iterate(state["it"], state["Ks"], done, cap,
                                                                                  tol)
-            return status, message, iterations, state["it"].X
+            return status, message, iterations, self.own_rows(state["it"].X)
 
         def recost():  # the same rollouts, costed with the new multipliers
             state["it"] = self.rollout(state["it"].X, state["it"].U, state["Ks"])
@@ -531,7 +593,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 self.lam = lam
                 self.decrease_regularization()
             info = IterationInfo(iteration, it.J, it.w, math.inf, 0.0, expected, reduction, eps, self.mu, accepted,
-                                 self.terms.violation(it.X) if self.terms else 0.0)
+                                 self.terms.violation(self.own_rows(it.X)) if self.terms else 0.0)
             self.history.append(info)
             for cb in self.callbacks:
                 cb(info)
@@ -582,14 +644,15 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         tolerance): a warm start that ignores them is cheaper, not better."""
         if not self.terms:
             return True
-        violation = [self.terms.violation(self._closed_loop(q, self.leaves)[0]) for q in (warm, policy)]
+        own = self.leaves[self.ref_rows]
+        violation = [self.terms.violation(self._closed_loop(q, own)[0]) for q in (warm, policy)]
         return violation[0] <= max(violation[1], self.terms.options.tol)
 
     def check_objective(self, policy: Policy) -> float:
         """The objective (:class:`TreeObjective`) of one trajectory with gains over the check scenarios: the worst
         case over the leaves and the points inside D of :meth:`check_scenarios`, and the nominal leaf's cost; +inf
         if a rollout diverges."""
-        costs = self._closed_loop(policy, self.check_scenarios())[2]
+        costs = self._closed_loop(policy, *self.check_scenarios())[2]
         value = float(np.max(costs))
         if self.objective.nominal is not None:  # the checks start with the leaves
             value = (1.0 - self.objective.weight) * value + self.objective.weight * float(costs[self.objective.nominal])
@@ -599,7 +662,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         """One compression of the tree policy, its gain fit truncated at ``rcond``, through the branches that hold
         a leaf of ``fit`` (L,) bool."""
         tree = self.tree
-        w = it.w
+        w = it.w - it.w % self.copies  # the worst leaf's own row (δ = 0): the reference of its laws
         xs, us, K = it.X[w].copy(), it.U[w].copy(), Ks[w].copy()
         for level, segs in enumerate(tree.segments):
             s = tree.block[level]
@@ -611,23 +674,33 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 compression(seg, it, others, xs, us, K, rcond)
         return Policy(xs, us, K)
 
-    def check_scenarios(self) -> np.ndarray:
-        """The scenarios a compressed policy is judged on: every leaf, the centre scenario (each reset's vertex
-        mean) and the midpoint of each leaf and the centre (inside every disturbance set, by convexity)."""
-        centre = self.leaves.mean(axis=0, keepdims=True)
-        return np.vstack([self.leaves, centre, 0.5 * (self.leaves + centre)])
+    def check_scenarios(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The scenarios a compressed policy is judged on, (d's, their start states or None for x0): every leaf
+        from each start, the centre scenario (each reset's vertex mean) and the midpoint of each leaf and the
+        centre (inside every disturbance set, by convexity), these from x0 and from every start too."""
+        leaves = self.leaves[self.ref_rows]
+        centre = leaves.mean(axis=0, keepdims=True)
+        inside = np.vstack([centre, 0.5 * (leaves + centre)])
+        if self.row_starts is None:
+            return np.vstack([leaves, inside]), None
+        C = self.copies
+        starts = self.problem.start_states(np.tile(self.deltas, (len(inside), 1)))
+        return (np.vstack([self.leaves, np.repeat(inside, C, axis=0)]),
+                np.vstack([self.row_starts, starts]))
 
-    def _closed_loop(self, policy: Policy, scenarios: np.ndarray):
-        """(X, U, costs) of one policy rolled out under each scenario (a row of d's, one part a reset)."""
+    def _closed_loop(self, policy: Policy, scenarios: np.ndarray, starts: np.ndarray | None = None):
+        """(X, U, costs) of one policy rolled out under each scenario (a row of d's, one part a reset), from x0 or
+        each row's start."""
         if self._fast is not None and isinstance(policy, Policy):  # (the compiled rollout runs one trajectory)
-            return self._fast(policy, scenarios)
-        X, U = simulate(self.problem, policy, scenarios)
+            return self._fast(policy, scenarios, None, 0.0, starts)
+        X, U = simulate(self.problem, policy, scenarios, starts=starts)
         return X, U, trajectory_costs(self.problem, X, U)
 
     def _result(self, it, Ks, status, message, iterations, t0):
         p, objective = self.problem, self.objective
         tree_worst = self.tree_worst_cost = float(np.max(it.costs[objective.in_max]))
-        policy = Policy(it.X[it.w], it.U[it.w], Ks[it.w])
+        own = it.w - it.w % self.copies  # (the worst leaf's own row: a start's row follows its laws)
+        policy = Policy(it.X[own], it.U[own], Ks[own])
         adaptive, returned_warm = None, False
         if it.finite:
             compressed, policy = self.compress(it, Ks)
@@ -648,8 +721,9 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 message = (f"{what} does {chosen:.6g} on the leaves and points inside D, the warm start {warm:.6g}, "
                            f"so the warm start is returned{why}the tree solve ended: {message})")
         leaves = self.leaves[objective.in_max]  # the vertex combinations: what the worst case is over
+        starts = None if self.row_starts is None else self.row_starts[objective.in_max]
         executed = policy if adaptive is None else adaptive
-        X, U, costs = self._closed_loop(executed, leaves)
+        X, U, costs = self._closed_loop(executed, leaves, starts)
         if objective.nominal is not None:
             nominal = float(self._closed_loop(executed, self.leaves[objective.nominal:objective.nominal + 1])[2][0])
             message += f"; nominal cost {nominal:.6g}, weighted {objective.weight:g} against the worst case"
@@ -657,25 +731,29 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         w = int(np.argmax(costs))
         J = float(costs[w])
         if adaptive is not None:  # the worst vertex's own law: what a warm start from this result follows
-            policy = adaptive.leaf_policy(int(objective.in_max[w]))
+            policy = adaptive.leaf_policy(int(objective.in_max[w]) // self.copies)
         elif it.finite and J > tree_worst * (1.0 + 1e-6) + 1e-12:
             message += (f"; one trajectory with gains has worst case {J:.6g} against the tree policy's "
                         f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
         kappas = self.kappas[it.w] if it.finite else np.zeros((p.horizon, p.nu))
         terms = self.terms
-        violation = terms.violation(X) if terms else 0.0
+        own = objective.in_max % self.copies == 0  # the rows the constraints are held on (δ = 0)
+        violation = terms.violation(X[own]) if terms else 0.0
         if terms:
             status, message = executed_outcome(status, message, violation, terms.options.tol)
         # xs, us: the worst leaf's rollout, which with the gains is the same law as the iterate's; the warm start's
-        # is not (its worst leaf's controls may be clipped, or held after a divergence), so it keeps its own
-        xs, us = (policy.xs, policy.us) if returned_warm else (X[w], U[w])
+        # is not (its worst leaf's controls may be clipped, or held after a divergence), so it keeps its own. With an
+        # initial-state box, the worst leaf's own row's (δ = 0: the law's reference), whichever start is worst
+        deltas = None if self.row_starts is None else self.row_deltas[objective.in_max]
+        w_own = int(np.searchsorted(objective.in_max, objective.in_max[w] - objective.in_max[w] % self.copies))
+        xs, us = (policy.xs, policy.us) if returned_warm else (X[w_own], U[w_own])
         return SolveResult(xs=xs.copy(), us=us.copy(), Ks=policy.Ks, kappas=kappas.copy(), worst_cost=J,
                            worst_vertex=w, vertices=leaves, vertex_costs=costs, vertex_xs=X, status=status,
                            message=message, iterations=iterations, history=self.history,
                            solve_time_s=time.perf_counter() - t0, alpha=math.inf,
                            constraint_violation=violation,
                            multipliers=[lam.copy() for lam in terms.lams] if terms else None,
-                           penalty=terms.rho if terms else 0.0, adaptive_policy=adaptive)
+                           penalty=terms.rho if terms else 0.0, adaptive_policy=adaptive, vertex_x0_deltas=deltas)
 
     def choose_policy(self, it, Ks: np.ndarray, compressed: float, message: str):
         """(the adaptive policy or None, its objective on the check scenarios or None, the message with the
@@ -686,7 +764,8 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         choice = self.options.policy
         if choice == "trajectory":
             return None, None, message
-        adaptive = ImpactAdaptivePolicy.from_tree(self.problem, it.X, it.U, Ks)
+        own = self.ref_rows  # the laws: each leaf's own row's (the other starts follow them)
+        adaptive = ImpactAdaptivePolicy.from_tree(self.problem, it.X[own], it.U[own], Ks[own])
         blended = self.check_objective(adaptive)
         scores = (f"one trajectory with gains does {compressed:.6g} on the leaves and points inside D, the policy "
                   f"that adapts to the impact {blended:.6g}")

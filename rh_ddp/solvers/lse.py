@@ -67,12 +67,13 @@ import numpy as np
 from ..constraints import AugmentedLagrangian, ConstraintOptions
 from ..declared import kept
 from ..derivatives import Derivatives, NonFinite, ProblemDerivatives
-from ..errors import ProblemDefinitionError
+from ..errors import OptionError, ProblemDefinitionError
 from ..lse import worst_case_value
 from ..problem import HybridProblem, ResetNode, StageNode, unsupported_node
 from ..riccati import (ControlBox, compiled_reset_step, evaluation_sweep, reset_step, reset_step_from_vertex_models,
                        riccati_sweep)
 from ..rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
+from .options import X0_BOX_NEEDS_EPIGRAPH
 from .base import (IterationInfo, Iterate, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus,
                    armijo_line_search, augmented_lagrangian_loop, line_search_stopped, with_constraint_merit)
 
@@ -101,6 +102,8 @@ class DDPSolver(LevenbergMarquardt):
         self.options = opts = options or SolverOptions()
         self.callbacks = list(callbacks)
         self.terms = terms if terms else None
+        if problem.x0_box is not None:
+            raise OptionError(X0_BOX_NEEDS_EPIGRAPH)
         uncertain = problem.uncertain_resets
         if len(uncertain) > 1:
             raise ProblemDefinitionError(

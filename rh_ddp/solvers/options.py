@@ -164,6 +164,16 @@ def ignored_sentence(names: list[str], uncertain_resets: int) -> str:
             f'{"it" if len(names) == 1 else "them"} out, or set robust_model = "lse"')
 
 
+#: Why the log-sum-exp model refuses an initial-state box: its robust update (eqs. 17-24) takes the max over d at the
+#: reset, after which every control is the minimiser for that d (min over u_{m+1:n-1} inside the max); an x0 error is
+#: not observed as a branch (the same laws act under every δ), and it acts before any control: there is no reset at
+#: which its vertices' value functions could be joined, and a reset at step 0 would let every control adapt to δ.
+X0_BOX_NEEDS_EPIGRAPH = ('an initial-state box (x0_box) needs the epigraph form: the log-sum-exp model (robust_model '
+                         '"lse") joins the vertices\' value functions at a reset, after which the controls adapt to d, '
+                         'and an x0 error is observed by no reset (every start shares the same laws); leave '
+                         'robust_model out (the default, "epigraph") or drop the box.')
+
+
 def solver_for(options: SolverOptions, uncertain_resets: int) -> str:
     """"epigraph" or "lse": which solver plans a problem with ``uncertain_resets`` uncertain resets under
     ``options`` (several: always the scenario tree's epigraph; none: the DDP of :mod:`rh_ddp.solvers.lse`, HS-DDP
