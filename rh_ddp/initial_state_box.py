@@ -23,7 +23,27 @@ import numpy as np
 from .arrays import as_finite_array
 from .errors import ProblemDefinitionError
 
-__all__ = ["InitialStateBox"]
+__all__ = ["InitialStateBox", "tangent_names"]
+
+
+def tangent_names(state) -> list[str]:
+    """A name for each tangent component of ``state``'s x ⊖ x0, for reports: for a Pinocchio model with a free-flyer
+    base, base_position[x], …, base_orientation[z], each joint's name, then base_linear_velocity[x], …,
+    base_angular_velocity[z] and each joint's name with ".velocity"; δ[i] otherwise."""
+    model = getattr(state, "model", None)
+    if model is None:
+        return [f"δ[{i}]" for i in range(state.ndx)]
+    floating = model.njoints > 1 and model.joints[1].nv == 6 and model.joints[1].nq == 7
+    axes = ("x", "y", "z")
+    joints = []
+    for j in range(2 if floating else 1, model.njoints):
+        nv = model.joints[j].nv
+        joints += [model.names[j]] if nv == 1 else [f"{model.names[j]}[{a}]" for a in range(nv)]
+    base_q = [f"base_position[{a}]" for a in axes] + [f"base_orientation[{a}]" for a in axes] if floating else []
+    base_v = [f"base_linear_velocity[{a}]" for a in axes] + [f"base_angular_velocity[{a}]" for a in axes] \
+        if floating else []
+    names = base_q + joints + base_v + [f"{j}.velocity" for j in joints]
+    return names if len(names) == state.ndx else [f"δ[{i}]" for i in range(state.ndx)]
 
 
 class InitialStateBox:

@@ -78,6 +78,8 @@ def result_arrays(result: SolveResult, prefix: str = "") -> dict[str, np.ndarray
         arrays["adaptive_reset_steps"] = np.asarray(adaptive.reset_steps, dtype=np.int64)
         for j, vertices in enumerate(adaptive.vertex_sets):
             arrays[f"adaptive_vertices_{j}"] = np.asarray(vertices)
+    if result.vertex_x0_deltas is not None:  # an initial-state box: each vertex row's start error δ
+        arrays["vertex_x0_deltas"] = np.asarray(result.vertex_x0_deltas)
     if result.multipliers is not None:  # the augmented Lagrangian's state, so a loaded result warm-starts fully
         arrays["penalty"] = np.asarray(result.penalty)
         arrays["multiplier_count"] = np.asarray(len(result.multipliers))
@@ -158,6 +160,8 @@ _LAYOUT = {
     # the adaptive policy (rh_ddp.adaptive_policy): per leaf, and each uncertain reset's step and vertex set
     "adaptive_xs": (_FLOAT, 3), "adaptive_us": (_FLOAT, 3), "adaptive_Ks": (_FLOAT, 4),
     "adaptive_reset_steps": (_INT, 1), "adaptive_vertices_": (_FLOAT, 2),
+    # an initial-state box (rh_ddp.initial_state_box): each vertex row's start error δ, (v, ndx)
+    "vertex_x0_deltas": (_FLOAT, 2),
 }
 # Costs a failed solve may hold as +Inf (its rollout diverged); every other stored number is finite, and no stored
 # number is NaN. The history is only reported, never computed with: it may hold ±Inf but not NaN.
@@ -420,6 +424,11 @@ def _read_result(members: _Members, prefix: str) -> SolveResult:
         vertex_costs=vertex_costs, vertex_xs=vertex_xs, status=status, message=str(get("message")),
         iterations=int(iterations), history=history, solve_time_s=float(get("solve_time_s")),
         alpha=float(get("alpha")), constraint_violation=float(get("constraint_violation")))
+    if members.has(prefix + "vertex_x0_deltas"):
+        deltas = get("vertex_x0_deltas")
+        expect("vertex_x0_deltas", deltas, (v, Ks.shape[2]), "(v, ndx)",
+               f"v = {v}, ndx = {Ks.shape[2]} (from {prefix}vertices and {prefix}Ks)")
+        result.vertex_x0_deltas = deltas
     if members.has(prefix + "multiplier_count"):
         count = get("multiplier_count").item()
         if count < 0:
@@ -428,8 +437,18 @@ def _read_result(members: _Members, prefix: str) -> SolveResult:
         result.penalty = float(get("penalty"))
     if members.has(prefix + "adaptive_reset_steps") or any(members.has(prefix + name) for name in _ADAPTIVE_ARRAYS):
         result.adaptive_policy = _read_adaptive_policy(members, prefix, get, expect, n, nu, nx, Ks.shape[2])
-        _check_adaptive_leaves(members, prefix, result.adaptive_policy, vertices)
+        _check_adaptive_leaves(members, prefix, result.adaptive_policy, _leaf_rows(vertices, result.vertex_x0_deltas))
     return result
+
+
+def _leaf_rows(vertices: np.ndarray, deltas: np.ndarray | None) -> np.ndarray:
+    """The vertices of a result, one row a leaf: with an initial-state box each leaf is as many consecutive rows as
+    there are starts, the first at δ = 0 (:class:`rh_ddp.solvers.epigraph.ScenarioTree`); that one is kept."""
+    if deltas is None:
+        return vertices
+    own = np.all(deltas == 0.0, axis=1)
+    copies = len(deltas) // max(1, int(np.count_nonzero(own)))
+    return vertices[::max(1, copies)]
 
 
 #: The members of an adaptive policy besides its reset steps and vertex sets: all of them or none.
@@ -512,6 +531,16 @@ def check_matches_problem(path, name: str, prefix: str, result: SolveResult, pro
     if vertices.shape[1] != problem.nd:
         raise error("vertices", f"has disturbances of dimension {vertices.shape[1]}, but the problem its stored "
                                 f"config builds now has nd = {problem.nd}.")
+    box = problem.x0_box
+    deltas = result.vertex_x0_deltas
+    if (deltas is None) != (box is None or len(vertices) == 1):
+        raise error("vertex_x0_deltas", ("is missing, but the stored config declares an initial-state box" if deltas is None
+                                         else "is stored, but the stored config declares no initial-state box") + ".")
+    if deltas is not None:
+        outside = [i for i, delta in enumerate(deltas) if not box.contains(delta, tol=1e-12)]
+        if outside:
+            raise error("vertex_x0_deltas", f"row {outside[0]} lies outside the stored config's initial-state box.")
+        vertices = _leaf_rows(vertices, deltas)
     expected = problem.scenario_vertices() if len(vertices) > 1 else np.zeros((1, problem.nd))
     if vertices.shape != expected.shape or not np.allclose(vertices, expected, rtol=0, atol=1e-12):
         box = ", ".join(f"[{lo:+.6g}, {hi:+.6g}]" for lo, hi in zip(expected.min(axis=0), expected.max(axis=0)))

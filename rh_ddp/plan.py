@@ -50,9 +50,10 @@ from .solver import SolveResult, VerboseLog, solve, uses_epigraph
 from .legged.contact_feedback import contact_consistent
 from .legged.support_line import line_momentum_records
 from .penalties import PENALTY_GROWTH, with_penalties_scaled, without_penalties
+from .initial_state_box import tangent_names
 from .verify import (COST_TOLERANCE, Verification, limit_excess, none_broken_further, refinement_point, verify,
                      with_scenario)
-from .plan_report import format_plan_report, point_text, value_text, verification_lines  # noqa: F401 (re-exported)
+from .plan_report import format_plan_report, point_text, scenario_text, value_text, verification_lines  # noqa: F401 (re-exported)
 from .viz.plan_figure import plan_figure_path, write_plan_figure
 
 #: ``metadata["kind"]`` of the files :func:`plan` writes.
@@ -272,7 +273,8 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
             if refined is not None:
                 escalated.append(len(added) + len(escalated) + 1)
         elif refined is not None:
-            added.append(d.tolist())
+            nd = problem.nd
+            added.append(d.tolist() if len(d) == nd else {"d": d[:nd].tolist(), "x0_delta": d[nd:].tolist()})
         if refined is None:
             break
         robust = refined
@@ -403,6 +405,10 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult], verifi
         line = line_momentum_records(problem, result.xs, ds)
         if line:  # point feet on one line after an uncertain impact: what D asks that no joint torque can give
             record["support_line"] = line
+        if problem.x0_box is not None:  # the initial-state box the verification covered (and RH-DDP planned)
+            record["x0_box"] = problem.x0_box.describe(tangent_names(problem.state))
+            if result.vertex_x0_deltas is not None:
+                record["vertex_x0_deltas"] = result.vertex_x0_deltas.tolist()
         judge_verification(record, found)
         if result.vertices.shape[0] > 1:  # which worst-case model planned it (SolverOptions.robust_model)
             options = config.rh_options if method == "rh-ddp" else config.hs_options
@@ -439,7 +445,7 @@ def judge_verification(record: dict, found: Verification) -> None:
     if violated:
         broke.append("limits-violated: " + ", ".join(
             f"{limit.label} {value_text(value)}{' N' if limit.name.endswith('force') else ''} (limit {limit.bound:g}) "
-            f"at d={point_text(d)}, step {step}" for limit, value, d, step in violated))
+            f"at {scenario_text(d, found.ds.shape[1])}, step {step}" for limit, value, d, step in violated))
     if found.falls():
         broke.append(f"falls: {found.falls()} of {found.points_tried}")
     record["verified"] = not violated and not found.falls()
@@ -607,11 +613,15 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
             "grid_points": len(ds),
             "fall_rule": dict(config.fall_rule),
             "constraints": len(problem.constraints),
+            **({"x0_box": problem.x0_box.describe(tangent_names(problem.state))} if problem.x0_box is not None
+               else {}),
         },
         "results": records,
         **({"bound": bound} if bound is not None else {}),
         "grid": grid_record(ds, evals),
-        "verification": {m: {"d": v.ds.tolist(), "costs": v.costs.tolist()} for m, v in verifications.items()},
+        "verification": {m: {"d": v.ds.tolist(), "costs": v.costs.tolist(),
+                             **({"x0_delta": v.deltas.tolist()} if v.deltas is not None else {})}
+                         for m, v in verifications.items()},
         "total_time_s": time.perf_counter() - t0,
         "out": str(out),
         "converged": all(r["status"] == "converged" for r in records.values()),

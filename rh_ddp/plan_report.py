@@ -25,8 +25,10 @@ def verification_lines(report: dict) -> list[str]:
         v = r.get("verified_worst")
         if v is None:
             continue
-        line = (f"{method}: verified worst {cell(v['cost'], '.4g')} at d = {point_text(v['d'])} over {v['points_tried']} "
-                f"closed-loop rollouts (grid, edges, interior, local ascent)")
+        at = f"d = {point_text(v['d'])}" + (f", {delta_text(v['x0_delta'])}" if "x0_delta" in v else "")
+        line = (f"{method}: verified worst {cell(v['cost'], '.4g')} at {at} over {v['points_tried']} "
+                f"closed-loop rollouts (grid, edges, interior, local ascent"
+                + (", over D x the initial-state box" if "x0_delta" in v else "") + ")")
         if "task_cost" in r:
             line += (f"; on the grid without the limits' penalties: worst {cell(r['task_cost']['worst'], '.4g')}, "
                      f"nominal {cell(r['task_cost']['nominal'], '.4g')}")
@@ -34,7 +36,7 @@ def verification_lines(report: dict) -> list[str]:
             ref = r["refinement"]
             line += (f"; {ref['rounds']} refinement round(s) of at most {ref['max_rounds']}, "
                      f"{ref.get('rounds_kept', ref['rounds'])} kept"
-                     + (f", scenarios added at " + ", ".join(point_text(d) for d in ref["added_scenarios"])
+                     + (f", scenarios added at " + ", ".join(scenario_text(d) for d in ref["added_scenarios"])
                         if ref["added_scenarios"] else "")
                      + (f", penalties ×{ref['penalty_growth']:g} in round(s) "
                         + ", ".join(str(k) for k in ref["penalty_rounds"]) if ref.get("penalty_rounds") else ""))
@@ -86,6 +88,9 @@ def format_plan_report(report: dict) -> str:
     at = (f"impact at m = {steps[0]}, D = {box} ({len(p['disturbance_vertices'])} vertices)" if len(steps) == 1 else
           f"impacts at m = {', '.join(map(str, steps))}, D = {box} (each impact's d in its own box, independently: "
           f"{p['leaves']} combinations of vertices)")
+    if p.get("x0_box"):  # the initial-state box RH-DDP planned and the verification covered
+        at += "; x0 uncertain, x0 ⊕ δ with " + ", ".join(
+            f"{c['component']} in [{c['lower']:+g}, {c['upper']:+g}]" for c in p["x0_box"])
     lines = [f"rh-ddp plan {p['config']}: {p['robot']}, n = {p['horizon']} steps of {p['dt']:g} s, {at}",
              f"closed-loop costs through the full impact over a {p['grid_points']}-point grid on D"
              + (f" (a fall: {rule_text})" if rule_text else "") + ":", "",
@@ -118,3 +123,20 @@ def value_text(v: float) -> str:
 def point_text(d) -> str:
     """A disturbance d as the statuses and the report print it: (+0.1,-0.3)."""
     return "(" + ",".join(f"{x:+.3g}" for x in d) + ")"
+
+
+def delta_text(delta) -> str:
+    """An initial-state error δ (ndx tangent components) as the statuses print it: its non-zero components,
+    "x0 error δ[2]=+0.005, δ[20]=-0.05" ("x0 error 0" at x0 itself)."""
+    parts = [f"δ[{i}]={x:+.3g}" for i, x in enumerate(delta) if x != 0.0]
+    return "x0 error " + (", ".join(parts) if parts else "0")
+
+
+def scenario_text(point, nd: int | None = None) -> str:
+    """A scenario as the statuses print it: a d list, or {d, x0_delta} (a refinement's record with an initial-state
+    box), or a point d followed by δ (``nd``: the length of its d part)."""
+    if isinstance(point, dict):
+        return f"{point_text(point['d'])} with {delta_text(point['x0_delta'])}"
+    if nd is not None and len(point) > nd:
+        return f"d={point_text(point[:nd])}, {delta_text(point[nd:])}"
+    return point_text(point) if nd is None else f"d={point_text(point)}"

@@ -147,6 +147,15 @@ CASES: dict[str, dict[str, list[Case]]] = {
                                          ("initial_state", "velocity", None),
                                          ("contacts", "before", '["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]'),
                                          ("contacts", "impact", '["FL_FOOT"]')))],  # no swing frame
+        # a box on x0's tangent components, by the state's named blocks (rh_ddp.initial_state_box)
+        "uncertainty": [C("0.005"), C("{}"), C('{ base_height = 0.005 }'), C("{ base_position = [0.0, 0.005] }"),
+                        C("{ base_position = -0.005 }"), C("{ base_position = nan }"), C('{ joints = "small" }'),
+                        C("{ base_position = { lower = [0, 0, 0.005], upper = [0, 0, 0.01] } }"),
+                        C("{ base_position = { lower = -0.005 } }"),
+                        C("{ base_position = { lower = -0.005, upper = 0.005, mid = 0 } }"),
+                        C("{ base_position = 1e9 }"),
+                        C("{ base_position = 0.005 }", (("solver.rh", "robust_model", '"lse"'),)),
+                        C("{ base_linear_velocity = 0.05 }", base=WALKER)],
     },
     "costs": {
         "state_weights": [C('"1"'), C("-1.0"), C("nan"), C("[1.0, 2.0]"), C("{ joint = 1.0 }"),

@@ -36,8 +36,8 @@ from .preflight import check_costs_at_x0, check_fits
 from .solver_options import read_options
 from .sections import (DEFAULT_REFINE_ROUNDS, ContactsSection, CostsSection, DisturbanceSection, EvaluationSection,
                        FallSection, InitialStateSection, RobotSection, SolverSection, TimingSection, read_impacts)
-from .values import (DEFAULT_GRID, GROUND_TOL, MAX_SPEED, WHY_SPEED, Table, int_text, keys_text, weight_diagonal,
-                     weight_matrix)
+from .values import (DEFAULT_GRID, GROUND_TOL, MAX_DISTANCE, MAX_SPEED, WHY_SPEED, Table, as_number, as_numbers,
+                     int_text, keys_text, weight_diagonal, weight_matrix)
 
 _FLOATING_BLOCKS = ("base_position", "base_orientation", "joints", "base_linear_velocity", "base_angular_velocity",
                     "joint_velocities")
@@ -159,6 +159,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         force_free_nominal = nominal_problem
         nominal_problem = with_contact_force_limits(nominal_problem, held, barrier=True)
         problem = with_contact_force_limits(problem, held)
+    problem = problem.with_x0_box(_initial_state_box(doc, source, robot, problem, solver.rh))
     rh_options = read_options(solver.rh, problem, source, doc)  # without the options its solver does not read
     return PlanConfig(
         source=source, text=text, base_dir=base_dir, robot_label=robot.label, problem=problem,
@@ -169,6 +170,61 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         force_free_nominal=force_free_nominal, limits_in_force=resolved.in_force,
         joint_speed_limits=resolved.joint_speeds, max_touchdown_speed=touchdown, feedback=solver.feedback,
         nominal_tie_break=solver.nominal_tie_break, ground_height=ground)
+
+
+def _initial_state_box(doc: dict, source: str, robot: "_Robot", problem: HybridProblem, rh_options):
+    """[initial_state] uncertainty as an :class:`rh_ddp.initial_state_box.InitialStateBox` over x0's tangent
+    components (None when absent): each named block (those of [costs] state_weights) a half-width w (±w; a number, or
+    one per component) or {lower = [...], upper = [...]} (lower ≤ 0 ≤ upper), every other component certain."""
+    init, table = InitialStateSection.read(doc, source)
+    if init.uncertainty is None:
+        return None
+    where = table.where("uncertainty")
+    nv = robot.model.nv
+    floating = robot.floating_base
+    blocks = (dict(zip(_FLOATING_BLOCKS, (3, 3, nv - 6, 3, 3, nv - 6))) if floating
+              else dict(zip(_FIXED_BLOCKS, (nv, nv))))
+    lower, upper = np.zeros(problem.ndx), np.zeros(problem.ndx)
+    offsets = dict(zip(blocks, np.cumsum([0] + list(blocks.values()))[:-1]))
+    for name, value in init.uncertainty.items():
+        if name not in blocks:
+            table.fail(f"unknown block {name!r} in {where}; known blocks: {', '.join(blocks)}")
+        width, at = blocks[name], slice(offsets[name], offsets[name] + blocks[name])
+        if isinstance(value, dict):
+            unknown = [k for k in value if k not in ("lower", "upper")]
+            if unknown or set(value) != {"lower", "upper"}:
+                table.fail(f"{where}.{name} as a table needs exactly lower and upper, got "
+                           f"{', '.join(value) or 'an empty table'}")
+            lo = _box_side(value["lower"], width, f"{where}.{name}.lower", table)
+            hi = _box_side(value["upper"], width, f"{where}.{name}.upper", table)
+            if np.any(lo > 0) or np.any(hi < 0):
+                table.fail(f"{where}.{name} must contain 0 (x0 itself): lower <= 0 <= upper, got lower "
+                           f"{lo.tolist()}, upper {hi.tolist()}")
+        else:
+            hi = _box_side(value, width, f"{where}.{name}", table)
+            if np.any(hi < 0):
+                table.fail(f"{where}.{name} is a half-width and must be non-negative, got {hi.tolist()}")
+            lo = -hi
+        lower[at], upper[at] = lo, hi
+    if rh_options.robust_model == "lse":
+        table.fail(f"{where} needs the epigraph form: [solver.rh] robust_model = \"lse\" joins the vertices' value "
+                   f"functions at a reset, and an x0 error is observed at none; drop one of them")
+    from ..initial_state_box import InitialStateBox
+
+    return InitialStateBox(lower, upper)
+
+
+def _box_side(value, width: int, where: str, table: Table) -> np.ndarray:
+    """One side of a block of the initial-state box: a number (every component) or ``width`` numbers, each at most
+    MAX_DISTANCE / MAX_SPEED in size (the bounds the config puts on any state value)."""
+    if isinstance(value, list):
+        out = np.array(as_numbers(value, where, table, width, " (the block's size)"))
+    else:
+        out = np.full(width, as_number(value, where, table))
+    bound = max(MAX_SPEED, MAX_DISTANCE)
+    if np.any(np.abs(out) > bound):
+        table.fail(f"{where} must be within ±{bound:g}, got {out.tolist()}")
+    return out
 
 
 # -- the steps -----------------------------------------------------------------------------------------------------

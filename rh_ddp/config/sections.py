@@ -341,15 +341,27 @@ class InitialStateSection(Section):
     # m above the ground: the impact frames not in [contacts] before start lifted by inverse kinematics (a step's
     # swing foot), so a stepping task needs no hand-computed configuration
     swing_clearance: float | None = key(_number(positive=True, bound=MAX_DISTANCE, why=WHY_DISTANCE))
+    # a box on x0's tangent components (rh_ddp.initial_state_box): a table of the state's named blocks (those of
+    # [costs] state_weights), each a half-width (a number or one per component: ±w) or {lower = [...], upper = [...]};
+    # the blocks' sizes are checked against the robot when the config is built
+    uncertainty: dict | None = key(lambda t, k: _uncertainty_table(t, k))
 
     def check(self, table: Table) -> None:
         if table.has("x0"):
-            others = [k for k in table.data if k != "x0"]
+            others = [k for k in table.data if k not in ("x0", "uncertainty")]
             if others:
                 table.fail(f"[initial_state] x0 gives the whole state; drop {others[0]}")
         if self.swing_clearance is not None and self.lift_to_touchdown:
             table.fail("[initial_state] swing_clearance lifts the swing feet of a stance, lift_to_touchdown the whole "
                        "robot in free flight: give one of them")
+
+
+def _uncertainty_table(t: Table, k: str) -> dict:
+    value = t.raw(k)
+    if not isinstance(value, dict) or not value:
+        t.fail(f"{t.where(k)} must be a table of the state's blocks, e.g. {{ base_position = 0.005, "
+               f"base_linear_velocity = 0.05 }}, got {describe(value)}")
+    return value
 
 
 # -- [costs] -------------------------------------------------------------------------------------------------------

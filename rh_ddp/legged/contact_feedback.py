@@ -166,10 +166,12 @@ def closed_loop_fields(problem, result):
     (``vertex_costs``, ``vertex_xs``, ``worst_cost``, ``worst_vertex``, ``constraint_violation``) computed again for
     the policy it now holds: a result whose gains were changed after the solve reports what the stored policy does
     (the references xs, us, which define it, are kept)."""
-    ev = evaluate(problem, result.policy, result.vertices)
+    deltas = result.vertex_x0_deltas  # (an initial-state box: each row from its own start, x0 ⊕ δ)
+    ev = evaluate(problem, result.policy, result.vertices, deltas)
     costs = np.asarray(ev.costs, dtype=float)
     worst = int(np.argmax(np.where(np.isnan(costs), np.inf, costs)))
     held, _ = hold_finite(ev.xs, ev.us)
-    violation = AugmentedLagrangian(problem).violation(held) if problem.constraints else 0.0
+    own = held if deltas is None else held[np.all(deltas == 0.0, axis=1)]  # the constraints: on the δ = 0 rows
+    violation = AugmentedLagrangian(problem).violation(own) if problem.constraints else 0.0
     return dataclasses.replace(result, vertex_costs=costs, vertex_xs=held, worst_cost=float(costs[worst]),
                                worst_vertex=worst, constraint_violation=float(violation))
