@@ -194,3 +194,44 @@ def feed_forward_gradients_match_central_differences(problem, iterations: int, h
 
 def test_every_start_rows_gradient_matches_central_differences_on_the_double_integrator():
     feed_forward_gradients_match_central_differences(small_problem(), 3, 1e-3, 1e-7)
+
+
+def test_verification_searches_the_product_of_d_and_the_box_and_refinement_adds_a_start():
+    from rh_ddp.verify import refinement_point, verify, with_scenario
+
+    p = small_problem()
+    plain = small_problem(box=False)
+    result = solve(plain, options=SolverOptions(tol=1e-10, max_iter=200))  # planned without the box
+    grid = p.disturbance_set.grid(5)
+    found = verify(p, result.policy, [], grid)
+    assert found.deltas.shape == (found.points_tried, 2)
+    assert found.points_tried > 5 * 5  # the grid at δ = 0 and at each of the 4 vertices, then edges, interior, ascent
+    assert np.all(found.deltas >= LO - 1e-15) and np.all(found.deltas <= HI + 1e-15)
+    worst = found.worst_cost()
+    at_zero = verify(plain, result.policy, [], grid).worst_cost()["cost"]
+    assert worst["cost"] > at_zero * 1.01 and np.any(np.array(worst["x0_delta"]) != 0)
+    # the cost is convex in (d, δ) for a linear policy: its worst is at a corner of the product
+    assert np.all(np.isin(np.round(worst["x0_delta"], 12), np.round(np.concatenate([LO, HI]), 12)))
+    point = refinement_point(found, at_zero)  # above the plan's own worst case: the worst point, d then δ
+    assert np.array_equal(point, np.concatenate([worst["d"], worst["x0_delta"]]))
+    assert with_scenario(p, point) is None        # a vertex of D and of the box: a scenario already
+    refined = with_scenario(p, np.array([0.5, 0.01, 0.0]))  # δ inside the box: a start of its own
+    assert np.allclose(refined.x0_box.starts()[-1], [0.01, 0.0]) and len(refined.x0_box.starts()) == 6
+    assert ScenarioTreeSolver(refined).copies == 6
+
+
+def test_result_file_keeps_each_rows_start_and_is_checked_against_the_box(tmp_path):
+    from rh_ddp.outputs import ResultFileError
+    from rh_ddp.io import check_matches_problem, load_result, save_result
+
+    p = small_problem()
+    result = solve(p, options=SolverOptions(tol=1e-8, max_iter=50))
+    path = save_result(tmp_path / "box.npz", result)
+    loaded, _ = load_result(path)
+    assert np.array_equal(loaded.vertex_x0_deltas, result.vertex_x0_deltas)
+    check_matches_problem(path, "rh-ddp", "", loaded, p)
+    with pytest.raises(ResultFileError, match="no initial-state box"):
+        check_matches_problem(path, "rh-ddp", "", loaded, small_problem(box=False))
+    narrow = small_problem(box=False).with_x0_box(InitialStateBox(LO / 2, HI / 2))
+    with pytest.raises(ResultFileError, match="outside"):
+        check_matches_problem(path, "rh-ddp", "", loaded, narrow)
