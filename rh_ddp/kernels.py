@@ -284,14 +284,18 @@ def quadratic_gradients(xs, us, seg_lo, seg_hi, Q, R, x_ref, u_ref, lo, l_x, l_u
 
 @njit_cached
 def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, Ks, kappas, M, first, us, u_lo, u_hi,
-               bounded, weights, nx_t, nu_t):
+               bounded, weights, nx_t, nu_t, row_J=None, row_free=None):
     """The backward sweep of one branch of a scenario tree (:mod:`rh_ddp.scenario_tree`) at k = hi−1, …, lo.
 
     One right-hand side per leaf of the branch: ``V_x`` (s, nx) holds leaf ``first + r``'s closed-loop gradient in
     row r, ``V_xx`` (nx, nx) the branch's weighted Hessian (both updated in place); the stage Hessians are weighted
     by ``w``, the gradients are not. The first-order terms ``l_x``, ``l_u``, ``f_x``, ``f_u`` have a leading axis of
     c starts (an initial-state box's rows, :mod:`rh_ddp.initial_state_box`; c = 1 without one): row r's gradient
-    takes start r % c's, along its own rollout; the Hessians are start 0's (Gauss-Newton). Writes the gains ``Ks[first + r, k]`` (the same for every leaf of the branch)
+    takes start r % c's, along its own rollout; the Hessians are start 0's (Gauss-Newton). With starts, ``row_J``
+    (s, n, nx, nx) is ∂(x ⊖ x̄)/∂x at row r's state (the law u = ū + K (x ⊖ x̄) acts through it on a row away from
+    its reference; the identity on a Euclidean state and on a reference row) and ``row_free`` (s, n, nu) is False
+    where row r's control was clamped to its bound in its rollout (there neither the step nor the feedback moves
+    it): Q_u^(r) is zero there, and V_x^(r) ← Q_x^(r) + J_r'K'Q_u^(r). Writes the gains ``Ks[first + r, k]`` (the same for every leaf of the branch)
     and feed-forwards ``kappas[first + r, k]`` = −(Q_uu + μI)⁻¹ Q_u^(r), and accumulates M[first + r, first + q]
     += Q_u^(r)'(Q_uu + μI)⁻¹ Q_u^(q). V_x^(r) ← Q_x^(r) + K'Q_u^(r); V_xx as eq. (8c). Returns the step at which
     Q_uu + μI is not positive definite, or −1.
@@ -317,6 +321,7 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
     sol = np.empty((nu, nx + s_rows))
     K = np.empty((nu, nx))
     KT_Quu = np.empty((nx, nu))
+    KT_Qu = np.empty(nx)
     V_xx_new = np.empty((nx, nx))
     free = np.ones(nu, dtype=np.bool_)
     H = np.empty((nu, nu))
@@ -338,6 +343,8 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
                 for a in range(nx):
                     t += f_u[c, k, a, i] * V_x[r, a]
                 Q_u[r, i] = l_u[c, k, i] + t
+                if row_free is not None and not row_free[r, k, i]:
+                    Q_u[r, i] = 0.0
         if not _cholesky(Q_uu, mu, L, L_inv, nu_t):
             return k
         for i in range(nu):  # [K κ^(1) … κ^(s)] = −(Q_uu + μI)⁻¹ [Q_ux Q_u^(1) … Q_u^(s)]
@@ -378,11 +385,23 @@ def tree_sweep(l_x, l_u, l_xx, l_uu, l_ux, f_x, f_u, w, V_x, V_xx, lo, hi, mu, K
                 for i in range(nu):
                     t += Q_u[r, i] * sol[i, nx + q]
                 M[first + r, first + q] += t
-            for i in range(nx):  # closed-loop gradient V_x^(r) = Q_x^(r) + K'Q_u^(r)
-                t = 0.0
-                for a in range(nu):
-                    t += K[a, i] * Q_u[r, a]
-                V_x[r, i] = Q_x[r, i] + t
+            if row_J is None:
+                for i in range(nx):  # closed-loop gradient V_x^(r) = Q_x^(r) + K'Q_u^(r)
+                    t = 0.0
+                    for a in range(nu):
+                        t += K[a, i] * Q_u[r, a]
+                    V_x[r, i] = Q_x[r, i] + t
+            else:
+                for i in range(nx):  # K'Q_u^(r), then through the row's ∂(x ⊖ x̄)/∂x
+                    t = 0.0
+                    for a in range(nu):
+                        t += K[a, i] * Q_u[r, a]
+                    KT_Qu[i] = t
+                for j in range(nx):
+                    t = 0.0
+                    for i in range(nx):
+                        t += row_J[r, k, i, j] * KT_Qu[i]
+                    V_x[r, j] = Q_x[r, j] + t
         for i in range(nx):
             for j in range(nu):
                 t = 0.0

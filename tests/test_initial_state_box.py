@@ -4,6 +4,8 @@ the compiled rollout against the generic one from per-row starts; the refusals."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -16,6 +18,7 @@ from rh_ddp.solver import SolverOptions
 from rh_ddp.solvers.entry import solve, warm_policy
 from rh_ddp.solvers.epigraph import ScenarioTreeSolver
 
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 DT, N, M = 0.1, 20, 14
 A = np.array([[1.0, DT], [0.0, 1.0]])
 B = np.array([[0.0], [DT]])
@@ -174,26 +177,63 @@ def test_a_box_of_the_wrong_size_is_refused():
         small_problem(box=False).with_x0_box(InitialStateBox([-0.1], [0.1]))
 
 
-def feed_forward_gradients_match_central_differences(problem, iterations: int, h: float, rtol: float):
+def feed_forward_gradients_match_central_differences(problem, warm, h: float, rtol: float):
     """The backward pass's M (rows × rows) against central differences: along row q's feed-forward step κ^(q) (with
-    the pass's gains), the derivative of row r's closed-loop cost is g_r'κ^(q) = −M_rq, every row from its own start
-    under the same laws."""
-    solver = ScenarioTreeSolver(problem, SolverOptions(max_iter=iterations, tol=1e-300))
-    warm, L = warm_policy(problem, None)[0], solver.tree.num_leaves
-    Ks_it = np.repeat(warm.Ks[None], L, axis=0)
-    it = solver.rollout([warm.xs] * L, [warm.us] * L, Ks_it)
-    it, Ks_it, *_ = solver.iterate(it, Ks_it, 0, iterations, 1e-300)
-    Ks, kap, M = solver.backward_pass(it)
-    assert np.allclose(solver.rollout(it.X, it.U, Ks).costs, it.costs, rtol=1e-12)  # the gains: the iterate's
-    for q in range(solver.tree.num_leaves):
+    the pass's gains), the derivative of row r's closed-loop cost (its merit, with the constraints' terms on δ = 0
+    rows) is g_r'κ^(q) = −M_rq, every row from its own start under the same laws. The iterate is rolled out with the
+    gains the pass returns (they depend on the δ = 0 rows alone, which a change of gains leaves as they are), so the
+    derivatives are taken where the costs are."""
+    solver = ScenarioTreeSolver(problem, SolverOptions())
+    L = solver.tree.num_leaves
+    it = solver.rollout([warm.xs] * L, [warm.us] * L, np.repeat(warm.Ks[None], L, axis=0))
+    gains = solver.backward_pass(it)[0]
+    for _ in range(6):  # (control bounds: which components Box-DDP clamps depends on every row's gradient)
+        it = solver.rollout(it.X, it.U, gains)
+        Ks, kap, M = solver.backward_pass(it)
+        if np.array_equal(Ks, gains):
+            break
+        gains = Ks
+    assert np.array_equal(Ks, gains)
+    assert np.abs(M).max() > 0
+    for q in range(L):
         step = solver.step_of(kap, np.eye(L)[q])  # κ^(q) on q's branches, zero on the others
         up = solver.rollout(it.X, it.U, Ks, step, h).costs
         down = solver.rollout(it.X, it.U, Ks, step, -h).costs
-        assert np.allclose((up - down) / (2 * h), -M[:, q], rtol=rtol, atol=1e-9 * np.abs(M).max())
+        assert np.allclose((up - down) / (2 * h), -M[:, q], rtol=rtol, atol=rtol * np.abs(M).max())
 
 
 def test_every_start_rows_gradient_matches_central_differences_on_the_double_integrator():
-    feed_forward_gradients_match_central_differences(small_problem(), 3, 1e-3, 1e-7)
+    p = small_problem()
+    feed_forward_gradients_match_central_differences(p, warm_policy(p, np.full((N, 1), 0.3))[0], 1e-3, 1e-7)
+
+
+def test_a_start_whose_control_is_clamped_has_no_gradient_there():
+    """Control bounds the starts' rows reach and their reference rows do not: the clamped controls move with
+    neither the step nor the feedback, which the gradients must know."""
+    p = double_integrator_problem(X0, dt=DT, horizon=N, reset_step=M, u_max=0.32).with_x0_box(
+        InitialStateBox(LO, HI))
+    warm = warm_policy(p, np.full((N, 1), 0.3))[0]
+    solver = ScenarioTreeSolver(p)
+    L = solver.tree.num_leaves
+    it = solver.rollout([warm.xs] * L, [warm.us] * L, np.repeat(warm.Ks[None], L, axis=0))
+    it = solver.rollout(it.X, it.U, solver.backward_pass(it)[0])
+    clamped = np.abs(it.U) == 0.32
+    assert clamped.any() and not clamped[solver.ref_rows].any()
+    feed_forward_gradients_match_central_differences(p, warm, 1e-6, 1e-6)
+
+
+def test_every_start_rows_gradient_matches_central_differences_on_the_manifold():
+    """A floating base (Solo12's landing, shortened): the starts x0 ⊕ δ by pin.integrate, the Jacobians per start."""
+    from rh_ddp.config import parse_config
+
+    text = (EXAMPLES / "solo12_landing.toml").read_text().replace("horizon = 72", "horizon = 16").replace(
+        "lift_to_touchdown = true", "lift_to_touchdown = true\nuncertainty = { base_position = [0.0, 0.0, 0.004], "
+        "base_angular_velocity = [0.0, 0.05, 0.0] }")
+    config = parse_config(text, base_dir=EXAMPLES)
+    p = config.problem
+    assert len(p.x0_box.free) == 2
+    warm = warm_policy(p, config.warm_start(p))[0]
+    feed_forward_gradients_match_central_differences(p, warm, 1e-5, 1e-5)
 
 
 def test_verification_searches_the_product_of_d_and_the_box_and_refinement_adds_a_start():

@@ -358,6 +358,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         self.tree_worst_cost = math.inf      # the tree policy's worst case at the end of solve (before compression)
         self._warm: Policy | None = None     # the warm start: what one trajectory with gains must do better than
         self._derivatives_of, self._derivatives = None, None  # every leaf's derivatives along one tree iterate
+        self._rows = (None, None)  # with an initial-state box: each row's law Jacobian and free controls (start_rows)
         # the first node whose derivatives each leaf supplies: a leaf stands for its branch from the first level at
         # which it is the branch's first leaf (from the reset node before that level), the shared part before it is
         # another leaf's
@@ -415,6 +416,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         if self._derivatives_of is not it:  # once per iterate, not again at each μ or after a rejected step
             self._derivatives = [self.derivatives.along(it.X[l], it.U[l], self.leaves[l], lo=self.first_node[l])
                                  for l in range(L)]
+            self._rows = self.start_rows(it)
             self._derivatives_of = it
         der = self._derivatives
         C = self.copies
@@ -464,6 +466,30 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                         V_x[leaves.start:leaves.stop:C] = own
         return Ks, kap, M
 
+    def start_rows(self, it):
+        """With an initial-state box, each row's (∂(x ⊖ x̄)/∂x (L, n, ndx, ndx) at its states, x̄ its leaf's own
+        row's, and where its control is free, not at a bound, (L, n, nu)): what the law u = ū + K (x ⊖ x̄) does on
+        a row away from its reference (:func:`rh_ddp.kernels.tree_sweep`); (None, None) without a box."""
+        if self.copies == 1:
+            return None, None
+        p, C = self.problem, self.copies
+        L, n = self.tree.num_leaves, p.horizon
+        J = np.zeros((L, n, p.ndx, p.ndx))
+        J[:] = np.eye(p.ndx)
+        jacobian = getattr(p.state, "Jdifference", None)
+        if jacobian is not None:
+            for row in range(L):
+                if row % C:
+                    ref = row - row % C
+                    for k in range(n):
+                        J[row, k] = jacobian(it.X[ref, k], it.X[row, k])[1]
+        free = np.ones((L, n, p.nu), dtype=bool)
+        if p.u_bounds is not None:
+            lo, hi = p.u_bounds
+            free = (it.U != lo[None]) & (it.U != hi[None])
+            free[self.ref_rows] = True  # (a reference row's bounds: Box-DDP's clamping)
+        return np.ascontiguousarray(J), np.ascontiguousarray(free)
+
     def node_steps(self, node):
         """The one place this solver matches on node kinds: (the backward step, the compression step) it takes at
         ``node`` inside a branch. A node of a type derived from a kind gets that kind's steps; one of no known kind
@@ -489,9 +515,11 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         l_x, l_u, f_x, f_u = (getattr(first, name)[None] if len(der) == 1 else
                               np.ascontiguousarray(np.stack([getattr(d, name) for d in der]))
                               for name in ("l_x", "l_u", "f_x", "f_u"))
+        J, free = self._rows
         if k.tree_sweep(l_x, l_u, first.l_xx, first.l_uu, first.l_ux, f_x, f_u, weight, Vx, Vxx, seg.lo, seg.hi,
                         self.mu, Ks, kap, M, leaves.start, us, box.lower, box.upper, box.bounded_nodes(),
-                        lam[leaves], k.dims(p.ndx), k.dims(p.nu)) >= 0:
+                        lam[leaves], k.dims(p.ndx), k.dims(p.nu), None if J is None else J[leaves],
+                        None if free is None else free[leaves]) >= 0:
             return None
         return Vx, Vxx
 
@@ -584,12 +612,15 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 status, message = SolverStatus.CONVERGED, "expected reduction below tolerance"
                 break
             step = self.step_of(kap, lam)
-            trial, eps, diverged = armijo_line_search(lambda e: self.rollout(it.X, it.U, Ks, step, e), it.J,
+            trial, eps, diverged = armijo_line_search(lambda e: self.rollout(it.X, it.U, self.gains_at(Ks_it, Ks, e),
+                                                                             step, e), it.J,
                                                       lambda e: e * expected, opts)
             accepted = trial is not None
             reduction = it.J - trial.J if accepted else 0.0
             if accepted:
-                it, Ks_it, self.kappas = trial, Ks, step
+                it, Ks_it, self.kappas = trial, self.gains_at(Ks_it, Ks, eps), step
+                if self.copies > 1:  # every start under the law about the new references (what the next step sees)
+                    it = self.rollout(it.X, it.U, Ks_it)
                 self.lam = lam
                 self.decrease_regularization()
             info = IterationInfo(iteration, it.J, it.w, math.inf, 0.0, expected, reduction, eps, self.mu, accepted,
@@ -606,6 +637,15 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 status, message = line_search_stopped(p, expected, scale, opts, diverged, self.leaves)
                 break
         return it, Ks_it, status, message, iteration - it0
+
+    def gains_at(self, Ks_it: np.ndarray, Ks: np.ndarray, eps: float) -> np.ndarray:
+        """The gains a trial step ε rolls out with: the backward pass's Ks; with an initial-state box, Ks_it + ε (Ks −
+        Ks_it). The gains act on every start's error, so they are part of what a step changes there (the δ = 0 rows
+        do not see them at ε = 0): scaled with ε, a step tends to the iterate itself as ε → 0, and the line search
+        compares the worst case over every start of a policy between the two."""
+        if self.copies == 1:
+            return Ks
+        return Ks_it + eps * (Ks - Ks_it)
 
     # -- one trajectory with gains -----------------------------------------------------------------------------
     def compress(self, it, Ks: np.ndarray) -> tuple[float, Policy]:
