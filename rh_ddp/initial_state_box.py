@@ -23,7 +23,11 @@ import numpy as np
 from .arrays import as_finite_array
 from .errors import ProblemDefinitionError
 
-__all__ = ["InitialStateBox", "tangent_names"]
+__all__ = ["MAX_UNCERTAIN", "InitialStateBox", "tangent_names"]
+
+#: The most uncertain components a box may have: the robust solve rolls every impact leaf out from each of the box's
+#: 2^k vertices (and δ = 0), so k is what its cost grows with.
+MAX_UNCERTAIN = 6
 
 
 def tangent_names(state) -> list[str]:
@@ -61,6 +65,11 @@ class InitialStateBox:
             i = int(bad[0])
             raise ProblemDefinitionError(f"the initial-state box must contain δ = 0: component {i} has "
                                          f"[{self.lower[i]:g}, {self.upper[i]:g}].")
+        if len(self.free) > MAX_UNCERTAIN:
+            raise ProblemDefinitionError(
+                f"the initial-state box has {len(self.free)} uncertain components, at most {MAX_UNCERTAIN} are "
+                f"supported: every impact leaf is rolled out from each of its 2^k vertices; keep the components whose "
+                f"error matters (a landing: the base height and vertical velocity).")
         extra = np.asarray(extra, dtype=float).reshape(-1, self.ndx)
         for p in extra:
             if not self.contains(p):

@@ -95,13 +95,16 @@ def vertex_bounds(problem: HybridProblem, warm_starts, options: SolverOptions | 
 
 
 def _feasible_cost(known: HybridProblem, warm_start) -> float | None:
-    """The cost of a warm-start policy (not plain controls) on the problem with d known, if its rollout is finite
-    and meets every step constraint within :attr:`ConstraintOptions.tol`; else None."""
+    """The cost of a warm-start policy (not plain controls) on the problem with d known (its worst over an
+    initial-state box's starts), if its rollout is finite and meets every step constraint within
+    :attr:`ConstraintOptions.tol`; else None."""
     if warm_start is None or isinstance(warm_start, np.ndarray):
         return None
     policy = getattr(warm_start, "policy", warm_start)  # a result: the policy it executes
-    X, U = simulate(known, policy, np.zeros((1, known.nd)))
-    cost = float(trajectory_costs(known, X, U)[0])
+    # with an initial-state box: its worst over the box's starts (δ = 0 first), the constraints at δ = 0
+    starts = None if known.x0_box is None else known.start_states(known.x0_box.starts())
+    X, U = simulate(known, policy, np.zeros((1 if starts is None else len(starts), known.nd)), starts=starts)
+    cost = float(np.max(trajectory_costs(known, X, U)))
     if not np.isfinite(cost):
         return None
     for c in known.constraints:

@@ -153,7 +153,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
                         C("{ base_position = { lower = [0, 0, 0.005], upper = [0, 0, 0.01] } }"),
                         C("{ base_position = { lower = -0.005 } }"),
                         C("{ base_position = { lower = -0.005, upper = 0.005, mid = 0 } }"),
-                        C("{ base_position = 1e9 }"),
+                        C("{ base_position = 1e9 }"), C("{ base_position = 0.005, joints = 0.01 }"),
                         C("{ base_position = 0.005 }", (("solver.rh", "robust_model", '"lse"'),)),
                         C("{ base_linear_velocity = 0.05 }", base=WALKER)],
     },

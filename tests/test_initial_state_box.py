@@ -275,3 +275,24 @@ def test_result_file_keeps_each_rows_start_and_is_checked_against_the_box(tmp_pa
     narrow = small_problem(box=False).with_x0_box(InitialStateBox(LO / 2, HI / 2))
     with pytest.raises(ResultFileError, match="outside"):
         check_matches_problem(path, "rh-ddp", "", loaded, narrow)
+
+
+def test_config_declares_the_box_by_named_blocks():
+    from rh_ddp.config import parse_config
+    from rh_ddp.initial_state_box import tangent_names
+
+    text = (EXAMPLES / "solo12_landing.toml").read_text().replace(
+        "lift_to_touchdown = true", "lift_to_touchdown = true\nuncertainty = { base_position = [0.0, 0.0, 0.005], "
+        "base_linear_velocity = { lower = [0.0, 0.0, -0.05], upper = [0.0, 0.0, 0.02] }, "
+        "joints = [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] }")
+    config = parse_config(text, base_dir=EXAMPLES)
+    box = config.problem.x0_box
+    names = tangent_names(config.problem.state)
+    free = [names[i] for i in box.free]
+    assert free == ["base_position[z]", "FL_HAA", "base_linear_velocity[z]"]
+    z = names.index("base_linear_velocity[z]")
+    assert (box.lower[z], box.upper[z]) == (-0.05, 0.02)
+    assert box.upper[names.index("FL_HAA")] == 0.01
+    assert config.nominal_problem.x0_box is None  # HS-DDP plans x0 as given
+    with pytest.raises(ProblemDefinitionError, match="at most 6"):
+        InitialStateBox(-np.ones(7), np.ones(7))

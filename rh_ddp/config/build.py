@@ -209,8 +209,12 @@ def _initial_state_box(doc: dict, source: str, robot: "_Robot", problem: HybridP
     if rh_options.robust_model == "lse":
         table.fail(f"{where} needs the epigraph form: [solver.rh] robust_model = \"lse\" joins the vertices' value "
                    f"functions at a reset, and an x0 error is observed at none; drop one of them")
-    from ..initial_state_box import InitialStateBox
+    from ..initial_state_box import MAX_UNCERTAIN, InitialStateBox
 
+    uncertain = int(np.count_nonzero(upper > lower))
+    if uncertain > MAX_UNCERTAIN:
+        table.fail(f"{where} makes {uncertain} components uncertain, at most {MAX_UNCERTAIN} are supported (the robust "
+                   f"solve rolls every leaf out from each of the box's 2^k vertices)")
     return InitialStateBox(lower, upper)
 
 
