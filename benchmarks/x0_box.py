@@ -21,7 +21,7 @@ from rh_ddp.rollout import perturbation_growth
 from rh_ddp.verify import verify
 
 
-def rows(config_path: str, result_paths: list[str]) -> list[dict]:
+def rows(config_path: str, result_paths: list[str], methods=("hs-ddp", "rh-ddp")) -> list[dict]:
     """One record a result file and method: what the verification over D × the config's box found."""
     config = load_config(config_path)
     problem = config.problem
@@ -33,6 +33,8 @@ def rows(config_path: str, result_paths: list[str]) -> list[dict]:
     for path in result_paths:
         results, _ = load_plan_results(path)
         for method, result in results.items():
+            if method not in methods:
+                continue
             found = verify(problem, result.policy, limits, grid, config.falls)
             worst = found.worst_cost()
             growth = perturbation_growth(problem, result.policy)
@@ -46,8 +48,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.x0_box", description=__doc__.split("\n\n")[0])
     parser.add_argument("config", help="the config whose [initial_state] uncertainty and D are searched")
     parser.add_argument("results", nargs="+", help="result files of rh-ddp plan")
+    parser.add_argument("--method", choices=("hs-ddp", "rh-ddp"), help="only this method's policy")
     args = parser.parse_args(argv)
-    for r in rows(args.config, args.results):
+    methods = (args.method,) if args.method else ("hs-ddp", "rh-ddp")
+    for r in rows(args.config, args.results, methods):
         w = r["worst"]
         limits = ", ".join(f"{k} {v:.3g}" for k, v in r["limits"].items())
         print(f"{r['result']} {r['method']}: verified worst {w['cost']:.4g} at d = {point_text(w['d'])}, "
