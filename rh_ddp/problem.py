@@ -244,7 +244,9 @@ class HybridProblem:
     xs (n+1, nx), us (n, nu) (zero at reset nodes). A *disturbance scenario* is one d for each reset node,
     concatenated in node order into a vector of length ``nd``; :attr:`disturbance_set` is the set of scenarios
     (the product of the reset nodes' sets). :meth:`from_schedule` builds the node list from the paper's way of
-    writing a problem: modes, a running cost and reset steps.
+    writing a problem: modes, a running cost and reset steps. ``x0_box`` (an
+    :class:`rh_ddp.initial_state_box.InitialStateBox`, or None) makes x0 uncertain: the robot starts at x0 ⊕ δ, δ in
+    the box, under the same laws (:meth:`with_x0_box`; a box of zero width is none).
     """
 
     def __init__(self, x0, nodes, terminal_cost, constraints=(), x0_box=None):
