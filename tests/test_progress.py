@@ -97,6 +97,11 @@ def test_rh_ddp_plan_on_a_terminal_shows_every_phase(tiny, tmp_path, monkeypatch
                                                       "hs-ddp verification over D (the solver's own gains)",
                                                       "rh-ddp verification over D",
                                                       "rh-ddp verification over D (the solver's own gains)",
+                                                      # RH-DDP's nominal tie-break (rh_ddp.plan.tie_break_round)
+                                                      "RH-DDP, nominal tie-break",
+                                                      "rh-ddp, nominal tie-break verification over D",
+                                                      "rh-ddp, nominal tie-break verification over D (the solver's own "
+                                                      "gains)",
                                                       "grid evaluation", "per-vertex bound", "figure"]
     assert "/3 iterations, worst cost " in lines[0] and lines[1].startswith("HS-DDP: ")
     assert lines[-2].startswith("per-vertex bound: 4/4 vertices, worst cost ") and lines[-1].startswith("figure: ")
