@@ -48,9 +48,10 @@ def _riccati_sweep(nx: int, nu: int) -> tuple:
 
 
 def _tree_sweep(nx: int, nu: int) -> tuple:
-    """kernels.tree_sweep, a scenario tree's branch (the default robust model's), without control bounds."""
-    return (_a(2), _a(2), _a(3), _a(3), _a(3), _a(3), _a(3), _F, _a(2), _a(2), _I, _I, _F, _a(4), _a(3), _a(2), _I,
-            _a(2), _a(2), _a(2), types.none, _a(1), _dims(nx), _dims(nu))
+    """kernels.tree_sweep, a scenario tree's branch (the default robust model's), without control bounds and without
+    an initial-state box (its first-order terms with a leading axis of one start; ``row_J``, ``row_free`` None)."""
+    return (_a(3), _a(3), _a(3), _a(3), _a(3), _a(4), _a(4), _F, _a(2), _a(2), _I, _I, _F, _a(4), _a(3), _a(2), _I,
+            _a(2), _a(2), _a(2), types.none, _a(1), _dims(nx), _dims(nu), types.none, types.none)
 
 
 def _quadratic_gradients(nx: int, nu: int) -> tuple:
@@ -58,8 +59,9 @@ def _quadratic_gradients(nx: int, nu: int) -> tuple:
 
 
 def _rollout_linear_quadratic(nx: int, nu: int) -> tuple:
+    """rollout_kernel.rollout_linear_quadratic(x0s, shared_start, ...) as rh_ddp.rollout calls it."""
     i1 = _a(1, _I)
-    return (_a(1), i1, i1, _a(3), _a(3), _a(2), _a(3), _a(3), _a(2), _a(2), _a(3), _a(3), _a(2), i1, i1, _a(2),
+    return (_a(2), _B, i1, i1, _a(3), _a(3), _a(2), _a(3), _a(3), _a(2), _a(2), _a(3), _a(3), _a(2), i1, i1, _a(2),
             _a(2), _a(2), _a(3), _a(2), _F, _a(2), _a(2), _a(2), _a(1), _a(3), _a(3), _a(1), _dims(nx), _dims(nu))
 
 

@@ -288,6 +288,7 @@ class LinearQuadraticRollout:
         Qf, xf_ref = problem.terminal_cost.quadratic()
         self.Qf, self.xf_ref = f64(Qf), f64(xf_ref)
         self.x0 = f64(problem.x0)
+        self._x0_row = np.array(self.x0, dtype=float)[None, :]  # writable, C-contiguous (1, nx)
         self.n, self.nx, self.nu, self.nd = n, nx, nu, problem.nd
         bounds = problem.u_bounds
         self.u_lo = f64(bounds[0]) if bounds is not None else np.full((n, nu), -np.inf)
@@ -344,8 +345,10 @@ class LinearQuadraticRollout:
         costs = np.empty(b)
         if kappas is None or step == 0.0:
             kappas, step = self._no_step, 0.0
-        x0s = np.broadcast_to(self.x0, (b, self.nx)) if starts is None else starts
-        self._kernel(f64(x0s, dtype=float), starts is None, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref, self.u_ref,
+        # without starts every row starts at x0 and the kernel reads row 0 alone: one writable row, so that the
+        # kernel's argument types are the ones rh_ddp.precompile compiles ahead (a broadcast view is read-only)
+        x0s = self._x0_row if starts is None else f64(starts, dtype=float)
+        self._kernel(x0s, starts is None, self.kind, self.model, self.F, self.G, self.c, self.Q, self.R, self.x_ref, self.u_ref,
                      self.P, self.E, self.c_reset, self.d_lo, self.d_hi, ds, f64(policy.xs, dtype=float),
                      f64(policy.us, dtype=float), f64(policy.Ks, dtype=float), f64(kappas, dtype=float), float(step),
                      self.u_lo, self.u_hi, self.Qf, self.xf_ref, X, U, costs, *self._dims)
