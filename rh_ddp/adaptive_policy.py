@@ -26,7 +26,7 @@ of them), so the weights are then the multilinear (tensor-product) ones of :math
 the measurement and symmetric (a quarter each at the centre of a square); on a simplex they are unique anyway.
 Any other set with more points than a simplex (a box's corners with the points inside it that the scenario
 refinement adds, or with the nominal leaf d = 0 of a nominal weight; a polygon) takes the barycentric weights of
-:math:`\hat d` in its simplex of the set's Delaunay triangulation (:func:`simplicial_weights`): exact at every
+:math:`\hat d` in its simplex of the set's Delaunay triangulation (:class:`rh_ddp.vertex_blend.VertexBlend`): exact at every
 point, local (a :math:`\hat d` on an edge of D blends that edge's ends alone) and continuous, where the
 least-norm λ spread a point on an edge over the far corners and the points inside.
 After the reset the control follows the blend of the children's references and gains,
@@ -67,12 +67,12 @@ import numpy as np
 from .errors import ShapeError
 from .rollout import Policy
 from .solvers.simplex_qp import simplex_qp
+from .vertex_blend import VertexBlend
 
 #: ``SolverOptions.policy = "auto"`` chooses the adaptive policy when one trajectory with gains does more than this
 #: much worse (relatively) on the tree's check scenarios (the vertices, the centre, the midpoints).
 AUTO_MARGIN = 0.01
 _LEAST_NORM_RIDGE = 1e-12  # ρ relative to the trace of the vertices' Gram matrix: picks least-norm exact weights
-_AFFINE_TOLERANCE = 1e-10  # a singular value of the vertices below this fraction of the largest: no dimension
 
 
 @dataclass
@@ -108,7 +108,7 @@ class ImpactAdaptivePolicy:
                              f"{list(self.reset_steps)} with {self.sizes} vertices ({L} leaves).")
         # the number of consecutive leaves a branch holds at each level (level j: after j uncertain resets)
         self.block = [prod(self.sizes[j:]) for j in range(len(self.sizes) + 1)]
-        self.boxes = [box_of(v) for v in self.vertex_sets]  # (lo, hi) where a vertex set is a box's corners
+        self.blends = [VertexBlend(v) for v in self.vertex_sets]  # built once: the weights' box or triangulation
 
     @classmethod
     def from_tree(cls, problem, X: np.ndarray, U: np.ndarray, Ks: np.ndarray) -> "ImpactAdaptivePolicy":
@@ -163,36 +163,16 @@ class ImpactAdaptivePolicy:
         if seg.lo not in self.reset_steps:
             return weights
         j = self.reset_steps.index(seg.lo)
-        lam = vertex_weights(state, seg.node.propagate, self.vertex_sets[j], x_before, x_after, self.boxes[j])
+        lam = vertex_weights(state, seg.node.propagate, self.vertex_sets[j], x_before, x_after, self.blends[j])
         return (weights[:, :, None] * lam[:, None, :]).reshape(weights.shape[0], -1)
 
 
-def box_of(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(lo, hi) if ``vertices`` (v, nd) are the 2^nd corners of the box [lo, hi] in the order of
-    :meth:`rh_ddp.problem.DisturbanceSet.box` (the first coordinate slowest), else None."""
-    v, nd = vertices.shape
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    if v != 2 ** nd or np.any(hi <= lo):
-        return None
-    bits = (np.arange(v)[:, None] >> np.arange(nd - 1, -1, -1)[None]) & 1  # corner i's coordinate j: hi if 1
-    return (lo, hi) if np.array_equal(np.where(bits == 1, hi, lo), vertices) else None
-
-
-def multilinear_weights(d: np.ndarray, box: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """The tensor-product barycentric weights (rows, 2^nd) of points d (rows, nd) in the box (lo, hi) (clipped to
-    it), over its corners in :func:`box_of`'s order."""
-    lo, hi = box
-    nd = lo.shape[0]
-    t = np.clip((d - lo) / (hi - lo), 0.0, 1.0)
-    bits = (np.arange(2 ** nd)[:, None] >> np.arange(nd - 1, -1, -1)[None]) & 1
-    return np.prod(np.where(bits[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
-
-
 def vertex_weights(state, propagate, vertices: np.ndarray, x_before: np.ndarray, x_after: np.ndarray,
-                   box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+                   blend: VertexBlend | None = None) -> np.ndarray:
     """λ (rows, v) on the simplex: the convex combination of the post-impact states R(x⁻, d_i) of the vertices
     ``vertices`` (v, nd) nearest to the measured x⁺ (the module docstring), for each row of x_before, x_after
-    (rows, nx); where the vertices are the corners of ``box`` (lo, hi), the multilinear weights of the d it explains.
+    (rows, nx); where one d has many such combinations, those ``blend`` (the vertices' :class:`VertexBlend`, built
+    here if not given) picks for the d it explains.
     NaN for a row whose states are not finite (a rollout that diverged stays diverged)."""
     rows, v = x_before.shape[0], vertices.shape[0]
     lam = np.full((rows, v), np.nan)
@@ -224,53 +204,9 @@ def vertex_weights(state, propagate, vertices: np.ndarray, x_before: np.ndarray,
             ridge = _LEAST_NORM_RIDGE * max(float(np.trace(G)), 1e-300)
             out[keep] = simplex_qp(2.0 * (G + ridge * np.eye(G.shape[0])), 2.0 * (D @ y))
         lam[np.flatnonzero(ok)[row]] = out
-    # where every vertex's impact is defined from the measured state, one d has many convex combinations: take
-    # the multilinear ones of a box's corners, or those of d's simplex of a triangulation of any other set
+    # where every vertex's impact is defined from the measured state, one d may have many convex combinations:
+    # the blend's (a box's multilinear ones, or those of d's simplex of a triangulation of any other set)
     rows = np.flatnonzero(ok)[every]
-    if box is not None:
-        lam[rows] = multilinear_weights(lam[rows] @ vertices, box)
-    elif v > affine_rank(vertices) + 1:
-        lam[rows] = simplicial_weights(lam[rows] @ vertices, vertices, lam[rows])
+    blend = VertexBlend(vertices) if blend is None else blend
+    lam[rows] = blend.weights(lam[rows] @ vertices, lam[rows])
     return lam
-
-
-def affine_rank(points: np.ndarray) -> int:
-    """The dimension of the affine hull of ``points`` (rows)."""
-    if points.shape[0] < 2:
-        return 0
-    s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
-    return int(np.count_nonzero(s > _AFFINE_TOLERANCE * max(float(s[0]), 1e-300)))
-
-
-def simplicial_weights(d: np.ndarray, vertices: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """The barycentric weights (rows, v) of points d (rows, nd) in the simplex that holds them of the Delaunay
-    triangulation of ``vertices`` (v, nd) (in the coordinates of their affine hull; on a line, its intervals):
-    exact at each vertex (e_i), local (a point on an edge of the hull is weighed by that edge's ends alone),
-    continuous, and unique for a set with more points than a simplex has, such as a box's corners with points
-    inside it (a scenario the refinement added, or the nominal leaf of a nominal weight). A row no simplex holds
-    (outside the hull by more than rounding) keeps its ``fallback`` weights."""
-    from scipy.spatial import Delaunay
-
-    center = vertices.mean(axis=0)
-    r = affine_rank(vertices)
-    basis = np.linalg.svd(vertices - center)[2][:r]
-    P, Y = (vertices - center) @ basis.T, (d - center) @ basis.T
-    out = np.array(fallback, dtype=float, copy=True)
-    if r == 1:
-        order = np.argsort(P[:, 0], kind="stable")
-        p = P[order, 0]
-        for row, y in enumerate(Y[:, 0]):
-            i = int(np.clip(np.searchsorted(p, y, side="right") - 1, 0, len(p) - 2))
-            t = float(np.clip((y - p[i]) / (p[i + 1] - p[i]), 0.0, 1.0))
-            out[row] = 0.0
-            out[row, order[i]], out[row, order[i + 1]] = 1.0 - t, t
-        return out
-    tri = Delaunay(P)
-    simplex = tri.find_simplex(Y, tol=_AFFINE_TOLERANCE * max(float(np.ptp(P)), 1e-300))
-    for row in np.flatnonzero(simplex >= 0):
-        T = tri.transform[simplex[row]]
-        b = T[:r] @ (Y[row] - T[r])
-        out[row] = 0.0
-        out[row, tri.simplices[simplex[row]]] = np.clip(np.append(b, 1.0 - b.sum()), 0.0, 1.0)
-        out[row] /= out[row].sum()
-    return out

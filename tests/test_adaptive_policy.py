@@ -13,7 +13,8 @@ import pytest
 from rh_ddp import (AffineReset, DisturbanceSet, HybridProblem, LinearDynamics, OptionError, QuadraticRunningCost,
                     QuadraticTerminalCost, ResetEvent, SolverOptions, double_integrator_problem, evaluate, simulate,
                     solve, trajectory_costs)
-from rh_ddp.adaptive_policy import ImpactAdaptivePolicy, box_of, multilinear_weights, vertex_weights
+from rh_ddp.adaptive_policy import ImpactAdaptivePolicy, vertex_weights
+from rh_ddp.vertex_blend import VertexBlend, affine_rank, box_of, multilinear_weights
 from rh_ddp.io import ResultFileError, load_result, result_arrays, result_from_arrays, save_result
 from rh_ddp.state import EuclideanState
 from test_scenario_tree import _pendulum
@@ -37,8 +38,8 @@ def test_weights_are_the_barycentric_coordinates_of_the_disturbance_on_a_box():
     d = lo + (hi - lo) * rng.random((50, 2))
     x_before = rng.normal(size=(50, 2))
     x_after = seg.node.propagate(x_before, None, d)
-    box = box_of(vertices)
-    assert box is not None
+    box = VertexBlend(vertices)
+    assert box.box is not None
     lam = vertex_weights(EuclideanState(2), seg.node.propagate, vertices, x_before, x_after, box)
     assert np.all(lam >= -1e-12) and np.allclose(lam.sum(axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(lam @ vertices, d, atol=1e-7)
@@ -117,8 +118,7 @@ def test_weights_on_a_floating_base_impact_recover_the_disturbance():
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     d = lo + (hi - lo) * rng.random((6, vertices.shape[1]))
     x_after = seg.node.propagate(x, None, d)
-    box = box_of(vertices)
-    for given in (None, box):  # the nearest convex combination, and the multilinear weights of its d
+    for given in (None, VertexBlend(vertices)):  # the multilinear weights of its d, the blend built there or given
         lam = vertex_weights(problem.state, seg.node.propagate, vertices, x, x_after, given)
         np.testing.assert_allclose(lam @ vertices, d, atol=1e-6)
 
@@ -391,15 +391,16 @@ def test_a_config_names_a_bad_policy_in_one_sentence():
 
 def test_a_box_with_points_inside_is_blended_by_its_triangulation_locally_and_exactly():
     """A box's corners with points inside (the refinement's scenarios, a nominal weight's d = 0) have many convex
-    combinations for one d; rh_ddp.adaptive_policy.simplicial_weights takes the barycentric ones of d's simplex of
+    combinations for one d; rh_ddp.vertex_blend.VertexBlend takes the barycentric ones of d's simplex of
     the Delaunay triangulation: e_i at each point, d reproduced, a d on an edge of D weighed by that edge's two
     corners alone (the least-norm weights put some on the far corners and the centre), continuous; on a line, the
     interval's two ends."""
-    from rh_ddp.adaptive_policy import affine_rank, simplicial_weights
     V = np.array([[-0.3, -0.3], [-0.3, 0.3], [0.3, -0.3], [0.3, 0.3], [0.0, 0.0], [-0.3, -0.225]])
     rng = np.random.default_rng(3)
     d = np.vstack([V, rng.uniform(-0.3, 0.3, (40, 2)), [[-0.3, 0.1], [0.3, 0.05], [0.2, -0.3]]])
-    w = simplicial_weights(d, V, np.full((len(d), len(V)), np.nan))
+    blend = VertexBlend(V)
+    assert not blend.unique and blend.box is None
+    w = blend.weights(d, np.full((len(d), len(V)), np.nan))
     assert np.all(w >= 0) and np.allclose(w.sum(axis=1), 1.0)
     np.testing.assert_allclose(w[:len(V)], np.eye(len(V)), atol=1e-12)
     np.testing.assert_allclose(w @ V, d, atol=1e-12)
@@ -407,11 +408,11 @@ def test_a_box_with_points_inside_is_blended_by_its_triangulation_locally_and_ex
     for row, (point, ends) in zip(w[-3:], on_edge.items()):
         assert set(np.flatnonzero(row > 1e-12)) <= ends, (point, row)
     inside = slice(len(V), len(V) + 40)
-    near = simplicial_weights(d[inside] + 1e-9, V, np.zeros((40, len(V))))
+    near = blend.weights(d[inside] + 1e-9, np.zeros((40, len(V))))
     assert np.abs(near - w[inside]).max() < 1e-6  # continuous inside
     line = np.array([[0.0, 0.1], [0.0, -0.2], [0.0, 0.3], [0.0, 0.0]])
     assert affine_rank(line) == 1
-    np.testing.assert_allclose(simplicial_weights(np.array([[0.0, 0.05], [0.0, -0.1]]), line, np.zeros((2, 4))),
+    np.testing.assert_allclose(VertexBlend(line).weights(np.array([[0.0, 0.05], [0.0, -0.1]]), np.zeros((2, 4))),
                                [[0.5, 0, 0, 0.5], [0, 0.5, 0, 0.5]], atol=1e-12)
 
 
@@ -448,3 +449,33 @@ def test_a_stored_adaptive_policy_fits_its_config_with_the_points_it_added_insid
         result.adaptive_policy.vertex_sets = damaged
         with pytest.raises(ResultFileError, match="adaptive_vertices_0 .* does not hold the vertex set"):
             check_matches_problem("r.npz", "rh-ddp", "", result, problem)
+
+
+def test_a_policy_triangulates_each_vertex_set_once_not_at_every_reset(monkeypatch):
+    """The blend depends on the vertex set alone: an adaptive policy builds it when it is made, and its rollouts'
+    resets only ask it for weights (a Delaunay triangulation at every reset of every rollout batch was the hot
+    path's waste). A set that is a simplex keeps the nearest convex combination, which is unique there."""
+    import types
+
+    import scipy.spatial
+
+    built = []
+    real = scipy.spatial.Delaunay
+    monkeypatch.setattr(scipy.spatial, "Delaunay", lambda *a, **k: built.append(1) or real(*a, **k))
+    corners = DisturbanceSet.box([-0.3, -0.3], [0.3, 0.3]).vertices
+    vertices = np.vstack([corners, [[0.0, 0.0]]])
+    n, L = 3, 5
+    policy = ImpactAdaptivePolicy(np.zeros((L, n + 1, 2)), np.zeros((L, n, 1)), np.zeros((L, n, 1, 2)), [1],
+                                  [vertices])
+    assert len(built) == 1
+    seg = types.SimpleNamespace(lo=1, node=types.SimpleNamespace(propagate=lambda x, u, dd: x + dd))
+    d = np.array([[-0.3, 0.1], [0.1, 0.2]])
+    for _ in range(3):
+        lam = policy.after_reset(EuclideanState(2), seg, np.zeros((2, 2)), d, np.ones((2, 1)))
+        np.testing.assert_allclose(lam @ vertices, d, atol=1e-9)
+    assert len(built) == 1
+    triangle = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    blend = VertexBlend(triangle)
+    assert blend.unique and blend.box is None
+    given = np.array([[0.2, 0.3, 0.5]])
+    np.testing.assert_array_equal(blend.weights(given @ triangle, given), given)
