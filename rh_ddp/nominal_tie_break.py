@@ -12,10 +12,11 @@ with a small weight on the nominal cost,
 (``SolverOptions.nominal_weight``), verifies that plan over D the same way, and keeps it only where
 :func:`keeps_tie_break` says so: a solve that ended as well (converged where the plan before converged), no limit
 broken further and no more falls, stance gains as contact-consistent as the plan's, a verified worst case at most
-``TIE_BREAK_TOLERANCE`` above the plan's, and a nominal cost lower by more than ``TIE_BREAK_GAIN``. The minimax prices a leaf only where it is the worst, so a
-tie-break that favours the nominal can break a limit at a leaf below the worst case (started from the minimax's
-own plan, the Solo12 landing's pulled on the ground at a vertex); such a plan is solved again once with the
-exterior penalties heavier (``TIE_BREAK_ESCALATIONS``), as the refinement does. A tie-break, not a trade of the
+``TIE_BREAK_TOLERANCE`` above the plan's, and a nominal cost lower by more than ``TIE_BREAK_GAIN``. The minimax
+prices a leaf only where it is the worst, so a tie-break that favours the nominal can break a limit at a leaf below
+the worst case (started from the minimax's own plan, the Solo12 landing's pulled on the ground at a vertex); such
+a plan is solved again once with the exterior penalties heavier (``TIE_BREAK_ESCALATIONS``), as the refinement
+does. A tie-break, not a trade of the
 worst case for the nominal: that is ``nominal_weight``'s, which a config sets itself and which then replaces this
 step. ``[solver] nominal_tie_break = false`` leaves it out; the API's :func:`rh_ddp.solve` solves the minimax
 alone, the paper's problem.
@@ -65,7 +66,7 @@ def keeps_tie_break(result: SolveResult, previous: SolveResult, new: Verificatio
     Never one whose stored gains act on the stance feet's velocity where the plan's did not (contact-consistent
     gains before, the solver's own after): those are the gains a robot's soft ground makes ring
     (docs/mujoco.md)."""
-    if result.status.value == "failed" or (previous.converged and not result.converged):
+    if not result.ended_as_well_as(previous):
         return False
     if feedback_old.startswith("contact-consistent") and not feedback_new.startswith("contact-consistent"):
         return False

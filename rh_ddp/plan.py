@@ -279,11 +279,8 @@ def verify_and_refine(config: PlanConfig, results: dict[str, SolveResult], limit
             break
         robust = refined
         rounds = len(added) + len(escalated)
-        label = f"RH-DDP, refinement round {rounds}"
-        with phase(label, cap=config.rh_options.max_iter, alpha=True) as shown:
-            result = solve(robust, warm_start=results["rh-ddp"], options=config.rh_options,
-                           callback=VerboseLog(label=label) if verbose else shown)
-        result, again, how = executable(config, result, limits, grid, f"rh-ddp, round {rounds}", robust)
+        result, again, how = solved_executable(config, robust, results["rh-ddp"], config.rh_options,
+                                               f"RH-DDP, refinement round {rounds}", limits, grid, verbose)
         if not keeps_round(result, results["rh-ddp"], again, found["rh-ddp"]):  # the plan before stays: no help
             break
         kept += 1
@@ -313,18 +310,15 @@ def tie_break_round(config: PlanConfig, robust, results: dict, found: dict, feed
     previous = results["rh-ddp"]
     if not tie_break_applies(robust, previous, config.rh_options):
         return None
-    zero = np.zeros((1, config.problem.nd))
-    before = float(evaluate(config.problem, previous.policy, zero).costs[0])
+    before = nominal_cost(config, previous, found["rh-ddp"])
     hs = results.get("hs-ddp")
     warm = previous if hs is None else (hs if config.rh_warm_start == "result" else hs.us)
     problem, escalations = robust, 0
     while True:
         label = "RH-DDP, nominal tie-break" + (f" (penalties ×{PENALTY_GROWTH ** escalations:g})" if escalations else "")
-        with phase(label, cap=config.rh_options.max_iter, alpha=True) as shown:
-            result = solve(problem, warm_start=warm, options=tie_break_options(config.rh_options),
-                           callback=VerboseLog(label=label) if verbose else shown)
-        result, again, how = executable(config, result, limits, grid, "rh-ddp, nominal tie-break", problem)
-        after = float(evaluate(config.problem, result.policy, zero).costs[0])
+        result, again, how = solved_executable(config, problem, warm, tie_break_options(config.rh_options), label,
+                                               limits, grid, verbose)
+        after = nominal_cost(config, result, again)
         kept = keeps_tie_break(result, previous, again, found["rh-ddp"], after, before, how, feedback["rh-ddp"])
         scaled = None if kept or escalations >= TIE_BREAK_ESCALATIONS else with_penalties_scaled(problem)
         if scaled is None or none_broken_further(again, found["rh-ddp"]):  # kept, or not for want of a limit
@@ -339,6 +333,23 @@ def tie_break_round(config: PlanConfig, robust, results: dict, found: dict, feed
     return record
 
 
+def solved_executable(config: PlanConfig, problem, warm, options, label: str, limits: list, grid: np.ndarray,
+                      verbose: bool = False) -> tuple[SolveResult, Verification, str]:
+    """RH-DDP solved again on ``problem`` from ``warm`` with ``options`` (a refinement round, the nominal
+    tie-break), its progress shown as ``label``, then made executable and verified over D (:func:`executable`)."""
+    with phase(label, cap=options.max_iter, alpha=True) as shown:
+        result = solve(problem, warm_start=warm, options=options,
+                       callback=VerboseLog(label=label) if verbose else shown)
+    return executable(config, result, limits, grid, label.replace("RH-DDP", "rh-ddp"), problem)
+
+
+def nominal_cost(config: PlanConfig, result: SolveResult, found: Verification) -> float:
+    """The cost of ``result``'s policy at d = 0 (the verification's where it tried d = 0, else rolled out)."""
+    zero = np.zeros((1, config.problem.nd))
+    cost = found.cost_at(zero[0])
+    return cost if cost is not None else float(evaluate(config.problem, result.policy, zero).costs[0])
+
+
 def keeps_round(result: SolveResult, previous: SolveResult, new: Verification, old: Verification) -> bool:
     """Whether a refinement round's plan replaces the plan before it: never a failed solve, and only a better
     verification (:func:`_better`: limits first, then the verified worst cost). A converged plan that holds every
@@ -349,7 +360,7 @@ def keeps_round(result: SolveResult, previous: SolveResult, new: Verification, o
     limits-violated whatever its solve did, and the better verification decides."""
     if result.status.value == "failed" or not _better(new, old):
         return False
-    if result.converged or not previous.converged or old.violations():
+    if result.ended_as_well_as(previous) or old.violations():
         return True
     before = old.worst_cost()["cost"]
     return new.worst_cost()["cost"] < before - COST_TOLERANCE * abs(before)

@@ -110,6 +110,15 @@ class Verification:
     def falls(self) -> int:
         return int(np.count_nonzero(self.fell))
 
+    def cost_at(self, d) -> float | None:
+        """The cost of the first point tried at ``d`` (at δ = 0 with an initial-state box), or None if ``d`` was
+        not tried."""
+        hit = np.all(self.ds == np.asarray(d, dtype=float).reshape(1, -1), axis=1)
+        if self.deltas is not None:
+            hit &= ~np.any(self.deltas != 0.0, axis=1)
+        rows = np.flatnonzero(hit)
+        return float(self.costs[rows[0]]) if len(rows) else None
+
 
 def verify(problem: HybridProblem, policy, limits: list[Limit], grid: np.ndarray,
            falls: Callable[[np.ndarray], np.ndarray] | None = None, box=None) -> Verification:

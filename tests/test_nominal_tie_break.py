@@ -14,7 +14,7 @@ from rh_ddp.config import parse_config
 from rh_ddp.nominal_tie_break import TIE_BREAK_TOLERANCE, applies, keeps_tie_break
 from rh_ddp.plan import plan
 from rh_ddp.rollout import evaluate
-from rh_ddp.solver import SolverOptions
+from rh_ddp.solver import SolveResult, SolverOptions, SolverStatus
 from rh_ddp.verify import Verification
 
 from test_cli import planar_walker_config
@@ -28,8 +28,18 @@ def _found(cost: float, speed: float = 0.9, falls: int = 0) -> Verification:
                         {"max_speed": np.array([0.1, speed])}, {"max_speed": np.array([RESET + 1, RESET + 2])}, fell)
 
 
-def _solved(status: str) -> SimpleNamespace:
-    return SimpleNamespace(status=SimpleNamespace(value=status), converged=status == "converged")
+class _Solved:
+    """A solve's status alone, with SolveResult's own comparison of two solves' endings."""
+
+    ended_as_well_as = SolveResult.ended_as_well_as
+
+    def __init__(self, status: str):
+        self.status = SolverStatus(status)
+        self.converged = self.status is SolverStatus.CONVERGED
+
+
+def _solved(status: str) -> _Solved:
+    return _Solved(status)
 
 
 W = 14.583

@@ -18,7 +18,7 @@ from rh_ddp.legged import (CONTACT_FORCE_MARGIN, ContactForceBarrier, ContactFor
                            ManifoldRunningCost, MultibodyState)
 from rh_ddp.plan import verify_and_refine
 from rh_ddp.problem import HybridProblem, StageNode
-from rh_ddp.solver import SolverOptions, solve
+from rh_ddp.solver import SolveResult, SolverOptions, SolverStatus, solve
 from rh_ddp.speed_limits import StateSpeedPenalty
 from rh_ddp.penalties import PENALTY_GROWTH, task_cost, with_penalties_scaled, without_penalties
 from rh_ddp.verify import verify
@@ -143,8 +143,18 @@ def _found(cost: float, speed: float) -> "Verification":
                         {"max_speed": np.array([RESET + 1, RESET + 2])}, np.zeros(2, dtype=bool))
 
 
-def _solved(status: str) -> SimpleNamespace:
-    return SimpleNamespace(status=SimpleNamespace(value=status), converged=status == "converged")
+class _Solved:
+    """A solve's status alone, with SolveResult's own comparison of two solves' endings."""
+
+    ended_as_well_as = SolveResult.ended_as_well_as
+
+    def __init__(self, status: str):
+        self.status = SolverStatus(status)
+        self.converged = self.status is SolverStatus.CONVERGED
+
+
+def _solved(status: str) -> _Solved:
+    return _Solved(status)
 
 
 @pytest.mark.parametrize("status, previous, new, old, kept", [

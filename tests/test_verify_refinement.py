@@ -82,6 +82,19 @@ def test_every_point_tried_is_inside_d_and_the_worst_cost_is_their_maximum(plann
     assert worst["points_tried"] == len(found.ds)
 
 
+def test_the_cost_found_at_a_point_is_that_points_own_rollout(planned):
+    """Verification.cost_at (the nominal cost the tie-break and the report read from the verification): the cost of
+    the policy rolled out at that d alone, and None at a d the verification did not try."""
+    from rh_ddp.rollout import evaluate
+
+    problem, result = planned
+    found = verify(problem, result.policy, [_peak_limit()], problem.disturbance_set.grid(3))
+    for d in (np.zeros(2), np.array([0.5, -0.5]), found.ds[-1]):
+        alone = float(evaluate(problem, result.policy, d[None]).costs[0])
+        assert found.cost_at(d) == pytest.approx(alone, rel=1e-12)
+    assert found.cost_at(np.array([0.123456, 0.0])) is None
+
+
 def test_a_limit_that_holds_everywhere_asks_for_no_refinement(planned):
     problem, result = planned
     found = verify(problem, result.policy, [_peak_limit(bound=2.0)], problem.disturbance_set.grid(3))

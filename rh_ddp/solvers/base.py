@@ -115,6 +115,12 @@ class SolveResult:
     def converged(self) -> bool:
         return self.status is SolverStatus.CONVERGED
 
+    def ended_as_well_as(self, previous: "SolveResult") -> bool:
+        """Whether this solve ended at least as well as ``previous``: not failed, and converged where ``previous``
+        converged (a re-solve that would replace a plan, :func:`rh_ddp.plan.keeps_round` and
+        :func:`rh_ddp.nominal_tie_break.keeps_tie_break`)."""
+        return self.status is not SolverStatus.FAILED and (self.converged or not previous.converged)
+
 
 class VerboseLog:
     """One line an iteration on a stream (stderr by default), in the manner of Crocoddyl's verbose callback."""
