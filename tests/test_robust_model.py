@@ -327,3 +327,21 @@ def test_the_ignored_options_warning_names_the_tables_that_set_them():
     assert setting_tables({"solver": {"beta": 1.0, "rh": {"adaptive_beta": True}}},
                           ["adaptive_beta", "beta"]) == "[solver] and [solver.rh]"
     assert setting_tables(None, ["beta"]) == "[solver] or [solver.rh]"
+
+
+@pytest.mark.parametrize("candidates, kept", [
+    ([(7.655731, 749.0), (7.655731, 705.0), (7.655731, 228.0), (7.655731, 0.0)], 3),  # a tie: the least change
+    ([(7.6, 749.0), (7.7, 0.0)], 0),                               # a better objective wins whatever it changes
+    ([(7.655731, 749.0), (7.655731 * (1 + 0.5e-9), 0.0)], 1),      # within the tie's tolerance
+    ([(7.655731, 749.0), (7.655731 * (1 + 2e-9), 0.0)], 0),        # beyond it
+    ([(5.0, 3.0), (5.0, 3.0), (5.0, 4.0)], 0),                     # equal changes: the first tried (more exact)
+    ([(math.inf, 1.0), (math.inf, 0.0)], 1),                       # every rollout diverges: still the least change
+])
+def test_the_compression_kept_is_the_least_change_of_the_worst_leafs_gains_among_ties(candidates, kept):
+    """ScenarioTreeSolver.compress: of the fits whose check objectives tie (the worst case at the worst leaf, which
+    no gain changes), the one nearest the worst leaf's own gains (ANYmal's landing: the exact fit through every
+    branch, 749 away, cost 13.23 in MuJoCo; the worst leaf's own gains, 0 away, 8.56; the same 7.655731 in the
+    plan's model)."""
+    from rh_ddp.solvers.epigraph import least_changed
+
+    assert least_changed(candidates) == kept

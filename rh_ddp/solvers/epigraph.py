@@ -62,6 +62,8 @@ Otherwise the gains are a least-squares fit, and the result reports the compress
 (closed loop, under every leaf), with the tree's in the message. The fit is truncated where the offsets are nearly
 dependent (pinv's rcond, the best of a few on the leaves and on points inside the disturbance sets): an exact fit
 through nearly dependent offsets reproduces every leaf with gains that throw a disturbance between them far off.
+Of fits that tie there (the worst case at the worst leaf, whose cost no gain changes), the one that changes the
+worst leaf's own gains least: what the fit adds beyond them the objective does not ask for.
 
 **Or the tree's own policy, adapting to the impact** (``SolverOptions.policy``, :mod:`rh_ddp.adaptive_policy`):
 "adaptive" returns every branch's reference and gains, blended after each uncertain reset by the post-impact state
@@ -117,8 +119,21 @@ from .base import (IterationInfo, Iterate, LevenbergMarquardt, SolveResult, Solv
                    with_constraint_merit)
 from .simplex_qp import simplex_qp
 
-__all__ = ["COMPRESSION_RCONDS", "ScenarioTree", "ScenarioTreeSolver", "TreeLagrangian", "TreeObjective",
-           "with_nominal_leaves"]
+__all__ = ["COMPRESSION_RCONDS", "COMPRESSION_TIE", "ScenarioTree", "ScenarioTreeSolver", "TreeLagrangian",
+           "TreeObjective", "least_changed", "with_nominal_leaves"]
+
+#: Objectives of two compressions within this fraction of each other are a tie (:func:`least_changed`).
+COMPRESSION_TIE = 1e-9
+
+
+def least_changed(candidates) -> int:
+    """The index of the compression :meth:`ScenarioTreeSolver.compress` keeps, of ``candidates`` [(objective, how
+    far its gains are from the worst leaf's own, Frobenius)] in the order tried: the least objective, and of those
+    within :data:`COMPRESSION_TIE` of it the least change of the gains, the first tried among equal changes."""
+    best = min(value for value, _ in candidates)
+    tied = [i for i, (value, _) in enumerate(candidates) if value <= best + COMPRESSION_TIE * abs(best)]
+    return min(tied, key=lambda i: candidates[i][1])
+
 
 #: The truncations of the compression's gain fit tried (relative singular values of the branches' offsets at a
 #: node, numpy.linalg.pinv's rcond), most exact first; ScenarioTreeSolver.compress keeps the best on its checks.
@@ -663,10 +678,16 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         28.1 at the vertices). Truncating those directions keeps the gains of the size the problem needs. And a
         branch whose leaves no QP weighs (below the worst case, with no nominal weight) was never optimised: its
         controls are whatever the warm start left, and fitting them too can cost the branches that matter theirs
-        (the double integrator with a nominal weight: its nominal 33.7 against the tree's 26.4)."""
-        best, tried = None, []
+        (the double integrator with a nominal weight: its nominal 33.7 against the tree's 26.4).
+
+        Of fits whose objectives tie, the one that changes the worst leaf's own gains least
+        (:func:`least_changed`). They tie whenever the worst case stays at the worst leaf, whose cost no gain
+        changes (it is the policy's reference): the objective then cannot tell them apart, and the gains the fit
+        adds act only on what the model does not hold (ANYmal's landing in MuJoCo, docs/mujoco.md)."""
+        tried, candidates = [], []
         every = np.ones(self.tree.num_leaves, dtype=bool)
         weighed = self.lam > 0  # the leaves the last QP weighs: the others' branches may not be worth fitting
+        w = it.w - it.w % self.copies  # the worst leaf's own row: the gains every fit corrects
         for fit, rcond in [(f, r) for f in (every, weighed) for r in COMPRESSION_RCONDS]:
             if fit is weighed and weighed.all():
                 break
@@ -674,10 +695,10 @@ class ScenarioTreeSolver(LevenbergMarquardt):
             if any(np.array_equal(policy.Ks, K) for K in tried):  # no singular value between two truncations
                 continue
             tried.append(policy.Ks)
-            value = self.check_objective(policy)
-            if best is None or value < best[0] * (1.0 - 1e-9):  # ties: the more exact fit
-                best = (value, policy)
-        return best
+            correction = float(np.linalg.norm((np.asarray(policy.Ks) - Ks[w]).ravel()))
+            candidates.append((self.check_objective(policy), correction, policy))
+        value, _, policy = candidates[least_changed([(v, c) for v, c, _ in candidates])]
+        return value, policy
 
     def _holds_as_well(self, warm: Policy, policy: Policy) -> bool:
         """Whether the warm start holds the step constraints on every leaf as well as ``policy`` does (or to
