@@ -108,16 +108,16 @@ def _plan_relabel_matrices(problem) -> list:
     return out
 
 
-class PolicyRunner:
-    """Runs one policy of a plan in a :class:`SimModel` (module docstring)."""
+class ContactStepper:
+    """MuJoCo's sub-steps of a control period under a held control, with what a runner needs around them: the
+    touchdown detection from the contacts of the spheres each impact strikes (``impacting``: one set of sphere geoms
+    per impact, in order; module docstring, "Touchdown"), the divergence check, and the contact measures of a
+    :class:`SimRun` (slip, penetration, normal force, friction use, joint speed, touchdown speed). Shared by
+    :class:`PolicyRunner` and the event-triggered runner of :mod:`rh_ddp.sim.event_policy`."""
 
-    def __init__(self, sim: SimModel, problem, policy):
-        self.sim, self.problem, self.policy = sim, problem, policy
-        self.state = problem.state
-        self.adapts = hasattr(policy, "after_reset")
-        self.resets = [seg for seg in problem.segments if not seg.node.has_control]
-        self.relabels = _plan_relabel_matrices(problem)
-        self.impacting = [self._impacting_geoms(seg) for seg in self.resets]
+    def __init__(self, sim: SimModel, impacting: list):
+        self.sim = sim
+        self.impacting = [set(geoms) for geoms in impacting]
         self.sensors = SphereSensors.of(sim.mj_model, [g for gs in sim.frame_geoms.values() for g in gs])
         # the contact-count columns of the spheres each reset strikes
         self._impacting_found = [self.sensors.found[np.isin(self.sensors.geoms, sorted(geoms))]
@@ -125,12 +125,99 @@ class PolicyRunner:
         self._impacting_z = [self.sensors.position[np.isin(self.sensors.geoms, sorted(geoms)), 2]
                              for geoms in self.impacting]  # their centres' heights
         self._armed = np.zeros(0, dtype=bool)  # per sphere the next reset strikes: lifted off since the last reset
-        self._lifted = 0.0                     # the height of a sphere's centre that is lifted off (``_arm``)
-        self._rows = np.empty((sim.substeps, sim.mj_model.nsensordata))  # one control period's sensor readings
-        self._speeds = np.empty((sim.substeps, sim.mj_model.nv))         # and |qvel|
-        self.B = next(seg.node.dynamics.B for seg in problem.segments if seg.node.has_control)
+        self._lifted = 0.0                     # the height of a sphere's centre that is lifted off (``arm``)
+        self.rows = np.empty((sim.substeps, sim.mj_model.nsensordata))  # one control period's sensor readings
+        self.speeds = np.empty((sim.substeps, sim.mj_model.nv))         # and |qvel|
         self.ground_geoms = sim.ground_geoms
         self.actuated_dofs = sim.joint_map.dof_of_velocity()[sim.actuator_dofs]  # MuJoCo's dofs of the motors
+
+    def impact_speed(self, data, geoms: set[int]) -> float:
+        """The largest speed (m/s) of a contact frame that carries one of the spheres ``geoms``, now."""
+        speed = 0.0
+        velocity = np.zeros(6)
+        for f, gs in self.sim.frame_geoms.items():
+            if set(gs) & geoms:
+                mujoco.mj_objectVelocity(self.sim.mj_model, data, mujoco.mjtObj.mjOBJ_SITE, self.sim.frame_sites[f],
+                                         velocity, 0)
+                speed = max(speed, float(np.linalg.norm(velocity[3:])))
+        return speed
+
+    def arm(self, data, r: int) -> None:
+        """Start waiting for reset ``r``'s touchdown from MuJoCo's present state (its sensors computed): a sphere it
+        strikes that is not :data:`LIFT_OFF_HEIGHT` above the ground now (a foot still in the stance it leaves)
+        counts only once it has been (module docstring)."""
+        self._lifted = self.sim.ground_height + self.sim.terrain_offset + LIFT_OFF_HEIGHT
+        if r < len(self.impacting):
+            self._armed = data.sensordata[self._impacting_z[r]] > self._lifted
+
+    def period(self, data, r: int, due: bool = False) -> tuple[bool, int, bool]:
+        """MuJoCo's sub-steps of one control period, the control held: (whether the touchdown of reset ``r`` came, the
+        sub-steps taken whose readings ``rows`` and ``speeds`` hold, whether MuJoCo's state diverged). Stops at
+        the touchdown's sub-step, and before reading the sub-step at which the state diverged. A touchdown is a
+        sphere of the reset on the ground after it was seen off it (``arm``); once the plan's touchdown step has
+        come (``due``), any sphere of the reset on the ground."""
+        m_model, rows, speeds = self.sim.mj_model, self.rows, self.speeds
+        found = self._impacting_found[r] if r < len(self.impacting) else None
+        z = self._impacting_z[r] if found is not None else None
+        armed, lifted = self._armed, self._lifted
+        for j in range(self.sim.substeps):
+            mujoco.mj_step(m_model, data)
+            np.abs(data.qvel, out=speeds[j])
+            if not speeds[j].max() < DIVERGED_SPEED:  # NaN too
+                return False, j, True
+            rows[j] = data.sensordata
+            if found is not None:
+                on = rows[j, found] > 0
+                if (on & (armed | due)).any():
+                    return True, j + 1, False
+                armed |= rows[j, z] > lifted
+        return False, self.sim.substeps, False
+
+    def record_contacts(self, out: SimRun, slip_start: np.ndarray, rows: np.ndarray, speeds: np.ndarray) -> None:
+        """The contact measures of ``out`` over the sub-steps ``rows`` (t, sensors) of a control period, read from
+        the spheres' sensors (:class:`rh_ddp.sim.model.SphereSensors`: the contacts MuJoCo resolved at each
+        sub-step, the forces ``mj_contactForce`` gives) at once rather than contact by contact at each sub-step;
+        ``speeds`` (t, nv): |qvel| after each; ``slip_start`` (spheres, 2): where each sphere on the ground touched
+        it (NaN for one off it), carried from one period to the next."""
+        if not len(rows):
+            return
+        out.peak_joint_speed = max(out.peak_joint_speed, float(speeds[:, self.actuated_dofs].max()))
+        S = self.sensors
+        on = rows[:, S.found] > 0                                    # (t, spheres)
+        if on.any():
+            force = rows[:, S.force]                                 # (t, spheres, 3): normal, two tangents
+            f_n, f_t = force[..., 0][on], np.hypot(force[..., 1], force[..., 2])[on]
+            out.penetration = max(out.penetration, float(-rows[:, S.dist][on].min()))
+            out.peak_normal_force = max(out.peak_normal_force, float(f_n.max()))
+            pushing = f_n > 1e-9
+            if pushing.any():
+                out.friction_use = max(out.friction_use,
+                                       float((f_t[pushing] / (self.sim.friction * f_n[pushing])).max()))
+        # slip: horizontal travel of a sphere's centre since it touched down
+        was_on = ~np.isnan(slip_start[:, 0])
+        if not (on.any() or was_on.any()):
+            return
+        position = rows[:, S.position[:, :2]]                        # (t, spheres, 2)
+        touches = on & ~np.vstack([was_on[None], on[:-1]])            # the sub-steps a sphere touches down at
+        last = np.maximum.accumulate(np.where(touches, np.arange(len(rows))[:, None], -1), axis=0)
+        spheres = np.arange(on.shape[1])
+        origin = np.where((last >= 0)[..., None], position[np.maximum(last, 0), spheres], slip_start[None])
+        if on.any():
+            out.slip = max(out.slip, float(np.linalg.norm(position[on] - origin[on], axis=1).max()))
+        slip_start[:] = np.where(on[-1][:, None], origin[-1], np.nan)
+
+
+class PolicyRunner(ContactStepper):
+    """Runs one policy of a plan in a :class:`SimModel` (module docstring)."""
+
+    def __init__(self, sim: SimModel, problem, policy):
+        self.problem, self.policy = problem, policy
+        self.state = problem.state
+        self.adapts = hasattr(policy, "after_reset")
+        self.resets = [seg for seg in problem.segments if not seg.node.has_control]
+        self.relabels = _plan_relabel_matrices(problem)
+        super().__init__(sim, [self._impacting_geoms(seg, sim) for seg in self.resets])
+        self.B = next(seg.node.dynamics.B for seg in problem.segments if seg.node.has_control)
         self._check_relabelled_actuation()
 
     def _check_relabelled_actuation(self) -> None:
@@ -145,14 +232,14 @@ class PolicyRunner:
                 raise SimModelError("after a relabelling of the plan, its controls drive joints that have no motor: "
                                     "rh-ddp simulate cannot apply them as motor torques.")
 
-    def _impacting_geoms(self, seg) -> set[int]:
+    def _impacting_geoms(self, seg, sim: SimModel) -> set[int]:
         before = set()
         for s in self.problem.segments:
             if s.hi == seg.lo and s.node.has_control:
                 before = set(getattr(s.node.dynamics, "contact_frames", ()))
         after = list(getattr(seg.node.reset, "contact_frames", ()))
         frames = [f for f in after if f not in before] or after
-        return {g for f in frames if f in self.sim.frame_geoms for g in self.sim.frame_geoms[f]}
+        return {g for f in frames if f in sim.frame_geoms for g in sim.frame_geoms[f]}
 
     # -- coordinates ------------------------------------------------------------------------------------------------
     def _measure(self, data, L) -> np.ndarray:
@@ -214,7 +301,7 @@ class PolicyRunner:
         L = None  # the product of the relabellings passed so far
         self._set(data, problem.x0, L)
         mujoco.mj_forward(m_model, data)
-        self._arm(data, 0)
+        self.arm(data, 0)
         weights = self.policy.start(1) if self.adapts else None
         k, r, waited = 0, 0, 0
         slip_start = np.full((len(self.sensors.geoms), 2), np.nan)  # where each sphere on the ground touched it
@@ -235,8 +322,8 @@ class PolicyRunner:
             if not waiting:
                 U[k] = u
             data.ctrl[:] = self._ctrl(u, L)
-            touched, steps, diverged = self._period(data, r, waiting)
-            self._contacts(out, slip_start, self._rows[:steps], self._speeds[:steps])
+            touched, steps, diverged = self.period(data, r, waiting)
+            self.record_contacts(out, slip_start, self.rows[:steps], self.speeds[:steps])
             if diverged:
                 out.diverged = True
                 X[k + 1:], P[k + 1:] = np.nan, np.nan
@@ -250,7 +337,7 @@ class PolicyRunner:
             m = seg.lo
             out.touchdown_times.append(float(data.time))
             out.touchdown_steps.append(int(k))
-            out.touchdown_speed = max(out.touchdown_speed, self._impact_speed(data, self.impacting[r]))
+            out.touchdown_speed = max(out.touchdown_speed, self.impact_speed(data, self.impacting[r]))
             x_pre = self._measure(data, L)
             X[min(k + 1, m):m + 1] = x_pre  # the skipped steps of an early touchdown, or x_m of a late one
             P[min(k + 1, m):m + 1] = self._measure(data, None)
@@ -260,7 +347,7 @@ class PolicyRunner:
             x_post, L_after = self._disturbed(seg, x_pre, d[seg.columns], L, r)
             self._set(data, x_post, L_after)
             mujoco.mj_forward(m_model, data)
-            self._arm(data, r + 1)
+            self.arm(data, r + 1)
             L = L_after
             X[m + 1], P[m + 1] = x_post, self._measure(data, None)
             if self.adapts:
@@ -296,77 +383,3 @@ class PolicyRunner:
         seen[nq:] += x_post[nq:] - (x_pre if reset.relabel is None else
                                     np.asarray(reset.relabel.apply(x_pre), dtype=float))[nq:]
         return seen
-
-    def _impact_speed(self, data, geoms: set[int]) -> float:
-        speed = 0.0
-        velocity = np.zeros(6)
-        for f, gs in self.sim.frame_geoms.items():
-            if set(gs) & geoms:
-                mujoco.mj_objectVelocity(self.sim.mj_model, data, mujoco.mjtObj.mjOBJ_SITE, self.sim.frame_sites[f],
-                                         velocity, 0)
-                speed = max(speed, float(np.linalg.norm(velocity[3:])))
-        return speed
-
-    def _arm(self, data, r: int) -> None:
-        """Start waiting for reset ``r``'s touchdown from MuJoCo's present state (its sensors computed): a sphere it
-        strikes that is not :data:`LIFT_OFF_HEIGHT` above the ground now (a foot still in the stance it leaves)
-        counts only once it has been (module docstring)."""
-        self._lifted = self.sim.ground_height + self.sim.terrain_offset + LIFT_OFF_HEIGHT
-        if r < len(self.resets):
-            self._armed = data.sensordata[self._impacting_z[r]] > self._lifted
-
-    def _period(self, data, r: int, due: bool = False) -> tuple[bool, int, bool]:
-        """MuJoCo's sub-steps of one control period, the control held: (whether the touchdown of reset ``r`` came, the
-        sub-steps taken whose readings ``_rows`` and ``_speeds`` hold, whether MuJoCo's state diverged). Stops at
-        the touchdown's sub-step, and before reading the sub-step at which the state diverged. A touchdown is a
-        sphere of the reset on the ground after it was seen off it (``_arm``); once the plan's touchdown step has
-        come (``due``), any sphere of the reset on the ground."""
-        m_model, rows, speeds = self.sim.mj_model, self._rows, self._speeds
-        found = self._impacting_found[r] if r < len(self.resets) else None
-        z = self._impacting_z[r] if found is not None else None
-        armed, lifted = self._armed, self._lifted
-        for j in range(self.sim.substeps):
-            mujoco.mj_step(m_model, data)
-            np.abs(data.qvel, out=speeds[j])
-            if not speeds[j].max() < DIVERGED_SPEED:  # NaN too
-                return False, j, True
-            rows[j] = data.sensordata
-            if found is not None:
-                on = rows[j, found] > 0
-                if (on & (armed | due)).any():
-                    return True, j + 1, False
-                armed |= rows[j, z] > lifted
-        return False, self.sim.substeps, False
-
-    def _contacts(self, out: SimRun, slip_start: np.ndarray, rows: np.ndarray, speeds: np.ndarray) -> None:
-        """The contact measures of ``out`` over the sub-steps ``rows`` (t, sensors) of a control period, read from
-        the spheres' sensors (:class:`rh_ddp.sim.model.SphereSensors`: the contacts MuJoCo resolved at each
-        sub-step, the forces ``mj_contactForce`` gives) at once rather than contact by contact at each sub-step;
-        ``speeds`` (t, nv): |qvel| after each; ``slip_start`` (spheres, 2): where each sphere on the ground touched
-        it (NaN for one off it), carried from one period to the next."""
-        if not len(rows):
-            return
-        out.peak_joint_speed = max(out.peak_joint_speed, float(speeds[:, self.actuated_dofs].max()))
-        S = self.sensors
-        on = rows[:, S.found] > 0                                    # (t, spheres)
-        if on.any():
-            force = rows[:, S.force]                                 # (t, spheres, 3): normal, two tangents
-            f_n, f_t = force[..., 0][on], np.hypot(force[..., 1], force[..., 2])[on]
-            out.penetration = max(out.penetration, float(-rows[:, S.dist][on].min()))
-            out.peak_normal_force = max(out.peak_normal_force, float(f_n.max()))
-            pushing = f_n > 1e-9
-            if pushing.any():
-                out.friction_use = max(out.friction_use,
-                                       float((f_t[pushing] / (self.sim.friction * f_n[pushing])).max()))
-        # slip: horizontal travel of a sphere's centre since it touched down
-        was_on = ~np.isnan(slip_start[:, 0])
-        if not (on.any() or was_on.any()):
-            return
-        position = rows[:, S.position[:, :2]]                        # (t, spheres, 2)
-        touches = on & ~np.vstack([was_on[None], on[:-1]])            # the sub-steps a sphere touches down at
-        last = np.maximum.accumulate(np.where(touches, np.arange(len(rows))[:, None], -1), axis=0)
-        spheres = np.arange(on.shape[1])
-        origin = np.where((last >= 0)[..., None], position[np.maximum(last, 0), spheres], slip_start[None])
-        if on.any():
-            out.slip = max(out.slip, float(np.linalg.norm(position[on] - origin[on], axis=1).max()))
-        slip_start[:] = np.where(on[-1][:, None], origin[-1], np.nan)
