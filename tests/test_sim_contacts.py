@@ -1,4 +1,4 @@
-"""MuJoCo's contacts read at every sub-step from MjData's arrays at once (rh_ddp.sim.run.PolicyRunner._contacts):
+"""MuJoCo's contacts read at every sub-step from MjData's arrays at once (rh_ddp.sim.run.ContactStepper.record_contacts):
 the same numbers as reading them contact by contact with mj_contactForce, on a gait whose feet stand, slip, lift off
 and touch down."""
 
@@ -26,11 +26,11 @@ class ContactByContact(PolicyRunner):
         top = self.sim.ground_height + self.sim.terrain_offset + LIFT_OFF_HEIGHT
         return {g for g in self.impacting[r] if data.geom_xpos[g][2] > top}
 
-    def _arm(self, data, r):
+    def arm(self, data, r):
         if r < len(self.resets):
             self._off = self._lifted_off(data, r)
 
-    def _period(self, data, r, due=False):
+    def period(self, data, r, due=False):
         m_model = self.sim.mj_model
         for j in range(self.sim.substeps):
             mujoco.mj_step(m_model, data)
@@ -73,7 +73,7 @@ class ContactByContact(PolicyRunner):
         self._seen.append(seen)
         return hits
 
-    def _contacts(self, out, slip_start, rows, speeds):
+    def record_contacts(self, out, slip_start, rows, speeds):
         for seen in self._seen:
             out.peak_joint_speed = max(out.peak_joint_speed, seen["speed"])
             out.penetration = max(out.penetration, seen["pen"])
@@ -122,8 +122,8 @@ def _period_from(trot, base_height: float, base_speed: float, due: bool):
     x[problem.state.nq + 2] = -base_speed
     runner._set(data, x, None)
     mujoco.mj_forward(sim.mj_model, data)
-    runner._arm(data, 1)
-    touched, steps, _ = runner._period(data, 1, due)
+    runner.arm(data, 1)
+    touched, steps, _ = runner.period(data, 1, due)
     return touched, steps
 
 
