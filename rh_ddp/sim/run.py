@@ -142,6 +142,19 @@ class ContactStepper:
                 speed = max(speed, float(np.linalg.norm(velocity[3:])))
         return speed
 
+    def impacting_heights(self, row: np.ndarray, r: int) -> np.ndarray:
+        """The heights of the centres of reset ``r``'s spheres (their frames, for point feet) in one sub-step's
+        sensor readings ``row`` (one row of ``rows``)."""
+        return row[self._impacting_z[r]]
+
+    def impacting_normal_forces(self, rows: np.ndarray, r: int) -> np.ndarray:
+        """(t, spheres): the normal force on each of reset ``r``'s spheres at each sub-step of ``rows`` (0 off the
+        ground)."""
+        S = self.sensors
+        mine = np.isin(S.geoms, sorted(self.impacting[r]))
+        on = rows[:, S.found[mine]] > 0
+        return np.where(on, rows[:, S.force[mine, 0]], 0.0)
+
     def arm(self, data, r: int) -> None:
         """Start waiting for reset ``r``'s touchdown from MuJoCo's present state (its sensors computed): a sphere it
         strikes that is not :data:`LIFT_OFF_HEIGHT` above the ground now (a foot still in the stance it leaves)
