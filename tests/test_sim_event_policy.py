@@ -187,3 +187,20 @@ def test_the_entry_point_refuses_bad_input_in_one_sentence(args, words, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert words in err and "Traceback" not in err and len(err.splitlines()) == 1
+
+
+def test_the_entry_point_prints_one_json_object_with_every_offset(capsys):
+    import json
+
+    from rh_ddp.events.mujoco_replay import main
+
+    assert main(["--planned", "2", "--evaluate", "3", "--max-iter", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["offsets"] == pytest.approx([-0.02, 0.0, 0.02])
+    assert list(report["plans"]) == ["nominal", "RH-terrain (2 grounds)"]
+    for block in report["plans"].values():
+        rows, summary = block["rows"], block["summary"]
+        assert [r["offset"] for r in rows] == pytest.approx(report["offsets"])
+        assert summary["falls"] == sum(r["fell"] for r in rows)
+        assert block["solve"]["status"] == "max-iterations" and block["solve"]["iterations"] == 1
+        assert all(r["touchdown_time"] is not None for r in rows)

@@ -55,6 +55,40 @@ def feet_speed(landing: LeggedLanding, x: np.ndarray) -> float:
     return max(float(np.linalg.norm(pin.getFrameVelocity(foot.model, foot.data, f, LWA).linear)) for f in foot.fids)
 
 
+def touchdown_period_check(runner, landing: LeggedLanding, policy) -> dict:
+    """The plan's touchdown period on the nominal ground run alone in MuJoCo: from the plan's own state at its start
+    under its held (clamped) torque, the terrain moved out of the way, the lowest foot's height above the ground
+    (m) when the plan's foot touches it (at the plan's fraction τ, to MuJoCo's sub-step) and the feet's largest
+    speed there, MuJoCo's and the plan's. The plan's step of length τ dt is semi-implicit, q' = q + h (v + h a):
+    it moves a foot accelerating at a by h² a / 2 further than the continuous motion does."""
+    import mujoco
+
+    p, sim = landing.problem, runner.sim
+    roll = event_rollout(p, policy, landing.ground, u_limit=landing.torque_limit)
+    if roll.touchdown is None:
+        return dict(height=math.nan, speed=math.nan, model_speed=math.nan, tau=math.nan)
+    k, tau = roll.touchdown_index, roll.touchdown.tau
+    sim.set_ground(sim.ground_height - 1.0)
+    try:
+        data = sim.new_data()
+        runner.place(data, roll.xs_pre[k])
+        data.ctrl[:] = runner.motor_torques(roll.us_pre[k])
+        for _ in range(max(1, round(tau * sim.substeps))):
+            mujoco.mj_step(sim.mj_model, data)
+        x = runner.measure(data)
+    finally:
+        sim.set_ground(sim.ground_height)
+    return dict(height=p.foot.value(x) - landing.ground, speed=feet_speed(landing, x),
+                model_speed=feet_speed(landing, roll.touchdown.x_minus), tau=tau, period=k)
+
+
+def largest_trunk_gain(policy) -> tuple[float, int]:
+    """(the largest spectral norm of the trunk law's gains K_k, its period k)."""
+    norms = [float(np.linalg.norm(K, 2)) for K in policy.pre.Ks]
+    k = int(np.argmax(norms))
+    return norms[k], k
+
+
 def replay_row(runner, landing: LeggedLanding, policy, offset: float) -> dict:
     """One terrain offset: the MuJoCo run and the plan's own rollout (torques clamped to the bound, as MuJoCo's
     motors clamp them), and what they measured."""
@@ -144,7 +178,10 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
         seconds = time.perf_counter() - start
         runner = EventPolicyRunner(sim, landing, result.policy, check=False)
         rows = [replay_row(runner, landing, result.policy, h) for h in offsets]
-        report["plans"][name] = dict(solve=_solve_record(result, seconds), summary=summary(rows), rows=rows)
+        gain, at = largest_trunk_gain(result.policy)
+        report["plans"][name] = dict(solve=_solve_record(result, seconds), summary=summary(rows), rows=rows,
+                                     touchdown_period=touchdown_period_check(runner, landing, result.policy),
+                                     trunk_gain=dict(norm=gain, period=at))
     sim.set_ground(sim.ground_height)
     return report
 
@@ -165,9 +202,12 @@ def format_report(report: dict) -> str:
              f"periods after the contact, level-feet weight {report['level_feet_weight']:g} per m^2; the chart and "
              f"joint map checked against the events layer's model to {m['chart_check']:.1e}"]
     for name, block in report["plans"].items():
-        s = block["solve"]
+        s, c, g = block["solve"], block["touchdown_period"], block["trunk_gain"]
         lines.append(f"{name}: {s['status']}, {s['iterations']} iterations, {s['seconds']:.1f} s, planned worst "
-                     f"{s['worst_cost']:.6f}")
+                     f"{s['worst_cost']:.6f}; largest trunk gain |K_k| {g['norm']:.4g} at period {g['period']}; its "
+                     f"touchdown period on the nominal ground run alone in MuJoCo from the plan's state: the lowest "
+                     f"foot {1e3 * c['height']:.2f} mm above the ground where the plan's touches it (tau "
+                     f"{c['tau']:.3f}), the feet at {c['speed']:.3g} m/s against the plan's {c['model_speed']:.3g}")
     lines += ["", "| plan | falls (MuJoCo) | falls (plan's model) | worst cost MuJoCo (at cm) | mean MuJoCo | worst / mean "
               "plan's model | touchdown MuJoCo (periods) | touchdown plan's model | max commanded torque (N m; bound) "
               "| min normal force MuJoCo (N) | max friction use MuJoCo | touchdown foot speed MuJoCo / plan (m/s) "
