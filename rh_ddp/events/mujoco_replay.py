@@ -92,7 +92,7 @@ def largest_trunk_gain(policy) -> tuple[float, int]:
 def replay_row(runner, landing: LeggedLanding, policy, offset: float) -> dict:
     """One terrain offset: the MuJoCo run and the plan's own rollout (torques clamped to the bound, as MuJoCo's
     motors clamp them), and what they measured."""
-    from ..sim.event_policy import fell, run_cost, sim_to_model_gap
+    from ..sim.event_policy import cost_terms, fell, run_cost, sim_to_model_gap
 
     p = landing.problem
     run = runner.run(offset)
@@ -103,6 +103,7 @@ def replay_row(runner, landing: LeggedLanding, policy, offset: float) -> dict:
     return dict(offset=float(offset), fell=fell(landing, run), diverged=run.diverged,
                 missed_touchdown=run.touchdown_index is None and not run.diverged,
                 cost=run_cost(p, run), cost_plan_impact=run_cost(p, run, plan_impact=True),
+                cost_terms=cost_terms(p, run),
                 model_cost=roll.cost, model_fell=landing.falls(roll),
                 touchdown_time=run.touchdown_time, model_touchdown_time=roll.touchdown_time,
                 measured_ground_error=run.measured_ground - (landing.ground + offset)
@@ -222,11 +223,12 @@ def format_report(report: dict) -> str:
             f"{v['fz_min']:.3g} | {v['friction_use']:.2f} | {v['touchdown_speed']:.3g} / "
             f"{v['model_touchdown_speed']:.3g} | {v['gap_flight']:.3g} / {v['gap_stance']:.3g} / "
             f"{v['gap_stance_after']:.3g} |")
-    head = ("offset cm", "fell", "cost", "plan's model", "td", "td model", "ground err mm", "max |u|", "min f_n",
+    head = ("offset cm", "fell", "cost", "of it at y0", "plan's impact", "plan's model", "td", "td model", "ground err mm", "max |u|", "min f_n",
             "feet off", "|f_t|/μf_n", "max f_n", "pen. mm", "td speed", "gap flight", "gap stance")
     for name, block in report["plans"].items():
         lines += ["", f"{name}, per terrain offset:"]
-        rows = [[_cm(r["offset"]), "FALL" if r["fell"] else "-", f"{r['cost']:.5g}", f"{r['model_cost']:.5g}",
+        rows = [[_cm(r["offset"]), "FALL" if r["fell"] else "-", f"{r['cost']:.5g}",
+                 f"{r['cost_terms']['first_stance']:.5g}", f"{r['cost_plan_impact']:.5g}", f"{r['model_cost']:.5g}",
                  _f(r["touchdown_time"], ".2f"), _f(r["model_touchdown_time"], ".3f"),
                  _f(1e3 * r["measured_ground_error"], ".2f"), f"{r['u_max']:.3g}", _f(r["fz_min"], ".3g"),
                  _f(r["feet_off"], ".2f"), f"{r['friction_use']:.2f}", f"{r['peak_normal_force']:.4g}",
@@ -236,7 +238,9 @@ def format_report(report: dict) -> str:
         lines.append("  ".join(h.rjust(w) for h, w in zip(head, widths)))
         lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
     lines += ["", "cost: eq. (T7) of the plan's own problem on MuJoCo's samples (the touchdown period weighted by the "
-              "fraction before MuJoCo's contact), inf for a fall that diverged; plan's model: the plan's event-triggered "
+              "fraction before MuJoCo's contact), inf for a fall that diverged; of it at y0: the stance cost of MuJoCo's state "
+              "at the contact (its feet still moving); plan's impact: the cost with that state replaced by the plan's "
+              "impact of MuJoCo's pre-impact state; plan's model: the plan's event-triggered "
               "rollout with the same torque clamp; ground err: the ground measured at the contact less the true one; "
               "feet off: the share of stance sub-steps and impact feet without contact; gap: max |x_MuJoCo - x_plan| "
               "in the chart (flight by the clock, stance from each one's contact; inf where MuJoCo diverged)"]

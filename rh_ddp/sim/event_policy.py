@@ -259,24 +259,35 @@ def fell(landing, run: EventSimRun) -> bool:
     return run.diverged or run.touchdown_index is None or landing.falls(run)
 
 
-def run_cost(problem, run: EventSimRun, plan_impact: bool = False) -> float:
-    """The cost (T7) of the run as the plan computes it (module docstring), with the applied torques; with
-    ``plan_impact`` the first stance sample replaced by the plan's impact of the measured pre-impact state. +inf for
-    a run that did not complete (:func:`completed`) or whose samples are not finite."""
+def cost_terms(problem, run: EventSimRun, plan_impact: bool = False) -> dict:
+    """The cost (T7) of the run as the plan computes it (module docstring), with the applied torques, by part:
+    ``flight`` (the periods before the touchdown period), ``touchdown`` (that period's flight cost weighted by τ, and
+    the contact cost at the measured x⁻), ``first_stance`` (the stance cost at y_0, MuJoCo's state at the contact),
+    ``stance`` (the other stance periods) and ``terminal``. With ``plan_impact`` y_0 is replaced by the plan's impact of
+    the measured pre-impact state. Every part +inf for a run that did not complete (:func:`completed`)."""
+    names = ("flight", "touchdown", "first_stance", "stance", "terminal")
     if not completed(run, problem.post_steps):
-        return math.inf
+        return dict.fromkeys(names, math.inf)
     k = run.touchdown_index
     ys = np.array(run.xs_post, copy=True)
     if plan_impact:
         ys[0] = problem.reset.apply(run.x_minus)
     with np.errstate(all="ignore"):
-        cost = sum(problem.running_cost(False, x, u) for x, u in zip(run.xs_pre[:k], run.us_pre[:k]))
-        cost += run.touchdown_fraction * problem.running_cost(False, run.xs_pre[k], run.us_pre[k])
+        touchdown = run.touchdown_fraction * problem.running_cost(False, run.xs_pre[k], run.us_pre[k])
         if problem.contact_cost is not None:
-            cost += float(problem.contact_cost.value(run.x_minus))
-        cost += sum(problem.running_cost(True, y, w) for y, w in zip(ys[:-1], run.us_post))
-        cost += problem.terminal(ys[-1])
-    return float(cost) if math.isfinite(cost) else math.inf
+            touchdown += float(problem.contact_cost.value(run.x_minus))
+        parts = (sum(problem.running_cost(False, x, u) for x, u in zip(run.xs_pre[:k], run.us_pre[:k])), touchdown,
+                 problem.running_cost(True, ys[0], run.us_post[0]),
+                 sum(problem.running_cost(True, y, w) for y, w in zip(ys[1:-1], run.us_post[1:])),
+                 problem.terminal(ys[-1]))
+    return {n: float(v) if math.isfinite(v) else math.inf for n, v in zip(names, parts)}
+
+
+def run_cost(problem, run: EventSimRun, plan_impact: bool = False) -> float:
+    """The cost (T7) of the run as the plan computes it: the sum of :func:`cost_terms` (+inf for a run that did not
+    complete or whose samples are not finite)."""
+    total = sum(cost_terms(problem, run, plan_impact).values())
+    return float(total) if math.isfinite(total) else math.inf
 
 
 @dataclass
