@@ -204,3 +204,12 @@ def test_the_entry_point_prints_one_json_object_with_every_offset(capsys):
         assert summary["falls"] == sum(r["fell"] for r in rows)
         assert block["solve"]["status"] == "max-iterations" and block["solve"]["iterations"] == 1
         assert all(r["touchdown_time"] is not None for r in rows)
+
+
+def test_a_wrong_motor_map_is_caught(solo):
+    """Two motors exchanged: the feet are where they should be, the torques are not."""
+    config, landing, sim = solo
+    dofs = np.array(sim.actuator_dofs, copy=True)
+    dofs[[0, 4]] = dofs[[4, 0]]
+    with pytest.raises(SimModelError, match="motors' map or the model is wrong"):
+        EventPolicyRunner(dataclasses.replace(sim, actuator_dofs=dofs), landing, _pd_policy(landing))

@@ -7,7 +7,8 @@ free-flyer state by the plan's joint map (:class:`rh_ddp.sim.joint_map.JointMap`
 to the events layer's Euclidean base chart (:meth:`rh_ddp.events.multibody.EulerBaseChart.from_free_flyer`: the base
 orientation as Z–Y–X angles, the base's LOCAL twist as the chain's rates). :meth:`EventPolicyRunner.check_chart`
 checks the whole chain (chart → free flyer → MuJoCo) against the events layer's own model: every impact foot's
-position and velocity, at random states, so a wrong joint map or chart is refused before a run.
+position and velocity and the joints' free-flight accelerations under random torques, at random states, so a wrong
+joint map, chart or motor map is refused before a run.
 
 **The loop.** The flight law u_k = ū_k + K_k (x_k − x̄_k) at k = 0, 1, … from the measured chart state x_k, held
 over the period's MuJoCo sub-steps (zero-order hold). The touchdown is MuJoCo's: the first sub-step at which a
@@ -130,38 +131,67 @@ class EventPolicyRunner(ContactStepper):
     def check_chart(self, samples: int = 3, seed: int = 0, tol: float = CHECK_TOL) -> float:
         """The chart → free flyer → MuJoCo chain against the events layer's model, at x0 and ``samples`` random
         states around it: each impact foot's position and velocity in MuJoCo (its site) and in the Euclidean model
-        (its frame, LOCAL_WORLD_ALIGNED), and the round trip MuJoCo → chart. SimModelError naming the foot or the
-        round trip that differs by more than ``tol`` (relative); returns the largest difference."""
+        (its frame, LOCAL_WORLD_ALIGNED), the round trip MuJoCo → chart, and the joints' free-flight accelerations
+        under random torques through :meth:`motor_torques` (MuJoCo's without contacts or torque limits against the
+        events layer's flight mode: the torques reach the joints the plan means, on the same inertias).
+        SimModelError naming what differs by more than ``tol`` (relative); returns the largest difference."""
         rng = np.random.default_rng(seed)
         p = self.problem
-        model, pdata, fids = p.foot.model, p.foot.data, p.foot.fids
         data = mujoco.MjData(self.sim.mj_model)
-        velocity = np.zeros(6)
         worst = 0.0
         states = [p.x0] + [p.x0 + np.concatenate([0.2 * rng.standard_normal(p.nx // 2),
                                                    rng.standard_normal(p.nx // 2)]) for _ in range(samples)]
         for x in states:
             self.place(data, x)
-            nv = p.nx // 2
-            pin.forwardKinematics(model, pdata, x[:nv], x[nv:])
-            pin.updateFramePlacements(model, pdata)
             scale = 1.0 + np.abs(x).max()
-            for frame, fid in zip(p.foot.frames, fids):
-                site = self.sim.frame_sites[frame]
-                mujoco.mj_objectVelocity(self.sim.mj_model, data, mujoco.mjtObj.mjOBJ_SITE, site, velocity, 0)
-                position = np.abs(data.site_xpos[site] - pdata.oMf[fid].translation).max() / scale
-                speed = np.abs(velocity[3:] - pin.getFrameVelocity(model, pdata, fid, LWA).linear).max() / scale
-                worst = max(worst, position, speed)
-                if not (position <= tol and speed <= tol):
-                    raise SimModelError(f"the MuJoCo model's foot {frame!r} is not where the events layer's chart "
-                                        f"puts it (position {position:.3g}, velocity {speed:.3g}, relative; tolerance "
-                                        f"{tol:g}): the joint map or the chart is wrong.")
+            worst = max(worst, self._check_feet(data, x, scale, tol))
             back = np.abs(self.measure(data) - x).max() / scale
             worst = max(worst, back)
             if not back <= tol:
                 raise SimModelError(f"MuJoCo's state read back into the chart differs from the state set by {back:.3g} "
                                     f"(relative; tolerance {tol:g}).")
+        for x in states:  # the kinematics first: a wrong joint map is named as one
+            self.place(data, x)
+            worst = max(worst, self._check_accelerations(data, x, rng.standard_normal(p.nu), tol))
         return worst
+
+    def _check_feet(self, data, x, scale: float, tol: float) -> float:
+        p = self.problem
+        model, pdata, nv = p.foot.model, p.foot.data, p.nx // 2
+        pin.forwardKinematics(model, pdata, x[:nv], x[nv:])
+        pin.updateFramePlacements(model, pdata)
+        velocity, worst = np.zeros(6), 0.0
+        for frame, fid in zip(p.foot.frames, p.foot.fids):
+            site = self.sim.frame_sites[frame]
+            mujoco.mj_objectVelocity(self.sim.mj_model, data, mujoco.mjtObj.mjOBJ_SITE, site, velocity, 0)
+            position = np.abs(data.site_xpos[site] - pdata.oMf[fid].translation).max() / scale
+            speed = np.abs(velocity[3:] - pin.getFrameVelocity(model, pdata, fid, LWA).linear).max() / scale
+            worst = max(worst, position, speed)
+            if not (position <= tol and speed <= tol):
+                raise SimModelError(f"the MuJoCo model's foot {frame!r} is not where the events layer's chart puts it "
+                                    f"(position {position:.3g}, velocity {speed:.3g}, relative; tolerance {tol:g}): "
+                                    f"the joint map or the chart is wrong.")
+        return worst
+
+    def _check_accelerations(self, data, x, u, tol: float) -> float:
+        m = self.sim.mj_model
+        saved_flags, saved_limits = m.opt.disableflags, m.actuator_ctrllimited.copy()
+        m.opt.disableflags = saved_flags | int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        m.actuator_ctrllimited[:] = 0
+        try:
+            data.ctrl[:] = self.motor_torques(u)
+            mujoco.mj_forward(m, data)
+            joints = self.sim.joint_map.dof_of_velocity()[self.nb:]
+            a = self.problem.flight.acceleration(x, u)[self.nb:]
+            diff = np.abs(data.qacc[joints] - a).max() / (1.0 + np.abs(a).max())
+        finally:
+            m.opt.disableflags, m.actuator_ctrllimited[:] = saved_flags, saved_limits
+            data.ctrl[:] = 0.0
+        if not diff <= tol:
+            raise SimModelError(f"under the same torques MuJoCo's free-flight joint accelerations differ from the events "
+                                f"layer's by {diff:.3g} (relative; tolerance {tol:g}): the motors' map or the model is "
+                                f"wrong.")
+        return float(diff)
 
     # -- one run ------------------------------------------------------------------------------------------------------
     def run(self, terrain_offset: float = 0.0) -> EventSimRun:
