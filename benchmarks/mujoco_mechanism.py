@@ -1,5 +1,5 @@
-"""``python -m benchmarks.mujoco_mechanism [--only PATTERN] [--grid N] [--contact-time-constant S]``: where a plan's
-MuJoCo cost comes from, HS-DDP's against RH-DDP's (docs/mujoco.md, "Why").
+"""``python -m benchmarks.mujoco_mechanism [--only PATTERN] [--grid N] [--contact-time-constant S] [--compressions]``:
+where a plan's MuJoCo cost comes from, HS-DDP's against RH-DDP's (docs/mujoco.md, "Why").
 
 Each listed config is planned with ``[solver] feedback = "as-solved"`` (the solver's own gains), and each method's
 policy replayed in MuJoCo as ``rh-ddp simulate`` replays it (:class:`rh_ddp.sim.run.PolicyRunner`, over the grid of
@@ -21,6 +21,12 @@ terminal cost, and MuJoCo's worst cost on the ground raised and lowered by 2 cm.
 in its pre-impact state x̄_m, which its impact map removes and its cost never sees. ``--contact-time-constant``
 replays everything on a stiffer (or softer) MuJoCo contact (the ``solref`` time constant of every geom; MuJoCo's
 default 0.02 s).
+
+``--compressions`` instead solves each config's HS-DDP and RH-DDP (:func:`rh_ddp.plan.solve_config`, no refinement
+and no tie-break) and replays, contact-consistent, every compression of RH-DDP's last tree policy that
+:meth:`rh_ddp.solvers.epigraph.ScenarioTreeSolver.compress` tried, each with its check objective and how far its
+gains are from the worst leaf's own (:func:`rh_ddp.solvers.epigraph.least_changed` keeps the nearest of those that
+tie): what the plan's model cannot tell apart, measured in MuJoCo.
 """
 
 from __future__ import annotations
@@ -157,6 +163,54 @@ def diagnose(rel: str, grid: int, time_constant: float | None) -> list[str]:
     return lines
 
 
+def compressions(rel: str, grid: int) -> list[str]:
+    """Every compression RH-DDP's final tree policy was offered, replayed in MuJoCo (``--compressions``)."""
+    from rh_ddp.config import load_config
+    from rh_ddp.legged.contact_feedback import without_contact_velocity_feedback
+    from rh_ddp.plan import solve_config
+    from rh_ddp.sim.replay import grid_of, sim_model_of
+    from rh_ddp.solvers import epigraph
+
+    offered, compressed = [], epigraph.ScenarioTreeSolver._compressed
+    compress = epigraph.ScenarioTreeSolver.compress
+
+    def recording_compress(solver, it, Ks):
+        offered.append([])
+        return compress(solver, it, Ks)
+
+    def recording(solver, it, Ks, rcond, fit):
+        policy = compressed(solver, it, Ks, rcond, fit)
+        w = it.w - it.w % solver.copies
+        offered[-1].append((rcond, bool(fit.all()), solver.check_objective(policy),
+                            float(np.linalg.norm((np.asarray(policy.Ks) - Ks[w]).ravel())), policy))
+        return policy
+
+    config = load_config(ROOT / rel)
+    epigraph.ScenarioTreeSolver.compress, epigraph.ScenarioTreeSolver._compressed = recording_compress, recording
+    try:
+        results = solve_config(config)
+    finally:
+        epigraph.ScenarioTreeSolver.compress, epigraph.ScenarioTreeSolver._compressed = compress, compressed
+    problem = config.problem
+    sim = sim_model_of(config, problem, MODEL_TOLERANCE.get(rel))
+    ds, nominal = grid_of(problem, grid)
+    rh = results["rh-ddp"]
+    lines = [f"{Path(rel).stem}: {len(ds)} points of D; RH-DDP {rh.status.value}, worst {rh.worst_cost:.7g}, stored "
+             f"policy {rh.policy_kind}"]
+    for method, result in results.items():
+        lines.append(_line(f"{method} (as solved)", replay(sim, problem, without_contact_velocity_feedback(
+            problem, result.policy), ds, nominal)))
+    seen = []
+    for rcond, every, value, change, policy in (offered[-1] if offered else []):
+        if any(np.array_equal(policy.Ks, K) for K in seen):
+            continue
+        seen.append(policy.Ks)
+        label = f"rcond {rcond:g}, {'every branch' if every else 'weighed'}: check {value:.7g}, from K_w {change:.3g}"
+        lines.append(_line(label, replay(sim, problem, without_contact_velocity_feedback(problem, policy), ds,
+                                         nominal)))
+    return lines
+
+
 def _line(label: str, r: dict) -> str:
     parts = ", ".join(f"{k} {v:.3g}" for k, v in r["parts"].items())
     offsets = ", ".join(f"{h * 100:+g} cm {v:.4g}" for h, v in r["offsets"].items())
@@ -172,10 +226,14 @@ def main(argv=None) -> int:
     parser.add_argument("--grid", type=int, default=3, help="points per axis of D (default 3)")
     parser.add_argument("--contact-time-constant", type=float, default=None,
                         help="MuJoCo's contact solref time constant, s (default: the model's, 0.02)")
+    parser.add_argument("--compressions", action="store_true",
+                        help="replay every compression RH-DDP's tree policy was offered instead (module docstring)")
     args = parser.parse_args(argv)
     for rel in CONFIGS:
         if any(part in rel for part in args.only.split(",")):
-            for line in diagnose(rel, args.grid, args.contact_time_constant):
+            lines = (compressions(rel, args.grid) if args.compressions
+                     else diagnose(rel, args.grid, args.contact_time_constant))
+            for line in lines:
                 print(line, flush=True)
     return 0
 
