@@ -92,11 +92,19 @@ def test_the_projected_result_reports_what_its_own_policy_does(plans):
     assert not np.array_equal(contact_consistent(config.problem, rh).vertex_costs, rh.vertex_costs)
 
 
-def test_auto_keeps_the_gains_that_verify_better_and_says_why():
+def test_auto_keeps_the_gains_that_verify_better_and_says_why(monkeypatch):
     """A short walker step (n = 10, 3 iterations): its disturbance scales the post-impact velocities with the stance
     foot on the ground, so the plan's own model moves the foot, and RH-DDP's gains on that motion are what hold it
     (without them its worst case is thousands of times higher): "auto" keeps them and says why, and the verification
-    it reports is the stored policy's; "contact-consistent" would store the worse one."""
+    it reports is the stored policy's; "contact-consistent" would store the worse one. The minimax's tree policy is
+    compressed by the most exact fit here (the rule before least_changed), whose gains act on that motion; the
+    default compression's, nearest the worst leaf's own, do not, and both feedbacks then verify the same (the test
+    after this one)."""
+    from rh_ddp.solvers import epigraph
+
+    from test_robust_model import most_exact_fit
+
+    monkeypatch.setattr(epigraph, "least_changed", most_exact_fit)
     # the minimax alone (no nominal tie-break, which would solve each feedback's plan again): the same plan, three
     # feedbacks
     tiny = planar_walker_config(10, "[evaluation]\ngrid = 2\n[solver]\nmax_iter = 3\nnominal_tie_break = false\n")
@@ -111,6 +119,21 @@ def test_auto_keeps_the_gains_that_verify_better_and_says_why():
     assert auto.feedback.startswith("as-solved (the contact-consistent gains verified worse: worst cost"), auto.feedback
     assert auto.worst_cost()["cost"] == solved.worst_cost()["cost"]
 
+
+
+def test_the_default_compression_keeps_gains_the_contact_projection_does_not_break():
+    """The same short walker step with the default compression (of fits that tie, the gains nearest the worst leaf's
+    own: rh_ddp.solvers.epigraph.least_changed): its stored gains do not act on the stance foot's motion, so taking
+    their part on the contacts' velocity off changes nothing the verification sees (with the most exact fit the
+    projection made the worst case thousands of times higher, the test before this one)."""
+    tiny = planar_walker_config(10, "[evaluation]\ngrid = 2\n[solver]\nmax_iter = 3\nnominal_tie_break = false\n")
+    found = {}
+    for feedback in ("contact-consistent", "as-solved"):
+        config = parse_config(tiny.replace("[solver]\n", f'[solver]\nfeedback = "{feedback}"\n'))
+        found[feedback], _ = verify_and_refine(config, solve_config(config), limits_of(config),
+                                               config.problem.disturbance_set.grid(2))
+    consistent, solved = (found[f]["rh-ddp"].worst_cost()["cost"] for f in ("contact-consistent", "as-solved"))
+    assert np.isfinite(solved) and consistent == pytest.approx(solved, rel=1e-6)
 
 def test_an_unknown_feedback_is_one_sentence_naming_the_key():
     from rh_ddp.errors import RhDdpError

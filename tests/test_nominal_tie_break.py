@@ -92,10 +92,18 @@ def test_the_tie_break_applies_to_the_epigraph_on_an_uncertain_d_without_a_nomin
                        config.rh_options)
 
 
-def test_a_plan_reports_its_tie_break_and_keeps_it_only_within_the_tolerance(tmp_path):
+def test_a_plan_reports_its_tie_break_and_keeps_it_only_within_the_tolerance(tmp_path, monkeypatch):
     """The walker plans with the tie-break on (the default) and off: the report records what the tie-break did,
     and the plan it keeps has the verified worst case of the minimax within the tolerance and a lower nominal cost
-    at d = 0 (its stored policy rolled out again from the file); off, there is no record. About 20 s: two plans."""
+    at d = 0 (its stored policy rolled out again from the file); off, there is no record. About 20 s: two plans.
+    The minimax's tree policy is compressed by the most exact fit here (the rule before least_changed), whose gains
+    leave this walker's nominal 4 % above what the same worst case allows: the case a tie-break is for (with the
+    default compression the minimax's own nominal is already within 1 % of the tie-break's, which is not kept)."""
+    from rh_ddp.solvers import epigraph
+
+    from test_robust_model import most_exact_fit
+
+    monkeypatch.setattr(epigraph, "least_changed", most_exact_fit)
     off = _config("nominal_tie_break = false\n")
     report_off = plan("<walker>", tmp_path / "off.npz", config=off)
     assert report_off["results"]["rh-ddp"]["refinement"]["nominal_tie_break"] is None

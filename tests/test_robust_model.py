@@ -329,6 +329,14 @@ def test_the_ignored_options_warning_names_the_tables_that_set_them():
     assert setting_tables(None, ["beta"]) == "[solver] or [solver.rh]"
 
 
+def most_exact_fit(candidates) -> int:
+    """The compression rule before :func:`rh_ddp.solvers.epigraph.least_changed`: of the fits that tie, the first tried
+    (the most exact). Tests that need a minimax whose stored gains act where the model does not ask them to
+    (monkeypatch ``rh_ddp.solvers.epigraph.least_changed`` with it) use it to make one."""
+    best = min(value for value, _ in candidates)
+    return next(i for i, (value, _) in enumerate(candidates) if value <= best + 1e-9 * abs(best))
+
+
 @pytest.mark.parametrize("candidates, kept", [
     ([(7.655731, 749.0), (7.655731, 705.0), (7.655731, 228.0), (7.655731, 0.0)], 3),  # a tie: the least change
     ([(7.6, 749.0), (7.7, 0.0)], 0),                               # a better objective wins whatever it changes
