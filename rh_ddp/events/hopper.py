@@ -64,13 +64,15 @@ def hopper_impact() -> PlasticImpact:
 
 
 def hopper_landing(dt: float = 0.02, drop: float = 0.10, flight_leg: float = 0.30, stand_leg: float = 0.25,
-                   pre_steps: int = 12, post_steps: int = 15, body_mass: float = 1.0, foot_mass: float = 0.1):
+                   pre_steps: int = 12, post_steps: int = 15, body_mass: float = 1.0, foot_mass: float = 0.1,
+                   control_bounds=None):
     """The reference landing (docs/design-terrain.md, "The reference problem"): the hopper dropped at rest with its
     foot ``drop`` above the nominal ground and its leg at ``flight_leg``, to stand at rest with the leg at
     ``stand_leg`` ``post_steps`` periods after the touchdown. Costs per period: in flight 10 (ℓ − ℓ_flight)² +
     10 ℓ̇² + 0.1 u² (ℓ = z_b − z_f, the leg's length: the leg is not flung at the ground to dump the body's momentum
     into the foot's plastic impact), in stance 100 (ℓ − ℓ_stand)² + v_b² + 1e-3 (u − m_b g)², all times
-    dt, and at the end 100 (ℓ − ℓ_stand)² + 10 v_b²."""
+    dt, and at the end 100 (ℓ − ℓ_stand)² + 10 v_b². ``control_bounds``: (lower, upper) on the leg force, in every
+    period (default none)."""
     flight, stance = HopperFlight(body_mass, foot_mass), HopperStance(body_mass, foot_mass)
     leg = np.array([1.0, -1.0, 0.0, 0.0])
     body_speed = np.array([0.0, 0.0, 1.0, 0.0])
@@ -84,4 +86,4 @@ def hopper_landing(dt: float = 0.02, drop: float = 0.10, flight_leg: float = 0.3
                                           x_ref=[stand_leg, 0, 0, 0])
     x0 = [drop + flight_leg, drop, 0.0, 0.0]
     return TouchdownProblem(flight, stance, hopper_foot(), hopper_impact(), dt, x0, flight_cost, stance_cost,
-                            terminal_cost, pre_steps, post_steps)
+                            terminal_cost, pre_steps, post_steps, control_bounds=control_bounds)

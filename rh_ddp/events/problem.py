@@ -11,11 +11,18 @@ happens in the period k_td whose flight step ends on or below the ground, at the
 control of k_td (chosen before the contact); the controller switches at the contact and its stance periods start
 there: the stance controls are indexed from the touchdown, j = 0 … ``post_steps`` − 1 from the post-impact state
 x⁺, and the terminal cost is at j = ``post_steps`` (a fixed time after the contact, whenever it happens).
+
+Control bounds: a box u_lo ≤ u ≤ u_hi on every node, flight and stance (``control_bounds``, e.g. a robot's torque
+limits). Every rollout applies :meth:`TouchdownProblem.clamp` to the controls before they act (the projection of
+Box-DDP's line search, and the actuators' saturation), and the comb-tree solver holds the box in its backward pass
+(docs/design-terrain.md, eq. (T16)).
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
+
+import copy
 
 import numpy as np
 
@@ -40,11 +47,13 @@ class TouchdownProblem:
     """Flight mode, stance mode, the foot height, the touchdown reset, the period ``dt``, the start ``x0``, the
     running costs of each mode (per period), the terminal cost, the numbers of flight and stance periods, and an
     optional cost on the pre-impact state x⁻ (``contact_cost``: ``value(x)`` and ``derivatives(x)`` -> (gradient,
-    Gauss–Newton Hessian), e.g. the feet level at a multibody touchdown)."""
+    Gauss–Newton Hessian), e.g. the feet level at a multibody touchdown) and optional control bounds
+    (``control_bounds``: (lower, upper), each nu numbers, ±inf where a component is unbounded; the same box on every
+    node)."""
 
     def __init__(self, flight: Mode, stance: Mode, foot: FootHeight, reset: Reset, dt: float, x0,
                  flight_cost: RunningCost, stance_cost: RunningCost, terminal_cost: TerminalCost,
-                 pre_steps: int, post_steps: int, contact_cost=None):
+                 pre_steps: int, post_steps: int, contact_cost=None, control_bounds=None):
         if flight.nv != stance.nv or flight.nu != stance.nu:
             raise ValueError("the flight and stance modes have different dimensions.")
         if not (dt > 0 and np.isfinite(dt)):
@@ -60,6 +69,34 @@ class TouchdownProblem:
         self.flight_cost, self.stance_cost, self.terminal_cost = flight_cost, stance_cost, terminal_cost
         self.pre_steps, self.post_steps = int(pre_steps), int(post_steps)
         self.contact_cost = contact_cost
+        self.u_lower, self.u_upper = _control_box(control_bounds, self.nu)
+
+    @property
+    def bounded(self) -> bool:
+        """Whether some control component has a finite bound."""
+        return bool(np.any(np.isfinite(self.u_lower) | np.isfinite(self.u_upper)))
+
+    @property
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lower, upper), or None without a finite bound."""
+        return (self.u_lower.copy(), self.u_upper.copy()) if self.bounded else None
+
+    def with_control_bounds(self, control_bounds) -> "TouchdownProblem":
+        """The same problem with another box (None: unbounded)."""
+        other = copy.copy(self)
+        other.u_lower, other.u_upper = _control_box(control_bounds, self.nu)
+        return other
+
+    def clamp(self, u) -> np.ndarray:
+        """u projected onto the box (u itself, unchanged, without a bound)."""
+        if not self.bounded:
+            return u
+        return np.minimum(np.maximum(u, self.u_lower), self.u_upper)
+
+    def clamped_rows(self, u) -> np.ndarray:
+        """Which components of a raw control ``u`` the box moves (strictly outside it): there the applied control
+        does not depend on u."""
+        return (u < self.u_lower) | (u > self.u_upper)
 
     def guard(self, ground: float) -> GroundGuard:
         """The touchdown guard on a ground at height ``ground``."""
@@ -121,6 +158,22 @@ class TouchdownProblem:
     def terminal_derivatives(self, x) -> tuple[np.ndarray, np.ndarray]:
         l_x, l_xx = self.terminal_cost.derivatives(x)
         return np.asarray(l_x), np.asarray(l_xx)
+
+
+def _control_box(control_bounds, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of a box given as (lower, upper) or None (±inf)."""
+    if control_bounds is None:
+        return np.full(nu, -np.inf), np.full(nu, np.inf)
+    try:
+        lower, upper = (np.array(b, dtype=float).reshape(-1) for b in control_bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"control_bounds must be (lower, upper), each {nu} numbers, got {control_bounds!r}.")
+    if lower.shape != (nu,) or upper.shape != (nu,) or np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+        raise ValueError(f"control_bounds must be (lower, upper), each {nu} numbers, got {control_bounds!r}.")
+    if np.any(lower >= upper):
+        raise ValueError(f"control_bounds: every lower bound must be below its upper bound, got lower "
+                         f"{lower.tolist()} and upper {upper.tolist()}.")
+    return lower, upper
 
 
 def touchdown_cost_derivatives(cost: CostDerivatives, value: float, tau: float, tau_x, tau_u) -> CostDerivatives:

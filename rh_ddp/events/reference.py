@@ -15,6 +15,12 @@ quadratic in w, as for the hopper, whose stance dynamics are linear; otherwise a
 By the envelope theorem ∂V_h/∂u = ∂J_h/∂u at the inner minimiser, the constraint gradient SLSQP gets. Feedback
 gains do not change the optimum on the finite set (each scenario is deterministic), so open loop is no loss here.
 
+**Control bounds.** Where the problem has a box u_lo ≤ u ≤ u_hi (:class:`~rh_ddp.events.problem.TouchdownProblem`'s
+``control_bounds``), the flight controls are SLSQP's bounded variables and each inner minimum is over the box:
+each Newton step is the box-constrained QP of the formed Hessian, solved by SciPy's bounded-variable least squares
+(``lsq_linear``, BVLS, on its Cholesky factor), until the projected gradient vanishes. The envelope theorem still
+gives ∂V_h/∂u = ∂J_h/∂u (the box on w does not depend on u).
+
 **The interval, not the finite set.** With the flight sequence fixed, a ground h anywhere in [h_lo, h_hi] lands
 where its guard fires and then follows its own best stance sequence, with value V_h(u) (:func:`interval_values`):
 
@@ -29,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import lsq_linear, minimize
 
 from .policy import EventPolicy, FeedbackLaw
 from .problem import TouchdownProblem
@@ -74,13 +80,18 @@ class StanceOptimum:
         return roll, grad
 
     def _form_hessian(self, flight_us, w, ground):
+        """The Hessian in w by central differences of the gradient, on the problem without its box (a difference
+        across a bound would see the projection, not the cost's curvature)."""
         n, step = w.size, 1e-3
         H = np.empty((n, n))
+        free = self.problem.with_control_bounds(None)
         for i in range(n):
             e = np.zeros(n)
             e[i] = step
-            g_plus = self._gradient(flight_us, w + e.reshape(w.shape), ground)[1].post_us.ravel()
-            g_minus = self._gradient(flight_us, w - e.reshape(w.shape), ground)[1].post_us.ravel()
+            g_plus = rollout_gradient(free, open_loop_policy(free, flight_us, w + e.reshape(w.shape)),
+                                      ground)[1].post_us.ravel()
+            g_minus = rollout_gradient(free, open_loop_policy(free, flight_us, w - e.reshape(w.shape)),
+                                       ground)[1].post_us.ravel()
             H[i] = (g_plus - g_minus) / (2 * step)
         return 0.5 * (H + H.T)
 
@@ -88,16 +99,33 @@ class StanceOptimum:
         """(V_h(u), the minimising stance controls, ∂V_h/∂u, the touchdown period)."""
         p = self.problem
         w = np.zeros((p.post_steps, p.nu)) if w0 is None else np.array(w0, dtype=float)
+        lower, upper = np.broadcast_to(p.u_lower, w.shape).ravel(), np.broadcast_to(p.u_upper, w.shape).ravel()
+        w = np.clip(w, lower.reshape(w.shape), upper.reshape(w.shape))
         if self.hessian is None:
             self.hessian = self._form_hessian(flight_us, w, ground)
         for _ in range(self.max_iter):
             roll, grad = self._gradient(flight_us, w, ground)
             g = grad.post_us.ravel()
-            if np.abs(g).max() <= self.tol * (1.0 + abs(roll.cost)):
+            if np.abs(_projected(g, w.ravel(), lower, upper)).max() <= self.tol * (1.0 + abs(roll.cost)):
                 return roll.cost, w, grad.pre_us, roll.touchdown_index
-            w = w - np.linalg.solve(self.hessian, g).reshape(w.shape)
+            if p.bounded:
+                w = w + _box_newton_step(self.hessian, g, lower - w.ravel(), upper - w.ravel()).reshape(w.shape)
+                w = np.clip(w, lower.reshape(w.shape), upper.reshape(w.shape))
+            else:
+                w = w - np.linalg.solve(self.hessian, g).reshape(w.shape)
         raise RuntimeError(f"the stance controls at ground {ground:g} did not converge in {self.max_iter} Newton "
                            f"steps (gradient {np.abs(g).max():.3g}).")
+
+
+def _projected(g, w, lower, upper) -> np.ndarray:
+    """The gradient with the components at a bound that point out of the box set to zero (zero at a minimiser)."""
+    return np.where(((w <= lower) & (g > 0)) | ((w >= upper) & (g < 0)), 0.0, g)
+
+
+def _box_newton_step(H, g, lower, upper) -> np.ndarray:
+    """argmin ½dᵀHd + gᵀd over lower ≤ d ≤ upper, as the least squares ½‖Lᵀd + L⁻¹g‖² (H = LLᵀ) by BVLS."""
+    L = np.linalg.cholesky(H)
+    return lsq_linear(L.T, -np.linalg.solve(L, g), bounds=(lower, upper), method="bvls", tol=1e-15).x
 
 
 def epigraph_reference(problem: TouchdownProblem, grounds, flight_us=None, tol: float = 1e-14,
@@ -106,6 +134,7 @@ def epigraph_reference(problem: TouchdownProblem, grounds, flight_us=None, tol: 
     grounds = np.asarray(grounds, dtype=float)
     S, N, nu = len(grounds), problem.pre_steps, problem.nu
     u0 = np.zeros((N, nu)) if flight_us is None else np.asarray(flight_us, dtype=float)
+    u0 = np.clip(u0, problem.u_lower, problem.u_upper)
     inner = StanceOptimum(problem)
     cache: dict = {}
     stance = [None] * S
@@ -136,8 +165,13 @@ def epigraph_reference(problem: TouchdownProblem, grounds, flight_us=None, tol: 
              "jac": (lambda z, s=s: constraint_jac(z, s))} for s in range(S)]
     objective_grad = np.zeros_like(z0)
     objective_grad[-1] = 1.0
+    bounds = None
+    if problem.bounded:
+        box = [(None if not np.isfinite(lo) else lo, None if not np.isfinite(hi) else hi)
+               for lo, hi in zip(problem.u_lower, problem.u_upper)]
+        bounds = box * N + [(None, None)]
     out = minimize(lambda z: z[-1], z0, jac=lambda z: objective_grad, constraints=cons, method="SLSQP",
-                   options={"ftol": tol, "maxiter": max_iter})
+                   bounds=bounds, options={"ftol": tol, "maxiter": max_iter})
     u = out.x[:-1].reshape(N, nu)
     solved = [inner.solve(u, h, stance[s]) for s, h in enumerate(grounds)]
     return ReferenceSolution(grounds, u, np.array([r[1] for r in solved]), np.array([r[0] for r in solved]),

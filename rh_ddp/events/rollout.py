@@ -18,7 +18,10 @@ g_u = l_u + Bᵀλ' at a node of the law u = ū + K(x − x̄),
 .. math::  \partial_{\bar u} J = g_u, \quad \partial_K J = g_u (x - \bar x)^\top, \quad
            \partial_{\bar x} J = -K^\top g_u, \quad \lambda = l_x + A^\top \lambda' + K^\top g_u          \quad (T8)
 
-and ∂J/∂x0 = λ_0. Flight controls after k_td do not act (zero gradient). The gradient is that of a fixed touchdown
+and ∂J/∂x0 = λ_0. Flight controls after k_td do not act (zero gradient). Where the problem has control bounds, every
+control is projected onto its box before it acts (:meth:`~rh_ddp.events.problem.TouchdownProblem.clamp`); a
+component the projection moves (the law's value strictly outside the box) does not depend on the law's parameters
+or on the state, so its part of g_u is dropped from (T8): g_u ← g_u ⊙ free. The gradient is that of a fixed touchdown
 period: it is exact wherever τ moves inside the period. Where the touchdown moves to another period the cost is
 continuous (τ → 1 in one period and τ → 0 in the next reach the same x⁻ at the same cost) but has a kink: the flight
 control acting on the last part of the fall changes, and the one-sided derivatives differ.
@@ -49,6 +52,9 @@ class EventRollout:
     xs_post: np.ndarray       # (N⁺ + 1, nx): y_0 = x⁺ … y_{N⁺}
     us_post: np.ndarray       # (N⁺, nu)
     cost: float
+    # the components the box (or ``u_limit``) moved: the law's value was strictly outside it (same shapes as us_*)
+    clamped_pre: np.ndarray | None = None
+    clamped_post: np.ndarray | None = None
 
     @property
     def touchdown_time(self) -> float | None:
@@ -71,52 +77,58 @@ class PolicyGradient:
 
 def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None, u_limit=None) -> EventRollout:
     """Roll ``policy`` (an :class:`EventPolicy`, or any object with ``pre`` and ``post_law(measured ground)``) out
-    from x0 (default the problem's) onto a ground at height ``ground``. ``u_limit`` (nu,): each control clipped to
-    [−u_limit, u_limit] before it acts, as actuators saturate (an execution check: :func:`rollout_gradient` and the
-    solver use the unclipped rollout)."""
+    from x0 (default the problem's) onto a ground at height ``ground``, every control projected onto the problem's
+    box (:meth:`~rh_ddp.events.problem.TouchdownProblem.clamp`). ``u_limit`` (nu,): each control also clipped to
+    [−u_limit, u_limit] before it acts, as actuators saturate (an execution check of a plan made without that
+    bound: :func:`rollout_gradient` and the solver use the problem's box alone)."""
     x = problem.x0.copy() if x0 is None else np.array(x0, dtype=float)
-    clip = _clipper(u_limit)
+    clip = _clipper(problem, u_limit)
     if problem.lands(x, ground):
         raise ValueError(f"the start is on or below the ground at height {ground:g}: nothing to land.")
     pre: FeedbackLaw = policy.pre
-    xs, us = [x], []
+    xs, us, moved = [x], [], []
     for k in range(min(pre.steps, problem.pre_steps)):
-        u = clip(pre.control(k, x))
+        u, m = clip(pre.control(k, x))
         us.append(u)
+        moved.append(m)
         x_flight = problem.flight_step(x, u)
         if problem.lands(x_flight, ground):
             step = problem.touchdown(x, u, ground)
             post = policy.post_law(problem.foot.value(step.x_minus))
-            ys, ws, cost = _stance_rollout(problem, post, step.x_plus, clip)
+            ys, ws, moved_post, cost = _stance_rollout(problem, post, step.x_plus, clip)
             cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
             cost += problem.touchdown_cost(x, u, step)
-            return EventRollout(float(ground), np.array(xs), np.array(us), k, step, ys, ws, cost)
+            return EventRollout(float(ground), np.array(xs), np.array(us), k, step, ys, ws, cost, np.array(moved),
+                                moved_post)
         x = x_flight
         xs.append(x)
     nx, nu = problem.nx, problem.nu
     return EventRollout(float(ground), np.array(xs[:-1]), np.array(us).reshape(-1, nu), None, None,
-                        np.empty((0, nx)), np.empty((0, nu)), math.inf)
+                        np.empty((0, nx)), np.empty((0, nu)), math.inf, np.array(moved, dtype=bool).reshape(-1, nu),
+                        np.empty((0, nu), dtype=bool))
 
 
-def _clipper(u_limit):
-    """u ↦ u clipped to [−u_limit, u_limit], or the identity without a limit."""
+def _clipper(problem: TouchdownProblem, u_limit):
+    """u ↦ (u projected onto the problem's box and, with a limit, clipped to [−u_limit, u_limit]; which components
+    moved)."""
     if u_limit is None:
-        return lambda u: u
+        return lambda u: (problem.clamp(u), problem.clamped_rows(u))
     limit = np.asarray(u_limit, dtype=float)
     if np.any(~(limit > 0)):
         raise ValueError(f"the control limit must be positive, got {limit.tolist()}.")
-    return lambda u: np.clip(u, -limit, limit)
+    return lambda u: (np.clip(problem.clamp(u), -limit, limit), problem.clamped_rows(u) | (np.abs(u) > limit))
 
 
 def _stance_rollout(problem: TouchdownProblem, post: FeedbackLaw, y0, clip):
-    y, ys, ws, cost = y0, [y0], [], 0.0
+    y, ys, ws, moved, cost = y0, [y0], [], [], 0.0
     for j in range(problem.post_steps):
-        w = clip(post.control(j, y))
+        w, m = clip(post.control(j, y))
         cost += problem.running_cost(True, y, w)
         y = problem.stance_step(y, w)
         ys.append(y)
         ws.append(w)
-    return np.array(ys), np.array(ws), cost + problem.terminal(y)
+        moved.append(m)
+    return np.array(ys), np.array(ws), np.array(moved, dtype=bool).reshape(-1, problem.nu), cost + problem.terminal(y)
 
 
 def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: float,
@@ -134,7 +146,7 @@ def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: flo
         y, w = roll.xs_post[j], roll.us_post[j]
         A, B = problem.stance_jacobians(y, w)
         lam = _adjoint_node(problem.running_derivatives(True, y, w), A, B, lam, post, j, y,
-                            (grad.post_us, grad.post_Ks, grad.post_xs))
+                            (grad.post_us, grad.post_Ks, grad.post_xs), roll.clamped_post[j])
     k_td = roll.touchdown_index
     for k in reversed(range(k_td + 1)):
         x, u = roll.xs_pre[k], roll.us_pre[k]
@@ -145,15 +157,17 @@ def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: flo
         else:
             cost = problem.running_derivatives(False, x, u)
             A, B = problem.flight_jacobians(x, u)
-        lam = _adjoint_node(cost, A, B, lam, pre, k, x, (grad.pre_us, grad.pre_Ks, grad.pre_xs))
+        lam = _adjoint_node(cost, A, B, lam, pre, k, x, (grad.pre_us, grad.pre_Ks, grad.pre_xs),
+                            roll.clamped_pre[k])
     grad.x0 = lam
     return roll, grad
 
 
-def _adjoint_node(cost, A, B, lam_next, law: FeedbackLaw, k: int, x, out) -> np.ndarray:
-    """Eq. (T8) at one node: writes ∂J/∂(ū_k, K_k, x̄_k) into ``out`` and returns λ_k."""
+def _adjoint_node(cost, A, B, lam_next, law: FeedbackLaw, k: int, x, out, clamped) -> np.ndarray:
+    """Eq. (T8) at one node: writes ∂J/∂(ū_k, K_k, x̄_k) into ``out`` and returns λ_k (``clamped``: the components
+    the box moved, which the law does not reach)."""
     d_us, d_Ks, d_xs = out
-    g_u = cost.l_u + B.T @ lam_next
+    g_u = np.where(clamped, 0.0, cost.l_u + B.T @ lam_next)
     d_us[k] = g_u
     d_Ks[k] = np.outer(g_u, x - law.xs[k])
     d_xs[k] = -law.Ks[k].T @ g_u

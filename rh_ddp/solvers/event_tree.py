@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -117,7 +118,7 @@ class TreeIterate:
         if self.finite:
             x, xs, us = problem.x0, [problem.x0], []
             for k in range(trunk.steps):
-                u = trunk.control(k, x)
+                u = problem.clamp(trunk.control(k, x))
                 x = problem.flight_step(x, u)
                 us.append(u)
                 xs.append(x)
@@ -194,6 +195,12 @@ class EventTreeSolver(LevenbergMarquardt):
                 break
             lam, expected = step.weights(it.costs)
             if expected <= opts.tol * (1.0 + abs(it.J)):
+                if not step.clamped_set_holds(lam, opts.tol * (1.0 + abs(it.J))):
+                    # the clamped set was chosen with λ_H; under λ* some bound's multiplier has the wrong sign:
+                    # not stationary yet, the backward pass again with λ* (eq. (T16))
+                    lam_H = lam
+                    self._record(iteration, it, lam, expected, 0.0, 0.0, False)
+                    continue
                 status, message = SolverStatus.CONVERGED, (f"the model's decrease of the worst case {expected:.3g} "
                                                            f"is below tol·(1 + |J|)")
                 self._record(iteration, it, lam, expected, 0.0, 0.0, True)
@@ -227,15 +234,16 @@ class EventTreeSolver(LevenbergMarquardt):
             steps = [branch_backward_pass(self.problem, r, 1.0, self.mu) for r in it.rolls]
             if any(step is None for step in steps):
                 return it
-            expected = np.array([step[4] for step in steps])
+            expected = np.array([step.expected for step in steps])
             if np.all(expected <= opts.tol * (1.0 + np.abs(it.costs))):
                 # every branch's own Riccati gains (the minimax weighed an inactive branch ~0, its gains with it);
                 # on the planned grounds the rollout is unchanged, x = x̄ along it
                 return TreeIterate(self.problem, self.grounds, trunk,
-                                   [FeedbackLaw(b.xs, b.us, step[0]) for b, step in zip(branches, steps)])
+                                   [FeedbackLaw(b.xs, b.us, step.Ks) for b, step in zip(branches, steps)])
             improved = False
             for eps in opts.backtrack_c ** np.arange(int(math.log(opts.min_step) / math.log(opts.backtrack_c)) + 1):
-                new = [FeedbackLaw(b.xs, b.us + eps * step[1], step[0]) for b, step in zip(branches, steps)]
+                new = [FeedbackLaw(b.xs, b.us + eps * (step.kappa0 + step.kappas), step.Ks)
+                       for b, step in zip(branches, steps)]
                 trial = TreeIterate(self.problem, self.grounds, trunk, new)
                 # leaf by leaf: the new branch where it lowers its leaf's cost enough, the old one elsewhere
                 better = trial.costs <= it.costs - opts.armijo_b * eps * expected
@@ -251,7 +259,7 @@ class EventTreeSolver(LevenbergMarquardt):
     def _line_search(self, it, trunk, branches, step, lam, expected):
         def try_step(eps):
             new_trunk = FeedbackLaw(trunk.xs, trunk.us + eps * step.trunk_kappa(lam), step.trunk_K)
-            new_branches = [FeedbackLaw(b.xs, b.us + eps * lam[s] * step.branch_kappa[s], step.branch_K[s])
+            new_branches = [FeedbackLaw(b.xs, b.us + eps * step.branch_step(s, lam), step.branch_K[s])
                             for s, b in enumerate(branches)]
             return TreeIterate(self.problem, self.grounds, new_trunk, new_branches)
 
@@ -277,23 +285,52 @@ class EventTreeSolver(LevenbergMarquardt):
 @dataclass
 class TreeStep:
     """One backward pass: the gains of the trunk (N⁻, nu, nx) and of each branch, each leaf's feed-forward on the
-    nodes it passes (trunk: (S, N⁻, nu), zero where the leaf has landed), and M of eq. (T13)."""
+    nodes it passes (trunk: (S, N⁻, nu), zero where the leaf has landed), and M of eq. (T13). With control bounds
+    (eq. (T16)): the feed-forward every leaf shares, κ⁰ (the clamped components' step to their bound and the free
+    components' answer to it; zero without a clamped component), on the trunk (N⁻, nu) and on each branch; its
+    first-order effect on each leaf's cost, c (S,), and its curvature term q⁰; the clamped components of the trunk
+    (N⁻, nu), whether each is at its lower bound, each leaf's Q_u^(s) on the trunk (S, N⁻, nu), and each branch's
+    clamped components."""
 
     trunk_K: np.ndarray
     trunk_kappas: np.ndarray
     branch_K: list
     branch_kappa: list
     M: np.ndarray
+    trunk_kappa0: np.ndarray
+    branch_kappa0: list
+    c: np.ndarray
+    q0: float
+    trunk_clamped: np.ndarray
+    trunk_at_lower: np.ndarray
+    trunk_Q_u: np.ndarray
+    branch_clamped: list
 
     def trunk_kappa(self, lam: np.ndarray) -> np.ndarray:
-        """κ_k = Σ_{s on k} λ_s κ^(s)_k (the per-leaf feed-forwards are zero off the leaf's path)."""
-        return np.einsum("s,skj->kj", lam, self.trunk_kappas)
+        """κ_k = κ⁰_k + Σ_{s on k} λ_s κ^(s)_k (the per-leaf feed-forwards are zero off the leaf's path)."""
+        return self.trunk_kappa0 + np.einsum("s,skj->kj", lam, self.trunk_kappas)
+
+    def branch_step(self, s: int, lam: np.ndarray) -> np.ndarray:
+        """Branch s's feed-forward step, κ⁰ + λ_s κ^(s)."""
+        return self.branch_kappa0[s] + lam[s] * self.branch_kappa[s]
 
     def weights(self, costs: np.ndarray) -> tuple[np.ndarray, float]:
-        """λ* of eq. (T13) and the model's decrease Δ."""
-        lam = simplex_qp(self.M, costs)
-        model = float(lam @ costs - 0.5 * lam @ self.M @ lam)
+        """λ* of eq. (T13) (with bounds, of (T16): J + c in place of J) and the model's decrease Δ."""
+        shifted = costs + self.c
+        lam = simplex_qp(self.M, shifted)
+        model = float(lam @ shifted - 0.5 * lam @ self.M @ lam + 0.5 * self.q0)
         return lam, max(float(costs.max()) - model, 0.0)
+
+    def clamped_set_holds(self, lam: np.ndarray, tol: float) -> bool:
+        """Whether the trunk's clamped components, chosen with the weights λ_H of the backward pass, are still
+        pushed out of the box by the gradient weighted with ``lam`` (λ*): the sign of the bound's multiplier at a
+        stationary point of the bounded minimax (eq. (T16)). A branch's clamped set is its leaf's alone and does
+        not depend on the weights."""
+        if not self.trunk_clamped.any():
+            return True
+        g = np.einsum("s,skj->kj", lam, self.trunk_Q_u)[self.trunk_clamped]
+        outward = np.where(self.trunk_at_lower[self.trunk_clamped], g, -g)
+        return bool(np.all(outward >= -tol))
 
 
 def regularized_solve(Q_uu: np.ndarray, mu: float):
@@ -308,39 +345,111 @@ def _cho_solve(L, b):
     return np.linalg.solve(L.T, np.linalg.solve(L, b))
 
 
-def node_update(Q_x_rows, Q_u_rows, Q_xx, Q_uu, Q_ux, mu: float):
-    """Eqs. (7)–(8) at one node with one gradient a leaf (rows): (K, κ rows, V_x rows, V_xx, the node's part of
-    M), None if Q_uu + μI is not positive definite."""
+class NodeStep(NamedTuple):
+    """One node's update: the gain K, each leaf's feed-forward κ^(s) (rows), each leaf's V_x (rows), V_xx, the
+    node's part of M, and with bounds (eq. (T16)) the shared feed-forward κ⁰, the clamped components and which of
+    them are at their lower bound."""
+
+    K: np.ndarray
+    kappas: np.ndarray
+    V_x_rows: np.ndarray
+    V_xx: np.ndarray
+    M_part: np.ndarray
+    kappa0: np.ndarray
+    clamped: np.ndarray
+    at_lower: np.ndarray
+
+
+def node_update(Q_x_rows, Q_u_rows, Q_xx, Q_uu, Q_ux, mu: float, box=None, weights=None) -> NodeStep | None:
+    """Eqs. (7)–(8) at one node with one gradient a leaf (rows), None if Q_uu + μI is not positive definite.
+
+    ``box``: (lower, upper) of the step about the node's reference control (u_lo − ū, u_hi − ū), or None. With a
+    box, eq. (T16): the box QP min ½δᵀ(Q_uu + μI)δ + gᵀδ over the box, g = Σ_s weights_s Q_u^(s) (the step the
+    weights λ_H would take), by projected Newton (:func:`rh_ddp.kernels.box_qp`, Box-DDP's); its clamped set C
+    (the components at a bound whose gradient points out) is held at the QP's value b_C in κ⁰, whose free part
+    −H_FF⁻¹H_FC b_C answers it; the gain rows and every leaf's κ^(s) are zero on C and those of the free block H_FF
+    elsewhere. Without a clamped component everything is eq. (7) as without a box, to the bit."""
     L = regularized_solve(Q_uu, mu)
     if L is None:
         return None
-    K = -_cho_solve(L, Q_ux)
-    kappas = -_cho_solve(L, Q_u_rows.T).T
+    nu = len(Q_uu)
+    clamped, at_lower, kappa0 = np.zeros(nu, dtype=bool), np.zeros(nu, dtype=bool), np.zeros(nu)
+    if box is not None:
+        clamped, at_lower, kappa0 = _box_step(L, Q_uu, mu, weights @ Q_u_rows, box)
+    if not clamped.any():
+        K = -_cho_solve(L, Q_ux)
+        kappas = -_cho_solve(L, Q_u_rows.T).T
+    else:
+        free = np.flatnonzero(~clamped)
+        K, kappas = np.zeros_like(Q_ux), np.zeros_like(Q_u_rows)
+        if len(free):
+            L_f = np.linalg.cholesky(Q_uu[np.ix_(free, free)] + mu * np.eye(len(free)))
+            K[free] = -_cho_solve(L_f, Q_ux[free])
+            kappas[:, free] = -_cho_solve(L_f, Q_u_rows[:, free].T).T
     M_part = -Q_u_rows @ kappas.T
     V_x_rows = Q_x_rows + Q_u_rows @ K
     V_xx = Q_xx + K.T @ Q_uu @ K + K.T @ Q_ux + Q_ux.T @ K
-    return K, kappas, V_x_rows, 0.5 * (V_xx + V_xx.T), M_part
+    return NodeStep(K, kappas, V_x_rows, 0.5 * (V_xx + V_xx.T), M_part, kappa0, clamped, at_lower)
+
+
+def _box_step(L, Q_uu, mu: float, g: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. (T16)'s box QP at one node: (the clamped set C, which of C is at its lower bound, κ⁰), κ⁰ = 0 and C
+    empty when the unconstrained step of g is inside the box."""
+    from ..jit import dims
+    from ..kernels import box_qp
+
+    lo, hi = box
+    nu = len(g)
+    step = -_cho_solve(L, g)
+    none = np.zeros(nu, dtype=bool)
+    if np.all((lo <= step) & (step <= hi)):  # the QP's solution: nothing clamped
+        return none, none, np.zeros(nu)
+    H = np.ascontiguousarray(Q_uu + mu * np.eye(nu))
+    x = np.clip(step, lo, hi)
+    free = np.ones(nu, dtype=np.bool_)
+    box_qp(H, np.ascontiguousarray(g, dtype=float), np.ascontiguousarray(lo, dtype=float),
+           np.ascontiguousarray(hi, dtype=float), x, free, np.zeros((nu, nu)), dims(nu))
+    clamped = ~free
+    kappa0 = np.zeros(nu)
+    if clamped.any():
+        kappa0[clamped] = x[clamped]
+        f = np.flatnonzero(free)
+        if len(f):
+            kappa0[f] = -np.linalg.solve(H[np.ix_(f, f)], H[np.ix_(f, np.flatnonzero(clamped))] @ x[clamped])
+    return clamped, clamped & (x <= lo), kappa0
+
+
+def _box_about(problem: TouchdownProblem, u_ref: np.ndarray):
+    """(u_lo − ū, u_hi − ū): the box of a node's step about its reference control, None without bounds."""
+    if not problem.bounded:
+        return None
+    return problem.u_lower - u_ref, problem.u_upper - u_ref
 
 
 def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: FeedbackLaw, branches: list,
                        lam_H: np.ndarray, mu: float) -> TreeStep | None:
-    """Eqs. (T11)–(T13) over the comb tree of the iterate ``it``; None if some Q_uu + μI is not positive
-    definite."""
+    """Eqs. (T11)–(T13), and (T16) with bounds, over the comb tree of the iterate ``it``; None if some Q_uu + μI is
+    not positive definite."""
     S, nx, nu = len(branches), problem.nx, problem.nu
     w = np.maximum(lam_H, _HESSIAN_WEIGHT_FLOOR / S)
-    M = np.zeros((S, S))
-    branch_K, branch_kappa, heads = [], [], []
+    M, c, q0 = np.zeros((S, S)), np.zeros(S), 0.0
+    branch_K, branch_kappa, branch_kappa0, branch_clamped, heads = [], [], [], [], []
     for s, roll in enumerate(it.rolls):
         out = branch_backward_pass(problem, roll, w[s], mu)
         if out is None:
             return None
-        K_s, kappa_s, V_x0, V_xx0, M_ss = out
-        branch_K.append(K_s)
-        branch_kappa.append(kappa_s)
-        heads.append((V_x0, V_xx0))
-        M[s, s] += M_ss
+        branch_K.append(out.Ks)
+        branch_kappa.append(out.kappas)
+        branch_kappa0.append(out.kappa0)
+        branch_clamped.append(out.clamped)
+        heads.append((out.V_x0, out.V_xx0))
+        M[s, s] += out.M_ss
+        c[s] += out.c
+        q0 += out.q0
     N = problem.pre_steps
-    trunk_K, trunk_kappas = np.zeros((N, nu, nx)), np.zeros((S, N, nu))
+    trunk_K, trunk_kappas, trunk_kappa0 = np.zeros((N, nu, nx)), np.zeros((S, N, nu)), np.zeros((N, nu))
+    trunk_clamped, trunk_at_lower = np.zeros((N, nu), dtype=bool), np.zeros((N, nu), dtype=bool)
+    trunk_Q_u = np.zeros((S, N, nu))
     landing = np.array([r.touchdown_index for r in it.rolls])
     V_x = np.zeros((S, nx))     # each leaf's trunk gradient at k + 1 (rows of leaves still flying after k)
     V_xx = np.zeros((nx, nx))   # the trunk's weighted Hessian at k + 1
@@ -348,15 +457,15 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
         x, u = it.X[k], it.U[k]
         flying, here = np.flatnonzero(landing > k), np.flatnonzero(landing == k)
         on = np.concatenate([flying, here])
-        c = problem.running_derivatives(False, x, u)
+        cd = problem.running_derivatives(False, x, u)
         A, B = problem.flight_jacobians(x, u)
         Q_x, Q_u = np.zeros((S, nx)), np.zeros((S, nu))
         W_fly = float(w[flying].sum())
-        Q_xx = W_fly * c.l_xx + A.T @ V_xx @ A
-        Q_uu = W_fly * c.l_uu + B.T @ V_xx @ B
-        Q_ux = W_fly * c.l_ux + B.T @ V_xx @ A
-        Q_x[flying] = c.l_x + V_x[flying] @ A
-        Q_u[flying] = c.l_u + V_x[flying] @ B
+        Q_xx = W_fly * cd.l_xx + A.T @ V_xx @ A
+        Q_uu = W_fly * cd.l_uu + B.T @ V_xx @ B
+        Q_ux = W_fly * cd.l_ux + B.T @ V_xx @ A
+        Q_x[flying] = cd.l_x + V_x[flying] @ A
+        Q_u[flying] = cd.l_u + V_x[flying] @ B
         for s in here:  # the leaves landing in period k: their branches start here, through the saltation
             step = it.rolls[s].touchdown
             ct = problem.touchdown_derivatives(x, u, step)
@@ -367,34 +476,67 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
             Q_xx = Q_xx + w[s] * ct.l_xx + A_p.T @ V_xx0 @ A_p
             Q_uu = Q_uu + w[s] * ct.l_uu + B_p.T @ V_xx0 @ B_p
             Q_ux = Q_ux + w[s] * ct.l_ux + B_p.T @ V_xx0 @ A_p
-        out = node_update(Q_x[on], Q_u[on], Q_xx, Q_uu, Q_ux, mu)
+        out = node_update(Q_x[on], Q_u[on], Q_xx, Q_uu, Q_ux, mu, _box_about(problem, u), w[on])
         if out is None:
             return None
-        K, kappas, V_x_on, V_xx, M_part = out
-        trunk_K[k] = K
-        trunk_kappas[on, k] = kappas
-        M[np.ix_(on, on)] += M_part
+        trunk_K[k] = out.K
+        trunk_kappas[on, k] = out.kappas
+        trunk_kappa0[k] = out.kappa0
+        trunk_clamped[k], trunk_at_lower[k] = out.clamped, out.at_lower
+        trunk_Q_u[:, k] = Q_u
+        M[np.ix_(on, on)] += out.M_part
+        if out.clamped.any():
+            c[on] += Q_u[on] @ out.kappa0
+            q0 += float(out.kappa0 @ (Q_uu + mu * np.eye(nu)) @ out.kappa0)
         V_x = np.zeros((S, nx))
-        V_x[on] = V_x_on
-    return TreeStep(trunk_K, trunk_kappas, branch_K, branch_kappa, 0.5 * (M + M.T))
+        V_x[on] = out.V_x_rows
+        V_xx = out.V_xx
+    return TreeStep(trunk_K, trunk_kappas, branch_K, branch_kappa, 0.5 * (M + M.T), trunk_kappa0, branch_kappa0, c,
+                    q0, trunk_clamped, trunk_at_lower, trunk_Q_u, branch_clamped)
 
 
-def branch_backward_pass(problem: TouchdownProblem, roll: EventRollout, weight: float, mu: float):
-    """Eq. (T11) along one leaf's branch: (gains, the leaf's feed-forwards, V_x and V_xx at its head, its part
-    of M_ss), None if some Q_uu + μI is not positive definite."""
+class BranchStep(NamedTuple):
+    """One branch's backward pass: gains, the leaf's feed-forwards κ^(s), V_x and V_xx at the branch's head, its
+    part of M_ss, and with bounds (eq. (T16)) the shared feed-forward κ⁰, its first-order effect c on the leaf's
+    cost and its curvature term q⁰, and the clamped components (N⁺, nu)."""
+
+    Ks: np.ndarray
+    kappas: np.ndarray
+    V_x0: np.ndarray
+    V_xx0: np.ndarray
+    M_ss: float
+    kappa0: np.ndarray
+    c: float
+    q0: float
+    clamped: np.ndarray
+
+    @property
+    def expected(self) -> float:
+        """The first-order decrease of the leaf's cost along its own full step κ⁰ + κ^(s): M_ss − c."""
+        return self.M_ss - self.c
+
+
+def branch_backward_pass(problem: TouchdownProblem, roll: EventRollout, weight: float, mu: float) -> BranchStep | None:
+    """Eq. (T11) along one leaf's branch, (T16) with bounds; None if some Q_uu + μI is not positive definite."""
     N, nx, nu = problem.post_steps, problem.nx, problem.nu
     l_x, l_xx = problem.terminal_derivatives(roll.xs_post[-1])
     V_x, V_xx = l_x[None, :], weight * l_xx
-    Ks, kappas, M_ss = np.zeros((N, nu, nx)), np.zeros((N, nu)), 0.0
+    Ks, kappas, kappa0s, M_ss, c, q0 = np.zeros((N, nu, nx)), np.zeros((N, nu)), np.zeros((N, nu)), 0.0, 0.0, 0.0
+    clamped = np.zeros((N, nu), dtype=bool)
+    one = np.array([weight])
     for j in reversed(range(N)):
         y, v = roll.xs_post[j], roll.us_post[j]
-        c = problem.running_derivatives(True, y, v)
+        cd = problem.running_derivatives(True, y, v)
         A, B = problem.stance_jacobians(y, v)
-        out = node_update(c.l_x + V_x @ A, c.l_u + V_x @ B, weight * c.l_xx + A.T @ V_xx @ A,
-                          weight * c.l_uu + B.T @ V_xx @ B, weight * c.l_ux + B.T @ V_xx @ A, mu)
+        Q_u, Q_uu = cd.l_u + V_x @ B, weight * cd.l_uu + B.T @ V_xx @ B
+        out = node_update(cd.l_x + V_x @ A, Q_u, weight * cd.l_xx + A.T @ V_xx @ A, Q_uu,
+                          weight * cd.l_ux + B.T @ V_xx @ A, mu, _box_about(problem, v), one)
         if out is None:
             return None
-        Ks[j], kappa, V_x, V_xx, M_part = out
-        kappas[j] = kappa[0]
-        M_ss += float(M_part[0, 0])
-    return Ks, kappas, V_x[0], V_xx, M_ss
+        Ks[j], V_x, V_xx = out.K, out.V_x_rows, out.V_xx
+        kappas[j], kappa0s[j], clamped[j] = out.kappas[0], out.kappa0, out.clamped
+        M_ss += float(out.M_part[0, 0])
+        if out.clamped.any():
+            c += float(Q_u[0] @ out.kappa0)
+            q0 += float(out.kappa0 @ (Q_uu + mu * np.eye(nu)) @ out.kappa0)
+    return BranchStep(Ks, kappas, V_x[0], V_xx, M_ss, kappa0s, c, q0, clamped)
