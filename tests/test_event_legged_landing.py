@@ -85,16 +85,25 @@ def test_a_few_comb_tree_iterations_lower_the_worst_case(landing):
     assert np.allclose(again, result.costs, rtol=1e-12)
 
 
-def test_clipped_rollout_holds_the_torque_bound(landing):
-    _, L = landing
+def test_the_problem_holds_the_configs_torque_box(landing):
+    """The config's [limits] torque bound is the touchdown problem's control box (one source: the config's
+    u_bounds), and every event-triggered rollout projects onto it; u_limit clips a plan made without it."""
+    config, L = landing
+    lo, hi = config.nominal_problem.u_bounds
+    assert np.array_equal(L.problem.u_upper, hi[0]) and np.array_equal(L.problem.u_lower, lo[0])
+    assert np.array_equal(L.torque_limit, hi[0])
     pre, post = L.pd_laws()
     policy = EventPolicy(pre, post)
     ground = L.ground - 0.02
-    free = event_rollout(L.problem, policy, ground)
+    unbounded = L.problem.with_control_bounds(None)
+    free = event_rollout(unbounded, policy, ground)
     assert np.abs(free.us_post).max() > L.torque_limit.max()  # the PD asks for more than the bound
-    clipped = event_rollout(L.problem, policy, ground, u_limit=L.torque_limit)
-    assert np.all(np.abs(np.vstack([clipped.us_pre, clipped.us_post])) <= L.torque_limit)
-    same = event_rollout(L.problem, policy, ground, u_limit=np.full(L.problem.nu, 1e6))
+    held = event_rollout(L.problem, policy, ground)
+    assert np.all(np.abs(np.vstack([held.us_pre, held.us_post])) <= L.torque_limit)
+    assert held.clamped_post.any() and not free.clamped_post.any()
+    clipped = event_rollout(unbounded, policy, ground, u_limit=L.torque_limit)
+    assert clipped.cost == held.cost
+    same = event_rollout(unbounded, policy, ground, u_limit=np.full(L.problem.nu, 1e6))
     assert same.cost == free.cost
     with pytest.raises(ValueError, match="positive"):
         event_rollout(L.problem, policy, ground, u_limit=np.zeros(L.problem.nu))

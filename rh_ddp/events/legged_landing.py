@@ -15,8 +15,10 @@ The config's fall rule is applied to the rollouts mapped back to the free-flyer 
 the contact (:class:`~rh_ddp.events.multibody.LevelFeetCost`): the touchdown fires at the lowest foot, and all the
 impact feet are stopped there, so a foot left above the ground would be held in the air.
 
-Not carried over: the config's contact-force barrier, joint-speed penalty and torque bounds (the comb-tree solver
-holds no limit; the script reports the torques and contact forces of its plans), and frame-target costs.
+The config's torque bounds (its ``[limits]``, :attr:`rh_ddp.problem.HybridProblem.u_bounds`) are the touchdown
+problem's control box, held by the comb-tree solver in every period, flight and stance (docs/design-terrain.md,
+eq. (T16)). Not carried over: the config's contact-force barrier and joint-speed penalty (the script reports the
+contact forces of its plans), and frame-target costs.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ from .rollout import EventRollout
 class LeggedLanding:
     """The touchdown problem built from a config, the chart to the config's free-flyer model, the feet's ground
     height (the foot frames' z when they stand on the nominal ground), the fall rule on Euclidean trajectories, the
-    stance mode (for its contact forces), the torque limits of the config (None: none) and the PD warm start."""
+    stance mode (for its contact forces), the torque limits of the config (None: none; the problem's control box
+    when given) and the PD warm start."""
 
     problem: TouchdownProblem
     chart: EulerBaseChart
@@ -141,16 +144,29 @@ def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | N
     Q_s, R_s, _, u_ref_s = _quadratic_weights(stance_node.cost, config.source)
     Qf, _, xf_ref_ff, _ = _quadratic_weights(nominal.terminal_cost, config.source)
     x_ref, xf_ref = chart.from_free_flyer(x_ref_ff), chart.from_free_flyer(xf_ref_ff)
+    box = _control_box(nominal, config.source)
     problem = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, feet), dt,
                                chart.from_free_flyer(nominal.x0),
                                QuadraticRunningCost(Q, R, x_ref=x_ref, u_ref=u_ref),
                                QuadraticRunningCost(Q_s, R_s, x_ref=x_ref, u_ref=u_ref_s),
                                QuadraticTerminalCost(Qf, x_ref=xf_ref), m + int(extra_flight_steps),
                                nominal.horizon - m - 1 if post_steps is None else int(post_steps),
-                               _level_feet(model, feet, doc, level_feet_weight))
-    lo, hi = nominal.u_bounds if nominal.u_bounds is not None else (None, None)
-    torque = None if hi is None else np.asarray(hi, dtype=float)[0]
+                               _level_feet(model, feet, doc, level_feet_weight), control_bounds=box)
+    torque = None if box is None else np.maximum(np.abs(box[0]), np.abs(box[1]))
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains
     return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
                          None if torque is None or not np.all(np.isfinite(torque)) else torque,
                          (float(gains[0]), float(gains[1])), x_ref, np.asarray(u_ref_s, dtype=float))
+
+
+def _control_box(nominal, source: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The config's control bounds as one box for every period, None without any: the same on every node that
+    has a control (the reset nodes' rows are ±inf and carry none)."""
+    if nominal.u_bounds is None:
+        return None
+    lo, hi = (np.asarray(b, dtype=float) for b in nominal.u_bounds)
+    rows = [k for k, node in enumerate(nominal.nodes) if node.has_control]
+    if not (np.all(lo[rows] == lo[rows[0]]) and np.all(hi[rows] == hi[rows[0]])):
+        raise ValueError(f"{source}: the control bounds differ between nodes; the touchdown problem holds one box "
+                         f"for every period.")
+    return lo[rows[0]].copy(), hi[rows[0]].copy()

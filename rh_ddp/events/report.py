@@ -5,7 +5,7 @@ period's Jacobians against central differences, the discrete saltation matrix's 
 dt shrinks, the event-triggered gradient against central differences, the reference optimum by SLSQP
 (:mod:`rh_ddp.events.reference`), the comb-tree solver's (:mod:`rh_ddp.solvers.event_tree`) agreement with it,
 and the returned policy over a dense grid of grounds; then the same for a task whose worst case is balanced
-between the two ends of the interval. Deterministic: the same output every run, up to the timings.
+between the two ends of the interval, and for the landing with the leg force bounded (eq. (T16)). Deterministic: the same output every run, up to the timings.
 """
 
 from __future__ import annotations
@@ -101,8 +101,18 @@ def solve_and_compare(problem, grounds, label: str) -> None:
           f"touchdown fractions {np.round(res.touchdown_fractions, 4).tolist()}")
     print(f"  relative difference in the worst case {abs(res.worst_cost - ref.worst_cost) / ref.worst_cost:.1e}, "
           f"largest over the grounds {np.max(np.abs(res.costs - ref.costs) / ref.costs):.1e}")
-    costs = np.array([event_rollout(problem, res.policy, h).cost for h in DENSE])
+    rolls = [event_rollout(problem, res.policy, h) for h in DENSE]
+    costs = np.array([r.cost for r in rolls])
     best, periods = interval_values(problem, res.policy.pre.us, DENSE)
+    if problem.bounded:
+        us = np.concatenate([np.vstack([r.us_pre, r.us_post]) for r in rolls])
+        active = max(res.touchdown_indices) + 1
+        at = [int(np.sum((law.us <= problem.u_lower) | (law.us >= problem.u_upper)))
+              for law in [FeedbackLaw(res.policy.pre.xs[:active], res.policy.pre.us[:active],
+                                      res.policy.pre.Ks[:active])] + list(res.policy.posts)]
+        print(f"  controls at a bound: {at[0]} on the trunk's used periods, {sum(at[1:])} on the branches; over the "
+              f"{len(DENSE)} grounds the controls are in [{us.min():.4f}, {us.max():.4f}] (box "
+              f"[{problem.u_lower[0]:g}, {problem.u_upper[0]:g}])")
     print(f"  returned policy over {len(DENSE)} grounds (touchdown periods {min(periods)}..{max(periods)}): worst "
           f"{costs.max():.10f} at ground {DENSE[int(costs.argmax())]:g}, "
           f"{(costs.max() - res.worst_cost) / res.worst_cost:+.1e} relative to the solver's; largest excess over "
@@ -138,6 +148,9 @@ def main() -> None:
     balanced = balanced_problem()
     solve_and_compare(balanced, np.array([-0.02, 0.0, 0.02]), "hopper landing, world-fixed height too")
     nominal_plan_over_the_interval(balanced)
+    for label, bounds in (("hopper landing, the leg pushes only (u >= 0)", (0.0, np.inf)),
+                          ("hopper landing, 0 <= u <= 28 N", (0.0, 28.0))):
+        solve_and_compare(hopper_landing(control_bounds=bounds), GROUNDS, label)
 
 
 if __name__ == "__main__":

@@ -14,11 +14,13 @@ multibody touchdown problem:
   of these optima is a lower bound on the worst case of any non-anticipative policy over the planned grounds
   (hence over the interval) when every such solve converged, and is called an estimate otherwise.
 
+Every plan holds the config's torque bound (its ``[limits]``, the touchdown problem's control box) in the solve:
+the comb-tree solver's box QP per node (docs/design-terrain.md, eq. (T16)), every rollout projected onto the box.
 Each plan is rolled out on ``--evaluate`` grounds evenly spaced in [−δ, +δ]; the table gives falls (the config's
 fall rule), the worst and mean cost, the touchdown times, and the limits measured along the rollouts: the largest
-torque against the config's bound (not held by the solver), and on the stance nodes the smallest normal contact
-force and the largest tangential-to-normal ratio against the config's friction coefficient (reported, not held).
-Deterministic: the same numbers every run, up to the timings.
+torque against the config's bound (held), and on the stance nodes the smallest normal contact force and the largest
+tangential-to-normal ratio against the config's friction coefficient (reported, not held). Deterministic: the same
+numbers every run, up to the timings.
 """
 
 from __future__ import annotations
@@ -53,15 +55,17 @@ def _replicated(policy: BranchedEventPolicy, n: int) -> BranchedEventPolicy:
 
 
 def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float, u_limit=None) -> dict:
-    """The policy rolled out event-triggered on each ground offset (its torques clipped to ``u_limit`` if given):
-    costs, falls (a foot that never reaches its ground within the flight periods counts as one), touchdown times
-    and limits."""
+    """The policy rolled out event-triggered on each ground offset (its torques within the problem's box, and
+    clipped to ``u_limit`` if given): costs, falls (a foot that never reaches its ground within the flight periods,
+    or a rollout whose state diverges, counts as one), touchdown times and limits."""
     rows = []
     for h in offsets:
         roll = event_rollout(landing.problem, policy, landing.ground + h, u_limit=u_limit)
-        if roll.touchdown_index is None:
+        diverged = not (np.isfinite(roll.cost) and np.all(np.isfinite(roll.xs_pre)) and
+                        np.all(np.isfinite(roll.xs_post)))
+        if roll.touchdown_index is None or diverged:
             rows.append(dict(offset=h, cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan, fz_min=np.nan,
-                             ratio=np.nan, others=np.nan))
+                             ratio=np.nan, others=np.nan, diverged=roll.touchdown_index is not None))
             continue
         forces = np.array([landing.stance.contact_forces(y, w) for y, w in zip(roll.xs_post[:-1], roll.us_post)])
         fz = forces[..., 2]
@@ -70,7 +74,7 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
         us = np.vstack([roll.us_pre, roll.us_post])
         rows.append(dict(offset=h, cost=roll.cost, fell=landing.falls(roll), t_td=roll.touchdown_time,
                          u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max()),
-                         others=float(_feet_at_contact(landing, roll, h).max())))
+                         others=float(_feet_at_contact(landing, roll, h).max()), diverged=False))
     costs = np.array([r["cost"] for r in rows])
     landed = [r for r in rows if np.isfinite(r["cost"])]
 
@@ -79,7 +83,8 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
 
     return dict(rows=rows, worst=float(costs.max()), mean=float(costs.mean()),
                 worst_offset=float(rows[int(costs.argmax())]["offset"]), falls=sum(r["fell"] for r in rows),
-                missed=len(rows) - len(landed), u_max=over_landed("u_max", max), fz_min=over_landed("fz_min", min),
+                missed=sum(not np.isfinite(r["cost"]) and not r["diverged"] for r in rows),
+                diverged=sum(r["diverged"] for r in rows), u_max=over_landed("u_max", max), fz_min=over_landed("fz_min", min),
                 ratio=over_landed("ratio", max), others=over_landed("others", max),
                 t_first=over_landed("t_td", min), t_last=over_landed("t_td", max),
                 friction=friction)
@@ -95,7 +100,9 @@ def _status(result) -> str:
 
 
 def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
-    missed = f" ({ev['missed']} never touch down)" if ev["missed"] else ""
+    notes = ([f"{ev['missed']} never touch down"] if ev["missed"] else []) + \
+        ([f"{ev['diverged']} diverge after the touchdown"] if ev["diverged"] else [])
+    missed = f" ({', '.join(notes)})" if notes else ""
     print(f"| {name} | {ev['falls']}/{n}{missed} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
           f"{ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
           f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} | "
@@ -125,7 +132,8 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     level = landing.problem.contact_cost
     print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
           f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact, "
-          f"level-feet weight {0.0 if level is None else level.weight:g} per m^2")
+          f"level-feet weight {0.0 if level is None else level.weight:g} per m^2, torque bound "
+          f"{'none' if torque is None else f'{torque:g} N m, held in every solve'}")
     print(f"nominal plan (h = 0): {_status(nominal)}, cost {nominal.worst_cost:.6f}, touchdown in period "
           f"{nominal.touchdown_indices[0]} at tau {nominal.touchdown_fractions[0]:.4f}")
     print(f"RH-terrain plan over {planned} grounds: {_status(robust)}, worst {robust.worst_cost:.6f}, "
@@ -152,13 +160,6 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     ev_robust = evaluate(landing, robust.policy, dense, config.friction)
     _print_plan_line("nominal, event-triggered", ev_nominal, evaluated, torque)
     _print_plan_line(f"RH-terrain ({planned} grounds)", ev_robust, evaluated, torque)
-    if landing.torque_limit is not None:
-        clipped = [evaluate(landing, plan.policy, dense, config.friction, landing.torque_limit)
-                   for plan in (nominal, robust)]
-        _print_plan_line("nominal, torques clipped to the bound", clipped[0], evaluated, torque)
-        _print_plan_line(f"RH-terrain ({planned} grounds), torques clipped", clipped[1], evaluated, torque)
-        print(f"torques clipped: RH-terrain's worst / the per-ground {kind} = {clipped[1]['worst'] / bound:.4f}, "
-              f"/ the nominal plan's = {clipped[1]['worst'] / clipped[0]['worst']:.4f}")
     print(f"RH-terrain's worst over the {evaluated} grounds / the per-ground {kind} = {ev_robust['worst'] / bound:.4f}"
           f"; / the nominal plan's worst = {ev_robust['worst'] / ev_nominal['worst']:.4f} (0: the nominal plan's "
           f"worst is infinite)")

@@ -1,6 +1,6 @@
 r"""The worst case over grounds of uncertain height with touchdowns triggered by contact: the comb-tree minimax
-solved by sequential quadratic programming in epigraph form (docs/design-terrain.md, "The comb-tree solver",
-eqs. (T11)–(T14)).
+solved by sequential quadratic programming in epigraph form, with the problem's control bounds held
+(docs/design-terrain.md, "The comb-tree solver", eqs. (T11)–(T16)).
 
 **The tree.** Grounds h_1 < … < h_S (sorted so that the touchdown periods k_S ≤ … ≤ k_1 are ordered: a higher
 ground is reached no later). Until its touchdown every scenario flies the same flight law from the same x0, so the
@@ -44,6 +44,22 @@ feed-forwards ε κ (its touchdown may move, to another period too: the rollout 
 a stationary point of the minimax (0 in the convex hull of the active leaves' gradients). A cost kink (a
 touchdown on a period boundary, where J_s is continuous but not differentiable) can stop the line search first: the
 status is then failed with the reason, never converged.
+
+**Control bounds** (the problem's box u_lo ≤ u ≤ u_hi, :class:`~rh_ddp.events.problem.TouchdownProblem`'s
+``control_bounds``): at each node the box QP of the step the weights λ_H would take, by projected Newton
+(:func:`rh_ddp.kernels.box_qp`, as Crocoddyl's box-ddp.cpp), chooses the clamped components C; they are held at the
+QP's value by a feed-forward κ⁰ every leaf on the node shares (its free part −H_FF⁻¹H_FC b_C), the gains' rows and
+every leaf's κ^(s) are zero on C and those of the free block elsewhere, M is on the free block, and the simplex QP
+takes J + c (c_s: κ⁰'s first-order effect on leaf s):
+
+.. math::  \kappa^0_C = b_C, \quad \kappa^{(s)}_F = -H_{FF}^{-1} Q^{(s)}_{u,F}, \quad K_C = 0, \quad
+           \lambda^\star = \arg\max_{\lambda \in \Delta_S} \lambda^\top (J + c) - \tfrac12 \lambda^\top M \lambda
+           \quad (T16)
+
+the step κ⁰ + Σ λ*_s κ^(s); every trial's controls projected onto the box by its rollout. (T14) holds only if,
+besides, the trunk's clamped components are still pushed out of the box by the λ*-weighted gradient (the bound's
+multiplier's sign); otherwise the pass is repeated with λ_H = λ*. Without a clamped component the pass is (T11)–(T13)
+to the bit.
 
 The solver knows nothing of the robot: it loops over the nodes and asks the problem
 (:class:`rh_ddp.events.problem.TouchdownProblem`) for their Jacobians and cost derivatives, as Crocoddyl's
