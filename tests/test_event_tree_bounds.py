@@ -14,7 +14,7 @@ from rh_ddp.events.policy import EventPolicy, FeedbackLaw
 from rh_ddp.events.reference import epigraph_reference
 from rh_ddp.events.rollout import event_rollout, rollout_gradient
 from rh_ddp.solvers.base import SolverOptions, SolverStatus
-from rh_ddp.solvers.event_tree import EventTreeSolver, TreeIterate, TreeStep, tree_backward_pass
+from rh_ddp.solvers.event_tree import EventTreeSolver, TreeIterate, TreeStep, branch_backward_pass, tree_backward_pass
 
 GROUNDS = np.linspace(-0.02, 0.02, 5)
 OPTIONS = SolverOptions(max_iter=100, tol=1e-12)
@@ -86,10 +86,16 @@ def test_gains_and_feed_forwards_are_zero_on_clamped_components(solved):
         n_branch += int(c.sum())
     if where == "branches":
         assert n_branch >= 2
-    # the returned branches (eq. (T15)'s own Riccati gains) have no feedback on the components held at the bound
-    for post, c in zip(result.policy.posts, step.branch_clamped):
-        assert np.all(post.Ks[c] == 0.0)
     assert step.clamped_set_holds(result.weights, 0.0)
+    # the branches returned for execution feed back on the components held at the bound with eq. (7)'s rows (the
+    # solve's zero rows would leave them open loop between the planned grounds); elsewhere the solve's own gains
+    for post, roll in zip(result.policy.posts, it.rolls):
+        own = branch_backward_pass(problem, roll, 1.0, solver.mu)
+        assert np.all(own.Ks[own.clamped] == 0.0)
+        assert np.array_equal(post.Ks[own.clamped], own.Ks_full[own.clamped])
+        assert np.array_equal(post.Ks[~own.clamped], own.Ks[~own.clamped])
+        if own.clamped.any():
+            assert np.any(post.Ks[own.clamped] != 0.0)
 
 
 def test_a_box_that_never_binds_gives_the_unbounded_solve_to_the_bit():

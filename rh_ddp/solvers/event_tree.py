@@ -272,6 +272,26 @@ class EventTreeSolver(LevenbergMarquardt):
                 return it
         return it
 
+    def _executed_branches(self, it: TreeIterate, branches: list) -> list:
+        """The branches returned for execution: on a component clamped at the iterate (eq. (T16)), eq. (7)'s gain
+        row −(Q_uu + μI)⁻¹Q_ux instead of the solve's zero, the rest unchanged. On a planned ground x = x̄ along the
+        branch and no gain acts (the same rollout, the same cost); on a ground between two planned ones the
+        interpolated stance law then still feeds back on the components its branches hold at a bound, and the
+        rollout's projection saturates what it asks beyond the box (docs/design-terrain.md, "Control bounds": with
+        the solve's zero rows those components run open loop there)."""
+        if not self.problem.bounded:
+            return branches
+        out = []
+        for roll, law in zip(it.rolls, branches):
+            step = branch_backward_pass(self.problem, roll, 1.0, self.mu)
+            if step is None or not step.clamped.any():
+                out.append(law)
+                continue
+            Ks = law.Ks.copy()
+            Ks[step.clamped] = step.Ks_full[step.clamped]
+            out.append(FeedbackLaw(law.xs, law.us, Ks))
+        return out
+
     def _line_search(self, it, trunk, branches, step, lam, expected):
         def try_step(eps):
             new_trunk = FeedbackLaw(trunk.xs, trunk.us + eps * step.trunk_kappa(lam), step.trunk_K)
@@ -290,7 +310,7 @@ class EventTreeSolver(LevenbergMarquardt):
         policy = BranchedEventPolicy(self.grounds, it.trunk_law, list(it.branch_laws))
         if it.finite:
             trunk, branches = it.reference_policy()
-            policy = BranchedEventPolicy(self.grounds, trunk, branches)
+            policy = BranchedEventPolicy(self.grounds, trunk, self._executed_branches(it, branches))
         return EventTreeResult(policy, self.grounds.copy(), it.costs.copy(),
                                [None if r is None else r.touchdown_index for r in it.rolls],
                                [None if r is None or r.touchdown is None else r.touchdown.tau for r in it.rolls],
@@ -374,6 +394,7 @@ class NodeStep(NamedTuple):
     kappa0: np.ndarray
     clamped: np.ndarray
     at_lower: np.ndarray
+    K_full: np.ndarray   # eq. (7)'s gain −(Q_uu + μI)⁻¹Q_ux on every component (K itself without a clamped one)
 
 
 def node_update(Q_x_rows, Q_u_rows, Q_xx, Q_uu, Q_ux, mu: float, box=None, weights=None) -> NodeStep | None:
@@ -393,9 +414,10 @@ def node_update(Q_x_rows, Q_u_rows, Q_xx, Q_uu, Q_ux, mu: float, box=None, weigh
     if box is not None:
         clamped, at_lower, kappa0 = _box_step(L, Q_uu, mu, weights @ Q_u_rows, box)
     if not clamped.any():
-        K = -_cho_solve(L, Q_ux)
+        K = K_full = -_cho_solve(L, Q_ux)
         kappas = -_cho_solve(L, Q_u_rows.T).T
     else:
+        K_full = -_cho_solve(L, Q_ux)
         free = np.flatnonzero(~clamped)
         K, kappas = np.zeros_like(Q_ux), np.zeros_like(Q_u_rows)
         if len(free):
@@ -405,7 +427,7 @@ def node_update(Q_x_rows, Q_u_rows, Q_xx, Q_uu, Q_ux, mu: float, box=None, weigh
     M_part = -Q_u_rows @ kappas.T
     V_x_rows = Q_x_rows + Q_u_rows @ K
     V_xx = Q_xx + K.T @ Q_uu @ K + K.T @ Q_ux + Q_ux.T @ K
-    return NodeStep(K, kappas, V_x_rows, 0.5 * (V_xx + V_xx.T), M_part, kappa0, clamped, at_lower)
+    return NodeStep(K, kappas, V_x_rows, 0.5 * (V_xx + V_xx.T), M_part, kappa0, clamped, at_lower, K_full)
 
 
 def _box_step(L, Q_uu, mu: float, g: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -525,6 +547,7 @@ class BranchStep(NamedTuple):
     c: float
     q0: float
     clamped: np.ndarray
+    Ks_full: np.ndarray  # eq. (7)'s gains on every component, clamped ones included
 
     @property
     def expected(self) -> float:
@@ -539,6 +562,7 @@ def branch_backward_pass(problem: TouchdownProblem, roll: EventRollout, weight: 
     V_x, V_xx = l_x[None, :], weight * l_xx
     Ks, kappas, kappa0s, M_ss, c, q0 = np.zeros((N, nu, nx)), np.zeros((N, nu)), np.zeros((N, nu)), 0.0, 0.0, 0.0
     clamped = np.zeros((N, nu), dtype=bool)
+    Ks_full = np.zeros((N, nu, nx))
     one = np.array([weight])
     for j in reversed(range(N)):
         y, v = roll.xs_post[j], roll.us_post[j]
@@ -549,10 +573,10 @@ def branch_backward_pass(problem: TouchdownProblem, roll: EventRollout, weight: 
                           weight * cd.l_ux + B.T @ V_xx @ A, mu, _box_about(problem, v), one)
         if out is None:
             return None
-        Ks[j], V_x, V_xx = out.K, out.V_x_rows, out.V_xx
+        Ks[j], Ks_full[j], V_x, V_xx = out.K, out.K_full, out.V_x_rows, out.V_xx
         kappas[j], kappa0s[j], clamped[j] = out.kappas[0], out.kappa0, out.clamped
         M_ss += float(out.M_part[0, 0])
         if out.clamped.any():
             c += float(Q_u[0] @ out.kappa0)
             q0 += float(out.kappa0 @ (Q_uu + mu * np.eye(nu)) @ out.kappa0)
-    return BranchStep(Ks, kappas, V_x[0], V_xx, M_ss, kappa0s, c, q0, clamped)
+    return BranchStep(Ks, kappas, V_x[0], V_xx, M_ss, kappa0s, c, q0, clamped, Ks_full)
