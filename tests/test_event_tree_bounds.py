@@ -87,15 +87,14 @@ def test_gains_and_feed_forwards_are_zero_on_clamped_components(solved):
     if where == "branches":
         assert n_branch >= 2
     assert step.clamped_set_holds(result.weights, 0.0)
-    # the branches returned for execution feed back on the components held at the bound with eq. (7)'s rows (the
-    # solve's zero rows would leave them open loop between the planned grounds); elsewhere the solve's own gains
+    # the branches returned for execution keep the feedback on the components held at the bound: the Riccati
+    # gains without the box along the same rollout (the solve's zero rows would leave them open loop between the
+    # planned grounds)
+    unbounded = problem.with_control_bounds(None)
     for post, roll in zip(result.policy.posts, it.rolls):
-        own = branch_backward_pass(problem, roll, 1.0, solver.mu)
-        assert np.all(own.Ks[own.clamped] == 0.0)
-        assert np.array_equal(post.Ks[own.clamped], own.Ks_full[own.clamped])
-        assert np.array_equal(post.Ks[~own.clamped], own.Ks[~own.clamped])
-        if own.clamped.any():
-            assert np.any(post.Ks[own.clamped] != 0.0)
+        if _at_bound(problem, roll.us_post).any():
+            assert np.array_equal(post.Ks, branch_backward_pass(unbounded, roll, 1.0, solver.mu).Ks)
+            assert np.all(post.Ks[:, 0] != 0.0)
 
 
 def test_a_box_that_never_binds_gives_the_unbounded_solve_to_the_bit():

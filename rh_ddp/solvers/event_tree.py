@@ -273,23 +273,24 @@ class EventTreeSolver(LevenbergMarquardt):
         return it
 
     def _executed_branches(self, it: TreeIterate, branches: list) -> list:
-        """The branches returned for execution: on a component clamped at the iterate (eq. (T16)), eq. (7)'s gain
-        row −(Q_uu + μI)⁻¹Q_ux instead of the solve's zero, the rest unchanged. On a planned ground x = x̄ along the
-        branch and no gain acts (the same rollout, the same cost); on a ground between two planned ones the
-        interpolated stance law then still feeds back on the components its branches hold at a bound, and the
-        rollout's projection saturates what it asks beyond the box (docs/design-terrain.md, "Control bounds": with
-        the solve's zero rows those components run open loop there)."""
+        """The branches returned for execution: where the solve clamped some component of a branch (eq. (T16): its
+        gains zero there), that branch's gains are those of the Riccati recursion (7)–(8) without the box along the
+        same rollout, every component's feedback kept (the package's choice for its scenario tree,
+        :mod:`rh_ddp.riccati`); the references and feed-forwards are unchanged. On a planned ground x = x̄ along
+        the branch and no gain acts (the same rollout, the same cost); on a ground between two planned ones the
+        interpolated stance law is off its references, and with the solve's zero rows the components its branches
+        hold at the bound would run open loop (docs/design-terrain.md, "The gains returned for execution"); the
+        rollout's projection saturates what the feedback asks beyond the box."""
         if not self.problem.bounded:
             return branches
+        unbounded = self.problem.with_control_bounds(None)
         out = []
         for roll, law in zip(it.rolls, branches):
-            step = branch_backward_pass(self.problem, roll, 1.0, self.mu)
-            if step is None or not step.clamped.any():
+            if not roll.us_post.size or not _at_a_bound(self.problem, roll.us_post).any():
                 out.append(law)
                 continue
-            Ks = law.Ks.copy()
-            Ks[step.clamped] = step.Ks_full[step.clamped]
-            out.append(FeedbackLaw(law.xs, law.us, Ks))
+            step = branch_backward_pass(unbounded, roll, 1.0, self.mu)
+            out.append(law if step is None else FeedbackLaw(law.xs, law.us, step.Ks))
         return out
 
     def _line_search(self, it, trunk, branches, step, lam, expected):
@@ -455,6 +456,11 @@ def _box_step(L, Q_uu, mu: float, g: np.ndarray, box) -> tuple[np.ndarray, np.nd
         if len(f):
             kappa0[f] = -np.linalg.solve(H[np.ix_(f, f)], H[np.ix_(f, np.flatnonzero(clamped))] @ x[clamped])
     return clamped, clamped & (x <= lo), kappa0
+
+
+def _at_a_bound(problem: TouchdownProblem, us: np.ndarray) -> np.ndarray:
+    """Which controls are at a bound of the problem's box."""
+    return (us <= problem.u_lower) | (us >= problem.u_upper)
 
 
 def _box_about(problem: TouchdownProblem, u_ref: np.ndarray):
