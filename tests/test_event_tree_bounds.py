@@ -177,3 +177,12 @@ def test_the_clamped_set_is_checked_against_the_qps_weights():
     step.trunk_at_lower[:] = False                                  # the same gradients at the upper bound
     assert step.clamped_set_holds(np.array([0.5, 0.5]), 0.0)
     assert not step.clamped_set_holds(np.array([1.0, 0.0]), 0.0)
+
+
+def test_a_decrease_that_vanishes_only_under_regularisation_is_not_convergence():
+    """With u ≤ 25 N the solve from zero controls drives the lowest ground's touchdown onto a period boundary (the
+    cost kink); the line search then raises μ until Δ, which shrinks with μ, passes (T14). Judged at reg_init, Δ is
+    not small: failed, the message says why."""
+    result = EventTreeSolver(hopper_landing(control_bounds=(-np.inf, 25.0)), GROUNDS, OPTIONS).solve()
+    assert result.status is SolverStatus.FAILED
+    assert "only at regularisation" in result.message and "kink" in result.message

@@ -5,7 +5,8 @@ period's Jacobians against central differences, the discrete saltation matrix's 
 dt shrinks, the event-triggered gradient against central differences, the reference optimum by SLSQP
 (:mod:`rh_ddp.events.reference`), the comb-tree solver's (:mod:`rh_ddp.solvers.event_tree`) agreement with it,
 and the returned policy over a dense grid of grounds; then the same for a task whose worst case is balanced
-between the two ends of the interval, and for the landing with the leg force bounded (eq. (T16)). Deterministic: the same output every run, up to the timings.
+between the two ends of the interval, and for the landing with the leg force bounded (eq. (T16)). Deterministic: the
+same output every run, up to the timings.
 """
 
 from __future__ import annotations

@@ -84,7 +84,8 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
     return dict(rows=rows, worst=float(costs.max()), mean=float(costs.mean()),
                 worst_offset=float(rows[int(costs.argmax())]["offset"]), falls=sum(r["fell"] for r in rows),
                 missed=sum(not np.isfinite(r["cost"]) and not r["diverged"] for r in rows),
-                diverged=sum(r["diverged"] for r in rows), u_max=over_landed("u_max", max), fz_min=over_landed("fz_min", min),
+                diverged=sum(r["diverged"] for r in rows), u_max=over_landed("u_max", max),
+                fz_min=over_landed("fz_min", min),
                 ratio=over_landed("ratio", max), others=over_landed("others", max),
                 t_first=over_landed("t_td", min), t_last=over_landed("t_td", max),
                 friction=friction)

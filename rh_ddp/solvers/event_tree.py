@@ -59,7 +59,9 @@ takes J + c (c_s: κ⁰'s first-order effect on leaf s):
 the step κ⁰ + Σ λ*_s κ^(s); every trial's controls projected onto the box by its rollout. (T14) holds only if,
 besides, the trunk's clamped components are still pushed out of the box by the λ*-weighted gradient (the bound's
 multiplier's sign); otherwise the pass is repeated with λ_H = λ*. Without a clamped component the pass is (T11)–(T13)
-to the bit.
+to the bit. A branch returned for execution with some control at its bound carries the gains of the recursion
+without the box along its rollout (the solve's zero rows would leave those components open loop on the grounds
+between the planned ones).
 
 The solver knows nothing of the robot: it loops over the nodes and asks the problem
 (:class:`rh_ddp.events.problem.TouchdownProblem`) for their Jacobians and cost derivatives, as Crocoddyl's
@@ -217,6 +219,16 @@ class EventTreeSolver(LevenbergMarquardt):
                     lam_H = lam
                     self._record(iteration, it, lam, expected, 0.0, 0.0, False)
                     continue
+                unregularized = self._decrease_at_initial_regularization(it, trunk, branches, lam_H)
+                if unregularized > opts.tol * (1.0 + abs(it.J)):
+                    # Δ shrinks as μ grows: small only under a regularisation the line search forced up, it says
+                    # nothing of stationarity (a kink: a touchdown on a period boundary, the lowest-foot guard)
+                    status, message = SolverStatus.FAILED, (
+                        f"the model's decrease {expected:.3g} is below tol·(1 + |J|) only at regularisation "
+                        f"{self.mu:g}; at {opts.reg_init:g} it is {unregularized:.3g}: a cost kink (a touchdown on a "
+                        f"period boundary) or curvature the Gauss–Newton model misses")
+                    self._record(iteration, it, lam, expected, 0.0, 0.0, False)
+                    break
                 status, message = SolverStatus.CONVERGED, (f"the model's decrease of the worst case {expected:.3g} "
                                                            f"is below tol·(1 + |J|)")
                 self._record(iteration, it, lam, expected, 0.0, 0.0, True)
@@ -271,6 +283,15 @@ class EventTreeSolver(LevenbergMarquardt):
             if not improved:
                 return it
         return it
+
+    def _decrease_at_initial_regularization(self, it, trunk, branches, lam_H) -> float:
+        """Δ of the backward pass at μ = reg_init (0 when μ is already there; +inf when Q_uu + μI is not positive
+        definite there): (T14) is judged without the regularisation a stalled line search has raised."""
+        mu0 = self.options.reg_init
+        if self.mu <= mu0:
+            return 0.0
+        step = tree_backward_pass(self.problem, it, trunk, branches, lam_H, mu0)
+        return math.inf if step is None else step.weights(it.costs)[1]
 
     def _executed_branches(self, it: TreeIterate, branches: list) -> list:
         """The branches returned for execution: where the solve clamped some component of a branch (eq. (T16): its
