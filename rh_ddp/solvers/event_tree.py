@@ -41,9 +41,10 @@ feed-forwards ε κ (its touchdown may move, to another period too: the rollout 
 
 .. math::  \Delta \le \text{tol}\,(1 + \max_s J_s)                                                  \quad (T14)
 
-a stationary point of the minimax (0 in the convex hull of the active leaves' gradients). A cost kink (a
-touchdown on a period boundary, where J_s is continuous but not differentiable) can stop the line search first: the
-status is then failed with the reason, never converged.
+a stationary point of the minimax (0 in the convex hull of the active leaves' gradients), Δ taken from the pass at
+μ = reg_init (Δ shrinks as μ grows: one small only under a μ the line search raised is failed, not converged). A
+cost kink (a touchdown on a period boundary, where J_s is continuous but not differentiable) can stop the line
+search first: the status is then failed with the reason, never converged.
 
 **Control bounds** (the problem's box u_lo ≤ u ≤ u_hi, :class:`~rh_ddp.events.problem.TouchdownProblem`'s
 ``control_bounds``): at each node the box QP of the step the weights λ_H would take, by projected Newton
