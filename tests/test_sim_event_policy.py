@@ -46,7 +46,9 @@ def _feed_forward_policy(landing) -> BranchedEventPolicy:
     """A cheap plan: the PD warm start's own event-triggered controls on the nominal ground, replayed without
     feedback (zero torque in flight, then the stance torques the PD law gave in the plan's model)."""
     pd = _pd_policy(landing)
-    roll = event_rollout(landing.problem, pd, landing.ground)
+    # the PD law's own torques, unclamped (the landing's problem now projects every rollout onto its torque box;
+    # the replays below clip them as the motors do)
+    roll = event_rollout(landing.problem.with_control_bounds(None), pd, landing.ground)
     return BranchedEventPolicy(pd.grounds, pd.pre, [FeedbackLaw.open_loop(roll.us_post, landing.problem.nx)])
 
 
