@@ -36,7 +36,7 @@ _PROBE = textwrap.dedent(r"""
     from rh_ddp import worst_case_kernels as w
     rng = np.random.default_rng(7)
     C, P_x, P_d = rng.normal(size=4), rng.normal(size=(3, 3)), rng.normal(size=(3, 2))
-    V_x, V_xx, offsets = rng.normal(size=3), rng.normal(size=(3, 3)), rng.normal(size=(4, 3))
+    V_x, V_xx, offsets = rng.normal(size=3), rng.normal(size=(3, 3)), rng.normal(size=(4, 2))  # nd = 2, as P_d
     gaps = w.lse_gaps(C, 5.0)
     quadratics = w.reset_quadratics(P_x, P_d, V_x, V_xx, offsets)
     out = {"hits": 0, "misses": 0, "results": [np.asarray(a).tobytes().hex() for a in (gaps, *quadratics)]}
