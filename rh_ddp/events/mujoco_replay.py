@@ -31,21 +31,16 @@ from ..config import load_config
 from ..errors import RhDdpError
 from ..legged.model import LWA
 from ..outputs import json_safe
-from ..solvers.base import SolverOptions
-from ..solvers.event_tree import EventTreeSolver
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
 from .rollout import event_rollout
-from .solo12_terrain import DEFAULT_CONFIG
+from .solo12_terrain import add_terrain_arguments, bad_terrain_arguments, pd_warm_start, solve_grounds
 
 
 def plan(landing: LeggedLanding, offsets, max_iter: int):
     """The comb-tree minimax over the grounds ``offsets`` above the landing's, from the config's PD warm start (its
     stance law on every branch), as ``rh_ddp.events.solo12_terrain`` solves it."""
-    grounds = landing.ground + np.asarray(offsets, dtype=float)
-    pre, post = landing.pd_laws()
-    init = BranchedEventPolicy(grounds, pre, [post] * len(grounds))
-    return EventTreeSolver(landing.problem, grounds, SolverOptions(max_iter=max_iter)).solve(init)
+    return solve_grounds(landing, offsets, pd_warm_start(landing, len(offsets)), max_iter)
 
 
 def feet_speed(landing: LeggedLanding, x: np.ndarray) -> float:
@@ -253,18 +248,10 @@ def _f(value, spec: str) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rh_ddp.events.mujoco_replay", description=__doc__.split("\n")[0])
-    parser.add_argument("--config", default=DEFAULT_CONFIG, help=f"a landing config (default {DEFAULT_CONFIG})")
-    parser.add_argument("--offset", type=float, default=0.02, help="the ground's half-range in m (default 0.02)")
-    parser.add_argument("--planned", type=int, default=9, help="grounds planned, ends included (default 9)")
-    parser.add_argument("--evaluate", type=int, default=21, help="terrain offsets replayed, ends included (default 21)")
-    parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
-    parser.add_argument("--level-feet-weight", type=float, default=None,
-                        help="the weight of the feet's spread at the contact, per m^2 (default: "
-                             "rh_ddp.events.legged_landing.LEVEL_FEET_WEIGHT with the config's touchdown_constraint, "
-                             "else 0)")
+    add_terrain_arguments(parser, "terrain offsets replayed")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     args = parser.parse_args(argv)
-    problem = _bad_arguments(args)
+    problem = bad_terrain_arguments(args)
     if problem is not None:
         print(problem, file=sys.stderr)
         return 2
@@ -278,22 +265,6 @@ def main(argv=None) -> int:
         return 2
     print(json.dumps(json_safe(report), allow_nan=False) if args.json else format_report(report))
     return 0
-
-
-def _bad_arguments(args) -> str | None:
-    """One sentence naming the bad option, or None."""
-    if not (math.isfinite(args.offset) and 0 < args.offset < 0.1):
-        return f"--offset must be in (0, 0.1) m, got {args.offset!r}."
-    if args.level_feet_weight is not None and not (math.isfinite(args.level_feet_weight) and
-                                                   args.level_feet_weight >= 0):
-        return f"--level-feet-weight must be a non-negative number, got {args.level_feet_weight!r}."
-    if args.planned < 2:
-        return f"--planned must be at least 2, got {args.planned}."
-    if args.evaluate < 2:
-        return f"--evaluate must be at least 2, got {args.evaluate}."
-    if args.max_iter < 1:
-        return f"--max-iter must be at least 1, got {args.max_iter}."
-    return None
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ numbers every run, up to the timings.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -42,16 +43,53 @@ from .rollout import event_rollout
 DEFAULT_CONFIG = "examples/solo12_landing.toml"
 
 
-def _solve(landing: LeggedLanding, offsets, init: BranchedEventPolicy, max_iter: int):
+def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, max_iter: int):
+    """The comb-tree minimax over the grounds ``offsets`` above the landing's (:class:`EventTreeSolver`), from the
+    policy ``init`` (one stance law per ground; its grounds are set here)."""
     grounds = landing.ground + np.asarray(offsets, dtype=float)
     init = BranchedEventPolicy(grounds, init.pre, list(init.posts))
     solver = EventTreeSolver(landing.problem, grounds, SolverOptions(max_iter=max_iter))
     return solver.solve(init)
 
 
-def _replicated(policy: BranchedEventPolicy, n: int) -> BranchedEventPolicy:
+def pd_warm_start(landing: LeggedLanding, n: int = 1) -> BranchedEventPolicy:
+    """The config's PD laws as a warm start: the flight law as the trunk, the stance law on each of n grounds."""
+    pre, post = landing.pd_laws()
+    return replicated(BranchedEventPolicy(np.zeros(1), pre, [post]), n)
+
+
+def replicated(policy: BranchedEventPolicy, n: int) -> BranchedEventPolicy:
     """A one-ground policy's trunk and its stance law for each of n grounds (the grounds are set by the solve)."""
     return BranchedEventPolicy(np.arange(n, dtype=float), policy.pre, [policy.posts[0]] * n)
+
+
+def add_terrain_arguments(parser: argparse.ArgumentParser, evaluated: str = "grounds evaluated") -> None:
+    """The options this module's command and ``python -m rh_ddp.events.mujoco_replay`` share."""
+    parser.add_argument("--config", default=DEFAULT_CONFIG, help=f"a landing config (default {DEFAULT_CONFIG})")
+    parser.add_argument("--offset", type=float, default=0.02, help="the ground's half-range in m (default 0.02)")
+    parser.add_argument("--planned", type=int, default=9, help="grounds planned, ends included (default 9)")
+    parser.add_argument("--evaluate", type=int, default=21, help=f"{evaluated}, ends included (default 21)")
+    parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
+    parser.add_argument("--level-feet-weight", type=float, default=None,
+                        help="the weight of the feet's spread at the contact, per m^2 (default: "
+                             "rh_ddp.events.legged_landing.LEVEL_FEET_WEIGHT with the config's touchdown_constraint, "
+                             "else 0)")
+
+
+def bad_terrain_arguments(args) -> str | None:
+    """One sentence naming the bad option of :func:`add_terrain_arguments`'s, or None."""
+    if not (math.isfinite(args.offset) and 0 < args.offset < 0.1):
+        return f"--offset must be in (0, 0.1) m, got {args.offset!r}."
+    if args.level_feet_weight is not None and not (math.isfinite(args.level_feet_weight) and
+                                                   args.level_feet_weight >= 0):
+        return f"--level-feet-weight must be a non-negative number, got {args.level_feet_weight!r}."
+    if args.planned < 2:
+        return f"--planned must be at least 2, got {args.planned}."
+    if args.evaluate < 2:
+        return f"--evaluate must be at least 2, got {args.evaluate}."
+    if args.max_iter < 1:
+        return f"--max-iter must be at least 1, got {args.max_iter}."
+    return None
 
 
 def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float, u_limit=None) -> dict:
@@ -116,15 +154,14 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     landing = landing_from_config(config, level_feet_weight=level_feet_weight)
     planned_offsets = np.linspace(-offset, offset, planned)
     dense = np.linspace(-offset, offset, evaluated)
-    pre, post = landing.pd_laws()
-    pd = BranchedEventPolicy(np.zeros(1), pre, [post])
-    nominal = _solve(landing, [0.0], pd, max_iter)
-    robust = _solve(landing, planned_offsets, _replicated(pd, planned), max_iter)
+    pd = pd_warm_start(landing)
+    nominal = solve_grounds(landing, [0.0], pd, max_iter)
+    robust = solve_grounds(landing, planned_offsets, replicated(pd, planned), max_iter)
     # each ground alone, from the RH-terrain plan's trunk and that ground's branch (feasible, and no worse than
     # the robust plan on that ground), and from the PD warm start: the lower of the two
-    singles = [min((_solve(landing, [h], BranchedEventPolicy(np.zeros(1), robust.policy.pre,
-                                                             [robust.policy.posts[s]]), max_iter),
-                    nominal if h == 0.0 else _solve(landing, [h], pd, max_iter)), key=lambda r: r.worst_cost)
+    singles = [min((solve_grounds(landing, [h], BranchedEventPolicy(np.zeros(1), robust.policy.pre,
+                                                                    [robust.policy.posts[s]]), max_iter),
+                    nominal if h == 0.0 else solve_grounds(landing, [h], pd, max_iter)), key=lambda r: r.worst_cost)
                for s, h in enumerate(planned_offsets)]
     converged = [s for s in singles if s.converged]
     # a converged ground's own optimum bounds every non-anticipative policy's worst case from below
@@ -173,25 +210,11 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rh_ddp.events.solo12_terrain", description=__doc__.split("\n")[0])
-    parser.add_argument("--config", default=DEFAULT_CONFIG, help=f"a landing config (default {DEFAULT_CONFIG})")
-    parser.add_argument("--offset", type=float, default=0.02, help="the ground's half-range in m (default 0.02)")
-    parser.add_argument("--planned", type=int, default=9, help="grounds planned, ends included (default 9)")
-    parser.add_argument("--evaluate", type=int, default=21, help="grounds evaluated, ends included (default 21)")
-    parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
-    parser.add_argument("--level-feet-weight", type=float, default=None,
-                        help="the weight of the feet's spread at the contact, per m^2 (default: "
-                             "rh_ddp.events.legged_landing.LEVEL_FEET_WEIGHT with the config's touchdown_constraint, "
-                             "else 0)")
+    add_terrain_arguments(parser)
     args = parser.parse_args(argv)
-    if not (np.isfinite(args.offset) and 0 < args.offset < 0.1):
-        print(f"--offset must be in (0, 0.1) m, got {args.offset!r}.", file=sys.stderr)
-        return 2
-    if args.level_feet_weight is not None and not (np.isfinite(args.level_feet_weight) and
-                                                   args.level_feet_weight >= 0):
-        print(f"--level-feet-weight must be a non-negative number, got {args.level_feet_weight!r}.", file=sys.stderr)
-        return 2
-    if args.planned < 2 or args.evaluate < 2 or args.max_iter < 1:
-        print("--planned and --evaluate must be at least 2 and --max-iter at least 1.", file=sys.stderr)
+    problem = bad_terrain_arguments(args)
+    if problem is not None:
+        print(problem, file=sys.stderr)
         return 2
     try:
         run(args.config, args.offset, args.planned, args.evaluate, args.max_iter, args.level_feet_weight)
