@@ -14,11 +14,11 @@ from rh_ddp.config import parse_config
 from rh_ddp.nominal_tie_break import TIE_BREAK_TOLERANCE, applies, keeps_tie_break
 from rh_ddp.plan import plan
 from rh_ddp.rollout import evaluate
-from rh_ddp.solver import SolveResult, SolverOptions, SolverStatus
+from rh_ddp.solver import SolverOptions
 from rh_ddp.verify import Verification
 
 from test_cli import planar_walker_config
-from test_penalty_continuation import RESET, SPEED
+from test_penalty_continuation import RESET, SPEED, solved
 
 
 def _found(cost: float, speed: float = 0.9, falls: int = 0) -> Verification:
@@ -26,20 +26,6 @@ def _found(cost: float, speed: float = 0.9, falls: int = 0) -> Verification:
     fell[:falls] = True
     return Verification([SPEED], np.array([[0.0], [0.5]]), np.array([0.5 * cost, cost]),
                         {"max_speed": np.array([0.1, speed])}, {"max_speed": np.array([RESET + 1, RESET + 2])}, fell)
-
-
-class _Solved:
-    """A solve's status alone, with SolveResult's own comparison of two solves' endings."""
-
-    ended_as_well_as = SolveResult.ended_as_well_as
-
-    def __init__(self, status: str):
-        self.status = SolverStatus(status)
-        self.converged = self.status is SolverStatus.CONVERGED
-
-
-def _solved(status: str) -> _Solved:
-    return _Solved(status)
 
 
 W = 14.583
@@ -60,7 +46,7 @@ WITHIN, BEYOND = W * (1 + 0.9 * TIE_BREAK_TOLERANCE), W * (1 + 1.1 * TIE_BREAK_T
     ("converged", "converged", _found(W, falls=1), _found(W), (8.6, 10.8), False),  # falls more
 ])
 def test_the_tie_break_is_kept_only_where_it_loses_nothing(status, previous, new, old, nominals, kept):
-    assert keeps_tie_break(_solved(status), _solved(previous), new, old, *nominals) is kept
+    assert keeps_tie_break(solved(status), solved(previous), new, old, *nominals) is kept
 
 
 @pytest.mark.parametrize("feedback_new, feedback_old, kept", [
@@ -71,7 +57,7 @@ def test_the_tie_break_is_kept_only_where_it_loses_nothing(status, previous, new
     ("contact-consistent", "as-solved (the contact-consistent gains verified worse)", True),
 ])
 def test_the_tie_break_never_trades_contact_consistent_gains_for_the_solvers(feedback_new, feedback_old, kept):
-    assert keeps_tie_break(_solved("converged"), _solved("converged"), _found(W), _found(W), 8.6, 10.8,
+    assert keeps_tie_break(solved("converged"), solved("converged"), _found(W), _found(W), 8.6, 10.8,
                            feedback_new, feedback_old) is kept
 
 

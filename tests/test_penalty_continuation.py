@@ -143,7 +143,7 @@ def _found(cost: float, speed: float) -> "Verification":
                         {"max_speed": np.array([RESET + 1, RESET + 2])}, np.zeros(2, dtype=bool))
 
 
-class _Solved:
+class Solved:
     """A solve's status alone, with SolveResult's own comparison of two solves' endings."""
 
     ended_as_well_as = SolveResult.ended_as_well_as
@@ -153,8 +153,9 @@ class _Solved:
         self.converged = self.status is SolverStatus.CONVERGED
 
 
-def _solved(status: str) -> _Solved:
-    return _Solved(status)
+def solved(status: str) -> Solved:
+    """A solve that ended with ``status`` (also tests/test_nominal_tie_break.py's)."""
+    return Solved(status)
 
 
 @pytest.mark.parametrize("status, previous, new, old, kept", [
@@ -175,4 +176,4 @@ def test_a_refinement_round_replaces_the_plan_before_it_only_when_it_verifies_be
     above its scenarios', gives way to a round that stopped at its iteration cap only where that round verifies
     lower by more than COST_TOLERANCE; otherwise the better verification decides (limits first, then cost)."""
     from rh_ddp.plan import keeps_round
-    assert keeps_round(_solved(status), _solved(previous), _found(*new), _found(*old)) is kept
+    assert keeps_round(solved(status), solved(previous), _found(*new), _found(*old)) is kept
