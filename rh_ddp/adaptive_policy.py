@@ -26,9 +26,9 @@ of them), so the weights are then the multilinear (tensor-product) ones of :math
 the measurement and symmetric (a quarter each at the centre of a square); on a simplex they are unique anyway.
 Any other set with more points than a simplex (a box's corners with the points inside it that the scenario
 refinement adds, or with the nominal leaf d = 0 of a nominal weight; a polygon) takes the barycentric weights of
-:math:`\hat d` in its simplex of the set's Delaunay triangulation (:class:`rh_ddp.vertex_blend.VertexBlend`): exact at every
-point, local (a :math:`\hat d` on an edge of D blends that edge's ends alone) and continuous, where the
-least-norm λ spread a point on an edge over the far corners and the points inside.
+:math:`\hat d` in its simplex of the set's Delaunay triangulation (:class:`rh_ddp.vertex_blend.VertexBlend`):
+exact at every point, local (a :math:`\hat d` on an edge of D blends that edge's ends alone) and continuous, where
+the least-norm λ spread a point on an edge over the far corners and the points inside.
 After the reset the control follows the blend of the children's references and gains,
 
 .. math::  \bar x_\lambda = \bar x_{b_1,k} \oplus \sum_i \lambda_i (\bar x_{b_i,k} \ominus \bar x_{b_1,k}), \quad
