@@ -149,34 +149,39 @@ class TouchdownSpeedPenalty(NextStatePenalty):
         self.fids = [model.getFrameId(f) for f in self.frames]
         self.limit, self.margin = float(limit), float(margin)
 
-    def frame_velocities(self, x) -> np.ndarray:
-        """(frames, 3): each frame's world-aligned linear velocity at x."""
-        q, v = x[:self.model.nq], x[self.model.nq:]
-        pin.forwardKinematics(self.model, self.data, q, v)
-        return np.array([pin.getFrameVelocity(self.model, self.data, f, _LWA).linear for f in self.fids])
-
     def next_margins(self, x_next, derivatives: bool = False):
-        p_dot = self.frame_velocities(x_next)
-        speed = np.linalg.norm(p_dot, axis=1)
-        z = ((1.0 - self.margin) * self.limit - speed) / self.limit
-        if not derivatives:
-            return z, None
-        nv = self.model.nv
-        q, v = x_next[:self.model.nq], x_next[self.model.nq:]
-        pin.computeForwardKinematicsDerivatives(self.model, self.data, q, v, np.zeros(nv))
-        z_x = np.zeros((len(z), 2 * nv))
-        pin.updateFramePlacements(self.model, self.data)
-        for i, f in enumerate(self.fids):
-            # ṗ = R ν (ν the LOCAL linear velocity): d(R ν)/dq = R (∂ν/∂q − [ν]× J_ω), J_ω = ∂ω/∂v (LOCAL); the
-            # LOCAL derivatives, since Pinocchio 4.1's LOCAL_WORLD_ALIGNED velocity derivatives ∂/∂q are not these
-            # (tests/test_speed_limits.py)
-            dv_dq, dv_dv = pin.getFrameVelocityDerivatives(self.model, self.data, f, _LOCAL)
-            nu = pin.getFrameVelocity(self.model, self.data, f, _LOCAL).linear
-            R = self.data.oMf[f].rotation
-            direction = p_dot[i] / max(speed[i], 1e-12)
-            z_x[i, :nv] = -direction @ R @ (dv_dq[:3] - pin.skew(nu) @ dv_dv[3:]) / self.limit
-            z_x[i, nv:] = -direction @ R @ dv_dv[:3] / self.limit
-        return z, z_x
+        return touchdown_speed_margins(self.model, self.data, self.fids, x_next, self.limit, self.margin,
+                                       derivatives)
+
+
+def touchdown_speed_margins(model: pin.Model, data, fids, x, limit: float, margin: float = SPEED_LIMIT_MARGIN,
+                            derivatives: bool = False):
+    """(z, ∂z/∂x or None) of the touchdown speed limit at the state x = (q, v) of ``model``: z_f = ((1 − ε) s −
+    |ṗ_f|) / s for each frame id of ``fids`` (world-aligned linear velocity ṗ_f, s = ``limit`` m/s, ε = ``margin``),
+    its derivative in tangent coordinates (ndx = 2 nv). The one definition the fixed-step penalty
+    (:class:`TouchdownSpeedPenalty`) and the events layer's pre-impact limits share."""
+    nq, nv = model.nq, model.nv
+    q, v = x[:nq], x[nq:]
+    pin.forwardKinematics(model, data, q, v)
+    p_dot = np.array([pin.getFrameVelocity(model, data, f, _LWA).linear for f in fids])
+    speed = np.linalg.norm(p_dot, axis=1)
+    z = ((1.0 - margin) * limit - speed) / limit
+    if not derivatives:
+        return z, None
+    pin.computeForwardKinematicsDerivatives(model, data, q, v, np.zeros(nv))
+    z_x = np.zeros((len(z), 2 * nv))
+    pin.updateFramePlacements(model, data)
+    for i, f in enumerate(fids):
+        # ṗ = R ν (ν the LOCAL linear velocity): d(R ν)/dq = R (∂ν/∂q − [ν]× J_ω), J_ω = ∂ω/∂v (LOCAL); the
+        # LOCAL derivatives, since Pinocchio 4.1's LOCAL_WORLD_ALIGNED velocity derivatives ∂/∂q are not these
+        # (tests/test_speed_limits.py)
+        dv_dq, dv_dv = pin.getFrameVelocityDerivatives(model, data, f, _LOCAL)
+        nu = pin.getFrameVelocity(model, data, f, _LOCAL).linear
+        R = data.oMf[f].rotation
+        direction = p_dot[i] / max(speed[i], 1e-12)
+        z_x[i, :nv] = -direction @ R @ (dv_dq[:3] - pin.skew(nu) @ dv_dv[3:]) / limit
+        z_x[i, nv:] = -direction @ R @ dv_dv[:3] / limit
+    return z, z_x
 
 
 def actuated_coordinates(B: np.ndarray) -> np.ndarray:

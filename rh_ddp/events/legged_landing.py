@@ -17,8 +17,10 @@ impact feet are stopped there, so a foot left above the ground would be held in 
 
 The config's torque bounds (its ``[limits]``, :attr:`rh_ddp.problem.HybridProblem.u_bounds`) are the touchdown
 problem's control box, held by the comb-tree solver in every period, flight and stance (docs/design-terrain.md,
-eq. (T16)). Not carried over: the config's contact-force barrier and joint-speed penalty (the script reports the
-contact forces of its plans), and frame-target costs.
+eq. (T16)). Its joint speed limits are held on every period's state and on the pre-impact state, and its touchdown
+speed limit on every impact foot at the contact (:mod:`rh_ddp.events.limits`, the fixed-step plans' penalties).
+Not carried over: the config's contact-force barrier (the commands report the contact forces of their plans), and
+frame-target costs.
 """
 
 from __future__ import annotations
@@ -32,11 +34,12 @@ import numpy as np
 from ..config.sections import SolverSection
 from ..costs import QuadraticRunningCost, QuadraticTerminalCost
 from ..legged.robot import load_example_robot
+from .limits import PreImpactSpeedLimits, contact_costs, with_joint_speed_limits
 from .multibody import (BASE_CHAIN, EulerBaseChart, FlightDynamics, LevelFeetCost, LowestFootHeight, RigidImpact,
                         StanceDynamics, euclidean_floating_base)
-from .policy import FeedbackLaw
+from .policy import BranchedEventPolicy, FeedbackLaw
 from .problem import TouchdownProblem
-from .rollout import EventRollout
+from .rollout import EventRollout, event_rollout
 
 
 @dataclass
@@ -44,7 +47,8 @@ class LeggedLanding:
     """The touchdown problem built from a config, the chart to the config's free-flyer model, the feet's ground
     height (the foot frames' z when they stand on the nominal ground), the fall rule on Euclidean trajectories, the
     stance mode (for its contact forces), the torque limits of the config (None: none; the problem's control box
-    when given) and the PD warm start."""
+    when given), the PD warm start, the weight of the feet's spread at the contact (0: not costed) and the speed
+    limits held at the pre-impact state (None: none)."""
 
     problem: TouchdownProblem
     chart: EulerBaseChart
@@ -55,6 +59,8 @@ class LeggedLanding:
     pd_gains: tuple[float, float]
     x_ref: np.ndarray
     u_ref: np.ndarray
+    level_feet_weight: float = 0.0
+    speed_limits: PreImpactSpeedLimits | None = None
 
     def falls(self, roll: EventRollout) -> bool:
         """The config's fall rule on the rollout (flight and stance states), mapped to the free-flyer model; a
@@ -66,16 +72,42 @@ class LeggedLanding:
         xs = np.vstack([roll.xs_pre, roll.xs_post])
         return bool(self.falls_free_flyer(self.chart.trajectory_to_free_flyer(xs)[None])[0])
 
+    def joint_pd_gains(self) -> np.ndarray:
+        """K (nu, nx) of the config's PD law on the joints, u = k_p (q_ref − q) − k_d v as u = K (x − x_ref) with
+        zero joint velocity in x_ref; zero on the base."""
+        p = self.problem
+        nb, nv = len(BASE_CHAIN), p.nx // 2
+        kp, kd = self.pd_gains
+        K = np.zeros((p.nu, p.nx))
+        K[:, nb:nv] = -kp * np.eye(p.nu)
+        K[:, nv + nb:] = -kd * np.eye(p.nu)
+        return K
+
+    def waiting_for_the_ground(self, policy: BranchedEventPolicy, last: int) -> BranchedEventPolicy:
+        """``policy`` with its flight law after period ``last`` (the last period in which a planned ground touches
+        down) holding the posture of the lowest planned ground's touchdown: zero feed-forward (the joints need no
+        torque to keep their posture in free fall) and the config's joint PD gains about that pre-impact state's
+        joint positions at rest. No planned ground reaches those periods, so the solve gives them no step and no gains
+        (eqs. (T11)–(T13) run to the last touchdown period) and they keep what an earlier iterate left there; a ground
+        lower than every planned one, or a touchdown that MuJoCo or a robot makes later than the plan's model,
+        executes them. Holding the landing posture is what a controller waiting for contact does
+        (docs/design-terrain.md, "Waiting for the ground"). On the planned grounds nothing changes."""
+        pre = policy.pre
+        if last + 1 >= pre.steps:
+            return policy
+        p, nv, nb = self.problem, self.problem.nx // 2, len(BASE_CHAIN)
+        lowest = event_rollout(p, policy.scenario(int(np.argmin(policy.grounds))), float(np.min(policy.grounds)))
+        posture = lowest.touchdown.x_minus.copy()
+        posture[nv + nb:] = 0.0
+        xs, us, Ks = pre.xs.copy(), pre.us.copy(), pre.Ks.copy()
+        xs[last + 1:], us[last + 1:], Ks[last + 1:] = posture, 0.0, self.joint_pd_gains()
+        return BranchedEventPolicy(policy.grounds, FeedbackLaw(xs, us, Ks), list(policy.posts))
+
     def pd_laws(self) -> tuple[FeedbackLaw, FeedbackLaw]:
         """The config's PD warm start as affine laws: zero torque in flight (the config lifts x0 so that the
         zero-torque fall lands at its reset step), then u = u_ref + k_p (q_ref − q) − k_d v on the joints."""
         p = self.problem
-        nb = len(BASE_CHAIN)
-        K = np.zeros((p.nu, p.nx))
-        kp, kd = self.pd_gains
-        nv = p.nx // 2
-        K[:, nb:nv] = -kp * np.eye(p.nu)
-        K[:, nv + nb:] = -kd * np.eye(p.nu)
+        K = self.joint_pd_gains()
         pre = FeedbackLaw.open_loop(np.zeros((p.pre_steps, p.nu)), p.nx)
         post = FeedbackLaw(np.tile(self.x_ref, (p.post_steps, 1)), np.tile(self.u_ref, (p.post_steps, 1)),
                            np.tile(K, (p.post_steps, 1, 1)))
@@ -145,18 +177,27 @@ def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | N
     Qf, _, xf_ref_ff, _ = _quadratic_weights(nominal.terminal_cost, config.source)
     x_ref, xf_ref = chart.from_free_flyer(x_ref_ff), chart.from_free_flyer(xf_ref_ff)
     box = _control_box(nominal, config.source)
+    joint_limits = config.joint_speed_limits
+    nv = model.nv
+    flight_cost = QuadraticRunningCost(Q, R, x_ref=x_ref, u_ref=u_ref)
+    stance_cost = QuadraticRunningCost(Q_s, R_s, x_ref=x_ref, u_ref=u_ref_s)
+    if joint_limits is not None:
+        flight_cost = with_joint_speed_limits(flight_cost, nv, joint_limits)
+        stance_cost = with_joint_speed_limits(stance_cost, nv, joint_limits)
+    speeds = PreImpactSpeedLimits(model, feet, joint_limits, config.max_touchdown_speed)
+    level = _level_feet(model, feet, doc, level_feet_weight)
     problem = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, feet), dt,
-                               chart.from_free_flyer(nominal.x0),
-                               QuadraticRunningCost(Q, R, x_ref=x_ref, u_ref=u_ref),
-                               QuadraticRunningCost(Q_s, R_s, x_ref=x_ref, u_ref=u_ref_s),
+                               chart.from_free_flyer(nominal.x0), flight_cost, stance_cost,
                                QuadraticTerminalCost(Qf, x_ref=xf_ref), m + int(extra_flight_steps),
                                nominal.horizon - m - 1 if post_steps is None else int(post_steps),
-                               _level_feet(model, feet, doc, level_feet_weight), control_bounds=box)
+                               contact_costs(level, speeds),
+                               control_bounds=box)
     torque = None if box is None else np.maximum(np.abs(box[0]), np.abs(box[1]))
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains
     return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
                          None if torque is None or not np.all(np.isfinite(torque)) else torque,
-                         (float(gains[0]), float(gains[1])), x_ref, np.asarray(u_ref_s, dtype=float))
+                         (float(gains[0]), float(gains[1])), x_ref, np.asarray(u_ref_s, dtype=float),
+                         0.0 if level is None else level.weight, speeds if speeds.holds_anything else None)
 
 
 def _control_box(nominal, source: str) -> tuple[np.ndarray, np.ndarray] | None:

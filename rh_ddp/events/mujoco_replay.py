@@ -160,10 +160,9 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     # the chart and the joint map checked before planning (EventPolicyRunner.check_chart)
     check = EventPolicyRunner(sim, landing, BranchedEventPolicy(np.array([landing.ground]), pre, [post])).check_chart()
     offsets = np.linspace(-offset, offset, evaluated)
-    level = landing.problem.contact_cost
     report = dict(config=config_path, mujoco=mujoco.__version__, offset=offset, planned=planned,
                   offsets=offsets.tolist(), dt=landing.problem.dt, post_steps=landing.problem.post_steps,
-                  level_feet_weight=0.0 if level is None else level.weight, friction=config.friction,
+                  level_feet_weight=landing.level_feet_weight, friction=config.friction,
                   torque_bound=None if landing.torque_limit is None else float(np.max(landing.torque_limit)),
                   model=dict(timestep=float(sim.mj_model.opt.timestep), substeps=sim.substeps,
                              foot_radius=FOOT_RADIUS, chart_check=check), plans={})

@@ -29,6 +29,7 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -45,11 +46,15 @@ DEFAULT_CONFIG = "examples/solo12_landing.toml"
 
 def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, max_iter: int):
     """The comb-tree minimax over the grounds ``offsets`` above the landing's (:class:`EventTreeSolver`), from the
-    policy ``init`` (one stance law per ground; its grounds are set here)."""
+    policy ``init`` (one stance law per ground; its grounds are set here); the flight periods no planned ground
+    reaches wait for the ground in the landing posture (:meth:`LeggedLanding.waiting_for_the_ground`)."""
     grounds = landing.ground + np.asarray(offsets, dtype=float)
     init = BranchedEventPolicy(grounds, init.pre, list(init.posts))
     solver = EventTreeSolver(landing.problem, grounds, SolverOptions(max_iter=max_iter))
-    return solver.solve(init)
+    result = solver.solve(init)
+    if any(k is None for k in result.touchdown_indices):
+        return result
+    return replace(result, policy=landing.waiting_for_the_ground(result.policy, max(result.touchdown_indices)))
 
 
 def pd_warm_start(landing: LeggedLanding, n: int = 1) -> BranchedEventPolicy:
@@ -167,10 +172,9 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     # a converged ground's own optimum bounds every non-anticipative policy's worst case from below
     bound = max(s.worst_cost for s in converged) if converged else max(s.worst_cost for s in singles)
     torque = None if landing.torque_limit is None else float(np.max(landing.torque_limit))
-    level = landing.problem.contact_cost
     print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
           f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact, "
-          f"level-feet weight {0.0 if level is None else level.weight:g} per m^2, torque bound "
+          f"level-feet weight {landing.level_feet_weight:g} per m^2, torque bound "
           f"{'none' if torque is None else f'{torque:g} N m, held in every solve'}")
     print(f"nominal plan (h = 0): {_status(nominal)}, cost {nominal.worst_cost:.6f}, touchdown in period "
           f"{nominal.touchdown_indices[0]} at tau {nominal.touchdown_fractions[0]:.4f}")
