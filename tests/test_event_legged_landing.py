@@ -125,3 +125,36 @@ def test_event_triggered_gradient_with_the_level_feet_cost(landing):
     fd = np.array([(event_rollout(p, policy, ground, p.x0 + eps * e).cost
                     - event_rollout(p, policy, ground, p.x0 - eps * e).cost) / (2 * eps) for e in np.eye(p.nx)])
     assert np.abs(grad.x0 - fd).max() < 1e-5 * max(1.0, np.abs(fd).max())
+
+
+def test_periods_no_planned_ground_reaches_wait_in_the_landing_posture(landing):
+    """LeggedLanding.waiting_for_the_ground: after the last planned touchdown period the flight law holds the
+    lowest planned ground's pre-impact joint posture at rest under the config's PD gains, with zero feed-forward;
+    the planned grounds' rollouts do not change; a lower ground lands in a waiting period."""
+    _, L = landing
+    p = L.problem
+    pre, post = L.pd_laws()
+    rng = np.random.default_rng(1)
+    pre.us[:] = rng.normal(scale=0.2, size=pre.us.shape)  # what an iterate might leave in unreached periods
+    grounds = L.ground + np.array([-0.01, 0.01])
+    policy = BranchedEventPolicy(grounds, pre, [post, post])
+    rolls = [event_rollout(p, policy.scenario(s), h) for s, h in enumerate(grounds)]
+    last = max(r.touchdown_index for r in rolls)
+    waiting = L.waiting_for_the_ground(policy, last)
+    for s, h in enumerate(grounds):
+        assert event_rollout(p, waiting.scenario(s), h).cost == rolls[s].cost
+    nv, K = p.nx // 2, L.joint_pd_gains()
+    posture = rolls[0].touchdown.x_minus
+    for k in range(last + 1, p.pre_steps):
+        assert not waiting.pre.us[k].any()
+        np.testing.assert_array_equal(waiting.pre.Ks[k], K)
+        np.testing.assert_array_equal(waiting.pre.xs[k][6:nv], posture[6:nv])
+        assert not waiting.pre.xs[k][nv + 6:].any()
+    np.testing.assert_array_equal(waiting.pre.us[:last + 1], pre.us[:last + 1])
+    lower = event_rollout(p, waiting.scenario(0), L.ground - 0.02)
+    assert lower.touchdown_index > last and not L.falls(lower)
+    # u = K (x − x̄) at a waiting period: joint torques toward the posture, nothing on the base
+    x = waiting.pre.xs[last + 1].copy()
+    x[7] += 0.1
+    assert np.allclose(waiting.pre.control(last + 1, x), K @ (x - waiting.pre.xs[last + 1]))
+    assert waiting.pre.control(last + 1, x)[1] == pytest.approx(-L.pd_gains[0] * 0.1)
