@@ -146,3 +146,21 @@ def test_the_event_triggered_gradient_holds_through_a_violated_touchdown_limit()
                 return event_rollout(L.problem, EventPolicy(type(pre)(pre.xs, u, pre.Ks), post), ground).cost
             fd = (cost(1e-6) - cost(-1e-6)) / 2e-6
             assert abs(grad.pre_us[node, j] - fd) < 1e-5 * max(1.0, abs(fd))
+
+
+def test_the_reported_speeds_agree_with_the_free_flyer_model():
+    """LeggedLanding.touchdown_speed and joint_speed_ratio on chart states against the fixed-step layer's own
+    measures (rh_ddp.speed_limits) on the same states mapped to the config's free-flyer model."""
+    from rh_ddp.speed_limits import joint_speed_ratio, touchdown_speeds
+
+    config = load_config(EXAMPLES / "solo12_landing.toml")
+    L = landing_from_config(config, post_steps=3)
+    free = config.nominal_problem.nodes[0].dynamics.model
+    xs = np.array([_state(L.problem.foot.model, 3.0, seed) for seed in (7, 8, 9)])
+    ff = L.chart.trajectory_to_free_flyer(xs)
+    feet = list(config.nominal_problem.reset_node(0).reset.contact_frames)
+    for x, y in zip(xs, ff):
+        expected = touchdown_speeds(free, y[None, None], [0], lambda j: feet)[0, 0]
+        assert L.touchdown_speed(x) == pytest.approx(expected, rel=1e-10)
+    assert L.joint_speed_ratio(xs) == pytest.approx(joint_speed_ratio(ff, free.nq, config.joint_speed_limits),
+                                                    rel=1e-12)

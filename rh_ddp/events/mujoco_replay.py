@@ -25,11 +25,9 @@ import sys
 import time
 
 import numpy as np
-import pinocchio as pin
 
 from ..config import load_config
 from ..errors import RhDdpError
-from ..legged.model import LWA
 from ..outputs import json_safe
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
@@ -41,13 +39,6 @@ def plan(landing: LeggedLanding, offsets, max_iter: int):
     """The comb-tree minimax over the grounds ``offsets`` above the landing's, from the config's PD warm start (its
     stance law on every branch), as ``rh_ddp.events.solo12_terrain`` solves it."""
     return solve_grounds(landing, offsets, pd_warm_start(landing, len(offsets)), max_iter)
-
-
-def feet_speed(landing: LeggedLanding, x: np.ndarray) -> float:
-    """The largest speed (m/s) of an impact foot at the chart state x (the plan's own touchdown speed at x⁻)."""
-    foot, nv = landing.problem.foot, landing.problem.nx // 2
-    pin.forwardKinematics(foot.model, foot.data, x[:nv], x[nv:])
-    return max(float(np.linalg.norm(pin.getFrameVelocity(foot.model, foot.data, f, LWA).linear)) for f in foot.fids)
 
 
 def touchdown_period_check(runner, landing: LeggedLanding, policy) -> dict:
@@ -73,8 +64,8 @@ def touchdown_period_check(runner, landing: LeggedLanding, policy) -> dict:
         x = runner.measure(data)
     finally:
         sim.set_ground(sim.ground_height)
-    return dict(height=p.foot.value(x) - landing.ground, speed=feet_speed(landing, x),
-                model_speed=feet_speed(landing, roll.touchdown.x_minus), tau=tau, period=k)
+    return dict(height=p.foot.value(x) - landing.ground, speed=landing.touchdown_speed(x),
+                model_speed=landing.touchdown_speed(roll.touchdown.x_minus), tau=tau, period=k)
 
 
 def largest_trunk_gain(policy) -> tuple[float, int]:
@@ -110,7 +101,7 @@ def replay_row(runner, landing: LeggedLanding, policy, offset: float) -> dict:
                 friction_use=m.friction_use, slip=m.slip, penetration=m.penetration,
                 peak_normal_force=m.peak_normal_force, peak_joint_speed=m.peak_joint_speed,
                 touchdown_speed=m.touchdown_speed,
-                model_touchdown_speed=feet_speed(landing, roll.touchdown.x_minus) if roll.touchdown else math.nan,
+                model_touchdown_speed=landing.touchdown_speed(roll.touchdown.x_minus) if roll.touchdown else math.nan,
                 gap_flight=gap.flight, gap_flight_q=gap.flight_q, gap_stance=gap.stance, gap_stance_q=gap.stance_q,
                 gap_stance_after=gap.stance_after)
 

@@ -108,7 +108,8 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
                         np.all(np.isfinite(roll.xs_post)))
         if roll.touchdown_index is None or diverged:
             rows.append(dict(offset=h, cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan, fz_min=np.nan,
-                             ratio=np.nan, others=np.nan, diverged=roll.touchdown_index is not None))
+                             ratio=np.nan, others=np.nan, td_speed=np.nan, joint_speed=np.nan,
+                             diverged=roll.touchdown_index is not None))
             continue
         forces = np.array([landing.stance.contact_forces(y, w) for y, w in zip(roll.xs_post[:-1], roll.us_post)])
         fz = forces[..., 2]
@@ -117,7 +118,11 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
         us = np.vstack([roll.us_pre, roll.us_post])
         rows.append(dict(offset=h, cost=roll.cost, fell=landing.falls(roll), t_td=roll.touchdown_time,
                          u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max()),
-                         others=float(_feet_at_contact(landing, roll, h).max()), diverged=False))
+                         others=float(_feet_at_contact(landing, roll, h).max()),
+                         td_speed=landing.touchdown_speed(roll.touchdown.x_minus),
+                         joint_speed=landing.joint_speed_ratio(np.vstack([roll.xs_pre, roll.touchdown.x_minus[None],
+                                                                          roll.xs_post])),
+                         diverged=False))
     costs = np.array([r["cost"] for r in rows])
     landed = [r for r in rows if np.isfinite(r["cost"])]
 
@@ -130,6 +135,7 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
                 diverged=sum(r["diverged"] for r in rows), u_max=over_landed("u_max", max),
                 fz_min=over_landed("fz_min", min),
                 ratio=over_landed("ratio", max), others=over_landed("others", max),
+                td_speed=over_landed("td_speed", max), joint_speed=over_landed("joint_speed", max),
                 t_first=over_landed("t_td", min), t_last=over_landed("t_td", max),
                 friction=friction)
 
@@ -137,6 +143,15 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
 def _feet_at_contact(landing: LeggedLanding, roll, offset: float) -> np.ndarray:
     """Each impact foot's height above its ground at the contact (the lowest is at zero), m."""
     return landing.problem.foot.heights(roll.touchdown.x_minus) - (landing.ground + offset)
+
+
+def _speed_limits_text(speeds) -> str:
+    if speeds is None:
+        return "none"
+    held = [f"joints {np.unique(speeds.joint_limits).tolist()} rad/s"] if speeds.joints.size else []
+    if speeds.touchdown_limit is not None:
+        held.append(f"touchdown {speeds.touchdown_limit:g} m/s (each held at {1 - speeds.margin:g} of its limit)")
+    return ", ".join(held)
 
 
 def _status(result) -> str:
@@ -150,7 +165,7 @@ def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
     print(f"| {name} | {ev['falls']}/{n}{missed} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
           f"{ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
           f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} | "
-          f"{1000 * ev['others']:.2f} |")
+          f"{1000 * ev['others']:.2f} | {ev['td_speed']:.3f} | {ev['joint_speed']:.3f} |")
 
 
 def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter: int,
@@ -172,10 +187,12 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     # a converged ground's own optimum bounds every non-anticipative policy's worst case from below
     bound = max(s.worst_cost for s in converged) if converged else max(s.worst_cost for s in singles)
     torque = None if landing.torque_limit is None else float(np.max(landing.torque_limit))
+    speeds = landing.speed_limits
     print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
           f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact, "
           f"level-feet weight {landing.level_feet_weight:g} per m^2, torque bound "
-          f"{'none' if torque is None else f'{torque:g} N m, held in every solve'}")
+          f"{'none' if torque is None else f'{torque:g} N m, held in every solve'}; speed limits held: "
+          f"{_speed_limits_text(speeds)}")
     print(f"nominal plan (h = 0): {_status(nominal)}, cost {nominal.worst_cost:.6f}, touchdown in period "
           f"{nominal.touchdown_indices[0]} at tau {nominal.touchdown_fractions[0]:.4f}")
     print(f"RH-terrain plan over {planned} grounds: {_status(robust)}, worst {robust.worst_cost:.6f}, "
@@ -196,8 +213,9 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     print()
     print(f"evaluated event-triggered on {evaluated} grounds (the config's fall rule; friction {config.friction:g}):")
     print("| plan | falls | worst cost | mean cost | touchdown times (periods) | max abs torque (N m) "
-          "| min normal force (N) | max tangential/normal | highest foot at the contact (mm) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| min normal force (N) | max tangential/normal | highest foot at the contact (mm) "
+          "| max touchdown speed (m/s) | max joint speed / limit |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     ev_nominal = evaluate(landing, nominal.policy, dense, config.friction)
     ev_robust = evaluate(landing, robust.policy, dense, config.friction)
     _print_plan_line("nominal, event-triggered", ev_nominal, evaluated, torque)
