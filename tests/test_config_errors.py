@@ -29,6 +29,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SOLO = (EXAMPLES / "solo12_landing.toml").read_text()
 WALKER = (EXAMPLES / "two_link_walker.toml").read_text()
 TROT = (EXAMPLES / "solo12_trot.toml").read_text()  # a schedule of two [[impacts]]
+TERRAIN = (EXAMPLES / "solo12_landing_terrain.toml").read_text()  # [contacts] ground_offset: the events layer's
 BUILTIN = (Path(__file__).parent / "two_link_walker_builtin.toml").read_text()
 SOURCE = "bad.toml"
 NAN18 = "[" + ", ".join(["nan"] * 18) + "]"
@@ -98,6 +99,18 @@ CASES: dict[str, dict[str, list[Case]]] = {
                           C("0.5", (("initial_state", "lift_to_touchdown", None),)),  # the feet start inside it
                           C("0.05", base=WALKER), C("-0.05", base=WALKER)],  # the stance foot off the ground
         "touchdown_constraint": [C("1"), C('"yes"'), C("[true]")],
+        "ground_offset": [C("0.02", base=TERRAIN), C("[0.01, 0.02]", base=TERRAIN), C("[-0.02, nan]", base=TERRAIN),
+                          C("[-0.5, 0.5]", base=TERRAIN), C('"2 cm"', base=TERRAIN), C("[0.0, 0.0]", base=TERRAIN),
+                          C("[-0.02, 0.0, 0.02]", base=TERRAIN),
+                          C("[-0.02, 0.02]"),  # beside a post-impact velocity disturbance
+                          C("[-0.02, 0.02]", base=TROT),  # a schedule of [[impacts]]
+                          C("[-0.02, 0.02]", (("solver.rh", "robust_model", '"lse"'),), base=TERRAIN),
+                          C("[-0.02, 0.02]", (("solver.rh", "policy", '"adaptive"'),), base=TERRAIN),
+                          C("[-0.02, 0.02]", (("evaluation", "grid", "11"),), base=TERRAIN),
+                          C("[-0.02, 0.02]", (("solver", "feedback", '"auto"'),), base=TERRAIN),
+                          C("[-0.02, 0.02]", (("costs", "pre_impact_weight", "1.0"),), base=TERRAIN),
+                          C("[-0.02, 0.02]", (("initial_state", "uncertainty", "{ base_position = 0.005 }"),),
+                            base=TERRAIN)],
         "baumgarte_omega": [C("inf"), C('"20"'), C("true"), C("200.0"), C("-nan")],
         "relabel": [C("1", base=WALKER), C("[]", base=WALKER), C("[1, 0, 0, 0]", base=WALKER),
                     C("[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, -1], [0, 0, 0, nan]]", base=WALKER),
@@ -253,6 +266,12 @@ CASES: dict[str, dict[str, list[Case]]] = {
                              C("1.0", (("limits", "contact_forces", "false"),),
                                names="[limits] min_normal_force applies only with contact_forces = true")],
     },
+    "terrain": {  # the events layer's options: with [contacts] ground_offset only
+        "planned_grounds": [C(v, base=TERRAIN) for v in ("1", "9.0", "1000", '"9"', "true")] + [C("9")],
+        "evaluated_grounds": [C(v, base=TERRAIN) for v in ("1", "21.5", "5000", '"21"')] + [C("21")],
+        "extra_flight_steps": [C(v, base=TERRAIN) for v in ("-1", "1.5", "true", "100000")] + [C("6")],
+        "level_feet_weight": [C(v, base=TERRAIN) for v in ("-1.0", "nan", '"1e5"', "1e13", "inf")] + [C("1e5")],
+    },
     "fall": {
         "min_base_height": [C('"0.1"'), C("nan"), C("true"), C("0.1", base=WALKER)],
         "max_tilt": [C("0.0"), C("-0.1"), C("inf"), C('"0.6"'), C("0.6", base=WALKER)],
@@ -350,7 +369,7 @@ def test_the_builtin_forms_keys_are_refused_naming_the_key(title, key, value, na
 
 def test_the_bases_are_valid():
     """Each case changes one thing of a config that parses: the refusal is the changed value's."""
-    for base in (SOLO, WALKER, BUILTIN, TROT):
+    for base in (SOLO, WALKER, BUILTIN, TROT, TERRAIN):
         parse_config(base, base_dir=EXAMPLES, source=SOURCE)
 
 

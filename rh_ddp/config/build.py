@@ -34,6 +34,7 @@ from .limits import read_limits
 from .model_checks import actuated_joints, check_length, checked_configuration, configuration, frame_of, relabelling
 from .preflight import check_costs_at_x0, check_fits
 from .solver_options import read_options
+from .terrain import read_terrain
 from .sections import (DEFAULT_REFINE_ROUNDS, ContactsSection, CostsSection, DisturbanceSection, EvaluationSection,
                        FallSection, InitialStateSection, RobotSection, SolverSection, TimingSection, read_impacts)
 from .values import (DEFAULT_GRID, GROUND_TOL, MAX_DISTANCE, MAX_SPEED, WHY_SPEED, Table, as_number, as_numbers,
@@ -117,6 +118,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
     timing, timing_t = TimingSection.read(doc, source)
     _check_stabilisation(contacts, timing)
     schedule = _schedule(doc, source, robot, contacts, timing, timing_t)
+    read_terrain(doc, source)  # [contacts] ground_offset: the combinations the events layer plans
     evaluation, _ = EvaluationSection.read(doc, source)
     grid = evaluation.grid if evaluation.grid is not None else \
         (DEFAULT_GRID if len(schedule) == 1 else SEVERAL_IMPACTS_GRID)

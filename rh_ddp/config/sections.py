@@ -82,8 +82,13 @@ def _strings(t: Table, k: str):
     return tuple(t.strings(k))
 
 
-def _integer(minimum):
-    return lambda t, k: t.integer(k, minimum=minimum)
+def _integer(minimum, maximum=None):
+    def read(t: Table, k: str):
+        value = t.integer(k, minimum=minimum)
+        if maximum is not None and value > maximum:
+            t.fail(f"{t.where(k)} must be <= {maximum}, got {int_text(value)}")
+        return value
+    return read
 
 
 def _number(**limits):
@@ -150,6 +155,22 @@ def _frame_map(t: Table, k: str):
     return dict(value)
 
 
+#: The largest ground offset a config may declare (m): a terrain map wrong by more than 10 cm is no map.
+MAX_GROUND_OFFSET = 0.1
+
+
+def _ground_offset(t: Table, k: str):
+    """[lower, upper] (m): the interval of ground heights about ``ground_height``, lower <= 0 <= upper, lower < upper."""
+    lo, hi = t.numbers(k, 2, what=" ([lower, upper] in m)")
+    if not (lo <= 0.0 <= hi and lo < hi):
+        t.fail(f"{t.where(k)} must be [lower, upper] with lower <= 0 <= upper and lower < upper (the nominal ground "
+               f"inside the interval), got [{lo:g}, {hi:g}]")
+    if max(-lo, hi) > MAX_GROUND_OFFSET:
+        t.fail(f"{t.where(k)} must be within ±{MAX_GROUND_OFFSET:g} m (a terrain map wrong by more is no map), got "
+               f"[{lo:g}, {hi:g}]")
+    return (float(lo), float(hi))
+
+
 def _ground_height(t: Table, k: str):
     if t.raw(k) == "feet":
         return "feet"
@@ -176,6 +197,9 @@ class ContactsSection(Section):
     type: str = key(_string(), "3d")             # one of rh_ddp.legged.CONTACT_ROWS, checked when built
     projection: str = key(_string(("keep", "energy")), "keep")
     ground_height: float | str = key(_ground_height, 0.0)  # "feet": resolved when the config is built
+    # the ground of the one impact at ground_height + h, h in [lower, upper]: the touchdown triggered by contact and
+    # planned by the events layer (rh_ddp.events.plan; the combinations it supports: rh_ddp.config.terrain)
+    ground_offset: tuple[float, float] | None = key(_ground_offset)
     touchdown_constraint: bool | None = key(_boolean)
     baumgarte_omega: float | None = key(_number(minimum=0.0))  # None: rh_ddp.legged.BAUMGARTE_OMEGA
     relabel: tuple[tuple[float, ...], ...] | None = key(_relabel)
@@ -656,6 +680,25 @@ class LimitsSection(Section):
             table.fail("[limits] min_normal_force applies only with contact_forces = true (the limits held)")
 
 
+# -- [terrain] -----------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TerrainSection(Section):
+    """``[terrain]``: how the events layer plans a landing onto ground of uncertain height (``[contacts]
+    ground_offset``): the grounds planned and evaluated, the flight periods allowed beyond the config's reset step,
+    and the weight of the feet's spread at the contact. These are the defaults of ``python -m
+    rh_ddp.events.solo12_terrain`` too."""
+
+    TITLE: ClassVar[str] = "terrain"
+    # grounds evenly spaced in the interval (its ends included) the RH-terrain plan takes the worst case over
+    planned_grounds: int = key(_integer(2, 101), 9)
+    # grounds evenly spaced in the interval (its ends included) every plan is evaluated on
+    evaluated_grounds: int = key(_integer(2, 1001), 21)
+    # flight periods beyond [timing] reset_step (a lower ground lands later)
+    extra_flight_steps: int = key(_integer(0, 1000), 6)
+    # per m²; None: rh_ddp.events.legged_landing.LEVEL_FEET_WEIGHT with [contacts] touchdown_constraint, else 0
+    level_feet_weight: float | None = key(_number(minimum=0.0, maximum=1e12, why="per m² (a weight)"))
+
+
 #: Every section of a model robot's config, in the order of docs/config.md.
 SECTIONS = (RobotSection, ContactsSection, DisturbanceSection, ImpactSection, TimingSection, InitialStateSection,
-            CostsSection, LimitsSection, SolverSection, EvaluationSection, FallSection)
+            CostsSection, LimitsSection, SolverSection, EvaluationSection, FallSection, TerrainSection)

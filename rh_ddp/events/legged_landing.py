@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from ..config.sections import SolverSection
+from ..config.sections import SolverSection, TerrainSection
 from ..costs import QuadraticRunningCost, QuadraticTerminalCost
 from ..legged.model import LWA
 from ..legged.robot import load_example_robot
@@ -158,7 +158,7 @@ def _quadratic_weights(cost, source: str):
 LEVEL_FEET_WEIGHT = 1e5
 
 
-def landing_from_config(config, extra_flight_steps: int = 6, post_steps: int | None = None,
+def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_flight_steps, post_steps: int | None = None,
                         level_feet_weight: float | None = None) -> LeggedLanding:
     """The legged touchdown problem of a config with one impact from free flight (a landing), on the robot of
     ``[robot] name`` (example-robot-data). ``post_steps``: the stance periods after the contact (default the

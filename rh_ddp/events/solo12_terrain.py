@@ -34,6 +34,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..config import load_config
+from ..config.sections import TerrainSection
 from ..errors import RhDdpError
 from ..solvers.base import SolverOptions
 from ..solvers.event_tree import EventTreeSolver
@@ -72,8 +73,10 @@ def add_terrain_arguments(parser: argparse.ArgumentParser, evaluated: str = "gro
     """The options this module's command and ``python -m rh_ddp.events.mujoco_replay`` share."""
     parser.add_argument("--config", default=DEFAULT_CONFIG, help=f"a landing config (default {DEFAULT_CONFIG})")
     parser.add_argument("--offset", type=float, default=0.02, help="the ground's half-range in m (default 0.02)")
-    parser.add_argument("--planned", type=int, default=9, help="grounds planned, ends included (default 9)")
-    parser.add_argument("--evaluate", type=int, default=21, help=f"{evaluated}, ends included (default 21)")
+    planned, dense = TerrainSection.planned_grounds, TerrainSection.evaluated_grounds  # [terrain]'s defaults
+    parser.add_argument("--planned", type=int, default=planned, help=f"grounds planned, ends included (default "
+                                                                     f"{planned})")
+    parser.add_argument("--evaluate", type=int, default=dense, help=f"{evaluated}, ends included (default {dense})")
     parser.add_argument("--max-iter", type=int, default=100, help="each solve's iteration budget (default 100)")
     parser.add_argument("--level-feet-weight", type=float, default=None,
                         help="the weight of the feet's spread at the contact, per m^2 (default: "
