@@ -346,10 +346,36 @@ def _run_plan(args) -> tuple[dict, str]:
 
     if args.forces and args.html is None:
         raise UsageError("rh-ddp plan: --forces draws the contact forces in the animation: give --html FILE too")
+    terrain = _run_terrain_plan(args)  # [contacts] ground_offset: the events layer plans it
+    if terrain is not None:
+        return terrain
     with _page_layout(args, "plan"):
         report = plan.plan(args.config, args.out, force=args.force, html=args.html, verbose=args.verbose,
                            forces=args.forces)
     return report, plan.format_plan_report(report)
+
+
+def _run_terrain_plan(args) -> tuple[dict, str] | None:
+    """``rh-ddp plan`` of a config with ``[contacts] ground_offset`` (:mod:`rh_ddp.events.plan`), or None for any
+    other config (read only to tell: the fixed-step plan reads it again)."""
+    import tomllib
+
+    from .config import read_config_text
+
+    try:
+        doc = tomllib.loads(read_config_text(args.config))
+    except (RhDdpError, tomllib.TOMLDecodeError, ValueError):
+        return None  # the fixed-step plan says what is wrong with it
+    if not isinstance(doc.get("contacts"), dict) or "ground_offset" not in doc["contacts"]:
+        return None
+    if args.html is not None or args.layout is not None:
+        raise UsageError("rh-ddp plan: --html, --forces and --layout are not built for an event-triggered plan (a "
+                         "config with [contacts] ground_offset); leave them out")
+    from .events.plan import plan_terrain_config
+    from .events.plan_report import format_terrain_report
+
+    report = plan_terrain_config(args.config, args.out, force=args.force)
+    return report, format_terrain_report(report)
 
 
 def _run_show(args) -> tuple[dict, str]:

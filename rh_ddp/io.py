@@ -332,6 +332,20 @@ def _result_file(path: Path):
             yield members
 
 
+#: The member kinds :func:`result_members`'s ``get(name, kind, ndim)`` checks a member against.
+FLOAT, INT, STR = _FLOAT, _INT, _STR
+
+
+@contextlib.contextmanager
+def result_members(path):
+    """The members of the result file ``path``, for the loaders of other kinds of result file
+    (:mod:`rh_ddp.events.result_file`): the archive and its format version checked as :func:`load_results` checks
+    them, and ``get(name, kind, ndim)`` reading one member checked from its ``.npy`` header (kind :data:`FLOAT`,
+    :data:`INT` or :data:`STR`) before it is allocated; :class:`ResultFileError` with one sentence otherwise."""
+    with _result_file(Path(path)) as members:
+        yield members
+
+
 def _json_object(members: _Members, name: str) -> dict:
     text = str(members.get(name, *_LAYOUT[name]))
     try:

@@ -29,7 +29,7 @@ import argparse
 import math
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -37,7 +37,7 @@ from ..config import load_config
 from ..config.sections import TerrainSection
 from ..errors import RhDdpError
 from ..solvers.base import SolverOptions
-from ..solvers.event_tree import EventTreeSolver
+from ..solvers.event_tree import EventTreeResult, EventTreeSolver
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
 from .rollout import event_rollout
@@ -45,17 +45,64 @@ from .rollout import event_rollout
 DEFAULT_CONFIG = "examples/solo12_landing.toml"
 
 
-def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, max_iter: int):
+def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, options: SolverOptions | int):
     """The comb-tree minimax over the grounds ``offsets`` above the landing's (:class:`EventTreeSolver`), from the
     policy ``init`` (one stance law per ground; its grounds are set here); the flight periods no planned ground
-    reaches wait for the ground in the landing posture (:meth:`LeggedLanding.waiting_for_the_ground`)."""
+    reaches wait for the ground in the landing posture (:meth:`LeggedLanding.waiting_for_the_ground`).
+    ``options``: the solver's options, or its iteration budget alone."""
     grounds = landing.ground + np.asarray(offsets, dtype=float)
     init = BranchedEventPolicy(grounds, init.pre, list(init.posts))
-    solver = EventTreeSolver(landing.problem, grounds, SolverOptions(max_iter=max_iter))
-    result = solver.solve(init)
+    options = SolverOptions(max_iter=options) if isinstance(options, int) else options
+    result = EventTreeSolver(landing.problem, grounds, options).solve(init)
     if any(k is None for k in result.touchdown_indices):
         return result
     return replace(result, policy=landing.waiting_for_the_ground(result.policy, max(result.touchdown_indices)))
+
+
+@dataclass
+class TerrainPlans:
+    """The plans of one landing: ``nominal`` (h = 0 alone), ``robust`` (RH-terrain, the worst case over the
+    ``planned`` offsets) and ``singles`` (each planned offset alone, or None when not computed)."""
+
+    planned: np.ndarray
+    nominal: EventTreeResult
+    robust: EventTreeResult
+    singles: list | None
+
+    def bound(self) -> tuple[float, str] | None:
+        """(the per-ground value, "lower bound" or "estimate"): the worst optimum of the grounds whose own solve
+        converged bounds every non-anticipative policy's worst case from below; with none converged, the worst of
+        them all is an estimate. None without the per-ground solves."""
+        if not self.singles:
+            return None
+        converged = [s.worst_cost for s in self.singles if s.converged]
+        if converged:
+            return max(converged), "lower bound"
+        return max(s.worst_cost for s in self.singles), "estimate"
+
+
+def plan_terrain(landing: LeggedLanding, planned_offsets, nominal_options: SolverOptions | int,
+                 robust_options: SolverOptions | int | None = None, per_ground: bool = True) -> TerrainPlans:
+    """The nominal plan (h = 0) and the RH-terrain plan over ``planned_offsets``, both from the config's PD warm
+    start, and with ``per_ground`` each planned ground alone (:func:`per_ground_solves`, ``robust_options``)."""
+    planned = np.asarray(planned_offsets, dtype=float)
+    robust_options = nominal_options if robust_options is None else robust_options
+    pd = pd_warm_start(landing)
+    nominal = solve_grounds(landing, [0.0], pd, nominal_options)
+    robust = solve_grounds(landing, planned, replicated(pd, len(planned)), robust_options)
+    singles = per_ground_solves(landing, planned, robust, nominal, robust_options) if per_ground else None
+    return TerrainPlans(planned, nominal, robust, singles)
+
+
+def per_ground_solves(landing: LeggedLanding, planned, robust, nominal, options: SolverOptions | int) -> list:
+    """Each planned ground alone, from the RH-terrain plan's trunk and that ground's branch (feasible, and no worse
+    than the robust plan on that ground) and from the PD warm start (the nominal plan at h = 0): the lower of the
+    two."""
+    pd = pd_warm_start(landing)
+    return [min((solve_grounds(landing, [h], BranchedEventPolicy(np.zeros(1), robust.policy.pre,
+                                                                 [robust.policy.posts[s]]), options),
+                 nominal if h == 0.0 else solve_grounds(landing, [h], pd, options)), key=lambda r: r.worst_cost)
+            for s, h in enumerate(planned)]
 
 
 def pd_warm_start(landing: LeggedLanding, n: int = 1) -> BranchedEventPolicy:
@@ -100,10 +147,12 @@ def bad_terrain_arguments(args) -> str | None:
     return None
 
 
-def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float, u_limit=None) -> dict:
+def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float, u_limit=None,
+             measure=None) -> dict:
     """The policy rolled out event-triggered on each ground offset (its torques within the problem's box, and
     clipped to ``u_limit`` if given): costs, falls (a foot that never reaches its ground within the flight periods,
-    or a rollout whose state diverges, counts as one), touchdown times and limits."""
+    or a rollout whose state diverges, counts as one), touchdown times and limits. ``measure(rollout) -> dict``:
+    more entries of the row of each ground that touches down and stays finite."""
     rows = []
     for h in offsets:
         roll = event_rollout(landing.problem, policy, landing.ground + h, u_limit=u_limit)
@@ -125,7 +174,7 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
                          td_speed=landing.touchdown_speed(roll.touchdown.x_minus),
                          joint_speed=landing.joint_speed_ratio(np.vstack([roll.xs_pre, roll.touchdown.x_minus[None],
                                                                           roll.xs_post])),
-                         diverged=False))
+                         diverged=False, **({} if measure is None else measure(roll))))
     costs = np.array([r["cost"] for r in rows])
     landed = [r for r in rows if np.isfinite(r["cost"])]
 
@@ -177,18 +226,10 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     landing = landing_from_config(config, level_feet_weight=level_feet_weight)
     planned_offsets = np.linspace(-offset, offset, planned)
     dense = np.linspace(-offset, offset, evaluated)
-    pd = pd_warm_start(landing)
-    nominal = solve_grounds(landing, [0.0], pd, max_iter)
-    robust = solve_grounds(landing, planned_offsets, replicated(pd, planned), max_iter)
-    # each ground alone, from the RH-terrain plan's trunk and that ground's branch (feasible, and no worse than
-    # the robust plan on that ground), and from the PD warm start: the lower of the two
-    singles = [min((solve_grounds(landing, [h], BranchedEventPolicy(np.zeros(1), robust.policy.pre,
-                                                                    [robust.policy.posts[s]]), max_iter),
-                    nominal if h == 0.0 else solve_grounds(landing, [h], pd, max_iter)), key=lambda r: r.worst_cost)
-               for s, h in enumerate(planned_offsets)]
+    plans = plan_terrain(landing, planned_offsets, max_iter)
+    nominal, robust, singles = plans.nominal, plans.robust, plans.singles
     converged = [s for s in singles if s.converged]
-    # a converged ground's own optimum bounds every non-anticipative policy's worst case from below
-    bound = max(s.worst_cost for s in converged) if converged else max(s.worst_cost for s in singles)
+    bound, _ = plans.bound()
     torque = None if landing.torque_limit is None else float(np.max(landing.torque_limit))
     speeds = landing.speed_limits
     print(f"{config_path}: ground offsets in [{-100 * offset:+.1f}, {100 * offset:+.1f}] cm, "
