@@ -405,6 +405,16 @@ def _run_simulate(args) -> tuple[dict, str]:
     from .sim.replay import parse_offsets, simulate
 
     offsets = parse_offsets(args.terrain_offset)
+    from .events.result_file import is_event_plan_file
+
+    if is_event_plan_file(args.result):  # an event-triggered plan's (rh_ddp.events.simulate)
+        from .events.simulate import format_event_simulation, simulate_event_plan
+
+        if args.layout is not None:
+            raise UsageError("rh-ddp simulate: --layout is the animation's, not built for an event-triggered plan")
+        report = simulate_event_plan(args.result, engine=args.engine, terrain_offsets=offsets, grid=args.grid,
+                                     out=args.out, html=args.html)
+        return report, format_event_simulation(report)
     with _page_layout(args, "simulate"):
         report, _ = simulate(args.result, engine=args.engine, grid=args.grid, terrain_offsets=offsets,
                              out=args.out, html=args.html, force=args.force)
