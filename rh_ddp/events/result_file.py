@@ -114,14 +114,20 @@ def _json(members, name: str, path: Path) -> dict:
 def _read_policy(members, method: str, path: Path) -> BranchedEventPolicy:
     p = prefix(method)
     a = {name: members.get(p + name, FLOAT, ndim) for name, ndim in _POLICY_MEMBERS}
-    S, (T, nx), nu = len(a["grounds"]), a["pre_xs"].shape, a["pre_us"].shape[1]
-    P = a["post_us"].shape[1]
-    expected = {"grounds": (S,), "pre_xs": (T, nx), "pre_us": (T, nu), "pre_Ks": (T, nu, nx),
-                "post_xs": (S, P, nx), "post_us": (S, P, nu), "post_Ks": (S, P, nu, nx)}
-    for name, shape in expected.items():
+    # each dimension from the member that defines it: S grounds, T and nx the flight references, nu the flight
+    # feed-forwards, P the stance feed-forwards
+    dims = {"S": (len(a["grounds"]), "grounds"), "T": (a["pre_xs"].shape[0], "pre_xs"),
+            "nx": (a["pre_xs"].shape[1], "pre_xs"), "nu": (a["pre_us"].shape[1], "pre_us"),
+            "P": (a["post_us"].shape[1], "post_us")}
+    expected = {"pre_us": ("T", "nu"), "pre_Ks": ("T", "nu", "nx"), "post_xs": ("S", "P", "nx"),
+                "post_us": ("S", "P", "nu"), "post_Ks": ("S", "P", "nu", "nx")}
+    for name, axes in expected.items():
+        shape = tuple(dims[d][0] for d in axes)
         if a[name].shape != shape:
-            raise ResultFileError(f"{path}: member {p}{name} has shape {a[name].shape}, but the other members of "
-                                  f"{method!r} make it {shape}: a damaged file.")
+            sources = sorted({p + dims[d][1] for d in axes} - {p + name})
+            raise ResultFileError(f"{path}: member {p}{name} has shape {a[name].shape}, which does not agree with "
+                                  f"{' and '.join(sources)} (they make it {shape}): a damaged file.")
+    S, T, P = dims["S"][0], dims["T"][0], dims["P"][0]
     for name, array in a.items():
         if not np.all(np.isfinite(array)):
             raise ResultFileError(f"{path}: member {p}{name} holds a non-finite number: a damaged file.")

@@ -1,0 +1,244 @@
+"""``rh-ddp plan`` and ``rh-ddp simulate`` of a config with ``[contacts] ground_offset`` (rh_ddp.events.plan,
+rh_ddp.events.result_file, rh_ddp.events.simulate), on examples/solo12_landing_terrain.toml made small: a 30-step
+horizon, 3 planned and 5 evaluated grounds, 5 iterations a solve, no per-ground bound. What is checked: the report's
+numbers are an independent rollout of the stored policies, the statuses say what the solve did, the result file
+round-trips bit for bit and refuses each damaged member in one sentence, and the commands' exit codes."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rh_ddp.events.policy import BranchedEventPolicy, FeedbackLaw
+from rh_ddp.events.result_file import (METHODS_MEMBER, is_event_plan_file, load_event_plans, prefix,
+                                       save_event_plans)
+from rh_ddp.events.rollout import event_rollout
+from rh_ddp.outputs import ResultFileError
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "solo12_landing_terrain.toml"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def small_config(folder: Path) -> Path:
+    text = EXAMPLE.read_text()
+    for key, value in (("horizon", "30"), ("max_iter", "5"), ("planned_grounds", "3"), ("evaluated_grounds", "5")):
+        text, n = re.subn(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+        assert n == 1, key
+    path = folder / "small.toml"
+    path.write_text(text + "\n[evaluation]\nlower_bound = false\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    from rh_ddp.events.plan import plan_terrain_config
+
+    folder = tmp_path_factory.mktemp("terrain")
+    config = small_config(folder)
+    out = folder / "plan.npz"
+    report = plan_terrain_config(config, out)
+    return config, out, report
+
+
+def test_the_reported_costs_and_falls_are_a_rollout_of_the_stored_policies(planned):
+    from rh_ddp.events.simulate import load_event_plan
+
+    _, out, report = planned
+    config, settings, landing, policies, metadata = load_event_plan(out)
+    assert list(policies) == ["nominal", "rh-terrain"]
+    assert json.loads(json.dumps(metadata["report"]["results"]["nominal"]["planned_costs"])) == \
+        report["results"]["nominal"]["planned_costs"]
+    for method, policy in policies.items():
+        record = report["results"][method]
+        assert len(record["rows"]) == settings.evaluated_grounds == 5
+        for row, h in zip(record["rows"], settings.evaluated_offsets()):
+            roll = event_rollout(landing.problem, policy, landing.ground + h)
+            assert row["offset"] == h and row["cost"] == roll.cost
+            assert row["fell"] == landing.falls(roll)
+            us = np.vstack([roll.us_pre, roll.us_post])
+            assert row["max_torque_ratio"] == pytest.approx(np.max(np.abs(us) / landing.torque_limit), rel=1e-12)
+        assert record["worst_cost"] == max(r["cost"] for r in record["rows"])
+        assert record["falls"] == sum(r["fell"] for r in record["rows"])
+    assert len(policies["rh-terrain"].grounds) == 3 and len(policies["nominal"].grounds) == 1
+
+
+def test_a_status_is_converged_only_when_the_solve_converged_and_nothing_broke(planned):
+    _, _, report = planned
+    for record in report["results"].values():
+        assert record["solver_status"] != "converged"  # 5 iterations do not converge
+        assert record["status"].startswith(record["solver_status"])
+        broken = [name for name, value in record["limits"].items()
+                  if (name == "min_normal_force" and value < 0) or (name.endswith("ratio") and value > 1.001)]
+        for name in broken:
+            assert "limits-violated" in record["status"], (name, record["status"])
+        assert ("falls:" in record["status"]) == (record["falls"] > 0)
+    assert report["converged"] is False
+
+
+def _random_policy(rng, S=3, T=4, P=5, nx=6, nu=2) -> BranchedEventPolicy:
+    law = lambda n: FeedbackLaw(rng.normal(size=(n, nx)), rng.normal(size=(n, nu)), rng.normal(size=(n, nu, nx)))  # noqa: E731
+    return BranchedEventPolicy(np.sort(rng.normal(size=S)) + np.arange(S), law(T), [law(P) for _ in range(S)])
+
+
+def _arrays(policy: BranchedEventPolicy):
+    return [policy.grounds, policy.pre.xs, policy.pre.us, policy.pre.Ks] + \
+        [a for law in policy.posts for a in (law.xs, law.us, law.Ks)]
+
+
+def test_the_result_file_round_trips_bit_for_bit(tmp_path):
+    rng = np.random.default_rng(3)
+    policies = {"nominal": _random_policy(rng, S=1), "rh-terrain": _random_policy(rng)}
+    path = save_event_plans(tmp_path / "p.npz", policies, {"report": {"x": 1.5}})
+    assert is_event_plan_file(path)
+    loaded, metadata = load_event_plans(path)
+    assert metadata["report"] == {"x": 1.5} and list(loaded) == list(policies)
+    for method in policies:
+        for a, b in zip(_arrays(policies[method]), _arrays(loaded[method]), strict=True):
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    with pytest.raises(ResultFileError, match="exists"):
+        save_event_plans(path, policies, {})
+    save_event_plans(path, policies, {}, force=True)
+
+
+def _damaged(tmp_path, name: str, value) -> Path:
+    """The file of a random plan with member ``name`` replaced by ``value`` (None: removed)."""
+    rng = np.random.default_rng(5)
+    good = save_event_plans(tmp_path / "good.npz", {"rh-terrain": _random_policy(rng)}, {}, force=True)
+    with np.load(good) as z:
+        arrays = {k: z[k] for k in z.files}
+    if value is None:
+        del arrays[name]
+    else:
+        arrays[name] = value
+    path = tmp_path / "bad.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+POLICY_MEMBERS = ("grounds", "pre_xs", "pre_us", "pre_Ks", "post_xs", "post_us", "post_Ks")
+
+
+@pytest.mark.parametrize("member", POLICY_MEMBERS)
+@pytest.mark.parametrize("damage", ["missing", "shape", "rank", "nan", "dtype"])
+def test_a_damaged_policy_member_is_refused_in_one_sentence_naming_it(tmp_path, member, damage):
+    name = prefix("rh-terrain") + member
+    rng = np.random.default_rng(5)
+    with np.load(save_event_plans(tmp_path / "ref.npz", {"rh-terrain": _random_policy(rng)}, {})) as z:
+        original = z[name]
+    value = {"missing": None, "shape": np.concatenate([original, original[:1]]),
+             "rank": original[..., None], "nan": np.where(np.ones_like(original, bool), np.nan, original),
+             "dtype": original.astype(np.float32)}[damage]
+    with pytest.raises(ResultFileError) as excinfo:
+        load_event_plans(_damaged(tmp_path, name, value))
+    message = str(excinfo.value)
+    assert "\n" not in message and message.endswith(".") and name in message, message
+
+
+@pytest.mark.parametrize("member, value", [
+    ("metadata_json", np.asarray("{not json")), ("metadata_json", np.asarray('{"kind": "rh-ddp plan"}')),
+    ("metadata_json", None), (METHODS_MEMBER, np.asarray('{"methods": []}')), (METHODS_MEMBER, np.asarray("[1]")),
+    (METHODS_MEMBER, np.asarray('{"methods": ["nominal"]}')),  # a method whose members are missing
+    ("format_version", np.asarray(2)), ("format_version", None)])
+def test_a_damaged_header_member_is_refused_in_one_sentence(tmp_path, member, value):
+    with pytest.raises(ResultFileError) as excinfo:
+        load_event_plans(_damaged(tmp_path, member, value))
+    message = str(excinfo.value)
+    assert "\n" not in message and message.endswith("."), message
+
+
+def test_a_truncated_or_foreign_file_is_refused(tmp_path):
+    rng = np.random.default_rng(5)
+    good = save_event_plans(tmp_path / "good.npz", {"rh-terrain": _random_policy(rng)}, {})
+    data = good.read_bytes()
+    for cut in (len(data) // 2, len(data) - 30, 100):
+        path = tmp_path / f"cut{cut}.npz"
+        path.write_bytes(data[:cut])
+        with pytest.raises(ResultFileError) as excinfo:
+            load_event_plans(path)
+        assert "\n" not in str(excinfo.value)
+        assert not is_event_plan_file(path) or cut == len(data) - 30
+    with zipfile.ZipFile(good) as z:
+        assert all(info.compress_type == zipfile.ZIP_STORED for info in z.infolist())
+    other = tmp_path / "fixed.npz"
+    np.savez(other, format_version=np.asarray(1), metadata_json=np.asarray("{}"))
+    with pytest.raises(ResultFileError, match="not one of an event-triggered plan"):
+        load_event_plans(other)
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "rh_ddp.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd or tempfile.gettempdir(), timeout=300)
+
+
+def test_cli_plan_writes_the_report_and_exits_3_when_not_converged(tmp_path):
+    config = small_config(tmp_path)
+    out = tmp_path / "r.npz"
+    proc = _cli("plan", config, "--out", out, "--json")
+    assert proc.returncode == 3, proc.stderr
+    report = json.loads(proc.stdout)
+    assert set(report["results"]) == {"nominal", "rh-terrain"} and out.exists() and is_event_plan_file(out)
+    again = _cli("plan", config, "--out", out, "--json")
+    assert again.returncode == 2 and "exists" in again.stderr and len(again.stderr.strip().splitlines()) == 1
+    same = _cli("plan", config, "--out", tmp_path / "r2.npz", "--json")  # same input, same output
+
+    def without_times(r):
+        for rec in r["results"].values():
+            rec.pop("solve_time_s")
+        return {k: v for k, v in r.items() if k not in ("total_time_s", "out")}
+
+    assert without_times(json.loads(same.stdout)) == without_times(report)
+
+
+@pytest.mark.parametrize("edit, names", [
+    (("[solver]\n", '[solver]\nrobust_model = "lse"\n'), "robust_model"),
+    (("lower = [0.0]", "lower = [-0.1]"), "[disturbance] lower and upper must be zeros"),
+    (("ground_offset = [-0.02, 0.02]", "ground_offset = [0.01, 0.02]"), "[contacts] ground_offset"),
+    (("planned_grounds = 9", "planned_grounds = 1"), "[terrain] planned_grounds"),
+], ids=["lse", "velocity-disturbance", "offset-without-0", "one-ground"])
+def test_cli_plan_refuses_a_bad_terrain_config_in_one_line_and_writes_nothing(tmp_path, edit, names):
+    config = tmp_path / "bad.toml"
+    config.write_text(EXAMPLE.read_text().replace(*edit))
+    proc = _cli("plan", config, "--out", tmp_path / "r.npz")
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert names in lines[0] and lines[0].startswith(f"rh-ddp: error: {config}: "), lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_cli_plan_refuses_html_for_a_terrain_config(tmp_path):
+    proc = _cli("plan", EXAMPLE, "--out", tmp_path / "r.npz", "--html", tmp_path / "a.html")
+    assert proc.returncode == 2 and "--html" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_replays_each_stored_plan_in_mujoco_over_the_offsets(planned):
+    pytest.importorskip("mujoco")
+    from rh_ddp.events.simulate import format_event_simulation, simulate_event_plan
+
+    _, out, report = planned
+    sim = simulate_event_plan(out, terrain_offsets=[0.0, 0.005])
+    offsets = report["problem"]["evaluated_offsets"]
+    assert sim["offsets"] == sorted(set(offsets) | {0.005})
+    assert set(sim["plans"]) == {"nominal", "rh-terrain"}
+    for method, block in sim["plans"].items():
+        rows = {r["offset"]: r for r in block["rows"]}
+        assert len(rows) == len(sim["offsets"])
+        for planned_row in report["results"][method]["rows"]:  # the replay's own-model rollout is the plan's
+            assert rows[planned_row["offset"]]["model_cost"] == planned_row["cost"]
+        assert block["summary"]["runs"] == len(sim["offsets"])
+    assert "(the plan's evaluated grounds and any --terrain-offset)" in format_event_simulation(sim).split("\n")[0]
+
+
+def test_cli_simulate_refuses_fixed_step_options_for_an_event_plan(planned):
+    pytest.importorskip("mujoco")
+    _, out, _ = planned
+    proc = _cli("simulate", out, "--grid", "3")
+    assert proc.returncode == 2 and "--grid" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
