@@ -592,6 +592,13 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
     check_distinct({"the config": Path(config_path), "the result file": out, "the HTML file": html_path,
                     "the figure": figure_path})
     config = load_config(config_path) if config is None else config
+    from .config import ConfigError
+    from .config.terrain import terrain_of
+
+    if terrain_of(config) is not None:  # the events layer plans it (rh_ddp.events.plan), never this fixed-step plan
+        raise ConfigError(f"{config_path} declares [contacts] ground_offset: it is planned by the events layer "
+                              f"(rh-ddp plan of that config alone, or rh_ddp.events.plan.plan_terrain_config), not "
+                              f"as a fixed-step plan.")
     if forces and html_path is not None and not contact_frames(config.problem):
         raise ResultFileError(f"{config_path} plans a robot without contacts: there are no contact forces to draw "
                               f"(leave out --forces).")

@@ -242,3 +242,13 @@ def test_cli_simulate_refuses_fixed_step_options_for_an_event_plan(planned):
     _, out, _ = planned
     proc = _cli("simulate", out, "--grid", "3")
     assert proc.returncode == 2 and "--grid" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_the_fixed_step_plan_refuses_a_terrain_config(tmp_path):
+    """rh_ddp.plan.plan (what rh-ddp batch runs) never plans a ground offset as a fixed-step plan, dropping it."""
+    from rh_ddp.errors import RhDdpError
+    from rh_ddp.plan import plan
+
+    with pytest.raises(RhDdpError, match=r"ground_offset: it is planned by the events layer"):
+        plan(EXAMPLE, tmp_path / "r.npz")
+    assert list(tmp_path.iterdir()) == []

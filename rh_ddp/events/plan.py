@@ -34,7 +34,7 @@ import numpy as np
 from .. import __version__
 from ..config import ConfigError, PlanConfig, load_config
 from ..config.terrain import TerrainSettings, terrain_of
-from ..outputs import check_distinct, check_output
+from ..outputs import check_distinct, check_output, json_safe
 from ..progress import phase
 from .legged_landing import LeggedLanding, landing_from_config
 from .mujoco_replay import feet_speed
@@ -96,7 +96,7 @@ def plan_terrain_config(config_path, out_path, force: bool = False, config: Plan
                   converged=all(r["status"] == "converged" for r in records.values()))
     metadata = {"rh_ddp_version": __version__, "report": report,
                 "config": {"text": config.text, "path": str(Path(config_path).resolve()), "dir": str(config.base_dir)}}
-    save_event_plans(out, {m: r.policy for m, r in results.items()}, _json_ready(metadata), force=force)
+    save_event_plans(out, {m: r.policy for m, r in results.items()}, json_safe(metadata), force=force)
     return report
 
 
@@ -113,8 +113,8 @@ def problem_record(config: PlanConfig, landing: LeggedLanding, settings: Terrain
 
 
 def limit_measures(landing: LeggedLanding, config: PlanConfig):
-    """The per-rollout measures of the limits that :func:`rh_ddp.solo12_terrain.evaluate` does not take: the
-    largest torque ratio, joint-speed ratio and touchdown foot speed."""
+    """The per-rollout measures of the limits that :func:`rh_ddp.events.solo12_terrain.evaluate` does not take:
+    the largest torque ratio, joint-speed ratio and touchdown foot speed (the impact feet at x⁻)."""
     torque = landing.torque_limit
     speeds = config.joint_speed_limits
 
@@ -174,9 +174,3 @@ def method_record(landing: LeggedLanding, config: PlanConfig, result, offsets, l
             "diverged": int(ev["diverged"]), "worst_cost": ev["worst"], "worst_offset": ev["worst_offset"],
             "mean_cost": ev["mean"], "limits": values,
             "highest_foot_at_contact": ev["others"], "rows": rows}
-
-
-def _json_ready(obj):
-    from ..outputs import json_safe
-
-    return json_safe(obj)
