@@ -29,6 +29,10 @@ or HTML file that exists (even as a symbolic link) is kept unless ``--force``, w
 never its target); the figures in a demo's ``--out`` folder are the demo's own and replaced on every run. A full
 disk or an unwritable folder is one line, exit status 2, nothing left behind.
 
+A config with ``[contacts] ground_offset`` (a ground of uncertain height) is planned by the events layer
+(:mod:`rh_ddp.events.plan`: the nominal and RH-terrain plans, the touchdown triggered by the contact), and ``rh-ddp
+simulate`` of its result file replays those plans in MuJoCo (:mod:`rh_ddp.events.simulate`).
+
 A failed solve still reports: the statuses are printed, and a figure that cannot be drawn is skipped with a note
 (``figures_skipped`` in the JSON). A plan that is not ``converged`` — a solve that did not converge, a limit that
 breaks or a rollout that falls anywhere the verification over D tried (:mod:`rh_ddp.verify`) — writes its result

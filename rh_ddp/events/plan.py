@@ -85,7 +85,7 @@ def plan_terrain_config(config_path, out_path, force: bool = False, config: Plan
         records = {m: method_record(landing, config, r, offsets, limits) for m, r in results.items()}
     bound = plans.bound()
     report = {"problem": problem_record(config, landing, settings), "results": records,
-              "limits_in_force": {limit.name: limit.source for limit in limits}}
+              "limits_in_force": limit_sources(limits)}
     if bound is not None:
         report["bound"] = {"value": bound[0], "kind": bound[1],
                            "per_ground": [{"offset": float(h), "status": s.status.value, "cost": s.worst_cost}
@@ -110,6 +110,18 @@ def problem_record(config: PlanConfig, landing: LeggedLanding, settings: Terrain
             "level_feet_weight": 0.0 if p.contact_cost is None else float(p.contact_cost.weight),
             "torque_bound": None if landing.torque_limit is None else landing.torque_limit.tolist(),
             "friction": config.friction, "fall_rule": dict(config.fall_rule)}
+
+
+def limit_sources(limits: list) -> dict:
+    """{limit: where it came from and how it is taken here}: the torque bound is the touchdown problem's control
+    box, held by every solve; the others are measured on the evaluated grounds and judged, not held (the events
+    layer's solves carry neither the contact-force nor the speed limits)."""
+    # (rh_ddp.plan.limits_of says how the fixed-step solves take the contact forces: not so here)
+    return {limit.name: limit.source.replace(", held by both solves", "")
+            + ("; held by the events layer's solves" if limit.name == "max_torque_ratio" else
+                                        f"; {limit.label} {'<=' if limit.upper else '>='} {limit.bound:g}: measured on "
+                                        f"the evaluated grounds and judged, not held by the events layer's solves")
+            for limit in limits}
 
 
 def limit_measures(landing: LeggedLanding, config: PlanConfig):

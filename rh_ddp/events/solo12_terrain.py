@@ -20,7 +20,8 @@ Each plan is rolled out on ``--evaluate`` grounds evenly spaced in [−δ, +δ];
 fall rule), the worst and mean cost, the touchdown times, and the limits measured along the rollouts: the largest
 torque against the config's bound (held), and on the stance nodes the smallest normal contact force and the largest
 tangential-to-normal ratio against the config's friction coefficient (reported, not held). Deterministic: the same
-numbers every run, up to the timings.
+numbers every run, up to the timings. ``rh-ddp plan`` of a config with ``[contacts] ground_offset``
+(:mod:`rh_ddp.events.plan`, ``examples/solo12_landing_terrain.toml``) plans the same through :func:`plan_terrain`.
 """
 
 from __future__ import annotations
