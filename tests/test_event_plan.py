@@ -252,3 +252,13 @@ def test_the_fixed_step_plan_refuses_a_terrain_config(tmp_path):
     with pytest.raises(RhDdpError, match=r"ground_offset: it is planned by the events layer"):
         plan(EXAMPLE, tmp_path / "r.npz")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_simulate_of_an_event_plan_prints_one_json_object(planned):
+    pytest.importorskip("mujoco")
+    _, out, report = planned
+    proc = _cli("simulate", out, "--terrain-offset=0.005", "--json")
+    assert proc.returncode == 0, proc.stderr
+    sim = json.loads(proc.stdout)
+    assert set(sim["plans"]) == {"nominal", "rh-terrain"} and 0.005 in sim["offsets"]
+    assert len(sim["offsets"]) == len(report["problem"]["evaluated_offsets"]) + 1
