@@ -16,9 +16,9 @@ any solve, then, as ``python -m rh_ddp.events.solo12_terrain`` does (its :func:`
 Both plans are rolled out event-triggered on ``[terrain] evaluated_grounds`` grounds evenly spaced in the interval
 (:func:`rh_ddp.events.solo12_terrain.evaluate`): falls by the config's fall rule (a foot that never touches down, or
 a rollout that diverges, counts as one), worst and mean cost, and the limits of the config
-(:func:`rh_ddp.plan.limits_of`) measured on every ground that lands: the torque ratio (held by the solves), the
-smallest normal force and the friction use over the stance nodes, the joint speeds and the feet's touchdown speed
-(measured, not held by these solves). A plan's status is ``converged`` only when its solve converged, no evaluated
+(:func:`rh_ddp.plan.limits_of`) measured on every ground that lands: the torque ratio, the joint speeds and the
+feet's touchdown speed (held by the solves: :mod:`rh_ddp.events.limits`), the smallest normal force and the friction
+use over the stance nodes (measured, not held by these solves). A plan's status is ``converged`` only when its solve converged, no evaluated
 ground fell and every limit in force held (the tolerances of :mod:`rh_ddp.closed_loop_limits`); otherwise it says
 what broke, and the command exits with status 3 as any plan that is not converged.
 """
@@ -85,7 +85,7 @@ def plan_terrain_config(config_path, out_path, force: bool = False, config: Plan
         records = {m: method_record(landing, config, r, offsets, limits) for m, r in results.items()}
     bound = plans.bound()
     report = {"problem": problem_record(config, landing, settings), "results": records,
-              "limits_in_force": limit_sources(limits)}
+              "limits_in_force": limit_sources(limits, landing)}
     if bound is not None:
         report["bound"] = {"value": bound[0], "kind": bound[1],
                            "per_ground": [{"offset": float(h), "status": s.status.value, "cost": s.worst_cost}
@@ -107,20 +107,24 @@ def problem_record(config: PlanConfig, landing: LeggedLanding, settings: Terrain
             "ground_height": landing.ground, "ground_offset": list(settings.ground_offset),
             "planned_offsets": settings.planned_offsets().tolist(),
             "evaluated_offsets": settings.evaluated_offsets().tolist(),
-            "level_feet_weight": 0.0 if p.contact_cost is None else float(p.contact_cost.weight),
+            "level_feet_weight": float(landing.level_feet_weight),
             "torque_bound": None if landing.torque_limit is None else landing.torque_limit.tolist(),
             "friction": config.friction, "fall_rule": dict(config.fall_rule)}
 
 
-def limit_sources(limits: list) -> dict:
-    """{limit: where it came from and how it is taken here}: the torque bound is the touchdown problem's control
-    box, held by every solve; the others are measured on the evaluated grounds and judged, not held (the events
-    layer's solves carry neither the contact-force nor the speed limits)."""
+def limit_sources(limits: list, landing: LeggedLanding) -> dict:
+    """{limit: where it came from and how the events layer takes it}: the torque bound is the touchdown problem's
+    control box and the joint and touchdown speeds its exterior penalties (:mod:`rh_ddp.events.limits`), held by
+    every solve; the contact forces are measured on the evaluated grounds and judged, not held."""
+    speeds = landing.speed_limits
+    held = {"max_torque_ratio": landing.torque_limit is not None,
+            "max_joint_speed_ratio": speeds is not None and speeds.joints.size > 0,
+            "max_touchdown_speed": speeds is not None and speeds.touchdown_limit is not None}
     # (rh_ddp.plan.limits_of says how the fixed-step solves take the contact forces: not so here)
     return {limit.name: limit.source.replace(", held by both solves", "")
-            + ("; held by the events layer's solves" if limit.name == "max_torque_ratio" else
-                                        f"; {limit.label} {'<=' if limit.upper else '>='} {limit.bound:g}: measured on "
-                                        f"the evaluated grounds and judged, not held by the events layer's solves")
+            + ("; held by the events layer's solves" if held.get(limit.name) else
+               f"; {limit.label} {'<=' if limit.upper else '>='} {limit.bound:g}: measured on the evaluated grounds "
+               f"and judged, not held by the events layer's solves")
             for limit in limits}
 
 

@@ -70,7 +70,7 @@ def simulate_event_plan(result_path, *, engine: str = "mujoco", terrain_offsets=
     report = dict(config=str(result_path), mujoco=mujoco.__version__, ground_offset=[lo, hi],
                   offset=max(-lo, hi), planned=settings.planned_grounds, offsets=offsets.tolist(),
                   dt=landing.problem.dt, post_steps=landing.problem.post_steps,
-                  level_feet_weight=0.0 if landing.problem.contact_cost is None else landing.problem.contact_cost.weight,
+                  level_feet_weight=landing.level_feet_weight,
                   friction=config.friction,
                   torque_bound=None if landing.torque_limit is None else float(np.max(landing.torque_limit)),
                   model=dict(timestep=float(sim.mj_model.opt.timestep), substeps=sim.substeps,
