@@ -24,7 +24,6 @@ from rh_ddp.events.rollout import event_rollout
 from rh_ddp.outputs import ResultFileError
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "solo12_landing_terrain.toml"
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def small_config(folder: Path) -> Path:
@@ -84,7 +83,9 @@ def test_a_status_is_converged_only_when_the_solve_converged_and_nothing_broke(p
 
 
 def _random_policy(rng, S=3, T=4, P=5, nx=6, nu=2) -> BranchedEventPolicy:
-    law = lambda n: FeedbackLaw(rng.normal(size=(n, nx)), rng.normal(size=(n, nu)), rng.normal(size=(n, nu, nx)))  # noqa: E731
+    def law(n):
+        return FeedbackLaw(rng.normal(size=(n, nx)), rng.normal(size=(n, nu)), rng.normal(size=(n, nu, nx)))
+
     return BranchedEventPolicy(np.sort(rng.normal(size=S)) + np.arange(S), law(T), [law(P) for _ in range(S)])
 
 

@@ -160,7 +160,8 @@ MAX_GROUND_OFFSET = 0.1
 
 
 def _ground_offset(t: Table, k: str):
-    """[lower, upper] (m): the interval of ground heights about ``ground_height``, lower <= 0 <= upper, lower < upper."""
+    """[lower, upper] (m): the interval of ground heights about ``ground_height``, lower <= 0 <= upper,
+    lower < upper."""
     lo, hi = t.numbers(k, 2, what=" ([lower, upper] in m)")
     if not (lo <= 0.0 <= hi and lo < hi):
         t.fail(f"{t.where(k)} must be [lower, upper] with lower <= 0 <= upper and lower < upper (the nominal ground "

@@ -158,8 +158,8 @@ def _quadratic_weights(cost, source: str):
 LEVEL_FEET_WEIGHT = 1e5
 
 
-def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_flight_steps, post_steps: int | None = None,
-                        level_feet_weight: float | None = None) -> LeggedLanding:
+def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_flight_steps,
+                        post_steps: int | None = None, level_feet_weight: float | None = None) -> LeggedLanding:
     """The legged touchdown problem of a config with one impact from free flight (a landing), on the robot of
     ``[robot] name`` (example-robot-data). ``post_steps``: the stance periods after the contact (default the
     config's nodes after its impact; fewer for a quick check). ``level_feet_weight``: the weight of the feet's

@@ -4,7 +4,8 @@ file of event-triggered plans (:mod:`rh_ddp.events.result_file`).
 
 :func:`plan_terrain_config` checks the output path and builds the landing
 (:func:`rh_ddp.events.legged_landing.landing_from_config`, refusing what it cannot carry with one sentence) before
-any solve, then, as ``python -m rh_ddp.events.solo12_terrain`` does (its :func:`~rh_ddp.events.solo12_terrain.plan_terrain`):
+any solve, then, as ``python -m rh_ddp.events.solo12_terrain`` does (its
+:func:`~rh_ddp.events.solo12_terrain.plan_terrain`):
 
 - **nominal**: the comb-tree solver on the nominal ground alone (the hybrid DDP of that ground, its touchdown at
   the guard: the HS-DDP-like baseline), from the config's PD warm start, with ``[solver.hs]``'s options;
@@ -16,11 +17,11 @@ any solve, then, as ``python -m rh_ddp.events.solo12_terrain`` does (its :func:`
 Both plans are rolled out event-triggered on ``[terrain] evaluated_grounds`` grounds evenly spaced in the interval
 (:func:`rh_ddp.events.solo12_terrain.evaluate`): falls by the config's fall rule (a foot that never touches down, or
 a rollout that diverges, counts as one), worst and mean cost, and the limits of the config
-(:func:`rh_ddp.plan.limits_of`) measured on every ground that lands: the torque ratio, the joint speeds and the
-feet's touchdown speed (held by the solves: :mod:`rh_ddp.events.limits`), the smallest normal force and the friction
-use over the stance nodes (measured, not held by these solves). A plan's status is ``converged`` only when its solve converged, no evaluated
-ground fell and every limit in force held (the tolerances of :mod:`rh_ddp.closed_loop_limits`); otherwise it says
-what broke, and the command exits with status 3 as any plan that is not converged.
+(:func:`rh_ddp.plan.limits_of`) measured on every ground that lands: the torque ratio, the joint speeds and the feet's
+touchdown speed (held by the solves: :mod:`rh_ddp.events.limits`), the smallest normal force and the friction use over
+the stance nodes (measured, not held by these solves). A plan's status is ``converged`` only when its solve converged,
+no evaluated ground fell and every limit in force held (the tolerances of :mod:`rh_ddp.closed_loop_limits`); otherwise
+it says what broke, and the command exits with status 3 as any plan that is not converged.
 """
 
 from __future__ import annotations

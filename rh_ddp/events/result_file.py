@@ -45,7 +45,8 @@ def policy_arrays(policy: BranchedEventPolicy, method: str) -> dict[str, np.ndar
     """The members that store ``policy`` under ``method``'s prefix."""
     p = prefix(method)
     arrays = {"grounds": policy.grounds, "pre_xs": policy.pre.xs, "pre_us": policy.pre.us, "pre_Ks": policy.pre.Ks,
-              "post_xs": np.stack([law.xs for law in policy.posts]), "post_us": np.stack([law.us for law in policy.posts]),
+              "post_xs": np.stack([law.xs for law in policy.posts]),
+              "post_us": np.stack([law.us for law in policy.posts]),
               "post_Ks": np.stack([law.Ks for law in policy.posts])}
     return {p + k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()}
 

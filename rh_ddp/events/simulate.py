@@ -12,7 +12,6 @@ own rollout, the switch at MuJoCo's first foot contact to the stance law of the 
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 
