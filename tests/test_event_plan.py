@@ -70,16 +70,43 @@ def test_the_reported_costs_and_falls_are_a_rollout_of_the_stored_policies(plann
 
 
 def test_a_status_is_converged_only_when_the_solve_converged_and_nothing_broke(planned):
-    _, _, report = planned
+    from rh_ddp.events.simulate import load_event_plan
+    from rh_ddp.plan import limits_of
+
+    _, out, report = planned
+    limits = limits_of(load_event_plan(out)[0])
+    assert {limit.name for limit in limits} >= {"max_torque_ratio", "min_normal_force", "max_friction_ratio",
+                                                "max_touchdown_speed"}
     for record in report["results"].values():
         assert record["solver_status"] != "converged"  # 5 iterations do not converge
         assert record["status"].startswith(record["solver_status"])
-        broken = [name for name, value in record["limits"].items()
-                  if (name == "min_normal_force" and value < 0) or (name.endswith("ratio") and value > 1.001)]
-        for name in broken:
-            assert "limits-violated" in record["status"], (name, record["status"])
+        for limit in limits:
+            value = record["limits"][limit.name]
+            landed = [r[limit.name] for r in record["rows"] if np.isfinite(r["cost"])]
+            assert value == (max(landed) if limit.upper else min(landed))
+            assert (f"{limit.label} {value:.4g} (limit" in record["status"]) == (not limit.holds(value)), limit.name
         assert ("falls:" in record["status"]) == (record["falls"] > 0)
     assert report["converged"] is False
+
+
+def test_a_converged_solve_whose_limits_hold_is_converged(tmp_path):
+    """The nominal plan's solve given 100 iterations on a ground only higher than planned (an asymmetric interval):
+    it converges and every limit holds on the grounds it is evaluated on, so its status is converged."""
+    from rh_ddp.events.plan import plan_terrain_config
+    from rh_ddp.events.simulate import load_event_plan
+    from rh_ddp.plan import limits_of
+
+    config = small_config(tmp_path)
+    text = config.read_text().replace("ground_offset = [-0.02, 0.02]", "ground_offset = [0.0, 0.02]")
+    config.write_text(text + "\n[solver.hs]\nmax_iter = 100\n")
+    report = plan_terrain_config(config, tmp_path / "r.npz")
+    assert report["problem"]["evaluated_offsets"] == [0.0, 0.005, 0.01, 0.015, 0.02]
+    nominal = report["results"]["nominal"]
+    limits = limits_of(load_event_plan(tmp_path / "r.npz")[0])
+    assert nominal["solver_status"] == "converged" and nominal["falls"] == 0
+    assert all(limit.holds(nominal["limits"][limit.name]) for limit in limits)
+    assert nominal["status"] == "converged"
+    assert report["results"]["rh-terrain"]["status"] != "converged" and report["converged"] is False
 
 
 def _random_policy(rng, S=3, T=4, P=5, nx=6, nu=2) -> BranchedEventPolicy:
