@@ -38,7 +38,6 @@ from ..config.terrain import TerrainSettings, terrain_of
 from ..outputs import check_distinct, check_output, json_safe
 from ..progress import phase
 from .legged_landing import LeggedLanding, landing_from_config
-from .mujoco_replay import feet_speed
 from .result_file import save_event_plans
 from .solo12_terrain import evaluate, plan_terrain
 
@@ -129,23 +128,15 @@ def limit_sources(limits: list, landing: LeggedLanding) -> dict:
             for limit in limits}
 
 
-def limit_measures(landing: LeggedLanding, config: PlanConfig):
-    """The per-rollout measures of the limits that :func:`rh_ddp.events.solo12_terrain.evaluate` does not take:
-    the largest torque ratio, joint-speed ratio and touchdown foot speed (the impact feet at x⁻)."""
+def torque_ratio(landing: LeggedLanding):
+    """The per-rollout measure :func:`rh_ddp.events.solo12_terrain.evaluate` does not take: the largest
+    |u_j| / limit_j over the rollout's controls (none without a torque bound)."""
     torque = landing.torque_limit
-    speeds = config.joint_speed_limits
 
     def measure(roll) -> dict:
-        us = np.vstack([roll.us_pre, roll.us_post])
-        xs = np.vstack([roll.xs_pre, roll.xs_post])
-        out = {"touchdown_speed": feet_speed(landing, roll.touchdown.x_minus)}
-        if torque is not None:
-            out["torque_ratio"] = float(np.max(np.abs(us) / torque))
-        if speeds is not None and np.isfinite(speeds).any():
-            held = np.flatnonzero(np.isfinite(speeds))
-            v = xs[:, xs.shape[1] - len(speeds):][:, held]
-            out["joint_speed_ratio"] = float(np.max(np.abs(v) / speeds[held]))
-        return out
+        if torque is None:
+            return {}
+        return {"torque_ratio": float(np.max(np.abs(np.vstack([roll.us_pre, roll.us_post])) / torque))}
 
     return measure
 
@@ -154,13 +145,13 @@ def limit_measures(landing: LeggedLanding, config: PlanConfig):
 _LIMIT_VALUES = {"max_torque_ratio": lambda r, mu: r.get("torque_ratio", math.nan),
                  "min_normal_force": lambda r, mu: r["fz_min"],
                  "max_friction_ratio": lambda r, mu: r["ratio"] / mu,
-                 "max_joint_speed_ratio": lambda r, mu: r.get("joint_speed_ratio", math.nan),
-                 "max_touchdown_speed": lambda r, mu: r["touchdown_speed"]}
+                 "max_joint_speed_ratio": lambda r, mu: r["joint_speed"],
+                 "max_touchdown_speed": lambda r, mu: r["td_speed"]}
 
 
 def method_record(landing: LeggedLanding, config: PlanConfig, result, offsets, limits: list) -> dict:
     """One plan: its solve, its event-triggered evaluation over ``offsets`` and its status (module docstring)."""
-    ev = evaluate(landing, result.policy, offsets, config.friction, measure=limit_measures(landing, config))
+    ev = evaluate(landing, result.policy, offsets, config.friction, measure=torque_ratio(landing))
     landed = [r for r in ev["rows"] if math.isfinite(r["cost"])]
     values, broke = {}, []
     for limit in limits:
