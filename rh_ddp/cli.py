@@ -29,6 +29,10 @@ or HTML file that exists (even as a symbolic link) is kept unless ``--force``, w
 never its target); the figures in a demo's ``--out`` folder are the demo's own and replaced on every run. A full
 disk or an unwritable folder is one line, exit status 2, nothing left behind.
 
+A config with ``[contacts] ground_offset`` (a ground of uncertain height) is planned by the events layer
+(:mod:`rh_ddp.events.plan`: the nominal and RH-terrain plans, the touchdown triggered by the contact), and ``rh-ddp
+simulate`` of its result file replays those plans in MuJoCo (:mod:`rh_ddp.events.simulate`).
+
 A failed solve still reports: the statuses are printed, and a figure that cannot be drawn is skipped with a note
 (``figures_skipped`` in the JSON). A plan that is not ``converged`` — a solve that did not converge, a limit that
 breaks or a rollout that falls anywhere the verification over D tried (:mod:`rh_ddp.verify`) — writes its result
@@ -346,10 +350,36 @@ def _run_plan(args) -> tuple[dict, str]:
 
     if args.forces and args.html is None:
         raise UsageError("rh-ddp plan: --forces draws the contact forces in the animation: give --html FILE too")
+    terrain = _run_terrain_plan(args)  # [contacts] ground_offset: the events layer plans it
+    if terrain is not None:
+        return terrain
     with _page_layout(args, "plan"):
         report = plan.plan(args.config, args.out, force=args.force, html=args.html, verbose=args.verbose,
                            forces=args.forces)
     return report, plan.format_plan_report(report)
+
+
+def _run_terrain_plan(args) -> tuple[dict, str] | None:
+    """``rh-ddp plan`` of a config with ``[contacts] ground_offset`` (:mod:`rh_ddp.events.plan`), or None for any
+    other config (read only to tell: the fixed-step plan reads it again)."""
+    import tomllib
+
+    from .config import read_config_text
+
+    try:
+        doc = tomllib.loads(read_config_text(args.config))
+    except (RhDdpError, tomllib.TOMLDecodeError, ValueError):
+        return None  # the fixed-step plan says what is wrong with it
+    if not isinstance(doc.get("contacts"), dict) or "ground_offset" not in doc["contacts"]:
+        return None
+    if args.html is not None or args.layout is not None:
+        raise UsageError("rh-ddp plan: --html, --forces and --layout are not built for an event-triggered plan (a "
+                         "config with [contacts] ground_offset); leave them out")
+    from .events.plan import plan_terrain_config
+    from .events.plan_report import format_terrain_report
+
+    report = plan_terrain_config(args.config, args.out, force=args.force)
+    return report, format_terrain_report(report)
 
 
 def _run_show(args) -> tuple[dict, str]:
@@ -379,6 +409,16 @@ def _run_simulate(args) -> tuple[dict, str]:
     from .sim.replay import parse_offsets, simulate
 
     offsets = parse_offsets(args.terrain_offset)
+    from .events.result_file import is_event_plan_file
+
+    if is_event_plan_file(args.result):  # an event-triggered plan's (rh_ddp.events.simulate)
+        from .events.simulate import format_event_simulation, simulate_event_plan
+
+        if args.layout is not None:
+            raise UsageError("rh-ddp simulate: --layout is the animation's, not built for an event-triggered plan")
+        report = simulate_event_plan(args.result, engine=args.engine, terrain_offsets=offsets, grid=args.grid,
+                                     out=args.out, html=args.html)
+        return report, format_event_simulation(report)
     with _page_layout(args, "simulate"):
         report, _ = simulate(args.result, engine=args.engine, grid=args.grid, terrain_offsets=offsets,
                              out=args.out, html=args.html, force=args.force)
