@@ -357,6 +357,19 @@ def _json_object(members: _Members, name: str) -> dict:
     return value
 
 
+def _refuse_another_kind(members: _Members) -> None:
+    """One sentence for a result file of another kind (an event-triggered plan's: :mod:`rh_ddp.events.result_file`)
+    where a solve's result is expected: a file with neither a solve's trajectory (``xs``) nor the names of its
+    results, whose metadata names its ``kind``. (A solve's file with one of them missing is a damaged one, named by
+    the member.)"""
+    if members.has("xs") or members.has("result_names_json") or not members.has("metadata_json"):
+        return
+    kind = _json_object(members, "metadata_json").get("kind")
+    if isinstance(kind, str):
+        raise ResultFileError(f"{members.path} holds a result of another kind ({kind!r}), without the members xs "
+                              f"and result_names_json of a solve's result that this command reads.")
+
+
 def _result_names(members: _Members) -> tuple[str, list[str]]:
     """(primary, names) from result_names_json: names a non-empty list of distinct strings, primary one of them."""
     value = _json_object(members, "result_names_json")
@@ -588,6 +601,7 @@ def load_result(path) -> tuple[SolveResult, dict]:
     """Read a file written by :func:`save_result` (or the primary result of :func:`save_results`): the result, and
     its metadata dict. A damaged file raises :class:`ResultFileError` naming the member."""
     with _result_file(Path(path)) as members:
+        _refuse_another_kind(members)
         return _read_result(members, ""), _json_object(members, "metadata_json")
 
 
@@ -595,6 +609,7 @@ def load_results(path) -> tuple[dict[str, SolveResult], dict]:
     """Read every result of a file written by :func:`save_results`: ({name: result}, metadata). A damaged file
     raises :class:`ResultFileError` naming the member."""
     with _result_file(Path(path)) as members:
+        _refuse_another_kind(members)
         primary, names = _result_names(members)
         results = {name: _read_result(members, "" if name == primary else _prefix(name)) for name in names}
         return results, _json_object(members, "metadata_json")

@@ -290,3 +290,21 @@ def test_cli_simulate_of_an_event_plan_prints_one_json_object(planned):
     sim = json.loads(proc.stdout)
     assert set(sim["plans"]) == {"nominal", "rh-terrain"} and 0.005 in sim["offsets"]
     assert len(sim["offsets"]) == len(report["problem"]["evaluated_offsets"]) + 1
+
+
+def test_the_fixed_step_loaders_refuse_an_event_plan_file_by_its_kind(tmp_path):
+    """rh-ddp show and every fixed-step loader read a solve's members: on an event-triggered plan's file they say
+    what the file is, not which member is missing."""
+    from rh_ddp.events.result_file import EVENT_PLAN_KIND
+    from rh_ddp.io import load_result, load_results
+
+    rng = np.random.default_rng(4)
+    path = save_event_plans(tmp_path / "p.npz", {"nominal": _random_policy(rng, S=1)}, {"report": {}})
+    for load in (load_results, load_result):
+        with pytest.raises(ResultFileError, match=re.escape(f"another kind ({EVENT_PLAN_KIND!r})")):
+            load(path)
+    done = subprocess.run([sys.executable, "-P", "-m", "rh_ddp.cli", "show", str(path), "--html",
+                           str(tmp_path / "v.html")], capture_output=True, text=True)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "another kind" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "v.html").exists()
