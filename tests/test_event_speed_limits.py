@@ -164,3 +164,66 @@ def test_the_reported_speeds_agree_with_the_free_flyer_model():
         assert L.touchdown_speed(x) == pytest.approx(expected, rel=1e-10)
     assert L.joint_speed_ratio(xs) == pytest.approx(joint_speed_ratio(ff, free.nq, config.joint_speed_limits),
                                                     rel=1e-12)
+
+
+def test_the_configs_contact_force_limits_reach_every_stance_period():
+    """[limits] contact_forces (on in the example): the stance cost holds the friction cone and the least normal
+    force by RH-DDP's exterior penalty on the stance mode's contact dynamics (the force-free problem does not), its
+    gradient against central differences on the chart at a stance state and torques where the feet pull and slip."""
+    from rh_ddp.legged.force_limits import ContactForcePenalty
+
+    config = load_config(EXAMPLES / "solo12_landing.toml")
+    L = landing_from_config(config, post_steps=3)
+
+    def penalty(cost):
+        while not isinstance(cost, ContactForcePenalty):
+            if not hasattr(cost, "base"):
+                return None
+            cost = cost.base
+        return cost
+
+    cost = penalty(L.problem.stance_cost)
+    assert cost.limits == config.contact_force_limits and cost.mode is L.stance.contacts
+    assert penalty(L.force_free_problem.stance_cost) is None
+    assert L.force_free_problem.flight_cost is L.problem.flight_cost
+    pre, post = L.pd_laws()
+    y = event_rollout(L.problem, EventPolicy(pre, post), L.ground).xs_post[1].copy()
+    rng = np.random.default_rng(2)
+    y[L.problem.nx // 2:] += 0.5 * rng.standard_normal(L.problem.nx // 2)
+    u = 2.5 * rng.standard_normal(L.problem.nu)
+    assert (cost.scaled_margins(y, u) < 0).sum() >= 2  # some rows violated: the penalty acts
+    stance = L.problem.stance_cost
+    d = L.problem.running_derivatives(True, y, u)
+    fd_x = _central(lambda z: stance.value(z, u), y)[0]
+    fd_u = _central(lambda w: stance.value(y, w), u)[0]
+    scale = max(1.0, np.abs(fd_x).max(), np.abs(fd_u).max())
+    assert np.abs(d.l_x - fd_x).max() / scale < 1e-6
+    assert np.abs(d.l_u - fd_u).max() / scale < 1e-6
+
+
+def test_a_config_without_contact_force_limits_has_no_force_free_problem(tmp_path):
+    text = (EXAMPLES / "solo12_landing.toml").read_text()
+    path = tmp_path / "off.toml"
+    path.write_text(text.replace("[limits]", "[limits]\ncontact_forces = false", 1) if "[limits]" in text
+                    else text + "\n[limits]\ncontact_forces = false\n")
+    config = load_config(path)
+    assert config.contact_force_limits is None
+    L = landing_from_config(config, post_steps=3)
+    assert L.force_free_problem is None
+
+
+def test_solve_grounds_solves_without_the_force_limits_first():
+    """The force-free problem's solve, then the penalised one from its plan: the result counts both."""
+    from rh_ddp.events.solo12_terrain import pd_warm_start, solve_grounds
+    from rh_ddp.solvers.base import SolverOptions
+    from rh_ddp.solvers.event_tree import EventTreeSolver
+
+    config = load_config(EXAMPLES / "solo12_landing.toml")
+    L = landing_from_config(config, post_steps=3)
+    init = pd_warm_start(L)
+    free = EventTreeSolver(L.force_free_problem, np.array([L.ground]), SolverOptions(max_iter=2)).solve(
+        type(init)(np.array([L.ground]), init.pre, list(init.posts)))
+    result = solve_grounds(L, [0.0], init, 2)
+    assert "without the contact-force limits" in result.message
+    assert result.iterations >= free.iterations and len(result.history) >= len(free.history)
+    assert result.history[:len(free.history)] == free.history  # the same first solve, deterministic

@@ -204,7 +204,8 @@ def test_the_entry_point_prints_one_json_object_with_every_offset(capsys):
         rows, summary = block["rows"], block["summary"]
         assert [r["offset"] for r in rows] == pytest.approx(report["offsets"])
         assert summary["falls"] == sum(r["fell"] for r in rows)
-        assert block["solve"]["status"] == "max-iterations" and block["solve"]["iterations"] == 1
+        # one iteration in each of the two solves, without the contact-force limits and then with them
+        assert block["solve"]["status"] == "max-iterations" and block["solve"]["iterations"] == 2
         assert all(r["touchdown_time"] is not None for r in rows)
 
 

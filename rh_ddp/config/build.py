@@ -82,6 +82,8 @@ class PlanConfig:
     feedback: str = "auto"          # [solver] feedback (rh_ddp.plan.executable)
     nominal_tie_break: bool = True  # [solver] nominal_tie_break (rh_ddp.plan.solve_config)
     ground_height: float = 0.0      # [contacts] ground_height resolved ("feet": the lowest contact frame's z)
+    # [limits] contact_forces: the friction cone and least normal force every mode with contacts holds; None: off
+    contact_force_limits: ContactForceLimits | None = None
 
 
 def shipped_urdf(name: str) -> Path | None:
@@ -153,7 +155,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
 
     problem = with_speed_limits(with_pre_impact_cost(problem, costs.pre_impact_weight), resolved.joint_speeds,
                                 touchdown)
-    force_free_nominal, nominal_problem = None, problem.nominal()
+    force_free_nominal, nominal_problem, held = None, problem.nominal(), None
     if limits.contact_forces:  # the same problem, each mode with contacts holding its forces' limits
         held = ContactForceLimits(limits.friction, limits.min_normal_force)
         # HS-DDP plans d = 0 alone: its limits need room and gains that know them to survive the disturbance,
@@ -171,7 +173,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         lower_bound=evaluation.lower_bound, refine_rounds=evaluation.refine_rounds, friction=limits.friction,
         force_free_nominal=force_free_nominal, limits_in_force=resolved.in_force,
         joint_speed_limits=resolved.joint_speeds, max_touchdown_speed=touchdown, feedback=solver.feedback,
-        nominal_tie_break=solver.nominal_tie_break, ground_height=ground)
+        nominal_tie_break=solver.nominal_tie_break, ground_height=ground, contact_force_limits=held)
 
 
 def _initial_state_box(doc: dict, source: str, robot: "_Robot", problem: HybridProblem, rh_options):

@@ -18,8 +18,10 @@ impact feet are stopped there, so a foot left above the ground would be held in 
 The config's torque bounds (its ``[limits]``, :attr:`rh_ddp.problem.HybridProblem.u_bounds`) are the touchdown
 problem's control box, held by the comb-tree solver in every period, flight and stance (docs/design-terrain.md,
 eq. (T16)). Its joint speed limits are held on every period's state and on the pre-impact state, and its touchdown
-speed limit on every impact foot at the contact (:mod:`rh_ddp.events.limits`, the fixed-step plans' penalties).
-Not carried over: the config's contact-force barrier (the commands report the contact forces of their plans), and
+speed limit on every impact foot at the contact (:mod:`rh_ddp.events.limits`, the fixed-step plans' penalties),
+and its contact-force limits (``[limits] contact_forces``: the friction cone and the least normal force) on every
+stance period by RH-DDP's exterior penalty (:class:`rh_ddp.legged.ContactForcePenalty` on the stance mode's contact
+dynamics); ``force_free_problem`` is the same problem without them, which a solve meets first. Not carried over:
 frame-target costs.
 """
 
@@ -34,6 +36,7 @@ import pinocchio as pin
 
 from ..config.sections import SolverSection, TerrainSection
 from ..costs import QuadraticRunningCost, QuadraticTerminalCost
+from ..legged.force_limits import ContactForcePenalty
 from ..legged.model import LWA
 from ..legged.robot import load_example_robot
 from .limits import PreImpactSpeedLimits, contact_costs, with_joint_speed_limits
@@ -50,7 +53,8 @@ class LeggedLanding:
     height (the foot frames' z when they stand on the nominal ground), the fall rule on Euclidean trajectories, the
     stance mode (for its contact forces), the torque limits of the config (None: none; the problem's control box
     when given), the PD warm start, the weight of the feet's spread at the contact (0: not costed) and the speed
-    limits held at the pre-impact state (None: none)."""
+    limits held at the pre-impact state (None: none), and without the contact-force limits the same problem
+    (None: the config holds none)."""
 
     problem: TouchdownProblem
     chart: EulerBaseChart
@@ -63,6 +67,7 @@ class LeggedLanding:
     u_ref: np.ndarray
     level_feet_weight: float = 0.0
     speed_limits: PreImpactSpeedLimits | None = None
+    force_free_problem: TouchdownProblem | None = None
 
     def falls(self, roll: EventRollout) -> bool:
         """The config's fall rule on the rollout (flight and stance states), mapped to the free-flyer model; a
@@ -198,23 +203,30 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
     nv = model.nv
     flight_cost = QuadraticRunningCost(Q, R, x_ref=x_ref, u_ref=u_ref)
     stance_cost = QuadraticRunningCost(Q_s, R_s, x_ref=x_ref, u_ref=u_ref_s)
+    forced = None if config.contact_force_limits is None else \
+        ContactForcePenalty(stance_cost, stance.contacts, config.contact_force_limits)
     if joint_limits is not None:
         flight_cost = with_joint_speed_limits(flight_cost, nv, joint_limits)
         stance_cost = with_joint_speed_limits(stance_cost, nv, joint_limits)
+        forced = None if forced is None else with_joint_speed_limits(forced, nv, joint_limits)
     speeds = PreImpactSpeedLimits(model, feet, joint_limits, config.max_touchdown_speed)
     level = _level_feet(model, feet, doc, level_feet_weight)
-    problem = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, feet), dt,
+    free = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, feet), dt,
                                chart.from_free_flyer(nominal.x0), flight_cost, stance_cost,
                                QuadraticTerminalCost(Qf, x_ref=xf_ref), m + int(extra_flight_steps),
                                nominal.horizon - m - 1 if post_steps is None else int(post_steps),
                                contact_costs(level, speeds),
                                control_bounds=box)
+    # [limits] contact_forces on the stance periods (RH-DDP's exterior penalty), solved after the problem without
+    # them (:func:`rh_ddp.events.solo12_terrain.solve_grounds`)
+    problem = free if forced is None else free.with_stance_cost(forced)
     torque = None if box is None else np.maximum(np.abs(box[0]), np.abs(box[1]))
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains
     return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
                          None if torque is None or not np.all(np.isfinite(torque)) else torque,
                          (float(gains[0]), float(gains[1])), x_ref, np.asarray(u_ref_s, dtype=float),
-                         0.0 if level is None else level.weight, speeds if speeds.holds_anything else None)
+                         0.0 if level is None else level.weight, speeds if speeds.holds_anything else None,
+                         None if forced is None else free)
 
 
 def _control_box(nominal, source: str) -> tuple[np.ndarray, np.ndarray] | None:

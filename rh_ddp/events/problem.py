@@ -81,6 +81,12 @@ class TouchdownProblem:
         """(lower, upper), or None without a finite bound."""
         return (self.u_lower.copy(), self.u_upper.copy()) if self.bounded else None
 
+    def with_stance_cost(self, stance_cost) -> "TouchdownProblem":
+        """The same problem with another stance running cost."""
+        other = copy.copy(self)
+        other.stance_cost = stance_cost
+        return other
+
     def with_control_bounds(self, control_bounds) -> "TouchdownProblem":
         """The same problem with another box (None: unbounded)."""
         other = copy.copy(self)

@@ -49,12 +49,25 @@ DEFAULT_CONFIG = "examples/solo12_landing.toml"
 def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, options: SolverOptions | int):
     """The comb-tree minimax over the grounds ``offsets`` above the landing's (:class:`EventTreeSolver`), from the
     policy ``init`` (one stance law per ground; its grounds are set here); the flight periods no planned ground
-    reaches wait for the ground in the landing posture (:meth:`LeggedLanding.waiting_for_the_ground`).
-    ``options``: the solver's options, or its iteration budget alone."""
+    reaches wait for the ground in the landing posture (:meth:`LeggedLanding.waiting_for_the_ground`). With the
+    config's contact-force limits, the problem without them is solved first and its plan warm-starts the solve with
+    them. ``options``: the solver's options, or its iteration budget alone (each solve's)."""
     grounds = landing.ground + np.asarray(offsets, dtype=float)
     init = BranchedEventPolicy(grounds, init.pre, list(init.posts))
     options = SolverOptions(max_iter=options) if isinstance(options, int) else options
+    if landing.force_free_problem is not None:
+        # the contact-force limits' penalty after a solve without it: where its optimum holds them (with the
+        # penalty's margins) it is the penalised problem's too, and the second solve stops at once; elsewhere the
+        # second solve moves it inside them (as the fixed-step HS-DDP plan solves its force-free problem first)
+        free = EventTreeSolver(landing.force_free_problem, grounds, options).solve(init)
+        if all(k is not None for k in free.touchdown_indices) and np.all(np.isfinite(free.costs)):
+            init = free.policy
     result = EventTreeSolver(landing.problem, grounds, options).solve(init)
+    if landing.force_free_problem is not None:  # both solves' iterations, time and record
+        result = replace(result, iterations=free.iterations + result.iterations,
+                         history=free.history + result.history, solve_time_s=free.solve_time_s + result.solve_time_s,
+                         message=f"{result.message} (after {free.iterations} iterations without the contact-force "
+                                 f"limits: {free.status.value})")
     if any(k is None for k in result.touchdown_indices):
         return result
     return replace(result, policy=landing.waiting_for_the_ground(result.policy, max(result.touchdown_indices)))
