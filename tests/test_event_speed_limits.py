@@ -227,3 +227,23 @@ def test_solve_grounds_solves_without_the_force_limits_first():
     assert "without the contact-force limits" in result.message
     assert result.iterations >= free.iterations and len(result.history) >= len(free.history)
     assert result.history[:len(free.history)] == free.history  # the same first solve, deterministic
+
+
+def test_the_task_problem_leaves_every_limits_penalty_out():
+    """LeggedLanding.task_problem, what a MuJoCo run is costed by: the same rollouts as the plan's problem, its
+    running costs without the speed and contact-force penalties, its contact cost the feet's spread alone; on a
+    rollout that breaks the limits it costs less by exactly the penalties."""
+    from rh_ddp.costs import PenalisedCost
+
+    config = load_config(EXAMPLES / "solo12_landing.toml")
+    L = landing_from_config(config, post_steps=3)
+    T = L.task_problem
+    assert not isinstance(T.flight_cost, PenalisedCost) and not isinstance(T.stance_cost, PenalisedCost)
+    assert isinstance(T.contact_cost, LevelFeetCost)
+    pre, post = L.pd_laws()
+    pre.us[:] = np.random.default_rng(5).normal(scale=1.5, size=pre.us.shape)  # legs whipped: limits broken
+    policy = EventPolicy(pre, post)
+    full, task = event_rollout(L.problem, policy, L.ground), event_rollout(T, policy, L.ground)
+    np.testing.assert_array_equal(full.xs_post, task.xs_post)
+    speeds = L.speed_limits.value(full.touchdown.x_minus)
+    assert speeds > 0 and task.cost < full.cost - 0.5 * speeds

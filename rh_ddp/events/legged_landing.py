@@ -39,6 +39,7 @@ from ..costs import QuadraticRunningCost, QuadraticTerminalCost
 from ..legged.force_limits import ContactForcePenalty
 from ..legged.model import LWA
 from ..legged.robot import load_example_robot
+from ..penalties import task_cost
 from .limits import PreImpactSpeedLimits, contact_costs, with_joint_speed_limits
 from .multibody import (BASE_CHAIN, EulerBaseChart, FlightDynamics, LevelFeetCost, LowestFootHeight, RigidImpact,
                         StanceDynamics, euclidean_floating_base)
@@ -53,8 +54,9 @@ class LeggedLanding:
     height (the foot frames' z when they stand on the nominal ground), the fall rule on Euclidean trajectories, the
     stance mode (for its contact forces), the torque limits of the config (None: none; the problem's control box
     when given), the PD warm start, the weight of the feet's spread at the contact (0: not costed) and the speed
-    limits held at the pre-impact state (None: none), and without the contact-force limits the same problem
-    (None: the config holds none)."""
+    limits held at the pre-impact state (None: none), the same problem without the contact-force limits (None:
+    the config holds none) and the task's own (every limit's penalty taken off, the feet's spread kept: the cost a
+    run in MuJoCo is measured by, as ``rh-ddp simulate`` leaves the limits' penalties out)."""
 
     problem: TouchdownProblem
     chart: EulerBaseChart
@@ -68,6 +70,7 @@ class LeggedLanding:
     level_feet_weight: float = 0.0
     speed_limits: PreImpactSpeedLimits | None = None
     force_free_problem: TouchdownProblem | None = None
+    task_problem: TouchdownProblem | None = None
 
     def falls(self, roll: EventRollout) -> bool:
         """The config's fall rule on the rollout (flight and stance states), mapped to the free-flyer model; a
@@ -219,14 +222,16 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
                                control_bounds=box)
     # [limits] contact_forces on the stance periods (RH-DDP's exterior penalty), solved after the problem without
     # them (:func:`rh_ddp.events.solo12_terrain.solve_grounds`)
-    problem = free if forced is None else free.with_stance_cost(forced)
+    problem = free if forced is None else free.with_costs(stance_cost=forced)
     torque = None if box is None else np.maximum(np.abs(box[0]), np.abs(box[1]))
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains
     return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
                          None if torque is None or not np.all(np.isfinite(torque)) else torque,
                          (float(gains[0]), float(gains[1])), x_ref, np.asarray(u_ref_s, dtype=float),
                          0.0 if level is None else level.weight, speeds if speeds.holds_anything else None,
-                         None if forced is None else free)
+                         None if forced is None else free,
+                         problem.with_costs(flight_cost=task_cost(problem.flight_cost),
+                                            stance_cost=task_cost(problem.stance_cost), contact_cost=level))
 
 
 def _control_box(nominal, source: str) -> tuple[np.ndarray, np.ndarray] | None:

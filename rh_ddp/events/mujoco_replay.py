@@ -80,7 +80,7 @@ def replay_row(runner, landing: LeggedLanding, policy, offset: float) -> dict:
     motors clamp them), and what they measured."""
     from ..sim.event_policy import cost_terms, fell, run_cost, sim_to_model_gap
 
-    p = landing.problem
+    p = landing.task_problem  # the limits' penalties left out, as rh-ddp simulate's costs leave them out
     run = runner.run(offset)
     roll = event_rollout(p, policy, landing.ground + offset, u_limit=landing.torque_limit)
     gap = sim_to_model_gap(run, roll)
@@ -222,10 +222,12 @@ def format_report(report: dict) -> str:
         widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
         lines.append("  ".join(h.rjust(w) for h, w in zip(head, widths)))
         lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
-    lines += ["", "cost: eq. (T7) of the plan's own problem on MuJoCo's samples (the touchdown period weighted by the "
+    lines += ["", "cost: eq. (T7) of the plan's task on MuJoCo's samples (its state, control, terminal and level-feet "
+              "costs; the limits' penalties left out, the plan's model of its limits through its rigid contacts, "
+              "which at MuJoCo's states are not MuJoCo's; the touchdown period weighted by the "
               "fraction before MuJoCo's contact), inf for a fall that diverged; of it at y0: the stance cost of MuJoCo's state "
               "at the contact (its feet still moving); plan's impact: the cost with that state replaced by the plan's "
-              "impact of MuJoCo's pre-impact state; plan's model: the plan's event-triggered "
+              "impact of MuJoCo's pre-impact state; plan's model: the same cost of the plan's event-triggered "
               "rollout with the same torque clamp; ground err: the ground measured at the contact less the true one; "
               "feet off: the share of stance sub-steps and impact feet without contact; gap: max |x_MuJoCo - x_plan| "
               "in the chart (flight by the clock, stance from each one's contact; inf where MuJoCo diverged)"]

@@ -19,7 +19,8 @@ Both plans are rolled out event-triggered on ``[terrain] evaluated_grounds`` gro
 a rollout that diverges, counts as one), worst and mean cost, and the limits of the config
 (:func:`rh_ddp.plan.limits_of`) measured on every ground that lands: the torque ratio, the joint speeds and the feet's
 touchdown speed (held by the solves: :mod:`rh_ddp.events.limits`), the smallest normal force and the friction use over
-the stance nodes (measured, not held by these solves). A plan's status is ``converged`` only when its solve converged,
+the stance nodes (held with ``[limits] contact_forces``: :class:`rh_ddp.legged.ContactForcePenalty` on the stance
+periods). A plan's status is ``converged`` only when its solve converged,
 no evaluated ground fell and every limit in force held (the tolerances of :mod:`rh_ddp.closed_loop_limits`); otherwise
 it says what broke, and the command exits with status 3 as any plan that is not converged.
 """
@@ -114,13 +115,15 @@ def problem_record(config: PlanConfig, landing: LeggedLanding, settings: Terrain
 
 def limit_sources(limits: list, landing: LeggedLanding) -> dict:
     """{limit: where it came from and how the events layer takes it}: the torque bound is the touchdown problem's
-    control box and the joint and touchdown speeds its exterior penalties (:mod:`rh_ddp.events.limits`), held by
-    every solve; the contact forces are measured on the evaluated grounds and judged, not held."""
+    control box, the joint and touchdown speeds its exterior penalties (:mod:`rh_ddp.events.limits`) and the
+    contact forces (with ``[limits] contact_forces``) the stance periods' penalty, held by every solve; a limit not
+    held is measured on the evaluated grounds and judged."""
     speeds = landing.speed_limits
+    forces = landing.force_free_problem is not None
     held = {"max_torque_ratio": landing.torque_limit is not None,
             "max_joint_speed_ratio": speeds is not None and speeds.joints.size > 0,
-            "max_touchdown_speed": speeds is not None and speeds.touchdown_limit is not None}
-    # (rh_ddp.plan.limits_of says how the fixed-step solves take the contact forces: not so here)
+            "max_touchdown_speed": speeds is not None and speeds.touchdown_limit is not None,
+            "min_normal_force": forces, "max_friction_ratio": forces}
     return {limit.name: limit.source.replace(", held by both solves", "")
             + ("; held by the events layer's solves" if held.get(limit.name) else
                f"; {limit.label} {'<=' if limit.upper else '>='} {limit.bound:g}: measured on the evaluated grounds "

@@ -81,10 +81,15 @@ class TouchdownProblem:
         """(lower, upper), or None without a finite bound."""
         return (self.u_lower.copy(), self.u_upper.copy()) if self.bounded else None
 
-    def with_stance_cost(self, stance_cost) -> "TouchdownProblem":
-        """The same problem with another stance running cost."""
+    def with_costs(self, **costs) -> "TouchdownProblem":
+        """The same problem with other costs: any of ``flight_cost``, ``stance_cost``, ``terminal_cost`` and
+        ``contact_cost`` (None: none)."""
+        unknown = set(costs) - {"flight_cost", "stance_cost", "terminal_cost", "contact_cost"}
+        if unknown:
+            raise TypeError(f"with_costs() got unexpected costs {sorted(unknown)}.")
         other = copy.copy(self)
-        other.stance_cost = stance_cost
+        for name, cost in costs.items():
+            setattr(other, name, cost)
         return other
 
     def with_control_bounds(self, control_bounds) -> "TouchdownProblem":

@@ -19,7 +19,8 @@ the comb-tree solver's box QP per node (docs/design-terrain.md, eq. (T16)), ever
 Each plan is rolled out on ``--evaluate`` grounds evenly spaced in [−δ, +δ]; the table gives falls (the config's
 fall rule), the worst and mean cost, the touchdown times, and the limits measured along the rollouts: the largest
 torque against the config's bound (held), and on the stance nodes the smallest normal contact force and the largest
-tangential-to-normal ratio against the config's friction coefficient (reported, not held). Deterministic: the same
+tangential-to-normal ratio against the config's friction coefficient (held with ``[limits] contact_forces``), the
+feet's touchdown speed and the joint speeds (held: :mod:`rh_ddp.events.limits`). Deterministic: the same
 numbers every run, up to the timings. ``rh-ddp plan`` of a config with ``[contacts] ground_offset``
 (:mod:`rh_ddp.events.plan`, ``examples/solo12_landing_terrain.toml``) plans the same through :func:`plan_terrain`.
 """

@@ -31,15 +31,16 @@ torques saturated at the actuators' limits; the run keeps the commanded torques 
 ones (``us_pre``, ``us_post``).
 
 **What is compared** (:func:`run_cost`, :func:`sim_to_model_gap`): the cost (T7) as the plan computes it
-(:class:`rh_ddp.events.problem.TouchdownProblem`'s flight cost at the flight samples, the touchdown period's weighted
-by the fraction τ of it spent before MuJoCo's contact, the contact cost at the measured pre-impact state, the stance
-and terminal costs at the stance samples), and the state gap to the plan's own event-triggered rollout on the same
-ground (:func:`rh_ddp.events.rollout.event_rollout`), the flight samples aligned by the clock and the stance samples
-by the time since each one's own contact. MuJoCo's first stance sample y_0 is its state at the detected contact, whose
-feet still move at their pre-impact speed (its soft contact stops them over the next milliseconds), where the plan's
-y_0 is the state its rigid impact leaves; ``cost_plan_impact`` is the cost with that one sample replaced by the
-plan's impact of MuJoCo's measured pre-impact state, and the gaps are given over the flight, over the stance, and
-over the stance from one period after the contact on.
+(:class:`rh_ddp.events.problem.TouchdownProblem`'s flight cost at the flight samples, the touchdown period's weighted by
+the fraction τ of it spent before MuJoCo's contact, the contact cost at the measured pre-impact state, the stance and
+terminal costs at the stance samples; the callers pass the landing's ``task_problem``, whose costs leave the limits'
+penalties out, as ``rh-ddp simulate`` does), and the state gap to the plan's own event-triggered rollout on the same
+ground (:func:`rh_ddp.events.rollout.event_rollout`), the flight samples aligned by the clock and the stance samples by
+the time since each one's own contact. MuJoCo's first stance sample y_0 is its state at the detected contact, whose feet
+still move at their pre-impact speed (its soft contact stops them over the next milliseconds), where the plan's y_0 is
+the state its rigid impact leaves; ``cost_plan_impact`` is the cost with that one sample replaced by the plan's impact
+of MuJoCo's measured pre-impact state, and the gaps are given over the flight, over the stance, and over the stance from
+one period after the contact on.
 """
 
 from __future__ import annotations
