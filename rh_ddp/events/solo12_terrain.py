@@ -221,6 +221,12 @@ def _speed_limits_text(speeds) -> str:
     return ", ".join(held)
 
 
+def _force_limits_text(limits) -> str:
+    if limits is None:
+        return "none"
+    return f"friction cone mu = {limits.friction:g}, normal force >= {limits.min_normal_force:g} N (after a solve without)"
+
+
 def _status(result) -> str:
     return f"{result.status.value}, {result.iterations} iterations, {result.solve_time_s:.1f} s"
 
@@ -251,7 +257,7 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
           f"dt = {landing.problem.dt:g} s, {landing.problem.post_steps} stance periods after the contact, "
           f"level-feet weight {landing.level_feet_weight:g} per m^2, torque bound "
           f"{'none' if torque is None else f'{torque:g} N m, held in every solve'}; speed limits held: "
-          f"{_speed_limits_text(speeds)}")
+          f"{_speed_limits_text(speeds)}; contact forces held: {_force_limits_text(config.contact_force_limits)}")
     print(f"nominal plan (h = 0): {_status(nominal)}, cost {nominal.worst_cost:.6f}, touchdown in period "
           f"{nominal.touchdown_indices[0]} at tau {nominal.touchdown_fractions[0]:.4f}")
     print(f"RH-terrain plan over {planned} grounds: {_status(robust)}, worst {robust.worst_cost:.6f}, "
