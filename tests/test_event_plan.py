@@ -61,6 +61,7 @@ def test_the_reported_costs_and_falls_are_a_rollout_of_the_stored_policies(plann
         for row, h in zip(record["rows"], settings.evaluated_offsets()):
             roll = event_rollout(landing.problem, policy, landing.ground + h)
             assert row["offset"] == h and row["cost"] == roll.cost
+            assert row["task_cost"] == event_rollout(landing.task_problem, policy, landing.ground + h).cost
             assert row["fell"] == landing.falls(roll)
             us = np.vstack([roll.us_pre, roll.us_post])
             assert row["max_torque_ratio"] == pytest.approx(np.max(np.abs(us) / landing.torque_limit), rel=1e-12)
@@ -260,7 +261,7 @@ def test_simulate_replays_each_stored_plan_in_mujoco_over_the_offsets(planned):
         rows = {r["offset"]: r for r in block["rows"]}
         assert len(rows) == len(sim["offsets"])
         for planned_row in report["results"][method]["rows"]:  # the replay's own-model rollout is the plan's
-            assert rows[planned_row["offset"]]["model_cost"] == planned_row["cost"]
+            assert rows[planned_row["offset"]]["model_cost"] == planned_row["task_cost"]  # both the task's cost
         assert block["summary"]["runs"] == len(sim["offsets"])
     assert "(the plan's evaluated grounds and any --terrain-offset)" in format_event_simulation(sim).split("\n")[0]
 

@@ -172,7 +172,8 @@ def method_record(landing: LeggedLanding, config: PlanConfig, result, offsets, l
         status.append("limits-violated: " + ", ".join(broke))
     if ev["falls"]:
         status.append(f"falls: {ev['falls']} of {len(offsets)}")
-    rows = [{"offset": float(r["offset"]), "cost": float(r["cost"]), "fell": bool(r["fell"]),
+    rows = [{"offset": float(r["offset"]), "cost": float(r["cost"]), "task_cost": float(r["task_cost"]),
+             "fell": bool(r["fell"]),
              "touchdown_time": float(r["t_td"]), "diverged": bool(r["diverged"]),
              **{name: float(get(r, config.friction)) if math.isfinite(r["cost"]) else math.nan
                 for name, get in _LIMIT_VALUES.items() if name in values}} for r in ev["rows"]]
@@ -183,5 +184,5 @@ def method_record(landing: LeggedLanding, config: PlanConfig, result, offsets, l
             "touchdown_periods": [None if k is None else int(k) for k in result.touchdown_indices],
             "evaluated": len(offsets), "falls": int(ev["falls"]), "never_touch_down": int(ev["missed"]),
             "diverged": int(ev["diverged"]), "worst_cost": ev["worst"], "worst_offset": ev["worst_offset"],
-            "mean_cost": ev["mean"], "limits": values,
+            "mean_cost": ev["mean"], "worst_task_cost": ev["task_worst"], "limits": values,
             "highest_foot_at_contact": ev["others"], "rows": rows}

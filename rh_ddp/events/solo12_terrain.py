@@ -165,16 +165,18 @@ def bad_terrain_arguments(args) -> str | None:
 def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, friction: float, u_limit=None,
              measure=None) -> dict:
     """The policy rolled out event-triggered on each ground offset (its torques within the problem's box, and
-    clipped to ``u_limit`` if given): costs, falls (a foot that never reaches its ground within the flight periods,
-    or a rollout whose state diverges, counts as one), touchdown times and limits. ``measure(rollout) -> dict``:
-    more entries of the row of each ground that touches down and stays finite."""
+    clipped to ``u_limit`` if given): costs (the objective, the limits' penalties included, and the task's alone:
+    ``task_cost``, :attr:`LeggedLanding.task_problem`), falls (a foot that never reaches its ground within the
+    flight periods, or a rollout whose state diverges, counts as one), touchdown times and limits.
+    ``measure(rollout) -> dict``: more entries of the row of each ground that touches down and stays finite."""
     rows = []
     for h in offsets:
         roll = event_rollout(landing.problem, policy, landing.ground + h, u_limit=u_limit)
         diverged = not (np.isfinite(roll.cost) and np.all(np.isfinite(roll.xs_pre)) and
                         np.all(np.isfinite(roll.xs_post)))
         if roll.touchdown_index is None or diverged:
-            rows.append(dict(offset=h, cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan, fz_min=np.nan,
+            rows.append(dict(offset=h, cost=np.inf, task_cost=np.inf, fell=True, t_td=np.nan, u_max=np.nan,
+                             fz_min=np.nan,
                              ratio=np.nan, others=np.nan, td_speed=np.nan, joint_speed=np.nan,
                              diverged=roll.touchdown_index is not None))
             continue
@@ -183,7 +185,8 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
         tangential = np.linalg.norm(forces[..., :2], axis=-1)
         ratio = np.where(fz > 0, tangential / np.maximum(fz, 1e-12), np.inf)
         us = np.vstack([roll.us_pre, roll.us_post])
-        rows.append(dict(offset=h, cost=roll.cost, fell=landing.falls(roll), t_td=roll.touchdown_time,
+        task = event_rollout(landing.task_problem, policy, landing.ground + h, u_limit=u_limit).cost
+        rows.append(dict(offset=h, cost=roll.cost, task_cost=task, fell=landing.falls(roll), t_td=roll.touchdown_time,
                          u_max=float(np.abs(us).max()), fz_min=float(fz.min()), ratio=float(ratio.max()),
                          others=float(_feet_at_contact(landing, roll, h).max()),
                          td_speed=landing.touchdown_speed(roll.touchdown.x_minus),
@@ -197,6 +200,7 @@ def evaluate(landing: LeggedLanding, policy: BranchedEventPolicy, offsets, frict
         return pick(r[key] for r in landed) if landed else np.nan
 
     return dict(rows=rows, worst=float(costs.max()), mean=float(costs.mean()),
+                task_worst=float(max(r["task_cost"] for r in rows)),
                 worst_offset=float(rows[int(costs.argmax())]["offset"]), falls=sum(r["fell"] for r in rows),
                 missed=sum(not np.isfinite(r["cost"]) and not r["diverged"] for r in rows),
                 diverged=sum(r["diverged"] for r in rows), u_max=over_landed("u_max", max),
@@ -224,7 +228,8 @@ def _speed_limits_text(speeds) -> str:
 def _force_limits_text(limits) -> str:
     if limits is None:
         return "none"
-    return f"friction cone mu = {limits.friction:g}, normal force >= {limits.min_normal_force:g} N (after a solve without)"
+    return (f"friction cone mu = {limits.friction:g}, normal force >= {limits.min_normal_force:g} N (after a solve "
+            f"without)")
 
 
 def _status(result) -> str:
