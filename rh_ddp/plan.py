@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .config import PlanConfig, load_config, parse_config
+from .config import PlanConfig, load_config, stored_config
 from .constraints import ConstraintOptions
 from .contact_forces import contact_frames, forces_along
 from .closed_loop_limits import Rollouts, friction_ratio, min_normal_force, plan_limits, torque_ratio
@@ -695,13 +695,7 @@ def show(result_path, html=None, live: bool = False, force: bool = False, forces
     result_path = Path(result_path)
     html_path = _check_html(html, result_path, force)
     results, metadata = load_plan_results(result_path)
-    stored = metadata.get("config", {})
-    if not (isinstance(stored, dict) and isinstance(stored.get("text"), str)
-            and isinstance(stored.get("dir", "."), str)):
-        raise ResultFileError(f"{result_path} does not hold the config it was planned from (member metadata_json has "
-                              f"no config text and folder).")
-    config = parse_config(stored["text"], base_dir=stored.get("dir", "."),
-                          source=f"the config stored in {result_path}")
+    config = stored_config(metadata, result_path)
     problem = config.problem
     # the file's arrays are consistent with each other (rh_ddp.io checked); here: with the problem built now
     for method, result in results.items():
@@ -722,7 +716,7 @@ def show(result_path, html=None, live: bool = False, force: bool = False, forces
     report = {
         "result": str(result_path),
         "robot": config.robot_label,
-        "config": stored.get("path"),
+        "config": metadata.get("config", {}).get("path"),
         "cases": [viz.case_label(np.zeros(D.nd))] + [viz.case_label(d) for d in D.vertices if np.any(d)],
         "vertex_costs": {m: r.vertex_costs.tolist() for m, r in results.items()},
     }

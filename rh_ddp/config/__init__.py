@@ -72,6 +72,19 @@ def load_config(path) -> PlanConfig:
     return parse_config(read_config_text(path), base_dir=path.resolve().parent, source=str(path))
 
 
+def stored_config(metadata: dict, result_path) -> PlanConfig:
+    """The config a result file's metadata holds (``metadata["config"]``: its text and folder), built as
+    :func:`parse_config` builds it; :class:`rh_ddp.outputs.ResultFileError` in one sentence when the file holds none."""
+    from ..outputs import ResultFileError
+
+    stored = metadata.get("config", {})
+    if not (isinstance(stored, dict) and isinstance(stored.get("text"), str)
+            and isinstance(stored.get("dir", "."), str)):
+        raise ResultFileError(f"{result_path} does not hold the config it was planned from (member metadata_json has "
+                              f"no config text and folder).")
+    return parse_config(stored["text"], base_dir=stored.get("dir", "."), source=f"the config stored in {result_path}")
+
+
 def parse_config(text: str, base_dir=".", source: str = "<config>") -> PlanConfig:
     """Validate and build a config from its TOML ``text``; ``base_dir`` resolves relative paths."""
     check_config_bounds(text, source)

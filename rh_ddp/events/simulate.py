@@ -15,8 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import parse_config
-from ..outputs import ResultFileError
+from ..config import stored_config
 from .plan import landing_of, terrain_config
 from .result_file import check_matches_landing, load_event_plans
 
@@ -34,11 +33,7 @@ def load_event_plan(result_path):
     """(config, settings, landing, {method: policy}, metadata) of an event-triggered plan's result file, its policies
     checked against the landing its stored config builds now."""
     policies, metadata = load_event_plans(result_path)
-    stored = metadata.get("config", {})
-    if not (isinstance(stored, dict) and isinstance(stored.get("text"), str)):
-        raise ResultFileError(f"{result_path} does not hold the config it was planned from (member metadata_json has "
-                              f"no config text and folder).")
-    config = parse_config(stored["text"], base_dir=stored.get("dir", "."), source=f"the config stored in {result_path}")
+    config = stored_config(metadata, result_path)
     config, settings = terrain_config(config.source, config)
     landing = landing_of(config, settings)
     check_matches_landing(result_path, policies, landing)

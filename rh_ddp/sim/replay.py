@@ -77,16 +77,12 @@ def check_inputs(engine: str, grid, out, html, force: bool, result_path,
 
 def load_plan(result_path):
     """(config, problem, {method: SolveResult}) of a plan's result file, checked as ``rh-ddp show`` checks it."""
-    from ..config import parse_config
+    from ..config import stored_config
     from ..io import ResultFileError
     from ..plan import load_plan_results
 
     results, metadata = load_plan_results(result_path)
-    stored = metadata.get("config", {})
-    if not (isinstance(stored, dict) and isinstance(stored.get("text"), str)):
-        raise ResultFileError(f"{result_path} does not hold the config it was planned from (member metadata_json has "
-                              f"no config text and folder).")
-    config = parse_config(stored["text"], base_dir=stored.get("dir", "."), source=f"the config stored in {result_path}")
+    config = stored_config(metadata, result_path)
     problem = config.problem
     for method, result in results.items():
         if result.xs.shape != (problem.horizon + 1, problem.nx) or result.Ks.shape[-1] != problem.ndx:
