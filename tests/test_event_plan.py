@@ -266,6 +266,17 @@ def test_simulate_replays_each_stored_plan_in_mujoco_over_the_offsets(planned):
     assert "(the plan's evaluated grounds and any --terrain-offset)" in format_event_simulation(sim).split("\n")[0]
 
 
+def test_cli_simulate_refuses_a_ground_above_the_start(planned):
+    """A --terrain-offset that puts the ground at or above the lowest foot at x0: one sentence naming the offset and
+    the highest one that leaves something to land on, exit 2, before any MuJoCo run."""
+    pytest.importorskip("mujoco")
+    _, out, _ = planned
+    proc = _cli("simulate", out, "--terrain-offset=0.01,0.5")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "--terrain-offset 0.5" in proc.stderr and "give offsets below" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
 def test_cli_simulate_refuses_fixed_step_options_for_an_event_plan(planned):
     pytest.importorskip("mujoco")
     _, out, _ = planned

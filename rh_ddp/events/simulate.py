@@ -56,6 +56,12 @@ def simulate_event_plan(result_path, *, engine: str = "mujoco", terrain_offsets=
     from .mujoco_replay import largest_trunk_gain, replay_row, summary, touchdown_period_check
 
     offsets = np.unique(np.concatenate([settings.evaluated_offsets(), np.asarray(terrain_offsets, dtype=float)]))
+    start = float(landing.problem.foot.value(landing.problem.x0))  # the lowest impact foot's height at x0
+    above = [h for h in np.asarray(terrain_offsets, dtype=float) if landing.ground + h >= start]
+    if above:
+        raise SimulateError(f"--terrain-offset {above[0]:g} puts the ground at {landing.ground + above[0]:g} m, at or "
+                            f"above the lowest foot at the start ({start:g} m): nothing to land on; give offsets "
+                            f"below {start - landing.ground:g} m.")
     sim = sim_model_of(config, config.problem)
     first = next(iter(policies.values()))
     check = EventPolicyRunner(sim, landing, first).check_chart()
