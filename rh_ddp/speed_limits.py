@@ -78,7 +78,7 @@ def _speed_rows(coordinates, limits) -> tuple[np.ndarray, np.ndarray]:
     return coordinates, limits
 
 
-def _speed_margins(v: np.ndarray, limits: np.ndarray, margin: float) -> np.ndarray:
+def joint_speed_margins(v: np.ndarray, limits: np.ndarray, margin: float) -> np.ndarray:
     """z_j = ((1 − ε) w_j − |v_j|) / w_j over the last axis of v."""
     return ((1.0 - margin) * limits - np.abs(v)) / limits
 
@@ -96,7 +96,7 @@ class StateSpeedPenalty(PenalisedCost):
 
     def _margins(self, x):
         v = np.asarray(x, dtype=float)[..., self._nq + self.coordinates]
-        return _speed_margins(v, self.limits, self.margin), v
+        return joint_speed_margins(v, self.limits, self.margin), v
 
     def value(self, x, u):
         z, _ = self._margins(x)
@@ -128,7 +128,7 @@ class JointSpeedPenalty(NextStatePenalty):
 
     def next_margins(self, x_next, derivatives: bool = False):
         v = x_next[self._nq + self.coordinates]
-        z = _speed_margins(v, self.limits, self.margin)
+        z = joint_speed_margins(v, self.limits, self.margin)
         if not derivatives:
             return z, None
         z_x = np.zeros((len(z), 2 * self._nv))
@@ -154,6 +154,13 @@ class TouchdownSpeedPenalty(NextStatePenalty):
                                        derivatives)
 
 
+def frame_velocities(model: pin.Model, data, fids, x) -> np.ndarray:
+    """(frames, 3): the world-aligned linear velocity of each frame id of ``fids`` at the state x = (q, v) of
+    ``model`` (``data`` left with that state's kinematics)."""
+    pin.forwardKinematics(model, data, x[:model.nq], x[model.nq:])
+    return np.array([pin.getFrameVelocity(model, data, f, _LWA).linear for f in fids])
+
+
 def touchdown_speed_margins(model: pin.Model, data, fids, x, limit: float, margin: float = SPEED_LIMIT_MARGIN,
                             derivatives: bool = False):
     """(z, ∂z/∂x or None) of the touchdown speed limit at the state x = (q, v) of ``model``: z_f = ((1 − ε) s −
@@ -162,8 +169,7 @@ def touchdown_speed_margins(model: pin.Model, data, fids, x, limit: float, margi
     (:class:`TouchdownSpeedPenalty`) and the events layer's pre-impact limits share."""
     nq, nv = model.nq, model.nv
     q, v = x[:nq], x[nq:]
-    pin.forwardKinematics(model, data, q, v)
-    p_dot = np.array([pin.getFrameVelocity(model, data, f, _LWA).linear for f in fids])
+    p_dot = frame_velocities(model, data, fids, x)
     speed = np.linalg.norm(p_dot, axis=1)
     z = ((1.0 - margin) * limit - speed) / limit
     if not derivatives:
@@ -246,6 +252,5 @@ def touchdown_speeds(model: pin.Model, xs: np.ndarray, reset_steps, frames_of) -
             x = rollout[m]
             if not np.all(np.isfinite(x)):
                 continue
-            pin.forwardKinematics(model, data, x[:model.nq], x[model.nq:])
-            out[i, j] = max(np.linalg.norm(pin.getFrameVelocity(model, data, f, _LWA).linear) for f in fids[j])
+            out[i, j] = float(np.linalg.norm(frame_velocities(model, data, fids[j], x), axis=1).max())
     return out

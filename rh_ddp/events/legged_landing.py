@@ -32,14 +32,13 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-import pinocchio as pin
 
 from ..config.sections import SolverSection, TerrainSection
 from ..costs import QuadraticRunningCost, QuadraticTerminalCost
 from ..legged.force_limits import ContactForcePenalty
-from ..legged.model import LWA
 from ..legged.robot import load_example_robot
 from ..penalties import task_cost
+from ..speed_limits import frame_velocities, joint_speed_ratio
 from .limits import PreImpactSpeedLimits, contact_costs, with_joint_speed_limits
 from .multibody import (BASE_CHAIN, EulerBaseChart, FlightDynamics, LevelFeetCost, LowestFootHeight, RigidImpact,
                         StanceDynamics, euclidean_floating_base)
@@ -84,18 +83,17 @@ class LeggedLanding:
 
     def touchdown_speed(self, x: np.ndarray) -> float:
         """The largest speed (m/s, world-aligned linear velocity) of an impact foot at the chart state x."""
-        foot, nv = self.problem.foot, self.problem.nx // 2
-        pin.forwardKinematics(foot.model, foot.data, x[:nv], x[nv:])
-        return max(float(np.linalg.norm(pin.getFrameVelocity(foot.model, foot.data, f, LWA).linear))
-                   for f in foot.fids)
+        foot = self.problem.foot
+        return float(np.linalg.norm(frame_velocities(foot.model, foot.data, foot.fids, x), axis=1).max())
 
     def joint_speed_ratio(self, xs: np.ndarray) -> float:
         """max |v_j| / w_j over the chart states xs and the joints with a speed limit (nan: none held)."""
-        if self.speed_limits is None or not self.speed_limits.joints.size:
+        if self.speed_limits is None:
             return float("nan")
         nv = self.problem.nx // 2
-        v = np.asarray(xs)[..., nv + self.speed_limits.joints]
-        return float(np.max(np.abs(v) / self.speed_limits.joint_limits))
+        limits = np.full(nv, np.inf)
+        limits[self.speed_limits.joints] = self.speed_limits.joint_limits
+        return joint_speed_ratio(xs, nv, limits)
 
     def joint_pd_gains(self) -> np.ndarray:
         """K (nu, nx) of the config's PD law on the joints, u = k_p (q_ref − q) − k_d v as u = K (x − x_ref) with

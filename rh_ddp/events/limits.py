@@ -24,7 +24,8 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from ..speed_limits import (SPEED_LIMIT_MARGIN, SPEED_LIMIT_WEIGHT, StateSpeedPenalty, touchdown_speed_margins)
+from ..speed_limits import (SPEED_LIMIT_MARGIN, SPEED_LIMIT_WEIGHT, StateSpeedPenalty, joint_speed_margins,
+                            touchdown_speed_margins)
 
 
 def joint_rows(limits) -> tuple[np.ndarray, np.ndarray]:
@@ -70,7 +71,7 @@ class PreImpactSpeedLimits:
         """(z, ∂z/∂x or None): the joint rows, then the feet's (module docstring)."""
         x = np.asarray(x, dtype=float)
         v = x[self.nv + self.joints]
-        z = [((1.0 - self.margin) * self.joint_limits - np.abs(v)) / self.joint_limits]
+        z = [joint_speed_margins(v, self.joint_limits, self.margin)]
         z_x = [np.zeros((len(self.joints), 2 * self.nv))]
         z_x[0][np.arange(len(self.joints)), self.nv + self.joints] = -np.sign(v) / self.joint_limits
         if self.touchdown_limit is not None:
