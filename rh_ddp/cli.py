@@ -3,7 +3,7 @@
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
 [--robust-model epigraph|lse] [--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose] [--quiet]``
 
-``rh-ddp demo walker [--scenario paper|swing|steps] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
+``rh-ddp demo walker [--scenario paper|swing|steps|terrain] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
 [--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose] [--quiet]``
 
 ``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces] [--layout overlay|grid]] [--verbose] [--force] [--quiet]``
@@ -156,10 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     _common_output_args(di, "rh-ddp-output/double-integrator")
 
     wk = demos.add_parser("walker", help="the paper's two-link walker through an uncertain impact (section 5.2)")
-    wk.add_argument("--scenario", choices=("paper", "swing", "steps"), default="paper",
+    wk.add_argument("--scenario", choices=("paper", "swing", "steps", "terrain"), default="paper",
                     help="paper: from one step before the impact (m = 1), as in the paper; swing: from mid-swing, "
                          "0.45 s before a touchdown held by a switching-surface constraint; steps: K consecutive "
-                         "steps from there, each heel strike with its own disturbance")
+                         "steps from there, each heel strike with its own disturbance; terrain: from mid-swing onto "
+                         "ground of uncertain height (+-1 cm), the heel strike where the foot meets it")
     wk.add_argument("--steps", type=_step_count, default=None, metavar="K",
                     help="with --scenario steps: the number of steps (uncertain heel strikes), K >= 2 (default 2); "
                          "the closed loop is evaluated on 3^(2K) points (K = 2 takes some 25 s with the compiled "
@@ -321,6 +322,15 @@ def _run_walker(args) -> tuple[dict, str]:
     if args.scenario == "steps" and args.beta_scale is not None:
         raise UsageError("rh-ddp demo walker: --beta-scale does not apply to --scenario steps (its RH-DDP, the "
                          "scenario tree's minimax SQP, has no beta)")
+    if args.scenario == "terrain":
+        unused = [flag for flag, value in (("--beta-scale", args.beta_scale), ("--html", args.html),
+                                           ("--meshcat", args.meshcat or None), ("--force", args.force or None))
+                  if value is not None]
+        if unused:
+            raise UsageError(f"rh-ddp demo walker: {unused[0]} does not apply to --scenario terrain (its plans are "
+                             f"event-triggered; no animation is drawn for them yet)")
+        report = demo.run(scenario="terrain", max_iter=args.max_iter, out_dir=args.out, u_max=args.u_max)
+        return report, demo.format_report(report)
     adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     problem = demo.make_walker(args.scenario, args.steps, args.u_max)
     _check_demo_fits(problem, demo.grid_points(problem),

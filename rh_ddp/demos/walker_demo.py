@@ -64,7 +64,8 @@ STEPS_FIGURE_FILES = {"cost_over_d": "fig4_cost_over_d.png", "cost_over_d_rh_wor
                       "rh_worst_case_trajectories": "fig5_rh_worst_case.png", "leaf_costs": "fig_leaf_costs.png",
                       "pre_impact": "fig_pre_impact.png"}
 HTML_TITLE = "rh-ddp: two-link walker, HS-DDP and RH-DDP"
-SCENARIOS = ("paper", "swing", "steps")  # two_link_walker.WALKER_SCENARIOS and its steps problem; no Pinocchio here
+#: two_link_walker.WALKER_SCENARIOS, its steps problem and its terrain step (:mod:`.walker_terrain`); no Pinocchio here
+SCENARIOS = ("paper", "swing", "steps", "terrain")
 D_LABELS = ("d1 (scales v_x)", "d2 (scales θ̇2)")
 
 
@@ -204,6 +205,8 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     return the animation's visualizer as ``_animation`` (for a live viewer). ``steps``: the number of impacts K of
     the ``steps`` scenario (default ``STEPS_DEFAULT``; an error with another scenario). ``u_max``: both joints'
     torque limit |u_j| <= u_max in N·m."""
+    if scenario == "terrain":
+        return _run_terrain(max_iter, out_dir, keep_results, adaptive_beta, html, keep_animation, steps, u_max)
     K = check_steps(scenario, steps, adaptive_beta)
     u_max = check_u_max(u_max)
     out = check_folder(out_dir)
@@ -272,6 +275,20 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
         "figures_skipped": skipped,
     }
     return _finish(report, problem, results, html, animation, skipped, keep_results, keep_animation)
+
+
+def _run_terrain(max_iter: int, out_dir, keep_results: bool, adaptive_beta, html, keep_animation: bool, steps,
+                 u_max) -> dict:
+    """The ``terrain`` scenario (:mod:`.walker_terrain`): the options it has no use for refused, in one sentence."""
+    from . import walker_terrain
+
+    unused = [name for name, value in (("adaptive_beta", adaptive_beta), ("html", html), ("steps", steps))
+              if value is not None] + (["keep_animation"] if keep_animation else [])
+    if unused:
+        raise OptionError(f"the terrain scenario has no {unused[0]} (its plans are event-triggered, planned by the "
+                          f"comb-tree solver; no animation is drawn for them yet).")
+    return walker_terrain.run(max_iter=max_iter, out_dir=out_dir, u_max=check_u_max(u_max),
+                              keep_results=keep_results)
 
 
 def _run_steps(K: int, max_iter: int, paths: dict, verbose: bool, keep_results: bool, html, html_in_out: bool,
@@ -409,6 +426,10 @@ def _format_d(d, digits: int = 2) -> str:
 
 
 def format_report(report: dict) -> str:
+    if report["problem"]["scenario"] == "terrain":
+        from .walker_terrain import format_report as format_terrain
+
+        return format_terrain(report)
     p, b = report["problem"], report["bound"]
     extra = {m: {"falls": str(r["falls"])} | ({"|g| [m]": f"{r['constraint_violation']:.1e}"}
                                               if "constraint_violation" in r else {})

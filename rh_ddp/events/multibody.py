@@ -109,6 +109,28 @@ class EulerBaseChart:
         return out
 
 
+class VectorSpaceChart:
+    """The chart of a robot whose Pinocchio model is already a vector space (``nq == nv``, every joint one of
+    :func:`rh_ddp.legged.state.is_vector_space`'s: the planar two-link walker's sliders and hinges): the events
+    layer's state is the model's own, so every map of :class:`EulerBaseChart` is the identity."""
+
+    def __init__(self, model: pin.Model):
+        if model.nq != model.nv:
+            raise ValueError(f"the model's configuration ({model.nq}) and velocity ({model.nv}) sizes differ: it is "
+                             f"not a vector space (a free-flyer takes EulerBaseChart).")
+        self.free = self.euclidean = model
+        self.nv = model.nv
+
+    def from_free_flyer(self, x: np.ndarray) -> np.ndarray:
+        return np.array(x, dtype=float)
+
+    def to_free_flyer(self, x: np.ndarray) -> np.ndarray:
+        return np.array(x, dtype=float)
+
+    def trajectory_to_free_flyer(self, xs: np.ndarray) -> np.ndarray:
+        return np.array(xs, dtype=float)
+
+
 def legs_actuation(model: pin.Model) -> np.ndarray:
     """B (nv, nv − 6): every joint after the base chain actuated, the base's six coordinates not."""
     return np.eye(model.nv)[:, len(BASE_CHAIN):]
@@ -191,21 +213,45 @@ class LowestFootHeight(FootHeight):
         return g
 
 
-class RigidImpact(Reset):
-    """The plastic impact onto ``contact_frames``: q kept, v⁺ = Π(q) v⁻ (:class:`rh_ddp.legged.impact.ImpactReset`
-    with no disturbance, projection "energy": after the impact the velocity already meets the contacts), R_x = P_x."""
+class ImpactAt(Reset):
+    """An :class:`rh_ddp.legged.impact.ImpactReset` (its rigid impact, any relabelling, its disturbance map and
+    projection) at one fixed disturbance ``d``: x⁺ = R(x⁻, d), R_x its Jacobian in x⁻. The events layer's
+    touchdown takes the ground's height as its uncertainty, so the reset's own disturbance is held at ``d``
+    (e.g. the walker's heel strike at d = 0, its 0.8 factors kept: ``rh_ddp.robots.two_link_walker_terrain``)."""
 
-    def __init__(self, model: pin.Model, contact_frames: Sequence[str], contact_type: str = "3d"):
-        no_disturbance = VelocityDisturbance([[0]], "offset", [0.0])
-        self.impact = ImpactReset(model, contact_frames, no_disturbance, projection="energy",
-                                  contact_type=contact_type)
-        self._d = np.zeros(1)
+    def __init__(self, impact: ImpactReset, d):
+        self.impact = impact
+        self._d = np.array(d, dtype=float).reshape(-1)
 
     def apply(self, x):
         return self.impact.apply(np.asarray(x, dtype=float), self._d)
 
     def jacobian(self, x):
         return self.impact.jacobians(np.asarray(x, dtype=float), self._d)[0]
+
+    def relabelling_matrix(self) -> np.ndarray | None:
+        """The impact's relabelling as its matrix (:func:`rh_ddp.legged.linear_relabelling`'s blkdiag(R, R)), None
+        without one."""
+        relabel = self.impact.relabel
+        if relabel is None:
+            return None
+        nx = self.impact.nx
+        L = np.asarray(relabel.jacobian(np.zeros(nx)), dtype=float)
+        probe = np.linspace(-1.0, 1.0, nx) + 0.1
+        if not np.allclose(np.asarray(relabel.apply(probe), dtype=float), L @ probe, atol=1e-12, rtol=0.0):
+            raise ValueError("the impact relabels the state by a map that is not linear: a controller measuring the "
+                             "physical state cannot rename its coordinates by one matrix.")
+        return L
+
+
+class RigidImpact(ImpactAt):
+    """The plastic impact onto ``contact_frames``: q kept, v⁺ = Π(q) v⁻ (:class:`rh_ddp.legged.impact.ImpactReset`
+    with no disturbance, projection "energy": after the impact the velocity already meets the contacts), R_x = P_x."""
+
+    def __init__(self, model: pin.Model, contact_frames: Sequence[str], contact_type: str = "3d"):
+        no_disturbance = VelocityDisturbance([[0]], "offset", [0.0])
+        super().__init__(ImpactReset(model, contact_frames, no_disturbance, projection="energy",
+                                     contact_type=contact_type), np.zeros(1))
 
 
 class LevelFeetCost:

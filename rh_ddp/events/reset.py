@@ -19,6 +19,12 @@ class Reset:
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def relabelling_matrix(self) -> np.ndarray | None:
+        """The constant matrix L (nx, nx) by which the reset renames the state's coordinates after the impact (the
+        walker's legs swapping roles), None where it renames nothing: a controller that measures the physical state
+        maps it by L after the touchdown, and its torques back by L's velocity block transposed."""
+        return None
+
 
 class PlasticImpact(Reset):
     """The state components ``stopped`` (velocities of the impacting point) are set to zero, the rest kept."""

@@ -92,8 +92,14 @@ class EventSimRun:
 class EventPolicyRunner(ContactStepper):
     """Runs an event-triggered policy (``policy.pre``, ``policy.post_law(measured ground)``: an
     :class:`rh_ddp.events.policy.BranchedEventPolicy` or :class:`~rh_ddp.events.policy.EventPolicy`) of the
-    landing ``landing`` (:class:`rh_ddp.events.legged_landing.LeggedLanding`) in the MuJoCo model ``sim`` of the
-    same config (:func:`rh_ddp.sim.replay.sim_model_of`). ``check``: run :meth:`check_chart` first."""
+    landing ``landing`` (its ``problem``, ``chart`` and ``ground``: :class:`rh_ddp.events.legged_landing.LeggedLanding`,
+    or :class:`rh_ddp.robots.two_link_walker_terrain.WalkerTerrainStep`) in the MuJoCo model ``sim`` of the same
+    robot (:func:`rh_ddp.sim.replay.sim_model_of`). ``check``: run :meth:`check_chart` first.
+
+    A reset that renames the state's coordinates (the walker's legs swapping roles:
+    :meth:`rh_ddp.events.reset.Reset.relabelling_matrix` L) is undone by the controller after the contact, as
+    ``rh-ddp simulate`` does for a fixed-step plan: the stance law reads L x of the measured physical state x, and its
+    torques w, generalised forces on the renamed coordinates, reach the motors as L_vᵀ w (L_v: L's velocity block)."""
 
     def __init__(self, sim: SimModel, landing, policy, *, check: bool = True):
         feet = list(landing.problem.foot.frames)
@@ -110,23 +116,36 @@ class EventPolicyRunner(ContactStepper):
             raise SimModelError("the MuJoCo model's motors are not on the joints the events layer's controls drive "
                                 "(every joint after the base).")
         self._free = sim.pin_model.createData()
+        self.relabel = self.problem.reset.relabelling_matrix()
+        if self.relabel is not None:
+            nv = sim.pin_model.nv
+            forces = self.relabel[nv:, nv:].T[:, self.nb:]  # the stance torques' generalised forces
+            if np.abs(forces[:self.nb]).max() > 1e-12:
+                raise SimModelError("after the impact's relabelling the plan's torques act on coordinates that have no "
+                                    "motor: rh-ddp simulate cannot apply them as motor torques.")
         if check:
             self.check_chart()
 
     # -- coordinates --------------------------------------------------------------------------------------------------
-    def measure(self, data) -> np.ndarray:
-        """MuJoCo's state as the events layer's chart state (nx = 2 nv)."""
-        return self.chart.from_free_flyer(self.sim.joint_map.from_mujoco(data.qpos, data.qvel))
+    def measure(self, data, relabelled: bool = False) -> np.ndarray:
+        """MuJoCo's state as the events layer's chart state (nx = 2 nv); ``relabelled``: renamed by the reset's
+        relabelling (the stance law's coordinates)."""
+        x = self.chart.from_free_flyer(self.sim.joint_map.from_mujoco(data.qpos, data.qvel))
+        return self.relabel @ x if relabelled and self.relabel is not None else x
 
     def place(self, data, x: np.ndarray) -> None:
         """Set MuJoCo's state to the chart state ``x`` (and compute its kinematics and sensors)."""
         data.qpos[:], data.qvel[:] = self.sim.joint_map.to_mujoco(self.chart.to_free_flyer(x))
         mujoco.mj_forward(self.sim.mj_model, data)
 
-    def motor_torques(self, u: np.ndarray) -> np.ndarray:
-        """MuJoCo's ``ctrl`` for the events layer's control u (the torques on the joints after the base)."""
-        tau = np.zeros(self.sim.pin_model.nv)
+    def motor_torques(self, u: np.ndarray, relabelled: bool = False) -> np.ndarray:
+        """MuJoCo's ``ctrl`` for the events layer's control u (the torques on the joints after the base; with
+        ``relabelled``, on the coordinates the reset renamed)."""
+        nv = self.sim.pin_model.nv
+        tau = np.zeros(nv)
         tau[self.nb:] = u
+        if relabelled and self.relabel is not None:
+            tau = self.relabel[nv:, nv:].T @ tau
         return tau[self.sim.actuator_dofs]
 
     def check_chart(self, samples: int = 3, seed: int = 0, tol: float = CHECK_TOL) -> float:
@@ -175,7 +194,7 @@ class EventPolicyRunner(ContactStepper):
         return worst
 
     def _check_accelerations(self, data, x, u, tol: float) -> float:
-        m = self.sim.mj_model
+        m, p = self.sim.mj_model, self.problem
         saved_flags, saved_limits = m.opt.disableflags, m.actuator_ctrllimited.copy()
         m.opt.disableflags = saved_flags | int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         m.actuator_ctrllimited[:] = 0
@@ -183,7 +202,9 @@ class EventPolicyRunner(ContactStepper):
             data.ctrl[:] = self.motor_torques(u)
             mujoco.mj_forward(m, data)
             joints = self.sim.joint_map.dof_of_velocity()[self.nb:]
-            a = self.problem.flight.acceleration(x, u)[self.nb:]
+            nv, tau = p.nx // 2, np.zeros(p.nx // 2)  # the robot without contacts: Pinocchio's ABA of the same torques
+            tau[self.nb:] = u
+            a = pin.aba(p.foot.model, p.foot.data, x[:nv], x[nv:], tau)[self.nb:]
             diff = np.abs(data.qacc[joints] - a).max() / (1.0 + np.abs(a).max())
         finally:
             m.opt.disableflags, m.actuator_ctrllimited[:] = saved_flags, saved_limits
@@ -232,22 +253,27 @@ class EventPolicyRunner(ContactStepper):
         return self._finish(ground, xs, us, None, 0.0, None, math.nan, [], [], commanded, measures, False)
 
     def _hold(self, data, u, r: int, measures: SimRun, slip_start, applied: list, commanded: list):
-        """One control period with u held (the motors clamp it): (touched, sub-steps taken, diverged)."""
+        """One control period with u held (the motors clamp it) before the touchdown (r = 0) or after it (r = 1, in
+        the relabelled coordinates): (touched, sub-steps taken, diverged)."""
         commanded.append(np.asarray(u, dtype=float))
-        data.ctrl[:] = self.motor_torques(u)
-        applied.append(self._applied(data))
+        data.ctrl[:] = self.motor_torques(u, relabelled=r == 1)
+        applied.append(self._applied(data, relabelled=r == 1))
         touched, steps, diverged = self.period(data, r)
         self.record_contacts(measures, slip_start, self.rows[:steps], self.speeds[:steps])
         return touched, steps, diverged
 
-    def _applied(self, data) -> np.ndarray:
-        """The torques MuJoCo's motors apply for the present ``ctrl``, in the events layer's control order."""
+    def _applied(self, data, relabelled: bool = False) -> np.ndarray:
+        """The torques MuJoCo's motors apply for the present ``ctrl``, in the events layer's control order (with
+        ``relabelled``, on the renamed coordinates: the inverse of :meth:`motor_torques`'s map)."""
         ctrl = np.array(data.ctrl, dtype=float)
         limited = self.sim.mj_model.actuator_ctrllimited.astype(bool)
         lo, hi = self.sim.mj_model.actuator_ctrlrange.T
         ctrl[limited] = np.clip(ctrl[limited], lo[limited], hi[limited])
-        tau = np.zeros(self.sim.pin_model.nv)
+        nv = self.sim.pin_model.nv
+        tau = np.zeros(nv)
         tau[self.sim.actuator_dofs] = ctrl
+        if relabelled and self.relabel is not None:
+            tau = np.linalg.solve(self.relabel[nv:, nv:].T, tau)
         return tau[self.nb:]
 
     def _stance(self, data, post, measures: SimRun, slip_start, commanded: list):
@@ -255,13 +281,13 @@ class EventPolicyRunner(ContactStepper):
         diverged, the impact feet's normal forces (sub-steps, feet))."""
         ys, ws, forces = [], [], []
         for j in range(self.problem.post_steps):
-            y = self.measure(data)
+            y = self.measure(data, relabelled=True)
             ys.append(y)
             _, steps, diverged = self._hold(data, post.control(j, y), 1, measures, slip_start, ws, commanded)
             forces.append(self.impacting_normal_forces(self.rows[:steps], 0))
             if diverged:
                 return ys, ws, True, np.vstack(forces)
-        ys.append(self.measure(data))
+        ys.append(self.measure(data, relabelled=True))
         return ys, ws, False, np.vstack(forces)
 
     def _finish(self, ground, xs, us, k_td, tau, x_minus, measured, ys, ws, commanded, measures, diverged):
@@ -269,7 +295,9 @@ class EventPolicyRunner(ContactStepper):
         xs_post = np.array(ys).reshape(-1, nx)
         samples = np.vstack([np.array(xs).reshape(-1, nx), xs_post])
         measures.xs = self.chart.trajectory_to_free_flyer(samples)
-        measures.physical_xs = measures.xs
+        physical = samples if self.relabel is None else \
+            np.vstack([np.array(xs).reshape(-1, nx), np.linalg.solve(self.relabel, xs_post.T).T])
+        measures.physical_xs = self.chart.trajectory_to_free_flyer(physical)
         measures.us = np.vstack([np.array(us).reshape(-1, nu), np.array(ws).reshape(-1, nu)])
         measures.diverged = bool(diverged)
         pre_len = len(xs) if k_td is None else k_td + 1
