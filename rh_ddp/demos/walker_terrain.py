@@ -142,16 +142,14 @@ def simulate(step, policy, sim, offsets, check: bool = False) -> dict:
                 mean_cost=float(costs.mean()), falls=int(sum(r["fell"] for r in rows)))
 
 
-def plan(step, offset: float, planned: int, max_iter: int, u_max: float | None = None,
-         robust: bool = True) -> dict:
-    """The four plans of the module docstring and the per-ground solves: {"plans": {key: (event policy, status,
-    iterations, solve time, message)}, "grounds": the planned offsets, "per_ground": [EventTreeResult]}.
-    ``robust`` False: the two HS-DDP plans alone (no RH-DDP, no RH-terrain, no per-ground solves)."""
+def plan(step, offset: float, planned: int, max_iter: int, u_max: float | None = None) -> dict:
+    """The four plans of the module docstring and the per-ground solves: {"plans": {key: {policy (event-triggered),
+    status, iterations, solve_time_s, message}}, "grounds": the planned offsets, "per_ground": [EventTreeResult]}."""
     from ..events.policy import BranchedEventPolicy
     from .walker_demo import solve_walker
 
     opts = SolverOptions(max_iter=max_iter)
-    fixed, results = solve_walker("swing", max_iter, u_max=u_max, robust=robust)
+    fixed, results = solve_walker("swing", max_iter, u_max=u_max)
     m = fixed.reset_steps[0]
     plans = {key: dict(policy=step.event_policy(res.policy, m), status=res.status.value, iterations=res.iterations,
                        solve_time_s=res.solve_time_s, message=res.message) for key, res in results.items()}
@@ -159,9 +157,6 @@ def plan(step, offset: float, planned: int, max_iter: int, u_max: float | None =
         nominal = EventTreeSolver(step.problem, [0.0], opts).solve(step.warm_start())
     plans["hs-ddp-event"] = _record(nominal)
     grounds = np.linspace(-offset, offset, planned)
-    out = dict(plans=plans, grounds=grounds, per_ground=None)
-    if not robust:
-        return out
     from ..events.rollout import event_rollout
 
     # the HS-DDP plan of the lower worst case over the planned grounds warm-starts RH-terrain
@@ -180,8 +175,7 @@ def plan(step, offset: float, planned: int, max_iter: int, u_max: float | None =
                 BranchedEventPolicy(np.array([h]), nominal.policy.pre, [nominal.policy.posts[0]])))
             singles.append(min(tries, key=lambda r: r.worst_cost))
             shown.advance(worst_cost=singles[-1].worst_cost)
-    out["per_ground"] = singles
-    return out
+    return dict(plans=plans, grounds=grounds, per_ground=singles)
 
 
 def _record(result) -> dict:
@@ -229,8 +223,11 @@ def run(max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker", offse
         landed = {label: [(r["offset"], r["cost"]) for r in evals[key]["rows"] if math.isfinite(r["cost"])]
                   for key, label in PLANS}
         fell = {label: [r["offset"] for r in evals[key]["rows"] if r["fell"]] for key, label in PLANS}
+        in_mujoco = {label: [(r["offset"], r["cost"]) for r in mujoco_runs[key]["rows"] if math.isfinite(r["cost"])]
+                     for key, label in PLANS if key in mujoco_runs}
         figures, skipped = draw_each({"cost_over_ground": lambda: plot_cost_over_ground(
             landed, fell, grounds, [s.worst_cost for s in singles], paths["cost_over_ground"], outputs=outputs,
+            mujoco=in_mujoco,
             title="Two-link walker stepping onto ground of uncertain height: cost over the ground's offset")})
     report = {
         "problem": {

@@ -12,7 +12,7 @@ of the design notes (:mod:`.report`, ``python -m rh_ddp.events.report``). The so
 from .guard import FootHeight, GroundGuard, StateComponentHeight
 from .hopper import hopper_landing
 from .mode import Mode, StepJacobians, semi_implicit_jacobians, semi_implicit_step, vector_field
-from .policy import BranchedEventPolicy, EventPolicy, FeedbackLaw
+from .policy import BranchedEventPolicy, EventPolicy, FeedbackLaw, fixed_step_event_policy
 from .problem import TouchdownProblem
 from .reference import ReferenceSolution, epigraph_reference, interval_values
 from .reset import PlasticImpact, Reset
@@ -23,6 +23,6 @@ from .touchdown import (GrazingTouchdown, TouchdownStep, classical_saltation, co
 __all__ = ["BranchedEventPolicy", "EventPolicy", "EventRollout", "FeedbackLaw", "FootHeight", "GrazingTouchdown",
            "GroundGuard", "Mode", "PlasticImpact", "PolicyGradient", "ReferenceSolution", "Reset",
            "StateComponentHeight", "StepJacobians", "TouchdownProblem", "TouchdownStep", "classical_saltation",
-           "contact_saltation", "crossing_fraction", "epigraph_reference", "event_rollout", "hopper_landing",
-           "interval_values", "rollout_gradient", "semi_implicit_jacobians", "semi_implicit_step", "touchdown_step",
-           "vector_field"]
+           "contact_saltation", "crossing_fraction", "epigraph_reference", "event_rollout",
+           "fixed_step_event_policy", "hopper_landing", "interval_values", "rollout_gradient",
+           "semi_implicit_jacobians", "semi_implicit_step", "touchdown_step", "vector_field"]

@@ -160,15 +160,21 @@ def plot_leaf_costs(leaves: np.ndarray, costs: dict[str, np.ndarray], bound: np.
 
 @figure
 def plot_cost_over_ground(landed: dict[str, np.ndarray], fell: dict[str, np.ndarray], planned: np.ndarray,
-                          per_ground: np.ndarray, path, title: str = "", outputs=None) -> Path:
+                          per_ground: np.ndarray, path, title: str = "", outputs=None,
+                          mujoco: dict[str, np.ndarray] | None = None) -> Path:
     """Each plan's cost over the ground's offset, executed event-triggered (``landed[plan]``: rows (offset m, cost)
     of the grounds it lands on; ``fell[plan]``: the offsets where it falls or never touches down, marked on the
-    axis), and the per-ground optimum at the ``planned`` offsets (black ticks: the plan knowing the ground)."""
-    fig, ax = plt.subplots(figsize=(8.5, 4.8))
+    axis), the same in MuJoCo (``mujoco[plan]``, rows as ``landed``'s, dashed in the plan's colour), and the
+    per-ground optimum at the ``planned`` offsets (black ticks: the plan knowing the ground)."""
+    fig, ax = plt.subplots(figsize=(12.0, 4.8))
     for plan, rows in landed.items():
         rows = np.asarray(rows, dtype=float).reshape(-1, 2)
         line, = ax.plot(100 * rows[:, 0], rows[:, 1], "o-", ms=3,
                         label=f"{plan}: worst {rows[:, 1].max():.3g}" if len(rows) else plan)
+        sim = np.asarray((mujoco or {}).get(plan, []), dtype=float).reshape(-1, 2)
+        if len(sim):
+            ax.plot(100 * sim[:, 0], sim[:, 1], "--", color=line.get_color(), lw=1,
+                    label=f"{plan} in MuJoCo: worst {sim[:, 1].max():.3g}")
         falls = np.asarray(fell.get(plan, []), dtype=float)
         if falls.size:
             ax.plot(100 * falls, np.full(falls.size, ax.get_ylim()[0]), "x", color=line.get_color(), ms=8,
@@ -178,7 +184,7 @@ def plot_cost_over_ground(landed: dict[str, np.ndarray], fell: dict[str, np.ndar
     ax.set_yscale("log")
     ax.set_xlabel("ground offset h (cm)")
     ax.set_ylabel("cost J (eq. T7)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3, which="both")
     if title:
         fig.suptitle(title)
