@@ -31,7 +31,8 @@ import numpy as np
 
 from rh_ddp.costs import QuadraticRunningCost, QuadraticTerminalCost
 from rh_ddp.events.multibody import ImpactAt, LowestFootHeight, StanceDynamics, VectorSpaceChart
-from rh_ddp.events.policy import BranchedEventPolicy, FeedbackLaw, fixed_step_event_policy
+from rh_ddp.events.fixed_step import fixed_step_event_policy
+from rh_ddp.events.policy import BranchedEventPolicy, FeedbackLaw
 from rh_ddp.events.problem import TouchdownProblem
 from rh_ddp.legged import PLANAR_XZ
 
@@ -90,7 +91,7 @@ class WalkerTerrainStep:
 
     def event_policy(self, policy, reset_step: int) -> BranchedEventPolicy:
         """A fixed-step plan of the swing scenario (a :class:`rh_ddp.rollout.Policy` with its reset node at
-        ``reset_step``) executed event-triggered (:func:`rh_ddp.events.policy.fixed_step_event_policy`)."""
+        ``reset_step``) executed event-triggered (:func:`rh_ddp.events.fixed_step.fixed_step_event_policy`)."""
         return fixed_step_event_policy(policy.xs, policy.us, policy.Ks, reset_step, self.problem.pre_steps,
                                        self.problem.post_steps, self.problem.dt)
 

@@ -12,7 +12,7 @@ import pytest
 
 from rh_ddp.events import EventPolicy, FeedbackLaw, GroundGuard, event_rollout, rollout_gradient, touchdown_step
 from rh_ddp.events.multibody import RigidImpact
-from rh_ddp.events.policy import fixed_step_event_policy
+from rh_ddp.events.fixed_step import fixed_step_event_policy
 from rh_ddp.numdiff import central_difference
 from rh_ddp.robots import two_link_walker as walker
 from rh_ddp.robots import two_link_walker_terrain as terrain

@@ -8,7 +8,7 @@ its stance law from the contact) on ``evaluated`` grounds evenly spaced in [−�
 - **HS-DDP** and **RH-DDP** of the swing scenario (``rh-ddp demo walker --scenario swing``: fixed-step, the
   touchdown held at m = 150 by a switching-surface constraint; RH-DDP over today's velocity disturbance
   D = [−0.2, 0.2]² after the impact, not over the ground): the plans a user has without the terrain disturbance,
-  converted by :func:`rh_ddp.events.policy.fixed_step_event_policy` (a late touchdown waits under the last
+  converted by :func:`rh_ddp.events.fixed_step.fixed_step_event_policy` (a late touchdown waits under the last
   pre-impact law, as ``rh-ddp simulate`` runs it);
 - **HS-DDP, event-triggered**: the comb-tree solver (:class:`rh_ddp.solvers.event_tree.EventTreeSolver`) on the
   nominal ground alone, its touchdown where the foot meets it (free in time, where the swing scenario's is held at

@@ -5,7 +5,8 @@
 The config's landing (:func:`rh_ddp.events.legged_landing.landing_from_config`) is planned as
 ``python -m rh_ddp.events.solo12_terrain`` plans it, by :class:`rh_ddp.solvers.event_tree.EventTreeSolver` from the
 config's PD warm start: *nominal*, for h = 0 alone; *RH-terrain*, the worst case over ``--planned`` grounds evenly
-spaced in [−δ, +δ]. Each plan is then run on ``--evaluate`` terrain offsets evenly spaced in [−δ, +δ] (the ends and
+spaced in [−δ, +δ]; beside them the config's own fixed-step HS-DDP and RH-DDP plans, run event-triggered
+(:func:`rh_ddp.events.fixed_step.landing_plans`). Each plan is then run on ``--evaluate`` terrain offsets evenly spaced in [−δ, +δ] (the ends and
 the interior) twice: in MuJoCo (:class:`rh_ddp.sim.event_policy.EventPolicyRunner`: the trunk law by the clock, the
 switch at the first foot contact MuJoCo detects, to the post-impact law of the ground measured there, the torques
 clamped to the config's bound by MuJoCo's motors), and in the plan's own model
@@ -32,7 +33,9 @@ from ..outputs import json_safe
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
 from .rollout import event_rollout
-from .solo12_terrain import add_terrain_arguments, bad_terrain_arguments, pd_warm_start, solve_grounds
+from .fixed_step import landing_plans
+from .solo12_terrain import (FIXED_STEP_LABELS, add_terrain_arguments, bad_terrain_arguments, pd_warm_start,
+                             solve_grounds)
 
 
 def plan(landing: LeggedLanding, offsets, max_iter: int):
@@ -168,6 +171,16 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
         report["plans"][name] = dict(solve=_solve_record(result, seconds), summary=summary(rows), rows=rows,
                                      touchdown_period=touchdown_period_check(runner, landing, result.policy),
                                      trunk_gain=dict(norm=gain, period=at))
+    for method, fixed in landing_plans(config, landing).items():  # the config's own fixed-step plans
+        runner = EventPolicyRunner(sim, landing, fixed["policy"], check=False)
+        rows = [replay_row(runner, landing, fixed["policy"], h) for h in offsets]
+        gain, at = largest_trunk_gain(fixed["policy"])
+        report["plans"][FIXED_STEP_LABELS[method]] = dict(
+            solve=dict(status=fixed["status"], iterations=fixed["iterations"], seconds=fixed["solve_time_s"],
+                       fixed_step=True, adaptive=fixed["adaptive"]),
+            summary=summary(rows), rows=rows,
+            touchdown_period=touchdown_period_check(runner, landing, fixed["policy"]),
+            trunk_gain=dict(norm=gain, period=at))
     sim.set_ground(sim.ground_height)
     return report
 
@@ -189,8 +202,10 @@ def format_report(report: dict) -> str:
              f"joint map checked against the events layer's model to {m['chart_check']:.1e}"]
     for name, block in report["plans"].items():
         s, c, g = block["solve"], block["touchdown_period"], block["trunk_gain"]
-        lines.append(f"{name}: {s['status']}, {s['iterations']} iterations, {s['seconds']:.1f} s, planned worst "
-                     f"{s['worst_cost']:.6f}; largest trunk gain |K_k| {g['norm']:.4g} at period {g['period']}; its "
+        planned = ("the config's fixed-step plan, run event-triggered" + (
+            " (its adaptive policy's law at d = 0)" if s.get("adaptive") else "")) if s.get("fixed_step") else \
+            f"planned worst {s['worst_cost']:.6f}"
+        lines.append(f"{name}: {s['status']}, {s['iterations']} iterations, {s['seconds']:.1f} s, {planned}; largest trunk gain |K_k| {g['norm']:.4g} at period {g['period']}; its "
                      f"touchdown period on the nominal ground run alone in MuJoCo from the plan's state: the lowest "
                      f"foot {1e3 * c['height']:.2f} mm above the ground where the plan's touches it (tau "
                      f"{c['tau']:.3f}), the feet at {c['speed']:.3g} m/s against the plan's {c['model_speed']:.3g}")

@@ -83,29 +83,3 @@ class BranchedEventPolicy:
         """The policy planned ground ``s`` follows: the shared flight law and its own stance law."""
         return EventPolicy(self.pre, self.posts[s])
 
-
-def fixed_step_event_policy(xs, us, Ks, reset_step: int, pre_steps: int, post_steps: int, dt: float
-                            ) -> BranchedEventPolicy:
-    """A fixed-step hybrid plan of one reset (the reset node ``reset_step`` = m: x_{m+1} = R(x_m), nodes k < m
-    before it and k > m after it; xs (n+1, nx), us (n, nu), Ks (n, nu, nx) on a vector space, as in
-    :class:`rh_ddp.rollout.Policy`) executed event-triggered: the flight law is its nodes 0 … m − 1 by the clock, the
-    stance law its nodes m + 1 … m + ``post_steps`` indexed from the touchdown (the reset's post-impact node is the
-    stance law's j = 0). A touchdown later than m runs the last pre-impact law with its reference moved to the plan's
-    touchdown state carried on at its velocity, x̄_m + (w dt v̄_m, 0) in the w-th period after m (``rh-ddp
-    simulate``'s waiting law for a late touchdown, :mod:`rh_ddp.sim.run`), for ``pre_steps`` − m periods."""
-    xs, us, Ks = (np.asarray(a, dtype=float) for a in (xs, us, Ks))
-    m, n, nx = int(reset_step), len(us), xs.shape[1]
-    if Ks.shape[2] != nx or nx % 2:
-        raise ValueError(f"the fixed-step plan's gains {Ks.shape} act on tangent vectors of another size than its "
-                         f"states {xs.shape}: only a vector-space plan converts.")
-    if not (1 <= m < pre_steps and 1 <= post_steps <= n - m - 1):
-        raise ValueError(f"the reset node {m}, {pre_steps} flight periods and {post_steps} stance periods do not fit "
-                         f"a fixed-step plan of {n} nodes.")
-    nv = nx // 2
-    wait = np.arange(pre_steps - m, dtype=float)
-    waiting = np.tile(xs[m], (len(wait), 1))
-    waiting[:, :nv] += np.outer(wait * dt, xs[m, nv:])
-    pre = FeedbackLaw(np.vstack([xs[:m], waiting]), np.vstack([us[:m], np.tile(us[m - 1], (len(wait), 1))]),
-                      np.concatenate([Ks[:m], np.tile(Ks[m - 1], (len(wait), 1, 1))]))
-    post = FeedbackLaw(xs[m + 1:m + 1 + post_steps], us[m + 1:m + 1 + post_steps], Ks[m + 1:m + 1 + post_steps])
-    return BranchedEventPolicy(np.zeros(1), pre, [post])

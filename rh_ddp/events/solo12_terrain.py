@@ -16,7 +16,10 @@ multibody touchdown problem:
 
 Every plan holds the config's torque bound (its ``[limits]``, the touchdown problem's control box) in the solve:
 the comb-tree solver's box QP per node (docs/design-terrain.md, eq. (T16)), every rollout projected onto the box.
-Each plan is rolled out on ``--evaluate`` grounds evenly spaced in [−δ, +δ]; the table gives falls (the config's
+Beside them the config's own fixed-step HS-DDP and RH-DDP plans (``rh-ddp plan``'s, its impact at the reset step
+and RH-DDP over its post-impact velocity disturbance D, not over the ground), executed event-triggered
+(:func:`rh_ddp.events.fixed_step.landing_plans`). Each plan is rolled out on ``--evaluate`` grounds evenly spaced in
+[−δ, +δ]; the table gives falls (the config's
 fall rule), the worst and mean cost, the touchdown times, and the limits measured along the rollouts: the largest
 torque against the config's bound (held), and on the stance nodes the smallest normal contact force and the largest
 tangential-to-normal ratio against the config's friction coefficient (held with ``[limits] contact_forces``), the
@@ -40,11 +43,14 @@ from ..config.sections import TerrainSection
 from ..errors import RhDdpError
 from ..solvers.base import SolverOptions
 from ..solvers.event_tree import EventTreeResult, EventTreeSolver
+from .fixed_step import landing_plans
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
 from .rollout import event_rollout
 
 DEFAULT_CONFIG = "examples/solo12_landing.toml"
+#: The config's fixed-step plans (:func:`rh_ddp.events.fixed_step.landing_plans`) as the table names them.
+FIXED_STEP_LABELS = {"hs-ddp": "HS-DDP, fixed step", "rh-ddp": "RH-DDP, fixed step (the config's velocity D)"}
 
 
 def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, options: SolverOptions | int):
@@ -241,7 +247,7 @@ def _print_plan_line(name: str, ev: dict, n: int, torque) -> None:
         ([f"{ev['diverged']} diverge after the touchdown"] if ev["diverged"] else [])
     missed = f" ({', '.join(notes)})" if notes else ""
     print(f"| {name} | {ev['falls']}/{n}{missed} | {ev['worst']:.6f} (at {100 * ev['worst_offset']:+.1f} cm) | "
-          f"{ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
+          f"{ev['task_worst']:.4f} | {ev['mean']:.6f} | {ev['t_first']:.3f} – {ev['t_last']:.3f} | {ev['u_max']:.2f}"
           f"{'' if torque is None else f' (bound {torque:g})'} | {ev['fz_min']:.2f} | {ev['ratio']:.3f} | "
           f"{1000 * ev['others']:.2f} | {ev['td_speed']:.3f} | {ev['joint_speed']:.3f} |")
 
@@ -253,6 +259,7 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
     planned_offsets = np.linspace(-offset, offset, planned)
     dense = np.linspace(-offset, offset, evaluated)
     plans = plan_terrain(landing, planned_offsets, max_iter)
+    fixed_step = landing_plans(config, landing)  # the config's own HS-DDP and RH-DDP, run event-triggered
     nominal, robust, singles = plans.nominal, plans.robust, plans.singles
     converged = [s for s in singles if s.converged]
     bound, _ = plans.bound()
@@ -282,12 +289,15 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
         print(f"per-ground estimate (no per-ground solve converged): {bound:.6f}")
     print()
     print(f"evaluated event-triggered on {evaluated} grounds (the config's fall rule; friction {config.friction:g}):")
-    print("| plan | falls | worst cost | mean cost | touchdown times (periods) | max abs torque (N m) "
+    print("| plan | falls | worst cost | worst task cost | mean cost | touchdown times (periods) | max abs torque (N m) "
           "| min normal force (N) | max tangential/normal | highest foot at the contact (mm) "
           "| max touchdown speed (m/s) | max joint speed / limit |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     ev_nominal = evaluate(landing, nominal.policy, dense, config.friction)
     ev_robust = evaluate(landing, robust.policy, dense, config.friction)
+    for name, fixed in fixed_step.items():
+        _print_plan_line(f"{FIXED_STEP_LABELS[name]} ({fixed['status']})",
+                         evaluate(landing, fixed["policy"], dense, config.friction), evaluated, torque)
     _print_plan_line("nominal, event-triggered", ev_nominal, evaluated, torque)
     _print_plan_line(f"RH-terrain ({planned} grounds)", ev_robust, evaluated, torque)
     print(f"RH-terrain's worst over the {evaluated} grounds / the per-ground {kind} = {ev_robust['worst'] / bound:.4f}"
