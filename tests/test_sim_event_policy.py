@@ -199,13 +199,17 @@ def test_the_entry_point_prints_one_json_object_with_every_offset(capsys):
     assert main(["--planned", "2", "--evaluate", "3", "--max-iter", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["offsets"] == pytest.approx([-0.02, 0.0, 0.02])
-    assert list(report["plans"]) == ["nominal", "RH-terrain (2 grounds)"]
-    for block in report["plans"].values():
+    # the two event-triggered plans, then the config's own fixed-step plans run by contact (rh_ddp.events.fixed_step)
+    assert list(report["plans"]) == ["nominal", "RH-terrain (2 grounds)", "HS-DDP, fixed step",
+                                     "RH-DDP, fixed step (the config's velocity D)"]
+    for name, block in report["plans"].items():
         rows, summary = block["rows"], block["summary"]
         assert [r["offset"] for r in rows] == pytest.approx(report["offsets"])
         assert summary["falls"] == sum(r["fell"] for r in rows)
-        # one iteration in each of the two solves, without the contact-force limits and then with them
-        assert block["solve"]["status"] == "max-iterations" and block["solve"]["iterations"] == 2
+        if block["solve"].get("fixed_step"):  # solved with the config's own options
+            assert block["solve"]["status"] == "converged"
+        else:  # one iteration in each of the two solves, without the contact-force limits and then with them
+            assert block["solve"]["status"] == "max-iterations" and block["solve"]["iterations"] == 2
         assert all(r["touchdown_time"] is not None for r in rows)
 
 
