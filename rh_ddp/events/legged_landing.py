@@ -4,7 +4,9 @@ step (docs/design-terrain.md, "The legged robot").
 
 The config's problem (:func:`rh_ddp.config.load_config`) is a fixed-step landing on a free-flyer model: flight
 from x0 for ``reset_step`` nodes, the impact onto the config's impact feet, stance on its after-impact feet to the
-horizon. Here the same robot is rebuilt on the Euclidean base chart (:mod:`rh_ddp.events.multibody`), x0 and the
+horizon; or a step (a trot's: ``[contacts] before`` on the ground from the start), whose mode before the touchdown
+holds those feet as the stance mode holds its own, the impact then holding every after-impact foot (the held ones
+stay, the touching-down ones stop). Here the same robot is rebuilt on the Euclidean base chart (:mod:`rh_ddp.events.multibody`), x0 and the
 references mapped through :class:`~rh_ddp.events.multibody.EulerBaseChart`, the quadratic state and control
 weights kept (diagonal, each coordinate's weight on its chart coordinate: the base orientation's on the Z–Y–X
 angles, the base velocities' on the chart's rates, which agree with the free-flyer's tangent coordinates to first
@@ -55,7 +57,9 @@ class LeggedLanding:
     when given), the PD warm start, the weight of the feet's spread at the contact (0: not costed) and the speed
     limits held at the pre-impact state (None: none), the same problem without the contact-force limits (None:
     the config holds none) and the task's own (every limit's penalty taken off, the feet's spread kept: the cost a
-    run in MuJoCo is measured by, as ``rh-ddp simulate`` leaves the limits' penalties out)."""
+    run in MuJoCo is measured by, as ``rh-ddp simulate`` leaves the limits' penalties out), and the feet on the
+    ground before the touchdown (``held_feet``: a step, e.g. a trot's stance pair, whose mode before the touchdown is
+    :class:`~rh_ddp.events.multibody.StanceDynamics` on them; empty: a landing from free flight)."""
 
     problem: TouchdownProblem
     chart: EulerBaseChart
@@ -70,6 +74,7 @@ class LeggedLanding:
     speed_limits: PreImpactSpeedLimits | None = None
     force_free_problem: TouchdownProblem | None = None
     task_problem: TouchdownProblem | None = None
+    held_feet: tuple = ()
 
     def falls(self, roll: EventRollout) -> bool:
         """The config's fall rule on the rollout (flight and stance states), mapped to the free-flyer model; a
@@ -123,12 +128,17 @@ class LeggedLanding:
         posture = lowest.touchdown.x_minus.copy()
         posture[nv + nb:] = 0.0
         xs, us, Ks = pre.xs.copy(), pre.us.copy(), pre.Ks.copy()
-        xs[last + 1:], us[last + 1:], Ks[last + 1:] = posture, 0.0, self.joint_pd_gains()
+        # in free fall the joints need no torque to keep their posture; on a step's held feet the last planned
+        # flight torque keeps bearing the robot
+        xs[last + 1:], us[last + 1:], Ks[last + 1:] = posture, pre.us[last] if self.held_feet else 0.0, \
+            self.joint_pd_gains()
         return BranchedEventPolicy(policy.grounds, FeedbackLaw(xs, us, Ks), list(policy.posts))
 
     def pd_laws(self) -> tuple[FeedbackLaw, FeedbackLaw]:
-        """The config's PD warm start as affine laws: zero torque in flight (the config lifts x0 so that the
-        zero-torque fall lands at its reset step), then u = u_ref + k_p (q_ref − q) − k_d v on the joints."""
+        """The config's PD warm start as affine laws: zero torque in free flight (the config lifts x0 so that the
+        zero-torque fall lands at its reset step), then u = u_ref + k_p (q_ref − q) − k_d v on the joints: the fixed-step plan's
+        PD warm start (:func:`rh_ddp.legged.tasks.pd_warm_start`), a step's included (its held legs give way
+        under zero torque until the lifted feet meet the ground)."""
         p = self.problem
         K = self.joint_pd_gains()
         pre = FeedbackLaw.open_loop(np.zeros((p.pre_steps, p.nu)), p.nx)
@@ -177,8 +187,11 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
                          f"{len(nominal.reset_steps)}.")
     m = int(nominal.reset_steps[0])
     flight_node, stance_node = nominal.nodes[0], nominal.nodes[m + 1]
-    if flight_node.dynamics.contact_frames:
-        raise ValueError(f"{config.source}: [contacts] before must be empty (a landing from free flight).")
+    held = list(flight_node.dynamics.contact_frames)  # the feet on the ground before the touchdown (a step)
+    missing = [f for f in held if f not in stance_node.dynamics.contact_frames]
+    if missing:
+        raise ValueError(f"{config.source}: the foot {missing[0]!r} of [contacts] before is not in [contacts] after: "
+                         f"the touchdown problem keeps the feet on the ground through the touchdown.")
     doc = tomllib.loads(config.text)
     name = doc.get("robot", {}).get("name")
     if name is None:
@@ -188,13 +201,14 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
     model = euclidean_floating_base(load_example_robot(name).urdf)
     chart = EulerBaseChart(free, model)
     impact = nominal.reset_node(0).reset
-    feet = list(impact.contact_frames)
+    feet = [f for f in impact.contact_frames if f not in held]  # the touching-down feet (every one, from flight)
     stance_frames = list(stance_node.dynamics.contact_frames)
     dt = float(config.dt)
     omega = stance_node.dynamics.Kd / 2.0
-    flight = FlightDynamics(model)
-    stance = StanceDynamics(model, stance_frames, dt=dt, baumgarte_omega=omega,
-                            contact_type=stance_node.dynamics.contact_type)
+    contact_type = stance_node.dynamics.contact_type
+    flight = StanceDynamics(model, held, dt=dt, baumgarte_omega=omega, contact_type=contact_type) if held else \
+        FlightDynamics(model)
+    stance = StanceDynamics(model, stance_frames, dt=dt, baumgarte_omega=omega, contact_type=contact_type)
     Q, R, x_ref_ff, u_ref = _quadratic_weights(flight_node.cost, config.source)
     Q_s, R_s, _, u_ref_s = _quadratic_weights(stance_node.cost, config.source)
     Qf, _, xf_ref_ff, _ = _quadratic_weights(nominal.terminal_cost, config.source)
@@ -206,13 +220,18 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
     stance_cost = QuadraticRunningCost(Q_s, R_s, x_ref=x_ref, u_ref=u_ref_s)
     forced = None if config.contact_force_limits is None else \
         ContactForcePenalty(stance_cost, stance.contacts, config.contact_force_limits)
+    # a step's feet on the ground before the touchdown hold the same limits
+    forced_flight = None if forced is None or not held else \
+        ContactForcePenalty(flight_cost, flight.contacts, config.contact_force_limits)
     if joint_limits is not None:
         flight_cost = with_joint_speed_limits(flight_cost, nv, joint_limits)
         stance_cost = with_joint_speed_limits(stance_cost, nv, joint_limits)
         forced = None if forced is None else with_joint_speed_limits(forced, nv, joint_limits)
+        forced_flight = None if forced_flight is None else with_joint_speed_limits(forced_flight, nv, joint_limits)
     speeds = PreImpactSpeedLimits(model, feet, joint_limits, config.max_touchdown_speed)
     level = _level_feet(model, feet, doc, level_feet_weight)
-    free = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, feet), dt,
+    # the impact onto every foot on the ground after it: the touching-down feet stop, the held ones stay held
+    free = TouchdownProblem(flight, stance, LowestFootHeight(model, feet), RigidImpact(model, stance_frames), dt,
                                chart.from_free_flyer(nominal.x0), flight_cost, stance_cost,
                                QuadraticTerminalCost(Qf, x_ref=xf_ref), m + int(extra_flight_steps),
                                nominal.horizon - m - 1 if post_steps is None else int(post_steps),
@@ -220,7 +239,8 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
                                control_bounds=box)
     # [limits] contact_forces on the stance periods (RH-DDP's exterior penalty), solved after the problem without
     # them (:func:`rh_ddp.events.solo12_terrain.solve_grounds`)
-    problem = free if forced is None else free.with_costs(stance_cost=forced)
+    problem = free if forced is None else free.with_costs(stance_cost=forced) if forced_flight is None else \
+        free.with_costs(stance_cost=forced, flight_cost=forced_flight)
     torque = None if box is None else np.maximum(np.abs(box[0]), np.abs(box[1]))
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains
     return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
@@ -229,7 +249,8 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
                          0.0 if level is None else level.weight, speeds if speeds.holds_anything else None,
                          None if forced is None else free,
                          problem.with_costs(flight_cost=task_cost(problem.flight_cost),
-                                            stance_cost=task_cost(problem.stance_cost), contact_cost=level))
+                                            stance_cost=task_cost(problem.stance_cost), contact_cost=level),
+                         held_feet=tuple(held))
 
 
 def _control_box(nominal, source: str) -> tuple[np.ndarray, np.ndarray] | None:
