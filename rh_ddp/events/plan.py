@@ -79,7 +79,7 @@ def plan_terrain_config(config_path, out_path, force: bool = False, config: Plan
     t0 = time.perf_counter()
     with phase("event-triggered plans"):
         plans = plan_terrain(landing, settings.planned_offsets(), config.hs_options, config.rh_options,
-                             per_ground=config.lower_bound)
+                             per_ground=config.lower_bound, evaluated_offsets=settings.evaluated_offsets())
     offsets = settings.evaluated_offsets()
     results = {"nominal": plans.nominal, "rh-terrain": plans.robust}
     with phase("evaluation over the offsets"):
