@@ -16,6 +16,8 @@ from rh_ddp.events.legged_landing import landing_from_config  # noqa: E402
 from rh_ddp.solvers.base import SolverOptions  # noqa: E402
 from rh_ddp.solvers.event_tree import EventTreeSolver  # noqa: E402
 
+from event_gradient_check import check_event_gradient  # noqa: E402
+
 CONFIG = Path(__file__).resolve().parents[1] / "examples" / "solo12_landing.toml"
 
 
@@ -51,26 +53,7 @@ def test_event_triggered_gradient_through_the_multibody_touchdown(landing):
     pre, post = L.pd_laws()
     rng = np.random.default_rng(0)
     pre.us[:] = rng.normal(scale=0.3, size=pre.us.shape)  # off the warm start: legs moving, feet at odd heights
-    policy = EventPolicy(pre, post)
-    ground = L.ground - 0.007
-    roll, grad = rollout_gradient(p, policy, ground)
-    assert 0.05 < roll.touchdown.tau < 0.95
-    eps = 1e-6
-
-    def cost_x0(x0):
-        return event_rollout(p, policy, ground, x0).cost
-
-    fd = np.array([(cost_x0(p.x0 + eps * e) - cost_x0(p.x0 - eps * e)) / (2 * eps) for e in np.eye(p.nx)])
-    assert np.abs(grad.x0 - fd).max() < 1e-5 * max(1.0, np.abs(fd).max())
-    k = roll.touchdown_index
-    for node in (k - 1, k):
-        for j in range(p.nu):
-            def cost_u(delta):
-                us = pre.us.copy()
-                us[node, j] += delta
-                return event_rollout(p, EventPolicy(type(pre)(pre.xs, us, pre.Ks), post), ground).cost
-            fd_u = (cost_u(eps) - cost_u(-eps)) / (2 * eps)
-            assert abs(grad.pre_us[node, j] - fd_u) < 1e-5 * max(1.0, abs(fd_u))
+    check_event_gradient(p, EventPolicy(pre, post), L.ground - 0.007)
 
 
 def test_a_few_comb_tree_iterations_lower_the_worst_case(landing):

@@ -11,13 +11,15 @@ import pytest
 pytest.importorskip("example_robot_data")
 
 from rh_ddp.config import load_config  # noqa: E402
-from rh_ddp.events import EventPolicy, FeedbackLaw, GroundGuard, event_rollout, rollout_gradient  # noqa: E402
+from rh_ddp.events import EventPolicy, FeedbackLaw, GroundGuard  # noqa: E402
 from rh_ddp.events import touchdown_step  # noqa: E402
 from rh_ddp.events.legged_landing import landing_from_config  # noqa: E402
 from rh_ddp.events.mode import semi_implicit_step  # noqa: E402
 from rh_ddp.events.multibody import StanceDynamics  # noqa: E402
 from rh_ddp.legged.model import LWA  # noqa: E402
 from rh_ddp.numdiff import central_difference  # noqa: E402
+
+from event_gradient_check import check_event_gradient  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parents[1] / "examples" / "zoo" / "solo12_trot.toml"
 
@@ -86,14 +88,4 @@ def test_the_event_triggered_gradient_through_the_step(step):
     pre, post = step.pd_laws()
     rng = np.random.default_rng(3)
     pre = FeedbackLaw(pre.xs, rng.normal(scale=0.2, size=pre.us.shape), pre.Ks)
-    policy = EventPolicy(pre, post)
-    ground = step.ground - 0.004
-    roll, grad = rollout_gradient(p, policy, ground)
-    assert roll.touchdown_index is not None and 0.02 < roll.touchdown.tau < 0.98
-    eps = 1e-6
-
-    def cost_x0(x0):
-        return event_rollout(p, policy, ground, x0).cost
-
-    fd = np.array([(cost_x0(p.x0 + eps * e) - cost_x0(p.x0 - eps * e)) / (2 * eps) for e in np.eye(p.nx)])
-    assert np.abs(grad.x0 - fd).max() < 1e-5 * max(1.0, np.abs(fd).max())
+    check_event_gradient(p, EventPolicy(pre, post), step.ground - 0.004, controls=False)

@@ -10,12 +10,14 @@ import sys
 import numpy as np
 import pytest
 
-from rh_ddp.events import EventPolicy, FeedbackLaw, GroundGuard, event_rollout, rollout_gradient, touchdown_step
+from rh_ddp.events import GroundGuard, event_rollout, touchdown_step
 from rh_ddp.events.multibody import RigidImpact
 from rh_ddp.events.fixed_step import fixed_step_event_policy
 from rh_ddp.numdiff import central_difference
 from rh_ddp.robots import two_link_walker as walker
 from rh_ddp.robots import two_link_walker_terrain as terrain
+
+from event_gradient_check import check_event_gradient
 
 
 @pytest.fixture(scope="module")
@@ -83,28 +85,7 @@ def test_touchdown_period_jacobians_through_the_heel_strike(step, seed):
 def test_event_triggered_gradient_through_the_walkers_touchdown(step):
     """∂J/∂x0 and ∂J/∂ū of the touchdown period and the one before it, against central differences of the whole
     event-triggered rollout, on a ground below the nominal one."""
-    p = step.problem
-    policy = step.warm_start().scenario(0)
-    ground = -0.004
-    roll, grad = rollout_gradient(p, policy, ground)
-    assert roll.touchdown_index is not None and 0.02 < roll.touchdown.tau < 0.98
-    eps = 1e-6
-
-    def cost_x0(x0):
-        return event_rollout(p, policy, ground, x0).cost
-
-    fd = np.array([(cost_x0(p.x0 + eps * e) - cost_x0(p.x0 - eps * e)) / (2 * eps) for e in np.eye(p.nx)])
-    assert np.abs(grad.x0 - fd).max() < 1e-5 * max(1.0, np.abs(fd).max())
-    pre, post = policy.pre, policy.post
-    k = roll.touchdown_index
-    for node in (k - 1, k):
-        for j in range(p.nu):
-            def cost_u(delta):
-                us = pre.us.copy()
-                us[node, j] += delta
-                return event_rollout(p, EventPolicy(FeedbackLaw(pre.xs, us, pre.Ks), post), ground).cost
-            fd_u = (cost_u(eps) - cost_u(-eps)) / (2 * eps)
-            assert abs(grad.pre_us[node, j] - fd_u) < 1e-5 * max(1.0, abs(fd_u))
+    check_event_gradient(step.problem, step.warm_start().scenario(0), -0.004)
 
 
 def test_a_fixed_step_plan_executed_event_triggered():

@@ -25,6 +25,7 @@ Deterministic: the same numbers every run, up to the timings.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from pathlib import Path
 
@@ -203,11 +204,9 @@ def run(max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker", offse
         for key, _ in PLANS:
             evals[key] = evaluate(step, plans[key]["policy"], dense)
             shown.advance(worst_cost=evals[key]["worst_cost"])
-    mujoco_runs, mujoco_skipped = {}, None
-    try:
-        import mujoco  # noqa: F401  (the sim extra)
-    except ImportError:
-        mujoco_skipped = "MuJoCo is not installed: pip install 'rh-ddp[sim]' (the sim extra)"
+    mujoco_runs = {}
+    mujoco_skipped = None if importlib.util.find_spec("mujoco") is not None else \
+        "MuJoCo is not installed: pip install 'rh-ddp[sim]' (the sim extra)"
     if mujoco_skipped is None:
         with phase("MuJoCo over the grounds", total=len(plans), unit="plans") as shown:
             sim = sim_model(u_max)
@@ -284,7 +283,7 @@ def format_report(report: dict) -> str:
                      f"{cell(b['worst_to_bound'][key], '.3f')} {sim}")
     if report.get("mujoco_skipped"):
         lines += ["", f"not run in MuJoCo: {report['mujoco_skipped']}"]
-    lines += ["", f"per-ground optimum (each planned ground known in advance and planned alone): "
+    lines += ["", "per-ground optimum (each planned ground known in advance and planned alone): "
               + ", ".join(f"{100 * h:+.1f} cm: {c:.4f} ({s})" for h, c, s in zip(p["planned_grounds"], b["costs"],
                                                                               b["statuses"])),
               f"per-ground {b['kind']}: {b['bound']:.4f}"
