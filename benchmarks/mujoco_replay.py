@@ -65,7 +65,8 @@ def replay(config: Path, grid: int | None, tolerance: float | None = None,
     the config beside the plan; its robot must be named, not a URDF relative to the config)."""
     from rh_ddp.config import load_config
     from rh_ddp.plan import plan
-    from rh_ddp.sim.replay import simulate
+    from rh_ddp.sim.model import ground_height_of
+    from rh_ddp.sim.replay import load_plan, simulate, terrain_clearance
 
     if load_config(config).problem.nd > GRID_DIMENSIONS:
         grid = None
@@ -80,10 +81,16 @@ def replay(config: Path, grid: int | None, tolerance: float | None = None,
         plan(config, result)
         t1 = time.perf_counter()
         stored = _stored_feedback(result)
+        # a terrain at or above a foot that touches down on it is under that foot at the start: not replayed
+        stored_config, problem, _ = load_plan(result)
+        clearance = terrain_clearance(problem, ground_height_of(problem, stored_config.text))
+        offsets = [h for h in OFFSETS if clearance is None or h < clearance[0]]
         for feedback in feedbacks:
             t2 = time.perf_counter()
-            report, _ = simulate(result, grid=grid, terrain_offsets=OFFSETS, model_tolerance=tolerance,
+            report, _ = simulate(result, grid=grid, terrain_offsets=offsets, model_tolerance=tolerance,
                                  feedback=feedback)
+            report["terrain_clearance"] = None if clearance is None else \
+                {"height": clearance[0], "frame": clearance[1]}
             for block in report["offsets"]:
                 block.pop("runs")  # per-run records: rh-ddp simulate --json has them
             report["plan_time_s"], report["simulate_time_s"] = t1 - t0, time.perf_counter() - t2
@@ -124,8 +131,8 @@ def table(rows: list[tuple[str, dict | str]]) -> str:
                    _cost(s["max_gap"]),
                    _cost(s["max_gap_after_impact"])]
             for h in OFFSETS:
-                o = blocks[h][method]
-                row.append(f"{o['falls']}/{runs} / {_cost(o['worst_cost'])}")
+                o = blocks.get(h, {}).get(method)
+                row.append("—" if o is None else f"{o['falls']}/{runs} / {_cost(o['worst_cost'])}")
             lines.append(row)
     widths = [max([len(h)] + [len(r[i]) for r in lines if r[1] != "—"]) for i, h in enumerate(head)]
     out = ["  ".join(h.ljust(w) for h, w in zip(head, widths)), "-" * (sum(widths) + 2 * (len(widths) - 1))]
@@ -186,6 +193,11 @@ def main(argv=None) -> int:
     print("MuJoCo replay of the stored policies (rh-ddp simulate): falls over the grid of D, MuJoCo's worst and "
           "nominal cost eq. (2), the plan's own, the sim-to-model gap; then ground raised/lowered")
     print(table(rows))
+    for name, report in rows:
+        clear = report.get("terrain_clearance") if isinstance(report, dict) else None
+        if clear is not None and any(h >= clear["height"] for h in OFFSETS):
+            notes.append(f"{name}: —: not replayed at a terrain offset at or above {clear['height']:.4g} m, the height "
+                         f"its foot {clear['frame']} starts at above the plan's ground (the terrain would be over it)")
     if any(r.get("feedback", "as-planned") != "as-planned" for _, r in rows if isinstance(r, dict)):
         print("*: the same plan replayed with its gains' part on the stance contacts' velocity removed "
               "(feedback = contact-consistent, a diagnostic: not the package's policy)")

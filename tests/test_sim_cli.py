@@ -64,6 +64,7 @@ def test_same_input_same_output(plan_file):
     (["--engine", "bullet"], "--engine 'bullet'"),
     (["--grid", "0"], "--grid 0"),
     (["--terrain-offset", "1cm"], "'1cm' is not a number"),
+    (["--terrain-offset", "0.01,0.5"], "--terrain-offset 0.5 puts the terrain at or above the foot"),
 ])
 def test_bad_options_are_one_line_and_exit_2(plan_file, tmp_path, capsys, args, words):
     out = tmp_path / "s.npz"
@@ -71,6 +72,21 @@ def test_bad_options_are_one_line_and_exit_2(plan_file, tmp_path, capsys, args, 
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not out.exists()
+
+
+def test_the_terrain_clearance_is_the_lowest_foot_that_touches_down_on_it():
+    """The paper walker starts 0.5 mm before its heel strike: its swing foot, not its stance foot (on the ground
+    plane), bounds the terrain offsets; a landing from flight is bounded by its lowest foot."""
+    from rh_ddp.robots import two_link_walker as walker
+    from rh_ddp.sim.replay import SimulateError, check_terrain_offsets, terrain_clearance
+
+    problem = walker.make_walker_problem("paper")
+    height, frame = terrain_clearance(problem, 0.0)
+    assert frame == "swing_foot" and abs(height - walker.swing_foot_height(problem.x0)) < 1e-12
+    assert 0.0 < height < 1e-3
+    check_terrain_offsets(problem, 0.0, [0.0, -0.02, 0.9 * height])
+    with pytest.raises(SimulateError, match="swing_foot"):
+        check_terrain_offsets(problem, 0.0, [0.01])
 
 
 def test_a_missing_result_file_is_one_line(tmp_path, capsys):

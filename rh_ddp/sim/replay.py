@@ -60,6 +60,39 @@ def parse_offsets(text: str | None) -> list[float]:
     return offsets
 
 
+def terrain_clearance(problem, ground_height: float) -> tuple[float, str] | None:
+    """(the least height above the plan's ground at x0, m, of the contact frames that touch down on the terrain,
+    that frame): the frames of the plan's contacts and impacts but those its first mode holds on the ground
+    (:func:`rh_ddp.sim.model.stance_frames_of`, which stand on the ground plane a terrain offset does not move).
+    A terrain offset at or above it puts the terrain over that foot at the start. None without such a frame."""
+    import pinocchio as pin
+
+    from .model import contact_frames_of, stance_frames_of
+
+    stance = set(stance_frames_of(problem))
+    frames = [f for f in contact_frames_of(problem) if f not in stance]
+    if not frames:
+        return None
+    model = problem.state.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.asarray(problem.x0[:model.nq], dtype=float))
+    heights = {f: float(data.oMf[model.getFrameId(f)].translation[2]) - float(ground_height) for f in frames}
+    lowest = min(heights, key=heights.get)
+    return heights[lowest], lowest
+
+
+def check_terrain_offsets(problem, ground_height: float, offsets) -> None:
+    """:class:`SimulateError` in one sentence for a terrain offset at or above :func:`terrain_clearance`."""
+    clearance = terrain_clearance(problem, ground_height)
+    if clearance is None:
+        return
+    height, frame = clearance
+    above = [h for h in offsets if h >= height]
+    if above:
+        raise SimulateError(f"--terrain-offset {above[0]:g} puts the terrain at or above the foot {frame!r}, which "
+                            f"starts {height:.4g} m above the plan's ground: give offsets below {height:.4g} m.")
+
+
 def check_inputs(engine: str, grid, out, html, force: bool, result_path,
                  feedback: str = FEEDBACK[0]) -> tuple[Path | None, Path | None]:
     if engine not in ENGINES:
@@ -133,6 +166,7 @@ def simulate(result_path, *, engine: str = "mujoco", grid: int | None = None, te
 
     config, problem, results = load_plan(result_path)
     sim = sim_model_of(config, problem, model_tolerance)
+    check_terrain_offsets(problem, sim.ground_height, offsets)
     ds, nominal = grid_of(problem, grid if grid is not None else config.grid_points)
     arrays = {"ds": ds, "terrain_offsets": np.asarray(offsets)}
     blocks = [{"offset": h, "methods": {}, "runs": {}} for h in offsets]
