@@ -1,4 +1,4 @@
-"""The refinement over the grounds (rh_ddp.events.solo12_terrain.refine_grounds): a ground between the planned ones
+"""The refinement over the grounds (rh_ddp.events.refine.refine_grounds): a ground between the planned ones
 where the plan costs more than its planned worst case joins them, its branch starting from the law the plan runs
 there, until none does or the rounds run out; the solves and rollouts replaced by fakes that price each ground."""
 
@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rh_ddp.events import solo12_terrain as st
+from rh_ddp.events import refine as st
 from rh_ddp.events.policy import BranchedEventPolicy, FeedbackLaw
 
 
@@ -28,7 +28,6 @@ class FakeResult:
 @dataclass
 class FakeLanding:
     ground: float = 0.5
-    problem: object = None
 
 
 def _law(value):
@@ -36,19 +35,19 @@ def _law(value):
 
 
 def _fakes(monkeypatch, price, solves):
-    """event_rollout prices a ground by ``price`` for the present plan (its planned grounds), solve_grounds records
-    its call and returns a plan whose planned costs are ``price`` at its grounds."""
+    """event_rollout prices a ground by ``price`` for the present plan (its planned grounds); the solve it returns
+    records its call and returns a plan whose planned costs are ``price`` at its grounds (the ground at 0.5)."""
     def rollout(problem, policy, ground):
         return type("Roll", (), {"cost": price(policy.grounds, ground)})()
 
-    def solve(landing, offsets, init, options):
+    def solve(offsets, init):
         solves.append((np.array(offsets), init))
-        grounds = landing.ground + np.asarray(offsets)
+        grounds = 0.5 + np.asarray(offsets)
         policy = BranchedEventPolicy(grounds, init.pre, list(init.posts))
         return FakeResult(grounds, np.array([price(grounds, g) for g in grounds]), policy)
 
     monkeypatch.setattr(st, "event_rollout", rollout)
-    monkeypatch.setattr(st, "solve_grounds", solve)
+    return solve
 
 
 def test_the_worst_interior_ground_joins_the_planned_ones(monkeypatch):
@@ -58,12 +57,12 @@ def test_the_worst_interior_ground_joins_the_planned_ones(monkeypatch):
         return 1.0 if np.any(np.isclose(planned, ground)) else (5.0 if np.isclose(ground, 0.505) else 2.0)
 
     solves = []
-    _fakes(monkeypatch, price, solves)
+    solve = _fakes(monkeypatch, price, solves)
     planned = np.array([-0.01, 0.01])
     policy = BranchedEventPolicy(landing.ground + planned, _law(0.0), [_law(0.0), _law(1.0)])
     result = FakeResult(policy.grounds, np.array([1.0, 1.0]), policy)
     evaluated = np.linspace(-0.01, 0.01, 5)  # -1, -0.5, 0, +0.5, +1 cm
-    refined, grounds = st.refine_grounds(landing, result, planned, evaluated, options=1, rounds=2)
+    refined, grounds = st.refine_grounds(None, landing.ground, result, planned, evaluated, solve, rounds=2)
     # round 1 adds +0.5 cm (cost 5), round 2 the first of the remaining dearest (-0.5 cm, cost 2 > 1)
     assert len(solves) == 2
     assert np.allclose(solves[0][0], [-0.01, 0.005, 0.01]) and np.allclose(solves[1][0], [-0.01, -0.005, 0.005, 0.01])
@@ -76,9 +75,9 @@ def test_the_worst_interior_ground_joins_the_planned_ones(monkeypatch):
 def test_nothing_is_added_where_no_ground_costs_more_than_the_planned_worst(monkeypatch):
     landing = FakeLanding()
     solves = []
-    _fakes(monkeypatch, lambda planned, ground: 1.0, solves)
+    solve = _fakes(monkeypatch, lambda planned, ground: 1.0, solves)
     planned = np.array([-0.01, 0.01])
     policy = BranchedEventPolicy(landing.ground + planned, _law(0.0), [_law(0.0), _law(1.0)])
     result = FakeResult(policy.grounds, np.array([1.0, 1.0]), policy)
-    refined, grounds = st.refine_grounds(landing, result, planned, np.linspace(-0.01, 0.01, 5), options=1)
+    refined, grounds = st.refine_grounds(None, landing.ground, result, planned, np.linspace(-0.01, 0.01, 5), solve)
     assert solves == [] and refined is result and np.array_equal(grounds, planned)

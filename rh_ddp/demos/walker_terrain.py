@@ -15,7 +15,7 @@ its stance law from the contact) on ``evaluated`` grounds evenly spaced in [−�
   m), from the natural swing law;
 - **RH-terrain**: the worst case over ``planned`` grounds evenly spaced in [−δ, +δ] (the ends included), warm
   started from the lower-cost of the two HS-DDP plans on those grounds; its stance law interpolated in the measured
-  ground between the planned ones.
+  ground between the planned ones, and refined over the evaluated grounds (:func:`rh_ddp.events.refine.refine_grounds`).
 
 The per-ground optimum (each planned ground known in advance and planned alone, from RH-terrain's trunk and that
 ground's branch and from the event-triggered HS-DDP plan: the lower) bounds every non-anticipative policy's worst
@@ -143,9 +143,12 @@ def simulate(step, policy, sim, offsets, check: bool = False) -> dict:
                 mean_cost=float(costs.mean()), falls=int(sum(r["fell"] for r in rows)))
 
 
-def plan(step, offset: float, planned: int, max_iter: int, u_max: float | None = None) -> dict:
+def plan(step, offset: float, planned: int, max_iter: int, u_max: float | None = None,
+         evaluated: int | None = None) -> dict:
     """The four plans of the module docstring and the per-ground solves: {"plans": {key: {policy (event-triggered),
-    status, iterations, solve_time_s, message}}, "grounds": the planned offsets, "per_ground": [EventTreeResult]}."""
+    status, iterations, solve_time_s, message}}, "grounds": the planned offsets, "per_ground": [EventTreeResult]}.
+    ``evaluated``: RH-terrain refined over that many grounds evenly spaced in [−δ, +δ]
+    (:func:`rh_ddp.events.refine.refine_grounds`: the planned grounds then include the ones it added)."""
     from ..events.policy import BranchedEventPolicy
     from .walker_demo import solve_walker
 
@@ -166,9 +169,15 @@ def plan(step, offset: float, planned: int, max_iter: int, u_max: float | None =
     with phase("RH-terrain", cap=max_iter):
         robust_result = EventTreeSolver(step.problem, grounds, opts).solve(
             BranchedEventPolicy(grounds, init.pre, [init.posts[0]] * planned))
+        if evaluated is not None:
+            from ..events.refine import refine_grounds
+
+            robust_result, grounds = refine_grounds(
+                step.problem, step.ground, robust_result, grounds, np.linspace(-offset, offset, evaluated),
+                lambda offsets, start: EventTreeSolver(step.problem, offsets, opts).solve(start))
     plans["rh-terrain"] = _record(robust_result)
     singles = []
-    with phase("per-ground optimum", total=planned, unit="grounds") as shown:
+    with phase("per-ground optimum", total=len(grounds), unit="grounds") as shown:
         for s, h in enumerate(grounds):
             tries = [EventTreeSolver(step.problem, [h], opts).solve(
                 BranchedEventPolicy(np.array([h]), robust_result.policy.pre, [robust_result.policy.posts[s]]))]
@@ -196,7 +205,7 @@ def run(max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker", offse
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in FIGURE_FILES.items()}
     step = terrain.terrain_step(u_max)
-    planned_result = plan(step, delta, planned, max_iter, u_max)
+    planned_result = plan(step, delta, planned, max_iter, u_max, evaluated)
     plans, grounds, singles = planned_result["plans"], planned_result["grounds"], planned_result["per_ground"]
     dense = np.linspace(-delta, delta, evaluated)
     with phase("evaluation over the grounds", total=len(plans), unit="plans") as shown:

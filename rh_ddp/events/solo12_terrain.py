@@ -46,6 +46,7 @@ from ..solvers.event_tree import EventTreeResult, EventTreeSolver
 from .fixed_step import landing_plans
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
+from .refine import refine_grounds
 from .rollout import event_rollout
 
 DEFAULT_CONFIG = "examples/solo12_landing.toml"
@@ -80,44 +81,6 @@ def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, op
     return replace(result, policy=landing.waiting_for_the_ground(result.policy, max(result.touchdown_indices)))
 
 
-#: The refinement over the grounds (:func:`refine_grounds`): at most this many grounds added to the planned ones,
-#: each where the RH-terrain plan's cost over the evaluated grounds exceeds its planned worst case by more than
-#: :data:`GROUND_REFINE_TOL` (relative).
-GROUND_REFINE_ROUNDS = 3
-GROUND_REFINE_TOL = 1e-3
-
-
-def refine_grounds(landing: LeggedLanding, result: EventTreeResult, planned, evaluated,
-                   options: SolverOptions | int, rounds: int = GROUND_REFINE_ROUNDS,
-                   tol: float = GROUND_REFINE_TOL) -> tuple[EventTreeResult, np.ndarray]:
-    """The RH-terrain plan checked on the ``evaluated`` offsets (not only the planned ones: its stance law between
-    two planned grounds is their interpolation, which no solve priced): where its cost on one exceeds its planned
-    worst case by more than ``tol`` (relative), that ground joins the planned ones (its branch starts from the
-    interpolated law the plan runs there) and the minimax is solved again from the plan, at most ``rounds`` times:
-    the scenario refinement of the fixed-step plans (``[evaluation] refine_rounds``) over the ground's interval.
-    Returns (the plan, the planned offsets); the plan's iterations and time include every round's."""
-    planned = np.asarray(planned, dtype=float)
-    for _ in range(rounds):
-        if not np.all(np.isfinite(result.costs)):  # a planned ground not reached: nothing to refine from
-            break
-        costs = np.array([event_rollout(landing.problem, result.policy, landing.ground + h).cost for h in evaluated])
-        worst = int(np.argmax(np.where(np.isfinite(costs), costs, np.inf)))
-        h = float(evaluated[worst])
-        if costs[worst] <= result.worst_cost * (1.0 + tol) or np.any(np.isclose(planned, h, rtol=0.0, atol=1e-12)):
-            break
-        grounds = np.sort(np.append(planned, h))
-        posts = [result.policy.post_law(landing.ground + g) for g in grounds]
-        init = BranchedEventPolicy(landing.ground + grounds, result.policy.pre, posts)
-        again = solve_grounds(landing, grounds, init, options)
-        result = replace(again, iterations=result.iterations + again.iterations,
-                         solve_time_s=result.solve_time_s + again.solve_time_s,
-                         history=result.history + again.history,
-                         message=f"{again.message} (refined: the ground {100 * h:+.2f} cm added, where the plan cost "
-                                 f"{costs[worst]:.6g} against its planned worst {result.worst_cost:.6g})")
-        planned = grounds
-    return result, planned
-
-
 @dataclass
 class TerrainPlans:
     """The plans of one landing: ``nominal`` (h = 0 alone), ``robust`` (RH-terrain, the worst case over the
@@ -144,7 +107,7 @@ def plan_terrain(landing: LeggedLanding, planned_offsets, nominal_options: Solve
                  robust_options: SolverOptions | int | None = None, per_ground: bool = True,
                  evaluated_offsets=None) -> TerrainPlans:
     """The nominal plan (h = 0) and the RH-terrain plan over ``planned_offsets``, both from the config's PD warm
-    start, the latter refined over ``evaluated_offsets`` when given (:func:`refine_grounds`: the planned grounds
+    start, the latter refined over ``evaluated_offsets`` when given (:func:`rh_ddp.events.refine.refine_grounds`: the planned grounds
     then include the ones it added), and with ``per_ground`` each planned ground alone (:func:`per_ground_solves`,
     ``robust_options``)."""
     planned = np.asarray(planned_offsets, dtype=float)
@@ -153,8 +116,9 @@ def plan_terrain(landing: LeggedLanding, planned_offsets, nominal_options: Solve
     nominal = solve_grounds(landing, [0.0], pd, nominal_options)
     robust = solve_grounds(landing, planned, replicated(pd, len(planned)), robust_options)
     if evaluated_offsets is not None:
-        robust, planned = refine_grounds(landing, robust, planned, np.asarray(evaluated_offsets, dtype=float),
-                                         robust_options)
+        robust, planned = refine_grounds(landing.problem, landing.ground, robust, planned,
+                                         np.asarray(evaluated_offsets, dtype=float),
+                                         lambda offsets, init: solve_grounds(landing, offsets, init, robust_options))
     singles = per_ground_solves(landing, planned, robust, nominal, robust_options) if per_ground else None
     return TerrainPlans(planned, nominal, robust, singles)
 
