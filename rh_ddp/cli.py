@@ -323,13 +323,13 @@ def _run_walker(args) -> tuple[dict, str]:
         raise UsageError("rh-ddp demo walker: --beta-scale does not apply to --scenario steps (its RH-DDP, the "
                          "scenario tree's minimax SQP, has no beta)")
     if args.scenario == "terrain":
-        unused = [flag for flag, value in (("--beta-scale", args.beta_scale), ("--html", args.html),
-                                           ("--meshcat", args.meshcat or None), ("--force", args.force or None))
+        unused = [flag for flag, value in (("--beta-scale", args.beta_scale), ("--meshcat", args.meshcat or None))
                   if value is not None]
         if unused:
             raise UsageError(f"rh-ddp demo walker: {unused[0]} does not apply to --scenario terrain (its plans are "
-                             f"event-triggered; no animation is drawn for them yet)")
-        report = demo.run(scenario="terrain", max_iter=args.max_iter, out_dir=args.out, u_max=args.u_max)
+                             f"event-triggered, planned by the comb-tree solver; --html writes their animation)")
+        report = demo.run(scenario="terrain", max_iter=args.max_iter, out_dir=args.out, u_max=args.u_max,
+                          html=args.html, force=args.force)
         return report, demo.format_report(report)
     adaptive = None if args.beta_scale is None else args.beta_scale == "adaptive"
     problem = demo.make_walker(args.scenario, args.steps, args.u_max)

@@ -167,7 +167,10 @@ def test_motor_torques_through_the_relabelling_round_trip(step, sim):
 # -- the demo -------------------------------------------------------------------------------------------------------
 def test_the_terrain_scenario_reports_every_plan(tmp_path):
     from rh_ddp.demos import walker_demo, walker_terrain
-    report = walker_demo.run(scenario="terrain", max_iter=2, out_dir=tmp_path / "out")
+    html = tmp_path / "out" / "walker_terrain.html"
+    report = walker_demo.run(scenario="terrain", max_iter=2, out_dir=tmp_path / "out", html=html)
+    assert report["html"] == str(html) and html.stat().st_size > 10_000
+    assert "animation:" in walker_demo.format_report(report)
     assert report["problem"]["scenario"] == "terrain"
     assert set(report["results"]) == {key for key, _ in walker_terrain.PLANS}
     for key, r in report["results"].items():
@@ -182,8 +185,7 @@ def test_the_terrain_scenario_reports_every_plan(tmp_path):
 
 
 @pytest.mark.parametrize("args, named", [
-    (["--html", "x.html"], "--html"), (["--beta-scale", "fixed"], "--beta-scale"), (["--meshcat"], "--meshcat"),
-    (["--steps", "3"], "--steps")])
+    (["--beta-scale", "fixed"], "--beta-scale"), (["--meshcat"], "--meshcat"), (["--steps", "3"], "--steps")])
 def test_the_terrain_scenario_refuses_options_it_has_no_use_for(tmp_path, args, named):
     out = subprocess.run([sys.executable, "-P", "-m", "rh_ddp.cli", "demo", "walker", "--scenario", "terrain",
                           "--out", str(tmp_path / "o"), *args], capture_output=True, text=True, cwd=tmp_path)
@@ -198,3 +200,13 @@ def test_a_terrain_offset_the_walker_cannot_start_above_is_refused(offset):
     from rh_ddp.errors import OptionError
     with pytest.raises(OptionError, match="terrain offset"):
         check_offset(offset)
+
+
+def test_an_existing_animation_is_kept_without_force(tmp_path):
+    from rh_ddp.demos import walker_terrain
+    from rh_ddp.outputs import OutputError
+    html = tmp_path / "a.html"
+    html.write_text("mine")
+    with pytest.raises(OutputError, match="a.html"):
+        walker_terrain.run(max_iter=1, out_dir=tmp_path / "out", html=html)
+    assert html.read_text() == "mine" and not (tmp_path / "out" / "fig_cost_over_ground.png").exists()

@@ -206,7 +206,8 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     the ``steps`` scenario (default ``STEPS_DEFAULT``; an error with another scenario). ``u_max``: both joints'
     torque limit |u_j| <= u_max in N·m."""
     if scenario == "terrain":
-        return _run_terrain(max_iter, out_dir, keep_results, adaptive_beta, html, keep_animation, steps, u_max)
+        return _run_terrain(max_iter, out_dir, keep_results, adaptive_beta, html, force, keep_animation, steps,
+                            u_max)
     K = check_steps(scenario, steps, adaptive_beta)
     u_max = check_u_max(u_max)
     out = check_folder(out_dir)
@@ -277,18 +278,18 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
     return _finish(report, problem, results, html, animation, skipped, keep_results, keep_animation)
 
 
-def _run_terrain(max_iter: int, out_dir, keep_results: bool, adaptive_beta, html, keep_animation: bool, steps,
-                 u_max) -> dict:
+def _run_terrain(max_iter: int, out_dir, keep_results: bool, adaptive_beta, html, force: bool,
+                 keep_animation: bool, steps, u_max) -> dict:
     """The ``terrain`` scenario (:mod:`.walker_terrain`): the options it has no use for refused, in one sentence."""
     from . import walker_terrain
 
-    unused = [name for name, value in (("adaptive_beta", adaptive_beta), ("html", html), ("steps", steps))
-              if value is not None] + (["keep_animation"] if keep_animation else [])
+    unused = [name for name, value in (("adaptive_beta", adaptive_beta), ("steps", steps)) if value is not None] + \
+        (["keep_animation"] if keep_animation else [])
     if unused:
         raise OptionError(f"the terrain scenario has no {unused[0]} (its plans are event-triggered, planned by the "
-                          f"comb-tree solver; no animation is drawn for them yet).")
+                          f"comb-tree solver; their animation is an HTML file, not a live viewer).")
     return walker_terrain.run(max_iter=max_iter, out_dir=out_dir, u_max=check_u_max(u_max),
-                              keep_results=keep_results)
+                              keep_results=keep_results, html=html, force=force)
 
 
 def _run_steps(K: int, max_iter: int, paths: dict, verbose: bool, keep_results: bool, html, html_in_out: bool,

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OptionError
-from ..outputs import StagedOutputs, check_folder, check_output
+from ..outputs import StagedOutputs, check_distinct, check_folder, check_output
 from ..progress import phase
 from ..solvers.base import SolverOptions
 from ..solvers.event_tree import EventTreeSolver
@@ -41,6 +41,10 @@ from .common import cell, clip, draw_each, format_skipped
 PLANNED_GROUNDS = 5      # the grounds RH-terrain plans over, the ends of [−δ, +δ] included
 EVALUATED_GROUNDS = 21   # the grounds every plan is executed on
 FIGURE_FILES = {"cost_over_ground": "fig_cost_over_ground.png"}
+HTML_TITLE = "rh-ddp: two-link walker stepping onto ground of uncertain height"
+#: The animation's lane labels (short enough to be read beside a lane).
+LANE_LABELS = {"hs-ddp": "HS-DDP, fixed step", "rh-ddp": "RH-DDP, velocity D", "hs-ddp-event": "HS-DDP, by contact",
+               "rh-terrain": "RH-terrain"}
 MUJOCO_FRICTION = 0.7    # μ of MuJoCo's contacts (a config's [limits] friction default)
 #: The plans, in the order of the table: (key, label).
 PLANS = (("hs-ddp", "HS-DDP (swing, fixed step)"), ("rh-ddp", "RH-DDP (swing, velocity D)"),
@@ -195,15 +199,22 @@ def _record(result) -> dict:
 
 def run(max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker", offset: float | None = None,
         planned: int = PLANNED_GROUNDS, evaluated: int = EVALUATED_GROUNDS, u_max: float | None = None,
-        keep_results: bool = False) -> dict:
+        keep_results: bool = False, html=None, force: bool = False) -> dict:
     """The whole terrain scenario; returns the JSON report (``_step`` and ``_plans`` with ``keep_results``). The
-    figure goes into ``out_dir`` (replaced on every run), checked before solving."""
+    figure goes into ``out_dir`` (replaced on every run), checked before solving; with ``html`` the animation of
+    every plan on the lowest, the nominal and the highest ground (:func:`animate`) there too (an existing file only
+    with ``force``), published with the figure."""
     terrain = _terrain()
     delta = terrain.TERRAIN_OFFSET if offset is None else check_offset(offset)
     planned, evaluated = check_grounds(planned, evaluated)
     out = check_folder(out_dir)
     paths = {name: check_output(out / file, force=True, what="figure", create_folder=True)
              for name, file in FIGURE_FILES.items()}
+    html_in_out = False
+    if html is not None:
+        html_in_out = Path(html).resolve().parent == Path(out).resolve()
+        html = check_output(html, force=force, what="HTML file", create_folder=html_in_out)
+        check_distinct({"the HTML file": html, **{f"the figure {name}": path for name, path in paths.items()}})
     step = terrain.terrain_step(u_max)
     planned_result = plan(step, delta, planned, max_iter, u_max, evaluated)
     plans, grounds, singles = planned_result["plans"], planned_result["grounds"], planned_result["per_ground"]
@@ -233,10 +244,17 @@ def run(max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker", offse
         fell = {label: [r["offset"] for r in evals[key]["rows"] if r["fell"]] for key, label in PLANS}
         in_mujoco = {label: [(r["offset"], r["cost"]) for r in mujoco_runs[key]["rows"] if math.isfinite(r["cost"])]
                      for key, label in PLANS if key in mujoco_runs}
-        figures, skipped = draw_each({"cost_over_ground": lambda: plot_cost_over_ground(
+        drawers = {"cost_over_ground": lambda: plot_cost_over_ground(
             landed, fell, grounds, [s.worst_cost for s in singles], paths["cost_over_ground"], outputs=outputs,
             mujoco=in_mujoco,
-            title="Two-link walker stepping onto ground of uncertain height: cost over the ground's offset")})
+            title="Two-link walker stepping onto ground of uncertain height: cost over the ground's offset")}
+        if html is not None:
+            from ..viz.meshcat import write_html
+
+            drawers["html"] = lambda: write_html(html, animate(step, plans, delta), title=HTML_TITLE, force=force,
+                                                 outputs=outputs, create_folder=html_in_out)
+        figures, skipped = draw_each(drawers)
+        animation = figures.pop("html", None)
     report = {
         "problem": {
             "name": "two-link-walker",
@@ -263,9 +281,39 @@ def run(max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker", offse
         "figures": {name: str(path) for name, path in figures.items()},
         "figures_skipped": skipped,
     }
+    if animation is not None:
+        report["html"] = str(animation)
     if keep_results:
         report["_step"], report["_plans"] = step, plans
     return report
+
+
+def animate(step, plans: dict, offset: float):
+    """The Meshcat animation of every plan (one row each, in :data:`PLANS`' order, labelled by :data:`LANE_LABELS`)
+    run event-triggered on the lowest, the nominal and the highest ground: its flight samples, then its stance
+    samples from the contact (the sub-period of the touchdown is not drawn: the stance starts on the next frame),
+    the configuration after the heel strike mapped back through the legs' relabelling so that each drawn leg stays
+    the same physical leg. The ground strip is drawn at the nominal ground; each case's label gives its ground."""
+    from ..events.rollout import event_rollout
+    from ..robots import two_link_walker as walker
+    from ..viz.meshcat import animate_cases
+
+    robot = walker.visual()
+    nq = walker.NQ
+    trajectories = {}
+    for key, _ in PLANS:
+        cases = {}
+        for h in (-offset, 0.0, offset):
+            roll = event_rollout(step.problem, plans[key]["policy"], step.ground + h)
+            if roll.touchdown_index is None:
+                continue
+            post = np.array(roll.xs_post, copy=True)
+            post[:, :nq] = np.array([robot.relabel(q) for q in post[:, :nq]])
+            cases[f"ground {100 * h:+.0f} cm"] = np.vstack([roll.xs_pre[:roll.touchdown_index + 1], post])
+        trajectories[LANE_LABELS[key]] = cases
+    return animate_cases(robot, trajectories, step.problem.dt, ground_height=step.ground, title=HTML_TITLE,
+                         notes=[f"each plan run by contact on ground {100 * offset:.0f} cm lower, at, and "
+                                f"{100 * offset:.0f} cm higher than the map (the ground strip: the map's)"])
 
 
 def format_report(report: dict) -> str:
@@ -298,5 +346,7 @@ def format_report(report: dict) -> str:
               f"per-ground {b['kind']}: {b['bound']:.4f}"
               + ("" if b["kind"] == "lower bound" else " (no per-ground solve converged: not a bound)"), ""]
     lines += [f"figure: {path}" for path in report["figures"].values()]
+    if "html" in report:
+        lines.append(f"animation: {report['html']}")
     lines += format_skipped(report.get("figures_skipped", {}))
     return "\n".join(lines)
