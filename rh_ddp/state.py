@@ -32,3 +32,17 @@ class EuclideanState:
 
     def zero(self) -> np.ndarray:
         return np.zeros(self.nx)
+
+
+def carried_on(state, x: np.ndarray, periods: int, dt: float) -> np.ndarray:
+    """x ⊕ (periods·dt·v, 0): the state x = (q, v) of a second-order system (``state.ndx`` = 2 nv) with its
+    configuration moved on for ``periods`` periods of ``dt`` at its own velocity v, the velocity kept (x itself at
+    ``periods`` = 0); x (..., nx), broadcasting over leading dimensions. The reference a plan's last pre-impact law
+    feeds back toward while its touchdown is late (``rh-ddp simulate``, :mod:`rh_ddp.events.fixed_step`)."""
+    x = np.asarray(x, dtype=float)
+    if periods == 0:
+        return x.copy()
+    nv = state.ndx // 2
+    step = np.zeros(x.shape[:-1] + (2 * nv,))
+    step[..., :nv] = periods * dt * x[..., x.shape[-1] - nv:]
+    return state.integrate(x, step)

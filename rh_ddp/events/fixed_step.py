@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..state import EuclideanState, carried_on
 from .policy import BranchedEventPolicy, FeedbackLaw
 
 
@@ -56,15 +57,8 @@ def fixed_step_event_policy(xs, us, Ks, reset_step: int, pre_steps: int, post_st
         raise ValueError(f"the fixed-step plan's gains {Ks.shape} act on tangent vectors of another size than its "
                          f"states {xs.shape}: without its state only a vector-space plan converts.")
     wait = pre_steps - m
-    x_m = xs[m]
-    if state is None:
-        nv = xs.shape[1] // 2
-        waiting = np.tile(x_m, (wait, 1))
-        waiting[:, :nv] += np.outer(np.arange(wait) * dt, x_m[nv:])
-    else:
-        nq, nv = xs.shape[1] - Ks.shape[2] // 2, Ks.shape[2] // 2
-        waiting = np.array([state.integrate(x_m, np.concatenate([w * dt * x_m[nq:], np.zeros(nv)]))
-                            for w in range(wait)])
+    waiting = np.array([carried_on(EuclideanState(xs.shape[1]) if state is None else state, xs[m], w, dt)
+                        for w in range(wait)])
     pre = (np.vstack([xs[:m], waiting]), np.vstack([us[:m], np.tile(us[m - 1], (wait, 1))]),
            np.concatenate([Ks[:m], np.tile(Ks[m - 1], (wait, 1, 1))]))
     post = (xs[m + 1:m + 1 + post_steps], us[m + 1:m + 1 + post_steps], Ks[m + 1:m + 1 + post_steps])

@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ..state import carried_on
 from .model import SimModel, SphereSensors
 
 #: A MuJoCo state with a velocity above this (m/s or rad/s) has diverged.
@@ -277,14 +278,11 @@ class PolicyRunner(ContactStepper):
         state carried on at its own velocity, x̄_m ⊕ (periods Δt v̄_m, 0) (module docstring), so that
         ū_{m−1} + K_{m−1} (x ⊖ ·) feeds back toward the plan's arrival continued. Only that row moves: the law
         reads no other while it waits."""
-        policy, nv = self.policy, self.state.nv
+        policy = self.policy
         m = self.resets[r].lo
         xs = np.array(policy.xs, dtype=float, copy=True)
         if m >= 1:
-            x_m = policy.xs[..., m, :]
-            step = np.zeros(x_m.shape[:-1] + (2 * nv,))
-            step[..., :nv] = periods * self.sim.dt * x_m[..., self.state.nq:]
-            xs[..., m - 1, :] = self.state.integrate(x_m, step) if periods else x_m
+            xs[..., m - 1, :] = carried_on(self.state, policy.xs[..., m, :], periods, self.sim.dt)
         return dataclasses.replace(policy, xs=xs)
 
     def _law(self, k: int, x: np.ndarray, weights, policy=None) -> np.ndarray:
