@@ -44,7 +44,7 @@ def simulate_event_plan(result_path, *, engine: str = "mujoco", terrain_offsets=
                         html=None) -> dict:
     """Replay every stored plan in MuJoCo over the plan's evaluated offsets and ``terrain_offsets`` (m): the report
     of :func:`rh_ddp.events.mujoco_replay.run`'s layout (``format_report`` prints it)."""
-    from ..sim.replay import ENGINES, SimulateError, require_mujoco, sim_model_of
+    from ..sim.replay import ENGINES, SimulateError, check_terrain_offsets, require_mujoco, sim_model_of
 
     if engine not in ENGINES:
         raise SimulateError(f"--engine {engine!r}: the engines are {', '.join(ENGINES)}.")
@@ -56,12 +56,7 @@ def simulate_event_plan(result_path, *, engine: str = "mujoco", terrain_offsets=
     from .mujoco_replay import largest_trunk_gain, replay_row, summary, touchdown_period_check
 
     offsets = np.unique(np.concatenate([settings.evaluated_offsets(), np.asarray(terrain_offsets, dtype=float)]))
-    start = float(landing.problem.foot.value(landing.problem.x0))  # the lowest impact foot's height at x0
-    above = [h for h in np.asarray(terrain_offsets, dtype=float) if landing.ground + h >= start]
-    if above:
-        raise SimulateError(f"--terrain-offset {above[0]:g} puts the ground at {landing.ground + above[0]:g} m, at or "
-                            f"above the lowest foot at the start ({start:g} m): nothing to land on; give offsets "
-                            f"below {start - landing.ground:g} m.")
+    check_terrain_offsets(config.problem, landing.ground, np.asarray(terrain_offsets, dtype=float))
     sim = sim_model_of(config, config.problem)
     first = next(iter(policies.values()))
     check = EventPolicyRunner(sim, landing, first).check_chart()
