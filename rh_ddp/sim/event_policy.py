@@ -117,10 +117,13 @@ class EventPolicyRunner(ContactStepper):
                                 "(every joint after the base).")
         self._free = sim.pin_model.createData()
         self.relabel = self.problem.reset.relabelling_matrix()
+        # after a relabelling: the stance torques' generalised forces on the physical coordinates (L_vᵀ), and back
+        self._stance_forces = self._stance_torques = None
         if self.relabel is not None:
             nv = sim.pin_model.nv
-            forces = self.relabel[nv:, nv:].T[:, self.nb:]  # the stance torques' generalised forces
-            if np.abs(forces[:self.nb]).max() > 1e-12:
+            self._stance_forces = self.relabel[nv:, nv:].T
+            self._stance_torques = np.linalg.inv(self._stance_forces)
+            if np.abs(self._stance_forces[:self.nb, self.nb:]).max() > 1e-12:
                 raise SimModelError("after the impact's relabelling the plan's torques act on coordinates that have no "
                                     "motor: rh-ddp simulate cannot apply them as motor torques.")
         if check:
@@ -141,11 +144,10 @@ class EventPolicyRunner(ContactStepper):
     def motor_torques(self, u: np.ndarray, relabelled: bool = False) -> np.ndarray:
         """MuJoCo's ``ctrl`` for the events layer's control u (the torques on the joints after the base; with
         ``relabelled``, on the coordinates the reset renamed)."""
-        nv = self.sim.pin_model.nv
-        tau = np.zeros(nv)
+        tau = np.zeros(self.sim.pin_model.nv)
         tau[self.nb:] = u
-        if relabelled and self.relabel is not None:
-            tau = self.relabel[nv:, nv:].T @ tau
+        if relabelled and self._stance_forces is not None:
+            tau = self._stance_forces @ tau
         return tau[self.sim.actuator_dofs]
 
     def check_chart(self, samples: int = 3, seed: int = 0, tol: float = CHECK_TOL) -> float:
@@ -269,11 +271,10 @@ class EventPolicyRunner(ContactStepper):
         limited = self.sim.mj_model.actuator_ctrllimited.astype(bool)
         lo, hi = self.sim.mj_model.actuator_ctrlrange.T
         ctrl[limited] = np.clip(ctrl[limited], lo[limited], hi[limited])
-        nv = self.sim.pin_model.nv
-        tau = np.zeros(nv)
+        tau = np.zeros(self.sim.pin_model.nv)
         tau[self.sim.actuator_dofs] = ctrl
-        if relabelled and self.relabel is not None:
-            tau = np.linalg.solve(self.relabel[nv:, nv:].T, tau)
+        if relabelled and self._stance_torques is not None:
+            tau = self._stance_torques @ tau
         return tau[self.nb:]
 
     def _stance(self, data, post, measures: SimRun, slip_start, commanded: list):
