@@ -239,8 +239,9 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
                                control_bounds=box)
     # [limits] contact_forces on the stance periods (RH-DDP's exterior penalty), solved after the problem without
     # them (:func:`rh_ddp.events.solo12_terrain.solve_grounds`)
-    problem = free if forced is None else free.with_costs(stance_cost=forced) if forced_flight is None else \
-        free.with_costs(stance_cost=forced, flight_cost=forced_flight)
+    limited = {name: cost for name, cost in (("stance_cost", forced), ("flight_cost", forced_flight))
+               if cost is not None}
+    problem = free.with_costs(**limited) if limited else free
     torque = None if box is None else np.maximum(np.abs(box[0]), np.abs(box[1]))
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains
     return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
