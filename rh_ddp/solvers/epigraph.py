@@ -111,12 +111,14 @@ import numpy as np
 from ..adaptive_policy import AUTO_MARGIN, ImpactAdaptivePolicy
 from ..constraints import AugmentedLagrangian
 from ..derivatives import NonFinite, ProblemDerivatives
+from ..errors import OptionError, ShapeError
 from ..problem import DisturbanceSet, HybridProblem, ResetNode, StageNode, unsupported_node
 from ..riccati import ControlBox
 from ..rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_finite, simulate, trajectory_costs
 from .base import (IterationInfo, Iterate, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus,
                    armijo_line_search, augmented_lagrangian_loop, executed_outcome, line_search_stopped,
                    with_constraint_merit)
+from .options import REDUCED_NO_ADAPTIVE, REDUCED_NO_NOMINAL_WEIGHT
 from .simplex_qp import simplex_qp
 
 __all__ = ["COMPRESSION_RCONDS", "COMPRESSION_TIE", "ScenarioTree", "ScenarioTreeSolver", "TreeLagrangian",
@@ -152,22 +154,41 @@ def _kernels():
 
 class ScenarioTree:
     """The leaves and branches of a problem's uncertain resets: ``junctions`` (steps m_1 < … < m_R), ``sizes``
-    (v_j), and for each level j = 0 … R its node range [start, end) and ``block[j]``, the number of consecutive
-    leaves every branch at that level holds.
+    (v_j), ``paths`` (L, R), the vertex each leaf takes at each reset, and for each level j = 0 … R its node range
+    [start, end) and its branches: the leaves that share a prefix (i_1 … i_j), consecutive.
+
+    By default every combination of vertices is a leaf (L = Π v_j, the first reset slowest, as
+    :meth:`rh_ddp.problem.DisturbanceSet.product`). With ``paths`` only those combinations are (a *reduced* tree,
+    :mod:`rh_ddp.solvers.active_leaves`): distinct rows, sorted lexicographically, so that each branch is still a
+    run of consecutive leaves; a branch then holds as many leaves as the paths that share its prefix.
 
     With ``copies`` c > 1 (the starts of an initial-state box, :mod:`rh_ddp.initial_state_box`) each impact leaf is
     c consecutive rows, one a start x0 ⊕ δ, the first δ = 0: the rows of a leaf are no branch of their own (they
-    share every law of the leaf's branches), so the blocks and ``num_leaves`` count rows and the levels are
+    share every law of the leaf's branches), so the branches and ``num_leaves`` count rows and the levels are
     unchanged."""
 
-    def __init__(self, problem: HybridProblem, copies: int = 1):
+    def __init__(self, problem: HybridProblem, copies: int = 1, paths=None):
         uncertain = problem.uncertain_resets
         self.junctions = [seg.lo for seg in uncertain]
         self.sizes = [seg.node.disturbances.num_vertices for seg in uncertain]
         self.copies = int(copies)
-        self.num_leaves = prod(self.sizes) * self.copies
         R = len(uncertain)
-        self.block = [prod(self.sizes[j:]) * self.copies for j in range(R + 1)]
+        every = every_path(self.sizes)
+        self.reduced = paths is not None
+        self.paths = every if paths is None else checked_paths(paths, self.sizes)
+        #: each leaf's row in the full product (its index among DisturbanceSet.product's vertices)
+        self.index = np.ravel_multi_index(self.paths.T, self.sizes) if R else np.zeros(1, dtype=int)
+        self.num_leaves = len(self.paths) * self.copies
+        rows = np.repeat(self.paths, self.copies, axis=0)
+        #: branch_of[j][row]: the branch at level j that holds the row
+        self.branch_of = []
+        self._branches = []
+        for j in range(R + 1):
+            prefix = rows[:, :j]
+            starts = np.flatnonzero(np.r_[True, np.any(prefix[1:] != prefix[:-1], axis=1)]) if len(rows) > 1 \
+                else np.zeros(1, dtype=int)
+            self._branches.append([slice(int(a), int(b)) for a, b in zip(starts, np.r_[starts[1:], len(rows)])])
+            self.branch_of.append(np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(rows)])))
         starts = [0] + [m + 1 for m in self.junctions]
         ends = self.junctions + [problem.horizon]
         self.levels = list(zip(starts, ends))
@@ -184,17 +205,59 @@ class ScenarioTree:
 
     def branches(self, level: int) -> list[slice]:
         """The leaves of each branch at ``level``, as slices of consecutive leaves."""
-        s = self.block[level]
-        return [slice(b * s, (b + 1) * s) for b in range(self.num_leaves // s)]
+        return self._branches[level]
+
+    def first_level(self, row: int) -> int:
+        """The first level at which ``row`` is its branch's first row (0 for the first row of all)."""
+        return next(j for j, of in enumerate(self.branch_of)
+                    if self._branches[j][of[row]].start == row)
+
+    def children(self, level: int) -> list[list[int]]:
+        """For each branch at ``level`` − 1, the branches at ``level`` below it, in order."""
+        out = [[] for _ in self._branches[level - 1]]
+        for b, leaves in enumerate(self._branches[level]):
+            out[self.branch_of[level - 1][leaves.start]].append(b)
+        return out
 
     def combine(self, level: int, per_leaf: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """Σ_{r in the branch of ℓ} λ_r per_leaf[r], for every leaf ℓ, over the nodes of ``level``."""
         lo, hi = self.levels[level]
-        s = self.block[level]
         part = per_leaf[:, lo:hi]
-        G = self.num_leaves // s
-        weighted = (lam.reshape(G, s, *([1] * (part.ndim - 1))) * part.reshape(G, s, *part.shape[1:])).sum(axis=1)
-        return np.repeat(weighted, s, axis=0)
+        branches = self._branches[level]
+        s = branches[0].stop
+        if all(leaves.stop - leaves.start == s for leaves in branches):  # every branch alike: one reshape
+            G = len(branches)
+            weighted = (lam.reshape(G, s, *([1] * (part.ndim - 1))) * part.reshape(G, s, *part.shape[1:])).sum(axis=1)
+            return np.repeat(weighted, s, axis=0)
+        out = np.empty_like(part)
+        for leaves in branches:
+            shape = (leaves.stop - leaves.start,) + (1,) * (part.ndim - 1)
+            out[leaves] = (lam[leaves].reshape(shape) * part[leaves]).sum(axis=0)
+        return out
+
+
+def every_path(sizes) -> np.ndarray:
+    """Every combination of vertices (Π v_j, R): the full tree's leaves, the first reset slowest."""
+    if not sizes:
+        return np.zeros((1, 0), dtype=int)
+    return np.array(np.meshgrid(*[np.arange(v) for v in sizes], indexing="ij")).reshape(len(sizes), -1).T
+
+
+def checked_paths(paths, sizes) -> np.ndarray:
+    """``paths`` as an int array (L, R) of a reduced tree, refused unless each row picks a vertex of each reset and
+    the rows are distinct and sorted (the branches must be runs of consecutive leaves)."""
+    paths = np.asarray(paths)
+    R = len(sizes)
+    if paths.ndim != 2 or paths.shape[1] != R or len(paths) == 0 or not np.issubdtype(paths.dtype, np.integer):
+        raise ShapeError(f"a reduced tree's paths must be a non-empty integer array (leaves, {R}), one vertex index "
+                         f"per uncertain reset; got shape {paths.shape}.")
+    if np.any(paths < 0) or np.any(paths >= np.asarray(sizes)[None, :]):
+        raise ShapeError(f"a reduced tree's paths pick vertex indices outside the resets' sets of {list(sizes)} "
+                         f"vertices.")
+    index = np.ravel_multi_index(paths.T, sizes)
+    if np.any(np.diff(index) <= 0):
+        raise ShapeError("a reduced tree's paths must be distinct and sorted (the first reset slowest).")
+    return paths.astype(int)
 
 
 class TreeLagrangian(AugmentedLagrangian):
@@ -207,7 +270,7 @@ class TreeLagrangian(AugmentedLagrangian):
         super().__init__(problem, options)
         self.tree = tree
         self.levels = [tree.level_of_state(step) for step, _ in self.terms]
-        self.lams = [np.zeros((tree.num_leaves // tree.block[j], c.ng)) for j, (_, c) in zip(self.levels, self.terms)]
+        self.lams = [np.zeros((len(tree.branches(j)), c.ng)) for j, (_, c) in zip(self.levels, self.terms)]
 
     def values(self, X: np.ndarray, leaves=None) -> np.ndarray:
         """Σ φ over the terms for the rollouts X (b, n+1, nx) of the given leaves (default: every leaf, in order),
@@ -215,7 +278,7 @@ class TreeLagrangian(AugmentedLagrangian):
         total = np.zeros(X.shape[0])
         leaves = np.arange(X.shape[0]) if leaves is None else np.asarray(leaves)
         for (step, c), level, lam in zip(self.terms, self.levels, self.lams):
-            branch = leaves // self.tree.block[level]
+            branch = self.tree.branch_of[level][leaves]
             with np.errstate(all="ignore"):
                 g = np.array([c.value(x) for x in X[:, step]])
                 total += np.einsum("bi,bi->b", g, lam[branch]) + 0.5 * self.rho * np.einsum("bi,bi->b", g, g)
@@ -247,9 +310,8 @@ class TreeLagrangian(AugmentedLagrangian):
         """λ_b ← λ_b + ρ g(x_b) for every branch b (its first leaf's state), then raise ρ if the violation did not
         fall by the factor ``violation_decrease``."""
         for i, ((step, c), level) in enumerate(zip(self.terms, self.levels)):
-            s = self.tree.block[level]
-            for b in range(self.lams[i].shape[0]):
-                self.lams[i][b] = self.lams[i][b] + self.rho * c.value(X[b * s, step])
+            for b, leaves in enumerate(self.tree.branches(level)):
+                self.lams[i][b] = self.lams[i][b] + self.rho * c.value(X[leaves.start, step])
         if self.violation(X) > self.options.violation_decrease * previous_violation:
             self.rho = min(self.rho * self.options.rho_growth, self.options.rho_max)
 
@@ -337,11 +399,22 @@ class _TreeIterate(Iterate):
 class ScenarioTreeSolver(LevenbergMarquardt):
     """Minimax over a scenario tree (the module docstring): ``solve(warm)`` from a warm-start policy returns a
     :class:`rh_ddp.solvers.base.SolveResult` whose policy is one trajectory with gains and whose costs are that policy's
-    closed-loop costs under every leaf (``vertices`` are the leaves, ``vertex_costs`` their costs)."""
+    closed-loop costs under every leaf (``vertices`` are the leaves, ``vertex_costs`` their costs).
 
-    def __init__(self, problem: HybridProblem, options=None, callbacks=(), constraint_options=None):
+    ``paths`` (L, R): a reduced tree, only those combinations of the resets' vertices as leaves (:class:`ScenarioTree`;
+    :mod:`rh_ddp.solvers.active_leaves` chooses them); its result is one trajectory with gains, and it takes no
+    nominal weight (the nominal leaf is not a combination of vertices). ``warm_fallback`` False: the compressed policy is returned even where the warm start does better on the check
+    scenarios (the caller keeps the best of several solves over every leaf)."""
+
+    def __init__(self, problem: HybridProblem, options=None, callbacks=(), constraint_options=None, paths=None,
+                 warm_fallback: bool = True):
         self.options = options or SolverOptions()
+        if paths is not None and self.options.nominal_weight > 0:
+            raise OptionError(REDUCED_NO_NOMINAL_WEIGHT)
+        if paths is not None and self.options.policy == "adaptive":
+            raise OptionError(REDUCED_NO_ADAPTIVE)
         self.given_problem = problem
+        self.warm_fallback = warm_fallback  # return the warm start where it does better (False: the caller judges)
         if self.options.nominal_weight > 0:  # a nominal leaf beside the vertices (TreeObjective)
             problem = with_nominal_leaves(problem)
         self.problem = problem
@@ -351,14 +424,15 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         box = problem.x0_box
         self.deltas = box.starts() if box is not None else np.zeros((1, problem.ndx))
         C = self.copies = len(self.deltas)
-        self.leaf_tree = ScenarioTree(problem)
-        self.tree = ScenarioTree(problem, C)
-        self.objective = TreeObjective.of(self.tree.sizes, self.options.nominal_weight).repeated(
-            self.leaf_tree.num_leaves, C)
+        self.leaf_tree = ScenarioTree(problem, paths=paths)
+        self.tree = ScenarioTree(problem, C, paths)
+        objective = (TreeObjective(np.ones(self.leaf_tree.num_leaves, dtype=bool)) if paths is not None else
+                     TreeObjective.of(self.tree.sizes, self.options.nominal_weight))
+        self.objective = objective.repeated(self.leaf_tree.num_leaves, C)
         # step constraints (a touchdown on every branch): the augmented Lagrangian, one multiplier per branch, held
         # on each leaf's own row (δ = 0): a start off x0 cannot also meet a time-triggered switching surface
         self.terms = TreeLagrangian(problem, self.leaf_tree, constraint_options) if problem.constraints else None
-        self.leaves = np.repeat(problem.scenario_vertices(), C, axis=0)   # (rows, nd): each row's d
+        self.leaves = np.repeat(problem.scenario_vertices()[self.leaf_tree.index], C, axis=0)  # (rows, nd): each d
         self.row_deltas = np.tile(self.deltas, (self.leaf_tree.num_leaves, 1))
         self.row_starts = None if C == 1 else problem.start_states(self.row_deltas)
         self.ref_rows = np.arange(0, self.tree.num_leaves, C)         # each leaf's own row (δ = 0)
@@ -379,8 +453,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         # another leaf's
         # (a row of a start δ ≠ 0 follows its leaf: it shares its states with the same start's row of the branch's
         # first leaf up to the same reset)
-        first_level = [next(j for j, s in enumerate(self.leaf_tree.block) if leaf % s == 0)
-                       for leaf in range(self.leaf_tree.num_leaves)]
+        first_level = [self.leaf_tree.first_level(leaf) for leaf in range(self.leaf_tree.num_leaves)]
         self.first_node = [0 if first_level[row // C] == 0 else self.tree.junctions[first_level[row // C] - 1]
                            for row in range(L)]
 
@@ -466,13 +539,13 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                         Vx[::C] = own
                 V_x[leaves], V_xx[b] = Vx, Vxx
             if level > 0:  # the uncertain reset before this level: each child through its own reset Jacobian
-                m, v = tree.junctions[level - 1], tree.sizes[level - 1]
-                s = tree.block[level]
-                P = [der[c * s].resets[m][0] for c in range(L // s)]
+                m = tree.junctions[level - 1]
+                children = tree.branches(level)
+                P = [der[leaves.start].resets[m][0] for leaves in children]
+                of = tree.branch_of[level]
                 for row in range(L):  # each row through its own start's reset Jacobian
-                    V_x[row] = der[(row // s) * s + row % C].resets[m][0].T @ V_x[row]
-                V_xx = np.array([sum(P[c].T @ V_xx[c] @ P[c] for c in range(q * v, (q + 1) * v))
-                                 for q in range(L // (s * v))])
+                    V_x[row] = der[children[of[row]].start + row % C].resets[m][0].T @ V_x[row]
+                V_xx = np.array([sum(P[c].T @ V_xx[c] @ P[c] for c in below) for below in tree.children(level)])
                 if terms:  # a switching surface on each parent branch's state before this reset
                     for q, leaves in enumerate(tree.branches(level - 1)):
                         own = V_x[leaves][::C]
@@ -706,14 +779,14 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         if not self.terms:
             return True
         own = self.leaves[self.ref_rows]
-        violation = [self.terms.violation(self._closed_loop(q, own)[0]) for q in (warm, policy)]
+        violation = [self.terms.violation(self.closed_loop(q, own)[0]) for q in (warm, policy)]
         return violation[0] <= max(violation[1], self.terms.options.tol)
 
     def check_objective(self, policy: Policy) -> float:
         """The objective (:class:`TreeObjective`) of one trajectory with gains over the check scenarios: the worst
         case over the leaves and the points inside D of :meth:`check_scenarios`, and the nominal leaf's cost; +inf
         if a rollout diverges."""
-        costs = self._closed_loop(policy, *self.check_scenarios())[2]
+        costs = self.closed_loop(policy, *self.check_scenarios())[2]
         value = float(np.max(costs))
         if self.objective.nominal is not None:  # the checks start with the leaves
             value = (1.0 - self.objective.weight) * value + self.objective.weight * float(costs[self.objective.nominal])
@@ -726,8 +799,8 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         w = it.w - it.w % self.copies  # the worst leaf's own row (δ = 0): the reference of its laws
         xs, us, K = it.X[w].copy(), it.U[w].copy(), Ks[w].copy()
         for level, segs in enumerate(tree.segments):
-            s = tree.block[level]
-            others = [b * s for b in range(tree.num_leaves // s) if b != w // s and fit[b * s:(b + 1) * s].any()]
+            own = tree.branch_of[level][w]
+            others = [leaves.start for b, leaves in enumerate(tree.branches(level)) if b != own and fit[leaves].any()]
             if not others:
                 continue
             for seg in segs:
@@ -749,7 +822,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         return (np.vstack([self.leaves, np.repeat(inside, C, axis=0)]),
                 np.vstack([self.row_starts, starts]))
 
-    def _closed_loop(self, policy: Policy, scenarios: np.ndarray, starts: np.ndarray | None = None):
+    def closed_loop(self, policy: Policy, scenarios: np.ndarray, starts: np.ndarray | None = None):
         """(X, U, costs) of one policy rolled out under each scenario (a row of d's, one part a reset), from x0 or
         each row's start."""
         if self._fast is not None and isinstance(policy, Policy):  # (the compiled rollout runs one trajectory)
@@ -766,7 +839,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         if it.finite:
             compressed, policy = self.compress(it, Ks)
             adaptive, blended, message = self.choose_policy(it, Ks, compressed, message)
-        if it.finite and self._warm is not None:  # the returned policy must not be worse than the start
+        if it.finite and self._warm is not None and self.warm_fallback:  # the returned policy must not be worse than the start
             warm = self.check_objective(self._warm)
             chosen = compressed if adaptive is None else blended
             if warm < chosen and self._holds_as_well(self._warm, policy if adaptive is None else adaptive):
@@ -784,9 +857,9 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         leaves = self.leaves[objective.in_max]  # the vertex combinations: what the worst case is over
         starts = None if self.row_starts is None else self.row_starts[objective.in_max]
         executed = policy if adaptive is None else adaptive
-        X, U, costs = self._closed_loop(executed, leaves, starts)
+        X, U, costs = self.closed_loop(executed, leaves, starts)
         if objective.nominal is not None:
-            nominal = float(self._closed_loop(executed, self.leaves[objective.nominal:objective.nominal + 1])[2][0])
+            nominal = float(self.closed_loop(executed, self.leaves[objective.nominal:objective.nominal + 1])[2][0])
             message += f"; nominal cost {nominal:.6g}, weighted {objective.weight:g} against the worst case"
         X, U = hold_finite(X, U)
         w = int(np.argmax(costs))
@@ -825,6 +898,8 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         choice = self.options.policy
         if choice == "trajectory":
             return None, None, message
+        if self.tree.reduced:  # (the adaptive policy blends every combination of vertices; "adaptive" is refused)
+            return None, None, message + "; one trajectory with gains (a reduced tree has no adaptive policy)"
         own = self.ref_rows  # the laws: each leaf's own row's (the other starts follow them)
         adaptive = ImpactAdaptivePolicy.from_tree(self.problem, it.X[own], it.U[own], Ks[own])
         blended = self.check_objective(adaptive)
