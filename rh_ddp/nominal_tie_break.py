@@ -47,9 +47,10 @@ TIE_BREAK_ESCALATIONS = 1
 
 
 def applies(problem: HybridProblem, result: SolveResult, options: SolverOptions) -> bool:
-    """Whether the tie-break runs: the epigraph model on an uncertain D, no nominal weight set, and a plan that
-    did not fail and has a finite worst case."""
-    return (options.nominal_weight == 0 and not problem.disturbance_set.is_nominal
+    """Whether the tie-break runs: the epigraph model over every leaf on an uncertain D (a reduced tree,
+    ``scenarios`` "active", takes no nominal weight), no nominal weight set, and a plan that did not fail and has a
+    finite worst case."""
+    return (options.nominal_weight == 0 and options.scenarios == "all" and not problem.disturbance_set.is_nominal
             and uses_epigraph(problem, options) and result.status.value != "failed"
             and math.isfinite(result.worst_cost))
 

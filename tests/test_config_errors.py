@@ -168,6 +168,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
                         C("{ base_position = { lower = -0.005, upper = 0.005, mid = 0 } }"),
                         C("{ base_position = 1e9 }"), C("{ base_position = 0.005, joints = 0.01 }"),
                         C("{ base_position = 0.005 }", (("solver.rh", "robust_model", '"lse"'),)),
+                        C("{ base_position = 0.005 }", (("solver.rh", "scenarios", '"active"'),)),
                         C("{ base_linear_velocity = 0.05 }", base=WALKER)],
     },
     "costs": {
@@ -227,6 +228,8 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "robust_model": [C('"max"'), C("1"), C('["lse"]')],
         "nominal_weight": [C("1.0"), C("-0.1"), C("nan"), C('"0.5"')],
         "policy": [C('"blend"'), C("1"), C('["adaptive"]')],
+        "scenarios": [C('"some"'), C("1"), C('["active"]'),
+                      C('"active"', (("solver", "policy", '"adaptive"'),), names="returns one trajectory with gains")],
     },
     "impacts": {  # the first [[impacts]] of the trot edited; messages name the entry
         "step": [C("0", base=TROT, names="[impacts[0]] step"), C('"10"', base=TROT, names="[impacts[0]] step"),

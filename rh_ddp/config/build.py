@@ -213,6 +213,9 @@ def _initial_state_box(doc: dict, source: str, robot: "_Robot", problem: HybridP
     if rh_options.robust_model == "lse":
         table.fail(f"{where} needs the epigraph form: [solver.rh] robust_model = \"lse\" joins the vertices' value "
                    f"functions at a reset, and an x0 error is observed at none; drop one of them")
+    if rh_options.scenarios == "active":
+        table.fail(f"{where} is not taken by [solver.rh] scenarios = \"active\" (a reduced scenario tree) yet; drop "
+                   f"one of them")
     from ..initial_state_box import MAX_UNCERTAIN, InitialStateBox
 
     uncertain = int(np.count_nonzero(upper > lower))

@@ -14,6 +14,7 @@ from ..errors import OptionError, ShapeError
 from ..problem import HybridProblem, as_finite_array
 from ..rollout import Policy
 from .base import IterationInfo, SolveResult, SolverOptions, VerboseLog
+from .active_leaves import solve_active
 from .epigraph import ScenarioTreeSolver
 from .lse import solve_lse
 from .options import X0_BOX_NEEDS_EPIGRAPH, solver_for
@@ -86,7 +87,8 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     :class:`VerboseLog` on stderr. A problem with step constraints is solved by an augmented-Lagrangian outer
     loop (:mod:`rh_ddp.constraints`) around the DDP; the iteration cap counts DDP iterations over all of it.
     Several uncertain resets, or one with ``options.robust_model`` "epigraph" (the default), are planned by
-    :class:`rh_ddp.solvers.epigraph.ScenarioTreeSolver` (:func:`uses_epigraph`), the others by
+    :class:`rh_ddp.solvers.epigraph.ScenarioTreeSolver` (:func:`uses_epigraph`; with ``options.scenarios`` "active",
+    over reduced trees by :func:`rh_ddp.solvers.active_leaves.solve_active`), the others by
     :func:`rh_ddp.solvers.lse.solve_lse`.
     """
     opts = options or _DEFAULT_OPTIONS
@@ -95,6 +97,8 @@ def solve(problem: HybridProblem, warm_start=None, options: SolverOptions | None
     callbacks = [] if callback is None else (list(callback) if isinstance(callback, (list, tuple)) else [callback])
     if verbose:
         callbacks.append(VerboseLog())
+    if epigraph and opts.scenarios == "active":  # reduced trees by constraint generation (rh_ddp.solvers.active_leaves)
+        return solve_active(problem, warm, warm_multipliers, opts, callbacks, constraint_options)
     if epigraph:  # the minimax SQP over the scenario tree (rh_ddp.solvers.epigraph)
         return ScenarioTreeSolver(problem, opts, callbacks, constraint_options).solve(warm, warm_multipliers)
     return solve_lse(problem, warm, warm_multipliers, opts, callbacks, constraint_options)

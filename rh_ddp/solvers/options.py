@@ -22,13 +22,23 @@ from dataclasses import dataclass, fields
 from ..errors import OptionError
 from ..lse import BETA_RULES
 
-__all__ = ["IgnoredOptionWarning", "LSE_OPTIONS", "POLICIES", "ROBUST_MODELS", "SolverOptions", "ignored_options",
-           "solver_for"]
+__all__ = ["IgnoredOptionWarning", "LSE_OPTIONS", "POLICIES", "REDUCED_NO_ADAPTIVE", "REDUCED_NO_NOMINAL_WEIGHT",
+           "ROBUST_MODELS", "SCENARIOS", "SolverOptions", "ignored_options", "solver_for"]
 
 #: ``robust_model``: the default first.
 ROBUST_MODELS = ("epigraph", "lse")
 #: ``policy``: the default first.
 POLICIES = ("auto", "trajectory", "adaptive")
+#: ``scenarios``: the default first.
+SCENARIOS = ("all", "active")
+#: Why ``scenarios`` "active" (a reduced tree, rh_ddp.solvers.active_leaves) refuses a nominal weight, and the adaptive policy.
+REDUCED_NO_NOMINAL_WEIGHT = ('scenarios "active" (a reduced scenario tree) takes no nominal_weight: its leaves are '
+                             'combinations of the resets\' vertices, and d = 0 is none; set nominal_weight to 0 or '
+                             'scenarios to "all".')
+REDUCED_NO_ADAPTIVE = ('scenarios "active" (a reduced scenario tree) returns one trajectory with gains: the policy '
+                       'that adapts to the impact blends every combination of vertices; use policy "trajectory" or '
+                       '"auto", or scenarios "all".')
+
 #: The options only the log-sum-exp RH-DDP reads: its α annealing and its β (the epigraph holds the max exactly and
 #: has neither).
 LSE_OPTIONS = ("alpha0", "alpha_growth", "alpha_max", "beta_rule", "adaptive_beta")
@@ -77,12 +87,24 @@ class SolverOptions:
     # blended by the post-impact state the robot measures (rh_ddp.adaptive_policy.ImpactAdaptivePolicy). The
     # log-sum-exp returns one trajectory: "auto" is that there, "adaptive" is refused.
     policy: str = POLICIES[0]
+    # (epigraph) Which leaves of the scenario tree a robust solve differentiates: "all", every combination of the
+    # uncertain resets' vertices (the exact tree); "active", constraint generation (rh_ddp.solvers.active_leaves):
+    # reduced trees over the leaves that decide the worst case, grown until no other leaf's closed-loop cost is
+    # above the planned worst case, for trees too large to differentiate every leaf of (one trajectory with gains,
+    # no nominal weight).
+    scenarios: str = SCENARIOS[0]
 
     def __post_init__(self):
         if self.robust_model not in ROBUST_MODELS:
             raise OptionError(f"robust_model must be one of {', '.join(ROBUST_MODELS)}, got {self.robust_model!r}.")
         if self.policy not in POLICIES:
             raise OptionError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}.")
+        if self.scenarios not in SCENARIOS:
+            raise OptionError(f"scenarios must be one of {', '.join(SCENARIOS)}, got {self.scenarios!r}.")
+        if self.scenarios == "active" and self.nominal_weight != 0:
+            raise OptionError(REDUCED_NO_NOMINAL_WEIGHT)
+        if self.scenarios == "active" and self.policy == "adaptive":
+            raise OptionError(REDUCED_NO_ADAPTIVE)
         if not (isinstance(self.nominal_weight, (int, float)) and 0.0 <= self.nominal_weight < 1.0):
             raise OptionError(f"nominal_weight must be a number in [0, 1) (0: the worst case alone), got "
                               f"{self.nominal_weight!r}.")
@@ -194,4 +216,7 @@ def solver_for(options: SolverOptions, uncertain_resets: int) -> str:
         if options.policy == "adaptive":
             raise OptionError('policy "adaptive" is built by the epigraph form: leave robust_model out (the default, '
                               '"epigraph") or use policy "trajectory" with robust_model "lse".')
+        if options.scenarios == "active":
+            raise OptionError('scenarios "active" reduces the epigraph form\'s scenario tree: leave robust_model out '
+                              '(the default, "epigraph") or set scenarios to "all" with robust_model "lse".')
     return options.robust_model
