@@ -3,7 +3,9 @@ with R = 1 … 4 resets spread evenly over the horizon, each with v vertices of 
 jump, as in the paper; v = 4: a box on both the position and the velocity jump), so Π v_j = v^R leaves.
 
 Every row is solved by :class:`rh_ddp.ScenarioTreeSolver` from HS-DDP's plan, and the one-reset rows also by the
-paper's RH-DDP (:class:`rh_ddp.DDPSolver`, the solver ``rh_ddp.solve`` uses for one uncertain reset). Times are
+paper's RH-DDP (:class:`rh_ddp.DDPSolver`, the solver ``rh_ddp.solve`` uses for one uncertain reset); the v = 4 rows
+of R >= 3 also over reduced trees of the leaves that decide the worst case (``SolverOptions(scenarios="active")``,
+:mod:`rh_ddp.solvers.active_leaves`), up to R = 5 (1024 leaves), where the full tree is not solved. Times are
 medians of ``--repeat`` runs in this process; the ratio column is the time per iteration against the one-reset
 tree solve with the same v, measured in the same run.
 
@@ -13,6 +15,7 @@ tree solve with the same v, measured in the same run.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -42,6 +45,16 @@ def problem(resets: int, vertices: int) -> HybridProblem:
                                        [ResetEvent(m, reset, D) for m in steps])
 
 
+class ActiveLeaves:
+    """Reduced trees (``scenarios = "active"``) with the solver classes' interface: ``ActiveLeaves(p, options).solve(warm)``."""
+
+    def __init__(self, p: HybridProblem, options: SolverOptions):
+        self.p, self.options = p, dataclasses.replace(options, scenarios="active")
+
+    def solve(self, warm):
+        return solve(self.p, warm_start=warm, options=self.options)
+
+
 def measure(p: HybridProblem, solver_class, repeat: int) -> dict:
     hs = solve(p.nominal())
     times, result = [], None
@@ -68,15 +81,19 @@ def main(argv=None) -> int:
             ScenarioTreeSolver(problem(R, v)).solve(hs.policy)
         DDPSolver(problem(1, v)).solve(hs.policy)
     rows = []
-    for v, max_resets in ((2, 4), (4, 3)):
+    for v, max_resets in ((2, 4), (4, 5)):
         base = None
         for R in range(1, max_resets + 1):
             p = problem(R, v)
-            row = {"resets": R, "vertices_per_reset": v, "solver": "ScenarioTreeSolver",
-                   **measure(p, ScenarioTreeSolver, args.repeat)}
-            base = base or row["per_iteration_s"]
-            row["per_iteration_ratio"] = row["per_iteration_s"] / base
-            rows.append(row)
+            if R <= 3 or v == 2:
+                row = {"resets": R, "vertices_per_reset": v, "solver": "ScenarioTreeSolver",
+                       **measure(p, ScenarioTreeSolver, args.repeat)}
+                base = base or row["per_iteration_s"]
+                row["per_iteration_ratio"] = row["per_iteration_s"] / base
+                rows.append(row)
+            if v == 4 and R >= 3:
+                rows.append({"resets": R, "vertices_per_reset": v, "solver": 'scenarios "active"',
+                             **measure(p, ActiveLeaves, args.repeat), "per_iteration_ratio": None})
             if R == 1:
                 rows.append({"resets": 1, "vertices_per_reset": v, "solver": "DDPSolver (paper RH-DDP)",
                              **measure(p, DDPSolver, args.repeat), "per_iteration_ratio": None})

@@ -3,7 +3,7 @@
 ``rh-ddp demo double-integrator [--x0 PX VX] [--beta tight|paper] [--alpha0 A] [--alpha-growth G] [--max-iter N] [--u-max U]
 [--robust-model epigraph|lse] [--reset-steps M1 [M2 ...]] [--out DIR] [--json] [--verbose] [--quiet]``
 
-``rh-ddp demo walker [--scenario paper|swing|steps|terrain] [--steps K] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
+``rh-ddp demo walker [--scenario paper|swing|steps|terrain] [--steps K] [--scenarios all|active] [--beta-scale fixed|adaptive] [--max-iter N] [--u-max U]
 [--meshcat] [--html FILE] [--force] [--out DIR] [--json] [--verbose] [--quiet]``
 
 ``rh-ddp plan CONFIG.toml --out RESULT.npz [--json] [--html FILE [--forces] [--layout overlay|grid]] [--verbose] [--force] [--quiet]``
@@ -60,7 +60,7 @@ from pathlib import Path
 from . import progress
 from .errors import RhDdpError
 from .outputs import TERMINATION_SIGNALS, json_safe
-from .solvers.options import ROBUST_MODELS
+from .solvers.options import ROBUST_MODELS, SCENARIOS
 
 EXIT_USAGE = 2
 #: A plan that was written but is not converged (a solve failed, a limit broke, a rollout fell), or a batch with
@@ -165,6 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --scenario steps: the number of steps (uncertain heel strikes), K >= 2 (default 2); "
                          "the closed loop is evaluated on 3^(2K) points (K = 2 takes some 25 s with the compiled "
                          "contact node)")
+    wk.add_argument("--scenarios", choices=SCENARIOS, default=None,
+                    help="with --scenario steps: RH-DDP's scenario tree over every leaf (all, the default) or over "
+                         "the leaves that decide the worst case, added round by round (active: "
+                         "rh_ddp.solvers.active_leaves; K = 4 in about a minute)")
     wk.add_argument("--max-iter", type=_non_negative_int, default=200, help="iteration cap (default 200)")
     wk.add_argument("--u-max", type=_positive_float, default=None, metavar="U",
                     help="torque limit |u_j| <= U N·m on both joints for both methods (Box-DDP; paper and swing)")
@@ -319,6 +323,9 @@ def _run_walker(args) -> tuple[dict, str]:
     if args.steps is not None and args.scenario != "steps":
         raise UsageError(f"rh-ddp demo walker: --steps {args.steps} is for --scenario steps (consecutive uncertain "
                          f"heel strikes), not --scenario {args.scenario}")
+    if args.scenarios is not None and args.scenario != "steps":
+        raise UsageError(f"rh-ddp demo walker: --scenarios {args.scenarios} is for --scenario steps (several "
+                         f"uncertain heel strikes: a scenario tree), not --scenario {args.scenario}")
     if args.scenario == "steps" and args.beta_scale is not None:
         raise UsageError("rh-ddp demo walker: --beta-scale does not apply to --scenario steps (its RH-DDP, the "
                          "scenario tree's minimax SQP, has no beta)")
@@ -338,7 +345,7 @@ def _run_walker(args) -> tuple[dict, str]:
                      + ("" if args.steps is None else f" --steps {args.steps}"))
     report = demo.run(scenario=args.scenario, max_iter=args.max_iter, out_dir=args.out, verbose=args.verbose,
                       adaptive_beta=adaptive, html=args.html, force=args.force, keep_animation=args.meshcat,
-                      steps=args.steps, u_max=args.u_max)
+                      steps=args.steps, u_max=args.u_max, scenarios=args.scenarios or SCENARIOS[0])
     vis = report.pop("_animation", None)
     if vis is not None:
         report["_serve"] = vis  # served after the report is printed, until Ctrl-C

@@ -126,3 +126,29 @@ def test_hs_ddp_walks_three_steps_from_the_warm_start(three_steps):
     closed_loop = evaluate(p, hs.policy, leaves)
     assert leaves.shape == (64, 6) and not np.any(W.falls(closed_loop.xs))
     assert np.all(np.isfinite(closed_loop.costs))
+
+
+@pytest.mark.slow
+def test_rh_ddp_over_the_active_leaves_walks_three_steps_below_hs_ddp(three_steps):
+    """RH-DDP over reduced trees (``scenarios = "active"``, rh_ddp.solvers.active_leaves) from HS-DDP's plan: it
+    converges from fewer than the 64 leaves, every touchdown held on every leaf, and over the 3^6 grid of D^3 (every
+    leaf, the centre and the midpoints) in closed loop through the full resets it falls nowhere and its worst case
+    is below HS-DDP's and at most the full tree's (118.979, docs/walker.md: 192 s, against some 6 s here).
+
+    Slow (marked slow, run in CI): a K = 3 walker solve, a few rounds of trees of up to 10 leaves of 925 nodes."""
+    from rh_ddp.rollout import evaluate
+    from rh_ddp.solver import SolverOptions, solve
+
+    p, start = three_steps
+    hs = solve(p.nominal(), warm_start=start.policy)
+    rh = solve(p, warm_start=hs, options=SolverOptions(scenarios="active"))
+    assert rh.status.value == "converged", rh.message
+    held = int(rh.message.split(" of 64 leaves in the tree of round")[0].rsplit("(", 1)[1])
+    assert held < 64
+    assert rh.vertices.shape == (64, 6) and rh.constraint_violation <= 1e-4
+    grid = p.disturbance_set.grid(3)
+    closed = {name: evaluate(p, r.policy, grid) for name, r in (("hs", hs), ("rh", rh))}
+    assert not np.any(W.falls(closed["rh"].xs)) and not np.any(W.falls(closed["hs"].xs))
+    assert closed["rh"].costs.max() < closed["hs"].costs.max()
+    assert closed["rh"].costs.max() <= 118.979
+

@@ -33,6 +33,10 @@ def no_run(monkeypatch):
     (["--steps", "3"], "--steps 3 is for --scenario steps (consecutive uncertain heel strikes), not --scenario paper"),
     (["--scenario", "swing", "--steps", "2"], "--steps 2 is for --scenario steps"),
     (["--scenario", "steps", "--beta-scale", "fixed"], "--beta-scale does not apply to --scenario steps"),
+    (["--scenarios", "active"], "--scenarios active is for --scenario steps (several uncertain heel strikes: a "
+                                "scenario tree), not --scenario paper"),
+    (["--scenario", "swing", "--scenarios", "all"], "--scenarios all is for --scenario steps"),
+    (["--scenario", "steps", "--scenarios", "some"], "argument --scenarios: invalid choice: 'some'"),
     # the torque limit (tests/test_walker_limits.py): a positive number
     (["--u-max", "0"], "argument --u-max"),
     (["--u-max", "-3"], "argument --u-max"),
@@ -61,7 +65,8 @@ class _Stop(RhDdpError):
     """Raised by the recorder once both solves are recorded."""
 
 
-@pytest.mark.parametrize("args, K", [([], 2), (["--steps", "3"], 3), (["--u-max", "15"], 2)])
+@pytest.mark.parametrize("args, K", [([], 2), (["--steps", "3"], 3), (["--u-max", "15"], 2),
+                                     (["--scenarios", "active"], 2)])
 def test_steps_reach_the_problem_and_both_solves(monkeypatch, tmp_path, capsys, args, K):
     calls = []
 
@@ -87,6 +92,7 @@ def test_steps_reach_the_problem_and_both_solves(monkeypatch, tmp_path, capsys, 
         np.testing.assert_array_equal(getattr(hs["warm_start"], name), getattr(warm, name))
     assert hasattr(rh["warm_start"], "policy")  # RH-DDP from HS-DDP's whole result, its gains and multipliers
     assert hs["options"].max_iter == rh["options"].max_iter == 200
+    assert rh["options"].scenarios == ("active" if "--scenarios" in args else "all")  # RH-DDP's tree, as asked
     bounds = [p.u_bounds for p in (hs["problem"], rh["problem"])]
     if "--u-max" in args:  # the torque limit on every control node of both problems (the tree holds it)
         control = np.array([s.node.has_control for s in rh["problem"].segments for _ in range(s.lo, s.hi)])

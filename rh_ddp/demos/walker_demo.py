@@ -120,9 +120,11 @@ def make_walker(scenario: str = "paper", steps=None, u_max=None):
 
 def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = False,
                  adaptive_beta: bool | None = None, steps: int | None = None, u_max: float | None = None,
-                 robust: bool = True):
+                 robust: bool = True, scenarios: str = SolverOptions().scenarios):
     """Build the walker problem and solve it with HS-DDP then RH-DDP; returns (problem, {method: result}).
     ``robust`` False: HS-DDP alone (where RH-DDP's tree is too large to solve: ``benchmarks.walker_steps``).
+    ``scenarios``: the ``steps`` scenario's tree, every leaf ("all") or reduced trees ("active",
+    :mod:`rh_ddp.solvers.active_leaves`).
 
     ``adaptive_beta`` None: the scenario's choice (off for ``paper``, on for ``swing``; ``steps`` has no β).
     ``steps``: the number of impacts K of the ``steps`` scenario (default ``STEPS_DEFAULT``). ``u_max``: the torque
@@ -142,7 +144,7 @@ def solve_walker(scenario: str = "paper", max_iter: int = 200, verbose: bool = F
     if not robust:
         return problem, {"hs-ddp": hs}
     # the paper's reproduction: its log-sum-exp RH-DDP named; the steps' several resets take the scenario tree
-    rh_opts = (SolverOptions(max_iter=max_iter) if scenario == "steps" else
+    rh_opts = (SolverOptions(max_iter=max_iter, scenarios=scenarios) if scenario == "steps" else
                SolverOptions(max_iter=max_iter, adaptive_beta=_adaptive(scenario, adaptive_beta), robust_model="lse"))
     # with a touchdown constraint, RH-DDP starts from HS-DDP's policy and multipliers: its controls replayed open
     # loop would miss the touchdown under another d
@@ -198,13 +200,14 @@ def leaf_rows(ds: np.ndarray, leaves: np.ndarray) -> np.ndarray:
 def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-ddp-output/walker",
         verbose: bool = False, keep_results: bool = False, adaptive_beta: bool | None = None, html=None,
         force: bool = False, keep_animation: bool = False, steps: int | None = None,
-        u_max: float | None = None) -> dict:
+        u_max: float | None = None, scenarios: str = SolverOptions().scenarios) -> dict:
     """The whole demo; returns the JSON report (with ``_problem`` and ``_results`` if ``keep_results``).
 
     ``html``: also write the Meshcat animation there (an existing file only with ``force``). ``keep_animation``:
     return the animation's visualizer as ``_animation`` (for a live viewer). ``steps``: the number of impacts K of
     the ``steps`` scenario (default ``STEPS_DEFAULT``; an error with another scenario). ``u_max``: both joints'
-    torque limit |u_j| <= u_max in N·m."""
+    torque limit |u_j| <= u_max in N·m. ``scenarios``: the ``steps`` scenario's RH-DDP tree, every leaf ("all") or
+    reduced trees over the leaves that decide the worst case ("active", :mod:`rh_ddp.solvers.active_leaves`)."""
     if scenario == "terrain":
         return _run_terrain(max_iter, out_dir, keep_results, adaptive_beta, html, force, keep_animation, steps,
                             u_max)
@@ -219,7 +222,8 @@ def run(scenario: str = "paper", max_iter: int = 200, out_dir: str | Path = "rh-
         html = check_output(html, force=force, what="HTML file", create_folder=html_in_out)
     check_distinct({"the HTML file": html, **{f"the figure {name}": path for name, path in paths.items()}})
     if K:
-        return _run_steps(K, max_iter, paths, verbose, keep_results, html, html_in_out, force, keep_animation, u_max)
+        return _run_steps(K, max_iter, paths, verbose, keep_results, html, html_in_out, force, keep_animation, u_max,
+                          scenarios)
     walker = _walker()
     problem, results = solve_walker(scenario, max_iter, verbose, adaptive_beta, u_max=u_max)
     D = problem.disturbance_set
@@ -293,13 +297,14 @@ def _run_terrain(max_iter: int, out_dir, keep_results: bool, adaptive_beta, html
 
 
 def _run_steps(K: int, max_iter: int, paths: dict, verbose: bool, keep_results: bool, html, html_in_out: bool,
-               force: bool, keep_animation: bool, u_max: float | None = None) -> dict:
+               force: bool, keep_animation: bool, u_max: float | None = None,
+               scenarios: str = SolverOptions().scenarios) -> dict:
     """The ``steps`` scenario after the outputs are checked: the solves, the closed loop over the 3^(2K) grid, the
     per-leaf bound (HS-DDP knowing every d_j, from the RH-DDP and the HS-DDP results), figures, animation."""
     from ..viz.walker_plots import plot_cost_slices, plot_leaf_costs, plot_pre_impact_states
 
     walker = _walker()
-    problem, results = solve_walker("steps", max_iter, verbose, None, K, u_max)
+    problem, results = solve_walker("steps", max_iter, verbose, None, K, u_max, scenarios=scenarios)
     ds = disturbance_grid(problem)
     evals, report_results = closed_loop(problem, results, ds)
     leaves = problem.scenario_vertices()
@@ -350,7 +355,9 @@ def _run_steps(K: int, max_iter: int, paths: dict, verbose: bool, keep_results: 
             "grid_points": len(ds),
             "grid_points_per_axis": STEPS_GRID_POINTS,
             "fall_hip_height": walker.FALL_HIP_HEIGHT,
-            "rh_planner": "scenario tree, minimax SQP (rh_ddp.scenario_tree)",
+            "rh_planner": ("scenario tree, minimax SQP (rh_ddp.scenario_tree)" if scenarios == "all" else
+                           "reduced scenario trees over the active leaves (rh_ddp.solvers.active_leaves)"),
+            "scenarios": scenarios,
             "u_max": u_max,
         },
         "results": report_results,
