@@ -4,9 +4,8 @@ generation, for a tree too large to differentiate every leaf of.
 **Why.** A tree of R uncertain resets with v vertices each has L = v^R leaves, and every iteration of the minimax
 SQP (:mod:`rh_ddp.solvers.epigraph`) rolls out and differentiates each of them: the walker's four heel strikes are
 256 leaves of 1163 nodes, 24 s an iteration. Yet the worst case is decided by the few leaves that are *active* at
-the optimum, those the QP weighs (λ*_ℓ > 0, at most one more than the number of feed-forward directions that trade
-them off, and in practice a handful). The others are below the worst case and could be dropped from the objective
-without changing the optimum, if only one knew which they are.
+the optimum, those the QP weighs (λ*_ℓ > 0; on the walker 10 to 18 of 64 to 4096). The others are below the worst
+case and could be dropped from the objective without changing the optimum, if only one knew which they are.
 
 **How** (the cutting-plane method of semi-infinite minimax, Blankenship and Falk 1976, on a finite set):
 
@@ -15,22 +14,28 @@ without changing the optimum, if only one knew which they are.
 2. Solve the minimax over S (:class:`rh_ddp.solvers.epigraph.ScenarioTreeSolver` with ``paths``: the branches are
    the prefixes S holds, each with its own reference and gains), from the last round's policy and multipliers
    (each branch's from the branch of the last tree that shares the longest prefix with it).
-3. Roll its policy (one trajectory with gains) out under every leaf. If no leaf outside S costs more than the
-   planned worst case J_S by more than :data:`ACTIVE_TOLERANCE` of it, stop: the worst case over every leaf is
-   J_S's, and S's optimum is the full tree's stationary point to that tolerance (a leaf below J_S does not enter
-   the full tree's objective). Else add the :data:`ACTIVE_ADD` worst such leaves to S and go to 2, at most
-   :data:`ACTIVE_ROUNDS` rounds and ``max_iter`` SQP iterations over all of them.
+3. Roll its policy (one trajectory with gains) out under every leaf. A leaf outside S that costs more than the
+   planned worst case J_S by more than :data:`ACTIVE_TOLERANCE` of it, or breaks a step constraint by more than
+   its tolerance, is left over. None left over: stop; the worst case over every leaf is J_S's, and S's optimum is
+   the full tree's stationary point to that tolerance (a leaf below J_S does not enter the full tree's objective).
+   Else add the :data:`ACTIVE_ADD` worst left-over leaves to S (constraint breakers first, the furthest first) and
+   go to 2, at most :data:`ACTIVE_ROUNDS` rounds and ``max_iter`` SQP iterations over all of them.
 
-The result's ``vertices`` and ``vertex_costs`` are every leaf's (its worst case is over all of them, as the full
-tree's is); its status is "converged" only when the last round's solve converged and no leaf is above the planned
-worst case; the message says how many leaves the last tree held. The tree's own policy cannot adapt to the impact
-here (the adaptive policy blends every combination of vertices), so it is one trajectory with gains, the
-compression of the reduced tree.
+The result is the round whose policy does best over every leaf (ranked by how far it breaks a constraint beyond
+the tolerance, then by its worst case), with the warm start itself as round 0: no round's policy is returned if it
+does worse over every leaf than the warm start, which is then returned, failed, with both numbers. Its
+``vertices`` and ``vertex_costs`` are every leaf's (its worst case is over all of them, as the full tree's is); its
+status is "converged" only when that round's solve converged and no leaf was left over; the message says how many
+leaves that round's tree held. The tree's own policy cannot adapt to the impact here (the adaptive policy blends
+every combination of vertices), so it is one trajectory with gains, the compression of the reduced tree.
 
-What it gives up against the full tree: a leaf outside S follows the compressed policy's gains, which were fitted
-to S's branches only, so it can be the worst case of the result; step 3 then adds it. And the full tree's
-multipliers hold every leaf's constraints on its own branch, where here a leaf outside S meets them only through
-the gains; the result's ``constraint_violation`` is measured over every leaf.
+What it gives up against the full tree: a leaf outside S follows the compressed policy's gains, fitted to S's
+branches only. Where one linear feedback can follow the branches (the walker: an 8-D state, four vertices a heel
+strike) that costs nothing; where it cannot (the double integrator with a 2-D box on its 2-D state,
+``benchmarks.scenario_tree``), the gains throw the leaves left out far off, every round does worse than the warm
+start, and the warm start comes back. And the full tree's multipliers hold every leaf's constraints on its own
+branch, where here a leaf outside S meets them only through the gains (step 3 adds it when it does not); the
+result's ``constraint_violation`` is measured over every leaf.
 """
 
 from __future__ import annotations

@@ -173,9 +173,8 @@ class ScenarioTree:
         self.sizes = [seg.node.disturbances.num_vertices for seg in uncertain]
         self.copies = int(copies)
         R = len(uncertain)
-        every = every_path(self.sizes)
         self.reduced = paths is not None
-        self.paths = every if paths is None else checked_paths(paths, self.sizes)
+        self.paths = every_path(self.sizes) if paths is None else checked_paths(paths, self.sizes)
         #: each leaf's row in the full product (its index among DisturbanceSet.product's vertices)
         self.index = np.ravel_multi_index(self.paths.T, self.sizes) if R else np.zeros(1, dtype=int)
         self.num_leaves = len(self.paths) * self.copies
@@ -185,8 +184,7 @@ class ScenarioTree:
         self._branches = []
         for j in range(R + 1):
             prefix = rows[:, :j]
-            starts = np.flatnonzero(np.r_[True, np.any(prefix[1:] != prefix[:-1], axis=1)]) if len(rows) > 1 \
-                else np.zeros(1, dtype=int)
+            starts = np.flatnonzero(np.r_[True, np.any(prefix[1:] != prefix[:-1], axis=1)])
             self._branches.append([slice(int(a), int(b)) for a, b in zip(starts, np.r_[starts[1:], len(rows)])])
             self.branch_of.append(np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(rows)])))
         starts = [0] + [m + 1 for m in self.junctions]
