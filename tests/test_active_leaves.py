@@ -134,7 +134,7 @@ def test_a_policy_worse_than_the_warm_start_over_every_leaf_is_not_returned(monk
     hs = solve(problem.nominal())
     result = solve(problem, warm_start=hs, options=SolverOptions(scenarios="active"))
     assert result.status.value == "failed"
-    assert "did better over every leaf than the warm start" in result.message
+    assert "no reduced tree's policy did better over every leaf than the warm start" in result.message
     np.testing.assert_array_equal(result.us, hs.us)
     np.testing.assert_array_equal(result.Ks, hs.Ks)
     worst_hs = evaluate(problem, hs.policy, problem.scenario_vertices()).costs.max()

@@ -136,10 +136,12 @@ def solve_active(problem: HybridProblem, warm: Policy, multipliers, options: Sol
         chosen = chosen | next_leaves(above, costs, np.where(broken > violation_tol, broken, 0.0), ACTIVE_ADD)
     count = f"{len(paths)} leaves, {rounds} round(s)"
     if best.result is None:  # no round did better than the warm start over every leaf: it is returned, failed
+        given = (None, 0.0) if multipliers is None else (list(multipliers[0]), float(multipliers[1]))
         result = replace(result, xs=warm.xs.copy(), us=warm.us.copy(), Ks=warm.Ks.copy(),
-                         kappas=np.zeros_like(result.kappas), adaptive_policy=None)
+                         kappas=np.zeros_like(result.kappas), adaptive_policy=None, multipliers=given[0],
+                         penalty=given[1])
         status = SolverStatus.FAILED
-        message = (f"no reduced tree's one trajectory with gains did better over every leaf than the warm start "
+        message = (f"no reduced tree's policy did better over every leaf than the warm start "
                    f"({best.costs.max():.6g}; the last, of {int(chosen.sum())} of {count}: {costs.max():.6g}), so the "
                    f"warm start is returned; the last tree solve: {result.message}")
     else:
