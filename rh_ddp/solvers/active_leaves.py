@@ -26,13 +26,11 @@ the tolerance, then by its worst case), with the warm start itself as round 0: n
 does worse over every leaf than the warm start, which is then returned, failed, with both numbers. Its
 ``vertices`` and ``vertex_costs`` are every leaf's (its worst case is over all of them, as the full tree's is); its
 status is "converged" only when that round's solve converged and no leaf was left over; the message says how many
-leaves that round's tree held. Its policy is one trajectory with gains (the reduced tree compressed) or, with
-``policy`` "auto" or "adaptive" and at most :data:`rh_ddp.solvers.options.REDUCED_ADAPTIVE_MAX_LEAVES`
-combinations of vertices, the policy that adapts to the impact, each combination following the law of the tree's
-leaf that stands for it (:meth:`rh_ddp.solvers.epigraph.ScenarioTreeSolver.stand_ins`).
+leaves that round's tree held. The tree's own policy cannot adapt to the impact here (the adaptive policy blends
+every combination of vertices), so it is one trajectory with gains, the compression of the reduced tree.
 
 What it gives up against the full tree: a leaf outside S follows the compressed policy's gains, fitted to S's
-branches only (or its stand-in's law). Where one linear feedback can follow the branches (the walker: an 8-D state, four vertices a heel
+branches only. Where one linear feedback can follow the branches (the walker: an 8-D state, four vertices a heel
 strike) that costs nothing; where it cannot (the double integrator with a 2-D box on its 2-D state,
 ``benchmarks.scenario_tree``), the gains throw the leaves left out far off, every round does worse than the warm
 start, and the warm start comes back. And the full tree's multipliers hold every leaf's constraints on its own

@@ -94,8 +94,8 @@ class SolverOptions:
     # (epigraph) Which leaves of the scenario tree a robust solve differentiates: "all", every combination of the
     # uncertain resets' vertices (the exact tree); "active", constraint generation (rh_ddp.solvers.active_leaves):
     # reduced trees over the leaves that decide the worst case, grown until no other leaf's closed-loop cost is
-    # above the planned worst case, for trees too large to differentiate every leaf of (no nominal weight; the
-    # adaptive policy up to REDUCED_ADAPTIVE_MAX_LEAVES combinations of vertices).
+    # above the planned worst case, for trees too large to differentiate every leaf of (one trajectory with gains,
+    # no nominal weight).
     scenarios: str = SCENARIOS[0]
 
     def __post_init__(self):
