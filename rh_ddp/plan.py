@@ -424,7 +424,6 @@ def evaluate_results(config: PlanConfig, results: dict[str, SolveResult], verifi
         if result.vertices.shape[0] > 1:  # which worst-case model planned it (SolverOptions.robust_model)
             options = config.rh_options if method == "rh-ddp" else config.hs_options
             record["robust_model"] = "epigraph" if uses_epigraph(problem, options) else "lse"
-            record["scenarios"] = options.scenarios  # every leaf, or reduced trees (rh_ddp.solvers.active_leaves)
             record["nominal_weight"] = float(options.nominal_weight)
             record["policy"] = result.policy_kind  # one trajectory with gains, or adapting to the impact
         evals[method], records[method] = ev, record

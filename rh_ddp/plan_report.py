@@ -96,9 +96,7 @@ def format_plan_report(report: dict) -> str:
              + (f" (a fall: {rule_text})" if rule_text else "") + ":", "",
              format_table(report["results"], extra), ""]
     for method, r in report["results"].items():  # why each solve ended, in the solver's words
-        over = ", reduced trees over the active leaves" if r.get("scenarios") == "active" else ""
-        model = (f" ({r['robust_model']} worst case{over}, {POLICY_WORDS[r.get('policy', 'trajectory')]})"
-                 if "robust_model" in r else "")
+        model = (f" ({r['robust_model']} worst case, {POLICY_WORDS[r.get('policy', 'trajectory')]})" if "robust_model" in r else "")
         lines.append(f"{method}{model}: {r['status']}: {r['message']}")
     lines.append("")
     lines += verification_lines(report)

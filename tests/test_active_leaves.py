@@ -88,7 +88,7 @@ def test_a_reduced_tree_plans_its_own_leaves_only():
     np.testing.assert_array_equal(result.vertices, problem.scenario_vertices()[[0, 8, 20, 24]])
     leaves = evaluate(problem, result.policy, result.vertices)
     assert leaves.costs.max() == pytest.approx(result.worst_cost, rel=1e-12)
-    assert "(policy 'auto': one trajectory with gains does" in result.message
+    assert "a reduced tree has no adaptive policy" in result.message
     exact, _, _ = tree_minimax(problem)
     assert solver.tree_worst_cost <= exact * (1 + 1e-9)  # (the tree policy's; one trajectory with gains may lose)
 
@@ -188,9 +188,8 @@ def test_the_options_refuse_what_a_reduced_tree_cannot_do():
         SolverOptions(scenarios="some")
     with pytest.raises(OptionError, match="takes no nominal_weight"):
         SolverOptions(scenarios="active", nominal_weight=0.3)
-    many = double_integrator_problem(reset_steps=tuple(range(100, 1000, 100)))  # 2^9 = 512 combinations
-    with pytest.raises(OptionError, match="over more than 256 combinations of vertices returns one trajectory"):
-        ScenarioTreeSolver(many, SolverOptions(scenarios="active", policy="adaptive"), paths=every_path([2] * 9)[:3])
+    with pytest.raises(OptionError, match="returns one trajectory with gains"):
+        SolverOptions(scenarios="active", policy="adaptive")
     one = double_integrator_problem()
     with pytest.raises(OptionError, match="reduces the epigraph form's scenario tree"):
         solve(one, options=SolverOptions(scenarios="active", robust_model="lse"))
@@ -198,24 +197,3 @@ def test_the_options_refuse_what_a_reduced_tree_cannot_do():
     warm, _ = warm_policy(boxed, None)
     with pytest.raises(OptionError, match="does not take an initial-state box"):
         solve_active(boxed, warm, None, SolverOptions(scenarios="active"))
-
-
-def test_a_reduced_trees_adaptive_policy_gives_each_combination_its_stand_ins_law():
-    """policy "adaptive" over a reduced tree: every one of the 27 combinations gets the law of the tree's leaf that
-    shares the longest prefix with it and whose d is nearest; at the tree's own leaves the policy is the tree's."""
-    problem = _three_point()
-    paths = np.array([[0, 0, 0], [0, 2, 2], [2, 0, 2], [2, 2, 0]])
-    solver = ScenarioTreeSolver(problem, SolverOptions(policy="adaptive"), paths=paths)
-    stand_in = solver.stand_ins()
-    every, ds = every_path([3, 3, 3]), problem.scenario_vertices()
-    for q in range(27):
-        shared = [int(np.argmin(np.r_[every[q] == p, False])) for p in paths]
-        best = [i for i in range(4) if shared[i] == max(shared)]
-        nearest = min(best, key=lambda i: (np.linalg.norm(ds[q] - ds[solver.leaf_tree.index[i]]), i))
-        assert stand_in[q] == nearest
-    assert [stand_in[i] for i in (0, 8, 20, 24)] == [0, 1, 2, 3]   # each of its own leaves stands for itself
-    result = solver.solve(solve(problem.nominal()).policy)
-    assert result.policy_kind == "adaptive" and result.adaptive_policy.num_leaves == 27
-    leaves = evaluate(problem, result.policy, problem.scenario_vertices()[[0, 8, 20, 24]])
-    np.testing.assert_allclose(leaves.costs, result.vertex_costs, rtol=1e-12)
-

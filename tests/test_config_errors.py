@@ -229,7 +229,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "nominal_weight": [C("1.0"), C("-0.1"), C("nan"), C('"0.5"')],
         "policy": [C('"blend"'), C("1"), C('["adaptive"]')],
         "scenarios": [C('"some"'), C("1"), C('["active"]'),
-                      C('"active"', (("solver", "nominal_weight", "0.2"),), names="takes no nominal_weight")],
+                      C('"active"', (("solver", "policy", '"adaptive"'),), names="returns one trajectory with gains")],
     },
     "impacts": {  # the first [[impacts]] of the trot edited; messages name the entry
         "step": [C("0", base=TROT, names="[impacts[0]] step"), C('"10"', base=TROT, names="[impacts[0]] step"),

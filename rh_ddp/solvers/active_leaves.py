@@ -124,8 +124,8 @@ def solve_active(problem: HybridProblem, warm: Policy, multipliers, options: Sol
         if here.key <= best.key:
             best = here
         tree, lams = solver.leaf_tree, (result.multipliers, result.penalty) if result.multipliers is not None else None
-        if np.isfinite(planned):  # the next round starts from this one's policy (its worst leaf's own law)
-            policy = result.trajectory_policy
+        if np.isfinite(planned):  # the next round starts from this one's policy, optimal over its leaves
+            policy = result.policy
         stop = ("" if not above.any() else "the round cap" if rounds >= ACTIVE_ROUNDS else
                 "the iteration cap" if done >= options.max_iter else
                 "a failed solve" if result.status is SolverStatus.FAILED else None)

@@ -118,7 +118,7 @@ from ..rollout import LinearQuadraticRollout, Policy, first_non_finite, hold_fin
 from .base import (IterationInfo, Iterate, LevenbergMarquardt, SolveResult, SolverOptions, SolverStatus,
                    armijo_line_search, augmented_lagrangian_loop, executed_outcome, line_search_stopped,
                    with_constraint_merit)
-from .options import REDUCED_ADAPTIVE_MAX_LEAVES, REDUCED_NO_ADAPTIVE, REDUCED_NO_NOMINAL_WEIGHT
+from .options import REDUCED_NO_ADAPTIVE, REDUCED_NO_NOMINAL_WEIGHT
 from .simplex_qp import simplex_qp
 
 __all__ = ["COMPRESSION_RCONDS", "COMPRESSION_TIE", "ScenarioTree", "ScenarioTreeSolver", "TreeLagrangian",
@@ -401,9 +401,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
 
     ``paths`` (L, R): a reduced tree, only those combinations of the resets' vertices as leaves (:class:`ScenarioTree`;
     :mod:`rh_ddp.solvers.active_leaves` chooses them); its result is one trajectory with gains, and it takes no
-    nominal weight (the nominal leaf is not a combination of vertices); its adaptive policy gives each combination of
-    vertices the law of the leaf that stands for it (:meth:`stand_ins`), up to
-    :data:`rh_ddp.solvers.options.REDUCED_ADAPTIVE_MAX_LEAVES` combinations. ``warm_fallback`` False: the compressed policy is returned even where the warm start does better on the check
+    nominal weight (the nominal leaf is not a combination of vertices). ``warm_fallback`` False: the compressed policy is returned even where the warm start does better on the check
     scenarios (the caller keeps the best of several solves over every leaf)."""
 
     def __init__(self, problem: HybridProblem, options=None, callbacks=(), constraint_options=None, paths=None,
@@ -411,8 +409,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         self.options = options or SolverOptions()
         if paths is not None and self.options.nominal_weight > 0:
             raise OptionError(REDUCED_NO_NOMINAL_WEIGHT)
-        if paths is not None and self.options.policy == "adaptive" and \
-                prod(seg.node.disturbances.num_vertices for seg in problem.uncertain_resets) > REDUCED_ADAPTIVE_MAX_LEAVES:
+        if paths is not None and self.options.policy == "adaptive":
             raise OptionError(REDUCED_NO_ADAPTIVE)
         self.given_problem = problem
         self.warm_fallback = warm_fallback  # return the warm start where it does better (False: the caller judges)
@@ -866,8 +863,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         w = int(np.argmax(costs))
         J = float(costs[w])
         if adaptive is not None:  # the worst vertex's own law: what a warm start from this result follows
-            leaf = int(objective.in_max[w]) // self.copies
-            policy = adaptive.leaf_policy(int(self.leaf_tree.index[leaf]))  # (its index among every combination)
+            policy = adaptive.leaf_policy(int(objective.in_max[w]) // self.copies)
         elif it.finite and J > tree_worst * (1.0 + 1e-6) + 1e-12:
             message += (f"; one trajectory with gains has worst case {J:.6g} against the tree policy's "
                         f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
@@ -891,19 +887,6 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                            multipliers=[lam.copy() for lam in terms.lams] if terms else None,
                            penalty=terms.rho if terms else 0.0, adaptive_policy=adaptive, vertex_x0_deltas=deltas)
 
-    def stand_ins(self) -> np.ndarray:
-        """For every combination of the resets' vertices (the full tree's leaves, in its order), the leaf of this
-        reduced tree that stands for it in the adaptive policy: of the leaves that share the longest prefix with it
-        (the same vertices up to the first reset where they differ, so the same branches up to there), the one whose
-        disturbances are nearest (Euclidean over every reset's d); its own leaf where it is one."""
-        every = every_path(self.tree.sizes)
-        ds = self.problem.scenario_vertices()
-        own = self.leaf_tree.paths
-        shared = np.cumprod(every[:, None, :] == own[None, :, :], axis=2).sum(axis=2)     # (full, reduced)
-        distance = np.linalg.norm(ds[:, None, :] - ds[self.leaf_tree.index][None, :, :], axis=2)
-        longest = shared == shared.max(axis=1, keepdims=True)
-        return np.argmin(np.where(longest, distance, np.inf), axis=1)
-
     def choose_policy(self, it, Ks: np.ndarray, compressed: float, message: str):
         """(the adaptive policy or None, its objective on the check scenarios or None, the message with the
         choice): ``SolverOptions.policy`` "trajectory" keeps one trajectory with gains; "adaptive" returns the
@@ -913,16 +896,10 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         choice = self.options.policy
         if choice == "trajectory":
             return None, None, message
+        if self.tree.reduced:  # (the adaptive policy blends every combination of vertices; "adaptive" is refused)
+            return None, None, message + "; one trajectory with gains (a reduced tree has no adaptive policy)"
         own = self.ref_rows  # the laws: each leaf's own row's (the other starts follow them)
-        X, U, K = it.X[own], it.U[own], Ks[own]
-        if self.tree.reduced:  # every combination of vertices takes the law of the leaf that stands for it
-            if prod(self.tree.sizes) > REDUCED_ADAPTIVE_MAX_LEAVES:
-                return None, None, message + (f"; one trajectory with gains (a reduced tree's adaptive policy holds a "
-                                              f"law for each of the {prod(self.tree.sizes)} combinations of vertices, "
-                                              f"more than {REDUCED_ADAPTIVE_MAX_LEAVES})")
-            stand_in = self.stand_ins()
-            X, U, K = X[stand_in], U[stand_in], K[stand_in]
-        adaptive = ImpactAdaptivePolicy.from_tree(self.problem, X, U, K)
+        adaptive = ImpactAdaptivePolicy.from_tree(self.problem, it.X[own], it.U[own], Ks[own])
         blended = self.check_objective(adaptive)
         scores = (f"one trajectory with gains does {compressed:.6g} on the leaves and points inside D, the policy "
                   f"that adapts to the impact {blended:.6g}")

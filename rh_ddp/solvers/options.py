@@ -22,8 +22,7 @@ from dataclasses import dataclass, fields
 from ..errors import OptionError
 from ..lse import BETA_RULES
 
-__all__ = ["IgnoredOptionWarning", "LSE_OPTIONS", "POLICIES", "REDUCED_ADAPTIVE_MAX_LEAVES", "REDUCED_NO_ADAPTIVE",
-           "REDUCED_NO_NOMINAL_WEIGHT",
+__all__ = ["IgnoredOptionWarning", "LSE_OPTIONS", "POLICIES", "REDUCED_NO_ADAPTIVE", "REDUCED_NO_NOMINAL_WEIGHT",
            "ROBUST_MODELS", "SCENARIOS", "SolverOptions", "ignored_options", "solver_for"]
 
 #: ``robust_model``: the default first.
@@ -36,12 +35,9 @@ SCENARIOS = ("all", "active")
 REDUCED_NO_NOMINAL_WEIGHT = ('scenarios "active" (a reduced scenario tree) takes no nominal_weight: its leaves are '
                              'combinations of the resets\' vertices, and d = 0 is none; set nominal_weight to 0 or '
                              'scenarios to "all".')
-#: A reduced tree's adaptive policy holds one law for every combination of vertices (each the law of the leaf that
-#: stands for it): above this many combinations it is not built, and ``policy`` "adaptive" is refused.
-REDUCED_ADAPTIVE_MAX_LEAVES = 256
-REDUCED_NO_ADAPTIVE = (f'scenarios "active" (a reduced scenario tree) over more than {REDUCED_ADAPTIVE_MAX_LEAVES} '
-                       f'combinations of vertices returns one trajectory with gains: the policy that adapts to the '
-                       f'impact would hold a law for every combination; use policy "trajectory" or "auto".')
+REDUCED_NO_ADAPTIVE = ('scenarios "active" (a reduced scenario tree) returns one trajectory with gains: the policy '
+                       'that adapts to the impact blends every combination of vertices; use policy "trajectory" or '
+                       '"auto", or scenarios "all".')
 
 #: The options only the log-sum-exp RH-DDP reads: its α annealing and its β (the epigraph holds the max exactly and
 #: has neither).
@@ -107,6 +103,8 @@ class SolverOptions:
             raise OptionError(f"scenarios must be one of {', '.join(SCENARIOS)}, got {self.scenarios!r}.")
         if self.scenarios == "active" and self.nominal_weight != 0:
             raise OptionError(REDUCED_NO_NOMINAL_WEIGHT)
+        if self.scenarios == "active" and self.policy == "adaptive":
+            raise OptionError(REDUCED_NO_ADAPTIVE)
         if not (isinstance(self.nominal_weight, (int, float)) and 0.0 <= self.nominal_weight < 1.0):
             raise OptionError(f"nominal_weight must be a number in [0, 1) (0: the worst case alone), got "
                               f"{self.nominal_weight!r}.")
