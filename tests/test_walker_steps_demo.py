@@ -224,3 +224,19 @@ def test_hs_ddp_alone_for_a_tree_out_of_reach():
     problem, results = walker_demo.solve_walker("steps", max_iter=0, steps=3, robust=False)
     assert list(results) == ["hs-ddp"] and len(problem.uncertain_resets) == 3
     assert results["hs-ddp"].vertices.shape == (1, 6)  # D = {0} at every heel strike
+
+
+def test_the_benchmarks_random_points_join_the_grid_and_are_the_same_on_every_run():
+    """``python -m benchmarks.walker_steps --random N``: N points drawn inside D^K beside the grid, from a fixed
+    seed (the solves stopped at once: max_iter=0)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks import walker_steps
+
+    first = walker_steps.run(steps=2, max_iter=0, grid=2, hs_only=True, random=5)
+    again = walker_steps.run(steps=2, max_iter=0, grid=2, hs_only=True, random=5)
+    assert first["grid_points"] == 2 ** 4 + 1 + 5 and first["random_points"] == 5
+    assert first["results"]["hs-ddp"]["worst_cost"] == again["results"]["hs-ddp"]["worst_cost"]
+    assert "(5 of them random inside D^K)" in walker_steps.format_report(first)
