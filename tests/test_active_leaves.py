@@ -197,3 +197,27 @@ def test_the_options_refuse_what_a_reduced_tree_cannot_do():
     warm, _ = warm_policy(boxed, None)
     with pytest.raises(OptionError, match="does not take an initial-state box"):
         solve_active(boxed, warm, None, SolverOptions(scenarios="active"))
+
+
+def test_a_diverged_leaf_s_violation_is_measured_at_its_held_states():
+    """A rollout that diverged (NaN states from some step on) reaches the constraints' models only as its states
+    held from the last finite one: a legged model refuses a non-finite state (ShapeError), which stopped a TALOS
+    plan after 504 s."""
+    from rh_ddp.solvers.active_leaves import leaf_violations
+
+    p = _three_point()
+    c = LinearStateConstraint([[1.0, 0.0]], [0.0])
+
+    class Refusing(LinearStateConstraint):
+        def value(self, x):
+            if not np.all(np.isfinite(x)):
+                raise ShapeError("x contains NaN or Inf.")
+            return super().value(x)
+
+    problem = HybridProblem(p.x0, p.nodes, p.terminal_cost, [StepConstraint(p.horizon, Refusing(c.G, c.h))])
+    solver = ScenarioTreeSolver(problem, paths=every_path([3, 3, 3])[:2])
+    X = np.ones((2, problem.horizon + 1, 2))
+    X[1, 30:] = np.nan
+    X[1, :30, 0] = 0.25
+    assert leaf_violations(solver, X).tolist() == [1.0, 0.25]
+

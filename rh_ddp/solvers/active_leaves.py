@@ -179,10 +179,13 @@ class _Round:
 
 
 def leaf_violations(solver: ScenarioTreeSolver, X: np.ndarray) -> np.ndarray:
-    """Each rollout's largest step-constraint violation max |g| (zeros without constraints)."""
+    """Each rollout's largest step-constraint violation max |g| (zeros without constraints), a diverged rollout's
+    at its states held from its last finite one (:func:`rh_ddp.rollout.hold_finite`, as the tree solver's result
+    measures it): a constraint's model may refuse a non-finite state, and such a leaf's cost is +inf anyway."""
     if not solver.terms:
         return np.zeros(len(X))
-    return np.array([solver.terms.violation(X[i:i + 1]) for i in range(len(X))])
+    held, _ = hold_finite(X, np.zeros((len(X), X.shape[1] - 1, 0)))
+    return np.array([solver.terms.violation(held[i:i + 1]) for i in range(len(held))])
 
 
 def next_leaves(eligible: np.ndarray, costs: np.ndarray, broken: np.ndarray, count: int) -> np.ndarray:
