@@ -25,6 +25,7 @@ import sys
 import numpy as np
 
 from rh_ddp.demos import walker_demo
+from rh_ddp.solvers.options import SCENARIOS
 
 #: The seed of ``--random``'s points inside D^K: the same points on every run.
 RANDOM_SEED = 20261224
@@ -70,7 +71,7 @@ def main(argv=None) -> int:
                         help="points per axis of the 2K-dimensional grid (>= 2)")
     parser.add_argument("--hs-only", action="store_true",
                         help="HS-DDP alone, for a K whose tree (4^K leaves) is too large to solve")
-    parser.add_argument("--scenarios", choices=("all", "active"), default="all",
+    parser.add_argument("--scenarios", choices=SCENARIOS, default="all",
                         help="RH-DDP's tree: every leaf (the exact tree) or reduced trees over the active leaves "
                              "(rh_ddp.solvers.active_leaves)")
     parser.add_argument("--random", type=int, default=0, metavar="N",

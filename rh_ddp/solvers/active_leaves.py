@@ -50,7 +50,7 @@ from ..errors import OptionError
 from ..problem import HybridProblem
 from ..rollout import Policy, hold_finite
 from .base import SolveResult, SolverOptions, SolverStatus
-from .epigraph import ScenarioTree, ScenarioTreeSolver, every_path
+from .epigraph import ScenarioTree, ScenarioTreeSolver
 
 __all__ = ["ACTIVE_ADD", "ACTIVE_ROUNDS", "ACTIVE_TOLERANCE", "carried_multipliers", "solve_active"]
 
@@ -90,8 +90,7 @@ def solve_active(problem: HybridProblem, warm: Policy, multipliers, options: Sol
     if problem.x0_box is not None:
         raise OptionError(ACTIVE_NO_X0_BOX)
     t0 = time.perf_counter()
-    full = ScenarioTree(problem)
-    paths = every_path(full.sizes)
+    paths = ScenarioTree(problem).paths
     ds = problem.scenario_vertices()
     checker = ScenarioTreeSolver(problem, replace(options, policy="trajectory"), (), constraint_options,
                                  paths=paths[:1])
