@@ -21,7 +21,9 @@ On a terminal, the long work shows its progress on stderr (:mod:`rh_ddp.progress
 
 With ``--json`` exactly one JSON object goes to stdout (docs/cli.md's JSON contract); the iteration log and notes go to
 stderr. A user error (bad arguments, bad input) prints one line on stderr and exits with status 2, without a
-traceback and without writing anything.
+traceback and without writing anything. A check meant for the input that trips on a value rh-ddp computed itself,
+after the input was checked (a bug of the package's: :class:`rh_ddp.errors.InternalError`), prints one line that
+says so and exits with status 70 (``EXIT_INTERNAL``, sysexits' EX_SOFTWARE), writing nothing.
 
 Files (:mod:`rh_ddp.outputs`, one rule for all): every output path is checked before any work; every file is
 written to a temporary file and the files of a run are published together at the end, or none of them. A result
@@ -58,7 +60,7 @@ import warnings
 from pathlib import Path
 
 from . import progress
-from .errors import RhDdpError
+from .errors import InternalError, RhDdpError
 from .outputs import TERMINATION_SIGNALS, json_safe
 from .solvers.options import ROBUST_MODELS, SCENARIOS
 
@@ -66,6 +68,8 @@ EXIT_USAGE = 2
 #: A plan that was written but is not converged (a solve failed, a limit broke, a rollout fell), or a batch with
 #: such a task or a failed one: the report and files are written all the same.
 EXIT_NOT_CONVERGED = 3
+#: A bug of rh-ddp's, not of the input (rh_ddp.errors.InternalError): one line, nothing written.
+EXIT_INTERNAL = 70
 EXIT_BROKEN_PIPE = 128 + getattr(signal, "SIGPIPE", 13)  # what a shell reports for a tool killed by SIGPIPE
 
 
@@ -534,6 +538,9 @@ def _run(argv: list[str] | None) -> int:
     except RhDdpError as exc:
         print(f"rh-ddp: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except InternalError as exc:
+        print(f"rh-ddp: internal error: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
     live = report.pop("_serve", None)
     status = _print_report(report, text, getattr(args, "json", False))
     if live is not None and status == 0:

@@ -37,6 +37,7 @@ from .constraints import ConstraintOptions
 from .contact_forces import contact_frames, forces_along
 from .closed_loop_limits import Rollouts, friction_ratio, min_normal_force, plan_limits, torque_ratio
 from .demos.common import draw_each, grid_record, method_record
+from .errors import computed
 from .io import (ContactForceRecord, ResultFileError, check_matches_problem, load_contact_forces, load_results,
                  save_results)
 from .lower_bound import vertex_bounds
@@ -603,14 +604,15 @@ def plan(config_path, out_path, force: bool = False, html=None, verbose: bool = 
         raise ResultFileError(f"{config_path} plans a robot without contacts: there are no contact forces to draw "
                               f"(leave out --forces).")
     t0 = time.perf_counter()
-    results = solve_config(config, verbose)
-    limits = limits_of(config)
-    grid = config.problem.disturbance_set.grid(config.grid_points)
-    verifications, refinement = verify_and_refine(config, results, limits, grid, verbose)
-    with phase("grid evaluation"):
-        ds, evals, records = evaluate_results(config, results, verifications, limits)
-    records["rh-ddp"]["refinement"] = refinement
-    bound = lower_bound(config, results, records)
+    with computed("the plan's solves and their verification"):  # every input is checked by now
+        results = solve_config(config, verbose)
+        limits = limits_of(config)
+        grid = config.problem.disturbance_set.grid(config.grid_points)
+        verifications, refinement = verify_and_refine(config, results, limits, grid, verbose)
+        with phase("grid evaluation"):
+            ds, evals, records = evaluate_results(config, results, verifications, limits)
+        records["rh-ddp"]["refinement"] = refinement
+        bound = lower_bound(config, results, records)
     problem = config.problem
     D = problem.disturbance_set
     report = {

@@ -426,3 +426,36 @@ def test_the_command_line_says_its_own_warnings_in_one_line_and_no_librarys_depr
         warnings.simplefilter("always")
         assert cli.main(["plan"]) == 0
     assert capsys.readouterr().err.splitlines() == ["rh-ddp: warning: tuned.toml: [solver.rh] alpha0: not read"]
+
+
+def test_a_check_meant_for_the_input_tripping_inside_the_solve_is_an_internal_error(tmp_path, tiny_plan, monkeypatch,
+                                                                                   capsys):
+    """A ShapeError raised by the solve of a config already checked is rh-ddp's bug: exit 70 (not 2, which says the
+    input is bad), one line that says so and names the check's own sentence, no traceback, nothing written."""
+    from rh_ddp.errors import ShapeError
+
+    def tripped(*args, **kwargs):
+        raise ShapeError("x contains NaN or Inf.")
+
+    monkeypatch.setattr("rh_ddp.plan.solve_config", tripped)
+    out = tmp_path / "out" / "r.npz"
+    out.parent.mkdir()
+    assert cli.main(["plan", str(tiny_plan), "--out", str(out)]) == cli.EXIT_INTERNAL == 70
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("rh-ddp: internal error: ") and "x contains NaN or Inf." in lines[0], lines[0]
+    assert "a bug in rh-ddp, not in the input" in lines[0], lines[0]
+    assert list(out.parent.iterdir()) == []
+
+
+def test_computed_names_an_input_check_tripped_inside_it_and_passes_other_errors():
+    from rh_ddp.errors import InternalError, ShapeError, computed
+
+    with pytest.raises(InternalError) as caught:
+        with computed("the work"):
+            raise ShapeError("bad")
+    assert isinstance(caught.value.__cause__, ShapeError) and str(caught.value).startswith("the work stopped")
+    with pytest.raises(KeyError):  # an error outside the input checks passes unchanged
+        with computed("the work"):
+            raise KeyError("k")
