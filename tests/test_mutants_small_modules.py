@@ -20,3 +20,24 @@ def test_a_wrong_shape_is_named_with_any_for_a_free_size(shape, got, want):
     with pytest.raises(ShapeError) as caught:
         as_finite_array(got, shape, "x")
     assert str(caught.value) == want
+
+
+def test_the_tradeoff_figure_draws_each_configs_points_in_its_own_panel(tmp_path, monkeypatch):
+    """One panel a config, each method's curve through its (nominal, worst) points in the sweep's order, each point
+    labelled with its value (viz.tradeoff_plot: the panel loop and the plotted data had no test of what is drawn)."""
+    from rh_ddp.viz import tradeoff_plot
+
+    drawn = []
+    monkeypatch.setattr(tradeoff_plot, "save_figure", lambda fig, path, outputs=None: drawn.append(fig) or path)
+    points = {"a.toml": {"hs-ddp": [("0.1", 1.0, 2.0), ("0.2", 1.5, 3.0)], "rh-ddp": [("0.1", 1.2, 1.8)]},
+              "b.toml": {"rh-ddp": [("x", 4.0, 5.0), ("y", 4.5, 5.5), ("z", 5.0, 6.5)]}}
+    tradeoff_plot.plot_tradeoff(points, tmp_path / "t.png", key="disturbance.upper")
+    (fig,) = drawn
+    axes = [ax for ax in fig.axes if ax.lines]
+    assert [ax.get_title() for ax in axes] == ["a.toml: disturbance.upper swept", "b.toml: disturbance.upper swept"]
+    for ax, methods in zip(axes, points.values()):
+        assert len(ax.lines) == len(methods)
+        for line, curve in zip(ax.lines, methods.values()):
+            assert list(line.get_xdata()) == [p[1] for p in curve] and list(line.get_ydata()) == [p[2] for p in curve]
+        labels = [(t.get_text(), tuple(t.xy)) for t in ax.texts]
+        assert labels == [(p[0], (p[1], p[2])) for curve in methods.values() for p in curve]
