@@ -41,3 +41,33 @@ def test_the_tradeoff_figure_draws_each_configs_points_in_its_own_panel(tmp_path
             assert list(line.get_xdata()) == [p[1] for p in curve] and list(line.get_ydata()) == [p[2] for p in curve]
         labels = [(t.get_text(), tuple(t.xy)) for t in ax.texts]
         assert labels == [(p[0], (p[1], p[2])) for curve in methods.values() for p in curve]
+
+
+def test_the_double_integrators_options_after_x0_are_keyword_only():
+    """double_integrator_problem(x0, *, robust=..., ...): x0 by position or by name, every other option by name only
+    (a positional False would silently be read as robust=False)."""
+    from rh_ddp import double_integrator_problem
+
+    by_name = double_integrator_problem(x0=(0.1, 0.2), robust=False)
+    assert by_name.x0.tolist() == [0.1, 0.2] and by_name.disturbance_set.vertices.tolist() == [[0.0]]
+    with pytest.raises(TypeError):
+        double_integrator_problem((0.1, 0.2), False)
+
+
+def test_an_ignored_robust_model_is_set_back_to_the_epigraph_and_the_other_options_kept():
+    """read_options: robust_model "lse" on a problem with two uncertain resets is said and read as the default, the
+    epigraph; an option the solver reads (max_iter) is kept as given."""
+    import warnings
+
+    from rh_ddp import SolverOptions, double_integrator_problem
+    from rh_ddp.config.solver_options import read_options
+    from rh_ddp.solvers.options import IgnoredOptionWarning
+
+    two = double_integrator_problem(reset_steps=(400, 800))
+    with pytest.warns(IgnoredOptionWarning, match="robust_model"):
+        read = read_options(SolverOptions(robust_model="lse", max_iter=7), two, "x.toml")
+    assert read.robust_model == "epigraph" and read.max_iter == 7
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        one = read_options(SolverOptions(robust_model="lse", max_iter=7), double_integrator_problem(), "x.toml")
+    assert one.robust_model == "lse" and one.max_iter == 7

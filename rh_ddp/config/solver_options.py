@@ -39,7 +39,5 @@ def read_options(options: SolverOptions, problem: HybridProblem, source: str, do
     warnings.warn(f"{source}: {setting_tables(doc, ignored)} {ignored_sentence(ignored, resets)}.",
                   IgnoredOptionWarning, stacklevel=3)
     default = SolverOptions()
-    kept = {name: getattr(default, name) for name in ignored}
-    if "robust_model" in kept:
-        kept["robust_model"] = "epigraph"
+    kept = {name: getattr(default, name) for name in ignored}  # (robust_model's default is the epigraph)
     return dataclasses.replace(options, **kept)
