@@ -33,7 +33,8 @@ def test_the_tradeoff_figure_draws_each_configs_points_in_its_own_panel(tmp_path
               "b.toml": {"rh-ddp": [("x", 4.0, 5.0), ("y", 4.5, 5.5), ("z", 5.0, 6.5)]}}
     tradeoff_plot.plot_tradeoff(points, tmp_path / "t.png", key="disturbance.upper")
     (fig,) = drawn
-    axes = [ax for ax in fig.axes if ax.lines]
+    axes = fig.axes
+    assert len(axes) == len(points) and all(ax.lines for ax in axes)  # one row of panels, none left empty
     assert [ax.get_title() for ax in axes] == ["a.toml: disturbance.upper swept", "b.toml: disturbance.upper swept"]
     for ax, methods in zip(axes, points.values()):
         assert len(ax.lines) == len(methods)
@@ -71,3 +72,15 @@ def test_an_ignored_robust_model_is_set_back_to_the_epigraph_and_the_other_optio
         warnings.simplefilter("error")
         one = read_options(SolverOptions(robust_model="lse", max_iter=7), double_integrator_problem(), "x.toml")
     assert one.robust_model == "lse" and one.max_iter == 7
+
+
+def test_a_builtin_config_is_frozen():
+    """What a robot module makes of a builtin config is a value: the document and its key sets cannot be rebound
+    after the module returned them (config.builtin.BuiltinConfig)."""
+    import dataclasses
+
+    from rh_ddp.config.builtin import BuiltinConfig
+
+    made = BuiltinConfig(document={"robot": {}}, label="x")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        made.label = "y"
