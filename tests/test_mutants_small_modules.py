@@ -84,3 +84,45 @@ def test_a_builtin_config_is_frozen():
     made = BuiltinConfig(document={"robot": {}}, label="x")
     with pytest.raises(dataclasses.FrozenInstanceError):
         made.label = "y"
+
+
+def _coinciding(curves, fraction=None):
+    from rh_ddp.viz.coinciding import VISIBLE_FRACTION, coinciding_labels
+
+    labels = {m: m.upper() for m in curves}
+    return coinciding_labels(curves, labels, VISIBLE_FRACTION if fraction is None else fraction)
+
+
+def test_curves_coincide_within_the_fraction_of_each_axis_own_plotted_range():
+    """viz.coinciding: the tolerance is the fraction of each axis's span over every curve, whatever its size (a span
+    of 0.5 is not rounded up to 1); a difference of exactly the tolerance still coincides, one above it does not."""
+    x = np.array([0.0, 0.5])
+    apart = _coinciding({"a": (x, x), "b": (x + np.array([0.0, 0.003]), x)})  # 0.003 > 0.004 * 0.503
+    assert apart == {"a": "A", "b": "B"}
+    near = _coinciding({"a": (x, x), "b": (x + np.array([0.0, 0.0015]), x)})  # 0.0015 < 0.004 * 0.5015
+    assert near["b"] == "B (coincides with A)"
+    y = np.array([0.0, 4.0])
+    edge = _coinciding({"a": (y,), "b": (y + np.array([2.0, 0.0]),)}, fraction=0.5)  # span 4, tolerance 2
+    assert edge["b"] == "B (coincides with A)"
+    over = _coinciding({"a": (y,), "b": (y + np.array([2.5, 0.0]),)}, fraction=0.5)  # span 4, tolerance 2
+    assert over["b"] == "B"
+
+
+def test_equal_constant_curves_and_empty_curves_coincide_and_different_lengths_never():
+    one = np.array([1.0, 1.0])
+    assert _coinciding({"a": (one, 2 * one), "b": (one, 2 * one)})["b"] == "B (coincides with A)"  # no span at all
+    empty = np.array([])
+    assert _coinciding({"a": (empty,), "b": (empty,)})["b"] == "B (coincides with A)"
+    assert _coinciding({"a": (one,), "b": (np.ones(3),)})["b"] == "B"
+
+
+def test_a_plastic_impact_refuses_components_outside_the_state_and_takes_both_ends():
+    from rh_ddp.events.reset import PlasticImpact
+
+    for stopped in ([3], [-1], [0, 3], [-1, 1]):
+        with pytest.raises(ValueError, match="outside a state of size 3"):
+            PlasticImpact(stopped, 3)
+    for stopped in ([0], [2], [0, 2], []):
+        impact = PlasticImpact(stopped, 3)
+        out = impact.apply(np.array([1.0, 2.0, 3.0]))
+        assert [i for i in range(3) if out[i] == 0.0] == stopped

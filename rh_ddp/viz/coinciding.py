@@ -29,8 +29,7 @@ def coinciding_labels(curves: Mapping[str, Sequence[np.ndarray]], labels: Mappin
     scale = []
     for a in range(axes):
         values = np.concatenate([np.ravel(np.asarray(curves[m][a], dtype=float)) for m in methods])
-        span = float(np.ptp(values)) if values.size else 0.0
-        scale.append(span if span > 0 else max(float(np.abs(values).max(initial=0.0)), 1.0))
+        scale.append(float(np.ptp(values)) if values.size else 0.0)  # (0: the curves coincide only where equal)
     for i, method in enumerate(methods):
         hidden = [labels[earlier] for earlier in methods[:i] if _same(curves[earlier], curves[method], scale, fraction)]
         if hidden:
