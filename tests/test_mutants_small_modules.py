@@ -126,3 +126,15 @@ def test_a_plastic_impact_refuses_components_outside_the_state_and_takes_both_en
         impact = PlasticImpact(stopped, 3)
         out = impact.apply(np.array([1.0, 2.0, 3.0]))
         assert [i for i in range(3) if out[i] == 0.0] == stopped
+
+
+@pytest.mark.parametrize("periods", [-1, 0, 1, 3])
+def test_carried_on_moves_the_configuration_by_periods_dt_v_and_keeps_the_velocity(periods):
+    """state.carried_on: x ⊕ (periods·dt·v, 0) for any whole number of periods (x itself at 0), over leading
+    dimensions."""
+    from rh_ddp.state import EuclideanState, carried_on
+
+    x = np.array([[1.0, -2.0, 0.5, 4.0], [0.0, 0.0, -1.0, 2.0]])  # (q, v) with nq = nv = 2
+    got = carried_on(EuclideanState(4), x, periods, 0.01)
+    np.testing.assert_allclose(got, np.c_[x[:, :2] + periods * 0.01 * x[:, 2:], x[:, 2:]], rtol=0, atol=1e-15)
+    assert got is not x
