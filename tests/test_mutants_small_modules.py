@@ -138,3 +138,57 @@ def test_carried_on_moves_the_configuration_by_periods_dt_v_and_keeps_the_veloci
     got = carried_on(EuclideanState(4), x, periods, 0.01)
     np.testing.assert_allclose(got, np.c_[x[:, :2] + periods * 0.01 * x[:, 2:], x[:, 2:]], rtol=0, atol=1e-15)
     assert got is not x
+
+
+class _Plan:
+    """A stand-in for an event-tree result: refine_grounds reads its costs, worst case, policy and bookkeeping."""
+
+    def __init__(self, worst, costs=(1.0,), iterations=1):
+        from types import SimpleNamespace
+
+        self.worst_cost, self.costs, self.iterations = worst, np.asarray(costs, dtype=float), iterations
+        self.solve_time_s, self.history, self.message = 1.0, [worst], "solved"
+        self.policy = SimpleNamespace(pre="pre", post_law=lambda g: ("post", round(g, 9)))
+
+
+def _refine(monkeypatch, cost_of, worst, planned=(-0.01, 0.01), evaluated=(-0.01, 0.0, 0.01), costs=(1.0,)):
+    """refine_grounds with the rollout's cost at each ground given by ``cost_of(h)`` and each new solve returning a
+    plan whose worst case is the cost there: the grounds it solved for, in order."""
+    from types import SimpleNamespace
+
+    from rh_ddp.events import refine
+
+    def updated(plan, **changes):  # dataclasses.replace for the stand-in
+        plan.__dict__.update(changes)
+        return plan
+
+    monkeypatch.setattr(refine, "event_rollout", lambda problem, policy, g: SimpleNamespace(cost=cost_of(round(g, 9))))
+    monkeypatch.setattr(refine, "BranchedEventPolicy", lambda grounds, pre, posts: (tuple(grounds), pre, posts))
+    monkeypatch.setattr(refine, "replace", updated)
+    solved = []
+
+    def solve(grounds, init):
+        solved.append(tuple(np.round(grounds, 9)))
+        return _Plan(worst=max(cost_of(round(g, 9)) for g in grounds))
+
+    plan, grounds = refine.refine_grounds(None, 0.0, _Plan(worst, costs), np.array(planned), np.array(evaluated), solve)
+    return plan, grounds, solved
+
+
+def test_the_ground_refinement_adds_the_costliest_ground_only_beyond_the_tolerance(monkeypatch):
+    """events.refine: a ground between the planned ones joins them when the plan costs more there than its planned
+    worst case times 1 + tol; exactly at that bound, or within it, nothing is solved again; a plan with a planned
+    ground it never reached (a cost not finite) is not refined."""
+    from rh_ddp.events.refine import GROUND_REFINE_TOL
+
+    worst = 2.0
+    edge = worst * (1.0 + GROUND_REFINE_TOL)
+    _, grounds, solved = _refine(monkeypatch, lambda h: edge if h == 0.0 else 1.0, worst)
+    assert solved == [] and grounds.tolist() == [-0.01, 0.01]
+    _, _, solved = _refine(monkeypatch, lambda h: worst * (1.0 + 0.5 * GROUND_REFINE_TOL) if h == 0.0 else 1.0, worst)
+    assert solved == []  # within the tolerance above the worst case
+    plan, grounds, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.0 else 1.0, worst)
+    assert solved == [(-0.01, 0.0, 0.01)] and grounds.tolist() == [-0.01, 0.0, 0.01]
+    assert "the ground +0.00 cm added" in plan.message and plan.iterations == 2
+    _, _, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.0 else 1.0, worst, costs=(1.0, np.inf))
+    assert solved == []
