@@ -70,6 +70,20 @@ def test_the_walk_alternates_single_and_double_support_on_6d_soles():
     assert sorted(c.step for c in p.constraints) == [10, 25, 40]
 
 
+def test_the_four_step_walk_alternates_the_stance_foot_with_its_middle_touchdowns_uncertain():
+    """examples/talos_legs_walk4.toml: four touchdowns, each sole in turn the stance alone, the last into double
+    support; the first and last as planned (one scenario each), so 4 x 4 leaves as the four-step trot's."""
+    config = parse_config((EXAMPLES / "talos_legs_walk4.toml").read_text(), base_dir=EXAMPLES, source="walk4.toml")
+    p = config.problem
+    assert p.reset_steps == [10, 40, 70, 100]
+    left, right = ["left_sole_link"], ["right_sole_link"]
+    assert [mode.contact_frames for mode in p.modes] == [left, right, left, right, left + right]
+    sizes = [len(seg.node.disturbances.vertices) for seg in p.reset_segments]
+    assert sizes == [1, 4, 4, 1] and p.scenario_vertices().shape == (16, 8)
+    assert sorted(c.step for c in p.constraints) == [10, 25, 40, 55, 70, 85, 100]  # touchdowns and mid-swings
+    assert config.grid_points == 3 and len(p.disturbance_set.grid(config.grid_points)) == 81
+
+
 def test_the_pd_warm_start_caps_its_gains_on_a_leg_that_lifts_off_and_keeps_them_elsewhere():
     """After the first touchdown FR and HL swing free: the stance legs' damping k_d = 0.3 diverges on a light leg
     under explicit Euler (the rollout overflows), the capped gains keep it finite. On four feet nothing is capped."""
