@@ -187,8 +187,10 @@ def test_the_ground_refinement_adds_the_costliest_ground_only_beyond_the_toleran
     assert solved == [] and grounds.tolist() == [-0.01, 0.01]
     _, _, solved = _refine(monkeypatch, lambda h: worst * (1.0 + 0.5 * GROUND_REFINE_TOL) if h == 0.0 else 1.0, worst)
     assert solved == []  # within the tolerance above the worst case
-    plan, grounds, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.0 else 1.0, worst)
-    assert solved == [(-0.01, 0.0, 0.01)] and grounds.tolist() == [-0.01, 0.0, 0.01]
-    assert "the ground +0.00 cm added" in plan.message and plan.iterations == 2
+    plan, grounds, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.005 else 1.0, worst,
+                                    evaluated=(-0.01, 0.005, 0.01))
+    assert solved == [(-0.01, 0.005, 0.01)] and grounds.tolist() == [-0.01, 0.005, 0.01]
+    assert "(refined: the ground +0.50 cm added, where the plan cost 2.5 against its planned worst 2)" in plan.message
+    assert plan.iterations == 2 and plan.solve_time_s == 2.0 and plan.history == [2.0, 2.5]
     _, _, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.0 else 1.0, worst, costs=(1.0, np.inf))
     assert solved == []
