@@ -194,3 +194,7 @@ def test_the_ground_refinement_adds_the_costliest_ground_only_beyond_the_toleran
     assert plan.iterations == 2 and plan.solve_time_s == 2.0 and plan.history == [2.0, 2.5]
     _, _, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.0 else 1.0, worst, costs=(1.0, np.inf))
     assert solved == []
+    # a ground within 1e-12 of a planned one is that ground (np.isclose takes equal values at any tolerance)
+    _, grounds, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.01 else 1.0, worst,
+                                 evaluated=(-0.01, 0.0, 0.01 + 1e-13))
+    assert solved == []
