@@ -229,7 +229,10 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "nominal_weight": [C("1.0"), C("-0.1"), C("nan"), C('"0.5"')],
         "policy": [C('"blend"'), C("1"), C('["adaptive"]')],
         "scenarios": [C('"some"'), C("1"), C('["active"]'),
-                      C('"active"', (("solver", "policy", '"adaptive"'),), names="returns one trajectory with gains")],
+                      C('"active"', (("solver", "policy", '"adaptive"'),), names="returns one trajectory with gains"),
+                      # refused by the solve's own check of its options for the problem (one uncertain reset: the
+                      # log-sum-exp), before any solve
+                      C('"active"', (("solver.rh", "robust_model", '"lse"'),), names="reduces the epigraph form")],
     },
     "impacts": {  # the first [[impacts]] of the trot edited; messages name the entry
         "step": [C("0", base=TROT, names="[impacts[0]] step"), C('"10"', base=TROT, names="[impacts[0]] step"),
