@@ -259,6 +259,10 @@ def _simulate_parser(sub) -> None:
                          "--terrain-offset=-0.01,0.01 when the first is negative)")
     si.add_argument("--out", type=Path, metavar="S.npz", help="write every trajectory and the report there")
     si.add_argument("--html", type=Path, metavar="FILE", help="the MuJoCo rollouts animated beside the plan's")
+    si.add_argument("--model-tolerance", type=float, default=None, metavar="TOL",
+                    help="how far (relative) MuJoCo's model of the URDF may differ from the plan's Pinocchio model "
+                         "(mass, centre of mass, mass matrix, feet, accelerations; default 1e-8, at most 0.05): for "
+                         "a model loaded with a small known defect; the report holds the differences measured")
     _layout_arg(si)
     si.add_argument("--force", action="store_true", help="overwrite an existing output file")
     si.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
@@ -438,11 +442,11 @@ def _run_simulate(args) -> tuple[dict, str]:
         if args.layout is not None:
             raise UsageError("rh-ddp simulate: --layout is the animation's, not built for an event-triggered plan")
         report = simulate_event_plan(args.result, engine=args.engine, terrain_offsets=offsets, grid=args.grid,
-                                     out=args.out, html=args.html)
+                                     out=args.out, html=args.html, model_tolerance=args.model_tolerance)
         return report, format_event_simulation(report)
     with _page_layout(args, "simulate"):
         report, _ = simulate(args.result, engine=args.engine, grid=args.grid, terrain_offsets=offsets,
-                             out=args.out, html=args.html, force=args.force)
+                             out=args.out, html=args.html, force=args.force, model_tolerance=args.model_tolerance)
     from .sim.report import format_report
 
     return report, format_report(report)

@@ -65,6 +65,9 @@ def test_same_input_same_output(plan_file):
     (["--grid", "0"], "--grid 0"),
     (["--terrain-offset", "1cm"], "'1cm' is not a number"),
     (["--terrain-offset", "0.01,0.5"], "--terrain-offset 0.5 puts the terrain at or above the foot"),
+    (["--model-tolerance", "0"], "--model-tolerance 0.0: give a relative tolerance above 0 and at most 0.05"),
+    (["--model-tolerance", "0.2"], "--model-tolerance 0.2"),
+    (["--model-tolerance", "nan"], "--model-tolerance nan"),
 ])
 def test_bad_options_are_one_line_and_exit_2(plan_file, tmp_path, capsys, args, words):
     out = tmp_path / "s.npz"
@@ -143,3 +146,20 @@ def test_html_draws_the_mujoco_lanes(plan_file, tmp_path, capsys):
     lanes = mujoco_lane_trajectories(arrays["ds"], arrays["rh-ddp.offset_0.physical_xs"],
                                      animated_disturbances(problem))
     assert len(lanes) == 5 and "d = 0 (nominal)" in lanes
+
+
+def test_a_model_that_differs_is_refused_naming_the_tolerance_that_replays_it(plan_file, tmp_path, capsys,
+                                                                               monkeypatch):
+    """With the check's default tolerance made tighter than the two models' rounding, the replay is refused in one
+    line that names --model-tolerance; given a tolerance they meet, it runs and reports the differences."""
+    import rh_ddp.sim.model as sim_model
+
+    monkeypatch.setattr(sim_model, "CHECK_TOL", 0.0)
+    out = tmp_path / "s.npz"
+    assert main(["simulate", str(plan_file), "--grid", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "does not match the Pinocchio model" in err and "--model-tolerance" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    assert main(["simulate", str(plan_file), "--grid", "1", "--model-tolerance", "1e-6", "--json", "--quiet"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert 0.0 < max(report["model"]["check"].values()) <= 1e-6

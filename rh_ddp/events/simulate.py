@@ -41,13 +41,16 @@ def load_event_plan(result_path):
 
 
 def simulate_event_plan(result_path, *, engine: str = "mujoco", terrain_offsets=(), grid=None, out=None,
-                        html=None) -> dict:
+                        html=None, model_tolerance: float | None = None) -> dict:
     """Replay every stored plan in MuJoCo over the plan's evaluated offsets and ``terrain_offsets`` (m): the report
-    of :func:`rh_ddp.events.mujoco_replay.run`'s layout (``format_report`` prints it)."""
-    from ..sim.replay import ENGINES, SimulateError, check_terrain_offsets, require_mujoco, sim_model_of
+    of :func:`rh_ddp.events.mujoco_replay.run`'s layout (``format_report`` prints it). ``model_tolerance``: as
+    :func:`rh_ddp.sim.replay.simulate`'s."""
+    from ..sim.replay import (ENGINES, SimulateError, check_model_tolerance, check_terrain_offsets, require_mujoco,
+                              sim_model_of)
 
     if engine not in ENGINES:
         raise SimulateError(f"--engine {engine!r}: the engines are {', '.join(ENGINES)}.")
+    check_model_tolerance(model_tolerance)
     _refuse_fixed_step_options(grid, out, html)
     mujoco = require_mujoco()
     config, settings, landing, policies, metadata = load_event_plan(result_path)
@@ -57,7 +60,7 @@ def simulate_event_plan(result_path, *, engine: str = "mujoco", terrain_offsets=
 
     offsets = np.unique(np.concatenate([settings.evaluated_offsets(), np.asarray(terrain_offsets, dtype=float)]))
     check_terrain_offsets(config.problem, landing.ground, np.asarray(terrain_offsets, dtype=float))
-    sim = sim_model_of(config, config.problem)
+    sim = sim_model_of(config, config.problem, model_tolerance)
     first = next(iter(policies.values()))
     check = EventPolicyRunner(sim, landing, first).check_chart()
     stored = metadata.get("report", {}).get("results", {})

@@ -93,10 +93,25 @@ def check_terrain_offsets(problem, ground_height: float, offsets) -> None:
                             f"starts {height:.4g} m above the plan's ground: give offsets below {height:.4g} m.")
 
 
+#: The loosest ``--model-tolerance`` (relative) ``rh-ddp simulate`` accepts: beyond it MuJoCo's robot is another
+#: robot, and its replay would judge the plan against the wrong one.
+MAX_MODEL_TOLERANCE = 0.05
+
+
+def check_model_tolerance(model_tolerance) -> None:
+    """SimulateError unless ``model_tolerance`` is None or a number in (0, :data:`MAX_MODEL_TOLERANCE`]."""
+    if model_tolerance is not None and (isinstance(model_tolerance, bool) or
+                                        not isinstance(model_tolerance, (int, float)) or
+                                        not 0 < model_tolerance <= MAX_MODEL_TOLERANCE):
+        raise SimulateError(f"--model-tolerance {model_tolerance!r}: give a relative tolerance above 0 and at most "
+                            f"{MAX_MODEL_TOLERANCE:g}.")
+
+
 def check_inputs(engine: str, grid, out, html, force: bool, result_path,
-                 feedback: str = FEEDBACK[0]) -> tuple[Path | None, Path | None]:
+                 feedback: str = FEEDBACK[0], model_tolerance: float | None = None) -> tuple[Path | None, Path | None]:
     if engine not in ENGINES:
         raise SimulateError(f"--engine {engine!r}: the engines are {', '.join(ENGINES)}.")
+    check_model_tolerance(model_tolerance)
     if feedback not in FEEDBACK:
         raise SimulateError(f"feedback {feedback!r}: give one of {', '.join(FEEDBACK)}.")
     if grid is not None and (isinstance(grid, bool) or not isinstance(grid, int) or not 1 <= grid <= 101):
@@ -128,11 +143,17 @@ def load_plan(result_path):
 def sim_model_of(config, problem, tolerance: float | None = None):
     """The :class:`rh_ddp.sim.model.SimModel` of a plan, checked against Pinocchio's to ``tolerance`` (relative;
     default :data:`rh_ddp.sim.model.CHECK_TOL`)."""
-    from .model import CHECK_TOL, build_sim_model, check_against_pinocchio, ground_height_of, robot_urdf
+    from .model import (CHECK_TOL, SimModelError, build_sim_model, check_against_pinocchio, ground_height_of,
+                        robot_urdf)
 
     sim = build_sim_model(problem, problem.state.model, robot_urdf(config.text, config.base_dir),
                           ground_height=ground_height_of(problem, config.text), friction=config.friction, dt=config.dt)
-    sim.meta["check"] = check_against_pinocchio(sim, tol=CHECK_TOL if tolerance is None else tolerance)
+    try:
+        sim.meta["check"] = check_against_pinocchio(sim, tol=CHECK_TOL if tolerance is None else tolerance)
+    except SimModelError as exc:
+        raise SimModelError(f"{exc} A model loaded with a small known defect (the report of the replay holds every "
+                            f"difference measured) is replayed with rh-ddp simulate --model-tolerance T "
+                            f"(at most {MAX_MODEL_TOLERANCE:g}).") from None
     return sim
 
 
@@ -155,7 +176,7 @@ def simulate(result_path, *, engine: str = "mujoco", grid: int | None = None, te
     the differences measured). ``feedback``: one of :data:`FEEDBACK` (the report says which ran; the plan's own
     closed loop beside it is that of the policy run). The report holds each stored policy's feedback on its stance
     contacts' displacement and velocity either way (:func:`rh_ddp.legged.contact_feedback.contact_velocity_gains`)."""
-    out, html = check_inputs(engine, grid, out, html, force, result_path, feedback)
+    out, html = check_inputs(engine, grid, out, html, force, result_path, feedback, model_tolerance)
     offsets = [0.0] + [float(h) for h in terrain_offsets if float(h) != 0.0]
     mujoco = require_mujoco()
     from ..rollout import evaluate
