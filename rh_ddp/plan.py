@@ -133,6 +133,15 @@ def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveRe
     walls the line search stalls in (examples/solo12_landing_limits.toml from its PD warm start: both solves
     ended at 100 iterations, worst cases 855 and 764 against 10.4 and 6.6 staged), while the plan that ignores the forces already lands and needs only its feet kept in their
     cones."""
+    hs = solve_nominal(config, verbose)
+    with phase("RH-DDP", cap=config.rh_options.max_iter, alpha=True) as shown:
+        rh = solve(config.problem, warm_start=hs if config.rh_warm_start == "result" else hs.us,
+                   options=config.rh_options, callback=VerboseLog(label="RH-DDP") if verbose else shown)
+    return {"hs-ddp": hs, "rh-ddp": rh}
+
+
+def solve_nominal(config: PlanConfig, verbose: bool = False) -> SolveResult:
+    """HS-DDP's plan of D = {0} from the config's warm start, as :func:`solve_config` stages it."""
     warm_start = config.warm_start(config.problem)
     first = None
     if config.force_free_nominal is not None:
@@ -147,10 +156,7 @@ def solve_config(config: PlanConfig, verbose: bool = False) -> dict[str, SolveRe
     if first is not None:
         hs.message += (f" (from its plan without the contact-force limits: {first.status.value} after "
                        f"{first.iterations} iterations)")
-    with phase("RH-DDP", cap=config.rh_options.max_iter, alpha=True) as shown:
-        rh = solve(config.problem, warm_start=hs if config.rh_warm_start == "result" else hs.us,
-                   options=config.rh_options, callback=VerboseLog(label="RH-DDP") if verbose else shown)
-    return {"hs-ddp": hs, "rh-ddp": rh}
+    return hs
 
 
 def executable(config: PlanConfig, result: SolveResult, limits: list, grid: np.ndarray,

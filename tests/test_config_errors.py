@@ -204,7 +204,8 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "warm_start": [C('"random"'), C("3"), C("[[1.0], [1.0, 2.0]]"), C("[[" + ", ".join(["nan"] * 12) + "]]"),
                        C("[]"), C("[[1.0, 2.0]]", (("solver", "warm_start_gains", None),))],  # nu = 12
         "warm_start_gains": [C("[10.0]"), C("[10.0, nan]"), C('"pd"'), C("[10.0, 0.3]", (("solver", "warm_start",
-                                                                                        '"zeros"'),))],
+                                                                                        '"zeros"'),)),
+                             C('"auto"', (("solver", "warm_start", '"zeros"'),))],
         "rh_warm_start": [C('"policy"'), C("true"), C('["result"]')],
         "feedback": [C('"stiff"'), C("true"), C('["auto"]')],
         "nominal_tie_break": [C('"yes"'), C("1"), C("[true]")],

@@ -141,3 +141,25 @@ def test_periods_no_planned_ground_reaches_wait_in_the_landing_posture(landing):
     x[7] += 0.1
     assert np.allclose(waiting.pre.control(last + 1, x), K @ (x - waiting.pre.xs[last + 1]))
     assert waiting.pre.control(last + 1, x)[1] == pytest.approx(-L.pd_gains[0] * 0.1)
+
+
+def test_auto_pd_gains_are_the_fixed_step_plans_own_in_its_mode_after_the_impact():
+    """With warm_start_gains "auto" the touchdown problem's joint PD is, joint by joint, the gains the fixed-step
+    plan's PD warm start uses in its first mode after the impact (rh_ddp.legged.mode_pd_gains), on the base
+    nothing; with the config's [10, 0.3] every joint has those."""
+    from rh_ddp.config import parse_config
+    from rh_ddp.legged import mode_pd_gains
+
+    text = CONFIG.read_text().replace("warm_start_gains = [10.0, 0.3]", 'warm_start_gains = "auto"')
+    assert 'warm_start_gains = "auto"' in text
+    config = parse_config(text, base_dir=CONFIG.parent, source=str(CONFIG))
+    L = landing_from_config(config, post_steps=4)
+    stance = config.nominal_problem.nodes[int(config.nominal_problem.reset_steps[0]) + 1].dynamics
+    kp, kd = mode_pd_gains(stance, config.nominal_problem.x0[:19], stance.B, "auto")
+    K = L.joint_pd_gains()
+    nv = L.problem.nx // 2
+    np.testing.assert_array_equal(K[:, 6:nv], -np.diag(kp))
+    np.testing.assert_array_equal(K[:, nv + 6:], -np.diag(kd))
+    assert np.all(K[:, :6] == 0) and np.all(K[:, nv:nv + 6] == 0) and len(set(np.round(kp, 9))) > 1
+    fixed = landing_from_config(load_config(CONFIG), post_steps=4).joint_pd_gains()
+    np.testing.assert_array_equal(fixed[:, 6:nv], -10.0 * np.eye(12))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +125,82 @@ def test_the_pd_warm_start_caps_its_gains_on_a_leg_that_lifts_off_and_keeps_them
     assert radius(kp, kd) < 1.0
     kp4, kd4 = stable_pd_gains(stance_mode, q, B, 10.0, 0.3)
     assert np.all(kp4 == 10.0) and np.all(kd4 == 0.3)
+
+
+def _scaled_model(model: pin.Model, s: float) -> pin.Model:
+    """A copy of ``model`` with every body's mass and inertia multiplied by s (the same shape, s times heavier)."""
+    heavy = pin.Model(model)
+    for i, inertia in enumerate(model.inertias):
+        heavy.inertias[i] = pin.Inertia(s * inertia.mass, inertia.lever, s * inertia.inertia)
+    return heavy
+
+
+def test_the_auto_pd_gains_are_each_joints_inertia_in_the_mode_times_one_oscillator():
+    """warm_start_gains "auto": k_p,j = ω² m_j and k_d,j = 2ζω m_j, m_j = 1 / W_jj with W the joints' inverse inertia
+    under the mode's contacts, here from the KKT matrix [[M, Jᵀ], [J, 0]]; the same oscillator on a robot 40 times
+    heavier has 40 times the gains, capped where needed (on a swing leg) exactly as much, where fixed gains would
+    be the same on both."""
+    from rh_ddp.legged import (AUTO_PD_DAMPING, AUTO_PD_FREQUENCY, ContactDynamics, inertia_scaled_gains,
+                               mode_pd_gains)
+
+    config = parse_config(TROT, base_dir=EXAMPLES, source="trot.toml")
+    p = config.problem
+    q = p.x0[:19]
+    for mode in (p.modes[1], p.modes[2]):  # two feet (FR and HL swing), four feet
+        model, B, n_rows = mode.model, mode.B, 3 * len(mode.contact_frames)
+        data = model.createData()
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J = np.vstack([pin.getFrameJacobian(model, data, model.getFrameId(f), pin.LOCAL_WORLD_ALIGNED)[:3]
+                       for f in mode.contact_frames])
+        kkt = np.block([[M, J.T], [J, np.zeros((n_rows, n_rows))]])
+        m = 1.0 / np.diag(B.T @ np.linalg.inv(kkt)[:18, :18] @ B)
+        kp, kd = inertia_scaled_gains(mode, q, B)
+        np.testing.assert_allclose(kp, AUTO_PD_FREQUENCY ** 2 * m, rtol=1e-9)
+        np.testing.assert_allclose(kd, 2 * AUTO_PD_DAMPING * AUTO_PD_FREQUENCY * m, rtol=1e-9)
+        heavy = ContactDynamics(_scaled_model(model, 40.0), mode.contact_frames, dt=mode.dt,
+                                contact_type=mode.contact_type, integrator=mode.integrator)
+        kp_l, kd_l = mode_pd_gains(mode, q, B, "auto")
+        kp_h, kd_h = mode_pd_gains(heavy, q, B, "auto")
+        np.testing.assert_allclose(kp_h, 40.0 * kp_l, rtol=1e-8)
+        np.testing.assert_allclose(kd_h, 40.0 * kd_l, rtol=1e-8)
+        fixed_l, fixed_h = mode_pd_gains(mode, q, B, (10.0, 0.3)), mode_pd_gains(heavy, q, B, (10.0, 0.3))
+        assert np.all(fixed_h[0] >= fixed_l[0]) and np.all(fixed_h[0] <= 10.0)
+    # the swing legs' own gains are capped (the stance legs' oscillator on them would not be stable), not the stance's
+    swing, stance = mode_pd_gains(p.modes[1], q, p.modes[1].B, "auto"), inertia_scaled_gains(p.modes[1], q, p.modes[1].B)
+    assert np.all(swing[1] <= stance[1] * (1 + 1e-12))
+    with pytest.raises(ValueError, match="'auto'"):
+        mode_pd_gains(None, None, p.modes[1].B, "stiff")
+
+
+def test_the_auto_pd_warm_start_stands_the_biped_on_one_foot_where_the_fixed_gains_let_it_fall():
+    """The four-step TALOS walk (48.7 kg, 0.9 s of single support): from the default warm start ("auto": each
+    mode's standing torques and the inertia-scaled gains) the rollout keeps the base within 5 cm of its standing
+    height and breaks no fall rule; Solo12's [10, 0.3] about the double-support torques let it sink through the
+    ground."""
+    text = (EXAMPLES / "talos_legs_walk4.toml").read_text()
+    assert "warm_start_gains" not in tomllib.loads(text)["solver"]  # the default
+
+    def rollout(text):
+        config = parse_config(text, base_dir=EXAMPLES, source="walk4.toml")
+        p = config.nominal_problem
+        us = config.warm_start(p)
+        xs = [p.x0]
+        for k, node in enumerate(p.nodes):
+            x = xs[-1]
+            xs.append(node.reset.apply(x, np.zeros(node.reset.nd)) if not node.has_control
+                      else node.dynamics.step(x, us[k]))
+        return config, np.array(xs)
+
+    config, xs = rollout(text)
+    z0 = xs[0, 2]
+    assert np.all(np.isfinite(xs)) and np.abs(xs[:, 2] - xs[15, 2]).max() < 0.05 and abs(xs[-1, 2] - z0) < 0.1
+    assert not config.falls(xs[None])[0]
+    fixed = text.replace('warm_start = "pd"', 'warm_start = "pd"\nwarm_start_gains = [10.0, 0.3]', 1)
+    config, xs = rollout(fixed)
+    assert config.falls(xs[None])[0] and xs[-1, 2] < 0.0
 
 
 def _short_trot() -> str:

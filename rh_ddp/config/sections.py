@@ -478,7 +478,9 @@ def _warm_start(t: Table, k: str):
 
 
 def _gains(t: Table, k: str):
-    gains = t.numbers(k, 2, what=" ([kp, kd])")
+    if isinstance(t.raw(k), str):
+        return t.string(k, choices=("auto",))
+    gains = t.numbers(k, 2, what=" ([kp, kd] or 'auto')")
     if np.any(gains < 0):
         t.fail(f"[solver] warm_start_gains must be non-negative (a PD that pulls towards the reference), got "
                f"[{gains[0]:g}, {gains[1]:g}]")
@@ -501,7 +503,7 @@ class SolverSection(Section):
 
     TITLE: ClassVar[str] = "solver"
     warm_start: Any = key(_warm_start, "zeros")
-    warm_start_gains: tuple[float, float] = key(_gains, DEFAULT_PD_GAINS)
+    warm_start_gains: tuple[float, float] | str = key(_gains, DEFAULT_PD_GAINS)  # rh_ddp.legged.pd_warm_start
     rh_warm_start: str = key(_string(("result", "controls")), "result")
     feedback: str = key(_string(FEEDBACK), FEEDBACK[0])
     nominal_tie_break: bool = key(_boolean, True)  # rh_ddp.nominal_tie_break after RH-DDP's minimax

@@ -15,7 +15,8 @@ import numpy as np
 from ..errors import RhDdpError
 
 DEFAULT_GRID = 11
-DEFAULT_PD_GAINS = (10.0, 0.3)
+#: [solver] warm_start_gains: "auto", the PD of :func:`rh_ddp.legged.pd_warm_start` scaled to each joint's inertia
+DEFAULT_PD_GAINS = "auto"
 #: The longest time step (s): explicit Euler on a multibody model, a step beyond its joints' and contacts' time scales.
 MAX_DT = 0.1
 #: How far from the origin a world position may be (m): a task in one plan spans metres, not kilometres.

@@ -39,6 +39,7 @@ from ..config.sections import SolverSection, TerrainSection
 from ..costs import QuadraticRunningCost, QuadraticTerminalCost
 from ..legged.force_limits import ContactForcePenalty
 from ..legged.robot import load_example_robot
+from ..legged.tasks import mode_pd_gains
 from ..penalties import task_cost
 from ..speed_limits import frame_velocities, joint_speed_ratio
 from .limits import PreImpactSpeedLimits, contact_costs, with_joint_speed_limits
@@ -67,7 +68,7 @@ class LeggedLanding:
     stance: StanceDynamics
     falls_free_flyer: Callable | None
     torque_limit: np.ndarray | None
-    pd_gains: tuple[float, float]
+    pd_gains: tuple[np.ndarray, np.ndarray]  # (k_p, k_d) per actuated joint
     x_ref: np.ndarray
     u_ref: np.ndarray
     level_feet_weight: float = 0.0
@@ -105,10 +106,10 @@ class LeggedLanding:
         zero joint velocity in x_ref; zero on the base."""
         p = self.problem
         nb, nv = len(BASE_CHAIN), p.nx // 2
-        kp, kd = self.pd_gains
+        kp, kd = (np.broadcast_to(np.asarray(g, dtype=float), (p.nu,)) for g in self.pd_gains)
         K = np.zeros((p.nu, p.nx))
-        K[:, nb:nv] = -kp * np.eye(p.nu)
-        K[:, nv + nb:] = -kd * np.eye(p.nu)
+        K[:, nb:nv] = -np.diag(kp)
+        K[:, nv + nb:] = -np.diag(kd)
         return K
 
     def waiting_for_the_ground(self, policy: BranchedEventPolicy, last: int) -> BranchedEventPolicy:
@@ -244,9 +245,11 @@ def landing_from_config(config, extra_flight_steps: int = TerrainSection.extra_f
     problem = free.with_costs(**limited) if limited else free
     torque = None if box is None else np.maximum(np.abs(box[0]), np.abs(box[1]))
     gains = SolverSection.read(doc, config.source)[0].warm_start_gains
+    if isinstance(gains, str):  # "auto": per joint, as the fixed-step plan's PD has them in its mode after the impact
+        gains = mode_pd_gains(stance_node.dynamics, nominal.x0[:stance_node.dynamics.model.nq], stance_node.dynamics.B, gains)
     return LeggedLanding(problem, chart, float(config.ground_height), stance, config.falls,
                          None if torque is None or not np.all(np.isfinite(torque)) else torque,
-                         (float(gains[0]), float(gains[1])), x_ref, np.asarray(u_ref_s, dtype=float),
+                         gains, x_ref, np.asarray(u_ref_s, dtype=float),
                          0.0 if level is None else level.weight, speeds if speeds.holds_anything else None,
                          None if forced is None else free,
                          problem.with_costs(flight_cost=task_cost(problem.flight_cost),

@@ -50,16 +50,17 @@ from .model import (LOCAL, LWA, actuation_matrix, as_pin_model, frame_id, frame_
 from .robot import NAME_SUFFIXES, VENDOR_PREFIXES, RobotModel, load_example_robot, load_robot
 from .state import MultibodyState, is_vector_space
 from .statics import static_torque_ratio, static_torques
-from .tasks import lift_to_touchdown, pd_warm_start, raise_frames, stable_pd_gains, zero_torque_motion
+from .tasks import (AUTO_PD_DAMPING, AUTO_PD_FREQUENCY, inertia_scaled_gains, joint_inverse_inertia, lift_to_touchdown,
+                    mode_pd_gains, pd_warm_start, raise_frames, stable_pd_gains, zero_torque_motion)
 
-__all__ = ["BAUMGARTE_OMEGA", "CONTACT_FORCE_BARRIER_RELAXATION", "CONTACT_FORCE_BARRIER_WEIGHT",
+__all__ = ["AUTO_PD_DAMPING", "AUTO_PD_FREQUENCY", "BAUMGARTE_OMEGA", "CONTACT_FORCE_BARRIER_RELAXATION", "CONTACT_FORCE_BARRIER_WEIGHT",
            "CONTACT_FORCE_MARGIN", "CONTACT_FORCE_WEIGHT", "CONTACT_NORMAL_MARGIN", "CONTACT_ROWS", "ContactDynamics",
            "ContactForceBarrier", "ContactForceLimits", "ContactForcePenalty", "ContactHeightConstraint",
            "DEFAULT_INTEGRATOR", "DisturbanceFunction", "FrameTranslationTerm", "Impact", "ImpactReset", "LOCAL", "LWA",
            "ManifoldRunningCost", "ManifoldTerminalCost", "MultibodyState", "NAME_SUFFIXES", "PLANAR_XZ",
            "Relabelling", "RobotModel", "VENDOR_PREFIXES", "VelocityDisturbance", "actuation_matrix", "as_pin_model",
            "base_tilt", "check_inertias", "contact_cone_rows", "fall_rule", "frame_heights", "frame_id",
-           "frame_positions", "has_free_flyer", "is_vector_space", "legged_gait_problem", "legged_problem",
-           "lift_to_touchdown", "linear_relabelling", "load_example_robot", "load_robot", "pd_warm_start",
+           "frame_positions", "has_free_flyer", "inertia_scaled_gains", "is_vector_space", "joint_inverse_inertia", "legged_gait_problem", "legged_problem",
+           "lift_to_touchdown", "linear_relabelling", "load_example_robot", "load_robot", "mode_pd_gains", "pd_warm_start",
            "raise_frames", "robot_weight", "stable_pd_gains", "static_torque_ratio", "static_torques",
            "unnormalised_joint", "with_contact_force_limits", "zero_torque_motion"]

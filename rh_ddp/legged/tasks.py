@@ -14,25 +14,46 @@ from ..problem import DynamicsModel, HybridProblem
 from .contacts import PLANAR_XZ, XZ_AXES
 from .dynamics import ContactDynamics
 from .model import LWA, actuation_matrix, as_pin_model, frame_id, frame_positions, has_free_flyer
+from .statics import static_torques
 
 
-def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[[HybridProblem], np.ndarray]:
+#: ``gains = "auto"`` of :func:`pd_warm_start`: each actuated joint a damped oscillator about the reference, of this
+#: natural frequency (rad/s) and damping ratio on its own inertia in each mode (:func:`inertia_scaled_gains`).
+#: On Solo12's stance (joint inertias 0.007-0.03 kg m^2) these are about the (10, 0.3) its configs give.
+AUTO_PD_FREQUENCY = 25.0
+AUTO_PD_DAMPING = 0.375
+
+
+def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains="auto") -> Callable[[HybridProblem], np.ndarray]:
     """warm_start(problem) -> controls (n, nu) of a nominal (d = 0) rollout: zero before the first impact, then
-    u_ref plus a PD on the actuated coordinates towards q_ref, u = u_ref + k_p Bᵀ(q_ref ⊖ q) − k_d Bᵀv (the joint
-    error taken on the manifold and projected on the actuated coordinates by Bᵀ). ``gains`` = (k_p, k_d), capped
-    per joint and mode where the Euler step could not hold them (:func:`stable_pd_gains`: a foot that lifts off
-    swings a light leg, on which a stance leg's damping diverges), and clipped to each node's control bounds (the
+    a feed-forward plus a PD on the actuated coordinates towards q_ref, u = u_ff + K_p Bᵀ(q_ref ⊖ q) − K_d Bᵀv (the
+    joint error taken on the manifold and projected on the actuated coordinates by Bᵀ).
+
+    ``gains`` = (k_p, k_d): those gains on every joint, about u_ff = u_ref in every mode. ``gains`` = "auto" (the
+    default): in each mode, u_ff is the torque that holds q_ref at rest on that mode's contacts
+    (:func:`rh_ddp.legged.statics.static_torques`; u_ref in a mode without contacts), so that one stance leg
+    carries the whole robot where it stands alone, and the gains are :func:`inertia_scaled_gains`, the same
+    oscillator on a 2 kg quadruped's joints as on a 50 kg biped's. Either way the gains are capped per joint and
+    mode where the Euler step could not hold them (:func:`stable_pd_gains`: a foot that lifts off swings a light
+    leg, on which a stance leg's damping diverges), and the controls clipped to each node's control bounds (the
     torque limits), as the solver's rollout clips them. A rollout that goes non-finite keeps the controls so far
     (the solver's rollout then reports where)."""
     model = as_pin_model(model)
     B = actuation_matrix(model, actuation)
     q_ref, u_ref = np.asarray(q_ref, dtype=float), np.asarray(u_ref, dtype=float)
-    kp, kd = float(gains[0]), float(gains[1])
+    auto = isinstance(gains, str)
+    mode_pd_gains(None, None, B, gains)  # checks the form of gains
+
+    def mode_law(mode, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u_ff, k_p, k_d) of ``mode``, from its first state's configuration q."""
+        u_ff = (static_torques(model, q_ref, mode.contact_frames, actuation, mode.contact_type)
+                if auto and mode.contact_frames else u_ref)
+        return (u_ff,) + mode_pd_gains(mode, q, B, gains)
 
     def warm_start(problem: HybridProblem) -> np.ndarray:
         nq = model.nq
         us = np.zeros((problem.horizon, problem.nu))
-        x, after_impact, mode_gains = problem.x0, False, {}
+        x, after_impact, mode_laws = problem.x0, False, {}
         for k, node in enumerate(problem.nodes):
             if not np.all(np.isfinite(x)):
                 break
@@ -42,10 +63,10 @@ def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[
                 continue
             if after_impact:
                 q, v = x[:nq], x[nq:]
-                if id(node) not in mode_gains:  # each mode's gains at its first state
-                    mode_gains[id(node)] = stable_pd_gains(node.dynamics, q, B, kp, kd)
-                kp_j, kd_j = mode_gains[id(node)]
-                us[k] = u_ref + kp_j * (B.T @ pin.difference(model, q, q_ref)) - kd_j * (B.T @ v)
+                if id(node) not in mode_laws:  # each mode's law at its first state
+                    mode_laws[id(node)] = mode_law(node.dynamics, q)
+                u_ff, kp_j, kd_j = mode_laws[id(node)]
+                us[k] = u_ff + kp_j * (B.T @ pin.difference(model, q, q_ref)) - kd_j * (B.T @ v)
                 if node.control_bounds is not None:
                     us[k] = np.clip(us[k], *node.control_bounds.for_nu(problem.nu, f"node {k}"))
             x = node.dynamics.step(x, us[k])
@@ -54,24 +75,21 @@ def pd_warm_start(model: pin.Model, actuation, q_ref, u_ref, gains) -> Callable[
     return warm_start
 
 
-def stable_pd_gains(mode: "ContactDynamics", q, B: np.ndarray, kp: float, kd: float) -> tuple[np.ndarray, np.ndarray]:
-    r"""Per actuated joint, PD gains (k_p,j, k_d,j) that the Euler step of ``mode`` holds at q.
+def mode_pd_gains(mode: "ContactDynamics", q, B: np.ndarray, gains) -> tuple[np.ndarray, np.ndarray]:
+    """(k_p, k_d) (nu,) of :func:`pd_warm_start`'s PD in ``mode`` at q: ``gains`` (k_p, k_d) on every joint, or
+    "auto" (:func:`inertia_scaled_gains`), capped where the mode's Euler step could not hold them
+    (:func:`stable_pd_gains`). With mode None, only checks the form of ``gains``."""
+    if isinstance(gains, str):
+        if gains != "auto":
+            raise ValueError(f"gains must be (kp, kd) or 'auto', got {gains!r}")
+        return None if mode is None else stable_pd_gains(mode, q, B, *inertia_scaled_gains(mode, q, B))
+    kp, kd = (float(g) for g in gains)
+    return None if mode is None else stable_pd_gains(mode, q, B, kp, kd)
 
-    Under the mode's contacts the joints' inverse inertia is W = Bᵀ M_c⁻¹ B (M_c⁻¹ = M⁻¹ − M⁻¹Jᵀ(JM⁻¹Jᵀ)⁺JM⁻¹: a
-    stance leg moves the body, a swing leg only itself), and the step maps the joint errors and velocities by
-    v⁺ = v − Δt W (K_p e + K_d v) and e⁺ = e + Δt v (explicit) or e + Δt v⁺ (semi-implicit). With K_p = c K_d it
-    decouples along the eigenvectors of W K_d (real, ≥ 0): for an eigenvalue μ, a = Δt μ and b = c Δt a, and
-    the characteristic polynomial is z² − (2 − a) z + 1 − a + b (explicit), stable (Jury) for 0 < b < a < 2 + b/2,
-    or z² − (2 − a − b) z + 1 − a (semi-implicit), stable for 0 < a < 2 and 0 < b < 4 − 2a. The given gains are
-    kept (exactly) when they are stable with a margin: explicit a ≤ 1.9 + b/2 and c Δt ≤ 1/2; semi-implicit a ≤ 1.9
-    and b ≤ 0.95 (4 − 2a). Otherwise each k_d,j is capped at 1/(Δt W_jj) (a light swing leg's own inertia), all
-    are then scaled so that the largest a is at most 1, and k_p,j = c k_d,j with c = min(k_p/k_d, 1/(2Δt)): then
-    b ≤ a/2 ≤ 1/2, stable under both steps. Without damping (k_d = 0) no stiffness is stable under explicit Euler
-    (and only marginally under the semi-implicit step), and the gains are returned as given."""
-    nu = B.shape[1]
-    given = np.full(nu, float(kp)), np.full(nu, float(kd))
-    if not kd > 0:
-        return given
+
+def joint_inverse_inertia(mode: "ContactDynamics", q, B: np.ndarray) -> np.ndarray:
+    """W = Bᵀ M_c⁻¹ B (nu, nu), the actuated joints' inverse inertia at q under the mode's contacts, with
+    M_c⁻¹ = M⁻¹ − M⁻¹Jᵀ(JM⁻¹Jᵀ)⁺JM⁻¹: a torque on a stance leg moves the body, on a swing leg only that leg."""
     model = mode.model
     data = model.createData()
     M = pin.crba(model, data, q)
@@ -85,9 +103,43 @@ def stable_pd_gains(mode: "ContactDynamics", q, B: np.ndarray, kp: float, kd: fl
         MJ = Minv @ J.T
         Minv = Minv - MJ @ np.linalg.pinv(J @ MJ) @ MJ.T
     W = B.T @ Minv @ B
-    W = 0.5 * (W + W.T)
-    dt, c = mode.dt, kp / kd
-    a = dt * kd * float(np.linalg.eigvalsh(W).max())
+    return 0.5 * (W + W.T)
+
+
+def inertia_scaled_gains(mode: "ContactDynamics", q, B: np.ndarray, frequency: float = AUTO_PD_FREQUENCY,
+                         damping_ratio: float = AUTO_PD_DAMPING) -> tuple[np.ndarray, np.ndarray]:
+    """(k_p, k_d) (nu,) per actuated joint: k_p,j = ω² m_j and k_d,j = 2 ζ ω m_j, with m_j = 1 / W_jj the joint's
+    own inertia at q under the mode's contacts (:func:`joint_inverse_inertia`): alone, each joint would ring at ω
+    with damping ratio ζ about its reference. Their ratio k_p / k_d = ω / (2ζ) is the same on every joint, as
+    :func:`stable_pd_gains` needs."""
+    m = 1.0 / np.maximum(np.diag(joint_inverse_inertia(mode, q, B)), 1e-300)
+    return frequency ** 2 * m, 2.0 * damping_ratio * frequency * m
+
+
+def stable_pd_gains(mode: "ContactDynamics", q, B: np.ndarray, kp, kd) -> tuple[np.ndarray, np.ndarray]:
+    r"""Per actuated joint, PD gains (k_p,j, k_d,j) that the Euler step of ``mode`` holds at q; ``kp``, ``kd`` are
+    numbers, or (nu,) arrays with the same ratio k_p,j / k_d,j on every joint.
+
+    Under the mode's contacts the joints' inverse inertia is W = Bᵀ M_c⁻¹ B (:func:`joint_inverse_inertia`), and
+    the step maps the joint errors and velocities by
+    v⁺ = v − Δt W (K_p e + K_d v) and e⁺ = e + Δt v (explicit) or e + Δt v⁺ (semi-implicit). With K_p = c K_d it
+    decouples along the eigenvectors of W K_d (real, ≥ 0): for an eigenvalue μ, a = Δt μ and b = c Δt a, and
+    the characteristic polynomial is z² − (2 − a) z + 1 − a + b (explicit), stable (Jury) for 0 < b < a < 2 + b/2,
+    or z² − (2 − a − b) z + 1 − a (semi-implicit), stable for 0 < a < 2 and 0 < b < 4 − 2a. The given gains are
+    kept (exactly) when they are stable with a margin: explicit a ≤ 1.9 + b/2 and c Δt ≤ 1/2; semi-implicit a ≤ 1.9
+    and b ≤ 0.95 (4 − 2a). Otherwise each k_d,j is capped at 1/(Δt W_jj) (a light swing leg's own inertia), all
+    are then scaled so that the largest a is at most 1, and k_p,j = c k_d,j with c = min(k_p/k_d, 1/(2Δt)): then
+    b ≤ a/2 ≤ 1/2, stable under both steps. Without damping (k_d = 0) no stiffness is stable under explicit Euler
+    (and only marginally under the semi-implicit step), and the gains are returned as given."""
+    nu = B.shape[1]
+    kp, kd = np.broadcast_to(np.asarray(kp, dtype=float), (nu,)), np.broadcast_to(np.asarray(kd, dtype=float), (nu,))
+    given = kp.copy(), kd.copy()
+    if not np.all(kd > 0):
+        return given
+    W = joint_inverse_inertia(mode, q, B)
+    dt, c = mode.dt, float(kp[0] / kd[0])
+    root = np.sqrt(kd)
+    a = dt * float(np.linalg.eigvalsh(root[:, None] * W * root[None]).max())
     b = c * dt * a
     if getattr(mode, "integrator", "euler") == "semi_implicit":
         if a <= 1.9 and b <= 0.95 * (4.0 - 2.0 * a):
