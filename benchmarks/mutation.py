@@ -9,7 +9,8 @@ Which tests a mutant runs. The whole suite is run once under coverage.py with on
 is cached in ``--out`` under the hash of the source tree (rh_ddp/, tests/, examples/, robots/, urdf/, csrc/,
 pyproject.toml), so it is recorded again only when one of those changes. A mutant runs the union of the tests that
 executed the statement holding its mutated line, fastest first, ``-x`` so a killed mutant stops at its first failing
-test (:meth:`TestMap.tests_for_line`). Three kinds of line have no test of their own in that map, and run every test
+test (:meth:`TestMap.tests_for_line`), except that the tests which killed an earlier mutant of the same module go first,
+the latest killer first (:func:`in_killer_order`: the same tests, so the same verdicts, in less time). Three kinds of line have no test of their own in that map, and run every test
 that executed some line of their module instead: lines run only when the module is imported (module constants,
 ``def`` and class lines: coverage sees them outside any test), lines inside numba-compiled functions (the compiled
 code is not traced), and lines executed only in a test's subprocess (coverage follows no subprocess). A line that
@@ -338,6 +339,21 @@ def tests_command(nodeids: list[str], args_file: Path) -> str:
 FAILED = re.compile(r"^(?:FAILED|ERROR) (.+?)(?: - .*)?$", re.M)
 
 
+def killers_first(killers: list[str], killer: str) -> list[str]:
+    """``killers`` with ``killer`` moved (or added) to the front."""
+    return [killer] + [t for t in killers if t != killer]
+
+
+def in_killer_order(tests: list[str], killers: list[str]) -> list[str]:
+    """The same tests, those that killed an earlier mutant of the module first (the latest killer first), then the
+    rest in their order (fastest first): a mutant's neighbours on the same lines are mostly killed by the same test,
+    and ``-x`` stops there. The set run, and so every verdict, is unchanged; only a killed mutant's time is."""
+    chosen = set(tests)
+    first = [t for t in killers if t in chosen]
+    firsts = set(first)
+    return first + [t for t in tests if t not in firsts]
+
+
 def _first_failure(output: str) -> str | None:
     found = FAILED.search(output or "")
     return found.group(1) if found else None
@@ -410,11 +426,18 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
             total += len(pending)
             log(f"{name}: {total - len(pending)} of {total} mutants already tested, {len(pending)} to go"
                 + (" (numba-compiled functions: each mutant recompiles)" if compiled else ""))
+            # the tests that killed this module's mutants so far, the latest first: tried first on the next ones
+            killers: list[str] = []
+            for _, done in db.completed_work_items:
+                found = _first_failure(done.output) if _kind(done) == "killed" else None
+                if found is not None and "::" in found:
+                    killers = killers_first(killers, found)
             for i, item in enumerate(pending):
                 if time.time() > deadline:
                     raise Stop()
                 m = item.mutations[0]
                 tests, why = test_map.tests_for_line(path, m.start_pos[0])
+                tests = in_killer_order(tests, killers)
                 while True:
                     tests = [t for t in tests if t not in dropped]
                     timeout = timeout_factor * test_map.seconds(tests) + 60.0
@@ -442,6 +465,8 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
                     dropped.add(killer)
                 db.set_result(item.job_id, result)
                 kind = _kind(result)
+                if killer is not None and "::" in killer and killer not in dropped:
+                    killers = killers_first(killers, killer)
                 log(f"  [{total - len(pending) + i + 1}/{total}] {kind:11s} {dt:6.1f} s  {path}:{m.start_pos[0]} "
                     f"{m.operator_name.removeprefix('core/')} #{m.occurrence}  ({len(tests)} tests, {why}"
                     + (f"; killed by {killer}" if killer else "") + ")")

@@ -138,3 +138,18 @@ def test_the_lines_of_compiled_functions_and_of_multi_line_statements():
     assert runner.statement_lines(source)[12] == 11 and runner.statement_lines(source)[6] == 6
     assert "kernels" in runner.all_modules() and "sim.model" in runner.all_modules()
     assert runner.module_file("sim.model") == "rh_ddp/sim/model.py"
+
+
+def test_the_tests_that_killed_a_modules_mutants_run_first_and_nothing_else_changes():
+    """A mutant runs the same tests with those that killed an earlier mutant of its module first, the latest killer
+    first, then the others in their given (fastest-first) order; a killer that does not execute the line is not
+    added."""
+    runner = _runner()
+    killers = runner.killers_first([], "t::a")
+    killers = runner.killers_first(killers, "t::b")
+    killers = runner.killers_first(killers, "t::a")
+    assert killers == ["t::a", "t::b"]
+    tests = ["t::fast", "t::b", "t::slow", "t::a"]
+    assert runner.in_killer_order(tests, killers + ["t::elsewhere"]) == ["t::a", "t::b", "t::fast", "t::slow"]
+    assert runner.in_killer_order(tests, []) == tests
+    assert sorted(runner.in_killer_order(tests, ["t::b"])) == sorted(tests)
