@@ -85,17 +85,22 @@ def test_the_four_step_walk_alternates_the_stance_foot_with_its_middle_touchdown
     assert config.grid_points == 3 and len(p.disturbance_set.grid(config.grid_points)) == 81
 
 
-def test_the_pd_warm_start_caps_its_gains_on_a_leg_that_lifts_off_and_keeps_them_elsewhere():
-    """After the first touchdown FR and HL swing free: the stance legs' damping k_d = 0.3 diverges on a light leg
-    under explicit Euler (the rollout overflows), the capped gains keep it finite. On four feet nothing is capped."""
-    config = parse_config(TROT, base_dir=EXAMPLES, source="trot.toml")
-    p = config.problem
+def _warm_start_rollout(config, p) -> np.ndarray:
+    """The states (n+1, nx) of problem p at d = 0 under the config's warm-start controls."""
     us = config.warm_start(p)
     xs = [p.x0]
     for k, node in enumerate(p.nodes):
         x = xs[-1]
         xs.append(node.reset.apply(x, np.zeros(node.reset.nd)) if not node.has_control else node.dynamics.step(x, us[k]))
-    xs = np.array(xs)
+    return np.array(xs)
+
+
+def test_the_pd_warm_start_caps_its_gains_on_a_leg_that_lifts_off_and_keeps_them_elsewhere():
+    """After the first touchdown FR and HL swing free: the stance legs' damping k_d = 0.3 diverges on a light leg
+    under explicit Euler (the rollout overflows), the capped gains keep it finite. On four feet nothing is capped."""
+    config = parse_config(TROT, base_dir=EXAMPLES, source="trot.toml")
+    p = config.problem
+    xs = _warm_start_rollout(config, p)
     assert np.all(np.isfinite(xs)) and np.abs(xs[:, 19:]).max() < 50
     swing_mode, stance_mode = p.modes[1], p.modes[2]
     B = swing_mode.B
@@ -185,14 +190,7 @@ def test_the_auto_pd_warm_start_stands_the_biped_on_one_foot_where_the_fixed_gai
 
     def rollout(text):
         config = parse_config(text, base_dir=EXAMPLES, source="walk4.toml")
-        p = config.nominal_problem
-        us = config.warm_start(p)
-        xs = [p.x0]
-        for k, node in enumerate(p.nodes):
-            x = xs[-1]
-            xs.append(node.reset.apply(x, np.zeros(node.reset.nd)) if not node.has_control
-                      else node.dynamics.step(x, us[k]))
-        return config, np.array(xs)
+        return config, _warm_start_rollout(config, config.nominal_problem)
 
     config, xs = rollout(text)
     z0 = xs[0, 2]
