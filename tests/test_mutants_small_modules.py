@@ -198,3 +198,17 @@ def test_the_ground_refinement_adds_the_costliest_ground_only_beyond_the_toleran
     _, grounds, solved = _refine(monkeypatch, lambda h: 2.5 if h == 0.01 else 1.0, worst,
                                  evaluated=(-0.01, 0.0, 0.01 + 1e-13))
     assert solved == []
+
+
+def test_the_case_colours_are_matplotlibs_tab10_without_its_grey_and_the_nominal_a_darker_grey():
+    """viz.cases' palette as its comment says: tab10 in order without its grey (index 7), every component in [0, 1]
+    (hex_color of one outside would wrap into another colour), and the nominal case a grey darker than tab10's."""
+    from matplotlib import colormaps
+
+    from rh_ddp.viz.cases import CASE_COLORS, NOMINAL_COLOR, hex_color
+
+    tab10 = [tuple(colormaps["tab10"](i)[:3]) for i in range(10)]
+    np.testing.assert_allclose(CASE_COLORS, [c for i, c in enumerate(tab10) if i != 7], atol=1e-3)
+    assert all(0.0 <= c <= 1.0 for rgb in CASE_COLORS + (NOMINAL_COLOR,) for c in rgb)
+    assert len(set(NOMINAL_COLOR)) == 1 and NOMINAL_COLOR[0] < tab10[7][0]
+    assert len({hex_color(c) for c in CASE_COLORS + (NOMINAL_COLOR,)}) == len(CASE_COLORS) + 1
