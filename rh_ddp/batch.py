@@ -58,7 +58,7 @@ from pathlib import Path
 
 from .config import read_config_text
 from .errors import RhDdpError
-from .outputs import StagedOutputs, check_distinct, check_folder, check_output, json_safe, write_atomically
+from .outputs import StagedOutputs, check_distinct, check_folder, check_output, json_safe
 from .progress import phase
 from .sweep import Sweep, check_key
 
@@ -88,6 +88,7 @@ class Task:
     value: object = None
     label: str | None = None  # the value as file names and tables show it
     simulate: bool = False    # also replay the plan in MuJoCo (rh_ddp.sim), writing simulation_out
+    model_tolerance: float | None = None  # the simulation's (rh_ddp.sim.replay.simulate); None: its default
 
     @property
     def simulation_out(self) -> str:
@@ -98,18 +99,20 @@ class Task:
         return Path(self.out).stem
 
 
-def make_tasks(configs, out_dir, sweep: Sweep | None = None, simulate: bool = False) -> list[Task]:
+def make_tasks(configs, out_dir, sweep: Sweep | None = None, simulate: bool = False,
+               model_tolerance: float | None = None) -> list[Task]:
     """Every config × every sweep value as a :class:`Task`, in that order; :class:`BatchError` if two of them
     would write the same file (two configs of one name in different folders)."""
     tasks = []
     for config in configs:
         stem = Path(config).stem
         if sweep is None:
-            tasks.append(Task(str(config), str(Path(out_dir) / f"{stem}.npz"), simulate=simulate))
+            tasks.append(Task(str(config), str(Path(out_dir) / f"{stem}.npz"), simulate=simulate,
+                              model_tolerance=model_tolerance))
             continue
         for value, label in zip(sweep.values, sweep.labels):
             tasks.append(Task(str(config), str(Path(out_dir) / f"{stem}__{sweep.key}={label}.npz"), sweep.key, value,
-                              label, simulate))
+                              label, simulate, model_tolerance))
     seen = {}
     for task in tasks:
         if task.out in seen:
@@ -120,19 +123,25 @@ def make_tasks(configs, out_dir, sweep: Sweep | None = None, simulate: bool = Fa
 
 
 def check_inputs(configs, out_dir, sweep: Sweep | None = None, workers: int | None = None,
-                 simulate: bool = False) -> list[Task]:
+                 simulate: bool = False, model_tolerance: float | None = None) -> list[Task]:
     """Everything a batch needs, checked before any work: each config exists and is readable, the sweep's key is
     one of each config's, ``out_dir`` can hold the files, ``workers`` is a whole number >= 1. Returns the tasks."""
     if not configs:
         raise BatchError("give at least one config.")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise BatchError(f"workers must be a whole number >= 1, got {workers!r}.")
+    if model_tolerance is not None:
+        if not simulate:
+            raise BatchError("--model-tolerance is the simulation's: give --simulate too.")
+        from .sim.replay import check_model_tolerance
+
+        check_model_tolerance(model_tolerance)
     for config in configs:
         text = read_config_text(config)  # a missing or unreadable config: one sentence, exit 2
         if sweep is not None:
             check_key(text, sweep.key, str(config))
     out = check_folder(out_dir, what="batch folder")
-    tasks = make_tasks(configs, out, sweep, simulate)
+    tasks = make_tasks(configs, out, sweep, simulate, model_tolerance)
     if simulate:
         from .sim.replay import require_mujoco
 
@@ -198,7 +207,7 @@ def _simulated(task: Task, force: bool) -> dict:
 
     try:
         with showing(None):
-            report, _ = simulate(task.out, out=task.simulation_out, force=force)
+            report, _ = simulate(task.out, out=task.simulation_out, force=force, model_tolerance=task.model_tolerance)
     except RhDdpError as exc:
         return {"reason": str(exc)}
     methods = report["offsets"][0]["methods"]
@@ -256,12 +265,14 @@ def default_workers() -> int:
 
 
 def run_batch(configs, out_dir, sweep: Sweep | None = None, workers: int | None = None,
-              scheduler: str | None = None, force: bool = False, simulate: bool = False) -> dict:
+              scheduler: str | None = None, force: bool = False, simulate: bool = False,
+              model_tolerance: float | None = None) -> dict:
     """Plan every config × sweep value (the module docstring); returns the JSON-ready summary. Bad input raises an
     :class:`~rh_ddp.errors.RhDdpError` with one sentence before anything is planned or written. ``simulate``:
     also replay each plan in MuJoCo (``rh-ddp simulate``, :mod:`rh_ddp.sim`) into ``<task>.sim.npz`` and add its
-    numbers to the task's record (a task whose result file exists and is skipped is not simulated)."""
-    tasks = check_inputs(configs, out_dir, sweep, workers, simulate)
+    numbers to the task's record (a task whose result file exists and is skipped is not simulated);
+    ``model_tolerance``: that simulation's (:func:`rh_ddp.sim.replay.simulate`)."""
+    tasks = check_inputs(configs, out_dir, sweep, workers, simulate, model_tolerance)
     client = _connect(scheduler) if scheduler is not None else None
     Path(out_dir).mkdir(parents=True, exist_ok=True)  # (check_inputs made sure it can be)
     t0 = time.perf_counter()
@@ -376,7 +387,7 @@ def _connect(address: str):
         raise BatchError(f"cannot reach the Dask scheduler at {address} ({exc}).") from None
     try:  # a scheduler without workers would hold the tasks for ever: give an adaptive cluster the timeout to start one
         client.wait_for_workers(1, timeout=CONNECT_TIMEOUT)
-    except (TimeoutError, OSError) as exc:
+    except (TimeoutError, OSError):
         _close(client)
         raise BatchError(f"the Dask scheduler at {address} has no workers to run the tasks (none joined within "
                          f"{CONNECT_TIMEOUT} s; start some with: dask worker {address}).") from None

@@ -11,10 +11,10 @@
 ``rh-ddp show RESULT.npz [--html FILE] [--forces | --simulation S.npz] [--layout overlay|grid] [--force]``
 
 ``rh-ddp simulate RESULT.npz [--engine mujoco] [--grid N] [--terrain-offset=H1,H2,...] [--out S.npz] [--html FILE
-[--layout overlay|grid]] [--force] [--json] [--quiet]`` (:mod:`rh_ddp.sim`; needs the ``sim`` extra)
+[--layout overlay|grid]] [--model-tolerance TOL] [--force] [--json] [--quiet]`` (:mod:`rh_ddp.sim`; needs the ``sim`` extra)
 
 ``rh-ddp batch CONFIG.toml [CONFIG.toml ...] --out DIR [--sweep KEY=V1,V2,...] [--workers N] [--scheduler ADDRESS]
-[--simulate] [--force] [--json] [--quiet]`` (:mod:`rh_ddp.batch`)
+[--simulate [--model-tolerance TOL]] [--force] [--json] [--quiet]`` (:mod:`rh_ddp.batch`)
 
 On a terminal, the long work shows its progress on stderr (:mod:`rh_ddp.progress`); ``--quiet``, ``--json`` and
 ``--verbose`` turn it off (``--verbose`` prints the iteration log instead).
@@ -215,6 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     ba.add_argument("--simulate", action="store_true",
                     help="also replay each plan in MuJoCo as rh-ddp simulate does, into DIR/<task>.sim.npz "
                          "(needs rh-ddp[sim])")
+    _model_tolerance_arg(ba)
     ba.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     _quiet_arg(ba)
 
@@ -259,14 +260,18 @@ def _simulate_parser(sub) -> None:
                          "--terrain-offset=-0.01,0.01 when the first is negative)")
     si.add_argument("--out", type=Path, metavar="S.npz", help="write every trajectory and the report there")
     si.add_argument("--html", type=Path, metavar="FILE", help="the MuJoCo rollouts animated beside the plan's")
-    si.add_argument("--model-tolerance", type=float, default=None, metavar="TOL",
-                    help="how far (relative) MuJoCo's model of the URDF may differ from the plan's Pinocchio model "
-                         "(mass, centre of mass, mass matrix, feet, accelerations; default 1e-8, at most 0.05): for "
-                         "a model loaded with a small known defect; the report holds the differences measured")
+    _model_tolerance_arg(si)
     _layout_arg(si)
     si.add_argument("--force", action="store_true", help="overwrite an existing output file")
     si.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
     _quiet_arg(si)
+
+
+def _model_tolerance_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model-tolerance", type=float, default=None, metavar="TOL",
+                   help="how far (relative) MuJoCo's model of the URDF may differ from the plan's Pinocchio model "
+                        "(mass, centre of mass, mass matrix, feet, accelerations; default 1e-8, at most 0.05): for "
+                        "a model loaded with a small known defect; the report holds the differences measured")
 
 
 def _layout_arg(p: argparse.ArgumentParser) -> None:
@@ -426,7 +431,7 @@ def _run_batch(args) -> tuple[dict, str]:
                          "the tasks (leave out one of --workers and --scheduler)")
     sweep = parse_sweep(args.sweep) if args.sweep is not None else None
     summary = batch.run_batch(args.configs, args.out, sweep=sweep, workers=args.workers, scheduler=args.scheduler,
-                              force=args.force, simulate=args.simulate)
+                              force=args.force, simulate=args.simulate, model_tolerance=args.model_tolerance)
     return summary, batch.format_summary(summary)
 
 

@@ -130,6 +130,30 @@ def test_batch_simulate_replays_each_plan(tmp_path):
     assert set(sim["methods"]) == {"hs-ddp", "rh-ddp"} and sim["methods"]["hs-ddp"]["runs"] == 5
 
 
+def test_batch_simulate_takes_the_model_tolerance_and_refuses_it_alone(tmp_path, monkeypatch):
+    """``rh-ddp batch --simulate --model-tolerance TOL`` replays a plan whose models differ by less than TOL where
+    the default tolerance refuses it (made 0 here), and the tolerance without --simulate, or out of range, is one
+    sentence before any work."""
+    import rh_ddp.sim.model as sim_model
+    from rh_ddp.batch import run_batch
+    from rh_ddp.errors import RhDdpError
+
+    text = (EXAMPLES / "solo12_landing.toml").read_text()
+    text = text.replace("max_iter = 100", "max_iter = 1").replace("grid = 11 ", "grid = 2\nlower_bound = false ")
+    config = tmp_path / "solo.toml"
+    config.write_text(text)
+    with pytest.raises(RhDdpError, match="--model-tolerance is the simulation's: give --simulate too"):
+        run_batch([config], tmp_path / "none", workers=1, model_tolerance=1e-6)
+    with pytest.raises(RhDdpError, match="--model-tolerance 0.5"):
+        run_batch([config], tmp_path / "none", workers=1, simulate=True, model_tolerance=0.5)
+    assert not (tmp_path / "none").exists()
+    monkeypatch.setattr(sim_model, "CHECK_TOL", 0.0)
+    refused = run_batch([config], tmp_path / "a", workers=1, simulate=True)["tasks"][0]["simulation"]
+    assert "--model-tolerance" in refused["reason"]
+    replayed = run_batch([config], tmp_path / "b", workers=1, simulate=True, model_tolerance=1e-6)
+    assert replayed["tasks"][0]["simulation"]["methods"]["rh-ddp"]["runs"] == 5
+
+
 @pytest.mark.slow
 def test_html_draws_the_mujoco_lanes(plan_file, tmp_path, capsys):
     html = tmp_path / "v.html"
