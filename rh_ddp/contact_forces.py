@@ -45,10 +45,34 @@ def _linear_forces(mode, x, u) -> np.ndarray:
     return f[:, :3]  # "3d": the force; "6d": its force part
 
 
+def _linear_forces_along(mode, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+    """The mode's contact forces (g, L, contacts, 3) at the states xs (g, L, nx) and controls us (g, L, nu), as
+    :func:`_linear_forces`, NaN where a node's state or control is not finite: one call over every node where the
+    mode has ``contact_forces_along`` in world axes ("3d", "planar_xz": :class:`rh_ddp.legged.ContactDynamics`,
+    compiled where its node serves), else node by node."""
+    g, L = us.shape[:2]
+    contacts = len(mode.contact_frames)
+    along = getattr(mode, "contact_forces_along", None)
+    if along is not None and mode.contact_type in ("3d", "planar_xz"):
+        with np.errstate(all="ignore"):
+            flat = np.asarray(along(xs.reshape(g * L, -1), us.reshape(g * L, -1)), dtype=float)
+        if mode.contact_type == "planar_xz":
+            f = flat.reshape(g, L, contacts, 2)
+            return np.stack([f[..., 0], np.zeros_like(f[..., 0]), f[..., 1]], axis=-1)
+        return flat.reshape(g, L, contacts, 3)
+    out = np.full((g, L, contacts, 3), np.nan)
+    finite = np.all(np.isfinite(xs), axis=2) & np.all(np.isfinite(us), axis=2)
+    for i, k in zip(*np.nonzero(finite)):
+        out[i, k] = _linear_forces(mode, xs[i, k], us[i, k])
+    return out
+
+
 def forces_along(problem, xs: np.ndarray, us: np.ndarray, frames=None) -> tuple[np.ndarray, np.ndarray]:
     """(F, in_contact): the contact forces (g, n, len(frames), 3) of rollouts xs (g, n+1, nx), us (g, n, nu) and
     the mask (g, n, len(frames)) of the entries that are a contact's force (module docstring). ``frames``: the
-    frames' order (default :func:`contact_frames`); a frame of a mode missing from it is an error (KeyError)."""
+    frames' order (default :func:`contact_frames`); a frame of a mode missing from it is an error (KeyError).
+    Each stance segment's forces over every rollout come from one call (:func:`_linear_forces_along`); a rollout's
+    entries from its first node whose state, control or forces are not finite on are zero."""
     xs, us = np.asarray(xs, dtype=float), np.asarray(us, dtype=float)
     frames = contact_frames(problem) if frames is None else list(frames)
     column = {f: j for j, f in enumerate(frames)}
@@ -56,17 +80,19 @@ def forces_along(problem, xs: np.ndarray, us: np.ndarray, frames=None) -> tuple[
     forces = np.zeros((g, n, len(frames), 3))
     in_contact = np.zeros((g, n, len(frames)), dtype=bool)
     modes = [(seg, mode, [column[f] for f in mode.contact_frames]) for seg, mode in _stance_modes(problem)]
-    for i in range(g):
-        finite = np.all(np.isfinite(xs[i, :n]), axis=1) & np.all(np.isfinite(us[i]), axis=1)
-        end = int(np.argmin(finite)) if not finite.all() else n  # the first node that is not finite
-        for seg, mode, columns in modes:
-            for k in range(seg.lo, min(seg.hi, end)):
-                f = _linear_forces(mode, xs[i, k], us[i, k])
-                if not np.all(np.isfinite(f)):
-                    end = k
-                    break
-                forces[i, k, columns] = f
-                in_contact[i, k, columns] = True
+    bad = ~(np.all(np.isfinite(xs[:, :n]), axis=2) & np.all(np.isfinite(us), axis=2))  # (g, n)
+    segment_forces = []
+    for seg, mode, columns in modes:
+        f = _linear_forces_along(mode, xs[:, seg.lo:seg.hi], us[:, seg.lo:seg.hi])
+        bad[:, seg.lo:seg.hi] |= ~np.all(np.isfinite(f), axis=(2, 3))
+        segment_forces.append((seg.lo, seg.hi, columns, f))
+    end = np.where(bad.any(axis=1), np.argmax(bad, axis=1), n)  # each rollout's first node that is not finite
+    for lo, hi, columns, f in segment_forces:
+        keep = np.arange(lo, hi)[None, :] < end[:, None]  # (g, hi - lo)
+        rows, ks = np.nonzero(keep)
+        for j, c in enumerate(columns):
+            forces[rows, lo + ks, c] = f[rows, ks, j]
+            in_contact[rows, lo + ks, c] = True
     return forces, in_contact
 
 

@@ -279,3 +279,75 @@ def test_the_arrows_stand_up_from_the_feet_on_screen(chromium, standing, tmp_pat
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+class _Mode:
+    """A stance mode of two contacts whose forces are a function of (x, u) that turns NaN where x[0] > 4 (a model
+    that fails from a finite state); with ``along`` it also has contact_forces_along (world axes, every row)."""
+
+    def __init__(self, contact_type, frames, along):
+        self.contact_type, self.contact_frames = contact_type, frames
+        self.width = {"3d": 3, "6d": 6, "planar_xz": 2}[contact_type]
+        if along:
+            self.contact_forces_along = lambda X, U: np.stack([self.contact_forces(x, u).ravel()
+                                                               if np.isfinite(x).all() and np.isfinite(u).all()
+                                                               else np.full(2 * self.width, np.nan)
+                                                               for x, u in zip(X, U)])
+
+    def contact_forces(self, x, u):
+        assert np.isfinite(x).all() and np.isfinite(u).all()  # as ContactDynamics, which refuses them
+        f = np.outer([1.0, -2.0], np.arange(1, self.width + 1)) * (x[0] + u[0]) + x[1]
+        return f * np.nan if x[0] > 4 else f
+
+
+def _per_node_forces(problem, xs, us, frames):
+    """The oracle: rollout by rollout, node by node, stopping at the first node whose inputs or forces are not
+    finite (the module docstring's rule)."""
+    g, n = us.shape[:2]
+    F, mask = np.zeros((g, n, len(frames), 3)), np.zeros((g, n, len(frames)), dtype=bool)
+    for i in range(g):
+        stopped = False
+        for seg in problem.segments:
+            if stopped or not seg.node.has_control:
+                continue
+            mode = seg.node.dynamics
+            for k in range(seg.lo, seg.hi):
+                if not (np.isfinite(xs[i, :k + 1]).all() and np.isfinite(us[i, :k + 1]).all()):
+                    stopped = True
+                    break
+                f = mode.contact_forces(xs[i, k], us[i, k])
+                if not np.isfinite(f).all():
+                    stopped = True
+                    break
+                for row, name in zip(f, mode.contact_frames):
+                    j = frames.index(name)
+                    F[i, k, j] = [row[0], 0.0, row[1]] if mode.contact_type == "planar_xz" else row[:3]
+                    mask[i, k, j] = True
+    return F, mask
+
+
+@pytest.mark.parametrize("contact_type", ["3d", "6d", "planar_xz"])
+@pytest.mark.parametrize("along", [True, False])
+def test_forces_along_is_the_per_node_rule_on_every_path(contact_type, along):
+    """forces_along, one call a segment (or node by node where a mode has no world-axes contact_forces_along: "6d",
+    or none at all), against the per-node oracle: two stance segments around a reset, a rollout whose state turns
+    NaN, one whose forces turn NaN from a finite state (and so has none after it, in the next segment either)."""
+    from types import SimpleNamespace
+
+    first, second = _Mode(contact_type, ["a", "b"], along), _Mode(contact_type, ["b", "c"], along)
+    stance = lambda mode, lo, hi: SimpleNamespace(node=SimpleNamespace(dynamics=mode, has_control=True), lo=lo, hi=hi)
+    problem = SimpleNamespace(segments=[stance(first, 0, 4), SimpleNamespace(
+        node=SimpleNamespace(dynamics=None, has_control=False), lo=4, hi=5), stance(second, 5, 8)])
+    rng = np.random.default_rng(5)
+    xs, us = rng.uniform(-1, 1, (4, 9, 3)), rng.uniform(-1, 1, (4, 8, 2))
+    xs[1, 6:] = np.nan             # diverges in the second segment
+    xs[2, 2, 0] = 5.0              # the model's forces are NaN at node 2: none from there on
+    us[3, 1] = np.inf              # a control that is not finite at node 1
+    frames = contact_frames(problem)
+    assert frames == ["a", "b", "c"]
+    F, mask = forces_along(problem, xs, us)
+    F_ref, mask_ref = _per_node_forces(problem, xs, us, frames)
+    np.testing.assert_array_equal(mask, mask_ref)
+    np.testing.assert_allclose(F, F_ref, rtol=0, atol=1e-15)
+    assert mask[0].sum() == 2 * 7 and not mask[2, 2:].any() and mask[2, :2].all(axis=0)[:2].all()
+    assert not mask[3, 1:].any() and not mask[1, 6:].any() and mask[1, 5].sum() == 2
