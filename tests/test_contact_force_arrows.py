@@ -21,7 +21,7 @@ from test_result_files import _drop, _members, _set, _stored_config, _with_inf, 
 from rh_ddp.cli import main
 from rh_ddp.config import parse_config
 from rh_ddp.contact_forces import contact_frames, forces_along, robot_weight
-from rh_ddp.io import ContactForceRecord, ResultFileError, load_contact_forces, load_results, save_results
+from rh_ddp.io import ResultFileError, load_contact_forces, load_results, save_results
 from rh_ddp.plan import load_plan_results, plan, show
 from rh_ddp.rollout import animated_disturbances, evaluate
 
