@@ -6,7 +6,9 @@
 // (argument checks, splits, copies, the wrappers' conversions) is what this saves.
 // The planar contacts (rh_ddp.legged._PointContactRows with fixed rows) have their own node below (RowsNode,
 // make_rows and the rows_ entry points): the same x', f_x, f_u with v' and its derivatives from that class's KKT
-// system on the kept world rows instead of constraintDynamics.
+// system on the kept world rows instead of constraintDynamics. A RowsNode without actuation also solves the impact
+// reset's rigid impact and its "keep" projection on its rows, with their Jacobians (RowsNode::impact, make_impact and
+// rows_impact: rh_ddp.legged.impact._ImpulseProjector's numbers).
 //
 // The pinocchio::Model is the Python object's own and the rigid constraint models are copied from the Python ones
 // (both found through the boost::python converters that Pinocchio's bindings registered), so this module links the
@@ -32,10 +34,12 @@
 #include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/constrained-dynamics-derivatives.hpp>
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
+#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames-derivatives.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/kinematics-derivatives.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
 #include <pinocchio/multibody.hpp>
@@ -296,6 +300,12 @@ struct RowsNode {
   pinocchio::container::aligned_vector<pinocchio::Force> fext;
   std::vector<Eigen::Vector3d> local_forces;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
+  // impact(): the velocity coordinates it holds (the "keep" projection's K), its KKT system and workspaces
+  std::vector<Eigen::Index> kept;
+  pinocchio::Data gravity_data;  // the gravity's derivatives, in a Data of their own as on the Python path
+  Eigen::MatrixXd kkt_impact, rhs_impact, sol_impact, rhs_impact_q, g_q;
+  Eigen::VectorXd mu;
+  Eigen::PartialPivLU<Eigen::MatrixXd> lu_impact;
 
   RowsNode(PyObject *obj, const pinocchio::Model &m, const std::vector<pinocchio::FrameIndex> &fids,
            const std::vector<int> &kept, const double *anchor_points, double kp, double kd, const RowMatrix &b,
@@ -308,7 +318,8 @@ struct RowsNode {
         J6(6, m.nv), v_dq(6, m.nv), a_dq(6, m.nv), a_dv(6, m.nv), a_da(6, m.nv), dF(3, m.nv), c_dq(3, m.nv),
         c_dv(3, m.nv), vel_dq(3, m.nv), acc_dq(3, m.nv), acc_dv(3, m.nv), r2_q(m.nv), sol(m.nv + nc, 3 * m.nv),
         rhs_forward(m.nv + nc), sol_forward(m.nv + nc),
-        fext(m.njoints, pinocchio::Force::Zero()), local_forces(fids.size(), Eigen::Vector3d::Zero()) {
+        fext(m.njoints, pinocchio::Force::Zero()), local_forces(fids.size(), Eigen::Vector3d::Zero()),
+        gravity_data(m), g_q(m.nv, m.nv) {
     Py_INCREF(model_object);
     target.setZero(nc);
     for (std::size_t i = 0; i < frames.size(); ++i) {
@@ -331,6 +342,12 @@ struct RowsNode {
   void forward(const double *x, const double *u);
   void write_next(double *out);
   void write_jacobians(double *fx_out, double *fu_out);
+  void hold(const std::vector<Eigen::Index> &coordinates);
+  void impact(const double *q_in, const double *w_in, double *v_out, double *v_w_out, double *v_q_out);
+
+ private:
+  void set_external_forces(const Eigen::VectorXd &rows);
+  void add_rotation_term();
 };
 
 // _PointContactRows.forward: a, lam (and J) at (q, v, tau = B u).
@@ -391,28 +408,11 @@ void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
   const pinocchio::Model &model = *n.model;
   pinocchio::Data &data = n.data;
   const Eigen::Index nv = model.nv, nc = n.nc;
-  // the world forces as external forces on the parent joints, in their frames at q's placements
-  for (const auto joint : n.parents) n.fext[joint].setZero();
-  for (std::size_t i = 0; i < n.frames.size(); ++i) {
-    Eigen::Vector3d world = Eigen::Vector3d::Zero();
-    for (std::size_t k = 0; k < n.axes.size(); ++k) world[n.axes[k]] = n.lam[n.row(i, k)];
-    const auto joint = n.parents[i];
-    const Eigen::Vector3d F = data.oMi[joint].rotation().transpose() * world;
-    n.local_forces[i] = F;
-    n.fext[joint] = n.fext[joint] + pinocchio::Force(F, n.point_skews[i] * F);
-  }
+  n.set_external_forces(n.lam);
   pinocchio::computeRNEADerivatives(model, data, n.q, n.v, n.a, n.fext);  // data.dtau_dq, dtau_dv, M (upper)
   data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
-  // the term that holds each force fixed in world axes while its joint rotates: J_j^T [[F]x J_w; [r]x [F]x J_w]
   n.term.setZero();
-  for (std::size_t i = 0; i < n.frames.size(); ++i) {
-    n.J6.setZero();
-    pinocchio::getJointJacobian(model, data, n.parents[i], pinocchio::LOCAL, n.J6);
-    n.dF.noalias() = pinocchio::skew(n.local_forces[i]) * n.J6.bottomRows<3>();
-    n.term.noalias() += n.J6.topRows<3>().transpose() * n.dF;
-    n.c_dq.noalias() = n.point_skews[i] * n.dF;
-    n.term.noalias() += n.J6.bottomRows<3>().transpose() * n.c_dq;
-  }
+  n.add_rotation_term();
   n.kkt.setZero();
   n.kkt.topLeftCorner(nv, nv) = data.M;
   n.kkt.topRightCorner(nv, nc) = -n.J.transpose();
@@ -475,6 +475,125 @@ void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
                         fx_out, fu_out);
 }
 
+// The world forces on the kept rows as external forces on the parent joints, in their frames at the placements in
+// data (_PointContactRows._external_forces).
+void RowsNode::set_external_forces(const Eigen::VectorXd &rows) {
+  for (const auto joint : parents) fext[joint].setZero();
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    Eigen::Vector3d world = Eigen::Vector3d::Zero();
+    for (std::size_t k = 0; k < axes.size(); ++k) world[axes[k]] = rows[row(i, k)];
+    const auto joint = parents[i];
+    const Eigen::Vector3d F = data.oMi[joint].rotation().transpose() * world;
+    local_forces[i] = F;
+    fext[joint] = fext[joint] + pinocchio::Force(F, point_skews[i] * F);
+  }
+}
+
+// term += the term that holds each force of the last set_external_forces fixed in world axes while its joint
+// rotates, J_j^T [[F]x J_w; [r]x [F]x J_w], from the joint Jacobians in data (_PointContactRows._rotation_term).
+void RowsNode::add_rotation_term() {
+  const pinocchio::Model &m = *model;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    J6.setZero();
+    pinocchio::getJointJacobian(m, data, parents[i], pinocchio::LOCAL, J6);
+    dF.noalias() = pinocchio::skew(local_forces[i]) * J6.bottomRows<3>();
+    term.noalias() += J6.topRows<3>().transpose() * dF;
+    c_dq.noalias() = point_skews[i] * dF;
+    term.noalias() += J6.bottomRows<3>().transpose() * c_dq;
+  }
+}
+
+// The velocity coordinates impact() holds at their value in w (the "keep" projection's K), and its workspaces.
+void RowsNode::hold(const std::vector<Eigen::Index> &coordinates) {
+  kept = coordinates;
+  const Eigen::Index nv = model->nv, size = nv + nc + static_cast<Eigen::Index>(kept.size());
+  kkt_impact.setZero(size, size);
+  rhs_impact.setZero(size, 1 + nv);
+  sol_impact.setZero(size, 1 + nv);
+  rhs_impact_q.setZero(size, nv);
+  mu.setZero(static_cast<Eigen::Index>(kept.size()));
+}
+
+// rh_ddp.legged.impact._ImpulseProjector on these rows: the velocity v nearest to w in the kinetic-energy metric
+// with J v = 0 and K v = K w (K the held coordinates; none: the rigid impact v = Pi w), from one LU of
+//   [[M, -J^T, -K^T], [J, 0, 0], [K, 0, 0]] [v; lambda; mu] = [M w; 0; K w]
+// (J from computeJointJacobians, M from crba, as the Python path), with dv/dw from the same factors (right-hand sides
+// [M; 0; K]) and, when v_q_out is not null, dv/dq at fixed w by the implicit-function theorem on the residuals
+// S1 = RNEA(q, 0, v - w) - g(q) - J^T lambda - K^T mu (the forces held in world axes), S2 = J(q) v, S3 = K (v - w)
+// (K is constant). An exactly singular KKT system gives NaN, as the Python path's LAPACK solves do.
+void RowsNode::impact(const double *q_in, const double *w_in, double *v_out, double *v_w_out, double *v_q_out) {
+  RowsNode &n = *this;
+  const pinocchio::Model &model = *n.model;
+  pinocchio::Data &data = n.data;
+  const Eigen::Index nv = model.nv, nc = n.nc, nk = static_cast<Eigen::Index>(n.kept.size());
+  n.q = Eigen::Map<const Eigen::VectorXd>(q_in, model.nq);
+  n.v = Eigen::Map<const Eigen::VectorXd>(w_in, nv);  // w
+  Eigen::Map<Eigen::VectorXd> v_plus(v_out, nv);
+  pinocchio::computeJointJacobians(model, data, n.q);
+  for (std::size_t i = 0; i < n.frames.size(); ++i) {
+    n.J6.setZero();
+    pinocchio::getFrameJacobian(model, data, n.frames[i], pinocchio::LOCAL_WORLD_ALIGNED, n.J6);
+    for (std::size_t k = 0; k < n.axes.size(); ++k) n.J.row(n.row(i, k)) = n.J6.row(n.axes[k]);
+  }
+  pinocchio::crba(model, data, n.q);
+  data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  n.kkt_impact.topLeftCorner(nv, nv) = data.M;
+  n.kkt_impact.block(0, nv, nv, nc) = -n.J.transpose();
+  n.kkt_impact.block(nv, 0, nc, nv) = n.J;
+  for (Eigen::Index j = 0; j < nk; ++j) {
+    n.kkt_impact(n.kept[j], nv + nc + j) = -1.0;
+    n.kkt_impact(nv + nc + j, n.kept[j]) = 1.0;
+  }
+  n.lu_impact.compute(n.kkt_impact);
+  if ((n.lu_impact.matrixLU().diagonal().array() == 0.0).any()) {
+    v_plus.setConstant(std::nan(""));
+    if (v_w_out != nullptr) Eigen::Map<RowMatrix>(v_w_out, nv, nv).setConstant(std::nan(""));
+    if (v_q_out != nullptr) Eigen::Map<RowMatrix>(v_q_out, nv, nv).setConstant(std::nan(""));
+    return;
+  }
+  n.rhs_impact.block(0, 0, nv, 1).noalias() = data.M * n.v;
+  for (Eigen::Index j = 0; j < nk; ++j) n.rhs_impact(nv + nc + j, 0) = n.v[n.kept[j]];
+  if (v_w_out != nullptr) {  // dv/dw: the right-hand sides [M; 0; K]
+    n.rhs_impact.block(0, 1, nv, nv) = data.M;
+    for (Eigen::Index j = 0; j < nk; ++j) n.rhs_impact(nv + nc + j, 1 + n.kept[j]) = 1.0;
+    n.sol_impact = n.lu_impact.solve(n.rhs_impact);
+    Eigen::Map<RowMatrix>(v_w_out, nv, nv) = n.sol_impact.block(0, 1, nv, nv);
+  } else {
+    n.sol_impact.col(0) = n.lu_impact.solve(n.rhs_impact.col(0));
+  }
+  v_plus = n.sol_impact.block(0, 0, nv, 1);
+  if (v_q_out == nullptr) return;
+  n.lam = n.sol_impact.block(nv, 0, nc, 1);  // the impulses on the rows
+  n.set_external_forces(n.lam);
+  n.a = v_plus - n.v;
+  n.dq.setZero();
+  pinocchio::computeRNEADerivatives(model, data, n.q, n.dq, n.a, n.fext);  // data.dtau_dq
+  n.g_q.setZero();
+  pinocchio::computeGeneralizedGravityDerivatives(model, n.gravity_data, n.q, n.g_q);
+  n.term.setZero();
+  n.add_rotation_term();
+  n.rhs_impact_q.topRows(nv) = n.term - data.dtau_dq + n.g_q;  // -dS1/dq
+  // -dS2/dq: the rows of d(J(q) v)/dq at fixed v, the points' world velocity derivatives from LOCAL ones
+  n.a = v_plus;
+  pinocchio::computeForwardKinematicsDerivatives(model, data, n.q, n.a, n.dq);
+  for (std::size_t i = 0; i < n.frames.size(); ++i) {
+    const auto f = n.frames[i];
+    const Eigen::Matrix3d rotation = pinocchio::updateFramePlacement(model, data, f).rotation();
+    n.v_dq.setZero();
+    n.a_dq.setZero();
+    n.a_dv.setZero();
+    n.a_da.setZero();
+    pinocchio::getFrameAccelerationDerivatives(model, data, f, pinocchio::LOCAL, n.v_dq, n.a_dq, n.a_dv, n.a_da);
+    const pinocchio::Motion twist = pinocchio::getFrameVelocity(model, data, f, pinocchio::LOCAL);
+    n.dF = n.v_dq.topRows<3>();
+    n.dF.noalias() -= pinocchio::skew(twist.linear()) * n.a_da.bottomRows<3>();
+    n.vel_dq.noalias() = rotation * n.dF;
+    for (std::size_t k = 0; k < n.axes.size(); ++k) n.rhs_impact_q.row(nv + n.row(i, k)) = -n.vel_dq.row(n.axes[k]);
+  }
+  // (the rows of S3 stay zero)
+  Eigen::Map<RowMatrix>(v_q_out, nv, nv) = n.lu_impact.solve(n.rhs_impact_q).topRows(nv);
+}
+
 bool read_ints(PyObject *seq, std::vector<long> &out) {
   PyObject *fast = PySequence_Fast(seq, "expected a sequence of integers");
   if (fast == nullptr) return false;
@@ -491,6 +610,33 @@ bool read_ints(PyObject *seq, std::vector<long> &out) {
   return true;
 }
 
+// The frame ids (each a frame of m) and the kept world axes (increasing among 0, 1, 2) of a rows node, at least one
+// of each; false with a Python error set otherwise.
+bool read_rows(const pinocchio::Model &m, PyObject *fids_obj, PyObject *axes_obj,
+               std::vector<pinocchio::FrameIndex> &fids, std::vector<int> &axes) {
+  std::vector<long> fids_in, axes_in;
+  if (!read_ints(fids_obj, fids_in) || !read_ints(axes_obj, axes_in)) return false;
+  for (long f : fids_in) {
+    if (f < 0 || f >= static_cast<long>(m.nframes)) {
+      PyErr_SetString(PyExc_ValueError, "frame id out of range");
+      return false;
+    }
+    fids.push_back(static_cast<pinocchio::FrameIndex>(f));
+  }
+  for (long a : axes_in) {
+    if (a < 0 || a > 2 || (!axes.empty() && a <= axes.back())) {
+      PyErr_SetString(PyExc_ValueError, "axes must be increasing among 0, 1, 2");
+      return false;
+    }
+    axes.push_back(static_cast<int>(a));
+  }
+  if (fids.empty() || axes.empty()) {
+    PyErr_SetString(PyExc_ValueError, "a rows node needs at least one frame and one axis");
+    return false;
+  }
+  return true;
+}
+
 // make_rows(model, frame_ids, axes, anchors (n_frames, 3) or None, Kp, Kd, B, dt, semi_implicit=False) -> capsule
 PyObject *make_rows(PyObject *, PyObject *args) {
   PyObject *model_obj, *fids_obj, *axes_obj, *anchors_obj, *b_obj;
@@ -503,28 +649,9 @@ PyObject *make_rows(PyObject *, PyObject *args) {
     const pinocchio::Model *model = model_from(model_obj);
     if (model == nullptr) return nullptr;
     const pinocchio::Model &m = *model;
-    std::vector<long> fids_in, axes_in;
-    if (!read_ints(fids_obj, fids_in) || !read_ints(axes_obj, axes_in)) return nullptr;
     std::vector<pinocchio::FrameIndex> fids;
-    for (long f : fids_in) {
-      if (f < 0 || f >= static_cast<long>(m.nframes)) {
-        PyErr_SetString(PyExc_ValueError, "frame id out of range");
-        return nullptr;
-      }
-      fids.push_back(static_cast<pinocchio::FrameIndex>(f));
-    }
     std::vector<int> axes;
-    for (long a : axes_in) {
-      if (a < 0 || a > 2 || (!axes.empty() && a <= axes.back())) {
-        PyErr_SetString(PyExc_ValueError, "axes must be increasing among 0, 1, 2");
-        return nullptr;
-      }
-      axes.push_back(static_cast<int>(a));
-    }
-    if (fids.empty() || axes.empty()) {
-      PyErr_SetString(PyExc_ValueError, "make_rows() needs at least one frame and one axis");
-      return nullptr;
-    }
+    if (!read_rows(m, fids_obj, axes_obj, fids, axes)) return nullptr;
     std::vector<double> anchors;
     if (anchors_obj != Py_None) {
       Buffer view(anchors_obj, static_cast<Py_ssize_t>(3 * fids.size()), true);
@@ -897,6 +1024,63 @@ PyObject *quadratic_state_derivatives(PyObject *, PyObject *const *args, Py_ssiz
   });
 }
 
+// make_impact(model, frame_ids, axes, kept) -> node: a rows node for RowsNode::impact (no actuation, no Baumgarte
+// terms, no step) holding the velocity coordinates ``kept`` (increasing, each in [0, nv); empty: the rigid impact).
+PyObject *make_impact(PyObject *, PyObject *args) {
+  PyObject *model_obj, *fids_obj, *axes_obj, *kept_obj;
+  if (!PyArg_ParseTuple(args, "OOOO", &model_obj, &fids_obj, &axes_obj, &kept_obj)) return nullptr;
+  return guarded([&]() -> PyObject * {
+    const pinocchio::Model *model = model_from(model_obj);
+    if (model == nullptr) return nullptr;
+    const pinocchio::Model &m = *model;
+    std::vector<pinocchio::FrameIndex> fids;
+    std::vector<int> axes;
+    if (!read_rows(m, fids_obj, axes_obj, fids, axes)) return nullptr;
+    std::vector<long> kept_in;
+    if (!read_ints(kept_obj, kept_in)) return nullptr;
+    std::vector<Eigen::Index> kept;
+    for (long c : kept_in) {
+      if (c < 0 || c >= m.nv || (!kept.empty() && c <= kept.back())) {
+        PyErr_SetString(PyExc_ValueError, "kept coordinates must be increasing in [0, nv)");
+        return nullptr;
+      }
+      kept.push_back(static_cast<Eigen::Index>(c));
+    }
+    auto *node = new RowsNode(model_obj, m, fids, axes, nullptr, 0.0, 0.0, RowMatrix(m.nv, 0), 0.0, false);
+    node->hold(kept);
+    PyObject *capsule = PyCapsule_New(node, RowsNode::kCapsule, destroy<RowsNode>);
+    if (capsule == nullptr) delete node;
+    return capsule;
+  });
+}
+
+// rows_impact(node, q, w, v, v_w or None, v_q or None) -> bool: RowsNode::impact at q from w: v (nv,) and, unless
+// None, v_w = dv/dw (nv, nv) and v_q = dv/dq (nv, nv). False (nothing written) where q or w is not a finite float64
+// array of the right length.
+PyObject *rows_impact(PyObject *, PyObject *const *args, Py_ssize_t nargs) {
+  if (nargs != 6) return wrong_output("rows_impact(node, q, w, v, v_w, v_q)");
+  RowsNode *n = node_from<RowsNode>(args[0]);
+  if (n == nullptr) return nullptr;
+  return guarded([&]() -> PyObject * {
+    const Eigen::Index nq = n->model->nq, nv = n->model->nv;
+    Buffer v(args[3], nv, true);
+    if (!v.ok) return wrong_output("v must be a writable float64 array of nv numbers");
+    std::unique_ptr<Buffer> v_w, v_q;
+    if (args[4] != Py_None) {
+      v_w.reset(new Buffer(args[4], nv * nv, true));
+      if (!v_w->ok) return wrong_output("v_w must be a writable float64 (nv, nv) array or None");
+    }
+    if (args[5] != Py_None) {
+      v_q.reset(new Buffer(args[5], nv * nv, true));
+      if (!v_q->ok) return wrong_output("v_q must be a writable float64 (nv, nv) array or None");
+    }
+    Input q(args[1], nq), w(args[2], nv);
+    if (!q.ok || !w.ok) Py_RETURN_FALSE;
+    n->impact(q.data(), w.data(), v.data(), v_w ? v_w->data() : nullptr, v_q ? v_q->data() : nullptr);
+    Py_RETURN_TRUE;
+  });
+}
+
 PyCFunction fast(PyObject *(*f)(PyObject *, PyObject *const *, Py_ssize_t)) {
   return reinterpret_cast<PyCFunction>(reinterpret_cast<void (*)()>(f));
 }
@@ -921,6 +1105,8 @@ PyMethodDef methods[] = {
      "rows_jacobians_along(node, T, xs, us, f_x, f_u) -> bool"},
     {"rows_closed_loop", fast(closed_loop<RowsNode>), METH_FASTCALL,
      "rows_closed_loop(node, X, U, b, n, lo, hi, xs, us, Ks, kappas, step, lower, upper) -> bool"},
+    {"make_impact", make_impact, METH_VARARGS, "make_impact(model, frame_ids, axes, kept) -> node"},
+    {"rows_impact", fast(rows_impact), METH_FASTCALL, "rows_impact(node, q, w, v, v_w, v_q) -> bool"},
     {"frame_translations", fast(frame_translations), METH_FASTCALL,
      "frame_translations(model, frame_id, X, N, out) -> bool"},
     {"state_difference", fast(state_difference), METH_FASTCALL, "state_difference(model, X0, X1, N, out) -> bool"},

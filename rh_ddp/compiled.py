@@ -22,7 +22,8 @@ line search and of the grid evaluations through a segment, u = ū + K (x ⊖ x̄
 any Pinocchio model :func:`frame_translations` (the fall rules' frame heights), :func:`state_difference`,
 :func:`state_integrate` and :func:`quadratic_state_derivatives` (a floating base's ⊖, ⊕ and the quadratic costs'
 derivatives along a trajectory). Each returns None (or False) where it cannot serve, and the caller's Python loop
-computes the same numbers.
+computes the same numbers. :class:`ImpactNode` is the impact reset's part in one call: the rigid impact onto point
+contacts on fixed rows and its "keep" projection, with their Jacobians (:mod:`rh_ddp.legged.impact`).
 
 It is used only when it was built and was compiled against the Pinocchio that is imported (its headers' version is
 pin's version; a module compiled against another one would run on mismatched data structures), and not when the
@@ -243,6 +244,41 @@ class RowsNode(ContactNode):
         self._node = module.make_rows(model, [int(f) for f in frame_ids], [int(a) for a in axes], anchors,
                                       float(Kp), float(Kd), np.ascontiguousarray(B, dtype=float), float(dt),
                                       bool(semi_implicit))
+
+
+class ImpactNode:
+    """A rigid impact onto point contacts on fixed world rows in one call, and its "keep" projection:
+    :class:`rh_ddp.legged.impact._ImpulseProjector`'s v = argmin ½ (v − w)ᵀ M (v − w) subject to J v = 0 on the
+    rows and K v = K w on the held coordinates ``kept`` (none: the rigid impact v = Π w), with ∂v/∂w and ∂v/∂q,
+    from one KKT system and the Pinocchio routines of :class:`rh_ddp.legged.point_rows.PointContactRows` (the same
+    numbers to rounding), on a node of its own (its own pinocchio.Data)."""
+
+    def __init__(self, module, model: pin.Model, frame_ids, axes, kept=()):
+        self.nv = model.nv
+        self._impact = module.rows_impact
+        self._node = module.make_impact(model, [int(f) for f in frame_ids], [int(a) for a in axes],
+                                        [int(c) for c in kept])
+
+    def project(self, q, w, derivatives: bool = True):
+        """(v, ∂v/∂q at fixed w (None without ``derivatives``), ∂v/∂w), or None, having computed nothing, when q or
+        w is not a finite 1-D float64 C-contiguous array of the right length (the caller takes the Python path)."""
+        nv = self.nv
+        v, v_w = np.empty(nv), np.empty((nv, nv))
+        v_q = np.empty((nv, nv)) if derivatives else None
+        return (v, v_q, v_w) if self._impact(self._node, q, w, v, v_w, v_q) else None
+
+    def velocity(self, q, w) -> np.ndarray | None:
+        """v alone (:meth:`project`'s first output, one right-hand side), or None as for :meth:`project`."""
+        v = np.empty(self.nv)
+        return v if self._impact(self._node, q, w, v, None, None) else None
+
+
+def impact_node(model: pin.Model, frame_ids, axes, kept=()) -> ImpactNode | None:
+    """The compiled impact onto the fixed world rows ``axes`` of each frame, holding the velocity coordinates
+    ``kept``, or None when the compiled node is not in use (:func:`status`) or is an older build without it."""
+    if not _has_integrators() or not hasattr(_MODULE, "make_impact"):
+        return None
+    return ImpactNode(_MODULE, model, frame_ids, axes, kept)
 
 
 def _has_integrators() -> bool:

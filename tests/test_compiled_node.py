@@ -436,3 +436,144 @@ def test_state_operations_over_stacks_are_pinocchios_row_by_row(solo, talos, mon
         for a, b in zip(fast[:3], slow[:3]):
             assert a.shape == b.shape and _close(a, b)
         assert _close(fast[3][0], slow[3][0]) and _close(fast[3][1], slow[3][1])
+
+
+def _python_projector(projector):
+    """The same _ImpulseProjector on the Python path (a copy without its compiled node)."""
+    import copy
+
+    slow = copy.copy(projector)
+    slow.node = None
+    return slow
+
+
+def _projector_cases(solo, planar_walker, floating_walker):
+    """(label, _ImpulseProjector) on every path the compiled impact serves: planar impacts (one foot, both feet,
+    the walker and the free-flyer walker, nq != nv) with and without held coordinates, and Solo12's 3-D feet (two,
+    four) with held base coordinates, in world-aligned and in LOCAL axes."""
+    from rh_ddp.legged.impact import _ImpulseProjector
+
+    for label, model in (("walker", planar_walker.model), ("floating walker", floating_walker)):
+        # (both feet and two held coordinates would over-constrain the planar walker: J alone has rank nv)
+        for frames, kept in (([walker.SWING_FOOT], []), ([walker.SWING_FOOT], [0, 3]),
+                             ([walker.SWING_FOOT, walker.STANCE_FOOT], [])):
+            yield f"{label} {frames} kept {kept}", _ImpulseProjector(model, frames, PLANAR_XZ, None, kept)
+    for frames in (FEET[:2], FEET):
+        for reference in (pin.LOCAL_WORLD_ALIGNED, pin.LOCAL):
+            yield f"solo12 {len(frames)} feet {reference}", _ImpulseProjector(solo.model, frames, "3d", reference,
+                                                                              [0, 2, 4])
+
+
+def _states(model, n=4, seed=21):
+    rng = np.random.default_rng(seed)
+    q0 = np.array([0.1, 0.95, 0.25, 0.5]) if model.nq == 4 else pin.neutral(model)
+    for _ in range(n):
+        yield pin.integrate(model, q0, 0.3 * rng.standard_normal(model.nv)), rng.standard_normal(model.nv)
+
+
+@needs_compiled
+def test_the_compiled_impact_is_the_python_impact(solo, planar_walker, floating_walker):
+    """ImpactNode (one compiled call) against the Python path of each _ImpulseProjector it serves: the projection's
+    v⁺, ∂v⁺/∂q and ∂v⁺/∂w, the velocity alone, and for the impact itself Π's, the same numbers to rounding; the
+    same call again, the same numbers; K v⁺ = K w and J v⁺ = 0; not-finite or wrongly typed inputs computed by
+    nothing (None: the caller takes the Python path, which raises its error)."""
+    served = 0
+    for label, projector in _projector_cases(solo, planar_walker, floating_walker):
+        if projector.node is None:
+            assert "solo12" in label and not projector.kept, label  # a plain 3-D impact: Pinocchio's own
+            continue
+        served += 1
+        slow = _python_projector(projector)
+        compared = 0
+        for q, w in _states(projector.model):
+            J = projector.backend.rows.jacobian(q) if projector.backend.rows is not None else np.vstack(
+                [pin.computeFrameJacobian(projector.model, projector.model.createData(), q,
+                                          frame_id(projector.model, f), pin.LOCAL_WORLD_ALIGNED)[:3]
+                 for f in projector.frames])
+            if np.linalg.svd(J, compute_uv=False).min() < 0.05:  # near a kinematic singularity the two LU solves
+                continue                                          # agree only to the KKT system's conditioning
+            compared += 1
+            fast, ref = projector.project(q, w), slow.project(q, w)
+            assert all(_close(a, b) for a, b in zip(fast, ref)), label
+            assert np.array_equal(projector.project(q, w, derivatives=False)[0], projector.node.velocity(q, w))
+            assert _close(projector.project(q, w, derivatives=False)[0], fast[0]), label
+            assert all(np.array_equal(a, b) for a, b in zip(projector.node.project(q, w), fast)), label
+            if projector.kept:
+                np.testing.assert_allclose(fast[0][projector.kept], w[projector.kept], atol=1e-12)
+            else:
+                assert all(_close(a, b) for a, b in zip(projector.impulse(q, w), slow.impulse(q, w))), label
+                assert _close(projector.velocity(q, w), slow.velocity(q, w)), label
+            assert np.abs(J @ fast[0]).max() < 1e-10, label
+        assert compared >= 2, label
+    assert served == 10
+    bad = q.copy()
+    bad[0] = np.nan
+    node = projector.node
+    assert node.project(bad, w) is None and node.velocity(q, w[:-1]) is None
+    assert node.project(q.astype(np.float32), w) is None
+
+
+@needs_compiled
+def test_make_impact_refuses_what_it_cannot_compute(planar_walker):
+    module, model = compiled._MODULE, planar_walker.model
+    fid = frame_id(model, walker.STANCE_FOOT)
+    for frames, axes, kept in (([], [0, 2], []), ([fid], [], []), ([fid], [2, 0], []), ([10 ** 6], [0, 2], []),
+                               ([fid], [0, 2], [3, 1]), ([fid], [0, 2], [model.nv]), ([fid], [0, 2], [-1])):
+        with pytest.raises(ValueError):
+            module.make_impact(model, frames, axes, kept)
+    with pytest.raises(TypeError):
+        module.make_impact(object(), [fid], [0, 2], [])
+
+
+@needs_compiled
+def test_the_resets_take_the_compiled_impact_with_the_same_numbers(solo, monkeypatch):
+    """The walker's heel strike (impact, relabelling, disturbance, the "keep" projection) and a Solo12 touchdown
+    (4 feet, its base's velocity disturbed and kept): ImpactReset's apply and jacobians on the compiled impact and
+    on the Python path agree at off-nominal states and disturbances; the compiled one is what the reset uses where
+    the node is in use, and a module without it leaves the Python path."""
+    from rh_ddp.legged import ImpactReset, VelocityDisturbance
+
+    solo_reset = lambda: ImpactReset(solo.model, FEET, VelocityDisturbance(coordinates=[0, 2], kinds="scale",
+                                                                           nominal=1.0))
+    rng = np.random.default_rng(22)
+    for make, q0 in ((walker.impact_reset, np.array([0.1, 0.95, 0.25, 0.5])), (solo_reset, solo.reference("standing"))):
+        fast, slow = make(), make()
+        slow._impact, slow._project = _python_projector(slow._impact), _python_projector(slow._project)
+        model = fast.model
+        for _ in range(3):
+            q = pin.integrate(model, q0, 0.2 * rng.standard_normal(model.nv))
+            x, d = np.concatenate([q, rng.standard_normal(model.nv)]), 0.2 * rng.uniform(-1, 1, fast.nd)
+            a, b = (fast.apply(x, d), *fast.jacobians(x, d)), (slow.apply(x, d), *slow.jacobians(x, d))
+            assert all(_close(p, s) for p, s in zip(a, b))
+        assert isinstance(fast._project.node, compiled.ImpactNode)
+    assert isinstance(walker.impact_reset()._impact.node, compiled.ImpactNode)
+
+    class Old:  # an extension built from a source without the impact
+        PINOCCHIO_VERSION = pin.__version__
+        INTEGRATORS = "euler semi_implicit"
+
+    monkeypatch.setattr(compiled, "_MODULE", Old())
+    old = walker.impact_reset()
+    assert old._impact.node is None and old._project.node is None
+    monkeypatch.undo()
+    x = np.concatenate([np.array([0.1, 0.95, 0.25, 0.5]), rng.standard_normal(4)])
+    assert _close(old.apply(x, np.zeros(2)), walker.impact_reset().apply(x, np.zeros(2)))
+
+
+def test_a_singular_projection_is_nan_on_both_paths(planar_walker):
+    """Holding the hip's vertical speed and θ̇2 while the stance foot is planted: with the stance leg straight down
+    (θ1 = 0) the foot's contact rows fix the hip's vertical speed at zero, so they and the held coordinates are
+    dependent, the KKT system exactly singular. The projection, its derivatives
+    and so the reset are NaN there, which the rollout reports and the line search rejects, on the compiled path and
+    on the Python one (which raised numpy's LinAlgError from inside a line search before)."""
+    from rh_ddp.legged.impact import _ImpulseProjector
+
+    projector = _ImpulseProjector(planar_walker.model, [walker.STANCE_FOOT], PLANAR_XZ, None, [1, 3])
+    paths = [_python_projector(projector)] + ([projector] if projector.node is not None else [])
+    q, w = np.array([0.0, 1.0, 0.0, 0.0]), np.ones(4)
+    for path in paths:
+        assert np.isnan(path.project(q, w, derivatives=False)[0]).all()
+        assert all(np.isnan(a).all() for a in path.project(q, w))
+        q_ok = np.array([0.0, 1.0, 0.3, 0.0])  # the leg inclined: regular, and the held coordinates held
+        regular = path.project(q_ok, w)
+        assert all(np.isfinite(a).all() for a in regular) and np.allclose(regular[0][[1, 3]], 1.0)

@@ -81,6 +81,12 @@ class PinocchioContacts:
             return None
         return node.forces_along(X, U, len(self.frames) * CONTACT_ROWS[self.contact_type])
 
+    def velocity(self, q, v) -> np.ndarray:
+        """Π v alone: the post-impact velocity of a rigid impact onto the contacts (restitution 0), without the
+        derivatives :meth:`impulse` computes (a third of its time)."""
+        pin.initConstraintDynamics(self.model, self.data, self.cms, self.cds)
+        return pin.impulseDynamics(self.model, self.data, q, v, self.cms, self.cds, 0.0).copy()
+
     def impulse(self, q, v, derivatives: bool = True):
         """(Π v, ∂(Π v)/∂q at fixed v, Π) of a rigid impact onto the contacts (restitution 0)."""
         # Pinocchio 4.1: computeImpulseDynamicsDerivatives reads state that a previous impulse call leaves in
@@ -157,6 +163,10 @@ class RowContacts:
         full = np.zeros((len(X), n, 3))
         full[:, :, rows.axes] = lam.reshape(len(X), n, len(rows.axes))
         return (full[:, :, XZ_AXES] if self.contact_type == PLANAR_XZ else full).reshape(len(X), -1)
+
+    def velocity(self, q, v) -> np.ndarray:
+        """Π v alone (:meth:`impulse`'s first output)."""
+        return self.impulse(q, v, derivatives=False)[0]
 
     def impulse(self, q, v, derivatives: bool = True):
         """(Π v, ∂(Π v)/∂q at fixed v (None without ``derivatives``), Π)."""

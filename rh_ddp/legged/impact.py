@@ -36,6 +36,16 @@ E = ∂Π⁺y/∂q|_{y = w + M⁻¹Kᵀμ} + Π⁺ ∂(M⁻¹Kᵀμ)/∂q|_μ an
 
 (K ∂v⁺/∂w = K and K ∂v⁺/∂q = 0, as the constraint K v⁺ = K w demands), where
 ∂(M⁻¹f)/∂q = −M⁻¹ ∂(M a)/∂q|_{a = M⁻¹f} and ∂(M a)/∂q is RNEA(q, 0, a)'s q-derivative minus the gravity's.
+For planar contacts, and for the "keep" projection onto independent 3-D point contacts (whose result does not
+depend on the axes their forces are written in; a plain 3-D impact stays with Pinocchio's impulse dynamics, which
+are faster), the compiled node (:class:`rh_ddp.compiled.ImpactNode`) solves the minimisation's own KKT system
+instead, in one call,
+
+.. math:: \begin{bmatrix} M & -J^\top & -K^\top \\ J & 0 & 0 \\ K & 0 & 0 \end{bmatrix}
+          \begin{bmatrix} v^+ \\ λ \\ μ \end{bmatrix} = \begin{bmatrix} M w \\ 0 \\ K w \end{bmatrix}
+
+(K empty: the impact itself), with ∂v⁺/∂w from the same factors and ∂v⁺/∂q by the implicit-function theorem on its
+residuals: the same numbers to rounding (tests/test_compiled_node.py), at a fraction of the Python path's calls.
 The chain through impact, relabelling, disturbance and projection gives P_x (ndx, ndx) and P_d (ndx, nd).
 """
 
@@ -46,12 +56,14 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
+from .. import compiled
 from ..errors import ProblemDefinitionError
 from ..problem import ResetModel, StateConstraint, as_finite_array
 from .backends import contact_backend
 from .contacts import CONTACT_ROWS
 from .disturbances import Relabelling
 from .model import LWA, frame_id, mass_matrix
+from .point_rows import solve_or_nan
 from .state import MultibodyState
 
 
@@ -65,6 +77,22 @@ class _ImpulseProjector:
         self.kept = list(kept)
         # how the impact is solved, chosen once (rh_ddp.legged.backends); no anchors, no Baumgarte terms
         self.backend = contact_backend(model, self.data, self.frames, contact_type, reference_frame, None, 0.0, 0.0)
+        self.node = self._compiled_node(contact_type)
+
+    def _compiled_node(self, contact_type):
+        """The impact and its projection in one compiled call (:class:`rh_ddp.compiled.ImpactNode`, the same numbers
+        to rounding) where the contacts are points on fixed rows: independent 3-D point contacts (whose impact
+        does not depend on the axes their forces are written in) and planar ones; None otherwise (6-D contacts,
+        redundant point contacts whose rows are chosen at each configuration) or without the compiled node."""
+        if not self.frames:
+            return None
+        rows = self.backend.rows
+        if rows is not None:
+            return None if rows.adaptive or not rows.nc else compiled.impact_node(self.model, rows.fids, rows.axes,
+                                                                                 self.kept)
+        if contact_type != "3d" or not self.kept:  # Pinocchio's own impulse dynamics are faster than the node's KKT
+            return None                            # solve; the "keep" projection's Python algebra is not
+        return compiled.impact_node(self.model, [frame_id(self.model, f) for f in self.frames], [0, 1, 2], self.kept)
 
     @property
     def _rows(self):
@@ -76,29 +104,50 @@ class _ImpulseProjector:
         nv = self.model.nv
         if not self.frames:
             return v.copy(), np.zeros((nv, nv)), np.eye(nv)
+        if self.node is not None and not self.kept:
+            out = self.node.project(q, v, derivatives)
+            if out is not None:
+                return out
         return self.backend.impulse(q, v, derivatives)
 
+    def velocity(self, q, v) -> np.ndarray:
+        """Π(q) v alone, without the derivatives."""
+        if not self.frames:
+            return v.copy()
+        if self.node is not None and not self.kept:
+            out = self.node.velocity(q, v)
+            if out is not None:
+                return out
+        return self.backend.velocity(q, v)
+
     def project(self, q, w, derivatives: bool = True):
-        """(v⁺, ∂v⁺/∂q, ∂v⁺/∂w) of the projection (module docstring); plain Π if nothing is kept."""
+        """(v⁺, ∂v⁺/∂q, ∂v⁺/∂w) of the projection (module docstring), (v⁺, None, None) without ``derivatives``;
+        plain Π if nothing is kept."""
+        if not derivatives and (not self.kept or not self.frames):
+            return self.velocity(q, w), None, None
         if not self.kept or not self.frames:
             return self.impulse(q, w, derivatives=derivatives)
+        if self.node is not None:  # the same minimiser from its KKT system, in one compiled call
+            out = self.node.project(q, w) if derivatives else self.node.velocity(q, w)
+            if out is not None:
+                return out if derivatives else (out, None, None)
         nv = self.model.nv
         K = np.eye(nv)[self.kept]
         M = mass_matrix(self.model, self.aux, q)
-        Minv_Kt = np.linalg.solve(M, K.T)
+        Minv_Kt = solve_or_nan(M, K.T)
         Pw, _, Pi = self.impulse(q, w, derivatives=False)
         G = K @ Pi @ Minv_Kt
-        mu = np.linalg.solve(G, K @ (w - Pw))
+        mu = solve_or_nan(G, K @ (w - Pw))
         shift = Minv_Kt @ mu
-        v_plus, Pi_q_y, _ = self.impulse(q, w + shift, derivatives=derivatives)
-        if not derivatives:
-            return v_plus, None, None
+        if not derivatives:  # Π is linear in the velocity: Π (w + shift) = Π w + Π shift, no second impact
+            return Pw + Pi @ shift, None, None
+        v_plus, Pi_q_y, _ = self.impulse(q, w + shift, derivatives=True)
         # ∂(M⁻¹ f)/∂q at f = Kᵀμ fixed: −M⁻¹ ∂(M a)/∂q, a = M⁻¹Kᵀμ; ∂(M a)/∂q = ∂RNEA(q, 0, a)/∂q − ∂g/∂q.
         dMa = pin.computeRNEADerivatives(self.model, self.aux, q, np.zeros(nv), shift)[0].copy()
         dMa -= pin.computeGeneralizedGravityDerivatives(self.model, self.aux, q)
-        shift_q = -np.linalg.solve(M, dMa)
+        shift_q = -solve_or_nan(M, dMa)
         E = Pi_q_y + Pi @ shift_q
-        T = Pi @ Minv_Kt @ np.linalg.solve(G, K)
+        T = Pi @ Minv_Kt @ solve_or_nan(G, K)
         I = np.eye(nv)
         return v_plus, (I - T) @ E, Pi + T @ (I - Pi)
 
@@ -153,7 +202,7 @@ class ImpactReset(ResetModel):
 
     def impact_velocity(self, q, v_minus) -> np.ndarray:
         """v̂ = Π(q) v⁻, the post-impact velocity before relabelling and disturbance."""
-        return self._impact.impulse(q, v_minus, derivatives=False)[0]
+        return self._impact.velocity(q, v_minus)
 
     def apply(self, x, d):
         q, v = self.state.split(x)

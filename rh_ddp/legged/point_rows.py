@@ -34,7 +34,7 @@ from .contacts import XZ_AXES, greedy_independent_rows
 from .model import LOCAL, LWA, frame_id, mass_matrix
 
 
-def _solve_or_nan(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def solve_or_nan(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A⁻¹B, or NaN where A is exactly singular (a KKT system at a kinematic singularity): the rollout then reports
     the node, as it does for any non-finite model output."""
     from scipy.linalg.lapack import dgesv  # here: importing scipy.linalg costs 0.3 s, a lookup after that 1 µs
@@ -228,7 +228,7 @@ class PointContactRows:
         R2_q = acc_dq + Kd * vel_dq + (Kp * J if anchors is not None else 0.0)
         rhs[nv:, :nv] = -R2_q
         rhs[nv:, nv:2 * nv] = -(acc_dv + Kd * J)
-        sol = _solve_or_nan(kkt, rhs)[nv:] if forces else _solve_or_nan(kkt, rhs)[:nv]
+        sol = solve_or_nan(kkt, rhs)[nv:] if forces else solve_or_nan(kkt, rhs)[:nv]
         return a, lam, sol[:, :nv], sol[:, nv:2 * nv], sol[:, 2 * nv:]
 
     # rigid impact: M (v̂ − v⁻) − JᵀΛ = 0, J v̂ = 0
@@ -240,7 +240,7 @@ class PointContactRows:
         kkt = self._kkt(M, J)
         rhs = np.zeros((nv + self.nc, nv + 1))
         rhs[:nv, 0], rhs[:nv, 1:] = M @ v, M
-        sol = _solve_or_nan(kkt, rhs)
+        sol = solve_or_nan(kkt, rhs)
         v_hat, impulse, Pi = sol[:nv, 0], sol[nv:, 0], sol[:nv, 1:]
         if not derivatives:
             return v_hat, None, Pi, impulse
@@ -250,5 +250,5 @@ class PointContactRows:
         S1_q = dtau_dq - dgravity_dq - self._rotation_term()
         pin.computeForwardKinematicsDerivatives(model, data, q, v_hat, self._zero)  # ∂(J(q) v̂)/∂q at fixed v̂
         S2_q = self._point_derivatives()[0]
-        v_hat_q = _solve_or_nan(kkt, -np.vstack([S1_q, S2_q]))[:nv]
+        v_hat_q = solve_or_nan(kkt, -np.vstack([S1_q, S2_q]))[:nv]
         return v_hat, v_hat_q, Pi, impulse
