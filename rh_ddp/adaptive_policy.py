@@ -157,6 +157,34 @@ class ImpactAdaptivePolicy:
         gains = np.tensordot(weights, self.Ks[leaves, k], axes=(1, 0))                    # (rows, nu, ndx)
         return u_ref + np.einsum("rij,rj->ri", gains, state.difference(x_ref, x))
 
+    def closed_loop(self, dynamics, X: np.ndarray, U: np.ndarray, lo: int, hi: int, state, weights: np.ndarray,
+                    kappas, step: float, bounds) -> bool:
+        """Roll the rows of X (b, n+1, nx) through the stage nodes lo..hi-1 of ``dynamics`` in place, as
+        :func:`rh_ddp.rollout.simulate` does node by node with :meth:`control`, in compiled segment calls
+        (:meth:`rh_ddp.problem.DynamicsModel.closed_loop`): one for every row while the rows share one branch, else
+        one per row under its blend of the branches' references and gains (fixed between two resets: its weights
+        change only at a reset). False, with X and U as they were before node lo's outputs, where the dynamics
+        cannot (no compiled node): the caller then loops over nodes."""
+        s = self.block[sum(1 for m in self.reset_steps if m < lo)]
+        leaves = np.arange(weights.shape[1]) * s  # each branch's first leaf holds its reference and gains
+        kap = None if kappas is None else kappas[lo:hi]
+        bnd = None if bounds is None else (bounds[0][lo:hi], bounds[1][lo:hi])
+        if len(leaves) == 1:
+            return dynamics.closed_loop(X, U, lo, hi, Policy(self.xs[0], self.us[0], self.Ks[0]), state, kappas,
+                                        step, bounds)
+        L = hi - lo
+        base = self.xs[leaves[0], lo:hi]
+        offsets = state.difference(base, self.xs[leaves, lo:hi])  # (branches, L, ndx)
+        us, Ks = self.us[leaves, lo:hi], self.Ks[leaves, lo:hi]
+        for r, w in enumerate(weights):
+            x_ref = np.empty((L + 1, X.shape[2]))
+            x_ref[:L] = state.integrate(base, np.tensordot(w, offsets, axes=1))
+            x_ref[L] = x_ref[L - 1]  # (read by no node)
+            law = Policy(x_ref, np.tensordot(w, us, axes=1), np.tensordot(w, Ks, axes=1))
+            if not dynamics.closed_loop(X[r:r + 1, lo:hi + 1], U[r:r + 1, lo:hi], 0, L, law, state, kap, step, bnd):
+                return False
+        return True
+
     def after_reset(self, state, seg, x_before: np.ndarray, x_after: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """The branch weights after the reset node ``seg``: each branch's weight times the λ of its children (the
         module docstring) when the reset is one of this policy's uncertain resets, else unchanged."""

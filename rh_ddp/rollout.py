@@ -101,8 +101,10 @@ def simulate(problem: HybridProblem, policy: Policy, ds: np.ndarray, kappas: np.
                 if adapts:
                     weights = policy.after_reset(state, seg, x_before, x, weights)
                 continue
-            if not adapts and node.dynamics.closed_loop(X, U, seg.lo, seg.hi, policy, state, kappas, step, bounds):
-                x = X[:, seg.hi]  # the whole segment in one call (a compiled node)
+            if (policy.closed_loop(node.dynamics, X, U, seg.lo, seg.hi, state, weights, kappas, step, bounds)
+                    if adapts else node.dynamics.closed_loop(X, U, seg.lo, seg.hi, policy, state, kappas, step,
+                                                             bounds)):
+                x = X[:, seg.hi]  # the whole segment in compiled calls (a compiled node)
                 continue
             for k in range(seg.lo, seg.hi):
                 if adapts:

@@ -577,3 +577,62 @@ def test_a_singular_projection_is_nan_on_both_paths(planar_walker):
         q_ok = np.array([0.0, 1.0, 0.3, 0.0])  # the leg inclined: regular, and the held coordinates held
         regular = path.project(q_ok, w)
         assert all(np.isfinite(a).all() for a in regular) and np.allclose(regular[0][[1, 3]], 1.0)
+
+
+@needs_compiled
+@pytest.mark.parametrize("robot", ["walker", "solo12"])
+def test_the_adaptive_policy_rolls_out_in_compiled_segments_with_the_same_rollouts(robot, monkeypatch):
+    """rh_ddp.rollout.simulate under an ImpactAdaptivePolicy (four leaves that share their law before the uncertain
+    impact and differ after it): the compiled segment calls (one for all rows before the impact, one per row after
+    it, each under its blend) give the node-by-node loop's trajectories and controls, at vertices, inside D and
+    outside it, with a line-search step and with torque bounds; on the planar walker and on Solo12's trot."""
+    from rh_ddp.adaptive_policy import ImpactAdaptivePolicy
+    from rh_ddp.config import load_config
+    from rh_ddp.problem import ControlBounds
+    from rh_ddp.rollout import Policy, simulate
+
+    if robot == "walker":
+        problem = walker.make_walker_problem("paper", robust=True)
+    else:
+        problem = load_config("examples/zoo/solo12_trot.toml").problem
+    rng = np.random.default_rng(23)
+    base = Policy.open_loop(problem, 0.05 * rng.standard_normal((problem.horizon, problem.nu)))
+    seg = problem.disturbed_resets[0]
+    m, vertices = seg.lo, seg.node.disturbances.vertices
+    leaves = len(vertices)
+    xs, us = np.repeat(base.xs[None], leaves, axis=0), np.repeat(base.us[None], leaves, axis=0)
+    Ks = np.repeat(0.1 * rng.standard_normal(base.Ks.shape)[None], leaves, axis=0)
+    after = slice(m + 1, None)
+    xs[:, after] = problem.state.integrate(xs[:, after], 0.01 * rng.standard_normal(xs[:, after].shape[:2]
+                                                                                     + (problem.ndx,)))
+    us[:, m + 1:] += 0.05 * rng.standard_normal(us[:, m + 1:].shape)
+    Ks[:, m + 1:] += 0.05 * rng.standard_normal(Ks[:, m + 1:].shape)
+    adaptive = ImpactAdaptivePolicy(xs, us, Ks, [m], [vertices])
+    ds = np.vstack([vertices, 0.5 * vertices[:2], np.zeros(vertices.shape[1]), 1.5 * vertices[-1:]])
+    kappas = 0.1 * rng.standard_normal(base.us.shape)
+    for bounded in (False, True):
+        if bounded:
+            limit = 0.5 * np.abs(us).max()
+            problem = problem.with_control_bounds(ControlBounds(-limit * np.ones(problem.nu),
+                                                                limit * np.ones(problem.nu)))
+        calls = []
+        real = ContactDynamics.closed_loop
+
+        def counting(self, *args):
+            calls.append(1)
+            return real(self, *args)
+
+        monkeypatch.setattr(ContactDynamics, "closed_loop", counting)
+        X, U = simulate(problem, adaptive, ds, kappas, 0.25)
+        stance = sum(1 for s in problem.segments if s.node.has_control)
+        before = sum(1 for s in problem.segments if s.node.has_control and s.lo < m)
+        assert len(calls) == before + (stance - before) * len(ds)  # all rows once before, one per row after
+        monkeypatch.setattr(ImpactAdaptivePolicy, "closed_loop", lambda self, *args: False)
+        X_ref, U_ref = simulate(problem, adaptive, ds, kappas, 0.25)
+        monkeypatch.undo()
+        # the same to rounding, which a random law on the trot amplifies tenfold a node: compared through five nodes
+        # after its impact
+        end = problem.horizon if robot == "walker" else m + 6
+        assert np.isfinite(X[:len(vertices), :end + 1]).all()  # (a row outside D may diverge: on both paths)
+        np.testing.assert_allclose(X[:, :end + 1], X_ref[:, :end + 1], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(U[:, :end], U_ref[:, :end], rtol=1e-9, atol=1e-9)
