@@ -20,7 +20,7 @@ import pytest
 from rh_ddp.events.policy import BranchedEventPolicy, FeedbackLaw
 from rh_ddp.events.result_file import (METHODS_MEMBER, is_event_plan_file, load_event_plans, prefix,
                                        save_event_plans)
-from rh_ddp.events.rollout import event_rollout
+from rh_ddp.events.rollout import event_rollout, perturbation_growth
 from rh_ddp.outputs import ResultFileError
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "solo12_landing_terrain.toml"
@@ -67,6 +67,9 @@ def test_the_reported_costs_and_falls_are_a_rollout_of_the_stored_policies(plann
             assert row["max_torque_ratio"] == pytest.approx(np.max(np.abs(us) / landing.torque_limit), rel=1e-12)
         assert record["worst_cost"] == max(r["cost"] for r in record["rows"])
         assert record["falls"] == sum(r["fell"] for r in record["rows"])
+        # the growth of a small x0 error, on the nominal ground, is the stored policy's
+        assert record["perturbation_growth"] == perturbation_growth(landing.problem, policy, landing.ground)
+        assert 0 < record["perturbation_growth"]["at_first_touchdown"] < np.inf
     assert len(policies["rh-terrain"].grounds) == 3 and len(policies["nominal"].grounds) == 1
 
 
@@ -320,3 +323,14 @@ def test_the_fixed_step_loaders_refuse_an_event_plan_file_by_its_kind(tmp_path):
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert "another kind" in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "v.html").exists()
+
+
+def test_the_text_report_says_each_plans_growth_of_an_x0_error(planned):
+    from rh_ddp.events.plan_report import format_terrain_report
+
+    _, _, report = planned
+    text = format_terrain_report(report)
+    for method, record in report["results"].items():
+        g = record["perturbation_growth"]
+        assert (f"{method}: an x0 error of 1e-06 grows {g['at_first_touchdown']:.3g}x by the touchdown and "
+                f"{g['at_end']:.3g}x by the end (worst of 8 directions, the nominal ground)") in text

@@ -136,3 +136,30 @@ def test_cost_is_continuous_where_the_touchdown_moves_to_the_next_period():
     assert late.touchdown.tau < 1e-6 and early.touchdown.tau > 1 - 1e-6
     assert late.cost == pytest.approx(early.cost, rel=1e-8)
     assert np.allclose(late.xs_post[-1], early.xs_post[-1], atol=1e-8)
+
+
+def test_an_initial_error_grows_as_the_rollouts_of_the_perturbed_starts_say():
+    """rh_ddp.events.rollout.perturbation_growth on the hopper: one seeded direction's factor is the ratio of the
+    event-triggered rollouts' own pre-impact and final states, recomputed here; the same call gives the same
+    numbers; an error big enough to move the touchdown to another period is +inf (its states differ by a period's
+    motion), and a policy that never touches down has no factors."""
+    from rh_ddp.events.rollout import perturbation_growth
+    from rh_ddp.rollout import PERTURBATION_SEED
+
+    problem = hopper_landing()
+    policy = landing_policy(problem)
+    growth = perturbation_growth(problem, policy, 0.0, directions=1)
+    delta = np.random.default_rng(PERTURBATION_SEED).standard_normal(problem.nx)
+    delta *= 1e-6 / np.linalg.norm(delta)
+    base, moved = event_rollout(problem, policy, 0.0), event_rollout(problem, policy, 0.0, x0=problem.x0 + delta)
+    assert moved.touchdown_index == base.touchdown_index
+    assert growth["at_first_touchdown"] == pytest.approx(
+        np.linalg.norm(moved.touchdown.x_minus - base.touchdown.x_minus) / 1e-6, rel=1e-9)
+    assert growth["at_end"] == pytest.approx(np.linalg.norm(moved.xs_post[-1] - base.xs_post[-1]) / 1e-6, rel=1e-9)
+    assert 0 < growth["at_first_touchdown"] < np.inf and growth["size"] == 1e-6 and growth["directions"] == 1
+    assert perturbation_growth(problem, policy, 0.0) == perturbation_growth(problem, policy, 0.0)
+    far = perturbation_growth(problem, policy, 0.0, size=0.05)  # 5 cm: another touchdown period
+    assert far["at_first_touchdown"] == np.inf and far["at_end"] == np.inf
+    short = hopper_landing(pre_steps=5)
+    cut = EventPolicy(FeedbackLaw(policy.pre.xs[:5], policy.pre.us[:5], policy.pre.Ks[:5]), policy.post)
+    assert perturbation_growth(short, cut, -0.02)["at_first_touchdown"] is None

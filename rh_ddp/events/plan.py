@@ -40,6 +40,7 @@ from ..outputs import check_distinct, check_output, json_safe
 from ..progress import phase
 from .legged_landing import LeggedLanding, landing_from_config
 from .result_file import save_event_plans
+from .rollout import perturbation_growth
 from .solo12_terrain import evaluate, plan_terrain
 
 #: The methods of an event-triggered plan, in the report's order.
@@ -185,4 +186,5 @@ def method_record(landing: LeggedLanding, config: PlanConfig, result, offsets, l
             "evaluated": len(offsets), "falls": int(ev["falls"]), "never_touch_down": int(ev["missed"]),
             "diverged": int(ev["diverged"]), "worst_cost": ev["worst"], "worst_offset": ev["worst_offset"],
             "mean_cost": ev["mean"], "worst_task_cost": ev["task_worst"], "limits": values,
-            "highest_foot_at_contact": ev["others"], "rows": rows}
+            "highest_foot_at_contact": ev["others"],
+            "perturbation_growth": perturbation_growth(landing.problem, result.policy, landing.ground), "rows": rows}

@@ -48,6 +48,12 @@ def format_terrain_report(report: dict) -> str:
     lines.append("")
     for method, r in report["results"].items():
         lines.append(f"{method}: {r['status']}: {r['iterations']} iterations, {r['message']}")
+    for method, r in report["results"].items():
+        g = r.get("perturbation_growth")
+        if g is not None and g["at_first_touchdown"] is not None:
+            lines.append(f"{method}: an x0 error of {g['size']:g} grows {cell(g['at_first_touchdown'], '.3g')}x by the "
+                         f"touchdown and {cell(g['at_end'], '.3g')}x by the end (worst of {g['directions']} "
+                         f"directions, the nominal ground)")
     if bound:
         kind = bound["kind"]
         lines.append(f"per-ground {kind} (each planned ground known in advance and planned alone; the worst optimum "

@@ -172,3 +172,38 @@ def _adjoint_node(cost, A, B, lam_next, law: FeedbackLaw, k: int, x, out, clampe
     d_Ks[k] = np.outer(g_u, x - law.xs[k])
     d_xs[k] = -law.Ks[k].T @ g_u
     return cost.l_x + A.T @ lam_next + law.Ks[k].T @ g_u
+
+
+def perturbation_growth(problem: TouchdownProblem, policy, ground: float, size: float | None = None,
+                        directions: int | None = None, seed: int | None = None) -> dict:
+    """:func:`rh_ddp.rollout.perturbation_growth` for an event-triggered policy on the ground at ``ground``: x0 + δ
+    for seeded random directions δ of norm ``size`` (the problem's own coordinates: for a legged landing its
+    Euclidean chart of the base, :class:`~rh_ddp.events.multibody.EulerBaseChart`), each rolled out event-triggered
+    like x0, and the largest ratio ‖x'⁻ − x⁻‖ / ‖δ‖ of the pre-impact states (``at_first_touchdown``: each rollout
+    at its own contact) and of the final states (``at_end``), with ``size`` and ``directions``; the defaults and the
+    seed are that function's. +inf where a perturbed rollout never touches down, diverges, or touches down in
+    another period than x0's (its states then differ by a period's motion, not by the error's growth); both None
+    where x0's own rollout never touches down."""
+    from ..rollout import PERTURBATION_DIRECTIONS, PERTURBATION_SEED, PERTURBATION_SIZE
+
+    size = PERTURBATION_SIZE if size is None else float(size)
+    directions = PERTURBATION_DIRECTIONS if directions is None else int(directions)
+    rng = np.random.default_rng(PERTURBATION_SEED if seed is None else seed)
+    out = {"size": size, "directions": directions, "at_first_touchdown": None, "at_end": None}
+    nominal = event_rollout(problem, policy, ground)
+    if nominal.touchdown_index is None:
+        return out
+    worst = np.zeros(2)
+    for _ in range(directions):
+        delta = rng.standard_normal(problem.nx)
+        delta *= size / np.linalg.norm(delta)
+        roll = event_rollout(problem, policy, ground, x0=problem.x0 + delta)
+        if roll.touchdown_index != nominal.touchdown_index:
+            worst[:] = np.inf
+            continue
+        with np.errstate(all="ignore"):
+            grown = np.array([np.linalg.norm(roll.touchdown.x_minus - nominal.touchdown.x_minus),
+                              np.linalg.norm(roll.xs_post[-1] - nominal.xs_post[-1])]) / size
+        worst = np.maximum(worst, np.where(np.isfinite(grown), grown, np.inf))
+    out.update(at_first_touchdown=float(worst[0]), at_end=float(worst[1]))
+    return out
