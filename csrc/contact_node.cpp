@@ -34,12 +34,10 @@
 #include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/constrained-dynamics-derivatives.hpp>
 #include <pinocchio/algorithm/constrained-dynamics.hpp>
-#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames-derivatives.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
-#include <pinocchio/algorithm/kinematics-derivatives.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
 #include <pinocchio/multibody.hpp>
@@ -302,8 +300,11 @@ struct RowsNode {
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
   // impact(): the velocity coordinates it holds (the "keep" projection's K), its KKT system and workspaces
   std::vector<Eigen::Index> kept;
-  pinocchio::Data gravity_data;  // the gravity's derivatives, in a Data of their own as on the Python path
-  Eigen::MatrixXd kkt_impact, rhs_impact, sol_impact, rhs_impact_q, g_q;
+  // the model without gravity (and its Data): RNEA's q-derivative there at (q, 0, a) is d(M(q) a)/dq alone
+  std::unique_ptr<pinocchio::Model> weightless;
+  std::unique_ptr<pinocchio::Data> weightless_data;
+  pinocchio::container::aligned_vector<pinocchio::Force> no_forces;
+  Eigen::MatrixXd kkt_impact, rhs_impact, sol_impact, rhs_impact_q;
   Eigen::VectorXd mu;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu_impact;
 
@@ -319,7 +320,7 @@ struct RowsNode {
         c_dv(3, m.nv), vel_dq(3, m.nv), acc_dq(3, m.nv), acc_dv(3, m.nv), r2_q(m.nv), sol(m.nv + nc, 3 * m.nv),
         rhs_forward(m.nv + nc), sol_forward(m.nv + nc),
         fext(m.njoints, pinocchio::Force::Zero()), local_forces(fids.size(), Eigen::Vector3d::Zero()),
-        gravity_data(m), g_q(m.nv, m.nv) {
+        no_forces(m.njoints, pinocchio::Force::Zero()) {
     Py_INCREF(model_object);
     target.setZero(nc);
     for (std::size_t i = 0; i < frames.size(); ++i) {
@@ -512,15 +513,22 @@ void RowsNode::hold(const std::vector<Eigen::Index> &coordinates) {
   sol_impact.setZero(size, 1 + nv);
   rhs_impact_q.setZero(size, nv);
   mu.setZero(static_cast<Eigen::Index>(kept.size()));
+  weightless.reset(new pinocchio::Model(*model));
+  weightless->gravity.setZero();
+  weightless_data.reset(new pinocchio::Data(*weightless));
 }
 
 // rh_ddp.legged.impact._ImpulseProjector on these rows: the velocity v nearest to w in the kinetic-energy metric
 // with J v = 0 and K v = K w (K the held coordinates; none: the rigid impact v = Pi w), from one LU of
 //   [[M, -J^T, -K^T], [J, 0, 0], [K, 0, 0]] [v; lambda; mu] = [M w; 0; K w]
-// (J from computeJointJacobians, M from crba, as the Python path), with dv/dw from the same factors (right-hand sides
-// [M; 0; K]) and, when v_q_out is not null, dv/dq at fixed w by the implicit-function theorem on the residuals
-// S1 = RNEA(q, 0, v - w) - g(q) - J^T lambda - K^T mu (the forces held in world axes), S2 = J(q) v, S3 = K (v - w)
-// (K is constant). An exactly singular KKT system gives NaN, as the Python path's LAPACK solves do.
+// (J and M from computeAllTerms at (q, 0); the Python path takes them from computeJointJacobians and crba, the same
+// numbers to rounding), with dv/dw from the same factors (right-hand sides [M; 0; K]) and, when v_q_out is not null,
+// dv/dq at fixed w by the implicit-function theorem on the residuals S1 = M(q) (v - w) - J^T lambda - K^T mu (the
+// forces held in world axes), S2 = J(q) v, S3 = K (v - w) (K is constant): dS1/dq from RNEA's derivatives at
+// (q, 0, v - w) on the model without gravity, with the impulses as external forces, dS2/dq from the kinematic
+// derivatives that RNEA's derivatives at (q, v, 0) leave (only the algorithms the stance nodes instantiate: the
+// module's size and build stay theirs). An exactly singular KKT system gives NaN, as the Python path's LAPACK
+// solves do.
 void RowsNode::impact(const double *q_in, const double *w_in, double *v_out, double *v_w_out, double *v_q_out) {
   RowsNode &n = *this;
   const pinocchio::Model &model = *n.model;
@@ -529,13 +537,13 @@ void RowsNode::impact(const double *q_in, const double *w_in, double *v_out, dou
   n.q = Eigen::Map<const Eigen::VectorXd>(q_in, model.nq);
   n.v = Eigen::Map<const Eigen::VectorXd>(w_in, nv);  // w
   Eigen::Map<Eigen::VectorXd> v_plus(v_out, nv);
-  pinocchio::computeJointJacobians(model, data, n.q);
+  n.dq.setZero();
+  pinocchio::computeAllTerms(model, data, n.q, n.dq);  // placements, joint Jacobians, M (upper)
   for (std::size_t i = 0; i < n.frames.size(); ++i) {
     n.J6.setZero();
     pinocchio::getFrameJacobian(model, data, n.frames[i], pinocchio::LOCAL_WORLD_ALIGNED, n.J6);
     for (std::size_t k = 0; k < n.axes.size(); ++k) n.J.row(n.row(i, k)) = n.J6.row(n.axes[k]);
   }
-  pinocchio::crba(model, data, n.q);
   data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
   n.kkt_impact.topLeftCorner(nv, nv) = data.M;
   n.kkt_impact.block(0, nv, nv, nc) = -n.J.transpose();
@@ -564,18 +572,16 @@ void RowsNode::impact(const double *q_in, const double *w_in, double *v_out, dou
   v_plus = n.sol_impact.block(0, 0, nv, 1);
   if (v_q_out == nullptr) return;
   n.lam = n.sol_impact.block(nv, 0, nc, 1);  // the impulses on the rows
-  n.set_external_forces(n.lam);
+  n.set_external_forces(n.lam);  // (in the parent joints' frames at q's placements in data)
   n.a = v_plus - n.v;
-  n.dq.setZero();
-  pinocchio::computeRNEADerivatives(model, data, n.q, n.dq, n.a, n.fext);  // data.dtau_dq
-  n.g_q.setZero();
-  pinocchio::computeGeneralizedGravityDerivatives(model, n.gravity_data, n.q, n.g_q);
+  pinocchio::computeRNEADerivatives(*n.weightless, *n.weightless_data, n.q, n.dq, n.a, n.fext);
   n.term.setZero();
-  n.add_rotation_term();
-  n.rhs_impact_q.topRows(nv) = n.term - data.dtau_dq + n.g_q;  // -dS1/dq
-  // -dS2/dq: the rows of d(J(q) v)/dq at fixed v, the points' world velocity derivatives from LOCAL ones
+  n.add_rotation_term();  // (from data's joint Jacobians at q)
+  n.rhs_impact_q.topRows(nv) = n.term - n.weightless_data->dtau_dq;  // -dS1/dq
+  // -dS2/dq: the rows of d(J(q) v)/dq at fixed v, the points' world velocity derivatives from LOCAL ones, from the
+  // kinematic derivatives at (q, v, 0)
   n.a = v_plus;
-  pinocchio::computeForwardKinematicsDerivatives(model, data, n.q, n.a, n.dq);
+  pinocchio::computeRNEADerivatives(model, data, n.q, n.a, n.dq, n.no_forces);
   for (std::size_t i = 0; i < n.frames.size(); ++i) {
     const auto f = n.frames[i];
     const Eigen::Matrix3d rotation = pinocchio::updateFramePlacement(model, data, f).rotation();
