@@ -91,6 +91,8 @@ def test_a_task_is_what_rh_ddp_plan_writes_bit_for_bit(tmp_path, configs):
 
 @pytest.mark.slow
 def test_local_processes_and_a_dask_cluster_give_the_serial_arrays_bit_for_bit(serial, configs, tmp_path):
+    """Slow (marked slow, run in CI; some 20 s beside another job): the same batch on two local processes and on a
+    two-worker Dask cluster, each started afresh, against the serial run."""
     distributed = pytest.importorskip("distributed")
     _, serial_out = serial
     expected = _results(serial_out)

@@ -210,6 +210,8 @@ def _short_trot() -> str:
 
 @pytest.mark.slow
 def test_plan_over_the_leaves_reports_every_combination_of_vertices(tmp_path, capsys):
+    """Slow (marked slow, run in CI; some 20 s beside another job): a whole plan of a short two-impact trot through
+    the command line, both solves and the verification over the leaves' combinations."""
     from rh_ddp.cli import main
     from rh_ddp.plan import format_plan_report, load_plan_results
 

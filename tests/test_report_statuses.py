@@ -61,6 +61,8 @@ def test_a_trot_that_pulls_on_the_ground_is_refused_as_converged_and_exits_3(tro
 
 @pytest.mark.slow
 def test_a_plan_whose_rollouts_fall_says_how_many_of_the_points_tried(tmp_path):
+    """Slow (marked slow, run in CI; some 20 s beside another job): a whole plan of the short trot, whose every
+    verification point falls under an impossible fall rule."""
     from rh_ddp.plan import plan
 
     cfg = tmp_path / "falls.toml"  # a fall rule no rollout can meet: the base never stands 1 m high
