@@ -1,11 +1,24 @@
 """``python -m benchmarks.pd_warm_start``: which configs it runs, the "auto" text it plans, one row."""
 
-import sys
+import importlib.util
 import tomllib
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout's benchmarks/, as python -m runs it
-from benchmarks.pd_warm_start import main, pd_configs, row, with_auto_gains  # noqa: E402
+
+def _load_benchmark():
+    """benchmarks/pd_warm_start.py by its path: the tests run with -P, so the checkout is not on sys.path, and must
+    not be put there (processes that a later test spawns inherit sys.path, and would import the checkout's rh_ddp,
+    without its compiled node, instead of the installed one)."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "pd_warm_start.py"
+    spec = importlib.util.spec_from_file_location("rh_ddp_pd_warm_start_benchmark", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_benchmark = _load_benchmark()
+main, pd_configs, row, with_auto_gains = (_benchmark.main, _benchmark.pd_configs, _benchmark.row,
+                                          _benchmark.with_auto_gains)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
