@@ -308,6 +308,20 @@ def test_jacobians_along_a_segment_are_the_per_node_jacobians(solo, talos, plana
         assert fast._node.jacobians_along(bad, us) is None, name
 
 
+def _count_closed_loop_calls(monkeypatch) -> list:
+    """Counts the calls of the compiled stance segment (``ContactDynamics.closed_loop``), which still runs: the
+    list returned grows by one per call."""
+    calls = []
+    real = ContactDynamics.closed_loop
+
+    def counting(self, *args):
+        calls.append(1)
+        return real(self, *args)
+
+    monkeypatch.setattr(ContactDynamics, "closed_loop", counting)
+    return calls
+
+
 def _python_loop(dyn, X, U, lo, hi, xs, us, Ks, kappas, step, bounds):
     """rh_ddp.rollout.simulate's loop over nodes, for one mode: the reference of the compiled closed loop."""
     for k in range(lo, hi):
@@ -368,14 +382,7 @@ def test_simulate_takes_the_compiled_loop_with_the_same_rollouts(monkeypatch):
     policy = Policy(base.xs, base.us, 0.5 * rng.standard_normal(base.Ks.shape))
     kappas = rng.standard_normal(base.us.shape)
     ds = np.array([[0.0] * problem.nd, [0.1] * problem.nd, [-0.1] * problem.nd])
-    calls = []
-    real = ContactDynamics.closed_loop
-
-    def counting(self, *args):
-        calls.append(1)
-        return real(self, *args)
-
-    monkeypatch.setattr(ContactDynamics, "closed_loop", counting)
+    calls = _count_closed_loop_calls(monkeypatch)
     X, U = simulate(problem, policy, ds, kappas, 0.25)
     assert len(calls) == 2  # one call per stance segment
     monkeypatch.setattr(ContactDynamics, "closed_loop", lambda self, *args: False)
@@ -615,14 +622,7 @@ def test_the_adaptive_policy_rolls_out_in_compiled_segments_with_the_same_rollou
             limit = 0.5 * np.abs(us).max()
             problem = problem.with_control_bounds(ControlBounds(-limit * np.ones(problem.nu),
                                                                 limit * np.ones(problem.nu)))
-        calls = []
-        real = ContactDynamics.closed_loop
-
-        def counting(self, *args):
-            calls.append(1)
-            return real(self, *args)
-
-        monkeypatch.setattr(ContactDynamics, "closed_loop", counting)
+        calls = _count_closed_loop_calls(monkeypatch)
         X, U = simulate(problem, adaptive, ds, kappas, 0.25)
         stance = sum(1 for s in problem.segments if s.node.has_control)
         before = sum(1 for s in problem.segments if s.node.has_control and s.lo < m)

@@ -6,13 +6,11 @@ module's tests; the map is recorded once per source tree."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from benchmark_loader import load_benchmark
 
 CALC = '''\
 LIMIT = 3
@@ -65,10 +63,7 @@ def test_fails():
 
 
 def _runner():
-    spec = importlib.util.spec_from_file_location("rh_ddp_mutation_runner", REPO / "benchmarks" / "mutation.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("mutation")
 
 
 def _line(text: str, snippet: str) -> int:

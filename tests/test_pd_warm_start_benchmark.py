@@ -1,22 +1,12 @@
 """``python -m benchmarks.pd_warm_start``: which configs it runs, the "auto" text it plans, one row."""
 
-import importlib.util
 import tomllib
 from pathlib import Path
 
-
-def _load_benchmark():
-    """benchmarks/pd_warm_start.py by its path: the tests run with -P, so the checkout is not on sys.path, and must
-    not be put there (processes that a later test spawns inherit sys.path, and would import the checkout's rh_ddp,
-    without its compiled node, instead of the installed one)."""
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "pd_warm_start.py"
-    spec = importlib.util.spec_from_file_location("rh_ddp_pd_warm_start_benchmark", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from benchmark_loader import load_benchmark
 
 
-_benchmark = _load_benchmark()
+_benchmark = load_benchmark("pd_warm_start")
 main, pd_configs, row, with_auto_gains = (_benchmark.main, _benchmark.pd_configs, _benchmark.row,
                                           _benchmark.with_auto_gains)
 

@@ -90,16 +90,10 @@ def test_the_wrapper_costs_the_node_before_each_impact_only():
 
 
 def test_the_mujoco_benchmark_sets_the_pre_impact_weight_in_a_copy_of_the_config():
-    import importlib.util
-    from pathlib import Path
-
+    from benchmark_loader import load_benchmark
     from rh_ddp.config.sections import CostsSection
 
-    # benchmarks/mujoco_replay.py by its path: the tests run with -P, so the checkout is not on sys.path
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "mujoco_replay.py"
-    spec = importlib.util.spec_from_file_location("rh_ddp_mujoco_replay", path)
-    replay = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(replay)
+    replay = load_benchmark("mujoco_replay")
     with_pre_impact_weight = replay.with_pre_impact_weight
 
     text = '[robot]\nname = "solo12"\n[costs]\npre_impact_weight = 0.25\nstate_weights = 1.0\n'

@@ -229,14 +229,9 @@ def test_hs_ddp_alone_for_a_tree_out_of_reach():
 def test_the_benchmarks_random_points_join_the_grid_and_are_the_same_on_every_run():
     """``python -m benchmarks.walker_steps --random N``: N points drawn inside D^K beside the grid, from a fixed
     seed (the solves stopped at once: max_iter=0)."""
-    import importlib.util
-    from pathlib import Path
+    from benchmark_loader import load_benchmark
 
-    # by its path, not by putting the checkout on sys.path (which processes spawned later would inherit)
-    spec = importlib.util.spec_from_file_location(
-        "rh_ddp_walker_steps_benchmark", Path(__file__).resolve().parents[1] / "benchmarks" / "walker_steps.py")
-    walker_steps = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(walker_steps)
+    walker_steps = load_benchmark("walker_steps")
 
     first = walker_steps.run(steps=2, max_iter=0, grid=2, hs_only=True, random=5)
     again = walker_steps.run(steps=2, max_iter=0, grid=2, hs_only=True, random=5)

@@ -4,26 +4,14 @@ runner's table shortens the solver's messages, rewrites the grid and reports an 
 from __future__ import annotations
 
 import tomllib
-from pathlib import Path
 
 import pytest
 
+from benchmark_loader import load_benchmark
 from rh_ddp.config import parse_config
 
 
-def _load_zoo():
-    """benchmarks/zoo.py by its path: the tests run with -P, so the checkout (and its benchmarks/) is not on
-    sys.path."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "zoo.py"
-    spec = importlib.util.spec_from_file_location("rh_ddp_zoo_runner", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-zoo = _load_zoo()
+zoo = load_benchmark("zoo")
 
 CONFIGS = sorted(zoo.ZOO.glob("*.toml"))
 
