@@ -40,6 +40,7 @@ for line in sys.stdin:
     r = solve(problems[name]) if lse is None else solve(problems[name], options=lse)
     dt = clock() - t
     gc.collect()
+    gc.freeze()  # (benchmarks.timing's "frozen" collection: the next collection goes through the new objects)
     print(json.dumps({"s": dt, "worst_cost": r.worst_cost, "iterations": r.iterations}), flush=True)
 """
 

@@ -13,14 +13,15 @@
 5. First-call cost in a fresh process, empty and warm numba cache (benchmarks.compile_time).
 
 Times are medians of repeated runs, the peers interleaved (benchmarks.timing); ratios are rh-ddp / Crocoddyl of
-those medians, measured in this one process.
+those medians, measured in this one process. The solves are timed in steady state (the objects alive after the
+warm-up frozen out of the collections between rounds: benchmarks.timing.COLLECTIONS); the double integrator's are
+timed again with each round after a full collection of the heap (every solve starting with cold caches).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import sys
@@ -90,7 +91,10 @@ def double_integrator(repeats: int, before: str | None = None, clock: str = "wal
     """HS-DDP and the whole RH-DDP solve against Crocoddyl's nominal solve, and, with ``before`` (a checkout of an
     earlier version, :mod:`benchmarks.earlier_version`), that version's two solves interleaved with them; the
     earlier version must give the same worst costs and iteration counts (a faster solve of something else is no
-    result). ``clock``: a name of :data:`benchmarks.timing.CLOCKS`."""
+    result). ``clock``: a name of :data:`benchmarks.timing.CLOCKS`. The solves in steady state (the default
+    collection of :func:`benchmarks.timing.interleaved_medians`: the targets are judged on these), then this
+    version's and Crocoddyl's again with every round starting cold after a full collection of the heap
+    (``after_full_collection``: no target)."""
     from .crocoddyl_models import cost_offset
     from .earlier_version import EarlierVersion
 
@@ -123,6 +127,14 @@ def double_integrator(repeats: int, before: str | None = None, clock: str = "wal
                "status": r_rh.status.value, "ratio": stats["rh"]["median_s"] / t_c,
                "paired_ratio_median": paired["rh"], "target": RH_TARGET},
     }
+    # the same solves with every round starting cold (benchmarks.timing's "full" collection), reported beside
+    cold, _ = interleaved_medians({best: croc.solve, "hs": fns["hs"], "rh": fns["rh"]}, repeats,
+                                  clock=CLOCKS[clock], collection="full")
+    t_cold = cold[best]["median_s"]
+    out["after_full_collection"] = {
+        "crocoddyl": {k: v for k, v in cold[best].items() if k != "samples_s"},
+        **{name: {"median_s": cold[name]["median_s"], "ratio": cold[name]["median_s"] / t_cold,
+                  "paired_ratio_median": paired_ratio_median(cold, name, best)} for name in ("hs", "rh")}}
     if earlier is not None:
         out["before"] = {"checkout": earlier.checkout, "commit": earlier.commit}
         for name, now in (("hs", r_hs), ("rh", r_rh)):
@@ -260,6 +272,13 @@ def table(results: dict) -> str:
     lines.append(f"| double integrator RH-DDP, complete solve ({r['iterations']} it.) vs Crocoddyl nominal "
                  f"| {_ms(r['median_s'])} | {_ms(c)} | {r['ratio']:.2f} | "
                  f"{r['paired_ratio_median']:.2f} | ≤ {r['target']:g} | {'yes' if r['ratio'] <= r['target'] else 'no'} |")
+    cold = di.get("after_full_collection")
+    if cold:
+        for name, label in (("hs", "HS-DDP"), ("rh", "RH-DDP, complete solve")):
+            e = cold[name]
+            lines.append(f"| the same {label}, each round after a full collection of the heap (cold caches) | "
+                         f"{_ms(e['median_s'])} | {_ms(cold['crocoddyl']['median_s'])} | {e['ratio']:.2f} | "
+                         f"{e['paired_ratio_median']:.2f} | – | – |")
     b = di.get("before")
     if b:
         for name, label in (("hs", "HS-DDP"), ("rh", "RH-DDP, complete solve")):

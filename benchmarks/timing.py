@@ -30,12 +30,26 @@ def time_once(fn: Callable[[], object], clock: Callable[[], float] = time.perf_c
     return (out.seconds, out.output) if isinstance(out, Timed) else (dt, out)
 
 
-def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1,
-                        clock: Callable[[], float] = time.perf_counter) -> tuple[dict[str, dict], dict[str, object]]:
-    """Run every function ``repeats`` times, round-robin, after ``warmup`` untimed rounds.
+#: How the rounds of :func:`interleaved_medians` collect their garbage. The collector is off inside every sample and
+#: runs between rounds. "frozen" (the default): the objects alive after the warm-up rounds (every imported library's:
+#: numba's, llvmlite's, Crocoddyl's and Pinocchio's bindings...) are moved out of the collector's reach
+#: (``gc.freeze``), so the collection between rounds goes through what the rounds allocated; the samples are solves
+#: in steady state, as a control loop calls them. "full": each collection goes through the whole heap, which evicts
+#: the caches, so that every sample starts cold (measured on the double integrator, 2026-12-25: HS-DDP 0.35 -> 0.74
+#: ms, Crocoddyl 1.02 -> 1.37 ms: a solve that runs Python between its kernels loses more than one in C++).
+COLLECTIONS = ("frozen", "full")
 
-    Returns ({name: {"median_s", "min_s", "max_s", "repeats"}}, {name: last output}).
+
+def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1,
+                        clock: Callable[[], float] = time.perf_counter, collection: str = "frozen"
+                        ) -> tuple[dict[str, dict], dict[str, object]]:
+    """Run every function ``repeats`` times, round-robin, after ``warmup`` untimed rounds, the garbage collected
+    between rounds as ``collection`` says (:data:`COLLECTIONS`).
+
+    Returns ({name: {"median_s", "min_s", "max_s", "repeats", "samples_s"}}, {name: last output}).
     """
+    if collection not in COLLECTIONS:
+        raise ValueError(f"collection must be one of {', '.join(COLLECTIONS)}, got {collection!r}.")
     outs = {}
     for _ in range(warmup):
         for name, fn in fns.items():
@@ -43,6 +57,9 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warm
     samples = {name: [] for name in fns}
     gc_was_enabled = gc.isenabled()
     gc.disable()  # no collector pauses inside a sample (both peers allocate little)
+    gc.collect()
+    if collection == "frozen":
+        gc.freeze()
     try:
         for _ in range(repeats):
             for name, fn in fns.items():
@@ -50,6 +67,8 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int, warm
                 samples[name].append(dt)
             gc.collect()
     finally:
+        if collection == "frozen":
+            gc.unfreeze()
         if gc_was_enabled:
             gc.enable()
     stats = {name: {"median_s": statistics.median(s), "min_s": min(s), "max_s": max(s), "repeats": len(s),

@@ -348,6 +348,7 @@ struct RowsNode {
 
  private:
   void set_external_forces(const Eigen::VectorXd &rows);
+  pinocchio::Motion point_velocity_dq(std::size_t i, Eigen::Matrix3d &rotation);
   void add_rotation_term();
 };
 
@@ -426,13 +427,8 @@ void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
   // c = a + w x nu, d(R y)/dq = R (dy/dq - [y]x J_w)
   for (std::size_t i = 0; i < n.frames.size(); ++i) {
     const auto f = n.frames[i];
-    const Eigen::Matrix3d rotation = pinocchio::updateFramePlacement(model, data, f).rotation();
-    n.v_dq.setZero();
-    n.a_dq.setZero();
-    n.a_dv.setZero();
-    n.a_da.setZero();
-    pinocchio::getFrameAccelerationDerivatives(model, data, f, pinocchio::LOCAL, n.v_dq, n.a_dq, n.a_dv, n.a_da);
-    const pinocchio::Motion twist = pinocchio::getFrameVelocity(model, data, f, pinocchio::LOCAL);
+    Eigen::Matrix3d rotation;
+    const pinocchio::Motion twist = n.point_velocity_dq(i, rotation);
     const Eigen::Matrix3d skew_nu = pinocchio::skew(twist.linear()), skew_omega = pinocchio::skew(twist.angular());
     const Eigen::Vector3d classical =
         pinocchio::getFrameAcceleration(model, data, f, pinocchio::LOCAL).linear() + skew_omega * twist.linear();
@@ -443,9 +439,6 @@ void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
     n.c_dv = n.a_dv.topRows<3>();
     n.c_dv.noalias() += skew_omega * n.a_da.topRows<3>();
     n.c_dv.noalias() -= skew_nu * J_angular;
-    n.dF = n.v_dq.topRows<3>();
-    n.dF.noalias() -= skew_nu * J_angular;
-    n.vel_dq.noalias() = rotation * n.dF;
     n.c_dq.noalias() -= pinocchio::skew(classical) * J_angular;
     n.acc_dq.noalias() = rotation * n.c_dq;
     n.acc_dv.noalias() = rotation * n.c_dv;
@@ -478,6 +471,26 @@ void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
 
 // The world forces on the kept rows as external forces on the parent joints, in their frames at the placements in
 // data (_PointContactRows._external_forces).
+// Frame i's kinematic derivatives in LOCAL (v_dq, a_dq, a_dv, a_da, from data's last RNEA derivatives) and its
+// point's world-velocity derivative in q from them, vel_dq = R (d(nu)/dq - [nu]x J_w) (d(R y)/dq = R (dy/dq -
+// [y]x J_w)); rotation gets the frame's R, and the frame's LOCAL twist is returned. Shared by write_jacobians()
+// and impact().
+pinocchio::Motion RowsNode::point_velocity_dq(std::size_t i, Eigen::Matrix3d &rotation) {
+  const pinocchio::Model &m = *model;
+  const auto f = frames[i];
+  rotation = pinocchio::updateFramePlacement(m, data, f).rotation();
+  v_dq.setZero();
+  a_dq.setZero();
+  a_dv.setZero();
+  a_da.setZero();
+  pinocchio::getFrameAccelerationDerivatives(m, data, f, pinocchio::LOCAL, v_dq, a_dq, a_dv, a_da);
+  const pinocchio::Motion twist = pinocchio::getFrameVelocity(m, data, f, pinocchio::LOCAL);
+  dF = v_dq.topRows<3>();
+  dF.noalias() -= pinocchio::skew(twist.linear()) * a_da.bottomRows<3>();  // a_da's angular rows: J_w
+  vel_dq.noalias() = rotation * dF;
+  return twist;
+}
+
 void RowsNode::set_external_forces(const Eigen::VectorXd &rows) {
   for (const auto joint : parents) fext[joint].setZero();
   for (std::size_t i = 0; i < frames.size(); ++i) {
@@ -583,17 +596,8 @@ void RowsNode::impact(const double *q_in, const double *w_in, double *v_out, dou
   n.a = v_plus;
   pinocchio::computeRNEADerivatives(model, data, n.q, n.a, n.dq, n.no_forces);
   for (std::size_t i = 0; i < n.frames.size(); ++i) {
-    const auto f = n.frames[i];
-    const Eigen::Matrix3d rotation = pinocchio::updateFramePlacement(model, data, f).rotation();
-    n.v_dq.setZero();
-    n.a_dq.setZero();
-    n.a_dv.setZero();
-    n.a_da.setZero();
-    pinocchio::getFrameAccelerationDerivatives(model, data, f, pinocchio::LOCAL, n.v_dq, n.a_dq, n.a_dv, n.a_da);
-    const pinocchio::Motion twist = pinocchio::getFrameVelocity(model, data, f, pinocchio::LOCAL);
-    n.dF = n.v_dq.topRows<3>();
-    n.dF.noalias() -= pinocchio::skew(twist.linear()) * n.a_da.bottomRows<3>();
-    n.vel_dq.noalias() = rotation * n.dF;
+    Eigen::Matrix3d rotation;
+    n.point_velocity_dq(i, rotation);
     for (std::size_t k = 0; k < n.axes.size(); ++k) n.rhs_impact_q.row(nv + n.row(i, k)) = -n.vel_dq.row(n.axes[k]);
   }
   // (the rows of S3 stay zero)
