@@ -47,7 +47,7 @@ from .nominal_tie_break import applies as tie_break_applies
 from .outputs import StagedOutputs, check_distinct, check_output
 from .progress import phase
 from .rollout import animated_disturbances, evaluate, perturbation_growth
-from .solver import SolveResult, VerboseLog, solve, uses_epigraph
+from .solver import SolveResult, SolverStatus, VerboseLog, solve, uses_epigraph
 from .legged.contact_feedback import contact_consistent
 from .legged.support_line import line_momentum_records
 from .penalties import PENALTY_GROWTH, with_penalties_scaled, without_penalties
@@ -541,14 +541,15 @@ def judge_against_bound(record: dict, bound: float, judge: bool = True) -> None:
     """Add ``bound_ratio`` (the verified worst case over the bound) to a method's record and, if ``judge`` (the
     bound is one), let it decide what the status means (:func:`lower_bound`): a solve whose only fault is that the
     solver did not report convergence, within :data:`AT_BOUND` of the bound, is "converged". Not one whose stored
-    policy leaves a step constraint (a touchdown on the ground) above its tolerance: that is a fault of the plan,
-    not of the solver's stopping rule."""
+    policy leaves a step constraint (a touchdown on the ground) above its tolerance (its record's violation, or the
+    solver's constraints-violated): that is a fault of the plan, not of the solver's stopping rule."""
     cost = _verified_cost(record)
     ratio = float(cost / bound) if bound > 0 else float("nan")
     record["bound_ratio"] = ratio
     if not (judge and math.isfinite(ratio)):
         return
-    feasible = not record.get("constraint_violation", 0.0) > ConstraintOptions.tol
+    feasible = not record.get("constraint_violation", 0.0) > ConstraintOptions.tol and \
+        record["status"] != SolverStatus.CONSTRAINTS_VIOLATED.value
     only_the_solver = record.get("verified", True) and "solver_status" not in record and feasible
     if ratio <= 1.0 + AT_BOUND and record["status"] != "converged" and only_the_solver:
         record["solver_status"] = record["status"]

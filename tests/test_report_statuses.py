@@ -163,6 +163,10 @@ def test_a_plan_that_misses_its_touchdown_constraint_is_not_judged_converged_by_
     record = dict(_record("max-iterations", worst=3.0), constraint_violation=ConstraintOptions.tol)
     judge_against_bound(record, 3.0)
     assert record["status"] == "converged"
+    # the solver's own word that the policy it returned breaks its constraints is never overruled by the bound
+    record = dict(_record("constraints-violated", worst=3.0), constraint_violation=0.0)
+    judge_against_bound(record, 3.0)
+    assert record["status"] == "constraints-violated" and "solver_status" not in record
 
 
 # -- tables and config -------------------------------------------------------------------------------------------

@@ -84,7 +84,8 @@ def test_a_ratio_limit_holds_to_a_tenth_of_a_percent(value, holds):
 
 
 @pytest.mark.parametrize("violation, converged", [(0.0, True), (1e-4, True), (1.0001e-4, False), (2.36e-4, False)])
-def test_a_converged_tree_whose_returned_policy_breaks_its_constraints_is_max_iterations(violation, converged):
+def test_a_converged_tree_whose_returned_policy_breaks_its_constraints_is_constraints_violated(violation,
+                                                                                               converged):
     """The scenario tree's status judges the policy it returns (executed_outcome): converged only while that
     policy's closed-loop leaves hold the constraints to the tolerance; the message names the violation."""
     from rh_ddp.solvers.base import SolverStatus, executed_outcome
@@ -93,6 +94,23 @@ def test_a_converged_tree_whose_returned_policy_breaks_its_constraints_is_max_it
     assert (status is SolverStatus.CONVERGED) == converged
     assert ("holds the constraints only to" in message) == (not converged)
     if not converged:
-        assert status is SolverStatus.MAX_ITERATIONS and f"{violation:.3g}" in message
+        assert status is SolverStatus.CONSTRAINTS_VIOLATED and f"{violation:.3g}" in message
+        assert status.value == "constraints-violated"  # (the value a result file stores and io reads back)
     # a solve that did not converge keeps its own status and message
     assert executed_outcome(SolverStatus.FAILED, "x", 1.0, 1e-4) == (SolverStatus.FAILED, "x")
+
+
+def test_every_status_a_solve_can_end_with_round_trips_through_a_result_file(tmp_path):
+    """A result file stores a status by its value and reads it back as the same status, constraints-violated
+    included; a solve that stopped at its cap keeps max-iterations whatever its returned policy holds."""
+    from rh_ddp import SolverOptions, double_integrator_problem, solve
+    from rh_ddp.io import load_result, save_result
+    from rh_ddp.solvers.base import SolverStatus, executed_outcome
+
+    assert executed_outcome(SolverStatus.MAX_ITERATIONS, "m", 1.0, 1e-4) == (SolverStatus.MAX_ITERATIONS, "m")
+    result = solve(double_integrator_problem(robust=False, horizon=20, reset_step=16),
+                   options=SolverOptions(max_iter=3))
+    for status in SolverStatus:
+        result.status = status
+        path = save_result(tmp_path / f"{status.value}.npz", result)
+        assert load_result(path)[0].status is status

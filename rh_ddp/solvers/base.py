@@ -32,9 +32,15 @@ _LINE_SEARCH_FAILED = "the line search found no decrease"
 
 
 class SolverStatus(str, Enum):
+    """What a solve did: converged; stopped at its iteration cap (with step constraints: also where the cap left
+    them above tolerance); failed, the message says why; or converged on the iterate the constraints were judged
+    on while the policy it returns (the scenario tree's, compressed into one trajectory with gains) holds its step
+    constraints only beyond tolerance (:func:`executed_outcome`)."""
+
     CONVERGED = "converged"
     MAX_ITERATIONS = "max-iterations"
     FAILED = "failed"
+    CONSTRAINTS_VIOLATED = "constraints-violated"
 
 
 @dataclass
@@ -236,10 +242,10 @@ def executed_outcome(status: "SolverStatus", message: str, executed_violation: f
                      tol: float) -> tuple["SolverStatus", str]:
     """The status and message of a solve whose returned policy is not the iterate the constraints were judged on
     (the scenario tree's policy compressed into one trajectory with gains): a converged solve whose returned
-    policy breaks the constraints beyond ``tol`` on the leaves, ``executed_violation``, is max-iterations, its
-    message naming that violation; otherwise unchanged."""
+    policy breaks the constraints beyond ``tol`` on the leaves, ``executed_violation``, is constraints-violated
+    (it did not run out of iterations), its message naming that violation; otherwise unchanged."""
     if status is SolverStatus.CONVERGED and executed_violation > tol:
-        return SolverStatus.MAX_ITERATIONS, (
+        return SolverStatus.CONSTRAINTS_VIOLATED, (
             f"{message}; but the policy returned holds the constraints only to {executed_violation:.3g} on the "
             f"leaves, above the tolerance {tol:g}")
     return status, message
