@@ -236,3 +236,24 @@ def test_plan_over_the_leaves_reports_every_combination_of_vertices(tmp_path, ca
     assert len(shown["cases"]) == 17 and len(shown["vertex_costs"]["rh-ddp"]) == 16
     text = format_plan_report(report)
     assert re.search(r"impacts at m = 5, 15, .*16 combinations of vertices", text), text
+
+
+@pytest.mark.slow
+def test_auto_returns_the_adaptive_policy_where_one_trajectory_breaks_the_touchdowns_it_holds():
+    """examples/talos_legs_walk.toml: the tree solve converges and one trajectory with gains does as well as the
+    adaptive policy on cost (6.48785 both), but holds the touchdowns' soles on the ground only to 1.25e-4 m on the
+    leaves, above the 1e-4 tolerance; the adaptive policy holds them (7.2e-5), so policy "auto" returns it and the
+    solve is converged (with one trajectory it would be constraints-violated). Two solves: about 10 s."""
+    from rh_ddp.constraints import AugmentedLagrangian, ConstraintOptions
+    from rh_ddp.plan import solve_config
+    from rh_ddp.rollout import simulate
+
+    config = parse_config(WALK, base_dir=EXAMPLES, source="talos_legs_walk.toml")
+    rh = solve_config(config)["rh-ddp"]
+    assert rh.status.value == "converged", rh.message
+    assert rh.adaptive_policy is not None
+    assert "one trajectory with gains holds the constraints only to 0.000125 on the leaves" in rh.message
+    held = AugmentedLagrangian(config.problem)  # (its violation: max |g| over the step constraints)
+    leaves = config.problem.scenario_vertices()
+    assert held.violation(simulate(config.problem, rh.policy, leaves)[0]) <= ConstraintOptions.tol
+    assert held.violation(simulate(config.problem, rh.trajectory_policy, leaves)[0]) > ConstraintOptions.tol

@@ -68,7 +68,8 @@ worst leaf's own gains least: what the fit adds beyond them the objective does n
 **Or the tree's own policy, adapting to the impact** (``SolverOptions.policy``, :mod:`rh_ddp.adaptive_policy`):
 "adaptive" returns every branch's reference and gains, blended after each uncertain reset by the post-impact state
 the robot measures (at the leaves it is the tree iterate itself); "auto" returns it only where the compression does
-more than ``adaptive_policy.AUTO_MARGIN`` worse on the check scenarios, and the message gives both numbers.
+more than ``adaptive_policy.AUTO_MARGIN`` worse on the check scenarios, or breaks the step constraints on the
+leaves beyond their tolerance where the adaptive policy holds them, and the message gives both numbers.
 
 **Step constraints** (a switching surface before each touchdown, a swing height between them, terminal
 equalities) enter by the augmented
@@ -836,7 +837,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         adaptive, returned_warm = None, False
         if it.finite:
             compressed, policy = self.compress(it, Ks)
-            adaptive, blended, message = self.choose_policy(it, Ks, compressed, message)
+            adaptive, blended, message = self.choose_policy(it, Ks, compressed, message, policy)
         if it.finite and self._warm is not None and self.warm_fallback:  # the returned policy must not be worse than the start
             warm = self.check_objective(self._warm)
             chosen = compressed if adaptive is None else blended
@@ -887,12 +888,14 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                            multipliers=[lam.copy() for lam in terms.lams] if terms else None,
                            penalty=terms.rho if terms else 0.0, adaptive_policy=adaptive, vertex_x0_deltas=deltas)
 
-    def choose_policy(self, it, Ks: np.ndarray, compressed: float, message: str):
+    def choose_policy(self, it, Ks: np.ndarray, compressed: float, message: str, trajectory: Policy):
         """(the adaptive policy or None, its objective on the check scenarios or None, the message with the
-        choice): ``SolverOptions.policy`` "trajectory" keeps one trajectory with gains; "adaptive" returns the
-        tree's own policy, its vertices' post-impact references and gains blended by the measured post-impact state
-        (:mod:`rh_ddp.adaptive_policy`); "auto" that one only when one trajectory does more than AUTO_MARGIN worse
-        on the check scenarios (:meth:`check_objective`)."""
+        choice): ``SolverOptions.policy`` "trajectory" keeps one trajectory with gains (``trajectory``, of objective
+        ``compressed``); "adaptive" returns the tree's own policy, its vertices' post-impact references and gains
+        blended by the measured post-impact state (:mod:`rh_ddp.adaptive_policy`); "auto" that one only when one
+        trajectory does more than AUTO_MARGIN worse on the check scenarios (:meth:`check_objective`), or when it
+        breaks the step constraints on the leaves beyond their tolerance and the adaptive policy holds them (a
+        policy that holds them is worth more than a cheaper one that does not)."""
         choice = self.options.policy
         if choice == "trajectory":
             return None, None, message
@@ -905,4 +908,25 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                   f"that adapts to the impact {blended:.6g}")
         if choice == "adaptive" or compressed > (1.0 + AUTO_MARGIN) * blended:
             return adaptive, blended, message + f"; the policy adapts to the impact (policy {choice!r}: {scores})"
+        if self.terms:
+            tol = self.terms.options.tol
+            broken = self.leaf_violation(trajectory)
+            if broken > tol:
+                held = self.leaf_violation(adaptive)
+                if held <= tol:
+                    return adaptive, blended, message + (
+                        f"; the policy adapts to the impact (policy 'auto': {scores}; one trajectory with gains holds "
+                        f"the constraints only to {broken:.3g} on the leaves, the policy that adapts to the impact "
+                        f"to {held:.3g}, within the tolerance {tol:g})")
         return None, None, message + f"; one trajectory with gains is enough (policy 'auto': {scores})"
+
+    def leaf_violation(self, policy) -> float:
+        """The largest step-constraint violation of ``policy``'s closed loop on the leaves (the rows the
+        constraints are held on: each leaf from x0, δ = 0), as the returned policy is judged (:func:`rh_ddp.
+        solvers.base.executed_outcome`); 0 without step constraints."""
+        if not self.terms:
+            return 0.0
+        objective = self.objective
+        starts = None if self.row_starts is None else self.row_starts[objective.in_max]
+        X, _, _ = self.closed_loop(policy, self.leaves[objective.in_max], starts)
+        return float(self.terms.violation(X[objective.in_max % self.copies == 0]))
