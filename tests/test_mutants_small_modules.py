@@ -212,3 +212,29 @@ def test_the_case_colours_are_matplotlibs_tab10_without_its_grey_and_the_nominal
     assert all(0.0 <= c <= 1.0 for rgb in CASE_COLORS + (NOMINAL_COLOR,) for c in rgb)
     assert len(set(NOMINAL_COLOR)) == 1 and NOMINAL_COLOR[0] < tab10[7][0]
     assert len({hex_color(c) for c in CASE_COLORS + (NOMINAL_COLOR,)}) == len(CASE_COLORS) + 1
+
+
+def test_a_colour_is_sent_to_meshcat_as_matplotlibs_hex_of_it():
+    """viz.cases.hex_color is the 0xRRGGBB integer of matplotlib's to_hex (each channel round(255 c)): the primaries,
+    white, black, and every colour of the palette."""
+    from matplotlib.colors import to_hex
+
+    from rh_ddp.viz.cases import CASE_COLORS, NOMINAL_COLOR, hex_color
+
+    assert [hex_color(c) for c in ((1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1), (0, 0, 0))] == \
+        [0xFF0000, 0x00FF00, 0x0000FF, 0xFFFFFF, 0x000000]
+    for rgb in CASE_COLORS + (NOMINAL_COLOR, (0.2, 0.6, 0.9, 0.5)):  # (an alpha channel is left out)
+        assert hex_color(rgb) == int(to_hex(rgb[:3])[1:], 16)
+
+
+def test_the_cases_take_the_palettes_colours_in_order_and_around_again_past_its_end():
+    """viz.cases.label_colors: the nominal case its grey, a colour given for a label that colour, every other label
+    the palette's next colour, in order, starting again from the first past the palette's end (20 cases)."""
+    from rh_ddp.viz.cases import CASE_COLORS, NOMINAL_COLOR, NOMINAL_LABEL, label_colors
+
+    labels = [f"d = ({i:+.2f})" for i in range(1, 21)]
+    colors = label_colors([NOMINAL_LABEL] + labels, None)
+    assert colors[NOMINAL_LABEL] == NOMINAL_COLOR
+    assert [colors[label] for label in labels] == [CASE_COLORS[i % len(CASE_COLORS)] for i in range(20)]
+    given = label_colors(labels[:3], {labels[1]: (0.1, 0.2, 0.3, 1.0)})
+    assert given == {labels[0]: CASE_COLORS[0], labels[1]: (0.1, 0.2, 0.3), labels[2]: CASE_COLORS[1]}
