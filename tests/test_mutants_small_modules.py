@@ -238,3 +238,18 @@ def test_the_cases_take_the_palettes_colours_in_order_and_around_again_past_its_
     assert [colors[label] for label in labels] == [CASE_COLORS[i % len(CASE_COLORS)] for i in range(20)]
     given = label_colors(labels[:3], {labels[1]: (0.1, 0.2, 0.3, 1.0)})
     assert given == {labels[0]: CASE_COLORS[0], labels[1]: (0.1, 0.2, 0.3), labels[2]: CASE_COLORS[1]}
+
+
+def test_a_foot_heights_state_index_must_lie_in_the_state():
+    """events.guard.StateComponentHeight takes indices 0 .. nx − 1, the first and the last included, and refuses
+    −1 (which numpy would read as the last component) and nx by name."""
+    from rh_ddp.events.guard import GroundGuard, StateComponentHeight
+
+    x = np.array([0.3, -1.0, 2.0])
+    for index in (0, 2):
+        foot = StateComponentHeight(index, 3)
+        assert foot.value(x) == x[index] and foot.gradient(x).tolist() == np.eye(3)[index].tolist()
+        assert GroundGuard(foot, 0.5).value(x) == x[index] - 0.5
+    for index in (-1, 3):
+        with pytest.raises(ValueError, match=f"state index {index} is outside the state of size 3"):
+            StateComponentHeight(index, 3)
