@@ -189,3 +189,24 @@ def test_what_the_build_compiles_covers_the_quickstart_and_the_double_integrator
                           cwd=PACKAGE.parent)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert json.loads(proc.stdout.strip().splitlines()[-1]) == []
+
+
+def test_the_package_kernels_take_the_package_cache_and_another_function_numbas_own():
+    """rh_ddp.jit.njit_cached in this process: a kernel of the package's kernel modules caches through
+    KernelCache (the package folder's cache the build fills), a function of any other file through numba's own
+    (never KernelCache), and both are compiled with the package's options: no GIL held, numpy's error model
+    (a division by zero gives inf or nan, as in the numpy oracles, instead of raising)."""
+    import numpy as np
+
+    from rh_ddp import jit, kernels
+
+    assert isinstance(kernels.riccati_sweep._cache, kernel_cache.KernelCache)
+    own = jit.njit_cached(lambda x: x / 0.0)
+    assert not isinstance(own._cache, kernel_cache.KernelCache)
+    if os.access(Path(__file__).parent, os.W_OK) or os.environ.get("NUMBA_CACHE_DIR"):  # (numba has a place for it)
+        from numba.core.caching import FunctionCache
+
+        assert isinstance(own._cache, FunctionCache)
+    for dispatcher in (kernels.riccati_sweep, own):
+        assert dispatcher.targetoptions["nogil"] is True and dispatcher.targetoptions["error_model"] == "numpy"
+    assert own(1.0) == np.inf
