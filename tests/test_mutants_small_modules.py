@@ -253,3 +253,28 @@ def test_a_foot_heights_state_index_must_lie_in_the_state():
     for index in (-1, 3):
         with pytest.raises(ValueError, match=f"state index {index} is outside the state of size 3"):
             StateComponentHeight(index, 3)
+
+
+def test_the_base_tilt_is_the_angle_between_the_bases_z_axis_and_the_worlds():
+    """legged.falls.base_tilt from the quaternion in x[3:7] (x, y, z, w), against Pinocchio's rotation matrix
+    (arccos of its (2, 2) entry), for random orientations and positions on a stack of states; a pure yaw tilts
+    nothing and a roll of a tilts by a; NaN stays NaN."""
+    import pinocchio as pin
+
+    from rh_ddp.legged.falls import base_tilt
+
+    rng = np.random.default_rng(5)
+    xs = np.zeros((2, 3, 7 + 6))
+    xs[..., :3] = rng.uniform(-1.0, 1.0, (2, 3, 3))
+    quats = rng.standard_normal((2, 3, 4))
+    xs[..., 3:7] = quats / np.linalg.norm(quats, axis=-1, keepdims=True)
+    expected = np.array([[np.arccos(np.clip(pin.Quaternion(*q[[3, 0, 1, 2]]).matrix()[2, 2], -1, 1))
+                          for q in row] for row in xs[..., 3:7]])
+    np.testing.assert_allclose(base_tilt(xs), expected, atol=1e-12)
+    yaw, roll = np.zeros(13), np.zeros(13)
+    yaw[2], yaw[3:7] = 0.4, [0.0, 0.0, np.sin(0.6), np.cos(0.6)]
+    roll[2], roll[3:7] = 0.4, [np.sin(0.15), 0.0, 0.0, np.cos(0.15)]
+    assert abs(base_tilt(yaw)) < 1e-12 and np.isclose(base_tilt(roll), 0.3)
+    nan = roll.copy()
+    nan[4] = np.nan
+    assert np.isnan(base_tilt(nan))
