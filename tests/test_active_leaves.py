@@ -221,3 +221,26 @@ def test_a_diverged_leaf_s_violation_is_measured_at_its_held_states():
     X[1, :30, 0] = 0.25
     assert leaf_violations(solver, X).tolist() == [1.0, 0.25]
 
+
+
+def test_the_returned_policys_constraints_are_judged_over_every_leaf_by_the_trees_rule(monkeypatch):
+    """The reduced trees' result is judged as the full tree's is (rh_ddp.solvers.base.executed_outcome: a converged
+    solve whose policy breaks a constraint beyond the tolerance is constraints-violated), on the violation over
+    every leaf, not only the tree's."""
+    from rh_ddp.solvers import base
+
+    seen = []
+    real = base.executed_outcome
+
+    def judged(status, message, violation, tol):
+        seen.append((violation, tol))
+        return real(status, message, violation, tol)
+
+    monkeypatch.setattr(active_leaves, "executed_outcome", judged)
+    p = _three_point()
+    c = LinearStateConstraint([[1.0, 0.0]], [0.0])
+    problem = HybridProblem(p.x0, p.nodes, p.terminal_cost, [StepConstraint(p.horizon, c)])
+    result = solve(problem, warm_start=solve(problem.nominal()), options=SolverOptions(scenarios="active"))
+    leaves = evaluate(problem, result.policy, problem.scenario_vertices())
+    assert seen and seen[-1][1] == 1e-4
+    assert seen[-1][0] == pytest.approx(np.abs(leaves.xs[:, -1, 0]).max(), rel=1e-9, abs=1e-15)

@@ -49,7 +49,7 @@ import numpy as np
 from ..errors import OptionError
 from ..problem import HybridProblem
 from ..rollout import Policy, hold_finite
-from .base import SolveResult, SolverOptions, SolverStatus
+from .base import SolveResult, SolverOptions, SolverStatus, executed_outcome
 from .epigraph import ScenarioTree, ScenarioTreeSolver
 
 __all__ = ["ACTIVE_ADD", "ACTIVE_ROUNDS", "ACTIVE_TOLERANCE", "carried_multipliers", "solve_active"]
@@ -156,9 +156,8 @@ def solve_active(problem: HybridProblem, warm: Policy, multipliers, options: Sol
         else:
             message = f"{message}; no leaf outside the tree above its worst case ({count})"
     violation = float(best.broken.max()) if checker.terms else 0.0
-    if checker.terms and violation > violation_tol and status is SolverStatus.CONVERGED:
-        status = SolverStatus.MAX_ITERATIONS
-        message += f"; the constraints are held to {violation:.3g} over every leaf, above the tolerance"
+    if checker.terms:  # (the policy returned, judged over every leaf, as the full tree's is over its leaves)
+        status, message = executed_outcome(status, message, violation, violation_tol)
     X, U = hold_finite(best.X, best.U)
     w = int(np.argmax(best.costs))
     return replace(result, worst_cost=float(best.costs[w]), worst_vertex=w, vertices=ds, vertex_costs=best.costs,
