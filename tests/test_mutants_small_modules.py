@@ -278,3 +278,7 @@ def test_the_base_tilt_is_the_angle_between_the_bases_z_axis_and_the_worlds():
     nan = roll.copy()
     nan[4] = np.nan
     assert np.isnan(base_tilt(nan))
+    # upside down about a diagonal: x² + y² rounds to 1 + 2e-16, cos(tilt) to -1 - 4e-16, which the clip holds at π
+    flipped = np.zeros(13)
+    flipped[3:7] = [np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0]
+    assert base_tilt(flipped) == np.pi
