@@ -853,10 +853,8 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                 policy, adaptive, status, returned_warm = self._warm, None, SolverStatus.FAILED, True
                 message = (f"{what} does {chosen:.6g} on the leaves and points inside D, the warm start {warm:.6g}, "
                            f"so the warm start is returned{why}the tree solve ended: {message})")
-        leaves = self.leaves[objective.in_max]  # the vertex combinations: what the worst case is over
-        starts = None if self.row_starts is None else self.row_starts[objective.in_max]
         executed = policy if adaptive is None else adaptive
-        X, U, costs = self.closed_loop(executed, leaves, starts)
+        X, U, costs = self.leaf_rollouts(executed)  # the vertex combinations: what the worst case is over
         if objective.nominal is not None:
             nominal = float(self.closed_loop(executed, self.leaves[objective.nominal:objective.nominal + 1])[2][0])
             message += f"; nominal cost {nominal:.6g}, weighted {objective.weight:g} against the worst case"
@@ -870,8 +868,7 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                         f"{tree_worst:.6g} (the branches' states are not independent enough for exact gains)")
         kappas = self.kappas[it.w] if it.finite else np.zeros((p.horizon, p.nu))
         terms = self.terms
-        own = objective.in_max % self.copies == 0  # the rows the constraints are held on (δ = 0)
-        violation = terms.violation(X[own]) if terms else 0.0
+        violation = self.held_violation(X)
         if terms:
             status, message = executed_outcome(status, message, violation, terms.options.tol)
         # xs, us: the worst leaf's rollout, which with the gains is the same law as the iterate's; the warm start's
@@ -881,7 +878,8 @@ class ScenarioTreeSolver(LevenbergMarquardt):
         w_own = int(np.searchsorted(objective.in_max, objective.in_max[w] - objective.in_max[w] % self.copies))
         xs, us = (policy.xs, policy.us) if returned_warm else (X[w_own], U[w_own])
         return SolveResult(xs=xs.copy(), us=us.copy(), Ks=policy.Ks, kappas=kappas.copy(), worst_cost=J,
-                           worst_vertex=w, vertices=leaves, vertex_costs=costs, vertex_xs=X, status=status,
+                           worst_vertex=w, vertices=self.leaves[objective.in_max], vertex_costs=costs, vertex_xs=X,
+                           status=status,
                            message=message, iterations=iterations, history=self.history,
                            solve_time_s=time.perf_counter() - t0, alpha=math.inf,
                            constraint_violation=violation,
@@ -920,13 +918,22 @@ class ScenarioTreeSolver(LevenbergMarquardt):
                         f"to {held:.3g}, within the tolerance {tol:g})")
         return None, None, message + f"; one trajectory with gains is enough (policy 'auto': {scores})"
 
-    def leaf_violation(self, policy) -> float:
-        """The largest step-constraint violation of ``policy``'s closed loop on the leaves (the rows the
-        constraints are held on: each leaf from x0, δ = 0), as the returned policy is judged (:func:`rh_ddp.
-        solvers.base.executed_outcome`); 0 without step constraints."""
-        if not self.terms:
-            return 0.0
+    def leaf_rollouts(self, policy):
+        """(X, U, costs) of ``policy``'s closed loop under every vertex combination the worst case is over (from
+        each row's start with an initial-state box)."""
         objective = self.objective
         starts = None if self.row_starts is None else self.row_starts[objective.in_max]
-        X, _, _ = self.closed_loop(policy, self.leaves[objective.in_max], starts)
-        return float(self.terms.violation(X[objective.in_max % self.copies == 0]))
+        return self.closed_loop(policy, self.leaves[objective.in_max], starts)
+
+    def held_violation(self, X: np.ndarray) -> float:
+        """The largest step-constraint violation of the leaf rollouts X (:meth:`leaf_rollouts`, made finite) on
+        the rows the constraints are held on (each leaf from x0, δ = 0); 0 without step constraints."""
+        if not self.terms:
+            return 0.0
+        return float(self.terms.violation(X[self.objective.in_max % self.copies == 0]))
+
+    def leaf_violation(self, policy) -> float:
+        """:meth:`held_violation` of ``policy``'s leaf rollouts: the measure the returned policy is judged by
+        (:func:`rh_ddp.solvers.base.executed_outcome`)."""
+        X, U, _ = self.leaf_rollouts(policy)
+        return self.held_violation(hold_finite(X, U)[0])
