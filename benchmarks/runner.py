@@ -258,6 +258,14 @@ def _ms(s: float) -> str:
     return f"{1e3 * s:.3f}"
 
 
+def _same_solves(section: dict, how, croc_s: float) -> list[str]:
+    """The untargeted rows of the double integrator's HS-DDP and RH-DDP solves timed another way (``section``'s
+    "hs" and "rh" records, ``how(record)`` saying which), against Crocoddyl's time ``croc_s``."""
+    return [f"| the same {label}, {how(e)} | {_ms(e['median_s'])} | {_ms(croc_s)} | {e['ratio']:.2f} | "
+            f"{e['paired_ratio_median']:.2f} | – | – |"
+            for e, label in ((section["hs"], "HS-DDP"), (section["rh"], "RH-DDP, complete solve"))]
+
+
 def table(results: dict) -> str:
     di = results["double_integrator"]
     lines = ["| benchmark | rh-ddp (ms) | Crocoddyl (ms) | ratio | paired ratio | target | met |",
@@ -274,18 +282,13 @@ def table(results: dict) -> str:
                  f"{r['paired_ratio_median']:.2f} | ≤ {r['target']:g} | {'yes' if r['ratio'] <= r['target'] else 'no'} |")
     cold = di.get("after_full_collection")
     if cold:
-        for name, label in (("hs", "HS-DDP"), ("rh", "RH-DDP, complete solve")):
-            e = cold[name]
-            lines.append(f"| the same {label}, each round after a full collection of the heap (cold caches) | "
-                         f"{_ms(e['median_s'])} | {_ms(cold['crocoddyl']['median_s'])} | {e['ratio']:.2f} | "
-                         f"{e['paired_ratio_median']:.2f} | – | – |")
+        lines += _same_solves(cold, lambda e: "each round after a full collection of the heap (cold caches)",
+                              cold["crocoddyl"]["median_s"])
     b = di.get("before")
     if b:
-        for name, label in (("hs", "HS-DDP"), ("rh", "RH-DDP, complete solve")):
-            e = b[name]
-            lines.append(f"| the same {label}, earlier version {b['commit'] or b['checkout']} (same numbers; this "
-                         f"version {e['speedup']:.2f}× faster, paired {e['paired_speedup']:.2f}×) | "
-                         f"{_ms(e['median_s'])} | {_ms(c)} | {e['ratio']:.2f} | {e['paired_ratio_median']:.2f} | – | – |")
+        lines += _same_solves(b, lambda e: (f"earlier version {b['commit'] or b['checkout']} (same numbers; this "
+                                            f"version {e['speedup']:.2f}× faster, paired {e['paired_speedup']:.2f}×)"),
+                              c)
     wk = results.get("walker", {})
     if wk.get("status") == "ok":
         h, q = wk["hs_ddp"], wk["rh_vs_hs"]
