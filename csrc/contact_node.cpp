@@ -469,8 +469,6 @@ void RowsNode::write_jacobians(double *fx_out, double *fu_out) {
                         fx_out, fu_out);
 }
 
-// The world forces on the kept rows as external forces on the parent joints, in their frames at the placements in
-// data (_PointContactRows._external_forces).
 // Frame i's kinematic derivatives in LOCAL (v_dq, a_dq, a_dv, a_da, from data's last RNEA derivatives) and its
 // point's world-velocity derivative in q from them, vel_dq = R (d(nu)/dq - [nu]x J_w) (d(R y)/dq = R (dy/dq -
 // [y]x J_w)); rotation gets the frame's R, and the frame's LOCAL twist is returned. Shared by write_jacobians()
@@ -491,6 +489,8 @@ pinocchio::Motion RowsNode::point_velocity_dq(std::size_t i, Eigen::Matrix3d &ro
   return twist;
 }
 
+// The world forces on the kept rows as external forces on the parent joints, in their frames at the placements in
+// data (_PointContactRows._external_forces).
 void RowsNode::set_external_forces(const Eigen::VectorXd &rows) {
   for (const auto joint : parents) fext[joint].setZero();
   for (std::size_t i = 0; i < frames.size(); ++i) {
