@@ -127,7 +127,7 @@ def tree_hash(root: Path = REPO) -> str:
     return h.hexdigest()[:16]
 
 
-def _test_env(root: Path, extra: dict | None = None) -> dict:
+def run_env(root: Path, extra: dict | None = None) -> dict:
     """The environment of every pytest run: this checkout first on the path (so that its rh_ddp, mutated, is the one
     imported, and this module is importable as the recording plugin), no bytecode written."""
     path = os.pathsep.join([str(root), str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
@@ -155,7 +155,7 @@ def record_coverage(root: Path, out: Path, tests: str | list[str] = "tests", pac
         log(f"recording which tests execute which lines ({' '.join(tests)} under coverage, once for {digest}): "
             f"{shlex.join(cmd)}")
         t0 = time.perf_counter()
-        env = _test_env(root, {META_ENV: str(meta), "COVERAGE_FILE": str(work / "coverage")})
+        env = run_env(root, {META_ENV: str(meta), "COVERAGE_FILE": str(work / "coverage")})
         proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
         if not meta.exists():
             sys.exit(f"the recording run wrote no test list (exit {proc.returncode}):\n{proc.stdout[-3000:]}"
@@ -230,6 +230,11 @@ class TestMap:
             if phase != "run":  # a fixture's work, maybe one that later tests share
                 chosen |= self._sharing.get(nodeid, set())
         return chosen
+
+    def tests_for_lines(self, file: str, lines) -> list[str]:
+        """The tests that executed any of ``lines`` of ``file`` (or read a fixture that did), fastest first."""
+        executed = self.lines.get(file, {})
+        return self._passing(self._expand(ctx for line in lines for ctx in executed.get(line, [])))
 
     def module_tests(self, file: str) -> list[str]:
         """Every test that executed some line of ``file`` (or read a fixture that did)."""
@@ -354,7 +359,7 @@ def in_killer_order(tests: list[str], killers: list[str]) -> list[str]:
     return first + [t for t in tests if t not in firsts]
 
 
-def _first_failure(output: str) -> str | None:
+def first_failure(output: str) -> str | None:
     found = FAILED.search(output or "")
     return found.group(1) if found else None
 
@@ -404,7 +409,7 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
     if fresh and db_path.exists():
         db_path.unlink()
     work = Path(tempfile.mkdtemp(prefix="rh-ddp-mut-"))
-    env = _test_env(REPO)
+    env = run_env(REPO)
     dropped: set[str] = set()  # tests that fail on the unmutated code when run on their own
     verified: set[str] = set()
     t_start = time.perf_counter()
@@ -429,7 +434,7 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
             # the tests that killed this module's mutants so far, the latest first: tried first on the next ones
             killers: list[str] = []
             for _, done in db.completed_work_items:
-                found = _first_failure(done.output) if _kind(done) == "killed" else None
+                found = first_failure(done.output) if _kind(done) == "killed" else None
                 if found is not None and "::" in found:
                     killers = killers_first(killers, found)
             for i, item in enumerate(pending):
@@ -454,7 +459,7 @@ def run_module(name: str, k: int | None, seed: int, timeout_factor: float, out: 
                     if module.read_text() != original:
                         module.write_text(original)
                         sys.exit(f"{path} was not restored after a mutant; restored it, stopping.")
-                    killer = _first_failure(result.output) if _kind(result) == "killed" else None
+                    killer = first_failure(result.output) if _kind(result) == "killed" else None
                     if killer is None or "::" not in killer or killer in verified:  # (a collection error: kept)
                         break
                     os.environ["NUMBA_CACHE_DIR"] = warm
@@ -552,7 +557,7 @@ def recheck(out: Path, modules: list[str], tests: list[str], log, only: list[str
     from cosmic_ray.work_item import TestOutcome, WorkerOutcome
 
     os.chdir(REPO)
-    env = _test_env(REPO)
+    env = run_env(REPO)
     work = Path(tempfile.mkdtemp(prefix="rh-ddp-mut-"))
     cmd = tests_command(tests, work / "tests.txt")
     warm = str(numba_cache.resolve()) if numba_cache else tempfile.mkdtemp(prefix="rh-ddp-mut-numba-")
@@ -598,17 +603,18 @@ def recheck(out: Path, modules: list[str], tests: list[str], log, only: list[str
 
 
 # -- the command -----------------------------------------------------------------------------------------------------
-def _check_checkout(log) -> None:
-    """Refuse a checkout whose rh_ddp/ has uncommitted changes (the mutants are written into it), or whose tests
-    would import rh_ddp from elsewhere (the mutants would not be seen)."""
-    dirty = subprocess.run(["git", "status", "--porcelain", "--", PACKAGE], cwd=REPO, capture_output=True,
+def check_checkout(log, mutated: str = PACKAGE) -> None:
+    """Refuse a checkout whose ``mutated`` folder (rh_ddp/, or csrc/ for the C++ run) has uncommitted changes (the
+    mutants are written into it), or whose tests would import rh_ddp from elsewhere (the mutants would not be
+    seen)."""
+    dirty = subprocess.run(["git", "status", "--porcelain", "--", mutated], cwd=REPO, capture_output=True,
                            text=True).stdout.strip()
     if dirty:
-        sys.exit(f"{PACKAGE}/ has uncommitted changes; the mutants are written into these files, so commit or stash "
-                 f"first (after a run that was killed, `git checkout {PACKAGE}` restores a file left mutated):\n"
+        sys.exit(f"{mutated}/ has uncommitted changes; the mutants are written into these files, so commit or stash "
+                 f"first (after a run that was killed, `git checkout {mutated}` restores a file left mutated):\n"
                  f"{dirty}")
     where = subprocess.run([sys.executable, "-c", f"import {PACKAGE}; print({PACKAGE}.__file__)"], cwd=REPO,
-                           env=_test_env(REPO), capture_output=True, text=True).stdout.strip()
+                           env=run_env(REPO), capture_output=True, text=True).stdout.strip()
     if Path(where).resolve().parent != (REPO / PACKAGE).resolve():
         sys.exit(f"the tests would import {PACKAGE} from {where or '(nowhere: it does not import)'}, not from "
                  f"{REPO / PACKAGE}: the mutants would not be seen")
@@ -669,7 +675,7 @@ def main(argv=None) -> int:
         print(table(rows))
         _write_survivors(args.out, rows)
         return 0
-    _check_checkout(log)
+    check_checkout(log)
     if args.recheck:
         print(recheck(args.out, modules, args.recheck, log, args.only, args.numba_cache))
         return 0
