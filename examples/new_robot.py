@@ -20,8 +20,8 @@ import numpy as np
 import pinocchio as pin
 
 from rh_ddp import SolverOptions, evaluate, solve
-from rh_ddp.legged import (VelocityDisturbance, frame_positions, legged_problem, load_robot, pd_warm_start,
-                           static_torques)
+from rh_ddp.legged import (VelocityDisturbance, frame_positions, legged_problem, lift_to_touchdown, load_robot,
+                           pd_warm_start, static_torques)
 
 # -- your robot ----------------------------------------------------------------------------------------------------
 URDF = example_robot_data.load("solo12").urdf          # the path of your URDF
@@ -38,10 +38,10 @@ def main(html=None):
     # Standing on the ground z = 0: base height from the feet's height in the posture (quaternion x, y, z, w).
     q_stand = np.concatenate([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], JOINTS_STANDING])
     q_stand[2] = -frame_positions(model, q_stand, FEET)[:, 2].mean()
-    # x0: lifted so that the zero-torque fall (explicit Euler) touches down exactly at step m.
+    # x0: lifted so that the zero-torque fall (the problem's own Euler step) brings the feet to the ground exactly
+    # at step m.
     m = DROP_STEPS
-    x0 = np.concatenate([q_stand, np.zeros(model.nv)])
-    x0[2] += 9.81 * DT ** 2 * m * (m - 1) / 2
+    x0, _ = lift_to_touchdown(model, np.concatenate([q_stand, np.zeros(model.nv)]), FEET, m, 0.0, dt=DT)
 
     problem = legged_problem(
         robot, contacts_before=[], contacts_after=FEET, impact_frames=FEET,
