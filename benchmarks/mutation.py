@@ -10,10 +10,13 @@ is cached in ``--out`` under the hash of the source tree (rh_ddp/, tests/, examp
 pyproject.toml), so it is recorded again only when one of those changes. A mutant runs the union of the tests that
 executed the statement holding its mutated line, fastest first, ``-x`` so a killed mutant stops at its first failing
 test (:meth:`TestMap.tests_for_line`), except that the tests which killed an earlier mutant of the same module go first,
-the latest killer first (:func:`in_killer_order`: the same tests, so the same verdicts, in less time). Three kinds of line have no test of their own in that map, and run every test
-that executed some line of their module instead: lines run only when the module is imported (module constants,
-``def`` and class lines: coverage sees them outside any test), lines inside numba-compiled functions (the compiled
-code is not traced), and lines executed only in a test's subprocess (coverage follows no subprocess). A line that
+the latest killer first (:func:`in_killer_order`: the same tests, so the same verdicts, in less time). The Python subprocesses a test starts (the CLI's tests run ``rh-ddp``
+so) are measured too (coverage's ``[run] patch = subprocess``), their lines recorded under the test's own context
+(``<nodeid>|sub-run``, or ``sub-setup`` for a fixture's). Two kinds of line have no test of their own in that map,
+and run every test that executed some line of their module instead: lines run only when the module is imported
+(module constants, ``def`` and class lines: coverage sees them outside any test in this process, and a subprocess,
+which imports afresh, inside its test, which does not make them that test's own), and lines inside numba-compiled
+functions (the compiled code is not traced). A line that
 a test's fixture executed while setting up (a module- or session-scoped fixture runs in its first test's setup) is
 given to every test that shares one of that test's wider-scoped fixtures, since they all read what it built. Tests
 that did not pass in the recording run are never chosen; a test that kills a mutant is run once on the unmutated
@@ -151,7 +154,9 @@ def record_coverage(root: Path, out: Path, tests: str | list[str] = "tests", pac
         cmd = [sys.executable, "-m", "pytest", *tests, "-q", "--no-header", "-p", "no:cacheprovider",
                "-p", "benchmarks.mutation", f"--cov={package}", "--cov-context=test", "--cov-report=",
                f"--cov-config={work / 'coveragerc'}"]
-        (work / "coveragerc").write_text(f"[run]\ndata_file = {work / 'coverage'}\n")
+        # patch = subprocess: the Python subprocesses of a test are measured too (the CLI's tests run rh-ddp so),
+        # each under its test's context (_label_subprocesses), into data files of their own combined below
+        (work / "coveragerc").write_text(f"[run]\ndata_file = {work / 'coverage'}\npatch = subprocess\n")
         log(f"recording which tests execute which lines ({' '.join(tests)} under coverage, once for {digest}): "
             f"{shlex.join(cmd)}")
         t0 = time.perf_counter()
@@ -227,7 +232,7 @@ class TestMap:
         for ctx in filter(None, contexts):
             nodeid, _, phase = ctx.rpartition("|")
             chosen.add(nodeid)
-            if phase != "run":  # a fixture's work, maybe one that later tests share
+            if phase.removeprefix(SUBPROCESS) != "run":  # a fixture's work, maybe one that later tests share
                 chosen |= self._sharing.get(nodeid, set())
         return chosen
 
@@ -251,9 +256,11 @@ class TestMap:
         if line in compiled:
             return self.module_tests(file), "compiled"
         contexts = self.lines.get(file, {}).get(statements.get(line, line), [])
+        here = [c for c in contexts if f"|{SUBPROCESS}" not in c]  # this process's (import: "")
         chosen = self._passing(self._expand(contexts))
-        if chosen:
+        if chosen and here != [""]:  # run by a test here, or only in tests' subprocesses
             return chosen, "line"
+        # run at import only (here; a subprocess imports afresh inside its test), or by no test
         return self.module_tests(file), "import" if contexts else "uncovered"
 
     def seconds(self, nodeids) -> float:
@@ -298,6 +305,41 @@ def pytest_collection_modifyitems(session, config, items) -> None:
         wider = sorted(f"{name}@{d[-1].baseid}" for name, d in defs.items()
                        if d and d[-1].scope != "function" and _defined_under(d[-1].func, root))
         _RECORDED[item.nodeid] = {"seconds": 0.0, "passed": False, "fixtures": wider}
+
+
+#: what coverage's ``patch = subprocess`` hands the Python subprocesses of the recording run (their configuration)
+PROCESS_CONFIG = "COVERAGE_PROCESS_CONFIG"
+#: the phase prefix of a context recorded in a test's subprocess (``<nodeid>|sub-run``): such a process imports
+#: the package afresh, so its import-time lines carry the test's context, which this process's never do
+SUBPROCESS = "sub-"
+_PROCESS_CONFIG_BASE: list[str] = []
+
+
+def _label_subprocesses(item, phase: str) -> None:
+    """The subprocesses a test starts in ``phase`` (its fixtures' setup, its call, their teardown) record their lines
+    under the test's own context, as pytest-cov labels the lines of this process: the configuration coverage passes
+    them, with its static context set to ``<nodeid>|<phase>``."""
+    if not os.environ.get(META_ENV) or PROCESS_CONFIG not in os.environ:
+        return
+    from coverage.config import CoverageConfig
+
+    if not _PROCESS_CONFIG_BASE:
+        _PROCESS_CONFIG_BASE.append(os.environ[PROCESS_CONFIG])
+    config = CoverageConfig.deserialize(_PROCESS_CONFIG_BASE[0])
+    config.context = f"{item.nodeid}|{SUBPROCESS}{phase}"
+    os.environ[PROCESS_CONFIG] = config.serialize()
+
+
+def pytest_runtest_setup(item) -> None:
+    _label_subprocesses(item, "setup")
+
+
+def pytest_runtest_call(item) -> None:
+    _label_subprocesses(item, "run")
+
+
+def pytest_runtest_teardown(item) -> None:
+    _label_subprocesses(item, "teardown")
 
 
 def _defined_under(func, root: Path) -> bool:

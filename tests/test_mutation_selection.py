@@ -28,6 +28,14 @@ def total(values):
 
 def unused(x):
     return x - 1
+
+
+def halve(x):
+    return x / 2
+
+
+def quarter(x):
+    return x / 4
 '''
 
 TESTS = '''\
@@ -59,6 +67,26 @@ def test_also_reads_built(built):
 
 def test_fails():
     assert calc.double(1) == 3
+
+
+def _in_a_subprocess(code):
+    import subprocess, sys
+    done = subprocess.run([sys.executable, "-c", "from toypkg import calc; print(" + code + ")"],
+                          capture_output=True, text=True)
+    return done.stdout.strip()
+
+
+@pytest.fixture(scope="module")
+def quartered():
+    return _in_a_subprocess("calc.quarter(8)")
+
+
+def test_halves_in_a_subprocess():
+    assert _in_a_subprocess("calc.halve(8)") == "4.0"
+
+
+def test_reads_quartered(quartered):
+    assert quartered == "2.0"
 '''
 
 
@@ -108,9 +136,23 @@ def test_module_level_and_unexecuted_lines_fall_back_to_the_modules_tests(toy):
     runner, root, out, path, test_map = toy
     module_tests = test_map.module_tests("toypkg/calc.py")
     assert set(module_tests) == {"tests/test_toy.py::test_double", "tests/test_toy.py::test_reads_built",
-                                 "tests/test_toy.py::test_also_reads_built"}
+                                 "tests/test_toy.py::test_also_reads_built", "tests/test_toy.py::test_halves_in_a_subprocess",
+                                 "tests/test_toy.py::test_reads_quartered"}
     assert test_map.tests_for_line("toypkg/calc.py", _line(CALC, "LIMIT = 3")) == (module_tests, "import")
     assert test_map.tests_for_line("toypkg/calc.py", _line(CALC, "return x - 1")) == (module_tests, "uncovered")
+
+
+def test_a_line_run_only_in_a_tests_subprocess_goes_to_that_test(toy):
+    """coverage's patch = subprocess measures the Python subprocesses a test starts, each under the test's context
+    (its call's, or its fixture's setup, which every test reading the fixture shares); their imports of the module
+    do not make its import-time lines any test's own."""
+    runner, root, out, path, test_map = toy
+    assert test_map.tests_for_line("toypkg/calc.py", _line(CALC, "return x / 2")) == (
+        ["tests/test_toy.py::test_halves_in_a_subprocess"], "line")
+    assert test_map.tests_for_line("toypkg/calc.py", _line(CALC, "return x / 4")) == (
+        ["tests/test_toy.py::test_reads_quartered"], "line")
+    chosen, why = test_map.tests_for_line("toypkg/calc.py", _line(CALC, "def halve"))
+    assert why == "import" and set(chosen) == set(test_map.module_tests("toypkg/calc.py"))
 
 
 def test_the_map_is_recorded_once_per_source_tree(toy):
