@@ -103,11 +103,23 @@ def test_the_candidates_leave_out_comments_preprocessor_lines_outside_code_inser
         (_line(TOY, "with { braces }"), "   with { braces ]\n", ("} ==> ]", "u:8")),
         (_line(TOY, "namespace {"), "namespace {{\n", ("{ ==> {{", "u:9")),
         (_line(TOY, "return 2 * a"), "double helper(double a) { return 2 + a; }\n", ("* ==> +", "u:10")),
+        (_line(TOY, "using Vec"), "using Vec = std::vector>double>;\n", ("< ==> >", "u:11")),  # a bracket
+        (x, " (1==1) && x += 1;\n", (r"\s.*&& ==>  (1==1) &&", "u:12")),
+        (x, " (0==1) || x += 1;\n", (r"\s.*\|\| ==>  (0==1) ||", "u:13")),
     ]
     assert mc.candidates(lines, raw) == [
         (x, "  x -= 1;\n", "+= ==> -="),
         (_line(TOY, "return 2 * a"), "double helper(double a) { return 2 + a; }\n", "* ==> +"),
     ]
+
+
+def test_a_template_bracket_is_told_from_a_comparison_by_the_blank_before_it():
+    assert mc.template_bracket("std::vector<int> a;\n", "std::vector>int> a;\n")
+    assert mc.template_bracket("Eigen::Map<Eigen::VectorXd> v(o);\n", "Eigen::Map<Eigen::VectorXd<= v(o);\n")
+    assert mc.template_bracket("f(step<Node>);\n", "f(step<Node>=);\n")
+    assert not mc.template_bracket("if (k < n) x;\n", "if (k >= n) x;\n")
+    assert not mc.template_bracket("if (a > 2) x;\n", "if (a < 2) x;\n")
+    assert not mc.template_bracket("p->q = 1;\n", "p->q = 2;\n")  # the change is not a bracket
 
 
 def test_the_node_source_every_code_line_in_a_definition_and_the_families_as_the_wrappers_reach_them():
