@@ -35,8 +35,8 @@ def test_the_default_margins_are_five_and_ten_percent():
 
 def test_every_corner_is_inside_the_margins_and_the_nearest_camera_touches_one():
     rng = np.random.default_rng(7)
-    for _ in range(50):
-        half = rng.uniform(0.05, 3.0, 3)
+    for k in range(50):
+        half = rng.uniform(0.05, 3.0, 3) * (0.01 if k % 5 == 0 else 1.0)  # some boxes seen from a few cm
         aspect, fov, elevation = rng.uniform(0.5, 2.5), rng.uniform(20.0, 80.0), rng.uniform(0.0, 45.0)
         d = camera_distance(half, aspect, fov, elevation)
         proj = _projections(half, aspect, fov, elevation, d)
