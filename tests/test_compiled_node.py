@@ -636,3 +636,37 @@ def test_the_adaptive_policy_rolls_out_in_compiled_segments_with_the_same_rollou
         assert np.isfinite(X[:len(vertices), :end + 1]).all()  # (a row outside D may diverge: on both paths)
         np.testing.assert_allclose(X[:, :end + 1], X_ref[:, :end + 1], rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(U[:, :end], U_ref[:, :end], rtol=1e-9, atol=1e-9)
+
+
+@needs_compiled
+def test_the_compiled_closed_loop_refuses_each_input_it_cannot_read_and_does_nothing(solo, talos, planar_walker,
+                                                                                     floating_walker, monkeypatch):
+    """Each of the law's inputs (xs, us, Ks, kappas and both bounds) in turn not float64 C-contiguous: the node's
+    call returns False, having written nothing into X and U (the caller then loops in Python); the same inputs
+    as they should be: True."""
+    for name, model, kwargs, q0 in _all_modes(solo, talos, planar_walker, floating_walker):
+        fast, _ = _both(model, kwargs, monkeypatch)
+        n, lo, hi, nu, ndx = 4, 0, 4, fast.nu, fast.state.ndx
+        xs, us = _trajectory(model, q0, nu, n + 1, 5)
+        rng = np.random.default_rng(17)
+        inputs = {"xs": xs, "us": np.ascontiguousarray(us[:n]), "Ks": 0.1 * rng.standard_normal((n, nu, ndx)),
+                  "kappas": rng.standard_normal((n, nu)), "lower": np.full((n, nu), -1.0),
+                  "upper": np.full((n, nu), 1.0)}
+
+        def call(**changed):
+            a = {**inputs, **changed}
+            X = np.zeros((2, n + 1, fast.nx))
+            X[:, lo] = xs[lo]
+            U = np.zeros((2, n, nu))
+            before = X.copy()
+            done = fast._node.closed_loop(X, U, lo, hi, a["xs"], a["us"], a["Ks"], a["kappas"], 0.5,
+                                          (a["lower"], a["upper"]))
+            return done, np.array_equal(X, before) and not U.any()
+
+        assert call() == (True, False), name
+        for key, value in inputs.items():
+            variants = [value.astype(np.float32)]
+            if not np.asfortranarray(value).flags.c_contiguous:
+                variants.append(np.asfortranarray(value))
+            for bad in variants:
+                assert call(**{key: bad}) == (False, True), (name, key, str(bad.dtype))
