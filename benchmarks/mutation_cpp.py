@@ -11,9 +11,11 @@ The mutants. universalmutator's regular-expression rules for C++ (``universal.ru
 swapped, conditions forced true or false, ...) list every mutant of every line; lines that are comments,
 preprocessor directives, blank, or outside any definition are left out (:func:`candidates`), and so are the
 ``break;`` and ``continue;`` insertions (outside a loop they do not compile; inside one, commenting out the
-statements after them does the same), the rules that set a condition's left operand to true or false (their
-match swallows the statement's start: they seldom compile) and comparison rules on a template's brackets
-(:func:`template_bracket`). ``--full`` tests every one; ``--sample K`` (default 40) a fixed-seed sample.
+statements after them does the same), comparison rules on a template's brackets (:func:`template_bracket`),
+numbers changed inside a name (:func:`identifier_digit`), and a line commented out that does not end a statement
+or an initialiser with its parentheses closed (a declaration's or a call's first line). Each of these never
+compiles here; the rules that set a condition's left operand to true or false seldom do (their match swallows the
+statement's start), but are kept: one of them found the closed loop's unchecked inputs. ``--full`` tests every one; ``--sample K`` (default 40) a fixed-seed sample.
 
 Which tests a mutant runs. Python's coverage cannot see inside the extension, so a mutant's tests are chosen by
 what calls the code it mutates: the file is split into its top-level definitions (:func:`definitions`); a
@@ -61,9 +63,11 @@ WRAPPERS = "rh_ddp/compiled.py"
 RULES = ("universal.rules", "c_like.rules", "cpp.rules")
 #: the test that fails when the module is built but not taken (run first, with CI=1)
 IN_USE = "tests/test_compiled_node.py::test_the_compiled_node_is_in_use_in_ci"
-#: the rules left out: a break or continue inserted after a statement; a condition's left operand replaced by true
-#: or false (the rule's match runs from the statement's first blank, so it swallows the statement's start)
-LEFT_OUT = re.compile(r"\\n\\1(break|continue);\\n|^\\s\.\*(&&|\\\|\\\|) ==>")
+#: the rules left out: a break or continue inserted after a statement
+#: the rule that comments a line out, kept only on a line that ends a statement or an initialiser with its
+#: parentheses closed (not a declaration's or a call's first line)
+COMMENT_OUT = r"\1/*\2*/"
+LEFT_OUT = re.compile(r"\\n\\1(break|continue);\\n")
 DEFAULT_SAMPLE = 40
 
 #: each definition's own family, by its name: the wrappers of rh_ddp/compiled.py that reach it
@@ -206,18 +210,33 @@ def candidates(lines: list[str], mutants) -> list[tuple[int, str, str]]:
         rule_text = rule[0] if isinstance(rule, tuple) else str(rule)
         text = code[line - 1]
         if (not text or text.startswith("#") or enclosing(defs, line) is None or LEFT_OUT.search(rule_text)
-                or mutated == lines[line - 1] or (line, mutated) in seen or template_bracket(lines[line - 1], mutated)):
+                or mutated == lines[line - 1] or (line, mutated) in seen or template_bracket(lines[line - 1], mutated)
+                or identifier_digit(lines[line - 1], mutated)
+                or (COMMENT_OUT in rule_text and not (text[-1:] in (";", ",") and text.count("(") == text.count(")")))):
             continue
         seen.add((line, mutated))
         out.append((line, mutated, rule_text))
     return sorted(out)
 
 
+def _first_change(original: str, mutated: str) -> int:
+    return next((k for k, (a, b) in enumerate(zip(original, mutated)) if a != b), min(len(original), len(mutated)))
+
+
+def identifier_digit(original: str, mutated: str) -> bool:
+    """Whether the mutant's first change is a digit inside a name (``D0`` made ``D(0+1)``), which does not compile."""
+    i = _first_change(original, mutated)
+    j = i
+    while j > 0 and original[j - 1].isdigit():  # the change may land on the number's last digits
+        j -= 1
+    return 0 < j <= i < len(original) and original[i].isdigit() and (original[j - 1].isalpha() or original[j - 1] == "_")
+
+
 def template_bracket(original: str, mutated: str) -> bool:
     """Whether the mutant's first change is at (or just after) a ``<`` or ``>`` written against the word before it
     (``vector<int>``, ``Map<VectorXd>``): a template's bracket, which a comparison rule turns into code that does not
     compile. The file writes its comparisons with blanks around them (``k < n``)."""
-    i = next((k for k, (a, b) in enumerate(zip(original, mutated)) if a != b), min(len(original), len(mutated)))
+    i = _first_change(original, mutated)
     # the changed character, or the one before it (``>`` made ``>=``)
     at = [b for b in (i, i - 1) if 0 < b < len(original) and original[b] in "<>"]
     return bool(at) and (original[at[0] - 1].isalnum() or original[at[0] - 1] in "_:>")

@@ -104,13 +104,15 @@ def test_the_candidates_leave_out_comments_preprocessor_lines_outside_code_inser
         (_line(TOY, "namespace {"), "namespace {{\n", ("{ ==> {{", "u:9")),
         (_line(TOY, "return 2 * a"), "double helper(double a) { return 2 + a; }\n", ("* ==> +", "u:10")),
         (_line(TOY, "using Vec"), "using Vec = std::vector>double>;\n", ("< ==> >", "u:11")),  # a bracket
-        (x, " (1==1) && x += 1;\n", (r"\s.*&& ==>  (1==1) &&", "u:12")),
-        (x, " (0==1) || x += 1;\n", (r"\s.*\|\| ==>  (0==1) ||", "u:13")),
+        (x, "  /*x += 1;*/\n", (r"(^\s*)(\S+[^{}]+.*)\n ==> \1/*\2*/\n", "u:12")),  # a whole statement
+        (_line(TOY, "PyObject *step(N &n)"), "/*PyObject *step(N &n) {*/\n",
+         (r"(^\s*)(\S+[^{}]+.*)\n ==> \1/*\2*/\n", "u:13")),  # a definition's first line
     ]
-    assert mc.candidates(lines, raw) == [
+    assert mc.candidates(lines, raw) == sorted([
         (x, "  x -= 1;\n", "+= ==> -="),
+        (x, "  /*x += 1;*/\n", r"(^\s*)(\S+[^{}]+.*)\n ==> \1/*\2*/\n"),
         (_line(TOY, "return 2 * a"), "double helper(double a) { return 2 + a; }\n", "* ==> +"),
-    ]
+    ])
 
 
 def test_a_template_bracket_is_told_from_a_comparison_by_the_blank_before_it():
@@ -120,6 +122,14 @@ def test_a_template_bracket_is_told_from_a_comparison_by_the_blank_before_it():
     assert not mc.template_bracket("if (k < n) x;\n", "if (k >= n) x;\n")
     assert not mc.template_bracket("if (a > 2) x;\n", "if (a < 2) x;\n")
     assert not mc.template_bracket("p->q = 1;\n", "p->q = 2;\n")  # the change is not a bracket
+
+
+def test_a_number_inside_a_name_is_told_from_a_number():
+    assert mc.identifier_digit("f(n.D0, x);\n", "f(n.D(0+1), x);\n")
+    assert mc.identifier_digit("f(n.D10, x);\n", "f(n.D1(0+1), x);\n")  # the change on a later digit
+    assert not mc.identifier_digit("a = 3 * b;\n", "a = (3+1) * b;\n")
+    assert not mc.identifier_digit("x(2);\n", "x(-1);\n")
+    assert not mc.identifier_digit("v[i + 1];\n", "v[i + 0];\n")
 
 
 def test_the_node_source_every_code_line_in_a_definition_and_the_families_as_the_wrappers_reach_them():
