@@ -670,3 +670,33 @@ def test_the_compiled_closed_loop_refuses_each_input_it_cannot_read_and_does_not
                 variants.append(np.asfortranarray(value))
             for bad in variants:
                 assert call(**{key: bad}) == (False, True), (name, key, str(bad.dtype))
+
+
+@needs_compiled
+def test_each_entry_point_refuses_what_is_not_its_own_kind_of_node(solo, talos, planar_walker, floating_walker,
+                                                                   monkeypatch):
+    """Every segment-wise and per-node call given None or the other kind's node (a planar node to the contact
+    node's call, and the reverse), its other arguments as they should be: a ValueError naming the capsule, nothing
+    read through it."""
+    modes = list(_all_modes(solo, talos, planar_walker, floating_walker))
+    nodes = [(name, model, q0, _both(model, kwargs, monkeypatch)[0]) for name, model, kwargs, q0 in modes]
+    kinds = {}
+    for _, _, _, fast in nodes:
+        kinds.setdefault(type(fast._node).__name__, fast._node._node)
+    assert set(kinds) == {"ContactNode", "RowsNode"}
+    for name, model, q0, fast in nodes:
+        node = fast._node
+        foreign = kinds["RowsNode" if type(node).__name__ == "ContactNode" else "ContactNode"]
+        xs, us = _trajectory(model, q0, fast.nu, 2, 21)
+        ndx, nforces = fast.state.ndx, 64
+        calls = {
+            "step": lambda n: node._step(n, xs[0], us[0], np.empty(fast.nx)),
+            "jacobians": lambda n: node._jacobians(n, xs[0], us[0], np.empty((ndx, ndx)), np.empty((ndx, fast.nu))),
+            "jacobians_along": lambda n: node._jacobians_along(n, 2, xs, us, np.empty((2, ndx, ndx)),
+                                                               np.empty((2, ndx, fast.nu))),
+            "forces_along": lambda n: node._forces_along(n, 2, xs, us, np.empty((2, nforces))),
+        }
+        for what, call in calls.items():
+            for bad in (None, foreign):
+                with pytest.raises(ValueError, match="PyCapsule"):
+                    call(bad)
