@@ -49,6 +49,7 @@ import io
 import json
 import random
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -319,10 +320,10 @@ def run_tests(tests: list[str], work: Path, timeout: float) -> tuple[str, str | 
     """("killed" | "timeout" | "survived", the first failing test)."""
     from .mutation import first_failure, run_env, tests_command
 
-    cmd = tests_command(tests, work / "tests.txt")
+    cmd = shlex.split(tests_command(tests, work / "tests.txt"))
     env = run_env(REPO, {"CI": "1"})
-    try:
-        done = subprocess.run(cmd, shell=True, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+    try:  # (pytest itself, not a shell around it: a timeout kills the tests, which would go on running otherwise)
+        done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return "timeout", None
     if done.returncode == 0:
