@@ -318,7 +318,7 @@ _PROCESS_CONFIG_BASE: list[str] = []
 def _label_subprocesses(item, phase: str) -> None:
     """The subprocesses a test starts in ``phase`` (its fixtures' setup, its call, their teardown) record their lines
     under the test's own context, as pytest-cov labels the lines of this process: the configuration coverage passes
-    them, with its static context set to ``<nodeid>|<phase>``."""
+    them, with its static context set to ``<nodeid>|sub-<phase>``."""
     if not os.environ.get(META_ENV) or PROCESS_CONFIG not in os.environ:
         return
     from coverage.config import CoverageConfig

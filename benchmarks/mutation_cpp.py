@@ -64,10 +64,10 @@ WRAPPERS = "rh_ddp/compiled.py"
 RULES = ("universal.rules", "c_like.rules", "cpp.rules")
 #: the test that fails when the module is built but not taken (run first, with CI=1)
 IN_USE = "tests/test_compiled_node.py::test_the_compiled_node_is_in_use_in_ci"
-#: the rules left out: a break or continue inserted after a statement
 #: the rule that comments a line out, kept only on a line that ends a statement or an initialiser with its
 #: parentheses closed (not a declaration's or a call's first line)
 COMMENT_OUT = r"\1/*\2*/"
+#: the rules left out: a break or continue inserted after a statement
 LEFT_OUT = re.compile(r"\\n\\1(break|continue);\\n")
 DEFAULT_SAMPLE = 40
 
@@ -441,7 +441,8 @@ def main(argv=None) -> int:
                 stopped = True
                 break
             name = enclosing(defs, line)
-            tests = in_killer_order(tests_for(test_map, fams[name], by_family), killers)
+            chosen = tests_for(test_map, fams[name], by_family)
+            tests = [IN_USE] + in_killer_order(chosen[1:], killers)  # the in-use check first, whatever killed before
             t_mutant = time.perf_counter()
             source_path.write_text("".join(lines[:line - 1] + [mutated] + lines[line:]))
             try:
