@@ -8,7 +8,7 @@ import pytest
 
 from rh_ddp.events.hopper import GRAVITY, hopper_landing
 from rh_ddp.events.policy import EventPolicy, FeedbackLaw
-from rh_ddp.events.rollout import event_rollout, rollout_gradient
+from rh_ddp.events.rollout import continued_rollout, event_rollout, policy_gradient, rollout_gradient
 
 BLOCKS = ("pre_us", "pre_Ks", "pre_xs", "post_us", "post_Ks", "post_xs")
 
@@ -163,3 +163,64 @@ def test_an_initial_error_grows_as_the_rollouts_of_the_perturbed_starts_say():
     short = hopper_landing(pre_steps=5)
     cut = EventPolicy(FeedbackLaw(policy.pre.xs[:5], policy.pre.us[:5], policy.pre.Ks[:5]), policy.post)
     assert perturbation_growth(short, cut, -0.02)["at_first_touchdown"] is None
+
+
+def _boundary_ground(problem, policy, lo=-0.02, hi=0.02):
+    """The ground height, bisected, where the policy's touchdown moves from one period to the previous one."""
+    k_lo = event_rollout(problem, policy, lo).touchdown_index
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if event_rollout(problem, policy, mid).touchdown_index == k_lo:
+            lo = mid
+        else:
+            hi = mid
+    return lo, hi
+
+
+def test_a_cost_piece_continued_past_a_period_boundary_meets_the_cost_there():
+    """Eq. (T17) of rh_ddp.solvers.event_tree: the rollout with its touchdown held in a neighbouring period (τ
+    continued past that period's end) is, on the boundary, the same contact at the same cost; held in its own period
+    it is the event-triggered rollout itself; and off the boundary it is a smooth continuation, not the cost."""
+    problem = hopper_landing()
+    policy = landing_policy(problem)
+    lo, hi = _boundary_ground(problem, policy)
+    late, early = event_rollout(problem, policy, lo), event_rollout(problem, policy, hi)
+    k = late.touchdown_index
+    back = continued_rollout(problem, policy, lo, k - 1, 1.0)   # the late contact held one period earlier
+    on = continued_rollout(problem, policy, hi, k, 0.0)          # the early contact held one period later
+    assert back.touchdown_index == k - 1 and 1.0 <= back.touchdown.tau < 1.0 + 1e-6
+    assert on.touchdown_index == k and -1e-6 < on.touchdown.tau <= 0.0
+    for piece, roll in ((back, late), (on, early)):
+        assert piece.cost == pytest.approx(roll.cost, rel=1e-8)
+        assert np.allclose(piece.touchdown.x_minus, roll.touchdown.x_minus, atol=1e-8)
+    same = continued_rollout(problem, policy, 0.0, event_rollout(problem, policy, 0.0).touchdown_index, 0.5)
+    real = event_rollout(problem, policy, 0.0)
+    assert same.cost == pytest.approx(real.cost, rel=1e-12)
+    assert same.touchdown.tau == pytest.approx(real.touchdown.tau, abs=1e-13)
+    with pytest.raises(ValueError, match="not a flight period"):
+        continued_rollout(problem, policy, 0.0, problem.pre_steps, 0.0)
+
+
+@pytest.mark.parametrize("side", [+1, -1])
+def test_the_gradient_of_a_continued_cost_piece_matches_central_differences(side):
+    """policy_gradient (T8) along a continued rollout, its touchdown a few hundredths of a period past the end of
+    the period it is held in (from the boundary's other side), against central differences of that piece."""
+    problem = hopper_landing()
+    policy = landing_policy(problem)
+    lo, hi = _boundary_ground(problem, policy)
+    # a ground whose real touchdown is 2.5 % of a period from the boundary (a lower ground: later), held across it
+    ground = lo - 0.0006 if side < 0 else hi + 0.0006
+    real = event_rollout(problem, policy, ground)
+    period, tau0 = (real.touchdown_index + 1, 0.0) if side > 0 else (real.touchdown_index - 1, 1.0)
+    piece = continued_rollout(problem, policy, ground, period, tau0)
+    assert (piece.touchdown.tau < 0.0) if side > 0 else (piece.touchdown.tau > 1.0)
+    grad = policy_gradient(problem, policy, piece)
+    rng = np.random.default_rng(2)
+    eps = 1e-7
+    for block in BLOCKS:
+        direction = rng.standard_normal(getattr(grad, block).shape)
+        plus = continued_rollout(problem, perturbed(policy, block, direction, eps), ground, period, tau0)
+        minus = continued_rollout(problem, perturbed(policy, block, direction, -eps), ground, period, tau0)
+        fd = (plus.cost - minus.cost) / (2 * eps)
+        analytic = float(np.sum(getattr(grad, block) * direction))
+        assert analytic == pytest.approx(fd, rel=1e-5, abs=1e-6 * (1 + abs(fd))), block

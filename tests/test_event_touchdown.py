@@ -1,14 +1,15 @@
 """The guard-triggered period with a sub-step touchdown (rh_ddp.events.touchdown): the touchdown fraction to
 machine precision, the exact Jacobians (the discrete saltation matrix, eq. (T5) of docs/design-terrain.md) against
 central finite differences at off-nominal points and at crossings near τ → 0 and τ → 1, and their dt → 0 limit,
-the classical saltation matrix (T6)."""
+the classical saltation matrix (T6); and the touchdown continued past a period's ends (eq. (T17) of
+rh_ddp.solvers.event_tree), its derivatives the same way."""
 
 import numpy as np
 import pytest
 
 from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, classical_saltation,
-                           contact_saltation, crossing_fraction, semi_implicit_jacobians, semi_implicit_step,
-                           touchdown_step)
+                           contact_saltation, continued_fraction, continued_touchdown_step, crossing_fraction,
+                           semi_implicit_jacobians, semi_implicit_step, touchdown_step)
 from rh_ddp.events.hopper import HopperFlight, HopperStance, hopper_foot, hopper_impact
 from rh_ddp.numdiff import central_difference
 
@@ -169,3 +170,51 @@ def test_touchdown_step_refuses_a_start_below_the_ground():
     flight, stance, guard, reset = hopper_system(0.1)
     with pytest.raises(ValueError, match="on or below the ground"):
         touchdown_step(flight, stance, guard, reset, np.array([0.4, 0.05, 0.0, -1.0]), np.array([0.0]), 0.01)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+@pytest.mark.parametrize("tau_target, tau0", [(-0.03, 0.0), (-1e-4, 0.0), (1 + 1e-4, 1.0), (1.03, 1.0)])
+def test_a_touchdown_continued_past_the_period_reaches_the_guard_and_its_jacobians_match_central_differences(
+        name, tau_target, tau0):
+    """Eq. (T17)'s continued step: the guard's root nearest τ0 outside (0, 1] (a contact just before the period's
+    start, or just after its end), found to machine precision, and A⁺, B⁺, τ_x, τ_u, ∂x⁻ exact there."""
+    make, x_ref, u = SYSTEMS[name]
+    system = make(0.02)
+    flight, _, guard, _ = system
+    dt = 0.01
+    x = state_crossing_at(system, x_ref, u, dt, tau_target)
+    assert continued_fraction(flight, guard, x, u, dt, tau0) == pytest.approx(tau_target, rel=1e-9, abs=1e-13)
+    step = continued_touchdown_step(*system, x, u, dt, tau0)
+    assert abs(guard.value(step.x_minus)) <= 1e-15
+
+    def at(z, w):
+        return continued_touchdown_step(*system, z, w, dt, tau0)
+
+    eps = 1e-8
+    for got, fd in ((step.A_plus, central_difference(lambda z: at(z, u).x_plus, x, h=eps)),
+                    (step.B_plus, central_difference(lambda z: at(x, z).x_plus, u, h=eps)),
+                    (step.x_minus_x, central_difference(lambda z: at(z, u).x_minus, x, h=eps)),
+                    (step.x_minus_u, central_difference(lambda z: at(x, z).x_minus, u, h=eps))):
+        assert np.abs(got - fd).max() <= 1e-6 * (1.0 + np.abs(got).max())
+    fd_tau = central_difference(lambda z: np.array([at(z, u).tau]), x, h=eps)[0]
+    assert np.allclose(step.tau_x, fd_tau, rtol=1e-5, atol=1e-5 * np.abs(fd_tau).max())
+    # a control moves τ by (τ dt)²-small amounts: a large step keeps the difference above τ's rounding
+    fd_tau_u = central_difference(lambda z: np.array([at(x, z).tau]), u, h=0.1)[0]
+    assert np.allclose(step.tau_u, fd_tau_u, rtol=1e-3, atol=1e-3 * np.abs(step.tau_u).max())
+    # inside the period the continued root is the period's own touchdown
+    inside = state_crossing_at(system, x_ref, u, dt, 0.8 if tau0 else 0.2)
+    assert continued_fraction(flight, guard, inside, u, dt, tau0) == pytest.approx(
+        crossing_fraction(flight, guard, inside, u, dt), abs=1e-14)
+
+
+def test_a_continued_touchdown_refuses_a_root_out_of_its_reach_and_a_grazing_crossing():
+    make, x_ref, u = SYSTEMS["hopper"]
+    system = make(0.02)
+    flight, _, guard, _ = system
+    dt = 0.01
+    far = state_crossing_at(system, x_ref, u, dt, 0.9)
+    with pytest.raises(ValueError, match="reach"):
+        continued_fraction(flight, guard, far, u, dt, 0.0)
+    at_rest = np.array([0.42, 0.1, 0.0, 0.0])  # foot and body still: the height does not change at τ = 0 under u = 0
+    with pytest.raises(GrazingTouchdown):
+        continued_fraction(flight, guard, at_rest, np.zeros(1), dt, 0.0)

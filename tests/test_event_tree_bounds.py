@@ -14,6 +14,7 @@ from rh_ddp.events.policy import EventPolicy, FeedbackLaw
 from rh_ddp.events.reference import epigraph_reference
 from rh_ddp.events.rollout import event_rollout, rollout_gradient
 from rh_ddp.solvers.base import SolverOptions, SolverStatus
+from rh_ddp.solvers import event_tree
 from rh_ddp.solvers.event_tree import EventTreeSolver, TreeIterate, TreeStep, branch_backward_pass, tree_backward_pass
 
 GROUNDS = np.linspace(-0.02, 0.02, 5)
@@ -170,7 +171,7 @@ def test_the_clamped_set_is_checked_against_the_qps_weights():
     clamped, at_lower = np.ones((N, nu), dtype=bool), np.ones((N, nu), dtype=bool)
     Q_u = np.array([[[1.0]], [[-3.0]]])  # leaf 0 pushes below the lower bound, leaf 1 up into the box
     step = TreeStep(np.zeros((N, nu, nx)), np.zeros((S, N, nu)), [], [], np.eye(S), np.zeros((N, nu)), [],
-                    np.zeros(S), 0.0, clamped, at_lower, Q_u, [])
+                    np.zeros(S), 0.0, clamped, at_lower, Q_u, [], np.arange(S))
     assert step.clamped_set_holds(np.array([1.0, 0.0]), 0.0)
     assert step.clamped_set_holds(np.array([0.75, 0.25]), 0.0)   # 0.75 − 0.75 = 0: a zero multiplier
     assert not step.clamped_set_holds(np.array([0.5, 0.5]), 0.0)
@@ -179,10 +180,30 @@ def test_the_clamped_set_is_checked_against_the_qps_weights():
     assert not step.clamped_set_holds(np.array([1.0, 0.0]), 0.0)
 
 
-def test_a_decrease_that_vanishes_only_under_regularisation_is_not_convergence():
+def test_a_decrease_that_vanishes_only_under_regularisation_is_not_convergence(monkeypatch):
     """With u ≤ 25 N the solve from zero controls drives the lowest ground's touchdown onto a period boundary (the
-    cost kink); the line search then raises μ until Δ, which shrinks with μ, passes (T14). Judged at reg_init, Δ is
-    not small: failed, the message says why."""
+    cost kink). Without the piece on the boundary's other side in the model (eq. (T17) switched off), the line
+    search then raises μ until Δ, which shrinks with μ, passes (T14). Judged at reg_init, Δ is not small: failed,
+    the message says why."""
+    monkeypatch.setattr(event_tree, "KINK_WINDOW", 0.0)
     result = EventTreeSolver(hopper_landing(control_bounds=(-np.inf, 25.0)), GROUNDS, OPTIONS).solve()
     assert result.status is SolverStatus.FAILED
     assert "only at regularisation" in result.message and "kink" in result.message
+
+
+def test_an_optimum_on_a_period_boundary_is_found_and_agrees_with_the_independent_reference():
+    """The same solve with eq. (T17): the lowest ground's touchdown at the optimum sits on a period boundary (the
+    reference, SLSQP over the controls, puts it at τ = 0 of the next period, the solver at τ = 1 of this one: the
+    same contact), and the minimax with both pieces of that ground's cost converges to the reference's optimum."""
+    problem = hopper_landing(control_bounds=(-np.inf, 25.0))
+    result = EventTreeSolver(problem, GROUNDS, OPTIONS).solve()
+    ref = epigraph_reference(problem, GROUNDS)
+    assert ref.success, ref.message
+    assert result.status is SolverStatus.CONVERGED, result.message
+    assert result.worst_cost == pytest.approx(ref.worst_cost, rel=1e-8)
+    assert np.allclose(result.costs, ref.costs, rtol=1e-6)
+    times = np.array(result.touchdown_indices) + np.array(result.touchdown_fractions)
+    on_boundary = np.abs(times - np.round(times)) < event_tree.KINK_WINDOW
+    assert on_boundary[0] and not on_boundary[1:].any()
+    assert round(times[0]) in (ref.touchdown_indices[0], ref.touchdown_indices[0] + 1)  # the boundary it sits on
+    assert result.touchdown_indices[1:] == ref.touchdown_indices[1:]

@@ -164,6 +164,41 @@ def test_motor_torques_through_the_relabelling_round_trip(step, sim):
     assert np.allclose(tau[2:], walker.RELABEL[2:, 2:].T @ u)
 
 
+def test_the_nominal_plans_optimum_on_a_period_boundary_converges_and_is_stationary_on_both_sides(step):
+    """The walker's HS-DDP by contact (nominal ground) has its optimum where the heel strike sits on a period
+    boundary, a kink of the cost in the controls; without eq. (T17) the solve stopped there, failed, after 42
+    iterations. With both pieces in the model it converges, and independently of the solver's model: the two
+    one-sided gradients in the feed-forwards (policy_gradient along the event-triggered rollout and along the piece
+    held across the boundary: each checked against central differences in tests/test_event_rollout.py) have the
+    origin in their convex hull (to 1 % of the smaller one), the first-order condition of the max of the two
+    pieces, while neither alone vanishes."""
+    from rh_ddp.events import EventPolicy, continued_rollout, policy_gradient
+    from rh_ddp.solvers import event_tree
+    from rh_ddp.solvers.base import SolverOptions, SolverStatus
+    from rh_ddp.solvers.simplex_qp import simplex_qp
+
+    result = event_tree.EventTreeSolver(step.problem, [0.0], SolverOptions(max_iter=200)).solve(step.warm_start())
+    assert result.status is SolverStatus.CONVERGED, result.message
+    k, tau = result.touchdown_indices[0], result.touchdown_fractions[0]
+    assert min(tau, 1.0 - tau) < event_tree.KINK_WINDOW
+    policy = EventPolicy(result.policy.pre, result.policy.posts[0])
+    real = event_rollout(step.problem, policy, 0.0)
+    other = continued_rollout(step.problem, policy, 0.0, k + 1 if tau > 0.5 else k - 1, 0.0 if tau > 0.5 else 1.0)
+    assert other.cost == pytest.approx(real.cost, rel=1e-9)
+
+    def feed_forwards(roll):
+        g = policy_gradient(step.problem, policy, roll)
+        return np.concatenate([g.pre_us.ravel(), g.post_us.ravel()])
+
+    G = np.array([feed_forwards(real), feed_forwards(other)])
+    lam = simplex_qp(G @ G.T, np.zeros(2))  # the convex hull's point nearest the origin
+    nearest = lam @ G
+    # both pieces are needed: each gradient alone is a hundred times and more farther from zero than their hull
+    # (measured: 0.29 on the contact's own side, 3.1e-3 on the other, the hull 2.5e-6 away)
+    assert np.linalg.norm(nearest) < 1e-2 * np.linalg.norm(G, axis=1).min()
+    assert lam.min() > 1e-3
+
+
 # -- the demo -------------------------------------------------------------------------------------------------------
 def test_the_terrain_scenario_reports_every_plan(tmp_path):
     from rh_ddp.demos import walker_demo, walker_terrain

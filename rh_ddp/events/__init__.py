@@ -17,13 +17,15 @@ from .policy import BranchedEventPolicy, EventPolicy, FeedbackLaw
 from .problem import TouchdownProblem
 from .reference import ReferenceSolution, epigraph_reference, interval_values
 from .reset import PlasticImpact, Reset
-from .rollout import EventRollout, PolicyGradient, event_rollout, rollout_gradient
-from .touchdown import (GrazingTouchdown, TouchdownStep, classical_saltation, contact_saltation, crossing_fraction,
-                        touchdown_step)
+from .rollout import EventRollout, PolicyGradient, continued_rollout, event_rollout, policy_gradient, rollout_gradient
+from .touchdown import (GrazingTouchdown, TouchdownStep, classical_saltation, contact_saltation, continued_fraction,
+                        continued_touchdown_step, crossing_fraction, touchdown_step)
 
 __all__ = ["BranchedEventPolicy", "ChartedLaw", "EventPolicy", "EventRollout", "FeedbackLaw", "FootHeight", "GrazingTouchdown",
            "GroundGuard", "Mode", "PlasticImpact", "PolicyGradient", "ReferenceSolution", "Reset",
            "StateComponentHeight", "StepJacobians", "TouchdownProblem", "TouchdownStep", "classical_saltation",
-           "contact_saltation", "crossing_fraction", "epigraph_reference", "event_rollout",
-           "fixed_step_event_policy", "hopper_landing", "interval_values", "rollout_gradient",
+           "contact_saltation", "continued_fraction", "continued_rollout", "continued_touchdown_step",
+           "crossing_fraction", "epigraph_reference", "event_rollout",
+           "fixed_step_event_policy", "hopper_landing", "interval_values", "policy_gradient",
+           "rollout_gradient",
            "semi_implicit_jacobians", "semi_implicit_step", "touchdown_step", "vector_field"]

@@ -30,7 +30,7 @@ from ..costs import RunningCost, TerminalCost
 from .guard import FootHeight, GroundGuard
 from .mode import Mode, semi_implicit_jacobians, semi_implicit_step
 from .reset import Reset
-from .touchdown import TouchdownStep, touchdown_step
+from .touchdown import TouchdownStep, continued_touchdown_step, touchdown_step
 
 
 class CostDerivatives(NamedTuple):
@@ -128,6 +128,12 @@ class TouchdownProblem:
     def touchdown(self, x, u, ground: float) -> TouchdownStep:
         """The touchdown period from x under u (rh_ddp.events.touchdown, eqs. (T3)–(T5))."""
         return touchdown_step(self.flight, self.stance, self.guard(ground), self.reset, x, u, self.dt)
+
+    def continued_touchdown(self, x, u, ground: float, tau0: float) -> TouchdownStep:
+        """The touchdown period from x under u at the guard's root continued from ``tau0`` (0 or 1), τ not confined
+        to (0, 1] (:func:`rh_ddp.events.touchdown.continued_touchdown_step`)."""
+        return continued_touchdown_step(self.flight, self.stance, self.guard(ground), self.reset, x, u, self.dt,
+                                        tau0)
 
     def stance_step(self, x, u) -> np.ndarray:
         return semi_implicit_step(self.stance, x, u, self.dt)

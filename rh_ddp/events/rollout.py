@@ -108,6 +108,35 @@ def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None, u_l
                         np.empty((0, nu), dtype=bool))
 
 
+def continued_rollout(problem: TouchdownProblem, policy, ground: float, period: int, tau0: float) -> EventRollout:
+    """The rollout of :func:`event_rollout` with its touchdown held in the flight period ``period``, at the root of
+    the guard continued from ``tau0`` (:meth:`~rh_ddp.events.problem.TouchdownProblem.continued_touchdown`): one
+    smooth piece of the cost (T7) continued past a period boundary (eq. (T17) of :mod:`rh_ddp.solvers.event_tree`).
+    The flight periods before ``period`` are flown whether or not they reach the ground (from τ0 = 0 the foot is
+    below it at the period's start by what the continued fraction τ < 0 undoes). The control projections are the
+    problem's box, as in the solver's rollouts."""
+    period = int(period)
+    if not 0 <= period < min(policy.pre.steps, problem.pre_steps):
+        raise ValueError(f"the touchdown period {period} is not a flight period of the policy (0 … "
+                         f"{min(policy.pre.steps, problem.pre_steps) - 1}).")
+    clip = _clipper(problem, None)
+    x, xs, us, moved = problem.x0.copy(), [problem.x0.copy()], [], []
+    for k in range(period + 1):
+        u, m = clip(policy.pre.control(k, x))
+        us.append(u)
+        moved.append(m)
+        if k < period:
+            x = problem.flight_step(x, u)
+            xs.append(x)
+    step = problem.continued_touchdown(x, u, ground, tau0)
+    post = policy.post_law(problem.foot.value(step.x_minus))
+    ys, ws, moved_post, cost = _stance_rollout(problem, post, step.x_plus, clip)
+    cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
+    cost += problem.touchdown_cost(x, us[-1], step)
+    return EventRollout(float(ground), np.array(xs), np.array(us), period, step, ys, ws, cost, np.array(moved),
+                        moved_post)
+
+
 def _clipper(problem: TouchdownProblem, u_limit):
     """u ↦ (u projected onto the problem's box and, with a limit, clipped to [−u_limit, u_limit]; which components
     moved)."""
@@ -138,6 +167,12 @@ def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: flo
     if roll.touchdown_index is None:
         raise ValueError(f"the foot does not reach the ground at height {ground:g} within {problem.pre_steps} "
                          f"flight periods: the cost is infinite and has no gradient.")
+    return roll, policy_gradient(problem, policy, roll)
+
+
+def policy_gradient(problem: TouchdownProblem, policy: EventPolicy, roll: EventRollout) -> PolicyGradient:
+    """The gradient (T8) of ``roll``'s cost in the policy's parameters and x0: ``roll`` is ``policy``'s rollout,
+    by :func:`event_rollout` or, for a piece of the cost held in one touchdown period, :func:`continued_rollout`."""
     pre, post = policy.pre, policy.post
     grad = PolicyGradient(np.zeros_like(pre.us), np.zeros_like(pre.Ks), np.zeros_like(pre.xs),
                           np.zeros_like(post.us), np.zeros_like(post.Ks), np.zeros_like(post.xs), None)
@@ -160,7 +195,7 @@ def rollout_gradient(problem: TouchdownProblem, policy: EventPolicy, ground: flo
         lam = _adjoint_node(cost, A, B, lam, pre, k, x, (grad.pre_us, grad.pre_Ks, grad.pre_xs),
                             roll.clamped_pre[k])
     grad.x0 = lam
-    return roll, grad
+    return grad
 
 
 def _adjoint_node(cost, A, B, lam_next, law: FeedbackLaw, k: int, x, out, clamped) -> np.ndarray:

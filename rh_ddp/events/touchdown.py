@@ -140,7 +140,48 @@ def touchdown_jacobians(flight_jac, R_x: np.ndarray, stance_jac, tau_x, tau_u, d
 
 def touchdown_step(flight: Mode, stance: Mode, guard, reset, x: np.ndarray, u: np.ndarray, dt: float) -> TouchdownStep:
     """One period of length dt from x under u through the touchdown on ``guard``, with its exact derivatives."""
-    tau = crossing_fraction(flight, guard, x, u, dt)
+    return _touchdown_at(flight, stance, guard, reset, x, u, dt, crossing_fraction(flight, guard, x, u, dt))
+
+
+def continued_fraction(flight: Mode, guard, x: np.ndarray, u: np.ndarray, dt: float, tau0: float) -> float:
+    r"""The root of eq. (T3) nearest ``tau0`` by Newton's method, not confined to (0, 1]: the touchdown fraction of
+    a period continued smoothly past its ends (eq. (T17) of :mod:`rh_ddp.solvers.event_tree`: from τ0 = 0 the
+    fraction of a contact that happened just before the period's start, τ < 0; from τ0 = 1 that of one just after
+    its end, τ > 1). Raises :class:`GrazingTouchdown` where φ'(τ) vanishes and ValueError where Newton's method does
+    not settle within :data:`CONTINUATION_REACH` of ``tau0``."""
+    def phi(tau):
+        return guard.value(semi_implicit_step(flight, x, u, tau * dt))
+
+    tau = float(tau0)
+    for _ in range(CONTINUATION_NEWTON_STEPS):
+        slope = _guard_rate(flight, guard, x, u, tau, dt)
+        if slope == 0.0 or not np.isfinite(slope):
+            raise GrazingTouchdown("the foot's height does not change along the step (g_x f_h = 0): no continued "
+                                   "touchdown time.")
+        step = phi(tau) / slope
+        tau -= step
+        if not abs(tau - tau0) <= CONTINUATION_REACH:
+            raise ValueError(f"the guard's root continued from τ = {tau0:g} leaves its reach ({tau:.3g}).")
+        if abs(step) <= 4 * np.finfo(float).eps * max(1.0, abs(tau)):
+            return tau
+    return tau
+
+
+def continued_touchdown_step(flight: Mode, stance: Mode, guard, reset, x: np.ndarray, u: np.ndarray, dt: float,
+                             tau0: float) -> TouchdownStep:
+    """:func:`touchdown_step` at the continued fraction of :func:`continued_fraction` (τ may leave (0, 1]: the
+    flight part then lasts less than nothing or longer than the period, the formulas (T3)–(T5a) unchanged), with
+    its exact derivatives."""
+    return _touchdown_at(flight, stance, guard, reset, x, u, dt, continued_fraction(flight, guard, x, u, dt, tau0))
+
+
+#: Newton steps :func:`continued_fraction` takes at most, and how far from its start it may go (in periods).
+CONTINUATION_NEWTON_STEPS = 30
+CONTINUATION_REACH = 0.5
+
+
+def _touchdown_at(flight: Mode, stance: Mode, guard, reset, x: np.ndarray, u: np.ndarray, dt: float,
+                  tau: float) -> TouchdownStep:
     x_minus = semi_implicit_step(flight, x, u, tau * dt)
     x_plus = reset.apply(x_minus)
     h_stance = (1.0 - tau) * dt

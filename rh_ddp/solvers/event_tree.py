@@ -42,9 +42,26 @@ feed-forwards ε κ (its touchdown may move, to another period too: the rollout 
 .. math::  \Delta \le \text{tol}\,(1 + \max_s J_s)                                                  \quad (T14)
 
 a stationary point of the minimax (0 in the convex hull of the active leaves' gradients), Δ taken from the pass at
-μ = reg_init (Δ shrinks as μ grows: one small only under a μ the line search raised is failed, not converged). A
-cost kink (a touchdown on a period boundary, where J_s is continuous but not differentiable) can stop the line
-search first: the status is then failed with the reason, never converged.
+μ = reg_init (Δ shrinks as μ grows: one small only under a μ the line search raised is failed, not converged).
+
+**A touchdown on a period boundary** (the cost kink of :mod:`rh_ddp.events.rollout`: J_s is continuous there, but
+the flight control acting on the end of the fall changes with the period, and so do the one-sided derivatives). A
+minimum of the worst case can sit on it, and a model of one side alone then promises a decrease the other side
+takes back. Near a boundary, J_s is locally the larger of its two smooth pieces, the touchdown held in period k
+(τ_s near 1) or in k + 1 (τ near 0), each continued past the boundary (τ outside (0, 1]:
+:func:`rh_ddp.events.touchdown.continued_touchdown_step`, :func:`rh_ddp.events.rollout.continued_rollout`) —
+where the kink is convex; where it is concave J_s is the smaller and no minimum sits there. So a scenario whose
+touchdown fraction is within :data:`KINK_WINDOW` of a boundary brings a second leaf into the model, its piece p on
+the boundary's other side, kept where J_p ≤ J_s (convex):
+
+.. math::  \max_s J_s \;\to\; \max\big(\max_s J_s,\; \max_{p} J_p\big), \qquad
+           J_p = J_s \text{ on the boundary}                                                       \quad (T17)
+
+The piece shares its scenario's branch (its branch gradient and Hessian head: the two post-impact states agree on
+the boundary) and has its own trunk path, touchdown period and (A⁺, B⁺); M, the simplex QP and λ* run over every
+leaf, the branch's step takes the weight of all its leaves, and (T14) then holds at a minimum on the kink (the
+origin in the hull of the two one-sided gradients), where a one-sided model would stall and fail. The line search
+still compares the true worst case of the event-triggered rollouts.
 
 **Control bounds** (the problem's box u_lo ≤ u ≤ u_hi, :class:`~rh_ddp.events.problem.TouchdownProblem`'s
 ``control_bounds``): at each node the box QP of the step the weights λ_H would take, by projected Newton
@@ -81,7 +98,7 @@ import numpy as np
 
 from ..events.policy import BranchedEventPolicy, EventPolicy, FeedbackLaw
 from ..events.problem import TouchdownProblem
-from ..events.rollout import EventRollout, event_rollout
+from ..events.rollout import EventRollout, continued_rollout, event_rollout
 from ..events.touchdown import GrazingTouchdown
 from .base import IterationInfo, LevenbergMarquardt, SolverOptions, SolverStatus, armijo_line_search
 from .simplex_qp import simplex_qp
@@ -89,6 +106,10 @@ from .simplex_qp import simplex_qp
 __all__ = ["EventTreeResult", "EventTreeSolver"]
 
 _HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/S: a leaf no weight falls on still has a curvature
+
+#: A touchdown within this fraction of a period of a period boundary also enters the model with its cost's piece on
+#: the boundary's other side (eq. (T17)).
+KINK_WINDOW = 1e-3
 
 
 @dataclass
@@ -134,6 +155,7 @@ class TreeIterate:
         self.costs[~np.isfinite(self.costs)] = np.inf
         self.J = float(self.costs.max())
         self.finite = bool(np.all(np.isfinite(self.costs)))
+        self.pieces: list[KinkPiece] = []
         if self.finite:
             x, xs, us = problem.x0, [problem.x0], []
             for k in range(trunk.steps):
@@ -142,6 +164,28 @@ class TreeIterate:
                 us.append(u)
                 xs.append(x)
             self.X, self.U = np.array(xs), np.array(us)
+            self.pieces = kink_pieces(problem, grounds, trunk, branches, self.rolls)
+        S = len(self.rolls)
+        # the model's leaves: every scenario, then the pieces across a period boundary (eq. (T17))
+        self.leaf_rolls = self.rolls + [piece.roll for piece in self.pieces]
+        self.leaf_ground = np.array(list(range(S)) + [piece.ground_index for piece in self.pieces], dtype=int)
+        self.leaf_keys = [(s, 0) for s in range(S)] + [(piece.ground_index, piece.side) for piece in self.pieces]
+        self.leaf_costs = np.array([r.cost for r in self.leaf_rolls]) if self.finite else self.costs.copy()
+
+    def leaf_weights(self, weights: np.ndarray, keys: list) -> np.ndarray:
+        """Weights given on the leaves ``keys`` (another iterate's :attr:`leaf_keys`) carried onto this iterate's
+        leaves: a leaf both have keeps its weight, a piece this iterate no longer has gives its weight to its
+        scenario, a new piece starts at zero."""
+        S = len(self.rolls)
+        out = np.zeros(len(self.leaf_keys))
+        index = {key: i for i, key in enumerate(self.leaf_keys)}
+        for key, weight in zip(keys, weights):
+            out[index.get(key, key[0] if key[0] < S else 0)] += weight
+        return out
+
+    def ground_weights(self, weights: np.ndarray) -> np.ndarray:
+        """Leaf weights summed onto the scenarios (each scenario's pieces onto it)."""
+        return np.bincount(self.leaf_ground, weights=weights, minlength=len(self.rolls))
 
     def reference_policy(self) -> tuple[FeedbackLaw, list]:
         """The laws re-centred on this iterate's own rollouts (x̄ = x, ū = u, same gains): their rollout with zero
@@ -149,6 +193,38 @@ class TreeIterate:
         trunk = FeedbackLaw(self.X[:-1], self.U, self.trunk_law.Ks)
         branches = [FeedbackLaw(r.xs_post[:-1], r.us_post, b.Ks) for r, b in zip(self.rolls, self.branch_laws)]
         return trunk, branches
+
+
+class KinkPiece(NamedTuple):
+    """Scenario ``ground_index``'s cost piece across the period boundary its touchdown is near (eq. (T17)): its
+    rollout with the touchdown held in the next period (``side`` +1, τ continued from 0) or the previous one
+    (``side`` −1, τ continued from 1)."""
+
+    ground_index: int
+    side: int
+    roll: EventRollout
+
+
+def kink_pieces(problem: TouchdownProblem, grounds, trunk: FeedbackLaw, branches: list, rolls: list) -> list:
+    """Eq. (T17): for every scenario whose touchdown fraction is within :data:`KINK_WINDOW` of a period boundary, its
+    cost's piece on the boundary's other side (the touchdown held in the neighbouring period, its fraction continued
+    past the period's end), kept where that piece is not above the scenario's cost: a convex kink, where the cost is
+    locally the larger of the two pieces. None where the neighbouring period does not exist or the continued
+    touchdown grazes."""
+    pieces = []
+    last = min(trunk.steps, problem.pre_steps) - 1
+    for s, (h, branch, roll) in enumerate(zip(grounds, branches, rolls)):
+        k, tau = roll.touchdown_index, roll.touchdown.tau
+        for side, period, tau0 in ((+1, k + 1, 0.0), (-1, k - 1, 1.0)):
+            if abs(tau - (1.0 - tau0)) > KINK_WINDOW or not 0 <= period <= last:
+                continue
+            try:
+                piece = continued_rollout(problem, EventPolicy(trunk, branch), float(h), period, tau0)
+            except (GrazingTouchdown, ValueError):
+                continue
+            if np.isfinite(piece.cost) and piece.cost <= roll.cost:
+                pieces.append(KinkPiece(s, side, piece))
+    return pieces
 
 
 def _rollout_or_none(problem: TouchdownProblem, policy: EventPolicy, ground: float) -> EventRollout | None:
@@ -202,7 +278,7 @@ class EventTreeSolver(LevenbergMarquardt):
             return self._result(it, np.full(S, 1.0 / S), SolverStatus.FAILED,
                                 f"the initial policy does not reach the grounds {missing} within "
                                 f"{p.pre_steps} flight periods (or grazes them)", 0, start)
-        lam_H = np.full(S, 1.0 / S)
+        lam_H = it.leaf_weights(np.full(S, 1.0 / S), [(s, 0) for s in range(S)])
         status, message, lam = SolverStatus.MAX_ITERATIONS, f"{opts.max_iter} iterations without convergence", lam_H
         iteration = 0
         for iteration in range(1, opts.max_iter + 1):
@@ -212,7 +288,7 @@ class EventTreeSolver(LevenbergMarquardt):
                 status, message = SolverStatus.FAILED, f"Q_uu not positive definite up to regularisation " \
                                                        f"{opts.reg_max:g}"
                 break
-            lam, expected = step.weights(it.costs)
+            lam, expected = step.weights(it.leaf_costs)
             if expected <= opts.tol * (1.0 + abs(it.J)):
                 if not step.clamped_set_holds(lam, opts.tol * (1.0 + abs(it.J))):
                     # the clamped set was chosen with λ_H; under λ* some bound's multiplier has the wrong sign:
@@ -245,9 +321,11 @@ class EventTreeSolver(LevenbergMarquardt):
                 self._record(iteration, it, lam, expected, 0.0, 0.0, False)
                 continue
             reduction = it.J - trial.J
-            it, lam_H = trial, lam
+            it, lam_H = trial, trial.leaf_weights(lam, it.leaf_keys)
+            lam = lam_H
             self.decrease_regularization()
             self._record(iteration, it, lam, expected, reduction, eps, True)
+        lam = it.ground_weights(lam)
         if status is SolverStatus.CONVERGED:
             it = self._refine_branches(it)
         return self._result(it, lam, status, message, iteration, start)
@@ -292,7 +370,7 @@ class EventTreeSolver(LevenbergMarquardt):
         if self.mu <= mu0:
             return 0.0
         step = tree_backward_pass(self.problem, it, trunk, branches, lam_H, mu0)
-        return math.inf if step is None else step.weights(it.costs)[1]
+        return math.inf if step is None else step.weights(it.leaf_costs)[1]
 
     def _executed_branches(self, it: TreeIterate, branches: list) -> list:
         """The branches returned for execution: where the solve clamped some component of a branch (eq. (T16): its
@@ -364,14 +442,16 @@ class TreeStep:
     trunk_at_lower: np.ndarray
     trunk_Q_u: np.ndarray
     branch_clamped: list
+    leaf_ground: np.ndarray  # each leaf's scenario (a scenario's pieces across a period boundary: eq. (T17))
 
     def trunk_kappa(self, lam: np.ndarray) -> np.ndarray:
         """κ_k = κ⁰_k + Σ_{s on k} λ_s κ^(s)_k (the per-leaf feed-forwards are zero off the leaf's path)."""
         return self.trunk_kappa0 + np.einsum("s,skj->kj", lam, self.trunk_kappas)
 
     def branch_step(self, s: int, lam: np.ndarray) -> np.ndarray:
-        """Branch s's feed-forward step, κ⁰ + λ_s κ^(s)."""
-        return self.branch_kappa0[s] + lam[s] * self.branch_kappa[s]
+        """Branch s's feed-forward step, κ⁰ + λ_s κ^(s), λ_s the weight of every leaf on the branch (the scenario's
+        and its pieces', which share its branch gradient: eq. (T17))."""
+        return self.branch_kappa0[s] + float(lam[self.leaf_ground == s].sum()) * self.branch_kappa[s]
 
     def weights(self, costs: np.ndarray) -> tuple[np.ndarray, float]:
         """λ* of eq. (T13) (with bounds, of (T16): J + c in place of J) and the model's decrease Δ."""
@@ -494,14 +574,17 @@ def _box_about(problem: TouchdownProblem, u_ref: np.ndarray):
 
 def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: FeedbackLaw, branches: list,
                        lam_H: np.ndarray, mu: float) -> TreeStep | None:
-    """Eqs. (T11)–(T13), and (T16) with bounds, over the comb tree of the iterate ``it``; None if some Q_uu + μI is
-    not positive definite."""
-    S, nx, nu = len(branches), problem.nx, problem.nu
+    """Eqs. (T11)–(T13), and (T16) with bounds, over the comb tree of the iterate ``it``, its leaves those of eq.
+    (T17) (``lam_H`` one weight a leaf, :attr:`TreeIterate.leaf_keys`); None if some Q_uu + μI is not positive
+    definite."""
+    S, L, nx, nu = len(branches), len(it.leaf_rolls), problem.nx, problem.nu
     w = np.maximum(lam_H, _HESSIAN_WEIGHT_FLOOR / S)
-    M, c, q0 = np.zeros((S, S)), np.zeros(S), 0.0
+    M, c, q0 = np.zeros((L, L)), np.zeros(L), 0.0
     branch_K, branch_kappa, branch_kappa0, branch_clamped, heads = [], [], [], [], []
     for s, roll in enumerate(it.rolls):
-        out = branch_backward_pass(problem, roll, w[s], mu)
+        # a scenario's pieces share its branch (eq. (T17)): its Hessian weighs them all, and each has its gradient
+        on_branch = np.flatnonzero(it.leaf_ground == s)
+        out = branch_backward_pass(problem, roll, float(w[on_branch].sum()), mu)
         if out is None:
             return None
         branch_K.append(out.Ks)
@@ -509,15 +592,15 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
         branch_kappa0.append(out.kappa0)
         branch_clamped.append(out.clamped)
         heads.append((out.V_x0, out.V_xx0))
-        M[s, s] += out.M_ss
-        c[s] += out.c
+        M[np.ix_(on_branch, on_branch)] += out.M_ss
+        c[on_branch] += out.c
         q0 += out.q0
     N = problem.pre_steps
-    trunk_K, trunk_kappas, trunk_kappa0 = np.zeros((N, nu, nx)), np.zeros((S, N, nu)), np.zeros((N, nu))
+    trunk_K, trunk_kappas, trunk_kappa0 = np.zeros((N, nu, nx)), np.zeros((L, N, nu)), np.zeros((N, nu))
     trunk_clamped, trunk_at_lower = np.zeros((N, nu), dtype=bool), np.zeros((N, nu), dtype=bool)
-    trunk_Q_u = np.zeros((S, N, nu))
-    landing = np.array([r.touchdown_index for r in it.rolls])
-    V_x = np.zeros((S, nx))     # each leaf's trunk gradient at k + 1 (rows of leaves still flying after k)
+    trunk_Q_u = np.zeros((L, N, nu))
+    landing = np.array([r.touchdown_index for r in it.leaf_rolls])
+    V_x = np.zeros((L, nx))     # each leaf's trunk gradient at k + 1 (rows of leaves still flying after k)
     V_xx = np.zeros((nx, nx))   # the trunk's weighted Hessian at k + 1
     for k in reversed(range(int(landing.max()) + 1)):
         x, u = it.X[k], it.U[k]
@@ -525,7 +608,7 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
         on = np.concatenate([flying, here])
         cd = problem.running_derivatives(False, x, u)
         A, B = problem.flight_jacobians(x, u)
-        Q_x, Q_u = np.zeros((S, nx)), np.zeros((S, nu))
+        Q_x, Q_u = np.zeros((L, nx)), np.zeros((L, nu))
         W_fly = float(w[flying].sum())
         Q_xx = W_fly * cd.l_xx + A.T @ V_xx @ A
         Q_uu = W_fly * cd.l_uu + B.T @ V_xx @ B
@@ -533,9 +616,9 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
         Q_x[flying] = cd.l_x + V_x[flying] @ A
         Q_u[flying] = cd.l_u + V_x[flying] @ B
         for s in here:  # the leaves landing in period k: their branches start here, through the saltation
-            step = it.rolls[s].touchdown
+            step = it.leaf_rolls[s].touchdown
             ct = problem.touchdown_derivatives(x, u, step)
-            V_x0, V_xx0 = heads[s]
+            V_x0, V_xx0 = heads[it.leaf_ground[s]]  # a piece's: its scenario's branch head (eq. (T17))
             A_p, B_p = step.A_plus, step.B_plus
             Q_x[s] = ct.l_x + A_p.T @ V_x0
             Q_u[s] = ct.l_u + B_p.T @ V_x0
@@ -554,11 +637,11 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
         if out.clamped.any():
             c[on] += Q_u[on] @ out.kappa0
             q0 += float(out.kappa0 @ (Q_uu + mu * np.eye(nu)) @ out.kappa0)
-        V_x = np.zeros((S, nx))
+        V_x = np.zeros((L, nx))
         V_x[on] = out.V_x_rows
         V_xx = out.V_xx
     return TreeStep(trunk_K, trunk_kappas, branch_K, branch_kappa, 0.5 * (M + M.T), trunk_kappa0, branch_kappa0, c,
-                    q0, trunk_clamped, trunk_at_lower, trunk_Q_u, branch_clamped)
+                    q0, trunk_clamped, trunk_at_lower, trunk_Q_u, branch_clamped, it.leaf_ground.copy())
 
 
 class BranchStep(NamedTuple):
