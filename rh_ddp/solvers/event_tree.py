@@ -92,6 +92,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -155,7 +156,7 @@ class TreeIterate:
         self.costs[~np.isfinite(self.costs)] = np.inf
         self.J = float(self.costs.max())
         self.finite = bool(np.all(np.isfinite(self.costs)))
-        self.pieces: list[KinkPiece] = []
+        self._problem, self._grounds = problem, grounds
         if self.finite:
             x, xs, us = problem.x0, [problem.x0], []
             for k in range(trunk.steps):
@@ -164,13 +165,30 @@ class TreeIterate:
                 us.append(u)
                 xs.append(x)
             self.X, self.U = np.array(xs), np.array(us)
-            self.pieces = kink_pieces(problem, grounds, trunk, branches, self.rolls)
-        S = len(self.rolls)
-        # the model's leaves: every scenario, then the pieces across a period boundary (eq. (T17))
-        self.leaf_rolls = self.rolls + [piece.roll for piece in self.pieces]
-        self.leaf_ground = np.array(list(range(S)) + [piece.ground_index for piece in self.pieces], dtype=int)
-        self.leaf_keys = [(s, 0) for s in range(S)] + [(piece.ground_index, piece.side) for piece in self.pieces]
-        self.leaf_costs = np.array([r.cost for r in self.leaf_rolls]) if self.finite else self.costs.copy()
+
+    # the model's leaves (eq. (T17)): every scenario, then the pieces across a period boundary; found when a backward
+    # pass first asks for them (a line search's rejected trials never do)
+    @cached_property
+    def pieces(self) -> list:
+        if not self.finite:
+            return []
+        return kink_pieces(self._problem, self._grounds, self.trunk_law, self.branch_laws, self.rolls)
+
+    @cached_property
+    def leaf_rolls(self) -> list:
+        return self.rolls + [piece.roll for piece in self.pieces]
+
+    @cached_property
+    def leaf_ground(self) -> np.ndarray:
+        return np.array(list(range(len(self.rolls))) + [piece.ground_index for piece in self.pieces], dtype=int)
+
+    @cached_property
+    def leaf_keys(self) -> list:
+        return [(s, 0) for s in range(len(self.rolls))] + [(piece.ground_index, piece.side) for piece in self.pieces]
+
+    @cached_property
+    def leaf_costs(self) -> np.ndarray:
+        return np.array([r.cost for r in self.leaf_rolls]) if self.finite else self.costs.copy()
 
     def leaf_weights(self, weights: np.ndarray, keys: list) -> np.ndarray:
         """Weights given on the leaves ``keys`` (another iterate's :attr:`leaf_keys`) carried onto this iterate's
