@@ -7,7 +7,8 @@ rh_ddp.solvers.event_tree), its derivatives the same way."""
 import numpy as np
 import pytest
 
-from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, classical_saltation,
+from rh_ddp.events import (FootHeight, GrazingTouchdown, GroundGuard, Mode, Reset, StateComponentHeight,
+                           classical_saltation,
                            contact_saltation, continued_fraction, continued_touchdown_step, crossing_fraction,
                            semi_implicit_jacobians, semi_implicit_step, touchdown_step)
 from rh_ddp.events.hopper import HopperFlight, HopperStance, hopper_foot, hopper_impact
@@ -170,6 +171,10 @@ def test_touchdown_step_refuses_a_start_below_the_ground():
     flight, stance, guard, reset = hopper_system(0.1)
     with pytest.raises(ValueError, match="on or below the ground"):
         touchdown_step(flight, stance, guard, reset, np.array([0.4, 0.05, 0.0, -1.0]), np.array([0.0]), 0.01)
+    # on it, exactly (g = 0: the contact is at the period's start, the previous period's touchdown)
+    on = GroundGuard(StateComponentHeight(1, 4), 0.05)
+    with pytest.raises(ValueError, match="on or below the ground"):
+        touchdown_step(flight, stance, on, reset, np.array([0.4, 0.05, 0.0, -1.0]), np.array([0.0]), 0.01)
 
 
 @pytest.mark.parametrize("name", SYSTEMS)
