@@ -112,7 +112,16 @@ def test_no_touchdown_within_the_flight_law_is_an_infinite_cost():
     policy = landing_policy(hopper_landing())
     policy = EventPolicy(FeedbackLaw(policy.pre.xs[:5], policy.pre.us[:5], policy.pre.Ks[:5]), policy.post)
     roll = event_rollout(problem, policy, -0.02)
-    assert roll.touchdown_index is None and roll.cost == np.inf
+    assert roll.touchdown_index is None and roll.cost == np.inf and roll.touchdown is None
+    # the flight it made, one state a control (x_0 … x_4 under u_0 … u_4), and no stance
+    nx, nu = problem.nx, problem.nu
+    assert roll.xs_pre.shape == (5, nx) and roll.us_pre.shape == (5, nu) and roll.clamped_pre.shape == (5, nu)
+    assert np.array_equal(roll.xs_pre[0], problem.x0)
+    x = problem.x0
+    for k in range(4):
+        x = problem.flight_step(x, roll.us_pre[k])
+        assert np.array_equal(roll.xs_pre[k + 1], x)
+    assert roll.xs_post.shape == (0, nx) and roll.us_post.shape == (0, nu) and roll.clamped_post.shape == (0, nu)
     with pytest.raises(ValueError, match="does not reach the ground"):
         rollout_gradient(problem, policy, -0.02)
 
