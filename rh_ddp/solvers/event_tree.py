@@ -194,11 +194,10 @@ class TreeIterate:
         """Weights given on the leaves ``keys`` (another iterate's :attr:`leaf_keys`) carried onto this iterate's
         leaves: a leaf both have keeps its weight, a piece this iterate no longer has gives its weight to its
         scenario, a new piece starts at zero."""
-        S = len(self.rolls)
         out = np.zeros(len(self.leaf_keys))
         index = {key: i for i, key in enumerate(self.leaf_keys)}
         for key, weight in zip(keys, weights):
-            out[index.get(key, key[0] if key[0] < S else 0)] += weight
+            out[index.get(key, key[0])] += weight  # key[0]: the scenario, which is leaf key[0] of every iterate
         return out
 
     def ground_weights(self, weights: np.ndarray) -> np.ndarray:
