@@ -1,6 +1,7 @@
 """The refinement over the grounds (rh_ddp.events.refine.refine_grounds): a ground between the planned ones
 where the plan costs more than its planned worst case joins them, its branch starting from the law the plan runs
-there, until none does or the rounds run out; the solves and rollouts replaced by fakes that price each ground."""
+there, until none does (or a cap of rounds, if one is given, runs out); the solves and rollouts replaced by fakes
+that price each ground."""
 
 from dataclasses import dataclass, field
 
@@ -81,3 +82,26 @@ def test_nothing_is_added_where_no_ground_costs_more_than_the_planned_worst(monk
     result = FakeResult(policy.grounds, np.array([1.0, 1.0]), policy)
     refined, grounds = st.refine_grounds(None, landing.ground, result, planned, np.linspace(-0.01, 0.01, 5), solve)
     assert solves == [] and refined is result and np.array_equal(grounds, planned)
+
+
+def test_by_default_the_refinement_goes_on_until_every_evaluated_ground_holds_the_planned_worst(monkeypatch):
+    """Without a cap of rounds every evaluated ground dearer than the planned worst case joins, one a round (here
+    all three interior ones, then it stops: the evaluated grounds all hold it); ``rounds`` still caps it."""
+    landing = FakeLanding()
+
+    def price(planned, ground):  # every interior ground dear until planned
+        return 1.0 if np.any(np.isclose(planned, ground)) else 2.0
+
+    evaluated = np.linspace(-0.01, 0.01, 5)
+    planned = np.array([-0.01, 0.01])
+    policy = BranchedEventPolicy(landing.ground + planned, _law(0.0), [_law(0.0), _law(1.0)])
+    result = FakeResult(policy.grounds, np.array([1.0, 1.0]), policy)
+    solves = []
+    refined, grounds = st.refine_grounds(None, landing.ground, result, planned, evaluated,
+                                         _fakes(monkeypatch, price, solves))
+    assert len(solves) == 3 and np.allclose(grounds, evaluated)
+    assert refined.iterations == 4
+    solves = []
+    _, capped = st.refine_grounds(None, landing.ground, result, planned, evaluated,
+                                  _fakes(monkeypatch, price, solves), rounds=1)
+    assert len(solves) == 1 and len(capped) == 3

@@ -13,23 +13,24 @@ from .policy import BranchedEventPolicy
 from .problem import TouchdownProblem
 from .rollout import event_rollout
 
-#: At most this many grounds are added to the planned ones, each where the plan's cost over the evaluated grounds
-#: exceeds its planned worst case by more than :data:`GROUND_REFINE_TOL` (relative).
-GROUND_REFINE_ROUNDS = 3
+#: A ground is added to the planned ones where the plan's cost over the evaluated grounds exceeds its planned worst
+#: case by more than this (relative), one a round.
 GROUND_REFINE_TOL = 1e-3
 
 
 def refine_grounds(problem: TouchdownProblem, ground: float, result, planned, evaluated,
-                   solve: Callable, rounds: int = GROUND_REFINE_ROUNDS, tol: float = GROUND_REFINE_TOL):
+                   solve: Callable, rounds: int | None = None, tol: float = GROUND_REFINE_TOL):
     """The RH-terrain plan ``result`` (a :class:`rh_ddp.solvers.event_tree.EventTreeResult` over the ``planned``
     offsets above ``ground``) checked on the ``evaluated`` offsets: its stance law between two planned grounds is
     their interpolation, which no solve priced. Where its cost on one exceeds its planned worst case by more than
-    ``tol`` (relative), that ground joins the planned ones (its branch starts from the interpolated law the plan runs
-    there) and the minimax is solved again from the plan by ``solve(offsets, init)``, at most ``rounds`` times: the
-    scenario refinement of the fixed-step plans (``[evaluation] refine_rounds``) over the ground's interval.
+    ``tol`` (relative), the worst such ground joins the planned ones (its branch starts from the interpolated law
+    the plan runs there) and the minimax is solved again from the plan by ``solve(offsets, init)``: the scenario
+    refinement of the fixed-step plans (``[evaluation] refine_rounds``) over the ground's interval. It goes on until
+    no evaluated ground costs more than the planned worst case (or the worst one is planned already), at most
+    ``rounds`` times (None: once per evaluated ground, so that every one of them can join).
     Returns (the plan, the planned offsets); the plan's iterations and time include every round's."""
     planned = np.asarray(planned, dtype=float)
-    for _ in range(rounds):
+    for _ in range(len(evaluated) if rounds is None else int(rounds)):
         if not np.all(np.isfinite(result.costs)):  # a planned ground not reached: nothing to refine from
             break
         costs = np.array([event_rollout(problem, result.policy, ground + h).cost for h in evaluated])
