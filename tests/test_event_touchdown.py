@@ -191,6 +191,11 @@ def test_a_touchdown_continued_past_the_period_reaches_the_guard_and_its_jacobia
     assert continued_fraction(flight, guard, x, u, dt, tau0) == pytest.approx(tau_target, rel=1e-9, abs=1e-13)
     step = continued_touchdown_step(*system, x, u, dt, tau0)
     assert abs(guard.value(step.x_minus)) <= 1e-15
+    # the three parts of the period: flight for τ dt, the reset, stance for the rest (1 − τ) dt of the period
+    flight_, stance, _, reset = system
+    assert np.array_equal(step.x_minus, semi_implicit_step(flight_, x, u, step.tau * dt))
+    assert np.array_equal(step.x_plus, reset.apply(step.x_minus))
+    assert np.array_equal(step.x_next, semi_implicit_step(stance, step.x_plus, u, (1.0 - step.tau) * dt))
 
     def at(z, w):
         return continued_touchdown_step(*system, z, w, dt, tau0)

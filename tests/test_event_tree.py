@@ -76,6 +76,9 @@ def test_statuses_say_what_happened():
         EventTreeSolver(problem, [0.0, 0.0])
     with pytest.raises(ValueError, match="must start in flight"):
         EventTreeSolver(problem, [0.0, 0.2])
+    for bad in ([], [[0.0, 0.01]], [0.0, np.nan], [np.inf]):
+        with pytest.raises(ValueError, match="non-empty list of finite heights"):
+            EventTreeSolver(problem, bad)
 
 
 def test_two_grounds_balanced_at_the_optimum():
