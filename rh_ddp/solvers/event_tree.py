@@ -226,8 +226,8 @@ def kink_pieces(problem: TouchdownProblem, grounds, trunk: FeedbackLaw, branches
     """Eq. (T17): for every scenario whose touchdown fraction is within :data:`KINK_WINDOW` of a period boundary, its
     cost's piece on the boundary's other side (the touchdown held in the neighbouring period, its fraction continued
     past the period's end), kept where that piece is not above the scenario's cost: a convex kink, where the cost is
-    locally the larger of the two pieces. None where the neighbouring period does not exist or the continued
-    touchdown grazes."""
+    locally the larger of the two pieces. No piece where the neighbouring period is not one of the trunk's, or where
+    the continued touchdown grazes or leaves its reach (:func:`rh_ddp.events.touchdown.continued_fraction`)."""
     pieces = []
     last = min(trunk.steps, problem.pre_steps) - 1
     for s, (h, branch, roll) in enumerate(zip(grounds, branches, rolls)):
