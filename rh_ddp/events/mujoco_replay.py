@@ -5,7 +5,8 @@
 The config's landing (:func:`rh_ddp.events.legged_landing.landing_from_config`) is planned as
 ``python -m rh_ddp.events.solo12_terrain`` plans it, by :class:`rh_ddp.solvers.event_tree.EventTreeSolver` from the
 config's PD warm start: *nominal*, for h = 0 alone; *RH-terrain*, the worst case over ``--planned`` grounds evenly
-spaced in [−δ, +δ]; beside them the config's own fixed-step HS-DDP and RH-DDP plans, run event-triggered
+spaced in [−δ, +δ], refined over the evaluated ones (:func:`rh_ddp.events.refine.refine_grounds`: a ground the plan
+does worse on than its planned worst joins the planned ones, one a round, its count in the plan's name); beside them the config's own fixed-step HS-DDP and RH-DDP plans, run event-triggered
 (:func:`rh_ddp.events.fixed_step.landing_plans`). Each plan is then run on ``--evaluate`` terrain offsets evenly spaced in [−δ, +δ] (the ends and
 the interior) twice: in MuJoCo (:class:`rh_ddp.sim.event_policy.EventPolicyRunner`: the trunk law by the clock, the
 switch at the first foot contact MuJoCo detects, to the post-impact law of the ground measured there, the torques
@@ -32,6 +33,7 @@ from ..errors import RhDdpError
 from ..outputs import json_safe
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
+from .refine import refine_grounds
 from .rollout import event_rollout
 from .fixed_step import landing_plans
 from .solo12_terrain import (FIXED_STEP_LABELS, add_terrain_arguments, bad_terrain_arguments, pd_warm_start,
@@ -160,10 +162,14 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
                   torque_bound=None if landing.torque_limit is None else float(np.max(landing.torque_limit)),
                   model=dict(timestep=float(sim.mj_model.opt.timestep), substeps=sim.substeps,
                              foot_radius=FOOT_RADIUS, chart_check=check), plans={})
-    for name, planned_offsets in (("nominal", [0.0]), (f"RH-terrain ({planned} grounds)",
-                                                       np.linspace(-offset, offset, planned))):
+    for name, planned_offsets in (("nominal", [0.0]), ("RH-terrain", np.linspace(-offset, offset, planned))):
         start = time.perf_counter()
         result = plan(landing, planned_offsets, max_iter)
+        if name == "RH-terrain":  # refined over the evaluated grounds, as rh_ddp.events.solo12_terrain refines it
+            result, planned_offsets = refine_grounds(
+                landing.problem, landing.ground, result, planned_offsets, offsets,
+                lambda grounds, init: solve_grounds(landing, grounds, init, max_iter))
+            name = f"RH-terrain ({len(planned_offsets)} grounds)"
         seconds = time.perf_counter() - start
         runner = EventPolicyRunner(sim, landing, result.policy, check=False)
         rows = [replay_row(runner, landing, result.policy, h) for h in offsets]
