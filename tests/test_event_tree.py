@@ -69,6 +69,10 @@ def test_statuses_say_what_happened():
     short = EventTreeSolver(problem, GROUNDS, SolverOptions(max_iter=3, tol=1e-12)).solve()
     assert short.status is SolverStatus.MAX_ITERATIONS and short.iterations == 3
     assert "3 iterations" in short.message
+    none = EventTreeSolver(problem, GROUNDS, SolverOptions(max_iter=0)).solve()  # no budget: the start itself
+    assert none.status is SolverStatus.MAX_ITERATIONS and none.iterations == 0 and none.history == []
+    start = EventTreeSolver(problem, GROUNDS).initial_policy()
+    assert none.worst_cost == max(event_rollout(problem, start.scenario(s), h).cost for s, h in enumerate(GROUNDS))
     unreachable = EventTreeSolver(hopper_landing(pre_steps=4), GROUNDS, OPTIONS).solve()
     assert unreachable.status is SolverStatus.FAILED
     assert "does not reach the grounds" in unreachable.message and np.isinf(unreachable.worst_cost)
