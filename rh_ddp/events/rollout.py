@@ -93,13 +93,7 @@ def event_rollout(problem: TouchdownProblem, policy, ground: float, x0=None, u_l
         moved.append(m)
         x_flight = problem.flight_step(x, u)
         if problem.lands(x_flight, ground):
-            step = problem.touchdown(x, u, ground)
-            post = policy.post_law(problem.foot.value(step.x_minus))
-            ys, ws, moved_post, cost = _stance_rollout(problem, post, step.x_plus, clip)
-            cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
-            cost += problem.touchdown_cost(x, u, step)
-            return EventRollout(float(ground), np.array(xs), np.array(us), k, step, ys, ws, cost, np.array(moved),
-                                moved_post)
+            return _landed(problem, policy, ground, xs, us, moved, problem.touchdown(x, u, ground), clip)
         x = x_flight
         xs.append(x)
     nx, nu = problem.nx, problem.nu
@@ -128,12 +122,17 @@ def continued_rollout(problem: TouchdownProblem, policy, ground: float, period: 
         if k < period:
             x = problem.flight_step(x, u)
             xs.append(x)
-    step = problem.continued_touchdown(x, u, ground, tau0)
+    return _landed(problem, policy, ground, xs, us, moved, problem.continued_touchdown(x, u, ground, tau0), clip)
+
+
+def _landed(problem: TouchdownProblem, policy, ground: float, xs: list, us: list, moved: list, step, clip):
+    """The rollout from its touchdown period on: the flight states and controls up to it (the last of each the
+    touchdown period's), the stance law of the ground measured at the contact from x⁺, and the cost (T7)."""
     post = policy.post_law(problem.foot.value(step.x_minus))
     ys, ws, moved_post, cost = _stance_rollout(problem, post, step.x_plus, clip)
     cost += sum(problem.running_cost(False, xk, uk) for xk, uk in zip(xs[:-1], us[:-1]))
-    cost += problem.touchdown_cost(x, us[-1], step)
-    return EventRollout(float(ground), np.array(xs), np.array(us), period, step, ys, ws, cost, np.array(moved),
+    cost += problem.touchdown_cost(xs[-1], us[-1], step)
+    return EventRollout(float(ground), np.array(xs), np.array(us), len(xs) - 1, step, ys, ws, cost, np.array(moved),
                         moved_post)
 
 
