@@ -33,11 +33,10 @@ from ..errors import RhDdpError
 from ..outputs import json_safe
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
-from .refine import refine_grounds
 from .rollout import event_rollout
 from .fixed_step import landing_plans
 from .solo12_terrain import (FIXED_STEP_LABELS, add_terrain_arguments, bad_terrain_arguments, pd_warm_start,
-                             solve_grounds)
+                             plan_terrain, solve_grounds)
 
 
 def plan(landing: LeggedLanding, offsets, max_iter: int):
@@ -162,15 +161,11 @@ def run(config_path: str, offset: float, planned: int, evaluated: int, max_iter:
                   torque_bound=None if landing.torque_limit is None else float(np.max(landing.torque_limit)),
                   model=dict(timestep=float(sim.mj_model.opt.timestep), substeps=sim.substeps,
                              foot_radius=FOOT_RADIUS, chart_check=check), plans={})
-    for name, planned_offsets in (("nominal", [0.0]), ("RH-terrain", np.linspace(-offset, offset, planned))):
-        start = time.perf_counter()
-        result = plan(landing, planned_offsets, max_iter)
-        if name == "RH-terrain":  # refined over the evaluated grounds, as rh_ddp.events.solo12_terrain refines it
-            result, planned_offsets = refine_grounds(
-                landing.problem, landing.ground, result, planned_offsets, offsets,
-                lambda grounds, init: solve_grounds(landing, grounds, init, max_iter))
-            name = f"RH-terrain ({len(planned_offsets)} grounds)"
-        seconds = time.perf_counter() - start
+    # planned as rh_ddp.events.solo12_terrain plans them, RH-terrain refined over the evaluated grounds
+    plans = plan_terrain(landing, np.linspace(-offset, offset, planned), max_iter, per_ground=False,
+                         evaluated_offsets=offsets)
+    for name, result in (("nominal", plans.nominal), (f"RH-terrain ({len(plans.planned)} grounds)", plans.robust)):
+        seconds = result.solve_time_s  # every solve's, the force-free ones and the refinement's rounds included
         runner = EventPolicyRunner(sim, landing, result.policy, check=False)
         rows = [replay_row(runner, landing, result.policy, h) for h in offsets]
         gain, at = largest_trunk_gain(result.policy)
