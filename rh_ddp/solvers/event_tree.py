@@ -77,9 +77,19 @@ takes J + c (c_s: κ⁰'s first-order effect on leaf s):
 the step κ⁰ + Σ λ*_s κ^(s); every trial's controls projected onto the box by its rollout. (T14) holds only if,
 besides, the trunk's clamped components are still pushed out of the box by the λ*-weighted gradient (the bound's
 multiplier's sign); otherwise the pass is repeated with λ_H = λ*. Without a clamped component the pass is (T11)–(T13)
-to the bit. A branch returned for execution with some control at its bound carries the gains of the recursion
-without the box along its rollout (the solve's zero rows would leave those components open loop on the grounds
-between the planned ones).
+to the bit.
+
+**The gains returned for execution** (:meth:`EventTreeSolver.executed_policy`). The solve's gains are those of its
+weighted model, K = −(λ Q_uu + μI)⁻¹ λ Q_ux: they vanish with the weights, on the branch of a leaf the minimax leaves
+inactive (λ_s → 0) and on the trunk's nodes that only inactive leaves pass, and they shrink under a μ the line
+search raised. On the planned grounds no gain acts in the model (each rollout is on its references), but between
+them, and on a robot whose dynamics are not the model's, those laws run open loop. So the policy returned carries
+the solve's references and feed-forwards with the gains of the recursion at μ = 0 (raised from reg_init only as far
+as Q_uu + μI needs to be positive definite), without the box (every component's feedback kept; the rollout's
+projection saturates what the feedback asks beyond it): each branch its own leaf's (weight 1: after the touchdown
+the robot knows its ground, and the branch acts on that leaf's cost alone), the trunk the tree's with every leaf
+weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (at a node some active leaf passes, the active leaves' gains;
+at a node only inactive ones pass, theirs, equally weighted).
 
 The solver knows nothing of the robot: it loops over the nodes and asks the problem
 (:class:`rh_ddp.events.problem.TouchdownProblem`) for their Jacobians and cost derivatives, as Crocoddyl's
@@ -107,6 +117,9 @@ from .simplex_qp import simplex_qp
 __all__ = ["EventTreeResult", "EventTreeSolver"]
 
 _HESSIAN_WEIGHT_FLOOR = 1e-6  # λ_H's floor, relative to 1/S: a leaf no weight falls on still has a curvature
+
+#: The executed trunk gains' floor on a leaf's weight, relative to 1/S (:meth:`EventTreeSolver.executed_policy`).
+EXECUTION_WEIGHT_FLOOR = 1e-3
 
 #: A touchdown within this fraction of a period of a period boundary also enters the model with its cost's piece on
 #: the boundary's other side (eq. (T17)).
@@ -360,10 +373,7 @@ class EventTreeSolver(LevenbergMarquardt):
                 return it
             expected = np.array([step.expected for step in steps])
             if np.all(expected <= opts.tol * (1.0 + np.abs(it.costs))):
-                # every branch's own Riccati gains (the minimax weighed an inactive branch ~0, its gains with it);
-                # on the planned grounds the rollout is unchanged, x = x̄ along it
-                return TreeIterate(self.problem, self.grounds, trunk,
-                                   [FeedbackLaw(b.xs, b.us, step.Ks) for b, step in zip(branches, steps)])
+                return it  # the gains executed are set by executed_policy
             improved = False
             for eps in opts.backtrack_c ** np.arange(int(math.log(opts.min_step) / math.log(opts.backtrack_c)) + 1):
                 new = [FeedbackLaw(b.xs, b.us + eps * (step.kappa0 + step.kappas), step.Ks)
@@ -389,25 +399,37 @@ class EventTreeSolver(LevenbergMarquardt):
         step = tree_backward_pass(self.problem, it, trunk, branches, lam_H, mu0)
         return math.inf if step is None else step.weights(it.leaf_costs)[1]
 
-    def _executed_branches(self, it: TreeIterate, branches: list) -> list:
-        """The branches returned for execution: where the solve clamped some component of a branch (eq. (T16): its
-        gains zero there), that branch's gains are those of the Riccati recursion (7)–(8) without the box along the
-        same rollout, every component's feedback kept (the package's choice for its scenario tree,
-        :mod:`rh_ddp.riccati`); the references and feed-forwards are unchanged. On a planned ground x = x̄ along
-        the branch and no gain acts (the same rollout, the same cost); on a ground between two planned ones the
-        interpolated stance law is off its references, and with the solve's zero rows the components its branches
-        hold at the bound would run open loop (docs/design-terrain.md, "The gains returned for execution"); the
-        rollout's projection saturates what the feedback asks beyond the box."""
-        if not self.problem.bounded:
-            return branches
+    def executed_policy(self, it: TreeIterate, weights: np.ndarray) -> BranchedEventPolicy:
+        """The policy returned for execution (module docstring, "The gains returned for execution"): the laws
+        re-centred on ``it``'s rollouts, each branch with its own leaf's Riccati gains, the trunk with the tree's
+        gains, every leaf weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (``weights``: one a scenario, as
+        :class:`EventTreeResult` holds them), both from the recursion without the box at μ = 0 (or the
+        smallest μ ≥ reg_init at which every Q_uu + μI is positive definite; the solve's gains where there is none up
+        to reg_max)."""
+        trunk, branches = it.reference_policy()
         unbounded = self.problem.with_control_bounds(None)
-        out = []
-        for roll, law in zip(it.rolls, branches):
-            if not roll.us_post.size or not _at_a_bound(self.problem, roll.us_post).any():
-                out.append(law)
-                continue
-            step = branch_backward_pass(unbounded, roll, 1.0, self.mu)
-            out.append(law if step is None else FeedbackLaw(law.xs, law.us, step.Ks))
+        own = [self._at_least_positive_definite(lambda mu, r=roll: branch_backward_pass(unbounded, r, 1.0, mu))
+               for roll in it.rolls]
+        branches = [law if step is None else FeedbackLaw(law.xs, law.us, step.Ks) for law, step in zip(branches, own)]
+        S = len(self.grounds)
+        lam = it.leaf_weights(np.maximum(np.asarray(weights, dtype=float), EXECUTION_WEIGHT_FLOOR / S),
+                              [(s, 0) for s in range(S)])
+        tree = self._at_least_positive_definite(
+            lambda mu: tree_backward_pass(unbounded, it, trunk, branches, lam / lam.sum(), mu))
+        if tree is not None:
+            trunk = FeedbackLaw(trunk.xs, trunk.us, tree.trunk_K)
+        return BranchedEventPolicy(self.grounds, trunk, branches)
+
+    def _at_least_positive_definite(self, backward_pass):
+        """``backward_pass(μ)`` at μ = 0 (the gains of the recursion itself: any μ > 0 weighs against a leaf's
+        curvature, which the weights scale), then from μ = reg_init raised by reg_factor until it is not None
+        (every Q_uu + μI positive definite); None past reg_max. The solve's own μ is left alone."""
+        opts = self.options
+        out = backward_pass(0.0)
+        mu = max(opts.reg_init, 1e-12)
+        while out is None and mu <= opts.reg_max:
+            out = backward_pass(mu)
+            mu *= opts.reg_factor
         return out
 
     def _line_search(self, it, trunk, branches, step, lam, expected):
@@ -425,10 +447,8 @@ class EventTreeSolver(LevenbergMarquardt):
                                           reduction, eps, self.mu, accepted))
 
     def _result(self, it, lam, status, message, iterations, start) -> EventTreeResult:
-        policy = BranchedEventPolicy(self.grounds, it.trunk_law, list(it.branch_laws))
-        if it.finite:
-            trunk, branches = it.reference_policy()
-            policy = BranchedEventPolicy(self.grounds, trunk, self._executed_branches(it, branches))
+        policy = self.executed_policy(it, lam) if it.finite else BranchedEventPolicy(self.grounds, it.trunk_law,
+                                                                                       list(it.branch_laws))
         return EventTreeResult(policy, self.grounds.copy(), it.costs.copy(),
                                [None if r is None else r.touchdown_index for r in it.rolls],
                                [None if r is None or r.touchdown is None else r.touchdown.tau for r in it.rolls],
@@ -575,11 +595,6 @@ def _box_step(L, Q_uu, mu: float, g: np.ndarray, box) -> tuple[np.ndarray, np.nd
         if len(f):
             kappa0[f] = -np.linalg.solve(H[np.ix_(f, f)], H[np.ix_(f, np.flatnonzero(clamped))] @ x[clamped])
     return clamped, clamped & (x <= lo), kappa0
-
-
-def _at_a_bound(problem: TouchdownProblem, us: np.ndarray) -> np.ndarray:
-    """Which controls are at a bound of the problem's box."""
-    return (us <= problem.u_lower) | (us >= problem.u_upper)
 
 
 def _box_about(problem: TouchdownProblem, u_ref: np.ndarray):
