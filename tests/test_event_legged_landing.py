@@ -143,6 +143,44 @@ def test_periods_no_planned_ground_reaches_wait_in_the_landing_posture(landing):
     assert waiting.pre.control(last + 1, x)[1] == pytest.approx(-L.pd_gains[0] * 0.1)
 
 
+@pytest.fixture(scope="module")
+def step():
+    return landing_from_config(load_config(CONFIG.parent / "zoo" / "solo12_trot.toml"), post_steps=4)
+
+
+def test_a_steps_periods_no_planned_ground_reaches_continue_the_last_planned_period(step):
+    """LeggedLanding.waiting_for_the_ground on a step (the trot's stance pair held): after the last planned
+    touchdown period the flight law continues that
+    period's law (its feed-forward and gains held, its reference the model's flight continuation under that
+    feed-forward); the planned grounds' rollouts do not change; a lower ground lands in a waiting period, flying on
+    the continued law until its contact."""
+    L = step
+    p = L.problem
+    pre, post = L.pd_laws()
+    rng = np.random.default_rng(1)
+    pre.us[:] = rng.normal(scale=0.2, size=pre.us.shape)  # what an iterate might leave in unreached periods
+    x = p.x0  # the trunk's references on its own flight, and gains that differ from period to period
+    for k in range(pre.steps):
+        pre.xs[k], pre.Ks[k] = x, (1.0 + 0.1 * k) * L.joint_pd_gains()
+        x = p.flight_step(x, p.clamp(pre.us[k]))
+    grounds = L.ground + np.array([0.005, 0.015])  # the swing feet start 3 cm up
+    policy = BranchedEventPolicy(grounds, pre, [post, post])
+    rolls = [event_rollout(p, policy.scenario(s), h) for s, h in enumerate(grounds)]
+    last = max(r.touchdown_index for r in rolls)
+    waiting = L.waiting_for_the_ground(policy, last)
+    for s, h in enumerate(grounds):
+        assert event_rollout(p, waiting.scenario(s), h).cost == rolls[s].cost
+    for k in range(last + 1, p.pre_steps):
+        np.testing.assert_array_equal(waiting.pre.us[k], pre.us[last])
+        np.testing.assert_array_equal(waiting.pre.Ks[k], pre.Ks[last])
+        np.testing.assert_allclose(waiting.pre.xs[k], p.flight_step(waiting.pre.xs[k - 1], p.clamp(pre.us[last])),
+                                   rtol=0, atol=1e-12)
+    for law in ("us", "Ks", "xs"):
+        np.testing.assert_array_equal(getattr(waiting.pre, law)[:last + 1], getattr(pre, law)[:last + 1])
+    lower = event_rollout(p, waiting.scenario(0), L.ground - 0.02)
+    assert lower.touchdown_index > last and not L.falls(lower)
+    assert waiting.pre.steps == pre.steps
+
 def test_auto_pd_gains_are_the_fixed_step_plans_own_in_its_mode_after_the_impact():
     """With warm_start_gains "auto" the touchdown problem's joint PD is, joint by joint, the gains the fixed-step
     plan's PD warm start uses in its first mode after the impact (rh_ddp.legged.mode_pd_gains), on the base

@@ -114,25 +114,33 @@ class LeggedLanding:
 
     def waiting_for_the_ground(self, policy: BranchedEventPolicy, last: int) -> BranchedEventPolicy:
         """``policy`` with its flight law after period ``last`` (the last period in which a planned ground touches
-        down) holding the posture of the lowest planned ground's touchdown: zero feed-forward (the joints need no
-        torque to keep their posture in free fall) and the config's joint PD gains about that pre-impact state's
-        joint positions at rest. No planned ground reaches those periods, so the solve gives them no step and no gains
-        (eqs. (T11)–(T13) run to the last touchdown period) and they keep what an earlier iterate left there; a ground
-        lower than every planned one, or a touchdown that MuJoCo or a robot makes later than the plan's model,
-        executes them. Holding the landing posture is what a controller waiting for contact does
-        (docs/design-terrain.md, "Waiting for the ground"). On the planned grounds nothing changes."""
+        down) waiting for the contact. No planned ground reaches those periods, so the solve gives them no step and
+        no gains (eqs. (T11)–(T13) run to the last touchdown period) and they keep what an earlier iterate left
+        there; a ground lower than every planned one, or a touchdown that MuJoCo or a robot makes later than the
+        plan's model, executes them (docs/design-terrain.md, "Waiting for the ground"):
+
+        - from free flight, the posture of the lowest planned ground's touchdown: zero feed-forward (the joints need
+          no torque to keep their posture in free fall) and the config's joint PD gains about that pre-impact
+          state's joint positions at rest;
+        - on a step's held feet, period ``last``'s law continued: its feed-forward and gains held (the held legs
+          keep bearing the robot, the swing goes on to the ground), its reference carried on by the model's flight
+          step under that feed-forward, so that on it no gain acts.
+
+        On the planned grounds nothing changes."""
         pre = policy.pre
         if last + 1 >= pre.steps:
             return policy
         p, nv, nb = self.problem, self.problem.nx // 2, len(BASE_CHAIN)
-        lowest = event_rollout(p, policy.scenario(int(np.argmin(policy.grounds))), float(np.min(policy.grounds)))
-        posture = lowest.touchdown.x_minus.copy()
-        posture[nv + nb:] = 0.0
         xs, us, Ks = pre.xs.copy(), pre.us.copy(), pre.Ks.copy()
-        # in free fall the joints need no torque to keep their posture; on a step's held feet the last planned
-        # flight torque keeps bearing the robot
-        xs[last + 1:], us[last + 1:], Ks[last + 1:] = posture, pre.us[last] if self.held_feet else 0.0, \
-            self.joint_pd_gains()
+        if self.held_feet:
+            for k in range(last + 1, pre.steps):
+                xs[k] = p.flight_step(xs[k - 1], p.clamp(us[last]))
+                us[k], Ks[k] = us[last], Ks[last]
+        else:
+            lowest = event_rollout(p, policy.scenario(int(np.argmin(policy.grounds))), float(np.min(policy.grounds)))
+            posture = lowest.touchdown.x_minus.copy()
+            posture[nv + nb:] = 0.0
+            xs[last + 1:], us[last + 1:], Ks[last + 1:] = posture, 0.0, self.joint_pd_gains()
         return BranchedEventPolicy(policy.grounds, FeedbackLaw(xs, us, Ks), list(policy.posts))
 
     def pd_laws(self) -> tuple[FeedbackLaw, FeedbackLaw]:

@@ -43,6 +43,7 @@ from ..config.sections import TerrainSection
 from ..errors import RhDdpError
 from ..solvers.base import SolverOptions
 from ..solvers.event_tree import EventTreeResult, EventTreeSolver
+from .contact_feedback import contact_consistent
 from .fixed_step import landing_plans
 from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
@@ -57,9 +58,10 @@ FIXED_STEP_LABELS = {"hs-ddp": "HS-DDP, fixed step", "rh-ddp": "RH-DDP, fixed st
 def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, options: SolverOptions | int):
     """The comb-tree minimax over the grounds ``offsets`` above the landing's (:class:`EventTreeSolver`), from the
     policy ``init`` (one stance law per ground; its grounds are set here); the flight periods no planned ground
-    reaches wait for the ground in the landing posture (:meth:`LeggedLanding.waiting_for_the_ground`). With the
+    reaches continue the last planned period's law (:meth:`LeggedLanding.waiting_for_the_ground`). With the
     config's contact-force limits, the problem without them is solved first and its plan warm-starts the solve with
-    them. ``options``: the solver's options, or its iteration budget alone (each solve's)."""
+    them. ``options``: the solver's options, or its iteration budget alone (each solve's). The policy returned
+    has its stance gains' contact-velocity part projected off (:func:`rh_ddp.events.contact_feedback.contact_consistent`)."""
     grounds = landing.ground + np.asarray(offsets, dtype=float)
     init = BranchedEventPolicy(grounds, init.pre, list(init.posts))
     options = SolverOptions(max_iter=options) if isinstance(options, int) else options
@@ -76,9 +78,10 @@ def solve_grounds(landing: LeggedLanding, offsets, init: BranchedEventPolicy, op
                          history=free.history + result.history, solve_time_s=free.solve_time_s + result.solve_time_s,
                          message=f"{result.message} (after {free.iterations} iterations without the contact-force "
                                  f"limits: {free.status.value})")
-    if any(k is None for k in result.touchdown_indices):
-        return result
-    return replace(result, policy=landing.waiting_for_the_ground(result.policy, max(result.touchdown_indices)))
+    policy = result.policy
+    if all(k is not None for k in result.touchdown_indices):
+        policy = landing.waiting_for_the_ground(policy, max(result.touchdown_indices))
+    return replace(result, policy=contact_consistent(landing.problem, policy))
 
 
 @dataclass
