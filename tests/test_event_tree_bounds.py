@@ -94,7 +94,7 @@ def test_gains_and_feed_forwards_are_zero_on_clamped_components(solved):
     unbounded = problem.with_control_bounds(None)
     for post, roll in zip(result.policy.posts, it.rolls):
         if _at_bound(problem, roll.us_post).any():
-            assert np.array_equal(post.Ks, branch_backward_pass(unbounded, roll, 1.0, 0.0).Ks)
+            assert np.array_equal(post.Ks, branch_backward_pass(unbounded, roll, 1.0, OPTIONS.reg_init).Ks)
             assert np.all(post.Ks[:, 0] != 0.0)
 
 

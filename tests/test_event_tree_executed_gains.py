@@ -17,17 +17,17 @@ from rh_ddp.solvers.event_tree import EXECUTION_WEIGHT_FLOOR, EventTreeSolver, T
 GROUNDS = np.linspace(-0.02, 0.02, 5)
 
 
-def riccati_gains(problem, roll) -> np.ndarray:
+def riccati_gains(problem, roll, mu: float) -> np.ndarray:
     """The oracle: the Gauss–Newton Riccati recursion of one leaf's stance cost alone along its stance rollout, without
-    regularisation or bounds."""
+    bounds, Q_uu regularised by mu I."""
     _, V = problem.terminal_derivatives(roll.xs_post[-1])
     Ks = []
     for y, w in zip(roll.xs_post[-2::-1], roll.us_post[::-1]):
         A, B = problem.stance_jacobians(y, w)
         cd = problem.running_derivatives(True, y, w)
         Q_xx, Q_uu, Q_ux = cd.l_xx + A.T @ V @ A, cd.l_uu + B.T @ V @ B, cd.l_ux + B.T @ V @ A
-        K = -np.linalg.solve(Q_uu, Q_ux)
-        V = Q_xx + Q_ux.T @ K
+        K = -np.linalg.solve(Q_uu + mu * np.eye(len(Q_uu)), Q_ux)
+        V = Q_xx + K.T @ Q_uu @ K + K.T @ Q_ux + Q_ux.T @ K
         V = 0.5 * (V + V.T)
         Ks.append(K)
     return np.array(Ks[::-1])
@@ -36,13 +36,14 @@ def riccati_gains(problem, roll) -> np.ndarray:
 @pytest.mark.parametrize("max_iter, bounds", [(8, None), (100, None), (5, (0.0, 28.0)), (100, (0.0, 28.0))])
 def test_every_branch_carries_its_own_leafs_riccati_gains_at_any_status(max_iter, bounds):
     problem = hopper_landing(control_bounds=bounds)
-    result = EventTreeSolver(problem, GROUNDS, SolverOptions(max_iter=max_iter, tol=1e-12)).solve()
+    options = SolverOptions(max_iter=max_iter, tol=1e-12)
+    result = EventTreeSolver(problem, GROUNDS, options).solve()
     assert (result.status is SolverStatus.CONVERGED) == (max_iter == 100), result.message
     assert np.any(result.weights < 1e-3)  # some leaf (nearly) inactive: its solve gains would be (nearly) zero
     unbounded = problem.with_control_bounds(None)
     for s, ground in enumerate(GROUNDS):
         roll = event_rollout(problem, result.policy.scenario(s), ground)
-        oracle = riccati_gains(unbounded, roll)
+        oracle = riccati_gains(unbounded, roll, options.reg_init)
         assert np.allclose(result.policy.posts[s].Ks, oracle, rtol=1e-6, atol=1e-9 * np.abs(oracle).max())
         assert np.all(np.abs(oracle[:, 0, 0]) > 1.0)  # a stiff leg: these are not zero gains agreeing
 

@@ -80,16 +80,17 @@ multiplier's sign); otherwise the pass is repeated with λ_H = λ*. Without a cl
 to the bit.
 
 **The gains returned for execution** (:meth:`EventTreeSolver.executed_policy`). The solve's gains are those of its
-weighted model, K = −(λ Q_uu + μI)⁻¹ λ Q_ux: they vanish with the weights, on the branch of a leaf the minimax leaves
-inactive (λ_s → 0) and on the trunk's nodes that only inactive leaves pass, and they shrink under a μ the line
-search raised. On the planned grounds no gain acts in the model (each rollout is on its references), but between
-them, and on a robot whose dynamics are not the model's, those laws run open loop. So the policy returned carries
-the solve's references and feed-forwards with the gains of the recursion at μ = 0 (raised from reg_init only as far
-as Q_uu + μI needs to be positive definite), without the box (every component's feedback kept; the rollout's
-projection saturates what the feedback asks beyond it): each branch its own leaf's (weight 1: after the touchdown
-the robot knows its ground, and the branch acts on that leaf's cost alone), the trunk the tree's with every leaf
-weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (at a node some active leaf passes, the active leaves' gains;
-at a node only inactive ones pass, theirs, equally weighted).
+weighted model, K = −(W Q_uu + μI)⁻¹ W Q_ux with W the weight of the leaves on the node: they vanish with the
+weights, on the branch of a leaf the minimax leaves inactive (λ_s → 0) and on the trunk's nodes that only inactive
+leaves pass, and they shrink under a μ the line search raised. On the planned grounds no gain acts in the model
+(each rollout is on its references), but between them, and on a robot whose dynamics are not the model's, those
+laws run open loop. So the policy returned carries the solve's references and feed-forwards with the gains of the
+recursion without the box (every component's feedback kept; the rollout's projection saturates what the feedback
+asks beyond it) at μ = reg_init (raised only as far as Q_uu + μI needs to be positive definite), each node's μ
+scaled by its weight W, so that its gains are those of the leaves on it with their weights renormalised: each
+branch its own leaf's (after the touchdown the robot knows its ground, and the branch acts on that leaf's cost
+alone), each trunk node its leaves' with every leaf weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (at a node
+some active leaf passes, the active leaves' gains; at a node only inactive ones pass, theirs equally weighted).
 
 The solver knows nothing of the robot: it loops over the nodes and asks the problem
 (:class:`rh_ddp.events.problem.TouchdownProblem`) for their Jacobians and cost derivatives, as Crocoddyl's
@@ -403,9 +404,9 @@ class EventTreeSolver(LevenbergMarquardt):
         """The policy returned for execution (module docstring, "The gains returned for execution"): the laws
         re-centred on ``it``'s rollouts, each branch with its own leaf's Riccati gains, the trunk with the tree's
         gains, every leaf weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (``weights``: one a scenario, as
-        :class:`EventTreeResult` holds them), both from the recursion without the box at μ = 0 (or the
-        smallest μ ≥ reg_init at which every Q_uu + μI is positive definite; the solve's gains where there is none up
-        to reg_max)."""
+        :class:`EventTreeResult` holds them) and each node's μ scaled by its weight, both from the recursion without
+        the box at μ = reg_init or the smallest μ above it at which every Q_uu + μI is positive definite (the
+        solve's gains where there is none up to reg_max)."""
         trunk, branches = it.reference_policy()
         unbounded = self.problem.with_control_bounds(None)
         own = [self._at_least_positive_definite(lambda mu, r=roll: branch_backward_pass(unbounded, r, 1.0, mu))
@@ -415,21 +416,21 @@ class EventTreeSolver(LevenbergMarquardt):
         lam = it.leaf_weights(np.maximum(np.asarray(weights, dtype=float), EXECUTION_WEIGHT_FLOOR / S),
                               [(s, 0) for s in range(S)])
         tree = self._at_least_positive_definite(
-            lambda mu: tree_backward_pass(unbounded, it, trunk, branches, lam / lam.sum(), mu))
+            lambda mu: tree_backward_pass(self.problem, it, trunk, branches, lam / lam.sum(), mu, conditional=True))
         if tree is not None:
             trunk = FeedbackLaw(trunk.xs, trunk.us, tree.trunk_K)
         return BranchedEventPolicy(self.grounds, trunk, branches)
 
     def _at_least_positive_definite(self, backward_pass):
-        """``backward_pass(μ)`` at μ = 0 (the gains of the recursion itself: any μ > 0 weighs against a leaf's
-        curvature, which the weights scale), then from μ = reg_init raised by reg_factor until it is not None
-        (every Q_uu + μI positive definite); None past reg_max. The solve's own μ is left alone."""
+        """``backward_pass(μ)`` at μ = reg_init, raised by reg_factor until it is not None (every Q_uu + μI
+        positive definite); None past reg_max. The solve's own μ (which a stalled line search may have raised) is
+        left alone."""
         opts = self.options
-        out = backward_pass(0.0)
-        mu = max(opts.reg_init, 1e-12)
+        mu = opts.reg_init
+        out = backward_pass(mu)
         while out is None and mu <= opts.reg_max:
+            mu = max(mu * opts.reg_factor, 1e-12)
             out = backward_pass(mu)
-            mu *= opts.reg_factor
         return out
 
     def _line_search(self, it, trunk, branches, step, lam, expected):
@@ -605,10 +606,11 @@ def _box_about(problem: TouchdownProblem, u_ref: np.ndarray):
 
 
 def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: FeedbackLaw, branches: list,
-                       lam_H: np.ndarray, mu: float) -> TreeStep | None:
+                       lam_H: np.ndarray, mu: float, conditional: bool = False) -> TreeStep | None:
     """Eqs. (T11)–(T13), and (T16) with bounds, over the comb tree of the iterate ``it``, its leaves those of eq.
     (T17) (``lam_H`` one weight a leaf, :attr:`TreeIterate.leaf_keys`); None if some Q_uu + μI is not positive
-    definite."""
+    definite. ``conditional``: μ at each node scaled by the weight of the leaves on it (a branch's by its own), so
+    that every node's gains are those of its leaves' weights renormalised to 1 (:meth:`EventTreeSolver.executed_policy`)."""
     S, L, nx, nu = len(branches), len(it.leaf_rolls), problem.nx, problem.nu
     w = np.maximum(lam_H, _HESSIAN_WEIGHT_FLOOR / S)
     M, c, q0 = np.zeros((L, L)), np.zeros(L), 0.0
@@ -616,7 +618,8 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
     for s, roll in enumerate(it.rolls):
         # a scenario's pieces share its branch (eq. (T17)): its Hessian weighs them all, and each has its gradient
         on_branch = np.flatnonzero(it.leaf_ground == s)
-        out = branch_backward_pass(problem, roll, float(w[on_branch].sum()), mu)
+        weight = float(w[on_branch].sum())
+        out = branch_backward_pass(problem, roll, weight, mu * weight if conditional else mu)
         if out is None:
             return None
         branch_K.append(out.Ks)
@@ -657,7 +660,8 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
             Q_xx = Q_xx + w[s] * ct.l_xx + A_p.T @ V_xx0 @ A_p
             Q_uu = Q_uu + w[s] * ct.l_uu + B_p.T @ V_xx0 @ B_p
             Q_ux = Q_ux + w[s] * ct.l_ux + B_p.T @ V_xx0 @ A_p
-        out = node_update(Q_x[on], Q_u[on], Q_xx, Q_uu, Q_ux, mu, _box_about(problem, u), w[on])
+        out = node_update(Q_x[on], Q_u[on], Q_xx, Q_uu, Q_ux, mu * float(w[on].sum()) if conditional else mu,
+                          _box_about(problem, u), w[on])
         if out is None:
             return None
         trunk_K[k] = out.K
