@@ -334,3 +334,33 @@ def test_the_text_report_says_each_plans_growth_of_an_x0_error(planned):
         g = record["perturbation_growth"]
         assert (f"{method}: an x0 error of 1e-06 grows {g['at_first_touchdown']:.3g}x by the touchdown and "
                 f"{g['at_end']:.3g}x by the end (worst of 8 directions, the nominal ground)") in text
+
+
+def test_a_step_with_held_feet_plans_and_replays_through_the_product_path(tmp_path):
+    """examples/solo12_trot_terrain.toml made small ([contacts] before: the trot's stance pair held until the swing
+    pair's touchdown): rh-ddp plan's events path plans it, the stored policies load as a step (the held feet in the
+    trunk's mode), their reported costs are rollouts of them, every stored gain ignores the held feet's velocity,
+    and rh-ddp simulate replays them in MuJoCo."""
+    from rh_ddp.events.contact_feedback import contact_consistent
+    from rh_ddp.events.plan import plan_terrain_config
+    from rh_ddp.events.simulate import load_event_plan, simulate_event_plan
+
+    text = (EXAMPLE.parent / "solo12_trot_terrain.toml").read_text()
+    for key, value in (("horizon", "30"), ("max_iter", "3"), ("planned_grounds", "3"), ("evaluated_grounds", "3")):
+        text, n = re.subn(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+        assert n == 1, key
+    config = tmp_path / "step.toml"
+    config.write_text(text + "\n[evaluation]\nlower_bound = false\n")
+    out = tmp_path / "step.npz"
+    report = plan_terrain_config(config, out)
+    _, settings, landing, policies, _ = load_event_plan(out)
+    assert landing.held_feet == ("FR_FOOT", "HL_FOOT")
+    for method, policy in policies.items():
+        assert report["results"][method]["feedback"] == "contact-consistent"
+        for row, h in zip(report["results"][method]["rows"], settings.evaluated_offsets()):
+            assert row["cost"] == event_rollout(landing.problem, policy, landing.ground + h).cost
+        again = contact_consistent(landing.problem, policy)
+        for a, b in zip([policy.pre] + policy.posts, [again.pre] + again.posts):
+            np.testing.assert_allclose(b.Ks, a.Ks, rtol=0, atol=1e-9 * max(1.0, np.abs(a.Ks).max()))
+    sim = simulate_event_plan(out)
+    assert set(sim["plans"]) == {"nominal", "rh-terrain"}

@@ -4,9 +4,10 @@ events layer plans, checked when the config is built, and the settings :mod:`rh_
 With ``ground_offset`` the config's one impact is a touchdown triggered by contact on a ground anywhere in
 ``ground_height`` + [lower, upper] (docs/design-terrain.md), planned by the comb-tree minimax of
 :mod:`rh_ddp.solvers.event_tree` on the landing :func:`rh_ddp.events.legged_landing.landing_from_config` builds.
-That layer plans one touchdown from free flight on a robot by name, with the config's quadratic costs and torque
-bound; everything else a config can say that it would silently drop is refused here, one sentence naming the key:
-a schedule of ``[[impacts]]``, contacts before the impact, a robot from a URDF file, a post-impact velocity
+That layer plans one touchdown, from free flight (a landing) or with ``[contacts] before`` held on the ground until
+it (a step, e.g. a trot's), on a robot by name, with the config's quadratic costs and torque bound; everything else
+a config can say that it would silently drop is refused here, one sentence naming the key: a schedule of
+``[[impacts]]``, a robot from a URDF file, a post-impact velocity
 disturbance beside the ground's, an uncertain initial state, frame targets, the pre-impact cost, the log-sum-exp
 robust model, the adaptive policy, and the fixed-step plan's own keys (``[evaluation] grid``, ``refine_rounds``,
 ``[solver] rh_warm_start``, ``feedback``, ``nominal_tie_break``).
@@ -73,10 +74,6 @@ def _check_supported(doc: dict, source: str) -> None:
     if "impacts" in doc:
         _fail(source, f"{where} plans one touchdown from free flight (the events layer); a schedule of [[impacts]] "
                       f"is not supported with it")
-    contacts, _ = ContactsSection.read(doc, source)
-    if contacts.before:
-        _fail(source, f"{where} plans a landing from free flight: [contacts] before must be empty, got "
-                      f"{list(contacts.before)}")
     if "name" not in doc.get("robot", {}):
         _fail(source, f"{where} needs [robot] name (an example-robot-data robot, rebuilt on the events layer's "
                       f"Euclidean base chart); a robot from [robot] urdf is not supported with it")

@@ -187,4 +187,6 @@ def method_record(landing: LeggedLanding, config: PlanConfig, result, offsets, l
             "diverged": int(ev["diverged"]), "worst_cost": ev["worst"], "worst_offset": ev["worst_offset"],
             "mean_cost": ev["mean"], "worst_task_cost": ev["task_worst"], "limits": values,
             "highest_foot_at_contact": ev["others"],
-            "perturbation_growth": perturbation_growth(landing.problem, result.policy, landing.ground), "rows": rows}
+            "perturbation_growth": perturbation_growth(landing.problem, result.policy, landing.ground),
+            # the stored gains (rh_ddp.events.contact_feedback, applied by solve_grounds)
+            "feedback": "contact-consistent", "rows": rows}
