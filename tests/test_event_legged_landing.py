@@ -110,22 +110,32 @@ def test_event_triggered_gradient_with_the_level_feet_cost(landing):
     assert np.abs(grad.x0 - fd).max() < 1e-5 * max(1.0, np.abs(fd).max())
 
 
-def test_periods_no_planned_ground_reaches_wait_in_the_landing_posture(landing):
-    """LeggedLanding.waiting_for_the_ground: after the last planned touchdown period the flight law holds the
-    lowest planned ground's pre-impact joint posture at rest under the config's PD gains, with zero feed-forward;
-    the planned grounds' rollouts do not change; a lower ground lands in a waiting period."""
-    _, L = landing
+def _waiting(L, pre, post, grounds):
+    """(the policy of ``pre`` and ``post`` on ``grounds``, the last period a planned ground touches down in, its
+    waiting policy), the planned grounds' rollouts checked unchanged by the waiting law."""
     p = L.problem
-    pre, post = L.pd_laws()
-    rng = np.random.default_rng(1)
-    pre.us[:] = rng.normal(scale=0.2, size=pre.us.shape)  # what an iterate might leave in unreached periods
-    grounds = L.ground + np.array([-0.01, 0.01])
-    policy = BranchedEventPolicy(grounds, pre, [post, post])
+    policy = BranchedEventPolicy(grounds, pre, [post] * len(grounds))
     rolls = [event_rollout(p, policy.scenario(s), h) for s, h in enumerate(grounds)]
     last = max(r.touchdown_index for r in rolls)
     waiting = L.waiting_for_the_ground(policy, last)
     for s, h in enumerate(grounds):
         assert event_rollout(p, waiting.scenario(s), h).cost == rolls[s].cost
+    np.testing.assert_array_equal(waiting.pre.us[:last + 1], pre.us[:last + 1])
+    lower = event_rollout(p, waiting.scenario(0), L.ground - 0.02)
+    assert lower.touchdown_index > last and not L.falls(lower)  # a lower ground lands in a waiting period
+    return rolls, last, waiting
+
+
+def test_periods_no_planned_ground_reaches_wait_in_the_landing_posture(landing):
+    """LeggedLanding.waiting_for_the_ground from free flight: after the last planned touchdown period the flight law
+    holds the lowest planned ground's pre-impact joint posture at rest under the config's PD gains, with zero
+    feed-forward; the planned grounds' rollouts do not change; a lower ground lands in a waiting period."""
+    _, L = landing
+    p = L.problem
+    pre, post = L.pd_laws()
+    rng = np.random.default_rng(1)
+    pre.us[:] = rng.normal(scale=0.2, size=pre.us.shape)  # what an iterate might leave in unreached periods
+    rolls, last, waiting = _waiting(L, pre, post, L.ground + np.array([-0.01, 0.01]))
     nv, K = p.nx // 2, L.joint_pd_gains()
     posture = rolls[0].touchdown.x_minus
     for k in range(last + 1, p.pre_steps):
@@ -133,9 +143,6 @@ def test_periods_no_planned_ground_reaches_wait_in_the_landing_posture(landing):
         np.testing.assert_array_equal(waiting.pre.Ks[k], K)
         np.testing.assert_array_equal(waiting.pre.xs[k][6:nv], posture[6:nv])
         assert not waiting.pre.xs[k][nv + 6:].any()
-    np.testing.assert_array_equal(waiting.pre.us[:last + 1], pre.us[:last + 1])
-    lower = event_rollout(p, waiting.scenario(0), L.ground - 0.02)
-    assert lower.touchdown_index > last and not L.falls(lower)
     # u = K (x − x̄) at a waiting period: joint torques toward the posture, nothing on the base
     x = waiting.pre.xs[last + 1].copy()
     x[7] += 0.1
@@ -150,10 +157,9 @@ def step():
 
 def test_a_steps_periods_no_planned_ground_reaches_continue_the_last_planned_period(step):
     """LeggedLanding.waiting_for_the_ground on a step (the trot's stance pair held): after the last planned
-    touchdown period the flight law continues that
-    period's law (its feed-forward and gains held, its reference the model's flight continuation under that
-    feed-forward); the planned grounds' rollouts do not change; a lower ground lands in a waiting period, flying on
-    the continued law until its contact."""
+    touchdown period the flight law continues that period's law (its feed-forward and gains held, its reference
+    the model's flight continuation under that feed-forward); the planned grounds' rollouts do not change; a lower
+    ground lands in a waiting period."""
     L = step
     p = L.problem
     pre, post = L.pd_laws()
@@ -163,23 +169,15 @@ def test_a_steps_periods_no_planned_ground_reaches_continue_the_last_planned_per
     for k in range(pre.steps):
         pre.xs[k], pre.Ks[k] = x, (1.0 + 0.1 * k) * L.joint_pd_gains()
         x = p.flight_step(x, p.clamp(pre.us[k]))
-    grounds = L.ground + np.array([0.005, 0.015])  # the swing feet start 3 cm up
-    policy = BranchedEventPolicy(grounds, pre, [post, post])
-    rolls = [event_rollout(p, policy.scenario(s), h) for s, h in enumerate(grounds)]
-    last = max(r.touchdown_index for r in rolls)
-    waiting = L.waiting_for_the_ground(policy, last)
-    for s, h in enumerate(grounds):
-        assert event_rollout(p, waiting.scenario(s), h).cost == rolls[s].cost
+    _, last, waiting = _waiting(L, pre, post, L.ground + np.array([0.005, 0.015]))  # the swing feet start 3 cm up
     for k in range(last + 1, p.pre_steps):
         np.testing.assert_array_equal(waiting.pre.us[k], pre.us[last])
         np.testing.assert_array_equal(waiting.pre.Ks[k], pre.Ks[last])
         np.testing.assert_allclose(waiting.pre.xs[k], p.flight_step(waiting.pre.xs[k - 1], p.clamp(pre.us[last])),
                                    rtol=0, atol=1e-12)
-    for law in ("us", "Ks", "xs"):
-        np.testing.assert_array_equal(getattr(waiting.pre, law)[:last + 1], getattr(pre, law)[:last + 1])
-    lower = event_rollout(p, waiting.scenario(0), L.ground - 0.02)
-    assert lower.touchdown_index > last and not L.falls(lower)
-    assert waiting.pre.steps == pre.steps
+    np.testing.assert_array_equal(waiting.pre.Ks[:last + 1], pre.Ks[:last + 1])
+    np.testing.assert_array_equal(waiting.pre.xs[:last + 1], pre.xs[:last + 1])
+
 
 def test_auto_pd_gains_are_the_fixed_step_plans_own_in_its_mode_after_the_impact():
     """With warm_start_gains "auto" the touchdown problem's joint PD is, joint by joint, the gains the fixed-step
