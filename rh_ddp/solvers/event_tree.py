@@ -85,12 +85,14 @@ weights, on the branch of a leaf the minimax leaves inactive (λ_s → 0) and on
 leaves pass, and they shrink under a μ the line search raised. On the planned grounds no gain acts in the model
 (each rollout is on its references), but between them, and on a robot whose dynamics are not the model's, those
 laws run open loop. So the policy returned carries the solve's references and feed-forwards with the gains of the
-recursion without the box (every component's feedback kept; the rollout's projection saturates what the feedback
-asks beyond it) at μ = reg_init (raised only as far as Q_uu + μI needs to be positive definite), each node's μ
-scaled by its weight W, so that its gains are those of the leaves on it with their weights renormalised: each
-branch its own leaf's (after the touchdown the robot knows its ground, and the branch acts on that leaf's cost
-alone), each trunk node its leaves' with every leaf weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (at a node
-some active leaf passes, the active leaves' gains; at a node only inactive ones pass, theirs equally weighted).
+recursion at μ = reg_init (raised only as far as Q_uu + μI needs to be positive definite), each node's μ scaled by
+its weight W, so that its gains are those of the leaves on it with their weights renormalised: each branch its own
+leaf's (after the touchdown the robot knows its ground, and the branch acts on that leaf's cost alone), without the
+box (every component's feedback kept; the rollout's projection saturates what the feedback asks beyond it); each
+trunk node its leaves', with the box, every leaf weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (at a node
+some active leaf passes, the active leaves' gains; at a node only inactive ones pass, theirs equally weighted). The
+trunk keeps the box because its touchdown period's controls sit at their bound, and the box-free gains there answer
+a touchdown that a robot reaching the ground later never makes (docs/design-terrain.md).
 
 The solver knows nothing of the robot: it loops over the nodes and asks the problem
 (:class:`rh_ddp.events.problem.TouchdownProblem`) for their Jacobians and cost derivatives, as Crocoddyl's
@@ -404,9 +406,9 @@ class EventTreeSolver(LevenbergMarquardt):
         """The policy returned for execution (module docstring, "The gains returned for execution"): the laws
         re-centred on ``it``'s rollouts, each branch with its own leaf's Riccati gains, the trunk with the tree's
         gains, every leaf weighted at least :data:`EXECUTION_WEIGHT_FLOOR` / S (``weights``: one a scenario, as
-        :class:`EventTreeResult` holds them) and each node's μ scaled by its weight, both from the recursion without
-        the box at μ = reg_init or the smallest μ above it at which every Q_uu + μI is positive definite (the
-        solve's gains where there is none up to reg_max)."""
+        :class:`EventTreeResult` holds them) and each node's μ scaled by its weight, the branches' without the box and
+        the trunk's with it, at μ = reg_init or the smallest μ above it at which every Q_uu + μI is positive
+        definite (the solve's gains where there is none up to reg_max)."""
         trunk, branches = it.reference_policy()
         unbounded = self.problem.with_control_bounds(None)
         own = [self._at_least_positive_definite(lambda mu, r=roll: branch_backward_pass(unbounded, r, 1.0, mu))
