@@ -62,7 +62,10 @@ def test_the_trunk_of_a_step_and_every_branch_ignore_the_held_feet_velocity(land
     name, L = landing
     p = L.problem
     policy = _random_policy(L, np.random.default_rng(3))
+    given = [law.Ks.copy() for law in [policy.pre] + policy.posts]
     out = contact_consistent(p, policy)
+    for law, Ks in zip([policy.pre] + policy.posts, given):  # a new policy: the one given is left as it was
+        np.testing.assert_array_equal(law.Ks, Ks)
     model = p.foot.model
     held, kind = held_contacts(p.flight)
     if name.startswith("zoo/solo12_trot"):

@@ -199,3 +199,19 @@ def test_auto_pd_gains_are_the_fixed_step_plans_own_in_its_mode_after_the_impact
     assert np.all(K[:, :6] == 0) and np.all(K[:, nv:nv + 6] == 0) and len(set(np.round(kp, 9))) > 1
     fixed = landing_from_config(load_config(CONFIG), post_steps=4).joint_pd_gains()
     np.testing.assert_array_equal(fixed[:, 6:nv], -10.0 * np.eye(12))
+
+
+def test_the_level_feet_cost_follows_the_configs_touchdown_constraint():
+    """The feet's spread is costed at the contact with ``[contacts] touchdown_constraint = true`` and not without it
+    (its default, false)."""
+    from rh_ddp.config import parse_config
+
+    text = CONFIG.read_text()
+    assert "touchdown_constraint = true" in text
+    with_it = landing_from_config(parse_config(text, base_dir=CONFIG.parent, source=str(CONFIG)), post_steps=3)
+    without = landing_from_config(parse_config("\n".join(line for line in text.splitlines()
+                                                          if not line.startswith("touchdown_constraint")),
+                                               base_dir=CONFIG.parent, source=str(CONFIG)), post_steps=3)
+    # the task's own contact cost (the limits' penalties left out): the level-feet cost, or none
+    assert type(with_it.task_problem.contact_cost).__name__ == "LevelFeetCost"
+    assert without.task_problem.contact_cost is None
