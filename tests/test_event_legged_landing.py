@@ -215,3 +215,27 @@ def test_the_level_feet_cost_follows_the_configs_touchdown_constraint():
     # the task's own contact cost (the limits' penalties left out): the level-feet cost, or none
     assert type(with_it.task_problem.contact_cost).__name__ == "LevelFeetCost"
     assert without.task_problem.contact_cost is None
+
+
+@pytest.mark.parametrize("config", ["solo12_landing.toml", "zoo/solo12_trot.toml"])
+def test_the_level_feet_cost_is_the_documented_weight_times_the_impact_feets_spread(config):
+    """w Σ (z_i − z̄)² over the feet that impact (four on the landing, the swing pair of the trot), w the documented
+    LEVEL_FEET_WEIGHT (one foot 1 mm above three level ones: 0.075), z_i from Pinocchio's frame placements at a
+    state whose feet are not level."""
+    import pinocchio as pin
+
+    from rh_ddp.events.legged_landing import LEVEL_FEET_WEIGHT
+
+    L = landing_from_config(load_config(CONFIG.parent / config), post_steps=3)
+    cost, p = L.task_problem.contact_cost, L.problem
+    feet = list(p.foot.frames)
+    assert len(feet) == (4 if config == "solo12_landing.toml" else 2)
+    x = p.x0.copy()
+    x[6:p.nx // 2] += np.random.default_rng(0).normal(scale=0.1, size=p.nx // 2 - 6)  # the joints moved
+    model = p.foot.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, x[:model.nv])
+    z = np.array([data.oMf[model.getFrameId(f)].translation[2] for f in feet])
+    assert np.ptp(z) > 1e-3
+    assert cost.value(x) == pytest.approx(LEVEL_FEET_WEIGHT * np.sum((z - z.mean()) ** 2), rel=1e-12)
+    assert LEVEL_FEET_WEIGHT * (0.75e-3 ** 2 + 3 * 0.25e-3 ** 2) == pytest.approx(0.075)
