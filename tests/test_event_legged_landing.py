@@ -239,3 +239,12 @@ def test_the_level_feet_cost_is_the_documented_weight_times_the_impact_feets_spr
     assert np.ptp(z) > 1e-3
     assert cost.value(x) == pytest.approx(LEVEL_FEET_WEIGHT * np.sum((z - z.mean()) ** 2), rel=1e-12)
     assert LEVEL_FEET_WEIGHT * (0.75e-3 ** 2 + 3 * 0.25e-3 ** 2) == pytest.approx(0.075)
+
+
+def test_the_stance_lasts_the_configs_periods_after_the_impact_by_default():
+    """Without ``post_steps`` the touchdown problem's stance has the config's horizon less the reset step less the
+    impact node: examples/solo12_landing.toml's 72 and 12, 59 periods (as ``rh-ddp simulate`` reports them)."""
+    config = load_config(CONFIG)
+    L = landing_from_config(config)
+    assert L.problem.post_steps == 72 - 12 - 1 == 59
+    assert L.problem.pre_steps == 12 + 6  # the reset step and [terrain] extra_flight_steps' default

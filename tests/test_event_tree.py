@@ -76,6 +76,7 @@ def test_statuses_say_what_happened():
     unreachable = EventTreeSolver(hopper_landing(pre_steps=4), GROUNDS, OPTIONS).solve()
     assert unreachable.status is SolverStatus.FAILED
     assert "does not reach the grounds" in unreachable.message and np.isinf(unreachable.worst_cost)
+    np.testing.assert_array_equal(unreachable.weights, np.full(len(GROUNDS), 1.0 / len(GROUNDS)))  # no QP ran
     with pytest.raises(ValueError, match="repeat"):
         EventTreeSolver(problem, [0.0, 0.0])
     with pytest.raises(ValueError, match="must start in flight"):
