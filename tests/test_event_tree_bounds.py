@@ -189,6 +189,30 @@ def test_a_decrease_that_vanishes_only_under_regularisation_is_not_convergence(m
     result = EventTreeSolver(hopper_landing(control_bounds=(-np.inf, 25.0)), GROUNDS, OPTIONS).solve()
     assert result.status is SolverStatus.FAILED
     assert "only at regularisation" in result.message and "kink" in result.message
+    check_history(result)
+
+
+def check_history(result):
+    """Every record of a solve says what its iteration did: no negative decrease, step or reduction; a step taken
+    (ε > 0) is accepted and a reduction is only a step's; a record without a step is not accepted, except the last
+    one of a converged solve (the stationary iterate itself)."""
+    assert result.history, "the solve kept no record"
+    for i, h in enumerate(result.history):
+        assert h.expected_reduction >= 0.0 and h.step >= 0.0 and h.reduction >= 0.0, h
+        if h.step > 0.0:
+            assert h.accepted, h
+        else:
+            assert h.reduction == 0.0, h
+            last_converged = i == len(result.history) - 1 and result.status is SolverStatus.CONVERGED
+            assert h.accepted == last_converged, h
+
+
+@pytest.mark.parametrize("bounds, max_iter", [(None, 100), ((0.0, 28.0), 100), ((0.0, np.inf), 100), ((0.0, 28.0), 5)])
+def test_every_record_of_the_history_says_what_its_iteration_did(bounds, max_iter):
+    result = EventTreeSolver(hopper_landing(control_bounds=bounds), GROUNDS,
+                             SolverOptions(max_iter=max_iter, tol=1e-12)).solve()
+    assert (result.status is SolverStatus.CONVERGED) == (max_iter == 100), result.message
+    check_history(result)
 
 
 def test_an_optimum_on_a_period_boundary_is_found_and_agrees_with_the_independent_reference():
@@ -200,6 +224,7 @@ def test_an_optimum_on_a_period_boundary_is_found_and_agrees_with_the_independen
     ref = epigraph_reference(problem, GROUNDS)
     assert ref.success, ref.message
     assert result.status is SolverStatus.CONVERGED, result.message
+    check_history(result)  # its solve repeats a backward pass whose clamped set λ* does not hold (eq. (T16))
     assert result.worst_cost == pytest.approx(ref.worst_cost, rel=1e-8)
     assert np.allclose(result.costs, ref.costs, rtol=1e-6)
     times = np.array(result.touchdown_indices) + np.array(result.touchdown_fractions)
