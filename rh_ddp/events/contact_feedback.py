@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..legged.contact_feedback import contact_velocity_maps
+from ..legged.contact_feedback import off_contact_velocity
 from .policy import BranchedEventPolicy, FeedbackLaw
 
 
@@ -35,11 +35,8 @@ def without_contact_velocity_feedback(law: FeedbackLaw, model, frames, contact_t
     itself when ``frames`` is empty."""
     if not frames:
         return law
-    nv = model.nv
-    Ks = np.array(law.Ks, dtype=float, copy=True)
-    for k in range(law.steps):
-        _, _, P = contact_velocity_maps(model, law.xs[k][:nv], frames, contact_type)
-        Ks[k][:, nv:] = Ks[k][:, nv:] @ (np.eye(nv) - P)
+    Ks = np.array([off_contact_velocity(model, law.xs[k][:model.nv], law.Ks[k], frames, contact_type)
+                   for k in range(law.steps)]).reshape(np.shape(law.Ks))
     return FeedbackLaw(law.xs, law.us, Ks)
 
 

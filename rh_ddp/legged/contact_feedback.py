@@ -138,14 +138,23 @@ def contact_velocity_gains(problem, policy) -> dict:
             "on_positions": on_positions, "on_motion": on_motion}
 
 
+def off_contact_velocity(model: pin.Model, q: np.ndarray, K: np.ndarray, frames, contact_type: str) -> np.ndarray:
+    """The gain K (nu, 2 nv) with its velocity part K_v replaced by K_v (I − P), P = J⁺J at configuration q
+    (module docstring): the rule every stance node's gains get."""
+    nv = model.nv
+    _, _, P = contact_velocity_maps(model, q, frames, contact_type)
+    out = np.array(K, dtype=float, copy=True)
+    out[:, nv:] = out[:, nv:] @ (np.eye(nv) - P)
+    return out
+
+
 def without_contact_velocity_feedback(problem, policy):
     """A copy of ``policy`` with K_v (I − P) for K_v at every stance node (module docstring)."""
-    model, nq, nv = problem.state.model, problem.state.nq, problem.state.nv
+    model, nq = problem.state.model, problem.state.nq
     out = dataclasses.replace(policy, Ks=np.array(policy.Ks, dtype=float, copy=True))
     for xs, Ks in _leaves(out):
         for k, frames, kind in stance_nodes(problem):
-            _, _, P = contact_velocity_maps(model, xs[k][:nq], frames, kind)
-            Ks[k][:, nv:] = Ks[k][:, nv:] @ (np.eye(nv) - P)
+            Ks[k] = off_contact_velocity(model, xs[k][:nq], Ks[k], frames, kind)
     return out
 
 
