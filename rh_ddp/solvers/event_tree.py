@@ -218,7 +218,7 @@ class TreeIterate:
 
     def ground_weights(self, weights: np.ndarray) -> np.ndarray:
         """Leaf weights summed onto the scenarios (each scenario's pieces onto it)."""
-        return np.bincount(self.leaf_ground, weights=weights, minlength=len(self.rolls))
+        return scenario_weights(self.leaf_ground, weights, len(self.rolls))
 
     def reference_policy(self) -> tuple[FeedbackLaw, list]:
         """The laws re-centred on this iterate's own rollouts (x̄ = x, ū = u, same gains): their rollout with zero
@@ -226,6 +226,12 @@ class TreeIterate:
         trunk = FeedbackLaw(self.X[:-1], self.U, self.trunk_law.Ks)
         branches = [FeedbackLaw(r.xs_post[:-1], r.us_post, b.Ks) for r, b in zip(self.rolls, self.branch_laws)]
         return trunk, branches
+
+
+def scenario_weights(leaf_ground: np.ndarray, weights: np.ndarray, scenarios: int) -> np.ndarray:
+    """Weights given one a leaf summed onto the scenarios, ``leaf_ground`` each leaf's scenario: a scenario's own
+    leaf and its pieces across a period boundary (eq. (T17)) together."""
+    return np.bincount(leaf_ground, weights=weights, minlength=scenarios)
 
 
 class KinkPiece(NamedTuple):
@@ -491,7 +497,8 @@ class TreeStep:
     def branch_step(self, s: int, lam: np.ndarray) -> np.ndarray:
         """Branch s's feed-forward step, κ⁰ + λ_s κ^(s), λ_s the weight of every leaf on the branch (the scenario's
         and its pieces', which share its branch gradient: eq. (T17))."""
-        return self.branch_kappa0[s] + float(lam[self.leaf_ground == s].sum()) * self.branch_kappa[s]
+        return self.branch_kappa0[s] + scenario_weights(self.leaf_ground, lam, len(self.branch_kappa))[s] * \
+            self.branch_kappa[s]
 
     def weights(self, costs: np.ndarray) -> tuple[np.ndarray, float]:
         """λ* of eq. (T13) (with bounds, of (T16): J + c in place of J) and the model's decrease Δ."""
@@ -615,12 +622,13 @@ def tree_backward_pass(problem: TouchdownProblem, it: TreeIterate, trunk: Feedba
     that every node's gains are those of its leaves' weights renormalised to 1 (:meth:`EventTreeSolver.executed_policy`)."""
     S, L, nx, nu = len(branches), len(it.leaf_rolls), problem.nx, problem.nu
     w = np.maximum(lam_H, _HESSIAN_WEIGHT_FLOOR / S)
+    branch_w = scenario_weights(it.leaf_ground, w, S)  # a branch weighs every leaf on it (eq. (T17))
     M, c, q0 = np.zeros((L, L)), np.zeros(L), 0.0
     branch_K, branch_kappa, branch_kappa0, branch_clamped, heads = [], [], [], [], []
     for s, roll in enumerate(it.rolls):
         # a scenario's pieces share its branch (eq. (T17)): its Hessian weighs them all, and each has its gradient
         on_branch = np.flatnonzero(it.leaf_ground == s)
-        weight = float(w[on_branch].sum())
+        weight = float(branch_w[s])
         out = branch_backward_pass(problem, roll, weight, mu * weight if conditional else mu)
         if out is None:
             return None
