@@ -166,10 +166,10 @@ def test_a_branched_policy_switches_to_the_law_of_the_measured_ground(solo):
 def test_the_nominal_plan_switches_at_the_detected_contact_on_raised_and_lowered_ground(solo):
     """The comb-tree solver's nominal Solo12 plan (its touchdown planned in period 11): on ground 2 cm higher MuJoCo's
     contact, and the switch, come before the planned period, on 2 cm lower after it."""
-    from rh_ddp.events.mujoco_replay import plan
+    from rh_ddp.events.solo12_terrain import pd_warm_start, solve_grounds
 
     config, landing, sim = solo
-    result = plan(landing, [0.0], 100)
+    result = solve_grounds(landing, [0.0], pd_warm_start(landing), 100)
     policy = result.policy
     planned = result.touchdown_indices[0] + result.touchdown_fractions[0]
     runner = EventPolicyRunner(sim, landing, policy)

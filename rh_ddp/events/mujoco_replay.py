@@ -35,14 +35,7 @@ from .legged_landing import LeggedLanding, landing_from_config
 from .policy import BranchedEventPolicy
 from .rollout import event_rollout
 from .fixed_step import landing_plans
-from .solo12_terrain import (FIXED_STEP_LABELS, add_terrain_arguments, bad_terrain_arguments, pd_warm_start,
-                             plan_terrain, solve_grounds)
-
-
-def plan(landing: LeggedLanding, offsets, max_iter: int):
-    """The comb-tree minimax over the grounds ``offsets`` above the landing's, from the config's PD warm start (its
-    stance law on every branch), as ``rh_ddp.events.solo12_terrain`` solves it."""
-    return solve_grounds(landing, offsets, pd_warm_start(landing, len(offsets)), max_iter)
+from .solo12_terrain import FIXED_STEP_LABELS, add_terrain_arguments, bad_terrain_arguments, plan_terrain
 
 
 def touchdown_period_check(runner, landing: LeggedLanding, policy) -> dict:
