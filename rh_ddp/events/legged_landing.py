@@ -130,7 +130,7 @@ class LeggedLanding:
         pre = policy.pre
         if last + 1 >= pre.steps:
             return policy
-        p, nv, nb = self.problem, self.problem.nx // 2, len(BASE_CHAIN)
+        p = self.problem
         xs, us, Ks = pre.xs.copy(), pre.us.copy(), pre.Ks.copy()
         if self.held_feet:
             for k in range(last + 1, pre.steps):
@@ -139,7 +139,7 @@ class LeggedLanding:
         else:
             lowest = event_rollout(p, policy.scenario(int(np.argmin(policy.grounds))), float(np.min(policy.grounds)))
             posture = lowest.touchdown.x_minus.copy()
-            posture[nv + nb:] = 0.0
+            posture[p.nx // 2 + len(BASE_CHAIN):] = 0.0  # the joints at rest
             xs[last + 1:], us[last + 1:], Ks[last + 1:] = posture, 0.0, self.joint_pd_gains()
         return BranchedEventPolicy(policy.grounds, FeedbackLaw(xs, us, Ks), list(policy.posts))
 
