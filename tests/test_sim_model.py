@@ -75,3 +75,42 @@ def test_a_wrong_quaternion_order_or_velocity_frame_is_caught(solo):
     for wrong in (XyzwQuaternion, LocalLinearVelocity):
         with pytest.raises(SimModelError, match="does not match"):
             check_against_pinocchio(solo, samples=2, joint_map=wrong(solo.pin_model, solo.mj_model))
+
+
+def _walker_with_hip_inertia(tmp_path, inertia: str):
+    """The walker's config on a copy of its URDF whose hip (a moving link: it slides) has ``inertia``."""
+    import re
+    from pathlib import Path
+
+    from rh_ddp.config.build import shipped_urdf
+
+    urdf = Path(shipped_urdf("two_link_walker")).read_text()
+    urdf = re.sub(r'(<link name="hip">.*?)<inertia [^>]*/>', lambda m: m.group(1) + inertia, urdf, count=1, flags=re.S)
+    (tmp_path / "walker.urdf").write_text(urdf)
+    text = Path("examples/two_link_walker.toml").read_text().replace(
+        'name = "two_link_walker"', 'urdf = "walker.urdf"\nfloating_base = false', 1)
+    (tmp_path / "walker.toml").write_text(text)
+    return tmp_path / "walker.toml"
+
+
+def test_a_point_mass_link_written_with_rounding_below_zero_is_a_point_mass(tmp_path):
+    """iCub's URDF (example-robot-data's icub_reduced) gives links a mass and a rotational inertia of -5.4e-20 kg m²:
+    Pinocchio takes it, and building the MuJoCo model raised Pinocchio's "The 3d inertia should be positive" from
+    the CLI as a traceback. Now rounding below zero is zero, and the model matches Pinocchio's."""
+    path = _walker_with_hip_inertia(
+        tmp_path, '<inertia ixx="-5.42101e-20" ixy="0" ixz="0" iyy="-5.42101e-20" iyz="0" izz="0"/>')
+    sim = _sim(path)
+    check_against_pinocchio(sim, samples=4, tol=1e-10)
+
+
+def test_a_link_inertia_that_is_not_positive_semi_definite_is_refused_naming_the_link(tmp_path):
+    """The plan's loader refuses such a URDF; the MuJoCo side too, for a URDF changed after the plan was made."""
+    path = _walker_with_hip_inertia(tmp_path, '<inertia ixx="0.04" ixy="0" ixz="0" iyy="0.04" iyz="0" izz="0.04"/>')
+    config = load_config(path)
+    urdf = tmp_path / "walker.urdf"
+    urdf.write_text(urdf.read_text().replace('<inertia ixx="0.04"', '<inertia ixx="-0.01"', 1))
+    problem = config.problem
+    pin_model = next(seg.node.dynamics.model for seg in problem.segments if seg.node.has_control)
+    with pytest.raises(SimModelError, match=r"link 'hip' has a rotational inertia that is not positive semi-"):
+        build_sim_model(problem, pin_model, robot_urdf(config.text, config.base_dir),
+                        ground_height=ground_height_of(problem, config.text), friction=config.friction, dt=config.dt)

@@ -10,7 +10,8 @@ with hundreds of N·m per m/s, pulled the hind feet off MuJoCo's ground and fell
 that part removed lands everywhere (docs/mujoco.md).
 
 At a stance node k with joint-space mass matrix M at x̄_k, for a Jacobian A let A⁺ = M⁻¹Aᵀ(A M⁻¹ Aᵀ)⁺ (the motion
-of least kinetic energy that moves A's rows at a given rate):
+of least kinetic energy that moves A's rows at a given rate, :func:`rh_ddp.legged.contacts.least_energy_inverse`,
+of A's own rank where its rows are dependent):
 
 - J, the rows the mode constrains (linear world-aligned rows of a point contact, the x and z rows of a planar one,
   all six local rows of a flat one); P = J⁺ J is the projection a plastic impact removes (v⁺ = (I − P) v⁻);
@@ -46,6 +47,7 @@ from scipy.linalg import null_space
 
 from ..constraints import AugmentedLagrangian
 from ..rollout import Policy, evaluate, hold_finite
+from .contacts import least_energy_inverse
 from .model import LWA
 
 
@@ -88,18 +90,12 @@ def _mass_matrix(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
     return np.triu(M) + np.triu(M, 1).T
 
 
-def _least_energy_inverse(M: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """A⁺ = M⁻¹Aᵀ(A M⁻¹ Aᵀ)⁺ (module docstring)."""
-    MiAt = np.linalg.solve(M, A.T)
-    return MiAt @ np.linalg.pinv(A @ MiAt)
-
-
 def contact_velocity_maps(model: pin.Model, q: np.ndarray, frames, contact_type: str):
     """(J⁺ (nv, rows), N (nv, nv − rank), P (nv, nv)) at configuration q (module docstring)."""
     data = model.createData()
     M = _mass_matrix(model, data, q)
     J = contact_jacobian(model, data, q, frames, contact_type)
-    J_plus = _least_energy_inverse(M, J)
+    J_plus = least_energy_inverse(M, J)
     return J_plus, null_space(J), J_plus @ J
 
 
@@ -109,7 +105,7 @@ def contact_position_maps(model: pin.Model, q: np.ndarray, frames, contact_type:
     data = model.createData()
     M = _mass_matrix(model, data, q)
     J_p = contact_point_rows(contact_jacobian(model, data, q, frames, contact_type), contact_type)
-    J_p_plus = _least_energy_inverse(M, J_p)
+    J_p_plus = least_energy_inverse(M, J_p)
     return J_p_plus, J_p_plus @ J_p
 
 

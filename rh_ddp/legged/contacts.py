@@ -116,6 +116,33 @@ def greedy_independent_rows(jacobians: Sequence[np.ndarray], axes: Sequence[int]
     return [sorted(r) for r in kept]
 
 
+def independent_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T A, T): rows spanning A's row space, independent, and the (rank, rows) map T to them; A itself and the
+    identity where A's rows are independent. Where they are not (Solo8's four feet: rank 10 or 11 of 12), T is an
+    orthonormal basis of A's column space, the rank decided by :data:`RANK_TOL` as :func:`greedy_independent_rows`
+    decides it. What depends on A's row space only (a projection, a constrained inverse inertia) is then computed on
+    T A: a pseudo-inverse of A M⁻¹ Aᵀ itself keeps its rounding-level singular values (1e-15 of the largest on
+    Solo8's landing) and returns directions of size 1/√1e-15 in place of zero."""
+    if A.shape[0] == 0:
+        return A, np.eye(0)
+    U, s, _ = np.linalg.svd(A, full_matrices=False)
+    rank = int(np.sum(s > RANK_TOL * max(1.0, float(np.abs(A).max()))))
+    if rank == A.shape[0]:
+        return A, np.eye(A.shape[0])
+    T = U[:, :rank].T
+    return T @ A, T
+
+
+def least_energy_inverse(M: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """A⁺ = M⁻¹Aᵀ(A M⁻¹ Aᵀ)⁺ (nv, rows): the motion of least kinetic energy (mass matrix M) that moves the rows of
+    the Jacobian A at given rates; A⁺A is the M-orthogonal projection onto the motions A sees. Of A's own rank
+    (:func:`independent_rows`) where its rows are dependent."""
+    A_r, T = independent_rows(A)
+    MiArt = np.linalg.solve(M, A_r.T)
+    inverse = MiArt @ np.linalg.pinv(A_r @ MiArt)
+    return inverse if A_r is A else inverse @ T
+
+
 def _generic_configuration(model: pin.Model) -> np.ndarray:
     """A fixed pseudo-random configuration, away from the special postures (straight legs, zero angles, a level
     base) at which a set of contacts can lose rank by accident: ranks taken there are the robot's structural ones."""

@@ -11,7 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..problem import DynamicsModel, HybridProblem
-from .contacts import PLANAR_XZ, XZ_AXES
+from .contacts import PLANAR_XZ, XZ_AXES, independent_rows
 from .dynamics import ContactDynamics
 from .model import LWA, actuation_matrix, as_pin_model, frame_id, frame_positions, has_free_flyer
 from .statics import static_torques
@@ -100,6 +100,7 @@ def joint_inverse_inertia(mode: "ContactDynamics", q, B: np.ndarray) -> np.ndarr
         pin.updateFramePlacements(model, data)
         rows = {"3d": [0, 1, 2], "6d": list(range(6)), PLANAR_XZ: XZ_AXES}[mode.contact_type]
         J = np.vstack([pin.getFrameJacobian(model, data, frame_id(model, f), LWA)[rows] for f in mode.contact_frames])
+        J = independent_rows(J)[0]          # Solo8's feet: dependent rows (legs that cannot move sideways)
         MJ = Minv @ J.T
         Minv = Minv - MJ @ np.linalg.pinv(J @ MJ) @ MJ.T
     W = B.T @ Minv @ B

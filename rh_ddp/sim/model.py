@@ -19,7 +19,9 @@ file a ``[robot] urdf`` names, a robot shipped with rh-ddp, or example-robot-dat
   Pinocchio's root joint); a robot without one (the planar two-link walker: slide and hinge joints for its base in
   its URDF) is compiled as its URDF says. A massless link that moves (the walker's slider) gets a mass and
   inertias of 1e-12 (MuJoCo refuses none), and a moving link's inertia that is only positive semi-definite has its
-  zero principal inertias raised to 1e-12: both far below what the checks resolve.
+  zero principal inertias raised to 1e-12: both far below what the checks resolve. A principal inertia below zero
+  by rounding only (iCub's point-mass links, -5.4e-20 kg m²) is taken as zero; a link's inertia that is not positive
+  semi-definite beyond that is refused, naming the link.
 - **The contacts**: each contact frame of the plan carries a sphere of radius :data:`FOOT_RADIUS` centred at the
   frame (point contacts, ``3d`` and ``planar_xz``); a flat (``6d``) contact carries four such spheres at the corners
   of a :data:`SOLE_HALF_SIZE` rectangle in the frame's x–y plane (the plan knows no sole size; MuJoCo needs one for
@@ -66,6 +68,9 @@ MAX_TIMESTEP = 5e-4
 SOLE_HALF_SIZE = (0.1, 0.05)
 #: The mass (kg) and principal inertias (kg m²) given to a massless link that moves (MuJoCo refuses one with none).
 _TINY_MASS = 1e-12
+#: A URDF link's principal inertia below zero by at most this (relative to its largest, or to 1 kg m^2) is a
+#: rounding of zero: a point mass written out with float noise (iCub's links: -5.4e-20 kg m^2).
+_INERTIA_ROUNDING = 1e-12
 #: Collision bits (contype, conaffinity): the spheres of the frames on the ground at x0 collide with the "ground"
 #: plane, the others with the "terrain" plane, which a terrain offset moves; spheres never collide with each other.
 _STANCE_SPHERE, _GROUND_PLANE = (2, 1), (1, 2)
@@ -166,6 +171,13 @@ def _inertia_of(body) -> pin.Inertia:
         w, x, y, z = np.asarray(body.iquat, dtype=float)
         R = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
         I = R @ np.diag(np.asarray(body.inertia, dtype=float)) @ R.T
+    I = 0.5 * (I + I.T)
+    values, vectors = np.linalg.eigh(I)
+    if values.min() < -_INERTIA_ROUNDING * max(1.0, float(np.abs(values).max())):
+        raise SimModelError(f"the URDF's link {body.name!r} has a rotational inertia that is not positive "
+                            f"semi-definite (principal values {', '.join(f'{v:.3g}' for v in values)} kg m^2).")
+    # rounding below zero (iCub's point-mass links: -5.4e-20) is zero; Pinocchio's constructor refuses any negative
+    I = vectors @ np.diag(np.maximum(values, 0.0)) @ vectors.T
     return pin.Inertia(float(body.mass), np.asarray(body.ipos, dtype=float), I)
 
 
