@@ -87,3 +87,38 @@ def test_the_thresholds_are_keywords_and_frame_heights_need_the_model(solo):
         fall_rule(None, 0.1)  # noqa: the least height passed by position
     with pytest.raises(ProblemDefinitionError, match="needs the robot model"):
         fall_rule(min_frame_heights={"FL_KFE": 0.0})
+
+
+@pytest.mark.parametrize("rule, named", [
+    ("min_base_height = 0.9\nmax_tilt = 0.6", "[fall] min_base_height = 0.9"),
+    ("min_base_height = 0.12\nmax_tilt = 1e-9", None),   # the landing's x0 is level: no tilt has fallen yet
+])
+def test_a_rule_that_says_x0_has_fallen_already_is_refused_naming_its_key(rule, named):
+    """A min_base_height copied from another robot (laikago's model puts the base at z = 0, the ground 0.41 m
+    below): every rollout of the plan counted as a fall after minutes of solving. Now refused at once."""
+    from pathlib import Path
+
+    from rh_ddp.config import parse_config
+    from rh_ddp.config.values import ConfigError
+
+    text = Path("examples/solo12_landing.toml").read_text()
+    text = text.replace("min_base_height = 0.12          # m\nmax_tilt = 0.6                  # rad", rule)
+    assert rule in text
+    if named is None:
+        parse_config(text)
+        return
+    with pytest.raises(ConfigError) as err:
+        parse_config(text)
+    message = str(err.value)
+    assert named in message and "says x0 has fallen already" in message and "the base at z = " in message
+
+
+def test_a_frame_height_rule_broken_at_x0_is_refused_naming_the_frame():
+    from pathlib import Path
+
+    from rh_ddp.config import parse_config
+    from rh_ddp.config.values import ConfigError
+
+    text = Path("examples/two_link_walker.toml").read_text().replace("{ hip = 0.7 }", "{ hip = 1.5 }")
+    with pytest.raises(ConfigError, match=r"\[fall\] min_frame_height hip = 1\.5 says x0 has fallen already"):
+        parse_config(text, base_dir=Path("examples"))

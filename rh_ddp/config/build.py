@@ -138,7 +138,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
                  integrator=timing.integrator)
     x0, x0_keys, ground = _initial_state(doc, source, robot, contacts, schedule, timing, timing_t, modes)
     costs = _costs(doc, source, robot, contacts, schedule, timing, timing_t, x0, x0_keys, modes)
-    fall, falls = _fall(doc, source, robot)
+    fall, falls = _fall(doc, source, robot, x0, ground)
     solver, warm_start = _solver(doc, source, robot, timing, costs)
     problem = legged_gait_problem(
         robot.rm, contacts.section.before, [imp.model(contacts) for imp in schedule], x0=x0,
@@ -711,8 +711,10 @@ def _check_reference_above_ground(q_ref: np.ndarray, ground: float, table: Table
                f"height")
 
 
-def _fall(doc: dict, source: str, robot: _Robot):
-    """([fall], its rule falls(xs) or None)."""
+def _fall(doc: dict, source: str, robot: _Robot, x0: np.ndarray, ground: float | None):
+    """([fall], its rule falls(xs) or None). Refused where the rule says x0 has fallen already: every rollout would
+    be a fall from its first state (a min_base_height copied from another robot, whose standing base is higher or
+    whose model puts the base at z = 0 and the ground below it)."""
     fall, table = FallSection.read(doc, source)
     base_rules = [k for k in ("min_base_height", "max_tilt") if getattr(fall, k) is not None]
     if base_rules and not has_free_flyer(robot.model):
@@ -721,8 +723,20 @@ def _fall(doc: dict, source: str, robot: _Robot):
         frame_of(table, "min_frame_height", frame, robot.model)
     if not fall.rule():
         return fall, None
-    return fall, fall_rule(robot.model, min_base_height=fall.min_base_height, max_tilt=fall.max_tilt,
-                           min_frame_heights=fall.min_frame_height)
+    falls = fall_rule(robot.model, min_base_height=fall.min_base_height, max_tilt=fall.max_tilt,
+                      min_frame_heights=fall.min_frame_height)
+    if falls(x0[None]):
+        singles = [(f"{table.where('min_base_height')} = {fall.min_base_height!r}",
+                    dict(min_base_height=fall.min_base_height)),
+                   (f"{table.where('max_tilt')} = {fall.max_tilt!r}", dict(max_tilt=fall.max_tilt))]
+        singles += [(f"{table.where('min_frame_height')} {f} = {h!r}", dict(min_frame_heights={f: h}))
+                    for f, h in fall.min_frame_height.items()]
+        broken = [k for k, rule in singles if None not in rule.values() and fall_rule(robot.model, **rule)(x0[None])]
+        base = f"the base at z = {x0[2]:.4g} m" if has_free_flyer(robot.model) else "at x0"
+        on = "" if ground is None else f", the ground at z = {ground:.4g} m"
+        table.fail(f"{broken[0]} says x0 has fallen already ({base}{on}): every rollout would count as a fall (the "
+                   f"rule's heights are world z, not heights above the ground)")
+    return fall, falls
 
 
 def _solver(doc: dict, source: str, robot: _Robot, timing: TimingSection, costs: _Costs):
