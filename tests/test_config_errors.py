@@ -99,6 +99,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
                           C("0.5", (("initial_state", "lift_to_touchdown", None),)),  # the feet start inside it
                           C("0.05", base=WALKER), C("-0.05", base=WALKER)],  # the stance foot off the ground
         "touchdown_constraint": [C("1"), C('"yes"'), C("[true]")],
+        "level_soles": [C("true"), C('"yes"'), C("1"), C("true", base=TERRAIN), C("true", base=WALKER)],
         "ground_offset": [C("0.02", base=TERRAIN), C("[0.01, 0.02]", base=TERRAIN), C("[-0.02, nan]", base=TERRAIN),
                           C("[-0.5, 0.5]", base=TERRAIN), C('"2 cm"', base=TERRAIN), C("[0.0, 0.0]", base=TERRAIN),
                           C("[-0.02, 0.0, 0.02]", base=TERRAIN),
@@ -280,7 +281,7 @@ CASES: dict[str, dict[str, list[Case]]] = {
         "level_feet_weight": [C(v, base=TERRAIN) for v in ("-1.0", "nan", '"1e5"', "1e13", "inf")] + [C("1e5")],
     },
     "fall": {
-        "min_base_height": [C('"0.1"'), C("nan"), C("true"), C("0.1", base=WALKER)],
+        "min_base_height": [C('"0.1"'), C("nan"), C("true"), C("0.1", base=WALKER), C("0.5")],  # 0.5: x0 fallen
         "max_tilt": [C("0.0"), C("-0.1"), C("inf"), C('"0.6"'), C("0.6", base=WALKER)],
         "min_frame_height": [C("0.7", base=WALKER), C('{ hip = "0.7" }', base=WALKER), C("{ FL_FOT = 0.1 }"),
                              C("{ FL_FOOT = nan }"), C("{ hip = inf }", base=WALKER)],

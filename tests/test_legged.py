@@ -405,6 +405,50 @@ def test_touchdown_constraint_jacobian(solo, state, point):
                                 for e in np.eye(36)], 1)) < TOL
 
 
+def test_level_sole_rows_and_their_jacobian_on_the_manifold():
+    """Flat soles (6-D contacts) touch down level: two more rows per sole, the x and y world components of its z
+    axis; central differences on the manifold at random configurations off the reference (base tilted, legs bent)."""
+    rm = load_robot("talos_legs")
+    model = rm.model
+    st = MultibodyState(model)
+    soles = ["left_sole_link", "right_sole_link"]
+    g = ContactHeightConstraint(model, soles, ground_height=0.01, level=soles)
+    assert g.ng == 6
+    rng = np.random.default_rng(12)
+    q0 = model.referenceConfigurations["half_sitting"]
+    for _ in range(3):
+        q = pin.integrate(model, q0, 0.3 * rng.standard_normal(model.nv))
+        x = np.concatenate([q, rng.standard_normal(model.nv)])
+        value = g.value(x)
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, q)
+        for i, f in enumerate(soles):
+            placement = data.oMf[model.getFrameId(f)]
+            assert value[i] == pytest.approx(placement.translation[2] - 0.01, abs=1e-12)
+            np.testing.assert_allclose(value[2 + 2 * i: 4 + 2 * i], placement.rotation[:2, 2], atol=1e-12)
+        G = g.jacobian(x)
+        fd = np.stack([(g.value(st.integrate(x, H * e)) - g.value(st.integrate(x, -H * e))) / (2 * H)
+                       for e in np.eye(st.ndx)], 1)
+        assert G.shape == (6, st.ndx) and rel_err(G, fd) < TOL
+    level_only_one = ContactHeightConstraint(model, soles, level=soles[1:])
+    assert level_only_one.ng == 4 and level_only_one.level == soles[1:]
+    with pytest.raises(ProblemDefinitionError, match="not among the touchdown frames"):
+        ContactHeightConstraint(model, soles[:1], level=soles[1:])
+
+
+def test_a_flat_contacts_touchdown_condition_holds_the_soles_level_and_a_point_contacts_does_not():
+    from rh_ddp.legged.builder import Impact, _schedule_constraints
+
+    rm = load_robot("talos_legs")
+    soles = ("left_sole_link", "right_sole_link")
+    impact = Impact(step=5, frames=soles, after=soles, disturbance=VelocityDisturbance([2]), d_lower=[-0.1],
+                    d_upper=[0.1])
+    flat = _schedule_constraints(rm.model, (), [impact], 0.0, level_soles=True)
+    point = _schedule_constraints(rm.model, (), [impact], 0.0)
+    assert [c.constraint.level for c in flat] == [list(soles)] and flat[0].constraint.ng == 6
+    assert [c.constraint.level for c in point] == [[]] and point[0].constraint.ng == 2
+
+
 # -- builder errors ----------------------------------------------------------------------------------------
 def _build(**over):
     from rh_ddp.robots import solo12_landing as s
@@ -487,3 +531,23 @@ def test_landing_scenario_shape_touchdown_and_warm_start():
     # are velocity-level (explicit Euler: no condition, anchored at the touchdown points x0 fixes)
     p1 = s.make_problem(reset_step=1)
     assert len(p1.constraints) == 1 and p1.modes[1].anchors is None and p1.horizon == s.HORIZON - s.RESET_STEP + 1
+
+
+def test_level_soles_from_the_config_reach_the_touchdown_condition_and_need_flat_contacts():
+    from pathlib import Path
+
+    from rh_ddp.config import parse_config
+    from rh_ddp.config.values import ConfigError
+
+    text = Path("examples/zoo/talos_legs_landing.toml").read_text()
+    default = parse_config(text).problem
+    level = parse_config(text.replace('type = "6d"', 'type = "6d"\nlevel_soles = true', 1)).problem
+    (c_default,), (c_level,) = default.constraints, level.constraints
+    assert c_default.constraint.ng == 2 and c_level.constraint.ng == 6 and c_level.step == c_default.step
+    assert c_level.constraint.level == ["left_sole_link", "right_sole_link"]
+    point = Path("examples/solo12_landing.toml").read_text().replace('type = "3d"', 'type = "3d"\nlevel_soles = true', 1)
+    assert "level_soles = true" in point
+    with pytest.raises(ConfigError, match=r"\[contacts\] level_soles holds flat soles level .* needs \[contacts\] type"):
+        parse_config(point)
+    with pytest.raises(ProblemDefinitionError, match="level_soles holds flat soles level"):
+        _build(level_soles=True)

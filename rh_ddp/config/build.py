@@ -144,7 +144,7 @@ def build(doc: dict, text: str, base_dir: Path, source: str, label: str | None =
         robot.rm, contacts.section.before, [imp.model(contacts) for imp in schedule], x0=x0,
         horizon=timing.horizon, dt=timing.dt, robust=True, projection=contacts.section.projection,
         ground_height=ground, baumgarte_omega=contacts.omega, actuation=robot.actuated, contact_type=contacts.type,
-        integrator=timing.integrator, **costs.problem_terms)
+        integrator=timing.integrator, level_soles=contacts.section.level_soles, **costs.problem_terms)
     check_costs_at_x0(problem, source, x0_keys, costs.table)
     resolved = read_limits(doc, source, robot, contacts, x0)
     limits = resolved.section

@@ -202,11 +202,15 @@ class ContactsSection(Section):
     # planned by the events layer (rh_ddp.events.plan; the combinations it supports: rh_ddp.config.terrain)
     ground_offset: tuple[float, float] | None = key(_ground_offset)
     touchdown_constraint: bool | None = key(_boolean)
+    level_soles: bool = key(_boolean, False)     # flat (6d) soles also level at each touchdown condition
     baumgarte_omega: float | None = key(_number(minimum=0.0))  # None: rh_ddp.legged.BAUMGARTE_OMEGA
     relabel: tuple[tuple[float, ...], ...] | None = key(_relabel)
     relabel_frames: dict = key(_frame_map, factory=dict)
 
     def check(self, table: Table) -> None:
+        if self.level_soles and self.type != "6d":
+            table.fail(f"{table.where('level_soles')} holds flat soles level at their touchdown: it needs "
+                       f"[contacts] type = \"6d\", got {self.type!r}")
         if self.relabel is not None and any(len(row) != len(self.relabel) for row in self.relabel):
             table.fail(f"[contacts] relabel must be square (nv lists of nv numbers), got {len(self.relabel)} rows of "
                        f"{', '.join(sorted({str(len(r)) for r in self.relabel}))} numbers")

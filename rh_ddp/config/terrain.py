@@ -93,7 +93,8 @@ def _check_supported(doc: dict, source: str) -> None:
         _fail(source, f"{where}: [costs] pre_impact_weight is not carried by the events layer's landing (its "
                       f"touchdown cost is the level-feet penalty, [terrain] level_feet_weight)")
     for section, keys in (("evaluation", ("grid", "refine_rounds")),
-                          ("solver", ("rh_warm_start", "feedback", "nominal_tie_break"))):
+                          ("solver", ("rh_warm_start", "feedback", "nominal_tie_break")),
+                          ("contacts", ("level_soles",))):
         given = [k for k in keys if k in doc.get(section, {})]
         if given:
             _fail(source, f"{where}: [{section}] {given[0]} is the fixed-step plan's and is not used by the events "

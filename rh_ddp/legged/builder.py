@@ -40,8 +40,9 @@ class Impact:
     ``disturbance`` (:class:`VelocityDisturbance` or :class:`DisturbanceFunction`), independently of the other
     impacts' d.
 
-    - ``touchdown_constraint``: the frames' height at x_m equals the ground (a StepConstraint); default: when m ≥ 2
-      (m ≥ 1 under the semi-implicit step, whose x_1 depends on u_0).
+    - ``touchdown_constraint``: the frames' height at x_m equals the ground (a StepConstraint; with
+      :func:`legged_gait_problem`'s ``level_soles``, flat soles also lie level); default: when m ≥ 2 (m ≥ 1 under
+      the semi-implicit step, whose x_1 depends on u_0).
     - ``swing_height``: the frames' height at mid-swing, the step halfway between their lift-off (step 0 for a frame
       that starts off the ground) and m, equals the ground plus this; None: no such condition. Without it a foot
       that lifted off may glide along the ground to its touchdown.
@@ -86,7 +87,7 @@ def legged_gait_problem(robot, contacts_before: Sequence[str], impacts: Sequence
                         running_cost=None, terminal_cost=None, anchors_before="x0", anchors_after=None,
                         ground_height: float = 0.0, baumgarte_omega: float = BAUMGARTE_OMEGA, actuation=None,
                         floating_base: bool = True, contact_type: str = "3d",
-                        integrator: str = DEFAULT_INTEGRATOR) -> HybridProblem:
+                        integrator: str = DEFAULT_INTEGRATOR, level_soles: bool = False) -> HybridProblem:
     """A hybrid problem for a legged robot through a contact schedule: ``impacts`` (:class:`Impact`, in increasing
     order of step), each uncertain with its own D; the scenario tree has Π 2^nd_j leaves (one per combination of
     the boxes' corners) and :func:`rh_ddp.solver.solve` plans over it.
@@ -108,7 +109,12 @@ def legged_gait_problem(robot, contacts_before: Sequence[str], impacts: Sequence
     - ``contact_type``: "3d", "6d" or "planar_xz" (rows x and z of point contacts, world axes, for planar robots;
       ``robots/two_link_walker.py`` builds the two-link walker this way).
     - contact forces are unconstrained; :func:`with_contact_force_limits` holds them.
+    - ``level_soles`` (``contact_type`` "6d"): each touchdown condition also holds the touching-down soles level
+      (:class:`ContactHeightConstraint`); off, a flat contact holds its sole at whatever tilt it touches down with.
     """
+    if level_soles and contact_type != "6d":
+        raise ProblemDefinitionError(f"level_soles holds flat soles level: it needs contact_type '6d', got "
+                                     f"{contact_type!r}.")
     rm = load_robot(robot, floating_base=floating_base)
     model = rm.model
     state = MultibodyState(model)
@@ -174,21 +180,25 @@ def legged_gait_problem(robot, contacts_before: Sequence[str], impacts: Sequence
     return HybridProblem.from_schedule(x0=x0, dynamics=modes, running_cost=running_cost, terminal_cost=terminal_cost,
                                        horizon=horizon, resets=resets,
                                        constraints=_schedule_constraints(model, contacts_before, impacts,
-                                                                         ground_height, integrator))
+                                                                         ground_height, integrator,
+                                                                         level_soles=level_soles))
 
 
 def _schedule_constraints(model: pin.Model, contacts_before: Sequence[str], impacts: Sequence[Impact],
-                          ground_height: float, integrator: str = DEFAULT_INTEGRATOR) -> list[StepConstraint]:
+                          ground_height: float, integrator: str = DEFAULT_INTEGRATOR,
+                          level_soles: bool = False) -> list[StepConstraint]:
     """Each impact's touchdown condition at x_m and swing-height condition at mid-swing (:class:`Impact`). A frame's
     swing starts where it last left the contacts (the impact whose ``after`` dropped it) or at step 0. By default
     the touchdown is a condition wherever the controls move x_m's configuration: m ≥ 2, and m = 1 under the
-    semi-implicit step (under the explicit one x_1's configuration is x0's to follow)."""
+    semi-implicit step (under the explicit one x_1's configuration is x0's to follow). ``level_soles`` (flat, 6-D
+    contacts): the touchdown condition also holds each touching-down sole level (:class:`ContactHeightConstraint`)."""
     constraints, in_contact, lifted_at = [], set(contacts_before), {}
     first = 1 if integrator == "semi_implicit" else 2
     for imp in impacts:
         touchdown = imp.step >= first if imp.touchdown_constraint is None else imp.touchdown_constraint
         if touchdown and imp.frames:
-            constraints.append(StepConstraint(imp.step, ContactHeightConstraint(model, imp.frames, ground_height)))
+            constraints.append(StepConstraint(imp.step, ContactHeightConstraint(
+                model, imp.frames, ground_height, level=imp.frames if level_soles else ())))
         if imp.swing_height is not None:
             by_step = {}
             for f in imp.frames:

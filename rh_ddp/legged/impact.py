@@ -237,21 +237,35 @@ class ImpactReset(ResetModel):
 
 
 class ContactHeightConstraint(StateConstraint):
-    """g(x) = z of each frame − ground height (ng = number of frames): the touchdown condition at x_m.
-    Its Jacobian is in tangent coordinates, (ng, ndx): [rows z of the frames' world-aligned Jacobians, 0]."""
+    """g(x) = z of each frame − ground height (one row per frame): the touchdown condition at x_m; and, for each
+    frame of ``level`` (the flat soles, 6-D contacts), two more rows: the x and y world components of the frame's z
+    axis, zero when the sole lies flat on the (horizontal) ground (``[contacts] level_soles``). A flat contact holds
+    its sole at the orientation it touches down with, so without those rows a plan may land a sole on its edge and
+    hold it there (measured: the zoo's TALOS legs landing 1.4–1.6°, iCub's 3.7°, where a real sole, and MuJoCo's,
+    rolls flat onto the ground).
+    Its Jacobian is in tangent coordinates, (ng, ndx): [rows z of the frames' world-aligned Jacobians, 0], and for a
+    level frame with z axis a, ∂a = ω × a = −[a]× J_ω δq (J_ω the frame's world-aligned angular rows), rows x, y."""
 
-    def __init__(self, model: pin.Model, frames: Sequence[str], ground_height: float = 0.0):
+    def __init__(self, model: pin.Model, frames: Sequence[str], ground_height: float = 0.0,
+                 level: Sequence[str] = ()):
         self.model, self.data = model, model.createData()
         self.state = MultibodyState(model)
         self.frames = list(frames)
         self.fids = [frame_id(model, f) for f in self.frames]
+        unknown = [f for f in level if f not in self.frames]
+        if unknown:
+            raise ProblemDefinitionError(f"level frames {unknown} are not among the touchdown frames {self.frames}.")
+        self.level = [f for f in self.frames if f in set(level)]
+        self.level_fids = [frame_id(model, f) for f in self.level]
         self.ground_height = float(ground_height)
-        self.ng = len(self.fids)
+        self.ng = len(self.fids) + 2 * len(self.level_fids)
 
     def value(self, x):
         q, _ = self.state.split(x)
         pin.framesForwardKinematics(self.model, self.data, q)
-        return np.array([self.data.oMf[f].translation[2] for f in self.fids]) - self.ground_height
+        heights = [self.data.oMf[f].translation[2] - self.ground_height for f in self.fids]
+        tilts = [self.data.oMf[f].rotation[:2, 2] for f in self.level_fids]
+        return np.concatenate([np.asarray(heights, dtype=float)] + tilts) if tilts else np.asarray(heights, float)
 
     def jacobian(self, x):
         q, _ = self.state.split(x)
@@ -260,4 +274,9 @@ class ContactHeightConstraint(StateConstraint):
         G = np.zeros((self.ng, self.state.ndx))
         for i, f in enumerate(self.fids):
             G[i, :self.state.nv] = pin.getFrameJacobian(self.model, self.data, f, LWA)[2]
+        for j, f in enumerate(self.level_fids):
+            a = self.data.oMf[f].rotation[:, 2]
+            J_w = pin.getFrameJacobian(self.model, self.data, f, LWA)[3:]
+            row = len(self.fids) + 2 * j
+            G[row:row + 2, :self.state.nv] = (-pin.skew(a) @ J_w)[:2]
         return G
