@@ -57,3 +57,42 @@ def test_other_margins_are_the_callers():
                             rel_tol=1e-9)
     assert camera_distance(half, aspect, fov, elevation, margins=(0.2, 0.3)) > camera_distance(
         half, aspect, fov, elevation, margins=(0.0, 0.0))
+
+
+class _Recorder:
+    """A stand-in for meshcat.Visualizer that records set_property calls per path."""
+
+    def __init__(self):
+        self.properties = {}
+
+    def __getitem__(self, path):
+        recorder = self
+
+        class _Node:
+            def set_property(self, key, value):
+                recorder.properties[(path, key)] = value
+
+        return _Node()
+
+
+def test_the_camera_is_put_where_the_distance_says_seen_through_meshcats_rotated_frame():
+    """frame_camera writes the camera's position in Meshcat's /Cameras/default/rotated frame (+90° about x, three.js
+    is y-up): the world offset distance·(0, −cos e, sin e) is (x, z, −y) there; the far plane holds the whole box."""
+    from rh_ddp.viz.camera import frame_camera, light_background
+
+    half, aspect, fov = np.array([1.2, 0.4, 0.5]), 16 / 9, 40.0
+    for elevation in (0.0, 20.0, 35.0):
+        vis = _Recorder()
+        frame_camera(vis, half, aspect, fov, elevation)
+        camera = "/Cameras/default/rotated/<object>"
+        distance = camera_distance(half, aspect, fov, elevation)
+        e = math.radians(elevation)
+        world = distance * np.array([0.0, -math.cos(e), math.sin(e)])
+        np.testing.assert_allclose(vis.properties[(camera, "position")], [world[0], world[2], -world[1]], atol=1e-12)
+        assert vis.properties[(camera, "fov")] == fov
+        assert vis.properties[(camera, "far")] > distance + np.linalg.norm(half)
+    vis = _Recorder()
+    light_background(vis)
+    assert vis.properties[("/Grid", "visible")] is False and vis.properties[("/Axes", "visible")] is False
+    top, bottom = vis.properties[("/Background", "top_color")], vis.properties[("/Background", "bottom_color")]
+    assert min(top) > 0.8 and min(bottom) > 0.8   # light: every channel near white
