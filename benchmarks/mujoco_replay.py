@@ -1,6 +1,7 @@
-"""``python -m benchmarks.mujoco_replay [--only PATTERN] [--grid N] [--feedback F,...] [--json FILE]``: the README's
-MuJoCo table (``--grid`` sets a landing's points per axis of D; the trot's four-dimensional D is replayed on its
-config's grid, :data:`GRID_DIMENSIONS`).
+"""``python -m benchmarks.mujoco_replay [--only PATTERN] [--grid N] [--feedback F,...] [--json FILE] [CONFIG ...]``:
+the README's MuJoCo table (``--grid`` sets a landing's points per axis of D; the trot's four-dimensional D is
+replayed on its config's grid, :data:`GRID_DIMENSIONS`); with CONFIG paths, the same table for those configs
+instead of :data:`CONFIGS` (docs/zoo.md's robots beyond the zoo, ``examples/tried/``).
 
 Each listed config is planned as ``rh-ddp plan`` plans it (:func:`rh_ddp.plan.plan`, into a temporary folder) and
 its result replayed in MuJoCo as ``rh-ddp simulate`` replays it (:func:`rh_ddp.sim.replay.simulate`) on its own
@@ -165,10 +166,12 @@ def main(argv=None) -> int:
                              "contact-consistent (a diagnostic, rows marked *)")
     parser.add_argument("--pre-impact-weight", type=float, default=None,
                         help="plan every config with this [costs] pre_impact_weight (default: the config's own)")
+    parser.add_argument("configs", nargs="*", type=Path, metavar="CONFIG",
+                        help="plan and replay these configs instead of the README's")
     args = parser.parse_args(argv)
     feedbacks = [f.strip() for f in args.feedback.split(",") if f.strip()]
     rows, reports, notes = [], {}, []
-    for rel in CONFIGS:
+    for rel in [str(p) for p in args.configs] or CONFIGS:
         if not any(part in rel for part in args.only.split(",")):
             continue
         name = Path(rel).stem

@@ -104,3 +104,17 @@ def test_the_mujoco_benchmark_sets_the_pre_impact_weight_in_a_copy_of_the_config
         assert doc["costs"]["pre_impact_weight"] == expected
         assert CostsSection.read(doc, "x.toml")[0].pre_impact_weight == expected
     assert tomllib.loads(with_pre_impact_weight(text, 2.0))["costs"]["state_weights"] == 1.0
+
+
+def test_the_mujoco_benchmark_replays_the_configs_it_is_given_instead_of_the_readmes(tmp_path, capsys):
+    """``python -m benchmarks.mujoco_replay CONFIG ...`` (docs/zoo.md's robots beyond the zoo): only those configs,
+    each a row; one that cannot be planned is a row with the reason."""
+    from benchmark_loader import load_benchmark
+
+    replay = load_benchmark("mujoco_replay")
+    bad = tmp_path / "not_a_robot.toml"
+    bad.write_text('[robot]\nname = "no_such_robot_here"\n')
+    assert replay.main([str(bad)]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith(("not_a_robot", "solo12", "anymal", "talos"))]
+    assert len(rows) == 1 and rows[0].startswith("not_a_robot") and "not replayed" in rows[0]

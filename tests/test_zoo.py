@@ -96,3 +96,19 @@ def test_the_limits_table_shows_each_methods_worst_of_every_limit_in_force():
     lines = zoo.format_limits_table(rows).splitlines()
     assert len(lines) == 3 and lines[2].split() == ["solo12", "trot", "0.5", "0.54", "-0.0418", "348", "1.90", "245",
                                                     "0.5", "—", "-0.0418", "0.98", "1.90", "245"]
+
+
+TRIED = sorted((zoo.ZOO.parent / "tried").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", TRIED, ids=lambda p: p.stem)
+def test_every_config_tried_beyond_the_zoo_loads_and_says_how_to_run_it(path):
+    """examples/tried/ (docs/zoo.md, "Beyond the zoo"): robots nobody here tuned, each config loading as shipped."""
+    text = path.read_text()
+    assert f"rh-ddp plan examples/tried/{path.name}" in text
+    config = parse_config(text, base_dir=path.parent, source=path.name)
+    assert config.problem.horizon >= 2
+
+
+def test_robots_are_tried_beyond_the_zoo():
+    assert len(TRIED) >= 6 and not {p.name for p in TRIED} & {p.name for p in CONFIGS}
