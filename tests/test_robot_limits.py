@@ -62,3 +62,11 @@ def test_elsewhere_no_limit_and_the_reason(effort, reason):
     assert limit.values is None and limit.source == reason
     empty = robot_limits(_model(effort, [0, 1, 1]), [], "joint_speed", "anymal")
     assert empty.values is None and empty.source == "none: the URDF gives no joint speed limits"
+
+
+def test_a_limit_is_a_value_not_a_slot():
+    import dataclasses
+
+    limit = robot_limits(_model([0, 40.0], [0, 7.5]), [1], "torque", None)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        limit.source = "somewhere else"
