@@ -106,3 +106,12 @@ def test_the_messages_the_growth_the_bound_and_every_ground():
     assert lines[at + 1:at + 4] == ["   -2.0: 34.8300 FALL  10.5000", "   +0.0: 12.6000  10.2000",
                                     "   +1.5: 11.0000  10.5487"]
     assert lines[-1] == "result: plan.npz"
+
+
+def test_offsets_are_written_in_centimetres_with_their_sign():
+    report = copy.deepcopy(REPORT)
+    report["problem"]["ground_offset"] = [-0.2, 0.3]
+    report["results"]["rh-terrain"]["worst_offset"] = None
+    lines = _lines(report)
+    assert "[-20.0, +30.0] cm" in lines[0]
+    assert next(line for line in lines if line.startswith("| rh-terrain")).split(" | ")[3] == "10.5487 (-)"
