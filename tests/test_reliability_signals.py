@@ -88,3 +88,29 @@ def test_sigterm_at_several_instants_of_a_plan(tmp_path, cold, instants):
         assert "Traceback" not in result.stderr
     leftovers = [p.name for p in tmp_path.iterdir() if not p.name.startswith("numba_cache")]
     assert leftovers == [], leftovers
+
+
+def test_a_signal_in_unsafe_code_looks_again_a_moment_later_and_then_raises():
+    """In numba's or llvmlite's code the handler only arms a one-shot SIGALRM a moment later (at most 50 ms) and
+    raises nothing; once the stack is the package's, the next look raises and gives SIGALRM back."""
+    import signal
+    from types import SimpleNamespace
+
+    from rh_ddp.safe_signals import DeferredRaise
+
+    inside = SimpleNamespace(f_globals={"__name__": "numba.core.compiler"}, f_back=None)
+    outside = SimpleNamespace(f_globals={"__name__": "rh_ddp.solver"}, f_back=None)
+    previous = signal.getsignal(signal.SIGALRM)
+    handler = DeferredRaise(lambda signum: KeyboardInterrupt(signum))
+    try:
+        handler(signal.SIGTERM, inside)
+        delay, interval = signal.getitimer(signal.ITIMER_REAL)
+        assert 0.0 < delay <= 0.05 and interval == 0.0
+        assert signal.getsignal(signal.SIGALRM) == handler._retry
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        with pytest.raises(KeyboardInterrupt):
+            handler._retry(signal.SIGALRM, outside)
+        assert signal.getsignal(signal.SIGALRM) == previous and signal.getitimer(signal.ITIMER_REAL)[0] == 0.0
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
