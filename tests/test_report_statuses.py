@@ -65,8 +65,8 @@ def test_a_plan_whose_rollouts_fall_says_how_many_of_the_points_tried(tmp_path):
     verification point falls under an impossible fall rule."""
     from rh_ddp.plan import plan
 
-    cfg = tmp_path / "falls.toml"  # a fall rule no rollout can meet: the base never stands 1 m high
-    cfg.write_text(_edit(short_trot(), "min_base_height = 0.127", "min_base_height = 1.0"))
+    cfg = tmp_path / "falls.toml"  # a fall rule no rollout can meet: every step of a trot tilts the base a little
+    cfg.write_text(_edit(short_trot(), "max_tilt = 0.6", "max_tilt = 1e-9"))   # (x0 is level: 0 is no fall)
     report = plan(cfg, tmp_path / "r.npz")
     assert report["converged"] is False
     for r in report["results"].values():
