@@ -176,8 +176,8 @@ def _inertia_of(body) -> pin.Inertia:
     if values.min() < -_INERTIA_ROUNDING * max(1.0, float(np.abs(values).max())):
         raise SimModelError(f"the URDF's link {body.name!r} has a rotational inertia that is not positive "
                             f"semi-definite (principal values {', '.join(f'{v:.3g}' for v in values)} kg m^2).")
-    # rounding below zero (iCub's point-mass links: -5.4e-20) is zero; Pinocchio's constructor refuses any negative
-    I = vectors @ np.diag(np.maximum(values, 0.0)) @ vectors.T
+    if values.min() < 0.0:  # rounding below zero (iCub's point-mass links: -5.4e-20) is zero; Pinocchio refuses it
+        I = vectors @ np.diag(np.maximum(values, 0.0)) @ vectors.T
     return pin.Inertia(float(body.mass), np.asarray(body.ipos, dtype=float), I)
 
 
