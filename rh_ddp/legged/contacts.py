@@ -119,8 +119,9 @@ def greedy_independent_rows(jacobians: Sequence[np.ndarray], axes: Sequence[int]
 def independent_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(T A, T): rows spanning A's row space, independent, and the (rank, rows) map T to them; A itself and the
     identity where A's rows are independent. Where they are not (Solo8's four feet: rank 10 or 11 of 12), T is an
-    orthonormal basis of A's column space, the rank decided by :data:`RANK_TOL` as :func:`greedy_independent_rows`
-    decides it. What depends on A's row space only (a projection, a constrained inverse inertia) is then computed on
+    orthonormal basis of A's column space, the rank the number of A's singular values above :data:`RANK_TOL` times
+    its largest entry (at least 1): the tolerance and scale :func:`greedy_independent_rows` judges a row's
+    independent part by. What depends on A's row space only (a projection, a constrained inverse inertia) is then computed on
     T A: a pseudo-inverse of A M⁻¹ Aᵀ itself keeps its rounding-level singular values (1e-15 of the largest on
     Solo8's landing) and returns directions of size 1/√1e-15 in place of zero."""
     if A.shape[0] == 0:
