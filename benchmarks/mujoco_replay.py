@@ -171,14 +171,15 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     feedbacks = [f.strip() for f in args.feedback.split(",") if f.strip()]
     rows, reports, notes = [], {}, []
-    for rel in [str(p) for p in args.configs] or CONFIGS:
+    # the README's configs from the repository, given ones as the caller names them (relative to where it runs)
+    for rel, path in [(str(p), p) for p in args.configs] or [(rel, ROOT / rel) for rel in CONFIGS]:
         if not any(part in rel for part in args.only.split(",")):
             continue
         name = Path(rel).stem
         print(f"{rel} ...", file=sys.stderr, flush=True)
         try:
             tolerance, why = MODEL_TOLERANCE.get(rel, (None, None))
-            runs = replay(ROOT / rel, args.grid, tolerance, feedbacks, args.pre_impact_weight)
+            runs = replay(path, args.grid, tolerance, feedbacks, args.pre_impact_weight)
             report = runs[0]
             if why:
                 report["model_note"] = why
